@@ -1,0 +1,1 @@
+//! Kestrel's MAVLink router (not built yet: see README "What is not built yet").

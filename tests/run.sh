@@ -1,0 +1,25 @@
+#!/usr/bin/env bash
+# Kestrel's whole test suite, from a fresh clone: builds the workspace, installs the Python
+# MAVLink peers (pymavlink, MAVProxy, pytest) into ./.venv, then runs the Rust tests and the
+# Python end-to-end tests. Usage: bash tests/run.sh
+set -euo pipefail
+cd "$(dirname "$0")/.."
+
+echo "== building release binaries"
+cargo build --release --workspace --bins
+
+echo "== Python peers in .venv (pymavlink, MAVProxy, pytest)"
+if [ ! -x .venv/bin/python ]; then
+  python3 -m venv .venv
+fi
+if ! .venv/bin/python -c 'import pymavlink, MAVProxy, pytest' 2>/dev/null; then
+  .venv/bin/pip install --quiet --disable-pip-version-check -r tests/python/requirements.txt
+fi
+
+echo "== Rust tests"
+cargo test --release --workspace
+
+if compgen -G "tests/python/test_*.py" >/dev/null; then
+  echo "== Python end-to-end tests"
+  .venv/bin/python -m pytest -q tests/python
+fi
