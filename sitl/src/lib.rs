@@ -1,1 +1,17 @@
-//! Kestrel's airframe plant.
+//! Kestrel's airframe plant: a 6-DOF quadcopter with motor lag, sensors, wind and faults
+//! (the paper's §II-III model), stepped with explicit time, plus the physics-link server.
+//!
+//! The core ([`Plant`]) is a plain struct: `Plant::step(pwm, dt)` advances one control frame
+//! with RK4 sub-steps; nothing in it reads a clock or an unseeded RNG, so the same options and
+//! seed give bit-identical runs.
+
+pub mod airframe;
+pub mod dynamics;
+pub mod environment;
+pub mod faults;
+pub mod mixer;
+pub mod plant;
+pub mod sensors;
+
+pub use airframe::Airframe;
+pub use plant::{InitialState, Plant, PlantOptions};

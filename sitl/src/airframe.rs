@@ -1,0 +1,753 @@
+//! The airframe: every physical constant of the vehicle, read from a TOML file (DESIGN §8).
+//!
+//! Each value in the file is written as `{ value = …, unit = "…", source = "…" }` so the file
+//! says where every number comes from (Table I, derived, or assumed and why). Loading checks
+//! the unit against the one this code expects and the value against a plausible range; a bad
+//! file fails naming the file, the line, the key and the reason.
+
+use std::ops::RangeInclusive;
+use std::path::{Path, PathBuf};
+
+use nalgebra::Vector3;
+use serde::Deserialize;
+use toml::Spanned;
+
+/// The default airframe: the paper's quad with the consistent constant set.
+pub const DEFAULT_AIRFRAME_TOML: &str = include_str!("../../airframes/paper-quad.toml");
+
+/// Why an airframe file was refused.
+#[derive(Debug, thiserror::Error)]
+pub enum AirframeError {
+    /// The file could not be read.
+    #[error("{file}: cannot read airframe: {source}")]
+    Io {
+        /// The file.
+        file: PathBuf,
+        /// The I/O error.
+        source: std::io::Error,
+    },
+    /// TOML syntax or shape error (toml's message carries the line and column).
+    #[error("{file}: {message}")]
+    Syntax {
+        /// The file.
+        file: PathBuf,
+        /// toml's message.
+        message: String,
+    },
+    /// A value with the wrong unit or outside its range.
+    #[error("{file}:{line}: key `{key}`: {reason}")]
+    Invalid {
+        /// The file.
+        file: PathBuf,
+        /// 1-based line of the value.
+        line: usize,
+        /// Dotted key path.
+        key: String,
+        /// What is wrong.
+        reason: String,
+    },
+}
+
+/// Rotation sense of a propeller seen from above.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Spin {
+    /// Counter-clockwise seen from above: its drag reaction yaws the body clockwise (+z FRD).
+    Ccw,
+    /// Clockwise seen from above.
+    Cw,
+}
+
+impl Spin {
+    /// +1 for CCW, −1 for CW: the sign of the rotor's reaction torque about body +z (down).
+    pub fn reaction_sign(self) -> f64 {
+        match self {
+            Spin::Ccw => 1.0,
+            Spin::Cw => -1.0,
+        }
+    }
+}
+
+/// One motor: which servo channel drives it, where it sits and how it spins.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct MotorMount {
+    /// Servo channel, 1-based (ArduPilot numbering).
+    pub channel: usize,
+    /// Rotor hub position relative to the centre of gravity, body FRD, m.
+    pub position: Vector3<f64>,
+    /// Rotation sense.
+    pub spin: Spin,
+}
+
+/// Rotor aerodynamics and inertia.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Rotor {
+    /// Thrust coefficient kT, N s²/rad² (thrust = kT Ω²).
+    pub k_thrust: f64,
+    /// Drag-torque coefficient kQ, N m s²/rad² (reaction torque = kQ Ω²).
+    pub k_torque: f64,
+    /// Rotor + bell inertia about its axis J_TP, kg m².
+    pub inertia: f64,
+}
+
+/// Motor + ESC: the static PWM→Ω² line (eq. 16) and the first-order lag (eq. 21).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Motor {
+    /// Time constant tau_m, s.
+    pub tau: f64,
+    /// Lowest PWM the ESC accepts, µs.
+    pub pwm_min: f64,
+    /// Highest PWM the ESC accepts, µs.
+    pub pwm_max: f64,
+    /// Below this PWM the motor is stopped, µs.
+    pub pwm_start: f64,
+    /// a_Ω of eq. (16), (rad/s)² per µs.
+    pub omega_sq_slope: f64,
+    /// b_Ω of eq. (16), (rad/s)².
+    pub omega_sq_offset: f64,
+    /// Highest rotor speed, rad/s.
+    pub omega_max: f64,
+}
+
+/// Flight battery (a simple open-circuit-voltage + internal-resistance model).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct BatteryPack {
+    /// Capacity, A h.
+    pub capacity_ah: f64,
+    /// Open-circuit voltage when full, V.
+    pub voltage_full: f64,
+    /// Open-circuit voltage when empty, V.
+    pub voltage_empty: f64,
+    /// Internal resistance, Ω.
+    pub resistance: f64,
+    /// Electrical-to-shaft efficiency of motor + ESC, 0..1.
+    pub efficiency: f64,
+    /// Current of everything but the motors, A.
+    pub avionics_current: f64,
+}
+
+/// One noisy channel (gyro, accelerometer, …): white noise, initial bias, bias random walk.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct NoiseModel {
+    /// White noise, 1σ per sample.
+    pub noise: f64,
+    /// Initial bias, 1σ (drawn once per run from the seed).
+    pub bias: f64,
+    /// Bias random walk, per √s.
+    pub bias_walk: f64,
+}
+
+/// The sensor suite.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SensorSuite {
+    /// Gyro, rad/s.
+    pub gyro: NoiseModel,
+    /// Accelerometer, m/s².
+    pub accel: NoiseModel,
+    /// IMU sample rate, Hz.
+    pub imu_rate: f64,
+    /// Earth field at the flying site, NED, gauss.
+    pub mag_field: Vector3<f64>,
+    /// Magnetometer white noise, gauss.
+    pub mag_noise: f64,
+    /// Magnetometer rate, Hz.
+    pub mag_rate: f64,
+    /// Barometer white noise, Pa.
+    pub baro_noise: f64,
+    /// Barometer rate, Hz.
+    pub baro_rate: f64,
+    /// Altitude of the home point above mean sea level, m.
+    pub home_altitude: f64,
+}
+
+/// The 3-DOF test bench of Fig. 5: position fixed, rotation free about a pivot.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Bench {
+    /// Centre of gravity relative to the pivot, body FRD, m (+z: CoG below the pivot).
+    pub cg_offset: Vector3<f64>,
+    /// Viscous friction per body axis, N m s/rad.
+    pub viscous: Vector3<f64>,
+    /// Coulomb friction per body axis, N m.
+    pub coulomb: Vector3<f64>,
+    /// Rate below which Coulomb friction is smoothed (tanh), rad/s.
+    pub coulomb_smoothing: f64,
+    /// Height of the pivot above the ground, m.
+    pub pivot_height: f64,
+}
+
+/// Every physical constant of the vehicle.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Airframe {
+    /// Human name.
+    pub name: String,
+    /// Mass, kg.
+    pub mass: f64,
+    /// Gravity, m/s².
+    pub gravity: f64,
+    /// Principal inertia (Ixx, Iyy, Izz), kg m².
+    pub inertia: Vector3<f64>,
+    /// Drag area Cd·A per body axis, m².
+    pub drag_area: Vector3<f64>,
+    /// Air density, kg/m³.
+    pub air_density: f64,
+    /// Centre-to-motor distance l, m.
+    pub arm_length: f64,
+    /// Rotor constants (all rotors alike).
+    pub rotor: Rotor,
+    /// Motor constants (all motors alike).
+    pub motor: Motor,
+    /// Motor mounts in servo-channel order (index 0 is channel 1).
+    pub motors: Vec<MotorMount>,
+    /// Battery.
+    pub battery: BatteryPack,
+    /// Sensors.
+    pub sensors: SensorSuite,
+    /// Test bench.
+    pub bench: Bench,
+}
+
+impl Airframe {
+    /// The paper's quad with the consistent constants (airframes/paper-quad.toml).
+    pub fn default_quad() -> Self {
+        Self::parse(
+            DEFAULT_AIRFRAME_TOML,
+            Path::new("airframes/paper-quad.toml"),
+        )
+        .expect("the shipped default airframe is valid")
+    }
+
+    /// Reads and validates an airframe file.
+    pub fn load(path: &Path) -> Result<Self, AirframeError> {
+        let text = std::fs::read_to_string(path).map_err(|source| AirframeError::Io {
+            file: path.to_owned(),
+            source,
+        })?;
+        Self::parse(&text, path)
+    }
+
+    /// Parses and validates airframe TOML; `file` names it in errors.
+    pub fn parse(text: &str, file: &Path) -> Result<Self, AirframeError> {
+        let raw: RawAirframe = toml::from_str(text).map_err(|e| AirframeError::Syntax {
+            file: file.to_owned(),
+            message: e.to_string().trim_end().to_owned(),
+        })?;
+        let v = Validator { text, file };
+        raw.validate(&v)
+    }
+
+    /// Weight, N.
+    pub fn weight(&self) -> f64 {
+        self.mass * self.gravity
+    }
+
+    /// Rotor speed at which the rotors together carry the weight, rad/s.
+    pub fn hover_omega(&self) -> f64 {
+        (self.weight() / (self.motors.len() as f64 * self.rotor.k_thrust)).sqrt()
+    }
+
+    /// Steady rotor speed for a PWM (eq. 16, clamped; 0 below the start PWM), rad/s.
+    pub fn omega_for_pwm(&self, pwm_us: f64) -> f64 {
+        let m = &self.motor;
+        if pwm_us.is_nan() || pwm_us < m.pwm_start {
+            return 0.0;
+        }
+        let pwm = pwm_us.min(m.pwm_max);
+        let omega_sq = (m.omega_sq_slope * pwm - m.omega_sq_offset).max(0.0); // eq. (16)
+        omega_sq.sqrt().min(m.omega_max)
+    }
+
+    /// PWM whose steady rotor speed is `omega` (inverse of eq. 16), µs.
+    pub fn pwm_for_omega(&self, omega: f64) -> f64 {
+        (omega * omega + self.motor.omega_sq_offset) / self.motor.omega_sq_slope
+    }
+
+    /// PWM at which equal motors hover, µs.
+    pub fn hover_pwm(&self) -> f64 {
+        self.pwm_for_omega(self.hover_omega())
+    }
+}
+
+/// `{ value, unit, source }` as written in the file.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct Quantity {
+    value: toml::Value,
+    unit: String,
+    #[allow(dead_code)] // documentation for humans; required so every value names its origin
+    source: String,
+}
+
+type Q = Spanned<Quantity>;
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawAirframe {
+    name: String,
+    body: RawBody,
+    rotor: RawRotor,
+    motor: RawMotor,
+    motors: Vec<Spanned<RawMount>>,
+    battery: RawBattery,
+    sensors: RawSensors,
+    bench: RawBench,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawBody {
+    mass: Q,
+    gravity: Q,
+    ixx: Q,
+    iyy: Q,
+    izz: Q,
+    drag_area: Q,
+    air_density: Q,
+    arm_length: Q,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawRotor {
+    k_thrust: Q,
+    k_torque: Q,
+    inertia: Q,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawMotor {
+    tau: Q,
+    pwm_min: Q,
+    pwm_max: Q,
+    pwm_start: Q,
+    omega_sq_slope: Q,
+    omega_sq_offset: Q,
+    omega_max: Q,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawMount {
+    channel: usize,
+    angle: Q,
+    spin: Spin,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawBattery {
+    capacity: Q,
+    voltage_full: Q,
+    voltage_empty: Q,
+    resistance: Q,
+    efficiency: Q,
+    avionics_current: Q,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawNoise {
+    noise: Q,
+    bias: Q,
+    bias_walk: Q,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawSensors {
+    gyro: RawNoise,
+    accel: RawNoise,
+    imu_rate: Q,
+    mag_field: Q,
+    mag_noise: Q,
+    mag_rate: Q,
+    baro_noise: Q,
+    baro_rate: Q,
+    home_altitude: Q,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawBench {
+    cg_offset: Q,
+    viscous: Q,
+    coulomb: Q,
+    coulomb_smoothing: Q,
+    pivot_height: Q,
+}
+
+/// Checks units and ranges and turns spans into line numbers.
+struct Validator<'a> {
+    text: &'a str,
+    file: &'a Path,
+}
+
+impl Validator<'_> {
+    fn error(&self, span_start: usize, key: &str, reason: String) -> AirframeError {
+        let line = self.text[..span_start.min(self.text.len())]
+            .bytes()
+            .filter(|&b| b == b'\n')
+            .count()
+            + 1;
+        AirframeError::Invalid {
+            file: self.file.to_owned(),
+            line,
+            key: key.to_owned(),
+            reason,
+        }
+    }
+
+    fn unit(&self, q: &Q, key: &str, unit: &str) -> Result<(), AirframeError> {
+        if q.get_ref().unit != unit {
+            return Err(self.error(
+                q.span().start,
+                key,
+                format!("unit must be \"{unit}\", found \"{}\"", q.get_ref().unit),
+            ));
+        }
+        Ok(())
+    }
+
+    fn check_range(
+        &self,
+        q: &Q,
+        key: &str,
+        x: f64,
+        range: &RangeInclusive<f64>,
+    ) -> Result<f64, AirframeError> {
+        if !x.is_finite() || !range.contains(&x) {
+            return Err(self.error(
+                q.span().start,
+                key,
+                format!(
+                    "{x} is outside the plausible range {}..={} {}",
+                    range.start(),
+                    range.end(),
+                    q.get_ref().unit
+                ),
+            ));
+        }
+        Ok(x)
+    }
+
+    fn number(&self, q: &Q, key: &str) -> Result<f64, AirframeError> {
+        match &q.get_ref().value {
+            toml::Value::Float(x) => Ok(*x),
+            toml::Value::Integer(i) => Ok(*i as f64),
+            other => Err(self.error(
+                q.span().start,
+                key,
+                format!("value must be a number, found {}", other.type_str()),
+            )),
+        }
+    }
+
+    /// A scalar with the given unit inside `range`.
+    fn scalar(
+        &self,
+        q: &Q,
+        key: &str,
+        unit: &str,
+        range: RangeInclusive<f64>,
+    ) -> Result<f64, AirframeError> {
+        self.unit(q, key, unit)?;
+        let x = self.number(q, key)?;
+        self.check_range(q, key, x, &range)
+    }
+
+    /// A 3-vector with the given unit, every component inside `range`.
+    fn vector(
+        &self,
+        q: &Q,
+        key: &str,
+        unit: &str,
+        range: RangeInclusive<f64>,
+    ) -> Result<Vector3<f64>, AirframeError> {
+        self.unit(q, key, unit)?;
+        let items = match &q.get_ref().value {
+            toml::Value::Array(a) if a.len() == 3 => a,
+            _ => {
+                return Err(self.error(
+                    q.span().start,
+                    key,
+                    "value must be an array of 3 numbers".into(),
+                ));
+            }
+        };
+        let mut v = Vector3::zeros();
+        for (i, item) in items.iter().enumerate() {
+            let x = match item {
+                toml::Value::Float(x) => *x,
+                toml::Value::Integer(n) => *n as f64,
+                _ => {
+                    return Err(self.error(
+                        q.span().start,
+                        key,
+                        "value must be an array of 3 numbers".into(),
+                    ));
+                }
+            };
+            v[i] = self.check_range(q, key, x, &range)?;
+        }
+        Ok(v)
+    }
+
+    fn noise(&self, raw: &RawNoise, key: &str, unit: &str) -> Result<NoiseModel, AirframeError> {
+        Ok(NoiseModel {
+            noise: self.scalar(&raw.noise, &format!("{key}.noise"), unit, 0.0..=10.0)?,
+            bias: self.scalar(&raw.bias, &format!("{key}.bias"), unit, 0.0..=10.0)?,
+            bias_walk: self.scalar(
+                &raw.bias_walk,
+                &format!("{key}.bias_walk"),
+                &format!("{unit}/sqrt(s)"),
+                0.0..=1.0,
+            )?,
+        })
+    }
+}
+
+impl RawAirframe {
+    fn validate(&self, v: &Validator) -> Result<Airframe, AirframeError> {
+        let b = &self.body;
+        let arm_length = v.scalar(&b.arm_length, "body.arm_length", "m", 0.01..=5.0)?;
+        let m = &self.motor;
+        let motor = Motor {
+            tau: v.scalar(&m.tau, "motor.tau", "s", 0.001..=5.0)?,
+            pwm_min: v.scalar(&m.pwm_min, "motor.pwm_min", "us", 500.0..=1500.0)?,
+            pwm_max: v.scalar(&m.pwm_max, "motor.pwm_max", "us", 1500.0..=2500.0)?,
+            pwm_start: v.scalar(&m.pwm_start, "motor.pwm_start", "us", 500.0..=2000.0)?,
+            omega_sq_slope: v.scalar(
+                &m.omega_sq_slope,
+                "motor.omega_sq_slope",
+                "(rad/s)^2/us",
+                1e-3..=1e6,
+            )?,
+            omega_sq_offset: v.scalar(
+                &m.omega_sq_offset,
+                "motor.omega_sq_offset",
+                "(rad/s)^2",
+                -1e9..=1e9,
+            )?,
+            omega_max: v.scalar(&m.omega_max, "motor.omega_max", "rad/s", 1.0..=1e5)?,
+        };
+        if motor.pwm_start < motor.pwm_min || motor.pwm_start >= motor.pwm_max {
+            return Err(v.error(
+                m.pwm_start.span().start,
+                "motor.pwm_start",
+                "must lie in [pwm_min, pwm_max)".into(),
+            ));
+        }
+        let mut motors = Vec::with_capacity(self.motors.len());
+        for (i, mount) in self.motors.iter().enumerate() {
+            let key = format!("motors[{i}]");
+            let r = mount.get_ref();
+            let expected = i + 1;
+            if r.channel != expected {
+                return Err(v.error(
+                    mount.span().start,
+                    &format!("{key}.channel"),
+                    format!(
+                        "motors must be listed in channel order: expected {expected}, found {}",
+                        r.channel
+                    ),
+                ));
+            }
+            // Angle from the nose, positive toward the right (clockwise seen from above).
+            let angle = v
+                .scalar(&r.angle, &format!("{key}.angle"), "deg", -360.0..=360.0)?
+                .to_radians();
+            motors.push(MotorMount {
+                channel: r.channel,
+                position: Vector3::new(arm_length * angle.cos(), arm_length * angle.sin(), 0.0),
+                spin: r.spin,
+            });
+        }
+        if motors.len() != 4 {
+            return Err(v.error(
+                0,
+                "motors",
+                format!("a quadcopter has 4 motors, found {}", motors.len()),
+            ));
+        }
+        let bat = &self.battery;
+        let s = &self.sensors;
+        let bench = &self.bench;
+        Ok(Airframe {
+            name: self.name.clone(),
+            mass: v.scalar(&b.mass, "body.mass", "kg", 0.01..=100.0)?,
+            gravity: v.scalar(&b.gravity, "body.gravity", "m/s^2", 0.0..=30.0)?,
+            inertia: Vector3::new(
+                v.scalar(&b.ixx, "body.ixx", "kg m^2", 1e-6..=10.0)?,
+                v.scalar(&b.iyy, "body.iyy", "kg m^2", 1e-6..=10.0)?,
+                v.scalar(&b.izz, "body.izz", "kg m^2", 1e-6..=10.0)?,
+            ),
+            drag_area: v.vector(&b.drag_area, "body.drag_area", "m^2", 0.0..=10.0)?,
+            air_density: v.scalar(&b.air_density, "body.air_density", "kg/m^3", 0.0..=2.0)?,
+            arm_length,
+            rotor: Rotor {
+                k_thrust: v.scalar(
+                    &self.rotor.k_thrust,
+                    "rotor.k_thrust",
+                    "N s^2/rad^2",
+                    1e-9..=1e-2,
+                )?,
+                k_torque: v.scalar(
+                    &self.rotor.k_torque,
+                    "rotor.k_torque",
+                    "N m s^2/rad^2",
+                    0.0..=1e-3,
+                )?,
+                inertia: v.scalar(&self.rotor.inertia, "rotor.inertia", "kg m^2", 0.0..=1.0)?,
+            },
+            motor,
+            motors,
+            battery: BatteryPack {
+                capacity_ah: v.scalar(&bat.capacity, "battery.capacity", "Ah", 0.01..=100.0)?,
+                voltage_full: v.scalar(
+                    &bat.voltage_full,
+                    "battery.voltage_full",
+                    "V",
+                    1.0..=100.0,
+                )?,
+                voltage_empty: v.scalar(
+                    &bat.voltage_empty,
+                    "battery.voltage_empty",
+                    "V",
+                    1.0..=100.0,
+                )?,
+                resistance: v.scalar(&bat.resistance, "battery.resistance", "ohm", 0.0..=10.0)?,
+                efficiency: v.scalar(&bat.efficiency, "battery.efficiency", "1", 0.05..=1.0)?,
+                avionics_current: v.scalar(
+                    &bat.avionics_current,
+                    "battery.avionics_current",
+                    "A",
+                    0.0..=100.0,
+                )?,
+            },
+            sensors: SensorSuite {
+                gyro: v.noise(&s.gyro, "sensors.gyro", "rad/s")?,
+                accel: v.noise(&s.accel, "sensors.accel", "m/s^2")?,
+                imu_rate: v.scalar(&s.imu_rate, "sensors.imu_rate", "Hz", 1.0..=100_000.0)?,
+                mag_field: v.vector(&s.mag_field, "sensors.mag_field", "gauss", -2.0..=2.0)?,
+                mag_noise: v.scalar(&s.mag_noise, "sensors.mag_noise", "gauss", 0.0..=1.0)?,
+                mag_rate: v.scalar(&s.mag_rate, "sensors.mag_rate", "Hz", 0.1..=10_000.0)?,
+                baro_noise: v.scalar(&s.baro_noise, "sensors.baro_noise", "Pa", 0.0..=1000.0)?,
+                baro_rate: v.scalar(&s.baro_rate, "sensors.baro_rate", "Hz", 0.1..=10_000.0)?,
+                home_altitude: v.scalar(
+                    &s.home_altitude,
+                    "sensors.home_altitude",
+                    "m",
+                    -500.0..=9000.0,
+                )?,
+            },
+            bench: Bench {
+                cg_offset: v.vector(&bench.cg_offset, "bench.cg_offset", "m", -1.0..=1.0)?,
+                viscous: v.vector(&bench.viscous, "bench.viscous", "N m s/rad", 0.0..=100.0)?,
+                coulomb: v.vector(&bench.coulomb, "bench.coulomb", "N m", 0.0..=100.0)?,
+                coulomb_smoothing: v.scalar(
+                    &bench.coulomb_smoothing,
+                    "bench.coulomb_smoothing",
+                    "rad/s",
+                    1e-6..=10.0,
+                )?,
+                pivot_height: v.scalar(
+                    &bench.pivot_height,
+                    "bench.pivot_height",
+                    "m",
+                    0.0..=100.0,
+                )?,
+            },
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn default_airframe_hovers_where_the_notes_say() {
+        let a = Airframe::default_quad();
+        // airframe-notes §1: hover ≈ 456 rad/s, ≈ 1370 µs.
+        assert!((a.hover_omega() - 456.9).abs() < 1.0, "{}", a.hover_omega());
+        assert!((a.hover_pwm() - 1371.5).abs() < 1.0, "{}", a.hover_pwm());
+        assert_eq!(a.omega_for_pwm(1049.0), 0.0);
+        assert!((a.omega_for_pwm(2000.0) - 750.0).abs() < 1e-9);
+        assert!((a.omega_for_pwm(a.hover_pwm()) - a.hover_omega()).abs() < 1e-9);
+    }
+
+    #[test]
+    fn shipped_variants_load() {
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../airframes");
+        let literal = Airframe::load(&dir.join("paper-quad-literal-inertia.toml")).unwrap();
+        assert_eq!(literal.inertia.y, 28.37e-3);
+        let fast = Airframe::load(&dir.join("paper-quad-tau50ms.toml")).unwrap();
+        assert_eq!(fast.motor.tau, 0.05);
+    }
+
+    fn with(replace: &str, by: &str) -> Result<Airframe, AirframeError> {
+        assert!(DEFAULT_AIRFRAME_TOML.contains(replace), "{replace}");
+        let text = DEFAULT_AIRFRAME_TOML.replacen(replace, by, 1);
+        Airframe::parse(&text, Path::new("bad.toml"))
+    }
+
+    fn line_of(needle: &str) -> usize {
+        DEFAULT_AIRFRAME_TOML
+            .lines()
+            .position(|l| l.contains(needle))
+            .unwrap()
+            + 1
+    }
+
+    #[test]
+    fn wrong_unit_names_file_line_and_key() {
+        let err = with("unit = \"kg\",", "unit = \"g\",")
+            .unwrap_err()
+            .to_string();
+        let line = line_of("mass =");
+        assert_eq!(
+            err,
+            format!("bad.toml:{line}: key `body.mass`: unit must be \"kg\", found \"g\"")
+        );
+    }
+
+    #[test]
+    fn out_of_range_value_is_refused() {
+        let err = with("value = 0.26,", "value = -1.0,")
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("key `motor.tau`"), "{err}");
+        assert!(err.contains("outside the plausible range"), "{err}");
+        assert!(
+            err.starts_with(&format!("bad.toml:{}:", line_of("tau ="))),
+            "{err}"
+        );
+    }
+
+    #[test]
+    fn missing_key_and_unknown_key_are_refused() {
+        let err = with("[rotor]", "[rotor]\nblade_count = 2")
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("unknown field `blade_count`"), "{err}");
+        assert!(
+            err.starts_with("bad.toml: TOML parse error at line"),
+            "{err}"
+        );
+        let err = Airframe::parse("name = \"x\"", Path::new("short.toml"))
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("missing field"), "{err}");
+    }
+
+    #[test]
+    fn unreadable_file_names_the_file() {
+        let err = Airframe::load(Path::new("/nonexistent/quad.toml"))
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.starts_with("/nonexistent/quad.toml: cannot read airframe"),
+            "{err}"
+        );
+    }
+}

@@ -1,0 +1,284 @@
+//! Newton-Euler rigid body with rotors (eq. 7-11, 15) in NED/FRD, integrated by fixed-step RK4.
+//!
+//! The paper writes its equations with Z up; here the world frame is NED and the body frame FRD,
+//! so gravity is `+g` along world z and thrust acts along body −z. The rotational equation is
+//! the gyrostat form of eq. (7), (9) and (15):
+//!
+//! `I ω̇ = τ_rotors + τ_ext − ω × (I ω + h e_z) − ḣ e_z`, with `h = −J_TP Σ s_i Ω_i`
+//!
+//! where `s_i = +1` for a CCW rotor (its spin vector points up, −z). Expanded, the
+//! `−ω × h e_z` term is eq. (11)'s `−J_TP q Ω / I_xx` and `+J_TP p Ω / I_yy` with Ω the signed
+//! rotor-speed sum of eq. (12), and `−ḣ` is the reaction to spinning a rotor up. Disturbance
+//! torques A_p, A_q, A_r (eq. 15) enter as `τ_ext`, each divided by its own axis' inertia (the
+//! paper's `A_q / I_xx` is a typo, airframe-notes §1).
+
+use nalgebra::{Matrix3, Matrix4, Quaternion, UnitQuaternion, Vector3, Vector4};
+
+use crate::airframe::Airframe;
+use crate::mixer;
+
+/// Rigid-body and rotor state integrated by RK4.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct State {
+    /// Position of the centre of gravity, NED, m.
+    pub position: Vector3<f64>,
+    /// Velocity, NED, m/s.
+    pub velocity: Vector3<f64>,
+    /// Attitude body→NED (kept unit by renormalising after each step).
+    pub attitude: Quaternion<f64>,
+    /// Body rates p, q, r, FRD, rad/s.
+    pub rates: Vector3<f64>,
+    /// Rotor speeds in channel order, rad/s.
+    pub omega: Vector4<f64>,
+}
+
+/// Time derivative of [`State`].
+#[derive(Debug, Clone, Copy)]
+struct Derivative {
+    position: Vector3<f64>,
+    velocity: Vector3<f64>,
+    attitude: Quaternion<f64>,
+    rates: Vector3<f64>,
+    omega: Vector4<f64>,
+}
+
+impl State {
+    fn advanced(&self, d: &Derivative, h: f64) -> State {
+        State {
+            position: self.position + d.position * h,
+            velocity: self.velocity + d.velocity * h,
+            attitude: self.attitude + d.attitude * h,
+            rates: self.rates + d.rates * h,
+            omega: self.omega + d.omega * h,
+        }
+    }
+
+    /// Attitude as a unit quaternion.
+    pub fn unit_attitude(&self) -> UnitQuaternion<f64> {
+        UnitQuaternion::new_normalize(self.attitude)
+    }
+}
+
+/// Inputs held constant over one physics sub-step (zero-order hold).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Inputs {
+    /// Steady rotor speed each motor is heading for (from its PWM), rad/s.
+    pub omega_cmd: Vector4<f64>,
+    /// Per-motor effectiveness: 1 healthy, 0 failed (scales thrust and drag torque).
+    pub motor_scale: Vector4<f64>,
+    /// Wind at the vehicle, NED, m/s.
+    pub wind: Vector3<f64>,
+    /// External force, NED, N.
+    pub force: Vector3<f64>,
+    /// External torque about the centre of gravity, body FRD, N m (A_p, A_q, A_r).
+    pub torque: Vector3<f64>,
+}
+
+impl Default for Inputs {
+    fn default() -> Self {
+        Inputs {
+            omega_cmd: Vector4::zeros(),
+            motor_scale: Vector4::repeat(1.0),
+            wind: Vector3::zeros(),
+            force: Vector3::zeros(),
+            torque: Vector3::zeros(),
+        }
+    }
+}
+
+/// The bench constraint of Fig. 5 in the form the integrator needs.
+#[derive(Debug, Clone, Copy)]
+struct BenchModel {
+    /// CoG relative to the pivot, body.
+    cg: Vector3<f64>,
+    inertia_inv: Matrix3<f64>,
+    inertia: Matrix3<f64>,
+    viscous: Vector3<f64>,
+    coulomb: Vector3<f64>,
+    smoothing: f64,
+}
+
+/// Constants of the equations of motion, precomputed from the airframe.
+#[derive(Debug, Clone)]
+pub struct Model {
+    mass: f64,
+    gravity: f64,
+    inertia: Vector3<f64>,
+    inertia_inv: Vector3<f64>,
+    /// ½ ρ Cd A per body axis.
+    drag: Vector3<f64>,
+    /// Eq. (14): [U1, τx, τy, τz] per unit Ω².
+    mixer: Matrix4<f64>,
+    /// −s_i J_TP: rotor angular momentum along body z per rad/s.
+    rotor_momentum: Vector4<f64>,
+    tau_inv: f64,
+    bench: Option<BenchModel>,
+}
+
+impl Model {
+    /// Free flight (`bench = false`) or on the 3-DOF bench.
+    pub fn new(airframe: &Airframe, bench: bool) -> Self {
+        let inertia = airframe.inertia;
+        let bench = bench.then(|| {
+            let b = &airframe.bench;
+            let c = b.cg_offset;
+            // Parallel-axis theorem: inertia about the pivot.
+            let ip = Matrix3::from_diagonal(&inertia)
+                + (Matrix3::identity() * c.norm_squared() - c * c.transpose()) * airframe.mass;
+            BenchModel {
+                cg: c,
+                inertia_inv: ip
+                    .try_inverse()
+                    .expect("pivot inertia is positive definite"),
+                inertia: ip,
+                viscous: b.viscous,
+                coulomb: b.coulomb,
+                smoothing: b.coulomb_smoothing,
+            }
+        });
+        Model {
+            mass: airframe.mass,
+            gravity: airframe.gravity,
+            inertia,
+            inertia_inv: inertia.map(|x| 1.0 / x),
+            drag: airframe.drag_area * (0.5 * airframe.air_density),
+            mixer: mixer::effectiveness(airframe),
+            rotor_momentum: Vector4::from_fn(|i, _| {
+                -airframe.motors[i].spin.reaction_sign() * airframe.rotor.inertia
+            }),
+            tau_inv: 1.0 / airframe.motor.tau,
+            bench,
+        }
+    }
+
+    /// Whether the body is held by the bench.
+    pub fn on_bench(&self) -> bool {
+        self.bench.is_some()
+    }
+
+    /// Body force without gravity (thrust + drag), FRD, N, and the rotor torques, FRD, N m.
+    fn body_loads(
+        &self,
+        s: &State,
+        u: &Inputs,
+        r: &Matrix3<f64>,
+    ) -> (Vector3<f64>, Vector3<f64>, Vector4<f64>) {
+        let omega_sq = s
+            .omega
+            .component_mul(&s.omega)
+            .component_mul(&u.motor_scale);
+        let w = self.mixer * omega_sq; // eq. (14)
+        let omega_dot = (u.omega_cmd - s.omega) * self.tau_inv; // eq. (21)
+        let air = r.transpose() * (s.velocity - u.wind);
+        let drag = -self.drag.component_mul(&air.abs()).component_mul(&air);
+        let force = Vector3::new(0.0, 0.0, -w[0]) + drag;
+        // −ḣ: reaction to rotor spin-up.
+        let spin_up = -self.rotor_momentum.dot(&omega_dot);
+        let torque = Vector3::new(w[1], w[2], w[3] + spin_up);
+        (force, torque, omega_dot)
+    }
+
+    fn derivative(&self, s: &State, u: &Inputs) -> Derivative {
+        let q = UnitQuaternion::new_unchecked(s.attitude);
+        let r = q.to_rotation_matrix().into_inner();
+        let (force, rotor_torque, omega_dot) = self.body_loads(s, u, &r);
+        let h = Vector3::new(0.0, 0.0, self.rotor_momentum.dot(&s.omega));
+        let w = s.rates;
+        // q̇ = ½ q ⊗ (0, ω)
+        let attitude = s.attitude * Quaternion::from_imag(w) * 0.5;
+        match &self.bench {
+            None => {
+                let torque = rotor_torque + u.torque;
+                let momentum = self.inertia.component_mul(&w) + h;
+                let rates = (torque - w.cross(&momentum)).component_mul(&self.inertia_inv); // eq. (15)
+                let gravity = Vector3::new(0.0, 0.0, self.gravity);
+                Derivative {
+                    position: s.velocity,
+                    velocity: gravity + (r * force + u.force) / self.mass, // eq. (8), (11)
+                    attitude,
+                    rates,
+                    omega: omega_dot,
+                }
+            }
+            Some(b) => Derivative {
+                position: Vector3::zeros(),
+                velocity: Vector3::zeros(),
+                attitude,
+                rates: self.bench_rates(b, s, u, &r, force, rotor_torque),
+                omega: omega_dot,
+            },
+        }
+    }
+
+    fn bench_rates(
+        &self,
+        b: &BenchModel,
+        s: &State,
+        u: &Inputs,
+        r: &Matrix3<f64>,
+        force: Vector3<f64>,
+        rotor_torque: Vector3<f64>,
+    ) -> Vector3<f64> {
+        let w = s.rates;
+        let gravity_body = r.transpose() * Vector3::new(0.0, 0.0, self.mass * self.gravity);
+        let friction = -b.viscous.component_mul(&w)
+            - b.coulomb
+                .component_mul(&w.map(|x| (x / b.smoothing).tanh()));
+        // Loads act at the CoG, offset from the pivot: add their moment about the pivot.
+        let torque = rotor_torque
+            + u.torque
+            + b.cg
+                .cross(&(force + gravity_body + r.transpose() * u.force))
+            + friction;
+        let h = Vector3::new(0.0, 0.0, self.rotor_momentum.dot(&s.omega));
+        let momentum = b.inertia * w + h;
+        b.inertia_inv * (torque - w.cross(&momentum))
+    }
+
+    /// One RK4 step of `h` seconds; the attitude is renormalised afterwards.
+    pub fn rk4(&self, s: &State, u: &Inputs, h: f64) -> State {
+        let k1 = self.derivative(s, u);
+        let k2 = self.derivative(&s.advanced(&k1, h / 2.0), u);
+        let k3 = self.derivative(&s.advanced(&k2, h / 2.0), u);
+        let k4 = self.derivative(&s.advanced(&k3, h), u);
+        let mut next = *s;
+        let sixth = h / 6.0;
+        next.position += (k1.position + 2.0 * (k2.position + k3.position) + k4.position) * sixth;
+        next.velocity += (k1.velocity + 2.0 * (k2.velocity + k3.velocity) + k4.velocity) * sixth;
+        next.attitude += (k1.attitude + (k2.attitude + k3.attitude) * 2.0 + k4.attitude) * sixth;
+        next.rates += (k1.rates + 2.0 * (k2.rates + k3.rates) + k4.rates) * sixth;
+        next.omega += (k1.omega + 2.0 * (k2.omega + k3.omega) + k4.omega) * sixth;
+        next.attitude = next.attitude.normalize();
+        next
+    }
+
+    /// What an accelerometer at the CoG feels, body FRD, m/s²: all non-gravitational force per
+    /// unit mass. `on_ground`: the ground carries whatever the rotors do not.
+    pub fn specific_force(&self, s: &State, u: &Inputs, on_ground: bool) -> Vector3<f64> {
+        let r = UnitQuaternion::new_unchecked(s.attitude)
+            .to_rotation_matrix()
+            .into_inner();
+        let gravity_body = r.transpose() * Vector3::new(0.0, 0.0, self.gravity);
+        match &self.bench {
+            None if on_ground => -gravity_body,
+            None => {
+                let (force, _, _) = self.body_loads(s, u, &r);
+                (force + r.transpose() * u.force) / self.mass
+            }
+            Some(b) => {
+                let w = s.rates;
+                let w_dot = self.derivative(s, u).rates;
+                // A point fixed in the body at c from a fixed pivot: a = ω̇ × c + ω × (ω × c).
+                let accel = w_dot.cross(&b.cg) + w.cross(&w.cross(&b.cg));
+                accel - gravity_body
+            }
+        }
+    }
+
+    /// Total angular momentum of body and rotors in the world frame, about the CoG (free
+    /// flight), kg m²/s. Conserved when no external torque acts.
+    pub fn angular_momentum_world(&self, s: &State) -> Vector3<f64> {
+        let h = Vector3::new(0.0, 0.0, self.rotor_momentum.dot(&s.omega));
+        s.unit_attitude() * (self.inertia.component_mul(&s.rates) + h)
+    }
+}

@@ -1,0 +1,345 @@
+//! The plant: airframe + rigid body + motors + ground + environment + sensors + faults, stepped
+//! one control frame at a time with explicit inputs. No sockets, no clocks, no threads.
+
+use nalgebra::{UnitQuaternion, Vector3, Vector4};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use serde::Deserialize;
+
+use crate::airframe::Airframe;
+use crate::dynamics::{Inputs, Model, State};
+use crate::environment::{Disturbance, Wind, WindConfig, disturbance_at};
+use crate::faults::{self, Fault, FaultError};
+use crate::sensors::{SensorSample, Sensors, Truth};
+
+/// Initial condition of a run.
+#[derive(Debug, Clone, PartialEq, Default, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct InitialState {
+    /// Position NED, m (z = 0 is the ground; airborne starts have z < 0).
+    pub position_ned: [f64; 3],
+    /// Velocity NED, m/s.
+    pub velocity_ned: [f64; 3],
+    /// Roll, pitch, yaw, degrees (an adverse start, Fig. 9).
+    pub attitude_deg: [f64; 3],
+    /// Body rates, deg/s.
+    pub rates_dps: [f64; 3],
+    /// Start with every rotor at hover speed (an airborne start) instead of stopped.
+    pub motors_at_hover: bool,
+}
+
+/// How a run is set up. `Default` is a vehicle on the ground, level, motors stopped, noisy
+/// sensors, calm air, physics at 1.2 kHz.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PlantOptions {
+    /// Physics rate: each frame is split into `ceil(frame_dt × rate)` equal RK4 sub-steps, Hz.
+    pub physics_rate_hz: f64,
+    /// Mount the frame on the 3-DOF test bench (Fig. 5) instead of free flight.
+    pub bench: bool,
+    /// Flat ground at z = 0 (off: free space, for physics studies).
+    pub ground: bool,
+    /// Sensor noise, biases and bias walk (off: ideal sensors).
+    pub sensor_noise: bool,
+    /// Initial condition.
+    pub initial: InitialState,
+    /// Wind.
+    pub wind: WindConfig,
+    /// Scheduled disturbances.
+    pub disturbances: Vec<Disturbance>,
+    /// Scheduled faults.
+    pub faults: Vec<Fault>,
+}
+
+impl Default for PlantOptions {
+    fn default() -> Self {
+        PlantOptions {
+            physics_rate_hz: 1200.0,
+            bench: false,
+            ground: true,
+            sensor_noise: true,
+            initial: InitialState::default(),
+            wind: WindConfig::default(),
+            disturbances: Vec::new(),
+            faults: Vec::new(),
+        }
+    }
+}
+
+/// Why options cannot be used with an airframe.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum OptionsError {
+    /// A fault that cannot happen on this vehicle.
+    #[error("fault {index}: {source}")]
+    Fault {
+        /// Position in the fault list.
+        index: usize,
+        /// What is wrong.
+        source: FaultError,
+    },
+    /// Physics rate not positive.
+    #[error("physics rate {0} Hz must be positive")]
+    PhysicsRate(f64),
+}
+
+/// Battery state of charge and terminal voltage.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct BatteryState {
+    /// Remaining charge, 0..1.
+    pub charge: f64,
+    /// Terminal voltage, V.
+    pub voltage: f64,
+    /// Current, A.
+    pub current: f64,
+}
+
+/// The simulated vehicle.
+#[derive(Debug, Clone)]
+pub struct Plant {
+    airframe: Airframe,
+    options: PlantOptions,
+    seed: u64,
+    model: Model,
+    state: State,
+    time_ns: u64,
+    on_ground: bool,
+    wind: Wind,
+    wind_rng: ChaCha8Rng,
+    sensors: Sensors,
+    inputs: Inputs,
+    battery: BatteryState,
+}
+
+impl Plant {
+    /// A plant at its initial condition; `seed` drives every random process.
+    pub fn new(
+        airframe: &Airframe,
+        options: PlantOptions,
+        seed: u64,
+    ) -> Result<Self, OptionsError> {
+        if options.physics_rate_hz.is_nan() || options.physics_rate_hz <= 0.0 {
+            return Err(OptionsError::PhysicsRate(options.physics_rate_hz));
+        }
+        for (index, f) in options.faults.iter().enumerate() {
+            f.validate(airframe.motors.len())
+                .map_err(|source| OptionsError::Fault { index, source })?;
+        }
+        let model = Model::new(airframe, options.bench);
+        let mut wind_rng = ChaCha8Rng::seed_from_u64(seed);
+        wind_rng.set_stream(5);
+        let init = &options.initial;
+        let [roll, pitch, yaw] = init.attitude_deg.map(f64::to_radians);
+        let mut position = Vector3::from(init.position_ned);
+        if options.bench {
+            position.z = -airframe.bench.pivot_height;
+        }
+        let omega = if init.motors_at_hover {
+            airframe.hover_omega()
+        } else {
+            0.0
+        };
+        let state = State {
+            position,
+            velocity: Vector3::from(init.velocity_ned),
+            attitude: *UnitQuaternion::from_euler_angles(roll, pitch, yaw).quaternion(),
+            rates: Vector3::from(init.rates_dps.map(f64::to_radians)),
+            omega: Vector4::repeat(omega),
+        };
+        let mut plant = Plant {
+            model,
+            state,
+            time_ns: 0,
+            on_ground: false,
+            wind: Wind::new(options.wind.clone()),
+            wind_rng,
+            sensors: Sensors::new(&airframe.sensors, options.sensor_noise, seed),
+            inputs: Inputs::default(),
+            battery: BatteryState {
+                charge: 1.0,
+                voltage: airframe.battery.voltage_full,
+                current: 0.0,
+            },
+            airframe: airframe.clone(),
+            options,
+            seed,
+        };
+        plant.inputs.omega_cmd = Vector4::repeat(omega);
+        plant.resolve_ground();
+        plant.sample_sensors();
+        Ok(plant)
+    }
+
+    /// Back to the initial condition with the same seed: the same run again.
+    pub fn reset(&mut self) {
+        *self = Plant::new(&self.airframe, self.options.clone(), self.seed)
+            .expect("options were valid when the plant was built");
+    }
+
+    /// Advances one control frame of `dt` seconds with the given PWM per servo channel (µs;
+    /// channel 1 first), held for the whole frame. Channels beyond the motors are ignored.
+    pub fn step(&mut self, pwm_us: &[f64], dt: f64) {
+        let dt_ns = (dt * 1e9).round().max(1.0) as u64;
+        let frame = dt_ns as f64 * 1e-9;
+        // Integer sub-steps so the command changes on step boundaries (airframe-notes §4).
+        let substeps = ((frame * self.options.physics_rate_hz) - 1e-9)
+            .ceil()
+            .max(1.0) as u32;
+        let h = frame / f64::from(substeps);
+        self.inputs.omega_cmd = Vector4::from_fn(|i, _| {
+            self.airframe
+                .omega_for_pwm(pwm_us.get(i).copied().unwrap_or(0.0))
+        });
+        let t0 = self.time();
+        for k in 0..substeps {
+            let t = t0 + f64::from(k) * h;
+            let (force, torque) = disturbance_at(&self.options.disturbances, t);
+            self.inputs.force = force;
+            self.inputs.torque = torque;
+            self.inputs.motor_scale = faults::motor_scale(&self.options.faults, t);
+            self.inputs.wind = self.wind.at(t);
+            let before = self.state.position;
+            self.state = self.model.rk4(&self.state, &self.inputs, h);
+            self.resolve_ground();
+            if self.on_ground {
+                // Resting on the ground: static friction holds it where it stands.
+                self.state.position.x = before.x;
+                self.state.position.y = before.y;
+            }
+        }
+        self.time_ns += dt_ns;
+        let height = self.height_above_ground();
+        self.wind.advance(&mut self.wind_rng, frame, height);
+        self.update_battery(frame);
+        self.sample_sensors();
+    }
+
+    /// Ground contact after a sub-step: the vehicle cannot sink below z = 0; touching down it
+    /// comes to rest level (its legs level it), keeping its heading. Lift-off needs no special
+    /// case: thrust above weight carries the next sub-step above the ground.
+    fn resolve_ground(&mut self) {
+        if !self.options.ground || self.model.on_bench() || self.state.position.z < 0.0 {
+            self.on_ground = false;
+            return;
+        }
+        self.state.position.z = 0.0;
+        if self.state.velocity.z >= 0.0 {
+            let (_, _, yaw) = self.state.unit_attitude().euler_angles();
+            self.state.velocity = Vector3::zeros();
+            self.state.rates = Vector3::zeros();
+            self.state.attitude = *UnitQuaternion::from_euler_angles(0.0, 0.0, yaw).quaternion();
+            self.on_ground = true;
+        }
+    }
+
+    fn height_above_ground(&self) -> f64 {
+        -self.state.position.z
+    }
+
+    fn update_battery(&mut self, dt: f64) {
+        let b = &self.airframe.battery;
+        let kq = self.airframe.rotor.k_torque;
+        let shaft_power: f64 = self.state.omega.iter().map(|w| kq * w.abs().powi(3)).sum();
+        let open_circuit =
+            b.voltage_empty + (b.voltage_full - b.voltage_empty) * self.battery.charge;
+        let current = shaft_power / (b.efficiency * open_circuit) + b.avionics_current;
+        self.battery.charge =
+            (self.battery.charge - current * dt / (b.capacity_ah * 3600.0)).max(0.0);
+        self.battery.current = current;
+        self.battery.voltage = open_circuit - current * b.resistance;
+    }
+
+    fn sample_sensors(&mut self) {
+        let truth = Truth {
+            attitude: self.state.unit_attitude(),
+            rates: self.state.rates,
+            specific_force: self.specific_force(),
+            altitude_amsl: self.airframe.sensors.home_altitude + self.height_above_ground(),
+        };
+        let faults = faults::sensor_faults(&self.options.faults, self.time());
+        self.sensors.update(self.time(), &truth, &faults);
+    }
+
+    /// True specific force at the IMU, body FRD, m/s².
+    pub fn specific_force(&self) -> Vector3<f64> {
+        self.model
+            .specific_force(&self.state, &self.inputs, self.on_ground)
+    }
+
+    /// Simulation time since start, s.
+    pub fn time(&self) -> f64 {
+        self.time_ns as f64 * 1e-9
+    }
+
+    /// True rigid-body and rotor state (attitude: `state().unit_attitude()`).
+    pub fn state(&self) -> &State {
+        &self.state
+    }
+
+    /// Latest sensor readings (what the autopilot gets).
+    pub fn sensors(&self) -> &SensorSample {
+        self.sensors.sample()
+    }
+
+    /// Whether the vehicle rests on the ground.
+    pub fn on_ground(&self) -> bool {
+        self.on_ground
+    }
+
+    /// Wind at the vehicle now, NED, m/s.
+    pub fn wind(&self) -> Vector3<f64> {
+        self.wind.at(self.time())
+    }
+
+    /// Battery state.
+    pub fn battery(&self) -> &BatteryState {
+        &self.battery
+    }
+
+    /// The airframe flown.
+    pub fn airframe(&self) -> &Airframe {
+        &self.airframe
+    }
+
+    /// The options the plant was built with.
+    pub fn options(&self) -> &PlantOptions {
+        &self.options
+    }
+
+    /// Total angular momentum of body and rotors, world frame, kg m²/s (free flight).
+    pub fn angular_momentum(&self) -> Vector3<f64> {
+        self.model.angular_momentum_world(&self.state)
+    }
+
+    /// The JSON SITL reply for the current state (DESIGN §4), with Kestrel's extra keys.
+    pub fn reply(&self) -> physics_link::StateReply {
+        let s = &self.state;
+        let q = s.unit_attitude();
+        let sample = self.sensors();
+        let wind = self.wind();
+        let rpm = 60.0 / (2.0 * std::f64::consts::PI);
+        physics_link::StateReply {
+            timestamp: self.time(),
+            imu: physics_link::Imu {
+                gyro: sample.gyro.map(Into::into),
+                accel_body: sample.accel.map(Into::into),
+            },
+            position: s.position.into(),
+            velocity: s.velocity.into(),
+            quaternion: [q.w, q.i, q.j, q.k],
+            velocity_wind: Some(wind.into()),
+            airspeed: Some((s.velocity - wind).norm()),
+            battery: Some(physics_link::Battery {
+                voltage: self.battery.voltage,
+                current: self.battery.current,
+            }),
+            motor: Some(physics_link::Motors {
+                rpm: s.omega.iter().map(|w| w * rpm).collect(),
+            }),
+            mag: sample.mag.map(Into::into),
+            baro: sample.baro.map(|b| physics_link::Baro {
+                pressure: b.pressure,
+                temperature: b.temperature,
+            }),
+        }
+    }
+}

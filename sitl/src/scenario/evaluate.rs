@@ -1,0 +1,210 @@
+//! From a recorded run to its figures: which windows the metrics are measured over.
+//!
+//! - A step figure is measured on the axis's first `step` target, from its time to the next
+//!   event that could disturb it (another target of that axis, a disturbance or a fault) or the
+//!   end of the run.
+//! - A disturbance figure is measured from the first disturbance or fault to the next
+//!   disturbance, fault or target event, or the end of the run; on every axis.
+//! - `tilt.level_s` is measured from the start to the first scheduled event (or the end).
+//! - Tracking, altitude, estimator and mixer figures cover the whole run.
+
+use super::figures::{
+    AltitudeMetric, Axis, AxisMetric, EstimatorMetric, Figures, Group, MixerMetric, TiltMetric,
+};
+use super::metrics::{Step, Trace, enters_for_good};
+use super::schedule::{Channel, Schedule};
+use super::trajectory::{Sample, Trajectory};
+
+/// The band around level, in degrees, that `tilt.level_s` waits for.
+pub const LEVEL_BAND_DEG: f64 = 2.0;
+
+/// What the evaluation needs to know about the run besides its samples.
+#[derive(Debug, Clone)]
+pub struct RunInfo<'a> {
+    /// The targets.
+    pub schedule: &'a Schedule,
+    /// Roll, pitch, yaw targets before any event, degrees.
+    pub initial_target_deg: [f64; 3],
+    /// Times of every disturbance and fault onset, s.
+    pub upsets_s: Vec<f64>,
+    /// The estimator's attitude is the one fed back.
+    pub estimator_in_loop: bool,
+    /// Length of a control frame, s.
+    pub frame_s: f64,
+    /// End of the run, s.
+    pub duration_s: f64,
+}
+
+impl Axis {
+    /// Every axis, in order.
+    pub const ALL: [Axis; 3] = [Axis::Roll, Axis::Pitch, Axis::Yaw];
+
+    /// The schedule channel commanding this axis.
+    pub fn channel(self) -> Channel {
+        match self {
+            Axis::Roll => Channel::Roll,
+            Axis::Pitch => Channel::Pitch,
+            Axis::Yaw => Channel::Yaw,
+        }
+    }
+}
+
+impl RunInfo<'_> {
+    /// The first of `candidates` after `t`, or the end of the run.
+    fn window_end(&self, t: f64, candidates: impl Iterator<Item = f64>) -> f64 {
+        candidates
+            .filter(|&c| c > t)
+            .fold(self.duration_s, f64::min)
+    }
+
+    fn upsets_after(&self, t: f64) -> impl Iterator<Item = f64> + '_ {
+        self.upsets_s.iter().copied().filter(move |&u| u > t)
+    }
+
+    fn targets_after(&self, t: f64) -> impl Iterator<Item = f64> + '_ {
+        self.schedule.events().iter().map(|e| e.at_s).filter(move |&e| e > t)
+    }
+}
+
+/// The figures of `run`.
+pub fn figures(run: &Trajectory, info: &RunInfo) -> Figures {
+    let t = run.column(|s| s.t);
+    let mut figures = Figures::default();
+    for (i, axis) in Axis::ALL.into_iter().enumerate() {
+        let target = run.column(|s| s.target_deg[i]);
+        let response = run.column(|s| s.attitude_deg[i]);
+        let trace = Trace { t: &t, target: &target, response: &response };
+        figures.axes.insert(axis, axis_figures(&trace, axis, i, info));
+    }
+    figures.tilt = tilt_figures(run, &t, info);
+    let altitude = run.column(|s| s.altitude_m);
+    let altitude_target = run.column(|s| s.altitude_target_m);
+    let trace = Trace { t: &t, target: &altitude_target, response: &altitude };
+    figures.altitude = Group::from([
+        (AltitudeMetric::MaxDeviationM, Some(trace.max_deviation())),
+        (AltitudeMetric::RmsDeviationM, Some(trace.rms_error())),
+    ]);
+    if info.estimator_in_loop {
+        let error = run.column(|s| s.estimate_error_deg);
+        let zero = vec![0.0; error.len()];
+        let trace = Trace { t: &t, target: &zero, response: &error };
+        figures.estimator = Group::from([
+            (EstimatorMetric::AttitudeErrorRmsDeg, Some(trace.rms_error())),
+            (EstimatorMetric::AttitudeErrorMaxDeg, Some(trace.max_deviation())),
+        ]);
+    }
+    let saturated_frames = run.samples.iter().filter(|s| s.saturated).count();
+    figures.mixer = Group::from([(
+        MixerMetric::SaturationS,
+        Some(saturated_frames as f64 * info.frame_s),
+    )]);
+    figures
+}
+
+fn axis_figures(trace: &Trace, axis: Axis, index: usize, info: &RunInfo) -> Group<AxisMetric> {
+    let mut group = Group::from([
+        (AxisMetric::RmsErrorDeg, Some(trace.rms_error())),
+        (AxisMetric::MaxErrorDeg, Some(trace.max_deviation())),
+    ]);
+    let channel = axis.channel();
+    let first_step = info
+        .schedule
+        .first_step(channel, info.initial_target_deg[index])
+        .filter(|(_, from, to)| from != to);
+    if let Some((t0, from, to)) = first_step {
+        let next_target = info.schedule.next_after(channel, t0);
+        let t_end = info.window_end(t0, next_target.into_iter().chain(info.upsets_after(t0)));
+        let m = trace.step_metrics(&Step { t0, from, to, t_end });
+        group.insert(AxisMetric::RiseS, m.rise_s);
+        group.insert(AxisMetric::OvershootPct, Some(m.overshoot_pct));
+        group.insert(AxisMetric::SettlingS, m.settling_s);
+        group.insert(AxisMetric::SteadyErrorDeg, Some(m.steady_error));
+    }
+    if let Some(td) = info.upsets_s.iter().copied().reduce(f64::min) {
+        let t_end = info.window_end(td, info.upsets_after(td).chain(info.targets_after(td)));
+        let m = trace.disturbance_metrics(td, t_end);
+        group.insert(AxisMetric::PeakDeviationDeg, Some(m.peak_deviation));
+        group.insert(AxisMetric::RecoveryS, m.recovery_s);
+        group.insert(AxisMetric::ResidualDeg, Some(m.residual));
+    }
+    group
+}
+
+fn tilt_figures(run: &Trajectory, t: &[f64], info: &RunInfo) -> Group<TiltMetric> {
+    let tilt_error = |s: &Sample| {
+        let roll = (s.attitude_deg[0] - s.target_deg[0]).abs();
+        let pitch = (s.attitude_deg[1] - s.target_deg[1]).abs();
+        roll.max(pitch)
+    };
+    let end = info.window_end(0.0, info.targets_after(0.0).chain(info.upsets_after(0.0)));
+    // At `end` itself the next target already applies: the window stops short of it.
+    let n = t.partition_point(|&ti| ti < end);
+    let error: Vec<f64> = run.samples[..n].iter().map(tilt_error).collect();
+    let level_s = enters_for_good(&t[..n], &error, LEVEL_BAND_DEG);
+    Group::from([(TiltMetric::LevelS, level_s)])
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::scenario::figures::{Key, Lookup};
+    use crate::scenario::schedule::{Shape, Target};
+
+    const FRAME: f64 = 0.0025;
+
+    /// A run whose roll follows a first-order lag (τ = 40 ms) to a 10° step at 0.5 s, with an
+    /// adverse 20° start on pitch that decays with the same lag, and a saturated mixer for the
+    /// first 40 frames.
+    fn synthetic() -> Trajectory {
+        let tau = 0.04;
+        let samples = (0..=800)
+            .map(|i| {
+                let t = i as f64 * FRAME;
+                let roll_target = if t >= 0.5 { 10.0 } else { 0.0 };
+                let roll = if t >= 0.5 { 10.0 * (1.0 - (-(t - 0.5) / tau).exp()) } else { 0.0 };
+                Sample {
+                    t,
+                    target_deg: [roll_target, 0.0, 0.0],
+                    attitude_deg: [roll, 20.0 * (-t / tau).exp(), 0.0],
+                    altitude_m: 10.0 + 0.01 * (t * 3.0).sin(),
+                    altitude_target_m: 10.0,
+                    saturated: i < 40,
+                    ..Sample::default()
+                }
+            })
+            .collect();
+        Trajectory { samples }
+    }
+
+    #[test]
+    fn figures_of_a_synthetic_run_are_the_known_ones() {
+        let schedule = Schedule::new(vec![Target {
+            channel: Channel::Roll,
+            at_s: 0.5,
+            shape: Shape::Step { value: 10.0 },
+        }]);
+        let info = RunInfo {
+            schedule: &schedule,
+            initial_target_deg: [0.0; 3],
+            upsets_s: vec![],
+            estimator_in_loop: false,
+            frame_s: FRAME,
+            duration_s: 2.0,
+        };
+        let f = figures(&synthetic(), &info);
+        let value = |key| match f.get(key) {
+            Lookup::Value(v) => v,
+            other => panic!("{key}: {other:?}"),
+        };
+        let rise = value(Key::Axis(Axis::Roll, AxisMetric::RiseS));
+        assert!((rise - 0.04 * 9f64.ln()).abs() < 1e-4, "rise {rise}");
+        // Pitch starts 20° off and comes within 2° at τ·ln 10, before the step at 0.5 s.
+        let level = value(Key::Tilt(TiltMetric::LevelS));
+        assert!((level - 0.04 * 10f64.ln()).abs() < 1e-3, "level {level}");
+        assert!((value(Key::Mixer(MixerMetric::SaturationS)) - 0.1).abs() < 1e-12);
+        assert!((value(Key::Altitude(AltitudeMetric::MaxDeviationM)) - 0.01).abs() < 1e-4);
+        assert_eq!(f.get(Key::Axis(Axis::Pitch, AxisMetric::RiseS)), Lookup::Absent);
+        assert_eq!(f.get(Key::Axis(Axis::Roll, AxisMetric::RecoveryS)), Lookup::Absent);
+        assert_eq!(f.get(Key::Estimator(EstimatorMetric::AttitudeErrorRmsDeg)), Lookup::Absent);
+    }
+}

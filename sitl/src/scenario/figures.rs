@@ -1,0 +1,181 @@
+//! The figures of one run by name: what the metrics JSON carries and what `[expect]` bounds.
+//!
+//! Every figure has one path, the same in the JSON and in a scenario's `[expect]` table:
+//! `axes.roll.rise_s`, `tilt.level_s`, `altitude.max_deviation_m`,
+//! `estimator.attitude_error_rms_deg`, `mixer.saturation_s`. A figure that does not apply to
+//! the run (no step on that axis, no estimator in the loop) is absent; one that applies but was
+//! never reached (a response that never settled) is `null`.
+
+use std::collections::BTreeMap;
+use std::fmt;
+
+use serde::{Deserialize, Serialize};
+
+/// Declares a metric-name enum whose serde names are the JSON keys, with a `name()` for paths.
+macro_rules! metric_names {
+    ($(#[$meta:meta])* $name:ident { $($(#[$vmeta:meta])* $variant:ident = $key:literal,)* }) => {
+        $(#[$meta])*
+        #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
+        pub enum $name {
+            $($(#[$vmeta])* #[serde(rename = $key)] $variant,)*
+        }
+
+        impl $name {
+            /// The figure's key, as in the JSON.
+            pub fn name(self) -> &'static str {
+                match self {
+                    $($name::$variant => $key,)*
+                }
+            }
+        }
+    };
+}
+
+metric_names! {
+    /// An attitude axis.
+    Axis {
+        /// Roll, about body x (forward).
+        Roll = "roll",
+        /// Pitch, about body y (right).
+        Pitch = "pitch",
+        /// Yaw, about body z (down).
+        Yaw = "yaw",
+    }
+}
+
+metric_names! {
+    /// A per-axis figure (see [`super::metrics`] for the definitions).
+    AxisMetric {
+        /// 10-90 % rise time of the axis's first step, s.
+        RiseS = "rise_s",
+        /// Overshoot of the first step, % of the step.
+        OvershootPct = "overshoot_pct",
+        /// 2 % settling time of the first step, s.
+        SettlingS = "settling_s",
+        /// Mean error over the last 20 % of the step window, degrees.
+        SteadyErrorDeg = "steady_error_deg",
+        /// Largest deviation after the first disturbance or fault, degrees.
+        PeakDeviationDeg = "peak_deviation_deg",
+        /// Time after the first disturbance or fault to be back inside ±0.2° for good, s.
+        RecoveryS = "recovery_s",
+        /// Mean error over the last 20 % of the disturbance window, degrees.
+        ResidualDeg = "residual_deg",
+        /// RMS of the tracking error over the whole run, degrees.
+        RmsErrorDeg = "rms_error_deg",
+        /// Largest tracking error over the whole run, degrees.
+        MaxErrorDeg = "max_error_deg",
+    }
+}
+
+metric_names! {
+    /// A figure of roll and pitch together: how the airframe comes back to its targets.
+    TiltMetric {
+        /// Time from the start after which roll and pitch both stay within 2° of their targets, s.
+        LevelS = "level_s",
+    }
+}
+
+metric_names! {
+    /// An altitude figure, against the altitude target (the start altitude unless scheduled).
+    AltitudeMetric {
+        /// Largest |altitude − target|, m.
+        MaxDeviationM = "max_deviation_m",
+        /// RMS of altitude − target, m.
+        RmsDeviationM = "rms_deviation_m",
+    }
+}
+
+metric_names! {
+    /// An attitude-estimator figure: the angle of the rotation from the true attitude to the
+    /// estimate. Present only when the estimator is in the loop.
+    EstimatorMetric {
+        /// RMS of the estimator's attitude error over the run, degrees.
+        AttitudeErrorRmsDeg = "attitude_error_rms_deg",
+        /// Largest estimator attitude error over the run, degrees.
+        AttitudeErrorMaxDeg = "attitude_error_max_deg",
+    }
+}
+
+metric_names! {
+    /// A mixer figure.
+    MixerMetric {
+        /// Total time the mixer reported saturation (control frames × frame period), s.
+        SaturationS = "saturation_s",
+    }
+}
+
+/// One group of figures: `None` is a figure that applies but was never reached.
+pub type Group<M> = BTreeMap<M, Option<f64>>;
+
+/// All figures of a run.
+#[derive(Debug, Clone, Default, PartialEq, Serialize)]
+pub struct Figures {
+    /// Per-axis figures.
+    pub axes: BTreeMap<Axis, Group<AxisMetric>>,
+    /// Roll and pitch together.
+    #[serde(skip_serializing_if = "BTreeMap::is_empty")]
+    pub tilt: Group<TiltMetric>,
+    /// Altitude holding.
+    pub altitude: Group<AltitudeMetric>,
+    /// The estimator, when in the loop.
+    #[serde(skip_serializing_if = "BTreeMap::is_empty")]
+    pub estimator: Group<EstimatorMetric>,
+    /// The mixer.
+    pub mixer: Group<MixerMetric>,
+}
+
+/// The path of one figure.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
+pub enum Key {
+    /// `axes.<axis>.<metric>`.
+    Axis(Axis, AxisMetric),
+    /// `tilt.<metric>`.
+    Tilt(TiltMetric),
+    /// `altitude.<metric>`.
+    Altitude(AltitudeMetric),
+    /// `estimator.<metric>`.
+    Estimator(EstimatorMetric),
+    /// `mixer.<metric>`.
+    Mixer(MixerMetric),
+}
+
+impl fmt::Display for Key {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Key::Axis(a, m) => write!(f, "axes.{}.{}", a.name(), m.name()),
+            Key::Tilt(m) => write!(f, "tilt.{}", m.name()),
+            Key::Altitude(m) => write!(f, "altitude.{}", m.name()),
+            Key::Estimator(m) => write!(f, "estimator.{}", m.name()),
+            Key::Mixer(m) => write!(f, "mixer.{}", m.name()),
+        }
+    }
+}
+
+/// Whether a figure is there: absent (does not apply), unreached, or a value.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Lookup {
+    /// The figure does not apply to this run.
+    Absent,
+    /// The figure applies but was never reached (e.g. a response that never settled).
+    Unreached,
+    /// The figure's value.
+    Value(f64),
+}
+
+impl Figures {
+    /// The figure at `key`.
+    pub fn get(&self, key: Key) -> Lookup {
+        let found = match key {
+            Key::Axis(a, m) => self.axes.get(&a).and_then(|g| g.get(&m)),
+            Key::Tilt(m) => self.tilt.get(&m),
+            Key::Altitude(m) => self.altitude.get(&m),
+            Key::Estimator(m) => self.estimator.get(&m),
+            Key::Mixer(m) => self.mixer.get(&m),
+        };
+        match found {
+            None => Lookup::Absent,
+            Some(None) => Lookup::Unreached,
+            Some(Some(v)) => Lookup::Value(*v),
+        }
+    }
+}

@@ -1,0 +1,27 @@
+//! `sitl scenario`: scripted closed-loop runs of the plant and the autopilot core in one
+//! process, judged by control-quality metrics.
+//!
+//! The pieces, from the file to the report:
+//! - [`schema`]: the scenario file (TOML) and its checks;
+//! - [`schedule`]: the targets over time;
+//! - [`trajectory`]: the recorded run and its CSV;
+//! - [`metrics`]: step and disturbance figures from sampled signals;
+//! - [`evaluate`]: which windows of a run the metrics are measured over;
+//! - [`figures`]: the figures of one run by name (the metrics JSON);
+//! - [`expect`]: the `[expect]` bounds and the verdict;
+//! - [`report`]: one run's outcome, its metrics JSON and summary;
+//! - [`plot`]: the SVG plot of target against response;
+//! - [`suite`]: a folder of scenarios run in parallel, and its summary table;
+//! - [`junit`]: the JUnit XML report of a folder of scenarios.
+
+pub mod evaluate;
+pub mod expect;
+pub mod figures;
+pub mod junit;
+pub mod metrics;
+pub mod plot;
+pub mod report;
+pub mod schedule;
+pub mod schema;
+pub mod suite;
+pub mod trajectory;

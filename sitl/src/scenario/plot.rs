@@ -1,0 +1,259 @@
+//! The SVG plot of a run: target against response per axis, like the paper's Fig. 6-10.
+//!
+//! Hand-written SVG rather than a plotting crate: four panels of polylines, axes, ticks and a
+//! legend need no font rasteriser or system library, and the text is left to the viewer.
+
+use std::fmt::Write as _;
+
+use super::trajectory::{Sample, Trajectory};
+
+const WIDTH: f64 = 900.0;
+const PANEL_HEIGHT: f64 = 190.0;
+const LEFT: f64 = 70.0;
+const RIGHT: f64 = 20.0;
+const TITLE_HEIGHT: f64 = 60.0;
+const PANEL_GAP: f64 = 40.0;
+const BOTTOM: f64 = 40.0;
+
+/// One line in a panel.
+struct Series {
+    label: &'static str,
+    colour: &'static str,
+    dash: &'static str,
+    read: fn(&Sample) -> f64,
+}
+
+/// One panel: a quantity over time.
+struct Panel {
+    title: &'static str,
+    unit: &'static str,
+    series: Vec<Series>,
+}
+
+const TARGET: (&str, &str, &str) = ("target", "#222222", "6 4");
+const TRUE: (&str, &str, &str) = ("true (plant)", "#1f5fbf", "");
+const ESTIMATE: (&str, &str, &str) = ("estimate", "#e07b00", "2 3");
+
+fn series(style: (&'static str, &'static str, &'static str), read: fn(&Sample) -> f64) -> Series {
+    let (label, colour, dash) = style;
+    Series { label, colour, dash, read }
+}
+
+fn panels(show_estimate: bool) -> Vec<Panel> {
+    let attitude = |title, target: fn(&Sample) -> f64, truth: fn(&Sample) -> f64, est| {
+        let mut s = vec![series(TARGET, target), series(TRUE, truth)];
+        if show_estimate {
+            s.push(series(ESTIMATE, est));
+        }
+        Panel { title, unit: "deg", series: s }
+    };
+    vec![
+        attitude("Roll", |s| s.target_deg[0], |s| s.attitude_deg[0], |s| s.estimate_deg[0]),
+        attitude("Pitch", |s| s.target_deg[1], |s| s.attitude_deg[1], |s| s.estimate_deg[1]),
+        attitude("Yaw", |s| s.target_deg[2], |s| s.attitude_deg[2], |s| s.estimate_deg[2]),
+        Panel {
+            title: "Altitude",
+            unit: "m",
+            series: vec![
+                series(TARGET, |s| s.altitude_target_m),
+                series(TRUE, |s| s.altitude_m),
+            ],
+        },
+    ]
+}
+
+/// A tick spacing of 1, 2 or 5 × 10^k giving about `count` intervals over `span`.
+fn tick_step(span: f64, count: f64) -> f64 {
+    let raw = span / count;
+    let magnitude = 10f64.powf(raw.log10().floor());
+    let mantissa = raw / magnitude;
+    let nice = if mantissa < 1.5 {
+        1.0
+    } else if mantissa < 3.5 {
+        2.0
+    } else if mantissa < 7.5 {
+        5.0
+    } else {
+        10.0
+    };
+    nice * magnitude
+}
+
+/// Tick positions: multiples of the step within `[lo, hi]`.
+fn ticks(lo: f64, hi: f64, count: f64) -> (f64, Vec<f64>) {
+    let step = tick_step(hi - lo, count);
+    let first = (lo / step).ceil() as i64;
+    let last = (hi / step).floor() as i64;
+    (step, (first..=last).map(|k| k as f64 * step).collect())
+}
+
+/// A tick label with as many decimals as the step needs (and no "-0").
+fn tick_label(value: f64, step: f64) -> String {
+    let decimals = (-step.log10().floor()).max(0.0) as usize;
+    let text = format!("{value:.decimals$}");
+    if text.trim_start_matches('-').chars().all(|c| c == '0' || c == '.') {
+        text.trim_start_matches('-').to_string()
+    } else {
+        text
+    }
+}
+
+/// The value range of a panel, padded so that lines do not touch the frame.
+fn value_range(run: &Trajectory, panel: &Panel) -> (f64, f64) {
+    let (lo, hi) = panel
+        .series
+        .iter()
+        .flat_map(|s| run.samples.iter().map(s.read))
+        .filter(|v| v.is_finite())
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), v| (lo.min(v), hi.max(v)));
+    if !lo.is_finite() {
+        return (-1.0, 1.0);
+    }
+    let pad = ((hi - lo) * 0.08).max(0.5);
+    (lo - pad, hi + pad)
+}
+
+/// The run as an SVG document: one panel per axis and one for altitude, target dashed,
+/// true response solid and, when `show_estimate`, the estimator's attitude dotted.
+pub fn svg(title: &str, run: &Trajectory, show_estimate: bool) -> String {
+    let panels = panels(show_estimate);
+    let height = TITLE_HEIGHT + panels.len() as f64 * (PANEL_HEIGHT + PANEL_GAP) + BOTTOM;
+    let t_end = run.samples.last().map_or(1.0, |s| s.t).max(1e-3);
+    let mut out = String::new();
+    let w = &mut out;
+    // Writing to a String cannot fail: the results are discarded on purpose.
+    let _ = writeln!(
+        w,
+        r#"<svg xmlns="http://www.w3.org/2000/svg" width="{WIDTH}" height="{height}" viewBox="0 0 {WIDTH} {height}" font-family="sans-serif" font-size="12">"#
+    );
+    let _ = writeln!(w, r#"<rect width="100%" height="100%" fill="white"/>"#);
+    let _ = writeln!(
+        w,
+        r#"<text x="{}" y="24" text-anchor="middle" font-size="16" font-weight="bold">{}</text>"#,
+        WIDTH / 2.0,
+        escape(title)
+    );
+    legend(w, &panels[0]);
+    for (i, panel) in panels.iter().enumerate() {
+        let top = TITLE_HEIGHT + i as f64 * (PANEL_HEIGHT + PANEL_GAP);
+        draw_panel(w, run, panel, top, t_end);
+    }
+    let _ = writeln!(
+        w,
+        r#"<text x="{}" y="{}" text-anchor="middle">time (s)</text>"#,
+        LEFT + (WIDTH - LEFT - RIGHT) / 2.0,
+        height - 8.0
+    );
+    out.push_str("</svg>\n");
+    out
+}
+
+fn legend(w: &mut String, panel: &Panel) {
+    let mut x = LEFT;
+    for s in &panel.series {
+        let _ = writeln!(
+            w,
+            r#"<line x1="{x}" y1="42" x2="{}" y2="42" stroke="{}" stroke-width="2" stroke-dasharray="{}"/><text x="{}" y="46">{}</text>"#,
+            x + 30.0,
+            s.colour,
+            s.dash,
+            x + 36.0,
+            escape(s.label)
+        );
+        x += 150.0;
+    }
+}
+
+fn draw_panel(w: &mut String, run: &Trajectory, panel: &Panel, top: f64, t_end: f64) {
+    let plot_w = WIDTH - LEFT - RIGHT;
+    let (lo, hi) = value_range(run, panel);
+    let x_of = |t: f64| LEFT + plot_w * t / t_end;
+    let y_of = |v: f64| top + PANEL_HEIGHT * (hi - v) / (hi - lo);
+    let bottom = top + PANEL_HEIGHT;
+    let _ = writeln!(
+        w,
+        r#"<text x="{LEFT}" y="{}" font-weight="bold">{} ({})</text>"#,
+        top - 6.0,
+        panel.title,
+        panel.unit
+    );
+    let (step, y_ticks) = ticks(lo, hi, 5.0);
+    for v in y_ticks {
+        let y = y_of(v);
+        let _ = writeln!(
+            w,
+            r##"<line x1="{LEFT}" y1="{y:.2}" x2="{:.2}" y2="{y:.2}" stroke="#e4e4e4"/><text x="{}" y="{:.2}" text-anchor="end">{}</text>"##,
+            LEFT + plot_w,
+            LEFT - 6.0,
+            y + 4.0,
+            tick_label(v, step)
+        );
+    }
+    let (step, t_ticks) = ticks(0.0, t_end, 10.0);
+    for t in t_ticks {
+        let x = x_of(t);
+        let _ = writeln!(
+            w,
+            r##"<line x1="{x:.2}" y1="{bottom:.2}" x2="{x:.2}" y2="{:.2}" stroke="#444"/><text x="{x:.2}" y="{:.2}" text-anchor="middle">{}</text>"##,
+            bottom + 5.0,
+            bottom + 18.0,
+            tick_label(t, step)
+        );
+    }
+    let _ = writeln!(
+        w,
+        r##"<rect x="{LEFT}" y="{top:.2}" width="{plot_w}" height="{PANEL_HEIGHT}" fill="none" stroke="#444"/>"##
+    );
+    for s in &panel.series {
+        let points: Vec<String> = run
+            .samples
+            .iter()
+            .map(|sample| format!("{:.2},{:.2}", x_of(sample.t), y_of((s.read)(sample))))
+            .collect();
+        let _ = writeln!(
+            w,
+            r#"<polyline fill="none" stroke="{}" stroke-width="1.5" stroke-dasharray="{}" points="{}"/>"#,
+            s.colour,
+            s.dash,
+            points.join(" ")
+        );
+    }
+}
+
+/// `text` with the XML special characters escaped, for attributes and text nodes.
+pub fn escape(text: &str) -> String {
+    let mut out = String::with_capacity(text.len());
+    for c in text.chars() {
+        match c {
+            '&' => out.push_str("&amp;"),
+            '<' => out.push_str("&lt;"),
+            '>' => out.push_str("&gt;"),
+            '"' => out.push_str("&quot;"),
+            '\'' => out.push_str("&apos;"),
+            c => out.push(c),
+        }
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn tick_steps_are_round_numbers() {
+        assert_eq!(tick_step(12.0, 5.0), 2.0);
+        assert_eq!(tick_step(2.0, 10.0), 0.2);
+        assert_eq!(tick_step(0.03, 5.0), 0.005);
+        let (step, t) = ticks(-1.1, 11.2, 5.0);
+        assert_eq!(step, 2.0);
+        assert_eq!(t, [0.0, 2.0, 4.0, 6.0, 8.0, 10.0]);
+        assert_eq!(tick_label(0.30000000000000004, 0.1), "0.3");
+        assert_eq!(tick_label(-0.0, 0.5), "0.0");
+    }
+
+    #[test]
+    fn escape_makes_text_safe_for_xml() {
+        assert_eq!(escape(r#"a<b & "c">'"#), "a&lt;b &amp; &quot;c&quot;&gt;&apos;");
+    }
+}

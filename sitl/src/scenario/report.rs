@@ -1,0 +1,100 @@
+//! What one run produced, and its metrics JSON and text summary.
+
+use serde::Serialize;
+
+use super::expect::{Bound, Check, Verdict};
+use super::figures::{Figures, Lookup};
+use super::trajectory::Trajectory;
+
+/// Everything one scenario run produced.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Outcome {
+    /// The scenario's name.
+    pub name: String,
+    /// The seed it ran with.
+    pub seed: u64,
+    /// Length of the run, s.
+    pub duration_s: f64,
+    /// The estimator's attitude was the one fed back.
+    pub estimator_in_loop: bool,
+    /// The recorded run.
+    pub trajectory: Trajectory,
+    /// Its figures.
+    pub figures: Figures,
+    /// Its `[expect]` bounds held against the figures.
+    pub verdict: Verdict,
+}
+
+/// A check as it appears in the JSON.
+#[derive(Serialize)]
+struct CheckJson {
+    metric: String,
+    value: Option<f64>,
+    /// `ok`, `violated`, `unreached` (applies, never reached) or `not_measured`.
+    status: &'static str,
+    #[serde(flatten)]
+    bound: Bound,
+}
+
+impl From<&Check> for CheckJson {
+    fn from(c: &Check) -> Self {
+        let (value, status) = match c.found {
+            Lookup::Value(v) if c.passed() => (Some(v), "ok"),
+            Lookup::Value(v) => (Some(v), "violated"),
+            Lookup::Unreached => (None, "unreached"),
+            Lookup::Absent => (None, "not_measured"),
+        };
+        CheckJson {
+            metric: c.key.to_string(),
+            value,
+            status,
+            bound: c.bound,
+        }
+    }
+}
+
+#[derive(Serialize)]
+struct OutcomeJson<'a> {
+    scenario: &'a str,
+    seed: u64,
+    duration_s: f64,
+    passed: bool,
+    expected_to_fail: bool,
+    #[serde(flatten)]
+    figures: &'a Figures,
+    checks: Vec<CheckJson>,
+}
+
+impl Outcome {
+    /// The metrics JSON: the run's identity, its figures (`axes`, `tilt`, `altitude`,
+    /// `estimator`, `mixer`) and every `[expect]` check with its status.
+    pub fn to_json(&self) -> String {
+        let json = OutcomeJson {
+            scenario: &self.name,
+            seed: self.seed,
+            duration_s: self.duration_s,
+            passed: self.verdict.passed(),
+            expected_to_fail: self.verdict.expected_to_fail,
+            figures: &self.figures,
+            checks: self.verdict.checks.iter().map(CheckJson::from).collect(),
+        };
+        let mut text = serde_json::to_string_pretty(&json).expect("figures serialise to JSON");
+        text.push('\n');
+        text
+    }
+
+    /// A few lines for the terminal: every check, then the verdict.
+    pub fn summary(&self) -> String {
+        let mut out = format!("scenario {} (seed {}, {} s)\n", self.name, self.seed, self.duration_s);
+        for check in &self.verdict.checks {
+            out.push_str(&format!("  {check}\n"));
+        }
+        let verdict = match (self.verdict.passed(), self.verdict.expected_to_fail) {
+            (true, false) => "passed".to_string(),
+            (true, true) => "passed (violates its bounds, as expected)".to_string(),
+            (false, _) => format!("FAILED: {}", self.verdict.failure_reason().unwrap_or_default()),
+        };
+        out.push_str(&format!("{verdict}\n"));
+        out
+    }
+}

@@ -1,0 +1,358 @@
+//! The scenario file: what to fly, under what conditions, and what counts as good enough.
+//!
+//! The format is documented for users in `docs/scenarios.md`. Every table refuses keys it does
+//! not know, and a bad file is refused naming the file, the line and the reason.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use serde::Deserialize;
+use toml::Spanned;
+
+use super::expect::Expect;
+use crate::plant::PlantOptions;
+use super::schedule::{RawTarget, Schedule, Target};
+
+/// Why a scenario file was refused.
+#[derive(Debug, thiserror::Error)]
+pub enum ScenarioError {
+    /// The file could not be read.
+    #[error("{file}: cannot read scenario: {source}")]
+    Io {
+        /// The file.
+        file: PathBuf,
+        /// The I/O error.
+        source: std::io::Error,
+    },
+    /// The file is not a valid scenario: bad TOML, an unknown key, a wrong value.
+    #[error("{file}:{line}:{column}: {reason}")]
+    Invalid {
+        /// The file.
+        file: PathBuf,
+        /// 1-based line.
+        line: usize,
+        /// 1-based column.
+        column: usize,
+        /// What is wrong.
+        reason: String,
+    },
+}
+
+/// The flight mode the vehicle is put in, by ArduCopter's name.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum FlightMode {
+    /// ArduCopter 0: attitude from the pilot, direct throttle.
+    Stabilize,
+    /// ArduCopter 2: attitude targets with the altitude held.
+    AltHold,
+    /// ArduCopter 4: attitude targets, thrust as climb rate.
+    Guided,
+    /// ArduCopter 20: attitude targets without a position fix.
+    #[default]
+    GuidedNogps,
+    /// ArduCopter 9: level, descend, disarm on touchdown.
+    Land,
+}
+
+/// Which control law runs the attitude loop.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Law {
+    /// The paper's eq. (23): P and I on the error, D and D2 on the measured output.
+    #[default]
+    Modified,
+    /// A classical PID with D on the error, kept for comparison.
+    Classical,
+}
+
+/// What attitude the controller is fed.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum AttitudeSource {
+    /// The autopilot's own estimator, from the simulated IMU.
+    #[default]
+    Estimator,
+    /// The plant's true attitude and rates (a controller-only study).
+    Truth,
+}
+
+/// `[controller]`: how the autopilot is set up beyond its parameter defaults.
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Controller {
+    /// The attitude law.
+    #[serde(default)]
+    pub law: Law,
+    /// Feed-forward of a near-time-optimal command profile on target steps.
+    #[serde(default = "yes")]
+    pub feed_forward: bool,
+    /// The attitude fed back.
+    #[serde(default)]
+    pub attitude: AttitudeSource,
+    /// Control (servo frame) rate, Hz: one plant step per frame.
+    #[serde(default = "default_rate_hz")]
+    pub rate_hz: Positive,
+}
+
+impl Default for Controller {
+    fn default() -> Self {
+        Controller {
+            law: Law::default(),
+            feed_forward: true,
+            attitude: AttitudeSource::default(),
+            rate_hz: default_rate_hz(),
+        }
+    }
+}
+
+/// A scenario file as written.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct File {
+    #[serde(default)]
+    description: String,
+    airframe: Option<PathBuf>,
+    #[serde(default)]
+    seed: u64,
+    duration_s: Positive,
+    #[serde(default)]
+    mode: FlightMode,
+    #[serde(default)]
+    plant: PlantOptions,
+    #[serde(default)]
+    controller: Controller,
+    #[serde(default)]
+    params: BTreeMap<Spanned<String>, f64>,
+    #[serde(default)]
+    target: Vec<Spanned<RawTarget>>,
+    #[serde(default)]
+    expect: Expect,
+}
+
+/// A scenario, loaded and checked.
+#[derive(Debug, Clone)]
+pub struct Scenario {
+    /// The file's stem: the scenario's name in reports.
+    pub name: String,
+    /// The file it came from.
+    pub file: PathBuf,
+    /// Free text for reports.
+    pub description: String,
+    /// The airframe file (resolved against the scenario's folder); `None` for the default.
+    pub airframe: Option<PathBuf>,
+    /// The seed of every random draw (sensor noise, turbulence).
+    pub seed: u64,
+    /// Length of the run, s.
+    pub duration_s: f64,
+    /// The flight mode.
+    pub mode: FlightMode,
+    /// The plant's set-up (`[plant]`: the plant's own options, with the initial state, wind,
+    /// disturbances and faults).
+    pub plant: PlantOptions,
+    /// Controller set-up.
+    pub controller: Controller,
+    /// Autopilot parameters overridden by name, with the line each was written on.
+    pub params: Vec<Param>,
+    /// The targets.
+    pub schedule: Schedule,
+    /// The bounds the run is judged by.
+    pub expect: Expect,
+}
+
+/// One parameter override.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Param {
+    /// The parameter's name.
+    pub name: String,
+    /// The value to set.
+    pub value: f64,
+    /// 1-based line of the key in the file, for error messages.
+    pub line: usize,
+}
+
+fn yes() -> bool {
+    true
+}
+
+fn default_rate_hz() -> Positive {
+    Positive(400.0)
+}
+
+/// A finite number above zero (a duration, a rate); refused where written otherwise.
+#[derive(Debug, Clone, Copy, PartialEq, PartialOrd, Deserialize)]
+#[serde(try_from = "f64")]
+pub struct Positive(f64);
+
+impl Positive {
+    /// The number.
+    pub fn get(self) -> f64 {
+        self.0
+    }
+}
+
+impl TryFrom<f64> for Positive {
+    type Error = String;
+
+    fn try_from(v: f64) -> Result<Self, String> {
+        if v.is_finite() && v > 0.0 {
+            Ok(Positive(v))
+        } else {
+            Err(format!("must be a number above 0, got {v}"))
+        }
+    }
+}
+
+/// 1-based line and column of byte `offset` in `text`.
+pub fn line_column(text: &str, offset: usize) -> (usize, usize) {
+    let before = &text[..offset.min(text.len())];
+    let line = before.matches('\n').count() + 1;
+    let column = before.chars().rev().take_while(|&c| c != '\n').count() + 1;
+    (line, column)
+}
+
+impl Scenario {
+    /// Reads and checks the scenario in `file`.
+    pub fn load(file: &Path) -> Result<Scenario, ScenarioError> {
+        let text = std::fs::read_to_string(file).map_err(|source| ScenarioError::Io {
+            file: file.to_path_buf(),
+            source,
+        })?;
+        Scenario::parse(file, &text)
+    }
+
+    /// Checks the scenario text `text`, read from `file` (used to name it and to resolve
+    /// the airframe path).
+    pub fn parse(file: &Path, text: &str) -> Result<Scenario, ScenarioError> {
+        let invalid = |offset: usize, reason: String| {
+            let (line, column) = line_column(text, offset);
+            ScenarioError::Invalid {
+                file: file.to_path_buf(),
+                line,
+                column,
+                reason,
+            }
+        };
+        let raw: File = toml::from_str(text).map_err(|e| {
+            let offset = e.span().map_or(0, |s| s.start);
+            invalid(offset, e.message().trim().to_string())
+        })?;
+        let targets = raw
+            .target
+            .into_iter()
+            .map(|t| {
+                let start = t.span().start;
+                Target::try_from(t.into_inner()).map_err(|reason| invalid(start, reason))
+            })
+            .collect::<Result<Vec<_>, _>>()?;
+        let params = raw
+            .params
+            .iter()
+            .map(|(name, value)| Param {
+                name: name.get_ref().clone(),
+                value: *value,
+                line: line_column(text, name.span().start).0,
+            })
+            .collect();
+        let folder = file.parent().unwrap_or(Path::new(""));
+        Ok(Scenario {
+            name: file
+                .file_stem()
+                .map_or_else(|| "scenario".into(), |s| s.to_string_lossy().into_owned()),
+            file: file.to_path_buf(),
+            description: raw.description,
+            airframe: raw.airframe.map(|a| folder.join(a)),
+            seed: raw.seed,
+            duration_s: raw.duration_s.get(),
+            mode: raw.mode,
+            plant: raw.plant,
+            controller: raw.controller,
+            params,
+            schedule: Schedule::new(targets),
+            expect: raw.expect,
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn parse(text: &str) -> Result<Scenario, ScenarioError> {
+        Scenario::parse(Path::new("dir/test.toml"), text)
+    }
+
+    fn line_of(text: &str) -> (usize, String) {
+        match parse(text).unwrap_err() {
+            ScenarioError::Invalid { line, reason, .. } => (line, reason),
+            other => panic!("unexpected {other}"),
+        }
+    }
+
+    #[test]
+    fn a_minimal_file_takes_the_defaults() {
+        let s = parse("duration_s = 2.0\n").unwrap();
+        assert_eq!(s.name, "test");
+        assert_eq!(s.mode, FlightMode::GuidedNogps);
+        assert_eq!(s.controller, Controller::default());
+        assert_eq!(s.plant, PlantOptions::default());
+        assert!(s.schedule.events().is_empty());
+    }
+
+    #[test]
+    fn the_airframe_is_found_beside_the_scenario() {
+        let s = parse("duration_s = 1\nairframe = \"../airframes/x.toml\"\n").unwrap();
+        assert_eq!(s.airframe, Some(PathBuf::from("dir/../airframes/x.toml")));
+    }
+
+    #[test]
+    fn an_unknown_key_is_refused_with_its_line() {
+        let (line, reason) = line_of("duration_s = 1\n\n[controller]\nfeedforward = true\n");
+        assert_eq!(line, 4);
+        assert!(reason.contains("feedforward"), "{reason}");
+        let (line, reason) = line_of("duration_s = 1\n[plant.initial]\nattitude = [30, 0, 0]\n");
+        assert_eq!(line, 3);
+        assert!(reason.contains("attitude"), "{reason}");
+    }
+
+    #[test]
+    fn the_plant_table_is_the_plants_own_options() {
+        let text = "duration_s = 1\n[plant]\nsensor_noise = false\n[plant.initial]\n\
+                    position_ned = [0, 0, -10]\nattitude_deg = [30, 20, 0]\nmotors_at_hover = true\n\
+                    [[plant.disturbances]]\nat_s = 1.0\ntorque_nm = [0.1, 0, 0]\n";
+        let s = parse(text).unwrap();
+        assert!(!s.plant.sensor_noise);
+        assert_eq!(s.plant.initial.attitude_deg, [30.0, 20.0, 0.0]);
+        assert_eq!(s.plant.disturbances.len(), 1);
+    }
+
+    #[test]
+    fn a_ramp_without_duration_is_refused_with_its_line() {
+        let text = "duration_s = 1\n[[target]]\nkind = \"step\"\naxis = \"roll\"\nat_s = 0.1\nvalue = 10\n\
+                    [[target]]\nkind = \"ramp\"\naxis = \"pitch\"\nat_s = 0.1\nvalue = 10\n";
+        let (line, reason) = line_of(text);
+        // The second `[[target]]` header.
+        assert_eq!(line, 7);
+        assert!(reason.contains("a ramp needs duration_s"), "{reason}");
+    }
+
+    #[test]
+    fn a_bad_duration_names_its_line() {
+        let (line, reason) = line_of("seed = 3\nduration_s = -1\n");
+        assert_eq!(line, 2);
+        assert!(reason.contains("must be a number above 0, got -1"), "{reason}");
+    }
+
+    #[test]
+    fn parameter_overrides_keep_their_lines() {
+        let s = parse("duration_s = 1\n[params]\nATC_RAT_RLL_P = 0.2\nATC_RAT_PIT_P = 0.3\n").unwrap();
+        let lines: Vec<(&str, usize)> = s.params.iter().map(|p| (p.name.as_str(), p.line)).collect();
+        assert_eq!(lines, [("ATC_RAT_PIT_P", 4), ("ATC_RAT_RLL_P", 3)]);
+    }
+
+    #[test]
+    fn line_column_counts_from_one() {
+        assert_eq!(line_column("ab\ncd", 0), (1, 1));
+        assert_eq!(line_column("ab\ncd", 4), (2, 2));
+    }
+}

@@ -1,0 +1,127 @@
+//! The recorded run: one sample per control frame, and its CSV form.
+
+use std::fmt::Write as _;
+
+/// The state of the run at one control frame, in user units (degrees, metres, µs).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Sample {
+    /// Simulation time, s.
+    pub t: f64,
+    /// Roll, pitch, yaw targets, degrees.
+    pub target_deg: [f64; 3],
+    /// True roll, pitch, yaw from the plant, degrees (yaw unwrapped to follow its target).
+    pub attitude_deg: [f64; 3],
+    /// The autopilot's estimated roll, pitch, yaw, degrees (yaw unwrapped likewise).
+    pub estimate_deg: [f64; 3],
+    /// Angle of the rotation from the true attitude to the estimate, degrees.
+    pub estimate_error_deg: f64,
+    /// True body rates p, q, r, degrees per second.
+    pub rates_deg_s: [f64; 3],
+    /// Motor commands, channels 1-4, µs.
+    pub pwm_us: [f64; 4],
+    /// True altitude above the start point's ground, m.
+    pub altitude_m: f64,
+    /// Altitude target, m.
+    pub altitude_target_m: f64,
+    /// The mixer clipped this frame's demand.
+    pub saturated: bool,
+}
+
+/// One CSV column: its header and how to read it off a sample.
+type Column = (&'static str, fn(&Sample) -> f64);
+
+/// The CSV columns, in order.
+const COLUMNS: &[Column] = &[
+    ("t_s", |s| s.t),
+    ("roll_target_deg", |s| s.target_deg[0]),
+    ("pitch_target_deg", |s| s.target_deg[1]),
+    ("yaw_target_deg", |s| s.target_deg[2]),
+    ("roll_deg", |s| s.attitude_deg[0]),
+    ("pitch_deg", |s| s.attitude_deg[1]),
+    ("yaw_deg", |s| s.attitude_deg[2]),
+    ("roll_est_deg", |s| s.estimate_deg[0]),
+    ("pitch_est_deg", |s| s.estimate_deg[1]),
+    ("yaw_est_deg", |s| s.estimate_deg[2]),
+    ("estimate_error_deg", |s| s.estimate_error_deg),
+    ("p_deg_s", |s| s.rates_deg_s[0]),
+    ("q_deg_s", |s| s.rates_deg_s[1]),
+    ("r_deg_s", |s| s.rates_deg_s[2]),
+    ("pwm1_us", |s| s.pwm_us[0]),
+    ("pwm2_us", |s| s.pwm_us[1]),
+    ("pwm3_us", |s| s.pwm_us[2]),
+    ("pwm4_us", |s| s.pwm_us[3]),
+    ("altitude_m", |s| s.altitude_m),
+    ("altitude_target_m", |s| s.altitude_target_m),
+    ("saturated", |s| f64::from(u8::from(s.saturated))),
+];
+
+/// The samples of a run, one per control frame, in time order.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Trajectory {
+    /// The samples.
+    pub samples: Vec<Sample>,
+}
+
+impl Trajectory {
+    /// One column of the run as a vector.
+    pub fn column(&self, read: impl Fn(&Sample) -> f64) -> Vec<f64> {
+        self.samples.iter().map(read).collect()
+    }
+
+    /// The run as CSV: a header line, then one line per sample. Numbers are written in the
+    /// shortest form that reads back to the same `f64`, so equal runs give equal bytes.
+    pub fn to_csv(&self) -> String {
+        let mut out = String::new();
+        let headers: Vec<&str> = COLUMNS.iter().map(|(h, _)| *h).collect();
+        out.push_str(&headers.join(","));
+        out.push('\n');
+        for sample in &self.samples {
+            for (i, (_, read)) in COLUMNS.iter().enumerate() {
+                if i > 0 {
+                    out.push(',');
+                }
+                write!(out, "{}", read(sample)).expect("writing to a String cannot fail");
+            }
+            out.push('\n');
+        }
+        out
+    }
+}
+
+/// `angle` (degrees) plus the whole turn that brings it nearest to `reference`: keeps a yaw
+/// trace continuous across ±180° so that metrics and plots see the motion, not the wrap.
+pub fn unwrap_deg(angle: f64, reference: f64) -> f64 {
+    angle + 360.0 * ((reference - angle) / 360.0).round()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn csv_has_a_header_and_one_line_per_sample_that_reads_back() {
+        let sample = Sample {
+            t: 0.0025,
+            target_deg: [10.0, 0.0, -0.1],
+            pwm_us: [1370.5, 1370.0, 1371.0, 1369.0],
+            saturated: true,
+            ..Sample::default()
+        };
+        let csv = Trajectory { samples: vec![sample, sample] }.to_csv();
+        let lines: Vec<&str> = csv.lines().collect();
+        assert_eq!(lines.len(), 3);
+        assert!(lines[0].starts_with("t_s,roll_target_deg,"));
+        let fields: Vec<f64> = lines[1].split(',').map(|f| f.parse().unwrap()).collect();
+        assert_eq!(fields.len(), lines[0].split(',').count());
+        assert_eq!(fields[0], 0.0025);
+        assert_eq!(fields[14], 1370.5);
+        assert_eq!(*fields.last().unwrap(), 1.0);
+    }
+
+    #[test]
+    fn unwrap_keeps_yaw_continuous_across_the_wrap() {
+        assert_eq!(unwrap_deg(-179.0, 179.0), 181.0);
+        assert_eq!(unwrap_deg(179.0, -179.0), -181.0);
+        assert_eq!(unwrap_deg(10.0, 0.0), 10.0);
+    }
+}

@@ -1,0 +1,324 @@
+//! The sensor suite: IMU (gyro + specific-force accelerometer), magnetometer, barometer.
+//!
+//! Each channel has white noise, a turn-on bias drawn from the seed and a bias random walk, and
+//! is sampled at its own rate on the plant's clock (sample-and-hold between samples). Every
+//! sensor draws from its own ChaCha stream, so switching one sensor's noise off does not change
+//! another's sequence.
+
+use nalgebra::{UnitQuaternion, Vector3};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rand_distr::StandardNormal;
+use serde::Deserialize;
+
+use crate::airframe::{NoiseModel, SensorSuite};
+
+/// A sensor that faults can target.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum SensorId {
+    /// The gyro.
+    Gyro,
+    /// The accelerometer.
+    Accel,
+    /// Gyro and accelerometer together.
+    Imu,
+    /// The magnetometer.
+    Mag,
+    /// The barometer.
+    Baro,
+}
+
+impl SensorId {
+    /// Whether a fault on `self` affects `other`.
+    pub fn covers(self, other: SensorId) -> bool {
+        self == other
+            || (self == SensorId::Imu && matches!(other, SensorId::Gyro | SensorId::Accel))
+    }
+}
+
+/// How a sensor fails.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum SensorFailure {
+    /// Keeps reporting the last value it had.
+    Stuck,
+    /// Stops reporting.
+    Silent,
+}
+
+/// Barometer reading.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct BaroSample {
+    /// Static pressure, Pa.
+    pub pressure: f64,
+    /// Air temperature, °C.
+    pub temperature: f64,
+}
+
+/// The latest reading of every sensor; `None` while a sensor is silent.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct SensorSample {
+    /// Body rates, FRD, rad/s.
+    pub gyro: Option<Vector3<f64>>,
+    /// Specific force, FRD, m/s² (at rest `[0, 0, −g]`).
+    pub accel: Option<Vector3<f64>>,
+    /// Magnetic field, FRD, gauss.
+    pub mag: Option<Vector3<f64>>,
+    /// Barometer.
+    pub baro: Option<BaroSample>,
+}
+
+/// What the sensors measure, from the plant.
+#[derive(Debug, Clone, Copy)]
+pub struct Truth {
+    /// Attitude body→NED.
+    pub attitude: UnitQuaternion<f64>,
+    /// Body rates, rad/s.
+    pub rates: Vector3<f64>,
+    /// Specific force, body, m/s².
+    pub specific_force: Vector3<f64>,
+    /// Height above mean sea level, m.
+    pub altitude_amsl: f64,
+}
+
+/// Failure state of each sensor at one instant.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct SensorFaults {
+    /// Gyro failure.
+    pub gyro: Option<SensorFailure>,
+    /// Accelerometer failure.
+    pub accel: Option<SensorFailure>,
+    /// Magnetometer failure.
+    pub mag: Option<SensorFailure>,
+    /// Barometer failure.
+    pub baro: Option<SensorFailure>,
+}
+
+/// One noisy vector channel with its bias state.
+#[derive(Debug, Clone)]
+struct Channel {
+    model: NoiseModel,
+    bias: Vector3<f64>,
+    rng: ChaCha8Rng,
+}
+
+impl Channel {
+    fn new(model: NoiseModel, seed: u64, stream: u64) -> Self {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        rng.set_stream(stream);
+        let bias = gaussian3(&mut rng) * model.bias;
+        Channel { model, bias, rng }
+    }
+
+    fn measure(&mut self, truth: Vector3<f64>, dt: f64) -> Vector3<f64> {
+        self.bias += gaussian3(&mut self.rng) * (self.model.bias_walk * dt.sqrt());
+        truth + self.bias + gaussian3(&mut self.rng) * self.model.noise
+    }
+}
+
+fn gaussian3(rng: &mut ChaCha8Rng) -> Vector3<f64> {
+    Vector3::from_fn(|_, _| rng.sample(StandardNormal))
+}
+
+/// Sample-and-hold timing for one sensor.
+#[derive(Debug, Clone, Copy)]
+struct Schedule {
+    period: f64,
+    last: Option<f64>,
+}
+
+impl Schedule {
+    fn new(rate: f64) -> Self {
+        Schedule {
+            period: 1.0 / rate,
+            last: None,
+        }
+    }
+
+    /// Returns the time since the previous sample when a new one is due at `t`.
+    fn due(&mut self, t: f64) -> Option<f64> {
+        match self.last {
+            Some(last) if t - last < self.period - 1e-9 => None,
+            last => {
+                self.last = Some(t);
+                Some(last.map_or(self.period, |l| t - l))
+            }
+        }
+    }
+}
+
+/// ISA troposphere: pressure (Pa) and temperature (°C) at a height above sea level.
+pub fn isa(altitude_amsl: f64) -> BaroSample {
+    let ratio = 1.0 - 2.255_77e-5 * altitude_amsl;
+    BaroSample {
+        pressure: 101_325.0 * ratio.powf(5.255_88),
+        temperature: 15.0 - 0.0065 * altitude_amsl,
+    }
+}
+
+/// The simulated sensor suite.
+#[derive(Debug, Clone)]
+pub struct Sensors {
+    suite: SensorSuite,
+    gyro: Channel,
+    accel: Channel,
+    mag_rng: ChaCha8Rng,
+    baro_rng: ChaCha8Rng,
+    imu_schedule: Schedule,
+    mag_schedule: Schedule,
+    baro_schedule: Schedule,
+    sample: SensorSample,
+    /// Value each sensor had when it last reported (what a stuck sensor repeats).
+    held: SensorSample,
+}
+
+impl Sensors {
+    /// A sensor suite; `noise = false` gives ideal sensors.
+    pub fn new(suite: &SensorSuite, noise: bool, seed: u64) -> Self {
+        let mut suite = *suite;
+        if !noise {
+            let ideal = NoiseModel {
+                noise: 0.0,
+                bias: 0.0,
+                bias_walk: 0.0,
+            };
+            suite.gyro = ideal;
+            suite.accel = ideal;
+            suite.mag_noise = 0.0;
+            suite.baro_noise = 0.0;
+        }
+        let stream = |s: u64| {
+            let mut r = ChaCha8Rng::seed_from_u64(seed);
+            r.set_stream(s);
+            r
+        };
+        Sensors {
+            gyro: Channel::new(suite.gyro, seed, 1),
+            accel: Channel::new(suite.accel, seed, 2),
+            mag_rng: stream(3),
+            baro_rng: stream(4),
+            imu_schedule: Schedule::new(suite.imu_rate),
+            mag_schedule: Schedule::new(suite.mag_rate),
+            baro_schedule: Schedule::new(suite.baro_rate),
+            suite,
+            sample: SensorSample::default(),
+            held: SensorSample::default(),
+        }
+    }
+
+    /// Samples every sensor that is due at time `t`.
+    pub fn update(&mut self, t: f64, truth: &Truth, faults: &SensorFaults) {
+        if let Some(dt) = self.imu_schedule.due(t) {
+            let gyro = self.gyro.measure(truth.rates, dt);
+            let accel = self.accel.measure(truth.specific_force, dt);
+            self.sample.gyro = apply(gyro, faults.gyro, &mut self.held.gyro);
+            self.sample.accel = apply(accel, faults.accel, &mut self.held.accel);
+        }
+        if self.mag_schedule.due(t).is_some() {
+            let field = truth.attitude.inverse() * self.suite.mag_field
+                + gaussian3(&mut self.mag_rng) * self.suite.mag_noise;
+            self.sample.mag = apply(field, faults.mag, &mut self.held.mag);
+        }
+        if self.baro_schedule.due(t).is_some() {
+            let mut baro = isa(truth.altitude_amsl);
+            let n: f64 = self.baro_rng.sample(StandardNormal);
+            baro.pressure += n * self.suite.baro_noise;
+            self.sample.baro = apply(baro, faults.baro, &mut self.held.baro);
+        }
+    }
+
+    /// The latest readings.
+    pub fn sample(&self) -> &SensorSample {
+        &self.sample
+    }
+}
+
+/// A fresh reading as the (possibly failed) sensor reports it.
+fn apply<T: Copy>(fresh: T, failure: Option<SensorFailure>, held: &mut Option<T>) -> Option<T> {
+    match failure {
+        None => {
+            *held = Some(fresh);
+            Some(fresh)
+        }
+        Some(SensorFailure::Stuck) => *held,
+        Some(SensorFailure::Silent) => None,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::airframe::Airframe;
+
+    fn at_rest() -> Truth {
+        Truth {
+            attitude: UnitQuaternion::identity(),
+            rates: Vector3::zeros(),
+            specific_force: Vector3::new(0.0, 0.0, -9.81),
+            altitude_amsl: 30.0,
+        }
+    }
+
+    #[test]
+    fn isa_matches_the_standard_table() {
+        assert!((isa(0.0).pressure - 101_325.0).abs() < 1e-6);
+        // ISA at 1000 m: 89 874.6 Pa, 8.5 °C.
+        assert!((isa(1000.0).pressure - 89_874.6).abs() < 5.0);
+        assert!((isa(1000.0).temperature - 8.5).abs() < 1e-9);
+    }
+
+    #[test]
+    fn bias_walk_grows_like_sqrt_time() {
+        let mut suite = Airframe::default_quad().sensors;
+        suite.gyro = NoiseModel {
+            noise: 0.0,
+            bias: 0.0,
+            bias_walk: 0.01,
+        };
+        // Many independent runs: after 100 s the bias spread is 0.01·√100 = 0.1 rad/s.
+        let mut sum_sq = 0.0;
+        let runs = 400;
+        for seed in 0..runs {
+            let mut s = Sensors::new(&suite, true, seed);
+            for k in 0..=1000 {
+                s.update(k as f64 * 0.1, &at_rest(), &SensorFaults::default());
+            }
+            sum_sq += s.sample().gyro.unwrap().x.powi(2);
+        }
+        let spread = (sum_sq / runs as f64).sqrt();
+        assert!((spread / 0.1 - 1.0).abs() < 0.1, "spread {spread}");
+    }
+
+    #[test]
+    fn stuck_repeats_and_silent_disappears() {
+        let suite = Airframe::default_quad().sensors;
+        let mut s = Sensors::new(&suite, true, 1);
+        s.update(0.0, &at_rest(), &SensorFaults::default());
+        let before = s.sample().gyro;
+        let stuck = SensorFaults {
+            gyro: Some(SensorFailure::Stuck),
+            baro: Some(SensorFailure::Silent),
+            ..Default::default()
+        };
+        s.update(0.01, &at_rest(), &stuck);
+        s.update(0.02, &at_rest(), &stuck);
+        assert_eq!(s.sample().gyro, before);
+        assert_ne!(s.sample().accel, None);
+        assert_eq!(s.sample().baro, None);
+        s.update(0.03, &at_rest(), &SensorFaults::default());
+        assert_ne!(s.sample().gyro, before, "recovers with fresh noise");
+    }
+
+    #[test]
+    fn rates_hold_between_samples() {
+        let suite = Airframe::default_quad().sensors; // baro at 50 Hz
+        let mut s = Sensors::new(&suite, true, 3);
+        s.update(0.0, &at_rest(), &SensorFaults::default());
+        let baro = s.sample().baro;
+        s.update(0.0025, &at_rest(), &SensorFaults::default());
+        assert_eq!(s.sample().baro, baro, "held until 20 ms have passed");
+        s.update(0.02, &at_rest(), &SensorFaults::default());
+        assert_ne!(s.sample().baro, baro);
+    }
+}
