@@ -1,0 +1,125 @@
+//! Per-endpoint filters: allow or block by message id, source system and source component, for
+//! the frames coming in from the endpoint and those going out to it.
+
+use serde::Deserialize;
+
+use crate::framing::Header;
+
+/// Which way a frame crosses an endpoint.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Direction {
+    /// Received from the endpoint.
+    In,
+    /// About to be sent to the endpoint.
+    Out,
+}
+
+/// Allow and block lists for one field; an empty allow list allows everything.
+#[derive(Clone, Debug, Default, PartialEq, Eq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Rule<T> {
+    /// Only these pass (when not empty).
+    #[serde(default)]
+    pub allow: Vec<T>,
+    /// These never pass.
+    #[serde(default)]
+    pub block: Vec<T>,
+}
+
+impl<T: PartialEq> Rule<T> {
+    fn passes(&self, value: T) -> bool {
+        (self.allow.is_empty() || self.allow.contains(&value)) && !self.block.contains(&value)
+    }
+
+    fn is_open(&self) -> bool {
+        self.allow.is_empty() && self.block.is_empty()
+    }
+}
+
+/// The rules for one direction.
+#[derive(Clone, Debug, Default, PartialEq, Eq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Rules {
+    /// By message id.
+    #[serde(default)]
+    pub msg_id: Rule<u32>,
+    /// By source system id.
+    #[serde(default)]
+    pub src_sys: Rule<u8>,
+    /// By source component id.
+    #[serde(default)]
+    pub src_comp: Rule<u8>,
+}
+
+impl Rules {
+    fn passes(&self, h: &Header) -> bool {
+        self.msg_id.passes(h.msgid)
+            && self.src_sys.passes(h.sysid)
+            && self.src_comp.passes(h.compid)
+    }
+
+    fn is_open(&self) -> bool {
+        self.msg_id.is_open() && self.src_sys.is_open() && self.src_comp.is_open()
+    }
+}
+
+/// An endpoint's filter: `[endpoint.filter.in]` and `[endpoint.filter.out]` in the config.
+#[derive(Clone, Debug, Default, PartialEq, Eq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Filter {
+    /// Rules for frames received from the endpoint.
+    #[serde(default, rename = "in")]
+    pub inbound: Rules,
+    /// Rules for frames sent to the endpoint.
+    #[serde(default, rename = "out")]
+    pub outbound: Rules,
+}
+
+impl Filter {
+    /// Whether a frame with this header may cross the endpoint in `dir`.
+    pub fn passes(&self, dir: Direction, h: &Header) -> bool {
+        match dir {
+            Direction::In => self.inbound.passes(h),
+            Direction::Out => self.outbound.passes(h),
+        }
+    }
+
+    /// Whether the filter lets everything through (so the hot path can skip it).
+    pub fn is_open(&self) -> bool {
+        self.inbound.is_open() && self.outbound.is_open()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::framing::Version;
+
+    fn header(msgid: u32, sysid: u8, compid: u8) -> Header {
+        Header {
+            version: Version::V2,
+            payload_len: 0,
+            seq: 0,
+            sysid,
+            compid,
+            msgid,
+            signed: false,
+            known: true,
+        }
+    }
+
+    #[test]
+    fn allow_and_block_lists_apply_per_direction() {
+        let f: Filter = toml::from_str(
+            "[in]\nsrc_sys = { allow = [1] }\n[out]\nmsg_id = { block = [30] }\nsrc_comp = { block = [5] }",
+        )
+        .unwrap();
+        assert!(f.passes(Direction::In, &header(30, 1, 1)));
+        assert!(!f.passes(Direction::In, &header(0, 2, 1)));
+        assert!(!f.passes(Direction::Out, &header(30, 1, 1)));
+        assert!(!f.passes(Direction::Out, &header(0, 1, 5)));
+        assert!(f.passes(Direction::Out, &header(0, 2, 1)));
+        assert!(!f.is_open());
+        assert!(Filter::default().is_open());
+    }
+}

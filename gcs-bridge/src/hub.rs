@@ -1,0 +1,577 @@
+//! The bridge's core: takes each frame a link received through its endpoint's policy (inbound
+//! filter, signing, de-dup), logs it, routes it and hands it to the destinations' outbound
+//! filters and queues. No sockets and no clock: the shell passes time in and does the I/O.
+
+use std::collections::HashMap;
+use std::time::{Duration, Instant};
+
+use serde::Serialize;
+
+use crate::filter::{Direction, Filter};
+use crate::framing::{Frame, FramingStats, MessageTable};
+use crate::qos::{Class, Pop, QosQueue};
+use crate::routing::{Dedup, LinkId, Router};
+use crate::signing::{Verdict, Verifier, signing_time};
+use crate::stats::EndpointStats;
+use crate::tlog::{Tlog, TlogStats};
+
+/// RADIO_STATUS, sent by SiK-style radios about their own buffer.
+const RADIO_STATUS: u32 = 109;
+/// RADIO_STATUS.txbuf: uint16 rxerrors, uint16 fixed, then rssi, remrssi, txbuf.
+const TXBUF_OFFSET: usize = 6;
+
+/// Index of an endpoint in the hub.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub struct EndpointId(pub usize);
+
+/// The outgoing queue a stream link gets.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct QueueSettings {
+    /// Bytes the queue may hold.
+    pub capacity: usize,
+    /// Byte budget per second, if limited.
+    pub rate: Option<f64>,
+}
+
+/// What an endpoint applies to its traffic.
+#[derive(Debug, Default)]
+pub struct Policy {
+    /// Routing group: endpoints in one group are parallel links to the same place.
+    pub group: Option<u32>,
+    /// Filters in and out.
+    pub filter: Filter,
+    /// Required signatures on inbound traffic, if any.
+    pub verifier: Option<Verifier>,
+}
+
+#[derive(Debug)]
+struct Endpoint {
+    name: String,
+    policy: Policy,
+    queue: QueueSettings,
+    stats: EndpointStats,
+    links: usize,
+}
+
+#[derive(Debug)]
+struct Link {
+    endpoint: usize,
+    queue: Option<QosQueue>,
+}
+
+/// One endpoint's counters as rendered for the stats socket.
+#[derive(Debug, Serialize)]
+pub struct EndpointReport {
+    /// Its name.
+    pub name: String,
+    /// Live links (UDP peers, TCP clients, an open device).
+    pub links: usize,
+    /// Bytes waiting in its queues.
+    pub queued_bytes: usize,
+    /// Its counters.
+    #[serde(flatten)]
+    pub stats: EndpointStats,
+}
+
+/// Everything the stats socket shows.
+#[derive(Debug, Serialize)]
+pub struct Report {
+    /// Per endpoint.
+    pub endpoints: Vec<EndpointReport>,
+    /// The tlog writer's counters, if logging.
+    pub tlog: Option<TlogStats>,
+}
+
+/// The routing core.
+#[derive(Debug)]
+pub struct Hub {
+    table: &'static MessageTable,
+    router: Router,
+    dedup: Option<Dedup>,
+    tlog: Option<Tlog>,
+    endpoints: Vec<Option<Endpoint>>,
+    links: HashMap<LinkId, Link>,
+    next_link: u32,
+    targets: Vec<LinkId>,
+    woken: Vec<LinkId>,
+}
+
+impl Hub {
+    /// An empty hub; `dedup` is the de-duplication window, if any.
+    pub fn new(dedup: Option<Duration>, tlog: Option<Tlog>) -> Self {
+        Hub {
+            table: MessageTable::get(),
+            router: Router::default(),
+            dedup: dedup.map(Dedup::new),
+            tlog,
+            endpoints: Vec::new(),
+            links: HashMap::new(),
+            next_link: 0,
+            targets: Vec::new(),
+            woken: Vec::new(),
+        }
+    }
+
+    /// The dialect table, for framing.
+    pub fn table(&self) -> &'static MessageTable {
+        self.table
+    }
+
+    /// Registers an endpoint.
+    pub fn add_endpoint(&mut self, name: &str, policy: Policy, queue: QueueSettings) -> EndpointId {
+        self.endpoints.push(Some(Endpoint {
+            name: name.to_string(),
+            policy,
+            queue,
+            stats: EndpointStats::default(),
+            links: 0,
+        }));
+        EndpointId(self.endpoints.len() - 1)
+    }
+
+    /// Replaces an endpoint's policy and queue settings (config reload); live links keep their
+    /// queued frames but take the new budget.
+    pub fn set_policy(
+        &mut self,
+        ep: EndpointId,
+        policy: Policy,
+        queue: QueueSettings,
+        now: Instant,
+    ) {
+        if let Some(e) = self.endpoints[ep.0].as_mut() {
+            e.policy = policy;
+            e.queue = queue;
+        }
+        for link in self.links.values_mut().filter(|l| l.endpoint == ep.0) {
+            if let Some(q) = &mut link.queue {
+                q.set_rate(queue.rate, now);
+            }
+        }
+    }
+
+    /// Removes an endpoint and all its links.
+    pub fn remove_endpoint(&mut self, ep: EndpointId) {
+        let links: Vec<LinkId> = self
+            .links
+            .iter()
+            .filter(|(_, l)| l.endpoint == ep.0)
+            .map(|(&id, _)| id)
+            .collect();
+        for id in links {
+            self.remove_link(id);
+        }
+        self.endpoints[ep.0] = None;
+    }
+
+    fn endpoint(&mut self, ep: usize) -> &mut Endpoint {
+        self.endpoints[ep]
+            .as_mut()
+            .expect("links only exist on live endpoints")
+    }
+
+    /// Opens a link on an endpoint; `queued` links (streams) get an outgoing queue, datagram
+    /// links are written by the shell directly.
+    pub fn add_link(&mut self, ep: EndpointId, queued: bool, now: Instant) -> LinkId {
+        let id = LinkId(self.next_link);
+        self.next_link += 1;
+        let e = self.endpoint(ep.0);
+        e.links += 1;
+        let queue = queued.then(|| QosQueue::new(e.queue.capacity, e.queue.rate, now));
+        let group = e.policy.group;
+        self.links.insert(
+            id,
+            Link {
+                endpoint: ep.0,
+                queue,
+            },
+        );
+        self.router.add_link(id, group);
+        id
+    }
+
+    /// Closes a link; frames still queued for it are counted as dropped.
+    pub fn remove_link(&mut self, id: LinkId) {
+        let Some(mut link) = self.links.remove(&id) else {
+            return;
+        };
+        self.router.remove_link(id);
+        let e = self.endpoint(link.endpoint);
+        e.links -= 1;
+        if let Some(q) = &mut link.queue {
+            q.clear();
+            add_queue_drops(&mut e.stats, q);
+        }
+    }
+
+    /// Adds the counters a link's framer gathered since the last call.
+    pub fn add_framing(&mut self, id: LinkId, f: &FramingStats) {
+        if let Some(link) = self.links.get(&id) {
+            let ep = link.endpoint;
+            self.endpoint(ep).stats.add_framing(f);
+        }
+    }
+
+    /// Counts a datagram the shell could not send.
+    pub fn count_send_failed(&mut self, id: LinkId) {
+        if let Some(link) = self.links.get(&id) {
+            let ep = link.endpoint;
+            self.endpoint(ep).stats.drops.send_failed += 1;
+        }
+    }
+
+    /// Takes one received frame through policy and routing. Datagram destinations get the bytes
+    /// through `send`; stream destinations get them queued (see [`Hub::take_woken`]).
+    pub fn handle(
+        &mut self,
+        origin: LinkId,
+        frame: &Frame<'_>,
+        now: Instant,
+        wall: Duration,
+        send: &mut impl FnMut(LinkId, &[u8]),
+    ) {
+        let Some(link) = self.links.get_mut(&origin) else {
+            return;
+        };
+        let h = frame.header;
+        if h.msgid == RADIO_STATUS
+            && let Some(q) = &mut link.queue
+        {
+            q.on_radio_status(frame.payload_byte(TXBUF_OFFSET));
+        }
+        let Some(e) = self.endpoints[link.endpoint].as_mut() else {
+            return;
+        };
+        e.stats.record_source(&h, frame.bytes.len());
+        if !e.policy.filter.passes(Direction::In, &h) {
+            e.stats.drops.filtered_in += 1;
+            return;
+        }
+        if let Some(v) = &mut e.policy.verifier {
+            match v.check(frame, signing_time(wall)) {
+                Verdict::Accept => {}
+                Verdict::Unsigned => return e.stats.drops.unsigned += 1,
+                Verdict::BadSignature => return e.stats.drops.bad_signature += 1,
+                Verdict::Replay => return e.stats.drops.replay += 1,
+            }
+        }
+        if let Some(d) = &mut self.dedup
+            && d.is_duplicate(frame.bytes, now)
+        {
+            e.stats.drops.duplicate += 1;
+            return;
+        }
+        e.stats.rx_frames += 1;
+        e.stats.rx_bytes += frame.bytes.len() as u64;
+        if let Some(t) = &mut self.tlog {
+            t.record(frame, wall.as_micros() as u64, now);
+        }
+        let target = frame.target(self.table);
+        let mut targets = std::mem::take(&mut self.targets);
+        self.router
+            .route(origin, (h.sysid, h.compid), target, &mut targets);
+        for &to in &targets {
+            let Some(link) = self.links.get_mut(&to) else {
+                continue;
+            };
+            let Some(e) = self.endpoints[link.endpoint].as_mut() else {
+                continue;
+            };
+            if !e.policy.filter.passes(Direction::Out, &h) {
+                e.stats.drops.filtered_out += 1;
+                continue;
+            }
+            match &mut link.queue {
+                Some(q) => {
+                    if q.push(frame.bytes, Class::of(h.msgid)) && !self.woken.contains(&to) {
+                        self.woken.push(to);
+                    }
+                }
+                None => {
+                    e.stats.tx_frames += 1;
+                    e.stats.tx_bytes += frame.bytes.len() as u64;
+                    send(to, frame.bytes);
+                }
+            }
+        }
+        self.targets = targets;
+    }
+
+    /// Stream links that got frames queued since the last call (their writers need a wake-up).
+    pub fn take_woken(&mut self) -> std::vec::Drain<'_, LinkId> {
+        self.woken.drain(..)
+    }
+
+    /// The next frame a stream link's writer may send at `now`.
+    pub fn pop(&mut self, id: LinkId, now: Instant) -> Pop {
+        let Some(link) = self.links.get_mut(&id) else {
+            return Pop::Empty;
+        };
+        let Some(q) = &mut link.queue else {
+            return Pop::Empty;
+        };
+        let pop = q.pop(now);
+        if let Pop::Frame(f) = &pop {
+            let ep = link.endpoint;
+            let stats = &mut self.endpoint(ep).stats;
+            stats.tx_frames += 1;
+            stats.tx_bytes += f.len() as u64;
+        }
+        pop
+    }
+
+    /// Flushes the tlog (periodically and at shutdown).
+    pub fn flush_logs(&mut self) {
+        if let Some(t) = &mut self.tlog {
+            t.flush();
+        }
+    }
+
+    /// Closes the tlog (shutdown).
+    pub fn close_logs(&mut self) {
+        if let Some(t) = &mut self.tlog {
+            t.close();
+        }
+    }
+
+    /// Replaces the tlog writer (config reload).
+    pub fn set_tlog(&mut self, tlog: Option<Tlog>) {
+        self.close_logs();
+        self.tlog = tlog;
+    }
+
+    /// Replaces the de-dup window (config reload).
+    pub fn set_dedup(&mut self, window: Option<Duration>) {
+        self.dedup = window.map(Dedup::new);
+    }
+
+    /// All counters.
+    pub fn report(&self) -> Report {
+        let endpoints = self
+            .endpoints
+            .iter()
+            .enumerate()
+            .filter_map(|(i, e)| Some((i, e.as_ref()?)))
+            .map(|(i, e)| {
+                let mut stats = e.stats.snapshot();
+                let mut queued_bytes = 0;
+                for q in self.links.values().filter(|l| l.endpoint == i) {
+                    if let Some(q) = &q.queue {
+                        add_queue_drops(&mut stats, q);
+                        queued_bytes += q.queued_bytes();
+                    }
+                }
+                EndpointReport {
+                    name: e.name.clone(),
+                    links: e.links,
+                    queued_bytes,
+                    stats,
+                }
+            })
+            .collect();
+        Report {
+            endpoints,
+            tlog: self.tlog.as_ref().map(|t| t.stats),
+        }
+    }
+}
+
+fn add_queue_drops(stats: &mut EndpointStats, q: &QosQueue) {
+    let d = &mut stats.drops.queue_full;
+    d.control += q.drops.control;
+    d.protocol += q.drops.protocol;
+    d.stream += q.drops.stream;
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::filter::Rule;
+    use crate::framing::tests::{command, heartbeat};
+    use crate::framing::{StreamFramer, scan};
+    use crate::signing::Key;
+    use crate::signing::tests::sign_frame;
+
+    const DATAGRAM: QueueSettings = QueueSettings {
+        capacity: 0,
+        rate: None,
+    };
+
+    struct Fixture {
+        hub: Hub,
+        sent: Vec<(LinkId, Vec<u8>)>,
+        now: Instant,
+    }
+
+    impl Fixture {
+        fn new(dedup: Option<Duration>) -> Self {
+            Fixture {
+                hub: Hub::new(dedup, None),
+                sent: Vec::new(),
+                now: Instant::now(),
+            }
+        }
+
+        fn link(&mut self, name: &str, policy: Policy) -> LinkId {
+            let ep = self.hub.add_endpoint(name, policy, DATAGRAM);
+            self.hub.add_link(ep, false, self.now)
+        }
+
+        fn inject(&mut self, from: LinkId, bytes: &[u8]) -> Vec<LinkId> {
+            self.sent.clear();
+            let (hub, sent, now) = (&mut self.hub, &mut self.sent, self.now);
+            let wall = std::time::SystemTime::now()
+                .duration_since(std::time::UNIX_EPOCH)
+                .unwrap();
+            scan(
+                bytes,
+                true,
+                hub.table(),
+                &mut FramingStats::default(),
+                |f| {
+                    hub.handle(from, &f, now, wall, &mut |to, b| {
+                        sent.push((to, b.to_vec()))
+                    })
+                },
+            );
+            self.sent.iter().map(|(l, _)| *l).collect()
+        }
+
+        fn stats(&self, name: &str) -> EndpointStats {
+            let r = self.hub.report();
+            r.endpoints
+                .into_iter()
+                .find(|e| e.name == name)
+                .unwrap()
+                .stats
+        }
+    }
+
+    #[test]
+    fn commands_reach_the_vehicle_and_acks_only_their_station() {
+        let mut fx = Fixture::new(None);
+        let vehicle = fx.link("vehicle", Policy::default());
+        let gcs: Vec<_> = (0..3)
+            .map(|i| fx.link(&format!("gcs{i}"), Policy::default()))
+            .collect();
+        assert_eq!(fx.inject(vehicle, &heartbeat(1, 0)), gcs);
+        for (i, &g) in gcs.iter().enumerate() {
+            fx.inject(g, &heartbeat(250 + i as u8, 0));
+        }
+        assert_eq!(fx.inject(gcs[1], &command(251, (1, 1))), vec![vehicle]);
+        // The vehicle's answer addressed to station 1.
+        let ack = command(1, (251, 1));
+        assert_eq!(fx.inject(vehicle, &ack), vec![gcs[1]]);
+        assert_eq!(fx.sent[0].1, ack);
+    }
+
+    #[test]
+    fn inbound_and_outbound_filters_drop_and_count() {
+        let mut fx = Fixture::new(None);
+        let vehicle = fx.link("vehicle", Policy::default());
+        let mut out = Filter::default();
+        out.outbound.msg_id = Rule {
+            allow: vec![],
+            block: vec![0],
+        };
+        let quiet = fx.link(
+            "quiet",
+            Policy {
+                filter: out,
+                ..Default::default()
+            },
+        );
+        let mut inb = Filter::default();
+        inb.inbound.src_sys = Rule {
+            allow: vec![1],
+            block: vec![],
+        };
+        let strict = fx.link(
+            "strict",
+            Policy {
+                filter: inb,
+                ..Default::default()
+            },
+        );
+        assert_eq!(fx.inject(vehicle, &heartbeat(1, 0)), vec![strict]);
+        assert_eq!(fx.stats("quiet").drops.filtered_out, 1);
+        assert!(fx.inject(strict, &heartbeat(9, 0)).is_empty());
+        assert_eq!(fx.stats("strict").drops.filtered_in, 1);
+        assert_eq!(fx.inject(quiet, &command(9, (0, 0))), vec![vehicle, strict]);
+    }
+
+    #[test]
+    fn dedup_forwards_a_frame_from_redundant_links_once() {
+        let mut fx = Fixture::new(Some(Duration::from_millis(200)));
+        let group = |g| Policy {
+            group: Some(g),
+            ..Default::default()
+        };
+        let radio = fx.link("radio", group(1));
+        let lte = fx.link("lte", group(1));
+        let gcs = fx.link("gcs", Policy::default());
+        let hb = heartbeat(1, 5);
+        assert_eq!(fx.inject(radio, &hb), vec![gcs]);
+        assert!(fx.inject(lte, &hb).is_empty());
+        assert_eq!(fx.stats("lte").drops.duplicate, 1);
+        // Without de-dup the copy goes through again.
+        let mut plain = Fixture::new(None);
+        let (radio, lte, gcs) = (
+            plain.link("radio", group(1)),
+            plain.link("lte", group(1)),
+            plain.link("gcs", Policy::default()),
+        );
+        assert_eq!(plain.inject(radio, &hb), vec![gcs]);
+        assert_eq!(plain.inject(lte, &hb), vec![gcs]);
+    }
+
+    #[test]
+    fn signing_policy_drops_unsigned_commands_and_passes_signed_ones() {
+        let key = Key::from_passphrase("kestrel");
+        let mut fx = Fixture::new(None);
+        let vehicle = fx.link("vehicle", Policy::default());
+        let radio = fx.link(
+            "radio",
+            Policy {
+                verifier: Some(Verifier::new(key.clone(), vec![RADIO_STATUS])),
+                ..Default::default()
+            },
+        );
+        fx.inject(vehicle, &heartbeat(1, 0));
+        let cmd = command(255, (1, 1));
+        assert!(fx.inject(radio, &cmd).is_empty());
+        assert_eq!(fx.stats("radio").drops.unsigned, 1);
+        let wall = std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .unwrap();
+        let signed = sign_frame(&cmd, &key, signing_time(wall));
+        assert_eq!(fx.inject(radio, &signed), vec![vehicle]);
+        // Forwarded byte for byte, signature and all.
+        assert_eq!(fx.sent[0].1, signed);
+    }
+
+    #[test]
+    fn stream_links_queue_and_count_what_they_send() {
+        let mut fx = Fixture::new(None);
+        let vehicle = fx.link("vehicle", Policy::default());
+        let ep = fx.hub.add_endpoint(
+            "radio",
+            Policy::default(),
+            QueueSettings {
+                capacity: 4096,
+                rate: None,
+            },
+        );
+        let radio = fx.hub.add_link(ep, true, fx.now);
+        assert!(fx.inject(vehicle, &heartbeat(1, 0)).is_empty());
+        assert_eq!(fx.hub.take_woken().collect::<Vec<_>>(), vec![radio]);
+        let Pop::Frame(f) = fx.hub.pop(radio, fx.now) else {
+            panic!("queued frame")
+        };
+        assert_eq!(&*f, &heartbeat(1, 0)[..]);
+        assert_eq!(fx.stats("radio").tx_frames, 1);
+        let mut framer = StreamFramer::default();
+        let mut n = 0;
+        framer.feed(&f, fx.hub.table(), |_| n += 1);
+        assert_eq!(n, 1);
+    }
+}

@@ -1,0 +1,214 @@
+//! Routing by MAVLink's rules (mavlink devguide `routing.md`, as mavlink-router applies them):
+//! learn which (sysid, compid) live behind each link, send broadcast to every link but the
+//! origin, addressed frames only where the target lives, never back where the source lives.
+
+use std::collections::HashMap;
+use std::hash::{DefaultHasher, Hash, Hasher};
+use std::time::{Duration, Instant};
+
+/// One link of the router: a serial port, a TCP connection, a UDP client or one UDP peer.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, serde::Serialize)]
+pub struct LinkId(pub u32);
+
+/// A (system id, component id) pair.
+pub type Address = (u8, u8);
+
+#[derive(Debug)]
+struct Link {
+    id: LinkId,
+    group: Option<u32>,
+    systems: Vec<Address>,
+}
+
+impl Link {
+    fn has(&self, addr: Address) -> bool {
+        self.systems.contains(&addr)
+    }
+
+    fn has_system(&self, sysid: u8) -> bool {
+        self.systems.iter().any(|&(s, _)| s == sysid)
+    }
+}
+
+/// The routing table: links and the addresses learned behind each.
+#[derive(Debug, Default)]
+pub struct Router {
+    links: Vec<Link>,
+}
+
+impl Router {
+    /// Adds a link; links sharing a `group` are parallel paths to the same place, so traffic is
+    /// never passed between them.
+    pub fn add_link(&mut self, id: LinkId, group: Option<u32>) {
+        self.links.push(Link {
+            id,
+            group,
+            systems: Vec::new(),
+        });
+    }
+
+    /// Removes a link and everything learned behind it.
+    pub fn remove_link(&mut self, id: LinkId) {
+        self.links.retain(|l| l.id != id);
+    }
+
+    /// The addresses learned behind a link.
+    pub fn systems(&self, id: LinkId) -> &[Address] {
+        self.links
+            .iter()
+            .find(|l| l.id == id)
+            .map_or(&[], |l| &l.systems)
+    }
+
+    /// Learns `source` behind `origin` and fills `out` with the links the frame goes to.
+    pub fn route(
+        &mut self,
+        origin: LinkId,
+        source: Address,
+        target: Address,
+        out: &mut Vec<LinkId>,
+    ) {
+        out.clear();
+        let Some(from) = self.links.iter().position(|l| l.id == origin) else {
+            return;
+        };
+        if source.0 != 0 && !self.links[from].has(source) {
+            self.links[from].systems.push(source);
+        }
+        let origin_group = self.links[from].group;
+        // A component nobody has announced yet (a camera before its first heartbeat) is
+        // reached through whichever link holds its system.
+        let exact = target.1 != 0 && self.links.iter().any(|l| l.has(target));
+        for link in &self.links {
+            let same_place =
+                link.id == origin || (origin_group.is_some() && link.group == origin_group);
+            if same_place || link.has(source) {
+                continue;
+            }
+            let wanted = match target {
+                (0, _) => true,
+                (sys, 0) => link.has_system(sys),
+                addr if exact => link.has(addr),
+                (sys, _) => link.has_system(sys),
+            };
+            if wanted {
+                out.push(link.id);
+            }
+        }
+    }
+}
+
+/// Drops identical frames that arrive again within a window, as over redundant links.
+#[derive(Debug)]
+pub struct Dedup {
+    window: Duration,
+    seen: HashMap<u64, Instant>,
+    next_prune: usize,
+}
+
+impl Dedup {
+    /// A de-duplicator with the given window.
+    pub fn new(window: Duration) -> Self {
+        Dedup {
+            window,
+            seen: HashMap::new(),
+            next_prune: 1024,
+        }
+    }
+
+    /// Whether `frame` was already seen within the window; records it if not.
+    pub fn is_duplicate(&mut self, frame: &[u8], now: Instant) -> bool {
+        let mut h = DefaultHasher::new();
+        frame.hash(&mut h);
+        let key = h.finish();
+        if let Some(&at) = self.seen.get(&key)
+            && now.saturating_duration_since(at) < self.window
+        {
+            return true;
+        }
+        self.seen.insert(key, now);
+        if self.seen.len() >= self.next_prune {
+            let window = self.window;
+            self.seen
+                .retain(|_, &mut at| now.saturating_duration_since(at) < window);
+            // Prune again when the live set has doubled, so pruning stays amortised O(1).
+            self.next_prune = (self.seen.len() * 2).max(1024);
+        }
+        false
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const VEHICLE: Address = (1, 1);
+
+    fn router(links: &[(u32, Option<u32>)]) -> Router {
+        let mut r = Router::default();
+        for &(id, g) in links {
+            r.add_link(LinkId(id), g);
+        }
+        r
+    }
+
+    fn route(r: &mut Router, origin: u32, src: Address, target: Address) -> Vec<u32> {
+        let mut out = Vec::new();
+        r.route(LinkId(origin), src, target, &mut out);
+        out.into_iter().map(|l| l.0).collect()
+    }
+
+    #[test]
+    fn broadcast_goes_everywhere_but_the_origin() {
+        let mut r = router(&[(0, None), (1, None), (2, None)]);
+        assert_eq!(route(&mut r, 0, VEHICLE, (0, 0)), vec![1, 2]);
+    }
+
+    #[test]
+    fn addressed_frames_go_only_where_the_target_lives() {
+        let mut r = router(&[(0, None), (1, None), (2, None)]);
+        route(&mut r, 0, VEHICLE, (0, 0));
+        route(&mut r, 1, (255, 190), (0, 0));
+        route(&mut r, 2, (254, 190), (0, 0));
+        assert_eq!(route(&mut r, 1, (255, 190), (1, 1)), vec![0]);
+        assert_eq!(route(&mut r, 0, VEHICLE, (254, 190)), vec![2]);
+        assert_eq!(route(&mut r, 0, VEHICLE, (254, 0)), vec![2]);
+        // A component not yet heard from is reached through its system's link.
+        assert_eq!(route(&mut r, 1, (255, 190), (1, 100)), vec![0]);
+        // Nobody has system 7: nowhere.
+        assert!(route(&mut r, 1, (255, 190), (7, 1)).is_empty());
+    }
+
+    #[test]
+    fn never_sends_a_frame_back_where_its_source_lives() {
+        let mut r = router(&[(0, None), (1, None)]);
+        route(&mut r, 0, VEHICLE, (0, 0));
+        // The vehicle's own frame echoed in by a misconfigured peer on link 1 stops there.
+        assert!(route(&mut r, 1, VEHICLE, (0, 0)).is_empty());
+    }
+
+    #[test]
+    fn groups_are_not_bridged_to_each_other() {
+        let mut r = router(&[(0, Some(1)), (1, Some(1)), (2, None)]);
+        assert_eq!(route(&mut r, 0, VEHICLE, (0, 0)), vec![2]);
+    }
+
+    #[test]
+    fn removed_links_forget_what_they_learned() {
+        let mut r = router(&[(0, None), (1, None)]);
+        route(&mut r, 1, (255, 190), (0, 0));
+        r.remove_link(LinkId(1));
+        assert!(r.systems(LinkId(1)).is_empty());
+        assert!(route(&mut r, 0, VEHICLE, (255, 190)).is_empty());
+    }
+
+    #[test]
+    fn dedup_drops_repeats_inside_the_window_only() {
+        let t0 = Instant::now();
+        let mut d = Dedup::new(Duration::from_millis(100));
+        assert!(!d.is_duplicate(b"abc", t0));
+        assert!(d.is_duplicate(b"abc", t0 + Duration::from_millis(50)));
+        assert!(!d.is_duplicate(b"abd", t0 + Duration::from_millis(50)));
+        assert!(!d.is_duplicate(b"abc", t0 + Duration::from_millis(150)));
+    }
+}

@@ -1,0 +1,169 @@
+//! Counters per endpoint and per source (sysid, compid) behind it, and their two renderings: a
+//! line per endpoint for logs and a JSON document for the stats socket.
+
+use std::collections::BTreeMap;
+
+use serde::Serialize;
+
+use crate::framing::{FramingStats, Header};
+use crate::qos::QueueDrops;
+
+/// Frames dropped at an endpoint, by reason.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize)]
+pub struct Drops {
+    /// Blocked by the endpoint's inbound filter.
+    pub filtered_in: u64,
+    /// Blocked by the endpoint's outbound filter.
+    pub filtered_out: u64,
+    /// Unsigned where the signing policy requires a signature.
+    pub unsigned: u64,
+    /// Signature did not match the key.
+    pub bad_signature: u64,
+    /// Signature timestamp replayed or stale.
+    pub replay: u64,
+    /// The same frame already arrived over another link within the de-dup window.
+    pub duplicate: u64,
+    /// Dropped from the outgoing queue (full), by class.
+    pub queue_full: QueueDrops,
+    /// Queued for a link that then went down.
+    pub link_down: u64,
+    /// The socket refused a datagram (its send buffer was full).
+    pub send_failed: u64,
+}
+
+/// Counters of one source seen at one endpoint.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize)]
+pub struct SourceStats {
+    /// Frames received from it.
+    pub frames: u64,
+    /// Bytes received from it.
+    pub bytes: u64,
+    /// Frames missing according to its sequence numbers.
+    pub seq_lost: u64,
+    #[serde(skip)]
+    last_seq: Option<u8>,
+}
+
+impl SourceStats {
+    fn record(&mut self, seq: u8, len: usize) {
+        self.frames += 1;
+        self.bytes += len as u64;
+        if let Some(last) = self.last_seq {
+            self.seq_lost += u64::from(seq.wrapping_sub(last).wrapping_sub(1));
+        }
+        self.last_seq = Some(seq);
+    }
+}
+
+/// Everything counted at one endpoint, all its links together.
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct EndpointStats {
+    /// Frames received and accepted for routing.
+    pub rx_frames: u64,
+    /// Bytes of those frames.
+    pub rx_bytes: u64,
+    /// Frames sent.
+    pub tx_frames: u64,
+    /// Bytes sent.
+    pub tx_bytes: u64,
+    /// What framing found in the bytes received.
+    pub framing: FramingStats,
+    /// Drops by reason.
+    pub drops: Drops,
+    /// Per source, keyed "sysid/compid".
+    pub sources: BTreeMap<String, SourceStats>,
+    #[serde(skip)]
+    by_source: BTreeMap<(u8, u8), SourceStats>,
+}
+
+impl EndpointStats {
+    /// Counts a frame received from a source behind this endpoint (before any policy).
+    pub fn record_source(&mut self, h: &Header, len: usize) {
+        self.by_source
+            .entry((h.sysid, h.compid))
+            .or_default()
+            .record(h.seq, len);
+    }
+
+    /// Adds framing counters gathered by a link's framer.
+    pub fn add_framing(&mut self, f: &FramingStats) {
+        self.framing.frames += f.frames;
+        self.framing.frame_bytes += f.frame_bytes;
+        self.framing.crc_errors += f.crc_errors;
+        self.framing.unknown_ids += f.unknown_ids;
+        self.framing.garbage_bytes += f.garbage_bytes;
+    }
+
+    /// A copy fit for rendering, with the per-source table keyed by text.
+    pub fn snapshot(&self) -> EndpointStats {
+        let mut s = self.clone();
+        s.sources = self
+            .by_source
+            .iter()
+            .map(|(&(sys, comp), v)| (format!("{sys}/{comp}"), *v))
+            .collect();
+        s
+    }
+
+    /// The per-source counters of `(sysid, compid)`.
+    pub fn source(&self, sysid: u8, compid: u8) -> Option<&SourceStats> {
+        self.by_source.get(&(sysid, compid))
+    }
+
+    /// One log line.
+    pub fn line(&self, name: &str, links: usize) -> String {
+        let d = &self.drops;
+        format!(
+            "{name}: links={links} rx={}f/{}B tx={}f/{}B crc_err={} unknown_id={} garbage={}B seq_lost={} \
+             drop[filter_in={} filter_out={} unsigned={} bad_sig={} replay={} dup={} queue_full={} link_down={} send_failed={}]",
+            self.rx_frames,
+            self.rx_bytes,
+            self.tx_frames,
+            self.tx_bytes,
+            self.framing.crc_errors,
+            self.framing.unknown_ids,
+            self.framing.garbage_bytes,
+            self.by_source.values().map(|s| s.seq_lost).sum::<u64>(),
+            d.filtered_in,
+            d.filtered_out,
+            d.unsigned,
+            d.bad_signature,
+            d.replay,
+            d.duplicate,
+            d.queue_full.total(),
+            d.link_down,
+            d.send_failed,
+        )
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::framing::Version;
+
+    #[test]
+    fn sequence_gaps_count_missing_frames_across_wraparound() {
+        let mut s = EndpointStats::default();
+        let mut h = Header {
+            version: Version::V2,
+            payload_len: 0,
+            seq: 0,
+            sysid: 1,
+            compid: 1,
+            msgid: 0,
+            signed: false,
+            known: true,
+        };
+        for seq in [250u8, 251, 254, 255, 2] {
+            h.seq = seq;
+            s.record_source(&h, 12);
+        }
+        let src = s.source(1, 1).unwrap();
+        assert_eq!(src.frames, 5);
+        assert_eq!(src.seq_lost, 4);
+        let json = serde_json::to_value(s.snapshot()).unwrap();
+        assert_eq!(json["sources"]["1/1"]["seq_lost"], 4);
+        assert!(s.line("radio", 1).contains("seq_lost=4"));
+    }
+}
