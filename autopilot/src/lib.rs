@@ -1,1 +1,6 @@
-//! Kestrel's autopilot core (not built yet: see README "What is not built yet").
+//! Kestrel's autopilot core (in progress): parameters, gain design, motor line and mixer.
+
+pub mod design;
+pub mod mixer;
+pub mod motor;
+pub mod params;

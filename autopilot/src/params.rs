@@ -1,0 +1,282 @@
+//! The parameter table (DESIGN §7): every gain, limit and constant of the core, by name.
+//!
+//! One table, in a stable index order (new parameters go at the end of their group only before
+//! a release; the index is what MAVLink's PARAM_VALUE reports). Names are at most 16 characters,
+//! ArduPilot's where the meaning is the same, in ArduPilot's units then (cm/s, centidegrees).
+//! Defaults describe the default airframe (airframe-notes §1); the attitude and altitude gains
+//! are computed from it by pole placement ([`crate::design`]).
+
+use crate::design::{self, AxisGains};
+use thiserror::Error;
+
+/// One parameter's definition.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ParamDef {
+    /// MAVLink name, at most 16 characters.
+    pub name: &'static str,
+    /// Value at boot.
+    pub default: f64,
+    /// Smallest accepted value.
+    pub min: f64,
+    /// Largest accepted value.
+    pub max: f64,
+    /// Unit as shown to the user ("" for dimensionless).
+    pub unit: &'static str,
+    /// One-line description.
+    pub doc: &'static str,
+}
+
+const MASS: f64 = 1.295;
+const GRAVITY: f64 = 9.81;
+const IXX: f64 = 15.19e-3;
+const IYY: f64 = 15.06e-3;
+const IZZ: f64 = 28.37e-3;
+const TAU_M: f64 = 0.26;
+const ROLL: AxisGains = design::modified_pid(IXX, TAU_M, design::ROLL_PITCH_POLES);
+const PITCH: AxisGains = design::modified_pid(IYY, TAU_M, design::ROLL_PITCH_POLES);
+const YAW: AxisGains = design::modified_pid(IZZ, TAU_M, design::YAW_POLES);
+const ALT: AxisGains = design::modified_pid(MASS, TAU_M, design::ALTITUDE_POLES);
+
+macro_rules! param_table {
+    ($( $id:ident = $name:literal, $default:expr, $min:expr, $max:expr, $unit:literal, $doc:literal; )*) => {
+        /// Identifies a parameter; `id as usize` is its index in [`TABLE`].
+        #[derive(Debug, Clone, Copy, PartialEq, Eq)]
+        pub enum Id {
+            $( #[doc = $doc] $id, )*
+        }
+
+        /// Every parameter, in index order.
+        pub const TABLE: &[ParamDef] = &[
+            $( ParamDef { name: $name, default: $default, min: $min, max: $max, unit: $unit, doc: $doc }, )*
+        ];
+    };
+}
+
+param_table! {
+    SysidThismav = "SYSID_THISMAV", 1.0, 1.0, 255.0, "", "MAVLink system id of this vehicle";
+    FrameClass = "FRAME_CLASS", 1.0, 1.0, 1.0, "", "Frame class: 1 quad (the only one built)";
+    FrameType = "FRAME_TYPE", 1.0, 1.0, 1.0, "", "Frame type: 1 X (ArduPilot Quad-X motor order)";
+    SchedLoopRate = "SCHED_LOOP_RATE", 400.0, 50.0, 2000.0, "Hz", "Control loop rate the core is stepped at";
+    FsGcsEnable = "FS_GCS_ENABLE", 0.0, 0.0, 7.0, "", "GCS failsafe: 0 off, otherwise LAND on loss of the GCS";
+    FsGcsTimeout = "FS_GCS_TIMEOUT", 5.0, 2.0, 120.0, "s", "Silence from the GCS before its failsafe triggers";
+    GuidOptions = "GUID_OPTIONS", 0.0, 0.0, 65535.0, "", "GUIDED options bitmask; bit 3 (8): attitude-target thrust is collective thrust, not climb rate";
+    GuidTimeout = "GUID_TIMEOUT", 3.0, 0.1, 5.0, "s", "Attitude target age after which GUIDED holds level at the current thrust";
+    LandSpeed = "LAND_SPEED", 50.0, 30.0, 200.0, "cm/s", "Descent rate in LAND";
+    LandDetTime = "LAND_DET_TIME", 1.0, 0.2, 5.0, "s", "Time on the ground (no descent at minimum thrust) before LAND disarms";
+    AngleMax = "ANGLE_MAX", 3000.0, 1000.0, 8000.0, "cdeg", "Largest lean angle the pilot sticks command";
+    PilotYRate = "PILOT_Y_RATE", 90.0, 1.0, 500.0, "deg/s", "Yaw rate at full yaw stick";
+    PilotSpeedUp = "PILOT_SPEED_UP", 250.0, 50.0, 500.0, "cm/s", "ALT_HOLD climb rate at full throttle";
+    PilotSpeedDn = "PILOT_SPEED_DN", 150.0, 50.0, 500.0, "cm/s", "ALT_HOLD descent rate at zero throttle";
+    ThrDz = "THR_DZ", 100.0, 0.0, 300.0, "PWM", "ALT_HOLD throttle dead band around mid stick (of 1000)";
+    WpnavSpeedUp = "WPNAV_SPEED_UP", 250.0, 10.0, 1000.0, "cm/s", "GUIDED climb rate at attitude-target thrust 1";
+    WpnavSpeedDn = "WPNAV_SPEED_DN", 150.0, 10.0, 500.0, "cm/s", "GUIDED descent rate at attitude-target thrust 0";
+    VehMass = "VEH_MASS", MASS, 0.1, 20.0, "kg", "Take-off mass";
+    VehGravity = "VEH_GRAVITY", GRAVITY, 9.7, 9.9, "m/s/s", "Local gravity";
+    VehIxx = "VEH_IXX", IXX, 1e-4, 1.0, "kg m^2", "Roll inertia";
+    VehIyy = "VEH_IYY", IYY, 1e-4, 1.0, "kg m^2", "Pitch inertia";
+    VehIzz = "VEH_IZZ", IZZ, 1e-4, 1.0, "kg m^2", "Yaw inertia";
+    VehArm = "VEH_ARM", 0.267, 0.05, 2.0, "m", "Centre-to-motor distance (X frame, motors at 45 deg)";
+    MotKt = "MOT_KT", 1.52e-5, 1e-7, 1e-3, "N s^2/rad^2", "Rotor thrust factor (thrust = KT * omega^2)";
+    MotKq = "MOT_KQ", 2.48e-7, 1e-9, 1e-4, "N m s^2/rad^2", "Rotor drag-torque factor (torque = KQ * omega^2)";
+    MotTau = "MOT_TAU", TAU_M, 0.005, 1.0, "s", "Motor time constant of eq. (21)";
+    MotOmsqSlope = "MOT_OMSQ_SLOPE", 562.5, 1.0, 1e4, "(rad/s)^2/us", "a_Omega of the motor line omega^2 = a * PWM - b (eq. 16)";
+    MotOmsqOffset = "MOT_OMSQ_OFFSET", 562_500.0, 0.0, 1e7, "(rad/s)^2", "b_Omega of the motor line (eq. 16)";
+    MotPwmMin = "MOT_PWM_MIN", 1000.0, 800.0, 1500.0, "us", "PWM sent to every motor while disarmed; bottom of the PWM range";
+    MotPwmMax = "MOT_PWM_MAX", 2000.0, 1500.0, 2200.0, "us", "Top of the PWM range";
+    MotPwmIdle = "MOT_PWM_IDLE", 1071.0, 1000.0, 1500.0, "us", "Least PWM while armed: idle near 200 rad/s, above the ESC start (1050 us)";
+    MotOmegaMax = "MOT_OMEGA_MAX", 750.0, 10.0, 5000.0, "rad/s", "Largest rotor speed";
+    AtcLaw = "ATC_LAW", 0.0, 0.0, 1.0, "", "Attitude law: 0 modified PID of eq. (23), 1 classical PID (D on the error, no D2)";
+    AtcAccFltHz = "ATC_ACC_FLT_HZ", 100.0, 1.0, 1000.0, "Hz", "Low-pass cut-off of the angular-acceleration estimate fed to the D2 term";
+    AtcRllKp = "ATC_RLL_KP", ROLL.kp, 0.0, 5000.0, "N m/rad", "Roll proportional gain";
+    AtcRllKi = "ATC_RLL_KI", ROLL.ki, 0.0, 50000.0, "N m/rad/s", "Roll integral gain";
+    AtcRllKd = "ATC_RLL_KD", ROLL.kd, 0.0, 500.0, "N m s/rad", "Roll gain on the measured rate";
+    AtcRllKd2 = "ATC_RLL_KD2", ROLL.kd2, 0.0, 50.0, "N m s^2/rad", "Roll gain on the measured angular acceleration";
+    AtcRllImax = "ATC_RLL_IMAX", 0.5, 0.0, 10.0, "N m", "Roll integrator limit";
+    AtcRllTmax = "ATC_RLL_TMAX", 3.0, 0.01, 20.0, "N m", "Roll torque command limit";
+    AtcRllSpw = "ATC_RLL_SPW", 1.0, 0.0, 1.0, "", "Roll set-point weight on P (1: the paper's law)";
+    AtcRllFf = "ATC_RLL_FF", 0.75, 0.0, 1.0, "", "Roll feed-forward share of the hover authority (0: off, feedback only)";
+    AtcPitKp = "ATC_PIT_KP", PITCH.kp, 0.0, 5000.0, "N m/rad", "Pitch proportional gain";
+    AtcPitKi = "ATC_PIT_KI", PITCH.ki, 0.0, 50000.0, "N m/rad/s", "Pitch integral gain";
+    AtcPitKd = "ATC_PIT_KD", PITCH.kd, 0.0, 500.0, "N m s/rad", "Pitch gain on the measured rate";
+    AtcPitKd2 = "ATC_PIT_KD2", PITCH.kd2, 0.0, 50.0, "N m s^2/rad", "Pitch gain on the measured angular acceleration";
+    AtcPitImax = "ATC_PIT_IMAX", 0.5, 0.0, 10.0, "N m", "Pitch integrator limit";
+    AtcPitTmax = "ATC_PIT_TMAX", 3.0, 0.01, 20.0, "N m", "Pitch torque command limit";
+    AtcPitSpw = "ATC_PIT_SPW", 1.0, 0.0, 1.0, "", "Pitch set-point weight on P (1: the paper's law)";
+    AtcPitFf = "ATC_PIT_FF", 0.75, 0.0, 1.0, "", "Pitch feed-forward share of the hover authority (0: off)";
+    AtcYawKp = "ATC_YAW_KP", YAW.kp, 0.0, 5000.0, "N m/rad", "Yaw proportional gain";
+    AtcYawKi = "ATC_YAW_KI", YAW.ki, 0.0, 50000.0, "N m/rad/s", "Yaw integral gain";
+    AtcYawKd = "ATC_YAW_KD", YAW.kd, 0.0, 500.0, "N m s/rad", "Yaw gain on the measured rate";
+    AtcYawKd2 = "ATC_YAW_KD2", YAW.kd2, 0.0, 50.0, "N m s^2/rad", "Yaw gain on the measured angular acceleration";
+    AtcYawImax = "ATC_YAW_IMAX", 0.08, 0.0, 10.0, "N m", "Yaw integrator limit";
+    AtcYawTmax = "ATC_YAW_TMAX", 0.3, 0.01, 20.0, "N m", "Yaw torque command limit";
+    AtcYawSpw = "ATC_YAW_SPW", 1.0, 0.0, 1.0, "", "Yaw set-point weight on P (1: the paper's law)";
+    AtcYawFf = "ATC_YAW_FF", 0.75, 0.0, 1.0, "", "Yaw feed-forward share of the hover authority (0: off)";
+    AltKp = "ALT_KP", ALT.kp, 0.0, 5000.0, "N/m", "Altitude proportional gain";
+    AltKi = "ALT_KI", ALT.ki, 0.0, 5000.0, "N/m/s", "Altitude integral gain";
+    AltKd = "ALT_KD", ALT.kd, 0.0, 500.0, "N s/m", "Altitude gain on the measured climb rate";
+    AltKd2 = "ALT_KD2", ALT.kd2, 0.0, 50.0, "N s^2/m", "Altitude gain on the measured vertical acceleration";
+    AltImax = "ALT_IMAX", 4.0, 0.0, 50.0, "N", "Altitude integrator limit";
+    AltTmax = "ALT_TMAX", 12.0, 0.1, 100.0, "N", "Altitude thrust-correction limit";
+    AltLeash = "ALT_LEASH", 1.0, 0.1, 10.0, "m", "Largest lead of the height target over the height (climb-rate modes)";
+    AltEstTc = "ALT_EST_TC", 1.0, 0.05, 20.0, "s", "Time constant of the baro/accelerometer height filter";
+    EstTruth = "EST_TRUTH", 0.0, 0.0, 1.0, "", "1: control on the simulator's true state when it is given (controller-only studies)";
+    EstKpAcc = "EST_KP_ACC", 0.5, 0.0, 20.0, "1/s", "Estimator: attitude correction gain from the accelerometer";
+    EstKiBias = "EST_KI_BIAS", 0.05, 0.0, 5.0, "1/s^2", "Estimator: gyro-bias learning gain";
+    EstKpMag = "EST_KP_MAG", 0.5, 0.0, 20.0, "1/s", "Estimator: heading correction gain from the magnetometer";
+    CompassDec = "COMPASS_DEC", -0.037_02, -std::f64::consts::PI, std::f64::consts::PI, "rad", "Magnetic declination at the flying site";
+}
+
+/// Why a parameter write was refused.
+#[derive(Debug, Clone, PartialEq, Error)]
+pub enum ParamError {
+    /// No parameter has that name.
+    #[error("no parameter named {0:?}")]
+    Unknown(String),
+    /// NaN or infinite.
+    #[error("{name}: {value} is not a finite number")]
+    NotFinite {
+        /// The parameter.
+        name: &'static str,
+        /// The refused value.
+        value: f64,
+    },
+    /// Outside the parameter's range.
+    #[error("{name}: {value} is outside {min}..={max} {unit}")]
+    OutOfRange {
+        /// The parameter.
+        name: &'static str,
+        /// The refused value.
+        value: f64,
+        /// Smallest accepted value.
+        min: f64,
+        /// Largest accepted value.
+        max: f64,
+        /// Unit.
+        unit: &'static str,
+    },
+}
+
+/// Current values of every parameter in [`TABLE`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct Params {
+    values: Vec<f64>,
+}
+
+impl Default for Params {
+    fn default() -> Self {
+        Params {
+            values: TABLE.iter().map(|d| d.default).collect(),
+        }
+    }
+}
+
+impl Params {
+    /// Value of a parameter by id.
+    pub fn get(&self, id: Id) -> f64 {
+        self.values[id as usize]
+    }
+
+    /// Index and definition of a parameter by name (exact, case-sensitive like MAVLink).
+    pub fn lookup(name: &str) -> Option<(usize, &'static ParamDef)> {
+        TABLE.iter().enumerate().find(|(_, d)| d.name == name)
+    }
+
+    /// Value of a parameter by name.
+    pub fn get_by_name(&self, name: &str) -> Option<f64> {
+        Self::lookup(name).map(|(i, _)| self.values[i])
+    }
+
+    /// Definition and value at an index, in table order.
+    pub fn by_index(&self, index: usize) -> Option<(&'static ParamDef, f64)> {
+        TABLE.get(index).map(|d| (d, self.values[index]))
+    }
+
+    /// Number of parameters.
+    pub fn len(&self) -> usize {
+        self.values.len()
+    }
+
+    /// Always false: the table is never empty (clippy's pair for `len`).
+    pub fn is_empty(&self) -> bool {
+        self.values.is_empty()
+    }
+
+    /// Set a parameter by name; refuses unknown names, non-finite and out-of-range values and
+    /// then keeps the old value.
+    pub fn set(&mut self, name: &str, value: f64) -> Result<(), ParamError> {
+        let (index, def) =
+            Self::lookup(name).ok_or_else(|| ParamError::Unknown(name.to_owned()))?;
+        if !value.is_finite() {
+            return Err(ParamError::NotFinite {
+                name: def.name,
+                value,
+            });
+        }
+        if value < def.min || value > def.max {
+            return Err(ParamError::OutOfRange {
+                name: def.name,
+                value,
+                min: def.min,
+                max: def.max,
+                unit: def.unit,
+            });
+        }
+        self.values[index] = value;
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn names_are_unique_short_and_defaults_in_range() {
+        for (i, d) in TABLE.iter().enumerate() {
+            assert!(
+                d.name.len() <= 16,
+                "{} is longer than 16 characters",
+                d.name
+            );
+            assert!(
+                d.min <= d.default && d.default <= d.max,
+                "{} default out of range",
+                d.name
+            );
+            assert!(
+                TABLE[..i].iter().all(|o| o.name != d.name),
+                "{} twice",
+                d.name
+            );
+        }
+    }
+
+    #[test]
+    fn ids_index_the_table() {
+        let p = Params::default();
+        assert_eq!(TABLE[Id::GuidTimeout as usize].name, "GUID_TIMEOUT");
+        assert_eq!(p.get(Id::LandSpeed), 50.0);
+        assert_eq!(p.get_by_name("ATC_RLL_KP"), Some(p.get(Id::AtcRllKp)));
+        assert_eq!(TABLE[Id::CompassDec as usize].name, "COMPASS_DEC");
+    }
+
+    #[test]
+    fn refused_writes_keep_the_old_value() {
+        let mut p = Params::default();
+        let before = p.get(Id::AtcRllKp);
+        assert!(matches!(
+            p.set("ATC_RLL_KP", f64::NAN),
+            Err(ParamError::NotFinite { .. })
+        ));
+        assert!(matches!(
+            p.set("ATC_RLL_KP", -1.0),
+            Err(ParamError::OutOfRange { .. })
+        ));
+        assert!(matches!(p.set("NO_SUCH", 1.0), Err(ParamError::Unknown(_))));
+        assert_eq!(p.get(Id::AtcRllKp), before);
+        let err = p.set("LAND_SPEED", 1000.0).unwrap_err().to_string();
+        assert!(err.contains("LAND_SPEED") && err.contains("cm/s"), "{err}");
+        p.set("LAND_SPEED", 80.0).unwrap();
+        assert_eq!(p.get(Id::LandSpeed), 80.0);
+    }
+}
