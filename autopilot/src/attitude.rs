@@ -1,0 +1,125 @@
+//! The attitude controller: per axis a feed-forward profile and the modified PID of eq. (23),
+//! giving the torque demands U2..U4 (N m, FRD) for the mixer.
+//!
+//! Angles are Euler roll, pitch, yaw (ZYX, body→NED) and the measured output's derivatives are
+//! the body rates and their filtered derivative: the small-angle map of eq. (4), as in the paper.
+
+use crate::estimator::wrap_pi;
+use crate::filter::Derivative;
+use crate::pid::{Measured, Pid, PidConfig, PidTerms};
+use crate::profile::{AxisModel, Profile};
+use nalgebra::{UnitQuaternion, Vector3};
+
+/// Roll, pitch, yaw: the index used in every per-axis array.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Axis {
+    /// Roll (about body x).
+    Roll = 0,
+    /// Pitch (about body y).
+    Pitch = 1,
+    /// Yaw (about body z).
+    Yaw = 2,
+}
+
+impl Axis {
+    /// All three, in index order.
+    pub const ALL: [Axis; 3] = [Axis::Roll, Axis::Pitch, Axis::Yaw];
+}
+
+/// Tuning of one axis.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct AxisConfig {
+    /// The PID.
+    pub pid: PidConfig,
+    /// Model and authority share used by the feed-forward profile (u_max 0: feedback only).
+    pub model: AxisModel,
+}
+
+/// Tuning of the controller.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct AttitudeConfig {
+    /// Roll, pitch, yaw.
+    pub axes: [AxisConfig; 3],
+    /// Cut-off of the angular-acceleration estimate ÿ, Hz.
+    pub accel_hz: f64,
+}
+
+/// What the attitude loop follows this step.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct AttitudeDemand {
+    /// Target roll, pitch, yaw, rad.
+    pub euler: [f64; 3],
+    /// Extra body-rate reference (rad/s) from an attitude target, if any.
+    pub body_rates: Option<Vector3<f64>>,
+}
+
+/// State of the three axes.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct AttitudeController {
+    pids: [Pid; 3],
+    profiles: Option<[Profile; 3]>,
+    accel: [Derivative; 3],
+    reference: [f64; 3],
+}
+
+/// Euler angles (roll, pitch, yaw) of an attitude.
+pub fn euler(q: &UnitQuaternion<f64>) -> [f64; 3] {
+    let (r, p, y) = q.euler_angles();
+    [r, p, y]
+}
+
+impl AttitudeController {
+    /// Terms of the last step per axis.
+    pub fn terms(&self, axis: Axis) -> PidTerms {
+        self.pids[axis as usize].terms()
+    }
+
+    /// The reference angles (profile output) of the last step, rad.
+    pub fn reference(&self) -> [f64; 3] {
+        self.reference
+    }
+
+    /// Forget all state: the next step starts its profiles from the measured attitude.
+    pub fn reset(&mut self) {
+        *self = AttitudeController::default();
+    }
+
+    /// Torque demand (N m, FRD) for one step at time `now` (s).
+    #[allow(clippy::too_many_arguments)]
+    pub fn update(
+        &mut self,
+        cfg: &AttitudeConfig,
+        now: f64,
+        demand: &AttitudeDemand,
+        attitude: &UnitQuaternion<f64>,
+        rates: &Vector3<f64>,
+        dt: f64,
+        hold_integrator: bool,
+    ) -> Vector3<f64> {
+        let measured = euler(attitude);
+        let profiles = self
+            .profiles
+            .get_or_insert_with(|| measured.map(Profile::at_rest));
+        let mut torque = Vector3::zeros();
+        for axis in Axis::ALL {
+            let i = axis as usize;
+            let c = &cfg.axes[i];
+            let profile = &mut profiles[i];
+            let delta = wrap_pi(demand.euler[i] - profile.target());
+            if delta != 0.0 {
+                profile.retarget(now, demand.euler[i], delta, &c.model);
+            }
+            let mut sp = profile.sample(now, measured[i], wrap_pi, &c.model);
+            self.reference[i] = wrap_pi(measured[i] + sp.error);
+            if let Some(w) = demand.body_rates {
+                sp.rate += w[i];
+            }
+            let y = Measured {
+                rate: rates[i],
+                accel: self.accel[i].update(rates[i], dt, cfg.accel_hz),
+            };
+            torque[i] = self.pids[i].update(&c.pid, &sp, &y, dt, hold_integrator);
+        }
+        torque
+    }
+}

@@ -1,0 +1,104 @@
+//! Flight modes (ArduCopter numbers, DESIGN §5) and pilot input.
+
+use thiserror::Error;
+
+/// A flight mode; the discriminant is ArduCopter's custom mode number.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Mode {
+    /// Attitude from the sticks, direct throttle.
+    Stabilize = 0,
+    /// Attitude from the sticks, throttle commands climb rate around a held altitude.
+    AltHold = 2,
+    /// Follows attitude targets (SET_ATTITUDE_TARGET).
+    Guided = 4,
+    /// Level, descend at LAND_SPEED, disarm on touchdown.
+    Land = 9,
+    /// Follows attitude targets without a position estimate.
+    GuidedNoGps = 20,
+}
+
+/// A mode number the core does not implement.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Error)]
+#[error("mode {0} is not supported (STABILIZE 0, ALT_HOLD 2, GUIDED 4, LAND 9, GUIDED_NOGPS 20)")]
+pub struct UnknownMode(pub u32);
+
+impl TryFrom<u32> for Mode {
+    type Error = UnknownMode;
+    fn try_from(n: u32) -> Result<Mode, UnknownMode> {
+        Ok(match n {
+            0 => Mode::Stabilize,
+            2 => Mode::AltHold,
+            4 => Mode::Guided,
+            9 => Mode::Land,
+            20 => Mode::GuidedNoGps,
+            _ => return Err(UnknownMode(n)),
+        })
+    }
+}
+
+impl Mode {
+    /// ArduCopter's custom mode number.
+    pub fn number(self) -> u32 {
+        self as u32
+    }
+
+    /// ArduCopter's name for the mode.
+    pub fn name(self) -> &'static str {
+        match self {
+            Mode::Stabilize => "STABILIZE",
+            Mode::AltHold => "ALT_HOLD",
+            Mode::Guided => "GUIDED",
+            Mode::Land => "LAND",
+            Mode::GuidedNoGps => "GUIDED_NOGPS",
+        }
+    }
+
+    /// Modes that follow attitude targets.
+    pub fn is_guided(self) -> bool {
+        matches!(self, Mode::Guided | Mode::GuidedNoGps)
+    }
+}
+
+/// Normalised pilot sticks (RC override or a joystick via the shell).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PilotInput {
+    /// Roll stick, −1 (left) … 1 (right): ±ANGLE_MAX.
+    pub roll: f64,
+    /// Pitch stick, −1 (nose down) … 1 (nose up): ±ANGLE_MAX.
+    pub pitch: f64,
+    /// Yaw stick, −1 … 1: ±PILOT_Y_RATE.
+    pub yaw_rate: f64,
+    /// Throttle, 0 … 1 (STABILIZE: share of full thrust; ALT_HOLD: 0.5 holds altitude).
+    pub throttle: f64,
+}
+
+impl Default for PilotInput {
+    fn default() -> Self {
+        PilotInput {
+            roll: 0.0,
+            pitch: 0.0,
+            yaw_rate: 0.0,
+            throttle: 0.0,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn numbers_round_trip_and_unknown_ones_are_refused() {
+        for m in [
+            Mode::Stabilize,
+            Mode::AltHold,
+            Mode::Guided,
+            Mode::Land,
+            Mode::GuidedNoGps,
+        ] {
+            assert_eq!(Mode::try_from(m.number()), Ok(m));
+        }
+        assert_eq!(Mode::try_from(1), Err(UnknownMode(1)));
+        assert_eq!(Mode::GuidedNoGps.number(), 20);
+    }
+}

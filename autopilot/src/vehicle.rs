@@ -1,0 +1,586 @@
+//! The vehicle: modes, arming, the estimator and the loops stepped with explicit time.
+
+use crate::altitude::{AltitudeConfig, AltitudeController, HeightEstimator, ThrustDemand};
+use crate::attitude::{
+    AttitudeConfig, AttitudeController, AttitudeDemand, Axis, AxisConfig, euler,
+};
+use crate::design::AxisGains;
+use crate::estimator::{Estimator, EstimatorConfig, Health, wrap_pi};
+use crate::mixer::Mixer;
+use crate::modes::{Mode, PilotInput};
+use crate::motor::MotorLine;
+use crate::params::{Id, ParamError, Params};
+use crate::pid::{Law, PidConfig, PidTerms};
+use crate::profile::AxisModel;
+use crate::sensors::{Micros, MotorOutputs, SensorInputs};
+use nalgebra::{UnitQuaternion, Vector3};
+use thiserror::Error;
+
+/// GUID_OPTIONS bit 3: the attitude target's thrust is collective thrust, not climb rate.
+const GUID_OPTION_THRUST: u32 = 1 << 3;
+
+/// An attitude target (SET_ATTITUDE_TARGET) for GUIDED and GUIDED_NOGPS.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct AttitudeTarget {
+    /// Desired attitude body→NED.
+    pub attitude: UnitQuaternion<f64>,
+    /// Body-rate reference added to the rate terms, rad/s.
+    pub body_rates: Option<Vector3<f64>>,
+    /// 0…1: climb rate by default (0.5 holds, 0 descends at WPNAV_SPEED_DN, 1 climbs at
+    /// WPNAV_SPEED_UP); with GUID_OPTIONS bit 3 the share of full collective thrust.
+    pub thrust: f64,
+}
+
+/// Why arming was refused.
+#[derive(Debug, Clone, Copy, PartialEq, Error)]
+pub enum ArmError {
+    /// LAND cannot be armed in.
+    #[error("cannot arm in {}", .0.name())]
+    Mode(Mode),
+    /// No attitude estimate to fly on (no gyro, or never saw gravity).
+    #[error("attitude estimate not ready (gyro {gyro}, initialised {initialised})")]
+    Estimator {
+        /// Gyro live.
+        gyro: bool,
+        /// Initialised from the accelerometer.
+        initialised: bool,
+    },
+    /// Throttle must be low to arm in STABILIZE and ALT_HOLD.
+    #[error("throttle not low ({0:.2})")]
+    Throttle(f64),
+    /// Leaning more than ANGLE_MAX.
+    #[error("leaning {0:.1} deg, more than ANGLE_MAX")]
+    Tilt(f64),
+}
+
+/// Everything the inspection API shows about the last step.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Status {
+    /// Current mode.
+    pub mode: Mode,
+    /// Armed.
+    pub armed: bool,
+    /// Attitude the controller used (the estimate, or the truth with EST_TRUTH).
+    pub attitude: UnitQuaternion<f64>,
+    /// The estimator's attitude.
+    pub estimate: UnitQuaternion<f64>,
+    /// Estimator health.
+    pub health: Health,
+    /// Attitude target of the last step.
+    pub attitude_target: UnitQuaternion<f64>,
+    /// Reference angles (feed-forward profile) roll, pitch, yaw, rad.
+    pub reference: [f64; 3],
+    /// PID terms roll, pitch, yaw (N m).
+    pub pid: [PidTerms; 3],
+    /// Altitude loop terms (N).
+    pub altitude_pid: PidTerms,
+    /// Height used by the altitude loop (m, up) and its target.
+    pub height: f64,
+    /// Height target, when the loop holds one.
+    pub height_target: Option<f64>,
+    /// Collective thrust demanded (N).
+    pub thrust: f64,
+    /// Torque demanded (N m, FRD).
+    pub torque: Vector3<f64>,
+    /// The mixer had to cut a demand this step.
+    pub saturated: bool,
+    /// Outputs of the step.
+    pub pwm_us: [f64; 4],
+}
+
+/// Everything derived from the parameters.
+#[derive(Debug, Clone, PartialEq)]
+struct Config {
+    period: f64,
+    attitude: AttitudeConfig,
+    altitude: AltitudeConfig,
+    estimator: EstimatorConfig,
+    mixer: Mixer,
+    line: MotorLine,
+    max_thrust: f64,
+    use_truth: bool,
+    thrust_is_collective: bool,
+    guid_timeout: f64,
+    land_speed: f64,
+    land_det_time: f64,
+    angle_max: f64,
+    yaw_rate_max: f64,
+    pilot_up: f64,
+    pilot_down: f64,
+    guided_up: f64,
+    guided_down: f64,
+    throttle_dead_zone: f64,
+    height_tc: f64,
+}
+
+impl Config {
+    fn from_params(p: &Params) -> Config {
+        let g = |id| p.get(id);
+        let line = MotorLine {
+            slope: g(Id::MotOmsqSlope),
+            offset: g(Id::MotOmsqOffset),
+            pwm_min: g(Id::MotPwmMin),
+            pwm_max: g(Id::MotPwmMax),
+        };
+        let omega_sq_max =
+            (g(Id::MotOmegaMax) * g(Id::MotOmegaMax)).min(line.omega_sq(line.pwm_max));
+        let mixer = Mixer::new(
+            g(Id::MotKt),
+            g(Id::MotKq),
+            g(Id::VehArm),
+            line.omega_sq(g(Id::MotPwmIdle)),
+            omega_sq_max,
+        );
+        let hover = g(Id::VehMass) * g(Id::VehGravity);
+        let law = if g(Id::AtcLaw) == 0.0 {
+            Law::Modified
+        } else {
+            Law::Classical
+        };
+        let tau = g(Id::MotTau);
+        let axis = |ids: [Id; 8], inertia: f64, k: usize| AxisConfig {
+            pid: PidConfig {
+                gains: AxisGains {
+                    kp: g(ids[0]),
+                    ki: g(ids[1]),
+                    kd: g(ids[2]),
+                    kd2: g(ids[3]),
+                },
+                imax: g(ids[4]),
+                out_max: g(ids[5]),
+                setpoint_weight: g(ids[6]),
+                law,
+            },
+            model: AxisModel {
+                inertia,
+                tau,
+                u_max: g(ids[7]) * mixer.authority(k, hover),
+            },
+        };
+        use Id::*;
+        let attitude = AttitudeConfig {
+            axes: [
+                axis(
+                    [
+                        AtcRllKp, AtcRllKi, AtcRllKd, AtcRllKd2, AtcRllImax, AtcRllTmax, AtcRllSpw,
+                        AtcRllFf,
+                    ],
+                    g(VehIxx),
+                    0,
+                ),
+                axis(
+                    [
+                        AtcPitKp, AtcPitKi, AtcPitKd, AtcPitKd2, AtcPitImax, AtcPitTmax, AtcPitSpw,
+                        AtcPitFf,
+                    ],
+                    g(VehIyy),
+                    1,
+                ),
+                axis(
+                    [
+                        AtcYawKp, AtcYawKi, AtcYawKd, AtcYawKd2, AtcYawImax, AtcYawTmax, AtcYawSpw,
+                        AtcYawFf,
+                    ],
+                    g(VehIzz),
+                    2,
+                ),
+            ],
+            accel_hz: g(AtcAccFltHz),
+        };
+        let altitude = AltitudeConfig {
+            pid: PidConfig {
+                gains: AxisGains {
+                    kp: g(AltKp),
+                    ki: g(AltKi),
+                    kd: g(AltKd),
+                    kd2: g(AltKd2),
+                },
+                imax: g(AltImax),
+                out_max: g(AltTmax),
+                setpoint_weight: 1.0,
+                law: Law::Modified,
+            },
+            mass: g(VehMass),
+            gravity: g(VehGravity),
+            accel_hz: g(AtcAccFltHz),
+            leash: g(AltLeash),
+        };
+        Config {
+            period: 1.0 / g(SchedLoopRate),
+            attitude,
+            altitude,
+            estimator: EstimatorConfig {
+                kp_acc: g(EstKpAcc),
+                ki_bias: g(EstKiBias),
+                kp_mag: g(EstKpMag),
+                declination: g(CompassDec),
+                gravity: g(VehGravity),
+            },
+            max_thrust: 4.0 * g(MotKt) * omega_sq_max,
+            mixer,
+            line,
+            use_truth: g(EstTruth) != 0.0,
+            thrust_is_collective: (g(GuidOptions) as u32) & GUID_OPTION_THRUST != 0,
+            guid_timeout: g(GuidTimeout),
+            land_speed: g(LandSpeed) * 0.01,
+            land_det_time: g(LandDetTime),
+            angle_max: (g(AngleMax) * 0.01).to_radians(),
+            yaw_rate_max: g(PilotYRate).to_radians(),
+            pilot_up: g(PilotSpeedUp) * 0.01,
+            pilot_down: g(PilotSpeedDn) * 0.01,
+            guided_up: g(WpnavSpeedUp) * 0.01,
+            guided_down: g(WpnavSpeedDn) * 0.01,
+            throttle_dead_zone: g(ThrDz) * 1e-3,
+            height_tc: g(AltEstTc),
+        }
+    }
+}
+
+/// The vehicle core: explicit time in, motor PWM out (DESIGN §1).
+#[derive(Debug, Clone)]
+pub struct Vehicle {
+    params: Params,
+    cfg: Config,
+    mode: Mode,
+    armed: bool,
+    last_step: Option<Micros>,
+    estimator: Estimator,
+    height: HeightEstimator,
+    attitude: AttitudeController,
+    altitude: AltitudeController,
+    pilot: PilotInput,
+    guided: Option<(Micros, AttitudeTarget)>,
+    yaw_hold: Option<f64>,
+    on_ground_for: f64,
+    saturated: bool,
+    truth_seen: bool,
+    status: Status,
+}
+
+impl Vehicle {
+    /// A disarmed vehicle in STABILIZE with these parameters.
+    pub fn new(params: Params) -> Vehicle {
+        let cfg = Config::from_params(&params);
+        let pwm_min = cfg.line.pwm_min;
+        Vehicle {
+            params,
+            cfg,
+            mode: Mode::Stabilize,
+            armed: false,
+            last_step: None,
+            estimator: Estimator::default(),
+            height: HeightEstimator::default(),
+            attitude: AttitudeController::default(),
+            altitude: AltitudeController::default(),
+            pilot: PilotInput::default(),
+            guided: None,
+            yaw_hold: None,
+            on_ground_for: 0.0,
+            saturated: false,
+            truth_seen: false,
+            status: Status {
+                mode: Mode::Stabilize,
+                armed: false,
+                attitude: UnitQuaternion::identity(),
+                estimate: UnitQuaternion::identity(),
+                health: Health::default(),
+                attitude_target: UnitQuaternion::identity(),
+                reference: [0.0; 3],
+                pid: [PidTerms::default(); 3],
+                altitude_pid: PidTerms::default(),
+                height: 0.0,
+                height_target: None,
+                thrust: 0.0,
+                torque: Vector3::zeros(),
+                saturated: false,
+                pwm_us: [pwm_min; 4],
+            },
+        }
+    }
+
+    /// The parameter table's current values.
+    pub fn params(&self) -> &Params {
+        &self.params
+    }
+
+    /// Set a parameter (refused values keep the old one); takes effect on the next step.
+    pub fn set_param(&mut self, name: &str, value: f64) -> Result<(), ParamError> {
+        self.params.set(name, value)?;
+        self.cfg = Config::from_params(&self.params);
+        Ok(())
+    }
+
+    /// Current mode.
+    pub fn mode(&self) -> Mode {
+        self.mode
+    }
+
+    /// Armed.
+    pub fn is_armed(&self) -> bool {
+        self.armed
+    }
+
+    /// Inspection: the last step's estimate, targets, PID terms, saturation, outputs.
+    pub fn status(&self) -> &Status {
+        &self.status
+    }
+
+    /// PID terms of one axis from the last step.
+    pub fn pid_terms(&self, axis: Axis) -> PidTerms {
+        self.status.pid[axis as usize]
+    }
+
+    /// Change mode; the loops re-anchor (height target and heading held from here).
+    pub fn set_mode(&mut self, mode: Mode) {
+        if mode != self.mode {
+            self.mode = mode;
+            self.altitude.reset();
+            self.yaw_hold = None;
+            self.on_ground_for = 0.0;
+        }
+    }
+
+    /// Pilot sticks for STABILIZE and ALT_HOLD (held until the next call).
+    pub fn set_pilot_input(&mut self, input: PilotInput) {
+        self.pilot = input;
+    }
+
+    /// Attitude target for GUIDED and GUIDED_NOGPS, received at `now`.
+    pub fn set_attitude_target(&mut self, now: Micros, target: AttitudeTarget) {
+        self.guided = Some((now, target));
+    }
+
+    /// Arm, after the pre-arm checks unless `force`.
+    pub fn arm(&mut self, force: bool) -> Result<(), ArmError> {
+        if !force {
+            self.pre_arm_checks()?;
+        }
+        self.armed = true;
+        self.reset_loops();
+        Ok(())
+    }
+
+    /// Disarm: every motor to MOT_PWM_MIN from the next step.
+    pub fn disarm(&mut self) {
+        self.armed = false;
+        self.reset_loops();
+    }
+
+    fn reset_loops(&mut self) {
+        self.attitude.reset();
+        self.altitude.reset();
+        self.yaw_hold = None;
+        self.on_ground_for = 0.0;
+        self.saturated = false;
+    }
+
+    fn pre_arm_checks(&self) -> Result<(), ArmError> {
+        if self.mode == Mode::Land {
+            return Err(ArmError::Mode(self.mode));
+        }
+        let h = self.estimator.health();
+        if !(h.ok() || self.cfg.use_truth && self.truth_seen) {
+            return Err(ArmError::Estimator {
+                gyro: h.gyro,
+                initialised: h.initialised,
+            });
+        }
+        if matches!(self.mode, Mode::Stabilize | Mode::AltHold) && self.pilot.throttle > 0.05 {
+            return Err(ArmError::Throttle(self.pilot.throttle));
+        }
+        let up = self.status.attitude * Vector3::z();
+        let tilt = up.z.clamp(-1.0, 1.0).acos();
+        if tilt > self.cfg.angle_max {
+            return Err(ArmError::Tilt(tilt.to_degrees()));
+        }
+        Ok(())
+    }
+
+    /// One control step at `now` with this step's samples.
+    pub fn step(&mut self, now: Micros, sensors: &SensorInputs) -> MotorOutputs {
+        let dt = match self.last_step {
+            Some(last) if now > last => now.secs_since(last).min(0.1),
+            _ => self.cfg.period,
+        };
+        self.last_step = Some(now);
+        self.estimator.update(&self.cfg.estimator, sensors, dt);
+        self.truth_seen = sensors.truth.is_some();
+        let truth = sensors.truth.filter(|_| self.cfg.use_truth);
+        let (attitude, rates) = match truth {
+            Some(t) => (t.attitude, t.rates),
+            None => (self.estimator.attitude(), self.estimator.rates()),
+        };
+        self.height.update(
+            &attitude,
+            sensors.accel,
+            sensors.baro_pressure_pa,
+            self.cfg.estimator.gravity,
+            self.cfg.height_tc,
+            dt,
+        );
+        let (height, climb) = match sensors.truth {
+            Some(t) => (-t.position_ned.z, -t.velocity_ned.z),
+            None => self.height.get(),
+        };
+        self.status.attitude = attitude;
+        self.status.estimate = self.estimator.attitude();
+        self.status.health = self.estimator.health();
+        self.status.height = height;
+        if !self.armed {
+            return self.idle_output(attitude);
+        }
+        let yaw_now = euler(&attitude)[2];
+        let (demand, thrust_demand) = self.targets(now, yaw_now, dt);
+        let target_q =
+            UnitQuaternion::from_euler_angles(demand.euler[0], demand.euler[1], demand.euler[2]);
+        let hold = self.saturated;
+        let torque = self.attitude.update(
+            &self.cfg.attitude,
+            now.as_secs_f64(),
+            &demand,
+            &attitude,
+            &rates,
+            dt,
+            hold,
+        );
+        let thrust = self.altitude.update(
+            &self.cfg.altitude,
+            thrust_demand,
+            (height, climb),
+            &attitude,
+            dt,
+            hold,
+        );
+        let mix = self.cfg.mixer.mix(thrust, &torque);
+        self.saturated = mix.saturated;
+        let pwm_us = mix.omega_sq.map(|w| self.cfg.line.pwm(w));
+        if self.mode == Mode::Land {
+            self.detect_touchdown(thrust, climb, dt);
+        }
+        let s = &mut self.status;
+        s.attitude_target = target_q;
+        s.reference = self.attitude.reference();
+        s.pid = Axis::ALL.map(|a| self.attitude.terms(a));
+        s.altitude_pid = self.altitude.terms();
+        s.height_target = self.altitude.target();
+        s.thrust = thrust;
+        s.torque = torque;
+        s.saturated = mix.saturated;
+        s.pwm_us = pwm_us;
+        s.mode = self.mode;
+        s.armed = self.armed;
+        if !self.armed {
+            // Touchdown this step: the motors stop from here.
+            return self.idle_output(attitude);
+        }
+        MotorOutputs { pwm_us }
+    }
+
+    fn idle_output(&mut self, attitude: UnitQuaternion<f64>) -> MotorOutputs {
+        self.reset_loops();
+        let pwm_us = [self.cfg.line.pwm_min; 4];
+        let s = &mut self.status;
+        s.mode = self.mode;
+        s.armed = false;
+        s.attitude_target = attitude;
+        s.pid = [PidTerms::default(); 3];
+        s.altitude_pid = PidTerms::default();
+        s.height_target = None;
+        s.thrust = 0.0;
+        s.torque = Vector3::zeros();
+        s.saturated = false;
+        s.pwm_us = pwm_us;
+        MotorOutputs { pwm_us }
+    }
+
+    /// Attitude and thrust demands of the current mode.
+    fn targets(&mut self, now: Micros, yaw_now: f64, dt: f64) -> (AttitudeDemand, ThrustDemand) {
+        let c = &self.cfg;
+        let yaw_hold = *self.yaw_hold.get_or_insert(yaw_now);
+        let level = |yaw| AttitudeDemand {
+            euler: [0.0, 0.0, yaw],
+            body_rates: None,
+        };
+        match self.mode {
+            Mode::Stabilize | Mode::AltHold => {
+                let p = self.pilot;
+                let yaw = wrap_pi(yaw_hold + p.yaw_rate.clamp(-1.0, 1.0) * c.yaw_rate_max * dt);
+                self.yaw_hold = Some(yaw);
+                let demand = AttitudeDemand {
+                    euler: [
+                        p.roll.clamp(-1.0, 1.0) * c.angle_max,
+                        p.pitch.clamp(-1.0, 1.0) * c.angle_max,
+                        yaw,
+                    ],
+                    body_rates: None,
+                };
+                let thrust = if self.mode == Mode::Stabilize {
+                    ThrustDemand::Collective(p.throttle.clamp(0.0, 1.0) * c.max_thrust)
+                } else {
+                    ThrustDemand::ClimbRate(stick_climb_rate(
+                        p.throttle,
+                        c.throttle_dead_zone,
+                        c.pilot_up,
+                        c.pilot_down,
+                    ))
+                };
+                (demand, thrust)
+            }
+            Mode::Guided | Mode::GuidedNoGps => match self.guided {
+                None => (level(yaw_hold), ThrustDemand::ClimbRate(0.0)),
+                Some((at, t)) => {
+                    let thrust = if c.thrust_is_collective {
+                        ThrustDemand::Collective(t.thrust.clamp(0.0, 1.0) * c.max_thrust)
+                    } else {
+                        ThrustDemand::ClimbRate(stick_climb_rate(
+                            t.thrust,
+                            0.0,
+                            c.guided_up,
+                            c.guided_down,
+                        ))
+                    };
+                    if now.secs_since(at) > c.guid_timeout {
+                        // Stale target: hold level at the current thrust.
+                        (level(yaw_hold), thrust)
+                    } else {
+                        self.yaw_hold = Some(euler(&t.attitude)[2]);
+                        (
+                            AttitudeDemand {
+                                euler: euler(&t.attitude),
+                                body_rates: t.body_rates,
+                            },
+                            thrust,
+                        )
+                    }
+                }
+            },
+            Mode::Land => (level(yaw_hold), ThrustDemand::ClimbRate(-c.land_speed)),
+        }
+    }
+
+    /// LAND: on the ground once the vehicle stopped descending with the thrust well below
+    /// hover for LAND_DET_TIME; then disarm.
+    fn detect_touchdown(&mut self, thrust: f64, climb: f64, dt: f64) {
+        let hover = self.cfg.altitude.mass * self.cfg.altitude.gravity;
+        if thrust < 0.5 * hover && climb.abs() < 0.2 {
+            self.on_ground_for += dt;
+        } else {
+            self.on_ground_for = 0.0;
+        }
+        if self.on_ground_for >= self.cfg.land_det_time {
+            self.armed = false;
+        }
+    }
+}
+
+/// Climb rate (m/s, up) for a 0…1 stick with a dead band around mid.
+fn stick_climb_rate(stick: f64, dead_zone: f64, up: f64, down: f64) -> f64 {
+    let x = stick.clamp(0.0, 1.0) - 0.5;
+    if x.abs() <= dead_zone {
+        0.0
+    } else if x > 0.0 {
+        (x - dead_zone) / (0.5 - dead_zone) * up
+    } else {
+        (x + dead_zone) / (0.5 - dead_zone) * down
+    }
+}
