@@ -62,7 +62,11 @@ impl RunInfo<'_> {
     }
 
     fn targets_after(&self, t: f64) -> impl Iterator<Item = f64> + '_ {
-        self.schedule.events().iter().map(|e| e.at_s).filter(move |&e| e > t)
+        self.schedule
+            .events()
+            .iter()
+            .map(|e| e.at_s)
+            .filter(move |&e| e > t)
     }
 }
 
@@ -73,13 +77,23 @@ pub fn figures(run: &Trajectory, info: &RunInfo) -> Figures {
     for (i, axis) in Axis::ALL.into_iter().enumerate() {
         let target = run.column(|s| s.target_deg[i]);
         let response = run.column(|s| s.attitude_deg[i]);
-        let trace = Trace { t: &t, target: &target, response: &response };
-        figures.axes.insert(axis, axis_figures(&trace, axis, i, info));
+        let trace = Trace {
+            t: &t,
+            target: &target,
+            response: &response,
+        };
+        figures
+            .axes
+            .insert(axis, axis_figures(&trace, axis, i, info));
     }
     figures.tilt = tilt_figures(run, &t, info);
     let altitude = run.column(|s| s.altitude_m);
     let altitude_target = run.column(|s| s.altitude_target_m);
-    let trace = Trace { t: &t, target: &altitude_target, response: &altitude };
+    let trace = Trace {
+        t: &t,
+        target: &altitude_target,
+        response: &altitude,
+    };
     figures.altitude = Group::from([
         (AltitudeMetric::MaxDeviationM, Some(trace.max_deviation())),
         (AltitudeMetric::RmsDeviationM, Some(trace.rms_error())),
@@ -87,10 +101,20 @@ pub fn figures(run: &Trajectory, info: &RunInfo) -> Figures {
     if info.estimator_in_loop {
         let error = run.column(|s| s.estimate_error_deg);
         let zero = vec![0.0; error.len()];
-        let trace = Trace { t: &t, target: &zero, response: &error };
+        let trace = Trace {
+            t: &t,
+            target: &zero,
+            response: &error,
+        };
         figures.estimator = Group::from([
-            (EstimatorMetric::AttitudeErrorRmsDeg, Some(trace.rms_error())),
-            (EstimatorMetric::AttitudeErrorMaxDeg, Some(trace.max_deviation())),
+            (
+                EstimatorMetric::AttitudeErrorRmsDeg,
+                Some(trace.rms_error()),
+            ),
+            (
+                EstimatorMetric::AttitudeErrorMaxDeg,
+                Some(trace.max_deviation()),
+            ),
         ]);
     }
     let saturated_frames = run.samples.iter().filter(|s| s.saturated).count();
@@ -114,7 +138,12 @@ fn axis_figures(trace: &Trace, axis: Axis, index: usize, info: &RunInfo) -> Grou
     if let Some((t0, from, to)) = first_step {
         let next_target = info.schedule.next_after(channel, t0);
         let t_end = info.window_end(t0, next_target.into_iter().chain(info.upsets_after(t0)));
-        let m = trace.step_metrics(&Step { t0, from, to, t_end });
+        let m = trace.step_metrics(&Step {
+            t0,
+            from,
+            to,
+            t_end,
+        });
         group.insert(AxisMetric::RiseS, m.rise_s);
         group.insert(AxisMetric::OvershootPct, Some(m.overshoot_pct));
         group.insert(AxisMetric::SettlingS, m.settling_s);
@@ -161,7 +190,11 @@ mod tests {
             .map(|i| {
                 let t = i as f64 * FRAME;
                 let roll_target = if t >= 0.5 { 10.0 } else { 0.0 };
-                let roll = if t >= 0.5 { 10.0 * (1.0 - (-(t - 0.5) / tau).exp()) } else { 0.0 };
+                let roll = if t >= 0.5 {
+                    10.0 * (1.0 - (-(t - 0.5) / tau).exp())
+                } else {
+                    0.0
+                };
                 Sample {
                     t,
                     target_deg: [roll_target, 0.0, 0.0],
@@ -203,8 +236,17 @@ mod tests {
         assert!((level - 0.04 * 10f64.ln()).abs() < 1e-3, "level {level}");
         assert!((value(Key::Mixer(MixerMetric::SaturationS)) - 0.1).abs() < 1e-12);
         assert!((value(Key::Altitude(AltitudeMetric::MaxDeviationM)) - 0.01).abs() < 1e-4);
-        assert_eq!(f.get(Key::Axis(Axis::Pitch, AxisMetric::RiseS)), Lookup::Absent);
-        assert_eq!(f.get(Key::Axis(Axis::Roll, AxisMetric::RecoveryS)), Lookup::Absent);
-        assert_eq!(f.get(Key::Estimator(EstimatorMetric::AttitudeErrorRmsDeg)), Lookup::Absent);
+        assert_eq!(
+            f.get(Key::Axis(Axis::Pitch, AxisMetric::RiseS)),
+            Lookup::Absent
+        );
+        assert_eq!(
+            f.get(Key::Axis(Axis::Roll, AxisMetric::RecoveryS)),
+            Lookup::Absent
+        );
+        assert_eq!(
+            f.get(Key::Estimator(EstimatorMetric::AttitudeErrorRmsDeg)),
+            Lookup::Absent
+        );
     }
 }

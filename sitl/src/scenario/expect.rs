@@ -114,7 +114,11 @@ impl fmt::Display for Check {
         let verdict = if self.passed() { "ok" } else { "FAILED" };
         match self.found {
             Lookup::Value(v) => write!(f, "{} = {v:.4} (want {}) {verdict}", self.key, self.bound),
-            Lookup::Unreached => write!(f, "{} never reached (want {}) {verdict}", self.key, self.bound),
+            Lookup::Unreached => write!(
+                f,
+                "{} never reached (want {}) {verdict}",
+                self.key, self.bound
+            ),
             Lookup::Absent => write!(
                 f,
                 "{} not measured in this run (want {}) {verdict}",
@@ -196,7 +200,10 @@ mod tests {
 
     fn figures(rise: Option<f64>) -> Figures {
         let mut f = Figures::default();
-        f.axes.entry(Axis::Roll).or_default().insert(AxisMetric::RiseS, rise);
+        f.axes
+            .entry(Axis::Roll)
+            .or_default()
+            .insert(AxisMetric::RiseS, rise);
         f
     }
 
@@ -211,7 +218,10 @@ mod tests {
         let v = e.judge(&figures(Some(0.13)));
         assert!(!v.passed());
         let reason = v.failure_reason().unwrap();
-        assert!(reason.contains("axes.roll.rise_s = 0.1300 (want ≤ 0.12) FAILED"), "{reason}");
+        assert!(
+            reason.contains("axes.roll.rise_s = 0.1300 (want ≤ 0.12) FAILED"),
+            "{reason}"
+        );
     }
 
     #[test]

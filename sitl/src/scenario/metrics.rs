@@ -216,14 +216,25 @@ mod tests {
     }
 
     /// A step of `amplitude` at `t0` whose response after `t0` is `shape(t − t0)` (normalised).
-    fn step_trace(t: &[f64], t0: f64, amplitude: f64, shape: impl Fn(f64) -> f64) -> (Vec<f64>, Vec<f64>) {
+    fn step_trace(
+        t: &[f64],
+        t0: f64,
+        amplitude: f64,
+        shape: impl Fn(f64) -> f64,
+    ) -> (Vec<f64>, Vec<f64>) {
         let target = t
             .iter()
             .map(|&ti| if ti >= t0 { amplitude } else { 0.0 })
             .collect();
         let response = t
             .iter()
-            .map(|&ti| if ti >= t0 { amplitude * shape(ti - t0) } else { 0.0 })
+            .map(|&ti| {
+                if ti >= t0 {
+                    amplitude * shape(ti - t0)
+                } else {
+                    0.0
+                }
+            })
             .collect();
         (target, response)
     }
@@ -233,13 +244,25 @@ mod tests {
         let tau = 0.05;
         let t = times(1.0);
         let (target, response) = step_trace(&t, 0.2, 10.0, |s| 1.0 - (-s / tau).exp());
-        let trace = Trace { t: &t, target: &target, response: &response };
-        let m = trace.step_metrics(&Step { t0: 0.2, from: 0.0, to: 10.0, t_end: 1.0 });
+        let trace = Trace {
+            t: &t,
+            target: &target,
+            response: &response,
+        };
+        let m = trace.step_metrics(&Step {
+            t0: 0.2,
+            from: 0.0,
+            to: 10.0,
+            t_end: 1.0,
+        });
         // 10-90 % of 1 − e^(−t/τ) is τ·ln 9; the 2 % band is entered at τ·ln 50.
         let rise = m.rise_s.unwrap();
         assert!((rise - tau * 9f64.ln()).abs() < 2e-4, "rise {rise}");
         let settling = m.settling_s.unwrap();
-        assert!((settling - tau * 50f64.ln()).abs() < 2e-4, "settling {settling}");
+        assert!(
+            (settling - tau * 50f64.ln()).abs() < 2e-4,
+            "settling {settling}"
+        );
         assert_eq!(m.overshoot_pct, 0.0);
         assert!(m.steady_error < 1e-4, "steady error {}", m.steady_error);
     }
@@ -254,23 +277,48 @@ mod tests {
         };
         let t = times(2.0);
         let (target, response) = step_trace(&t, 0.1, -10.0, shape);
-        let trace = Trace { t: &t, target: &target, response: &response };
-        let m = trace.step_metrics(&Step { t0: 0.1, from: 0.0, to: -10.0, t_end: 2.0 });
+        let trace = Trace {
+            t: &t,
+            target: &target,
+            response: &response,
+        };
+        let m = trace.step_metrics(&Step {
+            t0: 0.1,
+            from: 0.0,
+            to: -10.0,
+            t_end: 2.0,
+        });
         // Peak overshoot of a second-order system: exp(−πζ/√(1−ζ²)) = 16.3 % for ζ = 0.5.
         let expected = 100.0 * (-std::f64::consts::PI * zeta / (1.0 - zeta * zeta).sqrt()).exp();
-        assert!((m.overshoot_pct - expected).abs() < 0.05, "overshoot {}", m.overshoot_pct);
+        assert!(
+            (m.overshoot_pct - expected).abs() < 0.05,
+            "overshoot {}",
+            m.overshoot_pct
+        );
         // The 2 % envelope bound e^(−ζωn·t)/√(1−ζ²) ≤ 0.02 gives an upper bound on settling.
         let envelope = -(0.02 * (1.0 - zeta * zeta).sqrt()).ln() / (zeta * wn);
         let settling = m.settling_s.unwrap();
-        assert!(settling <= envelope && settling > 0.5 * envelope, "settling {settling}");
+        assert!(
+            settling <= envelope && settling > 0.5 * envelope,
+            "settling {settling}"
+        );
     }
 
     #[test]
     fn a_response_that_never_settles_has_no_settling_time() {
         let t = times(1.0);
         let (target, response) = step_trace(&t, 0.0, 10.0, |s| 1.0 + 0.1 * (40.0 * s).sin());
-        let trace = Trace { t: &t, target: &target, response: &response };
-        let m = trace.step_metrics(&Step { t0: 0.0, from: 0.0, to: 10.0, t_end: 1.0 });
+        let trace = Trace {
+            t: &t,
+            target: &target,
+            response: &response,
+        };
+        let m = trace.step_metrics(&Step {
+            t0: 0.0,
+            from: 0.0,
+            to: 10.0,
+            t_end: 1.0,
+        });
         assert_eq!(m.settling_s, None);
         assert!((m.overshoot_pct - 10.0).abs() < 0.01);
     }
@@ -279,8 +327,17 @@ mod tests {
     fn a_response_short_of_the_target_has_no_rise_and_a_steady_error() {
         let t = times(1.0);
         let (target, response) = step_trace(&t, 0.0, 10.0, |s| 0.8 * (1.0 - (-s / 0.02).exp()));
-        let trace = Trace { t: &t, target: &target, response: &response };
-        let m = trace.step_metrics(&Step { t0: 0.0, from: 0.0, to: 10.0, t_end: 1.0 });
+        let trace = Trace {
+            t: &t,
+            target: &target,
+            response: &response,
+        };
+        let m = trace.step_metrics(&Step {
+            t0: 0.0,
+            from: 0.0,
+            to: 10.0,
+            t_end: 1.0,
+        });
         assert_eq!(m.rise_s, None);
         assert_eq!(m.settling_s, None);
         assert!((m.steady_error - 2.0).abs() < 1e-6);
@@ -297,7 +354,7 @@ mod tests {
             .iter()
             .map(|&ti| {
                 let s = ti - td;
-                let d = if s < 0.0 || s > 0.15 {
+                let d = if !(0.0..=0.15).contains(&s) {
                     0.0
                 } else if s < 0.05 {
                     s / 0.05
@@ -307,7 +364,11 @@ mod tests {
                 3.0 - d
             })
             .collect();
-        let trace = Trace { t: &t, target: &target, response: &response };
+        let trace = Trace {
+            t: &t,
+            target: &target,
+            response: &response,
+        };
         let m = trace.disturbance_metrics(td, 1.0);
         assert!((m.peak_deviation - 1.0).abs() < 1e-9);
         assert!((m.recovery_s.unwrap() - 0.13).abs() < 1e-9);
@@ -319,7 +380,11 @@ mod tests {
         let t = times(0.5);
         let target = vec![1.0; t.len()];
         let response = vec![1.5; t.len()];
-        let trace = Trace { t: &t, target: &target, response: &response };
+        let trace = Trace {
+            t: &t,
+            target: &target,
+            response: &response,
+        };
         assert!((trace.rms_error() - 0.5).abs() < 1e-12);
         assert!((trace.max_deviation() - 0.5).abs() < 1e-12);
     }

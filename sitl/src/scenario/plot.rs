@@ -36,7 +36,12 @@ const ESTIMATE: (&str, &str, &str) = ("estimate", "#e07b00", "2 3");
 
 fn series(style: (&'static str, &'static str, &'static str), read: fn(&Sample) -> f64) -> Series {
     let (label, colour, dash) = style;
-    Series { label, colour, dash, read }
+    Series {
+        label,
+        colour,
+        dash,
+        read,
+    }
 }
 
 fn panels(show_estimate: bool) -> Vec<Panel> {
@@ -45,12 +50,31 @@ fn panels(show_estimate: bool) -> Vec<Panel> {
         if show_estimate {
             s.push(series(ESTIMATE, est));
         }
-        Panel { title, unit: "deg", series: s }
+        Panel {
+            title,
+            unit: "deg",
+            series: s,
+        }
     };
     vec![
-        attitude("Roll", |s| s.target_deg[0], |s| s.attitude_deg[0], |s| s.estimate_deg[0]),
-        attitude("Pitch", |s| s.target_deg[1], |s| s.attitude_deg[1], |s| s.estimate_deg[1]),
-        attitude("Yaw", |s| s.target_deg[2], |s| s.attitude_deg[2], |s| s.estimate_deg[2]),
+        attitude(
+            "Roll",
+            |s| s.target_deg[0],
+            |s| s.attitude_deg[0],
+            |s| s.estimate_deg[0],
+        ),
+        attitude(
+            "Pitch",
+            |s| s.target_deg[1],
+            |s| s.attitude_deg[1],
+            |s| s.estimate_deg[1],
+        ),
+        attitude(
+            "Yaw",
+            |s| s.target_deg[2],
+            |s| s.attitude_deg[2],
+            |s| s.estimate_deg[2],
+        ),
         Panel {
             title: "Altitude",
             unit: "m",
@@ -91,7 +115,11 @@ fn ticks(lo: f64, hi: f64, count: f64) -> (f64, Vec<f64>) {
 fn tick_label(value: f64, step: f64) -> String {
     let decimals = (-step.log10().floor()).max(0.0) as usize;
     let text = format!("{value:.decimals$}");
-    if text.trim_start_matches('-').chars().all(|c| c == '0' || c == '.') {
+    if text
+        .trim_start_matches('-')
+        .chars()
+        .all(|c| c == '0' || c == '.')
+    {
         text.trim_start_matches('-').to_string()
     } else {
         text
@@ -105,7 +133,9 @@ fn value_range(run: &Trajectory, panel: &Panel) -> (f64, f64) {
         .iter()
         .flat_map(|s| run.samples.iter().map(s.read))
         .filter(|v| v.is_finite())
-        .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), v| (lo.min(v), hi.max(v)));
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), v| {
+            (lo.min(v), hi.max(v))
+        });
     if !lo.is_finite() {
         return (-1.0, 1.0);
     }
@@ -254,6 +284,9 @@ mod tests {
 
     #[test]
     fn escape_makes_text_safe_for_xml() {
-        assert_eq!(escape(r#"a<b & "c">'"#), "a&lt;b &amp; &quot;c&quot;&gt;&apos;");
+        assert_eq!(
+            escape(r#"a<b & "c">'"#),
+            "a&lt;b &amp; &quot;c&quot;&gt;&apos;"
+        );
     }
 }

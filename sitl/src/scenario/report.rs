@@ -85,14 +85,20 @@ impl Outcome {
 
     /// A few lines for the terminal: every check, then the verdict.
     pub fn summary(&self) -> String {
-        let mut out = format!("scenario {} (seed {}, {} s)\n", self.name, self.seed, self.duration_s);
+        let mut out = format!(
+            "scenario {} (seed {}, {} s)\n",
+            self.name, self.seed, self.duration_s
+        );
         for check in &self.verdict.checks {
             out.push_str(&format!("  {check}\n"));
         }
         let verdict = match (self.verdict.passed(), self.verdict.expected_to_fail) {
             (true, false) => "passed".to_string(),
             (true, true) => "passed (violates its bounds, as expected)".to_string(),
-            (false, _) => format!("FAILED: {}", self.verdict.failure_reason().unwrap_or_default()),
+            (false, _) => format!(
+                "FAILED: {}",
+                self.verdict.failure_reason().unwrap_or_default()
+            ),
         };
         out.push_str(&format!("{verdict}\n"));
         out

@@ -161,10 +161,14 @@ impl Schedule {
 
     /// The first step of `channel`: its time, the target just before it and after it.
     pub fn first_step(&self, channel: Channel, initial: f64) -> Option<(f64, f64, f64)> {
-        let (i, at_s, value) = self.events.iter().enumerate().find_map(|(i, e)| match e.shape {
-            Shape::Step { value } if e.channel == channel => Some((i, e.at_s, value)),
-            _ => None,
-        })?;
+        let (i, at_s, value) = self
+            .events
+            .iter()
+            .enumerate()
+            .find_map(|(i, e)| match e.shape {
+                Shape::Step { value } if e.channel == channel => Some((i, e.at_s, value)),
+                _ => None,
+            })?;
         let before = self.events[..i]
             .iter()
             .filter(|p| p.channel == channel)
@@ -187,15 +191,33 @@ mod tests {
     use super::*;
 
     fn target(channel: Channel, at_s: f64, shape: Shape) -> Target {
-        Target { channel, at_s, shape }
+        Target {
+            channel,
+            at_s,
+            shape,
+        }
     }
 
     #[test]
     fn steps_ramps_and_doublets_compose_in_time_order() {
         let s = Schedule::new(vec![
-            target(Channel::Roll, 1.0, Shape::Ramp { value: 0.0, duration_s: 0.5 }),
+            target(
+                Channel::Roll,
+                1.0,
+                Shape::Ramp {
+                    value: 0.0,
+                    duration_s: 0.5,
+                },
+            ),
             target(Channel::Roll, 0.2, Shape::Step { value: 10.0 }),
-            target(Channel::Pitch, 0.0, Shape::Doublet { amplitude: 5.0, width_s: 0.1 }),
+            target(
+                Channel::Pitch,
+                0.0,
+                Shape::Doublet {
+                    amplitude: 5.0,
+                    width_s: 0.1,
+                },
+            ),
         ]);
         assert_eq!(s.value(Channel::Roll, 0.0, 0.1), 0.0);
         assert_eq!(s.value(Channel::Roll, 0.0, 0.2), 10.0);

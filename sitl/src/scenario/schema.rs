@@ -10,8 +10,8 @@ use serde::Deserialize;
 use toml::Spanned;
 
 use super::expect::Expect;
-use crate::plant::PlantOptions;
 use super::schedule::{RawTarget, Schedule, Target};
+use crate::plant::PlantOptions;
 
 /// Why a scenario file was refused.
 #[derive(Debug, thiserror::Error)]
@@ -340,13 +340,18 @@ mod tests {
     fn a_bad_duration_names_its_line() {
         let (line, reason) = line_of("seed = 3\nduration_s = -1\n");
         assert_eq!(line, 2);
-        assert!(reason.contains("must be a number above 0, got -1"), "{reason}");
+        assert!(
+            reason.contains("must be a number above 0, got -1"),
+            "{reason}"
+        );
     }
 
     #[test]
     fn parameter_overrides_keep_their_lines() {
-        let s = parse("duration_s = 1\n[params]\nATC_RAT_RLL_P = 0.2\nATC_RAT_PIT_P = 0.3\n").unwrap();
-        let lines: Vec<(&str, usize)> = s.params.iter().map(|p| (p.name.as_str(), p.line)).collect();
+        let s =
+            parse("duration_s = 1\n[params]\nATC_RAT_RLL_P = 0.2\nATC_RAT_PIT_P = 0.3\n").unwrap();
+        let lines: Vec<(&str, usize)> =
+            s.params.iter().map(|p| (p.name.as_str(), p.line)).collect();
         assert_eq!(lines, [("ATC_RAT_PIT_P", 4), ("ATC_RAT_RLL_P", 3)]);
     }
 

@@ -41,7 +41,11 @@ pub fn scenario_files(folder: &Path) -> std::io::Result<Vec<PathBuf>> {
 
 /// `run` applied to every item on up to `workers` threads; results in the items' order
 /// whatever order the threads finish in.
-pub fn parallel_map<I: Sync, T: Send>(items: &[I], workers: usize, run: impl Fn(&I) -> T + Sync) -> Vec<T> {
+pub fn parallel_map<I: Sync, T: Send>(
+    items: &[I],
+    workers: usize,
+    run: impl Fn(&I) -> T + Sync,
+) -> Vec<T> {
     let next = AtomicUsize::new(0);
     let results: Mutex<Vec<Option<T>>> = Mutex::new(items.iter().map(|_| None).collect());
     std::thread::scope(|scope| {
@@ -77,7 +81,10 @@ fn status(case: &Case) -> &'static str {
 /// The summary table of a folder's run: one line per scenario, then the totals.
 pub fn summary(cases: &[Case]) -> String {
     let name_width = cases.iter().map(|c| c.name.len()).max().unwrap_or(8).max(8);
-    let mut out = format!("{:<name_width$}  {:<24}  {:>6}  detail\n", "scenario", "result", "bounds");
+    let mut out = format!(
+        "{:<name_width$}  {:<24}  {:>6}  detail\n",
+        "scenario", "result", "bounds"
+    );
     for case in cases {
         let (bounds, detail) = match &case.result {
             Err(e) => (String::new(), e.clone()),

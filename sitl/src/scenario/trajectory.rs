@@ -107,7 +107,10 @@ mod tests {
             saturated: true,
             ..Sample::default()
         };
-        let csv = Trajectory { samples: vec![sample, sample] }.to_csv();
+        let csv = Trajectory {
+            samples: vec![sample, sample],
+        }
+        .to_csv();
         let lines: Vec<&str> = csv.lines().collect();
         assert_eq!(lines.len(), 3);
         assert!(lines[0].starts_with("t_s,roll_target_deg,"));
