@@ -149,18 +149,19 @@ impl Hub {
         }
     }
 
-    /// Removes an endpoint and all its links.
-    pub fn remove_endpoint(&mut self, ep: EndpointId) {
+    /// Removes an endpoint and all its links, returning the links.
+    pub fn remove_endpoint(&mut self, ep: EndpointId) -> Vec<LinkId> {
         let links: Vec<LinkId> = self
             .links
             .iter()
             .filter(|(_, l)| l.endpoint == ep.0)
             .map(|(&id, _)| id)
             .collect();
-        for id in links {
+        for &id in &links {
             self.remove_link(id);
         }
         self.endpoints[ep.0] = None;
+        links
     }
 
     fn endpoint(&mut self, ep: usize) -> &mut Endpoint {

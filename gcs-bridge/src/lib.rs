@@ -4,6 +4,8 @@
 //! plain structs stepped with explicit time and input; `endpoint` and the binary are the shell
 //! that owns sockets, devices, tasks and the wall clock.
 
+pub mod config;
+pub mod endpoint;
 pub mod filter;
 pub mod framing;
 pub mod hub;
@@ -11,4 +13,5 @@ pub mod qos;
 pub mod routing;
 pub mod signing;
 pub mod stats;
+pub mod supervisor;
 pub mod tlog;

@@ -1,0 +1,425 @@
+//! Configuration: a TOML file and/or `--endpoint URL` arguments, in the URL syntax of the
+//! autopilot's `--link` (`udpin:IP:PORT`, `udpout:IP:PORT`, `tcpin:`, `tcpout:`, `serial:DEV:BAUD`).
+//! Errors name the file's line and the reason.
+
+use std::net::SocketAddr;
+use std::path::{Path, PathBuf};
+use std::str::FromStr;
+use std::time::Duration;
+
+use serde::Deserialize;
+use toml::Spanned;
+
+use crate::filter::Filter;
+use crate::signing::Key;
+use crate::tlog::TlogConfig;
+
+/// RADIO_STATUS and RADIO: what a SiK radio injects unsigned into the stream.
+const RADIO_IDS: [u32; 2] = [109, 166];
+const MIB: u64 = 1 << 20;
+
+/// Where an endpoint's traffic goes.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub enum EndpointUrl {
+    /// `udpin:IP:PORT`: a UDP server; peers are learned from the datagrams they send.
+    UdpServer(SocketAddr),
+    /// `udpout:IP:PORT`: a UDP client sending to one address.
+    UdpClient(SocketAddr),
+    /// `tcpin:IP:PORT`: a TCP server taking any number of clients.
+    TcpServer(SocketAddr),
+    /// `tcpout:IP:PORT`: a TCP client that reconnects with backoff.
+    TcpClient(SocketAddr),
+    /// `serial:DEV:BAUD`: a serial device (a `/dev/serial/by-id/...` link is reopened when the
+    /// device comes back).
+    Serial {
+        /// Device path.
+        path: PathBuf,
+        /// Baud rate.
+        baud: u32,
+    },
+}
+
+/// A URL that could not be parsed.
+#[derive(Debug, PartialEq, Eq, thiserror::Error)]
+#[error(
+    "bad endpoint {url:?}: {reason} (expected udpin:IP:PORT, udpout:IP:PORT, tcpin:IP:PORT, tcpout:IP:PORT or serial:DEV:BAUD)"
+)]
+pub struct UrlError {
+    url: String,
+    reason: String,
+}
+
+impl FromStr for EndpointUrl {
+    type Err = UrlError;
+
+    fn from_str(url: &str) -> Result<Self, UrlError> {
+        let err = |reason: &str| UrlError {
+            url: url.to_string(),
+            reason: reason.to_string(),
+        };
+        let (scheme, rest) = url.split_once(':').ok_or_else(|| err("no scheme"))?;
+        let addr = || {
+            rest.parse::<SocketAddr>()
+                .map_err(|_| err("not an IP:PORT address"))
+        };
+        Ok(match scheme {
+            "udpin" => EndpointUrl::UdpServer(addr()?),
+            "udpout" => EndpointUrl::UdpClient(addr()?),
+            "tcpin" => EndpointUrl::TcpServer(addr()?),
+            "tcpout" => EndpointUrl::TcpClient(addr()?),
+            "serial" => {
+                // Device paths may hold colons (/dev/serial/by-path/pci-0000:00:14.0-...): the
+                // baud is after the last one.
+                let (path, baud) = rest.rsplit_once(':').ok_or_else(|| err("no baud rate"))?;
+                let baud = baud.parse().map_err(|_| err("baud rate is not a number"))?;
+                if path.is_empty() || baud == 0 {
+                    return Err(err("empty device or zero baud"));
+                }
+                EndpointUrl::Serial {
+                    path: path.into(),
+                    baud,
+                }
+            }
+            _ => return Err(err("unknown scheme")),
+        })
+    }
+}
+
+impl EndpointUrl {
+    /// Whether frames to this endpoint go through a stream queue (serial, TCP).
+    pub fn is_stream(&self) -> bool {
+        !matches!(self, EndpointUrl::UdpServer(_) | EndpointUrl::UdpClient(_))
+    }
+}
+
+/// An endpoint's signing policy.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct SigningPolicy {
+    /// The key signatures are checked with.
+    pub key: Key,
+    /// Message ids let in unsigned.
+    pub accept_unsigned: Vec<u32>,
+}
+
+/// One endpoint, fully resolved.
+#[derive(Clone, Debug, PartialEq)]
+pub struct EndpointConfig {
+    /// Name in stats and logs.
+    pub name: String,
+    /// Where it is.
+    pub url: EndpointUrl,
+    /// Routing group (parallel links to one place).
+    pub group: Option<String>,
+    /// Byte budget per second on the way out; serial ports default to baud / 10.
+    pub rate: Option<f64>,
+    /// Bytes its outgoing queue may hold.
+    pub queue_bytes: usize,
+    /// Signatures required on inbound traffic.
+    pub signing: Option<SigningPolicy>,
+    /// Filters in and out.
+    pub filter: Filter,
+}
+
+/// The whole configuration.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Config {
+    /// Endpoints in order.
+    pub endpoints: Vec<EndpointConfig>,
+    /// De-dup window.
+    pub dedup: Option<Duration>,
+    /// A UDP server forgets a peer silent this long.
+    pub peer_timeout: Duration,
+    /// Log a stats line per endpoint this often.
+    pub stats_interval: Option<Duration>,
+    /// Serve JSON stats on this Unix socket.
+    pub stats_socket: Option<PathBuf>,
+    /// Telemetry logging.
+    pub tlog: Option<TlogConfig>,
+}
+
+impl Default for Config {
+    fn default() -> Self {
+        Config {
+            endpoints: Vec::new(),
+            dedup: None,
+            peer_timeout: Duration::from_secs(10),
+            stats_interval: None,
+            stats_socket: None,
+            tlog: None,
+        }
+    }
+}
+
+/// A configuration that cannot be used.
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    /// The file could not be read.
+    #[error("cannot read {path}: {source}")]
+    Read {
+        /// The file.
+        path: String,
+        /// Why.
+        source: std::io::Error,
+    },
+    /// Something in the file is wrong; `line` is 1-based.
+    #[error("{path}:{line}: {reason}")]
+    At {
+        /// The file.
+        path: String,
+        /// The line.
+        line: usize,
+        /// What is wrong.
+        reason: String,
+    },
+    /// A command-line endpoint is wrong.
+    #[error(transparent)]
+    Url(#[from] UrlError),
+    /// Two endpoints share a name.
+    #[error("two endpoints are named {0:?}")]
+    DuplicateName(String),
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawConfig {
+    dedup_ms: Option<u64>,
+    peer_timeout_s: Option<f64>,
+    stats_interval_s: Option<f64>,
+    stats_socket: Option<PathBuf>,
+    tlog: Option<RawTlog>,
+    #[serde(default)]
+    endpoint: Vec<RawEndpoint>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawTlog {
+    dir: PathBuf,
+    rotate_mib: Option<u64>,
+    #[serde(default)]
+    while_armed: bool,
+    min_free_mib: Option<u64>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawEndpoint {
+    name: Option<String>,
+    url: Spanned<String>,
+    group: Option<String>,
+    rate: Option<f64>,
+    queue_bytes: Option<usize>,
+    signing: Option<Spanned<RawSigning>>,
+    #[serde(default)]
+    filter: Filter,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawSigning {
+    key_file: PathBuf,
+    accept_unsigned: Option<Vec<u32>>,
+}
+
+fn line_of(text: &str, offset: usize) -> usize {
+    text[..offset.min(text.len())].matches('\n').count() + 1
+}
+
+impl Config {
+    /// Reads and checks a config file; relative paths in it are taken from its directory.
+    pub fn load(path: &Path) -> Result<Config, ConfigError> {
+        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Read {
+            path: path.display().to_string(),
+            source,
+        })?;
+        Config::parse(&text, path)
+    }
+
+    /// Parses config text; `path` names it in errors and anchors relative paths.
+    pub fn parse(text: &str, path: &Path) -> Result<Config, ConfigError> {
+        let name = path.display().to_string();
+        let at = |offset: usize, reason: String| ConfigError::At {
+            path: name.clone(),
+            line: line_of(text, offset),
+            reason,
+        };
+        let raw: RawConfig = toml::from_str(text).map_err(|e| {
+            let offset = e.span().map_or(0, |s| s.start);
+            at(offset, e.message().to_string())
+        })?;
+        let base = path.parent().unwrap_or(Path::new("."));
+        let mut cfg = Config {
+            dedup: raw.dedup_ms.filter(|&ms| ms > 0).map(Duration::from_millis),
+            peer_timeout: Duration::from_secs_f64(raw.peer_timeout_s.unwrap_or(10.0).max(0.1)),
+            stats_interval: raw
+                .stats_interval_s
+                .filter(|&s| s > 0.0)
+                .map(Duration::from_secs_f64),
+            stats_socket: raw.stats_socket.map(|p| base.join(p)),
+            tlog: raw.tlog.map(|t| TlogConfig {
+                dir: base.join(t.dir),
+                rotate_bytes: t.rotate_mib.unwrap_or(64).max(1) * MIB,
+                while_armed: t.while_armed,
+                min_free_bytes: t.min_free_mib.unwrap_or(100) * MIB,
+            }),
+            endpoints: Vec::new(),
+        };
+        for (i, ep) in raw.endpoint.into_iter().enumerate() {
+            let url_at = ep.url.span().start;
+            let url: EndpointUrl = ep
+                .url
+                .get_ref()
+                .parse()
+                .map_err(|e: UrlError| at(url_at, e.to_string()))?;
+            let signing = match ep.signing {
+                None => None,
+                Some(s) => {
+                    let offset = s.span().start;
+                    let s = s.into_inner();
+                    let key = Key::from_file(&base.join(&s.key_file))
+                        .map_err(|e| at(offset, e.to_string()))?;
+                    Some(SigningPolicy {
+                        key,
+                        accept_unsigned: s.accept_unsigned.unwrap_or(RADIO_IDS.to_vec()),
+                    })
+                }
+            };
+            if ep.rate.is_some_and(|r| r.is_nan() || r < 0.0) {
+                return Err(at(
+                    url_at,
+                    "rate must be bytes per second, 0 or more".into(),
+                ));
+            }
+            let endpoint = EndpointConfig::new(
+                ep.name.unwrap_or_else(|| format!("endpoint{i}")),
+                url,
+                ep.rate,
+            );
+            cfg.push(EndpointConfig {
+                group: ep.group,
+                queue_bytes: ep.queue_bytes.unwrap_or(endpoint.queue_bytes),
+                signing,
+                filter: ep.filter,
+                ..endpoint
+            })?;
+        }
+        Ok(cfg)
+    }
+
+    /// Adds an endpoint, refusing a name already taken.
+    pub fn push(&mut self, ep: EndpointConfig) -> Result<(), ConfigError> {
+        if self.endpoints.iter().any(|e| e.name == ep.name) {
+            return Err(ConfigError::DuplicateName(ep.name));
+        }
+        self.endpoints.push(ep);
+        Ok(())
+    }
+}
+
+impl EndpointConfig {
+    /// An endpoint with default policy: serial ports get a budget of baud / 10 bytes per second
+    /// (8N1 framing) and a queue of one second of it; `rate` overrides, 0 meaning unlimited.
+    pub fn new(name: String, url: EndpointUrl, rate: Option<f64>) -> Self {
+        let rate = match (rate, &url) {
+            (Some(r), _) => Some(r).filter(|&r| r > 0.0),
+            (None, EndpointUrl::Serial { baud, .. }) => Some(f64::from(*baud) / 10.0),
+            (None, _) => None,
+        };
+        // One second of budget bounds a radio's queueing delay; fast links get 256 KiB.
+        let queue_bytes = rate.map_or(256 * 1024, |r| (r as usize).max(2048));
+        EndpointConfig {
+            name,
+            url,
+            group: None,
+            rate,
+            queue_bytes,
+            signing: None,
+            filter: Filter::default(),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn urls_parse_in_the_link_syntax() {
+        assert_eq!(
+            "udpin:0.0.0.0:14550".parse(),
+            Ok(EndpointUrl::UdpServer("0.0.0.0:14550".parse().unwrap()))
+        );
+        assert_eq!(
+            "tcpout:127.0.0.1:5760".parse(),
+            Ok(EndpointUrl::TcpClient("127.0.0.1:5760".parse().unwrap()))
+        );
+        assert_eq!(
+            "serial:/dev/serial/by-path/pci-0000:00:14.0-usb-0:1:1.0:57600".parse(),
+            Ok(EndpointUrl::Serial {
+                path: "/dev/serial/by-path/pci-0000:00:14.0-usb-0:1:1.0".into(),
+                baud: 57600
+            })
+        );
+        assert!("udp:1.2.3.4:5".parse::<EndpointUrl>().is_err());
+        assert!("serial:/dev/ttyUSB0".parse::<EndpointUrl>().is_err());
+        assert!("udpin:localhost".parse::<EndpointUrl>().is_err());
+    }
+
+    #[test]
+    fn a_full_file_parses_with_defaults_filled_in() {
+        let text = r#"
+dedup_ms = 100
+stats_interval_s = 5
+[tlog]
+dir = "logs"
+while_armed = true
+
+[[endpoint]]
+name = "radio"
+url = "serial:/dev/ttyUSB0:57600"
+group = "vehicle"
+[endpoint.filter.out]
+msg_id = { block = [30] }
+
+[[endpoint]]
+name = "gcs"
+url = "udpin:0.0.0.0:14550"
+"#;
+        let cfg = Config::parse(text, Path::new("/etc/bridge.toml")).unwrap();
+        assert_eq!(cfg.dedup, Some(Duration::from_millis(100)));
+        let tlog = cfg.tlog.unwrap();
+        assert_eq!(tlog.dir, Path::new("/etc/logs"));
+        assert!(tlog.while_armed);
+        let radio = &cfg.endpoints[0];
+        assert_eq!(radio.rate, Some(5760.0));
+        assert_eq!(radio.group.as_deref(), Some("vehicle"));
+        assert_eq!(radio.filter.outbound.msg_id.block, vec![30]);
+        assert_eq!(cfg.endpoints[1].rate, None);
+    }
+
+    fn error_of(text: &str) -> String {
+        Config::parse(text, Path::new("b.toml"))
+            .unwrap_err()
+            .to_string()
+    }
+
+    #[test]
+    fn errors_name_the_line_and_the_reason() {
+        let e = error_of("dedup_ms = 1\n\n[[endpoint]]\nurl = \"udp:1.2.3.4:5\"\n");
+        assert!(e.starts_with("b.toml:4: bad endpoint"), "{e}");
+        assert!(e.contains("unknown scheme"), "{e}");
+        let e = error_of("[[endpoint]]\nurl = \"udpin:0.0.0.0:1\"\nbaud = 3\n");
+        assert!(e.starts_with("b.toml:3:") && e.contains("baud"), "{e}");
+        let e = error_of(
+            "[[endpoint]]\nurl = \"udpin:0.0.0.0:1\"\n[endpoint.signing]\nkey_file = \"/nonexistent/key\"\n",
+        );
+        assert!(
+            e.starts_with("b.toml:") && e.contains("cannot read key file"),
+            "{e}"
+        );
+        let e = error_of(
+            "[[endpoint]]\nname=\"a\"\nurl = \"udpin:0.0.0.0:1\"\n[[endpoint]]\nname=\"a\"\nurl = \"udpin:0.0.0.0:2\"\n",
+        );
+        assert!(e.contains("two endpoints are named \"a\""), "{e}");
+    }
+}

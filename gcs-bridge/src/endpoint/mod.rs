@@ -1,0 +1,425 @@
+//! The imperative shell around the hub: one tokio task per endpoint (and per TCP client) on a
+//! single-threaded runtime, sharing the hub through `Rc<RefCell<_>>`. Reads are framed and
+//! routed at once; datagram destinations are written from the same task (no hop through a
+//! channel), stream destinations are queued and their writer task is woken.
+
+pub mod serial;
+pub mod udp;
+
+use std::cell::RefCell;
+use std::collections::HashMap;
+use std::io;
+use std::net::SocketAddr;
+use std::os::fd::AsRawFd;
+use std::rc::Rc;
+use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+
+use tokio::io::{AsyncRead, AsyncReadExt, AsyncWrite, AsyncWriteExt, Interest};
+use tokio::sync::Notify;
+use tokio::task::JoinHandle;
+
+use crate::config::EndpointUrl;
+use crate::framing::{FramingStats, StreamFramer, scan};
+use crate::hub::{EndpointId, Hub};
+use crate::qos::Pop;
+use crate::routing::LinkId;
+use udp::{Outbox, RecvBatch, UdpDest};
+
+/// How often a missing serial device is looked for again.
+const SERIAL_RETRY: Duration = Duration::from_millis(200);
+/// TCP client reconnect backoff bounds.
+const TCP_BACKOFF_MIN: Duration = Duration::from_millis(250);
+const TCP_BACKOFF_MAX: Duration = Duration::from_secs(5);
+/// A stream writer hands the kernel up to this much per write.
+const WRITE_CHUNK: usize = 4096;
+
+/// State shared by all endpoint tasks.
+pub struct Shell {
+    /// The routing core.
+    pub hub: Hub,
+    udp: HashMap<LinkId, UdpDest>,
+    wakers: HashMap<LinkId, Rc<Notify>>,
+    outbox: Outbox,
+}
+
+/// The shell as the tasks hold it.
+pub type Shared = Rc<RefCell<Shell>>;
+
+impl Shell {
+    /// A shell around a hub.
+    pub fn new(hub: Hub) -> Shared {
+        Rc::new(RefCell::new(Shell {
+            hub,
+            udp: HashMap::new(),
+            wakers: HashMap::new(),
+            outbox: Outbox::default(),
+        }))
+    }
+
+    /// Frames `data` received on `link` and routes every frame in it. `datagram` data ends
+    /// with its last byte; stream data goes through the link's framer.
+    fn ingest(
+        &mut self,
+        link: LinkId,
+        data: &[u8],
+        framer: Option<&mut StreamFramer>,
+        clock: Clock,
+    ) {
+        let Shell {
+            hub, udp, outbox, ..
+        } = self;
+        let table = hub.table();
+        let mut route = |f: crate::framing::Frame<'_>| {
+            hub.handle(link, &f, clock.now, clock.wall, &mut |to, bytes| {
+                if let Some(&dest) = udp.get(&to) {
+                    outbox.push(to, dest, bytes);
+                }
+            })
+        };
+        match framer {
+            Some(framer) => {
+                let before = framer.stats;
+                framer.feed(data, table, &mut route);
+                let delta = diff(&framer.stats, &before);
+                hub.add_framing(link, &delta);
+            }
+            None => {
+                let mut stats = FramingStats::default();
+                scan(data, true, table, &mut stats, &mut route);
+                hub.add_framing(link, &stats);
+            }
+        }
+    }
+
+    /// Sends what the last reads routed to datagram links and wakes stream writers.
+    fn flush(&mut self) {
+        let Shell {
+            hub,
+            wakers,
+            outbox,
+            ..
+        } = self;
+        outbox.flush(|link| hub.count_send_failed(link));
+        for link in hub.take_woken() {
+            if let Some(w) = wakers.get(&link) {
+                w.notify_one();
+            }
+        }
+    }
+
+    fn add_udp_link(&mut self, ep: EndpointId, dest: UdpDest, now: Instant) -> LinkId {
+        let link = self.hub.add_link(ep, false, now);
+        self.udp.insert(link, dest);
+        link
+    }
+
+    fn remove_link(&mut self, link: LinkId) {
+        self.hub.remove_link(link);
+        self.udp.remove(&link);
+        self.wakers.remove(&link);
+    }
+}
+
+fn diff(now: &FramingStats, before: &FramingStats) -> FramingStats {
+    FramingStats {
+        frames: now.frames - before.frames,
+        frame_bytes: now.frame_bytes - before.frame_bytes,
+        crc_errors: now.crc_errors - before.crc_errors,
+        unknown_ids: now.unknown_ids - before.unknown_ids,
+        garbage_bytes: now.garbage_bytes - before.garbage_bytes,
+    }
+}
+
+/// Monotonic and wall-clock time of one read, taken once per batch.
+#[derive(Clone, Copy)]
+struct Clock {
+    now: Instant,
+    wall: Duration,
+}
+
+impl Clock {
+    fn read() -> Clock {
+        Clock {
+            now: Instant::now(),
+            wall: SystemTime::now()
+                .duration_since(UNIX_EPOCH)
+                .unwrap_or_default(),
+        }
+    }
+}
+
+/// Starts an endpoint's task on the current `LocalSet`. `peer_timeout` applies to UDP servers.
+pub fn spawn(
+    shared: &Shared,
+    ep: EndpointId,
+    name: String,
+    url: EndpointUrl,
+    peer_timeout: Duration,
+) -> JoinHandle<()> {
+    let shared = shared.clone();
+    tokio::task::spawn_local(async move {
+        let result = match url {
+            EndpointUrl::UdpServer(addr) => {
+                udp_endpoint(&shared, ep, addr, None, peer_timeout).await
+            }
+            EndpointUrl::UdpClient(addr) => {
+                let local: SocketAddr = if addr.is_ipv4() {
+                    "0.0.0.0:0".parse().expect("literal")
+                } else {
+                    "[::]:0".parse().expect("literal")
+                };
+                udp_endpoint(&shared, ep, local, Some(addr), peer_timeout).await
+            }
+            EndpointUrl::TcpServer(addr) => tcp_server(&shared, ep, &name, addr).await,
+            EndpointUrl::TcpClient(addr) => tcp_client(&shared, ep, &name, addr).await,
+            EndpointUrl::Serial { path, baud } => {
+                serial_endpoint(&shared, ep, &name, &path, baud).await
+            }
+        };
+        if let Err(e) = result {
+            // Only binding a listening socket fails for good; everything else retries.
+            tracing::error!("{name}: {e}");
+        }
+    })
+}
+
+/// A UDP server (`client == None`: peers learned from traffic, each its own link, expired after
+/// `peer_timeout` of silence) or a UDP client (one link to a fixed address).
+async fn udp_endpoint(
+    shared: &Shared,
+    ep: EndpointId,
+    bind: SocketAddr,
+    client: Option<SocketAddr>,
+    peer_timeout: Duration,
+) -> io::Result<()> {
+    let sock = udp::bind(bind)?;
+    let fd = sock.as_raw_fd();
+    tracing::info!("listening on udp {}", sock.local_addr()?);
+    let fixed = client.map(|addr| {
+        shared
+            .borrow_mut()
+            .add_udp_link(ep, UdpDest { fd, addr }, Instant::now())
+    });
+    // A peer is re-learned the moment it sends from a new port: a new address is a new link.
+    let mut peers: HashMap<SocketAddr, (LinkId, Instant)> = HashMap::new();
+    let mut batch = RecvBatch::default();
+    let mut expiry = tokio::time::interval(peer_timeout.min(Duration::from_secs(1)));
+    loop {
+        tokio::select! {
+            ready = sock.readable() => {
+                ready?;
+                loop {
+                    match sock.try_io(Interest::READABLE, || batch.recv(fd)) {
+                        Ok(_) => {}
+                        Err(e) if e.kind() == io::ErrorKind::WouldBlock => break,
+                        Err(e) => {
+                            // e.g. ECONNREFUSED reported for an earlier datagram: not fatal.
+                            tracing::debug!("udp receive: {e}");
+                            break;
+                        }
+                    }
+                    let clock = Clock::read();
+                    let mut sh = shared.borrow_mut();
+                    for (data, from) in batch.datagrams() {
+                        let link = match (fixed, from) {
+                            (Some(link), _) => link,
+                            (None, Some(addr)) => {
+                                let entry = peers.entry(addr).or_insert_with(|| {
+                                    tracing::info!("udp peer {addr} joined");
+                                    (sh.add_udp_link(ep, UdpDest { fd, addr }, clock.now), clock.now)
+                                });
+                                entry.1 = clock.now;
+                                entry.0
+                            }
+                            (None, None) => continue,
+                        };
+                        sh.ingest(link, data, None, clock);
+                    }
+                    sh.flush();
+                }
+            }
+            _ = expiry.tick() => {
+                let now = Instant::now();
+                let mut sh = shared.borrow_mut();
+                peers.retain(|addr, (link, last)| {
+                    let alive = now.duration_since(*last) < peer_timeout;
+                    if !alive {
+                        tracing::info!("udp peer {addr} expired after {peer_timeout:?} of silence");
+                        sh.remove_link(*link);
+                    }
+                    alive
+                });
+            }
+        }
+    }
+}
+
+/// Runs one stream link (serial device, TCP connection) until it fails: reads are framed and
+/// routed, queued frames are written whole, never cut.
+async fn session<S: AsyncRead + AsyncWrite>(
+    io: S,
+    link: LinkId,
+    shared: &Shared,
+) -> io::Result<()> {
+    let notify = Rc::new(Notify::new());
+    shared.borrow_mut().wakers.insert(link, notify.clone());
+    let (mut rd, mut wr) = tokio::io::split(io);
+    let mut framer = StreamFramer::default();
+    let mut buf = vec![0u8; 4096];
+    let mut pending: Vec<u8> = Vec::with_capacity(WRITE_CHUNK + crate::framing::MAX_FRAME_LEN);
+    let mut written = 0;
+    loop {
+        let mut deadline = None;
+        if written == pending.len() {
+            pending.clear();
+            written = 0;
+            let now = Instant::now();
+            let mut sh = shared.borrow_mut();
+            while pending.len() < WRITE_CHUNK {
+                match sh.hub.pop(link, now) {
+                    Pop::Frame(f) => pending.extend_from_slice(&f),
+                    Pop::WaitUntil(at) => {
+                        deadline = Some(at);
+                        break;
+                    }
+                    Pop::Empty => break,
+                }
+            }
+        }
+        let idle = written == pending.len();
+        tokio::select! {
+            n = rd.read(&mut buf) => {
+                let n = n?;
+                if n == 0 {
+                    return Err(io::ErrorKind::UnexpectedEof.into());
+                }
+                let mut sh = shared.borrow_mut();
+                sh.ingest(link, &buf[..n], Some(&mut framer), Clock::read());
+                sh.flush();
+            }
+            // `write` (not `write_all`) is cancel-safe: what it reports written is kept track
+            // of here, so a frame is finished on the next turn, never dropped half-sent.
+            n = wr.write(&pending[written..]), if !idle => written += n?,
+            _ = notify.notified(), if idle => {}
+            _ = tokio::time::sleep_until(deadline.unwrap_or_else(Instant::now).into()), if idle && deadline.is_some() => {}
+        }
+    }
+}
+
+/// Runs `session` on a freshly opened link and closes the link afterwards.
+async fn run_link<S: AsyncRead + AsyncWrite>(
+    shared: &Shared,
+    ep: EndpointId,
+    io: S,
+) -> io::Result<()> {
+    let link = shared.borrow_mut().hub.add_link(ep, true, Instant::now());
+    let result = session(io, link, shared).await;
+    shared.borrow_mut().remove_link(link);
+    result
+}
+
+async fn serial_endpoint(
+    shared: &Shared,
+    ep: EndpointId,
+    name: &str,
+    path: &std::path::Path,
+    baud: u32,
+) -> io::Result<()> {
+    let mut last_error = None;
+    loop {
+        match serial::SerialPort::open(path, baud) {
+            Ok(port) => {
+                tracing::info!("{name}: opened {} at {baud} baud", path.display());
+                last_error = None;
+                let end = run_link(shared, ep, port).await;
+                tracing::warn!(
+                    "{name}: {} lost ({}), waiting for it to return",
+                    path.display(),
+                    describe(&end)
+                );
+            }
+            Err(e) => {
+                // Say it once, not five times a second while the radio is unplugged.
+                if last_error != Some(e.kind()) {
+                    tracing::warn!("{name}: cannot open {}: {e}; retrying", path.display());
+                    last_error = Some(e.kind());
+                }
+            }
+        }
+        tokio::time::sleep(SERIAL_RETRY).await;
+    }
+}
+
+fn describe(end: &io::Result<()>) -> String {
+    match end {
+        Ok(()) => "closed".into(),
+        Err(e) => e.to_string(),
+    }
+}
+
+async fn tcp_server(
+    shared: &Shared,
+    ep: EndpointId,
+    name: &str,
+    addr: SocketAddr,
+) -> io::Result<()> {
+    let listener = tokio::net::TcpListener::bind(addr).await?;
+    tracing::info!("{name}: listening on tcp {}", listener.local_addr()?);
+    let mut clients = tokio::task::JoinSet::new();
+    loop {
+        // Reap finished clients so the set does not grow with every reconnect.
+        while clients.try_join_next().is_some() {}
+        let (stream, peer) = match listener.accept().await {
+            Ok(x) => x,
+            Err(e) => {
+                // Out of descriptors and the like: back off instead of spinning.
+                tracing::warn!("{name}: accept: {e}");
+                tokio::time::sleep(Duration::from_millis(100)).await;
+                continue;
+            }
+        };
+        let _ = stream.set_nodelay(true);
+        tracing::info!("{name}: tcp client {peer} connected");
+        let shared = shared.clone();
+        let name = name.to_string();
+        // Owned by the set, so stopping the server (config reload) stops its clients too.
+        clients.spawn_local(async move {
+            let end = run_link(&shared, ep, stream).await;
+            tracing::info!("{name}: tcp client {peer} gone ({})", describe(&end));
+        });
+    }
+}
+
+async fn tcp_client(
+    shared: &Shared,
+    ep: EndpointId,
+    name: &str,
+    addr: SocketAddr,
+) -> io::Result<()> {
+    let mut backoff = TCP_BACKOFF_MIN;
+    loop {
+        match tokio::net::TcpStream::connect(addr).await {
+            Ok(stream) => {
+                let _ = stream.set_nodelay(true);
+                tracing::info!("{name}: connected to tcp {addr}");
+                backoff = TCP_BACKOFF_MIN;
+                let end = run_link(shared, ep, stream).await;
+                tracing::warn!("{name}: tcp {addr} lost ({})", describe(&end));
+            }
+            Err(e) => {
+                tracing::debug!("{name}: connect {addr}: {e}; retry in {backoff:?}");
+                tokio::time::sleep(backoff).await;
+                backoff = (backoff * 2).min(TCP_BACKOFF_MAX);
+            }
+        }
+    }
+}
+
+/// Drops every trace of an endpoint's links (its task has been aborted).
+pub fn forget_endpoint(shared: &Shared, ep: EndpointId) {
+    let mut sh = shared.borrow_mut();
+    for link in sh.hub.remove_endpoint(ep) {
+        sh.udp.remove(&link);
+        sh.wakers.remove(&link);
+    }
+}

@@ -1,0 +1,318 @@
+//! Batched UDP I/O: `recvmmsg` takes up to a batch of datagrams per system call and `sendmmsg`
+//! sends everything routed from one input batch in one call per socket. At 100k+ frames/s the
+//! per-datagram system call is what a router spends its CPU on.
+
+use std::io;
+use std::mem::{size_of, zeroed};
+use std::net::{SocketAddr, SocketAddrV4, SocketAddrV6};
+use std::os::fd::{AsRawFd, RawFd};
+
+use crate::routing::LinkId;
+
+/// Datagrams taken per `recvmmsg`.
+pub const BATCH: usize = 32;
+/// Largest datagram kept whole; MAVLink senders put one or a few frames in a datagram.
+const DATAGRAM_MAX: usize = 4096;
+/// Socket buffers asked for, so bursts wait in the kernel rather than being dropped there.
+const SOCKET_BUFFER: libc::c_int = 4 << 20;
+
+fn to_sockaddr(addr: &SocketAddr) -> (libc::sockaddr_storage, libc::socklen_t) {
+    // SAFETY: sockaddr_storage is plain data; all-zero is a valid value.
+    let mut ss: libc::sockaddr_storage = unsafe { zeroed() };
+    let len = match addr {
+        SocketAddr::V4(a) => {
+            // SAFETY: sockaddr_storage is large and aligned enough for any sockaddr.
+            let sin = unsafe { &mut *(&mut ss as *mut _ as *mut libc::sockaddr_in) };
+            sin.sin_family = libc::AF_INET as libc::sa_family_t;
+            sin.sin_port = a.port().to_be();
+            sin.sin_addr.s_addr = u32::from(*a.ip()).to_be();
+            size_of::<libc::sockaddr_in>()
+        }
+        SocketAddr::V6(a) => {
+            // SAFETY: as above.
+            let sin6 = unsafe { &mut *(&mut ss as *mut _ as *mut libc::sockaddr_in6) };
+            sin6.sin6_family = libc::AF_INET6 as libc::sa_family_t;
+            sin6.sin6_port = a.port().to_be();
+            sin6.sin6_addr.s6_addr = a.ip().octets();
+            sin6.sin6_flowinfo = a.flowinfo();
+            sin6.sin6_scope_id = a.scope_id();
+            size_of::<libc::sockaddr_in6>()
+        }
+    };
+    (ss, len as libc::socklen_t)
+}
+
+fn from_sockaddr(ss: &libc::sockaddr_storage) -> Option<SocketAddr> {
+    match ss.ss_family as libc::c_int {
+        libc::AF_INET => {
+            // SAFETY: the family says the storage holds a sockaddr_in.
+            let sin = unsafe { &*(ss as *const _ as *const libc::sockaddr_in) };
+            let ip = u32::from_be(sin.sin_addr.s_addr).into();
+            Some(SocketAddr::V4(SocketAddrV4::new(
+                ip,
+                u16::from_be(sin.sin_port),
+            )))
+        }
+        libc::AF_INET6 => {
+            // SAFETY: the family says the storage holds a sockaddr_in6.
+            let sin6 = unsafe { &*(ss as *const _ as *const libc::sockaddr_in6) };
+            Some(SocketAddr::V6(SocketAddrV6::new(
+                sin6.sin6_addr.s6_addr.into(),
+                u16::from_be(sin6.sin6_port),
+                sin6.sin6_flowinfo,
+                sin6.sin6_scope_id,
+            )))
+        }
+        _ => None,
+    }
+}
+
+fn set_buffer(fd: RawFd, force: libc::c_int, plain: libc::c_int) {
+    let size = SOCKET_BUFFER;
+    let set = |opt| {
+        // SAFETY: fd is an open socket and the option value is a c_int.
+        unsafe {
+            libc::setsockopt(
+                fd,
+                libc::SOL_SOCKET,
+                opt,
+                &size as *const _ as *const libc::c_void,
+                size_of::<libc::c_int>() as libc::socklen_t,
+            )
+        }
+    };
+    // The FORCE variant passes net.core.[rw]mem_max when privileged; otherwise take the cap.
+    if set(force) != 0 {
+        set(plain);
+    }
+}
+
+/// Binds a non-blocking UDP socket with large kernel buffers, ready for tokio.
+pub fn bind(addr: SocketAddr) -> io::Result<tokio::net::UdpSocket> {
+    let sock = std::net::UdpSocket::bind(addr)?;
+    sock.set_nonblocking(true)?;
+    let fd = sock.as_raw_fd();
+    set_buffer(fd, libc::SO_RCVBUFFORCE, libc::SO_RCVBUF);
+    set_buffer(fd, libc::SO_SNDBUFFORCE, libc::SO_SNDBUF);
+    tokio::net::UdpSocket::from_std(sock)
+}
+
+/// Receive buffers for one `recvmmsg` call.
+pub struct RecvBatch {
+    data: Vec<u8>,
+    addrs: Vec<libc::sockaddr_storage>,
+    lens: Vec<usize>,
+    filled: usize,
+}
+
+impl Default for RecvBatch {
+    fn default() -> Self {
+        RecvBatch {
+            data: vec![0; BATCH * DATAGRAM_MAX],
+            // SAFETY: plain data, all-zero is valid.
+            addrs: vec![unsafe { zeroed() }; BATCH],
+            lens: vec![0; BATCH],
+            filled: 0,
+        }
+    }
+}
+
+impl RecvBatch {
+    /// Takes whatever datagrams are waiting (up to [`BATCH`]) without blocking.
+    pub fn recv(&mut self, fd: RawFd) -> io::Result<usize> {
+        let mut iovs: Vec<libc::iovec> = self
+            .data
+            .chunks_mut(DATAGRAM_MAX)
+            .map(|c| libc::iovec {
+                iov_base: c.as_mut_ptr().cast(),
+                iov_len: c.len(),
+            })
+            .collect();
+        // SAFETY: plain data, all-zero is valid.
+        let mut msgs: Vec<libc::mmsghdr> = vec![unsafe { zeroed() }; BATCH];
+        for (i, m) in msgs.iter_mut().enumerate() {
+            m.msg_hdr.msg_name = (&mut self.addrs[i] as *mut libc::sockaddr_storage).cast();
+            m.msg_hdr.msg_namelen = size_of::<libc::sockaddr_storage>() as libc::socklen_t;
+            m.msg_hdr.msg_iov = &mut iovs[i];
+            m.msg_hdr.msg_iovlen = 1;
+        }
+        // SAFETY: every header points at live buffers of the stated sizes.
+        let n = unsafe {
+            libc::recvmmsg(
+                fd,
+                msgs.as_mut_ptr(),
+                BATCH as libc::c_uint,
+                libc::MSG_DONTWAIT,
+                std::ptr::null_mut(),
+            )
+        };
+        if n < 0 {
+            self.filled = 0;
+            return Err(io::Error::last_os_error());
+        }
+        self.filled = n as usize;
+        for (len, m) in self.lens.iter_mut().zip(&msgs).take(self.filled) {
+            // A datagram longer than the buffer is cut by the kernel (MSG_TRUNC): framing will
+            // find its tail incomplete and count it as garbage.
+            *len = m.msg_len as usize;
+        }
+        Ok(self.filled)
+    }
+
+    /// The datagrams of the last call, with their senders.
+    pub fn datagrams(&self) -> impl Iterator<Item = (&[u8], Option<SocketAddr>)> {
+        (0..self.filled).map(|i| {
+            let start = i * DATAGRAM_MAX;
+            (
+                &self.data[start..start + self.lens[i]],
+                from_sockaddr(&self.addrs[i]),
+            )
+        })
+    }
+}
+
+/// Where a datagram link's frames go.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct UdpDest {
+    /// The socket to send from.
+    pub fd: RawFd,
+    /// The peer.
+    pub addr: SocketAddr,
+}
+
+struct Item {
+    link: LinkId,
+    dest: UdpDest,
+    start: usize,
+    len: usize,
+}
+
+/// Datagrams routed from one input batch, sent together by [`Outbox::flush`].
+#[derive(Default)]
+pub struct Outbox {
+    data: Vec<u8>,
+    items: Vec<Item>,
+}
+
+/// Largest number of datagrams per `sendmmsg`.
+const SEND_BATCH: usize = 64;
+
+impl Outbox {
+    /// Queues one datagram.
+    pub fn push(&mut self, link: LinkId, dest: UdpDest, bytes: &[u8]) {
+        let start = self.data.len();
+        self.data.extend_from_slice(bytes);
+        self.items.push(Item {
+            link,
+            dest,
+            start,
+            len: bytes.len(),
+        });
+    }
+
+    /// Sends everything queued; calls `failed` for each datagram the kernel refused.
+    pub fn flush(&mut self, mut failed: impl FnMut(LinkId)) {
+        // Items come in routing order; send runs of the same socket together.
+        let mut i = 0;
+        while i < self.items.len() {
+            let fd = self.items[i].dest.fd;
+            let run = self.items[i..]
+                .iter()
+                .take(SEND_BATCH)
+                .take_while(|it| it.dest.fd == fd)
+                .count();
+            let sent = self.send_run(fd, i, run);
+            for it in &self.items[i + sent..i + run] {
+                failed(it.link);
+            }
+            i += run;
+        }
+        self.items.clear();
+        self.data.clear();
+    }
+
+    /// Sends items `first..first + n` from `fd`; returns how many went, skipping none but the
+    /// refused ones at the end.
+    fn send_run(&mut self, fd: RawFd, first: usize, n: usize) -> usize {
+        let items = &self.items[first..first + n];
+        let addrs: Vec<_> = items.iter().map(|it| to_sockaddr(&it.dest.addr)).collect();
+        let mut iovs: Vec<libc::iovec> = items
+            .iter()
+            .map(|it| libc::iovec {
+                iov_base: self.data[it.start..].as_ptr() as *mut libc::c_void,
+                iov_len: it.len,
+            })
+            .collect();
+        // SAFETY: plain data, all-zero is valid.
+        let mut msgs: Vec<libc::mmsghdr> = vec![unsafe { zeroed() }; n];
+        for (i, m) in msgs.iter_mut().enumerate() {
+            m.msg_hdr.msg_name =
+                (&addrs[i].0 as *const libc::sockaddr_storage) as *mut libc::c_void;
+            m.msg_hdr.msg_namelen = addrs[i].1;
+            m.msg_hdr.msg_iov = &mut iovs[i];
+            m.msg_hdr.msg_iovlen = 1;
+        }
+        let mut done = 0;
+        while done < n {
+            // SAFETY: headers point at live addresses and data for the duration of the call.
+            let r = unsafe {
+                libc::sendmmsg(
+                    fd,
+                    msgs[done..].as_mut_ptr(),
+                    (n - done) as libc::c_uint,
+                    libc::MSG_DONTWAIT,
+                )
+            };
+            if r > 0 {
+                done += r as usize;
+                continue;
+            }
+            let err = io::Error::last_os_error();
+            if err.kind() == io::ErrorKind::Interrupted {
+                continue;
+            }
+            // A full send buffer (or an unreachable peer) refuses the rest of this run; a
+            // datagram is never cut, only counted as not sent.
+            break;
+        }
+        done
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn batches_go_out_and_come_back_with_their_senders() {
+        let rt = tokio::runtime::Builder::new_current_thread()
+            .enable_all()
+            .build()
+            .unwrap();
+        rt.block_on(async {
+            let a = bind("127.0.0.1:0".parse().unwrap()).unwrap();
+            let b = bind("127.0.0.1:0".parse().unwrap()).unwrap();
+            let dest = UdpDest {
+                fd: a.as_raw_fd(),
+                addr: b.local_addr().unwrap(),
+            };
+            let mut out = Outbox::default();
+            for i in 0..5u8 {
+                out.push(LinkId(0), dest, &[i; 10]);
+            }
+            let mut failed = 0;
+            out.flush(|_| failed += 1);
+            assert_eq!(failed, 0);
+            b.readable().await.unwrap();
+            let mut batch = RecvBatch::default();
+            let mut got = Vec::new();
+            while got.len() < 5 {
+                if batch.recv(b.as_raw_fd()).is_ok() {
+                    got.extend(batch.datagrams().map(|(d, from)| (d.to_vec(), from)));
+                }
+            }
+            assert_eq!(got[4].0, vec![4; 10]);
+            assert_eq!(got[0].1, Some(a.local_addr().unwrap()));
+        });
+    }
+}

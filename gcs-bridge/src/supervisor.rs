@@ -1,0 +1,286 @@
+//! The process around the endpoints: loads the configuration (file plus command line), starts
+//! and stops endpoint tasks, reloads on SIGHUP, serves stats, and ends cleanly on SIGTERM or
+//! Ctrl-C with the logs flushed.
+
+use std::collections::HashMap;
+use std::path::PathBuf;
+use std::time::{Duration, Instant};
+
+use tokio::signal::unix::{SignalKind, signal};
+use tokio::task::JoinHandle;
+
+use crate::config::{Config, ConfigError, EndpointConfig};
+use crate::endpoint::{self, Shared, Shell};
+use crate::hub::{EndpointId, Hub, Policy, QueueSettings};
+use crate::signing::Verifier;
+use crate::tlog::{Tlog, TlogConfig};
+
+/// How often the tlog is pushed to disk, so a power cut loses at most this much.
+const LOG_FLUSH: Duration = Duration::from_secs(1);
+
+/// Where the configuration comes from: a file (re-read on SIGHUP) and command-line additions.
+#[derive(Clone, Debug, Default)]
+pub struct Sources {
+    /// The TOML file.
+    pub file: Option<PathBuf>,
+    /// `--endpoint` URLs, added after the file's endpoints as `cli0`, `cli1`, ...
+    pub endpoints: Vec<String>,
+    /// `--tlog DIR` (overrides the file's `[tlog] dir`).
+    pub tlog_dir: Option<PathBuf>,
+    /// `--dedup-ms`.
+    pub dedup_ms: Option<u64>,
+    /// `--stats-socket`.
+    pub stats_socket: Option<PathBuf>,
+    /// `--stats-interval` in seconds.
+    pub stats_interval: Option<f64>,
+}
+
+/// A failure that stops the bridge.
+#[derive(Debug, thiserror::Error)]
+pub enum RunError {
+    /// The configuration is unusable.
+    #[error(transparent)]
+    Config(#[from] ConfigError),
+    /// A signal handler or the stats socket could not be set up.
+    #[error("{0}")]
+    Io(#[from] std::io::Error),
+}
+
+impl Sources {
+    /// Reads the file and applies the command line on top.
+    pub fn load(&self) -> Result<Config, ConfigError> {
+        let mut cfg = match &self.file {
+            Some(path) => Config::load(path)?,
+            None => Config::default(),
+        };
+        for (i, url) in self.endpoints.iter().enumerate() {
+            cfg.push(EndpointConfig::new(format!("cli{i}"), url.parse()?, None))?;
+        }
+        if let Some(dir) = &self.tlog_dir {
+            let base = cfg.tlog.take().unwrap_or(TlogConfig {
+                dir: dir.clone(),
+                rotate_bytes: 64 << 20,
+                while_armed: false,
+                min_free_bytes: 100 << 20,
+            });
+            cfg.tlog = Some(TlogConfig {
+                dir: dir.clone(),
+                ..base
+            });
+        }
+        if let Some(ms) = self.dedup_ms {
+            cfg.dedup = Some(Duration::from_millis(ms)).filter(|d| !d.is_zero());
+        }
+        if let Some(path) = &self.stats_socket {
+            cfg.stats_socket = Some(path.clone());
+        }
+        if let Some(s) = self.stats_interval {
+            cfg.stats_interval = Some(Duration::from_secs_f64(s)).filter(|d| !d.is_zero());
+        }
+        Ok(cfg)
+    }
+}
+
+struct Running {
+    cfg: EndpointConfig,
+    id: EndpointId,
+    task: JoinHandle<()>,
+}
+
+struct Supervisor {
+    shared: Shared,
+    cfg: Config,
+    running: Vec<Running>,
+    groups: HashMap<String, u32>,
+}
+
+impl Supervisor {
+    fn policy(&mut self, ep: &EndpointConfig) -> (Policy, QueueSettings) {
+        let next = self.groups.len() as u32;
+        let group = ep
+            .group
+            .as_ref()
+            .map(|g| *self.groups.entry(g.clone()).or_insert(next));
+        let policy = Policy {
+            group,
+            filter: ep.filter.clone(),
+            verifier: ep
+                .signing
+                .as_ref()
+                .map(|s| Verifier::new(s.key.clone(), s.accept_unsigned.clone())),
+        };
+        let queue = QueueSettings {
+            capacity: ep.queue_bytes,
+            rate: ep.rate,
+        };
+        (policy, queue)
+    }
+
+    fn start(&mut self, ep: EndpointConfig) {
+        let (policy, queue) = self.policy(&ep);
+        let id = self
+            .shared
+            .borrow_mut()
+            .hub
+            .add_endpoint(&ep.name, policy, queue);
+        let task = endpoint::spawn(
+            &self.shared,
+            id,
+            ep.name.clone(),
+            ep.url.clone(),
+            self.cfg.peer_timeout,
+        );
+        self.running.push(Running { cfg: ep, id, task });
+    }
+
+    fn stop(&mut self, r: Running) {
+        r.task.abort();
+        endpoint::forget_endpoint(&self.shared, r.id);
+        tracing::info!("{}: stopped", r.cfg.name);
+    }
+
+    /// Brings the running endpoints in line with `cfg`: same name and URL keeps the endpoint
+    /// (and its links and learned routes) with the new policy; anything else restarts.
+    fn apply(&mut self, cfg: Config) {
+        let old = std::mem::replace(&mut self.cfg, cfg);
+        {
+            let mut sh = self.shared.borrow_mut();
+            if old.dedup != self.cfg.dedup {
+                sh.hub.set_dedup(self.cfg.dedup);
+            }
+            if old.tlog != self.cfg.tlog {
+                sh.hub.set_tlog(self.cfg.tlog.clone().map(Tlog::new));
+            }
+        }
+        let mut keep = Vec::new();
+        for r in std::mem::take(&mut self.running) {
+            match self.cfg.endpoints.iter().find(|e| e.name == r.cfg.name) {
+                Some(new) if new.url == r.cfg.url => keep.push(r),
+                _ => self.stop(r),
+            }
+        }
+        for ep in self.cfg.endpoints.clone() {
+            match keep.iter().position(|r| r.cfg.name == ep.name) {
+                Some(i) => {
+                    let mut r = keep.swap_remove(i);
+                    let (policy, queue) = self.policy(&ep);
+                    self.shared
+                        .borrow_mut()
+                        .hub
+                        .set_policy(r.id, policy, queue, Instant::now());
+                    r.cfg = ep;
+                    self.running.push(r);
+                }
+                None => self.start(ep),
+            }
+        }
+    }
+
+    fn log_stats(&self) {
+        let report = self.shared.borrow().hub.report();
+        for e in &report.endpoints {
+            tracing::info!("{}", e.stats.line(&e.name, e.links));
+        }
+        if let Some(t) = report.tlog {
+            tracing::info!(
+                "tlog: frames={} bytes={} files={} skipped_low_space={} errors={}",
+                t.frames,
+                t.bytes,
+                t.files,
+                t.skipped_low_space,
+                t.errors
+            );
+        }
+    }
+}
+
+fn stats_listener(path: &Option<PathBuf>) -> std::io::Result<Option<tokio::net::UnixListener>> {
+    let Some(path) = path else {
+        return Ok(None);
+    };
+    // A socket file left by a killed predecessor would make bind fail.
+    let _ = std::fs::remove_file(path);
+    tokio::net::UnixListener::bind(path).map(Some)
+}
+
+async fn tick(interval: &mut Option<tokio::time::Interval>) {
+    match interval {
+        Some(i) => {
+            i.tick().await;
+        }
+        None => std::future::pending().await,
+    }
+}
+
+fn stats_interval(cfg: &Config) -> Option<tokio::time::Interval> {
+    cfg.stats_interval.map(|d| {
+        let mut i = tokio::time::interval_at(tokio::time::Instant::now() + d, d);
+        i.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+        i
+    })
+}
+
+/// Runs the bridge until SIGTERM or SIGINT. Must be called inside a `LocalSet`.
+pub async fn run(sources: Sources, cfg: Config) -> Result<(), RunError> {
+    let mut sigterm = signal(SignalKind::terminate())?;
+    let mut sigint = signal(SignalKind::interrupt())?;
+    let mut sighup = signal(SignalKind::hangup())?;
+    let mut sigusr1 = signal(SignalKind::user_defined1())?;
+    let hub = Hub::new(cfg.dedup, cfg.tlog.clone().map(Tlog::new));
+    let mut sup = Supervisor {
+        shared: Shell::new(hub),
+        cfg: Config {
+            endpoints: Vec::new(),
+            ..cfg.clone()
+        },
+        running: Vec::new(),
+        groups: HashMap::new(),
+    };
+    sup.apply(cfg);
+    let mut listener = stats_listener(&sup.cfg.stats_socket)?;
+    let mut stats_tick = stats_interval(&sup.cfg);
+    let mut flush_tick = tokio::time::interval(LOG_FLUSH);
+    loop {
+        tokio::select! {
+            _ = sigterm.recv() => break,
+            _ = sigint.recv() => break,
+            _ = sighup.recv() => match sources.load() {
+                Ok(cfg) => {
+                    tracing::info!("SIGHUP: configuration reloaded");
+                    let socket_changed = cfg.stats_socket != sup.cfg.stats_socket;
+                    sup.apply(cfg);
+                    stats_tick = stats_interval(&sup.cfg);
+                    if socket_changed {
+                        listener = stats_listener(&sup.cfg.stats_socket)?;
+                    }
+                }
+                // A typo in a reload must not take down a running bridge.
+                Err(e) => tracing::error!("SIGHUP: keeping the running configuration: {e}"),
+            },
+            _ = sigusr1.recv() => sup.log_stats(),
+            _ = tick(&mut stats_tick) => sup.log_stats(),
+            _ = flush_tick.tick() => sup.shared.borrow_mut().hub.flush_logs(),
+            conn = async { listener.as_ref().expect("guarded").accept().await }, if listener.is_some() => {
+                if let Ok((mut stream, _)) = conn {
+                    let report = sup.shared.borrow().hub.report();
+                    let mut json = serde_json::to_vec(&report).unwrap_or_default();
+                    json.push(b'\n');
+                    tokio::task::spawn_local(async move {
+                        use tokio::io::AsyncWriteExt;
+                        let _ = stream.write_all(&json).await;
+                    });
+                }
+            }
+        }
+    }
+    tracing::info!("shutting down");
+    for r in std::mem::take(&mut sup.running) {
+        r.task.abort();
+    }
+    sup.shared.borrow_mut().hub.close_logs();
+    if let Some(path) = &sup.cfg.stats_socket {
+        let _ = std::fs::remove_file(path);
+    }
+    sup.log_stats();
+    Ok(())
+}
