@@ -213,7 +213,7 @@ enum Candidate {
     NeedMore,
 }
 
-fn candidate(buf: &[u8], table: &MessageTable) -> Candidate {
+fn candidate(buf: &[u8], eof: bool, table: &MessageTable) -> Candidate {
     let (header_len, payload_len, msgid, signed) = match buf[0] {
         STX_V2 => {
             if buf.len() < V2_HEADER {
@@ -243,7 +243,24 @@ fn candidate(buf: &[u8], table: &MessageTable) -> Candidate {
     if buf.len() < total {
         return Candidate::NeedMore;
     }
+    if buf[0] == STX_V2 && payload_len == 0 {
+        // MAVLink 2 never trims the first payload byte: a zero length is a false start.
+        return Candidate::Bad { crc: false, len: 1 };
+    }
     let info = table.lookup(msgid);
+    if !info.known {
+        // An unknown id has no CRC to check, so garbage holding an STX could pass for one and
+        // swallow the real frame after it. Accept it only where the next frame starts (or the
+        // datagram ends); on a stream that means waiting for the next byte.
+        match buf.get(total) {
+            Some(&next) if next != STX_V2 && next != STX_V1 => {
+                return Candidate::Bad { crc: false, len: 1 };
+            }
+            Some(_) => {}
+            None if eof => {}
+            None => return Candidate::NeedMore,
+        }
+    }
     if info.known {
         let crc = mavlink::calculate_crc(&buf[1..crc_at], info.crc_extra);
         if crc != u16::from_le_bytes([buf[crc_at], buf[crc_at + 1]]) {
@@ -294,7 +311,7 @@ pub fn scan(
         };
         stats.garbage_bytes += skip as u64;
         pos += skip;
-        match candidate(&buf[pos..], table) {
+        match candidate(&buf[pos..], eof, table) {
             Candidate::Frame(header, len) => {
                 let bytes = &buf[pos..pos + len];
                 stats.frames += 1;
@@ -456,6 +473,21 @@ pub(crate) mod tests {
         let (got, stats, _) = frames(&f, true);
         assert_eq!(got, vec![f]);
         assert_eq!(stats.unknown_ids, 1);
+    }
+
+    #[test]
+    fn unknown_ids_followed_by_garbage_are_false_starts() {
+        let f = unknown_frame(9, &[1, 2, 3]);
+        let hb = heartbeat(1, 0);
+        let (got, _, _) = frames(&[f.clone(), vec![0x55], hb.clone()].concat(), true);
+        assert_eq!(got, vec![hb]);
+        // On a stream the frame waits for the byte after it.
+        let mut framer = StreamFramer::default();
+        let mut n = 0;
+        framer.feed(&f, MessageTable::get(), |_| n += 1);
+        assert_eq!(n, 0);
+        framer.feed(&[STX_V2], MessageTable::get(), |_| n += 1);
+        assert_eq!(n, 1);
     }
 
     #[test]
