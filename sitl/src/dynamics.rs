@@ -12,7 +12,7 @@
 //! torques A_p, A_q, A_r (eq. 15) enter as `τ_ext`, each divided by its own axis' inertia (the
 //! paper's `A_q / I_xx` is a typo, airframe-notes §1).
 
-use nalgebra::{Matrix3, Matrix4, Quaternion, UnitQuaternion, Vector3, Vector4};
+use nalgebra::{Matrix3, Quaternion, UnitQuaternion, Vector3, Vector4};
 
 use crate::airframe::Airframe;
 use crate::mixer;
@@ -107,8 +107,8 @@ pub struct Model {
     inertia_inv: Vector3<f64>,
     /// ½ ρ Cd A per body axis.
     drag: Vector3<f64>,
-    /// Eq. (14): [U1, τx, τy, τz] per unit Ω².
-    mixer: Matrix4<f64>,
+    /// Eq. (14): [U1, τx, τy, τz] per unit Ω², column per motor (plain arrays: the hot loop).
+    mixer: [[f64; 4]; 4],
     /// −s_i J_TP: rotor angular momentum along body z per rad/s.
     rotor_momentum: Vector4<f64>,
     tau_inv: f64,
@@ -142,7 +142,7 @@ impl Model {
             inertia,
             inertia_inv: inertia.map(|x| 1.0 / x),
             drag: airframe.drag_area * (0.5 * airframe.air_density),
-            mixer: mixer::effectiveness(airframe),
+            mixer: mixer::effectiveness(airframe).into(),
             rotor_momentum: Vector4::from_fn(|i, _| {
                 -airframe.motors[i].spin.reaction_sign() * airframe.rotor.inertia
             }),
@@ -156,24 +156,35 @@ impl Model {
         self.bench.is_some()
     }
 
-    /// Body force without gravity (thrust + drag), FRD, N, and the rotor torques, FRD, N m.
+    /// Body force without gravity (thrust + drag), FRD, N, the rotor torques, FRD, N m, and
+    /// the rotor accelerations. Written out per motor: this is the hot loop of the plant.
     fn body_loads(
         &self,
         s: &State,
         u: &Inputs,
         r: &Matrix3<f64>,
     ) -> (Vector3<f64>, Vector3<f64>, Vector4<f64>) {
-        let omega_sq = s
-            .omega
-            .component_mul(&s.omega)
-            .component_mul(&u.motor_scale);
-        let w = self.mixer * omega_sq; // eq. (14)
-        let omega_dot = (u.omega_cmd - s.omega) * self.tau_inv; // eq. (21)
-        let air = r.transpose() * (s.velocity - u.wind);
-        let drag = -self.drag.component_mul(&air.abs()).component_mul(&air);
-        let force = Vector3::new(0.0, 0.0, -w[0]) + drag;
-        // −ḣ: reaction to rotor spin-up.
-        let spin_up = -self.rotor_momentum.dot(&omega_dot);
+        let mut w = [0.0f64; 4];
+        let mut omega_dot = Vector4::zeros();
+        let mut spin_up = 0.0;
+        for (i, column) in self.mixer.iter().enumerate() {
+            let o = s.omega[i];
+            let sq = o * o * u.motor_scale[i];
+            for (acc, m) in w.iter_mut().zip(column) {
+                *acc += m * sq; // eq. (14)
+            }
+            let od = (u.omega_cmd[i] - o) * self.tau_inv; // eq. (21)
+            omega_dot[i] = od;
+            // −ḣ: reaction to rotor spin-up.
+            spin_up -= self.rotor_momentum[i] * od;
+        }
+        let air = r.tr_mul(&(s.velocity - u.wind));
+        let drag = Vector3::new(
+            -self.drag.x * air.x.abs() * air.x,
+            -self.drag.y * air.y.abs() * air.y,
+            -self.drag.z * air.z.abs() * air.z,
+        );
+        let force = Vector3::new(drag.x, drag.y, drag.z - w[0]);
         let torque = Vector3::new(w[1], w[2], w[3] + spin_up);
         (force, torque, omega_dot)
     }

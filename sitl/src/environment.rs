@@ -82,6 +82,8 @@ struct Dryden {
     /// (z, ż) of the second-order filters for v and w.
     v: [f64; 2],
     w: [f64; 2],
+    /// Scales at the height they were last computed for (powf is the costly part).
+    scales: Option<(f64, (f64, f64, f64, f64))>,
 }
 
 impl Dryden {
@@ -90,12 +92,21 @@ impl Dryden {
             u: 0.0,
             v: [0.0; 2],
             w: [0.0; 2],
+            scales: None,
         }
     }
 
     /// Advances by `dt` at airspeed `v_air` and height `h` above ground; returns (u, v, w), m/s.
     fn step(&mut self, rng: &mut ChaCha8Rng, dt: f64, v_air: f64, h: f64, w20: f64) -> [f64; 3] {
-        let (sigma_uv, sigma_w, l_uv, l_w) = low_altitude_scales(h, w20);
+        // Refresh the scales when the height moved by more than 10 cm: they vary slowly with it.
+        let (sigma_uv, sigma_w, l_uv, l_w) = match self.scales {
+            Some((at, scales)) if (at - h).abs() < 0.1 => scales,
+            _ => {
+                let scales = low_altitude_scales(h, w20);
+                self.scales = Some((h, scales));
+                scales
+            }
+        };
         let v_air = v_air.max(1.0); // frozen-field model: a hovering vehicle still sees the field pass
         let (t_u, t_w) = (l_uv / v_air, l_w / v_air);
         let a = (-dt / t_u).exp();
@@ -133,6 +144,11 @@ fn low_altitude_scales(h: f64, w20: f64) -> (f64, f64, f64, f64) {
 pub struct Wind {
     config: WindConfig,
     mean: Vector3<f64>,
+    /// Turbulence axes: along the mean wind and across it (horizontal).
+    along: Vector3<f64>,
+    across: Vector3<f64>,
+    /// Direction each gust blows toward (precomputed: `at` runs every physics step).
+    gust_dirs: Vec<Vector3<f64>>,
     dryden: Dryden,
     turbulence: Vector3<f64>,
 }
@@ -140,10 +156,21 @@ pub struct Wind {
 impl Wind {
     /// A wind field from its configuration.
     pub fn new(config: WindConfig) -> Self {
-        let mean = toward(config.from_deg) * config.speed;
+        let along = if config.speed > 0.0 {
+            toward(config.from_deg)
+        } else {
+            Vector3::x()
+        };
         Wind {
+            mean: toward(config.from_deg) * config.speed,
+            along,
+            across: Vector3::new(-along.y, along.x, 0.0),
+            gust_dirs: config
+                .gusts
+                .iter()
+                .map(|g| toward(g.from_deg.unwrap_or(config.from_deg)))
+                .collect(),
             config,
-            mean,
             dryden: Dryden::new(),
             turbulence: Vector3::zeros(),
         }
@@ -156,22 +183,15 @@ impl Wind {
         }
         let w20 = self.config.turbulence.w20();
         let [u, v, w] = self.dryden.step(rng, dt, self.config.speed, h, w20);
-        let along = if self.config.speed > 0.0 {
-            toward(self.config.from_deg)
-        } else {
-            Vector3::x()
-        };
-        let across = Vector3::new(-along.y, along.x, 0.0);
-        self.turbulence = along * u + across * v + Vector3::new(0.0, 0.0, w);
+        self.turbulence = self.along * u + self.across * v + Vector3::new(0.0, 0.0, w);
     }
 
     /// Wind velocity at time `t`, NED, m/s.
     pub fn at(&self, t: f64) -> Vector3<f64> {
         let mut wind = self.mean + self.turbulence;
-        for g in &self.config.gusts {
+        for (g, dir) in self.config.gusts.iter().zip(&self.gust_dirs) {
             let x = (t - g.at_s) / g.duration_s;
             if (0.0..=1.0).contains(&x) {
-                let dir = toward(g.from_deg.unwrap_or(self.config.from_deg));
                 wind += dir * (g.amplitude * 0.5 * (1.0 - (2.0 * std::f64::consts::PI * x).cos()));
             }
         }

@@ -11,7 +11,11 @@ pub mod environment;
 pub mod faults;
 pub mod mixer;
 pub mod plant;
+pub mod scenario;
 pub mod sensors;
+pub mod serve;
+pub mod spec;
+pub mod throughput;
 
 pub use airframe::Airframe;
 pub use plant::{InitialState, Plant, PlantOptions};

@@ -1,0 +1,139 @@
+//! `sitl bench`: how fast the plant and its link run on this machine.
+//!
+//! Figures, not assertions: the machines are shared and noisy, so nothing here is a test.
+
+use std::net::UdpSocket;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Instant;
+
+use physics_link::{PACKET_LEN_32, ServoPacket, StateReply};
+use serde::Serialize;
+
+use crate::environment::{Gust, Turbulence, WindConfig};
+use crate::serve::{Speed, serve};
+use crate::{Airframe, InitialState, Plant, PlantOptions};
+
+/// Frame rate of the benchmarks: the autopilot's 400 Hz loop.
+pub const FRAME_RATE: u16 = 400;
+
+/// The full plant: noisy sensors, 8 m/s wind with moderate turbulence and gusts, hovering.
+pub fn full_plant() -> Plant {
+    let airframe = Airframe::default_quad();
+    let options = PlantOptions {
+        initial: InitialState {
+            position_ned: [0.0, 0.0, -20.0],
+            motors_at_hover: true,
+            ..InitialState::default()
+        },
+        wind: WindConfig {
+            speed: 8.0,
+            from_deg: 270.0,
+            gusts: vec![Gust {
+                at_s: 1.0,
+                duration_s: 2.0,
+                amplitude: 4.0,
+                from_deg: None,
+            }],
+            turbulence: Turbulence::Moderate,
+        },
+        ..PlantOptions::default()
+    };
+    Plant::new(&airframe, options, 1).expect("benchmark options are valid")
+}
+
+/// Plant speed figures.
+#[derive(Debug, Clone, Serialize)]
+pub struct PlantFigures {
+    /// Simulated seconds run.
+    pub simulated_s: f64,
+    /// Wall seconds taken.
+    pub wall_s: f64,
+    /// Simulated seconds per wall second.
+    pub real_time_factor: f64,
+    /// Physics sub-steps per simulated second.
+    pub physics_rate_hz: f64,
+    /// Wall time per physics sub-step (RK4 + everything per frame, amortised), ns.
+    pub ns_per_physics_step: f64,
+    /// Wall time per 400 Hz frame, µs.
+    pub us_per_frame: f64,
+}
+
+/// Runs the full plant at hover for `seconds` of simulated time on this thread.
+pub fn measure_plant(seconds: f64) -> PlantFigures {
+    let mut plant = full_plant();
+    let pwm = [plant.airframe().hover_pwm(); 4];
+    let dt = 1.0 / f64::from(FRAME_RATE);
+    let frames = (seconds * f64::from(FRAME_RATE)).round() as u64;
+    let start = Instant::now();
+    for _ in 0..frames {
+        plant.step(&pwm, dt);
+    }
+    let wall = start.elapsed().as_secs_f64();
+    std::hint::black_box(plant.state());
+    let rate = plant.options().physics_rate_hz;
+    PlantFigures {
+        simulated_s: seconds,
+        wall_s: wall,
+        real_time_factor: seconds / wall,
+        physics_rate_hz: rate,
+        ns_per_physics_step: wall * 1e9 / (seconds * rate),
+        us_per_frame: wall * 1e6 / frames as f64,
+    }
+}
+
+/// Link round-trip figures.
+#[derive(Debug, Clone, Serialize)]
+pub struct LinkFigures {
+    /// Frames exchanged.
+    pub frames: u64,
+    /// Median round trip (servo packet out → state reply in), µs.
+    pub rtt_p50_us: f64,
+    /// 99th percentile round trip, µs.
+    pub rtt_p99_us: f64,
+    /// Mean round trip, µs.
+    pub rtt_mean_us: f64,
+    /// Mean round trip minus the in-process cost of the same frame: what the link adds, µs.
+    pub link_overhead_us: f64,
+}
+
+/// Flies `frames` lockstep frames against `sitl serve` on loopback, in a thread of this process.
+pub fn measure_link(frames: u64, in_process_us_per_frame: f64) -> std::io::Result<LinkFigures> {
+    let server = UdpSocket::bind("127.0.0.1:0")?;
+    let addr = server.local_addr()?;
+    let stop = Arc::new(AtomicBool::new(false));
+    let stop_server = stop.clone();
+    let handle = std::thread::spawn(move || {
+        let mut plant = full_plant();
+        serve(&mut plant, &server, Speed::Max, &stop_server)
+    });
+    let client = UdpSocket::bind("127.0.0.1:0")?;
+    client.connect(addr)?;
+    client.set_read_timeout(Some(std::time::Duration::from_secs(2)))?;
+    let hover = Airframe::default_quad().hover_pwm().round() as u16;
+    let mut buf = [0u8; PACKET_LEN_32];
+    let mut reply = [0u8; 2048];
+    let mut rtts = Vec::with_capacity(frames as usize);
+    for count in 1..=frames {
+        let n = ServoPacket::new(FRAME_RATE, count as u32, &[hover; 4]).encode(&mut buf);
+        let t0 = Instant::now();
+        client.send(&buf[..n])?;
+        let got = client.recv(&mut reply)?;
+        rtts.push(t0.elapsed().as_secs_f64() * 1e6);
+        if count == 1 {
+            StateReply::decode(&reply[..got]).map_err(std::io::Error::other)?;
+        }
+    }
+    stop.store(true, Ordering::Relaxed);
+    handle.join().expect("server thread")?;
+    rtts.sort_by(f64::total_cmp);
+    let pct = |p: f64| rtts[((rtts.len() - 1) as f64 * p).round() as usize];
+    let mean = rtts.iter().sum::<f64>() / rtts.len() as f64;
+    Ok(LinkFigures {
+        frames,
+        rtt_p50_us: pct(0.5),
+        rtt_p99_us: pct(0.99),
+        rtt_mean_us: mean,
+        link_overhead_us: mean - in_process_us_per_frame,
+    })
+}
