@@ -158,6 +158,7 @@ impl Model {
 
     /// Body force without gravity (thrust + drag), FRD, N, the rotor torques, FRD, N m, and
     /// the rotor accelerations. Written out per motor: this is the hot loop of the plant.
+    #[inline(always)]
     fn body_loads(
         &self,
         s: &State,
@@ -189,6 +190,7 @@ impl Model {
         (force, torque, omega_dot)
     }
 
+    #[inline(always)]
     fn derivative(&self, s: &State, u: &Inputs) -> Derivative {
         let q = UnitQuaternion::new_unchecked(s.attitude);
         let r = q.to_rotation_matrix().into_inner();
