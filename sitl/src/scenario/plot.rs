@@ -11,7 +11,7 @@ const WIDTH: f64 = 900.0;
 const PANEL_HEIGHT: f64 = 190.0;
 const LEFT: f64 = 70.0;
 const RIGHT: f64 = 20.0;
-const TITLE_HEIGHT: f64 = 60.0;
+const TITLE_HEIGHT: f64 = 80.0;
 const PANEL_GAP: f64 = 40.0;
 const BOTTOM: f64 = 40.0;
 
@@ -148,7 +148,10 @@ fn value_range(run: &Trajectory, panel: &Panel) -> (f64, f64) {
 pub fn svg(title: &str, run: &Trajectory, show_estimate: bool) -> String {
     let panels = panels(show_estimate);
     let height = TITLE_HEIGHT + panels.len() as f64 * (PANEL_HEIGHT + PANEL_GAP) + BOTTOM;
-    let t_end = run.samples.last().map_or(1.0, |s| s.t).max(1e-3);
+    // The time axis ends on a round tick at or after the last sample.
+    let last = run.samples.last().map_or(1.0, |s| s.t).max(1e-3);
+    let step = tick_step(last, 10.0);
+    let t_end = (last / step).ceil() * step;
     let mut out = String::new();
     let w = &mut out;
     // Writing to a String cannot fail: the results are discarded on purpose.
@@ -183,7 +186,7 @@ fn legend(w: &mut String, panel: &Panel) {
     for s in &panel.series {
         let _ = writeln!(
             w,
-            r#"<line x1="{x}" y1="42" x2="{}" y2="42" stroke="{}" stroke-width="2" stroke-dasharray="{}"/><text x="{}" y="46">{}</text>"#,
+            r#"<line x1="{x}" y1="46" x2="{}" y2="46" stroke="{}" stroke-width="2" stroke-dasharray="{}"/><text x="{}" y="50">{}</text>"#,
             x + 30.0,
             s.colour,
             s.dash,
