@@ -72,12 +72,15 @@ pub struct AltitudeConfig {
     pub accel_hz: f64,
     /// Largest distance the height target may lead the height, m.
     pub leash: f64,
+    /// Vertical acceleration used to reach a new climb rate, m/s².
+    pub accel_max: f64,
 }
 
 /// Height target and its loop.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct AltitudeController {
     target: Option<f64>,
+    rate: f64,
     pid: Pid,
     accel: Derivative,
 }

@@ -32,9 +32,38 @@ pub struct AxisGains {
 /// the slow pair carries the integrator, whose zero nearly cancels it for set-point steps.
 pub const ROLL_PITCH_POLES: [f64; 4] = [4.0, 10.0, 50.0, 50.0];
 
-/// Closed-loop poles (rad/s) of the default yaw design: yaw authority is ~12× smaller than roll's
-/// (±0.167 N m at hover), so the 10° step is authority-limited anyway and slower poles suffice.
-pub const YAW_POLES: [f64; 4] = [2.0, 2.0, 30.0, 50.0];
+/// Closed-loop poles (rad/s) of the default yaw design, placed on the yaw axis' effective lag
+/// ([`yaw_lag`]); the fastest stands for the loop's own few-millisecond delays.
+pub const YAW_POLES: [f64; 4] = [4.0, 8.0, 30.0, 100.0];
+
+/// Floor of the yaw axis' effective lag, s: sample-and-hold plus the acceleration filter.
+pub const MIN_LAG: f64 = 0.01;
+
+/// Square root by Newton's method (`f64::sqrt` is not `const`).
+const fn sqrt(x: f64) -> f64 {
+    let mut r = if x > 1.0 { x } else { 1.0 };
+    let mut k = 0;
+    while k < 64 {
+        r = 0.5 * (r + x / r);
+        k += 1;
+    }
+    r
+}
+
+/// Effective actuator lag of the yaw axis, s. Spinning a rotor up pushes back on the body with
+/// `J_r Ω̇` in the same sense as its rising drag torque, so about hover speed Ω0 the yaw torque is
+/// `2 kQ Ω0 (1 + a s) δΩ` with `a = J_r / (2 kQ Ω0)`: a zero that (on the default airframe,
+/// a = 0.265 s) all but cancels the motor pole at `1/τ_m`. What is left, `τ_m − a`, floored at
+/// [`MIN_LAG`], is the lag yaw is designed and feed-forward-planned for.
+pub const fn yaw_lag(tau_m: f64, j_rotor: f64, kq: f64, kt: f64, weight: f64) -> f64 {
+    let omega_hover = sqrt(weight / (4.0 * kt));
+    let lead = j_rotor / (2.0 * kq * omega_hover);
+    if tau_m - lead > MIN_LAG {
+        tau_m - lead
+    } else {
+        MIN_LAG
+    }
+}
 
 /// Closed-loop poles (rad/s) of the default altitude loop (mass instead of inertia).
 pub const ALTITUDE_POLES: [f64; 4] = [1.5, 3.0, 12.0, 15.0];
@@ -96,6 +125,15 @@ mod tests {
             );
         }
         assert!(g.kp > 0.0 && g.ki > 0.0 && g.kd > 0.0 && g.kd2 > 0.0);
+    }
+
+    #[test]
+    fn rotor_inertia_all_but_cancels_the_yaw_lag_on_the_default_airframe() {
+        let lead: f64 = 6e-5 / (2.0 * 2.48e-7 * (1.295f64 * 9.81 / (4.0 * 1.52e-5)).sqrt());
+        assert!((lead - 0.265).abs() < 0.001, "{lead}");
+        assert_eq!(yaw_lag(0.26, 6e-5, 2.48e-7, 1.52e-5, 1.295 * 9.81), MIN_LAG);
+        let slow = yaw_lag(0.26, 1e-5, 2.48e-7, 1.52e-5, 1.295 * 9.81);
+        assert!((slow - (0.26 - lead / 6.0)).abs() < 1e-9);
     }
 
     #[test]

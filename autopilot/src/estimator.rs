@@ -1,5 +1,11 @@
 //! Attitude estimator: a Mahony complementary filter on SO(3) with gyro-bias estimation, the
 //! accelerometer for roll and pitch and the magnetometer for heading only.
+//!
+//! A multirotor's accelerometer reads thrust over mass along body −z whatever the tilt, so on
+//! its own it cannot tell a steady lean from level (the vehicle accelerates sideways instead).
+//! When a velocity (NED) is given — GPS in flight, the simulator's velocity here — its
+//! derivative is the linear acceleration `a`, and the accelerometer is matched against the
+//! specific force `a − g` it must then read (the DCM way); without one, against `−g`.
 
 use crate::sensors::SensorInputs;
 use nalgebra::{UnitQuaternion, Vector3};
@@ -43,6 +49,7 @@ impl Health {
 #[derive(Debug, Clone, PartialEq)]
 pub struct Estimator {
     attitude: UnitQuaternion<f64>,
+    velocity: Option<Vector3<f64>>,
     bias: Vector3<f64>,
     rates: Vector3<f64>,
     health: Health,
@@ -52,6 +59,7 @@ impl Default for Estimator {
     fn default() -> Self {
         Estimator {
             attitude: UnitQuaternion::identity(),
+            velocity: None,
             bias: Vector3::zeros(),
             rates: Vector3::zeros(),
             health: Health::default(),
@@ -85,8 +93,20 @@ impl Estimator {
         self.health
     }
 
-    /// Advance by `dt` seconds with this step's samples.
-    pub fn update(&mut self, cfg: &EstimatorConfig, s: &SensorInputs, dt: f64) {
+    /// Advance by `dt` seconds with this step's samples; `velocity_ned` (m/s), when known,
+    /// compensates the accelerometer for linear acceleration.
+    pub fn update(
+        &mut self,
+        cfg: &EstimatorConfig,
+        s: &SensorInputs,
+        velocity_ned: Option<Vector3<f64>>,
+        dt: f64,
+    ) {
+        let linear_accel = match (self.velocity, velocity_ned) {
+            (Some(before), Some(now)) if dt > 0.0 => (now - before) / dt,
+            _ => Vector3::zeros(),
+        };
+        self.velocity = velocity_ned;
         let accel = s.accel.filter(|a| {
             let n = a.norm();
             a.iter().all(|x| x.is_finite()) && n > 0.5 * cfg.gravity && n < 1.5 * cfg.gravity
@@ -110,9 +130,10 @@ impl Estimator {
         let mut correction = Vector3::zeros();
         let mut error = Vector3::zeros();
         if let Some(a) = accel {
-            // Specific force opposes gravity: at rest it points "up", NED (0, 0, −1) in body axes.
+            // Specific force is a − g (NED): at rest it points "up", (0, 0, −1).
             let measured_up = a.normalize();
-            let predicted_up = self.attitude.inverse() * Vector3::new(0.0, 0.0, -1.0);
+            let expected = linear_accel - Vector3::new(0.0, 0.0, cfg.gravity);
+            let predicted_up = self.attitude.inverse() * expected.normalize();
             let e = measured_up.cross(&predicted_up);
             correction += cfg.kp_acc * e;
             error += e;
@@ -188,7 +209,7 @@ mod tests {
     fn initialises_from_gravity_and_the_field() {
         let q = UnitQuaternion::from_euler_angles(0.3, -0.2, 1.0);
         let mut e = Estimator::default();
-        e.update(&CFG, &at_rest(&q, Vector3::zeros()), 0.0025);
+        e.update(&CFG, &at_rest(&q, Vector3::zeros()), None, 0.0025);
         assert!(e.health().ok());
         assert!(
             e.attitude().angle_to(&q) < 1e-9,
@@ -203,7 +224,7 @@ mod tests {
         let bias = Vector3::new(0.01, -0.008, 0.005);
         let mut e = Estimator::default();
         for _ in 0..(400 * 120) {
-            e.update(&CFG, &at_rest(&q, bias), 0.0025);
+            e.update(&CFG, &at_rest(&q, bias), None, 0.0025);
         }
         assert!(
             (e.gyro_bias() - bias).norm() < 1e-4,
@@ -218,7 +239,7 @@ mod tests {
     fn tracks_a_rotation_from_the_gyro_and_recovers_heading_from_the_magnetometer() {
         let mut e = Estimator::default();
         let mut q = UnitQuaternion::identity();
-        e.update(&CFG, &at_rest(&q, Vector3::zeros()), 0.0025);
+        e.update(&CFG, &at_rest(&q, Vector3::zeros()), None, 0.0025);
         // Spin at 1 rad/s in yaw for 1 s with a gyro that reads 5 % low: the magnetometer
         // pulls the heading back afterwards.
         let w = Vector3::new(0.0, 0.0, 1.0);
@@ -226,14 +247,47 @@ mod tests {
             q *= UnitQuaternion::from_scaled_axis(w * 0.0025);
             let mut s = at_rest(&q, Vector3::zeros());
             s.gyro = Some(w * 0.95);
-            e.update(&CFG, &s, 0.0025);
+            e.update(&CFG, &s, None, 0.0025);
         }
         let after_turn = e.attitude().angle_to(&q);
         assert!(after_turn > 0.02, "the gyro error shows first");
         for _ in 0..(400 * 60) {
-            e.update(&CFG, &at_rest(&q, Vector3::zeros()), 0.0025);
+            e.update(&CFG, &at_rest(&q, Vector3::zeros()), None, 0.0025);
         }
         assert!(e.attitude().angle_to(&q).to_degrees() < 0.1);
+    }
+
+    #[test]
+    fn a_steady_lean_is_held_when_the_velocity_tells_the_acceleration() {
+        // Leaning 10° in roll with thrust along body −z: the accelerometer reads "level", the
+        // vehicle accelerates sideways at g tan 10°. Told the velocity, the estimate holds.
+        let q = UnitQuaternion::from_euler_angles(10f64.to_radians(), 0.0, 0.0);
+        let lateral = 9.81 * 10f64.to_radians().tan();
+        let thrust_only = Vector3::new(0.0, 0.0, -9.81 / 10f64.to_radians().cos());
+        let run = |aided: bool| {
+            let mut e = Estimator::default();
+            e.update(
+                &CFG,
+                &at_rest(&q, Vector3::zeros()),
+                Some(Vector3::zeros()),
+                0.0025,
+            );
+            for k in 1..(400 * 5) {
+                let v = Vector3::new(0.0, lateral * k as f64 * 0.0025, 0.0);
+                let s = SensorInputs {
+                    accel: Some(thrust_only),
+                    ..at_rest(&q, Vector3::zeros())
+                };
+                e.update(&CFG, &s, aided.then_some(v), 0.0025);
+            }
+            e.attitude().angle_to(&q).to_degrees()
+        };
+        assert!(run(true) < 0.01, "aided {}", run(true));
+        assert!(
+            run(false) > 5.0,
+            "unaided drifts toward level: {}",
+            run(false)
+        );
     }
 
     #[test]

@@ -157,7 +157,10 @@ impl Mixer {
                 (l.min(*x), h.max(*x))
             });
         let wanted = thrust / (4.0 * self.effectiveness[(0, 0)]);
-        let collective = wanted.clamp(self.omega_sq_idle - lo, self.omega_sq_max - hi);
+        // max-then-min: the bounds may cross by an ulp when the spread uses the whole range.
+        let collective = wanted
+            .max(self.omega_sq_idle - lo)
+            .min(self.omega_sq_max - hi);
         if collective != wanted {
             saturated = true;
         }

@@ -34,7 +34,11 @@ const IZZ: f64 = 28.37e-3;
 const TAU_M: f64 = 0.26;
 const ROLL: AxisGains = design::modified_pid(IXX, TAU_M, design::ROLL_PITCH_POLES);
 const PITCH: AxisGains = design::modified_pid(IYY, TAU_M, design::ROLL_PITCH_POLES);
-const YAW: AxisGains = design::modified_pid(IZZ, TAU_M, design::YAW_POLES);
+const J_ROTOR: f64 = 6e-5;
+const KT: f64 = 1.52e-5;
+const KQ: f64 = 2.48e-7;
+const YAW_LAG: f64 = design::yaw_lag(TAU_M, J_ROTOR, KQ, KT, MASS * GRAVITY);
+const YAW: AxisGains = design::modified_pid(IZZ, YAW_LAG, design::YAW_POLES);
 const ALT: AxisGains = design::modified_pid(MASS, TAU_M, design::ALTITUDE_POLES);
 
 macro_rules! param_table {
@@ -76,9 +80,10 @@ param_table! {
     VehIyy = "VEH_IYY", IYY, 1e-4, 1.0, "kg m^2", "Pitch inertia";
     VehIzz = "VEH_IZZ", IZZ, 1e-4, 1.0, "kg m^2", "Yaw inertia";
     VehArm = "VEH_ARM", 0.267, 0.05, 2.0, "m", "Centre-to-motor distance (X frame, motors at 45 deg)";
-    MotKt = "MOT_KT", 1.52e-5, 1e-7, 1e-3, "N s^2/rad^2", "Rotor thrust factor (thrust = KT * omega^2)";
-    MotKq = "MOT_KQ", 2.48e-7, 1e-9, 1e-4, "N m s^2/rad^2", "Rotor drag-torque factor (torque = KQ * omega^2)";
+    MotKt = "MOT_KT", KT, 1e-7, 1e-3, "N s^2/rad^2", "Rotor thrust factor (thrust = KT * omega^2)";
+    MotKq = "MOT_KQ", KQ, 1e-9, 1e-4, "N m s^2/rad^2", "Rotor drag-torque factor (torque = KQ * omega^2)";
     MotTau = "MOT_TAU", TAU_M, 0.005, 1.0, "s", "Motor time constant of eq. (21)";
+    MotJRotor = "MOT_J_ROTOR", J_ROTOR, 0.0, 0.01, "kg m^2", "Rotor + bell inertia (its spin-up reaction speeds up the yaw axis)";
     MotOmsqSlope = "MOT_OMSQ_SLOPE", 562.5, 1.0, 1e4, "(rad/s)^2/us", "a_Omega of the motor line omega^2 = a * PWM - b (eq. 16)";
     MotOmsqOffset = "MOT_OMSQ_OFFSET", 562_500.0, 0.0, 1e7, "(rad/s)^2", "b_Omega of the motor line (eq. 16)";
     MotPwmMin = "MOT_PWM_MIN", 1000.0, 800.0, 1500.0, "us", "PWM sent to every motor while disarmed; bottom of the PWM range";
@@ -92,17 +97,17 @@ param_table! {
     AtcRllKd = "ATC_RLL_KD", ROLL.kd, 0.0, 500.0, "N m s/rad", "Roll gain on the measured rate";
     AtcRllKd2 = "ATC_RLL_KD2", ROLL.kd2, 0.0, 50.0, "N m s^2/rad", "Roll gain on the measured angular acceleration";
     AtcRllImax = "ATC_RLL_IMAX", 0.5, 0.0, 10.0, "N m", "Roll integrator limit";
-    AtcRllTmax = "ATC_RLL_TMAX", 3.0, 0.01, 20.0, "N m", "Roll torque command limit";
+    AtcRllTmax = "ATC_RLL_TMAX", 2.2, 0.01, 20.0, "N m", "Roll torque command limit";
     AtcRllSpw = "ATC_RLL_SPW", 1.0, 0.0, 1.0, "", "Roll set-point weight on P (1: the paper's law)";
-    AtcRllFf = "ATC_RLL_FF", 0.75, 0.0, 1.0, "", "Roll feed-forward share of the hover authority (0: off, feedback only)";
+    AtcRllFf = "ATC_RLL_FF", 0.85, 0.0, 1.0, "", "Roll feed-forward share of the hover authority (0: off, feedback only)";
     AtcPitKp = "ATC_PIT_KP", PITCH.kp, 0.0, 5000.0, "N m/rad", "Pitch proportional gain";
     AtcPitKi = "ATC_PIT_KI", PITCH.ki, 0.0, 50000.0, "N m/rad/s", "Pitch integral gain";
     AtcPitKd = "ATC_PIT_KD", PITCH.kd, 0.0, 500.0, "N m s/rad", "Pitch gain on the measured rate";
     AtcPitKd2 = "ATC_PIT_KD2", PITCH.kd2, 0.0, 50.0, "N m s^2/rad", "Pitch gain on the measured angular acceleration";
     AtcPitImax = "ATC_PIT_IMAX", 0.5, 0.0, 10.0, "N m", "Pitch integrator limit";
-    AtcPitTmax = "ATC_PIT_TMAX", 3.0, 0.01, 20.0, "N m", "Pitch torque command limit";
+    AtcPitTmax = "ATC_PIT_TMAX", 2.2, 0.01, 20.0, "N m", "Pitch torque command limit";
     AtcPitSpw = "ATC_PIT_SPW", 1.0, 0.0, 1.0, "", "Pitch set-point weight on P (1: the paper's law)";
-    AtcPitFf = "ATC_PIT_FF", 0.75, 0.0, 1.0, "", "Pitch feed-forward share of the hover authority (0: off)";
+    AtcPitFf = "ATC_PIT_FF", 0.85, 0.0, 1.0, "", "Pitch feed-forward share of the hover authority (0: off)";
     AtcYawKp = "ATC_YAW_KP", YAW.kp, 0.0, 5000.0, "N m/rad", "Yaw proportional gain";
     AtcYawKi = "ATC_YAW_KI", YAW.ki, 0.0, 50000.0, "N m/rad/s", "Yaw integral gain";
     AtcYawKd = "ATC_YAW_KD", YAW.kd, 0.0, 500.0, "N m s/rad", "Yaw gain on the measured rate";
@@ -118,11 +123,12 @@ param_table! {
     AltImax = "ALT_IMAX", 4.0, 0.0, 50.0, "N", "Altitude integrator limit";
     AltTmax = "ALT_TMAX", 12.0, 0.1, 100.0, "N", "Altitude thrust-correction limit";
     AltLeash = "ALT_LEASH", 1.0, 0.1, 10.0, "m", "Largest lead of the height target over the height (climb-rate modes)";
+    PilotAccelZ = "PILOT_ACCEL_Z", 250.0, 50.0, 500.0, "cm/s/s", "Vertical acceleration used to reach a new climb rate";
     AltEstTc = "ALT_EST_TC", 1.0, 0.05, 20.0, "s", "Time constant of the baro/accelerometer height filter";
     EstTruth = "EST_TRUTH", 0.0, 0.0, 1.0, "", "1: control on the simulator's true state when it is given (controller-only studies)";
-    EstKpAcc = "EST_KP_ACC", 0.5, 0.0, 20.0, "1/s", "Estimator: attitude correction gain from the accelerometer";
-    EstKiBias = "EST_KI_BIAS", 0.05, 0.0, 5.0, "1/s^2", "Estimator: gyro-bias learning gain";
-    EstKpMag = "EST_KP_MAG", 0.5, 0.0, 20.0, "1/s", "Estimator: heading correction gain from the magnetometer";
+    EstKpAcc = "EST_KP_ACC", 4.0, 0.0, 20.0, "1/s", "Estimator: attitude correction gain from the accelerometer";
+    EstKiBias = "EST_KI_BIAS", 0.5, 0.0, 5.0, "1/s^2", "Estimator: gyro-bias learning gain";
+    EstKpMag = "EST_KP_MAG", 4.0, 0.0, 20.0, "1/s", "Estimator: heading correction gain from the magnetometer";
     CompassDec = "COMPASS_DEC", -0.037_02, -std::f64::consts::PI, std::f64::consts::PI, "rad", "Magnetic declination at the flying site";
 }
 

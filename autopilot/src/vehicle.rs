@@ -4,7 +4,7 @@ use crate::altitude::{AltitudeConfig, AltitudeController, HeightEstimator, Thrus
 use crate::attitude::{
     AttitudeConfig, AttitudeController, AttitudeDemand, Axis, AxisConfig, euler,
 };
-use crate::design::AxisGains;
+use crate::design::{self, AxisGains};
 use crate::estimator::{Estimator, EstimatorConfig, Health, wrap_pi};
 use crate::mixer::Mixer;
 use crate::modes::{Mode, PilotInput};
@@ -138,7 +138,8 @@ impl Config {
             Law::Classical
         };
         let tau = g(Id::MotTau);
-        let axis = |ids: [Id; 8], inertia: f64, k: usize| AxisConfig {
+        let yaw_lag = design::yaw_lag(tau, g(Id::MotJRotor), g(Id::MotKq), g(Id::MotKt), hover);
+        let axis = |ids: [Id; 8], inertia: f64, tau: f64, k: usize| AxisConfig {
             pid: PidConfig {
                 gains: AxisGains {
                     kp: g(ids[0]),
@@ -166,6 +167,7 @@ impl Config {
                         AtcRllFf,
                     ],
                     g(VehIxx),
+                    tau,
                     0,
                 ),
                 axis(
@@ -174,6 +176,7 @@ impl Config {
                         AtcPitFf,
                     ],
                     g(VehIyy),
+                    tau,
                     1,
                 ),
                 axis(
@@ -182,6 +185,7 @@ impl Config {
                         AtcYawFf,
                     ],
                     g(VehIzz),
+                    yaw_lag,
                     2,
                 ),
             ],
@@ -204,6 +208,7 @@ impl Config {
             gravity: g(VehGravity),
             accel_hz: g(AtcAccFltHz),
             leash: g(AltLeash),
+            accel_max: g(PilotAccelZ) * 0.01,
         };
         Config {
             period: 1.0 / g(SchedLoopRate),
@@ -403,7 +408,9 @@ impl Vehicle {
             _ => self.cfg.period,
         };
         self.last_step = Some(now);
-        self.estimator.update(&self.cfg.estimator, sensors, dt);
+        let velocity = sensors.truth.map(|t| t.velocity_ned);
+        self.estimator
+            .update(&self.cfg.estimator, sensors, velocity, dt);
         self.truth_seen = sensors.truth.is_some();
         let truth = sensors.truth.filter(|_| self.cfg.use_truth);
         let (attitude, rates) = match truth {
