@@ -591,3 +591,162 @@ fn stick_climb_rate(stick: f64, dead_zone: f64, up: f64, down: f64) -> f64 {
         (x + dead_zone) / (0.5 - dead_zone) * down
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A level vehicle at rest: gravity, a field, no rotation.
+    fn at_rest() -> SensorInputs {
+        SensorInputs {
+            gyro: Some(Vector3::zeros()),
+            accel: Some(Vector3::new(0.0, 0.0, -9.81)),
+            mag: Some(Vector3::new(0.27, -0.01, 0.04)),
+            baro_pressure_pa: Some(101_325.0),
+            truth: None,
+        }
+    }
+
+    fn ready(mode: Mode) -> Vehicle {
+        let mut v = Vehicle::new(Params::default());
+        v.set_mode(mode);
+        v.step(Micros(0), &at_rest());
+        v
+    }
+
+    #[test]
+    fn disarmed_means_pwm_minimum_on_every_motor() {
+        let mut v = ready(Mode::Stabilize);
+        v.set_pilot_input(PilotInput {
+            throttle: 0.8,
+            ..Default::default()
+        });
+        let out = v.step(Micros(2500), &at_rest());
+        assert_eq!(out.pwm_us, [1000.0; 4]);
+        assert!(!v.status().armed);
+    }
+
+    #[test]
+    fn pre_arm_checks_refuse_with_a_reason_and_force_overrides() {
+        let mut v = Vehicle::new(Params::default());
+        assert!(
+            matches!(v.arm(false), Err(ArmError::Estimator { .. })),
+            "no IMU sample yet"
+        );
+        let mut v = ready(Mode::Stabilize);
+        v.set_pilot_input(PilotInput {
+            throttle: 0.5,
+            ..Default::default()
+        });
+        assert_eq!(v.arm(false), Err(ArmError::Throttle(0.5)));
+        v.set_pilot_input(PilotInput::default());
+        assert!(v.arm(false).is_ok());
+        let mut v = ready(Mode::Land);
+        assert_eq!(v.arm(false), Err(ArmError::Mode(Mode::Land)));
+        assert!(v.arm(true).is_ok() && v.is_armed());
+    }
+
+    #[test]
+    fn armed_at_zero_throttle_the_motors_idle_and_never_stop() {
+        let mut v = ready(Mode::Stabilize);
+        v.arm(false).unwrap();
+        let out = v.step(Micros(2500), &at_rest());
+        for pwm in out.pwm_us {
+            assert!((pwm - 1071.0).abs() < 1e-6, "{pwm}");
+        }
+    }
+
+    #[test]
+    fn stale_guided_targets_fall_back_to_level() {
+        let mut v = ready(Mode::GuidedNoGps);
+        v.arm(false).unwrap();
+        let lean = UnitQuaternion::from_euler_angles(0.2, 0.0, 0.0);
+        v.set_attitude_target(
+            Micros(0),
+            AttitudeTarget {
+                attitude: lean,
+                body_rates: None,
+                thrust: 0.5,
+            },
+        );
+        v.step(Micros(2500), &at_rest());
+        assert!(v.status().attitude_target.angle_to(&lean) < 1e-9);
+        // GUID_TIMEOUT is 3 s by default.
+        v.step(Micros(3_100_000), &at_rest());
+        let (r, p, _) = v.status().attitude_target.euler_angles();
+        assert_eq!((r, p), (0.0, 0.0));
+    }
+
+    #[test]
+    fn guided_thrust_is_climb_rate_unless_guid_options_bit_3() {
+        let mut v = ready(Mode::Guided);
+        v.arm(false).unwrap();
+        let level = UnitQuaternion::identity();
+        v.set_attitude_target(
+            Micros(0),
+            AttitudeTarget {
+                attitude: level,
+                body_rates: None,
+                thrust: 0.5,
+            },
+        );
+        v.step(Micros(2500), &at_rest());
+        let hover = 1.295 * 9.81;
+        assert!(
+            (v.status().thrust - hover).abs() < 0.5,
+            "0.5 holds: {}",
+            v.status().thrust
+        );
+        v.set_param("GUID_OPTIONS", 8.0).unwrap();
+        v.set_attitude_target(
+            Micros(2500),
+            AttitudeTarget {
+                attitude: level,
+                body_rates: None,
+                thrust: 0.25,
+            },
+        );
+        v.step(Micros(5000), &at_rest());
+        let full = 4.0 * 1.52e-5 * 750.0 * 750.0;
+        assert!(
+            (v.status().thrust - 0.25 * full).abs() < 1e-9,
+            "{}",
+            v.status().thrust
+        );
+    }
+
+    #[test]
+    fn refused_parameters_leave_the_vehicle_unchanged() {
+        let mut v = ready(Mode::Stabilize);
+        let before = v.params().clone();
+        assert!(v.set_param("ATC_RLL_KP", f64::INFINITY).is_err());
+        assert!(v.set_param("MOT_PWM_MIN", 5000.0).is_err());
+        assert_eq!(v.params(), &before);
+    }
+
+    #[test]
+    fn the_same_inputs_give_bit_identical_outputs() {
+        let run = || {
+            let mut v = ready(Mode::AltHold);
+            v.set_pilot_input(PilotInput {
+                throttle: 0.0,
+                ..Default::default()
+            });
+            v.arm(false).unwrap();
+            v.set_pilot_input(PilotInput {
+                roll: 0.3,
+                pitch: -0.2,
+                yaw_rate: 0.5,
+                throttle: 0.7,
+            });
+            let mut s = at_rest();
+            (1..400u64)
+                .map(|k| {
+                    s.gyro = Some(Vector3::new(0.01 * (k as f64).sin(), 0.002, -0.003));
+                    v.step(Micros(k * 2500), &s).pwm_us.map(f64::to_bits)
+                })
+                .collect::<Vec<_>>()
+        };
+        assert_eq!(run(), run());
+    }
+}
