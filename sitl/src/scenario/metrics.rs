@@ -239,22 +239,28 @@ mod tests {
         (target, response)
     }
 
-    #[test]
-    fn first_order_step_has_the_textbook_rise_and_settling() {
-        let tau = 0.05;
-        let t = times(1.0);
-        let (target, response) = step_trace(&t, 0.2, 10.0, |s| 1.0 - (-s / tau).exp());
+    /// The step metrics of a step of `amplitude` at `t0` whose response after `t0` is
+    /// `amplitude · shape(t − t0)`, sampled at 400 Hz until `t_end`.
+    fn step_of(t0: f64, amplitude: f64, t_end: f64, shape: impl Fn(f64) -> f64) -> StepMetrics {
+        let t = times(t_end);
+        let (target, response) = step_trace(&t, t0, amplitude, shape);
         let trace = Trace {
             t: &t,
             target: &target,
             response: &response,
         };
-        let m = trace.step_metrics(&Step {
-            t0: 0.2,
+        trace.step_metrics(&Step {
+            t0,
             from: 0.0,
-            to: 10.0,
-            t_end: 1.0,
-        });
+            to: amplitude,
+            t_end,
+        })
+    }
+
+    #[test]
+    fn first_order_step_has_the_textbook_rise_and_settling() {
+        let tau = 0.05;
+        let m = step_of(0.2, 10.0, 1.0, |s| 1.0 - (-s / tau).exp());
         // 10-90 % of 1 − e^(−t/τ) is τ·ln 9; the 2 % band is entered at τ·ln 50.
         let rise = m.rise_s.unwrap();
         assert!((rise - tau * 9f64.ln()).abs() < 2e-4, "rise {rise}");
@@ -275,19 +281,8 @@ mod tests {
             1.0 - (-zeta * wn * s).exp()
                 * ((wd * s).cos() + zeta / (1.0 - zeta * zeta).sqrt() * (wd * s).sin())
         };
-        let t = times(2.0);
-        let (target, response) = step_trace(&t, 0.1, -10.0, shape);
-        let trace = Trace {
-            t: &t,
-            target: &target,
-            response: &response,
-        };
-        let m = trace.step_metrics(&Step {
-            t0: 0.1,
-            from: 0.0,
-            to: -10.0,
-            t_end: 2.0,
-        });
+        // A negative step: the definitions are in terms of the normalised response.
+        let m = step_of(0.1, -10.0, 2.0, shape);
         // Peak overshoot of a second-order system: exp(−πζ/√(1−ζ²)) = 16.3 % for ζ = 0.5.
         let expected = 100.0 * (-std::f64::consts::PI * zeta / (1.0 - zeta * zeta).sqrt()).exp();
         assert!(
@@ -306,38 +301,14 @@ mod tests {
 
     #[test]
     fn a_response_that_never_settles_has_no_settling_time() {
-        let t = times(1.0);
-        let (target, response) = step_trace(&t, 0.0, 10.0, |s| 1.0 + 0.1 * (40.0 * s).sin());
-        let trace = Trace {
-            t: &t,
-            target: &target,
-            response: &response,
-        };
-        let m = trace.step_metrics(&Step {
-            t0: 0.0,
-            from: 0.0,
-            to: 10.0,
-            t_end: 1.0,
-        });
+        let m = step_of(0.0, 10.0, 1.0, |s| 1.0 + 0.1 * (40.0 * s).sin());
         assert_eq!(m.settling_s, None);
         assert!((m.overshoot_pct - 10.0).abs() < 0.01);
     }
 
     #[test]
     fn a_response_short_of_the_target_has_no_rise_and_a_steady_error() {
-        let t = times(1.0);
-        let (target, response) = step_trace(&t, 0.0, 10.0, |s| 0.8 * (1.0 - (-s / 0.02).exp()));
-        let trace = Trace {
-            t: &t,
-            target: &target,
-            response: &response,
-        };
-        let m = trace.step_metrics(&Step {
-            t0: 0.0,
-            from: 0.0,
-            to: 10.0,
-            t_end: 1.0,
-        });
+        let m = step_of(0.0, 10.0, 1.0, |s| 0.8 * (1.0 - (-s / 0.02).exp()));
         assert_eq!(m.rise_s, None);
         assert_eq!(m.settling_s, None);
         assert!((m.steady_error - 2.0).abs() < 1e-6);

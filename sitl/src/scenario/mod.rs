@@ -11,9 +11,13 @@
 //! - [`expect`]: the `[expect]` bounds and the verdict;
 //! - [`report`]: one run's outcome, its metrics JSON and summary;
 //! - [`plot`]: the SVG plot of target against response;
+//! - [`runner`]: the closed loop of the plant and the autopilot core, from a scenario to an
+//!   outcome;
 //! - [`suite`]: a folder of scenarios run in parallel, and its summary table;
-//! - [`junit`]: the JUnit XML report of a folder of scenarios.
+//! - [`junit`]: the JUnit XML report of a folder of scenarios;
+//! - [`cli`]: the `sitl scenario` command around all of it.
 
+pub mod cli;
 pub mod evaluate;
 pub mod expect;
 pub mod figures;
@@ -21,6 +25,7 @@ pub mod junit;
 pub mod metrics;
 pub mod plot;
 pub mod report;
+pub mod runner;
 pub mod schedule;
 pub mod schema;
 pub mod suite;

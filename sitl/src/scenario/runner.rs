@@ -1,0 +1,399 @@
+//! The closed loop: the plant and the autopilot core stepped together in one process, one
+//! control frame at a time, at full speed. A run is a function from a scenario to an outcome.
+//!
+//! Per frame at time `t`: the schedule gives the targets; the vehicle gets them (as an attitude
+//! target in GUIDED and GUIDED_NOGPS, as pilot sticks in STABILIZE and ALT_HOLD) and this
+//! frame's sensor samples; its PWM drives the plant for one frame. The sample recorded for `t`
+//! is the state at `t` with the PWM computed from it.
+
+use std::path::PathBuf;
+
+use autopilot::{
+    AttitudeTarget, Micros, Mode, ParamError, Params, PilotInput, SensorInputs, Truth, Vehicle,
+};
+use nalgebra::UnitQuaternion;
+
+use super::evaluate::{self, RunInfo};
+use super::figures::Axis;
+use super::report::Outcome;
+use super::schedule::Channel;
+use super::schema::{AttitudeSource, FlightMode, Law, Scenario};
+use super::trajectory::{Sample, Trajectory, unwrap_deg};
+use crate::airframe::{Airframe, AirframeError};
+use crate::faults::Fault;
+use crate::plant::{OptionsError, Plant};
+
+/// Why a scenario could not be run.
+#[derive(Debug, thiserror::Error)]
+pub enum RunError {
+    /// The airframe file was refused.
+    #[error(transparent)]
+    Airframe(#[from] AirframeError),
+    /// The plant refused the `[plant]` options.
+    #[error("{file}: [plant]: {source}")]
+    Plant {
+        /// The scenario file.
+        file: PathBuf,
+        /// The plant's reason.
+        source: OptionsError,
+    },
+    /// A parameter override was refused by the autopilot.
+    #[error("{file}:{line}: [params]: {source}")]
+    Param {
+        /// The scenario file.
+        file: PathBuf,
+        /// Line of the override.
+        line: usize,
+        /// The autopilot's reason.
+        source: ParamError,
+    },
+    /// The scenario asks for something its mode cannot do, or the vehicle would not arm.
+    #[error("{file}: {reason}")]
+    Setup {
+        /// The scenario file.
+        file: PathBuf,
+        /// What is wrong.
+        reason: String,
+    },
+}
+
+impl FlightMode {
+    /// The autopilot's mode.
+    fn mode(self) -> Mode {
+        match self {
+            FlightMode::Stabilize => Mode::Stabilize,
+            FlightMode::AltHold => Mode::AltHold,
+            FlightMode::Guided => Mode::Guided,
+            FlightMode::GuidedNogps => Mode::GuidedNoGps,
+            FlightMode::Land => Mode::Land,
+        }
+    }
+}
+
+/// The parameters the `[controller]` table stands for, before the `[params]` overrides.
+fn controller_params(scenario: &Scenario, params: &Params) -> Vec<(String, f64)> {
+    let c = &scenario.controller;
+    let mut out = vec![
+        ("SCHED_LOOP_RATE".to_string(), c.rate_hz.get()),
+        (
+            "EST_TRUTH".to_string(),
+            f64::from(u8::from(c.attitude == AttitudeSource::Truth)),
+        ),
+    ];
+    if !c.feed_forward {
+        out.extend(["RLL", "PIT", "YAW"].map(|axis| (format!("ATC_{axis}_FF"), 0.0)));
+    }
+    if c.law == Law::Classical {
+        // The classical PID tuned by the same pole-placement method as the default gains, for
+        // the inertias and motor lag the autopilot believes in.
+        let tau = get(params, "MOT_TAU");
+        out.push(("ATC_LAW".to_string(), 1.0));
+        for (axis, inertia) in [("RLL", "VEH_IXX"), ("PIT", "VEH_IYY"), ("YAW", "VEH_IZZ")] {
+            let g = autopilot::design::classical_pid(get(params, inertia), tau);
+            let gains = [("KP", g.kp), ("KI", g.ki), ("KD", g.kd), ("KD2", g.kd2)];
+            out.extend(gains.map(|(k, v)| (format!("ATC_{axis}_{k}"), v)));
+        }
+    }
+    out
+}
+
+fn get(params: &Params, name: &str) -> f64 {
+    params
+        .get_by_name(name)
+        .unwrap_or_else(|| panic!("the autopilot has no parameter {name}"))
+}
+
+/// The autopilot's parameters for `scenario`: defaults, then `[controller]`, then `[params]`.
+fn parameters(scenario: &Scenario) -> Result<Params, RunError> {
+    let mut params = Params::default();
+    for (name, value) in controller_params(scenario, &params) {
+        params.set(&name, value).map_err(|source| RunError::Setup {
+            file: scenario.file.clone(),
+            reason: format!("[controller]: {source}"),
+        })?;
+    }
+    for p in &scenario.params {
+        params
+            .set(&p.name, p.value)
+            .map_err(|source| RunError::Param {
+                file: scenario.file.clone(),
+                line: p.line,
+                source,
+            })?;
+    }
+    Ok(params)
+}
+
+/// The 0…1 stick (or GUIDED thrust) that asks the core for `climb` m/s: the inverse of its
+/// mapping, mid-stick holding, with a dead band of `dead_zone` either side of mid.
+fn climb_stick(climb: f64, dead_zone: f64, up: f64, down: f64) -> f64 {
+    let span = 0.5 - dead_zone;
+    if climb > 0.0 {
+        0.5 + dead_zone + span * (climb / up).min(1.0)
+    } else if climb < 0.0 {
+        0.5 - dead_zone - span * (-climb / down).min(1.0)
+    } else {
+        0.5
+    }
+}
+
+/// How the vehicle is told the targets in the scenario's mode.
+enum Command {
+    /// GUIDED modes: an attitude target, thrust as climb rate.
+    Guided {
+        /// Climb rate per unit of thrust above mid, m/s (and below mid).
+        up: f64,
+        down: f64,
+    },
+    /// STABILIZE and ALT_HOLD: pilot sticks.
+    Sticks {
+        /// Lean angle at full stick, degrees.
+        angle_max_deg: f64,
+        /// ALT_HOLD's climb mapping (dead zone, up, down), or STABILIZE's hover throttle.
+        throttle: Throttle,
+    },
+    /// LAND: the core flies itself; targets are refused.
+    None,
+}
+
+/// The throttle stick in STABILIZE and ALT_HOLD.
+enum Throttle {
+    /// ALT_HOLD: climb rate from the stick.
+    Climb { dead_zone: f64, up: f64, down: f64 },
+    /// STABILIZE: the share of full thrust that holds the vehicle's weight.
+    Hover(f64),
+}
+
+impl Command {
+    fn new(scenario: &Scenario, params: &Params) -> Result<Command, RunError> {
+        let refuse = |what: &str| RunError::Setup {
+            file: scenario.file.clone(),
+            reason: format!("{what} targets cannot be flown in mode {:?}", scenario.mode),
+        };
+        let has = |c: Channel| scenario.schedule.events().iter().any(|e| e.channel == c);
+        let cm = |name| get(params, name) / 100.0;
+        let command = match scenario.mode {
+            FlightMode::Guided | FlightMode::GuidedNogps => Command::Guided {
+                up: cm("WPNAV_SPEED_UP"),
+                down: cm("WPNAV_SPEED_DN"),
+            },
+            FlightMode::Stabilize | FlightMode::AltHold => {
+                // The sticks command yaw rate, not heading: a yaw target cannot be flown.
+                if has(Channel::Yaw) {
+                    return Err(refuse("yaw"));
+                }
+                let throttle = if scenario.mode == FlightMode::AltHold {
+                    Throttle::Climb {
+                        dead_zone: get(params, "THR_DZ") / 1000.0,
+                        up: cm("PILOT_SPEED_UP"),
+                        down: cm("PILOT_SPEED_DN"),
+                    }
+                } else if has(Channel::Climb) {
+                    return Err(refuse("climb"));
+                } else {
+                    let weight = get(params, "VEH_MASS") * get(params, "VEH_GRAVITY");
+                    let max = 4.0 * get(params, "MOT_KT") * get(params, "MOT_OMEGA_MAX").powi(2);
+                    Throttle::Hover(weight / max)
+                };
+                Command::Sticks {
+                    angle_max_deg: get(params, "ANGLE_MAX") / 100.0,
+                    throttle,
+                }
+            }
+            FlightMode::Land => {
+                if let Some(e) = scenario.schedule.events().first() {
+                    return Err(refuse(&format!("{:?}", e.channel).to_lowercase()));
+                }
+                Command::None
+            }
+        };
+        Ok(command)
+    }
+
+    /// Hands this frame's targets (degrees; climb m/s) to the vehicle.
+    fn send(&self, vehicle: &mut Vehicle, now: Micros, target_deg: [f64; 3], climb: f64) {
+        match *self {
+            Command::Guided { up, down } => {
+                let [r, p, y] = target_deg.map(f64::to_radians);
+                vehicle.set_attitude_target(
+                    now,
+                    AttitudeTarget {
+                        attitude: UnitQuaternion::from_euler_angles(r, p, y),
+                        body_rates: None,
+                        thrust: climb_stick(climb, 0.0, up, down),
+                    },
+                );
+            }
+            Command::Sticks {
+                angle_max_deg,
+                ref throttle,
+            } => {
+                let throttle = match *throttle {
+                    Throttle::Climb {
+                        dead_zone,
+                        up,
+                        down,
+                    } => climb_stick(climb, dead_zone, up, down),
+                    Throttle::Hover(share) => share,
+                };
+                vehicle.set_pilot_input(PilotInput {
+                    roll: target_deg[0] / angle_max_deg,
+                    pitch: target_deg[1] / angle_max_deg,
+                    yaw_rate: 0.0,
+                    throttle,
+                });
+            }
+            Command::None => {}
+        }
+    }
+}
+
+/// Times of every disturbance and fault onset in the plant options.
+fn upsets(scenario: &Scenario) -> Vec<f64> {
+    let faults = scenario.plant.faults.iter().map(|f| match *f {
+        Fault::Motor { at_s, .. } | Fault::Sensor { at_s, .. } => at_s,
+    });
+    scenario
+        .plant
+        .disturbances
+        .iter()
+        .map(|d| d.at_s)
+        .chain(faults)
+        .collect()
+}
+
+/// This frame's inputs to the core from the plant: the sensor samples, and the plant's true
+/// state, which always goes along: the core takes position and velocity from it (its stand-in
+/// for GPS, and the height it holds) and flies on the true attitude only with `EST_TRUTH`.
+pub fn sensor_inputs(plant: &Plant) -> SensorInputs {
+    let s = plant.sensors();
+    let st = plant.state();
+    SensorInputs {
+        gyro: s.gyro,
+        accel: s.accel,
+        mag: s.mag,
+        baro_pressure_pa: s.baro.map(|b| b.pressure),
+        truth: Some(Truth {
+            attitude: st.unit_attitude(),
+            rates: st.rates,
+            position_ned: st.position,
+            velocity_ned: st.velocity,
+        }),
+    }
+}
+
+fn euler_deg(q: &UnitQuaternion<f64>) -> [f64; 3] {
+    let (r, p, y) = q.euler_angles();
+    [r, p, y].map(f64::to_degrees)
+}
+
+/// Flies `scenario` with `seed` and judges it.
+pub fn run(scenario: &Scenario, seed: u64) -> Result<Outcome, RunError> {
+    let airframe = match &scenario.airframe {
+        Some(path) => Airframe::load(path)?,
+        None => Airframe::default_quad(),
+    };
+    let mut plant =
+        Plant::new(&airframe, scenario.plant.clone(), seed).map_err(|source| RunError::Plant {
+            file: scenario.file.clone(),
+            source,
+        })?;
+    let params = parameters(scenario)?;
+    let command = Command::new(scenario, &params)?;
+    let use_truth = scenario.controller.attitude == AttitudeSource::Truth;
+    let mut vehicle = Vehicle::new(params);
+    vehicle.set_mode(scenario.mode.mode());
+
+    let now = |plant: &Plant| Micros((plant.time() * 1e6).round() as u64);
+
+    // One disarmed step lets the estimator see gravity. An airborne start was armed long
+    // before the run begins, so it skips the pre-arm checks (an adverse start leans past
+    // ANGLE_MAX); a start on the ground arms like a pilot would.
+    vehicle.step(now(&plant), &sensor_inputs(&plant));
+    let airborne = scenario.plant.initial.motors_at_hover;
+    if scenario.mode != FlightMode::Land || airborne {
+        vehicle.arm(airborne).map_err(|e| RunError::Setup {
+            file: scenario.file.clone(),
+            reason: format!("the vehicle would not arm: {e}"),
+        })?;
+    }
+
+    let rate_hz = scenario.controller.rate_hz.get();
+    let frame_s = 1.0 / rate_hz;
+    let frames = (scenario.duration_s * rate_hz).round() as usize;
+    let initial_target_deg = [0.0, 0.0, euler_deg(&plant.state().unit_attitude())[2]];
+    let mut altitude_target = -plant.state().position.z;
+    let mut yaw_prev = initial_target_deg[2];
+    let mut estimate_yaw_prev = yaw_prev;
+    let mut samples = Vec::with_capacity(frames);
+    for _ in 0..frames {
+        let t = plant.time();
+        let target_deg: [f64; 3] = std::array::from_fn(|i| {
+            let channel = Axis::ALL[i].channel();
+            scenario.schedule.value(channel, initial_target_deg[i], t)
+        });
+        let climb = scenario.schedule.value(Channel::Climb, 0.0, t);
+        let at = now(&plant);
+        command.send(&mut vehicle, at, target_deg, climb);
+        let out = vehicle.step(at, &sensor_inputs(&plant));
+        let state = plant.state();
+        let truth = state.unit_attitude();
+        let status = vehicle.status();
+        let mut attitude_deg = euler_deg(&truth);
+        attitude_deg[2] = unwrap_deg(attitude_deg[2], yaw_prev);
+        yaw_prev = attitude_deg[2];
+        let mut estimate_deg = euler_deg(&status.estimate);
+        estimate_deg[2] = unwrap_deg(estimate_deg[2], estimate_yaw_prev);
+        estimate_yaw_prev = estimate_deg[2];
+        samples.push(Sample {
+            t,
+            target_deg,
+            attitude_deg,
+            estimate_deg,
+            estimate_error_deg: status.estimate.angle_to(&truth).to_degrees(),
+            rates_deg_s: state.rates.map(f64::to_degrees).into(),
+            pwm_us: out.pwm_us,
+            altitude_m: -state.position.z,
+            altitude_target_m: altitude_target,
+            saturated: status.saturated,
+        });
+        plant.step(&out.pwm_us, frame_s);
+        altitude_target += climb * frame_s;
+    }
+
+    let trajectory = Trajectory { samples };
+    let info = RunInfo {
+        schedule: &scenario.schedule,
+        initial_target_deg,
+        upsets_s: upsets(scenario),
+        estimator_in_loop: !use_truth,
+        frame_s,
+        duration_s: scenario.duration_s,
+    };
+    let figures = evaluate::figures(&trajectory, &info);
+    let verdict = scenario.expect.judge(&figures);
+    Ok(Outcome {
+        name: scenario.name.clone(),
+        seed,
+        duration_s: scenario.duration_s,
+        estimator_in_loop: !use_truth,
+        trajectory,
+        figures,
+        verdict,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn climb_stick_inverts_the_cores_mapping() {
+        // Mid holds; full stick is full rate; the dead band is skipped either way.
+        assert_eq!(climb_stick(0.0, 0.1, 2.5, 1.5), 0.5);
+        assert_eq!(climb_stick(2.5, 0.1, 2.5, 1.5), 1.0);
+        assert_eq!(climb_stick(-1.5, 0.1, 2.5, 1.5), 0.0);
+        assert!((climb_stick(1.25, 0.0, 2.5, 1.5) - 0.75).abs() < 1e-12);
+        assert!((climb_stick(1.25, 0.1, 2.5, 1.5) - 0.8).abs() < 1e-12);
+    }
+}
