@@ -174,6 +174,10 @@ impl Estimator {
 
 /// Wrap an angle to (−π, π].
 pub fn wrap_pi(x: f64) -> f64 {
+    // Most calls are already in range (errors, small changes): skip the division.
+    if x > -std::f64::consts::PI && x <= std::f64::consts::PI {
+        return x;
+    }
     let y = (x + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI;
     if y <= -std::f64::consts::PI {
         y + std::f64::consts::TAU
