@@ -481,6 +481,10 @@ fn land_descends_at_land_speed_and_disarms_on_touchdown() {
         }
     }
     let mean = speeds.iter().sum::<f64>() / speeds.len() as f64;
+    eprintln!(
+        "LAND: mean descent {mean:.3} m/s between 2 m and 0.5 m, disarmed at {:.2} s",
+        rig.plant.time()
+    );
     assert!(
         (mean - 0.5).abs() < 0.1,
         "descent {mean} m/s, LAND_SPEED is 0.5 m/s"
