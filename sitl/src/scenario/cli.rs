@@ -50,12 +50,12 @@ pub enum CliError {
     #[error(transparent)]
     Run(#[from] RunError),
     /// An output or the folder could not be read or written.
-    #[error("{path}: {source}")]
+    #[error("{path}: {error}")]
     Io {
         /// The file or folder.
         path: PathBuf,
         /// The I/O error.
-        source: std::io::Error,
+        error: std::io::Error,
     },
     /// Options that do not go together.
     #[error("{0}")]
@@ -66,9 +66,9 @@ pub enum CliError {
 }
 
 fn write(path: &Path, text: &str) -> Result<(), CliError> {
-    std::fs::write(path, text).map_err(|source| CliError::Io {
+    std::fs::write(path, text).map_err(|error| CliError::Io {
         path: path.to_path_buf(),
-        source,
+        error,
     })
 }
 
@@ -141,9 +141,9 @@ fn folder(args: &ScenarioArgs) -> Result<(), CliError> {
             "--json, --csv and --plot are for one scenario file".into(),
         ));
     }
-    let files = scenario_files(&args.path).map_err(|source| CliError::Io {
+    let files = scenario_files(&args.path).map_err(|error| CliError::Io {
         path: args.path.clone(),
-        source,
+        error,
     })?;
     if files.is_empty() {
         return Err(CliError::Usage(format!(

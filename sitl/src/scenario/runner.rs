@@ -30,22 +30,22 @@ pub enum RunError {
     #[error(transparent)]
     Airframe(#[from] AirframeError),
     /// The plant refused the `[plant]` options.
-    #[error("{file}: [plant]: {source}")]
+    #[error("{file}: [plant]: {error}")]
     Plant {
         /// The scenario file.
         file: PathBuf,
         /// The plant's reason.
-        source: OptionsError,
+        error: OptionsError,
     },
     /// A parameter override was refused by the autopilot.
-    #[error("{file}:{line}: [params]: {source}")]
+    #[error("{file}:{line}: [params]: {error}")]
     Param {
         /// The scenario file.
         file: PathBuf,
         /// Line of the override.
         line: usize,
         /// The autopilot's reason.
-        source: ParamError,
+        error: ParamError,
     },
     /// The scenario asks for something its mode cannot do, or the vehicle would not arm.
     #[error("{file}: {reason}")]
@@ -115,10 +115,10 @@ fn parameters(scenario: &Scenario) -> Result<Params, RunError> {
     for p in &scenario.params {
         params
             .set(&p.name, p.value)
-            .map_err(|source| RunError::Param {
+            .map_err(|error| RunError::Param {
                 file: scenario.file.clone(),
                 line: p.line,
-                source,
+                error,
             })?;
     }
     Ok(params)
@@ -294,9 +294,9 @@ pub fn run(scenario: &Scenario, seed: u64) -> Result<Outcome, RunError> {
         None => Airframe::default_quad(),
     };
     let mut plant =
-        Plant::new(&airframe, scenario.plant.clone(), seed).map_err(|source| RunError::Plant {
+        Plant::new(&airframe, scenario.plant.clone(), seed).map_err(|error| RunError::Plant {
             file: scenario.file.clone(),
-            source,
+            error,
         })?;
     let params = parameters(scenario)?;
     let command = Command::new(scenario, &params)?;

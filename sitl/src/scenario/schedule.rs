@@ -3,7 +3,8 @@
 use serde::Deserialize;
 
 /// What a target event commands. Units follow the channel: degrees for the attitude axes,
-/// metres (up) for altitude, metres per second (up) for climb.
+/// metres per second (up) for climb. (No altitude channel: the core holds the height it has
+/// and takes climb rates, so a climb target is how a scenario moves it.)
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Channel {
@@ -13,8 +14,6 @@ pub enum Channel {
     Pitch,
     /// Yaw (heading) angle, degrees.
     Yaw,
-    /// Altitude above the start, metres.
-    Altitude,
     /// Climb rate, metres per second up.
     Climb,
 }

@@ -17,12 +17,12 @@ use crate::plant::PlantOptions;
 #[derive(Debug, thiserror::Error)]
 pub enum ScenarioError {
     /// The file could not be read.
-    #[error("{file}: cannot read scenario: {source}")]
+    #[error("{file}: cannot read scenario: {error}")]
     Io {
         /// The file.
         file: PathBuf,
         /// The I/O error.
-        source: std::io::Error,
+        error: std::io::Error,
     },
     /// The file is not a valid scenario: bad TOML, an unknown key, a wrong value.
     #[error("{file}:{line}:{column}: {reason}")]
@@ -214,9 +214,9 @@ pub fn line_column(text: &str, offset: usize) -> (usize, usize) {
 impl Scenario {
     /// Reads and checks the scenario in `file`.
     pub fn load(file: &Path) -> Result<Scenario, ScenarioError> {
-        let text = std::fs::read_to_string(file).map_err(|source| ScenarioError::Io {
+        let text = std::fs::read_to_string(file).map_err(|error| ScenarioError::Io {
             file: file.to_path_buf(),
-            source,
+            error,
         })?;
         Scenario::parse(file, &text)
     }

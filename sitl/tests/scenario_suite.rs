@@ -1,0 +1,60 @@
+//! The shipped `scenarios/` folder flown by the runner: issue 3's bounds, from the scenarios'
+//! own `[expect]` tables.
+
+use std::path::{Path, PathBuf};
+
+use sitl::scenario::expect::Check;
+use sitl::scenario::runner::run;
+use sitl::scenario::schema::Scenario;
+use sitl::scenario::suite::scenario_files;
+
+fn folder() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios")
+}
+
+fn fly(path: &Path) -> sitl::scenario::report::Outcome {
+    let scenario = Scenario::load(path).unwrap_or_else(|e| panic!("{e}"));
+    run(&scenario, scenario.seed).unwrap_or_else(|e| panic!("{e}"))
+}
+
+#[test]
+fn every_shipped_scenario_meets_its_expectations() {
+    let files = scenario_files(&folder()).expect("scenarios/ is readable");
+    assert!(files.len() >= 12, "scenarios/ holds {} files", files.len());
+    let mut failures = Vec::new();
+    for file in &files {
+        let outcome = fly(file);
+        assert!(
+            !outcome.verdict.checks.is_empty(),
+            "{}: no [expect] bound",
+            outcome.name
+        );
+        if let Some(reason) = outcome.verdict.failure_reason() {
+            failures.push(format!("{}: {reason}", outcome.name));
+        }
+    }
+    assert!(
+        failures.is_empty(),
+        "scenarios failing their bounds:\n{}",
+        failures.join("\n")
+    );
+}
+
+#[test]
+fn the_classical_pid_violates_the_modified_pid_bounds() {
+    let outcome = fly(&folder().join("classical-pid.toml"));
+    assert!(outcome.verdict.expected_to_fail);
+    let violated: Vec<String> = outcome.verdict.violations().map(Check::to_string).collect();
+    assert!(
+        !violated.is_empty(),
+        "the classical PID met the bounds: {:?}",
+        outcome.figures
+    );
+    // The same bounds flown by the modified PID hold: the law, not the bounds, is at fault.
+    let modified = fly(&folder().join("roll-step-feedback.toml"));
+    assert!(
+        modified.verdict.passed(),
+        "{:?}",
+        modified.verdict.failure_reason()
+    );
+}
