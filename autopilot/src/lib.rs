@@ -17,6 +17,7 @@ pub mod attitude;
 pub mod design;
 pub mod estimator;
 pub mod filter;
+pub mod mav;
 pub mod mixer;
 pub mod modes;
 pub mod motor;
