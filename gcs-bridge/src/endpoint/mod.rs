@@ -52,7 +52,7 @@ impl Shell {
             hub,
             udp: HashMap::new(),
             wakers: HashMap::new(),
-            outbox: Outbox::default(),
+            outbox: Outbox::new(udp::COALESCE_MAX),
         }))
     }
 

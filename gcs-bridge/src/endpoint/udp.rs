@@ -2,6 +2,7 @@
 //! sends everything routed from one input batch in one call per socket. At 100k+ frames/s the
 //! per-datagram system call is what a router spends its CPU on.
 
+use std::collections::HashMap;
 use std::io;
 use std::mem::{size_of, zeroed};
 use std::net::{SocketAddr, SocketAddrV4, SocketAddrV6};
@@ -87,14 +88,19 @@ fn set_buffer(fd: RawFd, force: libc::c_int, plain: libc::c_int) {
     }
 }
 
-/// Binds a non-blocking UDP socket with large kernel buffers, ready for tokio.
-pub fn bind(addr: SocketAddr) -> io::Result<tokio::net::UdpSocket> {
+/// Binds a non-blocking UDP socket with large kernel buffers.
+pub fn bind_std(addr: SocketAddr) -> io::Result<std::net::UdpSocket> {
     let sock = std::net::UdpSocket::bind(addr)?;
     sock.set_nonblocking(true)?;
     let fd = sock.as_raw_fd();
     set_buffer(fd, libc::SO_RCVBUFFORCE, libc::SO_RCVBUF);
     set_buffer(fd, libc::SO_SNDBUFFORCE, libc::SO_SNDBUF);
-    tokio::net::UdpSocket::from_std(sock)
+    Ok(sock)
+}
+
+/// [`bind_std`], registered with tokio.
+pub fn bind(addr: SocketAddr) -> io::Result<tokio::net::UdpSocket> {
+    tokio::net::UdpSocket::from_std(bind_std(addr)?)
 }
 
 /// Receive buffers for one `recvmmsg` call.
@@ -172,7 +178,7 @@ impl RecvBatch {
 }
 
 /// Where a datagram link's frames go.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub struct UdpDest {
     /// The socket to send from.
     pub fd: RawFd,
@@ -180,77 +186,140 @@ pub struct UdpDest {
     pub addr: SocketAddr,
 }
 
-struct Item {
+/// One datagram being assembled: frames (ranges of the outbox's data) for one peer.
+struct Datagram {
     link: LinkId,
     dest: UdpDest,
-    start: usize,
+    parts: Vec<std::ops::Range<usize>>,
     len: usize,
 }
 
 /// Datagrams routed from one input batch, sent together by [`Outbox::flush`].
-#[derive(Default)]
+///
+/// Frames of one batch bound for the same peer share a datagram up to `max_datagram` bytes
+/// (MAVLink readers parse every frame in a datagram): under load that divides the send calls,
+/// and the receivers' wake-ups, by the batch size; at light load a batch is one frame, so
+/// nothing waits for company.
 pub struct Outbox {
+    max_datagram: usize,
     data: Vec<u8>,
-    items: Vec<Item>,
+    last_frame: Option<(*const u8, usize, std::ops::Range<usize>)>,
+    datagrams: Vec<Datagram>,
+    used: usize,
+    open: HashMap<UdpDest, usize>,
 }
 
+/// Largest coalesced datagram: one Ethernet MTU of UDP payload, so nothing is fragmented.
+pub const COALESCE_MAX: usize = 1472;
 /// Largest number of datagrams per `sendmmsg`.
 const SEND_BATCH: usize = 64;
+/// Largest number of frames in one datagram (iovecs per message).
+const MAX_PARTS: usize = 64;
 
 impl Outbox {
-    /// Queues one datagram.
+    /// An outbox packing up to `max_datagram` bytes per datagram (0: one frame per datagram).
+    pub fn new(max_datagram: usize) -> Self {
+        Outbox {
+            max_datagram,
+            data: Vec::new(),
+            last_frame: None,
+            datagrams: Vec::new(),
+            used: 0,
+            open: HashMap::new(),
+        }
+    }
+
+    /// Queues one frame for one peer.
     pub fn push(&mut self, link: LinkId, dest: UdpDest, bytes: &[u8]) {
-        let start = self.data.len();
-        self.data.extend_from_slice(bytes);
-        self.items.push(Item {
-            link,
-            dest,
-            start,
-            len: bytes.len(),
-        });
+        // The hub hands the same frame to every destination in turn: copy it once. (The
+        // content check keeps a caller that reuses one buffer for new frames correct.)
+        let range = match &self.last_frame {
+            Some((ptr, len, range))
+                if *ptr == bytes.as_ptr()
+                    && *len == bytes.len()
+                    && self.data[range.clone()] == *bytes =>
+            {
+                range.clone()
+            }
+            _ => {
+                let start = self.data.len();
+                self.data.extend_from_slice(bytes);
+                let range = start..self.data.len();
+                self.last_frame = Some((bytes.as_ptr(), bytes.len(), range.clone()));
+                range
+            }
+        };
+        if let Some(&i) = self.open.get(&dest) {
+            let d = &mut self.datagrams[i];
+            if d.len + bytes.len() <= self.max_datagram && d.parts.len() < MAX_PARTS {
+                d.len += bytes.len();
+                d.parts.push(range);
+                return;
+            }
+        }
+        if self.used == self.datagrams.len() {
+            self.datagrams.push(Datagram {
+                link,
+                dest,
+                parts: Vec::new(),
+                len: 0,
+            });
+        }
+        let d = &mut self.datagrams[self.used];
+        d.link = link;
+        d.dest = dest;
+        d.parts.clear();
+        d.parts.push(range);
+        d.len = bytes.len();
+        self.open.insert(dest, self.used);
+        self.used += 1;
     }
 
     /// Sends everything queued; calls `failed` for each datagram the kernel refused.
     pub fn flush(&mut self, mut failed: impl FnMut(LinkId)) {
-        // Items come in routing order; send runs of the same socket together.
+        // Datagrams come in routing order; send runs from the same socket together.
         let mut i = 0;
-        while i < self.items.len() {
-            let fd = self.items[i].dest.fd;
-            let run = self.items[i..]
+        while i < self.used {
+            let fd = self.datagrams[i].dest.fd;
+            let run = self.datagrams[i..self.used]
                 .iter()
                 .take(SEND_BATCH)
-                .take_while(|it| it.dest.fd == fd)
+                .take_while(|d| d.dest.fd == fd)
                 .count();
             let sent = self.send_run(fd, i, run);
-            for it in &self.items[i + sent..i + run] {
-                failed(it.link);
+            for d in &self.datagrams[i + sent..i + run] {
+                failed(d.link);
             }
             i += run;
         }
-        self.items.clear();
+        self.used = 0;
+        self.open.clear();
         self.data.clear();
+        self.last_frame = None;
     }
 
-    /// Sends items `first..first + n` from `fd`; returns how many went, skipping none but the
-    /// refused ones at the end.
-    fn send_run(&mut self, fd: RawFd, first: usize, n: usize) -> usize {
-        let items = &self.items[first..first + n];
-        let addrs: Vec<_> = items.iter().map(|it| to_sockaddr(&it.dest.addr)).collect();
-        let mut iovs: Vec<libc::iovec> = items
+    /// Sends datagrams `first..first + n` from `fd`; returns how many the kernel took.
+    fn send_run(&self, fd: RawFd, first: usize, n: usize) -> usize {
+        let grams = &self.datagrams[first..first + n];
+        let addrs: Vec<_> = grams.iter().map(|d| to_sockaddr(&d.dest.addr)).collect();
+        let mut iovs: Vec<libc::iovec> = grams
             .iter()
-            .map(|it| libc::iovec {
-                iov_base: self.data[it.start..].as_ptr() as *mut libc::c_void,
-                iov_len: it.len,
+            .flat_map(|d| &d.parts)
+            .map(|r| libc::iovec {
+                iov_base: self.data[r.start..].as_ptr() as *mut libc::c_void,
+                iov_len: r.len(),
             })
             .collect();
         // SAFETY: plain data, all-zero is valid.
         let mut msgs: Vec<libc::mmsghdr> = vec![unsafe { zeroed() }; n];
+        let mut at = 0;
         for (i, m) in msgs.iter_mut().enumerate() {
             m.msg_hdr.msg_name =
                 (&addrs[i].0 as *const libc::sockaddr_storage) as *mut libc::c_void;
             m.msg_hdr.msg_namelen = addrs[i].1;
-            m.msg_hdr.msg_iov = &mut iovs[i];
-            m.msg_hdr.msg_iovlen = 1;
+            m.msg_hdr.msg_iov = iovs[at..].as_mut_ptr();
+            m.msg_hdr.msg_iovlen = grams[i].parts.len();
+            at += grams[i].parts.len();
         }
         let mut done = 0;
         while done < n {
@@ -267,8 +336,7 @@ impl Outbox {
                 done += r as usize;
                 continue;
             }
-            let err = io::Error::last_os_error();
-            if err.kind() == io::ErrorKind::Interrupted {
+            if io::Error::last_os_error().kind() == io::ErrorKind::Interrupted {
                 continue;
             }
             // A full send buffer (or an unreachable peer) refuses the rest of this run; a
@@ -296,23 +364,39 @@ mod tests {
                 fd: a.as_raw_fd(),
                 addr: b.local_addr().unwrap(),
             };
-            let mut out = Outbox::default();
+            // Without coalescing: a datagram per frame.
+            let mut out = Outbox::new(0);
             for i in 0..5u8 {
                 out.push(LinkId(0), dest, &[i; 10]);
             }
             let mut failed = 0;
             out.flush(|_| failed += 1);
             assert_eq!(failed, 0);
-            b.readable().await.unwrap();
             let mut batch = RecvBatch::default();
             let mut got = Vec::new();
             while got.len() < 5 {
+                b.readable().await.unwrap();
                 if batch.recv(b.as_raw_fd()).is_ok() {
                     got.extend(batch.datagrams().map(|(d, from)| (d.to_vec(), from)));
                 }
             }
             assert_eq!(got[4].0, vec![4; 10]);
             assert_eq!(got[0].1, Some(a.local_addr().unwrap()));
+            // Coalesced: frames for one peer share a datagram up to the limit, in order.
+            let mut out = Outbox::new(25);
+            for i in 0..5u8 {
+                out.push(LinkId(0), dest, &[i; 10]);
+            }
+            out.flush(|_| failed += 1);
+            let mut got = Vec::new();
+            while got.len() < 3 {
+                b.readable().await.unwrap();
+                if batch.recv(b.as_raw_fd()).is_ok() {
+                    got.extend(batch.datagrams().map(|(d, _)| d.to_vec()));
+                }
+            }
+            assert_eq!(got[0], [[0u8; 10], [1; 10]].concat());
+            assert_eq!(got[2], vec![4; 10]);
         });
     }
 }
