@@ -322,7 +322,7 @@ pub fn run(scenario: &Scenario, seed: u64) -> Result<Outcome, RunError> {
     let frame_s = 1.0 / rate_hz;
     let frames = (scenario.duration_s * rate_hz).round() as usize;
     let initial_target_deg = [0.0, 0.0, euler_deg(&plant.state().unit_attitude())[2]];
-    let mut altitude_target = -plant.state().position.z;
+    let mut altitude_target = 0.0 - plant.state().position.z;
     let mut yaw_prev = initial_target_deg[2];
     let mut estimate_yaw_prev = yaw_prev;
     let mut samples = Vec::with_capacity(frames);
@@ -353,7 +353,8 @@ pub fn run(scenario: &Scenario, seed: u64) -> Result<Outcome, RunError> {
             estimate_error_deg: status.estimate.angle_to(&truth).to_degrees(),
             rates_deg_s: state.rates.map(f64::to_degrees).into(),
             pwm_us: out.pwm_us,
-            altitude_m: -state.position.z,
+            // 0 − z rather than −z: on the ground z is 0.0 and the CSV would read "-0".
+            altitude_m: 0.0 - state.position.z,
             altitude_target_m: altitude_target,
             saturated: status.saturated,
         });
