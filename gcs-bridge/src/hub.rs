@@ -17,6 +17,8 @@ use crate::tlog::{Tlog, TlogStats};
 
 /// RADIO_STATUS, sent by SiK-style radios about their own buffer.
 const RADIO_STATUS: u32 = 109;
+/// SETUP_SIGNING: a secret key in clear text.
+const SETUP_SIGNING: u32 = 256;
 /// RADIO_STATUS.txbuf: uint16 rxerrors, uint16 fixed, then rssi, remrssi, txbuf.
 const TXBUF_OFFSET: usize = 6;
 
@@ -277,7 +279,9 @@ impl Hub {
             let Some(e) = self.endpoints[link.endpoint].as_mut() else {
                 continue;
             };
-            if !e.policy.filter.passes(Direction::Out, &h) {
+            // SETUP_SIGNING carries the key in clear: never onto a link that needs signing.
+            let leaks_key = h.msgid == SETUP_SIGNING && e.policy.verifier.is_some();
+            if leaks_key || !e.policy.filter.passes(Direction::Out, &h) {
                 e.stats.drops.filtered_out += 1;
                 continue;
             }
@@ -548,6 +552,15 @@ mod tests {
         assert_eq!(fx.inject(radio, &signed), vec![vehicle]);
         // Forwarded byte for byte, signature and all.
         assert_eq!(fx.sent[0].1, signed);
+        // A key sent from the vehicle's side never goes out over the signed link.
+        let setup = crate::framing::tests::frame_of(
+            mavlink::MavlinkVersion::V2,
+            1,
+            1,
+            &mavlink::dialects::ardupilotmega::MavMessage::SETUP_SIGNING(Default::default()),
+        );
+        assert!(fx.inject(vehicle, &setup).is_empty());
+        assert_eq!(fx.stats("radio").drops.filtered_out, 1);
     }
 
     #[test]

@@ -244,10 +244,13 @@ class UdpVehicle(Vehicle):
 class Station:
     """A ground station on a raw UDP socket talking to the bridge's `udpin` port."""
 
-    def __init__(self, port, sysid, compid=190):
-        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.sock.bind(("127.0.0.1", 0))
+    def __init__(self, port, sysid, compid=190, sock=None):
+        if sock is None:
+            sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            sock.bind(("127.0.0.1", 0))
+        self.sock = sock
         self.sock.setblocking(False)
+        self.last_sender = None
         self.dest = ("127.0.0.1", port)
         self.mav = mav2.MAVLink(None, sysid, compid)
         self.parser = mav2.MAVLink(None)
@@ -266,7 +269,7 @@ class Station:
         new = []
         while True:
             try:
-                data = self.sock.recv(65536)
+                data, self.last_sender = self.sock.recvfrom(65536)
             except BlockingIOError:
                 break
             self.datagrams.append(data)
@@ -508,7 +511,7 @@ def test_tlog_is_readable_by_mavlogdump_and_flushed_on_sigterm(start_bridge, tmp
     assert len(lines) >= 3, out.stdout[-2000:]
 
 
-def test_config_file_filters_and_signing_policy(start_bridge, tmp_path, bin_path):
+def test_config_file_filters_and_signing_policy(start_bridge, tmp_path):
     """An endpoint that requires signatures drops unsigned commands (and counts them) but passes
     signed ones; an outbound filter keeps ATTITUDE off an endpoint."""
     vport, radio_port, quiet_port = free_port(), free_port(), free_port()
@@ -586,3 +589,84 @@ def test_bad_config_names_the_line_and_sighup_reload_survives_a_typo(start_bridg
     bridge.proc.send_signal(signal.SIGHUP)
     assert wait_until(lambda: "b" in bridge.stats() and "a" not in bridge.stats(), 3)
     assert bridge.stop() == 0
+
+
+class TcpStation:
+    """A ground station on a TCP connection (to the bridge's `tcpin`, or accepted from its
+    `tcpout`)."""
+
+    def __init__(self, sock, sysid):
+        self.sock = sock
+        self.sock.settimeout(0.05)
+        self.mav = mav2.MAVLink(None, sysid, 190)
+        self.parser = mav2.MAVLink(None)
+        self.messages = []
+
+    def send(self, msg):
+        self.sock.sendall(msg.pack(self.mav))
+
+    def wait_for(self, pred, timeout=3.0):
+        def found():
+            try:
+                data = self.sock.recv(65536)
+            except socket.timeout:
+                data = b""
+            self.messages += [m for m in self.parser.parse_buffer(data) or [] if m.get_type() != "BAD_DATA"]
+            return next((m for m in self.messages if pred(m)), None)
+        return wait_until(found, timeout, step=0)
+
+
+def test_tcp_server_serves_many_clients_and_tcp_client_reconnects(start_bridge):
+    vport, tport, out_port = free_port(), free_port(), free_port()
+    listener = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+    listener.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+    bridge = start_bridge("-e", f"udpin:127.0.0.1:{vport}", "-e", f"tcpin:127.0.0.1:{tport}",
+                          "-e", f"tcpout:127.0.0.1:{out_port}")
+    vehicle = UdpVehicle(vport)
+    vehicle.start()
+    try:
+        clients = [TcpStation(socket.create_connection(("127.0.0.1", tport)), 230 + i) for i in range(2)]
+        for c in clients:
+            assert c.wait_for(from_vehicle("HEARTBEAT")), "TCP client did not see the vehicle"
+        clients[0].send(command(clients[0]))
+        assert clients[0].wait_for(lambda m: m.get_type() == "COMMAND_ACK" and m.target_system == 230)
+        time.sleep(0.2)
+        assert not clients[1].wait_for(lambda m: m.get_type() == "COMMAND_ACK", timeout=0.2)
+
+        # The tcpout endpoint had nobody to connect to; it keeps retrying and gets through.
+        listener.bind(("127.0.0.1", out_port))
+        listener.listen()
+        listener.settimeout(8)
+        conn, _ = listener.accept()
+        remote = TcpStation(conn, 220)
+        assert remote.wait_for(from_vehicle("HEARTBEAT"))
+        # Drop the connection: the bridge reconnects.
+        conn.close()
+        conn, _ = listener.accept()
+        assert TcpStation(conn, 220).wait_for(from_vehicle("HEARTBEAT"))
+        conn.close()
+        assert bridge.stats()["cli1"]["links"] == 2
+    finally:
+        vehicle.stopped.set()
+        listener.close()
+    assert bridge.stop() == 0
+
+
+def test_udp_client_endpoint_sends_to_a_fixed_station_and_takes_its_replies(start_bridge):
+    vport = free_port()
+    gcs = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    gcs.bind(("127.0.0.1", 0))
+    bridge = start_bridge("-e", f"udpin:127.0.0.1:{vport}", "-e", f"udpout:127.0.0.1:{gcs.getsockname()[1]}")
+    vehicle = UdpVehicle(vport)
+    vehicle.start()
+    try:
+        station = Station(0, 210, sock=gcs)
+        assert station.wait_for(from_vehicle("HEARTBEAT")), "udpout endpoint sent nothing"
+        # Replies go back to the address the bridge sends from.
+        station.dest = station.last_sender
+        station.send(command(station))
+        assert wait_until(lambda: vehicle.commands_from(210), 2)
+    finally:
+        vehicle.stopped.set()
+    assert bridge.stop() == 0
+
