@@ -85,13 +85,6 @@ impl FromStr for EndpointUrl {
     }
 }
 
-impl EndpointUrl {
-    /// Whether frames to this endpoint go through a stream queue (serial, TCP).
-    pub fn is_stream(&self) -> bool {
-        !matches!(self, EndpointUrl::UdpServer(_) | EndpointUrl::UdpClient(_))
-    }
-}
-
 /// An endpoint's signing policy.
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct SigningPolicy {

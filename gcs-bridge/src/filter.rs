@@ -30,10 +30,6 @@ impl<T: PartialEq> Rule<T> {
     fn passes(&self, value: T) -> bool {
         (self.allow.is_empty() || self.allow.contains(&value)) && !self.block.contains(&value)
     }
-
-    fn is_open(&self) -> bool {
-        self.allow.is_empty() && self.block.is_empty()
-    }
 }
 
 /// The rules for one direction.
@@ -57,10 +53,6 @@ impl Rules {
             && self.src_sys.passes(h.sysid)
             && self.src_comp.passes(h.compid)
     }
-
-    fn is_open(&self) -> bool {
-        self.msg_id.is_open() && self.src_sys.is_open() && self.src_comp.is_open()
-    }
 }
 
 /// An endpoint's filter: `[endpoint.filter.in]` and `[endpoint.filter.out]` in the config.
@@ -82,11 +74,6 @@ impl Filter {
             Direction::In => self.inbound.passes(h),
             Direction::Out => self.outbound.passes(h),
         }
-    }
-
-    /// Whether the filter lets everything through (so the hot path can skip it).
-    pub fn is_open(&self) -> bool {
-        self.inbound.is_open() && self.outbound.is_open()
     }
 }
 
@@ -119,7 +106,6 @@ mod tests {
         assert!(!f.passes(Direction::Out, &header(30, 1, 1)));
         assert!(!f.passes(Direction::Out, &header(0, 1, 5)));
         assert!(f.passes(Direction::Out, &header(0, 2, 1)));
-        assert!(!f.is_open());
-        assert!(Filter::default().is_open());
+        assert!(Filter::default().passes(Direction::Out, &header(30, 9, 9)));
     }
 }

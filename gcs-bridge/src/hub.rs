@@ -201,7 +201,7 @@ impl Hub {
         let e = self.endpoint(link.endpoint);
         e.links -= 1;
         if let Some(q) = &mut link.queue {
-            q.clear();
+            e.stats.drops.link_down += q.clear() as u64;
             add_queue_drops(&mut e.stats, q);
         }
     }
@@ -272,6 +272,10 @@ impl Hub {
         let mut targets = std::mem::take(&mut self.targets);
         self.router
             .route(origin, (h.sysid, h.compid), target, &mut targets);
+        if targets.is_empty() && target.0 != 0 {
+            // Addressed to a system no link has (yet): say so, or it looks like loss.
+            e.stats.drops.no_route += 1;
+        }
         for &to in &targets {
             let Some(link) = self.links.get_mut(&to) else {
                 continue;
@@ -463,6 +467,8 @@ mod tests {
             fx.inject(g, &heartbeat(250 + i as u8, 0));
         }
         assert_eq!(fx.inject(gcs[1], &command(251, (1, 1))), vec![vehicle]);
+        assert!(fx.inject(gcs[1], &command(251, (7, 1))).is_empty());
+        assert_eq!(fx.stats("gcs1").drops.no_route, 1);
         // The vehicle's answer addressed to station 1.
         let ack = command(1, (251, 1));
         assert_eq!(fx.inject(vehicle, &ack), vec![gcs[1]]);
@@ -587,5 +593,9 @@ mod tests {
         let mut n = 0;
         framer.feed(&f, fx.hub.table(), |_| n += 1);
         assert_eq!(n, 1);
+        // Frames still queued when the link goes down are counted as such.
+        fx.inject(vehicle, &heartbeat(1, 1));
+        fx.hub.remove_link(radio);
+        assert_eq!(fx.stats("radio").drops.link_down, 1);
     }
 }

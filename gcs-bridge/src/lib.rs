@@ -4,6 +4,8 @@
 //! plain structs stepped with explicit time and input; `endpoint` and the binary are the shell
 //! that owns sockets, devices, tasks and the wall clock.
 
+#![warn(missing_docs)]
+
 pub mod config;
 pub mod endpoint;
 pub mod filter;

@@ -181,14 +181,10 @@ impl QosQueue {
         Pop::Frame(frame)
     }
 
-    /// Drops everything queued (the link went down), counting it.
-    pub fn clear(&mut self) {
-        for (class, q) in self.queues.iter_mut().enumerate() {
-            for _ in q.drain(..) {
-                self.drops.count(class);
-            }
-        }
+    /// Drops everything queued (the link went down); returns how many frames that was.
+    pub fn clear(&mut self) -> usize {
         self.bytes = 0;
+        self.queues.iter_mut().map(|q| q.drain(..).count()).sum()
     }
 
     /// Applies a RADIO_STATUS `txbuf` (percent of the radio's buffer free), as ArduPilot does:

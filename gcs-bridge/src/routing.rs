@@ -52,14 +52,6 @@ impl Router {
         self.links.retain(|l| l.id != id);
     }
 
-    /// The addresses learned behind a link.
-    pub fn systems(&self, id: LinkId) -> &[Address] {
-        self.links
-            .iter()
-            .find(|l| l.id == id)
-            .map_or(&[], |l| &l.systems)
-    }
-
     /// Learns `source` behind `origin` and fills `out` with the links the frame goes to.
     pub fn route(
         &mut self,
@@ -198,7 +190,6 @@ mod tests {
         let mut r = router(&[(0, None), (1, None)]);
         route(&mut r, 1, (255, 190), (0, 0));
         r.remove_link(LinkId(1));
-        assert!(r.systems(LinkId(1)).is_empty());
         assert!(route(&mut r, 0, VEHICLE, (255, 190)).is_empty());
     }
 

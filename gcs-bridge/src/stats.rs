@@ -23,6 +23,8 @@ pub struct Drops {
     pub replay: u64,
     /// The same frame already arrived over another link within the de-dup window.
     pub duplicate: u64,
+    /// Addressed to a system not seen behind any other link.
+    pub no_route: u64,
     /// Dropped from the outgoing queue (full), by class.
     pub queue_full: QueueDrops,
     /// Queued for a link that then went down.
@@ -115,7 +117,7 @@ impl EndpointStats {
         let d = &self.drops;
         format!(
             "{name}: links={links} rx={}f/{}B tx={}f/{}B crc_err={} unknown_id={} garbage={}B seq_lost={} \
-             drop[filter_in={} filter_out={} unsigned={} bad_sig={} replay={} dup={} queue_full={} link_down={} send_failed={}]",
+             drop[filter_in={} filter_out={} unsigned={} bad_sig={} replay={} dup={} no_route={} queue_full={} link_down={} send_failed={}]",
             self.rx_frames,
             self.rx_bytes,
             self.tx_frames,
@@ -130,6 +132,7 @@ impl EndpointStats {
             d.bad_signature,
             d.replay,
             d.duplicate,
+            d.no_route,
             d.queue_full.total(),
             d.link_down,
             d.send_failed,

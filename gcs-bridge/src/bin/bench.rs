@@ -37,7 +37,7 @@ struct Args {
     #[arg(
         long,
         value_delimiter = ',',
-        default_value = "50000,100000,150000,170000,200000,250000"
+        default_value = "50000,100000,150000,200000,250000,300000,400000"
     )]
     rates: Vec<u64>,
     /// Seconds per rate.
