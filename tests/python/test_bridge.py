@@ -670,3 +670,62 @@ def test_udp_client_endpoint_sends_to_a_fixed_station_and_takes_its_replies(star
         vehicle.stopped.set()
     assert bridge.stop() == 0
 
+
+
+def test_udp_server_forgets_silent_peers(start_bridge, tmp_path):
+    port = free_port()
+    config = tmp_path / "bridge.toml"
+    config.write_text(f'peer_timeout_s = 0.3\n[[endpoint]]\nname = "gcs"\nurl = "udpin:127.0.0.1:{port}"\n')
+    bridge = start_bridge("--config", str(config))
+    stations = [Station(port, 200 + i) for i in range(2)]
+    for s in stations:
+        s.heartbeat()
+    assert wait_until(lambda: bridge.stats()["gcs"]["links"] == 2, 2)
+    # Only one keeps talking; the other expires after its silence.
+    end = time.monotonic() + 1.2
+    while time.monotonic() < end:
+        stations[0].heartbeat()
+        time.sleep(0.05)
+    assert bridge.stats()["gcs"]["links"] == 1
+    assert bridge.stop() == 0
+
+
+def test_redundant_links_in_a_group_are_deduplicated(start_bridge, tmp_path):
+    """The vehicle's frames arrive over two links (radio and LTE, one group): with a de-dup
+    window the station gets each once; the same run without the window gets them twice."""
+    counts = {}
+    for dedup in (200, 0):
+        radio, lte, gcs = free_port(), free_port(), free_port()
+        config = tmp_path / f"bridge-{dedup}.toml"
+        config.write_text(f"""
+dedup_ms = {dedup}
+[[endpoint]]
+name = "radio"
+url = "udpin:127.0.0.1:{radio}"
+group = "vehicle"
+[[endpoint]]
+name = "lte"
+url = "udpin:127.0.0.1:{lte}"
+group = "vehicle"
+[[endpoint]]
+name = "gcs"
+url = "udpin:127.0.0.1:{gcs}"
+""")
+        bridge = start_bridge("--config", str(config))
+        station = Station(gcs, 250)
+        station.heartbeat()
+        time.sleep(0.1)
+        mav = mav2.MAVLink(None, *VEHICLE)
+        links = [socket.socket(socket.AF_INET, socket.SOCK_DGRAM) for _ in range(2)]
+        for i in range(20):
+            frame = mav.attitude_encode(i, 0.1, 0.2, 0.3, 0, 0, 0).pack(mav)
+            for sock, port in zip(links, (radio, lte)):
+                sock.sendto(frame, ("127.0.0.1", port))
+            time.sleep(0.005)
+        time.sleep(0.3)
+        station.poll()
+        counts[dedup] = len([m for m in station.messages if m.get_type() == "ATTITUDE"])
+        if dedup:
+            assert bridge.stats()["lte"]["drops"]["duplicate"] + bridge.stats()["radio"]["drops"]["duplicate"] == 20
+        assert bridge.stop() == 0
+    assert counts == {200: 20, 0: 40}
