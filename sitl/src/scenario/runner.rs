@@ -85,7 +85,7 @@ fn controller_params(scenario: &Scenario, params: &Params) -> Vec<(String, f64)>
     }
     if c.law == Law::Classical {
         // The classical PID tuned by the same pole-placement method as the default gains, for
-        // the inertias and motor lag the autopilot believes in.
+        // the autopilot's default inertias and motor lag ([params] can override any of it).
         let tau = get(params, "MOT_TAU");
         out.push(("ATC_LAW".to_string(), 1.0));
         for (axis, inertia) in [("RLL", "VEH_IXX"), ("PIT", "VEH_IYY"), ("YAW", "VEH_IZZ")] {
@@ -387,6 +387,15 @@ pub fn run(scenario: &Scenario, seed: u64) -> Result<Outcome, RunError> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use std::path::Path;
+
+    #[test]
+    fn a_target_the_mode_cannot_fly_is_refused() {
+        let text = "duration_s = 1\nmode = \"alt_hold\"\n[[target]]\nkind = \"step\"\naxis = \"yaw\"\nat_s = 0.1\nvalue = 10\n";
+        let scenario = Scenario::parse(Path::new("yaw.toml"), text).unwrap();
+        let err = run(&scenario, 0).unwrap_err().to_string();
+        assert_eq!(err, "yaw.toml: yaw targets cannot be flown in mode AltHold");
+    }
 
     #[test]
     fn climb_stick_inverts_the_cores_mapping() {
