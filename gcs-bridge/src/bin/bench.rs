@@ -24,6 +24,8 @@ use gcs_bridge::routing::LinkId;
 /// u32 (a counter). A known id, so the bridge checks its CRC like real telemetry.
 const SYSTEM_TIME: u32 = 2;
 const SYSTEM_TIME_CRC: u8 = 137;
+/// Alternating direct/bridged windows of the latency run.
+const LATENCY_WINDOWS: usize = 7;
 /// Frames per sendmmsg from the generator.
 const GEN_BATCH: usize = 64;
 
@@ -183,6 +185,18 @@ fn status_kib(pid: u32, key: &str) -> u64 {
         .find(|l| l.starts_with(key))
         .and_then(|l| l.split_whitespace().nth(1)?.parse().ok())
         .unwrap_or(0)
+}
+
+/// Median of the windows' p50s and of their p99s.
+fn medians(windows: &[(f64, f64)]) -> (f64, f64) {
+    let mid = |mut v: Vec<f64>| {
+        v.sort_by(f64::total_cmp);
+        v[v.len() / 2]
+    };
+    (
+        mid(windows.iter().map(|w| w.0).collect()),
+        mid(windows.iter().map(|w| w.1).collect()),
+    )
 }
 
 fn percentile(sorted: &[u64], p: f64) -> f64 {
@@ -361,24 +375,15 @@ fn main() -> anyhow::Result<()> {
         );
     }
 
-    // 1. The generator's ceiling and the direct path's latency, no bridge.
-    let (direct, addrs) = Rig::new(1, None)?;
-    let (sent, got) = direct.step(addrs[0], u64::MAX / 4, 1.0, false);
+    // 1. The generator's ceiling: blasting at one station, no bridge.
+    let (direct, direct_addrs) = Rig::new(1, None)?;
+    let (sent, got) = direct.step(direct_addrs[0], u64::MAX / 4, 1.0, false);
     let ceiling = got[0] as f64;
     println!(
         "load generator ceiling: {ceiling:.0} frames/s received from {sent} sent in 1 s (one station, no bridge)"
     );
-    direct.step(addrs[0], args.latency_rate, args.seconds, true);
-    let base = direct.latencies();
-    println!(
-        "direct loopback latency at {} frames/s: p50 {:.1} us, p99 {:.1} us",
-        args.latency_rate,
-        percentile(&base, 0.5),
-        percentile(&base, 0.99)
-    );
-    drop(direct);
 
-    // 2. Through the bridge.
+    // 2. The bridge, its stations.
     let (src_port, gcs_port) = (free_port()?, free_port()?);
     let stats_sock =
         std::env::temp_dir().join(format!("gcs-bridge-bench-{}.sock", std::process::id()));
@@ -402,15 +407,34 @@ fn main() -> anyhow::Result<()> {
     )?;
     thread::sleep(Duration::from_millis(200));
 
-    rig.step(src, args.latency_rate, args.seconds, true);
-    let through = rig.latencies();
-    let (p50, p99) = (percentile(&through, 0.5), percentile(&through, 0.99));
+    // 3. Latency at light load: direct and bridged windows alternate, so a burst of other
+    // work on the machine hits both alike; the medians over windows are reported.
+    let mut direct_w = Vec::new();
+    let mut bridge_w = Vec::new();
+    for _ in 0..LATENCY_WINDOWS {
+        for (r, dest, out) in [
+            (&direct, direct_addrs[0], &mut direct_w),
+            (&rig, src, &mut bridge_w),
+        ] {
+            r.step(
+                dest,
+                args.latency_rate,
+                args.seconds / LATENCY_WINDOWS as f64 * 2.0,
+                true,
+            );
+            let l = r.latencies();
+            out.push((percentile(&l, 0.5), percentile(&l, 0.99)));
+        }
+    }
+    let (d50, d99) = medians(&direct_w);
+    let (b50, b99) = medians(&bridge_w);
+    let (p50, p99) = (b50 - d50, b99 - d99);
     println!(
-        "through the bridge at {} frames/s: p50 {p50:.1} us, p99 {p99:.1} us; added p50 {:.1} us, p99 {:.1} us",
-        args.latency_rate,
-        p50 - percentile(&base, 0.5),
-        p99 - percentile(&base, 0.99)
+        "latency at {} frames/s, median of {LATENCY_WINDOWS} alternating windows: direct p50 {d50:.1} us p99 {d99:.1} us, \
+         through the bridge p50 {b50:.1} us p99 {b99:.1} us; added p50 {p50:.1} us, p99 {p99:.1} us",
+        args.latency_rate
     );
+    drop(direct);
 
     println!(
         "rate (offered)  sent      per-station received (min)   loss    CPU-s/10k in  CPU-s/10k out  \
@@ -418,6 +442,7 @@ fn main() -> anyhow::Result<()> {
     );
     let mut best: Option<(u64, f64, f64)> = None;
     let mut generator_best = 0.0f64;
+    let mut failed = false;
     for &rate in &args.rates {
         let cpu0 = cpu_seconds(pid);
         let (b0, k0) = (bridge_counts(&stats_sock), udp_rcvbuf_errors());
@@ -438,20 +463,22 @@ fn main() -> anyhow::Result<()> {
             b1[2] - b0[2],
             k1 - k0
         );
-        if loss < 0.01 && best.is_none_or(|(_, fps, _)| per_station > fps) {
+        // Sustained: under 1% loss here and at every lower rate tried.
+        if loss >= 0.01 {
+            failed = true;
+        } else if !failed && best.is_none_or(|(_, fps, _)| per_station > fps) {
             best = Some((rate, per_station, per_in));
         }
     }
     let peak_rss = status_kib(pid, "VmHWM:");
     match best {
         Some((rate, fps, cpu)) => println!(
-            "RESULT: {fps:.0} frames/s per station with <1% loss (offered {rate}/s, {} stations), \
-             added latency p50 {:.1} us / p99 {:.1} us, {cpu:.4} CPU-s per 10k frames in, \
+            "RESULT: sustained {fps:.0} frames/s per station, <1% loss there and at every lower rate \
+             (offered {rate}/s, {} stations), \
+             added latency p50 {p50:.1} us / p99 {p99:.1} us, {cpu:.4} CPU-s per 10k frames in, \
              RSS idle {idle_rss} KiB, peak {peak_rss} KiB; generator ceiling {:.0} frames/s \
              (best of the no-bridge blast and the steps)",
             args.stations,
-            p50 - percentile(&base, 0.5),
-            p99 - percentile(&base, 0.99),
             ceiling.max(generator_best)
         ),
         None => println!("RESULT: no rate had under 1% loss; peak RSS {peak_rss} KiB"),

@@ -30,6 +30,8 @@ const SERIAL_RETRY: Duration = Duration::from_millis(200);
 /// TCP client reconnect backoff bounds.
 const TCP_BACKOFF_MIN: Duration = Duration::from_millis(250);
 const TCP_BACKOFF_MAX: Duration = Duration::from_secs(5);
+/// Receive batches a UDP endpoint handles before letting other tasks run.
+const BATCHES_PER_TURN: usize = 8;
 /// A stream writer hands the kernel up to this much per write.
 const WRITE_CHUNK: usize = 4096;
 
@@ -208,13 +210,16 @@ async fn udp_endpoint(
         tokio::select! {
             ready = sock.readable() => {
                 ready?;
-                loop {
+                let mut drained = false;
+                for _ in 0..BATCHES_PER_TURN {
                     match sock.try_io(Interest::READABLE, || batch.recv(fd)) {
                         Ok(_) => {}
-                        Err(e) if e.kind() == io::ErrorKind::WouldBlock => break,
                         Err(e) => {
-                            // e.g. ECONNREFUSED reported for an earlier datagram: not fatal.
-                            tracing::debug!("udp receive: {e}");
+                            // Other errors (ECONNREFUSED for an earlier datagram) are not fatal.
+                            if e.kind() != io::ErrorKind::WouldBlock {
+                                tracing::debug!("udp receive: {e}");
+                            }
+                            drained = true;
                             break;
                         }
                     }
@@ -236,6 +241,12 @@ async fn udp_endpoint(
                         sh.ingest(link, data, None, clock);
                     }
                     sh.flush();
+                }
+                // A flood on one socket must not starve the other endpoints, the stream writers
+                // and the signal handlers: give them a turn (only when flooded: a yield costs a
+                // trip through the scheduler that light traffic should not pay).
+                if !drained {
+                    tokio::task::yield_now().await;
                 }
             }
             _ = expiry.tick() => {
