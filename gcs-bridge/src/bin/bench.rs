@@ -275,7 +275,18 @@ impl Rig {
         }
         let before = self.counts();
         let sent = generate(&self.source, dest, rate, secs, self.t0);
-        thread::sleep(Duration::from_millis(200)); // let the tail drain
+        // Let the tail drain: wait until the counts stand still, so no step's backlog is
+        // counted in the next one.
+        let mut last = self.counts();
+        let drain_end = Instant::now() + Duration::from_secs(3);
+        while Instant::now() < drain_end {
+            thread::sleep(Duration::from_millis(100));
+            let now = self.counts();
+            if now == last {
+                break;
+            }
+            last = now;
+        }
         let got = self
             .counts()
             .iter()

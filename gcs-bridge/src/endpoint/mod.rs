@@ -162,7 +162,7 @@ pub fn spawn(
     tokio::task::spawn_local(async move {
         let result = match url {
             EndpointUrl::UdpServer(addr) => {
-                udp_endpoint(&shared, ep, addr, None, peer_timeout).await
+                udp_endpoint(&shared, ep, &name, addr, None, peer_timeout).await
             }
             EndpointUrl::UdpClient(addr) => {
                 let local: SocketAddr = if addr.is_ipv4() {
@@ -170,7 +170,7 @@ pub fn spawn(
                 } else {
                     "[::]:0".parse().expect("literal")
                 };
-                udp_endpoint(&shared, ep, local, Some(addr), peer_timeout).await
+                udp_endpoint(&shared, ep, &name, local, Some(addr), peer_timeout).await
             }
             EndpointUrl::TcpServer(addr) => tcp_server(&shared, ep, &name, addr).await,
             EndpointUrl::TcpClient(addr) => tcp_client(&shared, ep, &name, addr).await,
@@ -190,13 +190,14 @@ pub fn spawn(
 async fn udp_endpoint(
     shared: &Shared,
     ep: EndpointId,
+    name: &str,
     bind: SocketAddr,
     client: Option<SocketAddr>,
     peer_timeout: Duration,
 ) -> io::Result<()> {
     let sock = udp::bind(bind)?;
     let fd = sock.as_raw_fd();
-    tracing::info!("listening on udp {}", sock.local_addr()?);
+    tracing::info!("{name}: listening on udp {}", sock.local_addr()?);
     let fixed = client.map(|addr| {
         shared
             .borrow_mut()
@@ -230,7 +231,7 @@ async fn udp_endpoint(
                             (Some(link), _) => link,
                             (None, Some(addr)) => {
                                 let entry = peers.entry(addr).or_insert_with(|| {
-                                    tracing::info!("udp peer {addr} joined");
+                                    tracing::info!("{name}: udp peer {addr} joined");
                                     (sh.add_udp_link(ep, UdpDest { fd, addr }, clock.now), clock.now)
                                 });
                                 entry.1 = clock.now;
@@ -255,7 +256,7 @@ async fn udp_endpoint(
                 peers.retain(|addr, (link, last)| {
                     let alive = now.duration_since(*last) < peer_timeout;
                     if !alive {
-                        tracing::info!("udp peer {addr} expired after {peer_timeout:?} of silence");
+                        tracing::info!("{name}: udp peer {addr} expired after {peer_timeout:?} of silence");
                         sh.remove_link(*link);
                     }
                     alive

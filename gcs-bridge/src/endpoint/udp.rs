@@ -14,8 +14,9 @@ use crate::routing::LinkId;
 pub const BATCH: usize = 32;
 /// Largest datagram kept whole; MAVLink senders put one or a few frames in a datagram.
 const DATAGRAM_MAX: usize = 4096;
-/// Socket buffers asked for, so bursts wait in the kernel rather than being dropped there.
-const SOCKET_BUFFER: libc::c_int = 4 << 20;
+/// Socket buffers asked for, so bursts (and this process losing the CPU for a while) wait in
+/// the kernel rather than being dropped there: 8 MiB holds about 10,000 small datagrams.
+const SOCKET_BUFFER: libc::c_int = 8 << 20;
 
 fn to_sockaddr(addr: &SocketAddr) -> (libc::sockaddr_storage, libc::socklen_t) {
     // SAFETY: sockaddr_storage is plain data; all-zero is a valid value.
