@@ -123,3 +123,97 @@ impl AttitudeController {
         torque
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::design;
+    use crate::pid::Law;
+
+    fn config() -> AttitudeConfig {
+        let axis = |inertia: f64| AxisConfig {
+            pid: PidConfig {
+                gains: design::modified_pid(inertia, 0.26, design::ROLL_PITCH_POLES),
+                imax: 0.5,
+                out_max: 2.2,
+                setpoint_weight: 1.0,
+                law: Law::Modified,
+            },
+            model: AxisModel {
+                inertia,
+                tau: 0.26,
+                u_max: 1.6,
+            },
+        };
+        AttitudeConfig {
+            axes: [axis(0.015), axis(0.015), axis(0.028)],
+            accel_hz: 100.0,
+        }
+    }
+
+    #[test]
+    fn yaw_across_plus_minus_pi_takes_the_short_way() {
+        let mut c = AttitudeController::default();
+        let heading = 179f64.to_radians();
+        let q = UnitQuaternion::from_euler_angles(0.0, 0.0, heading);
+        let demand = AttitudeDemand {
+            euler: [0.0, 0.0, -179f64.to_radians()],
+            body_rates: None,
+        };
+        let torque = c.update(
+            &config(),
+            0.0,
+            &demand,
+            &q,
+            &Vector3::zeros(),
+            0.0025,
+            false,
+        );
+        // 2° to the right (positive yaw), not 358° to the left.
+        assert!(torque.z > 0.0, "{torque:?}");
+        for k in 1..40 {
+            c.update(
+                &config(),
+                k as f64 * 0.0025,
+                &demand,
+                &q,
+                &Vector3::zeros(),
+                0.0025,
+                false,
+            );
+        }
+        let moved = wrap_pi(c.reference()[2] - heading);
+        assert!(
+            moved > 0.0 && moved <= 2f64.to_radians() + 1e-9,
+            "{}",
+            moved.to_degrees()
+        );
+        assert!(c.terms(Axis::Yaw).error > 0.0);
+    }
+
+    #[test]
+    fn a_roll_target_commands_roll_torque_only() {
+        let mut c = AttitudeController::default();
+        let demand = AttitudeDemand {
+            euler: [0.1, 0.0, 0.0],
+            body_rates: None,
+        };
+        let q = UnitQuaternion::identity();
+        let torque = c.update(
+            &config(),
+            0.0,
+            &demand,
+            &q,
+            &Vector3::zeros(),
+            0.0025,
+            false,
+        );
+        assert!(
+            torque.x > 0.0 && torque.y == 0.0 && torque.z == 0.0,
+            "{torque:?}"
+        );
+        // With the feed-forward the first command is the profile's +U plus feedback on a
+        // reference that has not moved yet.
+        assert!((c.terms(Axis::Roll).ff - 1.6).abs() < 1e-12);
+    }
+}
