@@ -729,3 +729,39 @@ url = "udpin:127.0.0.1:{gcs}"
             assert bridge.stats()["lte"]["drops"]["duplicate"] + bridge.stats()["radio"]["drops"]["duplicate"] == 20
         assert bridge.stop() == 0
     assert counts == {200: 20, 0: 40}
+
+
+def test_radio_status_from_the_radio_slows_its_link(start_bridge, tmp_path):
+    """A saturated 57,600-baud link runs at about 5,760 B/s until the radio reports a nearly
+    full buffer (RADIO_STATUS txbuf 10 %), after which the bridge sends far less."""
+    radio = PtyVehicle(tmp_path / "radio")
+    vport = free_port()
+    bridge = start_bridge("-e", f"serial:{radio.link}:57600", "-e", f"udpin:127.0.0.1:{vport}")
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    vmav = mav2.MAVLink(None, *VEHICLE)
+    radio_mav = mav2.MAVLink(None, 51, 68)  # a SiK radio's own identity
+
+    def rate_over(seconds, txbuf=None):
+        """Feeds 10 kB/s of ATTITUDE for `seconds`; returns the bytes/s that came out of the
+        link in the second half (after the queue and budget settled)."""
+        got, start = 0, time.monotonic()
+        next_tick = start
+        while (now := time.monotonic()) < start + seconds:
+            if now >= next_tick:
+                next_tick += 0.02
+                for _ in range(5):
+                    sock.sendto(vmav.attitude_encode(0, 0.1, 0.2, 0.3, 0.01, 0.02, 0.03).pack(vmav),
+                                ("127.0.0.1", vport))
+                if txbuf is not None:
+                    radio.write(radio_mav.radio_status_encode(200, 180, txbuf, 20, 10, 0, 0).pack(radio_mav))
+            data = radio.read(0.002)
+            if now >= start + seconds / 2:
+                got += len(data)
+        return got / (seconds / 2)
+
+    full = rate_over(2.0)
+    slowed = rate_over(2.0, txbuf=10)
+    print(f"link rate {full:.0f} B/s, after RADIO_STATUS txbuf=10: {slowed:.0f} B/s")
+    assert 4500 < full < 6500, f"budget of a 57,600-baud link should be ~5,760 B/s, got {full:.0f}"
+    assert slowed < full * 0.5
+    assert bridge.stop() == 0
