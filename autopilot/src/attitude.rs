@@ -84,19 +84,19 @@ impl AttitudeController {
         *self = AttitudeController::default();
     }
 
-    /// Torque demand (N m, FRD) for one step at time `now` (s).
+    /// Torque demand (N m, FRD) for one step at time `now` (s), given the measured Euler
+    /// angles ([`euler`] of the attitude) and body rates.
     #[allow(clippy::too_many_arguments)]
     pub fn update(
         &mut self,
         cfg: &AttitudeConfig,
         now: f64,
         demand: &AttitudeDemand,
-        attitude: &UnitQuaternion<f64>,
+        measured: [f64; 3],
         rates: &Vector3<f64>,
         dt: f64,
         hold_integrator: bool,
     ) -> Vector3<f64> {
-        let measured = euler(attitude);
         let profiles = self
             .profiles
             .get_or_insert_with(|| measured.map(Profile::at_rest));
@@ -164,7 +164,7 @@ mod tests {
             &config(),
             0.0,
             &demand,
-            &q,
+            euler(&q),
             &Vector3::zeros(),
             0.0025,
             false,
@@ -176,7 +176,7 @@ mod tests {
                 &config(),
                 k as f64 * 0.0025,
                 &demand,
-                &q,
+                euler(&q),
                 &Vector3::zeros(),
                 0.0025,
                 false,
@@ -203,7 +203,7 @@ mod tests {
             &config(),
             0.0,
             &demand,
-            &q,
+            euler(&q),
             &Vector3::zeros(),
             0.0025,
             false,

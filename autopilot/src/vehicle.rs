@@ -436,8 +436,8 @@ impl Vehicle {
         if !self.armed {
             return self.idle_output(attitude);
         }
-        let yaw_now = euler(&attitude)[2];
-        let (demand, thrust_demand) = self.targets(now, yaw_now, dt);
+        let measured = euler(&attitude);
+        let (demand, thrust_demand) = self.targets(now, measured[2], dt);
         let target_q =
             UnitQuaternion::from_euler_angles(demand.euler[0], demand.euler[1], demand.euler[2]);
         let hold = self.saturated;
@@ -445,7 +445,7 @@ impl Vehicle {
             &self.cfg.attitude,
             now.as_secs_f64(),
             &demand,
-            &attitude,
+            measured,
             &rates,
             dt,
             hold,
@@ -550,10 +550,11 @@ impl Vehicle {
                         // Stale target: hold level at the current thrust.
                         (level(yaw_hold), thrust)
                     } else {
-                        self.yaw_hold = Some(euler(&t.attitude)[2]);
+                        let target = euler(&t.attitude);
+                        self.yaw_hold = Some(target[2]);
                         (
                             AttitudeDemand {
-                                euler: euler(&t.attitude),
+                                euler: target,
                                 body_rates: t.body_rates,
                             },
                             thrust,
