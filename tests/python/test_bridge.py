@@ -672,15 +672,20 @@ def test_udp_client_endpoint_sends_to_a_fixed_station_and_takes_its_replies(star
 
 
 
-def test_udp_server_forgets_silent_peers(start_bridge, tmp_path):
+def test_udp_server_learns_only_mavlink_peers_and_forgets_silent_ones(start_bridge, tmp_path):
     port = free_port()
     config = tmp_path / "bridge.toml"
     config.write_text(f'peer_timeout_s = 0.3\n[[endpoint]]\nname = "gcs"\nurl = "udpin:127.0.0.1:{port}"\n')
     bridge = start_bridge("--config", str(config))
+    # A sender of anything but MAVLink (a port scan) never becomes a peer.
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as scan:
+        scan.sendto(b"GET / HTTP/1.0\r\n\r\n", ("127.0.0.1", port))
     stations = [Station(port, 200 + i) for i in range(2)]
     for s in stations:
         s.heartbeat()
     assert wait_until(lambda: bridge.stats()["gcs"]["links"] == 2, 2)
+    time.sleep(0.1)
+    assert bridge.stats()["gcs"]["links"] == 2
     # Only one keeps talking; the other expires after its silence.
     end = time.monotonic() + 1.2
     while time.monotonic() < end:

@@ -229,14 +229,21 @@ async fn udp_endpoint(
                     for (data, from) in batch.datagrams() {
                         let link = match (fixed, from) {
                             (Some(link), _) => link,
-                            (None, Some(addr)) => {
-                                let entry = peers.entry(addr).or_insert_with(|| {
+                            (None, Some(addr)) => match peers.get_mut(&addr) {
+                                Some(peer) => {
+                                    peer.1 = clock.now;
+                                    peer.0
+                                }
+                                // A port scan or stray packet must not become a peer that
+                                // gets all the telemetry: a peer is who sent a MAVLink frame.
+                                None if !holds_a_frame(data, sh.hub.table()) => continue,
+                                None => {
                                     tracing::info!("{name}: udp peer {addr} joined");
-                                    (sh.add_udp_link(ep, UdpDest { fd, addr }, clock.now), clock.now)
-                                });
-                                entry.1 = clock.now;
-                                entry.0
-                            }
+                                    let link = sh.add_udp_link(ep, UdpDest { fd, addr }, clock.now);
+                                    peers.insert(addr, (link, clock.now));
+                                    link
+                                }
+                            },
                             (None, None) => continue,
                         };
                         sh.ingest(link, data, None, clock);
@@ -264,6 +271,14 @@ async fn udp_endpoint(
             }
         }
     }
+}
+
+fn holds_a_frame(data: &[u8], table: &crate::framing::MessageTable) -> bool {
+    let mut found = false;
+    scan(data, true, table, &mut FramingStats::default(), |_| {
+        found = true
+    });
+    found
 }
 
 /// Runs one stream link (serial device, TCP connection) until it fails: reads are framed and
