@@ -320,12 +320,14 @@ impl Drop for Rig {
     }
 }
 
-struct BridgeProc(Child);
+/// The bridge under test, with its stats socket; ended (and the socket removed) on drop.
+struct BridgeProc(Child, PathBuf);
 
 impl Drop for BridgeProc {
     fn drop(&mut self) {
         let _ = self.0.kill();
         let _ = self.0.wait();
+        let _ = std::fs::remove_file(&self.1);
     }
 }
 
@@ -407,7 +409,7 @@ fn main() -> anyhow::Result<()> {
         .stdout(Stdio::null())
         .spawn()
         .with_context(|| format!("starting {}", bridge.display()))?;
-    let proc = BridgeProc(child);
+    let proc = BridgeProc(child, stats_sock.clone());
     let pid = proc.0.id();
     thread::sleep(Duration::from_millis(300));
     let idle_rss = status_kib(pid, "VmRSS:");
