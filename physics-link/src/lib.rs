@@ -248,7 +248,10 @@ mod tests {
     #[test]
     fn malformed_packets_are_classified() {
         assert_eq!(ServoPacket::decode(&[0; 10]), Err(ServoError::Short(10)));
-        assert_eq!(ServoPacket::decode(&[0; 100]), Err(ServoError::Oversize(100)));
+        assert_eq!(
+            ServoPacket::decode(&[0; 100]),
+            Err(ServoError::Oversize(100))
+        );
         let mut buf = [0u8; 40];
         buf[0] = 1;
         assert_eq!(ServoPacket::decode(&buf), Err(ServoError::BadMagic(1)));

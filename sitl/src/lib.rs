@@ -6,9 +6,13 @@
 //! seed give bit-identical runs.
 
 pub mod airframe;
+pub mod bench_data;
+pub mod calibrate;
+pub mod chart;
 pub mod dynamics;
 pub mod environment;
 pub mod faults;
+pub mod files;
 pub mod mixer;
 pub mod plant;
 pub mod scenario;

@@ -9,7 +9,7 @@ use anyhow::{Context, Result, bail};
 use clap::{Args, Parser, Subcommand};
 use sitl::faults::Fault;
 use sitl::serve::{Speed, serve};
-use sitl::{Airframe, PlantOptions, spec, throughput};
+use sitl::{Airframe, PlantOptions, bench_data, calibrate, files, spec, throughput};
 
 /// Kestrel's quadcopter plant: a 6-DOF airframe with motor lag, sensors, wind and faults.
 #[derive(Parser)]
@@ -31,6 +31,17 @@ enum Command {
     Serve(ServeArgs),
     /// Print how fast the full plant and its UDP link run on this machine.
     Bench(BenchArgs),
+    /// Write what a propeller bench would measure on an airframe (CSV), for `calibrate`.
+    ///
+    /// Static sweep `pwm_us,rpm,thrust_g,torque_nmm` and PWM-step log `t_s,pwm_us,rpm` (the
+    /// four motors stepped through duty-cycle ranges on the plant's test bench).
+    BenchData(BenchDataArgs),
+    /// Identify rotor and motor constants from bench data (paper §III, eq. 16-21).
+    ///
+    /// Fits eq. (16), (17), (19) by least squares, computes b (18) and d (20), fits the motor
+    /// time constant of eq. (21) per duty-cycle range, and writes an airframe for sitl and a
+    /// parameter file for the autopilot.
+    Calibrate(CalibrateArgs),
 }
 
 /// What vehicle to simulate and in what conditions.
@@ -113,6 +124,53 @@ struct BenchArgs {
     json: Option<PathBuf>,
 }
 
+#[derive(Args)]
+struct BenchDataArgs {
+    /// Airframe the bench measures (default: the paper's quad).
+    #[arg(long, value_name = "FILE")]
+    airframe: Option<PathBuf>,
+    /// Relative measurement noise, 1σ (0.02 = 2 %).
+    #[arg(long, default_value_t = 0.0)]
+    noise: f64,
+    /// Seed of the noise.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Duty-cycle ranges of the step log.
+    #[arg(long, default_value_t = 10)]
+    ranges: usize,
+    /// Output: the static sweep CSV.
+    #[arg(long = "static", value_name = "FILE")]
+    static_out: PathBuf,
+    /// Output: the PWM-step log CSV.
+    #[arg(long = "step", value_name = "FILE")]
+    step_out: PathBuf,
+}
+
+#[derive(Args)]
+struct CalibrateArgs {
+    /// Static sweep CSV with the header `pwm_us,rpm,thrust_g,torque_nmm`.
+    #[arg(value_name = "STATIC.csv")]
+    static_csv: PathBuf,
+    /// PWM-step log CSV with the header `t_s,pwm_us,rpm`.
+    #[arg(long, value_name = "STEP.csv")]
+    step: PathBuf,
+    /// Output: the identified airframe TOML.
+    #[arg(long, value_name = "AIRFRAME.toml")]
+    out: PathBuf,
+    /// Airframe supplying what a bench does not measure (mass, inertia, arm, sensors…).
+    #[arg(long, value_name = "FILE")]
+    base: Option<PathBuf>,
+    /// Output: a parameter file for the autopilot (MOT_* constants).
+    #[arg(long, value_name = "FILE")]
+    params: Option<PathBuf>,
+    /// Output: the fitted constants as JSON.
+    #[arg(long, value_name = "FILE")]
+    json: Option<PathBuf>,
+    /// Output: fits, residuals and tau per range as SVG.
+    #[arg(long, value_name = "FILE.svg")]
+    plot: Option<PathBuf>,
+}
+
 fn main() {
     tracing_subscriber::fmt()
         .with_env_filter(
@@ -132,6 +190,8 @@ fn run(cli: Cli) -> Result<()> {
     match cli.command {
         Command::Serve(args) => run_serve(args),
         Command::Bench(args) => run_bench(args),
+        Command::BenchData(args) => run_bench_data(args),
+        Command::Calibrate(args) => run_calibrate(args),
     }
 }
 
@@ -203,6 +263,100 @@ fn run_bench(args: BenchArgs) -> Result<()> {
         let json = serde_json::json!({ "plant": plant, "link": link });
         std::fs::write(&path, serde_json::to_string_pretty(&json)?)
             .with_context(|| format!("writing {}", path.display()))?;
+    }
+    Ok(())
+}
+
+fn load_airframe(path: Option<&PathBuf>) -> Result<(Airframe, String)> {
+    Ok(match path {
+        Some(p) => {
+            let text =
+                std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
+            (Airframe::parse(&text, p)?, text)
+        }
+        None => (
+            Airframe::default_quad(),
+            sitl::airframe::DEFAULT_AIRFRAME_TOML.to_owned(),
+        ),
+    })
+}
+
+fn write(path: &std::path::Path, text: &str) -> Result<()> {
+    files::write_atomic(path, text.as_bytes())
+        .with_context(|| format!("writing {}", path.display()))
+}
+
+fn run_bench_data(args: BenchDataArgs) -> Result<()> {
+    if args.noise.is_nan() || args.noise < 0.0 || args.ranges == 0 {
+        bail!("--noise must be ≥ 0 and --ranges ≥ 1");
+    }
+    let (airframe, _) = load_airframe(args.airframe.as_ref())?;
+    let options = bench_data::BenchDataOptions {
+        noise: args.noise,
+        seed: args.seed,
+        ranges: args.ranges,
+        ..Default::default()
+    };
+    write(
+        &args.static_out,
+        &bench_data::static_sweep(&airframe, &options),
+    )?;
+    write(&args.step_out, &bench_data::step_log(&airframe, &options))?;
+    eprintln!(
+        "wrote {} and {} ({} airframe, {:.1} % noise)",
+        args.static_out.display(),
+        args.step_out.display(),
+        airframe.name,
+        100.0 * args.noise
+    );
+    Ok(())
+}
+
+fn run_calibrate(args: CalibrateArgs) -> Result<()> {
+    let (base, base_text) = load_airframe(args.base.as_ref())?;
+    let cal = calibrate::calibrate(&args.static_csv, &args.step, &base)?;
+    let source = format!("{} and {}", args.static_csv.display(), args.step.display());
+    println!(
+        "eq. (16)  a_Ω = {:.4} (rad/s)²/µs   b_Ω = {:.1} (rad/s)²   R² {:.5}",
+        cal.a_omega, cal.b_omega, cal.r2_omega_sq
+    );
+    println!(
+        "eq. (17)  a_e = {:.4e} kg/µs   b_e = {:.4} kg   R² {:.5}",
+        cal.a_e, cal.b_e, cal.r2_thrust
+    );
+    println!(
+        "eq. (19)  a_a = {:.4e} kg/µs   b_a = {:.4} kg   R² {:.5}",
+        cal.a_a, cal.b_a, cal.r2_torque
+    );
+    println!(
+        "eq. (18)  b = {:.4e} N s²      eq. (20)  d = {:.4e} N m s²",
+        cal.b, cal.d
+    );
+    for r in &cal.taus {
+        println!(
+            "eq. (21)  {:>6.0} - {:>6.0} µs   tau {:.4} s   ({} steps, worst R² {:.4})",
+            r.pwm_from, r.pwm_to, r.tau_s, r.steps, r.r2
+        );
+    }
+    println!(
+        "tau_m = {:.4} s at the operating point {:.0} µs (hover)",
+        cal.tau_m, cal.operating_pwm_us
+    );
+    let airframe = cal
+        .airframe_toml(&base_text, &source)
+        .map_err(|e| anyhow::anyhow!("the identified airframe is not valid: {e}"))?;
+    write(&args.out, &airframe)?;
+    if let Some(path) = &args.params {
+        write(path, &cal.params_text(&source))?;
+    }
+    if let Some(path) = &args.json {
+        write(path, &serde_json::to_string_pretty(&cal)?)?;
+    }
+    if let Some(path) = &args.plot {
+        write(
+            path,
+            &sitl::chart::svg("sitl calibrate: bench identification", &cal.plot_panels()),
+        )?;
     }
     Ok(())
 }
