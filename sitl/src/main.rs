@@ -31,6 +31,13 @@ enum Command {
     Serve(ServeArgs),
     /// Print how fast the full plant and its UDP link run on this machine.
     Bench(BenchArgs),
+    /// Fly scripted closed-loop scenarios (the plant and the autopilot core in one process, at
+    /// full speed) and judge them by their metrics: a TOML file, or every `*.toml` in a folder.
+    ///
+    /// Writes the metrics JSON (--json), the trajectory CSV (--csv) and an SVG plot of target
+    /// against response (--plot) for one file; a summary table and JUnit XML (--junit) for a
+    /// folder. Fails when a scenario violates its `[expect]` bounds (docs/scenarios.md).
+    Scenario(sitl::scenario::cli::ScenarioArgs),
     /// Write what a propeller bench would measure on an airframe (CSV), for `calibrate`.
     ///
     /// Static sweep `pwm_us,rpm,thrust_g,torque_nmm` and PWM-step log `t_s,pwm_us,rpm` (the
@@ -190,6 +197,7 @@ fn run(cli: Cli) -> Result<()> {
     match cli.command {
         Command::Serve(args) => run_serve(args),
         Command::Bench(args) => run_bench(args),
+        Command::Scenario(args) => Ok(sitl::scenario::cli::main(&args)?),
         Command::BenchData(args) => run_bench_data(args),
         Command::Calibrate(args) => run_calibrate(args),
     }
@@ -247,8 +255,9 @@ fn run_bench(args: BenchArgs) -> Result<()> {
     );
     let plant = throughput::measure_plant(args.seconds);
     println!(
-        "plant   {:>10.0}x real time   {:>7.1} ns per physics step ({} Hz)   {:>6.2} us per frame",
+        "plant   {:>7.0}x real time (wall)   {:>7.0}x per CPU second   {:>6.1} ns per physics step ({} Hz)   {:>5.2} us per frame",
         plant.real_time_factor,
+        plant.real_time_factor_cpu,
         plant.ns_per_physics_step,
         plant.physics_rate_hz,
         plant.us_per_frame

@@ -1,6 +1,8 @@
 //! `sitl bench`: how fast the plant and its link run on this machine.
 //!
-//! Figures, not assertions: the machines are shared and noisy, so nothing here is a test.
+//! Figures, not assertions: the machines are shared and noisy, so nothing here is a test. The
+//! plant figure is given against wall time and against this thread's CPU time; on a loaded
+//! machine the second is the one that describes the code.
 
 use std::net::UdpSocket;
 use std::sync::Arc;
@@ -51,6 +53,10 @@ pub struct PlantFigures {
     pub wall_s: f64,
     /// Simulated seconds per wall second.
     pub real_time_factor: f64,
+    /// CPU seconds this thread used.
+    pub cpu_s: f64,
+    /// Simulated seconds per CPU second of this thread.
+    pub real_time_factor_cpu: f64,
     /// Physics sub-steps per simulated second.
     pub physics_rate_hz: f64,
     /// Wall time per physics sub-step (RK4 + everything per frame, amortised), ns.
@@ -66,9 +72,11 @@ pub fn measure_plant(seconds: f64) -> PlantFigures {
     let dt = 1.0 / f64::from(FRAME_RATE);
     let frames = (seconds * f64::from(FRAME_RATE)).round() as u64;
     let start = Instant::now();
+    let cpu_start = thread_cpu_seconds();
     for _ in 0..frames {
         plant.step(&pwm, dt);
     }
+    let cpu = thread_cpu_seconds() - cpu_start;
     let wall = start.elapsed().as_secs_f64();
     std::hint::black_box(plant.state());
     let rate = plant.options().physics_rate_hz;
@@ -76,10 +84,26 @@ pub fn measure_plant(seconds: f64) -> PlantFigures {
         simulated_s: seconds,
         wall_s: wall,
         real_time_factor: seconds / wall,
+        cpu_s: cpu,
+        real_time_factor_cpu: seconds / cpu,
         physics_rate_hz: rate,
         ns_per_physics_step: wall * 1e9 / (seconds * rate),
         us_per_frame: wall * 1e6 / frames as f64,
     }
+}
+
+/// CPU time used by the calling thread, s.
+fn thread_cpu_seconds() -> f64 {
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: clock_gettime writes one timespec through a valid pointer.
+    let rc = unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut ts) };
+    if rc != 0 {
+        return f64::NAN;
+    }
+    ts.tv_sec as f64 + ts.tv_nsec as f64 * 1e-9
 }
 
 /// Link round-trip figures.
