@@ -1,0 +1,258 @@
+//! `sitl scenario` as a user runs it: the real binary on files in a scratch folder.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+/// A scratch folder of its own per test, removed at the end.
+struct Scratch(PathBuf);
+
+impl Scratch {
+    fn new(test: &str) -> Scratch {
+        let dir = std::env::temp_dir().join(format!("sitl-scenario-{}-{test}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).expect("scratch folder");
+        Scratch(dir)
+    }
+
+    fn file(&self, name: &str, text: &str) -> PathBuf {
+        let path = self.0.join(name);
+        std::fs::write(&path, text).expect("write scratch file");
+        path
+    }
+
+    fn path(&self, name: &str) -> PathBuf {
+        self.0.join(name)
+    }
+}
+
+impl Drop for Scratch {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.0);
+    }
+}
+
+fn sitl(args: &[&std::ffi::OsStr]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_sitl"))
+        .arg("scenario")
+        .args(args)
+        .env("RUST_LOG", "warn")
+        .output()
+        .expect("run sitl")
+}
+
+fn text(bytes: &[u8]) -> String {
+    String::from_utf8_lossy(bytes).into_owned()
+}
+
+fn shipped(name: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../scenarios")
+        .join(name)
+}
+
+/// A short 10° roll step at hover with ideal sensors, and `expect` appended.
+fn roll_step(expect: &str) -> String {
+    format!(
+        "duration_s = 1.0\n\
+         [plant]\nsensor_noise = false\n\
+         [plant.initial]\nposition_ned = [0.0, 0.0, -10.0]\nmotors_at_hover = true\n\
+         [controller]\nattitude = \"truth\"\n\
+         [[target]]\nkind = \"step\"\naxis = \"roll\"\nat_s = 0.2\nvalue = 10.0\n{expect}"
+    )
+}
+
+#[test]
+fn a_bad_scenario_is_refused_naming_the_file_and_the_line() {
+    let scratch = Scratch::new("bad");
+    let bad = scratch.file(
+        "bad.toml",
+        "duration_s = 1.0\nseed = 3\n\n[controller]\nfeed_forwrd = false\n",
+    );
+    let out = sitl(&[bad.as_os_str()]);
+    assert!(!out.status.success());
+    let err = text(&out.stderr);
+    assert!(err.contains(&format!("{}:5:", bad.display())), "{err}");
+    assert!(err.contains("feed_forwrd"), "{err}");
+}
+
+#[test]
+fn an_unknown_parameter_is_refused_naming_its_line() {
+    let scratch = Scratch::new("param");
+    let bad = scratch.file(
+        "param.toml",
+        "duration_s = 1.0\n[params]\nATC_RLL_KP = 0.5\nNO_SUCH_PARAM = 1\n",
+    );
+    let out = sitl(&[bad.as_os_str()]);
+    assert!(!out.status.success());
+    let err = text(&out.stderr);
+    assert!(err.contains(&format!("{}:4:", bad.display())), "{err}");
+    assert!(err.contains("NO_SUCH_PARAM"), "{err}");
+}
+
+#[test]
+fn the_same_scenario_twice_gives_identical_json_and_csv_and_the_seed_matters() {
+    let scratch = Scratch::new("twice");
+    // Sensor noise on and the estimator in the loop: every random draw is in play.
+    let scenario = shipped("roll-step-noisy.toml");
+    let run = |tag: &str, seed: &str| {
+        let (json, csv) = (
+            scratch.path(&format!("{tag}.json")),
+            scratch.path(&format!("{tag}.csv")),
+        );
+        let mut args = vec![scenario.as_os_str(), "--json".as_ref(), json.as_os_str()];
+        args.extend([
+            "--csv".as_ref(),
+            csv.as_os_str(),
+            "--seed".as_ref(),
+            seed.as_ref(),
+        ]);
+        let out = sitl(&args);
+        assert!(out.status.success(), "{}", text(&out.stderr));
+        (std::fs::read(json).unwrap(), std::fs::read(csv).unwrap())
+    };
+    let first = run("a", "1");
+    let second = run("b", "1");
+    assert!(
+        first.0 == second.0,
+        "metrics JSON differs between two identical runs"
+    );
+    assert!(
+        first.1 == second.1,
+        "trajectory CSV differs between two identical runs"
+    );
+    let other_seed = run("c", "2");
+    assert!(
+        first.1 != other_seed.1,
+        "a different seed gave the same noisy run"
+    );
+}
+
+#[test]
+fn a_run_writes_metrics_json_a_trajectory_csv_and_an_svg_plot() {
+    let scratch = Scratch::new("outputs");
+    let scenario = scratch.file(
+        "step.toml",
+        &roll_step("[expect.axes.roll]\nrise_s = { max = 0.2 }\n"),
+    );
+    let (json, csv, svg) = (
+        scratch.path("m.json"),
+        scratch.path("t.csv"),
+        scratch.path("p.svg"),
+    );
+    let out = sitl(&[
+        scenario.as_os_str(),
+        "--json".as_ref(),
+        json.as_os_str(),
+        "--csv".as_ref(),
+        csv.as_os_str(),
+        "--plot".as_ref(),
+        svg.as_os_str(),
+    ]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    assert!(
+        text(&out.stdout).contains("axes.roll.rise_s"),
+        "{}",
+        text(&out.stdout)
+    );
+
+    let metrics: serde_json::Value = serde_json::from_slice(&std::fs::read(json).unwrap()).unwrap();
+    for axis in ["roll", "pitch", "yaw"] {
+        assert!(metrics["axes"][axis]["rms_error_deg"].is_f64(), "{metrics}");
+    }
+    let rise = metrics["axes"]["roll"]["rise_s"].as_f64().unwrap();
+    assert!(rise > 0.0 && rise < 0.2, "rise {rise}");
+    assert_eq!(metrics["passed"], true);
+    assert_eq!(metrics["checks"][0]["metric"], "axes.roll.rise_s");
+
+    // One row per 400 Hz control frame over 1 s, every row as wide as the header.
+    let csv = text(&std::fs::read(csv).unwrap());
+    let mut lines = csv.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    assert!(header.contains(&"roll_target_deg") && header.contains(&"pwm4_us"));
+    let rows: Vec<&str> = lines.collect();
+    assert_eq!(rows.len(), 400);
+    assert!(rows.iter().all(|r| r.split(',').count() == header.len()));
+
+    let svg = text(&std::fs::read(svg).unwrap());
+    let doc = roxmltree::Document::parse(&svg).expect("the plot is well-formed XML");
+    let lines = doc
+        .descendants()
+        .filter(|n| n.has_tag_name("polyline"))
+        .count();
+    assert_eq!(lines, 8, "target and response in each of four panels");
+    let labels: Vec<&str> = doc.descendants().filter_map(|n| n.text()).collect();
+    for label in [
+        "Roll (deg)",
+        "Pitch (deg)",
+        "Yaw (deg)",
+        "Altitude (m)",
+        "time (s)",
+        "target",
+    ] {
+        assert!(labels.contains(&label), "no {label:?} in the plot");
+    }
+}
+
+#[test]
+fn a_folder_run_writes_junit_listing_the_failing_scenario_and_exits_non_zero() {
+    let scratch = Scratch::new("folder");
+    scratch.file(
+        "good.toml",
+        &roll_step("[expect.axes.roll]\nrise_s = { max = 0.2 }\n"),
+    );
+    scratch.file(
+        "strict.toml",
+        &roll_step("[expect.axes.roll]\nrise_s = { max = 0.01 }\n"),
+    );
+    scratch.file("broken.toml", "duration_s = \"long\"\n");
+    let junit = scratch.path("report.xml");
+    let out = sitl(&[scratch.0.as_os_str(), "--junit".as_ref(), junit.as_os_str()]);
+    assert!(!out.status.success());
+    let summary = text(&out.stdout);
+    assert!(
+        summary.contains("axes.roll.rise_s"),
+        "the summary names the bound: {summary}"
+    );
+    assert!(
+        summary.contains("3 scenarios: 1 passed, 2 failed"),
+        "{summary}"
+    );
+
+    let xml = text(&std::fs::read(junit).unwrap());
+    let doc = roxmltree::Document::parse(&xml).expect("well-formed JUnit XML");
+    let suite = doc
+        .descendants()
+        .find(|n| n.has_tag_name("testsuite"))
+        .unwrap();
+    assert_eq!(suite.attribute("tests"), Some("3"));
+    assert_eq!(suite.attribute("failures"), Some("1"));
+    assert_eq!(suite.attribute("errors"), Some("1"));
+    let case = |name: &str| {
+        doc.descendants()
+            .find(|n| n.has_tag_name("testcase") && n.attribute("name") == Some(name))
+            .unwrap_or_else(|| panic!("no testcase {name}"))
+    };
+    assert!(!case("good").has_children());
+    let failure = case("strict")
+        .children()
+        .find(|n| n.has_tag_name("failure"))
+        .unwrap();
+    assert!(
+        failure
+            .attribute("message")
+            .unwrap()
+            .contains("axes.roll.rise_s"),
+        "{xml}"
+    );
+    let error = case("broken")
+        .children()
+        .find(|n| n.has_tag_name("error"))
+        .unwrap();
+    assert!(
+        error
+            .attribute("message")
+            .unwrap()
+            .contains("broken.toml:1:"),
+        "{xml}"
+    );
+}
