@@ -1,1 +1,685 @@
-//! The vehicle's MAVLink side as sans-I/O services (DESIGN §1, §5); filled in by the next commits.
+//! The vehicle's MAVLink side as sans-I/O services (DESIGN §1, §5): bytes in with
+//! [`Services::handle`], frames out with [`Services::poll`], the core stepped with
+//! [`Services::step`] — all on the vehicle's clock, never the wall clock. The shell
+//! (`src/main.rs`) owns sockets, files and time.
+//!
+//! Identity: MAV_AUTOPILOT_ARDUPILOTMEGA, MAV_TYPE_QUADROTOR, compid 1, ArduCopter mode numbers.
+//! Every frame goes out as MAVLink 2; v1 frames are accepted. See `docs/autopilot-mavlink.md`.
+
+mod commands;
+pub mod failsafe;
+pub mod frame;
+mod ftp;
+pub mod link;
+mod mission;
+pub mod params;
+pub mod signing;
+pub mod telemetry;
+
+use crate::{AttitudeTarget, Micros, MotorOutputs, SensorInputs, Vehicle};
+use failsafe::{Change, Failsafe};
+use frame::{Frame, Payload, Sender, Signer};
+use link::{Carrier, Link, LinkConfig, LinkCounters};
+use mavlink::Message;
+use mavlink::dialects::ardupilotmega::*;
+use nalgebra::{UnitQuaternion, Vector3};
+use signing::{Signing, SigningCounters, SigningKey};
+use telemetry::{Power, Snapshot, TargetEcho};
+
+/// Our component id: the autopilot (MAV_COMP_ID_AUTOPILOT1).
+pub const COMPID: u8 = 1;
+/// HEARTBEAT type of a ground station (MAV_TYPE_GCS).
+const MAV_TYPE_GCS: u8 = 6;
+const HEARTBEAT_US: u64 = 1_000_000;
+/// PARAM_VALUEs of a download sent per poll on an unlimited link (keeps bursts small).
+const PARAMS_PER_POLL: usize = 32;
+
+/// How the services are set up.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Config {
+    /// Our system id.
+    pub sysid: u8,
+    /// The links, by index (the `link` of [`Services::handle`]).
+    pub links: Vec<LinkConfig>,
+    /// The stored signing key and timestamp, if any.
+    pub signing: Option<SigningKey>,
+    /// Wall clock at boot in 10 µs units since 2015-01-01 (the signing epoch); 0 if unknown.
+    pub signing_epoch_base: u64,
+    /// Keep every accepted incoming frame for [`Services::take_received`] (the flight log).
+    pub log_received: bool,
+}
+
+/// Something the shell has to persist.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum Event {
+    /// A parameter changed: write the parameter file.
+    ParamsChanged,
+    /// The signing key or timestamp changed (None: signing switched off).
+    SigningChanged(Option<SigningKey>),
+}
+
+/// One frame to send on one link.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Outgoing {
+    /// Link index.
+    pub link: usize,
+    /// The whole frame.
+    pub bytes: Vec<u8>,
+}
+
+/// A NAV_TAKEOFF in progress: climb level to `height`, then hover there.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Takeoff {
+    height: f64,
+}
+
+/// The MAVLink services around the vehicle core.
+#[derive(Debug, Clone)]
+pub struct Services {
+    vehicle: Vehicle,
+    sysid: u8,
+    links: Vec<Link>,
+    signing: Signing,
+    signing_persisted_at: u64,
+    failsafe: Failsafe,
+    events: Vec<Event>,
+    sensors: SensorInputs,
+    power: Option<Power>,
+    last_step: Option<Micros>,
+    now: Micros,
+    next_heartbeat: u64,
+    target_echo: TargetEcho,
+    last_target: Option<Micros>,
+    takeoff: Option<Takeoff>,
+    home: Vector3<f64>,
+    unix_at_boot_us: Option<u64>,
+    log_received: bool,
+    received: Vec<Vec<u8>>,
+    pilot: crate::PilotInput,
+}
+
+impl Services {
+    /// Services around a vehicle built from `params`.
+    pub fn new(params: crate::Params, config: Config) -> Services {
+        Services {
+            vehicle: Vehicle::new(params),
+            sysid: config.sysid,
+            links: config.links.into_iter().map(Link::new).collect(),
+            signing: Signing::new(config.signing, config.signing_epoch_base),
+            signing_persisted_at: 0,
+            failsafe: Failsafe::default(),
+            events: Vec::new(),
+            sensors: SensorInputs::default(),
+            power: None,
+            last_step: None,
+            now: Micros(0),
+            next_heartbeat: 0,
+            target_echo: TargetEcho::default(),
+            last_target: None,
+            takeoff: None,
+            home: Vector3::zeros(),
+            unix_at_boot_us: None,
+            log_received: config.log_received,
+            received: Vec::new(),
+            pilot: crate::PilotInput::default(),
+        }
+    }
+
+    /// The vehicle core.
+    pub fn vehicle(&self) -> &Vehicle {
+        &self.vehicle
+    }
+
+    /// Our system id.
+    pub fn sysid(&self) -> u8 {
+        self.sysid
+    }
+
+    /// Counters of one link.
+    pub fn link_counters(&self, link: usize) -> LinkCounters {
+        let l = &self.links[link];
+        LinkCounters {
+            framing: l.framing_counters(),
+            ..l.counters
+        }
+    }
+
+    /// Frames refused by the signing policy.
+    pub fn signing_counters(&self) -> SigningCounters {
+        self.signing.counters
+    }
+
+    /// Which failsafes are active.
+    pub fn failsafe(&self) -> Failsafe {
+        self.failsafe
+    }
+
+    /// What the shell must persist since the last call.
+    pub fn take_events(&mut self) -> Vec<Event> {
+        std::mem::take(&mut self.events)
+    }
+
+    /// Accepted incoming frames since the last call (with `log_received`).
+    pub fn take_received(&mut self) -> Vec<Vec<u8>> {
+        std::mem::take(&mut self.received)
+    }
+
+    /// One control step on this step's samples (and battery, if the plant reports one).
+    pub fn step(
+        &mut self,
+        now: Micros,
+        sensors: &SensorInputs,
+        power: Option<Power>,
+    ) -> MotorOutputs {
+        self.advance(now);
+        if self.last_step.is_none() {
+            self.home = sensors.truth.map_or(Vector3::zeros(), |t| t.position_ned);
+        }
+        self.fly_takeoff(now, sensors);
+        let out = self.vehicle.step(now, sensors);
+        self.sensors = *sensors;
+        self.power = power;
+        self.last_step = Some(now);
+        out
+    }
+
+    /// Bytes received on `link`: one datagram, or a chunk of a stream.
+    pub fn handle(&mut self, now: Micros, link: usize, bytes: &[u8]) {
+        self.handle_peer(now, link, 0, bytes);
+    }
+
+    /// Bytes from one peer of a link that serves several byte streams (a TCP server's
+    /// clients): each peer keeps its own partial frame.
+    pub fn handle_peer(&mut self, now: Micros, link: usize, peer: u64, bytes: &[u8]) {
+        self.advance(now);
+        let Some(l) = self.links.get_mut(link) else {
+            return;
+        };
+        l.framer(peer).push(bytes);
+        while let Some(f) = self.links[link].framer(peer).next_frame() {
+            self.on_frame(now, link, f);
+        }
+        if self.links[link].config.carrier == Carrier::Datagram {
+            self.links[link].framer(peer).end_datagram();
+        }
+    }
+
+    /// A stream peer went away: forget its partial frame.
+    pub fn close_peer(&mut self, link: usize, peer: u64) {
+        if let Some(l) = self.links.get_mut(link) {
+            l.close_peer(peer);
+        }
+    }
+
+    /// Heartbeats, failsafes, parameter downloads and telemetry due at `now`, as frames per
+    /// link. Call it every control step (and while the plant is silent, on extrapolated time).
+    pub fn poll(&mut self, now: Micros) -> Vec<Outgoing> {
+        self.advance(now);
+        self.judge_failsafes(now);
+        if now.0 >= self.next_heartbeat {
+            self.next_heartbeat = (self.next_heartbeat + HEARTBEAT_US).max(now.0);
+            let hb = self.heartbeat();
+            self.broadcast(&hb);
+        }
+        if now.0 >= self.signing_persisted_at + signing::PERSIST_EVERY_US && self.signing.enabled()
+        {
+            self.signing_persisted_at = now.0;
+            self.events
+                .push(Event::SigningChanged(self.signing.persistent()));
+        }
+        let mut out = Vec::new();
+        for i in 0..self.links.len() {
+            self.links[i].refill(now);
+            if self.send_replies(i, &mut out) && self.send_params(i, &mut out) {
+                self.send_streams(now, i, &mut out);
+            }
+        }
+        out
+    }
+
+    fn advance(&mut self, now: Micros) {
+        self.now = self.now.max(now);
+    }
+
+    fn frame_for(&mut self, link: usize, p: &Payload) -> Vec<u8> {
+        let now = self.now.0;
+        let seq = self.links[link].seq;
+        let ts = self
+            .signing
+            .enabled()
+            .then(|| self.signing.next_timestamp(now));
+        let signer = self.signing.key().zip(ts).map(|(key, timestamp)| Signer {
+            key,
+            link_id: link as u8,
+            timestamp,
+        });
+        frame::encode(
+            p,
+            Sender {
+                sysid: self.sysid,
+                compid: COMPID,
+                seq,
+            },
+            signer,
+        )
+    }
+
+    /// Frame `p`, account it and add it to `out` if the link's budget allows; false if not.
+    fn send(&mut self, i: usize, p: &Payload, out: &mut Vec<Outgoing>) -> bool {
+        if !self.links[i].fits(frame::framed_len(p, self.signing.enabled())) {
+            return false;
+        }
+        let bytes = self.frame_for(i, p);
+        self.links[i].spend(bytes.len());
+        out.push(Outgoing { link: i, bytes });
+        true
+    }
+
+    /// Replies first; false when the budget ran out (the rest waits for the next poll).
+    fn send_replies(&mut self, i: usize, out: &mut Vec<Outgoing>) -> bool {
+        while let Some(p) = self.links[i].replies.pop_front() {
+            if !self.send(i, &p, out) {
+                self.links[i].replies.push_front(p);
+                return false;
+            }
+        }
+        true
+    }
+
+    /// The next PARAM_VALUEs of a download in progress; false when the budget ran out.
+    fn send_params(&mut self, i: usize, out: &mut Vec<Outgoing>) -> bool {
+        for _ in 0..PARAMS_PER_POLL {
+            let Some(index) = self.links[i].param_cursor else {
+                return true;
+            };
+            let Some(msg) = params::value(self.vehicle.params(), index) else {
+                self.links[i].param_cursor = None;
+                return true;
+            };
+            if !self.send(i, &(&msg).into(), out) {
+                return false;
+            }
+            self.links[i].param_cursor = Some(index + 1);
+        }
+        true
+    }
+
+    /// Due streams in table order. One that does not fit the budget is not queued: it is
+    /// built afresh and tried again next poll.
+    fn send_streams(&mut self, now: Micros, i: usize, out: &mut Vec<Outgoing>) {
+        let mut msgs = Vec::new();
+        for s in 0..telemetry::STREAMS.len() {
+            if !self.links[i].schedule.is_due(now, s) {
+                continue;
+            }
+            msgs.clear();
+            self.snapshot(now).build(s, &mut msgs);
+            let payloads: Vec<Payload> = msgs.iter().map(Into::into).collect();
+            let signed = self.signing.enabled();
+            let len = payloads.iter().map(|p| frame::framed_len(p, signed)).sum();
+            if !self.links[i].fits(len) {
+                return;
+            }
+            self.links[i].schedule.sent(now, s);
+            for p in &payloads {
+                self.send(i, p, out);
+            }
+        }
+    }
+
+    fn snapshot(&self, now: Micros) -> Snapshot<'_> {
+        let errors: u64 = self
+            .links
+            .iter()
+            .map(|l| {
+                let f = l.framing_counters();
+                f.bad_crc + f.unknown_id + f.bad_flags + l.counters.undecodable
+            })
+            .sum();
+        let s = self.signing.counters;
+        Snapshot {
+            now,
+            status: self.vehicle.status(),
+            mode: self.vehicle.mode(),
+            armed: self.vehicle.is_armed(),
+            sensors: &self.sensors,
+            power: self.power,
+            sensors_lost: self.failsafe.sensors_lost || self.last_step.is_none(),
+            unix_at_boot_us: self.unix_at_boot_us,
+            target: self.target_echo,
+            home: self.home,
+            link_errors: errors + s.unsigned + s.bad_signature + s.replay,
+        }
+    }
+
+    fn heartbeat(&self) -> MavMessage {
+        let armed = self.vehicle.is_armed();
+        let mut base = MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED;
+        if armed {
+            base |= MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED;
+        }
+        let system_status = if self.last_step.is_none() {
+            MavState::MAV_STATE_BOOT
+        } else if self.failsafe.sensors_lost && armed {
+            MavState::MAV_STATE_EMERGENCY
+        } else if self.failsafe.any() {
+            MavState::MAV_STATE_CRITICAL
+        } else if armed {
+            MavState::MAV_STATE_ACTIVE
+        } else {
+            MavState::MAV_STATE_STANDBY
+        };
+        MavMessage::HEARTBEAT(HEARTBEAT_DATA {
+            custom_mode: self.vehicle.mode().number(),
+            mavtype: MavType::MAV_TYPE_QUADROTOR,
+            autopilot: MavAutopilot::MAV_AUTOPILOT_ARDUPILOTMEGA,
+            base_mode: base,
+            system_status,
+            mavlink_version: 3,
+        })
+    }
+
+    fn broadcast(&mut self, msg: &MavMessage) {
+        let p: Payload = msg.into();
+        for l in &mut self.links {
+            l.queue(p.clone());
+        }
+    }
+
+    fn reply(&mut self, link: usize, msg: &MavMessage) {
+        self.links[link].queue(msg.into());
+    }
+
+    /// A STATUSTEXT to every link (texts longer than 50 bytes are cut).
+    fn say(&mut self, severity: MavSeverity, text: &str) {
+        let mut t = [0u8; 50];
+        let n = text.len().min(50);
+        t[..n].copy_from_slice(&text.as_bytes()[..n]);
+        self.broadcast(&MavMessage::STATUSTEXT(STATUSTEXT_DATA {
+            severity,
+            text: t.into(),
+            id: 0,
+            chunk_seq: 0,
+        }));
+    }
+
+    fn judge_failsafes(&mut self, now: Micros) {
+        let p = self.vehicle.params();
+        use crate::params::Id;
+        let inputs = failsafe::Inputs {
+            now,
+            armed: self.vehicle.is_armed(),
+            guided: self.vehicle.mode().is_guided() && self.takeoff.is_none(),
+            gcs_enabled: p.get(Id::FsGcsEnable) != 0.0,
+            gcs_timeout: p.get(Id::FsGcsTimeout),
+            guid_timeout: p.get(Id::GuidTimeout),
+            last_target: self.last_target,
+            last_step: self.last_step,
+        };
+        for change in self.failsafe.update(&inputs) {
+            let (severity, text) = match change {
+                Change::GcsLost => {
+                    self.takeoff = None;
+                    self.vehicle.set_mode(crate::Mode::Land);
+                    (
+                        MavSeverity::MAV_SEVERITY_CRITICAL,
+                        "Failsafe: GCS lost, LAND",
+                    )
+                }
+                Change::GcsBack => (MavSeverity::MAV_SEVERITY_INFO, "Failsafe cleared: GCS back"),
+                Change::TargetLost => (
+                    MavSeverity::MAV_SEVERITY_CRITICAL,
+                    "Failsafe: attitude target timeout, holding level",
+                ),
+                Change::TargetBack => (
+                    MavSeverity::MAV_SEVERITY_INFO,
+                    "Failsafe cleared: attitude target",
+                ),
+                Change::SensorsLost => (
+                    MavSeverity::MAV_SEVERITY_EMERGENCY,
+                    "Sensors lost: no data from the plant",
+                ),
+                Change::SensorsBack => (MavSeverity::MAV_SEVERITY_INFO, "Sensors back"),
+            };
+            self.say(severity, text);
+        }
+    }
+
+    /// A NAV_TAKEOFF in progress refreshes a level climb (then hover) target every step.
+    fn fly_takeoff(&mut self, now: Micros, sensors: &SensorInputs) {
+        let Some(t) = self.takeoff else {
+            return;
+        };
+        if !self.vehicle.is_armed() || !self.vehicle.mode().is_guided() {
+            self.takeoff = None;
+            return;
+        }
+        let height = sensors
+            .truth
+            .map_or(self.vehicle.status().height, |s| -s.position_ned.z);
+        let yaw = self.vehicle.status().attitude.euler_angles().2;
+        // Thrust is a climb rate here (GUID_OPTIONS bit 3 clear): 1 climbs, 0.5 holds.
+        let thrust = if height < t.height - 0.05 { 1.0 } else { 0.5 };
+        self.vehicle.set_attitude_target(
+            now,
+            AttitudeTarget {
+                attitude: UnitQuaternion::from_euler_angles(0.0, 0.0, yaw),
+                body_rates: None,
+                thrust,
+            },
+        );
+    }
+
+    // REQUEST_DATA_STREAM, SET_MODE and MISSION_REQUEST are deprecated in the XML but MAVProxy,
+    // QGC's ArduPilot plugin and older scripts still send them.
+    #[allow(deprecated)]
+    fn on_frame(&mut self, now: Micros, link: usize, f: Frame) {
+        if self.log_received {
+            self.received.push(f.bytes.clone());
+        }
+        if self.signing.check(&f) != signing::Verdict::Accept {
+            return;
+        }
+        match f.msgid {
+            // HEARTBEAT read raw: its enums are strict in rust-mavlink and a GCS may send
+            // values the dialect lacks.
+            0 => {
+                if f.payload_padded(9)[4] == MAV_TYPE_GCS {
+                    self.failsafe.gcs_heartbeat(now);
+                }
+                return;
+            }
+            // Commands read raw, so ids the dialect lacks still get their ACK.
+            75 | 76 => {
+                self.on_command_frame(now, link, &f);
+                return;
+            }
+            _ => {}
+        }
+        let msg = match MavMessage::parse(f.version, f.msgid, &f.payload) {
+            Ok(m) => m,
+            Err(_) => {
+                self.links[link].counters.undecodable += 1;
+                return;
+            }
+        };
+        if !self.for_us(msg.target_system_id(), msg.target_component_id()) {
+            self.links[link].counters.not_for_us += 1;
+            return;
+        }
+        let from = (f.sysid, f.compid);
+        match msg {
+            MavMessage::PARAM_REQUEST_LIST(_) => self.links[link].param_cursor = Some(0),
+            MavMessage::PARAM_REQUEST_READ(m) => self.param_read(link, &m),
+            MavMessage::PARAM_SET(m) => self.param_set(&m),
+            MavMessage::MISSION_REQUEST_LIST(m) => self.mission_request_list(link, from, &m),
+            MavMessage::MISSION_CLEAR_ALL(m) => self.mission_clear_all(link, from, &m),
+            MavMessage::MISSION_COUNT(m) => self.mission_upload(link, from, &m),
+            MavMessage::MISSION_REQUEST_INT(m) => self.mission_no_item(link, from, m.mission_type),
+            MavMessage::MISSION_REQUEST(m) => self.mission_no_item(link, from, m.mission_type),
+            MavMessage::FILE_TRANSFER_PROTOCOL(m) => self.ftp(link, from, &m),
+            MavMessage::TIMESYNC(m) if m.tc1 == 0 => {
+                self.reply(
+                    link,
+                    &MavMessage::TIMESYNC(TIMESYNC_DATA {
+                        tc1: (now.0 * 1000) as i64,
+                        ts1: m.ts1,
+                        target_system: from.0,
+                        target_component: from.1,
+                    }),
+                );
+            }
+            MavMessage::SYSTEM_TIME(m) if m.time_unix_usec > 0 => {
+                self.unix_at_boot_us = m.time_unix_usec.checked_sub(now.0);
+            }
+            MavMessage::SET_ATTITUDE_TARGET(m) => self.attitude_target(now, &m),
+            MavMessage::MANUAL_CONTROL(m) if m.target == 0 || m.target == self.sysid => {
+                self.manual_control(&m)
+            }
+            MavMessage::RC_CHANNELS_OVERRIDE(m) => self.rc_override(&m),
+            MavMessage::REQUEST_DATA_STREAM(m) => {
+                let hz = if m.start_stop == 0 {
+                    0.0
+                } else {
+                    f64::from(m.req_message_rate)
+                };
+                self.links[link]
+                    .schedule
+                    .set_group_rate(now, m.req_stream_id as u8, hz);
+            }
+            MavMessage::SET_MODE(m) => {
+                if let Ok(mode) = crate::Mode::try_from(m.custom_mode) {
+                    self.set_mode(mode);
+                }
+            }
+            MavMessage::SETUP_SIGNING(m) => self.setup_signing(link, &m),
+            _ => {}
+        }
+    }
+
+    fn for_us(&self, system: Option<u8>, component: Option<u8>) -> bool {
+        system.is_none_or(|s| s == 0 || s == self.sysid)
+            && component.is_none_or(|c| c == 0 || c == COMPID)
+    }
+
+    fn set_mode(&mut self, mode: crate::Mode) {
+        if mode != self.vehicle.mode() {
+            self.takeoff = None;
+            self.last_target = None;
+        }
+        self.vehicle.set_mode(mode);
+    }
+
+    fn setup_signing(&mut self, link: usize, m: &SETUP_SIGNING_DATA) {
+        if !self.links[link].config.trusted {
+            self.say(
+                MavSeverity::MAV_SEVERITY_WARNING,
+                "SETUP_SIGNING refused: link is not trusted",
+            );
+            return;
+        }
+        let stored = self.signing.setup(m.secret_key, m.initial_timestamp);
+        self.events.push(Event::SigningChanged(stored));
+        self.say(
+            MavSeverity::MAV_SEVERITY_NOTICE,
+            if stored.is_some() {
+                "Signing key set"
+            } else {
+                "Signing disabled"
+            },
+        );
+    }
+
+    fn attitude_target(&mut self, now: Micros, m: &SET_ATTITUDE_TARGET_DATA) {
+        if !self.vehicle.mode().is_guided() {
+            return;
+        }
+        let mask = m.type_mask.bits();
+        let q = nalgebra::Quaternion::new(
+            f64::from(m.q[0]),
+            f64::from(m.q[1]),
+            f64::from(m.q[2]),
+            f64::from(m.q[3]),
+        );
+        let attitude = if mask & 128 != 0 {
+            self.vehicle.status().attitude
+        } else if q.coords.iter().all(|c| c.is_finite()) && q.norm() > 0.5 {
+            UnitQuaternion::from_quaternion(q)
+        } else {
+            return;
+        };
+        let rate = |bit: u8, v: f32| {
+            if mask & bit != 0 || !v.is_finite() {
+                0.0
+            } else {
+                f64::from(v)
+            }
+        };
+        let body_rates = (mask & 7 != 7).then(|| {
+            Vector3::new(
+                rate(1, m.body_roll_rate),
+                rate(2, m.body_pitch_rate),
+                rate(4, m.body_yaw_rate),
+            )
+        });
+        let thrust = if mask & 64 != 0 || !m.thrust.is_finite() {
+            f64::from(self.target_echo.thrust)
+        } else {
+            f64::from(m.thrust)
+        };
+        self.takeoff = None;
+        self.last_target = Some(now);
+        self.target_echo = TargetEcho {
+            type_mask: mask,
+            body_rates: [m.body_roll_rate, m.body_pitch_rate, m.body_yaw_rate],
+            thrust: thrust as f32,
+        };
+        self.vehicle.set_attitude_target(
+            now,
+            AttitudeTarget {
+                attitude,
+                body_rates,
+                thrust,
+            },
+        );
+    }
+
+    fn manual_control(&mut self, m: &MANUAL_CONTROL_DATA) {
+        let axis = |v: i16, old: f64| {
+            if v == i16::MAX {
+                old
+            } else {
+                (f64::from(v) / 1000.0).clamp(-1.0, 1.0)
+            }
+        };
+        let mut p = self.pilot;
+        // x is forward stick (nose down), so the pitch stick is its negative.
+        p.pitch = -axis(m.x, -p.pitch);
+        p.roll = axis(m.y, p.roll);
+        p.throttle = axis(m.z, p.throttle).clamp(0.0, 1.0);
+        p.yaw_rate = axis(m.r, p.yaw_rate);
+        self.set_pilot(p);
+    }
+
+    fn rc_override(&mut self, m: &RC_CHANNELS_OVERRIDE_DATA) {
+        // 0 and UINT16_MAX leave a channel alone.
+        let ch = |v: u16, old: f64, centre: f64, half: f64| {
+            if v == 0 || v == u16::MAX {
+                old
+            } else {
+                ((f64::from(v) - centre) / half).clamp(-1.0, 1.0)
+            }
+        };
+        let mut p = self.pilot;
+        p.roll = ch(m.chan1_raw, p.roll, 1500.0, 500.0);
+        p.pitch = ch(m.chan2_raw, p.pitch, 1500.0, 500.0);
+        p.throttle = ch(m.chan3_raw, p.throttle, 1000.0, 1000.0).clamp(0.0, 1.0);
+        p.yaw_rate = ch(m.chan4_raw, p.yaw_rate, 1500.0, 500.0);
+        self.set_pilot(p);
+    }
+
+    fn set_pilot(&mut self, p: crate::PilotInput) {
+        self.pilot = p;
+        self.vehicle.set_pilot_input(p);
+    }
+}

@@ -1,0 +1,224 @@
+//! The command protocol (mavlink-notes §2.6): every COMMAND_LONG and COMMAND_INT addressed to
+//! us is ACKed. Commands are read from the raw payload, so ids missing from the dialect (which
+//! rust-mavlink refuses to parse) still get their MAV_RESULT_UNSUPPORTED.
+
+use super::frame::{Frame, Payload};
+use super::{Services, telemetry};
+use crate::{Micros, Mode};
+use mavlink::dialects::ardupilotmega::*;
+
+/// COMPONENT_ARM_DISARM param2 that skips the pre-arm checks.
+const FORCE_MAGIC: f32 = 21196.0;
+
+/// A command as both COMMAND_LONG and COMMAND_INT carry it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Command {
+    /// MAV_CMD number.
+    pub id: u16,
+    /// param1…param7 (COMMAND_INT: x, y as numbers, z).
+    pub params: [f32; 7],
+    /// Addressed system.
+    pub target_system: u8,
+    /// Addressed component.
+    pub target_component: u8,
+}
+
+fn f32_at(p: &[u8], at: usize) -> f32 {
+    f32::from_le_bytes(p[at..at + 4].try_into().expect("4 bytes"))
+}
+
+impl Command {
+    /// Decode COMMAND_LONG (76) or COMMAND_INT (75) from the raw payload (trimmed zeros read as 0).
+    pub fn from_frame(f: &Frame) -> Command {
+        let p = f.payload_padded(35);
+        let mut params = [0.0f32; 7];
+        for (k, v) in params.iter_mut().enumerate() {
+            *v = f32_at(&p, 4 * k);
+        }
+        if f.msgid == 75 {
+            // x and y are integers (degE7 or local units ×1e4); keep them as numbers.
+            params[4] = i32::from_le_bytes(p[16..20].try_into().expect("4 bytes")) as f32;
+            params[5] = i32::from_le_bytes(p[20..24].try_into().expect("4 bytes")) as f32;
+        }
+        Command {
+            id: u16::from_le_bytes([p[28], p[29]]),
+            params,
+            target_system: p[30],
+            target_component: p[31],
+        }
+    }
+}
+
+/// COMMAND_ACK built raw: the command id may be one the dialect's MavCmd lacks.
+fn ack(command: u16, result: MavResult, to: (u8, u8)) -> Payload {
+    let mut b = vec![0u8; 10];
+    b[0..2].copy_from_slice(&command.to_le_bytes());
+    b[2] = result as u8;
+    b[8] = to.0;
+    b[9] = to.1;
+    Payload {
+        msgid: 77,
+        bytes: b,
+    }
+}
+
+impl Services {
+    pub(super) fn on_command_frame(&mut self, now: Micros, link: usize, f: &Frame) {
+        let c = Command::from_frame(f);
+        if !self.for_us(Some(c.target_system), Some(c.target_component)) {
+            self.links[link].counters.not_for_us += 1;
+            return;
+        }
+        let result = self.command(now, link, &c);
+        self.links[link].queue(ack(c.id, result, (f.sysid, f.compid)));
+        // Replies that follow the ACK (REQUEST_MESSAGE and friends).
+        if result == MavResult::MAV_RESULT_ACCEPTED {
+            self.after_ack(now, link, &c);
+        }
+    }
+
+    fn command(&mut self, now: Micros, link: usize, c: &Command) -> MavResult {
+        use MavResult::*;
+        let p = c.params;
+        match c.id {
+            400 => self.arm_disarm(p[0], p[1]),
+            176 => {
+                // param1 carries MAV_MODE_FLAG_CUSTOM_MODE_ENABLED; param2 is the mode.
+                if (p[0] as u32) & 1 == 0 {
+                    return MAV_RESULT_DENIED;
+                }
+                match Mode::try_from(p[1] as u32) {
+                    Ok(m) => {
+                        self.set_mode(m);
+                        MAV_RESULT_ACCEPTED
+                    }
+                    Err(e) => {
+                        self.say(MavSeverity::MAV_SEVERITY_WARNING, &e.to_string());
+                        MAV_RESULT_DENIED
+                    }
+                }
+            }
+            511 => match telemetry::stream_of(p[0] as u32) {
+                Some(s) => {
+                    self.links[link].schedule.set_interval_param(now, s, p[1]);
+                    MAV_RESULT_ACCEPTED
+                }
+                None => MAV_RESULT_DENIED,
+            },
+            510 | 520 => MAV_RESULT_ACCEPTED,
+            512 => match p[0] as u32 {
+                148 => MAV_RESULT_ACCEPTED,
+                id if telemetry::stream_of(id).is_some() => MAV_RESULT_ACCEPTED,
+                _ => MAV_RESULT_UNSUPPORTED,
+            },
+            22 => self.takeoff(p[6]),
+            21 => {
+                self.set_mode(Mode::Land);
+                MAV_RESULT_ACCEPTED
+            }
+            _ => MAV_RESULT_UNSUPPORTED,
+        }
+    }
+
+    fn after_ack(&mut self, now: Micros, link: usize, c: &Command) {
+        let msgid = c.params[0] as u32;
+        match (c.id, msgid) {
+            (520, _) | (512, 148) => {
+                let v = self.autopilot_version();
+                self.reply(link, &v);
+            }
+            (510, _) => {
+                let interval_us = match telemetry::stream_of(msgid) {
+                    Some(s) => self.links[link]
+                        .schedule
+                        .interval(s)
+                        .map_or(-1, |us| us.min(i32::MAX as u64) as i32),
+                    None => 0,
+                };
+                self.reply(
+                    link,
+                    &MavMessage::MESSAGE_INTERVAL(MESSAGE_INTERVAL_DATA {
+                        interval_us,
+                        message_id: msgid as u16,
+                    }),
+                );
+            }
+            (512, id) => {
+                if let Some(s) = telemetry::stream_of(id) {
+                    let mut msgs = Vec::new();
+                    self.snapshot(now).build(s, &mut msgs);
+                    for m in &msgs {
+                        self.reply(link, m);
+                    }
+                }
+            }
+            _ => {}
+        }
+    }
+
+    fn arm_disarm(&mut self, arm: f32, magic: f32) -> MavResult {
+        if arm == 0.0 {
+            self.vehicle.disarm();
+            return MavResult::MAV_RESULT_ACCEPTED;
+        }
+        let force = magic == FORCE_MAGIC;
+        if self.failsafe.sensors_lost && !force {
+            self.say(MavSeverity::MAV_SEVERITY_CRITICAL, "PreArm: no sensor data");
+            return MavResult::MAV_RESULT_FAILED;
+        }
+        match self.vehicle.arm(force) {
+            Ok(()) => {
+                self.home = self.sensors.truth.map_or(self.home, |t| t.position_ned);
+                MavResult::MAV_RESULT_ACCEPTED
+            }
+            Err(e) => {
+                self.say(MavSeverity::MAV_SEVERITY_CRITICAL, &format!("PreArm: {e}"));
+                MavResult::MAV_RESULT_FAILED
+            }
+        }
+    }
+
+    fn takeoff(&mut self, altitude: f32) -> MavResult {
+        use crate::params::Id;
+        let collective = (self.vehicle.params().get(Id::GuidOptions) as u32) & 8 != 0;
+        if !self.vehicle.is_armed() || !self.vehicle.mode().is_guided() || collective {
+            self.say(
+                MavSeverity::MAV_SEVERITY_WARNING,
+                "Takeoff needs GUIDED, armed, thrust as climb rate",
+            );
+            return MavResult::MAV_RESULT_DENIED;
+        }
+        if !altitude.is_finite() || altitude <= 0.0 {
+            return MavResult::MAV_RESULT_DENIED;
+        }
+        // The altitude is above home; heights are up, home is NED.
+        self.takeoff = Some(super::Takeoff {
+            height: f64::from(altitude) - self.home.z,
+        });
+        MavResult::MAV_RESULT_ACCEPTED
+    }
+
+    // PARAM_FLOAT is deprecated in favour of the C-cast bit, but older clients read it.
+    #[allow(deprecated)]
+    fn autopilot_version(&self) -> MavMessage {
+        use MavProtocolCapability as C;
+        let caps = C::MAV_PROTOCOL_CAPABILITY_MAVLINK2
+            | C::MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
+            | C::MAV_PROTOCOL_CAPABILITY_MISSION_INT
+            | C::MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+            | C::MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET
+            | C::MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST;
+        let v = |s: &str| s.parse::<u32>().unwrap_or(0);
+        // (major<<24)|(minor<<16)|(patch<<8)|FIRMWARE_VERSION_TYPE_DEV (0).
+        let version = (v(env!("CARGO_PKG_VERSION_MAJOR")) << 24)
+            | (v(env!("CARGO_PKG_VERSION_MINOR")) << 16)
+            | (v(env!("CARGO_PKG_VERSION_PATCH")) << 8);
+        MavMessage::AUTOPILOT_VERSION(AUTOPILOT_VERSION_DATA {
+            capabilities: caps,
+            uid: u64::from(self.sysid),
+            flight_sw_version: version,
+            flight_custom_version: *b"kestrel\0",
+            ..Default::default()
+        })
+    }
+}

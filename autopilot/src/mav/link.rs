@@ -1,0 +1,159 @@
+//! One MAVLink link as the services see it: its framer, sequence number, the replies waiting to
+//! go out, the telemetry schedule, a parameter download in progress, and — on a serial link —
+//! the byte budget that keeps it under 80 % of the line rate.
+
+use super::frame::{Framer, FramingCounters, Payload};
+use super::telemetry::Schedule;
+use crate::Micros;
+use std::collections::{BTreeMap, VecDeque};
+
+/// Replies queued at most per link; older ones are dropped (and counted) beyond this.
+const QUEUE_CAP: usize = 512;
+/// Share of the line rate a serial link may use.
+const BUDGET_SHARE: f64 = 0.8;
+
+/// How a link carries bytes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Carrier {
+    /// Each call to `handle` is one datagram (UDP).
+    Datagram,
+    /// A byte stream without a rate limit (TCP).
+    Stream,
+    /// A serial line at this baud rate: a byte stream with a budget of 80 % of baud/10 bytes/s.
+    Serial(u32),
+}
+
+/// A link's static description.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct LinkConfig {
+    /// For logs and STATUSTEXT (e.g. the connection string).
+    pub name: String,
+    /// How it carries bytes.
+    pub carrier: Carrier,
+    /// SETUP_SIGNING is accepted on it (a local or wired link).
+    pub trusted: bool,
+}
+
+/// Counters of one link.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct LinkCounters {
+    /// What the framer found and skipped.
+    pub framing: FramingCounters,
+    /// Frames with a good CRC whose payload did not decode.
+    pub undecodable: u64,
+    /// Frames addressed to another system or component.
+    pub not_for_us: u64,
+    /// Replies dropped because the queue was full.
+    pub queue_overflow: u64,
+    /// Frames sent.
+    pub sent: u64,
+    /// Bytes sent.
+    pub sent_bytes: u64,
+}
+
+/// One link's state.
+#[derive(Debug, Clone)]
+pub struct Link {
+    /// Static description.
+    pub config: LinkConfig,
+    /// Incoming framing per peer (0 for a single stream or for datagrams).
+    framers: BTreeMap<u64, Framer>,
+    /// Counters of framers of peers that left.
+    closed: FramingCounters,
+    /// Outgoing sequence number.
+    pub seq: u8,
+    /// Replies and announcements, served before streams.
+    pub replies: VecDeque<Payload>,
+    /// Telemetry rates of this link.
+    pub schedule: Schedule,
+    /// Next index of a parameter download in progress.
+    pub param_cursor: Option<usize>,
+    /// Counters.
+    pub counters: LinkCounters,
+    budget: f64,
+    budget_at: Option<Micros>,
+}
+
+impl Link {
+    /// A fresh link.
+    pub fn new(config: LinkConfig) -> Link {
+        Link {
+            config,
+            framers: BTreeMap::new(),
+            closed: FramingCounters::default(),
+            seq: 0,
+            replies: VecDeque::new(),
+            schedule: Schedule::default(),
+            param_cursor: None,
+            counters: LinkCounters::default(),
+            budget: 0.0,
+            budget_at: None,
+        }
+    }
+
+    /// The framer of one peer.
+    pub fn framer(&mut self, peer: u64) -> &mut Framer {
+        self.framers.entry(peer).or_default()
+    }
+
+    /// Forget a peer's framer, keeping its counts.
+    pub fn close_peer(&mut self, peer: u64) {
+        if let Some(f) = self.framers.remove(&peer) {
+            self.closed = sum(self.closed, f.counters);
+        }
+    }
+
+    /// Framing counters over all peers, past and present.
+    pub fn framing_counters(&self) -> FramingCounters {
+        self.framers
+            .values()
+            .fold(self.closed, |acc, f| sum(acc, f.counters))
+    }
+
+    /// Queue a reply; a full queue drops its oldest entry.
+    pub fn queue(&mut self, msg: Payload) {
+        if self.replies.len() >= QUEUE_CAP {
+            self.replies.pop_front();
+            self.counters.queue_overflow += 1;
+        }
+        self.replies.push_back(msg);
+    }
+
+    /// Refill the byte budget for `now`; unlimited links always have room.
+    pub fn refill(&mut self, now: Micros) {
+        let Carrier::Serial(baud) = self.config.carrier else {
+            return;
+        };
+        let rate = BUDGET_SHARE * f64::from(baud) / 10.0;
+        // A burst of at most 50 ms worth (and at least one full frame) keeps the average honest.
+        let cap = (rate * 0.05).max(300.0);
+        let dt = self.budget_at.map_or(0.0, |t| now.secs_since(t).max(0.0));
+        self.budget = (self.budget + rate * dt).min(cap);
+        self.budget_at = Some(now);
+    }
+
+    /// Whether a frame of `len` bytes fits the budget now.
+    pub fn fits(&self, len: usize) -> bool {
+        !matches!(self.config.carrier, Carrier::Serial(_)) || self.budget >= len as f64
+    }
+
+    /// Account a frame of `len` bytes as sent.
+    pub fn spend(&mut self, len: usize) {
+        if matches!(self.config.carrier, Carrier::Serial(_)) {
+            self.budget -= len as f64;
+        }
+        self.seq = self.seq.wrapping_add(1);
+        self.counters.sent += 1;
+        self.counters.sent_bytes += len as u64;
+    }
+}
+
+fn sum(a: FramingCounters, b: FramingCounters) -> FramingCounters {
+    FramingCounters {
+        frames: a.frames + b.frames,
+        garbage_bytes: a.garbage_bytes + b.garbage_bytes,
+        bad_crc: a.bad_crc + b.bad_crc,
+        unknown_id: a.unknown_id + b.unknown_id,
+        bad_flags: a.bad_flags + b.bad_flags,
+    }
+}

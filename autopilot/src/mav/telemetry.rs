@@ -1,0 +1,558 @@
+//! Telemetry streams: what each stream message says, its default rate, ArduPilot's legacy stream
+//! groups (REQUEST_DATA_STREAM), and the per-link schedule stepped on vehicle time.
+
+use crate::estimator::Health;
+use crate::{Axis, Micros, Mode, SensorInputs, Status};
+use mavlink::dialects::ardupilotmega::*;
+use nalgebra::Vector3;
+
+/// Where the local NED origin sits on the globe: ArduPilot SITL's default home (CMAC), so map
+/// views in ground stations show the vehicle somewhere sensible. Degrees, degrees, m AMSL.
+pub const ORIGIN: (f64, f64, f64) = (-35.363_261, 149.165_230, 584.0);
+const EARTH_RADIUS: f64 = 6_378_137.0;
+
+/// ArduPilot's legacy stream group ids (MAV_DATA_STREAM).
+mod group {
+    pub const RAW_SENSORS: u8 = 1;
+    pub const EXTENDED_STATUS: u8 = 2;
+    pub const RC_CHANNELS: u8 = 3;
+    pub const POSITION: u8 = 6;
+    pub const EXTRA1: u8 = 10;
+    pub const EXTRA2: u8 = 11;
+    pub const EXTRA3: u8 = 12;
+}
+
+/// One telemetry stream.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StreamDef {
+    /// The message id (SET_MESSAGE_INTERVAL's param1).
+    pub msgid: u32,
+    /// Rate on every link until a client asks otherwise, Hz (0: off).
+    pub default_hz: f64,
+    /// ArduPilot's stream group it belongs to (GCS_Mavlink.cpp), as REQUEST_DATA_STREAM sets it.
+    pub group: u8,
+}
+
+/// Every stream, in the order a byte-limited link serves them (most useful first).
+pub const STREAMS: &[StreamDef] = &[
+    StreamDef {
+        msgid: 1,
+        default_hz: 1.0,
+        group: group::EXTENDED_STATUS,
+    }, // SYS_STATUS
+    StreamDef {
+        msgid: 245,
+        default_hz: 1.0,
+        group: group::EXTENDED_STATUS,
+    }, // EXTENDED_SYS_STATE
+    StreamDef {
+        msgid: 30,
+        default_hz: 10.0,
+        group: group::EXTRA1,
+    }, // ATTITUDE
+    StreamDef {
+        msgid: 31,
+        default_hz: 0.0,
+        group: group::EXTRA1,
+    }, // ATTITUDE_QUATERNION
+    StreamDef {
+        msgid: 83,
+        default_hz: 0.0,
+        group: group::EXTRA1,
+    }, // ATTITUDE_TARGET
+    StreamDef {
+        msgid: 33,
+        default_hz: 4.0,
+        group: group::POSITION,
+    }, // GLOBAL_POSITION_INT
+    StreamDef {
+        msgid: 32,
+        default_hz: 4.0,
+        group: group::POSITION,
+    }, // LOCAL_POSITION_NED
+    StreamDef {
+        msgid: 74,
+        default_hz: 4.0,
+        group: group::EXTRA2,
+    }, // VFR_HUD
+    StreamDef {
+        msgid: 36,
+        default_hz: 2.0,
+        group: group::RC_CHANNELS,
+    }, // SERVO_OUTPUT_RAW
+    StreamDef {
+        msgid: 147,
+        default_hz: 1.0,
+        group: group::EXTRA3,
+    }, // BATTERY_STATUS
+    StreamDef {
+        msgid: 2,
+        default_hz: 1.0,
+        group: group::EXTRA3,
+    }, // SYSTEM_TIME
+    StreamDef {
+        msgid: 242,
+        default_hz: 0.2,
+        group: group::EXTRA3,
+    }, // HOME_POSITION
+    StreamDef {
+        msgid: 105,
+        default_hz: 0.0,
+        group: group::RAW_SENSORS,
+    }, // HIGHRES_IMU
+    StreamDef {
+        msgid: 194,
+        default_hz: 0.0,
+        group: group::EXTRA1,
+    }, // PID_TUNING (3 axes)
+];
+
+/// The stream of a message id.
+pub fn stream_of(msgid: u32) -> Option<usize> {
+    STREAMS.iter().position(|s| s.msgid == msgid)
+}
+
+/// The streams of a REQUEST_DATA_STREAM group (0: all).
+pub fn group_members(group: u8) -> impl Iterator<Item = usize> {
+    STREAMS
+        .iter()
+        .enumerate()
+        .filter(move |(_, s)| group == 0 || s.group == group)
+        .map(|(i, _)| i)
+}
+
+/// One link's stream rates and due times, on vehicle time.
+#[derive(Debug, Clone)]
+pub struct Schedule {
+    interval_us: Vec<Option<u64>>,
+    next_due: Vec<u64>,
+}
+
+impl Default for Schedule {
+    fn default() -> Self {
+        Schedule {
+            interval_us: STREAMS
+                .iter()
+                .map(|s| interval_of_hz(s.default_hz))
+                .collect(),
+            next_due: vec![0; STREAMS.len()],
+        }
+    }
+}
+
+fn interval_of_hz(hz: f64) -> Option<u64> {
+    (hz > 0.0).then(|| (1e6 / hz).round().max(1.0) as u64)
+}
+
+impl Schedule {
+    /// The interval of a stream (None: off).
+    pub fn interval(&self, stream: usize) -> Option<u64> {
+        self.interval_us[stream]
+    }
+
+    /// Set a stream's interval (None: off), due one interval from `now`.
+    pub fn set_interval(&mut self, now: Micros, stream: usize, interval_us: Option<u64>) {
+        self.interval_us[stream] = interval_us;
+        self.next_due[stream] = now.0 + interval_us.unwrap_or(0);
+    }
+
+    /// SET_MESSAGE_INTERVAL's param2: 0 the default, −1 off, otherwise µs.
+    pub fn set_interval_param(&mut self, now: Micros, stream: usize, param: f32) {
+        let interval = if param == 0.0 {
+            interval_of_hz(STREAMS[stream].default_hz)
+        } else if param < 0.0 {
+            None
+        } else {
+            Some(param.round().max(1.0) as u64)
+        };
+        self.set_interval(now, stream, interval);
+    }
+
+    /// Set every stream of a group to `hz` (0 stops them).
+    pub fn set_group_rate(&mut self, now: Micros, group: u8, hz: f64) {
+        for s in group_members(group) {
+            self.set_interval(now, s, interval_of_hz(hz));
+        }
+    }
+
+    /// Whether a stream is due at `now`.
+    pub fn is_due(&self, now: Micros, stream: usize) -> bool {
+        self.interval_us[stream].is_some() && now.0 >= self.next_due[stream]
+    }
+
+    /// Mark a stream sent at `now`. The due time advances by whole intervals so the average
+    /// rate is exact on vehicle time; after a long stall it restarts from now.
+    pub fn sent(&mut self, now: Micros, stream: usize) {
+        if let Some(iv) = self.interval_us[stream] {
+            let next = self.next_due[stream] + iv;
+            self.next_due[stream] = if next <= now.0 { now.0 + iv } else { next };
+        }
+    }
+}
+
+/// Battery state from the plant, when it reports one.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Power {
+    /// Terminal voltage, V.
+    pub voltage: f64,
+    /// Current, A.
+    pub current: f64,
+}
+
+/// The last setpoint received by SET_ATTITUDE_TARGET, echoed by ATTITUDE_TARGET.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct TargetEcho {
+    /// The type_mask as received.
+    pub type_mask: u8,
+    /// Body rates as received, rad/s.
+    pub body_rates: [f32; 3],
+    /// Thrust as received.
+    pub thrust: f32,
+}
+
+/// Everything the stream messages are built from.
+#[derive(Debug, Clone, Copy)]
+pub struct Snapshot<'a> {
+    /// Vehicle time.
+    pub now: Micros,
+    /// The core's status of the last step.
+    pub status: &'a Status,
+    /// Mode and armed state now.
+    pub mode: Mode,
+    /// Armed now.
+    pub armed: bool,
+    /// The last step's sensor samples.
+    pub sensors: &'a SensorInputs,
+    /// Battery, if the plant reports it.
+    pub power: Option<Power>,
+    /// The plant is silent: sensors unhealthy.
+    pub sensors_lost: bool,
+    /// Wall-clock offset from a GCS's SYSTEM_TIME, µs since the Unix epoch at boot.
+    pub unix_at_boot_us: Option<u64>,
+    /// The attitude-target echo.
+    pub target: TargetEcho,
+    /// Home, local NED m.
+    pub home: Vector3<f64>,
+    /// Frames dropped by the links (framing, signing, queues), for SYS_STATUS.
+    pub link_errors: u64,
+}
+
+fn ms(now: Micros) -> u32 {
+    (now.0 / 1000) as u32
+}
+
+/// Latitude, longitude (degE7) and altitude (mm AMSL) of a local NED position.
+fn global(p: &Vector3<f64>) -> (i32, i32, i32) {
+    let lat = ORIGIN.0 + (p.x / EARTH_RADIUS).to_degrees();
+    let lon = ORIGIN.1 + (p.y / (EARTH_RADIUS * ORIGIN.0.to_radians().cos())).to_degrees();
+    (
+        (lat * 1e7).round() as i32,
+        (lon * 1e7).round() as i32,
+        ((ORIGIN.2 - p.z) * 1000.0).round() as i32,
+    )
+}
+
+impl Snapshot<'_> {
+    fn euler(&self) -> (f64, f64, f64) {
+        self.status.attitude.euler_angles()
+    }
+
+    fn rates(&self) -> Vector3<f64> {
+        self.sensors.gyro.unwrap_or_else(Vector3::zeros)
+    }
+
+    fn position(&self) -> (Vector3<f64>, Vector3<f64>) {
+        self.sensors
+            .truth
+            .map_or((Vector3::zeros(), Vector3::zeros()), |t| {
+                (t.position_ned, t.velocity_ned)
+            })
+    }
+
+    /// SYS_STATUS sensor bits: present, and healthy from the estimator and the plant link.
+    fn sensor_bits(&self) -> (u32, u32) {
+        const GYRO: u32 = 1;
+        const ACCEL: u32 = 2;
+        const MAG: u32 = 4;
+        const BARO: u32 = 8;
+        const RATE_CONTROL: u32 = 0x400;
+        const ATTITUDE: u32 = 0x800;
+        const YAW: u32 = 0x1000;
+        const ALTITUDE: u32 = 0x2000;
+        const MOTORS: u32 = 0x8000;
+        const AHRS: u32 = 0x20_0000;
+        const BATTERY: u32 = 0x200_0000;
+        let present = GYRO
+            | ACCEL
+            | MAG
+            | BARO
+            | RATE_CONTROL
+            | ATTITUDE
+            | YAW
+            | ALTITUDE
+            | MOTORS
+            | AHRS
+            | BATTERY;
+        let h: Health = self.status.health;
+        let s = self.sensors;
+        let mut healthy = RATE_CONTROL | ATTITUDE | YAW | ALTITUDE | MOTORS;
+        if !self.sensors_lost {
+            healthy |= [
+                (h.gyro, GYRO),
+                (h.accel, ACCEL),
+                (h.mag, MAG),
+                (s.baro_pressure_pa.is_some(), BARO),
+                (h.ok(), AHRS),
+                (self.power.is_some(), BATTERY),
+            ]
+            .iter()
+            .filter(|(ok, _)| *ok)
+            .fold(0, |acc, (_, bit)| acc | bit);
+        }
+        (present, healthy)
+    }
+
+    /// The messages of one stream (PID_TUNING gives one per axis).
+    pub fn build(&self, stream: usize, out: &mut Vec<MavMessage>) {
+        let now = self.now;
+        let (roll, pitch, yaw) = self.euler();
+        let w = self.rates();
+        let (pos, vel) = self.position();
+        match STREAMS[stream].msgid {
+            1 => {
+                let (present, healthy) = self.sensor_bits();
+                let bits = MavSysStatusSensor::from_bits_retain;
+                let (mv, ca) = self.power.map_or((u16::MAX, -1), |p| {
+                    ((p.voltage * 1000.0) as u16, (p.current * 100.0) as i16)
+                });
+                out.push(MavMessage::SYS_STATUS(SYS_STATUS_DATA {
+                    onboard_control_sensors_present: bits(present),
+                    onboard_control_sensors_enabled: bits(present),
+                    onboard_control_sensors_health: bits(healthy),
+                    voltage_battery: mv,
+                    current_battery: ca,
+                    battery_remaining: -1,
+                    errors_comm: self.link_errors.min(u16::MAX as u64) as u16,
+                    ..Default::default()
+                }));
+            }
+            245 => out.push(MavMessage::EXTENDED_SYS_STATE(EXTENDED_SYS_STATE_DATA {
+                vtol_state: MavVtolState::MAV_VTOL_STATE_UNDEFINED,
+                landed_state: match (self.armed, self.mode) {
+                    (false, _) => MavLandedState::MAV_LANDED_STATE_ON_GROUND,
+                    (true, Mode::Land) => MavLandedState::MAV_LANDED_STATE_LANDING,
+                    (true, _) => MavLandedState::MAV_LANDED_STATE_IN_AIR,
+                },
+            })),
+            30 => out.push(MavMessage::ATTITUDE(ATTITUDE_DATA {
+                time_boot_ms: ms(now),
+                roll: roll as f32,
+                pitch: pitch as f32,
+                yaw: yaw as f32,
+                rollspeed: w.x as f32,
+                pitchspeed: w.y as f32,
+                yawspeed: w.z as f32,
+            })),
+            31 => {
+                let q = self.status.attitude.quaternion();
+                out.push(MavMessage::ATTITUDE_QUATERNION(ATTITUDE_QUATERNION_DATA {
+                    time_boot_ms: ms(now),
+                    q1: q.w as f32,
+                    q2: q.i as f32,
+                    q3: q.j as f32,
+                    q4: q.k as f32,
+                    rollspeed: w.x as f32,
+                    pitchspeed: w.y as f32,
+                    yawspeed: w.z as f32,
+                    repr_offset_q: [1.0, 0.0, 0.0, 0.0],
+                }));
+            }
+            83 => {
+                let q = self.status.attitude_target.quaternion();
+                out.push(MavMessage::ATTITUDE_TARGET(ATTITUDE_TARGET_DATA {
+                    time_boot_ms: ms(now),
+                    q: [q.w as f32, q.i as f32, q.j as f32, q.k as f32],
+                    body_roll_rate: self.target.body_rates[0],
+                    body_pitch_rate: self.target.body_rates[1],
+                    body_yaw_rate: self.target.body_rates[2],
+                    thrust: self.target.thrust,
+                    type_mask: AttitudeTargetTypemask::from_bits_retain(self.target.type_mask),
+                }));
+            }
+            33 => {
+                let (lat, lon, alt) = global(&pos);
+                let hdg = yaw.to_degrees().rem_euclid(360.0);
+                out.push(MavMessage::GLOBAL_POSITION_INT(GLOBAL_POSITION_INT_DATA {
+                    time_boot_ms: ms(now),
+                    lat,
+                    lon,
+                    alt,
+                    relative_alt: ((self.home.z - pos.z) * 1000.0).round() as i32,
+                    vx: (vel.x * 100.0) as i16,
+                    vy: (vel.y * 100.0) as i16,
+                    vz: (vel.z * 100.0) as i16,
+                    hdg: (hdg * 100.0) as u16,
+                }));
+            }
+            32 => out.push(MavMessage::LOCAL_POSITION_NED(LOCAL_POSITION_NED_DATA {
+                time_boot_ms: ms(now),
+                x: pos.x as f32,
+                y: pos.y as f32,
+                z: pos.z as f32,
+                vx: vel.x as f32,
+                vy: vel.y as f32,
+                vz: vel.z as f32,
+            })),
+            74 => {
+                let pwm = self.status.pwm_us;
+                let mean = pwm.iter().sum::<f64>() / 4.0;
+                out.push(MavMessage::VFR_HUD(VFR_HUD_DATA {
+                    airspeed: vel.norm() as f32,
+                    groundspeed: vel.xy().norm() as f32,
+                    alt: (ORIGIN.2 - pos.z) as f32,
+                    climb: -vel.z as f32,
+                    heading: yaw.to_degrees().rem_euclid(360.0) as i16,
+                    throttle: ((mean - 1000.0) / 10.0).clamp(0.0, 100.0) as u16,
+                }));
+            }
+            36 => {
+                let p = self
+                    .status
+                    .pwm_us
+                    .map(|v| v.round().clamp(0.0, 65535.0) as u16);
+                out.push(MavMessage::SERVO_OUTPUT_RAW(SERVO_OUTPUT_RAW_DATA {
+                    time_usec: now.0 as u32,
+                    servo1_raw: p[0],
+                    servo2_raw: p[1],
+                    servo3_raw: p[2],
+                    servo4_raw: p[3],
+                    ..Default::default()
+                }));
+            }
+            147 => {
+                let mut voltages = [u16::MAX; 10];
+                let (mv, ca) = self.power.map_or((u16::MAX, -1), |p| {
+                    ((p.voltage * 1000.0) as u16, (p.current * 100.0) as i16)
+                });
+                voltages[0] = mv;
+                out.push(MavMessage::BATTERY_STATUS(BATTERY_STATUS_DATA {
+                    current_consumed: -1,
+                    energy_consumed: -1,
+                    temperature: i16::MAX,
+                    voltages,
+                    current_battery: ca,
+                    battery_remaining: -1,
+                    battery_function: MavBatteryFunction::MAV_BATTERY_FUNCTION_ALL,
+                    mavtype: MavBatteryType::MAV_BATTERY_TYPE_LIPO,
+                    ..Default::default()
+                }));
+            }
+            2 => out.push(MavMessage::SYSTEM_TIME(SYSTEM_TIME_DATA {
+                time_unix_usec: self.unix_at_boot_us.map_or(0, |b| b + now.0),
+                time_boot_ms: ms(now),
+            })),
+            242 => {
+                let (lat, lon, alt) = global(&self.home);
+                out.push(MavMessage::HOME_POSITION(HOME_POSITION_DATA {
+                    latitude: lat,
+                    longitude: lon,
+                    altitude: alt,
+                    x: self.home.x as f32,
+                    y: self.home.y as f32,
+                    z: self.home.z as f32,
+                    q: [1.0, 0.0, 0.0, 0.0],
+                    time_usec: now.0,
+                    ..Default::default()
+                }));
+            }
+            105 => {
+                let s = self.sensors;
+                let a = s.accel.unwrap_or_else(Vector3::zeros);
+                let m = s.mag.unwrap_or_else(Vector3::zeros);
+                let mut fields = 0u16;
+                for (present, bits) in [
+                    (s.accel.is_some(), 0x7),
+                    (s.gyro.is_some(), 0x38),
+                    (s.mag.is_some(), 0x1C0),
+                    (s.baro_pressure_pa.is_some(), 0x200),
+                ] {
+                    if present {
+                        fields |= bits;
+                    }
+                }
+                out.push(MavMessage::HIGHRES_IMU(HIGHRES_IMU_DATA {
+                    time_usec: now.0,
+                    xacc: a.x as f32,
+                    yacc: a.y as f32,
+                    zacc: a.z as f32,
+                    xgyro: w.x as f32,
+                    ygyro: w.y as f32,
+                    zgyro: w.z as f32,
+                    xmag: m.x as f32,
+                    ymag: m.y as f32,
+                    zmag: m.z as f32,
+                    abs_pressure: (s.baro_pressure_pa.unwrap_or(0.0) / 100.0) as f32,
+                    fields_updated: HighresImuUpdatedFlags::from_bits_retain(fields),
+                    ..Default::default()
+                }));
+            }
+            194 => {
+                let achieved = [roll, pitch, yaw];
+                for (axis, id) in Axis::ALL.into_iter().zip([
+                    PidTuningAxis::PID_TUNING_ROLL,
+                    PidTuningAxis::PID_TUNING_PITCH,
+                    PidTuningAxis::PID_TUNING_YAW,
+                ]) {
+                    let t = self.status.pid[axis as usize];
+                    let k = axis as usize;
+                    // PID_TUNING has no D2 field: PDmod carries the −Kd2·ÿ term (docs).
+                    out.push(MavMessage::PID_TUNING(PID_TUNING_DATA {
+                        desired: self.status.reference[k] as f32,
+                        achieved: achieved[k] as f32,
+                        FF: t.ff as f32,
+                        P: t.p as f32,
+                        I: t.i as f32,
+                        D: t.d as f32,
+                        axis: id,
+                        SRate: 0.0,
+                        PDmod: t.d2 as f32,
+                    }));
+                }
+            }
+            other => unreachable!("stream table has no builder for message {other}"),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn intervals_hold_their_average_on_vehicle_time() {
+        let mut s = Schedule::default();
+        let att = stream_of(30).unwrap();
+        s.set_interval_param(Micros(0), att, 20_000.0);
+        let mut sent = 0;
+        // 400 Hz polling for 10 s: a 50 Hz stream sends 500 times.
+        for k in 0..4000u64 {
+            let now = Micros(k * 2500);
+            if s.is_due(now, att) {
+                s.sent(now, att);
+                sent += 1;
+            }
+        }
+        assert!((499..=501).contains(&sent), "{sent}");
+        s.set_interval_param(Micros(0), att, -1.0);
+        assert!(!s.is_due(Micros(1 << 40), att));
+        s.set_interval_param(Micros(0), att, 0.0);
+        assert_eq!(s.interval(att), Some(100_000));
+    }
+
+    #[test]
+    fn groups_follow_ardupilot() {
+        let extra1: Vec<u32> = group_members(10).map(|i| STREAMS[i].msgid).collect();
+        assert!(extra1.contains(&30) && extra1.contains(&194));
+        assert_eq!(group_members(0).count(), STREAMS.len());
+    }
+}
