@@ -1,0 +1,758 @@
+//! `autopilot`: Kestrel's vehicle process. The shell around the sans-I/O core
+//! ([`autopilot::mav::Services`]): the physics link to `sitl serve`, the MAVLink links, the
+//! parameter and signing files, the flight log, and signals. The control loop runs on its own
+//! thread in lockstep with the plant and never waits on a GCS link: links are tokio tasks that
+//! talk to it through bounded channels.
+
+use anyhow::{Context, Result, anyhow, bail};
+use autopilot::mav::link::{Carrier, LinkConfig};
+use autopilot::mav::signing::SigningKey;
+use autopilot::mav::telemetry::Power;
+use autopilot::mav::{self, Event, Services};
+use autopilot::{Micros, Params, SensorInputs, Truth};
+use clap::Parser;
+use nalgebra::{Quaternion, UnitQuaternion, Vector3};
+use physics_link::{PACKET_LEN_32, ServoPacket, StateReply};
+use std::io::Write;
+use std::net::{SocketAddr, UdpSocket};
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+use tokio::io::{AsyncReadExt, AsyncWriteExt};
+use tokio::sync::mpsc;
+
+/// Kestrel's autopilot: flies the paper's attitude controller on a `sitl serve` plant and
+/// speaks MAVLink 2 (v1 accepted) as an ArduCopter-like quadrotor (sysid 1+N, compid 1).
+///
+/// Link URLs: udpin:IP:PORT (serve every peer that writes to us), udpout:IP:PORT,
+/// tcpin:IP:PORT (any number of clients), tcpout:IP:PORT (reconnects),
+/// serial:DEVICE:BAUD (reopens the device when it comes back). Append `?trusted` to accept
+/// SETUP_SIGNING on that link (use it for local links only: the key travels in clear).
+#[derive(Debug, Parser)]
+#[command(version, about, long_about)]
+struct Cli {
+    /// The plant's physics link (ArduPilot JSON SITL, DESIGN §4) [default: 127.0.0.1:9002+10N].
+    #[arg(long, value_name = "HOST:PORT")]
+    sim: Option<String>,
+    /// A MAVLink link; repeat for more [default: udpout:127.0.0.1:14550+10N and
+    /// udpout:127.0.0.1:14540+10N].
+    #[arg(long = "link", value_name = "URL")]
+    links: Vec<String>,
+    /// Instance number N: sysid 1+N, ports +10N.
+    #[arg(long, default_value_t = 0)]
+    instance: u8,
+    /// Parameter file (`NAME value` lines): read at start, rewritten atomically on every change.
+    #[arg(long, value_name = "FILE")]
+    params: Option<PathBuf>,
+    /// Signing key file (hex key and timestamp) [default: the parameter file + `.signing`].
+    #[arg(long, value_name = "FILE")]
+    signing: Option<PathBuf>,
+    /// Flight log of every MAVLink frame in and out (.tlog: 8-byte big-endian µs + frame).
+    #[arg(long, value_name = "FILE")]
+    tlog: Option<PathBuf>,
+    /// Control loop rate, Hz (the servo packet's frame_rate; the plant steps 1/rate).
+    #[arg(long, default_value_t = 400)]
+    rate: u16,
+    /// Wait this long for a state reply before sending the same frame again, ms.
+    #[arg(long, default_value_t = 50)]
+    sim_timeout_ms: u64,
+}
+
+/// A parsed link URL.
+#[derive(Debug, Clone, PartialEq, Eq)]
+enum Endpoint {
+    UdpIn(SocketAddr),
+    UdpOut(SocketAddr),
+    TcpIn(SocketAddr),
+    TcpOut(String),
+    Serial(String, u32),
+}
+
+fn parse_link(url: &str) -> Result<(Endpoint, bool)> {
+    let (body, trusted) = match url.strip_suffix("?trusted") {
+        Some(b) => (b, true),
+        None => (url, false),
+    };
+    let (scheme, rest) = body.split_once(':').ok_or_else(|| {
+        anyhow!("link {url:?}: expected SCHEME:ADDRESS, e.g. udpin:0.0.0.0:14550")
+    })?;
+    let addr = || -> Result<SocketAddr> {
+        rest.parse()
+            .with_context(|| format!("link {url:?}: {rest:?} is not IP:PORT"))
+    };
+    let ep = match scheme {
+        "udpin" => Endpoint::UdpIn(addr()?),
+        "udpout" => Endpoint::UdpOut(addr()?),
+        "tcpin" => Endpoint::TcpIn(addr()?),
+        "tcpout" => Endpoint::TcpOut(rest.to_owned()),
+        "serial" => {
+            let (dev, baud) = rest
+                .rsplit_once(':')
+                .ok_or_else(|| anyhow!("link {url:?}: expected serial:DEVICE:BAUD"))?;
+            let baud = baud
+                .parse()
+                .with_context(|| format!("link {url:?}: baud {baud:?} is not a number"))?;
+            Endpoint::Serial(dev.to_owned(), baud)
+        }
+        other => {
+            bail!("link {url:?}: unknown scheme {other:?} (udpin, udpout, tcpin, tcpout, serial)")
+        }
+    };
+    Ok((ep, trusted))
+}
+
+fn carrier(ep: &Endpoint) -> Carrier {
+    match ep {
+        Endpoint::UdpIn(_) | Endpoint::UdpOut(_) => Carrier::Datagram,
+        Endpoint::TcpIn(_) | Endpoint::TcpOut(_) => Carrier::Stream,
+        Endpoint::Serial(_, baud) => Carrier::Serial(*baud),
+    }
+}
+
+/// Write `bytes` so that a crash at any point leaves either the old or the new file: a
+/// temporary file in the same directory, fsync, rename over the old one, fsync the directory.
+fn write_atomic(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
+    let dir = path
+        .parent()
+        .filter(|d| !d.as_os_str().is_empty())
+        .unwrap_or(Path::new("."));
+    let name = path
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let tmp = dir.join(format!(".{name}.tmp{}", std::process::id()));
+    let mut f = std::fs::File::create(&tmp)?;
+    f.write_all(bytes)?;
+    f.sync_all()?;
+    drop(f);
+    std::fs::rename(&tmp, path)?;
+    std::fs::File::open(dir)?.sync_all()
+}
+
+fn hex(bytes: &[u8]) -> String {
+    bytes.iter().map(|b| format!("{b:02x}")).collect()
+}
+
+fn read_signing(path: &Path) -> Result<Option<SigningKey>> {
+    let text = match std::fs::read_to_string(path) {
+        Ok(t) => t,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
+        Err(e) => return Err(e).with_context(|| format!("reading {}", path.display())),
+    };
+    let mut parts = text.split_whitespace();
+    let (Some(k), Some(ts)) = (parts.next(), parts.next()) else {
+        bail!("{}: expected `HEXKEY TIMESTAMP`", path.display());
+    };
+    if k.len() != 64 {
+        bail!("{}: the key must be 64 hex digits", path.display());
+    }
+    let mut key = [0u8; 32];
+    for (i, b) in key.iter_mut().enumerate() {
+        *b = u8::from_str_radix(&k[2 * i..2 * i + 2], 16)
+            .with_context(|| format!("{}: key is not hex", path.display()))?;
+    }
+    let timestamp = ts
+        .parse()
+        .with_context(|| format!("{}: timestamp is not a number", path.display()))?;
+    Ok(Some(SigningKey { key, timestamp }))
+}
+
+/// 10 µs units since 2015-01-01 (the signing epoch) now.
+fn signing_epoch_now() -> u64 {
+    const EPOCH_2015: u64 = 1_420_070_400;
+    SystemTime::now()
+        .duration_since(UNIX_EPOCH)
+        .map_or(0, |d| d.as_micros() as u64 / 10)
+        .saturating_sub(EPOCH_2015 * 100_000)
+}
+
+fn unix_us() -> u64 {
+    SystemTime::now()
+        .duration_since(UNIX_EPOCH)
+        .map_or(0, |d| d.as_micros() as u64)
+}
+
+/// What the control thread hands to the writer thread.
+enum Persist {
+    Params(String),
+    Signing(Option<SigningKey>),
+    Log(u64, Vec<u8>),
+}
+
+/// The writer thread: parameter and signing files (atomic) and the flight log. Returns when
+/// every sender is gone, with the log flushed.
+fn writer(
+    rx: std::sync::mpsc::Receiver<Persist>,
+    params: Option<PathBuf>,
+    signing: Option<PathBuf>,
+    tlog: Option<PathBuf>,
+) -> Result<()> {
+    let mut log = match &tlog {
+        Some(p) => Some(std::io::BufWriter::new(
+            std::fs::File::create(p).with_context(|| format!("creating {}", p.display()))?,
+        )),
+        None => None,
+    };
+    let mut last_flush = Instant::now();
+    for item in rx {
+        match item {
+            Persist::Params(text) => {
+                if let Some(p) = &params
+                    && let Err(e) = write_atomic(p, text.as_bytes())
+                {
+                    tracing::error!("writing {}: {e}", p.display());
+                }
+            }
+            Persist::Signing(state) => {
+                if let Some(p) = &signing {
+                    let text = state.map_or(String::new(), |s| {
+                        format!("{} {}\n", hex(&s.key), s.timestamp)
+                    });
+                    if let Err(e) = write_atomic(p, text.as_bytes()) {
+                        tracing::error!("writing {}: {e}", p.display());
+                    }
+                }
+            }
+            Persist::Log(t, frame) => {
+                if let Some(w) = &mut log {
+                    let ok = w
+                        .write_all(&t.to_be_bytes())
+                        .and_then(|()| w.write_all(&frame));
+                    if let Err(e) = ok {
+                        tracing::error!("flight log: {e}");
+                        log = None;
+                    } else if last_flush.elapsed() > Duration::from_secs(1) {
+                        let _ = w.flush();
+                        last_flush = Instant::now();
+                    }
+                }
+            }
+        }
+    }
+    if let Some(mut w) = log {
+        w.flush().context("flushing the flight log")?;
+    }
+    Ok(())
+}
+
+/// A datagram or stream chunk from a link: (link, peer, bytes); empty bytes = peer closed.
+type Inbound = (usize, u64, Vec<u8>);
+
+/// Inbound items the control loop handles per step at most, so a flood cannot stall it.
+const INBOUND_PER_STEP: usize = 256;
+
+/// The vehicle's clock: the plant's timestamp plus an offset that only grows, so vehicle time
+/// stays monotonic across plant silences and plant restarts.
+struct Clock {
+    offset_us: i64,
+    last: Option<(Micros, Instant)>,
+    period_us: u64,
+}
+
+impl Clock {
+    fn on_reply(&mut self, plant_s: f64) -> Micros {
+        let plant = (plant_s * 1e6).round() as i64;
+        let mut t = plant + self.offset_us;
+        if let Some((last, _)) = self.last
+            && t <= last.0 as i64
+        {
+            // The plant restarted or we extrapolated past it while it was silent.
+            self.offset_us = last.0 as i64 + self.period_us as i64 - plant;
+            t = plant + self.offset_us;
+        }
+        let now = Micros(t.max(0) as u64);
+        self.last = Some((now, Instant::now()));
+        now
+    }
+
+    /// While the plant is silent the vehicle clock runs on the wall clock.
+    fn extrapolated(&mut self) -> Micros {
+        match self.last {
+            Some((t, at)) => {
+                let now = Micros(t.0 + at.elapsed().as_micros() as u64);
+                self.last = Some((now, Instant::now()));
+                now
+            }
+            None => Micros(0),
+        }
+    }
+}
+
+fn sensors_of(r: &StateReply) -> (SensorInputs, Option<Power>) {
+    let v = |a: [f64; 3]| Vector3::new(a[0], a[1], a[2]);
+    let q = r.quaternion;
+    let attitude = UnitQuaternion::from_quaternion(Quaternion::new(q[0], q[1], q[2], q[3]));
+    let gyro = r.imu.gyro.map(v);
+    let sensors = SensorInputs {
+        gyro,
+        accel: r.imu.accel_body.map(v),
+        mag: r.mag.map(v),
+        baro_pressure_pa: r.baro.map(|b| b.pressure),
+        truth: Some(Truth {
+            attitude,
+            rates: gyro.unwrap_or_else(Vector3::zeros),
+            position_ned: v(r.position),
+            velocity_ned: v(r.velocity),
+        }),
+    };
+    let power = r.battery.map(|b| Power {
+        voltage: b.voltage,
+        current: b.current,
+    });
+    (sensors, power)
+}
+
+struct ControlLoop {
+    services: Services,
+    sim: UdpSocket,
+    sim_addr: SocketAddr,
+    rate: u16,
+    inbound: mpsc::Receiver<Inbound>,
+    outbound: Vec<mpsc::Sender<Vec<u8>>>,
+    persist: std::sync::mpsc::Sender<Persist>,
+    logging: bool,
+    stop: Arc<AtomicBool>,
+    dropped_out: u64,
+}
+
+impl ControlLoop {
+    fn run(mut self) -> Result<()> {
+        let mut clock = Clock {
+            offset_us: 0,
+            last: None,
+            period_us: 1_000_000 / u64::from(self.rate),
+        };
+        let mut frame_count: u32 = 1;
+        let mut pwm = [0u16; 4];
+        let mut buf = vec![0u8; 65536];
+        let mut packet = [0u8; PACKET_LEN_32];
+        let mut silent_since: Option<Instant> = None;
+        let mut bad_replies = 0u64;
+        while !self.stop.load(Ordering::Relaxed) {
+            let n = ServoPacket::new(self.rate, frame_count, &pwm).encode(&mut packet);
+            if let Err(e) = self.sim.send_to(&packet[..n], self.sim_addr) {
+                tracing::debug!("physics link send: {e}");
+            }
+            let reply = match self.sim.recv_from(&mut buf) {
+                Ok((len, from)) if from == self.sim_addr => StateReply::decode(&buf[..len])
+                    .map_err(|e| {
+                        bad_replies += 1;
+                        tracing::debug!("bad state reply ({bad_replies} so far): {e}");
+                    })
+                    .ok(),
+                Ok(_) => None,
+                Err(e)
+                    if matches!(
+                        e.kind(),
+                        std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut
+                    ) =>
+                {
+                    None
+                }
+                Err(e) => {
+                    // ICMP port unreachable while the plant is down: wait as for a timeout.
+                    tracing::debug!("physics link: {e}");
+                    std::thread::sleep(Duration::from_millis(20));
+                    None
+                }
+            };
+            let now = match reply {
+                Some(r) => {
+                    if silent_since.take().is_some() {
+                        tracing::info!("physics link back");
+                    }
+                    let now = clock.on_reply(r.timestamp);
+                    let (sensors, power) = sensors_of(&r);
+                    self.drain_inbound(now);
+                    let out = self.services.step(now, &sensors, power);
+                    pwm = out.pwm_us.map(|p| p.round().clamp(0.0, 65535.0) as u16);
+                    frame_count = frame_count.wrapping_add(1).max(1);
+                    now
+                }
+                None => {
+                    // Same frame again (the plant answers a repeat with its last state).
+                    if silent_since.is_none() {
+                        silent_since = Some(Instant::now());
+                        tracing::warn!("physics link silent; resending frame {frame_count}");
+                    }
+                    let now = clock.extrapolated();
+                    self.drain_inbound(now);
+                    now
+                }
+            };
+            self.flush(now);
+        }
+        // Last words: persist what is pending.
+        self.flush(clock.extrapolated());
+        tracing::info!(
+            "stopped; {} outgoing frames dropped by full link queues, {bad_replies} bad state replies",
+            self.dropped_out
+        );
+        Ok(())
+    }
+
+    fn drain_inbound(&mut self, now: Micros) {
+        for _ in 0..INBOUND_PER_STEP {
+            match self.inbound.try_recv() {
+                Ok((link, peer, bytes)) if bytes.is_empty() => self.services.close_peer(link, peer),
+                Ok((link, peer, bytes)) => self.services.handle_peer(now, link, peer, &bytes),
+                Err(_) => break,
+            }
+        }
+    }
+
+    fn flush(&mut self, now: Micros) {
+        let t = unix_us();
+        if self.logging {
+            for f in self.services.take_received() {
+                let _ = self.persist.send(Persist::Log(t, f));
+            }
+        }
+        for o in self.services.poll(now) {
+            if self.logging {
+                let _ = self.persist.send(Persist::Log(t, o.bytes.clone()));
+            }
+            if self.outbound[o.link].try_send(o.bytes).is_err() {
+                // A slow or absent link must not stall the loop: count and drop.
+                self.dropped_out += 1;
+            }
+        }
+        for e in self.services.take_events() {
+            let item = match e {
+                Event::ParamsChanged => Persist::Params(self.services.params_file()),
+                Event::SigningChanged(s) => Persist::Signing(s),
+            };
+            let _ = self.persist.send(item);
+        }
+    }
+}
+
+async fn udp_link(
+    ep: Endpoint,
+    link: usize,
+    tx: mpsc::Sender<Inbound>,
+    mut rx: mpsc::Receiver<Vec<u8>>,
+) -> Result<()> {
+    let (sock, fixed) = match ep {
+        Endpoint::UdpIn(a) => (tokio::net::UdpSocket::bind(a).await?, None),
+        Endpoint::UdpOut(a) => {
+            let bind: SocketAddr = if a.is_ipv4() { "0.0.0.0:0" } else { "[::]:0" }.parse()?;
+            (tokio::net::UdpSocket::bind(bind).await?, Some(a))
+        }
+        _ => unreachable!("udp_link takes UDP endpoints"),
+    };
+    // udpin answers every peer heard from in the last 30 s; udpout its one target.
+    let mut peers: Vec<(SocketAddr, Instant)> = Vec::new();
+    let mut buf = vec![0u8; 65536];
+    loop {
+        tokio::select! {
+            r = sock.recv_from(&mut buf) => {
+                match r {
+                    Ok((n, from)) => {
+                        if fixed.is_none() {
+                            if let Some(p) = peers.iter_mut().find(|(p, _)| *p == from) {
+                                p.1 = Instant::now();
+                            } else if peers.len() < 16 {
+                                peers.push((from, Instant::now()));
+                            }
+                        }
+                        if tx.send((link, 0, buf[..n].to_vec())).await.is_err() {
+                            return Ok(());
+                        }
+                    }
+                    // ICMP errors of udpout while nobody listens: keep going.
+                    Err(e) => tracing::trace!("udp link {link}: {e}"),
+                }
+            }
+            frame = rx.recv() => {
+                let Some(frame) = frame else { return Ok(()) };
+                match fixed {
+                    Some(a) => { let _ = sock.send_to(&frame, a).await; }
+                    None => {
+                        peers.retain(|(_, seen)| seen.elapsed() < Duration::from_secs(30));
+                        for (p, _) in &peers {
+                            let _ = sock.send_to(&frame, p).await;
+                        }
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// Carry one byte stream until it fails: chunks in, frames out. Returns when it closes.
+async fn pump<S>(
+    stream: S,
+    link: usize,
+    peer: u64,
+    tx: &mpsc::Sender<Inbound>,
+    rx: &mut mpsc::Receiver<Vec<u8>>,
+) where
+    S: tokio::io::AsyncRead + tokio::io::AsyncWrite,
+{
+    let (mut r, mut w) = tokio::io::split(stream);
+    let mut buf = vec![0u8; 4096];
+    loop {
+        tokio::select! {
+            n = r.read(&mut buf) => match n {
+                Ok(0) | Err(_) => break,
+                Ok(n) => if tx.send((link, peer, buf[..n].to_vec())).await.is_err() { break },
+            },
+            frame = rx.recv() => match frame {
+                Some(f) => if w.write_all(&f).await.is_err() { break },
+                None => break,
+            },
+        }
+    }
+    let _ = tx.send((link, peer, Vec::new())).await;
+}
+
+async fn tcp_out_link(
+    addr: String,
+    link: usize,
+    tx: mpsc::Sender<Inbound>,
+    mut rx: mpsc::Receiver<Vec<u8>>,
+) -> Result<()> {
+    loop {
+        match tokio::net::TcpStream::connect(&addr).await {
+            Ok(s) => {
+                tracing::info!("tcpout:{addr} connected");
+                let _ = s.set_nodelay(true);
+                pump(s, link, 0, &tx, &mut rx).await;
+                tracing::warn!("tcpout:{addr} closed; reconnecting");
+            }
+            Err(e) => tracing::debug!("tcpout:{addr}: {e}"),
+        }
+        // Frames for a closed link are dropped, not replayed after a reconnect.
+        tokio::time::sleep(Duration::from_secs(1)).await;
+        while rx.try_recv().is_ok() {}
+        if tx.is_closed() {
+            return Ok(());
+        }
+    }
+}
+
+async fn serial_link(
+    dev: String,
+    baud: u32,
+    link: usize,
+    tx: mpsc::Sender<Inbound>,
+    mut rx: mpsc::Receiver<Vec<u8>>,
+) -> Result<()> {
+    use tokio_serial::SerialPortBuilderExt;
+    loop {
+        match tokio_serial::new(&dev, baud).open_native_async() {
+            Ok(port) => {
+                tracing::info!("serial:{dev}:{baud} open");
+                pump(port, link, 0, &tx, &mut rx).await;
+                tracing::warn!("serial:{dev} closed; reopening");
+            }
+            Err(e) => tracing::debug!("serial:{dev}: {e}"),
+        }
+        tokio::time::sleep(Duration::from_millis(500)).await;
+        while rx.try_recv().is_ok() {}
+        if tx.is_closed() {
+            return Ok(());
+        }
+    }
+}
+
+async fn tcp_in_link(
+    addr: SocketAddr,
+    link: usize,
+    tx: mpsc::Sender<Inbound>,
+    mut rx: mpsc::Receiver<Vec<u8>>,
+) -> Result<()> {
+    let listener = tokio::net::TcpListener::bind(addr).await?;
+    let mut clients: Vec<mpsc::Sender<Vec<u8>>> = Vec::new();
+    let mut next_peer: u64 = 1;
+    loop {
+        tokio::select! {
+            c = listener.accept() => {
+                let Ok((s, from)) = c else { continue };
+                let _ = s.set_nodelay(true);
+                tracing::info!("tcpin:{addr}: client {from}");
+                let (ctx, mut crx) = mpsc::channel(1024);
+                clients.push(ctx);
+                let tx = tx.clone();
+                let peer = next_peer;
+                next_peer += 1;
+                tokio::spawn(async move { pump(s, link, peer, &tx, &mut crx).await });
+            }
+            frame = rx.recv() => {
+                let Some(f) = frame else { return Ok(()) };
+                // A client that cannot keep up loses frames; a closed one is forgotten.
+                clients.retain(|c| !matches!(c.try_send(f.clone()), Err(mpsc::error::TrySendError::Closed(_))));
+            }
+        }
+    }
+}
+
+fn main() -> Result<()> {
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info".into()),
+        )
+        .with_writer(std::io::stderr)
+        .init();
+    let cli = Cli::parse();
+    let n = u16::from(cli.instance);
+    let sim = cli
+        .sim
+        .clone()
+        .unwrap_or_else(|| format!("127.0.0.1:{}", 9002 + 10 * n));
+    let sim_addr: SocketAddr = std::net::ToSocketAddrs::to_socket_addrs(&sim)
+        .with_context(|| format!("--sim {sim:?}"))?
+        .next()
+        .ok_or_else(|| anyhow!("--sim {sim:?} resolves to nothing"))?;
+    let urls = if cli.links.is_empty() {
+        vec![
+            format!("udpout:127.0.0.1:{}", 14550 + 10 * n),
+            format!("udpout:127.0.0.1:{}", 14540 + 10 * n),
+        ]
+    } else {
+        cli.links.clone()
+    };
+    let endpoints = urls
+        .iter()
+        .map(|u| parse_link(u))
+        .collect::<Result<Vec<_>>>()?;
+
+    let mut params = Params::default();
+    // SYSID_THISMAV follows --instance unless the parameter file says otherwise.
+    params
+        .set("SYSID_THISMAV", f64::from(1 + cli.instance))
+        .map_err(|e| anyhow!("--instance {}: {e}", cli.instance))?;
+    if let Some(p) = &cli.params {
+        match std::fs::read_to_string(p) {
+            Ok(text) => {
+                for e in mav::params::apply_file(&mut params, &text) {
+                    tracing::warn!("{}: {e}; skipped", p.display());
+                }
+            }
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
+                tracing::info!("{} does not exist yet; starting from defaults", p.display());
+            }
+            Err(e) => return Err(e).with_context(|| format!("reading {}", p.display())),
+        }
+    }
+    let signing_path = cli.signing.clone().or_else(|| {
+        cli.params.as_ref().map(|p| {
+            let mut s = p.as_os_str().to_owned();
+            s.push(".signing");
+            PathBuf::from(s)
+        })
+    });
+    let stored_key = match &signing_path {
+        Some(p) => read_signing(p)?,
+        None => None,
+    };
+    let sysid = params.get(autopilot::params::Id::SysidThismav) as u8;
+    let config = mav::Config {
+        sysid,
+        links: endpoints
+            .iter()
+            .zip(&urls)
+            .map(|((ep, trusted), url)| LinkConfig {
+                name: url.clone(),
+                carrier: carrier(ep),
+                trusted: *trusted,
+            })
+            .collect(),
+        signing: stored_key,
+        signing_epoch_base: signing_epoch_now(),
+        log_received: cli.tlog.is_some(),
+    };
+    let services = Services::new(params, config);
+
+    let sim_sock = UdpSocket::bind(if sim_addr.is_ipv4() {
+        "0.0.0.0:0"
+    } else {
+        "[::]:0"
+    })
+    .context("binding the physics link socket")?;
+    sim_sock.set_read_timeout(Some(Duration::from_millis(cli.sim_timeout_ms.max(1))))?;
+
+    let runtime = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(1)
+        .enable_all()
+        .build()?;
+    let (in_tx, in_rx) = mpsc::channel::<Inbound>(4096);
+    let mut outbound = Vec::new();
+    for (i, (ep, _)) in endpoints.into_iter().enumerate() {
+        let (tx, rx) = mpsc::channel::<Vec<u8>>(1024);
+        outbound.push(tx);
+        let in_tx = in_tx.clone();
+        let name = urls[i].clone();
+        // Bind errors (a port in use) are fatal at start; later failures are logged.
+        let task = runtime.block_on(async {
+            let fut: std::pin::Pin<Box<dyn std::future::Future<Output = Result<()>> + Send>> =
+                match ep {
+                    Endpoint::UdpIn(a) => {
+                        let s = std::net::UdpSocket::bind(a)
+                            .with_context(|| format!("link {name}: binding {a}"))?;
+                        drop(s);
+                        Box::pin(udp_link(Endpoint::UdpIn(a), i, in_tx, rx))
+                    }
+                    Endpoint::UdpOut(a) => Box::pin(udp_link(Endpoint::UdpOut(a), i, in_tx, rx)),
+                    Endpoint::TcpIn(a) => Box::pin(tcp_in_link(a, i, in_tx, rx)),
+                    Endpoint::TcpOut(a) => Box::pin(tcp_out_link(a, i, in_tx, rx)),
+                    Endpoint::Serial(d, b) => Box::pin(serial_link(d, b, i, in_tx, rx)),
+                };
+            Ok::<_, anyhow::Error>(fut)
+        })?;
+        runtime.spawn(async move {
+            if let Err(e) = task.await {
+                tracing::error!("link {name}: {e:#}");
+            }
+        });
+    }
+    drop(in_tx);
+
+    let (persist_tx, persist_rx) = std::sync::mpsc::channel();
+    let writer_thread = {
+        let (p, s, t) = (cli.params.clone(), signing_path.clone(), cli.tlog.clone());
+        std::thread::spawn(move || writer(persist_rx, p, s, t))
+    };
+    let stop = Arc::new(AtomicBool::new(false));
+    let control = ControlLoop {
+        services,
+        sim: sim_sock,
+        sim_addr,
+        rate: cli.rate,
+        inbound: in_rx,
+        outbound,
+        persist: persist_tx,
+        logging: cli.tlog.is_some(),
+        stop: stop.clone(),
+        dropped_out: 0,
+    };
+    tracing::info!(
+        "sysid {sysid}, physics link {sim_addr}, links: {}",
+        urls.join(", ")
+    );
+    let control_thread = std::thread::Builder::new()
+        .name("control".into())
+        .spawn(move || control.run())?;
+
+    runtime.block_on(async {
+        use tokio::signal::unix::{SignalKind, signal};
+        let mut term = signal(SignalKind::terminate())?;
+        tokio::select! {
+            _ = tokio::signal::ctrl_c() => {}
+            _ = term.recv() => {}
+        }
+        Ok::<_, anyhow::Error>(())
+    })?;
+    tracing::info!("stopping");
+    stop.store(true, Ordering::Relaxed);
+    control_thread
+        .join()
+        .map_err(|_| anyhow!("control thread panicked"))??;
+    writer_thread
+        .join()
+        .map_err(|_| anyhow!("writer thread panicked"))??;
+    runtime.shutdown_timeout(Duration::from_millis(200));
+    Ok(())
+}
