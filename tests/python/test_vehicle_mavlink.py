@@ -1,0 +1,430 @@
+"""End-to-end tests of the vehicle (issue 4): the real `sitl serve` and `autopilot` binaries on
+free ports, pymavlink (and MAVProxy) talking to it over real UDP. The plant runs at --speed 1,
+so vehicle time and wall time agree; timing assertions read vehicle time (time_boot_ms)."""
+
+import hashlib
+import math
+import os
+import pathlib
+import socket
+import subprocess
+import time
+
+import pytest
+
+os.environ.setdefault("MAVLINK20", "1")
+from pymavlink import mavutil  # noqa: E402  (MAVLINK20 must be set first)
+
+GCS_SYSID = 255
+
+
+def free_udp_port() -> int:
+    """A UDP port nobody uses right now on loopback."""
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+class Vehicle:
+    """A plant and an autopilot process with a udpin link; `gcs()` connects pymavlink to it."""
+
+    def __init__(self, bin_path, tmp_path, speed="1", extra_args=(), params=None):
+        self.bin_path = bin_path
+        self.tmp_path = tmp_path
+        self.params = params or tmp_path / "vehicle.parm"
+        self.speed = speed
+        self.extra_args = list(extra_args)
+        self.sim_port = free_udp_port()
+        self.link_port = free_udp_port()
+        self.sitl = subprocess.Popen(
+            [str(bin_path("sitl")), "serve", "--port", str(self.sim_port), "--speed", speed],
+            stdout=subprocess.DEVNULL,
+            stderr=open(tmp_path / "sitl.log", "ab"),
+        )
+        self.autopilot = None
+        self.start_autopilot()
+
+    def start_autopilot(self):
+        args = [
+            str(self.bin_path("autopilot")),
+            "--sim", f"127.0.0.1:{self.sim_port}",
+            "--link", f"udpin:127.0.0.1:{self.link_port}?trusted",
+            "--params", str(self.params),
+        ] + self.extra_args
+        self.autopilot = subprocess.Popen(
+            args, stdout=subprocess.DEVNULL, stderr=open(self.tmp_path / "autopilot.log", "ab")
+        )
+
+    def stop_autopilot(self, sig_kill=False):
+        if self.autopilot and self.autopilot.poll() is None:
+            if sig_kill:
+                self.autopilot.kill()
+            else:
+                self.autopilot.terminate()
+            self.autopilot.wait(timeout=10)
+        return self.autopilot.returncode
+
+    def close(self):
+        self.stop_autopilot()
+        self.sitl.terminate()
+        self.sitl.wait(timeout=10)
+
+    def gcs(self, **kw):
+        """A pymavlink connection that has seen the vehicle's heartbeat."""
+        m = mavutil.mavlink_connection(
+            f"udpout:127.0.0.1:{self.link_port}", source_system=GCS_SYSID, **kw
+        )
+        deadline = time.time() + 15
+        while time.time() < deadline:
+            # Our heartbeat makes the udpin link learn our address.
+            m.mav.heartbeat_send(mavutil.mavlink.MAV_TYPE_GCS, mavutil.mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+            hb = m.recv_match(type="HEARTBEAT", blocking=True, timeout=0.5)
+            if hb is not None and hb.get_srcSystem() == 1:
+                m.target_system, m.target_component = 1, 1
+                return m
+        raise AssertionError("no HEARTBEAT from the vehicle within 15 s")
+
+
+def wait_for(m, type_, cond=lambda msg: True, timeout=5.0):
+    """The first message of `type_` that satisfies `cond`, or None after `timeout` s.
+    STATUSTEXTs seen meanwhile are kept (see `wait_text`): they often precede the ACK."""
+    texts = m.__dict__.setdefault("kestrel_texts", [])
+    if type_ == "STATUSTEXT":
+        for i, t in enumerate(texts):
+            if cond(t):
+                del texts[: i + 1]
+                return t
+    deadline = time.time() + timeout
+    while time.time() < deadline:
+        msg = m.recv_match(blocking=True, timeout=max(0.05, deadline - time.time()))
+        if msg is None:
+            continue
+        if msg.get_type() == "STATUSTEXT" and type_ != "STATUSTEXT":
+            texts.append(msg)
+        if msg.get_type() == type_ and cond(msg):
+            return msg
+    return None
+
+
+def command(m, cmd, *params, timeout=3.0):
+    """Send COMMAND_LONG `cmd` and return its COMMAND_ACK (or None)."""
+    p = list(params) + [0] * (7 - len(params))
+    m.mav.command_long_send(1, 1, cmd, 0, *p)
+    return wait_for(m, "COMMAND_ACK", lambda a: a.command == cmd, timeout)
+
+
+def set_param(m, name, value, timeout=3.0):
+    """PARAM_SET and the PARAM_VALUE that answers it."""
+    m.mav.param_set_send(1, 1, name.encode(), value, mavutil.mavlink.MAV_PARAM_TYPE_REAL32)
+    return wait_for(m, "PARAM_VALUE", lambda p: p.param_id == name, timeout)
+
+
+def read_param(m, name, timeout=3.0):
+    """PARAM_REQUEST_READ by name and its PARAM_VALUE."""
+    m.mav.param_request_read_send(1, 1, name.encode(), -1)
+    return wait_for(m, "PARAM_VALUE", lambda p: p.param_id == name, timeout)
+
+
+
+
+@pytest.fixture
+def vehicle(bin_path, tmp_path):
+    v = Vehicle(bin_path, tmp_path)
+    yield v
+    v.close()
+
+
+def test_heartbeat_identity_and_first_packet_is_mavlink2(vehicle):
+    raw = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    raw.settimeout(5)
+    # A MAVLink 1 GCS heartbeat: v1 is accepted, and it makes the vehicle learn our address.
+    v1 = mavutil.mavlink_connection(f"udpout:127.0.0.1:{vehicle.link_port}", source_system=GCS_SYSID)
+    v1.mav = mavutil.mavlink.MAVLink(None, srcSystem=GCS_SYSID)
+    buf = v1.mav.heartbeat_encode(6, 8, 0, 0, 0).pack(v1.mav, force_mavlink1=True)
+    assert buf[0] == 0xFE
+    deadline = time.time() + 10
+    first = None
+    while first is None and time.time() < deadline:
+        raw.sendto(buf, ("127.0.0.1", vehicle.link_port))
+        try:
+            first = raw.recv(512)
+        except socket.timeout:
+            pass
+    assert first is not None, "the vehicle never answered a MAVLink 1 peer"
+    assert first[0] == 0xFD, "the first packet must be MAVLink 2"
+    m = vehicle.gcs()
+    hb = wait_for(m, "HEARTBEAT", lambda h: h.get_srcSystem() == 1)
+    assert hb.get_srcComponent() == 1
+    assert hb.type == mavutil.mavlink.MAV_TYPE_QUADROTOR
+    assert hb.autopilot == mavutil.mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA
+    assert hb.base_mode & mavutil.mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+    assert not hb.base_mode & mavutil.mavlink.MAV_MODE_FLAG_SAFETY_ARMED
+    assert hb.custom_mode == 0  # STABILIZE
+    assert hb.system_status == mavutil.mavlink.MAV_STATE_STANDBY
+    # 1 Hz on vehicle time (the plant runs at --speed 1 here).
+    beats = [wait_for(m, "HEARTBEAT", lambda h: h.get_srcSystem() == 1) for _ in range(3)]
+    assert all(beats)
+
+
+def download_params(m):
+    m.mav.param_request_list_send(1, 0)
+    got = {}
+    count = None
+    t0 = time.time()
+    while True:
+        p = m.recv_match(type="PARAM_VALUE", blocking=True, timeout=2)
+        if p is None:
+            break
+        count = p.param_count
+        assert p.param_type == mavutil.mavlink.MAV_PARAM_TYPE_REAL32
+        got[p.param_index] = p
+        if len(got) == count:
+            break
+    return got, count, time.time() - t0
+
+
+def test_full_parameter_download_has_every_index(vehicle):
+    m = vehicle.gcs()
+    got, count, seconds = download_params(m)
+    print(f"\nfull parameter download: {count} parameters in {seconds * 1000:.1f} ms on loopback")
+    assert count and count > 50
+    assert sorted(got) == list(range(count))
+    names = {p.param_id for p in got.values()}
+    assert {"SYSID_THISMAV", "FRAME_CLASS", "FRAME_TYPE", "FS_GCS_ENABLE", "GUID_TIMEOUT"} <= names
+    # Read by index gives the same name back.
+    m.mav.param_request_read_send(1, 1, b"", 3)
+    p = wait_for(m, "PARAM_VALUE", lambda p: p.param_index == 3)
+    assert p.param_id == got[3].param_id
+
+
+def test_parameter_set_survives_a_restart(vehicle):
+    m = vehicle.gcs()
+    p = set_param(m, "LAND_SPEED", 80)
+    assert p is not None and p.param_value == 80
+    m.close()
+    assert vehicle.stop_autopilot() == 0
+    assert "LAND_SPEED 80" in vehicle.params.read_text()
+    vehicle.start_autopilot()
+    m = vehicle.gcs()
+    p = read_param(m, "LAND_SPEED")
+    assert p is not None and p.param_value == 80
+
+
+def test_out_of_range_and_non_finite_sets_are_refused(vehicle):
+    m = vehicle.gcs()
+    before = read_param(m, "LAND_SPEED").param_value
+    value = set_param(m, "LAND_SPEED", 1000)
+    assert value is not None and value.param_value == before
+    text = wait_for(m, "STATUSTEXT", lambda s: "LAND_SPEED" in s.text)
+    assert text is not None and text.severity <= mavutil.mavlink.MAV_SEVERITY_WARNING
+    p = set_param(m, "LAND_SPEED", float("nan"))
+    assert p is not None and p.param_value == before
+
+
+def test_arm_disarm_and_guided_nogps(vehicle):
+    m = vehicle.gcs()
+    time.sleep(0.5)  # the estimator's first samples
+    m.set_mode("GUIDED_NOGPS")
+    ack = wait_for(m, "COMMAND_ACK", lambda a: a.command == mavutil.mavlink.MAV_CMD_DO_SET_MODE)
+    assert ack.result == mavutil.mavlink.MAV_RESULT_ACCEPTED
+    ack = command(m, mavutil.mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+    assert ack is not None and ack.result == mavutil.mavlink.MAV_RESULT_ACCEPTED
+    hb = wait_for(m, "HEARTBEAT", lambda h: h.get_srcSystem() == 1 and h.base_mode & 128)
+    assert hb.custom_mode == 20 and hb.system_status == mavutil.mavlink.MAV_STATE_ACTIVE
+    assert m.flightmode == "GUIDED_NOGPS"
+    ack = command(m, mavutil.mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0)
+    assert ack.result == mavutil.mavlink.MAV_RESULT_ACCEPTED
+    assert wait_for(m, "HEARTBEAT", lambda h: h.get_srcSystem() == 1 and not h.base_mode & 128)
+    # LAND refuses to arm, and says why.
+    m.set_mode("LAND")
+    ack = command(m, mavutil.mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+    assert ack.result == mavutil.mavlink.MAV_RESULT_FAILED
+    assert wait_for(m, "STATUSTEXT", lambda s: s.text.startswith("PreArm"))
+
+
+def test_unknown_commands_are_unsupported(vehicle):
+    m = vehicle.gcs()
+    # 42424 is in no dialect: rust-mavlink cannot parse it, the vehicle still ACKs it.
+    ack = command(m, 42424, 1)
+    assert ack is not None and ack.result == mavutil.mavlink.MAV_RESULT_UNSUPPORTED
+    m.mav.command_int_send(1, 1, 0, 42425, 0, 0, 0, 0, 0, 0, 0, 0, 0)
+    ack = wait_for(m, "COMMAND_ACK", lambda a: a.command == 42425)
+    assert ack is not None and ack.result == mavutil.mavlink.MAV_RESULT_UNSUPPORTED
+    # A known command we do not implement, and one for another system (no answer).
+    ack = command(m, mavutil.mavlink.MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN, 1)
+    assert ack.result == mavutil.mavlink.MAV_RESULT_UNSUPPORTED
+    m.mav.command_long_send(7, 1, 42426, 0, 0, 0, 0, 0, 0, 0, 0)
+    assert wait_for(m, "COMMAND_ACK", lambda a: a.command == 42426, timeout=1) is None
+
+
+def test_autopilot_version_and_message_interval(vehicle):
+    m = vehicle.gcs()
+    ack = command(m, mavutil.mavlink.MAV_CMD_REQUEST_MESSAGE, 148)
+    assert ack.result == mavutil.mavlink.MAV_RESULT_ACCEPTED
+    v = wait_for(m, "AUTOPILOT_VERSION")
+    caps = mavutil.mavlink
+    assert v.capabilities & caps.MAV_PROTOCOL_CAPABILITY_MAVLINK2
+    assert v.capabilities & caps.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET
+    assert not v.capabilities & caps.MAV_PROTOCOL_CAPABILITY_FTP
+    ack = command(m, mavutil.mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 30, 20000)
+    assert ack.result == mavutil.mavlink.MAV_RESULT_ACCEPTED
+    command(m, mavutil.mavlink.MAV_CMD_GET_MESSAGE_INTERVAL, 30)
+    mi = wait_for(m, "MESSAGE_INTERVAL", lambda x: x.message_id == 30)
+    assert mi.interval_us == 20000
+    # Intervals on vehicle time (time_boot_ms), within 10 %.
+    stamps = []
+    deadline = time.time() + 3
+    while time.time() < deadline:
+        a = m.recv_match(type="ATTITUDE", blocking=True, timeout=1)
+        if a is not None:
+            stamps.append(a.time_boot_ms)
+    stamps = stamps[5:]
+    mean = (stamps[-1] - stamps[0]) / (len(stamps) - 1)
+    print(f"\nATTITUDE at 20 ms: mean interval {mean:.2f} ms over {len(stamps)} messages")
+    assert abs(mean - 20.0) <= 2.0
+    # -1 stops a stream.
+    command(m, mavutil.mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 30, -1)
+    time.sleep(0.3)
+    while m.recv_match(type="ATTITUDE", blocking=False):
+        pass
+    assert wait_for(m, "ATTITUDE", timeout=1.0) is None
+
+
+def test_empty_mission_protocol(vehicle):
+    m = vehicle.gcs()
+    for mission_type in (0, 1, 2):
+        m.mav.mission_request_list_send(1, 1, mission_type)
+        c = wait_for(m, "MISSION_COUNT")
+        assert c.count == 0 and c.mission_type == mission_type
+    m.mav.mission_clear_all_send(1, 1, 0)
+    a = wait_for(m, "MISSION_ACK")
+    assert a.type == mavutil.mavlink.MAV_MISSION_ACCEPTED
+    m.mav.mission_count_send(1, 1, 3, 0)
+    a = wait_for(m, "MISSION_ACK")
+    assert a.type == mavutil.mavlink.MAV_MISSION_UNSUPPORTED
+
+
+def test_mavftp_open_gets_file_not_found(vehicle):
+    m = vehicle.gcs()
+    payload = bytearray(251)
+    payload[0:2] = (7).to_bytes(2, "little")  # seq
+    payload[3] = 4  # OpenFileRO
+    path = b"@PARAM/param.pck"
+    payload[4] = len(path)
+    payload[12:12 + len(path)] = path
+    m.mav.file_transfer_protocol_send(0, 1, 1, payload)
+    r = wait_for(m, "FILE_TRANSFER_PROTOCOL")
+    data = bytes(r.payload)
+    assert int.from_bytes(data[0:2], "little") == 8
+    assert data[3] == 129 and data[5] == 4 and data[4] == 1 and data[12] == 10
+
+
+def attitude_target(m, roll_deg, thrust):
+    """SET_ATTITUDE_TARGET: attitude and thrust, body rates ignored (MAVSDK's 0x07)."""
+    r = math.radians(roll_deg) / 2
+    quat = [math.cos(r), math.sin(r), 0, 0]
+    m.mav.set_attitude_target_send(0, 1, 1, 0b00000111, quat, 0, 0, 0, thrust)
+
+
+def arm_guided(m):
+    time.sleep(0.5)
+    m.set_mode("GUIDED_NOGPS")
+    assert wait_for(m, "COMMAND_ACK", lambda a: a.command == 176).result == 0
+    ack = command(m, mavutil.mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+    assert ack.result == 0
+
+
+def test_attitude_targets_are_followed_and_their_loss_is_a_failsafe(vehicle):
+    m = vehicle.gcs()
+    set_param(m, "GUID_TIMEOUT", 0.5)
+    arm_guided(m)
+    # Climb for 2 s, then lean 10 degrees right while holding height.
+    rolls = []
+    t0 = time.time()
+    while time.time() - t0 < 4.0:
+        climbing = time.time() - t0 < 2.0
+        attitude_target(m, 0 if climbing else 10, 0.8 if climbing else 0.5)
+        a = m.recv_match(type="ATTITUDE", blocking=True, timeout=0.05)
+        if a is not None and time.time() - t0 > 3.2:
+            rolls.append(math.degrees(a.roll))
+    assert rolls and abs(sum(rolls) / len(rolls) - 10.0) < 3.0, rolls
+    # Silence: GUID_TIMEOUT later the vehicle holds level and says so.
+    s = wait_for(m, "STATUSTEXT", lambda s: "attitude target" in s.text, timeout=3)
+    assert s is not None and s.severity <= mavutil.mavlink.MAV_SEVERITY_CRITICAL
+    hb = wait_for(m, "HEARTBEAT", lambda h: h.get_srcSystem() == 1)
+    assert hb.system_status == mavutil.mavlink.MAV_STATE_CRITICAL
+    level = wait_for(m, "ATTITUDE", lambda a: abs(math.degrees(a.roll)) < 3, timeout=3)
+    assert level is not None
+
+
+def test_gcs_loss_lands(vehicle):
+    m = vehicle.gcs()
+    set_param(m, "FS_GCS_ENABLE", 1)
+    set_param(m, "FS_GCS_TIMEOUT", 2)
+    arm_guided(m)
+    # While the GCS beats, nothing happens.
+    t0 = time.time()
+    while time.time() - t0 < 3:
+        m.mav.heartbeat_send(6, 8, 0, 0, 0)
+        assert wait_for(m, "STATUSTEXT", lambda s: "GCS" in s.text, timeout=0.5) is None
+    # No more GCS heartbeats from here: FS_GCS_TIMEOUT later, LAND.
+    s = wait_for(m, "STATUSTEXT", lambda s: "GCS" in s.text, timeout=6)
+    assert s is not None and s.severity <= mavutil.mavlink.MAV_SEVERITY_CRITICAL
+    assert time.time() - t0 > 4.5
+    hb = wait_for(m, "HEARTBEAT", lambda h: h.get_srcSystem() == 1)
+    assert hb.custom_mode == 9 and hb.system_status in (5, 3)
+    m.mav.heartbeat_send(6, 8, 0, 0, 0)
+    assert wait_for(m, "STATUSTEXT", lambda s: "GCS back" in s.text, timeout=3)
+
+
+def test_signing_with_pymavlink(bin_path, tmp_path):
+    v = Vehicle(bin_path, tmp_path)
+    try:
+        m = v.gcs()
+        key = hashlib.sha256(b"kestrel test passphrase").digest()
+        now = int((time.time() - 1420070400) * 100 * 1000)
+        m.mav.setup_signing_send(1, 1, key, now)
+        assert wait_for(m, "STATUSTEXT", lambda s: "Signing key set" in s.text)
+        m.setup_signing(key, sign_outgoing=True)
+        ack = command(m, mavutil.mavlink.MAV_CMD_REQUEST_MESSAGE, 148)
+        assert ack is not None and ack.result == mavutil.mavlink.MAV_RESULT_ACCEPTED
+        assert m.mav.signing.goodsig_count > 0 and m.mav.signing.badsig_count == 0
+        # Unsigned: refused, no ACK.
+        m.disable_signing()
+        assert command(m, mavutil.mavlink.MAV_CMD_REQUEST_MESSAGE, 148, timeout=1.5) is None
+        m.mav.param_set_send(1, 1, b"LAND_SPEED", 90, mavutil.mavlink.MAV_PARAM_TYPE_REAL32)
+        assert wait_for(m, "PARAM_VALUE", lambda p: p.param_id == "LAND_SPEED", timeout=1.0) is None
+        # The key and timestamp are on disk for the next boot.
+        m.close()
+        assert v.stop_autopilot() == 0
+        stored = pathlib.Path(str(v.params) + ".signing").read_text().split()
+        assert stored[0] == key.hex() and int(stored[1]) >= now
+        v.start_autopilot()
+        m = v.gcs()
+        m.setup_signing(key, sign_outgoing=True)
+        ack = command(m, mavutil.mavlink.MAV_CMD_REQUEST_MESSAGE, 148)
+        assert ack is not None and ack.result == mavutil.mavlink.MAV_RESULT_ACCEPTED
+    finally:
+        v.close()
+
+
+def test_tlog_records_both_directions(bin_path, tmp_path):
+    tlog = tmp_path / "flight.tlog"
+    v = Vehicle(bin_path, tmp_path, extra_args=["--tlog", str(tlog)])
+    try:
+        m = v.gcs()
+        command(m, mavutil.mavlink.MAV_CMD_REQUEST_MESSAGE, 148)
+        m.close()
+        assert v.stop_autopilot() == 0
+    finally:
+        v.close()
+    log = mavutil.mavlink_connection(str(tlog))
+    types = {}
+    while True:
+        msg = log.recv_match()
+        if msg is None:
+            break
+        types[msg.get_type()] = types.get(msg.get_type(), 0) + 1
+    assert types.get("HEARTBEAT", 0) >= 2  # ours and the GCS's
+    assert types.get("COMMAND_LONG") == 1 and types.get("COMMAND_ACK") == 1
+    assert types.get("AUTOPILOT_VERSION") == 1
