@@ -6,8 +6,10 @@ import hashlib
 import math
 import os
 import pathlib
+import random
 import socket
 import subprocess
+import sys
 import time
 
 import pytest
@@ -428,3 +430,95 @@ def test_tlog_records_both_directions(bin_path, tmp_path):
     assert types.get("HEARTBEAT", 0) >= 2  # ours and the GCS's
     assert types.get("COMMAND_LONG") == 1 and types.get("COMMAND_ACK") == 1
     assert types.get("AUTOPILOT_VERSION") == 1
+
+
+def test_mavproxy_connects_downloads_arms_and_changes_mode(vehicle, tmp_path):
+    mavproxy = pathlib.Path(sys.executable).parent / "mavproxy.py"
+    out_path = tmp_path / "mavproxy.out"
+    out = open(out_path, "w")
+    # Scripted through stdin: the commands a user would type.
+    mp = subprocess.Popen(
+        [sys.executable, str(mavproxy), "--master", f"udpout:127.0.0.1:{vehicle.link_port}",
+         "--state-basedir", str(tmp_path / "mavproxy"), "--default-modules", "param,mode,arm,ftp"],
+        stdin=subprocess.PIPE, stdout=out, stderr=subprocess.STDOUT, text=True,
+    )
+    try:
+        def seen(text, timeout):
+            deadline = time.time() + timeout
+            while time.time() < deadline:
+                if text in out_path.read_text():
+                    return True
+                time.sleep(0.1)
+            return False
+
+        assert seen("Received ", 20), out_path.read_text()
+        text = out_path.read_text()
+        n = int(text.split("Received ")[1].split()[0])
+        m = vehicle.gcs()
+        assert n == read_param(m, "SYSID_THISMAV").param_count
+        mp.stdin.write("mode GUIDED_NOGPS\n")
+        mp.stdin.flush()
+        assert wait_for(m, "HEARTBEAT", lambda h: h.get_srcSystem() == 1 and h.custom_mode == 20, 5)
+        mp.stdin.write("arm throttle\n")
+        mp.stdin.flush()
+        assert wait_for(m, "HEARTBEAT", lambda h: h.get_srcSystem() == 1 and h.base_mode & 128, 5)
+    finally:
+        mp.kill()
+        mp.wait(timeout=10)
+        out.close()
+
+
+def test_garbage_flood_while_flying(vehicle):
+    m = vehicle.gcs()
+    arm_guided(m)
+    junk = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    rng = random.Random(4)
+    good = m.mav.heartbeat_encode(6, 8, 0, 0, 0).pack(m.mav)
+    sent = 0
+    t0 = time.time()
+    rolls = []
+    while sent < 100_000:
+        for _ in range(500):
+            kind = sent % 4
+            if kind == 0:
+                data = rng.randbytes(rng.randrange(1, 300))
+            elif kind == 1:
+                data = good[: rng.randrange(1, len(good))]  # truncated
+            elif kind == 2:
+                data = bytearray(good)
+                data[-1] ^= 0xFF  # bad CRC
+                data = bytes(data)
+            else:
+                data = b"\xfe\x09" + rng.randbytes(20)  # v1 start, junk
+            junk.sendto(data, ("127.0.0.1", vehicle.link_port))
+            sent += 1
+        attitude_target(m, 0, 0.6)
+        while (a := m.recv_match(type="ATTITUDE", blocking=False)) is not None:
+            rolls.append(abs(math.degrees(a.roll)))
+    print(f"\n100000 garbage datagrams in {time.time() - t0:.1f} s")
+    # Still answering, still flying level on its 400 Hz loop (vehicle time).
+    p = read_param(m, "SCHED_LOOP_RATE", timeout=5)
+    assert p is not None and p.param_value == 400
+    hb = wait_for(m, "HEARTBEAT", lambda h: h.get_srcSystem() == 1)
+    assert hb.base_mode & 128
+    a1 = wait_for(m, "ATTITUDE")
+    time.sleep(1.0)
+    a2 = wait_for(m, "ATTITUDE")
+    assert a2.time_boot_ms > a1.time_boot_ms
+    assert rolls and max(rolls) < 10.0
+
+
+def test_killed_during_parameter_writes_leaves_a_whole_file(vehicle):
+    m = vehicle.gcs()
+    count = read_param(m, "SYSID_THISMAV").param_count
+    for round_ in range(5):
+        for k in range(20):
+            m.mav.param_set_send(1, 1, b"LAND_SPEED", 40 + k + round_, mavutil.mavlink.MAV_PARAM_TYPE_REAL32)
+        time.sleep(0.01 * round_)
+        m.close()
+        vehicle.stop_autopilot(sig_kill=True)
+        lines = vehicle.params.read_text().splitlines() if vehicle.params.exists() else None
+        assert lines is None or len(lines) == count, lines
+        vehicle.start_autopilot()
+        m = vehicle.gcs()
+    assert 40 <= read_param(m, "LAND_SPEED").param_value <= 63
