@@ -7,10 +7,12 @@ import math
 import os
 import pathlib
 import random
+import select
 import socket
 import subprocess
 import sys
 import time
+import tty
 
 import pytest
 
@@ -522,3 +524,69 @@ def test_killed_during_parameter_writes_leaves_a_whole_file(vehicle):
         vehicle.start_autopilot()
         m = vehicle.gcs()
     assert 40 <= read_param(m, "LAND_SPEED").param_value <= 63
+
+
+class PtyPeer:
+    """The GCS end of a pseudo-terminal pair whose other end the autopilot opens by a stable
+    path (a symlink we can point at a new pair, like a USB radio that comes back)."""
+
+    def __init__(self, link_path):
+        from pymavlink.dialects.v20 import ardupilotmega as mav2
+
+        self.link_path = link_path
+        self.mav = mav2.MAVLink(None, srcSystem=GCS_SYSID)
+        self.open()
+
+    def open(self):
+        self.master, self.slave = os.openpty()
+        tty.setraw(self.master)
+        if self.link_path.is_symlink():
+            self.link_path.unlink()
+        self.link_path.symlink_to(os.ttyname(self.slave))
+
+    def close(self):
+        os.close(self.master)
+        os.close(self.slave)
+
+    def send(self, msg):
+        os.write(self.master, msg.pack(self.mav))
+
+    def recv(self, type_, cond=lambda m: True, timeout=5.0):
+        deadline = time.time() + timeout
+        while time.time() < deadline:
+            r, _, _ = select.select([self.master], [], [], 0.1)
+            if not r:
+                continue
+            try:
+                data = os.read(self.master, 4096)
+            except OSError:
+                continue
+            for msg in self.mav.parse_buffer(data) or []:
+                if msg.get_type() == type_ and cond(msg):
+                    return msg
+        return None
+
+
+def test_serial_link_over_a_pty_survives_the_device_coming_back(bin_path, tmp_path):
+    link_path = tmp_path / "ttyRADIO"
+    peer = PtyPeer(link_path)
+    v = Vehicle(bin_path, tmp_path, extra_args=["--link", f"serial:{link_path}:57600"])
+    try:
+        assert peer.recv("HEARTBEAT", lambda h: h.get_srcSystem() == 1, timeout=10)
+        peer.send(peer.mav.param_request_read_encode(1, 1, b"SCHED_LOOP_RATE", -1))
+        p = peer.recv("PARAM_VALUE", lambda p: p.param_id == "SCHED_LOOP_RATE")
+        assert p is not None and p.param_value == 400
+        peer.send(peer.mav.command_long_encode(1, 1, 42424, 0, 0, 0, 0, 0, 0, 0, 0))
+        ack = peer.recv("COMMAND_ACK", lambda a: a.command == 42424)
+        assert ack is not None and ack.result == mavutil.mavlink.MAV_RESULT_UNSUPPORTED
+        # The device disappears and comes back under the same name.
+        peer.close()
+        time.sleep(1.0)
+        peer.open()
+        assert peer.recv("HEARTBEAT", lambda h: h.get_srcSystem() == 1, timeout=10)
+        peer.send(peer.mav.param_request_read_encode(1, 1, b"SCHED_LOOP_RATE", -1))
+        assert peer.recv("PARAM_VALUE", lambda p: p.param_id == "SCHED_LOOP_RATE")
+        assert v.autopilot.poll() is None
+    finally:
+        v.close()
+        peer.close()
