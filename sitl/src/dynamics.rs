@@ -192,34 +192,98 @@ impl Model {
 
     #[inline(always)]
     fn derivative(&self, s: &State, u: &Inputs) -> Derivative {
-        let q = UnitQuaternion::new_unchecked(s.attitude);
-        let r = q.to_rotation_matrix().into_inner();
-        let (force, rotor_torque, omega_dot) = self.body_loads(s, u, &r);
-        let h = Vector3::new(0.0, 0.0, self.rotor_momentum.dot(&s.omega));
-        let w = s.rates;
-        // q̇ = ½ q ⊗ (0, ω)
-        let attitude = s.attitude * Quaternion::from_imag(w) * 0.5;
         match &self.bench {
-            None => {
-                let torque = rotor_torque + u.torque;
-                let momentum = self.inertia.component_mul(&w) + h;
-                let rates = (torque - w.cross(&momentum)).component_mul(&self.inertia_inv); // eq. (15)
-                let gravity = Vector3::new(0.0, 0.0, self.gravity);
+            None => self.free_derivative(s, u),
+            Some(b) => {
+                let r = UnitQuaternion::new_unchecked(s.attitude)
+                    .to_rotation_matrix()
+                    .into_inner();
+                let (force, rotor_torque, omega_dot) = self.body_loads(s, u, &r);
                 Derivative {
-                    position: s.velocity,
-                    velocity: gravity + (r * force + u.force) / self.mass, // eq. (8), (11)
-                    attitude,
-                    rates,
+                    position: Vector3::zeros(),
+                    velocity: Vector3::zeros(),
+                    attitude: s.attitude * Quaternion::from_imag(s.rates) * 0.5,
+                    rates: self.bench_rates(b, s, u, &r, force, rotor_torque),
                     omega: omega_dot,
                 }
             }
-            Some(b) => Derivative {
-                position: Vector3::zeros(),
-                velocity: Vector3::zeros(),
-                attitude,
-                rates: self.bench_rates(b, s, u, &r, force, rotor_torque),
-                omega: omega_dot,
-            },
+        }
+    }
+
+    /// Free flight, written out in scalars: the plant's hot path (four calls per RK4 step).
+    /// The same equations as [`Model::body_loads`] and the bench path, without temporaries.
+    #[inline(always)]
+    fn free_derivative(&self, s: &State, u: &Inputs) -> Derivative {
+        let q = &s.attitude;
+        let (qw, qx, qy, qz) = (q.w, q.i, q.j, q.k);
+        // Rotation body→NED of the (unit) attitude quaternion.
+        let (xx, yy, zz) = (qx * qx, qy * qy, qz * qz);
+        let (xy, xz, yz) = (qx * qy, qx * qz, qy * qz);
+        let (wx, wy, wz) = (qw * qx, qw * qy, qw * qz);
+        let r = [
+            [1.0 - 2.0 * (yy + zz), 2.0 * (xy - wz), 2.0 * (xz + wy)],
+            [2.0 * (xy + wz), 1.0 - 2.0 * (xx + zz), 2.0 * (yz - wx)],
+            [2.0 * (xz - wy), 2.0 * (yz + wx), 1.0 - 2.0 * (xx + yy)],
+        ];
+        // Rotors: eq. (14) loads, eq. (21) lag, momentum h and the spin-up reaction −ḣ.
+        let mut w = [0.0f64; 4];
+        let mut omega_dot = Vector4::zeros();
+        let (mut h, mut spin_up) = (0.0, 0.0);
+        for (i, column) in self.mixer.iter().enumerate() {
+            let o = s.omega[i];
+            let sq = o * o * u.motor_scale[i];
+            for (acc, m) in w.iter_mut().zip(column) {
+                *acc += m * sq;
+            }
+            let od = (u.omega_cmd[i] - o) * self.tau_inv;
+            omega_dot[i] = od;
+            h += self.rotor_momentum[i] * o;
+            spin_up -= self.rotor_momentum[i] * od;
+        }
+        // Drag on the airspeed, body axes.
+        let a = s.velocity - u.wind;
+        let air = [
+            r[0][0] * a.x + r[1][0] * a.y + r[2][0] * a.z,
+            r[0][1] * a.x + r[1][1] * a.y + r[2][1] * a.z,
+            r[0][2] * a.x + r[1][2] * a.y + r[2][2] * a.z,
+        ];
+        let f = [
+            -self.drag.x * air[0].abs() * air[0],
+            -self.drag.y * air[1].abs() * air[1],
+            -self.drag.z * air[2].abs() * air[2] - w[0],
+        ];
+        let inv_m = 1.0 / self.mass;
+        // eq. (8), (11): gravity plus the body force turned into NED, plus external force.
+        let velocity = Vector3::new(
+            (r[0][0] * f[0] + r[0][1] * f[1] + r[0][2] * f[2] + u.force.x) * inv_m,
+            (r[1][0] * f[0] + r[1][1] * f[1] + r[1][2] * f[2] + u.force.y) * inv_m,
+            (r[2][0] * f[0] + r[2][1] * f[1] + r[2][2] * f[2] + u.force.z) * inv_m + self.gravity,
+        );
+        // eq. (15): I ω̇ = τ − ω × (I ω + h e_z).
+        let (p, qq, rr) = (s.rates.x, s.rates.y, s.rates.z);
+        let (lx, ly, lz) = (
+            self.inertia.x * p,
+            self.inertia.y * qq,
+            self.inertia.z * rr + h,
+        );
+        let rates = Vector3::new(
+            (w[1] + u.torque.x - (qq * lz - rr * ly)) * self.inertia_inv.x,
+            (w[2] + u.torque.y - (rr * lx - p * lz)) * self.inertia_inv.y,
+            (w[3] + spin_up + u.torque.z - (p * ly - qq * lx)) * self.inertia_inv.z,
+        );
+        // q̇ = ½ q ⊗ (0, ω)
+        let attitude = Quaternion::new(
+            -0.5 * (qx * p + qy * qq + qz * rr),
+            0.5 * (qw * p + qy * rr - qz * qq),
+            0.5 * (qw * qq + qz * p - qx * rr),
+            0.5 * (qw * rr + qx * qq - qy * p),
+        );
+        Derivative {
+            position: s.velocity,
+            velocity,
+            attitude,
+            rates,
+            omega: omega_dot,
         }
     }
 
