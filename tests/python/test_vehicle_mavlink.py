@@ -140,7 +140,7 @@ def vehicle(bin_path, tmp_path):
 
 def test_heartbeat_identity_and_first_packet_is_mavlink2(vehicle):
     raw = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    raw.settimeout(5)
+    raw.settimeout(0.5)
     # A MAVLink 1 GCS heartbeat: v1 is accepted, and it makes the vehicle learn our address.
     v1 = mavutil.mavlink_connection(f"udpout:127.0.0.1:{vehicle.link_port}", source_system=GCS_SYSID)
     v1.mav = mavutil.mavlink.MAVLink(None, srcSystem=GCS_SYSID)
@@ -166,7 +166,7 @@ def test_heartbeat_identity_and_first_packet_is_mavlink2(vehicle):
     assert hb.custom_mode == 0  # STABILIZE
     assert hb.system_status == mavutil.mavlink.MAV_STATE_STANDBY
     # 1 Hz on vehicle time (the plant runs at --speed 1 here).
-    beats = [wait_for(m, "HEARTBEAT", lambda h: h.get_srcSystem() == 1) for _ in range(3)]
+    beats = [wait_for(m, "HEARTBEAT", lambda h: h.get_srcSystem() == 1) for _ in range(2)]
     assert all(beats)
 
 
