@@ -508,49 +508,31 @@ async fn pump<S>(
     let _ = tx.send((link, peer, Vec::new())).await;
 }
 
-async fn tcp_out_link(
-    addr: String,
+/// Keep a byte-stream link up: open it, carry it until it fails, wait `retry`, open again.
+/// Frames for a link that is down are dropped, not replayed after it comes back.
+async fn reconnecting<S, F, Fut>(
+    name: String,
+    retry: Duration,
     link: usize,
     tx: mpsc::Sender<Inbound>,
     mut rx: mpsc::Receiver<Vec<u8>>,
-) -> Result<()> {
+    mut open: F,
+) -> Result<()>
+where
+    S: tokio::io::AsyncRead + tokio::io::AsyncWrite,
+    F: FnMut() -> Fut,
+    Fut: std::future::Future<Output = std::io::Result<S>>,
+{
     loop {
-        match tokio::net::TcpStream::connect(&addr).await {
+        match open().await {
             Ok(s) => {
-                tracing::info!("tcpout:{addr} connected");
-                let _ = s.set_nodelay(true);
+                tracing::info!("{name} up");
                 pump(s, link, 0, &tx, &mut rx).await;
-                tracing::warn!("tcpout:{addr} closed; reconnecting");
+                tracing::warn!("{name} down; retrying every {retry:?}");
             }
-            Err(e) => tracing::debug!("tcpout:{addr}: {e}"),
+            Err(e) => tracing::debug!("{name}: {e}"),
         }
-        // Frames for a closed link are dropped, not replayed after a reconnect.
-        tokio::time::sleep(Duration::from_secs(1)).await;
-        while rx.try_recv().is_ok() {}
-        if tx.is_closed() {
-            return Ok(());
-        }
-    }
-}
-
-async fn serial_link(
-    dev: String,
-    baud: u32,
-    link: usize,
-    tx: mpsc::Sender<Inbound>,
-    mut rx: mpsc::Receiver<Vec<u8>>,
-) -> Result<()> {
-    use tokio_serial::SerialPortBuilderExt;
-    loop {
-        match tokio_serial::new(&dev, baud).open_native_async() {
-            Ok(port) => {
-                tracing::info!("serial:{dev}:{baud} open");
-                pump(port, link, 0, &tx, &mut rx).await;
-                tracing::warn!("serial:{dev} closed; reopening");
-            }
-            Err(e) => tracing::debug!("serial:{dev}: {e}"),
-        }
-        tokio::time::sleep(Duration::from_millis(500)).await;
+        tokio::time::sleep(retry).await;
         while rx.try_recv().is_ok() {}
         if tx.is_closed() {
             return Ok(());
@@ -697,8 +679,35 @@ fn main() -> Result<()> {
                     }
                     Endpoint::UdpOut(a) => Box::pin(udp_link(Endpoint::UdpOut(a), i, in_tx, rx)),
                     Endpoint::TcpIn(a) => Box::pin(tcp_in_link(a, i, in_tx, rx)),
-                    Endpoint::TcpOut(a) => Box::pin(tcp_out_link(a, i, in_tx, rx)),
-                    Endpoint::Serial(d, b) => Box::pin(serial_link(d, b, i, in_tx, rx)),
+                    Endpoint::TcpOut(a) => Box::pin(reconnecting(
+                        name.clone(),
+                        Duration::from_secs(1),
+                        i,
+                        in_tx,
+                        rx,
+                        move || {
+                            let a = a.clone();
+                            async move {
+                                let s = tokio::net::TcpStream::connect(a).await?;
+                                s.set_nodelay(true)?;
+                                Ok(s)
+                            }
+                        },
+                    )),
+                    Endpoint::Serial(d, b) => Box::pin(reconnecting(
+                        name.clone(),
+                        Duration::from_millis(500),
+                        i,
+                        in_tx,
+                        rx,
+                        move || {
+                            use tokio_serial::SerialPortBuilderExt;
+                            let port = tokio_serial::new(&d, b)
+                                .open_native_async()
+                                .map_err(|e| std::io::Error::other(e.to_string()));
+                            async move { port }
+                        },
+                    )),
                 };
             Ok::<_, anyhow::Error>(fut)
         })?;

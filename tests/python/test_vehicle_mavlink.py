@@ -590,3 +590,46 @@ def test_serial_link_over_a_pty_survives_the_device_coming_back(bin_path, tmp_pa
     finally:
         v.close()
         peer.close()
+
+
+def free_tcp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def test_tcp_server_with_two_clients_and_a_reconnecting_tcp_client(bin_path, tmp_path):
+    tcpin, tcpout = free_tcp_port(), free_tcp_port()
+    v = Vehicle(bin_path, tmp_path, extra_args=[
+        "--link", f"tcpin:127.0.0.1:{tcpin}", "--link", f"tcpout:127.0.0.1:{tcpout}",
+    ])
+    try:
+        time.sleep(0.5)
+        clients = [mavutil.mavlink_connection(f"tcp:127.0.0.1:{tcpin}", source_system=GCS_SYSID - k)
+                   for k in range(2)]
+        for c in clients:
+            assert wait_for(c, "HEARTBEAT", lambda h: h.get_srcSystem() == 1, 5)
+            c.mav.param_request_read_send(1, 1, b"SCHED_LOOP_RATE", -1)
+            assert wait_for(c, "PARAM_VALUE", lambda p: p.param_id == "SCHED_LOOP_RATE", 5)
+        # The tcpout peer appears after the autopilot started: it connects within its retry.
+        from pymavlink.dialects.v20 import ardupilotmega as mav2
+        for _ in range(2):
+            server = socket.socket()
+            server.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+            server.bind(("127.0.0.1", tcpout))
+            server.listen(1)
+            server.settimeout(5)
+            conn, _ = server.accept()
+            conn.settimeout(3)
+            parser = mav2.MAVLink(None)
+            beat = None
+            while beat is None:
+                for msg in parser.parse_buffer(conn.recv(4096)) or []:
+                    if msg.get_type() == "HEARTBEAT":
+                        beat = msg
+            conn.close()
+            server.close()
+        for c in clients:
+            c.close()
+    finally:
+        v.close()
