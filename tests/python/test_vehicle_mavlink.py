@@ -633,3 +633,30 @@ def test_tcp_server_with_two_clients_and_a_reconnecting_tcp_client(bin_path, tmp
             c.close()
     finally:
         v.close()
+
+
+def test_plant_silence_is_reported_and_recovers(bin_path, tmp_path):
+    v = Vehicle(bin_path, tmp_path)
+    try:
+        m = v.gcs()
+        assert wait_for(m, "SYS_STATUS", lambda s: s.onboard_control_sensors_health & 1)
+        v.sitl.kill()
+        v.sitl.wait()
+        s = wait_for(m, "STATUSTEXT", lambda s: "Sensors lost" in s.text, 5)
+        assert s is not None and s.severity == mavutil.mavlink.MAV_SEVERITY_EMERGENCY
+        # Heartbeats go on without the plant, and say so.
+        hb = wait_for(m, "HEARTBEAT", lambda h: h.get_srcSystem() == 1, 3)
+        assert hb.system_status == mavutil.mavlink.MAV_STATE_CRITICAL
+        st = wait_for(m, "SYS_STATUS", timeout=3)
+        assert not st.onboard_control_sensors_health & 1
+        # The plant comes back (a fresh one, its clock at 0): vehicle time stays monotonic.
+        t_before = wait_for(m, "SYSTEM_TIME", timeout=3).time_boot_ms
+        v.sitl = subprocess.Popen(
+            [str(bin_path("sitl")), "serve", "--port", str(v.sim_port), "--speed", "1"],
+            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+        )
+        assert wait_for(m, "STATUSTEXT", lambda s: "Sensors back" in s.text, 10)
+        assert wait_for(m, "SYSTEM_TIME", timeout=3).time_boot_ms > t_before
+        assert wait_for(m, "SYS_STATUS", lambda s: s.onboard_control_sensors_health & 1, 3)
+    finally:
+        v.close()
