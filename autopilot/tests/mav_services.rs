@@ -511,3 +511,84 @@ fn garbage_is_counted_never_fatal() {
     let c = b.s.link_counters(0).framing;
     assert!(c.garbage_bytes > 100_000 && c.bad_crc > 0, "{c:?}");
 }
+
+#[test]
+fn timesync_data_streams_pid_tuning_and_pilot_overrides() {
+    let mut b = Bench::new(vec![link(Carrier::Datagram, false)]);
+    b.run(1.0);
+    b.take();
+    b.send(
+        0,
+        &MavMessage::TIMESYNC(TIMESYNC_DATA {
+            tc1: 0,
+            ts1: 77,
+            target_system: 1,
+            target_component: 1,
+        }),
+    );
+    b.command(
+        0,
+        MavCmd::MAV_CMD_REQUEST_MESSAGE,
+        [194.0, 0., 0., 0., 0., 0., 0.],
+    );
+    // REQUEST_DATA_STREAM: RC_CHANNELS (3) at 10 Hz brings SERVO_OUTPUT_RAW to 10 Hz.
+    #[allow(deprecated)]
+    let rds = MavMessage::REQUEST_DATA_STREAM(REQUEST_DATA_STREAM_DATA {
+        req_message_rate: 10,
+        target_system: 1,
+        target_component: 1,
+        req_stream_id: MavDataStream::MAV_DATA_STREAM_RC_CHANNELS,
+        start_stop: 1,
+    });
+    b.send(0, &rds);
+    // Throttle high by RC override: STABILIZE refuses to arm, and says why.
+    b.send(
+        0,
+        &MavMessage::RC_CHANNELS_OVERRIDE(RC_CHANNELS_OVERRIDE_DATA {
+            chan3_raw: 1800,
+            target_system: 1,
+            target_component: 1,
+            ..Default::default()
+        }),
+    );
+    b.command(
+        0,
+        MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
+        [1.0, 0., 0., 0., 0., 0., 0.],
+    );
+    b.run(2.0);
+    let seen = b.take();
+    let ts = seen.iter().find_map(|(_, _, m, _)| match m {
+        MavMessage::TIMESYNC(t) => Some(t.clone()),
+        _ => None,
+    });
+    let ts = ts.expect("TIMESYNC answered");
+    assert_eq!((ts.ts1, ts.target_system), (77, 255));
+    assert_eq!(ts.tc1, 1_000_000_000);
+    let axes: Vec<PidTuningAxis> = seen
+        .iter()
+        .filter_map(|(_, _, m, _)| match m {
+            MavMessage::PID_TUNING(p) => Some(p.axis),
+            _ => None,
+        })
+        .collect();
+    assert_eq!(
+        axes,
+        vec![
+            PidTuningAxis::PID_TUNING_ROLL,
+            PidTuningAxis::PID_TUNING_PITCH,
+            PidTuningAxis::PID_TUNING_YAW
+        ]
+    );
+    let servo = seen
+        .iter()
+        .filter(|(_, _, m, _)| matches!(m, MavMessage::SERVO_OUTPUT_RAW(_)))
+        .count();
+    assert!(
+        (19..=21).contains(&servo),
+        "{servo} SERVO_OUTPUT_RAW in 2 s at 10 Hz"
+    );
+    assert!(acks(&seen).contains(&(400, MavResult::MAV_RESULT_FAILED)));
+    assert!(texts(&seen).iter().any(|(_, t)| t.contains("throttle")));
+    assert!(!b.s.vehicle().is_armed());
+}
