@@ -622,8 +622,14 @@ impl Services {
                 rate(4, m.body_yaw_rate),
             )
         });
+        // Thrust ignored: keep the last target's, or 0.5 (hold height as a climb rate) when
+        // this is the first target since the mode was entered.
         let thrust = if mask & 64 != 0 || !m.thrust.is_finite() {
-            f64::from(self.target_echo.thrust)
+            if self.last_target.is_some() {
+                f64::from(self.target_echo.thrust)
+            } else {
+                0.5
+            }
         } else {
             f64::from(m.thrust)
         };
