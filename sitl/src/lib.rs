@@ -20,6 +20,7 @@ pub mod sensors;
 pub mod serve;
 pub mod spec;
 pub mod throughput;
+pub mod up;
 
 pub use airframe::Airframe;
 pub use plant::{InitialState, Plant, PlantOptions};

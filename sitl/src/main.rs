@@ -9,7 +9,7 @@ use anyhow::{Context, Result, bail};
 use clap::{Args, Parser, Subcommand};
 use sitl::faults::Fault;
 use sitl::serve::{Speed, serve};
-use sitl::{Airframe, PlantOptions, bench_data, calibrate, files, spec, throughput};
+use sitl::{Airframe, PlantOptions, bench_data, calibrate, files, spec, throughput, up};
 
 /// Kestrel's quadcopter plant: a 6-DOF airframe with motor lag, sensors, wind and faults.
 #[derive(Parser)]
@@ -21,6 +21,12 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
+    /// Bring up plant and autopilot together: a simulated quad a ground station connects to.
+    ///
+    /// Per vehicle: the plant on UDP 9002+10N (in this process) and the autopilot binary on it,
+    /// sending MAVLink to UDP 14550+10N (QGroundControl, MAVProxy) and 14540+10N (pymavlink,
+    /// MAVSDK). The vehicle starts on the ground, disarmed. Ctrl-C or SIGTERM stops everything.
+    Up(UpArgs),
     /// Serve the plant to an autopilot over ArduPilot's JSON SITL link (UDP 9002 + 10·instance).
     ///
     /// The autopilot sends binary servo packets (magic 18458, frame rate, frame count, 16 PWM);
@@ -87,6 +93,10 @@ impl VehicleArgs {
     }
 
     fn plant(&self) -> Result<sitl::Plant> {
+        self.plant_with_seed(self.seed)
+    }
+
+    fn plant_with_seed(&self, seed: u64) -> Result<sitl::Plant> {
         let airframe = self.airframe()?;
         let options = PlantOptions {
             physics_rate_hz: self.physics_rate,
@@ -96,8 +106,30 @@ impl VehicleArgs {
             faults: self.fault.clone(),
             ..PlantOptions::default()
         };
-        Ok(sitl::Plant::new(&airframe, options, self.seed)?)
+        Ok(sitl::Plant::new(&airframe, options, seed)?)
     }
+}
+
+#[derive(Args)]
+struct UpArgs {
+    #[command(flatten)]
+    vehicle: VehicleArgs,
+    /// First instance number N: sysid 1+N, ports +10·N.
+    #[arg(long, default_value_t = 0)]
+    instance: u16,
+    /// Vehicles to bring up, instances N, N+1, … (each independent, seed + its index).
+    #[arg(long, default_value_t = 1)]
+    count: u16,
+    /// Simulated seconds per wall second: 1 (real time, for a GCS), N, or max (free-run, CI).
+    #[arg(long, default_value = "1")]
+    speed: Speed,
+    /// Extra MAVLink link for the autopilot(s), repeatable: udpin:, udpout:, tcpin:, tcpout:,
+    /// serial:DEV:BAUD.
+    #[arg(long = "link", value_name = "URL")]
+    links: Vec<String>,
+    /// Autopilot parameter file (one vehicle only: each autopilot owns its file).
+    #[arg(long, value_name = "FILE")]
+    params: Option<PathBuf>,
 }
 
 #[derive(Args)]
@@ -195,6 +227,7 @@ fn main() {
 
 fn run(cli: Cli) -> Result<()> {
     match cli.command {
+        Command::Up(args) => run_up(args),
         Command::Serve(args) => run_serve(args),
         Command::Bench(args) => run_bench(args),
         Command::Scenario(args) => Ok(sitl::scenario::cli::main(&args)?),
@@ -210,6 +243,34 @@ fn stop_flag() -> Result<Arc<AtomicBool>> {
             .context("installing the signal handler")?;
     }
     Ok(stop)
+}
+
+fn run_up(args: UpArgs) -> Result<()> {
+    if args.count == 0 {
+        bail!("--count must be at least 1");
+    }
+    if args.count > 1 && args.params.is_some() {
+        bail!(
+            "--params names one vehicle's file: with --count > 1 run one `sitl up --instance N --params FILE` per vehicle"
+        );
+    }
+    let mut vehicles = Vec::new();
+    for k in 0..args.count {
+        let instance = args
+            .instance
+            .checked_add(k)
+            .context("instance number too large")?;
+        vehicles.push(up::VehicleSpec {
+            instance,
+            plant: args
+                .vehicle
+                .plant_with_seed(args.vehicle.seed.wrapping_add(u64::from(k)))?,
+            links: args.links.clone(),
+            params: args.params.clone(),
+        });
+    }
+    up::run(vehicles, args.speed, stop_flag()?)?;
+    Ok(())
 }
 
 fn run_serve(args: ServeArgs) -> Result<()> {

@@ -1,0 +1,243 @@
+//! `sitl up`: plant and autopilot together, ready for a ground station.
+//!
+//! For each vehicle the plant is served from a thread of this process (the same `serve` loop as
+//! `sitl serve`) and the real `autopilot` binary runs as a child process on its physics link,
+//! so what a GCS meets is exactly what a user of the two programs gets. Stopping (Ctrl-C,
+//! SIGTERM) ends the children with SIGTERM so they flush their files, then the plants.
+
+use std::net::{SocketAddr, UdpSocket};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
+
+use crate::Plant;
+use crate::serve::{LinkStats, Speed, serve};
+
+/// Base ports of instance 0 (DESIGN §5); instance N adds 10·N.
+pub const PHYSICS_PORT: u16 = 9002;
+/// GCS port (QGroundControl, MAVProxy).
+pub const GCS_PORT: u16 = 14550;
+/// API port (pymavlink scripts, MAVSDK).
+pub const API_PORT: u16 = 14540;
+
+/// Why the vehicles could not be brought up or kept up.
+#[derive(Debug, thiserror::Error)]
+pub enum UpError {
+    /// The physics port is taken.
+    #[error(
+        "UDP port {port} (physics link of instance {instance}) is in use: another `sitl up` or \
+         `sitl serve`? Pick a free one with --instance N (ports move by 10·N)"
+    )]
+    PortInUse {
+        /// The port.
+        port: u16,
+        /// The instance that wanted it.
+        instance: u16,
+    },
+    /// The autopilot binary is not where it should be.
+    #[error(
+        "autopilot binary not found at {0}: build the workspace first (`cargo build --release`)"
+    )]
+    NoAutopilot(PathBuf),
+    /// A child died on its own.
+    #[error("the autopilot of instance {instance} exited unexpectedly ({status})")]
+    AutopilotExited {
+        /// Which vehicle.
+        instance: u16,
+        /// How it ended.
+        status: std::process::ExitStatus,
+    },
+    /// Sockets, threads, processes.
+    #[error(transparent)]
+    Io(#[from] std::io::Error),
+}
+
+/// One vehicle to bring up.
+pub struct VehicleSpec {
+    /// Instance number: sysid 1 + N, ports + 10·N.
+    pub instance: u16,
+    /// The plant it flies.
+    pub plant: Plant,
+    /// Extra MAVLink links for its autopilot (besides the two defaults).
+    pub links: Vec<String>,
+    /// Its parameter file.
+    pub params: Option<PathBuf>,
+}
+
+/// A vehicle that is up.
+struct Running {
+    instance: u16,
+    child: Child,
+    server: JoinHandle<std::io::Result<LinkStats>>,
+}
+
+/// Port of `base` for `instance`.
+pub fn port(base: u16, instance: u16) -> Option<u16> {
+    base.checked_add(instance.checked_mul(10)?)
+}
+
+/// Where the autopilot binary sits: next to this executable (the workspace's target dir).
+pub fn autopilot_binary() -> PathBuf {
+    let exe = std::env::current_exe().unwrap_or_default();
+    exe.with_file_name(format!("autopilot{}", std::env::consts::EXE_SUFFIX))
+}
+
+/// The block a user reads to connect.
+pub fn banner(vehicles: &[(u16, String)], speed: Speed) -> String {
+    let mut out = format!(
+        "Kestrel SITL is up: {} vehicle{}, simulation speed {speed}\n",
+        vehicles.len(),
+        if vehicles.len() == 1 { "" } else { "s" }
+    );
+    for (instance, airframe) in vehicles {
+        let n = *instance;
+        let p = |base| port(base, n).unwrap_or(base);
+        out.push_str(&format!(
+            "\n  vehicle {n}: sysid {}, airframe {airframe}, plant on udp 127.0.0.1:{}\n\
+             \x20   QGroundControl / MAVProxy   udp {}   (mavproxy.py --master udp:127.0.0.1:{})\n\
+             \x20   pymavlink / MAVSDK scripts  udp {}   (mavutil.mavlink_connection('udpin:0.0.0.0:{}'))\n",
+            1 + u32::from(n),
+            p(PHYSICS_PORT),
+            p(GCS_PORT),
+            p(GCS_PORT),
+            p(API_PORT),
+            p(API_PORT),
+        ));
+    }
+    out.push_str("\n  On the ground, disarmed, ready to arm. Ctrl-C stops.\n");
+    out
+}
+
+fn start(
+    spec: VehicleSpec,
+    autopilot: &Path,
+    speed: Speed,
+    stop: &Arc<AtomicBool>,
+) -> Result<Running, UpError> {
+    let n = spec.instance;
+    let physics = port(PHYSICS_PORT, n).ok_or(UpError::PortInUse {
+        port: u16::MAX,
+        instance: n,
+    })?;
+    let addr = SocketAddr::from(([127, 0, 0, 1], physics));
+    let socket = UdpSocket::bind(addr).map_err(|e| match e.kind() {
+        std::io::ErrorKind::AddrInUse => UpError::PortInUse {
+            port: physics,
+            instance: n,
+        },
+        _ => UpError::Io(e),
+    })?;
+    let stop_server = stop.clone();
+    let mut plant = spec.plant;
+    let server = std::thread::Builder::new()
+        .name(format!("plant-{n}"))
+        .spawn(move || serve(&mut plant, &socket, speed, &stop_server))?;
+    let mut cmd = Command::new(autopilot);
+    cmd.args(["--sim", &addr.to_string(), "--instance", &n.to_string()]);
+    for link in &spec.links {
+        cmd.args(["--link", link]);
+    }
+    if let Some(params) = &spec.params {
+        cmd.arg("--params").arg(params);
+    }
+    let child = cmd.spawn()?;
+    Ok(Running {
+        instance: n,
+        child,
+        server,
+    })
+}
+
+/// Brings every vehicle up and keeps them up until `stop` is set (or a child dies).
+pub fn run(vehicles: Vec<VehicleSpec>, speed: Speed, stop: Arc<AtomicBool>) -> Result<(), UpError> {
+    let autopilot = autopilot_binary();
+    if !autopilot.exists() {
+        return Err(UpError::NoAutopilot(autopilot));
+    }
+    let names: Vec<(u16, String)> = vehicles
+        .iter()
+        .map(|v| (v.instance, v.plant.airframe().name.clone()))
+        .collect();
+    let mut running = Vec::new();
+    for spec in vehicles {
+        match start(spec, &autopilot, speed, &stop) {
+            Ok(r) => running.push(r),
+            Err(e) => {
+                shut_down(&mut running, &stop);
+                return Err(e);
+            }
+        }
+    }
+    println!("{}", banner(&names, speed));
+    let mut result = Ok(());
+    'watch: while !stop.load(Ordering::Relaxed) {
+        for r in &mut running {
+            if let Some(status) = r.child.try_wait()? {
+                result = Err(UpError::AutopilotExited {
+                    instance: r.instance,
+                    status,
+                });
+                break 'watch;
+            }
+        }
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    shut_down(&mut running, &stop);
+    result
+}
+
+/// SIGTERM to every autopilot (they flush their files), SIGKILL after 3 s, then the plants.
+fn shut_down(running: &mut Vec<Running>, stop: &AtomicBool) {
+    for r in running.iter() {
+        // SAFETY: kill(2) with a pid we own and a valid signal number.
+        unsafe {
+            libc::kill(r.child.id() as libc::pid_t, libc::SIGTERM);
+        }
+    }
+    let deadline = Instant::now() + Duration::from_secs(3);
+    for r in running.iter_mut() {
+        while r.child.try_wait().ok().flatten().is_none() && Instant::now() < deadline {
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        if r.child.try_wait().ok().flatten().is_none() {
+            let _ = r.child.kill();
+        }
+        let _ = r.child.wait();
+    }
+    stop.store(true, Ordering::Relaxed);
+    for r in running.drain(..) {
+        match r.server.join() {
+            Ok(Ok(stats)) => tracing::info!("plant {}: {stats}", r.instance),
+            Ok(Err(e)) => tracing::warn!("plant {}: {e}", r.instance),
+            Err(_) => tracing::warn!("plant {} thread panicked", r.instance),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn ports_follow_the_instance() {
+        assert_eq!(port(PHYSICS_PORT, 0), Some(9002));
+        assert_eq!(port(GCS_PORT, 2), Some(14570));
+        assert_eq!(port(API_PORT, 1), Some(14550));
+        assert_eq!(port(PHYSICS_PORT, 7000), None);
+    }
+
+    #[test]
+    fn banner_says_where_to_connect() {
+        let b = banner(
+            &[(0, "paper-quad".into()), (1, "paper-quad".into())],
+            Speed::Factor(1.0),
+        );
+        assert!(b.contains("2 vehicles"));
+        assert!(b.contains("sysid 2") && b.contains("udp 14560") && b.contains("udp 14550"));
+        assert!(b.contains("mavproxy.py --master udp:127.0.0.1:14550"));
+        assert!(b.contains("udpin:0.0.0.0:14540"));
+    }
+}

@@ -1,0 +1,105 @@
+"""`sitl up` as a user starts it: a vehicle pymavlink sees at once, clean stop, clear errors."""
+
+import os
+import signal
+import socket
+import subprocess
+import time
+
+from pymavlink import mavutil
+
+# Instances far from the defaults so a developer's own `sitl up` does not collide.
+BASE = 5
+
+
+def ports(instance):
+    return 9002 + 10 * instance, 14550 + 10 * instance, 14540 + 10 * instance
+
+
+def start(bin_path, *args):
+    return subprocess.Popen(
+        [str(bin_path("sitl")), "up", *args],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+
+
+def children_alive(pid):
+    out = subprocess.run(["pgrep", "-P", str(pid)], capture_output=True, text=True)
+    return out.stdout.split()
+
+
+def heartbeat_on(port, timeout):
+    m = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}")
+    try:
+        hb = m.wait_heartbeat(timeout=timeout)
+        return m, hb
+    except Exception:
+        m.close()
+        raise
+
+
+def test_vehicle_is_seen_within_two_seconds_and_stops_cleanly(bin_path):
+    _, gcs, api = ports(BASE)
+    # Listen first, then start: the clock runs from the binaries' start.
+    conn = mavutil.mavlink_connection(f"udpin:127.0.0.1:{api}")
+    t0 = time.monotonic()
+    proc = start(bin_path, "--instance", str(BASE))
+    try:
+        hb = conn.wait_heartbeat(timeout=2.0)
+        assert hb is not None, "no heartbeat within 2 s of starting"
+        assert conn.target_system == 1 + BASE
+        assert hb.type == mavutil.mavlink.MAV_TYPE_QUADROTOR
+        assert hb.autopilot == mavutil.mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA
+        assert not (hb.base_mode & mavutil.mavlink.MAV_MODE_FLAG_SAFETY_ARMED), "starts disarmed"
+        assert time.monotonic() - t0 < 2.0
+        # The vehicle rests on the ground.
+        pos = conn.recv_match(type="LOCAL_POSITION_NED", blocking=True, timeout=5)
+        if pos is not None:
+            assert abs(pos.z) < 0.05
+        # The GCS port gets the vehicle too.
+        gcs_conn, _ = heartbeat_on(gcs, 3.0)
+        gcs_conn.close()
+    finally:
+        proc.send_signal(signal.SIGTERM)
+        out, err = proc.communicate(timeout=10)
+        conn.close()
+    assert proc.returncode == 0, err
+    assert f"udp {gcs}" in out and f"udp {api}" in out, out
+    assert "mavproxy.py --master" in out
+    assert children_alive(proc.pid) == [], "autopilot child left behind"
+
+
+def test_two_vehicles_side_by_side(bin_path):
+    # Instances two apart: with DESIGN's numbering the API port of instance N+1 is the GCS
+    # port of instance N (README, "Ports"), so adjacent instances share a port.
+    instances = [BASE + 1, BASE + 3]
+    conns = [mavutil.mavlink_connection(f"udpin:127.0.0.1:{ports(n)[1]}") for n in instances]
+    procs = [start(bin_path, "--instance", str(n), "--speed", "max") for n in instances]
+    try:
+        for n, c in zip(instances, conns):
+            for _ in range(5):
+                c.wait_heartbeat(timeout=5.0)
+                assert c.target_system == 1 + n, "each vehicle on its own port with its own sysid"
+    finally:
+        for p in procs:
+            p.send_signal(signal.SIGINT)
+        results = [p.communicate(timeout=10) for p in procs]
+        for c in conns:
+            c.close()
+    for p, (out, err) in zip(procs, results):
+        assert p.returncode == 0, err
+
+
+def test_port_in_use_names_the_port_and_suggests_instance(bin_path):
+    physics, _, _ = ports(BASE + 3)
+    taken = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    taken.bind(("127.0.0.1", physics))
+    try:
+        proc = start(bin_path, "--instance", str(BASE + 3))
+        out, err = proc.communicate(timeout=10)
+    finally:
+        taken.close()
+    assert proc.returncode != 0
+    assert f"UDP port {physics}" in err and "--instance" in err, err
