@@ -5,8 +5,10 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
-echo "== building release binaries"
-cargo build --release --workspace --bins
+echo "== building release binaries and tests"
+# Binaries and tests in one build: building them apart would compile the dependencies twice
+# (dev-dependencies change the features they are built with).
+cargo build --release --workspace --bins --tests
 
 echo "== Python peers in .venv (pymavlink, MAVProxy, pytest)"
 if [ ! -x .venv/bin/python ]; then
