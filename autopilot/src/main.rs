@@ -571,7 +571,15 @@ async fn tcp_in_link(
     }
 }
 
-fn main() -> Result<()> {
+/// One clear line and exit status 1 for bad input or a failure, whatever RUST_BACKTRACE says.
+fn main() {
+    if let Err(e) = run() {
+        eprintln!("autopilot: {e:#}");
+        std::process::exit(1);
+    }
+}
+
+fn run() -> Result<()> {
     tracing_subscriber::fmt()
         .with_env_filter(
             tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info".into()),
