@@ -592,3 +592,33 @@ fn timesync_data_streams_pid_tuning_and_pilot_overrides() {
     assert!(texts(&seen).iter().any(|(_, t)| t.contains("throttle")));
     assert!(!b.s.vehicle().is_armed());
 }
+
+#[test]
+fn mavlink1_frames_are_accepted_and_answered_in_mavlink2() {
+    let mut b = Bench::new(vec![link(Carrier::Datagram, false)]);
+    b.run(0.1);
+    b.take();
+    let mut v1 = Vec::new();
+    mavlink::write_v1_msg(
+        &mut v1,
+        mavlink::MavHeader {
+            system_id: 255,
+            component_id: 190,
+            sequence: 3,
+        },
+        &MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
+            command: MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
+            param1: 0.0,
+            target_system: 1,
+            target_component: 1,
+            ..Default::default()
+        }),
+    )
+    .unwrap();
+    assert_eq!(v1[0], 0xFE);
+    b.s.handle(Micros(b.now), 0, &v1);
+    let out = b.s.poll(Micros(b.now + 1));
+    assert!(out.iter().all(|o| o.bytes[0] == 0xFD));
+    b.collect(out);
+    assert_eq!(acks(&b.take()), vec![(400, MavResult::MAV_RESULT_ACCEPTED)]);
+}
