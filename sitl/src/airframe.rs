@@ -19,7 +19,7 @@ pub const DEFAULT_AIRFRAME_TOML: &str = include_str!("../../airframes/paper-quad
 #[derive(Debug, thiserror::Error)]
 pub enum AirframeError {
     /// The file could not be read.
-    #[error("{file}: cannot read airframe: {source}")]
+    #[error("{file}: cannot read airframe")]
     Io {
         /// The file.
         file: PathBuf,

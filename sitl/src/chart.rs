@@ -44,28 +44,60 @@ const TOP: f64 = 50.0;
 const GAP: f64 = 70.0;
 const COLOURS: [&str; 5] = ["#1f5fbf", "#d62728", "#2ca02c", "#e07b00", "#6a3d9a"];
 
-/// Escapes text for SVG.
-fn escape(text: &str) -> String {
-    text.replace('&', "&amp;")
-        .replace('<', "&lt;")
-        .replace('>', "&gt;")
-}
-
-/// A "nice" tick step giving about five ticks over `span`.
-fn tick_step(span: f64) -> f64 {
-    let raw = span / 5.0;
-    let mag = 10f64.powf(raw.log10().floor());
-    let norm = raw / mag;
-    let nice = if norm < 1.5 {
+/// A tick spacing of 1, 2 or 5 × 10^k giving about `count` intervals over `span`.
+pub fn tick_step(span: f64, count: f64) -> f64 {
+    let raw = span / count;
+    let magnitude = 10f64.powf(raw.log10().floor());
+    let mantissa = raw / magnitude;
+    let nice = if mantissa < 1.5 {
         1.0
-    } else if norm < 3.5 {
+    } else if mantissa < 3.5 {
         2.0
-    } else if norm < 7.5 {
+    } else if mantissa < 7.5 {
         5.0
     } else {
         10.0
     };
-    nice * mag
+    nice * magnitude
+}
+
+/// Tick positions: multiples of the step within `[lo, hi]`.
+pub fn ticks(lo: f64, hi: f64, count: f64) -> (f64, Vec<f64>) {
+    let step = tick_step(hi - lo, count);
+    let first = (lo / step).ceil() as i64;
+    let last = (hi / step).floor() as i64;
+    (step, (first..=last).map(|k| k as f64 * step).collect())
+}
+
+/// A tick label with as many decimals as the step needs (and no "-0").
+pub fn tick_label(value: f64, step: f64) -> String {
+    let decimals = (-step.log10().floor()).max(0.0) as usize;
+    let text = format!("{value:.decimals$}");
+    if text
+        .trim_start_matches('-')
+        .chars()
+        .all(|c| c == '0' || c == '.')
+    {
+        text.trim_start_matches('-').to_string()
+    } else {
+        text
+    }
+}
+
+/// `text` with the XML special characters escaped, for attributes and text nodes.
+pub fn escape(text: &str) -> String {
+    let mut out = String::with_capacity(text.len());
+    for c in text.chars() {
+        match c {
+            '&' => out.push_str("&amp;"),
+            '<' => out.push_str("&lt;"),
+            '>' => out.push_str("&gt;"),
+            '"' => out.push_str("&quot;"),
+            '\'' => out.push_str("&apos;"),
+            c => out.push(c),
+        }
+    }
+    out
 }
 
 fn bounds(values: impl Iterator<Item = f64>) -> (f64, f64) {
@@ -124,10 +156,9 @@ fn draw_panel(out: &mut String, panel: &Panel, top: f64) {
         r##"<rect x="{LEFT}" y="{top}" width="{plot_w}" height="{PANEL_H}" fill="none" stroke="#444"/>"##
     );
     for (lo, hi, is_x) in [(x0, x1, true), (y0, y1, false)] {
-        let step = tick_step(hi - lo);
-        let mut v = (lo / step).ceil() * step;
-        while v <= hi {
-            let label = format!("{}", (v / step).round() * step);
+        let (step, positions) = ticks(lo, hi, 5.0);
+        for v in positions {
+            let label = tick_label(v, step);
             if is_x {
                 let x = sx(v);
                 let _ = writeln!(
@@ -147,7 +178,6 @@ fn draw_panel(out: &mut String, panel: &Panel, top: f64) {
                     y + 4.0
                 );
             }
-            v += step;
         }
     }
     let _ = writeln!(
@@ -233,7 +263,25 @@ mod tests {
             s.contains(">1200<") && s.contains(">1800<"),
             "x ticks at nice values"
         );
-        assert_eq!(tick_step(900.0), 200.0);
-        assert_eq!(tick_step(0.8), 0.2);
+    }
+
+    #[test]
+    fn tick_steps_are_round_numbers() {
+        assert_eq!(tick_step(12.0, 5.0), 2.0);
+        assert_eq!(tick_step(2.0, 10.0), 0.2);
+        assert_eq!(tick_step(0.03, 5.0), 0.005);
+        let (step, t) = ticks(-1.1, 11.2, 5.0);
+        assert_eq!(step, 2.0);
+        assert_eq!(t, [0.0, 2.0, 4.0, 6.0, 8.0, 10.0]);
+        assert_eq!(tick_label(0.30000000000000004, 0.1), "0.3");
+        assert_eq!(tick_label(-0.0, 0.5), "0.0");
+    }
+
+    #[test]
+    fn escape_makes_text_safe_for_xml() {
+        assert_eq!(
+            escape(r#"a<b & "c">'"#),
+            "a&lt;b &amp; &quot;c&quot;&gt;&apos;"
+        );
     }
 }

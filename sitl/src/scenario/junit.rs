@@ -6,8 +6,8 @@
 use std::fmt::Write as _;
 
 use super::expect::Check;
-use super::plot::escape;
 use super::suite::Case;
+use crate::chart::escape;
 
 /// The JUnit XML document for `cases`, as suite `suite`.
 pub fn junit(suite: &str, cases: &[Case]) -> String {

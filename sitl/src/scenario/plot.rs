@@ -6,6 +6,7 @@
 use std::fmt::Write as _;
 
 use super::trajectory::{Sample, Trajectory};
+use crate::chart::{escape, tick_label, tick_step, ticks};
 
 const WIDTH: f64 = 900.0;
 const PANEL_HEIGHT: f64 = 190.0;
@@ -84,46 +85,6 @@ fn panels(show_estimate: bool) -> Vec<Panel> {
             ],
         },
     ]
-}
-
-/// A tick spacing of 1, 2 or 5 × 10^k giving about `count` intervals over `span`.
-fn tick_step(span: f64, count: f64) -> f64 {
-    let raw = span / count;
-    let magnitude = 10f64.powf(raw.log10().floor());
-    let mantissa = raw / magnitude;
-    let nice = if mantissa < 1.5 {
-        1.0
-    } else if mantissa < 3.5 {
-        2.0
-    } else if mantissa < 7.5 {
-        5.0
-    } else {
-        10.0
-    };
-    nice * magnitude
-}
-
-/// Tick positions: multiples of the step within `[lo, hi]`.
-fn ticks(lo: f64, hi: f64, count: f64) -> (f64, Vec<f64>) {
-    let step = tick_step(hi - lo, count);
-    let first = (lo / step).ceil() as i64;
-    let last = (hi / step).floor() as i64;
-    (step, (first..=last).map(|k| k as f64 * step).collect())
-}
-
-/// A tick label with as many decimals as the step needs (and no "-0").
-fn tick_label(value: f64, step: f64) -> String {
-    let decimals = (-step.log10().floor()).max(0.0) as usize;
-    let text = format!("{value:.decimals$}");
-    if text
-        .trim_start_matches('-')
-        .chars()
-        .all(|c| c == '0' || c == '.')
-    {
-        text.trim_start_matches('-').to_string()
-    } else {
-        text
-    }
 }
 
 /// The value range of a panel, padded so that lines do not touch the frame.
@@ -249,47 +210,6 @@ fn draw_panel(w: &mut String, run: &Trajectory, panel: &Panel, top: f64, t_end: 
             s.colour,
             s.dash,
             points.join(" ")
-        );
-    }
-}
-
-/// `text` with the XML special characters escaped, for attributes and text nodes.
-pub fn escape(text: &str) -> String {
-    let mut out = String::with_capacity(text.len());
-    for c in text.chars() {
-        match c {
-            '&' => out.push_str("&amp;"),
-            '<' => out.push_str("&lt;"),
-            '>' => out.push_str("&gt;"),
-            '"' => out.push_str("&quot;"),
-            '\'' => out.push_str("&apos;"),
-            c => out.push(c),
-        }
-    }
-    out
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn tick_steps_are_round_numbers() {
-        assert_eq!(tick_step(12.0, 5.0), 2.0);
-        assert_eq!(tick_step(2.0, 10.0), 0.2);
-        assert_eq!(tick_step(0.03, 5.0), 0.005);
-        let (step, t) = ticks(-1.1, 11.2, 5.0);
-        assert_eq!(step, 2.0);
-        assert_eq!(t, [0.0, 2.0, 4.0, 6.0, 8.0, 10.0]);
-        assert_eq!(tick_label(0.30000000000000004, 0.1), "0.3");
-        assert_eq!(tick_label(-0.0, 0.5), "0.0");
-    }
-
-    #[test]
-    fn escape_makes_text_safe_for_xml() {
-        assert_eq!(
-            escape(r#"a<b & "c">'"#),
-            "a&lt;b &amp; &quot;c&quot;&gt;&apos;"
         );
     }
 }
