@@ -101,18 +101,34 @@ struct Channel {
     model: NoiseModel,
     bias: Vector3<f64>,
     rng: ChaCha8Rng,
+    /// Time not yet taken into the bias walk, s.
+    walk_pending: f64,
 }
+
+/// The bias walks in steps of this much time: a bias that moves every 10 ms is
+/// indistinguishable from one that moves every sample, and costs a tenth of the draws.
+const WALK_STEP_S: f64 = 0.01;
 
 impl Channel {
     fn new(model: NoiseModel, seed: u64, stream: u64) -> Self {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         rng.set_stream(stream);
         let bias = gaussian3(&mut rng) * model.bias;
-        Channel { model, bias, rng }
+        Channel {
+            model,
+            bias,
+            rng,
+            walk_pending: 0.0,
+        }
     }
 
     fn measure(&mut self, truth: Vector3<f64>, dt: f64) -> Vector3<f64> {
-        self.bias += gaussian3(&mut self.rng) * (self.model.bias_walk * dt.sqrt());
+        self.walk_pending += dt;
+        if self.walk_pending >= WALK_STEP_S {
+            let step = self.model.bias_walk * self.walk_pending.sqrt();
+            self.bias += gaussian3(&mut self.rng) * step;
+            self.walk_pending = 0.0;
+        }
         truth + self.bias + gaussian3(&mut self.rng) * self.model.noise
     }
 }
