@@ -323,6 +323,15 @@ fn run_bench(args: BenchArgs) -> Result<()> {
         plant.physics_rate_hz,
         plant.us_per_frame
     );
+    eprintln!(
+        "closed loop: {} s hover in ALT_HOLD, noisy IMU and estimator, 8 m/s wind, moderate turbulence",
+        args.seconds
+    );
+    let closed = throughput::measure_closed_loop(args.seconds).map_err(anyhow::Error::msg)?;
+    println!(
+        "closed  {:>7.0}x real time (wall)   {:>7.0}x per CPU second   (plant + autopilot core + metrics, in process)",
+        closed.real_time_factor, closed.real_time_factor_cpu
+    );
     eprintln!("link: {} lockstep frames over loopback UDP", args.frames);
     let link = throughput::measure_link(args.frames, plant.us_per_frame)?;
     println!(
@@ -330,7 +339,7 @@ fn run_bench(args: BenchArgs) -> Result<()> {
         link.rtt_p50_us, link.rtt_p99_us, link.rtt_mean_us, link.link_overhead_us
     );
     if let Some(path) = args.json {
-        let json = serde_json::json!({ "plant": plant, "link": link });
+        let json = serde_json::json!({ "plant": plant, "closed_loop": closed, "link": link });
         std::fs::write(&path, serde_json::to_string_pretty(&json)?)
             .with_context(|| format!("writing {}", path.display()))?;
     }

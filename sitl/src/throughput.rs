@@ -106,6 +106,47 @@ fn thread_cpu_seconds() -> f64 {
     ts.tv_sec as f64 + ts.tv_nsec as f64 * 1e-9
 }
 
+/// Closed-loop figures: plant and autopilot core in one process (the scenario runner).
+#[derive(Debug, Clone, Serialize)]
+pub struct ClosedLoopFigures {
+    /// Simulated seconds run.
+    pub simulated_s: f64,
+    /// Simulated seconds per wall second.
+    pub real_time_factor: f64,
+    /// Simulated seconds per CPU second of this thread.
+    pub real_time_factor_cpu: f64,
+}
+
+/// The closed-loop benchmark: hover in ALT_HOLD with noisy sensors, the estimator in the loop,
+/// 8 m/s wind with moderate turbulence, 400 Hz control, 1.2 kHz physics; metrics and the
+/// trajectory recorded as `sitl scenario` does.
+pub fn closed_loop_scenario(seconds: f64) -> String {
+    format!(
+        "description = \"closed-loop benchmark\"\nseed = 1\nduration_s = {seconds}\nmode = \"alt_hold\"\n\
+         [plant.initial]\nposition_ned = [0.0, 0.0, -10.0]\nmotors_at_hover = true\n\
+         [plant.wind]\nspeed = 8.0\nfrom_deg = 270.0\nturbulence = \"moderate\"\n\
+         [controller]\nattitude = \"estimator\"\n"
+    )
+}
+
+/// Runs [`closed_loop_scenario`] once on this thread.
+pub fn measure_closed_loop(seconds: f64) -> Result<ClosedLoopFigures, String> {
+    let text = closed_loop_scenario(seconds);
+    let scenario = crate::scenario::schema::Scenario::parse(std::path::Path::new("bench"), &text)
+        .map_err(|e| e.to_string())?;
+    let start = Instant::now();
+    let cpu_start = thread_cpu_seconds();
+    let outcome = crate::scenario::runner::run(&scenario, 1).map_err(|e| e.to_string())?;
+    let cpu = thread_cpu_seconds() - cpu_start;
+    let wall = start.elapsed().as_secs_f64();
+    std::hint::black_box(outcome);
+    Ok(ClosedLoopFigures {
+        simulated_s: seconds,
+        real_time_factor: seconds / wall,
+        real_time_factor_cpu: seconds / cpu,
+    })
+}
+
 /// Link round-trip figures.
 #[derive(Debug, Clone, Serialize)]
 pub struct LinkFigures {
