@@ -6,7 +6,7 @@
 //! the true attitude (EST_TRUTH), so the figures compare with the physical bounds.
 
 use autopilot::design::{self, AxisGains};
-use autopilot::{AttitudeTarget, Micros, Mode, Params, PilotInput, SensorInputs, Truth, Vehicle};
+use autopilot::{AttitudeTarget, Micros, Mode, Params, PilotInput, SensorInputs, Vehicle};
 use nalgebra::UnitQuaternion;
 use sitl::environment::{Disturbance, Gust, Turbulence, WindConfig};
 use sitl::{Airframe, InitialState, Plant, PlantOptions};
@@ -87,20 +87,7 @@ impl Rig {
     }
 
     fn sensors(&self) -> SensorInputs {
-        let s = self.plant.sensors();
-        let st = self.plant.state();
-        SensorInputs {
-            gyro: s.gyro,
-            accel: s.accel,
-            mag: s.mag,
-            baro_pressure_pa: s.baro.map(|b| b.pressure),
-            truth: Some(Truth {
-                attitude: st.unit_attitude(),
-                rates: st.rates,
-                position_ned: st.position,
-                velocity_ned: st.velocity,
-            }),
-        }
+        sitl::scenario::runner::sensor_inputs(&self.plant)
     }
 
     /// One control frame; `target` (if any) is sent as a GUIDED attitude target first.
