@@ -102,6 +102,7 @@ struct BenchModel {
 #[derive(Debug, Clone)]
 pub struct Model {
     mass: f64,
+    inv_mass: f64,
     gravity: f64,
     inertia: Vector3<f64>,
     inertia_inv: Vector3<f64>,
@@ -138,6 +139,7 @@ impl Model {
         });
         Model {
             mass: airframe.mass,
+            inv_mass: 1.0 / airframe.mass,
             gravity: airframe.gravity,
             inertia,
             inertia_inv: inertia.map(|x| 1.0 / x),
@@ -252,7 +254,7 @@ impl Model {
             -self.drag.y * air[1].abs() * air[1],
             -self.drag.z * air[2].abs() * air[2] - w[0],
         ];
-        let inv_m = 1.0 / self.mass;
+        let inv_m = self.inv_mass;
         // eq. (8), (11): gravity plus the body force turned into NED, plus external force.
         let velocity = Vector3::new(
             (r[0][0] * f[0] + r[0][1] * f[1] + r[0][2] * f[2] + u.force.x) * inv_m,
@@ -319,7 +321,7 @@ impl Model {
         let k3 = self.derivative(&s.advanced(&k2, h / 2.0), u);
         let k4 = self.derivative(&s.advanced(&k3, h), u);
         let mut next = *s;
-        let sixth = h / 6.0;
+        let sixth = h * (1.0 / 6.0);
         next.position += (k1.position + 2.0 * (k2.position + k3.position) + k4.position) * sixth;
         next.velocity += (k1.velocity + 2.0 * (k2.velocity + k3.velocity) + k4.velocity) * sixth;
         next.attitude += (k1.attitude + (k2.attitude + k3.attitude) * 2.0 + k4.attitude) * sixth;

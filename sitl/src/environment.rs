@@ -82,8 +82,47 @@ struct Dryden {
     /// (z, ż) of the second-order filters for v and w.
     v: [f64; 2],
     w: [f64; 2],
-    /// Scales at the height they were last computed for (powf is the costly part).
-    scales: Option<(f64, (f64, f64, f64, f64))>,
+    /// Filter coefficients with the height and step they were computed for (exp, powf and
+    /// sqrt are the costly part; the scales vary slowly with height).
+    cached: Option<(f64, f64, Coefficients)>,
+}
+
+/// Discrete coefficients of the three forming filters for one height, airspeed and step.
+#[derive(Debug, Clone, Copy)]
+struct Coefficients {
+    /// u: x ← a·x + gain·n (exact discretisation of the first-order filter).
+    a: f64,
+    u_gain: f64,
+    v: SecondOrder,
+    w: SecondOrder,
+}
+
+/// One Euler-Maruyama step of `σ√T (1 + √3 T s)/(1 + T s)²` (dt ≪ T, so first order is ample).
+#[derive(Debug, Clone, Copy)]
+struct SecondOrder {
+    /// σ√T/√dt: unit white noise sampled at dt.
+    white_gain: f64,
+    two_t: f64,
+    inv_t2: f64,
+    sqrt3_t: f64,
+}
+
+impl SecondOrder {
+    fn new(sigma: f64, t: f64, dt: f64) -> Self {
+        SecondOrder {
+            white_gain: sigma * t.sqrt() / dt.sqrt(),
+            two_t: 2.0 * t,
+            inv_t2: 1.0 / (t * t),
+            sqrt3_t: 3f64.sqrt() * t,
+        }
+    }
+
+    fn step(&self, x: &mut [f64; 2], dt: f64, n: f64) -> f64 {
+        let z_ddot = (self.white_gain * n - x[0] - self.two_t * x[1]) * self.inv_t2;
+        x[0] += dt * x[1];
+        x[1] += dt * z_ddot;
+        x[0] + self.sqrt3_t * x[1]
+    }
 }
 
 impl Dryden {
@@ -92,39 +131,40 @@ impl Dryden {
             u: 0.0,
             v: [0.0; 2],
             w: [0.0; 2],
-            scales: None,
+            cached: None,
         }
+    }
+
+    fn coefficients(&mut self, dt: f64, v_air: f64, h: f64, w20: f64) -> Coefficients {
+        // Refresh when the height moved by more than 10 cm or the step changed.
+        if let Some((at, step, c)) = self.cached {
+            if (at - h).abs() < 0.1 && step == dt {
+                return c;
+            }
+        }
+        let (sigma_uv, sigma_w, l_uv, l_w) = low_altitude_scales(h, w20);
+        let v_air = v_air.max(1.0); // frozen-field model: a hovering vehicle still sees the field pass
+        let (t_u, t_w) = (l_uv / v_air, l_w / v_air);
+        let a = (-dt / t_u).exp();
+        let c = Coefficients {
+            a,
+            u_gain: sigma_uv * (1.0 - a * a).sqrt(),
+            v: SecondOrder::new(sigma_uv, t_u, dt),
+            w: SecondOrder::new(sigma_w, t_w, dt),
+        };
+        self.cached = Some((h, dt, c));
+        c
     }
 
     /// Advances by `dt` at airspeed `v_air` and height `h` above ground; returns (u, v, w), m/s.
     fn step(&mut self, rng: &mut ChaCha8Rng, dt: f64, v_air: f64, h: f64, w20: f64) -> [f64; 3] {
-        // Refresh the scales when the height moved by more than 10 cm: they vary slowly with it.
-        let (sigma_uv, sigma_w, l_uv, l_w) = match self.scales {
-            Some((at, scales)) if (at - h).abs() < 0.1 => scales,
-            _ => {
-                let scales = low_altitude_scales(h, w20);
-                self.scales = Some((h, scales));
-                scales
-            }
-        };
-        let v_air = v_air.max(1.0); // frozen-field model: a hovering vehicle still sees the field pass
-        let (t_u, t_w) = (l_uv / v_air, l_w / v_air);
-        let a = (-dt / t_u).exp();
+        let c = self.coefficients(dt, v_air, h, w20);
         let n: [f64; 3] = std::array::from_fn(|_| rng.sample(StandardNormal));
-        self.u = a * self.u + sigma_uv * (1.0 - a * a).sqrt() * n[0];
-        let v = second_order(&mut self.v, sigma_uv, t_u, dt, n[1]);
-        let w = second_order(&mut self.w, sigma_w, t_w, dt, n[2]);
+        self.u = c.a * self.u + c.u_gain * n[0];
+        let v = c.v.step(&mut self.v, dt, n[1]);
+        let w = c.w.step(&mut self.w, dt, n[2]);
         [self.u, v, w]
     }
-}
-
-/// One Euler-Maruyama step of `σ√T (1 + √3 T s)/(1 + T s)²` (dt ≪ T, so first order is ample).
-fn second_order(x: &mut [f64; 2], sigma: f64, t: f64, dt: f64, n: f64) -> f64 {
-    let white = sigma * t.sqrt() * n / dt.sqrt();
-    let z_ddot = (white - x[0] - 2.0 * t * x[1]) / (t * t);
-    x[0] += dt * x[1];
-    x[1] += dt * z_ddot;
-    x[0] + 3f64.sqrt() * t * x[1]
 }
 
 /// MIL-HDBK-1797 low-altitude intensities and scale lengths, SI (the model is in feet).
