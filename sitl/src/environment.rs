@@ -137,10 +137,11 @@ impl Dryden {
 
     fn coefficients(&mut self, dt: f64, v_air: f64, h: f64, w20: f64) -> Coefficients {
         // Refresh when the height moved by more than 10 cm or the step changed.
-        if let Some((at, step, c)) = self.cached {
-            if (at - h).abs() < 0.1 && step == dt {
-                return c;
-            }
+        if let Some((at, step, c)) = self.cached
+            && (at - h).abs() < 0.1
+            && step == dt
+        {
+            return c;
         }
         let (sigma_uv, sigma_w, l_uv, l_w) = low_altitude_scales(h, w20);
         let v_air = v_air.max(1.0); // frozen-field model: a hovering vehicle still sees the field pass
