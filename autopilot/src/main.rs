@@ -36,7 +36,7 @@ struct Cli {
     #[arg(long, value_name = "HOST:PORT")]
     sim: Option<String>,
     /// A MAVLink link; repeat for more [default: udpout:127.0.0.1:14550+10N and
-    /// udpout:127.0.0.1:14540+10N].
+    /// udpout:127.0.0.1:14540+N].
     #[arg(long = "link", value_name = "URL")]
     links: Vec<String>,
     /// Instance number N: sysid 1+N, ports +10N.
@@ -599,7 +599,8 @@ fn run() -> Result<()> {
     let urls = if cli.links.is_empty() {
         vec![
             format!("udpout:127.0.0.1:{}", 14550 + 10 * n),
-            format!("udpout:127.0.0.1:{}", 14540 + 10 * n),
+            // API port 14540 + N (as PX4): 14540 + 10N would be instance N-1's GCS port.
+            format!("udpout:127.0.0.1:{}", 14540 + n),
         ]
     } else {
         cli.links.clone()

@@ -24,8 +24,8 @@ enum Command {
     /// Bring up plant and autopilot together: a simulated quad a ground station connects to.
     ///
     /// Per vehicle: the plant on UDP 9002+10N (in this process) and the autopilot binary on it,
-    /// sending MAVLink to UDP 14550+10N (QGroundControl, MAVProxy) and 14540+10N (pymavlink,
-    /// MAVSDK). The vehicle starts on the ground, disarmed. Ctrl-C or SIGTERM stops everything.
+    /// sending MAVLink to UDP 14550+10N (QGroundControl, MAVProxy) and 14540+N (pymavlink,
+    /// MAVSDK), N from 0 to 9. The vehicle starts on the ground, disarmed. Ctrl-C or SIGTERM stops everything.
     Up(UpArgs),
     /// Serve the plant to an autopilot over ArduPilot's JSON SITL link (UDP 9002 + 10·instance).
     ///

@@ -16,12 +16,15 @@ use std::time::{Duration, Instant};
 use crate::Plant;
 use crate::serve::{LinkStats, Speed, serve};
 
-/// Base ports of instance 0 (DESIGN §5); instance N adds 10·N.
+/// Physics port of instance 0; instance N adds 10·N.
 pub const PHYSICS_PORT: u16 = 9002;
-/// GCS port (QGroundControl, MAVProxy).
+/// GCS port of instance 0 (QGroundControl, MAVProxy); instance N adds 10·N.
 pub const GCS_PORT: u16 = 14550;
-/// API port (pymavlink scripts, MAVSDK).
+/// API port of instance 0 (pymavlink scripts, MAVSDK); instance N adds N, as in PX4 (adding
+/// 10·N would land on instance N−1's GCS port).
 pub const API_PORT: u16 = 14540;
+/// Instances 0..MAX_INSTANCES keep their API ports below the GCS ports.
+pub const MAX_INSTANCES: u16 = 10;
 
 /// Why the vehicles could not be brought up or kept up.
 #[derive(Debug, thiserror::Error)]
@@ -42,6 +45,9 @@ pub enum UpError {
         "autopilot binary not found at {0}: build the workspace first (`cargo build --release`)"
     )]
     NoAutopilot(PathBuf),
+    /// An instance whose API port would collide with a GCS port.
+    #[error("instance {0} is out of range: instances 0 to 9 have their own ports")]
+    InstanceRange(u16),
     /// A child died on its own.
     #[error("the autopilot of instance {instance} exited unexpectedly ({status})")]
     AutopilotExited {
@@ -74,9 +80,14 @@ struct Running {
     server: JoinHandle<std::io::Result<LinkStats>>,
 }
 
-/// Port of `base` for `instance`.
+/// Port of `base` (physics or GCS) for `instance`: base + 10·N.
 pub fn port(base: u16, instance: u16) -> Option<u16> {
     base.checked_add(instance.checked_mul(10)?)
+}
+
+/// API port for `instance`: 14540 + N.
+pub fn api_port(instance: u16) -> u16 {
+    API_PORT + instance
 }
 
 /// Where the autopilot binary sits: next to this executable (the workspace's target dir).
@@ -103,8 +114,8 @@ pub fn banner(vehicles: &[(u16, String)], speed: Speed) -> String {
             p(PHYSICS_PORT),
             p(GCS_PORT),
             p(GCS_PORT),
-            p(API_PORT),
-            p(API_PORT),
+            api_port(n),
+            api_port(n),
         ));
     }
     out.push_str("\n  On the ground, disarmed, ready to arm. Ctrl-C stops.\n");
@@ -153,6 +164,9 @@ fn start(
 
 /// Brings every vehicle up and keeps them up until `stop` is set (or a child dies).
 pub fn run(vehicles: Vec<VehicleSpec>, speed: Speed, stop: Arc<AtomicBool>) -> Result<(), UpError> {
+    if let Some(v) = vehicles.iter().find(|v| v.instance >= MAX_INSTANCES) {
+        return Err(UpError::InstanceRange(v.instance));
+    }
     let autopilot = autopilot_binary();
     if !autopilot.exists() {
         return Err(UpError::NoAutopilot(autopilot));
@@ -225,7 +239,7 @@ mod tests {
     fn ports_follow_the_instance() {
         assert_eq!(port(PHYSICS_PORT, 0), Some(9002));
         assert_eq!(port(GCS_PORT, 2), Some(14570));
-        assert_eq!(port(API_PORT, 1), Some(14550));
+        assert_eq!(api_port(1), 14541, "not 14550, instance 0's GCS port");
         assert_eq!(port(PHYSICS_PORT, 7000), None);
     }
 
@@ -236,7 +250,7 @@ mod tests {
             Speed::Factor(1.0),
         );
         assert!(b.contains("2 vehicles"));
-        assert!(b.contains("sysid 2") && b.contains("udp 14560") && b.contains("udp 14550"));
+        assert!(b.contains("sysid 2") && b.contains("udp 14560") && b.contains("udp 14541"));
         assert!(b.contains("mavproxy.py --master udp:127.0.0.1:14550"));
         assert!(b.contains("udpin:0.0.0.0:14540"));
     }

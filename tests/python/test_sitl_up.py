@@ -13,7 +13,7 @@ BASE = 5
 
 
 def ports(instance):
-    return 9002 + 10 * instance, 14550 + 10 * instance, 14540 + 10 * instance
+    return 9002 + 10 * instance, 14550 + 10 * instance, 14540 + instance
 
 
 def start(bin_path, *args):
@@ -71,25 +71,29 @@ def test_vehicle_is_seen_within_two_seconds_and_stops_cleanly(bin_path):
     assert children_alive(proc.pid) == [], "autopilot child left behind"
 
 
-def test_two_vehicles_side_by_side(bin_path):
-    # Instances two apart: with DESIGN's numbering the API port of instance N+1 is the GCS
-    # port of instance N (README, "Ports"), so adjacent instances share a port.
-    instances = [BASE + 1, BASE + 3]
-    conns = [mavutil.mavlink_connection(f"udpin:127.0.0.1:{ports(n)[1]}") for n in instances]
-    procs = [start(bin_path, "--instance", str(n), "--speed", "max") for n in instances]
+def test_two_vehicles_in_one_command_without_crosstalk(bin_path):
+    first = BASE + 1
+    instances = [first, first + 1]
+    # Every MAVLink port of both vehicles: each must carry its own vehicle only.
+    conns = [
+        (n, mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}"))
+        for n in instances
+        for port in ports(n)[1:]
+    ]
+    proc = start(bin_path, "--instance", str(first), "--count", "2", "--speed", "max")
     try:
-        for n, c in zip(instances, conns):
+        for n, c in conns:
             for _ in range(5):
-                c.wait_heartbeat(timeout=5.0)
-                assert c.target_system == 1 + n, "each vehicle on its own port with its own sysid"
+                assert c.wait_heartbeat(timeout=5.0) is not None
+                assert c.target_system == 1 + n, "each vehicle on its own ports with its own sysid"
     finally:
-        for p in procs:
-            p.send_signal(signal.SIGINT)
-        results = [p.communicate(timeout=10) for p in procs]
-        for c in conns:
+        proc.send_signal(signal.SIGINT)
+        out, err = proc.communicate(timeout=10)
+        for _, c in conns:
             c.close()
-    for p, (out, err) in zip(procs, results):
-        assert p.returncode == 0, err
+    assert proc.returncode == 0, err
+    assert "2 vehicles" in out
+    assert children_alive(proc.pid) == []
 
 
 def test_port_in_use_names_the_port_and_suggests_instance(bin_path):
