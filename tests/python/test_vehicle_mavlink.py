@@ -477,6 +477,7 @@ def test_garbage_flood_while_flying(vehicle):
     rng = random.Random(4)
     good = m.mav.heartbeat_encode(6, 8, 0, 0, 0).pack(m.mav)
     sent = 0
+    start = wait_for(m, "ATTITUDE")
     t0 = time.time()
     rolls = []
     while sent < 100_000:
@@ -497,10 +498,13 @@ def test_garbage_flood_while_flying(vehicle):
         attitude_target(m, 0, 0.6)
         while (a := m.recv_match(type="ATTITUDE", blocking=False)) is not None:
             rolls.append(abs(math.degrees(a.roll)))
-    print(f"\n100000 garbage datagrams in {time.time() - t0:.1f} s")
-    # Still answering, still flying level on its 400 Hz loop (vehicle time).
-    p = read_param(m, "SCHED_LOOP_RATE", timeout=5)
-    assert p is not None and p.param_value == 400
+    end = wait_for(m, "ATTITUDE")
+    wall = time.time() - t0
+    print(f"\n100000 garbage datagrams in {wall:.1f} s")
+    # The control loop kept its pace through the flood: at --speed 1 the plant paces vehicle
+    # time to the wall clock, so a starved loop would fall behind it.
+    flown = (end.time_boot_ms - start.time_boot_ms) / 1000.0
+    assert flown >= 0.9 * wall, f"vehicle time {flown:.2f} s over {wall:.2f} s of flood"
     hb = wait_for(m, "HEARTBEAT", lambda h: h.get_srcSystem() == 1)
     assert hb.base_mode & 128
     a1 = wait_for(m, "ATTITUDE")
