@@ -2,6 +2,7 @@
 
 import os
 import pathlib
+import socket
 
 import pytest
 
@@ -21,3 +22,10 @@ def _bin_path(name: str) -> pathlib.Path:
 def bin_path():
     """The function `bin_path(name)` -> pathlib.Path of a built binary."""
     return _bin_path
+
+
+def free_udp_port() -> int:
+    """A UDP port on 127.0.0.1 that nothing holds right now (for a binary to bind next)."""
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]

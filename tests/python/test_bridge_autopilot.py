@@ -2,20 +2,13 @@
 ground station behind the bridge sees the vehicle, downloads every parameter, changes mode,
 arms, and its ACKs come back through the bridge."""
 
-import socket
 import subprocess
 import time
 
 import pytest
 from pymavlink import mavutil
 
-
-def free_udp_port() -> int:
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
-    return port
+from conftest import free_udp_port
 
 
 @pytest.fixture

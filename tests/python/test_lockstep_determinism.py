@@ -9,13 +9,7 @@ import time
 
 from pymavlink import mavutil
 
-
-def free_udp_port():
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
-    return port
+from conftest import free_udp_port
 
 
 def wait_bound(port, timeout=10.0):

@@ -18,15 +18,9 @@ import pytest
 
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil  # noqa: E402  (MAVLINK20 must be set first)
+from conftest import free_udp_port  # noqa: E402
 
 GCS_SYSID = 255
-
-
-def free_udp_port() -> int:
-    """A UDP port nobody uses right now on loopback."""
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 class Vehicle:
