@@ -334,7 +334,11 @@ impl ControlLoop {
             if let Err(e) = self.sim.send_to(&packet[..n], self.sim_addr) {
                 tracing::debug!("physics link send: {e}");
             }
-            let reply = match self.sim.recv_from(&mut buf) {
+            let reply = match physics_link::socket::recv_from(
+                &self.sim,
+                &mut buf,
+                physics_link::socket::POLL_WINDOW,
+            ) {
                 Ok((len, from)) if from == self.sim_addr => StateReply::decode(&buf[..len])
                     .map_err(|e| {
                         bad_replies += 1;

@@ -2,9 +2,12 @@
 //!
 //! The autopilot sends a little-endian binary [`ServoPacket`] per control frame; the plant steps
 //! `1 / frame_rate` seconds per *new* `frame_count` and answers with one newline-framed JSON
-//! [`StateReply`]. This crate only encodes and decodes: no sockets, no clocks.
+//! [`StateReply`]. This crate encodes and decodes, and its [`socket`] module holds the one
+//! receive helper both ends share; no clocks, no state.
 
 use serde::{Deserialize, Serialize};
+
+pub mod socket;
 
 /// Magic of the 16-channel servo packet.
 pub const MAGIC_16: u16 = 18458;

@@ -208,7 +208,11 @@ pub fn serve(
     let mut reply = Vec::with_capacity(1024);
     let mut have_reply = false;
     while !stop.load(Ordering::Relaxed) {
-        let (n, from) = match socket.recv_from(&mut buf) {
+        let (n, from) = match physics_link::socket::recv_from(
+            socket,
+            &mut buf,
+            physics_link::socket::POLL_WINDOW,
+        ) {
             Ok(x) => x,
             Err(e) if is_timeout(&e) || e.kind() == std::io::ErrorKind::Interrupted => continue,
             // e.g. ICMP port unreachable from a peer that went away: not our problem.
