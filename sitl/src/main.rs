@@ -158,6 +158,14 @@ struct BenchArgs {
     /// Lockstep frames exchanged over loopback UDP.
     #[arg(long, default_value_t = 20_000)]
     frames: u64,
+    /// Wall seconds of the two-process lockstep at --speed max (the `autopilot` binary next
+    /// to this one flying a served plant); 0 skips it.
+    #[arg(long, default_value_t = 10.0, value_name = "SECONDS")]
+    lockstep: f64,
+    /// Wall seconds of the same at --speed 1, to see how closely it keeps the wall clock
+    /// (60 for the figure); 0 skips it.
+    #[arg(long, default_value_t = 0.0, value_name = "SECONDS")]
+    realtime: f64,
     /// Also write the figures as JSON.
     #[arg(long, value_name = "FILE")]
     json: Option<PathBuf>,
@@ -310,6 +318,12 @@ fn run_bench(args: BenchArgs) -> Result<()> {
     if args.seconds.is_nan() || args.seconds <= 0.0 || args.frames == 0 {
         bail!("--seconds and --frames must be positive");
     }
+    if [args.lockstep, args.realtime]
+        .iter()
+        .any(|s| !s.is_finite() || *s < 0.0)
+    {
+        bail!("--lockstep and --realtime are seconds, ≥ 0 (0 skips)");
+    }
     eprintln!(
         "plant: {} s simulated, full plant (noise, 8 m/s wind, moderate turbulence, gust), 400 Hz frames",
         args.seconds
@@ -338,8 +352,39 @@ fn run_bench(args: BenchArgs) -> Result<()> {
         "link    rtt p50 {:>6.1} us   p99 {:>6.1} us   mean {:>6.1} us   adds {:>6.1} us per frame",
         link.rtt_p50_us, link.rtt_p99_us, link.rtt_mean_us, link.link_overhead_us
     );
+    let mut lockstep = Vec::new();
+    for (seconds, speed) in [
+        (args.lockstep, Speed::Max),
+        (args.realtime, Speed::Factor(1.0)),
+    ] {
+        if seconds == 0.0 {
+            continue;
+        }
+        eprintln!(
+            "two processes: autopilot binary on a served plant, --speed {speed}, {seconds} s"
+        );
+        let f = throughput::measure_lockstep(
+            &up::autopilot_binary(),
+            speed,
+            std::time::Duration::from_secs_f64(seconds),
+        )?;
+        println!(
+            "lockstep --speed {:<4} {:>7.1}x real time   {:>7.0} frames/s   {:.2} s simulated in {:.2} s wall{}",
+            f.speed,
+            f.real_time_factor,
+            f.frames_per_s,
+            f.simulated_s,
+            f.wall_s,
+            f.clock_error_pct.map_or(String::new(), |e| format!(
+                "   off the wall clock by {e:+.3} %"
+            ))
+        );
+        lockstep.push(f);
+    }
     if let Some(path) = args.json {
-        let json = serde_json::json!({ "plant": plant, "closed_loop": closed, "link": link });
+        let json = serde_json::json!({
+            "plant": plant, "closed_loop": closed, "link": link, "lockstep": lockstep,
+        });
         std::fs::write(&path, serde_json::to_string_pretty(&json)?)
             .with_context(|| format!("writing {}", path.display()))?;
     }

@@ -202,3 +202,65 @@ pub fn measure_link(frames: u64, in_process_us_per_frame: f64) -> std::io::Resul
         link_overhead_us: mean - in_process_us_per_frame,
     })
 }
+
+/// Two-process lockstep figures: the real `autopilot` binary flying a plant served from this
+/// process, as `sitl up` runs them.
+#[derive(Debug, Clone, Serialize)]
+pub struct LockstepFigures {
+    /// The plant's pacing.
+    pub speed: String,
+    /// Simulated seconds flown.
+    pub simulated_s: f64,
+    /// Wall seconds from serving the plant to stopping it.
+    pub wall_s: f64,
+    /// Simulated seconds per wall second.
+    pub real_time_factor: f64,
+    /// Lockstep frames per wall second.
+    pub frames_per_s: f64,
+    /// (simulated − wall) / wall, %, when paced to the wall clock.
+    pub clock_error_pct: Option<f64>,
+}
+
+/// Serves the full plant at `speed` to the `autopilot` binary for `wall` seconds. The
+/// autopilot sends its default telemetry to a socket nobody reads (encoded and sent, as for a
+/// GCS, without a GCS's CPU on this machine).
+pub fn measure_lockstep(
+    autopilot: &std::path::Path,
+    speed: Speed,
+    wall: std::time::Duration,
+) -> std::io::Result<LockstepFigures> {
+    let server = UdpSocket::bind("127.0.0.1:0")?;
+    let addr = server.local_addr()?;
+    let sink = UdpSocket::bind("127.0.0.1:0")?;
+    let stop = Arc::new(AtomicBool::new(false));
+    let stop_server = stop.clone();
+    let t0 = Instant::now();
+    let handle = std::thread::spawn(move || {
+        let mut plant = full_plant();
+        serve(&mut plant, &server, speed, &stop_server).map(|_| plant)
+    });
+    let mut child = std::process::Command::new(autopilot)
+        .args(["--sim", &addr.to_string()])
+        .arg("--link")
+        .arg(format!("udpout:{}", sink.local_addr()?))
+        .stderr(std::process::Stdio::null())
+        .spawn()?;
+    std::thread::sleep(wall);
+    stop.store(true, Ordering::Relaxed);
+    let plant = handle.join().expect("plant thread")?;
+    let wall_s = t0.elapsed().as_secs_f64();
+    child.kill()?;
+    child.wait()?;
+    let simulated_s = plant.time();
+    Ok(LockstepFigures {
+        speed: speed.to_string(),
+        simulated_s,
+        wall_s,
+        real_time_factor: simulated_s / wall_s,
+        frames_per_s: simulated_s * f64::from(FRAME_RATE) / wall_s,
+        clock_error_pct: match speed {
+            Speed::Max => None,
+            Speed::Factor(f) => Some(100.0 * (simulated_s - f * wall_s) / (f * wall_s)),
+        },
+    })
+}
