@@ -1,6 +1,5 @@
 """`sitl up` as a user starts it: a vehicle pymavlink sees at once, clean stop, clear errors."""
 
-import os
 import signal
 import socket
 import subprocess
@@ -8,21 +7,14 @@ import time
 
 from pymavlink import mavutil
 
+from kestrel import SitlUp, up_ports as ports
+
 # Instances far from the defaults so a developer's own `sitl up` does not collide.
 BASE = 5
 
 
-def ports(instance):
-    return 9002 + 10 * instance, 14550 + 10 * instance, 14540 + instance
-
-
 def start(bin_path, *args):
-    return subprocess.Popen(
-        [str(bin_path("sitl")), "up", *args],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
+    return SitlUp(bin_path, *args).proc
 
 
 def children_alive(pid):

@@ -19,111 +19,7 @@ import pytest
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil  # noqa: E402  (MAVLINK20 must be set first)
 from conftest import free_udp_port  # noqa: E402
-
-GCS_SYSID = 255
-
-
-class Vehicle:
-    """A plant and an autopilot process with a udpin link; `gcs()` connects pymavlink to it."""
-
-    def __init__(self, bin_path, tmp_path, speed="1", extra_args=(), params=None):
-        self.bin_path = bin_path
-        self.tmp_path = tmp_path
-        self.params = params or tmp_path / "vehicle.parm"
-        self.speed = speed
-        self.extra_args = list(extra_args)
-        self.sim_port = free_udp_port()
-        self.link_port = free_udp_port()
-        self.sitl = subprocess.Popen(
-            [str(bin_path("sitl")), "serve", "--port", str(self.sim_port), "--speed", speed],
-            stdout=subprocess.DEVNULL,
-            stderr=open(tmp_path / "sitl.log", "ab"),
-        )
-        self.autopilot = None
-        self.start_autopilot()
-
-    def start_autopilot(self):
-        args = [
-            str(self.bin_path("autopilot")),
-            "--sim", f"127.0.0.1:{self.sim_port}",
-            "--link", f"udpin:127.0.0.1:{self.link_port}?trusted",
-            "--params", str(self.params),
-        ] + self.extra_args
-        self.autopilot = subprocess.Popen(
-            args, stdout=subprocess.DEVNULL, stderr=open(self.tmp_path / "autopilot.log", "ab")
-        )
-
-    def stop_autopilot(self, sig_kill=False):
-        if self.autopilot and self.autopilot.poll() is None:
-            if sig_kill:
-                self.autopilot.kill()
-            else:
-                self.autopilot.terminate()
-            self.autopilot.wait(timeout=10)
-        return self.autopilot.returncode
-
-    def close(self):
-        self.stop_autopilot()
-        self.sitl.terminate()
-        self.sitl.wait(timeout=10)
-
-    def gcs(self, **kw):
-        """A pymavlink connection that has seen the vehicle's heartbeat."""
-        m = mavutil.mavlink_connection(
-            f"udpout:127.0.0.1:{self.link_port}", source_system=GCS_SYSID, **kw
-        )
-        deadline = time.time() + 15
-        while time.time() < deadline:
-            # Our heartbeat makes the udpin link learn our address.
-            m.mav.heartbeat_send(mavutil.mavlink.MAV_TYPE_GCS, mavutil.mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0)
-            hb = m.recv_match(type="HEARTBEAT", blocking=True, timeout=0.5)
-            if hb is not None and hb.get_srcSystem() == 1:
-                m.target_system, m.target_component = 1, 1
-                return m
-        raise AssertionError("no HEARTBEAT from the vehicle within 15 s")
-
-
-def wait_for(m, type_, cond=lambda msg: True, timeout=5.0):
-    """The first message of `type_` that satisfies `cond`, or None after `timeout` s.
-    STATUSTEXTs seen meanwhile are kept (see `wait_text`): they often precede the ACK."""
-    texts = m.__dict__.setdefault("kestrel_texts", [])
-    if type_ == "STATUSTEXT":
-        for i, t in enumerate(texts):
-            if cond(t):
-                del texts[: i + 1]
-                return t
-    deadline = time.time() + timeout
-    while time.time() < deadline:
-        msg = m.recv_match(blocking=True, timeout=max(0.05, deadline - time.time()))
-        if msg is None:
-            continue
-        if msg.get_type() == "STATUSTEXT" and type_ != "STATUSTEXT":
-            texts.append(msg)
-        if msg.get_type() == type_ and cond(msg):
-            return msg
-    return None
-
-
-def command(m, cmd, *params, timeout=3.0):
-    """Send COMMAND_LONG `cmd` and return its COMMAND_ACK (or None)."""
-    p = list(params) + [0] * (7 - len(params))
-    m.mav.command_long_send(1, 1, cmd, 0, *p)
-    return wait_for(m, "COMMAND_ACK", lambda a: a.command == cmd, timeout)
-
-
-def set_param(m, name, value, timeout=3.0):
-    """PARAM_SET and the PARAM_VALUE that answers it."""
-    m.mav.param_set_send(1, 1, name.encode(), value, mavutil.mavlink.MAV_PARAM_TYPE_REAL32)
-    return wait_for(m, "PARAM_VALUE", lambda p: p.param_id == name, timeout)
-
-
-def read_param(m, name, timeout=3.0):
-    """PARAM_REQUEST_READ by name and its PARAM_VALUE."""
-    m.mav.param_request_read_send(1, 1, name.encode(), -1)
-    return wait_for(m, "PARAM_VALUE", lambda p: p.param_id == name, timeout)
-
-
-
+from kestrel import GCS_SYSID, Vehicle, arm_guided, attitude_target, command, latest, read_param, set_param, wait_for  # noqa: E402,F401
 
 @pytest.fixture
 def vehicle(bin_path, tmp_path):
@@ -315,21 +211,6 @@ def test_mavftp_open_gets_file_not_found(vehicle):
     data = bytes(r.payload)
     assert int.from_bytes(data[0:2], "little") == 8
     assert data[3] == 129 and data[5] == 4 and data[4] == 1 and data[12] == 10
-
-
-def attitude_target(m, roll_deg, thrust):
-    """SET_ATTITUDE_TARGET: attitude and thrust, body rates ignored (MAVSDK's 0x07)."""
-    r = math.radians(roll_deg) / 2
-    quat = [math.cos(r), math.sin(r), 0, 0]
-    m.mav.set_attitude_target_send(0, 1, 1, 0b00000111, quat, 0, 0, 0, thrust)
-
-
-def arm_guided(m):
-    time.sleep(0.5)
-    m.set_mode("GUIDED_NOGPS")
-    assert wait_for(m, "COMMAND_ACK", lambda a: a.command == 176).result == 0
-    ack = command(m, mavutil.mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1)
-    assert ack.result == 0
 
 
 def test_attitude_targets_are_followed_and_their_loss_is_a_failsafe(vehicle):
@@ -658,3 +539,38 @@ def test_plant_silence_is_reported_and_recovers(bin_path, tmp_path):
         assert wait_for(m, "SYS_STATUS", lambda s: s.onboard_control_sensors_health & 1, 3)
     finally:
         v.close()
+
+
+def test_killed_autopilot_leaves_the_plant_waiting_and_a_new_one_resets_and_flies(bin_path, tmp_path):
+    v = Vehicle(bin_path, tmp_path)
+    try:
+        m = v.gcs()
+        arm_guided(m)
+        t0 = time.time()
+        while time.time() - t0 < 2.5:
+            attitude_target(m, 0, 0.8)
+            time.sleep(0.05)
+        up = latest(m, "LOCAL_POSITION_NED")
+        assert up.z < -0.8, f"climbed to only {-up.z:.2f} m"
+        v.stop_autopilot(sig_kill=True)
+        m.close()
+        # The plant waits for frames: alive, and no vehicle speaks meanwhile.
+        time.sleep(1.0)
+        assert v.sitl.poll() is None, "the plant exited when its autopilot died"
+        v.start_autopilot()
+        m = v.gcs()
+        # A fresh vehicle: on the ground, disarmed, its clock from 0 again.
+        hb = wait_for(m, "HEARTBEAT", lambda h: h.get_srcSystem() == 1)
+        assert not hb.base_mode & mavutil.mavlink.MAV_MODE_FLAG_SAFETY_ARMED
+        pos = wait_for(m, "LOCAL_POSITION_NED", timeout=2)
+        assert abs(pos.z) < 0.05, f"the plant kept the old flight: z {pos.z:.2f}"
+        assert pos.time_boot_ms < 10_000
+        arm_guided(m)
+        t0 = time.time()
+        while time.time() - t0 < 2.5:
+            attitude_target(m, 0, 0.8)
+            time.sleep(0.05)
+        assert latest(m, "LOCAL_POSITION_NED").z < -0.8, "the restarted vehicle does not fly"
+    finally:
+        v.close()
+    assert "autopilot restarted, resetting the vehicle" in (tmp_path / "sitl.log").read_text()

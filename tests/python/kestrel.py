@@ -1,0 +1,173 @@
+"""Helpers the end-to-end tests share: Kestrel's processes on this machine (`sitl up`, or
+`sitl serve` + `autopilot`), and pymavlink conversations with the vehicle."""
+
+import math
+import os
+import signal
+import subprocess
+import time
+
+os.environ.setdefault("MAVLINK20", "1")
+from pymavlink import mavutil  # noqa: E402  (MAVLINK20 must be set first)
+
+from conftest import free_udp_port  # noqa: E402
+
+GCS_SYSID = 255
+
+
+class Vehicle:
+    """A plant and an autopilot process with a udpin link; `gcs()` connects pymavlink to it."""
+
+    def __init__(self, bin_path, tmp_path, speed="1", extra_args=(), params=None):
+        self.bin_path = bin_path
+        self.tmp_path = tmp_path
+        self.params = params or tmp_path / "vehicle.parm"
+        self.speed = speed
+        self.extra_args = list(extra_args)
+        self.sim_port = free_udp_port()
+        self.link_port = free_udp_port()
+        self.sitl = subprocess.Popen(
+            [str(bin_path("sitl")), "serve", "--port", str(self.sim_port), "--speed", speed],
+            stdout=subprocess.DEVNULL,
+            stderr=open(tmp_path / "sitl.log", "ab"),
+        )
+        self.autopilot = None
+        self.start_autopilot()
+
+    def start_autopilot(self):
+        args = [
+            str(self.bin_path("autopilot")),
+            "--sim", f"127.0.0.1:{self.sim_port}",
+            "--link", f"udpin:127.0.0.1:{self.link_port}?trusted",
+            "--params", str(self.params),
+        ] + self.extra_args
+        self.autopilot = subprocess.Popen(
+            args, stdout=subprocess.DEVNULL, stderr=open(self.tmp_path / "autopilot.log", "ab")
+        )
+
+    def stop_autopilot(self, sig_kill=False):
+        if self.autopilot and self.autopilot.poll() is None:
+            if sig_kill:
+                self.autopilot.kill()
+            else:
+                self.autopilot.terminate()
+            self.autopilot.wait(timeout=10)
+        return self.autopilot.returncode
+
+    def close(self):
+        self.stop_autopilot()
+        self.sitl.terminate()
+        self.sitl.wait(timeout=10)
+
+    def gcs(self, **kw):
+        """A pymavlink connection that has seen the vehicle's heartbeat."""
+        m = mavutil.mavlink_connection(
+            f"udpout:127.0.0.1:{self.link_port}", source_system=GCS_SYSID, **kw
+        )
+        deadline = time.time() + 15
+        while time.time() < deadline:
+            # Our heartbeat makes the udpin link learn our address.
+            m.mav.heartbeat_send(mavutil.mavlink.MAV_TYPE_GCS, mavutil.mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+            hb = m.recv_match(type="HEARTBEAT", blocking=True, timeout=0.5)
+            if hb is not None and hb.get_srcSystem() == 1:
+                m.target_system, m.target_component = 1, 1
+                return m
+        raise AssertionError("no HEARTBEAT from the vehicle within 15 s")
+
+
+def wait_for(m, type_, cond=lambda msg: True, timeout=5.0):
+    """The first message of `type_` that satisfies `cond`, or None after `timeout` s.
+    STATUSTEXTs seen meanwhile are kept (see `wait_text`): they often precede the ACK."""
+    texts = m.__dict__.setdefault("kestrel_texts", [])
+    if type_ == "STATUSTEXT":
+        for i, t in enumerate(texts):
+            if cond(t):
+                del texts[: i + 1]
+                return t
+    deadline = time.time() + timeout
+    while time.time() < deadline:
+        msg = m.recv_match(blocking=True, timeout=max(0.05, deadline - time.time()))
+        if msg is None:
+            continue
+        if msg.get_type() == "STATUSTEXT" and type_ != "STATUSTEXT":
+            texts.append(msg)
+        if msg.get_type() == type_ and cond(msg):
+            return msg
+    return None
+
+
+def latest(m, type_, timeout=3.0):
+    """The newest `type_` message: what the socket holds is read and dropped first."""
+    while m.recv_match(blocking=False) is not None:
+        pass
+    return wait_for(m, type_, timeout=timeout)
+
+
+def command(m, cmd, *params, timeout=3.0):
+    """Send COMMAND_LONG `cmd` and return its COMMAND_ACK (or None)."""
+    p = list(params) + [0] * (7 - len(params))
+    m.mav.command_long_send(m.target_system, 1, cmd, 0, *p)
+    return wait_for(m, "COMMAND_ACK", lambda a: a.command == cmd, timeout)
+
+
+def set_param(m, name, value, timeout=3.0):
+    """PARAM_SET and the PARAM_VALUE that answers it."""
+    m.mav.param_set_send(m.target_system, 1, name.encode(), value, mavutil.mavlink.MAV_PARAM_TYPE_REAL32)
+    return wait_for(m, "PARAM_VALUE", lambda p: p.param_id == name, timeout)
+
+
+def read_param(m, name, timeout=3.0):
+    """PARAM_REQUEST_READ by name and its PARAM_VALUE."""
+    m.mav.param_request_read_send(m.target_system, 1, name.encode(), -1)
+    return wait_for(m, "PARAM_VALUE", lambda p: p.param_id == name, timeout)
+
+
+def attitude_target(m, roll_deg, thrust, pitch_deg=0.0):
+    """SET_ATTITUDE_TARGET: attitude (roll, then pitch; yaw 0) and thrust, body rates ignored
+    (MAVSDK's type mask 0x07). In GUIDED_NOGPS thrust is a climb rate: 0.5 holds height."""
+    r, p = math.radians(roll_deg) / 2, math.radians(pitch_deg) / 2
+    quat = [math.cos(r) * math.cos(p), math.sin(r) * math.cos(p), math.cos(r) * math.sin(p),
+            -math.sin(r) * math.sin(p)]
+    m.mav.set_attitude_target_send(0, m.target_system, 1, 0b00000111, quat, 0, 0, 0, thrust)
+
+
+def arm_guided(m):
+    """GUIDED_NOGPS, then arm; both must be accepted."""
+    time.sleep(0.5)
+    m.set_mode("GUIDED_NOGPS")
+    assert wait_for(m, "COMMAND_ACK", lambda a: a.command == 176).result == 0
+    ack = command(m, mavutil.mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+    assert ack.result == 0
+
+
+def up_ports(instance):
+    """(physics, GCS, API) ports of `sitl up --instance N`."""
+    return 9002 + 10 * instance, 14550 + 10 * instance, 14540 + instance
+
+
+class SitlUp:
+    """`sitl up` as a user starts it; `connect(n)` listens on vehicle n's API port like a script."""
+
+    def __init__(self, bin_path, *args):
+        self.proc = subprocess.Popen([str(bin_path("sitl")), "up", *args], stdout=subprocess.PIPE,
+                                     stderr=subprocess.PIPE, text=True)
+        self.conns = []
+
+    def connect(self, instance, timeout=10.0):
+        """A pymavlink connection on instance's API port that has seen its heartbeat."""
+        m = mavutil.mavlink_connection(f"udpin:127.0.0.1:{up_ports(instance)[2]}",
+                                       source_system=GCS_SYSID)
+        self.conns.append(m)
+        hb = m.wait_heartbeat(timeout=timeout)
+        assert hb is not None, f"no heartbeat from instance {instance}"
+        assert m.target_system == 1 + instance
+        m.target_component = 1
+        return m
+
+    def stop(self, sig=signal.SIGINT):
+        """Stops it; returns (returncode, stdout, stderr)."""
+        for m in self.conns:
+            m.close()
+        self.proc.send_signal(sig)
+        out, err = self.proc.communicate(timeout=15)
+        return self.proc.returncode, out, err
