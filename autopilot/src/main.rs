@@ -328,6 +328,7 @@ impl ControlLoop {
         let mut buf = vec![0u8; 65536];
         let mut packet = [0u8; PACKET_LEN_32];
         let mut silent_since: Option<Instant> = None;
+        let mut waiting_said: Option<Instant> = None;
         let mut bad_replies = 0u64;
         while !self.stop.load(Ordering::Relaxed) {
             let n = ServoPacket::new(self.rate, frame_count, &pwm).encode(&mut packet);
@@ -382,6 +383,10 @@ impl ControlLoop {
                     }
                     let now = clock.extrapolated();
                     self.drain_inbound(now);
+                    if waiting_said.is_none_or(|t| t.elapsed() >= Duration::from_secs(1)) {
+                        waiting_said = Some(Instant::now());
+                        self.services.waiting_for_plant(&self.sim_addr.to_string());
+                    }
                     now
                 }
             };

@@ -622,3 +622,36 @@ fn mavlink1_frames_are_accepted_and_answered_in_mavlink2() {
     b.collect(out);
     assert_eq!(acks(&b.take()), vec![(400, MavResult::MAV_RESULT_ACCEPTED)]);
 }
+
+#[test]
+fn before_the_plant_answers_the_vehicle_says_it_waits_and_stops_saying_once_it_flies() {
+    let mut b = Bench::new(vec![link(Carrier::Datagram, false)]);
+    // No plant yet: vehicle time stands at 0; the shell calls this every wall second.
+    for _ in 0..2 {
+        b.s.waiting_for_plant("127.0.0.1:9002");
+        let out = b.s.poll(Micros(0));
+        b.collect(out);
+    }
+    let seen = b.take();
+    let beats: Vec<_> = seen
+        .iter()
+        .filter_map(|(_, _, m, _)| match m {
+            MavMessage::HEARTBEAT(h) => Some(h.system_status),
+            _ => None,
+        })
+        .collect();
+    assert!(beats.len() >= 2, "a heartbeat per call: {beats:?}");
+    assert!(beats.iter().all(|s| *s == MavState::MAV_STATE_BOOT));
+    let said = texts(&seen);
+    assert_eq!(said.len(), 2);
+    assert!(
+        said[0]
+            .1
+            .contains("Waiting for the plant on 127.0.0.1:9002")
+    );
+    // The plant answered: nothing more about waiting.
+    b.run(0.1);
+    b.s.waiting_for_plant("127.0.0.1:9002");
+    b.run(0.1);
+    assert!(texts(&b.take()).iter().all(|(_, t)| !t.contains("Waiting")));
+}

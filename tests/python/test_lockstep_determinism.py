@@ -14,8 +14,8 @@ from conftest import free_udp_port
 
 def wait_bound(port, timeout=10.0):
     """Until a process holds UDP `port` (our own bind fails): the plant is listening. The
-    autopilot starts after that, so lockstep begins with its first frame; telemetry sent while
-    no plant answers runs on the wall clock and is not part of the claim."""
+    autopilot starts after that, so lockstep begins with its first frame (an autopilot that
+    starts first holds its clock at 0 and only says, once a wall second, that it waits)."""
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
         s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)

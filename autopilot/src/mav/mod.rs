@@ -237,6 +237,22 @@ impl Services {
         out
     }
 
+    /// Before the plant's first state the vehicle clock stands at 0, so [`Services::poll`]
+    /// sends nothing after its first heartbeat. The shell calls this once per wall second
+    /// meanwhile: a heartbeat (MAV_STATE_BOOT) and a STATUSTEXT saying what the vehicle waits
+    /// for, so a GCS sees a live vehicle and why it does not fly yet.
+    pub fn waiting_for_plant(&mut self, plant: &str) {
+        if self.last_step.is_some() {
+            return;
+        }
+        let hb = self.heartbeat();
+        self.broadcast(&hb);
+        self.say(
+            MavSeverity::MAV_SEVERITY_NOTICE,
+            &format!("Waiting for the plant on {plant}"),
+        );
+    }
+
     fn advance(&mut self, now: Micros) {
         self.now = self.now.max(now);
     }
