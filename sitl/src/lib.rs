@@ -20,7 +20,9 @@ pub mod sensors;
 pub mod serve;
 pub mod spec;
 pub mod throughput;
+pub mod tune;
 pub mod up;
+pub mod validate;
 
 pub use airframe::Airframe;
 pub use plant::{InitialState, Plant, PlantOptions};

@@ -5,6 +5,8 @@ use std::path::PathBuf;
 use std::sync::Arc;
 use std::sync::atomic::AtomicBool;
 
+mod cmd;
+
 use anyhow::{Context, Result, bail};
 use clap::{Args, Parser, Subcommand};
 use sitl::faults::Fault;
@@ -55,6 +57,15 @@ enum Command {
     /// time constant of eq. (21) per duty-cycle range, and writes an airframe for sitl and a
     /// parameter file for the autopilot.
     Calibrate(CalibrateArgs),
+    /// Tune the modified PID's gains per axis by minimising the paper's cost (§V, eq. 24).
+    ///
+    /// Nelder-Mead (argmin) on the in-process closed loop (a 10° step and an external torque,
+    /// feed-forward off), under a peak-sensitivity limit of the linearised loop. Prints step
+    /// metrics and margins before and after; writes a parameter file, JSON and an SVG.
+    Tune(cmd::tune::TuneArgs),
+    /// Validate the model against a log (paper §VI, Table II): replay its motor PWM through the
+    /// plant and report R² and RMSE per axis, with overlay plots (Fig. 6-8).
+    Validate(cmd::validate::ValidateArgs),
 }
 
 /// What vehicle to simulate and in what conditions.
@@ -233,6 +244,8 @@ fn run(cli: Cli) -> Result<()> {
         Command::Scenario(args) => Ok(sitl::scenario::cli::main(&args)?),
         Command::BenchData(args) => run_bench_data(args),
         Command::Calibrate(args) => run_calibrate(args),
+        Command::Tune(args) => cmd::tune::run(args),
+        Command::Validate(args) => cmd::validate::run(args),
     }
 }
 

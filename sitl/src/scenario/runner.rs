@@ -293,8 +293,13 @@ pub fn run(scenario: &Scenario, seed: u64) -> Result<Outcome, RunError> {
         Some(path) => Airframe::load(path)?,
         None => Airframe::default_quad(),
     };
+    run_on(scenario, &airframe, seed)
+}
+
+/// Flies `scenario` on `airframe` (instead of the scenario's own) with `seed` and judges it.
+pub fn run_on(scenario: &Scenario, airframe: &Airframe, seed: u64) -> Result<Outcome, RunError> {
     let mut plant =
-        Plant::new(&airframe, scenario.plant.clone(), seed).map_err(|error| RunError::Plant {
+        Plant::new(airframe, scenario.plant.clone(), seed).map_err(|error| RunError::Plant {
             file: scenario.file.clone(),
             error,
         })?;
@@ -357,6 +362,7 @@ pub fn run(scenario: &Scenario, seed: u64) -> Result<Outcome, RunError> {
             altitude_m: 0.0 - state.position.z,
             altitude_target_m: altitude_target,
             saturated: status.saturated,
+            torque_nm: status.torque.into(),
         });
         plant.step(&out.pwm_us, frame_s);
         altitude_target += climb * frame_s;

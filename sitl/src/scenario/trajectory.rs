@@ -25,6 +25,8 @@ pub struct Sample {
     pub altitude_target_m: f64,
     /// The mixer clipped this frame's demand.
     pub saturated: bool,
+    /// The controller's torque demands U2..U4 about body x, y, z, N m.
+    pub torque_nm: [f64; 3],
 }
 
 /// One CSV column: its header and how to read it off a sample.
@@ -53,6 +55,9 @@ const COLUMNS: &[Column] = &[
     ("altitude_m", |s| s.altitude_m),
     ("altitude_target_m", |s| s.altitude_target_m),
     ("saturated", |s| f64::from(u8::from(s.saturated))),
+    ("roll_torque_nm", |s| s.torque_nm[0]),
+    ("pitch_torque_nm", |s| s.torque_nm[1]),
+    ("yaw_torque_nm", |s| s.torque_nm[2]),
 ];
 
 /// The samples of a run, one per control frame, in time order.
@@ -118,7 +123,7 @@ mod tests {
         assert_eq!(fields.len(), lines[0].split(',').count());
         assert_eq!(fields[0], 0.0025);
         assert_eq!(fields[14], 1370.5);
-        assert_eq!(*fields.last().unwrap(), 1.0);
+        assert_eq!(fields[20], 1.0);
     }
 
     #[test]

@@ -1,0 +1,372 @@
+//! `sitl validate` (paper §VI): replay a log's recorded motor PWM through the model and say
+//! how well the model's attitude matches the recorded one, per axis, as R² and RMSE (Table II).
+//!
+//! - Logs: a CSV with a header (`t_s`, `pwm1..pwm4` in µs, or the scenario CSV's
+//!   `pwm1_us..pwm4_us`, and the measured `roll_deg,pitch_deg,yaw_deg`), or a Kestrel `.tlog`
+//!   (8-byte big-endian µs stamp + one MAVLink frame per record) whose SERVO_OUTPUT_RAW gives
+//!   the PWM and ATTITUDE the angles, each on the message's own clock (`time_usec`,
+//!   `time_boot_ms`), not the stamps.
+//! - Replay: the plant starts at the log's first attitude, at rest, with the rotors at hover
+//!   speed when the first PWM runs the motors (stopped otherwise), on the bench or airborne; the
+//!   recorded PWM is held from each sample to the next (zero-order hold) and the model's
+//!   attitude is read at every measured sample's time. Ideal sensors: the model is compared on
+//!   its true attitude.
+//! - `R² = 1 − Σ(y − ŷ)² / Σ(y − ȳ)²` and `RMSE = √(mean (y − ŷ)²)`, degrees.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use autopilot::mav::frame::Framer;
+use mavlink::Message;
+use mavlink::dialects::ardupilotmega::MavMessage;
+use serde::Serialize;
+
+use crate::airframe::Airframe;
+use crate::calibrate::table::{Table, TableError};
+use crate::chart::{Panel, Series, Style};
+use crate::plant::{InitialState, OptionsError, Plant, PlantOptions};
+use crate::scenario::figures::Axis;
+use crate::scenario::trajectory::unwrap_deg;
+
+/// Why a log could not be validated.
+#[derive(Debug, thiserror::Error)]
+pub enum ValidateError {
+    /// A CSV log was refused (names the file and line).
+    #[error(transparent)]
+    Table(#[from] TableError),
+    /// A file could not be read.
+    #[error("{file}: cannot read: {source}")]
+    Io {
+        /// The file.
+        file: PathBuf,
+        /// The I/O error.
+        source: std::io::Error,
+    },
+    /// A tlog record is not what the format says.
+    #[error("{file}: record at byte {offset}: {reason}")]
+    Tlog {
+        /// The file.
+        file: PathBuf,
+        /// Byte offset of the record.
+        offset: usize,
+        /// What is wrong.
+        reason: String,
+    },
+    /// The log lacks what a replay needs.
+    #[error("{file}: {reason}")]
+    Content {
+        /// The file.
+        file: PathBuf,
+        /// What is missing.
+        reason: String,
+    },
+    /// The plant refused its options.
+    #[error("the plant: {0}")]
+    Plant(#[from] OptionsError),
+}
+
+/// A recorded flight: what went into the motors and what attitude was measured.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Log {
+    /// Motor PWM, channels 1-4 (µs), by time (s), increasing.
+    pub pwm: Vec<(f64, [f64; 4])>,
+    /// Measured roll, pitch, yaw (degrees, yaw unwrapped), by time (s), increasing.
+    pub attitude: Vec<(f64, [f64; 3])>,
+}
+
+/// The columns of the PWM, either naming.
+const PWM_NAMES: [[&str; 4]; 2] = [
+    ["pwm1", "pwm2", "pwm3", "pwm4"],
+    ["pwm1_us", "pwm2_us", "pwm3_us", "pwm4_us"],
+];
+const ANGLES: [&str; 3] = ["roll_deg", "pitch_deg", "yaw_deg"];
+
+/// Reads a log: a `.tlog` by its extension, a CSV otherwise.
+pub fn read(path: &Path) -> Result<Log, ValidateError> {
+    if path.extension().is_some_and(|e| e == "tlog") {
+        let bytes = std::fs::read(path).map_err(|source| ValidateError::Io {
+            file: path.to_owned(),
+            source,
+        })?;
+        parse_tlog(&bytes, path)
+    } else {
+        let text = std::fs::read_to_string(path).map_err(|source| ValidateError::Io {
+            file: path.to_owned(),
+            source,
+        })?;
+        parse_csv(&text, path)
+    }
+}
+
+/// Parses a CSV log; `file` names it in errors.
+pub fn parse_csv(text: &str, file: &Path) -> Result<Log, ValidateError> {
+    // Which PWM naming the header uses (the scenario CSV's or the short one).
+    let header = text
+        .lines()
+        .map(str::trim)
+        .find(|l| !l.is_empty() && !l.starts_with('#'))
+        .unwrap_or("");
+    let names: Vec<&str> = header.split(',').map(str::trim).collect();
+    let pwm = PWM_NAMES
+        .iter()
+        .find(|set| set.iter().all(|c| names.contains(c)))
+        .unwrap_or(&PWM_NAMES[0]);
+    let mut columns = vec!["t_s"];
+    columns.extend(pwm);
+    columns.extend(ANGLES);
+    let table = Table::parse(text, file, &columns)?;
+    table.require_increasing(0, "t_s")?;
+    let mut log = Log::default();
+    let mut yaw_prev = None;
+    for (_, r) in &table.rows {
+        log.pwm.push((r[0], [r[1], r[2], r[3], r[4]]));
+        let yaw = yaw_prev.map_or(r[7], |p| unwrap_deg(r[7], p));
+        yaw_prev = Some(yaw);
+        log.attitude.push((r[0], [r[5], r[6], yaw]));
+    }
+    check(log, file)
+}
+
+fn check(log: Log, file: &Path) -> Result<Log, ValidateError> {
+    let missing = if log.pwm.len() < 2 {
+        Some("fewer than two PWM samples (SERVO_OUTPUT_RAW or pwm columns)")
+    } else if log.attitude.len() < 2 {
+        Some("fewer than two attitude samples (ATTITUDE or roll_deg, pitch_deg, yaw_deg)")
+    } else {
+        None
+    };
+    match missing {
+        Some(reason) => Err(ValidateError::Content {
+            file: file.to_owned(),
+            reason: reason.into(),
+        }),
+        None => Ok(log),
+    }
+}
+
+/// Parses a Kestrel `.tlog`; `file` names it in errors. Frames other than ATTITUDE and
+/// SERVO_OUTPUT_RAW are skipped; a record that is not a good frame is refused.
+pub fn parse_tlog(bytes: &[u8], file: &Path) -> Result<Log, ValidateError> {
+    let err = |offset: usize, reason: String| ValidateError::Tlog {
+        file: file.to_owned(),
+        offset,
+        reason,
+    };
+    let mut log = Log::default();
+    let mut framer = Framer::default();
+    let mut yaw_prev = None;
+    let mut offset = 0;
+    while offset < bytes.len() {
+        let frame_at = offset + 8;
+        // MAVLink 2: 10-byte header, payload, CRC, 13-byte signature when flagged; v1: 6 + 2.
+        let len = match bytes.get(frame_at..frame_at + 3) {
+            Some(&[0xFD, n, flags, ..]) => 12 + n as usize + if flags & 1 == 1 { 13 } else { 0 },
+            Some(&[0xFE, n, ..]) => 8 + n as usize,
+            Some(_) => {
+                return Err(err(
+                    offset,
+                    "no MAVLink start marker after the stamp".into(),
+                ));
+            }
+            None => return Err(err(offset, "truncated record".into())),
+        };
+        let record = bytes
+            .get(frame_at..frame_at + len)
+            .ok_or_else(|| err(offset, "truncated frame".into()))?;
+        framer.push(record);
+        let frame = framer
+            .next_frame()
+            .ok_or_else(|| err(offset, "not a valid MAVLink frame (bad CRC?)".into()))?;
+        framer.end_datagram();
+        if let Ok(msg) = MavMessage::parse(frame.version, frame.msgid, &frame.payload) {
+            match msg {
+                MavMessage::ATTITUDE(a) => {
+                    let deg = [a.roll, a.pitch, a.yaw].map(|v| f64::from(v).to_degrees());
+                    let yaw = yaw_prev.map_or(deg[2], |p| unwrap_deg(deg[2], p));
+                    yaw_prev = Some(yaw);
+                    let t = f64::from(a.time_boot_ms) / 1e3;
+                    push_increasing(&mut log.attitude, t, [deg[0], deg[1], yaw]);
+                }
+                MavMessage::SERVO_OUTPUT_RAW(s) => {
+                    let pwm = [s.servo1_raw, s.servo2_raw, s.servo3_raw, s.servo4_raw];
+                    let t = f64::from(s.time_usec) / 1e6;
+                    push_increasing(&mut log.pwm, t, pwm.map(f64::from));
+                }
+                _ => {}
+            }
+        }
+        offset = frame_at + len;
+    }
+    check(log, file)
+}
+
+/// Appends a sample unless its time does not advance (a frame logged twice, in and out).
+fn push_increasing<T>(series: &mut Vec<(f64, T)>, t: f64, value: T) {
+    if series.last().is_none_or(|(last, _)| t > *last) {
+        series.push((t, value));
+    }
+}
+
+/// One compared sample: time (s), the measured and the modelled angles (degrees).
+pub type Compared = (f64, [f64; 3], [f64; 3]);
+
+/// How well the model follows one axis.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct AxisFit {
+    /// Coefficient of determination of the model against the measurement (`None` when the
+    /// measurement does not move).
+    pub r2: Option<f64>,
+    /// Root-mean-square difference, degrees.
+    pub rmse_deg: f64,
+}
+
+/// The replay and its figures.
+#[derive(Debug, Clone, Serialize)]
+pub struct Validation {
+    /// Per axis.
+    pub axes: BTreeMap<Axis, AxisFit>,
+    /// Measured samples compared.
+    pub samples: usize,
+    /// Length of the replay, s.
+    pub duration_s: f64,
+    /// Sample times, s, and the measured and modelled angles (degrees), for the plots.
+    #[serde(skip)]
+    pub series: Vec<Compared>,
+}
+
+fn euler_deg(plant: &Plant) -> [f64; 3] {
+    let (r, p, y) = plant.state().unit_attitude().euler_angles();
+    [r, p, y].map(f64::to_degrees)
+}
+
+/// Replays `log` on `airframe` (on the test bench when `bench`) and compares the attitude.
+pub fn replay(log: &Log, airframe: &Airframe, bench: bool) -> Result<Validation, ValidateError> {
+    let start = log.attitude[0].1;
+    let (t0, first_pwm) = log.pwm[0];
+    let running = first_pwm.iter().sum::<f64>() / 4.0 >= airframe.motor.pwm_start;
+    let options = PlantOptions {
+        bench,
+        sensor_noise: false,
+        initial: InitialState {
+            position_ned: if running && !bench {
+                [0.0, 0.0, -10.0]
+            } else {
+                [0.0; 3]
+            },
+            attitude_deg: start,
+            motors_at_hover: running,
+            ..InitialState::default()
+        },
+        ..PlantOptions::default()
+    };
+    let mut plant = Plant::new(airframe, options, 0)?;
+    let mut now = t0;
+    let mut pwm = first_pwm;
+    let mut next_pwm = 1;
+    let mut yaw_prev = start[2];
+    let mut series = Vec::new();
+    for &(t, measured) in log.attitude.iter().filter(|(t, _)| *t >= t0) {
+        // Hold each PWM sample until the next, up to this measurement.
+        while next_pwm < log.pwm.len() && log.pwm[next_pwm].0 <= t {
+            let (tp, p) = log.pwm[next_pwm];
+            if tp > now {
+                plant.step(&pwm, tp - now);
+                now = tp;
+            }
+            pwm = p;
+            next_pwm += 1;
+        }
+        if t > now {
+            plant.step(&pwm, t - now);
+            now = t;
+        }
+        let mut model = euler_deg(&plant);
+        model[2] = unwrap_deg(model[2], yaw_prev);
+        yaw_prev = model[2];
+        series.push((t, measured, model));
+    }
+    let axes = Axis::ALL
+        .iter()
+        .enumerate()
+        .map(|(i, &axis)| (axis, fit(&series, i)))
+        .collect();
+    Ok(Validation {
+        axes,
+        samples: series.len(),
+        duration_s: series.last().map_or(0.0, |s| s.0) - t0,
+        series,
+    })
+}
+
+/// R² and RMSE of the model on axis `i`.
+fn fit(series: &[Compared], i: usize) -> AxisFit {
+    let n = series.len().max(1) as f64;
+    let mean = series.iter().map(|s| s.1[i]).sum::<f64>() / n;
+    let ss_res: f64 = series.iter().map(|s| (s.1[i] - s.2[i]).powi(2)).sum();
+    let ss_tot: f64 = series.iter().map(|s| (s.1[i] - mean).powi(2)).sum();
+    AxisFit {
+        // A measurement that stays within ~1e-6° says nothing about the model's shape.
+        r2: (ss_tot > 1e-12 * n).then(|| 1.0 - ss_res / ss_tot),
+        rmse_deg: (ss_res / n).sqrt(),
+    }
+}
+
+impl Validation {
+    /// The overlay plots of Fig. 6-8: per axis measured against model.
+    pub fn panels(&self) -> Vec<Panel> {
+        Axis::ALL
+            .iter()
+            .enumerate()
+            .map(|(i, axis)| {
+                let f = self.axes[axis];
+                let line = |label: &str, pick: fn(&Compared) -> [f64; 3]| Series {
+                    label: label.to_owned(),
+                    points: self.series.iter().map(|s| (s.0, pick(s)[i])).collect(),
+                    style: Style::Line,
+                };
+                Panel {
+                    title: format!(
+                        "{}: R² {}, RMSE {:.3}°",
+                        axis.name(),
+                        f.r2.map_or_else(|| "n/a".to_owned(), |r| format!("{r:.4}")),
+                        f.rmse_deg
+                    ),
+                    x_label: "time (s)".into(),
+                    y_label: format!("{} (deg)", axis.name()),
+                    series: vec![line("measured", |s| s.1), line("model", |s| s.2)],
+                }
+            })
+            .collect()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_csv_without_angles_names_the_missing_column() {
+        let e = parse_csv("t_s,pwm1,pwm2,pwm3,pwm4\n0,1,1,1,1\n", Path::new("l.csv"))
+            .unwrap_err()
+            .to_string();
+        assert!(e.starts_with("l.csv:1: missing column `roll_deg`"), "{e}");
+    }
+
+    #[test]
+    fn r2_is_one_for_a_perfect_model_and_absent_for_a_flat_measurement() {
+        let series: Vec<_> = (0..10)
+            .map(|k| (k as f64, [k as f64, 1.0, 0.0], [k as f64, 1.5, 0.0]))
+            .collect();
+        assert_eq!(fit(&series, 0).r2, Some(1.0));
+        assert_eq!(fit(&series, 1).r2, None);
+        assert!((fit(&series, 1).rmse_deg - 0.5).abs() < 1e-12);
+    }
+
+    #[test]
+    fn a_truncated_tlog_names_the_record() {
+        let e = parse_tlog(&[0, 0, 0, 0, 0, 0, 0, 1, 0xFD, 9], Path::new("f.tlog"))
+            .unwrap_err()
+            .to_string();
+        assert!(e.starts_with("f.tlog: record at byte 0: truncated"), "{e}");
+    }
+}

@@ -1,0 +1,137 @@
+//! `sitl tune` as a user runs it (issue 7, tune): from a poor start the cost goes down, the
+//! result meets the controller issue's feedback-only bounds, and the seed makes it
+//! reproducible.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+use autopilot::Params;
+
+fn sitl(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_sitl"))
+        .args(args)
+        .output()
+        .expect("run sitl")
+}
+
+fn scratch(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("kestrel-tune-{name}-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+fn s(p: &Path) -> &str {
+    p.to_str().unwrap()
+}
+
+fn ok(out: &Output) -> String {
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    String::from_utf8_lossy(&out.stdout).into_owned()
+}
+
+fn tune(dir: &Path, tag: &str, seed: &str) -> (String, serde_json::Value, String) {
+    let (params, json, plot) = (
+        dir.join(format!("{tag}.param")),
+        dir.join(format!("{tag}.json")),
+        dir.join(format!("{tag}.svg")),
+    );
+    let stdout = ok(&sitl(&[
+        "tune",
+        "--scale",
+        "0.3",
+        "--seed",
+        seed,
+        "--out",
+        s(&params),
+        "--json",
+        s(&json),
+        "--plot",
+        s(&plot),
+    ]));
+    let svg = std::fs::read_to_string(&plot).unwrap();
+    assert!(svg.starts_with("<svg") && svg.contains("after (tuned)"));
+    let json = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    (std::fs::read_to_string(&params).unwrap(), json, stdout)
+}
+
+/// The feedback-only bounds of the controller issue (10° step, feed-forward off).
+fn bounds(axis: &str) -> Vec<(&'static str, f64)> {
+    if axis == "yaw" {
+        vec![("overshoot_pct", 5.0), ("settling_s", 1.7)]
+    } else {
+        vec![
+            ("rise_s", 0.12),
+            ("overshoot_pct", 10.0),
+            ("settling_s", 0.7),
+            ("steady_error_deg", 0.05),
+        ]
+    }
+}
+
+#[test]
+fn from_a_poor_start_the_cost_goes_down_and_the_bounds_are_met_reproducibly() {
+    let dir = scratch("poor-start");
+    let (params, json, stdout) = tune(&dir, "a", "4");
+    assert!(stdout.contains("evaluations/s"), "{stdout}");
+    let axes = json["axes"].as_array().unwrap();
+    assert_eq!(axes.len(), 3);
+    for a in axes {
+        let axis = a["axis"].as_str().unwrap();
+        let (before, after) = (&a["before"], &a["after"]);
+        let (cb, ca) = (
+            before["cost"].as_f64().unwrap(),
+            after["cost"].as_f64().unwrap(),
+        );
+        assert!(ca < cb, "{axis}: cost {cb} -> {ca}");
+        assert!(after["margins"]["stable"].as_bool().unwrap(), "{axis}");
+        let ms = after["margins"]["peak_sensitivity"].as_f64().unwrap();
+        assert!(ms <= 2.0, "{axis}: Ms {ms}");
+        for (metric, max) in bounds(axis) {
+            let v = after["step"][metric]
+                .as_f64()
+                .unwrap_or_else(|| panic!("{axis}.{metric} reached"));
+            assert!(v <= max, "{axis}.{metric} = {v} > {max}");
+        }
+        assert!(a["evaluations"].as_u64().unwrap() <= 300);
+    }
+    assert!(json["benchmark"]["evaluations_per_s"].as_f64().unwrap() > 0.0);
+
+    // The file is what the autopilot reads: every tuned gain, each accepted.
+    let mut p = Params::default();
+    assert!(autopilot::mav::params::apply_file(&mut p, &params).is_empty());
+    for axis in ["RLL", "PIT", "YAW"] {
+        for gain in ["KP", "KI", "KD", "KD2"] {
+            let name = format!("ATC_{axis}_{gain}");
+            assert!(
+                params.lines().any(|l| l.starts_with(&format!("{name} "))),
+                "{name} in {params}"
+            );
+        }
+    }
+
+    let (again, _, _) = tune(&dir, "b", "4");
+    assert_eq!(params, again, "the same seed gives the same gains");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn a_bad_start_file_names_its_line() {
+    let dir = scratch("bad-start");
+    let start = dir.join("start.param");
+    std::fs::write(&start, "ATC_RLL_KP 100\nATC_RLL_KI lots\n").unwrap();
+    let out = sitl(&["tune", "--start", s(&start), "--axes", "roll"]);
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("start.param:2: expected `NAME value`"),
+        "{err}"
+    );
+    let out = sitl(&["tune", "--axes", "roll,spin"]);
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("`spin` is not an axis"));
+    std::fs::remove_dir_all(&dir).unwrap();
+}
