@@ -2,44 +2,20 @@
 //! result meets the controller issue's feedback-only bounds, and the seed makes it
 //! reproducible.
 
-use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+mod common;
+
+use std::path::Path;
 
 use autopilot::Params;
-
-fn sitl(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_sitl"))
-        .args(args)
-        .output()
-        .expect("run sitl")
-}
-
-fn scratch(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("kestrel-tune-{name}-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
-}
-
-fn s(p: &Path) -> &str {
-    p.to_str().unwrap()
-}
-
-fn ok(out: &Output) -> String {
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    String::from_utf8_lossy(&out.stdout).into_owned()
-}
+use common::{json, s, scratch, sitl, sitl_ok};
 
 fn tune(dir: &Path, tag: &str, seed: &str) -> (String, serde_json::Value, String) {
-    let (params, json, plot) = (
+    let (params, json_path, plot) = (
         dir.join(format!("{tag}.param")),
         dir.join(format!("{tag}.json")),
         dir.join(format!("{tag}.svg")),
     );
-    let stdout = ok(&sitl(&[
+    let stdout = sitl_ok(&[
         "tune",
         "--scale",
         "0.3",
@@ -48,14 +24,17 @@ fn tune(dir: &Path, tag: &str, seed: &str) -> (String, serde_json::Value, String
         "--out",
         s(&params),
         "--json",
-        s(&json),
+        s(&json_path),
         "--plot",
         s(&plot),
-    ]));
+    ]);
     let svg = std::fs::read_to_string(&plot).unwrap();
     assert!(svg.starts_with("<svg") && svg.contains("after (tuned)"));
-    let json = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
-    (std::fs::read_to_string(&params).unwrap(), json, stdout)
+    (
+        std::fs::read_to_string(&params).unwrap(),
+        json(&json_path),
+        stdout,
+    )
 }
 
 /// The feedback-only bounds of the controller issue (10° step, feed-forward off).
@@ -74,7 +53,7 @@ fn bounds(axis: &str) -> Vec<(&'static str, f64)> {
 
 #[test]
 fn from_a_poor_start_the_cost_goes_down_and_the_bounds_are_met_reproducibly() {
-    let dir = scratch("poor-start");
+    let dir = scratch("tune-poor-start");
     let (params, json, stdout) = tune(&dir, "a", "4");
     assert!(stdout.contains("evaluations/s"), "{stdout}");
     let axes = json["axes"].as_array().unwrap();
@@ -120,7 +99,7 @@ fn from_a_poor_start_the_cost_goes_down_and_the_bounds_are_met_reproducibly() {
 
 #[test]
 fn a_bad_start_file_names_its_line() {
-    let dir = scratch("bad-start");
+    let dir = scratch("tune-bad-start");
     let start = dir.join("start.param");
     std::fs::write(&start, "ATC_RLL_KP 100\nATC_RLL_KI lots\n").unwrap();
     let out = sitl(&["tune", "--start", s(&start), "--axes", "roll"]);

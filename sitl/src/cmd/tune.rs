@@ -1,10 +1,10 @@
 //! `sitl tune`: the shell around [`sitl::tune::tune`] — reads the start, shows progress,
 //! prints before and after, writes the parameter file, the JSON and the plot.
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::time::Instant;
 
-use anyhow::{Context, Result, bail};
+use anyhow::{Result, bail};
 use autopilot::Params;
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
@@ -61,25 +61,6 @@ fn parse_axis(s: &str) -> Result<Axis, String> {
         .into_iter()
         .find(|a| a.name() == s)
         .ok_or_else(|| format!("`{s}` is not an axis: roll, pitch or yaw"))
-}
-
-/// The parameters a file sets, as overrides of the defaults; errors name the file and line.
-fn read_start(path: &Path) -> Result<Vec<(String, f64)>> {
-    let text =
-        std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
-    let mut params = Params::default();
-    if let Some(e) = autopilot::mav::params::apply_file(&mut params, &text)
-        .into_iter()
-        .next()
-    {
-        bail!("{}:{}: {}", path.display(), e.line, e.reason);
-    }
-    let defaults = Params::default();
-    Ok((0..params.len())
-        .filter_map(|i| Some((params.by_index(i)?, defaults.by_index(i)?.1)))
-        .filter(|((_, v), d)| v != d)
-        .map(|((def, v), _)| (def.name.to_owned(), v))
-        .collect())
 }
 
 fn figure(v: Option<f64>, scale: f64, unit: &str) -> String {
@@ -178,7 +159,7 @@ pub fn run(args: TuneArgs) -> Result<()> {
     }
     let (airframe, _) = load_airframe(args.airframe.as_ref())?;
     let mut start = match &args.start {
-        Some(path) => read_start(path)?,
+        Some(path) => sitl::files::read_params(path)?,
         None => Vec::new(),
     };
     if let Some(factor) = args.scale {

@@ -7,7 +7,7 @@ use std::time::Instant;
 use super::junit::junit;
 use super::plot::svg;
 use super::runner::{RunError, run};
-use super::schema::{Scenario, ScenarioError};
+use super::schema::{Param, Scenario, ScenarioError};
 use super::suite::{Case, parallel_map, scenario_files, summary};
 
 /// `sitl scenario`: run a scenario file, or every `*.toml` in a folder, and judge it.
@@ -38,6 +38,12 @@ pub struct ScenarioArgs {
     /// Scenarios run at once (folder only); default: one per core.
     #[arg(long, value_name = "N")]
     pub jobs: Option<usize>,
+    /// Fly this airframe instead of each scenario's own.
+    #[arg(long, value_name = "FILE")]
+    pub airframe: Option<PathBuf>,
+    /// Autopilot parameter file (`NAME value`) applied after each scenario's `[params]`.
+    #[arg(long, value_name = "FILE")]
+    pub params: Option<PathBuf>,
 }
 
 /// Why the command did not succeed.
@@ -57,6 +63,9 @@ pub enum CliError {
         /// The I/O error.
         error: std::io::Error,
     },
+    /// The --params file was refused.
+    #[error(transparent)]
+    Params(#[from] crate::files::ParamsFileError),
     /// Options that do not go together.
     #[error("{0}")]
     Usage(String),
@@ -82,13 +91,46 @@ pub fn main(args: &ScenarioArgs) -> Result<(), CliError> {
     }
 }
 
+/// The command line's `--airframe` and `--params`, read once and put into every scenario.
+struct Overrides {
+    airframe: Option<PathBuf>,
+    params: Vec<(String, f64)>,
+}
+
+impl Overrides {
+    fn read(args: &ScenarioArgs) -> Result<Overrides, CliError> {
+        let params = match &args.params {
+            Some(path) => crate::files::read_params(path)?,
+            None => Vec::new(),
+        };
+        Ok(Overrides {
+            airframe: args.airframe.clone(),
+            params,
+        })
+    }
+
+    fn apply(&self, mut scenario: Scenario) -> Scenario {
+        if let Some(a) = &self.airframe {
+            scenario.airframe = Some(a.clone());
+        }
+        scenario
+            .params
+            .extend(self.params.iter().map(|(name, value)| Param {
+                name: name.clone(),
+                value: *value,
+                line: 0,
+            }));
+        scenario
+    }
+}
+
 fn file(args: &ScenarioArgs) -> Result<(), CliError> {
     if args.junit.is_some() || args.jobs.is_some() {
         return Err(CliError::Usage(
             "--junit and --jobs are for a folder of scenarios".into(),
         ));
     }
-    let scenario = Scenario::load(&args.path)?;
+    let scenario = Overrides::read(args)?.apply(Scenario::load(&args.path)?);
     let outcome = run(&scenario, args.seed.unwrap_or(scenario.seed))?;
     if let Some(path) = &args.json {
         write(path, &outcome.to_json())?;
@@ -114,9 +156,10 @@ fn file(args: &ScenarioArgs) -> Result<(), CliError> {
 }
 
 /// Loads and runs one scenario of a folder; never fails: a bad file is a case in error.
-fn case(path: &Path, seed: Option<u64>) -> Case {
+fn case(path: &Path, seed: Option<u64>, overrides: &Overrides) -> Case {
     let started = Instant::now();
     let result = Scenario::load(path)
+        .map(|s| overrides.apply(s))
         .map_err(|e| e.to_string())
         .and_then(|s| {
             run(&s, seed.unwrap_or(s.seed))
@@ -160,7 +203,8 @@ fn folder(args: &ScenarioArgs) -> Result<(), CliError> {
         "running {}",
         args.path.display()
     );
-    let cases = parallel_map(&files, workers, |path| case(path, args.seed));
+    let overrides = Overrides::read(args)?;
+    let cases = parallel_map(&files, workers, |path| case(path, args.seed, &overrides));
     if let Some(path) = &args.junit {
         write(path, &junit(&args.path.display().to_string(), &cases))?;
     }

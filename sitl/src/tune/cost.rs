@@ -158,7 +158,7 @@ mod tests {
             .map(|s| (2.0 + (s.t - STEP_AT_S)) * 0.01)
             .sum();
         assert!((j - expect).abs() < 1e-9, "{j} vs {expect}");
-        assert!(j > 2.0 && j < 2.1, "about 2 · 1 s + 0.5 s² · 0.01");
+        assert!(j > 2.5 && j < 2.55, "about R · 1 s + ½ (1 s)² · 1 N² m²");
         assert_eq!(cost(&run, Axis::Pitch, 2.0), 0.0);
     }
 }

@@ -1,0 +1,74 @@
+//! What the command-line tests share: running the real `sitl` binary in a scratch folder.
+// Each test file uses its own share of these helpers.
+#![allow(dead_code)]
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+/// Runs `sitl` with `args`.
+pub fn sitl(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_sitl"))
+        .args(args)
+        .output()
+        .expect("run sitl")
+}
+
+/// Runs `sitl` with `args`, asserts it succeeded, returns its stdout.
+pub fn sitl_ok(args: &[&str]) -> String {
+    let out = sitl(args);
+    assert!(
+        out.status.success(),
+        "sitl {}: {}",
+        args.join(" "),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    String::from_utf8_lossy(&out.stdout).into_owned()
+}
+
+/// A fresh folder for one test.
+pub fn scratch(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("kestrel-{name}-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+/// A path as a command-line argument.
+pub fn s(p: &Path) -> &str {
+    p.to_str().unwrap()
+}
+
+/// A JSON file's content.
+pub fn json(p: &Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(p).unwrap()).unwrap()
+}
+
+/// The shipped bench scenario (10° roll step, noise, estimator) with a pitch step added, so
+/// that both axes a validation is judged on move.
+pub fn bench_flight(dir: &Path) -> PathBuf {
+    let shipped = Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/bench.toml");
+    let mut text = std::fs::read_to_string(shipped).unwrap();
+    let expect = text.find("[expect").unwrap();
+    text.insert_str(
+        expect,
+        "[[target]]\nkind = \"step\"\naxis = \"pitch\"\nat_s = 1.5\nvalue = -8.0\n\n",
+    );
+    let path = dir.join("bench-roll-pitch.toml");
+    std::fs::write(&path, text).unwrap();
+    path
+}
+
+/// The default airframe with the motor time constant scaled by `factor`.
+pub fn airframe_with_tau(dir: &Path, factor: f64) -> PathBuf {
+    let shipped = Path::new(env!("CARGO_MANIFEST_DIR")).join("../airframes/paper-quad.toml");
+    let text = std::fs::read_to_string(shipped).unwrap();
+    let tau = sitl::Airframe::default_quad().motor.tau;
+    let line = text
+        .lines()
+        .find(|l| l.trim_start().starts_with("tau ="))
+        .unwrap();
+    let changed = line.replacen(&format!("{tau}"), &format!("{}", tau * factor), 1);
+    assert_ne!(line, changed, "the tau line names its value");
+    let path = dir.join(format!("tau-x{factor}.toml"));
+    std::fs::write(&path, text.replace(line, &changed)).unwrap();
+    path
+}

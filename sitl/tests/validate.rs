@@ -1,0 +1,120 @@
+//! `sitl validate` as a user runs it (issue 7, validate): a bench flight recorded by Kestrel,
+//! replayed against the same airframe, matches (R² ≥ 0.99, RMSE ≤ 0.5° on roll and pitch);
+//! against a motor 50 % slower it clearly does not.
+
+mod common;
+
+use std::path::Path;
+
+use autopilot::mav::frame::{Payload, Sender, encode};
+use common::{airframe_with_tau, bench_flight, json, s, scratch, sitl, sitl_ok};
+use mavlink::dialects::ardupilotmega::{ATTITUDE_DATA, MavMessage, SERVO_OUTPUT_RAW_DATA};
+
+fn validate(log: &Path, airframe: Option<&Path>, out: &Path) -> serde_json::Value {
+    let mut args = vec!["validate", s(log), "--bench", "--json", s(out)];
+    if let Some(a) = airframe {
+        args.extend(["--airframe", s(a)]);
+    }
+    let stdout = sitl_ok(&args);
+    assert!(stdout.contains("RMSE"), "{stdout}");
+    json(out)["validation"]["axes"].clone()
+}
+
+fn r2(axes: &serde_json::Value, axis: &str) -> f64 {
+    axes[axis]["r2"].as_f64().unwrap()
+}
+
+#[test]
+fn a_bench_flight_matches_its_airframe_and_not_a_slower_motor() {
+    let dir = scratch("validate-csv");
+    let (csv, plot) = (dir.join("bench.csv"), dir.join("overlay.svg"));
+    sitl_ok(&["scenario", s(&bench_flight(&dir)), "--csv", s(&csv)]);
+    let good = validate(&csv, None, &dir.join("good.json"));
+    for axis in ["roll", "pitch"] {
+        assert!(r2(&good, axis) >= 0.99, "{axis}: {good}");
+        assert!(good[axis]["rmse_deg"].as_f64().unwrap() <= 0.5, "{axis}");
+    }
+    let slow = airframe_with_tau(&dir, 1.5);
+    let wrong = validate(&csv, Some(&slow), &dir.join("wrong.json"));
+    for axis in ["roll", "pitch"] {
+        assert!(
+            r2(&wrong, axis) < 0.97 && r2(&wrong, axis) < r2(&good, axis) - 0.02,
+            "{axis}: good {good}, wrong {wrong}"
+        );
+    }
+    sitl_ok(&["validate", s(&csv), "--bench", "--plot", s(&plot)]);
+    let svg = std::fs::read_to_string(&plot).unwrap();
+    assert!(svg.contains("measured") && svg.contains("model") && svg.contains("R²"));
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// A Kestrel tlog of the flight: per control frame the autopilot's SERVO_OUTPUT_RAW and
+/// ATTITUDE (each with its own boot clock), stamped with an unrelated wall clock.
+fn tlog_of(csv: &str) -> Vec<u8> {
+    let mut lines = csv.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let col = |name: &str| header.iter().position(|h| *h == name).unwrap();
+    let (t, pwm, att) = (col("t_s"), col("pwm1_us"), col("roll_deg"));
+    let mut out = Vec::new();
+    for (seq, line) in lines.enumerate() {
+        let v: Vec<f64> = line.split(',').map(|x| x.parse().unwrap()).collect();
+        let rad = |i: usize| v[att + i].to_radians() as f32;
+        let servo = |i: usize| v[pwm + i].round() as u16;
+        let messages = [
+            MavMessage::SERVO_OUTPUT_RAW(SERVO_OUTPUT_RAW_DATA {
+                time_usec: (v[t] * 1e6).round() as u32,
+                servo1_raw: servo(0),
+                servo2_raw: servo(1),
+                servo3_raw: servo(2),
+                servo4_raw: servo(3),
+                ..Default::default()
+            }),
+            MavMessage::ATTITUDE(ATTITUDE_DATA {
+                time_boot_ms: (v[t] * 1e3).round() as u32,
+                roll: rad(0),
+                pitch: rad(1),
+                yaw: rad(2),
+                ..Default::default()
+            }),
+        ];
+        for m in &messages {
+            let wall_us: u64 = 1_765_000_000_000_000 + 7 * seq as u64;
+            out.extend_from_slice(&wall_us.to_be_bytes());
+            let from = Sender {
+                sysid: 1,
+                compid: 1,
+                seq: seq as u8,
+            };
+            out.extend(encode(&Payload::from(m), from, None));
+        }
+    }
+    out
+}
+
+#[test]
+fn a_tlog_of_the_flight_replays_on_the_messages_own_clocks() {
+    // The tlog is written here with the autopilot's own framing (the messages a bench run of
+    // `autopilot --tlog` records), not recorded from the two processes.
+    let dir = scratch("validate-tlog");
+    let csv = dir.join("bench.csv");
+    sitl_ok(&["scenario", s(&bench_flight(&dir)), "--csv", s(&csv)]);
+    let tlog = dir.join("flight.tlog");
+    std::fs::write(&tlog, tlog_of(&std::fs::read_to_string(&csv).unwrap())).unwrap();
+    let good = validate(&tlog, None, &dir.join("good.json"));
+    for axis in ["roll", "pitch"] {
+        assert!(r2(&good, axis) >= 0.99, "{axis}: {good}");
+        assert!(good[axis]["rmse_deg"].as_f64().unwrap() <= 0.5, "{axis}");
+    }
+
+    let mut bytes = std::fs::read(&tlog).unwrap();
+    bytes[8 + 20] ^= 0x55;
+    std::fs::write(&tlog, &bytes).unwrap();
+    let out = sitl(&["validate", s(&tlog), "--bench"]);
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("flight.tlog: record at byte 0: not a valid MAVLink frame"),
+        "{err}"
+    );
+    std::fs::remove_dir_all(&dir).unwrap();
+}
