@@ -113,13 +113,9 @@ impl Overrides {
         if let Some(a) = &self.airframe {
             scenario.airframe = Some(a.clone());
         }
-        scenario
-            .params
-            .extend(self.params.iter().map(|(name, value)| Param {
-                name: name.clone(),
-                value: *value,
-                line: 0,
-            }));
+        scenario.params.extend(Param::list(
+            self.params.iter().map(|(n, v)| (n.as_str(), *v)),
+        ));
         scenario
     }
 }

@@ -171,6 +171,20 @@ pub struct Param {
     pub line: usize,
 }
 
+impl Param {
+    /// Overrides given by name outside a scenario file (a tool, the command line): line 0.
+    pub fn list<'a>(overrides: impl IntoIterator<Item = (&'a str, f64)>) -> Vec<Param> {
+        overrides
+            .into_iter()
+            .map(|(name, value)| Param {
+                name: name.to_owned(),
+                value,
+                line: 0,
+            })
+            .collect()
+    }
+}
+
 fn yes() -> bool {
     true
 }

@@ -203,13 +203,9 @@ impl AxisProblem<'_> {
     /// Eq. (24) of the evaluation run with gains `g`.
     fn run_cost(&self, g: &[f64; 4]) -> Result<f64, RunError> {
         let mut scenario = self.base.clone();
-        scenario
-            .params
-            .extend(self.names.iter().zip(g).map(|(n, &v)| Param {
-                name: n.clone(),
-                value: v,
-                line: 0,
-            }));
+        scenario.params.extend(Param::list(
+            self.names.iter().zip(g).map(|(n, &v)| (n.as_str(), v)),
+        ));
         let out = run_on(&scenario, &self.opts.airframe, self.opts.seed)?;
         Ok(cost::cost(
             &out.trajectory,
@@ -303,14 +299,7 @@ fn snapshot(
     let names = gain_names(axis);
     let g: [f64; 4] = std::array::from_fn(|k| params.get_by_name(&names[k]).unwrap_or(0.0));
     let scenario_with = |mut s: Scenario| {
-        s.params = overrides
-            .iter()
-            .map(|(name, value)| Param {
-                name: name.clone(),
-                value: *value,
-                line: 0,
-            })
-            .collect();
+        s.params = Param::list(overrides.iter().map(|(n, v)| (n.as_str(), *v)));
         s
     };
     let evaluation = run_on(
@@ -365,14 +354,7 @@ pub fn tune(opts: &TuneOptions, progress: &dyn Fn(Axis, u64, f64)) -> Result<Tun
             if v > 0.0 { v } else { 1e-4 * def.max }
         });
         let mut base = cost::evaluation(axis);
-        base.params = overrides
-            .iter()
-            .map(|(name, value)| Param {
-                name: name.clone(),
-                value: *value,
-                line: 0,
-            })
-            .collect();
+        base.params = Param::list(overrides.iter().map(|(n, v)| (n.as_str(), *v)));
         let problem = AxisProblem {
             opts,
             axis,
