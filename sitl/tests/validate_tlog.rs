@@ -1,0 +1,185 @@
+//! `sitl validate` on a tlog recorded by the real processes (issue 7, validate): `sitl serve
+//! --bench` and `autopilot --tlog` in lockstep, driven over MAVLink (attitude and servo
+//! telemetry at the control rate, GUIDED_NOGPS, armed, a roll and a pitch step), then the
+//! autopilot's own log replayed against the same airframe and against a motor 50 % slower.
+//! Needs the release `autopilot` binary (`cargo build --release --workspace --bins`).
+
+mod common;
+
+use std::net::UdpSocket;
+use std::path::Path;
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use autopilot::mav::frame::{Payload, Sender, encode};
+use common::{airframe_with_tau, json, s, scratch, sitl_ok};
+use mavlink::dialects::ardupilotmega::{
+    AttitudeTargetTypemask, COMMAND_LONG_DATA, HEARTBEAT_DATA, MavAutopilot, MavCmd, MavMessage,
+    MavType, SET_ATTITUDE_TARGET_DATA,
+};
+
+fn free_udp_port() -> u16 {
+    UdpSocket::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port()
+}
+
+/// Stops a child with SIGTERM (the autopilot flushes its tlog) and waits for it.
+fn stop(mut child: Child) {
+    // SAFETY: kill(2) on the pid of a child we started and have not reaped.
+    unsafe { libc::kill(child.id() as libc::pid_t, libc::SIGTERM) };
+    let deadline = Instant::now() + Duration::from_secs(10);
+    while Instant::now() < deadline {
+        if child.try_wait().unwrap().is_some() {
+            return;
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let _ = child.kill();
+    let _ = child.wait();
+}
+
+/// The GCS side: frames sent to the autopilot's udpin link.
+struct Gcs {
+    socket: UdpSocket,
+    to: String,
+    seq: u8,
+}
+
+impl Gcs {
+    fn send(&mut self, msg: &MavMessage) {
+        let from = Sender {
+            sysid: 255,
+            compid: 190,
+            seq: self.seq,
+        };
+        self.seq = self.seq.wrapping_add(1);
+        let _ = self
+            .socket
+            .send_to(&encode(&Payload::from(msg), from, None), &self.to);
+    }
+
+    fn heartbeat(&mut self) {
+        self.send(&MavMessage::HEARTBEAT(HEARTBEAT_DATA {
+            mavtype: MavType::MAV_TYPE_GCS,
+            autopilot: MavAutopilot::MAV_AUTOPILOT_INVALID,
+            ..Default::default()
+        }));
+    }
+
+    fn command(&mut self, command: MavCmd, p: [f32; 2]) {
+        self.send(&MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
+            target_system: 1,
+            target_component: 1,
+            command,
+            param1: p[0],
+            param2: p[1],
+            ..Default::default()
+        }));
+    }
+
+    /// An attitude target (roll, pitch in degrees), thrust 0.5 (hold), body rates ignored.
+    fn attitude(&mut self, roll_deg: f64, pitch_deg: f64) {
+        let q = nalgebra::UnitQuaternion::from_euler_angles(
+            roll_deg.to_radians(),
+            pitch_deg.to_radians(),
+            0.0,
+        );
+        self.send(&MavMessage::SET_ATTITUDE_TARGET(SET_ATTITUDE_TARGET_DATA {
+            target_system: 1,
+            target_component: 1,
+            type_mask: AttitudeTargetTypemask::from_bits_truncate(0b111),
+            q: [q.w as f32, q.i as f32, q.j as f32, q.k as f32],
+            thrust: 0.5,
+            ..Default::default()
+        }));
+    }
+}
+
+/// Flies the bench flight and returns the tlog's path.
+fn record(dir: &Path) -> std::path::PathBuf {
+    let (physics, link) = (free_udp_port(), free_udp_port());
+    let tlog = dir.join("bench.tlog");
+    let plant = Command::new(env!("CARGO_BIN_EXE_sitl"))
+        .args(["serve", "--bench", "--port", &physics.to_string()])
+        .args(["--speed", "1", "--seed", "3"])
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    // The plant is up when its port is taken.
+    let deadline = Instant::now() + Duration::from_secs(10);
+    while UdpSocket::bind(("127.0.0.1", physics)).is_ok() {
+        assert!(Instant::now() < deadline, "sitl serve did not bind");
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    let autopilot = Command::new(kestrel_e2e::binary("autopilot"))
+        .args(["--sim", &format!("127.0.0.1:{physics}")])
+        .args(["--link", &format!("udpin:127.0.0.1:{link}")])
+        .args(["--tlog", s(&tlog)])
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let mut gcs = Gcs {
+        socket: UdpSocket::bind("127.0.0.1:0").unwrap(),
+        to: format!("127.0.0.1:{link}"),
+        seq: 0,
+    };
+    let started = Instant::now();
+    let mut next_heartbeat = started;
+    let mut set_up = false;
+    while started.elapsed() < Duration::from_secs(6) {
+        let t = started.elapsed().as_secs_f64();
+        if Instant::now() >= next_heartbeat {
+            gcs.heartbeat();
+            next_heartbeat += Duration::from_secs(1);
+        }
+        if !set_up && t > 0.5 {
+            // ATTITUDE (30) and SERVO_OUTPUT_RAW (36) every control frame (2500 µs).
+            for id in [30.0, 36.0] {
+                gcs.command(MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL, [id, 2500.0]);
+            }
+            gcs.command(MavCmd::MAV_CMD_DO_SET_MODE, [1.0, 20.0]);
+            gcs.command(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, [1.0, 0.0]);
+            set_up = true;
+        }
+        let roll = if t > 2.0 { 10.0 } else { 0.0 };
+        let pitch = if t > 3.5 { -8.0 } else { 0.0 };
+        if set_up {
+            gcs.attitude(roll, pitch);
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    stop(autopilot);
+    stop(plant);
+    tlog
+}
+
+#[test]
+fn a_tlog_recorded_by_the_autopilot_on_the_bench_validates_its_airframe() {
+    let dir = scratch("validate-real-tlog");
+    let tlog = record(&dir);
+    let fit = |airframe: Option<&Path>, name: &str| {
+        let out = dir.join(name);
+        let mut args = vec!["validate", s(&tlog), "--bench", "--json", s(&out)];
+        if let Some(a) = airframe {
+            args.extend(["--airframe", s(a)]);
+        }
+        println!("{}", sitl_ok(&args));
+        json(&out)["validation"]["axes"].clone()
+    };
+    let good = fit(None, "good.json");
+    let slow = airframe_with_tau(&dir, 1.5);
+    let wrong = fit(Some(&slow), "wrong.json");
+    for axis in ["roll", "pitch"] {
+        let (g, w) = (
+            good[axis]["r2"].as_f64().unwrap(),
+            wrong[axis]["r2"].as_f64().unwrap(),
+        );
+        assert!(g >= 0.99, "{axis}: {good}");
+        assert!(good[axis]["rmse_deg"].as_f64().unwrap() <= 0.5, "{axis}");
+        assert!(w < g - 0.02, "{axis}: good {g}, wrong {w}");
+    }
+    std::fs::remove_dir_all(&dir).unwrap();
+}
