@@ -1,16 +1,22 @@
-//! `sitl validate` (paper §VI): replay a log's recorded motor PWM through the model and say
-//! how well the model's attitude matches the recorded one, per axis, as R² and RMSE (Table II).
+//! `sitl validate` (paper §VI): replay a log's recorded inputs through the model and say how
+//! well the model's attitude matches the recorded one, per axis, as R² and RMSE (Table II).
 //!
-//! - Logs: a CSV with a header (`t_s`, `pwm1..pwm4` in µs, or the scenario CSV's
-//!   `pwm1_us..pwm4_us`, and the measured `roll_deg,pitch_deg,yaw_deg`), or a Kestrel `.tlog`
+//! - Logs: a CSV with a header (`t_s`, the inputs, and the measured `roll_deg,pitch_deg,yaw_deg`;
+//!   the inputs are the motor PWM `pwm1..pwm4` in µs, or the scenario CSV's `pwm1_us..pwm4_us`,
+//!   or else the attitude targets `roll_target_deg,pitch_target_deg,yaw_target_deg`), or a
+//!   Kestrel `.tlog`
 //!   (8-byte big-endian µs stamp + one MAVLink frame per record) whose SERVO_OUTPUT_RAW gives
 //!   the PWM and ATTITUDE the angles, each on the message's own clock (`time_usec`,
 //!   `time_boot_ms`), not the stamps.
-//! - Replay: the plant starts at the log's first attitude, at rest, with the rotors at hover
-//!   speed when the first PWM runs the motors (stopped otherwise), on the bench or airborne; the
-//!   recorded PWM is held from each sample to the next (zero-order hold) and the model's
-//!   attitude is read at every measured sample's time. Ideal sensors: the model is compared on
-//!   its true attitude.
+//! - Replay of PWM: the plant starts at the log's first attitude, at rest, with the rotors at
+//!   hover speed when the first PWM runs the motors (stopped otherwise), on the bench or
+//!   airborne; the recorded PWM is held from each sample to the next (zero-order hold) and the
+//!   model's attitude is read at every measured sample's time. Ideal sensors: the model is
+//!   compared on its true attitude.
+//! - Replay of targets: the closed loop of the scenario runner (plant + autopilot core, GUIDED_NOGPS,
+//!   rotors at hover, the core on the true attitude, the given parameters) follows the recorded
+//!   targets, each change a step; the model is the vehicle, and it is read at the measured
+//!   samples' times (the last control frame at or before each).
 //! - `R² = 1 − Σ(y − ŷ)² / Σ(y − ȳ)²` and `RMSE = √(mean (y − ŷ)²)`, degrees.
 
 use std::collections::BTreeMap;
@@ -25,7 +31,11 @@ use crate::airframe::Airframe;
 use crate::calibrate::table::{Table, TableError};
 use crate::chart::{Panel, Series, Style};
 use crate::plant::{InitialState, OptionsError, Plant, PlantOptions};
+use crate::scenario::expect::Expect;
 use crate::scenario::figures::Axis;
+use crate::scenario::runner::{RunError, run_on};
+use crate::scenario::schedule::{Channel, Schedule, Shape, Target};
+use crate::scenario::schema::{AttitudeSource, Controller, FlightMode, Param, Scenario};
 use crate::scenario::trajectory::unwrap_deg;
 
 /// Why a log could not be validated.
@@ -63,13 +73,18 @@ pub enum ValidateError {
     /// The plant refused its options.
     #[error("the plant: {0}")]
     Plant(#[from] OptionsError),
+    /// The closed loop for a log of targets could not be set up.
+    #[error(transparent)]
+    Run(Box<RunError>),
 }
 
-/// A recorded flight: what went into the motors and what attitude was measured.
+/// A recorded flight: what went into the vehicle and what attitude was measured.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct Log {
-    /// Motor PWM, channels 1-4 (µs), by time (s), increasing.
+    /// Motor PWM, channels 1-4 (µs), by time (s), increasing (empty for a log of targets).
     pub pwm: Vec<(f64, [f64; 4])>,
+    /// Roll, pitch, yaw targets (degrees), by time (s), increasing (empty for a log of PWM).
+    pub targets: Vec<(f64, [f64; 3])>,
     /// Measured roll, pitch, yaw (degrees, yaw unwrapped), by time (s), increasing.
     pub attitude: Vec<(f64, [f64; 3])>,
 }
@@ -80,6 +95,7 @@ const PWM_NAMES: [[&str; 4]; 2] = [
     ["pwm1_us", "pwm2_us", "pwm3_us", "pwm4_us"],
 ];
 const ANGLES: [&str; 3] = ["roll_deg", "pitch_deg", "yaw_deg"];
+const TARGETS: [&str; 3] = ["roll_target_deg", "pitch_target_deg", "yaw_target_deg"];
 
 /// Reads a log: a `.tlog` by its extension, a CSV otherwise.
 pub fn read(path: &Path) -> Result<Log, ValidateError> {
@@ -107,29 +123,37 @@ pub fn parse_csv(text: &str, file: &Path) -> Result<Log, ValidateError> {
         .find(|l| !l.is_empty() && !l.starts_with('#'))
         .unwrap_or("");
     let names: Vec<&str> = header.split(',').map(str::trim).collect();
-    let pwm = PWM_NAMES
-        .iter()
-        .find(|set| set.iter().all(|c| names.contains(c)))
-        .unwrap_or(&PWM_NAMES[0]);
+    let has = |set: &[&str]| set.iter().all(|c| names.contains(c));
+    // The inputs: PWM by either naming, else the targets; PWM is asked for when neither.
+    let inputs: &[&str] = match PWM_NAMES.iter().find(|set| has(&set[..])) {
+        Some(set) => set,
+        None if has(&TARGETS) => &TARGETS,
+        None => &PWM_NAMES[0],
+    };
     let mut columns = vec!["t_s"];
-    columns.extend(pwm);
+    columns.extend(inputs);
     columns.extend(ANGLES);
     let table = Table::parse(text, file, &columns)?;
     table.require_increasing(0, "t_s")?;
     let mut log = Log::default();
     let mut yaw_prev = None;
     for (_, r) in &table.rows {
-        log.pwm.push((r[0], [r[1], r[2], r[3], r[4]]));
-        let yaw = yaw_prev.map_or(r[7], |p| unwrap_deg(r[7], p));
+        let (t, angles) = (r[0], &r[inputs.len() + 1..]);
+        if inputs.len() == 4 {
+            log.pwm.push((t, [r[1], r[2], r[3], r[4]]));
+        } else {
+            log.targets.push((t, [r[1], r[2], r[3]]));
+        }
+        let yaw = yaw_prev.map_or(angles[2], |p| unwrap_deg(angles[2], p));
         yaw_prev = Some(yaw);
-        log.attitude.push((r[0], [r[5], r[6], yaw]));
+        log.attitude.push((t, [angles[0], angles[1], yaw]));
     }
     check(log, file)
 }
 
 fn check(log: Log, file: &Path) -> Result<Log, ValidateError> {
-    let missing = if log.pwm.len() < 2 {
-        Some("fewer than two PWM samples (SERVO_OUTPUT_RAW or pwm columns)")
+    let missing = if log.pwm.len() < 2 && log.targets.len() < 2 {
+        Some("fewer than two input samples (SERVO_OUTPUT_RAW, pwm or target columns)")
     } else if log.attitude.len() < 2 {
         Some("fewer than two attitude samples (ATTITUDE or roll_deg, pitch_deg, yaw_deg)")
     } else {
@@ -239,12 +263,35 @@ fn euler_deg(plant: &Plant) -> [f64; 3] {
     [r, p, y].map(f64::to_degrees)
 }
 
-/// Replays `log` on `airframe` (on the test bench when `bench`) and compares the attitude.
-pub fn replay(log: &Log, airframe: &Airframe, bench: bool) -> Result<Validation, ValidateError> {
-    let start = log.attitude[0].1;
-    let (t0, first_pwm) = log.pwm[0];
-    let running = first_pwm.iter().sum::<f64>() / 4.0 >= airframe.motor.pwm_start;
-    let options = PlantOptions {
+/// Replays `log` on `airframe` (on the test bench when `bench`) and compares the attitude;
+/// a log of targets is flown by the autopilot core with the parameter overrides `params`.
+pub fn replay(
+    log: &Log,
+    airframe: &Airframe,
+    bench: bool,
+    params: &[(String, f64)],
+) -> Result<Validation, ValidateError> {
+    let series = if log.pwm.is_empty() {
+        replay_targets(log, airframe, bench, params)?
+    } else {
+        replay_pwm(log, airframe, bench)?
+    };
+    let axes = Axis::ALL
+        .iter()
+        .enumerate()
+        .map(|(i, &axis)| (axis, fit(&series, i)))
+        .collect();
+    Ok(Validation {
+        axes,
+        samples: series.len(),
+        duration_s: series.last().map_or(0.0, |s| s.0) - series.first().map_or(0.0, |s| s.0),
+        series,
+    })
+}
+
+/// The plant's options for a replay from `start` (degrees), rotors running or not.
+fn replay_options(bench: bool, start: [f64; 3], running: bool) -> PlantOptions {
+    PlantOptions {
         bench,
         sensor_noise: false,
         initial: InitialState {
@@ -258,8 +305,14 @@ pub fn replay(log: &Log, airframe: &Airframe, bench: bool) -> Result<Validation,
             ..InitialState::default()
         },
         ..PlantOptions::default()
-    };
-    let mut plant = Plant::new(airframe, options, 0)?;
+    }
+}
+
+fn replay_pwm(log: &Log, airframe: &Airframe, bench: bool) -> Result<Vec<Compared>, ValidateError> {
+    let start = log.attitude[0].1;
+    let (t0, first_pwm) = log.pwm[0];
+    let running = first_pwm.iter().sum::<f64>() / 4.0 >= airframe.motor.pwm_start;
+    let mut plant = Plant::new(airframe, replay_options(bench, start, running), 0)?;
     let mut now = t0;
     let mut pwm = first_pwm;
     let mut next_pwm = 1;
@@ -285,17 +338,66 @@ pub fn replay(log: &Log, airframe: &Airframe, bench: bool) -> Result<Validation,
         yaw_prev = model[2];
         series.push((t, measured, model));
     }
-    let axes = Axis::ALL
+    Ok(series)
+}
+
+fn replay_targets(
+    log: &Log,
+    airframe: &Airframe,
+    bench: bool,
+    params: &[(String, f64)],
+) -> Result<Vec<Compared>, ValidateError> {
+    let t0 = log.targets[0].0;
+    let start = log.attitude[0].1;
+    // Every change of a target is a step at its time; the first sample's targets at 0.
+    let mut events = Vec::new();
+    let mut previous = [0.0, 0.0, start[2]];
+    for &(t, target) in &log.targets {
+        for (k, channel) in [Channel::Roll, Channel::Pitch, Channel::Yaw]
+            .into_iter()
+            .enumerate()
+        {
+            if target[k] != previous[k] {
+                events.push(Target {
+                    channel,
+                    at_s: t - t0,
+                    shape: Shape::Step { value: target[k] },
+                });
+            }
+        }
+        previous = target;
+    }
+    let last = log.attitude.last().map_or(t0, |a| a.0);
+    let scenario = Scenario {
+        name: "validate".into(),
+        file: "the log's targets".into(),
+        description: String::new(),
+        airframe: None,
+        seed: 0,
+        duration_s: (last - t0).max(0.0) + 0.01,
+        mode: FlightMode::GuidedNogps,
+        plant: replay_options(bench, start, true),
+        controller: Controller {
+            attitude: AttitudeSource::Truth,
+            ..Controller::default()
+        },
+        params: Param::list(params.iter().map(|(n, v)| (n.as_str(), *v))),
+        schedule: Schedule::new(events),
+        expect: Expect::default(),
+    };
+    let run = run_on(&scenario, airframe, 0).map_err(|e| ValidateError::Run(Box::new(e)))?;
+    let samples = &run.trajectory.samples;
+    Ok(log
+        .attitude
         .iter()
-        .enumerate()
-        .map(|(i, &axis)| (axis, fit(&series, i)))
-        .collect();
-    Ok(Validation {
-        axes,
-        samples: series.len(),
-        duration_s: series.last().map_or(0.0, |s| s.0) - t0,
-        series,
-    })
+        .filter(|(t, _)| *t >= t0)
+        .filter_map(|&(t, measured)| {
+            // The last control frame at or before the measurement.
+            let k = samples.partition_point(|s| s.t <= t - t0 + 1e-9);
+            let s = samples.get(k.checked_sub(1)?)?;
+            Some((t, measured, s.attitude_deg))
+        })
+        .collect())
 }
 
 /// R² and RMSE of the model on axis `i`.

@@ -48,6 +48,49 @@ fn a_bench_flight_matches_its_airframe_and_not_a_slower_motor() {
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
+/// The flight's CSV with only `columns`.
+fn columns_of(csv: &str, columns: &[&str]) -> String {
+    let mut lines = csv.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let idx: Vec<usize> = columns
+        .iter()
+        .map(|c| header.iter().position(|h| h == c).unwrap())
+        .collect();
+    let mut out = columns.join(",") + "\n";
+    for line in lines {
+        let v: Vec<&str> = line.split(',').collect();
+        let row: Vec<&str> = idx.iter().map(|&i| v[i]).collect();
+        out += &(row.join(",") + "\n");
+    }
+    out
+}
+
+#[test]
+fn a_log_of_targets_is_replayed_through_the_autopilot_core() {
+    let dir = scratch("validate-targets");
+    let csv = dir.join("bench.csv");
+    sitl_ok(&["scenario", s(&bench_flight(&dir)), "--csv", s(&csv)]);
+    let targets = dir.join("targets.csv");
+    let columns = [
+        "t_s",
+        "roll_target_deg",
+        "pitch_target_deg",
+        "yaw_target_deg",
+        "roll_deg",
+        "pitch_deg",
+        "yaw_deg",
+    ];
+    let text = columns_of(&std::fs::read_to_string(&csv).unwrap(), &columns);
+    std::fs::write(&targets, text).unwrap();
+    // The flight had the estimator on a noisy IMU in the loop; the replay flies the core on
+    // the true attitude, so it is close, not exact.
+    let axes = validate(&targets, None, &dir.join("targets.json"));
+    for axis in ["roll", "pitch"] {
+        assert!(r2(&axes, axis) >= 0.98, "{axis}: {axes}");
+    }
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
 /// A Kestrel tlog of the flight: per control frame the autopilot's SERVO_OUTPUT_RAW and
 /// ATTITUDE (each with its own boot clock), stamped with an unrelated wall clock.
 fn tlog_of(csv: &str) -> Vec<u8> {

@@ -14,8 +14,9 @@ use crate::{load_airframe, write};
 #[derive(Args)]
 #[command(after_help = "Log formats, method and figures: docs/paper-tools.md.")]
 pub struct ValidateArgs {
-    /// The log: a CSV (`t_s`, `pwm1..pwm4` or `pwm1_us..pwm4_us`, `roll_deg,pitch_deg,yaw_deg`)
-    /// or a Kestrel `.tlog` (SERVO_OUTPUT_RAW and ATTITUDE).
+    /// The log: a CSV (`t_s`; `pwm1..pwm4`, `pwm1_us..pwm4_us` or
+    /// `roll_target_deg,pitch_target_deg,yaw_target_deg`; `roll_deg,pitch_deg,yaw_deg`) or a
+    /// Kestrel `.tlog` (SERVO_OUTPUT_RAW and ATTITUDE).
     #[arg(value_name = "LOG")]
     log: PathBuf,
     /// Airframe of the model (default: the paper's quad).
@@ -24,6 +25,10 @@ pub struct ValidateArgs {
     /// The log was flown on the 3-DOF test bench (Fig. 5): replay the model on it too.
     #[arg(long)]
     bench: bool,
+    /// Autopilot parameter file the flight was flown with (a log of targets is replayed
+    /// through the autopilot core).
+    #[arg(long, value_name = "FILE")]
+    params: Option<PathBuf>,
     /// Output: R² and RMSE per axis as JSON.
     #[arg(long, value_name = "FILE")]
     json: Option<PathBuf>,
@@ -36,7 +41,11 @@ pub struct ValidateArgs {
 pub fn run(args: ValidateArgs) -> Result<()> {
     let (airframe, _) = load_airframe(args.airframe.as_ref())?;
     let log = validate::read(&args.log)?;
-    let v = validate::replay(&log, &airframe, args.bench)?;
+    let params = match &args.params {
+        Some(path) => sitl::files::read_params(path)?,
+        None => Vec::new(),
+    };
+    let v = validate::replay(&log, &airframe, args.bench, &params)?;
     println!(
         "{} replayed on {}{}: {} samples over {:.2} s",
         args.log.display(),
