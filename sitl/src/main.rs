@@ -345,6 +345,16 @@ fn run_bench(args: BenchArgs) -> Result<()> {
         "closed  {:>7.0}x real time (wall)   {:>7.0}x per CPU second   (plant + autopilot core + metrics, in process)",
         closed.real_time_factor, closed.real_time_factor_cpu
     );
+    eprintln!("tune: sitl tune --scale 0.3, roll, pitch, yaw, default options");
+    let tune = throughput::measure_tune().map_err(anyhow::Error::msg)?;
+    println!(
+        "tune    {:>7.0} evaluations/s (wall)   {:>7.0} per CPU second   {} evaluations, {:.2} s wall, {:.2} s CPU",
+        tune.evaluations_per_s,
+        tune.evaluations_per_cpu_s,
+        tune.evaluations,
+        tune.wall_s,
+        tune.cpu_s
+    );
     eprintln!("link: {} lockstep frames over loopback UDP", args.frames);
     let link = throughput::measure_link(args.frames, plant.us_per_frame)?;
     println!(
@@ -352,7 +362,7 @@ fn run_bench(args: BenchArgs) -> Result<()> {
         link.rtt_p50_us, link.rtt_p99_us, link.rtt_mean_us, link.link_overhead_us
     );
     if let Some(path) = args.json {
-        let json = serde_json::json!({ "plant": plant, "closed_loop": closed, "link": link });
+        let json = serde_json::json!({ "plant": plant, "closed_loop": closed, "tune": tune, "link": link });
         std::fs::write(&path, serde_json::to_string_pretty(&json)?)
             .with_context(|| format!("writing {}", path.display()))?;
     }

@@ -147,6 +147,50 @@ pub fn measure_closed_loop(seconds: f64) -> Result<ClosedLoopFigures, String> {
     })
 }
 
+/// Tuning figures: `sitl tune` from the poor start, every axis, default options.
+#[derive(Debug, Clone, Serialize)]
+pub struct TuneFigures {
+    /// Cost evaluations of the search.
+    pub evaluations: u64,
+    /// Wall seconds of the whole tuning (search and before/after runs).
+    pub wall_s: f64,
+    /// CPU seconds this thread used.
+    pub cpu_s: f64,
+    /// Evaluations per wall second.
+    pub evaluations_per_s: f64,
+    /// Evaluations per CPU second of this thread.
+    pub evaluations_per_cpu_s: f64,
+}
+
+/// Runs `sitl tune --scale 0.3` (roll, pitch, yaw; 300 evaluations per axis at most) on this
+/// thread.
+pub fn measure_tune() -> Result<TuneFigures, String> {
+    use crate::scenario::figures::Axis;
+    use crate::tune::{DEFAULT_R, TuneOptions, scaled_start, tune};
+    let opts = TuneOptions {
+        airframe: Airframe::default_quad(),
+        start: scaled_start(&[], &Axis::ALL, 0.3).map_err(|e| e.to_string())?,
+        axes: Axis::ALL.to_vec(),
+        r_weight: DEFAULT_R,
+        max_evals: 300,
+        max_ms: 2.0,
+        seed: 0,
+    };
+    let start = Instant::now();
+    let cpu_start = thread_cpu_seconds();
+    let tuning = tune(&opts, &|_, _, _| {}).map_err(|e| e.to_string())?;
+    let cpu = thread_cpu_seconds() - cpu_start;
+    let wall = start.elapsed().as_secs_f64();
+    let evaluations = tuning.axes.iter().map(|a| a.evaluations).sum::<u64>();
+    Ok(TuneFigures {
+        evaluations,
+        wall_s: wall,
+        cpu_s: cpu,
+        evaluations_per_s: evaluations as f64 / wall,
+        evaluations_per_cpu_s: evaluations as f64 / cpu,
+    })
+}
+
 /// Link round-trip figures.
 #[derive(Debug, Clone, Serialize)]
 pub struct LinkFigures {

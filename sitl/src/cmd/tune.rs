@@ -5,12 +5,11 @@ use std::path::PathBuf;
 use std::time::Instant;
 
 use anyhow::{Result, bail};
-use autopilot::Params;
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
 use sitl::chart::{self, Panel, Series, Style};
 use sitl::scenario::figures::Axis;
-use sitl::tune::{self, AxisTuning, Snapshot, TuneOptions, Tuning, gain_names};
+use sitl::tune::{self, AxisTuning, Snapshot, TuneOptions, Tuning};
 
 use crate::{load_airframe, write};
 
@@ -36,8 +35,9 @@ pub struct TuneArgs {
     /// Cost evaluations per axis.
     #[arg(long, default_value_t = 300)]
     max_evals: u64,
-    /// Weight R of the squared step error in eq. (24): one value, or roll,pitch,yaw.
-    #[arg(long, value_delimiter = ',', default_value = "10,10,3")]
+    /// Weight R of the squared step error in eq. (24): one value, or roll,pitch,yaw
+    /// [default: 10,10,3].
+    #[arg(long, value_delimiter = ',', value_name = "R")]
     r_weight: Vec<f64>,
     /// Largest peak sensitivity Ms of the linearised loop (the robustness limit).
     #[arg(long, default_value_t = 2.0)]
@@ -144,6 +144,7 @@ fn panels(tuning: &Tuning) -> Vec<Panel> {
 /// Runs `sitl tune`.
 pub fn run(args: TuneArgs) -> Result<()> {
     let r = match args.r_weight.as_slice() {
+        [] => tune::DEFAULT_R,
         [r] => [*r; 3],
         [a, b, c] => [*a, *b, *c],
         _ => bail!("--r-weight takes one value or three (roll,pitch,yaw)"),
@@ -166,17 +167,7 @@ pub fn run(args: TuneArgs) -> Result<()> {
         if !factor.is_finite() || factor <= 0.0 {
             bail!("--scale must be a positive number");
         }
-        let mut params = Params::default();
-        for (n, v) in &start {
-            params.set(n, *v)?;
-        }
-        for axis in &args.axes {
-            for name in gain_names(*axis) {
-                let v = params.get_by_name(&name).unwrap_or(0.0) * factor;
-                start.retain(|(n, _)| *n != name);
-                start.push((name, v));
-            }
-        }
+        start = tune::scaled_start(&start, &args.axes, factor)?;
     }
     let opts = TuneOptions {
         airframe,

@@ -39,6 +39,9 @@ use margins::{LoopModel, Margins};
 const MS_PENALTY: f64 = 100.0;
 /// Extra cost of gains whose linear loop is unstable.
 const UNSTABLE: f64 = 1e4;
+/// The default error weights R of eq. (24), roll, pitch, yaw (`docs/paper-tools.md`: with 1 the
+/// energy term wins, above 30 yaw turns bang-bang).
+pub const DEFAULT_R: [f64; 3] = [10.0, 10.0, 3.0];
 /// The gains tuned per axis, by the suffix of their parameter name.
 pub const GAINS: [&str; 4] = ["KP", "KI", "KD", "KD2"];
 
@@ -136,6 +139,23 @@ pub fn prefix(axis: Axis) -> &'static str {
 /// The gain parameter names of `axis`, in [`GAINS`] order.
 pub fn gain_names(axis: Axis) -> [String; 4] {
     GAINS.map(|g| format!("{}_{g}", prefix(axis)))
+}
+
+/// `start` with every gain of `axes` multiplied by `factor` (the poor start is 0.3).
+pub fn scaled_start(
+    start: &[(String, f64)],
+    axes: &[Axis],
+    factor: f64,
+) -> Result<Vec<(String, f64)>, RunError> {
+    let params = params_of(start)?;
+    let mut out = start.to_vec();
+    for &axis in axes {
+        for name in gain_names(axis) {
+            let v = params.get_by_name(&name).unwrap_or(0.0) * factor;
+            with(&mut out, &name, v);
+        }
+    }
+    Ok(out)
 }
 
 /// The parameters `overrides` give on top of the defaults.
