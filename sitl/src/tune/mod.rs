@@ -162,10 +162,9 @@ pub fn scaled_start(
 fn params_of(overrides: &[(String, f64)]) -> Result<Params, RunError> {
     let mut p = Params::default();
     for (name, value) in overrides {
-        p.set(name, *value).map_err(|error| RunError::Param {
-            file: "the start parameters".into(),
-            line: 0,
-            error,
+        p.set(name, *value).map_err(|error| RunError::Setup {
+            file: "the start parameters (--start, --scale)".into(),
+            reason: error.to_string(),
         })?;
     }
     Ok(p)
