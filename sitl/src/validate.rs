@@ -116,7 +116,7 @@ pub fn read(path: &Path) -> Result<Log, ValidateError> {
 
 /// Parses a CSV log; `file` names it in errors.
 pub fn parse_csv(text: &str, file: &Path) -> Result<Log, ValidateError> {
-    // Which PWM naming the header uses (the scenario CSV's or the short one).
+    // The header, to see which inputs the log holds.
     let header = text
         .lines()
         .map(str::trim)
