@@ -5,6 +5,8 @@ use std::path::PathBuf;
 use std::sync::Arc;
 use std::sync::atomic::AtomicBool;
 
+mod cmd;
+
 use anyhow::{Context, Result, bail};
 use clap::{Args, Parser, Subcommand};
 use sitl::faults::Fault;
@@ -55,6 +57,15 @@ enum Command {
     /// time constant of eq. (21) per duty-cycle range, and writes an airframe for sitl and a
     /// parameter file for the autopilot.
     Calibrate(CalibrateArgs),
+    /// Tune the modified PID's gains per axis by minimising the paper's cost (§V, eq. 24).
+    ///
+    /// Nelder-Mead (argmin) on the in-process closed loop (a 10° step and an external torque,
+    /// feed-forward off), under a peak-sensitivity limit of the linearised loop. Prints step
+    /// metrics and margins before and after; writes a parameter file, JSON and an SVG.
+    Tune(cmd::tune::TuneArgs),
+    /// Validate the model against a log (paper §VI, Table II): replay its motor PWM through the
+    /// plant and report R² and RMSE per axis, with overlay plots (Fig. 6-8).
+    Validate(cmd::validate::ValidateArgs),
 }
 
 /// What vehicle to simulate and in what conditions.
@@ -241,6 +252,8 @@ fn run(cli: Cli) -> Result<()> {
         Command::Scenario(args) => Ok(sitl::scenario::cli::main(&args)?),
         Command::BenchData(args) => run_bench_data(args),
         Command::Calibrate(args) => run_calibrate(args),
+        Command::Tune(args) => cmd::tune::run(args),
+        Command::Validate(args) => cmd::validate::run(args),
     }
 }
 
@@ -346,6 +359,16 @@ fn run_bench(args: BenchArgs) -> Result<()> {
         "closed  {:>7.0}x real time (wall)   {:>7.0}x per CPU second   (plant + autopilot core + metrics, in process)",
         closed.real_time_factor, closed.real_time_factor_cpu
     );
+    eprintln!("tune: sitl tune --scale 0.3, roll, pitch, yaw, default options");
+    let tune = throughput::measure_tune().map_err(anyhow::Error::msg)?;
+    println!(
+        "tune    {:>7.0} evaluations/s (wall)   {:>7.0} per CPU second   {} evaluations, {:.2} s wall, {:.2} s CPU",
+        tune.evaluations_per_s,
+        tune.evaluations_per_cpu_s,
+        tune.evaluations,
+        tune.wall_s,
+        tune.cpu_s
+    );
     eprintln!("link: {} lockstep frames over loopback UDP", args.frames);
     let link = throughput::measure_link(args.frames, plant.us_per_frame)?;
     println!(
@@ -383,7 +406,7 @@ fn run_bench(args: BenchArgs) -> Result<()> {
     }
     if let Some(path) = args.json {
         let json = serde_json::json!({
-            "plant": plant, "closed_loop": closed, "link": link, "lockstep": lockstep,
+            "plant": plant, "closed_loop": closed, "tune": tune, "link": link, "lockstep": lockstep,
         });
         std::fs::write(&path, serde_json::to_string_pretty(&json)?)
             .with_context(|| format!("writing {}", path.display()))?;
