@@ -11,6 +11,10 @@
 //! rotor-speed sum of eq. (12), and `−ḣ` is the reaction to spinning a rotor up. Disturbance
 //! torques A_p, A_q, A_r (eq. 15) enter as `τ_ext`, each divided by its own axis' inertia (the
 //! paper's `A_q / I_xx` is a typo, airframe-notes §1).
+//!
+//! The motor lag (eq. 21) is linear with its command held over a step, so the rotor speeds are
+//! not integrated by RK4: each stage uses the exact `Ω(t) = Ω_cmd + (Ω0 − Ω_cmd) e^(−t/τ_m)`,
+//! which is what RK4 of the full state tends to, at a fraction of the cost.
 
 use nalgebra::{Matrix3, Quaternion, UnitQuaternion, Vector3, Vector4};
 
@@ -32,24 +36,24 @@ pub struct State {
     pub omega: Vector4<f64>,
 }
 
-/// Time derivative of [`State`].
+/// Time derivative of the rigid-body part of [`State`] (the rotor speeds are solved exactly).
 #[derive(Debug, Clone, Copy)]
 struct Derivative {
     position: Vector3<f64>,
     velocity: Vector3<f64>,
     attitude: Quaternion<f64>,
     rates: Vector3<f64>,
-    omega: Vector4<f64>,
 }
 
 impl State {
-    fn advanced(&self, d: &Derivative, h: f64) -> State {
+    /// The RK4 stage state `h` after this one along `d`, with the rotors at `omega`.
+    fn advanced(&self, d: &Derivative, h: f64, omega: Vector4<f64>) -> State {
         State {
             position: self.position + d.position * h,
             velocity: self.velocity + d.velocity * h,
             attitude: self.attitude + d.attitude * h,
             rates: self.rates + d.rates * h,
-            omega: self.omega + d.omega * h,
+            omega,
         }
     }
 
@@ -86,6 +90,18 @@ impl Default for Inputs {
     }
 }
 
+/// One integration step size and the motor-lag decay over it, computed once per frame (the
+/// exponential is the costly part; every sub-step of a frame has the same size).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Step {
+    /// Step size, s.
+    h: f64,
+    /// `e^(−h/2τ_m)`: the share of a rotor's speed error left at the step's midpoint.
+    decay_half: f64,
+    /// `e^(−h/τ_m)`: the share left at its end.
+    decay: f64,
+}
+
 /// The bench constraint of Fig. 5 in the form the integrator needs.
 #[derive(Debug, Clone, Copy)]
 struct BenchModel {
@@ -96,6 +112,14 @@ struct BenchModel {
     viscous: Vector3<f64>,
     coulomb: Vector3<f64>,
     smoothing: f64,
+}
+
+/// What the free-flight derivative and the accelerometer share, from [`Model::free_loads`].
+struct FreeLoads {
+    r: [[f64; 3]; 3],
+    w: [f64; 4],
+    h: f64,
+    f: [f64; 3],
 }
 
 /// Constants of the equations of motion, precomputed from the airframe.
@@ -158,67 +182,42 @@ impl Model {
         self.bench.is_some()
     }
 
-    /// Body force without gravity (thrust + drag), FRD, N, the rotor torques, FRD, N m, and
-    /// the rotor accelerations. Written out per motor: this is the hot loop of the plant.
+    /// The derivative on the bench (`Some`) or in free flight; inlined where `bench` is a
+    /// constant, so each RK4 path is straight code.
     #[inline(always)]
-    fn body_loads(
+    fn derivative(
         &self,
+        bench: Option<&BenchModel>,
         s: &State,
         u: &Inputs,
-        r: &Matrix3<f64>,
-    ) -> (Vector3<f64>, Vector3<f64>, Vector4<f64>) {
-        let mut w = [0.0f64; 4];
-        let mut omega_dot = Vector4::zeros();
-        let mut spin_up = 0.0;
-        for (i, column) in self.mixer.iter().enumerate() {
-            let o = s.omega[i];
-            let sq = o * o * u.motor_scale[i];
-            for (acc, m) in w.iter_mut().zip(column) {
-                *acc += m * sq; // eq. (14)
-            }
-            let od = (u.omega_cmd[i] - o) * self.tau_inv; // eq. (21)
-            omega_dot[i] = od;
-            // −ḣ: reaction to rotor spin-up.
-            spin_up -= self.rotor_momentum[i] * od;
-        }
-        let air = r.tr_mul(&(s.velocity - u.wind));
-        let drag = Vector3::new(
-            -self.drag.x * air.x.abs() * air.x,
-            -self.drag.y * air.y.abs() * air.y,
-            -self.drag.z * air.z.abs() * air.z,
-        );
-        let force = Vector3::new(drag.x, drag.y, drag.z - w[0]);
-        let torque = Vector3::new(w[1], w[2], w[3] + spin_up);
-        (force, torque, omega_dot)
-    }
-
-    #[inline(always)]
-    fn derivative(&self, s: &State, u: &Inputs) -> Derivative {
-        match &self.bench {
-            None => self.free_derivative(s, u),
-            Some(b) => {
-                let r = UnitQuaternion::new_unchecked(s.attitude)
-                    .to_rotation_matrix()
-                    .into_inner();
-                let (force, rotor_torque, omega_dot) = self.body_loads(s, u, &r);
-                Derivative {
-                    position: Vector3::zeros(),
-                    velocity: Vector3::zeros(),
-                    attitude: s.attitude * Quaternion::from_imag(s.rates) * 0.5,
-                    rates: self.bench_rates(b, s, u, &r, force, rotor_torque),
-                    omega: omega_dot,
-                }
-            }
+        h_cmd: f64,
+    ) -> Derivative {
+        match bench {
+            None => self.free_derivative(s, u, h_cmd),
+            Some(b) => self.bench_derivative(b, s, u, h_cmd),
         }
     }
 
-    /// Free flight, written out in scalars: the plant's hot path (four calls per RK4 step).
-    /// The same equations as [`Model::body_loads`] and the bench path, without temporaries.
+    fn bench_derivative(&self, b: &BenchModel, s: &State, u: &Inputs, h_cmd: f64) -> Derivative {
+        let FreeLoads { r, w, h, f } = self.free_loads(s, u);
+        let r = Matrix3::from_fn(|i, j| r[i][j]);
+        let force = Vector3::from(f);
+        let rotor_torque = Vector3::new(w[1], w[2], w[3] + (h - h_cmd) * self.tau_inv);
+        Derivative {
+            position: Vector3::zeros(),
+            velocity: Vector3::zeros(),
+            attitude: s.attitude * Quaternion::from_imag(s.rates) * 0.5,
+            rates: self.bench_rates(b, s, u, &r, force, rotor_torque),
+        }
+    }
+
+    /// Rotation body→NED of the (unit) attitude, the rotors' eq. (14) loads `[U1, τx, τy, τz]`,
+    /// their momentum `h` along body z, and the body force without gravity (drag − U1 e_z), FRD,
+    /// N: what the derivative and the accelerometer share, in scalars (the hot path).
     #[inline(always)]
-    fn free_derivative(&self, s: &State, u: &Inputs) -> Derivative {
+    fn free_loads(&self, s: &State, u: &Inputs) -> FreeLoads {
         let q = &s.attitude;
         let (qw, qx, qy, qz) = (q.w, q.i, q.j, q.k);
-        // Rotation body→NED of the (unit) attitude quaternion.
         let (xx, yy, zz) = (qx * qx, qy * qy, qz * qz);
         let (xy, xz, yz) = (qx * qy, qx * qz, qy * qz);
         let (wx, wy, wz) = (qw * qx, qw * qy, qw * qz);
@@ -227,20 +226,15 @@ impl Model {
             [2.0 * (xy + wz), 1.0 - 2.0 * (xx + zz), 2.0 * (yz - wx)],
             [2.0 * (xz - wy), 2.0 * (yz + wx), 1.0 - 2.0 * (xx + yy)],
         ];
-        // Rotors: eq. (14) loads, eq. (21) lag, momentum h and the spin-up reaction −ḣ.
         let mut w = [0.0f64; 4];
-        let mut omega_dot = Vector4::zeros();
-        let (mut h, mut spin_up) = (0.0, 0.0);
+        let mut h = 0.0;
         for (i, column) in self.mixer.iter().enumerate() {
             let o = s.omega[i];
             let sq = o * o * u.motor_scale[i];
             for (acc, m) in w.iter_mut().zip(column) {
-                *acc += m * sq;
+                *acc += m * sq; // eq. (14)
             }
-            let od = (u.omega_cmd[i] - o) * self.tau_inv;
-            omega_dot[i] = od;
             h += self.rotor_momentum[i] * o;
-            spin_up -= self.rotor_momentum[i] * od;
         }
         // Drag on the airspeed, body axes.
         let a = s.velocity - u.wind;
@@ -254,6 +248,17 @@ impl Model {
             -self.drag.y * air[1].abs() * air[1],
             -self.drag.z * air[2].abs() * air[2] - w[0],
         ];
+        FreeLoads { r, w, h, f }
+    }
+
+    /// Free flight, written out in scalars: the plant's hot path (four calls per RK4 step).
+    /// `h_cmd`: the rotor momentum at the commanded speeds, so that the spin-up reaction is
+    /// `−ḣ = (h − h_cmd)/τ_m` (eq. 21) without a per-rotor derivative.
+    #[inline(always)]
+    fn free_derivative(&self, s: &State, u: &Inputs, h_cmd: f64) -> Derivative {
+        let FreeLoads { r, w, h, f } = self.free_loads(s, u);
+        let spin_up = (h - h_cmd) * self.tau_inv;
+        let (qw, qx, qy, qz) = (s.attitude.w, s.attitude.i, s.attitude.j, s.attitude.k);
         let inv_m = self.inv_mass;
         // eq. (8), (11): gravity plus the body force turned into NED, plus external force.
         let velocity = Vector3::new(
@@ -285,7 +290,6 @@ impl Model {
             velocity,
             attitude,
             rates,
-            omega: omega_dot,
         }
     }
 
@@ -314,42 +318,73 @@ impl Model {
         b.inertia_inv * (torque - w.cross(&momentum))
     }
 
-    /// One RK4 step of `h` seconds; the attitude is renormalised afterwards.
-    pub fn rk4(&self, s: &State, u: &Inputs, h: f64) -> State {
-        let k1 = self.derivative(s, u);
-        let k2 = self.derivative(&s.advanced(&k1, h / 2.0), u);
-        let k3 = self.derivative(&s.advanced(&k2, h / 2.0), u);
-        let k4 = self.derivative(&s.advanced(&k3, h), u);
-        let mut next = *s;
+    /// A step of `h` seconds for [`Model::rk4`].
+    pub fn step_of(&self, h: f64) -> Step {
+        let decay_half = (-0.5 * h * self.tau_inv).exp();
+        Step {
+            h,
+            decay_half,
+            decay: decay_half * decay_half,
+        }
+    }
+
+    /// One RK4 step of `s` in place, the rotor speeds solved exactly (eq. 21); the attitude is
+    /// renormalised afterwards.
+    pub fn rk4(&self, s: &mut State, u: &Inputs, step: &Step) {
+        // One branch per step, not per stage.
+        match &self.bench {
+            None => self.rk4_with(None, s, u, step),
+            Some(b) => self.rk4_with(Some(b), s, u, step),
+        }
+    }
+
+    /// Classical RK4 on the rigid body, the rotors on their exact lag curve from `s.omega`
+    /// toward the command.
+    #[inline(always)]
+    fn rk4_with(&self, bench: Option<&BenchModel>, s: &mut State, u: &Inputs, step: &Step) {
+        let h = step.h;
+        let h_cmd = self.rotor_momentum.dot(&u.omega_cmd);
+        let error = s.omega - u.omega_cmd;
+        let omega_mid = u.omega_cmd + error * step.decay_half;
+        let omega_end = u.omega_cmd + error * step.decay;
+        let k1 = self.derivative(bench, s, u, h_cmd);
+        let k2 = self.derivative(bench, &s.advanced(&k1, h / 2.0, omega_mid), u, h_cmd);
+        let k3 = self.derivative(bench, &s.advanced(&k2, h / 2.0, omega_mid), u, h_cmd);
+        let k4 = self.derivative(bench, &s.advanced(&k3, h, omega_end), u, h_cmd);
         let sixth = h * (1.0 / 6.0);
-        next.position += (k1.position + 2.0 * (k2.position + k3.position) + k4.position) * sixth;
-        next.velocity += (k1.velocity + 2.0 * (k2.velocity + k3.velocity) + k4.velocity) * sixth;
-        next.attitude += (k1.attitude + (k2.attitude + k3.attitude) * 2.0 + k4.attitude) * sixth;
-        next.rates += (k1.rates + 2.0 * (k2.rates + k3.rates) + k4.rates) * sixth;
-        next.omega += (k1.omega + 2.0 * (k2.omega + k3.omega) + k4.omega) * sixth;
-        next.attitude = next.attitude.normalize();
-        next
+        s.position += (k1.position + 2.0 * (k2.position + k3.position) + k4.position) * sixth;
+        s.velocity += (k1.velocity + 2.0 * (k2.velocity + k3.velocity) + k4.velocity) * sixth;
+        s.attitude += (k1.attitude + (k2.attitude + k3.attitude) * 2.0 + k4.attitude) * sixth;
+        s.rates += (k1.rates + 2.0 * (k2.rates + k3.rates) + k4.rates) * sixth;
+        s.omega = omega_end;
+        s.attitude = s.attitude.normalize();
     }
 
     /// What an accelerometer at the CoG feels, body FRD, m/s²: all non-gravitational force per
     /// unit mass. `on_ground`: the ground carries whatever the rotors do not.
     pub fn specific_force(&self, s: &State, u: &Inputs, on_ground: bool) -> Vector3<f64> {
-        let r = UnitQuaternion::new_unchecked(s.attitude)
-            .to_rotation_matrix()
-            .into_inner();
-        let gravity_body = r.transpose() * Vector3::new(0.0, 0.0, self.gravity);
+        let gravity_body = || {
+            let r = UnitQuaternion::new_unchecked(s.attitude).to_rotation_matrix();
+            r.transpose() * Vector3::new(0.0, 0.0, self.gravity)
+        };
         match &self.bench {
-            None if on_ground => -gravity_body,
+            None if on_ground => -gravity_body(),
             None => {
-                let (force, _, _) = self.body_loads(s, u, &r);
-                (force + r.transpose() * u.force) / self.mass
+                let FreeLoads { r, f, .. } = self.free_loads(s, u);
+                let e = u.force;
+                Vector3::new(
+                    f[0] + r[0][0] * e.x + r[1][0] * e.y + r[2][0] * e.z,
+                    f[1] + r[0][1] * e.x + r[1][1] * e.y + r[2][1] * e.z,
+                    f[2] + r[0][2] * e.x + r[1][2] * e.y + r[2][2] * e.z,
+                ) * self.inv_mass
             }
             Some(b) => {
                 let w = s.rates;
-                let w_dot = self.derivative(s, u).rates;
+                let h_cmd = self.rotor_momentum.dot(&u.omega_cmd);
+                let w_dot = self.bench_derivative(b, s, u, h_cmd).rates;
                 // A point fixed in the body at c from a fixed pivot: a = ω̇ × c + ω × (ω × c).
                 let accel = w_dot.cross(&b.cg) + w.cross(&w.cross(&b.cg));
-                accel - gravity_body
+                accel - gravity_body()
             }
         }
     }

@@ -3,10 +3,9 @@
 //! disturbance forces and torques. All randomness comes from the plant's seed.
 
 use nalgebra::Vector3;
-use rand::Rng;
-use rand_chacha::ChaCha8Rng;
-use rand_distr::StandardNormal;
 use serde::Deserialize;
+
+use crate::noise::Noise;
 
 /// Turbulence severity (MIL-F-8785C wind speed at 20 ft: light 15 kt, moderate 30 kt, severe 45 kt).
 #[derive(Debug, Clone, Copy, PartialEq, Default, Deserialize)]
@@ -158,9 +157,9 @@ impl Dryden {
     }
 
     /// Advances by `dt` at airspeed `v_air` and height `h` above ground; returns (u, v, w), m/s.
-    fn step(&mut self, rng: &mut ChaCha8Rng, dt: f64, v_air: f64, h: f64, w20: f64) -> [f64; 3] {
+    fn step(&mut self, rng: &mut Noise, dt: f64, v_air: f64, h: f64, w20: f64) -> [f64; 3] {
         let c = self.coefficients(dt, v_air, h, w20);
-        let n: [f64; 3] = std::array::from_fn(|_| rng.sample(StandardNormal));
+        let n = [rng.gaussian(), rng.gaussian(), rng.gaussian()];
         self.u = c.a * self.u + c.u_gain * n[0];
         let v = c.v.step(&mut self.v, dt, n[1]);
         let w = c.w.step(&mut self.w, dt, n[2]);
@@ -218,7 +217,7 @@ impl Wind {
     }
 
     /// Advances the turbulence by `dt` at height `h` above ground (m).
-    pub fn advance(&mut self, rng: &mut ChaCha8Rng, dt: f64, h: f64) {
+    pub fn advance(&mut self, rng: &mut Noise, dt: f64, h: f64) {
         if self.config.turbulence == Turbulence::Off {
             return;
         }
@@ -280,7 +279,6 @@ pub fn disturbance_at(list: &[Disturbance], t: f64) -> (Vector3<f64>, Vector3<f6
 #[cfg(test)]
 mod tests {
     use super::*;
-    use rand::SeedableRng;
 
     #[test]
     fn wind_from_the_west_blows_east() {
@@ -324,7 +322,7 @@ mod tests {
             gusts: vec![],
             turbulence: Turbulence::Moderate,
         });
-        let mut rng = ChaCha8Rng::seed_from_u64(7);
+        let mut rng = Noise::stream(7, 0);
         let n = 2_000_000;
         let mut sum_sq = Vector3::zeros();
         for _ in 0..n {

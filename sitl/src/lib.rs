@@ -14,6 +14,7 @@ pub mod environment;
 pub mod faults;
 pub mod files;
 pub mod mixer;
+pub mod noise;
 pub mod plant;
 pub mod scenario;
 pub mod sensors;

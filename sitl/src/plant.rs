@@ -2,14 +2,13 @@
 //! one control frame at a time with explicit inputs. No sockets, no clocks, no threads.
 
 use nalgebra::{UnitQuaternion, Vector3, Vector4};
-use rand::SeedableRng;
-use rand_chacha::ChaCha8Rng;
 use serde::Deserialize;
 
 use crate::airframe::Airframe;
 use crate::dynamics::{Inputs, Model, State};
 use crate::environment::{Disturbance, Wind, WindConfig, disturbance_at};
 use crate::faults::{self, Fault, FaultError};
+use crate::noise::Noise;
 use crate::sensors::{SensorSample, Sensors, Truth};
 
 /// Initial condition of a run.
@@ -104,7 +103,7 @@ pub struct Plant {
     time_ns: u64,
     on_ground: bool,
     wind: Wind,
-    wind_rng: ChaCha8Rng,
+    wind_rng: Noise,
     sensors: Sensors,
     inputs: Inputs,
     battery: BatteryState,
@@ -125,8 +124,7 @@ impl Plant {
                 .map_err(|source| OptionsError::Fault { index, source })?;
         }
         let model = Model::new(airframe, options.bench);
-        let mut wind_rng = ChaCha8Rng::seed_from_u64(seed);
-        wind_rng.set_stream(5);
+        let wind_rng = Noise::stream(seed, 5);
         let init = &options.initial;
         let [roll, pitch, yaw] = init.attitude_deg.map(f64::to_radians);
         let mut position = Vector3::from(init.position_ned);
@@ -189,6 +187,7 @@ impl Plant {
             self.airframe
                 .omega_for_pwm(pwm_us.get(i).copied().unwrap_or(0.0))
         });
+        let step = self.model.step_of(h);
         let t0 = self.time();
         for k in 0..substeps {
             let t = t0 + f64::from(k) * h;
@@ -198,7 +197,7 @@ impl Plant {
             self.inputs.motor_scale = faults::motor_scale(&self.options.faults, t);
             self.inputs.wind = self.wind.at(t);
             let before = self.state.position;
-            self.state = self.model.rk4(&self.state, &self.inputs, h);
+            self.model.rk4(&mut self.state, &self.inputs, &step);
             self.resolve_ground();
             if self.on_ground {
                 // Resting on the ground: static friction holds it where it stands.

@@ -2,7 +2,7 @@
 //!
 //! Each channel has white noise, a turn-on bias drawn from the seed and a bias random walk, and
 //! is sampled at its own rate on the plant's clock (sample-and-hold between samples). Every
-//! sensor draws from its own ChaCha stream, so switching one sensor's noise off does not change
+//! sensor draws from its own stream of the seed (`noise`), so switching one sensor's noise off does not change
 //! another's sequence.
 
 use nalgebra::{UnitQuaternion, Vector3};
@@ -12,6 +12,7 @@ use rand_distr::StandardNormal;
 use serde::Deserialize;
 
 use crate::airframe::{NoiseModel, SensorSuite};
+use crate::noise::Noise;
 
 /// A sensor that faults can target.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
@@ -100,7 +101,7 @@ pub struct SensorFaults {
 struct Channel {
     model: NoiseModel,
     bias: Vector3<f64>,
-    rng: ChaCha8Rng,
+    rng: Noise,
     /// Time not yet taken into the bias walk, s.
     walk_pending: f64,
 }
@@ -110,10 +111,9 @@ struct Channel {
 const WALK_STEP_S: f64 = 0.01;
 
 impl Channel {
-    fn new(model: NoiseModel, seed: u64, stream: u64) -> Self {
-        let mut rng = ChaCha8Rng::seed_from_u64(seed);
-        rng.set_stream(stream);
-        let bias = gaussian3(&mut rng) * model.bias;
+    fn new(model: NoiseModel, seed: u64, stream: u32) -> Self {
+        let bias = turn_on_bias(seed, stream) * model.bias;
+        let rng = Noise::stream(seed, stream);
         Channel {
             model,
             bias,
@@ -126,14 +126,20 @@ impl Channel {
         self.walk_pending += dt;
         if self.walk_pending >= WALK_STEP_S {
             let step = self.model.bias_walk * self.walk_pending.sqrt();
-            self.bias += gaussian3(&mut self.rng) * step;
+            self.bias += self.rng.gaussian3() * step;
             self.walk_pending = 0.0;
         }
-        truth + self.bias + gaussian3(&mut self.rng) * self.model.noise
+        truth + self.bias + self.rng.gaussian3() * self.model.noise
     }
 }
 
-fn gaussian3(rng: &mut ChaCha8Rng) -> Vector3<f64> {
+/// Unit turn-on bias of a channel: three draws of its ChaCha8 stream, as the plant drew them
+/// before per-sample noise moved to [`Noise`], so a seed keeps the vehicle it had. The bias
+/// sets the estimator's tilt error in hover (b/g) and seeded tests fly with it; drawn once a
+/// run, its generator's cost does not matter.
+fn turn_on_bias(seed: u64, stream: u32) -> Vector3<f64> {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    rng.set_stream(u64::from(stream));
     Vector3::from_fn(|_, _| rng.sample(StandardNormal))
 }
 
@@ -179,8 +185,8 @@ pub struct Sensors {
     suite: SensorSuite,
     gyro: Channel,
     accel: Channel,
-    mag_rng: ChaCha8Rng,
-    baro_rng: ChaCha8Rng,
+    mag_rng: Noise,
+    baro_rng: Noise,
     imu_schedule: Schedule,
     mag_schedule: Schedule,
     baro_schedule: Schedule,
@@ -204,16 +210,11 @@ impl Sensors {
             suite.mag_noise = 0.0;
             suite.baro_noise = 0.0;
         }
-        let stream = |s: u64| {
-            let mut r = ChaCha8Rng::seed_from_u64(seed);
-            r.set_stream(s);
-            r
-        };
         Sensors {
             gyro: Channel::new(suite.gyro, seed, 1),
             accel: Channel::new(suite.accel, seed, 2),
-            mag_rng: stream(3),
-            baro_rng: stream(4),
+            mag_rng: Noise::stream(seed, 3),
+            baro_rng: Noise::stream(seed, 4),
             imu_schedule: Schedule::new(suite.imu_rate),
             mag_schedule: Schedule::new(suite.mag_rate),
             baro_schedule: Schedule::new(suite.baro_rate),
@@ -233,13 +234,12 @@ impl Sensors {
         }
         if self.mag_schedule.due(t).is_some() {
             let field = truth.attitude.inverse() * self.suite.mag_field
-                + gaussian3(&mut self.mag_rng) * self.suite.mag_noise;
+                + self.mag_rng.gaussian3() * self.suite.mag_noise;
             self.sample.mag = apply(field, faults.mag, &mut self.held.mag);
         }
         if self.baro_schedule.due(t).is_some() {
             let mut baro = isa(truth.altitude_amsl);
-            let n: f64 = self.baro_rng.sample(StandardNormal);
-            baro.pressure += n * self.suite.baro_noise;
+            baro.pressure += self.baro_rng.gaussian() * self.suite.baro_noise;
             self.sample.baro = apply(baro, faults.baro, &mut self.held.baro);
         }
     }
