@@ -12,6 +12,9 @@ pub struct HeightEstimator {
     height: f64,
     climb: f64,
     reference_pa: Option<f64>,
+    /// Last baro sample and its height: the baro holds each sample over several steps and
+    /// the ISA conversion's `powf` is the estimator's costliest line.
+    last_baro: Option<(f64, f64)>,
 }
 
 /// Barometric height of `pa` above `reference_pa` (ISA troposphere), m.
@@ -42,7 +45,12 @@ impl HeightEstimator {
         }
         if let Some(pa) = baro_pa.filter(|p| p.is_finite() && *p > 0.0) {
             let reference = *self.reference_pa.get_or_insert(pa);
-            let err = baro_height(pa, reference) - self.height;
+            let baro = match self.last_baro {
+                Some((last, h)) if last == pa => h,
+                _ => baro_height(pa, reference),
+            };
+            self.last_baro = Some((pa, baro));
+            let err = baro - self.height;
             // Critically damped second-order correction with time constant `time_constant`.
             self.height += 2.0 / time_constant * err * dt;
             self.climb += err / (time_constant * time_constant) * dt;

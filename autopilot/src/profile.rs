@@ -138,6 +138,8 @@ pub struct Profile {
     base: f64,
     target: f64,
     plans: [Option<Plan>; MAX_PLANS],
+    /// How many slots of `plans` hold a plan: a steady target skips the scan of empty slots.
+    live: usize,
     last_angle: f64,
 }
 
@@ -148,6 +150,7 @@ impl Profile {
             base: angle,
             target: angle,
             plans: [None; MAX_PLANS],
+            live: 0,
             last_angle: angle,
         }
     }
@@ -176,7 +179,10 @@ impl Profile {
             delta,
         };
         let slot = match self.plans.iter().position(Option::is_none) {
-            Some(i) => i,
+            Some(i) => {
+                self.live += 1;
+                i
+            }
             None => {
                 // Full: complete the oldest plan at once (its remaining move becomes a jump).
                 let oldest = (0..MAX_PLANS)
@@ -203,13 +209,19 @@ impl Profile {
         m: &AxisModel,
     ) -> Setpoint {
         let (mut angle, mut rate, mut torque, mut u) = (self.base, 0.0, 0.0, 0.0);
-        for slot in self.plans.iter_mut() {
+        let slots = if self.live > 0 {
+            &mut self.plans[..]
+        } else {
+            &mut []
+        };
+        for slot in slots {
             let Some(plan) = slot else { continue };
             let t = now - plan.start;
             if t >= plan.duration() {
                 self.base += plan.delta;
                 angle += plan.delta;
                 *slot = None;
+                self.live -= 1;
                 continue;
             }
             let ((a, r, tq), cmd) = plan.at(t, m);

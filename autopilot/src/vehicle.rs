@@ -259,6 +259,9 @@ pub struct Vehicle {
     on_ground_for: f64,
     saturated: bool,
     truth_seen: bool,
+    /// Euler angles `status.attitude_target` was built from: the quaternion costs three sine
+    /// and cosine pairs a step, and targets rarely change.
+    target_euler: Option<[f64; 3]>,
     status: Status,
 }
 
@@ -283,6 +286,7 @@ impl Vehicle {
             on_ground_for: 0.0,
             saturated: false,
             truth_seen: false,
+            target_euler: None,
             status: Status {
                 mode: Mode::Stabilize,
                 armed: false,
@@ -438,8 +442,11 @@ impl Vehicle {
         }
         let measured = euler(&attitude);
         let (demand, thrust_demand) = self.targets(now, measured[2], dt);
-        let target_q =
-            UnitQuaternion::from_euler_angles(demand.euler[0], demand.euler[1], demand.euler[2]);
+        if self.target_euler != Some(demand.euler) {
+            let [r, p, y] = demand.euler;
+            self.status.attitude_target = UnitQuaternion::from_euler_angles(r, p, y);
+            self.target_euler = Some(demand.euler);
+        }
         let hold = self.saturated;
         let torque = self.attitude.update(
             &self.cfg.attitude,
@@ -465,7 +472,6 @@ impl Vehicle {
             self.detect_touchdown(thrust, climb, dt);
         }
         let s = &mut self.status;
-        s.attitude_target = target_q;
         s.reference = self.attitude.reference();
         s.pid = Axis::ALL.map(|a| self.attitude.terms(a));
         s.altitude_pid = self.altitude.terms();
@@ -490,6 +496,7 @@ impl Vehicle {
         s.mode = self.mode;
         s.armed = false;
         s.attitude_target = attitude;
+        self.target_euler = None;
         s.pid = [PidTerms::default(); 3];
         s.altitude_pid = PidTerms::default();
         s.height_target = None;
