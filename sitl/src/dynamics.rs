@@ -102,6 +102,13 @@ pub struct Step {
     decay: f64,
 }
 
+impl Step {
+    /// Step size, s.
+    pub fn size(&self) -> f64 {
+        self.h
+    }
+}
+
 /// The bench constraint of Fig. 5 in the form the integrator needs.
 #[derive(Debug, Clone, Copy)]
 struct BenchModel {

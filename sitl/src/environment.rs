@@ -191,7 +191,15 @@ pub struct Wind {
     gust_dirs: Vec<Vector3<f64>>,
     dryden: Dryden,
     turbulence: Vector3<f64>,
+    /// Time not yet taken into the turbulence, s.
+    pending: f64,
 }
+
+/// The turbulence is stepped (and held) every this much time. The forming filters' corners
+/// `V/L` sit below 7 rad/s even at the model's 10 ft floor in a 20 m/s wind, so what a 100 Hz
+/// update leaves out, the spectra's tails above 50 Hz (`3/(π T ω)` of the variance), is under
+/// 2 % there and about 0.1 % at 20 m in 8 m/s; it costs a quarter of the draws of 400 Hz frames.
+const TURBULENCE_STEP_S: f64 = 0.01;
 
 impl Wind {
     /// A wind field from its configuration.
@@ -213,16 +221,25 @@ impl Wind {
             config,
             dryden: Dryden::new(),
             turbulence: Vector3::zeros(),
+            pending: 0.0,
         }
     }
 
-    /// Advances the turbulence by `dt` at height `h` above ground (m).
+    /// Advances the turbulence by `dt` at height `h` above ground (m); it moves in steps of
+    /// 10 ms (or `dt`, if longer).
     pub fn advance(&mut self, rng: &mut Noise, dt: f64, h: f64) {
         if self.config.turbulence == Turbulence::Off {
             return;
         }
+        self.pending += dt;
+        if self.pending < TURBULENCE_STEP_S - 1e-9 {
+            return;
+        }
         let w20 = self.config.turbulence.w20();
-        let [u, v, w] = self.dryden.step(rng, dt, self.config.speed, h, w20);
+        let [u, v, w] = self
+            .dryden
+            .step(rng, self.pending, self.config.speed, h, w20);
+        self.pending = 0.0;
         self.turbulence = self.along * u + self.across * v + Vector3::new(0.0, 0.0, w);
     }
 

@@ -5,7 +5,7 @@ use nalgebra::{UnitQuaternion, Vector3, Vector4};
 use serde::Deserialize;
 
 use crate::airframe::Airframe;
-use crate::dynamics::{Inputs, Model, State};
+use crate::dynamics::{Inputs, Model, State, Step};
 use crate::environment::{Disturbance, Wind, WindConfig, disturbance_at};
 use crate::faults::{self, Fault, FaultError};
 use crate::noise::Noise;
@@ -106,6 +106,8 @@ pub struct Plant {
     wind_rng: Noise,
     sensors: Sensors,
     inputs: Inputs,
+    /// The sub-step of the last frame (frames keep their length: its exponential is reused).
+    step: Option<Step>,
     battery: BatteryState,
 }
 
@@ -152,6 +154,7 @@ impl Plant {
             wind_rng,
             sensors: Sensors::new(&airframe.sensors, options.sensor_noise, seed),
             inputs: Inputs::default(),
+            step: None,
             battery: BatteryState {
                 charge: 1.0,
                 voltage: airframe.battery.voltage_full,
@@ -187,7 +190,10 @@ impl Plant {
             self.airframe
                 .omega_for_pwm(pwm_us.get(i).copied().unwrap_or(0.0))
         });
-        let step = self.model.step_of(h);
+        let step = match self.step {
+            Some(step) if step.size() == h => step,
+            _ => *self.step.insert(self.model.step_of(h)),
+        };
         let t0 = self.time();
         for k in 0..substeps {
             let t = t0 + f64::from(k) * h;
