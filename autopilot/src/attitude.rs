@@ -138,6 +138,8 @@ mod tests {
                 out_max: 2.2,
                 setpoint_weight: 1.0,
                 law: Law::Modified,
+                overdrive: 0.0,
+                lag: 0.0,
             },
             model: AxisModel {
                 inertia,

@@ -130,6 +130,7 @@ param_table! {
     EstKiBias = "EST_KI_BIAS", 0.5, 0.0, 5.0, "1/s^2", "Estimator: gyro-bias learning gain";
     EstKpMag = "EST_KP_MAG", 4.0, 0.0, 20.0, "1/s", "Estimator: heading correction gain from the magnetometer";
     CompassDec = "COMPASS_DEC", -0.037_02, -std::f64::consts::PI, std::f64::consts::PI, "rad", "Magnetic declination at the flying site";
+    AtcOverdrive = "ATC_OVERDRIVE", 0.6, 0.0, 3.0, "", "Roll/pitch: how far past TMAX the torque command may go to reverse the torque the motors hold, as a share of it (0: plain clip)";
 }
 
 /// Why a parameter write was refused.

@@ -25,6 +25,11 @@ pub struct PidConfig {
     pub setpoint_weight: f64,
     /// Modified (eq. 23) or classical.
     pub law: Law,
+    /// Reversal overdrive: the output may pass `out_max` on the side opposite the torque the
+    /// actuator still holds by this share of that torque (0: a plain clip at `out_max`).
+    pub overdrive: f64,
+    /// Actuator lag the held torque is estimated with, s (eq. 21's τ_m for the attitude axes).
+    pub lag: f64,
 }
 
 /// What the axis should follow this step.
@@ -79,6 +84,8 @@ pub struct Pid {
     weighted_setpoint: f64,
     previous_error: Option<f64>,
     terms: PidTerms,
+    /// Output the actuator holds by now: the limited output through a first-order `lag`.
+    held: f64,
 }
 
 impl Pid {
@@ -111,14 +118,26 @@ impl Pid {
         };
         self.previous_error = Some(sp.error);
         let unclamped = p + self.integral + d + d2 + sp.feed_forward;
+        // `out_max` bounds what the actuator holds. A plain clip also bounds how fast a held
+        // output is reversed: through the lag the actuator then only heads for the opposite
+        // limit, and on a slower or heavier plant than designed for, the saturated loop swings
+        // wider each time (docs/autopilot-core.md, robustness). So on the side opposite the held
+        // output the command may go further, by `overdrive` times what is held: the Kd2 term's
+        // overdrive of the lag, kept where the clip took it away.
+        let low = -cfg.out_max - cfg.overdrive * self.held.max(0.0);
+        let high = cfg.out_max + cfg.overdrive * (-self.held).max(0.0);
         // Conditional integration: stop while the output is limited in the error's direction.
         let pushing_limit =
-            unclamped.abs() >= cfg.out_max && unclamped.signum() == sp.error.signum();
+            (unclamped >= high || unclamped <= low) && unclamped.signum() == sp.error.signum();
         if !hold_integrator && !pushing_limit {
             self.integral = (self.integral + g.ki * sp.error * dt).clamp(-cfg.imax, cfg.imax);
         }
-        let output =
-            (p + self.integral + d + d2 + sp.feed_forward).clamp(-cfg.out_max, cfg.out_max);
+        let output = (p + self.integral + d + d2 + sp.feed_forward).clamp(low, high);
+        if cfg.overdrive > 0.0 {
+            // eq. (21) on the limited output, backward Euler (no exponential per step).
+            let hold = output.clamp(-cfg.out_max, cfg.out_max);
+            self.held += (hold - self.held) * (dt / (cfg.lag + dt));
+        }
         self.terms = PidTerms {
             p,
             i: self.integral,
@@ -158,6 +177,8 @@ mod tests {
             out_max: 5.0,
             setpoint_weight: 1.0,
             law,
+            overdrive: 0.0,
+            lag: 0.0,
         }
     }
 

@@ -151,6 +151,10 @@ impl Config {
                 out_max: g(ids[5]),
                 setpoint_weight: g(ids[6]),
                 law,
+                // Roll and pitch only: their clip is what binds on a slow plant (the yaw lag is
+                // the short effective one of `design::yaw_lag`).
+                overdrive: if k < 2 { g(Id::AtcOverdrive) } else { 0.0 },
+                lag: tau,
             },
             model: AxisModel {
                 inertia,
@@ -203,6 +207,8 @@ impl Config {
                 out_max: g(AltTmax),
                 setpoint_weight: 1.0,
                 law: Law::Modified,
+                overdrive: 0.0,
+                lag: 0.0,
             },
             mass: g(VehMass),
             gravity: g(VehGravity),

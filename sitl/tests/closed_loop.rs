@@ -382,14 +382,13 @@ fn mismatched_step(tau: f64, scale: f64, deg: f64) -> StepFigures {
 
 #[test]
 fn default_gains_stay_stable_over_motor_lag_and_inertia_errors() {
-    // Stability is a small-signal property: a 2° step must settle at every corner. The 10°
-    // step (saturating) is reported alongside, not asserted: see docs/autopilot-core.md.
+    // A 10° step saturates the torque command: the large-signal case, where a slower, heavier
+    // plant than designed for used to be lost (docs/autopilot-core.md, robustness).
     let mut worst = (0.0, String::new());
     for tau in [0.15, 0.26, 0.40] {
         for scale in [0.7, 1.0, 1.3] {
-            let f = mismatched_step(tau, scale, 2.0);
-            let big = mismatched_step(tau, scale, 10.0);
-            eprintln!("tau_m {tau} inertia x{scale}: 2 deg {f:?}; 10 deg {big:?}");
+            let f = mismatched_step(tau, scale, 10.0);
+            eprintln!("tau_m {tau} inertia x{scale}: 10 deg {f:?}");
             assert!(
                 f.steady_error_deg < 0.01 && f.settling_s < 2.0,
                 "tau_m {tau}, inertia x{scale}: {f:?}"
@@ -399,7 +398,7 @@ fn default_gains_stay_stable_over_motor_lag_and_inertia_errors() {
             }
         }
     }
-    eprintln!("robustness sweep worst case (2 deg): {}", worst.1);
+    eprintln!("robustness sweep worst case (10 deg): {}", worst.1);
 }
 
 #[test]
