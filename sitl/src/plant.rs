@@ -221,11 +221,18 @@ impl Plant {
     /// Ground contact after a sub-step: the vehicle cannot sink below z = 0; touching down it
     /// comes to rest level (its legs level it), keeping its heading. Lift-off needs no special
     /// case: thrust above weight carries the next sub-step above the ground.
+    #[inline]
     fn resolve_ground(&mut self) {
         if !self.options.ground || self.model.on_bench() || self.state.position.z < 0.0 {
             self.on_ground = false;
             return;
         }
+        self.touch_ground();
+    }
+
+    /// The rare part of [`Plant::resolve_ground`], out of the sub-step loop.
+    #[cold]
+    fn touch_ground(&mut self) {
         self.state.position.z = 0.0;
         if self.state.velocity.z >= 0.0 {
             let (_, _, yaw) = self.state.unit_attitude().euler_angles();
