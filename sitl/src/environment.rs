@@ -3,10 +3,9 @@
 //! disturbance forces and torques. All randomness comes from the plant's seed.
 
 use nalgebra::Vector3;
-use rand::Rng;
-use rand_chacha::ChaCha8Rng;
-use rand_distr::StandardNormal;
 use serde::Deserialize;
+
+use crate::noise::Noise;
 
 /// Turbulence severity (MIL-F-8785C wind speed at 20 ft: light 15 kt, moderate 30 kt, severe 45 kt).
 #[derive(Debug, Clone, Copy, PartialEq, Default, Deserialize)]
@@ -158,9 +157,9 @@ impl Dryden {
     }
 
     /// Advances by `dt` at airspeed `v_air` and height `h` above ground; returns (u, v, w), m/s.
-    fn step(&mut self, rng: &mut ChaCha8Rng, dt: f64, v_air: f64, h: f64, w20: f64) -> [f64; 3] {
+    fn step(&mut self, rng: &mut Noise, dt: f64, v_air: f64, h: f64, w20: f64) -> [f64; 3] {
         let c = self.coefficients(dt, v_air, h, w20);
-        let n: [f64; 3] = std::array::from_fn(|_| rng.sample(StandardNormal));
+        let n = [rng.gaussian(), rng.gaussian(), rng.gaussian()];
         self.u = c.a * self.u + c.u_gain * n[0];
         let v = c.v.step(&mut self.v, dt, n[1]);
         let w = c.w.step(&mut self.w, dt, n[2]);
@@ -192,7 +191,15 @@ pub struct Wind {
     gust_dirs: Vec<Vector3<f64>>,
     dryden: Dryden,
     turbulence: Vector3<f64>,
+    /// Time not yet taken into the turbulence, s.
+    pending: f64,
 }
+
+/// The turbulence is stepped (and held) every this much time. The forming filters' corners
+/// `V/L` sit below 7 rad/s even at the model's 10 ft floor in a 20 m/s wind, so what a 100 Hz
+/// update leaves out, the spectra's tails above 50 Hz (`3/(π T ω)` of the variance), is under
+/// 2 % there and about 0.1 % at 20 m in 8 m/s; it costs a quarter of the draws of 400 Hz frames.
+const TURBULENCE_STEP_S: f64 = 0.01;
 
 impl Wind {
     /// A wind field from its configuration.
@@ -214,16 +221,25 @@ impl Wind {
             config,
             dryden: Dryden::new(),
             turbulence: Vector3::zeros(),
+            pending: 0.0,
         }
     }
 
-    /// Advances the turbulence by `dt` at height `h` above ground (m).
-    pub fn advance(&mut self, rng: &mut ChaCha8Rng, dt: f64, h: f64) {
+    /// Advances the turbulence by `dt` at height `h` above ground (m); it moves in steps of
+    /// 10 ms (or `dt`, if longer).
+    pub fn advance(&mut self, rng: &mut Noise, dt: f64, h: f64) {
         if self.config.turbulence == Turbulence::Off {
             return;
         }
+        self.pending += dt;
+        if self.pending < TURBULENCE_STEP_S - 1e-9 {
+            return;
+        }
         let w20 = self.config.turbulence.w20();
-        let [u, v, w] = self.dryden.step(rng, dt, self.config.speed, h, w20);
+        let [u, v, w] = self
+            .dryden
+            .step(rng, self.pending, self.config.speed, h, w20);
+        self.pending = 0.0;
         self.turbulence = self.along * u + self.across * v + Vector3::new(0.0, 0.0, w);
     }
 
@@ -280,7 +296,6 @@ pub fn disturbance_at(list: &[Disturbance], t: f64) -> (Vector3<f64>, Vector3<f6
 #[cfg(test)]
 mod tests {
     use super::*;
-    use rand::SeedableRng;
 
     #[test]
     fn wind_from_the_west_blows_east() {
@@ -324,7 +339,7 @@ mod tests {
             gusts: vec![],
             turbulence: Turbulence::Moderate,
         });
-        let mut rng = ChaCha8Rng::seed_from_u64(7);
+        let mut rng = Noise::stream(7, 0);
         let n = 2_000_000;
         let mut sum_sq = Vector3::zeros();
         for _ in 0..n {

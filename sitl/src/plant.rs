@@ -2,14 +2,13 @@
 //! one control frame at a time with explicit inputs. No sockets, no clocks, no threads.
 
 use nalgebra::{UnitQuaternion, Vector3, Vector4};
-use rand::SeedableRng;
-use rand_chacha::ChaCha8Rng;
 use serde::Deserialize;
 
 use crate::airframe::Airframe;
-use crate::dynamics::{Inputs, Model, State};
+use crate::dynamics::{Inputs, Model, State, Step};
 use crate::environment::{Disturbance, Wind, WindConfig, disturbance_at};
 use crate::faults::{self, Fault, FaultError};
+use crate::noise::Noise;
 use crate::sensors::{SensorSample, Sensors, Truth};
 
 /// Initial condition of a run.
@@ -104,9 +103,11 @@ pub struct Plant {
     time_ns: u64,
     on_ground: bool,
     wind: Wind,
-    wind_rng: ChaCha8Rng,
+    wind_rng: Noise,
     sensors: Sensors,
     inputs: Inputs,
+    /// The sub-step of the last frame (frames keep their length: its exponential is reused).
+    step: Option<Step>,
     battery: BatteryState,
 }
 
@@ -125,8 +126,7 @@ impl Plant {
                 .map_err(|source| OptionsError::Fault { index, source })?;
         }
         let model = Model::new(airframe, options.bench);
-        let mut wind_rng = ChaCha8Rng::seed_from_u64(seed);
-        wind_rng.set_stream(5);
+        let wind_rng = Noise::stream(seed, 5);
         let init = &options.initial;
         let [roll, pitch, yaw] = init.attitude_deg.map(f64::to_radians);
         let mut position = Vector3::from(init.position_ned);
@@ -154,6 +154,7 @@ impl Plant {
             wind_rng,
             sensors: Sensors::new(&airframe.sensors, options.sensor_noise, seed),
             inputs: Inputs::default(),
+            step: None,
             battery: BatteryState {
                 charge: 1.0,
                 voltage: airframe.battery.voltage_full,
@@ -189,6 +190,10 @@ impl Plant {
             self.airframe
                 .omega_for_pwm(pwm_us.get(i).copied().unwrap_or(0.0))
         });
+        let step = match self.step {
+            Some(step) if step.size() == h => step,
+            _ => *self.step.insert(self.model.step_of(h)),
+        };
         let t0 = self.time();
         for k in 0..substeps {
             let t = t0 + f64::from(k) * h;
@@ -198,7 +203,7 @@ impl Plant {
             self.inputs.motor_scale = faults::motor_scale(&self.options.faults, t);
             self.inputs.wind = self.wind.at(t);
             let before = self.state.position;
-            self.state = self.model.rk4(&self.state, &self.inputs, h);
+            self.model.rk4(&mut self.state, &self.inputs, &step);
             self.resolve_ground();
             if self.on_ground {
                 // Resting on the ground: static friction holds it where it stands.
@@ -216,11 +221,18 @@ impl Plant {
     /// Ground contact after a sub-step: the vehicle cannot sink below z = 0; touching down it
     /// comes to rest level (its legs level it), keeping its heading. Lift-off needs no special
     /// case: thrust above weight carries the next sub-step above the ground.
+    #[inline]
     fn resolve_ground(&mut self) {
         if !self.options.ground || self.model.on_bench() || self.state.position.z < 0.0 {
             self.on_ground = false;
             return;
         }
+        self.touch_ground();
+    }
+
+    /// The rare part of [`Plant::resolve_ground`], out of the sub-step loop.
+    #[cold]
+    fn touch_ground(&mut self) {
         self.state.position.z = 0.0;
         if self.state.velocity.z >= 0.0 {
             let (_, _, yaw) = self.state.unit_attitude().euler_angles();
