@@ -1,16 +1,16 @@
 //! The plant's random numbers: one seeded Gaussian stream per random process.
 //!
-//! Xoshiro256++ (seeded through SplitMix64, streams 2^128 draws apart by `jump`) feeding
-//! Marsaglia and Tsang's 256-layer Ziggurat: deterministic for a seed on every platform. The
-//! plant needs independent unit-variance white noise, not a cryptographic generator; ChaCha8
-//! with rand_distr's out-of-line sampler cost ≈ 70 instructions a draw, ten draws a frame,
-//! this ≈ 20 (the common case is inlined: one u64, a table look-up and a compare).
+//! ChaCha8 (one of its 2^64 streams per process) feeding Marsaglia and Tsang's 256-layer
+//! Ziggurat: deterministic for a seed on every platform. rand_distr's out-of-line sampler cost
+//! ≈ 70 instructions a draw, ten draws a frame; this one inlines the common case (one u64 from
+//! ChaCha's buffered block, a table look-up and a compare).
 
 use std::sync::LazyLock;
 
 use nalgebra::Vector3;
-use rand::{RngCore, SeedableRng};
-use rand_xoshiro::Xoshiro256PlusPlus;
+use rand::{Rng, RngCore, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rand_distr::StandardNormal;
 
 /// Start of the tail, x_1 of the 256-layer normal Ziggurat (Marsaglia & Tsang 2000).
 const ZIG_R: f64 = 3.654_152_885_361_009;
@@ -48,7 +48,7 @@ static TABLES: LazyLock<Ziggurat> = LazyLock::new(Ziggurat::new);
 /// A stream of independent standard normal draws.
 #[derive(Clone)]
 pub struct Noise {
-    rng: Xoshiro256PlusPlus,
+    rng: ChaCha8Rng,
     zig: &'static Ziggurat,
 }
 
@@ -62,10 +62,8 @@ impl Noise {
     /// Stream number `stream` of the run's `seed`: streams of one seed never overlap, so turning
     /// one process off does not shift another's sequence.
     pub fn stream(seed: u64, stream: u32) -> Self {
-        let mut rng = Xoshiro256PlusPlus::seed_from_u64(seed);
-        for _ in 0..stream {
-            rng.jump();
-        }
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        rng.set_stream(u64::from(stream));
         Noise { rng, zig: &TABLES }
     }
 
@@ -118,6 +116,12 @@ impl Noise {
     /// Uniform in (0, 1).
     fn open01(&mut self) -> f64 {
         ((self.rng.next_u64() >> 11) as f64 + 0.5) * (1.0 / (1u64 << 53) as f64)
+    }
+
+    /// Three draws of N(0, 1) by rand_distr's sampler: the sensors' turn-on biases, drawn first
+    /// from their stream as the plant always drew them, so a seed keeps the vehicle it had.
+    pub fn reference_gaussian3(&mut self) -> Vector3<f64> {
+        Vector3::from_fn(|_, _| self.rng.sample(StandardNormal))
     }
 
     /// Three independent draws of N(0, 1).

@@ -6,9 +6,6 @@
 //! another's sequence.
 
 use nalgebra::{UnitQuaternion, Vector3};
-use rand::{Rng, SeedableRng};
-use rand_chacha::ChaCha8Rng;
-use rand_distr::StandardNormal;
 use serde::Deserialize;
 
 use crate::airframe::{NoiseModel, SensorSuite};
@@ -112,8 +109,8 @@ const WALK_STEP_S: f64 = 0.01;
 
 impl Channel {
     fn new(model: NoiseModel, seed: u64, stream: u32) -> Self {
-        let bias = turn_on_bias(seed, stream) * model.bias;
-        let rng = Noise::stream(seed, stream);
+        let mut rng = Noise::stream(seed, stream);
+        let bias = rng.reference_gaussian3() * model.bias;
         Channel {
             model,
             bias,
@@ -131,16 +128,6 @@ impl Channel {
         }
         truth + self.bias + self.rng.gaussian3() * self.model.noise
     }
-}
-
-/// Unit turn-on bias of a channel: three draws of its ChaCha8 stream, as the plant drew them
-/// before per-sample noise moved to [`Noise`], so a seed keeps the vehicle it had. The bias
-/// sets the estimator's tilt error in hover (b/g) and seeded tests fly with it; drawn once a
-/// run, its generator's cost does not matter.
-fn turn_on_bias(seed: u64, stream: u32) -> Vector3<f64> {
-    let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    rng.set_stream(u64::from(stream));
-    Vector3::from_fn(|_, _| rng.sample(StandardNormal))
 }
 
 /// Sample-and-hold timing for one sensor.
