@@ -9,6 +9,8 @@ use std::sync::OnceLock;
 use mavlink::Message;
 use mavlink::dialects::ardupilotmega::MavMessage;
 
+use crate::routing::Address;
+
 /// Start byte of a MAVLink 1 frame.
 pub const STX_V1: u8 = 0xFE;
 /// Start byte of a MAVLink 2 frame.
@@ -140,6 +142,13 @@ pub struct Header {
     pub known: bool,
 }
 
+impl Header {
+    /// The sender, `(sysid, compid)`.
+    pub fn source(&self) -> Address {
+        (self.sysid, self.compid)
+    }
+}
+
 /// One complete frame: its header and all its bytes, STX to CRC or signature.
 #[derive(Clone, Copy, Debug)]
 pub struct Frame<'a> {
@@ -206,10 +215,24 @@ pub struct FramingStats {
     pub garbage_bytes: u64,
 }
 
+/// What a scan reports as it goes.
+#[derive(Clone, Copy, Debug)]
+pub enum Scanned<'a> {
+    /// A complete frame.
+    Frame(Frame<'a>),
+    /// A frame of a known id whose CRC failed, with the source its header claims (which may be
+    /// as corrupt as the rest of it).
+    CrcError(Address),
+}
+
 /// The outcome of looking for a frame at one STX.
 enum Candidate {
     Frame(Header, usize),
-    Bad { crc: bool, len: usize },
+    /// Not a frame; `crc_of` holds the claimed source when it failed only its CRC check.
+    Bad {
+        crc_of: Option<Address>,
+        len: usize,
+    },
     NeedMore,
 }
 
@@ -221,7 +244,10 @@ fn candidate(buf: &[u8], eof: bool, table: &MessageTable) -> Candidate {
             }
             if buf[2] & !IFLAG_SIGNED != 0 {
                 // An incompat flag we do not understand: the frame cannot be forwarded safely.
-                return Candidate::Bad { crc: false, len: 1 };
+                return Candidate::Bad {
+                    crc_of: None,
+                    len: 1,
+                };
             }
             let msgid = u32::from_le_bytes([buf[7], buf[8], buf[9], 0]);
             (
@@ -245,7 +271,10 @@ fn candidate(buf: &[u8], eof: bool, table: &MessageTable) -> Candidate {
     }
     if buf[0] == STX_V2 && payload_len == 0 {
         // MAVLink 2 never trims the first payload byte: a zero length is a false start.
-        return Candidate::Bad { crc: false, len: 1 };
+        return Candidate::Bad {
+            crc_of: None,
+            len: 1,
+        };
     }
     let info = table.lookup(msgid);
     if !info.known {
@@ -254,20 +283,14 @@ fn candidate(buf: &[u8], eof: bool, table: &MessageTable) -> Candidate {
         // datagram ends); on a stream that means waiting for the next byte.
         match buf.get(total) {
             Some(&next) if next != STX_V2 && next != STX_V1 => {
-                return Candidate::Bad { crc: false, len: 1 };
+                return Candidate::Bad {
+                    crc_of: None,
+                    len: 1,
+                };
             }
             Some(_) => {}
             None if eof => {}
             None => return Candidate::NeedMore,
-        }
-    }
-    if info.known {
-        let crc = mavlink::calculate_crc(&buf[1..crc_at], info.crc_extra);
-        if crc != u16::from_le_bytes([buf[crc_at], buf[crc_at + 1]]) {
-            return Candidate::Bad {
-                crc: true,
-                len: total,
-            };
         }
     }
     let version = if buf[0] == STX_V2 {
@@ -287,6 +310,15 @@ fn candidate(buf: &[u8], eof: bool, table: &MessageTable) -> Candidate {
         signed,
         known: info.known,
     };
+    if info.known {
+        let crc = mavlink::calculate_crc(&buf[1..crc_at], info.crc_extra);
+        if crc != u16::from_le_bytes([buf[crc_at], buf[crc_at + 1]]) {
+            return Candidate::Bad {
+                crc_of: Some(header.source()),
+                len: total,
+            };
+        }
+    }
     Candidate::Frame(header, total)
 }
 
@@ -299,6 +331,21 @@ pub fn scan(
     table: &MessageTable,
     stats: &mut FramingStats,
     mut on_frame: impl FnMut(Frame<'_>),
+) -> usize {
+    scan_events(buf, eof, table, stats, |e| {
+        if let Scanned::Frame(f) = e {
+            on_frame(f)
+        }
+    })
+}
+
+/// [`scan`], reporting CRC errors (with their claimed source) as well as frames.
+pub fn scan_events(
+    buf: &[u8],
+    eof: bool,
+    table: &MessageTable,
+    stats: &mut FramingStats,
+    mut on_event: impl FnMut(Scanned<'_>),
 ) -> usize {
     let mut pos = 0;
     // Bytes up to here belong to a frame already counted as a CRC error; candidates inside it
@@ -319,13 +366,16 @@ pub fn scan(
                 if !header.known {
                     stats.unknown_ids += 1;
                 }
-                on_frame(Frame { header, bytes });
+                on_event(Scanned::Frame(Frame { header, bytes }));
                 pos += len;
             }
-            Candidate::Bad { crc, len } => {
-                if crc && pos >= bad_until {
+            Candidate::Bad { crc_of, len } => {
+                if let Some(source) = crc_of
+                    && pos >= bad_until
+                {
                     stats.crc_errors += 1;
                     bad_until = pos + len;
+                    on_event(Scanned::CrcError(source));
                 }
                 // Move on by one byte only: a real frame may start inside the false candidate.
                 stats.garbage_bytes += 1;
@@ -351,13 +401,27 @@ pub struct StreamFramer {
 
 impl StreamFramer {
     /// Feeds newly read bytes; each complete frame goes to `on_frame`.
-    pub fn feed(&mut self, data: &[u8], table: &MessageTable, on_frame: impl FnMut(Frame<'_>)) {
+    pub fn feed(&mut self, data: &[u8], table: &MessageTable, mut on_frame: impl FnMut(Frame<'_>)) {
+        self.feed_events(data, table, |e| {
+            if let Scanned::Frame(f) = e {
+                on_frame(f)
+            }
+        })
+    }
+
+    /// [`StreamFramer::feed`], reporting CRC errors as well (see [`scan_events`]).
+    pub fn feed_events(
+        &mut self,
+        data: &[u8],
+        table: &MessageTable,
+        on_event: impl FnMut(Scanned<'_>),
+    ) {
         if self.tail.is_empty() {
-            let used = scan(data, false, table, &mut self.stats, on_frame);
+            let used = scan_events(data, false, table, &mut self.stats, on_event);
             self.tail.extend_from_slice(&data[used..]);
         } else {
             self.tail.extend_from_slice(data);
-            let used = scan(&self.tail, false, table, &mut self.stats, on_frame);
+            let used = scan_events(&self.tail, false, table, &mut self.stats, on_event);
             self.tail.drain(..used);
         }
     }
@@ -465,6 +529,26 @@ pub(crate) mod tests {
         let (got, stats, _) = frames(&input, true);
         assert_eq!(got, vec![good]);
         assert_eq!(stats.crc_errors, 1);
+    }
+
+    #[test]
+    fn a_crc_error_is_reported_with_the_source_its_header_claims() {
+        let mut bad = heartbeat(42, 0);
+        bad[12] ^= 0xFF;
+        let mut claimed = Vec::new();
+        let mut found = 0;
+        let input = [bad, heartbeat(1, 1)].concat();
+        scan_events(
+            &input,
+            true,
+            MessageTable::get(),
+            &mut FramingStats::default(),
+            |e| match e {
+                Scanned::Frame(_) => found += 1,
+                Scanned::CrcError(source) => claimed.push(source),
+            },
+        );
+        assert_eq!((found, claimed), (1, vec![(42, 1)]));
     }
 
     #[test]

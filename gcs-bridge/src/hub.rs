@@ -8,11 +8,11 @@ use std::time::{Duration, Instant};
 use serde::Serialize;
 
 use crate::filter::{Direction, Filter};
-use crate::framing::{Frame, FramingStats, MessageTable};
+use crate::framing::{Frame, FramingStats, MessageTable, Scanned};
 use crate::qos::{Class, Pop, QosQueue};
-use crate::routing::{Dedup, LinkId, Router};
+use crate::routing::{Address, Dedup, LinkId, Router};
 use crate::signing::{Verdict, Verifier, signing_time};
-use crate::stats::EndpointStats;
+use crate::stats::{DropReason, EndpointStats};
 use crate::tlog::{Tlog, TlogStats};
 
 /// RADIO_STATUS, sent by SiK-style radios about their own buffer.
@@ -201,41 +201,67 @@ impl Hub {
         let e = self.endpoint(link.endpoint);
         e.links -= 1;
         if let Some(q) = &mut link.queue {
-            e.stats.drops.link_down += q.clear() as u64;
-            add_queue_drops(&mut e.stats, q);
+            for source in q.clear() {
+                e.stats.count_drop(source, DropReason::LinkDown);
+            }
         }
+    }
+
+    fn link_stats(&mut self, id: LinkId) -> Option<&mut EndpointStats> {
+        let ep = self.links.get(&id)?.endpoint;
+        Some(&mut self.endpoint(ep).stats)
     }
 
     /// Adds the counters a link's framer gathered since the last call.
     pub fn add_framing(&mut self, id: LinkId, f: &FramingStats) {
-        if let Some(link) = self.links.get(&id) {
-            let ep = link.endpoint;
-            self.endpoint(ep).stats.add_framing(f);
+        if let Some(stats) = self.link_stats(id) {
+            stats.add_framing(f);
         }
     }
 
-    /// Counts a datagram the shell could not send.
-    pub fn count_send_failed(&mut self, id: LinkId) {
-        if let Some(link) = self.links.get(&id) {
-            let ep = link.endpoint;
-            self.endpoint(ep).stats.drops.send_failed += 1;
+    /// Counts a frame from `source` that the shell could not send on a datagram link.
+    pub fn count_send_failed(&mut self, id: LinkId, source: Address) {
+        if let Some(stats) = self.link_stats(id) {
+            stats.count_drop(source, DropReason::SendFailed);
         }
     }
 
-    /// Takes one received frame through policy and routing. Datagram destinations get the bytes
-    /// through `send`; stream destinations get them queued (see [`Hub::take_woken`]).
+    /// Takes what framing found on a link: a frame goes through [`Hub::handle`], a CRC error is
+    /// counted against the source its header claims.
+    pub fn take(
+        &mut self,
+        origin: LinkId,
+        found: Scanned<'_>,
+        now: Instant,
+        wall: Duration,
+        send: &mut impl FnMut(LinkId, &Frame<'_>),
+    ) {
+        match found {
+            Scanned::Frame(f) => self.handle(origin, &f, now, wall, send),
+            Scanned::CrcError(claimed) => {
+                if let Some(stats) = self.link_stats(origin) {
+                    stats.count_crc_error(claimed);
+                }
+            }
+        }
+    }
+
+    /// Takes one received frame through policy and routing. Datagram destinations get the frame
+    /// through `send`; stream destinations get it queued (see [`Hub::take_woken`]). Every drop is
+    /// counted at its endpoint against the frame's source.
     pub fn handle(
         &mut self,
         origin: LinkId,
         frame: &Frame<'_>,
         now: Instant,
         wall: Duration,
-        send: &mut impl FnMut(LinkId, &[u8]),
+        send: &mut impl FnMut(LinkId, &Frame<'_>),
     ) {
         let Some(link) = self.links.get_mut(&origin) else {
             return;
         };
         let h = frame.header;
+        let source = h.source();
         if h.msgid == RADIO_STATUS
             && let Some(q) = &mut link.queue
         {
@@ -246,22 +272,23 @@ impl Hub {
         };
         e.stats.record_source(&h, frame.bytes.len());
         if !e.policy.filter.passes(Direction::In, &h) {
-            e.stats.drops.filtered_in += 1;
-            return;
+            return e.stats.count_drop(source, DropReason::FilteredIn);
         }
         if let Some(v) = &mut e.policy.verifier {
-            match v.check(frame, signing_time(wall)) {
-                Verdict::Accept => {}
-                Verdict::Unsigned => return e.stats.drops.unsigned += 1,
-                Verdict::BadSignature => return e.stats.drops.bad_signature += 1,
-                Verdict::Replay => return e.stats.drops.replay += 1,
+            let reason = match v.check(frame, signing_time(wall)) {
+                Verdict::Accept => None,
+                Verdict::Unsigned => Some(DropReason::Unsigned),
+                Verdict::BadSignature => Some(DropReason::BadSignature),
+                Verdict::Replay => Some(DropReason::Replay),
+            };
+            if let Some(reason) = reason {
+                return e.stats.count_drop(source, reason);
             }
         }
         if let Some(d) = &mut self.dedup
             && d.is_duplicate(frame.bytes, now)
         {
-            e.stats.drops.duplicate += 1;
-            return;
+            return e.stats.count_drop(source, DropReason::Duplicate);
         }
         e.stats.rx_frames += 1;
         e.stats.rx_bytes += frame.bytes.len() as u64;
@@ -270,11 +297,10 @@ impl Hub {
         }
         let target = frame.target(self.table);
         let mut targets = std::mem::take(&mut self.targets);
-        self.router
-            .route(origin, (h.sysid, h.compid), target, &mut targets);
+        self.router.route(origin, source, target, &mut targets);
         if targets.is_empty() && target.0 != 0 {
             // Addressed to a system no link has (yet): say so, or it looks like loss.
-            e.stats.drops.no_route += 1;
+            e.stats.count_drop(source, DropReason::NoRoute);
         }
         for &to in &targets {
             let Some(link) = self.links.get_mut(&to) else {
@@ -286,19 +312,23 @@ impl Hub {
             // SETUP_SIGNING carries the key in clear: never onto a link that needs signing.
             let leaks_key = h.msgid == SETUP_SIGNING && e.policy.verifier.is_some();
             if leaks_key || !e.policy.filter.passes(Direction::Out, &h) {
-                e.stats.drops.filtered_out += 1;
+                e.stats.count_drop(source, DropReason::FilteredOut);
                 continue;
             }
             match &mut link.queue {
                 Some(q) => {
-                    if q.push(frame.bytes, Class::of(h.msgid)) && !self.woken.contains(&to) {
+                    let stats = &mut e.stats;
+                    let queued = q.push(frame.bytes, Class::of(h.msgid), source, |from, class| {
+                        stats.count_drop(from, DropReason::QueueFull(class))
+                    });
+                    if queued && !self.woken.contains(&to) {
                         self.woken.push(to);
                     }
                 }
                 None => {
                     e.stats.tx_frames += 1;
                     e.stats.tx_bytes += frame.bytes.len() as u64;
-                    send(to, frame.bytes);
+                    send(to, frame);
                 }
             }
         }
@@ -361,19 +391,18 @@ impl Hub {
             .enumerate()
             .filter_map(|(i, e)| Some((i, e.as_ref()?)))
             .map(|(i, e)| {
-                let mut stats = e.stats.snapshot();
-                let mut queued_bytes = 0;
-                for q in self.links.values().filter(|l| l.endpoint == i) {
-                    if let Some(q) = &q.queue {
-                        add_queue_drops(&mut stats, q);
-                        queued_bytes += q.queued_bytes();
-                    }
-                }
+                let queued_bytes = self
+                    .links
+                    .values()
+                    .filter(|l| l.endpoint == i)
+                    .filter_map(|l| l.queue.as_ref())
+                    .map(QosQueue::queued_bytes)
+                    .sum();
                 EndpointReport {
                     name: e.name.clone(),
                     links: e.links,
                     queued_bytes,
-                    stats,
+                    stats: e.stats.snapshot(),
                 }
             })
             .collect();
@@ -384,19 +413,12 @@ impl Hub {
     }
 }
 
-fn add_queue_drops(stats: &mut EndpointStats, q: &QosQueue) {
-    let d = &mut stats.drops.queue_full;
-    d.control += q.drops.control;
-    d.protocol += q.drops.protocol;
-    d.stream += q.drops.stream;
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
     use crate::filter::Rule;
     use crate::framing::tests::{command, heartbeat};
-    use crate::framing::{StreamFramer, scan};
+    use crate::framing::{StreamFramer, scan_events};
     use crate::signing::Key;
     use crate::signing::tests::sign_frame;
 
@@ -431,14 +453,14 @@ mod tests {
             let wall = std::time::SystemTime::now()
                 .duration_since(std::time::UNIX_EPOCH)
                 .unwrap();
-            scan(
+            scan_events(
                 bytes,
                 true,
                 hub.table(),
                 &mut FramingStats::default(),
-                |f| {
-                    hub.handle(from, &f, now, wall, &mut |to, b| {
-                        sent.push((to, b.to_vec()))
+                |found| {
+                    hub.take(from, found, now, wall, &mut |to, f| {
+                        sent.push((to, f.bytes.to_vec()))
                     })
                 },
             );
@@ -505,8 +527,16 @@ mod tests {
         );
         assert_eq!(fx.inject(vehicle, &heartbeat(1, 0)), vec![strict]);
         assert_eq!(fx.stats("quiet").drops.filtered_out, 1);
+        // Counted where it was dropped, against the vehicle that sent it.
+        let at_quiet = fx.stats("quiet");
+        assert_eq!(at_quiet.source(1, 1).unwrap().drops.filtered_out, 1);
+        assert_eq!(at_quiet.source(1, 1).unwrap().frames, 0);
         assert!(fx.inject(strict, &heartbeat(9, 0)).is_empty());
         assert_eq!(fx.stats("strict").drops.filtered_in, 1);
+        assert_eq!(
+            fx.stats("strict").source(9, 1).unwrap().drops.filtered_in,
+            1
+        );
         assert_eq!(fx.inject(quiet, &command(9, (0, 0))), vec![vehicle, strict]);
     }
 
@@ -597,5 +627,55 @@ mod tests {
         fx.inject(vehicle, &heartbeat(1, 1));
         fx.hub.remove_link(radio);
         assert_eq!(fx.stats("radio").drops.link_down, 1);
+        assert_eq!(fx.stats("radio").source(1, 1).unwrap().drops.link_down, 1);
+    }
+
+    #[test]
+    fn a_full_queue_counts_what_it_sheds_against_each_frames_source() {
+        let mut fx = Fixture::new(None);
+        let vehicles = [
+            fx.link("v1", Policy::default()),
+            fx.link("v2", Policy::default()),
+        ];
+        let ep = fx.hub.add_endpoint(
+            "radio",
+            Policy::default(),
+            QueueSettings {
+                capacity: 0,
+                rate: None,
+            },
+        );
+        fx.hub.add_link(ep, true, fx.now);
+        // The queue holds one longest frame: as many heartbeats as fit in it, then each new one
+        // sheds the oldest, whoever sent it.
+        let per_frame = heartbeat(1, 0).len();
+        let fit = crate::framing::MAX_FRAME_LEN / per_frame;
+        for seq in 0..fit as u8 + 3 {
+            fx.inject(vehicles[0], &heartbeat(1, seq));
+        }
+        fx.inject(vehicles[1], &heartbeat(2, 0));
+        let radio = fx.stats("radio");
+        assert_eq!(radio.drops.queue_full.control, 4);
+        assert_eq!(radio.source(1, 1).unwrap().drops.queue_full.control, 4);
+        assert!(
+            radio.source(2, 1).is_none(),
+            "sysid 2's frame was queued, not shed"
+        );
+    }
+
+    #[test]
+    fn a_crc_error_counts_against_the_source_its_header_claims() {
+        let mut fx = Fixture::new(None);
+        let vehicle = fx.link("vehicle", Policy::default());
+        fx.link("gcs", Policy::default());
+        let mut bad = heartbeat(7, 0);
+        bad[12] ^= 0xFF;
+        assert!(fx.inject(vehicle, &bad).is_empty());
+        let stats = fx.stats("vehicle");
+        let claimed = stats.source(7, 1).unwrap();
+        assert_eq!(claimed.crc_errors, 1);
+        assert_eq!(claimed.frames, 0);
+        let json = serde_json::to_value(&stats).unwrap();
+        assert_eq!(json["sources"]["7/1"]["crc_errors"], 1);
     }
 }

@@ -8,6 +8,7 @@ use std::collections::VecDeque;
 use std::time::{Duration, Instant};
 
 use crate::framing::MAX_FRAME_LEN;
+use crate::routing::Address;
 
 /// Priority class of a message; lower sorts first.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord)]
@@ -21,6 +22,7 @@ pub enum Class {
 }
 
 const CLASSES: usize = 3;
+const BY_INDEX: [Class; CLASSES] = [Class::Control, Class::Protocol, Class::Stream];
 
 impl Class {
     /// The class of a message id.
@@ -52,11 +54,12 @@ pub struct QueueDrops {
 }
 
 impl QueueDrops {
-    fn count(&mut self, class: usize) {
+    /// Counts one dropped frame of `class`.
+    pub fn count(&mut self, class: Class) {
         match class {
-            0 => self.control += 1,
-            1 => self.protocol += 1,
-            _ => self.stream += 1,
+            Class::Control => self.control += 1,
+            Class::Protocol => self.protocol += 1,
+            Class::Stream => self.stream += 1,
         }
     }
 
@@ -95,15 +98,14 @@ impl Budget {
     }
 }
 
-/// A bounded, prioritised queue of whole frames.
+/// A bounded, prioritised queue of whole frames, each with its source so that a frame shed
+/// later is counted against the system that sent it.
 #[derive(Debug)]
 pub struct QosQueue {
-    queues: [VecDeque<Box<[u8]>>; CLASSES],
+    queues: [VecDeque<(Box<[u8]>, Address)>; CLASSES],
     bytes: usize,
     capacity: usize,
     budget: Option<Budget>,
-    /// Frames dropped because the queue was full.
-    pub drops: QueueDrops,
 }
 
 impl QosQueue {
@@ -114,7 +116,6 @@ impl QosQueue {
             bytes: 0,
             capacity: capacity.max(MAX_FRAME_LEN),
             budget: None,
-            drops: QueueDrops::default(),
         };
         q.set_rate(rate, now);
         q
@@ -143,22 +144,30 @@ impl QosQueue {
         self.budget.as_ref().map_or(1.0, |b| b.scale)
     }
 
-    /// Queues a frame, making room by dropping the oldest frames of the lowest class no more
-    /// important than it; returns false if the frame itself had to be dropped.
-    pub fn push(&mut self, frame: &[u8], class: Class) -> bool {
-        let class = class as usize;
+    /// Queues a frame from `source`, making room by dropping the oldest frames of the lowest
+    /// class no more important than it; each frame dropped (the new one included, when nothing
+    /// can make room for it) goes to `dropped` with its source and class. Returns false if the
+    /// frame itself was dropped.
+    pub fn push(
+        &mut self,
+        frame: &[u8],
+        class: Class,
+        source: Address,
+        mut dropped: impl FnMut(Address, Class),
+    ) -> bool {
+        let c = class as usize;
         while self.bytes + frame.len() > self.capacity {
-            let Some(victim) = (class..CLASSES).rev().find(|&c| !self.queues[c].is_empty()) else {
-                self.drops.count(class);
+            let Some(victim) = (c..CLASSES).rev().find(|&v| !self.queues[v].is_empty()) else {
+                dropped(source, class);
                 return false;
             };
-            if let Some(old) = self.queues[victim].pop_front() {
+            if let Some((old, from)) = self.queues[victim].pop_front() {
                 self.bytes -= old.len();
-                self.drops.count(victim);
+                dropped(from, BY_INDEX[victim]);
             }
         }
         self.bytes += frame.len();
-        self.queues[class].push_back(frame.into());
+        self.queues[c].push_back((frame.into(), source));
         true
     }
 
@@ -167,7 +176,7 @@ impl QosQueue {
         let Some(class) = (0..CLASSES).find(|&c| !self.queues[c].is_empty()) else {
             return Pop::Empty;
         };
-        let len = self.queues[class][0].len() as f64;
+        let len = self.queues[class][0].0.len() as f64;
         if let Some(b) = &mut self.budget {
             b.refill(now);
             if b.tokens < len {
@@ -176,15 +185,17 @@ impl QosQueue {
             }
             b.tokens -= len;
         }
-        let frame = self.queues[class].pop_front().expect("class is not empty");
+        let (frame, _) = self.queues[class].pop_front().expect("class is not empty");
         self.bytes -= frame.len();
         Pop::Frame(frame)
     }
 
-    /// Drops everything queued (the link went down); returns how many frames that was.
-    pub fn clear(&mut self) -> usize {
+    /// Drops everything queued (the link went down); yields the source of each frame dropped.
+    pub fn clear(&mut self) -> impl Iterator<Item = Address> + '_ {
         self.bytes = 0;
-        self.queues.iter_mut().map(|q| q.drain(..).count()).sum()
+        self.queues
+            .iter_mut()
+            .flat_map(|q| q.drain(..).map(|(_, from)| from))
     }
 
     /// Applies a RADIO_STATUS `txbuf` (percent of the radio's buffer free), as ArduPilot does:
@@ -210,6 +221,13 @@ mod tests {
         vec![tag; len]
     }
 
+    /// Queues a frame from system `tag` where no drop is expected.
+    fn push(q: &mut QosQueue, frame: &[u8], class: Class) {
+        assert!(q.push(frame, class, (frame[0], 1), |s, c| panic!(
+            "{s:?} {c:?} dropped"
+        )));
+    }
+
     fn pop_frame(q: &mut QosQueue, now: Instant) -> Vec<u8> {
         match q.pop(now) {
             Pop::Frame(f) => f.into_vec(),
@@ -231,28 +249,49 @@ mod tests {
     fn higher_classes_go_first() {
         let now = Instant::now();
         let mut q = QosQueue::new(10_000, None, now);
-        q.push(&frame(40, 1), Class::Stream);
-        q.push(&frame(20, 2), Class::Control);
+        push(&mut q, &frame(40, 1), Class::Stream);
+        push(&mut q, &frame(20, 2), Class::Control);
         assert_eq!(pop_frame(&mut q, now)[0], 2);
         assert_eq!(pop_frame(&mut q, now)[0], 1);
         assert_eq!(q.pop(now), Pop::Empty);
     }
 
     #[test]
-    fn full_queue_sheds_the_lowest_class_first() {
+    fn full_queue_sheds_the_lowest_class_first_and_names_the_source() {
         let now = Instant::now();
         let mut q = QosQueue::new(300, None, now);
+        let mut drops = Vec::new();
+        let mut offer = |q: &mut QosQueue, tag: u8, class| {
+            q.push(&frame(40, tag), class, (tag, 1), |s, c| drops.push((s, c)))
+        };
         for i in 0..7 {
-            assert!(q.push(&frame(40, i), Class::Stream));
+            assert!(offer(&mut q, i, Class::Stream));
         }
-        assert!(q.push(&frame(40, 100), Class::Control));
-        assert!(q.push(&frame(40, 101), Class::Control));
-        assert_eq!(q.drops.stream, 2);
-        assert_eq!(q.drops.control, 0);
+        assert!(offer(&mut q, 100, Class::Control));
+        assert!(offer(&mut q, 101, Class::Control));
         assert!(q.queued_bytes() <= 300);
         // A stream frame cannot push out control frames; it displaces an older stream frame.
-        assert!(q.push(&frame(40, 7), Class::Stream));
-        assert_eq!(q.drops.stream, 3);
+        assert!(offer(&mut q, 7, Class::Stream));
+        // The oldest stream frames went, each counted against the system that sent it.
+        let shed = [0, 1, 2].map(|i| ((i, 1), Class::Stream));
+        assert_eq!(drops, shed);
+        // Frames still queued when the link goes down name their sources too.
+        let mut left: Vec<u8> = q.clear().map(|(s, _)| s).collect();
+        left.sort_unstable();
+        assert_eq!(left, vec![3, 4, 5, 6, 7, 100, 101]);
+        assert_eq!(q.queued_bytes(), 0);
+    }
+
+    #[test]
+    fn a_frame_nothing_can_make_room_for_is_dropped_itself() {
+        let now = Instant::now();
+        let mut q = QosQueue::new(MAX_FRAME_LEN, None, now);
+        push(&mut q, &frame(MAX_FRAME_LEN, 9), Class::Control);
+        let mut drops = Vec::new();
+        assert!(!q.push(&frame(40, 3), Class::Stream, (3, 1), |s, c| {
+            drops.push((s, c))
+        }));
+        assert_eq!(drops, vec![((3, 1), Class::Stream)]);
     }
 
     #[test]
@@ -260,7 +299,7 @@ mod tests {
         let t0 = Instant::now();
         let mut q = QosQueue::new(10_000, Some(1000.0), t0);
         for _ in 0..3 {
-            q.push(&frame(MAX_FRAME_LEN, 0), Class::Stream);
+            push(&mut q, &frame(MAX_FRAME_LEN, 0), Class::Stream);
         }
         pop_frame(&mut q, t0);
         let Pop::WaitUntil(at) = q.pop(t0) else {

@@ -6,7 +6,33 @@ use std::collections::BTreeMap;
 use serde::Serialize;
 
 use crate::framing::{FramingStats, Header};
-use crate::qos::QueueDrops;
+use crate::qos::{Class, QueueDrops};
+use crate::routing::Address;
+
+/// Why a frame was dropped (see [`Drops`] for what each means).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum DropReason {
+    /// [`Drops::filtered_in`].
+    FilteredIn,
+    /// [`Drops::filtered_out`].
+    FilteredOut,
+    /// [`Drops::unsigned`].
+    Unsigned,
+    /// [`Drops::bad_signature`].
+    BadSignature,
+    /// [`Drops::replay`].
+    Replay,
+    /// [`Drops::duplicate`].
+    Duplicate,
+    /// [`Drops::no_route`].
+    NoRoute,
+    /// [`Drops::queue_full`], with the class of the frame shed.
+    QueueFull(Class),
+    /// [`Drops::link_down`].
+    LinkDown,
+    /// [`Drops::send_failed`].
+    SendFailed,
+}
 
 /// Frames dropped at an endpoint, by reason.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize)]
@@ -29,11 +55,31 @@ pub struct Drops {
     pub queue_full: QueueDrops,
     /// Queued for a link that then went down.
     pub link_down: u64,
-    /// The socket refused a datagram (its send buffer was full).
+    /// Frames in datagrams the socket refused (its send buffer was full).
     pub send_failed: u64,
 }
 
-/// Counters of one source seen at one endpoint.
+impl Drops {
+    /// Counts one frame dropped for `reason`.
+    pub fn count(&mut self, reason: DropReason) {
+        let n = match reason {
+            DropReason::FilteredIn => &mut self.filtered_in,
+            DropReason::FilteredOut => &mut self.filtered_out,
+            DropReason::Unsigned => &mut self.unsigned,
+            DropReason::BadSignature => &mut self.bad_signature,
+            DropReason::Replay => &mut self.replay,
+            DropReason::Duplicate => &mut self.duplicate,
+            DropReason::NoRoute => &mut self.no_route,
+            DropReason::QueueFull(class) => return self.queue_full.count(class),
+            DropReason::LinkDown => &mut self.link_down,
+            DropReason::SendFailed => &mut self.send_failed,
+        };
+        *n += 1;
+    }
+}
+
+/// Counters of one source at one endpoint: what came in from it there, and which of its
+/// frames were dropped there, coming in or going out.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize)]
 pub struct SourceStats {
     /// Frames received from it.
@@ -42,6 +88,12 @@ pub struct SourceStats {
     pub bytes: u64,
     /// Frames missing according to its sequence numbers.
     pub seq_lost: u64,
+    /// Frames that failed their CRC check and whose header named this source (a corrupt
+    /// frame's header may be corrupt too, so this may name a source that does not exist).
+    pub crc_errors: u64,
+    /// Its frames dropped at this endpoint, by reason: inbound reasons for frames it sent in
+    /// here, outbound ones for frames of it that were going out here.
+    pub drops: Drops,
     #[serde(skip)]
     last_seq: Option<u8>,
 }
@@ -82,9 +134,25 @@ impl EndpointStats {
     /// Counts a frame received from a source behind this endpoint (before any policy).
     pub fn record_source(&mut self, h: &Header, len: usize) {
         self.by_source
-            .entry((h.sysid, h.compid))
+            .entry(h.source())
             .or_default()
             .record(h.seq, len);
+    }
+
+    /// Counts a frame from `source` dropped here, in the endpoint's totals and the source's.
+    pub fn count_drop(&mut self, source: Address, reason: DropReason) {
+        self.drops.count(reason);
+        self.by_source
+            .entry(source)
+            .or_default()
+            .drops
+            .count(reason);
+    }
+
+    /// Counts a CRC error against the source the bad frame's header claims (the endpoint's
+    /// total comes with the framing counters, [`EndpointStats::add_framing`]).
+    pub fn count_crc_error(&mut self, claimed: Address) {
+        self.by_source.entry(claimed).or_default().crc_errors += 1;
     }
 
     /// Adds framing counters gathered by a link's framer.
@@ -168,5 +236,26 @@ mod tests {
         let json = serde_json::to_value(s.snapshot()).unwrap();
         assert_eq!(json["sources"]["1/1"]["seq_lost"], 4);
         assert!(s.line("radio", 1).contains("seq_lost=4"));
+    }
+
+    #[test]
+    fn drops_count_in_the_endpoint_total_and_against_their_source() {
+        let mut s = EndpointStats::default();
+        s.count_drop((1, 1), DropReason::FilteredOut);
+        s.count_drop((1, 1), DropReason::QueueFull(Class::Stream));
+        s.count_drop((2, 1), DropReason::QueueFull(Class::Stream));
+        s.count_drop((2, 1), DropReason::SendFailed);
+        assert_eq!(s.drops.filtered_out, 1);
+        assert_eq!(s.drops.queue_full.stream, 2);
+        assert_eq!(s.drops.send_failed, 1);
+        let one = s.source(1, 1).unwrap().drops;
+        assert_eq!(
+            (one.filtered_out, one.queue_full.stream, one.send_failed),
+            (1, 1, 0)
+        );
+        let json = serde_json::to_value(s.snapshot()).unwrap();
+        assert_eq!(json["sources"]["2/1"]["drops"]["queue_full"]["stream"], 1);
+        assert_eq!(json["sources"]["2/1"]["drops"]["send_failed"], 1);
+        assert!(s.line("radio", 1).contains("queue_full=2"));
     }
 }

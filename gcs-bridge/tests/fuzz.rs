@@ -264,9 +264,9 @@ proptest! {
                     let mut stats = FramingStats::default();
                     scan(&bytes, true, hub.table(), &mut stats, |f| {
                         injected += 1;
-                        hub.handle(origin, &f, now, Duration::from_secs(1_700_000_000), &mut |to, b| {
+                        hub.handle(origin, &f, now, Duration::from_secs(1_700_000_000), &mut |to, f| {
                             assert_ne!(to, origin, "frame echoed to its origin");
-                            assert_eq!(b, &bytes[..]);
+                            assert_eq!(f.bytes, &bytes[..]);
                             sent_to_datagrams += 1;
                         });
                     });

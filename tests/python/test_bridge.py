@@ -550,7 +550,10 @@ msg_id = {{ block = [30] }}
         unsigned.send(command(unsigned))
         time.sleep(0.3)
         assert not vehicle.commands_from(241), "unsigned command got through"
-        assert bridge.stats()["radio"]["drops"]["unsigned"] >= 2
+        radio_stats = bridge.stats()["radio"]
+        assert radio_stats["drops"]["unsigned"] >= 2
+        # Counted against the station that sent them, at the endpoint they came in on.
+        assert radio_stats["sources"]["241/190"]["drops"]["unsigned"] >= 2
         radio.mav.signing.sign_outgoing = True
         radio.heartbeat()
         radio.send(command(radio))
@@ -563,7 +566,12 @@ msg_id = {{ block = [30] }}
         time.sleep(0.2)
         quiet.poll()
         assert not [m for m in quiet.messages if m.get_type() == "ATTITUDE"]
-        assert bridge.stats()["quiet"]["drops"]["filtered_out"] >= 10
+        quiet_stats = bridge.stats()["quiet"]
+        assert quiet_stats["drops"]["filtered_out"] >= 10
+        # Outbound drops count against the vehicle at the endpoint the frames were going out of.
+        vehicle_at_quiet = quiet_stats["sources"]["%d/%d" % VEHICLE]
+        assert vehicle_at_quiet["drops"]["filtered_out"] >= 10
+        assert vehicle_at_quiet["frames"] == 0, "the vehicle sends nothing in through 'quiet'"
     finally:
         vehicle.stopped.set()
     assert bridge.stop() == 0

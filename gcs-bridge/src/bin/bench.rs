@@ -159,9 +159,9 @@ fn generate(
         let now = t0.elapsed().as_nanos() as u64;
         for i in 0..n {
             frame((sent + i) as u32, now, &mut buf);
-            out.push(LinkId(0), dest, &buf);
+            out.push(LinkId(0), dest, &buf, (1, 1));
         }
-        out.flush(|_| refused += 1);
+        out.flush(|_, _| refused += 1);
         sent += n;
     }
     sent - refused

@@ -19,7 +19,7 @@ use tokio::sync::Notify;
 use tokio::task::JoinHandle;
 
 use crate::config::EndpointUrl;
-use crate::framing::{FramingStats, StreamFramer, scan};
+use crate::framing::{FramingStats, Scanned, StreamFramer, scan, scan_events};
 use crate::hub::{EndpointId, Hub};
 use crate::qos::Pop;
 use crate::routing::LinkId;
@@ -71,23 +71,23 @@ impl Shell {
             hub, udp, outbox, ..
         } = self;
         let table = hub.table();
-        let mut route = |f: crate::framing::Frame<'_>| {
-            hub.handle(link, &f, clock.now, clock.wall, &mut |to, bytes| {
+        let mut route = |found: Scanned<'_>| {
+            hub.take(link, found, clock.now, clock.wall, &mut |to, f| {
                 if let Some(&dest) = udp.get(&to) {
-                    outbox.push(to, dest, bytes);
+                    outbox.push(to, dest, f.bytes, f.header.source());
                 }
             })
         };
         match framer {
             Some(framer) => {
                 let before = framer.stats;
-                framer.feed(data, table, &mut route);
+                framer.feed_events(data, table, &mut route);
                 let delta = diff(&framer.stats, &before);
                 hub.add_framing(link, &delta);
             }
             None => {
                 let mut stats = FramingStats::default();
-                scan(data, true, table, &mut stats, &mut route);
+                scan_events(data, true, table, &mut stats, &mut route);
                 hub.add_framing(link, &stats);
             }
         }
@@ -101,7 +101,7 @@ impl Shell {
             outbox,
             ..
         } = self;
-        outbox.flush(|link| hub.count_send_failed(link));
+        outbox.flush(|link, source| hub.count_send_failed(link, source));
         for link in hub.take_woken() {
             if let Some(w) = wakers.get(&link) {
                 w.notify_one();

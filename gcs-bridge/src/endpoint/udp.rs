@@ -8,7 +8,7 @@ use std::mem::{size_of, zeroed};
 use std::net::{SocketAddr, SocketAddrV4, SocketAddrV6};
 use std::os::fd::{AsRawFd, RawFd};
 
-use crate::routing::LinkId;
+use crate::routing::{Address, LinkId};
 
 /// Datagrams taken per `recvmmsg`.
 pub const BATCH: usize = 32;
@@ -187,11 +187,12 @@ pub struct UdpDest {
     pub addr: SocketAddr,
 }
 
-/// One datagram being assembled: frames (ranges of the outbox's data) for one peer.
+/// One datagram being assembled: frames (ranges of the outbox's data, with their sources) for
+/// one peer.
 struct Datagram {
     link: LinkId,
     dest: UdpDest,
-    parts: Vec<std::ops::Range<usize>>,
+    parts: Vec<(std::ops::Range<usize>, Address)>,
     len: usize,
 }
 
@@ -230,8 +231,8 @@ impl Outbox {
         }
     }
 
-    /// Queues one frame for one peer.
-    pub fn push(&mut self, link: LinkId, dest: UdpDest, bytes: &[u8]) {
+    /// Queues one frame from `source` for one peer.
+    pub fn push(&mut self, link: LinkId, dest: UdpDest, bytes: &[u8], source: Address) {
         // The hub hands the same frame to every destination in turn: copy it once. (The
         // content check keeps a caller that reuses one buffer for new frames correct.)
         let range = match &self.last_frame {
@@ -254,7 +255,7 @@ impl Outbox {
             let d = &mut self.datagrams[i];
             if d.len + bytes.len() <= self.max_datagram && d.parts.len() < MAX_PARTS {
                 d.len += bytes.len();
-                d.parts.push(range);
+                d.parts.push((range, source));
                 return;
             }
         }
@@ -270,14 +271,15 @@ impl Outbox {
         d.link = link;
         d.dest = dest;
         d.parts.clear();
-        d.parts.push(range);
+        d.parts.push((range, source));
         d.len = bytes.len();
         self.open.insert(dest, self.used);
         self.used += 1;
     }
 
-    /// Sends everything queued; calls `failed` for each datagram the kernel refused.
-    pub fn flush(&mut self, mut failed: impl FnMut(LinkId)) {
+    /// Sends everything queued; calls `failed` with the link and source of each frame in a
+    /// datagram the kernel refused.
+    pub fn flush(&mut self, mut failed: impl FnMut(LinkId, Address)) {
         // Datagrams come in routing order; send runs from the same socket together.
         let mut i = 0;
         while i < self.used {
@@ -289,7 +291,9 @@ impl Outbox {
                 .count();
             let sent = self.send_run(fd, i, run);
             for d in &self.datagrams[i + sent..i + run] {
-                failed(d.link);
+                for &(_, source) in &d.parts {
+                    failed(d.link, source);
+                }
             }
             i += run;
         }
@@ -306,7 +310,7 @@ impl Outbox {
         let mut iovs: Vec<libc::iovec> = grams
             .iter()
             .flat_map(|d| &d.parts)
-            .map(|r| libc::iovec {
+            .map(|(r, _)| libc::iovec {
                 iov_base: self.data[r.start..].as_ptr() as *mut libc::c_void,
                 iov_len: r.len(),
             })
@@ -368,10 +372,10 @@ mod tests {
             // Without coalescing: a datagram per frame.
             let mut out = Outbox::new(0);
             for i in 0..5u8 {
-                out.push(LinkId(0), dest, &[i; 10]);
+                out.push(LinkId(0), dest, &[i; 10], (i, 1));
             }
             let mut failed = 0;
-            out.flush(|_| failed += 1);
+            out.flush(|_, _| failed += 1);
             assert_eq!(failed, 0);
             let mut batch = RecvBatch::default();
             let mut got = Vec::new();
@@ -386,9 +390,9 @@ mod tests {
             // Coalesced: frames for one peer share a datagram up to the limit, in order.
             let mut out = Outbox::new(25);
             for i in 0..5u8 {
-                out.push(LinkId(0), dest, &[i; 10]);
+                out.push(LinkId(0), dest, &[i; 10], (i, 1));
             }
-            out.flush(|_| failed += 1);
+            out.flush(|_, _| failed += 1);
             let mut got = Vec::new();
             while got.len() < 3 {
                 b.readable().await.unwrap();
