@@ -2,7 +2,6 @@
 //! filter, signing, de-dup), logs it, routes it and hands it to the destinations' outbound
 //! filters and queues. No sockets and no clock: the shell passes time in and does the I/O.
 
-use std::collections::HashMap;
 use std::time::{Duration, Instant};
 
 use serde::Serialize;
@@ -10,7 +9,7 @@ use serde::Serialize;
 use crate::filter::{Direction, Filter};
 use crate::framing::{Frame, FramingStats, MessageTable, Scanned};
 use crate::qos::{Class, Pop, QosQueue};
-use crate::routing::{Address, Dedup, LinkId, Router};
+use crate::routing::{Address, Dedup, LinkId, LinkMap, Router};
 use crate::signing::{Verdict, Verifier, signing_time};
 use crate::stats::{DropReason, EndpointStats};
 use crate::tlog::{Tlog, TlogStats};
@@ -92,7 +91,7 @@ pub struct Hub {
     dedup: Option<Dedup>,
     tlog: Option<Tlog>,
     endpoints: Vec<Option<Endpoint>>,
-    links: HashMap<LinkId, Link>,
+    links: LinkMap<Link>,
     next_link: u32,
     targets: Vec<LinkId>,
     woken: Vec<LinkId>,
@@ -107,7 +106,7 @@ impl Hub {
             dedup: dedup.map(Dedup::new),
             tlog,
             endpoints: Vec::new(),
-            links: HashMap::new(),
+            links: LinkMap::default(),
             next_link: 0,
             targets: Vec::new(),
             woken: Vec::new(),

@@ -90,6 +90,12 @@ fn main() -> anyhow::Result<()> {
         .build()
         .context("starting the runtime")?;
     let local = tokio::task::LocalSet::new();
-    local.block_on(&rt, supervisor::run(sources, cfg))?;
+    // The supervisor runs as a task of its own: the future given to `block_on` is polled at
+    // every wake-up of any task (every datagram, at light load), and the supervisor's select!
+    // over signals, timers and the stats socket costs more than routing a frame.
+    let supervisor = local.spawn_local(supervisor::run(sources, cfg));
+    local
+        .block_on(&rt, supervisor)
+        .context("supervisor task")??;
     Ok(())
 }

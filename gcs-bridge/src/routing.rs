@@ -3,12 +3,38 @@
 //! origin, addressed frames only where the target lives, never back where the source lives.
 
 use std::collections::HashMap;
-use std::hash::{DefaultHasher, Hash, Hasher};
+use std::hash::{BuildHasherDefault, DefaultHasher, Hash, Hasher};
 use std::time::{Duration, Instant};
 
 /// One link of the router: a serial port, a TCP connection, a UDP client or one UDP peer.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, serde::Serialize)]
 pub struct LinkId(pub u32);
+
+/// A map keyed by [`LinkId`]. Ids are handed out by the hub, never chosen by a peer, so a
+/// multiplicative hash is safe here, and it is far cheaper than SipHash on the per-frame path
+/// (a frame to three stations looks links up a dozen times).
+pub type LinkMap<V> = HashMap<LinkId, V, BuildHasherDefault<LinkHasher>>;
+
+/// The hasher of [`LinkMap`] (Fibonacci hashing of the id).
+#[derive(Debug, Default)]
+pub struct LinkHasher(u64);
+
+impl Hasher for LinkHasher {
+    fn finish(&self) -> u64 {
+        self.0
+    }
+
+    fn write(&mut self, bytes: &[u8]) {
+        // Not reached by `LinkId`, which hashes as one u32; kept correct for any key.
+        for &b in bytes {
+            self.write_u32(b.into());
+        }
+    }
+
+    fn write_u32(&mut self, n: u32) {
+        self.0 = (self.0 ^ u64::from(n)).wrapping_mul(0x9E37_79B9_7F4A_7C15);
+    }
+}
 
 /// A (system id, component id) pair.
 pub type Address = (u8, u8);

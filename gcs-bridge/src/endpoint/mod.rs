@@ -14,7 +14,7 @@ use std::os::fd::AsRawFd;
 use std::rc::Rc;
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
-use tokio::io::{AsyncRead, AsyncReadExt, AsyncWrite, AsyncWriteExt, Interest};
+use tokio::io::{AsyncRead, AsyncReadExt, AsyncWrite, AsyncWriteExt};
 use tokio::sync::Notify;
 use tokio::task::JoinHandle;
 
@@ -22,7 +22,7 @@ use crate::config::EndpointUrl;
 use crate::framing::{FramingStats, Scanned, StreamFramer, scan, scan_events};
 use crate::hub::{EndpointId, Hub};
 use crate::qos::Pop;
-use crate::routing::LinkId;
+use crate::routing::{LinkId, LinkMap};
 use udp::{Outbox, RecvBatch, UdpDest};
 
 /// How often a missing serial device is looked for again.
@@ -39,8 +39,8 @@ const WRITE_CHUNK: usize = 4096;
 pub struct Shell {
     /// The routing core.
     pub hub: Hub,
-    udp: HashMap<LinkId, UdpDest>,
-    wakers: HashMap<LinkId, Rc<Notify>>,
+    udp: LinkMap<UdpDest>,
+    wakers: LinkMap<Rc<Notify>>,
     outbox: Outbox,
 }
 
@@ -52,8 +52,8 @@ impl Shell {
     pub fn new(hub: Hub) -> Shared {
         Rc::new(RefCell::new(Shell {
             hub,
-            udp: HashMap::new(),
-            wakers: HashMap::new(),
+            udp: LinkMap::default(),
+            wakers: LinkMap::default(),
             outbox: Outbox::new(udp::COALESCE_MAX),
         }))
     }
@@ -197,7 +197,7 @@ async fn udp_endpoint(
 ) -> io::Result<()> {
     let sock = udp::bind(bind)?;
     let fd = sock.as_raw_fd();
-    tracing::info!("{name}: listening on udp {}", sock.local_addr()?);
+    tracing::info!("{name}: listening on udp {}", sock.get_ref().local_addr()?);
     let fixed = client.map(|addr| {
         shared
             .borrow_mut()
@@ -210,14 +210,23 @@ async fn udp_endpoint(
     loop {
         tokio::select! {
             ready = sock.readable() => {
-                ready?;
+                let mut ready = ready?;
                 let mut drained = false;
                 for _ in 0..BATCHES_PER_TURN {
-                    match sock.try_io(Interest::READABLE, || batch.recv(fd)) {
+                    match batch.recv(fd) {
+                        // A short batch emptied the socket: wait for the next readiness edge
+                        // (any datagram arriving from now on raises one) instead of making a
+                        // recvmmsg call only to hear EAGAIN.
+                        Ok(n) if n < udp::BATCH => {
+                            ready.clear_ready();
+                            drained = true;
+                        }
                         Ok(_) => {}
                         Err(e) => {
-                            // Other errors (ECONNREFUSED for an earlier datagram) are not fatal.
-                            if e.kind() != io::ErrorKind::WouldBlock {
+                            if e.kind() == io::ErrorKind::WouldBlock {
+                                ready.clear_ready();
+                            } else {
+                                // Others (ECONNREFUSED for an earlier datagram) are not fatal.
                                 tracing::debug!("udp receive: {e}");
                             }
                             drained = true;
@@ -249,7 +258,11 @@ async fn udp_endpoint(
                         sh.ingest(link, data, None, clock);
                     }
                     sh.flush();
+                    if drained {
+                        break;
+                    }
                 }
+                drop(ready);
                 // A flood on one socket must not starve the other endpoints, the stream writers
                 // and the signal handlers: give them a turn (only when flooded: a yield costs a
                 // trip through the scheduler that light traffic should not pay).

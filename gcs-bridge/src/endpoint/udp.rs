@@ -2,13 +2,15 @@
 //! sends everything routed from one input batch in one call per socket. At 100k+ frames/s the
 //! per-datagram system call is what a router spends its CPU on.
 
-use std::collections::HashMap;
 use std::io;
 use std::mem::{size_of, zeroed};
 use std::net::{SocketAddr, SocketAddrV4, SocketAddrV6};
 use std::os::fd::{AsRawFd, RawFd};
 
-use crate::routing::{Address, LinkId};
+use tokio::io::Interest;
+use tokio::io::unix::AsyncFd;
+
+use crate::routing::{Address, LinkId, LinkMap};
 
 /// Datagrams taken per `recvmmsg`.
 pub const BATCH: usize = 32;
@@ -99,16 +101,23 @@ pub fn bind_std(addr: SocketAddr) -> io::Result<std::net::UdpSocket> {
     Ok(sock)
 }
 
-/// [`bind_std`], registered with tokio.
-pub fn bind(addr: SocketAddr) -> io::Result<tokio::net::UdpSocket> {
-    tokio::net::UdpSocket::from_std(bind_std(addr)?)
+/// [`bind_std`], registered with tokio for reading only. Sends never wait (a datagram the
+/// kernel refuses is counted), and a socket registered for writing too would wake the thread
+/// each time a receiver reads one of its datagrams and so frees send-buffer space: one more
+/// wake-up per frame and station.
+pub fn bind(addr: SocketAddr) -> io::Result<AsyncFd<std::net::UdpSocket>> {
+    // SAFETY: the socket owns its descriptor, which stays open and the same until the AsyncFd
+    // (which owns the socket) is dropped.
+    unsafe { AsyncFd::register_with_interest(bind_std(addr)?, Interest::READABLE) }
+        .map_err(|e| e.into_parts().1)
 }
 
-/// Receive buffers for one `recvmmsg` call.
+/// Receive buffers for one `recvmmsg` call, kept from call to call: a call allocates nothing.
 pub struct RecvBatch {
     data: Vec<u8>,
     addrs: Vec<libc::sockaddr_storage>,
-    lens: Vec<usize>,
+    iovs: Vec<libc::iovec>,
+    msgs: Vec<libc::mmsghdr>,
     filled: usize,
 }
 
@@ -116,38 +125,43 @@ impl Default for RecvBatch {
     fn default() -> Self {
         RecvBatch {
             data: vec![0; BATCH * DATAGRAM_MAX],
-            // SAFETY: plain data, all-zero is valid.
+            // SAFETY (all three): plain data, all-zero is valid; `recv` points them at the
+            // buffers before each call.
             addrs: vec![unsafe { zeroed() }; BATCH],
-            lens: vec![0; BATCH],
+            iovs: vec![unsafe { zeroed() }; BATCH],
+            msgs: vec![unsafe { zeroed() }; BATCH],
             filled: 0,
         }
     }
 }
 
 impl RecvBatch {
-    /// Takes whatever datagrams are waiting (up to [`BATCH`]) without blocking.
+    /// Takes whatever datagrams are waiting (up to [`BATCH`]) without blocking; fewer than
+    /// [`BATCH`] means the socket was emptied.
     pub fn recv(&mut self, fd: RawFd) -> io::Result<usize> {
-        let mut iovs: Vec<libc::iovec> = self
-            .data
-            .chunks_mut(DATAGRAM_MAX)
-            .map(|c| libc::iovec {
-                iov_base: c.as_mut_ptr().cast(),
-                iov_len: c.len(),
-            })
-            .collect();
-        // SAFETY: plain data, all-zero is valid.
-        let mut msgs: Vec<libc::mmsghdr> = vec![unsafe { zeroed() }; BATCH];
-        for (i, m) in msgs.iter_mut().enumerate() {
-            m.msg_hdr.msg_name = (&mut self.addrs[i] as *mut libc::sockaddr_storage).cast();
+        let chunks = self.data.chunks_mut(DATAGRAM_MAX);
+        for (((m, iov), addr), chunk) in self
+            .msgs
+            .iter_mut()
+            .zip(&mut self.iovs)
+            .zip(&mut self.addrs)
+            .zip(chunks)
+        {
+            *iov = libc::iovec {
+                iov_base: chunk.as_mut_ptr().cast(),
+                iov_len: chunk.len(),
+            };
+            m.msg_hdr.msg_name = (addr as *mut libc::sockaddr_storage).cast();
+            // The kernel overwrites the name length with the sender's: reset it every call.
             m.msg_hdr.msg_namelen = size_of::<libc::sockaddr_storage>() as libc::socklen_t;
-            m.msg_hdr.msg_iov = &mut iovs[i];
+            m.msg_hdr.msg_iov = iov;
             m.msg_hdr.msg_iovlen = 1;
         }
         // SAFETY: every header points at live buffers of the stated sizes.
         let n = unsafe {
             libc::recvmmsg(
                 fd,
-                msgs.as_mut_ptr(),
+                self.msgs.as_mut_ptr(),
                 BATCH as libc::c_uint,
                 libc::MSG_DONTWAIT,
                 std::ptr::null_mut(),
@@ -158,11 +172,6 @@ impl RecvBatch {
             return Err(io::Error::last_os_error());
         }
         self.filled = n as usize;
-        for (len, m) in self.lens.iter_mut().zip(&msgs).take(self.filled) {
-            // A datagram longer than the buffer is cut by the kernel (MSG_TRUNC): framing will
-            // find its tail incomplete and count it as garbage.
-            *len = m.msg_len as usize;
-        }
         Ok(self.filled)
     }
 
@@ -170,8 +179,11 @@ impl RecvBatch {
     pub fn datagrams(&self) -> impl Iterator<Item = (&[u8], Option<SocketAddr>)> {
         (0..self.filled).map(|i| {
             let start = i * DATAGRAM_MAX;
+            // A datagram longer than the buffer is cut by the kernel (MSG_TRUNC): framing will
+            // find its tail incomplete and count it as garbage.
+            let len = self.msgs[i].msg_len as usize;
             (
-                &self.data[start..start + self.lens[i]],
+                &self.data[start..start + len],
                 from_sockaddr(&self.addrs[i]),
             )
         })
@@ -208,7 +220,17 @@ pub struct Outbox {
     last_frame: Option<(*const u8, usize, std::ops::Range<usize>)>,
     datagrams: Vec<Datagram>,
     used: usize,
-    open: HashMap<UdpDest, usize>,
+    /// The datagram still open for more frames, per link (a link has one destination).
+    open: LinkMap<usize>,
+    scratch: SendScratch,
+}
+
+/// The `sendmmsg` arguments of one run, kept from flush to flush so a flush allocates nothing.
+#[derive(Default)]
+struct SendScratch {
+    addrs: Vec<(libc::sockaddr_storage, libc::socklen_t)>,
+    iovs: Vec<libc::iovec>,
+    msgs: Vec<libc::mmsghdr>,
 }
 
 /// Largest coalesced datagram: one Ethernet MTU of UDP payload, so nothing is fragmented.
@@ -227,7 +249,8 @@ impl Outbox {
             last_frame: None,
             datagrams: Vec::new(),
             used: 0,
-            open: HashMap::new(),
+            open: LinkMap::default(),
+            scratch: SendScratch::default(),
         }
     }
 
@@ -251,7 +274,7 @@ impl Outbox {
                 range
             }
         };
-        if let Some(&i) = self.open.get(&dest) {
+        if let Some(&i) = self.open.get(&link) {
             let d = &mut self.datagrams[i];
             if d.len + bytes.len() <= self.max_datagram && d.parts.len() < MAX_PARTS {
                 d.len += bytes.len();
@@ -273,7 +296,7 @@ impl Outbox {
         d.parts.clear();
         d.parts.push((range, source));
         d.len = bytes.len();
-        self.open.insert(dest, self.used);
+        self.open.insert(link, self.used);
         self.used += 1;
     }
 
@@ -304,19 +327,29 @@ impl Outbox {
     }
 
     /// Sends datagrams `first..first + n` from `fd`; returns how many the kernel took.
-    fn send_run(&self, fd: RawFd, first: usize, n: usize) -> usize {
-        let grams = &self.datagrams[first..first + n];
-        let addrs: Vec<_> = grams.iter().map(|d| to_sockaddr(&d.dest.addr)).collect();
-        let mut iovs: Vec<libc::iovec> = grams
-            .iter()
-            .flat_map(|d| &d.parts)
-            .map(|(r, _)| libc::iovec {
-                iov_base: self.data[r.start..].as_ptr() as *mut libc::c_void,
-                iov_len: r.len(),
-            })
-            .collect();
+    fn send_run(&mut self, fd: RawFd, first: usize, n: usize) -> usize {
+        let Outbox {
+            data,
+            datagrams,
+            scratch,
+            ..
+        } = self;
+        let grams = &datagrams[first..first + n];
+        let SendScratch { addrs, iovs, msgs } = scratch;
+        addrs.clear();
+        addrs.extend(grams.iter().map(|d| to_sockaddr(&d.dest.addr)));
+        iovs.clear();
+        iovs.extend(
+            grams
+                .iter()
+                .flat_map(|d| &d.parts)
+                .map(|(r, _)| libc::iovec {
+                    iov_base: data[r.start..].as_ptr() as *mut libc::c_void,
+                    iov_len: r.len(),
+                }),
+        );
         // SAFETY: plain data, all-zero is valid.
-        let mut msgs: Vec<libc::mmsghdr> = vec![unsafe { zeroed() }; n];
+        msgs.resize(n, unsafe { zeroed() });
         let mut at = 0;
         for (i, m) in msgs.iter_mut().enumerate() {
             m.msg_hdr.msg_name =
@@ -356,6 +389,14 @@ impl Outbox {
 mod tests {
     use super::*;
 
+    /// Waits for datagrams and takes a batch (possibly empty: readiness can be stale).
+    async fn recv(sock: &AsyncFd<std::net::UdpSocket>, batch: &mut RecvBatch) {
+        let mut ready = sock.readable().await.unwrap();
+        if batch.recv(sock.as_raw_fd()).is_err() {
+            ready.clear_ready();
+        }
+    }
+
     #[test]
     fn batches_go_out_and_come_back_with_their_senders() {
         let rt = tokio::runtime::Builder::new_current_thread()
@@ -367,7 +408,7 @@ mod tests {
             let b = bind("127.0.0.1:0".parse().unwrap()).unwrap();
             let dest = UdpDest {
                 fd: a.as_raw_fd(),
-                addr: b.local_addr().unwrap(),
+                addr: b.get_ref().local_addr().unwrap(),
             };
             // Without coalescing: a datagram per frame.
             let mut out = Outbox::new(0);
@@ -380,13 +421,11 @@ mod tests {
             let mut batch = RecvBatch::default();
             let mut got = Vec::new();
             while got.len() < 5 {
-                b.readable().await.unwrap();
-                if batch.recv(b.as_raw_fd()).is_ok() {
-                    got.extend(batch.datagrams().map(|(d, from)| (d.to_vec(), from)));
-                }
+                recv(&b, &mut batch).await;
+                got.extend(batch.datagrams().map(|(d, from)| (d.to_vec(), from)));
             }
             assert_eq!(got[4].0, vec![4; 10]);
-            assert_eq!(got[0].1, Some(a.local_addr().unwrap()));
+            assert_eq!(got[0].1, Some(a.get_ref().local_addr().unwrap()));
             // Coalesced: frames for one peer share a datagram up to the limit, in order.
             let mut out = Outbox::new(25);
             for i in 0..5u8 {
@@ -395,10 +434,8 @@ mod tests {
             out.flush(|_, _| failed += 1);
             let mut got = Vec::new();
             while got.len() < 3 {
-                b.readable().await.unwrap();
-                if batch.recv(b.as_raw_fd()).is_ok() {
-                    got.extend(batch.datagrams().map(|(d, _)| d.to_vec()));
-                }
+                recv(&b, &mut batch).await;
+                got.extend(batch.datagrams().map(|(d, _)| d.to_vec()));
             }
             assert_eq!(got[0], [[0u8; 10], [1; 10]].concat());
             assert_eq!(got[2], vec![4; 10]);
