@@ -188,19 +188,18 @@ proptest! {
     ) {
         let frames: Vec<Vec<u8>> = specs.iter().map(encode).collect();
         let v = victim.index(frames.len());
-        // A victim holding an STX inside could yield a false unknown-id frame; resync proper
-        // is what is tested here.
-        prop_assume!(!frames[v][1..].iter().any(|&b| b == STX_V1 || b == STX_V2));
-        let mut data: Vec<u8> = Vec::new();
-        for (i, f) in frames.iter().enumerate() {
-            let mut f = f.clone();
-            if i == v {
-                // Corrupt the CRC so the frame is surely rejected, whatever its content.
-                let n = f.len() - if specs[i].signed { 14 } else { 1 };
-                f[n] ^= flip;
-            }
-            data.extend_from_slice(&f);
-        }
+        // Corrupt the CRC so the frame is surely rejected, whatever its content.
+        let mut bad = frames[v].clone();
+        let n = bad.len() - if specs[v].signed { 14 } else { 1 };
+        bad[n] ^= flip;
+        // A victim holding an STX inside (the flipped CRC byte included) could yield a false
+        // unknown-id frame; resync proper is what is tested here.
+        prop_assume!(!bad[1..].iter().any(|&b| b == STX_V1 || b == STX_V2));
+        let data: Vec<u8> = frames
+            .iter()
+            .enumerate()
+            .flat_map(|(i, f)| if i == v { &bad } else { f }.iter().copied())
+            .collect();
         let (found, stats) = scan_all(&data);
         prop_assert_eq!(stats.crc_errors, 1);
         let expected: Vec<Vec<u8>> = frames.iter().enumerate().filter(|(i, _)| *i != v).map(|(_, f)| f.clone()).collect();
@@ -281,5 +280,10 @@ proptest! {
         prop_assert_eq!(all.rx_frames, injected);
         prop_assert_eq!(all.tx_frames, sent_to_datagrams);
         prop_assert!(queued <= injected * links.len().max(1) as u64);
+        // Per source, the frames add up to those injected and the drops to the endpoint's.
+        let sources = all.sources.values();
+        prop_assert_eq!(sources.clone().map(|s| s.frames).sum::<u64>(), injected);
+        let dropped = |d: &gcs_bridge::stats::Drops| d.no_route + d.link_down + d.queue_full.total();
+        prop_assert_eq!(sources.map(|s| dropped(&s.drops)).sum::<u64>(), dropped(&all.drops));
     }
 }

@@ -213,14 +213,10 @@ async fn udp_endpoint(
                 let mut ready = ready?;
                 let mut drained = false;
                 for _ in 0..BATCHES_PER_TURN {
+                    // A short batch is read again rather than taken as the end: under load more
+                    // datagrams have arrived while it was routed, and reading them now is
+                    // cheaper than a trip through the reactor (which cost throughput).
                     match batch.recv(fd) {
-                        // A short batch emptied the socket: wait for the next readiness edge
-                        // (any datagram arriving from now on raises one) instead of making a
-                        // recvmmsg call only to hear EAGAIN.
-                        Ok(n) if n < udp::BATCH => {
-                            ready.clear_ready();
-                            drained = true;
-                        }
                         Ok(_) => {}
                         Err(e) => {
                             if e.kind() == io::ErrorKind::WouldBlock {
@@ -258,9 +254,6 @@ async fn udp_endpoint(
                         sh.ingest(link, data, None, clock);
                     }
                     sh.flush();
-                    if drained {
-                        break;
-                    }
                 }
                 drop(ready);
                 // A flood on one socket must not starve the other endpoints, the stream writers

@@ -136,8 +136,7 @@ impl Default for RecvBatch {
 }
 
 impl RecvBatch {
-    /// Takes whatever datagrams are waiting (up to [`BATCH`]) without blocking; fewer than
-    /// [`BATCH`] means the socket was emptied.
+    /// Takes whatever datagrams are waiting (up to [`BATCH`]) without blocking.
     pub fn recv(&mut self, fd: RawFd) -> io::Result<usize> {
         let chunks = self.data.chunks_mut(DATAGRAM_MAX);
         for (((m, iov), addr), chunk) in self
