@@ -215,7 +215,7 @@ async fn udp_endpoint(
                 for _ in 0..BATCHES_PER_TURN {
                     // A short batch is read again rather than taken as the end: under load more
                     // datagrams have arrived while it was routed, and reading them now is
-                    // cheaper than a trip through the reactor (which cost throughput).
+                    // cheaper than a trip through the reactor for each batch.
                     match batch.recv(fd) {
                         Ok(_) => {}
                         Err(e) => {
@@ -255,6 +255,7 @@ async fn udp_endpoint(
                     }
                     sh.flush();
                 }
+                // The readiness was cleared above if the socket is empty; done with it.
                 drop(ready);
                 // A flood on one socket must not starve the other endpoints, the stream writers
                 // and the signal handlers: give them a turn (only when flooded: a yield costs a
