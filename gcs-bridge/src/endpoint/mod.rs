@@ -14,15 +14,15 @@ use std::os::fd::AsRawFd;
 use std::rc::Rc;
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
-use tokio::io::{AsyncRead, AsyncReadExt, AsyncWrite, AsyncWriteExt, Interest};
+use tokio::io::{AsyncRead, AsyncReadExt, AsyncWrite, AsyncWriteExt};
 use tokio::sync::Notify;
 use tokio::task::JoinHandle;
 
 use crate::config::EndpointUrl;
-use crate::framing::{FramingStats, StreamFramer, scan};
+use crate::framing::{FramingStats, Scanned, StreamFramer, scan, scan_events};
 use crate::hub::{EndpointId, Hub};
 use crate::qos::Pop;
-use crate::routing::LinkId;
+use crate::routing::{LinkId, LinkMap};
 use udp::{Outbox, RecvBatch, UdpDest};
 
 /// How often a missing serial device is looked for again.
@@ -39,8 +39,8 @@ const WRITE_CHUNK: usize = 4096;
 pub struct Shell {
     /// The routing core.
     pub hub: Hub,
-    udp: HashMap<LinkId, UdpDest>,
-    wakers: HashMap<LinkId, Rc<Notify>>,
+    udp: LinkMap<UdpDest>,
+    wakers: LinkMap<Rc<Notify>>,
     outbox: Outbox,
 }
 
@@ -52,8 +52,8 @@ impl Shell {
     pub fn new(hub: Hub) -> Shared {
         Rc::new(RefCell::new(Shell {
             hub,
-            udp: HashMap::new(),
-            wakers: HashMap::new(),
+            udp: LinkMap::default(),
+            wakers: LinkMap::default(),
             outbox: Outbox::new(udp::COALESCE_MAX),
         }))
     }
@@ -71,23 +71,23 @@ impl Shell {
             hub, udp, outbox, ..
         } = self;
         let table = hub.table();
-        let mut route = |f: crate::framing::Frame<'_>| {
-            hub.handle(link, &f, clock.now, clock.wall, &mut |to, bytes| {
+        let mut route = |found: Scanned<'_>| {
+            hub.take(link, found, clock.now, clock.wall, &mut |to, f| {
                 if let Some(&dest) = udp.get(&to) {
-                    outbox.push(to, dest, bytes);
+                    outbox.push(to, dest, f.bytes, f.header.source());
                 }
             })
         };
         match framer {
             Some(framer) => {
                 let before = framer.stats;
-                framer.feed(data, table, &mut route);
+                framer.feed_events(data, table, &mut route);
                 let delta = diff(&framer.stats, &before);
                 hub.add_framing(link, &delta);
             }
             None => {
                 let mut stats = FramingStats::default();
-                scan(data, true, table, &mut stats, &mut route);
+                scan_events(data, true, table, &mut stats, &mut route);
                 hub.add_framing(link, &stats);
             }
         }
@@ -101,7 +101,7 @@ impl Shell {
             outbox,
             ..
         } = self;
-        outbox.flush(|link| hub.count_send_failed(link));
+        outbox.flush(|link, source| hub.count_send_failed(link, source));
         for link in hub.take_woken() {
             if let Some(w) = wakers.get(&link) {
                 w.notify_one();
@@ -197,7 +197,7 @@ async fn udp_endpoint(
 ) -> io::Result<()> {
     let sock = udp::bind(bind)?;
     let fd = sock.as_raw_fd();
-    tracing::info!("{name}: listening on udp {}", sock.local_addr()?);
+    tracing::info!("{name}: listening on udp {}", sock.get_ref().local_addr()?);
     let fixed = client.map(|addr| {
         shared
             .borrow_mut()
@@ -210,14 +210,19 @@ async fn udp_endpoint(
     loop {
         tokio::select! {
             ready = sock.readable() => {
-                ready?;
+                let mut ready = ready?;
                 let mut drained = false;
                 for _ in 0..BATCHES_PER_TURN {
-                    match sock.try_io(Interest::READABLE, || batch.recv(fd)) {
+                    // A short batch is read again rather than taken as the end: under load more
+                    // datagrams have arrived while it was routed, and reading them now is
+                    // cheaper than a trip through the reactor for each batch.
+                    match batch.recv(fd) {
                         Ok(_) => {}
                         Err(e) => {
-                            // Other errors (ECONNREFUSED for an earlier datagram) are not fatal.
-                            if e.kind() != io::ErrorKind::WouldBlock {
+                            if e.kind() == io::ErrorKind::WouldBlock {
+                                ready.clear_ready();
+                            } else {
+                                // Others (ECONNREFUSED for an earlier datagram) are not fatal.
                                 tracing::debug!("udp receive: {e}");
                             }
                             drained = true;
@@ -250,6 +255,8 @@ async fn udp_endpoint(
                     }
                     sh.flush();
                 }
+                // The readiness was cleared above if the socket is empty; done with it.
+                drop(ready);
                 // A flood on one socket must not starve the other endpoints, the stream writers
                 // and the signal handlers: give them a turn (only when flooded: a yield costs a
                 // trip through the scheduler that light traffic should not pay).

@@ -2,13 +2,15 @@
 //! sends everything routed from one input batch in one call per socket. At 100k+ frames/s the
 //! per-datagram system call is what a router spends its CPU on.
 
-use std::collections::HashMap;
 use std::io;
 use std::mem::{size_of, zeroed};
 use std::net::{SocketAddr, SocketAddrV4, SocketAddrV6};
 use std::os::fd::{AsRawFd, RawFd};
 
-use crate::routing::LinkId;
+use tokio::io::Interest;
+use tokio::io::unix::AsyncFd;
+
+use crate::routing::{Address, LinkId, LinkMap};
 
 /// Datagrams taken per `recvmmsg`.
 pub const BATCH: usize = 32;
@@ -99,16 +101,23 @@ pub fn bind_std(addr: SocketAddr) -> io::Result<std::net::UdpSocket> {
     Ok(sock)
 }
 
-/// [`bind_std`], registered with tokio.
-pub fn bind(addr: SocketAddr) -> io::Result<tokio::net::UdpSocket> {
-    tokio::net::UdpSocket::from_std(bind_std(addr)?)
+/// [`bind_std`], registered with tokio for reading only. Sends never wait (a datagram the
+/// kernel refuses is counted), and a socket registered for writing too would wake the thread
+/// each time a receiver reads one of its datagrams and so frees send-buffer space: one more
+/// wake-up per frame and station.
+pub fn bind(addr: SocketAddr) -> io::Result<AsyncFd<std::net::UdpSocket>> {
+    // SAFETY: the socket owns its descriptor, which stays open and the same until the AsyncFd
+    // (which owns the socket) is dropped.
+    unsafe { AsyncFd::register_with_interest(bind_std(addr)?, Interest::READABLE) }
+        .map_err(|e| e.into_parts().1)
 }
 
-/// Receive buffers for one `recvmmsg` call.
+/// Receive buffers for one `recvmmsg` call, kept from call to call: a call allocates nothing.
 pub struct RecvBatch {
     data: Vec<u8>,
     addrs: Vec<libc::sockaddr_storage>,
-    lens: Vec<usize>,
+    iovs: Vec<libc::iovec>,
+    msgs: Vec<libc::mmsghdr>,
     filled: usize,
 }
 
@@ -116,9 +125,11 @@ impl Default for RecvBatch {
     fn default() -> Self {
         RecvBatch {
             data: vec![0; BATCH * DATAGRAM_MAX],
-            // SAFETY: plain data, all-zero is valid.
+            // SAFETY (all three): plain data, all-zero is valid; `recv` points them at the
+            // buffers before each call.
             addrs: vec![unsafe { zeroed() }; BATCH],
-            lens: vec![0; BATCH],
+            iovs: vec![unsafe { zeroed() }; BATCH],
+            msgs: vec![unsafe { zeroed() }; BATCH],
             filled: 0,
         }
     }
@@ -127,27 +138,29 @@ impl Default for RecvBatch {
 impl RecvBatch {
     /// Takes whatever datagrams are waiting (up to [`BATCH`]) without blocking.
     pub fn recv(&mut self, fd: RawFd) -> io::Result<usize> {
-        let mut iovs: Vec<libc::iovec> = self
-            .data
-            .chunks_mut(DATAGRAM_MAX)
-            .map(|c| libc::iovec {
-                iov_base: c.as_mut_ptr().cast(),
-                iov_len: c.len(),
-            })
-            .collect();
-        // SAFETY: plain data, all-zero is valid.
-        let mut msgs: Vec<libc::mmsghdr> = vec![unsafe { zeroed() }; BATCH];
-        for (i, m) in msgs.iter_mut().enumerate() {
-            m.msg_hdr.msg_name = (&mut self.addrs[i] as *mut libc::sockaddr_storage).cast();
+        let chunks = self.data.chunks_mut(DATAGRAM_MAX);
+        for (((m, iov), addr), chunk) in self
+            .msgs
+            .iter_mut()
+            .zip(&mut self.iovs)
+            .zip(&mut self.addrs)
+            .zip(chunks)
+        {
+            *iov = libc::iovec {
+                iov_base: chunk.as_mut_ptr().cast(),
+                iov_len: chunk.len(),
+            };
+            m.msg_hdr.msg_name = (addr as *mut libc::sockaddr_storage).cast();
+            // The kernel overwrites the name length with the sender's: reset it every call.
             m.msg_hdr.msg_namelen = size_of::<libc::sockaddr_storage>() as libc::socklen_t;
-            m.msg_hdr.msg_iov = &mut iovs[i];
+            m.msg_hdr.msg_iov = iov;
             m.msg_hdr.msg_iovlen = 1;
         }
         // SAFETY: every header points at live buffers of the stated sizes.
         let n = unsafe {
             libc::recvmmsg(
                 fd,
-                msgs.as_mut_ptr(),
+                self.msgs.as_mut_ptr(),
                 BATCH as libc::c_uint,
                 libc::MSG_DONTWAIT,
                 std::ptr::null_mut(),
@@ -158,11 +171,6 @@ impl RecvBatch {
             return Err(io::Error::last_os_error());
         }
         self.filled = n as usize;
-        for (len, m) in self.lens.iter_mut().zip(&msgs).take(self.filled) {
-            // A datagram longer than the buffer is cut by the kernel (MSG_TRUNC): framing will
-            // find its tail incomplete and count it as garbage.
-            *len = m.msg_len as usize;
-        }
         Ok(self.filled)
     }
 
@@ -170,8 +178,11 @@ impl RecvBatch {
     pub fn datagrams(&self) -> impl Iterator<Item = (&[u8], Option<SocketAddr>)> {
         (0..self.filled).map(|i| {
             let start = i * DATAGRAM_MAX;
+            // A datagram longer than the buffer is cut by the kernel (MSG_TRUNC): framing will
+            // find its tail incomplete and count it as garbage.
+            let len = self.msgs[i].msg_len as usize;
             (
-                &self.data[start..start + self.lens[i]],
+                &self.data[start..start + len],
                 from_sockaddr(&self.addrs[i]),
             )
         })
@@ -187,11 +198,12 @@ pub struct UdpDest {
     pub addr: SocketAddr,
 }
 
-/// One datagram being assembled: frames (ranges of the outbox's data) for one peer.
+/// One datagram being assembled: frames (ranges of the outbox's data, with their sources) for
+/// one peer.
 struct Datagram {
     link: LinkId,
     dest: UdpDest,
-    parts: Vec<std::ops::Range<usize>>,
+    parts: Vec<(std::ops::Range<usize>, Address)>,
     len: usize,
 }
 
@@ -207,7 +219,17 @@ pub struct Outbox {
     last_frame: Option<(*const u8, usize, std::ops::Range<usize>)>,
     datagrams: Vec<Datagram>,
     used: usize,
-    open: HashMap<UdpDest, usize>,
+    /// The datagram still open for more frames, per link (a link has one destination).
+    open: LinkMap<usize>,
+    scratch: SendScratch,
+}
+
+/// The `sendmmsg` arguments of one run, kept from flush to flush so a flush allocates nothing.
+#[derive(Default)]
+struct SendScratch {
+    addrs: Vec<(libc::sockaddr_storage, libc::socklen_t)>,
+    iovs: Vec<libc::iovec>,
+    msgs: Vec<libc::mmsghdr>,
 }
 
 /// Largest coalesced datagram: one Ethernet MTU of UDP payload, so nothing is fragmented.
@@ -226,12 +248,13 @@ impl Outbox {
             last_frame: None,
             datagrams: Vec::new(),
             used: 0,
-            open: HashMap::new(),
+            open: LinkMap::default(),
+            scratch: SendScratch::default(),
         }
     }
 
-    /// Queues one frame for one peer.
-    pub fn push(&mut self, link: LinkId, dest: UdpDest, bytes: &[u8]) {
+    /// Queues one frame from `source` for one peer.
+    pub fn push(&mut self, link: LinkId, dest: UdpDest, bytes: &[u8], source: Address) {
         // The hub hands the same frame to every destination in turn: copy it once. (The
         // content check keeps a caller that reuses one buffer for new frames correct.)
         let range = match &self.last_frame {
@@ -250,11 +273,11 @@ impl Outbox {
                 range
             }
         };
-        if let Some(&i) = self.open.get(&dest) {
+        if let Some(&i) = self.open.get(&link) {
             let d = &mut self.datagrams[i];
             if d.len + bytes.len() <= self.max_datagram && d.parts.len() < MAX_PARTS {
                 d.len += bytes.len();
-                d.parts.push(range);
+                d.parts.push((range, source));
                 return;
             }
         }
@@ -270,14 +293,15 @@ impl Outbox {
         d.link = link;
         d.dest = dest;
         d.parts.clear();
-        d.parts.push(range);
+        d.parts.push((range, source));
         d.len = bytes.len();
-        self.open.insert(dest, self.used);
+        self.open.insert(link, self.used);
         self.used += 1;
     }
 
-    /// Sends everything queued; calls `failed` for each datagram the kernel refused.
-    pub fn flush(&mut self, mut failed: impl FnMut(LinkId)) {
+    /// Sends everything queued; calls `failed` with the link and source of each frame in a
+    /// datagram the kernel refused.
+    pub fn flush(&mut self, mut failed: impl FnMut(LinkId, Address)) {
         // Datagrams come in routing order; send runs from the same socket together.
         let mut i = 0;
         while i < self.used {
@@ -289,7 +313,9 @@ impl Outbox {
                 .count();
             let sent = self.send_run(fd, i, run);
             for d in &self.datagrams[i + sent..i + run] {
-                failed(d.link);
+                for &(_, source) in &d.parts {
+                    failed(d.link, source);
+                }
             }
             i += run;
         }
@@ -300,19 +326,29 @@ impl Outbox {
     }
 
     /// Sends datagrams `first..first + n` from `fd`; returns how many the kernel took.
-    fn send_run(&self, fd: RawFd, first: usize, n: usize) -> usize {
-        let grams = &self.datagrams[first..first + n];
-        let addrs: Vec<_> = grams.iter().map(|d| to_sockaddr(&d.dest.addr)).collect();
-        let mut iovs: Vec<libc::iovec> = grams
-            .iter()
-            .flat_map(|d| &d.parts)
-            .map(|r| libc::iovec {
-                iov_base: self.data[r.start..].as_ptr() as *mut libc::c_void,
-                iov_len: r.len(),
-            })
-            .collect();
+    fn send_run(&mut self, fd: RawFd, first: usize, n: usize) -> usize {
+        let Outbox {
+            data,
+            datagrams,
+            scratch,
+            ..
+        } = self;
+        let grams = &datagrams[first..first + n];
+        let SendScratch { addrs, iovs, msgs } = scratch;
+        addrs.clear();
+        addrs.extend(grams.iter().map(|d| to_sockaddr(&d.dest.addr)));
+        iovs.clear();
+        iovs.extend(
+            grams
+                .iter()
+                .flat_map(|d| &d.parts)
+                .map(|(r, _)| libc::iovec {
+                    iov_base: data[r.start..].as_ptr() as *mut libc::c_void,
+                    iov_len: r.len(),
+                }),
+        );
         // SAFETY: plain data, all-zero is valid.
-        let mut msgs: Vec<libc::mmsghdr> = vec![unsafe { zeroed() }; n];
+        msgs.resize(n, unsafe { zeroed() });
         let mut at = 0;
         for (i, m) in msgs.iter_mut().enumerate() {
             m.msg_hdr.msg_name =
@@ -352,6 +388,14 @@ impl Outbox {
 mod tests {
     use super::*;
 
+    /// Waits for datagrams and takes a batch (possibly empty: readiness can be stale).
+    async fn recv(sock: &AsyncFd<std::net::UdpSocket>, batch: &mut RecvBatch) {
+        let mut ready = sock.readable().await.unwrap();
+        if batch.recv(sock.as_raw_fd()).is_err() {
+            ready.clear_ready();
+        }
+    }
+
     #[test]
     fn batches_go_out_and_come_back_with_their_senders() {
         let rt = tokio::runtime::Builder::new_current_thread()
@@ -363,38 +407,34 @@ mod tests {
             let b = bind("127.0.0.1:0".parse().unwrap()).unwrap();
             let dest = UdpDest {
                 fd: a.as_raw_fd(),
-                addr: b.local_addr().unwrap(),
+                addr: b.get_ref().local_addr().unwrap(),
             };
             // Without coalescing: a datagram per frame.
             let mut out = Outbox::new(0);
             for i in 0..5u8 {
-                out.push(LinkId(0), dest, &[i; 10]);
+                out.push(LinkId(0), dest, &[i; 10], (i, 1));
             }
             let mut failed = 0;
-            out.flush(|_| failed += 1);
+            out.flush(|_, _| failed += 1);
             assert_eq!(failed, 0);
             let mut batch = RecvBatch::default();
             let mut got = Vec::new();
             while got.len() < 5 {
-                b.readable().await.unwrap();
-                if batch.recv(b.as_raw_fd()).is_ok() {
-                    got.extend(batch.datagrams().map(|(d, from)| (d.to_vec(), from)));
-                }
+                recv(&b, &mut batch).await;
+                got.extend(batch.datagrams().map(|(d, from)| (d.to_vec(), from)));
             }
             assert_eq!(got[4].0, vec![4; 10]);
-            assert_eq!(got[0].1, Some(a.local_addr().unwrap()));
+            assert_eq!(got[0].1, Some(a.get_ref().local_addr().unwrap()));
             // Coalesced: frames for one peer share a datagram up to the limit, in order.
             let mut out = Outbox::new(25);
             for i in 0..5u8 {
-                out.push(LinkId(0), dest, &[i; 10]);
+                out.push(LinkId(0), dest, &[i; 10], (i, 1));
             }
-            out.flush(|_| failed += 1);
+            out.flush(|_, _| failed += 1);
             let mut got = Vec::new();
             while got.len() < 3 {
-                b.readable().await.unwrap();
-                if batch.recv(b.as_raw_fd()).is_ok() {
-                    got.extend(batch.datagrams().map(|(d, _)| d.to_vec()));
-                }
+                recv(&b, &mut batch).await;
+                got.extend(batch.datagrams().map(|(d, _)| d.to_vec()));
             }
             assert_eq!(got[0], [[0u8; 10], [1; 10]].concat());
             assert_eq!(got[2], vec![4; 10]);
