@@ -392,7 +392,7 @@ fn run_bench(args: BenchArgs) -> Result<()> {
             std::time::Duration::from_secs_f64(seconds),
         )?;
         println!(
-            "lockstep --speed {:<4} {:>7.1}x real time   {:>7.0} frames/s   {:.2} s simulated in {:.2} s wall{}",
+            "lockstep at {:<4} {:>7.1}x real time   {:>7.0} frames/s   {:.2} s simulated in {:.2} s wall{}",
             f.speed,
             f.real_time_factor,
             f.frames_per_s,

@@ -81,7 +81,11 @@ fn bench_data_calibrate_tune_fly_validate() {
     }
 
     // Fly the shipped feedback-only step scenarios with the tuned gains: their bounds hold.
-    for scenario in ["roll-step-feedback.toml", "yaw-step-feedback.toml"] {
+    for scenario in [
+        "roll-step-feedback.toml",
+        "pitch-step-feedback.toml",
+        "yaw-step-feedback.toml",
+    ] {
         let plot = f(&scenario.replace(".toml", ".svg"));
         sitl_ok(&[
             "scenario",
