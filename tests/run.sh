@@ -10,11 +10,11 @@ echo "== building release binaries and tests"
 # (dev-dependencies change the features they are built with).
 cargo build --release --workspace --bins --tests
 
-echo "== Python peers in .venv (pymavlink, MAVProxy, pytest)"
+echo "== Python peers in .venv (pymavlink, MAVProxy, MAVSDK, pytest)"
 if [ ! -x .venv/bin/python ]; then
   python3 -m venv .venv
 fi
-if ! .venv/bin/python -c 'import pymavlink, MAVProxy, pytest' 2>/dev/null; then
+if ! .venv/bin/python -c 'import pymavlink, MAVProxy, pytest, mavsdk_grpc' 2>/dev/null; then
   .venv/bin/pip install --quiet --disable-pip-version-check -r tests/python/requirements.txt
 fi
 

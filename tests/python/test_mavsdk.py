@@ -1,0 +1,47 @@
+"""MAVSDK (mavsdk_server, through its Python gRPC wrapper) flies Kestrel as it flies ArduCopter:
+it connects on `sitl up`'s API port, reads telemetry, arms, takes off to the height it set,
+lands and sees the vehicle disarm on the ground."""
+
+import asyncio
+
+from kestrel import SitlUp
+
+from mavsdk_grpc import System
+
+INSTANCE = 2
+
+
+async def takeoff_and_land():
+    drone = System()
+    await drone.connect(system_address=f"udpin://0.0.0.0:{14540 + INSTANCE}")
+    async for state in drone.core.connection_state():
+        if state.is_connected:
+            break
+    async for mode in drone.telemetry.flight_mode():
+        assert str(mode) == "STABILIZED", mode  # ArduCopter STABILIZE, as Kestrel boots
+        break
+    await drone.action.set_takeoff_altitude(2.0)
+    await drone.action.arm()
+    await drone.action.takeoff()
+    async for p in drone.telemetry.position():
+        if p.relative_altitude_m > 1.8:
+            break
+    async for a in drone.telemetry.attitude_euler():
+        assert abs(a.roll_deg) < 3 and abs(a.pitch_deg) < 3, a
+        break
+    await drone.action.land()
+    async for armed in drone.telemetry.armed():
+        if not armed:
+            break
+    async for p in drone.telemetry.position():
+        return p.relative_altitude_m
+
+
+def test_mavsdk_takes_off_and_lands(bin_path):
+    up = SitlUp(bin_path, "--instance", str(INSTANCE))
+    try:
+        landed_at = asyncio.run(asyncio.wait_for(takeoff_and_land(), 60))
+    finally:
+        code, _, err = up.stop()
+    assert abs(landed_at) < 0.1, f"disarmed {landed_at:.2f} m up"
+    assert code == 0, err
