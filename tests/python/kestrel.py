@@ -140,6 +140,16 @@ def arm_guided(m):
     assert ack.result == 0
 
 
+def climb(m, seconds, thrust=0.8):
+    """Level attitude targets at a climbing thrust for `seconds`; returns the newest
+    LOCAL_POSITION_NED after it."""
+    end = time.time() + seconds
+    while time.time() < end:
+        attitude_target(m, 0, thrust)
+        time.sleep(0.05)
+    return latest(m, "LOCAL_POSITION_NED")
+
+
 def up_ports(instance):
     """(physics, GCS, API) ports of `sitl up --instance N`."""
     return 9002 + 10 * instance, 14550 + 10 * instance, 14540 + instance

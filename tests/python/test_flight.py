@@ -5,10 +5,14 @@ telemetry, LAND; the GCS failsafe; two vehicles at once. Timing is read from the
 clock (time_boot_ms), never from the script's."""
 
 import math
+import subprocess
+import sys
+import threading
 import time
 
 from pymavlink import mavutil
 
+from conftest import REPO
 from kestrel import SitlUp, arm_guided, attitude_target, command, set_param, wait_for
 
 # Telemetry for the step measurements: ATTITUDE and the ATTITUDE_TARGET echo at 100 Hz.
@@ -41,6 +45,7 @@ class Pilot:
         self.target = []  # (t_s, roll_deg, pitch_deg)
         self.position = []  # (t_s, z_m, vz_m_s) NED
         self.heartbeats = []  # (t_s wall, HEARTBEAT)
+        self.texts = []  # STATUSTEXT texts
         self.last_beat = 0.0
         self.beating = True
 
@@ -73,6 +78,8 @@ class Pilot:
             self.position.append((msg.time_boot_ms / 1e3, msg.z, msg.vz))
         elif kind == "HEARTBEAT":
             self.heartbeats.append((time.monotonic(), msg))
+        elif kind == "STATUSTEXT":
+            self.texts.append(msg.text)
 
     def height(self):
         return -self.position[-1][1]
@@ -158,7 +165,7 @@ def test_gcs_failsafe_lands_and_disarms_when_the_script_stops_its_heartbeat(bin_
         # The script stops its heartbeat (its attitude targets go on, so only the GCS is lost).
         pilot.beating = False
         pilot.fly(14.0)
-        texts = m.__dict__.get("kestrel_texts", [])
+        assert any("GCS" in t for t in pilot.texts), f"no GCS failsafe said: {pilot.texts}"
         modes = [(hb.custom_mode, bool(hb.base_mode & mavutil.mavlink.MAV_MODE_FLAG_SAFETY_ARMED))
                  for _, hb in pilot.heartbeats]
         assert (9, True) in modes, f"never switched to LAND: {modes}"
@@ -170,17 +177,20 @@ def test_gcs_failsafe_lands_and_disarms_when_the_script_stops_its_heartbeat(bin_
 
 
 def test_two_vehicles_fly_at_once_without_crosstalk(bin_path):
-    import threading
-
     up = SitlUp(bin_path, "--instance", "6", "--count", "2")
     try:
         pilots = [Pilot(up.connect(n)) for n in (6, 7)]
         for p in pilots:
             arm_guided(p.m)
 
+        failures = []
+
         def mission(pilot, kw):
-            pilot.fly(2.0, thrust=0.8)
-            pilot.fly(2.0, **kw)
+            try:
+                pilot.fly(2.0, thrust=0.8)
+                pilot.fly(2.0, **kw)
+            except Exception as e:  # a thread's assertion must fail the test, not just the thread
+                failures.append(e)
 
         flights = [threading.Thread(target=mission, args=(p, kw))
                    for p, kw in zip(pilots, ({"roll": STEP_DEG}, {"pitch": -STEP_DEG}))]
@@ -188,6 +198,7 @@ def test_two_vehicles_fly_at_once_without_crosstalk(bin_path):
             f.start()
         for f in flights:
             f.join()
+        assert not failures, failures
         for p, (want_roll, want_pitch) in zip(pilots, ((STEP_DEG, 0.0), (0.0, -STEP_DEG))):
             end = p.attitude[-1][0]
             tail = [(r, q) for t, r, q in p.attitude if t > end - 0.5]
@@ -209,11 +220,6 @@ def test_two_vehicles_fly_at_once_without_crosstalk(bin_path):
 
 
 def test_readme_script_flies_its_attitude_step(bin_path):
-    import subprocess
-    import sys
-
-    from conftest import REPO
-
     script = (REPO / "examples" / "attitude_step.py").read_text()
     assert len(script.splitlines()) <= 20
     assert script in (REPO / "README.md").read_text(), "README must show examples/attitude_step.py as it is"

@@ -19,7 +19,7 @@ import pytest
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil  # noqa: E402  (MAVLINK20 must be set first)
 from conftest import free_udp_port  # noqa: E402
-from kestrel import GCS_SYSID, Vehicle, arm_guided, attitude_target, command, latest, read_param, set_param, wait_for  # noqa: E402,F401
+from kestrel import GCS_SYSID, Vehicle, arm_guided, attitude_target, climb, command, read_param, set_param, wait_for  # noqa: E402,F401
 
 @pytest.fixture
 def vehicle(bin_path, tmp_path):
@@ -546,15 +546,11 @@ def test_killed_autopilot_leaves_the_plant_waiting_and_a_new_one_resets_and_flie
     try:
         m = v.gcs()
         arm_guided(m)
-        t0 = time.time()
-        while time.time() - t0 < 2.5:
-            attitude_target(m, 0, 0.8)
-            time.sleep(0.05)
-        up = latest(m, "LOCAL_POSITION_NED")
+        up = climb(m, 2.5)
         assert up.z < -0.8, f"climbed to only {-up.z:.2f} m"
         v.stop_autopilot(sig_kill=True)
         m.close()
-        # The plant waits for frames: alive, and no vehicle speaks meanwhile.
+        # The plant waits for frames, alive.
         time.sleep(1.0)
         assert v.sitl.poll() is None, "the plant exited when its autopilot died"
         v.start_autopilot()
@@ -566,11 +562,7 @@ def test_killed_autopilot_leaves_the_plant_waiting_and_a_new_one_resets_and_flie
         assert abs(pos.z) < 0.05, f"the plant kept the old flight: z {pos.z:.2f}"
         assert pos.time_boot_ms < 10_000
         arm_guided(m)
-        t0 = time.time()
-        while time.time() - t0 < 2.5:
-            attitude_target(m, 0, 0.8)
-            time.sleep(0.05)
-        assert latest(m, "LOCAL_POSITION_NED").z < -0.8, "the restarted vehicle does not fly"
+        assert climb(m, 2.5).z < -0.8, "the restarted vehicle does not fly"
     finally:
         v.close()
     assert "autopilot restarted, resetting the vehicle" in (tmp_path / "sitl.log").read_text()
