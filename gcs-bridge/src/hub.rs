@@ -58,6 +58,8 @@ struct Endpoint {
 struct Link {
     endpoint: usize,
     queue: Option<QosQueue>,
+    /// Frames routed from it: how much MAVLink it speaks (peer tables keep the talkers).
+    frames: u64,
 }
 
 /// One endpoint's counters as rendered for the stats socket.
@@ -174,6 +176,16 @@ impl Hub {
     /// Opens a link on an endpoint; `queued` links (streams) get an outgoing queue, datagram
     /// links are written by the shell directly.
     pub fn add_link(&mut self, ep: EndpointId, queued: bool, now: Instant) -> LinkId {
+        self.open_link(ep, queued, true, now)
+    }
+
+    /// Opens a link learned from a peer (a UDP server's sender, a TCP server's client): it may
+    /// not claim a source that lives behind a configured link (see [`Router::route`]).
+    pub fn add_peer_link(&mut self, ep: EndpointId, queued: bool, now: Instant) -> LinkId {
+        self.open_link(ep, queued, false, now)
+    }
+
+    fn open_link(&mut self, ep: EndpointId, queued: bool, fixed: bool, now: Instant) -> LinkId {
         let id = LinkId(self.next_link);
         self.next_link += 1;
         let e = self.endpoint(ep.0);
@@ -185,10 +197,20 @@ impl Hub {
             Link {
                 endpoint: ep.0,
                 queue,
+                frames: 0,
             },
         );
-        self.router.add_link(id, group);
+        if fixed {
+            self.router.add_link(id, group);
+        } else {
+            self.router.add_peer_link(id, group);
+        }
         id
+    }
+
+    /// Frames routed from a link so far (0 for a link not open).
+    pub fn link_frames(&self, id: LinkId) -> u64 {
+        self.links.get(&id).map_or(0, |l| l.frames)
     }
 
     /// Closes a link; frames still queued for it are counted as dropped.
@@ -197,6 +219,10 @@ impl Hub {
             return;
         };
         self.router.remove_link(id);
+        // A flood of peers that has gone must not leave its table's memory behind.
+        if self.links.capacity() > 64 && self.links.len() < self.links.capacity() / 4 {
+            self.links.shrink_to(self.links.len() * 2);
+        }
         let e = self.endpoint(link.endpoint);
         e.links -= 1;
         if let Some(q) = &mut link.queue {
@@ -289,14 +315,21 @@ impl Hub {
         {
             return e.stats.count_drop(source, DropReason::Duplicate);
         }
+        let target = frame.target(self.table);
+        let mut targets = std::mem::take(&mut self.targets);
+        if !self.router.route(origin, source, target, &mut targets) {
+            // A stranger's frame claiming a source of a configured link (a forged vehicle).
+            self.targets = targets;
+            return e.stats.count_drop(source, DropReason::Spoofed);
+        }
         e.stats.rx_frames += 1;
         e.stats.rx_bytes += frame.bytes.len() as u64;
         if let Some(t) = &mut self.tlog {
             t.record(frame, wall.as_micros() as u64, now);
         }
-        let target = frame.target(self.table);
-        let mut targets = std::mem::take(&mut self.targets);
-        self.router.route(origin, source, target, &mut targets);
+        if let Some(l) = self.links.get_mut(&origin) {
+            l.frames += 1;
+        }
         if targets.is_empty() && target.0 != 0 {
             // Addressed to a system no link has (yet): say so, or it looks like loss.
             e.stats.count_drop(source, DropReason::NoRoute);
@@ -355,6 +388,14 @@ impl Hub {
             stats.tx_bytes += f.len() as u64;
         }
         pop
+    }
+
+    /// Ages the per-source counters (call once a second): sources silent for a minute are
+    /// folded into each endpoint's `other` counters, so the tables shrink when sources go.
+    pub fn age_sources(&mut self) {
+        for e in self.endpoints.iter_mut().flatten() {
+            e.stats.age_sources();
+        }
     }
 
     /// Flushes the tlog (periodically and at shutdown).

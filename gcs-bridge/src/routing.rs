@@ -43,6 +43,9 @@ pub type Address = (u8, u8);
 struct Link {
     id: LinkId,
     group: Option<u32>,
+    /// Configured by the operator with a fixed peer (serial, UDP or TCP client) rather than
+    /// learned from whoever sent a datagram or connected (UDP server peers, TCP server clients).
+    fixed: bool,
     systems: Vec<Address>,
 }
 
@@ -66,9 +69,20 @@ impl Router {
     /// Adds a link; links sharing a `group` are parallel paths to the same place, so traffic is
     /// never passed between them.
     pub fn add_link(&mut self, id: LinkId, group: Option<u32>) {
+        self.push(id, group, true);
+    }
+
+    /// Adds a link learned from a peer (a UDP server's sender, a TCP server's client): anyone
+    /// can open one, so it may not claim an address that lives behind a configured link.
+    pub fn add_peer_link(&mut self, id: LinkId, group: Option<u32>) {
+        self.push(id, group, false);
+    }
+
+    fn push(&mut self, id: LinkId, group: Option<u32>, fixed: bool) {
         self.links.push(Link {
             id,
             group,
+            fixed,
             systems: Vec::new(),
         });
     }
@@ -76,24 +90,47 @@ impl Router {
     /// Removes a link and everything learned behind it.
     pub fn remove_link(&mut self, id: LinkId) {
         self.links.retain(|l| l.id != id);
+        // Memory returns when peers go (a flood of peers must not leave a large table behind).
+        if self.links.capacity() > 64 && self.links.len() < self.links.capacity() / 4 {
+            self.links.shrink_to(self.links.len() * 2);
+        }
     }
 
     /// Learns `source` behind `origin` and fills `out` with the links the frame goes to.
+    ///
+    /// Routes are only ever added: a frame never takes a route away from another link (a
+    /// system seen behind two links gets its frames on both). The one exception protects
+    /// configured links from spoofing: a frame from a learned peer whose source lives behind a
+    /// configured link (outside the origin's group) is refused (`false`, nothing learned,
+    /// `out` empty), and a configured link that learns a source takes it from learned peers.
     pub fn route(
         &mut self,
         origin: LinkId,
         source: Address,
         target: Address,
         out: &mut Vec<LinkId>,
-    ) {
+    ) -> bool {
         out.clear();
         let Some(from) = self.links.iter().position(|l| l.id == origin) else {
-            return;
+            return true;
         };
+        let origin_group = self.links[from].group;
         if source.0 != 0 && !self.links[from].has(source) {
+            let elsewhere =
+                |l: &Link| l.id != origin && (origin_group.is_none() || l.group != origin_group);
+            if self.links[from].fixed {
+                for l in self.links.iter_mut().filter(|l| !l.fixed && elsewhere(l)) {
+                    l.systems.retain(|&a| a != source);
+                }
+            } else if self
+                .links
+                .iter()
+                .any(|l| l.fixed && elsewhere(l) && l.has(source))
+            {
+                return false;
+            }
             self.links[from].systems.push(source);
         }
-        let origin_group = self.links[from].group;
         // A component nobody has announced yet (a camera before its first heartbeat) is
         // reached through whichever link holds its system.
         let exact = target.1 != 0 && self.links.iter().any(|l| l.has(target));
@@ -113,6 +150,7 @@ impl Router {
                 out.push(link.id);
             }
         }
+        true
     }
 }
 
@@ -172,7 +210,7 @@ mod tests {
 
     fn route(r: &mut Router, origin: u32, src: Address, target: Address) -> Vec<u32> {
         let mut out = Vec::new();
-        r.route(LinkId(origin), src, target, &mut out);
+        let _ = r.route(LinkId(origin), src, target, &mut out);
         out.into_iter().map(|l| l.0).collect()
     }
 
@@ -217,6 +255,58 @@ mod tests {
         route(&mut r, 1, (255, 190), (0, 0));
         r.remove_link(LinkId(1));
         assert!(route(&mut r, 0, VEHICLE, (255, 190)).is_empty());
+    }
+
+    const GCS: Address = (255, 190);
+
+    #[test]
+    fn a_spoofed_frame_from_a_peer_steals_no_route() {
+        // Link 0: the vehicle behind a configured link; 1: the real GCS, 2: a stranger, both
+        // peers of a UDP server.
+        let mut r = router(&[(0, None)]);
+        r.add_peer_link(LinkId(1), None);
+        r.add_peer_link(LinkId(2), None);
+        route(&mut r, 0, VEHICLE, (0, 0));
+        route(&mut r, 1, GCS, (0, 0));
+        // The stranger claims to be the vehicle: refused, nothing learned.
+        let mut out = Vec::new();
+        assert!(!r.route(LinkId(2), VEHICLE, (0, 0), &mut out));
+        assert!(out.is_empty());
+        // It claims to be the GCS: learned behind it too, but the GCS keeps its routes.
+        assert_eq!(route(&mut r, 2, GCS, (0, 0)), vec![0]);
+        assert_eq!(route(&mut r, 1, GCS, (1, 1)), vec![0]);
+        assert!(route(&mut r, 0, VEHICLE, (255, 190)).contains(&1));
+        assert!(route(&mut r, 0, VEHICLE, (0, 0)).contains(&1));
+        // Commands for the vehicle still go only to the vehicle's link.
+        assert_eq!(route(&mut r, 1, GCS, (1, 0)), vec![0]);
+    }
+
+    #[test]
+    fn a_configured_link_takes_its_source_back_from_peers() {
+        let mut r = router(&[(0, None)]);
+        r.add_peer_link(LinkId(1), None);
+        r.add_peer_link(LinkId(2), None);
+        route(&mut r, 1, GCS, (0, 0));
+        // A stranger claims the vehicle before the vehicle has spoken.
+        route(&mut r, 2, VEHICLE, (0, 0));
+        route(&mut r, 0, VEHICLE, (0, 0));
+        // The GCS's commands now go to the vehicle only, and the stranger gets its telemetry
+        // no longer claimed.
+        assert_eq!(route(&mut r, 1, GCS, (1, 1)), vec![0]);
+        let mut out = Vec::new();
+        assert!(!r.route(LinkId(2), VEHICLE, (0, 0), &mut out));
+    }
+
+    #[test]
+    fn removing_many_links_gives_the_table_back() {
+        let mut r = Router::default();
+        for i in 0..3000 {
+            r.add_peer_link(LinkId(i), None);
+        }
+        for i in 1..3000 {
+            r.remove_link(LinkId(i));
+        }
+        assert!(r.links.capacity() < 100, "{}", r.links.capacity());
     }
 
     #[test]

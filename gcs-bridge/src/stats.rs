@@ -26,6 +26,8 @@ pub enum DropReason {
     Duplicate,
     /// [`Drops::no_route`].
     NoRoute,
+    /// [`Drops::spoofed`].
+    Spoofed,
     /// [`Drops::queue_full`], with the class of the frame shed.
     QueueFull(Class),
     /// [`Drops::link_down`].
@@ -51,6 +53,9 @@ pub struct Drops {
     pub duplicate: u64,
     /// Addressed to a system not seen behind any other link.
     pub no_route: u64,
+    /// From a learned peer (UDP server sender, TCP server client) claiming a source that
+    /// lives behind a configured link.
+    pub spoofed: u64,
     /// Dropped from the outgoing queue (full), by class.
     pub queue_full: QueueDrops,
     /// Queued for a link that then went down.
@@ -70,6 +75,7 @@ impl Drops {
             DropReason::Replay => &mut self.replay,
             DropReason::Duplicate => &mut self.duplicate,
             DropReason::NoRoute => &mut self.no_route,
+            DropReason::Spoofed => &mut self.spoofed,
             DropReason::QueueFull(class) => return self.queue_full.count(class),
             DropReason::LinkDown => &mut self.link_down,
             DropReason::SendFailed => &mut self.send_failed,
@@ -126,33 +132,87 @@ pub struct EndpointStats {
     pub drops: Drops,
     /// Per source, keyed "sysid/compid".
     pub sources: BTreeMap<String, SourceStats>,
+    /// Sources not in `sources`: beyond [`MAX_SOURCES`] or aged out after [`SOURCE_AGE`]
+    /// seconds without a frame or a drop. With them, the sources' drops add up to `drops`.
+    pub other_sources: SourceStats,
     #[serde(skip)]
-    by_source: BTreeMap<(u8, u8), SourceStats>,
+    by_source: BTreeMap<(u8, u8), (SourceStats, u32)>,
+    #[serde(skip)]
+    epoch: u32,
+}
+
+/// Sources an endpoint keeps counters for one by one; more go into `other_sources`. Any
+/// sender can name 65,536 sources in as many frames.
+pub const MAX_SOURCES: usize = 256;
+/// Ticks of [`EndpointStats::age_sources`] (seconds) a source is kept without activity.
+pub const SOURCE_AGE: u32 = 60;
+
+impl SourceStats {
+    fn merge(&mut self, o: &SourceStats) {
+        self.frames += o.frames;
+        self.bytes += o.bytes;
+        self.seq_lost += o.seq_lost;
+        self.crc_errors += o.crc_errors;
+        let (d, od) = (&mut self.drops, &o.drops);
+        d.filtered_in += od.filtered_in;
+        d.filtered_out += od.filtered_out;
+        d.unsigned += od.unsigned;
+        d.bad_signature += od.bad_signature;
+        d.replay += od.replay;
+        d.duplicate += od.duplicate;
+        d.no_route += od.no_route;
+        d.spoofed += od.spoofed;
+        d.queue_full.control += od.queue_full.control;
+        d.queue_full.protocol += od.queue_full.protocol;
+        d.queue_full.stream += od.queue_full.stream;
+        d.link_down += od.link_down;
+        d.send_failed += od.send_failed;
+    }
 }
 
 impl EndpointStats {
     /// Counts a frame received from a source behind this endpoint (before any policy).
     pub fn record_source(&mut self, h: &Header, len: usize) {
-        self.by_source
-            .entry(h.source())
-            .or_default()
-            .record(h.seq, len);
+        self.entry(h.source()).record(h.seq, len);
+        // The overflow mixes sources: their sequence numbers say nothing about loss.
+        self.other_sources.last_seq = None;
+    }
+
+    /// The counters of `source`, or the overflow when the table is full.
+    fn entry(&mut self, source: Address) -> &mut SourceStats {
+        let epoch = self.epoch;
+        if self.by_source.len() >= MAX_SOURCES && !self.by_source.contains_key(&source) {
+            return &mut self.other_sources;
+        }
+        let e = self.by_source.entry(source).or_default();
+        e.1 = epoch;
+        &mut e.0
+    }
+
+    /// One tick of age: sources without activity for [`SOURCE_AGE`] ticks go to the overflow.
+    pub fn age_sources(&mut self) {
+        self.epoch = self.epoch.wrapping_add(1);
+        let epoch = self.epoch;
+        let other = &mut self.other_sources;
+        self.by_source.retain(|_, (s, seen)| {
+            let keep = epoch.wrapping_sub(*seen) < SOURCE_AGE;
+            if !keep {
+                other.merge(s);
+            }
+            keep
+        });
     }
 
     /// Counts a frame from `source` dropped here, in the endpoint's totals and the source's.
     pub fn count_drop(&mut self, source: Address, reason: DropReason) {
         self.drops.count(reason);
-        self.by_source
-            .entry(source)
-            .or_default()
-            .drops
-            .count(reason);
+        self.entry(source).drops.count(reason);
     }
 
     /// Counts a CRC error against the source the bad frame's header claims (the endpoint's
     /// total comes with the framing counters, [`EndpointStats::add_framing`]).
     pub fn count_crc_error(&mut self, claimed: Address) {
-        self.by_source.entry(claimed).or_default().crc_errors += 1;
+        self.entry(claimed).crc_errors += 1;
     }
 
     /// Adds framing counters gathered by a link's framer.
@@ -170,14 +230,14 @@ impl EndpointStats {
         s.sources = self
             .by_source
             .iter()
-            .map(|(&(sys, comp), v)| (format!("{sys}/{comp}"), *v))
+            .map(|(&(sys, comp), (v, _))| (format!("{sys}/{comp}"), *v))
             .collect();
         s
     }
 
     /// The per-source counters of `(sysid, compid)`.
     pub fn source(&self, sysid: u8, compid: u8) -> Option<&SourceStats> {
-        self.by_source.get(&(sysid, compid))
+        self.by_source.get(&(sysid, compid)).map(|(s, _)| s)
     }
 
     /// One log line.
@@ -185,7 +245,7 @@ impl EndpointStats {
         let d = &self.drops;
         format!(
             "{name}: links={links} rx={}f/{}B tx={}f/{}B crc_err={} unknown_id={} garbage={}B seq_lost={} \
-             drop[filter_in={} filter_out={} unsigned={} bad_sig={} replay={} dup={} no_route={} queue_full={} link_down={} send_failed={}]",
+             drop[filter_in={} filter_out={} unsigned={} bad_sig={} replay={} dup={} no_route={} spoofed={} queue_full={} link_down={} send_failed={}]",
             self.rx_frames,
             self.rx_bytes,
             self.tx_frames,
@@ -193,7 +253,11 @@ impl EndpointStats {
             self.framing.crc_errors,
             self.framing.unknown_ids,
             self.framing.garbage_bytes,
-            self.by_source.values().map(|s| s.seq_lost).sum::<u64>(),
+            self.by_source
+                .values()
+                .map(|(s, _)| s.seq_lost)
+                .sum::<u64>()
+                + self.other_sources.seq_lost,
             d.filtered_in,
             d.filtered_out,
             d.unsigned,
@@ -201,6 +265,7 @@ impl EndpointStats {
             d.replay,
             d.duplicate,
             d.no_route,
+            d.spoofed,
             d.queue_full.total(),
             d.link_down,
             d.send_failed,
@@ -236,6 +301,46 @@ mod tests {
         let json = serde_json::to_value(s.snapshot()).unwrap();
         assert_eq!(json["sources"]["1/1"]["seq_lost"], 4);
         assert!(s.line("radio", 1).contains("seq_lost=4"));
+    }
+
+    #[test]
+    fn the_source_table_is_bounded_and_shrinks_when_sources_go() {
+        // Seen: 65,536 sources left 10 MiB behind for good.
+        let mut s = EndpointStats::default();
+        let mut h = Header {
+            version: Version::V2,
+            payload_len: 0,
+            seq: 0,
+            sysid: 1,
+            compid: 1,
+            msgid: 0,
+            signed: false,
+            known: true,
+        };
+        for sys in 0..=255u8 {
+            for comp in 0..=255u8 {
+                (h.sysid, h.compid) = (sys, comp);
+                s.record_source(&h, 12);
+                s.count_drop((sys, comp), DropReason::NoRoute);
+            }
+        }
+        assert_eq!(s.by_source.len(), MAX_SOURCES);
+        let total = |s: &EndpointStats| {
+            s.by_source.values().map(|(v, _)| v.frames).sum::<u64>() + s.other_sources.frames
+        };
+        assert_eq!(total(&s), 65_536);
+        assert_eq!(s.other_sources.drops.no_route, 65_536 - MAX_SOURCES as u64);
+        // One source stays active; the rest age out and their counts stay in the total.
+        for _ in 0..SOURCE_AGE {
+            (h.sysid, h.compid) = (0, 5);
+            s.record_source(&h, 12);
+            s.age_sources();
+        }
+        assert_eq!(s.by_source.len(), 1);
+        assert_eq!(total(&s), 65_536 + u64::from(SOURCE_AGE));
+        assert_eq!(s.other_sources.drops.no_route + 1, 65_536);
+        let json = serde_json::to_value(s.snapshot()).unwrap();
+        assert_eq!(json["other_sources"]["drops"]["no_route"], 65_535);
     }
 
     #[test]

@@ -259,7 +259,11 @@ pub async fn run(sources: Sources, cfg: Config) -> Result<(), RunError> {
             },
             _ = sigusr1.recv() => sup.log_stats(),
             _ = tick(&mut stats_tick) => sup.log_stats(),
-            _ = flush_tick.tick() => sup.shared.borrow_mut().hub.flush_logs(),
+            _ = flush_tick.tick() => {
+                let mut sh = sup.shared.borrow_mut();
+                sh.hub.flush_logs();
+                sh.hub.age_sources();
+            }
             conn = async { listener.as_ref().expect("guarded").accept().await }, if listener.is_some() => {
                 if let Ok((mut stream, _)) = conn {
                     let report = sup.shared.borrow().hub.report();

@@ -109,8 +109,13 @@ impl Shell {
         }
     }
 
-    fn add_udp_link(&mut self, ep: EndpointId, dest: UdpDest, now: Instant) -> LinkId {
-        let link = self.hub.add_link(ep, false, now);
+    /// A datagram link: `fixed` for a UDP client's one peer, else a UDP server's learned peer.
+    fn add_udp_link(&mut self, ep: EndpointId, dest: UdpDest, fixed: bool, now: Instant) -> LinkId {
+        let link = if fixed {
+            self.hub.add_link(ep, false, now)
+        } else {
+            self.hub.add_peer_link(ep, false, now)
+        };
         self.udp.insert(link, dest);
         link
     }
@@ -119,6 +124,114 @@ impl Shell {
         self.hub.remove_link(link);
         self.udp.remove(&link);
         self.wakers.remove(&link);
+        shrink(&mut self.udp);
+        shrink(&mut self.wakers);
+    }
+}
+
+/// Gives a map's memory back once most of it is unused (after a flood of peers has gone).
+fn shrink<K: std::hash::Hash + Eq, V, S: std::hash::BuildHasher>(map: &mut HashMap<K, V, S>) {
+    if map.capacity() > 64 && map.len() < map.capacity() / 4 {
+        map.shrink_to(map.len() * 2);
+    }
+}
+
+/// Peers a UDP server keeps at once. Routing cost grows with links, and anyone can make a peer
+/// with one datagram from a new port.
+pub const MAX_UDP_PEERS: usize = 64;
+/// A peer that has routed this many frames (16 s of heartbeats) is established: a newcomer
+/// never evicts it while it keeps talking.
+const ESTABLISHED_FRAMES: u64 = 16;
+/// An established peer silent this long may be evicted for a newcomer when the table is full.
+const EVICTABLE_SILENCE: Duration = Duration::from_secs(3);
+
+/// A UDP server's peer table: who sent MAVLink from which address, bounded by
+/// [`MAX_UDP_PEERS`], favouring the peers that speak the most MAVLink.
+#[derive(Default)]
+pub struct PeerTable {
+    peers: HashMap<SocketAddr, (LinkId, Instant)>,
+}
+
+/// What [`PeerTable::admit`] decided for a newcomer.
+#[derive(Debug, PartialEq, Eq)]
+pub enum Admit {
+    /// Room for it.
+    Room,
+    /// The table is full: evict this peer first.
+    Evict(SocketAddr, LinkId),
+    /// The table is full of established, live peers: refuse the newcomer.
+    Refuse,
+}
+
+impl PeerTable {
+    /// The peer at `addr`, marked heard at `now`.
+    pub fn touch(&mut self, addr: &SocketAddr, now: Instant) -> Option<LinkId> {
+        let p = self.peers.get_mut(addr)?;
+        p.1 = now;
+        Some(p.0)
+    }
+
+    /// Whether a newcomer gets a place: the victim is the peer that routed the fewest frames
+    /// (`frames` of its link), the longest silent among equals; it goes if it is not
+    /// established or has fallen silent.
+    pub fn admit(&self, now: Instant, frames: impl Fn(LinkId) -> u64) -> Admit {
+        if self.peers.len() < MAX_UDP_PEERS {
+            return Admit::Room;
+        }
+        let victim = self
+            .peers
+            .iter()
+            .map(|(a, &(l, last))| (frames(l), last, *a, l))
+            .min_by_key(|&(f, last, _, _)| (f.min(ESTABLISHED_FRAMES), last));
+        match victim {
+            Some((f, last, addr, link))
+                if f < ESTABLISHED_FRAMES
+                    || now.saturating_duration_since(last) >= EVICTABLE_SILENCE =>
+            {
+                Admit::Evict(addr, link)
+            }
+            _ => Admit::Refuse,
+        }
+    }
+
+    /// Adds a peer.
+    pub fn insert(&mut self, addr: SocketAddr, link: LinkId, now: Instant) {
+        self.peers.insert(addr, (link, now));
+    }
+
+    /// Removes a peer.
+    pub fn remove(&mut self, addr: &SocketAddr) {
+        self.peers.remove(addr);
+        shrink(&mut self.peers);
+    }
+
+    /// Removes the peers silent for `timeout`, returning their links.
+    pub fn expire(&mut self, now: Instant, timeout: Duration) -> Vec<(SocketAddr, LinkId)> {
+        let mut gone = Vec::new();
+        self.peers.retain(|addr, (link, last)| {
+            let alive = now.saturating_duration_since(*last) < timeout;
+            if !alive {
+                gone.push((*addr, *link));
+            }
+            alive
+        });
+        shrink(&mut self.peers);
+        gone
+    }
+
+    /// Peers held.
+    pub fn len(&self) -> usize {
+        self.peers.len()
+    }
+
+    /// Whether there are none.
+    pub fn is_empty(&self) -> bool {
+        self.peers.is_empty()
+    }
+
+    /// Memory reserved, in entries.
+    pub fn capacity(&self) -> usize {
+        self.peers.capacity()
     }
 }
 
@@ -197,14 +310,19 @@ async fn udp_endpoint(
 ) -> io::Result<()> {
     let sock = udp::bind(bind)?;
     let fd = sock.as_raw_fd();
+    if let Some(peer) = client {
+        // A client talks to one peer: connected, the kernel drops everyone else's datagrams
+        // (a stranger's forged frames behind the vehicle's link changed its routes).
+        sock.get_ref().connect(peer)?;
+    }
     tracing::info!("{name}: listening on udp {}", sock.get_ref().local_addr()?);
     let fixed = client.map(|addr| {
         shared
             .borrow_mut()
-            .add_udp_link(ep, UdpDest { fd, addr }, Instant::now())
+            .add_udp_link(ep, UdpDest { fd, addr }, true, Instant::now())
     });
     // A peer is re-learned the moment it sends from a new port: a new address is a new link.
-    let mut peers: HashMap<SocketAddr, (LinkId, Instant)> = HashMap::new();
+    let mut peers = PeerTable::default();
     let mut batch = RecvBatch::default();
     let mut expiry = tokio::time::interval(peer_timeout.min(Duration::from_secs(1)));
     loop {
@@ -234,18 +352,27 @@ async fn udp_endpoint(
                     for (data, from) in batch.datagrams() {
                         let link = match (fixed, from) {
                             (Some(link), _) => link,
-                            (None, Some(addr)) => match peers.get_mut(&addr) {
-                                Some(peer) => {
-                                    peer.1 = clock.now;
-                                    peer.0
-                                }
+                            (None, Some(addr)) => match peers.touch(&addr, clock.now) {
+                                Some(link) => link,
                                 // A port scan or stray packet must not become a peer that
                                 // gets all the telemetry: a peer is who sent a MAVLink frame.
                                 None if !holds_a_frame(data, sh.hub.table()) => continue,
                                 None => {
+                                    match peers.admit(clock.now, |l| sh.hub.link_frames(l)) {
+                                        Admit::Room => {}
+                                        Admit::Evict(old, link) => {
+                                            tracing::info!("{name}: udp peer {old} evicted for {addr} (table full)");
+                                            peers.remove(&old);
+                                            sh.remove_link(link);
+                                        }
+                                        Admit::Refuse => {
+                                            tracing::debug!("{name}: udp peer table full, {addr} refused");
+                                            continue;
+                                        }
+                                    }
                                     tracing::info!("{name}: udp peer {addr} joined");
-                                    let link = sh.add_udp_link(ep, UdpDest { fd, addr }, clock.now);
-                                    peers.insert(addr, (link, clock.now));
+                                    let link = sh.add_udp_link(ep, UdpDest { fd, addr }, false, clock.now);
+                                    peers.insert(addr, link, clock.now);
                                     link
                                 }
                             },
@@ -265,16 +392,11 @@ async fn udp_endpoint(
                 }
             }
             _ = expiry.tick() => {
-                let now = Instant::now();
                 let mut sh = shared.borrow_mut();
-                peers.retain(|addr, (link, last)| {
-                    let alive = now.duration_since(*last) < peer_timeout;
-                    if !alive {
-                        tracing::info!("{name}: udp peer {addr} expired after {peer_timeout:?} of silence");
-                        sh.remove_link(*link);
-                    }
-                    alive
-                });
+                for (addr, link) in peers.expire(Instant::now(), peer_timeout) {
+                    tracing::info!("{name}: udp peer {addr} expired after {peer_timeout:?} of silence");
+                    sh.remove_link(link);
+                }
             }
         }
     }
@@ -345,8 +467,15 @@ async fn run_link<S: AsyncRead + AsyncWrite>(
     shared: &Shared,
     ep: EndpointId,
     io: S,
+    fixed: bool,
 ) -> io::Result<()> {
-    let link = shared.borrow_mut().hub.add_link(ep, true, Instant::now());
+    let now = Instant::now();
+    let link = if fixed {
+        shared.borrow_mut().hub.add_link(ep, true, now)
+    } else {
+        // A TCP server's client is whoever connected: a learned peer.
+        shared.borrow_mut().hub.add_peer_link(ep, true, now)
+    };
     let result = session(io, link, shared).await;
     shared.borrow_mut().remove_link(link);
     result
@@ -365,7 +494,7 @@ async fn serial_endpoint(
             Ok(port) => {
                 tracing::info!("{name}: opened {} at {baud} baud", path.display());
                 last_error = None;
-                let end = run_link(shared, ep, port).await;
+                let end = run_link(shared, ep, port, true).await;
                 tracing::warn!(
                     "{name}: {} lost ({}), waiting for it to return",
                     path.display(),
@@ -418,7 +547,7 @@ async fn tcp_server(
         let name = name.to_string();
         // Owned by the set, so stopping the server (config reload) stops its clients too.
         clients.spawn_local(async move {
-            let end = run_link(&shared, ep, stream).await;
+            let end = run_link(&shared, ep, stream, false).await;
             tracing::info!("{name}: tcp client {peer} gone ({})", describe(&end));
         });
     }
@@ -437,7 +566,7 @@ async fn tcp_client(
                 let _ = stream.set_nodelay(true);
                 tracing::info!("{name}: connected to tcp {addr}");
                 backoff = TCP_BACKOFF_MIN;
-                let end = run_link(shared, ep, stream).await;
+                let end = run_link(shared, ep, stream, true).await;
                 tracing::warn!("{name}: tcp {addr} lost ({})", describe(&end));
             }
             Err(e) => {
@@ -455,5 +584,65 @@ pub fn forget_endpoint(shared: &Shared, ep: EndpointId) {
     for link in sh.hub.remove_endpoint(ep) {
         sh.udp.remove(&link);
         sh.wakers.remove(&link);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn addr(port: u16) -> SocketAddr {
+        SocketAddr::from(([127, 0, 0, 1], port))
+    }
+
+    #[test]
+    fn a_full_peer_table_keeps_the_talkers_and_gives_memory_back() {
+        // Seen: 3,000 one-datagram peers kept 10 MiB and made every frame 4 times dearer.
+        let t0 = Instant::now();
+        let mut frames: HashMap<LinkId, u64> = HashMap::new();
+        let mut t = PeerTable::default();
+        // Two real stations that keep talking.
+        for (i, port) in [14550, 14551].into_iter().enumerate() {
+            t.insert(addr(port), LinkId(i as u32), t0);
+            frames.insert(LinkId(i as u32), 1000);
+        }
+        let mut next = 2u32;
+        for port in 20_000..23_000u16 {
+            let now = t0 + Duration::from_millis(u64::from(port - 20_000));
+            t.touch(&addr(14550), now);
+            t.touch(&addr(14551), now);
+            match t.admit(now, |l| frames.get(&l).copied().unwrap_or(0)) {
+                Admit::Room => {}
+                Admit::Evict(a, l) => {
+                    assert!(l.0 >= 2, "a talking station was evicted");
+                    t.remove(&a);
+                }
+                Admit::Refuse => panic!("one-frame peers are evictable"),
+            }
+            t.insert(addr(port), LinkId(next), now);
+            frames.insert(LinkId(next), 1);
+            next += 1;
+            assert!(t.len() <= MAX_UDP_PEERS);
+        }
+        assert!(t.touch(&addr(14550), t0).is_some());
+        assert!(t.touch(&addr(14551), t0).is_some());
+        // A table of established live peers refuses a newcomer instead.
+        let mut full = PeerTable::default();
+        for i in 0..MAX_UDP_PEERS as u16 {
+            full.insert(addr(i), LinkId(u32::from(i)), t0);
+        }
+        assert_eq!(full.admit(t0, |_| 100), Admit::Refuse);
+        // ... unless one has fallen silent.
+        assert!(matches!(
+            full.admit(t0 + EVICTABLE_SILENCE, |_| 100),
+            Admit::Evict(..)
+        ));
+        // The strangers go silent and expire; the table's memory goes with them.
+        let later = t0 + Duration::from_secs(60);
+        t.touch(&addr(14550), later);
+        let gone = t.expire(later, Duration::from_secs(10));
+        assert_eq!(gone.len(), MAX_UDP_PEERS - 1);
+        assert_eq!(t.len(), 1);
+        assert!(t.capacity() < 64, "{}", t.capacity());
     }
 }
