@@ -167,17 +167,83 @@ pub enum ConfigError {
     /// A command-line endpoint is wrong.
     #[error(transparent)]
     Url(#[from] UrlError),
+    /// A command-line option's value is out of range.
+    #[error("--{option}: {reason}")]
+    Option {
+        /// The option.
+        option: &'static str,
+        /// What is wrong.
+        reason: String,
+    },
     /// Two endpoints share a name.
     #[error("two endpoints are named {0:?}")]
     DuplicateName(String),
 }
 
+/// Ranges of the numbers a config may hold (each checked finite and in range, the line named).
+pub mod limits {
+    use std::ops::RangeInclusive;
+
+    /// `dedup_ms`: 0 (off) to a minute.
+    pub const DEDUP_MS: RangeInclusive<u64> = 0..=60_000;
+    /// `peer_timeout_s`.
+    pub const PEER_TIMEOUT_S: RangeInclusive<f64> = 0.1..=86_400.0;
+    /// `stats_interval_s` (0 = off).
+    pub const STATS_INTERVAL_S: RangeInclusive<f64> = 0.1..=86_400.0;
+    /// `[tlog] rotate_mib`: up to 1 TiB.
+    pub const ROTATE_MIB: RangeInclusive<u64> = 1..=1 << 20;
+    /// `[tlog] min_free_mib`: up to 1 PiB.
+    pub const MIN_FREE_MIB: RangeInclusive<u64> = 0..=1 << 30;
+    /// `rate` in bytes/s (0 = unlimited): up to 1 GB/s.
+    pub const RATE: RangeInclusive<f64> = 0.0..=1e9;
+    /// `queue_bytes`: one longest frame to 64 MiB.
+    pub const QUEUE_BYTES: RangeInclusive<usize> = crate::framing::MAX_FRAME_LEN..=64 << 20;
+    /// Message ids are 24 bits.
+    pub const MSG_ID: RangeInclusive<u32> = 0..=0xFF_FFFF;
+}
+
+/// `value` as a duration in seconds if finite and in `range`, or 0 given `zero_is_off`.
+pub fn seconds(
+    value: f64,
+    range: &std::ops::RangeInclusive<f64>,
+    zero_is_off: bool,
+) -> Result<Option<Duration>, String> {
+    if zero_is_off && value == 0.0 {
+        return Ok(None);
+    }
+    if !value.is_finite() || !range.contains(&value) {
+        let off = if zero_is_off { "0 (off) or " } else { "" };
+        return Err(format!(
+            "{value} is not a duration: give {off}{} to {} seconds",
+            range.start(),
+            range.end()
+        ));
+    }
+    Ok(Some(Duration::from_secs_f64(value)))
+}
+
+fn in_range<T: PartialOrd + std::fmt::Display>(
+    what: &str,
+    value: T,
+    range: &std::ops::RangeInclusive<T>,
+) -> Result<T, String> {
+    if range.contains(&value) {
+        Ok(value)
+    } else {
+        Err(format!(
+            "{what} = {value} is out of range ({} to {})",
+            range.start(),
+            range.end()
+        ))
+    }
+}
+
 #[derive(Deserialize)]
 #[serde(deny_unknown_fields)]
 struct RawConfig {
-    dedup_ms: Option<u64>,
-    peer_timeout_s: Option<f64>,
-    stats_interval_s: Option<f64>,
+    dedup_ms: Option<Spanned<u64>>,
+    peer_timeout_s: Option<Spanned<f64>>,
+    stats_interval_s: Option<Spanned<f64>>,
     stats_socket: Option<PathBuf>,
     tlog: Option<RawTlog>,
     #[serde(default)]
@@ -187,11 +253,11 @@ struct RawConfig {
 #[derive(Deserialize)]
 #[serde(deny_unknown_fields)]
 struct RawTlog {
-    dir: PathBuf,
-    rotate_mib: Option<u64>,
+    dir: Spanned<PathBuf>,
+    rotate_mib: Option<Spanned<u64>>,
     #[serde(default)]
     while_armed: bool,
-    min_free_mib: Option<u64>,
+    min_free_mib: Option<Spanned<u64>>,
 }
 
 #[derive(Deserialize)]
@@ -200,8 +266,8 @@ struct RawEndpoint {
     name: Option<String>,
     url: Spanned<String>,
     group: Option<String>,
-    rate: Option<f64>,
-    queue_bytes: Option<usize>,
+    rate: Option<Spanned<f64>>,
+    queue_bytes: Option<Spanned<usize>>,
     signing: Option<Spanned<RawSigning>>,
     #[serde(default)]
     filter: Filter,
@@ -211,7 +277,7 @@ struct RawEndpoint {
 #[serde(deny_unknown_fields)]
 struct RawSigning {
     key_file: PathBuf,
-    accept_unsigned: Option<Vec<u32>>,
+    accept_unsigned: Option<Spanned<Vec<u32>>>,
 }
 
 fn line_of(text: &str, offset: usize) -> usize {
@@ -241,20 +307,59 @@ impl Config {
             at(offset, e.message().to_string())
         })?;
         let base = path.parent().unwrap_or(Path::new("."));
+        // Every number is checked where it is read: a value out of range names its line.
+        let check = |v: &Spanned<f64>, range, off| {
+            seconds(*v.get_ref(), range, off).map_err(|e| at(v.span().start, e))
+        };
+        let int = |what: &str, v: &Spanned<u64>, range| {
+            in_range(what, *v.get_ref(), range).map_err(|e| at(v.span().start, e))
+        };
+        let dedup = match &raw.dedup_ms {
+            Some(ms) => Some(int("dedup_ms", ms, &limits::DEDUP_MS)?)
+                .filter(|&ms| ms > 0)
+                .map(Duration::from_millis),
+            None => None,
+        };
+        let peer_timeout = match &raw.peer_timeout_s {
+            Some(v) => check(v, &limits::PEER_TIMEOUT_S, false)?.expect("not off"),
+            None => Duration::from_secs(10),
+        };
+        let stats_interval = match &raw.stats_interval_s {
+            Some(v) => check(v, &limits::STATS_INTERVAL_S, true)?,
+            None => None,
+        };
+        let tlog = match raw.tlog {
+            None => None,
+            Some(t) => {
+                let dir = base.join(t.dir.get_ref());
+                if dir.exists() && !dir.is_dir() {
+                    return Err(at(
+                        t.dir.span().start,
+                        format!("tlog dir {} is not a directory", dir.display()),
+                    ));
+                }
+                let rotate = match &t.rotate_mib {
+                    Some(v) => int("rotate_mib", v, &limits::ROTATE_MIB)?,
+                    None => 64,
+                };
+                let min_free = match &t.min_free_mib {
+                    Some(v) => int("min_free_mib", v, &limits::MIN_FREE_MIB)?,
+                    None => 100,
+                };
+                Some(TlogConfig {
+                    dir,
+                    rotate_bytes: rotate * MIB,
+                    while_armed: t.while_armed,
+                    min_free_bytes: min_free * MIB,
+                })
+            }
+        };
         let mut cfg = Config {
-            dedup: raw.dedup_ms.filter(|&ms| ms > 0).map(Duration::from_millis),
-            peer_timeout: Duration::from_secs_f64(raw.peer_timeout_s.unwrap_or(10.0).max(0.1)),
-            stats_interval: raw
-                .stats_interval_s
-                .filter(|&s| s > 0.0)
-                .map(Duration::from_secs_f64),
+            dedup,
+            peer_timeout,
+            stats_interval,
             stats_socket: raw.stats_socket.map(|p| base.join(p)),
-            tlog: raw.tlog.map(|t| TlogConfig {
-                dir: base.join(t.dir),
-                rotate_bytes: t.rotate_mib.unwrap_or(64).max(1) * MIB,
-                while_armed: t.while_armed,
-                min_free_bytes: t.min_free_mib.unwrap_or(100) * MIB,
-            }),
+            tlog,
             endpoints: Vec::new(),
         };
         for (i, ep) in raw.endpoint.into_iter().enumerate() {
@@ -271,26 +376,50 @@ impl Config {
                     let s = s.into_inner();
                     let key = Key::from_file(&base.join(&s.key_file))
                         .map_err(|e| at(offset, e.to_string()))?;
+                    let accept_unsigned = match s.accept_unsigned {
+                        Some(ids) => {
+                            let ids_at = ids.span().start;
+                            let ids = ids.into_inner();
+                            for &id in &ids {
+                                in_range("message id", id, &limits::MSG_ID)
+                                    .map_err(|e| at(ids_at, e))?;
+                            }
+                            ids
+                        }
+                        None => RADIO_IDS.to_vec(),
+                    };
                     Some(SigningPolicy {
                         key,
-                        accept_unsigned: s.accept_unsigned.unwrap_or(RADIO_IDS.to_vec()),
+                        accept_unsigned,
                     })
                 }
             };
-            if ep.rate.is_some_and(|r| r.is_nan() || r < 0.0) {
-                return Err(at(
-                    url_at,
-                    "rate must be bytes per second, 0 or more".into(),
-                ));
-            }
-            let endpoint = EndpointConfig::new(
-                ep.name.unwrap_or_else(|| format!("endpoint{i}")),
-                url,
-                ep.rate,
-            );
+            let rate = match &ep.rate {
+                Some(r) => {
+                    let v = *r.get_ref();
+                    if !v.is_finite() || !limits::RATE.contains(&v) {
+                        return Err(at(
+                            r.span().start,
+                            format!(
+                                "rate = {v}: give bytes per second, 0 (unlimited) to {}",
+                                limits::RATE.end()
+                            ),
+                        ));
+                    }
+                    Some(v)
+                }
+                None => None,
+            };
+            let endpoint =
+                EndpointConfig::new(ep.name.unwrap_or_else(|| format!("endpoint{i}")), url, rate);
+            let queue_bytes = match &ep.queue_bytes {
+                Some(q) => in_range("queue_bytes", *q.get_ref(), &limits::QUEUE_BYTES)
+                    .map_err(|e| at(q.span().start, e))?,
+                None => endpoint.queue_bytes,
+            };
             cfg.push(EndpointConfig {
                 group: ep.group,
-                queue_bytes: ep.queue_bytes.unwrap_or(endpoint.queue_bytes),
+                queue_bytes,
                 signing,
                 filter: ep.filter,
                 ..endpoint
@@ -414,5 +543,78 @@ url = "udpin:0.0.0.0:14550"
             "[[endpoint]]\nname=\"a\"\nurl = \"udpin:0.0.0.0:1\"\n[[endpoint]]\nname=\"a\"\nurl = \"udpin:0.0.0.0:2\"\n",
         );
         assert!(e.contains("two endpoints are named \"a\""), "{e}");
+    }
+
+    /// The values of the sweep that panicked at start and killed a running bridge on SIGHUP,
+    /// and the ones that were accepted though meaningless: each refused, its line named.
+    #[test]
+    fn out_of_range_values_are_refused_with_their_line() {
+        let ep = "[[endpoint]]\nurl = \"udpin:0.0.0.0:1\"\n";
+        for (text, line, says) in [
+            ("peer_timeout_s = inf\n", 1, "not a duration"),
+            ("\npeer_timeout_s = 1e30\n", 2, "not a duration"),
+            ("peer_timeout_s = nan\n", 1, "not a duration"),
+            ("peer_timeout_s = -1\n", 1, "not a duration"),
+            ("peer_timeout_s = 0\n", 1, "not a duration"),
+            ("stats_interval_s = inf\n", 1, "not a duration"),
+            ("stats_interval_s = -inf\n", 1, "not a duration"),
+            ("stats_interval_s = 1e30\n", 1, "not a duration"),
+            ("dedup_ms = 18446744073709551615\n", 1, "out of range"),
+            (
+                "[tlog]\ndir = \"x\"\nrotate_mib = 18446744073709551615\n",
+                3,
+                "out of range",
+            ),
+            (
+                "[tlog]\ndir = \"x\"\nmin_free_mib = 18446744073709551615\n",
+                3,
+                "out of range",
+            ),
+        ] {
+            let e = error_of(&format!("{text}{ep}"));
+            assert!(e.starts_with(&format!("b.toml:{line}:")), "{text}: {e}");
+            assert!(e.contains(says), "{text}: {e}");
+        }
+        for (field, says) in [
+            ("rate = inf", "bytes per second"),
+            ("rate = nan", "bytes per second"),
+            ("rate = -1.0", "bytes per second"),
+            ("queue_bytes = 0", "out of range"),
+            ("rate = \"fast\"", "invalid type"),
+        ] {
+            let e = error_of(&format!("{ep}{field}\n"));
+            assert!(e.starts_with("b.toml:3:"), "{field}: {e}");
+            assert!(e.contains(says), "{field}: {e}");
+        }
+        let e = error_of(&format!(
+            "{ep}[endpoint.filter.in]\nmsg_id = {{ block = [0] }}\nsrc_sys = {{ allow = [1], block = [2] }}\n"
+        ));
+        assert!(e.starts_with("b.toml:5:") && e.contains("not both"), "{e}");
+        // A tlog directory that is a file.
+        let file =
+            std::env::temp_dir().join(format!("gcs-bridge-tlog-file-{}", std::process::id()));
+        std::fs::write(&file, b"").unwrap();
+        let e = error_of(&format!(
+            "[tlog]\ndir = {:?}\n{ep}",
+            file.display().to_string()
+        ));
+        std::fs::remove_file(&file).unwrap();
+        assert!(
+            e.starts_with("b.toml:2:") && e.contains("not a directory"),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn values_in_range_are_taken() {
+        let cfg = Config::parse(
+            "peer_timeout_s = 0.5\nstats_interval_s = 0\ndedup_ms = 0\n[[endpoint]]\nurl = \"udpin:0.0.0.0:1\"\nrate = 0\nqueue_bytes = 280\n",
+            Path::new("b.toml"),
+        )
+        .unwrap();
+        assert_eq!(cfg.peer_timeout, Duration::from_millis(500));
+        assert_eq!(cfg.stats_interval, None);
+        assert_eq!(cfg.endpoints[0].rate, None);
+        assert_eq!(cfg.endpoints[0].queue_bytes, 280);
     }
 }

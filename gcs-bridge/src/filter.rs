@@ -14,16 +14,39 @@ pub enum Direction {
     Out,
 }
 
-/// Allow and block lists for one field; an empty allow list allows everything.
+/// Allow and block lists for one field; an empty allow list allows everything. A config may
+/// give one of the two per field, not both (which one would win is a guess the reader makes).
 #[derive(Clone, Debug, Default, PartialEq, Eq, Deserialize)]
-#[serde(deny_unknown_fields)]
+#[serde(try_from = "RawRule<T>")]
+#[serde(bound(deserialize = "T: Deserialize<'de>"))]
 pub struct Rule<T> {
     /// Only these pass (when not empty).
-    #[serde(default)]
     pub allow: Vec<T>,
     /// These never pass.
-    #[serde(default)]
     pub block: Vec<T>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawRule<T> {
+    #[serde(default = "Vec::new")]
+    allow: Vec<T>,
+    #[serde(default = "Vec::new")]
+    block: Vec<T>,
+}
+
+impl<T> TryFrom<RawRule<T>> for Rule<T> {
+    type Error = &'static str;
+
+    fn try_from(r: RawRule<T>) -> Result<Self, Self::Error> {
+        if !r.allow.is_empty() && !r.block.is_empty() {
+            return Err("give allow or block for a field, not both");
+        }
+        Ok(Rule {
+            allow: r.allow,
+            block: r.block,
+        })
+    }
 }
 
 impl<T: PartialEq> Rule<T> {
@@ -107,5 +130,12 @@ mod tests {
         assert!(!f.passes(Direction::Out, &header(0, 1, 5)));
         assert!(f.passes(Direction::Out, &header(0, 2, 1)));
         assert!(Filter::default().passes(Direction::Out, &header(30, 9, 9)));
+    }
+
+    #[test]
+    fn allow_and_block_on_one_field_is_refused() {
+        let e =
+            toml::from_str::<Filter>("[in]\nsrc_sys = { allow = [1], block = [2] }\n").unwrap_err();
+        assert!(e.message().contains("not both"), "{e}");
     }
 }

@@ -9,7 +9,7 @@ use std::time::{Duration, Instant};
 use tokio::signal::unix::{SignalKind, signal};
 use tokio::task::JoinHandle;
 
-use crate::config::{Config, ConfigError, EndpointConfig};
+use crate::config::{Config, ConfigError, EndpointConfig, limits, seconds};
 use crate::endpoint::{self, Shared, Shell};
 use crate::hub::{EndpointId, Hub, Policy, QueueSettings};
 use crate::signing::Verifier;
@@ -69,15 +69,55 @@ impl Sources {
             });
         }
         if let Some(ms) = self.dedup_ms {
+            if !limits::DEDUP_MS.contains(&ms) {
+                return Err(ConfigError::Option {
+                    option: "dedup-ms",
+                    reason: format!("{ms} is out of range (0 to {})", limits::DEDUP_MS.end()),
+                });
+            }
             cfg.dedup = Some(Duration::from_millis(ms)).filter(|d| !d.is_zero());
         }
         if let Some(path) = &self.stats_socket {
             cfg.stats_socket = Some(path.clone());
         }
         if let Some(s) = self.stats_interval {
-            cfg.stats_interval = Some(Duration::from_secs_f64(s)).filter(|d| !d.is_zero());
+            cfg.stats_interval = seconds(s, &limits::STATS_INTERVAL_S, true).map_err(|reason| {
+                ConfigError::Option {
+                    option: "stats-interval",
+                    reason,
+                }
+            })?;
         }
         Ok(cfg)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_reload_with_inf_in_a_duration_is_an_error_not_a_panic() {
+        // Seen: `peer_timeout_s = inf` on SIGHUP killed the running bridge.
+        let dir = std::env::temp_dir().join(format!("gcs-bridge-sup-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let file = dir.join("b.toml");
+        let sources = Sources {
+            file: Some(file.clone()),
+            ..Default::default()
+        };
+        for text in ["peer_timeout_s = inf\n", "stats_interval_s = inf\n"] {
+            std::fs::write(&file, text).unwrap();
+            let e = sources.load().unwrap_err().to_string();
+            assert!(e.contains("b.toml:1:") && e.contains("inf"), "{e}");
+        }
+        let cli = Sources {
+            stats_interval: Some(f64::INFINITY),
+            ..Default::default()
+        };
+        let e = cli.load().unwrap_err().to_string();
+        assert!(e.starts_with("--stats-interval: inf"), "{e}");
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 }
 
@@ -251,10 +291,15 @@ pub async fn run(sources: Sources, cfg: Config) -> Result<(), RunError> {
                     sup.apply(cfg);
                     stats_tick = stats_interval(&sup.cfg);
                     if socket_changed {
-                        listener = stats_listener(&sup.cfg.stats_socket)?;
+                        // A stats socket that cannot be made is reported; routing goes on.
+                        match stats_listener(&sup.cfg.stats_socket) {
+                            Ok(l) => listener = l,
+                            Err(e) => tracing::error!("SIGHUP: stats socket: {e}"),
+                        }
                     }
                 }
-                // A typo in a reload must not take down a running bridge.
+                // A typo (or `inf` in a duration) in a reload must not take down a running
+                // bridge: nothing of the new file is applied.
                 Err(e) => tracing::error!("SIGHUP: keeping the running configuration: {e}"),
             },
             _ = sigusr1.recv() => sup.log_stats(),
