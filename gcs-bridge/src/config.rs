@@ -423,7 +423,8 @@ impl Config {
                 signing,
                 filter: ep.filter,
                 ..endpoint
-            })?;
+            })
+            .map_err(|e| at(url_at, e.to_string()))?;
         }
         Ok(cfg)
     }
