@@ -92,35 +92,6 @@ impl Sources {
     }
 }
 
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn a_reload_with_inf_in_a_duration_is_an_error_not_a_panic() {
-        // Seen: `peer_timeout_s = inf` on SIGHUP killed the running bridge.
-        let dir = std::env::temp_dir().join(format!("gcs-bridge-sup-{}", std::process::id()));
-        std::fs::create_dir_all(&dir).unwrap();
-        let file = dir.join("b.toml");
-        let sources = Sources {
-            file: Some(file.clone()),
-            ..Default::default()
-        };
-        for text in ["peer_timeout_s = inf\n", "stats_interval_s = inf\n"] {
-            std::fs::write(&file, text).unwrap();
-            let e = sources.load().unwrap_err().to_string();
-            assert!(e.contains("b.toml:1:") && e.contains("inf"), "{e}");
-        }
-        let cli = Sources {
-            stats_interval: Some(f64::INFINITY),
-            ..Default::default()
-        };
-        let e = cli.load().unwrap_err().to_string();
-        assert!(e.starts_with("--stats-interval: inf"), "{e}");
-        std::fs::remove_dir_all(&dir).unwrap();
-    }
-}
-
 struct Running {
     cfg: EndpointConfig,
     id: EndpointId,
@@ -332,4 +303,33 @@ pub async fn run(sources: Sources, cfg: Config) -> Result<(), RunError> {
     }
     sup.log_stats();
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_reload_with_inf_in_a_duration_is_an_error_not_a_panic() {
+        // Seen: `peer_timeout_s = inf` on SIGHUP killed the running bridge.
+        let dir = std::env::temp_dir().join(format!("gcs-bridge-sup-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let file = dir.join("b.toml");
+        let sources = Sources {
+            file: Some(file.clone()),
+            ..Default::default()
+        };
+        for text in ["peer_timeout_s = inf\n", "stats_interval_s = inf\n"] {
+            std::fs::write(&file, text).unwrap();
+            let e = sources.load().unwrap_err().to_string();
+            assert!(e.contains("b.toml:1:") && e.contains("inf"), "{e}");
+        }
+        let cli = Sources {
+            stats_interval: Some(f64::INFINITY),
+            ..Default::default()
+        };
+        let e = cli.load().unwrap_err().to_string();
+        assert!(e.starts_with("--stats-interval: inf"), "{e}");
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
 }

@@ -297,7 +297,7 @@ impl Rng {
         let seed = std::env::var("FUZZ_SEED")
             .ok()
             .and_then(|s| s.parse().ok())
-            .unwrap_or(0x6b65_7374_7265_6c);
+            .unwrap_or(0x006b_6573_7472_656c);
         println!("{what}: FUZZ_SEED={seed}");
         Rng(seed | 1)
     }

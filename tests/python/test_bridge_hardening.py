@@ -157,3 +157,74 @@ def test_inf_in_a_duration_on_sighup_keeps_the_running_bridge_routing(start_brid
         vehicle.stopped.set()
     assert "panicked" not in (tmp_path / "bridge.log").read_text()
     assert bridge.stop() == 0
+
+
+def rss_kib(pid):
+    for line in open(f"/proc/{pid}/status"):
+        if line.startswith("VmRSS:"):
+            return int(line.split()[1])
+    raise AssertionError("no VmRSS")
+
+
+def test_peers_and_sources_are_bounded_and_memory_returns_when_they_go(start_bridge, tmp_path):
+    """Seen: 3,000 peers and 65,536 sources took the bridge from 5 to 15 MiB, and it stayed
+    there after they had expired."""
+    vport, gport = free_port(), free_port()
+    cfg = tmp_path / "bridge.toml"
+    cfg.write_text(f'peer_timeout_s = 1\n[[endpoint]]\nname = "vehicle"\nurl = "udpin:127.0.0.1:{vport}"\n'
+                   f'[[endpoint]]\nname = "gcs"\nurl = "udpin:127.0.0.1:{gport}"\n')
+    bridge = start_bridge("--config", str(cfg))
+    vehicle = UdpVehicle(vport)
+    vehicle.start()
+    gcs = Station(gport, *GCS)
+    try:
+        gcs.heartbeat()
+        assert gcs.wait_for(from_vehicle("HEARTBEAT"))
+        # The GCS has been talking for a few seconds (1 Hz heartbeats) when the flood comes.
+        for _ in range(4):
+            time.sleep(1.0)
+            gcs.heartbeat()
+        idle = rss_kib(bridge.proc.pid)
+        # 3,000 peers, one heartbeat each, naming 65,536 sources between them.
+        socks = []
+        for i in range(3000):
+            s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            s.bind(("127.0.0.1", 0))
+            socks.append(s)
+        src = 0
+        for i, s in enumerate(socks):
+            data = b""
+            for _ in range(22 if i < 2978 else 21):
+                sysid, compid = divmod(src % 65536, 256)
+                data += forged_heartbeat((sysid, compid), 0)
+                src += 1
+            s.sendto(data[:1400], ("127.0.0.1", gport))
+            s.sendto(data[1400:], ("127.0.0.1", gport))
+            if i % 100 == 0:
+                gcs.heartbeat()
+                time.sleep(0.01)
+        peak_links = bridge.stats()["gcs"]["links"]
+        peak = rss_kib(bridge.proc.pid)
+        assert peak_links <= 64 + 1, peak_links
+        # The real GCS kept its place and its traffic through the flood.
+        gcs.clear()
+        gcs.heartbeat()
+        gcs.send(command(gcs))
+        assert gcs.wait_for(lambda m: m.get_type() == "COMMAND_ACK"), "the GCS lost its route in the flood"
+        for s in socks:
+            s.close()
+        # The strangers fall silent: peers expire (1 s) and sources age out (60 s).
+        end = time.monotonic() + 3
+        while time.monotonic() < end:
+            gcs.heartbeat()
+            time.sleep(0.2)
+        assert bridge.stats()["gcs"]["links"] == 1
+        after = rss_kib(bridge.proc.pid)
+        print(f"RSS idle {idle} KiB, after the flood {peak} KiB ({peak_links} peers), after expiry {after} KiB")
+        assert after - idle < 3 * 1024, f"RSS {idle} KiB idle, {after} KiB after the peers went"
+        gcs.clear()
+        gcs.send(command(gcs))
+        assert gcs.wait_for(lambda m: m.get_type() == "COMMAND_ACK")
+    finally:
+        vehicle.stopped.set()
+    assert bridge.stop() == 0

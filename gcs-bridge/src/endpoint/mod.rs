@@ -139,17 +139,29 @@ fn shrink<K: std::hash::Hash + Eq, V, S: std::hash::BuildHasher>(map: &mut HashM
 /// Peers a UDP server keeps at once. Routing cost grows with links, and anyone can make a peer
 /// with one datagram from a new port.
 pub const MAX_UDP_PEERS: usize = 64;
-/// A peer that has routed this many frames (16 s of heartbeats) is established: a newcomer
-/// never evicts it while it keeps talking.
-const ESTABLISHED_FRAMES: u64 = 16;
+/// A peer heard speaking MAVLink in this many distinct seconds is established: a newcomer
+/// never evicts it while it keeps talking. Seconds, not frames: one datagram can hold twenty
+/// frames, but nobody can fake having been around.
+const ESTABLISHED_SECONDS: u32 = 3;
 /// An established peer silent this long may be evicted for a newcomer when the table is full.
 const EVICTABLE_SILENCE: Duration = Duration::from_secs(3);
 
+#[derive(Clone, Copy)]
+struct Peer {
+    link: LinkId,
+    /// Last datagram (keeps it from expiring).
+    last: Instant,
+    /// Last datagram that held a routed MAVLink frame.
+    spoke: Instant,
+    /// Distinct seconds it was heard speaking MAVLink in.
+    seconds: u32,
+}
+
 /// A UDP server's peer table: who sent MAVLink from which address, bounded by
-/// [`MAX_UDP_PEERS`], favouring the peers that speak the most MAVLink.
+/// [`MAX_UDP_PEERS`], favouring the peers that have spoken MAVLink the longest.
 #[derive(Default)]
 pub struct PeerTable {
-    peers: HashMap<SocketAddr, (LinkId, Instant)>,
+    peers: HashMap<SocketAddr, Peer>,
 }
 
 /// What [`PeerTable::admit`] decided for a newcomer.
@@ -167,28 +179,37 @@ impl PeerTable {
     /// The peer at `addr`, marked heard at `now`.
     pub fn touch(&mut self, addr: &SocketAddr, now: Instant) -> Option<LinkId> {
         let p = self.peers.get_mut(addr)?;
-        p.1 = now;
-        Some(p.0)
+        p.last = now;
+        Some(p.link)
     }
 
-    /// Whether a newcomer gets a place: the victim is the peer that routed the fewest frames
-    /// (`frames` of its link), the longest silent among equals; it goes if it is not
-    /// established or has fallen silent.
-    pub fn admit(&self, now: Instant, frames: impl Fn(LinkId) -> u64) -> Admit {
+    /// Records that the peer's datagram at `now` held MAVLink that was routed.
+    pub fn spoke(&mut self, addr: &SocketAddr, now: Instant) {
+        if let Some(p) = self.peers.get_mut(addr)
+            && now.saturating_duration_since(p.spoke) >= Duration::from_secs(1)
+        {
+            p.spoke = now;
+            p.seconds = p.seconds.saturating_add(1);
+        }
+    }
+
+    /// Whether a newcomer gets a place: the victim is the peer heard speaking in the fewest
+    /// seconds, the longest silent among equals; it goes unless it is established and has
+    /// spoken within [`EVICTABLE_SILENCE`].
+    pub fn admit(&self, now: Instant) -> Admit {
         if self.peers.len() < MAX_UDP_PEERS {
             return Admit::Room;
         }
         let victim = self
             .peers
             .iter()
-            .map(|(a, &(l, last))| (frames(l), last, *a, l))
-            .min_by_key(|&(f, last, _, _)| (f.min(ESTABLISHED_FRAMES), last));
+            .min_by_key(|(_, p)| (p.seconds.min(ESTABLISHED_SECONDS), p.spoke));
         match victim {
-            Some((f, last, addr, link))
-                if f < ESTABLISHED_FRAMES
-                    || now.saturating_duration_since(last) >= EVICTABLE_SILENCE =>
+            Some((addr, p))
+                if p.seconds < ESTABLISHED_SECONDS
+                    || now.saturating_duration_since(p.spoke) >= EVICTABLE_SILENCE =>
             {
-                Admit::Evict(addr, link)
+                Admit::Evict(*addr, p.link)
             }
             _ => Admit::Refuse,
         }
@@ -196,7 +217,15 @@ impl PeerTable {
 
     /// Adds a peer.
     pub fn insert(&mut self, addr: SocketAddr, link: LinkId, now: Instant) {
-        self.peers.insert(addr, (link, now));
+        self.peers.insert(
+            addr,
+            Peer {
+                link,
+                last: now,
+                spoke: now,
+                seconds: 1,
+            },
+        );
     }
 
     /// Removes a peer.
@@ -208,10 +237,10 @@ impl PeerTable {
     /// Removes the peers silent for `timeout`, returning their links.
     pub fn expire(&mut self, now: Instant, timeout: Duration) -> Vec<(SocketAddr, LinkId)> {
         let mut gone = Vec::new();
-        self.peers.retain(|addr, (link, last)| {
-            let alive = now.saturating_duration_since(*last) < timeout;
+        self.peers.retain(|addr, p| {
+            let alive = now.saturating_duration_since(p.last) < timeout;
             if !alive {
-                gone.push((*addr, *link));
+                gone.push((*addr, p.link));
             }
             alive
         });
@@ -350,15 +379,15 @@ async fn udp_endpoint(
                     let clock = Clock::read();
                     let mut sh = shared.borrow_mut();
                     for (data, from) in batch.datagrams() {
-                        let link = match (fixed, from) {
-                            (Some(link), _) => link,
+                        let (link, peer) = match (fixed, from) {
+                            (Some(link), _) => (link, None),
                             (None, Some(addr)) => match peers.touch(&addr, clock.now) {
-                                Some(link) => link,
+                                Some(link) => (link, Some(addr)),
                                 // A port scan or stray packet must not become a peer that
                                 // gets all the telemetry: a peer is who sent a MAVLink frame.
                                 None if !holds_a_frame(data, sh.hub.table()) => continue,
                                 None => {
-                                    match peers.admit(clock.now, |l| sh.hub.link_frames(l)) {
+                                    match peers.admit(clock.now) {
                                         Admit::Room => {}
                                         Admit::Evict(old, link) => {
                                             tracing::info!("{name}: udp peer {old} evicted for {addr} (table full)");
@@ -373,12 +402,18 @@ async fn udp_endpoint(
                                     tracing::info!("{name}: udp peer {addr} joined");
                                     let link = sh.add_udp_link(ep, UdpDest { fd, addr }, false, clock.now);
                                     peers.insert(addr, link, clock.now);
-                                    link
+                                    (link, None)
                                 }
                             },
                             (None, None) => continue,
                         };
+                        let before = sh.hub.link_frames(link);
                         sh.ingest(link, data, None, clock);
+                        if let Some(addr) = peer
+                            && sh.hub.link_frames(link) > before
+                        {
+                            peers.spoke(&addr, clock.now);
+                        }
                     }
                     sh.flush();
                 }
@@ -599,47 +634,55 @@ mod tests {
     fn a_full_peer_table_keeps_the_talkers_and_gives_memory_back() {
         // Seen: 3,000 one-datagram peers kept 10 MiB and made every frame 4 times dearer.
         let t0 = Instant::now();
-        let mut frames: HashMap<LinkId, u64> = HashMap::new();
         let mut t = PeerTable::default();
-        // Two real stations that keep talking.
-        for (i, port) in [14550, 14551].into_iter().enumerate() {
-            t.insert(addr(port), LinkId(i as u32), t0);
-            frames.insert(LinkId(i as u32), 1000);
+        // Two real stations that have been talking for ten seconds.
+        let stations = [addr(14550), addr(14551)];
+        for (i, a) in stations.iter().enumerate() {
+            t.insert(*a, LinkId(i as u32), t0);
         }
-        let mut next = 2u32;
-        for port in 20_000..23_000u16 {
-            let now = t0 + Duration::from_millis(u64::from(port - 20_000));
-            t.touch(&addr(14550), now);
-            t.touch(&addr(14551), now);
-            match t.admit(now, |l| frames.get(&l).copied().unwrap_or(0)) {
+        let mut now = t0;
+        for s in 1..=10 {
+            now = t0 + Duration::from_secs(s);
+            for a in &stations {
+                t.touch(a, now);
+                t.spoke(a, now);
+            }
+        }
+        for (next, port) in (2u32..).zip(20_000..23_000u16) {
+            let at = now + Duration::from_micros(u64::from(port - 20_000) * 300);
+            match t.admit(at) {
                 Admit::Room => {}
                 Admit::Evict(a, l) => {
                     assert!(l.0 >= 2, "a talking station was evicted");
                     t.remove(&a);
                 }
-                Admit::Refuse => panic!("one-frame peers are evictable"),
+                Admit::Refuse => panic!("one-datagram peers are evictable"),
             }
-            t.insert(addr(port), LinkId(next), now);
-            frames.insert(LinkId(next), 1);
-            next += 1;
+            // However much MAVLink a stranger's one datagram holds, it is one second.
+            t.insert(addr(port), LinkId(next), at);
+            t.spoke(&addr(port), at);
             assert!(t.len() <= MAX_UDP_PEERS);
         }
-        assert!(t.touch(&addr(14550), t0).is_some());
-        assert!(t.touch(&addr(14551), t0).is_some());
-        // A table of established live peers refuses a newcomer instead.
+        assert!(t.touch(&stations[0], now).is_some());
+        assert!(t.touch(&stations[1], now).is_some());
+        // A table of established live peers refuses a newcomer instead ...
         let mut full = PeerTable::default();
         for i in 0..MAX_UDP_PEERS as u16 {
             full.insert(addr(i), LinkId(u32::from(i)), t0);
+            for s in 1..=3 {
+                full.spoke(&addr(i), t0 + Duration::from_secs(s));
+            }
         }
-        assert_eq!(full.admit(t0, |_| 100), Admit::Refuse);
+        let t3 = t0 + Duration::from_secs(3);
+        assert_eq!(full.admit(t3), Admit::Refuse);
         // ... unless one has fallen silent.
         assert!(matches!(
-            full.admit(t0 + EVICTABLE_SILENCE, |_| 100),
+            full.admit(t3 + EVICTABLE_SILENCE),
             Admit::Evict(..)
         ));
         // The strangers go silent and expire; the table's memory goes with them.
-        let later = t0 + Duration::from_secs(60);
-        t.touch(&addr(14550), later);
+        let later = now + Duration::from_secs(60);
+        t.touch(&stations[0], later);
         let gone = t.expire(later, Duration::from_secs(10));
         assert_eq!(gone.len(), MAX_UDP_PEERS - 1);
         assert_eq!(t.len(), 1);
