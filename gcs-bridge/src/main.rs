@@ -16,9 +16,11 @@ use gcs_bridge::supervisor::{self, Sources};
 #[command(
     version,
     after_help = "ENDPOINT URLS:
-  udpin:IP:PORT      UDP server: ground stations send to it; each sender is a peer, forgotten
-                     after peer_timeout_s (10 s) of silence, re-learned at once on a new port
-  udpout:IP:PORT     UDP client: sends to IP:PORT, takes replies
+  udpin:IP:PORT      UDP server: ground stations send to it; each sender of MAVLink is a peer
+                     (64 at most), forgotten after peer_timeout_s (10 s) of silence,
+                     re-learned at once on a new port
+  udpout:IP:PORT     UDP client: sends to IP:PORT from a socket connected to it, takes
+                     replies from IP:PORT only
   tcpin:IP:PORT      TCP server, any number of clients
   tcpout:IP:PORT     TCP client, reconnects with backoff (0.25 s doubling to 5 s)
   serial:DEV:BAUD    serial device, e.g. serial:/dev/serial/by-id/usb-3DR_Radio-if00:57600;
