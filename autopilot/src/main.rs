@@ -5,7 +5,8 @@
 //! talk to it through bounded channels.
 
 use anyhow::{Context, Result, anyhow, bail};
-use autopilot::mav::link::{Carrier, LinkConfig};
+use autopilot::mav::link::{self, Carrier, LinkConfig, PeerTable};
+use autopilot::mav::params::PersistQueue;
 use autopilot::mav::signing::SigningKey;
 use autopilot::mav::telemetry::Power;
 use autopilot::mav::{self, Event, Services};
@@ -110,9 +111,8 @@ fn carrier(ep: &Endpoint) -> Carrier {
     }
 }
 
-/// Write `bytes` so that a crash at any point leaves either the old or the new file: a
-/// temporary file in the same directory, fsync, rename over the old one, fsync the directory.
-fn write_atomic(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
+/// The directory of `path` and the prefix of its temporary files (`.NAME.tmp`, then the PID).
+fn temp_prefix(path: &Path) -> (&Path, String) {
     let dir = path
         .parent()
         .filter(|d| !d.as_os_str().is_empty())
@@ -121,8 +121,27 @@ fn write_atomic(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
         .file_name()
         .map(|n| n.to_string_lossy().into_owned())
         .unwrap_or_default();
-    let tmp = dir.join(format!(".{name}.tmp{}", std::process::id()));
-    let mut f = std::fs::File::create(&tmp)?;
+    (dir, format!(".{name}.tmp"))
+}
+
+/// Write `bytes` so that a crash at any point leaves either the old or the new file: a
+/// temporary file in the same directory, fsync, rename over the old one, fsync the directory.
+/// `mode` (e.g. 0o600 for a secret) is set on the temporary file before any byte is written,
+/// so the file is never readable by others, not even for a moment; None keeps the umask's.
+fn write_atomic(path: &Path, bytes: &[u8], mode: Option<u32>) -> std::io::Result<()> {
+    use std::os::unix::fs::{OpenOptionsExt, PermissionsExt};
+    let (dir, prefix) = temp_prefix(path);
+    let tmp = dir.join(format!("{prefix}{}", std::process::id()));
+    let mut open = std::fs::OpenOptions::new();
+    open.write(true).create(true).truncate(true);
+    if let Some(m) = mode {
+        open.mode(m);
+    }
+    let mut f = open.open(&tmp)?;
+    if let Some(m) = mode {
+        // A leftover temporary file keeps its old mode through `open`: set it.
+        f.set_permissions(std::fs::Permissions::from_mode(m))?;
+    }
     f.write_all(bytes)?;
     f.sync_all()?;
     drop(f);
@@ -130,21 +149,70 @@ fn write_atomic(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
     std::fs::File::open(dir)?.sync_all()
 }
 
+/// Remove the temporary files of [`write_atomic`] that a killed process left next to `path`
+/// (`.NAME.tmpPID` with no such process running); returns how many.
+fn remove_stale_temps(path: &Path) -> usize {
+    let (dir, prefix) = temp_prefix(path);
+    let Ok(entries) = std::fs::read_dir(dir) else {
+        return 0;
+    };
+    let mut removed = 0;
+    for e in entries.flatten() {
+        let name = e.file_name();
+        let Some(pid) = name.to_str().and_then(|n| n.strip_prefix(&prefix)) else {
+            continue;
+        };
+        let Ok(pid) = pid.parse::<u32>() else {
+            continue;
+        };
+        // A live process of that PID may be writing it right now (another vehicle on the same
+        // file is a misconfiguration, but its write must not fail because of us).
+        if pid == std::process::id() || Path::new(&format!("/proc/{pid}")).exists() {
+            continue;
+        }
+        match std::fs::remove_file(e.path()) {
+            Ok(()) => {
+                tracing::info!("removed {} left by a killed process", e.path().display());
+                removed += 1;
+            }
+            Err(err) => tracing::warn!("removing {}: {err}", e.path().display()),
+        }
+    }
+    removed
+}
+
+/// The signing file's mode: the key is a secret.
+const SIGNING_FILE_MODE: u32 = 0o600;
+
 fn hex(bytes: &[u8]) -> String {
     bytes.iter().map(|b| format!("{b:02x}")).collect()
 }
 
 fn read_signing(path: &Path) -> Result<Option<SigningKey>> {
+    use std::os::unix::fs::PermissionsExt;
     let text = match std::fs::read_to_string(path) {
         Ok(t) => t,
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
         Err(e) => return Err(e).with_context(|| format!("reading {}", path.display())),
     };
+    // A key file others can read (written by an older version, or copied) is tightened.
+    if let Ok(meta) = std::fs::metadata(path)
+        && meta.permissions().mode() & 0o077 != 0
+    {
+        tracing::warn!(
+            "{}: mode {:o} lets others read the signing key; setting {SIGNING_FILE_MODE:o}",
+            path.display(),
+            meta.permissions().mode() & 0o777
+        );
+        std::fs::set_permissions(path, std::fs::Permissions::from_mode(SIGNING_FILE_MODE))
+            .with_context(|| format!("setting the mode of {}", path.display()))?;
+    }
     let mut parts = text.split_whitespace();
     let (Some(k), Some(ts)) = (parts.next(), parts.next()) else {
         bail!("{}: expected `HEXKEY TIMESTAMP`", path.display());
     };
-    if k.len() != 64 {
+    // ASCII first: slicing a multi-byte character at an odd byte would panic.
+    if k.len() != 64 || !k.is_ascii() {
         bail!("{}: the key must be 64 hex digits", path.display());
     }
     let mut key = [0u8; 32];
@@ -173,17 +241,38 @@ fn unix_us() -> u64 {
         .map_or(0, |d| d.as_micros() as u64)
 }
 
-/// What the control thread hands to the writer thread.
-enum Persist {
-    Params(String),
-    Signing(Option<SigningKey>),
-    Log(u64, Vec<u8>),
+/// What the control thread shares with the writer thread: a bounded [`PersistQueue`] (the
+/// latest parameter text and signing state, the flight log capped) behind a mutex, and a
+/// condition variable the writer waits on. The writer takes everything waiting at once, so a
+/// PARAM_SET flood costs one file write at a time, never a queue of them.
+struct Persist {
+    state: std::sync::Mutex<(PersistQueue, bool)>,
+    ready: std::sync::Condvar,
 }
 
-/// The writer thread: parameter and signing files (atomic) and the flight log. Returns when
-/// every sender is gone, with the log flushed.
+/// The control thread's end of [`Persist`]; dropping it lets the writer finish.
+struct PersistTx(Arc<Persist>);
+
+impl PersistTx {
+    fn put(&self, f: impl FnOnce(&mut PersistQueue)) {
+        let mut g = self.0.state.lock().unwrap_or_else(|e| e.into_inner());
+        f(&mut g.0);
+        self.0.ready.notify_one();
+    }
+}
+
+impl Drop for PersistTx {
+    fn drop(&mut self) {
+        self.0.state.lock().unwrap_or_else(|e| e.into_inner()).1 = true;
+        self.0.ready.notify_one();
+    }
+}
+
+/// The writer thread: parameter and signing files (atomic; the signing file 0600) and the
+/// flight log. Returns when the control thread's [`PersistTx`] is gone and everything pending
+/// is written, with the log flushed.
 fn writer(
-    rx: std::sync::mpsc::Receiver<Persist>,
+    persist: Arc<Persist>,
     params: Option<PathBuf>,
     signing: Option<PathBuf>,
     tlog: Option<PathBuf>,
@@ -195,40 +284,51 @@ fn writer(
         None => None,
     };
     let mut last_flush = Instant::now();
-    for item in rx {
-        match item {
-            Persist::Params(text) => {
-                if let Some(p) = &params
-                    && let Err(e) = write_atomic(p, text.as_bytes())
-                {
-                    tracing::error!("writing {}: {e}", p.display());
-                }
+    loop {
+        let (batch, closed) = {
+            let mut g = persist.state.lock().unwrap_or_else(|e| e.into_inner());
+            while g.0.is_empty() && !g.1 {
+                g = persist.ready.wait(g).unwrap_or_else(|e| e.into_inner());
             }
-            Persist::Signing(state) => {
-                if let Some(p) = &signing {
-                    let text = state.map_or(String::new(), |s| {
-                        format!("{} {}\n", hex(&s.key), s.timestamp)
-                    });
-                    if let Err(e) = write_atomic(p, text.as_bytes()) {
-                        tracing::error!("writing {}: {e}", p.display());
-                    }
-                }
-            }
-            Persist::Log(t, frame) => {
-                if let Some(w) = &mut log {
-                    let ok = w
-                        .write_all(&t.to_be_bytes())
-                        .and_then(|()| w.write_all(&frame));
-                    if let Err(e) = ok {
-                        tracing::error!("flight log: {e}");
-                        log = None;
-                    } else if last_flush.elapsed() > Duration::from_secs(1) {
-                        let _ = w.flush();
-                        last_flush = Instant::now();
-                    }
-                }
+            (g.0.take(), g.1)
+        };
+        if let (Some(p), Some(text)) = (&params, batch.params)
+            && let Err(e) = write_atomic(p, text.as_bytes(), None)
+        {
+            tracing::error!("writing {}: {e}", p.display());
+        }
+        if let (Some(p), Some(state)) = (&signing, batch.signing) {
+            let text = state.map_or(String::new(), |s| {
+                format!("{} {}\n", hex(&s.key), s.timestamp)
+            });
+            if let Err(e) = write_atomic(p, text.as_bytes(), Some(SIGNING_FILE_MODE)) {
+                tracing::error!("writing {}: {e}", p.display());
             }
         }
+        if let Some(w) = &mut log {
+            let ok = batch.log.iter().try_for_each(|(t, frame)| {
+                w.write_all(&t.to_be_bytes())?;
+                w.write_all(frame)
+            });
+            if let Err(e) = ok {
+                tracing::error!("flight log: {e}");
+                log = None;
+            } else if last_flush.elapsed() > Duration::from_secs(1) {
+                let _ = w.flush();
+                last_flush = Instant::now();
+            }
+        }
+        if closed {
+            break;
+        }
+    }
+    let g = persist.state.lock().unwrap_or_else(|e| e.into_inner());
+    if g.0.log_dropped > 0 || g.0.params_coalesced > 0 {
+        tracing::info!(
+            "writer: {} flight-log frames dropped (disk too slow), {} parameter writes coalesced",
+            g.0.log_dropped,
+            g.0.params_coalesced
+        );
     }
     if let Some(mut w) = log {
         w.flush().context("flushing the flight log")?;
@@ -310,7 +410,7 @@ struct ControlLoop {
     rate: u16,
     inbound: mpsc::Receiver<Inbound>,
     outbound: Vec<mpsc::Sender<Vec<u8>>>,
-    persist: std::sync::mpsc::Sender<Persist>,
+    persist: PersistTx,
     logging: bool,
     stop: Arc<AtomicBool>,
     dropped_out: u64,
@@ -413,27 +513,42 @@ impl ControlLoop {
 
     fn flush(&mut self, now: Micros) {
         let t = unix_us();
+        let mut log = Vec::new();
         if self.logging {
-            for f in self.services.take_received() {
-                let _ = self.persist.send(Persist::Log(t, f));
-            }
+            log = self.services.take_received();
         }
         for o in self.services.poll(now) {
             if self.logging {
-                let _ = self.persist.send(Persist::Log(t, o.bytes.clone()));
+                log.push(o.bytes.clone());
             }
             if self.outbound[o.link].try_send(o.bytes).is_err() {
                 // A slow or absent link must not stall the loop: count and drop.
                 self.dropped_out += 1;
             }
         }
+        let (mut params_changed, mut signing) = (false, None);
         for e in self.services.take_events() {
-            let item = match e {
-                Event::ParamsChanged => Persist::Params(self.services.params_file()),
-                Event::SigningChanged(s) => Persist::Signing(s),
-            };
-            let _ = self.persist.send(item);
+            match e {
+                Event::ParamsChanged => params_changed = true,
+                Event::SigningChanged(s) => signing = Some(s),
+            }
         }
+        if log.is_empty() && !params_changed && signing.is_none() {
+            return;
+        }
+        // One file text per step however many PARAM_SETs it took; the queue keeps the newest.
+        let params = params_changed.then(|| self.services.params_file());
+        self.persist.put(|q| {
+            for f in log {
+                q.put_log(t, f);
+            }
+            if let Some(text) = params {
+                q.put_params(text);
+            }
+            if let Some(s) = signing {
+                q.put_signing(s);
+            }
+        });
     }
 }
 
@@ -447,12 +562,17 @@ async fn udp_link(
         Endpoint::UdpIn(a) => (tokio::net::UdpSocket::bind(a).await?, None),
         Endpoint::UdpOut(a) => {
             let bind: SocketAddr = if a.is_ipv4() { "0.0.0.0:0" } else { "[::]:0" }.parse()?;
-            (tokio::net::UdpSocket::bind(bind).await?, Some(a))
+            let sock = tokio::net::UdpSocket::bind(bind).await?;
+            // Connected: the kernel delivers only the target's datagrams, so a stranger who
+            // finds our port cannot command the vehicle through it.
+            sock.connect(a).await?;
+            (sock, Some(a))
         }
         _ => unreachable!("udp_link takes UDP endpoints"),
     };
-    // udpin answers every peer heard from in the last 30 s; udpout its one target.
-    let mut peers: Vec<(SocketAddr, Instant)> = Vec::new();
+    // udpin answers the peers that spoke MAVLink in the last 30 s (16 at most, the one heard
+    // from longest ago makes room); udpout its one target.
+    let mut peers = PeerTable::new(link::UDP_PEERS_MAX, link::UDP_PEER_TIMEOUT);
     let mut buf = vec![0u8; 65536];
     loop {
         tokio::select! {
@@ -460,11 +580,7 @@ async fn udp_link(
                 match r {
                     Ok((n, from)) => {
                         if fixed.is_none() {
-                            if let Some(p) = peers.iter_mut().find(|(p, _)| *p == from) {
-                                p.1 = Instant::now();
-                            } else if peers.len() < 16 {
-                                peers.push((from, Instant::now()));
-                            }
+                            peers.heard(from, Instant::now(), link::holds_frame(&buf[..n]));
                         }
                         if tx.send((link, 0, buf[..n].to_vec())).await.is_err() {
                             return Ok(());
@@ -477,10 +593,9 @@ async fn udp_link(
             frame = rx.recv() => {
                 let Some(frame) = frame else { return Ok(()) };
                 match fixed {
-                    Some(a) => { let _ = sock.send_to(&frame, a).await; }
+                    Some(_) => { let _ = sock.send(&frame).await; }
                     None => {
-                        peers.retain(|(_, seen)| seen.elapsed() < Duration::from_secs(30));
-                        for (p, _) in &peers {
+                        for p in peers.current(Instant::now()) {
                             let _ = sock.send_to(&frame, p).await;
                         }
                     }
@@ -549,6 +664,9 @@ where
     }
 }
 
+/// Clients a tcpin link serves at once; more are refused until one leaves.
+const TCP_CLIENTS_MAX: usize = 16;
+
 async fn tcp_in_link(
     addr: SocketAddr,
     link: usize,
@@ -558,10 +676,23 @@ async fn tcp_in_link(
     let listener = tokio::net::TcpListener::bind(addr).await?;
     let mut clients: Vec<mpsc::Sender<Vec<u8>>> = Vec::new();
     let mut next_peer: u64 = 1;
+    let mut refused: u64 = 0;
     loop {
         tokio::select! {
             c = listener.accept() => {
                 let Ok((s, from)) = c else { continue };
+                clients.retain(|c| !c.is_closed());
+                if clients.len() >= TCP_CLIENTS_MAX {
+                    // Bounded: each client holds a task, a queue and a framer.
+                    refused += 1;
+                    if refused.is_power_of_two() {
+                        tracing::warn!(
+                            "tcpin:{addr}: {TCP_CLIENTS_MAX} clients already; {from} refused ({refused} so far)"
+                        );
+                    }
+                    drop(s);
+                    continue;
+                }
                 let _ = s.set_nodelay(true);
                 tracing::info!("tcpin:{addr}: client {from}");
                 let (ctx, mut crx) = mpsc::channel(1024);
@@ -625,10 +756,22 @@ fn run() -> Result<()> {
         .set("SYSID_THISMAV", f64::from(1 + cli.instance))
         .map_err(|e| anyhow!("--instance {}: {e}", cli.instance))?;
     if let Some(p) = &cli.params {
-        match std::fs::read_to_string(p) {
-            Ok(text) => {
-                for e in mav::params::apply_file(&mut params, &text) {
-                    tracing::warn!("{}: {e}; skipped", p.display());
+        remove_stale_temps(p);
+        match std::fs::read(p) {
+            Ok(bytes) => {
+                let problems = mav::params::apply_file(&mut params, &bytes);
+                // A file may hold anything: name the first problems, count the rest.
+                const SHOWN: usize = 50;
+                for e in problems.iter().take(SHOWN) {
+                    let what = if e.skipped { "skipped" } else { "warning" };
+                    tracing::warn!("{}:{}: {}; {what}", p.display(), e.line, e.reason);
+                }
+                if problems.len() > SHOWN {
+                    tracing::warn!(
+                        "{}: {} more problems not shown",
+                        p.display(),
+                        problems.len() - SHOWN
+                    );
                 }
             }
             Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
@@ -645,7 +788,10 @@ fn run() -> Result<()> {
         })
     });
     let stored_key = match &signing_path {
-        Some(p) => read_signing(p)?,
+        Some(p) => {
+            remove_stale_temps(p);
+            read_signing(p)?
+        }
         None => None,
     };
     let sysid = params.get(autopilot::params::Id::SysidThismav) as u8;
@@ -737,10 +883,14 @@ fn run() -> Result<()> {
     }
     drop(in_tx);
 
-    let (persist_tx, persist_rx) = std::sync::mpsc::channel();
+    let persist = Arc::new(Persist {
+        state: std::sync::Mutex::new((PersistQueue::default(), false)),
+        ready: std::sync::Condvar::new(),
+    });
     let writer_thread = {
         let (p, s, t) = (cli.params.clone(), signing_path.clone(), cli.tlog.clone());
-        std::thread::spawn(move || writer(persist_rx, p, s, t))
+        let persist = persist.clone();
+        std::thread::spawn(move || writer(persist, p, s, t))
     };
     let stop = Arc::new(AtomicBool::new(false));
     let control = ControlLoop {
@@ -750,7 +900,7 @@ fn run() -> Result<()> {
         rate: cli.rate,
         inbound: in_rx,
         outbound,
-        persist: persist_tx,
+        persist: PersistTx(persist),
         logging: cli.tlog.is_some(),
         stop: stop.clone(),
         dropped_out: 0,

@@ -9,11 +9,34 @@
 use crate::design::{self, AxisGains};
 use thiserror::Error;
 
+/// A parameter's storage type, as ArduPilot's (`AP_Int8` … `AP_Float`): integer parameters
+/// refuse fractions. On the wire every value still goes out as REAL32 (see `mav::params`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ParamType {
+    /// Integer, −128..=127.
+    Int8,
+    /// Integer, −32768..=32767.
+    Int16,
+    /// Integer, 32 bits.
+    Int32,
+    /// 32-bit float.
+    Real32,
+}
+
+impl ParamType {
+    /// Whether values of this type must be whole numbers.
+    pub fn is_integer(self) -> bool {
+        self != ParamType::Real32
+    }
+}
+
 /// One parameter's definition.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ParamDef {
     /// MAVLink name, at most 16 characters.
     pub name: &'static str,
+    /// Storage type: integer parameters take whole numbers only.
+    pub kind: ParamType,
     /// Value at boot.
     pub default: f64,
     /// Smallest accepted value.
@@ -42,7 +65,7 @@ const YAW: AxisGains = design::modified_pid(IZZ, YAW_LAG, design::YAW_POLES);
 const ALT: AxisGains = design::modified_pid(MASS, TAU_M, design::ALTITUDE_POLES);
 
 macro_rules! param_table {
-    ($( $id:ident = $name:literal, $default:expr, $min:expr, $max:expr, $unit:literal, $doc:literal; )*) => {
+    ($( $id:ident = $name:literal, $kind:ident, $default:expr, $min:expr, $max:expr, $unit:literal, $doc:literal; )*) => {
         /// Identifies a parameter; `id as usize` is its index in [`TABLE`].
         #[derive(Debug, Clone, Copy, PartialEq, Eq)]
         pub enum Id {
@@ -51,86 +74,86 @@ macro_rules! param_table {
 
         /// Every parameter, in index order.
         pub const TABLE: &[ParamDef] = &[
-            $( ParamDef { name: $name, default: $default, min: $min, max: $max, unit: $unit, doc: $doc }, )*
+            $( ParamDef { name: $name, kind: ParamType::$kind, default: $default, min: $min, max: $max, unit: $unit, doc: $doc }, )*
         ];
     };
 }
 
 param_table! {
-    SysidThismav = "SYSID_THISMAV", 1.0, 1.0, 255.0, "", "MAVLink system id of this vehicle";
-    FrameClass = "FRAME_CLASS", 1.0, 1.0, 1.0, "", "Frame class: 1 quad (the only one built)";
-    FrameType = "FRAME_TYPE", 1.0, 1.0, 1.0, "", "Frame type: 1 X (ArduPilot Quad-X motor order)";
-    SchedLoopRate = "SCHED_LOOP_RATE", 400.0, 50.0, 2000.0, "Hz", "Control loop rate the core is stepped at";
-    FsGcsEnable = "FS_GCS_ENABLE", 0.0, 0.0, 7.0, "", "GCS failsafe: 0 off, otherwise LAND on loss of the GCS";
-    FsGcsTimeout = "FS_GCS_TIMEOUT", 5.0, 2.0, 120.0, "s", "Silence from the GCS before its failsafe triggers";
-    GuidOptions = "GUID_OPTIONS", 0.0, 0.0, 65535.0, "", "GUIDED options bitmask; bit 3 (8): attitude-target thrust is collective thrust, not climb rate";
-    GuidTimeout = "GUID_TIMEOUT", 3.0, 0.1, 5.0, "s", "Attitude target age after which GUIDED holds level at the current thrust";
-    LandSpeed = "LAND_SPEED", 50.0, 30.0, 200.0, "cm/s", "Descent rate in LAND";
-    LandDetTime = "LAND_DET_TIME", 1.0, 0.2, 5.0, "s", "Time on the ground (no descent at minimum thrust) before LAND disarms";
-    AngleMax = "ANGLE_MAX", 3000.0, 1000.0, 8000.0, "cdeg", "Largest lean angle the pilot sticks command";
-    PilotYRate = "PILOT_Y_RATE", 90.0, 1.0, 500.0, "deg/s", "Yaw rate at full yaw stick";
-    PilotSpeedUp = "PILOT_SPEED_UP", 250.0, 50.0, 500.0, "cm/s", "ALT_HOLD climb rate at full throttle";
-    PilotSpeedDn = "PILOT_SPEED_DN", 150.0, 50.0, 500.0, "cm/s", "ALT_HOLD descent rate at zero throttle";
-    ThrDz = "THR_DZ", 100.0, 0.0, 300.0, "PWM", "ALT_HOLD throttle dead band around mid stick (of 1000)";
-    WpnavSpeedUp = "WPNAV_SPEED_UP", 250.0, 10.0, 1000.0, "cm/s", "GUIDED climb rate at attitude-target thrust 1";
-    WpnavSpeedDn = "WPNAV_SPEED_DN", 150.0, 10.0, 500.0, "cm/s", "GUIDED descent rate at attitude-target thrust 0";
-    VehMass = "VEH_MASS", MASS, 0.1, 20.0, "kg", "Take-off mass";
-    VehGravity = "VEH_GRAVITY", GRAVITY, 9.7, 9.9, "m/s/s", "Local gravity";
-    VehIxx = "VEH_IXX", IXX, 1e-4, 1.0, "kg m^2", "Roll inertia";
-    VehIyy = "VEH_IYY", IYY, 1e-4, 1.0, "kg m^2", "Pitch inertia";
-    VehIzz = "VEH_IZZ", IZZ, 1e-4, 1.0, "kg m^2", "Yaw inertia";
-    VehArm = "VEH_ARM", 0.267, 0.05, 2.0, "m", "Centre-to-motor distance (X frame, motors at 45 deg)";
-    MotKt = "MOT_KT", KT, 1e-7, 1e-3, "N s^2/rad^2", "Rotor thrust factor (thrust = KT * omega^2)";
-    MotKq = "MOT_KQ", KQ, 1e-9, 1e-4, "N m s^2/rad^2", "Rotor drag-torque factor (torque = KQ * omega^2)";
-    MotTau = "MOT_TAU", TAU_M, 0.005, 1.0, "s", "Motor time constant of eq. (21)";
-    MotJRotor = "MOT_J_ROTOR", J_ROTOR, 0.0, 0.01, "kg m^2", "Rotor + bell inertia (its spin-up reaction speeds up the yaw axis)";
-    MotOmsqSlope = "MOT_OMSQ_SLOPE", 562.5, 1.0, 1e4, "(rad/s)^2/us", "a_Omega of the motor line omega^2 = a * PWM - b (eq. 16)";
-    MotOmsqOffset = "MOT_OMSQ_OFFSET", 562_500.0, 0.0, 1e7, "(rad/s)^2", "b_Omega of the motor line (eq. 16)";
-    MotPwmMin = "MOT_PWM_MIN", 1000.0, 800.0, 1500.0, "us", "PWM sent to every motor while disarmed; bottom of the PWM range";
-    MotPwmMax = "MOT_PWM_MAX", 2000.0, 1500.0, 2200.0, "us", "Top of the PWM range";
-    MotPwmIdle = "MOT_PWM_IDLE", 1071.0, 1000.0, 1500.0, "us", "Least PWM while armed: idle near 200 rad/s, above the ESC start (1050 us)";
-    MotOmegaMax = "MOT_OMEGA_MAX", 750.0, 10.0, 5000.0, "rad/s", "Largest rotor speed";
-    AtcLaw = "ATC_LAW", 0.0, 0.0, 1.0, "", "Attitude law: 0 modified PID of eq. (23), 1 classical PID (D on the error, no D2)";
-    AtcAccFltHz = "ATC_ACC_FLT_HZ", 100.0, 1.0, 1000.0, "Hz", "Low-pass cut-off of the angular-acceleration estimate fed to the D2 term";
-    AtcRllKp = "ATC_RLL_KP", ROLL.kp, 0.0, 5000.0, "N m/rad", "Roll proportional gain";
-    AtcRllKi = "ATC_RLL_KI", ROLL.ki, 0.0, 50000.0, "N m/rad/s", "Roll integral gain";
-    AtcRllKd = "ATC_RLL_KD", ROLL.kd, 0.0, 500.0, "N m s/rad", "Roll gain on the measured rate";
-    AtcRllKd2 = "ATC_RLL_KD2", ROLL.kd2, 0.0, 50.0, "N m s^2/rad", "Roll gain on the measured angular acceleration";
-    AtcRllImax = "ATC_RLL_IMAX", 0.5, 0.0, 10.0, "N m", "Roll integrator limit";
-    AtcRllTmax = "ATC_RLL_TMAX", 2.2, 0.01, 20.0, "N m", "Roll torque command limit";
-    AtcRllSpw = "ATC_RLL_SPW", 1.0, 0.0, 1.0, "", "Roll set-point weight on P (1: the paper's law)";
-    AtcRllFf = "ATC_RLL_FF", 0.85, 0.0, 1.0, "", "Roll feed-forward share of the hover authority (0: off, feedback only)";
-    AtcPitKp = "ATC_PIT_KP", PITCH.kp, 0.0, 5000.0, "N m/rad", "Pitch proportional gain";
-    AtcPitKi = "ATC_PIT_KI", PITCH.ki, 0.0, 50000.0, "N m/rad/s", "Pitch integral gain";
-    AtcPitKd = "ATC_PIT_KD", PITCH.kd, 0.0, 500.0, "N m s/rad", "Pitch gain on the measured rate";
-    AtcPitKd2 = "ATC_PIT_KD2", PITCH.kd2, 0.0, 50.0, "N m s^2/rad", "Pitch gain on the measured angular acceleration";
-    AtcPitImax = "ATC_PIT_IMAX", 0.5, 0.0, 10.0, "N m", "Pitch integrator limit";
-    AtcPitTmax = "ATC_PIT_TMAX", 2.2, 0.01, 20.0, "N m", "Pitch torque command limit";
-    AtcPitSpw = "ATC_PIT_SPW", 1.0, 0.0, 1.0, "", "Pitch set-point weight on P (1: the paper's law)";
-    AtcPitFf = "ATC_PIT_FF", 0.85, 0.0, 1.0, "", "Pitch feed-forward share of the hover authority (0: off)";
-    AtcYawKp = "ATC_YAW_KP", YAW.kp, 0.0, 5000.0, "N m/rad", "Yaw proportional gain";
-    AtcYawKi = "ATC_YAW_KI", YAW.ki, 0.0, 50000.0, "N m/rad/s", "Yaw integral gain";
-    AtcYawKd = "ATC_YAW_KD", YAW.kd, 0.0, 500.0, "N m s/rad", "Yaw gain on the measured rate";
-    AtcYawKd2 = "ATC_YAW_KD2", YAW.kd2, 0.0, 50.0, "N m s^2/rad", "Yaw gain on the measured angular acceleration";
-    AtcYawImax = "ATC_YAW_IMAX", 0.08, 0.0, 10.0, "N m", "Yaw integrator limit";
-    AtcYawTmax = "ATC_YAW_TMAX", 0.3, 0.01, 20.0, "N m", "Yaw torque command limit";
-    AtcYawSpw = "ATC_YAW_SPW", 1.0, 0.0, 1.0, "", "Yaw set-point weight on P (1: the paper's law)";
-    AtcYawFf = "ATC_YAW_FF", 0.75, 0.0, 1.0, "", "Yaw feed-forward share of the hover authority (0: off)";
-    AltKp = "ALT_KP", ALT.kp, 0.0, 5000.0, "N/m", "Altitude proportional gain";
-    AltKi = "ALT_KI", ALT.ki, 0.0, 5000.0, "N/m/s", "Altitude integral gain";
-    AltKd = "ALT_KD", ALT.kd, 0.0, 500.0, "N s/m", "Altitude gain on the measured climb rate";
-    AltKd2 = "ALT_KD2", ALT.kd2, 0.0, 50.0, "N s^2/m", "Altitude gain on the measured vertical acceleration";
-    AltImax = "ALT_IMAX", 4.0, 0.0, 50.0, "N", "Altitude integrator limit";
-    AltTmax = "ALT_TMAX", 12.0, 0.1, 100.0, "N", "Altitude thrust-correction limit";
-    AltLeash = "ALT_LEASH", 1.0, 0.1, 10.0, "m", "Largest lead of the height target over the height (climb-rate modes)";
-    PilotAccelZ = "PILOT_ACCEL_Z", 250.0, 50.0, 500.0, "cm/s/s", "Vertical acceleration used to reach a new climb rate";
-    AltEstTc = "ALT_EST_TC", 1.0, 0.05, 20.0, "s", "Time constant of the baro/accelerometer height filter";
-    EstTruth = "EST_TRUTH", 0.0, 0.0, 1.0, "", "1: control on the simulator's true state when it is given (controller-only studies)";
-    EstKpAcc = "EST_KP_ACC", 4.0, 0.0, 20.0, "1/s", "Estimator: attitude correction gain from the accelerometer";
-    EstKiBias = "EST_KI_BIAS", 0.5, 0.0, 5.0, "1/s^2", "Estimator: gyro-bias learning gain";
-    EstKpMag = "EST_KP_MAG", 4.0, 0.0, 20.0, "1/s", "Estimator: heading correction gain from the magnetometer";
-    CompassDec = "COMPASS_DEC", -0.037_02, -std::f64::consts::PI, std::f64::consts::PI, "rad", "Magnetic declination at the flying site";
-    AtcOverdrive = "ATC_OVERDRIVE", 0.6, 0.0, 3.0, "", "Roll/pitch: how far past TMAX the torque command may go to reverse the torque the motors hold, as a share of it (0: plain clip)";
+    SysidThismav = "SYSID_THISMAV", Int16, 1.0, 1.0, 255.0, "", "MAVLink system id of this vehicle";
+    FrameClass = "FRAME_CLASS", Int8, 1.0, 1.0, 1.0, "", "Frame class: 1 quad (the only one built)";
+    FrameType = "FRAME_TYPE", Int8, 1.0, 1.0, 1.0, "", "Frame type: 1 X (ArduPilot Quad-X motor order)";
+    SchedLoopRate = "SCHED_LOOP_RATE", Int16, 400.0, 50.0, 2000.0, "Hz", "Control loop rate the core is stepped at";
+    FsGcsEnable = "FS_GCS_ENABLE", Int8, 0.0, 0.0, 7.0, "", "GCS failsafe: 0 off, otherwise LAND on loss of the GCS";
+    FsGcsTimeout = "FS_GCS_TIMEOUT", Real32, 5.0, 2.0, 120.0, "s", "Silence from the GCS before its failsafe triggers";
+    GuidOptions = "GUID_OPTIONS", Int32, 0.0, 0.0, 65535.0, "", "GUIDED options bitmask; bit 3 (8): attitude-target thrust is collective thrust, not climb rate";
+    GuidTimeout = "GUID_TIMEOUT", Real32, 3.0, 0.1, 5.0, "s", "Attitude target age after which GUIDED holds level at the current thrust";
+    LandSpeed = "LAND_SPEED", Int16, 50.0, 30.0, 200.0, "cm/s", "Descent rate in LAND";
+    LandDetTime = "LAND_DET_TIME", Real32, 1.0, 0.2, 5.0, "s", "Time on the ground (no descent at minimum thrust) before LAND disarms";
+    AngleMax = "ANGLE_MAX", Int16, 3000.0, 1000.0, 8000.0, "cdeg", "Largest lean angle the pilot sticks command";
+    PilotYRate = "PILOT_Y_RATE", Real32, 90.0, 1.0, 500.0, "deg/s", "Yaw rate at full yaw stick";
+    PilotSpeedUp = "PILOT_SPEED_UP", Int16, 250.0, 50.0, 500.0, "cm/s", "ALT_HOLD climb rate at full throttle";
+    PilotSpeedDn = "PILOT_SPEED_DN", Int16, 150.0, 50.0, 500.0, "cm/s", "ALT_HOLD descent rate at zero throttle";
+    ThrDz = "THR_DZ", Int16, 100.0, 0.0, 300.0, "PWM", "ALT_HOLD throttle dead band around mid stick (of 1000)";
+    WpnavSpeedUp = "WPNAV_SPEED_UP", Real32, 250.0, 10.0, 1000.0, "cm/s", "GUIDED climb rate at attitude-target thrust 1";
+    WpnavSpeedDn = "WPNAV_SPEED_DN", Real32, 150.0, 10.0, 500.0, "cm/s", "GUIDED descent rate at attitude-target thrust 0";
+    VehMass = "VEH_MASS", Real32, MASS, 0.1, 20.0, "kg", "Take-off mass";
+    VehGravity = "VEH_GRAVITY", Real32, GRAVITY, 9.7, 9.9, "m/s/s", "Local gravity";
+    VehIxx = "VEH_IXX", Real32, IXX, 1e-4, 1.0, "kg m^2", "Roll inertia";
+    VehIyy = "VEH_IYY", Real32, IYY, 1e-4, 1.0, "kg m^2", "Pitch inertia";
+    VehIzz = "VEH_IZZ", Real32, IZZ, 1e-4, 1.0, "kg m^2", "Yaw inertia";
+    VehArm = "VEH_ARM", Real32, 0.267, 0.05, 2.0, "m", "Centre-to-motor distance (X frame, motors at 45 deg)";
+    MotKt = "MOT_KT", Real32, KT, 1e-7, 1e-3, "N s^2/rad^2", "Rotor thrust factor (thrust = KT * omega^2)";
+    MotKq = "MOT_KQ", Real32, KQ, 1e-9, 1e-4, "N m s^2/rad^2", "Rotor drag-torque factor (torque = KQ * omega^2)";
+    MotTau = "MOT_TAU", Real32, TAU_M, 0.005, 1.0, "s", "Motor time constant of eq. (21)";
+    MotJRotor = "MOT_J_ROTOR", Real32, J_ROTOR, 0.0, 0.01, "kg m^2", "Rotor + bell inertia (its spin-up reaction speeds up the yaw axis)";
+    MotOmsqSlope = "MOT_OMSQ_SLOPE", Real32, 562.5, 1.0, 1e4, "(rad/s)^2/us", "a_Omega of the motor line omega^2 = a * PWM - b (eq. 16)";
+    MotOmsqOffset = "MOT_OMSQ_OFFSET", Real32, 562_500.0, 0.0, 1e7, "(rad/s)^2", "b_Omega of the motor line (eq. 16)";
+    MotPwmMin = "MOT_PWM_MIN", Int16, 1000.0, 800.0, 1500.0, "us", "PWM sent to every motor while disarmed; bottom of the PWM range";
+    MotPwmMax = "MOT_PWM_MAX", Int16, 2000.0, 1500.0, 2200.0, "us", "Top of the PWM range";
+    MotPwmIdle = "MOT_PWM_IDLE", Real32, 1071.0, 1000.0, 1500.0, "us", "Least PWM while armed: idle near 200 rad/s, above the ESC start (1050 us)";
+    MotOmegaMax = "MOT_OMEGA_MAX", Real32, 750.0, 10.0, 5000.0, "rad/s", "Largest rotor speed";
+    AtcLaw = "ATC_LAW", Int8, 0.0, 0.0, 1.0, "", "Attitude law: 0 modified PID of eq. (23), 1 classical PID (D on the error, no D2)";
+    AtcAccFltHz = "ATC_ACC_FLT_HZ", Real32, 100.0, 1.0, 1000.0, "Hz", "Low-pass cut-off of the angular-acceleration estimate fed to the D2 term";
+    AtcRllKp = "ATC_RLL_KP", Real32, ROLL.kp, 0.0, 5000.0, "N m/rad", "Roll proportional gain";
+    AtcRllKi = "ATC_RLL_KI", Real32, ROLL.ki, 0.0, 50000.0, "N m/rad/s", "Roll integral gain";
+    AtcRllKd = "ATC_RLL_KD", Real32, ROLL.kd, 0.0, 500.0, "N m s/rad", "Roll gain on the measured rate";
+    AtcRllKd2 = "ATC_RLL_KD2", Real32, ROLL.kd2, 0.0, 50.0, "N m s^2/rad", "Roll gain on the measured angular acceleration";
+    AtcRllImax = "ATC_RLL_IMAX", Real32, 0.5, 0.0, 10.0, "N m", "Roll integrator limit";
+    AtcRllTmax = "ATC_RLL_TMAX", Real32, 2.2, 0.01, 20.0, "N m", "Roll torque command limit";
+    AtcRllSpw = "ATC_RLL_SPW", Real32, 1.0, 0.0, 1.0, "", "Roll set-point weight on P (1: the paper's law)";
+    AtcRllFf = "ATC_RLL_FF", Real32, 0.85, 0.0, 1.0, "", "Roll feed-forward share of the hover authority (0: off, feedback only)";
+    AtcPitKp = "ATC_PIT_KP", Real32, PITCH.kp, 0.0, 5000.0, "N m/rad", "Pitch proportional gain";
+    AtcPitKi = "ATC_PIT_KI", Real32, PITCH.ki, 0.0, 50000.0, "N m/rad/s", "Pitch integral gain";
+    AtcPitKd = "ATC_PIT_KD", Real32, PITCH.kd, 0.0, 500.0, "N m s/rad", "Pitch gain on the measured rate";
+    AtcPitKd2 = "ATC_PIT_KD2", Real32, PITCH.kd2, 0.0, 50.0, "N m s^2/rad", "Pitch gain on the measured angular acceleration";
+    AtcPitImax = "ATC_PIT_IMAX", Real32, 0.5, 0.0, 10.0, "N m", "Pitch integrator limit";
+    AtcPitTmax = "ATC_PIT_TMAX", Real32, 2.2, 0.01, 20.0, "N m", "Pitch torque command limit";
+    AtcPitSpw = "ATC_PIT_SPW", Real32, 1.0, 0.0, 1.0, "", "Pitch set-point weight on P (1: the paper's law)";
+    AtcPitFf = "ATC_PIT_FF", Real32, 0.85, 0.0, 1.0, "", "Pitch feed-forward share of the hover authority (0: off)";
+    AtcYawKp = "ATC_YAW_KP", Real32, YAW.kp, 0.0, 5000.0, "N m/rad", "Yaw proportional gain";
+    AtcYawKi = "ATC_YAW_KI", Real32, YAW.ki, 0.0, 50000.0, "N m/rad/s", "Yaw integral gain";
+    AtcYawKd = "ATC_YAW_KD", Real32, YAW.kd, 0.0, 500.0, "N m s/rad", "Yaw gain on the measured rate";
+    AtcYawKd2 = "ATC_YAW_KD2", Real32, YAW.kd2, 0.0, 50.0, "N m s^2/rad", "Yaw gain on the measured angular acceleration";
+    AtcYawImax = "ATC_YAW_IMAX", Real32, 0.08, 0.0, 10.0, "N m", "Yaw integrator limit";
+    AtcYawTmax = "ATC_YAW_TMAX", Real32, 0.3, 0.01, 20.0, "N m", "Yaw torque command limit";
+    AtcYawSpw = "ATC_YAW_SPW", Real32, 1.0, 0.0, 1.0, "", "Yaw set-point weight on P (1: the paper's law)";
+    AtcYawFf = "ATC_YAW_FF", Real32, 0.75, 0.0, 1.0, "", "Yaw feed-forward share of the hover authority (0: off)";
+    AltKp = "ALT_KP", Real32, ALT.kp, 0.0, 5000.0, "N/m", "Altitude proportional gain";
+    AltKi = "ALT_KI", Real32, ALT.ki, 0.0, 5000.0, "N/m/s", "Altitude integral gain";
+    AltKd = "ALT_KD", Real32, ALT.kd, 0.0, 500.0, "N s/m", "Altitude gain on the measured climb rate";
+    AltKd2 = "ALT_KD2", Real32, ALT.kd2, 0.0, 50.0, "N s^2/m", "Altitude gain on the measured vertical acceleration";
+    AltImax = "ALT_IMAX", Real32, 4.0, 0.0, 50.0, "N", "Altitude integrator limit";
+    AltTmax = "ALT_TMAX", Real32, 12.0, 0.1, 100.0, "N", "Altitude thrust-correction limit";
+    AltLeash = "ALT_LEASH", Real32, 1.0, 0.1, 10.0, "m", "Largest lead of the height target over the height (climb-rate modes)";
+    PilotAccelZ = "PILOT_ACCEL_Z", Int16, 250.0, 50.0, 500.0, "cm/s/s", "Vertical acceleration used to reach a new climb rate";
+    AltEstTc = "ALT_EST_TC", Real32, 1.0, 0.05, 20.0, "s", "Time constant of the baro/accelerometer height filter";
+    EstTruth = "EST_TRUTH", Int8, 0.0, 0.0, 1.0, "", "1: control on the simulator's true state when it is given (controller-only studies)";
+    EstKpAcc = "EST_KP_ACC", Real32, 4.0, 0.0, 20.0, "1/s", "Estimator: attitude correction gain from the accelerometer";
+    EstKiBias = "EST_KI_BIAS", Real32, 0.5, 0.0, 5.0, "1/s^2", "Estimator: gyro-bias learning gain";
+    EstKpMag = "EST_KP_MAG", Real32, 4.0, 0.0, 20.0, "1/s", "Estimator: heading correction gain from the magnetometer";
+    CompassDec = "COMPASS_DEC", Real32, -0.037_02, -std::f64::consts::PI, std::f64::consts::PI, "rad", "Magnetic declination at the flying site";
+    AtcOverdrive = "ATC_OVERDRIVE", Real32, 0.6, 0.0, 3.0, "", "Roll/pitch: how far past TMAX the torque command may go to reverse the torque the motors hold, as a share of it (0: plain clip)";
 }
 
 /// Why a parameter write was refused.
@@ -160,6 +183,16 @@ pub enum ParamError {
         max: f64,
         /// Unit.
         unit: &'static str,
+    },
+    /// A fraction for an integer parameter (ArduPilot would truncate it silently).
+    #[error("{name}: {value} is not a whole number ({kind:?} parameter)")]
+    NotInteger {
+        /// The parameter.
+        name: &'static str,
+        /// The refused value.
+        value: f64,
+        /// Its type.
+        kind: ParamType,
     },
 }
 
@@ -228,6 +261,13 @@ impl Params {
                 unit: def.unit,
             });
         }
+        if def.kind.is_integer() && value.fract() != 0.0 {
+            return Err(ParamError::NotInteger {
+                name: def.name,
+                value,
+                kind: def.kind,
+            });
+        }
         self.values[index] = value;
         Ok(())
     }
@@ -250,6 +290,14 @@ mod tests {
                 "{} default out of range",
                 d.name
             );
+            assert!(
+                !d.kind.is_integer()
+                    || (d.default.fract() == 0.0 && d.min.fract() == 0.0 && d.max.fract() == 0.0),
+                "{} is an integer with a fractional default or bound",
+                d.name
+            );
+            // Every bound is finite, so `set`'s range check also refuses ±inf and 1e30.
+            assert!(d.min.is_finite() && d.max.is_finite() && d.min <= d.max, "{}", d.name);
             assert!(
                 TABLE[..i].iter().all(|o| o.name != d.name),
                 "{} twice",
@@ -285,5 +333,22 @@ mod tests {
         assert!(err.contains("LAND_SPEED") && err.contains("cm/s"), "{err}");
         p.set("LAND_SPEED", 80.0).unwrap();
         assert_eq!(p.get(Id::LandSpeed), 80.0);
+    }
+
+    #[test]
+    fn integer_parameters_refuse_fractions() {
+        // Seen: `SYSID_THISMAV 9.5` accepted (and the sysid then truncated to 9).
+        let mut p = Params::default();
+        let err = p.set("SYSID_THISMAV", 9.5).unwrap_err();
+        assert!(matches!(err, ParamError::NotInteger { .. }), "{err}");
+        assert_eq!(p.get(Id::SysidThismav), 1.0);
+        p.set("SYSID_THISMAV", 9.0).unwrap();
+        p.set("LAND_DET_TIME", 0.5).unwrap();
+        assert!(p.set("ANGLE_MAX", 3000.5).is_err());
+        for v in [f64::INFINITY, f64::NEG_INFINITY, 1e30, -1e30] {
+            for d in TABLE {
+                assert!(p.set(d.name, v).is_err(), "{} took {v}", d.name);
+            }
+        }
     }
 }

@@ -1,11 +1,12 @@
 //! One MAVLink link as the services see it: its framer, sequence number, the replies waiting to
 //! go out, the telemetry schedule, a parameter download in progress, and — on a serial link —
-//! the byte budget that keeps it under 80 % of the line rate.
+//! the byte budget that keeps it under 80 % of the line rate; and the peer table of a udpin link.
 
 use super::frame::{Framer, FramingCounters, Payload};
 use super::telemetry::Schedule;
 use crate::Micros;
 use std::collections::{BTreeMap, VecDeque};
+use std::time::{Duration, Instant};
 
 /// Replies queued at most per link; older ones are dropped (and counted) beyond this.
 const QUEUE_CAP: usize = 512;
@@ -155,5 +156,89 @@ fn sum(a: FramingCounters, b: FramingCounters) -> FramingCounters {
         bad_crc: a.bad_crc + b.bad_crc,
         unknown_id: a.unknown_id + b.unknown_id,
         bad_flags: a.bad_flags + b.bad_flags,
+    }
+}
+
+/// Peers a udpin link answers at most.
+pub const UDP_PEERS_MAX: usize = 16;
+/// A udpin peer not heard from for this long is forgotten.
+pub const UDP_PEER_TIMEOUT: Duration = Duration::from_secs(30);
+
+/// Whether a datagram holds at least one MAVLink frame with a good CRC: only such a sender is
+/// a peer worth answering (one-byte junk from many ports must not crowd out a GCS).
+pub fn holds_frame(datagram: &[u8]) -> bool {
+    let mut f = Framer::default();
+    f.push(datagram);
+    f.next_frame().is_some()
+}
+
+/// The peers a udpin link sends to: bounded, expiring, and only for senders that speak
+/// MAVLink; when full, the peer heard from longest ago makes room. Plain data stepped with the
+/// time of each datagram (the shell passes `Instant::now()`), so it is testable without sockets.
+#[derive(Debug, Clone)]
+pub struct PeerTable<A> {
+    peers: Vec<(A, Instant)>,
+    cap: usize,
+    timeout: Duration,
+    /// Peers dropped to make room for a new one.
+    pub evicted: u64,
+    /// Datagrams from unknown senders that held no good frame (not added).
+    pub ignored: u64,
+}
+
+impl<A: PartialEq + Copy> PeerTable<A> {
+    /// An empty table of at most `cap` peers, each kept `timeout` after it was last heard.
+    pub fn new(cap: usize, timeout: Duration) -> Self {
+        PeerTable {
+            peers: Vec::with_capacity(cap),
+            cap: cap.max(1),
+            timeout,
+            evicted: 0,
+            ignored: 0,
+        }
+    }
+
+    /// A datagram from `from` at `now`; `speaks_mavlink`: it held a frame with a good CRC.
+    /// Only such datagrams add or refresh a peer.
+    pub fn heard(&mut self, from: A, now: Instant, speaks_mavlink: bool) {
+        if !speaks_mavlink {
+            self.ignored += 1;
+            return;
+        }
+        if let Some(p) = self.peers.iter_mut().find(|(a, _)| *a == from) {
+            p.1 = now;
+            return;
+        }
+        self.expire(now);
+        if self.peers.len() >= self.cap
+            && let Some(oldest) = (0..self.peers.len()).min_by_key(|&i| self.peers[i].1)
+        {
+            self.peers.swap_remove(oldest);
+            self.evicted += 1;
+        }
+        self.peers.push((from, now));
+    }
+
+    /// Forget peers not heard from within the timeout.
+    pub fn expire(&mut self, now: Instant) {
+        let timeout = self.timeout;
+        self.peers
+            .retain(|(_, seen)| now.saturating_duration_since(*seen) < timeout);
+    }
+
+    /// The peers to send to at `now` (expired ones dropped first).
+    pub fn current(&mut self, now: Instant) -> impl Iterator<Item = &A> {
+        self.expire(now);
+        self.peers.iter().map(|(a, _)| a)
+    }
+
+    /// Number of peers held.
+    pub fn len(&self) -> usize {
+        self.peers.len()
+    }
+
+    /// No peer held.
+    pub fn is_empty(&self) -> bool {
+        self.peers.is_empty()
     }
 }

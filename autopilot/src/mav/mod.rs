@@ -510,6 +510,11 @@ impl Services {
                 self.on_command_frame(now, link, &f);
                 return;
             }
+            // PARAM_SET read raw: a param_type the dialect lacks (255) still gets its answer.
+            <PARAM_SET_DATA as mavlink::MessageData>::ID => {
+                self.param_set_frame(link, &f);
+                return;
+            }
             _ => {}
         }
         let msg = match MavMessage::parse(f.version, f.msgid, &f.payload) {
