@@ -297,7 +297,11 @@ mod tests {
                 d.name
             );
             // Every bound is finite, so `set`'s range check also refuses ±inf and 1e30.
-            assert!(d.min.is_finite() && d.max.is_finite() && d.min <= d.max, "{}", d.name);
+            assert!(
+                d.min.is_finite() && d.max.is_finite() && d.min <= d.max,
+                "{}",
+                d.name
+            );
             assert!(
                 TABLE[..i].iter().all(|o| o.name != d.name),
                 "{} twice",

@@ -35,7 +35,11 @@ fn trailing_junk_is_refused_with_its_line() {
     let errors = apply_file(&mut p, "THR_DZ 50\nLAND_SPEED 80 90 junk\n");
     assert_eq!(lines_of(&errors), vec![2], "{errors:?}");
     assert!(errors[0].skipped);
-    assert_eq!(p.get_by_name("LAND_SPEED"), Some(50.0), "the default is kept");
+    assert_eq!(
+        p.get_by_name("LAND_SPEED"),
+        Some(50.0),
+        "the default is kept"
+    );
     // A comment after the value is not junk.
     assert!(apply_file(&mut p, "LAND_SPEED 80 # slower\r\n").is_empty());
     assert_eq!(p.get_by_name("LAND_SPEED"), Some(80.0));
@@ -367,9 +371,28 @@ fn a_full_peer_table_makes_room_for_a_new_gcs_and_forgets_the_silent() {
     peers.heard(1000, s(200), true);
     let now: Vec<u16> = peers.current(s(200)).copied().collect();
     assert_eq!(now.len(), link::UDP_PEERS_MAX);
-    assert!(now.contains(&1000) && now.contains(&0) && !now.contains(&1), "{now:?}");
+    assert!(
+        now.contains(&1000) && now.contains(&0) && !now.contains(&1),
+        "{now:?}"
+    );
     assert_eq!(peers.evicted, 1);
     // 30 s after it was last heard a peer is forgotten.
-    assert_eq!(peers.current(s(30_150)).copied().collect::<Vec<_>>(), vec![1000u16]);
+    assert_eq!(
+        peers.current(s(30_150)).copied().collect::<Vec<_>>(),
+        vec![1000u16]
+    );
     assert_eq!(peers.current(s(30_250)).count(), 0);
+}
+
+#[test]
+fn the_same_value_again_is_answered_without_a_rewrite() {
+    // A flood of one value (or a GCS retrying) costs no file write and no reconfiguration.
+    let mut s = services();
+    s.handle(Micros(1000), 0, &param_set_raw(1, "LAND_SPEED", 90.0, 9));
+    assert!(s.take_events().contains(&Event::ParamsChanged));
+    let _ = param_values(&mut s, 1500);
+    s.handle(Micros(2000), 0, &param_set_raw(1, "LAND_SPEED", 90.0, 9));
+    assert!(s.take_events().is_empty());
+    let v = param_values(&mut s, 3000);
+    assert!(v.iter().any(|v| v.param_value == 90.0), "{v:?}");
 }

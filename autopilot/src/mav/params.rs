@@ -118,7 +118,11 @@ pub fn apply_file(params: &mut Params, text: impl AsRef<[u8]>) -> Vec<FileError>
             }
         };
         let Ok(v) = value.parse::<f64>() else {
-            errors.push(skip(format!("{}: {} is not a number", quote(name), quote(value))));
+            errors.push(skip(format!(
+                "{}: {} is not a number",
+                quote(name),
+                quote(value)
+            )));
             continue;
         };
         match params.set(name, v) {
@@ -189,9 +193,14 @@ impl Services {
             );
             return;
         };
-        match self.vehicle.set_param(&name, from_wire(m.param_value)) {
-            Ok(()) => self.events.push(Event::ParamsChanged),
-            Err(e) => self.say(MavSeverity::MAV_SEVERITY_WARNING, &format!("Param {e}")),
+        let new = from_wire(m.param_value);
+        match self.vehicle.params().by_index(index).map(|(_, v)| v) {
+            // The same value again (a GCS retrying, or a flood): answered, nothing to rewrite.
+            Some(v) if v == new => {}
+            _ => match self.vehicle.set_param(&name, new) {
+                Ok(()) => self.events.push(Event::ParamsChanged),
+                Err(e) => self.say(MavSeverity::MAV_SEVERITY_WARNING, &format!("Param {e}")),
+            },
         }
         // New value on success, the old one echoed on refusal: either way every GCS sees the
         // value the vehicle holds.
