@@ -202,3 +202,36 @@ def test_signing_key_file_is_0600(bin_path, tmp_path):
         assert mode == 0o600, f"key file mode {mode:o} after a start"
     finally:
         v.close()
+
+
+def test_tcpin_serves_16_clients_and_refuses_more(bin_path, tmp_path):
+    # Bounded: each client holds a task, a queue and a framer; a connection flood must not grow it.
+    port = free_udp_port()
+    v = Vehicle(bin_path, tmp_path, extra_args=["--link", f"tcpin:127.0.0.1:{port}"])
+    clients = []
+    try:
+        v.gcs().close()
+        for _ in range(16):
+            clients.append(socket.create_connection(("127.0.0.1", port), timeout=5))
+        time.sleep(0.3)
+        extra = socket.create_connection(("127.0.0.1", port), timeout=5)
+        extra.settimeout(3)
+        try:
+            data = extra.recv(4096)
+        except ConnectionResetError:
+            data = b""
+        assert data == b"", "a 17th client was served"
+        for c in clients:
+            c.settimeout(3)
+            assert c.recv(4096)[:1] == b"\xfd", "the 16 clients get the vehicle's frames"
+        # One leaves: a new client is served again.
+        clients.pop().close()
+        time.sleep(1.5)
+        again = socket.create_connection(("127.0.0.1", port), timeout=5)
+        again.settimeout(3)
+        clients.append(again)
+        assert again.recv(4096)[:1] == b"\xfd"
+    finally:
+        for c in clients:
+            c.close()
+        v.close()
