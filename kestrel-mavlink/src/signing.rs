@@ -9,6 +9,7 @@ use std::collections::HashMap;
 use std::path::Path;
 
 use mavlink::MessageData;
+#[allow(deprecated)]
 use mavlink::dialects::ardupilotmega::{HEARTBEAT_DATA, RADIO_DATA, RADIO_STATUS_DATA};
 use sha2::{Digest, Sha256};
 
@@ -26,6 +27,7 @@ pub const MAX_STREAMS: usize = 1024;
 /// RADIO_STATUS and cannot sign it.
 pub const RADIO_STATUS: u32 = RADIO_STATUS_DATA::ID;
 /// ArduPilot's older radio report, injected unsigned by the same radios.
+#[allow(deprecated)]
 pub const RADIO: u32 = RADIO_DATA::ID;
 /// HEARTBEAT: accepted unsigned only so that a link shows who is on it; it must never count as
 /// a GCS (the failsafe) — callers tell by [`Verdict::Unauthenticated`].
@@ -287,7 +289,11 @@ impl Policy {
             return Verdict::Replay;
         }
         if self.streams.len() >= MAX_STREAMS && !self.streams.contains_key(&stream) {
-            let stalest = self.streams.iter().min_by_key(|(_, ts)| **ts).map(|(k, _)| *k);
+            let stalest = self
+                .streams
+                .iter()
+                .min_by_key(|(_, ts)| **ts)
+                .map(|(k, _)| *k);
             if let Some(k) = stalest {
                 self.streams.remove(&k);
             }
@@ -311,7 +317,21 @@ mod tests {
     /// A minimal signed v2 frame (the CRC is not the policy's business).
     fn frame(key: &Key, msgid: u32, sysid: u8, link_id: u8, ts: u64) -> Vec<u8> {
         let id = msgid.to_le_bytes();
-        let mut f = vec![0xFD, 1, IFLAG_SIGNED, 0, 0, sysid, 1, id[0], id[1], id[2], 42, 0, 0];
+        let mut f = vec![
+            0xFD,
+            1,
+            IFLAG_SIGNED,
+            0,
+            0,
+            sysid,
+            1,
+            id[0],
+            id[1],
+            id[2],
+            42,
+            0,
+            0,
+        ];
         f.push(link_id);
         f.extend_from_slice(&ts.to_le_bytes()[..6]);
         let sig = key.sign(&[&f]);
@@ -338,7 +358,10 @@ mod tests {
         }
         let p = Policy::new(key, &VEHICLE_UNSIGNED);
         let text = format!("{p:?}");
-        assert!(!text.contains("171") && !text.to_lowercase().contains("0xab"), "{text}");
+        assert!(
+            !text.contains("171") && !text.to_lowercase().contains("0xab"),
+            "{text}"
+        );
     }
 
     #[test]
@@ -371,7 +394,13 @@ mod tests {
         );
         let c = p.counters;
         assert_eq!(
-            (c.signed, c.unauthenticated, c.unsigned, c.bad_signature, c.replay),
+            (
+                c.signed,
+                c.unauthenticated,
+                c.unsigned,
+                c.bad_signature,
+                c.replay
+            ),
             (2, 1, 1, 2, 2)
         );
     }
@@ -383,7 +412,10 @@ mod tests {
         let now = 10_000_000;
         for i in 0..(MAX_STREAMS as u64 + 50) {
             let f = frame(&key, 11, (i % 256) as u8, (i / 256) as u8, now + i);
-            assert_eq!(p.check(&view(&f, 11, (i % 256) as u8), now), Verdict::Signed);
+            assert_eq!(
+                p.check(&view(&f, 11, (i % 256) as u8), now),
+                Verdict::Signed
+            );
         }
         assert_eq!(p.streams.len(), MAX_STREAMS);
     }

@@ -20,8 +20,8 @@ use crate::{AttitudeTarget, Micros, MotorOutputs, SensorInputs, Vehicle};
 use failsafe::{Change, Failsafe};
 use frame::{Frame, Payload, Sender, Signer};
 use link::{Carrier, Link, LinkConfig, LinkCounters};
-use mavlink::Message;
 use mavlink::dialects::ardupilotmega::*;
+use mavlink::{Message, MessageData};
 use nalgebra::{UnitQuaternion, Vector3};
 use signing::{Signing, SigningCounters, SigningKey};
 use telemetry::{Power, Snapshot, TargetEcho};
@@ -493,18 +493,28 @@ impl Services {
         if self.log_received {
             self.received.push(f.bytes.clone());
         }
-        if self.signing.check(&f) != signing::Verdict::Accept {
-            return;
-        }
+        // With a key set, only a frame signed with it may act (mavlink.io message_signing);
+        // the allow-list (RADIO_STATUS, HEARTBEAT) passes unsigned for display only.
+        let authentic = match self.signing.check(&f) {
+            None => true,
+            Some(v) if v.authenticated() => true,
+            Some(v) if v.accepted() => false,
+            Some(v) => {
+                self.refused(now, &f, v);
+                return;
+            }
+        };
         match f.msgid {
             // HEARTBEAT read raw: its enums are strict in rust-mavlink and a GCS may send
-            // values the dialect lacks.
-            0 => {
-                if f.payload_padded(9)[4] == MAV_TYPE_GCS {
+            // values the dialect lacks. Only an authenticated one is a GCS for the failsafe:
+            // anyone can send an unsigned one.
+            HEARTBEAT_DATA::ID => {
+                if authentic && f.payload_padded(9)[4] == MAV_TYPE_GCS {
                     self.failsafe.gcs_heartbeat(now);
                 }
                 return;
             }
+            _ if !authentic => return,
             // Commands read raw, so ids the dialect lacks still get their ACK.
             75 | 76 => {
                 self.on_command_frame(now, link, &f);
@@ -568,7 +578,7 @@ impl Services {
                     self.set_mode(mode);
                 }
             }
-            MavMessage::SETUP_SIGNING(m) => self.setup_signing(link, &m),
+            MavMessage::SETUP_SIGNING(m) => self.setup_signing(now, link, authentic, &m),
             _ => {}
         }
     }
@@ -586,12 +596,45 @@ impl Services {
         self.vehicle.set_mode(mode);
     }
 
-    fn setup_signing(&mut self, link: usize, m: &SETUP_SIGNING_DATA) {
-        if !self.links[link].config.trusted {
-            self.say(
-                MavSeverity::MAV_SEVERITY_WARNING,
-                "SETUP_SIGNING refused: link is not trusted",
-            );
+    /// A frame the signing policy refused: counted there; announced at most once per
+    /// [`signing::SAY_REFUSAL_EVERY_US`] so a flood does not become a flood of texts.
+    fn refused(&mut self, now: Micros, f: &Frame, verdict: signing::Verdict) {
+        if !self.signing.say_refusal(now.0) {
+            return;
+        }
+        let name =
+            MavMessage::default_message_from_id(f.msgid).map_or("frame", |m| m.message_name());
+        let why = match verdict {
+            signing::Verdict::Unsigned => "unsigned",
+            signing::Verdict::BadSignature => "bad signature",
+            _ => "replayed",
+        };
+        self.say(
+            MavSeverity::MAV_SEVERITY_WARNING,
+            &format!("Signing: {why} {name} refused"),
+        );
+    }
+
+    /// SETUP_SIGNING: with a key set, only signed with it (a `?trusted` link does not let an
+    /// unsigned one replace or clear the key; a lost key is recovered by deleting the key file
+    /// on the vehicle); with no key, only on a link the operator marked trusted.
+    fn setup_signing(&mut self, now: Micros, link: usize, authentic: bool, m: &SETUP_SIGNING_DATA) {
+        let allowed = if self.signing.enabled() {
+            authentic
+        } else {
+            self.links[link].config.trusted
+        };
+        if !allowed {
+            if self.signing.say_refusal(now.0) {
+                self.say(
+                    MavSeverity::MAV_SEVERITY_WARNING,
+                    if self.signing.enabled() {
+                        "SETUP_SIGNING refused: not signed with the key"
+                    } else {
+                        "SETUP_SIGNING refused: link is not trusted"
+                    },
+                );
+            }
             return;
         }
         let stored = self.signing.setup(m.secret_key, m.initial_timestamp);

@@ -1,21 +1,24 @@
-//! MAVLink 2 signing policy (mavlink-notes §3): which frames pass, replay protection, and the
+//! MAVLink 2 signing on the vehicle (mavlink-notes §3): the shared policy of
+//! [`kestrel_mavlink::signing`] (which frames pass, replay protection, counters) around the
 //! timestamp we sign with. The key and timestamp are persisted by the shell from
 //! [`super::Event::SigningChanged`].
+//!
+//! With a key set, only a frame signed with it may act; RADIO_STATUS and HEARTBEAT pass
+//! unsigned for display, and an unsigned HEARTBEAT never counts as a GCS. A lost key is
+//! recovered on the vehicle: delete its key file (the parameter file + `.signing`) and restart.
 
 use super::frame::Frame;
-use std::collections::HashMap;
+pub use kestrel_mavlink::signing::Verdict;
+use kestrel_mavlink::signing::{FrameView, Key, Policy, VEHICLE_UNSIGNED};
 
-/// HEARTBEAT and RADIO_STATUS pass unsigned, like MAVProxy's whitelist.
-const ALWAYS_UNSIGNED_OK: [u32; 2] = [0, 109];
-/// The messages that change the vehicle and are refused unsigned once a key is set.
-const NEED_SIGNATURE: [u32; 4] = [76, 75, 23, 82];
-/// A new signed stream may start at most a minute behind our clock (10 µs units).
-const NEW_STREAM_WINDOW: u64 = 60 * 100_000;
 /// Persist the signing timestamp at least this often (µs of vehicle time).
 pub const PERSIST_EVERY_US: u64 = 30_000_000;
+/// A refusal is announced by STATUSTEXT at most this often (µs of vehicle time), so that a
+/// flood of unsigned frames does not become a flood of texts on the shared link.
+pub const SAY_REFUSAL_EVERY_US: u64 = 5_000_000;
 
-/// A key and the timestamp to resume signing from.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+/// A key and the timestamp to resume signing from. Its `Debug` never shows the key.
+#[derive(Clone, Copy, PartialEq, Eq)]
 pub struct SigningKey {
     /// The shared secret.
     pub key: [u8; 32],
@@ -23,17 +26,13 @@ pub struct SigningKey {
     pub timestamp: u64,
 }
 
-/// What the policy says about one incoming frame.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Verdict {
-    /// Process it.
-    Accept,
-    /// Drop it: unsigned, and one of the messages that need a signature.
-    Unsigned,
-    /// Drop it: the signature does not match the key.
-    BadSignature,
-    /// Drop it: the timestamp is not newer than the stream's last one, or too old.
-    Replay,
+impl std::fmt::Debug for SigningKey {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("SigningKey")
+            .field("key", &Key(self.key))
+            .field("timestamp", &self.timestamp)
+            .finish()
+    }
 }
 
 /// Counters of refused frames.
@@ -45,18 +44,23 @@ pub struct SigningCounters {
     pub bad_signature: u64,
     /// Replayed or stale frames.
     pub replay: u64,
+    /// Unsigned frames let in from the allow-list (for display only).
+    pub unauthenticated: u64,
 }
 
 /// The vehicle's signing state.
 #[derive(Debug, Clone, Default)]
 pub struct Signing {
-    key: Option<[u8; 32]>,
+    policy: Option<Policy>,
     /// Our clock, 10 µs units since 2015: max(boot base + vehicle time, last used + 1).
     timestamp: u64,
     base: u64,
-    streams: HashMap<(u8, u8, u8), u64>,
-    /// What was refused.
+    /// Frames judged since boot (kept across key changes).
     pub counters: SigningCounters,
+    /// The counters before the current key.
+    before: SigningCounters,
+    /// When a refusal was last announced (µs of vehicle time).
+    said_at: Option<u64>,
 }
 
 impl Signing {
@@ -65,7 +69,10 @@ impl Signing {
     pub fn new(stored: Option<SigningKey>, wall_base: u64) -> Signing {
         let base = wall_base.max(stored.map_or(0, |s| s.timestamp));
         Signing {
-            key: stored.map(|s| s.key),
+            policy: stored
+                .map(|s| Key(s.key))
+                .filter(|k| !k.is_zero())
+                .map(|k| Policy::new(k, &VEHICLE_UNSIGNED)),
             timestamp: base,
             base,
             ..Signing::default()
@@ -74,35 +81,36 @@ impl Signing {
 
     /// Whether a key is set.
     pub fn enabled(&self) -> bool {
-        self.key.is_some()
+        self.policy.is_some()
     }
 
     /// The key, if any.
     pub fn key(&self) -> Option<&[u8; 32]> {
-        self.key.as_ref()
+        self.policy.as_ref().map(|p| &p.key().0)
     }
 
-    /// Install a key (an all-zero key with timestamp 0 switches signing off); returns the
-    /// state to persist.
+    /// Install a key (the all-zero key switches signing off); returns the state to persist.
+    /// Whether the sender may do so is the caller's judgement.
     pub fn setup(&mut self, key: [u8; 32], initial_timestamp: u64) -> Option<SigningKey> {
-        if key == [0; 32] && initial_timestamp == 0 {
-            self.key = None;
-            self.streams.clear();
+        self.before = self.counters;
+        let key = Key(key);
+        if key.is_zero() {
+            self.policy = None;
             return None;
         }
-        self.key = Some(key);
         self.timestamp = self.timestamp.max(initial_timestamp);
         self.base = self.base.max(initial_timestamp);
-        self.streams.clear();
+        let k = key.0;
+        self.policy = Some(Policy::new(key, &VEHICLE_UNSIGNED));
         Some(SigningKey {
-            key,
+            key: k,
             timestamp: self.timestamp,
         })
     }
 
     /// The state to persist now, if a key is set.
     pub fn persistent(&self) -> Option<SigningKey> {
-        self.key.map(|key| SigningKey {
+        self.key().map(|&key| SigningKey {
             key,
             timestamp: self.timestamp,
         })
@@ -114,39 +122,74 @@ impl Signing {
         self.timestamp
     }
 
-    /// Judge an incoming frame (and count refusals).
-    pub fn check(&mut self, f: &Frame) -> Verdict {
-        let Some(key) = self.key else {
-            return Verdict::Accept;
+    /// Judge an incoming frame (and count it); None when no key is set (everything may act).
+    pub fn check(&mut self, f: &Frame) -> Option<Verdict> {
+        let policy = self.policy.as_mut()?;
+        let view = FrameView {
+            msgid: f.msgid,
+            sysid: f.sysid,
+            compid: f.compid,
+            signed: f.signature.is_some(),
+            bytes: &f.bytes,
         };
-        let verdict = match f.signature {
-            None if ALWAYS_UNSIGNED_OK.contains(&f.msgid) || !NEED_SIGNATURE.contains(&f.msgid) => {
-                Verdict::Accept
-            }
-            None => Verdict::Unsigned,
-            Some(_) if !f.signature_valid(&key) => Verdict::BadSignature,
-            Some(s) => {
-                let stream = (s.link_id, f.sysid, f.compid);
-                let fresh = match self.streams.get(&stream) {
-                    Some(&last) => s.timestamp > last,
-                    None => s.timestamp + NEW_STREAM_WINDOW >= self.timestamp,
-                };
-                if fresh {
-                    self.streams.insert(stream, s.timestamp);
-                    // Our clock follows accepted frames (mavlink.io signing rules).
-                    self.timestamp = self.timestamp.max(s.timestamp);
-                    Verdict::Accept
-                } else {
-                    Verdict::Replay
-                }
-            }
+        let verdict = policy.check(&view, self.timestamp);
+        let (b, c) = (self.before, policy.counters);
+        self.counters = SigningCounters {
+            unsigned: b.unsigned + c.unsigned,
+            bad_signature: b.bad_signature + c.bad_signature,
+            replay: b.replay + c.replay,
+            unauthenticated: b.unauthenticated + c.unauthenticated,
         };
-        match verdict {
-            Verdict::Unsigned => self.counters.unsigned += 1,
-            Verdict::BadSignature => self.counters.bad_signature += 1,
-            Verdict::Replay => self.counters.replay += 1,
-            Verdict::Accept => {}
+        if verdict == Verdict::Signed {
+            // Our clock follows accepted frames (mavlink.io signing rules).
+            self.timestamp = self.timestamp.max(policy.latest());
         }
-        verdict
+        Some(verdict)
+    }
+
+    /// Whether a refusal at `now_us` should be announced (at most once per
+    /// [`SAY_REFUSAL_EVERY_US`]); marks it said.
+    pub fn say_refusal(&mut self, now_us: u64) -> bool {
+        if self
+            .said_at
+            .is_some_and(|t| now_us < t + SAY_REFUSAL_EVERY_US)
+        {
+            return false;
+        }
+        self.said_at = Some(now_us);
+        true
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn debug_never_shows_the_key() {
+        let stored = SigningKey {
+            key: [0xAB; 32],
+            timestamp: 5,
+        };
+        let signing = Signing::new(Some(stored), 0);
+        for text in [
+            format!("{stored:?}"),
+            format!("{stored:#?}"),
+            format!("{signing:?}"),
+            format!("{:?}", super::super::Event::SigningChanged(Some(stored))),
+        ] {
+            assert!(
+                !text.contains("171") && !text.to_lowercase().contains("ab, "),
+                "{text}"
+            );
+        }
+    }
+
+    #[test]
+    fn refusals_are_announced_at_most_every_few_seconds() {
+        let mut s = Signing::default();
+        assert!(s.say_refusal(0));
+        assert!(!s.say_refusal(SAY_REFUSAL_EVERY_US - 1));
+        assert!(s.say_refusal(SAY_REFUSAL_EVERY_US));
     }
 }
