@@ -275,7 +275,7 @@ impl Hub {
         }
         if let Some(v) = &mut e.policy.verifier {
             let reason = match v.check(frame, signing_time(wall)) {
-                Verdict::Accept => None,
+                Verdict::Signed | Verdict::Unauthenticated => None,
                 Verdict::Unsigned => Some(DropReason::Unsigned),
                 Verdict::BadSignature => Some(DropReason::BadSignature),
                 Verdict::Replay => Some(DropReason::Replay),

@@ -1,120 +1,20 @@
 //! Signing policy of an endpoint: traffic from it must carry a valid MAVLink 2 signature
 //! (mavlink.io `message_signing`), checked with a key read from a file; the bridge never sends
 //! the key anywhere and forwards signed frames byte for byte.
+//!
+//! The policy itself is the vehicle's: [`kestrel_mavlink::signing::Policy`] (key, signature
+//! check, per-stream replay protection, allow-list, counters). This module only hands it the
+//! bridge's frames.
 
-use std::collections::HashMap;
-use std::path::Path;
+use kestrel_mavlink::signing::{FrameView, Policy};
+pub use kestrel_mavlink::signing::{Key, KeyError, RADIO_UNSIGNED, Verdict, signing_time};
 
-use sha2::{Digest, Sha256};
-
-use crate::framing::{Frame, SIGNATURE_LEN};
-
-/// Why a key file could not be used.
-#[derive(Debug, thiserror::Error)]
-pub enum KeyError {
-    /// The file could not be read.
-    #[error("cannot read key file {path}: {source}")]
-    Read {
-        /// The key file.
-        path: String,
-        /// The I/O error.
-        source: std::io::Error,
-    },
-    /// The file is empty.
-    #[error("key file {0} is empty")]
-    Empty(String),
-}
-
-/// A 32-byte MAVLink 2 signing key.
-#[derive(Clone, PartialEq, Eq)]
-pub struct Key(pub [u8; 32]);
-
-impl std::fmt::Debug for Key {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        // Never print the secret, not even in debug logs.
-        f.write_str("Key(..)")
-    }
-}
-
-impl Key {
-    /// Reads a key file: exactly 32 raw bytes, or 64 hex digits, or else a passphrase whose
-    /// SHA-256 is the key (what MAVProxy's `signing setup` and pymavlink scripts use).
-    pub fn from_file(path: &Path) -> Result<Key, KeyError> {
-        let name = path.display().to_string();
-        let data = std::fs::read(path).map_err(|source| KeyError::Read {
-            path: name.clone(),
-            source,
-        })?;
-        if let Ok(raw) = <[u8; 32]>::try_from(data.as_slice()) {
-            return Ok(Key(raw));
-        }
-        let text = String::from_utf8_lossy(&data);
-        let text = text.trim();
-        if text.is_empty() {
-            return Err(KeyError::Empty(name));
-        }
-        if let Some(key) = parse_hex(text) {
-            return Ok(Key(key));
-        }
-        Ok(Key::from_passphrase(text))
-    }
-
-    /// The key of a passphrase: its SHA-256.
-    pub fn from_passphrase(passphrase: &str) -> Key {
-        Key(Sha256::digest(passphrase.as_bytes()).into())
-    }
-
-    /// The 6-byte signature of `parts` laid end to end: everything before the signature value
-    /// in a signed frame (header from STX, payload, CRC, link id, timestamp).
-    pub fn sign(&self, parts: &[&[u8]]) -> [u8; 6] {
-        let mut h = Sha256::new();
-        h.update(self.0);
-        for part in parts {
-            h.update(part);
-        }
-        let digest = h.finalize();
-        let mut sig = [0u8; 6];
-        sig.copy_from_slice(&digest[..6]);
-        sig
-    }
-}
-
-fn parse_hex(text: &str) -> Option<[u8; 32]> {
-    if text.len() != 64 {
-        return None;
-    }
-    let mut key = [0u8; 32];
-    for (i, byte) in key.iter_mut().enumerate() {
-        *byte = u8::from_str_radix(text.get(2 * i..2 * i + 2)?, 16).ok()?;
-    }
-    Some(key)
-}
-
-/// What the policy says of one frame.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Verdict {
-    /// Correctly signed and fresh, or unsigned but on the allowed list.
-    Accept,
-    /// Not signed.
-    Unsigned,
-    /// The signature does not match the key.
-    BadSignature,
-    /// The timestamp does not move forward for its stream, or is far in the past.
-    Replay,
-}
-
-/// A new stream may start at most this far (10 µs units) behind the latest time seen: 1 minute.
-const MAX_NEW_STREAM_AGE: u64 = 60 * 100_000;
+use crate::framing::Frame;
 
 /// Checks the frames arriving from one endpoint.
 #[derive(Debug)]
 pub struct Verifier {
-    key: Key,
-    accept_unsigned: Vec<u32>,
-    /// Latest timestamp per (link id, sysid, compid).
-    streams: HashMap<(u8, u8, u8), u64>,
-    /// Latest timestamp accepted from anyone: the local notion of signing time.
-    latest: u64,
+    policy: Policy,
 }
 
 impl Verifier {
@@ -122,47 +22,23 @@ impl Verifier {
     /// own RADIO_STATUS unsigned).
     pub fn new(key: Key, accept_unsigned: Vec<u32>) -> Self {
         Verifier {
-            key,
-            accept_unsigned,
-            streams: HashMap::new(),
-            latest: 0,
+            policy: Policy::new(key, &accept_unsigned),
         }
     }
 
     /// Judges a frame; `now` is the wall clock in signing units (10 µs since 2015-01-01).
+    /// [`Verdict::Signed`] and [`Verdict::Unauthenticated`] (allow-listed) pass.
     pub fn check(&mut self, frame: &Frame<'_>, now: u64) -> Verdict {
-        let Some((covered, trailer)) = frame.signature_parts() else {
-            return if self.accept_unsigned.contains(&frame.header.msgid) {
-                Verdict::Accept
-            } else {
-                Verdict::Unsigned
-            };
+        let h = &frame.header;
+        let view = FrameView {
+            msgid: h.msgid,
+            sysid: h.sysid,
+            compid: h.compid,
+            signed: h.signed,
+            bytes: frame.bytes,
         };
-        let link_id = trailer[0];
-        let mut ts = [0u8; 8];
-        ts[..6].copy_from_slice(&trailer[1..7]);
-        let timestamp = u64::from_le_bytes(ts);
-        if self.key.sign(&[covered, &trailer[..7]]) != trailer[7..SIGNATURE_LEN] {
-            return Verdict::BadSignature;
-        }
-        let stream = (link_id, frame.header.sysid, frame.header.compid);
-        let fresh = match self.streams.get(&stream) {
-            Some(&last) => timestamp > last,
-            None => timestamp + MAX_NEW_STREAM_AGE >= self.latest.max(now),
-        };
-        if !fresh {
-            return Verdict::Replay;
-        }
-        self.streams.insert(stream, timestamp);
-        self.latest = self.latest.max(timestamp);
-        Verdict::Accept
+        self.policy.check(&view, now)
     }
-}
-
-/// The wall clock in signing units: 10 µs since 2015-01-01T00:00:00Z.
-pub fn signing_time(unix: std::time::Duration) -> u64 {
-    const EPOCH_2015: u64 = 1_420_070_400;
-    (unix.as_micros() as u64 / 10).saturating_sub(EPOCH_2015 * 100_000)
 }
 
 #[cfg(test)]
@@ -209,7 +85,7 @@ pub(crate) mod tests {
         assert_eq!(verdict(&mut v, &cmd, now), Verdict::Unsigned);
         assert_eq!(
             verdict(&mut v, &sign_frame(&cmd, &key, now), now),
-            Verdict::Accept
+            Verdict::Signed
         );
         // The same timestamp again is a replay.
         assert_eq!(
@@ -228,6 +104,23 @@ pub(crate) mod tests {
             verdict(&mut v, &sign_frame(&old, &key, now - two_minutes), now),
             Verdict::Replay
         );
+    }
+
+    #[test]
+    fn radios_pass_unsigned_but_only_as_unauthenticated() {
+        let key = Key::from_passphrase("secret");
+        let mut v = Verifier::new(key, RADIO_UNSIGNED.to_vec());
+        let radio = crate::framing::tests::frame_of(
+            mavlink::MavlinkVersion::V2,
+            51,
+            0,
+            &mavlink::dialects::ardupilotmega::MavMessage::RADIO_STATUS(Default::default()),
+        );
+        let v1 = verdict(&mut v, &radio, 1);
+        assert!(v1.accepted() && !v1.authenticated(), "{v1:?}");
+        // A spoofed heartbeat is not on the bridge's list: a GCS link needs it signed.
+        let hb = crate::framing::tests::heartbeat(1, 0);
+        assert_eq!(verdict(&mut v, &hb, 1), Verdict::Unsigned);
     }
 
     #[test]
