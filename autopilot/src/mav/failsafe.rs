@@ -58,7 +58,8 @@ pub struct Failsafe {
 }
 
 impl Failsafe {
-    /// A GCS heartbeat arrived at `now`.
+    /// An authenticated GCS heartbeat arrived at `now`: with signing on, only a signed one
+    /// (an unsigned HEARTBEAT is for link display and must never hold this failsafe off).
     pub fn gcs_heartbeat(&mut self, now: Micros) {
         self.gcs_last = Some(now);
     }
