@@ -568,6 +568,32 @@ fn unsigned_radio_status_and_heartbeat_pass_for_display_only() {
     assert_eq!((c.unsigned, c.unauthenticated), (0, 2));
 }
 
+#[test]
+fn the_key_never_reaches_the_flight_log() {
+    let mut s = Services::new(
+        Params::default(),
+        Config {
+            sysid: 1,
+            links: vec![LinkConfig {
+                name: "gcs".into(),
+                carrier: Carrier::Datagram,
+                trusted: true,
+            }],
+            signing: None,
+            signing_epoch_base: 0,
+            log_received: true,
+        },
+    );
+    let setup = frame::encode(&(&setup_signing(KEY, T0)).into(), GCS, None);
+    s.handle(Micros(1000), 0, &setup);
+    assert_eq!(s.take_events().len(), 1, "the key was set");
+    let logged = s.take_received();
+    assert!(
+        logged.iter().all(|f| !f.windows(32).any(|w| w == KEY)),
+        "SETUP_SIGNING logged with its key"
+    );
+}
+
 impl Bench {
     fn take_events_clear(&mut self) {
         self.s.take_events();

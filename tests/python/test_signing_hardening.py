@@ -242,7 +242,7 @@ def test_no_unsigned_frame_changes_anything_while_hovering(bin_path, tmp_path):
         assert sent > 1000
 
         rates_after, span_after = drain(gcs, 3.0, watch, vehicle_time=True)
-        assert span_after > 2, rates_after
+        assert span_after > 2, f"the signed GCS hears the vehicle no more (key replaced?): {rates_after}"
         print(f"messages before: {dict(rates_before)} in {span_before:.1f} s vehicle time\n"
               f"after: {dict(rates_after)} in {span_after:.1f} s")
         total = (sum(rates_before.values()) / span_before, sum(rates_after.values()) / span_after)

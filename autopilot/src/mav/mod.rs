@@ -490,7 +490,8 @@ impl Services {
     // QGC's ArduPilot plugin and older scripts still send them.
     #[allow(deprecated)]
     fn on_frame(&mut self, now: Micros, link: usize, f: Frame) {
-        if self.log_received {
+        // SETUP_SIGNING carries the key in clear: never into the flight log.
+        if self.log_received && f.msgid != SETUP_SIGNING_DATA::ID {
             self.received.push(f.bytes.clone());
         }
         // With a key set, only a frame signed with it may act (mavlink.io message_signing);
