@@ -106,7 +106,7 @@ fn a_bad_start_file_names_its_line() {
     assert!(!out.status.success());
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(
-        err.contains("start.param:2: expected `NAME value`"),
+        err.contains("start.param:2:") && err.contains("is not a number"),
         "{err}"
     );
     let out = sitl(&["tune", "--axes", "roll,spin"]);
