@@ -3,11 +3,15 @@
 //! The autopilot sends a little-endian binary [`ServoPacket`] per control frame; the plant steps
 //! `1 / frame_rate` seconds per *new* `frame_count` and answers with one newline-framed JSON
 //! [`StateReply`]. This crate encodes and decodes, and its [`socket`] module holds the one
-//! receive helper both ends share; no clocks, no state.
+//! receive helper both ends share, and its [`check`] module the one validation of a reply
+//! (finite, in physical range, unit quaternion, plausible time step); no clocks, no I/O.
 
 use serde::{Deserialize, Serialize};
 
+pub mod check;
 pub mod socket;
+
+pub use check::{Fault, ReplyChecker, Verdict};
 
 /// Magic of the 16-channel servo packet.
 pub const MAGIC_16: u16 = 18458;
