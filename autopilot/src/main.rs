@@ -12,7 +12,7 @@ use autopilot::mav::{self, Event, Services};
 use autopilot::{Micros, Params, SensorInputs, Truth};
 use clap::Parser;
 use nalgebra::{Quaternion, UnitQuaternion, Vector3};
-use physics_link::{PACKET_LEN_32, ServoPacket, StateReply};
+use physics_link::{Fault, PACKET_LEN_32, ReplyChecker, ServoPacket, StateReply, Verdict};
 use std::io::Write;
 use std::net::{SocketAddr, UdpSocket};
 use std::path::{Path, PathBuf};
@@ -266,6 +266,16 @@ impl Clock {
         now
     }
 
+    /// A sample the plant sent but that was not usable still was a frame: one period on.
+    fn lost(&mut self) -> Micros {
+        let now = match self.last {
+            Some((t, _)) => Micros(t.0 + self.period_us),
+            None => Micros(0),
+        };
+        self.last = Some((now, Instant::now()));
+        now
+    }
+
     /// While the plant is silent the vehicle clock runs on the wall clock.
     fn extrapolated(&mut self) -> Micros {
         match self.last {
@@ -279,6 +289,9 @@ impl Clock {
     }
 }
 
+/// The core's inputs from a reply that passed [`ReplyChecker::check`]: every field finite and
+/// in range, the quaternion already of unit norm (normalised again here, which cannot divide
+/// by zero).
 fn sensors_of(r: &StateReply) -> (SensorInputs, Option<Power>) {
     let v = |a: [f64; 3]| Vector3::new(a[0], a[1], a[2]);
     let q = r.quaternion;
@@ -316,6 +329,85 @@ struct ControlLoop {
     dropped_out: u64,
 }
 
+/// What one wait for the plant's answer to a frame gave.
+enum Awaited {
+    /// A valid, fresh reply (bad optional fields dropped: listed).
+    Sample(StateReply, Vec<Fault>),
+    /// The plant's answer to this frame, but not usable: a lost sample.
+    Lost(Vec<Fault>),
+    /// No fresh reply within the timeout: resend the frame.
+    Silent,
+}
+
+/// Least vehicle time between two STATUSTEXTs about bad plant data, µs.
+const BAD_DATA_SAY_EVERY_US: u64 = 5_000_000;
+
+/// Waits up to `timeout` for the plant's answer to the frame just sent. Anything that is not a
+/// valid, fresh reply (undecodable, a stale duplicate answer to a resent frame, a time behind
+/// the last sample) is counted and skipped, and the wait goes on for the rest of the timeout:
+/// only silence makes the loop resend. The socket is connected to the plant, so the kernel
+/// already dropped datagrams from anyone else.
+fn await_reply(
+    sim: &UdpSocket,
+    plant: SocketAddr,
+    buf: &mut [u8],
+    checker: &mut ReplyChecker,
+    timeout: Duration,
+    after_silence: bool,
+    undecodable: &mut u64,
+) -> Awaited {
+    let deadline = Instant::now() + timeout;
+    let mut shortened = false;
+    let awaited = loop {
+        let got = match physics_link::socket::recv_from(sim, buf, physics_link::socket::POLL_WINDOW)
+        {
+            Ok((len, from)) if from == plant => match StateReply::decode(&buf[..len]) {
+                Ok(r) => match checker.check(r, after_silence) {
+                    Verdict::Sample(r, f) => Some(Awaited::Sample(r, f)),
+                    // An old answer, not the one to this frame: wait on.
+                    Verdict::Stale => None,
+                    Verdict::Dropped(f) if f[0] == Fault::TimeBack => None,
+                    Verdict::Dropped(f) => Some(Awaited::Lost(f)),
+                },
+                Err(e) => {
+                    *undecodable += 1;
+                    tracing::debug!("undecodable state reply ({undecodable} so far): {e}");
+                    None
+                }
+            },
+            // Not possible on a connected socket; kept so that it stays harmless.
+            Ok(_) => None,
+            Err(e)
+                if matches!(
+                    e.kind(),
+                    std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut
+                ) =>
+            {
+                Some(Awaited::Silent)
+            }
+            Err(e) => {
+                // ICMP port unreachable while the plant is down: wait as for a timeout.
+                tracing::debug!("physics link: {e}");
+                std::thread::sleep(Duration::from_millis(20));
+                Some(Awaited::Silent)
+            }
+        };
+        if let Some(a) = got {
+            break a;
+        }
+        let left = deadline.saturating_duration_since(Instant::now());
+        if left.is_zero() {
+            break Awaited::Silent;
+        }
+        let _ = sim.set_read_timeout(Some(left));
+        shortened = true;
+    };
+    if shortened {
+        let _ = sim.set_read_timeout(Some(timeout));
+    }
+    awaited
+}
+
 impl ControlLoop {
     fn run(mut self) -> Result<()> {
         let mut clock = Clock {
@@ -323,47 +415,36 @@ impl ControlLoop {
             last: None,
             period_us: 1_000_000 / u64::from(self.rate),
         };
+        let mut checker = ReplyChecker::new(self.rate);
+        let timeout = self
+            .sim
+            .read_timeout()?
+            .unwrap_or(Duration::from_millis(50));
         let mut frame_count: u32 = 1;
         let mut pwm = [0u16; 4];
         let mut buf = vec![0u8; 65536];
         let mut packet = [0u8; PACKET_LEN_32];
         let mut silent_since: Option<Instant> = None;
         let mut waiting_said: Option<Instant> = None;
-        let mut bad_replies = 0u64;
+        let mut undecodable = 0u64;
+        let mut warned = std::collections::BTreeSet::new();
+        let mut bad_said: Option<Micros> = None;
         while !self.stop.load(Ordering::Relaxed) {
             let n = ServoPacket::new(self.rate, frame_count, &pwm).encode(&mut packet);
-            if let Err(e) = self.sim.send_to(&packet[..n], self.sim_addr) {
+            if let Err(e) = self.sim.send(&packet[..n]) {
                 tracing::debug!("physics link send: {e}");
             }
-            let reply = match physics_link::socket::recv_from(
+            let awaited = await_reply(
                 &self.sim,
+                self.sim_addr,
                 &mut buf,
-                physics_link::socket::POLL_WINDOW,
-            ) {
-                Ok((len, from)) if from == self.sim_addr => StateReply::decode(&buf[..len])
-                    .map_err(|e| {
-                        bad_replies += 1;
-                        tracing::debug!("bad state reply ({bad_replies} so far): {e}");
-                    })
-                    .ok(),
-                Ok(_) => None,
-                Err(e)
-                    if matches!(
-                        e.kind(),
-                        std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut
-                    ) =>
-                {
-                    None
-                }
-                Err(e) => {
-                    // ICMP port unreachable while the plant is down: wait as for a timeout.
-                    tracing::debug!("physics link: {e}");
-                    std::thread::sleep(Duration::from_millis(20));
-                    None
-                }
-            };
-            let now = match reply {
-                Some(r) => {
+                &mut checker,
+                timeout,
+                silent_since.is_some(),
+                &mut undecodable,
+            );
+            let (now, faults) = match awaited {
+                Awaited::Sample(r, faults) => {
                     if silent_since.take().is_some() {
                         tracing::info!("physics link back");
                     }
@@ -373,9 +454,21 @@ impl ControlLoop {
                     let out = self.services.step(now, &sensors, power);
                     pwm = out.pwm_us.map(|p| p.round().clamp(0.0, 65535.0) as u16);
                     frame_count = frame_count.wrapping_add(1).max(1);
-                    now
+                    (now, faults)
                 }
-                None => {
+                Awaited::Lost(faults) => {
+                    // The plant stepped for this frame but its state is not usable: a step
+                    // with no sensor data (the core's sensor-loss handling applies), the
+                    // motors held, the next frame sent.
+                    silent_since = None;
+                    let now = clock.lost();
+                    self.drain_inbound(now);
+                    let out = self.services.step(now, &SensorInputs::default(), None);
+                    pwm = out.pwm_us.map(|p| p.round().clamp(0.0, 65535.0) as u16);
+                    frame_count = frame_count.wrapping_add(1).max(1);
+                    (now, faults)
+                }
+                Awaited::Silent => {
                     // Same frame again (the plant answers a repeat with its last state).
                     if silent_since.is_none() {
                         silent_since = Some(Instant::now());
@@ -387,16 +480,47 @@ impl ControlLoop {
                         waiting_said = Some(Instant::now());
                         self.services.waiting_for_plant(&self.sim_addr.to_string());
                     }
-                    now
+                    (now, Vec::new())
                 }
             };
+            if let Some(&first) = faults.first() {
+                for f in &faults {
+                    if warned.insert(*f) {
+                        tracing::warn!(
+                            "plant sent a bad `{}` (not used); further ones are counted",
+                            f.kind()
+                        );
+                    }
+                }
+                if bad_said.is_none_or(|t| now.0.saturating_sub(t.0) >= BAD_DATA_SAY_EVERY_US) {
+                    bad_said = Some(now);
+                    let what = if first.drops_sample() {
+                        "sample dropped"
+                    } else {
+                        "field dropped"
+                    };
+                    self.services
+                        .bad_plant_data(&format!("Bad plant data: {}, {what}", first.kind()));
+                }
+            }
             self.flush(now);
         }
         // Last words: persist what is pending.
         self.flush(clock.extrapolated());
+        let bad: Vec<String> = checker
+            .counts()
+            .map(|(f, n)| format!("{n} {}", f.kind()))
+            .collect();
         tracing::info!(
-            "stopped; {} outgoing frames dropped by full link queues, {bad_replies} bad state replies",
-            self.dropped_out
+            "stopped; {} outgoing frames dropped by full link queues, {undecodable} undecodable \
+             and {} stale state replies, bad plant data: {}",
+            self.dropped_out,
+            checker.stale(),
+            if bad.is_empty() {
+                "none".to_owned()
+            } else {
+                bad.join(", ")
+            }
         );
         Ok(())
     }
@@ -666,12 +790,17 @@ fn run() -> Result<()> {
     };
     let services = Services::new(params, config);
 
-    let sim_sock = UdpSocket::bind(if sim_addr.is_ipv4() {
-        "0.0.0.0:0"
-    } else {
-        "[::]:0"
-    })
-    .context("binding the physics link socket")?;
+    // Private to the plant: loopback when the plant is local, and connected, so the kernel
+    // drops every datagram that is not from the plant's address.
+    let sim_bind: SocketAddr = match sim_addr.ip() {
+        ip if ip.is_loopback() => SocketAddr::new(ip, 0),
+        std::net::IpAddr::V4(_) => "0.0.0.0:0".parse()?,
+        std::net::IpAddr::V6(_) => "[::]:0".parse()?,
+    };
+    let sim_sock = UdpSocket::bind(sim_bind).context("binding the physics link socket")?;
+    sim_sock
+        .connect(sim_addr)
+        .with_context(|| format!("connecting the physics link socket to {sim_addr}"))?;
     sim_sock.set_read_timeout(Some(Duration::from_millis(cli.sim_timeout_ms.max(1))))?;
 
     let runtime = tokio::runtime::Builder::new_multi_thread()

@@ -704,4 +704,9 @@ impl Services {
         self.pilot = p;
         self.vehicle.set_pilot_input(p);
     }
+
+    /// Tells every GCS that the plant sent data that was not used (the shell rate-limits it).
+    pub fn bad_plant_data(&mut self, text: &str) {
+        self.say(MavSeverity::MAV_SEVERITY_WARNING, text);
+    }
 }
