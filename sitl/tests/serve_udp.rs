@@ -180,6 +180,74 @@ fn lockstep_duplicates_restart_and_garbage_over_udp() {
 }
 
 #[test]
+fn a_strangers_servo_packets_are_refused_and_a_restarted_autopilot_takes_over() {
+    // Seen: `<HHI` 18458, 400, 1 plus 16 × 1500 from any sender reset the plant in flight;
+    // frame_count 2³² − 1 with motors at 0 did the same; frame_rate 1 stepped a whole second.
+    let server = Server::start(&["--no-noise"]);
+    let ap = Autopilot::connect(&server);
+    ap.first_frame();
+    let mut last = ap.frame(2, 1900);
+    for count in 3..=200 {
+        last = ap.frame(count, 1900);
+    }
+    assert!(last.position[2] < -0.01, "climbing: {:?}", last.position);
+
+    let stranger = Autopilot::connect(&server);
+    let mut raw = [0u8; PACKET_LEN_32];
+    let n = ServoPacket::new(400, 1, &[1500; 16]).encode(&mut raw);
+    stranger.send_raw(&raw[..n]);
+    let n_max = ServoPacket::new(400, u32::MAX, &[0; 4]).encode(&mut raw);
+    stranger.send_raw(&raw[..n_max]);
+    stranger.send(201, 1500);
+    assert_eq!(
+        stranger.recv(Duration::from_millis(200)),
+        None,
+        "no reply to a stranger"
+    );
+    // From the peer itself: a frame_rate of 1 Hz and a jump to 2³² − 1 are refused too.
+    let n1 = ServoPacket::new(1, 201, &[0; 4]).encode(&mut raw);
+    ap.send_raw(&raw[..n1]);
+    ServoPacket::new(400, u32::MAX, &[0; 4]).encode(&mut raw);
+    ap.send_raw(&raw[..n_max]);
+    assert_eq!(ap.recv(Duration::from_millis(200)), None);
+    // The peer's next frame is one step on: not reset, not a second stepped.
+    let next = ap.frame(201, 1900);
+    assert!(
+        (next.timestamp - last.timestamp - DT).abs() < 1e-9,
+        "{} after {}",
+        next.timestamp,
+        last.timestamp
+    );
+    assert!(
+        next.position[2] < -0.01,
+        "still in the air: {:?}",
+        next.position
+    );
+
+    // The autopilot restarts on a new port: silent for over a second, then a fresh count.
+    std::thread::sleep(Duration::from_millis(1200));
+    let restarted = Autopilot::connect(&server);
+    let reset = restarted.frame(1, 1000);
+    assert!(
+        (reset.timestamp - DT).abs() < 1e-12,
+        "reset: {}",
+        reset.timestamp
+    );
+    assert_eq!(reset.position, [0.0, 0.0, 0.0]);
+    // And the old address is now the stranger.
+    ap.send(202, 1900);
+    assert_eq!(ap.recv(Duration::from_millis(200)), None);
+    assert!((restarted.frame(2, 1000).timestamp - 2.0 * DT).abs() < 1e-12);
+
+    let (status, log) = server.stop();
+    assert!(status.success(), "{log}");
+    assert!(log.contains("rejected 4 foreign_peer"), "{log}");
+    assert!(log.contains("rejected 1 frame_rate_out_of_range"), "{log}");
+    assert!(log.contains("rejected 1 frame_count_jump"), "{log}");
+    assert!(log.contains("1 resets"), "only the takeover reset: {log}");
+}
+
+#[test]
 fn same_seed_same_replies_over_the_link() {
     let run = || {
         let server = Server::start(&["--seed", "7", "--wind", "8@270,turb=moderate"]);
