@@ -307,9 +307,7 @@ pub fn serve(
             Decision::Resend if have_reply => None,
             Decision::Resend => continue,
             Decision::Reset(p) => {
-                tracing::info!(
-                    "the autopilot restarted (fresh frame count): resetting the vehicle"
-                );
+                tracing::info!("fresh frame count: autopilot restarted, resetting the vehicle");
                 plant.reset();
                 pacer.restart();
                 Some(p)
