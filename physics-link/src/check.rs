@@ -126,6 +126,8 @@ impl Fault {
 }
 
 /// The checker's verdict on one reply.
+// One verdict at a time, moved straight out: boxing the sample would only add an allocation.
+#[allow(clippy::large_enum_variant)]
 #[derive(Debug, Clone, PartialEq)]
 pub enum Verdict {
     /// A usable sample: every remaining field is finite and in range, the quaternion unit.
