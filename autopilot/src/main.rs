@@ -410,119 +410,6 @@ fn await_reply(
     awaited
 }
 
-#[cfg(test)]
-mod physics_link_client_tests {
-    use super::*;
-
-    fn reply(t: f64) -> Vec<u8> {
-        let mut out = Vec::new();
-        StateReply {
-            timestamp: t,
-            imu: physics_link::Imu {
-                gyro: Some([0.0; 3]),
-                accel_body: Some([0.0, 0.0, -9.81]),
-            },
-            position: [0.0; 3],
-            velocity: [0.0; 3],
-            quaternion: [1.0, 0.0, 0.0, 0.0],
-            velocity_wind: None,
-            airspeed: None,
-            battery: None,
-            motor: None,
-            mag: None,
-            baro: None,
-        }
-        .encode_into(&mut out);
-        out
-    }
-
-    /// (client connected to the plant as in `run`, plant, checker that took a sample at 1 s).
-    fn link() -> (UdpSocket, UdpSocket, ReplyChecker) {
-        let plant = UdpSocket::bind("127.0.0.1:0").unwrap();
-        let client = UdpSocket::bind("127.0.0.1:0").unwrap();
-        client.connect(plant.local_addr().unwrap()).unwrap();
-        client
-            .set_read_timeout(Some(Duration::from_millis(300)))
-            .unwrap();
-        let mut checker = ReplyChecker::new(400);
-        assert!(matches!(
-            checker.check(StateReply::decode(&reply(1.0)).unwrap(), false),
-            Verdict::Sample(..)
-        ));
-        (client, plant, checker)
-    }
-
-    fn wait(
-        client: &UdpSocket,
-        plant: &UdpSocket,
-        checker: &mut ReplyChecker,
-    ) -> (Awaited, Duration) {
-        let mut buf = vec![0u8; 65536];
-        let mut undecodable = 0;
-        let t0 = Instant::now();
-        let a = await_reply(
-            client,
-            plant.local_addr().unwrap(),
-            &mut buf,
-            checker,
-            Duration::from_millis(300),
-            false,
-            &mut undecodable,
-        );
-        (a, t0.elapsed())
-    }
-
-    #[test]
-    fn junk_stale_and_strangers_do_not_end_the_wait_the_fresh_reply_does() {
-        // Seen: each foreign datagram made the loop resend and stay a frame behind for good.
-        let (client, plant, mut checker) = link();
-        let to = client.local_addr().unwrap();
-        let stranger = UdpSocket::bind("127.0.0.1:0").unwrap();
-        stranger.send_to(&reply(1.0025), to).unwrap();
-        stranger.send_to(b"junk", to).unwrap();
-        plant.send_to(b"not json", to).unwrap();
-        plant.send_to(&reply(1.0), to).unwrap(); // the duplicate answer to a resent frame
-        plant.send_to(&reply(0.5), to).unwrap(); // older still
-        plant.send_to(&reply(1.0025), to).unwrap();
-        let (a, _) = wait(&client, &plant, &mut checker);
-        assert!(matches!(a, Awaited::Sample(ref r, _) if r.timestamp == 1.0025));
-        assert_eq!(checker.stale(), 1);
-    }
-
-    #[test]
-    fn only_silence_for_the_whole_timeout_means_resend() {
-        let (client, plant, mut checker) = link();
-        let to = client.local_addr().unwrap();
-        plant.send_to(b"junk", to).unwrap();
-        let (a, waited) = wait(&client, &plant, &mut checker);
-        assert!(matches!(a, Awaited::Silent));
-        assert!(waited >= Duration::from_millis(290), "waited {waited:?}");
-        assert_eq!(
-            client.read_timeout().unwrap(),
-            Some(Duration::from_millis(300))
-        );
-    }
-
-    #[test]
-    fn seen_bad_replies_from_the_plant_are_lost_samples_not_truth() {
-        let (client, plant, mut checker) = link();
-        let to = client.local_addr().unwrap();
-        let mut zero_q = StateReply::decode(&reply(1.0025)).unwrap();
-        zero_q.quaternion = [0.0; 4];
-        let mut bytes = Vec::new();
-        zero_q.encode_into(&mut bytes);
-        plant.send_to(&bytes, to).unwrap();
-        let (a, _) = wait(&client, &plant, &mut checker);
-        assert!(matches!(a, Awaited::Lost(ref f) if f == &[Fault::Quaternion]));
-        plant.send_to(&reply(1e300), to).unwrap();
-        let (a, _) = wait(&client, &plant, &mut checker);
-        assert!(matches!(a, Awaited::Lost(ref f) if f == &[Fault::Timestamp]));
-        plant.send_to(&reply(1.0075), to).unwrap();
-        let (a, _) = wait(&client, &plant, &mut checker);
-        assert!(matches!(a, Awaited::Sample(ref r, _) if r.timestamp == 1.0075));
-    }
-}
-
 impl ControlLoop {
     fn run(mut self) -> Result<()> {
         let mut clock = Clock {
@@ -1026,4 +913,117 @@ fn run() -> Result<()> {
         .map_err(|_| anyhow!("writer thread panicked"))??;
     runtime.shutdown_timeout(Duration::from_millis(200));
     Ok(())
+}
+
+#[cfg(test)]
+mod physics_link_client_tests {
+    use super::*;
+
+    fn reply(t: f64) -> Vec<u8> {
+        let mut out = Vec::new();
+        StateReply {
+            timestamp: t,
+            imu: physics_link::Imu {
+                gyro: Some([0.0; 3]),
+                accel_body: Some([0.0, 0.0, -9.81]),
+            },
+            position: [0.0; 3],
+            velocity: [0.0; 3],
+            quaternion: [1.0, 0.0, 0.0, 0.0],
+            velocity_wind: None,
+            airspeed: None,
+            battery: None,
+            motor: None,
+            mag: None,
+            baro: None,
+        }
+        .encode_into(&mut out);
+        out
+    }
+
+    /// (client connected to the plant as in `run`, plant, checker that took a sample at 1 s).
+    fn link() -> (UdpSocket, UdpSocket, ReplyChecker) {
+        let plant = UdpSocket::bind("127.0.0.1:0").unwrap();
+        let client = UdpSocket::bind("127.0.0.1:0").unwrap();
+        client.connect(plant.local_addr().unwrap()).unwrap();
+        client
+            .set_read_timeout(Some(Duration::from_millis(300)))
+            .unwrap();
+        let mut checker = ReplyChecker::new(400);
+        assert!(matches!(
+            checker.check(StateReply::decode(&reply(1.0)).unwrap(), false),
+            Verdict::Sample(..)
+        ));
+        (client, plant, checker)
+    }
+
+    fn wait(
+        client: &UdpSocket,
+        plant: &UdpSocket,
+        checker: &mut ReplyChecker,
+    ) -> (Awaited, Duration) {
+        let mut buf = vec![0u8; 65536];
+        let mut undecodable = 0;
+        let t0 = Instant::now();
+        let a = await_reply(
+            client,
+            plant.local_addr().unwrap(),
+            &mut buf,
+            checker,
+            Duration::from_millis(300),
+            false,
+            &mut undecodable,
+        );
+        (a, t0.elapsed())
+    }
+
+    #[test]
+    fn junk_stale_and_strangers_do_not_end_the_wait_the_fresh_reply_does() {
+        // Seen: each foreign datagram made the loop resend and stay a frame behind for good.
+        let (client, plant, mut checker) = link();
+        let to = client.local_addr().unwrap();
+        let stranger = UdpSocket::bind("127.0.0.1:0").unwrap();
+        stranger.send_to(&reply(1.0025), to).unwrap();
+        stranger.send_to(b"junk", to).unwrap();
+        plant.send_to(b"not json", to).unwrap();
+        plant.send_to(&reply(1.0), to).unwrap(); // the duplicate answer to a resent frame
+        plant.send_to(&reply(0.5), to).unwrap(); // older still
+        plant.send_to(&reply(1.0025), to).unwrap();
+        let (a, _) = wait(&client, &plant, &mut checker);
+        assert!(matches!(a, Awaited::Sample(ref r, _) if r.timestamp == 1.0025));
+        assert_eq!(checker.stale(), 1);
+    }
+
+    #[test]
+    fn only_silence_for_the_whole_timeout_means_resend() {
+        let (client, plant, mut checker) = link();
+        let to = client.local_addr().unwrap();
+        plant.send_to(b"junk", to).unwrap();
+        let (a, waited) = wait(&client, &plant, &mut checker);
+        assert!(matches!(a, Awaited::Silent));
+        assert!(waited >= Duration::from_millis(290), "waited {waited:?}");
+        assert_eq!(
+            client.read_timeout().unwrap(),
+            Some(Duration::from_millis(300))
+        );
+    }
+
+    #[test]
+    fn seen_bad_replies_from_the_plant_are_lost_samples_not_truth() {
+        let (client, plant, mut checker) = link();
+        let to = client.local_addr().unwrap();
+        let mut zero_q = StateReply::decode(&reply(1.0025)).unwrap();
+        zero_q.quaternion = [0.0; 4];
+        let mut bytes = Vec::new();
+        zero_q.encode_into(&mut bytes);
+        plant.send_to(&bytes, to).unwrap();
+        let (a, _) = wait(&client, &plant, &mut checker);
+        assert!(matches!(a, Awaited::Lost(ref f) if f == &[Fault::Quaternion]));
+        plant.send_to(&reply(1e300), to).unwrap();
+        let (a, _) = wait(&client, &plant, &mut checker);
+        assert!(matches!(a, Awaited::Lost(ref f) if f == &[Fault::Timestamp]));
+        plant.send_to(&reply(1.0075), to).unwrap();
+        let (a, _) = wait(&client, &plant, &mut checker);
+        assert!(matches!(a, Awaited::Sample(ref r, _) if r.timestamp == 1.0075));
+    }
 }
