@@ -52,8 +52,9 @@ struct Cli {
     /// Flight log of every MAVLink frame in and out (.tlog: 8-byte big-endian µs + frame).
     #[arg(long, value_name = "FILE")]
     tlog: Option<PathBuf>,
-    /// Control loop rate, Hz (the servo packet's frame_rate; the plant steps 1/rate).
-    #[arg(long, default_value_t = 400)]
+    /// Control loop rate, Hz (the servo packet's frame_rate; the plant steps 1/rate). The plant
+    /// refuses rates outside 50-10000 Hz, so they are refused here too.
+    #[arg(long, default_value_t = 400, value_parser = clap::value_parser!(u16).range(50..=10000))]
     rate: u16,
     /// Wait this long for a state reply before sending the same frame again, ms.
     #[arg(long, default_value_t = 50)]
