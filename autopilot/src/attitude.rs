@@ -105,9 +105,15 @@ impl AttitudeController {
             let i = axis as usize;
             let c = &cfg.axes[i];
             let profile = &mut profiles[i];
-            let delta = wrap_pi(demand.euler[i] - profile.target());
-            if delta != 0.0 {
-                profile.retarget(now, demand.euler[i], delta, &c.model);
+            let target = demand.euler[i];
+            if target != profile.target() {
+                // The new goal is the one nearest where the reference is now, not nearest the
+                // old goal: measured from the old goal, a target half a turn away and then
+                // back (roll π then 0, wrap_pi(−π) = +π) would add a second half turn in the
+                // same direction, and the reference would lead the vehicle round a full turn.
+                let here = profile.reference();
+                let goal = here + wrap_pi(target - here);
+                profile.retarget(now, target, goal - profile.goal(), &c.model);
             }
             let mut sp = profile.sample(now, measured[i], wrap_pi, &c.model);
             self.reference[i] = wrap_pi(measured[i] + sp.error);

@@ -160,6 +160,17 @@ impl Profile {
         self.target
     }
 
+    /// Where the profile ends once every plan has run, unwrapped (rad or m).
+    pub fn goal(&self) -> f64 {
+        self.base + self.plans.iter().flatten().map(|p| p.delta).sum::<f64>()
+    }
+
+    /// The reference of the last [`Profile::sample`], unwrapped: where the vehicle is being
+    /// led now.
+    pub fn reference(&self) -> f64 {
+        self.last_angle
+    }
+
     /// Move the set-point to `target` at time `now` (s). `delta` is the change (wrapped on yaw
     /// by the caller). Without feed-forward authority the reference jumps.
     pub fn retarget(&mut self, now: f64, target: f64, delta: f64, m: &AxisModel) {

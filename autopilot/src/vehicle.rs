@@ -31,6 +31,50 @@ pub struct AttitudeTarget {
     pub thrust: f64,
 }
 
+/// Largest roll and pitch body-rate reference an attitude target may add, rad/s (yaw: PILOT_Y_RATE).
+pub const BODY_RATE_MAX: f64 = 0.5;
+
+/// How far a roll or pitch rate reference may lean the vehicle past its angle target, rad (2°).
+const RATE_LEAN_MARGIN: f64 = 0.035;
+
+/// `q` with its lean (the angle between its body z axis and down) limited to `max` rad, its
+/// heading kept: `q` is split into a swing about a horizontal axis and a twist about body z
+/// (`q = swing · twist`), and the swing's angle is cut to `max`. An upside-down target has no
+/// twist to keep (q = [0, x, y, 0]); its swing is the whole rotation.
+pub fn limit_lean(q: &UnitQuaternion<f64>, max: f64) -> UnitQuaternion<f64> {
+    let c = q.quaternion();
+    let twist_norm = c.w.hypot(c.k);
+    let twist = if twist_norm > 1e-9 {
+        UnitQuaternion::new_unchecked(nalgebra::Quaternion::new(
+            c.w / twist_norm,
+            0.0,
+            0.0,
+            c.k / twist_norm,
+        ))
+    } else {
+        UnitQuaternion::identity()
+    };
+    let swing = q * twist.inverse();
+    match swing.axis_angle() {
+        Some((axis, angle)) if angle > max => UnitQuaternion::from_axis_angle(&axis, max) * twist,
+        _ => *q,
+    }
+}
+
+/// Roll and pitch sticks (−1…1 each) as lean angles (rad): each stick commands up to `max`,
+/// and the combined lean is held to `max` as ArduCopter's circular limit does (full roll and
+/// pitch together give `max/√2` on each axis, not `max` on both).
+pub fn stick_lean(roll: f64, pitch: f64, max: f64) -> (f64, f64) {
+    let finite = |v: f64| if v.is_finite() { v.clamp(-1.0, 1.0) } else { 0.0 };
+    let (r, p) = (finite(roll) * max, finite(pitch) * max);
+    let total = r.hypot(p);
+    if total > max {
+        (r * max / total, p * max / total)
+    } else {
+        (r, p)
+    }
+}
+
 /// Why arming was refused.
 #[derive(Debug, Clone, Copy, PartialEq, Error)]
 pub enum ArmError {
@@ -263,6 +307,10 @@ pub struct Vehicle {
     guided: Option<(Micros, AttitudeTarget)>,
     yaw_hold: Option<f64>,
     on_ground_for: f64,
+    /// On the ground by the land detector (true from arming until a climb or hover thrust).
+    landed: bool,
+    /// How long the thrust has been low and the height steady, s (the land detector).
+    low_for: f64,
     saturated: bool,
     truth_seen: bool,
     /// Euler angles `status.attitude_target` was built from: the quaternion costs three sine
@@ -290,6 +338,8 @@ impl Vehicle {
             guided: None,
             yaw_hold: None,
             on_ground_for: 0.0,
+            landed: true,
+            low_for: 0.0,
             saturated: false,
             truth_seen: false,
             target_euler: None,
@@ -335,6 +385,13 @@ impl Vehicle {
         self.armed
     }
 
+    /// On the ground, as ArduCopter's land detector means it: disarmed, or armed and not yet
+    /// lifted off (thrust below half of hover and not climbing), or back down (low thrust
+    /// and no vertical motion for LAND_DET_TIME). A GCS disarm is refused otherwise.
+    pub fn is_landed(&self) -> bool {
+        !self.armed || self.landed
+    }
+
     /// Inspection: the last step's estimate, targets, PID terms, saturation, outputs.
     pub fn status(&self) -> &Status {
         &self.status
@@ -360,9 +417,47 @@ impl Vehicle {
         self.pilot = input;
     }
 
-    /// Attitude target for GUIDED and GUIDED_NOGPS, received at `now`.
-    pub fn set_attitude_target(&mut self, now: Micros, target: AttitudeTarget) {
-        self.guided = Some((now, target));
+    /// Attitude target for GUIDED and GUIDED_NOGPS, received at `now`. Every target is made
+    /// safe to fly here, whoever sends it: a non-finite attitude or thrust is refused (false,
+    /// the last target kept); the attitude is renormalised, its lean limited to ANGLE_MAX with
+    /// its heading kept ([`limit_lean`]); body rates are bounded ([`BODY_RATE_MAX`], yaw
+    /// PILOT_Y_RATE), a non-finite one reads as 0.
+    pub fn set_attitude_target(&mut self, now: Micros, target: AttitudeTarget) -> bool {
+        let q = target.attitude.into_inner();
+        if !q.coords.iter().all(|c| c.is_finite()) || q.norm() < 1e-3 || !target.thrust.is_finite()
+        {
+            return false;
+        }
+        let attitude = limit_lean(&UnitQuaternion::new_normalize(q), self.cfg.angle_max);
+        // A roll or pitch rate reference against a still angle target leans the vehicle by
+        // Kd/Kp·ω past the target: bounded so that is at most RATE_LEAN_MARGIN.
+        let lean_bound = |k: usize| {
+            let g = self.cfg.attitude.axes[k].pid.gains;
+            if g.kd > 0.0 {
+                BODY_RATE_MAX.min(RATE_LEAN_MARGIN * g.kp / g.kd)
+            } else {
+                BODY_RATE_MAX
+            }
+        };
+        let max = [lean_bound(0), lean_bound(1), self.cfg.yaw_rate_max];
+        let body_rates = target.body_rates.map(|w| {
+            Vector3::from_fn(|i, _| {
+                if w[i].is_finite() {
+                    w[i].clamp(-max[i], max[i])
+                } else {
+                    0.0
+                }
+            })
+        });
+        self.guided = Some((
+            now,
+            AttitudeTarget {
+                attitude,
+                body_rates,
+                thrust: target.thrust.clamp(0.0, 1.0),
+            },
+        ));
+        true
     }
 
     /// Arm, after the pre-arm checks unless `force`.
@@ -371,6 +466,8 @@ impl Vehicle {
             self.pre_arm_checks()?;
         }
         self.armed = true;
+        self.landed = true;
+        self.low_for = 0.0;
         self.reset_loops();
         Ok(())
     }
@@ -474,6 +571,7 @@ impl Vehicle {
         let mix = self.cfg.mixer.mix(thrust, &torque);
         self.saturated = mix.saturated;
         let pwm_us = mix.omega_sq.map(|w| self.cfg.line.pwm(w));
+        self.detect_landed(thrust, climb, dt);
         if self.mode == Mode::Land {
             self.detect_touchdown(thrust, climb, dt);
         }
@@ -526,12 +624,9 @@ impl Vehicle {
                 let p = self.pilot;
                 let yaw = wrap_pi(yaw_hold + p.yaw_rate.clamp(-1.0, 1.0) * c.yaw_rate_max * dt);
                 self.yaw_hold = Some(yaw);
+                let (roll, pitch) = stick_lean(p.roll, p.pitch, c.angle_max);
                 let demand = AttitudeDemand {
-                    euler: [
-                        p.roll.clamp(-1.0, 1.0) * c.angle_max,
-                        p.pitch.clamp(-1.0, 1.0) * c.angle_max,
-                        yaw,
-                    ],
+                    euler: [roll, pitch, yaw],
                     body_rates: None,
                 };
                 let thrust = if self.mode == Mode::Stabilize {
@@ -576,6 +671,19 @@ impl Vehicle {
                 }
             },
             Mode::Land => (level(yaw_hold), ThrustDemand::ClimbRate(-c.land_speed)),
+        }
+    }
+
+    fn detect_landed(&mut self, thrust: f64, climb: f64, dt: f64) {
+        let hover = self.cfg.altitude.mass * self.cfg.altitude.gravity;
+        if thrust < 0.5 * hover && climb.abs() < 0.2 {
+            self.low_for += dt;
+            if self.low_for >= self.cfg.land_det_time {
+                self.landed = true;
+            }
+        } else {
+            self.low_for = 0.0;
+            self.landed = false;
         }
     }
 

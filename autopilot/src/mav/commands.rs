@@ -5,10 +5,50 @@
 use super::frame::{Frame, Payload};
 use super::{Services, telemetry};
 use crate::{Micros, Mode};
+use mavlink::MessageData;
 use mavlink::dialects::ardupilotmega::*;
 
 /// COMPONENT_ARM_DISARM param2 that skips the pre-arm checks.
 const FORCE_MAGIC: f32 = 21196.0;
+
+/// Highest NAV_TAKEOFF altitude taken, m above home (a higher or non-finite one is DENIED).
+const TAKEOFF_MAX_M: f32 = 1000.0;
+
+// The commands we act on, by the dialect's names (the raw id may be one MavCmd lacks).
+const ARM_DISARM: u16 = MavCmd::MAV_CMD_COMPONENT_ARM_DISARM as u16;
+const DO_SET_MODE: u16 = MavCmd::MAV_CMD_DO_SET_MODE as u16;
+const SET_MESSAGE_INTERVAL: u16 = MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL as u16;
+// Superseded by REQUEST_MESSAGE, but MAVProxy and older GCSs still send these two.
+#[allow(deprecated)]
+const GET_MESSAGE_INTERVAL: u16 = MavCmd::MAV_CMD_GET_MESSAGE_INTERVAL as u16;
+#[allow(deprecated)]
+const REQUEST_AUTOPILOT_CAPABILITIES: u16 = MavCmd::MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES as u16;
+const REQUEST_MESSAGE: u16 = MavCmd::MAV_CMD_REQUEST_MESSAGE as u16;
+const NAV_TAKEOFF: u16 = MavCmd::MAV_CMD_NAV_TAKEOFF as u16;
+const NAV_LAND: u16 = MavCmd::MAV_CMD_NAV_LAND as u16;
+
+/// Longest SET_MESSAGE_INTERVAL taken, µs: what MESSAGE_INTERVAL's int32 can report back.
+const INTERVAL_MAX_US: f64 = i32::MAX as f64;
+
+/// `v` if it is a whole number in `lo..=hi`: parameters that carry integers (mode numbers,
+/// message ids) are refused when they are not one, instead of cast (NaN and −1 to 0).
+fn whole(v: f32, lo: f64, hi: f64) -> Option<f64> {
+    let v = f64::from(v);
+    (v.is_finite() && v.fract() == 0.0 && (lo..=hi).contains(&v)).then_some(v)
+}
+
+/// A message id parameter (24 bits in MAVLink 2).
+fn message_id(v: f32) -> Option<u32> {
+    whole(v, 0.0, f64::from((1u32 << 24) - 1)).map(|v| v as u32)
+}
+
+/// SET_MESSAGE_INTERVAL's param2 if it is one: −1 stops, 0 is the default rate, else an
+/// interval of 1 µs to INTERVAL_MAX_US. NaN, infinities and absurd intervals are refused
+/// (a cast reads them as the fastest rate).
+fn interval_param(v: f32) -> Option<f32> {
+    let ok = v == -1.0 || v == 0.0 || (v >= 1.0 && f64::from(v) <= INTERVAL_MAX_US);
+    ok.then_some(v)
+}
 
 /// A command as both COMMAND_LONG and COMMAND_INT carry it.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -35,7 +75,7 @@ impl Command {
         for (k, v) in params.iter_mut().enumerate() {
             *v = f32_at(&p, 4 * k);
         }
-        if f.msgid == 75 {
+        if f.msgid == COMMAND_INT_DATA::ID {
             // x and y are integers (degE7 or local units ×1e4); keep them as numbers.
             params[4] = i32::from_le_bytes(p[16..20].try_into().expect("4 bytes")) as f32;
             params[5] = i32::from_le_bytes(p[20..24].try_into().expect("4 bytes")) as f32;
@@ -57,7 +97,7 @@ fn ack(command: u16, result: MavResult, to: (u8, u8)) -> Payload {
     b[8] = to.0;
     b[9] = to.1;
     Payload {
-        msgid: 77,
+        msgid: COMMAND_ACK_DATA::ID,
         bytes: b,
     }
 }
@@ -81,13 +121,22 @@ impl Services {
         use MavResult::*;
         let p = c.params;
         match c.id {
-            400 => self.arm_disarm(p[0], p[1]),
-            176 => {
-                // param1 carries MAV_MODE_FLAG_CUSTOM_MODE_ENABLED; param2 is the mode.
-                if (p[0] as u32) & 1 == 0 {
+            ARM_DISARM => self.arm_disarm(p[0], p[1]),
+            DO_SET_MODE => {
+                // param1 carries MAV_MODE_FLAG_CUSTOM_MODE_ENABLED; param2 is the mode, an exact
+                // mode number (a cast would read −1 and NaN as 0, STABILIZE, and 2.9 as 2).
+                let flags = whole(p[0], 0.0, 255.0);
+                if flags.is_none_or(|f| f as u32 & 1 == 0) {
                     return MAV_RESULT_DENIED;
                 }
-                match Mode::try_from(p[1] as u32) {
+                let Some(number) = whole(p[1], 0.0, f64::from(u32::MAX)) else {
+                    self.say(
+                        MavSeverity::MAV_SEVERITY_WARNING,
+                        &format!("DO_SET_MODE: mode {} is not a mode number", p[1]),
+                    );
+                    return MAV_RESULT_DENIED;
+                };
+                match Mode::try_from(number as u32) {
                     Ok(m) => {
                         self.set_mode(m);
                         MAV_RESULT_ACCEPTED
@@ -98,21 +147,30 @@ impl Services {
                     }
                 }
             }
-            511 => match telemetry::stream_of(p[0] as u32) {
-                Some(s) => {
-                    self.links[link].schedule.set_interval_param(now, s, p[1]);
-                    MAV_RESULT_ACCEPTED
+            SET_MESSAGE_INTERVAL => {
+                let stream = message_id(p[0]).and_then(telemetry::stream_of);
+                match (stream, interval_param(p[1])) {
+                    (Some(s), Some(interval)) => {
+                        self.links[link]
+                            .schedule
+                            .set_interval_param(now, s, interval);
+                        MAV_RESULT_ACCEPTED
+                    }
+                    _ => MAV_RESULT_DENIED,
                 }
+            }
+            GET_MESSAGE_INTERVAL => match message_id(p[0]) {
+                Some(_) => MAV_RESULT_ACCEPTED,
                 None => MAV_RESULT_DENIED,
             },
-            510 | 520 => MAV_RESULT_ACCEPTED,
-            512 => match p[0] as u32 {
-                148 => MAV_RESULT_ACCEPTED,
-                id if telemetry::stream_of(id).is_some() => MAV_RESULT_ACCEPTED,
+            REQUEST_AUTOPILOT_CAPABILITIES => MAV_RESULT_ACCEPTED,
+            REQUEST_MESSAGE => match message_id(p[0]) {
+                Some(AUTOPILOT_VERSION_DATA::ID) => MAV_RESULT_ACCEPTED,
+                Some(id) if telemetry::stream_of(id).is_some() => MAV_RESULT_ACCEPTED,
                 _ => MAV_RESULT_UNSUPPORTED,
             },
-            22 => self.takeoff(p[6]),
-            21 => {
+            NAV_TAKEOFF => self.takeoff(p[6]),
+            NAV_LAND => {
                 self.set_mode(Mode::Land);
                 MAV_RESULT_ACCEPTED
             }
@@ -121,13 +179,14 @@ impl Services {
     }
 
     fn after_ack(&mut self, now: Micros, link: usize, c: &Command) {
-        let msgid = c.params[0] as u32;
+        // Only accepted commands get here, and those checked param1 as a message id.
+        let msgid = message_id(c.params[0]).unwrap_or(0);
         match (c.id, msgid) {
-            (520, _) | (512, 148) => {
+            (REQUEST_AUTOPILOT_CAPABILITIES, _) | (REQUEST_MESSAGE, AUTOPILOT_VERSION_DATA::ID) => {
                 let v = self.autopilot_version();
                 self.reply(link, &v);
             }
-            (510, _) => {
+            (GET_MESSAGE_INTERVAL, _) => {
                 let interval_us = match telemetry::stream_of(msgid) {
                     Some(s) => self.links[link]
                         .schedule
@@ -143,7 +202,7 @@ impl Services {
                     }),
                 );
             }
-            (512, id) => {
+            (REQUEST_MESSAGE, id) => {
                 if let Some(s) = telemetry::stream_of(id) {
                     let mut msgs = Vec::new();
                     self.snapshot(now).build(s, &mut msgs);
@@ -157,11 +216,24 @@ impl Services {
     }
 
     fn arm_disarm(&mut self, arm: f32, magic: f32) -> MavResult {
+        let force = magic == FORCE_MAGIC;
         if arm == 0.0 {
+            // As ArduCopter: a GCS may not stop the motors of a vehicle in the air unless it
+            // says it means it (the force code): a stray or fuzzed disarm is a fall.
+            if self.vehicle.is_armed() && !self.vehicle.is_landed() && !force {
+                self.say(
+                    MavSeverity::MAV_SEVERITY_CRITICAL,
+                    "Disarm refused: not landed (param2 21196 forces it)",
+                );
+                return MavResult::MAV_RESULT_FAILED;
+            }
             self.vehicle.disarm();
             return MavResult::MAV_RESULT_ACCEPTED;
         }
-        let force = magic == FORCE_MAGIC;
+        if arm != 1.0 {
+            // ArduPilot reads only 0 and 1.
+            return MavResult::MAV_RESULT_UNSUPPORTED;
+        }
         if self.failsafe.sensors_lost && !force {
             self.say(MavSeverity::MAV_SEVERITY_CRITICAL, "PreArm: no sensor data");
             return MavResult::MAV_RESULT_FAILED;
@@ -188,7 +260,7 @@ impl Services {
             );
             return MavResult::MAV_RESULT_DENIED;
         }
-        if !altitude.is_finite() || altitude <= 0.0 {
+        if !(altitude > 0.0 && altitude <= TAKEOFF_MAX_M) {
             return MavResult::MAV_RESULT_DENIED;
         }
         // The altitude is above home; heights are up, home is NED.

@@ -649,6 +649,17 @@ impl Services {
         } else {
             f64::from(m.thrust)
         };
+        // The core limits the target (lean, rates, thrust) and refuses what is not finite.
+        if !self.vehicle.set_attitude_target(
+            now,
+            AttitudeTarget {
+                attitude,
+                body_rates,
+                thrust,
+            },
+        ) {
+            return;
+        }
         self.takeoff = None;
         self.last_target = Some(now);
         self.target_echo = TargetEcho {
@@ -656,14 +667,6 @@ impl Services {
             body_rates: [m.body_roll_rate, m.body_pitch_rate, m.body_yaw_rate],
             thrust: thrust as f32,
         };
-        self.vehicle.set_attitude_target(
-            now,
-            AttitudeTarget {
-                attitude,
-                body_rates,
-                thrust,
-            },
-        );
     }
 
     fn manual_control(&mut self, m: &MANUAL_CONTROL_DATA) {
