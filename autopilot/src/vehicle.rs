@@ -65,7 +65,13 @@ pub fn limit_lean(q: &UnitQuaternion<f64>, max: f64) -> UnitQuaternion<f64> {
 /// and the combined lean is held to `max` as ArduCopter's circular limit does (full roll and
 /// pitch together give `max/√2` on each axis, not `max` on both).
 pub fn stick_lean(roll: f64, pitch: f64, max: f64) -> (f64, f64) {
-    let finite = |v: f64| if v.is_finite() { v.clamp(-1.0, 1.0) } else { 0.0 };
+    let finite = |v: f64| {
+        if v.is_finite() {
+            v.clamp(-1.0, 1.0)
+        } else {
+            0.0
+        }
+    };
     let (r, p) = (finite(roll) * max, finite(pitch) * max);
     let total = r.hypot(p);
     if total > max {

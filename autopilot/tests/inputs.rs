@@ -246,7 +246,11 @@ fn guided_targets_are_limited_to_angle_max_with_the_heading_kept() {
             assert!(r.abs() < 1e-9 && p < 0.0, "{r} {p}");
         }
         if roll == 0.0 || pitch == 0.0 {
-            assert!((y.to_degrees() - yaw).abs() < 1e-6, "yaw {}", y.to_degrees());
+            assert!(
+                (y.to_degrees() - yaw).abs() < 1e-6,
+                "yaw {}",
+                y.to_degrees()
+            );
         }
     }
 }
@@ -307,7 +311,10 @@ fn extreme_body_rates_in_a_target_are_bounded() {
     let bounded = rate_terms([0.5, -0.5, 90f32.to_radians()]);
     for k in 0..3 {
         assert!(huge[k].is_finite(), "axis {k}: {huge:?}");
-        assert!((huge[k] - bounded[k]).abs() < 1e-9, "{huge:?} vs {bounded:?}");
+        assert!(
+            (huge[k] - bounded[k]).abs() < 1e-9,
+            "{huge:?} vs {bounded:?}"
+        );
     }
     // Not finite reads as no rate at all.
     assert_eq!(rate_terms([f32::NAN; 3]), rate_terms([0.0; 3]));
@@ -354,15 +361,17 @@ fn full_roll_and_pitch_stick_lean_no_more_than_angle_max() {
             ..Default::default()
         }));
         let (manual, _) = b.run(0.1);
-        b.send(&MavMessage::RC_CHANNELS_OVERRIDE(RC_CHANNELS_OVERRIDE_DATA {
-            chan1_raw: 1000,
-            chan2_raw: 2000,
-            chan3_raw: 1500,
-            chan4_raw: 1500,
-            target_system: 1,
-            target_component: 1,
-            ..Default::default()
-        }));
+        b.send(&MavMessage::RC_CHANNELS_OVERRIDE(
+            RC_CHANNELS_OVERRIDE_DATA {
+                chan1_raw: 1000,
+                chan2_raw: 2000,
+                chan3_raw: 1500,
+                chan4_raw: 1500,
+                target_system: 1,
+                target_component: 1,
+                ..Default::default()
+            },
+        ));
         let (rc, _) = b.run(0.1);
         for (what, tilt) in [("MANUAL_CONTROL", manual), ("RC_CHANNELS_OVERRIDE", rc)] {
             assert!(
@@ -409,7 +418,15 @@ fn do_set_mode_with_a_mode_number_that_is_not_one_is_denied() {
 #[test]
 fn set_message_interval_with_an_absurd_interval_is_denied_and_the_rate_kept() {
     let attitude = ATTITUDE_DATA::ID as f32;
-    for interval in [f32::INFINITY, 1e30, f32::NAN, -2.0, 0.5, -f32::INFINITY, 3e9] {
+    for interval in [
+        f32::INFINITY,
+        1e30,
+        f32::NAN,
+        -2.0,
+        0.5,
+        -f32::INFINITY,
+        3e9,
+    ] {
         let mut b = Bench::new();
         b.command(MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL, [attitude, 100_000.0]);
         b.command(MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL, [attitude, interval]);
@@ -430,7 +447,10 @@ fn set_message_interval_with_an_absurd_interval_is_denied_and_the_rate_kept() {
     let mut b = Bench::new();
     b.command(MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL, [f32::NAN, 100_000.0]);
     assert_eq!(b.last_ack().1, MavResult::MAV_RESULT_DENIED);
-    b.command(MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL, [attitude + 0.5, 100_000.0]);
+    b.command(
+        MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL,
+        [attitude + 0.5, 100_000.0],
+    );
     assert_eq!(b.last_ack().1, MavResult::MAV_RESULT_DENIED);
 }
 
