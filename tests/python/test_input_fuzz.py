@@ -83,13 +83,23 @@ def hostile(rng, cls):
     return msg
 
 
+def half_turn(rng, m):
+    """The sweep's flip: a half turn about a horizontal axis (q = [0, cos a, sin a, 0]), type_mask 7."""
+    a = rng.uniform(-math.pi, math.pi)
+    return mav.MAVLink_set_attitude_target_message(
+        0, 1, 1, 7, [0.0, math.cos(a), math.sin(a), 0.0], 0, 0, 0, 0.5).pack(m.mav)
+
+
 def pool(m, seed):
-    """Packed frames: every message class once, then random ones."""
+    """Packed frames: every message class once, then random ones; one in 20 a half-turn target
+    (what tumbled the vehicle before: issue 11 item 4)."""
     rng = random.Random(seed)
     classes = [mav.mavlink_map[k] for k in sorted(mav.mavlink_map)]
     frames, left_out = [], 0
     k = 0
     while len(frames) < POOL:
+        if k > len(classes) and rng.random() < 0.05:
+            frames.append(half_turn(rng, m))
         cls = classes[k] if k < len(classes) else rng.choice(classes)
         k += 1
         try:
