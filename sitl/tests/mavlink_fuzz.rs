@@ -450,10 +450,10 @@ fn hostile_frame(id: u32, shape: &Shape, rng: &mut ChaCha8Rng) -> Option<Payload
         }
     }
     #[allow(deprecated)]
-    if let MavMessage::SET_MODE(m) = &msg {
-        if [0, 2, 9].contains(&m.custom_mode) {
-            return None;
-        }
+    if let MavMessage::SET_MODE(m) = &msg
+        && [0, 2, 9].contains(&m.custom_mode)
+    {
+        return None;
     }
     // Parameters change the vehicle itself (gains, ANGLE_MAX, the mass it models): a tuning
     // of its own, not input it must ride out; PARAM_SET's own checks are in tests elsewhere.
