@@ -315,6 +315,8 @@ pub struct Vehicle {
     on_ground_for: f64,
     /// On the ground by the land detector (true from arming until a climb or hover thrust).
     landed: bool,
+    /// Height where the vehicle was last known on the ground (lift-off is judged from it).
+    ground_height: Option<f64>,
     /// How long the thrust has been low and the height steady, s (the land detector).
     low_for: f64,
     saturated: bool,
@@ -345,6 +347,7 @@ impl Vehicle {
             yaw_hold: None,
             on_ground_for: 0.0,
             landed: true,
+            ground_height: None,
             low_for: 0.0,
             saturated: false,
             truth_seen: false,
@@ -473,6 +476,7 @@ impl Vehicle {
         }
         self.armed = true;
         self.landed = true;
+        self.ground_height = None;
         self.low_for = 0.0;
         self.reset_loops();
         Ok(())
@@ -577,7 +581,7 @@ impl Vehicle {
         let mix = self.cfg.mixer.mix(thrust, &torque);
         self.saturated = mix.saturated;
         let pwm_us = mix.omega_sq.map(|w| self.cfg.line.pwm(w));
-        self.detect_landed(thrust, climb, dt);
+        self.detect_landed(thrust, (height, climb), dt);
         if self.mode == Mode::Land {
             self.detect_touchdown(thrust, climb, dt);
         }
@@ -680,16 +684,27 @@ impl Vehicle {
         }
     }
 
-    fn detect_landed(&mut self, thrust: f64, climb: f64, dt: f64) {
+    /// ArduCopter's land_complete: armed on the ground counts as landed until the vehicle
+    /// lifts off (thrust at least half of hover and climbing, or a metre up), however much
+    /// thrust it asks for while it sits there; back down once the thrust stays low and the vehicle still for
+    /// LAND_DET_TIME.
+    fn detect_landed(&mut self, thrust: f64, (height, climb): (f64, f64), dt: f64) {
         let hover = self.cfg.altitude.mass * self.cfg.altitude.gravity;
-        if thrust < 0.5 * hover && climb.abs() < 0.2 {
+        if self.landed {
+            self.low_for = 0.0;
+            let ground = *self.ground_height.get_or_insert(height);
+            // A metre above where it sat is flying whatever the thrust; below that it must be
+            // pushing up and climbing.
+            let climbing = thrust >= 0.5 * hover && climb > 0.2;
+            self.landed = !(climbing || height - ground > 1.0);
+        } else if thrust < 0.5 * hover && climb.abs() < 0.2 {
             self.low_for += dt;
             if self.low_for >= self.cfg.land_det_time {
                 self.landed = true;
+                self.ground_height = Some(height);
             }
         } else {
             self.low_for = 0.0;
-            self.landed = false;
         }
     }
 

@@ -1,4 +1,4 @@
-//! Issue 11 item 4 and the command parts of item 9: attitude targets, pilot input and command
+//! Hostile and clumsy inputs at the core's edge: attitude targets, pilot input and command
 //! parameters from a hostile or clumsy GCS, each seen input sent to `Services` (the real
 //! MAVLink path, no sockets) or to the `Vehicle` core, on vehicle time.
 
@@ -488,6 +488,20 @@ fn disarm_in_flight_needs_the_force_code_as_in_arducopter() {
     b.command(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, [0.0, 0.0]);
     assert_eq!(b.last_ack().1, MavResult::MAV_RESULT_ACCEPTED);
     assert!(!b.s.vehicle().is_armed());
+}
+
+#[test]
+fn armed_on_the_ground_in_guided_a_plain_disarm_is_taken() {
+    // GUIDED asks for hover thrust from the moment it is armed; sitting on the ground it is
+    // still landed (ArduCopter's land_complete), so a GCS disarm needs no force code.
+    for mode in [Mode::Guided, Mode::GuidedNoGps] {
+        let mut b = Bench::armed(mode);
+        b.run(1.0);
+        assert!(b.s.vehicle().is_landed(), "{mode:?}");
+        b.command(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, [0.0, 0.0]);
+        assert_eq!(b.last_ack().1, MavResult::MAV_RESULT_ACCEPTED, "{mode:?}");
+        assert!(!b.s.vehicle().is_armed());
+    }
 }
 
 #[test]

@@ -1,5 +1,5 @@
 //! The parameter file, PARAM_SET and the persist queue and udpin peer table behind them
-//! (issue 11, items 6, 8 and 9): each seen input reproduced, without sockets or threads.
+//! each seen input reproduced, without sockets or threads.
 
 use autopilot::mav::frame::{self, Payload, Sender};
 use autopilot::mav::link::{self, Carrier, LinkConfig, PeerTable};

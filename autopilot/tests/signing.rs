@@ -1,4 +1,4 @@
-//! Signing that protects (issue 11, item 5): with a key set, no unsigned frame changes the
+//! Signing that protects: with a key set, no unsigned frame changes the
 //! vehicle. Each test reproduces a seen input on `Services` without sockets, twice — once
 //! with the unsigned frames and once without — and asserts that the two vehicles are the same
 //! (motors, mode, arming, parameters, telemetry); the same frames signed do act, so each test

@@ -1,6 +1,6 @@
 //! Kestrel's shared MAVLink layer, used by the vehicle (`autopilot`) and by `gcs-bridge`.
 //!
-//! It is the seed of the one MAVLink layer that issue 14 grows (one framer, one dialect
+//! It is the seed of the one MAVLink layer the two programs are to share (one framer, one dialect
 //! table). For now it holds what must mean the same on both sides of a link:
 //!
 //! - [`signing`]: the MAVLink 2 signing policy — the key (never printed), signature

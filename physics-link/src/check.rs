@@ -1,4 +1,4 @@
-//! Validation of state replies, done once, here, for every reader (issue 11).
+//! Validation of state replies, done once, here, for every reader.
 //!
 //! A reply is plant data from outside the process: every field is checked for finite and
 //! physical range, the quaternion for unit norm, the timestamp for a plausible step. A bad

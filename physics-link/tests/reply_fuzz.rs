@@ -1,4 +1,4 @@
-//! Seeded, bounded fuzz of the reply path (issue 11): random and extreme JSON values and
+//! Seeded, bounded fuzz of the reply path: random and extreme JSON values and
 //! structure into `StateReply::decode` and `ReplyChecker::check`. Never a panic; never a
 //! non-finite, out-of-range or non-unit value out of the checker. Set KESTREL_FUZZ_SEED to
 //! replay a run; the seed is printed.

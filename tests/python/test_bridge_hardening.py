@@ -1,4 +1,4 @@
-"""gcs-bridge against hostile and clumsy input (issue 11, item 7): spoofed datagrams to each of
+"""gcs-bridge against hostile and clumsy input: spoofed datagrams to each of
 its sockets change no route, and `inf` in a duration is refused with its line, at start and on
 SIGHUP (the running bridge keeps routing)."""
 

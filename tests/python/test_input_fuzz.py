@@ -1,4 +1,4 @@
-"""Issue 11's figure end to end: structured MAVLink fuzz of a hovering vehicle.
+"""End to end: structured MAVLink fuzz of a hovering vehicle.
 
 `sitl up --speed 4`, arm and hover in GUIDED_NOGPS (as test_flight.py does), then 60 s of vehicle
 time of structured fuzz at 800 frames per vehicle second (3200/s wall at speed 4) from pymavlink:
@@ -92,7 +92,7 @@ def half_turn(rng, m):
 
 def pool(m, seed):
     """Packed frames: every message class once, then random ones; one in 20 a half-turn target
-    (what tumbled the vehicle before: issue 11 item 4)."""
+    (what tumbled the vehicle before)."""
     rng = random.Random(seed)
     classes = [mav.mavlink_map[k] for k in sorted(mav.mavlink_map)]
     frames, left_out = [], 0

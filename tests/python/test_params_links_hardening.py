@@ -1,4 +1,4 @@
-"""Issue 11, items 5 (key file mode), 6 and 8: the parameter writer under a PARAM_SET flood,
+"""The key file mode, the parameter writer under a PARAM_SET flood,
 the files the autopilot leaves and writes, and its links' peers — the real `sitl serve` and
 `autopilot` binaries on free ports, raw UDP and pymavlink from outside."""
 

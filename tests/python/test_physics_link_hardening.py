@@ -1,4 +1,4 @@
-"""Physics-link hardening (issue 11, items 1-3): while `sitl up` hovers a vehicle, a stranger
+"""Physics-link hardening: while `sitl up` hovers a vehicle, a stranger
 floods both ends of the physics link: 1,000 junk datagrams and 1,000 foreign servo packets at
 each of the plant's and the autopilot's sockets, and 1,000 spoofed state replies (the seen
 values: timestamp 1e300 and 1e6, gyro/accel 1e308, a zero quaternion, and a plausible 90° roll

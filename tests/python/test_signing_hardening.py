@@ -1,4 +1,4 @@
-"""With signing on, no unsigned frame changes anything (issue 11, item 5).
+"""With signing on, no unsigned frame changes anything.
 
 `sitl up` with a key stored next to the parameter file and a `?trusted` udpin link (as in the
 sweep); a signed GCS hovers the vehicle in GUIDED_NOGPS while a stranger on the same link sends
