@@ -71,12 +71,39 @@ impl Plan {
 }
 
 /// Arc lengths of the time-optimal rest-to-rest move of `delta > 0` with `|u| ≤ u`.
+///
+/// Newton from the triple integrator's answer alone diverged (NaN arcs) on long moves of a
+/// fast-lag axis (yaw: a half turn with τ 0.02-0.05 s): a NaN plan then ran as an instant jump
+/// of the reference (issue 11). So Newton is damped on the residual and started from the
+/// triple integrator's answer and from the delayed double integrator's; the first start that
+/// converges is taken.
 fn solve_arcs(delta: f64, m: &AxisModel) -> [f64; 3] {
-    // Start from the triple integrator's answer (jerk ±U/(I τ_m): arcs t0, 2 t0, t0).
+    // Triple integrator (jerk ±U/(I τ_m): arcs t0, 2 t0, t0) and the double integrator with the
+    // lag as a delay (bang-bang of T each, a tail of about τ_m to stop the torque).
     let jerk = m.u_max / (m.inertia * m.tau);
     let t0 = (delta / (2.0 * jerk)).cbrt();
-    let mut x = [t0, 2.0 * t0, t0];
-    let scale = [delta, delta / t0, m.u_max];
+    let t = (delta * m.inertia / m.u_max).sqrt();
+    let starts = [
+        [t0, 2.0 * t0, t0],
+        [t, t + m.tau, m.tau],
+        [t + 0.5 * m.tau, t + m.tau, 0.5 * m.tau],
+    ];
+    let mut best: Option<([f64; 3], f64)> = None;
+    for x0 in starts {
+        let (x, r) = newton(delta, m, x0, t0.max(m.tau.min(t)));
+        if r < 1e-9 {
+            return x;
+        }
+        if best.is_none_or(|(_, b)| r < b) {
+            best = Some((x, r));
+        }
+    }
+    best.map_or([t0, 2.0 * t0, t0], |(x, _)| x)
+}
+
+/// Damped Newton on the arc lengths from `x`: the arcs and the largest scaled residual.
+fn newton(delta: f64, m: &AxisModel, mut x: [f64; 3], t_scale: f64) -> ([f64; 3], f64) {
+    let scale = [delta, delta / t_scale, m.u_max];
     let residual = |x: [f64; 3]| -> [f64; 3] {
         let mut s = (0.0, 0.0, 0.0);
         for (k, arc) in x.iter().enumerate() {
@@ -84,15 +111,16 @@ fn solve_arcs(delta: f64, m: &AxisModel) -> [f64; 3] {
         }
         [(s.0 - delta) / scale[0], s.1 / scale[1], s.2 / scale[2]]
     };
-    for _ in 0..30 {
-        let f = residual(x);
-        if f.iter().all(|v| v.abs() < 1e-12) {
+    let norm = |f: [f64; 3]| f.iter().fold(0.0f64, |a, v| a.max(v.abs()));
+    let mut f = residual(x);
+    for _ in 0..60 {
+        if norm(f) < 1e-12 {
             break;
         }
         let mut jac = [[0.0; 3]; 3];
         for c in 0..3 {
             let mut xp = x;
-            let h = 1e-7 * t0;
+            let h = 1e-7 * t_scale;
             xp[c] += h;
             let fp = residual(xp);
             for r in 0..3 {
@@ -100,16 +128,28 @@ fn solve_arcs(delta: f64, m: &AxisModel) -> [f64; 3] {
             }
         }
         let step = solve3(jac, f);
-        // Damped: arcs stay positive.
+        if !step.iter().all(|v| v.is_finite()) {
+            break;
+        }
+        // Damped: arcs stay positive and the residual falls.
         let mut k = 1.0;
-        while (0..3).any(|i| x[i] - k * step[i] <= 0.0) && k > 1e-6 {
+        let mut next = None;
+        while k > 1e-6 {
+            let xn: [f64; 3] = std::array::from_fn(|i| x[i] - k * step[i]);
+            if xn.iter().all(|v| *v > 0.0) {
+                let fn_ = residual(xn);
+                if norm(fn_) < norm(f) {
+                    next = Some((xn, fn_));
+                    break;
+                }
+            }
             k *= 0.5;
         }
-        for i in 0..3 {
-            x[i] -= k * step[i];
-        }
+        let Some((xn, fn_)) = next else { break };
+        x = xn;
+        f = fn_;
     }
-    x
+    (x, norm(f))
 }
 
 /// Solve the 3×3 system `a·x = b` by Cramer's rule.
@@ -332,5 +372,36 @@ mod tests {
         p.retarget(0.05, 0.05, -0.05, &ROLL);
         let end = p.sample(2.0, 0.0, plain, &ROLL);
         assert!((end.error - 0.05).abs() < 1e-12 && end.rate == 0.0 && end.feed_forward == 0.0);
+    }
+
+    #[test]
+    fn long_moves_of_a_fast_lag_axis_are_planned_not_jumped() {
+        // Yaw: short effective lag, little authority. Newton from the triple integrator alone
+        // gave NaN arcs for e.g. 0.38 rad and half turns here, and a NaN plan is a jump.
+        for (tau, u_max) in [(0.02, 0.1), (0.02, 0.2), (0.05, 0.1), (0.26, 1.455)] {
+            let m = AxisModel {
+                inertia: 0.028,
+                tau,
+                u_max,
+            };
+            for k in 1..=630 {
+                let delta = k as f64 * 0.01;
+                let arcs = solve_arcs(delta, &m);
+                assert!(
+                    arcs.iter().all(|a| a.is_finite() && *a > 0.0),
+                    "τ {tau} Δ {delta}: {arcs:?}"
+                );
+                let mut s = (0.0, 0.0, 0.0);
+                for (k, arc) in arcs.iter().enumerate() {
+                    s = propagate(s, if k == 1 { -u_max } else { u_max }, *arc, &m);
+                }
+                assert!(
+                    (s.0 - delta).abs() < 1e-6 * delta
+                        && s.1.abs() < 1e-6
+                        && s.2.abs() < 1e-6 * u_max,
+                    "τ {tau} Δ {delta}: end {s:?}"
+                );
+            }
+        }
     }
 }
