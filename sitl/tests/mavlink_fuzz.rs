@@ -243,14 +243,13 @@ fn hostile_q(rng: &mut ChaCha8Rng) -> [f32; 4] {
 /// Many hostile targets at random moments between level ones, facing random ways, in both
 /// guided modes, flown on the plant: the tilt never passes ANGLE_MAX + 5°.
 ///
-/// Ignored: it still finds a tumble (seed 11, run 0: 171°). Every target is within ANGLE_MAX
-/// and the roll/pitch references stay under 20°, but targets ~20 a second with random headings
-/// make the yaw profile overflow its 8 plans, each overflow completes a plan as a jump (half
-/// turns of yaw reference at once), and the fast yaw at a lean loses roll and pitch. Slewing
-/// the guided yaw at PILOT_Y_RATE did not cure it; the profile's overflow (profile.rs) or the
-/// small-angle map is the next place to look.
+/// Ignored: it still finds a tumble (seed 11 run 0: 179°). Not the yaw: the tilt passes 30°
+/// at 0.84 s, before any plan-slot overflow and with the yaw reference still. Targets a few
+/// steps apart superpose roll and pitch plans whose ±U sum past the authority on both axes, the
+/// commands sit at ±TMAX with the mixer saturated, and the saturated loop swings wider each
+/// reversal (docs/autopilot-core.md, feed-forward).
 #[test]
-#[ignore = "finds a tumble not fixed yet: yaw-profile overflow under fast random headings"]
+#[ignore = "finds a tumble not fixed yet: superposed roll/pitch plans past the authority"]
 fn hostile_attitude_targets_over_many_headings_never_tilt_past_angle_max() {
     let seed = seed(11);
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
