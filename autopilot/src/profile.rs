@@ -74,7 +74,7 @@ impl Plan {
 ///
 /// Newton from the triple integrator's answer alone diverged (NaN arcs) on long moves of a
 /// fast-lag axis (yaw: a half turn with τ 0.02-0.05 s): a NaN plan then ran as an instant jump
-/// of the reference (issue 11). So Newton is damped on the residual and started from the
+/// of the reference. So Newton is damped on the residual and started from the
 /// triple integrator's answer and from the delayed double integrator's; the first start that
 /// converges is taken.
 fn solve_arcs(delta: f64, m: &AxisModel) -> [f64; 3] {

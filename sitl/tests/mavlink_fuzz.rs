@@ -1,6 +1,6 @@
 //! Hostile MAVLink input flown in process: the autopilot's `Services` (the real MAVLink path,
 //! no sockets) on the real plant, stepped at 400 Hz on vehicle time, with datagrams fed in
-//! between steps. Issue 11 item 4: no attitude target, pilot input or other frame may tilt the
+//! between steps. No attitude target, pilot input or other frame may tilt the
 //! vehicle past ANGLE_MAX + 5° or make its state NaN.
 //!
 //! Seeded and bounded; each test prints its seed (`KESTREL_FUZZ_SEED` overrides it).
@@ -462,7 +462,7 @@ fn hostile_frame(id: u32, shape: &Shape, rng: &mut ChaCha8Rng) -> Option<Payload
     Some(p)
 }
 
-/// Issue 11's figure in process: every message of the ardupilotmega dialect with extreme
+/// In process: every message of the ardupilotmega dialect with extreme
 /// values in every field, at 800 frames/s of vehicle time, for 60 s while hovering in GUIDED
 /// with signing off (the GCS's level target at 20 Hz meanwhile): the tilt never passes
 /// ANGLE_MAX + 5° and nothing goes NaN.
