@@ -187,7 +187,9 @@ def test_two_vehicles_fly_at_once_without_crosstalk(bin_path):
 
         def mission(pilot, kw):
             try:
-                pilot.fly(2.0, thrust=0.8)
+                # 3 s: from the ground a 2 s climb ends at 0.6-1.0 m, too near the 0.8 m check below
+                # (the climb rate itself is test_arm_climb's); this test is about crosstalk.
+                pilot.fly(3.0, thrust=0.8)
                 pilot.fly(2.0, **kw)
             except Exception as e:  # a thread's assertion must fail the test, not just the thread
                 failures.append(e)
