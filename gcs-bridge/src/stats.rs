@@ -278,10 +278,9 @@ mod tests {
     use super::*;
     use crate::framing::Version;
 
-    #[test]
-    fn sequence_gaps_count_missing_frames_across_wraparound() {
-        let mut s = EndpointStats::default();
-        let mut h = Header {
+    /// A v2 HEARTBEAT header from 1/1 with sequence 0.
+    fn heartbeat_header() -> Header {
+        Header {
             version: Version::V2,
             payload_len: 0,
             seq: 0,
@@ -290,7 +289,13 @@ mod tests {
             msgid: 0,
             signed: false,
             known: true,
-        };
+        }
+    }
+
+    #[test]
+    fn sequence_gaps_count_missing_frames_across_wraparound() {
+        let mut s = EndpointStats::default();
+        let mut h = heartbeat_header();
         for seq in [250u8, 251, 254, 255, 2] {
             h.seq = seq;
             s.record_source(&h, 12);
@@ -307,16 +312,7 @@ mod tests {
     fn the_source_table_is_bounded_and_shrinks_when_sources_go() {
         // Seen: 65,536 sources left 10 MiB behind for good.
         let mut s = EndpointStats::default();
-        let mut h = Header {
-            version: Version::V2,
-            payload_len: 0,
-            seq: 0,
-            sysid: 1,
-            compid: 1,
-            msgid: 0,
-            signed: false,
-            known: true,
-        };
+        let mut h = heartbeat_header();
         for sys in 0..=255u8 {
             for comp in 0..=255u8 {
                 (h.sysid, h.compid) = (sys, comp);
