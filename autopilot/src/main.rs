@@ -403,6 +403,7 @@ fn sensors_of(r: &StateReply) -> (SensorInputs, Option<Power>) {
         accel: r.imu.accel_body.map(v),
         mag: r.mag.map(v),
         baro_pressure_pa: r.baro.map(|b| b.pressure),
+        gps: None,
         truth: Some(Truth {
             attitude,
             rates: gyro.unwrap_or_else(Vector3::zeros),

@@ -42,8 +42,65 @@ pub struct SensorInputs {
     pub mag: Option<Vector3<f64>>,
     /// Static pressure, Pa.
     pub baro_pressure_pa: Option<f64>,
+    /// The GPS receiver's latest solution, held between its epochs (`None`: no receiver, no
+    /// fix, or silent). A new epoch is told by a new [`GpsSample::time_of_week_ms`]; the
+    /// navigation filter fuses each epoch once.
+    pub gps: Option<GpsSample>,
     /// True state, when a simulator provides it.
     pub truth: Option<Truth>,
+}
+
+/// GPS_FIX_TYPE, with MAVLink's numbers.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash)]
+pub enum GpsFixType {
+    /// A receiver with no fix.
+    NoFix = 1,
+    /// 2-D fix (no altitude).
+    Fix2d = 2,
+    /// 3-D fix.
+    Fix3d = 3,
+}
+
+/// One GPS epoch as a u-blox receiver reports it (NAV-PVT): geodetic position (WGS-84),
+/// velocity, accuracy and time. Every field is as the receiver says; the navigation filter
+/// checks it before use.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct GpsSample {
+    /// Fix type.
+    pub fix: GpsFixType,
+    /// Latitude, degrees (north positive).
+    pub latitude_deg: f64,
+    /// Longitude, degrees (east positive).
+    pub longitude_deg: f64,
+    /// Altitude above mean sea level, m.
+    pub altitude_msl_m: f64,
+    /// Velocity, NED, m/s.
+    pub velocity_ned: Vector3<f64>,
+    /// Satellites used in the solution.
+    pub satellites: u8,
+    /// Horizontal dilution of precision.
+    pub hdop: f64,
+    /// Vertical dilution of precision.
+    pub vdop: f64,
+    /// Horizontal position accuracy (1σ), m.
+    pub horizontal_accuracy_m: f64,
+    /// Vertical position accuracy (1σ), m.
+    pub vertical_accuracy_m: f64,
+    /// Speed accuracy (1σ), m/s.
+    pub speed_accuracy_mps: f64,
+    /// GPS week number.
+    pub week: u16,
+    /// Time of week of the epoch, ms.
+    pub time_of_week_ms: u32,
+    /// Age of the solution when it was delivered (measurement to output), s.
+    pub delay_s: f64,
+}
+
+impl GpsSample {
+    /// Milliseconds since the GPS epoch (week 0): orders epochs across a week rollover.
+    pub fn gps_time_ms(&self) -> u64 {
+        u64::from(self.week) * 604_800_000 + u64::from(self.time_of_week_ms)
+    }
 }
 
 /// Motor commands in servo-channel order (ArduPilot Quad-X: 1 front-right, 2 rear-left,

@@ -1,14 +1,15 @@
 //! The vehicle: modes, arming, the estimator and the loops stepped with explicit time.
 
-use crate::altitude::{AltitudeConfig, AltitudeController, HeightEstimator, ThrustDemand};
+use crate::altitude::{AltitudeConfig, AltitudeController, ThrustDemand};
 use crate::attitude::{
     AttitudeConfig, AttitudeController, AttitudeDemand, Axis, AxisConfig, euler,
 };
 use crate::design::{self, AxisGains};
-use crate::estimator::{Estimator, EstimatorConfig, Health, wrap_pi};
+use crate::estimator::{Health, wrap_pi};
 use crate::mixer::Mixer;
 use crate::modes::{Mode, PilotInput};
 use crate::motor::MotorLine;
+use crate::nav::{NavConfig, NavFilter};
 use crate::params::{Id, ParamError, Params};
 use crate::pid::{Law, PidConfig, PidTerms};
 use crate::profile::AxisModel;
@@ -144,7 +145,8 @@ struct Config {
     period: f64,
     attitude: AttitudeConfig,
     altitude: AltitudeConfig,
-    estimator: EstimatorConfig,
+    nav: NavConfig,
+    gravity: f64,
     mixer: Mixer,
     line: MotorLine,
     max_thrust: f64,
@@ -160,7 +162,6 @@ struct Config {
     guided_up: f64,
     guided_down: f64,
     throttle_dead_zone: f64,
-    height_tc: f64,
 }
 
 impl Config {
@@ -270,13 +271,8 @@ impl Config {
             period: 1.0 / g(SchedLoopRate),
             attitude,
             altitude,
-            estimator: EstimatorConfig {
-                kp_acc: g(EstKpAcc),
-                ki_bias: g(EstKiBias),
-                kp_mag: g(EstKpMag),
-                declination: g(CompassDec),
-                gravity: g(VehGravity),
-            },
+            nav: NavConfig::from_params(p),
+            gravity: g(VehGravity),
             max_thrust: 4.0 * g(MotKt) * omega_sq_max,
             mixer,
             line,
@@ -292,7 +288,6 @@ impl Config {
             guided_up: g(WpnavSpeedUp) * 0.01,
             guided_down: g(WpnavSpeedDn) * 0.01,
             throttle_dead_zone: g(ThrDz) * 1e-3,
-            height_tc: g(AltEstTc),
         }
     }
 }
@@ -305,8 +300,7 @@ pub struct Vehicle {
     mode: Mode,
     armed: bool,
     last_step: Option<Micros>,
-    estimator: Estimator,
-    height: HeightEstimator,
+    nav: NavFilter,
     attitude: AttitudeController,
     altitude: AltitudeController,
     pilot: PilotInput,
@@ -338,8 +332,7 @@ impl Vehicle {
             mode: Mode::Stabilize,
             armed: false,
             last_step: None,
-            estimator: Estimator::default(),
-            height: HeightEstimator::default(),
+            nav: NavFilter::default(),
             attitude: AttitudeController::default(),
             altitude: AltitudeController::default(),
             pilot: PilotInput::default(),
@@ -399,6 +392,11 @@ impl Vehicle {
     /// and no vertical motion for LAND_DET_TIME). A GCS disarm is refused otherwise.
     pub fn is_landed(&self) -> bool {
         !self.armed || self.landed
+    }
+
+    /// The navigation filter: its solution, origin, last GPS epoch and counts.
+    pub fn nav(&self) -> &NavFilter {
+        &self.nav
     }
 
     /// Inspection: the last step's estimate, targets, PID terms, saturation, outputs.
@@ -500,7 +498,7 @@ impl Vehicle {
         if self.mode == Mode::Land {
             return Err(ArmError::Mode(self.mode));
         }
-        let h = self.estimator.health();
+        let h = self.nav.health();
         if !(h.ok() || self.cfg.use_truth && self.truth_seen) {
             return Err(ArmError::Estimator {
                 gyro: h.gyro,
@@ -525,30 +523,21 @@ impl Vehicle {
             _ => self.cfg.period,
         };
         self.last_step = Some(now);
-        let velocity = sensors.truth.map(|t| t.velocity_ned);
-        self.estimator
-            .update(&self.cfg.estimator, sensors, velocity, dt);
+        self.nav.update(&self.cfg.nav, now, sensors, dt);
         self.truth_seen = sensors.truth.is_some();
         let truth = sensors.truth.filter(|_| self.cfg.use_truth);
+        let nav = self.nav.solution();
         let (attitude, rates) = match truth {
             Some(t) => (t.attitude, t.rates),
-            None => (self.estimator.attitude(), self.estimator.rates()),
+            None => (nav.attitude, nav.rates),
         };
-        self.height.update(
-            &attitude,
-            sensors.accel,
-            sensors.baro_pressure_pa,
-            self.cfg.estimator.gravity,
-            self.cfg.height_tc,
-            dt,
-        );
         let (height, climb) = match sensors.truth {
             Some(t) => (-t.position_ned.z, -t.velocity_ned.z),
-            None => self.height.get(),
+            None => (nav.height(), nav.climb_rate()),
         };
         self.status.attitude = attitude;
-        self.status.estimate = self.estimator.attitude();
-        self.status.health = self.estimator.health();
+        self.status.estimate = nav.attitude;
+        self.status.health = self.nav.health();
         self.status.height = height;
         if !self.armed {
             return self.idle_output(attitude);
@@ -746,6 +735,7 @@ mod tests {
             accel: Some(Vector3::new(0.0, 0.0, -9.81)),
             mag: Some(Vector3::new(0.27, -0.01, 0.04)),
             baro_pressure_pa: Some(101_325.0),
+            gps: None,
             truth: None,
         }
     }

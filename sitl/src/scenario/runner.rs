@@ -273,6 +273,7 @@ pub fn sensor_inputs(plant: &Plant) -> SensorInputs {
         accel: s.accel,
         mag: s.mag,
         baro_pressure_pa: s.baro.map(|b| b.pressure),
+        gps: None,
         truth: Some(Truth {
             attitude: st.unit_attitude(),
             rates: st.rates,
