@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Kestrel's whole test suite, from a fresh clone: builds the workspace, installs the Python
-# MAVLink peers (pymavlink, MAVProxy, pytest) into ./.venv, then runs the Rust tests and the
+# MAVLink peers (pymavlink, MAVProxy, MAVSDK, pytest, pytest-xdist) into ./.venv, then runs the
 # Python end-to-end tests. Usage: bash tests/run.sh
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -10,11 +10,11 @@ echo "== building release binaries and tests"
 # (dev-dependencies change the features they are built with).
 cargo build --release --workspace --bins --tests
 
-echo "== Python peers in .venv (pymavlink, MAVProxy, MAVSDK, pytest)"
+echo "== Python peers in .venv (pymavlink, MAVProxy, MAVSDK, pytest, pytest-xdist)"
 if [ ! -x .venv/bin/python ]; then
   python3 -m venv .venv
 fi
-if ! .venv/bin/python -c 'import pymavlink, MAVProxy, pytest, mavsdk_grpc' 2>/dev/null; then
+if ! .venv/bin/python -c 'import pymavlink, MAVProxy, pytest, xdist, mavsdk_grpc' 2>/dev/null; then
   .venv/bin/pip install --quiet --disable-pip-version-check -r tests/python/requirements.txt
 fi
 
@@ -23,5 +23,8 @@ cargo test --release --workspace
 
 if compgen -G "tests/python/test_*.py" >/dev/null; then
   echo "== Python end-to-end tests"
-  .venv/bin/python -m pytest -q tests/python
+  # Two workers: the flight tests mostly wait on vehicle time. Tests that start `sitl up` on
+  # fixed instance numbers share an xdist group per set of instances, so two never hold the
+  # same ports at once.
+  .venv/bin/python -m pytest -q -n 2 --dist loadgroup tests/python
 fi

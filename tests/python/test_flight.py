@@ -10,6 +10,7 @@ import sys
 import threading
 import time
 
+import pytest
 from pymavlink import mavutil
 
 from conftest import REPO
@@ -110,6 +111,7 @@ class Pilot:
         return rise, overshoot, settling, steady
 
 
+@pytest.mark.xdist_group("up-3-4")
 def test_arm_climb_hover_steps_and_land(bin_path):
     up = SitlUp(bin_path, "--instance", "4")
     try:
@@ -152,6 +154,7 @@ def test_arm_climb_hover_steps_and_land(bin_path):
     assert code == 0, err
 
 
+@pytest.mark.xdist_group("up-3-4")
 def test_gcs_failsafe_lands_and_disarms_when_the_script_stops_its_heartbeat(bin_path):
     up = SitlUp(bin_path, "--instance", "4")
     try:
@@ -176,6 +179,7 @@ def test_gcs_failsafe_lands_and_disarms_when_the_script_stops_its_heartbeat(bin_
     assert code == 0, err
 
 
+@pytest.mark.xdist_group("up-5-8")
 def test_two_vehicles_fly_at_once_without_crosstalk(bin_path):
     up = SitlUp(bin_path, "--instance", "6", "--count", "2")
     try:
@@ -221,6 +225,7 @@ def test_two_vehicles_fly_at_once_without_crosstalk(bin_path):
     assert code == 0, err
 
 
+@pytest.mark.xdist_group("up-3-4")
 def test_readme_script_flies_its_attitude_step(bin_path):
     script = (REPO / "examples" / "attitude_step.py").read_text()
     assert len(script.splitlines()) <= 20

@@ -4,6 +4,7 @@ lands and sees the vehicle disarm on the ground."""
 
 import asyncio
 
+import pytest
 from kestrel import SitlUp
 
 from mavsdk_grpc import System
@@ -37,6 +38,7 @@ async def takeoff_and_land():
         return p.relative_altitude_m
 
 
+@pytest.mark.xdist_group("up-2")
 def test_mavsdk_takes_off_and_lands(bin_path):
     up = SitlUp(bin_path, "--instance", str(INSTANCE))
     try:

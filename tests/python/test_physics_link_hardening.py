@@ -16,6 +16,7 @@ import struct
 import threading
 import time
 
+import pytest
 from pymavlink import mavutil
 
 from kestrel import SitlUp, arm_guided, command, up_ports
@@ -157,6 +158,7 @@ class Recorder:
                 self.modes.append((msg.custom_mode, bool(msg.base_mode & mavutil.mavlink.MAV_MODE_FLAG_SAFETY_ARMED)))
 
 
+@pytest.mark.xdist_group("up-9")
 def test_a_strangers_flood_of_both_physics_sockets_changes_nothing_while_hovering(bin_path):
     print(f"seed {SEED} (KESTREL_FUZZ_SEED={SEED} replays it)")
     plant_port = up_ports(INSTANCE)[0]

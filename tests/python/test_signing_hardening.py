@@ -14,6 +14,7 @@ import os
 import random
 import time
 
+import pytest
 from conftest import free_udp_port
 from kestrel import SitlUp, attitude_target, mavutil, wait_for
 
@@ -154,6 +155,7 @@ def mission_count(m):
     return c.count
 
 
+@pytest.mark.xdist_group("up-9")
 def test_no_unsigned_frame_changes_anything_while_hovering(bin_path, tmp_path):
     seed = int(os.environ.get("KESTREL_FUZZ_SEED", random.SystemRandom().randrange(1 << 32)))
     print(f"fuzz seed {seed} (KESTREL_FUZZ_SEED={seed} reproduces)")

@@ -5,6 +5,7 @@ import socket
 import subprocess
 import time
 
+import pytest
 from pymavlink import mavutil
 
 from kestrel import SitlUp, up_ports as ports
@@ -32,6 +33,7 @@ def heartbeat_on(port, timeout):
         raise
 
 
+@pytest.mark.xdist_group("up-5-8")
 def test_vehicle_is_seen_within_two_seconds_and_stops_cleanly(bin_path):
     _, gcs, api = ports(BASE)
     # Listen first, then start: the clock runs from the binaries' start.
@@ -63,6 +65,7 @@ def test_vehicle_is_seen_within_two_seconds_and_stops_cleanly(bin_path):
     assert children_alive(proc.pid) == [], "autopilot child left behind"
 
 
+@pytest.mark.xdist_group("up-5-8")
 def test_two_vehicles_in_one_command_without_crosstalk(bin_path):
     first = BASE + 1
     instances = [first, first + 1]
@@ -88,6 +91,7 @@ def test_two_vehicles_in_one_command_without_crosstalk(bin_path):
     assert children_alive(proc.pid) == []
 
 
+@pytest.mark.xdist_group("up-5-8")
 def test_port_in_use_names_the_port_and_suggests_instance(bin_path):
     physics, _, _ = ports(BASE + 3)
     taken = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
