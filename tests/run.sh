@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Kestrel's whole test suite, from a fresh clone: builds the workspace, installs the Python
 # MAVLink peers (pymavlink, MAVProxy, MAVSDK, pytest, pytest-xdist) into ./.venv, then runs the
-# Python end-to-end tests. Usage: bash tests/run.sh
+# Rust tests and the Python end-to-end tests. Usage: bash tests/run.sh
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
