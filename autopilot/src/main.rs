@@ -10,6 +10,7 @@ use autopilot::mav::params::PersistQueue;
 use autopilot::mav::signing::SigningKey;
 use autopilot::mav::telemetry::Power;
 use autopilot::mav::{self, Event, Services};
+use autopilot::sensors::{GpsFixType, GpsSample};
 use autopilot::{Micros, Params, SensorInputs, Truth};
 use clap::Parser;
 use nalgebra::{Quaternion, UnitQuaternion, Vector3};
@@ -393,6 +394,30 @@ impl Clock {
 /// The core's inputs from a reply that passed [`ReplyChecker::check`]: every field finite and
 /// in range, the quaternion already of unit norm (normalised again here, which cannot divide
 /// by zero).
+/// The reply's GPS block (already range-checked by the ReplyChecker) as the core's sample.
+fn gps_of(g: &physics_link::Gps) -> GpsSample {
+    GpsSample {
+        fix: match g.fix_type {
+            0 | 1 => GpsFixType::NoFix,
+            2 => GpsFixType::Fix2d,
+            _ => GpsFixType::Fix3d,
+        },
+        latitude_deg: g.lat,
+        longitude_deg: g.lon,
+        altitude_msl_m: g.alt,
+        velocity_ned: Vector3::from(g.vel_ned),
+        satellites: g.sats,
+        hdop: g.hdop,
+        vdop: g.vdop,
+        horizontal_accuracy_m: g.h_acc,
+        vertical_accuracy_m: g.v_acc,
+        speed_accuracy_mps: g.s_acc,
+        week: g.week,
+        time_of_week_ms: g.tow_ms,
+        delay_s: g.delay,
+    }
+}
+
 fn sensors_of(r: &StateReply) -> (SensorInputs, Option<Power>) {
     let v = |a: [f64; 3]| Vector3::new(a[0], a[1], a[2]);
     let q = r.quaternion;
@@ -403,7 +428,7 @@ fn sensors_of(r: &StateReply) -> (SensorInputs, Option<Power>) {
         accel: r.imu.accel_body.map(v),
         mag: r.mag.map(v),
         baro_pressure_pa: r.baro.map(|b| b.pressure),
-        gps: None,
+        gps: r.gps.as_ref().map(gps_of),
         truth: Some(Truth {
             attitude,
             rates: gyro.unwrap_or_else(Vector3::zeros),
@@ -416,6 +441,43 @@ fn sensors_of(r: &StateReply) -> (SensorInputs, Option<Power>) {
         current: b.current,
     });
     (sensors, power)
+}
+
+#[cfg(test)]
+mod sensors_of_tests {
+    use super::*;
+
+    #[test]
+    fn the_replys_gps_becomes_the_cores_sample_and_no_gps_is_none() {
+        let text = r#"{"timestamp":4.0,"imu":{"gyro":[0,0,0],"accel_body":[0,0,-9.81]},"position":[0,0,0],"velocity":[0,0,0],"quaternion":[1,0,0,0],"gps":{"fix_type":3,"lat":-35.363261,"lon":149.16523,"alt":584.5,"vel_ned":[0.5,-0.25,0.125],"sats":14,"hdop":0.8,"vdop":1.3,"h_acc":0.58,"v_acc":1.12,"s_acc":0.08,"week":2295,"tow_ms":86421000,"delay":0.12}}"#;
+        let r = StateReply::decode(text.as_bytes()).unwrap();
+        let g = sensors_of(&r).0.gps.expect("a fix");
+        assert_eq!(g.fix, GpsFixType::Fix3d);
+        assert_eq!((g.latitude_deg, g.longitude_deg), (-35.363261, 149.16523));
+        assert_eq!(g.altitude_msl_m, 584.5);
+        assert_eq!(g.velocity_ned, Vector3::new(0.5, -0.25, 0.125));
+        assert_eq!(
+            (g.satellites, g.week, g.time_of_week_ms),
+            (14, 2295, 86_421_000)
+        );
+        assert_eq!((g.hdop, g.vdop), (0.8, 1.3));
+        assert_eq!(
+            (
+                g.horizontal_accuracy_m,
+                g.vertical_accuracy_m,
+                g.speed_accuracy_mps
+            ),
+            (0.58, 1.12, 0.08)
+        );
+        assert_eq!(g.delay_s, 0.12);
+        let two_d = physics_link::Gps {
+            fix_type: 2,
+            ..r.gps.unwrap()
+        };
+        assert_eq!(gps_of(&two_d).fix, GpsFixType::Fix2d);
+        let none = StateReply { gps: None, ..r };
+        assert_eq!(sensors_of(&none).0.gps, None);
+    }
 }
 
 struct ControlLoop {
@@ -1088,6 +1150,7 @@ mod physics_link_client_tests {
             motor: None,
             mag: None,
             baro: None,
+            gps: None,
         }
         .encode_into(&mut out);
         out

@@ -37,6 +37,20 @@ pub const TIMESTAMP_MAX_S: f64 = 1e7;
 pub const QUATERNION_NORM_TOLERANCE: f64 = 0.01;
 /// A plant restart is recognised only at a time this close to 0, s.
 pub const RESTART_MAX_S: f64 = 1.0;
+/// GPS altitude range, m AMSL: below the Dead Sea shore to far above any multirotor.
+pub const GPS_ALTITUDE_RANGE_M: std::ops::RangeInclusive<f64> = -1_000.0..=50_000.0;
+/// Largest dilution of precision (u-blox reports up to 99.99).
+pub const GPS_DOP_MAX: f64 = 100.0;
+/// Largest position accuracy a receiver reports, m.
+pub const GPS_ACCURACY_MAX_M: f64 = 10_000.0;
+/// Largest speed accuracy, m/s.
+pub const GPS_SPEED_ACCURACY_MAX_M_S: f64 = 100.0;
+/// Largest solution age, s (older is not a navigation solution).
+pub const GPS_DELAY_MAX_S: f64 = 2.0;
+/// Milliseconds in a GPS week: a time of week is below it.
+pub const GPS_WEEK_MS: u32 = 604_800_000;
+/// Highest MAVLink GPS_FIX_TYPE a reply may give (6 = RTK fixed).
+pub const GPS_FIX_TYPE_MAX: u8 = 6;
 
 /// What was wrong with a reply, one kind per field. Counted and warned about by kind.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash)]
@@ -69,11 +83,15 @@ pub enum Fault {
     Wind,
     /// Airspeed not finite, negative or too fast.
     Airspeed,
+    /// GPS solution malformed, not finite, out of range, or a fix with too few satellites.
+    Gps,
+    /// GPS time of week behind the last accepted one (same week), or the week behind.
+    GpsTime,
 }
 
 impl Fault {
     /// Every kind, for counters.
-    pub const ALL: [Fault; 14] = [
+    pub const ALL: [Fault; 16] = [
         Fault::Timestamp,
         Fault::TimeBack,
         Fault::TimeJump,
@@ -88,6 +106,8 @@ impl Fault {
         Fault::Motor,
         Fault::Wind,
         Fault::Airspeed,
+        Fault::Gps,
+        Fault::GpsTime,
     ];
 
     /// A short stable name for counters, logs and STATUSTEXT.
@@ -107,6 +127,8 @@ impl Fault {
             Fault::Motor => "motor",
             Fault::Wind => "wind",
             Fault::Airspeed => "airspeed",
+            Fault::Gps => "gps",
+            Fault::GpsTime => "gps_time",
         }
     }
 
@@ -149,6 +171,31 @@ pub struct ReplyChecker {
     dropped_since: u32,
     counts: [u64; Fault::ALL.len()],
     stale: u64,
+    /// GPS time (week, ms of week) of the last accepted GPS solution.
+    last_gps: Option<(u16, u32)>,
+}
+
+/// Whether a GPS block is a plausible navigation solution (the time order is checked apart).
+pub fn gps_valid(g: &crate::Gps) -> bool {
+    let sats_for_fix = match g.fix_type {
+        0 | 1 => 0,
+        2 => 3,
+        _ => 4,
+    };
+    g.fix_type <= GPS_FIX_TYPE_MAX
+        && g.sats >= sats_for_fix
+        && (-90.0..=90.0).contains(&g.lat)
+        && (-180.0..=180.0).contains(&g.lon)
+        && GPS_ALTITUDE_RANGE_M.contains(&g.alt)
+        && finite3(&g.vel_ned, VELOCITY_MAX_M_S)
+        && norm3(&g.vel_ned) <= VELOCITY_MAX_M_S
+        && (0.0..=GPS_DOP_MAX).contains(&g.hdop)
+        && (0.0..=GPS_DOP_MAX).contains(&g.vdop)
+        && (0.0..=GPS_ACCURACY_MAX_M).contains(&g.h_acc)
+        && (0.0..=GPS_ACCURACY_MAX_M).contains(&g.v_acc)
+        && (0.0..=GPS_SPEED_ACCURACY_MAX_M_S).contains(&g.s_acc)
+        && g.tow_ms < GPS_WEEK_MS
+        && (0.0..=GPS_DELAY_MAX_S).contains(&g.delay)
 }
 
 fn finite3(a: &[f64; 3], max: f64) -> bool {
@@ -169,6 +216,7 @@ impl ReplyChecker {
             dropped_since: 0,
             counts: [0; Fault::ALL.len()],
             stale: 0,
+            last_gps: None,
         }
     }
 
@@ -177,6 +225,7 @@ impl ReplyChecker {
     pub fn check(&mut self, mut r: StateReply, after_silence: bool) -> Verdict {
         let mut faults = Vec::new();
         let t = r.timestamp;
+        let mut restarted = false;
         if !(t.is_finite() && (0.0..=TIMESTAMP_MAX_S).contains(&t)) {
             faults.push(Fault::Timestamp);
         } else if let Some(last) = self.last {
@@ -187,7 +236,9 @@ impl ReplyChecker {
                 self.stale += 1;
                 return Verdict::Stale;
             } else if t < last {
-                if !(after_silence && t <= RESTART_MAX_S) {
+                if after_silence && t <= RESTART_MAX_S {
+                    restarted = true;
+                } else {
                     faults.push(Fault::TimeBack);
                 }
             } else if t - last > max_step {
@@ -274,6 +325,24 @@ impl ReplyChecker {
         {
             r.airspeed = None;
         }
+        let gps_time = match r.gps {
+            Some(g) if drop_if(!gps_valid(&g), Fault::Gps) => {
+                r.gps = None;
+                None
+            }
+            Some(g) => {
+                let now = (g.week, g.tow_ms);
+                let last = if restarted { None } else { self.last_gps };
+                if last.is_some_and(|l| now < l) {
+                    faults.push(Fault::GpsTime);
+                    r.gps = None;
+                    None
+                } else {
+                    Some(now)
+                }
+            }
+            None => None,
+        };
         for f in &faults {
             self.counts[*f as usize] += 1;
         }
@@ -285,6 +354,12 @@ impl ReplyChecker {
         }
         self.last = Some(t);
         self.dropped_since = 0;
+        if restarted {
+            self.last_gps = None;
+        }
+        if gps_time.is_some() {
+            self.last_gps = gps_time;
+        }
         Verdict::Sample(r, faults)
     }
 
@@ -339,6 +414,7 @@ mod tests {
                 pressure: 101_300.0,
                 temperature: 15.0,
             }),
+            gps: None,
         }
     }
 

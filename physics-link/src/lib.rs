@@ -6,7 +6,7 @@
 //! receive helper both ends share, and its [`check`] module the one validation of a reply
 //! (finite, in physical range, unit quaternion, plausible time step); no clocks, no I/O.
 
-use serde::{Deserialize, Serialize};
+use serde::{Deserialize, Deserializer, Serialize};
 
 pub mod check;
 pub mod socket;
@@ -163,6 +163,68 @@ pub struct Baro {
     pub temperature: f64,
 }
 
+/// GPS block (a Kestrel extra key): the receiver's latest solution, as u-blox NAV-PVT gives
+/// it, held between epochs (a new epoch has a new `tow_ms`). Left out while there is no fix.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Gps {
+    /// MAVLink GPS_FIX_TYPE: 2 = 2-D, 3 = 3-D (0/1: no fix).
+    pub fix_type: u8,
+    /// Latitude, degrees (WGS-84, north positive).
+    pub lat: f64,
+    /// Longitude, degrees (east positive).
+    pub lon: f64,
+    /// Altitude above mean sea level, m.
+    pub alt: f64,
+    /// Velocity NED, m/s.
+    pub vel_ned: [f64; 3],
+    /// Satellites used.
+    pub sats: u8,
+    /// Horizontal dilution of precision.
+    pub hdop: f64,
+    /// Vertical dilution of precision.
+    pub vdop: f64,
+    /// Horizontal accuracy (1σ), m.
+    pub h_acc: f64,
+    /// Vertical accuracy (1σ), m.
+    pub v_acc: f64,
+    /// Speed accuracy (1σ), m/s.
+    pub s_acc: f64,
+    /// GPS week.
+    pub week: u16,
+    /// Time of week of the epoch, ms.
+    pub tow_ms: u32,
+    /// Age of the solution when sent (measurement to reply), s.
+    pub delay: f64,
+}
+
+impl Gps {
+    /// What a `gps` object of the wrong shape decodes to: refused by the checker as a bad
+    /// `gps` field instead of costing the whole reply.
+    pub const MALFORMED: Gps = Gps {
+        fix_type: u8::MAX,
+        lat: f64::NAN,
+        lon: f64::NAN,
+        alt: f64::NAN,
+        vel_ned: [f64::NAN; 3],
+        sats: 0,
+        hdop: f64::NAN,
+        vdop: f64::NAN,
+        h_acc: f64::NAN,
+        v_acc: f64::NAN,
+        s_acc: f64::NAN,
+        week: 0,
+        tow_ms: 0,
+        delay: f64::NAN,
+    };
+}
+
+/// A `gps` object that does not decode is [`Gps::MALFORMED`], not an undecodable reply.
+fn lenient_gps<'de, D: Deserializer<'de>>(d: D) -> Result<Option<Gps>, D::Error> {
+    let v = Option::<serde_json::Value>::deserialize(d)?;
+    Ok(v.map(|v| Gps::deserialize(v).unwrap_or(Gps::MALFORMED)))
+}
+
 /// Battery block (ArduPilot's optional key).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct Battery {
@@ -211,6 +273,13 @@ pub struct StateReply {
     /// Barometer (Kestrel extra).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub baro: Option<Baro>,
+    /// GPS receiver, while it has a fix (Kestrel extra).
+    #[serde(
+        default,
+        skip_serializing_if = "Option::is_none",
+        deserialize_with = "lenient_gps"
+    )]
+    pub gps: Option<Gps>,
 }
 
 /// Why a datagram is not a state reply.
@@ -294,6 +363,7 @@ mod tests {
             }),
             mag: None,
             baro: None,
+            gps: None,
         };
         let mut out = Vec::new();
         r.encode_into(&mut out);

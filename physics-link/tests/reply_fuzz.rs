@@ -94,12 +94,37 @@ fn reply_json(rng: &mut ChaCha8Rng, t: f64) -> String {
             num(rng, 101_300.0),
             num(rng, 15.0)
         ),
+        gps_json(rng, t),
     ];
     keys.retain(|_| !rng.random_bool(0.03));
     if rng.random_bool(0.05) {
         keys.push("\"extra\":{\"deep\":[[[[1]]]]}".into());
     }
     format!("{{{}}}", keys.join(","))
+}
+
+/// A `gps` object: sane values around CMAC, any of them extreme, the time of week following
+/// the plant time (sometimes going back).
+fn gps_json(rng: &mut ChaCha8Rng, t: f64) -> String {
+    let tow =
+        (86_418_000.0 + t * 1000.0 - if rng.random_bool(0.05) { 5000.0 } else { 0.0 }).round();
+    format!(
+        "\"gps\":{{\"fix_type\":{},\"lat\":{},\"lon\":{},\"alt\":{},\"vel_ned\":{},\"sats\":{},\"hdop\":{},\"vdop\":{},\"h_acc\":{},\"v_acc\":{},\"s_acc\":{},\"week\":{},\"tow_ms\":{},\"delay\":{}}}",
+        num(rng, 3.0).split('.').next().unwrap_or("3"),
+        num(rng, -35.36),
+        num(rng, 149.16),
+        num(rng, 590.0),
+        arr(rng, &[0.0; 3]),
+        num(rng, 14.0).split('.').next().unwrap_or("14"),
+        num(rng, 0.8),
+        num(rng, 1.3),
+        num(rng, 0.6),
+        num(rng, 1.1),
+        num(rng, 0.08),
+        num(rng, 2295.0).split('.').next().unwrap_or("2295"),
+        num(rng, tow).split('.').next().unwrap_or("0"),
+        num(rng, 0.12),
+    )
 }
 
 fn in_range(x: f64, max: f64) -> bool {
@@ -146,6 +171,18 @@ fn assert_sane(r: &StateReply, seed: u64) {
     if let Some(a) = r.airspeed {
         assert!((0.0..=VELOCITY_MAX_M_S).contains(&a), "{ctx}");
     }
+    if let Some(g) = r.gps {
+        assert!(gps_valid(&g), "{ctx}");
+        assert!(
+            g.lat.abs() <= 90.0 && g.lon.abs() <= 180.0 && g.alt.is_finite(),
+            "{ctx}"
+        );
+        assert!(
+            g.vel_ned.iter().all(|&x| in_range(x, VELOCITY_MAX_M_S)),
+            "{ctx}"
+        );
+        assert!(g.tow_ms < GPS_WEEK_MS && g.delay.is_finite(), "{ctx}");
+    }
 }
 
 #[test]
@@ -161,6 +198,7 @@ fn reply_fuzz_never_panics_and_never_lets_a_bad_value_through() {
     let mut t = 0.0025;
     let (mut samples, mut dropped, mut undecodable) = (0u64, 0u64, 0u64);
     let mut last_accepted: Option<f64> = None;
+    let mut last_gps: Option<(u16, u32)> = None;
     for _ in 0..CASES {
         let bytes: Vec<u8> = match rng.random_range(0..10) {
             // Raw bytes, sometimes JSON-looking.
@@ -194,6 +232,17 @@ fn reply_fuzz_never_panics_and_never_lets_a_bad_value_through() {
                         "seed {seed}: time went back to {} from {last}",
                         r.timestamp
                     );
+                }
+                if let Some(g) = r.gps {
+                    if r.timestamp > RESTART_MAX_S
+                        && let Some(last) = last_gps
+                    {
+                        assert!(
+                            (g.week, g.tow_ms) >= last,
+                            "seed {seed}: GPS time went back"
+                        );
+                    }
+                    last_gps = Some((g.week, g.tow_ms));
                 }
                 last_accepted = Some(r.timestamp);
                 t = r.timestamp;

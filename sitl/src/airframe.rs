@@ -156,8 +156,39 @@ pub struct SensorSuite {
     pub baro_noise: f64,
     /// Barometer rate, Hz.
     pub baro_rate: f64,
-    /// Altitude of the home point above mean sea level, m.
+    /// Altitude of the home point above mean sea level, m (what the barometer reads).
     pub home_altitude: f64,
+    /// GPS receiver.
+    pub gps: GpsModel,
+}
+
+/// A GPS receiver (u-blox M8/M9-like): rate, latency, cold start, error model, constellation.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct GpsModel {
+    /// Navigation rate, Hz.
+    pub rate: f64,
+    /// Measurement to output, s.
+    pub delay: f64,
+    /// Time to the first fix, s.
+    pub cold_start: f64,
+    /// Gauss-Markov horizontal error, σ per axis, m.
+    pub horizontal_walk: f64,
+    /// Gauss-Markov vertical error, σ, m.
+    pub vertical_walk: f64,
+    /// Correlation time of the walk, s.
+    pub walk_tau: f64,
+    /// White horizontal position noise per axis, m.
+    pub horizontal_noise: f64,
+    /// White vertical position noise, m.
+    pub vertical_noise: f64,
+    /// White velocity noise per axis, m/s.
+    pub velocity_noise: f64,
+    /// Satellites used with a clear sky.
+    pub satellites: u8,
+    /// HDOP with a clear sky.
+    pub hdop: f64,
+    /// VDOP with a clear sky.
+    pub vdop: f64,
 }
 
 /// The 3-DOF test bench of Fig. 5: position fixed, rotation free about a pivot.
@@ -364,6 +395,24 @@ struct RawSensors {
     baro_noise: Q,
     baro_rate: Q,
     home_altitude: Q,
+    gps: RawGps,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawGps {
+    rate: Q,
+    delay: Q,
+    cold_start: Q,
+    horizontal_walk: Q,
+    vertical_walk: Q,
+    walk_tau: Q,
+    horizontal_noise: Q,
+    vertical_noise: Q,
+    velocity_noise: Q,
+    satellites: Q,
+    hdop: Q,
+    vdop: Q,
 }
 
 #[derive(Debug, Deserialize)]
@@ -506,6 +555,49 @@ impl Validator<'_> {
     }
 }
 
+impl Validator<'_> {
+    fn gps(&self, g: &RawGps) -> Result<GpsModel, AirframeError> {
+        let k = |name: &str| format!("sensors.gps.{name}");
+        let model = GpsModel {
+            rate: self.scalar(&g.rate, &k("rate"), "Hz", 1.0..=25.0)?,
+            delay: self.scalar(&g.delay, &k("delay"), "s", 0.0..=1.0)?,
+            cold_start: self.scalar(&g.cold_start, &k("cold_start"), "s", 0.0..=600.0)?,
+            horizontal_walk: self.scalar(
+                &g.horizontal_walk,
+                &k("horizontal_walk"),
+                "m",
+                0.0..=100.0,
+            )?,
+            vertical_walk: self.scalar(&g.vertical_walk, &k("vertical_walk"), "m", 0.0..=100.0)?,
+            walk_tau: self.scalar(&g.walk_tau, &k("walk_tau"), "s", 0.1..=10_000.0)?,
+            horizontal_noise: self.scalar(
+                &g.horizontal_noise,
+                &k("horizontal_noise"),
+                "m",
+                0.0..=100.0,
+            )?,
+            vertical_noise: self.scalar(
+                &g.vertical_noise,
+                &k("vertical_noise"),
+                "m",
+                0.0..=100.0,
+            )?,
+            velocity_noise: self.scalar(
+                &g.velocity_noise,
+                &k("velocity_noise"),
+                "m/s",
+                0.0..=10.0,
+            )?,
+            satellites: self
+                .scalar(&g.satellites, &k("satellites"), "1", 4.0..=64.0)?
+                .round() as u8,
+            hdop: self.scalar(&g.hdop, &k("hdop"), "1", 0.5..=10.0)?,
+            vdop: self.scalar(&g.vdop, &k("vdop"), "1", 0.5..=10.0)?,
+        };
+        Ok(model)
+    }
+}
+
 impl RawAirframe {
     fn validate(&self, v: &Validator) -> Result<Airframe, AirframeError> {
         let b = &self.body;
@@ -639,6 +731,7 @@ impl RawAirframe {
                     "m",
                     -500.0..=9000.0,
                 )?,
+                gps: v.gps(&s.gps)?,
             },
             bench: Bench {
                 cg_offset: v.vector(&bench.cg_offset, "bench.cg_offset", "m", -1.0..=1.0)?,

@@ -1,5 +1,6 @@
 //! Faults at scheduled times: a motor's effectiveness scaled (0 = failed), a sensor stuck or
-//! silent.
+//! silent, a GPS position glitch or a degraded constellation, and (for tests only) wrong truth
+//! keys in the JSON reply.
 
 use nalgebra::Vector4;
 use serde::Deserialize;
@@ -34,7 +35,64 @@ pub enum Fault {
         #[serde(default)]
         until_s: Option<f64>,
     },
+    /// The GPS position jumps `metres` north (velocity unaffected) — `kind = "gps_glitch"`.
+    #[serde(rename = "gps_glitch")]
+    GpsGlitch {
+        /// Size of the jump, m (negative: south).
+        metres: f64,
+        /// Start, s.
+        at_s: f64,
+        /// End, s.
+        #[serde(default)]
+        until_s: Option<f64>,
+    },
+    /// The GPS sees only `satellites` satellites — `kind = "gps_sats"` (see
+    /// [`crate::sensors::gps`] for what a degraded fix reports).
+    #[serde(rename = "gps_sats")]
+    GpsSats {
+        /// Satellites in view.
+        satellites: u8,
+        /// Start, s.
+        at_s: f64,
+        /// End, s.
+        #[serde(default)]
+        until_s: Option<f64>,
+    },
+    /// Test only: the JSON reply's truth keys (position, velocity, quaternion) are wrong by
+    /// [`TRUTH_OFFSET`] while every sensor key stays right — `kind = "truth_offset"`. Proves the
+    /// autopilot flies on its sensors.
+    #[serde(rename = "truth_offset")]
+    TruthOffset {
+        /// Start, s.
+        at_s: f64,
+        /// End, s.
+        #[serde(default)]
+        until_s: Option<f64>,
+    },
 }
+
+/// How wrong the truth keys are under [`Fault::TruthOffset`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TruthOffset {
+    /// Added to the position, NED, m.
+    pub position_ned: [f64; 3],
+    /// Added to the velocity, NED, m/s.
+    pub velocity_ned: [f64; 3],
+    /// Yaw added to the attitude, degrees.
+    pub yaw_deg: f64,
+}
+
+/// The offset of [`Fault::TruthOffset`]: 20 m north, 5 m up, 1 m/s north, 30° of yaw.
+pub const TRUTH_OFFSET: TruthOffset = TruthOffset {
+    position_ned: [20.0, 0.0, -5.0],
+    velocity_ned: [1.0, 0.0, 0.0],
+    yaw_deg: 30.0,
+};
+
+/// Most satellites a degraded-fix fault may name.
+pub const SATELLITES_MAX: u8 = 64;
+/// Largest GPS glitch, m.
+pub const GLITCH_MAX_M: f64 = 100_000.0;
 
 /// Why a fault cannot be scheduled.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -48,14 +106,22 @@ pub enum FaultError {
     /// End before start, or a non-finite time.
     #[error("fault window {0}..{1:?} s is empty or not finite")]
     BadWindow(f64, Option<f64>),
+    /// A GPS glitch that is not finite or too large.
+    #[error("GPS glitch {0} m must be finite and within ±100 km")]
+    BadGlitch(f64),
+    /// More satellites than a receiver tracks.
+    #[error("{0} satellites: at most 64")]
+    BadSatellites(u8),
 }
 
 impl Fault {
     fn window(&self) -> (f64, Option<f64>) {
         match *self {
-            Fault::Motor { at_s, until_s, .. } | Fault::Sensor { at_s, until_s, .. } => {
-                (at_s, until_s)
-            }
+            Fault::Motor { at_s, until_s, .. }
+            | Fault::Sensor { at_s, until_s, .. }
+            | Fault::GpsGlitch { at_s, until_s, .. }
+            | Fault::GpsSats { at_s, until_s, .. }
+            | Fault::TruthOffset { at_s, until_s } => (at_s, until_s),
         }
     }
 
@@ -71,13 +137,24 @@ impl Fault {
         if !at.is_finite() || until.is_some_and(|u| !u.is_finite() || u <= at) {
             return Err(FaultError::BadWindow(at, until));
         }
-        if let Fault::Motor { channel, scale, .. } = *self {
-            if channel == 0 || channel > motors {
-                return Err(FaultError::NoSuchMotor(channel, motors));
+        match *self {
+            Fault::Motor { channel, scale, .. } => {
+                if channel == 0 || channel > motors {
+                    return Err(FaultError::NoSuchMotor(channel, motors));
+                }
+                if !(0.0..=1.0).contains(&scale) {
+                    return Err(FaultError::BadScale(scale));
+                }
             }
-            if !(0.0..=1.0).contains(&scale) {
-                return Err(FaultError::BadScale(scale));
+            Fault::GpsGlitch { metres, .. }
+                if !metres.is_finite() || metres.abs() > GLITCH_MAX_M =>
+            {
+                return Err(FaultError::BadGlitch(metres));
             }
+            Fault::GpsSats { satellites, .. } if satellites > SATELLITES_MAX => {
+                return Err(FaultError::BadSatellites(satellites));
+            }
+            _ => {}
         }
         Ok(())
     }
@@ -101,23 +178,39 @@ pub fn motor_scale(faults: &[Fault], t: f64) -> Vector4<f64> {
 pub fn sensor_faults(faults: &[Fault], t: f64) -> SensorFaults {
     let mut out = SensorFaults::default();
     for f in faults.iter().filter(|f| f.active(t)) {
-        if let Fault::Sensor {
-            sensor, failure, ..
-        } = *f
-        {
-            for (id, slot) in [
-                (SensorId::Gyro, &mut out.gyro),
-                (SensorId::Accel, &mut out.accel),
-                (SensorId::Mag, &mut out.mag),
-                (SensorId::Baro, &mut out.baro),
-            ] {
-                if sensor.covers(id) {
-                    *slot = Some(failure);
+        match *f {
+            Fault::Sensor {
+                sensor, failure, ..
+            } => {
+                for (id, slot) in [
+                    (SensorId::Gyro, &mut out.gyro),
+                    (SensorId::Accel, &mut out.accel),
+                    (SensorId::Mag, &mut out.mag),
+                    (SensorId::Baro, &mut out.baro),
+                    (SensorId::Gps, &mut out.gps.failure),
+                ] {
+                    if sensor.covers(id) {
+                        *slot = Some(failure);
+                    }
                 }
             }
+            Fault::GpsGlitch { metres, .. } => out.gps.glitch_north_m += metres,
+            Fault::GpsSats { satellites, .. } => {
+                // Two overlapping degradations: the worse one holds.
+                out.gps.satellites =
+                    Some(out.gps.satellites.map_or(satellites, |s| s.min(satellites)));
+            }
+            Fault::Motor { .. } | Fault::TruthOffset { .. } => {}
         }
     }
     out
+}
+
+/// Whether the truth keys are offset at time `t`.
+pub fn truth_offset(faults: &[Fault], t: f64) -> bool {
+    faults
+        .iter()
+        .any(|f| matches!(f, Fault::TruthOffset { .. }) && f.active(t))
 }
 
 #[cfg(test)]

@@ -84,9 +84,15 @@ struct VehicleArgs {
     /// e.g. `8@270,turb=moderate,gust=4@10+2`.
     #[arg(long, value_name = "SPEC", value_parser = spec::parse_wind)]
     wind: Option<sitl::environment::WindConfig>,
-    /// Fault (repeatable): motorN=SCALE@T[+DUR] or gyro|accel|imu|mag|baro=stuck|silent@T[+DUR].
+    /// Fault (repeatable): motorN=SCALE@T[+DUR], gyro|accel|imu|mag|baro|gps=stuck|silent@T[+DUR],
+    /// gps=glitch:METRES@T[+DUR], gps=sats:N@T[+DUR], or (tests) truth=offset@T[+DUR].
     #[arg(long, value_name = "SPEC", value_parser = spec::parse_fault)]
     fault: Vec<Fault>,
+    /// Where the plant's origin is: LAT,LON,ALT[,HDG] (degrees, degrees, m AMSL, heading
+    /// degrees from north). Default ArduPilot's SITL home, CMAC (-35.363261,149.165230,584),
+    /// facing north; HDG, when given, is the vehicle's initial heading.
+    #[arg(long, value_name = "LAT,LON,ALT[,HDG]", value_parser = spec::parse_home, allow_hyphen_values = true)]
+    home: Option<spec::HomeSpec>,
     /// Ideal sensors: no noise, bias or bias walk.
     #[arg(long)]
     no_noise: bool,
@@ -109,7 +115,7 @@ impl VehicleArgs {
 
     fn plant_with_seed(&self, seed: u64) -> Result<sitl::Plant> {
         let airframe = self.airframe()?;
-        let options = PlantOptions {
+        let mut options = PlantOptions {
             physics_rate_hz: self.physics_rate,
             bench: self.bench,
             sensor_noise: !self.no_noise,
@@ -117,6 +123,12 @@ impl VehicleArgs {
             faults: self.fault.clone(),
             ..PlantOptions::default()
         };
+        if let Some(h) = self.home {
+            options.home = h.home;
+            if let Some(heading) = h.heading_deg {
+                options.initial.attitude_deg[2] = heading;
+            }
+        }
         Ok(sitl::Plant::new(&airframe, options, seed)?)
     }
 }

@@ -9,7 +9,7 @@ use crate::dynamics::{Inputs, Model, State, Step};
 use crate::environment::{Disturbance, Wind, WindConfig, disturbance_at};
 use crate::faults::{self, Fault, FaultError};
 use crate::noise::Noise;
-use crate::sensors::{SensorSample, Sensors, Truth};
+use crate::sensors::{GpsTruth, Home, SensorSample, Sensors, Truth};
 
 /// Initial condition of a run.
 #[derive(Debug, Clone, PartialEq, Default, Deserialize)]
@@ -48,6 +48,9 @@ pub struct PlantOptions {
     pub disturbances: Vec<Disturbance>,
     /// Scheduled faults.
     pub faults: Vec<Fault>,
+    /// Where the NED origin (the ground at the start point) is on Earth: what the GPS reports
+    /// positions about. Default: ArduPilot's SITL home, CMAC.
+    pub home: Home,
 }
 
 impl Default for PlantOptions {
@@ -61,6 +64,7 @@ impl Default for PlantOptions {
             wind: WindConfig::default(),
             disturbances: Vec::new(),
             faults: Vec::new(),
+            home: Home::default(),
         }
     }
 }
@@ -79,6 +83,11 @@ pub enum OptionsError {
     /// Physics rate not positive.
     #[error("physics rate {0} Hz must be positive")]
     PhysicsRate(f64),
+    /// Home not a place on Earth.
+    #[error(
+        "home {0:?} is not a place on Earth (latitude ±89°, longitude ±180°, altitude -500..9000 m)"
+    )]
+    Home(Home),
 }
 
 /// Battery state of charge and terminal voltage.
@@ -121,6 +130,9 @@ impl Plant {
         if options.physics_rate_hz.is_nan() || options.physics_rate_hz <= 0.0 {
             return Err(OptionsError::PhysicsRate(options.physics_rate_hz));
         }
+        if !options.home.is_valid() {
+            return Err(OptionsError::Home(options.home));
+        }
         for (index, f) in options.faults.iter().enumerate() {
             f.validate(airframe.motors.len())
                 .map_err(|source| OptionsError::Fault { index, source })?;
@@ -152,7 +164,7 @@ impl Plant {
             on_ground: false,
             wind: Wind::new(options.wind.clone()),
             wind_rng,
-            sensors: Sensors::new(&airframe.sensors, options.sensor_noise, seed),
+            sensors: Sensors::at(&airframe.sensors, options.sensor_noise, seed, &options.home),
             inputs: Inputs::default(),
             step: None,
             battery: BatteryState {
@@ -266,6 +278,10 @@ impl Plant {
             rates: self.state.rates,
             specific_force: self.specific_force(),
             altitude_amsl: self.airframe.sensors.home_altitude + self.height_above_ground(),
+            gps: GpsTruth {
+                position_ned: self.state.position,
+                velocity_ned: self.state.velocity,
+            },
         };
         let faults = faults::sensor_faults(&self.options.faults, self.time());
         self.sensors.update(self.time(), &truth, &faults);
@@ -322,10 +338,28 @@ impl Plant {
         self.model.angular_momentum_world(&self.state)
     }
 
+    /// The true state as the plant reports it to the autopilot (the JSON reply's truth keys):
+    /// position NED, velocity NED, attitude. The true state, unless a test-only
+    /// [`Fault::TruthOffset`] makes it wrong.
+    pub fn reported_truth(&self) -> (Vector3<f64>, Vector3<f64>, UnitQuaternion<f64>) {
+        let s = &self.state;
+        let (p, v, q) = (s.position, s.velocity, s.unit_attitude());
+        if !faults::truth_offset(&self.options.faults, self.time()) {
+            return (p, v, q);
+        }
+        let o = faults::TRUTH_OFFSET;
+        let yaw = UnitQuaternion::from_euler_angles(0.0, 0.0, o.yaw_deg.to_radians());
+        (
+            p + Vector3::from(o.position_ned),
+            v + Vector3::from(o.velocity_ned),
+            yaw * q,
+        )
+    }
+
     /// The JSON SITL reply for the current state (DESIGN §4), with Kestrel's extra keys.
     pub fn reply(&self) -> physics_link::StateReply {
         let s = &self.state;
-        let q = s.unit_attitude();
+        let (position, velocity, q) = self.reported_truth();
         let sample = self.sensors();
         let wind = self.wind();
         let rpm = 60.0 / (2.0 * std::f64::consts::PI);
@@ -335,8 +369,8 @@ impl Plant {
                 gyro: sample.gyro.map(Into::into),
                 accel_body: sample.accel.map(Into::into),
             },
-            position: s.position.into(),
-            velocity: s.velocity.into(),
+            position: position.into(),
+            velocity: velocity.into(),
             quaternion: [q.w, q.i, q.j, q.k],
             velocity_wind: Some(wind.into()),
             airspeed: Some((s.velocity - wind).norm()),
@@ -351,6 +385,22 @@ impl Plant {
             baro: sample.baro.map(|b| physics_link::Baro {
                 pressure: b.pressure,
                 temperature: b.temperature,
+            }),
+            gps: sample.gps.map(|g| physics_link::Gps {
+                fix_type: g.fix as u8,
+                lat: g.latitude_deg,
+                lon: g.longitude_deg,
+                alt: g.altitude_msl_m,
+                vel_ned: g.velocity_ned.into(),
+                sats: g.satellites,
+                hdop: g.hdop,
+                vdop: g.vdop,
+                h_acc: g.horizontal_accuracy_m,
+                v_acc: g.vertical_accuracy_m,
+                s_acc: g.speed_accuracy_mps,
+                week: g.week,
+                tow_ms: g.time_of_week_ms,
+                delay: g.delay_s,
             }),
         }
     }

@@ -250,8 +250,13 @@ impl Command {
 
 /// Times of every disturbance and fault onset in the plant options.
 fn upsets(scenario: &Scenario) -> Vec<f64> {
-    let faults = scenario.plant.faults.iter().map(|f| match *f {
-        Fault::Motor { at_s, .. } | Fault::Sensor { at_s, .. } => at_s,
+    let faults = scenario.plant.faults.iter().filter_map(|f| match *f {
+        Fault::Motor { at_s, .. }
+        | Fault::Sensor { at_s, .. }
+        | Fault::GpsGlitch { at_s, .. }
+        | Fault::GpsSats { at_s, .. } => Some(at_s),
+        // Wrong truth keys upset nothing the vehicle should fly on.
+        Fault::TruthOffset { .. } => None,
     });
     scenario
         .plant
@@ -262,23 +267,24 @@ fn upsets(scenario: &Scenario) -> Vec<f64> {
         .collect()
 }
 
-/// This frame's inputs to the core from the plant: the sensor samples, and the plant's true
-/// state, which always goes along: the core takes position and velocity from it (its stand-in
-/// for GPS, and the height it holds) and flies on the true attitude only with `EST_TRUTH`.
+/// This frame's inputs to the core from the plant: the sensor samples (the GPS's solution held
+/// between its epochs), and the plant's true state as the physics link would report it (wrong
+/// under a test-only `truth_offset` fault), which always goes along: the core flies on it only
+/// with `EST_TRUTH`.
 pub fn sensor_inputs(plant: &Plant) -> SensorInputs {
     let s = plant.sensors();
-    let st = plant.state();
+    let (position_ned, velocity_ned, attitude) = plant.reported_truth();
     SensorInputs {
         gyro: s.gyro,
         accel: s.accel,
         mag: s.mag,
         baro_pressure_pa: s.baro.map(|b| b.pressure),
-        gps: None,
+        gps: s.gps,
         truth: Some(Truth {
-            attitude: st.unit_attitude(),
-            rates: st.rates,
-            position_ned: st.position,
-            velocity_ned: st.velocity,
+            attitude,
+            rates: plant.state().rates,
+            position_ned,
+            velocity_ned,
         }),
     }
 }

@@ -1,4 +1,5 @@
-//! The sensor suite: IMU (gyro + specific-force accelerometer), magnetometer, barometer.
+//! The sensor suite: IMU (gyro + specific-force accelerometer), magnetometer, barometer, GPS
+//! ([`gps`]).
 //!
 //! Each channel has white noise, a turn-on bias drawn from the seed and a bias random walk, and
 //! is sampled at its own rate on the plant's clock (sample-and-hold between samples). Every
@@ -10,6 +11,11 @@ use serde::Deserialize;
 
 use crate::airframe::{NoiseModel, SensorSuite};
 use crate::noise::Noise;
+
+pub mod gps;
+
+pub use autopilot::sensors::{GpsFixType, GpsSample};
+pub use gps::{Gps, GpsFaults, GpsTruth, Home};
 
 /// A sensor that faults can target.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
@@ -25,6 +31,8 @@ pub enum SensorId {
     Mag,
     /// The barometer.
     Baro,
+    /// The GPS receiver.
+    Gps,
 }
 
 impl SensorId {
@@ -65,6 +73,8 @@ pub struct SensorSample {
     pub mag: Option<Vector3<f64>>,
     /// Barometer.
     pub baro: Option<BaroSample>,
+    /// GPS solution (held between epochs; `None` without a fix).
+    pub gps: Option<GpsSample>,
 }
 
 /// What the sensors measure, from the plant.
@@ -76,8 +86,10 @@ pub struct Truth {
     pub rates: Vector3<f64>,
     /// Specific force, body, m/s².
     pub specific_force: Vector3<f64>,
-    /// Height above mean sea level, m.
+    /// Height above mean sea level, m (the barometer's).
     pub altitude_amsl: f64,
+    /// Position NED from home, m, and velocity NED, m/s (the GPS's).
+    pub gps: GpsTruth,
 }
 
 /// Failure state of each sensor at one instant.
@@ -91,6 +103,8 @@ pub struct SensorFaults {
     pub mag: Option<SensorFailure>,
     /// Barometer failure.
     pub baro: Option<SensorFailure>,
+    /// GPS faults.
+    pub gps: GpsFaults,
 }
 
 /// One noisy vector channel with its bias state.
@@ -177,14 +191,21 @@ pub struct Sensors {
     imu_schedule: Schedule,
     mag_schedule: Schedule,
     baro_schedule: Schedule,
+    gps: Gps,
     sample: SensorSample,
     /// Value each sensor had when it last reported (what a stuck sensor repeats).
     held: SensorSample,
 }
 
 impl Sensors {
-    /// A sensor suite; `noise = false` gives ideal sensors.
+    /// A sensor suite at ArduPilot's SITL home; `noise = false` gives ideal sensors.
     pub fn new(suite: &SensorSuite, noise: bool, seed: u64) -> Self {
+        Self::at(suite, noise, seed, &Home::default())
+    }
+
+    /// A sensor suite whose GPS reports positions about `home`.
+    pub fn at(suite: &SensorSuite, noise: bool, seed: u64, home: &Home) -> Self {
+        let gps = Gps::new(&suite.gps, noise, seed, home.point());
         let mut suite = *suite;
         if !noise {
             let ideal = NoiseModel {
@@ -205,6 +226,7 @@ impl Sensors {
             imu_schedule: Schedule::new(suite.imu_rate),
             mag_schedule: Schedule::new(suite.mag_rate),
             baro_schedule: Schedule::new(suite.baro_rate),
+            gps,
             suite,
             sample: SensorSample::default(),
             held: SensorSample::default(),
@@ -229,6 +251,8 @@ impl Sensors {
             baro.pressure += self.baro_rng.gaussian() * self.suite.baro_noise;
             self.sample.baro = apply(baro, faults.baro, &mut self.held.baro);
         }
+        self.gps.update(t, &truth.gps, &faults.gps);
+        self.sample.gps = self.gps.sample();
     }
 
     /// The latest readings.
@@ -260,6 +284,10 @@ mod tests {
             rates: Vector3::zeros(),
             specific_force: Vector3::new(0.0, 0.0, -9.81),
             altitude_amsl: 30.0,
+            gps: GpsTruth {
+                position_ned: Vector3::zeros(),
+                velocity_ned: Vector3::zeros(),
+            },
         }
     }
 
