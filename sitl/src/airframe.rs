@@ -843,4 +843,30 @@ mod tests {
             "{err}"
         );
     }
+
+    #[test]
+    fn gps_receiver_is_read_with_its_units_and_ranges() {
+        let gps = Airframe::default_quad().sensors.gps;
+        assert_eq!((gps.rate, gps.delay, gps.cold_start), (5.0, 0.12, 3.0));
+        assert!(gps.vertical_walk > gps.horizontal_walk);
+        assert_eq!(gps.satellites, 14);
+        let err = with(
+            "rate = { value = 5.0, unit = \"Hz\"",
+            "rate = { value = 50.0, unit = \"Hz\"",
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(err.contains("key `sensors.gps.rate`"), "{err}");
+        assert!(err.contains("outside the plausible range"), "{err}");
+        let err = with(
+            "delay = { value = 0.12, unit = \"s\"",
+            "delay = { value = 120, unit = \"ms\"",
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(
+            err.contains("key `sensors.gps.delay`: unit must be \"s\""),
+            "{err}"
+        );
+    }
 }

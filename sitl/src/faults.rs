@@ -266,4 +266,66 @@ mod tests {
         };
         assert!(matches!(f.validate(4), Err(FaultError::BadWindow(..))));
     }
+
+    #[test]
+    fn gps_faults_are_spelt_in_scenario_tables_and_combine() {
+        let opts: crate::PlantOptions = toml::from_str(
+            r#"
+            home = { latitude_deg = 51.5, longitude_deg = -0.12, altitude_m = 20.0 }
+            [[faults]]
+            kind = "sensor"
+            sensor = "gps"
+            failure = "stuck"
+            at_s = 1.0
+            [[faults]]
+            kind = "gps_glitch"
+            metres = 50.0
+            at_s = 2.0
+            until_s = 7.0
+            [[faults]]
+            kind = "gps_sats"
+            satellites = 5
+            at_s = 3.0
+            [[faults]]
+            kind = "gps_sats"
+            satellites = 3
+            at_s = 4.0
+            until_s = 5.0
+            [[faults]]
+            kind = "truth_offset"
+            at_s = 0.0
+            "#,
+        )
+        .unwrap();
+        assert_eq!(opts.home.latitude_deg, 51.5);
+        let f = &opts.faults;
+        assert!(f.iter().all(|f| f.validate(4).is_ok()));
+        let at = |t| sensor_faults(f, t).gps;
+        assert_eq!(at(1.5).failure, Some(SensorFailure::Stuck));
+        assert_eq!((at(2.5).glitch_north_m, at(2.5).satellites), (50.0, None));
+        assert_eq!(at(4.5).satellites, Some(3), "the worse degradation holds");
+        assert_eq!(at(6.0).satellites, Some(5));
+        assert_eq!(at(8.0).glitch_north_m, 0.0);
+        assert!(truth_offset(f, 0.0));
+        assert_eq!(
+            sensor_faults(f, 8.0).baro,
+            None,
+            "GPS faults touch only the GPS"
+        );
+        let bad = Fault::GpsGlitch {
+            metres: f64::NAN,
+            at_s: 1.0,
+            until_s: None,
+        };
+        assert_eq!(
+            bad.validate(4).unwrap_err().to_string(),
+            "GPS glitch NaN m must be finite and within ±100 km"
+        );
+        let many = Fault::GpsSats {
+            satellites: 99,
+            at_s: 1.0,
+            until_s: None,
+        };
+        assert_eq!(many.validate(4), Err(FaultError::BadSatellites(99)));
+    }
 }

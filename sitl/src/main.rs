@@ -324,10 +324,13 @@ fn run_serve(args: ServeArgs) -> Result<()> {
     };
     let stop = stop_flag()?;
     tracing::info!(
-        "serving `{}` on udp {addr} (JSON SITL physics link), speed {}, seed {}{}",
+        "serving `{}` on udp {addr} (JSON SITL physics link), speed {}, seed {}, home {},{},{}{}",
         plant.airframe().name,
         args.speed,
         args.vehicle.seed,
+        plant.options().home.latitude_deg,
+        plant.options().home.longitude_deg,
+        plant.options().home.altitude_m,
         if args.vehicle.bench {
             ", on the test bench"
         } else {

@@ -491,7 +491,7 @@ fn truth_offset_changes_the_truth_keys_and_no_sensor_key() {
 }
 
 #[test]
-fn home_moves_the_reported_position_and_the_heading_turns_the_vehicle() {
+fn home_moves_the_reported_position_and_a_bad_home_is_refused() {
     let home = Home {
         latitude_deg: 51.5,
         longitude_deg: -0.12,
@@ -544,4 +544,58 @@ fn home_on_the_command_line_names_what_is_wrong() {
             );
         }
     }
+}
+
+#[test]
+fn serve_takes_a_southern_home_with_a_heading_and_says_where_it_is() {
+    use std::io::{BufRead, BufReader};
+    let port = std::net::UdpSocket::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port();
+    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_sitl"))
+        .args([
+            "serve",
+            "--port",
+            &port.to_string(),
+            "--home",
+            "-35.363261,149.165230,584,353",
+        ])
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let stderr = child.stderr.take().unwrap();
+    // Keep draining its log: a closed pipe would stop the plant.
+    let (tx, rx) = std::sync::mpsc::channel();
+    std::thread::spawn(move || {
+        for l in BufReader::new(stderr).lines().map_while(Result::ok) {
+            if l.contains("serving") {
+                let _ = tx.send(l);
+            }
+        }
+    });
+    let line = rx.recv_timeout(std::time::Duration::from_secs(10)).ok();
+    // One frame: the vehicle faces the home's heading, 353° (−7°).
+    let sock = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+    sock.set_read_timeout(Some(std::time::Duration::from_secs(5)))
+        .unwrap();
+    let mut buf = [0u8; physics_link::PACKET_LEN_32];
+    let n = physics_link::ServoPacket::new(400, 1, &[1000; 4]).encode(&mut buf);
+    sock.send_to(&buf[..n], ("127.0.0.1", port)).unwrap();
+    let mut reply = [0u8; 4096];
+    let got = sock.recv(&mut reply);
+    child.kill().unwrap();
+    child.wait().unwrap();
+    let line = line.expect("serve started");
+    assert!(line.contains("home -35.363261,149.16523,584"), "{line}");
+    let r = physics_link::StateReply::decode(&reply[..got.unwrap()]).unwrap();
+    let q = r.quaternion;
+    let yaw = nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(
+        q[0], q[1], q[2], q[3],
+    ))
+    .euler_angles()
+    .2
+    .to_degrees();
+    assert!((yaw + 7.0).abs() < 1e-6, "yaw {yaw}");
 }
