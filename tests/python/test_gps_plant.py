@@ -6,11 +6,26 @@ import json
 import socket
 import struct
 import subprocess
+import time
 
 from conftest import free_udp_port
-from test_lockstep_determinism import wait_bound
 
 RATE = 400
+
+
+def wait_bound(port, timeout=10.0):
+    """Until the plant holds UDP `port` (our own bind fails)."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        try:
+            s.bind(("127.0.0.1", port))
+        except OSError:
+            return
+        finally:
+            s.close()
+        time.sleep(0.01)
+    raise AssertionError(f"nothing bound UDP {port}")
 
 
 def servo(count):
