@@ -122,7 +122,7 @@ pub struct Gps {
     claimed: GpsModel,
     home: GeoPoint,
     rng: Noise,
-    /// Gauss-Markov error, NED, m (in units of σ·1: already scaled).
+    /// Gauss-Markov error, NED, m.
     walk: Vector3<f64>,
     period: f64,
     next_epoch: u64,
@@ -187,6 +187,8 @@ impl Gps {
         while self.epoch_time(self.next_epoch) <= t + 1e-9 {
             let (walk, white, vel) = self.draw();
             let sample = self.measure(t, truth, faults, walk + white, vel);
+            // Bounded whatever the caller's step: a plant stepped in huge frames loses the
+            // oldest pending solution rather than growing the queue.
             if self.pending.len() == self.capacity {
                 self.pending.pop_front();
             }
