@@ -154,6 +154,23 @@ param_table! {
     EstKpMag = "EST_KP_MAG", Real32, 4.0, 0.0, 20.0, "1/s", "Estimator: heading correction gain from the magnetometer";
     CompassDec = "COMPASS_DEC", Real32, -0.037_02, -std::f64::consts::PI, std::f64::consts::PI, "rad", "Magnetic declination at the flying site";
     AtcOverdrive = "ATC_OVERDRIVE", Real32, 0.6, 0.0, 3.0, "", "Roll/pitch: how far past TMAX the torque command may go to reverse the torque the motors hold, as a share of it (0: plain clip)";
+    Ek3VelneMNse = "EK3_VELNE_M_NSE", Real32, 0.3, 0.05, 5.0, "m/s", "EKF: GPS horizontal velocity noise (the receiver's speed accuracy when larger)";
+    Ek3VeldMNse = "EK3_VELD_M_NSE", Real32, 0.5, 0.05, 5.0, "m/s", "EKF: GPS vertical velocity noise";
+    Ek3PosneMNse = "EK3_POSNE_M_NSE", Real32, 0.5, 0.1, 10.0, "m", "EKF: GPS horizontal position noise (the receiver's accuracy when larger)";
+    Ek3AltMNse = "EK3_ALT_M_NSE", Real32, 2.0, 0.1, 100.0, "m", "EKF: barometer height noise";
+    Ek3YawMNse = "EK3_YAW_M_NSE", Real32, 0.5, 0.05, 1.0, "rad", "EKF: magnetometer heading noise";
+    Ek3GyroPNse = "EK3_GYRO_P_NSE", Real32, 0.015, 0.0001, 0.1, "rad/s", "EKF: gyro process noise";
+    Ek3AccPNse = "EK3_ACC_P_NSE", Real32, 0.35, 0.01, 1.0, "m/s/s", "EKF: accelerometer process noise";
+    Ek3GbiasPNse = "EK3_GBIAS_P_NSE", Real32, 0.001, 0.00001, 0.001, "rad/s/s", "EKF: gyro bias random walk";
+    Ek3AbiasPNse = "EK3_ABIAS_P_NSE", Real32, 0.02, 0.00001, 0.02, "m/s/s/s", "EKF: accelerometer bias random walk";
+    Ek3VelIGate = "EK3_VEL_I_GATE", Int16, 500.0, 100.0, 1000.0, "", "EKF: GPS velocity innovation gate, standard deviations x100";
+    Ek3PosIGate = "EK3_POS_I_GATE", Int16, 500.0, 100.0, 1000.0, "", "EKF: GPS position innovation gate, standard deviations x100";
+    Ek3HgtIGate = "EK3_HGT_I_GATE", Int16, 500.0, 100.0, 1000.0, "", "EKF: height innovation gate, standard deviations x100";
+    Ek3MagIGate = "EK3_MAG_I_GATE", Int16, 300.0, 100.0, 1000.0, "", "EKF: heading innovation gate, standard deviations x100";
+    Ek3GlitchRad = "EK3_GLITCH_RAD", Int8, 25.0, 0.0, 100.0, "m", "EKF: position uncertainty past which a refused GPS is taken (0: only after the retry time)";
+    ArmingCheck = "ARMING_CHECK", Int32, 1.0, 0.0, 524_287.0, "", "Pre-arm checks bitmask: 0 none, 1 all, 8 GPS (fix, glitch, position), 16 INS (EKF attitude)";
+    FsEkfAction = "FS_EKF_ACTION", Int8, 1.0, 1.0, 3.0, "", "EKF failsafe: 1 LAND, 2 ALT_HOLD, 3 LAND even in STABILIZE and ALT_HOLD";
+    FsEkfThresh = "FS_EKF_THRESH", Real32, 0.8, 0.0, 1.0, "", "EKF failsafe test-ratio threshold (0: variance check off)";
 }
 
 /// Why a parameter write was refused.

@@ -102,6 +102,29 @@ pub enum ArmError {
     /// Leaning more than ANGLE_MAX.
     #[error("leaning {0:.1} deg, more than ANGLE_MAX")]
     Tilt(f64),
+    /// A mode that needs a position, and no 3-D GPS fix (ARMING_CHECK GPS bit).
+    #[error("Need 3D Fix")]
+    NeedGpsFix,
+    /// The navigation filter's attitude is not good (ARMING_CHECK INS bit).
+    #[error("EKF attitude is bad")]
+    EkfAttitude,
+    /// The GPS is being refused as a glitch (ARMING_CHECK GPS bit).
+    #[error("GPS glitching")]
+    GpsGlitching,
+    /// A fix, but the filter has no horizontal position yet (ARMING_CHECK GPS bit).
+    #[error("Need Position Estimate")]
+    NeedPosition,
+}
+
+/// ARMING_CHECK bits (ArduCopter's): all, GPS, INS.
+const ARMING_CHECK_ALL: u32 = 1;
+const ARMING_CHECK_GPS: u32 = 1 << 3;
+const ARMING_CHECK_INS: u32 = 1 << 4;
+
+/// Modes that fly on a horizontal position (ArduCopter's `requires_GPS`): their pre-arm checks
+/// ask for a fix and the EKF failsafe acts in them.
+pub fn needs_position(mode: Mode) -> bool {
+    mode == Mode::Guided
 }
 
 /// Everything the inspection API shows about the last step.
@@ -151,6 +174,7 @@ struct Config {
     line: MotorLine,
     max_thrust: f64,
     use_truth: bool,
+    arming_check: u32,
     thrust_is_collective: bool,
     guid_timeout: f64,
     land_speed: f64,
@@ -277,6 +301,7 @@ impl Config {
             mixer,
             line,
             use_truth: g(EstTruth) != 0.0,
+            arming_check: g(ArmingCheck) as u32,
             thrust_is_collective: (g(GuidOptions) as u32) & GUID_OPTION_THRUST != 0,
             guid_timeout: g(GuidTimeout),
             land_speed: g(LandSpeed) * 0.01,
@@ -513,6 +538,35 @@ impl Vehicle {
         if tilt > self.cfg.angle_max {
             return Err(ArmError::Tilt(tilt.to_degrees()));
         }
+        if needs_position(self.mode) {
+            self.position_checks()?;
+        }
+        Ok(())
+    }
+
+    /// ArduCopter's GPS and EKF pre-arm checks, for modes that fly on a position.
+    fn position_checks(&self) -> Result<(), ArmError> {
+        let bits = self.cfg.arming_check;
+        let enabled = |bit| bits & (ARMING_CHECK_ALL | bit) != 0;
+        let flags = self.nav.solution().flags;
+        if enabled(ARMING_CHECK_INS) && !flags.attitude {
+            return Err(ArmError::EkfAttitude);
+        }
+        if enabled(ARMING_CHECK_GPS) {
+            let fix = self
+                .nav
+                .gps()
+                .is_some_and(|g| g.fix >= crate::sensors::GpsFixType::Fix3d);
+            if !fix {
+                return Err(ArmError::NeedGpsFix);
+            }
+            if flags.gps_glitching {
+                return Err(ArmError::GpsGlitching);
+            }
+            if !flags.pos_horiz_abs {
+                return Err(ArmError::NeedPosition);
+            }
+        }
         Ok(())
     }
 
@@ -524,14 +578,15 @@ impl Vehicle {
         };
         self.last_step = Some(now);
         self.nav.update(&self.cfg.nav, now, sensors, dt);
-        self.truth_seen = sensors.truth.is_some();
         let truth = sensors.truth.filter(|_| self.cfg.use_truth);
+        self.truth_seen = truth.is_some();
         let nav = self.nav.solution();
         let (attitude, rates) = match truth {
             Some(t) => (t.attitude, t.rates),
             None => (nav.attitude, nav.rates),
         };
-        let (height, climb) = match sensors.truth {
+        // Only EST_TRUTH flies on the simulator's state; otherwise nothing here reads it.
+        let (height, climb) = match truth {
             Some(t) => (-t.position_ned.z, -t.velocity_ned.z),
             None => (nav.height(), nav.climb_rate()),
         };

@@ -1,8 +1,14 @@
 //! Failsafes judged on vehicle time: GCS heartbeat lost (FS_GCS_ENABLE, FS_GCS_TIMEOUT), the
 //! attitude-target stream gone silent (GUID_TIMEOUT), and the plant gone silent (no sensor
-//! samples). Pure state: the services act on the changes and announce them.
+//! samples), and the EKF failsafe (FS_EKF_ACTION, FS_EKF_THRESH) with the GPS announcements
+//! that go with it. Pure state: the services act on the changes and announce them.
 
 use crate::Micros;
+use crate::nav::{NavFlags, TestRatios};
+
+/// How long the EKF must be bad before its failsafe, and good before it clears, s (ArduCopter's
+/// ekf_check: ten 10 Hz checks).
+pub const EKF_CHECK_S: f64 = 1.0;
 
 /// Sensor samples older than this mean the plant (or the IMU) went silent, s.
 pub const SENSOR_TIMEOUT_S: f64 = 0.25;
@@ -104,9 +110,267 @@ impl Failsafe {
     }
 }
 
+/// What the EKF failsafe looks at, once per poll.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct EkfInputs {
+    /// Vehicle time.
+    pub now: Micros,
+    /// Armed.
+    pub armed: bool,
+    /// The mode flies on a position (GUIDED).
+    pub needs_position: bool,
+    /// FS_EKF_ACTION: 1 LAND, 2 ALT_HOLD, 3 LAND even in modes without a position.
+    pub action: u8,
+    /// FS_EKF_THRESH (0: the variance check off).
+    pub thresh: f64,
+    /// The filter's test ratios.
+    pub ratios: TestRatios,
+    /// The filter's flags.
+    pub flags: NavFlags,
+    /// GPS epochs refused as malformed since boot.
+    pub gps_malformed: u64,
+}
+
+/// What the EKF failsafe asks the vehicle to do.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum EkfAction {
+    /// Nothing (the mode flies without a position).
+    None,
+    /// Switch to LAND.
+    Land,
+    /// Switch to ALT_HOLD.
+    AltHold,
+}
+
+/// An EKF failsafe or GPS announcement.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum EkfChange {
+    /// Bad for [`EKF_CHECK_S`]: `variance` when the test ratios (not only the lost position)
+    /// caused it.
+    Triggered {
+        /// Two test ratios over FS_EKF_THRESH (ArduCopter's "EKF variance").
+        variance: bool,
+        /// What to do.
+        action: EkfAction,
+    },
+    /// Good again for [`EKF_CHECK_S`].
+    Cleared,
+    /// The filter started refusing the GPS as a glitch.
+    GpsGlitch,
+    /// The glitch is over.
+    GpsGlitchCleared,
+    /// The first malformed GPS epoch (announced once per boot).
+    GpsBadData,
+}
+
+/// ArduCopter's ekf_check as a state machine.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct EkfFailsafe {
+    bad_since: Option<Micros>,
+    good_since: Option<Micros>,
+    /// The EKF failsafe is active.
+    pub active: bool,
+    glitching: bool,
+    bad_data_said: bool,
+}
+
+impl EkfFailsafe {
+    /// Re-judge at `i.now`; returns the changes.
+    pub fn update(&mut self, i: &EkfInputs) -> Vec<EkfChange> {
+        let mut changes = Vec::new();
+        if i.gps_malformed > 0 && !self.bad_data_said {
+            self.bad_data_said = true;
+            changes.push(EkfChange::GpsBadData);
+        }
+        if i.flags.gps_glitching != self.glitching {
+            self.glitching = i.flags.gps_glitching;
+            changes.push(if self.glitching {
+                EkfChange::GpsGlitch
+            } else {
+                EkfChange::GpsGlitchCleared
+            });
+        }
+        // ekf_over_threshold: two of compass, velocity, position over the threshold (velocity
+        // at twice it counts two), or no absolute position where one is flown on.
+        let over = |r: f64| i.thresh > 0.0 && r >= i.thresh;
+        let count = usize::from(over(i.ratios.compass))
+            + usize::from(over(i.ratios.pos_horiz))
+            + if i.thresh > 0.0 && i.ratios.velocity >= 2.0 * i.thresh {
+                2
+            } else {
+                usize::from(over(i.ratios.velocity))
+            };
+        let variance = count >= 2;
+        let acts = i.needs_position || i.action == 3;
+        let lost = acts && !(i.flags.pos_horiz_abs && !i.flags.const_pos_mode);
+        let bad = i.armed && i.thresh > 0.0 && (variance || lost);
+        if !i.armed {
+            // Disarmed: ArduCopter resets the check (and its failsafe) quietly.
+            self.bad_since = None;
+            self.good_since = None;
+            self.active = false;
+            return changes;
+        }
+        if bad {
+            self.good_since = None;
+            let since = *self.bad_since.get_or_insert(i.now);
+            if !self.active && i.now.secs_since(since) >= EKF_CHECK_S {
+                self.active = true;
+                let action = match (acts, i.action) {
+                    (false, _) => EkfAction::None,
+                    (true, 2) => EkfAction::AltHold,
+                    (true, _) => EkfAction::Land,
+                };
+                changes.push(EkfChange::Triggered { variance, action });
+            }
+        } else {
+            self.bad_since = None;
+            let since = *self.good_since.get_or_insert(i.now);
+            if self.active && i.now.secs_since(since) >= EKF_CHECK_S {
+                self.active = false;
+                changes.push(EkfChange::Cleared);
+            }
+        }
+        changes
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    fn ekf_inputs(t: f64, good: bool) -> EkfInputs {
+        EkfInputs {
+            now: Micros((t * 1e6) as u64),
+            armed: true,
+            needs_position: true,
+            action: 1,
+            thresh: 0.8,
+            ratios: TestRatios::default(),
+            flags: NavFlags {
+                pos_horiz_abs: good,
+                const_pos_mode: !good,
+                ..NavFlags::default()
+            },
+            gps_malformed: 0,
+        }
+    }
+
+    #[test]
+    fn a_lost_position_lands_after_one_second_and_clears_after_one_good_second() {
+        let mut f = EkfFailsafe::default();
+        assert_eq!(f.update(&ekf_inputs(0.0, true)), vec![]);
+        assert_eq!(f.update(&ekf_inputs(1.0, false)), vec![]);
+        assert_eq!(f.update(&ekf_inputs(1.9, false)), vec![]);
+        assert_eq!(
+            f.update(&ekf_inputs(2.0, false)),
+            vec![EkfChange::Triggered {
+                variance: false,
+                action: EkfAction::Land
+            }]
+        );
+        assert!(f.active);
+        assert_eq!(f.update(&ekf_inputs(2.5, true)), vec![]);
+        assert_eq!(f.update(&ekf_inputs(3.5, true)), vec![EkfChange::Cleared]);
+    }
+
+    #[test]
+    fn without_a_position_mode_only_action_3_acts_and_2_holds_altitude() {
+        let mut f = EkfFailsafe::default();
+        let stabilize = |t| EkfInputs {
+            needs_position: false,
+            ..ekf_inputs(t, false)
+        };
+        f.update(&stabilize(0.0));
+        assert_eq!(f.update(&stabilize(2.0)), vec![], "STABILIZE flies without a position");
+        let mut f = EkfFailsafe::default();
+        let land_anyway = |t| EkfInputs {
+            action: 3,
+            ..stabilize(t)
+        };
+        f.update(&land_anyway(0.0));
+        assert_eq!(
+            f.update(&land_anyway(1.0)),
+            vec![EkfChange::Triggered {
+                variance: false,
+                action: EkfAction::Land
+            }]
+        );
+        let mut f = EkfFailsafe::default();
+        let alt_hold = |t| EkfInputs {
+            action: 2,
+            ..ekf_inputs(t, false)
+        };
+        f.update(&alt_hold(0.0));
+        assert_eq!(
+            f.update(&alt_hold(1.0)),
+            vec![EkfChange::Triggered {
+                variance: false,
+                action: EkfAction::AltHold
+            }]
+        );
+    }
+
+    #[test]
+    fn two_ratios_over_the_threshold_are_an_ekf_variance_failsafe() {
+        let mut f = EkfFailsafe::default();
+        let one = |t| EkfInputs {
+            ratios: TestRatios {
+                pos_horiz: 5.0,
+                ..TestRatios::default()
+            },
+            ..ekf_inputs(t, true)
+        };
+        f.update(&one(0.0));
+        assert_eq!(f.update(&one(2.0)), vec![], "a GPS glitch alone is not a failsafe");
+        let two = |t| EkfInputs {
+            ratios: TestRatios {
+                pos_horiz: 5.0,
+                compass: 0.9,
+                ..TestRatios::default()
+            },
+            ..ekf_inputs(t, true)
+        };
+        f.update(&two(3.0));
+        assert_eq!(
+            f.update(&two(4.0)),
+            vec![EkfChange::Triggered {
+                variance: true,
+                action: EkfAction::Land
+            }]
+        );
+        // FS_EKF_THRESH 0 turns the check off.
+        let mut f = EkfFailsafe::default();
+        let off = |t| EkfInputs {
+            thresh: 0.0,
+            ..two(t)
+        };
+        f.update(&off(0.0));
+        assert_eq!(f.update(&off(2.0)), vec![]);
+    }
+
+    #[test]
+    fn glitches_are_announced_on_and_off_and_bad_data_once() {
+        let mut f = EkfFailsafe::default();
+        let glitch = |t, on, bad| EkfInputs {
+            flags: NavFlags {
+                gps_glitching: on,
+                pos_horiz_abs: true,
+                ..NavFlags::default()
+            },
+            gps_malformed: bad,
+            ..ekf_inputs(t, true)
+        };
+        assert_eq!(
+            f.update(&glitch(0.0, true, 1)),
+            vec![EkfChange::GpsBadData, EkfChange::GpsGlitch]
+        );
+        assert_eq!(f.update(&glitch(0.1, true, 5)), vec![]);
+        assert_eq!(
+            f.update(&glitch(0.2, false, 9)),
+            vec![EkfChange::GpsGlitchCleared]
+        );
+    }
 
     fn inputs(t: f64) -> Inputs {
         Inputs {

@@ -17,7 +17,7 @@ pub mod signing;
 pub mod telemetry;
 
 use crate::{AttitudeTarget, Micros, MotorOutputs, SensorInputs, Vehicle};
-use failsafe::{Change, Failsafe};
+use failsafe::{Change, EkfAction, EkfChange, EkfFailsafe, Failsafe};
 use frame::{Frame, Payload, Sender, Signer};
 use link::{Carrier, Link, LinkConfig, LinkCounters};
 use mavlink::dialects::ardupilotmega::*;
@@ -82,6 +82,7 @@ pub struct Services {
     signing: Signing,
     signing_persisted_at: u64,
     failsafe: Failsafe,
+    ekf_failsafe: EkfFailsafe,
     events: Vec<Event>,
     sensors: SensorInputs,
     power: Option<Power>,
@@ -108,6 +109,7 @@ impl Services {
             signing: Signing::new(config.signing, config.signing_epoch_base),
             signing_persisted_at: 0,
             failsafe: Failsafe::default(),
+            ekf_failsafe: EkfFailsafe::default(),
             events: Vec::new(),
             sensors: SensorInputs::default(),
             power: None,
@@ -458,6 +460,51 @@ impl Services {
                 Change::SensorsBack => (MavSeverity::MAV_SEVERITY_INFO, "Sensors back"),
             };
             self.say(severity, text);
+        }
+        self.judge_ekf(now);
+    }
+
+    /// The EKF failsafe (FS_EKF_ACTION, FS_EKF_THRESH) and the GPS announcements.
+    fn judge_ekf(&mut self, now: Micros) {
+        use crate::params::Id;
+        let p = self.vehicle.params();
+        let nav = self.vehicle.nav();
+        let inputs = failsafe::EkfInputs {
+            now,
+            armed: self.vehicle.is_armed(),
+            needs_position: crate::vehicle::needs_position(self.vehicle.mode()),
+            action: p.get(Id::FsEkfAction) as u8,
+            thresh: p.get(Id::FsEkfThresh),
+            ratios: nav.solution().test_ratios,
+            flags: nav.solution().flags,
+            gps_malformed: nav.counts().gps_malformed,
+        };
+        for change in self.ekf_failsafe.update(&inputs) {
+            use MavSeverity::*;
+            match change {
+                EkfChange::Triggered { variance, action } => {
+                    if variance {
+                        self.say(MAV_SEVERITY_CRITICAL, "EKF variance");
+                    }
+                    let mode = match action {
+                        EkfAction::None => None,
+                        EkfAction::Land => Some(crate::Mode::Land),
+                        EkfAction::AltHold => Some(crate::Mode::AltHold),
+                    };
+                    if let Some(m) = mode {
+                        self.takeoff = None;
+                        self.vehicle.set_mode(m);
+                        let text = format!("EKF Failsafe: changed to {} mode", m.name());
+                        self.say(MAV_SEVERITY_CRITICAL, &text);
+                    } else {
+                        self.say(MAV_SEVERITY_CRITICAL, "EKF Failsafe");
+                    }
+                }
+                EkfChange::Cleared => self.say(MAV_SEVERITY_CRITICAL, "EKF Failsafe Cleared"),
+                EkfChange::GpsGlitch => self.say(MAV_SEVERITY_CRITICAL, "GPS Glitch"),
+                EkfChange::GpsGlitchCleared => self.say(MAV_SEVERITY_CRITICAL, "GPS Glitch cleared"),
+                EkfChange::GpsBadData => self.say(MAV_SEVERITY_WARNING, "GPS: bad data refused"),
+            }
         }
     }
 

@@ -8,26 +8,76 @@
 //! the boot position and the first barometer height). Height is up from that same datum:
 //! `height = −position.z`.
 //!
-//! This first version is the complementary pair the vehicle had (Mahony attitude,
-//! baro/accelerometer height) with the GPS passed through; the error-state Kalman filter
-//! replaces its inside behind the same interface.
+//! Inside is an error-state Kalman filter ([`ekf`]): the IMU predicts every step, the
+//! covariance and the fusions run every [`ekf::COV_DT`]. Fusions, as ArduPilot's EKF3 does
+//! them: barometer height, GPS velocity (3-D) and horizontal position at their measurement
+//! time (a buffer of past states: the innovation is taken against the state of
+//! `now − delay_s`, the correction applied to every state since), magnetometer heading (yaw
+//! only, with COMPASS_DEC), each behind an innovation gate (EK3_*_I_GATE). A GPS position
+//! refused for 7 s (EKF3's retry time) or a position variance grown past EK3_GLITCH_RAD resets
+//! the position and velocity to the GPS. Without GPS aiding a zero horizontal velocity is
+//! fused (EKF3's constant-position mode), so the unobserved velocity never tilts the attitude.
 
+pub mod ekf;
 pub mod geo;
 
-use crate::altitude::HeightEstimator;
-use crate::estimator::{Estimator, EstimatorConfig, Health};
+use crate::estimator::{Health, wrap_pi};
 use crate::params::{Id, Params};
 use crate::sensors::{GpsFixType, GpsSample, Micros, SensorInputs};
+use ekf::{ABIAS_Z, Ekf, GBIAS, Nominal, POS, ProcessNoise, THETA, VEL, Vec13};
 pub use geo::GeoPoint;
 use nalgebra::{UnitQuaternion, Vector3};
 
-/// The filter's tuning, from the parameters.
+/// GPS position refused this long is taken as the truth and the filter resets to it (EKF3's
+/// gpsRetryTimeNoTAS_ms), s.
+pub const GPS_RETRY_S: f64 = 7.0;
+/// No GPS fused for this long: the horizontal solution is lost (constant-position mode), s.
+pub const GPS_TIMEOUT_S: f64 = 2.5;
+/// Barometer refused this long: the height resets to it (EKF3's hgtRetryTime), s.
+const BARO_RETRY_S: f64 = 5.0;
+/// A held sample (the sensors sample-and-hold between their epochs) is fused again after this
+/// long, so a steady reading still counts, s.
+const REFUSE_HELD_S: f64 = 0.1;
+/// Zero-velocity pseudo-measurement noise in constant-position mode, m/s.
+const CONST_POS_VEL_NSE: f64 = 1.0;
+/// Largest implied speed between two GPS epochs before the second is refused as impossible, m/s.
+const GPS_MAX_SPEED: f64 = 300.0;
+/// Largest GPS latency accepted, s (the buffer holds a little more).
+const GPS_MAX_DELAY_S: f64 = 0.5;
+/// Tilt standard deviation under which the attitude is good, rad.
+const ATTITUDE_GOOD_RAD: f64 = 0.1;
+/// Past states kept for delayed fusion (one per covariance step: 0.64 s).
+const HISTORY: usize = 64;
+
+/// The filter's tuning, from the parameters (EK3_* with ArduPilot's names and units).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct NavConfig {
-    /// Attitude complementary filter gains.
-    pub attitude: EstimatorConfig,
-    /// Baro/accelerometer height filter time constant, s.
-    pub height_tc: f64,
+    /// Local gravity, m/s².
+    pub gravity: f64,
+    /// Magnetic declination, rad (east positive).
+    pub declination: f64,
+    /// IMU process noise.
+    pub process: ProcessNoise,
+    /// GPS horizontal velocity noise (EK3_VELNE_M_NSE), m/s.
+    pub vel_ne_noise: f64,
+    /// GPS vertical velocity noise (EK3_VELD_M_NSE), m/s.
+    pub vel_d_noise: f64,
+    /// GPS horizontal position noise (EK3_POSNE_M_NSE), m.
+    pub pos_ne_noise: f64,
+    /// Barometer height noise (EK3_ALT_M_NSE), m.
+    pub alt_noise: f64,
+    /// Heading noise (EK3_YAW_M_NSE), rad.
+    pub yaw_noise: f64,
+    /// Innovation gates, standard deviations (EK3_*_I_GATE / 100).
+    pub vel_gate: f64,
+    /// Position gate, σ.
+    pub pos_gate: f64,
+    /// Height gate, σ.
+    pub hgt_gate: f64,
+    /// Heading gate, σ.
+    pub mag_gate: f64,
+    /// EK3_GLITCH_RAD, m: a position variance past its square resets to the GPS.
+    pub glitch_radius: f64,
     /// Least satellites for a fix the filter uses.
     pub min_satellites: u8,
 }
@@ -35,15 +85,26 @@ pub struct NavConfig {
 impl NavConfig {
     /// The tuning the parameters give.
     pub fn from_params(p: &Params) -> NavConfig {
+        let gate = |id| (p.get(id) * 0.01).max(1.0);
         NavConfig {
-            attitude: EstimatorConfig {
-                kp_acc: p.get(Id::EstKpAcc),
-                ki_bias: p.get(Id::EstKiBias),
-                kp_mag: p.get(Id::EstKpMag),
-                declination: p.get(Id::CompassDec),
-                gravity: p.get(Id::VehGravity),
+            gravity: p.get(Id::VehGravity),
+            declination: p.get(Id::CompassDec),
+            process: ProcessNoise {
+                gyro: p.get(Id::Ek3GyroPNse),
+                accel: p.get(Id::Ek3AccPNse),
+                gyro_bias: p.get(Id::Ek3GbiasPNse),
+                accel_bias: p.get(Id::Ek3AbiasPNse),
             },
-            height_tc: p.get(Id::AltEstTc),
+            vel_ne_noise: p.get(Id::Ek3VelneMNse),
+            vel_d_noise: p.get(Id::Ek3VeldMNse),
+            pos_ne_noise: p.get(Id::Ek3PosneMNse),
+            alt_noise: p.get(Id::Ek3AltMNse),
+            yaw_noise: p.get(Id::Ek3YawMNse),
+            vel_gate: gate(Id::Ek3VelIGate),
+            pos_gate: gate(Id::Ek3PosIGate),
+            hgt_gate: gate(Id::Ek3HgtIGate),
+            mag_gate: gate(Id::Ek3MagIGate),
+            glitch_radius: p.get(Id::Ek3GlitchRad),
             min_satellites: 6,
         }
     }
@@ -150,15 +211,56 @@ impl NavSolution {
     }
 }
 
+
+/// One past state, for fusing a delayed measurement at its own time.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+struct Past {
+    t_us: f64,
+    p: Vector3<f64>,
+    v: Vector3<f64>,
+}
+
+/// A checked GPS epoch waiting for the next fusion step.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct GpsMeasurement {
+    /// Vehicle time of the measurement (arrival − delay), µs.
+    t_us: f64,
+    here: GeoPoint,
+    velocity: Vector3<f64>,
+    pos_var: f64,
+    vel_ne_var: f64,
+    vel_d_var: f64,
+}
+
 /// The navigation filter's state.
 #[derive(Debug, Clone)]
 pub struct NavFilter {
-    attitude: Estimator,
-    height: HeightEstimator,
+    ekf: Option<Ekf>,
+    health: Health,
     origin: Option<GeoPoint>,
     last_gps: Option<GpsSample>,
-    last_fused_ms: Option<u64>,
-    horizontal: Option<(Vector3<f64>, Vector3<f64>)>,
+    /// Newest GPS time seen (ms since the GPS epoch): a held epoch is skipped, an older one refused.
+    last_epoch_ms: Option<u64>,
+    pending: Option<GpsMeasurement>,
+    history: [Past; HISTORY],
+    history_len: usize,
+    history_head: usize,
+    aiding: bool,
+    glitching: bool,
+    last_gps_fused: Option<Micros>,
+    last_pos_pass: Option<Micros>,
+    baro_ref_pa: Option<f64>,
+    /// Last baro sample and its height: the ISA conversion's `powf` is costly and the baro holds
+    /// each sample over several steps.
+    last_baro: Option<(f64, f64)>,
+    last_baro_fused: Option<Micros>,
+    last_baro_pass: Option<Micros>,
+    last_mag: Option<Vector3<f64>>,
+    last_mag_fused: Option<Micros>,
+    last_mag_pass: Option<Micros>,
+    last_gyro: Option<Vector3<f64>>,
+    rate: Vector3<f64>,
+    ratios: TestRatios,
     counts: NavCounts,
     solution: NavSolution,
 }
@@ -166,12 +268,29 @@ pub struct NavFilter {
 impl Default for NavFilter {
     fn default() -> Self {
         NavFilter {
-            attitude: Estimator::default(),
-            height: HeightEstimator::default(),
+            ekf: None,
+            health: Health::default(),
             origin: None,
             last_gps: None,
-            last_fused_ms: None,
-            horizontal: None,
+            last_epoch_ms: None,
+            pending: None,
+            history: [Past::default(); HISTORY],
+            history_len: 0,
+            history_head: 0,
+            aiding: false,
+            glitching: false,
+            last_gps_fused: None,
+            last_pos_pass: None,
+            baro_ref_pa: None,
+            last_baro: None,
+            last_baro_fused: None,
+            last_baro_pass: None,
+            last_mag: None,
+            last_mag_fused: None,
+            last_mag_pass: None,
+            last_gyro: None,
+            rate: Vector3::zeros(),
+            ratios: TestRatios::default(),
             counts: NavCounts::default(),
             solution: NavSolution {
                 attitude: UnitQuaternion::identity(),
@@ -185,16 +304,34 @@ impl Default for NavFilter {
     }
 }
 
+/// Barometric height of `pa` above `reference_pa` (ISA troposphere), m.
+fn baro_height(pa: f64, reference_pa: f64) -> f64 {
+    44_330.77 * (1.0 - (pa / reference_pa).powf(0.190_263))
+}
+
+/// Heading of the horizontal part of a NED vector, rad.
+fn heading(v: &Vector3<f64>) -> f64 {
+    v.y.atan2(v.x)
+}
+
+fn finite3(v: &Vector3<f64>) -> bool {
+    v.iter().all(|x| x.is_finite())
+}
+
+/// Older than `limit` seconds (or never).
+fn stale(since: Option<Micros>, now: Micros, limit: f64) -> bool {
+    since.is_none_or(|t| now.secs_since(t) >= limit)
+}
+
 impl NavFilter {
     /// The solution of the last step.
     pub fn solution(&self) -> &NavSolution {
         &self.solution
     }
 
-    /// The attitude filter's view of its inputs (gyro live, accelerometer, magnetometer,
-    /// initialised).
+    /// The filter's view of its inputs (gyro live, accelerometer, magnetometer, initialised).
     pub fn health(&self) -> Health {
-        self.attitude.health()
+        self.health
     }
 
     /// The local frame's origin, set at the first good GPS fix.
@@ -217,85 +354,737 @@ impl NavFilter {
         self.origin.map(|o| o.offset(&self.solution.position_ned))
     }
 
-    /// Advance `dt` seconds at `now` with this step's samples.
-    pub fn update(&mut self, cfg: &NavConfig, now: Micros, s: &SensorInputs, dt: f64) {
-        let _ = now;
-        if let Some(g) = s.gps {
-            self.take_gps(cfg, &g);
-        }
-        // Until the Kalman filter: without a GPS the simulator's velocity (when given) still
-        // aids the attitude filter, as it did before this module.
-        let velocity = self
-            .horizontal
-            .map(|(_, v)| v)
-            .or(s.truth.map(|t| t.velocity_ned));
-        self.attitude.update(&cfg.attitude, s, velocity, dt);
-        let attitude = self.attitude.attitude();
-        self.height.update(
-            &attitude,
-            s.accel,
-            s.baro_pressure_pa,
-            cfg.attitude.gravity,
-            cfg.height_tc,
-            dt,
-        );
-        let (height, climb) = self.height.get();
-        let (p, v) = self.horizontal.unwrap_or_default();
-        let h = self.attitude.health();
-        let horizontal = self.horizontal.is_some();
-        self.solution = NavSolution {
-            attitude,
-            rates: self.attitude.rates(),
-            position_ned: Vector3::new(p.x, p.y, -height),
-            velocity_ned: Vector3::new(v.x, v.y, -climb),
-            flags: NavFlags {
-                attitude: h.ok(),
-                velocity_horiz: horizontal,
-                velocity_vert: h.ok(),
-                pos_horiz_rel: horizontal,
-                pos_horiz_abs: horizontal,
-                pos_vert_abs: h.ok(),
-                const_pos_mode: !horizontal,
-                pred_pos_horiz_rel: horizontal,
-                pred_pos_horiz_abs: horizontal,
-                gps_glitching: false,
-            },
-            test_ratios: TestRatios::default(),
-        };
+    /// Estimated gyro bias, rad/s (zero before initialisation).
+    pub fn gyro_bias(&self) -> Vector3<f64> {
+        self.ekf.as_ref().map_or(Vector3::zeros(), |e| e.x.bg)
     }
 
-    fn take_gps(&mut self, cfg: &NavConfig, g: &GpsSample) {
-        let t = g.gps_time_ms();
-        if self.last_fused_ms == Some(t) {
-            return; // the same epoch, held by the receiver
+    /// Estimated accelerometer body-z bias, m/s².
+    pub fn accel_bias_z(&self) -> f64 {
+        self.ekf.as_ref().map_or(0.0, |e| e.x.ba_z)
+    }
+
+    /// Standard deviations of the tilt (roll/pitch combined), heading (rad), horizontal
+    /// position (m) and height (m).
+    pub fn sigmas(&self) -> [f64; 4] {
+        self.ekf.as_ref().map_or([f64::INFINITY; 4], |e| {
+            let p = &e.p;
+            [
+                (p[(THETA, THETA)] + p[(THETA + 1, THETA + 1)]).sqrt(),
+                p[(THETA + 2, THETA + 2)].sqrt(),
+                (p[(POS, POS)] + p[(POS + 1, POS + 1)]).sqrt(),
+                p[(POS + 2, POS + 2)].sqrt(),
+            ]
+        })
+    }
+
+    /// Advance `dt` seconds at `now` with this step's samples.
+    pub fn update(&mut self, cfg: &NavConfig, now: Micros, s: &SensorInputs, dt: f64) {
+        let g = cfg.gravity;
+        let gyro = s.gyro.filter(finite3);
+        // Any finite reading predicts (a hard manoeuvre is not a fault); only one near 1 g may
+        // align the attitude.
+        let accel = s.accel.filter(|a| finite3(a) && a.norm() < 16.0 * g);
+        let level_accel = accel.filter(|a| (0.5 * g..1.5 * g).contains(&a.norm()));
+        let mag = s.mag.filter(|m| finite3(m) && m.norm() > 1e-6);
+        self.health.gyro = gyro.is_some();
+        self.health.accel = level_accel.is_some();
+        self.health.mag |= mag.is_some();
+        if let Some(sample) = s.gps {
+            self.take_gps(cfg, now, &sample);
         }
-        let finite = [g.latitude_deg, g.longitude_deg, g.altitude_msl_m]
-            .iter()
-            .chain(g.velocity_ned.iter())
-            .all(|x| x.is_finite());
-        let usable = finite
-            && g.latitude_deg.abs() <= 90.0
-            && g.longitude_deg.abs() <= 180.0
-            && g.fix >= GpsFixType::Fix3d
-            && g.satellites >= cfg.min_satellites
-            && self.last_fused_ms.is_none_or(|last| t > last);
-        self.last_fused_ms = Some(self.last_fused_ms.map_or(t, |last| last.max(t)));
-        if !usable {
-            self.counts.gps_malformed += 1;
+        if gyro.is_some() {
+            self.last_gyro = gyro;
+        }
+        if self.ekf.is_none() {
+            if let Some(a) = level_accel {
+                self.initialise(cfg, now, &a, mag.as_ref());
+            }
+            self.publish(now);
             return;
         }
-        self.last_gps = Some(*g);
+        let ekf = self.ekf.as_mut().expect("initialised above");
+        let raw = self.last_gyro.unwrap_or_default();
+        let rate = raw - ekf.x.bg;
+        // No accelerometer sample: predict as if unaccelerated rather than free-falling.
+        let force = accel.map_or(ekf.x.q.inverse() * Vector3::new(0.0, 0.0, -g), |a| {
+            a - Vector3::new(0.0, 0.0, ekf.x.ba_z)
+        });
+        self.rate = rate;
+        if ekf.predict_nominal(&rate, &force, g, dt) {
+            ekf.predict_covariance(&cfg.process);
+            self.fuse_baro(cfg, now, s.baro_pressure_pa);
+            if let Some(m) = mag {
+                self.fuse_mag(cfg, now, &m);
+            }
+            if let Some(m) = self.pending.take() {
+                self.fuse_gps(cfg, now, &m);
+            }
+            if self.aiding && stale(self.last_gps_fused, now, GPS_TIMEOUT_S) {
+                self.aiding = false;
+                self.glitching = false;
+            }
+            if !self.aiding {
+                // Constant-position mode: a zero horizontal velocity bounds the velocity
+                // the IMU alone would integrate, and with it the tilt error.
+                for i in 0..2 {
+                    let v = self.ekf.as_ref().map_or(0.0, |e| e.x.v[i]);
+                    self.fuse(VEL + i, -v, CONST_POS_VEL_NSE * CONST_POS_VEL_NSE);
+                }
+                self.ratios.velocity = 0.0;
+                self.ratios.pos_horiz = 0.0;
+            }
+            self.remember(now);
+        }
+        self.publish(now);
+    }
+
+    fn initialise(&mut self, cfg: &NavConfig, now: Micros, a: &Vector3<f64>, mag: Option<&Vector3<f64>>) {
+        // Level from gravity: roll = atan2(−f_y, −f_z), pitch = atan2(f_x, √(f_y² + f_z²)).
+        let roll = (-a.y).atan2(-a.z);
+        let pitch = a.x.atan2((a.y * a.y + a.z * a.z).sqrt());
+        let tilt = UnitQuaternion::from_euler_angles(roll, pitch, 0.0);
+        let yaw = mag.map_or(0.0, |m| cfg.declination - heading(&(tilt * m)));
+        let x = Nominal {
+            q: UnitQuaternion::from_euler_angles(roll, pitch, yaw),
+            v: Vector3::zeros(),
+            p: Vector3::zeros(),
+            bg: Vector3::zeros(),
+            ba_z: 0.0,
+        };
+        let yaw_sigma = if mag.is_some() { 0.1 } else { 1.0 };
+        let sigma = Vec13::from_column_slice(&[
+            0.05, 0.05, yaw_sigma, 0.5, 0.5, 0.5, 1.0, 1.0, 1.0, 0.01, 0.01, 0.01, 0.2,
+        ]);
+        self.ekf = Some(Ekf::new(x, &sigma));
+        self.health.initialised = true;
+        self.last_mag_pass = Some(now);
+        self.last_baro_pass = Some(now);
+    }
+
+    /// Fuse a direct measurement of error state `i` and shift the stored past states by the
+    /// same correction, so a delayed measurement is compared with the corrected history.
+    fn fuse(&mut self, i: usize, innovation: f64, r: f64) {
+        let Some(ekf) = self.ekf.as_mut() else {
+            return;
+        };
+        let dx = ekf.fuse_direct(i, innovation, r);
+        let dp = dx.fixed_rows::<3>(POS).into_owned();
+        let dv = dx.fixed_rows::<3>(VEL).into_owned();
+        for k in 0..self.history_len {
+            let h = &mut self.history[k];
+            h.p += dp;
+            h.v += dv;
+        }
+    }
+
+    fn variance(&self, i: usize) -> f64 {
+        self.ekf.as_ref().map_or(f64::INFINITY, |e| e.p[(i, i)])
+    }
+
+    fn state(&self) -> Nominal {
+        self.ekf.as_ref().map_or(
+            Nominal {
+                q: UnitQuaternion::identity(),
+                v: Vector3::zeros(),
+                p: Vector3::zeros(),
+                bg: Vector3::zeros(),
+                ba_z: 0.0,
+            },
+            |e| e.x,
+        )
+    }
+
+    fn remember(&mut self, now: Micros) {
+        let x = self.state();
+        self.history[self.history_head] = Past {
+            t_us: now.0 as f64,
+            p: x.p,
+            v: x.v,
+        };
+        self.history_head = (self.history_head + 1) % HISTORY;
+        self.history_len = (self.history_len + 1).min(HISTORY);
+    }
+
+    /// Position and velocity at `t_us`, interpolated in the stored history (the current state
+    /// when `t_us` is newer than the newest, the oldest when older than the oldest).
+    fn past(&self, t_us: f64) -> (Vector3<f64>, Vector3<f64>) {
+        let x = self.state();
+        let mut newer = Past {
+            t_us: f64::INFINITY,
+            p: x.p,
+            v: x.v,
+        };
+        for k in 1..=self.history_len {
+            let h = self.history[(self.history_head + HISTORY - k) % HISTORY];
+            if h.t_us <= t_us {
+                if !newer.t_us.is_finite() || newer.t_us <= h.t_us {
+                    return (h.p, h.v);
+                }
+                let w = (t_us - h.t_us) / (newer.t_us - h.t_us);
+                return (h.p + (newer.p - h.p) * w, h.v + (newer.v - h.v) * w);
+            }
+            newer = h;
+        }
+        (newer.p, newer.v)
+    }
+
+    fn fuse_baro(&mut self, cfg: &NavConfig, now: Micros, pa: Option<f64>) {
+        let Some(pa) = pa.filter(|p| p.is_finite() && *p > 1000.0 && *p < 120_000.0) else {
+            return;
+        };
+        let reference = *self.baro_ref_pa.get_or_insert(pa);
+        let (height, fresh) = match self.last_baro {
+            Some((last, h)) if last == pa => (h, false),
+            _ => (baro_height(pa, reference), true),
+        };
+        self.last_baro = Some((pa, height));
+        if !fresh && !stale(self.last_baro_fused, now, REFUSE_HELD_S) {
+            return;
+        }
+        self.last_baro_fused = Some(now);
+        let r = cfg.alt_noise * cfg.alt_noise;
+        let z = -height;
+        let innovation = z - self.state().p.z;
+        let s = self.variance(POS + 2) + r;
+        let ratio = innovation * innovation / (cfg.hgt_gate * cfg.hgt_gate * s);
+        self.ratios.pos_vert = ratio.sqrt();
+        if ratio < 1.0 {
+            self.last_baro_pass = Some(now);
+            self.fuse(POS + 2, innovation, r);
+        } else if stale(self.last_baro_pass, now, BARO_RETRY_S) {
+            // Refused for the retry time: the baro is the only height there is; take it.
+            if let Some(e) = self.ekf.as_mut() {
+                e.reset_block(POS + 2, 1, &[z], r);
+            }
+            self.shift_history_z(innovation);
+            self.last_baro_pass = Some(now);
+        }
+    }
+
+    fn shift_history_z(&mut self, dz: f64) {
+        for k in 0..self.history_len {
+            self.history[k].p.z += dz;
+        }
+    }
+
+    fn fuse_mag(&mut self, cfg: &NavConfig, now: Micros, m: &Vector3<f64>) {
+        let fresh = self.last_mag != Some(*m);
+        self.last_mag = Some(*m);
+        if !fresh && !stale(self.last_mag_fused, now, REFUSE_HELD_S) {
+            return;
+        }
+        let x = self.state();
+        let field = x.q * m;
+        // Near vertical field or vehicle upside down: no heading to read.
+        if field.xy().norm() < 0.2 * field.norm() || (x.q * Vector3::z()).z < 0.0 {
+            return;
+        }
+        self.last_mag_fused = Some(now);
+        let r = cfg.yaw_noise * cfg.yaw_noise;
+        let innovation = wrap_pi(cfg.declination - heading(&field));
+        let s = self.variance(THETA + 2) + r;
+        let ratio = innovation * innovation / (cfg.mag_gate * cfg.mag_gate * s);
+        self.ratios.compass = ratio.sqrt();
+        if ratio < 1.0 {
+            self.last_mag_pass = Some(now);
+            self.fuse(THETA + 2, innovation, r);
+        } else if stale(self.last_mag_pass, now, BARO_RETRY_S) {
+            // A heading refused that long (a yaw aligned without a compass): align to it.
+            if let Some(e) = self.ekf.as_mut() {
+                e.x.q = UnitQuaternion::from_scaled_axis(Vector3::z() * innovation) * e.x.q;
+                e.reset_block(THETA + 2, 1, &[0.0], r);
+            }
+            self.last_mag_pass = Some(now);
+        }
+    }
+
+    fn take_gps(&mut self, cfg: &NavConfig, now: Micros, g: &GpsSample) {
+        let t = g.gps_time_ms();
+        if self.last_epoch_ms == Some(t) {
+            return; // the same epoch, held by the receiver
+        }
+        let after = self.last_epoch_ms.is_none_or(|last| t > last);
+        self.last_epoch_ms = Some(self.last_epoch_ms.map_or(t, |last| last.max(t)));
+        let finite = [
+            g.latitude_deg,
+            g.longitude_deg,
+            g.altitude_msl_m,
+            g.delay_s,
+            g.horizontal_accuracy_m,
+            g.speed_accuracy_mps,
+        ]
+        .iter()
+        .chain(g.velocity_ned.iter())
+        .all(|x| x.is_finite());
         let here = GeoPoint {
             latitude_deg: g.latitude_deg,
             longitude_deg: g.longitude_deg,
             altitude_m: g.altitude_msl_m,
         };
-        let origin = *self.origin.get_or_insert_with(|| GeoPoint {
-            // The origin's altitude puts the fix at the current baro height.
-            altitude_m: g.altitude_msl_m - self.height.get().0,
-            ..here
+        let possible = |last: &GpsSample| {
+            let there = GeoPoint {
+                latitude_deg: last.latitude_deg,
+                longitude_deg: last.longitude_deg,
+                altitude_m: last.altitude_msl_m,
+            };
+            let elapsed = (t.saturating_sub(last.gps_time_ms()) as f64 * 1e-3).max(0.05);
+            here.ned_from(&there).norm() <= GPS_MAX_SPEED * elapsed
+                && g.velocity_ned.norm() <= GPS_MAX_SPEED
+        };
+        let usable = finite
+            && after
+            && g.latitude_deg.abs() <= 90.0
+            && g.longitude_deg.abs() <= 180.0
+            && g.fix >= GpsFixType::Fix3d
+            && g.satellites >= cfg.min_satellites
+            && (0.0..=GPS_MAX_DELAY_S).contains(&g.delay_s)
+            && self.last_gps.as_ref().is_none_or(possible);
+        if !usable {
+            self.counts.gps_malformed += 1;
+            return;
+        }
+        self.last_gps = Some(*g);
+        let sq = |x: f64| x * x;
+        self.pending = Some(GpsMeasurement {
+            t_us: now.0 as f64 - g.delay_s * 1e6,
+            here,
+            velocity: g.velocity_ned,
+            pos_var: sq(cfg.pos_ne_noise.max(g.horizontal_accuracy_m)),
+            vel_ne_var: sq(cfg.vel_ne_noise.max(g.speed_accuracy_mps)),
+            vel_d_var: sq(cfg.vel_d_noise.max(g.speed_accuracy_mps)),
         });
-        self.horizontal = Some((here.ned_from(&origin), g.velocity_ned));
+    }
+
+    fn fuse_gps(&mut self, cfg: &NavConfig, now: Micros, m: &GpsMeasurement) {
+        let origin = *self.origin.get_or_insert_with(|| GeoPoint {
+            // The origin's altitude puts the fix at the current height estimate, so the
+            // barometer's datum stays the frame's.
+            altitude_m: m.here.altitude_m + self.ekf.as_ref().map_or(0.0, |e| e.x.p.z),
+            ..m.here
+        });
+        let ne = m.here.ned_from(&origin);
+        if !self.aiding {
+            self.reset_to_gps(now, m, &ne);
+            return;
+        }
+        let (p0, v0) = self.past(m.t_us);
+        let vel_r = [m.vel_ne_var, m.vel_ne_var, m.vel_d_var];
+        let (mut vi2, mut vs) = (0.0, 0.0);
+        for i in 0..3 {
+            vi2 += (m.velocity[i] - v0[i]).powi(2);
+            vs += self.variance(VEL + i) + vel_r[i];
+        }
+        let (mut pi2, mut ps) = (0.0, 0.0);
+        for i in 0..2 {
+            pi2 += (ne[i] - p0[i]).powi(2);
+            ps += self.variance(POS + i) + m.pos_var;
+        }
+        let vel_ratio = vi2 / (cfg.vel_gate * cfg.vel_gate * vs);
+        let pos_ratio = pi2 / (cfg.pos_gate * cfg.pos_gate * ps);
+        let pos_var = self.variance(POS) + self.variance(POS + 1);
+        let lost = stale(self.last_pos_pass, now, GPS_RETRY_S)
+            || (cfg.glitch_radius > 0.0 && pos_var > cfg.glitch_radius * cfg.glitch_radius);
+        if pos_ratio >= 1.0 && lost {
+            // EKF3: refused for the retry time, or our own uncertainty past the glitch
+            // radius: the GPS is right and we are not.
+            self.counts.gps_rejected += 1;
+            self.reset_to_gps(now, m, &ne);
+            return;
+        }
+        self.ratios.velocity = vel_ratio.sqrt();
+        self.ratios.pos_horiz = pos_ratio.sqrt();
+        if vel_ratio < 1.0 {
+            for (i, r) in vel_r.iter().enumerate() {
+                let (_, v) = self.past(m.t_us);
+                self.fuse(VEL + i, m.velocity[i] - v[i], *r);
+            }
+        }
+        if pos_ratio < 1.0 {
+            for i in 0..2 {
+                let (p, _) = self.past(m.t_us);
+                self.fuse(POS + i, ne[i] - p[i], m.pos_var);
+            }
+            self.last_pos_pass = Some(now);
+            self.glitching = false;
+        } else {
+            self.glitching = true;
+        }
+        if vel_ratio < 1.0 || pos_ratio < 1.0 {
+            self.last_gps_fused = Some(now);
+        }
+        if vel_ratio >= 1.0 || pos_ratio >= 1.0 {
+            self.counts.gps_rejected += 1;
+        } else {
+            self.counts.gps_fused += 1;
+        }
+    }
+
+    /// Horizontal position and velocity from the GPS (the first fix, after a loss, after a
+    /// sustained glitch), the history rewritten to match.
+    fn reset_to_gps(&mut self, now: Micros, m: &GpsMeasurement, ne: &Vector3<f64>) {
+        let age = (now.0 as f64 - m.t_us) * 1e-6;
+        let p = ne.xy() + m.velocity.xy() * age;
+        if let Some(e) = self.ekf.as_mut() {
+            e.reset_block(VEL, 3, m.velocity.as_slice(), m.vel_ne_var);
+            e.reset_block(POS, 2, p.as_slice(), m.pos_var);
+        }
+        for k in 0..self.history_len {
+            let h = &mut self.history[k];
+            let back = (now.0 as f64 - h.t_us) * 1e-6;
+            h.v = m.velocity;
+            h.p.x = p.x - m.velocity.x * back;
+            h.p.y = p.y - m.velocity.y * back;
+        }
+        self.aiding = true;
+        self.glitching = false;
+        self.last_pos_pass = Some(now);
+        self.last_gps_fused = Some(now);
+        self.ratios.velocity = 0.0;
+        self.ratios.pos_horiz = 0.0;
         self.counts.gps_fused += 1;
+    }
+
+    fn publish(&mut self, now: Micros) {
+        let x = self.state();
+        let initialised = self.ekf.is_some();
+        let [tilt, ..] = self.sigmas();
+        let attitude = initialised && self.health.gyro && tilt < ATTITUDE_GOOD_RAD;
+        let vertical = initialised && !stale(self.last_baro_fused, now, 1.0);
+        let horizontal = initialised && self.aiding;
+        self.solution = NavSolution {
+            attitude: x.q,
+            rates: self.rate,
+            position_ned: x.p,
+            velocity_ned: x.v,
+            flags: NavFlags {
+                attitude,
+                velocity_horiz: horizontal,
+                velocity_vert: vertical,
+                pos_horiz_rel: horizontal,
+                pos_horiz_abs: horizontal,
+                pos_vert_abs: vertical,
+                const_pos_mode: initialised && !self.aiding,
+                pred_pos_horiz_rel: horizontal,
+                pred_pos_horiz_abs: horizontal,
+                gps_glitching: self.glitching,
+            },
+            test_ratios: self.ratios,
+        };
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const DT: f64 = 0.0025;
+    const P0: f64 = 101_325.0;
+
+    /// A synthetic vehicle moving at constant velocity with a fixed attitude, and its sensors.
+    struct World {
+        cfg: NavConfig,
+        q: UnitQuaternion<f64>,
+        p0: Vector3<f64>,
+        v: Vector3<f64>,
+        gyro_bias: Vector3<f64>,
+        accel_bias_z: f64,
+        gps_delay: f64,
+        /// Told to the filter as the delay (the receiver's own report).
+        told_delay: f64,
+        gps: bool,
+        k: u64,
+        held: Option<GpsSample>,
+    }
+
+    impl World {
+        fn new() -> World {
+            World {
+                cfg: NavConfig::from_params(&Params::default()),
+                q: UnitQuaternion::from_euler_angles(0.05, -0.03, 1.0),
+                p0: Vector3::new(0.0, 0.0, -10.0),
+                v: Vector3::zeros(),
+                gyro_bias: Vector3::zeros(),
+                accel_bias_z: 0.0,
+                gps_delay: 0.2,
+                told_delay: 0.2,
+                gps: true,
+                k: 0,
+                held: None,
+            }
+        }
+
+        fn t(&self) -> f64 {
+            self.k as f64 * DT
+        }
+
+        fn position(&self, t: f64) -> Vector3<f64> {
+            self.p0 + self.v * t
+        }
+
+        fn field(&self) -> Vector3<f64> {
+            let d = self.cfg.declination;
+            Vector3::new(0.24 * d.cos(), 0.24 * d.sin(), -0.5)
+        }
+
+        fn gps_sample(&self, t: f64) -> GpsSample {
+            let here = GeoPoint::CMAC.offset(&(self.position(t - self.gps_delay)));
+            let ms = (t * 1000.0).round() as u32;
+            GpsSample {
+                fix: GpsFixType::Fix3d,
+                latitude_deg: here.latitude_deg,
+                longitude_deg: here.longitude_deg,
+                altitude_msl_m: here.altitude_m,
+                velocity_ned: self.v,
+                satellites: 12,
+                hdop: 0.8,
+                vdop: 1.2,
+                horizontal_accuracy_m: 0.5,
+                vertical_accuracy_m: 1.0,
+                speed_accuracy_mps: 0.1,
+                week: 2300,
+                time_of_week_ms: 100_000 + ms,
+                delay_s: self.told_delay,
+            }
+        }
+
+        /// This step's inputs; `edit` may change the GPS epoch when one is new.
+        fn inputs(&mut self, edit: &mut dyn FnMut(f64, &mut GpsSample)) -> SensorInputs {
+            let t = self.t();
+            let h = -self.position(t).z;
+            if self.gps && self.k % 40 == 0 {
+                let mut g = self.gps_sample(t);
+                edit(t, &mut g);
+                self.held = Some(g);
+            }
+            if !self.gps {
+                self.held = None;
+            }
+            SensorInputs {
+                gyro: Some(self.gyro_bias),
+                accel: Some(
+                    self.q.inverse() * Vector3::new(0.0, 0.0, -self.cfg.gravity)
+                        + Vector3::new(0.0, 0.0, self.accel_bias_z),
+                ),
+                mag: Some(self.q.inverse() * self.field()),
+                baro_pressure_pa: Some(P0 * (1.0 - (h - 10.0) / 44_330.77).powf(1.0 / 0.190_263)),
+                gps: self.held,
+                truth: None,
+            }
+        }
+
+        fn run(&mut self, nav: &mut NavFilter, seconds: f64) {
+            self.run_with(nav, seconds, &mut |_, _| {});
+        }
+
+        fn run_with(
+            &mut self,
+            nav: &mut NavFilter,
+            seconds: f64,
+            edit: &mut dyn FnMut(f64, &mut GpsSample),
+        ) {
+            let end = self.k + (seconds / DT).round() as u64;
+            while self.k < end {
+                let s = self.inputs(edit);
+                nav.update(&self.cfg, Micros(self.k * 2500), &s, DT);
+                self.k += 1;
+            }
+        }
+
+        /// Estimated position minus the truth, in the origin's frame (the origin is the first
+        /// fix, so the truth is offset by where that fix put it).
+        fn position_error(&self, nav: &NavFilter) -> Vector3<f64> {
+            let est = nav.location().expect("an origin");
+            let truth = GeoPoint::CMAC.offset(&self.position(self.t()));
+            est.ned_from(&truth)
+        }
+    }
+
+    #[test]
+    fn at_rest_with_gps_it_converges_and_says_so() {
+        let mut w = World::new();
+        let mut nav = NavFilter::default();
+        w.run(&mut nav, 30.0);
+        let s = nav.solution();
+        assert!(s.attitude.angle_to(&w.q).to_degrees() < 0.1, "{}", s.attitude.angle_to(&w.q).to_degrees());
+        assert!(w.position_error(&nav).norm() < 0.05, "{}", w.position_error(&nav));
+        assert!(s.velocity_ned.norm() < 0.01);
+        let f = s.flags;
+        assert!(f.attitude && f.pos_horiz_abs && f.velocity_horiz && f.pos_vert_abs);
+        assert!(!f.const_pos_mode && !f.gps_glitching);
+        assert!(nav.counts().gps_fused > 250 && nav.counts().gps_rejected == 0);
+        // Origin at the first fix: the vehicle's own position then.
+        let o = nav.origin().unwrap();
+        assert!(GeoPoint::CMAC.offset(&w.p0).ned_from(&o).xy().norm() < 1e-6);
+    }
+
+    #[test]
+    fn learns_the_gyro_and_vertical_accelerometer_biases() {
+        let mut w = World::new();
+        w.gyro_bias = Vector3::new(0.01, -0.008, 0.005);
+        w.accel_bias_z = 0.3;
+        let mut nav = NavFilter::default();
+        w.run(&mut nav, 120.0);
+        let bias_err = (nav.gyro_bias() - w.gyro_bias).norm();
+        assert!(bias_err < 5e-4, "gyro bias {:?}", nav.gyro_bias());
+        assert!((nav.accel_bias_z() - 0.3).abs() < 0.03, "accel bias {}", nav.accel_bias_z());
+        let s = nav.solution();
+        assert!(s.attitude.angle_to(&w.q).to_degrees() < 0.2);
+        assert!(s.rates.norm() < 5e-4, "bias-corrected rates {:?}", s.rates);
+        assert!(s.climb_rate().abs() < 0.02);
+    }
+
+    #[test]
+    fn a_50_m_glitch_for_5_s_is_refused_and_reported() {
+        let mut w = World::new();
+        let mut nav = NavFilter::default();
+        w.run(&mut nav, 20.0);
+        let mut worst: f64 = 0.0;
+        let mut glitching = false;
+        let mut glitch = |t: f64, g: &mut GpsSample| {
+            if (20.0..25.0).contains(&t) {
+                g.latitude_deg += (50.0 / geo::EARTH_RADIUS_M).to_degrees();
+            }
+        };
+        for _ in 0..(10 * 40) {
+            w.run_with(&mut nav, 0.025, &mut glitch);
+            worst = worst.max(w.position_error(&nav).norm());
+            glitching |= nav.solution().flags.gps_glitching;
+        }
+        assert!(worst < 3.0, "moved {worst} m");
+        assert!(glitching, "the glitch was flagged");
+        assert!(!nav.solution().flags.gps_glitching, "and cleared");
+        assert!(nav.counts().gps_rejected >= 45, "{:?}", nav.counts());
+        assert!(w.position_error(&nav).norm() < 0.2);
+    }
+
+    #[test]
+    fn a_position_refused_for_the_retry_time_resets_to_the_gps() {
+        let mut w = World::new();
+        let mut nav = NavFilter::default();
+        w.run(&mut nav, 20.0);
+        let north = (50.0 / geo::EARTH_RADIUS_M).to_degrees();
+        let mut jump = |t: f64, g: &mut GpsSample| {
+            if t >= 20.0 {
+                g.latitude_deg += north;
+            }
+        };
+        w.run_with(&mut nav, GPS_RETRY_S - 0.5, &mut jump);
+        assert!(w.position_error(&nav).norm() < 3.0, "still refused");
+        w.run_with(&mut nav, 1.5, &mut jump);
+        let e = w.position_error(&nav);
+        assert!((e.x - 50.0).abs() < 0.5 && e.y.abs() < 0.5, "reset to the GPS: {e}");
+        assert!(!nav.solution().flags.gps_glitching);
+        assert!(nav.solution().flags.pos_horiz_abs);
+    }
+
+    #[test]
+    fn a_delayed_gps_is_fused_at_its_measurement_time() {
+        // 5 m/s north, the receiver 0.2 s late: taken at arrival the estimate would lag by a metre.
+        let lag = |told: f64| {
+            let mut w = World::new();
+            w.v = Vector3::new(5.0, 0.0, 0.0);
+            w.told_delay = told;
+            let mut nav = NavFilter::default();
+            w.run(&mut nav, 30.0);
+            let mut sum = 0.0;
+            for _ in 0..400 {
+                w.run(&mut nav, DT);
+                sum += w.position_error(&nav).x;
+            }
+            (sum / 400.0, nav)
+        };
+        let (aligned, nav) = lag(0.2);
+        assert!(aligned.abs() < 0.1, "with the delay: {aligned} m");
+        assert!(nav.solution().test_ratios.pos_horiz < 0.1);
+        let (naive, _) = lag(0.0);
+        assert!(naive < -0.6, "fused at arrival it lags: {naive} m");
+    }
+
+    #[test]
+    fn without_gps_attitude_height_and_climb_come_from_the_imu_and_baro() {
+        let mut w = World::new();
+        w.gps = false;
+        w.v = Vector3::new(0.0, 0.0, -1.0);
+        let mut nav = NavFilter::default();
+        w.run(&mut nav, 10.0);
+        // The step to 1 m/s is not in the synthetic IMU: the baro alone must bring the
+        // estimate to the climb.
+        w.run(&mut nav, 20.0);
+        let s = nav.solution();
+        let truth_h = -w.position(w.t()).z;
+        assert!((s.height() - (truth_h - 10.0)).abs() < 0.5, "{} vs {}", s.height(), truth_h - 10.0);
+        assert!((s.climb_rate() - 1.0).abs() < 0.1, "{}", s.climb_rate());
+        let f = s.flags;
+        assert!(f.attitude && f.pos_vert_abs && f.velocity_vert);
+        assert!(f.const_pos_mode && !f.pos_horiz_abs && !f.velocity_horiz);
+        assert!(nav.origin().is_none() && nav.location().is_none());
+    }
+
+    #[test]
+    fn without_gps_the_attitude_holds_for_minutes() {
+        let mut w = World::new();
+        w.gps = false;
+        w.gyro_bias = Vector3::new(0.004, -0.003, 0.002);
+        let mut nav = NavFilter::default();
+        w.run(&mut nav, 300.0);
+        let s = nav.solution();
+        assert!(s.attitude.angle_to(&w.q).to_degrees() < 0.5, "{}", s.attitude.angle_to(&w.q).to_degrees());
+        assert!(s.velocity_ned.norm() < 0.1, "{:?}", s.velocity_ned);
+    }
+
+    #[test]
+    fn bad_gps_epochs_are_refused_and_counted() {
+        let mut w = World::new();
+        let mut nav = NavFilter::default();
+        w.run(&mut nav, 10.0);
+        let before = nav.counts();
+        let mut n = 0;
+        let mut bad = |_t: f64, g: &mut GpsSample| {
+            match n {
+                0 => g.latitude_deg = f64::NAN,
+                1 => g.satellites = 0,
+                2 => g.time_of_week_ms -= 5_000,
+                3 => g.longitude_deg += 1.0, // 90 km in 0.1 s
+                4 => g.velocity_ned.x = f64::INFINITY,
+                _ => {}
+            }
+            n += 1;
+        };
+        w.run_with(&mut nav, 0.5, &mut bad);
+        assert_eq!(nav.counts().gps_malformed - before.gps_malformed, 5, "{:?}", nav.counts());
+        assert!(w.position_error(&nav).norm() < 0.05);
+        assert!(nav.solution().flags.pos_horiz_abs);
+        assert!(nav.gps().unwrap().latitude_deg.is_finite());
+        w.run(&mut nav, 1.0);
+        assert!(nav.counts().gps_fused > before.gps_fused + 5, "the good epochs after are fused");
+    }
+
+    #[test]
+    fn a_gps_loss_drops_the_horizontal_solution_and_the_return_resets_it() {
+        let mut w = World::new();
+        let mut nav = NavFilter::default();
+        w.run(&mut nav, 10.0);
+        w.gps = false;
+        w.run(&mut nav, GPS_TIMEOUT_S + 0.5);
+        assert!(nav.solution().flags.const_pos_mode && !nav.solution().flags.pos_horiz_abs);
+        w.gps = true;
+        w.run(&mut nav, 1.0);
+        assert!(nav.solution().flags.pos_horiz_abs);
+        assert!(w.position_error(&nav).norm() < 0.1);
+    }
+
+    #[test]
+    fn the_same_inputs_give_the_same_bits() {
+        let run = || {
+            let mut w = World::new();
+            w.v = Vector3::new(1.0, -2.0, 0.1);
+            w.gyro_bias = Vector3::new(0.003, 0.0, -0.001);
+            let mut nav = NavFilter::default();
+            w.run(&mut nav, 5.0);
+            let s = nav.solution();
+            (s.position_ned.map(f64::to_bits), s.attitude.coords.map(f64::to_bits))
+        };
+        assert_eq!(run(), run());
     }
 }
