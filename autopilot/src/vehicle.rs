@@ -834,6 +834,114 @@ mod tests {
         assert!(v.arm(true).is_ok() && v.is_armed());
     }
 
+    /// A 10 Hz GPS epoch at rest over CMAC for vehicle time `t_us`.
+    fn gps_at(t_us: u64) -> crate::sensors::GpsSample {
+        let o = crate::nav::GeoPoint::CMAC;
+        crate::sensors::GpsSample {
+            fix: crate::sensors::GpsFixType::Fix3d,
+            latitude_deg: o.latitude_deg,
+            longitude_deg: o.longitude_deg,
+            altitude_msl_m: o.altitude_m,
+            velocity_ned: Vector3::zeros(),
+            satellites: 10,
+            hdop: 0.9,
+            vdop: 1.3,
+            horizontal_accuracy_m: 0.6,
+            vertical_accuracy_m: 1.0,
+            speed_accuracy_mps: 0.1,
+            week: 2300,
+            time_of_week_ms: (t_us / 100_000 * 100) as u32,
+            delay_s: 0.1,
+        }
+    }
+
+    #[test]
+    fn guided_needs_a_fix_and_a_position_stabilize_and_guided_nogps_do_not() {
+        let mut v = ready(Mode::Guided);
+        assert_eq!(v.arm(false), Err(ArmError::NeedGpsFix));
+        assert_eq!(ArmError::NeedGpsFix.to_string(), "Need 3D Fix");
+        assert_eq!(ArmError::GpsGlitching.to_string(), "GPS glitching");
+        assert_eq!(ArmError::EkfAttitude.to_string(), "EKF attitude is bad");
+        for mode in [Mode::Stabilize, Mode::AltHold, Mode::GuidedNoGps] {
+            let mut v = ready(mode);
+            assert!(v.arm(false).is_ok(), "{mode:?} arms without a GPS");
+        }
+        // ARMING_CHECK 0 skips them, as does a forced arm; the GPS bit alone keeps them.
+        v.set_param("ARMING_CHECK", 0.0).unwrap();
+        assert!(v.arm(false).is_ok());
+        v.disarm();
+        v.set_param("ARMING_CHECK", 8.0).unwrap();
+        assert_eq!(v.arm(false), Err(ArmError::NeedGpsFix));
+        v.set_param("ARMING_CHECK", 16.0).unwrap();
+        assert!(v.arm(false).is_ok(), "INS bit only, the attitude is good");
+        v.disarm();
+        v.set_param("ARMING_CHECK", 1.0).unwrap();
+        // A GPS at rest: after the first epochs the filter has a position and arming passes.
+        let mut s = at_rest();
+        for k in 1..=800u64 {
+            s.gps = Some(gps_at(k * 2500));
+            v.step(Micros(k * 2500), &s);
+        }
+        assert!(v.nav().solution().flags.pos_horiz_abs);
+        assert_eq!(v.arm(false), Ok(()));
+    }
+
+    #[test]
+    fn a_glitching_gps_refuses_guided_arming() {
+        let mut v = ready(Mode::Guided);
+        let mut s = at_rest();
+        let mut k = 1u64;
+        let mut fly = |v: &mut Vehicle, seconds: f64, north_m: f64| {
+            for _ in 0..(seconds * 400.0) as u64 {
+                let mut g = gps_at(k * 2500);
+                g.latitude_deg += (north_m / crate::nav::geo::EARTH_RADIUS_M).to_degrees();
+                s.gps = Some(g);
+                v.step(Micros(k * 2500), &s);
+                k += 1;
+            }
+        };
+        fly(&mut v, 5.0, 0.0);
+        fly(&mut v, 2.0, 40.0);
+        assert!(v.nav().solution().flags.gps_glitching);
+        assert_eq!(v.arm(false), Err(ArmError::GpsGlitching));
+    }
+
+    #[test]
+    fn without_est_truth_the_simulator_truth_changes_nothing() {
+        let run = |truth: Option<crate::sensors::Truth>, est_truth: f64| {
+            let mut v = Vehicle::new(Params::default());
+            v.set_param("EST_TRUTH", est_truth).unwrap();
+            v.set_mode(Mode::AltHold);
+            let mut s = at_rest();
+            s.truth = truth;
+            v.step(Micros(0), &s);
+            v.arm(true).unwrap();
+            v.set_pilot_input(PilotInput {
+                roll: 0.2,
+                throttle: 0.6,
+                ..Default::default()
+            });
+            let out: Vec<_> = (1..400u64)
+                .map(|k| v.step(Micros(k * 2500), &s).pwm_us.map(f64::to_bits))
+                .collect();
+            (out, v.status().height)
+        };
+        let wrong = crate::sensors::Truth {
+            attitude: UnitQuaternion::from_euler_angles(0.5, -0.4, 2.0),
+            rates: Vector3::new(1.0, 2.0, 3.0),
+            position_ned: Vector3::new(100.0, -50.0, -30.0),
+            velocity_ned: Vector3::new(5.0, 5.0, -5.0),
+        };
+        let (none, h_none) = run(None, 0.0);
+        let (offset, h_offset) = run(Some(wrong), 0.0);
+        assert_eq!(none, offset, "motors bit-identical whatever the truth says");
+        assert_eq!(h_none, h_offset);
+        // EST_TRUTH 1: the controller's attitude and height are the truth's.
+        let (studied, h_studied) = run(Some(wrong), 1.0);
+        assert_ne!(none, studied);
+        assert_eq!(h_studied, 30.0);
+    }
+
     #[test]
     fn armed_at_zero_throttle_the_motors_idle_and_never_stop() {
         let mut v = ready(Mode::Stabilize);
@@ -868,6 +976,8 @@ mod tests {
     #[test]
     fn guided_thrust_is_climb_rate_unless_guid_options_bit_3() {
         let mut v = ready(Mode::Guided);
+        // About the thrust mapping, not the GPS pre-arm checks (no GPS here).
+        v.set_param("ARMING_CHECK", 0.0).unwrap();
         v.arm(false).unwrap();
         let level = UnitQuaternion::identity();
         v.set_attitude_target(

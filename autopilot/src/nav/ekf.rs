@@ -280,11 +280,12 @@ mod tests {
         for i in 0..N {
             for j in 0..N {
                 if i != j {
-                    e.p[(i, j)] = 1e-4 * ((i * 7 + j * 3) % 5) as f64 * if i < j { 1.0 } else { 0.0 };
+                    e.p[(i, j)] = 1e-5 * ((i * 7 + j * 3) % 5) as f64 * if i < j { 1.0 } else { 0.0 };
                 }
             }
         }
-        e.p = 0.5 * (e.p + e.p.transpose()) + Mat13::identity() * 0.01;
+        // Below every variance cap, so `constrain` leaves it alone.
+        e.p = 0.5 * (e.p + e.p.transpose()) + Mat13::identity() * 0.0009;
         let force = Vector3::new(0.3, -0.2, -9.7);
         for _ in 0..4 {
             e.predict_nominal(&Vector3::zeros(), &force, 9.81, 0.0025);

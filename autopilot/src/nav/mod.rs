@@ -24,7 +24,7 @@ pub mod geo;
 use crate::estimator::{Health, wrap_pi};
 use crate::params::{Id, Params};
 use crate::sensors::{GpsFixType, GpsSample, Micros, SensorInputs};
-use ekf::{ABIAS_Z, Ekf, GBIAS, Nominal, POS, ProcessNoise, THETA, VEL, Vec13};
+use ekf::{Ekf, Nominal, POS, ProcessNoise, THETA, VEL, Vec13};
 pub use geo::GeoPoint;
 use nalgebra::{UnitQuaternion, Vector3};
 
@@ -239,8 +239,10 @@ pub struct NavFilter {
     health: Health,
     origin: Option<GeoPoint>,
     last_gps: Option<GpsSample>,
-    /// Newest GPS time seen (ms since the GPS epoch): a held epoch is skipped, an older one refused.
+    /// Newest GPS time seen (ms since the GPS epoch): an older epoch is refused.
     last_epoch_ms: Option<u64>,
+    /// The last epoch's time as received: the receiver holds its epoch between solutions.
+    last_received_ms: Option<u64>,
     pending: Option<GpsMeasurement>,
     history: [Past; HISTORY],
     history_len: usize,
@@ -273,6 +275,7 @@ impl Default for NavFilter {
             origin: None,
             last_gps: None,
             last_epoch_ms: None,
+            last_received_ms: None,
             pending: None,
             history: [Past::default(); HISTORY],
             history_len: 0,
@@ -601,7 +604,7 @@ impl NavFilter {
 
     fn take_gps(&mut self, cfg: &NavConfig, now: Micros, g: &GpsSample) {
         let t = g.gps_time_ms();
-        if self.last_epoch_ms == Some(t) {
+        if self.last_received_ms.replace(t) == Some(t) {
             return; // the same epoch, held by the receiver
         }
         let after = self.last_epoch_ms.is_none_or(|last| t > last);
