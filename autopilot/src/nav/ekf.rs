@@ -215,11 +215,10 @@ impl Ekf {
         }
         let pht: Vec13 = self.p.column(i).into_owned();
         let k = pht / s;
-        // Joseph-free update, kept symmetric by `constrain`.
+        // K·PHᵀᵀ = PHᵀ·PHᵀᵀ/S is symmetric; the rounding is trimmed at the next prediction.
         self.p -= k * pht.transpose();
         let dx = k * innovation;
         self.inject(&dx);
-        self.constrain();
         dx
     }
 
