@@ -18,13 +18,14 @@ const GCS: Sender = Sender {
 const STEP_US: u64 = 2500;
 const ANGLE_MAX_DEG: f64 = 30.0;
 
-/// Level and still at `height` m (the truth the plant would give).
+/// Level and still at `height` m: the barometer's pressure there (ISA) and the truth the plant
+/// would give (which the vehicle does not read).
 fn sensors(height: f64) -> SensorInputs {
     SensorInputs {
         gyro: Some(Vector3::zeros()),
         accel: Some(Vector3::new(0.0, 0.0, -9.81)),
         mag: Some(Vector3::new(0.2, 0.0, 0.4)),
-        baro_pressure_pa: Some(101_325.0),
+        baro_pressure_pa: Some(101_325.0 * (1.0 - height / 44_330.77).powf(1.0 / 0.190_263)),
         gps: None,
         truth: Some(Truth {
             attitude: UnitQuaternion::identity(),
@@ -50,8 +51,12 @@ struct Bench {
 
 impl Bench {
     fn new() -> Bench {
+        Bench::with(Params::default())
+    }
+
+    fn with(params: Params) -> Bench {
         let s = Services::new(
-            Params::default(),
+            params,
             Config {
                 sysid: 1,
                 links: vec![LinkConfig {
@@ -77,7 +82,11 @@ impl Bench {
 
     /// Armed in `mode` with the motors running: a hover in GUIDED, idle on the ground otherwise.
     fn armed(mode: Mode) -> Bench {
-        let mut b = Bench::new();
+        // These tests are about what a GCS sends, not the GPS pre-arm checks (the vehicle's
+        // own tests have those): there is no GPS here, so GUIDED arms with ARMING_CHECK 0.
+        let mut params = Params::default();
+        params.set("ARMING_CHECK", 0.0).unwrap();
+        let mut b = Bench::with(params);
         b.command(MavCmd::MAV_CMD_DO_SET_MODE, [1.0, mode.number() as f32]);
         b.command(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, [1.0, 0.0]);
         assert!(b.s.vehicle().is_armed(), "{:?}", b.texts());
