@@ -5,7 +5,9 @@
 use autopilot::mav::frame::{self, Sender};
 use autopilot::mav::link::{Carrier, LinkConfig};
 use autopilot::mav::{Config, Services};
-use autopilot::{AttitudeTarget, Micros, Mode, Params, SensorInputs, Truth, Vehicle};
+use autopilot::{
+    AttitudeTarget, GpsFixType, GpsSample, Micros, Mode, Params, SensorInputs, Truth, Vehicle,
+};
 use mavlink::MessageData;
 use mavlink::dialects::ardupilotmega::*;
 use nalgebra::{Quaternion, UnitQuaternion, Vector3};
@@ -47,6 +49,29 @@ struct Bench {
     framer: frame::Framer,
     seen: Vec<MavMessage>,
     height: f64,
+    /// A GPS at rest over CMAC, 10 Hz, when set; `gps_edit` may spoil its epochs.
+    gps: bool,
+    gps_edit: fn(&mut GpsSample),
+}
+
+/// A 10 Hz GPS epoch at rest over ArduPilot's CMAC home for vehicle time `t_us`.
+fn gps_at(t_us: u64) -> GpsSample {
+    GpsSample {
+        fix: GpsFixType::Fix3d,
+        latitude_deg: -35.363_261,
+        longitude_deg: 149.165_230,
+        altitude_msl_m: 584.0,
+        velocity_ned: Vector3::zeros(),
+        satellites: 10,
+        hdop: 0.9,
+        vdop: 1.3,
+        horizontal_accuracy_m: 0.6,
+        vertical_accuracy_m: 1.0,
+        speed_accuracy_mps: 0.1,
+        week: 2300,
+        time_of_week_ms: (t_us / 100_000 * 100) as u32,
+        delay_s: 0.1,
+    }
 }
 
 impl Bench {
@@ -75,6 +100,8 @@ impl Bench {
             framer: frame::Framer::default(),
             seen: vec![],
             height: 0.0,
+            gps: false,
+            gps_edit: |_| {},
         };
         b.run(0.1);
         b
@@ -136,7 +163,13 @@ impl Bench {
         let (mut target, mut reference) = (0.0f64, 0.0f64);
         while self.now < end {
             self.now += STEP_US;
-            self.s.step(Micros(self.now), &sensors(self.height), None);
+            let mut s = sensors(self.height);
+            if self.gps {
+                let mut g = gps_at(self.now);
+                (self.gps_edit)(&mut g);
+                s.gps = Some(g);
+            }
+            self.s.step(Micros(self.now), &s, None);
             for o in self.s.poll(Micros(self.now)) {
                 self.framer.push(&o.bytes);
                 while let Some(f) = self.framer.next_frame() {
@@ -524,4 +557,51 @@ fn takeoff_to_an_absurd_altitude_is_denied() {
         );
         assert_eq!(b.last_ack().1, MavResult::MAV_RESULT_DENIED, "{alt}");
     }
+}
+
+/// GUIDED with a GPS, hovering: the GPS goes silent; once the filter has lost its position
+/// (GPS_TIMEOUT_S) and the EKF check has seen it for a second, FS_EKF_ACTION's LAND follows,
+/// announced, and the descent stays level.
+#[test]
+fn a_gps_loss_in_guided_lands_by_the_ekf_failsafe_level() {
+    for (action, mode) in [(1.0, Mode::Land), (2.0, Mode::AltHold)] {
+        let mut params = Params::default();
+        params.set("FS_EKF_ACTION", action).unwrap();
+        let mut b = Bench::with(params);
+        b.gps = true;
+        b.run(3.0);
+        b.command(MavCmd::MAV_CMD_DO_SET_MODE, [1.0, Mode::Guided.number() as f32]);
+        b.command(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, [1.0, 0.0]);
+        assert!(b.s.vehicle().is_armed(), "armed on the GPS: {:?}", b.texts());
+        b.height = 10.0;
+        b.target(level_q(0.0), 7);
+        b.run(2.0);
+        assert_eq!(b.s.vehicle().mode(), Mode::Guided);
+        b.gps = false;
+        b.run(2.0);
+        assert_eq!(b.s.vehicle().mode(), Mode::Guided, "not yet: the filter's timeout");
+        let (target, _) = b.run(2.5);
+        assert_eq!(b.s.vehicle().mode(), mode, "{:?}", b.texts());
+        assert!(target < 1.0, "leaned {target}°");
+        let expected = format!("EKF Failsafe: changed to {} mode", mode.name());
+        assert!(b.texts().contains(&expected), "{:?}", b.texts());
+    }
+}
+
+/// Bad GPS epochs (NaN position) are refused, announced once, and the vehicle flies on.
+#[test]
+fn bad_gps_data_is_announced_once() {
+    let mut b = Bench::new();
+    b.gps = true;
+    b.gps_edit = |g| {
+        if g.time_of_week_ms % 300 == 0 {
+            g.latitude_deg = f64::NAN;
+        }
+    };
+    b.run(3.0);
+    let said = b.texts().iter().filter(|t| *t == "GPS: bad data refused").count();
+    assert_eq!(said, 1, "{:?}", b.texts());
+    let nav = b.s.vehicle().nav();
+    assert!(nav.counts().gps_malformed >= 9, "{:?}", nav.counts());
+    assert!(nav.solution().flags.pos_horiz_abs);
 }
