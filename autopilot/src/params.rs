@@ -147,11 +147,11 @@ param_table! {
     AltTmax = "ALT_TMAX", Real32, 12.0, 0.1, 100.0, "N", "Altitude thrust-correction limit";
     AltLeash = "ALT_LEASH", Real32, 1.0, 0.1, 10.0, "m", "Largest lead of the height target over the height (climb-rate modes)";
     PilotAccelZ = "PILOT_ACCEL_Z", Int16, 250.0, 50.0, 500.0, "cm/s/s", "Vertical acceleration used to reach a new climb rate";
-    AltEstTc = "ALT_EST_TC", Real32, 1.0, 0.05, 20.0, "s", "Time constant of the baro/accelerometer height filter";
-    EstTruth = "EST_TRUTH", Int8, 0.0, 0.0, 1.0, "", "1: control on the simulator's true state when it is given (controller-only studies)";
-    EstKpAcc = "EST_KP_ACC", Real32, 4.0, 0.0, 20.0, "1/s", "Estimator: attitude correction gain from the accelerometer";
-    EstKiBias = "EST_KI_BIAS", Real32, 0.5, 0.0, 5.0, "1/s^2", "Estimator: gyro-bias learning gain";
-    EstKpMag = "EST_KP_MAG", Real32, 4.0, 0.0, 20.0, "1/s", "Estimator: heading correction gain from the magnetometer";
+    AltEstTc = "ALT_EST_TC", Real32, 1.0, 0.05, 20.0, "s", "Unused since the navigation EKF (was the baro/accelerometer height filter's time constant); kept so parameter files load";
+    EstTruth = "EST_TRUTH", Int8, 0.0, 0.0, 1.0, "", "1: attitude, rates, height and climb from the simulator's true state when it is given (controller-only studies); 0 flies on the navigation filter";
+    EstKpAcc = "EST_KP_ACC", Real32, 4.0, 0.0, 20.0, "1/s", "Unused since the navigation EKF (was the Mahony filter's accelerometer gain); kept so parameter files load";
+    EstKiBias = "EST_KI_BIAS", Real32, 0.5, 0.0, 5.0, "1/s^2", "Unused since the navigation EKF (was the Mahony filter's gyro-bias gain); kept so parameter files load";
+    EstKpMag = "EST_KP_MAG", Real32, 4.0, 0.0, 20.0, "1/s", "Unused since the navigation EKF (was the Mahony filter's heading gain); kept so parameter files load";
     CompassDec = "COMPASS_DEC", Real32, -0.037_02, -std::f64::consts::PI, std::f64::consts::PI, "rad", "Magnetic declination at the flying site";
     AtcOverdrive = "ATC_OVERDRIVE", Real32, 0.6, 0.0, 3.0, "", "Roll/pitch: how far past TMAX the torque command may go to reverse the torque the motors hold, as a share of it (0: plain clip)";
     Ek3VelneMNse = "EK3_VELNE_M_NSE", Real32, 0.3, 0.05, 5.0, "m/s", "EKF: GPS horizontal velocity noise (the receiver's speed accuracy when larger)";
@@ -168,7 +168,8 @@ param_table! {
     Ek3HgtIGate = "EK3_HGT_I_GATE", Int16, 500.0, 100.0, 1000.0, "", "EKF: height innovation gate, standard deviations x100";
     Ek3MagIGate = "EK3_MAG_I_GATE", Int16, 300.0, 100.0, 1000.0, "", "EKF: heading innovation gate, standard deviations x100";
     Ek3GlitchRad = "EK3_GLITCH_RAD", Int8, 25.0, 0.0, 100.0, "m", "EKF: position uncertainty past which a refused GPS is taken (0: only after the retry time)";
-    ArmingCheck = "ARMING_CHECK", Int32, 1.0, 0.0, 524_287.0, "", "Pre-arm checks bitmask: 0 none, 1 all, 8 GPS (fix, glitch, position), 16 INS (EKF attitude)";
+    Ek3NoaidMNse = "EK3_NOAID_M_NSE", Real32, 10.0, 0.5, 50.0, "m", "EKF: constant-position noise in flight without GPS (on the ground 0.5 m)";
+    ArmingCheck = "ARMING_CHECK", Int32, 1.0, 0.0, 524_287.0, "", "Pre-arm checks (ArduCopter bits): 1 all, 8 GPS (3-D fix, glitch, position), 16 INS (EKF attitude); 0 skips them (throttle, lean and an initialised estimator are always checked)";
     FsEkfAction = "FS_EKF_ACTION", Int8, 1.0, 1.0, 3.0, "", "EKF failsafe: 1 LAND, 2 ALT_HOLD, 3 LAND even in STABILIZE and ALT_HOLD";
     FsEkfThresh = "FS_EKF_THRESH", Real32, 0.8, 0.0, 1.0, "", "EKF failsafe test-ratio threshold (0: variance check off)";
 }

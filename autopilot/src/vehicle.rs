@@ -577,6 +577,7 @@ impl Vehicle {
             _ => self.cfg.period,
         };
         self.last_step = Some(now);
+        self.nav.set_armed(self.armed);
         self.nav.update(&self.cfg.nav, now, sensors, dt);
         let truth = sensors.truth.filter(|_| self.cfg.use_truth);
         self.truth_seen = truth.is_some();

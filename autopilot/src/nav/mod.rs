@@ -38,8 +38,8 @@ const BARO_RETRY_S: f64 = 5.0;
 /// A held sample (the sensors sample-and-hold between their epochs) is fused again after this
 /// long, so a steady reading still counts, s.
 const REFUSE_HELD_S: f64 = 0.1;
-/// Zero-velocity pseudo-measurement noise in constant-position mode, m/s.
-const CONST_POS_VEL_NSE: f64 = 1.0;
+/// Constant-position pseudo-measurement noise on the ground (disarmed), m (EKF3's 0.5 m).
+const CONST_POS_NSE_DISARMED: f64 = 0.5;
 /// Largest implied speed between two GPS epochs before the second is refused as impossible, m/s.
 const GPS_MAX_SPEED: f64 = 300.0;
 /// Largest GPS latency accepted, s (the buffer holds a little more).
@@ -78,6 +78,8 @@ pub struct NavConfig {
     pub mag_gate: f64,
     /// EK3_GLITCH_RAD, m: a position variance past its square resets to the GPS.
     pub glitch_radius: f64,
+    /// EK3_NOAID_M_NSE, m: the constant-position pseudo-measurement's noise in flight.
+    pub noaid_noise: f64,
     /// Least satellites for a fix the filter uses.
     pub min_satellites: u8,
 }
@@ -105,6 +107,7 @@ impl NavConfig {
             hgt_gate: gate(Id::Ek3HgtIGate),
             mag_gate: gate(Id::Ek3MagIGate),
             glitch_radius: p.get(Id::Ek3GlitchRad),
+            noaid_noise: p.get(Id::Ek3NoaidMNse),
             min_satellites: 6,
         }
     }
@@ -262,6 +265,9 @@ pub struct NavFilter {
     last_mag_pass: Option<Micros>,
     last_gyro: Option<Vector3<f64>>,
     rate: Vector3<f64>,
+    armed: bool,
+    /// Where constant-position mode holds the vehicle (the position when aiding stopped).
+    held_position: Option<Vector3<f64>>,
     ratios: TestRatios,
     counts: NavCounts,
     solution: NavSolution,
@@ -293,6 +299,8 @@ impl Default for NavFilter {
             last_mag_pass: None,
             last_gyro: None,
             rate: Vector3::zeros(),
+            armed: false,
+            held_position: None,
             ratios: TestRatios::default(),
             counts: NavCounts::default(),
             solution: NavSolution {
@@ -381,6 +389,12 @@ impl NavFilter {
         })
     }
 
+    /// Tell the filter whether the vehicle is armed: without GPS it then expects motion and
+    /// holds its constant position loosely (EK3_NOAID_M_NSE) instead of at 0.5 m.
+    pub fn set_armed(&mut self, armed: bool) {
+        self.armed = armed;
+    }
+
     /// Advance `dt` seconds at `now` with this step's samples.
     pub fn update(&mut self, cfg: &NavConfig, now: Micros, s: &SensorInputs, dt: f64) {
         let g = cfg.gravity;
@@ -427,12 +441,22 @@ impl NavFilter {
                 self.aiding = false;
                 self.glitching = false;
             }
-            if !self.aiding {
-                // Constant-position mode: a zero horizontal velocity bounds the velocity
-                // the IMU alone would integrate, and with it the tilt error.
+            if self.aiding {
+                self.held_position = None;
+            } else {
+                // Constant-position mode (EKF3's AID_NONE): the last position, fused as a
+                // measurement, bounds the velocity the IMU alone would integrate and with it
+                // the tilt error; loosely in flight, where the vehicle does move.
+                let here = self.state().p;
+                let held = *self.held_position.get_or_insert(here);
+                let sigma = if self.armed {
+                    cfg.noaid_noise
+                } else {
+                    CONST_POS_NSE_DISARMED
+                };
                 for i in 0..2 {
-                    let v = self.ekf.as_ref().map_or(0.0, |e| e.x.v[i]);
-                    self.fuse(VEL + i, -v, CONST_POS_VEL_NSE * CONST_POS_VEL_NSE);
+                    let p = self.state().p[i];
+                    self.fuse(POS + i, held[i] - p, sigma * sigma);
                 }
                 self.ratios.velocity = 0.0;
                 self.ratios.pos_horiz = 0.0;
