@@ -202,7 +202,7 @@ impl EkfFailsafe {
             };
         let variance = count >= 2;
         let acts = i.needs_position || i.action == 3;
-        let lost = acts && !(i.flags.pos_horiz_abs && !i.flags.const_pos_mode);
+        let lost = acts && (!i.flags.pos_horiz_abs || i.flags.const_pos_mode);
         let bad = i.armed && i.thresh > 0.0 && (variance || lost);
         if !i.armed {
             // Disarmed: ArduCopter resets the check (and its failsafe) quietly.

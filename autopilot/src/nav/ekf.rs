@@ -178,15 +178,16 @@ impl Ekf {
 
     /// Symmetric, non-negative diagonal, bounded variances.
     fn constrain(&mut self) {
-        for i in 0..N {
+        for (i, max) in MAX_VAR.iter().enumerate() {
             for j in (i + 1)..N {
                 let m = 0.5 * (self.p[(i, j)] + self.p[(j, i)]);
                 self.p[(i, j)] = m;
                 self.p[(j, i)] = m;
             }
             let d = self.p[(i, i)];
-            if !(d >= 0.0) || d > MAX_VAR[i] {
-                let keep = if d >= 0.0 { MAX_VAR[i] } else { 0.0 };
+            // NaN and negative variances fall to 0, too large ones to their cap.
+            if d.is_nan() || d < 0.0 || d > *max {
+                let keep = if d > 0.0 { *max } else { 0.0 };
                 // Cut the row and column with the variance so the correlations stay ≤ 1.
                 let scale = if d > 0.0 { (keep / d).sqrt() } else { 0.0 };
                 for j in 0..N {
@@ -210,7 +211,7 @@ impl Ekf {
     /// correction (so a caller can shift stored states by it).
     pub fn fuse_direct(&mut self, i: usize, innovation: f64, r: f64) -> Vec13 {
         let s = self.p[(i, i)] + r;
-        if !(s > 0.0) || !innovation.is_finite() {
+        if s.is_nan() || s <= 0.0 || !innovation.is_finite() {
             return Vec13::zeros();
         }
         let pht: Vec13 = self.p.column(i).into_owned();

@@ -879,7 +879,7 @@ mod tests {
         fn inputs(&mut self, edit: &mut dyn FnMut(f64, &mut GpsSample)) -> SensorInputs {
             let t = self.t();
             let h = -self.position(t).z;
-            if self.gps && self.k % 40 == 0 {
+            if self.gps && self.k.is_multiple_of(40) {
                 let mut g = self.gps_sample(t);
                 edit(t, &mut g);
                 self.held = Some(g);
