@@ -116,8 +116,8 @@ fn alt_hold_holds_its_height_on_sensors_whatever_the_truth_keys_say() {
 }
 
 /// GUIDED from the ground: wait for the GPS position, arm through the pre-arm checks, climb to
-/// 5 m the way NAV_TAKEOFF does (level, climb-rate thrust 1 until the estimated height, then
-/// 0.5), hover; (true height at the end, m; motors).
+/// 5 m on the estimated height (level, climb-rate thrust: full climb, easing off over the last
+/// 2 m, 0.5 holding at the target), hover; (true height at the end, m; motors).
 fn guided_takeoff(keys: TruthKeys) -> (f64, Vec<[u64; 4]>) {
     let mut rig = Rig::new(InitialState::default(), Mode::Guided, keys);
     let mut waited = 0.0;
@@ -140,7 +140,7 @@ fn guided_takeoff(keys: TruthKeys) -> (f64, Vec<[u64; 4]>) {
             AttitudeTarget {
                 attitude: UnitQuaternion::from_euler_angles(0.0, 0.0, yaw),
                 body_rates: None,
-                thrust: if height < target - 0.05 { 1.0 } else { 0.5 },
+                thrust: 0.5 + 0.5 * ((target - height) / 2.0).clamp(-1.0, 1.0),
             },
         );
         rig.step();
