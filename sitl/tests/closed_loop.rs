@@ -410,8 +410,11 @@ fn with_noise_and_the_estimator_in_the_loop_the_step_still_meets_its_bounds() {
     setup.options.sensor_noise = true;
     let mut rig = Rig::new(setup);
     let size = 10f64.to_radians();
-    // Hover 3 s (the estimator converges from its one-sample initialisation), then measure.
-    rig.fly(3.0, |_| [0.0; 3]);
+    // An airborne start knows no gyro bias and the GPS has its 3 s cold start: until the fix
+    // the tilt is unobservable (a multirotor's accelerometer reads "level" whatever the lean)
+    // and the vehicle drifts; with the GPS velocity the filter learns the bias and the tilt
+    // (≈ 15 s here). A vehicle that sat on the ground with a fix before arming starts there.
+    rig.fly(20.0, |_| [0.0; 3]);
     let from = rig.estimate_error_deg.len();
     rig.fly(2.0, |_| [0.0; 3]);
     let hover = &rig.estimate_error_deg[from..];
