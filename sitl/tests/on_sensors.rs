@@ -7,6 +7,7 @@
 
 use autopilot::{AttitudeTarget, Micros, Mode, Params, PilotInput, SensorInputs, Truth, Vehicle};
 use nalgebra::{UnitQuaternion, Vector3};
+use autopilot::nav::GeoPoint;
 use sitl::{Airframe, InitialState, Plant, PlantOptions};
 
 const RATE_HZ: f64 = 400.0;
@@ -155,4 +156,71 @@ fn guided_takeoff_reaches_its_target_on_sensors_whatever_the_truth_keys_say() {
     assert!((height - 5.0).abs() <= 0.5, "ended at {height} m");
     let (_, right) = guided_takeoff(TruthKeys::Right);
     assert!(right == wrong, "the truth keys changed the motors");
+}
+
+/// The issue's estimator bounds, flown: ALT_HOLD at mid stick in 8 m/s wind with moderate
+/// turbulence, noisy IMU and GPS; 20 s to get the fix and converge from an airborne start,
+/// then 60 s measured against the plant's truth.
+#[test]
+fn in_wind_and_turbulence_the_estimate_stays_within_the_issue_bounds() {
+    use sitl::environment::{Turbulence, WindConfig};
+    let options = PlantOptions {
+        initial: InitialState {
+            position_ned: [0.0, 0.0, -10.0],
+            motors_at_hover: true,
+            ..InitialState::default()
+        },
+        wind: WindConfig {
+            speed: 8.0,
+            from_deg: 270.0,
+            gusts: vec![],
+            turbulence: Turbulence::Moderate,
+        },
+        ..PlantOptions::default()
+    };
+    let plant = Plant::new(&Airframe::default_quad(), options, 5).expect("valid options");
+    let mut vehicle = Vehicle::new(Params::default());
+    vehicle.set_mode(Mode::AltHold);
+    let mut rig = Rig {
+        plant,
+        vehicle,
+        keys: TruthKeys::Right,
+        pwm: Vec::new(),
+    };
+    rig.step();
+    rig.vehicle.arm(false).expect("ALT_HOLD arms");
+    rig.vehicle.set_pilot_input(PilotInput {
+        throttle: 0.5,
+        ..PilotInput::default()
+    });
+    let home = GeoPoint::CMAC;
+    let h0 = rig.height();
+    for _ in 0..(20.0 * RATE_HZ) as usize {
+        rig.step();
+    }
+    let (mut att, mut hgt, mut vel, mut pos) = (vec![], vec![], vec![], vec![]);
+    for _ in 0..(60.0 * RATE_HZ) as usize {
+        rig.step();
+        let nav = rig.vehicle.nav();
+        let s = nav.solution();
+        let st = rig.plant.state();
+        att.push(s.attitude.angle_to(&st.unit_attitude()).to_degrees());
+        hgt.push(s.height() - (rig.height() - h0));
+        vel.push((s.velocity_ned - st.velocity).norm());
+        let truth = home.offset(&st.position);
+        pos.push(nav.location().expect("an origin").ned_from(&truth).xy().norm());
+    }
+    let rms = |v: &[f64]| (v.iter().map(|e| e * e).sum::<f64>() / v.len() as f64).sqrt();
+    pos.sort_by(f64::total_cmp);
+    let p95 = pos[pos.len() * 95 / 100];
+    eprintln!(
+        "estimator in wind: attitude RMS {:.3}°, height RMS {:.3} m, velocity RMS {:.3} m/s, horizontal position p95 {p95:.3} m",
+        rms(&att),
+        rms(&hgt),
+        rms(&vel)
+    );
+    assert!(rms(&att) <= 0.5, "attitude RMS {}", rms(&att));
+    assert!(rms(&hgt) <= 0.3, "height RMS {}", rms(&hgt));
+    assert!(rms(&vel) <= 0.2, "velocity RMS {}", rms(&vel));
+    assert!(p95 <= 1.5, "position p95 {p95}");
 }
