@@ -54,8 +54,12 @@ impl Rig {
             ..Default::default()
         };
         let plant = Plant::new(&Airframe::default_quad(), options, seed).expect("plant");
+        // An airborne start has no GPS fix for the receiver's cold start, and in GUIDED the EKF
+        // failsafe would land it: these tests are about attitude targets, so it is off.
+        let mut params = Params::default();
+        params.set("FS_EKF_THRESH", 0.0).expect("valid");
         let s = Services::new(
-            Params::default(),
+            params,
             Config {
                 sysid: 1,
                 links: vec![LinkConfig {
