@@ -5,9 +5,9 @@
 //! In process: the sitl `Plant` and the autopilot `Vehicle` stepped together at 400 Hz, with
 //! the scenario runner's `sensor_inputs` (every sensor the plant has, GPS included).
 
+use autopilot::nav::GeoPoint;
 use autopilot::{AttitudeTarget, Micros, Mode, Params, PilotInput, SensorInputs, Truth, Vehicle};
 use nalgebra::{UnitQuaternion, Vector3};
-use autopilot::nav::GeoPoint;
 use sitl::{Airframe, InitialState, Plant, PlantOptions};
 
 const RATE_HZ: f64 = 400.0;
@@ -208,7 +208,13 @@ fn in_wind_and_turbulence_the_estimate_stays_within_the_issue_bounds() {
         hgt.push(s.height() - (rig.height() - h0));
         vel.push((s.velocity_ned - st.velocity).norm());
         let truth = home.offset(&st.position);
-        pos.push(nav.location().expect("an origin").ned_from(&truth).xy().norm());
+        pos.push(
+            nav.location()
+                .expect("an origin")
+                .ned_from(&truth)
+                .xy()
+                .norm(),
+        );
     }
     let rms = |v: &[f64]| (v.iter().map(|e| e * e).sum::<f64>() / v.len() as f64).sqrt();
     pos.sort_by(f64::total_cmp);
@@ -223,4 +229,151 @@ fn in_wind_and_turbulence_the_estimate_stays_within_the_issue_bounds() {
     assert!(rms(&hgt) <= 0.3, "height RMS {}", rms(&hgt));
     assert!(rms(&vel) <= 0.2, "velocity RMS {}", rms(&vel));
     assert!(p95 <= 1.5, "position p95 {p95}");
+}
+
+/// The issue's GPS loss: GUIDED at 10 m over MAVLink (the real services, in process), the
+/// receiver silent for 10 s. The filter drops its position, the EKF failsafe (FS_EKF_ACTION 1)
+/// switches to LAND, and the vehicle descends level: never over 10° of lean, never climbing.
+/// An airborne start in GUIDED_NOGPS (no EKF failsafe outside a position mode) waits for the
+/// fix and the filter's convergence, then switches to GUIDED.
+#[test]
+fn a_10_s_gps_loss_in_guided_hover_lands_level() {
+    use autopilot::mav::frame::{self, Sender};
+    use autopilot::mav::link::{Carrier, LinkConfig};
+    use autopilot::mav::{Config, Services};
+    use mavlink::dialects::ardupilotmega::*;
+    use sitl::faults::Fault;
+    use sitl::sensors::{SensorFailure, SensorId};
+
+    const GCS: Sender = Sender {
+        sysid: 255,
+        compid: 190,
+        seq: 0,
+    };
+    let loss_at = 25.0;
+    let options = PlantOptions {
+        initial: InitialState {
+            position_ned: [0.0, 0.0, -10.0],
+            motors_at_hover: true,
+            ..InitialState::default()
+        },
+        faults: vec![Fault::Sensor {
+            sensor: SensorId::Gps,
+            failure: SensorFailure::Silent,
+            at_s: loss_at,
+            until_s: Some(loss_at + 10.0),
+        }],
+        ..PlantOptions::default()
+    };
+    let mut plant = Plant::new(&Airframe::default_quad(), options, 3).expect("valid options");
+    let mut s = Services::new(
+        Params::default(),
+        Config {
+            sysid: 1,
+            links: vec![LinkConfig {
+                name: "gcs".into(),
+                carrier: Carrier::Datagram,
+                trusted: false,
+            }],
+            signing: None,
+            signing_epoch_base: 0,
+            log_received: false,
+        },
+    );
+    let now = |p: &Plant| Micros((p.time() * 1e6).round() as u64);
+    let send = |s: &mut Services, t: Micros, msg: MavMessage| {
+        s.handle(t, 0, &frame::encode(&(&msg).into(), GCS, None));
+    };
+    let command = |s: &mut Services, t: Micros, command: MavCmd, p1: f32, p2: f32| {
+        let msg = MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
+            param1: p1,
+            param2: p2,
+            command,
+            target_system: 1,
+            target_component: 1,
+            ..Default::default()
+        });
+        send(s, t, msg);
+    };
+    let mut texts = Vec::new();
+    let step = |s: &mut Services, plant: &mut Plant, texts: &mut Vec<String>| {
+        let t = now(plant);
+        let out = s.step(t, &sitl::scenario::runner::sensor_inputs(plant), None);
+        for o in s.poll(t) {
+            let mut f = frame::Framer::default();
+            f.push(&o.bytes);
+            while let Some(fr) = f.next_frame() {
+                if let Ok(MavMessage::STATUSTEXT(st)) =
+                    mavlink::Message::parse(fr.version, fr.msgid, &fr.payload)
+                {
+                    texts.push(st.text.to_str().unwrap_or("").to_owned());
+                }
+            }
+        }
+        plant.step(&out.pwm_us, 1.0 / RATE_HZ);
+    };
+    command(&mut s, now(&plant), MavCmd::MAV_CMD_DO_SET_MODE, 1.0, 20.0);
+    // Forced: an airborne start was armed long before.
+    command(
+        &mut s,
+        now(&plant),
+        MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
+        1.0,
+        21196.0,
+    );
+    assert!(s.vehicle().is_armed());
+    let yaw = s.vehicle().nav().solution().attitude.euler_angles().2;
+    let q = UnitQuaternion::from_euler_angles(0.0, 0.0, yaw);
+    let q = [q.w, q.i, q.j, q.k].map(|c| c as f32);
+    let mut guided = false;
+    let (mut max_tilt, mut peak, mut failsafe_at) = (0.0f64, 0.0f64, None);
+    while plant.time() < loss_at + 12.0 {
+        let t = now(&plant);
+        if !guided && plant.time() >= loss_at - 5.0 {
+            assert!(
+                s.vehicle().nav().solution().flags.pos_horiz_abs,
+                "{texts:?}"
+            );
+            command(&mut s, t, MavCmd::MAV_CMD_DO_SET_MODE, 1.0, 4.0);
+            assert_eq!(s.vehicle().mode(), Mode::Guided);
+            guided = true;
+        }
+        // Level, holding height (thrust 0.5), as a GCS script flies GUIDED: 20 Hz targets.
+        let thrust = 0.5;
+        if (plant.time() * RATE_HZ).round() as u64 % 20 == 0 {
+            let msg = MavMessage::SET_ATTITUDE_TARGET(SET_ATTITUDE_TARGET_DATA {
+                q,
+                type_mask: AttitudeTargetTypemask::from_bits_truncate(7),
+                thrust,
+                target_system: 1,
+                target_component: 1,
+                ..Default::default()
+            });
+            send(&mut s, t, msg);
+        }
+        step(&mut s, &mut plant, &mut texts);
+        let height = -plant.state().position[2];
+        if plant.time() > loss_at {
+            let up = plant.state().unit_attitude() * Vector3::z();
+            max_tilt = max_tilt.max(up.z.clamp(-1.0, 1.0).acos().to_degrees());
+            peak = peak.max(height);
+            if failsafe_at.is_none() && s.vehicle().mode() == Mode::Land {
+                failsafe_at = Some(plant.time() - loss_at);
+            }
+        } else {
+            peak = height;
+        }
+    }
+    let after = failsafe_at.expect("the EKF failsafe switched to LAND");
+    eprintln!("GPS loss: LAND after {after:.2} s, worst lean {max_tilt:.2}°, peak {peak:.2} m");
+    assert!(after < 5.0, "failsafe {after} s after the loss");
+    assert!(max_tilt < 10.0, "leaned {max_tilt}°");
+    assert!(peak < 10.6, "climbed to {peak} m");
+    assert!(
+        texts
+            .iter()
+            .any(|t| t == "EKF Failsafe: changed to LAND mode"),
+        "{texts:?}"
+    );
+    assert!(-plant.state().position[2] < 9.0, "descending");
 }
