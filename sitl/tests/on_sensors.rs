@@ -340,7 +340,7 @@ fn a_10_s_gps_loss_in_guided_hover_lands_level() {
         }
         // Level, holding height (thrust 0.5), as a GCS script flies GUIDED: 20 Hz targets.
         let thrust = 0.5;
-        if (plant.time() * RATE_HZ).round() as u64 % 20 == 0 {
+        if ((plant.time() * RATE_HZ).round() as u64).is_multiple_of(20) {
             let msg = MavMessage::SET_ATTITUDE_TARGET(SET_ATTITUDE_TARGET_DATA {
                 q,
                 type_mask: AttitudeTargetTypemask::from_bits_truncate(7),
