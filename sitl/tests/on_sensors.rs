@@ -377,3 +377,69 @@ fn a_10_s_gps_loss_in_guided_hover_lands_level() {
     );
     assert!(-plant.state().position[2] < 9.0, "descending");
 }
+
+/// The glitch: the plant's GPS jumps 50 m north for 5 s in an ALT_HOLD hover. The
+/// filter refuses it (flagged, counted), its position moves by less than 3 m, and it takes the
+/// GPS back when the glitch ends.
+#[test]
+fn a_50_m_gps_glitch_for_5_s_moves_the_estimate_less_than_3_m() {
+    use sitl::faults::Fault;
+    let glitch_at = 25.0;
+    let options = PlantOptions {
+        initial: InitialState {
+            position_ned: [0.0, 0.0, -10.0],
+            motors_at_hover: true,
+            ..InitialState::default()
+        },
+        faults: vec![Fault::GpsGlitch {
+            metres: 50.0,
+            at_s: glitch_at,
+            until_s: Some(glitch_at + 5.0),
+        }],
+        ..PlantOptions::default()
+    };
+    let plant = Plant::new(&Airframe::default_quad(), options, 9).expect("valid options");
+    let mut vehicle = Vehicle::new(Params::default());
+    vehicle.set_mode(Mode::AltHold);
+    let mut rig = Rig {
+        plant,
+        vehicle,
+        keys: TruthKeys::Right,
+        pwm: Vec::new(),
+    };
+    rig.step();
+    rig.vehicle.arm(false).expect("ALT_HOLD arms");
+    rig.vehicle.set_pilot_input(PilotInput {
+        throttle: 0.5,
+        ..PilotInput::default()
+    });
+    let error = |rig: &Rig| {
+        let truth = GeoPoint::CMAC.offset(&rig.plant.state().position);
+        let est = rig.vehicle.nav().location().expect("an origin");
+        est.ned_from(&truth).xy().norm()
+    };
+    while rig.plant.time() < glitch_at {
+        rig.step();
+    }
+    let before = error(&rig);
+    let rejected = rig.vehicle.nav().counts().gps_rejected;
+    let (mut worst, mut flagged) = (0.0f64, false);
+    while rig.plant.time() < glitch_at + 8.0 {
+        rig.step();
+        worst = worst.max(error(&rig));
+        flagged |= rig.vehicle.nav().solution().flags.gps_glitching;
+    }
+    eprintln!(
+        "50 m glitch: position error {before:.2} m before, worst {worst:.2} m, after {:.2} m",
+        error(&rig)
+    );
+    assert!(worst - before <= 3.0, "moved {} m", worst - before);
+    assert!(flagged, "flagged as a glitch");
+    assert!(rig.vehicle.nav().counts().gps_rejected >= rejected + 20);
+    let s = rig.vehicle.nav().solution();
+    assert!(
+        !s.flags.gps_glitching && s.flags.pos_horiz_abs,
+        "GPS taken back"
+    );
+    assert!(error(&rig) < 1.5);
+}
