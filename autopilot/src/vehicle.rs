@@ -742,7 +742,7 @@ impl Vehicle {
             // pushing up and climbing.
             let climbing = thrust >= 0.5 * hover && climb > 0.2;
             self.landed = !(climbing || height - ground > 1.0);
-        } else if thrust < 0.5 * hover && climb.abs() < 0.2 {
+        } else if thrust < 0.5 * hover && climb.abs() < LAND_CLIMB_MAX {
             self.low_for += dt;
             if self.low_for >= self.cfg.land_det_time {
                 self.landed = true;
@@ -757,7 +757,7 @@ impl Vehicle {
     /// hover for LAND_DET_TIME; then disarm.
     fn detect_touchdown(&mut self, thrust: f64, climb: f64, dt: f64) {
         let hover = self.cfg.altitude.mass * self.cfg.altitude.gravity;
-        if thrust < 0.5 * hover && climb.abs() < 0.2 {
+        if thrust < 0.5 * hover && climb.abs() < LAND_CLIMB_MAX {
             self.on_ground_for += dt;
         } else {
             self.on_ground_for = 0.0;
@@ -769,6 +769,11 @@ impl Vehicle {
 }
 
 /// Climb rate (m/s, up) for a 0…1 stick with a dead band around mid.
+/// The land detector's "not descending", m/s (ArduCopter's LAND_DETECTOR_VEL_Z_MAX, 1 m/s): the
+/// filter's climb rate settles on the barometer only after touchdown (the IMU does not see the
+/// ground stop a 0.5 m/s descent), and the low thrust already tells flight from the ground.
+const LAND_CLIMB_MAX: f64 = 1.0;
+
 fn stick_climb_rate(stick: f64, dead_zone: f64, up: f64, down: f64) -> f64 {
     let x = stick.clamp(0.0, 1.0) - 0.5;
     if x.abs() <= dead_zone {

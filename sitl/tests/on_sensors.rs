@@ -443,3 +443,37 @@ fn a_50_m_gps_glitch_for_5_s_moves_the_estimate_less_than_3_m() {
     );
     assert!(error(&rig) < 1.5);
 }
+
+/// LAND from a 3 m hover on sensors: down at LAND_SPEED, and the land detector (on the
+/// estimated climb rate) disarms on touchdown.
+#[test]
+fn land_on_sensors_touches_down_and_disarms() {
+    let initial = InitialState {
+        position_ned: [0.0, 0.0, -3.0],
+        motors_at_hover: true,
+        ..InitialState::default()
+    };
+    let mut rig = Rig::new(initial, Mode::AltHold, TruthKeys::Wrong);
+    rig.step();
+    rig.vehicle.arm(false).expect("ALT_HOLD arms");
+    rig.vehicle.set_pilot_input(PilotInput {
+        throttle: 0.5,
+        ..PilotInput::default()
+    });
+    for _ in 0..(10.0 * RATE_HZ) as usize {
+        rig.step();
+    }
+    rig.vehicle.set_mode(Mode::Land);
+    let mut landed_at = None;
+    for k in 0..(15.0 * RATE_HZ) as usize {
+        rig.step();
+        if landed_at.is_none() && !rig.vehicle.is_armed() {
+            landed_at = Some(k as f64 / RATE_HZ);
+        }
+    }
+    let at = landed_at.expect("disarmed on touchdown");
+    eprintln!("LAND on sensors: disarmed {at:.2} s after the switch");
+    // 3 m at LAND_SPEED (0.5 m/s), then LAND_DET_TIME (1 s) on the ground.
+    assert!((6.0..8.5).contains(&at), "disarmed {at} s after the switch");
+    assert!(rig.height() < 0.05);
+}
