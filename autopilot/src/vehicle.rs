@@ -102,6 +102,29 @@ pub enum ArmError {
     /// Leaning more than ANGLE_MAX.
     #[error("leaning {0:.1} deg, more than ANGLE_MAX")]
     Tilt(f64),
+    /// A mode that needs a position, and no 3-D GPS fix (ARMING_CHECK GPS bit).
+    #[error("Need 3D Fix")]
+    NeedGpsFix,
+    /// The navigation filter's attitude is not good (ARMING_CHECK INS bit).
+    #[error("EKF attitude is bad")]
+    EkfAttitude,
+    /// The GPS is being refused as a glitch (ARMING_CHECK GPS bit).
+    #[error("GPS glitching")]
+    GpsGlitching,
+    /// A fix, but the filter has no horizontal position yet (ARMING_CHECK GPS bit).
+    #[error("Need Position Estimate")]
+    NeedPosition,
+}
+
+/// ARMING_CHECK bits (ArduCopter's): all, GPS, INS.
+const ARMING_CHECK_ALL: u32 = 1;
+const ARMING_CHECK_GPS: u32 = 1 << 3;
+const ARMING_CHECK_INS: u32 = 1 << 4;
+
+/// Modes that fly on a horizontal position (ArduCopter's `requires_GPS`): their pre-arm checks
+/// ask for a fix and the EKF failsafe acts in them.
+pub fn needs_position(mode: Mode) -> bool {
+    mode == Mode::Guided
 }
 
 /// Everything the inspection API shows about the last step.
@@ -151,6 +174,7 @@ struct Config {
     line: MotorLine,
     max_thrust: f64,
     use_truth: bool,
+    arming_check: u32,
     thrust_is_collective: bool,
     guid_timeout: f64,
     land_speed: f64,
@@ -277,6 +301,7 @@ impl Config {
             mixer,
             line,
             use_truth: g(EstTruth) != 0.0,
+            arming_check: g(ArmingCheck) as u32,
             thrust_is_collective: (g(GuidOptions) as u32) & GUID_OPTION_THRUST != 0,
             guid_timeout: g(GuidTimeout),
             land_speed: g(LandSpeed) * 0.01,
@@ -513,6 +538,35 @@ impl Vehicle {
         if tilt > self.cfg.angle_max {
             return Err(ArmError::Tilt(tilt.to_degrees()));
         }
+        if needs_position(self.mode) {
+            self.position_checks()?;
+        }
+        Ok(())
+    }
+
+    /// ArduCopter's GPS and EKF pre-arm checks, for modes that fly on a position.
+    fn position_checks(&self) -> Result<(), ArmError> {
+        let bits = self.cfg.arming_check;
+        let enabled = |bit| bits & (ARMING_CHECK_ALL | bit) != 0;
+        let flags = self.nav.solution().flags;
+        if enabled(ARMING_CHECK_INS) && !flags.attitude {
+            return Err(ArmError::EkfAttitude);
+        }
+        if enabled(ARMING_CHECK_GPS) {
+            let fix = self
+                .nav
+                .gps()
+                .is_some_and(|g| g.fix >= crate::sensors::GpsFixType::Fix3d);
+            if !fix {
+                return Err(ArmError::NeedGpsFix);
+            }
+            if flags.gps_glitching {
+                return Err(ArmError::GpsGlitching);
+            }
+            if !flags.pos_horiz_abs {
+                return Err(ArmError::NeedPosition);
+            }
+        }
         Ok(())
     }
 
@@ -523,15 +577,17 @@ impl Vehicle {
             _ => self.cfg.period,
         };
         self.last_step = Some(now);
+        self.nav.set_armed(self.armed);
         self.nav.update(&self.cfg.nav, now, sensors, dt);
-        self.truth_seen = sensors.truth.is_some();
         let truth = sensors.truth.filter(|_| self.cfg.use_truth);
+        self.truth_seen = truth.is_some();
         let nav = self.nav.solution();
         let (attitude, rates) = match truth {
             Some(t) => (t.attitude, t.rates),
             None => (nav.attitude, nav.rates),
         };
-        let (height, climb) = match sensors.truth {
+        // Only EST_TRUTH flies on the simulator's state; otherwise nothing here reads it.
+        let (height, climb) = match truth {
             Some(t) => (-t.position_ned.z, -t.velocity_ned.z),
             None => (nav.height(), nav.climb_rate()),
         };
@@ -686,7 +742,7 @@ impl Vehicle {
             // pushing up and climbing.
             let climbing = thrust >= 0.5 * hover && climb > 0.2;
             self.landed = !(climbing || height - ground > 1.0);
-        } else if thrust < 0.5 * hover && climb.abs() < 0.2 {
+        } else if thrust < 0.5 * hover && climb.abs() < LAND_CLIMB_MAX {
             self.low_for += dt;
             if self.low_for >= self.cfg.land_det_time {
                 self.landed = true;
@@ -701,7 +757,7 @@ impl Vehicle {
     /// hover for LAND_DET_TIME; then disarm.
     fn detect_touchdown(&mut self, thrust: f64, climb: f64, dt: f64) {
         let hover = self.cfg.altitude.mass * self.cfg.altitude.gravity;
-        if thrust < 0.5 * hover && climb.abs() < 0.2 {
+        if thrust < 0.5 * hover && climb.abs() < LAND_CLIMB_MAX {
             self.on_ground_for += dt;
         } else {
             self.on_ground_for = 0.0;
@@ -713,6 +769,11 @@ impl Vehicle {
 }
 
 /// Climb rate (m/s, up) for a 0…1 stick with a dead band around mid.
+/// The land detector's "not descending", m/s (ArduCopter's LAND_DETECTOR_VEL_Z_MAX, 1 m/s): the
+/// filter's climb rate settles on the barometer only after touchdown (the IMU does not see the
+/// ground stop a 0.5 m/s descent), and the low thrust already tells flight from the ground.
+const LAND_CLIMB_MAX: f64 = 1.0;
+
 fn stick_climb_rate(stick: f64, dead_zone: f64, up: f64, down: f64) -> f64 {
     let x = stick.clamp(0.0, 1.0) - 0.5;
     if x.abs() <= dead_zone {
@@ -779,6 +840,114 @@ mod tests {
         assert!(v.arm(true).is_ok() && v.is_armed());
     }
 
+    /// A 10 Hz GPS epoch at rest over CMAC for vehicle time `t_us`.
+    fn gps_at(t_us: u64) -> crate::sensors::GpsSample {
+        let o = crate::nav::GeoPoint::CMAC;
+        crate::sensors::GpsSample {
+            fix: crate::sensors::GpsFixType::Fix3d,
+            latitude_deg: o.latitude_deg,
+            longitude_deg: o.longitude_deg,
+            altitude_msl_m: o.altitude_m,
+            velocity_ned: Vector3::zeros(),
+            satellites: 10,
+            hdop: 0.9,
+            vdop: 1.3,
+            horizontal_accuracy_m: 0.6,
+            vertical_accuracy_m: 1.0,
+            speed_accuracy_mps: 0.1,
+            week: 2300,
+            time_of_week_ms: (t_us / 100_000 * 100) as u32,
+            delay_s: 0.1,
+        }
+    }
+
+    #[test]
+    fn guided_needs_a_fix_and_a_position_stabilize_and_guided_nogps_do_not() {
+        let mut v = ready(Mode::Guided);
+        assert_eq!(v.arm(false), Err(ArmError::NeedGpsFix));
+        assert_eq!(ArmError::NeedGpsFix.to_string(), "Need 3D Fix");
+        assert_eq!(ArmError::GpsGlitching.to_string(), "GPS glitching");
+        assert_eq!(ArmError::EkfAttitude.to_string(), "EKF attitude is bad");
+        for mode in [Mode::Stabilize, Mode::AltHold, Mode::GuidedNoGps] {
+            let mut v = ready(mode);
+            assert!(v.arm(false).is_ok(), "{mode:?} arms without a GPS");
+        }
+        // ARMING_CHECK 0 skips them, as does a forced arm; the GPS bit alone keeps them.
+        v.set_param("ARMING_CHECK", 0.0).unwrap();
+        assert!(v.arm(false).is_ok());
+        v.disarm();
+        v.set_param("ARMING_CHECK", 8.0).unwrap();
+        assert_eq!(v.arm(false), Err(ArmError::NeedGpsFix));
+        v.set_param("ARMING_CHECK", 16.0).unwrap();
+        assert!(v.arm(false).is_ok(), "INS bit only, the attitude is good");
+        v.disarm();
+        v.set_param("ARMING_CHECK", 1.0).unwrap();
+        // A GPS at rest: after the first epochs the filter has a position and arming passes.
+        let mut s = at_rest();
+        for k in 1..=800u64 {
+            s.gps = Some(gps_at(k * 2500));
+            v.step(Micros(k * 2500), &s);
+        }
+        assert!(v.nav().solution().flags.pos_horiz_abs);
+        assert_eq!(v.arm(false), Ok(()));
+    }
+
+    #[test]
+    fn a_glitching_gps_refuses_guided_arming() {
+        let mut v = ready(Mode::Guided);
+        let mut s = at_rest();
+        let mut k = 1u64;
+        let mut fly = |v: &mut Vehicle, seconds: f64, north_m: f64| {
+            for _ in 0..(seconds * 400.0) as u64 {
+                let mut g = gps_at(k * 2500);
+                g.latitude_deg += (north_m / crate::nav::geo::EARTH_RADIUS_M).to_degrees();
+                s.gps = Some(g);
+                v.step(Micros(k * 2500), &s);
+                k += 1;
+            }
+        };
+        fly(&mut v, 5.0, 0.0);
+        fly(&mut v, 2.0, 40.0);
+        assert!(v.nav().solution().flags.gps_glitching);
+        assert_eq!(v.arm(false), Err(ArmError::GpsGlitching));
+    }
+
+    #[test]
+    fn without_est_truth_the_simulator_truth_changes_nothing() {
+        let run = |truth: Option<crate::sensors::Truth>, est_truth: f64| {
+            let mut v = Vehicle::new(Params::default());
+            v.set_param("EST_TRUTH", est_truth).unwrap();
+            v.set_mode(Mode::AltHold);
+            let mut s = at_rest();
+            s.truth = truth;
+            v.step(Micros(0), &s);
+            v.arm(true).unwrap();
+            v.set_pilot_input(PilotInput {
+                roll: 0.2,
+                throttle: 0.6,
+                ..Default::default()
+            });
+            let out: Vec<_> = (1..400u64)
+                .map(|k| v.step(Micros(k * 2500), &s).pwm_us.map(f64::to_bits))
+                .collect();
+            (out, v.status().height)
+        };
+        let wrong = crate::sensors::Truth {
+            attitude: UnitQuaternion::from_euler_angles(0.5, -0.4, 2.0),
+            rates: Vector3::new(1.0, 2.0, 3.0),
+            position_ned: Vector3::new(100.0, -50.0, -30.0),
+            velocity_ned: Vector3::new(5.0, 5.0, -5.0),
+        };
+        let (none, h_none) = run(None, 0.0);
+        let (offset, h_offset) = run(Some(wrong), 0.0);
+        assert_eq!(none, offset, "motors bit-identical whatever the truth says");
+        assert_eq!(h_none, h_offset);
+        // EST_TRUTH 1: the controller's attitude and height are the truth's.
+        let (studied, h_studied) = run(Some(wrong), 1.0);
+        assert_ne!(none, studied);
+        assert_eq!(h_studied, 30.0);
+    }
+
     #[test]
     fn armed_at_zero_throttle_the_motors_idle_and_never_stop() {
         let mut v = ready(Mode::Stabilize);
@@ -813,6 +982,8 @@ mod tests {
     #[test]
     fn guided_thrust_is_climb_rate_unless_guid_options_bit_3() {
         let mut v = ready(Mode::Guided);
+        // About the thrust mapping, not the GPS pre-arm checks (no GPS here).
+        v.set_param("ARMING_CHECK", 0.0).unwrap();
         v.arm(false).unwrap();
         let level = UnitQuaternion::identity();
         v.set_attitude_target(
