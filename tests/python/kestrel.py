@@ -131,13 +131,47 @@ def attitude_target(m, roll_deg, thrust, pitch_deg=0.0):
     m.mav.set_attitude_target_send(0, m.target_system, 1, 0b00000111, quat, 0, 0, 0, thrust)
 
 
-def arm_guided(m):
-    """GUIDED_NOGPS, then arm; both must be accepted."""
+# EKF_STATUS_REPORT flags a flight that needs position waits for (ArduPilot's EKF_STATUS_FLAGS).
+EKF_ATTITUDE = 1
+EKF_VELOCITY_HORIZ = 2
+EKF_POS_HORIZ_ABS = 16
+EKF_GPS_GLITCHING = 32768
+EKF_POSITION_OK = EKF_ATTITUDE | EKF_VELOCITY_HORIZ | EKF_POS_HORIZ_ABS
+
+
+def wait_position_ok(m, timeout=60.0):
+    """What ArduPilot's autotest waits for before a flight that needs position: a 3-D GPS fix
+    (GPS_RAW_INT) and EKF_STATUS_REPORT with attitude, horizontal velocity and absolute
+    horizontal position good and no glitch. Returns the EKF_STATUS_REPORT."""
+    deadline = time.time() + timeout
+    fix = wait_for(m, "GPS_RAW_INT", lambda g: g.fix_type >= 3, timeout)
+    assert fix is not None, f"no 3-D GPS fix within {timeout} s"
+    ekf = wait_for(m, "EKF_STATUS_REPORT",
+                   lambda e: e.flags & EKF_POSITION_OK == EKF_POSITION_OK
+                   and not e.flags & EKF_GPS_GLITCHING,
+                   max(0.1, deadline - time.time()))
+    assert ekf is not None, f"EKF position not good within {timeout} s"
+    return ekf
+
+
+def arm_guided(m, mode="GUIDED_NOGPS"):
+    """`mode` (GUIDED_NOGPS by default), then arm; both must be accepted. GUIDED needs a
+    position, so it waits for a GPS fix and a good EKF first, as ArduPilot's autotest does."""
     time.sleep(0.5)
-    m.set_mode("GUIDED_NOGPS")
+    if mode == "GUIDED":
+        wait_position_ok(m)
+    m.set_mode(mode)
     assert wait_for(m, "COMMAND_ACK", lambda a: a.command == 176).result == 0
     ack = command(m, mavutil.mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1)
-    assert ack.result == 0
+    assert ack.result == 0, f"arm refused: {[t.text for t in m.__dict__.get('kestrel_texts', [])]}"
+
+
+def takeoff(m, altitude):
+    """GUIDED, armed after a GPS fix, then NAV_TAKEOFF to `altitude` m above home; the ACK must
+    accept it."""
+    arm_guided(m, "GUIDED")
+    ack = command(m, mavutil.mavlink.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, altitude)
+    assert ack is not None and ack.result == 0, ack
 
 
 def climb(m, seconds, thrust=0.8):

@@ -26,6 +26,12 @@ const REQUEST_AUTOPILOT_CAPABILITIES: u16 = MavCmd::MAV_CMD_REQUEST_AUTOPILOT_CA
 const REQUEST_MESSAGE: u16 = MavCmd::MAV_CMD_REQUEST_MESSAGE as u16;
 const NAV_TAKEOFF: u16 = MavCmd::MAV_CMD_NAV_TAKEOFF as u16;
 const NAV_LAND: u16 = MavCmd::MAV_CMD_NAV_LAND as u16;
+const DO_SET_HOME: u16 = MavCmd::MAV_CMD_DO_SET_HOME as u16;
+// Superseded by REQUEST_MESSAGE 242; MAVProxy and QGC still send it.
+#[allow(deprecated)]
+const GET_HOME_POSITION: u16 = MavCmd::MAV_CMD_GET_HOME_POSITION as u16;
+const HOME_POSITION_ID: u32 = 242;
+const GPS_GLOBAL_ORIGIN_ID: u32 = 49;
 
 /// Longest SET_MESSAGE_INTERVAL taken, µs: what MESSAGE_INTERVAL's int32 can report back.
 const INTERVAL_MAX_US: f64 = i32::MAX as f64;
@@ -61,6 +67,9 @@ pub struct Command {
     pub target_system: u8,
     /// Addressed component.
     pub target_component: u8,
+    /// COMMAND_INT only: x and y exactly (degE7 for global frames; f32 params lose metres),
+    /// and the frame.
+    pub int: Option<(i32, i32, u8)>,
 }
 
 fn f32_at(p: &[u8], at: usize) -> f32 {
@@ -75,16 +84,21 @@ impl Command {
         for (k, v) in params.iter_mut().enumerate() {
             *v = f32_at(&p, 4 * k);
         }
+        let mut int = None;
         if f.msgid == COMMAND_INT_DATA::ID {
             // x and y are integers (degE7 or local units ×1e4); keep them as numbers.
-            params[4] = i32::from_le_bytes(p[16..20].try_into().expect("4 bytes")) as f32;
-            params[5] = i32::from_le_bytes(p[20..24].try_into().expect("4 bytes")) as f32;
+            let x = i32::from_le_bytes(p[16..20].try_into().expect("4 bytes"));
+            let y = i32::from_le_bytes(p[20..24].try_into().expect("4 bytes"));
+            params[4] = x as f32;
+            params[5] = y as f32;
+            int = Some((x, y, p[32]));
         }
         Command {
             id: u16::from_le_bytes([p[28], p[29]]),
             params,
             target_system: p[30],
             target_component: p[31],
+            int,
         }
     }
 }
@@ -166,9 +180,17 @@ impl Services {
             REQUEST_AUTOPILOT_CAPABILITIES => MAV_RESULT_ACCEPTED,
             REQUEST_MESSAGE => match message_id(p[0]) {
                 Some(AUTOPILOT_VERSION_DATA::ID) => MAV_RESULT_ACCEPTED,
-                Some(id) if telemetry::stream_of(id).is_some() => MAV_RESULT_ACCEPTED,
+                // Known, but nothing to say yet (ArduPilot: FAILED, so a GCS asks again).
+                Some(HOME_POSITION_ID) if self.home.is_none() => MAV_RESULT_FAILED,
+                Some(GPS_GLOBAL_ORIGIN_ID) if self.vehicle.nav().origin().is_none() => {
+                    MAV_RESULT_FAILED
+                }
+                Some(id) if telemetry::can_build(id) => MAV_RESULT_ACCEPTED,
                 _ => MAV_RESULT_UNSUPPORTED,
             },
+            GET_HOME_POSITION if self.home.is_none() => MAV_RESULT_FAILED,
+            GET_HOME_POSITION => MAV_RESULT_ACCEPTED,
+            DO_SET_HOME => self.do_set_home(c),
             NAV_TAKEOFF => self.takeoff(p[6]),
             NAV_LAND => {
                 self.set_mode(Mode::Land);
@@ -202,16 +224,65 @@ impl Services {
                     }),
                 );
             }
-            (REQUEST_MESSAGE, id) => {
-                if let Some(s) = telemetry::stream_of(id) {
-                    let mut msgs = Vec::new();
-                    self.snapshot(now).build(s, &mut msgs);
-                    for m in &msgs {
-                        self.reply(link, m);
-                    }
-                }
-            }
+            (REQUEST_MESSAGE, id) => self.reply_message(now, link, id),
+            (GET_HOME_POSITION, _) => self.reply_message(now, link, HOME_POSITION_ID),
             _ => {}
+        }
+    }
+
+    fn reply_message(&mut self, now: Micros, link: usize, msgid: u32) {
+        let mut msgs = Vec::new();
+        self.snapshot(now).build_message(msgid, &mut msgs);
+        for m in &msgs {
+            self.reply(link, m);
+        }
+    }
+
+    /// MAV_CMD_DO_SET_HOME: param1 1 home here (needs a position), 0 home at the location
+    /// given (COMMAND_LONG: param5/6 degrees, param7 m AMSL; COMMAND_INT: x/y degE7, z in its
+    /// frame, AMSL or above the current home). Home set this way stays through arming.
+    fn do_set_home(&mut self, c: &Command) -> MavResult {
+        let p = c.params;
+        match whole(p[0], 0.0, 1.0).map(|v| v == 1.0) {
+            None => MavResult::MAV_RESULT_DENIED,
+            Some(true) => match self.current_location() {
+                Some(here) => {
+                    self.set_home(here, true);
+                    MavResult::MAV_RESULT_ACCEPTED
+                }
+                None => {
+                    self.say(
+                        MavSeverity::MAV_SEVERITY_WARNING,
+                        "Home not set: no position estimate yet",
+                    );
+                    MavResult::MAV_RESULT_FAILED
+                }
+            },
+            Some(false) => {
+                const GLOBAL: [u8; 2] = [0, 5]; // MAV_FRAME_GLOBAL(_INT): AMSL
+                const RELATIVE: [u8; 2] = [3, 6]; // MAV_FRAME_GLOBAL_RELATIVE_ALT(_INT)
+                let (lat, lon, alt) = match c.int {
+                    None => (f64::from(p[4]), f64::from(p[5]), f64::from(p[6])),
+                    Some((x, y, frame)) => {
+                        let base = if GLOBAL.contains(&frame) {
+                            0.0
+                        } else if RELATIVE.contains(&frame) {
+                            match self.home {
+                                Some(h) => h.altitude_m,
+                                None => return MavResult::MAV_RESULT_FAILED,
+                            }
+                        } else {
+                            return MavResult::MAV_RESULT_DENIED;
+                        };
+                        (f64::from(x) * 1e-7, f64::from(y) * 1e-7, base + f64::from(p[6]))
+                    }
+                };
+                self.home_from_point(crate::nav::GeoPoint {
+                    latitude_deg: lat,
+                    longitude_deg: lon,
+                    altitude_m: alt,
+                })
+            }
         }
     }
 
@@ -240,9 +311,11 @@ impl Services {
         }
         match self.vehicle.arm(force) {
             Ok(()) => {
-                self.home = self.sensors.truth.map_or(self.home, |t| t.position_ned);
+                self.home_at_arming();
                 MavResult::MAV_RESULT_ACCEPTED
             }
+            // ArduCopter's wording ("PreArm: Need 3D Fix"), CRITICAL so every GCS shows it,
+            // once per refused attempt; the ACK says FAILED as ArduCopter's does.
             Err(e) => {
                 self.say(MavSeverity::MAV_SEVERITY_CRITICAL, &format!("PreArm: {e}"));
                 MavResult::MAV_RESULT_FAILED
@@ -263,9 +336,9 @@ impl Services {
         if !(altitude > 0.0 && altitude <= TAKEOFF_MAX_M) {
             return MavResult::MAV_RESULT_DENIED;
         }
-        // The altitude is above home; heights are up, home is NED.
+        // The altitude is above home (from the estimate); heights are up, home is NED.
         self.takeoff = Some(super::Takeoff {
-            height: f64::from(altitude) - self.home.z,
+            height: f64::from(altitude) - self.home_down(),
         });
         MavResult::MAV_RESULT_ACCEPTED
     }

@@ -12,6 +12,8 @@ pub mod frame;
 mod ftp;
 pub mod link;
 mod mission;
+mod navstate;
+pub mod navtelem;
 pub mod params;
 pub mod signing;
 pub mod telemetry;
@@ -20,6 +22,7 @@ use crate::{AttitudeTarget, Micros, MotorOutputs, SensorInputs, Vehicle};
 use failsafe::{Change, Failsafe};
 use frame::{Frame, Payload, Sender, Signer};
 use link::{Carrier, Link, LinkConfig, LinkCounters};
+use navtelem::GpsView;
 use mavlink::dialects::ardupilotmega::*;
 use mavlink::{Message, MessageData};
 use nalgebra::{UnitQuaternion, Vector3};
@@ -67,7 +70,8 @@ pub struct Outgoing {
     pub bytes: Vec<u8>,
 }
 
-/// A NAV_TAKEOFF in progress: climb level to `height`, then hover there.
+/// A NAV_TAKEOFF in progress: climb level to `height` (m, up from the navigation filter's
+/// datum), then hover there.
 #[derive(Debug, Clone, Copy, PartialEq)]
 struct Takeoff {
     height: f64,
@@ -91,8 +95,19 @@ pub struct Services {
     target_echo: TargetEcho,
     last_target: Option<Micros>,
     takeoff: Option<Takeoff>,
-    home: Vector3<f64>,
+    /// Home, from the estimate (None until a position).
+    home: Option<crate::nav::GeoPoint>,
+    /// Set by DO_SET_HOME: arming keeps it.
+    home_locked: bool,
+    /// Down (NED, m) of the navigation filter where the vehicle last armed.
+    takeoff_down: Option<f64>,
+    gps: GpsView,
+    /// The GPS epoch (ms since the GPS epoch) last seen.
+    gps_epoch: Option<u64>,
     unix_at_boot_us: Option<u64>,
+    /// The Unix clock came from the GPS: a GCS's SYSTEM_TIME no longer sets it.
+    time_from_gps: bool,
+    announced: navstate::Announced,
     log_received: bool,
     received: Vec<Vec<u8>>,
     pilot: crate::PilotInput,
@@ -117,8 +132,14 @@ impl Services {
             target_echo: TargetEcho::default(),
             last_target: None,
             takeoff: None,
-            home: Vector3::zeros(),
+            home: None,
+            home_locked: false,
+            takeoff_down: None,
+            gps: GpsView::default(),
+            gps_epoch: None,
             unix_at_boot_us: None,
+            time_from_gps: false,
+            announced: navstate::Announced::default(),
             log_received: config.log_received,
             received: Vec::new(),
             pilot: crate::PilotInput::default(),
@@ -172,14 +193,12 @@ impl Services {
         power: Option<Power>,
     ) -> MotorOutputs {
         self.advance(now);
-        if self.last_step.is_none() {
-            self.home = sensors.truth.map_or(Vector3::zeros(), |t| t.position_ned);
-        }
-        self.fly_takeoff(now, sensors);
+        self.fly_takeoff(now);
         let out = self.vehicle.step(now, sensors);
         self.sensors = *sensors;
         self.power = power;
         self.last_step = Some(now);
+        self.track_navigation(now);
         out
     }
 
@@ -359,11 +378,14 @@ impl Services {
             mode: self.vehicle.mode(),
             armed: self.vehicle.is_armed(),
             sensors: &self.sensors,
+            nav: self.vehicle.nav(),
+            gps: self.gps,
             power: self.power,
             sensors_lost: self.failsafe.sensors_lost || self.last_step.is_none(),
             unix_at_boot_us: self.unix_at_boot_us,
             target: self.target_echo,
             home: self.home,
+            home_down: self.home_down(),
             link_errors: errors + s.unsigned + s.bad_signature + s.replay,
         }
     }
@@ -462,7 +484,7 @@ impl Services {
     }
 
     /// A NAV_TAKEOFF in progress refreshes a level climb (then hover) target every step.
-    fn fly_takeoff(&mut self, now: Micros, sensors: &SensorInputs) {
+    fn fly_takeoff(&mut self, now: Micros) {
         let Some(t) = self.takeoff else {
             return;
         };
@@ -470,9 +492,8 @@ impl Services {
             self.takeoff = None;
             return;
         }
-        let height = sensors
-            .truth
-            .map_or(self.vehicle.status().height, |s| -s.position_ned.z);
+        // The estimate's height (never the simulator's truth), in the datum of the target.
+        let height = self.vehicle.nav().solution().height();
         let yaw = self.vehicle.status().attitude.euler_angles().2;
         // Thrust is a climb rate here (GUID_OPTIONS bit 3 clear): 1 climbs, 0.5 holds.
         let thrust = if height < t.height - 0.05 { 1.0 } else { 0.5 };
@@ -561,7 +582,7 @@ impl Services {
                     }),
                 );
             }
-            MavMessage::SYSTEM_TIME(m) if m.time_unix_usec > 0 => {
+            MavMessage::SYSTEM_TIME(m) if m.time_unix_usec > 0 && !self.time_from_gps => {
                 self.unix_at_boot_us = m.time_unix_usec.checked_sub(now.0);
             }
             MavMessage::SET_ATTITUDE_TARGET(m) => self.attitude_target(now, &m),

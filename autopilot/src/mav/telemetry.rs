@@ -1,15 +1,12 @@
 //! Telemetry streams: what each stream message says, its default rate, ArduPilot's legacy stream
 //! groups (REQUEST_DATA_STREAM), and the per-link schedule stepped on vehicle time.
 
+use super::navtelem::{self, GpsView};
 use crate::estimator::Health;
+use crate::nav::{GeoPoint, NavFilter};
 use crate::{Axis, Micros, Mode, SensorInputs, Status};
 use mavlink::dialects::ardupilotmega::*;
 use nalgebra::Vector3;
-
-/// Where the local NED origin sits on the globe: ArduPilot SITL's default home (CMAC), so map
-/// views in ground stations show the vehicle somewhere sensible. Degrees, degrees, m AMSL.
-pub const ORIGIN: (f64, f64, f64) = (-35.363_261, 149.165_230, 584.0);
-const EARTH_RADIUS: f64 = 6_378_137.0;
 
 /// ArduPilot's legacy stream group ids (MAV_DATA_STREAM).
 mod group {
@@ -45,6 +42,11 @@ pub const STREAMS: &[StreamDef] = &[
         default_hz: 1.0,
         group: group::EXTENDED_STATUS,
     }, // EXTENDED_SYS_STATE
+    StreamDef {
+        msgid: 24,
+        default_hz: 2.0,
+        group: group::EXTENDED_STATUS,
+    }, // GPS_RAW_INT
     StreamDef {
         msgid: 30,
         default_hz: 10.0,
@@ -90,6 +92,11 @@ pub const STREAMS: &[StreamDef] = &[
         default_hz: 1.0,
         group: group::EXTRA3,
     }, // SYSTEM_TIME
+    StreamDef {
+        msgid: 193,
+        default_hz: 1.0,
+        group: group::EXTRA3,
+    }, // EKF_STATUS_REPORT
     StreamDef {
         msgid: 242,
         default_hz: 0.2,
@@ -223,16 +230,23 @@ pub struct Snapshot<'a> {
     pub armed: bool,
     /// The last step's sensor samples.
     pub sensors: &'a SensorInputs,
+    /// The navigation filter: every position and velocity reported.
+    pub nav: &'a NavFilter,
+    /// The GPS receiver as the services saw it (ever reported, age of its epoch).
+    pub gps: GpsView,
     /// Battery, if the plant reports it.
     pub power: Option<Power>,
     /// The plant is silent: sensors unhealthy.
     pub sensors_lost: bool,
-    /// Wall-clock offset from a GCS's SYSTEM_TIME, µs since the Unix epoch at boot.
+    /// Unix time at boot, µs: from the GPS once it has a fix, else from a GCS's SYSTEM_TIME.
     pub unix_at_boot_us: Option<u64>,
     /// The attitude-target echo.
     pub target: TargetEcho,
-    /// Home, local NED m.
-    pub home: Vector3<f64>,
+    /// Home (None until set: at arming, at the first position, or by DO_SET_HOME).
+    pub home: Option<GeoPoint>,
+    /// Down (m, NED about the filter's datum) of what relative altitudes are measured from:
+    /// home's, or before home is set the take-off point's, else the datum's own 0.
+    pub home_down: f64,
     /// Frames dropped by the links (framing, signing, queues), for SYS_STATUS.
     pub link_errors: u64,
 }
@@ -241,15 +255,23 @@ fn ms(now: Micros) -> u32 {
     (now.0 / 1000) as u32
 }
 
-/// Latitude, longitude (degE7) and altitude (mm AMSL) of a local NED position.
-fn global(p: &Vector3<f64>) -> (i32, i32, i32) {
-    let lat = ORIGIN.0 + (p.x / EARTH_RADIUS).to_degrees();
-    let lon = ORIGIN.1 + (p.y / (EARTH_RADIUS * ORIGIN.0.to_radians().cos())).to_degrees();
-    (
-        (lat * 1e7).round() as i32,
-        (lon * 1e7).round() as i32,
-        ((ORIGIN.2 - p.z) * 1000.0).round() as i32,
-    )
+/// Latitude, longitude (degE7) and altitude (mm AMSL) of a local NED position: zeros until
+/// the filter has an origin (as ArduPilot sends before it has a position).
+fn global(nav: &NavFilter, p: &Vector3<f64>) -> (i32, i32, i32) {
+    nav.origin().map_or((0, 0, 0), |o| o.offset(p).to_mavlink())
+}
+
+/// `v × scale` into an i16 field, saturating (NaN reads 0).
+fn i16_of(v: f64, scale: f64) -> i16 {
+    (v * scale).round() as i16
+}
+
+/// The message ids [`Snapshot::build_message`] answers besides the streams (REQUEST_MESSAGE).
+pub const ON_REQUEST: &[u32] = &[49];
+
+/// Whether REQUEST_MESSAGE can be answered for `msgid`.
+pub fn can_build(msgid: u32) -> bool {
+    stream_of(msgid).is_some() || ON_REQUEST.contains(&msgid)
 }
 
 impl Snapshot<'_> {
@@ -261,12 +283,16 @@ impl Snapshot<'_> {
         self.sensors.gyro.unwrap_or_else(Vector3::zeros)
     }
 
+    /// The estimate's position and velocity, NED about the filter's origin (never the
+    /// simulator's truth).
     fn position(&self) -> (Vector3<f64>, Vector3<f64>) {
-        self.sensors
-            .truth
-            .map_or((Vector3::zeros(), Vector3::zeros()), |t| {
-                (t.position_ned, t.velocity_ned)
-            })
+        let s = self.nav.solution();
+        (s.position_ned, s.velocity_ned)
+    }
+
+    /// Heading of the estimate, rad (the attitude the vehicle reports).
+    fn heading(&self) -> f64 {
+        self.nav.solution().attitude.euler_angles().2
     }
 
     /// SYS_STATUS sensor bits: present, and healthy from the estimator and the plant link.
@@ -280,6 +306,7 @@ impl Snapshot<'_> {
         const YAW: u32 = 0x1000;
         const ALTITUDE: u32 = 0x2000;
         const MOTORS: u32 = 0x8000;
+        const GPS: u32 = 0x20;
         const AHRS: u32 = 0x20_0000;
         const BATTERY: u32 = 0x200_0000;
         let present = GYRO
@@ -292,8 +319,10 @@ impl Snapshot<'_> {
             | ALTITUDE
             | MOTORS
             | AHRS
-            | BATTERY;
+            | BATTERY
+            | if self.gps.seen { GPS } else { 0 };
         let h: Health = self.status.health;
+        let attitude_ok = h.ok() && self.nav.solution().flags.attitude;
         let s = self.sensors;
         let mut healthy = RATE_CONTROL | ATTITUDE | YAW | ALTITUDE | MOTORS;
         if !self.sensors_lost {
@@ -302,7 +331,11 @@ impl Snapshot<'_> {
                 (h.accel, ACCEL),
                 (h.mag, MAG),
                 (s.baro_pressure_pa.is_some(), BARO),
-                (h.ok(), AHRS),
+                (attitude_ok, AHRS),
+                (
+                    navtelem::live_fix(self.sensors.gps.as_ref(), self.gps, self.now).is_some(),
+                    GPS,
+                ),
                 (self.power.is_some(), BATTERY),
             ]
             .iter()
@@ -314,11 +347,18 @@ impl Snapshot<'_> {
 
     /// The messages of one stream (PID_TUNING gives one per axis).
     pub fn build(&self, stream: usize, out: &mut Vec<MavMessage>) {
+        self.build_message(STREAMS[stream].msgid, out);
+    }
+
+    /// The messages for one message id: a stream's, or one of [`ON_REQUEST`]. Nothing for a
+    /// position that is not known yet (HOME_POSITION before home, GPS_GLOBAL_ORIGIN before
+    /// the origin), as ArduPilot.
+    pub fn build_message(&self, msgid: u32, out: &mut Vec<MavMessage>) {
         let now = self.now;
         let (roll, pitch, yaw) = self.euler();
         let w = self.rates();
         let (pos, vel) = self.position();
-        match STREAMS[stream].msgid {
+        match msgid {
             1 => {
                 let (present, healthy) = self.sensor_bits();
                 let bits = MavSysStatusSensor::from_bits_retain;
@@ -379,19 +419,26 @@ impl Snapshot<'_> {
                     type_mask: AttitudeTargetTypemask::from_bits_retain(self.target.type_mask),
                 }));
             }
+            24 => out.push(navtelem::gps_raw_int(
+                self.sensors.gps.as_ref(),
+                self.gps,
+                now,
+            )),
+            193 => out.push(navtelem::ekf_status_report(self.nav.solution())),
+            49 => out.extend(navtelem::gps_global_origin(self.nav, now)),
             33 => {
-                let (lat, lon, alt) = global(&pos);
-                let hdg = yaw.to_degrees().rem_euclid(360.0);
+                let (lat, lon, alt) = global(self.nav, &pos);
+                let hdg = self.heading().to_degrees().rem_euclid(360.0);
                 out.push(MavMessage::GLOBAL_POSITION_INT(GLOBAL_POSITION_INT_DATA {
                     time_boot_ms: ms(now),
                     lat,
                     lon,
                     alt,
-                    relative_alt: ((self.home.z - pos.z) * 1000.0).round() as i32,
-                    vx: (vel.x * 100.0) as i16,
-                    vy: (vel.y * 100.0) as i16,
-                    vz: (vel.z * 100.0) as i16,
-                    hdg: (hdg * 100.0) as u16,
+                    relative_alt: ((self.home_down - pos.z) * 1000.0).round() as i32,
+                    vx: i16_of(vel.x, 100.0),
+                    vy: i16_of(vel.y, 100.0),
+                    vz: i16_of(vel.z, 100.0),
+                    hdg: ((hdg * 100.0).round() as u16).min(35_999),
                 }));
             }
             32 => out.push(MavMessage::LOCAL_POSITION_NED(LOCAL_POSITION_NED_DATA {
@@ -406,12 +453,19 @@ impl Snapshot<'_> {
             74 => {
                 let pwm = self.status.pwm_us;
                 let mean = pwm.iter().sum::<f64>() / 4.0;
+                // Altitude AMSL once there is an origin; before, above the boot datum (the
+                // filter's height from the barometer), rather than a made-up sea level.
+                let alt = self
+                    .nav
+                    .origin()
+                    .map_or(-pos.z, |o| o.altitude_m - pos.z);
                 out.push(MavMessage::VFR_HUD(VFR_HUD_DATA {
-                    airspeed: vel.norm() as f32,
+                    // No airspeed sensor and no wind estimate: airspeed reads as groundspeed.
+                    airspeed: vel.xy().norm() as f32,
                     groundspeed: vel.xy().norm() as f32,
-                    alt: (ORIGIN.2 - pos.z) as f32,
+                    alt: alt as f32,
                     climb: -vel.z as f32,
-                    heading: yaw.to_degrees().rem_euclid(360.0) as i16,
+                    heading: (self.heading().to_degrees().rem_euclid(360.0) as i16).min(359),
                     throttle: ((mean - 1000.0) / 10.0).clamp(0.0, 100.0) as u16,
                 }));
             }
@@ -447,23 +501,31 @@ impl Snapshot<'_> {
                     ..Default::default()
                 }));
             }
+            // Unix time from the GPS (or a GCS's SYSTEM_TIME before the first fix).
             2 => out.push(MavMessage::SYSTEM_TIME(SYSTEM_TIME_DATA {
                 time_unix_usec: self.unix_at_boot_us.map_or(0, |b| b + now.0),
                 time_boot_ms: ms(now),
             })),
+            // Nothing until home is set, as ArduPilot.
             242 => {
-                let (lat, lon, alt) = global(&self.home);
-                out.push(MavMessage::HOME_POSITION(HOME_POSITION_DATA {
-                    latitude: lat,
-                    longitude: lon,
-                    altitude: alt,
-                    x: self.home.x as f32,
-                    y: self.home.y as f32,
-                    z: self.home.z as f32,
-                    q: [1.0, 0.0, 0.0, 0.0],
-                    time_usec: now.0,
-                    ..Default::default()
-                }));
+                if let Some(home) = self.home {
+                    let (latitude, longitude, altitude) = home.to_mavlink();
+                    let local = self
+                        .nav
+                        .origin()
+                        .map_or_else(Vector3::zeros, |o| home.ned_from(&o));
+                    out.push(MavMessage::HOME_POSITION(HOME_POSITION_DATA {
+                        latitude,
+                        longitude,
+                        altitude,
+                        x: local.x as f32,
+                        y: local.y as f32,
+                        z: local.z as f32,
+                        q: [1.0, 0.0, 0.0, 0.0],
+                        time_usec: now.0,
+                        ..Default::default()
+                    }));
+                }
             }
             105 => {
                 let s = self.sensors;
