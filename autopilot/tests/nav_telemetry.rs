@@ -8,7 +8,8 @@ use autopilot::mav::frame::{self, Framer, Sender};
 use autopilot::mav::link::{Carrier, LinkConfig};
 use autopilot::mav::{Config, Outgoing, Services};
 use autopilot::nav::GeoPoint;
-use autopilot::{GpsFixType, GpsSample, Micros, Params, SensorInputs, Truth};
+use autopilot::{GpsSample, Micros, Params, SensorInputs, Truth};
+use mavlink::Message;
 use mavlink::dialects::ardupilotmega::*;
 use nalgebra::{UnitQuaternion, Vector3};
 
@@ -24,6 +25,9 @@ const TOW0_MS: u32 = 345_618_000;
 const UNIX_AT_TOW0_US: u64 = 1_767_225_600_000_000;
 const GPS_PERIOD_US: u64 = 200_000;
 const GPS_DELAY_S: f64 = 0.12;
+// Superseded by REQUEST_MESSAGE 242, but MAVProxy and QGC still send it.
+#[allow(deprecated)]
+const GET_HOME: MavCmd = MavCmd::MAV_CMD_GET_HOME_POSITION;
 
 /// Not ArduPilot's default home, so nothing hard-coded passes: PX4's Zürich field.
 const START: GeoPoint = GeoPoint {
@@ -76,7 +80,7 @@ impl World {
         let measured = (k * GPS_PERIOD_US).saturating_sub((GPS_DELAY_S * 1e6) as u64);
         let p = START.offset(&self.position(measured));
         Some(GpsSample {
-            fix: GpsFixType::Fix3d,
+            fix: autopilot::GpsFixType::Fix3d,
             latitude_deg: p.latitude_deg,
             longitude_deg: p.longitude_deg,
             altitude_msl_m: p.altitude_m,
@@ -238,9 +242,13 @@ impl Bench {
         );
         let reply = self.seen[n..]
             .iter()
-            .find(|(_, m)| mavlink::Message::message_id(m) == msgid)
+            .find(|(_, m)| m.message_id() == msgid)
             .map(|(_, m)| m.clone());
-        assert_eq!(r == MavResult::MAV_RESULT_ACCEPTED, reply.is_some(), "{r:?}");
+        assert_eq!(
+            r == MavResult::MAV_RESULT_ACCEPTED,
+            reply.is_some(),
+            "{r:?}"
+        );
         reply
     }
 
@@ -340,7 +348,11 @@ fn gps_raw_int_is_the_receivers_own_numbers_no_gps_then_fix_then_no_fix() {
     }
     .to_mavlink();
     assert_eq!(m.fix_type, GpsFixType::GPS_FIX_TYPE_3D_FIX);
-    assert_eq!((m.lat, m.lon, m.alt), (lat, lon, alt), "the receiver's position");
+    assert_eq!(
+        (m.lat, m.lon, m.alt),
+        (lat, lon, alt),
+        "the receiver's position"
+    );
     assert_eq!((m.eph, m.epv), (74, 121), "HDOP, VDOP × 100");
     assert_eq!((m.vel, m.cog), (200, 9000), "2 m/s, course east");
     assert_eq!(m.satellites_visible, 14);
@@ -369,7 +381,10 @@ fn gps_raw_int_is_the_receivers_own_numbers_no_gps_then_fix_then_no_fix() {
         "{raw:?}"
     );
     assert_eq!(sys_status_gps(&b.seen), (true, true, false));
-    assert!(!b.texts().iter().any(|t| t.contains("detected")), "once only");
+    assert!(
+        !b.texts().iter().any(|t| t.contains("detected")),
+        "once only"
+    );
 }
 
 #[test]
@@ -428,7 +443,10 @@ fn global_position_is_the_filters_origin_plus_its_estimate() {
     let MavMessage::VFR_HUD(h) = b.request(74).unwrap() else {
         unreachable!()
     };
-    assert!((h.alt - (origin.altitude_m - est.z) as f32).abs() < 1e-3, "AMSL");
+    assert!(
+        (h.alt - (origin.altitude_m - est.z) as f32).abs() < 1e-3,
+        "AMSL"
+    );
     assert!((h.groundspeed - vel.xy().norm() as f32).abs() < 1e-4);
 }
 
@@ -441,14 +459,17 @@ fn home_is_set_from_the_estimate_at_the_first_position_and_again_at_arming() {
     });
     b.run(1.5);
     assert!(b.request(242).is_none(), "no home before a position");
-    assert_eq!(
-        b.command(MavCmd::MAV_CMD_GET_HOME_POSITION, [0.0; 7]),
-        MavResult::MAV_RESULT_FAILED
-    );
+    assert_eq!(b.command(GET_HOME, [0.0; 7]), MavResult::MAV_RESULT_FAILED);
     b.run(20.0);
-    let first = all(&b.seen, home);
-    assert!(!first.is_empty(), "HOME_POSITION sent when home was set");
-    let first = first[0].clone();
+    let (t_first, first) = b
+        .seen
+        .iter()
+        .find_map(|(t, m)| home(m).map(|h| (*t, h)))
+        .expect("HOME_POSITION sent when home was set");
+    assert!(
+        t_first < 2_500_000,
+        "home at the first position: {t_first} µs"
+    );
 
     b.run(10.0);
     assert_eq!(b.arm(), MavResult::MAV_RESULT_ACCEPTED);
@@ -459,21 +480,29 @@ fn home_is_set_from_the_estimate_at_the_first_position_and_again_at_arming() {
         here.to_mavlink(),
         "home is the estimate at arming"
     );
-    // The vehicle moved 10 m north between the first home and arming.
+    // At 1 m/s north the vehicle moved on between the first home and arming.
     let moved = f64::from(at_arming.latitude - first.latitude) * 1e-7 * 111_318.0;
-    assert!((moved - 10.0).abs() < 0.5, "{moved:.2} m");
+    let expect = (b.now - t_first) as f64 * 1e-6;
+    assert!(
+        (moved - expect).abs() < 0.5,
+        "{moved:.2} m, not {expect:.2}"
+    );
     let origin = b.s.vehicle().nav().origin().unwrap();
     let local = here.ned_from(&origin);
     assert!((f64::from(at_arming.x) - local.x).abs() < 1e-3);
 
     let n = b.seen.len();
     assert_eq!(
-        b.command(MavCmd::MAV_CMD_GET_HOME_POSITION, [0.0; 7]),
+        b.command(GET_HOME, [0.0; 7]),
         MavResult::MAV_RESULT_ACCEPTED
     );
     assert_eq!(all(&b.seen[n..], home), vec![at_arming.clone()]);
     let m = global(&b.request(33).unwrap()).unwrap();
-    assert!(m.relative_alt.abs() < 50, "at home's height: {} mm", m.relative_alt);
+    assert!(
+        m.relative_alt.abs() < 50,
+        "at home's height: {} mm",
+        m.relative_alt
+    );
 }
 
 #[test]
@@ -507,7 +536,10 @@ fn do_set_home_here_or_at_a_location_checked() {
     let h = all(&b.seen, home).last().cloned().unwrap();
     assert_eq!((h.latitude, h.longitude, h.altitude), (x, y, 512_500));
     let origin = b.s.vehicle().nav().origin().unwrap();
-    assert!((f64::from(h.z) - (origin.altitude_m - 512.5)).abs() < 1e-3, "{h:?}");
+    assert!(
+        (f64::from(h.z) - (origin.altitude_m - 512.5)).abs() < 1e-3,
+        "{h:?}"
+    );
     // Relative to that home: 10 m above it.
     assert_eq!(
         b.command_int(set, MavFrame::MAV_FRAME_GLOBAL_RELATIVE_ALT, x, y, 10.0),
@@ -574,7 +606,10 @@ fn ekf_status_report_is_the_filters_flags_and_test_ratios() {
     let s = *b.s.vehicle().nav().solution();
     assert_eq!(r.flags.bits(), s.flags.bits());
     let flags = EkfStatusFlags::from_bits_retain(s.flags.bits());
-    assert!(flags.contains(EkfStatusFlags::EKF_ATTITUDE), "attitude without GPS");
+    assert!(
+        flags.contains(EkfStatusFlags::EKF_ATTITUDE),
+        "attitude without GPS"
+    );
     assert!(
         !flags.contains(EkfStatusFlags::EKF_POS_HORIZ_ABS),
         "no absolute position without GPS: {flags:?}"
@@ -605,7 +640,11 @@ fn ekf_status_report_is_the_filters_flags_and_test_ratios() {
         EkfStatusFlags::EKF_VELOCITY_HORIZ,
         EkfStatusFlags::EKF_POS_HORIZ_ABS,
     ] {
-        assert!(r.flags.contains(want), "{want:?} after 25 s of fix: {:?}", r.flags);
+        assert!(
+            r.flags.contains(want),
+            "{want:?} after 25 s of fix: {:?}",
+            r.flags
+        );
     }
     // It streams on its own (EXTRA3, 1 Hz) too.
     let n = b
@@ -695,8 +734,24 @@ fn nothing_reported_comes_from_the_simulators_truth() {
     };
     let right = fly(TruthKind::Right);
     assert!(right.len() > 300, "{}", right.len());
-    assert!(right.iter().any(|(_, m)| matches!(m, MavMessage::HOME_POSITION(_))));
-    assert!(right.iter().any(|(_, m)| global(m).is_some_and(|g| g.lat != 0)));
-    assert_eq!(fly(TruthKind::Wrong), right, "a lying truth changed the telemetry");
-    assert_eq!(fly(TruthKind::Absent), right, "no truth changed the telemetry");
+    assert!(
+        right
+            .iter()
+            .any(|(_, m)| matches!(m, MavMessage::HOME_POSITION(_)))
+    );
+    assert!(
+        right
+            .iter()
+            .any(|(_, m)| global(m).is_some_and(|g| g.lat != 0))
+    );
+    assert_eq!(
+        fly(TruthKind::Wrong),
+        right,
+        "a lying truth changed the telemetry"
+    );
+    assert_eq!(
+        fly(TruthKind::Absent),
+        right,
+        "no truth changed the telemetry"
+    );
 }

@@ -274,7 +274,11 @@ impl Services {
                         } else {
                             return MavResult::MAV_RESULT_DENIED;
                         };
-                        (f64::from(x) * 1e-7, f64::from(y) * 1e-7, base + f64::from(p[6]))
+                        (
+                            f64::from(x) * 1e-7,
+                            f64::from(y) * 1e-7,
+                            base + f64::from(p[6]),
+                        )
                     }
                 };
                 self.home_from_point(crate::nav::GeoPoint {

@@ -22,10 +22,10 @@ use crate::{AttitudeTarget, Micros, MotorOutputs, SensorInputs, Vehicle};
 use failsafe::{Change, Failsafe};
 use frame::{Frame, Payload, Sender, Signer};
 use link::{Carrier, Link, LinkConfig, LinkCounters};
-use navtelem::GpsView;
 use mavlink::dialects::ardupilotmega::*;
 use mavlink::{Message, MessageData};
 use nalgebra::{UnitQuaternion, Vector3};
+use navtelem::GpsView;
 use signing::{Signing, SigningCounters, SigningKey};
 use telemetry::{Power, Snapshot, TargetEcho};
 

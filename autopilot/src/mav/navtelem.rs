@@ -99,7 +99,12 @@ pub fn gps_raw_int(gps: Option<&GpsSample>, view: GpsView, now: Micros) -> MavMe
     // Course over ground is undefined when standing still: ArduPilot sends the last one;
     // below 0.1 m/s its direction is noise, so "unknown".
     let cog = if speed.is_finite() && speed > 0.1 {
-        u16_of(v.y.atan2(v.x).to_degrees().rem_euclid(360.0), 100.0, u16::MAX).min(35_999)
+        u16_of(
+            v.y.atan2(v.x).to_degrees().rem_euclid(360.0),
+            100.0,
+            u16::MAX,
+        )
+        .min(35_999)
     } else {
         u16::MAX
     };

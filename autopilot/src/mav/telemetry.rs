@@ -455,10 +455,7 @@ impl Snapshot<'_> {
                 let mean = pwm.iter().sum::<f64>() / 4.0;
                 // Altitude AMSL once there is an origin; before, above the boot datum (the
                 // filter's height from the barometer), rather than a made-up sea level.
-                let alt = self
-                    .nav
-                    .origin()
-                    .map_or(-pos.z, |o| o.altitude_m - pos.z);
+                let alt = self.nav.origin().map_or(-pos.z, |o| o.altitude_m - pos.z);
                 out.push(MavMessage::VFR_HUD(VFR_HUD_DATA {
                     // No airspeed sensor and no wind estimate: airspeed reads as groundspeed.
                     airspeed: vel.xy().norm() as f32,
