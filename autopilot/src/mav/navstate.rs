@@ -50,19 +50,19 @@ impl Services {
             self.say(MavSeverity::MAV_SEVERITY_INFO, "EKF3 IMU0 origin set");
             self.broadcast_message(49);
         }
-        if self.home.is_none() {
-            if let (Some(here), Some(o)) = (self.current_location(), origin) {
-                // Armed already (a take-off without a fix): home is where it took off, at
-                // the height of the take-off point, not under the vehicle in the air.
-                let home = match self.takeoff_down.filter(|_| self.vehicle.is_armed()) {
-                    Some(down) => GeoPoint {
-                        altitude_m: o.altitude_m - down,
-                        ..here
-                    },
-                    None => here,
-                };
-                self.set_home(home, false);
-            }
+        if self.home.is_none()
+            && let (Some(here), Some(o)) = (self.current_location(), origin)
+        {
+            // Armed already (a take-off without a fix): home is where it took off, at the
+            // height of the take-off point, not under the vehicle in the air.
+            let home = match self.takeoff_down.filter(|_| self.vehicle.is_armed()) {
+                Some(down) => GeoPoint {
+                    altitude_m: o.altitude_m - down,
+                    ..here
+                },
+                None => here,
+            };
+            self.set_home(home, false);
         }
     }
 
@@ -86,10 +86,10 @@ impl Services {
     /// `set_home_to_current_location` unless home is locked).
     pub(super) fn home_at_arming(&mut self) {
         self.takeoff_down = Some(self.vehicle.nav().solution().position_ned.z);
-        if !self.home_locked {
-            if let Some(here) = self.current_location() {
-                self.set_home(here, false);
-            }
+        if !self.home_locked
+            && let Some(here) = self.current_location()
+        {
+            self.set_home(here, false);
         }
     }
 
