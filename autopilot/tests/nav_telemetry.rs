@@ -755,3 +755,56 @@ fn nothing_reported_comes_from_the_simulators_truth() {
         "no truth changed the telemetry"
     );
 }
+
+#[test]
+fn guided_arming_without_a_fix_is_refused_with_one_prearm_text_stabilize_is_not() {
+    let mut b = Bench::new(World {
+        gps_from_us: 20_000_000,
+        ..World::default()
+    });
+    b.run(5.0);
+    let guided = |b: &mut Bench, mode: f32| {
+        b.command(MavCmd::MAV_CMD_DO_SET_MODE, [1.0, mode, 0., 0., 0., 0., 0.])
+    };
+    assert_eq!(guided(&mut b, 4.0), MavResult::MAV_RESULT_ACCEPTED);
+    b.seen.clear();
+    assert_eq!(b.arm(), MavResult::MAV_RESULT_FAILED, "as ArduCopter");
+    b.run(1.0);
+    let prearm: Vec<(MavSeverity, String)> = b
+        .seen
+        .iter()
+        .filter_map(|(_, m)| match m {
+            MavMessage::STATUSTEXT(s) => Some((s.severity, s.text.to_str().unwrap().to_owned())),
+            _ => None,
+        })
+        .filter(|(_, t)| t.starts_with("PreArm"))
+        .collect();
+    assert_eq!(
+        prearm,
+        vec![(
+            MavSeverity::MAV_SEVERITY_CRITICAL,
+            "PreArm: Need 3D Fix".to_owned()
+        )],
+        "once per attempt"
+    );
+    assert!(!b.s.vehicle().is_armed());
+
+    // STABILIZE needs no position.
+    assert_eq!(guided(&mut b, 0.0), MavResult::MAV_RESULT_ACCEPTED);
+    assert_eq!(b.arm(), MavResult::MAV_RESULT_ACCEPTED);
+    assert_eq!(
+        b.command(
+            MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
+            [0.0, 0., 0., 0., 0., 0., 0.]
+        ),
+        MavResult::MAV_RESULT_ACCEPTED
+    );
+
+    // With a fix and a converged filter, GUIDED arms; home is then where it armed.
+    b.run(30.0);
+    assert_eq!(guided(&mut b, 4.0), MavResult::MAV_RESULT_ACCEPTED);
+    assert_eq!(b.arm(), MavResult::MAV_RESULT_ACCEPTED, "{:?}", b.texts());
+    let h = gps_home(&mut b);
+    let here = b.s.vehicle().nav().location().unwrap();
+    assert_eq!((h.latitude, h.longitude, h.altitude), here.to_mavlink());
+}
