@@ -559,7 +559,9 @@ def test_killed_autopilot_leaves_the_plant_waiting_and_a_new_one_resets_and_flie
         hb = wait_for(m, "HEARTBEAT", lambda h: h.get_srcSystem() == 1)
         assert not hb.base_mode & mavutil.mavlink.MAV_MODE_FLAG_SAFETY_ARMED
         pos = wait_for(m, "LOCAL_POSITION_NED", timeout=2)
-        assert abs(pos.z) < 0.05, f"the plant kept the old flight: z {pos.z:.2f}"
+        # The estimate's height is about the new boot's barometer datum (within its noise), so
+        # it cannot tell where the plant is; the reset itself is the sitl.log line below.
+        assert abs(pos.z) < 0.5, f"not on its boot datum: z {pos.z:.2f}"
         assert pos.time_boot_ms < 10_000
         arm_guided(m)
         assert climb(m, 2.5).z < -0.8, "the restarted vehicle does not fly"
