@@ -19,8 +19,8 @@ INSTANCE = 1
 # Where the plant starts (and, standing on the ground, stays): not ArduPilot's CMAC default,
 # so a position that is only the default cannot pass.
 HOME = (47.397742, 8.545594, 488.0)
-# The receiver's cold start (sitl's GPS model) and some margin for the filter.
-COLD_START_S = 10.0
+# The receiver's cold start: airframes/paper-quad.toml, [gps] cold_start.
+COLD_START_S = 3.0
 # Standing still, the estimate is the GPS's: σ ≈ 0.5-1.5 m horizontal walk, more vertical.
 HORIZONTAL_ERROR_M = 5.0
 VERTICAL_ERROR_M = 8.0
@@ -50,6 +50,7 @@ def test_gps_fix_ekf_and_global_position_where_the_plant_is(bin_path):
         assert fix is not None, f"no 3-D fix with 6 satellites within {COLD_START_S + 5} s"
         # The fix came within the cold start on the vehicle's own clock.
         att = wait_for(m, "ATTITUDE", timeout=2)
+        # (GPS_RAW_INT streams at 2 Hz, epochs come at 5 Hz: up to 0.7 s after the fix.)
         assert att.time_boot_ms / 1e3 <= COLD_START_S + 1.0, att.time_boot_ms
         assert 0 < fix.eph < 300 and fix.h_acc > 0, fix  # HDOP × 100, mm
 
