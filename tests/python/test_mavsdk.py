@@ -45,5 +45,7 @@ def test_mavsdk_takes_off_and_lands(bin_path):
         landed_at = asyncio.run(asyncio.wait_for(takeoff_and_land(), 60))
     finally:
         code, _, err = up.stop()
-    assert abs(landed_at) < 0.1, f"disarmed {landed_at:.2f} m up"
+    # relative_altitude is the estimate (barometer, GPS) above home, not the plant's truth: on
+    # the ground it reads within the barometer's noise and drift of 0.
+    assert abs(landed_at) < 0.3, f"disarmed {landed_at:.2f} m up"
     assert code == 0, err
