@@ -70,6 +70,8 @@ def test_gps_fix_ekf_and_global_position_where_the_plant_is(bin_path):
         assert off < HORIZONTAL_ERROR_M, f"{off:.1f} m from the plant"
         assert abs(pos.alt / 1e3 - HOME[2]) < VERTICAL_ERROR_M, pos.alt
         assert abs(pos.relative_alt) < 1000, f"{pos.relative_alt} mm above home, on the ground"
+        print(f"fix ({fix.satellites_visible} satellites) by {att.time_boot_ms / 1e3:.2f} s; "
+              f"GLOBAL_POSITION_INT {off:.2f} m, {pos.alt / 1e3 - HOME[2]:+.2f} m from the plant")
         home = wait_for(m, "HOME_POSITION", timeout=12)
         assert home is not None, "HOME_POSITION once there is a position"
         assert metres(home.latitude, home.longitude, HOME[0], HOME[1]) < HORIZONTAL_ERROR_M
