@@ -21,6 +21,11 @@ async def takeoff_and_land():
     async for mode in drone.telemetry.flight_mode():
         assert str(mode) == "STABILIZED", mode  # ArduCopter STABILIZE, as Kestrel boots
         break
+    # As MAVSDK's own examples: a take-off needs a position, so wait for the GPS fix (SYS_STATUS
+    # GPS healthy) and home before arming.
+    async for health in drone.telemetry.health():
+        if health.is_global_position_ok and health.is_home_position_ok:
+            break
     await drone.action.set_takeoff_altitude(2.0)
     await drone.action.arm()
     await drone.action.takeoff()
