@@ -6,12 +6,13 @@ STABILIZE does not."""
 
 import math
 import threading
+import time
 
 import pytest
 from pymavlink import mavutil
 
-from kestrel import (EKF_ATTITUDE, EKF_POS_HORIZ_ABS, EKF_VELOCITY_HORIZ, SitlUp, command, wait_for,
-                     wait_position_ok)
+from kestrel import (EKF_ATTITUDE, EKF_POS_HORIZ_ABS, EKF_VELOCITY_HORIZ, SitlUp, command, latest,
+                     takeoff, wait_for, wait_position_ok)
 
 # `sitl up` accepts instances 0-9 only (API ports 14540+N stay below the GCS ports); 1 is
 # used by no other test.
@@ -83,6 +84,12 @@ def test_gps_fix_ekf_and_global_position_where_the_plant_is(bin_path):
             if origin:
                 break
         assert origin is not None and metres(origin.latitude, origin.longitude, HOME[0], HOME[1]) < 10
+
+        # The clock is the GPS's now: SYSTEM_TIME agrees with the receiver's epoch time.
+        gps = latest(m, "GPS_RAW_INT")
+        clock = wait_for(m, "SYSTEM_TIME", timeout=3)
+        assert gps.time_usec > 1_704_067_200_000_000, gps.time_usec  # after 2024: a Unix time
+        assert abs(clock.time_unix_usec - gps.time_usec) < 2_000_000, (clock.time_unix_usec, gps.time_usec)
     finally:
         code, _, err = up.stop()
     assert code == 0, err
@@ -116,6 +123,28 @@ def test_guided_arming_needs_a_fix_stabilize_does_not(bin_path):
         ack = command(m, ARM, 1)
         assert ack is not None and ack.result == 0, [t.text for t in m.kestrel_texts]
         assert command(m, ARM, 0).result == 0
+    finally:
+        code, _, err = up.stop()
+    assert code == 0, err
+
+
+@pytest.mark.xdist_group("up-1")
+def test_guided_takeoff_after_the_fix_climbs_to_its_height_above_home(bin_path):
+    up = start(bin_path)
+    try:
+        m = up.connect(INSTANCE)
+        takeoff(m, 3.0)  # waits for the fix and the EKF, arms in GUIDED, NAV_TAKEOFF
+        home = wait_for(m, "HOME_POSITION", timeout=6)
+        assert home is not None
+        up_there = wait_for(m, "GLOBAL_POSITION_INT", lambda p: p.relative_alt > 2700, timeout=15)
+        assert up_there is not None, "never reached 2.7 m above home"
+        time.sleep(4.0)
+        latest(m, "GLOBAL_POSITION_INT")
+        hold = [wait_for(m, "GLOBAL_POSITION_INT", timeout=1).relative_alt / 1e3 for _ in range(8)]
+        assert all(abs(h - 3.0) < 0.5 for h in hold), hold
+        # Above home means above the ground it took off from (the plant's start, HOME).
+        assert abs(home.altitude / 1e3 - HOME[2]) < VERTICAL_ERROR_M, home.altitude
+        assert metres(home.latitude, home.longitude, HOME[0], HOME[1]) < HORIZONTAL_ERROR_M
     finally:
         code, _, err = up.stop()
     assert code == 0, err

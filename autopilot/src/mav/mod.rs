@@ -36,6 +36,8 @@ const MAV_TYPE_GCS: u8 = 6;
 const HEARTBEAT_US: u64 = 1_000_000;
 /// PARAM_VALUEs of a download sent per poll on an unlimited link (keeps bursts small).
 const PARAMS_PER_POLL: usize = 32;
+/// NAV_TAKEOFF's height loop near its target: climb rate per metre to go, 1/s.
+const TAKEOFF_GAIN: f64 = 0.4;
 
 /// How the services are set up.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -544,8 +546,25 @@ impl Services {
         // The estimate's height (never the simulator's truth), in the datum of the target.
         let height = self.vehicle.nav().solution().height();
         let yaw = self.vehicle.status().attitude.euler_angles().2;
-        // Thrust is a climb rate here (GUID_OPTIONS bit 3 clear): 1 climbs, 0.5 holds.
-        let thrust = if height < t.height - 0.05 { 1.0 } else { 0.5 };
+        // Thrust is a climb rate here (GUID_OPTIONS bit 3 clear): 1 climbs at WPNAV_SPEED_UP,
+        // 0 descends at WPNAV_SPEED_DN, 0.5 holds. The climb rate asked is a height loop on
+        // the estimate: at most what stops within the height to go at half PILOT_ACCEL_Z,
+        // and proportional (1/s) near the target, so the vehicle arrives and stays there
+        // instead of holding wherever its stopping distance left it.
+        use crate::params::Id;
+        let p = self.vehicle.params();
+        let up = (p.get(Id::WpnavSpeedUp) * 0.01).max(0.1);
+        let down = (p.get(Id::WpnavSpeedDn) * 0.01).max(0.1);
+        let accel = p.get(Id::PilotAccelZ) * 0.01 * 0.5;
+        let to_go = t.height - height;
+        let rate = (2.0 * accel * to_go.abs())
+            .sqrt()
+            .min(TAKEOFF_GAIN * to_go.abs());
+        let thrust = if to_go >= 0.0 {
+            0.5 + 0.5 * rate.min(up) / up
+        } else {
+            0.5 - 0.5 * rate.min(down) / down
+        };
         self.vehicle.set_attitude_target(
             now,
             AttitudeTarget {
