@@ -710,6 +710,7 @@ fn position_telemetry(seen: &[(u64, MavMessage)]) -> Vec<(u64, MavMessage)> {
                     | MavMessage::SYS_STATUS(_)
                     | MavMessage::ATTITUDE(_)
                     | MavMessage::SYSTEM_TIME(_)
+                    | MavMessage::SERVO_OUTPUT_RAW(_)
                     | MavMessage::STATUSTEXT(_)
             )
         })
@@ -725,15 +726,32 @@ fn nothing_reported_comes_from_the_simulators_truth() {
             truth,
             ..World::default()
         });
-        b.run(8.0);
-        assert_eq!(b.arm(), MavResult::MAV_RESULT_ACCEPTED);
-        b.run(4.0);
+        b.run(25.0);
+        // GUIDED, armed, a take-off: its height above home and the motor outputs it gives
+        // come from the estimate too.
+        let guided = [1.0, 4.0, 0., 0., 0., 0., 0.];
+        assert_eq!(
+            b.command(MavCmd::MAV_CMD_DO_SET_MODE, guided),
+            MavResult::MAV_RESULT_ACCEPTED
+        );
+        assert_eq!(b.arm(), MavResult::MAV_RESULT_ACCEPTED, "{:?}", b.texts());
         let _ = b.command(MavCmd::MAV_CMD_DO_SET_HOME, [1.0, 0., 0., 0., 0., 0., 0.]);
-        b.run(2.0);
+        let takeoff = [0.0, 0., 0., 0., 0., 0., 5.0];
+        assert_eq!(
+            b.command(MavCmd::MAV_CMD_NAV_TAKEOFF, takeoff),
+            MavResult::MAV_RESULT_ACCEPTED
+        );
+        b.run(3.0);
         position_telemetry(&b.seen)
     };
     let right = fly(TruthKind::Right);
     assert!(right.len() > 300, "{}", right.len());
+    // The take-off asked for a climb: the motors went above idle.
+    let pwm = right.iter().filter_map(|(_, m)| match m {
+        MavMessage::SERVO_OUTPUT_RAW(s) => Some(s.servo1_raw),
+        _ => None,
+    });
+    assert!(pwm.max().unwrap() > 1300, "no climb commanded");
     assert!(
         right
             .iter()
