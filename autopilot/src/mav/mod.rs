@@ -549,7 +549,7 @@ impl Services {
         // Thrust is a climb rate here (GUID_OPTIONS bit 3 clear): 1 climbs at WPNAV_SPEED_UP,
         // 0 descends at WPNAV_SPEED_DN, 0.5 holds. The climb rate asked is a height loop on
         // the estimate: at most what stops within the height to go at half PILOT_ACCEL_Z,
-        // and proportional (1/s) near the target, so the vehicle arrives and stays there
+        // and TAKEOFF_GAIN per metre near the target, so the vehicle arrives and stays there
         // instead of holding wherever its stopping distance left it.
         use crate::params::Id;
         let p = self.vehicle.params();
