@@ -21,6 +21,11 @@ async def takeoff_and_land():
     async for mode in drone.telemetry.flight_mode():
         assert str(mode) == "STABILIZED", mode  # ArduCopter STABILIZE, as Kestrel boots
         break
+    # As MAVSDK's own examples: a take-off needs a position, so wait for the GPS fix (SYS_STATUS
+    # GPS healthy) and home before arming.
+    async for health in drone.telemetry.health():
+        if health.is_global_position_ok and health.is_home_position_ok:
+            break
     await drone.action.set_takeoff_altitude(2.0)
     await drone.action.arm()
     await drone.action.takeoff()
@@ -45,5 +50,7 @@ def test_mavsdk_takes_off_and_lands(bin_path):
         landed_at = asyncio.run(asyncio.wait_for(takeoff_and_land(), 60))
     finally:
         code, _, err = up.stop()
-    assert abs(landed_at) < 0.1, f"disarmed {landed_at:.2f} m up"
+    # relative_altitude is the estimate (barometer, GPS) above home, not the plant's truth: on
+    # the ground it reads within the barometer's noise and drift of 0.
+    assert abs(landed_at) < 0.3, f"disarmed {landed_at:.2f} m up"
     assert code == 0, err
