@@ -50,10 +50,12 @@ fn shipped(name: &str) -> PathBuf {
         .join(name)
 }
 
-/// A short 10° roll step at hover with ideal sensors, and `expect` appended.
+/// A short 10° roll step at hover with ideal sensors on the true attitude, and `expect`
+/// appended.
 fn roll_step(expect: &str) -> String {
     format!(
-        "duration_s = 1.0\n\
+        "description = \"A roll step on truth because the test judges the controller alone\"\n\
+         duration_s = 1.0\n\
          [plant]\nsensor_noise = false\n\
          [plant.initial]\nposition_ned = [0.0, 0.0, -10.0]\nmotors_at_hover = true\n\
          [controller]\nattitude = \"truth\"\n\
@@ -163,6 +165,7 @@ fn a_run_writes_metrics_json_a_trajectory_csv_and_an_svg_plot() {
     assert!(rise > 0.0 && rise < 0.2, "rise {rise}");
     assert_eq!(metrics["passed"], true);
     assert_eq!(metrics["checks"][0]["metric"], "axes.roll.rise_s");
+    assert_eq!(metrics["flies_on"], "truth", "{metrics}");
 
     // One row per 400 Hz control frame over 1 s, every row as wide as the header.
     let csv = text(&std::fs::read(csv).unwrap());
@@ -179,13 +182,23 @@ fn a_run_writes_metrics_json_a_trajectory_csv_and_an_svg_plot() {
         .descendants()
         .filter(|n| n.has_tag_name("polyline"))
         .count();
-    assert_eq!(lines, 8, "target and response in each of four panels");
+    // Target, truth and estimate in the three attitude panels and in altitude; in the
+    // estimator-error panel the attitude and height errors (no GPS: no horizontal estimate
+    // and no velocity line).
+    assert_eq!(lines, 3 * 4 + 2, "lines of the five panels");
     let labels: Vec<&str> = doc.descendants().filter_map(|n| n.text()).collect();
+    assert!(
+        labels
+            .iter()
+            .any(|l| l.starts_with("step (seed 0)") && l.contains("flies on truth")),
+        "the title says the run flies on truth: {labels:?}"
+    );
     for label in [
         "Roll (deg)",
         "Pitch (deg)",
         "Yaw (deg)",
         "Altitude (m)",
+        "Estimator error (deg, m, m/s)",
         "time (s)",
         "target",
     ] {
@@ -232,7 +245,19 @@ fn a_folder_run_writes_junit_listing_the_failing_scenario_and_exits_non_zero() {
             .find(|n| n.has_tag_name("testcase") && n.attribute("name") == Some(name))
             .unwrap_or_else(|| panic!("no testcase {name}"))
     };
-    assert!(!case("good").has_children());
+    let good = case("good");
+    assert!(
+        !good
+            .children()
+            .any(|n| n.has_tag_name("failure") || n.has_tag_name("error")),
+        "{xml}"
+    );
+    // The roll step flies on truth, and the report says so.
+    let flies_on = good
+        .descendants()
+        .find(|n| n.has_tag_name("property") && n.attribute("name") == Some("flies_on"))
+        .and_then(|n| n.attribute("value"));
+    assert_eq!(flies_on, Some("truth"), "{xml}");
     let failure = case("strict")
         .children()
         .find(|n| n.has_tag_name("failure"))
@@ -254,5 +279,104 @@ fn a_folder_run_writes_junit_listing_the_failing_scenario_and_exits_non_zero() {
             .unwrap()
             .contains("broken.toml:1:"),
         "{xml}"
+    );
+}
+
+#[test]
+fn a_truth_scenario_that_does_not_say_why_is_refused_naming_the_file_and_the_line() {
+    let scratch = Scratch::new("truth");
+    let bad = scratch.file(
+        "truth.toml",
+        "description = \"roll step on truth\"\nduration_s = 1.0\n\n[controller]\nattitude = \"truth\"\n",
+    );
+    let out = sitl(&[bad.as_os_str()]);
+    assert!(!out.status.success());
+    let err = text(&out.stderr);
+    assert!(err.contains(&format!("{}:5:", bad.display())), "{err}");
+    assert!(err.contains("EST_TRUTH = 1"), "{err}");
+    assert!(err.contains("must say so and why"), "{err}");
+}
+
+/// A 3 s hover at 10 m on the vehicle's own sensors (the airframe's noise), and `expect`.
+fn hover_on_sensors(expect: &str) -> String {
+    format!(
+        "description = \"hover on sensors\"\nduration_s = 3.0\nmode = \"alt_hold\"\n\
+         [plant.initial]\nposition_ned = [0.0, 0.0, -10.0]\nmotors_at_hover = true\n\
+         [controller]\nattitude = \"estimator\"\n{expect}"
+    )
+}
+
+#[test]
+fn the_estimators_errors_are_reported_and_bounded_by_expect() {
+    let scratch = Scratch::new("estimator");
+    let (json, csv) = (scratch.path("m.json"), scratch.path("t.csv"));
+    let loose = scratch.file(
+        "loose.toml",
+        &hover_on_sensors(
+            "[expect.estimator]\nattitude_error_rms_deg = { max = 5.0 }\n\
+             vertical_error_p95_m = { max = 5.0 }\n",
+        ),
+    );
+    let out = sitl(&[
+        loose.as_os_str(),
+        "--json".as_ref(),
+        json.as_os_str(),
+        "--csv".as_ref(),
+        csv.as_os_str(),
+    ]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let metrics: serde_json::Value = serde_json::from_slice(&std::fs::read(json).unwrap()).unwrap();
+    assert_eq!(metrics["flies_on"], "sensors", "{metrics}");
+    let estimator = &metrics["estimator"];
+    let figure = |key: &str| {
+        estimator[key]
+            .as_f64()
+            .unwrap_or_else(|| panic!("no {key}: {metrics}"))
+    };
+    let (rms, max, p95) = (
+        figure("vertical_error_rms_m"),
+        figure("vertical_error_max_m"),
+        figure("vertical_error_p95_m"),
+    );
+    assert!(rms > 0.0 && p95 <= max && rms <= max, "{estimator}");
+    assert!(figure("attitude_error_rms_deg") > 0.0, "{estimator}");
+    // No GPS in this run: no horizontal estimate, so no horizontal figures.
+    assert!(
+        estimator.get("horizontal_error_p95_m").is_none(),
+        "{estimator}"
+    );
+
+    // The CSV has the estimate beside the truth, and the error is their difference.
+    let csv = text(&std::fs::read(csv).unwrap());
+    let mut lines = csv.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let col = |name: &str| header.iter().position(|h| *h == name).unwrap();
+    let (truth, estimate, error) = (
+        col("altitude_m"),
+        col("altitude_est_m"),
+        col("vertical_error_m"),
+    );
+    let mut worst: f64 = 0.0;
+    for row in lines {
+        let f: Vec<f64> = row.split(',').map(|v| v.parse().unwrap()).collect();
+        assert!((f[estimate] - f[truth] - f[error]).abs() < 1e-9, "{row}");
+        worst = worst.max(f[error].abs());
+    }
+    assert_eq!(worst, max, "the JSON's max is the CSV's largest error");
+
+    // A bound tighter than what the run gave fails the scenario, naming the figure.
+    let strict = scratch.file(
+        "strict.toml",
+        &hover_on_sensors(&format!(
+            "[expect.estimator]\nvertical_error_rms_m = {{ max = {} }}\n",
+            rms / 2.0
+        )),
+    );
+    let out = sitl(&[strict.as_os_str()]);
+    assert!(!out.status.success());
+    let said = text(&out.stdout) + &text(&out.stderr);
+    assert!(
+        said.contains("estimator.vertical_error_rms_m") && said.contains("FAILED"),
+        "{said}"
     );
 }

@@ -135,11 +135,7 @@ fn file(args: &ScenarioArgs) -> Result<(), CliError> {
         write(path, &outcome.trajectory.to_csv())?;
     }
     if let Some(path) = &args.plot {
-        let title = format!("{} (seed {})", outcome.name, outcome.seed);
-        write(
-            path,
-            &svg(&title, &outcome.trajectory, outcome.estimator_in_loop),
-        )?;
+        write(path, &svg(&outcome.title(), &outcome.trajectory))?;
     }
     print!("{}", outcome.summary());
     match outcome.verdict.failure_reason() {
@@ -154,20 +150,20 @@ fn file(args: &ScenarioArgs) -> Result<(), CliError> {
 /// Loads and runs one scenario of a folder; never fails: a bad file is a case in error.
 fn case(path: &Path, seed: Option<u64>, overrides: &Overrides) -> Case {
     let started = Instant::now();
-    let result = Scenario::load(path)
-        .map(|s| overrides.apply(s))
-        .map_err(|e| e.to_string())
-        .and_then(|s| {
-            run(&s, seed.unwrap_or(s.seed))
-                .map(|o| o.verdict)
-                .map_err(|e| e.to_string())
-        });
+    let scenario = Scenario::load(path).map(|s| overrides.apply(s));
+    let truth = scenario.as_ref().is_ok_and(Scenario::flies_on_truth);
+    let result = scenario.map_err(|e| e.to_string()).and_then(|s| {
+        run(&s, seed.unwrap_or(s.seed))
+            .map(|o| o.verdict)
+            .map_err(|e| e.to_string())
+    });
     let case = Case {
         name: path
             .file_stem()
             .map_or_else(String::new, |s| s.to_string_lossy().into_owned()),
         file: path.to_path_buf(),
         wall_s: started.elapsed().as_secs_f64(),
+        truth,
         result,
     };
     tracing::debug!(scenario = %case.name, passed = case.passed(), "scenario finished");

@@ -6,12 +6,13 @@
 //! - A disturbance figure is measured from the first disturbance or fault to the next
 //!   disturbance, fault or target event, or the end of the run; on every axis.
 //! - `tilt.level_s` is measured from the start to the first scheduled event (or the end).
-//! - Tracking, altitude, estimator and mixer figures cover the whole run.
+//! - Tracking, altitude, estimator, mixer and vehicle figures cover the whole run.
 
 use super::figures::{
     AltitudeMetric, Axis, AxisMetric, EstimatorMetric, Figures, Group, MixerMetric, TiltMetric,
+    VehicleMetric,
 };
-use super::metrics::{Step, Trace, enters_for_good};
+use super::metrics::{Step, Trace, enters_for_good, error_stats};
 use super::schedule::{Channel, Schedule};
 use super::trajectory::{Sample, Trajectory};
 
@@ -98,31 +99,95 @@ pub fn figures(run: &Trajectory, info: &RunInfo) -> Figures {
         (AltitudeMetric::MaxDeviationM, Some(trace.max_deviation())),
         (AltitudeMetric::RmsDeviationM, Some(trace.rms_error())),
     ]);
-    if info.estimator_in_loop {
-        let error = run.column(|s| s.estimate_error_deg);
-        let zero = vec![0.0; error.len()];
-        let trace = Trace {
-            t: &t,
-            target: &zero,
-            response: &error,
-        };
-        figures.estimator = Group::from([
-            (
-                EstimatorMetric::AttitudeErrorRmsDeg,
-                Some(trace.rms_error()),
-            ),
-            (
-                EstimatorMetric::AttitudeErrorMaxDeg,
-                Some(trace.max_deviation()),
-            ),
-        ]);
-    }
+    figures.estimator = estimator_figures(run, info);
+    figures.vehicle = vehicle_figures(run);
     let saturated_frames = run.samples.iter().filter(|s| s.saturated).count();
     figures.mixer = Group::from([(
         MixerMetric::SaturationS,
         Some(saturated_frames as f64 * info.frame_s),
     )]);
     figures
+}
+
+/// The navigation filter against the truth over the whole run (the filter runs, and is
+/// measured, whether or not the controller flies on it).
+fn estimator_figures(run: &Trajectory, info: &RunInfo) -> Group<EstimatorMetric> {
+    use EstimatorMetric as M;
+    let mut group = Group::new();
+    let mut put = |errors: Vec<f64>, [rms, max, p95]: [EstimatorMetric; 3]| {
+        if let Some(e) = error_stats(errors) {
+            group.extend([(rms, Some(e.rms)), (max, Some(e.max)), (p95, Some(e.p95))]);
+        }
+    };
+    put(
+        run.column(|s| s.estimate_error_deg),
+        [
+            M::AttitudeErrorRmsDeg,
+            M::AttitudeErrorMaxDeg,
+            M::AttitudeErrorP95Deg,
+        ],
+    );
+    put(
+        run.column(|s| s.horizontal_error_m),
+        [
+            M::HorizontalErrorRmsM,
+            M::HorizontalErrorMaxM,
+            M::HorizontalErrorP95M,
+        ],
+    );
+    put(
+        run.column(|s| s.vertical_error_m),
+        [
+            M::VerticalErrorRmsM,
+            M::VerticalErrorMaxM,
+            M::VerticalErrorP95M,
+        ],
+    );
+    put(
+        run.column(|s| s.velocity_error_m_s),
+        [
+            M::VelocityErrorRmsMS,
+            M::VelocityErrorMaxMS,
+            M::VelocityErrorP95MS,
+        ],
+    );
+    if run.samples.is_empty() {
+        return group;
+    }
+    let frames = |f: fn(&Sample) -> bool| run.samples.iter().filter(|s| f(s)).count() as f64;
+    group.extend([
+        (
+            M::HorizontalValidS,
+            Some(frames(|s| s.horizontal_error_m.is_finite()) * info.frame_s),
+        ),
+        (
+            M::GpsGlitchingS,
+            Some(frames(|s| s.gps_glitching) * info.frame_s),
+        ),
+        (
+            M::GpsRejected,
+            run.samples.last().map(|s| s.gps_rejected as f64),
+        ),
+    ]);
+    group
+}
+
+/// The vehicle's mode and arming at the end, and when it first changed mode on its own.
+fn vehicle_figures(run: &Trajectory) -> Group<VehicleMetric> {
+    let (Some(first), Some(last)) = (run.samples.first(), run.samples.last()) else {
+        return Group::new();
+    };
+    let mut group = Group::from([
+        (VehicleMetric::ModeAtEnd, Some(f64::from(last.mode))),
+        (
+            VehicleMetric::ArmedAtEnd,
+            Some(f64::from(u8::from(last.armed))),
+        ),
+    ]);
+    if let Some(change) = run.samples.iter().find(|s| s.mode != first.mode) {
+        group.insert(VehicleMetric::ModeChangeS, Some(change.t));
+    }
+    group
 }
 
 fn axis_figures(trace: &Trace, axis: Axis, index: usize, info: &RunInfo) -> Group<AxisMetric> {
@@ -244,9 +309,81 @@ mod tests {
             f.get(Key::Axis(Axis::Roll, AxisMetric::RecoveryS)),
             Lookup::Absent
         );
+        // No horizontal estimate in any frame: its figures do not apply.
         assert_eq!(
-            f.get(Key::Estimator(EstimatorMetric::AttitudeErrorRmsDeg)),
+            f.get(Key::Estimator(EstimatorMetric::HorizontalErrorP95M)),
             Lookup::Absent
+        );
+        assert_eq!(
+            f.get(Key::Estimator(EstimatorMetric::HorizontalValidS)),
+            Lookup::Value(0.0)
+        );
+    }
+
+    #[test]
+    fn estimator_figures_of_a_run_with_known_offsets() {
+        // 1000 frames: the attitude estimate 0.3° off throughout; the height 0.2 m high in the
+        // first half and 0.4 m low in the second; a horizontal estimate only from frame 200,
+        // 1.5 m off, except 10 frames 20 m off (a glitch); the velocity 0.1 m/s off from
+        // frame 200; the GPS flagged as glitching for those 10 frames and 3 epochs refused;
+        // the mode changes from GUIDED (4) to LAND (9) at frame 800 and the vehicle disarms.
+        let samples: Vec<Sample> = (0..1000)
+            .map(|i| Sample {
+                t: i as f64 * FRAME,
+                estimate_error_deg: 0.3,
+                vertical_error_m: if i < 500 { 0.2 } else { -0.4 },
+                horizontal_error_m: match i {
+                    0..200 => f64::NAN,
+                    500..510 => 20.0,
+                    _ => 1.5,
+                },
+                velocity_error_m_s: if i < 200 { f64::NAN } else { 0.1 },
+                gps_glitching: (500..510).contains(&i),
+                gps_rejected: if i >= 505 { 3 } else { 0 },
+                mode: if i < 800 { 4 } else { 9 },
+                armed: i < 990,
+                ..Sample::default()
+            })
+            .collect();
+        let schedule = Schedule::new(vec![]);
+        let info = RunInfo {
+            schedule: &schedule,
+            initial_target_deg: [0.0; 3],
+            upsets_s: vec![],
+            estimator_in_loop: true,
+            frame_s: FRAME,
+            duration_s: 1000.0 * FRAME,
+        };
+        let f = figures(&Trajectory { samples }, &info);
+        let value = |m| match f.get(Key::Estimator(m)) {
+            Lookup::Value(v) => v,
+            other => panic!("{m:?}: {other:?}"),
+        };
+        use EstimatorMetric as M;
+        let close = |a: f64, b: f64| (a - b).abs() < 1e-9;
+        assert!(close(value(M::AttitudeErrorRmsDeg), 0.3));
+        assert!(close(value(M::AttitudeErrorMaxDeg), 0.3));
+        assert!(close(value(M::AttitudeErrorP95Deg), 0.3));
+        // Height: RMS √((0.2² + 0.4²)/2), max 0.4, and p95 within the 0.4 half.
+        assert!(close(value(M::VerticalErrorRmsM), 0.1f64.sqrt()));
+        assert!(close(value(M::VerticalErrorMaxM), 0.4));
+        assert!(close(value(M::VerticalErrorP95M), 0.4));
+        // Horizontal: 800 frames, 10 at 20 m: RMS √((790·1.5² + 10·20²)/800), max 20, p95
+        // 1.5 (the glitch is 1.25 % of the frames).
+        let rms = ((790.0 * 2.25 + 10.0 * 400.0) / 800.0_f64).sqrt();
+        assert!(close(value(M::HorizontalErrorRmsM), rms));
+        assert!(close(value(M::HorizontalErrorMaxM), 20.0));
+        assert!(close(value(M::HorizontalErrorP95M), 1.5));
+        assert!(close(value(M::HorizontalValidS), 800.0 * FRAME));
+        assert!(close(value(M::VelocityErrorRmsMS), 0.1));
+        assert!(close(value(M::GpsGlitchingS), 10.0 * FRAME));
+        assert!(close(value(M::GpsRejected), 3.0));
+        let vehicle = |m| f.get(Key::Vehicle(m));
+        assert_eq!(vehicle(VehicleMetric::ModeAtEnd), Lookup::Value(9.0));
+        assert_eq!(vehicle(VehicleMetric::ArmedAtEnd), Lookup::Value(0.0));
+        assert_eq!(
+            vehicle(VehicleMetric::ModeChangeS),
+            Lookup::Value(800.0 * FRAME)
         );
     }
 }

@@ -17,7 +17,7 @@ use serde::{Deserialize, Serialize};
 
 use super::figures::{
     AltitudeMetric, Axis, AxisMetric, EstimatorMetric, Figures, Key, Lookup, MixerMetric,
-    TiltMetric,
+    TiltMetric, VehicleMetric,
 };
 
 /// Limits on one figure; at least one of `min` and `max`.
@@ -84,6 +84,9 @@ pub struct Expect {
     /// Bounds on the mixer.
     #[serde(default)]
     pub mixer: BTreeMap<MixerMetric, Bound>,
+    /// Bounds on the vehicle as a whole (its mode at the end: a failsafe).
+    #[serde(default)]
+    pub vehicle: BTreeMap<VehicleMetric, Bound>,
 }
 
 /// One bound held against the figure it names.
@@ -173,6 +176,7 @@ impl Expect {
         out.extend(self.altitude.iter().map(|(m, b)| (Key::Altitude(*m), *b)));
         out.extend(self.estimator.iter().map(|(m, b)| (Key::Estimator(*m), *b)));
         out.extend(self.mixer.iter().map(|(m, b)| (Key::Mixer(*m), *b)));
+        out.extend(self.vehicle.iter().map(|(m, b)| (Key::Vehicle(*m), *b)));
         out
     }
 

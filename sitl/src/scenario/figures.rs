@@ -2,7 +2,8 @@
 //!
 //! Every figure has one path, the same in the JSON and in a scenario's `[expect]` table:
 //! `axes.roll.rise_s`, `tilt.level_s`, `altitude.max_deviation_m`,
-//! `estimator.attitude_error_rms_deg`, `mixer.saturation_s`. A figure that does not apply to
+//! `estimator.attitude_error_rms_deg`, `estimator.horizontal_error_p95_m`, `mixer.saturation_s`,
+//! `vehicle.mode_at_end`. A figure that does not apply to
 //! the run (no step on that axis, no estimator in the loop) is absent; one that applies but was
 //! never reached (a response that never settled) is `null`.
 
@@ -86,13 +87,56 @@ metric_names! {
 }
 
 metric_names! {
-    /// An attitude-estimator figure: the angle of the rotation from the true attitude to the
-    /// estimate. Present only when the estimator is in the loop.
+    /// A navigation-filter figure: the vehicle's estimate against the plant's truth, sampled
+    /// once per control frame (see `docs/scenarios.md` for the frames compared). Attitude and
+    /// height are measured over the whole run; horizontal position only in frames in which the
+    /// filter says it has one (`pos_horiz_rel` or `pos_horiz_abs`), velocity (3-D) only in
+    /// frames in which it says it has horizontal velocity; those are absent when it never did.
     EstimatorMetric {
-        /// RMS of the estimator's attitude error over the run, degrees.
+        /// RMS of the angle of the rotation from the true attitude to the estimate, degrees.
         AttitudeErrorRmsDeg = "attitude_error_rms_deg",
-        /// Largest estimator attitude error over the run, degrees.
+        /// Largest attitude error, degrees.
         AttitudeErrorMaxDeg = "attitude_error_max_deg",
+        /// 95th percentile of the attitude error, degrees.
+        AttitudeErrorP95Deg = "attitude_error_p95_deg",
+        /// RMS of the horizontal distance from the true position to the estimate, m.
+        HorizontalErrorRmsM = "horizontal_error_rms_m",
+        /// Largest horizontal position error, m.
+        HorizontalErrorMaxM = "horizontal_error_max_m",
+        /// 95th percentile of the horizontal position error, m.
+        HorizontalErrorP95M = "horizontal_error_p95_m",
+        /// RMS of estimated minus true height, m.
+        VerticalErrorRmsM = "vertical_error_rms_m",
+        /// Largest |height error|, m.
+        VerticalErrorMaxM = "vertical_error_max_m",
+        /// 95th percentile of |height error|, m.
+        VerticalErrorP95M = "vertical_error_p95_m",
+        /// RMS of the 3-D velocity error, m/s.
+        VelocityErrorRmsMS = "velocity_error_rms_m_s",
+        /// Largest 3-D velocity error, m/s.
+        VelocityErrorMaxMS = "velocity_error_max_m_s",
+        /// 95th percentile of the 3-D velocity error, m/s.
+        VelocityErrorP95MS = "velocity_error_p95_m_s",
+        /// Time the filter said it had a horizontal position, s.
+        HorizontalValidS = "horizontal_valid_s",
+        /// GPS epochs the filter's gates refused during the run (`NavCounts::gps_rejected`).
+        GpsRejected = "gps_rejected",
+        /// Time the filter flagged the GPS as glitching (`flags.gps_glitching`), s.
+        GpsGlitchingS = "gps_glitching_s",
+    }
+}
+
+metric_names! {
+    /// What the vehicle did as a whole: its mode and arming at the end of the run.
+    VehicleMetric {
+        /// ArduCopter's number of the mode at the end (0 STABILIZE, 2 ALT_HOLD, 4 GUIDED,
+        /// 9 LAND, 20 GUIDED_NOGPS): a failsafe's mode change shows here.
+        ModeAtEnd = "mode_at_end",
+        /// 1 if the vehicle was still armed at the end, 0 if it had disarmed (landed).
+        ArmedAtEnd = "armed_at_end",
+        /// Time of the first mode change the vehicle made on its own (a failsafe), s; absent
+        /// when it never changed mode.
+        ModeChangeS = "mode_change_s",
     }
 }
 
@@ -117,11 +161,14 @@ pub struct Figures {
     pub tilt: Group<TiltMetric>,
     /// Altitude holding.
     pub altitude: Group<AltitudeMetric>,
-    /// The estimator, when in the loop.
+    /// The navigation filter against the truth.
     #[serde(skip_serializing_if = "BTreeMap::is_empty")]
     pub estimator: Group<EstimatorMetric>,
     /// The mixer.
     pub mixer: Group<MixerMetric>,
+    /// The vehicle as a whole (mode, arming).
+    #[serde(skip_serializing_if = "BTreeMap::is_empty")]
+    pub vehicle: Group<VehicleMetric>,
 }
 
 /// The path of one figure.
@@ -137,6 +184,8 @@ pub enum Key {
     Estimator(EstimatorMetric),
     /// `mixer.<metric>`.
     Mixer(MixerMetric),
+    /// `vehicle.<metric>`.
+    Vehicle(VehicleMetric),
 }
 
 impl fmt::Display for Key {
@@ -147,6 +196,7 @@ impl fmt::Display for Key {
             Key::Altitude(m) => write!(f, "altitude.{}", m.name()),
             Key::Estimator(m) => write!(f, "estimator.{}", m.name()),
             Key::Mixer(m) => write!(f, "mixer.{}", m.name()),
+            Key::Vehicle(m) => write!(f, "vehicle.{}", m.name()),
         }
     }
 }
@@ -171,6 +221,7 @@ impl Figures {
             Key::Altitude(m) => self.altitude.get(&m),
             Key::Estimator(m) => self.estimator.get(&m),
             Key::Mixer(m) => self.mixer.get(&m),
+            Key::Vehicle(m) => self.vehicle.get(&m),
         };
         match found {
             None => Lookup::Absent,

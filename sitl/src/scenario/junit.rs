@@ -35,30 +35,36 @@ pub fn junit(suite: &str, cases: &[Case]) -> String {
             escape(&case.file.display().to_string()),
             case.wall_s
         );
+        // A truth scenario says so in a property (its name stays the file's, so CI history
+        // follows it): its bounds are the controller's alone, not the vehicle's on its sensors.
+        let flies_on = if case.truth { "truth" } else { "sensors" };
+        let _ = write!(
+            w,
+            ">\n      <properties><property name=\"flies_on\" value=\"{flies_on}\"/></properties>"
+        );
         match &case.result {
-            Ok(v) if v.passed() => {
-                let _ = writeln!(w, "/>");
-            }
+            Ok(v) if v.passed() => {}
             Ok(v) => {
                 let reason = v.failure_reason().unwrap_or_default();
                 let first = reason.split("; ").next().unwrap_or_default();
                 let body: Vec<String> = v.checks.iter().map(Check::to_string).collect();
-                let _ = writeln!(
+                let _ = write!(
                     w,
-                    ">\n      <failure message=\"{}\" type=\"bound\">{}</failure>\n    </testcase>",
+                    "\n      <failure message=\"{}\" type=\"bound\">{}</failure>",
                     escape(first),
                     escape(&body.join("\n"))
                 );
             }
             Err(e) => {
-                let _ = writeln!(
+                let _ = write!(
                     w,
-                    ">\n      <error message=\"{}\" type=\"scenario\">{}</error>\n    </testcase>",
+                    "\n      <error message=\"{}\" type=\"scenario\">{}</error>",
                     escape(e),
                     escape(e)
                 );
             }
         }
+        let _ = writeln!(w, "\n    </testcase>");
     }
     out.push_str("  </testsuite>\n</testsuites>\n");
     out

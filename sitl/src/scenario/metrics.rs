@@ -162,6 +162,44 @@ fn tail_error(t: &[f64], e: &[f64], t0: f64, t_end: f64) -> f64 {
     mean(&tail).map_or(f64::NAN, f64::abs)
 }
 
+/// RMS, largest value and 95th percentile of the magnitudes of an error signal: how an
+/// estimate compares with the truth over a run.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ErrorStats {
+    /// `sqrt(mean(e²))`.
+    pub rms: f64,
+    /// `max |e|`.
+    pub max: f64,
+    /// The 95th percentile of `|e|`, interpolated linearly between order statistics (rank
+    /// `0.95 · (n − 1)`, as numpy's default): 95 % of the samples are at or below it.
+    pub p95: f64,
+}
+
+/// The [`ErrorStats`] of `errors` (any sign; non-finite samples are skipped, as frames in
+/// which there was nothing to compare); `None` when no sample is left.
+pub fn error_stats(errors: impl IntoIterator<Item = f64>) -> Option<ErrorStats> {
+    let mut magnitudes: Vec<f64> = errors
+        .into_iter()
+        .filter(|e| e.is_finite())
+        .map(f64::abs)
+        .collect();
+    if magnitudes.is_empty() {
+        return None;
+    }
+    magnitudes.sort_by(f64::total_cmp);
+    let n = magnitudes.len();
+    let squares: f64 = magnitudes.iter().map(|e| e * e).sum();
+    let rank = 0.95 * (n - 1) as f64;
+    let below = rank.floor() as usize;
+    let above = (below + 1).min(n - 1);
+    let share = rank - below as f64;
+    Some(ErrorStats {
+        rms: (squares / n as f64).sqrt(),
+        max: magnitudes[n - 1],
+        p95: magnitudes[below] + share * (magnitudes[above] - magnitudes[below]),
+    })
+}
+
 /// The arithmetic mean, `None` for no samples.
 pub fn mean(values: &[f64]) -> Option<f64> {
     (!values.is_empty()).then(|| values.iter().sum::<f64>() / values.len() as f64)
@@ -358,6 +396,24 @@ mod tests {
         };
         assert!((trace.rms_error() - 0.5).abs() < 1e-12);
         assert!((trace.max_deviation() - 0.5).abs() < 1e-12);
+    }
+
+    #[test]
+    fn error_stats_of_a_constant_offset_and_of_a_ramp() {
+        // A constant 0.7 m offset, either sign: every statistic is the offset.
+        let e = error_stats([0.7, -0.7, 0.7, -0.7]).unwrap();
+        assert_eq!((e.rms, e.max, e.p95), (0.7, 0.7, 0.7));
+        // 0, 1, …, 100: RMS √(Σk²/101) = √3350, max 100, p95 at rank 95.
+        let ramp = error_stats((0..=100).map(f64::from)).unwrap();
+        assert!((ramp.rms - 3350f64.sqrt()).abs() < 1e-9, "{}", ramp.rms);
+        assert_eq!(ramp.max, 100.0);
+        assert!((ramp.p95 - 95.0).abs() < 1e-9, "{}", ramp.p95);
+        // Between order statistics: 0, 10 → rank 0.95 → 9.5.
+        assert!((error_stats([10.0, 0.0]).unwrap().p95 - 9.5).abs() < 1e-12);
+        // Frames without a comparison (NaN) are skipped; none at all gives nothing.
+        assert_eq!(error_stats([f64::NAN, 2.0]).unwrap().max, 2.0);
+        assert_eq!(error_stats([f64::NAN]), None);
+        assert_eq!(error_stats([]), None);
     }
 
     #[test]

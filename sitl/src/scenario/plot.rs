@@ -1,4 +1,5 @@
-//! The SVG plot of a run: target against response per axis, like the paper's Fig. 6-10.
+//! The SVG plot of a run: target against response per axis, like the paper's Fig. 6-10, and
+//! the estimator's errors against the truth.
 //!
 //! Hand-written SVG rather than a plotting crate: four panels of polylines, axes, ticks and a
 //! legend need no font rasteriser or system library, and the text is left to the viewer.
@@ -12,7 +13,7 @@ const WIDTH: f64 = 900.0;
 const PANEL_HEIGHT: f64 = 190.0;
 const LEFT: f64 = 70.0;
 const RIGHT: f64 = 20.0;
-const TITLE_HEIGHT: f64 = 80.0;
+const TITLE_HEIGHT: f64 = 96.0;
 const PANEL_GAP: f64 = 40.0;
 const BOTTOM: f64 = 40.0;
 
@@ -45,17 +46,20 @@ fn series(style: (&'static str, &'static str, &'static str), read: fn(&Sample) -
     }
 }
 
-fn panels(show_estimate: bool) -> Vec<Panel> {
-    let attitude = |title, target: fn(&Sample) -> f64, truth: fn(&Sample) -> f64, est| {
-        let mut s = vec![series(TARGET, target), series(TRUE, truth)];
-        if show_estimate {
-            s.push(series(ESTIMATE, est));
-        }
-        Panel {
-            title,
-            unit: "deg",
-            series: s,
-        }
+const ATTITUDE_ERROR: (&str, &str, &str) = ("attitude (deg)", "#7a3fb0", "");
+const HORIZONTAL_ERROR: (&str, &str, &str) = ("horizontal (m)", "#1f8f4f", "");
+const VERTICAL_ERROR: (&str, &str, &str) = ("height (m)", "#c0392b", "4 2");
+const VELOCITY_ERROR: (&str, &str, &str) = ("velocity (m/s)", "#555555", "1 2");
+
+fn panels() -> Vec<Panel> {
+    let attitude = |title, target: fn(&Sample) -> f64, truth: fn(&Sample) -> f64, est| Panel {
+        title,
+        unit: "deg",
+        series: vec![
+            series(TARGET, target),
+            series(TRUE, truth),
+            series(ESTIMATE, est),
+        ],
     };
     vec![
         attitude(
@@ -82,6 +86,19 @@ fn panels(show_estimate: bool) -> Vec<Panel> {
             series: vec![
                 series(TARGET, |s| s.altitude_target_m),
                 series(TRUE, |s| s.altitude_m),
+                series(ESTIMATE, |s| s.altitude_est_m),
+            ],
+        },
+        // The navigation filter against the truth; a line breaks where there was nothing to
+        // compare (no horizontal estimate yet).
+        Panel {
+            title: "Estimator error",
+            unit: "deg, m, m/s",
+            series: vec![
+                series(ATTITUDE_ERROR, |s| s.estimate_error_deg),
+                series(HORIZONTAL_ERROR, |s| s.horizontal_error_m),
+                series(VERTICAL_ERROR, |s| s.vertical_error_m),
+                series(VELOCITY_ERROR, |s| s.velocity_error_m_s),
             ],
         },
     ]
@@ -105,9 +122,9 @@ fn value_range(run: &Trajectory, panel: &Panel) -> (f64, f64) {
 }
 
 /// The run as an SVG document: one panel per axis and one for altitude, target dashed,
-/// true response solid and, when `show_estimate`, the estimator's attitude dotted.
-pub fn svg(title: &str, run: &Trajectory, show_estimate: bool) -> String {
-    let panels = panels(show_estimate);
+/// true response solid and the estimate dotted, then the estimator's errors against the truth.
+pub fn svg(title: &str, run: &Trajectory) -> String {
+    let panels = panels();
     let height = TITLE_HEIGHT + panels.len() as f64 * (PANEL_HEIGHT + PANEL_GAP) + BOTTOM;
     // The time axis ends on a round tick at or after the last sample.
     let last = run.samples.last().map_or(1.0, |s| s.t).max(1e-3);
@@ -127,7 +144,8 @@ pub fn svg(title: &str, run: &Trajectory, show_estimate: bool) -> String {
         WIDTH / 2.0,
         escape(title)
     );
-    legend(w, &panels[0]);
+    legend(w, &panels[0], 46.0);
+    legend(w, &panels[panels.len() - 1], 66.0);
     for (i, panel) in panels.iter().enumerate() {
         let top = TITLE_HEIGHT + i as f64 * (PANEL_HEIGHT + PANEL_GAP);
         draw_panel(w, run, panel, top, t_end);
@@ -142,16 +160,17 @@ pub fn svg(title: &str, run: &Trajectory, show_estimate: bool) -> String {
     out
 }
 
-fn legend(w: &mut String, panel: &Panel) {
+fn legend(w: &mut String, panel: &Panel, y: f64) {
     let mut x = LEFT;
     for s in &panel.series {
         let _ = writeln!(
             w,
-            r#"<line x1="{x}" y1="46" x2="{}" y2="46" stroke="{}" stroke-width="2" stroke-dasharray="{}"/><text x="{}" y="50">{}</text>"#,
+            r#"<line x1="{x}" y1="{y}" x2="{}" y2="{y}" stroke="{}" stroke-width="2" stroke-dasharray="{}"/><text x="{}" y="{}">{}</text>"#,
             x + 30.0,
             s.colour,
             s.dash,
             x + 36.0,
+            y + 4.0,
             escape(s.label)
         );
         x += 150.0;
@@ -199,17 +218,25 @@ fn draw_panel(w: &mut String, run: &Trajectory, panel: &Panel, top: f64, t_end: 
         r##"<rect x="{LEFT}" y="{top:.2}" width="{plot_w}" height="{PANEL_HEIGHT}" fill="none" stroke="#444"/>"##
     );
     for s in &panel.series {
-        let points: Vec<String> = run
-            .samples
-            .iter()
-            .map(|sample| format!("{:.2},{:.2}", x_of(sample.t), y_of((s.read)(sample))))
-            .collect();
-        let _ = writeln!(
-            w,
-            r#"<polyline fill="none" stroke="{}" stroke-width="1.5" stroke-dasharray="{}" points="{}"/>"#,
-            s.colour,
-            s.dash,
-            points.join(" ")
-        );
+        // One polyline per stretch of finite values: NaN marks a frame with nothing to plot.
+        let mut stretches: Vec<Vec<String>> = vec![Vec::new()];
+        for sample in &run.samples {
+            let v = (s.read)(sample);
+            if v.is_finite() {
+                let point = format!("{:.2},{:.2}", x_of(sample.t), y_of(v));
+                stretches.last_mut().expect("never empty").push(point);
+            } else if stretches.last().is_some_and(|p| !p.is_empty()) {
+                stretches.push(Vec::new());
+            }
+        }
+        for points in stretches.iter().filter(|p| !p.is_empty()) {
+            let _ = writeln!(
+                w,
+                r#"<polyline fill="none" stroke="{}" stroke-width="1.5" stroke-dasharray="{}" points="{}"/>"#,
+                s.colour,
+                s.dash,
+                points.join(" ")
+            );
+        }
     }
 }

@@ -15,7 +15,10 @@ pub struct Outcome {
     pub seed: u64,
     /// Length of the run, s.
     pub duration_s: f64,
-    /// The estimator's attitude was the one fed back.
+    /// The scenario's description (for a truth scenario, why it flies on truth).
+    pub description: String,
+    /// The estimator's attitude was the one fed back; `false`: the scenario flies on the
+    /// plant's truth (`EST_TRUTH = 1`).
     pub estimator_in_loop: bool,
     /// The recorded run.
     pub trajectory: Trajectory,
@@ -56,6 +59,9 @@ impl From<&Check> for CheckJson {
 #[derive(Serialize)]
 struct OutcomeJson<'a> {
     scenario: &'a str,
+    /// `sensors`, or `truth` for a scenario that flies on the plant's true state.
+    flies_on: &'static str,
+    description: &'a str,
     seed: u64,
     duration_s: f64,
     passed: bool,
@@ -66,11 +72,33 @@ struct OutcomeJson<'a> {
 }
 
 impl Outcome {
-    /// The metrics JSON: the run's identity, its figures (`axes`, `tilt`, `altitude`,
-    /// `estimator`, `mixer`) and every `[expect]` check with its status.
+    /// What the controller flew on: `"sensors"`, or `"truth"` (`EST_TRUTH = 1`).
+    pub fn flies_on(&self) -> &'static str {
+        if self.estimator_in_loop {
+            "sensors"
+        } else {
+            "truth"
+        }
+    }
+
+    /// The title of the run's plot: name, seed and, for a truth scenario, that it is one.
+    pub fn title(&self) -> String {
+        let truth = if self.estimator_in_loop {
+            ""
+        } else {
+            " \u{2014} flies on truth (EST_TRUTH = 1), not on its sensors"
+        };
+        format!("{} (seed {}){truth}", self.name, self.seed)
+    }
+
+    /// The metrics JSON: the run's identity (with `flies_on`: `sensors` or `truth`), its
+    /// figures (`axes`, `tilt`, `altitude`, `estimator`, `mixer`, `vehicle`) and every
+    /// `[expect]` check with its status.
     pub fn to_json(&self) -> String {
         let json = OutcomeJson {
             scenario: &self.name,
+            flies_on: self.flies_on(),
+            description: &self.description,
             seed: self.seed,
             duration_s: self.duration_s,
             passed: self.verdict.passed(),
@@ -85,8 +113,13 @@ impl Outcome {
 
     /// A few lines for the terminal: every check, then the verdict.
     pub fn summary(&self) -> String {
+        let truth = if self.estimator_in_loop {
+            ""
+        } else {
+            ", flies on truth"
+        };
         let mut out = format!(
-            "scenario {} (seed {}, {} s)\n",
+            "scenario {} (seed {}, {} s{truth})\n",
             self.name, self.seed, self.duration_s
         );
         for check in &self.verdict.checks {

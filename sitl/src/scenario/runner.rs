@@ -8,10 +8,11 @@
 
 use std::path::PathBuf;
 
+use autopilot::nav::{GeoPoint, NavFilter};
 use autopilot::{
     AttitudeTarget, Micros, Mode, ParamError, Params, PilotInput, SensorInputs, Truth, Vehicle,
 };
-use nalgebra::UnitQuaternion;
+use nalgebra::{UnitQuaternion, Vector3};
 
 use super::evaluate::{self, RunInfo};
 use super::figures::Axis;
@@ -283,6 +284,89 @@ pub fn sensor_inputs(plant: &Plant) -> SensorInputs {
     }
 }
 
+/// The plant's home as a geodetic point: where the plant's NED frame is anchored.
+fn plant_home(_plant: &Plant) -> GeoPoint {
+    // Until the plant's GPS brings `--home`, its home is ArduPilot's default.
+    GeoPoint::CMAC
+}
+
+/// The filter's estimate set against the truth, both in the plant's frame.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Compared {
+    /// The estimate, NED from the plant's home, m; north and east NaN without a horizontal
+    /// position.
+    position: Vector3<f64>,
+    /// The estimated velocity, NED, m/s; north and east NaN without a horizontal velocity.
+    velocity: Vector3<f64>,
+    /// Horizontal distance estimate − truth, m; NaN without a horizontal position.
+    horizontal_error: f64,
+    /// Estimated minus true height, m.
+    vertical_error: f64,
+    /// |estimated − true velocity| (3-D), m/s; NaN without a horizontal velocity.
+    velocity_error: f64,
+}
+
+/// How the filter's frame sits in the plant's: its horizontal origin is a geodetic point (set
+/// at its first good fix), mapped through the plant's home; its height datum is where the
+/// vehicle booted (the filter's first barometer sample, `nav` module docs), so the truth's
+/// height is taken from there.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct TruthFrame {
+    home: GeoPoint,
+    boot_height_m: f64,
+}
+
+impl TruthFrame {
+    /// The frame of a vehicle that has just taken its first (boot) step on `plant`.
+    fn new(plant: &Plant) -> TruthFrame {
+        TruthFrame {
+            home: plant_home(plant),
+            boot_height_m: -plant.state().position.z,
+        }
+    }
+
+    /// The filter's solution against the true position and velocity (NED from home).
+    fn compare(
+        &self,
+        nav: &NavFilter,
+        position: &Vector3<f64>,
+        velocity: &Vector3<f64>,
+    ) -> Compared {
+        let solution = nav.solution();
+        let flags = solution.flags;
+        let height = solution.height() + self.boot_height_m;
+        let true_height = -position.z;
+        let horizontal = (flags.pos_horiz_rel || flags.pos_horiz_abs)
+            .then(|| nav.origin())
+            .flatten()
+            .map(|origin| {
+                // The truth as a geodetic point, then in the filter's frame: the error is
+                // estimate − truth there, and the estimate in the plant's frame is the
+                // truth plus that error.
+                let truth = self.home.offset(position).ned_from(&origin);
+                let e = solution.position_ned - truth;
+                Vector3::new(e.x, e.y, 0.0)
+            });
+        let (north, east, horizontal_error) = match horizontal {
+            Some(e) => (position.x + e.x, position.y + e.y, e.norm()),
+            None => (f64::NAN, f64::NAN, f64::NAN),
+        };
+        let v = solution.velocity_ned;
+        let (velocity_est, velocity_error) = if flags.velocity_horiz {
+            (v, (v - velocity).norm())
+        } else {
+            (Vector3::new(f64::NAN, f64::NAN, v.z), f64::NAN)
+        };
+        Compared {
+            position: Vector3::new(north, east, -height),
+            velocity: velocity_est,
+            horizontal_error,
+            vertical_error: height - true_height,
+            velocity_error,
+        }
+    }
+}
+
 fn euler_deg(q: &UnitQuaternion<f64>) -> [f64; 3] {
     let (r, p, y) = q.euler_angles();
     [r, p, y].map(f64::to_degrees)
@@ -311,11 +395,20 @@ pub fn run_on(scenario: &Scenario, airframe: &Airframe, seed: u64) -> Result<Out
     vehicle.set_mode(scenario.mode.mode());
 
     let now = |plant: &Plant| Micros((plant.time() * 1e6).round() as u64);
+    // A scenario on sensors hands the vehicle no truth at all, whatever the core would do
+    // with it: what it flies on is then the plant's sensors, by construction.
+    let inputs = |plant: &Plant| {
+        let mut inputs = sensor_inputs(plant);
+        if !use_truth {
+            inputs.truth = None;
+        }
+        inputs
+    };
 
     // One disarmed step lets the estimator see gravity. An airborne start was armed long
     // before the run begins, so it skips the pre-arm checks (an adverse start leans past
     // ANGLE_MAX); a start on the ground arms like a pilot would.
-    vehicle.step(now(&plant), &sensor_inputs(&plant));
+    vehicle.step(now(&plant), &inputs(&plant));
     let airborne = scenario.plant.initial.motors_at_hover;
     if scenario.mode != FlightMode::Land || airborne {
         vehicle.arm(airborne).map_err(|e| RunError::Setup {
@@ -323,6 +416,8 @@ pub fn run_on(scenario: &Scenario, airframe: &Airframe, seed: u64) -> Result<Out
             reason: format!("the vehicle would not arm: {e}"),
         })?;
     }
+    let truth_frame = TruthFrame::new(&plant);
+    let rejected_at_start = vehicle.nav().counts().gps_rejected;
 
     let rate_hz = scenario.controller.rate_hz.get();
     let frame_s = 1.0 / rate_hz;
@@ -341,22 +436,25 @@ pub fn run_on(scenario: &Scenario, airframe: &Airframe, seed: u64) -> Result<Out
         let climb = scenario.schedule.value(Channel::Climb, 0.0, t);
         let at = now(&plant);
         command.send(&mut vehicle, at, target_deg, climb);
-        let out = vehicle.step(at, &sensor_inputs(&plant));
+        let out = vehicle.step(at, &inputs(&plant));
         let state = plant.state();
         let truth = state.unit_attitude();
         let status = vehicle.status();
+        let nav = vehicle.nav();
+        let solution = nav.solution();
         let mut attitude_deg = euler_deg(&truth);
         attitude_deg[2] = unwrap_deg(attitude_deg[2], yaw_prev);
         yaw_prev = attitude_deg[2];
-        let mut estimate_deg = euler_deg(&status.estimate);
+        let mut estimate_deg = euler_deg(&solution.attitude);
         estimate_deg[2] = unwrap_deg(estimate_deg[2], estimate_yaw_prev);
         estimate_yaw_prev = estimate_deg[2];
+        let compared = truth_frame.compare(nav, &state.position, &state.velocity);
         samples.push(Sample {
             t,
             target_deg,
             attitude_deg,
             estimate_deg,
-            estimate_error_deg: status.estimate.angle_to(&truth).to_degrees(),
+            estimate_error_deg: solution.attitude.angle_to(&truth).to_degrees(),
             rates_deg_s: state.rates.map(f64::to_degrees).into(),
             pwm_us: out.pwm_us,
             // 0 − z rather than −z: on the ground z is 0.0 and the CSV would read "-0".
@@ -364,6 +462,18 @@ pub fn run_on(scenario: &Scenario, airframe: &Airframe, seed: u64) -> Result<Out
             altitude_target_m: altitude_target,
             saturated: status.saturated,
             torque_nm: status.torque.into(),
+            position_ned_m: state.position.into(),
+            position_est_m: compared.position.into(),
+            altitude_est_m: 0.0 - compared.position.z,
+            velocity_ned_m_s: state.velocity.into(),
+            velocity_est_m_s: compared.velocity.into(),
+            horizontal_error_m: compared.horizontal_error,
+            vertical_error_m: compared.vertical_error,
+            velocity_error_m_s: compared.velocity_error,
+            gps_glitching: solution.flags.gps_glitching,
+            gps_rejected: nav.counts().gps_rejected - rejected_at_start,
+            mode: status.mode.number(),
+            armed: status.armed,
         });
         plant.step(&out.pwm_us, frame_s);
         altitude_target += climb * frame_s;
@@ -384,6 +494,7 @@ pub fn run_on(scenario: &Scenario, airframe: &Airframe, seed: u64) -> Result<Out
         name: scenario.name.clone(),
         seed,
         duration_s: scenario.duration_s,
+        description: scenario.description.clone(),
         estimator_in_loop: !use_truth,
         trajectory,
         figures,

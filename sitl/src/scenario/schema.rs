@@ -225,7 +225,35 @@ pub fn line_column(text: &str, offset: usize) -> (usize, usize) {
     (line, column)
 }
 
+/// Whether a truth scenario's description says that it flies on truth and why: it names
+/// "truth" and gives a reason after a "because" (a rule a reader can follow and a loader can
+/// check; the issue asks that every such scenario explain itself).
+pub fn says_why_truth(description: &str) -> bool {
+    let d = description.to_lowercase();
+    match (d.find("truth"), d.find("because")) {
+        (Some(_), Some(at)) => d[at + "because".len()..].trim().len() >= 8,
+        _ => false,
+    }
+}
+
+/// The line of `[controller] attitude`, read leniently (every other key ignored).
+#[derive(Deserialize)]
+struct AttitudeAt {
+    controller: Option<ControllerAttitudeAt>,
+}
+
+#[derive(Deserialize)]
+struct ControllerAttitudeAt {
+    attitude: Option<Spanned<AttitudeSource>>,
+}
+
 impl Scenario {
+    /// Whether the controller flies on the plant's truth (`EST_TRUTH = 1`) rather than on the
+    /// vehicle's own sensors.
+    pub fn flies_on_truth(&self) -> bool {
+        self.controller.attitude == AttitudeSource::Truth
+    }
+
     /// Reads and checks the scenario in `file`.
     pub fn load(file: &Path) -> Result<Scenario, ScenarioError> {
         let text = std::fs::read_to_string(file).map_err(|error| ScenarioError::Io {
@@ -268,6 +296,21 @@ impl Scenario {
                 line: line_column(text, name.span().start).0,
             })
             .collect();
+        if raw.controller.attitude == AttitudeSource::Truth && !says_why_truth(&raw.description) {
+            // Only a truth scenario pays for this second, lenient read: it finds the line.
+            let offset = toml::from_str::<AttitudeAt>(text)
+                .ok()
+                .and_then(|a| a.controller)
+                .and_then(|c| c.attitude)
+                .map_or(0, |a| a.span().start);
+            return Err(invalid(
+                offset,
+                "attitude = \"truth\" flies on the plant's true state (EST_TRUTH = 1), which no \
+                 real vehicle has: the description must say so and why, as in \"... on truth \
+                 because <reason>\""
+                    .into(),
+            ));
+        }
         let folder = file.parent().unwrap_or(Path::new(""));
         Ok(Scenario {
             name: file
@@ -367,6 +410,27 @@ mod tests {
         let lines: Vec<(&str, usize)> =
             s.params.iter().map(|p| (p.name.as_str(), p.line)).collect();
         assert_eq!(lines, [("ATC_RAT_PIT_P", 4), ("ATC_RAT_RLL_P", 3)]);
+    }
+
+    #[test]
+    fn a_truth_scenario_must_say_why_naming_the_line() {
+        let text =
+            "description = \"roll step\"\nduration_s = 1\n[controller]\nattitude = \"truth\"\n";
+        let (line, reason) = line_of(text);
+        assert_eq!(line, 4);
+        assert!(reason.contains("must say so and why"), "{reason}");
+        // Saying "truth" without a reason is not enough, nor is no description at all.
+        let (line, _) = line_of(
+            "description = \"on truth\"\nduration_s = 1\n\n[controller]\nattitude = \"truth\"\n",
+        );
+        assert_eq!(line, 5);
+        let (line, _) = line_of("duration_s = 1\n[controller]\nattitude = \"truth\"\n");
+        assert_eq!(line, 3);
+        let ok = "description = \"Flies on truth because the bound is the controller's alone.\"\n\
+                  duration_s = 1\n[controller]\nattitude = \"truth\"\n";
+        assert!(parse(ok).unwrap().flies_on_truth());
+        // A scenario on sensors needs no reason.
+        assert!(!parse("duration_s = 1\n").unwrap().flies_on_truth());
     }
 
     #[test]

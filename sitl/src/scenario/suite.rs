@@ -15,11 +15,22 @@ pub struct Case {
     pub file: PathBuf,
     /// Wall-clock time the run took, s (for the JUnit report only).
     pub wall_s: f64,
+    /// The scenario flies on the plant's truth (`EST_TRUTH = 1`), not on its sensors.
+    pub truth: bool,
     /// The verdict, or why the scenario could not be run (a bad file, an unknown parameter).
     pub result: Result<Verdict, String>,
 }
 
 impl Case {
+    /// The name as reports show it: a truth scenario says so.
+    pub fn label(&self) -> String {
+        if self.truth {
+            format!("{} (truth)", self.name)
+        } else {
+            self.name.clone()
+        }
+    }
+
     /// Whether the scenario ran and passed its `[expect]` table.
     pub fn passed(&self) -> bool {
         self.result.as_ref().is_ok_and(Verdict::passed)
@@ -80,7 +91,12 @@ fn status(case: &Case) -> &'static str {
 
 /// The summary table of a folder's run: one line per scenario, then the totals.
 pub fn summary(cases: &[Case]) -> String {
-    let name_width = cases.iter().map(|c| c.name.len()).max().unwrap_or(8).max(8);
+    let name_width = cases
+        .iter()
+        .map(|c| c.label().chars().count())
+        .max()
+        .unwrap_or(8)
+        .max(8);
     let mut out = format!(
         "{:<name_width$}  {:<24}  {:>6}  detail\n",
         "scenario", "result", "bounds"
@@ -103,7 +119,7 @@ pub fn summary(cases: &[Case]) -> String {
         };
         out.push_str(&format!(
             "{:<name_width$}  {:<24}  {bounds:>6}  {detail}\n",
-            case.name,
+            case.label(),
             status(case)
         ));
     }

@@ -3,7 +3,7 @@
 use std::fmt::Write as _;
 
 /// The state of the run at one control frame, in user units (degrees, metres, µs).
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Sample {
     /// Simulation time, s.
     pub t: f64,
@@ -27,6 +27,63 @@ pub struct Sample {
     pub saturated: bool,
     /// The controller's torque demands U2..U4 about body x, y, z, N m.
     pub torque_nm: [f64; 3],
+    /// True position north, east, down from the plant's home, m.
+    pub position_ned_m: [f64; 3],
+    /// The filter's position in the same frame (its own frame mapped through its origin and
+    /// height datum); north and east NaN in frames without a horizontal position.
+    pub position_est_m: [f64; 3],
+    /// The filter's altitude above the start point's ground, m (compare `altitude_m`).
+    pub altitude_est_m: f64,
+    /// True velocity NED, m/s.
+    pub velocity_ned_m_s: [f64; 3],
+    /// The filter's velocity NED, m/s; north and east NaN without horizontal velocity.
+    pub velocity_est_m_s: [f64; 3],
+    /// Horizontal distance from the true position to the estimate, m (NaN: no estimate).
+    pub horizontal_error_m: f64,
+    /// Estimated minus true height, m.
+    pub vertical_error_m: f64,
+    /// Length of the 3-D velocity error, m/s (NaN: no horizontal velocity estimate).
+    pub velocity_error_m_s: f64,
+    /// The filter flagged the GPS as glitching.
+    pub gps_glitching: bool,
+    /// GPS epochs refused by the filter's gates since the start of the run.
+    pub gps_rejected: u64,
+    /// The vehicle's mode, ArduCopter's number.
+    pub mode: u32,
+    /// The vehicle is armed.
+    pub armed: bool,
+}
+
+impl Default for Sample {
+    /// All zeros, except that there is no horizontal position or velocity estimate to compare
+    /// (NaN), as before the filter's first fix.
+    fn default() -> Self {
+        Sample {
+            t: 0.0,
+            target_deg: [0.0; 3],
+            attitude_deg: [0.0; 3],
+            estimate_deg: [0.0; 3],
+            estimate_error_deg: 0.0,
+            rates_deg_s: [0.0; 3],
+            pwm_us: [0.0; 4],
+            altitude_m: 0.0,
+            altitude_target_m: 0.0,
+            saturated: false,
+            torque_nm: [0.0; 3],
+            position_ned_m: [0.0; 3],
+            position_est_m: [f64::NAN, f64::NAN, 0.0],
+            altitude_est_m: 0.0,
+            velocity_ned_m_s: [0.0; 3],
+            velocity_est_m_s: [f64::NAN, f64::NAN, 0.0],
+            horizontal_error_m: f64::NAN,
+            vertical_error_m: 0.0,
+            velocity_error_m_s: f64::NAN,
+            gps_glitching: false,
+            gps_rejected: 0,
+            mode: 0,
+            armed: false,
+        }
+    }
 }
 
 /// One CSV column: its header and how to read it off a sample.
@@ -58,6 +115,24 @@ const COLUMNS: &[Column] = &[
     ("roll_torque_nm", |s| s.torque_nm[0]),
     ("pitch_torque_nm", |s| s.torque_nm[1]),
     ("yaw_torque_nm", |s| s.torque_nm[2]),
+    ("north_m", |s| s.position_ned_m[0]),
+    ("north_est_m", |s| s.position_est_m[0]),
+    ("east_m", |s| s.position_ned_m[1]),
+    ("east_est_m", |s| s.position_est_m[1]),
+    ("altitude_est_m", |s| s.altitude_est_m),
+    ("vn_m_s", |s| s.velocity_ned_m_s[0]),
+    ("vn_est_m_s", |s| s.velocity_est_m_s[0]),
+    ("ve_m_s", |s| s.velocity_ned_m_s[1]),
+    ("ve_est_m_s", |s| s.velocity_est_m_s[1]),
+    ("vd_m_s", |s| s.velocity_ned_m_s[2]),
+    ("vd_est_m_s", |s| s.velocity_est_m_s[2]),
+    ("horizontal_error_m", |s| s.horizontal_error_m),
+    ("vertical_error_m", |s| s.vertical_error_m),
+    ("velocity_error_m_s", |s| s.velocity_error_m_s),
+    ("gps_glitching", |s| f64::from(u8::from(s.gps_glitching))),
+    ("gps_rejected", |s| s.gps_rejected as f64),
+    ("mode", |s| f64::from(s.mode)),
+    ("armed", |s| f64::from(u8::from(s.armed))),
 ];
 
 /// The samples of a run, one per control frame, in time order.

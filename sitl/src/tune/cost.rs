@@ -60,7 +60,7 @@ fn disturbance_nm(axis: Axis) -> f64 {
 /// The scenario text shared by the evaluation and the report runs.
 fn hover_text(description: &str, duration_s: f64) -> String {
     format!(
-        "description = \"{description}\"\nduration_s = {duration_s}\nmode = \"guided_nogps\"\n\
+        "description = \"{description}, on truth because eq. (24) tunes the controller alone\"\nduration_s = {duration_s}\nmode = \"guided_nogps\"\n\
          [plant]\nsensor_noise = false\n[plant.initial]\nposition_ned = [0.0, 0.0, -10.0]\n\
          motors_at_hover = true\n"
     )
