@@ -58,3 +58,37 @@ fn the_classical_pid_violates_the_modified_pid_bounds() {
         modified.verdict.failure_reason()
     );
 }
+
+#[test]
+fn flight_mode_scenarios_fly_on_sensors_and_their_truth_twins_say_why() {
+    // Issue 12: every scenario of a flight mode flies on the vehicle's own sensors.
+    for name in [
+        "hover-wind",
+        "hover-noisy",
+        "alt-hold-steps",
+        "takeoff",
+        "motor-70pct",
+        "push",
+        "adverse-start",
+    ] {
+        let s = Scenario::load(&folder().join(format!("{name}.toml"))).unwrap();
+        assert!(!s.flies_on_truth(), "{name} flies on truth");
+    }
+    // The bounds only truth can meet live in `*-truth` twins, whose descriptions say why
+    // (the loader refuses them otherwise) and whose reports say "truth".
+    let files = scenario_files(&folder()).unwrap();
+    let twins: Vec<&PathBuf> = files
+        .iter()
+        .filter(|f| f.to_string_lossy().ends_with("-truth.toml"))
+        .collect();
+    assert!(twins.len() >= 5, "{twins:?}");
+    for twin in twins {
+        let s = Scenario::load(twin).unwrap_or_else(|e| panic!("{e}"));
+        assert!(s.flies_on_truth(), "{}", s.name);
+        assert!(s.description.contains("because"), "{}", s.description);
+    }
+    let outcome = fly(&folder().join("roll-step.toml"));
+    assert_eq!(outcome.flies_on(), "truth");
+    assert!(outcome.to_json().contains("\"flies_on\": \"truth\""));
+    assert!(outcome.title().contains("flies on truth"));
+}

@@ -325,6 +325,28 @@ impl TruthFrame {
         }
     }
 
+    /// The estimate's horizontal error (NED, z 0; NaN without a horizontal estimate or an
+    /// origin) and height error, m, for a filter position `estimate` in its own frame about
+    /// `origin` against the true position `truth` (NED from home).
+    fn errors(
+        &self,
+        origin: Option<GeoPoint>,
+        estimate: &Vector3<f64>,
+        truth: &Vector3<f64>,
+        horizontal: bool,
+    ) -> (Vector3<f64>, f64) {
+        let vertical = (-estimate.z + self.boot_height_m) - (-truth.z);
+        let horizontal =
+            origin
+                .filter(|_| horizontal)
+                .map_or(Vector3::new(f64::NAN, f64::NAN, 0.0), |origin| {
+                    // The truth as a geodetic point, then in the filter's frame.
+                    let e = estimate - self.home.offset(truth).ned_from(&origin);
+                    Vector3::new(e.x, e.y, 0.0)
+                });
+        (horizontal, vertical)
+    }
+
     /// The filter's solution against the true position and velocity (NED from home).
     fn compare(
         &self,
@@ -334,37 +356,39 @@ impl TruthFrame {
     ) -> Compared {
         let solution = nav.solution();
         let flags = solution.flags;
-        let height = solution.height() + self.boot_height_m;
-        let true_height = -position.z;
-        let horizontal = (flags.pos_horiz_rel || flags.pos_horiz_abs)
-            .then(|| nav.origin())
-            .flatten()
-            .map(|origin| {
-                // The truth as a geodetic point, then in the filter's frame: the error is
-                // estimate − truth there, and the estimate in the plant's frame is the
-                // truth plus that error.
-                let truth = self.home.offset(position).ned_from(&origin);
-                let e = solution.position_ned - truth;
-                Vector3::new(e.x, e.y, 0.0)
-            });
-        let (north, east, horizontal_error) = match horizontal {
-            Some(e) => (position.x + e.x, position.y + e.y, e.norm()),
-            None => (f64::NAN, f64::NAN, f64::NAN),
-        };
+        let (e, vertical_error) = self.errors(
+            nav.origin(),
+            &solution.position_ned,
+            position,
+            flags.pos_horiz_rel || flags.pos_horiz_abs,
+        );
         let v = solution.velocity_ned;
         let (velocity_est, velocity_error) = if flags.velocity_horiz {
             (v, (v - velocity).norm())
         } else {
             (Vector3::new(f64::NAN, f64::NAN, v.z), f64::NAN)
         };
+        // The estimate in the plant's frame: the truth plus the error.
+        let height = -position.z + vertical_error;
         Compared {
-            position: Vector3::new(north, east, -height),
+            position: Vector3::new(position.x + e.x, position.y + e.y, -height),
             velocity: velocity_est,
-            horizontal_error,
-            vertical_error: height - true_height,
+            horizontal_error: e.norm(),
+            vertical_error,
             velocity_error,
         }
     }
+}
+
+/// What the vehicle is handed each frame: the plant's sensor samples and, only in a truth
+/// scenario (`EST_TRUTH = 1`), its true state. A scenario on sensors hands the vehicle no truth
+/// at all, whatever the core would do with it: it flies on its sensors by construction.
+pub fn vehicle_inputs(plant: &Plant, use_truth: bool) -> SensorInputs {
+    let mut inputs = sensor_inputs(plant);
+    if !use_truth {
+        inputs.truth = None;
+    }
+    inputs
 }
 
 fn euler_deg(q: &UnitQuaternion<f64>) -> [f64; 3] {
@@ -395,15 +419,7 @@ pub fn run_on(scenario: &Scenario, airframe: &Airframe, seed: u64) -> Result<Out
     vehicle.set_mode(scenario.mode.mode());
 
     let now = |plant: &Plant| Micros((plant.time() * 1e6).round() as u64);
-    // A scenario on sensors hands the vehicle no truth at all, whatever the core would do
-    // with it: what it flies on is then the plant's sensors, by construction.
-    let inputs = |plant: &Plant| {
-        let mut inputs = sensor_inputs(plant);
-        if !use_truth {
-            inputs.truth = None;
-        }
-        inputs
-    };
+    let inputs = |plant: &Plant| vehicle_inputs(plant, use_truth);
 
     // One disarmed step lets the estimator see gravity. An airborne start was armed long
     // before the run begins, so it skips the pre-arm checks (an adverse start leans past
@@ -513,6 +529,49 @@ mod tests {
         let scenario = Scenario::parse(Path::new("yaw.toml"), text).unwrap();
         let err = run(&scenario, 0).unwrap_err().to_string();
         assert_eq!(err, "yaw.toml: yaw targets cannot be flown in mode AltHold");
+    }
+
+    #[test]
+    fn a_scenario_on_sensors_hands_the_vehicle_no_truth() {
+        let plant = Plant::new(
+            &Airframe::default_quad(),
+            crate::plant::PlantOptions::default(),
+            1,
+        )
+        .unwrap();
+        assert!(vehicle_inputs(&plant, false).truth.is_none());
+        assert!(vehicle_inputs(&plant, false).gyro.is_some());
+        assert!(vehicle_inputs(&plant, true).truth.is_some());
+    }
+
+    #[test]
+    fn the_truth_is_compared_in_the_filters_frame() {
+        // A filter whose origin is 30 m north and 40 m east of the plant's home, booted at
+        // 10 m: its (0, 0, 0) is the truth at (30, 40, −10).
+        let home = GeoPoint::CMAC;
+        let frame = TruthFrame {
+            home,
+            boot_height_m: 10.0,
+        };
+        let origin = home.offset(&Vector3::new(30.0, 40.0, 0.0));
+        let truth = Vector3::new(31.0, 40.0, -10.5);
+        let (e, v) = frame.errors(Some(origin), &Vector3::zeros(), &truth, true);
+        assert!((e.x + 1.0).abs() < 1e-3 && e.y.abs() < 1e-3, "{e:?}");
+        assert!((v + 0.5).abs() < 1e-12, "height error {v}");
+        assert!(
+            frame
+                .errors(None, &Vector3::zeros(), &truth, true)
+                .0
+                .x
+                .is_nan()
+        );
+        assert!(
+            frame
+                .errors(Some(origin), &Vector3::zeros(), &truth, false)
+                .0
+                .x
+                .is_nan()
+        );
     }
 
     #[test]
