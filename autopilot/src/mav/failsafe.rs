@@ -282,7 +282,11 @@ mod tests {
             ..ekf_inputs(t, false)
         };
         f.update(&stabilize(0.0));
-        assert_eq!(f.update(&stabilize(2.0)), vec![], "STABILIZE flies without a position");
+        assert_eq!(
+            f.update(&stabilize(2.0)),
+            vec![],
+            "STABILIZE flies without a position"
+        );
         let mut f = EkfFailsafe::default();
         let land_anyway = |t| EkfInputs {
             action: 3,
@@ -322,7 +326,11 @@ mod tests {
             ..ekf_inputs(t, true)
         };
         f.update(&one(0.0));
-        assert_eq!(f.update(&one(2.0)), vec![], "a GPS glitch alone is not a failsafe");
+        assert_eq!(
+            f.update(&one(2.0)),
+            vec![],
+            "a GPS glitch alone is not a failsafe"
+        );
         let two = |t| EkfInputs {
             ratios: TestRatios {
                 pos_horiz: 5.0,

@@ -502,7 +502,9 @@ impl Services {
                 }
                 EkfChange::Cleared => self.say(MAV_SEVERITY_CRITICAL, "EKF Failsafe Cleared"),
                 EkfChange::GpsGlitch => self.say(MAV_SEVERITY_CRITICAL, "GPS Glitch"),
-                EkfChange::GpsGlitchCleared => self.say(MAV_SEVERITY_CRITICAL, "GPS Glitch cleared"),
+                EkfChange::GpsGlitchCleared => {
+                    self.say(MAV_SEVERITY_CRITICAL, "GPS Glitch cleared")
+                }
                 EkfChange::GpsBadData => self.say(MAV_SEVERITY_WARNING, "GPS: bad data refused"),
             }
         }

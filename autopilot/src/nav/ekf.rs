@@ -280,7 +280,8 @@ mod tests {
         for i in 0..N {
             for j in 0..N {
                 if i != j {
-                    e.p[(i, j)] = 1e-5 * ((i * 7 + j * 3) % 5) as f64 * if i < j { 1.0 } else { 0.0 };
+                    e.p[(i, j)] =
+                        1e-5 * ((i * 7 + j * 3) % 5) as f64 * if i < j { 1.0 } else { 0.0 };
                 }
             }
         }
@@ -308,7 +309,11 @@ mod tests {
             accel_bias: 0.0,
         };
         e.predict_covariance(&n);
-        assert!((e.p - dense).abs().max() < 1e-12, "{}", (e.p - dense).abs().max());
+        assert!(
+            (e.p - dense).abs().max() < 1e-12,
+            "{}",
+            (e.p - dense).abs().max()
+        );
     }
 
     type Matrix3Ext = nalgebra::Matrix3<f64>;

@@ -211,7 +211,6 @@ impl NavSolution {
     }
 }
 
-
 /// One past state, for fusing a delayed measurement at its own time.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 struct Past {
@@ -442,7 +441,13 @@ impl NavFilter {
         self.publish(now);
     }
 
-    fn initialise(&mut self, cfg: &NavConfig, now: Micros, a: &Vector3<f64>, mag: Option<&Vector3<f64>>) {
+    fn initialise(
+        &mut self,
+        cfg: &NavConfig,
+        now: Micros,
+        a: &Vector3<f64>,
+        mag: Option<&Vector3<f64>>,
+    ) {
         // Level from gravity: roll = atan2(−f_y, −f_z), pitch = atan2(f_x, √(f_y² + f_z²)).
         let roll = (-a.y).atan2(-a.z);
         let pitch = a.x.atan2((a.y * a.y + a.z * a.z).sqrt());
@@ -909,8 +914,16 @@ mod tests {
         let mut nav = NavFilter::default();
         w.run(&mut nav, 30.0);
         let s = nav.solution();
-        assert!(s.attitude.angle_to(&w.q).to_degrees() < 0.1, "{}", s.attitude.angle_to(&w.q).to_degrees());
-        assert!(w.position_error(&nav).norm() < 0.05, "{}", w.position_error(&nav));
+        assert!(
+            s.attitude.angle_to(&w.q).to_degrees() < 0.1,
+            "{}",
+            s.attitude.angle_to(&w.q).to_degrees()
+        );
+        assert!(
+            w.position_error(&nav).norm() < 0.05,
+            "{}",
+            w.position_error(&nav)
+        );
         assert!(s.velocity_ned.norm() < 0.01);
         let f = s.flags;
         assert!(f.attitude && f.pos_horiz_abs && f.velocity_horiz && f.pos_vert_abs);
@@ -930,7 +943,11 @@ mod tests {
         w.run(&mut nav, 120.0);
         let bias_err = (nav.gyro_bias() - w.gyro_bias).norm();
         assert!(bias_err < 5e-4, "gyro bias {:?}", nav.gyro_bias());
-        assert!((nav.accel_bias_z() - 0.3).abs() < 0.03, "accel bias {}", nav.accel_bias_z());
+        assert!(
+            (nav.accel_bias_z() - 0.3).abs() < 0.03,
+            "accel bias {}",
+            nav.accel_bias_z()
+        );
         let s = nav.solution();
         assert!(s.attitude.angle_to(&w.q).to_degrees() < 0.2);
         assert!(s.rates.norm() < 5e-4, "bias-corrected rates {:?}", s.rates);
@@ -976,7 +993,10 @@ mod tests {
         assert!(w.position_error(&nav).norm() < 3.0, "still refused");
         w.run_with(&mut nav, 1.5, &mut jump);
         let e = w.position_error(&nav);
-        assert!((e.x - 50.0).abs() < 0.5 && e.y.abs() < 0.5, "reset to the GPS: {e}");
+        assert!(
+            (e.x - 50.0).abs() < 0.5 && e.y.abs() < 0.5,
+            "reset to the GPS: {e}"
+        );
         assert!(!nav.solution().flags.gps_glitching);
         assert!(nav.solution().flags.pos_horiz_abs);
     }
@@ -1016,7 +1036,12 @@ mod tests {
         w.run(&mut nav, 20.0);
         let s = nav.solution();
         let truth_h = -w.position(w.t()).z;
-        assert!((s.height() - (truth_h - 10.0)).abs() < 0.5, "{} vs {}", s.height(), truth_h - 10.0);
+        assert!(
+            (s.height() - (truth_h - 10.0)).abs() < 0.5,
+            "{} vs {}",
+            s.height(),
+            truth_h - 10.0
+        );
         assert!((s.climb_rate() - 1.0).abs() < 0.1, "{}", s.climb_rate());
         let f = s.flags;
         assert!(f.attitude && f.pos_vert_abs && f.velocity_vert);
@@ -1032,7 +1057,11 @@ mod tests {
         let mut nav = NavFilter::default();
         w.run(&mut nav, 300.0);
         let s = nav.solution();
-        assert!(s.attitude.angle_to(&w.q).to_degrees() < 0.5, "{}", s.attitude.angle_to(&w.q).to_degrees());
+        assert!(
+            s.attitude.angle_to(&w.q).to_degrees() < 0.5,
+            "{}",
+            s.attitude.angle_to(&w.q).to_degrees()
+        );
         assert!(s.velocity_ned.norm() < 0.1, "{:?}", s.velocity_ned);
     }
 
@@ -1055,12 +1084,20 @@ mod tests {
             n += 1;
         };
         w.run_with(&mut nav, 0.5, &mut bad);
-        assert_eq!(nav.counts().gps_malformed - before.gps_malformed, 5, "{:?}", nav.counts());
+        assert_eq!(
+            nav.counts().gps_malformed - before.gps_malformed,
+            5,
+            "{:?}",
+            nav.counts()
+        );
         assert!(w.position_error(&nav).norm() < 0.05);
         assert!(nav.solution().flags.pos_horiz_abs);
         assert!(nav.gps().unwrap().latitude_deg.is_finite());
         w.run(&mut nav, 1.0);
-        assert!(nav.counts().gps_fused > before.gps_fused + 5, "the good epochs after are fused");
+        assert!(
+            nav.counts().gps_fused > before.gps_fused + 5,
+            "the good epochs after are fused"
+        );
     }
 
     #[test]
@@ -1086,7 +1123,10 @@ mod tests {
             let mut nav = NavFilter::default();
             w.run(&mut nav, 5.0);
             let s = nav.solution();
-            (s.position_ned.map(f64::to_bits), s.attitude.coords.map(f64::to_bits))
+            (
+                s.position_ned.map(f64::to_bits),
+                s.attitude.coords.map(f64::to_bits),
+            )
         };
         assert_eq!(run(), run());
     }

@@ -8,6 +8,7 @@
 //! - `tilt.level_s` is measured from the start to the first scheduled event (or the end).
 //! - Tracking, altitude, estimator, mixer and vehicle figures cover the whole run.
 
+use super::announce::{Announcement, Kind};
 use super::figures::{
     AltitudeMetric, Axis, AxisMetric, EstimatorMetric, Figures, Group, MixerMetric, TiltMetric,
     VehicleMetric,
@@ -30,6 +31,8 @@ pub struct RunInfo<'a> {
     pub upsets_s: Vec<f64>,
     /// The estimator's attitude is the one fed back.
     pub estimator_in_loop: bool,
+    /// What the vehicle announced (the EKF failsafe, GPS glitches).
+    pub announcements: &'a [Announcement],
     /// Length of a control frame, s.
     pub frame_s: f64,
     /// End of the run, s.
@@ -100,7 +103,7 @@ pub fn figures(run: &Trajectory, info: &RunInfo) -> Figures {
         (AltitudeMetric::RmsDeviationM, Some(trace.rms_error())),
     ]);
     figures.estimator = estimator_figures(run, info);
-    figures.vehicle = vehicle_figures(run);
+    figures.vehicle = vehicle_figures(run, info.announcements);
     let saturated_frames = run.samples.iter().filter(|s| s.saturated).count();
     figures.mixer = Group::from([(
         MixerMetric::SaturationS,
@@ -172,8 +175,9 @@ fn estimator_figures(run: &Trajectory, info: &RunInfo) -> Group<EstimatorMetric>
     group
 }
 
-/// The vehicle's mode and arming at the end, and when it first changed mode on its own.
-fn vehicle_figures(run: &Trajectory) -> Group<VehicleMetric> {
+/// The vehicle's mode and arming at the end, when it first changed mode on its own, when its
+/// EKF failsafe triggered and how often it announced a GPS glitch.
+fn vehicle_figures(run: &Trajectory, said: &[Announcement]) -> Group<VehicleMetric> {
     let (Some(first), Some(last)) = (run.samples.first(), run.samples.last()) else {
         return Group::new();
     };
@@ -187,6 +191,11 @@ fn vehicle_figures(run: &Trajectory) -> Group<VehicleMetric> {
     if let Some(change) = run.samples.iter().find(|s| s.mode != first.mode) {
         group.insert(VehicleMetric::ModeChangeS, Some(change.t));
     }
+    if let Some(a) = said.iter().find(|a| a.kind == Kind::EkfFailsafe) {
+        group.insert(VehicleMetric::EkfFailsafeS, Some(a.t_s));
+    }
+    let glitches = said.iter().filter(|a| a.kind == Kind::GpsGlitch).count();
+    group.insert(VehicleMetric::GpsGlitchAnnouncements, Some(glitches as f64));
     group
 }
 
@@ -286,6 +295,7 @@ mod tests {
             initial_target_deg: [0.0; 3],
             upsets_s: vec![],
             estimator_in_loop: false,
+            announcements: &[],
             frame_s: FRAME,
             duration_s: 2.0,
         };
@@ -345,12 +355,25 @@ mod tests {
                 ..Sample::default()
             })
             .collect();
+        let said = [
+            Announcement {
+                t_s: 500.0 * FRAME,
+                text: "GPS Glitch".into(),
+                kind: Kind::GpsGlitch,
+            },
+            Announcement {
+                t_s: 800.0 * FRAME,
+                text: "EKF Failsafe: changed to LAND mode".into(),
+                kind: Kind::EkfFailsafe,
+            },
+        ];
         let schedule = Schedule::new(vec![]);
         let info = RunInfo {
             schedule: &schedule,
             initial_target_deg: [0.0; 3],
             upsets_s: vec![],
             estimator_in_loop: true,
+            announcements: &said,
             frame_s: FRAME,
             duration_s: 1000.0 * FRAME,
         };
@@ -384,6 +407,14 @@ mod tests {
         assert_eq!(
             vehicle(VehicleMetric::ModeChangeS),
             Lookup::Value(800.0 * FRAME)
+        );
+        assert_eq!(
+            vehicle(VehicleMetric::EkfFailsafeS),
+            Lookup::Value(800.0 * FRAME)
+        );
+        assert_eq!(
+            vehicle(VehicleMetric::GpsGlitchAnnouncements),
+            Lookup::Value(1.0)
         );
     }
 }

@@ -137,6 +137,10 @@ metric_names! {
         /// Time of the first mode change the vehicle made on its own (a failsafe), s; absent
         /// when it never changed mode.
         ModeChangeS = "mode_change_s",
+        /// Time the EKF failsafe (FS_EKF_ACTION) triggered, s; absent when it never did.
+        EkfFailsafeS = "ekf_failsafe_s",
+        /// How many times the vehicle announced "GPS Glitch".
+        GpsGlitchAnnouncements = "gps_glitch_announcements",
     }
 }
 

@@ -11,12 +11,15 @@
 //! - [`expect`]: the `[expect]` bounds and the verdict;
 //! - [`report`]: one run's outcome, its metrics JSON and summary;
 //! - [`plot`]: the SVG plot of target against response;
+//! - [`announce`]: the EKF failsafe and the GPS announcements, as the vehicle's services
+//!   judge them;
 //! - [`runner`]: the closed loop of the plant and the autopilot core, from a scenario to an
 //!   outcome;
 //! - [`suite`]: a folder of scenarios run in parallel, and its summary table;
 //! - [`junit`]: the JUnit XML report of a folder of scenarios;
 //! - [`cli`]: the `sitl scenario` command around all of it.
 
+pub mod announce;
 pub mod cli;
 pub mod evaluate;
 pub mod expect;

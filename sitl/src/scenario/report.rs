@@ -2,6 +2,7 @@
 
 use serde::Serialize;
 
+use super::announce::Announcement;
 use super::expect::{Bound, Check, Verdict};
 use super::figures::{Figures, Lookup};
 use super::trajectory::Trajectory;
@@ -26,6 +27,8 @@ pub struct Outcome {
     pub figures: Figures,
     /// Its `[expect]` bounds held against the figures.
     pub verdict: Verdict,
+    /// What the vehicle announced, in time order.
+    pub announcements: Vec<Announcement>,
 }
 
 /// A check as it appears in the JSON.
@@ -69,6 +72,7 @@ struct OutcomeJson<'a> {
     #[serde(flatten)]
     figures: &'a Figures,
     checks: Vec<CheckJson>,
+    announcements: &'a [Announcement],
 }
 
 impl Outcome {
@@ -105,6 +109,7 @@ impl Outcome {
             expected_to_fail: self.verdict.expected_to_fail,
             figures: &self.figures,
             checks: self.verdict.checks.iter().map(CheckJson::from).collect(),
+            announcements: &self.announcements,
         };
         let mut text = serde_json::to_string_pretty(&json).expect("figures serialise to JSON");
         text.push('\n');
@@ -122,6 +127,9 @@ impl Outcome {
             "scenario {} (seed {}, {} s{truth})\n",
             self.name, self.seed, self.duration_s
         );
+        for a in &self.announcements {
+            out.push_str(&format!("  said at {:.2} s: {}\n", a.t_s, a.text));
+        }
         for check in &self.verdict.checks {
             out.push_str(&format!("  {check}\n"));
         }

@@ -14,6 +14,7 @@ use autopilot::{
 };
 use nalgebra::{UnitQuaternion, Vector3};
 
+use super::announce::EkfWatch;
 use super::evaluate::{self, RunInfo};
 use super::figures::Axis;
 use super::report::Outcome;
@@ -433,6 +434,7 @@ pub fn run_on(scenario: &Scenario, airframe: &Airframe, seed: u64) -> Result<Out
         })?;
     }
     let truth_frame = TruthFrame::new(&plant);
+    let mut watch = EkfWatch::default();
     let rejected_at_start = vehicle.nav().counts().gps_rejected;
 
     let rate_hz = scenario.controller.rate_hz.get();
@@ -453,6 +455,7 @@ pub fn run_on(scenario: &Scenario, airframe: &Airframe, seed: u64) -> Result<Out
         let at = now(&plant);
         command.send(&mut vehicle, at, target_deg, climb);
         let out = vehicle.step(at, &inputs(&plant));
+        watch.update(&mut vehicle, at, t);
         let state = plant.state();
         let truth = state.unit_attitude();
         let status = vehicle.status();
@@ -501,6 +504,7 @@ pub fn run_on(scenario: &Scenario, airframe: &Airframe, seed: u64) -> Result<Out
         initial_target_deg,
         upsets_s: upsets(scenario),
         estimator_in_loop: !use_truth,
+        announcements: &watch.announcements,
         frame_s,
         duration_s: scenario.duration_s,
     };
@@ -515,6 +519,7 @@ pub fn run_on(scenario: &Scenario, airframe: &Airframe, seed: u64) -> Result<Out
         trajectory,
         figures,
         verdict,
+        announcements: watch.announcements,
     })
 }
 
