@@ -52,6 +52,11 @@ impl EkfWatch {
     /// Judges the vehicle after its step at `now` (`t` s into the run) and acts on it.
     pub fn update(&mut self, vehicle: &mut Vehicle, now: Micros, t: f64) {
         let nav = vehicle.nav();
+        if nav.origin().is_none() {
+            // As ArduCopter's ekf_check: nothing is judged before the filter has an origin
+            // (an airborne start in GUIDED would otherwise land during the GPS cold start).
+            return;
+        }
         let inputs = EkfInputs {
             now,
             armed: vehicle.is_armed(),
