@@ -570,16 +570,27 @@ fn a_gps_loss_in_guided_lands_by_the_ekf_failsafe_level() {
         let mut b = Bench::with(params);
         b.gps = true;
         b.run(3.0);
-        b.command(MavCmd::MAV_CMD_DO_SET_MODE, [1.0, Mode::Guided.number() as f32]);
+        b.command(
+            MavCmd::MAV_CMD_DO_SET_MODE,
+            [1.0, Mode::Guided.number() as f32],
+        );
         b.command(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, [1.0, 0.0]);
-        assert!(b.s.vehicle().is_armed(), "armed on the GPS: {:?}", b.texts());
+        assert!(
+            b.s.vehicle().is_armed(),
+            "armed on the GPS: {:?}",
+            b.texts()
+        );
         b.height = 10.0;
         b.target(level_q(0.0), 7);
         b.run(2.0);
         assert_eq!(b.s.vehicle().mode(), Mode::Guided);
         b.gps = false;
         b.run(2.0);
-        assert_eq!(b.s.vehicle().mode(), Mode::Guided, "not yet: the filter's timeout");
+        assert_eq!(
+            b.s.vehicle().mode(),
+            Mode::Guided,
+            "not yet: the filter's timeout"
+        );
         let (target, _) = b.run(2.5);
         assert_eq!(b.s.vehicle().mode(), mode, "{:?}", b.texts());
         assert!(target < 1.0, "leaned {target}°");
@@ -599,7 +610,11 @@ fn bad_gps_data_is_announced_once() {
         }
     };
     b.run(3.0);
-    let said = b.texts().iter().filter(|t| *t == "GPS: bad data refused").count();
+    let said = b
+        .texts()
+        .iter()
+        .filter(|t| *t == "GPS: bad data refused")
+        .count();
     assert_eq!(said, 1, "{:?}", b.texts());
     let nav = b.s.vehicle().nav();
     assert!(nav.counts().gps_malformed >= 9, "{:?}", nav.counts());

@@ -292,9 +292,8 @@ pub fn sensor_inputs(plant: &Plant) -> SensorInputs {
 }
 
 /// The plant's home as a geodetic point: where the plant's NED frame is anchored.
-fn plant_home(_plant: &Plant) -> GeoPoint {
-    // Until the plant's GPS brings `--home`, its home is ArduPilot's default.
-    GeoPoint::CMAC
+fn plant_home(plant: &Plant) -> GeoPoint {
+    plant.options().home.point()
 }
 
 /// The filter's estimate set against the truth, both in the plant's frame.
