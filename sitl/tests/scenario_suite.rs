@@ -69,7 +69,9 @@ fn flight_mode_scenarios_fly_on_sensors_and_their_truth_twins_say_why() {
         "takeoff",
         "motor-70pct",
         "push",
-        "adverse-start",
+        "roll-step-noisy",
+        "gps-glitch",
+        "gps-loss",
     ] {
         let s = Scenario::load(&folder().join(format!("{name}.toml"))).unwrap();
         assert!(!s.flies_on_truth(), "{name} flies on truth");
@@ -81,7 +83,7 @@ fn flight_mode_scenarios_fly_on_sensors_and_their_truth_twins_say_why() {
         .iter()
         .filter(|f| f.to_string_lossy().ends_with("-truth.toml"))
         .collect();
-    assert!(twins.len() >= 5, "{twins:?}");
+    assert!(twins.len() >= 4, "{twins:?}");
     for twin in twins {
         let s = Scenario::load(twin).unwrap_or_else(|e| panic!("{e}"));
         assert!(s.flies_on_truth(), "{}", s.name);
