@@ -248,6 +248,28 @@ mod tests {
     }
 
     #[test]
+    fn estimator_and_vehicle_bounds_judge_their_figures() {
+        let e = expect(
+            "[estimator]\nhorizontal_error_p95_m = { max = 1.5 }\n\
+             [vehicle]\nmode_at_end = { min = 9, max = 9 }\n",
+        );
+        let mut f = Figures::default();
+        f.estimator
+            .insert(EstimatorMetric::HorizontalErrorP95M, Some(1.6));
+        f.vehicle.insert(VehicleMetric::ModeAtEnd, Some(9.0));
+        let v = e.judge(&f);
+        let reasons: Vec<String> = v.violations().map(Check::to_string).collect();
+        assert_eq!(
+            reasons,
+            ["estimator.horizontal_error_p95_m = 1.6000 (want ≤ 1.5) FAILED"]
+        );
+        // A filter that never had a horizontal position fails a bound on it.
+        f.estimator.clear();
+        let v = e.judge(&f);
+        assert!(v.failure_reason().unwrap().contains("not measured"));
+    }
+
+    #[test]
     fn unknown_metrics_and_empty_bounds_are_refused() {
         let unknown = toml::from_str::<Expect>("[axes.roll]\nrise_time = { max = 1 }\n");
         assert!(unknown.unwrap_err().to_string().contains("rise_time"));
