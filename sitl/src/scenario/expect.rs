@@ -17,7 +17,7 @@ use serde::{Deserialize, Serialize};
 
 use super::figures::{
     AltitudeMetric, Axis, AxisMetric, EstimatorMetric, Figures, Key, Lookup, MixerMetric,
-    TiltMetric,
+    TiltMetric, VehicleMetric,
 };
 
 /// Limits on one figure; at least one of `min` and `max`.
@@ -84,6 +84,9 @@ pub struct Expect {
     /// Bounds on the mixer.
     #[serde(default)]
     pub mixer: BTreeMap<MixerMetric, Bound>,
+    /// Bounds on the vehicle as a whole (its mode at the end: a failsafe).
+    #[serde(default)]
+    pub vehicle: BTreeMap<VehicleMetric, Bound>,
 }
 
 /// One bound held against the figure it names.
@@ -173,6 +176,7 @@ impl Expect {
         out.extend(self.altitude.iter().map(|(m, b)| (Key::Altitude(*m), *b)));
         out.extend(self.estimator.iter().map(|(m, b)| (Key::Estimator(*m), *b)));
         out.extend(self.mixer.iter().map(|(m, b)| (Key::Mixer(*m), *b)));
+        out.extend(self.vehicle.iter().map(|(m, b)| (Key::Vehicle(*m), *b)));
         out
     }
 
@@ -241,6 +245,28 @@ mod tests {
         let v = e.judge(&figures(Some(0.1)));
         assert!(!v.passed());
         assert!(v.failure_reason().unwrap().contains("fails = true"));
+    }
+
+    #[test]
+    fn estimator_and_vehicle_bounds_judge_their_figures() {
+        let e = expect(
+            "[estimator]\nhorizontal_error_p95_m = { max = 1.5 }\n\
+             [vehicle]\nmode_at_end = { min = 9, max = 9 }\n",
+        );
+        let mut f = Figures::default();
+        f.estimator
+            .insert(EstimatorMetric::HorizontalErrorP95M, Some(1.6));
+        f.vehicle.insert(VehicleMetric::ModeAtEnd, Some(9.0));
+        let v = e.judge(&f);
+        let reasons: Vec<String> = v.violations().map(Check::to_string).collect();
+        assert_eq!(
+            reasons,
+            ["estimator.horizontal_error_p95_m = 1.6000 (want ≤ 1.5) FAILED"]
+        );
+        // A filter that never had a horizontal position fails a bound on it.
+        f.estimator.clear();
+        let v = e.judge(&f);
+        assert!(v.failure_reason().unwrap().contains("not measured"));
     }
 
     #[test]
