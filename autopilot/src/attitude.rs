@@ -115,7 +115,7 @@ impl AttitudeController {
                 let goal = here + wrap_pi(target - here);
                 profile.retarget(now, target, goal - profile.goal(), &c.model);
             }
-            let mut sp = profile.sample(now, measured[i], wrap_pi, &c.model);
+            let mut sp = profile.sample(now, measured[i], wrap_pi, &c.model, dt);
             self.reference[i] = wrap_pi(measured[i] + sp.error);
             if let Some(w) = demand.body_rates {
                 sp.rate += w[i];
