@@ -338,6 +338,15 @@ impl Profile {
         self.plan.goal
     }
 
+    /// The size of the command the plan gives at `now`: `U` of the plan while it runs, else 0.
+    pub fn command_at(&self, now: f64) -> f64 {
+        if now - self.plan.start < self.plan.duration {
+            self.plan.u.abs()
+        } else {
+            0.0
+        }
+    }
+
     /// The reference of the last [`Profile::sample`], unwrapped: where the vehicle is being
     /// led now.
     pub fn reference(&self) -> f64 {
