@@ -420,8 +420,8 @@ impl Profile {
     }
 
     /// Reference at time `now` (s) against the measured angle `measured`: the error is
-    /// computed with `wrap` (yaw) or plainly. The feed-forward is the plan's command averaged
-    /// over the coming control `period` (s).
+    /// computed with `wrap` (yaw) or plainly. The feed-forward of a re-planned move is its
+    /// command averaged over the coming control `period` (s).
     pub fn sample(
         &mut self,
         now: f64,
@@ -431,8 +431,14 @@ impl Profile {
         period: f64,
     ) -> Setpoint {
         let t = now - self.plan.start;
-        let ((angle, rate, torque), _) = self.plan.at(t, m);
-        let u = self.plan.mean_command(t, period);
+        let ((angle, rate, torque), at_t) = self.plan.at(t, m);
+        // A move from rest keeps its command at the step (its figures were tuned so); a
+        // re-plan from a moving state, which a ramp makes every step, its mean.
+        let u = if self.plan.rate == 0.0 && self.plan.torque == 0.0 {
+            at_t
+        } else {
+            self.plan.mean_command(t, period)
+        };
         let change = wrap(angle - self.last_angle);
         self.last_angle = angle;
         Setpoint {
