@@ -375,6 +375,7 @@ fn replay_targets(
         airframe: None,
         seed: 0,
         duration_s: (last - t0).max(0.0) + 0.01,
+        estimator_from_s: 0.0,
         mode: FlightMode::GuidedNogps,
         plant: replay_options(bench, start, true),
         controller: Controller {

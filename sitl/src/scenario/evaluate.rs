@@ -37,6 +37,8 @@ pub struct RunInfo<'a> {
     pub frame_s: f64,
     /// End of the run, s.
     pub duration_s: f64,
+    /// Run time from which the estimator's errors are measured, s.
+    pub estimator_from_s: f64,
 }
 
 impl Axis {
@@ -112,18 +114,29 @@ pub fn figures(run: &Trajectory, info: &RunInfo) -> Figures {
     figures
 }
 
-/// The navigation filter against the truth over the whole run (the filter runs, and is
-/// measured, whether or not the controller flies on it).
+/// The navigation filter against the truth (the filter runs, and is measured, whether or not
+/// the controller flies on it): its errors from `estimator_from_s` on, the attitude error of
+/// the whole run beside them, the GPS counts over the whole run.
 fn estimator_figures(run: &Trajectory, info: &RunInfo) -> Group<EstimatorMetric> {
     use EstimatorMetric as M;
-    let mut group = Group::new();
+    let mut group = Group::from([(M::FromS, Some(info.estimator_from_s))]);
+    if let Some(e) = error_stats(run.column(|s| s.estimate_error_deg)) {
+        group.extend([
+            (M::AttitudeErrorRunRmsDeg, Some(e.rms)),
+            (M::AttitudeErrorRunMaxDeg, Some(e.max)),
+        ]);
+    }
+    let measured = |read: fn(&Sample) -> f64| -> Vec<f64> {
+        let from = run.samples.iter().filter(|s| s.t >= info.estimator_from_s);
+        from.map(read).collect()
+    };
     let mut put = |errors: Vec<f64>, [rms, max, p95]: [EstimatorMetric; 3]| {
         if let Some(e) = error_stats(errors) {
             group.extend([(rms, Some(e.rms)), (max, Some(e.max)), (p95, Some(e.p95))]);
         }
     };
     put(
-        run.column(|s| s.estimate_error_deg),
+        measured(|s| s.estimate_error_deg),
         [
             M::AttitudeErrorRmsDeg,
             M::AttitudeErrorMaxDeg,
@@ -131,7 +144,7 @@ fn estimator_figures(run: &Trajectory, info: &RunInfo) -> Group<EstimatorMetric>
         ],
     );
     put(
-        run.column(|s| s.horizontal_error_m),
+        measured(|s| s.horizontal_error_m),
         [
             M::HorizontalErrorRmsM,
             M::HorizontalErrorMaxM,
@@ -139,7 +152,7 @@ fn estimator_figures(run: &Trajectory, info: &RunInfo) -> Group<EstimatorMetric>
         ],
     );
     put(
-        run.column(|s| s.vertical_error_m),
+        measured(|s| s.vertical_error_m),
         [
             M::VerticalErrorRmsM,
             M::VerticalErrorMaxM,
@@ -147,7 +160,7 @@ fn estimator_figures(run: &Trajectory, info: &RunInfo) -> Group<EstimatorMetric>
         ],
     );
     put(
-        run.column(|s| s.velocity_error_m_s),
+        measured(|s| s.velocity_error_m_s),
         [
             M::VelocityErrorRmsMS,
             M::VelocityErrorMaxMS,
@@ -298,6 +311,7 @@ mod tests {
             announcements: &[],
             frame_s: FRAME,
             duration_s: 2.0,
+            estimator_from_s: 0.0,
         };
         let f = figures(&synthetic(), &info);
         let value = |key| match f.get(key) {
@@ -376,8 +390,10 @@ mod tests {
             announcements: &said,
             frame_s: FRAME,
             duration_s: 1000.0 * FRAME,
+            estimator_from_s: 0.0,
         };
-        let f = figures(&Trajectory { samples }, &info);
+        let run = Trajectory { samples };
+        let f = figures(&run, &info);
         let value = |m| match f.get(Key::Estimator(m)) {
             Lookup::Value(v) => v,
             other => panic!("{m:?}: {other:?}"),
@@ -416,5 +432,25 @@ mod tests {
             vehicle(VehicleMetric::GpsGlitchAnnouncements),
             Lookup::Value(1.0)
         );
+
+        // Measured from frame 500 on (an airborne start aligning in flight): the height's
+        // 0.2 m half is left out of its figures, the whole run's attitude stays beside them
+        // and the GPS counts still cover the run.
+        let from = RunInfo {
+            estimator_from_s: 500.0 * FRAME,
+            ..info
+        };
+        let late = figures(&run, &from);
+        let value = |m| match late.get(Key::Estimator(m)) {
+            Lookup::Value(v) => v,
+            other => panic!("{m:?}: {other:?}"),
+        };
+        assert!(close(value(M::FromS), 500.0 * FRAME));
+        assert!(close(value(M::VerticalErrorRmsM), 0.4));
+        assert!(close(value(M::AttitudeErrorRunRmsDeg), 0.3));
+        assert!(close(value(M::AttitudeErrorRunMaxDeg), 0.3));
+        assert!(close(value(M::HorizontalErrorMaxM), 20.0));
+        assert!(close(value(M::HorizontalValidS), 800.0 * FRAME));
+        assert!(close(value(M::GpsRejected), 3.0));
     }
 }

@@ -93,6 +93,13 @@ metric_names! {
     /// filter says it has one (`pos_horiz_rel` or `pos_horiz_abs`), velocity (3-D) only in
     /// frames in which it says it has horizontal velocity; those are absent when it never did.
     EstimatorMetric {
+        /// Run time from which the error figures below are measured (the scenario's
+        /// `estimator_from_s`, 0 for the whole run), s.
+        FromS = "from_s",
+        /// RMS attitude error over the whole run, alignment included, degrees.
+        AttitudeErrorRunRmsDeg = "attitude_error_run_rms_deg",
+        /// Largest attitude error over the whole run, alignment included, degrees.
+        AttitudeErrorRunMaxDeg = "attitude_error_run_max_deg",
         /// RMS of the angle of the rotation from the true attitude to the estimate, degrees.
         AttitudeErrorRmsDeg = "attitude_error_rms_deg",
         /// Largest attitude error, degrees.

@@ -512,6 +512,7 @@ pub fn run_on(scenario: &Scenario, airframe: &Airframe, seed: u64) -> Result<Out
         announcements: &watch.announcements,
         frame_s,
         duration_s: scenario.duration_s,
+        estimator_from_s: scenario.estimator_from_s,
     };
     let figures = evaluate::figures(&trajectory, &info);
     let verdict = scenario.expect.judge(&figures);

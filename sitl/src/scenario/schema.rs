@@ -116,6 +116,7 @@ struct File {
     #[serde(default)]
     seed: u64,
     duration_s: Positive,
+    estimator_from_s: Option<Spanned<f64>>,
     #[serde(default)]
     mode: FlightMode,
     #[serde(default)]
@@ -145,6 +146,10 @@ pub struct Scenario {
     pub seed: u64,
     /// Length of the run, s.
     pub duration_s: f64,
+    /// Run time from which the estimator's error figures are measured, s (0: the whole run):
+    /// a vehicle that starts airborne aligns its filter in flight, which a real one does on
+    /// the ground before it takes off.
+    pub estimator_from_s: f64,
     /// The flight mode.
     pub mode: FlightMode,
     /// The plant's set-up (`[plant]`: the plant's own options, with the initial state, wind,
@@ -311,6 +316,23 @@ impl Scenario {
                     .into(),
             ));
         }
+        let duration_s = raw.duration_s.get();
+        let estimator_from_s = match &raw.estimator_from_s {
+            None => 0.0,
+            Some(from) => {
+                let v = *from.get_ref();
+                if !(v.is_finite() && (0.0..duration_s).contains(&v)) {
+                    return Err(invalid(
+                        from.span().start,
+                        format!(
+                            "estimator_from_s must be at least 0 and before the end of the run \
+                             ({duration_s} s), got {v}"
+                        ),
+                    ));
+                }
+                v
+            }
+        };
         let folder = file.parent().unwrap_or(Path::new(""));
         Ok(Scenario {
             name: file
@@ -320,7 +342,8 @@ impl Scenario {
             description: raw.description,
             airframe: raw.airframe.map(|a| folder.join(a)),
             seed: raw.seed,
-            duration_s: raw.duration_s.get(),
+            duration_s,
+            estimator_from_s,
             mode: raw.mode,
             plant: raw.plant,
             controller: raw.controller,
@@ -337,6 +360,18 @@ mod tests {
 
     fn parse(text: &str) -> Result<Scenario, ScenarioError> {
         Scenario::parse(Path::new("dir/test.toml"), text)
+    }
+
+    #[test]
+    fn the_estimator_window_starts_inside_the_run() {
+        assert_eq!(parse("duration_s = 2\n").unwrap().estimator_from_s, 0.0);
+        let s = parse("duration_s = 20\nestimator_from_s = 10.0\n").unwrap();
+        assert_eq!(s.estimator_from_s, 10.0);
+        for bad in ["-1.0", "20.0", "nan"] {
+            let (line, reason) = line_of(&format!("duration_s = 20\n\nestimator_from_s = {bad}\n"));
+            assert_eq!(line, 3, "{bad}: {reason}");
+            assert!(reason.contains("estimator_from_s"), "{bad}: {reason}");
+        }
     }
 
     fn line_of(text: &str) -> (usize, String) {
