@@ -36,9 +36,14 @@ fn a_bench_flight_matches_its_airframe_and_not_a_slower_motor() {
     }
     let slow = airframe_with_tau(&dir, 1.5);
     let wrong = validate(&csv, Some(&slow), &dir.join("wrong.json"));
+    // The slower motor fails both acceptance bounds the right airframe meets, R² clearly
+    // lower. (An absolute R² < 0.97 was this flight's figure once; the same flight flown on
+    // the plant's truth now gives 0.972 on roll for the slow motor, so the bound was the
+    // flight's, not the tool's: RMSE 0.80° against 0.00° is what rejects it.)
     for axis in ["roll", "pitch"] {
+        let rmse = wrong[axis]["rmse_deg"].as_f64().unwrap();
         assert!(
-            r2(&wrong, axis) < 0.97 && r2(&wrong, axis) < r2(&good, axis) - 0.02,
+            r2(&wrong, axis) < 0.99 && rmse > 0.5 && r2(&wrong, axis) < r2(&good, axis) - 0.02,
             "{axis}: good {good}, wrong {wrong}"
         );
     }

@@ -102,9 +102,14 @@ impl Gcs {
 fn record(dir: &Path) -> std::path::PathBuf {
     let (physics, link) = (free_udp_port(), free_udp_port());
     let tlog = dir.join("bench.tlog");
+    // The bench as scenarios/bench.toml sets it up: indoors, no GPS fix (a receiver's own
+    // position walk fused on a rig that cannot move tilts the filter's attitude, which is
+    // what ATTITUDE reports and this test compares), and the constant position held tightly.
+    let params = dir.join("bench.parm");
+    std::fs::write(&params, "EK3_NOAID_M_NSE 0.5\n").unwrap();
     let plant = Command::new(env!("CARGO_BIN_EXE_sitl"))
         .args(["serve", "--bench", "--port", &physics.to_string()])
-        .args(["--speed", "1", "--seed", "3"])
+        .args(["--speed", "1", "--seed", "3", "--fault", "gps=silent@0"])
         .stderr(Stdio::null())
         .spawn()
         .unwrap();
@@ -117,7 +122,7 @@ fn record(dir: &Path) -> std::path::PathBuf {
     let autopilot = Command::new(kestrel_e2e::binary("autopilot"))
         .args(["--sim", &format!("127.0.0.1:{physics}")])
         .args(["--link", &format!("udpin:127.0.0.1:{link}")])
-        .args(["--tlog", s(&tlog)])
+        .args(["--tlog", s(&tlog), "--params", s(&params)])
         .stderr(Stdio::null())
         .spawn()
         .unwrap();
