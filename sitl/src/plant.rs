@@ -118,6 +118,10 @@ pub struct Plant {
     /// The sub-step of the last frame (frames keep their length: its exponential is reused).
     step: Option<Step>,
     battery: BatteryState,
+    /// Velocity change (NED, m/s) and rotation (body, rad) the ground imposed this frame by
+    /// stopping and levelling the vehicle at touchdown, for the IMU to see.
+    contact_dv: Vector3<f64>,
+    contact_dtheta: Vector3<f64>,
 }
 
 impl Plant {
@@ -172,6 +176,8 @@ impl Plant {
                 voltage: airframe.battery.voltage_full,
                 current: 0.0,
             },
+            contact_dv: Vector3::zeros(),
+            contact_dtheta: Vector3::zeros(),
             airframe: airframe.clone(),
             options,
             seed,
@@ -243,14 +249,26 @@ impl Plant {
     }
 
     /// The rare part of [`Plant::resolve_ground`], out of the sub-step loop.
+    ///
+    /// The stop and the levelling are instantaneous in the state, but a real IMU feels them: at
+    /// touchdown (not while resting, where the ground's support is already in
+    /// [`Model::specific_force`]) the velocity removed and the rotation imposed are kept for the
+    /// sensors, so integrating the IMU gives the plant's motion.
     #[cold]
     fn touch_ground(&mut self) {
         self.state.position.z = 0.0;
         if self.state.velocity.z >= 0.0 {
-            let (_, _, yaw) = self.state.unit_attitude().euler_angles();
+            let before = self.state.unit_attitude();
+            let (_, _, yaw) = before.euler_angles();
+            let level = UnitQuaternion::from_euler_angles(0.0, 0.0, yaw);
+            if !self.on_ground {
+                self.contact_dv -= self.state.velocity;
+                // Body frame: level = before ⊗ exp(δθ), as the gyro integrates.
+                self.contact_dtheta += (before.inverse() * level).scaled_axis();
+            }
             self.state.velocity = Vector3::zeros();
             self.state.rates = Vector3::zeros();
-            self.state.attitude = *UnitQuaternion::from_euler_angles(0.0, 0.0, yaw).quaternion();
+            self.state.attitude = *level.quaternion();
             self.on_ground = true;
         }
     }
@@ -284,6 +302,12 @@ impl Plant {
             },
         };
         let faults = faults::sensor_faults(&self.options.faults, self.time());
+        if self.contact_dv != Vector3::zeros() || self.contact_dtheta != Vector3::zeros() {
+            let dv_body = truth.attitude.inverse() * self.contact_dv;
+            self.sensors.contact(dv_body, self.contact_dtheta);
+            self.contact_dv = Vector3::zeros();
+            self.contact_dtheta = Vector3::zeros();
+        }
         self.sensors.update(self.time(), &truth, &faults);
     }
 

@@ -302,3 +302,56 @@ fn same_seed_is_bit_identical_and_another_seed_differs() {
     assert_eq!(bits(&a), bits(&b));
     assert_ne!(bits(&a), bits(&c));
 }
+
+/// Integrates the IMU as a strapdown navigator does (gyro into attitude, specific force turned
+/// to NED plus gravity into velocity), one frame at a time.
+struct Strapdown {
+    q: nalgebra::UnitQuaternion<f64>,
+    v: Vector3<f64>,
+}
+
+impl Strapdown {
+    fn of(plant: &Plant) -> Self {
+        Strapdown {
+            q: plant.state().unit_attitude(),
+            v: plant.state().velocity,
+        }
+    }
+
+    fn step(&mut self, plant: &Plant, dt: f64) {
+        let s = plant.sensors();
+        let (w, f) = (s.gyro.unwrap(), s.accel.unwrap());
+        let half = self.q * nalgebra::UnitQuaternion::from_scaled_axis(w * (0.5 * dt));
+        self.v += (half * f + Vector3::new(0.0, 0.0, 9.81)) * dt;
+        self.q *= nalgebra::UnitQuaternion::from_scaled_axis(w * dt);
+    }
+}
+
+#[test]
+fn the_imu_feels_a_touchdown_stop_and_level_the_vehicle() {
+    // A tilted descent at 0.5 m/s with thrust below weight onto the ground: the
+    // plant stops and levels the frame at contact; integrating the IMU must say the same (an
+    // EKF on it otherwise keeps descending through the ground, and LAND never disarms).
+    let af = Airframe::default_quad();
+    let mut options = quiet();
+    options.initial = InitialState {
+        position_ned: [0.0, 0.0, -0.05],
+        velocity_ned: [0.0, 0.0, 0.5],
+        attitude_deg: [3.0, -4.0, 30.0],
+        motors_at_hover: true,
+        ..InitialState::default()
+    };
+    let mut plant = Plant::new(&af, options, 1).unwrap();
+    let mut nav = Strapdown::of(&plant);
+    let pwm = af.pwm_for_omega(0.9 * af.hover_omega());
+    for _ in 0..200 {
+        // The IMU sample a frame starts with is what the navigator integrates over it.
+        plant.step(&[pwm; 4], FRAME);
+        nav.step(&plant, FRAME);
+    }
+    assert!(plant.on_ground());
+    let v_err = (nav.v - plant.state().velocity).norm();
+    let tilt_err = nav.q.angle_to(&plant.state().unit_attitude()).to_degrees();
+    assert!(v_err < 0.05, "IMU-integrated velocity off by {v_err} m/s: {:?}", nav.v);
+    assert!(tilt_err < 0.5, "IMU-integrated attitude off by {tilt_err}°");
+}

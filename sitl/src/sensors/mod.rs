@@ -195,6 +195,41 @@ pub struct Sensors {
     sample: SensorSample,
     /// Value each sensor had when it last reported (what a stuck sensor repeats).
     held: SensorSample,
+    /// Ground-contact impulse not yet sensed: velocity change (body, m/s), rotation (body,
+    /// rad) and the time left to spread them over, s.
+    contact: Contact,
+}
+
+/// A ground contact's shock as the IMU feels it: the plant stops and levels the vehicle in one
+/// sub-step, a real frame does it over the few milliseconds its legs take, so the Δv and Δθ are
+/// spread over [`CONTACT_S`] (a 1 m/s touchdown reads ≈ 10 g for 10 ms, not 40 g in one sample).
+#[derive(Debug, Clone, Copy, Default)]
+struct Contact {
+    dv: Vector3<f64>,
+    dtheta: Vector3<f64>,
+    left_s: f64,
+}
+
+/// How long a touchdown's shock lasts at the IMU, s.
+pub const CONTACT_S: f64 = 0.01;
+
+impl Contact {
+    /// The share of the pending impulse felt over the `dt` before a sample, as a mean specific
+    /// force (m/s²) and rate (rad/s).
+    fn release(&mut self, dt: f64) -> (Vector3<f64>, Vector3<f64>) {
+        if self.left_s <= 0.0 || dt <= 0.0 {
+            return (Vector3::zeros(), Vector3::zeros());
+        }
+        let share = (dt / self.left_s).min(1.0);
+        let (dv, dtheta) = (self.dv * share, self.dtheta * share);
+        self.dv -= dv;
+        self.dtheta -= dtheta;
+        self.left_s = (self.left_s - dt).max(0.0);
+        if self.left_s == 0.0 {
+            *self = Contact::default();
+        }
+        (dv / dt, dtheta / dt)
+    }
 }
 
 impl Sensors {
@@ -230,14 +265,24 @@ impl Sensors {
             suite,
             sample: SensorSample::default(),
             held: SensorSample::default(),
+            contact: Contact::default(),
         }
+    }
+
+    /// A ground contact just changed the body's velocity by `dv_body` (m/s, body frame) and
+    /// turned it by `dtheta_body` (rad): the IMU feels it over the next [`CONTACT_S`].
+    pub fn contact(&mut self, dv_body: Vector3<f64>, dtheta_body: Vector3<f64>) {
+        self.contact.dv += dv_body;
+        self.contact.dtheta += dtheta_body;
+        self.contact.left_s = CONTACT_S;
     }
 
     /// Samples every sensor that is due at time `t`.
     pub fn update(&mut self, t: f64, truth: &Truth, faults: &SensorFaults) {
         if let Some(dt) = self.imu_schedule.due(t) {
-            let gyro = self.gyro.measure(truth.rates, dt);
-            let accel = self.accel.measure(truth.specific_force, dt);
+            let (shock, turn) = self.contact.release(dt);
+            let gyro = self.gyro.measure(truth.rates + turn, dt);
+            let accel = self.accel.measure(truth.specific_force + shock, dt);
             self.sample.gyro = apply(gyro, faults.gyro, &mut self.held.gyro);
             self.sample.accel = apply(accel, faults.accel, &mut self.held.accel);
         }
