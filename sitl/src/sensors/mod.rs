@@ -202,7 +202,8 @@ pub struct Sensors {
 
 /// A ground contact's shock as the IMU feels it: the plant stops and levels the vehicle in one
 /// sub-step, a real frame does it over the few milliseconds its legs take, so the Δv and Δθ are
-/// spread over [`CONTACT_S`] (a 1 m/s touchdown reads ≈ 10 g for 10 ms, not 40 g in one sample).
+/// spread over [`CONTACT_S`] or longer (a 0.5 m/s touchdown reads ≈ 5 g for 10 ms, not 20 g in one
+/// sample).
 #[derive(Debug, Clone, Copy, Default)]
 struct Contact {
     dv: Vector3<f64>,
@@ -210,8 +211,12 @@ struct Contact {
     left_s: f64,
 }
 
-/// How long a touchdown's shock lasts at the IMU, s.
+/// How long a touchdown's shock lasts at the IMU at least, s.
 pub const CONTACT_S: f64 = 0.01;
+/// The largest mean specific force of a touchdown's shock, m/s² (8 g).
+pub const CONTACT_MAX_SHOCK: f64 = 8.0 * 9.81;
+/// The largest mean rate of a touchdown's levelling, rad/s (≈ 570 °/s).
+pub const CONTACT_MAX_TURN: f64 = 10.0;
 
 impl Contact {
     /// The share of the pending impulse felt over the `dt` before a sample, as a mean specific
@@ -270,11 +275,16 @@ impl Sensors {
     }
 
     /// A ground contact just changed the body's velocity by `dv_body` (m/s, body frame) and
-    /// turned it by `dtheta_body` (rad): the IMU feels it over the next [`CONTACT_S`].
+    /// turned it by `dtheta_body` (rad): the IMU feels it over the next [`CONTACT_S`] or longer.
     pub fn contact(&mut self, dv_body: Vector3<f64>, dtheta_body: Vector3<f64>) {
-        self.contact.dv += dv_body;
-        self.contact.dtheta += dtheta_body;
-        self.contact.left_s = CONTACT_S;
+        let c = &mut self.contact;
+        c.dv += dv_body;
+        c.dtheta += dtheta_body;
+        // A hard or skidding touchdown takes longer: the shock stays within what an IMU and a
+        // navigator take (the autopilot refuses readings past 16 g).
+        c.left_s = CONTACT_S
+            .max(c.dv.norm() / CONTACT_MAX_SHOCK)
+            .max(c.dtheta.norm() / CONTACT_MAX_TURN);
     }
 
     /// Samples every sensor that is due at time `t`.
