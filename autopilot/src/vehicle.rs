@@ -338,6 +338,11 @@ pub struct Vehicle {
     ground_height: Option<f64>,
     /// How long the thrust has been low and the height steady, s (the land detector).
     low_for: f64,
+    /// How long the accelerometer has shown the ground holding the vehicle up while landed, s.
+    supported_for: f64,
+    /// Sitting on the ground since arming or landing (the ground seen holding it, not yet flown):
+    /// the attitude loop idles or is relaxed. Never set by an airborne arming at hover thrust.
+    on_ground: bool,
     saturated: bool,
     truth_seen: bool,
     /// Euler angles `status.attitude_target` was built from: the quaternion costs three sine
@@ -367,6 +372,8 @@ impl Vehicle {
             landed: true,
             ground_height: None,
             low_for: 0.0,
+            supported_for: 0.0,
+            on_ground: false,
             saturated: false,
             truth_seen: false,
             target_euler: None,
@@ -501,6 +508,8 @@ impl Vehicle {
         self.landed = true;
         self.ground_height = None;
         self.low_for = 0.0;
+        self.supported_for = 0.0;
+        self.on_ground = false;
         self.reset_loops();
         Ok(())
     }
@@ -606,15 +615,6 @@ impl Vehicle {
             self.target_euler = Some(demand.euler);
         }
         let hold = self.saturated;
-        let torque = self.attitude.update(
-            &self.cfg.attitude,
-            now.as_secs_f64(),
-            &demand,
-            measured,
-            &rates,
-            dt,
-            hold,
-        );
         let thrust = self.altitude.update(
             &self.cfg.altitude,
             thrust_demand,
@@ -623,6 +623,46 @@ impl Vehicle {
             dt,
             hold,
         );
+        let hover = self.cfg.altitude.mass * self.cfg.altitude.gravity;
+        self.judge_ground(thrust, sensors.accel, dt);
+        // ArduCopter's ground idle (make_safe_ground_handling): on the ground with less thrust
+        // than lifts the vehicle the attitude loop cannot turn it, so it is reset and gives no
+        // torque (its integrators would only wind up on the estimate's small tilt error).
+        // With the thrust to lift but the land detector not yet seeing it fly, the loop is
+        // relaxed (relax_attitude_controllers: the target is the attitude it has, integrators
+        // reset) and only damps the rates: sitting on its legs the vehicle cannot turn to the
+        // target, so the full-authority torque of a 1° estimate error would only rock it on
+        // its legs and take the collective the lift-off needs. The target applies from lift-off.
+        let torque = if self.on_ground {
+            self.attitude.reset();
+            if thrust < hover {
+                Vector3::zeros()
+            } else {
+                let relaxed = AttitudeDemand {
+                    euler: measured,
+                    body_rates: None,
+                };
+                self.attitude.update(
+                    &self.cfg.attitude,
+                    now.as_secs_f64(),
+                    &relaxed,
+                    measured,
+                    &rates,
+                    dt,
+                    true,
+                )
+            }
+        } else {
+            self.attitude.update(
+                &self.cfg.attitude,
+                now.as_secs_f64(),
+                &demand,
+                measured,
+                &rates,
+                dt,
+                hold,
+            )
+        };
         let mix = self.cfg.mixer.mix(thrust, &torque);
         self.saturated = mix.saturated;
         let pwm_us = mix.omega_sq.map(|w| self.cfg.line.pwm(w));
@@ -753,6 +793,30 @@ impl Vehicle {
         }
     }
 
+    /// Whether the vehicle sits on the ground: landed by the land detector, and the
+    /// accelerometer reading more lift than the motors give (the ground carries the rest) for
+    /// `GROUND_SUPPORT_S`. The land detector alone cannot tell: it is set at arming, also for a
+    /// vehicle armed in the air at hover thrust, whose attitude loop must keep working.
+    fn judge_ground(&mut self, thrust: f64, accel: Option<Vector3<f64>>, dt: f64) {
+        if !self.landed {
+            self.on_ground = false;
+            self.supported_for = 0.0;
+            return;
+        }
+        let hover = self.cfg.altitude.mass * self.cfg.altitude.gravity;
+        let lift = accel
+            .filter(|a| a.iter().all(|x| x.is_finite()))
+            .map_or(0.0, |a| -a.z * self.cfg.altitude.mass);
+        if lift > thrust + GROUND_SUPPORT_MARGIN * hover {
+            self.supported_for += dt;
+        } else {
+            self.supported_for = 0.0;
+        }
+        if self.supported_for >= GROUND_SUPPORT_S {
+            self.on_ground = true;
+        }
+    }
+
     /// LAND: on the ground once the vehicle stopped descending with the thrust well below
     /// hover for LAND_DET_TIME; then disarm.
     fn detect_touchdown(&mut self, thrust: f64, climb: f64, dt: f64) {
@@ -768,10 +832,15 @@ impl Vehicle {
     }
 }
 
+/// How long the ground must be seen holding the vehicle up before the attitude loop idles, s.
+const GROUND_SUPPORT_S: f64 = 0.25;
+/// The lift the accelerometer must show beyond the motors' to count as the ground's, as a share
+/// of the weight (well above the accelerometer's noise and the motors' lag at idle).
+const GROUND_SUPPORT_MARGIN: f64 = 0.25;
+
 /// Climb rate (m/s, up) for a 0…1 stick with a dead band around mid.
 /// The land detector's "not descending", m/s (ArduCopter's LAND_DETECTOR_VEL_Z_MAX, 1 m/s): the
-/// filter's climb rate settles on the barometer only after touchdown (the IMU does not see the
-/// ground stop a 0.5 m/s descent), and the low thrust already tells flight from the ground.
+/// low thrust already tells flight from the ground.
 const LAND_CLIMB_MAX: f64 = 1.0;
 
 fn stick_climb_rate(stick: f64, dead_zone: f64, up: f64, down: f64) -> f64 {

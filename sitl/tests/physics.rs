@@ -352,6 +352,10 @@ fn the_imu_feels_a_touchdown_stop_and_level_the_vehicle() {
     assert!(plant.on_ground());
     let v_err = (nav.v - plant.state().velocity).norm();
     let tilt_err = nav.q.angle_to(&plant.state().unit_attitude()).to_degrees();
-    assert!(v_err < 0.05, "IMU-integrated velocity off by {v_err} m/s: {:?}", nav.v);
+    assert!(
+        v_err < 0.05,
+        "IMU-integrated velocity off by {v_err} m/s: {:?}",
+        nav.v
+    );
     assert!(tilt_err < 0.5, "IMU-integrated attitude off by {tilt_err}°");
 }
