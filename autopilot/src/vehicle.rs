@@ -624,7 +624,8 @@ impl Vehicle {
             hold,
         );
         let hover = self.cfg.altitude.mass * self.cfg.altitude.gravity;
-        self.judge_ground(thrust, sensors.accel, dt);
+        let still = rates.norm() < GROUND_STILL_RATE && climb.abs() < 0.3;
+        self.judge_ground(thrust, sensors.accel, still, dt);
         // ArduCopter's ground idle (make_safe_ground_handling): on the ground with less thrust
         // than lifts the vehicle the attitude loop cannot turn it, so it is reset and gives no
         // torque (its integrators would only wind up on the estimate's small tilt error).
@@ -793,21 +794,24 @@ impl Vehicle {
         }
     }
 
-    /// Whether the vehicle sits on the ground: landed by the land detector, and the
-    /// accelerometer reading more lift than the motors give (the ground carries the rest) for
-    /// `GROUND_SUPPORT_S`. The land detector alone cannot tell: it is set at arming, also for a
+    /// Whether the vehicle sits on the ground: landed by the land detector, still (no rotation,
+    /// no climb), and the accelerometer reading 1 g, more lift than the motors give (the ground
+    /// carries the rest), for `GROUND_SUPPORT_S`. The land detector alone cannot tell: it is set at arming, also for a
     /// vehicle armed in the air at hover thrust, whose attitude loop must keep working.
-    fn judge_ground(&mut self, thrust: f64, accel: Option<Vector3<f64>>, dt: f64) {
+    fn judge_ground(&mut self, thrust: f64, accel: Option<Vector3<f64>>, still: bool, dt: f64) {
         if !self.landed {
             self.on_ground = false;
             self.supported_for = 0.0;
             return;
         }
         let hover = self.cfg.altitude.mass * self.cfg.altitude.gravity;
-        let lift = accel
-            .filter(|a| a.iter().all(|x| x.is_finite()))
-            .map_or(0.0, |a| -a.z * self.cfg.altitude.mass);
-        if lift > thrust + GROUND_SUPPORT_MARGIN * hover {
+        let g = self.cfg.altitude.gravity;
+        // The reading of a vehicle at rest: 1 g. (The motors lagging a falling command give
+        // more lift than asked too, but not for long, and not at 1 g with no rotation.)
+        let at_rest =
+            accel.filter(|a| a.iter().all(|x| x.is_finite()) && (a.norm() - g).abs() < 0.05 * g);
+        let lift = at_rest.map_or(0.0, |a| -a.z * self.cfg.altitude.mass);
+        if still && lift > thrust + GROUND_SUPPORT_MARGIN * hover {
             self.supported_for += dt;
         } else {
             self.supported_for = 0.0;
@@ -833,7 +837,9 @@ impl Vehicle {
 }
 
 /// How long the ground must be seen holding the vehicle up before the attitude loop idles, s.
-const GROUND_SUPPORT_S: f64 = 0.25;
+const GROUND_SUPPORT_S: f64 = 0.5;
+/// Body rate under which the vehicle counts as still, rad/s (≈ 3°/s: gyro noise, not motion).
+const GROUND_STILL_RATE: f64 = 0.05;
 /// The lift the accelerometer must show beyond the motors' to count as the ground's, as a share
 /// of the weight (well above the accelerometer's noise and the motors' lag at idle).
 const GROUND_SUPPORT_MARGIN: f64 = 0.25;

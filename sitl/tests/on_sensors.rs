@@ -477,3 +477,129 @@ fn land_on_sensors_touches_down_and_disarms() {
     assert!((6.0..8.5).contains(&at), "disarmed {at} s after the switch");
     assert!(rig.height() < 0.05);
 }
+
+/// LAND from a 3 m ALT_HOLD hover on sensors: down at LAND_SPEED, then the filter must see the
+/// ground stop the descent (the IMU feels the touchdown) so the land detector disarms; (seconds
+/// from the switch to LAND until disarmed, if it did; the filter's height above the ground and
+/// climb rate at the end, m and m/s; the true height, m).
+fn land_from(height: f64, seed: u64) -> (Option<f64>, f64, f64, f64) {
+    let initial = InitialState {
+        position_ned: [0.0, 0.0, -height],
+        motors_at_hover: true,
+        ..InitialState::default()
+    };
+    let options = PlantOptions {
+        initial,
+        ..PlantOptions::default()
+    };
+    let plant = Plant::new(&Airframe::default_quad(), options, seed).expect("valid options");
+    let mut vehicle = Vehicle::new(Params::default());
+    vehicle.set_mode(Mode::AltHold);
+    let mut rig = Rig {
+        plant,
+        vehicle,
+        keys: TruthKeys::Right,
+        pwm: Vec::new(),
+    };
+    rig.step();
+    rig.vehicle.arm(false).expect("ALT_HOLD arms");
+    rig.vehicle.set_pilot_input(PilotInput {
+        throttle: 0.5,
+        ..PilotInput::default()
+    });
+    // The filter's height is from its first baro sample.
+    let h0 = rig.height();
+    for _ in 0..(3.0 * RATE_HZ) as usize {
+        rig.step();
+    }
+    rig.vehicle.set_mode(Mode::Land);
+    let mut disarmed = None;
+    for k in 0..(25.0 * RATE_HZ) as usize {
+        rig.step();
+        if disarmed.is_none() && !rig.vehicle.is_armed() {
+            disarmed = Some(k as f64 / RATE_HZ);
+        }
+    }
+    let s = rig.vehicle.nav().solution();
+    (disarmed, s.height() + h0, s.climb_rate(), rig.height())
+}
+
+#[test]
+fn land_on_sensors_sees_the_touchdown_and_disarms() {
+    for seed in [3, 11] {
+        let (disarmed, height, climb, truth) = land_from(3.0, seed);
+        eprintln!(
+            "LAND from 3 m, seed {seed}: disarmed after {disarmed:?} s, filter height {height:.3} m climb {climb:.3} m/s, true height {truth:.3} m"
+        );
+        // 3 m at LAND_SPEED 0.5 m/s, LAND_DET_TIME 1 s, and a margin.
+        let t = disarmed.expect("never disarmed after touchdown");
+        assert!(t < 10.0, "disarmed only after {t} s");
+        assert!(truth < 0.01, "not on the ground: {truth} m");
+        assert!(
+            climb.abs() < 0.1,
+            "the filter still descends at {climb} m/s"
+        );
+        // The baro's own noise and drift, not a descent through the ground.
+        assert!(
+            height.abs() < 0.5,
+            "the filter puts the ground at {height} m"
+        );
+    }
+}
+
+/// Armed on the ground for 10 s at zero throttle in ALT_HOLD, then full throttle: the attitude
+/// loop must not rock the vehicle on its legs (the estimate's sub-degree tilt error driving
+/// full-authority torque and wound-up integrators) nor with it throw the estimate off; the
+/// take-off then climbs level. (Worst true tilt and estimate error on the ground, °; worst tilt
+/// in the climb, °; height after 3 s of climb, m.)
+fn sit_then_take_off(seed: u64) -> (f64, f64, f64, f64) {
+    let options = PlantOptions::default();
+    let plant = Plant::new(&Airframe::default_quad(), options, seed).expect("valid options");
+    let mut vehicle = Vehicle::new(Params::default());
+    vehicle.set_mode(Mode::AltHold);
+    let mut rig = Rig {
+        plant,
+        vehicle,
+        keys: TruthKeys::Right,
+        pwm: Vec::new(),
+    };
+    rig.step();
+    rig.vehicle
+        .arm(false)
+        .expect("ALT_HOLD arms at zero throttle");
+    let (mut tilt, mut error) = (0.0_f64, 0.0_f64);
+    for _ in 0..(10.0 * RATE_HZ) as usize {
+        rig.step();
+        tilt = tilt.max(rig.tilt_deg());
+        let estimate = rig.vehicle.nav().solution().attitude;
+        error = error.max(
+            estimate
+                .angle_to(&rig.plant.state().unit_attitude())
+                .to_degrees(),
+        );
+    }
+    rig.vehicle.set_pilot_input(PilotInput {
+        throttle: 1.0,
+        ..PilotInput::default()
+    });
+    let mut climb_tilt = 0.0_f64;
+    for _ in 0..(3.0 * RATE_HZ) as usize {
+        rig.step();
+        climb_tilt = climb_tilt.max(rig.tilt_deg());
+    }
+    (tilt, error, climb_tilt, rig.height())
+}
+
+#[test]
+fn armed_on_the_ground_the_attitude_loop_idles_and_takes_off_level() {
+    for seed in [1, 11] {
+        let (tilt, error, climb_tilt, height) = sit_then_take_off(seed);
+        eprintln!(
+            "seed {seed}: on the ground tilt {tilt:.2}°, estimate error {error:.2}°; climb tilt {climb_tilt:.2}°, height after 3 s {height:.2} m"
+        );
+        assert!(tilt < 0.5, "rocked on its legs to {tilt}°");
+        assert!(error < 3.0, "estimate {error}° off on the ground");
+        assert!(climb_tilt < 5.0, "took off leaning {climb_tilt}°");
+        assert!(height > 3.0, "climbed only {height} m in 3 s at full stick");
+    }
+}
