@@ -480,8 +480,8 @@ fn land_on_sensors_touches_down_and_disarms() {
 
 /// LAND from a 3 m ALT_HOLD hover on sensors: down at LAND_SPEED, then the filter must see the
 /// ground stop the descent (the IMU feels the touchdown) so the land detector disarms; (seconds
-/// from the switch to LAND until disarmed, if it did; the filter's height above the ground and
-/// climb rate at the end, m and m/s; the true height, m).
+/// from the switch to LAND until disarmed, if it did; the filter's height above the ground at
+/// the end, m; its worst climb rate from 0.3 s after the touchdown, m/s; the true height, m).
 fn land_from(height: f64, seed: u64) -> (Option<f64>, f64, f64, f64) {
     let initial = InitialState {
         position_ned: [0.0, 0.0, -height],
@@ -514,14 +514,24 @@ fn land_from(height: f64, seed: u64) -> (Option<f64>, f64, f64, f64) {
     }
     rig.vehicle.set_mode(Mode::Land);
     let mut disarmed = None;
+    let mut touchdown = None;
+    let mut worst_after: f64 = 0.0;
     for k in 0..(25.0 * RATE_HZ) as usize {
         rig.step();
         if disarmed.is_none() && !rig.vehicle.is_armed() {
             disarmed = Some(k as f64 / RATE_HZ);
         }
+        if touchdown.is_none() && rig.plant.on_ground() {
+            touchdown = Some(k);
+        }
+        // From 0.3 s after the touchdown: the filter must have stopped too.
+        if touchdown.is_some_and(|t| k as f64 >= t as f64 + 0.3 * RATE_HZ) {
+            worst_after = worst_after.max(rig.vehicle.nav().solution().climb_rate().abs());
+        }
     }
+    assert!(touchdown.is_some(), "never touched down");
     let s = rig.vehicle.nav().solution();
-    (disarmed, s.height() + h0, s.climb_rate(), rig.height())
+    (disarmed, s.height() + h0, worst_after, rig.height())
 }
 
 #[test]
@@ -529,16 +539,13 @@ fn land_on_sensors_sees_the_touchdown_and_disarms() {
     for seed in [3, 11] {
         let (disarmed, height, climb, truth) = land_from(3.0, seed);
         eprintln!(
-            "LAND from 3 m, seed {seed}: disarmed after {disarmed:?} s, filter height {height:.3} m climb {climb:.3} m/s, true height {truth:.3} m"
+            "LAND from 3 m, seed {seed}: disarmed after {disarmed:?} s, filter height {height:.3} m, worst climb from 0.3 s after touchdown {climb:.3} m/s, true height {truth:.3} m"
         );
         // 3 m at LAND_SPEED 0.5 m/s, LAND_DET_TIME 1 s, and a margin.
         let t = disarmed.expect("never disarmed after touchdown");
         assert!(t < 10.0, "disarmed only after {t} s");
         assert!(truth < 0.01, "not on the ground: {truth} m");
-        assert!(
-            climb.abs() < 0.1,
-            "the filter still descends at {climb} m/s"
-        );
+        assert!(climb < 0.15, "the filter still descends at {climb} m/s");
         // The baro's own noise and drift, not a descent through the ground.
         assert!(
             height.abs() < 0.5,
