@@ -238,9 +238,11 @@ impl Ekf {
     pub fn reset_block(&mut self, i: usize, dims: usize, value: &[f64], var: f64) {
         for (k, v) in value.iter().enumerate().take(dims) {
             let j = i + k;
-            match i {
-                VEL => self.x.v[k] = *v,
-                POS => self.x.p[k] = *v,
+            // By the state index, not the block's start: a reset of the height alone
+            // (`POS + 2`) must move the height.
+            match j {
+                VEL..POS => self.x.v[j - VEL] = *v,
+                POS..GBIAS => self.x.p[j - POS] = *v,
                 _ => {}
             }
             for m in 0..N {
@@ -255,6 +257,17 @@ impl Ekf {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_reset_of_one_axis_moves_that_axis_of_the_state() {
+        let mut e = at_rest();
+        e.reset_block(POS + 2, 1, &[-3.0], 0.04);
+        e.reset_block(VEL + 1, 1, &[0.7], 0.01);
+        assert_eq!(e.x.p, Vector3::new(0.0, 0.0, -3.0));
+        assert_eq!(e.x.v, Vector3::new(0.0, 0.7, 0.0));
+        assert_eq!(e.p[(POS + 2, POS + 2)], 0.04);
+        assert_eq!(e.p[(POS + 2, VEL + 2)], 0.0);
+    }
 
     fn at_rest() -> Ekf {
         let sigma = Vec13::from_column_slice(&[
