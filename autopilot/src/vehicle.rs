@@ -514,6 +514,14 @@ impl Vehicle {
         Ok(())
     }
 
+    /// Arm a vehicle that is already flying (a simulation that starts in the air, or a rig that
+    /// holds it): no pre-arm checks, and the land detector starts from "flying", so the ground
+    /// handling (ground idle, relaxed loop) never takes a pivot's support for the ground.
+    pub fn arm_airborne(&mut self) {
+        let _ = self.arm(true);
+        self.landed = false;
+    }
+
     /// Disarm: every motor to MOT_PWM_MIN from the next step.
     pub fn disarm(&mut self) {
         self.armed = false;

@@ -432,8 +432,10 @@ pub fn run_on(scenario: &Scenario, airframe: &Airframe, seed: u64) -> Result<Out
     // ANGLE_MAX); a start on the ground arms like a pilot would.
     vehicle.step(now(&plant), &inputs(&plant));
     let airborne = scenario.plant.initial.motors_at_hover;
-    if scenario.mode != FlightMode::Land || airborne {
-        vehicle.arm(airborne).map_err(|e| RunError::Setup {
+    if airborne {
+        vehicle.arm_airborne();
+    } else if scenario.mode != FlightMode::Land {
+        vehicle.arm(false).map_err(|e| RunError::Setup {
             file: scenario.file.clone(),
             reason: format!("the vehicle would not arm: {e}"),
         })?;
