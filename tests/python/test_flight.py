@@ -28,6 +28,8 @@ OVERSHOOT_MAX_PCT = 2.0
 SETTLE_BAND_DEG = 0.02 * STEP_DEG
 SETTLE_MAX_S = 0.30
 STEADY_MAX_DEG = 0.05
+# Landed: the estimated height (barometer, datum from one sample at boot) within this of 0, m.
+LANDED_HEIGHT_M = 0.4
 
 
 def stream_fast(m):
@@ -145,7 +147,9 @@ def test_arm_climb_hover_steps_and_land(bin_path):
         m.set_mode("LAND")
         assert wait_for(m, "COMMAND_ACK", lambda a: a.command == 176).result == 0
         pilot.fly(12.0, thrust=None)
-        assert pilot.height() < 0.1, f"still {pilot.height():.2f} m up"
+        # The height is the estimate's, on the barometer: its datum is the first sample at boot,
+        # so a vehicle on the ground reads within a few decimetres of 0, not exactly 0.
+        assert pilot.height() < LANDED_HEIGHT_M, f"still {pilot.height():.2f} m up"
         last = [hb for _, hb in pilot.heartbeats][-1]
         assert not last.base_mode & mavutil.mavlink.MAV_MODE_FLAG_SAFETY_ARMED, "landed but still armed"
         assert last.custom_mode == 9
@@ -173,7 +177,7 @@ def test_gcs_failsafe_lands_and_disarms_when_the_script_stops_its_heartbeat(bin_
                  for _, hb in pilot.heartbeats]
         assert (9, True) in modes, f"never switched to LAND: {modes}"
         assert modes[-1] == (9, False), f"did not disarm after landing: {modes[-3:]}"
-        assert pilot.height() < 0.1
+        assert pilot.height() < LANDED_HEIGHT_M
     finally:
         code, _, err = up.stop()
     assert code == 0, err

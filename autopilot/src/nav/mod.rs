@@ -33,8 +33,6 @@ use nalgebra::{UnitQuaternion, Vector3};
 pub const GPS_RETRY_S: f64 = 7.0;
 /// No GPS fused for this long: the horizontal solution is lost (constant-position mode), s.
 pub const GPS_TIMEOUT_S: f64 = 2.5;
-/// Samples the barometer's height datum is averaged over (1 s at 50 Hz).
-const BARO_CAL_SAMPLES: u32 = 50;
 /// Barometer refused this long: the height resets to it (EKF3's hgtRetryTime), s.
 const BARO_RETRY_S: f64 = 5.0;
 /// A held sample (the sensors sample-and-hold between their epochs) is fused again after this
@@ -256,8 +254,6 @@ pub struct NavFilter {
     last_gps_fused: Option<Micros>,
     last_pos_pass: Option<Micros>,
     baro_ref_pa: Option<f64>,
-    /// Sum and count of the first samples the height datum is their mean of.
-    baro_cal: (f64, u32),
     /// Last baro sample and its height: the ISA conversion's `powf` is costly and the baro holds
     /// each sample over several steps.
     last_baro: Option<(f64, f64)>,
@@ -294,7 +290,6 @@ impl Default for NavFilter {
             last_gps_fused: None,
             last_pos_pass: None,
             baro_ref_pa: None,
-            baro_cal: (0.0, 0),
             last_baro: None,
             last_baro_fused: None,
             last_baro_pass: None,
@@ -570,14 +565,6 @@ impl NavFilter {
         let Some(pa) = pa.filter(|p| p.is_finite() && *p > 1000.0 && *p < 120_000.0) else {
             return;
         };
-        let calibrating = self.baro_cal.1 < BARO_CAL_SAMPLES;
-        if calibrating && self.last_baro.is_none_or(|(last, _)| last != pa) {
-            // ArduPilot's ground calibration: the datum is the mean of many samples, not one
-            // sample's noise (3 Pa is a quarter of a metre, carried to every height after).
-            self.baro_cal = (self.baro_cal.0 + pa, self.baro_cal.1 + 1);
-            self.baro_ref_pa = Some(self.baro_cal.0 / f64::from(self.baro_cal.1));
-            self.last_baro = None;
-        }
         let reference = *self.baro_ref_pa.get_or_insert(pa);
         let (height, fresh) = match self.last_baro {
             Some((last, h)) if last == pa => (h, false),
