@@ -553,9 +553,10 @@ fn land_on_sensors_sees_the_touchdown_and_disarms() {
         assert!(t < 10.0, "disarmed only after {t} s");
         assert!(truth < 0.01, "not on the ground: {truth} m");
         assert!(climb < 0.15, "the filter still descends at {climb} m/s");
-        // Where it took off, within the baro datum's error (a mean of 1 s of samples).
+        // Where it took off, within the baro datum's error (its first sample: 3 Pa of noise is
+        // a quarter of a metre).
         assert!(
-            height.abs() < 0.15,
+            height.abs() < 0.4,
             "the filter puts the ground at {height} m"
         );
     }
