@@ -2,7 +2,7 @@
 GPS_RAW_INT reaches a 3-D fix after the receiver's cold start, pymavlink's `wait_gps_fix()`
 returns, EKF_STATUS_REPORT says attitude, velocity and absolute position are good,
 GLOBAL_POSITION_INT is where the plant really is, and arming in GUIDED needs that fix while
-STABILIZE does not."""
+STABILIZE does not; and none of it changes when the physics link's truth keys lie."""
 
 import math
 import threading
@@ -129,8 +129,12 @@ def test_guided_arming_needs_a_fix_stabilize_does_not(bin_path):
 
 
 @pytest.mark.xdist_group("up-1")
-def test_guided_takeoff_after_the_fix_climbs_to_its_height_above_home(bin_path):
-    up = start(bin_path)
+@pytest.mark.parametrize("truth", ["right", "wrong"])
+def test_guided_takeoff_after_the_fix_climbs_to_its_height_above_home(bin_path, truth):
+    # "wrong": the physics link's truth keys (position, velocity, quaternion) are off by 20 m
+    # north, 5 m up, 1 m/s and 30° of yaw while every sensor key is right. A vehicle that read
+    # them would put home 20 m away and fly to the wrong height; one on its sensors flies the same.
+    up = start(bin_path, *(["--fault", "truth=offset@0"] if truth == "wrong" else []))
     try:
         m = up.connect(INSTANCE)
         takeoff(m, 3.0)  # waits for the fix and the EKF, arms in GUIDED, NAV_TAKEOFF
