@@ -262,8 +262,15 @@ impl Plant {
             let (_, _, yaw) = before.euler_angles();
             let level = UnitQuaternion::from_euler_angles(0.0, 0.0, yaw);
             if !self.on_ground {
-                self.contact_dv -= self.state.velocity;
-                // Body frame: level = before ⊗ exp(δθ), as the gyro integrates.
+                // The stop of a touchdown, coming down from flight; a sub-step that falls back to
+                // the ground while the motors spool up at lift-off is not one (its few mm/s as a
+                // shock made the navigation filter's vertical channel diverge: a 3 m GUIDED
+                // take-off on seed 2 ran to 5.8 m, then the estimate to −6 m).
+                if self.state.velocity.z > TOUCHDOWN_MIN_SPEED {
+                    self.contact_dv -= self.state.velocity;
+                }
+                // The levelling always: body frame, level = before ⊗ exp(δθ), as the gyro
+                // integrates.
                 self.contact_dtheta += (before.inverse() * level).scaled_axis();
             }
             self.state.velocity = Vector3::zeros();
@@ -429,3 +436,6 @@ impl Plant {
         }
     }
 }
+
+/// The least descent speed (m/s) that counts as a touchdown for the IMU's contact impulse.
+const TOUCHDOWN_MIN_SPEED: f64 = 0.1;

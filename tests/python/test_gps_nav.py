@@ -134,7 +134,9 @@ def test_guided_takeoff_after_the_fix_climbs_to_its_height_above_home(bin_path, 
     # "wrong": the physics link's truth keys (position, velocity, quaternion) are off by 20 m
     # north, 5 m up, 1 m/s and 30° of yaw while every sensor key is right. A vehicle that read
     # them would put home 20 m away and fly to the wrong height; one on its sensors flies the same.
-    up = start(bin_path, *(["--fault", "truth=offset@0"] if truth == "wrong" else []))
+    # Seed 2 ("right"): the take-off whose lift-off hops once fed the IMU touchdown shocks and
+    # ran the filter's height away (5.8 m, then −6 m).
+    up = start(bin_path, *(["--fault", "truth=offset@0"] if truth == "wrong" else ["--seed", "2"]))
     try:
         m = up.connect(INSTANCE)
         takeoff(m, 3.0)  # waits for the fix and the EKF, arms in GUIDED, NAV_TAKEOFF
