@@ -142,6 +142,17 @@ pub enum EkfAction {
     AltHold,
 }
 
+impl EkfAction {
+    /// The mode it switches to.
+    pub fn mode(self) -> Option<crate::Mode> {
+        match self {
+            EkfAction::None => None,
+            EkfAction::Land => Some(crate::Mode::Land),
+            EkfAction::AltHold => Some(crate::Mode::AltHold),
+        }
+    }
+}
+
 /// An EKF failsafe or GPS announcement.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum EkfChange {
@@ -161,6 +172,30 @@ pub enum EkfChange {
     GpsGlitchCleared,
     /// The first malformed GPS epoch (announced once per boot).
     GpsBadData,
+}
+
+impl EkfChange {
+    /// What the vehicle says of it, in ArduCopter's words and order (the MAVLink services and
+    /// the scenario runner both announce these).
+    pub fn texts(&self) -> Vec<String> {
+        match self {
+            EkfChange::Triggered { variance, action } => {
+                let mut t = Vec::with_capacity(2);
+                if *variance {
+                    t.push("EKF variance".to_string());
+                }
+                t.push(match action.mode() {
+                    Some(m) => format!("EKF Failsafe: changed to {} mode", m.name()),
+                    None => "EKF Failsafe".to_string(),
+                });
+                t
+            }
+            EkfChange::Cleared => vec!["EKF Failsafe Cleared".to_string()],
+            EkfChange::GpsGlitch => vec!["GPS Glitch".to_string()],
+            EkfChange::GpsGlitchCleared => vec!["GPS Glitch cleared".to_string()],
+            EkfChange::GpsBadData => vec!["GPS: bad data refused".to_string()],
+        }
+    }
 }
 
 /// ArduCopter's ekf_check as a state machine.

@@ -19,7 +19,7 @@ pub mod signing;
 pub mod telemetry;
 
 use crate::{AttitudeTarget, Micros, MotorOutputs, SensorInputs, Vehicle};
-use failsafe::{Change, EkfAction, EkfChange, EkfFailsafe, Failsafe};
+use failsafe::{Change, EkfChange, EkfFailsafe, Failsafe};
 use frame::{Frame, Payload, Sender, Signer};
 use link::{Carrier, Link, LinkConfig, LinkCounters};
 use mavlink::dialects::ardupilotmega::*;
@@ -504,32 +504,18 @@ impl Services {
             gps_malformed: nav.counts().gps_malformed,
         };
         for change in self.ekf_failsafe.update(&inputs) {
-            use MavSeverity::*;
-            match change {
-                EkfChange::Triggered { variance, action } => {
-                    if variance {
-                        self.say(MAV_SEVERITY_CRITICAL, "EKF variance");
-                    }
-                    let mode = match action {
-                        EkfAction::None => None,
-                        EkfAction::Land => Some(crate::Mode::Land),
-                        EkfAction::AltHold => Some(crate::Mode::AltHold),
-                    };
-                    if let Some(m) = mode {
-                        self.takeoff = None;
-                        self.vehicle.set_mode(m);
-                        let text = format!("EKF Failsafe: changed to {} mode", m.name());
-                        self.say(MAV_SEVERITY_CRITICAL, &text);
-                    } else {
-                        self.say(MAV_SEVERITY_CRITICAL, "EKF Failsafe");
-                    }
-                }
-                EkfChange::Cleared => self.say(MAV_SEVERITY_CRITICAL, "EKF Failsafe Cleared"),
-                EkfChange::GpsGlitch => self.say(MAV_SEVERITY_CRITICAL, "GPS Glitch"),
-                EkfChange::GpsGlitchCleared => {
-                    self.say(MAV_SEVERITY_CRITICAL, "GPS Glitch cleared")
-                }
-                EkfChange::GpsBadData => self.say(MAV_SEVERITY_WARNING, "GPS: bad data refused"),
+            if let EkfChange::Triggered { action, .. } = change
+                && let Some(m) = action.mode()
+            {
+                self.takeoff = None;
+                self.vehicle.set_mode(m);
+            }
+            let severity = match change {
+                EkfChange::GpsBadData => MavSeverity::MAV_SEVERITY_WARNING,
+                _ => MavSeverity::MAV_SEVERITY_CRITICAL,
+            };
+            for text in change.texts() {
+                self.say(severity, &text);
             }
         }
     }

@@ -6,8 +6,8 @@
 //! control frame and acts on it as the services do (the mode change), so a scenario flies the
 //! failsafe the vehicle would fly and records what it would have said.
 
-use autopilot::mav::failsafe::{EkfAction, EkfChange, EkfFailsafe, EkfInputs};
-use autopilot::{Micros, Mode, Vehicle};
+use autopilot::mav::failsafe::{EkfChange, EkfFailsafe, EkfInputs};
+use autopilot::{Micros, Vehicle};
 use serde::Serialize;
 
 /// One thing the vehicle said, at a time of the run.
@@ -68,32 +68,22 @@ impl EkfWatch {
             gps_malformed: nav.counts().gps_malformed,
         };
         for change in self.failsafe.update(&inputs) {
-            // The services' texts (autopilot/src/mav/mod.rs, judge_ekf), ArduCopter's wording.
-            let (kind, text) = match change {
-                EkfChange::Triggered { variance, action } => {
-                    if variance {
-                        self.say(t, Kind::Other, "EKF variance".into());
+            let kind = match change {
+                EkfChange::Triggered { action, .. } => {
+                    if let Some(m) = action.mode() {
+                        vehicle.set_mode(m);
                     }
-                    let mode = match action {
-                        EkfAction::None => None,
-                        EkfAction::Land => Some(Mode::Land),
-                        EkfAction::AltHold => Some(Mode::AltHold),
-                    };
-                    let text = match mode {
-                        Some(m) => {
-                            vehicle.set_mode(m);
-                            format!("EKF Failsafe: changed to {} mode", m.name())
-                        }
-                        None => "EKF Failsafe".into(),
-                    };
-                    (Kind::EkfFailsafe, text)
+                    Kind::EkfFailsafe
                 }
-                EkfChange::Cleared => (Kind::Other, "EKF Failsafe Cleared".into()),
-                EkfChange::GpsGlitch => (Kind::GpsGlitch, "GPS Glitch".into()),
-                EkfChange::GpsGlitchCleared => (Kind::Other, "GPS Glitch cleared".into()),
-                EkfChange::GpsBadData => (Kind::Other, "GPS: bad data refused".into()),
+                EkfChange::GpsGlitch => Kind::GpsGlitch,
+                _ => Kind::Other,
             };
-            self.say(t, kind, text);
+            // The last text of a trigger is the failsafe's own ("EKF variance" comes first).
+            let texts = change.texts();
+            let last = texts.len() - 1;
+            for (i, text) in texts.into_iter().enumerate() {
+                self.say(t, if i == last { kind } else { Kind::Other }, text);
+            }
         }
     }
 
