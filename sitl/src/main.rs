@@ -27,7 +27,8 @@ enum Command {
     ///
     /// Per vehicle: the plant on UDP 9002+10N (in this process) and the autopilot binary on it,
     /// sending MAVLink to UDP 14550+10N (QGroundControl, MAVProxy) and 14540+N (pymavlink,
-    /// MAVSDK), N from 0 to 9. The vehicle starts on the ground, disarmed. Ctrl-C or SIGTERM stops everything.
+    /// MAVSDK), N from 0 to 9, and to every --link URL besides (--no-default-links: only those).
+    /// The vehicle starts on the ground, disarmed. Ctrl-C or SIGTERM stops everything.
     Up(UpArgs),
     /// Serve the plant to an autopilot over ArduPilot's JSON SITL link (UDP 9002 + 10·instance).
     ///
@@ -146,10 +147,14 @@ struct UpArgs {
     /// Simulated seconds per wall second: 1 (real time, for a GCS), N, or max (free-run, CI).
     #[arg(long, default_value = "1")]
     speed: Speed,
-    /// Extra MAVLink link for the autopilot(s), repeatable: udpin:, udpout:, tcpin:, tcpout:,
-    /// serial:DEV:BAUD.
+    /// Extra MAVLink link for the autopilot(s), repeatable, after the two default ones (GCS
+    /// udp 14550+10N, API udp 14540+N): udpin:, udpout:, tcpin:, tcpout:, serial:DEV:BAUD.
+    /// Links are numbered in that order for the SRn_* stream-rate parameters.
     #[arg(long = "link", value_name = "URL")]
     links: Vec<String>,
+    /// Leave out the two default links: only the --link ones.
+    #[arg(long)]
+    no_default_links: bool,
     /// Autopilot parameter file (one vehicle only: each autopilot owns its file).
     #[arg(long, value_name = "FILE")]
     params: Option<PathBuf>,
@@ -299,6 +304,7 @@ fn run_up(args: UpArgs) -> Result<()> {
                 .vehicle
                 .plant_with_seed(args.vehicle.seed.wrapping_add(u64::from(k)))?,
             links: args.links.clone(),
+            default_links: !args.no_default_links,
             params: args.params.clone(),
         });
     }

@@ -48,6 +48,11 @@ pub enum UpError {
     /// An instance whose API port would collide with a GCS port.
     #[error("instance {0} is out of range: instances 0 to 9 have their own ports")]
     InstanceRange(u16),
+    /// `--no-default-links` and no `--link`: nothing to reach the vehicle on.
+    #[error(
+        "vehicle {0} would have no MAVLink link: --no-default-links needs at least one --link URL"
+    )]
+    NoLinks(u16),
     /// A child died on its own.
     #[error("the autopilot of instance {instance} exited unexpectedly ({status})")]
     AutopilotExited {
@@ -67,8 +72,11 @@ pub struct VehicleSpec {
     pub instance: u16,
     /// The plant it flies.
     pub plant: Plant,
-    /// Extra MAVLink links for its autopilot (besides the two defaults).
+    /// Extra MAVLink links for its autopilot, after the two defaults.
     pub links: Vec<String>,
+    /// Whether the two default links (GCS and API ports) come first (`--no-default-links`:
+    /// only `links`).
+    pub default_links: bool,
     /// Its parameter file.
     pub params: Option<PathBuf>,
 }
@@ -96,27 +104,71 @@ pub fn autopilot_binary() -> PathBuf {
     exe.with_file_name(format!("autopilot{}", std::env::consts::EXE_SUFFIX))
 }
 
-/// The block a user reads to connect.
-pub fn banner(vehicles: &[(u16, String)], speed: Speed) -> String {
+/// The default GCS link of `instance`: udpout to 14550 + 10·N.
+pub fn gcs_link(instance: u16) -> String {
+    format!("udpout:127.0.0.1:{}", port(GCS_PORT, instance).unwrap_or(GCS_PORT))
+}
+
+/// The default API link of `instance`: udpout to 14540 + N.
+pub fn api_link(instance: u16) -> String {
+    format!("udpout:127.0.0.1:{}", api_port(instance))
+}
+
+/// Every MAVLink link the autopilot of `instance` gets, in its link order (link n is the one
+/// the SRn_* stream-rate parameters set): the GCS and API defaults unless left out, then the
+/// extra ones.
+pub fn links_of(instance: u16, extra: &[String], default_links: bool) -> Vec<String> {
+    let defaults = [gcs_link(instance), api_link(instance)];
+    let defaults = if default_links { &defaults[..] } else { &[] };
+    defaults.iter().chain(extra).cloned().collect()
+}
+
+/// One vehicle as the banner shows it.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Shown {
+    /// Instance number.
+    pub instance: u16,
+    /// Airframe name.
+    pub airframe: String,
+    /// Its links, as passed to its autopilot ([`links_of`]).
+    pub links: Vec<String>,
+}
+
+/// The block a user reads to connect: exactly the links each autopilot was given.
+pub fn banner(vehicles: &[Shown], speed: Speed) -> String {
     let mut out = format!(
         "Kestrel SITL is up: {} vehicle{}, simulation speed {speed}\n",
         vehicles.len(),
         if vehicles.len() == 1 { "" } else { "s" }
     );
-    for (instance, airframe) in vehicles {
-        let n = *instance;
+    for v in vehicles {
+        let n = v.instance;
         let p = |base| port(base, n).unwrap_or(base);
         out.push_str(&format!(
-            "\n  vehicle {n}: sysid {}, airframe {airframe}, plant on udp 127.0.0.1:{}\n\
-             \x20   QGroundControl / MAVProxy   udp {}   (mavproxy.py --master udp:127.0.0.1:{})\n\
-             \x20   pymavlink / MAVSDK scripts  udp {}   (mavutil.mavlink_connection('udpin:0.0.0.0:{}'))\n",
+            "\n  vehicle {n}: sysid {}, airframe {}, plant on udp 127.0.0.1:{}\n",
             1 + u32::from(n),
+            v.airframe,
             p(PHYSICS_PORT),
-            p(GCS_PORT),
-            p(GCS_PORT),
-            api_port(n),
-            api_port(n),
         ));
+        for (k, link) in v.links.iter().enumerate() {
+            let line = if *link == gcs_link(n) {
+                format!(
+                    "QGroundControl / MAVProxy   udp {}   (mavproxy.py --master udp:127.0.0.1:{})",
+                    p(GCS_PORT),
+                    p(GCS_PORT)
+                )
+            } else if *link == api_link(n) {
+                format!(
+                    "pymavlink / MAVSDK scripts  udp {}   (mavutil.mavlink_connection('udpin:0.0.0.0:{}'))",
+                    api_port(n),
+                    api_port(n)
+                )
+            } else {
+                format!("extra link                  {link}")
+            };
+            // The link's index is the n of its SRn_* stream-rate parameters.
+            out.push_str(&format!("    {line}   [SR{k}_*]\n"));
+        }
     }
     out.push_str("\n  On the ground, disarmed, ready to arm. Ctrl-C stops.\n");
     out
@@ -148,8 +200,10 @@ fn start(
         .spawn(move || serve(&mut plant, &socket, speed, &stop_server))?;
     let mut cmd = Command::new(autopilot);
     cmd.args(["--sim", &addr.to_string(), "--instance", &n.to_string()]);
-    for link in &spec.links {
-        cmd.args(["--link", link]);
+    // The autopilot's own --link replaces its defaults (as ArduPilot SITL's --serialN replaces
+    // that port), so every link this vehicle has is passed, the defaults first.
+    for link in links_of(n, &spec.links, spec.default_links) {
+        cmd.args(["--link", &link]);
     }
     if let Some(params) = &spec.params {
         cmd.arg("--params").arg(params);
@@ -171,9 +225,19 @@ pub fn run(vehicles: Vec<VehicleSpec>, speed: Speed, stop: Arc<AtomicBool>) -> R
     if !autopilot.exists() {
         return Err(UpError::NoAutopilot(autopilot));
     }
-    let names: Vec<(u16, String)> = vehicles
+    if let Some(v) = vehicles
         .iter()
-        .map(|v| (v.instance, v.plant.airframe().name.clone()))
+        .find(|v| !v.default_links && v.links.is_empty())
+    {
+        return Err(UpError::NoLinks(v.instance));
+    }
+    let names: Vec<Shown> = vehicles
+        .iter()
+        .map(|v| Shown {
+            instance: v.instance,
+            airframe: v.plant.airframe().name.clone(),
+            links: links_of(v.instance, &v.links, v.default_links),
+        })
         .collect();
     let mut running = Vec::new();
     for spec in vehicles {
@@ -243,15 +307,42 @@ mod tests {
         assert_eq!(port(PHYSICS_PORT, 7000), None);
     }
 
+    fn shown(instance: u16, extra: &[&str], defaults: bool) -> Shown {
+        let extra: Vec<String> = extra.iter().map(|s| s.to_string()).collect();
+        Shown {
+            instance,
+            airframe: "paper-quad".into(),
+            links: links_of(instance, &extra, defaults),
+        }
+    }
+
     #[test]
     fn banner_says_where_to_connect() {
-        let b = banner(
-            &[(0, "paper-quad".into()), (1, "paper-quad".into())],
-            Speed::Factor(1.0),
-        );
+        let b = banner(&[shown(0, &[], true), shown(1, &[], true)], Speed::Factor(1.0));
         assert!(b.contains("2 vehicles"));
         assert!(b.contains("sysid 2") && b.contains("udp 14560") && b.contains("udp 14541"));
         assert!(b.contains("mavproxy.py --master udp:127.0.0.1:14550"));
         assert!(b.contains("udpin:0.0.0.0:14540"));
+        assert!(!b.contains("extra link"));
+    }
+
+    #[test]
+    fn extra_links_come_after_the_defaults_and_the_banner_lists_what_is_used() {
+        // Seen: with --link the defaults were dropped but the banner still listed them.
+        let extra = ["udpout:127.0.0.1:15000"];
+        assert_eq!(
+            links_of(9, &["udpout:127.0.0.1:15000".into()], true),
+            [
+                "udpout:127.0.0.1:14640",
+                "udpout:127.0.0.1:14549",
+                "udpout:127.0.0.1:15000"
+            ]
+        );
+        let b = banner(&[shown(9, &extra, true)], Speed::Factor(1.0));
+        assert!(b.contains("udp 14640") && b.contains("udp 14549"), "{b}");
+        assert!(b.contains("extra link                  udpout:127.0.0.1:15000   [SR2_*]"));
+        let only = banner(&[shown(9, &extra, false)], Speed::Factor(1.0));
+        assert!(!only.contains("14640") && !only.contains("14549"), "{only}");
+        assert!(only.contains("udpout:127.0.0.1:15000   [SR0_*]"), "{only}");
     }
 }
