@@ -103,3 +103,70 @@ def test_port_in_use_names_the_port_and_suggests_instance(bin_path):
         taken.close()
     assert proc.returncode != 0
     assert f"UDP port {physics}" in err and "--instance" in err, err
+
+
+# `--link` is an extra link (issue 13 item 6). Instance 9 only: its ports are 9092, 14640, 14549.
+LINK_INSTANCE = 9
+
+
+def listen(port):
+    return mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}")
+
+
+@pytest.mark.xdist_group("up-9")
+def test_extra_link_adds_to_the_gcs_and_api_ports(bin_path):
+    # Seen: with --link nothing arrived on the default GCS and API ports, the banner listing them.
+    from conftest import free_udp_port
+
+    _, gcs, api = ports(LINK_INSTANCE)
+    extra = free_udp_port()
+    conns = {name: listen(p) for name, p in (("gcs", gcs), ("api", api), ("extra", extra))}
+    proc = start(bin_path, "--instance", str(LINK_INSTANCE), "--link", f"udpout:127.0.0.1:{extra}")
+    try:
+        for name, c in conns.items():
+            hb = c.wait_heartbeat(timeout=5.0)
+            assert hb is not None, f"no heartbeat on the {name} port"
+            assert c.target_system == 1 + LINK_INSTANCE
+    finally:
+        proc.send_signal(signal.SIGTERM)
+        out, err = proc.communicate(timeout=10)
+        for c in conns.values():
+            c.close()
+    assert proc.returncode == 0, err
+    assert f"udp {gcs}" in out and f"udp {api}" in out, out
+    assert f"extra link                  udpout:127.0.0.1:{extra}   [SR2_*]" in out, out
+
+
+@pytest.mark.xdist_group("up-9")
+def test_no_default_links_sends_only_on_the_given_link(bin_path):
+    from conftest import free_udp_port
+
+    _, gcs, api = ports(LINK_INSTANCE)
+    extra = free_udp_port()
+    defaults = [listen(gcs), listen(api)]
+    only = listen(extra)
+    proc = start(bin_path, "--instance", str(LINK_INSTANCE), "--no-default-links",
+                 "--link", f"udpout:127.0.0.1:{extra}")
+    try:
+        assert only.wait_heartbeat(timeout=5.0) is not None, "no heartbeat on the given link"
+        # It has been up for a heartbeat or more: the default ports hear nothing at all.
+        time.sleep(2.0)
+        for c in defaults:
+            assert c.recv_match(blocking=False) is None, "a default port still gets MAVLink"
+    finally:
+        proc.send_signal(signal.SIGTERM)
+        out, err = proc.communicate(timeout=10)
+        only.close()
+        for c in defaults:
+            c.close()
+    assert proc.returncode == 0, err
+    assert f"udp {gcs}" not in out and f"udp {api}" not in out, out
+    assert f"udpout:127.0.0.1:{extra}   [SR0_*]" in out, out
+
+
+@pytest.mark.xdist_group("up-9")
+def test_no_default_links_without_a_link_is_refused(bin_path):
+    proc = start(bin_path, "--instance", str(LINK_INSTANCE), "--no-default-links")
+    out, err = proc.communicate(timeout=10)
+    assert proc.returncode != 0
+    assert "--no-default-links needs at least one --link" in err, err
