@@ -16,6 +16,7 @@ mod navstate;
 pub mod navtelem;
 pub mod params;
 pub mod signing;
+pub mod streamrates;
 pub mod telemetry;
 
 use crate::{AttitudeTarget, Micros, MotorOutputs, SensorInputs, Vehicle};
@@ -238,6 +239,7 @@ impl Services {
     /// link. Call it every control step (and while the plant is silent, on extrapolated time).
     pub fn poll(&mut self, now: Micros) -> Vec<Outgoing> {
         self.advance(now);
+        self.apply_stream_rates(now);
         self.judge_failsafes(now);
         if now.0 >= self.next_heartbeat {
             self.next_heartbeat = (self.next_heartbeat + HEARTBEAT_US).max(now.0);
@@ -644,16 +646,12 @@ impl Services {
                 self.manual_control(&m)
             }
             MavMessage::RC_CHANNELS_OVERRIDE(m) => self.rc_override(&m),
-            MavMessage::REQUEST_DATA_STREAM(m) => {
-                let hz = if m.start_stop == 0 {
-                    0.0
-                } else {
-                    f64::from(m.req_message_rate)
-                };
-                self.links[link]
-                    .schedule
-                    .set_group_rate(now, m.req_stream_id as u8, hz);
-            }
+            MavMessage::REQUEST_DATA_STREAM(m) => self.links[link].schedule.request_data_stream(
+                now,
+                m.req_stream_id as u8,
+                m.start_stop,
+                m.req_message_rate,
+            ),
             MavMessage::SET_MODE(m) => {
                 if let Ok(mode) = crate::Mode::try_from(m.custom_mode) {
                     self.set_mode(mode);

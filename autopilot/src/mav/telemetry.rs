@@ -8,15 +8,110 @@ use crate::{Axis, Micros, Mode, SensorInputs, Status};
 use mavlink::dialects::ardupilotmega::*;
 use nalgebra::Vector3;
 
-/// ArduPilot's legacy stream group ids (MAV_DATA_STREAM).
-mod group {
-    pub const RAW_SENSORS: u8 = 1;
-    pub const EXTENDED_STATUS: u8 = 2;
-    pub const RC_CHANNELS: u8 = 3;
-    pub const POSITION: u8 = 6;
-    pub const EXTRA1: u8 = 10;
-    pub const EXTRA2: u8 = 11;
-    pub const EXTRA3: u8 = 12;
+/// ArduPilot's stream groups, in the order of its per-link `SRn_*` rate parameters
+/// (`GCS_MAVLINK::streams`; members as in its GCS_MAVLink_Parameters.cpp where Kestrel builds
+/// the message).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum StreamGroup {
+    /// RAW_SENS: HIGHRES_IMU.
+    RawSens,
+    /// EXT_STAT: SYS_STATUS, EXTENDED_SYS_STATE, GPS_RAW_INT.
+    ExtStat,
+    /// RC_CHAN: SERVO_OUTPUT_RAW.
+    RcChan,
+    /// RAW_CTRL: no messages (none in ArduCopter either).
+    RawCtrl,
+    /// POSITION: GLOBAL_POSITION_INT, LOCAL_POSITION_NED.
+    Position,
+    /// EXTRA1: ATTITUDE.
+    Extra1,
+    /// EXTRA2: VFR_HUD.
+    Extra2,
+    /// EXTRA3: BATTERY_STATUS, SYSTEM_TIME, EKF_STATUS_REPORT.
+    Extra3,
+    /// PARAMS: no messages here (a parameter download runs at the link's budget).
+    Params,
+    /// ADSB: no messages (no ADS-B receiver).
+    Adsb,
+}
+
+/// Number of stream groups (rate parameters per link).
+pub const GROUPS: usize = 10;
+
+impl StreamGroup {
+    /// Every group, in parameter order.
+    pub const ALL: [StreamGroup; GROUPS] = [
+        StreamGroup::RawSens,
+        StreamGroup::ExtStat,
+        StreamGroup::RcChan,
+        StreamGroup::RawCtrl,
+        StreamGroup::Position,
+        StreamGroup::Extra1,
+        StreamGroup::Extra2,
+        StreamGroup::Extra3,
+        StreamGroup::Params,
+        StreamGroup::Adsb,
+    ];
+
+    /// The parameter name after `SRn_`.
+    pub fn suffix(self) -> &'static str {
+        match self {
+            StreamGroup::RawSens => "RAW_SENS",
+            StreamGroup::ExtStat => "EXT_STAT",
+            StreamGroup::RcChan => "RC_CHAN",
+            StreamGroup::RawCtrl => "RAW_CTRL",
+            StreamGroup::Position => "POSITION",
+            StreamGroup::Extra1 => "EXTRA1",
+            StreamGroup::Extra2 => "EXTRA2",
+            StreamGroup::Extra3 => "EXTRA3",
+            StreamGroup::Params => "PARAMS",
+            StreamGroup::Adsb => "ADSB",
+        }
+    }
+
+    /// Rate at boot, Hz: Kestrel's rates from before they were parameters (ArduCopter's own
+    /// defaults are all 0 and wait for the GCS's REQUEST_DATA_STREAM; scripts here expect
+    /// telemetry without asking). EXT_STAT takes GPS_RAW_INT's 2 Hz, so SYS_STATUS and
+    /// EXTENDED_SYS_STATE now also come at 2 Hz.
+    pub fn default_hz(self) -> f64 {
+        match self {
+            StreamGroup::ExtStat | StreamGroup::RcChan => 2.0,
+            StreamGroup::Position | StreamGroup::Extra2 => 4.0,
+            StreamGroup::Extra1 => 10.0,
+            StreamGroup::Extra3 => 1.0,
+            StreamGroup::RawSens
+            | StreamGroup::RawCtrl
+            | StreamGroup::Params
+            | StreamGroup::Adsb => 0.0,
+        }
+    }
+
+    /// The group of a REQUEST_DATA_STREAM stream id (MAV_DATA_STREAM); None for ALL (0) and
+    /// ids that name no group.
+    pub fn of_data_stream(id: u8) -> Option<StreamGroup> {
+        Some(match id {
+            1 => StreamGroup::RawSens,
+            2 => StreamGroup::ExtStat,
+            3 => StreamGroup::RcChan,
+            4 => StreamGroup::RawCtrl,
+            6 => StreamGroup::Position,
+            10 => StreamGroup::Extra1,
+            11 => StreamGroup::Extra2,
+            12 => StreamGroup::Extra3,
+            _ => return None,
+        })
+    }
+}
+
+/// Where a stream's rate comes from.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Rate {
+    /// Its group's rate on the link (`SRn_*`, REQUEST_DATA_STREAM).
+    Group(StreamGroup),
+    /// Its own rate, Hz (0: off), changed only by SET_MESSAGE_INTERVAL: messages ArduPilot
+    /// streams in no group (HOME_POSITION, ATTITUDE_QUATERNION, ATTITUDE_TARGET), or only for
+    /// the axes of GCS_PID_MASK, which Kestrel lacks (PID_TUNING).
+    Own(f64),
 }
 
 /// One telemetry stream.
@@ -24,94 +119,42 @@ mod group {
 pub struct StreamDef {
     /// The message id (SET_MESSAGE_INTERVAL's param1).
     pub msgid: u32,
-    /// Rate on every link until a client asks otherwise, Hz (0: off).
-    pub default_hz: f64,
-    /// ArduPilot's stream group it belongs to (GCS_Mavlink.cpp), as REQUEST_DATA_STREAM sets it.
-    pub group: u8,
+    /// Where its rate comes from until SET_MESSAGE_INTERVAL sets it.
+    pub rate: Rate,
+}
+
+const fn grouped(msgid: u32, group: StreamGroup) -> StreamDef {
+    StreamDef {
+        msgid,
+        rate: Rate::Group(group),
+    }
+}
+
+const fn own(msgid: u32, hz: f64) -> StreamDef {
+    StreamDef {
+        msgid,
+        rate: Rate::Own(hz),
+    }
 }
 
 /// Every stream, in the order a byte-limited link serves them (most useful first).
 pub const STREAMS: &[StreamDef] = &[
-    StreamDef {
-        msgid: 1,
-        default_hz: 1.0,
-        group: group::EXTENDED_STATUS,
-    }, // SYS_STATUS
-    StreamDef {
-        msgid: 245,
-        default_hz: 1.0,
-        group: group::EXTENDED_STATUS,
-    }, // EXTENDED_SYS_STATE
-    StreamDef {
-        msgid: 24,
-        default_hz: 2.0,
-        group: group::EXTENDED_STATUS,
-    }, // GPS_RAW_INT
-    StreamDef {
-        msgid: 30,
-        default_hz: 10.0,
-        group: group::EXTRA1,
-    }, // ATTITUDE
-    StreamDef {
-        msgid: 31,
-        default_hz: 0.0,
-        group: group::EXTRA1,
-    }, // ATTITUDE_QUATERNION
-    StreamDef {
-        msgid: 83,
-        default_hz: 0.0,
-        group: group::EXTRA1,
-    }, // ATTITUDE_TARGET
-    StreamDef {
-        msgid: 33,
-        default_hz: 4.0,
-        group: group::POSITION,
-    }, // GLOBAL_POSITION_INT
-    StreamDef {
-        msgid: 32,
-        default_hz: 4.0,
-        group: group::POSITION,
-    }, // LOCAL_POSITION_NED
-    StreamDef {
-        msgid: 74,
-        default_hz: 4.0,
-        group: group::EXTRA2,
-    }, // VFR_HUD
-    StreamDef {
-        msgid: 36,
-        default_hz: 2.0,
-        group: group::RC_CHANNELS,
-    }, // SERVO_OUTPUT_RAW
-    StreamDef {
-        msgid: 147,
-        default_hz: 1.0,
-        group: group::EXTRA3,
-    }, // BATTERY_STATUS
-    StreamDef {
-        msgid: 2,
-        default_hz: 1.0,
-        group: group::EXTRA3,
-    }, // SYSTEM_TIME
-    StreamDef {
-        msgid: 193,
-        default_hz: 1.0,
-        group: group::EXTRA3,
-    }, // EKF_STATUS_REPORT
-    StreamDef {
-        msgid: 242,
-        default_hz: 0.2,
-        group: group::EXTRA3,
-    }, // HOME_POSITION
-    StreamDef {
-        msgid: 105,
-        default_hz: 0.0,
-        group: group::RAW_SENSORS,
-    }, // HIGHRES_IMU
-    StreamDef {
-        msgid: 194,
-        default_hz: 0.0,
-        group: group::EXTRA1,
-    }, // PID_TUNING (3 axes)
+    grouped(1, StreamGroup::ExtStat),   // SYS_STATUS
+    grouped(245, StreamGroup::ExtStat), // EXTENDED_SYS_STATE
+    grouped(24, StreamGroup::ExtStat),  // GPS_RAW_INT
+    grouped(30, StreamGroup::Extra1),   // ATTITUDE
+    own(31, 0.0),                       // ATTITUDE_QUATERNION
+    own(83, 0.0),                       // ATTITUDE_TARGET
+    grouped(33, StreamGroup::Position), // GLOBAL_POSITION_INT
+    grouped(32, StreamGroup::Position), // LOCAL_POSITION_NED
+    grouped(74, StreamGroup::Extra2),   // VFR_HUD
+    grouped(36, StreamGroup::RcChan),   // SERVO_OUTPUT_RAW
+    grouped(147, StreamGroup::Extra3),  // BATTERY_STATUS
+    grouped(2, StreamGroup::Extra3),    // SYSTEM_TIME
+    grouped(193, StreamGroup::Extra3),  // EKF_STATUS_REPORT
+    own(242, 0.2),                      // HOME_POSITION
+    grouped(105, StreamGroup::RawSens), // HIGHRES_IMU
+    own(194, 0.0),                      // PID_TUNING (3 axes)
 ];
 
 /// The stream of a message id.
@@ -119,13 +162,21 @@ pub fn stream_of(msgid: u32) -> Option<usize> {
     STREAMS.iter().position(|s| s.msgid == msgid)
 }
 
-/// The streams of a REQUEST_DATA_STREAM group (0: all).
-pub fn group_members(group: u8) -> impl Iterator<Item = usize> {
+/// The streams of a group.
+pub fn members(group: StreamGroup) -> impl Iterator<Item = usize> {
     STREAMS
         .iter()
         .enumerate()
-        .filter(move |(_, s)| group == 0 || s.group == group)
+        .filter(move |(_, s)| s.rate == Rate::Group(group))
         .map(|(i, _)| i)
+}
+
+/// Rates of every group, Hz, in [`StreamGroup::ALL`] order.
+pub type GroupRates = [f64; GROUPS];
+
+/// The boot rates of every group.
+pub fn default_rates() -> GroupRates {
+    StreamGroup::ALL.map(StreamGroup::default_hz)
 }
 
 /// One link's stream rates and due times, on vehicle time.
@@ -133,17 +184,26 @@ pub fn group_members(group: u8) -> impl Iterator<Item = usize> {
 pub struct Schedule {
     interval_us: Vec<Option<u64>>,
     next_due: Vec<u64>,
+    /// Each group's rate on this link now, Hz.
+    group_hz: GroupRates,
+    /// The configured (`SRn_*`) rates last applied: only a change is applied again, so a
+    /// REQUEST_DATA_STREAM holds until the parameter itself changes.
+    configured: GroupRates,
 }
 
 impl Default for Schedule {
     fn default() -> Self {
-        Schedule {
-            interval_us: STREAMS
-                .iter()
-                .map(|s| interval_of_hz(s.default_hz))
-                .collect(),
+        let rates = default_rates();
+        let mut s = Schedule {
+            interval_us: vec![None; STREAMS.len()],
             next_due: vec![0; STREAMS.len()],
+            group_hz: rates,
+            configured: rates,
+        };
+        for k in 0..STREAMS.len() {
+            s.interval_us[k] = s.default_interval(k);
         }
+        s
     }
 }
 
@@ -157,16 +217,30 @@ impl Schedule {
         self.interval_us[stream]
     }
 
+    /// A group's rate on this link now, Hz.
+    pub fn group_rate(&self, group: StreamGroup) -> f64 {
+        self.group_hz[group as usize]
+    }
+
+    /// A stream's interval from its group's rate now, or its own default.
+    fn default_interval(&self, stream: usize) -> Option<u64> {
+        match STREAMS[stream].rate {
+            Rate::Group(g) => interval_of_hz(self.group_hz[g as usize]),
+            Rate::Own(hz) => interval_of_hz(hz),
+        }
+    }
+
     /// Set a stream's interval (None: off), due one interval from `now`.
     pub fn set_interval(&mut self, now: Micros, stream: usize, interval_us: Option<u64>) {
         self.interval_us[stream] = interval_us;
         self.next_due[stream] = now.0 + interval_us.unwrap_or(0);
     }
 
-    /// SET_MESSAGE_INTERVAL's param2: 0 the default, −1 off, otherwise µs.
+    /// SET_MESSAGE_INTERVAL's param2: 0 the default (the group's rate on this link), −1 off,
+    /// otherwise µs.
     pub fn set_interval_param(&mut self, now: Micros, stream: usize, param: f32) {
         let interval = if param == 0.0 {
-            interval_of_hz(STREAMS[stream].default_hz)
+            self.default_interval(stream)
         } else if param < 0.0 {
             None
         } else {
@@ -175,10 +249,45 @@ impl Schedule {
         self.set_interval(now, stream, interval);
     }
 
-    /// Set every stream of a group to `hz` (0 stops them).
-    pub fn set_group_rate(&mut self, now: Micros, group: u8, hz: f64) {
-        for s in group_members(group) {
+    /// Set a group's rate and every member's interval to it (0 stops them); the latest of
+    /// this and SET_MESSAGE_INTERVAL wins, as in ArduPilot.
+    pub fn set_group_rate(&mut self, now: Micros, group: StreamGroup, hz: f64) {
+        self.group_hz[group as usize] = hz;
+        for s in members(group) {
             self.set_interval(now, s, interval_of_hz(hz));
+        }
+    }
+
+    /// REQUEST_DATA_STREAM as ArduPilot takes it: start_stop 1 sets the group (0, ALL: every
+    /// group but PARAMS) to the rate, 0 stops it, other values and unknown ids do nothing. It
+    /// lasts until the link's `SRn_*` parameter changes or the next start: ArduCopter does not
+    /// save it (persist_streamrates is Plane's only).
+    pub fn request_data_stream(&mut self, now: Micros, stream_id: u8, start_stop: u8, hz: u16) {
+        let hz = match start_stop {
+            0 => 0.0,
+            1 => f64::from(hz),
+            _ => return,
+        };
+        if stream_id == 0 {
+            for g in StreamGroup::ALL {
+                if g != StreamGroup::Params {
+                    self.set_group_rate(now, g, hz);
+                }
+            }
+        } else if let Some(g) = StreamGroup::of_data_stream(stream_id) {
+            self.set_group_rate(now, g, hz);
+        }
+    }
+
+    /// Apply the link's configured (`SRn_*`) rates: each group whose parameter changed since
+    /// the last call takes the new rate at once.
+    pub fn configure(&mut self, now: Micros, rates: &GroupRates) {
+        for g in StreamGroup::ALL {
+            let k = g as usize;
+            if rates[k] != self.configured[k] {
+                self.configured[k] = rates[k];
+                self.set_group_rate(now, g, rates[k]);
+            }
         }
     }
 
@@ -610,8 +719,14 @@ mod tests {
 
     #[test]
     fn groups_follow_ardupilot() {
-        let extra1: Vec<u32> = group_members(10).map(|i| STREAMS[i].msgid).collect();
-        assert!(extra1.contains(&30) && extra1.contains(&194));
-        assert_eq!(group_members(0).count(), STREAMS.len());
+        let extra1: Vec<u32> = members(StreamGroup::Extra1)
+            .map(|i| STREAMS[i].msgid)
+            .collect();
+        assert_eq!(extra1, [30]);
+        assert_eq!(members(StreamGroup::RawCtrl).count(), 0);
+        assert_eq!(StreamGroup::of_data_stream(10), Some(StreamGroup::Extra1));
+        for (k, g) in StreamGroup::ALL.into_iter().enumerate() {
+            assert_eq!(g as usize, k);
+        }
     }
 }
