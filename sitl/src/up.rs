@@ -106,7 +106,10 @@ pub fn autopilot_binary() -> PathBuf {
 
 /// The default GCS link of `instance`: udpout to 14550 + 10·N.
 pub fn gcs_link(instance: u16) -> String {
-    format!("udpout:127.0.0.1:{}", port(GCS_PORT, instance).unwrap_or(GCS_PORT))
+    format!(
+        "udpout:127.0.0.1:{}",
+        port(GCS_PORT, instance).unwrap_or(GCS_PORT)
+    )
 }
 
 /// The default API link of `instance`: udpout to 14540 + N.
@@ -164,10 +167,11 @@ pub fn banner(vehicles: &[Shown], speed: Speed) -> String {
                     api_port(n)
                 )
             } else {
-                format!("extra link                  {link}")
+                // Its index is the n of its SRn_* stream-rate parameters (the defaults are 0
+                // and 1 when present, as docs/autopilot-mavlink.md says).
+                format!("extra link                  {link}   [SR{k}_*]")
             };
-            // The link's index is the n of its SRn_* stream-rate parameters.
-            out.push_str(&format!("    {line}   [SR{k}_*]\n"));
+            out.push_str(&format!("    {line}\n"));
         }
     }
     out.push_str("\n  On the ground, disarmed, ready to arm. Ctrl-C stops.\n");
@@ -318,7 +322,10 @@ mod tests {
 
     #[test]
     fn banner_says_where_to_connect() {
-        let b = banner(&[shown(0, &[], true), shown(1, &[], true)], Speed::Factor(1.0));
+        let b = banner(
+            &[shown(0, &[], true), shown(1, &[], true)],
+            Speed::Factor(1.0),
+        );
         assert!(b.contains("2 vehicles"));
         assert!(b.contains("sysid 2") && b.contains("udp 14560") && b.contains("udp 14541"));
         assert!(b.contains("mavproxy.py --master udp:127.0.0.1:14550"));
@@ -343,6 +350,9 @@ mod tests {
         assert!(b.contains("extra link                  udpout:127.0.0.1:15000   [SR2_*]"));
         let only = banner(&[shown(9, &extra, false)], Speed::Factor(1.0));
         assert!(!only.contains("14640") && !only.contains("14549"), "{only}");
-        assert!(only.contains("udpout:127.0.0.1:15000   [SR0_*]"), "{only}");
+        assert!(
+            only.contains("extra link                  udpout:127.0.0.1:15000   [SR0_*]"),
+            "{only}"
+        );
     }
 }

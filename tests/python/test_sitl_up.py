@@ -161,7 +161,7 @@ def test_no_default_links_sends_only_on_the_given_link(bin_path):
             c.close()
     assert proc.returncode == 0, err
     assert f"udp {gcs}" not in out and f"udp {api}" not in out, out
-    assert f"udpout:127.0.0.1:{extra}   [SR0_*]" in out, out
+    assert f"extra link                  udpout:127.0.0.1:{extra}   [SR0_*]" in out, out
 
 
 @pytest.mark.xdist_group("up-9")
