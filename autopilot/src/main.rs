@@ -37,7 +37,8 @@ struct Cli {
     /// The plant's physics link (ArduPilot JSON SITL, DESIGN §4) [default: 127.0.0.1:9002+10N].
     #[arg(long, value_name = "HOST:PORT")]
     sim: Option<String>,
-    /// A MAVLink link; repeat for more [default: udpout:127.0.0.1:14550+10N and
+    /// A MAVLink link; repeat for more. Given links replace the defaults; link n (in the order
+    /// given) streams at its SRn_* rates [default: udpout:127.0.0.1:14550+10N and
     /// udpout:127.0.0.1:14540+N].
     #[arg(long = "link", value_name = "URL")]
     links: Vec<String>,
