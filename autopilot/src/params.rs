@@ -172,6 +172,9 @@ param_table! {
     ArmingCheck = "ARMING_CHECK", Int32, 1.0, 0.0, 524_287.0, "", "Pre-arm checks (ArduCopter bits): 1 all, 8 GPS (3-D fix, glitch, position), 16 INS (EKF attitude); 0 skips them (throttle, lean and an initialised estimator are always checked)";
     FsEkfAction = "FS_EKF_ACTION", Int8, 1.0, 1.0, 3.0, "", "EKF failsafe: 1 LAND, 2 ALT_HOLD, 3 LAND even in STABILIZE and ALT_HOLD";
     FsEkfThresh = "FS_EKF_THRESH", Real32, 0.8, 0.0, 1.0, "", "EKF failsafe test-ratio threshold (0: variance check off)";
+    RcOverrideTime = "RC_OVERRIDE_TIME", Real32, 3.0, -1.0, 120.0, "s", "RC override and MANUAL_CONTROL channels expire this long after their last refresh (0: overrides off, -1: never expire)";
+    SysidMygcs = "SYSID_MYGCS", Int16, 255.0, 1.0, 255.0, "", "System id of the GCS whose RC_CHANNELS_OVERRIDE and MANUAL_CONTROL are taken (others are refused)";
+    FsThrEnable = "FS_THR_ENABLE", Int8, 1.0, 0.0, 7.0, "", "Radio failsafe: 0 off, otherwise LAND (disarm on the ground) when STABILIZE loses its throttle override";
 }
 
 /// Why a parameter write was refused.

@@ -1,7 +1,8 @@
 //! Failsafes judged on vehicle time: GCS heartbeat lost (FS_GCS_ENABLE, FS_GCS_TIMEOUT), the
 //! attitude-target stream gone silent (GUID_TIMEOUT), and the plant gone silent (no sensor
 //! samples), and the EKF failsafe (FS_EKF_ACTION, FS_EKF_THRESH) with the GPS announcements
-//! that go with it. Pure state: the services act on the changes and announce them.
+//! that go with it, and the radio failsafe (FS_THR_ENABLE) on the GCS's pilot overrides. Pure
+//! state: the services act on the changes and announce them.
 
 use crate::Micros;
 use crate::nav::{NavFlags, TestRatios};
@@ -270,6 +271,81 @@ impl EkfFailsafe {
     }
 }
 
+/// What the radio failsafe looks at, once per poll.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct RadioInputs {
+    /// FS_THR_ENABLE is non-zero.
+    pub enabled: bool,
+    /// Armed.
+    pub armed: bool,
+    /// The mode flies on the pilot's throttle (STABILIZE).
+    pub manual_throttle: bool,
+    /// The land detector says landed.
+    pub landed: bool,
+    /// Pilot input was taken since boot (ArduPilot's has_ever_seen_rc_input): a vehicle only
+    /// ever flown by attitude targets has no radio to lose.
+    pub seen: bool,
+    /// A throttle override is live (RC_OVERRIDE_TIME).
+    pub throttle: bool,
+}
+
+/// What the radio failsafe asks of the vehicle.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum RadioAction {
+    /// Flying: LAND (ArduCopter's FS_THR_ENABLE 1 is RTL, not built here, so LAND).
+    Land,
+    /// On the ground: disarm (ArduCopter's should_disarm_on_failsafe).
+    Disarm,
+}
+
+/// The radio failsafe starting or ending.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum RadioChange {
+    /// The pilot's throttle went away in a manual-throttle mode.
+    Lost(RadioAction),
+    /// Throttle input is back (the mode stays what the failsafe made it).
+    Back,
+}
+
+impl RadioChange {
+    /// ArduCopter's words (announce_failsafe, failsafe_radio_off_event).
+    pub fn text(self) -> &'static str {
+        match self {
+            RadioChange::Lost(RadioAction::Land) => "Radio Failsafe",
+            RadioChange::Lost(RadioAction::Disarm) => "Radio Failsafe - Disarming",
+            RadioChange::Back => "Radio Failsafe Cleared",
+        }
+    }
+}
+
+/// ArduCopter's radio failsafe where the only radio is the GCS's overrides: the throttle
+/// released or expired while STABILIZE flies on it. ALT_HOLD holds the height instead.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct RadioFailsafe {
+    /// The radio failsafe is active.
+    pub active: bool,
+}
+
+impl RadioFailsafe {
+    /// Re-judge; returns the change, if any.
+    pub fn update(&mut self, i: &RadioInputs) -> Option<RadioChange> {
+        let lost = i.seen && !i.throttle;
+        if self.active && !lost {
+            self.active = false;
+            return Some(RadioChange::Back);
+        }
+        if !self.active && lost && i.enabled && i.armed && i.manual_throttle {
+            self.active = true;
+            return Some(RadioChange::Lost(if i.landed {
+                RadioAction::Disarm
+            } else {
+                RadioAction::Land
+            }));
+        }
+        None
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -486,5 +562,42 @@ mod tests {
         };
         assert_eq!(f.update(&stale), vec![Change::SensorsLost]);
         assert!(f.any());
+    }
+
+    #[test]
+    fn radio_failsafe_lands_a_flying_stabilize_once_and_clears_when_the_throttle_returns() {
+        let mut f = RadioFailsafe::default();
+        let i = RadioInputs {
+            enabled: true,
+            armed: true,
+            manual_throttle: true,
+            landed: false,
+            seen: true,
+            throttle: true,
+        };
+        assert_eq!(f.update(&i), None);
+        let gone = RadioInputs {
+            throttle: false,
+            ..i
+        };
+        assert_eq!(
+            f.update(&gone),
+            Some(RadioChange::Lost(RadioAction::Land))
+        );
+        assert_eq!(f.update(&gone), None);
+        assert_eq!(f.update(&i), Some(RadioChange::Back));
+        // Never any pilot input, FS_THR_ENABLE 0, or not STABILIZE: nothing.
+        for quiet in [
+            RadioInputs { seen: false, ..gone },
+            RadioInputs { enabled: false, ..gone },
+            RadioInputs { manual_throttle: false, ..gone },
+        ] {
+            assert_eq!(RadioFailsafe::default().update(&quiet), None);
+        }
+        let landed = RadioInputs { landed: true, ..gone };
+        assert_eq!(
+            RadioFailsafe::default().update(&landed),
+            Some(RadioChange::Lost(RadioAction::Disarm))
+        );
     }
 }

@@ -15,6 +15,7 @@ mod mission;
 mod navstate;
 pub mod navtelem;
 pub mod params;
+pub mod pilot;
 pub mod signing;
 pub mod telemetry;
 
@@ -113,7 +114,8 @@ pub struct Services {
     announced: navstate::Announced,
     log_received: bool,
     received: Vec<Vec<u8>>,
-    pilot: crate::PilotInput,
+    pilot: pilot::Pilot,
+    radio_failsafe: failsafe::RadioFailsafe,
 }
 
 impl Services {
@@ -146,7 +148,8 @@ impl Services {
             announced: navstate::Announced::default(),
             log_received: config.log_received,
             received: Vec::new(),
-            pilot: crate::PilotInput::default(),
+            pilot: pilot::Pilot::default(),
+            radio_failsafe: failsafe::RadioFailsafe::default(),
         }
     }
 
@@ -179,6 +182,16 @@ impl Services {
         self.failsafe
     }
 
+    /// Pilot input refused since boot (out of range, not from SYSID_MYGCS).
+    pub fn pilot_counters(&self) -> pilot::PilotCounters {
+        self.pilot.counters
+    }
+
+    /// The radio failsafe (FS_THR_ENABLE) is active.
+    pub fn radio_failsafe(&self) -> bool {
+        self.radio_failsafe.active
+    }
+
     /// What the shell must persist since the last call.
     pub fn take_events(&mut self) -> Vec<Event> {
         std::mem::take(&mut self.events)
@@ -198,6 +211,7 @@ impl Services {
     ) -> MotorOutputs {
         self.advance(now);
         self.fly_takeoff(now);
+        self.apply_pilot(now);
         let out = self.vehicle.step(now, sensors);
         self.sensors = *sensors;
         self.power = power;
@@ -486,6 +500,7 @@ impl Services {
             self.say(severity, text);
         }
         self.judge_ekf(now);
+        self.judge_radio(now);
     }
 
     /// The EKF failsafe (FS_EKF_ACTION, FS_EKF_THRESH) and the GPS announcements.
@@ -641,9 +656,9 @@ impl Services {
             }
             MavMessage::SET_ATTITUDE_TARGET(m) => self.attitude_target(now, &m),
             MavMessage::MANUAL_CONTROL(m) if m.target == 0 || m.target == self.sysid => {
-                self.manual_control(&m)
+                self.manual_control(now, from.0, &m)
             }
-            MavMessage::RC_CHANNELS_OVERRIDE(m) => self.rc_override(&m),
+            MavMessage::RC_CHANNELS_OVERRIDE(m) => self.rc_override(now, from.0, &m),
             MavMessage::REQUEST_DATA_STREAM(m) => {
                 let hz = if m.start_stop == 0 {
                     0.0
@@ -793,43 +808,94 @@ impl Services {
         };
     }
 
-    fn manual_control(&mut self, m: &MANUAL_CONTROL_DATA) {
-        let axis = |v: i16, old: f64| {
-            if v == i16::MAX {
-                old
-            } else {
-                (f64::from(v) / 1000.0).clamp(-1.0, 1.0)
-            }
-        };
-        let mut p = self.pilot;
-        // x is forward stick (nose down), so the pitch stick is its negative.
-        p.pitch = -axis(m.x, -p.pitch);
-        p.roll = axis(m.y, p.roll);
-        p.throttle = axis(m.z, p.throttle).clamp(0.0, 1.0);
-        p.yaw_rate = axis(m.r, p.yaw_rate);
-        self.set_pilot(p);
+    /// RC_OVERRIDE_TIME as ArduPilot reads it.
+    fn override_timeout(&self) -> pilot::Timeout {
+        pilot::Timeout::from_param(self.vehicle.params().get(crate::params::Id::RcOverrideTime))
     }
 
-    fn rc_override(&mut self, m: &RC_CHANNELS_OVERRIDE_DATA) {
-        // 0 and UINT16_MAX leave a channel alone.
-        let ch = |v: u16, old: f64, centre: f64, half: f64| {
-            if v == 0 || v == u16::MAX {
-                old
-            } else {
-                ((f64::from(v) - centre) / half).clamp(-1.0, 1.0)
-            }
-        };
-        let mut p = self.pilot;
-        p.roll = ch(m.chan1_raw, p.roll, 1500.0, 500.0);
-        p.pitch = ch(m.chan2_raw, p.pitch, 1500.0, 500.0);
-        p.throttle = ch(m.chan3_raw, p.throttle, 1000.0, 1000.0).clamp(0.0, 1.0);
-        p.yaw_rate = ch(m.chan4_raw, p.yaw_rate, 1500.0, 500.0);
-        self.set_pilot(p);
+    /// ArduPilot takes pilot input only from SYSID_MYGCS (GCS_MAVLINK::handle_manual_control,
+    /// handle_rc_channels_override); others are counted.
+    fn from_my_gcs(&mut self, sysid: u8) -> bool {
+        let mine = f64::from(sysid) == self.vehicle.params().get(crate::params::Id::SysidMygcs);
+        if !mine {
+            self.pilot.counters.not_my_gcs += 1;
+        }
+        mine
     }
 
-    fn set_pilot(&mut self, p: crate::PilotInput) {
-        self.pilot = p;
-        self.vehicle.set_pilot_input(p);
+    fn manual_control(&mut self, now: Micros, sysid: u8, m: &MANUAL_CONTROL_DATA) {
+        if self.from_my_gcs(sysid) {
+            self.pilot.manual_control(now, m.x, m.y, m.z, m.r);
+            self.apply_pilot(now);
+        }
+    }
+
+    fn rc_override(&mut self, now: Micros, sysid: u8, m: &RC_CHANNELS_OVERRIDE_DATA) {
+        if !self.from_my_gcs(sysid) {
+            return;
+        }
+        let raw = [
+            m.chan1_raw,
+            m.chan2_raw,
+            m.chan3_raw,
+            m.chan4_raw,
+            m.chan5_raw,
+            m.chan6_raw,
+            m.chan7_raw,
+            m.chan8_raw,
+            m.chan9_raw,
+            m.chan10_raw,
+            m.chan11_raw,
+            m.chan12_raw,
+            m.chan13_raw,
+            m.chan14_raw,
+            m.chan15_raw,
+            m.chan16_raw,
+            m.chan17_raw,
+            m.chan18_raw,
+        ];
+        self.pilot.rc_override(now, &raw);
+        self.apply_pilot(now);
+    }
+
+    /// The sticks to the core at `now`, expired overrides dropped. A throttle without a live
+    /// override holds: mid stick (no climb) in ALT_HOLD once armed; zero otherwise, so arming
+    /// is not refused for it and STABILIZE's radio failsafe takes over in flight.
+    fn apply_pilot(&mut self, now: Micros) {
+        let timeout = self.override_timeout();
+        self.pilot.expire(now, timeout);
+        let hold = if self.vehicle.mode() == crate::Mode::AltHold && self.vehicle.is_armed() {
+            0.5
+        } else {
+            0.0
+        };
+        self.vehicle
+            .set_pilot_input(self.pilot.input(now, timeout, hold));
+    }
+
+    /// The radio failsafe (FS_THR_ENABLE): STABILIZE without a live throttle override.
+    fn judge_radio(&mut self, now: Micros) {
+        let timeout = self.override_timeout();
+        let inputs = failsafe::RadioInputs {
+            enabled: self.vehicle.params().get(crate::params::Id::FsThrEnable) != 0.0,
+            armed: self.vehicle.is_armed(),
+            manual_throttle: self.vehicle.mode() == crate::Mode::Stabilize,
+            landed: self.vehicle.is_landed(),
+            seen: self.pilot.seen(),
+            throttle: self.pilot.has_throttle(now, timeout),
+        };
+        let Some(change) = self.radio_failsafe.update(&inputs) else {
+            return;
+        };
+        match change {
+            failsafe::RadioChange::Lost(failsafe::RadioAction::Land) => {
+                self.takeoff = None;
+                self.vehicle.set_mode(crate::Mode::Land);
+            }
+            failsafe::RadioChange::Lost(failsafe::RadioAction::Disarm) => self.vehicle.disarm(),
+            failsafe::RadioChange::Back => {}
+        }
+        self.say(MavSeverity::MAV_SEVERITY_WARNING, change.text());
     }
 
     /// Tells every GCS that the plant sent data that was not used (the shell rate-limits it).

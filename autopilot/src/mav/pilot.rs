@@ -1,0 +1,249 @@
+//! Pilot input from a GCS as ArduPilot keeps it: RC channels overridden one by one
+//! (RC_CHANNELS_OVERRIDE, and MANUAL_CONTROL mapped onto channels 1-4), each override expiring
+//! `RC_OVERRIDE_TIME` after its last refresh. Pure state on vehicle time: the services feed it
+//! frames and read the sticks each step.
+//!
+//! Kestrel has no RC receiver, so a released or expired channel has nothing behind it: the
+//! sticks centre and the throttle "holds" (see [`Pilot::input`]); a manual-throttle mode then
+//! needs the radio failsafe (`failsafe::RadioFailsafe`).
+
+use crate::{Micros, PilotInput};
+
+/// RC_CHANNELS_OVERRIDE carries 18 channels.
+pub const CHANNELS: usize = 18;
+/// ArduPilot's RC_MIN_LIMIT_PWM / RC_MAX_LIMIT_PWM: pulses outside are not a stick position.
+pub const PWM_MIN: u16 = 800;
+/// See [`PWM_MIN`].
+pub const PWM_MAX: u16 = 2200;
+
+// RCMAP defaults: roll, pitch, throttle, yaw on channels 1-4 (0-based here).
+const ROLL: usize = 0;
+const PITCH: usize = 1;
+const THROTTLE: usize = 2;
+const YAW: usize = 3;
+
+/// What was refused, since boot.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct PilotCounters {
+    /// Channel values (or MANUAL_CONTROL axes) outside [`PWM_MIN`]..=[`PWM_MAX`], and
+    /// MANUAL_CONTROL frames with a negative z (ArduCopter drops those whole).
+    pub out_of_range: u64,
+    /// Frames from a system other than SYSID_MYGCS.
+    pub not_my_gcs: u64,
+}
+
+/// How `RC_OVERRIDE_TIME` reads (ArduPilot's RC_Channel::has_override).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Timeout {
+    /// 0: overrides are switched off.
+    Disabled,
+    /// Positive: an override lasts this long after its last refresh, s.
+    After(f64),
+    /// Negative: overrides last until released.
+    Never,
+}
+
+impl Timeout {
+    /// From the parameter's value, s.
+    pub fn from_param(secs: f64) -> Timeout {
+        if secs < 0.0 {
+            Timeout::Never
+        } else if secs == 0.0 {
+            Timeout::Disabled
+        } else {
+            Timeout::After(secs)
+        }
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+struct Override {
+    pwm: u16,
+    at: Micros,
+}
+
+/// The overridden channels.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct Pilot {
+    channels: [Option<Override>; CHANNELS],
+    seen: bool,
+    /// What was refused.
+    pub counters: PilotCounters,
+}
+
+impl Pilot {
+    /// RC_CHANNELS_OVERRIDE's channels at `now`, as MAVLink says: channels 1-8, 0 releases and
+    /// UINT16_MAX leaves the channel; channels 9-18, 0 and UINT16_MAX leave it and
+    /// UINT16_MAX − 1 releases.
+    pub fn rc_override(&mut self, now: Micros, raw: &[u16; CHANNELS]) {
+        for (i, &v) in raw.iter().enumerate() {
+            let release = if i < 8 { v == 0 } else { v == u16::MAX - 1 };
+            let leave = v == u16::MAX || (i >= 8 && v == 0);
+            if release {
+                self.channels[i] = None;
+            } else if !leave {
+                self.set(i, i32::from(v), now);
+            }
+        }
+    }
+
+    /// MANUAL_CONTROL's axes at `now` onto channels 1-4 as ArduCopter maps them (x, y, r
+    /// −1000..1000 and z 0..1000 onto 1000..2000 µs; x reversed: forward is nose down).
+    /// INT16_MAX leaves an axis's channel as it is.
+    pub fn manual_control(&mut self, now: Micros, x: i16, y: i16, z: i16, r: i16) {
+        if z < 0 {
+            // ArduCopter's handle_manual_control_axes: no negative thrust, the frame dropped.
+            self.counters.out_of_range += 1;
+            return;
+        }
+        for (ch, v, centred, reversed) in [
+            (ROLL, y, true, false),
+            (PITCH, x, true, true),
+            (THROTTLE, z, false, false),
+            (YAW, r, true, false),
+        ] {
+            if v == i16::MAX {
+                continue;
+            }
+            let v = i32::from(v) * if reversed { -1 } else { 1 };
+            let pwm = if centred { 1500 + v / 2 } else { 1000 + v };
+            self.set(ch, pwm, now);
+        }
+    }
+
+    fn set(&mut self, ch: usize, pwm: i32, now: Micros) {
+        match u16::try_from(pwm) {
+            Ok(pwm) if (PWM_MIN..=PWM_MAX).contains(&pwm) => {
+                self.channels[ch] = Some(Override { pwm, at: now });
+                self.seen = true;
+            }
+            _ => self.counters.out_of_range += 1,
+        }
+    }
+
+    /// Forget overrides that expired by `now`, so that a later, longer RC_OVERRIDE_TIME never
+    /// brings an old client's stick back.
+    pub fn expire(&mut self, now: Micros, timeout: Timeout) {
+        for c in &mut self.channels {
+            if c.is_some_and(|o| !live(o, now, timeout)) {
+                *c = None;
+            }
+        }
+    }
+
+    /// Channel `ch` (0-based) in µs while its override is live.
+    pub fn channel(&self, ch: usize, now: Micros, timeout: Timeout) -> Option<u16> {
+        self.channels
+            .get(ch)
+            .copied()
+            .flatten()
+            .filter(|&o| live(o, now, timeout))
+            .map(|o| o.pwm)
+    }
+
+    /// A throttle override is live.
+    pub fn has_throttle(&self, now: Micros, timeout: Timeout) -> bool {
+        self.channel(THROTTLE, now, timeout).is_some()
+    }
+
+    /// Some pilot input was taken since boot (ArduPilot's has_ever_seen_rc_input).
+    pub fn seen(&self) -> bool {
+        self.seen
+    }
+
+    /// The sticks at `now`: a channel without a live override centres, and the throttle goes
+    /// to `hold` (the caller's "no change": mid stick where that holds the height).
+    pub fn input(&self, now: Micros, timeout: Timeout, hold: f64) -> PilotInput {
+        let centred = |ch| {
+            self.channel(ch, now, timeout)
+                .map_or(0.0, |v| ((f64::from(v) - 1500.0) / 500.0).clamp(-1.0, 1.0))
+        };
+        PilotInput {
+            roll: centred(ROLL),
+            pitch: centred(PITCH),
+            yaw_rate: centred(YAW),
+            throttle: self
+                .channel(THROTTLE, now, timeout)
+                .map_or(hold, |v| ((f64::from(v) - 1000.0) / 1000.0).clamp(0.0, 1.0)),
+        }
+    }
+}
+
+fn live(o: Override, now: Micros, timeout: Timeout) -> bool {
+    match timeout {
+        Timeout::Disabled => false,
+        Timeout::Never => true,
+        Timeout::After(s) => now.secs_since(o.at) < s,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const T: Timeout = Timeout::After(3.0);
+
+    fn at(s: f64) -> Micros {
+        Micros((s * 1e6) as u64)
+    }
+
+    fn raw(ch3: u16) -> [u16; CHANNELS] {
+        let mut r = [u16::MAX; CHANNELS];
+        r[2] = ch3;
+        r
+    }
+
+    #[test]
+    fn an_override_expires_after_the_timeout_and_zero_releases_at_once() {
+        let mut p = Pilot::default();
+        p.rc_override(at(1.0), &raw(1700));
+        assert_eq!(p.channel(2, at(3.9), T), Some(1700));
+        assert_eq!(p.channel(2, at(4.0), T), None);
+        assert_eq!(p.input(at(4.0), T, 0.5).throttle, 0.5);
+        p.rc_override(at(5.0), &raw(1700));
+        p.rc_override(at(5.1), &raw(0));
+        assert_eq!(p.channel(2, at(5.1), T), None);
+        // 0 disables overrides, a negative time never expires.
+        p.rc_override(at(6.0), &raw(1700));
+        assert_eq!(p.channel(2, at(6.0), Timeout::from_param(0.0)), None);
+        assert_eq!(p.channel(2, at(600.0), Timeout::from_param(-1.0)), Some(1700));
+    }
+
+    #[test]
+    fn high_channels_release_on_uint16_max_minus_one_and_ignore_zero() {
+        let mut p = Pilot::default();
+        let mut r = [u16::MAX; CHANNELS];
+        r[9] = 1200;
+        p.rc_override(at(0.0), &r);
+        r[9] = 0;
+        p.rc_override(at(0.1), &r);
+        assert_eq!(p.channel(9, at(0.2), T), Some(1200));
+        r[9] = u16::MAX - 1;
+        p.rc_override(at(0.3), &r);
+        assert_eq!(p.channel(9, at(0.3), T), None);
+    }
+
+    #[test]
+    fn out_of_range_values_are_refused_and_counted() {
+        let mut p = Pilot::default();
+        p.rc_override(at(0.0), &raw(1500));
+        p.rc_override(at(0.1), &raw(2500));
+        p.rc_override(at(0.1), &raw(799));
+        assert_eq!(p.channel(2, at(0.2), T), Some(1500));
+        p.manual_control(at(0.2), i16::MIN, 0, -1, 0);
+        p.manual_control(at(0.3), i16::MIN, 0, 500, 0);
+        assert_eq!(p.counters.out_of_range, 4);
+        assert_eq!(p.channel(2, at(0.3), T), Some(1500));
+    }
+
+    #[test]
+    fn manual_control_maps_onto_channels_and_int16_max_leaves_an_axis() {
+        let mut p = Pilot::default();
+        p.manual_control(at(0.0), 1000, -1000, 250, 500);
+        let i = p.input(at(0.1), T, 0.5);
+        assert_eq!((i.pitch, i.roll, i.throttle, i.yaw_rate), (-1.0, -1.0, 0.25, 0.5));
+        p.manual_control(at(0.2), i16::MAX, i16::MAX, i16::MAX, 0);
+        let i = p.input(at(0.3), T, 0.5);
+        assert_eq!((i.pitch, i.throttle, i.yaw_rate), (-1.0, 0.25, 0.0));
+    }
+}
