@@ -110,7 +110,7 @@ def test_one_override_in_alt_hold_stops_climbing_within_rc_override_time(vehicle
     change, climb = hold_after(g, t0 + RC_OVERRIDE_TIME_S + 1.0, t0 + 8.0)
     assert abs(change) < 0.3 and climb < 0.3, (
         f"still climbing {change:+.2f} m (up to {climb:.2f} m/s) from "
-        f"{RC_OVERRIDE_TIME_S + 1:.0f} s after one override")
+        f"{RC_OVERRIDE_TIME_S + 1:.0f} s after one override; texts {g.texts}")
     assert g.modes[-1][1:] == (ALT_HOLD, True)
 
 
