@@ -6,21 +6,27 @@
 use autopilot::mav::frame::{self, Sender};
 use autopilot::mav::link::{Carrier, LinkConfig};
 use autopilot::mav::{Config, Services};
-use autopilot::{Micros, Mode, Params, SensorInputs};
+use autopilot::{Micros, Mode, Params, SensorInputs, Truth};
 use mavlink::dialects::ardupilotmega::*;
 use nalgebra::{UnitQuaternion, Vector3};
 
 const STEP_US: u64 = 2500;
 
-/// Level and still at `height` m (the barometer's ISA pressure there).
-fn sensors(height: f64) -> SensorInputs {
+/// Level at `height` m climbing at `climb` m/s (the barometer's ISA pressure there, and the
+/// simulator's truth, which the core flies on with EST_TRUTH 1).
+fn sensors(height: f64, climb: f64) -> SensorInputs {
     SensorInputs {
         gyro: Some(Vector3::zeros()),
         accel: Some(Vector3::new(0.0, 0.0, -9.81)),
         mag: Some(Vector3::new(0.2, 0.0, 0.4)),
         baro_pressure_pa: Some(101_325.0 * (1.0 - height / 44_330.77).powf(1.0 / 0.190_263)),
         gps: None,
-        truth: None,
+        truth: Some(Truth {
+            attitude: UnitQuaternion::identity(),
+            rates: Vector3::zeros(),
+            position_ned: Vector3::new(0.0, 0.0, -height),
+            velocity_ned: Vector3::new(0.0, 0.0, -climb),
+        }),
     }
 }
 
@@ -28,8 +34,10 @@ fn tilt_deg(q: &UnitQuaternion<f64>) -> f64 {
     (q * Vector3::z()).z.clamp(-1.0, 1.0).acos().to_degrees()
 }
 
-/// The services at 400 Hz. With `follow`, the barometer reads the core's height target, a
-/// plant that flies exactly where ALT_HOLD asks: a climb demand shows as a rising height.
+/// The services at 400 Hz. With `follow`, the vehicle is where the core's height target is
+/// (down to the ground at 0 m), a plant that flies exactly where ALT_HOLD asks: a climb demand
+/// shows as a rising height. The core flies on the truth (EST_TRUTH 1) so that the land
+/// detector sees that plant, not a static IMU's estimate.
 struct Bench {
     s: Services,
     now: u64,
@@ -40,7 +48,8 @@ struct Bench {
 }
 
 impl Bench {
-    fn armed(mode: Mode, params: Params) -> Bench {
+    fn armed(mode: Mode, mut params: Params) -> Bench {
+        params.set("EST_TRUTH", 1.0).unwrap();
         let s = Services::new(
             params,
             Config {
@@ -100,12 +109,16 @@ impl Bench {
         let end = self.now + (secs * 1e6) as u64;
         while self.now < end {
             self.now += STEP_US;
+            let before = self.height;
             if self.follow
                 && let Some(t) = self.s.vehicle().status().height_target
             {
-                self.height = t;
+                // The ground at 0 m holds it up.
+                self.height = t.max(0.0);
             }
-            self.s.step(Micros(self.now), &sensors(self.height), None);
+            let climb = (self.height - before) / (STEP_US as f64 * 1e-6);
+            self.s
+                .step(Micros(self.now), &sensors(self.height, climb), None);
             for o in self.s.poll(Micros(self.now)) {
                 self.framer.push(&o.bytes);
                 while let Some(f) = self.framer.next_frame() {
@@ -120,15 +133,11 @@ impl Bench {
         }
     }
 
-    /// The height target's change over `secs`, m.
+    /// The (followed) height's change over `secs`, m.
     fn climbed(&mut self, secs: f64) -> f64 {
-        let before = self.target();
+        let before = self.height;
         self.run(secs);
-        self.target() - before
-    }
-
-    fn target(&self) -> f64 {
-        self.s.vehicle().status().height_target.expect("a height target")
+        self.height - before
     }
 
     fn lean(&self) -> f64 {
@@ -167,7 +176,6 @@ fn manual(z: i16) -> MavMessage {
 fn alt_hold() -> Bench {
     let mut b = Bench::armed(Mode::AltHold, Params::default());
     b.follow = true;
-    b.run(0.5);
     b
 }
 
@@ -207,13 +215,33 @@ fn ch3_zero_releases_the_throttle_at_once() {
 
 #[test]
 fn a_leftover_override_from_one_client_does_not_climb_a_later_alt_hold() {
-    // A first client leaves ch3 = 1700 in GUIDED_NOGPS (which ignores the sticks) and goes.
+    // A first client flies GUIDED_NOGPS up (climb-rate thrust), leaves ch3 = 1700 (which
+    // GUIDED_NOGPS ignores) and goes.
     let mut b = Bench::armed(Mode::GuidedNoGps, Params::default());
+    b.follow = true;
+    for thrust in [0.8; 20].into_iter().chain([0.5; 10]) {
+        b.send(&MavMessage::SET_ATTITUDE_TARGET(SET_ATTITUDE_TARGET_DATA {
+            q: [1.0, 0.0, 0.0, 0.0],
+            type_mask: AttitudeTargetTypemask::from_bits_truncate(7),
+            thrust,
+            target_system: 1,
+            target_component: 1,
+            ..Default::default()
+        }));
+        b.run(0.1);
+    }
+    assert!(
+        b.height > 1.5 && !b.s.vehicle().is_landed(),
+        "up: {:.2} m",
+        b.height
+    );
     b.send(&rc(1800, 1700));
     b.run(4.0);
     // A later client switches to ALT_HOLD and sends nothing.
-    b.command(MavCmd::MAV_CMD_DO_SET_MODE, [1.0, Mode::AltHold.number() as f32]);
-    b.follow = true;
+    b.command(
+        MavCmd::MAV_CMD_DO_SET_MODE,
+        [1.0, Mode::AltHold.number() as f32],
+    );
     b.run(1.0);
     let climbed = b.climbed(3.0);
     assert!(climbed.abs() < 0.05, "climbed {climbed:.2} m on a leftover");
@@ -262,7 +290,10 @@ fn rc_override_time_minus_one_never_expires_and_zero_turns_overrides_off() {
     let mut b = Bench::armed(Mode::AltHold, p);
     b.follow = true;
     b.send(&rc(u16::MAX, 1700));
-    assert!(b.climbed(1.0).abs() < 0.05, "RC_OVERRIDE_TIME 0 took an override");
+    assert!(
+        b.climbed(1.0).abs() < 0.05,
+        "RC_OVERRIDE_TIME 0 took an override"
+    );
 }
 
 /// STABILIZE flying on MANUAL_CONTROL at 10 Hz, 3 m up.
@@ -285,7 +316,11 @@ fn stabilize_without_throttle_input_lands_by_the_radio_failsafe_until_input_retu
     b.run(1.0);
     assert_eq!(b.s.vehicle().mode(), Mode::Land);
     assert!(b.s.vehicle().is_armed(), "landing, not dropped");
-    assert!(b.texts.iter().any(|t| t == "Radio Failsafe"), "{:?}", b.texts);
+    assert!(
+        b.texts.iter().any(|t| t == "Radio Failsafe"),
+        "{:?}",
+        b.texts
+    );
     assert!(b.s.radio_failsafe());
     b.send(&manual(600));
     b.run(0.1);

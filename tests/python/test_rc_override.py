@@ -9,7 +9,7 @@ import time
 import pytest
 from pymavlink import mavutil
 
-from kestrel import Vehicle, attitude_target, command, wait_for
+from kestrel import Vehicle, attitude_target, command, wait_position_ok
 
 SPEED = 5
 RC_OVERRIDE_TIME_S = 3.0
@@ -28,8 +28,12 @@ def vehicle(bin_path, tmp_path):
 class Gcs:
     """One pymavlink client; `watch` reads its telemetry on the vehicle's clock."""
 
-    def __init__(self, vehicle):
+    def __init__(self, vehicle, settle=True):
         self.m = vehicle.gcs()
+        if settle:
+            # The GPS taken into the estimate first: a climb while the filter first fuses it
+            # can read as a GPS glitch (not what these tests are about).
+            wait_position_ok(self.m)
         self.track = []  # (t_s, height_m, climb_m_s) from LOCAL_POSITION_NED
         self.texts = []  # (t_s, text)
         self.modes = []  # (t_s, custom_mode, armed)
@@ -141,7 +145,7 @@ def test_a_later_client_alt_hold_does_not_climb_on_a_leftover(vehicle):
     a.rc(ch3=1700)
     left_at = a.t
     a.m.close()
-    b = Gcs(vehicle)
+    b = Gcs(vehicle, settle=False)
     b.watch(RC_OVERRIDE_TIME_S + 0.5, until=lambda g: g.t > left_at + RC_OVERRIDE_TIME_S + 0.5)
     b.mode(ALT_HOLD)
     t0 = b.t

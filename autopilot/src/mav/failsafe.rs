@@ -580,21 +580,30 @@ mod tests {
             throttle: false,
             ..i
         };
-        assert_eq!(
-            f.update(&gone),
-            Some(RadioChange::Lost(RadioAction::Land))
-        );
+        assert_eq!(f.update(&gone), Some(RadioChange::Lost(RadioAction::Land)));
         assert_eq!(f.update(&gone), None);
         assert_eq!(f.update(&i), Some(RadioChange::Back));
         // Never any pilot input, FS_THR_ENABLE 0, or not STABILIZE: nothing.
         for quiet in [
-            RadioInputs { seen: false, ..gone },
-            RadioInputs { enabled: false, ..gone },
-            RadioInputs { manual_throttle: false, ..gone },
+            RadioInputs {
+                seen: false,
+                ..gone
+            },
+            RadioInputs {
+                enabled: false,
+                ..gone
+            },
+            RadioInputs {
+                manual_throttle: false,
+                ..gone
+            },
         ] {
             assert_eq!(RadioFailsafe::default().update(&quiet), None);
         }
-        let landed = RadioInputs { landed: true, ..gone };
+        let landed = RadioInputs {
+            landed: true,
+            ..gone
+        };
         assert_eq!(
             RadioFailsafe::default().update(&landed),
             Some(RadioChange::Lost(RadioAction::Disarm))

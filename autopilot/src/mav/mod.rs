@@ -859,12 +859,14 @@ impl Services {
     }
 
     /// The sticks to the core at `now`, expired overrides dropped. A throttle without a live
-    /// override holds: mid stick (no climb) in ALT_HOLD once armed; zero otherwise, so arming
-    /// is not refused for it and STABILIZE's radio failsafe takes over in flight.
+    /// override holds: mid stick (no climb) in ALT_HOLD in flight; zero otherwise, so arming is
+    /// not refused for it, a landed vehicle stays down (ArduCopter's ALT_HOLD takes off only
+    /// above mid stick) and STABILIZE's radio failsafe takes over in flight.
     fn apply_pilot(&mut self, now: Micros) {
         let timeout = self.override_timeout();
         self.pilot.expire(now, timeout);
-        let hold = if self.vehicle.mode() == crate::Mode::AltHold && self.vehicle.is_armed() {
+        let flying = self.vehicle.is_armed() && !self.vehicle.is_landed();
+        let hold = if self.vehicle.mode() == crate::Mode::AltHold && flying {
             0.5
         } else {
             0.0

@@ -206,7 +206,10 @@ mod tests {
         // 0 disables overrides, a negative time never expires.
         p.rc_override(at(6.0), &raw(1700));
         assert_eq!(p.channel(2, at(6.0), Timeout::from_param(0.0)), None);
-        assert_eq!(p.channel(2, at(600.0), Timeout::from_param(-1.0)), Some(1700));
+        assert_eq!(
+            p.channel(2, at(600.0), Timeout::from_param(-1.0)),
+            Some(1700)
+        );
     }
 
     #[test]
@@ -241,7 +244,10 @@ mod tests {
         let mut p = Pilot::default();
         p.manual_control(at(0.0), 1000, -1000, 250, 500);
         let i = p.input(at(0.1), T, 0.5);
-        assert_eq!((i.pitch, i.roll, i.throttle, i.yaw_rate), (-1.0, -1.0, 0.25, 0.5));
+        assert_eq!(
+            (i.pitch, i.roll, i.throttle, i.yaw_rate),
+            (-1.0, -1.0, 0.25, 0.5)
+        );
         p.manual_control(at(0.2), i16::MAX, i16::MAX, i16::MAX, 0);
         let i = p.input(at(0.3), T, 0.5);
         assert_eq!((i.pitch, i.throttle, i.yaw_rate), (-1.0, 0.25, 0.0));
