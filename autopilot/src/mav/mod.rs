@@ -418,7 +418,7 @@ impl Services {
             MavState::MAV_STATE_BOOT
         } else if self.failsafe.sensors_lost && armed {
             MavState::MAV_STATE_EMERGENCY
-        } else if self.failsafe.any() {
+        } else if self.failsafe.any() || self.radio_failsafe.active {
             MavState::MAV_STATE_CRITICAL
         } else if armed {
             MavState::MAV_STATE_ACTIVE
