@@ -815,7 +815,7 @@ impl Services {
 
     /// ArduPilot takes pilot input only from SYSID_MYGCS (GCS_MAVLINK::handle_manual_control,
     /// handle_rc_channels_override); others are counted.
-    fn from_my_gcs(&mut self, sysid: u8) -> bool {
+    fn accept_pilot_from(&mut self, sysid: u8) -> bool {
         let mine = f64::from(sysid) == self.vehicle.params().get(crate::params::Id::SysidMygcs);
         if !mine {
             self.pilot.counters.not_my_gcs += 1;
@@ -824,14 +824,14 @@ impl Services {
     }
 
     fn manual_control(&mut self, now: Micros, sysid: u8, m: &MANUAL_CONTROL_DATA) {
-        if self.from_my_gcs(sysid) {
+        if self.accept_pilot_from(sysid) {
             self.pilot.manual_control(now, m.x, m.y, m.z, m.r);
             self.apply_pilot(now);
         }
     }
 
     fn rc_override(&mut self, now: Micros, sysid: u8, m: &RC_CHANNELS_OVERRIDE_DATA) {
-        if !self.from_my_gcs(sysid) {
+        if !self.accept_pilot_from(sysid) {
             return;
         }
         let raw = [
