@@ -232,6 +232,9 @@ param_table! {
     Sr5Extra3 = "SR5_EXTRA3", Int16, 1.0, 0.0, 50.0, "Hz", "Link 5 (the 6th --link) stream rate of BATTERY_STATUS, SYSTEM_TIME and EKF_STATUS_REPORT; 0 off";
     Sr5Params = "SR5_PARAMS", Int16, 0.0, 0.0, 50.0, "Hz", "Link 5 (the 6th --link) stream rate of the parameter group, which holds no message here (a PARAM_REQUEST_LIST download runs at the link's budget); 0 off";
     Sr5Adsb = "SR5_ADSB", Int16, 0.0, 0.0, 50.0, "Hz", "Link 5 (the 6th --link) stream rate of the ADS-B group, which holds no message (no ADS-B receiver); 0 off";
+    RcOverrideTime = "RC_OVERRIDE_TIME", Real32, 3.0, -1.0, 120.0, "s", "RC override and MANUAL_CONTROL channels expire this long after their last refresh (0: overrides off, -1: never expire)";
+    SysidMygcs = "SYSID_MYGCS", Int16, 255.0, 1.0, 255.0, "", "System id of the GCS whose RC_CHANNELS_OVERRIDE and MANUAL_CONTROL are taken (others are refused)";
+    FsThrEnable = "FS_THR_ENABLE", Int8, 1.0, 0.0, 7.0, "", "Radio failsafe: 0 off, otherwise LAND (disarm on the ground) when STABILIZE loses its throttle override";
 }
 
 /// Why a parameter write was refused.
