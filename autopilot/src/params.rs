@@ -174,11 +174,32 @@ param_table! {
     FsEkfThresh = "FS_EKF_THRESH", Real32, 0.8, 0.0, 1.0, "", "EKF failsafe test-ratio threshold (0: variance check off)";
 }
 
-/// Why a parameter write was refused.
+/// A value as a user would write it: the shortest decimal that reads back as the value, and
+/// the float32 one when the value came off the wire as a float32 (0.1, not
+/// 0.10000000149011612).
+pub fn number(v: f64) -> String {
+    let single = v as f32;
+    if f64::from(single) == v {
+        format!("{single}")
+    } else {
+        format!("{v}")
+    }
+}
+
+/// " cm/s" for a unit, "" for none.
+fn unit_suffix(unit: &str) -> String {
+    if unit.is_empty() {
+        String::new()
+    } else {
+        format!(" {unit}")
+    }
+}
+
+/// Why a parameter write was refused, in words a user reads on a GCS.
 #[derive(Debug, Clone, PartialEq, Error)]
 pub enum ParamError {
     /// No parameter has that name.
-    #[error("no parameter named {0:?}")]
+    #[error("no parameter named {0}")]
     Unknown(String),
     /// NaN or infinite.
     #[error("{name}: {value} is not a finite number")]
@@ -189,7 +210,7 @@ pub enum ParamError {
         value: f64,
     },
     /// Outside the parameter's range.
-    #[error("{name}: {value} is outside {min}..={max} {unit}")]
+    #[error("{name}: {} is out of range {} to {}{}", number(*value), number(*min), number(*max), unit_suffix(unit))]
     OutOfRange {
         /// The parameter.
         name: &'static str,
@@ -203,7 +224,7 @@ pub enum ParamError {
         unit: &'static str,
     },
     /// A fraction for an integer parameter (ArduPilot would truncate it silently).
-    #[error("{name}: {value} is not a whole number ({kind:?} parameter)")]
+    #[error("{name}: {} is not a whole number (integer parameter)", number(*value))]
     NotInteger {
         /// The parameter.
         name: &'static str,
@@ -352,7 +373,11 @@ mod tests {
         assert!(matches!(p.set("NO_SUCH", 1.0), Err(ParamError::Unknown(_))));
         assert_eq!(p.get(Id::AtcRllKp), before);
         let err = p.set("LAND_SPEED", 1000.0).unwrap_err().to_string();
-        assert!(err.contains("LAND_SPEED") && err.contains("cm/s"), "{err}");
+        assert_eq!(err, "LAND_SPEED: 1000 is out of range 30 to 200 cm/s");
+        let err = p.set("SYSID_THISMAV", 0.0).unwrap_err().to_string();
+        assert_eq!(err, "SYSID_THISMAV: 0 is out of range 1 to 255");
+        let err = p.set("ANGLE_MAX", f64::from(-5.1f32)).unwrap_err().to_string();
+        assert_eq!(err, "ANGLE_MAX: -5.1 is out of range 1000 to 8000 cdeg");
         p.set("LAND_SPEED", 80.0).unwrap();
         assert_eq!(p.get(Id::LandSpeed), 80.0);
     }

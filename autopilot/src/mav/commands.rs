@@ -3,7 +3,8 @@
 //! rust-mavlink refuses to parse) still get their MAV_RESULT_UNSUPPORTED.
 
 use super::frame::{Frame, Payload};
-use super::{Services, telemetry};
+use super::standard_modes::{AVAILABLE_MODES_ID, CURRENT_MODE_ID};
+use super::{Services, telemetry, text};
 use crate::{Micros, Mode};
 use mavlink::MessageData;
 use mavlink::dialects::ardupilotmega::*;
@@ -143,20 +144,20 @@ impl Services {
                 if flags.is_none_or(|f| f as u32 & 1 == 0) {
                     return MAV_RESULT_DENIED;
                 }
-                let Some(number) = whole(p[1], 0.0, f64::from(u32::MAX)) else {
-                    self.say(
-                        MavSeverity::MAV_SEVERITY_WARNING,
-                        &format!("DO_SET_MODE: mode {} is not a mode number", p[1]),
-                    );
-                    return MAV_RESULT_DENIED;
-                };
-                match Mode::try_from(number as u32) {
-                    Ok(m) => {
+                let number = whole(p[1], 0.0, f64::from(u32::MAX)).map(|n| n as u32);
+                match number.map(Mode::try_from) {
+                    Some(Ok(m)) => {
                         self.set_mode(m);
                         MAV_RESULT_ACCEPTED
                     }
-                    Err(e) => {
-                        self.say(MavSeverity::MAV_SEVERITY_WARNING, &e.to_string());
+                    // ArduCopter's words ("Mode change to RTL failed: …", "No such mode 99"),
+                    // whole however long: the text goes out in chunks.
+                    _ => {
+                        let shown = number.map_or_else(|| p[1].to_string(), |n| n.to_string());
+                        self.say(
+                            MavSeverity::MAV_SEVERITY_WARNING,
+                            &text::mode_refused(number, &shown),
+                        );
                         MAV_RESULT_DENIED
                     }
                 }
@@ -180,6 +181,15 @@ impl Services {
             REQUEST_AUTOPILOT_CAPABILITIES => MAV_RESULT_ACCEPTED,
             REQUEST_MESSAGE => match message_id(p[0]) {
                 Some(AUTOPILOT_VERSION_DATA::ID) => MAV_RESULT_ACCEPTED,
+                // param2: 0 every mode, else the 1-based index of one (past the last: DENIED).
+                Some(AVAILABLE_MODES_ID) => {
+                    let n = text::modes().len() as f64;
+                    match whole(p[1], 0.0, n) {
+                        Some(_) => MAV_RESULT_ACCEPTED,
+                        None => MAV_RESULT_DENIED,
+                    }
+                }
+                Some(CURRENT_MODE_ID) => MAV_RESULT_ACCEPTED,
                 // Known, but nothing to say yet (ArduPilot: FAILED, so a GCS asks again).
                 Some(HOME_POSITION_ID) if self.home.is_none() => MAV_RESULT_FAILED,
                 Some(GPS_GLOBAL_ORIGIN_ID) if self.vehicle.nav().origin().is_none() => {
@@ -207,6 +217,11 @@ impl Services {
             (REQUEST_AUTOPILOT_CAPABILITIES, _) | (REQUEST_MESSAGE, AUTOPILOT_VERSION_DATA::ID) => {
                 let v = self.autopilot_version();
                 self.reply(link, &v);
+                // MAVProxy's `version` prints what comes back as text: the banner.
+                self.tell_banner(link);
+            }
+            (REQUEST_MESSAGE, AVAILABLE_MODES_ID | CURRENT_MODE_ID) => {
+                self.reply_modes(link, msgid, c.params[1] as u32);
             }
             (GET_MESSAGE_INTERVAL, _) => {
                 let interval_us = match telemetry::stream_of(msgid) {
@@ -357,17 +372,55 @@ impl Services {
             | C::MAV_PROTOCOL_CAPABILITY_COMMAND_INT
             | C::MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET
             | C::MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST;
-        let v = |s: &str| s.parse::<u32>().unwrap_or(0);
-        // (major<<24)|(minor<<16)|(patch<<8)|FIRMWARE_VERSION_TYPE_DEV (0).
-        let version = (v(env!("CARGO_PKG_VERSION_MAJOR")) << 24)
-            | (v(env!("CARGO_PKG_VERSION_MINOR")) << 16)
-            | (v(env!("CARGO_PKG_VERSION_PATCH")) << 8);
+        // The git hash's 8 characters as bytes, as ArduPilot fills it (zeros without git).
+        let mut custom = [0u8; 8];
+        let hash = text::git_hash().as_bytes();
+        custom[..hash.len().min(8)].copy_from_slice(&hash[..hash.len().min(8)]);
+        let version = sw_version();
         MavMessage::AUTOPILOT_VERSION(AUTOPILOT_VERSION_DATA {
             capabilities: caps,
-            uid: u64::from(self.sysid),
             flight_sw_version: version,
-            flight_custom_version: *b"kestrel\0",
+            // The MAVLink services are built with the core, from the same commit; there is no
+            // RTOS under them (os_sw_version 0).
+            middleware_sw_version: version,
+            os_sw_version: 0,
+            board_version: 0,
+            flight_custom_version: custom,
+            middleware_custom_version: custom,
+            os_custom_version: [0; 8],
+            // No USB hardware: no vendor or product id, as ArduPilot's SITL.
+            vendor_id: 0,
+            product_id: 0,
+            uid: uid(self.sysid),
             ..Default::default()
         })
     }
+}
+
+/// The workspace version as ArduPilot encodes it: major, minor, patch and the
+/// FIRMWARE_VERSION_TYPE in the low byte (a Cargo pre-release "alpha…", "beta…", "rc…" is
+/// that type, "dev…" or any other pre-release DEV, none OFFICIAL).
+pub fn sw_version() -> u32 {
+    let v = |s: &str| s.parse::<u32>().unwrap_or(0).min(255);
+    let pre = env!("CARGO_PKG_VERSION_PRE");
+    let kind = if pre.is_empty() {
+        FirmwareVersionType::FIRMWARE_VERSION_TYPE_OFFICIAL
+    } else if pre.starts_with("alpha") {
+        FirmwareVersionType::FIRMWARE_VERSION_TYPE_ALPHA
+    } else if pre.starts_with("beta") {
+        FirmwareVersionType::FIRMWARE_VERSION_TYPE_BETA
+    } else if pre.starts_with("rc") {
+        FirmwareVersionType::FIRMWARE_VERSION_TYPE_RC
+    } else {
+        FirmwareVersionType::FIRMWARE_VERSION_TYPE_DEV
+    };
+    (v(env!("CARGO_PKG_VERSION_MAJOR")) << 24)
+        | (v(env!("CARGO_PKG_VERSION_MINOR")) << 16)
+        | (v(env!("CARGO_PKG_VERSION_PATCH")) << 8)
+        | kind as u32
+}
+
+/// A stable id for this vehicle: "KSTRL" and the system id (there is no board serial).
+fn uid(sysid: u8) -> u64 {
+    u64::from_be_bytes([b'K', b'S', b'T', b'R', b'L', 0, 0, sysid])
 }

@@ -16,7 +16,9 @@ mod navstate;
 pub mod navtelem;
 pub mod params;
 pub mod signing;
+pub mod standard_modes;
 pub mod telemetry;
+pub mod text;
 
 use crate::{AttitudeTarget, Micros, MotorOutputs, SensorInputs, Vehicle};
 use failsafe::{Change, EkfChange, EkfFailsafe, Failsafe};
@@ -114,6 +116,10 @@ pub struct Services {
     log_received: bool,
     received: Vec<Vec<u8>>,
     pilot: crate::PilotInput,
+    /// Ids of chunked STATUSTEXTs.
+    text_ids: text::TextIds,
+    /// CURRENT_MODE's state.
+    modes: standard_modes::ModeAnnouncer,
 }
 
 impl Services {
@@ -147,6 +153,8 @@ impl Services {
             log_received: config.log_received,
             received: Vec::new(),
             pilot: crate::PilotInput::default(),
+            text_ids: text::TextIds::default(),
+            modes: standard_modes::ModeAnnouncer::default(),
         }
     }
 
@@ -197,6 +205,12 @@ impl Services {
         power: Option<Power>,
     ) -> MotorOutputs {
         self.advance(now);
+        if self.last_step.is_none() {
+            // The boot banner, as ArduCopter's: firmware and frame.
+            for line in text::banner() {
+                self.say(MavSeverity::MAV_SEVERITY_INFO, &line);
+            }
+        }
         self.fly_takeoff(now);
         let out = self.vehicle.step(now, sensors);
         self.sensors = *sensors;
@@ -239,6 +253,7 @@ impl Services {
     pub fn poll(&mut self, now: Micros) -> Vec<Outgoing> {
         self.advance(now);
         self.judge_failsafes(now);
+        self.announce_mode(now);
         if now.0 >= self.next_heartbeat {
             self.next_heartbeat = (self.next_heartbeat + HEARTBEAT_US).max(now.0);
             let hb = self.heartbeat();
@@ -432,17 +447,26 @@ impl Services {
         self.links[link].queue(msg.into());
     }
 
-    /// A STATUSTEXT to every link (texts longer than 50 bytes are cut).
+    /// A text to every link: one STATUSTEXT, or MAVLink 2 chunks when longer than 50 bytes.
     fn say(&mut self, severity: MavSeverity, text: &str) {
-        let mut t = [0u8; 50];
-        let n = text.len().min(50);
-        t[..n].copy_from_slice(&text.as_bytes()[..n]);
-        self.broadcast(&MavMessage::STATUSTEXT(STATUSTEXT_DATA {
-            severity,
-            text: t.into(),
-            id: 0,
-            chunk_seq: 0,
-        }));
+        for t in text::statustexts(severity, text, &mut self.text_ids) {
+            self.broadcast(&MavMessage::STATUSTEXT(t));
+        }
+    }
+
+    /// A text to one link only (answers to that link's requests), chunked as [`Self::say`].
+    fn tell(&mut self, link: usize, severity: MavSeverity, text: &str) {
+        for t in text::statustexts(severity, text, &mut self.text_ids) {
+            self.reply(link, &MavMessage::STATUSTEXT(t));
+        }
+    }
+
+    /// The banner to one link (ArduPilot sends it on a parameter download and when asked for
+    /// the version, so MAVProxy's `version` shows it).
+    fn tell_banner(&mut self, link: usize) {
+        for line in text::banner() {
+            self.tell(link, MavSeverity::MAV_SEVERITY_INFO, &line);
+        }
     }
 
     fn judge_failsafes(&mut self, now: Micros) {
@@ -616,7 +640,10 @@ impl Services {
         }
         let from = (f.sysid, f.compid);
         match msg {
-            MavMessage::PARAM_REQUEST_LIST(_) => self.links[link].param_cursor = Some(0),
+            MavMessage::PARAM_REQUEST_LIST(_) => {
+                self.tell_banner(link);
+                self.links[link].param_cursor = Some(0);
+            }
             MavMessage::PARAM_REQUEST_READ(m) => self.param_read(link, &m),
             MavMessage::PARAM_SET(m) => self.param_set(&m),
             MavMessage::MISSION_REQUEST_LIST(m) => self.mission_request_list(link, from, &m),
@@ -654,11 +681,13 @@ impl Services {
                     .schedule
                     .set_group_rate(now, m.req_stream_id as u8, hz);
             }
-            MavMessage::SET_MODE(m) => {
-                if let Ok(mode) = crate::Mode::try_from(m.custom_mode) {
-                    self.set_mode(mode);
-                }
-            }
+            MavMessage::SET_MODE(m) => match crate::Mode::try_from(m.custom_mode) {
+                Ok(mode) => self.set_mode(mode),
+                Err(_) => self.say(
+                    MavSeverity::MAV_SEVERITY_WARNING,
+                    &text::mode_refused(Some(m.custom_mode), &m.custom_mode.to_string()),
+                ),
+            },
             MavMessage::SETUP_SIGNING(m) => self.setup_signing(now, link, authentic, &m),
             _ => {}
         }
@@ -670,6 +699,7 @@ impl Services {
     }
 
     fn set_mode(&mut self, mode: crate::Mode) {
+        self.modes.intended = Some(mode);
         if mode != self.vehicle.mode() {
             self.takeoff = None;
             self.last_target = None;

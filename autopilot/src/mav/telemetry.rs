@@ -324,7 +324,10 @@ impl Snapshot<'_> {
         let h: Health = self.status.health;
         let attitude_ok = h.ok() && self.nav.solution().flags.attitude;
         let s = self.sensors;
-        let mut healthy = RATE_CONTROL | ATTITUDE | YAW | ALTITUDE | MOTORS;
+        // No fence: not present, not enabled, and "healthy" (not breached), as ArduPilot
+        // reports it, so MAVProxy's fence view says no fence rather than a breach.
+        const GEOFENCE: u32 = 0x10_0000;
+        let mut healthy = RATE_CONTROL | ATTITUDE | YAW | ALTITUDE | MOTORS | GEOFENCE;
         if !self.sensors_lost {
             healthy |= [
                 (h.gyro, GYRO),
