@@ -205,7 +205,12 @@ fn parameter_list_read_and_set() {
         MavMessage::PARAM_VALUE(p) => p.param_value == 80.0,
         _ => true,
     }));
-    assert_eq!(texts(&seen).len(), 4, "one STATUSTEXT per refusal per link");
+    // One text per refusal per link (a text over 50 bytes goes out in chunks: count firsts).
+    let firsts = seen
+        .iter()
+        .filter(|(_, _, m, _)| matches!(m, MavMessage::STATUSTEXT(t) if t.chunk_seq == 0))
+        .count();
+    assert_eq!(firsts, 4, "one text per refusal per link");
     assert!(b.s.take_events().is_empty());
 }
 
