@@ -8,6 +8,7 @@ import pathlib
 import subprocess
 import sys
 import time
+import tomllib
 
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil  # noqa: E402  (MAVLINK20 must be set first)
@@ -86,9 +87,9 @@ def test_refused_parameter_range_in_words(bin_path, tmp_path):
         m = v.gcs()
         p = set_param(m, "ANGLE_MAX", -5)
         assert p is not None and p.param_value == 3000
-        s = wait_for(m, "STATUSTEXT", lambda s: "ANGLE_MAX" in s.text)
-        assert s is not None
-        assert s.text == "Param ANGLE_MAX: -5 is out of range 1000 to 8000 cdeg", s.text
+        # 53 bytes: two chunks, whole once put back together.
+        texts = [t for t in Reassembly().read(m, 1.5) if "ANGLE_MAX" in t]
+        assert texts == ["Param ANGLE_MAX: -5 is out of range 1000 to 8000 cdeg"], texts
     finally:
         v.close()
 
@@ -131,7 +132,8 @@ def test_mavproxy_version_fence_and_a_long_refusal(bin_path, tmp_path):
     finally:
         v.close()
     # `version`: the firmware name, version and git hash, and the frame, as ArduCopter's.
-    version = (REPO / "Cargo.toml").read_text().split('version = "')[1].split('"')[0]
+    with open(REPO / "Cargo.toml", "rb") as f:
+        version = tomllib.load(f)["workspace"]["package"]["version"]
     hash_ = git_hash()
     firmware = f"AP: Kestrel V{version}" + (f" ({hash_})" if hash_ else "")
     assert firmware in after, after
