@@ -131,6 +131,9 @@ def test_mavproxy_version_fence_and_a_long_refusal(bin_path, tmp_path):
                                    ["version", "mode RTL"], settle=2.0)
     finally:
         v.close()
+    # No fence (seen: "fence breach" with no fence at all): MAVProxy's fence module reports neither a fence nor a breach.
+    assert "fence breach" not in text, text
+    assert "fence present" not in text, text
     # `version`: the firmware name, version and git hash, and the frame, as ArduCopter's.
     with open(REPO / "Cargo.toml", "rb") as f:
         version = tomllib.load(f)["workspace"]["package"]["version"]
@@ -142,9 +145,6 @@ def test_mavproxy_version_fence_and_a_long_refusal(bin_path, tmp_path):
     refusal = [line for line in after.splitlines() if "Mode change to RTL failed" in line]
     assert refusal, after
     assert "GUIDED_NOGPS 20" in refusal[0], refusal
-    # No fence: MAVProxy's fence module reports neither a fence nor a breach.
-    assert "fence breach" not in text, text
-    assert "fence present" not in text, text
 
 
 def test_available_modes_and_current_mode(bin_path, tmp_path):
