@@ -131,7 +131,8 @@ def test_mavproxy_version_fence_and_a_long_refusal(bin_path, tmp_path):
                                    ["version", "mode RTL"], settle=2.0)
     finally:
         v.close()
-    # No fence (seen: "fence breach" with no fence at all): MAVProxy's fence module reports neither a fence nor a breach.
+    # No fence (seen: "fence breach" with no fence at all): MAVProxy's fence module reports
+    # neither a fence nor a breach.
     assert "fence breach" not in text, text
     assert "fence present" not in text, text
     # `version`: the firmware name, version and git hash, and the frame, as ArduCopter's.
@@ -152,7 +153,8 @@ def test_available_modes_and_current_mode(bin_path, tmp_path):
     try:
         # pymavlink's ardupilotmega dialect lacks the standard-modes messages: "all" has them.
         m = v.gcs(dialect="all")
-        m.mav.command_long_send(1, 1, mavutil.mavlink.MAV_CMD_REQUEST_MESSAGE, 0, 435, 0, 0, 0, 0, 0, 0)
+        m.mav.command_long_send(1, 1, mavutil.mavlink.MAV_CMD_REQUEST_MESSAGE, 0,
+                                435, 0, 0, 0, 0, 0, 0)  # param2 0: every mode
         seen = {}
         deadline = time.time() + 3
         while time.time() < deadline and len(seen) < len(MODES):
