@@ -376,7 +376,10 @@ mod tests {
         assert_eq!(err, "LAND_SPEED: 1000 is out of range 30 to 200 cm/s");
         let err = p.set("SYSID_THISMAV", 0.0).unwrap_err().to_string();
         assert_eq!(err, "SYSID_THISMAV: 0 is out of range 1 to 255");
-        let err = p.set("ANGLE_MAX", f64::from(-5.1f32)).unwrap_err().to_string();
+        let err = p
+            .set("ANGLE_MAX", f64::from(-5.1f32))
+            .unwrap_err()
+            .to_string();
         assert_eq!(err, "ANGLE_MAX: -5.1 is out of range 1000 to 8000 cdeg");
         p.set("LAND_SPEED", 80.0).unwrap();
         assert_eq!(p.get(Id::LandSpeed), 80.0);

@@ -136,7 +136,11 @@ fn reassembled(texts: &[STATUSTEXT_DATA]) -> Vec<String> {
             continue;
         }
         let (id, mut acc, next) = pending.take().unwrap_or((t.id, Vec::new(), 0));
-        assert_eq!((t.id, t.chunk_seq), (id, next), "chunks of one text in order");
+        assert_eq!(
+            (t.id, t.chunk_seq),
+            (id, next),
+            "chunks of one text in order"
+        );
         acc.extend_from_slice(&bytes);
         if bytes.len() < 50 {
             out.push(String::from_utf8(acc).expect("UTF-8"));
@@ -178,7 +182,13 @@ fn a_refused_mode_arrives_whole_in_arducopters_words_on_every_link() {
         assert_eq!(texts.len(), 1, "{texts:?}");
         let t = &texts[0];
         assert!(t.starts_with("Mode change to RTL failed: "), "{t}");
-        for m in ["STABILIZE 0", "ALT_HOLD 2", "GUIDED 4", "LAND 9", "GUIDED_NOGPS 20"] {
+        for m in [
+            "STABILIZE 0",
+            "ALT_HOLD 2",
+            "GUIDED 4",
+            "LAND 9",
+            "GUIDED_NOGPS 20",
+        ] {
             assert!(t.contains(m), "{m} missing: {t}");
         }
         assert!(!t.contains("..="), "{t}");
@@ -195,7 +205,10 @@ fn a_refused_mode_arrives_whole_in_arducopters_words_on_every_link() {
     let chunks = statustexts(&b.take(), 0);
     let texts = reassembled(&chunks);
     assert_eq!(texts.len(), 2);
-    assert!(texts[1].starts_with("Mode change to LOITER failed: "), "{texts:?}");
+    assert!(
+        texts[1].starts_with("Mode change to LOITER failed: "),
+        "{texts:?}"
+    );
     assert_ne!(chunks[0].id, chunks.last().unwrap().id);
 }
 
@@ -264,7 +277,10 @@ fn the_version_carries_name_version_and_git_hash_with_the_banner() {
         ver(env!("CARGO_PKG_VERSION_MINOR")),
         ver(env!("CARGO_PKG_VERSION_PATCH")),
     );
-    assert_eq!(v.flight_sw_version >> 8, (major << 16) | (minor << 8) | patch);
+    assert_eq!(
+        v.flight_sw_version >> 8,
+        (major << 16) | (minor << 8) | patch
+    );
     // FIRMWARE_VERSION_TYPE_OFFICIAL for a release version (no pre-release).
     assert_eq!(v.flight_sw_version & 0xFF, 255);
     assert_ne!(v.uid, 0);
