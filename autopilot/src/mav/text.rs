@@ -24,7 +24,7 @@ pub struct TextIds {
 
 impl TextIds {
     /// The next id (1…65535, then 1 again).
-    pub fn next(&mut self) -> u16 {
+    pub fn take(&mut self) -> u16 {
         self.last = self.last.checked_add(1).unwrap_or(1);
         self.last
     }
@@ -58,7 +58,7 @@ pub fn statustexts(severity: MavSeverity, text: &str, ids: &mut TextIds) -> Vec<
     if text.len() <= CHUNK {
         return vec![message(text.as_bytes(), 0, 0)];
     }
-    let id = ids.next();
+    let id = ids.take();
     let mut out = Vec::new();
     let mut rest = text;
     while !rest.is_empty() {
@@ -73,7 +73,7 @@ pub fn statustexts(severity: MavSeverity, text: &str, ids: &mut TextIds) -> Vec<
         out.push(message(&bytes, id, out.len() as u8));
     }
     // Exactly 50 bytes in the last chunk: an empty chunk says the text ended.
-    if text.len() % CHUNK == 0 {
+    if text.len().is_multiple_of(CHUNK) {
         out.push(message(&[], id, out.len() as u8));
     }
     out
