@@ -151,8 +151,9 @@ def test_mavproxy_version_fence_and_a_long_refusal(bin_path, tmp_path):
 def test_available_modes_and_current_mode(bin_path, tmp_path):
     v = Vehicle(bin_path, tmp_path)
     try:
-        # pymavlink's ardupilotmega dialect lacks the standard-modes messages: "all" has them.
-        m = v.gcs(dialect="all")
+        # pymavlink's default dialect here is "all", which has the standard-modes messages
+        # (its ardupilotmega lacks them).
+        m = v.gcs()
         m.mav.command_long_send(1, 1, mavutil.mavlink.MAV_CMD_REQUEST_MESSAGE, 0,
                                 435, 0, 0, 0, 0, 0, 0)  # param2 0: every mode
         seen = {}
@@ -173,4 +174,3 @@ def test_available_modes_and_current_mode(bin_path, tmp_path):
         assert c.standard_mode == mavutil.mavlink.MAV_STANDARD_MODE_ALTITUDE_HOLD
     finally:
         v.close()
-        mavutil.set_dialect("ardupilotmega")
