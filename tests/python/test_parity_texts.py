@@ -5,6 +5,7 @@ git hash; its fence view says no fence; AVAILABLE_MODES / CURRENT_MODE answer GC
 
 import os
 import pathlib
+import re
 import subprocess
 import sys
 import time
@@ -138,9 +139,15 @@ def test_mavproxy_version_fence_and_a_long_refusal(bin_path, tmp_path):
     # `version`: the firmware name, version and git hash, and the frame, as ArduCopter's.
     with open(REPO / "Cargo.toml", "rb") as f:
         version = tomllib.load(f)["workspace"]["package"]["version"]
-    hash_ = git_hash()
-    firmware = f"AP: Kestrel V{version}" + (f" ({hash_})" if hash_ else "")
-    assert firmware in after, after
+    firmware = [line for line in after.splitlines() if f"AP: Kestrel V{version}" in line]
+    assert firmware, after
+    if git_hash():
+        # The commit the binary was built from: this one or an earlier one of this history
+        # (a commit made since the last build is not in the binary yet).
+        built = re.search(rf"Kestrel V{re.escape(version)} \(([0-9a-f]{{8}})\)$", firmware[0])
+        assert built, firmware
+        assert subprocess.run(["git", "merge-base", "--is-ancestor", built.group(1), "HEAD"],
+                              cwd=REPO).returncode == 0, firmware
     assert "AP: Frame: QUAD/X" in after, after
     # The refusal, put back together by MAVProxy's chunk logic.
     refusal = [line for line in after.splitlines() if "Mode change to RTL failed" in line]
