@@ -259,7 +259,16 @@ fn git_hash() -> Option<String> {
 fn the_version_carries_name_version_and_git_hash_with_the_banner() {
     let mut b = Bench::new(2);
     b.run(0.1);
-    b.take();
+    // The boot banner, at the first plant sample, on every link.
+    let boot = b.take();
+    for link in 0..2 {
+        let texts = reassembled(&statustexts(&boot, link));
+        assert!(
+            texts.iter().any(|t| t.starts_with("Kestrel V")),
+            "{texts:?}"
+        );
+        assert!(texts.iter().any(|t| t == "Frame: QUAD/X"), "{texts:?}");
+    }
     // MAVProxy's `version`: REQUEST_MESSAGE AUTOPILOT_VERSION.
     b.command(MavCmd::MAV_CMD_REQUEST_MESSAGE, 148.0, 0.0);
     b.run(0.05);
