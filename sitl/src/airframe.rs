@@ -109,17 +109,20 @@ pub struct Motor {
     pub omega_max: f64,
 }
 
-/// Flight battery (a simple open-circuit-voltage + internal-resistance model).
+/// Flight battery: Li-Po cells in series (the open-circuit voltage curve is
+/// [`crate::battery::LIPO_OCV`]), an ohmic resistance and one RC polarisation branch per cell.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct BatteryPack {
+    /// Cells in series (a whole number).
+    pub cells: f64,
     /// Capacity, A h.
     pub capacity_ah: f64,
-    /// Open-circuit voltage when full, V.
-    pub voltage_full: f64,
-    /// Open-circuit voltage when empty, V.
-    pub voltage_empty: f64,
-    /// Internal resistance, Ω.
-    pub resistance: f64,
+    /// Ohmic internal resistance of one cell (with its share of the wiring), Ω.
+    pub cell_resistance: f64,
+    /// Polarisation resistance of one cell (the slow part of the sag), Ω.
+    pub polarisation_resistance: f64,
+    /// Time constant of the polarisation branch, s (0: no polarisation).
+    pub polarisation_time: f64,
     /// Electrical-to-shaft efficiency of motor + ESC, 0..1.
     pub efficiency: f64,
     /// Current of everything but the motors, A.
@@ -367,10 +370,11 @@ struct RawMount {
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
 struct RawBattery {
+    cells: Q,
     capacity: Q,
-    voltage_full: Q,
-    voltage_empty: Q,
-    resistance: Q,
+    cell_resistance: Q,
+    polarisation_resistance: Q,
+    polarisation_time: Q,
     efficiency: Q,
     avionics_current: Q,
 }
@@ -694,20 +698,36 @@ impl RawAirframe {
             motor,
             motors,
             battery: BatteryPack {
+                cells: {
+                    let n = v.scalar(&bat.cells, "battery.cells", "1", 1.0..=24.0)?;
+                    if n.fract() != 0.0 {
+                        return Err(v.error(
+                            bat.cells.span().start,
+                            "battery.cells",
+                            format!("cells must be a whole number, found {n}"),
+                        ));
+                    }
+                    n
+                },
                 capacity_ah: v.scalar(&bat.capacity, "battery.capacity", "Ah", 0.01..=100.0)?,
-                voltage_full: v.scalar(
-                    &bat.voltage_full,
-                    "battery.voltage_full",
-                    "V",
-                    1.0..=100.0,
+                cell_resistance: v.scalar(
+                    &bat.cell_resistance,
+                    "battery.cell_resistance",
+                    "ohm",
+                    0.0..=1.0,
                 )?,
-                voltage_empty: v.scalar(
-                    &bat.voltage_empty,
-                    "battery.voltage_empty",
-                    "V",
-                    1.0..=100.0,
+                polarisation_resistance: v.scalar(
+                    &bat.polarisation_resistance,
+                    "battery.polarisation_resistance",
+                    "ohm",
+                    0.0..=1.0,
                 )?,
-                resistance: v.scalar(&bat.resistance, "battery.resistance", "ohm", 0.0..=10.0)?,
+                polarisation_time: v.scalar(
+                    &bat.polarisation_time,
+                    "battery.polarisation_time",
+                    "s",
+                    0.0..=3600.0,
+                )?,
                 efficiency: v.scalar(&bat.efficiency, "battery.efficiency", "1", 0.05..=1.0)?,
                 avionics_current: v.scalar(
                     &bat.avionics_current,

@@ -5,6 +5,7 @@ use nalgebra::{UnitQuaternion, Vector3, Vector4};
 use serde::Deserialize;
 
 use crate::airframe::Airframe;
+pub use crate::battery::BatteryState;
 use crate::dynamics::{Inputs, Model, State, Step};
 use crate::environment::{Disturbance, Wind, WindConfig, disturbance_at};
 use crate::faults::{self, Fault, FaultError};
@@ -90,17 +91,6 @@ pub enum OptionsError {
     Home(Home),
 }
 
-/// Battery state of charge and terminal voltage.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct BatteryState {
-    /// Remaining charge, 0..1.
-    pub charge: f64,
-    /// Terminal voltage, V.
-    pub voltage: f64,
-    /// Current, A.
-    pub current: f64,
-}
-
 /// The simulated vehicle.
 #[derive(Debug, Clone)]
 pub struct Plant {
@@ -171,11 +161,7 @@ impl Plant {
             sensors: Sensors::at(&airframe.sensors, options.sensor_noise, seed, &options.home),
             inputs: Inputs::default(),
             step: None,
-            battery: BatteryState {
-                charge: 1.0,
-                voltage: airframe.battery.voltage_full,
-                current: 0.0,
-            },
+            battery: BatteryState::full(&airframe.battery),
             contact_dv: Vector3::zeros(),
             contact_dtheta: Vector3::zeros(),
             airframe: airframe.clone(),
@@ -284,17 +270,12 @@ impl Plant {
         -self.state.position.z
     }
 
+    /// The pack over one frame at the rotors' speeds at its end (the motors' lag makes the
+    /// power smooth over a frame; once per frame keeps the sub-step loop lean).
     fn update_battery(&mut self, dt: f64) {
-        let b = &self.airframe.battery;
         let kq = self.airframe.rotor.k_torque;
         let shaft_power: f64 = self.state.omega.iter().map(|w| kq * w.abs().powi(3)).sum();
-        let open_circuit =
-            b.voltage_empty + (b.voltage_full - b.voltage_empty) * self.battery.charge;
-        let current = shaft_power / (b.efficiency * open_circuit) + b.avionics_current;
-        self.battery.charge =
-            (self.battery.charge - current * dt / (b.capacity_ah * 3600.0)).max(0.0);
-        self.battery.current = current;
-        self.battery.voltage = open_circuit - current * b.resistance;
+        self.battery.step(&self.airframe.battery, shaft_power, dt);
     }
 
     fn sample_sensors(&mut self) {
