@@ -172,6 +172,14 @@ param_table! {
     ArmingCheck = "ARMING_CHECK", Int32, 1.0, 0.0, 524_287.0, "", "Pre-arm checks (ArduCopter bits): 1 all, 8 GPS (3-D fix, glitch, position), 16 INS (EKF attitude); 0 skips them (throttle, lean and an initialised estimator are always checked)";
     FsEkfAction = "FS_EKF_ACTION", Int8, 1.0, 1.0, 3.0, "", "EKF failsafe: 1 LAND, 2 ALT_HOLD, 3 LAND even in STABILIZE and ALT_HOLD";
     FsEkfThresh = "FS_EKF_THRESH", Real32, 0.8, 0.0, 1.0, "", "EKF failsafe test-ratio threshold (0: variance check off)";
+    BattCapacity = "BATT_CAPACITY", Int32, 3300.0, 0.0, 1_000_000.0, "mAh", "Battery capacity: remaining % is (capacity - used) / capacity (0: unknown, remaining not reported)";
+    BattLowVolt = "BATT_LOW_VOLT", Real32, 10.5, 0.0, 100.0, "V", "Battery voltage below which, held BATT_LOW_TIMER, the low-battery failsafe triggers (0: off)";
+    BattCrtVolt = "BATT_CRT_VOLT", Real32, 0.0, 0.0, 100.0, "V", "Battery voltage below which, held BATT_LOW_TIMER, the critical-battery failsafe triggers (0: off)";
+    BattLowMah = "BATT_LOW_MAH", Real32, 0.0, 0.0, 1_000_000.0, "mAh", "Remaining capacity below which the low-battery failsafe triggers (0: off)";
+    BattCrtMah = "BATT_CRT_MAH", Real32, 0.0, 0.0, 1_000_000.0, "mAh", "Remaining capacity below which the critical-battery failsafe triggers (0: off)";
+    BattLowTimer = "BATT_LOW_TIMER", Int32, 10.0, 0.0, 120.0, "s", "How long the voltage must stay below BATT_LOW_VOLT or BATT_CRT_VOLT before its failsafe (0: voltage failsafes off)";
+    BattFsLowAct = "BATT_FS_LOW_ACT", Int8, 0.0, 0.0, 4.0, "", "Low-battery failsafe action: 0 announce only, 1 LAND; 2 RTL, 3 SmartRTL or RTL, 4 SmartRTL or LAND land while RTL is not built";
+    BattFsCrtAct = "BATT_FS_CRT_ACT", Int8, 0.0, 0.0, 4.0, "", "Critical-battery failsafe action: 0 announce only, 1 LAND; 2 RTL, 3 SmartRTL or RTL, 4 SmartRTL or LAND land while RTL is not built";
 }
 
 /// Why a parameter write was refused.

@@ -98,14 +98,15 @@ mod tests {
 
     #[test]
     fn open_circuit_curve_is_the_lipo_table() {
-        assert_eq!(cell_ocv(1.0), 4.20);
-        assert_eq!(cell_ocv(0.5), 3.84);
-        assert_eq!(cell_ocv(0.0), 3.27);
+        let close = |a: f64, b: f64| (a - b).abs() < 1e-12;
+        assert!(close(cell_ocv(1.0), 4.20), "{}", cell_ocv(1.0));
+        assert!(close(cell_ocv(0.5), 3.84));
+        assert!(close(cell_ocv(0.0), 3.27));
         // Between points: 52.5 % is half-way from 3.84 to 3.85.
         assert!((cell_ocv(0.525) - 3.845).abs() < 1e-12);
         // Out of range clamps, never extrapolates.
-        assert_eq!(cell_ocv(1.5), 4.20);
-        assert_eq!(cell_ocv(-0.1), 3.27);
+        assert!(close(cell_ocv(1.5), 4.20));
+        assert!(close(cell_ocv(-0.1), 3.27));
         // Steep below 10 %: 5 % of charge there costs more than 30 % of the plateau.
         assert!(cell_ocv(0.10) - cell_ocv(0.05) > cell_ocv(0.60) - cell_ocv(0.30));
         // Monotonic.

@@ -6,6 +6,7 @@
 //! Identity: MAV_AUTOPILOT_ARDUPILOTMEGA, MAV_TYPE_QUADROTOR, compid 1, ArduCopter mode numbers.
 //! Every frame goes out as MAVLink 2; v1 frames are accepted. See `docs/autopilot-mavlink.md`.
 
+pub mod battery;
 mod commands;
 pub mod failsafe;
 pub mod frame;
@@ -91,7 +92,7 @@ pub struct Services {
     ekf_failsafe: EkfFailsafe,
     events: Vec<Event>,
     sensors: SensorInputs,
-    power: Option<Power>,
+    battery: battery::Monitor,
     last_step: Option<Micros>,
     now: Micros,
     next_heartbeat: u64,
@@ -129,7 +130,7 @@ impl Services {
             ekf_failsafe: EkfFailsafe::default(),
             events: Vec::new(),
             sensors: SensorInputs::default(),
-            power: None,
+            battery: battery::Monitor::default(),
             last_step: None,
             now: Micros(0),
             next_heartbeat: 0,
@@ -200,7 +201,9 @@ impl Services {
         self.fly_takeoff(now);
         let out = self.vehicle.step(now, sensors);
         self.sensors = *sensors;
-        self.power = power;
+        if let Some(p) = power {
+            self.battery.sample(now, p);
+        }
         self.last_step = Some(now);
         self.track_navigation(now);
         out
@@ -384,7 +387,9 @@ impl Services {
             sensors: &self.sensors,
             nav: self.vehicle.nav(),
             gps: self.gps,
-            power: self.power,
+            battery: self
+                .battery
+                .reading(&battery::Settings::of(self.vehicle.params())),
             sensors_lost: self.failsafe.sensors_lost || self.last_step.is_none(),
             unix_at_boot_us: self.unix_at_boot_us,
             target: self.target_echo,
@@ -404,7 +409,7 @@ impl Services {
             MavState::MAV_STATE_BOOT
         } else if self.failsafe.sensors_lost && armed {
             MavState::MAV_STATE_EMERGENCY
-        } else if self.failsafe.any() {
+        } else if self.failsafe.any() || self.battery.level() != battery::Level::None {
             MavState::MAV_STATE_CRITICAL
         } else if armed {
             MavState::MAV_STATE_ACTIVE
@@ -486,6 +491,25 @@ impl Services {
             self.say(severity, text);
         }
         self.judge_ekf(now);
+        self.judge_battery(now);
+    }
+
+    /// The battery failsafe (BATT_* parameters), announced once per level.
+    fn judge_battery(&mut self, now: Micros) {
+        let s = battery::Settings::of(self.vehicle.params());
+        let Some(level) = self.battery.judge(now, self.vehicle.is_armed(), &s) else {
+            return;
+        };
+        let action = s.action(level);
+        let handled = self.battery.handle(action).then_some(action);
+        let (texts, mode) = failsafe::battery_event(self.battery.text(level), handled);
+        if let Some(m) = mode {
+            self.takeoff = None;
+            self.vehicle.set_mode(m);
+        }
+        for t in texts {
+            self.say(MavSeverity::MAV_SEVERITY_WARNING, &t);
+        }
     }
 
     /// The EKF failsafe (FS_EKF_ACTION, FS_EKF_THRESH) and the GPS announcements.

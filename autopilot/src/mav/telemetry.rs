@@ -206,6 +206,45 @@ pub struct Power {
     pub current: f64,
 }
 
+/// BATTERY_STATUS as ArduPilot fills it for a monitor without cell voltages: the pack's
+/// voltage in `voltages[0]` (in 65 534 mV pieces over the next cells past that), UINT16_MAX in
+/// the rest; mAh and hJ consumed; remaining −1 without BATT_CAPACITY; time remaining 0
+/// (unknown to an analog monitor); the charge state from the failsafe level; no fault bits
+/// (an analog monitor knows of none).
+fn battery_status(b: &super::battery::Reading) -> MavMessage {
+    use super::battery::Level;
+    let mut voltages = [u16::MAX; 10];
+    let mut mv = (b.voltage * 1000.0).round().max(0.0);
+    for cell in &mut voltages {
+        if mv < 1.0 {
+            break;
+        }
+        *cell = mv.min(65_534.0) as u16;
+        mv -= 65_534.0;
+    }
+    MavMessage::BATTERY_STATUS(BATTERY_STATUS_DATA {
+        current_consumed: b.consumed_mah.round() as i32,
+        energy_consumed: (b.consumed_wh * 36.0).round() as i32,
+        temperature: i16::MAX,
+        voltages,
+        current_battery: (b.current * 100.0).clamp(-f64::from(i16::MAX), f64::from(i16::MAX))
+            as i16,
+        battery_remaining: b.remaining_pct.map_or(-1, |p| p as i8),
+        battery_function: MavBatteryFunction::MAV_BATTERY_FUNCTION_UNKNOWN,
+        mavtype: MavBatteryType::MAV_BATTERY_TYPE_UNKNOWN,
+        time_remaining: 0,
+        charge_state: match b.level {
+            Level::None => MavBatteryChargeState::MAV_BATTERY_CHARGE_STATE_OK,
+            Level::Low => MavBatteryChargeState::MAV_BATTERY_CHARGE_STATE_LOW,
+            Level::Critical => MavBatteryChargeState::MAV_BATTERY_CHARGE_STATE_CRITICAL,
+        },
+        // Explicitly empty: the dialect's Default for a bitmask is its first flag, which is
+        // how DEEP_DISCHARGE went out on a full pack.
+        fault_bitmask: MavBatteryFault::empty(),
+        ..Default::default()
+    })
+}
+
 /// The last setpoint received by SET_ATTITUDE_TARGET, echoed by ATTITUDE_TARGET.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct TargetEcho {
@@ -234,8 +273,8 @@ pub struct Snapshot<'a> {
     pub nav: &'a NavFilter,
     /// The GPS receiver as the services saw it (ever reported, age of its epoch).
     pub gps: GpsView,
-    /// Battery, if the plant reports it.
-    pub power: Option<Power>,
+    /// The battery monitor's reading, once the plant reported a battery.
+    pub battery: Option<super::battery::Reading>,
     /// The plant is silent: sensors unhealthy.
     pub sensors_lost: bool,
     /// Unix time at boot, µs: from the GPS once it has a fix, else from a GCS's SYSTEM_TIME.
@@ -336,7 +375,12 @@ impl Snapshot<'_> {
                     navtelem::live_fix(self.sensors.gps.as_ref(), self.gps, self.now).is_some(),
                     GPS,
                 ),
-                (self.power.is_some(), BATTERY),
+                // Healthy while reporting and not in failsafe (ArduPilot's has_failsafed).
+                (
+                    self.battery
+                        .is_some_and(|b| b.level == super::battery::Level::None),
+                    BATTERY,
+                ),
             ]
             .iter()
             .filter(|(ok, _)| *ok)
@@ -362,8 +406,12 @@ impl Snapshot<'_> {
             1 => {
                 let (present, healthy) = self.sensor_bits();
                 let bits = MavSysStatusSensor::from_bits_retain;
-                let (mv, ca) = self.power.map_or((u16::MAX, -1), |p| {
-                    ((p.voltage * 1000.0) as u16, (p.current * 100.0) as i16)
+                let (mv, ca, pct) = self.battery.map_or((u16::MAX, -1, -1), |b| {
+                    (
+                        (b.voltage * 1000.0).round() as u16,
+                        (b.current * 100.0) as i16,
+                        b.remaining_pct.map_or(-1, |p| p as i8),
+                    )
                 });
                 out.push(MavMessage::SYS_STATUS(SYS_STATUS_DATA {
                     onboard_control_sensors_present: bits(present),
@@ -371,7 +419,7 @@ impl Snapshot<'_> {
                     onboard_control_sensors_health: bits(healthy),
                     voltage_battery: mv,
                     current_battery: ca,
-                    battery_remaining: -1,
+                    battery_remaining: pct,
                     errors_comm: self.link_errors.min(u16::MAX as u64) as u16,
                     ..Default::default()
                 }));
@@ -481,22 +529,9 @@ impl Snapshot<'_> {
                 }));
             }
             147 => {
-                let mut voltages = [u16::MAX; 10];
-                let (mv, ca) = self.power.map_or((u16::MAX, -1), |p| {
-                    ((p.voltage * 1000.0) as u16, (p.current * 100.0) as i16)
-                });
-                voltages[0] = mv;
-                out.push(MavMessage::BATTERY_STATUS(BATTERY_STATUS_DATA {
-                    current_consumed: -1,
-                    energy_consumed: -1,
-                    temperature: i16::MAX,
-                    voltages,
-                    current_battery: ca,
-                    battery_remaining: -1,
-                    battery_function: MavBatteryFunction::MAV_BATTERY_FUNCTION_ALL,
-                    mavtype: MavBatteryType::MAV_BATTERY_TYPE_LIPO,
-                    ..Default::default()
-                }));
+                if let Some(b) = self.battery {
+                    out.push(battery_status(&b));
+                }
             }
             // Unix time from the GPS (or a GCS's SYSTEM_TIME before the first fix).
             2 => out.push(MavMessage::SYSTEM_TIME(SYSTEM_TIME_DATA {
