@@ -107,8 +107,10 @@ mod tests {
         // Out of range clamps, never extrapolates.
         assert!(close(cell_ocv(1.5), 4.20));
         assert!(close(cell_ocv(-0.1), 3.27));
-        // Steep below 10 %: 5 % of charge there costs more than 30 % of the plateau.
-        assert!(cell_ocv(0.10) - cell_ocv(0.05) > cell_ocv(0.60) - cell_ocv(0.30));
+        // Steep below 10 %: volts per unit of charge there are over 5 × the plateau's (30-60 %).
+        let steep = (cell_ocv(0.10) - cell_ocv(0.0)) / 0.10;
+        let plateau = (cell_ocv(0.60) - cell_ocv(0.30)) / 0.30;
+        assert!(steep > 5.0 * plateau, "{steep} vs {plateau}");
         // Monotonic.
         for i in 0..200 {
             let (a, b) = (f64::from(i) / 200.0, f64::from(i + 1) / 200.0);
