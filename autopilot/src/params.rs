@@ -178,8 +178,8 @@ param_table! {
     BattLowMah = "BATT_LOW_MAH", Real32, 0.0, 0.0, 1_000_000.0, "mAh", "Remaining capacity below which the low-battery failsafe triggers (0: off)";
     BattCrtMah = "BATT_CRT_MAH", Real32, 0.0, 0.0, 1_000_000.0, "mAh", "Remaining capacity below which the critical-battery failsafe triggers (0: off)";
     BattLowTimer = "BATT_LOW_TIMER", Int32, 10.0, 0.0, 120.0, "s", "How long the voltage must stay below BATT_LOW_VOLT or BATT_CRT_VOLT before its failsafe (0: voltage failsafes off)";
-    BattFsLowAct = "BATT_FS_LOW_ACT", Int8, 0.0, 0.0, 4.0, "", "Low-battery failsafe action: 0 announce only, 1 LAND; 2 RTL, 3 SmartRTL or RTL, 4 SmartRTL or LAND land while RTL is not built";
-    BattFsCrtAct = "BATT_FS_CRT_ACT", Int8, 0.0, 0.0, 4.0, "", "Critical-battery failsafe action: 0 announce only, 1 LAND; 2 RTL, 3 SmartRTL or RTL, 4 SmartRTL or LAND land while RTL is not built";
+    BattFsLowAct = "BATT_FS_LOW_ACT", Int8, 0.0, 0.0, 4.0, "", "Low-battery failsafe action: 0 announce only, 1 LAND; 2 RTL, 3 SmartRTL or RTL, 4 SmartRTL or LAND: LAND while no RTL is built";
+    BattFsCrtAct = "BATT_FS_CRT_ACT", Int8, 0.0, 0.0, 4.0, "", "Critical-battery failsafe action: 0 announce only, 1 LAND; 2 RTL, 3 SmartRTL or RTL, 4 SmartRTL or LAND: LAND while no RTL is built";
 }
 
 /// Why a parameter write was refused.

@@ -113,8 +113,7 @@ impl Bench {
                 }));
             }
             let t = self.now as f64 * 1e-6;
-            self.s
-                .step(Micros(self.now), &at_rest(), Some(power(t)));
+            self.s.step(Micros(self.now), &at_rest(), Some(power(t)));
             for o in self.s.poll(Micros(self.now)) {
                 self.framer.push(&o.bytes);
                 while let Some(f) = self.framer.next_frame() {
@@ -129,10 +128,9 @@ impl Bench {
         self.seen
             .iter()
             .filter_map(|(t, m)| match m {
-                MavMessage::STATUSTEXT(s) => Some((
-                    *t as f64 * 1e-6,
-                    s.text.to_str().unwrap_or("").to_owned(),
-                )),
+                MavMessage::STATUSTEXT(s) => {
+                    Some((*t as f64 * 1e-6, s.text.to_str().unwrap_or("").to_owned()))
+                }
                 _ => None,
             })
             .filter(|(_, s)| s.starts_with("Battery"))
@@ -295,9 +293,15 @@ fn low_voltage_must_hold_for_the_timer_and_lands() {
     let names: Vec<&str> = texts.iter().map(|(_, s)| s.as_str()).collect();
     // 10 A: 2.78 mAh per second; the 10 Hz read lags the step by up to 0.1 s.
     assert_eq!(names.len(), 4, "{texts:?}");
-    assert!(names[0].starts_with("Battery 1 is low 10.80V used "), "{texts:?}");
+    assert!(
+        names[0].starts_with("Battery 1 is low 10.80V used "),
+        "{texts:?}"
+    );
     assert_eq!(names[1], "Battery Failsafe");
-    assert!(names[2].starts_with("Battery 1 is critical 9.50V used "), "{texts:?}");
+    assert!(
+        names[2].starts_with("Battery 1 is critical 9.50V used "),
+        "{texts:?}"
+    );
     assert_eq!(names[3], "Battery Failsafe");
     assert!((5.0..5.15).contains(&texts[0].0), "{texts:?}");
     assert!((8.0..8.15).contains(&texts[2].0), "{texts:?}");

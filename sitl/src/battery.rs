@@ -152,7 +152,11 @@ mod tests {
         }
         // After four time constants the branch holds ≈ I·R1 = 10.3 A · 4 mΩ ≈ 41 mV per cell
         // (less the charge spent: 60 s at ~10 A is 5 % of the pack).
-        assert!(b.polarisation > 0.038 && b.polarisation < 0.042, "{}", b.polarisation);
+        assert!(
+            b.polarisation > 0.038 && b.polarisation < 0.042,
+            "{}",
+            b.polarisation
+        );
         assert!(b.voltage < first - 3.0 * 0.038, "{} vs {first}", b.voltage);
         let loaded = b.voltage;
         for _ in 0..(60.0 / 0.0025) as usize {
@@ -176,7 +180,11 @@ mod tests {
         assert!((b.charge - 0.5).abs() < 1e-6, "{}", b.charge);
         // …and the voltage follows the curve: 3 × 3.84 V less the sag.
         let expect = 3.0 * (3.84 - b.polarisation) - 3.3 * 0.03;
-        assert!((b.voltage - expect).abs() < 1e-3, "{} vs {expect}", b.voltage);
+        assert!(
+            (b.voltage - expect).abs() < 1e-3,
+            "{} vs {expect}",
+            b.voltage
+        );
         // Emptied, it stops at zero.
         for _ in 0..(3600.0 / 0.0025) as usize {
             b.step(&p, 0.0, 0.0025);

@@ -282,7 +282,11 @@ mod tests {
             t += 2500;
         }
         let r = m.reading(&s).unwrap();
-        assert!((r.consumed_mah - 10_000.0).abs() < 1e-6, "{}", r.consumed_mah);
+        assert!(
+            (r.consumed_mah - 10_000.0).abs() < 1e-6,
+            "{}",
+            r.consumed_mah
+        );
         assert!((r.consumed_wh - 120.0).abs() < 1e-6, "{}", r.consumed_wh);
         assert_eq!(r.remaining_pct, Some(0));
         let no_capacity = Settings {
