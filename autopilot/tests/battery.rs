@@ -102,7 +102,7 @@ impl Bench {
     fn run(&mut self, until: f64, power: impl Fn(f64) -> Power) {
         while (self.now as f64) * 1e-6 < until {
             self.now += STEP_US;
-            if self.s.vehicle().is_armed() && self.now % 500_000 == 0 {
+            if self.s.vehicle().is_armed() && self.now.is_multiple_of(500_000) {
                 self.send(&MavMessage::SET_ATTITUDE_TARGET(SET_ATTITUDE_TARGET_DATA {
                     q: [1.0, 0.0, 0.0, 0.0],
                     thrust: 0.5,
