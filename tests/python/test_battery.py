@@ -7,6 +7,8 @@ import os
 import re
 import time
 
+import pytest
+
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil  # noqa: E402  (MAVLINK20 must be set first)
 from kestrel import Vehicle, arm_guided, attitude_target, set_param, wait_for  # noqa: E402
@@ -38,13 +40,18 @@ def test_a_full_pack_reads_healthy_with_its_charge(bin_path, tmp_path):
         v.close()
 
 
-def test_low_voltage_in_flight_lands_with_arducopters_text(bin_path, tmp_path):
+# A full 3S pack rests near 12.6 V and sags below 12.4 V under a hover's ~11 A, so this
+# threshold is crossed only in flight; or a 100 mAh BATT_CAPACITY with 90 mAh as BATT_LOW_MAH:
+# low once 10 mAh are used (a few seconds of flight at ~11 A).
+@pytest.mark.parametrize("settings", [
+    [("BATT_LOW_VOLT", 12.4), ("BATT_LOW_TIMER", 3), ("BATT_FS_LOW_ACT", 1)],
+    [("BATT_CAPACITY", 100), ("BATT_LOW_MAH", 90), ("BATT_FS_LOW_ACT", 1)],
+], ids=["voltage", "capacity"])
+def test_low_battery_in_flight_lands_with_arducopters_text(bin_path, tmp_path, settings):
     v = Vehicle(bin_path, tmp_path, speed="10")
     try:
         m = v.gcs()
-        # A full 3S pack rests near 12.6 V and sags below 12.4 V under a hover's ~11 A, so this
-        # threshold is crossed only in flight.
-        for name, value in [("BATT_LOW_VOLT", 12.4), ("BATT_LOW_TIMER", 3), ("BATT_FS_LOW_ACT", 1)]:
+        for name, value in settings:
             p = set_param(m, name, value)
             assert p is not None and abs(p.param_value - value) < 1e-4, (name, p)
         arm_guided(m)
@@ -65,13 +72,21 @@ def test_low_voltage_in_flight_lands_with_arducopters_text(bin_path, tmp_path):
         assert text is not None, "no battery failsafe text in flight"
         match = re.fullmatch(r"Battery 1 is low (\d+\.\d\d)V used (\d+) mAh", text)
         assert match, text
-        assert 11.0 < float(match.group(1)) < 12.4, text
-        assert int(match.group(2)) > 0, text
+        assert 11.0 < float(match.group(1)) < 12.6, text
+        used = int(match.group(2))
+        assert used > 0, text
+        if dict(settings).get("BATT_LOW_MAH"):
+            assert 10 <= used <= 12, text
+        else:
+            assert float(match.group(1)) < 12.4, text
         assert landed_mode is not None, "the failsafe did not switch to LAND"
         assert status == mavutil.mavlink.MAV_STATE_CRITICAL, status
         b = wait_for(m, "BATTERY_STATUS", timeout=5)
         assert b.charge_state == mavutil.mavlink.MAV_BATTERY_CHARGE_STATE_LOW, b.charge_state
         assert b.fault_bitmask == 0
+        capacity = dict(settings).get("BATT_CAPACITY", 3300)
+        want = 100 * (capacity - b.current_consumed) / capacity
+        assert abs(b.battery_remaining - want) <= 1.5, (b.battery_remaining, b.current_consumed)
         s = wait_for(m, "SYS_STATUS", timeout=5)
         assert not s.onboard_control_sensors_health & BATTERY_BIT, "battery healthy in failsafe"
     finally:
