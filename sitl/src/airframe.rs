@@ -699,7 +699,8 @@ impl RawAirframe {
             motors,
             battery: BatteryPack {
                 cells: {
-                    let n = v.scalar(&bat.cells, "battery.cells", "1", 1.0..=24.0)?;
+                    // 16S at most: a full pack stays inside the physics link's 0-100 V battery range.
+                    let n = v.scalar(&bat.cells, "battery.cells", "1", 1.0..=16.0)?;
                     if n.fract() != 0.0 {
                         return Err(v.error(
                             bat.cells.span().start,

@@ -33,6 +33,9 @@ pub struct BatteryState {
     pub current: f64,
     /// Voltage across one cell's polarisation branch, V (relaxes after the load goes).
     pub polarisation: f64,
+    /// The branch's decay over the last frame length: (dt, exp(−dt/τ)); frames keep their
+    /// length, so the exponential is computed once.
+    decay: (f64, f64),
 }
 
 impl BatteryState {
@@ -43,6 +46,7 @@ impl BatteryState {
             voltage: pack.cells * cell_ocv(1.0),
             current: 0.0,
             polarisation: 0.0,
+            decay: (0.0, 1.0),
         }
     }
 
@@ -71,7 +75,10 @@ impl BatteryState {
         // One RC branch per cell, exact for a current held over the frame.
         if pack.polarisation_time > 0.0 {
             let target = current * pack.polarisation_resistance;
-            let a = (-dt / pack.polarisation_time).exp();
+            if self.decay.0 != dt {
+                self.decay = (dt, (-dt / pack.polarisation_time).exp());
+            }
+            let a = self.decay.1;
             self.polarisation = target + (self.polarisation - target) * a;
         }
         self.charge = (self.charge - current * dt / (pack.capacity_ah * 3600.0)).clamp(0.0, 1.0);
