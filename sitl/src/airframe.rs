@@ -826,6 +826,22 @@ mod tests {
     }
 
     #[test]
+    fn the_pack_is_read_in_whole_cells() {
+        let a = Airframe::default_quad();
+        assert_eq!(a.battery.cells, 3.0);
+        assert_eq!(a.battery.capacity_ah, 3.3);
+        assert!((a.battery.cells * a.battery.cell_resistance - 0.03).abs() < 1e-12);
+        let err = with("cells = { value = 3,", "cells = { value = 2.5,")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.contains("battery.cells") && err.contains("whole"),
+            "{err}"
+        );
+        assert!(with("cells = { value = 3,", "cells = { value = 30,").is_err());
+    }
+
+    #[test]
     fn out_of_range_value_is_refused() {
         let err = with("value = 0.26,", "value = -1.0,")
             .unwrap_err()

@@ -200,6 +200,38 @@ mod tests {
     }
 
     #[test]
+    fn the_plant_draws_a_hovers_current_from_its_pack() {
+        use crate::{Airframe, InitialState, Plant, PlantOptions};
+        let airframe = Airframe::default_quad();
+        let options = PlantOptions {
+            ground: false,
+            sensor_noise: false,
+            initial: InitialState {
+                motors_at_hover: true,
+                ..InitialState::default()
+            },
+            ..PlantOptions::default()
+        };
+        let mut plant = Plant::new(&airframe, options, 1).unwrap();
+        let pwm = [airframe.hover_pwm(); 4];
+        let mut amp_seconds = 0.0;
+        for _ in 0..(10.0 / 0.0025) as usize {
+            plant.step(&pwm, 0.0025);
+            amp_seconds += plant.battery().current * 0.0025;
+        }
+        let b = *plant.battery();
+        // Hover: 4 · KQ · Ω³ ≈ 95 W at the shafts, ≈ 135 W from the pack through 0.7: ≈ 11 A.
+        assert!((10.0..12.5).contains(&b.current), "{}", b.current);
+        // Sagged by ≈ 11 A · 30 mΩ plus the polarisation, from 12.6 V less 10 s of charge.
+        assert!(b.voltage > 11.9 && b.voltage < 12.3, "{}", b.voltage);
+        let used = 1.0 - b.charge;
+        assert!((used - amp_seconds / (3.3 * 3600.0)).abs() < 1e-9, "{used}");
+        // The reply carries it.
+        let r = plant.reply().battery.unwrap();
+        assert_eq!((r.voltage, r.current), (b.voltage, b.current));
+    }
+
+    #[test]
     fn same_inputs_same_outputs() {
         let p = pack();
         let (mut a, mut b) = (BatteryState::full(&p), BatteryState::full(&p));
