@@ -235,6 +235,14 @@ param_table! {
     RcOverrideTime = "RC_OVERRIDE_TIME", Real32, 3.0, -1.0, 120.0, "s", "RC override and MANUAL_CONTROL channels expire this long after their last refresh (0: overrides off, -1: never expire)";
     SysidMygcs = "SYSID_MYGCS", Int16, 255.0, 1.0, 255.0, "", "System id of the GCS whose RC_CHANNELS_OVERRIDE and MANUAL_CONTROL are taken (others are refused)";
     FsThrEnable = "FS_THR_ENABLE", Int8, 1.0, 0.0, 7.0, "", "Radio failsafe: 0 off, otherwise LAND (disarm on the ground) when STABILIZE loses its throttle override";
+    BattCapacity = "BATT_CAPACITY", Int32, 3300.0, 0.0, 1_000_000.0, "mAh", "Battery capacity: remaining % is (capacity - used) / capacity (0: unknown, remaining not reported)";
+    BattLowVolt = "BATT_LOW_VOLT", Real32, 10.5, 0.0, 100.0, "V", "Battery voltage below which, held BATT_LOW_TIMER, the low-battery failsafe triggers (0: off)";
+    BattCrtVolt = "BATT_CRT_VOLT", Real32, 0.0, 0.0, 100.0, "V", "Battery voltage below which, held BATT_LOW_TIMER, the critical-battery failsafe triggers (0: off)";
+    BattLowMah = "BATT_LOW_MAH", Real32, 0.0, 0.0, 1_000_000.0, "mAh", "Remaining capacity below which the low-battery failsafe triggers (0: off)";
+    BattCrtMah = "BATT_CRT_MAH", Real32, 0.0, 0.0, 1_000_000.0, "mAh", "Remaining capacity below which the critical-battery failsafe triggers (0: off)";
+    BattLowTimer = "BATT_LOW_TIMER", Int32, 10.0, 0.0, 120.0, "s", "How long the voltage must stay below BATT_LOW_VOLT or BATT_CRT_VOLT before its failsafe (0: voltage failsafes off)";
+    BattFsLowAct = "BATT_FS_LOW_ACT", Int8, 0.0, 0.0, 4.0, "", "Low-battery failsafe action: 0 announce only, 1 LAND; 2 RTL, 3 SmartRTL or RTL, 4 SmartRTL or LAND: LAND while no RTL is built";
+    BattFsCrtAct = "BATT_FS_CRT_ACT", Int8, 0.0, 0.0, 4.0, "", "Critical-battery failsafe action: 0 announce only, 1 LAND; 2 RTL, 3 SmartRTL or RTL, 4 SmartRTL or LAND: LAND while no RTL is built";
 }
 
 /// A value as a user would write it: the shortest decimal that reads back as the value, and
