@@ -53,6 +53,9 @@ pub struct AttitudeDemand {
     pub body_rates: Option<Vector3<f64>>,
 }
 
+/// The least share of the roll/pitch feed-forward budget a move is planned with.
+const MIN_SHARE: f64 = 0.15;
+
 /// State of the three axes.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct AttitudeController {
@@ -100,22 +103,70 @@ impl AttitudeController {
         let profiles = self
             .profiles
             .get_or_insert_with(|| measured.map(Profile::at_rest));
-        let mut torque = Vector3::zeros();
-        for axis in Axis::ALL {
-            let i = axis as usize;
-            let c = &cfg.axes[i];
-            let profile = &mut profiles[i];
+        // Roll and pitch share the four motors: what one axis may ask is what the other leaves
+        // (`|τx|/Ax + |τy|/Ay ≤ 1` on the X frame). Planned each with the whole share, a roll
+        // and a pitch move at once asked for 1.7 times the authority, the mixer cut both and
+        // the saturated loop diverged (the hostile-target fuzz). So the budget is split: two
+        // axes moved in one step get shares in proportion to their moves (they arrive
+        // together); one moved while the other runs gets what that one leaves, at least
+        // `MIN_SHARE` so no move is planned to take forever.
+        let changed: [Option<f64>; 3] = std::array::from_fn(|i| {
+            let profile = &profiles[i];
             let target = demand.euler[i];
-            if target != profile.target() {
+            (target != profile.target()).then(|| {
                 // The new goal is the one nearest where the reference is now, not nearest the
                 // old goal: measured from the old goal, a target half a turn away and then
                 // back (roll π then 0, wrap_pi(−π) = +π) would add a second half turn in the
                 // same direction, and the reference would lead the vehicle round a full turn.
                 let here = profile.reference();
-                let goal = here + wrap_pi(target - here);
-                profile.retarget(now, target, goal - profile.goal(), &c.model);
+                here + wrap_pi(target - here) - profile.goal()
+            })
+        });
+        let used = |i: usize| {
+            let u = cfg.axes[i].model.u_max;
+            if u > 0.0 {
+                (profiles[i].command_at(now) / u).min(1.0)
+            } else {
+                0.0
             }
-            let mut sp = profile.sample(now, measured[i], wrap_pi, &c.model);
+        };
+        // A moving axis keeps at least the share it moves with: given less, its reference can
+        // no longer stop where it planned (seen: a roll moving at 6 rad/s re-planned with the
+        // least share ran 70° past its target).
+        let moving = [used(0), used(1)];
+        let share: [f64; 2] = match (changed[0], changed[1]) {
+            (Some(r), Some(p)) if r.abs() + p.abs() > 0.0 => {
+                let f = r.abs() / (r.abs() + p.abs());
+                let s = if moving[0] > f {
+                    [moving[0], 1.0 - moving[0]]
+                } else if moving[1] > 1.0 - f {
+                    [1.0 - moving[1], moving[1]]
+                } else {
+                    [f, 1.0 - f]
+                };
+                s.map(|x| x.max(MIN_SHARE))
+            }
+            _ => [
+                (1.0 - moving[1]).max(moving[0]).max(MIN_SHARE),
+                (1.0 - moving[0]).max(moving[1]).max(MIN_SHARE),
+            ],
+        };
+        let mut torque = Vector3::zeros();
+        for axis in Axis::ALL {
+            let i = axis as usize;
+            let c = &cfg.axes[i];
+            let profile = &mut profiles[i];
+            if let Some(delta) = changed[i] {
+                let model = match i {
+                    0 | 1 => AxisModel {
+                        u_max: c.model.u_max * share[i],
+                        ..c.model
+                    },
+                    _ => c.model,
+                };
+                profile.retarget(now, demand.euler[i], delta, &model);
+            }
+            let mut sp = profile.sample(now, measured[i], wrap_pi, &c.model, dt);
             self.reference[i] = wrap_pi(measured[i] + sp.error);
             if let Some(w) = demand.body_rates {
                 sp.rate += w[i];

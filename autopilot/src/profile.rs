@@ -6,9 +6,9 @@
 //! (the rest is left to feedback): bang-bang `+U, −U, +U` with three arc lengths solved by
 //! Newton's method so the model ends exactly at rest on the new set-point. The profile gives
 //! the controller a reference angle, rate and acceleration to follow and the command `u` that
-//! produces them on the model as feed-forward. The model is linear, so a set-point that moves
-//! again before a plan has finished just adds a new plan on top (superposition): no re-planning
-//! from a moving state, and streamed targets work.
+//! produces them on the model as feed-forward. A set-point that moves again before a plan has
+//! finished is re-planned from the model's state then (still bang-bang, see [`solve_from`]), so
+//! the command never passes ±U however the targets come.
 
 use crate::pid::Setpoint;
 
@@ -39,35 +39,175 @@ fn propagate(s: ModelState, u: f64, h: f64, m: &AxisModel) -> ModelState {
     )
 }
 
-/// One planned rest-to-rest manoeuvre.
+/// The one planned manoeuvre: from `base` (angle) moving at `rate` with `torque` held, the
+/// commands `+u, −u, +u` for `arcs` end exactly at rest on `goal`.
 #[derive(Debug, Clone, Copy, PartialEq)]
 struct Plan {
     start: f64,
+    base: f64,
+    rate: f64,
+    torque: f64,
     arcs: [f64; 3],
+    duration: f64,
     u: f64,
-    delta: f64,
+    goal: f64,
 }
 
 impl Plan {
-    fn duration(&self) -> f64 {
-        self.arcs.iter().sum()
+    fn rest(start: f64, angle: f64) -> Plan {
+        Plan {
+            start,
+            base: angle,
+            rate: 0.0,
+            torque: 0.0,
+            arcs: [0.0; 3],
+            duration: 0.0,
+            u: 0.0,
+            goal: angle,
+        }
     }
 
-    /// Model state and command `t` seconds after the start (the command is 0 once finished).
+    /// Model state (absolute angle) and command `t` seconds after the start (the command is 0
+    /// once finished).
     fn at(&self, t: f64, m: &AxisModel) -> (ModelState, f64) {
-        let mut s = (0.0, 0.0, 0.0);
+        if t >= self.duration {
+            // Finished: exactly at rest on the goal (the solve's residual is below 1e-9).
+            return ((self.goal, 0.0, 0.0), 0.0);
+        }
+        let mut s = (0.0, self.rate, self.torque);
         let mut left = t.max(0.0);
         for (k, arc) in self.arcs.iter().enumerate() {
             let u = if k == 1 { -self.u } else { self.u };
             if left < *arc {
-                return (propagate(s, u, left, m), u);
+                let (a, r, tq) = propagate(s, u, left, m);
+                return ((self.base + a, r, tq), u);
             }
             s = propagate(s, u, *arc, m);
             left -= arc;
         }
-        // Finished: exactly at rest on Δ (the solve's residual is below 1e-9 of Δ).
-        ((self.delta, 0.0, 0.0), 0.0)
+        ((self.goal, 0.0, 0.0), 0.0)
     }
+
+    /// The command averaged over `[t, t + period]`: what a motor held for the period should
+    /// get. A plan re-made every step (a ramp target) switches within the step, and sampling
+    /// its command at the step would feed ±U forward where the model asks for about nothing.
+    fn mean_command(&self, t: f64, period: f64) -> f64 {
+        if t >= self.duration || period <= 0.0 {
+            return 0.0;
+        }
+        let (from, to) = (t.max(0.0), t.max(0.0) + period);
+        let mut arc_start = 0.0;
+        let mut sum = 0.0;
+        for (k, arc) in self.arcs.iter().enumerate() {
+            let arc_end = arc_start + arc;
+            let overlap = to.min(arc_end) - from.max(arc_start);
+            if overlap > 0.0 {
+                sum += if k == 1 { -self.u } else { self.u } * overlap;
+            }
+            arc_start = arc_end;
+        }
+        sum / period
+    }
+}
+
+/// The time-optimal move from a moving state (`rate`, `torque`) to rest `delta` away, with
+/// `|u| ≤ U`: the arcs and the signed command of the first arc, or None if no root was found.
+///
+/// Bang-bang with at most two switches (the model's poles are real), so `s·U, −s·U, s·U` with
+/// arcs `t1, t2, t3 ≥ 0`, and for a linear system any such control that reaches the target is
+/// the time-optimal one. The end conditions reduce to one unknown: the rate condition is linear
+/// (`t1 − t2 + t3 = K`), the angle condition quadratic (`t2 (t2 − 2 t3) = E`), so given `t3`
+/// (at most `τ_m ln 2` when `|τ| ≤ U`: the last arc only brings the torque to 0) both others
+/// follow, and the torque condition is a root in `t3` found by bracketing and bisection.
+fn solve_from(rate: f64, torque: f64, delta: f64, m: &AxisModel) -> Option<([f64; 3], f64)> {
+    let (tm, inertia) = (m.tau, m.inertia);
+    let scale = delta.abs().max(1e-6);
+    let mut best: Option<([f64; 3], f64)> = None;
+    for s in [1.0, -1.0] {
+        let su = s * m.u_max;
+        let k = -(inertia * rate + tm * torque) / su;
+        let rho = torque / su;
+        let e = inertia * delta / su + tm * k + tm * tm * rho + 0.5 * k * k;
+        let b_max = tm * (1.0 + rho.abs().max(1.0)).ln() * (1.0 + 1e-9);
+        for branch in [1.0, -1.0] {
+            // Where t2 = b ± √(b² + E) and t1 = K ± √(b² + E) are real and non-negative.
+            let (mut lo, mut hi) = (0.0f64, b_max);
+            if e < 0.0 {
+                lo = lo.max((-e).sqrt());
+            } else if branch < 0.0 {
+                continue; // t2 = b − √(b² + E) < 0
+            }
+            let edge = (k * k - e).max(0.0).sqrt();
+            if branch > 0.0 {
+                if k < 0.0 {
+                    lo = lo.max(edge);
+                }
+            } else if k < 0.0 {
+                continue;
+            } else {
+                hi = hi.min(edge);
+            }
+            if !(lo <= hi) {
+                continue;
+            }
+            let arcs = |b: f64| {
+                let root = (b * b + e).max(0.0).sqrt();
+                [
+                    (k + branch * root).max(0.0),
+                    (b + branch * root).max(0.0),
+                    b,
+                ]
+            };
+            // Torque at the end over s·U.
+            let h = |b: f64| {
+                let [e1, e2, e3] = arcs(b).map(|t| (-t / tm).exp());
+                1.0 - 2.0 * e3 + 2.0 * e2 * e3 - (1.0 - rho) * e1 * e2 * e3
+            };
+            const GRID: usize = 24;
+            let mut prev = (lo, h(lo));
+            for i in 0..=GRID {
+                let b = if i == 0 {
+                    lo
+                } else {
+                    lo + (hi - lo) * i as f64 / GRID as f64
+                };
+                let hb = if i == 0 { prev.1 } else { h(b) };
+                let root = if hb == 0.0 {
+                    Some(b)
+                } else if i > 0 && prev.1.signum() != hb.signum() {
+                    let (mut a, mut c, ha) = (prev.0, b, prev.1);
+                    for _ in 0..60 {
+                        let mid = 0.5 * (a + c);
+                        if h(mid).signum() == ha.signum() {
+                            a = mid
+                        } else {
+                            c = mid
+                        }
+                    }
+                    Some(0.5 * (a + c))
+                } else {
+                    None
+                };
+                prev = (b, hb);
+                let Some(b) = root else { continue };
+                let x = arcs(b);
+                // The reduction is exact; check the end state on the model all the same.
+                let mut st = (0.0, rate, torque);
+                for (j, arc) in x.iter().enumerate() {
+                    st = propagate(st, if j == 1 { -su } else { su }, *arc, m);
+                }
+                let t_scale = tm.max(x.iter().sum::<f64>());
+                let ok = (st.0 - delta).abs() <= 1e-7 * scale
+                    && st.1.abs() * t_scale <= 1e-7 * scale
+                    && st.2.abs() <= 1e-7 * m.u_max;
+                let total: f64 = x.iter().sum();
+                if ok && best.is_none_or(|(b, _)| total < b.iter().sum::<f64>()) {
+                    best = Some((x, su));
+                }
+            }
+        }
+    }
+    best
 }
 
 /// Arc lengths of the time-optimal rest-to-rest move of `delta > 0` with `|u| ≤ u`.
@@ -169,17 +309,12 @@ fn solve3(a: [[f64; 3]; 3], b: [f64; 3]) -> [f64; 3] {
     })
 }
 
-/// Up to this many overlapping plans; an older one is folded into the base when full.
-const MAX_PLANS: usize = 8;
-
-/// The feed-forward profile of one axis.
+/// The feed-forward profile of one axis: one plan, re-planned from where the model is when the
+/// set-point moves.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Profile {
-    base: f64,
     target: f64,
-    plans: [Option<Plan>; MAX_PLANS],
-    /// How many slots of `plans` hold a plan: a steady target skips the scan of empty slots.
-    live: usize,
+    plan: Plan,
     last_angle: f64,
 }
 
@@ -187,10 +322,8 @@ impl Profile {
     /// A profile resting at `angle`.
     pub fn at_rest(angle: f64) -> Profile {
         Profile {
-            base: angle,
             target: angle,
-            plans: [None; MAX_PLANS],
-            live: 0,
+            plan: Plan::rest(0.0, angle),
             last_angle: angle,
         }
     }
@@ -200,9 +333,18 @@ impl Profile {
         self.target
     }
 
-    /// Where the profile ends once every plan has run, unwrapped (rad or m).
+    /// Where the profile ends once its plan has run, unwrapped (rad or m).
     pub fn goal(&self) -> f64 {
-        self.base + self.plans.iter().flatten().map(|p| p.delta).sum::<f64>()
+        self.plan.goal
+    }
+
+    /// The size of the command the plan gives at `now`: `U` of the plan while it runs, else 0.
+    pub fn command_at(&self, now: f64) -> f64 {
+        if now - self.plan.start < self.plan.duration {
+            self.plan.u.abs()
+        } else {
+            0.0
+        }
     }
 
     /// The reference of the last [`Profile::sample`], unwrapped: where the vehicle is being
@@ -211,76 +353,92 @@ impl Profile {
         self.last_angle
     }
 
-    /// Move the set-point to `target` at time `now` (s). `delta` is the change (wrapped on yaw
-    /// by the caller). Without feed-forward authority the reference jumps.
+    /// Move the set-point to `target` at time `now` (s): the goal moves by `delta` (wrapped on
+    /// yaw by the caller). Without feed-forward authority the reference jumps.
+    ///
+    /// The new plan starts from the model's state now (angle, rate, torque), not on top of the
+    /// old one: superposed plans (this profile's earlier way) each ask for ±U, and a burst of
+    /// targets a few steps apart summed them past the airframe's authority on roll and pitch at
+    /// once, which saturated the motors and tumbled the vehicle (the hostile-target fuzz). One
+    /// plan's command is ±U and its acceleration at most U/I.
     pub fn retarget(&mut self, now: f64, target: f64, delta: f64, m: &AxisModel) {
         self.target = target;
         if delta == 0.0 {
             return;
         }
+        let t = now - self.plan.start;
         if m.u_max <= 0.0 {
-            self.base += delta;
+            self.plan = Plan::rest(now, self.plan.goal + delta);
             return;
         }
-        let arcs = solve_arcs(delta.abs(), m);
-        let plan = Plan {
-            start: now,
-            arcs,
-            u: m.u_max * delta.signum(),
-            delta,
+        let ((base, rate, torque), _) = self.plan.at(t, m);
+        let resting = t >= self.plan.duration;
+        // At rest the goal is exactly `delta` from here; moving, from the old goal.
+        let goal = if resting {
+            base + delta
+        } else {
+            self.plan.goal + delta
         };
-        let slot = match self.plans.iter().position(Option::is_none) {
-            Some(i) => {
-                self.live += 1;
-                i
-            }
+        let d = if resting { delta } else { goal - base };
+        let moving = rate != 0.0 || torque != 0.0;
+        let solved = if moving {
+            solve_from(rate, torque, d, m)
+        } else {
+            None
+        };
+        self.plan = match solved {
+            Some((arcs, u)) => Plan {
+                start: now,
+                base,
+                rate,
+                torque,
+                arcs,
+                duration: arcs.iter().sum(),
+                u,
+                goal,
+            },
+            // From rest (or, never seen, a state the solve found no root from): the
+            // rest-to-rest move from the reference's angle.
             None => {
-                // Full: complete the oldest plan at once (its remaining move becomes a jump).
-                let oldest = (0..MAX_PLANS)
-                    .min_by(|a, b| self.plan_start(*a).total_cmp(&self.plan_start(*b)))
-                    .unwrap_or(0);
-                self.base += self.plans[oldest].map_or(0.0, |p| p.delta);
-                oldest
+                let arcs = if d == 0.0 {
+                    [0.0; 3]
+                } else {
+                    solve_arcs(d.abs(), m)
+                };
+                Plan {
+                    start: now,
+                    base,
+                    rate: 0.0,
+                    torque: 0.0,
+                    arcs,
+                    duration: arcs.iter().sum(),
+                    u: m.u_max * d.signum(),
+                    goal,
+                }
             }
         };
-        self.plans[slot] = Some(plan);
-    }
-
-    fn plan_start(&self, i: usize) -> f64 {
-        self.plans[i].map_or(f64::INFINITY, |p| p.start)
     }
 
     /// Reference at time `now` (s) against the measured angle `measured`: the error is
-    /// computed with `wrap` (yaw) or plainly.
+    /// computed with `wrap` (yaw) or plainly. The feed-forward of a re-planned move is its
+    /// command averaged over the coming control `period` (s).
     pub fn sample(
         &mut self,
         now: f64,
         measured: f64,
         wrap: fn(f64) -> f64,
         m: &AxisModel,
+        period: f64,
     ) -> Setpoint {
-        let (mut angle, mut rate, mut torque, mut u) = (self.base, 0.0, 0.0, 0.0);
-        let slots = if self.live > 0 {
-            &mut self.plans[..]
+        let t = now - self.plan.start;
+        let ((angle, rate, torque), at_t) = self.plan.at(t, m);
+        // A move from rest keeps its command at the step (its figures were tuned so); a
+        // re-plan from a moving state, which a ramp makes every step, its mean.
+        let u = if self.plan.rate == 0.0 && self.plan.torque == 0.0 {
+            at_t
         } else {
-            &mut []
+            self.plan.mean_command(t, period)
         };
-        for slot in slots {
-            let Some(plan) = slot else { continue };
-            let t = now - plan.start;
-            if t >= plan.duration() {
-                self.base += plan.delta;
-                angle += plan.delta;
-                *slot = None;
-                self.live -= 1;
-                continue;
-            }
-            let ((a, r, tq), cmd) = plan.at(t, m);
-            angle += a;
-            rate += r;
-            torque += tq;
-            u += cmd;
-        }
         let change = wrap(angle - self.last_angle);
         self.last_angle = angle;
         Setpoint {
@@ -311,12 +469,6 @@ mod tests {
     fn plans_end_at_rest_on_the_target_for_small_and_large_moves() {
         for delta in [1e-4, 0.01, 0.1745, 1.0, 3.0] {
             let arcs = solve_arcs(delta, &ROLL);
-            let plan = Plan {
-                start: 0.0,
-                arcs,
-                u: ROLL.u_max,
-                delta,
-            };
             let mut s = (0.0, 0.0, 0.0);
             for (k, arc) in arcs.iter().enumerate() {
                 s = propagate(
@@ -334,7 +486,7 @@ mod tests {
                 s.1.abs() < 1e-8 && s.2.abs() < 1e-8,
                 "Δ {delta}: not at rest {s:?}"
             );
-            assert!(plan.duration() > 0.0);
+            assert!(arcs.iter().sum::<f64>() > 0.0);
         }
     }
 
@@ -356,7 +508,7 @@ mod tests {
         p.retarget(0.0, target, target, &ROLL);
         let mut last = 0.0;
         for k in 0..200 {
-            let sp = p.sample(k as f64 * 0.0025, 0.0, plain, &ROLL);
+            let sp = p.sample(k as f64 * 0.0025, 0.0, plain, &ROLL, 0.0025);
             let angle = sp.error;
             assert!(angle >= last - 1e-12 && angle <= target + 1e-12);
             assert!(sp.feed_forward.abs() <= ROLL.u_max + 1e-12);
@@ -366,11 +518,11 @@ mod tests {
     }
 
     #[test]
-    fn overlapping_moves_superpose() {
+    fn a_move_replanned_midway_ends_on_the_last_goal() {
         let mut p = Profile::at_rest(0.0);
         p.retarget(0.0, 0.1, 0.1, &ROLL);
         p.retarget(0.05, 0.05, -0.05, &ROLL);
-        let end = p.sample(2.0, 0.0, plain, &ROLL);
+        let end = p.sample(2.0, 0.0, plain, &ROLL, 0.0025);
         assert!((end.error - 0.05).abs() < 1e-12 && end.rate == 0.0 && end.feed_forward == 0.0);
     }
 
@@ -403,5 +555,138 @@ mod tests {
                 );
             }
         }
+    }
+
+    /// A tiny deterministic generator (the core draws no unseeded random numbers; tests
+    /// neither).
+    fn lcg(state: &mut u64) -> f64 {
+        *state = state
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        (*state >> 11) as f64 / (1u64 << 53) as f64
+    }
+
+    #[test]
+    fn a_move_from_any_moving_state_ends_at_rest_on_the_goal() {
+        // The re-plan's solve must find the time-optimal arcs from every state a plan passes
+        // through (|τ| ≤ U) and any goal, on roll and on the fast-lag yaw.
+        let yaw = AxisModel {
+            inertia: 0.028,
+            tau: 0.02,
+            u_max: 0.12,
+        };
+        let mut seed = 7;
+        for m in [ROLL, yaw] {
+            for _ in 0..20_000 {
+                let rate = (lcg(&mut seed) - 0.5) * 8.0;
+                let torque = (lcg(&mut seed) * 2.0 - 1.0) * m.u_max;
+                let delta = (lcg(&mut seed) - 0.5) * 4.0;
+                let (arcs, u) = solve_from(rate, torque, delta, &m)
+                    .unwrap_or_else(|| panic!("{m:?}: no plan from ω {rate} τ {torque} Δ {delta}"));
+                assert!(arcs.iter().all(|a| *a >= 0.0 && a.is_finite()), "{arcs:?}");
+                assert_eq!(u.abs(), m.u_max);
+                let mut s = (0.0, rate, torque);
+                for (k, arc) in arcs.iter().enumerate() {
+                    s = propagate(s, if k == 1 { -u } else { u }, *arc, &m);
+                }
+                assert!(
+                    (s.0 - delta).abs() < 1e-6 * delta.abs().max(1e-3)
+                        && s.1.abs() < 1e-6
+                        && s.2.abs() < 1e-6 * m.u_max,
+                    "ω {rate} τ {torque} Δ {delta}: end {s:?}"
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn a_burst_of_targets_never_asks_for_more_than_the_authority() {
+        // The hostile-target tumble: targets a few steps apart, each a new plan. Superposed,
+        // their ±U summed to several times the authority. Whatever the burst, the
+        // feed-forward stays within ±U, the reference acceleration within U/I, and the
+        // reference rate within a full-range rest-to-rest move's peak.
+        let span = 30f64.to_radians();
+        let mut peak_rate = 0.0f64;
+        let mut p = Profile::at_rest(-span);
+        p.retarget(0.0, span, 2.0 * span, &ROLL);
+        for k in 0..400 {
+            peak_rate = peak_rate.max(
+                p.sample(k as f64 * 0.0025, 0.0, plain, &ROLL, 0.0025)
+                    .rate
+                    .abs(),
+            );
+        }
+        let mut seed = 11;
+        for burst in 0..200 {
+            let mut p = Profile::at_rest(0.0);
+            let mut now = 0.0;
+            let mut goal = 0.0;
+            for _ in 0..(2 + burst % 30) {
+                let target = (lcg(&mut seed) * 2.0 - 1.0) * span;
+                p.retarget(now, target, target - goal, &ROLL);
+                goal = target;
+                for _ in 0..1 + (lcg(&mut seed) * 12.0) as usize {
+                    let sp = p.sample(now, 0.0, plain, &ROLL, 0.0025);
+                    assert!(
+                        sp.feed_forward.abs() <= ROLL.u_max * (1.0 + 1e-12),
+                        "burst {burst}: feed-forward {} past U {}",
+                        sp.feed_forward,
+                        ROLL.u_max
+                    );
+                    assert!(
+                        sp.accel.abs() <= ROLL.u_max / ROLL.inertia * (1.0 + 1e-9),
+                        "burst {burst}: acceleration {}",
+                        sp.accel
+                    );
+                    assert!(
+                        sp.rate.abs() <= peak_rate * (1.0 + 1e-9),
+                        "burst {burst}: rate {} past {peak_rate}",
+                        sp.rate
+                    );
+                    now += 0.0025;
+                }
+            }
+            // And it still ends at rest on the last target.
+            let end = p.sample(now + 2.0, 0.0, plain, &ROLL, 0.0025);
+            assert!((end.error - goal).abs() < 1e-6 && end.rate == 0.0 && end.feed_forward == 0.0);
+        }
+    }
+
+    #[test]
+    fn a_target_moving_every_step_is_followed_without_chattering() {
+        // A ramp (a yaw stick: the target moves every step) re-plans every step from a moving
+        // state. The reference must keep the target's rate a steady stopping distance behind
+        // it, and the feed-forward must be the small steady command the model needs, not the
+        // ±U each fresh plan starts with.
+        let rate = 45f64.to_radians();
+        let mut p = Profile::at_rest(0.0);
+        let mut goal = 0.0;
+        let mut lag = (f64::INFINITY, 0.0f64);
+        for k in 0..800 {
+            let now = k as f64 * 0.0025;
+            let target = rate * now;
+            p.retarget(now, target, target - goal, &ROLL);
+            goal = target;
+            let sp = p.sample(now, 0.0, plain, &ROLL, 0.0025);
+            assert!(sp.feed_forward.abs() <= ROLL.u_max * (1.0 + 1e-12));
+            if now > 1.0 {
+                lag = (lag.0.min(target - sp.error), lag.1.max(target - sp.error));
+                assert!(
+                    (sp.rate - rate).abs() < 1e-3 * rate,
+                    "rate {} at {now}",
+                    sp.rate
+                );
+                assert!(
+                    sp.feed_forward.abs() < 0.05 * ROLL.u_max,
+                    "feed-forward {} at {now}",
+                    sp.feed_forward
+                );
+            }
+        }
+        assert!(
+            lag.1 < 3f64.to_radians() && lag.1 - lag.0 < 0.01f64.to_radians(),
+            "lag {:?}°",
+            (lag.0.to_degrees(), lag.1.to_degrees())
+        );
     }
 }
