@@ -247,13 +247,15 @@ fn hostile_q(rng: &mut ChaCha8Rng) -> [f32; 4] {
 /// Many hostile targets at random moments between level ones, facing random ways, in both
 /// guided modes, flown on the plant: the tilt never passes ANGLE_MAX + 5°.
 ///
-/// Ignored: it still finds a tumble (seed 11 run 0: 179°). Not the yaw: the tilt passes 30°
-/// at 0.84 s, before any plan-slot overflow and with the yaw reference still. Targets a few
-/// steps apart superpose roll and pitch plans whose ±U sum past the authority on both axes, the
-/// commands sit at ±TMAX with the mixer saturated, and the saturated loop swings wider each
-/// reversal (docs/autopilot-core.md, feed-forward).
+/// Ignored: one run still leans past the bound (seed 11 run 17: 40.0°; the other 23 runs
+/// stay within 31.7°; on main run 0 already tumbled, 179°). The tumbles were superposed
+/// feed-forward plans asking 2-3 times the authority and roll and pitch each planned with the
+/// whole share of the motors they share (`autopilot/src/profile.rs`, `attitude.rs`). Left:
+/// a burst re-plans both axes from fast moving states, and through the 0.26 s motor lag each
+/// reference runs on for ~0.2 s past its goal, so the pair passes a corner (27.7° roll with
+/// −28° pitch) although every target leans at most ANGLE_MAX.
 #[test]
-#[ignore = "finds a tumble not fixed yet: superposed roll/pitch plans past the authority"]
+#[ignore = "seed 11 run 17 leans 40°: roll and pitch references re-planned apart overshoot to a corner"]
 fn hostile_attitude_targets_over_many_headings_never_tilt_past_angle_max() {
     let seed = seed(11);
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
