@@ -147,7 +147,8 @@ fn solve_from(rate: f64, torque: f64, delta: f64, m: &AxisModel) -> Option<([f64
             } else {
                 hi = hi.min(edge);
             }
-            if !(lo <= hi) {
+            // NaN (a non-finite state) counts as empty too.
+            if lo > hi || lo.is_nan() || hi.is_nan() {
                 continue;
             }
             let arcs = |b: f64| {
