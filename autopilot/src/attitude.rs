@@ -42,6 +42,10 @@ pub struct AttitudeConfig {
     pub axes: [AxisConfig; 3],
     /// Cut-off of the angular-acceleration estimate ÿ, Hz.
     pub accel_hz: f64,
+    /// Largest lean the roll and pitch references may make together, rad (`ANGLE_MAX`; π: no
+    /// bound). Targets are limited to it already; this keeps their references from passing a
+    /// corner outside it on the way (see [`lean_room`]).
+    pub lean_max: f64,
 }
 
 /// What the attitude loop follows this step.
@@ -55,6 +59,31 @@ pub struct AttitudeDemand {
 
 /// The least share of the roll/pitch feed-forward budget a move is planned with.
 const MIN_SHARE: f64 = 0.15;
+
+/// Tracking error (rad) past which a roll or pitch plan starts again from the vehicle's state
+/// ([`Profile::rebase`]): far above what a flown step, wind or a pilot leaves (under 1°).
+const REBASE_ERROR: f64 = 10.0 * std::f64::consts::PI / 180.0;
+
+/// How far past `lean_max` the guard lets the references lean together before it binds, rad: a
+/// target at exactly `lean_max` must not trip it on rounding (it would re-plan every step).
+const LEAN_SLACK: f64 = 0.5 * std::f64::consts::PI / 180.0;
+
+/// The largest roll (or pitch) the reference may aim for while the other axis's reference still
+/// goes as far as `other` (rad), so that both at once lean at most `lean_max`: the tilt of Euler
+/// roll φ and pitch θ is `acos(cos φ cos θ)`.
+///
+/// Why: each axis's plan is time-optimal through the 0.26 s motor lag, so once moving fast it
+/// runs on well past a new, nearer goal before it turns (seen in the hostile-target fuzz: roll
+/// heading for 28° re-targeted to 3° still reached 27.7°), while the other axis, free, went
+/// straight to its own −29.9°: two targets each leaning 30° gave a 39° corner between them.
+pub fn lean_room(other: f64, lean_max: f64) -> f64 {
+    let c = lean_max.cos() / other.cos();
+    if other.abs() >= lean_max || !c.is_finite() {
+        0.0
+    } else {
+        c.min(1.0).acos()
+    }
+}
 
 /// State of the three axes.
 #[derive(Debug, Clone, Default, PartialEq)]
@@ -110,9 +139,23 @@ impl AttitudeController {
         // axes moved in one step get shares in proportion to their moves (they arrive
         // together); one moved while the other runs gets what that one leaves, at least
         // `MIN_SHARE` so no move is planned to take forever.
+        // Roll and pitch aim no further than the other axis's committed path leaves room for.
+        let room = if cfg.lean_max < std::f64::consts::PI {
+            let lean = cfg.lean_max + LEAN_SLACK;
+            [
+                lean_room(profiles[1].excursion(now), lean),
+                lean_room(profiles[0].excursion(now), lean),
+            ]
+        } else {
+            [f64::INFINITY; 2]
+        };
+        let targets: [f64; 3] = std::array::from_fn(|i| match i {
+            0 | 1 => demand.euler[i].clamp(-room[i], room[i]),
+            _ => demand.euler[i],
+        });
         let changed: [Option<f64>; 3] = std::array::from_fn(|i| {
             let profile = &profiles[i];
-            let target = demand.euler[i];
+            let target = targets[i];
             (target != profile.target()).then(|| {
                 // The new goal is the one nearest where the reference is now, not nearest the
                 // old goal: measured from the old goal, a target half a turn away and then
@@ -164,9 +207,18 @@ impl AttitudeController {
                     },
                     _ => c.model,
                 };
-                profile.retarget(now, demand.euler[i], delta, &model);
+                profile.retarget(now, targets[i], delta, &model);
             }
             let mut sp = profile.sample(now, measured[i], wrap_pi, &c.model, dt);
+            if i < 2 && sp.error.abs() > REBASE_ERROR && c.model.u_max > 0.0 {
+                let model = AxisModel {
+                    u_max: c.model.u_max * share[i],
+                    ..c.model
+                };
+                let held = self.pids[i].held();
+                profile.rebase(now, measured[i], rates[i], held, &model);
+                sp = profile.sample(now, measured[i], wrap_pi, &c.model, dt);
+            }
             self.reference[i] = wrap_pi(measured[i] + sp.error);
             if let Some(w) = demand.body_rates {
                 sp.rate += w[i];
@@ -207,6 +259,7 @@ mod tests {
         AttitudeConfig {
             axes: [axis(0.015), axis(0.015), axis(0.028)],
             accel_hz: 100.0,
+            lean_max: 30f64.to_radians(),
         }
     }
 

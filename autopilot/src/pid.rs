@@ -150,6 +150,11 @@ impl Pid {
         output
     }
 
+    /// The output the actuator holds by now (the limited output through `lag`).
+    pub fn held(&self) -> f64 {
+        self.held
+    }
+
     /// Contributions of the last step.
     pub fn terms(&self) -> PidTerms {
         self.terms

@@ -39,6 +39,9 @@ fn propagate(s: ModelState, u: f64, h: f64, m: &AxisModel) -> ModelState {
     )
 }
 
+/// Points per arc at which a plan's path is sampled for its excursion.
+const EXCURSION_POINTS: usize = 8;
+
 /// The one planned manoeuvre: from `base` (angle) moving at `rate` with `torque` held, the
 /// commands `+u, −u, +u` for `arcs` end exactly at rest on `goal`.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -51,6 +54,9 @@ struct Plan {
     duration: f64,
     u: f64,
     goal: f64,
+    /// `(t, |angle|)` along the path, the end of each of `EXCURSION_POINTS` pieces per arc:
+    /// how far from zero the plan still goes (see [`Profile::excursion`]).
+    path: [(f64, f64); 3 * EXCURSION_POINTS],
 }
 
 impl Plan {
@@ -64,7 +70,47 @@ impl Plan {
             duration: 0.0,
             u: 0.0,
             goal: angle,
+            path: [(0.0, angle.abs()); 3 * EXCURSION_POINTS],
         }
+    }
+
+    /// A plan of `arcs` from `base` moving at `rate` with `torque`, its path sampled.
+    #[allow(clippy::too_many_arguments)]
+    fn new(
+        start: f64,
+        base: f64,
+        rate: f64,
+        torque: f64,
+        arcs: [f64; 3],
+        u: f64,
+        goal: f64,
+        m: &AxisModel,
+    ) -> Plan {
+        let mut plan = Plan {
+            start,
+            base,
+            rate,
+            torque,
+            arcs,
+            duration: arcs.iter().sum(),
+            u,
+            goal,
+            path: [(0.0, goal.abs()); 3 * EXCURSION_POINTS],
+        };
+        // Within an arc the torque is monotone, so the rate has at most one extremum and the
+        // angle at most two: eight pieces an arc put a sample within a few per cent of a peak.
+        let (mut s, mut t0) = ((0.0, rate, torque), 0.0);
+        for (k, arc) in arcs.iter().enumerate() {
+            let cmd = if k == 1 { -u } else { u };
+            for j in 0..EXCURSION_POINTS {
+                let h = arc * (j + 1) as f64 / EXCURSION_POINTS as f64;
+                let (a, _, _) = propagate(s, cmd, h, m);
+                plan.path[k * EXCURSION_POINTS + j] = (t0 + h, (base + a).abs());
+            }
+            s = propagate(s, cmd, *arc, m);
+            t0 += arc;
+        }
+        plan
     }
 
     /// Model state (absolute angle) and command `t` seconds after the start (the command is 0
@@ -348,6 +394,23 @@ impl Profile {
         }
     }
 
+    /// How far from zero the reference still goes (rad or m, ≥ 0): the largest magnitude on the
+    /// rest of the plan from `now` (its path sampled at planning, so a peak may read a few per
+    /// cent low), the last reference and the goal. A plan made from a fast moving state can run
+    /// well past its goal before it turns back (the motor lag holds the torque on for a while).
+    pub fn excursion(&self, now: f64) -> f64 {
+        let t = now - self.plan.start;
+        let mut e = self.last_angle.abs().max(self.plan.goal.abs());
+        if t < self.plan.duration {
+            for &(at, a) in &self.plan.path {
+                if at >= t {
+                    e = e.max(a);
+                }
+            }
+        }
+        e
+    }
+
     /// The reference of the last [`Profile::sample`], unwrapped: where the vehicle is being
     /// led now.
     pub fn reference(&self) -> f64 {
@@ -388,16 +451,7 @@ impl Profile {
             None
         };
         self.plan = match solved {
-            Some((arcs, u)) => Plan {
-                start: now,
-                base,
-                rate,
-                torque,
-                arcs,
-                duration: arcs.iter().sum(),
-                u,
-                goal,
-            },
+            Some((arcs, u)) => Plan::new(now, base, rate, torque, arcs, u, goal, m),
             // From rest (or, never seen, a state the solve found no root from): the
             // rest-to-rest move from the reference's angle.
             None => {
@@ -406,18 +460,34 @@ impl Profile {
                 } else {
                     solve_arcs(d.abs(), m)
                 };
-                Plan {
-                    start: now,
-                    base,
-                    rate: 0.0,
-                    torque: 0.0,
-                    arcs,
-                    duration: arcs.iter().sum(),
-                    u: m.u_max * d.signum(),
-                    goal,
-                }
+                Plan::new(now, base, 0.0, 0.0, arcs, m.u_max * d.signum(), goal, m)
             }
         };
+    }
+
+    /// Start the move to the goal again from the vehicle's own state at `now`: its measured
+    /// `angle` and `rate` and the `torque` its motors hold. For a reference the vehicle has
+    /// fallen far behind: the plan then asks the feedback for torque the motors do not have
+    /// (they saturated), and feedback alone on a large error through the motor lag overshoots
+    /// (the hostile-target fuzz); planned from where the vehicle is, it brakes and turns within
+    /// the feed-forward's share. Not for yaw, whose goal is unwrapped.
+    pub fn rebase(&mut self, now: f64, angle: f64, rate: f64, torque: f64, m: &AxisModel) {
+        let goal = self.plan.goal;
+        let d = goal - angle;
+        let solved = if m.u_max > 0.0 {
+            solve_from(rate, torque, d, m)
+        } else {
+            None
+        };
+        self.plan = match solved {
+            Some((arcs, u)) => Plan::new(now, angle, rate, torque, arcs, u, goal, m),
+            None if m.u_max > 0.0 && d != 0.0 => {
+                let arcs = solve_arcs(d.abs(), m);
+                Plan::new(now, angle, 0.0, 0.0, arcs, m.u_max * d.signum(), goal, m)
+            }
+            None => Plan::rest(now, goal),
+        };
+        self.last_angle = angle;
     }
 
     /// Reference at time `now` (s) against the measured angle `measured`: the error is

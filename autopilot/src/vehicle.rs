@@ -269,6 +269,7 @@ impl Config {
                 ),
             ],
             accel_hz: g(AtcAccFltHz),
+            lean_max: (g(AngleMax) * 0.01).to_radians(),
         };
         let altitude = AltitudeConfig {
             pid: PidConfig {

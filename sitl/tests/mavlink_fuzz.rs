@@ -244,21 +244,12 @@ fn hostile_q(rng: &mut ChaCha8Rng) -> [f32; 4] {
     }
 }
 
-/// Many hostile targets at random moments between level ones, facing random ways, in both
-/// guided modes, flown on the plant: the tilt never passes ANGLE_MAX + 5°.
-///
-/// Ignored: one run still leans past the bound (seed 11 run 17: 40.0°; the other 23 runs
-/// stay within 31.7°; on main run 0 already tumbled, 179°). The tumbles were superposed
-/// feed-forward plans asking 2-3 times the authority and roll and pitch each planned with the
-/// whole share of the motors they share (`autopilot/src/profile.rs`, `attitude.rs`). Left:
-/// a burst re-plans both axes from fast moving states, and through the 0.26 s motor lag each
-/// reference runs on for ~0.2 s past its goal, so the pair passes a corner (27.7° roll with
-/// −28° pitch) although every target leans at most ANGLE_MAX.
-#[test]
-#[ignore = "seed 11 run 17 leans 40°: roll and pitch references re-planned apart overshoot to a corner"]
-fn hostile_attitude_targets_over_many_headings_never_tilt_past_angle_max() {
-    let seed = seed(11);
+/// One seed's hostile flights: 24 runs, each hovering at 30 m facing a random way in one of the
+/// guided modes, with hostile targets at random moments between level ones; the largest tilt
+/// of each run, degrees, with its mode and heading.
+fn hostile_flights(seed: u64) -> Vec<(u64, u32, f64, f64)> {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let mut flights = Vec::new();
     for run in 0..24 {
         let mode = if run % 2 == 0 { 4 } else { 20 };
         let yaw_deg = rng.random_range(-180.0..180.0);
@@ -288,10 +279,53 @@ fn hostile_attitude_targets_over_many_headings_never_tilt_past_angle_max() {
                 r.step();
             }
         }
+        flights.push((run, mode, yaw_deg, r.max_tilt_deg));
+    }
+    flights
+}
+
+/// Hostile targets never tumble the vehicle: over 20 seeds × 24 runs the tilt stays far from a
+/// flip. With superposed feed-forward plans (2-3 times the authority asked, a saturated loop
+/// swinging wider each reversal) seed 11 run 0 rolled to 179°; with one plan re-planned from
+/// the moving state and roll and pitch sharing one budget, 9 of these 20 seeds still rolled a
+/// run past 120°. The lean guard (`attitude::lean_room`) and the plan re-based after a 10°
+/// tracking error (`Profile::rebase`) keep every run under 55° (worst 53.9°, most under 36°).
+#[test]
+fn hostile_attitude_targets_never_tumble_the_vehicle() {
+    const NO_TUMBLE_DEG: f64 = 60.0;
+    let first = seed(1);
+    let mut worst = (0.0f64, String::new());
+    for seed in first..first + 20 {
+        for (run, mode, yaw_deg, tilt) in hostile_flights(seed) {
+            let at = format!("seed {seed} run {run} (mode {mode}, facing {yaw_deg:.0}°)");
+            assert!(tilt <= NO_TUMBLE_DEG, "{at}: tilt {tilt:.1}°");
+            if tilt > worst.0 {
+                worst = (tilt, at);
+            }
+        }
+    }
+    println!(
+        "largest tilt over 20 seeds x 24 runs: {:.1}° at {}",
+        worst.0, worst.1
+    );
+}
+
+/// The bound: the tilt never passes ANGLE_MAX + 5°.
+///
+/// Ignored: not met yet. Of 20 seeds × 24 runs, 9 runs lean 35-54°: a burst builds momentum
+/// on an axis through the 0.26 s motor lag faster than its plan assumed (the feedback,
+/// saturated, adds to the feed-forward), and braking it takes 20-25° past the reference.
+#[test]
+#[ignore = "9 of 480 hostile runs lean 35-54° (ANGLE_MAX 30°): momentum built through the motor lag"]
+fn hostile_attitude_targets_over_many_headings_never_tilt_past_angle_max() {
+    let seed = seed(11);
+    let flights = hostile_flights(seed);
+    let worst = flights.iter().map(|f| f.3).fold(0.0, f64::max);
+    println!("largest tilt over the runs: {worst:.1}° (ANGLE_MAX {ANGLE_MAX_DEG}°)");
+    for (run, mode, yaw_deg, tilt) in flights {
         assert!(
-            r.max_tilt_deg <= ANGLE_MAX_DEG + 5.0,
-            "seed {seed} run {run} (mode {mode}, facing {yaw_deg:.0}°): tilt {:.1}°",
-            r.max_tilt_deg
+            tilt <= ANGLE_MAX_DEG + 5.0,
+            "seed {seed} run {run} (mode {mode}, facing {yaw_deg:.0}°): tilt {tilt:.1}°"
         );
     }
 }
