@@ -42,6 +42,10 @@ pub struct AttitudeConfig {
     pub axes: [AxisConfig; 3],
     /// Cut-off of the angular-acceleration estimate ÿ, Hz.
     pub accel_hz: f64,
+    /// Largest lean the roll and pitch references may make together, rad (`ANGLE_MAX`; π: no
+    /// bound). Targets are limited to it already; this keeps their references from passing a
+    /// corner outside it on the way (see [`lean_room`]).
+    pub lean_max: f64,
 }
 
 /// What the attitude loop follows this step.
@@ -51,6 +55,34 @@ pub struct AttitudeDemand {
     pub euler: [f64; 3],
     /// Extra body-rate reference (rad/s) from an attitude target, if any.
     pub body_rates: Option<Vector3<f64>>,
+}
+
+/// The least share of the roll/pitch feed-forward budget a move is planned with.
+const MIN_SHARE: f64 = 0.15;
+
+/// Tracking error (rad) past which a roll or pitch plan starts again from the vehicle's state
+/// ([`Profile::rebase`]): far above what a flown step, wind or a pilot leaves (under 1°).
+const REBASE_ERROR: f64 = 10.0 * std::f64::consts::PI / 180.0;
+
+/// How far past `lean_max` the guard lets the references lean together before it binds, rad: a
+/// target at exactly `lean_max` must not trip it on rounding (it would re-plan every step).
+const LEAN_SLACK: f64 = 0.5 * std::f64::consts::PI / 180.0;
+
+/// The largest roll (or pitch) the reference may aim for while the other axis's reference still
+/// goes as far as `other` (rad), so that both at once lean at most `lean_max`: the tilt of Euler
+/// roll φ and pitch θ is `acos(cos φ cos θ)`.
+///
+/// Why: each axis's plan is time-optimal through the 0.26 s motor lag, so once moving fast it
+/// runs on well past a new, nearer goal before it turns (seen in the hostile-target fuzz: roll
+/// heading for 28° re-targeted to 3° still reached 27.7°), while the other axis, free, went
+/// straight to its own −29.9°: two targets each leaning 30° gave a 39° corner between them.
+pub fn lean_room(other: f64, lean_max: f64) -> f64 {
+    let c = lean_max.cos() / other.cos();
+    if other.abs() >= lean_max || !c.is_finite() {
+        0.0
+    } else {
+        c.min(1.0).acos()
+    }
 }
 
 /// State of the three axes.
@@ -100,22 +132,93 @@ impl AttitudeController {
         let profiles = self
             .profiles
             .get_or_insert_with(|| measured.map(Profile::at_rest));
-        let mut torque = Vector3::zeros();
-        for axis in Axis::ALL {
-            let i = axis as usize;
-            let c = &cfg.axes[i];
-            let profile = &mut profiles[i];
-            let target = demand.euler[i];
-            if target != profile.target() {
+        // Roll and pitch share the four motors: what one axis may ask is what the other leaves
+        // (`|τx|/Ax + |τy|/Ay ≤ 1` on the X frame). Planned each with the whole share, a roll
+        // and a pitch move at once asked for 1.7 times the authority, the mixer cut both and
+        // the saturated loop diverged (the hostile-target fuzz). So the budget is split: two
+        // axes moved in one step get shares in proportion to their moves (they arrive
+        // together); one moved while the other runs gets what that one leaves, at least
+        // `MIN_SHARE` so no move is planned to take forever.
+        // Roll and pitch aim no further than the other axis's committed path leaves room for.
+        let room = if cfg.lean_max < std::f64::consts::PI {
+            let lean = cfg.lean_max + LEAN_SLACK;
+            [
+                lean_room(profiles[1].excursion(now), lean),
+                lean_room(profiles[0].excursion(now), lean),
+            ]
+        } else {
+            [f64::INFINITY; 2]
+        };
+        let targets: [f64; 3] = std::array::from_fn(|i| match i {
+            0 | 1 => demand.euler[i].clamp(-room[i], room[i]),
+            _ => demand.euler[i],
+        });
+        let changed: [Option<f64>; 3] = std::array::from_fn(|i| {
+            let profile = &profiles[i];
+            let target = targets[i];
+            (target != profile.target()).then(|| {
                 // The new goal is the one nearest where the reference is now, not nearest the
                 // old goal: measured from the old goal, a target half a turn away and then
                 // back (roll π then 0, wrap_pi(−π) = +π) would add a second half turn in the
                 // same direction, and the reference would lead the vehicle round a full turn.
                 let here = profile.reference();
-                let goal = here + wrap_pi(target - here);
-                profile.retarget(now, target, goal - profile.goal(), &c.model);
+                here + wrap_pi(target - here) - profile.goal()
+            })
+        });
+        let used = |i: usize| {
+            let u = cfg.axes[i].model.u_max;
+            if u > 0.0 {
+                (profiles[i].command_at(now) / u).min(1.0)
+            } else {
+                0.0
             }
-            let mut sp = profile.sample(now, measured[i], wrap_pi, &c.model);
+        };
+        // A moving axis keeps at least the share it moves with: given less, its reference can
+        // no longer stop where it planned (seen: a roll moving at 6 rad/s re-planned with the
+        // least share ran 70° past its target).
+        let moving = [used(0), used(1)];
+        let share: [f64; 2] = match (changed[0], changed[1]) {
+            (Some(r), Some(p)) if r.abs() + p.abs() > 0.0 => {
+                let f = r.abs() / (r.abs() + p.abs());
+                let s = if moving[0] > f {
+                    [moving[0], 1.0 - moving[0]]
+                } else if moving[1] > 1.0 - f {
+                    [1.0 - moving[1], moving[1]]
+                } else {
+                    [f, 1.0 - f]
+                };
+                s.map(|x| x.max(MIN_SHARE))
+            }
+            _ => [
+                (1.0 - moving[1]).max(moving[0]).max(MIN_SHARE),
+                (1.0 - moving[0]).max(moving[1]).max(MIN_SHARE),
+            ],
+        };
+        let mut torque = Vector3::zeros();
+        for axis in Axis::ALL {
+            let i = axis as usize;
+            let c = &cfg.axes[i];
+            let profile = &mut profiles[i];
+            if let Some(delta) = changed[i] {
+                let model = match i {
+                    0 | 1 => AxisModel {
+                        u_max: c.model.u_max * share[i],
+                        ..c.model
+                    },
+                    _ => c.model,
+                };
+                profile.retarget(now, targets[i], delta, &model);
+            }
+            let mut sp = profile.sample(now, measured[i], wrap_pi, &c.model, dt);
+            if i < 2 && sp.error.abs() > REBASE_ERROR && c.model.u_max > 0.0 {
+                let model = AxisModel {
+                    u_max: c.model.u_max * share[i],
+                    ..c.model
+                };
+                let held = self.pids[i].held();
+                profile.rebase(now, measured[i], rates[i], held, &model);
+                sp = profile.sample(now, measured[i], wrap_pi, &c.model, dt);
+            }
             self.reference[i] = wrap_pi(measured[i] + sp.error);
             if let Some(w) = demand.body_rates {
                 sp.rate += w[i];
@@ -156,6 +259,7 @@ mod tests {
         AttitudeConfig {
             axes: [axis(0.015), axis(0.015), axis(0.028)],
             accel_hz: 100.0,
+            lean_max: 30f64.to_radians(),
         }
     }
 
