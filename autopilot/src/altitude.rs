@@ -65,6 +65,18 @@ pub enum ThrustDemand {
     ClimbRate(f64),
     /// Collective thrust, N, straight through.
     Collective(f64),
+    /// Go to this height (m, up) and hold it: the height target runs there at no more than
+    /// `up` (m/s) climbing or `down` descending, reaching that rate and stopping at the
+    /// loop's `accel_max` (ArduCopter's position controller shapes its target the same way,
+    /// so a take-off arrives at its height instead of chasing it).
+    Height {
+        /// Where to go, m, up.
+        height: f64,
+        /// Fastest climb, m/s.
+        up: f64,
+        /// Fastest descent, m/s (positive).
+        down: f64,
+    },
 }
 
 /// Altitude loop tuning.
@@ -88,7 +100,9 @@ pub struct AltitudeConfig {
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct AltitudeController {
     target: Option<f64>,
+    /// The target's rate this step (m/s, up).
     rate: f64,
+    last_rate: f64,
     pid: Pid,
     accel: Derivative,
 }
@@ -109,6 +123,18 @@ impl AltitudeController {
         *self = AltitudeController::default();
     }
 
+    /// Re-anchor the target at `height`, moving at `climb` (m/s, up): where a lift-off hands
+    /// the climb to the loop (ArduCopter's `init_z_controller`), so the target does not
+    /// start from rest behind a vehicle already climbing.
+    pub fn anchor(&mut self, height: f64, climb: f64) {
+        *self = AltitudeController {
+            target: Some(height),
+            rate: climb,
+            last_rate: climb,
+            ..AltitudeController::default()
+        };
+    }
+
     /// Collective thrust (N) for `demand` given `(height, climb)` (m, m/s, up) and the tilt.
     pub fn update(
         &mut self,
@@ -126,17 +152,55 @@ impl AltitudeController {
                 self.pid.reset();
                 return thrust;
             }
-            ThrustDemand::ClimbRate(rate) => rate,
+            ThrustDemand::ClimbRate(rate) => {
+                self.rate = rate;
+                rate
+            }
+            ThrustDemand::Height { height: goal, up, down } => {
+                let target = *self.target.get_or_insert(height);
+                let to_go = goal - target;
+                let a = cfg.accel_max.max(0.1);
+                // The fastest rate that still stops at the goal at half of `a` (the loop lags
+                // the target: braking gently leaves it the margin not to overshoot), capped at
+                // up/down.
+                let stop = (a * to_go.abs()).sqrt();
+                let want = if to_go >= 0.0 {
+                    stop.min(up.max(0.0))
+                } else {
+                    -stop.min(down.max(0.0))
+                };
+                // Speeding up at `a`; slowing down as the stopping law says (it slows at `a`).
+                let faster = want.abs() > self.rate.abs() && want * self.rate >= 0.0;
+                self.rate = if faster {
+                    self.rate + (want - self.rate).clamp(-a * dt, a * dt)
+                } else {
+                    want
+                };
+                if to_go.abs() <= (self.rate * dt).abs() {
+                    // Arrived: the target is the goal from here.
+                    self.rate = to_go / dt;
+                }
+                self.rate
+            }
         };
         let target = self.target.get_or_insert(height);
         let before = *target;
         *target = (*target + rate * dt).clamp(height - cfg.leash, height + cfg.leash);
+        let target_accel = match demand {
+            ThrustDemand::Height { .. } => {
+                let a = 2.0 * cfg.accel_max.max(0.1);
+                ((rate - self.last_rate) / dt).clamp(-a, a)
+            }
+            _ => 0.0,
+        };
+        self.last_rate = rate;
         let sp = Setpoint {
             error: *target - height,
             change: *target - before,
             rate,
-            accel: 0.0,
-            feed_forward: 0.0,
+            accel: target_accel,
+            // The target's acceleration needs its force.
+            feed_forward: cfg.mass * target_accel,
         };
         let correction = self.pid.update(
             &cfg.pid,

@@ -26,6 +26,7 @@ pub mod params;
 pub mod pid;
 pub mod profile;
 pub mod sensors;
+pub mod spool;
 pub mod vehicle;
 
 pub use attitude::Axis;

@@ -172,6 +172,10 @@ param_table! {
     ArmingCheck = "ARMING_CHECK", Int32, 1.0, 0.0, 524_287.0, "", "Pre-arm checks (ArduCopter bits): 1 all, 8 GPS (3-D fix, glitch, position), 16 INS (EKF attitude); 0 skips them (throttle, lean and an initialised estimator are always checked)";
     FsEkfAction = "FS_EKF_ACTION", Int8, 1.0, 1.0, 3.0, "", "EKF failsafe: 1 LAND, 2 ALT_HOLD, 3 LAND even in STABILIZE and ALT_HOLD";
     FsEkfThresh = "FS_EKF_THRESH", Real32, 0.8, 0.0, 1.0, "", "EKF failsafe test-ratio threshold (0: variance check off)";
+    MotSpoolTime = "MOT_SPOOL_TIME", Real32, 0.5, 0.05, 2.0, "s", "Time the motors take to spool up from ground idle (MOT_PWM_IDLE) to full throttle, and back down";
+    DisarmDelay = "DISARM_DELAY", Int8, 10.0, 0.0, 127.0, "s", "Disarm after this long landed with the throttle at zero, in any mode (0: never)";
+    TkoffSlewTime = "TKOFF_SLEW_TIME", Real32, 2.0, 0.25, 5.0, "s", "Take-off from the ground in the climb-rate modes: time the thrust takes to ramp from zero to full until lift-off";
+    PilotTkoffAlt = "PILOT_TKOFF_ALT", Real32, 0.0, 0.0, 1000.0, "cm", "ALT_HOLD take-off: climb this high above the ground at PILOT_SPEED_UP once the stick is raised from the ground (0: the stick alone)";
 }
 
 /// Why a parameter write was refused.

@@ -14,6 +14,7 @@ use crate::params::{Id, ParamError, Params};
 use crate::pid::{Law, PidConfig, PidTerms};
 use crate::profile::AxisModel;
 use crate::sensors::{Micros, MotorOutputs, SensorInputs};
+use crate::spool::{Desired, Spool, SpoolState};
 use nalgebra::{UnitQuaternion, Vector3};
 use thiserror::Error;
 
@@ -160,6 +161,8 @@ pub struct Status {
     pub saturated: bool,
     /// Outputs of the step.
     pub pwm_us: [f64; 4],
+    /// The motors' spool state (ArduCopter's AP_Motors).
+    pub spool: SpoolState,
 }
 
 /// Everything derived from the parameters.
@@ -179,6 +182,11 @@ struct Config {
     guid_timeout: f64,
     land_speed: f64,
     land_det_time: f64,
+    kt: f64,
+    spool_time: f64,
+    disarm_delay: f64,
+    takeoff_slew: f64,
+    pilot_takeoff_alt: f64,
     angle_max: f64,
     yaw_rate_max: f64,
     pilot_up: f64,
@@ -306,6 +314,11 @@ impl Config {
             guid_timeout: g(GuidTimeout),
             land_speed: g(LandSpeed) * 0.01,
             land_det_time: g(LandDetTime),
+            kt: g(MotKt),
+            spool_time: g(MotSpoolTime),
+            disarm_delay: g(DisarmDelay),
+            takeoff_slew: g(TkoffSlewTime),
+            pilot_takeoff_alt: g(PilotTkoffAlt) * 0.01,
             angle_max: (g(AngleMax) * 0.01).to_radians(),
             yaw_rate_max: g(PilotYRate).to_radians(),
             pilot_up: g(PilotSpeedUp) * 0.01,
@@ -343,6 +356,20 @@ pub struct Vehicle {
     /// Sitting on the ground since arming or landing (the ground seen holding it, not yet flown):
     /// the attitude loop idles or is relaxed. Never set by an airborne arming at hover thrust.
     on_ground: bool,
+    /// The land detector saw this touchdown from flight (so the ground, not a pivot, holds it).
+    touched_down: bool,
+    /// The land detector's "maybe landed": low thrust and no vertical motion for
+    /// MAYBE_LANDED_S; the attitude loop is relaxed (touching down, it cannot turn the frame).
+    maybe_landed: bool,
+    spool: Spool,
+    /// GUIDED NAV_TAKEOFF goal, m up in the estimate's datum.
+    takeoff: Option<f64>,
+    /// ALT_HOLD PILOT_TKOFF_ALT goal, m up.
+    pilot_takeoff: Option<f64>,
+    /// Thrust of a climb-rate take-off from the ground until lift-off, N (TKOFF_SLEW_TIME ramp).
+    takeoff_thrust: f64,
+    /// When the vehicle last started sitting landed at zero throttle (DISARM_DELAY).
+    idle_since: Option<Micros>,
     saturated: bool,
     truth_seen: bool,
     /// Euler angles `status.attitude_target` was built from: the quaternion costs three sine
@@ -374,6 +401,13 @@ impl Vehicle {
             low_for: 0.0,
             supported_for: 0.0,
             on_ground: false,
+            touched_down: false,
+            maybe_landed: false,
+            spool: Spool::default(),
+            takeoff: None,
+            pilot_takeoff: None,
+            takeoff_thrust: 0.0,
+            idle_since: None,
             saturated: false,
             truth_seen: false,
             target_euler: None,
@@ -393,6 +427,7 @@ impl Vehicle {
                 torque: Vector3::zeros(),
                 saturated: false,
                 pwm_us: [pwm_min; 4],
+                spool: SpoolState::ShutDown,
             },
         }
     }
@@ -445,10 +480,30 @@ impl Vehicle {
     pub fn set_mode(&mut self, mode: Mode) {
         if mode != self.mode {
             self.mode = mode;
+            // A mode starts from its own targets: none left over from an earlier GUIDED.
+            self.guided = None;
             self.altitude.reset();
             self.yaw_hold = None;
             self.on_ground_for = 0.0;
+            self.takeoff = None;
+            self.pilot_takeoff = None;
         }
+    }
+
+    /// GUIDED take-off (NAV_TAKEOFF) to `height` (m, up, the estimate's datum): level, climbing
+    /// at WPNAV_SPEED_UP and slowing to stop there, then holding it until a new target or mode.
+    /// False (nothing changes) unless armed in GUIDED or GUIDED_NOGPS, or `height` not finite.
+    pub fn takeoff(&mut self, height: f64) -> bool {
+        if !self.armed || !self.mode.is_guided() || !height.is_finite() {
+            return false;
+        }
+        self.takeoff = Some(height);
+        true
+    }
+
+    /// The GUIDED take-off goal being flown (m, up), if one is.
+    pub fn takeoff_target(&self) -> Option<f64> {
+        self.takeoff
     }
 
     /// Pilot sticks for STABILIZE and ALT_HOLD (held until the next call).
@@ -467,6 +522,8 @@ impl Vehicle {
         {
             return false;
         }
+        // A target takes over from a take-off (as ArduCopter's GUIDED does).
+        self.takeoff = None;
         let attitude = limit_lean(&UnitQuaternion::new_normalize(q), self.cfg.angle_max);
         // A roll or pitch rate reference against a still angle target leans the vehicle by
         // Kd/Kp·ω past the target: bounded so that is at most RATE_LEAN_MARGIN.
@@ -508,8 +565,12 @@ impl Vehicle {
         self.landed = true;
         self.ground_height = None;
         self.low_for = 0.0;
-        self.supported_for = 0.0;
-        self.on_ground = false;
+        // `on_ground` and `supported_for` are kept: judged while disarmed too, they say
+        // whether the ground (not rotors still spinning in the air) holds the vehicle.
+        self.touched_down = false;
+        self.maybe_landed = false;
+        self.takeoff_thrust = 0.0;
+        self.idle_since = None;
         self.reset_loops();
         Ok(())
     }
@@ -520,6 +581,8 @@ impl Vehicle {
     pub fn arm_airborne(&mut self) {
         let _ = self.arm(true);
         self.landed = false;
+        self.on_ground = false;
+        self.supported_for = 0.0;
     }
 
     /// Disarm: every motor to MOT_PWM_MIN from the next step.
@@ -534,6 +597,8 @@ impl Vehicle {
         self.yaw_hold = None;
         self.on_ground_for = 0.0;
         self.saturated = false;
+        self.takeoff = None;
+        self.pilot_takeoff = None;
     }
 
     fn pre_arm_checks(&self) -> Result<(), ArmError> {
@@ -613,54 +678,96 @@ impl Vehicle {
         self.status.health = self.nav.health();
         self.status.height = height;
         if !self.armed {
+            // Judged disarmed too (no thrust): a vehicle armed on the ground it has sat on
+            // idles from the first step.
+            let still = rates.norm() < GROUND_STILL_RATE && climb.abs() < 0.3;
+            self.landed = true;
+            self.judge_ground(0.0, sensors.accel, still, dt);
+            self.spool.update(Desired::ShutDown, dt, self.cfg.spool_time);
             return self.idle_output(attitude);
         }
         let measured = euler(&attitude);
-        let (demand, thrust_demand) = self.targets(now, measured[2], dt);
+        let (demand, thrust_demand) = self.targets(now, measured[2], (height, climb), dt);
         if self.target_euler != Some(demand.euler) {
             let [r, p, y] = demand.euler;
             self.status.attitude_target = UnitQuaternion::from_euler_angles(r, p, y);
             self.target_euler = Some(demand.euler);
         }
+        let asks = asks_for_thrust(thrust_demand, height);
+        // On the ground: the ground seen holding the vehicle (since arming) or a touchdown seen
+        // from flight. Armed in the air with the land detector's "landed" (a rig, a scenario
+        // that starts airborne) the loops keep flying until the ground shows.
+        let grounded = self.landed && (self.on_ground || self.touched_down);
+        let desired = if grounded && !asks {
+            Desired::GroundIdle
+        } else {
+            Desired::ThrottleUnlimited
+        };
+        self.spool.update(desired, dt, self.cfg.spool_time);
         let hold = self.saturated;
-        let thrust = self.altitude.update(
-            &self.cfg.altitude,
-            thrust_demand,
-            (height, climb),
-            &attitude,
-            dt,
-            hold,
-        );
-        let hover = self.cfg.altitude.mass * self.cfg.altitude.gravity;
-        let still = rates.norm() < GROUND_STILL_RATE && climb.abs() < 0.3;
-        self.judge_ground(thrust, sensors.accel, still, dt);
-        // ArduCopter's ground idle (make_safe_ground_handling): on the ground with less thrust
-        // than lifts the vehicle the attitude loop cannot turn it, so it is reset and gives no
-        // torque (its integrators would only wind up on the estimate's small tilt error).
-        // With the thrust to lift but the land detector not yet seeing it fly, the loop is
-        // relaxed (relax_attitude_controllers: the target is the attitude it has, integrators
-        // reset) and only damps the rates: sitting on its legs the vehicle cannot turn to the
-        // target, so the full-authority torque of a 1° estimate error would only rock it on
-        // its legs and take the collective the lift-off needs. The target applies from lift-off.
-        let torque = if self.on_ground {
+        let mut relax = self.maybe_landed;
+        let thrust = if grounded && !asks {
+            // ArduCopter's make_safe_ground_handling: ground idle, the loops reset (their
+            // integrators would only wind up against the ground).
             self.attitude.reset();
-            if thrust < hover {
-                Vector3::zeros()
-            } else {
-                let relaxed = AttitudeDemand {
-                    euler: measured,
-                    body_rates: None,
-                };
-                self.attitude.update(
-                    &self.cfg.attitude,
-                    now.as_secs_f64(),
-                    &relaxed,
-                    measured,
-                    &rates,
-                    dt,
-                    true,
-                )
+            self.altitude.reset();
+            self.takeoff_thrust = 0.0;
+            0.0
+        } else if grounded {
+            // Taking off (ArduCopter's take-off from land_complete): the thrust rises within
+            // the spool-up ceiling, the attitude loop relaxed until lift-off; in the climb-rate
+            // modes the height loop waits (its target would lead the grounded vehicle by a
+            // leash and throw it up past the climb rate) while the thrust ramps over
+            // TKOFF_SLEW_TIME.
+            relax = true;
+            let ceiling = self.spool.ceiling() * self.cfg.max_thrust;
+            match thrust_demand {
+                ThrustDemand::Collective(t) => t.min(ceiling),
+                _ => {
+                    self.altitude.reset();
+                    // Up to a little over hover: the vehicle lifts gently and the height loop
+                    // takes it from there, instead of the ramp throwing it up.
+                    let hover = self.cfg.altitude.mass * self.cfg.altitude.gravity;
+                    self.takeoff_thrust += self.cfg.max_thrust * dt / self.cfg.takeoff_slew;
+                    self.takeoff_thrust = self
+                        .takeoff_thrust
+                        .min(ceiling)
+                        .min(TAKEOFF_THRUST_MAX * hover / tilt_of(&attitude));
+                    self.takeoff_thrust
+                }
             }
+        } else {
+            self.altitude.update(
+                &self.cfg.altitude,
+                thrust_demand,
+                (height, climb),
+                &attitude,
+                dt,
+                hold,
+            )
+        };
+        self.judge_ground(thrust, sensors.accel, rates.norm() < GROUND_STILL_RATE && climb.abs() < 0.3, dt);
+        let torque = if grounded && !asks {
+            Vector3::zeros()
+        } else if relax {
+            // ArduCopter's relax_attitude_controllers: the target is the attitude it has, the
+            // integrators reset; only the rates are damped. Sitting on (or touching down on)
+            // its legs the vehicle cannot turn to a target, and the full-authority torque of a
+            // 1° estimate error would only rock it on them.
+            self.attitude.reset();
+            let relaxed = AttitudeDemand {
+                euler: measured,
+                body_rates: None,
+            };
+            self.attitude.update(
+                &self.cfg.attitude,
+                now.as_secs_f64(),
+                &relaxed,
+                measured,
+                &rates,
+                dt,
+                true,
+            )
         } else {
             self.attitude.update(
                 &self.cfg.attitude,
@@ -672,13 +779,52 @@ impl Vehicle {
                 hold,
             )
         };
-        let mix = self.cfg.mixer.mix(thrust, &torque);
-        self.saturated = mix.saturated;
-        let pwm_us = mix.omega_sq.map(|w| self.cfg.line.pwm(w));
-        self.detect_landed(thrust, (height, climb), dt);
-        if self.mode == Mode::Land {
-            self.detect_touchdown(thrust, climb, dt);
+        let (mut pwm_us, out_thrust) = if grounded && !asks {
+            self.saturated = false;
+            let idle = self.cfg.mixer.mix(0.0, &Vector3::zeros()).omega_sq[0];
+            ([self.cfg.line.pwm(idle); 4], 4.0 * self.cfg.kt * idle)
+        } else {
+            let mix = self.cfg.mixer.mix(thrust, &torque);
+            self.saturated = mix.saturated;
+            (
+                mix.omega_sq.map(|w| self.cfg.line.pwm(w)),
+                self.cfg.kt * mix.omega_sq.iter().sum::<f64>(),
+            )
+        };
+        let was_landed = self.landed;
+        // The land detector judges the thrust the motors give (ArduCopter's throttle at its
+        // lower limit), not the collective asked: the mixer raises the collective to make a
+        // torque, and a vehicle braking or fighting a gust is not sitting on the ground. Nor is
+        // one leaning past LAND_LARGE_ANGLE.
+        let lean = (attitude * Vector3::z()).z.clamp(-1.0, 1.0).acos();
+        let judged = if lean > LAND_LARGE_ANGLE && !was_landed {
+            f64::INFINITY
+        } else {
+            out_thrust.max(thrust)
+        };
+        self.detect_landed(judged, (height, climb), dt);
+
+        if was_landed && !self.landed {
+            // Lift-off: the height loop takes the climb from here.
+            self.altitude.anchor(height, climb);
+            self.touched_down = false;
+            self.on_ground = false;
+            self.supported_for = 0.0;
         }
+        if !was_landed && self.landed {
+            // Touchdown: ground idle from this step.
+            self.touched_down = true;
+            if !asks {
+                pwm_us = [self.cfg.line.pwm(self.cfg.mixer.mix(0.0, &Vector3::zeros()).omega_sq[0]); 4];
+                self.attitude.reset();
+                self.altitude.reset();
+            }
+        }
+        if self.mode == Mode::Land && self.landed && self.spool.state() == SpoolState::GroundIdle {
+            // ArduCopter's LAND: disarm once landed with the motors at ground idle.
+            self.armed = false;
+        }
+        self.auto_disarm(now, grounded && !asks);
         let s = &mut self.status;
         s.reference = self.attitude.reference();
         s.pid = Axis::ALL.map(|a| self.attitude.terms(a));
@@ -686,10 +832,11 @@ impl Vehicle {
         s.height_target = self.altitude.target();
         s.thrust = thrust;
         s.torque = torque;
-        s.saturated = mix.saturated;
+        s.saturated = self.saturated;
         s.pwm_us = pwm_us;
         s.mode = self.mode;
         s.armed = self.armed;
+        s.spool = self.spool.state();
         if !self.armed {
             // Touchdown this step: the motors stop from here.
             return self.idle_output(attitude);
@@ -712,11 +859,18 @@ impl Vehicle {
         s.torque = Vector3::zeros();
         s.saturated = false;
         s.pwm_us = pwm_us;
+        s.spool = self.spool.state();
         MotorOutputs { pwm_us }
     }
 
     /// Attitude and thrust demands of the current mode.
-    fn targets(&mut self, now: Micros, yaw_now: f64, dt: f64) -> (AttitudeDemand, ThrustDemand) {
+    fn targets(
+        &mut self,
+        now: Micros,
+        yaw_now: f64,
+        (height, _climb): (f64, f64),
+        dt: f64,
+    ) -> (AttitudeDemand, ThrustDemand) {
         let c = &self.cfg;
         let yaw_hold = *self.yaw_hold.get_or_insert(yaw_now);
         let level = |yaw| AttitudeDemand {
@@ -736,15 +890,44 @@ impl Vehicle {
                 let thrust = if self.mode == Mode::Stabilize {
                     ThrustDemand::Collective(p.throttle.clamp(0.0, 1.0) * c.max_thrust)
                 } else {
-                    ThrustDemand::ClimbRate(stick_climb_rate(
+                    let rate = stick_climb_rate(
                         p.throttle,
                         c.throttle_dead_zone,
                         c.pilot_up,
                         c.pilot_down,
-                    ))
+                    );
+                    // PILOT_TKOFF_ALT (ArduCopter's pilot take-off): the stick raised from the
+                    // ground climbs that high at PILOT_SPEED_UP; lowering it ends the climb.
+                    if self.landed && rate > 0.0 && c.pilot_takeoff_alt > 0.0 {
+                        self.pilot_takeoff
+                            .get_or_insert(height + c.pilot_takeoff_alt);
+                    }
+                    if rate < 0.0 {
+                        self.pilot_takeoff = None;
+                    }
+                    match self.pilot_takeoff {
+                        Some(goal) if self.altitude.target() != Some(goal) => ThrustDemand::Height {
+                            height: goal,
+                            up: c.pilot_up,
+                            down: c.pilot_down,
+                        },
+                        Some(_) => {
+                            self.pilot_takeoff = None;
+                            ThrustDemand::ClimbRate(rate)
+                        }
+                        None => ThrustDemand::ClimbRate(rate),
+                    }
                 };
                 (demand, thrust)
             }
+            Mode::Guided | Mode::GuidedNoGps if self.takeoff.is_some() => (
+                level(yaw_hold),
+                ThrustDemand::Height {
+                    height: self.takeoff.unwrap_or(height),
+                    up: c.guided_up,
+                    down: c.guided_down,
+                },
+            ),
             Mode::Guided | Mode::GuidedNoGps => match self.guided {
                 None => (level(yaw_hold), ThrustDemand::ClimbRate(0.0)),
                 Some((at, t)) => {
@@ -774,14 +957,41 @@ impl Vehicle {
                     }
                 }
             },
-            Mode::Land => (level(yaw_hold), ThrustDemand::ClimbRate(-c.land_speed)),
+            Mode::Land => {
+                // ArduCopter's LAND holds its position where it has one; here, with a good
+                // horizontal velocity estimate, the drift is braked (a touchdown sliding with
+                // the wind tips the frame over its legs); without one, level.
+                let nav = self.nav.solution();
+                let (roll, pitch) = if nav.flags.velocity_horiz && !self.landed {
+                    let g = c.gravity;
+                    let max = g * LAND_LEAN_MAX.tan();
+                    let mut a = -LAND_BRAKE_GAIN * nav.velocity_ned.xy();
+                    if a.norm() > max {
+                        a *= max / a.norm();
+                    }
+                    let (sy, cy) = yaw_hold.sin_cos();
+                    let forward = a.x * cy + a.y * sy;
+                    let right = -a.x * sy + a.y * cy;
+                    ((right / g).atan(), -(forward / g).atan())
+                } else {
+                    (0.0, 0.0)
+                };
+                (
+                    AttitudeDemand {
+                        euler: [roll, pitch, yaw_hold],
+                        body_rates: None,
+                    },
+                    ThrustDemand::ClimbRate(-c.land_speed),
+                )
+            }
         }
     }
 
-    /// ArduCopter's land_complete: armed on the ground counts as landed until the vehicle
-    /// lifts off (thrust at least half of hover and climbing, or a metre up), however much
-    /// thrust it asks for while it sits there; back down once the thrust stays low and the vehicle still for
-    /// LAND_DET_TIME.
+    /// ArduCopter's land detector (land_detector.cpp). Armed on the ground counts as landed
+    /// until the vehicle lifts off (thrust at least half of hover and climbing, or a metre
+    /// up); in flight, thrust below half of hover with no climb or descent beyond
+    /// LAND_CLIMB_MAX is "maybe landed" after MAYBE_LANDED_S (the attitude loop relaxes: a
+    /// touchdown in wind must not rock the frame on its legs) and landed after LAND_DET_TIME.
     fn detect_landed(&mut self, thrust: f64, (height, climb): (f64, f64), dt: f64) {
         let hover = self.cfg.altitude.mass * self.cfg.altitude.gravity;
         if self.landed {
@@ -791,14 +1001,30 @@ impl Vehicle {
             // pushing up and climbing.
             let climbing = thrust >= 0.5 * hover && climb > 0.2;
             self.landed = !(climbing || height - ground > 1.0);
+            self.maybe_landed = self.landed;
         } else if thrust < 0.5 * hover && climb.abs() < LAND_CLIMB_MAX {
             self.low_for += dt;
+            self.maybe_landed = self.low_for >= MAYBE_LANDED_S;
             if self.low_for >= self.cfg.land_det_time {
                 self.landed = true;
                 self.ground_height = Some(height);
             }
         } else {
             self.low_for = 0.0;
+            self.maybe_landed = false;
+        }
+    }
+
+    /// ArduCopter's auto-disarm (DISARM_DELAY): armed, landed at ground idle with the
+    /// throttle at zero for that long, in any mode.
+    fn auto_disarm(&mut self, now: Micros, idle: bool) {
+        if self.cfg.disarm_delay <= 0.0 || !idle || self.pilot.throttle > 0.0 {
+            self.idle_since = None;
+            return;
+        }
+        let since = *self.idle_since.get_or_insert(now);
+        if now.secs_since(since) >= self.cfg.disarm_delay {
+            self.armed = false;
         }
     }
 
@@ -828,20 +1054,6 @@ impl Vehicle {
             self.on_ground = true;
         }
     }
-
-    /// LAND: on the ground once the vehicle stopped descending with the thrust well below
-    /// hover for LAND_DET_TIME; then disarm.
-    fn detect_touchdown(&mut self, thrust: f64, climb: f64, dt: f64) {
-        let hover = self.cfg.altitude.mass * self.cfg.altitude.gravity;
-        if thrust < 0.5 * hover && climb.abs() < LAND_CLIMB_MAX {
-            self.on_ground_for += dt;
-        } else {
-            self.on_ground_for = 0.0;
-        }
-        if self.on_ground_for >= self.cfg.land_det_time {
-            self.armed = false;
-        }
-    }
 }
 
 /// How long the ground must be seen holding the vehicle up before the attitude loop idles, s.
@@ -852,11 +1064,38 @@ const GROUND_STILL_RATE: f64 = 0.05;
 /// of the weight (well above the accelerometer's noise and the motors' lag at idle).
 const GROUND_SUPPORT_MARGIN: f64 = 0.25;
 
-/// Climb rate (m/s, up) for a 0…1 stick with a dead band around mid.
+/// LAND's horizontal brake: acceleration asked per m/s of estimated drift, 1/s.
+const LAND_BRAKE_GAIN: f64 = 1.0;
+/// LAND's largest braking lean, rad (10°).
+const LAND_LEAN_MAX: f64 = 0.175;
+/// Leaning more than this is not landed (ArduCopter's LAND_CHECK_LARGE_ANGLE_CD, 15°), rad.
+const LAND_LARGE_ANGLE: f64 = 0.26;
+/// A climb-rate take-off's thrust ramp stops at this share of hover until lift-off.
+const TAKEOFF_THRUST_MAX: f64 = 1.2;
+
+/// Cosine of the tilt (the vertical share of the collective), at least 0.5.
+fn tilt_of(attitude: &UnitQuaternion<f64>) -> f64 {
+    (attitude * Vector3::z()).z.max(0.5)
+}
+
+/// The land detector's "maybe landed" time, s (ArduCopter's LAND_DETECTOR_MAYBE_TRIGGER_SEC).
+const MAYBE_LANDED_S: f64 = 0.2;
+
+/// Whether a demand asks the motors for thrust from the ground (ArduCopter's take-off
+/// triggers: a throttle above zero, a climb rate above zero, a goal above the vehicle).
+fn asks_for_thrust(demand: ThrustDemand, height: f64) -> bool {
+    match demand {
+        ThrustDemand::Collective(t) => t > 0.0,
+        ThrustDemand::ClimbRate(rate) => rate > 0.0,
+        ThrustDemand::Height { height: goal, .. } => goal > height + 0.05,
+    }
+}
+
 /// The land detector's "not descending", m/s (ArduCopter's LAND_DETECTOR_VEL_Z_MAX, 1 m/s): the
 /// low thrust already tells flight from the ground.
 const LAND_CLIMB_MAX: f64 = 1.0;
 
+/// Climb rate (m/s, up) for a 0…1 stick with a dead band around mid.
 fn stick_climb_rate(stick: f64, dead_zone: f64, up: f64, down: f64) -> f64 {
     let x = stick.clamp(0.0, 1.0) - 0.5;
     if x.abs() <= dead_zone {

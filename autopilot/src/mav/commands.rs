@@ -341,9 +341,11 @@ impl Services {
             return MavResult::MAV_RESULT_DENIED;
         }
         // The altitude is above home (from the estimate); heights are up, home is NED.
-        self.takeoff = Some(super::Takeoff {
-            height: f64::from(altitude) - self.home_down(),
-        });
+        let height = f64::from(altitude) - self.home_down();
+        if !self.vehicle.takeoff(height) {
+            return MavResult::MAV_RESULT_DENIED;
+        }
+        self.takeoff = Some(super::Takeoff { height });
         MavResult::MAV_RESULT_ACCEPTED
     }
 

@@ -36,8 +36,6 @@ const MAV_TYPE_GCS: u8 = 6;
 const HEARTBEAT_US: u64 = 1_000_000;
 /// PARAM_VALUEs of a download sent per poll on an unlimited link (keeps bursts small).
 const PARAMS_PER_POLL: usize = 32;
-/// NAV_TAKEOFF's height loop near its target: climb rate per metre to go, 1/s.
-const TAKEOFF_GAIN: f64 = 0.4;
 
 /// How the services are set up.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -73,7 +71,7 @@ pub struct Outgoing {
 }
 
 /// A NAV_TAKEOFF in progress: climb level to `height` (m, up from the navigation filter's
-/// datum), then hover there.
+/// datum), then hover there (flown by the core, `Vehicle::takeoff`).
 #[derive(Debug, Clone, Copy, PartialEq)]
 struct Takeoff {
     height: f64,
@@ -520,45 +518,15 @@ impl Services {
         }
     }
 
-    /// A NAV_TAKEOFF in progress refreshes a level climb (then hover) target every step.
-    fn fly_takeoff(&mut self, now: Micros) {
-        let Some(t) = self.takeoff else {
-            return;
-        };
-        if !self.vehicle.is_armed() || !self.vehicle.mode().is_guided() {
+    /// A NAV_TAKEOFF in progress is the core's (`Vehicle::takeoff`): it ends when the core
+    /// drops it (a new attitude target, a mode change, disarming).
+    fn fly_takeoff(&mut self, _now: Micros) {
+        if self
+            .takeoff
+            .is_some_and(|t| self.vehicle.takeoff_target() != Some(t.height))
+        {
             self.takeoff = None;
-            return;
         }
-        // The estimate's height (never the simulator's truth), in the datum of the target.
-        let height = self.vehicle.nav().solution().height();
-        let yaw = self.vehicle.status().attitude.euler_angles().2;
-        // Thrust is a climb rate here (GUID_OPTIONS bit 3 clear): 1 climbs at WPNAV_SPEED_UP,
-        // 0 descends at WPNAV_SPEED_DN, 0.5 holds. The climb rate asked is a height loop on
-        // the estimate: at most what stops within the height to go at half PILOT_ACCEL_Z,
-        // and TAKEOFF_GAIN per metre near the target, so the vehicle arrives and stays there
-        // instead of holding wherever its stopping distance left it.
-        use crate::params::Id;
-        let p = self.vehicle.params();
-        let up = (p.get(Id::WpnavSpeedUp) * 0.01).max(0.1);
-        let down = (p.get(Id::WpnavSpeedDn) * 0.01).max(0.1);
-        let accel = p.get(Id::PilotAccelZ) * 0.01 * 0.5;
-        let to_go = t.height - height;
-        let rate = (2.0 * accel * to_go.abs())
-            .sqrt()
-            .min(TAKEOFF_GAIN * to_go.abs());
-        let thrust = if to_go >= 0.0 {
-            0.5 + 0.5 * rate.min(up) / up
-        } else {
-            0.5 - 0.5 * rate.min(down) / down
-        };
-        self.vehicle.set_attitude_target(
-            now,
-            AttitudeTarget {
-                attitude: UnitQuaternion::from_euler_angles(0.0, 0.0, yaw),
-                body_rates: None,
-                thrust,
-            },
-        );
     }
 
     // REQUEST_DATA_STREAM, SET_MODE and MISSION_REQUEST are deprecated in the XML but MAVProxy,
