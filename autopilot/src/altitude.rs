@@ -172,7 +172,9 @@ impl AltitudeController {
                 // Speeding up at `a`; slowing down as the stopping law says (it slows at `a`).
                 let faster = want.abs() > self.rate.abs() && want * self.rate >= 0.0;
                 self.rate = if faster {
-                    self.rate + (want - self.rate).clamp(-a * dt, a * dt)
+                    // At ¾ of `a`: the loop follows a gentler start without overshooting the
+                    // climb rate.
+                    self.rate + (want - self.rate).clamp(-0.75 * a * dt, 0.75 * a * dt)
                 } else {
                     want
                 };

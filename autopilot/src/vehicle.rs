@@ -182,7 +182,6 @@ struct Config {
     guid_timeout: f64,
     land_speed: f64,
     land_det_time: f64,
-    kt: f64,
     spool_time: f64,
     disarm_delay: f64,
     takeoff_slew: f64,
@@ -314,7 +313,6 @@ impl Config {
             guid_timeout: g(GuidTimeout),
             land_speed: g(LandSpeed) * 0.01,
             land_det_time: g(LandDetTime),
-            kt: g(MotKt),
             spool_time: g(MotSpoolTime),
             disarm_delay: g(DisarmDelay),
             takeoff_slew: g(TkoffSlewTime),
@@ -370,6 +368,8 @@ pub struct Vehicle {
     takeoff_thrust: f64,
     /// When the vehicle last started sitting landed at zero throttle (DISARM_DELAY).
     idle_since: Option<Micros>,
+    /// LAND's climb rate, ramping to −LAND_SPEED, m/s.
+    land_rate: f64,
     saturated: bool,
     truth_seen: bool,
     /// Euler angles `status.attitude_target` was built from: the quaternion costs three sine
@@ -408,6 +408,7 @@ impl Vehicle {
             pilot_takeoff: None,
             takeoff_thrust: 0.0,
             idle_since: None,
+            land_rate: 0.0,
             saturated: false,
             truth_seen: false,
             target_euler: None,
@@ -487,6 +488,7 @@ impl Vehicle {
             self.on_ground_for = 0.0;
             self.takeoff = None;
             self.pilot_takeoff = None;
+            self.land_rate = 0.0;
         }
     }
 
@@ -779,28 +781,22 @@ impl Vehicle {
                 hold,
             )
         };
-        let (mut pwm_us, out_thrust) = if grounded && !asks {
+        let mut pwm_us = if grounded && !asks {
             self.saturated = false;
-            let idle = self.cfg.mixer.mix(0.0, &Vector3::zeros()).omega_sq[0];
-            ([self.cfg.line.pwm(idle); 4], 4.0 * self.cfg.kt * idle)
+            self.idle_pwm()
         } else {
             let mix = self.cfg.mixer.mix(thrust, &torque);
             self.saturated = mix.saturated;
-            (
-                mix.omega_sq.map(|w| self.cfg.line.pwm(w)),
-                self.cfg.kt * mix.omega_sq.iter().sum::<f64>(),
-            )
+            mix.omega_sq.map(|w| self.cfg.line.pwm(w))
         };
         let was_landed = self.landed;
-        // The land detector judges the thrust the motors give (ArduCopter's throttle at its
-        // lower limit), not the collective asked: the mixer raises the collective to make a
-        // torque, and a vehicle braking or fighting a gust is not sitting on the ground. Nor is
-        // one leaning past LAND_LARGE_ANGLE.
+        // A vehicle leaning past LAND_LARGE_ANGLE is not sitting on the ground, whatever its
+        // thrust (ArduCopter's land detector checks the same).
         let lean = (attitude * Vector3::z()).z.clamp(-1.0, 1.0).acos();
         let judged = if lean > LAND_LARGE_ANGLE && !was_landed {
             f64::INFINITY
         } else {
-            out_thrust.max(thrust)
+            thrust
         };
         self.detect_landed(judged, (height, climb), dt);
 
@@ -815,7 +811,7 @@ impl Vehicle {
             // Touchdown: ground idle from this step.
             self.touched_down = true;
             if !asks {
-                pwm_us = [self.cfg.line.pwm(self.cfg.mixer.mix(0.0, &Vector3::zeros()).omega_sq[0]); 4];
+                pwm_us = self.idle_pwm();
                 self.attitude.reset();
                 self.altitude.reset();
             }
@@ -842,6 +838,14 @@ impl Vehicle {
             return self.idle_output(attitude);
         }
         MotorOutputs { pwm_us }
+    }
+
+    /// Every motor at ground idle (MOT_PWM_IDLE through the motor line).
+    fn idle_pwm(&self) -> [f64; 4] {
+        [self
+            .cfg
+            .line
+            .pwm(self.cfg.mixer.mix(0.0, &Vector3::zeros()).omega_sq[0]); 4]
     }
 
     fn idle_output(&mut self, attitude: UnitQuaternion<f64>) -> MotorOutputs {
@@ -958,30 +962,21 @@ impl Vehicle {
                 }
             },
             Mode::Land => {
-                // ArduCopter's LAND holds its position where it has one; here, with a good
-                // horizontal velocity estimate, the drift is braked (a touchdown sliding with
-                // the wind tips the frame over its legs); without one, level.
-                let nav = self.nav.solution();
-                let (roll, pitch) = if nav.flags.velocity_horiz && !self.landed {
-                    let g = c.gravity;
-                    let max = g * LAND_LEAN_MAX.tan();
-                    let mut a = -LAND_BRAKE_GAIN * nav.velocity_ned.xy();
-                    if a.norm() > max {
-                        a *= max / a.norm();
-                    }
-                    let (sy, cy) = yaw_hold.sin_cos();
-                    let forward = a.x * cy + a.y * sy;
-                    let right = -a.x * sy + a.y * cy;
-                    ((right / g).atan(), -(forward / g).atan())
-                } else {
-                    (0.0, 0.0)
-                };
+                // Level: ArduCopter's LAND holds its position where it has one; Kestrel has no
+                // position controller yet, so it drifts with the wind as ArduCopter's does
+                // without a GPS.
+                let (roll, pitch) = (0.0, 0.0);
+                // The descent starts at PILOT_ACCEL_Z, not as a step: the height loop's rate
+                // term would otherwise cut the collective to its floor, where the mixer's
+                // torque priority lifts the vehicle and the attitude loop runs out of authority.
+                let a = c.altitude.accel_max.max(0.1) * dt;
+                self.land_rate += (-c.land_speed - self.land_rate).clamp(-a, a);
                 (
                     AttitudeDemand {
                         euler: [roll, pitch, yaw_hold],
                         body_rates: None,
                     },
-                    ThrustDemand::ClimbRate(-c.land_speed),
+                    ThrustDemand::ClimbRate(self.land_rate),
                 )
             }
         }
@@ -1064,10 +1059,6 @@ const GROUND_STILL_RATE: f64 = 0.05;
 /// of the weight (well above the accelerometer's noise and the motors' lag at idle).
 const GROUND_SUPPORT_MARGIN: f64 = 0.25;
 
-/// LAND's horizontal brake: acceleration asked per m/s of estimated drift, 1/s.
-const LAND_BRAKE_GAIN: f64 = 1.0;
-/// LAND's largest braking lean, rad (10°).
-const LAND_LEAN_MAX: f64 = 0.175;
 /// Leaning more than this is not landed (ArduCopter's LAND_CHECK_LARGE_ANGLE_CD, 15°), rad.
 const LAND_LARGE_ANGLE: f64 = 0.26;
 /// A climb-rate take-off's thrust ramp stops at this share of hover until lift-off.
@@ -1278,6 +1269,33 @@ mod tests {
         for pwm in out.pwm_us {
             assert!((pwm - 1071.0).abs() < 1e-6, "{pwm}");
         }
+    }
+
+    #[test]
+    fn landed_at_zero_throttle_it_idles_then_disarms_after_disarm_delay() {
+        let run = |delay: f64| {
+            let mut v = ready(Mode::Stabilize);
+            v.set_param("DISARM_DELAY", delay).unwrap();
+            // Sitting disarmed first: the ground is seen holding it.
+            for k in 1..=400u64 {
+                v.step(Micros(k * 2500), &at_rest());
+            }
+            v.arm(false).unwrap();
+            let mut disarmed_at = None;
+            for k in 401..=(401 + 12 * 400u64) {
+                let out = v.step(Micros(k * 2500), &at_rest());
+                if v.is_armed() {
+                    assert!(out.pwm_us.iter().all(|p| (p - 1071.0).abs() < 1e-6), "{out:?}");
+                    assert_eq!(v.status().spool, SpoolState::GroundIdle);
+                } else if disarmed_at.is_none() {
+                    disarmed_at = Some((k - 401) as f64 * 0.0025);
+                }
+            }
+            disarmed_at
+        };
+        let at = run(10.0).expect("DISARM_DELAY 10 disarms");
+        assert!((10.0..10.1).contains(&at), "disarmed after {at} s");
+        assert_eq!(run(0.0), None, "DISARM_DELAY 0 never disarms");
     }
 
     #[test]
