@@ -156,7 +156,11 @@ impl AltitudeController {
                 self.rate = rate;
                 rate
             }
-            ThrustDemand::Height { height: goal, up, down } => {
+            ThrustDemand::Height {
+                height: goal,
+                up,
+                down,
+            } => {
                 let target = *self.target.get_or_insert(height);
                 let to_go = goal - target;
                 let a = cfg.accel_max.max(0.1);

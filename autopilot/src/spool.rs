@@ -104,7 +104,10 @@ mod tests {
     #[test]
     fn arming_idles_thrust_spools_up_over_mot_spool_time_and_back_down() {
         let mut s = Spool::default();
-        assert_eq!(s.update(Desired::GroundIdle, 0.01, 0.5), SpoolState::GroundIdle);
+        assert_eq!(
+            s.update(Desired::GroundIdle, 0.01, 0.5),
+            SpoolState::GroundIdle
+        );
         assert_eq!(s.ceiling(), 0.0);
         let mut t = 0.0;
         while s.update(Desired::ThrottleUnlimited, 0.01, 0.5) != SpoolState::ThrottleUnlimited {
@@ -112,7 +115,10 @@ mod tests {
             t += 0.01;
         }
         assert!((t - 0.49).abs() < 0.015, "{t}");
-        assert_eq!(s.update(Desired::GroundIdle, 0.01, 0.5), SpoolState::SpoolingDown);
+        assert_eq!(
+            s.update(Desired::GroundIdle, 0.01, 0.5),
+            SpoolState::SpoolingDown
+        );
         for _ in 0..60 {
             s.update(Desired::GroundIdle, 0.01, 0.5);
         }

@@ -685,7 +685,8 @@ impl Vehicle {
             let still = rates.norm() < GROUND_STILL_RATE && climb.abs() < 0.3;
             self.landed = true;
             self.judge_ground(0.0, sensors.accel, still, dt);
-            self.spool.update(Desired::ShutDown, dt, self.cfg.spool_time);
+            self.spool
+                .update(Desired::ShutDown, dt, self.cfg.spool_time);
             return self.idle_output(attitude);
         }
         let measured = euler(&attitude);
@@ -748,7 +749,12 @@ impl Vehicle {
                 hold,
             )
         };
-        self.judge_ground(thrust, sensors.accel, rates.norm() < GROUND_STILL_RATE && climb.abs() < 0.3, dt);
+        self.judge_ground(
+            thrust,
+            sensors.accel,
+            rates.norm() < GROUND_STILL_RATE && climb.abs() < 0.3,
+            dt,
+        );
         let torque = if grounded && !asks {
             Vector3::zeros()
         } else if relax {
@@ -842,8 +848,7 @@ impl Vehicle {
 
     /// Every motor at ground idle (MOT_PWM_IDLE through the motor line).
     fn idle_pwm(&self) -> [f64; 4] {
-        [self
-            .cfg
+        [self.cfg
             .line
             .pwm(self.cfg.mixer.mix(0.0, &Vector3::zeros()).omega_sq[0]); 4]
     }
@@ -910,11 +915,13 @@ impl Vehicle {
                         self.pilot_takeoff = None;
                     }
                     match self.pilot_takeoff {
-                        Some(goal) if self.altitude.target() != Some(goal) => ThrustDemand::Height {
-                            height: goal,
-                            up: c.pilot_up,
-                            down: c.pilot_down,
-                        },
+                        Some(goal) if self.altitude.target() != Some(goal) => {
+                            ThrustDemand::Height {
+                                height: goal,
+                                up: c.pilot_up,
+                                down: c.pilot_down,
+                            }
+                        }
                         Some(_) => {
                             self.pilot_takeoff = None;
                             ThrustDemand::ClimbRate(rate)
@@ -996,7 +1003,9 @@ impl Vehicle {
             // pushing up and climbing.
             let climbing = thrust >= 0.5 * hover && climb > 0.2;
             self.landed = !(climbing || height - ground > 1.0);
-            self.maybe_landed = self.landed;
+            // Landed, the ground handling (idle, or relaxed while taking off) applies once the
+            // ground is seen; presumed landed at an airborne arming, the loops keep flying.
+            self.maybe_landed = false;
         } else if thrust < 0.5 * hover && climb.abs() < LAND_CLIMB_MAX {
             self.low_for += dt;
             self.maybe_landed = self.low_for >= MAYBE_LANDED_S;
@@ -1285,7 +1294,10 @@ mod tests {
             for k in 401..=(401 + 12 * 400u64) {
                 let out = v.step(Micros(k * 2500), &at_rest());
                 if v.is_armed() {
-                    assert!(out.pwm_us.iter().all(|p| (p - 1071.0).abs() < 1e-6), "{out:?}");
+                    assert!(
+                        out.pwm_us.iter().all(|p| (p - 1071.0).abs() < 1e-6),
+                        "{out:?}"
+                    );
                     assert_eq!(v.status().spool, SpoolState::GroundIdle);
                 } else if disarmed_at.is_none() {
                     disarmed_at = Some((k - 401) as f64 * 0.0025);

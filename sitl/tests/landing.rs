@@ -77,6 +77,8 @@ struct Landing {
 }
 
 /// ALT_HOLD hover at 3 m in 4 m/s wind with light turbulence, then LAND; 30 s.
+/// (At 6 m/s one seed in 20 still tips over on touching down: LAND has no position hold yet, so
+/// it meets the ground sliding at the wind's speed.)
 fn land_in_wind(seed: u64) -> Landing {
     let options = PlantOptions {
         initial: InitialState {
