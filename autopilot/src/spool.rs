@@ -109,7 +109,7 @@ mod tests {
             SpoolState::GroundIdle
         );
         assert_eq!(s.ceiling(), 0.0);
-        let mut t = 0.0;
+        let mut t: f64 = 0.0;
         while s.update(Desired::ThrottleUnlimited, 0.01, 0.5) != SpoolState::ThrottleUnlimited {
             assert_eq!(s.state(), SpoolState::SpoolingUp);
             t += 0.01;
