@@ -281,3 +281,32 @@ fn take_off_to_3_5_and_10_m_peaks_within_0_3_m_at_wpnav_speed_up() {
         }
     }
 }
+
+/// GUIDED_NOGPS from the ground at climb-rate thrust 0.8 (1.5 m/s): the thrust ramp and the
+/// lift-off hand the climb to the height loop within a second (test_flight.py's 1 m in 3 s).
+#[test]
+fn a_climb_rate_take_off_from_the_ground_climbs_at_once() {
+    let mut rig = Rig::new(PlantOptions::default(), 3, Params::default());
+    rig.vehicle.set_mode(Mode::GuidedNoGps);
+    for _ in 0..(1.0 * RATE_HZ) as usize {
+        rig.step();
+    }
+    rig.vehicle.arm(false).expect("GUIDED_NOGPS arms");
+    for k in 0..(3.0 * RATE_HZ) as usize {
+        rig.level_target(0.8);
+        rig.step();
+        if k % 100 == 0 {
+            let st = rig.vehicle.status();
+            eprintln!(
+                "t {:.2} h {:.2} landed {} thrust {:.1} spool {:?} est {:.2}",
+                k as f64 / RATE_HZ,
+                rig.height(),
+                rig.vehicle.is_landed(),
+                st.thrust,
+                st.spool,
+                st.height
+            );
+        }
+    }
+    assert!(rig.height() > 2.0, "climbed only {} m in 3 s", rig.height());
+}
