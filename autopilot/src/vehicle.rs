@@ -700,7 +700,10 @@ impl Vehicle {
         // On the ground: the ground seen holding the vehicle (since arming) or a touchdown seen
         // from flight. Armed in the air with the land detector's "landed" (a rig, a scenario
         // that starts airborne) the loops keep flying until the ground shows.
-        let grounded = self.landed && (self.on_ground || self.touched_down);
+        // A touchdown judged by thrust and climb alone counts only in LAND, which expects one;
+        // elsewhere (a push, a gust cutting the collective) the ground must be seen.
+        let in_land = self.mode == Mode::Land;
+        let grounded = self.landed && (self.on_ground || self.touched_down && in_land);
         let desired = if grounded && !asks {
             Desired::GroundIdle
         } else {
@@ -708,7 +711,7 @@ impl Vehicle {
         };
         self.spool.update(desired, dt, self.cfg.spool_time);
         let hold = self.saturated;
-        let mut relax = self.maybe_landed;
+        let mut relax = self.maybe_landed && in_land;
         let thrust = if grounded && !asks {
             // ArduCopter's make_safe_ground_handling: ground idle, the loops reset (their
             // integrators would only wind up against the ground).
