@@ -243,6 +243,10 @@ param_table! {
     BattLowTimer = "BATT_LOW_TIMER", Int32, 10.0, 0.0, 120.0, "s", "How long the voltage must stay below BATT_LOW_VOLT or BATT_CRT_VOLT before its failsafe (0: voltage failsafes off)";
     BattFsLowAct = "BATT_FS_LOW_ACT", Int8, 0.0, 0.0, 4.0, "", "Low-battery failsafe action: 0 announce only, 1 LAND; 2 RTL, 3 SmartRTL or RTL, 4 SmartRTL or LAND: LAND while no RTL is built";
     BattFsCrtAct = "BATT_FS_CRT_ACT", Int8, 0.0, 0.0, 4.0, "", "Critical-battery failsafe action: 0 announce only, 1 LAND; 2 RTL, 3 SmartRTL or RTL, 4 SmartRTL or LAND: LAND while no RTL is built";
+    MotSpoolTime = "MOT_SPOOL_TIME", Real32, 0.5, 0.05, 2.0, "s", "Time the motors take to spool up from ground idle (MOT_PWM_IDLE) to full throttle, and back down";
+    DisarmDelay = "DISARM_DELAY", Int8, 10.0, 0.0, 127.0, "s", "Disarm after this long landed with the throttle at zero, in any mode (0: never)";
+    TkoffSlewTime = "TKOFF_SLEW_TIME", Real32, 2.0, 0.25, 5.0, "s", "Take-off from the ground in the climb-rate modes: time the thrust takes to ramp from zero to full until lift-off";
+    PilotTkoffAlt = "PILOT_TKOFF_ALT", Real32, 0.0, 0.0, 1000.0, "cm", "ALT_HOLD take-off: climb this high above the ground at PILOT_SPEED_UP once the stick is raised from the ground (0: the stick alone)";
 }
 
 /// A value as a user would write it: the shortest decimal that reads back as the value, and
