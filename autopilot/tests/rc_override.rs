@@ -11,13 +11,16 @@ use mavlink::dialects::ardupilotmega::*;
 use nalgebra::{UnitQuaternion, Vector3};
 
 const STEP_US: u64 = 2500;
+/// VEH_GRAVITY's default, m/s².
+const GRAVITY: f64 = 9.81;
 
-/// Level at `height` m climbing at `climb` m/s (the barometer's ISA pressure there, and the
-/// simulator's truth, which the core flies on with EST_TRUTH 1).
-fn sensors(height: f64, climb: f64) -> SensorInputs {
+/// Level at `height` m climbing at `climb` m/s with a specific force of `lift` m/s² up (the
+/// barometer's ISA pressure there, and the simulator's truth, which the core flies on with
+/// EST_TRUTH 1).
+fn sensors(height: f64, climb: f64, lift: f64) -> SensorInputs {
     SensorInputs {
         gyro: Some(Vector3::zeros()),
-        accel: Some(Vector3::new(0.0, 0.0, -9.81)),
+        accel: Some(Vector3::new(0.0, 0.0, -lift)),
         mag: Some(Vector3::new(0.2, 0.0, 0.4)),
         baro_pressure_pa: Some(101_325.0 * (1.0 - height / 44_330.77).powf(1.0 / 0.190_263)),
         gps: None,
@@ -34,16 +37,18 @@ fn tilt_deg(q: &UnitQuaternion<f64>) -> f64 {
     (q * Vector3::z()).z.clamp(-1.0, 1.0).acos().to_degrees()
 }
 
-/// The services at 400 Hz. With `follow`, the vehicle is where the core's height target is
-/// (down to the ground at 0 m), a plant that flies exactly where ALT_HOLD asks: a climb demand
-/// shows as a rising height. The core flies on the truth (EST_TRUTH 1) so that the land
-/// detector sees that plant, not a static IMU's estimate.
+/// The services at 400 Hz. With `follow`, the vehicle is a point mass on the core's collective
+/// thrust, level, above a ground at 0 m: a climb demand shows as a rising height, and a
+/// take-off from the ground lifts off as the thrust passes the weight (ArduCopter's take-off
+/// then hands over to the height loop). The core flies on the truth (EST_TRUTH 1) so that the
+/// land detector sees that plant, not a static IMU's estimate.
 struct Bench {
     s: Services,
     now: u64,
     framer: frame::Framer,
     texts: Vec<String>,
     height: f64,
+    climb: f64,
     follow: bool,
 }
 
@@ -70,6 +75,7 @@ impl Bench {
             framer: frame::Framer::default(),
             texts: vec![],
             height: 0.0,
+            climb: 0.0,
             follow: false,
         };
         b.run(1.0);
@@ -109,16 +115,23 @@ impl Bench {
         let end = self.now + (secs * 1e6) as u64;
         while self.now < end {
             self.now += STEP_US;
-            let before = self.height;
-            if self.follow
-                && let Some(t) = self.s.vehicle().status().height_target
-            {
-                // The ground at 0 m holds it up.
-                self.height = t.max(0.0);
+            let mut lift = GRAVITY;
+            if self.follow {
+                let dt = STEP_US as f64 * 1e-6;
+                let thrust = self.s.vehicle().status().thrust;
+                lift = thrust / self.s.vehicle().params().get_by_name("VEH_MASS").unwrap();
+                self.climb += (lift - GRAVITY) * dt;
+                self.height += self.climb * dt;
+                if self.height <= 0.0 {
+                    // The ground at 0 m holds it up.
+                    (self.height, self.climb, lift) = (0.0, self.climb.max(0.0), GRAVITY);
+                }
             }
-            let climb = (self.height - before) / (STEP_US as f64 * 1e-6);
-            self.s
-                .step(Micros(self.now), &sensors(self.height, climb), None);
+            self.s.step(
+                Micros(self.now),
+                &sensors(self.height, self.climb, lift),
+                None,
+            );
             for o in self.s.poll(Micros(self.now)) {
                 self.framer.push(&o.bytes);
                 while let Some(f) = self.framer.next_frame() {
@@ -183,8 +196,9 @@ fn alt_hold() -> Bench {
 fn one_override_in_alt_hold_climbs_and_leans_only_until_rc_override_time() {
     let mut b = alt_hold();
     b.send(&rc(1800, 1700));
+    // From the ground: the thrust ramps over TKOFF_SLEW_TIME until lift-off, then it climbs.
     let climbed = b.climbed(2.0);
-    assert!(climbed > 1.0, "ch3 = 1700 climbs: {climbed:.2} m in 2 s");
+    assert!(climbed > 0.3, "ch3 = 1700 climbs: {climbed:.2} m in 2 s");
     assert!(b.lean() > 10.0, "ch1 = 1800 leans: {:.1}°", b.lean());
     // RC_OVERRIDE_TIME 3 s after the one frame (1 s of slowing down at PILOT_ACCEL_Z).
     b.run(2.0);
