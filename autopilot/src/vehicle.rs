@@ -1001,12 +1001,22 @@ impl Vehicle {
     fn detect_landed(&mut self, thrust: f64, (height, climb): (f64, f64), dt: f64) {
         let hover = self.cfg.altitude.mass * self.cfg.altitude.gravity;
         if self.landed {
-            self.low_for = 0.0;
             let ground = *self.ground_height.get_or_insert(height);
             // A metre above where it sat is flying whatever the thrust; below that it must be
-            // pushing up and climbing.
+            // pushing up and climbing, or have pushed its weight for HELD_DOWN_S without rising:
+            // then something holds it down (a test bench's pivot) and the attitude loop must
+            // fly. (While landed, `low_for` times that push.)
             let climbing = thrust >= 0.5 * hover && climb > 0.2;
-            self.landed = !(climbing || height - ground > 1.0);
+            self.low_for = if thrust >= hover {
+                self.low_for + dt
+            } else {
+                0.0
+            };
+            let held_down = self.low_for >= HELD_DOWN_S;
+            self.landed = !(climbing || held_down || height - ground > 1.0);
+            if !self.landed {
+                self.low_for = 0.0;
+            }
             // Landed, the ground handling (idle, or relaxed while taking off) applies once the
             // ground is seen; presumed landed at an airborne arming, the loops keep flying.
             self.maybe_landed = false;
@@ -1074,6 +1084,10 @@ const GROUND_SUPPORT_MARGIN: f64 = 0.25;
 
 /// Leaning more than this is not landed (ArduCopter's LAND_CHECK_LARGE_ANGLE_CD, 15°), rad.
 const LAND_LARGE_ANGLE: f64 = 0.26;
+/// Landed, pushing at least the weight this long without rising means held down (a bench), s:
+/// a take-off from the ground rises well within it.
+const HELD_DOWN_S: f64 = 1.0;
+
 /// A climb-rate take-off's thrust ramp stops at this share of hover until lift-off.
 const TAKEOFF_THRUST_MAX: f64 = 1.2;
 

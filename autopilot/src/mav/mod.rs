@@ -18,8 +18,8 @@ pub mod navtelem;
 pub mod params;
 pub mod pilot;
 pub mod signing;
-pub mod streamrates;
 pub mod standard_modes;
+pub mod streamrates;
 pub mod telemetry;
 pub mod text;
 
