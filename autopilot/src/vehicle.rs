@@ -808,7 +808,10 @@ impl Vehicle {
         } else {
             thrust
         };
-        self.detect_landed(judged, (height, climb), dt);
+        // Only a held collective (STABILIZE, GUID_OPTIONS 8) counts as pushing to lift off: the
+        // climb-rate modes ramp their own take-off thrust.
+        let collective = matches!(thrust_demand, ThrustDemand::Collective(_));
+        self.detect_landed(judged, collective, (height, climb), dt);
 
         if was_landed && !self.landed {
             // Lift-off: the height loop takes the climb from here.
@@ -998,16 +1001,22 @@ impl Vehicle {
     /// up); in flight, thrust below half of hover with no climb or descent beyond
     /// LAND_CLIMB_MAX is "maybe landed" after MAYBE_LANDED_S (the attitude loop relaxes: a
     /// touchdown in wind must not rock the frame on its legs) and landed after LAND_DET_TIME.
-    fn detect_landed(&mut self, thrust: f64, (height, climb): (f64, f64), dt: f64) {
+    fn detect_landed(
+        &mut self,
+        thrust: f64,
+        collective: bool,
+        (height, climb): (f64, f64),
+        dt: f64,
+    ) {
         let hover = self.cfg.altitude.mass * self.cfg.altitude.gravity;
         if self.landed {
             let ground = *self.ground_height.get_or_insert(height);
             // A metre above where it sat is flying whatever the thrust; below that it must be
-            // pushing up and climbing, or have pushed its weight for HELD_DOWN_S without rising:
-            // then something holds it down (a test bench's pivot) and the attitude loop must
-            // fly. (While landed, `low_for` times that push.)
+            // pushing up and climbing, or have pushed its weight with a held collective for
+            // HELD_DOWN_S without rising: then something holds it down (a test bench's pivot)
+            // and the attitude loop must fly. (While landed, `low_for` times that push.)
             let climbing = thrust >= 0.5 * hover && climb > 0.2;
-            self.low_for = if thrust >= hover {
+            self.low_for = if collective && thrust >= hover {
                 self.low_for + dt
             } else {
                 0.0
