@@ -113,6 +113,29 @@ impl Plan {
         plan
     }
 
+    /// The time-optimal move from `state` (angle, rate, torque) to rest on `goal`, `d` from the
+    /// angle: from a moving state by [`solve_from`]; from rest (or, never seen, a state the
+    /// solve found no root from) the rest-to-rest move from the angle.
+    fn to(now: f64, state: ModelState, d: f64, goal: f64, m: &AxisModel) -> Plan {
+        let (base, rate, torque) = state;
+        let solved = if rate != 0.0 || torque != 0.0 {
+            solve_from(rate, torque, d, m)
+        } else {
+            None
+        };
+        match solved {
+            Some((arcs, u)) => Plan::new(now, base, rate, torque, arcs, u, goal, m),
+            None => {
+                let arcs = if d == 0.0 {
+                    [0.0; 3]
+                } else {
+                    solve_arcs(d.abs(), m)
+                };
+                Plan::new(now, base, 0.0, 0.0, arcs, m.u_max * d.signum(), goal, m)
+            }
+        }
+    }
+
     /// Model state (absolute angle) and command `t` seconds after the start (the command is 0
     /// once finished).
     fn at(&self, t: f64, m: &AxisModel) -> (ModelState, f64) {
@@ -444,25 +467,7 @@ impl Profile {
             self.plan.goal + delta
         };
         let d = if resting { delta } else { goal - base };
-        let moving = rate != 0.0 || torque != 0.0;
-        let solved = if moving {
-            solve_from(rate, torque, d, m)
-        } else {
-            None
-        };
-        self.plan = match solved {
-            Some((arcs, u)) => Plan::new(now, base, rate, torque, arcs, u, goal, m),
-            // From rest (or, never seen, a state the solve found no root from): the
-            // rest-to-rest move from the reference's angle.
-            None => {
-                let arcs = if d == 0.0 {
-                    [0.0; 3]
-                } else {
-                    solve_arcs(d.abs(), m)
-                };
-                Plan::new(now, base, 0.0, 0.0, arcs, m.u_max * d.signum(), goal, m)
-            }
-        };
+        self.plan = Plan::to(now, (base, rate, torque), d, goal, m);
     }
 
     /// Start the move to the goal again from the vehicle's own state at `now`: its measured
@@ -473,19 +478,10 @@ impl Profile {
     /// the feed-forward's share. Not for yaw, whose goal is unwrapped.
     pub fn rebase(&mut self, now: f64, angle: f64, rate: f64, torque: f64, m: &AxisModel) {
         let goal = self.plan.goal;
-        let d = goal - angle;
-        let solved = if m.u_max > 0.0 {
-            solve_from(rate, torque, d, m)
+        self.plan = if m.u_max > 0.0 {
+            Plan::to(now, (angle, rate, torque), goal - angle, goal, m)
         } else {
-            None
-        };
-        self.plan = match solved {
-            Some((arcs, u)) => Plan::new(now, angle, rate, torque, arcs, u, goal, m),
-            None if m.u_max > 0.0 && d != 0.0 => {
-                let arcs = solve_arcs(d.abs(), m);
-                Plan::new(now, angle, 0.0, 0.0, arcs, m.u_max * d.signum(), goal, m)
-            }
-            None => Plan::rest(now, goal),
+            Plan::rest(now, goal)
         };
         self.last_angle = angle;
     }

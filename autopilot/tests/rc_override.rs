@@ -49,12 +49,15 @@ struct Bench {
     texts: Vec<String>,
     height: f64,
     climb: f64,
+    /// VEH_MASS, kg.
+    mass: f64,
     follow: bool,
 }
 
 impl Bench {
     fn armed(mode: Mode, mut params: Params) -> Bench {
         params.set("EST_TRUTH", 1.0).unwrap();
+        let mass = params.get_by_name("VEH_MASS").unwrap();
         let s = Services::new(
             params,
             Config {
@@ -76,6 +79,7 @@ impl Bench {
             texts: vec![],
             height: 0.0,
             climb: 0.0,
+            mass,
             follow: false,
         };
         b.run(1.0);
@@ -118,8 +122,7 @@ impl Bench {
             let mut lift = GRAVITY;
             if self.follow {
                 let dt = STEP_US as f64 * 1e-6;
-                let thrust = self.s.vehicle().status().thrust;
-                lift = thrust / self.s.vehicle().params().get_by_name("VEH_MASS").unwrap();
+                lift = self.s.vehicle().status().thrust / self.mass;
                 self.climb += (lift - GRAVITY) * dt;
                 self.height += self.climb * dt;
                 if self.height <= 0.0 {
