@@ -1,17 +1,17 @@
 //! `autopilot`: Kestrel's vehicle process. The shell around the sans-I/O core
-//! ([`autopilot::mav::Services`]): the physics link to `sitl serve`, the MAVLink links, the
+//! ([`autopilot_core::mav::Services`]): the physics link to `sitl serve`, the MAVLink links, the
 //! parameter and signing files, the flight log, and signals. The control loop runs on its own
 //! thread in lockstep with the plant and never waits on a GCS link: links are tokio tasks that
 //! talk to it through bounded channels.
 
 use anyhow::{Context, Result, anyhow, bail};
-use autopilot::mav::link::{self, Carrier, LinkConfig, PeerTable};
-use autopilot::mav::params::PersistQueue;
-use autopilot::mav::signing::SigningKey;
-use autopilot::mav::telemetry::Power;
-use autopilot::mav::{self, Event, Services};
-use autopilot::sensors::{GpsFixType, GpsSample};
-use autopilot::{Micros, Params, SensorInputs, Truth};
+use autopilot_core::mav::link::{self, Carrier, LinkConfig, PeerTable};
+use autopilot_core::mav::params::PersistQueue;
+use autopilot_core::mav::signing::SigningKey;
+use autopilot_core::mav::telemetry::Power;
+use autopilot_core::mav::{self, Event, Services};
+use autopilot_core::sensors::{GpsFixType, GpsSample};
+use autopilot_core::{Micros, Params, SensorInputs, Truth};
 use clap::Parser;
 use nalgebra::{Quaternion, UnitQuaternion, Vector3};
 use physics_link::{Fault, PACKET_LEN_32, ReplyChecker, ServoPacket, StateReply, Verdict};
@@ -985,7 +985,7 @@ fn run() -> Result<()> {
         }
         None => None,
     };
-    let sysid = params.get(autopilot::params::Id::SysidThismav) as u8;
+    let sysid = params.get(autopilot_core::params::Id::SysidThismav) as u8;
     let config = mav::Config {
         sysid,
         links: endpoints

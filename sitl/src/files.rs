@@ -4,7 +4,7 @@
 use std::io::Write;
 use std::path::{Path, PathBuf};
 
-use autopilot::Params;
+use autopilot_core::Params;
 
 /// Why a parameter file was refused.
 #[derive(Debug, thiserror::Error)]
@@ -37,7 +37,7 @@ pub fn read_params(path: &Path) -> Result<Vec<(String, f64)>, ParamsFileError> {
         source,
     })?;
     let mut params = Params::default();
-    if let Some(e) = autopilot::mav::params::apply_file(&mut params, &text)
+    if let Some(e) = autopilot_core::mav::params::apply_file(&mut params, &text)
         .into_iter()
         .next()
     {

@@ -22,7 +22,7 @@
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
-use autopilot::mav::frame::Framer;
+use autopilot_core::mav::frame::Framer;
 use mavlink::Message;
 use mavlink::dialects::ardupilotmega::MavMessage;
 use serde::Serialize;

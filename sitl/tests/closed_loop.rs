@@ -5,8 +5,8 @@
 //! the real ones. Unless a test says otherwise the sensors are ideal and the controller uses
 //! the true attitude (EST_TRUTH), so the figures compare with the physical bounds.
 
-use autopilot::design::{self, AxisGains};
-use autopilot::{AttitudeTarget, Micros, Mode, Params, PilotInput, SensorInputs, Vehicle};
+use autopilot_core::design::{self, AxisGains};
+use autopilot_core::{AttitudeTarget, Micros, Mode, Params, PilotInput, SensorInputs, Vehicle};
 use nalgebra::UnitQuaternion;
 use sitl::environment::{Disturbance, Gust, Turbulence, WindConfig};
 use sitl::{Airframe, InitialState, Plant, PlantOptions};

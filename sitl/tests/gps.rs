@@ -3,7 +3,7 @@
 
 mod common;
 
-use autopilot::nav::GeoPoint;
+use autopilot_core::nav::GeoPoint;
 use nalgebra::Vector3;
 use sitl::faults::{Fault, TRUTH_OFFSET};
 use sitl::sensors::{

@@ -7,7 +7,7 @@
 //! together at 400 Hz on the scenario runner's `sensor_inputs`; EST_TRUTH 0 (the vehicle flies
 //! on its sensors).
 
-use autopilot::{AttitudeTarget, Micros, Mode, Params, PilotInput, Vehicle};
+use autopilot_core::{AttitudeTarget, Micros, Mode, Params, PilotInput, Vehicle};
 use nalgebra::{UnitQuaternion, Vector3};
 use sitl::environment::{Turbulence, WindConfig};
 use sitl::{Airframe, InitialState, Plant, PlantOptions};
@@ -153,7 +153,7 @@ fn land_in_wind(seed: u64) -> Landing {
 
 #[test]
 fn land_in_wind_ends_disarmed_level_and_idle_over_20_seeds() {
-    let idle = Params::default().get(autopilot::params::Id::MotPwmIdle);
+    let idle = Params::default().get(autopilot_core::params::Id::MotPwmIdle);
     let mut bad = Vec::new();
     for seed in 1..=20 {
         let l = land_in_wind(seed);
@@ -254,7 +254,7 @@ fn take_off(target: f64, seed: u64) -> (f64, f64, f64, f64) {
 
 #[test]
 fn take_off_to_3_5_and_10_m_peaks_within_0_3_m_at_wpnav_speed_up() {
-    let up = Params::default().get(autopilot::params::Id::WpnavSpeedUp) * 0.01;
+    let up = Params::default().get(autopilot_core::params::Id::WpnavSpeedUp) * 0.01;
     for target in [3.0, 5.0, 10.0] {
         for seed in [1, 2] {
             let (peak, fastest, held, hold_error) = take_off(target, seed);

@@ -5,10 +5,10 @@
 //!
 //! Seeded and bounded; each test prints its seed (`KESTREL_FUZZ_SEED` overrides it).
 
-use autopilot::mav::frame::{self, Payload, Sender};
-use autopilot::mav::link::{Carrier, LinkConfig};
-use autopilot::mav::{Config, Services};
-use autopilot::{Micros, Params};
+use autopilot_core::mav::frame::{self, Payload, Sender};
+use autopilot_core::mav::link::{Carrier, LinkConfig};
+use autopilot_core::mav::{Config, Services};
+use autopilot_core::{Micros, Params};
 use mavlink::dialects::ardupilotmega::*;
 use mavlink::{Message, MessageData};
 use nalgebra::UnitQuaternion;

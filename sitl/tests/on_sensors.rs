@@ -5,8 +5,10 @@
 //! In process: the sitl `Plant` and the autopilot `Vehicle` stepped together at 400 Hz, with
 //! the scenario runner's `sensor_inputs` (every sensor the plant has, GPS included).
 
-use autopilot::nav::GeoPoint;
-use autopilot::{AttitudeTarget, Micros, Mode, Params, PilotInput, SensorInputs, Truth, Vehicle};
+use autopilot_core::nav::GeoPoint;
+use autopilot_core::{
+    AttitudeTarget, Micros, Mode, Params, PilotInput, SensorInputs, Truth, Vehicle,
+};
 use nalgebra::{UnitQuaternion, Vector3};
 use sitl::{Airframe, InitialState, Plant, PlantOptions};
 
@@ -245,9 +247,9 @@ fn in_wind_and_turbulence_the_estimate_stays_within_the_issue_bounds() {
 /// fix and the filter's convergence, then switches to GUIDED.
 #[test]
 fn a_10_s_gps_loss_in_guided_hover_lands_level() {
-    use autopilot::mav::frame::{self, Sender};
-    use autopilot::mav::link::{Carrier, LinkConfig};
-    use autopilot::mav::{Config, Services};
+    use autopilot_core::mav::frame::{self, Sender};
+    use autopilot_core::mav::link::{Carrier, LinkConfig};
+    use autopilot_core::mav::{Config, Services};
     use mavlink::dialects::ardupilotmega::*;
     use sitl::faults::Fault;
     use sitl::sensors::{SensorFailure, SensorId};

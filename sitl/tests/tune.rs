@@ -6,7 +6,7 @@ mod common;
 
 use std::path::Path;
 
-use autopilot::Params;
+use autopilot_core::Params;
 use common::{json, s, scratch, sitl, sitl_ok};
 
 fn tune(dir: &Path, tag: &str, seed: &str) -> (String, serde_json::Value, String) {
@@ -81,7 +81,7 @@ fn from_a_poor_start_the_cost_goes_down_and_the_bounds_are_met_reproducibly() {
 
     // The file is what the autopilot reads: every tuned gain, each accepted.
     let mut p = Params::default();
-    assert!(autopilot::mav::params::apply_file(&mut p, &params).is_empty());
+    assert!(autopilot_core::mav::params::apply_file(&mut p, &params).is_empty());
     for axis in ["RLL", "PIT", "YAW"] {
         for gain in ["KP", "KI", "KD", "KD2"] {
             let name = format!("ATC_{axis}_{gain}");

@@ -6,7 +6,7 @@ mod common;
 
 use std::path::Path;
 
-use autopilot::mav::frame::{Payload, Sender, encode};
+use autopilot_core::mav::frame::{Payload, Sender, encode};
 use common::{airframe_with_tau, bench_flight, json, s, scratch, sitl, sitl_ok};
 use mavlink::dialects::ardupilotmega::{ATTITUDE_DATA, MavMessage, SERVO_OUTPUT_RAW_DATA};
 

@@ -11,7 +11,7 @@ use std::path::Path;
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
-use autopilot::mav::frame::{Payload, Sender, encode};
+use autopilot_core::mav::frame::{Payload, Sender, encode};
 use common::{airframe_with_tau, json, s, scratch, sitl_ok};
 use mavlink::dialects::ardupilotmega::{
     AttitudeTargetTypemask, COMMAND_LONG_DATA, HEARTBEAT_DATA, MavAutopilot, MavCmd, MavMessage,

@@ -6,8 +6,8 @@
 //! control frame and acts on it as the services do (the mode change), so a scenario flies the
 //! failsafe the vehicle would fly and records what it would have said.
 
-use autopilot::mav::failsafe::{EkfChange, EkfFailsafe, EkfInputs};
-use autopilot::{Micros, Vehicle};
+use autopilot_core::mav::failsafe::{EkfChange, EkfFailsafe, EkfInputs};
+use autopilot_core::{Micros, Vehicle};
 use serde::Serialize;
 
 /// One thing the vehicle said, at a time of the run.
@@ -60,7 +60,7 @@ impl EkfWatch {
         let inputs = EkfInputs {
             now,
             armed: vehicle.is_armed(),
-            needs_position: autopilot::vehicle::needs_position(vehicle.mode()),
+            needs_position: autopilot_core::vehicle::needs_position(vehicle.mode()),
             action: param(vehicle, "FS_EKF_ACTION") as u8,
             thresh: param(vehicle, "FS_EKF_THRESH"),
             ratios: nav.solution().test_ratios,

@@ -8,8 +8,8 @@
 
 use std::path::PathBuf;
 
-use autopilot::nav::{GeoPoint, NavFilter};
-use autopilot::{
+use autopilot_core::nav::{GeoPoint, NavFilter};
+use autopilot_core::{
     AttitudeTarget, Micros, Mode, ParamError, Params, PilotInput, SensorInputs, Truth, Vehicle,
 };
 use nalgebra::{UnitQuaternion, Vector3};
@@ -91,7 +91,7 @@ fn controller_params(scenario: &Scenario, params: &Params) -> Vec<(String, f64)>
         let tau = get(params, "MOT_TAU");
         out.push(("ATC_LAW".to_string(), 1.0));
         for (axis, inertia) in [("RLL", "VEH_IXX"), ("PIT", "VEH_IYY"), ("YAW", "VEH_IZZ")] {
-            let g = autopilot::design::classical_pid(get(params, inertia), tau);
+            let g = autopilot_core::design::classical_pid(get(params, inertia), tau);
             let gains = [("KP", g.kp), ("KI", g.ki), ("KD", g.kd), ("KD2", g.kd2)];
             out.extend(gains.map(|(k, v)| (format!("ATC_{axis}_{k}"), v)));
         }

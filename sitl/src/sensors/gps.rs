@@ -16,8 +16,8 @@
 
 use std::collections::VecDeque;
 
-use autopilot::nav::GeoPoint;
-use autopilot::sensors::{GpsFixType, GpsSample};
+use autopilot_core::nav::GeoPoint;
+use autopilot_core::sensors::{GpsFixType, GpsSample};
 use nalgebra::Vector3;
 use serde::Deserialize;
 

@@ -14,7 +14,7 @@ use crate::noise::Noise;
 
 pub mod gps;
 
-pub use autopilot::sensors::{GpsFixType, GpsSample};
+pub use autopilot_core::sensors::{GpsFixType, GpsSample};
 pub use gps::{Gps, GpsFaults, GpsTruth, Home};
 
 /// A sensor that faults can target.

@@ -2,7 +2,7 @@
 //! gain and phase margins, and closed-loop stability.
 //!
 //! The plant of eq. (22) with the arm folded into the torque, plus the yaw axis' rotor
-//! reaction lead (`autopilot::design::yaw_lag`): `y/u = (1 + a s) / (I s² (τ_m s + 1))`,
+//! reaction lead (`autopilot_core::design::yaw_lag`): `y/u = (1 + a s) / (I s² (τ_m s + 1))`,
 //! discretised exactly under the zero-order hold of one control period `T`. The controller is
 //! the feedback part of eq. (23) as the core runs it each period: `Kp e + Ki Σ e T − Kd ẏ −
 //! Kd2 ÿ`, with `ÿ` the backward difference of the rate through the first-order low-pass of
@@ -12,7 +12,7 @@
 //! The loop is broken at the torque command: `L(z) = −K (zI − A)⁻¹ B`, evaluated on the unit
 //! circle `z = e^{jωT}` up to the Nyquist frequency; `S = 1 / (1 + L)`.
 
-use autopilot::design::AxisGains;
+use autopilot_core::design::AxisGains;
 use nalgebra::{Complex, Matrix4, Matrix6, RowVector6, Vector6};
 use serde::Serialize;
 
@@ -71,7 +71,7 @@ impl LoopModel {
         m[(2, 3)] = 1.0 / tau;
         // Zero-order hold: exp of the augmented matrix gives Ad and Bd at once.
         let e = (m * t).exp();
-        // The filter of `autopilot::filter::Derivative`: gain dt / (RC + dt).
+        // The filter of `autopilot_core::filter::Derivative`: gain dt / (RC + dt).
         let rc = 1.0 / (std::f64::consts::TAU * self.accel_filter_hz);
         let f = t / (rc + t);
         let mut a = Matrix6::zeros();
@@ -179,7 +179,7 @@ fn unwrapped_phase_deg(l: &[Complex<f64>]) -> Vec<f64> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use autopilot::design;
+    use autopilot_core::design;
 
     fn roll() -> LoopModel {
         LoopModel {

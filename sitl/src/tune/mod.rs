@@ -22,8 +22,8 @@ use argmin::core::{
     TerminationStatus,
 };
 use argmin::solver::neldermead::NelderMead;
-use autopilot::Params;
-use autopilot::design::AxisGains;
+use autopilot_core::Params;
+use autopilot_core::design::AxisGains;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
@@ -182,7 +182,7 @@ fn with(overrides: &mut Vec<(String, f64)>, name: &str, value: f64) {
 pub fn loop_model(airframe: &Airframe, params: &Params, axis: Axis) -> LoopModel {
     let i = cost::index(axis);
     let get = |n: &str| params.get_by_name(n).expect("a parameter of the table");
-    // The rotor spin-up reaction's lead on yaw (autopilot::design::yaw_lag).
+    // The rotor spin-up reaction's lead on yaw (autopilot_core::design::yaw_lag).
     let lead_s = if axis == Axis::Yaw {
         airframe.rotor.inertia / (2.0 * airframe.rotor.k_torque * airframe.hover_omega())
     } else {

@@ -4,11 +4,11 @@
 //! between them). Every figure must come from the receiver or the estimate, never from the
 //! simulator's truth.
 
-use autopilot::mav::frame::{self, Framer, Sender};
-use autopilot::mav::link::{Carrier, LinkConfig};
-use autopilot::mav::{Config, Outgoing, Services};
-use autopilot::nav::GeoPoint;
-use autopilot::{GpsSample, Micros, Params, SensorInputs, Truth};
+use autopilot_core::mav::frame::{self, Framer, Sender};
+use autopilot_core::mav::link::{Carrier, LinkConfig};
+use autopilot_core::mav::{Config, Outgoing, Services};
+use autopilot_core::nav::GeoPoint;
+use autopilot_core::{GpsSample, Micros, Params, SensorInputs, Truth};
 use mavlink::Message;
 use mavlink::dialects::ardupilotmega::*;
 use nalgebra::{UnitQuaternion, Vector3};
@@ -80,7 +80,7 @@ impl World {
         let measured = (k * GPS_PERIOD_US).saturating_sub((GPS_DELAY_S * 1e6) as u64);
         let p = START.offset(&self.position(measured));
         Some(GpsSample {
-            fix: autopilot::GpsFixType::Fix3d,
+            fix: autopilot_core::GpsFixType::Fix3d,
             latitude_deg: p.latitude_deg,
             longitude_deg: p.longitude_deg,
             altitude_msl_m: p.altitude_m,

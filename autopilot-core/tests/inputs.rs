@@ -2,10 +2,10 @@
 //! parameters from a hostile or clumsy GCS, each seen input sent to `Services` (the real
 //! MAVLink path, no sockets) or to the `Vehicle` core, on vehicle time.
 
-use autopilot::mav::frame::{self, Sender};
-use autopilot::mav::link::{Carrier, LinkConfig};
-use autopilot::mav::{Config, Services};
-use autopilot::{
+use autopilot_core::mav::frame::{self, Sender};
+use autopilot_core::mav::link::{Carrier, LinkConfig};
+use autopilot_core::mav::{Config, Services};
+use autopilot_core::{
     AttitudeTarget, GpsFixType, GpsSample, Micros, Mode, Params, SensorInputs, Truth, Vehicle,
 };
 use mavlink::MessageData;

@@ -1,10 +1,10 @@
 //! The MAVLink services on simulated time, without sockets: a scripted GCS talks to
 //! `Services` through `handle` and reads what `poll` sends.
 
-use autopilot::mav::frame::{self, Framer, Payload, Sender, Signer};
-use autopilot::mav::link::{Carrier, LinkConfig};
-use autopilot::mav::{Config, Event, Outgoing, Services};
-use autopilot::{Micros, Params, SensorInputs, Truth};
+use autopilot_core::mav::frame::{self, Framer, Payload, Sender, Signer};
+use autopilot_core::mav::link::{Carrier, LinkConfig};
+use autopilot_core::mav::{Config, Event, Outgoing, Services};
+use autopilot_core::{Micros, Params, SensorInputs, Truth};
 use mavlink::Message;
 use mavlink::dialects::ardupilotmega::*;
 use nalgebra::{UnitQuaternion, Vector3};
@@ -340,7 +340,7 @@ fn failsafes_fire_on_vehicle_time() {
     assert!((0.5..0.52).contains(&target_lost), "{target_lost}");
     let gcs_lost = at("GCS lost").expect("GCS failsafe announced");
     assert!((2.0..2.02).contains(&gcs_lost), "{gcs_lost}");
-    assert_eq!(b.s.vehicle().mode(), autopilot::Mode::Land);
+    assert_eq!(b.s.vehicle().mode(), autopilot_core::Mode::Land);
     let last_hb = seen
         .iter()
         .rev()

@@ -1,12 +1,14 @@
 //! The parameter file, PARAM_SET and the persist queue and udpin peer table behind them
 //! each seen input reproduced, without sockets or threads.
 
-use autopilot::mav::frame::{self, Payload, Sender};
-use autopilot::mav::link::{self, Carrier, LinkConfig, PeerTable};
-use autopilot::mav::params::{FileError, LOG_QUEUE_BYTES, PersistQueue, apply_file, file_text};
-use autopilot::mav::{Config, Event, Services};
-use autopilot::params::TABLE;
-use autopilot::{Micros, Params};
+use autopilot_core::mav::frame::{self, Payload, Sender};
+use autopilot_core::mav::link::{self, Carrier, LinkConfig, PeerTable};
+use autopilot_core::mav::params::{
+    FileError, LOG_QUEUE_BYTES, PersistQueue, apply_file, file_text,
+};
+use autopilot_core::mav::{Config, Event, Services};
+use autopilot_core::params::TABLE;
+use autopilot_core::{Micros, Params};
 use mavlink::MessageData;
 use mavlink::dialects::ardupilotmega::*;
 use std::time::{Duration, Instant};

@@ -3,10 +3,10 @@
 //! ch3 = 1700 in ALT_HOLD climbed for over 13 s, ch3 = 0 did not stop it, and a value left over
 //! from one client made a later client's ALT_HOLD climb 4.5 m with no input.
 
-use autopilot::mav::frame::{self, Sender};
-use autopilot::mav::link::{Carrier, LinkConfig};
-use autopilot::mav::{Config, Services};
-use autopilot::{Micros, Mode, Params, SensorInputs, Truth};
+use autopilot_core::mav::frame::{self, Sender};
+use autopilot_core::mav::link::{Carrier, LinkConfig};
+use autopilot_core::mav::{Config, Services};
+use autopilot_core::{Micros, Mode, Params, SensorInputs, Truth};
 use mavlink::dialects::ardupilotmega::*;
 use nalgebra::{UnitQuaternion, Vector3};
 

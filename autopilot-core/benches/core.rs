@@ -1,6 +1,6 @@
 //! Cost of one control step of the core (estimator, loops, mixer) on synthetic hover samples.
 
-use autopilot::{Micros, Mode, Params, SensorInputs, Vehicle};
+use autopilot_core::{Micros, Mode, Params, SensorInputs, Vehicle};
 use criterion::{Criterion, criterion_group, criterion_main};
 use nalgebra::Vector3;
 use std::hint::black_box;

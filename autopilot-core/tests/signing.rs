@@ -4,11 +4,11 @@
 //! (motors, mode, arming, parameters, telemetry); the same frames signed do act, so each test
 //! shows its frames are effective.
 
-use autopilot::mav::frame::{self, Framer, Sender, Signer};
-use autopilot::mav::link::{Carrier, LinkConfig};
-use autopilot::mav::signing::SigningKey;
-use autopilot::mav::{Config, Event, Outgoing, Services};
-use autopilot::{Micros, Mode, MotorOutputs, Params, SensorInputs, Truth};
+use autopilot_core::mav::frame::{self, Framer, Sender, Signer};
+use autopilot_core::mav::link::{Carrier, LinkConfig};
+use autopilot_core::mav::signing::SigningKey;
+use autopilot_core::mav::{Config, Event, Outgoing, Services};
+use autopilot_core::{Micros, Mode, MotorOutputs, Params, SensorInputs, Truth};
 use mavlink::dialects::ardupilotmega::*;
 use mavlink::{Message, MessageData};
 use nalgebra::{UnitQuaternion, Vector3};

@@ -2,11 +2,11 @@
 //! sockets: a pack reported by the "plant" drains; what a GCS reads in BATTERY_STATUS,
 //! SYS_STATUS, HEARTBEAT and STATUSTEXT is checked against hand figures.
 
-use autopilot::mav::frame::{self, Framer, Sender};
-use autopilot::mav::link::{Carrier, LinkConfig};
-use autopilot::mav::telemetry::Power;
-use autopilot::mav::{Config, Services};
-use autopilot::{Micros, Mode, Params, SensorInputs, Truth};
+use autopilot_core::mav::frame::{self, Framer, Sender};
+use autopilot_core::mav::link::{Carrier, LinkConfig};
+use autopilot_core::mav::telemetry::Power;
+use autopilot_core::mav::{Config, Services};
+use autopilot_core::{Micros, Mode, Params, SensorInputs, Truth};
 use mavlink::Message;
 use mavlink::dialects::ardupilotmega::*;
 use nalgebra::{UnitQuaternion, Vector3};

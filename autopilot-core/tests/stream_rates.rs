@@ -4,10 +4,10 @@
 // REQUEST_DATA_STREAM is deprecated in the XML, but MAVProxy and QGC's ArduPilot plugin send it.
 #![allow(deprecated)]
 
-use autopilot::mav::frame::{self, Framer, Sender};
-use autopilot::mav::link::{Carrier, LinkConfig};
-use autopilot::mav::{Config, Event, Services};
-use autopilot::{Micros, Params, SensorInputs};
+use autopilot_core::mav::frame::{self, Framer, Sender};
+use autopilot_core::mav::link::{Carrier, LinkConfig};
+use autopilot_core::mav::{Config, Event, Services};
+use autopilot_core::{Micros, Params, SensorInputs};
 use mavlink::dialects::ardupilotmega::*;
 use nalgebra::Vector3;
 

@@ -2,10 +2,10 @@
 //! and 8): long texts whole (MAVLink 2 STATUSTEXT chunks), ArduCopter's wording, the version
 //! MAVProxy's `version` shows, no fence in SYS_STATUS, and the standard-modes messages.
 
-use autopilot::mav::frame::{self, Framer, Sender};
-use autopilot::mav::link::{Carrier, LinkConfig};
-use autopilot::mav::{Config, Outgoing, Services};
-use autopilot::{Micros, Params, SensorInputs, Truth};
+use autopilot_core::mav::frame::{self, Framer, Sender};
+use autopilot_core::mav::link::{Carrier, LinkConfig};
+use autopilot_core::mav::{Config, Outgoing, Services};
+use autopilot_core::{Micros, Params, SensorInputs, Truth};
 use mavlink::Message;
 use mavlink::dialects::ardupilotmega::*;
 use nalgebra::{UnitQuaternion, Vector3};
