@@ -9,3 +9,8 @@
 //!   [`signing::FrameView`].
 
 pub mod signing;
+pub mod endpoint;
+pub mod file;
+pub mod key;
+#[cfg(feature = "serial")]
+pub mod serial;

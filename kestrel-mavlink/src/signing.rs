@@ -92,7 +92,7 @@ impl Key {
         if text.is_empty() {
             return None;
         }
-        Some(parse_hex(text).map_or_else(|| Key::from_passphrase(text), Key))
+        Some(crate::key::parse_hex(text).map_or_else(|| Key::from_passphrase(text), Key))
     }
 
     /// The key of a passphrase: its SHA-256.
@@ -113,17 +113,6 @@ impl Key {
         sig.copy_from_slice(&digest[..6]);
         sig
     }
-}
-
-fn parse_hex(text: &str) -> Option<[u8; 32]> {
-    if text.len() != 64 {
-        return None;
-    }
-    let mut key = [0u8; 32];
-    for (i, byte) in key.iter_mut().enumerate() {
-        *byte = u8::from_str_radix(text.get(2 * i..2 * i + 2)?, 16).ok()?;
-    }
-    Some(key)
 }
 
 /// What the policy needs of one frame, whatever framer found it.
