@@ -23,6 +23,7 @@ pub mod modes;
 pub mod motor;
 pub mod nav;
 pub mod params;
+pub mod plant_inputs;
 pub mod pid;
 pub mod profile;
 pub mod sensors;

@@ -4,16 +4,18 @@
 //! thread in lockstep with the plant and never waits on a GCS link: links are tokio tasks that
 //! talk to it through bounded channels.
 
-use anyhow::{Context, Result, anyhow, bail};
+use anyhow::{Context, Result, anyhow};
 use autopilot_core::mav::link::{self, Carrier, LinkConfig, PeerTable};
 use autopilot_core::mav::params::PersistQueue;
 use autopilot_core::mav::signing::SigningKey;
-use autopilot_core::mav::telemetry::Power;
 use autopilot_core::mav::{self, Event, Services};
-use autopilot_core::sensors::{GpsFixType, GpsSample};
-use autopilot_core::{Micros, Params, SensorInputs, Truth};
+use autopilot_core::plant_inputs;
+use autopilot_core::{Micros, Params, SensorInputs};
 use clap::Parser;
-use nalgebra::{Quaternion, UnitQuaternion, Vector3};
+use kestrel_mavlink::endpoint::{Endpoint, InstancePorts, Link};
+use kestrel_mavlink::file::{SECRET_MODE, remove_stale_temps, write_atomic};
+use kestrel_mavlink::key;
+use kestrel_mavlink::serial::Reopener;
 use physics_link::{Fault, PACKET_LEN_32, ReplyChecker, ServoPacket, StateReply, Verdict};
 use std::io::Write;
 use std::net::{SocketAddr, UdpSocket};
@@ -27,8 +29,8 @@ use tokio::sync::mpsc;
 /// Kestrel's autopilot: flies the paper's attitude controller on a `sitl serve` plant and
 /// speaks MAVLink 2 (v1 accepted) as an ArduCopter-like quadrotor (sysid 1+N, compid 1).
 ///
-/// Link URLs: udpin:IP:PORT (serve every peer that writes to us), udpout:IP:PORT,
-/// tcpin:IP:PORT (any number of clients), tcpout:IP:PORT (reconnects),
+/// Link URLs: udpin:IP:PORT (serve every peer that writes to us), udpout:HOST:PORT,
+/// tcpin:IP:PORT (up to 16 clients), tcpout:HOST:PORT (reconnects),
 /// serial:DEVICE:BAUD (reopens the device when it comes back). Append `?trusted` to accept
 /// SETUP_SIGNING on that link (use it for local links only: the key travels in clear).
 #[derive(Debug, Parser)]
@@ -63,133 +65,16 @@ struct Cli {
     sim_timeout_ms: u64,
 }
 
-/// A parsed link URL.
-#[derive(Debug, Clone, PartialEq, Eq)]
-enum Endpoint {
-    UdpIn(SocketAddr),
-    UdpOut(SocketAddr),
-    TcpIn(SocketAddr),
-    TcpOut(String),
-    Serial(String, u32),
-}
-
-fn parse_link(url: &str) -> Result<(Endpoint, bool)> {
-    let (body, trusted) = match url.strip_suffix("?trusted") {
-        Some(b) => (b, true),
-        None => (url, false),
-    };
-    let (scheme, rest) = body.split_once(':').ok_or_else(|| {
-        anyhow!("link {url:?}: expected SCHEME:ADDRESS, e.g. udpin:0.0.0.0:14550")
-    })?;
-    let addr = || -> Result<SocketAddr> {
-        rest.parse()
-            .with_context(|| format!("link {url:?}: {rest:?} is not IP:PORT"))
-    };
-    let ep = match scheme {
-        "udpin" => Endpoint::UdpIn(addr()?),
-        "udpout" => Endpoint::UdpOut(addr()?),
-        "tcpin" => Endpoint::TcpIn(addr()?),
-        "tcpout" => Endpoint::TcpOut(rest.to_owned()),
-        "serial" => {
-            let (dev, baud) = rest
-                .rsplit_once(':')
-                .ok_or_else(|| anyhow!("link {url:?}: expected serial:DEVICE:BAUD"))?;
-            let baud = baud
-                .parse()
-                .with_context(|| format!("link {url:?}: baud {baud:?} is not a number"))?;
-            Endpoint::Serial(dev.to_owned(), baud)
-        }
-        other => {
-            bail!("link {url:?}: unknown scheme {other:?} (udpin, udpout, tcpin, tcpout, serial)")
-        }
-    };
-    Ok((ep, trusted))
-}
-
 fn carrier(ep: &Endpoint) -> Carrier {
     match ep {
         Endpoint::UdpIn(_) | Endpoint::UdpOut(_) => Carrier::Datagram,
         Endpoint::TcpIn(_) | Endpoint::TcpOut(_) => Carrier::Stream,
-        Endpoint::Serial(_, baud) => Carrier::Serial(*baud),
+        Endpoint::Serial { baud, .. } => Carrier::Serial(*baud),
     }
-}
-
-/// The directory of `path` and the prefix of its temporary files (`.NAME.tmp`, then the PID).
-fn temp_prefix(path: &Path) -> (&Path, String) {
-    let dir = path
-        .parent()
-        .filter(|d| !d.as_os_str().is_empty())
-        .unwrap_or(Path::new("."));
-    let name = path
-        .file_name()
-        .map(|n| n.to_string_lossy().into_owned())
-        .unwrap_or_default();
-    (dir, format!(".{name}.tmp"))
-}
-
-/// Write `bytes` so that a crash at any point leaves either the old or the new file: a
-/// temporary file in the same directory, fsync, rename over the old one, fsync the directory.
-/// `mode` (e.g. 0o600 for a secret) is set on the temporary file before any byte is written,
-/// so the file is never readable by others, not even for a moment; None keeps the umask's.
-fn write_atomic(path: &Path, bytes: &[u8], mode: Option<u32>) -> std::io::Result<()> {
-    use std::os::unix::fs::{OpenOptionsExt, PermissionsExt};
-    let (dir, prefix) = temp_prefix(path);
-    let tmp = dir.join(format!("{prefix}{}", std::process::id()));
-    let mut open = std::fs::OpenOptions::new();
-    open.write(true).create(true).truncate(true);
-    if let Some(m) = mode {
-        open.mode(m);
-    }
-    let mut f = open.open(&tmp)?;
-    if let Some(m) = mode {
-        // A leftover temporary file keeps its old mode through `open`: set it.
-        f.set_permissions(std::fs::Permissions::from_mode(m))?;
-    }
-    f.write_all(bytes)?;
-    f.sync_all()?;
-    drop(f);
-    std::fs::rename(&tmp, path)?;
-    std::fs::File::open(dir)?.sync_all()
-}
-
-/// Remove the temporary files of [`write_atomic`] that a killed process left next to `path`
-/// (`.NAME.tmpPID` with no such process running); returns how many.
-fn remove_stale_temps(path: &Path) -> usize {
-    let (dir, prefix) = temp_prefix(path);
-    let Ok(entries) = std::fs::read_dir(dir) else {
-        return 0;
-    };
-    let mut removed = 0;
-    for e in entries.flatten() {
-        let name = e.file_name();
-        let Some(pid) = name.to_str().and_then(|n| n.strip_prefix(&prefix)) else {
-            continue;
-        };
-        let Ok(pid) = pid.parse::<u32>() else {
-            continue;
-        };
-        // A live process of that PID may be writing it right now (another vehicle on the same
-        // file is a misconfiguration, but its write must not fail because of us).
-        if pid == std::process::id() || Path::new(&format!("/proc/{pid}")).exists() {
-            continue;
-        }
-        match std::fs::remove_file(e.path()) {
-            Ok(()) => {
-                tracing::info!("removed {} left by a killed process", e.path().display());
-                removed += 1;
-            }
-            Err(err) => tracing::warn!("removing {}: {err}", e.path().display()),
-        }
-    }
-    removed
 }
 
 /// The signing file's mode: the key is a secret.
-const SIGNING_FILE_MODE: u32 = 0o600;
-
-fn hex(bytes: &[u8]) -> String {
-    bytes.iter().map(|b| format!("{b:02x}")).collect()
-}
+const SIGNING_FILE_MODE: u32 = SECRET_MODE;
 
 fn read_signing(path: &Path) -> Result<Option<SigningKey>> {
     use std::os::unix::fs::PermissionsExt;
@@ -198,6 +83,10 @@ fn read_signing(path: &Path) -> Result<Option<SigningKey>> {
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
         Err(e) => return Err(e).with_context(|| format!("reading {}", path.display())),
     };
+    // What the writer leaves when signing is switched off: no key, not a broken file.
+    if text.trim().is_empty() {
+        return Ok(None);
+    }
     // A key file others can read (written by an older version, or copied) is tightened.
     if let Ok(meta) = std::fs::metadata(path)
         && meta.permissions().mode() & 0o077 != 0
@@ -210,22 +99,8 @@ fn read_signing(path: &Path) -> Result<Option<SigningKey>> {
         std::fs::set_permissions(path, std::fs::Permissions::from_mode(SIGNING_FILE_MODE))
             .with_context(|| format!("setting the mode of {}", path.display()))?;
     }
-    let mut parts = text.split_whitespace();
-    let (Some(k), Some(ts)) = (parts.next(), parts.next()) else {
-        bail!("{}: expected `HEXKEY TIMESTAMP`", path.display());
-    };
-    // ASCII first: slicing a multi-byte character at an odd byte would panic.
-    if k.len() != 64 || !k.is_ascii() {
-        bail!("{}: the key must be 64 hex digits", path.display());
-    }
-    let mut key = [0u8; 32];
-    for (i, b) in key.iter_mut().enumerate() {
-        *b = u8::from_str_radix(&k[2 * i..2 * i + 2], 16)
-            .with_context(|| format!("{}: key is not hex", path.display()))?;
-    }
-    let timestamp = ts
-        .parse()
-        .with_context(|| format!("{}: timestamp is not a number", path.display()))?;
+    let (key, timestamp) =
+        key::parse_state(&text).with_context(|| format!("{}", path.display()))?;
     Ok(Some(SigningKey { key, timestamp }))
 }
 
@@ -301,9 +176,7 @@ fn writer(
             tracing::error!("writing {}: {e}", p.display());
         }
         if let (Some(p), Some(state)) = (&signing, batch.signing) {
-            let text = state.map_or(String::new(), |s| {
-                format!("{} {}\n", hex(&s.key), s.timestamp)
-            });
+            let text = state.map_or(String::new(), |s| key::format_state(&s.key, s.timestamp));
             if let Err(e) = write_atomic(p, text.as_bytes(), Some(SIGNING_FILE_MODE)) {
                 tracing::error!("writing {}: {e}", p.display());
             }
@@ -389,95 +262,6 @@ impl Clock {
             }
             None => Micros(0),
         }
-    }
-}
-
-/// The core's inputs from a reply that passed [`ReplyChecker::check`]: every field finite and
-/// in range, the quaternion already of unit norm (normalised again here, which cannot divide
-/// by zero).
-/// The reply's GPS block (already range-checked by the ReplyChecker) as the core's sample.
-fn gps_of(g: &physics_link::Gps) -> GpsSample {
-    GpsSample {
-        fix: match g.fix_type {
-            0 | 1 => GpsFixType::NoFix,
-            2 => GpsFixType::Fix2d,
-            _ => GpsFixType::Fix3d,
-        },
-        latitude_deg: g.lat,
-        longitude_deg: g.lon,
-        altitude_msl_m: g.alt,
-        velocity_ned: Vector3::from(g.vel_ned),
-        satellites: g.sats,
-        hdop: g.hdop,
-        vdop: g.vdop,
-        horizontal_accuracy_m: g.h_acc,
-        vertical_accuracy_m: g.v_acc,
-        speed_accuracy_mps: g.s_acc,
-        week: g.week,
-        time_of_week_ms: g.tow_ms,
-        delay_s: g.delay,
-    }
-}
-
-fn sensors_of(r: &StateReply) -> (SensorInputs, Option<Power>) {
-    let v = |a: [f64; 3]| Vector3::new(a[0], a[1], a[2]);
-    let q = r.quaternion;
-    let attitude = UnitQuaternion::from_quaternion(Quaternion::new(q[0], q[1], q[2], q[3]));
-    let gyro = r.imu.gyro.map(v);
-    let sensors = SensorInputs {
-        gyro,
-        accel: r.imu.accel_body.map(v),
-        mag: r.mag.map(v),
-        baro_pressure_pa: r.baro.map(|b| b.pressure),
-        gps: r.gps.as_ref().map(gps_of),
-        truth: Some(Truth {
-            attitude,
-            rates: gyro.unwrap_or_else(Vector3::zeros),
-            position_ned: v(r.position),
-            velocity_ned: v(r.velocity),
-        }),
-    };
-    let power = r.battery.map(|b| Power {
-        voltage: b.voltage,
-        current: b.current,
-    });
-    (sensors, power)
-}
-
-#[cfg(test)]
-mod sensors_of_tests {
-    use super::*;
-
-    #[test]
-    fn the_replys_gps_becomes_the_cores_sample_and_no_gps_is_none() {
-        let text = r#"{"timestamp":4.0,"imu":{"gyro":[0,0,0],"accel_body":[0,0,-9.81]},"position":[0,0,0],"velocity":[0,0,0],"quaternion":[1,0,0,0],"gps":{"fix_type":3,"lat":-35.363261,"lon":149.16523,"alt":584.5,"vel_ned":[0.5,-0.25,0.125],"sats":14,"hdop":0.8,"vdop":1.3,"h_acc":0.58,"v_acc":1.12,"s_acc":0.08,"week":2295,"tow_ms":86421000,"delay":0.12}}"#;
-        let r = StateReply::decode(text.as_bytes()).unwrap();
-        let g = sensors_of(&r).0.gps.expect("a fix");
-        assert_eq!(g.fix, GpsFixType::Fix3d);
-        assert_eq!((g.latitude_deg, g.longitude_deg), (-35.363261, 149.16523));
-        assert_eq!(g.altitude_msl_m, 584.5);
-        assert_eq!(g.velocity_ned, Vector3::new(0.5, -0.25, 0.125));
-        assert_eq!(
-            (g.satellites, g.week, g.time_of_week_ms),
-            (14, 2295, 86_421_000)
-        );
-        assert_eq!((g.hdop, g.vdop), (0.8, 1.3));
-        assert_eq!(
-            (
-                g.horizontal_accuracy_m,
-                g.vertical_accuracy_m,
-                g.speed_accuracy_mps
-            ),
-            (0.58, 1.12, 0.08)
-        );
-        assert_eq!(g.delay_s, 0.12);
-        let two_d = physics_link::Gps {
-            fix_type: 2,
-            ..r.gps.unwrap()
-        };
-        assert_eq!(gps_of(&two_d).fix, GpsFixType::Fix2d);
-        let none = StateReply { gps: None, ..r };
-        assert_eq!(sensors_of(&none).0.gps, None);
     }
 }
 
@@ -616,7 +400,7 @@ impl ControlLoop {
                         tracing::info!("physics link back");
                     }
                     let now = clock.on_reply(r.timestamp);
-                    let (sensors, power) = sensors_of(&r);
+                    let (sensors, power) = plant_inputs::from_reply(&r);
                     self.drain_inbound(now);
                     let out = self.services.step(now, &sensors, power);
                     pwm = out.pwm_us.map(|p| p.round().clamp(0.0, 65535.0) as u16);
@@ -743,15 +527,22 @@ impl ControlLoop {
     }
 }
 
+/// Which side of UDP a link is: a server on its address, or a client of one target.
+#[derive(Debug, Clone, Copy)]
+enum Udp {
+    In(SocketAddr),
+    Out(SocketAddr),
+}
+
 async fn udp_link(
-    ep: Endpoint,
+    ep: Udp,
     link: usize,
     tx: mpsc::Sender<Inbound>,
     mut rx: mpsc::Receiver<Vec<u8>>,
 ) -> Result<()> {
     let (sock, fixed) = match ep {
-        Endpoint::UdpIn(a) => (tokio::net::UdpSocket::bind(a).await?, None),
-        Endpoint::UdpOut(a) => {
+        Udp::In(a) => (tokio::net::UdpSocket::bind(a).await?, None),
+        Udp::Out(a) => {
             let bind: SocketAddr = if a.is_ipv4() { "0.0.0.0:0" } else { "[::]:0" }.parse()?;
             let sock = tokio::net::UdpSocket::bind(bind).await?;
             // Connected: the kernel delivers only the target's datagrams, so a stranger who
@@ -759,7 +550,6 @@ async fn udp_link(
             sock.connect(a).await?;
             (sock, Some(a))
         }
-        _ => unreachable!("udp_link takes UDP endpoints"),
     };
     // udpin answers the peers that spoke MAVLink in the last 30 s (16 at most, the one heard
     // from longest ago makes room); udpout its one target.
@@ -855,6 +645,38 @@ where
     }
 }
 
+/// How often a serial device that went away is looked for again.
+const SERIAL_RETRY: Duration = Duration::from_millis(500);
+
+/// Keep a serial link up: open the device when it is there, carry it until it fails, open it
+/// again. As for [`reconnecting`], frames for the link while it is down are dropped.
+async fn serial_link(
+    name: String,
+    device: PathBuf,
+    baud: u32,
+    link: usize,
+    tx: mpsc::Sender<Inbound>,
+    mut rx: mpsc::Receiver<Vec<u8>>,
+) -> Result<()> {
+    let mut dev = Reopener::new(&name, &device, baud, SERIAL_RETRY);
+    loop {
+        let port = dev
+            .open(|| {
+                while rx.try_recv().is_ok() {}
+                !tx.is_closed()
+            })
+            .await;
+        let Some(port) = port else { return Ok(()) };
+        pump(port, link, 0, &tx, &mut rx).await;
+        tracing::warn!("{name} down; reopening every {SERIAL_RETRY:?}");
+        tokio::time::sleep(SERIAL_RETRY).await;
+        while rx.try_recv().is_ok() {}
+        if tx.is_closed() {
+            return Ok(());
+        }
+    }
+}
+
 /// Clients a tcpin link serves at once; more are refused until one leaves.
 const TCP_CLIENTS_MAX: usize = 16;
 
@@ -918,206 +740,46 @@ fn run() -> Result<()> {
         .with_writer(std::io::stderr)
         .init();
     let cli = Cli::parse();
-    let n = u16::from(cli.instance);
-    let sim = cli
-        .sim
-        .clone()
-        .unwrap_or_else(|| format!("127.0.0.1:{}", 9002 + 10 * n));
-    let sim_addr: SocketAddr = std::net::ToSocketAddrs::to_socket_addrs(&sim)
-        .with_context(|| format!("--sim {sim:?}"))?
-        .next()
-        .ok_or_else(|| anyhow!("--sim {sim:?} resolves to nothing"))?;
-    let urls = if cli.links.is_empty() {
-        vec![
-            format!("udpout:127.0.0.1:{}", 14550 + 10 * n),
-            // API port 14540 + N (as PX4): 14540 + 10N would be instance N-1's GCS port.
-            format!("udpout:127.0.0.1:{}", 14540 + n),
-        ]
-    } else {
-        cli.links.clone()
-    };
-    let endpoints = urls
-        .iter()
-        .map(|u| parse_link(u))
-        .collect::<Result<Vec<_>>>()?;
-
-    let mut params = Params::default();
-    // SYSID_THISMAV follows --instance unless the parameter file says otherwise.
-    params
-        .set("SYSID_THISMAV", f64::from(1 + cli.instance))
-        .map_err(|e| anyhow!("--instance {}: {e}", cli.instance))?;
-    if let Some(p) = &cli.params {
-        remove_stale_temps(p);
-        match std::fs::read(p) {
-            Ok(bytes) => {
-                let problems = mav::params::apply_file(&mut params, &bytes);
-                // A file may hold anything: name the first problems, count the rest.
-                const SHOWN: usize = 50;
-                for e in problems.iter().take(SHOWN) {
-                    let what = if e.skipped { "skipped" } else { "warning" };
-                    tracing::warn!("{}:{}: {}; {what}", p.display(), e.line, e.reason);
-                }
-                if problems.len() > SHOWN {
-                    tracing::warn!(
-                        "{}: {} more problems not shown",
-                        p.display(),
-                        problems.len() - SHOWN
-                    );
-                }
-            }
-            Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
-                tracing::info!("{} does not exist yet; starting from defaults", p.display());
-            }
-            Err(e) => return Err(e).with_context(|| format!("reading {}", p.display())),
-        }
-    }
-    let signing_path = cli.signing.clone().or_else(|| {
-        cli.params.as_ref().map(|p| {
-            let mut s = p.as_os_str().to_owned();
-            s.push(".signing");
-            PathBuf::from(s)
-        })
-    });
-    let stored_key = match &signing_path {
-        Some(p) => {
-            remove_stale_temps(p);
-            read_signing(p)?
-        }
-        None => None,
-    };
+    let ports = InstancePorts::of(u16::from(cli.instance))
+        .ok_or_else(|| anyhow!("--instance {}: no ports for it", cli.instance))?;
+    let sim_addr = physics_address(&cli, ports)?;
+    let links = links_of(&cli, ports)?;
+    let params = load_params(&cli)?;
+    let signing_path = signing_path(&cli);
+    let stored_key = load_signing(signing_path.as_deref())?;
     let sysid = params.get(autopilot_core::params::Id::SysidThismav) as u8;
-    let config = mav::Config {
-        sysid,
-        links: endpoints
-            .iter()
-            .zip(&urls)
-            .map(|((ep, trusted), url)| LinkConfig {
-                name: url.clone(),
-                carrier: carrier(ep),
-                trusted: *trusted,
-            })
-            .collect(),
-        signing: stored_key,
-        signing_epoch_base: signing_epoch_now(),
-        log_received: cli.tlog.is_some(),
-    };
-    let services = Services::new(params, config);
-
-    // Private to the plant: loopback when the plant is local, and connected, so the kernel
-    // drops every datagram that is not from the plant's address.
-    let sim_bind: SocketAddr = match sim_addr.ip() {
-        ip if ip.is_loopback() => SocketAddr::new(ip, 0),
-        std::net::IpAddr::V4(_) => "0.0.0.0:0".parse()?,
-        std::net::IpAddr::V6(_) => "[::]:0".parse()?,
-    };
-    let sim_sock = UdpSocket::bind(sim_bind).context("binding the physics link socket")?;
-    sim_sock
-        .connect(sim_addr)
-        .with_context(|| format!("connecting the physics link socket to {sim_addr}"))?;
-    sim_sock.set_read_timeout(Some(Duration::from_millis(cli.sim_timeout_ms.max(1))))?;
+    let services = services(params, &links, stored_key, cli.tlog.is_some());
+    let sim = physics_client(sim_addr, cli.sim_timeout_ms)?;
 
     let runtime = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(1)
         .enable_all()
         .build()?;
-    let (in_tx, in_rx) = mpsc::channel::<Inbound>(4096);
-    let mut outbound = Vec::new();
-    for (i, (ep, _)) in endpoints.into_iter().enumerate() {
-        let (tx, rx) = mpsc::channel::<Vec<u8>>(1024);
-        outbound.push(tx);
-        let in_tx = in_tx.clone();
-        let name = urls[i].clone();
-        // Bind errors (a port in use) are fatal at start; later failures are logged.
-        let task = runtime.block_on(async {
-            let fut: std::pin::Pin<Box<dyn std::future::Future<Output = Result<()>> + Send>> =
-                match ep {
-                    Endpoint::UdpIn(a) => {
-                        let s = std::net::UdpSocket::bind(a)
-                            .with_context(|| format!("link {name}: binding {a}"))?;
-                        drop(s);
-                        Box::pin(udp_link(Endpoint::UdpIn(a), i, in_tx, rx))
-                    }
-                    Endpoint::UdpOut(a) => Box::pin(udp_link(Endpoint::UdpOut(a), i, in_tx, rx)),
-                    Endpoint::TcpIn(a) => Box::pin(tcp_in_link(a, i, in_tx, rx)),
-                    Endpoint::TcpOut(a) => Box::pin(reconnecting(
-                        name.clone(),
-                        Duration::from_secs(1),
-                        i,
-                        in_tx,
-                        rx,
-                        move || {
-                            let a = a.clone();
-                            async move {
-                                let s = tokio::net::TcpStream::connect(a).await?;
-                                s.set_nodelay(true)?;
-                                Ok(s)
-                            }
-                        },
-                    )),
-                    Endpoint::Serial(d, b) => Box::pin(reconnecting(
-                        name.clone(),
-                        Duration::from_millis(500),
-                        i,
-                        in_tx,
-                        rx,
-                        move || {
-                            use tokio_serial::SerialPortBuilderExt;
-                            let port = tokio_serial::new(&d, b)
-                                .open_native_async()
-                                .map_err(|e| std::io::Error::other(e.to_string()));
-                            async move { port }
-                        },
-                    )),
-                };
-            Ok::<_, anyhow::Error>(fut)
-        })?;
-        runtime.spawn(async move {
-            if let Err(e) = task.await {
-                tracing::error!("link {name}: {e:#}");
-            }
-        });
-    }
-    drop(in_tx);
-
-    let persist = Arc::new(Persist {
-        state: std::sync::Mutex::new((PersistQueue::default(), false)),
-        ready: std::sync::Condvar::new(),
-    });
-    let writer_thread = {
-        let (p, s, t) = (cli.params.clone(), signing_path.clone(), cli.tlog.clone());
-        let persist = persist.clone();
-        std::thread::spawn(move || writer(persist, p, s, t))
-    };
+    let (inbound, outbound) = start_links(&runtime, &links)?;
+    let (persist, writer_thread) = start_writer(&cli, signing_path);
     let stop = Arc::new(AtomicBool::new(false));
     let control = ControlLoop {
         services,
-        sim: sim_sock,
+        sim,
         sim_addr,
         rate: cli.rate,
-        inbound: in_rx,
+        inbound,
         outbound,
-        persist: PersistTx(persist),
+        persist,
         logging: cli.tlog.is_some(),
         stop: stop.clone(),
         dropped_out: 0,
     };
+    let names: Vec<&str> = links.iter().map(|(url, _)| url.as_str()).collect();
     tracing::info!(
         "sysid {sysid}, physics link {sim_addr}, links: {}",
-        urls.join(", ")
+        names.join(", ")
     );
     let control_thread = std::thread::Builder::new()
         .name("control".into())
         .spawn(move || control.run())?;
 
-    runtime.block_on(async {
-        use tokio::signal::unix::{SignalKind, signal};
-        let mut term = signal(SignalKind::terminate())?;
-        tokio::select! {
-            _ = tokio::signal::ctrl_c() => {}
-            _ = term.recv() => {}
-        }
-        Ok::<_, anyhow::Error>(())
-    })?;
+    wait_for_stop(&runtime)?;
     tracing::info!("stopping");
     stop.store(true, Ordering::Relaxed);
     control_thread
@@ -1128,6 +790,289 @@ fn run() -> Result<()> {
         .map_err(|_| anyhow!("writer thread panicked"))??;
     runtime.shutdown_timeout(Duration::from_millis(200));
     Ok(())
+}
+
+/// The plant's address: `--sim` (a name is resolved once) or 127.0.0.1 on the instance's
+/// physics port.
+fn physics_address(cli: &Cli, ports: InstancePorts) -> Result<SocketAddr> {
+    let sim = cli
+        .sim
+        .clone()
+        .unwrap_or_else(|| format!("127.0.0.1:{}", ports.physics));
+    std::net::ToSocketAddrs::to_socket_addrs(&sim)
+        .with_context(|| format!("--sim {sim:?}"))?
+        .next()
+        .ok_or_else(|| anyhow!("--sim {sim:?} resolves to nothing"))
+}
+
+/// Every `--link` as given and parsed, or the instance's two defaults (GCS and API ports).
+fn links_of(cli: &Cli, ports: InstancePorts) -> Result<Vec<(String, Link)>> {
+    let urls = if cli.links.is_empty() {
+        vec![
+            format!("udpout:127.0.0.1:{}", ports.gcs),
+            format!("udpout:127.0.0.1:{}", ports.api),
+        ]
+    } else {
+        cli.links.clone()
+    };
+    urls.into_iter()
+        .map(|url| {
+            let link = url.parse::<Link>()?;
+            Ok((url, link))
+        })
+        .collect()
+}
+
+/// The parameters: the defaults, SYSID_THISMAV from `--instance`, then the parameter file
+/// (after removing the temporary files a killed writer left next to it).
+fn load_params(cli: &Cli) -> Result<Params> {
+    let mut params = Params::default();
+    // SYSID_THISMAV follows --instance unless the parameter file says otherwise.
+    params
+        .set("SYSID_THISMAV", f64::from(1 + cli.instance))
+        .map_err(|e| anyhow!("--instance {}: {e}", cli.instance))?;
+    let Some(p) = &cli.params else {
+        return Ok(params);
+    };
+    remove_stale_temps(p);
+    match std::fs::read(p) {
+        Ok(bytes) => {
+            let problems = mav::params::apply_file(&mut params, &bytes);
+            // A file may hold anything: name the first problems, count the rest.
+            const SHOWN: usize = 50;
+            for e in problems.iter().take(SHOWN) {
+                let what = if e.skipped { "skipped" } else { "warning" };
+                tracing::warn!("{}:{}: {}; {what}", p.display(), e.line, e.reason);
+            }
+            if problems.len() > SHOWN {
+                tracing::warn!(
+                    "{}: {} more problems not shown",
+                    p.display(),
+                    problems.len() - SHOWN
+                );
+            }
+        }
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
+            tracing::info!("{} does not exist yet; starting from defaults", p.display());
+        }
+        Err(e) => return Err(e).with_context(|| format!("reading {}", p.display())),
+    }
+    Ok(params)
+}
+
+/// `--signing`, or the parameter file + `.signing`.
+fn signing_path(cli: &Cli) -> Option<PathBuf> {
+    cli.signing.clone().or_else(|| {
+        cli.params.as_ref().map(|p| {
+            let mut s = p.as_os_str().to_owned();
+            s.push(".signing");
+            PathBuf::from(s)
+        })
+    })
+}
+
+/// The stored signing key, if there is a signing file and it holds one.
+fn load_signing(path: Option<&Path>) -> Result<Option<SigningKey>> {
+    let Some(p) = path else { return Ok(None) };
+    remove_stale_temps(p);
+    read_signing(p)
+}
+
+/// The core, configured with one link per URL (in order: link n streams at SRn_*).
+fn services(
+    params: Params,
+    links: &[(String, Link)],
+    signing: Option<SigningKey>,
+    log_received: bool,
+) -> Services {
+    let sysid = params.get(autopilot_core::params::Id::SysidThismav) as u8;
+    let config = mav::Config {
+        sysid,
+        links: links
+            .iter()
+            .map(|(url, link)| LinkConfig {
+                name: url.clone(),
+                carrier: carrier(&link.endpoint),
+                trusted: link.trusted,
+            })
+            .collect(),
+        signing,
+        signing_epoch_base: signing_epoch_now(),
+        log_received,
+    };
+    Services::new(params, config)
+}
+
+/// The physics link's socket: private to the plant (loopback when the plant is local), and
+/// connected, so the kernel drops every datagram that is not from the plant's address.
+fn physics_client(sim_addr: SocketAddr, timeout_ms: u64) -> Result<UdpSocket> {
+    let bind: SocketAddr = match sim_addr.ip() {
+        ip if ip.is_loopback() => SocketAddr::new(ip, 0),
+        std::net::IpAddr::V4(_) => "0.0.0.0:0".parse()?,
+        std::net::IpAddr::V6(_) => "[::]:0".parse()?,
+    };
+    let sock = UdpSocket::bind(bind).context("binding the physics link socket")?;
+    sock.connect(sim_addr)
+        .with_context(|| format!("connecting the physics link socket to {sim_addr}"))?;
+    sock.set_read_timeout(Some(Duration::from_millis(timeout_ms.max(1))))?;
+    Ok(sock)
+}
+
+/// A link's task, boxed: the links are of different kinds.
+type LinkTask = std::pin::Pin<Box<dyn std::future::Future<Output = Result<()>> + Send>>;
+
+/// Starts one task per link on `runtime`: the control loop's end of their channels (one
+/// inbound for all, one outbound per link, in link order).
+fn start_links(
+    runtime: &tokio::runtime::Runtime,
+    links: &[(String, Link)],
+) -> Result<(mpsc::Receiver<Inbound>, Vec<mpsc::Sender<Vec<u8>>>)> {
+    let (in_tx, in_rx) = mpsc::channel::<Inbound>(4096);
+    let mut outbound = Vec::new();
+    for (i, (name, link)) in links.iter().enumerate() {
+        let (tx, rx) = mpsc::channel::<Vec<u8>>(1024);
+        outbound.push(tx);
+        let task = link_task(name, &link.endpoint, i, in_tx.clone(), rx)?;
+        let name = name.clone();
+        runtime.spawn(async move {
+            if let Err(e) = task.await {
+                tracing::error!("link {name}: {e:#}");
+            }
+        });
+    }
+    Ok((in_rx, outbound))
+}
+
+/// Link `i`'s task. What can only fail at start fails here, fatally (a udpin port in use, a
+/// udpout name that resolves to nothing); later failures are the task's, logged.
+fn link_task(
+    name: &str,
+    ep: &Endpoint,
+    i: usize,
+    in_tx: mpsc::Sender<Inbound>,
+    rx: mpsc::Receiver<Vec<u8>>,
+) -> Result<LinkTask> {
+    Ok(match ep.clone() {
+        Endpoint::UdpIn(a) => {
+            let s = std::net::UdpSocket::bind(a)
+                .with_context(|| format!("link {name}: binding {a}"))?;
+            drop(s);
+            Box::pin(udp_link(Udp::In(a), i, in_tx, rx))
+        }
+        Endpoint::UdpOut(a) => {
+            let to = a
+                .resolve()
+                .with_context(|| format!("link {name}: resolving {a}"))?;
+            Box::pin(udp_link(Udp::Out(to), i, in_tx, rx))
+        }
+        Endpoint::TcpIn(a) => Box::pin(tcp_in_link(a, i, in_tx, rx)),
+        // A name is resolved again at every connect: a ground station that moved is found.
+        Endpoint::TcpOut(a) => Box::pin(reconnecting(
+            name.to_owned(),
+            Duration::from_secs(1),
+            i,
+            in_tx,
+            rx,
+            move || {
+                let a = a.to_string();
+                async move {
+                    let s = tokio::net::TcpStream::connect(a).await?;
+                    s.set_nodelay(true)?;
+                    Ok(s)
+                }
+            },
+        )),
+        Endpoint::Serial { device, baud } => {
+            Box::pin(serial_link(name.to_owned(), device, baud, i, in_tx, rx))
+        }
+    })
+}
+
+/// The writer thread and the control loop's end of its queue.
+fn start_writer(
+    cli: &Cli,
+    signing: Option<PathBuf>,
+) -> (PersistTx, std::thread::JoinHandle<Result<()>>) {
+    let persist = Arc::new(Persist {
+        state: std::sync::Mutex::new((PersistQueue::default(), false)),
+        ready: std::sync::Condvar::new(),
+    });
+    let thread = {
+        let (p, t) = (cli.params.clone(), cli.tlog.clone());
+        let persist = persist.clone();
+        std::thread::spawn(move || writer(persist, p, signing, t))
+    };
+    (PersistTx(persist), thread)
+}
+
+/// Returns on SIGINT or SIGTERM.
+fn wait_for_stop(runtime: &tokio::runtime::Runtime) -> Result<()> {
+    runtime.block_on(async {
+        use tokio::signal::unix::{SignalKind, signal};
+        let mut term = signal(SignalKind::terminate())?;
+        tokio::select! {
+            _ = tokio::signal::ctrl_c() => {}
+            _ = term.recv() => {}
+        }
+        Ok::<_, anyhow::Error>(())
+    })
+}
+
+#[cfg(test)]
+mod setup_tests {
+    use super::*;
+
+    fn cli(args: &[&str]) -> Cli {
+        Cli::try_parse_from(std::iter::once("autopilot").chain(args.iter().copied())).unwrap()
+    }
+
+    #[test]
+    fn the_default_links_and_plant_follow_the_instance() {
+        let c = cli(&["--instance", "3"]);
+        let ports = InstancePorts::of(3).unwrap();
+        let urls: Vec<String> = links_of(&c, ports)
+            .unwrap()
+            .into_iter()
+            .map(|(u, _)| u)
+            .collect();
+        assert_eq!(urls, ["udpout:127.0.0.1:14580", "udpout:127.0.0.1:14543"]);
+        assert_eq!(
+            physics_address(&c, ports).unwrap(),
+            "127.0.0.1:9032".parse().unwrap()
+        );
+        // Given links replace the defaults; a bad one is refused with the grammar's reason.
+        let given = cli(&["--link", "tcpout:localhost:5760?trusted"]);
+        let links = links_of(&given, ports).unwrap();
+        assert_eq!(links.len(), 1);
+        assert!(links[0].1.trusted);
+        let e = links_of(&cli(&["--link", "serial:/dev/ttyUSB0:0"]), ports).unwrap_err();
+        assert!(e.to_string().contains("baud 0"), "{e}");
+    }
+
+    #[test]
+    fn the_signing_file_reads_back_what_the_writer_wrote() {
+        let dir = std::env::temp_dir().join(format!("autopilot-signing-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("v.params.signing");
+        let k = SigningKey {
+            key: [0x5a; 32],
+            timestamp: 42,
+        };
+        write_atomic(&path, key::format_state(&k.key, k.timestamp).as_bytes(), None).unwrap();
+        // No Debug on a key (it would print the secret): compared, not shown.
+        assert!(read_signing(&path).unwrap() == Some(k));
+        // Others could read it (no mode given): tightened on reading.
+        use std::os::unix::fs::PermissionsExt;
+        let mode = std::fs::metadata(&path).unwrap().permissions().mode() & 0o777;
+        assert_eq!(mode, SIGNING_FILE_MODE);
+        // Signing switched off leaves an empty file: a vehicle without a key, not an error.
+        write_atomic(&path, b"", Some(SIGNING_FILE_MODE)).unwrap();
+        assert!(read_signing(&path).unwrap().is_none());
+        std::fs::write(&path, "abc 1\n").unwrap();
+        let e = read_signing(&path).unwrap_err().to_string();
+        assert!(e.contains("the key must be 64 hex digits"), "{e}");
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
 }
 
 #[cfg(test)]

@@ -316,9 +316,11 @@ fn run_serve(args: ServeArgs) -> Result<()> {
     let mut plant = args.vehicle.plant()?;
     let port = match args.port {
         Some(p) => p,
-        None => 9002u16
-            .checked_add(10 * args.instance)
-            .context("instance too large for a UDP port")?,
+        None => {
+            kestrel_mavlink::endpoint::InstancePorts::of(args.instance)
+                .context("instance too large for a UDP port")?
+                .physics
+        }
     };
     let addr = SocketAddr::new(args.bind, port);
     let socket = match UdpSocket::bind(addr) {
@@ -450,7 +452,7 @@ fn load_airframe(path: Option<&PathBuf>) -> Result<(Airframe, String)> {
 }
 
 fn write(path: &std::path::Path, text: &str) -> Result<()> {
-    files::write_atomic(path, text.as_bytes())
+    kestrel_mavlink::file::write_atomic(path, text.as_bytes(), None)
         .with_context(|| format!("writing {}", path.display()))
 }
 

@@ -16,15 +16,11 @@ use std::time::{Duration, Instant};
 use crate::Plant;
 use crate::serve::{LinkStats, Speed, serve};
 
-/// Physics port of instance 0; instance N adds 10·N.
-pub const PHYSICS_PORT: u16 = 9002;
-/// GCS port of instance 0 (QGroundControl, MAVProxy); instance N adds 10·N.
-pub const GCS_PORT: u16 = 14550;
-/// API port of instance 0 (pymavlink scripts, MAVSDK); instance N adds N, as in PX4 (adding
-/// 10·N would land on instance N−1's GCS port).
-pub const API_PORT: u16 = 14540;
+/// The ports of instance N (physics 9002 + 10·N, GCS 14550 + 10·N, API 14540 + N): the one
+/// formula the autopilot's defaults use too.
+pub use kestrel_mavlink::endpoint::InstancePorts;
 /// Instances 0..MAX_INSTANCES keep their API ports below the GCS ports.
-pub const MAX_INSTANCES: u16 = 10;
+pub const MAX_INSTANCES: u16 = InstancePorts::MAX_INSTANCES;
 
 /// Why the vehicles could not be brought up or kept up.
 #[derive(Debug, thiserror::Error)]
@@ -88,14 +84,9 @@ struct Running {
     server: JoinHandle<std::io::Result<LinkStats>>,
 }
 
-/// Port of `base` (physics or GCS) for `instance`: base + 10·N.
-pub fn port(base: u16, instance: u16) -> Option<u16> {
-    base.checked_add(instance.checked_mul(10)?)
-}
-
-/// API port for `instance`: 14540 + N.
-pub fn api_port(instance: u16) -> u16 {
-    API_PORT + instance
+/// The ports of `instance`, which [`run`] keeps below [`MAX_INSTANCES`].
+fn ports(instance: u16) -> InstancePorts {
+    InstancePorts::of(instance).unwrap_or(InstancePorts::BASE)
 }
 
 /// Where the autopilot binary sits: next to this executable (the workspace's target dir).
@@ -106,15 +97,12 @@ pub fn autopilot_binary() -> PathBuf {
 
 /// The default GCS link of `instance`: udpout to 14550 + 10·N.
 pub fn gcs_link(instance: u16) -> String {
-    format!(
-        "udpout:127.0.0.1:{}",
-        port(GCS_PORT, instance).unwrap_or(GCS_PORT)
-    )
+    format!("udpout:127.0.0.1:{}", ports(instance).gcs)
 }
 
 /// The default API link of `instance`: udpout to 14540 + N.
 pub fn api_link(instance: u16) -> String {
-    format!("udpout:127.0.0.1:{}", api_port(instance))
+    format!("udpout:127.0.0.1:{}", ports(instance).api)
 }
 
 /// Every MAVLink link the autopilot of `instance` gets, in its link order (link n is the one
@@ -146,25 +134,23 @@ pub fn banner(vehicles: &[Shown], speed: Speed) -> String {
     );
     for v in vehicles {
         let n = v.instance;
-        let p = |base| port(base, n).unwrap_or(base);
+        let p = ports(n);
         out.push_str(&format!(
             "\n  vehicle {n}: sysid {}, airframe {}, plant on udp 127.0.0.1:{}\n",
             1 + u32::from(n),
             v.airframe,
-            p(PHYSICS_PORT),
+            p.physics,
         ));
         for (k, link) in v.links.iter().enumerate() {
             let line = if *link == gcs_link(n) {
                 format!(
                     "QGroundControl / MAVProxy   udp {}   (mavproxy.py --master udp:127.0.0.1:{})",
-                    p(GCS_PORT),
-                    p(GCS_PORT)
+                    p.gcs, p.gcs
                 )
             } else if *link == api_link(n) {
                 format!(
                     "pymavlink / MAVSDK scripts  udp {}   (mavutil.mavlink_connection('udpin:0.0.0.0:{}'))",
-                    api_port(n),
-                    api_port(n)
+                    p.api, p.api
                 )
             } else {
                 // Its index is the n of its SRn_* stream-rate parameters (the defaults are 0
@@ -185,10 +171,12 @@ fn start(
     stop: &Arc<AtomicBool>,
 ) -> Result<Running, UpError> {
     let n = spec.instance;
-    let physics = port(PHYSICS_PORT, n).ok_or(UpError::PortInUse {
-        port: u16::MAX,
-        instance: n,
-    })?;
+    let physics = InstancePorts::of(n)
+        .ok_or(UpError::PortInUse {
+            port: u16::MAX,
+            instance: n,
+        })?
+        .physics;
     let addr = SocketAddr::from(([127, 0, 0, 1], physics));
     let socket = UdpSocket::bind(addr).map_err(|e| match e.kind() {
         std::io::ErrorKind::AddrInUse => UpError::PortInUse {
@@ -304,11 +292,13 @@ mod tests {
     use super::*;
 
     #[test]
-    fn ports_follow_the_instance() {
-        assert_eq!(port(PHYSICS_PORT, 0), Some(9002));
-        assert_eq!(port(GCS_PORT, 2), Some(14570));
-        assert_eq!(api_port(1), 14541, "not 14550, instance 0's GCS port");
-        assert_eq!(port(PHYSICS_PORT, 7000), None);
+    fn the_banner_and_the_links_use_the_instances_ports() {
+        let b = banner(&[shown(2, &[], true)], Speed::Factor(1.0));
+        assert!(b.contains("plant on udp 127.0.0.1:9022"), "{b}");
+        assert!(b.contains("udp 14570 "), "{b}");
+        assert!(b.contains("udpin:0.0.0.0:14542"), "{b}");
+        assert_eq!(gcs_link(2), "udpout:127.0.0.1:14570");
+        assert_eq!(api_link(1), "udpout:127.0.0.1:14541");
     }
 
     fn shown(instance: u16, extra: &[&str], defaults: bool) -> Shown {

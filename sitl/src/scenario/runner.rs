@@ -10,7 +10,7 @@ use std::path::PathBuf;
 
 use autopilot_core::nav::{GeoPoint, NavFilter};
 use autopilot_core::{
-    AttitudeTarget, Micros, Mode, ParamError, Params, PilotInput, SensorInputs, Truth, Vehicle,
+    AttitudeTarget, Micros, Mode, ParamError, Params, PilotInput, SensorInputs, Vehicle,
 };
 use nalgebra::{UnitQuaternion, Vector3};
 
@@ -269,26 +269,13 @@ fn upsets(scenario: &Scenario) -> Vec<f64> {
         .collect()
 }
 
-/// This frame's inputs to the core from the plant: the sensor samples (the GPS's solution held
-/// between its epochs), and the plant's true state as the physics link would report it (wrong
-/// under a test-only `truth_offset` fault), which always goes along: the core flies on it only
-/// with `EST_TRUTH`.
+/// This frame's inputs to the core from the plant: its physics-link reply (the sensor samples,
+/// the GPS's solution held between its epochs, and the true state as the link reports it, wrong
+/// under a test-only `truth_offset` fault) through the shell's own mapper, so a scenario flies
+/// the inputs the autopilot would. The truth always goes along: the core flies on it only with
+/// `EST_TRUTH`.
 pub fn sensor_inputs(plant: &Plant) -> SensorInputs {
-    let s = plant.sensors();
-    let (position_ned, velocity_ned, attitude) = plant.reported_truth();
-    SensorInputs {
-        gyro: s.gyro,
-        accel: s.accel,
-        mag: s.mag,
-        baro_pressure_pa: s.baro.map(|b| b.pressure),
-        gps: s.gps,
-        truth: Some(Truth {
-            attitude,
-            rates: plant.state().rates,
-            position_ned,
-            velocity_ned,
-        }),
-    }
+    autopilot_core::plant_inputs::from_reply(&plant.reply()).0
 }
 
 /// The plant's home as a geodetic point: where the plant's NED frame is anchored.
@@ -555,6 +542,31 @@ mod tests {
         assert!(vehicle_inputs(&plant, false).truth.is_none());
         assert!(vehicle_inputs(&plant, false).gyro.is_some());
         assert!(vehicle_inputs(&plant, true).truth.is_some());
+    }
+
+    /// The runner and the autopilot's shell map one plant reply to the same inputs: the shell
+    /// gets it as bytes over the physics link, the runner from the plant. Under EST_TRUTH the
+    /// rates are the gyro's, as the shell has them (the runner once used the true rates).
+    #[test]
+    fn the_runner_and_the_shell_map_one_reply_to_the_same_inputs() {
+        let mut plant = Plant::new(
+            &Airframe::default_quad(),
+            crate::plant::PlantOptions::default(),
+            7,
+        )
+        .unwrap();
+        for _ in 0..400 {
+            plant.step(&[1500.0; 4], 1.0 / 400.0);
+        }
+        let mut bytes = Vec::new();
+        plant.reply().encode_into(&mut bytes);
+        let received = physics_link::StateReply::decode(&bytes).unwrap();
+        let (shell, _) = autopilot_core::plant_inputs::from_reply(&received);
+        let runner = vehicle_inputs(&plant, true);
+        assert_eq!(runner, shell);
+        let truth = runner.truth.unwrap();
+        assert_eq!(Some(truth.rates), runner.gyro);
+        assert_ne!(truth.rates, plant.state().rates, "the gyro is noisy and biased");
     }
 
     #[test]
