@@ -1069,7 +1069,7 @@ mod setup_tests {
         write_atomic(&path, b"", Some(SIGNING_FILE_MODE)).unwrap();
         assert!(read_signing(&path).unwrap().is_none());
         std::fs::write(&path, "abc 1\n").unwrap();
-        let e = read_signing(&path).unwrap_err().to_string();
+        let e = format!("{:#}", read_signing(&path).unwrap_err());
         assert!(e.contains("the key must be 64 hex digits"), "{e}");
         std::fs::remove_dir_all(&dir).unwrap();
     }

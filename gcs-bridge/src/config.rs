@@ -1,10 +1,9 @@
-//! Configuration: a TOML file and/or `--endpoint URL` arguments, in the URL syntax of the
-//! autopilot's `--link` (`udpin:IP:PORT`, `udpout:IP:PORT`, `tcpin:`, `tcpout:`, `serial:DEV:BAUD`).
-//! Errors name the file's line and the reason.
+//! Configuration: a TOML file and/or `--endpoint URL` arguments. A URL is parsed by the
+//! autopilot's `--link` grammar ([`kestrel_mavlink::endpoint`]: `udpin:IP:PORT`,
+//! `udpout:HOST:PORT`, `tcpin:IP:PORT`, `tcpout:HOST:PORT`, `serial:DEVICE:BAUD`), without its
+//! `?trusted` flag. Errors name the file's line and the reason.
 
-use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
-use std::str::FromStr;
 use std::time::Duration;
 
 use serde::Deserialize;
@@ -18,72 +17,11 @@ use crate::tlog::TlogConfig;
 const RADIO_IDS: [u32; 2] = [109, 166];
 const MIB: u64 = 1 << 20;
 
-/// Where an endpoint's traffic goes.
-#[derive(Clone, Debug, PartialEq, Eq)]
-pub enum EndpointUrl {
-    /// `udpin:IP:PORT`: a UDP server; peers are learned from the datagrams they send.
-    UdpServer(SocketAddr),
-    /// `udpout:IP:PORT`: a UDP client sending to one address.
-    UdpClient(SocketAddr),
-    /// `tcpin:IP:PORT`: a TCP server taking any number of clients.
-    TcpServer(SocketAddr),
-    /// `tcpout:IP:PORT`: a TCP client that reconnects with backoff.
-    TcpClient(SocketAddr),
-    /// `serial:DEV:BAUD`: a serial device (a `/dev/serial/by-id/...` link is reopened when the
-    /// device comes back).
-    Serial {
-        /// Device path.
-        path: PathBuf,
-        /// Baud rate.
-        baud: u32,
-    },
-}
-
+/// Where an endpoint's traffic goes: the link grammar's endpoint (its URL parses with
+/// `str::parse`, refusing `?trusted`).
+pub use kestrel_mavlink::endpoint::Endpoint as EndpointUrl;
 /// A URL that could not be parsed.
-#[derive(Debug, PartialEq, Eq, thiserror::Error)]
-#[error(
-    "bad endpoint {url:?}: {reason} (expected udpin:IP:PORT, udpout:IP:PORT, tcpin:IP:PORT, tcpout:IP:PORT or serial:DEV:BAUD)"
-)]
-pub struct UrlError {
-    url: String,
-    reason: String,
-}
-
-impl FromStr for EndpointUrl {
-    type Err = UrlError;
-
-    fn from_str(url: &str) -> Result<Self, UrlError> {
-        let err = |reason: &str| UrlError {
-            url: url.to_string(),
-            reason: reason.to_string(),
-        };
-        let (scheme, rest) = url.split_once(':').ok_or_else(|| err("no scheme"))?;
-        let addr = || {
-            rest.parse::<SocketAddr>()
-                .map_err(|_| err("not an IP:PORT address"))
-        };
-        Ok(match scheme {
-            "udpin" => EndpointUrl::UdpServer(addr()?),
-            "udpout" => EndpointUrl::UdpClient(addr()?),
-            "tcpin" => EndpointUrl::TcpServer(addr()?),
-            "tcpout" => EndpointUrl::TcpClient(addr()?),
-            "serial" => {
-                // Device paths may hold colons (/dev/serial/by-path/pci-0000:00:14.0-...): the
-                // baud is after the last one.
-                let (path, baud) = rest.rsplit_once(':').ok_or_else(|| err("no baud rate"))?;
-                let baud = baud.parse().map_err(|_| err("baud rate is not a number"))?;
-                if path.is_empty() || baud == 0 {
-                    return Err(err("empty device or zero baud"));
-                }
-                EndpointUrl::Serial {
-                    path: path.into(),
-                    baud,
-                }
-            }
-            _ => return Err(err("unknown scheme")),
-        })
-    }
-}
+pub use kestrel_mavlink::endpoint::EndpointError as UrlError;
 
 /// An endpoint's signing policy.
 #[derive(Clone, Debug, PartialEq, Eq)]
@@ -468,24 +406,37 @@ mod tests {
 
     #[test]
     fn urls_parse_in_the_link_syntax() {
+        use kestrel_mavlink::endpoint::Address;
         assert_eq!(
             "udpin:0.0.0.0:14550".parse(),
-            Ok(EndpointUrl::UdpServer("0.0.0.0:14550".parse().unwrap()))
+            Ok(EndpointUrl::UdpIn("0.0.0.0:14550".parse().unwrap()))
         );
         assert_eq!(
             "tcpout:127.0.0.1:5760".parse(),
-            Ok(EndpointUrl::TcpClient("127.0.0.1:5760".parse().unwrap()))
+            Ok(EndpointUrl::TcpOut(Address::Ip(
+                "127.0.0.1:5760".parse().unwrap()
+            )))
+        );
+        // The forms the bridge once refused and the autopilot took: one grammar now.
+        assert_eq!(
+            "tcpout:gcs.local:5760".parse(),
+            Ok(EndpointUrl::TcpOut(Address::Name {
+                host: "gcs.local".into(),
+                port: 5760
+            }))
         );
         assert_eq!(
             "serial:/dev/serial/by-path/pci-0000:00:14.0-usb-0:1:1.0:57600".parse(),
             Ok(EndpointUrl::Serial {
-                path: "/dev/serial/by-path/pci-0000:00:14.0-usb-0:1:1.0".into(),
+                device: "/dev/serial/by-path/pci-0000:00:14.0-usb-0:1:1.0".into(),
                 baud: 57600
             })
         );
         assert!("udp:1.2.3.4:5".parse::<EndpointUrl>().is_err());
         assert!("serial:/dev/ttyUSB0".parse::<EndpointUrl>().is_err());
+        assert!("serial:/dev/ttyUSB0:0".parse::<EndpointUrl>().is_err());
         assert!("udpin:localhost".parse::<EndpointUrl>().is_err());
+        assert!("udpin:0.0.0.0:14550?trusted".parse::<EndpointUrl>().is_err());
     }
 
     #[test]

@@ -3,7 +3,6 @@
 //! routed at once; datagram destinations are written from the same task (no hop through a
 //! channel), stream destinations are queued and their writer task is woken.
 
-pub mod serial;
 pub mod udp;
 
 use std::cell::RefCell;
@@ -19,6 +18,8 @@ use tokio::sync::Notify;
 use tokio::task::JoinHandle;
 
 use crate::config::EndpointUrl;
+use kestrel_mavlink::endpoint::Address;
+use kestrel_mavlink::serial::Reopener;
 use crate::framing::{FramingStats, Scanned, StreamFramer, scan, scan_events};
 use crate::hub::{EndpointId, Hub};
 use crate::qos::Pop;
@@ -303,28 +304,43 @@ pub fn spawn(
     let shared = shared.clone();
     tokio::task::spawn_local(async move {
         let result = match url {
-            EndpointUrl::UdpServer(addr) => {
+            EndpointUrl::UdpIn(addr) => {
                 udp_endpoint(&shared, ep, &name, addr, None, peer_timeout).await
             }
-            EndpointUrl::UdpClient(addr) => {
-                let local: SocketAddr = if addr.is_ipv4() {
-                    "0.0.0.0:0".parse().expect("literal")
-                } else {
-                    "[::]:0".parse().expect("literal")
-                };
-                udp_endpoint(&shared, ep, &name, local, Some(addr), peer_timeout).await
-            }
-            EndpointUrl::TcpServer(addr) => tcp_server(&shared, ep, &name, addr).await,
-            EndpointUrl::TcpClient(addr) => tcp_client(&shared, ep, &name, addr).await,
-            EndpointUrl::Serial { path, baud } => {
-                serial_endpoint(&shared, ep, &name, &path, baud).await
+            EndpointUrl::UdpOut(to) => match resolve(&to).await {
+                Ok(addr) => {
+                    let local: SocketAddr = if addr.is_ipv4() {
+                        "0.0.0.0:0".parse().expect("literal")
+                    } else {
+                        "[::]:0".parse().expect("literal")
+                    };
+                    udp_endpoint(&shared, ep, &name, local, Some(addr), peer_timeout).await
+                }
+                Err(e) => Err(e),
+            },
+            EndpointUrl::TcpIn(addr) => tcp_server(&shared, ep, &name, addr).await,
+            EndpointUrl::TcpOut(to) => tcp_client(&shared, ep, &name, &to).await,
+            EndpointUrl::Serial { device, baud } => {
+                serial_endpoint(&shared, ep, &name, &device, baud).await
             }
         };
         if let Err(e) = result {
-            // Only binding a listening socket fails for good; everything else retries.
+            // Only binding a listening socket and resolving a udpout name fail for good;
+            // everything else retries.
             tracing::error!("{name}: {e}");
         }
     })
+}
+
+/// A udpout target: an IP, or a name resolved once (the socket is connected to it).
+async fn resolve(to: &Address) -> io::Result<SocketAddr> {
+    match to {
+        Address::Ip(a) => Ok(*a),
+        Address::Name { .. } => tokio::net::lookup_host(to.to_string())
+            .await?
+            .next()
+            .ok_or_else(|| io::Error::other(format!("{to} resolves to no address"))),
+    }
 }
 
 /// A UDP server (`client == None`: peers learned from traffic, each its own link, expired after
@@ -523,26 +539,16 @@ async fn serial_endpoint(
     path: &std::path::Path,
     baud: u32,
 ) -> io::Result<()> {
-    let mut last_error = None;
+    let mut dev = Reopener::new(name, path, baud, SERIAL_RETRY);
     loop {
-        match serial::SerialPort::open(path, baud) {
-            Ok(port) => {
-                tracing::info!("{name}: opened {} at {baud} baud", path.display());
-                last_error = None;
-                let end = run_link(shared, ep, port, true).await;
-                tracing::warn!(
-                    "{name}: {} lost ({}), waiting for it to return",
-                    path.display(),
-                    describe(&end)
-                );
-            }
-            Err(e) => {
-                // Say it once, not five times a second while the radio is unplugged.
-                if last_error != Some(e.kind()) {
-                    tracing::warn!("{name}: cannot open {}: {e}; retrying", path.display());
-                    last_error = Some(e.kind());
-                }
-            }
+        // Waits while the radio is unplugged, saying so once.
+        if let Some(port) = dev.open(|| true).await {
+            let end = run_link(shared, ep, port, true).await;
+            tracing::warn!(
+                "{name}: {} lost ({}), waiting for it to return",
+                path.display(),
+                describe(&end)
+            );
         }
         tokio::time::sleep(SERIAL_RETRY).await;
     }
@@ -588,15 +594,17 @@ async fn tcp_server(
     }
 }
 
+/// A TCP client; a name is resolved again at every connect (a station that moved is found).
 async fn tcp_client(
     shared: &Shared,
     ep: EndpointId,
     name: &str,
-    addr: SocketAddr,
+    to: &Address,
 ) -> io::Result<()> {
+    let addr = to.to_string();
     let mut backoff = TCP_BACKOFF_MIN;
     loop {
-        match tokio::net::TcpStream::connect(addr).await {
+        match tokio::net::TcpStream::connect(addr.as_str()).await {
             Ok(stream) => {
                 let _ = stream.set_nodelay(true);
                 tracing::info!("{name}: connected to tcp {addr}");
