@@ -11,7 +11,7 @@ use anyhow::{Context, Result, bail};
 use clap::{Args, Parser, Subcommand};
 use sitl::faults::Fault;
 use sitl::serve::{Speed, serve};
-use sitl::{Airframe, PlantOptions, bench_data, calibrate, files, spec, throughput, up};
+use sitl::{Airframe, PlantOptions, bench_data, calibrate, spec, throughput, up};
 
 /// Kestrel's quadcopter plant: a 6-DOF airframe with motor lag, sensors, wind and faults.
 #[derive(Parser)]

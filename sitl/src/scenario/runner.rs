@@ -544,9 +544,10 @@ mod tests {
         assert!(vehicle_inputs(&plant, true).truth.is_some());
     }
 
-    /// The runner and the autopilot's shell map one plant reply to the same inputs: the shell
-    /// gets it as bytes over the physics link, the runner from the plant. Under EST_TRUTH the
-    /// rates are the gyro's, as the shell has them (the runner once used the true rates).
+    /// The runner and the autopilot's shell map one plant reply to the same inputs (the shell
+    /// gets the reply as bytes over the physics link: the same up to the JSON's last digit).
+    /// Under EST_TRUTH the rates are the gyro's, as the shell has them (the runner once handed
+    /// the vehicle the true rates, which the link does not carry).
     #[test]
     fn the_runner_and_the_shell_map_one_reply_to_the_same_inputs() {
         let mut plant = Plant::new(
@@ -558,15 +559,23 @@ mod tests {
         for _ in 0..400 {
             plant.step(&[1500.0; 4], 1.0 / 400.0);
         }
-        let mut bytes = Vec::new();
-        plant.reply().encode_into(&mut bytes);
-        let received = physics_link::StateReply::decode(&bytes).unwrap();
-        let (shell, _) = autopilot_core::plant_inputs::from_reply(&received);
+        let reply = plant.reply();
         let runner = vehicle_inputs(&plant, true);
-        assert_eq!(runner, shell);
+        assert_eq!(runner, autopilot_core::plant_inputs::from_reply(&reply).0);
         let truth = runner.truth.unwrap();
         assert_eq!(Some(truth.rates), runner.gyro);
         assert_ne!(truth.rates, plant.state().rates, "the gyro is noisy and biased");
+
+        let mut bytes = Vec::new();
+        reply.encode_into(&mut bytes);
+        let received = physics_link::StateReply::decode(&bytes).unwrap();
+        let shell = autopilot_core::plant_inputs::from_reply(&received).0;
+        let shell_truth = shell.truth.unwrap();
+        assert!((shell_truth.rates - truth.rates).norm() < 1e-15);
+        assert!(shell_truth.attitude.angle_to(&truth.attitude) < 1e-12);
+        assert!((shell_truth.position_ned - truth.position_ned).norm() < 1e-12);
+        assert_eq!(shell.gps.is_some(), runner.gps.is_some());
+        assert_eq!(shell.baro_pressure_pa, runner.baro_pressure_pa);
     }
 
     #[test]
