@@ -35,7 +35,7 @@ def heartbeat_on(port, timeout):
 
 @pytest.mark.xdist_group("up-5-8")
 def test_vehicle_is_seen_within_two_seconds_and_stops_cleanly(bin_path):
-    _, gcs, api = ports(BASE)
+    physics, gcs, api = ports(BASE)
     # Listen first, then start: the clock runs from the binaries' start.
     conn = mavutil.mavlink_connection(f"udpin:127.0.0.1:{api}")
     t0 = time.monotonic()
@@ -61,6 +61,8 @@ def test_vehicle_is_seen_within_two_seconds_and_stops_cleanly(bin_path):
         conn.close()
     assert proc.returncode == 0, err
     assert f"udp {gcs}" in out and f"udp {api}" in out, out
+    # kestrel.up_ports is the binary's formula (kestrel_mavlink::endpoint::InstancePorts).
+    assert f"plant on udp 127.0.0.1:{physics}\n" in out, out
     assert "mavproxy.py --master" in out
     assert children_alive(proc.pid) == [], "autopilot child left behind"
 
