@@ -921,12 +921,15 @@ fn physics_client(sim_addr: SocketAddr, timeout_ms: u64) -> Result<UdpSocket> {
 /// A link's task, boxed: the links are of different kinds.
 type LinkTask = std::pin::Pin<Box<dyn std::future::Future<Output = Result<()>> + Send>>;
 
+/// The control loop's ends of the links' channels: one inbound for all, one outbound per link.
+type LinkEnds = (mpsc::Receiver<Inbound>, Vec<mpsc::Sender<Vec<u8>>>);
+
 /// Starts one task per link on `runtime`: the control loop's end of their channels (one
 /// inbound for all, one outbound per link, in link order).
 fn start_links(
     runtime: &tokio::runtime::Runtime,
     links: &[(String, Link)],
-) -> Result<(mpsc::Receiver<Inbound>, Vec<mpsc::Sender<Vec<u8>>>)> {
+) -> Result<LinkEnds> {
     let (in_tx, in_rx) = mpsc::channel::<Inbound>(4096);
     let mut outbound = Vec::new();
     for (i, (name, link)) in links.iter().enumerate() {
@@ -1058,7 +1061,12 @@ mod setup_tests {
             key: [0x5a; 32],
             timestamp: 42,
         };
-        write_atomic(&path, key::format_state(&k.key, k.timestamp).as_bytes(), None).unwrap();
+        write_atomic(
+            &path,
+            key::format_state(&k.key, k.timestamp).as_bytes(),
+            None,
+        )
+        .unwrap();
         // No Debug on a key (it would print the secret): compared, not shown.
         assert!(read_signing(&path).unwrap() == Some(k));
         // Others could read it (no mode given): tightened on reading.

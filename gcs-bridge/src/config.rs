@@ -436,7 +436,11 @@ mod tests {
         assert!("serial:/dev/ttyUSB0".parse::<EndpointUrl>().is_err());
         assert!("serial:/dev/ttyUSB0:0".parse::<EndpointUrl>().is_err());
         assert!("udpin:localhost".parse::<EndpointUrl>().is_err());
-        assert!("udpin:0.0.0.0:14550?trusted".parse::<EndpointUrl>().is_err());
+        assert!(
+            "udpin:0.0.0.0:14550?trusted"
+                .parse::<EndpointUrl>()
+                .is_err()
+        );
     }
 
     #[test]

@@ -138,7 +138,10 @@ mod tests {
         assert_eq!(std::fs::read(path.join("inside")).unwrap(), b"old");
         let names: Vec<_> = std::fs::read_dir(&dir).unwrap().flatten().collect();
         assert_eq!(names.len(), 1, "{names:?}");
-        assert!(write_atomic(Path::new("/"), b"x", None).is_err(), "no file name");
+        assert!(
+            write_atomic(Path::new("/"), b"x", None).is_err(),
+            "no file name"
+        );
         std::fs::remove_dir_all(&dir).unwrap();
     }
 

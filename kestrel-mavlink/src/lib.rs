@@ -8,9 +8,9 @@
 //!   and the counters. Each program keeps its own framer for now and hands the policy a
 //!   [`signing::FrameView`].
 
-pub mod signing;
 pub mod endpoint;
 pub mod file;
 pub mod key;
 #[cfg(feature = "serial")]
 pub mod serial;
+pub mod signing;

@@ -265,7 +265,8 @@ mod tests {
         };
         assert_eq!(r, 0, "openpty: {}", io::Error::last_os_error());
         // SAFETY: both fds were just opened and are owned here.
-        let (master, slave) = unsafe { (OwnedFd::from_raw_fd(master), OwnedFd::from_raw_fd(slave)) };
+        let (master, slave) =
+            unsafe { (OwnedFd::from_raw_fd(master), OwnedFd::from_raw_fd(slave)) };
         let path = std::fs::read_link(format!("/proc/self/fd/{}", slave.as_raw_fd())).unwrap();
         drop(slave);
         (std::fs::File::from(master), path)

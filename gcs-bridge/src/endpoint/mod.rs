@@ -18,12 +18,12 @@ use tokio::sync::Notify;
 use tokio::task::JoinHandle;
 
 use crate::config::EndpointUrl;
-use kestrel_mavlink::endpoint::Address;
-use kestrel_mavlink::serial::Reopener;
 use crate::framing::{FramingStats, Scanned, StreamFramer, scan, scan_events};
 use crate::hub::{EndpointId, Hub};
 use crate::qos::Pop;
 use crate::routing::{LinkId, LinkMap};
+use kestrel_mavlink::endpoint::Address;
+use kestrel_mavlink::serial::Reopener;
 use udp::{Outbox, RecvBatch, UdpDest};
 
 /// How often a missing serial device is looked for again.
@@ -595,12 +595,7 @@ async fn tcp_server(
 }
 
 /// A TCP client; a name is resolved again at every connect (a station that moved is found).
-async fn tcp_client(
-    shared: &Shared,
-    ep: EndpointId,
-    name: &str,
-    to: &Address,
-) -> io::Result<()> {
+async fn tcp_client(shared: &Shared, ep: EndpointId, name: &str, to: &Address) -> io::Result<()> {
     let addr = to.to_string();
     let mut backoff = TCP_BACKOFF_MIN;
     loop {

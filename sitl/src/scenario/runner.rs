@@ -564,7 +564,11 @@ mod tests {
         assert_eq!(runner, autopilot_core::plant_inputs::from_reply(&reply).0);
         let truth = runner.truth.unwrap();
         assert_eq!(Some(truth.rates), runner.gyro);
-        assert_ne!(truth.rates, plant.state().rates, "the gyro is noisy and biased");
+        assert_ne!(
+            truth.rates,
+            plant.state().rates,
+            "the gyro is noisy and biased"
+        );
 
         let mut bytes = Vec::new();
         reply.encode_into(&mut bytes);
