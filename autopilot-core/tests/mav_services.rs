@@ -515,7 +515,7 @@ fn garbage_is_counted_never_fatal() {
             .any(|(_, l, m, _)| *l == 1 && matches!(m, MavMessage::PARAM_VALUE(_)))
     );
     let c = b.s.link_counters(0).framing;
-    assert!(c.garbage_bytes > 100_000 && c.bad_crc > 0, "{c:?}");
+    assert!(c.garbage_bytes > 100_000 && c.crc_errors > 0, "{c:?}");
 }
 
 #[test]

@@ -6,7 +6,7 @@
 //! check, per-stream replay protection, allow-list, counters). This module only hands it the
 //! bridge's frames.
 
-use kestrel_mavlink::signing::{FrameView, Policy};
+use kestrel_mavlink::signing::Policy;
 pub use kestrel_mavlink::signing::{Key, KeyError, RADIO_UNSIGNED, Verdict, signing_time};
 
 use crate::framing::Frame;
@@ -29,15 +29,7 @@ impl Verifier {
     /// Judges a frame; `now` is the wall clock in signing units (10 µs since 2015-01-01).
     /// [`Verdict::Signed`] and [`Verdict::Unauthenticated`] (allow-listed) pass.
     pub fn check(&mut self, frame: &Frame<'_>, now: u64) -> Verdict {
-        let h = &frame.header;
-        let view = FrameView {
-            msgid: h.msgid,
-            sysid: h.sysid,
-            compid: h.compid,
-            signed: h.signed,
-            bytes: frame.bytes,
-        };
-        self.policy.check(&view, now)
+        self.policy.check(&frame.view(), now)
     }
 }
 

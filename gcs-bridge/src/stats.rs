@@ -217,11 +217,7 @@ impl EndpointStats {
 
     /// Adds framing counters gathered by a link's framer.
     pub fn add_framing(&mut self, f: &FramingStats) {
-        self.framing.frames += f.frames;
-        self.framing.frame_bytes += f.frame_bytes;
-        self.framing.crc_errors += f.crc_errors;
-        self.framing.unknown_ids += f.unknown_ids;
-        self.framing.garbage_bytes += f.garbage_bytes;
+        self.framing += *f;
     }
 
     /// A copy fit for rendering, with the per-source table keyed by text.

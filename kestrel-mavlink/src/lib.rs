@@ -1,11 +1,14 @@
-//! Kestrel's shared MAVLink layer, used by the vehicle (`autopilot`) and by `gcs-bridge`.
+//! Kestrel's shared MAVLink layer, used by the vehicle (`autopilot-core`) and by `gcs-bridge`.
 //!
-//! It is the seed of the one MAVLink layer the two programs are to share (one framer, one dialect
-//! table). For now it holds what must mean the same on both sides of a link:
+//! It holds what must mean the same on both sides of a link:
 //!
+//! - [`frame`]: the one frame scanner (v1, v2, signature trailers, CRC_EXTRA from the
+//!   dialect, resync, counters, a per-caller policy for unknown ids) and the encoder of the
+//!   frames the vehicle sends.
 //! - [`signing`]: the MAVLink 2 signing policy — the key (never printed), signature
 //!   verification over a frame's bytes, per-stream replay protection, the unsigned allow-list
-//!   and the counters. Each program keeps its own framer for now and hands the policy a
-//!   [`signing::FrameView`].
+//!   and the counters. A scanned frame hands it a [`signing::FrameView`]
+//!   ([`frame::Frame::view`]).
 
+pub mod frame;
 pub mod signing;

@@ -2,9 +2,10 @@
 //! go out, the telemetry schedule, a parameter download in progress, and — on a serial link —
 //! the byte budget that keeps it under 80 % of the line rate; and the peer table of a udpin link.
 
-use super::frame::{Framer, FramingCounters, Payload};
+use super::frame::{Framer, FramingCounters, Payload, UNKNOWN_IDS};
 use super::telemetry::Schedule;
 use crate::Micros;
+use kestrel_mavlink::frame::MessageTable;
 use std::collections::{BTreeMap, VecDeque};
 use std::time::{Duration, Instant};
 
@@ -100,7 +101,7 @@ impl Link {
     /// Forget a peer's framer, keeping its counts.
     pub fn close_peer(&mut self, peer: u64) {
         if let Some(f) = self.framers.remove(&peer) {
-            self.closed = sum(self.closed, f.counters);
+            self.closed += f.counters;
         }
     }
 
@@ -108,7 +109,7 @@ impl Link {
     pub fn framing_counters(&self) -> FramingCounters {
         self.framers
             .values()
-            .fold(self.closed, |acc, f| sum(acc, f.counters))
+            .fold(self.closed, |acc, f| acc + f.counters)
     }
 
     /// Queue a reply; a full queue drops its oldest entry.
@@ -149,16 +150,6 @@ impl Link {
     }
 }
 
-fn sum(a: FramingCounters, b: FramingCounters) -> FramingCounters {
-    FramingCounters {
-        frames: a.frames + b.frames,
-        garbage_bytes: a.garbage_bytes + b.garbage_bytes,
-        bad_crc: a.bad_crc + b.bad_crc,
-        unknown_id: a.unknown_id + b.unknown_id,
-        bad_flags: a.bad_flags + b.bad_flags,
-    }
-}
-
 /// Peers a udpin link answers at most.
 pub const UDP_PEERS_MAX: usize = 16;
 /// A udpin peer not heard from for this long is forgotten.
@@ -167,9 +158,7 @@ pub const UDP_PEER_TIMEOUT: Duration = Duration::from_secs(30);
 /// Whether a datagram holds at least one MAVLink frame with a good CRC: only such a sender is
 /// a peer worth answering (one-byte junk from many ports must not crowd out a GCS).
 pub fn holds_frame(datagram: &[u8]) -> bool {
-    let mut f = Framer::default();
-    f.push(datagram);
-    f.next_frame().is_some()
+    kestrel_mavlink::frame::holds_frame(datagram, MessageTable::get(), UNKNOWN_IDS)
 }
 
 /// The peers a udpin link sends to: bounded, expiring, and only for senders that speak

@@ -248,12 +248,13 @@ impl Services {
         let Some(l) = self.links.get_mut(link) else {
             return;
         };
-        l.framer(peer).push(bytes);
+        if l.config.carrier == Carrier::Datagram {
+            l.framer(peer).push_datagram(bytes);
+        } else {
+            l.framer(peer).push(bytes);
+        }
         while let Some(f) = self.links[link].framer(peer).next_frame() {
             self.on_frame(now, link, f);
-        }
-        if self.links[link].config.carrier == Carrier::Datagram {
-            self.links[link].framer(peer).end_datagram();
         }
     }
 
@@ -404,7 +405,7 @@ impl Services {
             .iter()
             .map(|l| {
                 let f = l.framing_counters();
-                f.bad_crc + f.unknown_id + f.bad_flags + l.counters.undecodable
+                f.crc_errors + f.unknown_ids + f.bad_flags + l.counters.undecodable
             })
             .sum();
         let s = self.signing.counters;

@@ -19,7 +19,7 @@ use tokio::sync::Notify;
 use tokio::task::JoinHandle;
 
 use crate::config::EndpointUrl;
-use crate::framing::{FramingStats, Scanned, StreamFramer, scan, scan_events};
+use crate::framing::{FramingStats, Scanned, StreamFramer, scan_events};
 use crate::hub::{EndpointId, Hub};
 use crate::qos::Pop;
 use crate::routing::{LinkId, LinkMap};
@@ -265,13 +265,7 @@ impl PeerTable {
 }
 
 fn diff(now: &FramingStats, before: &FramingStats) -> FramingStats {
-    FramingStats {
-        frames: now.frames - before.frames,
-        frame_bytes: now.frame_bytes - before.frame_bytes,
-        crc_errors: now.crc_errors - before.crc_errors,
-        unknown_ids: now.unknown_ids - before.unknown_ids,
-        garbage_bytes: now.garbage_bytes - before.garbage_bytes,
-    }
+    now.since(before)
 }
 
 /// Monotonic and wall-clock time of one read, taken once per batch.
@@ -438,11 +432,7 @@ async fn udp_endpoint(
 }
 
 fn holds_a_frame(data: &[u8], table: &crate::framing::MessageTable) -> bool {
-    let mut found = false;
-    scan(data, true, table, &mut FramingStats::default(), |_| {
-        found = true
-    });
-    found
+    crate::framing::holds_frame(data, table)
 }
 
 /// Runs one stream link (serial device, TCP connection) until it fails: reads are framed and
