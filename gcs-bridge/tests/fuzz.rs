@@ -4,7 +4,7 @@
 
 use std::time::{Duration, Instant};
 
-use gcs_bridge::framing::{FramingStats, MessageTable, STX_V1, STX_V2, scan};
+use gcs_bridge::framing::{FramingStats, STX_V1, STX_V2, scan};
 use gcs_bridge::hub::{Hub, Policy, QueueSettings};
 use gcs_bridge::routing::LinkId;
 use kestrel_mavlink::frame::testkit::{Spec, encode, spec};

@@ -30,6 +30,8 @@ fn stream_all(data: &[u8], cuts: &[usize], policy: UnknownIds) -> (Vec<Vec<u8>>,
         assert!(framer.buffered() <= MAX_FRAME_LEN + 1);
         at = p;
     }
+    // What is left is the start of a frame that never ended: garbage, for the accounting.
+    framer.reset();
     (out, framer.stats)
 }
 
@@ -101,8 +103,7 @@ proptest! {
         frames.push((last, true));
         let unknown = items.iter().filter(|(_, s)| !known(s)).count();
         // A router forwards every frame; a vehicle drops the unknown ones, whose bytes then
-        // count as garbage (and whose start bytes inside may not start anything else: the
-        // generated payloads can hold one, so only the totals are exact there).
+        // count as garbage.
         let all: Vec<Vec<u8>> = frames.iter().map(|(f, _)| f.clone()).collect();
         for (found, stats) in [scan_all(&data, UnknownIds::Forward), stream_all(&data, &cuts, UnknownIds::Forward)] {
             prop_assert_eq!(&found, &all);
@@ -111,19 +112,22 @@ proptest! {
             prop_assert_eq!(stats.unknown_ids, unknown as u64);
             prop_assert_eq!(stats.garbage_bytes, garbage as u64);
         }
+        let kept: Vec<Vec<u8>> = frames.iter().filter(|(_, k)| *k).map(|(f, _)| f.clone()).collect();
+        // A dropped frame is skipped a byte at a time, so a start byte inside it starts a new
+        // candidate: exact only where none has one.
+        let clean = frames.iter().all(|(f, k)| *k || !f[1..].iter().any(|&b| b == STX_V1 || b == STX_V2));
         for (found, stats) in [scan_all(&data, UnknownIds::Drop), stream_all(&data, &cuts, UnknownIds::Drop)] {
-            prop_assert!(stats.unknown_ids >= unknown as u64);
             prop_assert_eq!(stats.frame_bytes + stats.garbage_bytes, data.len() as u64);
-            let kept: Vec<&Vec<u8>> = frames.iter().filter(|(_, k)| *k).map(|(f, _)| f).collect();
-            // Every known frame is found, in order; nothing unknown comes out.
-            let mut it = found.iter();
-            for k in &kept {
-                prop_assert!(it.any(|f| f == *k), "known frame lost");
-            }
-            prop_assert!(found.iter().all(|f| {
+            let unknown_out = found.iter().filter(|f| {
                 let id = if f[0] == STX_V2 { u32::from_le_bytes([f[7], f[8], f[9], 0]) } else { u32::from(f[5]) };
-                MessageTable::get().is_known(id)
-            }));
+                !MessageTable::get().is_known(id)
+            }).count();
+            prop_assert_eq!(unknown_out, 0);
+            if clean {
+                prop_assert_eq!(&found, &kept);
+                prop_assert_eq!(stats.unknown_ids, unknown as u64);
+                prop_assert_eq!(stats.crc_errors, 0);
+            }
         }
     }
 

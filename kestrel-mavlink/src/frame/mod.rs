@@ -343,12 +343,26 @@ pub fn scan_events(
     table: &MessageTable,
     unknown: UnknownIds,
     stats: &mut Counters,
+    on_event: impl FnMut(Scanned<'_>),
+) -> usize {
+    scan_from(buf, eof, table, unknown, stats, &mut 0, on_event)
+}
+
+/// [`scan_events`] with `bad_until` carried in and out: bytes of `buf` before it belong to a
+/// frame already counted as a CRC error (a stream's corrupt frame can span two reads).
+#[inline]
+fn scan_from(
+    buf: &[u8],
+    eof: bool,
+    table: &MessageTable,
+    unknown: UnknownIds,
+    stats: &mut Counters,
+    bad_until: &mut usize,
     mut on_event: impl FnMut(Scanned<'_>),
 ) -> usize {
     let mut pos = 0;
-    // Bytes up to here belong to a frame already counted as a CRC error; candidates inside it
-    // that fail too are echoes of the same corruption, not new errors.
-    let mut bad_until = 0;
+    // Candidates inside a frame counted as a CRC error that fail too are echoes of the same
+    // corruption, not new errors.
     while pos < buf.len() {
         let Some(skip) = buf[pos..].iter().position(|&b| b == STX_V2 || b == STX_V1) else {
             stats.garbage_bytes += (buf.len() - pos) as u64;
@@ -369,9 +383,9 @@ pub fn scan_events(
             }
             Candidate::Bad(why, len) => {
                 match why {
-                    Reject::Crc(source) if pos >= bad_until => {
+                    Reject::Crc(source) if pos >= *bad_until => {
                         stats.crc_errors += 1;
-                        bad_until = pos + len;
+                        *bad_until = pos + len;
                         on_event(Scanned::CrcError(source));
                     }
                     Reject::Flags => stats.bad_flags += 1,
@@ -413,6 +427,8 @@ pub fn holds_frame(datagram: &[u8], table: &MessageTable, unknown: UnknownIds) -
 #[derive(Debug, Clone)]
 pub struct StreamFramer {
     tail: Vec<u8>,
+    /// Where, in `tail`, the last frame counted as a CRC error ends.
+    bad_until: usize,
     unknown: UnknownIds,
     /// Counters of everything fed so far.
     pub stats: Counters,
@@ -423,6 +439,7 @@ impl StreamFramer {
     pub fn new(unknown: UnknownIds) -> StreamFramer {
         StreamFramer {
             tail: Vec::new(),
+            bad_until: 0,
             unknown,
             stats: Counters::default(),
         }
@@ -446,15 +463,18 @@ impl StreamFramer {
         table: &MessageTable,
         on_event: impl FnMut(Scanned<'_>),
     ) {
-        let unknown = self.unknown;
-        if self.tail.is_empty() {
-            let used = scan_events(data, false, table, unknown, &mut self.stats, on_event);
+        let (unknown, stats, bad) = (self.unknown, &mut self.stats, &mut self.bad_until);
+        let used = if self.tail.is_empty() {
+            let used = scan_from(data, false, table, unknown, stats, bad, on_event);
             self.tail.extend_from_slice(&data[used..]);
+            used
         } else {
             self.tail.extend_from_slice(data);
-            let used = scan_events(&self.tail, false, table, unknown, &mut self.stats, on_event);
+            let used = scan_from(&self.tail, false, table, unknown, stats, bad, on_event);
             self.tail.drain(..used);
-        }
+            used
+        };
+        self.bad_until = self.bad_until.saturating_sub(used);
         // The scan stops only at a candidate still short of its claimed length, which is at
         // most a frame (and, for a forwarded unknown id, the byte after it).
         debug_assert!(self.tail.len() <= MAX_FRAME_LEN + 1);
@@ -469,6 +489,7 @@ impl StreamFramer {
     pub fn reset(&mut self) {
         self.stats.garbage_bytes += self.tail.len() as u64;
         self.tail.clear();
+        self.bad_until = 0;
     }
 }
 

@@ -2,6 +2,7 @@
 //! unknown ids side by side. The property tests are in `tests/frame_fuzz.rs`.
 
 use super::*;
+use crate::signing::Key;
 use mavlink::dialects::ardupilotmega::{
     COMMAND_ACK_DATA, COMMAND_LONG_DATA, HEARTBEAT_DATA, MavCmd, MavMessage, MavResult,
 };
@@ -28,7 +29,7 @@ fn v2(sysid: u8, seq: u8, msg: &MavMessage) -> Vec<u8> {
 /// A v1 frame of `msg`, as rust-mavlink writes it.
 fn v1(sysid: u8, seq: u8, msg: &MavMessage) -> Vec<u8> {
     let header = MavHeader {
-        system_id: sysid,
+        system_id: sysid.into(),
         component_id: 1,
         sequence: seq,
     };
