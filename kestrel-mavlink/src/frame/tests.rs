@@ -64,6 +64,17 @@ fn frames(buf: &[u8], eof: bool, policy: UnknownIds) -> (Vec<Vec<u8>>, Counters,
     (out, stats, used)
 }
 
+/// What `read` makes of the one frame in `datagram`.
+fn only_frame<T>(datagram: &[u8], read: impl Fn(Frame<'_>) -> T) -> T {
+    let mut seen = Vec::new();
+    let table = MessageTable::get();
+    scan(datagram, true, table, DROP, &mut Counters::default(), |f| {
+        seen.push(read(f))
+    });
+    assert_eq!(seen.len(), 1, "one frame");
+    seen.pop().expect("one frame")
+}
+
 #[test]
 fn the_encoder_writes_what_rust_mavlink_writes() {
     let msg = MavMessage::COMMAND_ACK(COMMAND_ACK_DATA {
@@ -105,22 +116,13 @@ fn header_fields_payload_and_target_come_from_the_frame() {
         ..Default::default()
     });
     let f = v2(255, 42, &msg);
-    let mut seen = None;
-    scan(
-        &f,
-        true,
-        MessageTable::get(),
-        DROP,
-        &mut Counters::default(),
-        |fr| {
-            seen = Some((
-                fr.header,
-                fr.target(MessageTable::get()),
-                fr.payload().len(),
-            ))
-        },
-    );
-    let (h, target, len) = seen.expect("one frame");
+    let (h, target, len) = only_frame(&f, |fr| {
+        (
+            fr.header,
+            fr.target(MessageTable::get()),
+            fr.payload().len(),
+        )
+    });
     assert_eq!((h.msgid, h.sysid, h.compid, h.seq), (76, 255, 1, 42));
     assert_eq!((h.version, h.signed, h.known), (Version::V2, false, true));
     assert_eq!(target, (1, 190));
@@ -254,21 +256,12 @@ fn signed_frames_carry_their_trailer_and_verify_only_with_the_key() {
     };
     let ack: Payload = (&MavMessage::COMMAND_ACK(COMMAND_ACK_DATA::default())).into();
     let f = encode(&ack, from(1, 7), Some(signer));
-    let mut seen = None;
-    scan(
-        &f,
-        true,
-        MessageTable::get(),
-        DROP,
-        &mut Counters::default(),
-        |fr| {
-            seen = Some((
-                fr.trailer(),
-                fr.signature_parts().map(|(c, t)| (c.len(), t.len())),
-            ))
-        },
-    );
-    let (trailer, parts) = seen.expect("one frame");
+    let (trailer, parts) = only_frame(&f, |fr| {
+        (
+            fr.trailer(),
+            fr.signature_parts().map(|(c, t)| (c.len(), t.len())),
+        )
+    });
     let t = trailer.expect("signed");
     assert_eq!((t.link_id, t.timestamp), (3, 123_456));
     assert_eq!(parts, Some((f.len() - SIGNATURE_LEN, SIGNATURE_LEN)));
