@@ -222,8 +222,8 @@ pub enum Scanned<'a> {
 
 /// Why a candidate at a start byte is not a frame.
 enum Reject {
-    /// A known id whose CRC failed; the source its header claims.
-    Crc(Address),
+    /// A known id whose CRC failed: the source its header claims, the length it claims.
+    Crc(Address, usize),
     /// Incompatibility flags we do not implement.
     Flags,
     /// An id the dialect lacks, under [`UnknownIds::Drop`].
@@ -235,8 +235,8 @@ enum Reject {
 /// The outcome of looking for a frame at one STX.
 enum Candidate {
     Frame(Header, usize),
-    /// Not a frame; `len` is what it claimed to span.
-    Bad(Reject, usize),
+    /// Not a frame.
+    Bad(Reject),
     NeedMore,
 }
 
@@ -248,7 +248,7 @@ fn candidate(buf: &[u8], eof: bool, table: &MessageTable, unknown: UnknownIds) -
                 return Candidate::NeedMore;
             }
             if buf[2] & !IFLAG_SIGNED != 0 {
-                return Candidate::Bad(Reject::Flags, 1);
+                return Candidate::Bad(Reject::Flags);
             }
             let msgid = u32::from_le_bytes([buf[7], buf[8], buf[9], 0]);
             (
@@ -272,17 +272,17 @@ fn candidate(buf: &[u8], eof: bool, table: &MessageTable, unknown: UnknownIds) -
     }
     if buf[0] == STX_V2 && payload_len == 0 {
         // MAVLink 2 never trims the first payload byte: a zero length is a false start.
-        return Candidate::Bad(Reject::FalseStart, 1);
+        return Candidate::Bad(Reject::FalseStart);
     }
     let info = table.lookup(msgid);
     if !info.known {
         match unknown {
-            UnknownIds::Drop => return Candidate::Bad(Reject::Unknown, total),
+            UnknownIds::Drop => return Candidate::Bad(Reject::Unknown),
             // With no CRC to check, accept it only where the next frame starts (or the
             // datagram ends); on a stream that means waiting for the next byte.
             UnknownIds::Forward => match buf.get(total) {
                 Some(&next) if next != STX_V2 && next != STX_V1 => {
-                    return Candidate::Bad(Reject::FalseStart, 1);
+                    return Candidate::Bad(Reject::FalseStart);
                 }
                 Some(_) => {}
                 None if eof => {}
@@ -310,7 +310,7 @@ fn candidate(buf: &[u8], eof: bool, table: &MessageTable, unknown: UnknownIds) -
     if info.known {
         let crc = mavlink::calculate_crc(&buf[1..crc_at], info.crc_extra);
         if crc != u16::from_le_bytes([buf[crc_at], buf[crc_at + 1]]) {
-            return Candidate::Bad(Reject::Crc(header.source()), total);
+            return Candidate::Bad(Reject::Crc(header.source(), total));
         }
     }
     Candidate::Frame(header, total)
@@ -345,11 +345,12 @@ pub fn scan_events(
     stats: &mut Counters,
     on_event: impl FnMut(Scanned<'_>),
 ) -> usize {
-    scan_from(buf, eof, table, unknown, stats, &mut 0, on_event)
+    scan_from(buf, eof, table, unknown, stats, 0, on_event).0
 }
 
-/// [`scan_events`] with `bad_until` carried in and out: bytes of `buf` before it belong to a
-/// frame already counted as a CRC error (a stream's corrupt frame can span two reads).
+/// [`scan_events`] with `bad_until` carried in and out (returned after the offset): bytes of
+/// `buf` before it belong to a frame already counted as a CRC error (a stream's corrupt frame
+/// can span two reads).
 #[inline]
 fn scan_from(
     buf: &[u8],
@@ -357,16 +358,16 @@ fn scan_from(
     table: &MessageTable,
     unknown: UnknownIds,
     stats: &mut Counters,
-    bad_until: &mut usize,
+    mut bad_until: usize,
     mut on_event: impl FnMut(Scanned<'_>),
-) -> usize {
+) -> (usize, usize) {
     let mut pos = 0;
     // Candidates inside a frame counted as a CRC error that fail too are echoes of the same
     // corruption, not new errors.
     while pos < buf.len() {
         let Some(skip) = buf[pos..].iter().position(|&b| b == STX_V2 || b == STX_V1) else {
             stats.garbage_bytes += (buf.len() - pos) as u64;
-            return buf.len();
+            return (buf.len(), bad_until);
         };
         stats.garbage_bytes += skip as u64;
         pos += skip;
@@ -381,16 +382,16 @@ fn scan_from(
                 on_event(Scanned::Frame(Frame { header, bytes }));
                 pos += len;
             }
-            Candidate::Bad(why, len) => {
+            Candidate::Bad(why) => {
                 match why {
-                    Reject::Crc(source) if pos >= *bad_until => {
+                    Reject::Crc(source, len) if pos >= bad_until => {
                         stats.crc_errors += 1;
-                        *bad_until = pos + len;
+                        bad_until = pos + len;
                         on_event(Scanned::CrcError(source));
                     }
                     Reject::Flags => stats.bad_flags += 1,
                     Reject::Unknown => stats.unknown_ids += 1,
-                    Reject::Crc(_) | Reject::FalseStart => {}
+                    Reject::Crc(..) | Reject::FalseStart => {}
                 }
                 // Move on by one byte only: a real frame may start inside the false candidate.
                 stats.garbage_bytes += 1;
@@ -400,10 +401,10 @@ fn scan_from(
                 stats.garbage_bytes += 1;
                 pos += 1;
             }
-            Candidate::NeedMore => return pos,
+            Candidate::NeedMore => return (pos, bad_until),
         }
     }
-    pos
+    (pos, bad_until)
 }
 
 /// Whether a datagram holds at least one frame (a good CRC, or an unknown id the policy
@@ -463,18 +464,18 @@ impl StreamFramer {
         table: &MessageTable,
         on_event: impl FnMut(Scanned<'_>),
     ) {
-        let (unknown, stats, bad) = (self.unknown, &mut self.stats, &mut self.bad_until);
-        let used = if self.tail.is_empty() {
-            let used = scan_from(data, false, table, unknown, stats, bad, on_event);
+        let (unknown, stats, bad) = (self.unknown, &mut self.stats, self.bad_until);
+        let (used, bad) = if self.tail.is_empty() {
+            let (used, bad) = scan_from(data, false, table, unknown, stats, bad, on_event);
             self.tail.extend_from_slice(&data[used..]);
-            used
+            (used, bad)
         } else {
             self.tail.extend_from_slice(data);
-            let used = scan_from(&self.tail, false, table, unknown, stats, bad, on_event);
+            let (used, bad) = scan_from(&self.tail, false, table, unknown, stats, bad, on_event);
             self.tail.drain(..used);
-            used
+            (used, bad)
         };
-        self.bad_until = self.bad_until.saturating_sub(used);
+        self.bad_until = bad.saturating_sub(used);
         // The scan stops only at a candidate still short of its claimed length, which is at
         // most a frame (and, for a forwarded unknown id, the byte after it).
         debug_assert!(self.tail.len() <= MAX_FRAME_LEN + 1);
