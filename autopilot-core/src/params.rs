@@ -249,6 +249,64 @@ param_table! {
     PilotTkoffAlt = "PILOT_TKOFF_ALT", Real32, 0.0, 0.0, 1000.0, "cm", "ALT_HOLD take-off: climb this high above the ground at PILOT_SPEED_UP once the stick is raised from the ground (0: the stick alone)";
 }
 
+/// The parameters of one attitude axis's loop, by role: what the vehicle reads to build that
+/// axis (the three axes share the roles, under ATC_RLL_*, ATC_PIT_*, ATC_YAW_*).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct AxisIds {
+    /// Proportional gain.
+    pub kp: Id,
+    /// Integral gain.
+    pub ki: Id,
+    /// Gain on the measured rate.
+    pub kd: Id,
+    /// Gain on the measured angular acceleration.
+    pub kd2: Id,
+    /// Integrator limit.
+    pub imax: Id,
+    /// Torque command limit.
+    pub tmax: Id,
+    /// Set-point weight on P.
+    pub spw: Id,
+    /// Feed-forward share of the hover authority.
+    pub ff: Id,
+}
+
+impl AxisIds {
+    /// Roll's (ATC_RLL_*).
+    pub const ROLL: AxisIds = AxisIds {
+        kp: Id::AtcRllKp,
+        ki: Id::AtcRllKi,
+        kd: Id::AtcRllKd,
+        kd2: Id::AtcRllKd2,
+        imax: Id::AtcRllImax,
+        tmax: Id::AtcRllTmax,
+        spw: Id::AtcRllSpw,
+        ff: Id::AtcRllFf,
+    };
+    /// Pitch's (ATC_PIT_*).
+    pub const PITCH: AxisIds = AxisIds {
+        kp: Id::AtcPitKp,
+        ki: Id::AtcPitKi,
+        kd: Id::AtcPitKd,
+        kd2: Id::AtcPitKd2,
+        imax: Id::AtcPitImax,
+        tmax: Id::AtcPitTmax,
+        spw: Id::AtcPitSpw,
+        ff: Id::AtcPitFf,
+    };
+    /// Yaw's (ATC_YAW_*).
+    pub const YAW: AxisIds = AxisIds {
+        kp: Id::AtcYawKp,
+        ki: Id::AtcYawKi,
+        kd: Id::AtcYawKd,
+        kd2: Id::AtcYawKd2,
+        imax: Id::AtcYawImax,
+        tmax: Id::AtcYawTmax,
+        spw: Id::AtcYawSpw,
+        ff: Id::AtcYawFf,
+    };
+}
+
 /// A value as a user would write it: the shortest decimal that reads back as the value, and
 /// the float32 one when the value came off the wire as a float32 (0.1, not
 /// 0.10000000149011612).
@@ -390,6 +448,29 @@ impl Params {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn axis_ids_name_each_role_of_their_own_axis() {
+        for (ids, prefix) in [
+            (AxisIds::ROLL, "ATC_RLL_"),
+            (AxisIds::PITCH, "ATC_PIT_"),
+            (AxisIds::YAW, "ATC_YAW_"),
+        ] {
+            let roles = [
+                (ids.kp, "KP"),
+                (ids.ki, "KI"),
+                (ids.kd, "KD"),
+                (ids.kd2, "KD2"),
+                (ids.imax, "IMAX"),
+                (ids.tmax, "TMAX"),
+                (ids.spw, "SPW"),
+                (ids.ff, "FF"),
+            ];
+            for (id, role) in roles {
+                assert_eq!(TABLE[id as usize].name, format!("{prefix}{role}"));
+            }
+        }
+    }
 
     #[test]
     fn names_are_unique_short_and_defaults_in_range() {

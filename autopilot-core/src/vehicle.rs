@@ -10,7 +10,7 @@ use crate::mixer::Mixer;
 use crate::modes::{Mode, PilotInput};
 use crate::motor::MotorLine;
 use crate::nav::{NavConfig, NavFilter};
-use crate::params::{Id, ParamError, Params};
+use crate::params::{AxisIds, Id, ParamError, Params};
 use crate::pid::{Law, PidConfig, PidTerms};
 use crate::profile::AxisModel;
 use crate::sensors::{Micros, MotorOutputs, SensorInputs};
@@ -213,96 +213,11 @@ impl Config {
             line.omega_sq(g(Id::MotPwmIdle)),
             omega_sq_max,
         );
-        let hover = g(Id::VehMass) * g(Id::VehGravity);
-        let law = if g(Id::AtcLaw) == 0.0 {
-            Law::Modified
-        } else {
-            Law::Classical
-        };
-        let tau = g(Id::MotTau);
-        let yaw_lag = design::yaw_lag(tau, g(Id::MotJRotor), g(Id::MotKq), g(Id::MotKt), hover);
-        let axis = |ids: [Id; 8], inertia: f64, tau: f64, k: usize| AxisConfig {
-            pid: PidConfig {
-                gains: AxisGains {
-                    kp: g(ids[0]),
-                    ki: g(ids[1]),
-                    kd: g(ids[2]),
-                    kd2: g(ids[3]),
-                },
-                imax: g(ids[4]),
-                out_max: g(ids[5]),
-                setpoint_weight: g(ids[6]),
-                law,
-                // Roll and pitch only: their clip is what binds on a slow plant (the yaw lag is
-                // the short effective one of `design::yaw_lag`).
-                overdrive: if k < 2 { g(Id::AtcOverdrive) } else { 0.0 },
-                lag: tau,
-            },
-            model: AxisModel {
-                inertia,
-                tau,
-                u_max: g(ids[7]) * mixer.authority(k, hover),
-            },
-        };
         use Id::*;
-        let attitude = AttitudeConfig {
-            axes: [
-                axis(
-                    [
-                        AtcRllKp, AtcRllKi, AtcRllKd, AtcRllKd2, AtcRllImax, AtcRllTmax, AtcRllSpw,
-                        AtcRllFf,
-                    ],
-                    g(VehIxx),
-                    tau,
-                    0,
-                ),
-                axis(
-                    [
-                        AtcPitKp, AtcPitKi, AtcPitKd, AtcPitKd2, AtcPitImax, AtcPitTmax, AtcPitSpw,
-                        AtcPitFf,
-                    ],
-                    g(VehIyy),
-                    tau,
-                    1,
-                ),
-                axis(
-                    [
-                        AtcYawKp, AtcYawKi, AtcYawKd, AtcYawKd2, AtcYawImax, AtcYawTmax, AtcYawSpw,
-                        AtcYawFf,
-                    ],
-                    g(VehIzz),
-                    yaw_lag,
-                    2,
-                ),
-            ],
-            accel_hz: g(AtcAccFltHz),
-            lean_max: (g(AngleMax) * 0.01).to_radians(),
-        };
-        let altitude = AltitudeConfig {
-            pid: PidConfig {
-                gains: AxisGains {
-                    kp: g(AltKp),
-                    ki: g(AltKi),
-                    kd: g(AltKd),
-                    kd2: g(AltKd2),
-                },
-                imax: g(AltImax),
-                out_max: g(AltTmax),
-                setpoint_weight: 1.0,
-                law: Law::Modified,
-                overdrive: 0.0,
-                lag: 0.0,
-            },
-            mass: g(VehMass),
-            gravity: g(VehGravity),
-            accel_hz: g(AtcAccFltHz),
-            leash: g(AltLeash),
-            accel_max: g(PilotAccelZ) * 0.01,
-        };
         Config {
             period: 1.0 / g(SchedLoopRate),
-            attitude,
-            altitude,
+            attitude: attitude_config(p, &mixer),
+            altitude: altitude_config(p),
             nav: NavConfig::from_params(p),
             gravity: g(VehGravity),
             max_thrust: 4.0 * g(MotKt) * omega_sq_max,
@@ -326,6 +241,80 @@ impl Config {
             guided_down: g(WpnavSpeedDn) * 0.01,
             throttle_dead_zone: g(ThrDz) * 1e-3,
         }
+    }
+}
+
+/// The attitude loops: each axis's gains from its ATC_* parameters, its plant model from the
+/// airframe (roll and pitch lag by the motor's time constant, yaw by the short effective lag
+/// of `design::yaw_lag`).
+fn attitude_config(p: &Params, mixer: &Mixer) -> AttitudeConfig {
+    let g = |id| p.get(id);
+    let hover = g(Id::VehMass) * g(Id::VehGravity);
+    let law = if g(Id::AtcLaw) == 0.0 {
+        Law::Modified
+    } else {
+        Law::Classical
+    };
+    let tau = g(Id::MotTau);
+    let yaw_lag = design::yaw_lag(tau, g(Id::MotJRotor), g(Id::MotKq), g(Id::MotKt), hover);
+    let axis = |ids: AxisIds, inertia: f64, tau: f64, k: usize| AxisConfig {
+        pid: PidConfig {
+            gains: AxisGains {
+                kp: g(ids.kp),
+                ki: g(ids.ki),
+                kd: g(ids.kd),
+                kd2: g(ids.kd2),
+            },
+            imax: g(ids.imax),
+            out_max: g(ids.tmax),
+            setpoint_weight: g(ids.spw),
+            law,
+            // Roll and pitch only: their clip is what binds on a slow plant (the yaw lag is
+            // the short effective one of `design::yaw_lag`).
+            overdrive: if k < 2 { g(Id::AtcOverdrive) } else { 0.0 },
+            lag: tau,
+        },
+        model: AxisModel {
+            inertia,
+            tau,
+            u_max: g(ids.ff) * mixer.authority(k, hover),
+        },
+    };
+    AttitudeConfig {
+        axes: [
+            axis(AxisIds::ROLL, g(Id::VehIxx), tau, 0),
+            axis(AxisIds::PITCH, g(Id::VehIyy), tau, 1),
+            axis(AxisIds::YAW, g(Id::VehIzz), yaw_lag, 2),
+        ],
+        accel_hz: g(Id::AtcAccFltHz),
+        lean_max: (g(Id::AngleMax) * 0.01).to_radians(),
+    }
+}
+
+/// The altitude loop: the ALT_* gains on the modified law, the vehicle's mass and gravity.
+fn altitude_config(p: &Params) -> AltitudeConfig {
+    let g = |id| p.get(id);
+    use Id::*;
+    AltitudeConfig {
+        pid: PidConfig {
+            gains: AxisGains {
+                kp: g(AltKp),
+                ki: g(AltKi),
+                kd: g(AltKd),
+                kd2: g(AltKd2),
+            },
+            imax: g(AltImax),
+            out_max: g(AltTmax),
+            setpoint_weight: 1.0,
+            law: Law::Modified,
+            overdrive: 0.0,
+            lag: 0.0,
+        },
+        mass: g(VehMass),
+        gravity: g(VehGravity),
+        accel_hz: g(AtcAccFltHz),
+        leash: g(AltLeash),
+        accel_max: g(PilotAccelZ) * 0.01,
     }
 }
 

@@ -7,6 +7,9 @@
 use std::collections::VecDeque;
 use std::time::{Duration, Instant};
 
+use mavlink::MessageData;
+use mavlink::dialects::ardupilotmega::*;
+
 use crate::framing::MAX_FRAME_LEN;
 use crate::routing::Address;
 
@@ -26,17 +29,40 @@ const BY_INDEX: [Class; CLASSES] = [Class::Control, Class::Protocol, Class::Stre
 
 impl Class {
     /// The class of a message id.
+    // MISSION_ITEM and MISSION_REQUEST are deprecated for their _INT forms; GCSs still send
+    // them.
+    #[allow(deprecated)]
     pub fn of(msgid: u32) -> Class {
         match msgid {
-            // HEARTBEAT, COMMAND_INT, COMMAND_LONG, COMMAND_ACK, COMMAND_CANCEL
-            0 | 75..=77 | 80 => Class::Control,
-            // PARAM_REQUEST_READ..PARAM_SET, PARAM_MAP_RC, PARAM_EXT_*
-            20..=23 | 50 | 320..=324 => Class::Protocol,
-            // MISSION_* (ITEM, REQUEST, SET_CURRENT, CURRENT, REQUEST_LIST, COUNT, CLEAR_ALL,
-            // ITEM_REACHED, ACK, REQUEST_PARTIAL_LIST, WRITE_PARTIAL_LIST, REQUEST_INT, ITEM_INT)
-            37..=47 | 51 | 73 => Class::Protocol,
-            // STATUSTEXT
-            253 => Class::Protocol,
+            HEARTBEAT_DATA::ID
+            | COMMAND_INT_DATA::ID
+            | COMMAND_LONG_DATA::ID
+            | COMMAND_ACK_DATA::ID
+            | COMMAND_CANCEL_DATA::ID => Class::Control,
+            PARAM_REQUEST_READ_DATA::ID
+            | PARAM_REQUEST_LIST_DATA::ID
+            | PARAM_VALUE_DATA::ID
+            | PARAM_SET_DATA::ID
+            | PARAM_MAP_RC_DATA::ID
+            | PARAM_EXT_REQUEST_READ_DATA::ID
+            | PARAM_EXT_REQUEST_LIST_DATA::ID
+            | PARAM_EXT_VALUE_DATA::ID
+            | PARAM_EXT_SET_DATA::ID
+            | PARAM_EXT_ACK_DATA::ID => Class::Protocol,
+            MISSION_REQUEST_PARTIAL_LIST_DATA::ID
+            | MISSION_WRITE_PARTIAL_LIST_DATA::ID
+            | MISSION_ITEM_DATA::ID
+            | MISSION_REQUEST_DATA::ID
+            | MISSION_SET_CURRENT_DATA::ID
+            | MISSION_CURRENT_DATA::ID
+            | MISSION_REQUEST_LIST_DATA::ID
+            | MISSION_COUNT_DATA::ID
+            | MISSION_CLEAR_ALL_DATA::ID
+            | MISSION_ITEM_REACHED_DATA::ID
+            | MISSION_ACK_DATA::ID
+            | MISSION_REQUEST_INT_DATA::ID
+            | MISSION_ITEM_INT_DATA::ID => Class::Protocol,
+            STATUSTEXT_DATA::ID => Class::Protocol,
             _ => Class::Stream,
         }
     }

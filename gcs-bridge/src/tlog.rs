@@ -9,6 +9,8 @@ use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
+use mavlink::MessageData;
+use mavlink::dialects::ardupilotmega::{HEARTBEAT_DATA, MavModeFlag, MavType};
 use serde::Serialize;
 
 use crate::framing::Frame;
@@ -18,9 +20,12 @@ const SPACE_CHECK_BYTES: u64 = 1 << 20;
 /// How long logging stays paused after the floor was hit before it looks again.
 const SPACE_RETRY: Duration = Duration::from_secs(5);
 /// MAV_TYPE_GCS: ground stations send heartbeats too, but never arm.
-const MAV_TYPE_GCS: u8 = 6;
+const MAV_TYPE_GCS: u8 = MavType::MAV_TYPE_GCS as u8;
 /// MAV_MODE_FLAG_SAFETY_ARMED in HEARTBEAT.base_mode.
-const ARMED_FLAG: u8 = 0x80;
+const ARMED_FLAG: u8 = MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED.bits();
+// HEARTBEAT's layout: custom_mode u32, then type, autopilot, base_mode (byte offsets).
+const HEARTBEAT_TYPE_AT: usize = 4;
+const HEARTBEAT_BASE_MODE_AT: usize = 6;
 
 /// Settings of the tlog writer.
 #[derive(Clone, Debug, PartialEq, Eq)]
@@ -144,9 +149,8 @@ impl Tlog {
 
     fn track_armed(&mut self, frame: &Frame<'_>) {
         let h = &frame.header;
-        // HEARTBEAT layout: custom_mode u32, type u8 (4), autopilot (5), base_mode (6).
-        if h.msgid == 0 && frame.payload_byte(4) != MAV_TYPE_GCS {
-            let armed = frame.payload_byte(6) & ARMED_FLAG != 0;
+        if h.msgid == HEARTBEAT_DATA::ID && frame.payload_byte(HEARTBEAT_TYPE_AT) != MAV_TYPE_GCS {
+            let armed = frame.payload_byte(HEARTBEAT_BASE_MODE_AT) & ARMED_FLAG != 0;
             if self.armed && !armed {
                 // One file per flight: the disarm closes it.
                 self.close();

@@ -603,71 +603,13 @@ impl Validator<'_> {
 }
 
 impl RawAirframe {
+    /// The airframe, every value checked against its range; the first bad one is the error
+    /// (in file order: body, motor, motors, then the rest as the struct lists them).
     fn validate(&self, v: &Validator) -> Result<Airframe, AirframeError> {
         let b = &self.body;
         let arm_length = v.scalar(&b.arm_length, "body.arm_length", "m", 0.01..=5.0)?;
-        let m = &self.motor;
-        let motor = Motor {
-            tau: v.scalar(&m.tau, "motor.tau", "s", 0.001..=5.0)?,
-            pwm_min: v.scalar(&m.pwm_min, "motor.pwm_min", "us", 500.0..=1500.0)?,
-            pwm_max: v.scalar(&m.pwm_max, "motor.pwm_max", "us", 1500.0..=2500.0)?,
-            pwm_start: v.scalar(&m.pwm_start, "motor.pwm_start", "us", 500.0..=2000.0)?,
-            omega_sq_slope: v.scalar(
-                &m.omega_sq_slope,
-                "motor.omega_sq_slope",
-                "(rad/s)^2/us",
-                1e-3..=1e6,
-            )?,
-            omega_sq_offset: v.scalar(
-                &m.omega_sq_offset,
-                "motor.omega_sq_offset",
-                "(rad/s)^2",
-                -1e9..=1e9,
-            )?,
-            omega_max: v.scalar(&m.omega_max, "motor.omega_max", "rad/s", 1.0..=1e5)?,
-        };
-        if motor.pwm_start < motor.pwm_min || motor.pwm_start >= motor.pwm_max {
-            return Err(v.error(
-                m.pwm_start.span().start,
-                "motor.pwm_start",
-                "must lie in [pwm_min, pwm_max)".into(),
-            ));
-        }
-        let mut motors = Vec::with_capacity(self.motors.len());
-        for (i, mount) in self.motors.iter().enumerate() {
-            let key = format!("motors[{i}]");
-            let r = mount.get_ref();
-            let expected = i + 1;
-            if r.channel != expected {
-                return Err(v.error(
-                    mount.span().start,
-                    &format!("{key}.channel"),
-                    format!(
-                        "motors must be listed in channel order: expected {expected}, found {}",
-                        r.channel
-                    ),
-                ));
-            }
-            // Angle from the nose, positive toward the right (clockwise seen from above).
-            let angle = v
-                .scalar(&r.angle, &format!("{key}.angle"), "deg", -360.0..=360.0)?
-                .to_radians();
-            motors.push(MotorMount {
-                channel: r.channel,
-                position: Vector3::new(arm_length * angle.cos(), arm_length * angle.sin(), 0.0),
-                spin: r.spin,
-            });
-        }
-        if motors.len() != 4 {
-            return Err(v.error(
-                0,
-                "motors",
-                format!("a quadcopter has 4 motors, found {}", motors.len()),
-            ));
-        }
-        let bat = &self.battery;
-        let s = &self.sensors;
-        let bench = &self.bench;
+        let motor = v.motor(&self.motor)?;
+        let motors = v.motors(&self.motors, arm_length)?;
         Ok(Airframe {
             name: self.name.clone(),
             mass: v.scalar(&b.mass, "body.mass", "kg", 0.01..=100.0)?,
@@ -680,97 +622,174 @@ impl RawAirframe {
             drag_area: v.vector(&b.drag_area, "body.drag_area", "m^2", 0.0..=10.0)?,
             air_density: v.scalar(&b.air_density, "body.air_density", "kg/m^3", 0.0..=2.0)?,
             arm_length,
-            rotor: Rotor {
-                k_thrust: v.scalar(
-                    &self.rotor.k_thrust,
-                    "rotor.k_thrust",
-                    "N s^2/rad^2",
-                    1e-9..=1e-2,
-                )?,
-                k_torque: v.scalar(
-                    &self.rotor.k_torque,
-                    "rotor.k_torque",
-                    "N m s^2/rad^2",
-                    0.0..=1e-3,
-                )?,
-                inertia: v.scalar(&self.rotor.inertia, "rotor.inertia", "kg m^2", 0.0..=1.0)?,
-            },
+            rotor: v.rotor(&self.rotor)?,
             motor,
             motors,
-            battery: BatteryPack {
-                cells: {
-                    // 16S at most: a full pack stays inside the physics link's 0-100 V battery range.
-                    let n = v.scalar(&bat.cells, "battery.cells", "1", 1.0..=16.0)?;
-                    if n.fract() != 0.0 {
-                        return Err(v.error(
-                            bat.cells.span().start,
-                            "battery.cells",
-                            format!("cells must be a whole number, found {n}"),
-                        ));
-                    }
-                    n
-                },
-                capacity_ah: v.scalar(&bat.capacity, "battery.capacity", "Ah", 0.01..=100.0)?,
-                cell_resistance: v.scalar(
-                    &bat.cell_resistance,
-                    "battery.cell_resistance",
-                    "ohm",
-                    0.0..=1.0,
-                )?,
-                polarisation_resistance: v.scalar(
-                    &bat.polarisation_resistance,
-                    "battery.polarisation_resistance",
-                    "ohm",
-                    0.0..=1.0,
-                )?,
-                polarisation_time: v.scalar(
-                    &bat.polarisation_time,
-                    "battery.polarisation_time",
-                    "s",
-                    0.0..=3600.0,
-                )?,
-                efficiency: v.scalar(&bat.efficiency, "battery.efficiency", "1", 0.05..=1.0)?,
-                avionics_current: v.scalar(
-                    &bat.avionics_current,
-                    "battery.avionics_current",
-                    "A",
-                    0.0..=100.0,
-                )?,
-            },
-            sensors: SensorSuite {
-                gyro: v.noise(&s.gyro, "sensors.gyro", "rad/s")?,
-                accel: v.noise(&s.accel, "sensors.accel", "m/s^2")?,
-                imu_rate: v.scalar(&s.imu_rate, "sensors.imu_rate", "Hz", 1.0..=100_000.0)?,
-                mag_field: v.vector(&s.mag_field, "sensors.mag_field", "gauss", -2.0..=2.0)?,
-                mag_noise: v.scalar(&s.mag_noise, "sensors.mag_noise", "gauss", 0.0..=1.0)?,
-                mag_rate: v.scalar(&s.mag_rate, "sensors.mag_rate", "Hz", 0.1..=10_000.0)?,
-                baro_noise: v.scalar(&s.baro_noise, "sensors.baro_noise", "Pa", 0.0..=1000.0)?,
-                baro_rate: v.scalar(&s.baro_rate, "sensors.baro_rate", "Hz", 0.1..=10_000.0)?,
-                home_altitude: v.scalar(
-                    &s.home_altitude,
-                    "sensors.home_altitude",
-                    "m",
-                    -500.0..=9000.0,
-                )?,
-                gps: v.gps(&s.gps)?,
-            },
-            bench: Bench {
-                cg_offset: v.vector(&bench.cg_offset, "bench.cg_offset", "m", -1.0..=1.0)?,
-                viscous: v.vector(&bench.viscous, "bench.viscous", "N m s/rad", 0.0..=100.0)?,
-                coulomb: v.vector(&bench.coulomb, "bench.coulomb", "N m", 0.0..=100.0)?,
-                coulomb_smoothing: v.scalar(
-                    &bench.coulomb_smoothing,
-                    "bench.coulomb_smoothing",
-                    "rad/s",
-                    1e-6..=10.0,
-                )?,
-                pivot_height: v.scalar(
-                    &bench.pivot_height,
-                    "bench.pivot_height",
-                    "m",
-                    0.0..=100.0,
-                )?,
-            },
+            battery: v.battery(&self.battery)?,
+            sensors: v.sensors(&self.sensors)?,
+            bench: v.bench(&self.bench)?,
+        })
+    }
+}
+
+impl Validator<'_> {
+    fn motor(&self, m: &RawMotor) -> Result<Motor, AirframeError> {
+        let motor = Motor {
+            tau: self.scalar(&m.tau, "motor.tau", "s", 0.001..=5.0)?,
+            pwm_min: self.scalar(&m.pwm_min, "motor.pwm_min", "us", 500.0..=1500.0)?,
+            pwm_max: self.scalar(&m.pwm_max, "motor.pwm_max", "us", 1500.0..=2500.0)?,
+            pwm_start: self.scalar(&m.pwm_start, "motor.pwm_start", "us", 500.0..=2000.0)?,
+            omega_sq_slope: self.scalar(
+                &m.omega_sq_slope,
+                "motor.omega_sq_slope",
+                "(rad/s)^2/us",
+                1e-3..=1e6,
+            )?,
+            omega_sq_offset: self.scalar(
+                &m.omega_sq_offset,
+                "motor.omega_sq_offset",
+                "(rad/s)^2",
+                -1e9..=1e9,
+            )?,
+            omega_max: self.scalar(&m.omega_max, "motor.omega_max", "rad/s", 1.0..=1e5)?,
+        };
+        if motor.pwm_start < motor.pwm_min || motor.pwm_start >= motor.pwm_max {
+            return Err(self.error(
+                m.pwm_start.span().start,
+                "motor.pwm_start",
+                "must lie in [pwm_min, pwm_max)".into(),
+            ));
+        }
+        Ok(motor)
+    }
+
+    /// The four mounts, listed in channel order, on arms of `arm_length`.
+    fn motors(
+        &self,
+        mounts: &[Spanned<RawMount>],
+        arm_length: f64,
+    ) -> Result<Vec<MotorMount>, AirframeError> {
+        let mut motors = Vec::with_capacity(mounts.len());
+        for (i, mount) in mounts.iter().enumerate() {
+            let key = format!("motors[{i}]");
+            let r = mount.get_ref();
+            let expected = i + 1;
+            if r.channel != expected {
+                return Err(self.error(
+                    mount.span().start,
+                    &format!("{key}.channel"),
+                    format!(
+                        "motors must be listed in channel order: expected {expected}, found {}",
+                        r.channel
+                    ),
+                ));
+            }
+            // Angle from the nose, positive toward the right (clockwise seen from above).
+            let angle = self
+                .scalar(&r.angle, &format!("{key}.angle"), "deg", -360.0..=360.0)?
+                .to_radians();
+            motors.push(MotorMount {
+                channel: r.channel,
+                position: Vector3::new(arm_length * angle.cos(), arm_length * angle.sin(), 0.0),
+                spin: r.spin,
+            });
+        }
+        if motors.len() != 4 {
+            return Err(self.error(
+                0,
+                "motors",
+                format!("a quadcopter has 4 motors, found {}", motors.len()),
+            ));
+        }
+        Ok(motors)
+    }
+
+    fn rotor(&self, r: &RawRotor) -> Result<Rotor, AirframeError> {
+        Ok(Rotor {
+            k_thrust: self.scalar(&r.k_thrust, "rotor.k_thrust", "N s^2/rad^2", 1e-9..=1e-2)?,
+            k_torque: self.scalar(&r.k_torque, "rotor.k_torque", "N m s^2/rad^2", 0.0..=1e-3)?,
+            inertia: self.scalar(&r.inertia, "rotor.inertia", "kg m^2", 0.0..=1.0)?,
+        })
+    }
+
+    fn battery(&self, bat: &RawBattery) -> Result<BatteryPack, AirframeError> {
+        // 16S at most: a full pack stays inside the physics link's 0-100 V battery range.
+        let cells = self.scalar(&bat.cells, "battery.cells", "1", 1.0..=16.0)?;
+        if cells.fract() != 0.0 {
+            return Err(self.error(
+                bat.cells.span().start,
+                "battery.cells",
+                format!("cells must be a whole number, found {cells}"),
+            ));
+        }
+        Ok(BatteryPack {
+            cells,
+            capacity_ah: self.scalar(&bat.capacity, "battery.capacity", "Ah", 0.01..=100.0)?,
+            cell_resistance: self.scalar(
+                &bat.cell_resistance,
+                "battery.cell_resistance",
+                "ohm",
+                0.0..=1.0,
+            )?,
+            polarisation_resistance: self.scalar(
+                &bat.polarisation_resistance,
+                "battery.polarisation_resistance",
+                "ohm",
+                0.0..=1.0,
+            )?,
+            polarisation_time: self.scalar(
+                &bat.polarisation_time,
+                "battery.polarisation_time",
+                "s",
+                0.0..=3600.0,
+            )?,
+            efficiency: self.scalar(&bat.efficiency, "battery.efficiency", "1", 0.05..=1.0)?,
+            avionics_current: self.scalar(
+                &bat.avionics_current,
+                "battery.avionics_current",
+                "A",
+                0.0..=100.0,
+            )?,
+        })
+    }
+
+    fn sensors(&self, s: &RawSensors) -> Result<SensorSuite, AirframeError> {
+        Ok(SensorSuite {
+            gyro: self.noise(&s.gyro, "sensors.gyro", "rad/s")?,
+            accel: self.noise(&s.accel, "sensors.accel", "m/s^2")?,
+            imu_rate: self.scalar(&s.imu_rate, "sensors.imu_rate", "Hz", 1.0..=100_000.0)?,
+            mag_field: self.vector(&s.mag_field, "sensors.mag_field", "gauss", -2.0..=2.0)?,
+            mag_noise: self.scalar(&s.mag_noise, "sensors.mag_noise", "gauss", 0.0..=1.0)?,
+            mag_rate: self.scalar(&s.mag_rate, "sensors.mag_rate", "Hz", 0.1..=10_000.0)?,
+            baro_noise: self.scalar(&s.baro_noise, "sensors.baro_noise", "Pa", 0.0..=1000.0)?,
+            baro_rate: self.scalar(&s.baro_rate, "sensors.baro_rate", "Hz", 0.1..=10_000.0)?,
+            home_altitude: self.scalar(
+                &s.home_altitude,
+                "sensors.home_altitude",
+                "m",
+                -500.0..=9000.0,
+            )?,
+            gps: self.gps(&s.gps)?,
+        })
+    }
+
+    fn bench(&self, bench: &RawBench) -> Result<Bench, AirframeError> {
+        Ok(Bench {
+            cg_offset: self.vector(&bench.cg_offset, "bench.cg_offset", "m", -1.0..=1.0)?,
+            viscous: self.vector(&bench.viscous, "bench.viscous", "N m s/rad", 0.0..=100.0)?,
+            coulomb: self.vector(&bench.coulomb, "bench.coulomb", "N m", 0.0..=100.0)?,
+            coulomb_smoothing: self.scalar(
+                &bench.coulomb_smoothing,
+                "bench.coulomb_smoothing",
+                "rad/s",
+                1e-6..=10.0,
+            )?,
+            pivot_height: self.scalar(
+                &bench.pivot_height,
+                "bench.pivot_height",
+                "m",
+                0.0..=100.0,
+            )?,
         })
     }
 }

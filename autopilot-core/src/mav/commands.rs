@@ -31,8 +31,6 @@ const DO_SET_HOME: u16 = MavCmd::MAV_CMD_DO_SET_HOME as u16;
 // Superseded by REQUEST_MESSAGE 242; MAVProxy and QGC still send it.
 #[allow(deprecated)]
 const GET_HOME_POSITION: u16 = MavCmd::MAV_CMD_GET_HOME_POSITION as u16;
-const HOME_POSITION_ID: u32 = 242;
-const GPS_GLOBAL_ORIGIN_ID: u32 = 49;
 
 /// Longest SET_MESSAGE_INTERVAL taken, µs: what MESSAGE_INTERVAL's int32 can report back.
 const INTERVAL_MAX_US: f64 = i32::MAX as f64;
@@ -78,16 +76,20 @@ fn f32_at(p: &[u8], at: usize) -> f32 {
 }
 
 impl Command {
-    /// Decode COMMAND_LONG (76) or COMMAND_INT (75) from the raw payload (trimmed zeros read as 0).
+    /// Decode COMMAND_LONG or COMMAND_INT from the raw payload (trimmed zeros read as 0).
+    /// Both lay out seven 4-byte params (COMMAND_INT: param1-4, x, y, z) at 0..28, then
+    /// command u16 at 28, target_system 30, target_component 31; byte 32 is COMMAND_INT's
+    /// frame (COMMAND_LONG's confirmation).
     pub fn from_frame(f: &Frame) -> Command {
-        let p = f.payload_padded(35);
+        let p = f.payload_padded(COMMAND_LONG_DATA::ENCODED_LEN.max(COMMAND_INT_DATA::ENCODED_LEN));
         let mut params = [0.0f32; 7];
         for (k, v) in params.iter_mut().enumerate() {
             *v = f32_at(&p, 4 * k);
         }
         let mut int = None;
         if f.msgid == COMMAND_INT_DATA::ID {
-            // x and y are integers (degE7 or local units ×1e4); keep them as numbers.
+            // x (16..20) and y (20..24) are integers (degE7 or local units ×1e4); keep them
+            // as numbers.
             let x = i32::from_le_bytes(p[16..20].try_into().expect("4 bytes"));
             let y = i32::from_le_bytes(p[20..24].try_into().expect("4 bytes"));
             params[4] = x as f32;
@@ -104,9 +106,11 @@ impl Command {
     }
 }
 
-/// COMMAND_ACK built raw: the command id may be one the dialect's MavCmd lacks.
+/// COMMAND_ACK built raw: the command id may be one the dialect's MavCmd lacks. Layout:
+/// command u16 at 0, result 2, progress 3, result_param2 i32 4..8, target_system 8,
+/// target_component 9.
 fn ack(command: u16, result: MavResult, to: (u8, u8)) -> Payload {
-    let mut b = vec![0u8; 10];
+    let mut b = vec![0u8; COMMAND_ACK_DATA::ENCODED_LEN];
     b[0..2].copy_from_slice(&command.to_le_bytes());
     b[2] = result as u8;
     b[8] = to.0;
@@ -137,31 +141,7 @@ impl Services {
         let p = c.params;
         match c.id {
             ARM_DISARM => self.arm_disarm(p[0], p[1]),
-            DO_SET_MODE => {
-                // param1 carries MAV_MODE_FLAG_CUSTOM_MODE_ENABLED; param2 is the mode, an exact
-                // mode number (a cast would read −1 and NaN as 0, STABILIZE, and 2.9 as 2).
-                let flags = whole(p[0], 0.0, 255.0);
-                if flags.is_none_or(|f| f as u32 & 1 == 0) {
-                    return MAV_RESULT_DENIED;
-                }
-                let number = whole(p[1], 0.0, f64::from(u32::MAX)).map(|n| n as u32);
-                match number.map(Mode::try_from) {
-                    Some(Ok(m)) => {
-                        self.set_mode(m);
-                        MAV_RESULT_ACCEPTED
-                    }
-                    // ArduCopter's words ("Mode change to RTL failed: …", "No such mode 99"),
-                    // whole however long: the text goes out in chunks.
-                    _ => {
-                        let shown = number.map_or_else(|| p[1].to_string(), |n| n.to_string());
-                        self.say(
-                            MavSeverity::MAV_SEVERITY_WARNING,
-                            &text::mode_refused(number, &shown),
-                        );
-                        MAV_RESULT_DENIED
-                    }
-                }
-            }
+            DO_SET_MODE => self.do_set_mode(p[0], p[1]),
             SET_MESSAGE_INTERVAL => {
                 let stream = message_id(p[0]).and_then(telemetry::stream_of);
                 match (stream, interval_param(p[1])) {
@@ -179,25 +159,7 @@ impl Services {
                 None => MAV_RESULT_DENIED,
             },
             REQUEST_AUTOPILOT_CAPABILITIES => MAV_RESULT_ACCEPTED,
-            REQUEST_MESSAGE => match message_id(p[0]) {
-                Some(AUTOPILOT_VERSION_DATA::ID) => MAV_RESULT_ACCEPTED,
-                // param2: 0 every mode, else the 1-based index of one (past the last: DENIED).
-                Some(AVAILABLE_MODES_ID) => {
-                    let n = text::modes().len() as f64;
-                    match whole(p[1], 0.0, n) {
-                        Some(_) => MAV_RESULT_ACCEPTED,
-                        None => MAV_RESULT_DENIED,
-                    }
-                }
-                Some(CURRENT_MODE_ID) => MAV_RESULT_ACCEPTED,
-                // Known, but nothing to say yet (ArduPilot: FAILED, so a GCS asks again).
-                Some(HOME_POSITION_ID) if self.home.is_none() => MAV_RESULT_FAILED,
-                Some(GPS_GLOBAL_ORIGIN_ID) if self.vehicle.nav().origin().is_none() => {
-                    MAV_RESULT_FAILED
-                }
-                Some(id) if telemetry::can_build(id) => MAV_RESULT_ACCEPTED,
-                _ => MAV_RESULT_UNSUPPORTED,
-            },
+            REQUEST_MESSAGE => self.request_message(p[0], p[1]),
             GET_HOME_POSITION if self.home.is_none() => MAV_RESULT_FAILED,
             GET_HOME_POSITION => MAV_RESULT_ACCEPTED,
             DO_SET_HOME => self.do_set_home(c),
@@ -206,6 +168,56 @@ impl Services {
                 self.set_mode(Mode::Land);
                 MAV_RESULT_ACCEPTED
             }
+            _ => MAV_RESULT_UNSUPPORTED,
+        }
+    }
+
+    /// MAV_CMD_DO_SET_MODE: param1 carries MAV_MODE_FLAG_CUSTOM_MODE_ENABLED; param2 is the
+    /// mode, an exact mode number (a cast would read −1 and NaN as 0, STABILIZE, and 2.9 as 2).
+    fn do_set_mode(&mut self, flags: f32, mode: f32) -> MavResult {
+        let flags = whole(flags, 0.0, 255.0).map(|f| MavModeFlag::from_bits_retain(f as u8));
+        if flags.is_none_or(|f| !f.contains(MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED)) {
+            return MavResult::MAV_RESULT_DENIED;
+        }
+        let number = whole(mode, 0.0, f64::from(u32::MAX)).map(|n| n as u32);
+        match number.map(Mode::try_from) {
+            Some(Ok(m)) => {
+                self.set_mode(m);
+                MavResult::MAV_RESULT_ACCEPTED
+            }
+            // ArduCopter's words ("Mode change to RTL failed: …", "No such mode 99"), whole
+            // however long: the text goes out in chunks.
+            _ => {
+                let shown = number.map_or_else(|| mode.to_string(), |n| n.to_string());
+                self.say(
+                    MavSeverity::MAV_SEVERITY_WARNING,
+                    &text::mode_refused(number, &shown),
+                );
+                MavResult::MAV_RESULT_DENIED
+            }
+        }
+    }
+
+    /// MAV_CMD_REQUEST_MESSAGE's verdict (the message itself follows the ACK).
+    fn request_message(&self, msgid: f32, index: f32) -> MavResult {
+        use MavResult::*;
+        match message_id(msgid) {
+            Some(AUTOPILOT_VERSION_DATA::ID) => MAV_RESULT_ACCEPTED,
+            // param2: 0 every mode, else the 1-based index of one (past the last: DENIED).
+            Some(AVAILABLE_MODES_ID) => {
+                let n = text::modes().len() as f64;
+                match whole(index, 0.0, n) {
+                    Some(_) => MAV_RESULT_ACCEPTED,
+                    None => MAV_RESULT_DENIED,
+                }
+            }
+            Some(CURRENT_MODE_ID) => MAV_RESULT_ACCEPTED,
+            // Known, but nothing to say yet (ArduPilot: FAILED, so a GCS asks again).
+            Some(HOME_POSITION_DATA::ID) if self.home.is_none() => MAV_RESULT_FAILED,
+            Some(GPS_GLOBAL_ORIGIN_DATA::ID) if self.vehicle.nav().origin().is_none() => {
+                MAV_RESULT_FAILED
+            }
+            Some(id) if telemetry::can_build(id) => MAV_RESULT_ACCEPTED,
             _ => MAV_RESULT_UNSUPPORTED,
         }
     }
@@ -240,7 +252,7 @@ impl Services {
                 );
             }
             (REQUEST_MESSAGE, id) => self.reply_message(now, link, id),
-            (GET_HOME_POSITION, _) => self.reply_message(now, link, HOME_POSITION_ID),
+            (GET_HOME_POSITION, _) => self.reply_message(now, link, HOME_POSITION_DATA::ID),
             _ => {}
         }
     }
@@ -274,8 +286,17 @@ impl Services {
                 }
             },
             Some(false) => {
-                const GLOBAL: [u8; 2] = [0, 5]; // MAV_FRAME_GLOBAL(_INT): AMSL
-                const RELATIVE: [u8; 2] = [3, 6]; // MAV_FRAME_GLOBAL_RELATIVE_ALT(_INT)
+                // The _INT frames are deprecated synonyms a GCS may still send.
+                #[allow(deprecated)]
+                const GLOBAL: [u8; 2] = [
+                    MavFrame::MAV_FRAME_GLOBAL as u8,
+                    MavFrame::MAV_FRAME_GLOBAL_INT as u8,
+                ]; // AMSL
+                #[allow(deprecated)]
+                const RELATIVE: [u8; 2] = [
+                    MavFrame::MAV_FRAME_GLOBAL_RELATIVE_ALT as u8,
+                    MavFrame::MAV_FRAME_GLOBAL_RELATIVE_ALT_INT as u8,
+                ];
                 let (lat, lon, alt) = match c.int {
                     None => (f64::from(p[4]), f64::from(p[5]), f64::from(p[6])),
                     Some((x, y, frame)) => {

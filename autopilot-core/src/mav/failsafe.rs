@@ -152,6 +152,11 @@ pub struct EkfInputs {
     pub gps_malformed: u64,
 }
 
+// FS_EKF_ACTION's values (ArduCopter's, not the dialect's): 1 LAND, 2 ALT_HOLD, 3 LAND even
+// in a mode that flies without a position.
+const FS_EKF_ACTION_ALTHOLD: u8 = 2;
+const FS_EKF_ACTION_LAND_EVEN_STABILIZE: u8 = 3;
+
 /// What the EKF failsafe asks the vehicle to do.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum EkfAction {
@@ -257,7 +262,7 @@ impl EkfFailsafe {
                 usize::from(over(i.ratios.velocity))
             };
         let variance = count >= 2;
-        let acts = i.needs_position || i.action == 3;
+        let acts = i.needs_position || i.action == FS_EKF_ACTION_LAND_EVEN_STABILIZE;
         let lost = acts && (!i.flags.pos_horiz_abs || i.flags.const_pos_mode);
         let bad = i.armed && i.thresh > 0.0 && (variance || lost);
         if !i.armed {
@@ -274,7 +279,7 @@ impl EkfFailsafe {
                 self.active = true;
                 let action = match (acts, i.action) {
                     (false, _) => EkfAction::None,
-                    (true, 2) => EkfAction::AltHold,
+                    (true, FS_EKF_ACTION_ALTHOLD) => EkfAction::AltHold,
                     (true, _) => EkfAction::Land,
                 };
                 changes.push(EkfChange::Triggered { variance, action });

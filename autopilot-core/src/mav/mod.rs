@@ -35,9 +35,11 @@ use signing::{Signing, SigningCounters, SigningKey};
 use telemetry::{Power, Snapshot, TargetEcho};
 
 /// Our component id: the autopilot (MAV_COMP_ID_AUTOPILOT1).
-pub const COMPID: u8 = 1;
-/// HEARTBEAT type of a ground station (MAV_TYPE_GCS).
-const MAV_TYPE_GCS: u8 = 6;
+pub const COMPID: u8 = MavComponent::MAV_COMP_ID_AUTOPILOT1 as u8;
+/// HEARTBEAT type of a ground station, as the raw byte.
+const MAV_TYPE_GCS: u8 = MavType::MAV_TYPE_GCS as u8;
+/// HEARTBEAT's `type` byte (after custom_mode u32).
+const HEARTBEAT_TYPE_AT: usize = 4;
 const HEARTBEAT_US: u64 = 1_000_000;
 /// PARAM_VALUEs of a download sent per poll on an unlimited link (keeps bursts small).
 const PARAMS_PER_POLL: usize = 32;
@@ -454,7 +456,7 @@ impl Services {
             autopilot: MavAutopilot::MAV_AUTOPILOT_ARDUPILOTMEGA,
             base_mode: base,
             system_status,
-            mavlink_version: 3,
+            mavlink_version: MINOR_MAVLINK_VERSION,
         })
     }
 
@@ -597,47 +599,16 @@ impl Services {
         }
     }
 
-    // REQUEST_DATA_STREAM, SET_MODE and MISSION_REQUEST are deprecated in the XML but MAVProxy,
-    // QGC's ArduPilot plugin and older scripts still send them.
-    #[allow(deprecated)]
     fn on_frame(&mut self, now: Micros, link: usize, f: Frame) {
         // SETUP_SIGNING carries the key in clear: never into the flight log.
         if self.log_received && f.msgid != SETUP_SIGNING_DATA::ID {
             self.received.push(f.bytes.clone());
         }
-        // With a key set, only a frame signed with it may act (mavlink.io message_signing);
-        // the allow-list (RADIO_STATUS, HEARTBEAT) passes unsigned for display only.
-        let authentic = match self.signing.check(&f) {
-            None => true,
-            Some(v) if v.authenticated() => true,
-            Some(v) if v.accepted() => false,
-            Some(v) => {
-                self.refused(now, &f, v);
-                return;
-            }
+        let Some(authentic) = self.authenticate(now, &f) else {
+            return;
         };
-        match f.msgid {
-            // HEARTBEAT read raw: its enums are strict in rust-mavlink and a GCS may send
-            // values the dialect lacks. Only an authenticated one is a GCS for the failsafe:
-            // anyone can send an unsigned one.
-            HEARTBEAT_DATA::ID => {
-                if authentic && f.payload_padded(9)[4] == MAV_TYPE_GCS {
-                    self.failsafe.gcs_heartbeat(now);
-                }
-                return;
-            }
-            _ if !authentic => return,
-            // Commands read raw, so ids the dialect lacks still get their ACK.
-            75 | 76 => {
-                self.on_command_frame(now, link, &f);
-                return;
-            }
-            // PARAM_SET read raw: a param_type the dialect lacks (255) still gets its answer.
-            <PARAM_SET_DATA as mavlink::MessageData>::ID => {
-                self.param_set_frame(link, &f);
-                return;
-            }
-            _ => {}
+        if self.on_raw_frame(now, link, authentic, &f) {
+            return;
         }
         let msg = match MavMessage::parse(f.version, f.msgid, &f.payload) {
             Ok(m) => m,
@@ -650,7 +621,64 @@ impl Services {
             self.links[link].counters.not_for_us += 1;
             return;
         }
-        let from = (f.sysid, f.compid);
+        self.on_message(now, link, (f.sysid, f.compid), authentic, msg);
+    }
+
+    /// With a key set, only a frame signed with it may act (mavlink.io message_signing); the
+    /// allow-list (RADIO_STATUS, HEARTBEAT) passes unsigned for display only: Some(false).
+    /// None: refused (counted and announced).
+    fn authenticate(&mut self, now: Micros, f: &Frame) -> Option<bool> {
+        match self.signing.check(f) {
+            None => Some(true),
+            Some(v) if v.authenticated() => Some(true),
+            Some(v) if v.accepted() => Some(false),
+            Some(v) => {
+                self.refused(now, f, v);
+                None
+            }
+        }
+    }
+
+    /// The frames read raw, before rust-mavlink parses them, and the unauthenticated ones
+    /// that may not act; true when the frame was dealt with here.
+    fn on_raw_frame(&mut self, now: Micros, link: usize, authentic: bool, f: &Frame) -> bool {
+        match f.msgid {
+            // HEARTBEAT read raw: its enums are strict in rust-mavlink and a GCS may send
+            // values the dialect lacks. Only an authenticated one is a GCS for the failsafe:
+            // anyone can send an unsigned one.
+            HEARTBEAT_DATA::ID => {
+                let p = f.payload_padded(HEARTBEAT_DATA::ENCODED_LEN);
+                if authentic && p[HEARTBEAT_TYPE_AT] == MAV_TYPE_GCS {
+                    self.failsafe.gcs_heartbeat(now);
+                }
+                true
+            }
+            _ if !authentic => true,
+            // Commands read raw, so ids the dialect lacks still get their ACK.
+            COMMAND_INT_DATA::ID | COMMAND_LONG_DATA::ID => {
+                self.on_command_frame(now, link, f);
+                true
+            }
+            // PARAM_SET read raw: a param_type the dialect lacks (255) still gets its answer.
+            PARAM_SET_DATA::ID => {
+                self.param_set_frame(link, f);
+                true
+            }
+            _ => false,
+        }
+    }
+
+    // REQUEST_DATA_STREAM, SET_MODE and MISSION_REQUEST are deprecated in the XML but MAVProxy,
+    // QGC's ArduPilot plugin and older scripts still send them.
+    #[allow(deprecated)]
+    fn on_message(
+        &mut self,
+        now: Micros,
+        link: usize,
+        from: (u8, u8),
+        authentic: bool,
+        msg: MavMessage,
+    ) {
         match msg {
             MavMessage::PARAM_REQUEST_LIST(_) => {
                 self.tell_banner(link);
@@ -772,37 +800,42 @@ impl Services {
         if !self.vehicle.mode().is_guided() {
             return;
         }
-        let mask = m.type_mask.bits();
+        use AttitudeTargetTypemask as T;
+        let mask = m.type_mask;
         let q = nalgebra::Quaternion::new(
             f64::from(m.q[0]),
             f64::from(m.q[1]),
             f64::from(m.q[2]),
             f64::from(m.q[3]),
         );
-        let attitude = if mask & 128 != 0 {
+        let attitude = if mask.contains(T::ATTITUDE_TARGET_TYPEMASK_ATTITUDE_IGNORE) {
             self.vehicle.status().attitude
         } else if q.coords.iter().all(|c| c.is_finite()) && q.norm() > 0.5 {
             UnitQuaternion::from_quaternion(q)
         } else {
             return;
         };
-        let rate = |bit: u8, v: f32| {
-            if mask & bit != 0 || !v.is_finite() {
+        let rate = |ignore: T, v: f32| {
+            if mask.contains(ignore) || !v.is_finite() {
                 0.0
             } else {
                 f64::from(v)
             }
         };
-        let body_rates = (mask & 7 != 7).then(|| {
+        let roll = T::ATTITUDE_TARGET_TYPEMASK_BODY_ROLL_RATE_IGNORE;
+        let pitch = T::ATTITUDE_TARGET_TYPEMASK_BODY_PITCH_RATE_IGNORE;
+        let yaw = T::ATTITUDE_TARGET_TYPEMASK_BODY_YAW_RATE_IGNORE;
+        let body_rates = (!mask.contains(roll | pitch | yaw)).then(|| {
             Vector3::new(
-                rate(1, m.body_roll_rate),
-                rate(2, m.body_pitch_rate),
-                rate(4, m.body_yaw_rate),
+                rate(roll, m.body_roll_rate),
+                rate(pitch, m.body_pitch_rate),
+                rate(yaw, m.body_yaw_rate),
             )
         });
         // Thrust ignored: keep the last target's, or 0.5 (hold height as a climb rate) when
         // this is the first target since the mode was entered.
-        let thrust = if mask & 64 != 0 || !m.thrust.is_finite() {
+        let thrust_ignored = mask.contains(T::ATTITUDE_TARGET_TYPEMASK_THROTTLE_IGNORE);
+        let thrust = if thrust_ignored || !m.thrust.is_finite() {
             if self.last_target.is_some() {
                 f64::from(self.target_echo.thrust)
             } else {
@@ -825,7 +858,7 @@ impl Services {
         self.takeoff = None;
         self.last_target = Some(now);
         self.target_echo = TargetEcho {
-            type_mask: mask,
+            type_mask: mask.bits(),
             body_rates: [m.body_roll_rate, m.body_pitch_rate, m.body_yaw_rate],
             thrust: thrust as f32,
         };

@@ -6,6 +6,7 @@ use super::Services;
 use super::navtelem;
 use crate::Micros;
 use crate::nav::GeoPoint;
+use mavlink::MessageData;
 use mavlink::dialects::ardupilotmega::*;
 
 /// DO_SET_HOME takes no point farther than this from the filter's origin, m (ArduPilot's
@@ -48,7 +49,7 @@ impl Services {
         if !self.announced.origin && origin.is_some() {
             self.announced.origin = true;
             self.say(MavSeverity::MAV_SEVERITY_INFO, "EKF3 IMU0 origin set");
-            self.broadcast_message(49);
+            self.broadcast_message(GPS_GLOBAL_ORIGIN_DATA::ID);
         }
         if self.home.is_none()
             && let (Some(here), Some(o)) = (self.current_location(), origin)
@@ -98,8 +99,8 @@ impl Services {
     pub(super) fn set_home(&mut self, home: GeoPoint, lock: bool) {
         self.home = Some(home);
         self.home_locked |= lock;
-        self.broadcast_message(242);
-        self.broadcast_message(49);
+        self.broadcast_message(HOME_POSITION_DATA::ID);
+        self.broadcast_message(GPS_GLOBAL_ORIGIN_DATA::ID);
     }
 
     /// DO_SET_HOME's location (param1 0): a point given in degrees and m AMSL, checked.

@@ -6,14 +6,15 @@
 use super::Services;
 use super::text;
 use crate::{Micros, Mode};
+use mavlink::MessageData;
 use mavlink::dialects::ardupilotmega::*;
 
 /// CURRENT_MODE's low-rate broadcast, µs (the spec: nominally 0.5 Hz).
 pub const CURRENT_MODE_EVERY_US: u64 = 2_000_000;
 /// AVAILABLE_MODES' message id.
-pub const AVAILABLE_MODES_ID: u32 = 435;
+pub const AVAILABLE_MODES_ID: u32 = AVAILABLE_MODES_DATA::ID;
 /// CURRENT_MODE's message id.
-pub const CURRENT_MODE_ID: u32 = 436;
+pub const CURRENT_MODE_ID: u32 = CURRENT_MODE_DATA::ID;
 
 /// What CURRENT_MODE last said and when.
 #[derive(Debug, Clone, Default)]

@@ -5,6 +5,7 @@ use super::navtelem::{self, GpsView};
 use crate::estimator::Health;
 use crate::nav::{GeoPoint, NavFilter};
 use crate::{Axis, Micros, Mode, SensorInputs, Status};
+use mavlink::MessageData;
 use mavlink::dialects::ardupilotmega::*;
 use nalgebra::Vector3;
 
@@ -88,18 +89,24 @@ impl StreamGroup {
 
     /// The group of a REQUEST_DATA_STREAM stream id (MAV_DATA_STREAM); None for ALL (0) and
     /// ids that name no group.
+    // MAV_DATA_STREAM is deprecated for MESSAGE_INTERVAL; REQUEST_DATA_STREAM still uses it.
+    #[allow(deprecated)]
     pub fn of_data_stream(id: u8) -> Option<StreamGroup> {
-        Some(match id {
-            1 => StreamGroup::RawSens,
-            2 => StreamGroup::ExtStat,
-            3 => StreamGroup::RcChan,
-            4 => StreamGroup::RawCtrl,
-            6 => StreamGroup::Position,
-            10 => StreamGroup::Extra1,
-            11 => StreamGroup::Extra2,
-            12 => StreamGroup::Extra3,
-            _ => return None,
-        })
+        use MavDataStream as D;
+        const BY_STREAM: [(MavDataStream, StreamGroup); 8] = [
+            (D::MAV_DATA_STREAM_RAW_SENSORS, StreamGroup::RawSens),
+            (D::MAV_DATA_STREAM_EXTENDED_STATUS, StreamGroup::ExtStat),
+            (D::MAV_DATA_STREAM_RC_CHANNELS, StreamGroup::RcChan),
+            (D::MAV_DATA_STREAM_RAW_CONTROLLER, StreamGroup::RawCtrl),
+            (D::MAV_DATA_STREAM_POSITION, StreamGroup::Position),
+            (D::MAV_DATA_STREAM_EXTRA1, StreamGroup::Extra1),
+            (D::MAV_DATA_STREAM_EXTRA2, StreamGroup::Extra2),
+            (D::MAV_DATA_STREAM_EXTRA3, StreamGroup::Extra3),
+        ];
+        BY_STREAM
+            .iter()
+            .find(|(stream, _)| *stream as u32 == u32::from(id))
+            .map(|&(_, group)| group)
     }
 }
 
@@ -139,22 +146,23 @@ const fn own(msgid: u32, hz: f64) -> StreamDef {
 
 /// Every stream, in the order a byte-limited link serves them (most useful first).
 pub const STREAMS: &[StreamDef] = &[
-    grouped(1, StreamGroup::ExtStat),   // SYS_STATUS
-    grouped(245, StreamGroup::ExtStat), // EXTENDED_SYS_STATE
-    grouped(24, StreamGroup::ExtStat),  // GPS_RAW_INT
-    grouped(30, StreamGroup::Extra1),   // ATTITUDE
-    own(31, 0.0),                       // ATTITUDE_QUATERNION
-    own(83, 0.0),                       // ATTITUDE_TARGET
-    grouped(33, StreamGroup::Position), // GLOBAL_POSITION_INT
-    grouped(32, StreamGroup::Position), // LOCAL_POSITION_NED
-    grouped(74, StreamGroup::Extra2),   // VFR_HUD
-    grouped(36, StreamGroup::RcChan),   // SERVO_OUTPUT_RAW
-    grouped(147, StreamGroup::Extra3),  // BATTERY_STATUS
-    grouped(2, StreamGroup::Extra3),    // SYSTEM_TIME
-    grouped(193, StreamGroup::Extra3),  // EKF_STATUS_REPORT
-    own(242, 0.2),                      // HOME_POSITION
-    grouped(105, StreamGroup::RawSens), // HIGHRES_IMU
-    own(194, 0.0),                      // PID_TUNING (3 axes)
+    grouped(SYS_STATUS_DATA::ID, StreamGroup::ExtStat),
+    grouped(EXTENDED_SYS_STATE_DATA::ID, StreamGroup::ExtStat),
+    grouped(GPS_RAW_INT_DATA::ID, StreamGroup::ExtStat),
+    grouped(ATTITUDE_DATA::ID, StreamGroup::Extra1),
+    own(ATTITUDE_QUATERNION_DATA::ID, 0.0),
+    own(ATTITUDE_TARGET_DATA::ID, 0.0),
+    grouped(GLOBAL_POSITION_INT_DATA::ID, StreamGroup::Position),
+    grouped(LOCAL_POSITION_NED_DATA::ID, StreamGroup::Position),
+    grouped(VFR_HUD_DATA::ID, StreamGroup::Extra2),
+    grouped(SERVO_OUTPUT_RAW_DATA::ID, StreamGroup::RcChan),
+    grouped(BATTERY_STATUS_DATA::ID, StreamGroup::Extra3),
+    grouped(SYSTEM_TIME_DATA::ID, StreamGroup::Extra3),
+    grouped(EKF_STATUS_REPORT_DATA::ID, StreamGroup::Extra3),
+    own(HOME_POSITION_DATA::ID, 0.2),
+    grouped(HIGHRES_IMU_DATA::ID, StreamGroup::RawSens),
+    // Three messages, one per axis.
+    own(PID_TUNING_DATA::ID, 0.0),
 ];
 
 /// The stream of a message id.
@@ -262,13 +270,14 @@ impl Schedule {
     /// group but PARAMS) to the rate, 0 stops it, other values and unknown ids do nothing. It
     /// lasts until the link's `SRn_*` parameter changes or the next start: ArduCopter does not
     /// save it (persist_streamrates is Plane's only).
+    #[allow(deprecated)]
     pub fn request_data_stream(&mut self, now: Micros, stream_id: u8, start_stop: u8, hz: u16) {
         let hz = match start_stop {
             0 => 0.0,
             1 => f64::from(hz),
             _ => return,
         };
-        if stream_id == 0 {
+        if stream_id == MavDataStream::MAV_DATA_STREAM_ALL as u8 {
             for g in StreamGroup::ALL {
                 if g != StreamGroup::Params {
                     self.set_group_rate(now, g, hz);
@@ -415,7 +424,7 @@ fn i16_of(v: f64, scale: f64) -> i16 {
 }
 
 /// The message ids [`Snapshot::build_message`] answers besides the streams (REQUEST_MESSAGE).
-pub const ON_REQUEST: &[u32] = &[49];
+pub const ON_REQUEST: &[u32] = &[GPS_GLOBAL_ORIGIN_DATA::ID];
 
 /// Whether REQUEST_MESSAGE can be answered for `msgid`.
 pub fn can_build(msgid: u32) -> bool {
@@ -444,59 +453,53 @@ impl Snapshot<'_> {
     }
 
     /// SYS_STATUS sensor bits: present, and healthy from the estimator and the plant link.
-    fn sensor_bits(&self) -> (u32, u32) {
-        const GYRO: u32 = 1;
-        const ACCEL: u32 = 2;
-        const MAG: u32 = 4;
-        const BARO: u32 = 8;
-        const RATE_CONTROL: u32 = 0x400;
-        const ATTITUDE: u32 = 0x800;
-        const YAW: u32 = 0x1000;
-        const ALTITUDE: u32 = 0x2000;
-        const MOTORS: u32 = 0x8000;
-        const GPS: u32 = 0x20;
-        const AHRS: u32 = 0x20_0000;
-        const BATTERY: u32 = 0x200_0000;
-        let present = GYRO
-            | ACCEL
-            | MAG
-            | BARO
-            | RATE_CONTROL
-            | ATTITUDE
-            | YAW
-            | ALTITUDE
-            | MOTORS
-            | AHRS
-            | BATTERY
-            | if self.gps.seen { GPS } else { 0 };
+    fn sensor_bits(&self) -> (MavSysStatusSensor, MavSysStatusSensor) {
+        use MavSysStatusSensor as S;
+        let gyro = S::MAV_SYS_STATUS_SENSOR_3D_GYRO;
+        let accel = S::MAV_SYS_STATUS_SENSOR_3D_ACCEL;
+        let mag = S::MAV_SYS_STATUS_SENSOR_3D_MAG;
+        let baro = S::MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE;
+        let gps = S::MAV_SYS_STATUS_SENSOR_GPS;
+        let ahrs = S::MAV_SYS_STATUS_AHRS;
+        let battery = S::MAV_SYS_STATUS_SENSOR_BATTERY;
+        // The control loops: present and healthy whenever the core runs.
+        let loops = S::MAV_SYS_STATUS_SENSOR_ANGULAR_RATE_CONTROL
+            | S::MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION
+            | S::MAV_SYS_STATUS_SENSOR_YAW_POSITION
+            | S::MAV_SYS_STATUS_SENSOR_Z_ALTITUDE_CONTROL
+            | S::MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS;
+        let mut present = gyro | accel | mag | baro | loops | ahrs | battery;
+        if self.gps.seen {
+            present |= gps;
+        }
         let h: Health = self.status.health;
         let attitude_ok = h.ok() && self.nav.solution().flags.attitude;
         let s = self.sensors;
         // No fence: not present, not enabled, and "healthy" (not breached), as ArduPilot
         // reports it, so MAVProxy's fence view says no fence rather than a breach.
-        const GEOFENCE: u32 = 0x10_0000;
-        let mut healthy = RATE_CONTROL | ATTITUDE | YAW | ALTITUDE | MOTORS | GEOFENCE;
+        let mut healthy = loops | S::MAV_SYS_STATUS_GEOFENCE;
         if !self.sensors_lost {
-            healthy |= [
-                (h.gyro, GYRO),
-                (h.accel, ACCEL),
-                (h.mag, MAG),
-                (s.baro_pressure_pa.is_some(), BARO),
-                (attitude_ok, AHRS),
+            for (ok, bit) in [
+                (h.gyro, gyro),
+                (h.accel, accel),
+                (h.mag, mag),
+                (s.baro_pressure_pa.is_some(), baro),
+                (attitude_ok, ahrs),
                 (
                     navtelem::live_fix(self.sensors.gps.as_ref(), self.gps, self.now).is_some(),
-                    GPS,
+                    gps,
                 ),
                 // Healthy while reporting and not in failsafe (ArduPilot's has_failsafed).
                 (
                     self.battery
                         .is_some_and(|b| b.level == super::battery::Level::None),
-                    BATTERY,
+                    battery,
                 ),
-            ]
-            .iter()
-            .filter(|(ok, _)| *ok)
-            .fold(0, |acc, (_, bit)| acc | bit);
+            ] {
+                if ok {
+                    healthy |= bit;
+                }
+            }
         }
         (present, healthy)
     }
@@ -511,222 +514,280 @@ impl Snapshot<'_> {
     /// the origin), as ArduPilot.
     pub fn build_message(&self, msgid: u32, out: &mut Vec<MavMessage>) {
         let now = self.now;
-        let (roll, pitch, yaw) = self.euler();
-        let w = self.rates();
-        let (pos, vel) = self.position();
         match msgid {
-            1 => {
-                let (present, healthy) = self.sensor_bits();
-                let bits = MavSysStatusSensor::from_bits_retain;
-                let (mv, ca, pct) = self.battery.map_or((u16::MAX, -1, -1), |b| {
-                    (
-                        (b.voltage * 1000.0).round() as u16,
-                        (b.current * 100.0) as i16,
-                        b.remaining_pct.map_or(-1, |p| p as i8),
-                    )
-                });
-                out.push(MavMessage::SYS_STATUS(SYS_STATUS_DATA {
-                    onboard_control_sensors_present: bits(present),
-                    onboard_control_sensors_enabled: bits(present),
-                    onboard_control_sensors_health: bits(healthy),
-                    voltage_battery: mv,
-                    current_battery: ca,
-                    battery_remaining: pct,
-                    errors_comm: self.link_errors.min(u16::MAX as u64) as u16,
-                    ..Default::default()
-                }));
-            }
-            245 => out.push(MavMessage::EXTENDED_SYS_STATE(EXTENDED_SYS_STATE_DATA {
-                vtol_state: MavVtolState::MAV_VTOL_STATE_UNDEFINED,
-                landed_state: match (self.armed, self.mode) {
-                    (false, _) => MavLandedState::MAV_LANDED_STATE_ON_GROUND,
-                    (true, Mode::Land) => MavLandedState::MAV_LANDED_STATE_LANDING,
-                    (true, _) => MavLandedState::MAV_LANDED_STATE_IN_AIR,
-                },
-            })),
-            30 => out.push(MavMessage::ATTITUDE(ATTITUDE_DATA {
-                time_boot_ms: ms(now),
-                roll: roll as f32,
-                pitch: pitch as f32,
-                yaw: yaw as f32,
-                rollspeed: w.x as f32,
-                pitchspeed: w.y as f32,
-                yawspeed: w.z as f32,
-            })),
-            31 => {
-                let q = self.status.attitude.quaternion();
-                out.push(MavMessage::ATTITUDE_QUATERNION(ATTITUDE_QUATERNION_DATA {
-                    time_boot_ms: ms(now),
-                    q1: q.w as f32,
-                    q2: q.i as f32,
-                    q3: q.j as f32,
-                    q4: q.k as f32,
-                    rollspeed: w.x as f32,
-                    pitchspeed: w.y as f32,
-                    yawspeed: w.z as f32,
-                    repr_offset_q: [1.0, 0.0, 0.0, 0.0],
-                }));
-            }
-            83 => {
-                let q = self.status.attitude_target.quaternion();
-                out.push(MavMessage::ATTITUDE_TARGET(ATTITUDE_TARGET_DATA {
-                    time_boot_ms: ms(now),
-                    q: [q.w as f32, q.i as f32, q.j as f32, q.k as f32],
-                    body_roll_rate: self.target.body_rates[0],
-                    body_pitch_rate: self.target.body_rates[1],
-                    body_yaw_rate: self.target.body_rates[2],
-                    thrust: self.target.thrust,
-                    type_mask: AttitudeTargetTypemask::from_bits_retain(self.target.type_mask),
-                }));
-            }
-            24 => out.push(navtelem::gps_raw_int(
+            SYS_STATUS_DATA::ID => out.push(self.sys_status()),
+            EXTENDED_SYS_STATE_DATA::ID => out.push(self.extended_sys_state()),
+            ATTITUDE_DATA::ID => out.push(self.attitude()),
+            ATTITUDE_QUATERNION_DATA::ID => out.push(self.attitude_quaternion()),
+            ATTITUDE_TARGET_DATA::ID => out.push(self.attitude_target()),
+            GPS_RAW_INT_DATA::ID => out.push(navtelem::gps_raw_int(
                 self.sensors.gps.as_ref(),
                 self.gps,
                 now,
             )),
-            193 => out.push(navtelem::ekf_status_report(self.nav.solution())),
-            49 => out.extend(navtelem::gps_global_origin(self.nav, now)),
-            33 => {
-                let (lat, lon, alt) = global(self.nav, &pos);
-                let hdg = self.heading().to_degrees().rem_euclid(360.0);
-                out.push(MavMessage::GLOBAL_POSITION_INT(GLOBAL_POSITION_INT_DATA {
-                    time_boot_ms: ms(now),
-                    lat,
-                    lon,
-                    alt,
-                    relative_alt: ((self.home_down - pos.z) * 1000.0).round() as i32,
-                    vx: i16_of(vel.x, 100.0),
-                    vy: i16_of(vel.y, 100.0),
-                    vz: i16_of(vel.z, 100.0),
-                    hdg: ((hdg * 100.0).round() as u16).min(35_999),
-                }));
+            EKF_STATUS_REPORT_DATA::ID => {
+                out.push(navtelem::ekf_status_report(self.nav.solution()))
             }
-            32 => out.push(MavMessage::LOCAL_POSITION_NED(LOCAL_POSITION_NED_DATA {
-                time_boot_ms: ms(now),
-                x: pos.x as f32,
-                y: pos.y as f32,
-                z: pos.z as f32,
-                vx: vel.x as f32,
-                vy: vel.y as f32,
-                vz: vel.z as f32,
-            })),
-            74 => {
-                let pwm = self.status.pwm_us;
-                let mean = pwm.iter().sum::<f64>() / 4.0;
-                // Altitude AMSL once there is an origin; before, above the boot datum (the
-                // filter's height from the barometer), rather than a made-up sea level.
-                let alt = self.nav.origin().map_or(-pos.z, |o| o.altitude_m - pos.z);
-                out.push(MavMessage::VFR_HUD(VFR_HUD_DATA {
-                    // No airspeed sensor and no wind estimate: airspeed reads as groundspeed.
-                    airspeed: vel.xy().norm() as f32,
-                    groundspeed: vel.xy().norm() as f32,
-                    alt: alt as f32,
-                    climb: -vel.z as f32,
-                    heading: (self.heading().to_degrees().rem_euclid(360.0) as i16).min(359),
-                    throttle: ((mean - 1000.0) / 10.0).clamp(0.0, 100.0) as u16,
-                }));
-            }
-            36 => {
-                let p = self
-                    .status
-                    .pwm_us
-                    .map(|v| v.round().clamp(0.0, 65535.0) as u16);
-                out.push(MavMessage::SERVO_OUTPUT_RAW(SERVO_OUTPUT_RAW_DATA {
-                    time_usec: now.0 as u32,
-                    servo1_raw: p[0],
-                    servo2_raw: p[1],
-                    servo3_raw: p[2],
-                    servo4_raw: p[3],
-                    ..Default::default()
-                }));
-            }
-            147 => {
-                if let Some(b) = self.battery {
-                    out.push(battery_status(&b));
-                }
-            }
-            // Unix time from the GPS (or a GCS's SYSTEM_TIME before the first fix).
-            2 => out.push(MavMessage::SYSTEM_TIME(SYSTEM_TIME_DATA {
-                time_unix_usec: self.unix_at_boot_us.map_or(0, |b| b + now.0),
-                time_boot_ms: ms(now),
-            })),
-            // Nothing until home is set, as ArduPilot.
-            242 => {
-                if let Some(home) = self.home {
-                    let (latitude, longitude, altitude) = home.to_mavlink();
-                    let local = self
-                        .nav
-                        .origin()
-                        .map_or_else(Vector3::zeros, |o| home.ned_from(&o));
-                    out.push(MavMessage::HOME_POSITION(HOME_POSITION_DATA {
-                        latitude,
-                        longitude,
-                        altitude,
-                        x: local.x as f32,
-                        y: local.y as f32,
-                        z: local.z as f32,
-                        q: [1.0, 0.0, 0.0, 0.0],
-                        time_usec: now.0,
-                        ..Default::default()
-                    }));
-                }
-            }
-            105 => {
-                let s = self.sensors;
-                let a = s.accel.unwrap_or_else(Vector3::zeros);
-                let m = s.mag.unwrap_or_else(Vector3::zeros);
-                let mut fields = 0u16;
-                for (present, bits) in [
-                    (s.accel.is_some(), 0x7),
-                    (s.gyro.is_some(), 0x38),
-                    (s.mag.is_some(), 0x1C0),
-                    (s.baro_pressure_pa.is_some(), 0x200),
-                ] {
-                    if present {
-                        fields |= bits;
-                    }
-                }
-                out.push(MavMessage::HIGHRES_IMU(HIGHRES_IMU_DATA {
-                    time_usec: now.0,
-                    xacc: a.x as f32,
-                    yacc: a.y as f32,
-                    zacc: a.z as f32,
-                    xgyro: w.x as f32,
-                    ygyro: w.y as f32,
-                    zgyro: w.z as f32,
-                    xmag: m.x as f32,
-                    ymag: m.y as f32,
-                    zmag: m.z as f32,
-                    abs_pressure: (s.baro_pressure_pa.unwrap_or(0.0) / 100.0) as f32,
-                    fields_updated: HighresImuUpdatedFlags::from_bits_retain(fields),
-                    ..Default::default()
-                }));
-            }
-            194 => {
-                let achieved = [roll, pitch, yaw];
-                for (axis, id) in Axis::ALL.into_iter().zip([
-                    PidTuningAxis::PID_TUNING_ROLL,
-                    PidTuningAxis::PID_TUNING_PITCH,
-                    PidTuningAxis::PID_TUNING_YAW,
-                ]) {
-                    let t = self.status.pid[axis as usize];
-                    let k = axis as usize;
-                    // PID_TUNING has no D2 field: PDmod carries the −Kd2·ÿ term (docs).
-                    out.push(MavMessage::PID_TUNING(PID_TUNING_DATA {
-                        desired: self.status.reference[k] as f32,
-                        achieved: achieved[k] as f32,
-                        FF: t.ff as f32,
-                        P: t.p as f32,
-                        I: t.i as f32,
-                        D: t.d as f32,
-                        axis: id,
-                        SRate: 0.0,
-                        PDmod: t.d2 as f32,
-                    }));
-                }
-            }
+            GPS_GLOBAL_ORIGIN_DATA::ID => out.extend(navtelem::gps_global_origin(self.nav, now)),
+            GLOBAL_POSITION_INT_DATA::ID => out.push(self.global_position_int()),
+            LOCAL_POSITION_NED_DATA::ID => out.push(self.local_position_ned()),
+            VFR_HUD_DATA::ID => out.push(self.vfr_hud()),
+            SERVO_OUTPUT_RAW_DATA::ID => out.push(self.servo_output_raw()),
+            BATTERY_STATUS_DATA::ID => out.extend(self.battery.as_ref().map(battery_status)),
+            SYSTEM_TIME_DATA::ID => out.push(self.system_time()),
+            HOME_POSITION_DATA::ID => out.extend(self.home_position()),
+            HIGHRES_IMU_DATA::ID => out.push(self.highres_imu()),
+            PID_TUNING_DATA::ID => out.extend(self.pid_tuning()),
             other => unreachable!("stream table has no builder for message {other}"),
         }
+    }
+
+    fn sys_status(&self) -> MavMessage {
+        let (present, healthy) = self.sensor_bits();
+        let (mv, ca, pct) = self.battery.map_or((u16::MAX, -1, -1), |b| {
+            (
+                (b.voltage * 1000.0).round() as u16,
+                (b.current * 100.0) as i16,
+                b.remaining_pct.map_or(-1, |p| p as i8),
+            )
+        });
+        MavMessage::SYS_STATUS(SYS_STATUS_DATA {
+            onboard_control_sensors_present: present,
+            onboard_control_sensors_enabled: present,
+            onboard_control_sensors_health: healthy,
+            voltage_battery: mv,
+            current_battery: ca,
+            battery_remaining: pct,
+            errors_comm: self.link_errors.min(u16::MAX as u64) as u16,
+            ..Default::default()
+        })
+    }
+
+    fn extended_sys_state(&self) -> MavMessage {
+        MavMessage::EXTENDED_SYS_STATE(EXTENDED_SYS_STATE_DATA {
+            vtol_state: MavVtolState::MAV_VTOL_STATE_UNDEFINED,
+            landed_state: match (self.armed, self.mode) {
+                (false, _) => MavLandedState::MAV_LANDED_STATE_ON_GROUND,
+                (true, Mode::Land) => MavLandedState::MAV_LANDED_STATE_LANDING,
+                (true, _) => MavLandedState::MAV_LANDED_STATE_IN_AIR,
+            },
+        })
+    }
+
+    fn attitude(&self) -> MavMessage {
+        let (roll, pitch, yaw) = self.euler();
+        let w = self.rates();
+        MavMessage::ATTITUDE(ATTITUDE_DATA {
+            time_boot_ms: ms(self.now),
+            roll: roll as f32,
+            pitch: pitch as f32,
+            yaw: yaw as f32,
+            rollspeed: w.x as f32,
+            pitchspeed: w.y as f32,
+            yawspeed: w.z as f32,
+        })
+    }
+
+    fn attitude_quaternion(&self) -> MavMessage {
+        let q = self.status.attitude.quaternion();
+        let w = self.rates();
+        MavMessage::ATTITUDE_QUATERNION(ATTITUDE_QUATERNION_DATA {
+            time_boot_ms: ms(self.now),
+            q1: q.w as f32,
+            q2: q.i as f32,
+            q3: q.j as f32,
+            q4: q.k as f32,
+            rollspeed: w.x as f32,
+            pitchspeed: w.y as f32,
+            yawspeed: w.z as f32,
+            repr_offset_q: [1.0, 0.0, 0.0, 0.0],
+        })
+    }
+
+    fn attitude_target(&self) -> MavMessage {
+        let q = self.status.attitude_target.quaternion();
+        MavMessage::ATTITUDE_TARGET(ATTITUDE_TARGET_DATA {
+            time_boot_ms: ms(self.now),
+            q: [q.w as f32, q.i as f32, q.j as f32, q.k as f32],
+            body_roll_rate: self.target.body_rates[0],
+            body_pitch_rate: self.target.body_rates[1],
+            body_yaw_rate: self.target.body_rates[2],
+            thrust: self.target.thrust,
+            type_mask: AttitudeTargetTypemask::from_bits_retain(self.target.type_mask),
+        })
+    }
+
+    fn global_position_int(&self) -> MavMessage {
+        let (pos, vel) = self.position();
+        let (lat, lon, alt) = global(self.nav, &pos);
+        let hdg = self.heading().to_degrees().rem_euclid(360.0);
+        MavMessage::GLOBAL_POSITION_INT(GLOBAL_POSITION_INT_DATA {
+            time_boot_ms: ms(self.now),
+            lat,
+            lon,
+            alt,
+            relative_alt: ((self.home_down - pos.z) * 1000.0).round() as i32,
+            vx: i16_of(vel.x, 100.0),
+            vy: i16_of(vel.y, 100.0),
+            vz: i16_of(vel.z, 100.0),
+            hdg: ((hdg * 100.0).round() as u16).min(35_999),
+        })
+    }
+
+    fn local_position_ned(&self) -> MavMessage {
+        let (pos, vel) = self.position();
+        MavMessage::LOCAL_POSITION_NED(LOCAL_POSITION_NED_DATA {
+            time_boot_ms: ms(self.now),
+            x: pos.x as f32,
+            y: pos.y as f32,
+            z: pos.z as f32,
+            vx: vel.x as f32,
+            vy: vel.y as f32,
+            vz: vel.z as f32,
+        })
+    }
+
+    fn vfr_hud(&self) -> MavMessage {
+        let (pos, vel) = self.position();
+        let pwm = self.status.pwm_us;
+        let mean = pwm.iter().sum::<f64>() / 4.0;
+        // Altitude AMSL once there is an origin; before, above the boot datum (the
+        // filter's height from the barometer), rather than a made-up sea level.
+        let alt = self.nav.origin().map_or(-pos.z, |o| o.altitude_m - pos.z);
+        MavMessage::VFR_HUD(VFR_HUD_DATA {
+            // No airspeed sensor and no wind estimate: airspeed reads as groundspeed.
+            airspeed: vel.xy().norm() as f32,
+            groundspeed: vel.xy().norm() as f32,
+            alt: alt as f32,
+            climb: -vel.z as f32,
+            heading: (self.heading().to_degrees().rem_euclid(360.0) as i16).min(359),
+            throttle: ((mean - 1000.0) / 10.0).clamp(0.0, 100.0) as u16,
+        })
+    }
+
+    fn servo_output_raw(&self) -> MavMessage {
+        let p = self
+            .status
+            .pwm_us
+            .map(|v| v.round().clamp(0.0, 65535.0) as u16);
+        MavMessage::SERVO_OUTPUT_RAW(SERVO_OUTPUT_RAW_DATA {
+            time_usec: self.now.0 as u32,
+            servo1_raw: p[0],
+            servo2_raw: p[1],
+            servo3_raw: p[2],
+            servo4_raw: p[3],
+            ..Default::default()
+        })
+    }
+
+    /// Unix time from the GPS (or a GCS's SYSTEM_TIME before the first fix).
+    fn system_time(&self) -> MavMessage {
+        MavMessage::SYSTEM_TIME(SYSTEM_TIME_DATA {
+            time_unix_usec: self.unix_at_boot_us.map_or(0, |b| b + self.now.0),
+            time_boot_ms: ms(self.now),
+        })
+    }
+
+    /// Nothing until home is set, as ArduPilot.
+    fn home_position(&self) -> Option<MavMessage> {
+        let home = self.home?;
+        let (latitude, longitude, altitude) = home.to_mavlink();
+        let local = self
+            .nav
+            .origin()
+            .map_or_else(Vector3::zeros, |o| home.ned_from(&o));
+        Some(MavMessage::HOME_POSITION(HOME_POSITION_DATA {
+            latitude,
+            longitude,
+            altitude,
+            x: local.x as f32,
+            y: local.y as f32,
+            z: local.z as f32,
+            q: [1.0, 0.0, 0.0, 0.0],
+            time_usec: self.now.0,
+            ..Default::default()
+        }))
+    }
+
+    fn highres_imu(&self) -> MavMessage {
+        use HighresImuUpdatedFlags as F;
+        let s = self.sensors;
+        let a = s.accel.unwrap_or_else(Vector3::zeros);
+        let w = self.rates();
+        let m = s.mag.unwrap_or_else(Vector3::zeros);
+        let mut fields = F::empty();
+        for (present, bits) in [
+            (
+                s.accel.is_some(),
+                F::HIGHRES_IMU_UPDATED_XACC
+                    | F::HIGHRES_IMU_UPDATED_YACC
+                    | F::HIGHRES_IMU_UPDATED_ZACC,
+            ),
+            (
+                s.gyro.is_some(),
+                F::HIGHRES_IMU_UPDATED_XGYRO
+                    | F::HIGHRES_IMU_UPDATED_YGYRO
+                    | F::HIGHRES_IMU_UPDATED_ZGYRO,
+            ),
+            (
+                s.mag.is_some(),
+                F::HIGHRES_IMU_UPDATED_XMAG
+                    | F::HIGHRES_IMU_UPDATED_YMAG
+                    | F::HIGHRES_IMU_UPDATED_ZMAG,
+            ),
+            (
+                s.baro_pressure_pa.is_some(),
+                F::HIGHRES_IMU_UPDATED_ABS_PRESSURE,
+            ),
+        ] {
+            if present {
+                fields |= bits;
+            }
+        }
+        MavMessage::HIGHRES_IMU(HIGHRES_IMU_DATA {
+            time_usec: self.now.0,
+            xacc: a.x as f32,
+            yacc: a.y as f32,
+            zacc: a.z as f32,
+            xgyro: w.x as f32,
+            ygyro: w.y as f32,
+            zgyro: w.z as f32,
+            xmag: m.x as f32,
+            ymag: m.y as f32,
+            zmag: m.z as f32,
+            abs_pressure: (s.baro_pressure_pa.unwrap_or(0.0) / 100.0) as f32,
+            fields_updated: fields,
+            ..Default::default()
+        })
+    }
+
+    /// One PID_TUNING per axis.
+    fn pid_tuning(&self) -> impl Iterator<Item = MavMessage> + '_ {
+        let (roll, pitch, yaw) = self.euler();
+        let achieved = [roll, pitch, yaw];
+        Axis::ALL
+            .into_iter()
+            .zip([
+                PidTuningAxis::PID_TUNING_ROLL,
+                PidTuningAxis::PID_TUNING_PITCH,
+                PidTuningAxis::PID_TUNING_YAW,
+            ])
+            .map(move |(axis, id)| {
+                let k = axis as usize;
+                let t = self.status.pid[k];
+                // PID_TUNING has no D2 field: PDmod carries the −Kd2·ÿ term (docs).
+                MavMessage::PID_TUNING(PID_TUNING_DATA {
+                    desired: self.status.reference[k] as f32,
+                    achieved: achieved[k] as f32,
+                    FF: t.ff as f32,
+                    P: t.p as f32,
+                    I: t.i as f32,
+                    D: t.d as f32,
+                    axis: id,
+                    SRate: 0.0,
+                    PDmod: t.d2 as f32,
+                })
+            })
     }
 }
 
@@ -737,7 +798,7 @@ mod tests {
     #[test]
     fn intervals_hold_their_average_on_vehicle_time() {
         let mut s = Schedule::default();
-        let att = stream_of(30).unwrap();
+        let att = stream_of(ATTITUDE_DATA::ID).unwrap();
         s.set_interval_param(Micros(0), att, 20_000.0);
         let mut sent = 0;
         // 400 Hz polling for 10 s: a 50 Hz stream sends 500 times.
@@ -756,13 +817,17 @@ mod tests {
     }
 
     #[test]
+    #[allow(deprecated)]
     fn groups_follow_ardupilot() {
         let extra1: Vec<u32> = members(StreamGroup::Extra1)
             .map(|i| STREAMS[i].msgid)
             .collect();
-        assert_eq!(extra1, [30]);
+        assert_eq!(extra1, [ATTITUDE_DATA::ID]);
         assert_eq!(members(StreamGroup::RawCtrl).count(), 0);
-        assert_eq!(StreamGroup::of_data_stream(10), Some(StreamGroup::Extra1));
+        assert_eq!(
+            StreamGroup::of_data_stream(MavDataStream::MAV_DATA_STREAM_EXTRA1 as u8),
+            Some(StreamGroup::Extra1)
+        );
         for (k, g) in StreamGroup::ALL.into_iter().enumerate() {
             assert_eq!(g as usize, k);
         }
