@@ -167,6 +167,8 @@ impl Services {
     /// lacks (255 is seen) is answered like any other. ArduPilot does the same: the value is a
     /// float whatever the type, and the parameter's own type decides what it accepts.
     pub(super) fn param_set_frame(&mut self, link: usize, f: &Frame) {
+        // Layout: param_value f32 0..4, target_system 4, target_component 5, param_id 6..22,
+        // param_type 22.
         let p = f.payload_padded(PARAM_SET_DATA::ENCODED_LEN);
         let (target_system, target_component) = (p[4], p[5]);
         if !self.for_us(Some(target_system), Some(target_component)) {

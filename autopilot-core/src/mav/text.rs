@@ -7,7 +7,7 @@
 //! together. A text of up to 50 bytes goes out as before, in one message with `id` 0.
 
 use crate::Mode;
-use mavlink::dialects::ardupilotmega::{MavSeverity, STATUSTEXT_DATA};
+use mavlink::dialects::ardupilotmega::{CopterMode, MavSeverity, STATUSTEXT_DATA};
 
 /// Bytes in one STATUSTEXT.
 pub const CHUNK: usize = 50;
@@ -100,38 +100,47 @@ pub fn banner() -> Vec<String> {
     vec![firmware_string(), "Frame: QUAD/X".to_owned()]
 }
 
+/// ArduCopter's modes by the dialect's COPTER_MODE and their names as pymavlink's
+/// `mode_mapping_acm` spells them.
+const COPTER_MODES: [(CopterMode, &str); 26] = {
+    use CopterMode as C;
+    [
+        (C::COPTER_MODE_STABILIZE, "STABILIZE"),
+        (C::COPTER_MODE_ACRO, "ACRO"),
+        (C::COPTER_MODE_ALT_HOLD, "ALT_HOLD"),
+        (C::COPTER_MODE_AUTO, "AUTO"),
+        (C::COPTER_MODE_GUIDED, "GUIDED"),
+        (C::COPTER_MODE_LOITER, "LOITER"),
+        (C::COPTER_MODE_RTL, "RTL"),
+        (C::COPTER_MODE_CIRCLE, "CIRCLE"),
+        (C::COPTER_MODE_LAND, "LAND"),
+        (C::COPTER_MODE_DRIFT, "DRIFT"),
+        (C::COPTER_MODE_SPORT, "SPORT"),
+        (C::COPTER_MODE_FLIP, "FLIP"),
+        (C::COPTER_MODE_AUTOTUNE, "AUTOTUNE"),
+        (C::COPTER_MODE_POSHOLD, "POSHOLD"),
+        (C::COPTER_MODE_BRAKE, "BRAKE"),
+        (C::COPTER_MODE_THROW, "THROW"),
+        (C::COPTER_MODE_AVOID_ADSB, "AVOID_ADSB"),
+        (C::COPTER_MODE_GUIDED_NOGPS, "GUIDED_NOGPS"),
+        (C::COPTER_MODE_SMART_RTL, "SMART_RTL"),
+        (C::COPTER_MODE_FLOWHOLD, "FLOWHOLD"),
+        (C::COPTER_MODE_FOLLOW, "FOLLOW"),
+        (C::COPTER_MODE_ZIGZAG, "ZIGZAG"),
+        (C::COPTER_MODE_SYSTEMID, "SYSTEMID"),
+        (C::COPTER_MODE_AUTOROTATE, "AUTOROTATE"),
+        (C::COPTER_MODE_AUTO_RTL, "AUTO_RTL"),
+        (C::COPTER_MODE_TURTLE, "TURTLE"),
+    ]
+};
+
 /// ArduCopter's mode names by number (pymavlink's `mode_mapping_acm`), for refusals of modes
 /// ArduCopter has and Kestrel does not.
 pub fn arducopter_mode_name(number: u32) -> Option<&'static str> {
-    Some(match number {
-        0 => "STABILIZE",
-        1 => "ACRO",
-        2 => "ALT_HOLD",
-        3 => "AUTO",
-        4 => "GUIDED",
-        5 => "LOITER",
-        6 => "RTL",
-        7 => "CIRCLE",
-        9 => "LAND",
-        11 => "DRIFT",
-        13 => "SPORT",
-        14 => "FLIP",
-        15 => "AUTOTUNE",
-        16 => "POSHOLD",
-        17 => "BRAKE",
-        18 => "THROW",
-        19 => "AVOID_ADSB",
-        20 => "GUIDED_NOGPS",
-        21 => "SMART_RTL",
-        22 => "FLOWHOLD",
-        23 => "FOLLOW",
-        24 => "ZIGZAG",
-        25 => "SYSTEMID",
-        26 => "AUTOROTATE",
-        27 => "AUTO_RTL",
-        28 => "TURTLE",
-        _ => return None,
-    })
+    COPTER_MODES
+        .iter()
+        .find(|(mode, _)| *mode as u32 == number)
+        .map(|&(_, name)| name)
 }
 
 /// Every mode the core flies, in number order.
@@ -166,6 +175,16 @@ pub fn mode_refused(number: Option<u32>, shown: &str) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn copter_mode_names_are_the_dialects_without_its_prefix() {
+        for (mode, name) in COPTER_MODES {
+            assert_eq!(format!("{mode:?}"), format!("COPTER_MODE_{name}"));
+        }
+        assert_eq!(arducopter_mode_name(6), Some("RTL"));
+        assert_eq!(arducopter_mode_name(20), Some("GUIDED_NOGPS"));
+        assert_eq!(arducopter_mode_name(8), None);
+    }
 
     fn joined(chunks: &[STATUSTEXT_DATA]) -> String {
         let mut bytes = Vec::new();
