@@ -19,7 +19,7 @@ use nalgebra::{UnitQuaternion, Vector3};
 use thiserror::Error;
 
 /// GUID_OPTIONS bit 3: the attitude target's thrust is collective thrust, not climb rate.
-const GUID_OPTION_THRUST: u32 = 1 << 3;
+pub(crate) const GUID_OPTION_THRUST: u32 = 1 << 3;
 
 /// An attitude target (SET_ATTITUDE_TARGET) for GUIDED and GUIDED_NOGPS.
 #[derive(Debug, Clone, Copy, PartialEq)]

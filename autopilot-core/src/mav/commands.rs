@@ -365,7 +365,8 @@ impl Services {
 
     fn takeoff(&mut self, altitude: f32) -> MavResult {
         use crate::params::Id;
-        let collective = (self.vehicle.params().get(Id::GuidOptions) as u32) & 8 != 0;
+        let options = self.vehicle.params().get(Id::GuidOptions) as u32;
+        let collective = options & crate::vehicle::GUID_OPTION_THRUST != 0;
         if !self.vehicle.is_armed() || !self.vehicle.mode().is_guided() || collective {
             self.say(
                 MavSeverity::MAV_SEVERITY_WARNING,
