@@ -1,14 +1,24 @@
-//! `bench`: forwarding throughput, added latency, CPU per frame and memory of the real
-//! `gcs-bridge` binary on loopback UDP, one source to three stations.
+//! `bench`: the real `gcs-bridge` binary side by side with mavlink-router (`mavlink-routerd`)
+//! on loopback UDP, one source to three stations, same harness, same traffic, in one run.
 //!
-//! A native load generator (sendmmsg, paced) sends SYSTEM_TIME frames carrying their send time
-//! into the bridge's source endpoint; three stations (recvmmsg threads) registered on its ground
-//! endpoint count what arrives and time it. The generator's own ceiling is measured first by
-//! sending straight to one station, without the bridge.
+//! Each target (gcs-bridge, mavlink-router, optionally a baseline gcs-bridge build) is started
+//! with a UDP server for the source and one UDP client endpoint per station (mavlink-router's
+//! UDP server talks to one peer only, so the stations are client endpoints for both). A native
+//! load generator sends SYSTEM_TIME frames carrying their send time; the stations (recvmmsg
+//! threads) count what arrives and time it. Per run and target:
+//! - added latency at a telemetry radio's low rates (p50 / p99 / p99.9 of through-the-target
+//!   minus the direct path, generator straight to a station, in windows that alternate between
+//!   the direct path and the targets so a burst of other work hits all alike);
+//! - CPU per 10,000 frames at those rates (all the target's threads, from
+//!   `/proc/PID/task/*/schedstat`, in ns: clock ticks are too coarse for 50 frames/s);
+//! - throughput: frames per second each station gets while the generator blasts, and CPU per
+//!   10,000 frames forwarded then.
+//!
+//! Prints one table (medians of the runs, every run in brackets) and the same figures as JSON.
 
 use std::net::SocketAddr;
 use std::os::fd::AsRawFd;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
@@ -19,38 +29,56 @@ use anyhow::{Context, bail};
 use clap::Parser;
 use gcs_bridge::endpoint::udp::{Outbox, RecvBatch, UdpDest, bind_std};
 use gcs_bridge::routing::LinkId;
+use serde_json::{Value, json};
 
 /// SYSTEM_TIME: time_unix_usec u64 (the send time, ns since the bench started), time_boot_ms
-/// u32 (a counter). A known id, so the bridge checks its CRC like real telemetry.
+/// u32 (a counter). A known id, so both routers check its CRC like real telemetry.
 const SYSTEM_TIME: u32 = 2;
 const SYSTEM_TIME_CRC: u8 = 137;
-/// Alternating direct/bridged windows of the latency run.
-const LATENCY_WINDOWS: usize = 7;
-/// Frames per sendmmsg from the generator.
+/// Frames per sendmmsg from the generator when blasting.
 const GEN_BATCH: usize = 64;
+/// At or below this rate the generator sends each frame alone at its time (a radio's
+/// telemetry), sleeping in between instead of polling the clock.
+const PACED_MAX: u64 = 20_000;
+/// mavlink-router's config: no TCP listener (the bench needs none) and nothing read from
+/// /etc, so the run does not depend on the machine's configuration.
+const ROUTER_CONF: &str = "[General]\nTcpServerPort=0\n";
 
-/// Benchmark gcs-bridge: throughput, added latency p50/p99, CPU per 10,000 frames, peak RSS.
+/// Benchmark gcs-bridge against mavlink-router: added latency and CPU per frame at low rates,
+/// throughput and CPU per frame at the maximum rate.
 #[derive(Parser, Debug)]
 struct Args {
     /// The gcs-bridge binary (default: next to this one).
     #[arg(long)]
     bridge: Option<PathBuf>,
-    /// Offered rates to try, frames/s from the source.
-    #[arg(
-        long,
-        value_delimiter = ',',
-        default_value = "50000,100000,150000,200000,250000,300000,400000"
-    )]
-    rates: Vec<u64>,
-    /// Seconds per rate.
+    /// The mavlink-routerd binary (default: ../shared/tools/mavlink-routerd relative to the
+    /// repository). When it is absent the bench says so and measures the bridge alone.
+    #[arg(long)]
+    router: Option<PathBuf>,
+    /// Another gcs-bridge build measured in the same runs (before/after a change).
+    #[arg(long)]
+    baseline: Option<PathBuf>,
+    /// Runs; each starts every target afresh.
+    #[arg(long, default_value_t = 3)]
+    runs: usize,
+    /// Low rates, frames/s from the source (a telemetry radio's).
+    #[arg(long, value_delimiter = ',', default_value = "50,500")]
+    low_rates: Vec<u64>,
+    /// Seconds of traffic per low rate, per target and run.
+    #[arg(long, default_value_t = 8.0)]
+    low_seconds: f64,
+    /// Alternating windows the low-rate seconds are cut into.
+    #[arg(long, default_value_t = 4)]
+    windows: usize,
+    /// Seconds of the maximum-rate blast per target and run.
     #[arg(long, default_value_t = 2.0)]
-    seconds: f64,
-    /// Rate of the latency run, frames/s (light load, so queueing is the bridge's own).
-    #[arg(long, default_value_t = 10000)]
-    latency_rate: u64,
-    /// Stations behind the bridge.
+    max_seconds: f64,
+    /// Stations behind each target.
     #[arg(long, default_value_t = 3)]
     stations: usize,
+    /// Also write the JSON to this file.
+    #[arg(long)]
+    json: Option<PathBuf>,
 }
 
 fn frame(seq: u32, sent_ns: u64, out: &mut [u8; 24]) {
@@ -68,26 +96,12 @@ struct Station {
     latencies_ns: Mutex<Vec<u64>>,
 }
 
-/// Receives until `stop`; with `keepalive`, re-sends its registration datagram every second
-/// so the bridge's UDP server does not expire it as a silent peer.
-fn station_thread(
-    sock: std::net::UdpSocket,
-    st: Arc<Station>,
-    t0: Instant,
-    stop: Arc<AtomicBool>,
-    keepalive: Option<(SocketAddr, [u8; 24])>,
-) {
+/// Receives until `stop`.
+fn station_thread(sock: std::net::UdpSocket, st: Arc<Station>, t0: Instant, stop: Arc<AtomicBool>) {
     let fd = sock.as_raw_fd();
     let mut batch = RecvBatch::default();
     let mut lat = Vec::new();
-    let mut next_keepalive = Instant::now();
     while !stop.load(Ordering::Relaxed) {
-        if let Some((to, hb)) = &keepalive
-            && Instant::now() >= next_keepalive
-        {
-            let _ = sock.send_to(hb, to);
-            next_keepalive += Duration::from_secs(1);
-        }
         let mut pfd = libc::pollfd {
             fd,
             events: libc::POLLIN,
@@ -104,12 +118,11 @@ fn station_thread(
         let keep = st.keep_latency.load(Ordering::Relaxed);
         let mut frames = 0;
         for (d, _) in batch.datagrams() {
-            // The bridge may pack several frames in a datagram: walk them by their lengths.
+            // A router may pack several frames in a datagram: walk them by their lengths.
             let mut at = 0;
             while at + 12 <= d.len() && d[at] == 0xFD {
                 let f = &d[at..(at + 12 + d[at + 1] as usize).min(d.len())];
                 at += f.len();
-                // Count the source's SYSTEM_TIME frames, not other stations' keepalives.
                 if f.len() == 24 && f[5] == 1 && f[7] == SYSTEM_TIME as u8 {
                     frames += 1;
                     if keep {
@@ -120,10 +133,7 @@ fn station_thread(
             }
         }
         st.frames.fetch_add(frames, Ordering::Relaxed);
-        if keep && lat.len() > 4096 {
-            st.latencies_ns.lock().expect("lock").append(&mut lat);
-        }
-        if !keep && !lat.is_empty() {
+        if !lat.is_empty() && (!keep || lat.len() > 4096) {
             st.latencies_ns.lock().expect("lock").append(&mut lat);
         }
     }
@@ -131,13 +141,7 @@ fn station_thread(
 }
 
 /// Sends `rate` frames/s (or as fast as it can) for `secs` to `dest`; returns how many went.
-fn generate(
-    sock: &std::net::UdpSocket,
-    dest: SocketAddr,
-    rate: u64,
-    secs: f64,
-    t0: Instant,
-) -> u64 {
+fn generate(sock: &std::net::UdpSocket, dest: SocketAddr, rate: u64, secs: f64, t0: Instant) -> u64 {
     let dest = UdpDest {
         fd: sock.as_raw_fd(),
         addr: dest,
@@ -150,6 +154,18 @@ fn generate(
     let mut buf = [0u8; 24];
     let mut refused = 0u64;
     while sent < total && start.elapsed().as_secs_f64() < secs {
+        if rate <= PACED_MAX {
+            // Each frame alone at its time; the send time is stamped just before the send.
+            let due = start + Duration::from_secs_f64(sent as f64 / rate as f64);
+            if let Some(wait) = due.checked_duration_since(Instant::now()) {
+                thread::sleep(wait);
+            }
+            frame(sent as u32, t0.elapsed().as_nanos() as u64, &mut buf);
+            out.push(LinkId(0), dest, &buf, (1, 1));
+            out.flush(|_, _| refused += 1);
+            sent += 1;
+            continue;
+        }
         let due = ((start.elapsed().as_secs_f64() * rate as f64) as u64).min(total);
         if due <= sent {
             thread::sleep(Duration::from_micros(20));
@@ -167,15 +183,17 @@ fn generate(
     sent - refused
 }
 
+/// CPU time of all of a process's threads so far, in seconds (user and system, ns-exact).
 fn cpu_seconds(pid: u32) -> f64 {
-    // utime and stime are fields 14 and 15 of /proc/PID/stat, in clock ticks.
-    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).unwrap_or_default();
-    let after = stat.rsplit_once(')').map_or("", |(_, r)| r);
-    let f: Vec<&str> = after.split_whitespace().collect();
-    let ticks: f64 = f.get(11).and_then(|v| v.parse().ok()).unwrap_or(0.0)
-        + f.get(12).and_then(|v| v.parse().ok()).unwrap_or(0.0);
-    // SAFETY: sysconf has no preconditions.
-    ticks / unsafe { libc::sysconf(libc::_SC_CLK_TCK) } as f64
+    let Ok(tasks) = std::fs::read_dir(format!("/proc/{pid}/task")) else {
+        return 0.0;
+    };
+    let ns: u64 = tasks
+        .flatten()
+        .filter_map(|t| std::fs::read_to_string(t.path().join("schedstat")).ok())
+        .filter_map(|s| s.split_whitespace().next()?.parse::<u64>().ok())
+        .sum();
+    ns as f64 / 1e9
 }
 
 fn status_kib(pid: u32, key: &str) -> u64 {
@@ -187,77 +205,69 @@ fn status_kib(pid: u32, key: &str) -> u64 {
         .unwrap_or(0)
 }
 
-/// Median of the windows' p50s and of their p99s.
-fn medians(windows: &[(f64, f64)]) -> (f64, f64) {
-    let mid = |mut v: Vec<f64>| {
-        v.sort_by(f64::total_cmp);
-        v[v.len() / 2]
-    };
-    (
-        mid(windows.iter().map(|w| w.0).collect()),
-        mid(windows.iter().map(|w| w.1).collect()),
-    )
-}
-
 fn percentile(sorted: &[u64], p: f64) -> f64 {
     if sorted.is_empty() {
         return f64::NAN;
     }
-    sorted[((sorted.len() - 1) as f64 * p) as usize] as f64 / 1000.0
+    sorted[((sorted.len() - 1) as f64 * p).round() as usize] as f64 / 1000.0
 }
 
+/// p50, p99, p99.9 in µs.
+fn percentiles(mut v: Vec<u64>) -> [f64; 3] {
+    v.sort_unstable();
+    [
+        percentile(&v, 0.5),
+        percentile(&v, 0.99),
+        percentile(&v, 0.999),
+    ]
+}
+
+fn median(mut v: Vec<f64>) -> f64 {
+    v.retain(|x| x.is_finite());
+    if v.is_empty() {
+        return f64::NAN;
+    }
+    v.sort_by(f64::total_cmp);
+    v[v.len() / 2]
+}
+
+/// Stations and a source socket; the stations' threads end on drop.
 struct Rig {
     t0: Instant,
     stop: Arc<AtomicBool>,
     stations: Vec<Arc<Station>>,
     threads: Vec<thread::JoinHandle<()>>,
     source: std::net::UdpSocket,
+    addrs: Vec<SocketAddr>,
 }
 
 impl Rig {
-    /// Stations bound on loopback; `register` sends each one's first datagram there (so a
-    /// bridge's UDP server learns it as a peer).
-    fn new(n: usize, register: Option<SocketAddr>) -> anyhow::Result<(Rig, Vec<SocketAddr>)> {
-        let t0 = Instant::now();
+    fn new(n: usize, t0: Instant) -> anyhow::Result<Rig> {
         let stop = Arc::new(AtomicBool::new(false));
         let any: SocketAddr = "127.0.0.1:0".parse()?;
         let mut stations = Vec::new();
         let mut threads = Vec::new();
         let mut addrs = Vec::new();
-        for i in 0..n {
+        for _ in 0..n {
             let sock = bind_std(any)?;
             addrs.push(sock.local_addr()?);
-            let keepalive = register.map(|to| {
-                let mut hb = [0u8; 24];
-                frame(0, 0, &mut hb);
-                // Each station its own system id, so the CRC is computed again.
-                hb[5] = 250 + i as u8;
-                let crc = mavlink::calculate_crc(&hb[1..22], SYSTEM_TIME_CRC);
-                hb[22..].copy_from_slice(&crc.to_le_bytes());
-                (to, hb)
-            });
             let st = Arc::new(Station {
                 frames: AtomicU64::new(0),
                 keep_latency: AtomicBool::new(false),
                 latencies_ns: Mutex::new(Vec::new()),
             });
             let (s2, stop2) = (st.clone(), stop.clone());
-            threads.push(thread::spawn(move || {
-                station_thread(sock, s2, t0, stop2, keepalive)
-            }));
+            threads.push(thread::spawn(move || station_thread(sock, s2, t0, stop2)));
             stations.push(st);
         }
-        let source = bind_std(any)?;
-        Ok((
-            Rig {
-                t0,
-                stop,
-                stations,
-                threads,
-                source,
-            },
+        Ok(Rig {
+            t0,
+            stop,
+            stations,
+            threads,
+            source: bind_std(any)?,
             addrs,
-        ))
+        })
     }
 
     fn counts(&self) -> Vec<u64> {
@@ -267,11 +277,11 @@ impl Rig {
             .collect()
     }
 
-    /// Runs one load step; returns (sent, received per station).
-    fn step(&self, dest: SocketAddr, rate: u64, secs: f64, timed: bool) -> (u64, Vec<u64>) {
+    /// Runs one load step; returns (sent, received per station, latencies if `timed`).
+    fn step(&self, dest: SocketAddr, rate: u64, secs: f64, timed: bool) -> (u64, Vec<u64>, Vec<u64>) {
         for s in &self.stations {
-            s.keep_latency.store(timed, Ordering::Relaxed);
             s.latencies_ns.lock().expect("lock").clear();
+            s.keep_latency.store(timed, Ordering::Relaxed);
         }
         let before = self.counts();
         let sent = generate(&self.source, dest, rate, secs, self.t0);
@@ -296,18 +306,14 @@ impl Rig {
         for s in &self.stations {
             s.keep_latency.store(false, Ordering::Relaxed);
         }
-        (sent, got)
-    }
-
-    fn latencies(&self) -> Vec<u64> {
-        thread::sleep(Duration::from_millis(100));
-        let mut all: Vec<u64> = self
+        // The stations hand their samples over on their next wake-up (at most 50 ms).
+        thread::sleep(Duration::from_millis(60));
+        let lat = self
             .stations
             .iter()
             .flat_map(|s| std::mem::take(&mut *s.latencies_ns.lock().expect("lock")))
             .collect();
-        all.sort_unstable();
-        all
+        (sent, got, lat)
     }
 }
 
@@ -320,53 +326,27 @@ impl Drop for Rig {
     }
 }
 
-/// The bridge under test, with its stats socket; ended (and the socket removed) on drop.
-struct BridgeProc(Child, PathBuf);
+#[derive(Clone, Copy, Debug, PartialEq)]
+enum Kind {
+    Bridge,
+    Router,
+}
 
-impl Drop for BridgeProc {
+/// A program to measure.
+struct Target {
+    label: String,
+    kind: Kind,
+    path: PathBuf,
+}
+
+/// A target's process; killed on drop.
+struct Proc(Child);
+
+impl Drop for Proc {
     fn drop(&mut self) {
         let _ = self.0.kill();
         let _ = self.0.wait();
-        let _ = std::fs::remove_file(&self.1);
     }
-}
-
-/// The bridge's own view of a step: frames it took in from the source, datagrams it handed to
-/// the kernel for stations, and datagrams the kernel refused.
-fn bridge_counts(socket: &std::path::Path) -> [u64; 3] {
-    use std::io::Read;
-    let mut text = String::new();
-    if let Ok(mut s) = std::os::unix::net::UnixStream::connect(socket) {
-        let _ = s.read_to_string(&mut text);
-    }
-    let v: serde_json::Value = serde_json::from_str(&text).unwrap_or_default();
-    let ep = |name: &str, key: &str| {
-        v["endpoints"]
-            .as_array()
-            .and_then(|a| a.iter().find(|e| e["name"] == name))
-            .and_then(|e| key.split('.').try_fold(e, |e, k| e.get(k)))
-            .and_then(|x| x.as_u64())
-            .unwrap_or(0)
-    };
-    [
-        ep("cli0", "rx_frames"),
-        ep("cli1", "tx_frames"),
-        ep("cli1", "drops.send_failed"),
-    ]
-}
-
-/// Datagrams the kernel dropped machine-wide because a receive buffer was full.
-fn udp_rcvbuf_errors() -> u64 {
-    let snmp = std::fs::read_to_string("/proc/net/snmp").unwrap_or_default();
-    let mut lines = snmp.lines().filter(|l| l.starts_with("Udp:"));
-    let (Some(head), Some(vals)) = (lines.next(), lines.next()) else {
-        return 0;
-    };
-    head.split_whitespace()
-        .zip(vals.split_whitespace())
-        .find(|(k, _)| *k == "RcvbufErrors")
-        .and_then(|(_, v)| v.parse().ok())
-        .unwrap_or(0)
 }
 
 fn free_port() -> anyhow::Result<u16> {
@@ -375,10 +355,77 @@ fn free_port() -> anyhow::Result<u16> {
         .port())
 }
 
+/// Starts `t` with a UDP server on `src` and a UDP client endpoint per station.
+fn start(t: &Target, src: SocketAddr, stations: &[SocketAddr], conf: &Path) -> anyhow::Result<Proc> {
+    let mut cmd = Command::new(&t.path);
+    match t.kind {
+        Kind::Bridge => {
+            cmd.args(["-e", &format!("udpin:{src}")]);
+            for s in stations {
+                cmd.args(["-e", &format!("udpout:{s}")]);
+            }
+            cmd.env("RUST_LOG", "warn");
+        }
+        Kind::Router => {
+            cmd.arg("-c").arg(conf).args(["-t", "0"]);
+            for s in stations {
+                cmd.args(["-e", &s.to_string()]);
+            }
+            cmd.arg(src.to_string());
+        }
+    }
+    let child = cmd
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .with_context(|| format!("starting {}", t.path.display()))?;
+    Ok(Proc(child))
+}
+
+/// One target in one run: its process, its stations and what was measured.
+struct Live {
+    proc: Proc,
+    rig: Rig,
+    src: SocketAddr,
+    idle_rss: u64,
+    /// Per low rate: latencies, CPU seconds, frames sent.
+    low: Vec<(Vec<u64>, f64, u64)>,
+}
+
+impl Live {
+    fn pid(&self) -> u32 {
+        self.proc.0.id()
+    }
+}
+
+/// Where `../shared/tools/mavlink-routerd` is for this repository: beside the repository that
+/// holds this binary (REPO/target/release/bench), else beside the one it was built from.
+fn default_router() -> PathBuf {
+    let rel = Path::new("../shared/tools/mavlink-routerd");
+    let from_exe = std::env::current_exe()
+        .ok()
+        .and_then(|e| e.ancestors().nth(3).map(|repo| repo.join(rel)));
+    let from_source = Path::new(env!("CARGO_MANIFEST_DIR")).join("..").join(rel);
+    let candidates: Vec<PathBuf> = from_exe.into_iter().chain([from_source]).collect();
+    candidates
+        .iter()
+        .find(|p| p.exists())
+        .unwrap_or(&candidates[0])
+        .clone()
+}
+
+fn fmt_runs(v: &[f64], digits: usize) -> String {
+    let runs: Vec<String> = v.iter().map(|x| format!("{x:.digits$}")).collect();
+    format!("{:.digits$} [{}]", median(v.to_vec()), runs.join(", "))
+}
+
 fn main() -> anyhow::Result<()> {
     let args = Args::parse();
-    let bridge = match args.bridge {
-        Some(p) => p,
+    if args.runs == 0 || args.windows == 0 || args.stations == 0 {
+        bail!("--runs, --windows and --stations must be at least 1");
+    }
+    let bridge = match &args.bridge {
+        Some(p) => p.clone(),
         None => std::env::current_exe()?.with_file_name("gcs-bridge"),
     };
     if !bridge.exists() {
@@ -387,114 +434,214 @@ fn main() -> anyhow::Result<()> {
             bridge.display()
         );
     }
-
-    // 1. The generator's ceiling: blasting at one station, no bridge.
-    let (direct, direct_addrs) = Rig::new(1, None)?;
-    let (sent, got) = direct.step(direct_addrs[0], u64::MAX / 4, 1.0, false);
-    let ceiling = got[0] as f64;
-    println!(
-        "load generator ceiling: {ceiling:.0} frames/s received from {sent} sent in 1 s (one station, no bridge)"
-    );
-
-    // 2. The bridge, its stations.
-    let (src_port, gcs_port) = (free_port()?, free_port()?);
-    let stats_sock =
-        std::env::temp_dir().join(format!("gcs-bridge-bench-{}.sock", std::process::id()));
-    let child = Command::new(&bridge)
-        .arg("--stats-socket")
-        .arg(&stats_sock)
-        .args(["-e", &format!("udpin:127.0.0.1:{src_port}")])
-        .args(["-e", &format!("udpin:127.0.0.1:{gcs_port}")])
-        .env("RUST_LOG", "warn")
-        .stdout(Stdio::null())
-        .spawn()
-        .with_context(|| format!("starting {}", bridge.display()))?;
-    let proc = BridgeProc(child, stats_sock.clone());
-    let pid = proc.0.id();
-    thread::sleep(Duration::from_millis(300));
-    let idle_rss = status_kib(pid, "VmRSS:");
-    let src: SocketAddr = format!("127.0.0.1:{src_port}").parse()?;
-    let (rig, _) = Rig::new(
-        args.stations,
-        Some(format!("127.0.0.1:{gcs_port}").parse()?),
-    )?;
-    thread::sleep(Duration::from_millis(200));
-
-    // 3. Latency at light load: direct and bridged windows alternate, so a burst of other
-    // work on the machine hits both alike; the medians over windows are reported.
-    let mut direct_w = Vec::new();
-    let mut bridge_w = Vec::new();
-    for _ in 0..LATENCY_WINDOWS {
-        for (r, dest, out) in [
-            (&direct, direct_addrs[0], &mut direct_w),
-            (&rig, src, &mut bridge_w),
-        ] {
-            r.step(
-                dest,
-                args.latency_rate,
-                args.seconds / LATENCY_WINDOWS as f64 * 2.0,
-                true,
-            );
-            let l = r.latencies();
-            out.push((percentile(&l, 0.5), percentile(&l, 0.99)));
+    let mut targets = vec![Target {
+        label: "gcs-bridge".into(),
+        kind: Kind::Bridge,
+        path: bridge,
+    }];
+    if let Some(b) = &args.baseline {
+        if !b.exists() {
+            bail!("--baseline {}: not found", b.display());
         }
+        targets.push(Target {
+            label: "gcs-bridge (baseline)".into(),
+            kind: Kind::Bridge,
+            path: b.clone(),
+        });
     }
-    let (d50, d99) = medians(&direct_w);
-    let (b50, b99) = medians(&bridge_w);
-    let (p50, p99) = (b50 - d50, b99 - d99);
-    println!(
-        "latency at {} frames/s, median of {LATENCY_WINDOWS} alternating windows: direct p50 {d50:.1} us p99 {d99:.1} us, \
-         through the bridge p50 {b50:.1} us p99 {b99:.1} us; added p50 {p50:.1} us, p99 {p99:.1} us",
-        args.latency_rate
-    );
-    drop(direct);
-
-    println!(
-        "rate (offered)  sent      per-station received (min)   loss    CPU-s/10k in  CPU-s/10k out  \
-         bridge in  bridge out  refused  kernel rcvbuf drops"
-    );
-    let mut best: Option<(u64, f64, f64)> = None;
-    let mut generator_best = 0.0f64;
-    let mut failed = false;
-    for &rate in &args.rates {
-        let cpu0 = cpu_seconds(pid);
-        let (b0, k0) = (bridge_counts(&stats_sock), udp_rcvbuf_errors());
-        let (sent, got) = rig.step(src, rate, args.seconds, false);
-        let cpu = cpu_seconds(pid) - cpu0;
-        let (b1, k1) = (bridge_counts(&stats_sock), udp_rcvbuf_errors());
-        let min = *got.iter().min().unwrap_or(&0);
-        let loss = 1.0 - min as f64 / sent.max(1) as f64;
-        let per_in = cpu / (sent as f64 / 10_000.0);
-        let per_out = cpu / (got.iter().sum::<u64>().max(1) as f64 / 10_000.0);
-        let per_station = min as f64 / args.seconds;
-        generator_best = generator_best.max(sent as f64 / args.seconds);
+    let router = args.router.clone().unwrap_or_else(default_router);
+    if router.exists() {
+        let router = router.canonicalize().unwrap_or(router);
+        println!("mavlink-router: {}", router.display());
+        targets.push(Target {
+            label: "mavlink-router".into(),
+            kind: Kind::Router,
+            path: router,
+        });
+    } else {
         println!(
-            "{rate:>14}  {sent:>8}  {min:>10} ({per_station:>8.0}/s)        {:>5.2}%  {per_in:>10.4}    {per_out:>10.4}  {:>10} {:>10} {:>8} {:>8}",
-            loss * 100.0,
-            b1[0] - b0[0],
-            b1[1] - b0[1],
-            b1[2] - b0[2],
-            k1 - k0
+            "mavlink-router: not found at {} (--router PATH): measuring gcs-bridge alone",
+            router.display()
         );
-        // Sustained: under 1% loss here and at every lower rate tried.
-        if loss >= 0.01 {
-            failed = true;
-        } else if !failed && best.is_none_or(|(_, fps, _)| per_station > fps) {
-            best = Some((rate, per_station, per_in));
-        }
     }
-    let peak_rss = status_kib(pid, "VmHWM:");
-    match best {
-        Some((rate, fps, cpu)) => println!(
-            "RESULT: sustained {fps:.0} frames/s per station, <1% loss there and at every lower rate \
-             (offered {rate}/s, {} stations), \
-             added latency p50 {p50:.1} us / p99 {p99:.1} us, {cpu:.4} CPU-s per 10k frames in, \
-             RSS idle {idle_rss} KiB, peak {peak_rss} KiB; generator ceiling {:.0} frames/s \
-             (best of the no-bridge blast and the steps)",
-            args.stations,
-            ceiling.max(generator_best)
-        ),
-        None => println!("RESULT: no rate had under 1% loss; peak RSS {peak_rss} KiB"),
+    let conf = std::env::temp_dir().join(format!("gcs-bridge-bench-{}.conf", std::process::id()));
+    std::fs::write(&conf, ROUTER_CONF)?;
+    let load = std::fs::read_to_string("/proc/loadavg").unwrap_or_default();
+    println!(
+        "{} runs, {} stations, low rates {:?} frames/s ({} s each in {} alternating windows), max-rate blast {} s; load average {}",
+        args.runs,
+        args.stations,
+        args.low_rates,
+        args.low_seconds,
+        args.windows,
+        args.max_seconds,
+        load.split_whitespace().take(3).collect::<Vec<_>>().join(" ")
+    );
+
+    let t0 = Instant::now();
+    let mut runs_json = Vec::new();
+    for run in 0..args.runs {
+        let direct = Rig::new(1, t0)?;
+        let mut live = Vec::new();
+        for t in &targets {
+            let src: SocketAddr = format!("127.0.0.1:{}", free_port()?).parse()?;
+            let rig = Rig::new(args.stations, t0)?;
+            let proc = start(t, src, &rig.addrs, &conf)?;
+            live.push(Live {
+                proc,
+                rig,
+                src,
+                idle_rss: 0,
+                low: Vec::new(),
+            });
+        }
+        thread::sleep(Duration::from_millis(400));
+        // Every target forwards before anything is timed.
+        for (t, l) in targets.iter().zip(&mut live) {
+            let (_, got, _) = l.rig.step(l.src, 200, 0.2, false);
+            if got.iter().any(|&g| g == 0) {
+                bail!("{}: no frames reached its stations ({got:?})", t.label);
+            }
+            l.idle_rss = status_kib(l.pid(), "VmRSS:");
+        }
+        // Low rates: windows alternate between the direct path and the targets, in an order
+        // that turns each window.
+        let mut direct_low = Vec::new();
+        for &rate in &args.low_rates {
+            let secs = args.low_seconds / args.windows as f64;
+            let mut d = Vec::new();
+            let mut acc: Vec<(Vec<u64>, f64, u64)> = vec![(Vec::new(), 0.0, 0); live.len()];
+            for w in 0..args.windows {
+                let n = live.len() + 1;
+                for k in 0..n {
+                    let i = (k + w + run) % n;
+                    if i == live.len() {
+                        let (_, _, lat) = direct.step(direct.addrs[0], rate, secs, true);
+                        d.extend(lat);
+                    } else {
+                        let l = &live[i];
+                        let cpu0 = cpu_seconds(l.pid());
+                        let (sent, _, lat) = l.rig.step(l.src, rate, secs, true);
+                        acc[i].1 += cpu_seconds(l.pid()) - cpu0;
+                        acc[i].2 += sent;
+                        acc[i].0.extend(lat);
+                    }
+                }
+            }
+            direct_low.push(percentiles(d));
+            for (l, a) in live.iter_mut().zip(acc) {
+                l.low.push(a);
+            }
+        }
+        // Maximum rate: the generator blasts at each target in turn.
+        let mut results = Vec::new();
+        for (t, l) in targets.iter().zip(&live) {
+            let cpu0 = cpu_seconds(l.pid());
+            let (sent, got, _) = l.rig.step(l.src, u64::MAX / 4, args.max_seconds, false);
+            let cpu = cpu_seconds(l.pid()) - cpu0;
+            let min = *got.iter().min().unwrap_or(&0);
+            let mean = got.iter().sum::<u64>() as f64 / got.len() as f64;
+            let low: Vec<Value> = args
+                .low_rates
+                .iter()
+                .zip(&l.low)
+                .zip(&direct_low)
+                .map(|((&rate, (lat, cpu, sent)), dir)| {
+                    let through = percentiles(lat.clone());
+                    json!({
+                        "rate": rate,
+                        "samples": lat.len(),
+                        "through_us": {"p50": through[0], "p99": through[1], "p999": through[2]},
+                        "direct_us": {"p50": dir[0], "p99": dir[1], "p999": dir[2]},
+                        "added_us": {"p50": through[0] - dir[0], "p99": through[1] - dir[1], "p999": through[2] - dir[2]},
+                        "cpu_s_per_10k": cpu / (*sent as f64 / 10_000.0),
+                    })
+                })
+                .collect();
+            results.push(json!({
+                "target": t.label,
+                "path": t.path.display().to_string(),
+                "low": low,
+                "max": {
+                    "sent": sent,
+                    "per_station_fps": min as f64 / args.max_seconds,
+                    "loss": 1.0 - min as f64 / sent.max(1) as f64,
+                    "cpu_s_per_10k": cpu / (mean.max(1.0) / 10_000.0),
+                },
+                "rss_kib": {"idle": l.idle_rss, "peak": status_kib(l.pid(), "VmHWM:")},
+            }));
+        }
+        println!("run {}: done", run + 1);
+        runs_json.push(json!({"run": run + 1, "targets": results}));
+        drop(live);
+        drop(direct);
+    }
+    let _ = std::fs::remove_file(&conf);
+
+    // The table: median of the runs, every run in brackets.
+    let get = |target: usize, path: &dyn Fn(&Value) -> f64| -> Vec<f64> {
+        runs_json
+            .iter()
+            .map(|r| path(&r["targets"][target]))
+            .collect()
+    };
+    let mut rows: Vec<(String, usize, Box<dyn Fn(&Value) -> f64>)> = vec![(
+        "throughput per station, frames/s".into(),
+        0,
+        Box::new(|t: &Value| t["max"]["per_station_fps"].as_f64().unwrap_or(f64::NAN)),
+    )];
+    rows.push((
+        "CPU-s per 10k frames at max rate".into(),
+        3,
+        Box::new(|t: &Value| t["max"]["cpu_s_per_10k"].as_f64().unwrap_or(f64::NAN)),
+    ));
+    for (i, rate) in args.low_rates.iter().enumerate() {
+        for p in ["p50", "p99", "p999"] {
+            rows.push((
+                format!("added latency {p} at {rate}/s, us"),
+                1,
+                Box::new(move |t: &Value| t["low"][i]["added_us"][p].as_f64().unwrap_or(f64::NAN)),
+            ));
+        }
+        rows.push((
+            format!("CPU-s per 10k frames at {rate}/s"),
+            3,
+            Box::new(move |t: &Value| t["low"][i]["cpu_s_per_10k"].as_f64().unwrap_or(f64::NAN)),
+        ));
+    }
+    let width = 36;
+    print!("\n{:<width$}", "figure (median [runs])");
+    for t in &targets {
+        print!(" | {:<34}", t.label);
+    }
+    println!();
+    let mut medians = serde_json::Map::new();
+    for (name, digits, f) in &rows {
+        print!("{name:<width$}");
+        for (i, _) in targets.iter().enumerate() {
+            print!(" | {:<34}", fmt_runs(&get(i, f.as_ref()), *digits));
+        }
+        println!();
+    }
+    for (i, t) in targets.iter().enumerate() {
+        let m: serde_json::Map<String, Value> = rows
+            .iter()
+            .map(|(name, _, f)| (name.clone(), json!(median(get(i, f.as_ref())))))
+            .collect();
+        medians.insert(t.label.clone(), Value::Object(m));
+    }
+    let out = json!({
+        "stations": args.stations,
+        "low_seconds": args.low_seconds,
+        "max_seconds": args.max_seconds,
+        "load_average": load.trim(),
+        "median": medians,
+        "runs": runs_json,
+    });
+    let text = serde_json::to_string_pretty(&out)?;
+    println!("\nJSON:\n{text}");
+    if let Some(p) = &args.json {
+        std::fs::write(p, text + "\n").with_context(|| format!("writing {}", p.display()))?;
     }
     Ok(())
 }
