@@ -102,20 +102,24 @@ fn station_thread(sock: std::net::UdpSocket, st: Arc<Station>, t0: Instant, stop
     let mut batch = RecvBatch::default();
     let mut lat = Vec::new();
     while !stop.load(Ordering::Relaxed) {
+        let keep = st.keep_latency.load(Ordering::Relaxed);
+        // Samples are handed over once a timed step is over (or in bulk), never per frame.
+        if !lat.is_empty() && (!keep || lat.len() > 4096) {
+            st.latencies_ns.lock().expect("lock").append(&mut lat);
+        }
         let mut pfd = libc::pollfd {
             fd,
             events: libc::POLLIN,
             revents: 0,
         };
         // SAFETY: one valid pollfd.
-        if unsafe { libc::poll(&mut pfd, 1, 50) } <= 0 {
+        if unsafe { libc::poll(&mut pfd, 1, 20) } <= 0 {
             continue;
         }
         if batch.recv(fd).is_err() {
             continue;
         }
         let now = t0.elapsed().as_nanos() as u64;
-        let keep = st.keep_latency.load(Ordering::Relaxed);
         let mut frames = 0;
         for (d, _) in batch.datagrams() {
             // A router may pack several frames in a datagram: walk them by their lengths.
@@ -133,9 +137,6 @@ fn station_thread(sock: std::net::UdpSocket, st: Arc<Station>, t0: Instant, stop
             }
         }
         st.frames.fetch_add(frames, Ordering::Relaxed);
-        if !lat.is_empty() && (!keep || lat.len() > 4096) {
-            st.latencies_ns.lock().expect("lock").append(&mut lat);
-        }
     }
     st.latencies_ns.lock().expect("lock").append(&mut lat);
 }
@@ -306,7 +307,7 @@ impl Rig {
         for s in &self.stations {
             s.keep_latency.store(false, Ordering::Relaxed);
         }
-        // The stations hand their samples over on their next wake-up (at most 50 ms).
+        // The stations hand their samples over on their next turn (at most 20 ms).
         thread::sleep(Duration::from_millis(60));
         let lat = self
             .stations

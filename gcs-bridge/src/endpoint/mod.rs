@@ -10,7 +10,6 @@ use std::cell::RefCell;
 use std::collections::HashMap;
 use std::io;
 use std::net::SocketAddr;
-use std::os::fd::AsRawFd;
 use std::rc::Rc;
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
@@ -23,7 +22,7 @@ use crate::framing::{FramingStats, Scanned, StreamFramer, scan, scan_events};
 use crate::hub::{EndpointId, Hub};
 use crate::qos::Pop;
 use crate::routing::{LinkId, LinkMap};
-use udp::{Outbox, RecvBatch, UdpDest};
+use udp::{Outbox, UdpDest, udp_endpoint};
 
 /// How often a missing serial device is looked for again.
 const SERIAL_RETRY: Duration = Duration::from_millis(200);
@@ -325,116 +324,6 @@ pub fn spawn(
             tracing::error!("{name}: {e}");
         }
     })
-}
-
-/// A UDP server (`client == None`: peers learned from traffic, each its own link, expired after
-/// `peer_timeout` of silence) or a UDP client (one link to a fixed address).
-async fn udp_endpoint(
-    shared: &Shared,
-    ep: EndpointId,
-    name: &str,
-    bind: SocketAddr,
-    client: Option<SocketAddr>,
-    peer_timeout: Duration,
-) -> io::Result<()> {
-    let sock = udp::bind(bind)?;
-    let fd = sock.as_raw_fd();
-    if let Some(peer) = client {
-        // A client talks to one peer: connected, the kernel drops everyone else's datagrams
-        // (a stranger's forged frames behind the vehicle's link changed its routes).
-        sock.get_ref().connect(peer)?;
-    }
-    tracing::info!("{name}: listening on udp {}", sock.get_ref().local_addr()?);
-    let fixed = client.map(|addr| {
-        shared
-            .borrow_mut()
-            .add_udp_link(ep, UdpDest { fd, addr }, true, Instant::now())
-    });
-    // A peer is re-learned the moment it sends from a new port: a new address is a new link.
-    let mut peers = PeerTable::default();
-    let mut batch = RecvBatch::default();
-    let mut expiry = tokio::time::interval(peer_timeout.min(Duration::from_secs(1)));
-    loop {
-        tokio::select! {
-            ready = sock.readable() => {
-                let mut ready = ready?;
-                let mut drained = false;
-                for _ in 0..BATCHES_PER_TURN {
-                    // A short batch is read again rather than taken as the end: under load more
-                    // datagrams have arrived while it was routed, and reading them now is
-                    // cheaper than a trip through the reactor for each batch.
-                    match batch.recv(fd) {
-                        Ok(_) => {}
-                        Err(e) => {
-                            if e.kind() == io::ErrorKind::WouldBlock {
-                                ready.clear_ready();
-                            } else {
-                                // Others (ECONNREFUSED for an earlier datagram) are not fatal.
-                                tracing::debug!("udp receive: {e}");
-                            }
-                            drained = true;
-                            break;
-                        }
-                    }
-                    let clock = Clock::read();
-                    let mut sh = shared.borrow_mut();
-                    for (data, from) in batch.datagrams() {
-                        let (link, peer) = match (fixed, from) {
-                            (Some(link), _) => (link, None),
-                            (None, Some(addr)) => match peers.touch(&addr, clock.now) {
-                                Some(link) => (link, Some(addr)),
-                                // A port scan or stray packet must not become a peer that
-                                // gets all the telemetry: a peer is who sent a MAVLink frame.
-                                None if !holds_a_frame(data, sh.hub.table()) => continue,
-                                None => {
-                                    match peers.admit(clock.now) {
-                                        Admit::Room => {}
-                                        Admit::Evict(old, link) => {
-                                            tracing::info!("{name}: udp peer {old} evicted for {addr} (table full)");
-                                            peers.remove(&old);
-                                            sh.remove_link(link);
-                                        }
-                                        Admit::Refuse => {
-                                            tracing::debug!("{name}: udp peer table full, {addr} refused");
-                                            continue;
-                                        }
-                                    }
-                                    tracing::info!("{name}: udp peer {addr} joined");
-                                    let link = sh.add_udp_link(ep, UdpDest { fd, addr }, false, clock.now);
-                                    peers.insert(addr, link, clock.now);
-                                    (link, None)
-                                }
-                            },
-                            (None, None) => continue,
-                        };
-                        let before = sh.hub.link_frames(link);
-                        sh.ingest(link, data, None, clock);
-                        if let Some(addr) = peer
-                            && sh.hub.link_frames(link) > before
-                        {
-                            peers.spoke(&addr, clock.now);
-                        }
-                    }
-                    sh.flush();
-                }
-                // The readiness was cleared above if the socket is empty; done with it.
-                drop(ready);
-                // A flood on one socket must not starve the other endpoints, the stream writers
-                // and the signal handlers: give them a turn (only when flooded: a yield costs a
-                // trip through the scheduler that light traffic should not pay).
-                if !drained {
-                    tokio::task::yield_now().await;
-                }
-            }
-            _ = expiry.tick() => {
-                let mut sh = shared.borrow_mut();
-                for (addr, link) in peers.expire(Instant::now(), peer_timeout) {
-                    tracing::info!("{name}: udp peer {addr} expired after {peer_timeout:?} of silence");
-                    sh.remove_link(link);
-                }
-            }
-        }
-    }
 }
 
 fn holds_a_frame(data: &[u8], table: &crate::framing::MessageTable) -> bool {

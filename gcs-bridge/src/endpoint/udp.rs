@@ -6,10 +6,13 @@ use std::io;
 use std::mem::{size_of, zeroed};
 use std::net::{SocketAddr, SocketAddrV4, SocketAddrV6};
 use std::os::fd::{AsRawFd, RawFd};
+use std::time::{Duration, Instant};
 
 use tokio::io::Interest;
 use tokio::io::unix::AsyncFd;
 
+use super::{Admit, BATCHES_PER_TURN, Clock, PeerTable, Shared, holds_a_frame};
+use crate::hub::EndpointId;
 use crate::routing::{Address, LinkId, LinkMap};
 
 /// Datagrams taken per `recvmmsg`.
@@ -112,7 +115,9 @@ pub fn bind(addr: SocketAddr) -> io::Result<AsyncFd<std::net::UdpSocket>> {
         .map_err(|e| e.into_parts().1)
 }
 
-/// Receive buffers for one `recvmmsg` call, kept from call to call: a call allocates nothing.
+/// Receive buffers for one `recvmmsg` call, kept from call to call: a call allocates nothing,
+/// and touches only the headers the previous call filled (a lone datagram costs one header,
+/// not a rewrite of all [`BATCH`]: on a cold cache that is most of a light-load read).
 pub struct RecvBatch {
     data: Vec<u8>,
     addrs: Vec<libc::sockaddr_storage>,
@@ -123,38 +128,38 @@ pub struct RecvBatch {
 
 impl Default for RecvBatch {
     fn default() -> Self {
-        RecvBatch {
+        let mut b = RecvBatch {
             data: vec![0; BATCH * DATAGRAM_MAX],
-            // SAFETY (all three): plain data, all-zero is valid; `recv` points them at the
-            // buffers before each call.
+            // SAFETY (all three): plain data, all-zero is valid; pointed at the buffers below.
             addrs: vec![unsafe { zeroed() }; BATCH],
             iovs: vec![unsafe { zeroed() }; BATCH],
             msgs: vec![unsafe { zeroed() }; BATCH],
             filled: 0,
+        };
+        // The headers point into the vectors' heap buffers, which stay where they are when the
+        // batch is moved and are never resized: set once.
+        for i in 0..BATCH {
+            b.iovs[i] = libc::iovec {
+                iov_base: b.data[i * DATAGRAM_MAX..].as_mut_ptr().cast(),
+                iov_len: DATAGRAM_MAX,
+            };
+            let m = &mut b.msgs[i].msg_hdr;
+            m.msg_name = (&mut b.addrs[i] as *mut libc::sockaddr_storage).cast();
+            m.msg_namelen = size_of::<libc::sockaddr_storage>() as libc::socklen_t;
+            m.msg_iov = &mut b.iovs[i];
+            m.msg_iovlen = 1;
         }
+        b
     }
 }
 
 impl RecvBatch {
     /// Takes whatever datagrams are waiting (up to [`BATCH`]) without blocking.
     pub fn recv(&mut self, fd: RawFd) -> io::Result<usize> {
-        let chunks = self.data.chunks_mut(DATAGRAM_MAX);
-        for (((m, iov), addr), chunk) in self
-            .msgs
-            .iter_mut()
-            .zip(&mut self.iovs)
-            .zip(&mut self.addrs)
-            .zip(chunks)
-        {
-            *iov = libc::iovec {
-                iov_base: chunk.as_mut_ptr().cast(),
-                iov_len: chunk.len(),
-            };
-            m.msg_hdr.msg_name = (addr as *mut libc::sockaddr_storage).cast();
-            // The kernel overwrites the name length with the sender's: reset it every call.
+        // The kernel overwrote the name length of each header it filled with the sender's;
+        // the others are as set up.
+        for m in &mut self.msgs[..self.filled] {
             m.msg_hdr.msg_namelen = size_of::<libc::sockaddr_storage>() as libc::socklen_t;
-            m.msg_hdr.msg_iov = iov;
-            m.msg_hdr.msg_iovlen = 1;
         }
         // SAFETY: every header points at live buffers of the stated sizes.
         let n = unsafe {
@@ -358,6 +363,20 @@ impl Outbox {
             m.msg_hdr.msg_iovlen = grams[i].parts.len();
             at += grams[i].parts.len();
         }
+        if n == 1 {
+            // One datagram from this socket (every send at light load): `sendmsg`, without the
+            // batch call's vector of headers.
+            loop {
+                // SAFETY: as below, one header.
+                let r = unsafe { libc::sendmsg(fd, &msgs[0].msg_hdr, libc::MSG_DONTWAIT) };
+                if r >= 0 {
+                    return 1;
+                }
+                if io::Error::last_os_error().kind() != io::ErrorKind::Interrupted {
+                    return 0;
+                }
+            }
+        }
         let mut done = 0;
         while done < n {
             // SAFETY: headers point at live addresses and data for the duration of the call.
@@ -381,6 +400,149 @@ impl Outbox {
             break;
         }
         done
+    }
+}
+
+/// A UDP server (`client == None`: peers learned from traffic, each its own link, expired after
+/// `peer_timeout` of silence) or a UDP client (one link to a fixed address).
+///
+/// Shaped by what a lone frame costs (a telemetry radio's: tens to hundreds of frames a second,
+/// each datagram alone): one reactor wake-up, one `recvmmsg`, one send per destination socket,
+/// and nothing else. A read that returns a single datagram ends the turn without the read that
+/// would only say `EAGAIN` (the readiness is cleared instead: a datagram arriving after the read
+/// is a new edge that wakes the task again), and the peer table has one timer, set for when its
+/// oldest peer could have fallen silent, not a tick every second (a client has none).
+pub(super) async fn udp_endpoint(
+    shared: &Shared,
+    ep: EndpointId,
+    name: &str,
+    local: SocketAddr,
+    client: Option<SocketAddr>,
+    peer_timeout: Duration,
+) -> io::Result<()> {
+    let sock = bind(local)?;
+    let fd = sock.as_raw_fd();
+    if let Some(peer) = client {
+        // A client talks to one peer: connected, the kernel drops everyone else's datagrams
+        // (a stranger's forged frames behind the vehicle's link changed its routes).
+        sock.get_ref().connect(peer)?;
+    }
+    tracing::info!("{name}: listening on udp {}", sock.get_ref().local_addr()?);
+    let fixed = client.map(|addr| {
+        shared
+            .borrow_mut()
+            .add_udp_link(ep, UdpDest { fd, addr }, true, Instant::now())
+    });
+    // A peer is re-learned the moment it sends from a new port: a new address is a new link.
+    let mut peers = PeerTable::default();
+    let mut batch = RecvBatch::default();
+    // Armed while the table holds peers; one registered timer, reset rather than re-created.
+    let expiry = tokio::time::sleep(Duration::ZERO);
+    tokio::pin!(expiry);
+    let mut armed = false;
+    loop {
+        tokio::select! {
+            ready = sock.readable() => {
+                let mut ready = ready?;
+                let mut drained = false;
+                for turn in 0..BATCHES_PER_TURN {
+                    // A short batch is read again rather than taken as the end: under load more
+                    // datagrams have arrived while it was routed, and reading them now is
+                    // cheaper than a trip through the reactor for each batch.
+                    let n = match batch.recv(fd) {
+                        Ok(n) => n,
+                        Err(e) => {
+                            if e.kind() == io::ErrorKind::WouldBlock {
+                                ready.clear_ready();
+                            } else {
+                                // Others (ECONNREFUSED for an earlier datagram) are not fatal.
+                                tracing::debug!("udp receive: {e}");
+                            }
+                            drained = true;
+                            break;
+                        }
+                    };
+                    let clock = Clock::read();
+                    let mut sh = shared.borrow_mut();
+                    for (data, from) in batch.datagrams() {
+                        let (link, peer) = match (fixed, from) {
+                            (Some(link), _) => (link, None),
+                            (None, Some(addr)) => match peers.touch(&addr, clock.now) {
+                                Some(link) => (link, Some(addr)),
+                                // A port scan or stray packet must not become a peer that
+                                // gets all the telemetry: a peer is who sent a MAVLink frame.
+                                None if !holds_a_frame(data, sh.hub.table()) => continue,
+                                None => {
+                                    match peers.admit(clock.now) {
+                                        Admit::Room => {}
+                                        Admit::Evict(old, link) => {
+                                            tracing::info!("{name}: udp peer {old} evicted for {addr} (table full)");
+                                            peers.remove(&old);
+                                            sh.remove_link(link);
+                                        }
+                                        Admit::Refuse => {
+                                            tracing::debug!("{name}: udp peer table full, {addr} refused");
+                                            continue;
+                                        }
+                                    }
+                                    tracing::info!("{name}: udp peer {addr} joined");
+                                    let link = sh.add_udp_link(ep, UdpDest { fd, addr }, false, clock.now);
+                                    peers.insert(addr, link, clock.now);
+                                    if !armed {
+                                        expiry.as_mut().reset((clock.now + peer_timeout).into());
+                                        armed = true;
+                                    }
+                                    (link, None)
+                                }
+                            },
+                            (None, None) => continue,
+                        };
+                        let before = sh.hub.link_frames(link);
+                        sh.ingest(link, data, None, clock);
+                        if let Some(addr) = peer
+                            && sh.hub.link_frames(link) > before
+                        {
+                            peers.spoke(&addr, clock.now);
+                        }
+                    }
+                    sh.flush();
+                    if n == 1 && turn == 0 {
+                        // A lone datagram: nothing else was waiting when it was read (see above).
+                        ready.clear_ready();
+                        drained = true;
+                        break;
+                    }
+                }
+                // The readiness was cleared above if the socket is empty; done with it.
+                drop(ready);
+                // A flood on one socket must not starve the other endpoints, the stream writers
+                // and the signal handlers: give them a turn (only when flooded: a yield costs a
+                // trip through the scheduler that light traffic should not pay).
+                if !drained {
+                    tokio::task::yield_now().await;
+                }
+            }
+            () = &mut expiry, if armed => {
+                let now = Instant::now();
+                let mut sh = shared.borrow_mut();
+                for (addr, link) in peers.expire(now, peer_timeout) {
+                    tracing::info!("{name}: udp peer {addr} expired after {peer_timeout:?} of silence");
+                    sh.remove_link(link);
+                }
+                match peers.next_expiry(peer_timeout) {
+                    // Never in the past (the tick is 1 ms): a peer at its deadline has gone.
+                    Some(at) => expiry.as_mut().reset(at.max(now + Duration::from_millis(1)).into()),
+                    None => armed = false,
+                }
+            }
+        }
+    }
+}
+
+impl PeerTable {
+    /// When the peer heard least recently will have been silent for `timeout`, if any.
+    fn next_expiry(&self, timeout: Duration) -> Option<Instant> {
+        self.peers.values().map(|p| p.last + timeout).min()
     }
 }
 
