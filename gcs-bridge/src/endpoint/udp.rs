@@ -49,6 +49,52 @@ fn to_sockaddr(addr: &SocketAddr) -> (libc::sockaddr_storage, libc::socklen_t) {
     (ss, len as libc::socklen_t)
 }
 
+/// One frame in one datagram from `fd` to `to` (every send at light load): `sendmsg` with the
+/// address and the header on the stack, without the batch call's vectors. Returns 1 if the
+/// kernel took it.
+fn send_one(fd: RawFd, bytes: &[u8], to: &SocketAddr) -> usize {
+    let mut iov = libc::iovec {
+        iov_base: bytes.as_ptr() as *mut libc::c_void,
+        iov_len: bytes.len(),
+    };
+    // SAFETY: plain data, all-zero is valid.
+    let mut sin: libc::sockaddr_in = unsafe { zeroed() };
+    let mut sin6: libc::sockaddr_in6 = unsafe { zeroed() };
+    // SAFETY: as above.
+    let mut msg: libc::msghdr = unsafe { zeroed() };
+    match to {
+        SocketAddr::V4(a) => {
+            sin.sin_family = libc::AF_INET as libc::sa_family_t;
+            sin.sin_port = a.port().to_be();
+            sin.sin_addr.s_addr = u32::from(*a.ip()).to_be();
+            msg.msg_name = (&mut sin as *mut libc::sockaddr_in).cast();
+            msg.msg_namelen = size_of::<libc::sockaddr_in>() as libc::socklen_t;
+        }
+        SocketAddr::V6(a) => {
+            sin6.sin6_family = libc::AF_INET6 as libc::sa_family_t;
+            sin6.sin6_port = a.port().to_be();
+            sin6.sin6_addr.s6_addr = a.ip().octets();
+            sin6.sin6_flowinfo = a.flowinfo();
+            sin6.sin6_scope_id = a.scope_id();
+            msg.msg_name = (&mut sin6 as *mut libc::sockaddr_in6).cast();
+            msg.msg_namelen = size_of::<libc::sockaddr_in6>() as libc::socklen_t;
+        }
+    }
+    msg.msg_iov = &mut iov;
+    msg.msg_iovlen = 1;
+    loop {
+        // SAFETY: the header points at the address and the frame, alive for the call.
+        let r = unsafe { libc::sendmsg(fd, &msg, libc::MSG_DONTWAIT) };
+        if r >= 0 {
+            return 1;
+        }
+        // A full send buffer (or an unreachable peer) refuses it: counted, never retried.
+        if io::Error::last_os_error().kind() != io::ErrorKind::Interrupted {
+            return 0;
+        }
+    }
+}
+
 fn from_sockaddr(ss: &libc::sockaddr_storage) -> Option<SocketAddr> {
     match ss.ss_family as libc::c_int {
         libc::AF_INET => {
@@ -339,6 +385,11 @@ impl Outbox {
             ..
         } = self;
         let grams = &datagrams[first..first + n];
+        if let [one] = grams
+            && let [(r, _)] = one.parts.as_slice()
+        {
+            return send_one(fd, &data[r.clone()], &one.dest.addr);
+        }
         let SendScratch { addrs, iovs, msgs } = scratch;
         addrs.clear();
         addrs.extend(grams.iter().map(|d| to_sockaddr(&d.dest.addr)));
@@ -362,20 +413,6 @@ impl Outbox {
             m.msg_hdr.msg_iov = iovs[at..].as_mut_ptr();
             m.msg_hdr.msg_iovlen = grams[i].parts.len();
             at += grams[i].parts.len();
-        }
-        if n == 1 {
-            // One datagram from this socket (every send at light load): `sendmsg`, without the
-            // batch call's vector of headers.
-            loop {
-                // SAFETY: as below, one header.
-                let r = unsafe { libc::sendmsg(fd, &msgs[0].msg_hdr, libc::MSG_DONTWAIT) };
-                if r >= 0 {
-                    return 1;
-                }
-                if io::Error::last_os_error().kind() != io::ErrorKind::Interrupted {
-                    return 0;
-                }
-            }
         }
         let mut done = 0;
         while done < n {
@@ -497,9 +534,10 @@ pub(super) async fn udp_endpoint(
                             },
                             (None, None) => continue,
                         };
-                        let before = sh.hub.link_frames(link);
+                        // Whether it spoke is asked only about learned peers.
+                        let before = peer.map(|_| sh.hub.link_frames(link));
                         sh.ingest(link, data, None, clock);
-                        if let Some(addr) = peer
+                        if let (Some(addr), Some(before)) = (peer, before)
                             && sh.hub.link_frames(link) > before
                         {
                             peers.spoke(&addr, clock.now);
