@@ -142,7 +142,13 @@ fn station_thread(sock: std::net::UdpSocket, st: Arc<Station>, t0: Instant, stop
 }
 
 /// Sends `rate` frames/s (or as fast as it can) for `secs` to `dest`; returns how many went.
-fn generate(sock: &std::net::UdpSocket, dest: SocketAddr, rate: u64, secs: f64, t0: Instant) -> u64 {
+fn generate(
+    sock: &std::net::UdpSocket,
+    dest: SocketAddr,
+    rate: u64,
+    secs: f64,
+    t0: Instant,
+) -> u64 {
     let dest = UdpDest {
         fd: sock.as_raw_fd(),
         addr: dest,
@@ -279,7 +285,13 @@ impl Rig {
     }
 
     /// Runs one load step; returns (sent, received per station, latencies if `timed`).
-    fn step(&self, dest: SocketAddr, rate: u64, secs: f64, timed: bool) -> (u64, Vec<u64>, Vec<u64>) {
+    fn step(
+        &self,
+        dest: SocketAddr,
+        rate: u64,
+        secs: f64,
+        timed: bool,
+    ) -> (u64, Vec<u64>, Vec<u64>) {
         for s in &self.stations {
             s.latencies_ns.lock().expect("lock").clear();
             s.keep_latency.store(timed, Ordering::Relaxed);
@@ -357,7 +369,12 @@ fn free_port() -> anyhow::Result<u16> {
 }
 
 /// Starts `t` with a UDP server on `src` and a UDP client endpoint per station.
-fn start(t: &Target, src: SocketAddr, stations: &[SocketAddr], conf: &Path) -> anyhow::Result<Proc> {
+fn start(
+    t: &Target,
+    src: SocketAddr,
+    stations: &[SocketAddr],
+    conf: &Path,
+) -> anyhow::Result<Proc> {
     let mut cmd = Command::new(&t.path);
     match t.kind {
         Kind::Bridge => {
@@ -476,7 +493,10 @@ fn main() -> anyhow::Result<()> {
         args.low_seconds,
         args.windows,
         args.max_seconds,
-        load.split_whitespace().take(3).collect::<Vec<_>>().join(" ")
+        load.split_whitespace()
+            .take(3)
+            .collect::<Vec<_>>()
+            .join(" ")
     );
 
     let t0 = Instant::now();

@@ -144,6 +144,8 @@ pub const MAX_UDP_PEERS: usize = 64;
 const ESTABLISHED_SECONDS: u32 = 3;
 /// An established peer silent this long may be evicted for a newcomer when the table is full.
 const EVICTABLE_SILENCE: Duration = Duration::from_secs(3);
+/// The unit of a peer's speaking time: a datagram counts a new second this long after the last.
+const SPOKE_SECOND: Duration = Duration::from_secs(1);
 
 #[derive(Clone, Copy)]
 struct Peer {
@@ -185,7 +187,7 @@ impl PeerTable {
     /// Records that the peer's datagram at `now` held MAVLink that was routed.
     pub fn spoke(&mut self, addr: &SocketAddr, now: Instant) {
         if let Some(p) = self.peers.get_mut(addr)
-            && now.saturating_duration_since(p.spoke) >= Duration::from_secs(1)
+            && now.saturating_duration_since(p.spoke) >= SPOKE_SECOND
         {
             p.spoke = now;
             p.seconds = p.seconds.saturating_add(1);

@@ -11,7 +11,7 @@ use std::time::{Duration, Instant};
 use tokio::io::Interest;
 use tokio::io::unix::AsyncFd;
 
-use super::{Admit, BATCHES_PER_TURN, Clock, PeerTable, Shared, holds_a_frame};
+use super::{Admit, BATCHES_PER_TURN, Clock, PeerTable, SPOKE_SECOND, Shared, holds_a_frame};
 use crate::hub::EndpointId;
 use crate::routing::{Address, LinkId, LinkMap};
 
@@ -479,7 +479,25 @@ pub(super) async fn udp_endpoint(
     let mut armed = false;
     loop {
         tokio::select! {
-            ready = sock.readable() => {
+            // No random branch order per wake-up; the timer first, so a flood that keeps the
+            // socket readable cannot starve the expiry.
+            biased;
+            () = &mut expiry, if armed => {
+                let now = Instant::now();
+                let mut sh = shared.borrow_mut();
+                for (addr, link) in peers.expire(now, peer_timeout) {
+                    tracing::info!("{name}: udp peer {addr} expired after {peer_timeout:?} of silence");
+                    sh.remove_link(link);
+                }
+                match peers.next_expiry(peer_timeout) {
+                    // Never in the past (the tick is 1 ms): a peer at its deadline has gone.
+                    Some(at) => expiry.as_mut().reset(at.max(now + Duration::from_millis(1)).into()),
+                    None => armed = false,
+                }
+            }
+            // The reader's own waker slot (`poll_read_ready`), not `readable()`'s list of
+            // waiters behind a lock: one task reads this socket.
+            ready = std::future::poll_fn(|cx| sock.poll_read_ready(cx)) => {
                 let mut ready = ready?;
                 let mut drained = false;
                 for turn in 0..BATCHES_PER_TURN {
@@ -504,8 +522,8 @@ pub(super) async fn udp_endpoint(
                     for (data, from) in batch.datagrams() {
                         let (link, peer) = match (fixed, from) {
                             (Some(link), _) => (link, None),
-                            (None, Some(addr)) => match peers.touch(&addr, clock.now) {
-                                Some(link) => (link, Some(addr)),
+                            (None, Some(addr)) => match peers.heard(&addr, clock.now) {
+                                Some((link, due)) => (link, due.then_some(addr)),
                                 // A port scan or stray packet must not become a peer that
                                 // gets all the telemetry: a peer is who sent a MAVLink frame.
                                 None if !holds_a_frame(data, sh.hub.table()) => continue,
@@ -534,7 +552,8 @@ pub(super) async fn udp_endpoint(
                             },
                             (None, None) => continue,
                         };
-                        // Whether it spoke is asked only about learned peers.
+                        // Whether it spoke is asked only about learned peers whose count of
+                        // seconds would move (once a second), not on every datagram.
                         let before = peer.map(|_| sh.hub.link_frames(link));
                         sh.ingest(link, data, None, clock);
                         if let (Some(addr), Some(before)) = (peer, before)
@@ -560,24 +579,22 @@ pub(super) async fn udp_endpoint(
                     tokio::task::yield_now().await;
                 }
             }
-            () = &mut expiry, if armed => {
-                let now = Instant::now();
-                let mut sh = shared.borrow_mut();
-                for (addr, link) in peers.expire(now, peer_timeout) {
-                    tracing::info!("{name}: udp peer {addr} expired after {peer_timeout:?} of silence");
-                    sh.remove_link(link);
-                }
-                match peers.next_expiry(peer_timeout) {
-                    // Never in the past (the tick is 1 ms): a peer at its deadline has gone.
-                    Some(at) => expiry.as_mut().reset(at.max(now + Duration::from_millis(1)).into()),
-                    None => armed = false,
-                }
-            }
         }
     }
 }
 
 impl PeerTable {
+    /// [`PeerTable::touch`] that also says whether [`PeerTable::spoke`] would count a new second
+    /// at `now`: one lookup per datagram instead of two.
+    fn heard(&mut self, addr: &SocketAddr, now: Instant) -> Option<(LinkId, bool)> {
+        let p = self.peers.get_mut(addr)?;
+        p.last = now;
+        Some((
+            p.link,
+            now.saturating_duration_since(p.spoke) >= SPOKE_SECOND,
+        ))
+    }
+
     /// When the peer heard least recently will have been silent for `timeout`, if any.
     fn next_expiry(&self, timeout: Duration) -> Option<Instant> {
         self.peers.values().map(|p| p.last + timeout).min()
@@ -594,6 +611,59 @@ mod tests {
         if batch.recv(sock.as_raw_fd()).is_err() {
             ready.clear_ready();
         }
+    }
+
+    #[test]
+    fn a_datagram_after_a_lone_read_still_wakes_the_reader() {
+        // The turn that reads one datagram clears the readiness instead of reading again until
+        // EAGAIN: the next datagram must still wake the task, or a radio's frames would stall
+        // until something else arrived.
+        let rt = tokio::runtime::Builder::new_current_thread()
+            .enable_all()
+            .build()
+            .unwrap();
+        rt.block_on(async {
+            let rx = bind("127.0.0.1:0".parse().unwrap()).unwrap();
+            let tx = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+            let to = rx.get_ref().local_addr().unwrap();
+            let mut batch = RecvBatch::default();
+            for i in 0..20u8 {
+                tx.send_to(&[i; 8], to).unwrap();
+                let wait = tokio::time::timeout(Duration::from_secs(2), rx.readable());
+                let mut ready = wait.await.expect("woken for the datagram").unwrap();
+                assert_eq!(batch.recv(rx.as_raw_fd()).unwrap(), 1);
+                assert_eq!(batch.datagrams().next().unwrap().0, &[i; 8]);
+                ready.clear_ready();
+                if i % 2 == 0 {
+                    // One that arrives between the read and the next wait.
+                    tx.send_to(&[i + 100; 8], to).unwrap();
+                    let wait = tokio::time::timeout(Duration::from_secs(2), rx.readable());
+                    let mut ready = wait.await.expect("woken for the second datagram").unwrap();
+                    assert_eq!(batch.recv(rx.as_raw_fd()).unwrap(), 1);
+                    assert_eq!(batch.datagrams().next().unwrap().0, &[i + 100; 8]);
+                    ready.clear_ready();
+                }
+            }
+        });
+    }
+
+    #[test]
+    fn the_peer_table_wakes_at_its_oldest_peers_deadline() {
+        let t0 = Instant::now();
+        let timeout = Duration::from_secs(10);
+        let mut t = PeerTable::default();
+        assert_eq!(t.next_expiry(timeout), None);
+        let a: SocketAddr = "127.0.0.1:1".parse().unwrap();
+        let b: SocketAddr = "127.0.0.1:2".parse().unwrap();
+        t.insert(a, LinkId(0), t0);
+        t.insert(b, LinkId(1), t0 + Duration::from_secs(3));
+        assert_eq!(t.next_expiry(timeout), Some(t0 + timeout));
+        // Heard again: its deadline moves, the other is next.
+        t.touch(&a, t0 + Duration::from_secs(5));
+        assert_eq!(t.next_expiry(timeout), Some(t0 + Duration::from_secs(13)));
+        let gone = t.expire(t0 + Duration::from_secs(13), timeout);
+        assert_eq!(gone, vec![(b, LinkId(1))]);
+        assert_eq!(t.next_expiry(timeout), Some(t0 + Duration::from_secs(15)));
     }
 
     #[test]
