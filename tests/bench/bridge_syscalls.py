@@ -8,6 +8,7 @@ round away.
 """
 import argparse
 import os
+import signal
 import socket
 import struct
 import subprocess
@@ -87,7 +88,18 @@ def main():
                 except BlockingIOError:
                     pass
         time.sleep(0.3)
-        p.terminate()  # strace passes SIGTERM on and writes its table when the target exits
+        for s in stations:
+            try:
+                while True:
+                    s.recv(4096)
+                    got += 1
+            except BlockingIOError:
+                pass
+        # End the traced program (strace's child), not strace: strace writes its table when
+        # the program exits.
+        with open(f"/proc/{p.pid}/task/{p.pid}/children") as f:
+            for child in f.read().split():
+                os.kill(int(child), signal.SIGTERM)
         p.wait(timeout=10)
         if conf:
             os.unlink(conf.name)

@@ -432,6 +432,9 @@ fn default_router() -> PathBuf {
         .clone()
 }
 
+/// A table row: its name, the digits shown, and where its figure is in a target's JSON.
+type Row = (String, usize, Box<dyn Fn(&Value) -> f64>);
+
 fn fmt_runs(v: &[f64], digits: usize) -> String {
     let runs: Vec<String> = v.iter().map(|x| format!("{x:.digits$}")).collect();
     format!("{:.digits$} [{}]", median(v.to_vec()), runs.join(", "))
@@ -520,7 +523,7 @@ fn main() -> anyhow::Result<()> {
         // Every target forwards before anything is timed.
         for (t, l) in targets.iter().zip(&mut live) {
             let (_, got, _) = l.rig.step(l.src, 200, 0.2, false);
-            if got.iter().any(|&g| g == 0) {
+            if got.contains(&0) {
                 bail!("{}: no frames reached its stations ({got:?})", t.label);
             }
             l.idle_rss = status_kib(l.pid(), "VmRSS:");
@@ -606,7 +609,7 @@ fn main() -> anyhow::Result<()> {
             .map(|r| path(&r["targets"][target]))
             .collect()
     };
-    let mut rows: Vec<(String, usize, Box<dyn Fn(&Value) -> f64>)> = vec![(
+    let mut rows: Vec<Row> = vec![(
         "throughput per station, frames/s".into(),
         0,
         Box::new(|t: &Value| t["max"]["per_station_fps"].as_f64().unwrap_or(f64::NAN)),
