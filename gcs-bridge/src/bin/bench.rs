@@ -8,7 +8,8 @@
 //! threads) count what arrives and time it. Per run and target:
 //! - added latency at a telemetry radio's low rates (p50 / p99 / p99.9 of through-the-target
 //!   minus the direct path, generator straight to a station, in windows that alternate between
-//!   the direct path and the targets so a burst of other work hits all alike);
+//!   the direct path and the targets so a burst of other work hits all alike; the median over
+//!   windows of each window's difference, and the pooled difference in the JSON);
 //! - CPU per 10,000 frames at those rates (all the target's threads, from
 //!   `/proc/PID/task/*/schedstat`, in ns: clock ticks are too coarse for 50 frames/s);
 //! - throughput: frames per second each station gets while the generator blasts, and CPU per
@@ -400,14 +401,25 @@ fn start(
     Ok(Proc(child))
 }
 
+/// What one target did at one low rate in one run.
+#[derive(Clone, Default)]
+struct Low {
+    /// All its latencies, ns.
+    lat: Vec<u64>,
+    cpu: f64,
+    sent: u64,
+    /// Per window: its p50, p99, p99.9 minus the direct path's in the same window, µs.
+    added: Vec<[f64; 3]>,
+}
+
 /// One target in one run: its process, its stations and what was measured.
 struct Live {
     proc: Proc,
     rig: Rig,
     src: SocketAddr,
     idle_rss: u64,
-    /// Per low rate: latencies, CPU seconds, frames sent.
-    low: Vec<(Vec<u64>, f64, u64)>,
+    /// Per low rate.
+    low: Vec<Low>,
 }
 
 impl Live {
@@ -534,22 +546,31 @@ fn main() -> anyhow::Result<()> {
         for &rate in &args.low_rates {
             let secs = args.low_seconds / args.windows as f64;
             let mut d = Vec::new();
-            let mut acc: Vec<(Vec<u64>, f64, u64)> = vec![(Vec::new(), 0.0, 0); live.len()];
+            let mut acc: Vec<Low> = vec![Low::default(); live.len()];
             for w in 0..args.windows {
                 let n = live.len() + 1;
+                let mut direct_w = [f64::NAN; 3];
+                let mut through_w = vec![[f64::NAN; 3]; live.len()];
                 for k in 0..n {
                     let i = (k + w + run) % n;
                     if i == live.len() {
                         let (_, _, lat) = direct.step(direct.addrs[0], rate, secs, true);
+                        direct_w = percentiles(lat.clone());
                         d.extend(lat);
                     } else {
                         let l = &live[i];
                         let cpu0 = cpu_seconds(l.pid());
                         let (sent, _, lat) = l.rig.step(l.src, rate, secs, true);
-                        acc[i].1 += cpu_seconds(l.pid()) - cpu0;
-                        acc[i].2 += sent;
-                        acc[i].0.extend(lat);
+                        acc[i].cpu += cpu_seconds(l.pid()) - cpu0;
+                        acc[i].sent += sent;
+                        through_w[i] = percentiles(lat.clone());
+                        acc[i].lat.extend(lat);
                     }
+                }
+                // A stall of the machine hits one window, not the figure: the added latency is
+                // taken window by window against the direct path of the same window.
+                for (a, t) in acc.iter_mut().zip(&through_w) {
+                    a.added.push([0, 1, 2].map(|p| t[p] - direct_w[p]));
                 }
             }
             direct_low.push(percentiles(d));
@@ -570,14 +591,22 @@ fn main() -> anyhow::Result<()> {
                 .iter()
                 .zip(&l.low)
                 .zip(&direct_low)
-                .map(|((&rate, (lat, cpu, sent)), dir)| {
+                .map(|((&rate, low), dir)| {
+                    let Low {
+                        lat,
+                        cpu,
+                        sent,
+                        added,
+                    } = low;
                     let through = percentiles(lat.clone());
+                    let by_window = |p: usize| median(added.iter().map(|a| a[p]).collect());
                     json!({
                         "rate": rate,
                         "samples": lat.len(),
                         "through_us": {"p50": through[0], "p99": through[1], "p999": through[2]},
                         "direct_us": {"p50": dir[0], "p99": dir[1], "p999": dir[2]},
-                        "added_us": {"p50": through[0] - dir[0], "p99": through[1] - dir[1], "p999": through[2] - dir[2]},
+                        "added_us": {"p50": by_window(0), "p99": by_window(1), "p999": by_window(2)},
+                        "added_pooled_us": {"p50": through[0] - dir[0], "p99": through[1] - dir[1], "p999": through[2] - dir[2]},
                         "cpu_s_per_10k": cpu / (*sent as f64 / 10_000.0),
                     })
                 })
