@@ -35,11 +35,22 @@ def system_time(seq):
 
 
 def free_port():
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
-    return port
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def drain(stations):
+    """Datagrams waiting at the stations, taken."""
+    n = 0
+    for s in stations:
+        try:
+            while True:
+                s.recv(4096)
+                n += 1
+        except BlockingIOError:
+            pass
+    return n
 
 
 def main():
@@ -80,21 +91,9 @@ def main():
         for i in range(a.frames):
             tx.sendto(system_time(i), ("127.0.0.1", src))
             time.sleep(1.0 / a.rate)
-            for s in stations:
-                try:
-                    while True:
-                        s.recv(4096)
-                        got += 1
-                except BlockingIOError:
-                    pass
+            got += drain(stations)
         time.sleep(0.3)
-        for s in stations:
-            try:
-                while True:
-                    s.recv(4096)
-                    got += 1
-            except BlockingIOError:
-                pass
+        got += drain(stations)
         # End the traced program (strace's child), not strace: strace writes its table when
         # the program exits.
         with open(f"/proc/{p.pid}/task/{p.pid}/children") as f:

@@ -605,6 +605,13 @@ impl PeerTable {
 mod tests {
     use super::*;
 
+    fn runtime() -> tokio::runtime::Runtime {
+        tokio::runtime::Builder::new_current_thread()
+            .enable_all()
+            .build()
+            .unwrap()
+    }
+
     /// Waits for datagrams and takes a batch (possibly empty: readiness can be stale).
     async fn recv(sock: &AsyncFd<std::net::UdpSocket>, batch: &mut RecvBatch) {
         let mut ready = sock.readable().await.unwrap();
@@ -618,11 +625,7 @@ mod tests {
         // The turn that reads one datagram clears the readiness instead of reading again until
         // EAGAIN: the next datagram must still wake the task, or a radio's frames would stall
         // until something else arrived.
-        let rt = tokio::runtime::Builder::new_current_thread()
-            .enable_all()
-            .build()
-            .unwrap();
-        rt.block_on(async {
+        runtime().block_on(async {
             let rx = bind("127.0.0.1:0".parse().unwrap()).unwrap();
             let tx = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
             let to = rx.get_ref().local_addr().unwrap();
@@ -668,11 +671,7 @@ mod tests {
 
     #[test]
     fn batches_go_out_and_come_back_with_their_senders() {
-        let rt = tokio::runtime::Builder::new_current_thread()
-            .enable_all()
-            .build()
-            .unwrap();
-        rt.block_on(async {
+        runtime().block_on(async {
             let a = bind("127.0.0.1:0".parse().unwrap()).unwrap();
             let b = bind("127.0.0.1:0".parse().unwrap()).unwrap();
             let dest = UdpDest {
