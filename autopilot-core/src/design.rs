@@ -7,7 +7,7 @@
 //! `I τ_m s⁴ + (I + Kd2) s³ + Kd s² + Kp s + Ki`,
 //!
 //! so angle, rate and acceleration feedback plus the integrator is full state feedback: the four
-//! poles are placed at will (airframe-notes §2). The classical PID (D on the error, no Kd2) keeps
+//! poles are placed at will (docs/design.md §6). The classical PID (D on the error, no Kd2) keeps
 //! the s³ coefficient at `I`, so the poles' sum is pinned at `1/τ_m`: the best it can do is four
 //! equal poles at `−1/(4 τ_m)`.
 //!

@@ -1,9 +1,9 @@
 //! Kestrel's autopilot core: the paper's attitude controller as a deterministic sans-I/O state
-//! machine (DESIGN §1, §6).
+//! machine (docs/design.md §1, §6).
 //!
 //! [`Vehicle::step`] takes the time since boot and this step's sensor samples and returns motor
 //! PWM; nothing here reads a clock, touches a socket or a file, spawns a thread or draws a random
-//! number, so the same inputs give bit-identical outputs. Frames and units (DESIGN §3): SI,
+//! number, so the same inputs give bit-identical outputs. Frames and units (docs/design.md §3): SI,
 //! radians, attitude body→NED as a unit quaternion, body axes FRD, world NED.
 //!
 //! The pipeline per step: [`estimator`] (or the simulator's truth with `EST_TRUTH`) →

@@ -15,7 +15,7 @@
 //!      ch2 (CCW)       ch4 (CW)
 //! ```
 //!
-//! Servo channels follow ArduPilot's Quad-X order (DESIGN §4): 1 front-right, 2 rear-left,
+//! Servo channels follow ArduPilot's Quad-X order (docs/design.md §3): 1 front-right, 2 rear-left,
 //! 3 front-left, 4 rear-right, 1 and 2 counter-clockwise. Each rotor's force about the centre is
 //! `r_i × (0, 0, −T_i) = (−y_i T_i, x_i T_i, 0)`, so eq. (14) in FRD reads
 //!
@@ -215,7 +215,7 @@ mod tests {
     #[test]
     fn hover_authority_matches_the_airframe_notes() {
         let m = default_mixer();
-        // airframe-notes §1: roll/pitch ±1.94 N m, yaw ±0.167 N m at hover.
+        // docs/design.md §7: roll/pitch ±1.94 N m, yaw ±0.167 N m at hover.
         assert!(
             (m.authority(0, HOVER) - 1.94).abs() < 0.02,
             "{}",

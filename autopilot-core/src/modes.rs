@@ -1,4 +1,4 @@
-//! Flight modes (ArduCopter numbers, DESIGN §5) and pilot input.
+//! Flight modes (ArduCopter numbers, docs/design.md §5) and pilot input.
 
 use thiserror::Error;
 

@@ -1,4 +1,4 @@
-//! One axis of the modified PID of eq. (23), with the options of issue 3: a set-point weight on
+//! One axis of the modified PID of eq. (23), with Kestrel's options: a set-point weight on
 //! P, a feed-forward term, and the classical PID (D on the error) kept for comparison.
 
 use crate::design::AxisGains;

@@ -2,7 +2,7 @@
 
 use nalgebra::{UnitQuaternion, Vector3};
 
-/// Time since boot, microseconds: the vehicle's one clock (DESIGN §2).
+/// Time since boot, microseconds: the vehicle's one clock (docs/design.md §2).
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, PartialOrd, Ord, Hash)]
 pub struct Micros(pub u64);
 

@@ -329,7 +329,7 @@ impl Config {
     }
 }
 
-/// The vehicle core: explicit time in, motor PWM out (DESIGN §1).
+/// The vehicle core: explicit time in, motor PWM out (docs/design.md §1).
 #[derive(Debug, Clone)]
 pub struct Vehicle {
     params: Params,

@@ -1,5 +1,5 @@
-//! RC_CHANNELS_OVERRIDE and MANUAL_CONTROL expire and release as in ArduCopter (issue 13 item
-//! 3): the real MAVLink path (`Services`, no sockets) on vehicle time. Seen: one override with
+//! RC_CHANNELS_OVERRIDE and MANUAL_CONTROL expire and release as in ArduCopter:
+//! the real MAVLink path (`Services`, no sockets) on vehicle time. Seen: one override with
 //! ch3 = 1700 in ALT_HOLD climbed for over 13 s, ch3 = 0 did not stop it, and a value left over
 //! from one client made a later client's ALT_HOLD climb 4.5 m with no input.
 

@@ -1,6 +1,7 @@
-//! What a GCS reads from the vehicle, on simulated time without sockets (issue 13 items 4, 7
-//! and 8): long texts whole (MAVLink 2 STATUSTEXT chunks), ArduCopter's wording, the version
-//! MAVProxy's `version` shows, no fence in SYS_STATUS, and the standard-modes messages.
+//! What a GCS reads from the vehicle, on simulated time without sockets
+//! (docs/autopilot-mavlink.md): long texts whole (MAVLink 2 STATUSTEXT chunks), ArduCopter's
+//! wording, the version MAVProxy's `version` shows, no fence in SYS_STATUS, and the
+//! standard-modes messages.
 
 use autopilot_core::mav::frame::{self, Framer, Sender};
 use autopilot_core::mav::link::{Carrier, LinkConfig};

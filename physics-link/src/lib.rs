@@ -1,10 +1,12 @@
-//! The physics link between autopilot and plant (DESIGN §4): ArduPilot's JSON SITL protocol.
+//! The physics link between autopilot and plant (docs/design.md §4): ArduPilot's JSON SITL
+//! protocol.
 //!
 //! The autopilot sends a little-endian binary [`ServoPacket`] per control frame; the plant steps
 //! `1 / frame_rate` seconds per *new* `frame_count` and answers with one newline-framed JSON
-//! [`StateReply`]. This crate encodes and decodes, and its [`socket`] module holds the one
-//! receive helper both ends share, and its [`check`] module the one validation of a reply
-//! (finite, in physical range, unit quaternion, plausible time step); no clocks, no I/O.
+//! [`StateReply`]. The codec (encode, decode) and the [`check`] module, the one validation of a
+//! reply (finite, in physical range, unit quaternion, plausible time step), read no clock and do
+//! no I/O. The [`socket`] module is the shell part both ends share: a receive that polls the
+//! socket against the monotonic clock for a short window before it blocks.
 
 use serde::{Deserialize, Deserializer, Serialize};
 

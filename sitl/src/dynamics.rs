@@ -10,7 +10,7 @@
 //! `−ω × h e_z` term is eq. (11)'s `−J_TP q Ω / I_xx` and `+J_TP p Ω / I_yy` with Ω the signed
 //! rotor-speed sum of eq. (12), and `−ḣ` is the reaction to spinning a rotor up. Disturbance
 //! torques A_p, A_q, A_r (eq. 15) enter as `τ_ext`, each divided by its own axis' inertia (the
-//! paper's `A_q / I_xx` is a typo, airframe-notes §1).
+//! paper's `A_q / I_xx` is a typo, docs/design.md §8).
 //!
 //! The motor lag (eq. 21) is linear with its command held over a step, so the rotor speeds are
 //! not integrated by RK4: each stage uses the exact `Ω(t) = Ω_cmd + (Ω0 − Ω_cmd) e^(−t/τ_m)`,

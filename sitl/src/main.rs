@@ -191,7 +191,7 @@ struct BenchArgs {
     #[arg(long, default_value_t = 10.0, value_name = "SECONDS")]
     lockstep: f64,
     /// Wall seconds of the same at --speed 1, to see how closely it keeps the wall clock
-    /// (60 for the figure); 0 skips it.
+    /// (60 for `docs/PERFORMANCE.md`'s figure); 0 skips it.
     #[arg(long, default_value_t = 0.0, value_name = "SECONDS")]
     realtime: f64,
     /// Also write the figures as JSON.

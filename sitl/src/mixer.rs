@@ -28,7 +28,7 @@
 //! ```
 //!
 //! The paper numbers motors 1 = rear-right, 2 = front-right, 3 = front-left, 4 = rear-left
-//! (airframe-notes §1); this matrix is written for the airframe file's channels instead, so the
+//! (docs/design.md §3); this matrix is written for the airframe file's channels instead, so the
 //! paper's numbering is mapped once, in `airframes/*.toml`.
 
 use nalgebra::Matrix4;

@@ -185,7 +185,7 @@ impl Plant {
     pub fn step(&mut self, pwm_us: &[f64], dt: f64) {
         let dt_ns = (dt * 1e9).round().max(1.0) as u64;
         let frame = dt_ns as f64 * 1e-9;
-        // Integer sub-steps so the command changes on step boundaries (airframe-notes §4).
+        // Integer sub-steps so the command changes on step boundaries (docs/design.md §9).
         let substeps = ((frame * self.options.physics_rate_hz) - 1e-9)
             .ceil()
             .max(1.0) as u32;
@@ -368,7 +368,7 @@ impl Plant {
         )
     }
 
-    /// The JSON SITL reply for the current state (DESIGN §4), with Kestrel's extra keys.
+    /// The JSON SITL reply for the current state (docs/design.md §4), with Kestrel's extra keys.
     pub fn reply(&self) -> physics_link::StateReply {
         let s = &self.state;
         let (position, velocity, q) = self.reported_truth();

@@ -1,4 +1,4 @@
-//! `sitl serve`: the plant behind ArduPilot's JSON SITL link on UDP (DESIGN §4).
+//! `sitl serve`: the plant behind ArduPilot's JSON SITL link on UDP (docs/design.md §4).
 //!
 //! [`Lockstep`] is the sans-I/O decision for each datagram (step, resend, reset, reject);
 //! [`serve`] is the shell around it: a blocking UDP socket, wall-clock pacing for `--speed`,

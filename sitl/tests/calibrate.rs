@@ -1,4 +1,4 @@
-//! `sitl bench-data` → `sitl calibrate` as a user runs them (issue 7, calibrate).
+//! `sitl bench-data` → `sitl calibrate` as a user runs them (docs/paper-tools.md).
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};

@@ -1,4 +1,4 @@
-//! Closed loop: the autopilot core flying the real plant in process, against issue 3's bounds
+//! Closed loop: the autopilot core flying the real plant in process, against docs/design.md §7's bounds
 //! (default airframe, tau_m 0.26 s, 400 Hz control, 1.2 kHz physics).
 //!
 //! The step-response metrics here are the tests' own small helpers; the scenario runner owns

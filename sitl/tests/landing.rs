@@ -1,4 +1,4 @@
-//! The ground, landing and take-off as an ArduCopter user expects them (issue 13 items 1, 2):
+//! The ground, landing and take-off as an ArduCopter user expects them:
 //! LAND always ends disarmed within seconds of the touchdown, level on its legs with the motors
 //! at idle; NAV_TAKEOFF-style climbs reach their height at WPNAV_SPEED_UP without overshoot;
 //! the mode history before arming changes nothing.

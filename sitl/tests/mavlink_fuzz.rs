@@ -311,7 +311,7 @@ fn hostile_attitude_targets_never_tumble_the_vehicle() {
     );
 }
 
-/// The bound: the tilt never passes ANGLE_MAX + 5°.
+/// The aim README's limits name: the tilt never passes ANGLE_MAX + 5°.
 ///
 /// Ignored: not met yet. Of 20 seeds × 24 runs, about 10 runs lean 35-61°: a burst builds momentum
 /// on an axis through the 0.26 s motor lag faster than its plan assumed (the feedback,

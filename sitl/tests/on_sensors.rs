@@ -167,7 +167,7 @@ fn guided_takeoff_reaches_its_target_on_sensors_whatever_the_truth_keys_say() {
     assert!(right == wrong, "the truth keys changed the motors");
 }
 
-/// The issue's estimator bounds, flown: ALT_HOLD at mid stick in 8 m/s wind with moderate
+/// The estimator bounds (docs/design.md §7), flown: ALT_HOLD at mid stick in 8 m/s wind with moderate
 /// turbulence, noisy IMU and GPS; 20 s to get the fix and converge from an airborne start,
 /// then 60 s measured against the plant's truth.
 #[test]
@@ -240,7 +240,7 @@ fn in_wind_and_turbulence_the_estimate_stays_within_the_issue_bounds() {
     assert!(p95 <= 1.5, "position p95 {p95}");
 }
 
-/// The issue's GPS loss: GUIDED at 10 m over MAVLink (the real services, in process), the
+/// A GPS loss: GUIDED at 10 m over MAVLink (the real services, in process), the
 /// receiver silent for 10 s. The filter drops its position, the EKF failsafe (FS_EKF_ACTION 1)
 /// switches to LAND, and the vehicle descends level: never over 10° of lean, never climbing.
 /// An airborne start in GUIDED_NOGPS (no EKF failsafe outside a position mode) waits for the
@@ -387,7 +387,7 @@ fn a_10_s_gps_loss_in_guided_hover_lands_level() {
     assert!(-plant.state().position[2] < 9.0, "descending");
 }
 
-/// The issue's glitch: the plant's GPS jumps 50 m north for 5 s in an ALT_HOLD hover. The
+/// A GPS glitch: the plant's GPS jumps 50 m north for 5 s in an ALT_HOLD hover. The
 /// filter refuses it (flagged, counted), its position moves by less than 3 m, and it takes the
 /// GPS back when the glitch ends.
 #[test]

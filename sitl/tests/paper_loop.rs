@@ -1,4 +1,4 @@
-//! The paper's whole loop end to end with the real `sitl` binary (issue 7): bench data →
+//! The paper's whole loop end to end with the real `sitl` binary (docs/paper-tools.md): bench data →
 //! calibrate → tune on the calibrated airframe → fly the shipped step scenarios with it →
 //! validate the calibrated model against a bench flight of the true airframe, plots written.
 

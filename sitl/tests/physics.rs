@@ -1,4 +1,4 @@
-//! The plant against closed-form answers (issue 2, "What it must show").
+//! The plant against closed-form answers.
 
 use nalgebra::Vector3;
 use sitl::environment::{Disturbance, Turbulence, WindConfig};

@@ -1,4 +1,4 @@
-//! The shipped `scenarios/` folder flown by the runner: issue 3's bounds, from the scenarios'
+//! The shipped `scenarios/` folder flown by the runner: the bounds of docs/design.md §7, from the scenarios'
 //! own `[expect]` tables.
 
 use std::path::{Path, PathBuf};
@@ -61,7 +61,7 @@ fn the_classical_pid_violates_the_modified_pid_bounds() {
 
 #[test]
 fn flight_mode_scenarios_fly_on_sensors_and_their_truth_twins_say_why() {
-    // Issue 12: every scenario of a flight mode flies on the vehicle's own sensors.
+    // Every scenario of a flight mode flies on the vehicle's own sensors.
     for name in [
         "hover-wind",
         "hover-noisy",

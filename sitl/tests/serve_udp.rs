@@ -1,4 +1,4 @@
-//! `sitl serve` spoken to over a real UDP socket, as an autopilot would (issue 2).
+//! `sitl serve` spoken to over a real UDP socket, as an autopilot would (docs/sitl.md).
 
 use std::net::UdpSocket;
 use std::process::{Child, Command, Stdio};

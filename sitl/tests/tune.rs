@@ -1,5 +1,5 @@
-//! `sitl tune` as a user runs it (issue 7, tune): from a poor start the cost goes down, the
-//! result meets the controller issue's feedback-only bounds, and the seed makes it
+//! `sitl tune` as a user runs it (docs/paper-tools.md): from a poor start the cost goes down, the
+//! result meets the feedback-only controller bounds (docs/design.md §7), and the seed makes it
 //! reproducible.
 
 mod common;
@@ -37,7 +37,7 @@ fn tune(dir: &Path, tag: &str, seed: &str) -> (String, serde_json::Value, String
     )
 }
 
-/// The feedback-only bounds of the controller issue (10° step, feed-forward off).
+/// The feedback-only controller bounds of docs/design.md §7 (10° step, feed-forward off).
 fn bounds(axis: &str) -> Vec<(&'static str, f64)> {
     if axis == "yaw" {
         vec![("overshoot_pct", 5.0), ("settling_s", 1.7)]

@@ -1,4 +1,4 @@
-//! `sitl validate` as a user runs it (issue 7, validate): a bench flight recorded by Kestrel,
+//! `sitl validate` as a user runs it (docs/paper-tools.md): a bench flight recorded by Kestrel,
 //! replayed against the same airframe, matches (R² ≥ 0.99, RMSE ≤ 0.5° on roll and pitch);
 //! against a motor 50 % slower it clearly does not.
 

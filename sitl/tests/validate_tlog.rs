@@ -1,4 +1,4 @@
-//! `sitl validate` on a tlog recorded by the real processes (issue 7, validate): `sitl serve
+//! `sitl validate` on a tlog recorded by the real processes (docs/paper-tools.md): `sitl serve
 //! --bench` and `autopilot --tlog` in lockstep, driven over MAVLink (attitude and servo
 //! telemetry at the control rate, GUIDED_NOGPS, armed, a roll and a pitch step), then the
 //! autopilot's own log replayed against the same airframe and against a motor 50 % slower.

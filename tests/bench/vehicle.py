@@ -1,4 +1,4 @@
-"""Benchmark of the MAVLink vehicle (issue 4): the autopilot's CPU per simulated second at
+"""Benchmark of the MAVLink vehicle (figures in docs/PERFORMANCE.md): the autopilot's CPU per simulated second at
 400 Hz with default telemetry, its peak memory, and the full parameter download on loopback.
 
 Figures, not assertions. Run from the repo after `cargo build --release`:

@@ -1,4 +1,4 @@
-"""End-to-end battery (issue 13 item 5): the real `sitl serve` (a Li-Po pack) and `autopilot`
+"""End-to-end battery: the real `sitl serve` (a Li-Po pack) and `autopilot`
 on free ports at --speed 10, read as a GCS reads BATTERY_STATUS, SYS_STATUS and STATUSTEXT.
 Seen before: BATTERY_STATUS fault_bitmask 1 (DEEP_DISCHARGE) at 12.57 V and battery_remaining
 -1 in every client, and no battery failsafe."""

@@ -1,4 +1,4 @@
-"""Flight tests (issue 5): `sitl up` as a user runs it, flown by pymavlink over its API port at
+"""Flight tests: `sitl up` as a user runs it, flown by pymavlink over its API port at
 --speed 1 (a live vehicle: wall and vehicle time agree). Arm in GUIDED_NOGPS, climb with
 thrust-as-climb-rate, hold hover, follow 10° roll and pitch steps measured from ATTITUDE
 telemetry, LAND; the GCS failsafe; two vehicles at once. Timing is read from the vehicle's own
@@ -20,7 +20,7 @@ from kestrel import SitlUp, arm_guided, attitude_target, command, set_param, wai
 INTERVAL_US = 10_000
 RESOLUTION_S = INTERVAL_US / 1e6
 STEP_DEG = 10.0
-# The controller issue's bounds for the default controller (feed-forward on): rise 10-90 %,
+# The controller bounds (docs/design.md §7) for the default controller (feed-forward on): rise 10-90 %,
 # overshoot, settling into ±2 % for good, steady error. Measured on the attitude the vehicle
 # reports, which is its estimate from the noisy IMU.
 RISE_MAX_S = 0.12

@@ -1,4 +1,4 @@
-"""The ground, landing and take-off as an ArduCopter user sees them (issue 13 items 1 and 2):
+"""The ground, landing and take-off as an ArduCopter user sees them:
 the exact sequences seen to fail, on `sitl serve` + `autopilot` with free ports at --speed 5.
 Heights are the vehicle's own (GLOBAL_POSITION_INT relative_alt: above home, on the estimate);
 times are vehicle time (time_boot_ms)."""

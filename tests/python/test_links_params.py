@@ -1,4 +1,4 @@
-"""Stream rates as ArduCopter's SRn_* parameters, one set per link (issue 13 item 7): what a
+"""Stream rates as ArduCopter's SRn_* parameters, one set per link: what a
 pymavlink client measures on each link of the real `sitl serve` + `autopilot` binaries."""
 
 import os

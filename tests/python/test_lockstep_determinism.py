@@ -1,4 +1,4 @@
-"""Lockstep over the real physics link is deterministic (issue 5): the same flight at
+"""Lockstep over the real physics link is deterministic: the same flight at
 `--speed max` twice gives the same telemetry, and `--speed 1` gives the same attitude trajectory
 in simulated time as `--speed max`. The vehicle sits on its noisy IMU, so the telemetry carries
 the seeded sensor noise through the estimator."""

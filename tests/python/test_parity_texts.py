@@ -1,4 +1,4 @@
-"""Issue 13 items 4, 7 (standard modes) and 8, end to end: `sitl serve` + `autopilot` on free
+"""What a GCS reads, end to end (docs/autopilot-mavlink.md): `sitl serve` + `autopilot` on free
 ports, with pymavlink and MAVProxy as a user would run them. Long texts arrive whole (MAVLink 2
 STATUSTEXT chunks), worded as ArduCopter's; MAVProxy's `version` shows the firmware, version and
 git hash; its fence view says no fence; AVAILABLE_MODES / CURRENT_MODE answer GCSs that ask."""

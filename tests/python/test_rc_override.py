@@ -1,4 +1,4 @@
-"""RC override and manual control expire and release as in ArduCopter (issue 13 item 3): the
+"""RC override and manual control expire and release as in ArduCopter: the
 real `sitl serve` and `autopilot` binaries at --speed 5, pymavlink as the GCS. Seen: one
 RC_CHANNELS_OVERRIDE with ch3 = 1700 in ALT_HOLD climbed for over 13 s; ch3 = 0 did not stop
 it; a value left over from one client made a later client's ALT_HOLD climb 4.5 m with no input.

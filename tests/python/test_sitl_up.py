@@ -105,7 +105,7 @@ def test_port_in_use_names_the_port_and_suggests_instance(bin_path):
     assert f"UDP port {physics}" in err and "--instance" in err, err
 
 
-# `--link` is an extra link (issue 13 item 6). Instance 9 only: its ports are 9092, 14640, 14549.
+# `--link` is an extra link. Instance 9 only: its ports are 9092, 14640, 14549.
 LINK_INSTANCE = 9
 
 

@@ -1,4 +1,4 @@
-"""End-to-end tests of the vehicle (issue 4): the real `sitl serve` and `autopilot` binaries on
+"""End-to-end tests of the vehicle (docs/autopilot-mavlink.md): the real `sitl serve` and `autopilot` binaries on
 free ports, pymavlink (and MAVProxy) talking to it over real UDP. The plant runs at --speed 1,
 so vehicle time and wall time agree; timing assertions read vehicle time (time_boot_ms)."""
 

@@ -232,7 +232,7 @@ pub fn line_column(text: &str, offset: usize) -> (usize, usize) {
 
 /// Whether a truth scenario's description says that it flies on truth and why: it names
 /// "truth" and gives a reason after a "because" (a rule a reader can follow and a loader can
-/// check; the issue asks that every such scenario explain itself).
+/// check: every such scenario must explain itself, `docs/scenarios.md`).
 pub fn says_why_truth(description: &str) -> bool {
     let d = description.to_lowercase();
     match (d.find("truth"), d.find("because")) {

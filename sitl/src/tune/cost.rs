@@ -48,7 +48,7 @@ pub fn horizon_s(axis: Axis) -> f64 {
     }
 }
 
-/// The disturbance torque of `axis`, N m: 0.1 N m on roll and pitch (airframe-notes §3), 0.02
+/// The disturbance torque of `axis`, N m: 0.1 N m on roll and pitch (docs/design.md §7), 0.02
 /// on yaw (an eighth of its hover authority, as 0.1 is of roll's).
 fn disturbance_nm(axis: Axis) -> f64 {
     match axis {

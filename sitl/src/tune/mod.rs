@@ -141,7 +141,7 @@ pub fn gain_names(axis: Axis) -> [String; 4] {
     GAINS.map(|g| format!("{}_{g}", prefix(axis)))
 }
 
-/// `start` with every gain of `axes` multiplied by `factor` (the poor start is 0.3).
+/// `start` with every gain of `axes` multiplied by `factor` (`docs/paper-tools.md`'s poor start is 0.3).
 pub fn scaled_start(
     start: &[(String, f64)],
     axes: &[Axis],
