@@ -172,3 +172,27 @@ def missing_paths():
 def test_every_repo_path_the_docs_name_exists():
     missing = missing_paths()
     assert not missing, "paths named in the docs that are not in the repo:\n" + "\n".join(missing)
+
+
+# `docs/design.md §N` (also "`docs/design.md` §N, §M") must name a section that exists.
+DESIGN_REF = re.compile(r"design\.md`?,? ((?:§\d+(?:, )?)+)")
+
+
+def test_every_design_section_cited_exists():
+    design = (REPO / "docs" / "design.md").read_text()
+    sections = {int(n) for n in re.findall(r"^## (\d+)\.", design, re.MULTILINE)}
+    bad = []
+    for path in repo_files():
+        if path.suffix not in SOURCE_SUFFIXES or path.resolve() in SELF:
+            continue
+        try:
+            text = path.read_text()
+        except UnicodeDecodeError:
+            continue
+        for n, line in enumerate(text.splitlines(), 1):
+            for m in DESIGN_REF.finditer(line):
+                for sec in re.findall(r"§(\d+)", m.group(1)):
+                    if int(sec) not in sections:
+                        bad.append(f"{path.relative_to(REPO)}:{n}: §{sec}")
+    assert sections, "docs/design.md has numbered sections"
+    assert not bad, "docs/design.md has no such section:\n" + "\n".join(bad)
