@@ -318,7 +318,7 @@ fn altitude_config(p: &Params) -> AltitudeConfig {
     }
 }
 
-/// The vehicle core: explicit time in, motor PWM out (DESIGN §1).
+/// The vehicle core: explicit time in, motor PWM out (docs/design.md §1).
 #[derive(Debug, Clone)]
 pub struct Vehicle {
     params: Params,
