@@ -1,9 +1,9 @@
-//! The parameter table (DESIGN §7): every gain, limit and constant of the core, by name.
+//! The parameter table (docs/design.md §10): every gain, limit and constant of the core, by name.
 //!
 //! One table, in a stable index order (new parameters go at the end of their group only before
 //! a release; the index is what MAVLink's PARAM_VALUE reports). Names are at most 16 characters,
 //! ArduPilot's where the meaning is the same, in ArduPilot's units then (cm/s, centidegrees).
-//! Defaults describe the default airframe (airframe-notes §1); the attitude and altitude gains
+//! Defaults describe the default airframe (docs/design.md §8); the attitude and altitude gains
 //! are computed from it by pole placement ([`crate::design`]).
 
 use crate::design::{self, AxisGains};

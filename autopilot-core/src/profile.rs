@@ -1,5 +1,5 @@
 //! Feed-forward: a near-time-optimal command profile on the lag + double-integrator model of
-//! eq. (22) (airframe-notes §3).
+//! eq. (22) (docs/design.md §7).
 //!
 //! A set-point change of Δ is planned as the time-optimal rest-to-rest manoeuvre of the model
 //! `τ̇ = (u − τ)/τ_m, I θ̈ = τ` with `|u| ≤ U`, where U is a bounded share of the hover authority
@@ -559,7 +559,7 @@ mod tests {
 
     #[test]
     fn ten_degree_roll_takes_about_the_time_optimal_duration() {
-        // airframe-notes §3: 0.226 s at the full ±1.94 N m.
+        // docs/design.md §7: 0.226 s at the full ±1.94 N m.
         let full = AxisModel {
             u_max: 1.94,
             ..ROLL

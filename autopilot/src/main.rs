@@ -36,7 +36,7 @@ use tokio::sync::mpsc;
 #[derive(Debug, Parser)]
 #[command(version, about, long_about)]
 struct Cli {
-    /// The plant's physics link (ArduPilot JSON SITL, DESIGN §4) [default: 127.0.0.1:9002+10N].
+    /// The plant's physics link (ArduPilot JSON SITL, docs/design.md §4) [default: 127.0.0.1:9002+10N].
     #[arg(long, value_name = "HOST:PORT")]
     sim: Option<String>,
     /// A MAVLink link; repeat for more. Given links replace the defaults; link n (in the order
@@ -926,10 +926,7 @@ type LinkEnds = (mpsc::Receiver<Inbound>, Vec<mpsc::Sender<Vec<u8>>>);
 
 /// Starts one task per link on `runtime`: the control loop's end of their channels (one
 /// inbound for all, one outbound per link, in link order).
-fn start_links(
-    runtime: &tokio::runtime::Runtime,
-    links: &[(String, Link)],
-) -> Result<LinkEnds> {
+fn start_links(runtime: &tokio::runtime::Runtime, links: &[(String, Link)]) -> Result<LinkEnds> {
     let (in_tx, in_rx) = mpsc::channel::<Inbound>(4096);
     let mut outbound = Vec::new();
     for (i, (name, link)) in links.iter().enumerate() {

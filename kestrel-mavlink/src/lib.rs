@@ -15,8 +15,8 @@
 
 pub mod endpoint;
 pub mod file;
+pub mod frame;
 pub mod key;
 #[cfg(feature = "serial")]
 pub mod serial;
-pub mod frame;
 pub mod signing;

@@ -1,4 +1,4 @@
-//! The airframe: every physical constant of the vehicle, read from a TOML file (DESIGN §8).
+//! The airframe: every physical constant of the vehicle, read from a TOML file (docs/design.md §8).
 //!
 //! Each value in the file is written as `{ value = …, unit = "…", source = "…" }` so the file
 //! says where every number comes from (Table I, derived, or assumed and why). Loading checks
@@ -801,7 +801,7 @@ mod tests {
     #[test]
     fn default_airframe_hovers_where_the_notes_say() {
         let a = Airframe::default_quad();
-        // airframe-notes §1: hover ≈ 456 rad/s, ≈ 1370 µs.
+        // docs/design.md §8: hover ≈ 456 rad/s, ≈ 1370 µs.
         assert!((a.hover_omega() - 456.9).abs() < 1.0, "{}", a.hover_omega());
         assert!((a.hover_pwm() - 1371.5).abs() < 1.0, "{}", a.hover_pwm());
         assert_eq!(a.omega_for_pwm(1049.0), 0.0);

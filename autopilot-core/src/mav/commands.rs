@@ -1,4 +1,4 @@
-//! The command protocol (mavlink-notes §2.6): every COMMAND_LONG and COMMAND_INT addressed to
+//! The command protocol (docs/design.md §11): every COMMAND_LONG and COMMAND_INT addressed to
 //! us is ACKed. Commands are read from the raw payload, so ids missing from the dialect (which
 //! rust-mavlink refuses to parse) still get their MAV_RESULT_UNSUPPORTED.
 

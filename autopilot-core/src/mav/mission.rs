@@ -1,4 +1,4 @@
-//! The mission protocol with no mission store (mavlink-notes §2.5): downloads report zero items
+//! The mission protocol with no mission store (docs/design.md §11): downloads report zero items
 //! of the requested mission_type, CLEAR_ALL is acknowledged, uploads are refused.
 
 use super::Services;

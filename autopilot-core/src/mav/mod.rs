@@ -1,4 +1,4 @@
-//! The vehicle's MAVLink side as sans-I/O services (DESIGN §1, §5): bytes in with
+//! The vehicle's MAVLink side as sans-I/O services (docs/design.md §1, §5): bytes in with
 //! [`Services::handle`], frames out with [`Services::poll`], the core stepped with
 //! [`Services::step`] — all on the vehicle's clock, never the wall clock. The shell
 //! (`src/main.rs`) owns sockets, files and time.

@@ -1,4 +1,4 @@
-//! The parameter protocol (mavlink-notes §2.4) over the core's parameter table, the
+//! The parameter protocol (docs/design.md §11) over the core's parameter table, the
 //! parameter file's text form, and the queue that persists it. Every parameter goes out as
 //! REAL32 with its table index; the count and order are the table's, so they are stable across
 //! runs. Integer parameters ([`crate::params::ParamType`]) are checked on the way in: a

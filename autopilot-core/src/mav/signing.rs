@@ -1,4 +1,4 @@
-//! MAVLink 2 signing on the vehicle (mavlink-notes §3): the shared policy of
+//! MAVLink 2 signing on the vehicle (docs/design.md §11): the shared policy of
 //! [`kestrel_mavlink::signing`] (which frames pass, replay protection, counters) around the
 //! timestamp we sign with. The key and timestamp are persisted by the shell from
 //! [`super::Event::SigningChanged`].
