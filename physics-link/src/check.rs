@@ -232,11 +232,16 @@ impl ReplyChecker {
             // One frame steps one period; each dropped sample was a step too. Half a period of
             // slack for rounding in the JSON text.
             let max_step = self.period_s * (1.5 + f64::from(self.dropped_since));
-            if t == last {
+            // After silence the frame was resent because its answer never came, so an answer
+            // at the last sample's own time is not a duplicate but a new plant that reached
+            // that time again: killed in its first frames and restarted, its first step lands
+            // on the time the old one last sent (seen: 179 "duplicates", the link never back).
+            let restart = after_silence && t <= RESTART_MAX_S;
+            if t == last && !restart {
                 self.stale += 1;
                 return Verdict::Stale;
-            } else if t < last {
-                if after_silence && t <= RESTART_MAX_S {
+            } else if t <= last {
+                if restart {
                     restarted = true;
                 } else {
                     faults.push(Fault::TimeBack);
@@ -496,6 +501,22 @@ mod tests {
             matches!(c.check(reply(3.0), true), Verdict::Dropped(_)),
             "not near 0: not a restart"
         );
+    }
+
+    #[test]
+    fn a_plant_restarted_onto_the_last_time_is_a_restart_after_silence() {
+        // The old plant answered its first frame at DT and died; the new one's first step is DT.
+        let mut c = at(DT);
+        assert_eq!(
+            c.check(reply(DT), false),
+            Verdict::Stale,
+            "no silence: a duplicate"
+        );
+        assert!(matches!(c.check(reply(DT), true), Verdict::Sample(..)));
+        assert!(matches!(
+            c.check(reply(2.0 * DT), false),
+            Verdict::Sample(..)
+        ));
     }
 
     #[test]
