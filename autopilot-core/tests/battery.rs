@@ -2,38 +2,17 @@
 //! sockets: a pack reported by the "plant" drains; what a GCS reads in BATTERY_STATUS,
 //! SYS_STATUS, HEARTBEAT and STATUSTEXT is checked against hand figures.
 
-use autopilot_core::mav::frame::{self, Framer, Sender};
-use autopilot_core::mav::link::{Carrier, LinkConfig};
+use autopilot_core::mav::Services;
+use autopilot_core::mav::frame::{self, Framer};
 use autopilot_core::mav::telemetry::Power;
-use autopilot_core::mav::{Config, Services};
-use autopilot_core::{Micros, Mode, Params, SensorInputs, Truth};
+use autopilot_core::{Micros, Mode, Params};
 use mavlink::Message;
 use mavlink::dialects::ardupilotmega::*;
-use nalgebra::{UnitQuaternion, Vector3};
 
-const GCS: Sender = Sender {
-    sysid: 255,
-    compid: 190,
-    seq: 0,
-};
-const STEP_US: u64 = 2500;
+mod common;
+use common::*;
+
 const BATTERY_BIT: u32 = 0x200_0000;
-
-fn at_rest() -> SensorInputs {
-    SensorInputs {
-        gyro: Some(Vector3::zeros()),
-        accel: Some(Vector3::new(0.0, 0.0, -9.81)),
-        mag: Some(Vector3::new(0.2, 0.0, 0.4)),
-        baro_pressure_pa: Some(101_325.0),
-        gps: None,
-        truth: Some(Truth {
-            attitude: UnitQuaternion::identity(),
-            rates: Vector3::zeros(),
-            position_ned: Vector3::zeros(),
-            velocity_ned: Vector3::zeros(),
-        }),
-    }
-}
 
 struct Bench {
     s: Services,
@@ -45,20 +24,7 @@ struct Bench {
 impl Bench {
     fn new() -> Bench {
         Bench {
-            s: Services::new(
-                Params::default(),
-                Config {
-                    sysid: 1,
-                    links: vec![LinkConfig {
-                        name: "test".into(),
-                        carrier: Carrier::Datagram,
-                        trusted: false,
-                    }],
-                    signing: None,
-                    signing_epoch_base: 0,
-                    log_received: false,
-                },
-            ),
+            s: services(Params::default(), vec![datagram("test")]),
             now: 0,
             framer: Framer::default(),
             seen: Vec::new(),

@@ -2,9 +2,8 @@
 //! parameters from a hostile or clumsy GCS, each seen input sent to `Services` (the real
 //! MAVLink path, no sockets) or to the `Vehicle` core, on vehicle time.
 
-use autopilot_core::mav::frame::{self, Sender};
-use autopilot_core::mav::link::{Carrier, LinkConfig};
-use autopilot_core::mav::{Config, Services};
+use autopilot_core::mav::Services;
+use autopilot_core::mav::frame::{self};
 use autopilot_core::{
     AttitudeTarget, GpsFixType, GpsSample, Micros, Mode, Params, SensorInputs, Truth, Vehicle,
 };
@@ -12,12 +11,9 @@ use mavlink::MessageData;
 use mavlink::dialects::ardupilotmega::*;
 use nalgebra::{Quaternion, UnitQuaternion, Vector3};
 
-const GCS: Sender = Sender {
-    sysid: 255,
-    compid: 190,
-    seq: 0,
-};
-const STEP_US: u64 = 2500;
+mod common;
+use common::*;
+
 const ANGLE_MAX_DEG: f64 = 30.0;
 
 /// Level and still at `height` m: the barometer's pressure there (ISA) and the truth the plant
@@ -80,20 +76,7 @@ impl Bench {
     }
 
     fn with(params: Params) -> Bench {
-        let s = Services::new(
-            params,
-            Config {
-                sysid: 1,
-                links: vec![LinkConfig {
-                    name: "test".into(),
-                    carrier: Carrier::Datagram,
-                    trusted: false,
-                }],
-                signing: None,
-                signing_epoch_base: 0,
-                log_received: false,
-            },
-        );
+        let s = services(params, vec![datagram("test")]);
         let mut b = Bench {
             s,
             now: 0,

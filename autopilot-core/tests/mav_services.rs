@@ -1,55 +1,21 @@
 //! The MAVLink services on simulated time, without sockets: a scripted GCS talks to
 //! `Services` through `handle` and reads what `poll` sends.
 
-use autopilot_core::mav::frame::{self, Framer, Payload, Sender, Signer};
+use autopilot_core::mav::frame::{self, Framer, Payload, Signer};
 use autopilot_core::mav::link::{Carrier, LinkConfig};
-use autopilot_core::mav::{Config, Event, Outgoing, Services};
-use autopilot_core::{Micros, Params, SensorInputs, Truth};
+use autopilot_core::mav::{Event, Outgoing, Services};
+use autopilot_core::{Micros, Params};
 use mavlink::Message;
 use mavlink::dialects::ardupilotmega::*;
-use nalgebra::{UnitQuaternion, Vector3};
 
-const GCS: Sender = Sender {
-    sysid: 255,
-    compid: 190,
-    seq: 0,
-};
-const STEP_US: u64 = 2500;
+mod common;
+use common::*;
 
 fn link(carrier: Carrier, trusted: bool) -> LinkConfig {
     LinkConfig {
         name: "test".into(),
         carrier,
         trusted,
-    }
-}
-
-fn services(links: Vec<LinkConfig>) -> Services {
-    Services::new(
-        Params::default(),
-        Config {
-            sysid: 1,
-            links,
-            signing: None,
-            signing_epoch_base: 0,
-            log_received: false,
-        },
-    )
-}
-
-fn at_rest() -> SensorInputs {
-    SensorInputs {
-        gyro: Some(Vector3::zeros()),
-        accel: Some(Vector3::new(0.0, 0.0, -9.81)),
-        mag: Some(Vector3::new(0.2, 0.0, 0.4)),
-        baro_pressure_pa: Some(101_325.0),
-        gps: None,
-        truth: Some(Truth {
-            attitude: UnitQuaternion::identity(),
-            rates: Vector3::zeros(),
-            position_ned: Vector3::zeros(),
-            velocity_ned: Vector3::zeros(),
-        }),
     }
 }
 
@@ -66,7 +32,7 @@ impl Bench {
     fn new(links: Vec<LinkConfig>) -> Bench {
         let n = links.len();
         Bench {
-            s: services(links),
+            s: services(Params::default(), links),
             now: 0,
             framers: vec![Framer::default(); n],
             seen: Vec::new(),

@@ -4,21 +4,17 @@
 //! between them). Every figure must come from the receiver or the estimate, never from the
 //! simulator's truth.
 
-use autopilot_core::mav::frame::{self, Framer, Sender};
-use autopilot_core::mav::link::{Carrier, LinkConfig};
-use autopilot_core::mav::{Config, Outgoing, Services};
+use autopilot_core::mav::frame::{self, Framer};
+use autopilot_core::mav::{Outgoing, Services};
 use autopilot_core::nav::GeoPoint;
 use autopilot_core::{GpsSample, Micros, Params, SensorInputs, Truth};
 use mavlink::Message;
 use mavlink::dialects::ardupilotmega::*;
 use nalgebra::{UnitQuaternion, Vector3};
 
-const GCS: Sender = Sender {
-    sysid: 255,
-    compid: 190,
-    seq: 0,
-};
-const STEP_US: u64 = 2500;
+mod common;
+use common::*;
+
 /// GPS week and time of week at boot: 2026-01-01 00:00:00 UTC (00:00:18 GPS).
 const WEEK: u16 = 2399;
 const TOW0_MS: u32 = 345_618_000;
@@ -137,20 +133,7 @@ struct Bench {
 
 impl Bench {
     fn new(world: World) -> Bench {
-        let s = Services::new(
-            Params::default(),
-            Config {
-                sysid: 1,
-                links: vec![LinkConfig {
-                    name: "test".into(),
-                    carrier: Carrier::Datagram,
-                    trusted: false,
-                }],
-                signing: None,
-                signing_epoch_base: 0,
-                log_received: false,
-            },
-        );
+        let s = services(Params::default(), vec![datagram("test")]);
         Bench {
             s,
             world,

@@ -2,16 +2,19 @@
 //! each seen input reproduced, without sockets or threads.
 
 use autopilot_core::mav::frame::{self, Payload, Sender};
-use autopilot_core::mav::link::{self, Carrier, LinkConfig, PeerTable};
+use autopilot_core::mav::link::{self, PeerTable};
 use autopilot_core::mav::params::{
     FileError, LOG_QUEUE_BYTES, PersistQueue, apply_file, file_text,
 };
-use autopilot_core::mav::{Config, Event, Services};
+use autopilot_core::mav::{Event, Services};
 use autopilot_core::params::TABLE;
 use autopilot_core::{Micros, Params};
 use mavlink::MessageData;
 use mavlink::dialects::ardupilotmega::*;
 use std::time::{Duration, Instant};
+
+mod common;
+use common::*;
 
 fn lines_of(errors: &[FileError]) -> Vec<usize> {
     errors.iter().map(|e| e.line).collect()
@@ -244,20 +247,7 @@ fn signing_state_is_coalesced_too() {
 }
 
 fn services() -> Services {
-    Services::new(
-        Params::default(),
-        Config {
-            sysid: 1,
-            links: vec![LinkConfig {
-                name: "udp".into(),
-                carrier: Carrier::Datagram,
-                trusted: false,
-            }],
-            signing: None,
-            signing_epoch_base: 0,
-            log_received: false,
-        },
-    )
+    common::services(Params::default(), vec![datagram("udp")])
 }
 
 /// A raw PARAM_SET payload with any param_type byte (the dialect's type refuses 255).

@@ -3,14 +3,15 @@
 //! ch3 = 1700 in ALT_HOLD climbed for over 13 s, ch3 = 0 did not stop it, and a value left over
 //! from one client made a later client's ALT_HOLD climb 4.5 m with no input.
 
+use autopilot_core::mav::Services;
 use autopilot_core::mav::frame::{self, Sender};
-use autopilot_core::mav::link::{Carrier, LinkConfig};
-use autopilot_core::mav::{Config, Services};
 use autopilot_core::{Micros, Mode, Params, SensorInputs, Truth};
 use mavlink::dialects::ardupilotmega::*;
 use nalgebra::{UnitQuaternion, Vector3};
 
-const STEP_US: u64 = 2500;
+mod common;
+use common::*;
+
 /// VEH_GRAVITY's default, m/s².
 const GRAVITY: f64 = 9.81;
 
@@ -58,20 +59,7 @@ impl Bench {
     fn armed(mode: Mode, mut params: Params) -> Bench {
         params.set("EST_TRUTH", 1.0).unwrap();
         let mass = params.get_by_name("VEH_MASS").unwrap();
-        let s = Services::new(
-            params,
-            Config {
-                sysid: 1,
-                links: vec![LinkConfig {
-                    name: "test".into(),
-                    carrier: Carrier::Datagram,
-                    trusted: false,
-                }],
-                signing: None,
-                signing_epoch_base: 0,
-                log_received: false,
-            },
-        );
+        let s = services(params, vec![datagram("test")]);
         let mut b = Bench {
             s,
             now: 0,

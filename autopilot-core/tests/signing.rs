@@ -4,40 +4,20 @@
 //! (motors, mode, arming, parameters, telemetry); the same frames signed do act, so each test
 //! shows its frames are effective.
 
-use autopilot_core::mav::frame::{self, Framer, Sender, Signer};
+use autopilot_core::mav::frame::{self, Framer, Signer};
 use autopilot_core::mav::link::{Carrier, LinkConfig};
 use autopilot_core::mav::signing::SigningKey;
 use autopilot_core::mav::{Config, Event, Outgoing, Services};
-use autopilot_core::{Micros, Mode, MotorOutputs, Params, SensorInputs, Truth};
+use autopilot_core::{Micros, Mode, MotorOutputs, Params};
 use mavlink::dialects::ardupilotmega::*;
 use mavlink::{Message, MessageData};
-use nalgebra::{UnitQuaternion, Vector3};
 
-const GCS: Sender = Sender {
-    sysid: 255,
-    compid: 190,
-    seq: 0,
-};
-const STEP_US: u64 = 2500;
+mod common;
+use common::*;
+
 const KEY: [u8; 32] = [0x5A; 32];
 /// The stored signing timestamp: some years after 2015, in 10 µs units.
 const T0: u64 = 3_000_000_000_000;
-
-fn at_rest() -> SensorInputs {
-    SensorInputs {
-        gyro: Some(Vector3::zeros()),
-        accel: Some(Vector3::new(0.0, 0.0, -9.81)),
-        mag: Some(Vector3::new(0.2, 0.0, 0.4)),
-        baro_pressure_pa: Some(101_325.0),
-        gps: None,
-        truth: Some(Truth {
-            attitude: UnitQuaternion::identity(),
-            rates: Vector3::zeros(),
-            position_ned: Vector3::zeros(),
-            velocity_ned: Vector3::zeros(),
-        }),
-    }
-}
 
 type Seen = Vec<(u64, MavMessage)>;
 

@@ -4,19 +4,15 @@
 // REQUEST_DATA_STREAM is deprecated in the XML, but MAVProxy and QGC's ArduPilot plugin send it.
 #![allow(deprecated)]
 
-use autopilot_core::mav::frame::{self, Framer, Sender};
-use autopilot_core::mav::link::{Carrier, LinkConfig};
+use autopilot_core::mav::frame::{self, Framer};
 use autopilot_core::mav::{Config, Event, Services};
 use autopilot_core::{Micros, Params, SensorInputs};
 use mavlink::dialects::ardupilotmega::*;
 use nalgebra::Vector3;
 
-const GCS: Sender = Sender {
-    sysid: 255,
-    compid: 190,
-    seq: 0,
-};
-const STEP_US: u64 = 2500;
+mod common;
+use common::*;
+
 /// ATTITUDE, the EXTRA1 stream.
 const ATTITUDE: u32 = 30;
 /// GLOBAL_POSITION_INT, a POSITION stream.
@@ -45,13 +41,7 @@ impl Bench {
     fn new(links: usize, params: Params) -> Bench {
         let config = Config {
             sysid: 1,
-            links: (0..links)
-                .map(|i| LinkConfig {
-                    name: format!("link{i}"),
-                    carrier: Carrier::Datagram,
-                    trusted: false,
-                })
-                .collect(),
+            links: (0..links).map(|i| datagram(format!("link{i}"))).collect(),
             signing: None,
             signing_epoch_base: 0,
             log_received: false,

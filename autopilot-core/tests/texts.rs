@@ -3,37 +3,16 @@
 //! wording, the version MAVProxy's `version` shows, no fence in SYS_STATUS, and the
 //! standard-modes messages.
 
-use autopilot_core::mav::frame::{self, Framer, Sender};
-use autopilot_core::mav::link::{Carrier, LinkConfig};
-use autopilot_core::mav::{Config, Outgoing, Services};
-use autopilot_core::{Micros, Params, SensorInputs, Truth};
+use autopilot_core::mav::frame::{self, Framer};
+use autopilot_core::mav::{Outgoing, Services};
+use autopilot_core::{Micros, Params};
 use mavlink::Message;
 use mavlink::dialects::ardupilotmega::*;
-use nalgebra::{UnitQuaternion, Vector3};
 
-const GCS: Sender = Sender {
-    sysid: 255,
-    compid: 190,
-    seq: 0,
-};
-const STEP_US: u64 = 2500;
+mod common;
+use common::*;
+
 const GEOFENCE: u32 = 0x10_0000;
-
-fn at_rest() -> SensorInputs {
-    SensorInputs {
-        gyro: Some(Vector3::zeros()),
-        accel: Some(Vector3::new(0.0, 0.0, -9.81)),
-        mag: Some(Vector3::new(0.2, 0.0, 0.4)),
-        baro_pressure_pa: Some(101_325.0),
-        gps: None,
-        truth: Some(Truth {
-            attitude: UnitQuaternion::identity(),
-            rates: Vector3::zeros(),
-            position_ned: Vector3::zeros(),
-            velocity_ned: Vector3::zeros(),
-        }),
-    }
-}
 
 /// The services at 400 Hz on vehicle time with `links` datagram links, everything decoded.
 struct Bench {
@@ -45,22 +24,9 @@ struct Bench {
 
 impl Bench {
     fn new(links: usize) -> Bench {
-        let cfg = |i: usize| LinkConfig {
-            name: format!("test{i}"),
-            carrier: Carrier::Datagram,
-            trusted: false,
-        };
+        let cfg = |i: usize| datagram(format!("test{i}"));
         Bench {
-            s: Services::new(
-                Params::default(),
-                Config {
-                    sysid: 1,
-                    links: (0..links).map(cfg).collect(),
-                    signing: None,
-                    signing_epoch_base: 0,
-                    log_received: false,
-                },
-            ),
+            s: services(Params::default(), (0..links).map(cfg).collect()),
             now: 0,
             framers: vec![Framer::default(); links],
             seen: Vec::new(),

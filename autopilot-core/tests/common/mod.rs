@@ -1,0 +1,59 @@
+//! What the services tests share: the GCS they speak as, the vehicle's step, a vehicle at rest
+//! and the services on datagram links. Each test file uses what it needs.
+#![allow(dead_code)]
+
+use autopilot_core::mav::frame::Sender;
+use autopilot_core::mav::link::{Carrier, LinkConfig};
+use autopilot_core::mav::{Config, Services};
+use autopilot_core::{Params, SensorInputs, Truth};
+use nalgebra::{UnitQuaternion, Vector3};
+
+/// The ground station the tests speak as (QGC's and MAVProxy's ids).
+pub const GCS: Sender = Sender {
+    sysid: 255,
+    compid: 190,
+    seq: 0,
+};
+
+/// One step of the vehicle at 400 Hz, µs.
+pub const STEP_US: u64 = 2500;
+
+/// Sensors of a vehicle sitting level and still at sea level, with the truth beside them.
+pub fn at_rest() -> SensorInputs {
+    SensorInputs {
+        gyro: Some(Vector3::zeros()),
+        accel: Some(Vector3::new(0.0, 0.0, -9.81)),
+        mag: Some(Vector3::new(0.2, 0.0, 0.4)),
+        baro_pressure_pa: Some(101_325.0),
+        gps: None,
+        truth: Some(Truth {
+            attitude: UnitQuaternion::identity(),
+            rates: Vector3::zeros(),
+            position_ned: Vector3::zeros(),
+            velocity_ned: Vector3::zeros(),
+        }),
+    }
+}
+
+/// An untrusted datagram link named `name`.
+pub fn datagram(name: impl Into<String>) -> LinkConfig {
+    LinkConfig {
+        name: name.into(),
+        carrier: Carrier::Datagram,
+        trusted: false,
+    }
+}
+
+/// The services of vehicle 1 with `params` on `links`, signing off.
+pub fn services(params: Params, links: Vec<LinkConfig>) -> Services {
+    Services::new(
+        params,
+        Config {
+            sysid: 1,
+            links,
+            signing: None,
+            signing_epoch_base: 0,
+            log_received: false,
+        },
+    )
+}
