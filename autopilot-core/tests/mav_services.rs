@@ -70,22 +70,7 @@ impl Bench {
     }
 
     fn command(&mut self, link: usize, id: MavCmd, p: [f32; 7]) {
-        self.send(
-            link,
-            &MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
-                param1: p[0],
-                param2: p[1],
-                param3: p[2],
-                param4: p[3],
-                param5: p[4],
-                param6: p[5],
-                param7: p[6],
-                command: id,
-                target_system: 1,
-                target_component: 1,
-                confirmation: 0,
-            }),
-        );
+        self.send(link, &command_long(id, p));
     }
 }
 

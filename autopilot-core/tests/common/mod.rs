@@ -6,6 +6,7 @@ use autopilot_core::mav::frame::Sender;
 use autopilot_core::mav::link::{Carrier, LinkConfig};
 use autopilot_core::mav::{Config, Services};
 use autopilot_core::{Params, SensorInputs, Truth};
+use mavlink::dialects::ardupilotmega::{COMMAND_LONG_DATA, MavCmd, MavMessage};
 use nalgebra::{UnitQuaternion, Vector3};
 
 /// The ground station the tests speak as (QGC's and MAVProxy's ids).
@@ -56,4 +57,21 @@ pub fn services(params: Params, links: Vec<LinkConfig>) -> Services {
             log_received: false,
         },
     )
+}
+
+/// COMMAND_LONG `id` with params 1-7 to vehicle 1's autopilot.
+pub fn command_long(id: MavCmd, p: [f32; 7]) -> MavMessage {
+    MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
+        param1: p[0],
+        param2: p[1],
+        param3: p[2],
+        param4: p[3],
+        param5: p[4],
+        param6: p[5],
+        param7: p[6],
+        command: id,
+        target_system: 1,
+        target_component: 1,
+        confirmation: 0,
+    })
 }
