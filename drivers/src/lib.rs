@@ -1,0 +1,7 @@
+//! Device drivers for a Linux flight board, generic over the embedded-hal 1.0 traits.
+//!
+//! Each driver turns a chip's registers or byte stream into values with units (rad/s, m/s²,
+//! Pa, gauss, µs, channels) and checks what the device says at the edge: an identity register
+//! that does not match, a PROM whose CRC fails, a frame whose checksum or length is wrong is an
+//! error or a counted, skipped frame, never a value. The same drivers run on the register-level
+//! models of `kestrel-device-models` in tests and in hardware-level SITL.
