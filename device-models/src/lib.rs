@@ -1,2 +1,65 @@
 //! Register-level models of the board's chips, as ArduPilot's SITL models its I2C devices:
 //! registers computed from a simulated physical state, the real driver unchanged on top.
+//!
+//! Every model implements `embedded_hal::i2c::I2c` for its own address (any other address is
+//! not acknowledged, as on a real bus) and [`BusDevice`], so [`bus::Bus`] can share several on
+//! one bus. Models read no clock: each is advanced to a [`PhysicalState`]'s simulated time.
+
+pub mod bus;
+pub mod hmc5883l;
+pub mod mpu6050;
+pub mod ms5611;
+pub mod pca9685;
+pub mod physical;
+pub mod qmc5883l;
+mod registers;
+
+pub use bus::{Bus, SharedBus, Slot};
+pub use physical::PhysicalState;
+
+use core::any::Any;
+
+use embedded_hal::i2c::{ErrorKind, NoAcknowledgeSource, Operation};
+
+/// A chip on a bus, seen from the bus: its address, a transfer addressed to it, and time.
+pub trait BusDevice: Any + Send {
+    /// The 7-bit address the chip answers.
+    fn address(&self) -> u8;
+    /// One I2C transaction already addressed to this chip.
+    fn transfer(&mut self, operations: &mut [Operation<'_>]) -> Result<(), ErrorKind>;
+    /// Bring the chip to `state.time_us` (conversions finish, FIFOs fill) and let it sense
+    /// `state` from now on.
+    fn advance(&mut self, state: &PhysicalState);
+    /// Whether the chip joins its auxiliary bus to the host bus (the MPU6050's I2C bypass).
+    fn bypass_enabled(&self) -> bool {
+        false
+    }
+    fn as_any(&self) -> &dyn Any;
+    fn as_any_mut(&mut self) -> &mut dyn Any;
+}
+
+/// The bus error for an address nobody acknowledges.
+pub const ADDRESS_NACK: ErrorKind = ErrorKind::NoAcknowledge(NoAcknowledgeSource::Address);
+
+/// `embedded_hal::i2c::I2c` for a model at its own address, and the `Any` plumbing.
+macro_rules! i2c_model {
+    ($model:ty) => {
+        impl embedded_hal::i2c::ErrorType for $model {
+            type Error = embedded_hal::i2c::ErrorKind;
+        }
+
+        impl embedded_hal::i2c::I2c for $model {
+            fn transaction(
+                &mut self,
+                address: u8,
+                operations: &mut [embedded_hal::i2c::Operation<'_>],
+            ) -> Result<(), Self::Error> {
+                if address != $crate::BusDevice::address(self) {
+                    return Err($crate::ADDRESS_NACK);
+                }
+                $crate::BusDevice::transfer(self, operations)
+            }
+        }
+    };
+}
+pub(crate) use i2c_model;

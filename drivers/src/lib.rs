@@ -5,3 +5,12 @@
 //! that does not match, a PROM whose CRC fails, a frame whose checksum or length is wrong is an
 //! error or a counted, skipped frame, never a value. The same drivers run on the register-level
 //! models of `kestrel-device-models` in tests and in hardware-level SITL.
+
+pub mod error;
+pub mod hmc5883l;
+pub mod mpu6050;
+pub mod ms5611;
+pub mod pca9685;
+pub mod qmc5883l;
+
+pub use error::{Chip, Error};
