@@ -136,6 +136,17 @@ impl Bus {
     }
 }
 
+impl core::fmt::Debug for Bus {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        let addresses: Vec<String> = self
+            .devices
+            .iter()
+            .map(|e| format!("0x{:02x}", e.device.address()))
+            .collect();
+        f.debug_struct("Bus").field("addresses", &addresses).finish()
+    }
+}
+
 impl ErrorType for Bus {
     type Error = ErrorKind;
 }
@@ -155,7 +166,7 @@ impl I2c for Bus {
 
 /// One [`Bus`] behind a mutex, as one `/dev/i2c-N` is shared by every driver on it; a
 /// transaction holds the lock throughout, as the kernel's adapter lock does.
-#[derive(Clone)]
+#[derive(Clone, Debug)]
 pub struct SharedBus(Arc<Mutex<Bus>>);
 
 impl SharedBus {

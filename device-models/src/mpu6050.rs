@@ -99,7 +99,8 @@ impl Mpu6050Model {
     }
 
     fn lsb_per_dps(&self) -> f64 {
-        131.0 / f64::from(1u16 << ((self.regs[GYRO_CONFIG as usize] >> 3) & 3))
+        // The datasheet's table, not 131/2^FS_SEL: ±2000 °/s is 16.4, not 16.375.
+        [131.0, 65.5, 32.8, 16.4][usize::from((self.regs[GYRO_CONFIG as usize] >> 3) & 3)]
     }
 
     /// The 14 data-register bytes (accel, temperature, gyro) for the current state.

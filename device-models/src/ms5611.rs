@@ -105,7 +105,9 @@ impl Ms5611Model {
             // a·dT² − b·dT + (target − 2000) = 0, the root near the first-order one.
             (b - (b * b - 4.0 * a * (target - 2000.0)).sqrt()) / (2.0 * a)
         };
-        let d2 = (dt + c5 * 256.0).round().clamp(1.0, 16_777_215.0);
+        // The chip's output truncates (TEMP and P are floors of integer shifts): the smallest
+        // count that reaches the value makes the value read back as given.
+        let d2 = (dt + c5 * 256.0).ceil().clamp(1.0, 16_777_215.0);
         let dt = d2 - c5 * 256.0;
         let temp = 2000.0 + dt * c6 / 2f64.powi(23);
         let mut off = c2 * 65536.0 + c4 * dt / 128.0;
@@ -123,7 +125,7 @@ impl Ms5611Model {
         }
         // P = (D1·SENS/2^21 − OFF)/2^15 with P in 0.01 mbar = Pa.
         let d1 = ((pressure_pa * 32768.0 + off) * 2f64.powi(21) / sens)
-            .round()
+            .ceil()
             .clamp(1.0, 16_777_215.0);
         (d1 as u32, d2 as u32)
     }
