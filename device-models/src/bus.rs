@@ -143,7 +143,9 @@ impl core::fmt::Debug for Bus {
             .iter()
             .map(|e| format!("0x{:02x}", e.device.address()))
             .collect();
-        f.debug_struct("Bus").field("addresses", &addresses).finish()
+        f.debug_struct("Bus")
+            .field("addresses", &addresses)
+            .finish()
     }
 }
 

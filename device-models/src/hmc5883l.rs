@@ -71,7 +71,11 @@ impl Hmc5883lModel {
         let f = self.state.magnetic_field_gauss;
         let count = |g: f64| {
             let c = (g * lsb).round();
-            if (-2048.0..=2047.0).contains(&c) { c as i16 } else { -4096 }
+            if (-2048.0..=2047.0).contains(&c) {
+                c as i16
+            } else {
+                -4096
+            }
         };
         let (x, y, z) = (count(f[0]), count(f[1]), count(f[2]));
         let mut data = [0u8; 6];
@@ -124,8 +128,8 @@ impl registers::Registers for Hmc5883lModel {
                 self.regs[2] = value;
                 let period = 1e6 / RATE_HZ[usize::from((self.regs[0] >> 2) & 7).min(6)];
                 // Single mode measures at once (6 ms); continuous starts its cadence now.
-                self.next_measurement_us = self.time_us as f64
-                    + if value & 3 == 1 { 6000.0 } else { period };
+                self.next_measurement_us =
+                    self.time_us as f64 + if value & 3 == 1 { 6000.0 } else { period };
             }
             _ => {}
         }

@@ -76,7 +76,11 @@ impl Mpu6050Model {
     /// The sample rate in effect, Hz.
     pub fn sample_rate_hz(&self) -> f64 {
         let dlpf = self.regs[CONFIG as usize] & 0x07;
-        let base = if dlpf == 0 || dlpf == 7 { 8000.0 } else { 1000.0 };
+        let base = if dlpf == 0 || dlpf == 7 {
+            8000.0
+        } else {
+            1000.0
+        };
         base / (1.0 + f64::from(self.regs[SMPLRT_DIV as usize]))
     }
 

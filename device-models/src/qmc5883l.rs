@@ -64,7 +64,11 @@ impl Qmc5883lModel {
     }
 
     fn measure(&mut self) {
-        let lsb = if (self.regs[0x09] >> 4) & 3 == 1 { 3000.0 } else { 12000.0 };
+        let lsb = if (self.regs[0x09] >> 4) & 3 == 1 {
+            3000.0
+        } else {
+            12000.0
+        };
         let mut overflow = false;
         for (i, g) in self.state.magnetic_field_gauss.iter().enumerate() {
             let c = (g * lsb).round();
@@ -76,7 +80,11 @@ impl Qmc5883lModel {
         if self.unread {
             status |= 0x04;
         }
-        status = if overflow { status | 0x02 } else { status & !0x02 };
+        status = if overflow {
+            status | 0x02
+        } else {
+            status & !0x02
+        };
         self.regs[0x06] = status;
         self.unread = true;
     }

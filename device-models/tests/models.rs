@@ -21,11 +21,17 @@ fn at(t_us: u64) -> PhysicalState {
 #[test]
 fn each_model_acknowledges_only_its_own_address() {
     let mut b = [0u8; 1];
-    assert_eq!(Mpu6050Model::new(0x68).write_read(0x69, &[0x75], &mut b), Err(NACK));
+    assert_eq!(
+        Mpu6050Model::new(0x68).write_read(0x69, &[0x75], &mut b),
+        Err(NACK)
+    );
     assert_eq!(Ms5611Model::new(0x77).write(0x76, &[0x1E]), Err(NACK));
     assert_eq!(Hmc5883lModel::new().read(0x1F, &mut b), Err(NACK));
     assert_eq!(Qmc5883lModel::new().write(0x0C, &[0x09, 0x1D]), Err(NACK));
-    assert_eq!(Pca9685Model::new(0x40).write(0x70, &[0x00, 0x20]), Err(NACK));
+    assert_eq!(
+        Pca9685Model::new(0x40).write(0x70, &[0x00, 0x20]),
+        Err(NACK)
+    );
     let mut m = Mpu6050Model::new(0x68);
     m.write_read(0x68, &[0x75], &mut b).unwrap();
     assert_eq!(b, [0x68]);
@@ -51,7 +57,10 @@ fn mpu6050_wakes_from_reset_asleep_and_bursts_the_data_registers() {
     m.write_read(0x68, &[0x3B], &mut b).unwrap();
     // Auto-increment: accel Y (0x3D..0x3E) at 4096 LSB/g, temperature at 0x41.
     assert_eq!(i16::from_be_bytes([b[2], b[3]]), 4096);
-    assert_eq!(i16::from_be_bytes([b[6], b[7]]), ((15.0 - 36.53) * 340.0f64).round() as i16);
+    assert_eq!(
+        i16::from_be_bytes([b[6], b[7]]),
+        ((15.0 - 36.53) * 340.0f64).round() as i16
+    );
 }
 
 #[test]
@@ -71,7 +80,11 @@ fn mpu6050_fifo_fills_at_the_sample_rate_and_overflows() {
     let mut two = [0u8; 24];
     m.write_read(0x68, &[0x74], &mut two).unwrap();
     assert_eq!(m.fifo_len(), 8 * 12);
-    assert_eq!(&two[4..6], &two[16..18], "accel Z of two samples of one state");
+    assert_eq!(
+        &two[4..6],
+        &two[16..18],
+        "accel Z of two samples of one state"
+    );
     let mut status = [0u8; 1];
     m.write_read(0x68, &[0x3A], &mut status).unwrap();
     assert_eq!(status[0] & 0x10, 0);
@@ -108,7 +121,12 @@ fn ms5611_adc_reads_zero_before_the_conversion_time_and_once_after() {
 #[test]
 fn ms5611_prom_carries_a_valid_crc4() {
     // AN520's own example PROM has CRC 0xB.
-    assert_eq!(prom_crc4(&[0x3132, 0x3334, 0x3536, 0x3738, 0x3940, 0x4142, 0x4344, 0x4500]), 0xB);
+    assert_eq!(
+        prom_crc4(&[
+            0x3132, 0x3334, 0x3536, 0x3738, 0x3940, 0x4142, 0x4344, 0x4500
+        ]),
+        0xB
+    );
     let mut m = Ms5611Model::new(0x77);
     let mut prom = [0u16; 8];
     for (i, w) in prom.iter_mut().enumerate() {
@@ -135,7 +153,10 @@ fn pca9685_prescale_only_while_asleep_and_auto_increment() {
     // Channel 1 ON=0, OFF=307 counts at 50.03 Hz (19988 µs/4096 each): 1498 µs.
     p.write(0x40, &[0x0A, 0, 0, 0x33, 0x01]).unwrap();
     let w = p.pulse_width_us(1);
-    assert!((w - 307.0 * 1e6 / p.frequency_hz() / 4096.0).abs() < 1e-9, "{w}");
+    assert!(
+        (w - 307.0 * 1e6 / p.frequency_hz() / 4096.0).abs() < 1e-9,
+        "{w}"
+    );
     // Without AI every byte lands on the same register.
     p.write(0x40, &[0x00, 0x00]).unwrap();
     p.write(0x40, &[0x0E, 0x10, 0x20, 0x30]).unwrap();
@@ -153,7 +174,11 @@ fn pca9685_restart_is_needed_after_sleep_while_running() {
     p.write(0x40, &[0x00, 0x30]).unwrap();
     let mut mode1 = [0u8; 1];
     p.write_read(0x40, &[0x00], &mut mode1).unwrap();
-    assert_eq!(mode1[0] & 0x80, 0x80, "RESTART set by sleeping while running");
+    assert_eq!(
+        mode1[0] & 0x80,
+        0x80,
+        "RESTART set by sleeping while running"
+    );
     assert_eq!(p.pulse_width_us(0), 0.0);
     p.write(0x40, &[0x00, 0x20]).unwrap();
     assert_eq!(p.pulse_width_us(0), 0.0, "awake but not restarted");

@@ -73,9 +73,13 @@ pub enum Error {
         "{chip} at 0x{address:02x}: FIFO overflowed (INT_STATUS FIFO_OFLOW): samples were lost; the FIFO was reset"
     )]
     FifoOverflow { chip: Chip, address: u8 },
-    #[error("{chip} at 0x{address:02x}: FIFO_COUNT reads {count}, more than the 1024-byte FIFO holds")]
+    #[error(
+        "{chip} at 0x{address:02x}: FIFO_COUNT reads {count}, more than the 1024-byte FIFO holds"
+    )]
     FifoCount { chip: Chip, address: u8, count: u16 },
-    #[error("{chip} at 0x{address:02x}: measurement overflow on the {axis} axis (field beyond the range)")]
+    #[error(
+        "{chip} at 0x{address:02x}: measurement overflow on the {axis} axis (field beyond the range)"
+    )]
     Overflow {
         chip: Chip,
         address: u8,
@@ -164,7 +168,12 @@ impl<I: I2c> Device<I> {
         if found == expected {
             return Ok(());
         }
-        let hex = |b: &[u8]| b.iter().map(|x| format!("0x{x:02x}")).collect::<Vec<_>>().join(" ");
+        let hex = |b: &[u8]| {
+            b.iter()
+                .map(|x| format!("0x{x:02x}"))
+                .collect::<Vec<_>>()
+                .join(" ")
+        };
         Err(Error::Identity {
             chip: self.chip,
             address: self.address,

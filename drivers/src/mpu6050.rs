@@ -121,8 +121,10 @@ impl Config {
         if self.sample_rate_hz < 400 {
             return Err(bad("below the 400 Hz the control loop needs"));
         }
-        if self.sample_rate_hz > base || base % self.sample_rate_hz != 0 {
-            return Err(bad(&format!("does not divide the {base} Hz gyro output rate")));
+        if self.sample_rate_hz > base || !base.is_multiple_of(self.sample_rate_hz) {
+            return Err(bad(&format!(
+                "does not divide the {base} Hz gyro output rate"
+            )));
         }
         u8::try_from(base / self.sample_rate_hz - 1).map_err(|_| bad("divider above 255"))
     }
@@ -269,7 +271,8 @@ impl<I: I2c> Mpu6050<I> {
         }
         let start = self.partial.len();
         self.partial.resize(start + count, 0);
-        self.dev.read_regs(reg::FIFO_R_W, &mut self.partial[start..])?;
+        self.dev
+            .read_regs(reg::FIFO_R_W, &mut self.partial[start..])?;
         let whole = self.partial.len() / FIFO_SAMPLE_BYTES;
         for chunk in self.partial.chunks_exact(FIFO_SAMPLE_BYTES) {
             let rec: &[u8; FIFO_SAMPLE_BYTES] = chunk.try_into().expect("chunks_exact");

@@ -227,7 +227,9 @@ impl<I: I2c> Ms5611<I> {
                     return Ok(None);
                 }
                 let d1 = self.read_adc("D1 (pressure)")?;
-                let d2 = self.d2.expect("a pressure conversion follows a temperature one");
+                let d2 = self
+                    .d2
+                    .expect("a pressure conversion follows a temperature one");
                 self.pressure_since_temperature += 1;
                 if self.pressure_since_temperature >= self.config.pressure_per_temperature {
                     self.start_temperature(now_us)?;

@@ -168,7 +168,10 @@ impl<I: I2c> Pca9685<I> {
         if usize::from(first) + pulses.len() > CHANNELS {
             return Err(Error::Config {
                 chip: Chip::Pca9685,
-                reason: format!("channels {first}..{} beyond 0..15", usize::from(first) + pulses.len()),
+                reason: format!(
+                    "channels {first}..{} beyond 0..15",
+                    usize::from(first) + pulses.len()
+                ),
             });
         }
         let mut burst = Vec::with_capacity(1 + 4 * pulses.len());

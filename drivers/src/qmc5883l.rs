@@ -128,7 +128,8 @@ impl<I: I2c> Qmc5883l<I> {
         let mut b = [0u8; 6];
         self.dev.read_regs(reg::DATA_X_LSB, &mut b)?;
         let lsb = self.config.range.lsb_per_gauss();
-        let gauss = [0, 1, 2].map(|i| f64::from(i16::from_le_bytes([b[2 * i], b[2 * i + 1]])) / lsb);
+        let gauss =
+            [0, 1, 2].map(|i| f64::from(i16::from_le_bytes([b[2 * i], b[2 * i + 1]])) / lsb);
         Ok(Some(QmcSample {
             gauss,
             skipped: status & STATUS_DOR != 0,

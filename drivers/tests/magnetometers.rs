@@ -31,7 +31,10 @@ fn hmc5883l_round_trip_within_one_lsb_in_xyz_order() {
     for i in 0..3 {
         assert!((got[i] - g[i]).abs() <= lsb, "{got:?} vs {g:?}");
     }
-    assert!(!mag.data_ready().unwrap(), "RDY clears once the six registers were read");
+    assert!(
+        !mag.data_ready().unwrap(),
+        "RDY clears once the six registers were read"
+    );
 }
 
 #[test]
@@ -41,7 +44,17 @@ fn hmc5883l_overflow_names_the_axis() {
     // 2.5 G on Y is beyond the 1.3 Ga gain's ±2048 counts (±1.88 G): the chip writes −4096.
     bus.advance(&field(20_000, [0.2, 2.5, -0.4]));
     let err = mag.read_gauss().unwrap_err();
-    assert!(matches!(err, Error::Overflow { chip: Chip::Hmc5883l, axis: "Y", .. }), "{err:?}");
+    assert!(
+        matches!(
+            err,
+            Error::Overflow {
+                chip: Chip::Hmc5883l,
+                axis: "Y",
+                ..
+            }
+        ),
+        "{err:?}"
+    );
     // At the 4.7 Ga gain the same field reads.
     let cfg = hmc5883l::Config {
         gain: Gain::Ga4_7,
@@ -56,9 +69,21 @@ fn hmc5883l_overflow_names_the_axis() {
 #[test]
 fn hmc5883l_wrong_identity_is_refused() {
     let (bus, slot) = one(Hmc5883lModel::new());
-    bus.lock().device_mut(slot).poke(hmc5883l::reg::ID_A + 2, b'4');
+    bus.lock()
+        .device_mut(slot)
+        .poke(hmc5883l::reg::ID_A + 2, b'4');
     let err = Hmc5883l::new(bus, hmc5883l::Config::default()).unwrap_err();
-    assert!(matches!(err, Error::Identity { chip: Chip::Hmc5883l, register: 0x0A, .. }), "{err:?}");
+    assert!(
+        matches!(
+            err,
+            Error::Identity {
+                chip: Chip::Hmc5883l,
+                register: 0x0A,
+                ..
+            }
+        ),
+        "{err:?}"
+    );
     assert!(err.to_string().contains("expected 0x48 0x34 0x33"), "{err}");
 }
 
@@ -88,8 +113,8 @@ fn qmc5883l_round_trip_within_one_lsb() {
     let g = [0.31, -0.12, -0.52];
     bus.advance(&field(10_000, g));
     let s = mag.read().unwrap().expect("DRDY after one 100 Hz period");
-    for i in 0..3 {
-        assert!((s.gauss[i] - g[i]).abs() <= 1.0 / 3000.0, "{s:?}");
+    for (got, want) in s.gauss.iter().zip(g) {
+        assert!((got - want).abs() <= 1.0 / 3000.0, "{s:?}");
     }
     assert!(!s.skipped);
     assert_eq!(mag.read().unwrap(), None, "DRDY cleared by the read");
@@ -105,12 +130,27 @@ fn qmc5883l_overflow_and_identity() {
     // 12 G is beyond what ±8 G at 3000 LSB/G holds in an i16.
     bus.advance(&field(10_000, [12.0, 0.0, 0.0]));
     let err = mag.read().unwrap_err();
-    assert!(matches!(err, Error::Overflow { chip: Chip::Qmc5883l, .. }), "{err:?}");
+    assert!(
+        matches!(
+            err,
+            Error::Overflow {
+                chip: Chip::Qmc5883l,
+                ..
+            }
+        ),
+        "{err:?}"
+    );
     // Back in range, the next measurement clears OVL.
     bus.advance(&field(20_000, [0.2, 0.0, -0.4]));
     assert!(mag.read().unwrap().is_some());
 
-    bus.lock().device_mut(slot).poke(qmc5883l::reg::CHIP_ID, 0x00);
+    bus.lock()
+        .device_mut(slot)
+        .poke(qmc5883l::reg::CHIP_ID, 0x00);
     let err = Qmc5883l::new(bus, qmc5883l::Config::default()).unwrap_err();
-    assert!(err.to_string().starts_with("QMC5883L at 0x0d: identity register 0x0d reads 0x00"), "{err}");
+    assert!(
+        err.to_string()
+            .starts_with("QMC5883L at 0x0d: identity register 0x0d reads 0x00"),
+        "{err}"
+    );
 }

@@ -96,7 +96,13 @@ fn sample_rate_follows_dlpf_and_divider() {
         sample_rate_hz: 200,
         ..Config::default()
     };
-    assert!(matches!(slow.sample_rate_divider(), Err(Error::Config { chip: Chip::Mpu6050, .. })));
+    assert!(matches!(
+        slow.sample_rate_divider(),
+        Err(Error::Config {
+            chip: Chip::Mpu6050,
+            ..
+        })
+    ));
 }
 
 #[test]
@@ -105,9 +111,22 @@ fn wrong_who_am_i_is_refused_naming_the_chip() {
     // An MPU6500 answers 0x70 at the same register.
     bus.lock().device_mut(slot).poke(reg::WHO_AM_I, 0x70);
     let err = Mpu6050::new(bus, Config::default(), &mut NoDelay).unwrap_err();
-    assert!(matches!(err, Error::Identity { chip: Chip::Mpu6050, register: 0x75, .. }), "{err:?}");
+    assert!(
+        matches!(
+            err,
+            Error::Identity {
+                chip: Chip::Mpu6050,
+                register: 0x75,
+                ..
+            }
+        ),
+        "{err:?}"
+    );
     let text = err.to_string();
-    assert!(text.starts_with("MPU6050 at 0x68") && text.contains("0x70"), "{text}");
+    assert!(
+        text.starts_with("MPU6050 at 0x68") && text.contains("0x70"),
+        "{text}"
+    );
 }
 
 #[test]
@@ -120,13 +139,25 @@ fn absent_chip_is_a_nack_naming_the_chip() {
     };
     let err = Mpu6050::new(bus, cfg, &mut NoDelay).unwrap_err();
     match &err {
-        Error::Bus { chip, address, kind, .. } => {
+        Error::Bus {
+            chip,
+            address,
+            kind,
+            ..
+        } => {
             assert_eq!((*chip, *address), (Chip::Mpu6050, 0x69));
-            assert_eq!(*kind, ErrorKind::NoAcknowledge(NoAcknowledgeSource::Address));
+            assert_eq!(
+                *kind,
+                ErrorKind::NoAcknowledge(NoAcknowledgeSource::Address)
+            );
         }
         other => panic!("{other:?}"),
     }
-    assert!(err.to_string().starts_with("MPU6050 at 0x69: I2C transfer failed"), "{err}");
+    assert!(
+        err.to_string()
+            .starts_with("MPU6050 at 0x69: I2C transfer failed"),
+        "{err}"
+    );
 }
 
 #[test]
@@ -137,7 +168,16 @@ fn fifo_overflow_is_reported_then_recovers() {
     bus.advance(&at(100_000));
     let mut out = Vec::new();
     let err = imu.read_fifo(&mut out).unwrap_err();
-    assert!(matches!(err, Error::FifoOverflow { chip: Chip::Mpu6050, .. }), "{err:?}");
+    assert!(
+        matches!(
+            err,
+            Error::FifoOverflow {
+                chip: Chip::Mpu6050,
+                ..
+            }
+        ),
+        "{err:?}"
+    );
     assert!(out.is_empty(), "no sample from an overflowed FIFO");
     assert!(err.to_string().contains("FIFO overflowed"));
     // The driver reset the FIFO: the next period's samples come through aligned.
@@ -149,7 +189,10 @@ fn fifo_overflow_is_reported_then_recovers() {
     };
     bus.advance(&tilted);
     assert_eq!(imu.read_fifo(&mut out).unwrap(), 5);
-    assert!(out.iter().all(|s| (s.accel_mps2[0] - 4.0).abs() <= ACCEL_LSB));
+    assert!(
+        out.iter()
+            .all(|s| (s.accel_mps2[0] - 4.0).abs() <= ACCEL_LSB)
+    );
 }
 
 #[test]

@@ -53,13 +53,24 @@ fn model_counts_for_the_datasheet_example_compensate_to_it() {
 fn round_trip_within_one_lsb_warm_cold_and_very_cold() {
     // 1 Pa (0.01 mbar) and 0.01 °C are the chip's output resolution; −10 °C and −30 °C take
     // the second-order branches (below 20 °C, below −15 °C).
-    for (p, temp) in [(101_325.0, 25.0), (89_876.0, -10.0), (70_000.0, -30.0), (120_000.0, 60.0)] {
+    for (p, temp) in [
+        (101_325.0, 25.0),
+        (89_876.0, -10.0),
+        (70_000.0, -30.0),
+        (120_000.0, 60.0),
+    ] {
         let (bus, _) = one(Ms5611Model::new(0x77));
         let mut baro = Ms5611::new(bus.clone(), Config::default(), &mut NoDelay).unwrap();
         let mut t = 0;
         let (s, _) = poll_until_sample(&mut baro, &bus, &mut t, p, temp);
-        assert!((s.pressure_pa - p).abs() <= 1.0, "{p} Pa at {temp} °C: {s:?}");
-        assert!((s.temperature_c - temp).abs() <= 0.01, "{p} Pa at {temp} °C: {s:?}");
+        assert!(
+            (s.pressure_pa - p).abs() <= 1.0,
+            "{p} Pa at {temp} °C: {s:?}"
+        );
+        assert!(
+            (s.temperature_c - temp).abs() <= 0.01,
+            "{p} Pa at {temp} °C: {s:?}"
+        );
     }
 }
 
@@ -101,8 +112,21 @@ fn bad_prom_crc_is_refused_naming_the_chip() {
     model.poke_prom(3, c3 ^ 0x0100);
     let (bus, _) = one(model);
     let err = Ms5611::new(bus, Config::default(), &mut NoDelay).unwrap_err();
-    assert!(matches!(err, Error::Crc { chip: Chip::Ms5611, address: 0x77, .. }), "{err:?}");
-    assert!(err.to_string().starts_with("MS5611 at 0x77: PROM CRC-4"), "{err}");
+    assert!(
+        matches!(
+            err,
+            Error::Crc {
+                chip: Chip::Ms5611,
+                address: 0x77,
+                ..
+            }
+        ),
+        "{err:?}"
+    );
+    assert!(
+        err.to_string().starts_with("MS5611 at 0x77: PROM CRC-4"),
+        "{err}"
+    );
 }
 
 #[test]
@@ -127,7 +151,11 @@ fn init_sequence_is_reset_then_prom() {
     let prom = *Ms5611Model::new(0x77).prom();
     let mut expectations = vec![Transaction::write(0x77, vec![0x1E])];
     for (i, w) in prom.iter().enumerate() {
-        expectations.push(Transaction::write_read(0x77, vec![0xA0 + 2 * i as u8], w.to_be_bytes().to_vec()));
+        expectations.push(Transaction::write_read(
+            0x77,
+            vec![0xA0 + 2 * i as u8],
+            w.to_be_bytes().to_vec(),
+        ));
     }
     // Then one poll starts a D2 conversion at OSR 4096 (0x58).
     expectations.push(Transaction::write(0x77, vec![0x58]));
@@ -135,6 +163,6 @@ fn init_sequence_is_reset_then_prom() {
     let mut baro = Ms5611::new(&mut mock, Config::default(), &mut NoDelay).unwrap();
     assert_eq!(baro.calibration().c, DATASHEET_C);
     assert!(baro.poll(0).unwrap().is_none());
-    drop(baro);
+    baro.release();
     mock.done();
 }

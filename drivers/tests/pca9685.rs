@@ -20,7 +20,16 @@ fn prescale_is_the_datasheet_formula() {
     assert!((pca9685::frequency_hz(25e6, 14) - 406.901).abs() < 1e-3);
     for hz in [10.0, 2000.0] {
         let err = pca9685::prescale(25e6, hz).unwrap_err();
-        assert!(matches!(err, Error::Config { chip: Chip::Pca9685, .. }), "{err:?}");
+        assert!(
+            matches!(
+                err,
+                Error::Config {
+                    chip: Chip::Pca9685,
+                    ..
+                }
+            ),
+            "{err:?}"
+        );
     }
 }
 
@@ -46,7 +55,7 @@ fn init_sequence_sleeps_sets_prescale_and_wakes() {
     let mut mock = Mock::new(&expectations);
     let pwm = Pca9685::new(&mut mock, Config::default(), &mut NoDelay).unwrap();
     assert_eq!(pwm.prescale(), 14);
-    drop(pwm);
+    pwm.release();
     mock.done();
 }
 
@@ -59,7 +68,11 @@ fn pulse_widths_read_back_from_the_chip_within_one_count() {
             ..Config::default()
         };
         let mut pwm = Pca9685::new(bus.clone(), cfg, &mut NoDelay).unwrap();
-        assert_eq!(bus.lock().device(slot).pulse_widths_us(), [0.0; 16], "off after start-up");
+        assert_eq!(
+            bus.lock().device(slot).pulse_widths_us(),
+            [0.0; 16],
+            "off after start-up"
+        );
         let pulses = [1000.0, 1234.5, 1500.0, 2000.0];
         pwm.set_pulses_us(0, &pulses).unwrap();
         pwm.set_pulse_us(7, 1100.0).unwrap();
@@ -69,7 +82,10 @@ fn pulse_widths_read_back_from_the_chip_within_one_count() {
         assert_eq!(model.prescale(), pca9685::prescale(25e6, hz).unwrap());
         for (ch, want) in pulses.iter().enumerate() {
             let got = model.pulse_width_us(ch);
-            assert!((got - want).abs() <= one_count / 2.0 + 1e-9, "{hz} Hz ch{ch}: {got} vs {want}");
+            assert!(
+                (got - want).abs() <= one_count / 2.0 + 1e-9,
+                "{hz} Hz ch{ch}: {got} vs {want}"
+            );
         }
         assert!((model.pulse_width_us(7) - 1100.0).abs() <= one_count / 2.0 + 1e-9);
         assert_eq!(model.pulse_width_us(4), 0.0);
@@ -98,9 +114,13 @@ fn restart_after_a_previous_run_drives_again() {
     let (bus, slot) = one(Pca9685Model::new(0x40));
     let mut first = Pca9685::new(bus.clone(), Config::default(), &mut NoDelay).unwrap();
     first.set_pulse_us(0, 1500.0).unwrap();
-    drop(first);
+    first.release();
     let mut second = Pca9685::new(bus.clone(), Config::default(), &mut NoDelay).unwrap();
-    assert_eq!(bus.lock().device(slot).pulse_width_us(0), 0.0, "all off during start-up");
+    assert_eq!(
+        bus.lock().device(slot).pulse_width_us(0),
+        0.0,
+        "all off during start-up"
+    );
     second.set_pulse_us(0, 1300.0).unwrap();
     let got = bus.lock().device(slot).pulse_width_us(0);
     assert!((got - 1300.0).abs() < 1.0, "{got}");
@@ -121,5 +141,9 @@ fn bad_pulses_and_channels_are_refused() {
         ..Config::default()
     };
     let err = Pca9685::new(bus.clone(), cfg, &mut NoDelay).unwrap_err();
-    assert!(err.to_string().starts_with("PCA9685 at 0x41: I2C transfer failed"), "{err}");
+    assert!(
+        err.to_string()
+            .starts_with("PCA9685 at 0x41: I2C transfer failed"),
+        "{err}"
+    );
 }
