@@ -4,6 +4,7 @@
 //! answers only while that one's I2C bypass is on; until then its address is not acknowledged,
 //! as on the real board. [`SharedBus`] hands the one bus to several drivers at once.
 
+use std::any::Any;
 use std::marker::PhantomData;
 use std::sync::{Arc, Mutex, MutexGuard};
 
@@ -101,18 +102,14 @@ impl Bus {
     }
 
     pub fn device<D: BusDevice>(&self, slot: Slot<D>) -> &D {
-        self.devices[slot.index]
-            .device
-            .as_any()
-            .downcast_ref()
+        let any: &dyn Any = &*self.devices[slot.index].device;
+        any.downcast_ref()
             .expect("a slot names the type it was attached as")
     }
 
     pub fn device_mut<D: BusDevice>(&mut self, slot: Slot<D>) -> &mut D {
-        self.devices[slot.index]
-            .device
-            .as_any_mut()
-            .downcast_mut()
+        let any: &mut dyn Any = &mut *self.devices[slot.index].device;
+        any.downcast_mut()
             .expect("a slot names the type it was attached as")
     }
 

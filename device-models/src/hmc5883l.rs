@@ -9,7 +9,7 @@
 
 use embedded_hal::i2c::{ErrorKind, Operation};
 
-use crate::{BusDevice, PhysicalState, i2c_model, registers};
+use crate::{BusDevice, Cadence, PhysicalState, i2c_model, registers};
 
 pub const ADDRESS: u8 = 0x1E;
 const LSB_PER_GAUSS: [f64; 8] = [1370.0, 1090.0, 820.0, 660.0, 440.0, 390.0, 330.0, 230.0];
@@ -22,7 +22,7 @@ pub struct Hmc5883lModel {
     pointer: u8,
     state: PhysicalState,
     time_us: u64,
-    next_measurement_us: f64,
+    cadence: Cadence,
     /// Data registers read since the lock was taken (bit per register 3..=8).
     read_mask: u8,
     /// A measurement made while locked, placed when the lock is released.
@@ -48,7 +48,7 @@ impl Hmc5883lModel {
             pointer: 0,
             state: PhysicalState::default(),
             time_us: 0,
-            next_measurement_us: 0.0,
+            cadence: Cadence::default(),
             read_mask: 0,
             pending: None,
         }
@@ -128,8 +128,8 @@ impl registers::Registers for Hmc5883lModel {
                 self.regs[2] = value;
                 let period = 1e6 / RATE_HZ[usize::from((self.regs[0] >> 2) & 7).min(6)];
                 // Single mode measures at once (6 ms); continuous starts its cadence now.
-                self.next_measurement_us =
-                    self.time_us as f64 + if value & 3 == 1 { 6000.0 } else { period };
+                let first = if value & 3 == 1 { 6000.0 } else { period };
+                self.cadence.restart(self.time_us, first);
             }
             _ => {}
         }
@@ -153,21 +153,10 @@ impl BusDevice for Hmc5883lModel {
         self.state = *state;
         self.time_us = self.time_us.max(state.time_us);
         let period = 1e6 / RATE_HZ[usize::from((self.regs[0] >> 2) & 7).min(6)];
-        let now = self.time_us as f64;
-        if self.mode() <= 1 && self.next_measurement_us <= now {
-            // Only the newest of the measurements due survives in the registers.
+        // Only the newest of the measurements due survives in the registers.
+        if self.mode() <= 1 && self.cadence.due(self.time_us, period) > 0 {
             self.measure();
-            let due = ((now - self.next_measurement_us) / period).floor() + 1.0;
-            self.next_measurement_us += due * period;
         }
-    }
-
-    fn as_any(&self) -> &dyn core::any::Any {
-        self
-    }
-
-    fn as_any_mut(&mut self) -> &mut dyn core::any::Any {
-        self
     }
 }
 

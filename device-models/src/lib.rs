@@ -34,14 +34,36 @@ pub trait BusDevice: Any + Send {
     fn bypass_enabled(&self) -> bool {
         false
     }
-    fn as_any(&self) -> &dyn Any;
-    fn as_any_mut(&mut self) -> &mut dyn Any;
+}
+
+/// A chip's own measurement clock in simulated time.
+#[derive(Debug, Clone, Copy, Default)]
+pub(crate) struct Cadence {
+    next_us: f64,
+}
+
+impl Cadence {
+    /// Start over: the first measurement `first_us` after `now_us`.
+    pub fn restart(&mut self, now_us: u64, first_us: f64) {
+        self.next_us = now_us as f64 + first_us;
+    }
+
+    /// How many measurements fell due up to `now_us`; the clock moves past them.
+    pub fn due(&mut self, now_us: u64, period_us: f64) -> u64 {
+        let now = now_us as f64;
+        if self.next_us > now {
+            return 0;
+        }
+        let n = ((now - self.next_us) / period_us).floor() + 1.0;
+        self.next_us += n * period_us;
+        n as u64
+    }
 }
 
 /// The bus error for an address nobody acknowledges.
 pub const ADDRESS_NACK: ErrorKind = ErrorKind::NoAcknowledge(NoAcknowledgeSource::Address);
 
-/// `embedded_hal::i2c::I2c` for a model at its own address, and the `Any` plumbing.
+/// `embedded_hal::i2c::I2c` for a model at its own address.
 macro_rules! i2c_model {
     ($model:ty) => {
         impl embedded_hal::i2c::ErrorType for $model {

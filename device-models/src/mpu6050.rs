@@ -15,7 +15,7 @@ use std::collections::VecDeque;
 
 use embedded_hal::i2c::{ErrorKind, Operation};
 
-use crate::{BusDevice, PhysicalState, i2c_model, registers};
+use crate::{BusDevice, Cadence, PhysicalState, i2c_model, registers};
 
 pub const WHO_AM_I: u8 = 0x75;
 const SMPLRT_DIV: u8 = 0x19;
@@ -44,8 +44,8 @@ pub struct Mpu6050Model {
     fifo: VecDeque<u8>,
     last_fifo_byte: u8,
     state: PhysicalState,
-    /// Simulated time of the next sample, µs (resynchronised on a rate change or wake-up).
-    next_sample_us: f64,
+    /// The sample clock (restarted on a rate change or wake-up).
+    cadence: Cadence,
     time_us: u64,
 }
 
@@ -59,7 +59,7 @@ impl Mpu6050Model {
             fifo: VecDeque::with_capacity(FIFO_CAPACITY),
             last_fifo_byte: 0,
             state: PhysicalState::default(),
-            next_sample_us: 0.0,
+            cadence: Cadence::default(),
             time_us: 0,
         };
         m.power_on_reset();
@@ -184,7 +184,8 @@ impl registers::Registers for Mpu6050Model {
             PWR_MGMT_1 if value & 0x80 != 0 => self.power_on_reset(),
             SMPLRT_DIV | CONFIG | PWR_MGMT_1 => {
                 self.regs[register as usize] = value;
-                self.next_sample_us = self.time_us as f64 + 1e6 / self.sample_rate_hz();
+                self.cadence
+                    .restart(self.time_us, 1e6 / self.sample_rate_hz());
             }
             USER_CTRL => {
                 // FIFO_RESET clears the FIFO while it is disabled, and clears itself.
@@ -223,32 +224,19 @@ impl BusDevice for Mpu6050Model {
         self.time_us = t;
         let period_us = 1e6 / self.sample_rate_hz();
         if self.asleep() {
-            self.next_sample_us = t as f64 + period_us;
+            self.cadence.restart(t, period_us);
             return;
         }
-        let due = ((t as f64 - self.next_sample_us) / period_us).floor() + 1.0;
-        if due <= 0.0 {
-            return;
-        }
+        let due = self.cadence.due(t, period_us);
         // A caller stepping slower than the FIFO fills: only the last FIFO's worth of samples
         // can survive, so only those are made (the overflow flag is still raised).
-        let skipped = (due as u64).saturating_sub(FIFO_CAPACITY as u64 + 1);
-        for _ in 0..(due as u64 - skipped) {
+        for _ in 0..due.min(FIFO_CAPACITY as u64 + 1) {
             self.sample();
         }
-        self.next_sample_us += due * period_us;
     }
 
     fn bypass_enabled(&self) -> bool {
         self.regs[INT_PIN_CFG as usize] & 0x02 != 0 && self.regs[USER_CTRL as usize] & 0x20 == 0
-    }
-
-    fn as_any(&self) -> &dyn core::any::Any {
-        self
-    }
-
-    fn as_any_mut(&mut self) -> &mut dyn core::any::Any {
-        self
     }
 }
 

@@ -210,14 +210,6 @@ impl BusDevice for Ms5611Model {
         self.time_us = self.time_us.max(state.time_us);
         self.finish_due();
     }
-
-    fn as_any(&self) -> &dyn core::any::Any {
-        self
-    }
-
-    fn as_any_mut(&mut self) -> &mut dyn core::any::Any {
-        self
-    }
 }
 
 i2c_model!(Ms5611Model);

@@ -153,14 +153,6 @@ impl BusDevice for Pca9685Model {
     }
 
     fn advance(&mut self, _state: &PhysicalState) {}
-
-    fn as_any(&self) -> &dyn core::any::Any {
-        self
-    }
-
-    fn as_any_mut(&mut self) -> &mut dyn core::any::Any {
-        self
-    }
 }
 
 i2c_model!(Pca9685Model);

@@ -9,7 +9,7 @@
 
 use embedded_hal::i2c::{ErrorKind, Operation};
 
-use crate::{BusDevice, PhysicalState, i2c_model, registers};
+use crate::{BusDevice, Cadence, PhysicalState, i2c_model, registers};
 
 pub const ADDRESS: u8 = 0x0D;
 const RATE_HZ: [f64; 4] = [10.0, 50.0, 100.0, 200.0];
@@ -20,7 +20,7 @@ pub struct Qmc5883lModel {
     pointer: u8,
     state: PhysicalState,
     time_us: u64,
-    next_measurement_us: f64,
+    cadence: Cadence,
     /// Data registers read since the last measurement.
     unread: bool,
 }
@@ -38,7 +38,7 @@ impl Qmc5883lModel {
             pointer: 0,
             state: PhysicalState::default(),
             time_us: 0,
-            next_measurement_us: 0.0,
+            cadence: Cadence::default(),
             unread: false,
         };
         m.soft_reset();
@@ -108,7 +108,7 @@ impl registers::Registers for Qmc5883lModel {
         match register {
             0x09 => {
                 self.regs[0x09] = value;
-                self.next_measurement_us = self.time_us as f64 + self.period_us();
+                self.cadence.restart(self.time_us, self.period_us());
             }
             0x0A if value & 0x80 != 0 => self.soft_reset(),
             0x0A => self.regs[0x0A] = value,
@@ -139,25 +139,17 @@ impl BusDevice for Qmc5883lModel {
     fn advance(&mut self, state: &PhysicalState) {
         self.state = *state;
         self.time_us = self.time_us.max(state.time_us);
-        let now = self.time_us as f64;
-        if self.continuous() && self.next_measurement_us <= now {
-            let period = self.period_us();
-            let due = ((now - self.next_measurement_us) / period).floor() + 1.0;
-            // More than one due: the earlier ones overwrote each other unread.
-            if due >= 2.0 && !self.unread {
-                self.measure();
-            }
-            self.measure();
-            self.next_measurement_us += due * period;
+        if !self.continuous() {
+            return;
         }
-    }
-
-    fn as_any(&self) -> &dyn core::any::Any {
-        self
-    }
-
-    fn as_any_mut(&mut self) -> &mut dyn core::any::Any {
-        self
+        let due = self.cadence.due(self.time_us, self.period_us());
+        // More than one due: the earlier ones overwrote each other unread.
+        if due >= 2 && !self.unread {
+            self.measure();
+        }
+        if due >= 1 {
+            self.measure();
+        }
     }
 }
 
