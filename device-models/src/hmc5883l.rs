@@ -9,7 +9,7 @@
 
 use embedded_hal::i2c::{ErrorKind, Operation};
 
-use crate::{BusDevice, Cadence, PhysicalState, i2c_model, registers};
+use crate::{BusDevice, Cadence, PhysicalState, Sensed, i2c_model, registers};
 
 pub const ADDRESS: u8 = 0x1E;
 const LSB_PER_GAUSS: [f64; 8] = [1370.0, 1090.0, 820.0, 660.0, 440.0, 390.0, 330.0, 230.0];
@@ -20,8 +20,7 @@ const RATE_HZ: [f64; 7] = [0.75, 1.5, 3.0, 7.5, 15.0, 30.0, 75.0];
 pub struct Hmc5883lModel {
     regs: [u8; 13],
     pointer: u8,
-    state: PhysicalState,
-    time_us: u64,
+    sensed: Sensed,
     cadence: Cadence,
     /// Data registers read since the lock was taken (bit per register 3..=8).
     read_mask: u8,
@@ -46,8 +45,7 @@ impl Hmc5883lModel {
         Hmc5883lModel {
             regs,
             pointer: 0,
-            state: PhysicalState::default(),
-            time_us: 0,
+            sensed: Sensed::default(),
             cadence: Cadence::default(),
             read_mask: 0,
             pending: None,
@@ -68,7 +66,7 @@ impl Hmc5883lModel {
 
     fn measure(&mut self) {
         let lsb = LSB_PER_GAUSS[usize::from(self.regs[1] >> 5)];
-        let f = self.state.magnetic_field_gauss;
+        let f = self.sensed.state.magnetic_field_gauss;
         let count = |g: f64| {
             let c = (g * lsb).round();
             if (-2048.0..=2047.0).contains(&c) {
@@ -129,7 +127,7 @@ impl registers::Registers for Hmc5883lModel {
                 let period = 1e6 / RATE_HZ[usize::from((self.regs[0] >> 2) & 7).min(6)];
                 // Single mode measures at once (6 ms); continuous starts its cadence now.
                 let first = if value & 3 == 1 { 6000.0 } else { period };
-                self.cadence.restart(self.time_us, first);
+                self.cadence.restart(self.sensed.time_us, first);
             }
             _ => {}
         }
@@ -150,11 +148,10 @@ impl BusDevice for Hmc5883lModel {
     }
 
     fn advance(&mut self, state: &PhysicalState) {
-        self.state = *state;
-        self.time_us = self.time_us.max(state.time_us);
+        self.sensed.update(state);
         let period = 1e6 / RATE_HZ[usize::from((self.regs[0] >> 2) & 7).min(6)];
         // Only the newest of the measurements due survives in the registers.
-        if self.mode() <= 1 && self.cadence.due(self.time_us, period) > 0 {
+        if self.mode() <= 1 && self.cadence.due(self.sensed.time_us, period) > 0 {
             self.measure();
         }
     }

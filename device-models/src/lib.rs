@@ -36,6 +36,20 @@ pub trait BusDevice: Any + Send {
     }
 }
 
+/// What a chip last sensed, and the simulated time it has reached (never going back).
+#[derive(Debug, Clone, Copy, Default)]
+pub(crate) struct Sensed {
+    pub state: PhysicalState,
+    pub time_us: u64,
+}
+
+impl Sensed {
+    pub fn update(&mut self, state: &PhysicalState) {
+        self.state = *state;
+        self.time_us = self.time_us.max(state.time_us);
+    }
+}
+
 /// A chip's own measurement clock in simulated time.
 #[derive(Debug, Clone, Copy, Default)]
 pub(crate) struct Cadence {

@@ -15,7 +15,7 @@ use std::collections::VecDeque;
 
 use embedded_hal::i2c::{ErrorKind, Operation};
 
-use crate::{BusDevice, Cadence, PhysicalState, i2c_model, registers};
+use crate::{BusDevice, Cadence, PhysicalState, Sensed, i2c_model, registers};
 
 pub const WHO_AM_I: u8 = 0x75;
 const SMPLRT_DIV: u8 = 0x19;
@@ -43,10 +43,9 @@ pub struct Mpu6050Model {
     pointer: u8,
     fifo: VecDeque<u8>,
     last_fifo_byte: u8,
-    state: PhysicalState,
+    sensed: Sensed,
     /// The sample clock (restarted on a rate change or wake-up).
     cadence: Cadence,
-    time_us: u64,
 }
 
 impl Mpu6050Model {
@@ -58,9 +57,8 @@ impl Mpu6050Model {
             pointer: 0,
             fifo: VecDeque::with_capacity(FIFO_CAPACITY),
             last_fifo_byte: 0,
-            state: PhysicalState::default(),
+            sensed: Sensed::default(),
             cadence: Cadence::default(),
-            time_us: 0,
         };
         m.power_on_reset();
         m
@@ -110,7 +108,7 @@ impl Mpu6050Model {
     /// The 14 data-register bytes (accel, temperature, gyro) for the current state.
     fn measurement(&self) -> [u8; 14] {
         let clamp = |x: f64| x.round().clamp(-32768.0, 32767.0) as i16;
-        let s = &self.state;
+        let s = &self.sensed.state;
         let mut out = [0u8; 14];
         for i in 0..3 {
             let a = clamp(s.specific_force_mps2[i] / G * self.lsb_per_g());
@@ -185,7 +183,7 @@ impl registers::Registers for Mpu6050Model {
             SMPLRT_DIV | CONFIG | PWR_MGMT_1 => {
                 self.regs[register as usize] = value;
                 self.cadence
-                    .restart(self.time_us, 1e6 / self.sample_rate_hz());
+                    .restart(self.sensed.time_us, 1e6 / self.sample_rate_hz());
             }
             USER_CTRL => {
                 // FIFO_RESET clears the FIFO while it is disabled, and clears itself.
@@ -219,9 +217,8 @@ impl BusDevice for Mpu6050Model {
     }
 
     fn advance(&mut self, state: &PhysicalState) {
-        self.state = *state;
-        let t = state.time_us.max(self.time_us);
-        self.time_us = t;
+        self.sensed.update(state);
+        let t = self.sensed.time_us;
         let period_us = 1e6 / self.sample_rate_hz();
         if self.asleep() {
             self.cadence.restart(t, period_us);

@@ -11,7 +11,7 @@
 
 use embedded_hal::i2c::{ErrorKind, Operation};
 
-use crate::{BusDevice, PhysicalState, i2c_model};
+use crate::{BusDevice, PhysicalState, Sensed, i2c_model};
 
 /// The datasheet's example coefficients C1..C6 (its "typical values").
 pub const DATASHEET_C: [u16; 6] = [40127, 36924, 23317, 23282, 33464, 28312];
@@ -23,8 +23,7 @@ pub const CONVERSION_US: [u64; 5] = [600, 1170, 2280, 4540, 9040];
 pub struct Ms5611Model {
     address: u8,
     prom: [u16; 8],
-    state: PhysicalState,
-    time_us: u64,
+    sensed: Sensed,
     /// The running conversion: when it is done, its result.
     converting: Option<(u64, u32)>,
     /// A finished, not yet read result.
@@ -72,8 +71,7 @@ impl Ms5611Model {
         Ms5611Model {
             address,
             prom,
-            state: PhysicalState::default(),
-            time_us: 0,
+            sensed: Sensed::default(),
             converting: None,
             result: None,
             command: 0,
@@ -138,7 +136,7 @@ impl Ms5611Model {
 
     fn finish_due(&mut self) {
         if let Some((done_us, value)) = self.converting
-            && self.time_us >= done_us
+            && self.sensed.time_us >= done_us
         {
             self.result = Some(value);
             self.converting = None;
@@ -158,11 +156,13 @@ impl Ms5611Model {
                     return;
                 }
                 let osr = usize::from((cmd & 0x0F) / 2);
-                let (d1, d2) =
-                    self.raw_counts(self.state.static_pressure_pa, self.state.temperature_c);
+                let (d1, d2) = self.raw_counts(
+                    self.sensed.state.static_pressure_pa,
+                    self.sensed.state.temperature_c,
+                );
                 let value = if cmd < 0x50 { d1 } else { d2 };
                 self.result = None;
-                self.converting = Some((self.time_us + CONVERSION_US[osr], value));
+                self.converting = Some((self.sensed.time_us + CONVERSION_US[osr], value));
             }
             0xA0..=0xAE if cmd & 1 == 0 => self.prom_word = Some(usize::from((cmd - 0xA0) / 2)),
             _ => {}
@@ -206,8 +206,7 @@ impl BusDevice for Ms5611Model {
     }
 
     fn advance(&mut self, state: &PhysicalState) {
-        self.state = *state;
-        self.time_us = self.time_us.max(state.time_us);
+        self.sensed.update(state);
         self.finish_due();
     }
 }

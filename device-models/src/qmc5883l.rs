@@ -9,7 +9,7 @@
 
 use embedded_hal::i2c::{ErrorKind, Operation};
 
-use crate::{BusDevice, Cadence, PhysicalState, i2c_model, registers};
+use crate::{BusDevice, Cadence, PhysicalState, Sensed, i2c_model, registers};
 
 pub const ADDRESS: u8 = 0x0D;
 const RATE_HZ: [f64; 4] = [10.0, 50.0, 100.0, 200.0];
@@ -18,8 +18,7 @@ const RATE_HZ: [f64; 4] = [10.0, 50.0, 100.0, 200.0];
 pub struct Qmc5883lModel {
     regs: [u8; 14],
     pointer: u8,
-    state: PhysicalState,
-    time_us: u64,
+    sensed: Sensed,
     cadence: Cadence,
     /// Data registers read since the last measurement.
     unread: bool,
@@ -36,8 +35,7 @@ impl Qmc5883lModel {
         let mut m = Qmc5883lModel {
             regs: [0; 14],
             pointer: 0,
-            state: PhysicalState::default(),
-            time_us: 0,
+            sensed: Sensed::default(),
             cadence: Cadence::default(),
             unread: false,
         };
@@ -70,7 +68,7 @@ impl Qmc5883lModel {
             12000.0
         };
         let mut overflow = false;
-        for (i, g) in self.state.magnetic_field_gauss.iter().enumerate() {
+        for (i, g) in self.sensed.state.magnetic_field_gauss.iter().enumerate() {
             let c = (g * lsb).round();
             overflow |= !(-32768.0..=32767.0).contains(&c);
             let v = c.clamp(-32768.0, 32767.0) as i16;
@@ -108,7 +106,7 @@ impl registers::Registers for Qmc5883lModel {
         match register {
             0x09 => {
                 self.regs[0x09] = value;
-                self.cadence.restart(self.time_us, self.period_us());
+                self.cadence.restart(self.sensed.time_us, self.period_us());
             }
             0x0A if value & 0x80 != 0 => self.soft_reset(),
             0x0A => self.regs[0x0A] = value,
@@ -137,12 +135,11 @@ impl BusDevice for Qmc5883lModel {
     }
 
     fn advance(&mut self, state: &PhysicalState) {
-        self.state = *state;
-        self.time_us = self.time_us.max(state.time_us);
+        self.sensed.update(state);
         if !self.continuous() {
             return;
         }
-        let due = self.cadence.due(self.time_us, self.period_us());
+        let due = self.cadence.due(self.sensed.time_us, self.period_us());
         // More than one due: the earlier ones overwrote each other unread.
         if due >= 2 && !self.unread {
             self.measure();
