@@ -57,7 +57,7 @@ impl ErrorType for Scripted {
 impl I2c for Scripted {
     fn transaction(&mut self, _address: u8, ops: &mut [Operation<'_>]) -> Result<(), ErrorKind> {
         self.n += 1;
-        if self.fail_every > 0 && self.n % self.fail_every == 0 {
+        if self.fail_every > 0 && self.n.is_multiple_of(self.fail_every) {
             return Err(ErrorKind::Bus);
         }
         for op in ops {
@@ -101,11 +101,15 @@ proptest! {
                 }
             }
         }
-        if let Ok(mut mag) = hmc5883l::Hmc5883l::new(bus(), hmc5883l::Config::default()) {
-            if let Ok(g) = mag.read_gauss() { prop_assert!(finite(&g)); }
+        if let Ok(mut mag) = hmc5883l::Hmc5883l::new(bus(), hmc5883l::Config::default())
+            && let Ok(g) = mag.read_gauss()
+        {
+            prop_assert!(finite(&g));
         }
-        if let Ok(mut mag) = qmc5883l::Qmc5883l::new(bus(), qmc5883l::Config::default()) {
-            if let Ok(Some(s)) = mag.read() { prop_assert!(finite(&s.gauss)); }
+        if let Ok(mut mag) = qmc5883l::Qmc5883l::new(bus(), qmc5883l::Config::default())
+            && let Ok(Some(s)) = mag.read()
+        {
+            prop_assert!(finite(&s.gauss));
         }
         if let Ok(mut pwm) = pca9685::Pca9685::new(bus(), pca9685::Config::default(), &mut NoDelay) {
             let _ = pwm.set_pulses_us(0, &[1000.0, 1500.0, 2000.0, f64::NAN]);
