@@ -4,7 +4,8 @@
 //! continuous / single (back to idle after one measurement) / idle, data registers X, Z, Y
 //! big-endian with −4096 for an axis beyond the gain's ±2048 counts, STATUS RDY (set by a new
 //! measurement, cleared once the data were read) and LOCK (new data held back from the first
-//! data-register read until all six were read), pointer auto-increment wrapping from 12 to 0.
+//! data-register read until all six were read), pointer auto-increment (invalid addresses
+//! read 0, writes to them are ignored).
 //! Not modelled: averaging, self-test bias, high-speed I2C, noise.
 
 use embedded_hal::i2c::{ErrorKind, Operation};
@@ -134,7 +135,9 @@ impl registers::Registers for Hmc5883lModel {
     }
 
     fn next(&self, register: u8, _reading: bool) -> u8 {
-        if register >= 12 { 0 } else { register + 1 }
+        // The L part's datasheet: plain increment (the older HMC5883's roll-backs 9 → 3 and
+        // 12 → 0 are not in it); past 12 the addresses are invalid and read 0.
+        register.wrapping_add(1)
     }
 }
 
