@@ -5,3 +5,11 @@
 //! that does not match, a PROM whose CRC fails, a frame whose checksum or length is wrong is an
 //! error or a counted, skipped frame, never a value. The same drivers run on the register-level
 //! models of `kestrel-device-models` in tests and in hardware-level SITL.
+
+pub mod crsf;
+pub mod ina2xx;
+pub mod sbus;
+pub mod sysfs_pwm;
+#[cfg(feature = "linux")]
+pub mod uart;
+pub mod ubx;
