@@ -134,7 +134,8 @@ impl Ina2xxKind {
             return Err(format!("maximum current {max_current_a} A is not positive"));
         }
         let full_scale = shunt_ohms * max_current_a;
-        if full_scale > self.shunt_range_v() {
+        // The tolerance lets the range itself through (0.1 Ω · 3.2 A is 0.32000000000000006).
+        if full_scale > self.shunt_range_v() * (1.0 + 1e-9) {
             return Err(format!(
                 "{max_current_a} A through {shunt_ohms} Ω is {:.1} mV, past the {:.2} mV shunt range",
                 full_scale * 1e3,
@@ -142,7 +143,9 @@ impl Ina2xxKind {
             ));
         }
         let lsb = max_current_a / 32768.0;
-        let cal = (self.cal_constant() / (lsb * shunt_ohms)).trunc();
+        // The epsilon keeps a quotient that is an integer on paper (4096 for 0.1 Ω and a 100 µA
+        // LSB) from truncating to one below through rounding.
+        let cal = (self.cal_constant() / (lsb * shunt_ohms) + 1e-6).trunc();
         let cal = if self == Ina2xxKind::Ina219 {
             cal - cal % 2.0
         } else {
