@@ -14,7 +14,11 @@ const CRC_TABLE: [u8; 256] = {
         let mut c = i as u8;
         let mut k = 0;
         while k < 8 {
-            c = if c & 0x80 != 0 { (c << 1) ^ 0xD5 } else { c << 1 };
+            c = if c & 0x80 != 0 {
+                (c << 1) ^ 0xD5
+            } else {
+                c << 1
+            };
             k += 1;
         }
         table[i] = c;
@@ -25,12 +29,18 @@ const CRC_TABLE: [u8; 256] = {
 
 /// CRC-8/DVB-S2 (polynomial 0xD5) by table.
 pub fn crc8(bytes: &[u8]) -> u8 {
-    bytes.iter().fold(0u8, |crc, &b| CRC_TABLE[usize::from(crc ^ b)])
+    bytes
+        .iter()
+        .fold(0u8, |crc, &b| CRC_TABLE[usize::from(crc ^ b)])
 }
 
 /// A whole frame to the flight controller: address, length, `frame_type`, `payload`, CRC.
 pub fn frame(frame_type: u8, payload: &[u8]) -> Vec<u8> {
-    let mut out = vec![ADDR_FLIGHT_CONTROLLER, (payload.len() + 2) as u8, frame_type];
+    let mut out = vec![
+        ADDR_FLIGHT_CONTROLLER,
+        (payload.len() + 2) as u8,
+        frame_type,
+    ];
     out.extend_from_slice(payload);
     out.push(crc8(&out[2..]));
     out
@@ -94,5 +104,7 @@ pub fn link_statistics(s: &LinkState) -> Vec<u8> {
 /// The raw CRSF value for a pulse of `us` µs, the inverse of ArduPilot's µs = raw · 5 / 8 + 880
 /// (the smallest raw that scales to `us`), clamped to 0..=2047.
 pub fn us_to_raw(us: u16) -> u16 {
-    (u32::from(us.saturating_sub(880)) * 8).div_ceil(5).min(2047) as u16
+    (u32::from(us.saturating_sub(880)) * 8)
+        .div_ceil(5)
+        .min(2047) as u16
 }

@@ -32,7 +32,9 @@ pub struct UbxReceiver {
 }
 
 fn scaled(x: f64, scale: f64) -> i32 {
-    (x * scale).round().clamp(f64::from(i32::MIN), f64::from(i32::MAX)) as i32
+    (x * scale)
+        .round()
+        .clamp(f64::from(i32::MIN), f64::from(i32::MAX)) as i32
 }
 
 fn scaled_u(x: f64, scale: f64) -> u32 {

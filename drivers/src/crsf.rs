@@ -3,9 +3,9 @@
 //! The wire: 420 000 baud 8N1. A frame is `address, length, type, payload, crc`: `length`
 //! counts type + payload + crc (2..=62, so a frame is at most 64 bytes) and the CRC-8 (DVB-S2,
 //! polynomial 0xD5) covers type and payload. RC_CHANNELS_PACKED (0x16) carries 16 channels of
-//! 11 bits in 22 bytes, scaled to µs as ArduPilot's `AP_RCProtocol_CRSF` does (µs = raw · 5 / 8
-//! + 880: 172 → 987, 992 → 1500, 1811 → 2011). LINK_STATISTICS (0x14) carries RSSI, link
-//! quality and SNR.
+//! 11 bits in 22 bytes, scaled to µs as ArduPilot's `AP_RCProtocol_CRSF` does (µs = 880 +
+//! raw · 5 / 8: 172 → 987, 992 → 1500, 1811 → 2011). LINK_STATISTICS (0x14) carries RSSI,
+//! link quality and SNR.
 //!
 //! [`CrsfParser`] resyncs by dropping one byte at a time until a window starts with a known
 //! address, has a length in bounds and a good CRC; rejected windows are counted by cause.
@@ -14,6 +14,7 @@
 //! timeout without channels or on a LINK_STATISTICS frame with uplink LQ 0.
 
 use crate::sbus::{PilotInputLost, PilotInputWatch, RcChannels, unpack_11bit};
+use crate::uart::{Scanner, StreamParser, Window};
 
 /// CRSF line rate, baud (8N1).
 pub const CRSF_BAUD: u32 = 420_000;
@@ -145,19 +146,14 @@ pub struct CrsfCounters {
     pub skipped_bytes: u64,
 }
 
-/// A streaming CRSF parser: bytes in, frames out, at most one 64-byte frame buffered.
-#[derive(Clone, Debug)]
-pub struct CrsfParser {
-    buf: [u8; FRAME_MAX],
-    len: usize,
+/// CRSF framing for [`StreamParser`]: an address, a length in bounds, a good CRC.
+#[derive(Clone, Debug, Default)]
+pub struct CrsfScanner {
     counters: CrsfCounters,
 }
 
-impl Default for CrsfParser {
-    fn default() -> Self {
-        CrsfParser::new()
-    }
-}
+/// A streaming CRSF parser: bytes in, frames out, at most one 64-byte frame buffered.
+pub type CrsfParser = StreamParser<CrsfScanner>;
 
 fn is_address(b: u8) -> bool {
     matches!(
@@ -166,65 +162,37 @@ fn is_address(b: u8) -> bool {
     )
 }
 
-impl CrsfParser {
-    /// An empty parser.
-    pub fn new() -> CrsfParser {
-        CrsfParser {
-            buf: [0; FRAME_MAX],
-            len: 0,
-            counters: CrsfCounters::default(),
-        }
-    }
+impl Scanner for CrsfScanner {
+    type Frame = CrsfFrame;
+    type Counters = CrsfCounters;
+    const MAX_FRAME: usize = FRAME_MAX;
 
-    /// What the parser has seen so far.
-    pub fn counters(&self) -> CrsfCounters {
+    fn counters(&self) -> CrsfCounters {
         self.counters
     }
 
-    /// Feeds bytes; `on_frame` gets every frame they complete, in order.
-    pub fn feed(&mut self, bytes: &[u8], mut on_frame: impl FnMut(CrsfFrame)) {
-        for &b in bytes {
-            // `len < FRAME_MAX` holds between calls: a full window is always consumed.
-            self.buf[self.len] = b;
-            self.len += 1;
-            while let Some(frame) = self.scan() {
-                on_frame(frame);
-            }
-        }
-    }
-
-    fn drop_front(&mut self, n: usize) {
-        self.buf.copy_within(n..self.len, 0);
-        self.len -= n;
-    }
-
-    fn scan(&mut self) -> Option<CrsfFrame> {
+    fn scan(&mut self, window: &mut Window) -> Option<CrsfFrame> {
         loop {
-            if self.len == 0 {
-                return None;
-            }
-            if !is_address(self.buf[0]) {
+            let buf = window.bytes();
+            if !is_address(*buf.first()?) {
                 self.counters.skipped_bytes += 1;
-                self.drop_front(1);
+                window.drop_front(1);
                 continue;
             }
-            if self.len < 2 {
-                return None;
-            }
-            let length = self.buf[1];
+            let &length = buf.get(1)?;
             if !(LEN_MIN..=LEN_MAX).contains(&length) {
                 self.counters.length_errors += 1;
-                self.drop_front(1);
+                window.drop_front(1);
                 continue;
             }
             let total = usize::from(length) + 2;
-            if self.len < total {
+            if buf.len() < total {
                 return None;
             }
-            let body = &self.buf[2..total - 1];
-            if crc8_dvb_s2(body) != self.buf[total - 1] {
+            let body = &buf[2..total - 1];
+            if crc8_dvb_s2(body) != buf[total - 1] {
                 self.counters.crc_errors += 1;
-                self.drop_front(1);
+                window.drop_front(1);
                 continue;
             }
             let (frame_type, payload) = (body[0], &body[1..]);
@@ -232,15 +200,15 @@ impl CrsfParser {
                 TYPE_RC_CHANNELS_PACKED if payload.len() == RC_PAYLOAD => {
                     Some(CrsfFrame::RcChannels(unpack_11bit(payload)))
                 }
-                TYPE_LINK_STATISTICS if payload.len() == LINK_STATS_PAYLOAD => Some(
-                    CrsfFrame::LinkStatistics(LinkStatistics::decode(payload)),
-                ),
+                TYPE_LINK_STATISTICS if payload.len() == LINK_STATS_PAYLOAD => {
+                    Some(CrsfFrame::LinkStatistics(LinkStatistics::decode(payload)))
+                }
                 TYPE_RC_CHANNELS_PACKED | TYPE_LINK_STATISTICS => None,
                 _ => Some(CrsfFrame::Other { frame_type }),
             };
             // A frame with a good CRC is consumed whole, even when its size is wrong for its
             // type: its bytes were sent as one frame.
-            self.drop_front(total);
+            window.drop_front(total);
             match frame {
                 Some(frame) => {
                     self.counters.frames += 1;

@@ -242,13 +242,13 @@ impl<I: I2c> Ina2xx<I> {
             kind,
             current_lsb_a: 0.0,
         };
-        let (cal, lsb) =
-            kind.calibration(shunt_ohms, max_current_a)
-                .map_err(|what| Ina2xxError::Calibration {
-                    chip: kind,
-                    address,
-                    what,
-                })?;
+        let (cal, lsb) = kind
+            .calibration(shunt_ohms, max_current_a)
+            .map_err(|what| Ina2xxError::Calibration {
+                chip: kind,
+                address,
+                what,
+            })?;
         if kind == Ina2xxKind::Ina226 {
             let manufacturer = dev.read_reg(REG_MANUFACTURER_ID)?;
             let die = dev.read_reg(REG_DIE_ID)?;

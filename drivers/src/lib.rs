@@ -10,6 +10,5 @@ pub mod crsf;
 pub mod ina2xx;
 pub mod sbus;
 pub mod sysfs_pwm;
-#[cfg(feature = "linux")]
 pub mod uart;
 pub mod ubx;

@@ -14,6 +14,8 @@
 
 use thiserror::Error;
 
+use crate::uart::{Scanner, StreamParser, Window};
+
 /// SBUS line rate, baud (8E2, inverted).
 pub const SBUS_BAUD: u32 = 100_000;
 /// Bytes in one SBUS frame.
@@ -84,7 +86,10 @@ pub struct SbusFrame {
 
 impl SbusFrame {
     /// Decodes one 25-byte window, or `None` when it is not a frame.
-    pub fn decode(bytes: &[u8; SBUS_FRAME_LEN]) -> Option<SbusFrame> {
+    pub fn decode(bytes: &[u8]) -> Option<SbusFrame> {
+        if bytes.len() != SBUS_FRAME_LEN {
+            return None;
+        }
         let flags = bytes[23];
         if bytes[0] != SBUS_HEADER || bytes[24] != SBUS_FOOTER || flags & 0xF0 != 0 {
             return None;
@@ -104,8 +109,16 @@ impl SbusFrame {
         for (out, raw) in us.iter_mut().zip(self.raw) {
             *out = sbus_raw_to_us(raw);
         }
-        us[16] = if self.ch17 { DIGITAL_HIGH_US } else { DIGITAL_LOW_US };
-        us[17] = if self.ch18 { DIGITAL_HIGH_US } else { DIGITAL_LOW_US };
+        us[16] = if self.ch17 {
+            DIGITAL_HIGH_US
+        } else {
+            DIGITAL_LOW_US
+        };
+        us[17] = if self.ch18 {
+            DIGITAL_HIGH_US
+        } else {
+            DIGITAL_LOW_US
+        };
         RcChannels { us, count: 18 }
     }
 
@@ -131,79 +144,47 @@ pub struct SbusCounters {
     pub skipped_bytes: u64,
 }
 
-/// A streaming SBUS parser: bytes in, frames out, never more than one frame buffered.
-#[derive(Clone, Debug)]
-pub struct SbusParser {
-    buf: [u8; SBUS_FRAME_LEN],
-    len: usize,
+/// SBUS framing for [`StreamParser`]: a header, 25 bytes that decode, or one byte dropped.
+#[derive(Clone, Debug, Default)]
+pub struct SbusScanner {
     counters: SbusCounters,
 }
 
-impl Default for SbusParser {
-    fn default() -> Self {
-        SbusParser::new()
-    }
-}
+/// A streaming SBUS parser: bytes in, frames out, never more than one frame buffered.
+pub type SbusParser = StreamParser<SbusScanner>;
 
-impl SbusParser {
-    /// An empty parser.
-    pub fn new() -> SbusParser {
-        SbusParser {
-            buf: [0; SBUS_FRAME_LEN],
-            len: 0,
-            counters: SbusCounters::default(),
-        }
-    }
+impl Scanner for SbusScanner {
+    type Frame = SbusFrame;
+    type Counters = SbusCounters;
+    const MAX_FRAME: usize = SBUS_FRAME_LEN;
 
-    /// What the parser has seen so far.
-    pub fn counters(&self) -> SbusCounters {
-        self.counters
-    }
-
-    /// Feeds bytes; `on_frame` gets every frame they complete, in order.
-    pub fn feed(&mut self, bytes: &[u8], mut on_frame: impl FnMut(SbusFrame)) {
-        for &b in bytes {
-            // `len < SBUS_FRAME_LEN` holds between calls: a full window is always consumed.
-            self.buf[self.len] = b;
-            self.len += 1;
-            while let Some(frame) = self.scan() {
-                on_frame(frame);
-            }
-        }
-    }
-
-    fn drop_front(&mut self, n: usize) {
-        self.buf.copy_within(n..self.len, 0);
-        self.len -= n;
-    }
-
-    /// Consumes what the buffer can decide: leading bytes that are no header, a window that is
-    /// no frame (one byte, so a frame starting inside it is still found), or a whole frame.
-    fn scan(&mut self) -> Option<SbusFrame> {
+    fn scan(&mut self, window: &mut Window) -> Option<SbusFrame> {
         loop {
-            if self.len == 0 {
-                return None;
-            }
-            if self.buf[0] != SBUS_HEADER {
+            let bytes = window.bytes();
+            if *bytes.first()? != SBUS_HEADER {
                 self.counters.skipped_bytes += 1;
-                self.drop_front(1);
+                window.drop_front(1);
                 continue;
             }
-            if self.len < SBUS_FRAME_LEN {
+            if bytes.len() < SBUS_FRAME_LEN {
                 return None;
             }
-            match SbusFrame::decode(&self.buf) {
+            match SbusFrame::decode(&bytes[..SBUS_FRAME_LEN]) {
                 Some(frame) => {
-                    self.len = 0;
+                    window.drop_front(SBUS_FRAME_LEN);
                     self.counters.frames += 1;
                     return Some(frame);
                 }
                 None => {
                     self.counters.bad_frames += 1;
-                    self.drop_front(1);
+                    window.drop_front(1);
                 }
             }
         }
+    }
+
+    fn counters(&self) -> SbusCounters {
+        self.counters
     }
 }
 

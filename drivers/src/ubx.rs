@@ -19,6 +19,8 @@
 
 use thiserror::Error;
 
+use crate::uart::{Scanner, StreamParser, Window};
+
 /// First sync byte.
 pub const SYNC_1: u8 = 0xB5;
 /// Second sync byte.
@@ -215,113 +217,86 @@ pub struct UbxCounters {
     pub ignored_frames: u64,
 }
 
-/// A streaming UBX parser: bytes in, messages out, at most one frame buffered.
-#[derive(Clone, Debug)]
-pub struct UbxParser {
-    buf: Box<[u8; MAX_PAYLOAD + 8]>,
-    len: usize,
+/// UBX framing for [`StreamParser`]: the sync bytes, a length in bounds, a good checksum.
+#[derive(Clone, Debug, Default)]
+pub struct UbxScanner {
     counters: UbxCounters,
 }
 
-impl Default for UbxParser {
-    fn default() -> Self {
-        UbxParser::new()
-    }
-}
+/// A streaming UBX parser: bytes in, messages out, at most one frame buffered.
+pub type UbxParser = StreamParser<UbxScanner>;
 
-impl UbxParser {
-    /// An empty parser.
-    pub fn new() -> UbxParser {
-        UbxParser {
-            buf: Box::new([0; MAX_PAYLOAD + 8]),
-            len: 0,
-            counters: UbxCounters::default(),
-        }
-    }
+impl Scanner for UbxScanner {
+    type Frame = UbxMessage;
+    type Counters = UbxCounters;
+    const MAX_FRAME: usize = HEADER + MAX_PAYLOAD + 2;
 
-    /// What the parser has seen so far.
-    pub fn counters(&self) -> UbxCounters {
+    fn counters(&self) -> UbxCounters {
         self.counters
     }
 
-    /// Feeds bytes; `on_message` gets every message they complete, in order.
-    pub fn feed(&mut self, bytes: &[u8], mut on_message: impl FnMut(UbxMessage)) {
-        for &b in bytes {
-            // `len < buf.len()` holds between calls: a full window is always consumed.
-            self.buf[self.len] = b;
-            self.len += 1;
-            while let Some(message) = self.scan() {
-                on_message(message);
-            }
-        }
-    }
-
-    fn drop_front(&mut self, n: usize) {
-        self.buf.copy_within(n..self.len, 0);
-        self.len -= n;
-    }
-
-    fn scan(&mut self) -> Option<UbxMessage> {
+    fn scan(&mut self, window: &mut Window) -> Option<UbxMessage> {
         loop {
-            if self.len == 0 {
-                return None;
-            }
-            if self.buf[0] != SYNC_1 || (self.len >= 2 && self.buf[1] != SYNC_2) {
+            let buf = window.bytes();
+            if *buf.first()? != SYNC_1 || buf.get(1).is_some_and(|&b| b != SYNC_2) {
                 self.counters.skipped_bytes += 1;
-                self.drop_front(1);
+                window.drop_front(1);
                 continue;
             }
-            if self.len < HEADER {
+            if buf.len() < HEADER {
                 return None;
             }
-            let length = usize::from(u16::from_le_bytes([self.buf[4], self.buf[5]]));
+            let length = usize::from(u16::from_le_bytes([buf[4], buf[5]]));
             if length > MAX_PAYLOAD {
                 self.counters.length_errors += 1;
-                self.drop_front(1);
+                window.drop_front(1);
                 continue;
             }
             let total = HEADER + length + 2;
-            if self.len < total {
+            if buf.len() < total {
                 return None;
             }
-            let (a, b) = fletcher8(&self.buf[2..HEADER + length]);
-            if (a, b) != (self.buf[total - 2], self.buf[total - 1]) {
+            if fletcher8(&buf[2..HEADER + length]) != (buf[total - 2], buf[total - 1]) {
                 self.counters.checksum_errors += 1;
-                self.drop_front(1);
+                window.drop_front(1);
                 continue;
             }
             self.counters.frames += 1;
-            let (class, id) = (self.buf[2], self.buf[3]);
-            let payload = &self.buf[HEADER..HEADER + length];
-            let message = match (class, id) {
-                (CLASS_NAV, ID_NAV_PVT) if length == NAV_PVT_LEN => match NavPvt::decode(payload)
-                {
-                    Some(pvt) => Some(UbxMessage::NavPvt(pvt)),
-                    None => {
-                        self.counters.invalid_frames += 1;
-                        None
-                    }
-                },
-                (CLASS_ACK, ID_ACK_ACK | ID_ACK_NAK) if length == 2 => {
-                    let (class, id) = (payload[0], payload[1]);
-                    Some(if self.buf[3] == ID_ACK_ACK {
-                        UbxMessage::Ack { class, id }
-                    } else {
-                        UbxMessage::Nak { class, id }
-                    })
-                }
-                (CLASS_NAV, ID_NAV_PVT) | (CLASS_ACK, ID_ACK_ACK | ID_ACK_NAK) => {
-                    self.counters.length_errors += 1;
-                    None
-                }
-                _ => {
-                    self.counters.ignored_frames += 1;
-                    None
-                }
-            };
-            self.drop_front(total);
+            let message = self.decode(buf[2], buf[3], &buf[HEADER..HEADER + length]);
+            window.drop_front(total);
             if message.is_some() {
                 return message;
+            }
+        }
+    }
+}
+
+impl UbxScanner {
+    /// The message a frame with a good checksum holds, counting what is refused or unused.
+    fn decode(&mut self, class: u8, id: u8, payload: &[u8]) -> Option<UbxMessage> {
+        match (class, id, payload.len()) {
+            (CLASS_NAV, ID_NAV_PVT, NAV_PVT_LEN) => {
+                let pvt = NavPvt::decode(payload);
+                if pvt.is_none() {
+                    self.counters.invalid_frames += 1;
+                }
+                pvt.map(UbxMessage::NavPvt)
+            }
+            (CLASS_ACK, ID_ACK_ACK, 2) => Some(UbxMessage::Ack {
+                class: payload[0],
+                id: payload[1],
+            }),
+            (CLASS_ACK, ID_ACK_NAK, 2) => Some(UbxMessage::Nak {
+                class: payload[0],
+                id: payload[1],
+            }),
+            (CLASS_NAV, ID_NAV_PVT, _) | (CLASS_ACK, ID_ACK_ACK | ID_ACK_NAK, _) => {
+                self.counters.length_errors += 1;
+                None
+            }
+            _ => {
+                self.counters.ignored_frames += 1;
+                None
             }
         }
     }
@@ -334,7 +309,9 @@ pub enum UbxError {
     #[error("u-blox GPS: navigation rate {0} Hz is outside 5..=10 Hz")]
     Rate(u32),
     /// The receiver NAKed every configuration message.
-    #[error("u-blox GPS: the receiver refused the configuration (NAK for CFG-VALSET and for CFG-RATE or CFG-MSG)")]
+    #[error(
+        "u-blox GPS: the receiver refused the configuration (NAK for CFG-VALSET and for CFG-RATE or CFG-MSG)"
+    )]
     Refused,
 }
 

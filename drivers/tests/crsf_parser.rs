@@ -11,27 +11,23 @@ use kestrel_drivers::sbus::LostReason;
 
 const TIMEOUT_US: u64 = 500_000;
 
-fn hex(s: &str) -> Vec<u8> {
-    (0..s.len())
-        .step_by(2)
-        .map(|i| u8::from_str_radix(&s[i..i + 2], 16).unwrap())
-        .collect()
-}
-
 fn parse_all(bytes: &[u8]) -> (Vec<CrsfFrame>, CrsfParser) {
     let mut p = CrsfParser::new();
-    let mut out = Vec::new();
-    p.feed(bytes, |f| out.push(f));
-    (out, p)
+    (p.feed_vec(bytes), p)
 }
 
 /// Not recordings from a receiver (none was at hand): frames laid out by hand from the protocol
 /// description with Python's integer packing and a bitwise CRC-8/DVB-S2. Channels 992, 992,
 /// 172, 992, 1811, 172, then 992 (sticks centred, throttle low, two switches at the ends).
-const CAPTURE_RC: &str = "c81816e0031f2bc0377156800f7ce0031ff8c0073ef0810f7cf6";
+const CAPTURE_RC: [u8; 26] = [
+    0xc8, 0x18, 0x16, 0xe0, 0x03, 0x1f, 0x2b, 0xc0, 0x37, 0x71, 0x56, 0x80, 0x0f, 0x7c, 0xe0, 0x03,
+    0x1f, 0xf8, 0xc0, 0x07, 0x3e, 0xf0, 0x81, 0x0f, 0x7c, 0xf6,
+];
 /// LINK_STATISTICS: RSSI −60 / −72 dBm, LQ 100 %, SNR 9 dB, antenna 0, RF mode 4, power 3,
 /// downlink −55 dBm, 98 %, −3 dB.
-const CAPTURE_LINK: &str = "c80c143c4864090004033762fdf1";
+const CAPTURE_LINK: [u8; 14] = [
+    0xc8, 0x0c, 0x14, 0x3c, 0x48, 0x64, 0x09, 0x00, 0x04, 0x03, 0x37, 0x62, 0xfd, 0xf1,
+];
 
 fn link(lq: u8) -> LinkState {
     LinkState {
@@ -57,8 +53,8 @@ fn the_crc_is_crc8_dvb_s2() {
 
 #[test]
 fn captures_built_from_the_spec_decode() {
-    let mut stream = hex(CAPTURE_RC);
-    stream.extend(hex(CAPTURE_LINK));
+    let mut stream = CAPTURE_RC.to_vec();
+    stream.extend(CAPTURE_LINK);
     let (frames, p) = parse_all(&stream);
     let mut want = [992u16; 16];
     want[2] = 172;
@@ -82,8 +78,8 @@ fn captures_built_from_the_spec_decode() {
     );
     assert_eq!(p.counters().frames, 2);
     // The model writes the same bytes from the same values.
-    assert_eq!(model::rc_channels(&want), hex(CAPTURE_RC));
-    assert_eq!(model::link_statistics(&link(100)), hex(CAPTURE_LINK));
+    assert_eq!(model::rc_channels(&want), CAPTURE_RC);
+    assert_eq!(model::link_statistics(&link(100)), CAPTURE_LINK);
 }
 
 #[test]

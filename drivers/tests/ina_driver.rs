@@ -17,7 +17,10 @@ fn calibration_follows_the_datasheet_formula() {
     assert!((lsb - 0.04096 / 419.4).abs() < 1e-15);
     // A current one step past the range is refused, naming it.
     let err = Ina2xxKind::Ina219.calibration(0.1, 3.2768).unwrap_err();
-    assert_eq!(err, "3.2768 A through 0.1 Ω is 327.7 mV, past the 320.00 mV shunt range");
+    assert_eq!(
+        err,
+        "3.2768 A through 0.1 Ω is 327.7 mV, past the 320.00 mV shunt range"
+    );
     // INA226 with a 2 mΩ shunt and 16.384 A: 500 µA LSB, CAL = 0.00512 / (500 µA · 2 mΩ) = 5120.
     let (cal, lsb) = Ina2xxKind::Ina226.calibration(0.002, 16.384).unwrap();
     assert_eq!(cal, 5120);
@@ -83,7 +86,11 @@ fn the_wrong_chip_is_refused_by_its_identity() {
     let model = Ina2xxModel::new(Chip::Ina219, ADDR, 0.002);
     let err = Ina2xx::new(model, ADDR, Ina2xxKind::Ina226, 0.002, 16.384).unwrap_err();
     assert!(matches!(err, Ina2xxError::Identity { .. }));
-    assert!(err.to_string().starts_with("INA226 at 0x40: manufacturer id 0x0000"), "{err}");
+    assert!(
+        err.to_string()
+            .starts_with("INA226 at 0x40: manufacturer id 0x0000"),
+        "{err}"
+    );
     // An INA226 where the board file says INA219: its reset configuration is not 0x399F.
     let model = Ina2xxModel::new(Chip::Ina226, ADDR, 0.1);
     let err = Ina2xx::new(model, ADDR, Ina2xxKind::Ina219, 0.1, 3.2).unwrap_err();
@@ -104,5 +111,8 @@ fn no_chip_at_the_address_is_a_bus_error_naming_chip_and_address() {
         ),
         other => panic!("{other:?}"),
     }
-    assert!(err.to_string().starts_with("INA226 at 0x40: I2C error"), "{err}");
+    assert!(
+        err.to_string().starts_with("INA226 at 0x40: I2C error"),
+        "{err}"
+    );
 }

@@ -9,28 +9,22 @@ use kestrel_drivers::sbus::{
 
 const TIMEOUT_US: u64 = 500_000;
 
-fn hex(s: &str) -> Vec<u8> {
-    (0..s.len())
-        .step_by(2)
-        .map(|i| u8::from_str_radix(&s[i..i + 2], 16).unwrap())
-        .collect()
-}
-
 fn parse_all(bytes: &[u8]) -> (Vec<SbusFrame>, SbusParser) {
     let mut p = SbusParser::new();
-    let mut out = Vec::new();
-    p.feed(bytes, |f| out.push(f));
-    (out, p)
+    (p.feed_vec(bytes), p)
 }
 
 /// Not a recording from a receiver (none was at hand): a frame laid out by hand from the
 /// protocol description with Python's integer packing, channels 172, 992, 1811, 992, then 200
 /// to 1300 in steps of 100, ch17 on, the frame-lost flag set.
-const CAPTURE: &str = "0fac00dfc4c1870c9640863e58e215c808873e26c292a20500";
+const CAPTURE: [u8; 25] = [
+    0x0f, 0xac, 0x00, 0xdf, 0xc4, 0xc1, 0x87, 0x0c, 0x96, 0x40, 0x86, 0x3e, 0x58, 0xe2, 0x15, 0xc8,
+    0x08, 0x87, 0x3e, 0x26, 0xc2, 0x92, 0xa2, 0x05, 0x00,
+];
 
 #[test]
 fn a_capture_built_from_the_spec_decodes_to_its_channels_and_flags() {
-    let (frames, p) = parse_all(&hex(CAPTURE));
+    let (frames, p) = parse_all(&CAPTURE);
     assert_eq!(frames.len(), 1);
     let f = frames[0];
     let mut want = vec![172, 992, 1811, 992];
@@ -51,7 +45,7 @@ fn channels_scale_to_microseconds_as_ardupilot_does() {
     assert_eq!(sbus_raw_to_us(2047), 2154);
     assert_eq!(sbus_raw_to_us(172), 982);
     assert_eq!(sbus_raw_to_us(1811), 2006);
-    let (frames, _) = parse_all(&hex(CAPTURE));
+    let (frames, _) = parse_all(&CAPTURE);
     let us = frames[0].channels_us();
     assert_eq!(us.count, 18);
     assert_eq!(&us.us[..4], &[982, 1495, 2006, 1495]);
@@ -153,6 +147,12 @@ fn a_stream_that_stops_is_pilot_input_lost_after_the_timeout() {
 }
 
 #[test]
-fn the_parser_holds_at_most_one_frame() {
-    assert!(std::mem::size_of::<SbusParser>() <= SBUS_FRAME_LEN + 64);
+fn the_parser_holds_at_most_one_frame_whatever_comes_in() {
+    let mut p = SbusParser::new();
+    let mut most = 0;
+    for _ in 0..100 {
+        p.feed(&CAPTURE[..24], |_| {});
+        most = most.max(p.buffered());
+    }
+    assert!(most <= SBUS_FRAME_LEN, "{most} bytes held");
 }

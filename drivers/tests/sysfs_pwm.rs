@@ -46,7 +46,10 @@ fn open_sets_period_zero_duty_and_enable_then_pulses_are_written_in_nanoseconds(
     pwm.set_pulse_us(2, 1100).unwrap();
     assert_eq!(attr(dir.path(), 2, "duty_cycle"), "1100000");
     let err = pwm.set_pulse_us(2, 2600).unwrap_err();
-    assert!(err.to_string().contains("longer than the 2500 µs period"), "{err}");
+    assert!(
+        err.to_string().contains("longer than the 2500 µs period"),
+        "{err}"
+    );
     pwm.all_off().unwrap();
     assert_eq!(attr(dir.path(), 2, "duty_cycle"), "0");
     assert_eq!(attr(dir.path(), 2, "enable"), "0");
@@ -73,12 +76,16 @@ fn a_missing_chip_a_channel_past_npwm_and_a_missing_attribute_are_errors_naming_
     let dir = tempfile::tempdir().unwrap();
     let err = SysfsPwm::open(dir.path(), 0, &[0], 50).unwrap_err();
     assert!(matches!(err, SysfsPwmError::NoChip { .. }));
-    assert!(err.to_string().contains("pwmchip0: no such PWM chip"), "{err}");
+    assert!(
+        err.to_string().contains("pwmchip0: no such PWM chip"),
+        "{err}"
+    );
 
     chip(dir.path(), 2, &[0, 1]);
     let err = SysfsPwm::open(dir.path(), 0, &[0, 2], 50).unwrap_err();
     assert!(
-        err.to_string().ends_with("channel 2 asked for, the chip has 2"),
+        err.to_string()
+            .ends_with("channel 2 asked for, the chip has 2"),
         "{err}"
     );
 

@@ -9,7 +9,7 @@ use kestrel_device_models::sbus::SbusState;
 use kestrel_device_models::ubx::UbxReceiver;
 use kestrel_drivers::crsf::{CrsfFrame, CrsfParser, LinkStatistics};
 use kestrel_drivers::sbus::{SBUS_FRAME_LEN, SbusFrame, SbusParser};
-use kestrel_drivers::ubx::{UbxMessage, UbxParser};
+use kestrel_drivers::ubx::{MAX_PAYLOAD, UbxMessage, UbxParser};
 use proptest::prelude::*;
 use proptest::test_runner::RngSeed;
 
@@ -82,12 +82,14 @@ fn sbus_state_of(f: &SbusFrame) -> SbusState {
 fn sbus_check(input: &[u8]) -> Result<Vec<SbusState>, TestCaseError> {
     let mut p = SbusParser::new();
     let mut frames = Vec::new();
-    p.feed(input, |f| frames.push(sbus_state_of(&f)));
+    for chunk in input.chunks(7) {
+        p.feed(chunk, |f| frames.push(sbus_state_of(&f)));
+        prop_assert!(p.buffered() <= SBUS_FRAME_LEN);
+    }
     for f in &frames {
         prop_assert!(contains(input, &f.encode()), "{f:?} is not in the input");
     }
     prop_assert_eq!(p.counters().frames, frames.len() as u64);
-    prop_assert!(std::mem::size_of::<SbusParser>() <= SBUS_FRAME_LEN + 64);
     Ok(frames)
 }
 
@@ -156,7 +158,10 @@ fn link_of(l: &LinkStatistics) -> crsf_model::LinkState {
 fn crsf_check(input: &[u8]) -> Result<Vec<CrsfFrame>, TestCaseError> {
     let mut p = CrsfParser::new();
     let mut frames = Vec::new();
-    p.feed(input, |f| frames.push(f));
+    for chunk in input.chunks(7) {
+        p.feed(chunk, |f| frames.push(f));
+        prop_assert!(p.buffered() <= 64);
+    }
     for f in &frames {
         if let Some(bytes) = crsf_encode(f) {
             let found = input
@@ -166,7 +171,6 @@ fn crsf_check(input: &[u8]) -> Result<Vec<CrsfFrame>, TestCaseError> {
         }
     }
     prop_assert_eq!(p.counters().frames, frames.len() as u64);
-    prop_assert!(std::mem::size_of::<CrsfParser>() <= 64 + 64);
     Ok(frames)
 }
 
@@ -203,19 +207,20 @@ fn gnss_state() -> impl Strategy<Value = GnssState> {
         })
 }
 
-/// Every accepted NAV-PVT is in range; the parser's buffer is one bounded frame.
+/// Every accepted NAV-PVT is in range; the parser holds at most one frame.
 fn ubx_check(input: &[u8]) -> Result<Vec<UbxMessage>, TestCaseError> {
     let mut p = UbxParser::new();
     let mut messages = Vec::new();
-    p.feed(input, |m| messages.push(m));
+    for chunk in input.chunks(7) {
+        p.feed(chunk, |m| messages.push(m));
+        prop_assert!(p.buffered() <= 8 + MAX_PAYLOAD);
+    }
     for m in &messages {
         if let UbxMessage::NavPvt(pvt) = m {
             prop_assert!(pvt.latitude_deg.abs() <= 90.0 && pvt.longitude_deg.abs() <= 180.0);
             prop_assert!(pvt.h_acc_m >= 0.0 && pvt.v_acc_m >= 0.0 && pvt.s_acc_mps >= 0.0);
         }
     }
-    // Bounded memory: the parser owns one boxed buffer of a fixed size, whatever came in.
-    prop_assert!(std::mem::size_of::<UbxParser>() <= 128);
     Ok(messages)
 }
 

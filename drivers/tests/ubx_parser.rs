@@ -10,9 +10,7 @@ use kestrel_drivers::ubx::{
 
 fn parse_all(bytes: &[u8]) -> (Vec<UbxMessage>, UbxParser) {
     let mut p = UbxParser::new();
-    let mut out = Vec::new();
-    p.feed(bytes, |m| out.push(m));
-    (out, p)
+    (p.feed_vec(bytes), p)
 }
 
 fn pvts(messages: &[UbxMessage]) -> Vec<NavPvt> {
@@ -82,7 +80,10 @@ fn a_frame_built_from_the_spec_decodes() {
     payload[56..60].copy_from_slice(&(250i32).to_le_bytes()); // velD 0.25 m/s
     let (messages, _) = parse_all(&frame(0x01, 0x07, &payload));
     let pvt = pvts(&messages)[0];
-    assert_eq!((pvt.itow_ms, pvt.fix, pvt.num_sv), (1000, FixType::Fix2D, 5));
+    assert_eq!(
+        (pvt.itow_ms, pvt.fix, pvt.num_sv),
+        (1000, FixType::Fix2D, 5)
+    );
     assert!(!pvt.fix_ok && !pvt.is_3d_fix());
     assert!((pvt.longitude_deg + 122.5).abs() < 1e-9 && (pvt.latitude_deg - 37.7).abs() < 1e-9);
     assert!((pvt.height_msl_m + 12.0).abs() < 1e-9);
@@ -100,7 +101,8 @@ fn checksum_failures_out_of_range_fields_and_noise_are_counted_and_skipped() {
     bad_fix[20] = 9; // no such fix type
     let mut bad_lat = RX.nav_pvt_payload(&flying());
     bad_lat[28..32].copy_from_slice(&(950_000_000i32).to_le_bytes()); // 95°
-    let mut stream = b"$GPGGA,123519,4807.038,N,01131.000,E,1,08,0.9,545.4,M,46.9,M,,*47\r\n".to_vec();
+    let mut stream =
+        b"$GPGGA,123519,4807.038,N,01131.000,E,1,08,0.9,545.4,M,46.9,M,,*47\r\n".to_vec();
     stream.extend_from_slice(&bad_ck);
     stream.extend(frame(0x01, 0x07, &bad_fix));
     stream.extend(frame(0x01, 0x07, &bad_lat));
@@ -123,12 +125,16 @@ fn the_configuration_is_the_documented_bytes() {
     // CFG-RATE 200 ms, navRate 1, GPS time: the widely published 5 Hz command.
     assert_eq!(
         frames[1],
-        [0xB5, 0x62, 0x06, 0x08, 0x06, 0x00, 0xC8, 0x00, 0x01, 0x00, 0x01, 0x00, 0xDE, 0x6A]
+        [
+            0xB5, 0x62, 0x06, 0x08, 0x06, 0x00, 0xC8, 0x00, 0x01, 0x00, 0x01, 0x00, 0xDE, 0x6A
+        ]
     );
     // CFG-MSG NAV-PVT at 1 per solution on the current port.
     assert_eq!(
         frames[2],
-        [0xB5, 0x62, 0x06, 0x01, 0x03, 0x00, 0x01, 0x07, 0x01, 0x13, 0x51]
+        [
+            0xB5, 0x62, 0x06, 0x01, 0x03, 0x00, 0x01, 0x07, 0x01, 0x13, 0x51
+        ]
     );
     // CFG-VALSET, RAM: CFG-RATE-MEAS = 200 ms, CFG-MSGOUT-UBX_NAV_PVT_UART1 = 1.
     assert_eq!(
