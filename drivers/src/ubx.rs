@@ -1,48 +1,39 @@
 //! u-blox GPS over UBX: the NAV-PVT solution and the configuration that asks for it.
 //!
-//! A UBX frame is `0xB5 0x62, class, id, length (u16 LE), payload, CK_A, CK_B`, the 8-bit
-//! Fletcher checksum over class..payload. [`UbxParser`] is streaming and bounded: it keeps at
-//! most one frame of [`MAX_PAYLOAD`] bytes, drops one byte at a time on a bad sync, length or
-//! checksum (so a frame starting inside a bad window is still found), and hands out NAV-PVT
-//! (class 0x01 id 0x07, 92 bytes) and ACK-ACK / ACK-NAK; other messages with a good checksum
-//! are counted and passed over. NMEA text on the same port never holds `0xB5 0x62`, so it is
-//! skipped as garbage.
+//! Frames are parsed by the `ublox` crate (0.10, protocol 23 packets, no default features):
+//! its parser reads from a byte stream into a fixed buffer of [`BUFFER`] bytes (no allocation
+//! while parsing, memory bounded whatever comes in), checks the 8-bit Fletcher checksum and
+//! resyncs by dropping the two sync bytes of a bad frame; NMEA text on the same port never
+//! holds `0xB5 0x62` and is passed over. What the crate hands out is checked again here: a
+//! NAV-PVT with a fix type past 5 or a position out of range is refused and counted, the
+//! crate's errors (checksum, length, field) are counted by kind, and only NAV-PVT and
+//! ACK-ACK / ACK-NAK come out, in SI units.
 //!
-//! Configuration ([`config_frames`]): the driver sends both dialects, because which one a
-//! receiver speaks depends on its generation and neither breaks the other: UBX-CFG-VALSET
-//! (protocol 27 and later: M9, M10, F9, where the legacy messages are deprecated and on M10
-//! gone) with CFG-RATE-MEAS and CFG-MSGOUT-UBX_NAV_PVT_UART1 in the RAM layer, then the legacy
-//! UBX-CFG-RATE and UBX-CFG-MSG (M8 and older, protocol ≤ 23, the NEO-M8N of most hobby GPS
-//! modules, which NAKs the VALSET it does not know). [`ConfigAcks`] reads the ACKs: configured
-//! when the VALSET is acknowledged, or both legacy messages are; refused when every one was
-//! NAKed. Only RAM is written, so a receiver power-cycled keeps its flash settings.
+//! Configuration ([`config_frames`]: CFG-RATE and CFG-MSG from the crate's builders, CFG-VALSET
+//! written here, see [`frame`]): the driver sends
+//! both dialects, because which one a receiver speaks depends on its generation and neither
+//! breaks the other: UBX-CFG-VALSET (protocol 27 and later: M9, M10, F9, where the legacy
+//! messages are deprecated and on M10 gone) with CFG-RATE-MEAS and
+//! CFG-MSGOUT-UBX_NAV_PVT_UART1 in the RAM layer, then the legacy UBX-CFG-RATE and UBX-CFG-MSG
+//! (M8 and older, protocol ≤ 23, the NEO-M8N of most hobby GPS modules, which NAKs the VALSET
+//! it does not know). [`ConfigAcks`] reads the ACKs: configured when the VALSET is
+//! acknowledged, or both legacy messages are; refused when the VALSET and a legacy message
+//! were NAKed. Only RAM is written, so a power-cycled receiver keeps its flash settings.
 
 use thiserror::Error;
+use ublox::cfg_msg::CfgMsgSinglePortBuilder;
+use ublox::cfg_rate::{AlignmentToReferenceTime, CfgRateBuilder};
+use ublox::nav_pvt::proto23::{NavPvt as UbxNavPvt, NavPvtRef};
+use ublox::proto23::{PacketRef, Proto23};
+use ublox::{FixedBuffer, Parser, ParserBuilder, ParserError, UbxPacket};
 
-use crate::uart::{Scanner, StreamParser, Window};
-
-/// First sync byte.
-pub const SYNC_1: u8 = 0xB5;
-/// Second sync byte.
-pub const SYNC_2: u8 = 0x62;
-/// Largest payload the parser buffers; a longer declared length is a length error (NAV-PVT
-/// is 92 bytes, the ACKs 2; the driver enables nothing longer).
-pub const MAX_PAYLOAD: usize = 512;
-const HEADER: usize = 6;
-const CLASS_NAV: u8 = 0x01;
-const ID_NAV_PVT: u8 = 0x07;
-const NAV_PVT_LEN: usize = 92;
-const CLASS_ACK: u8 = 0x05;
-const ID_ACK_NAK: u8 = 0x00;
-const ID_ACK_ACK: u8 = 0x01;
-/// UBX-CFG class.
-pub const CLASS_CFG: u8 = 0x06;
-/// UBX-CFG-MSG (legacy): a message's output rate on the current port.
-pub const ID_CFG_MSG: u8 = 0x01;
-/// UBX-CFG-RATE (legacy): measurement period.
-pub const ID_CFG_RATE: u8 = 0x08;
-/// UBX-CFG-VALSET (protocol 27+): key/value configuration.
-pub const ID_CFG_VALSET: u8 = 0x8A;
+/// The parser's buffer, bytes: the largest frame it can hold (NAV-PVT is 100 bytes with its
+/// header and checksum; longer messages the driver does not enable are dropped as too long).
+pub const BUFFER: usize = 1024;
+const CLASS_CFG: u8 = 0x06;
+const ID_CFG_MSG: u8 = 0x01;
+const ID_CFG_RATE: u8 = 0x08;
+const ID_CFG_VALSET: u8 = 0x8A;
 /// CFG-RATE-MEAS, U2, ms.
 pub const KEY_RATE_MEAS: u32 = 0x3021_0001;
 /// CFG-MSGOUT-UBX_NAV_PVT_UART1, U1, output every N navigation solutions.
@@ -56,12 +47,12 @@ pub fn fletcher8(bytes: &[u8]) -> (u8, u8) {
     })
 }
 
-/// A whole UBX frame around `payload`.
+/// A whole UBX frame around `payload`. Only for CFG-VALSET: the `ublox` crate 0.10 has a
+/// builder for it, but its `cfg_val` packet module is shadowed by the `cfg_val` key module
+/// and cannot be named from outside the crate.
 pub fn frame(class: u8, id: u8, payload: &[u8]) -> Vec<u8> {
-    let len = payload.len() as u16;
-    let mut out = Vec::with_capacity(payload.len() + 8);
-    out.extend_from_slice(&[SYNC_1, SYNC_2, class, id]);
-    out.extend_from_slice(&len.to_le_bytes());
+    let mut out = vec![0xB5, 0x62, class, id];
+    out.extend_from_slice(&(payload.len() as u16).to_le_bytes());
     out.extend_from_slice(payload);
     let (a, b) = fletcher8(&out[2..]);
     out.extend_from_slice(&[a, b]);
@@ -130,45 +121,32 @@ pub struct NavPvt {
     pub pdop: f64,
 }
 
-fn u32_at(p: &[u8], at: usize) -> u32 {
-    u32::from_le_bytes([p[at], p[at + 1], p[at + 2], p[at + 3]])
-}
-
-fn i32_at(p: &[u8], at: usize) -> i32 {
-    u32_at(p, at) as i32
-}
-
 impl NavPvt {
-    /// Decodes a 92-byte NAV-PVT payload; `None` when a field is out of its range (a fix type
-    /// past 5, a latitude past ±90° or a longitude past ±180°): such a frame is refused whole.
-    pub fn decode(p: &[u8]) -> Option<NavPvt> {
-        if p.len() != NAV_PVT_LEN {
-            return None;
-        }
-        let fix = FixType::from_wire(p[20])?;
-        let lon = i32_at(p, 24);
-        let lat = i32_at(p, 28);
+    /// The solution of the crate's NAV-PVT view; `None` when a field is out of its range (a
+    /// fix type past 5, a latitude past ±90° or a longitude past ±180°): such a frame is
+    /// refused whole.
+    fn from_packet(p: &NavPvtRef<'_>) -> Option<NavPvt> {
+        let fix = FixType::from_wire(p.fix_type_raw())?;
+        let (lat, lon) = (p.latitude_raw(), p.longitude_raw());
         if !(-900_000_000..=900_000_000).contains(&lat)
             || !(-1_800_000_000..=1_800_000_000).contains(&lon)
         {
             return None;
         }
-        let mm = |at| f64::from(i32_at(p, at)) * 1e-3;
-        let umm = |at| f64::from(u32_at(p, at)) * 1e-3;
         Some(NavPvt {
-            itow_ms: u32_at(p, 0),
+            itow_ms: p.itow(),
             fix,
-            fix_ok: p[21] & 0x01 != 0,
-            num_sv: p[23],
+            fix_ok: p.flags_raw() & 0x01 != 0,
+            num_sv: p.num_satellites(),
             latitude_deg: f64::from(lat) * 1e-7,
             longitude_deg: f64::from(lon) * 1e-7,
-            height_ellipsoid_m: mm(32),
-            height_msl_m: mm(36),
-            h_acc_m: umm(40),
-            v_acc_m: umm(44),
-            velocity_ned_mps: [mm(48), mm(52), mm(56)],
-            s_acc_mps: umm(68),
-            pdop: f64::from(u16::from_le_bytes([p[76], p[77]])) * 0.01,
+            height_ellipsoid_m: p.height_above_ellipsoid(),
+            height_msl_m: p.height_msl(),
+            velocity_ned_mps: [p.vel_north(), p.vel_east(), p.vel_down()],
+            h_acc_m: p.horizontal_accuracy(),
+            v_acc_m: p.vertical_accuracy(),
+            s_acc_mps: p.speed_accuracy(),
+            pdop: p.pdop(),
         })
     }
 
@@ -205,100 +183,117 @@ pub enum UbxMessage {
 pub struct UbxCounters {
     /// Frames with a good checksum (any message).
     pub frames: u64,
-    /// Windows whose checksum did not match.
+    /// Frames whose checksum did not match.
     pub checksum_errors: u64,
-    /// Declared lengths past [`MAX_PAYLOAD`], or a NAV-PVT / ACK of the wrong size.
+    /// Frames too long for the buffer, or a known message of the wrong size.
     pub length_errors: u64,
-    /// NAV-PVT frames with a good checksum and a field out of range.
+    /// Frames with a good checksum and a field out of range.
     pub invalid_frames: u64,
-    /// Bytes dropped while looking for the sync bytes.
-    pub skipped_bytes: u64,
     /// Good frames of messages the driver does not use.
     pub ignored_frames: u64,
 }
 
-/// UBX framing for [`StreamParser`]: the sync bytes, a length in bounds, a good checksum.
-#[derive(Clone, Debug, Default)]
-pub struct UbxScanner {
+/// A streaming UBX parser: bytes in, messages out, at most [`BUFFER`] bytes held.
+pub struct UbxParser {
+    parser: Parser<FixedBuffer<BUFFER>, Proto23>,
     counters: UbxCounters,
 }
 
-/// A streaming UBX parser: bytes in, messages out, at most one frame buffered.
-pub type UbxParser = StreamParser<UbxScanner>;
-
-impl Scanner for UbxScanner {
-    type Frame = UbxMessage;
-    type Counters = UbxCounters;
-    const MAX_FRAME: usize = HEADER + MAX_PAYLOAD + 2;
-
-    fn counters(&self) -> UbxCounters {
-        self.counters
-    }
-
-    fn scan(&mut self, window: &mut Window) -> Option<UbxMessage> {
-        loop {
-            let buf = window.bytes();
-            if *buf.first()? != SYNC_1 || buf.get(1).is_some_and(|&b| b != SYNC_2) {
-                self.counters.skipped_bytes += 1;
-                window.drop_front(1);
-                continue;
-            }
-            if buf.len() < HEADER {
-                return None;
-            }
-            let length = usize::from(u16::from_le_bytes([buf[4], buf[5]]));
-            if length > MAX_PAYLOAD {
-                self.counters.length_errors += 1;
-                window.drop_front(1);
-                continue;
-            }
-            let total = HEADER + length + 2;
-            if buf.len() < total {
-                return None;
-            }
-            if fletcher8(&buf[2..HEADER + length]) != (buf[total - 2], buf[total - 1]) {
-                self.counters.checksum_errors += 1;
-                window.drop_front(1);
-                continue;
-            }
-            self.counters.frames += 1;
-            let message = self.decode(buf[2], buf[3], &buf[HEADER..HEADER + length]);
-            window.drop_front(total);
-            if message.is_some() {
-                return message;
-            }
-        }
+impl std::fmt::Debug for UbxParser {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("UbxParser")
+            .field("buffered", &self.parser.buffer_len())
+            .field("counters", &self.counters)
+            .finish()
     }
 }
 
-impl UbxScanner {
-    /// The message a frame with a good checksum holds, counting what is refused or unused.
-    fn decode(&mut self, class: u8, id: u8, payload: &[u8]) -> Option<UbxMessage> {
-        match (class, id, payload.len()) {
-            (CLASS_NAV, ID_NAV_PVT, NAV_PVT_LEN) => {
-                let pvt = NavPvt::decode(payload);
-                if pvt.is_none() {
-                    self.counters.invalid_frames += 1;
+impl Default for UbxParser {
+    fn default() -> Self {
+        UbxParser::new()
+    }
+}
+
+impl UbxParser {
+    /// An empty parser.
+    pub fn new() -> UbxParser {
+        UbxParser {
+            parser: ParserBuilder::new()
+                .with_protocol::<Proto23>()
+                .with_fixed_buffer::<BUFFER>(),
+            counters: UbxCounters::default(),
+        }
+    }
+
+    /// What the parser has seen so far.
+    pub fn counters(&self) -> UbxCounters {
+        self.counters
+    }
+
+    /// Bytes held waiting for the rest of a frame (never more than [`BUFFER`]).
+    pub fn buffered(&self) -> usize {
+        self.parser.buffer_len()
+    }
+
+    /// Feeds bytes; `on_message` gets every message they complete, in order.
+    pub fn feed(&mut self, bytes: &[u8], mut on_message: impl FnMut(UbxMessage)) {
+        // The crate keeps what its iterator did not consume when the iterator is dropped, so
+        // it is always run to the end; a chunk longer than the buffer is fed in pieces, or the
+        // bytes past the buffer would be lost.
+        for chunk in bytes.chunks(BUFFER / 2) {
+            let mut it = self.parser.consume_ubx(chunk);
+            while let Some(result) = it.next() {
+                let c = &mut self.counters;
+                let message = match result {
+                    Ok(packet) => {
+                        c.frames += 1;
+                        match packet {
+                            UbxPacket::Proto23(PacketRef::NavPvt(p)) => {
+                                let pvt = NavPvt::from_packet(&p);
+                                if pvt.is_none() {
+                                    c.invalid_frames += 1;
+                                }
+                                pvt.map(UbxMessage::NavPvt)
+                            }
+                            UbxPacket::Proto23(PacketRef::AckAck(a)) => Some(UbxMessage::Ack {
+                                class: a.class(),
+                                id: a.msg_id(),
+                            }),
+                            UbxPacket::Proto23(PacketRef::AckNak(a)) => Some(UbxMessage::Nak {
+                                class: a.class(),
+                                id: a.msg_id(),
+                            }),
+                            _ => {
+                                c.ignored_frames += 1;
+                                None
+                            }
+                        }
+                    }
+                    Err(ParserError::InvalidChecksum { .. }) => {
+                        c.checksum_errors += 1;
+                        None
+                    }
+                    Err(ParserError::InvalidPacketLen { .. } | ParserError::OutOfMemory { .. }) => {
+                        c.length_errors += 1;
+                        None
+                    }
+                    Err(ParserError::InvalidField { .. }) => {
+                        c.invalid_frames += 1;
+                        None
+                    }
+                };
+                if let Some(m) = message {
+                    on_message(m);
                 }
-                pvt.map(UbxMessage::NavPvt)
-            }
-            (CLASS_ACK, ID_ACK_ACK, 2) => Some(UbxMessage::Ack {
-                class: payload[0],
-                id: payload[1],
-            }),
-            (CLASS_ACK, ID_ACK_NAK, 2) => Some(UbxMessage::Nak {
-                class: payload[0],
-                id: payload[1],
-            }),
-            (CLASS_NAV, ID_NAV_PVT, _) | (CLASS_ACK, ID_ACK_ACK | ID_ACK_NAK, _) => {
-                self.counters.length_errors += 1;
-                None
-            }
-            _ => {
-                self.counters.ignored_frames += 1;
-                None
             }
         }
+    }
+
+    /// Feeds bytes and returns the messages they complete.
+    pub fn feed_vec(&mut self, bytes: &[u8]) -> Vec<UbxMessage> {
+        let mut out = Vec::new();
+        self.feed(bytes, |m| out.push(m));
+        out
     }
 }
 
@@ -329,12 +324,17 @@ pub fn config_frames(rate_hz: u32) -> Result<Vec<Vec<u8>>, UbxError> {
     valset.extend_from_slice(&period_ms.to_le_bytes());
     valset.extend_from_slice(&KEY_MSGOUT_NAV_PVT_UART1.to_le_bytes());
     valset.push(1);
-    let mut rate = period_ms.to_le_bytes().to_vec();
-    rate.extend_from_slice(&[1, 0, 1, 0]); // navRate 1 cycle, timeRef 1 = GPS time
+    let rate = CfgRateBuilder {
+        measure_rate_ms: period_ms,
+        nav_rate: 1,
+        time_ref: AlignmentToReferenceTime::Gps,
+    }
+    .into_packet_bytes();
+    let msg = CfgMsgSinglePortBuilder::set_rate_for::<UbxNavPvt>(1).into_packet_bytes();
     Ok(vec![
         frame(CLASS_CFG, ID_CFG_VALSET, &valset),
-        frame(CLASS_CFG, ID_CFG_RATE, &rate),
-        frame(CLASS_CFG, ID_CFG_MSG, &[CLASS_NAV, ID_NAV_PVT, 1]),
+        rate.to_vec(),
+        msg.to_vec(),
     ])
 }
 

@@ -9,7 +9,7 @@ use kestrel_device_models::sbus::SbusState;
 use kestrel_device_models::ubx::UbxReceiver;
 use kestrel_drivers::crsf::{CrsfFrame, CrsfParser, LinkStatistics};
 use kestrel_drivers::sbus::{SBUS_FRAME_LEN, SbusFrame, SbusParser};
-use kestrel_drivers::ubx::{MAX_PAYLOAD, UbxMessage, UbxParser};
+use kestrel_drivers::ubx::{BUFFER, UbxMessage, UbxParser};
 use proptest::prelude::*;
 use proptest::test_runner::RngSeed;
 
@@ -213,7 +213,7 @@ fn ubx_check(input: &[u8]) -> Result<Vec<UbxMessage>, TestCaseError> {
     let mut messages = Vec::new();
     for chunk in input.chunks(7) {
         p.feed(chunk, |m| messages.push(m));
-        prop_assert!(p.buffered() <= 8 + MAX_PAYLOAD);
+        prop_assert!(p.buffered() <= BUFFER);
     }
     for m in &messages {
         if let UbxMessage::NavPvt(pvt) = m {

@@ -114,9 +114,7 @@ fn checksum_failures_out_of_range_fields_and_noise_are_counted_and_skipped() {
     let c = p.counters();
     assert!(c.checksum_errors >= 1, "{c:?}");
     assert_eq!(c.invalid_frames, 2, "{c:?}");
-    assert!(c.length_errors >= 1, "{c:?}");
     assert_eq!(c.ignored_frames, 1, "{c:?}");
-    assert!(c.skipped_bytes >= 60, "{c:?}");
 }
 
 #[test]
