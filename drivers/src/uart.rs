@@ -1,5 +1,6 @@
-//! The UART devices' byte streams: [`StreamParser`], the bounded window and scan loop the SBUS,
-//! CRSF and UBX parsers share, and (feature `linux`) [`Uart`], the device opened raw.
+//! The UART devices' byte streams: [`StreamParser`], the bounded window and scan loop the SBUS
+//! and CRSF parsers share (UBX uses the `ublox` crate's parser), and (feature `linux`)
+//! [`Uart`], the device opened raw.
 //!
 //! A parser holds at most one frame: each byte goes into a window of the protocol's largest
 //! frame, and the protocol's [`Scanner`] consumes from the front what it can decide (a byte

@@ -114,6 +114,18 @@ fn crc_failures_and_bad_lengths_are_counted_and_the_next_frame_found() {
 }
 
 #[test]
+fn a_frame_starting_inside_a_rejected_window_is_still_found() {
+    // A stray transmitter address and a length of 4 swallow the next frame's first bytes: the
+    // window fails its CRC, and only one byte may go, or that frame is lost too.
+    let good = model::rc_channels(&[1500; 16]);
+    let mut stream = vec![0xEE, 0x04];
+    stream.extend_from_slice(&good);
+    let (frames, p) = parse_all(&stream);
+    assert_eq!(frames, vec![CrsfFrame::RcChannels([1500; 16])]);
+    assert_eq!(p.counters().crc_errors, 1);
+}
+
+#[test]
 fn a_known_type_with_the_wrong_payload_size_is_refused_even_with_a_good_crc() {
     let short = model::frame(0x16, &[0u8; 20]);
     let (frames, p) = parse_all(&short);
