@@ -233,7 +233,9 @@ mod tty {
             let file = OpenOptions::new()
                 .read(true)
                 .write(true)
-                .custom_flags(libc::O_NOCTTY)
+                // Non-blocking for the open only: a UART without carrier would block it until
+                // CLOCAL is set below.
+                .custom_flags(libc::O_NOCTTY | libc::O_NONBLOCK)
                 .open(path)
                 .map_err(fail("open"))?;
             let fd = file.as_raw_fd();
@@ -296,6 +298,13 @@ mod tty {
                     ))));
                 }
                 check(libc::tcflush(fd, libc::TCIFLUSH)).map_err(fail("flush"))?;
+                // Exclusive: a second opener (a login getty left on the port) would take bytes.
+                check(libc::ioctl(fd, libc::TIOCEXCL)).map_err(fail("TIOCEXCL"))?;
+                // Blocking reads from here on, bounded by VTIME.
+                let flags = libc::fcntl(fd, libc::F_GETFL);
+                check(flags).map_err(fail("F_GETFL"))?;
+                check(libc::fcntl(fd, libc::F_SETFL, flags & !libc::O_NONBLOCK))
+                    .map_err(fail("F_SETFL"))?;
             }
             Ok(Uart {
                 file,
