@@ -118,6 +118,28 @@ fn checksum_failures_out_of_range_fields_and_noise_are_counted_and_skipped() {
 }
 
 #[test]
+fn a_corrupted_length_does_not_swallow_the_frames_after_it() {
+    // A sync pair with a long declared length: the parser waits for it, the checksum fails,
+    // and the solutions that arrived meanwhile must still come out.
+    for declared in [200u16, 900, 4000] {
+        let mut stream = vec![0xB5, 0x62, 0x01, 0x07];
+        stream.extend_from_slice(&declared.to_le_bytes());
+        let mut state = flying();
+        for i in 0..12 {
+            state.time_us = i * 100_000;
+            stream.extend(RX.nav_pvt(&state));
+        }
+        let (messages, p) = parse_all(&stream);
+        assert_eq!(
+            pvts(&messages).len(),
+            12,
+            "declared {declared}: {:?}",
+            p.counters()
+        );
+    }
+}
+
+#[test]
 fn the_configuration_is_the_documented_bytes() {
     let frames = config_frames(5).unwrap();
     // CFG-RATE 200 ms, navRate 1, GPS time: the widely published 5 Hz command.
