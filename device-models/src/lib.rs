@@ -6,13 +6,18 @@
 //! one bus. Models read no clock: each is advanced to a [`PhysicalState`]'s simulated time.
 
 pub mod bus;
+pub mod crsf;
+pub mod gnss;
 pub mod hmc5883l;
+pub mod ina2xx;
 pub mod mpu6050;
 pub mod ms5611;
 pub mod pca9685;
 pub mod physical;
 pub mod qmc5883l;
 mod registers;
+pub mod sbus;
+pub mod ubx;
 
 pub use bus::{Bus, SharedBus, Slot};
 pub use physical::PhysicalState;

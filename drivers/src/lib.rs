@@ -6,11 +6,17 @@
 //! error or a counted, skipped frame, never a value. The same drivers run on the register-level
 //! models of `kestrel-device-models` in tests and in hardware-level SITL.
 
+pub mod crsf;
 pub mod error;
 pub mod hmc5883l;
+pub mod ina2xx;
 pub mod mpu6050;
 pub mod ms5611;
 pub mod pca9685;
 pub mod qmc5883l;
+pub mod sbus;
+pub mod sysfs_pwm;
+pub mod uart;
+pub mod ubx;
 
 pub use error::{Chip, Error};
