@@ -14,9 +14,11 @@
 
 pub mod altitude;
 pub mod attitude;
+pub mod board;
 pub mod design;
 pub mod estimator;
 pub mod filter;
+pub mod flight_loop;
 pub mod mav;
 pub mod mixer;
 pub mod modes;

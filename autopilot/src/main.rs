@@ -5,18 +5,17 @@
 //! talk to it through bounded channels.
 
 use anyhow::{Context, Result, anyhow};
+use autopilot_core::Params;
+use autopilot_core::flight_loop::{self, Delivery, FlightLoop, Ground};
 use autopilot_core::mav::link::{self, Carrier, LinkConfig, PeerTable};
 use autopilot_core::mav::params::PersistQueue;
 use autopilot_core::mav::signing::SigningKey;
-use autopilot_core::mav::{self, Event, Services};
-use autopilot_core::plant_inputs;
-use autopilot_core::{Micros, Params, SensorInputs};
+use autopilot_core::mav::{self, Services};
 use clap::Parser;
 use kestrel_mavlink::endpoint::{Endpoint, InstancePorts, Link};
 use kestrel_mavlink::file::{SECRET_MODE, remove_stale_temps, write_atomic};
 use kestrel_mavlink::key;
 use kestrel_mavlink::serial::Reopener;
-use physics_link::{Fault, PACKET_LEN_32, ReplyChecker, ServoPacket, StateReply, Verdict};
 use std::io::Write;
 use std::net::{SocketAddr, UdpSocket};
 use std::path::{Path, PathBuf};
@@ -25,6 +24,9 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 use tokio::io::{AsyncReadExt, AsyncWriteExt};
 use tokio::sync::mpsc;
+
+mod physics;
+use physics::PhysicsLink;
 
 /// Kestrel's autopilot: flies the paper's attitude controller on a `sitl serve` plant and
 /// speaks MAVLink 2 (v1 accepted) as an ArduCopter-like quadrotor (sysid 1+N, compid 1).
@@ -215,61 +217,8 @@ fn writer(
 /// A datagram or stream chunk from a link: (link, peer, bytes); empty bytes = peer closed.
 type Inbound = (usize, u64, Vec<u8>);
 
-/// Inbound items the control loop handles per step at most, so a flood cannot stall it.
-const INBOUND_PER_STEP: usize = 256;
-
-/// The vehicle's clock: the plant's timestamp plus an offset that only grows, so vehicle time
-/// stays monotonic across plant silences and plant restarts.
-struct Clock {
-    offset_us: i64,
-    last: Option<(Micros, Instant)>,
-    period_us: u64,
-}
-
-impl Clock {
-    fn on_reply(&mut self, plant_s: f64) -> Micros {
-        let plant = (plant_s * 1e6).round() as i64;
-        let mut t = plant + self.offset_us;
-        if let Some((last, _)) = self.last
-            && t <= last.0 as i64
-        {
-            // The plant restarted or we extrapolated past it while it was silent.
-            self.offset_us = last.0 as i64 + self.period_us as i64 - plant;
-            t = plant + self.offset_us;
-        }
-        let now = Micros(t.max(0) as u64);
-        self.last = Some((now, Instant::now()));
-        now
-    }
-
-    /// A sample the plant sent but that was not usable still was a frame: one period on.
-    fn lost(&mut self) -> Micros {
-        let now = match self.last {
-            Some((t, _)) => Micros(t.0 + self.period_us),
-            None => Micros(0),
-        };
-        self.last = Some((now, Instant::now()));
-        now
-    }
-
-    /// While the plant is silent the vehicle clock runs on the wall clock.
-    fn extrapolated(&mut self) -> Micros {
-        match self.last {
-            Some((t, at)) => {
-                let now = Micros(t.0 + at.elapsed().as_micros() as u64);
-                self.last = Some((now, Instant::now()));
-                now
-            }
-            None => Micros(0),
-        }
-    }
-}
-
-struct ControlLoop {
-    services: Services,
-    sim: UdpSocket,
-    sim_addr: SocketAddr,
-    rate: u16,
+/// The shell's side of the flight loop: the links' channels, the writer's queue, the stop flag.
+struct Links {
     inbound: mpsc::Receiver<Inbound>,
     outbound: Vec<mpsc::Sender<Vec<u8>>>,
     persist: PersistTx,
@@ -278,221 +227,20 @@ struct ControlLoop {
     dropped_out: u64,
 }
 
-/// What one wait for the plant's answer to a frame gave.
-// One at a time, moved straight out: boxing the sample would only add an allocation per frame.
-#[allow(clippy::large_enum_variant)]
-enum Awaited {
-    /// A valid, fresh reply (bad optional fields dropped: listed).
-    Sample(StateReply, Vec<Fault>),
-    /// The plant's answer to this frame, but not usable: a lost sample.
-    Lost(Vec<Fault>),
-    /// No fresh reply within the timeout: resend the frame.
-    Silent,
-}
-
-/// Least vehicle time between two STATUSTEXTs about bad plant data, µs.
-const BAD_DATA_SAY_EVERY_US: u64 = 5_000_000;
-
-/// Waits up to `timeout` for the plant's answer to the frame just sent. Anything that is not a
-/// valid, fresh reply (undecodable, a stale duplicate answer to a resent frame, a time behind
-/// the last sample) is counted and skipped, and the wait goes on for the rest of the timeout:
-/// only silence makes the loop resend. The socket is connected to the plant, so the kernel
-/// already dropped datagrams from anyone else.
-fn await_reply(
-    sim: &UdpSocket,
-    plant: SocketAddr,
-    buf: &mut [u8],
-    checker: &mut ReplyChecker,
-    timeout: Duration,
-    after_silence: bool,
-    undecodable: &mut u64,
-) -> Awaited {
-    let deadline = Instant::now() + timeout;
-    let mut shortened = false;
-    let awaited = loop {
-        let got = match physics_link::socket::recv_from(sim, buf, physics_link::socket::POLL_WINDOW)
-        {
-            Ok((len, from)) if from == plant => match StateReply::decode(&buf[..len]) {
-                Ok(r) => match checker.check(r, after_silence) {
-                    Verdict::Sample(r, f) => Some(Awaited::Sample(r, f)),
-                    // An old answer, not the one to this frame: wait on.
-                    Verdict::Stale => None,
-                    Verdict::Dropped(f) if f[0] == Fault::TimeBack => None,
-                    Verdict::Dropped(f) => Some(Awaited::Lost(f)),
-                },
-                Err(e) => {
-                    *undecodable += 1;
-                    tracing::debug!("undecodable state reply ({undecodable} so far): {e}");
-                    None
-                }
-            },
-            // Not possible on a connected socket; kept so that it stays harmless.
-            Ok(_) => None,
-            Err(e)
-                if matches!(
-                    e.kind(),
-                    std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut
-                ) =>
-            {
-                Some(Awaited::Silent)
-            }
-            Err(e) => {
-                // ICMP port unreachable while the plant is down: wait as for a timeout.
-                tracing::debug!("physics link: {e}");
-                std::thread::sleep(Duration::from_millis(20));
-                Some(Awaited::Silent)
-            }
-        };
-        if let Some(a) = got {
-            break a;
-        }
-        let left = deadline.saturating_duration_since(Instant::now());
-        if left.is_zero() {
-            break Awaited::Silent;
-        }
-        let _ = sim.set_read_timeout(Some(left));
-        shortened = true;
-    };
-    if shortened {
-        let _ = sim.set_read_timeout(Some(timeout));
-    }
-    awaited
-}
-
-impl ControlLoop {
-    fn run(mut self) -> Result<()> {
-        let mut clock = Clock {
-            offset_us: 0,
-            last: None,
-            period_us: 1_000_000 / u64::from(self.rate),
-        };
-        let mut checker = ReplyChecker::new(self.rate);
-        let timeout = self
-            .sim
-            .read_timeout()?
-            .unwrap_or(Duration::from_millis(50));
-        let mut frame_count: u32 = 1;
-        let mut pwm = [0u16; 4];
-        let mut buf = vec![0u8; 65536];
-        let mut packet = [0u8; PACKET_LEN_32];
-        let mut silent_since: Option<Instant> = None;
-        let mut waiting_said: Option<Instant> = None;
-        let mut undecodable = 0u64;
-        let mut warned = std::collections::BTreeSet::new();
-        let mut bad_said: Option<Micros> = None;
-        while !self.stop.load(Ordering::Relaxed) {
-            let n = ServoPacket::new(self.rate, frame_count, &pwm).encode(&mut packet);
-            if let Err(e) = self.sim.send(&packet[..n]) {
-                tracing::debug!("physics link send: {e}");
-            }
-            let awaited = await_reply(
-                &self.sim,
-                self.sim_addr,
-                &mut buf,
-                &mut checker,
-                timeout,
-                silent_since.is_some(),
-                &mut undecodable,
-            );
-            let (now, faults) = match awaited {
-                Awaited::Sample(r, faults) => {
-                    if silent_since.take().is_some() {
-                        tracing::info!("physics link back");
-                    }
-                    let now = clock.on_reply(r.timestamp);
-                    let (sensors, power) = plant_inputs::from_reply(&r);
-                    self.drain_inbound(now);
-                    let out = self.services.step(now, &sensors, power);
-                    pwm = out.pwm_us.map(|p| p.round().clamp(0.0, 65535.0) as u16);
-                    frame_count = frame_count.wrapping_add(1).max(1);
-                    (now, faults)
-                }
-                Awaited::Lost(faults) => {
-                    // The plant stepped for this frame but its state is not usable: a step
-                    // with no sensor data (the core's sensor-loss handling applies), the
-                    // motors held, the next frame sent.
-                    silent_since = None;
-                    let now = clock.lost();
-                    self.drain_inbound(now);
-                    let out = self.services.step(now, &SensorInputs::default(), None);
-                    pwm = out.pwm_us.map(|p| p.round().clamp(0.0, 65535.0) as u16);
-                    frame_count = frame_count.wrapping_add(1).max(1);
-                    (now, faults)
-                }
-                Awaited::Silent => {
-                    // Same frame again (the plant answers a repeat with its last state).
-                    if silent_since.is_none() {
-                        silent_since = Some(Instant::now());
-                        tracing::warn!("physics link silent; resending frame {frame_count}");
-                    }
-                    let now = clock.extrapolated();
-                    self.drain_inbound(now);
-                    if waiting_said.is_none_or(|t| t.elapsed() >= Duration::from_secs(1)) {
-                        waiting_said = Some(Instant::now());
-                        self.services.waiting_for_plant(&self.sim_addr.to_string());
-                    }
-                    (now, Vec::new())
-                }
-            };
-            if let Some(&first) = faults.first() {
-                for f in &faults {
-                    if warned.insert(*f) {
-                        tracing::warn!(
-                            "plant sent a bad `{}` (not used); further ones are counted",
-                            f.kind()
-                        );
-                    }
-                }
-                if bad_said.is_none_or(|t| now.0.saturating_sub(t.0) >= BAD_DATA_SAY_EVERY_US) {
-                    bad_said = Some(now);
-                    let what = if first.drops_sample() {
-                        "sample dropped"
-                    } else {
-                        "field dropped"
-                    };
-                    self.services
-                        .bad_plant_data(&format!("Bad plant data: {}, {what}", first.kind()));
-                }
-            }
-            self.flush(now);
-        }
-        // Last words: persist what is pending.
-        self.flush(clock.extrapolated());
-        let bad: Vec<String> = checker
-            .counts()
-            .map(|(f, n)| format!("{n} {}", f.kind()))
-            .collect();
-        tracing::info!(
-            "stopped; {} outgoing frames dropped by full link queues, {undecodable} undecodable \
-             and {} stale state replies, bad plant data: {}",
-            self.dropped_out,
-            checker.stale(),
-            if bad.is_empty() {
-                "none".to_owned()
-            } else {
-                bad.join(", ")
-            }
-        );
-        Ok(())
+impl Ground for Links {
+    fn receive(&mut self) -> Option<flight_loop::Inbound> {
+        let (link, peer, bytes) = self.inbound.try_recv().ok()?;
+        Some(if bytes.is_empty() {
+            flight_loop::Inbound::Closed { link, peer }
+        } else {
+            flight_loop::Inbound::Bytes { link, peer, bytes }
+        })
     }
 
-    fn drain_inbound(&mut self, now: Micros) {
-        for _ in 0..INBOUND_PER_STEP {
-            match self.inbound.try_recv() {
-                Ok((link, peer, bytes)) if bytes.is_empty() => self.services.close_peer(link, peer),
-                Ok((link, peer, bytes)) => self.services.handle_peer(now, link, peer, &bytes),
-                Err(_) => break,
-            }
-        }
-    }
-
-    fn flush(&mut self, now: Micros) {
+    fn deliver(&mut self, d: Delivery) {
         let t = unix_us();
-        let mut log = Vec::new();
-        if self.logging {
-            log = self.services.take_received();
-        }
-        for o in self.services.poll(now) {
+        let mut log = if self.logging { d.received } else { Vec::new() };
+        for o in d.frames {
             if self.logging {
                 log.push(o.bytes.clone());
             }
@@ -501,30 +249,37 @@ impl ControlLoop {
                 self.dropped_out += 1;
             }
         }
-        let (mut params_changed, mut signing) = (false, None);
-        for e in self.services.take_events() {
-            match e {
-                Event::ParamsChanged => params_changed = true,
-                Event::SigningChanged(s) => signing = Some(s),
-            }
-        }
-        if log.is_empty() && !params_changed && signing.is_none() {
+        if log.is_empty() && d.params.is_none() && d.signing.is_none() {
             return;
         }
-        // One file text per step however many PARAM_SETs it took; the queue keeps the newest.
-        let params = params_changed.then(|| self.services.params_file());
         self.persist.put(|q| {
             for f in log {
                 q.put_log(t, f);
             }
-            if let Some(text) = params {
+            if let Some(text) = d.params {
                 q.put_params(text);
             }
-            if let Some(s) = signing {
+            if let Some(s) = d.signing {
                 q.put_signing(s);
             }
         });
     }
+
+    fn stop_requested(&self) -> bool {
+        self.stop.load(Ordering::Relaxed)
+    }
+}
+
+/// The control thread: the flight loop on the physics link until stopped, then the exit line.
+fn control(services: Services, mut board: PhysicsLink, rate: u16, mut links: Links) -> Result<()> {
+    let mut flight = FlightLoop::new(services, rate);
+    let ended = flight.run(&mut board, &mut links);
+    tracing::info!(
+        "stopped; {} outgoing frames dropped by full link queues, {}",
+        links.dropped_out,
+        board.summary()
+    );
+    ended.context("physics link")
 }
 
 /// Which side of UDP a link is: a server on its address, or a client of one target.
@@ -758,11 +513,8 @@ fn run() -> Result<()> {
     let (inbound, outbound) = start_links(&runtime, &links)?;
     let (persist, writer_thread) = start_writer(&cli, signing_path);
     let stop = Arc::new(AtomicBool::new(false));
-    let control = ControlLoop {
-        services,
-        sim,
-        sim_addr,
-        rate: cli.rate,
+    let board = PhysicsLink::new(sim, sim_addr, cli.rate)?;
+    let links_end = Links {
         inbound,
         outbound,
         persist,
@@ -770,6 +522,7 @@ fn run() -> Result<()> {
         stop: stop.clone(),
         dropped_out: 0,
     };
+    let rate = cli.rate;
     let names: Vec<&str> = links.iter().map(|(url, _)| url.as_str()).collect();
     tracing::info!(
         "sysid {sysid}, physics link {sim_addr}, links: {}",
@@ -777,7 +530,7 @@ fn run() -> Result<()> {
     );
     let control_thread = std::thread::Builder::new()
         .name("control".into())
-        .spawn(move || control.run())?;
+        .spawn(move || control(services, board, rate, links_end))?;
 
     wait_for_stop(&runtime)?;
     tracing::info!("stopping");
@@ -1077,119 +830,5 @@ mod setup_tests {
         let e = format!("{:#}", read_signing(&path).unwrap_err());
         assert!(e.contains("the key must be 64 hex digits"), "{e}");
         std::fs::remove_dir_all(&dir).unwrap();
-    }
-}
-
-#[cfg(test)]
-mod physics_link_client_tests {
-    use super::*;
-
-    fn reply(t: f64) -> Vec<u8> {
-        let mut out = Vec::new();
-        StateReply {
-            timestamp: t,
-            imu: physics_link::Imu {
-                gyro: Some([0.0; 3]),
-                accel_body: Some([0.0, 0.0, -9.81]),
-            },
-            position: [0.0; 3],
-            velocity: [0.0; 3],
-            quaternion: [1.0, 0.0, 0.0, 0.0],
-            velocity_wind: None,
-            airspeed: None,
-            battery: None,
-            motor: None,
-            mag: None,
-            baro: None,
-            gps: None,
-        }
-        .encode_into(&mut out);
-        out
-    }
-
-    /// (client connected to the plant as in `run`, plant, checker that took a sample at 1 s).
-    fn link() -> (UdpSocket, UdpSocket, ReplyChecker) {
-        let plant = UdpSocket::bind("127.0.0.1:0").unwrap();
-        let client = UdpSocket::bind("127.0.0.1:0").unwrap();
-        client.connect(plant.local_addr().unwrap()).unwrap();
-        client
-            .set_read_timeout(Some(Duration::from_millis(300)))
-            .unwrap();
-        let mut checker = ReplyChecker::new(400);
-        assert!(matches!(
-            checker.check(StateReply::decode(&reply(1.0)).unwrap(), false),
-            Verdict::Sample(..)
-        ));
-        (client, plant, checker)
-    }
-
-    fn wait(
-        client: &UdpSocket,
-        plant: &UdpSocket,
-        checker: &mut ReplyChecker,
-    ) -> (Awaited, Duration) {
-        let mut buf = vec![0u8; 65536];
-        let mut undecodable = 0;
-        let t0 = Instant::now();
-        let a = await_reply(
-            client,
-            plant.local_addr().unwrap(),
-            &mut buf,
-            checker,
-            Duration::from_millis(300),
-            false,
-            &mut undecodable,
-        );
-        (a, t0.elapsed())
-    }
-
-    #[test]
-    fn junk_stale_and_strangers_do_not_end_the_wait_the_fresh_reply_does() {
-        // Seen: each foreign datagram made the loop resend and stay a frame behind for good.
-        let (client, plant, mut checker) = link();
-        let to = client.local_addr().unwrap();
-        let stranger = UdpSocket::bind("127.0.0.1:0").unwrap();
-        stranger.send_to(&reply(1.0025), to).unwrap();
-        stranger.send_to(b"junk", to).unwrap();
-        plant.send_to(b"not json", to).unwrap();
-        plant.send_to(&reply(1.0), to).unwrap(); // the duplicate answer to a resent frame
-        plant.send_to(&reply(0.5), to).unwrap(); // older still
-        plant.send_to(&reply(1.0025), to).unwrap();
-        let (a, _) = wait(&client, &plant, &mut checker);
-        assert!(matches!(a, Awaited::Sample(ref r, _) if r.timestamp == 1.0025));
-        assert_eq!(checker.stale(), 1);
-    }
-
-    #[test]
-    fn only_silence_for_the_whole_timeout_means_resend() {
-        let (client, plant, mut checker) = link();
-        let to = client.local_addr().unwrap();
-        plant.send_to(b"junk", to).unwrap();
-        let (a, waited) = wait(&client, &plant, &mut checker);
-        assert!(matches!(a, Awaited::Silent));
-        assert!(waited >= Duration::from_millis(290), "waited {waited:?}");
-        assert_eq!(
-            client.read_timeout().unwrap(),
-            Some(Duration::from_millis(300))
-        );
-    }
-
-    #[test]
-    fn seen_bad_replies_from_the_plant_are_lost_samples_not_truth() {
-        let (client, plant, mut checker) = link();
-        let to = client.local_addr().unwrap();
-        let mut zero_q = StateReply::decode(&reply(1.0025)).unwrap();
-        zero_q.quaternion = [0.0; 4];
-        let mut bytes = Vec::new();
-        zero_q.encode_into(&mut bytes);
-        plant.send_to(&bytes, to).unwrap();
-        let (a, _) = wait(&client, &plant, &mut checker);
-        assert!(matches!(a, Awaited::Lost(ref f) if f == &[Fault::Quaternion]));
-        plant.send_to(&reply(1e300), to).unwrap();
-        let (a, _) = wait(&client, &plant, &mut checker);
-        assert!(matches!(a, Awaited::Lost(ref f) if f == &[Fault::Timestamp]));
-        plant.send_to(&reply(1.0075), to).unwrap();
-        let (a, _) = wait(&client, &plant, &mut checker);
-        assert!(matches!(a, Awaited::Sample(ref r, _) if r.timestamp == 1.0075));
     }
 }

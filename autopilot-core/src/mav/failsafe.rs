@@ -310,8 +310,11 @@ pub struct RadioInputs {
     /// Pilot input was taken since boot (ArduPilot's has_ever_seen_rc_input): a vehicle only
     /// ever flown by attitude targets has no radio to lose.
     pub seen: bool,
-    /// A throttle override is live (RC_OVERRIDE_TIME).
+    /// A throttle is live: an override (RC_OVERRIDE_TIME) or the RC receiver's.
     pub throttle: bool,
+    /// A board's RC receiver said it lost the transmitter, or went silent
+    /// (`pilot::RECEIVER_TIMEOUT_S`): ArduCopter's FS_THR, in any mode.
+    pub receiver_lost: bool,
 }
 
 /// What the radio failsafe asks of the vehicle.
@@ -343,8 +346,9 @@ impl RadioChange {
     }
 }
 
-/// ArduCopter's radio failsafe where the only radio is the GCS's overrides: the throttle
-/// released or expired while STABILIZE flies on it. ALT_HOLD holds the height instead.
+/// ArduCopter's radio failsafe: a board's RC receiver lost (in any mode, unless a GCS throttle
+/// override stands in for it), or, where the only radio is the GCS's overrides, the throttle
+/// released or expired while STABILIZE flies on it (ALT_HOLD holds the height instead).
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct RadioFailsafe {
     /// The radio failsafe is active.
@@ -354,12 +358,13 @@ pub struct RadioFailsafe {
 impl RadioFailsafe {
     /// Re-judge; returns the change, if any.
     pub fn update(&mut self, i: &RadioInputs) -> Option<RadioChange> {
-        let lost = i.seen && !i.throttle;
+        let lost = (i.seen || i.receiver_lost) && !i.throttle;
         if self.active && !lost {
             self.active = false;
             return Some(RadioChange::Back);
         }
-        if !self.active && lost && i.enabled && i.armed && i.manual_throttle {
+        let acts = i.manual_throttle || i.receiver_lost;
+        if !self.active && lost && i.enabled && i.armed && acts {
             self.active = true;
             return Some(RadioChange::Lost(if i.landed {
                 RadioAction::Disarm
@@ -599,6 +604,7 @@ mod tests {
             landed: false,
             seen: true,
             throttle: true,
+            receiver_lost: false,
         };
         assert_eq!(f.update(&i), None);
         let gone = RadioInputs {

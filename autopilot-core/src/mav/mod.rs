@@ -887,6 +887,15 @@ impl Services {
         }
     }
 
+    /// A frame (or the loss) from the board's RC receiver: channels as RC_CHANNELS_OVERRIDE's
+    /// would be (a live override still wins on its channel); its loss is FS_THR's radio
+    /// failsafe, judged at the next [`Services::poll`].
+    pub fn rc_input(&mut self, now: Micros, rc: &pilot::RcInput) {
+        self.advance(now);
+        self.pilot.receiver(now, rc);
+        self.apply_pilot(now);
+    }
+
     fn rc_override(&mut self, now: Micros, sysid: u8, m: &RC_CHANNELS_OVERRIDE_DATA) {
         if !self.accept_pilot_from(sysid) {
             return;
@@ -942,6 +951,7 @@ impl Services {
             landed: self.vehicle.is_landed(),
             seen: self.pilot.seen(),
             throttle: self.pilot.has_throttle(now, timeout),
+            receiver_lost: self.pilot.receiver_lost(now),
         };
         let Some(change) = self.radio_failsafe.update(&inputs) else {
             return;

@@ -3,9 +3,11 @@
 //! `RC_OVERRIDE_TIME` after its last refresh. Pure state on vehicle time: the services feed it
 //! frames and read the sticks each step.
 //!
-//! Kestrel has no RC receiver, so a released or expired channel has nothing behind it: the
-//! sticks centre and the throttle "holds" (see [`Pilot::input`]); a manual-throttle mode then
-//! needs the radio failsafe (`failsafe::RadioFailsafe`).
+//! A board's RC receiver ([`Pilot::receiver`], through `Services::rc_input`) sits behind the
+//! overrides, as in ArduPilot: a live override wins on its channel, the receiver gives the rest.
+//! The receiver is live while its last frame was not "lost" and is younger than
+//! [`RECEIVER_TIMEOUT_S`]. A channel with neither behind it centres and the throttle "holds"
+//! (see [`Pilot::input`]); the radio failsafe (`failsafe::RadioFailsafe`) judges the rest.
 
 use crate::{Micros, PilotInput};
 
@@ -21,6 +23,30 @@ const ROLL: usize = 0;
 const PITCH: usize = 1;
 const THROTTLE: usize = 2;
 const YAW: usize = 3;
+
+/// A receiver silent this long is lost, s (ArduPilot's RC_FS_TIMEOUT default): the board's
+/// driver normally says so first (an SBUS failsafe flag, a CRSF link down), this catches a
+/// driver that just stops delivering.
+pub const RECEIVER_TIMEOUT_S: f64 = 1.0;
+
+/// What a board's RC receiver gave: channels 1..=[`CHANNELS`] in µs (0: the receiver does not
+/// send that channel), or "lost" (the receiver's own failsafe: no transmitter, frames lost).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum RcInput {
+    /// One frame of channels, µs; 0 means not sent.
+    Channels([u16; CHANNELS]),
+    /// The receiver lost the transmitter.
+    Lost,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+struct Receiver {
+    /// The last frame's channels (None: not sent, or out of range).
+    channels: [Option<u16>; CHANNELS],
+    /// When the last frame (or loss) arrived.
+    at: Micros,
+    lost: bool,
+}
 
 /// What was refused, since boot.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
@@ -66,6 +92,7 @@ struct Override {
 #[derive(Debug, Clone, Default, PartialEq, Eq)]
 pub struct Pilot {
     channels: [Option<Override>; CHANNELS],
+    receiver: Option<Receiver>,
     seen: bool,
     /// What was refused.
     pub counters: PilotCounters,
@@ -111,6 +138,35 @@ impl Pilot {
         }
     }
 
+    /// A frame (or the loss) from the board's RC receiver at `now`. Channels outside
+    /// [`PWM_MIN`]..=[`PWM_MAX`] are refused (counted) and read as not sent.
+    pub fn receiver(&mut self, now: Micros, rc: &RcInput) {
+        let mut r = Receiver {
+            channels: [None; CHANNELS],
+            at: now,
+            lost: true,
+        };
+        if let RcInput::Channels(us) = rc {
+            r.lost = false;
+            for (c, &v) in r.channels.iter_mut().zip(us) {
+                if (PWM_MIN..=PWM_MAX).contains(&v) {
+                    *c = Some(v);
+                } else if v != 0 {
+                    self.counters.out_of_range += 1;
+                }
+            }
+            self.seen = true;
+        }
+        self.receiver = Some(r);
+    }
+
+    /// A receiver was heard since boot and is lost at `now` (its failsafe, or silent for
+    /// [`RECEIVER_TIMEOUT_S`]).
+    pub fn receiver_lost(&self, now: Micros) -> bool {
+        self.receiver
+            .is_some_and(|r| r.lost || now.secs_since(r.at) >= RECEIVER_TIMEOUT_S)
+    }
+
     fn set(&mut self, ch: usize, pwm: i32, now: Micros) {
         match u16::try_from(pwm) {
             Ok(pwm) if (PWM_MIN..=PWM_MAX).contains(&pwm) => {
@@ -131,7 +187,7 @@ impl Pilot {
         }
     }
 
-    /// Channel `ch` (0-based) in µs while its override is live.
+    /// Channel `ch` (0-based) in µs: its override while live, else the live receiver's.
     pub fn channel(&self, ch: usize, now: Micros, timeout: Timeout) -> Option<u16> {
         self.channels
             .get(ch)
@@ -139,9 +195,14 @@ impl Pilot {
             .flatten()
             .filter(|&o| live(o, now, timeout))
             .map(|o| o.pwm)
+            .or_else(|| {
+                self.receiver
+                    .filter(|_| !self.receiver_lost(now))
+                    .and_then(|r| r.channels.get(ch).copied().flatten())
+            })
     }
 
-    /// A throttle override is live.
+    /// A throttle is live (an override, or the receiver's).
     pub fn has_throttle(&self, now: Micros, timeout: Timeout) -> bool {
         self.channel(THROTTLE, now, timeout).is_some()
     }

@@ -1,0 +1,364 @@
+//! The physics link as a [`Board`]: the vehicle's hardware is a `sitl serve` plant behind
+//! ArduPilot's JSON SITL protocol, in lockstep. A connected UDP socket (the kernel drops
+//! anyone else's datagrams), each reply checked once by [`ReplyChecker`], the same frame
+//! resent on silence, bad data warned once per kind in the log and complained of to the GCS
+//! (the loop rate-limits that), and the counts for the exit line.
+
+use autopilot_core::board::{Board, Reading, Sample};
+use autopilot_core::{Micros, MotorOutputs, plant_inputs};
+use physics_link::{Fault, PACKET_LEN_32, ReplyChecker, ServoPacket, StateReply, Verdict};
+use std::collections::BTreeSet;
+use std::net::{SocketAddr, UdpSocket};
+use std::time::{Duration, Instant};
+
+/// The plant as the vehicle's hardware.
+pub struct PhysicsLink {
+    sim: UdpSocket,
+    sim_addr: SocketAddr,
+    rate: u16,
+    checker: ReplyChecker,
+    timeout: Duration,
+    /// The frame the next read sends: a new one after each write, the same one after silence.
+    frame_count: u32,
+    pwm: [u16; 4],
+    buf: Vec<u8>,
+    packet: [u8; PACKET_LEN_32],
+    silent: bool,
+    undecodable: u64,
+    warned: BTreeSet<Fault>,
+    complaint: Option<String>,
+    origin: Instant,
+}
+
+impl PhysicsLink {
+    /// The link on `sim`, a socket connected to the plant at `sim_addr` with its read timeout
+    /// set (the wait before a resend), at `rate` Hz.
+    pub fn new(sim: UdpSocket, sim_addr: SocketAddr, rate: u16) -> std::io::Result<PhysicsLink> {
+        let timeout = sim.read_timeout()?.unwrap_or(Duration::from_millis(50));
+        Ok(PhysicsLink {
+            sim,
+            sim_addr,
+            rate,
+            checker: ReplyChecker::new(rate),
+            timeout,
+            frame_count: 1,
+            pwm: [0; 4],
+            buf: vec![0u8; 65536],
+            packet: [0u8; PACKET_LEN_32],
+            silent: false,
+            undecodable: 0,
+            warned: BTreeSet::new(),
+            complaint: None,
+            origin: Instant::now(),
+        })
+    }
+
+    /// For the exit line: "N undecodable and M stale state replies, bad plant data: ...".
+    pub fn summary(&self) -> String {
+        let bad: Vec<String> = self
+            .checker
+            .counts()
+            .map(|(f, n)| format!("{n} {}", f.kind()))
+            .collect();
+        format!(
+            "{} undecodable and {} stale state replies, bad plant data: {}",
+            self.undecodable,
+            self.checker.stale(),
+            if bad.is_empty() {
+                "none".to_owned()
+            } else {
+                bad.join(", ")
+            }
+        )
+    }
+
+    /// Bad fields or a bad sample: warned once per kind, complained of to the GCS.
+    fn note(&mut self, faults: &[Fault]) {
+        let Some(&first) = faults.first() else {
+            return;
+        };
+        for f in faults {
+            if self.warned.insert(*f) {
+                tracing::warn!(
+                    "plant sent a bad `{}` (not used); further ones are counted",
+                    f.kind()
+                );
+            }
+        }
+        let what = if first.drops_sample() {
+            "sample dropped"
+        } else {
+            "field dropped"
+        };
+        self.complaint = Some(format!("Bad plant data: {}, {what}", first.kind()));
+    }
+}
+
+impl Board for PhysicsLink {
+    type Error = std::io::Error;
+
+    fn monotonic(&mut self) -> Micros {
+        Micros(self.origin.elapsed().as_micros() as u64)
+    }
+
+    /// Sends the frame (new after a write, the same after silence: the plant answers a repeat
+    /// with its last state) and waits for the plant's answer.
+    fn read(&mut self) -> std::io::Result<Reading> {
+        let n = ServoPacket::new(self.rate, self.frame_count, &self.pwm).encode(&mut self.packet);
+        if let Err(e) = self.sim.send(&self.packet[..n]) {
+            tracing::debug!("physics link send: {e}");
+        }
+        let awaited = await_reply(
+            &self.sim,
+            self.sim_addr,
+            &mut self.buf,
+            &mut self.checker,
+            self.timeout,
+            self.silent,
+            &mut self.undecodable,
+        );
+        Ok(match awaited {
+            Awaited::Sample(r, faults) => {
+                if std::mem::take(&mut self.silent) {
+                    tracing::info!("physics link back");
+                }
+                self.note(&faults);
+                let (sensors, power) = plant_inputs::from_reply(&r);
+                Reading::Sample(Sample {
+                    time: Micros((r.timestamp * 1e6).round().max(0.0) as u64),
+                    sensors,
+                    power,
+                    pilot: None,
+                })
+            }
+            Awaited::Lost(faults) => {
+                // The plant stepped for this frame but its state is not usable.
+                self.silent = false;
+                self.note(&faults);
+                Reading::Lost
+            }
+            Awaited::Silent => {
+                if !self.silent {
+                    self.silent = true;
+                    tracing::warn!("physics link silent; resending frame {}", self.frame_count);
+                }
+                Reading::Silent
+            }
+        })
+    }
+
+    fn write_motors(&mut self, out: &MotorOutputs) -> std::io::Result<()> {
+        // Sent with the next read: the lockstep frame carries them.
+        self.pwm = out.pwm_us.map(|p| p.round().clamp(0.0, 65535.0) as u16);
+        self.frame_count = self.frame_count.wrapping_add(1).max(1);
+        Ok(())
+    }
+
+    /// Nothing goes on the wire: the plant steps only on a frame, so with no further frame it
+    /// holds still; a zero frame would step it once more after the vehicle is gone. A read
+    /// after this would send no pulse.
+    fn motors_off(&mut self) -> std::io::Result<()> {
+        self.pwm = [0; 4];
+        Ok(())
+    }
+
+    fn source(&self) -> String {
+        self.sim_addr.to_string()
+    }
+
+    fn take_complaint(&mut self) -> Option<String> {
+        self.complaint.take()
+    }
+}
+
+/// What one wait for the plant's answer to a frame gave.
+// One at a time, moved straight out: boxing the sample would only add an allocation per frame.
+#[allow(clippy::large_enum_variant)]
+enum Awaited {
+    /// A valid, fresh reply (bad optional fields dropped: listed).
+    Sample(StateReply, Vec<Fault>),
+    /// The plant's answer to this frame, but not usable: a lost sample.
+    Lost(Vec<Fault>),
+    /// No fresh reply within the timeout: resend the frame.
+    Silent,
+}
+
+/// Waits up to `timeout` for the plant's answer to the frame just sent. Anything that is not a
+/// valid, fresh reply (undecodable, a stale duplicate answer to a resent frame, a time behind
+/// the last sample) is counted and skipped, and the wait goes on for the rest of the timeout:
+/// only silence makes the loop resend. The socket is connected to the plant, so the kernel
+/// already dropped datagrams from anyone else.
+fn await_reply(
+    sim: &UdpSocket,
+    plant: SocketAddr,
+    buf: &mut [u8],
+    checker: &mut ReplyChecker,
+    timeout: Duration,
+    after_silence: bool,
+    undecodable: &mut u64,
+) -> Awaited {
+    let deadline = Instant::now() + timeout;
+    let mut shortened = false;
+    let awaited = loop {
+        let got = match physics_link::socket::recv_from(sim, buf, physics_link::socket::POLL_WINDOW)
+        {
+            Ok((len, from)) if from == plant => match StateReply::decode(&buf[..len]) {
+                Ok(r) => match checker.check(r, after_silence) {
+                    Verdict::Sample(r, f) => Some(Awaited::Sample(r, f)),
+                    // An old answer, not the one to this frame: wait on.
+                    Verdict::Stale => None,
+                    Verdict::Dropped(f) if f[0] == Fault::TimeBack => None,
+                    Verdict::Dropped(f) => Some(Awaited::Lost(f)),
+                },
+                Err(e) => {
+                    *undecodable += 1;
+                    tracing::debug!("undecodable state reply ({undecodable} so far): {e}");
+                    None
+                }
+            },
+            // Not possible on a connected socket; kept so that it stays harmless.
+            Ok(_) => None,
+            Err(e)
+                if matches!(
+                    e.kind(),
+                    std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut
+                ) =>
+            {
+                Some(Awaited::Silent)
+            }
+            Err(e) => {
+                // ICMP port unreachable while the plant is down: wait as for a timeout.
+                tracing::debug!("physics link: {e}");
+                std::thread::sleep(Duration::from_millis(20));
+                Some(Awaited::Silent)
+            }
+        };
+        if let Some(a) = got {
+            break a;
+        }
+        let left = deadline.saturating_duration_since(Instant::now());
+        if left.is_zero() {
+            break Awaited::Silent;
+        }
+        let _ = sim.set_read_timeout(Some(left));
+        shortened = true;
+    };
+    if shortened {
+        let _ = sim.set_read_timeout(Some(timeout));
+    }
+    awaited
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn reply(t: f64) -> Vec<u8> {
+        let mut out = Vec::new();
+        StateReply {
+            timestamp: t,
+            imu: physics_link::Imu {
+                gyro: Some([0.0; 3]),
+                accel_body: Some([0.0, 0.0, -9.81]),
+            },
+            position: [0.0; 3],
+            velocity: [0.0; 3],
+            quaternion: [1.0, 0.0, 0.0, 0.0],
+            velocity_wind: None,
+            airspeed: None,
+            battery: None,
+            motor: None,
+            mag: None,
+            baro: None,
+            gps: None,
+        }
+        .encode_into(&mut out);
+        out
+    }
+
+    /// (client connected to the plant as in `run`, plant, checker that took a sample at 1 s).
+    fn link() -> (UdpSocket, UdpSocket, ReplyChecker) {
+        let plant = UdpSocket::bind("127.0.0.1:0").unwrap();
+        let client = UdpSocket::bind("127.0.0.1:0").unwrap();
+        client.connect(plant.local_addr().unwrap()).unwrap();
+        client
+            .set_read_timeout(Some(Duration::from_millis(300)))
+            .unwrap();
+        let mut checker = ReplyChecker::new(400);
+        assert!(matches!(
+            checker.check(StateReply::decode(&reply(1.0)).unwrap(), false),
+            Verdict::Sample(..)
+        ));
+        (client, plant, checker)
+    }
+
+    fn wait(
+        client: &UdpSocket,
+        plant: &UdpSocket,
+        checker: &mut ReplyChecker,
+    ) -> (Awaited, Duration) {
+        let mut buf = vec![0u8; 65536];
+        let mut undecodable = 0;
+        let t0 = Instant::now();
+        let a = await_reply(
+            client,
+            plant.local_addr().unwrap(),
+            &mut buf,
+            checker,
+            Duration::from_millis(300),
+            false,
+            &mut undecodable,
+        );
+        (a, t0.elapsed())
+    }
+
+    #[test]
+    fn junk_stale_and_strangers_do_not_end_the_wait_the_fresh_reply_does() {
+        // Seen: each foreign datagram made the loop resend and stay a frame behind for good.
+        let (client, plant, mut checker) = link();
+        let to = client.local_addr().unwrap();
+        let stranger = UdpSocket::bind("127.0.0.1:0").unwrap();
+        stranger.send_to(&reply(1.0025), to).unwrap();
+        stranger.send_to(b"junk", to).unwrap();
+        plant.send_to(b"not json", to).unwrap();
+        plant.send_to(&reply(1.0), to).unwrap(); // the duplicate answer to a resent frame
+        plant.send_to(&reply(0.5), to).unwrap(); // older still
+        plant.send_to(&reply(1.0025), to).unwrap();
+        let (a, _) = wait(&client, &plant, &mut checker);
+        assert!(matches!(a, Awaited::Sample(ref r, _) if r.timestamp == 1.0025));
+        assert_eq!(checker.stale(), 1);
+    }
+
+    #[test]
+    fn only_silence_for_the_whole_timeout_means_resend() {
+        let (client, plant, mut checker) = link();
+        let to = client.local_addr().unwrap();
+        plant.send_to(b"junk", to).unwrap();
+        let (a, waited) = wait(&client, &plant, &mut checker);
+        assert!(matches!(a, Awaited::Silent));
+        assert!(waited >= Duration::from_millis(290), "waited {waited:?}");
+        assert_eq!(
+            client.read_timeout().unwrap(),
+            Some(Duration::from_millis(300))
+        );
+    }
+
+    #[test]
+    fn seen_bad_replies_from_the_plant_are_lost_samples_not_truth() {
+        let (client, plant, mut checker) = link();
+        let to = client.local_addr().unwrap();
+        let mut zero_q = StateReply::decode(&reply(1.0025)).unwrap();
+        zero_q.quaternion = [0.0; 4];
+        let mut bytes = Vec::new();
+        zero_q.encode_into(&mut bytes);
+        plant.send_to(&bytes, to).unwrap();
+        let (a, _) = wait(&client, &plant, &mut checker);
+        assert!(matches!(a, Awaited::Lost(ref f) if f == &[Fault::Quaternion]));
+        plant.send_to(&reply(1e300), to).unwrap();
+        let (a, _) = wait(&client, &plant, &mut checker);
+        assert!(matches!(a, Awaited::Lost(ref f) if f == &[Fault::Timestamp]));
+        plant.send_to(&reply(1.0075), to).unwrap();
+        let (a, _) = wait(&client, &plant, &mut checker);
+        assert!(matches!(a, Awaited::Sample(ref r, _) if r.timestamp == 1.0075));
+    }
+}
