@@ -1,0 +1,503 @@
+//! The flight loop on a scripted board and a scripted ground: vehicle time from the board's
+//! samples (monotonic over a plant restart, one period per lost sample, the board's wall
+//! clock through silence), a sensor that goes silent, a board that fails or panics (motors
+//! off, every time), and a board's RC receiver reaching the core, its loss tripping FS_THR.
+
+use autopilot_core::board::{Board, RcInput, Reading, Sample};
+use autopilot_core::flight_loop::{Delivery, FlightLoop, Ground, Inbound};
+use autopilot_core::mav::frame::{self, Framer};
+use autopilot_core::mav::pilot::CHANNELS;
+use autopilot_core::mav::telemetry::Power;
+use autopilot_core::{Micros, Mode, MotorOutputs, Params};
+use mavlink::dialects::ardupilotmega::*;
+use std::collections::{BTreeMap, VecDeque};
+
+mod common;
+use common::*;
+
+/// What the scripted board does at one read.
+enum Step {
+    /// This reading, with the board's wall clock at `mono` µs.
+    Read(u64, Reading),
+    /// The hardware fails for good.
+    Fail,
+    /// A driver panics.
+    Panic,
+}
+
+/// One event at the board, in order.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Out {
+    Motors([f64; 4]),
+    Off,
+}
+
+#[derive(Default)]
+struct Script {
+    steps: VecDeque<Step>,
+    mono: u64,
+    outs: Vec<Out>,
+    complaints: VecDeque<String>,
+}
+
+impl Script {
+    fn motors(&self) -> Vec<[f64; 4]> {
+        self.outs
+            .iter()
+            .filter_map(|o| match o {
+                Out::Motors(m) => Some(*m),
+                Out::Off => None,
+            })
+            .collect()
+    }
+
+    fn offs(&self) -> usize {
+        self.outs.iter().filter(|o| **o == Out::Off).count()
+    }
+}
+
+impl Board for Script {
+    type Error = std::io::Error;
+
+    fn monotonic(&mut self) -> Micros {
+        Micros(self.mono)
+    }
+
+    fn read(&mut self) -> std::io::Result<Reading> {
+        match self.steps.pop_front() {
+            Some(Step::Read(mono, r)) => {
+                self.mono = mono;
+                Ok(r)
+            }
+            Some(Step::Fail) => Err(std::io::Error::other("i2c-1: no ACK from 0x68")),
+            Some(Step::Panic) => panic!("driver bug"),
+            None => Ok(Reading::Silent),
+        }
+    }
+
+    fn write_motors(&mut self, out: &MotorOutputs) -> std::io::Result<()> {
+        self.outs.push(Out::Motors(out.pwm_us));
+        Ok(())
+    }
+
+    fn motors_off(&mut self) -> std::io::Result<()> {
+        self.outs.push(Out::Off);
+        Ok(())
+    }
+
+    fn source(&self) -> String {
+        "the script".into()
+    }
+
+    fn take_complaint(&mut self) -> Option<String> {
+        self.complaints.pop_front()
+    }
+}
+
+/// The ground: frames to hand in at a given step, every delivery kept, a stop after `steps`.
+struct Gcs {
+    send_at: BTreeMap<usize, Vec<Vec<u8>>>,
+    deliveries: Vec<Delivery>,
+    steps: usize,
+}
+
+impl Gcs {
+    fn new(steps: usize) -> Gcs {
+        Gcs {
+            send_at: BTreeMap::new(),
+            deliveries: Vec::new(),
+            steps,
+        }
+    }
+
+    /// `msg` from the GCS, handed in at step `step`.
+    fn send(&mut self, step: usize, msg: &MavMessage) {
+        let bytes = frame::encode(&msg.into(), GCS, None);
+        self.send_at.entry(step).or_default().push(bytes);
+    }
+
+    /// Every message the vehicle sent, with the vehicle time of its step, s.
+    fn messages(&self) -> Vec<(f64, MavMessage)> {
+        let mut framer = Framer::default();
+        let mut out = Vec::new();
+        for d in &self.deliveries {
+            for o in &d.frames {
+                framer.push_datagram(&o.bytes);
+                while let Some(f) = framer.next_frame() {
+                    if let Ok(m) = mavlink::Message::parse(f.version, f.msgid, &f.payload) {
+                        out.push((d.now.as_secs_f64(), m));
+                    }
+                }
+            }
+        }
+        out
+    }
+
+    /// The STATUSTEXTs, with the vehicle time they went out at, s.
+    fn texts(&self) -> Vec<(f64, String)> {
+        self.messages()
+            .into_iter()
+            .filter_map(|(t, m)| match m {
+                MavMessage::STATUSTEXT(s) => Some((
+                    t,
+                    s.text
+                        .to_str()
+                        .unwrap_or("")
+                        .trim_end_matches('\0')
+                        .to_owned(),
+                )),
+                _ => None,
+            })
+            .collect()
+    }
+
+    fn times(&self) -> Vec<u64> {
+        self.deliveries.iter().map(|d| d.now.0).collect()
+    }
+}
+
+impl Ground for Gcs {
+    fn receive(&mut self) -> Option<Inbound> {
+        let step = self.deliveries.len();
+        let list = self.send_at.get_mut(&step)?;
+        if list.is_empty() {
+            return None;
+        }
+        Some(Inbound::Bytes {
+            link: 0,
+            peer: 0,
+            bytes: list.remove(0),
+        })
+    }
+
+    fn deliver(&mut self, d: Delivery) {
+        self.deliveries.push(d);
+    }
+
+    fn stop_requested(&self) -> bool {
+        self.deliveries.len() >= self.steps
+    }
+}
+
+/// A sample of a vehicle at rest at board time `t_us`.
+fn sample(t_us: u64) -> Reading {
+    Reading::Sample(Sample {
+        time: Micros(t_us),
+        sensors: at_rest(),
+        power: None,
+        pilot: None,
+    })
+}
+
+/// The loop at 400 Hz around vehicle 1 with `params` (EST_TRUTH 1: the core flies the
+/// scripted rest, so arming needs no estimator settling).
+fn flight(mut params: Params) -> FlightLoop {
+    params.set("EST_TRUTH", 1.0).unwrap();
+    FlightLoop::new(services(params, vec![datagram("gcs")]), 400)
+}
+
+fn script(steps: Vec<Step>) -> Script {
+    Script {
+        steps: steps.into(),
+        ..Script::default()
+    }
+}
+
+#[test]
+fn vehicle_time_is_the_boards_made_monotonic_and_a_lost_sample_is_one_period() {
+    let steps = vec![
+        Step::Read(0, sample(1_000_000)),
+        Step::Read(2_500, sample(1_002_500)),
+        Step::Read(5_000, Reading::Lost),
+        Step::Read(7_500, Reading::Lost),
+        Step::Read(10_000, sample(1_010_000)),
+        // The plant restarted at 0: time goes on one period later, then at the plant's pace.
+        Step::Read(12_500, sample(0)),
+        Step::Read(15_000, sample(2_500)),
+    ];
+    let (mut board, mut gcs) = (script(steps), Gcs::new(7));
+    flight(Params::default())
+        .run(&mut board, &mut gcs)
+        .expect("stopped");
+    // The last delivery is the final flush after the stop, on the board's unmoved clock.
+    assert_eq!(
+        gcs.times(),
+        [
+            1_000_000, 1_002_500, 1_005_000, 1_007_500, 1_010_000, 1_012_500, 1_015_000, 1_015_000
+        ]
+    );
+    // Every step wrote its outputs, lost ones too (disarmed: MOT_PWM_MIN), then the motors
+    // went off once, after the last.
+    assert_eq!(board.motors(), vec![[1000.0; 4]; 7]);
+    assert_eq!(board.outs.last(), Some(&Out::Off));
+    assert_eq!(board.offs(), 1);
+}
+
+#[test]
+fn silence_runs_on_the_boards_clock_serves_the_links_and_trips_sensor_loss() {
+    let mut steps = Vec::new();
+    // Nothing from the board for 2.5 s after boot: "waiting" once per second of its clock.
+    for k in 0..25 {
+        steps.push(Step::Read(k * 100_000, Reading::Silent));
+    }
+    steps.push(Step::Read(2_500_000, sample(5_000_000)));
+    // Then 1 s of silence, 50 ms a wait.
+    for k in 1..=20 {
+        steps.push(Step::Read(2_500_000 + k * 50_000, Reading::Silent));
+    }
+    steps.push(Step::Read(3_550_000, sample(5_002_500)));
+    let n = steps.len();
+    let (mut board, mut gcs) = (script(steps), Gcs::new(n));
+    flight(Params::default()).run(&mut board, &mut gcs).unwrap();
+    let texts = gcs.texts();
+    let waiting: Vec<f64> = texts
+        .iter()
+        .filter(|(_, t)| t == "Waiting for the plant on the script")
+        .map(|(t, _)| *t)
+        .collect();
+    assert_eq!(waiting.len(), 3, "{texts:?}");
+    // Vehicle time stood at 0 before the first sample, then followed the board's clock
+    // through the silence: 5 s + 50 ms a wait.
+    let times = gcs.times();
+    assert!(times[..25].iter().all(|&t| t == 0));
+    assert_eq!(times[25], 5_000_000);
+    assert_eq!(times[26], 5_050_000);
+    assert_eq!(times[45], 6_000_000);
+    // The sample after the silence is later than the silence ran: one period on.
+    assert_eq!(times[46], 6_002_500);
+    // No step and no output while silent: two samples, two writes.
+    assert_eq!(board.motors().len(), 2);
+    let lost = texts
+        .iter()
+        .find(|(_, t)| t == "Sensors lost: no data from the plant")
+        .expect("sensor loss");
+    assert!(lost.0 > 5.25 && lost.0 <= 5.30, "{lost:?}");
+    assert!(texts.iter().any(|(t, s)| s == "Sensors back" && *t > 6.0));
+    // Heartbeats went on through the silence, once a vehicle second.
+    let beats = gcs
+        .messages()
+        .into_iter()
+        .filter(|(t, m)| *t > 5.0 && matches!(m, MavMessage::HEARTBEAT(_)))
+        .count();
+    assert!(beats >= 1, "no heartbeat while silent");
+}
+
+/// SYS_STATUS's (healthy bits, battery mV) over time.
+fn sys_status(gcs: &Gcs) -> Vec<(f64, MavSysStatusSensor, u16)> {
+    gcs.messages()
+        .into_iter()
+        .filter_map(|(t, m)| match m {
+            MavMessage::SYS_STATUS(s) => {
+                Some((t, s.onboard_control_sensors_health, s.voltage_battery))
+            }
+            _ => None,
+        })
+        .collect()
+}
+
+#[test]
+fn a_barometer_that_goes_silent_is_unhealthy_while_the_loop_flies_on() {
+    let mut steps = Vec::new();
+    for k in 0..1600u64 {
+        let mut s = at_rest();
+        if k >= 800 {
+            // From 2 s the barometer sends nothing; the IMU and the battery go on.
+            s.baro_pressure_pa = None;
+        }
+        steps.push(Step::Read(
+            k * 2_500,
+            Reading::Sample(Sample {
+                time: Micros(k * 2_500),
+                sensors: s,
+                power: Some(Power {
+                    voltage: 16.2,
+                    current: 1.0,
+                }),
+                pilot: None,
+            }),
+        ));
+    }
+    let (mut board, mut gcs) = (script(steps), Gcs::new(1600));
+    flight(Params::default()).run(&mut board, &mut gcs).unwrap();
+    let baro = MavSysStatusSensor::MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE;
+    let gyro = MavSysStatusSensor::MAV_SYS_STATUS_SENSOR_3D_GYRO;
+    let st = sys_status(&gcs);
+    assert!(st.len() >= 6, "{st:?}");
+    for (t, health, mv) in &st {
+        assert!(health.contains(gyro), "gyro healthy at {t}");
+        assert_eq!(health.contains(baro), *t < 2.0, "barometer health at {t}");
+        // The battery sample reached the core.
+        if *t > 0.5 {
+            assert_eq!(*mv, 16_200, "battery at {t}");
+        }
+    }
+    assert_eq!(board.motors().len(), 1600, "every sample stepped");
+}
+
+#[test]
+fn a_board_error_ends_the_loop_with_the_motors_off_and_the_error() {
+    let steps = vec![
+        Step::Read(0, sample(0)),
+        Step::Read(2_500, sample(2_500)),
+        Step::Fail,
+        Step::Read(7_500, sample(7_500)),
+    ];
+    let (mut board, mut gcs) = (script(steps), Gcs::new(100));
+    let e = flight(Params::default())
+        .run(&mut board, &mut gcs)
+        .expect_err("the board failed");
+    assert!(e.to_string().contains("no ACK from 0x68"), "{e}");
+    assert_eq!(
+        board.outs,
+        [Out::Motors([1000.0; 4]), Out::Motors([1000.0; 4]), Out::Off]
+    );
+    // The step after the failure never ran.
+    assert_eq!(board.steps.len(), 1);
+}
+
+#[test]
+fn a_panic_in_a_driver_switches_the_motors_off_before_it_unwinds() {
+    let steps = vec![Step::Read(0, sample(0)), Step::Panic];
+    let (mut board, mut gcs) = (script(steps), Gcs::new(100));
+    let mut f = flight(Params::default());
+    let r = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| f.run(&mut board, &mut gcs)));
+    assert!(r.is_err(), "the panic goes on up");
+    assert_eq!(board.outs, [Out::Motors([1000.0; 4]), Out::Off]);
+}
+
+#[test]
+fn the_boards_complaints_reach_the_gcs_at_most_every_five_seconds() {
+    let mut steps = Vec::new();
+    let mut complaints = VecDeque::new();
+    for k in 0..4800u64 {
+        steps.push(Step::Read(k * 2_500, sample(k * 2_500)));
+    }
+    let mut board = script(steps);
+    for _ in 0..4800 {
+        complaints.push_back("Bad plant data: gyro, field dropped".to_owned());
+    }
+    board.complaints = complaints;
+    let mut gcs = Gcs::new(4800);
+    flight(Params::default()).run(&mut board, &mut gcs).unwrap();
+    let said: Vec<f64> = gcs
+        .texts()
+        .into_iter()
+        .filter(|(_, t)| t == "Bad plant data: gyro, field dropped")
+        .map(|(t, _)| t)
+        .collect();
+    assert_eq!(said, [0.0, 5.0, 10.0], "12 s of complaints");
+}
+
+/// Channels 1-4 (roll, pitch, throttle, yaw) from the receiver; the rest not sent.
+fn sticks(throttle: u16) -> RcInput {
+    let mut us = [0u16; CHANNELS];
+    us[..4].copy_from_slice(&[1500, 1500, throttle, 1500]);
+    RcInput::Channels(us)
+}
+
+fn command(id: MavCmd, p1: f32, p2: f32) -> MavMessage {
+    MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
+        param1: p1,
+        param2: p2,
+        command: id,
+        target_system: 1,
+        target_component: 1,
+        ..Default::default()
+    })
+}
+
+/// A vehicle at rest for `secs` at 400 Hz, its receiver sending `pilot(step)` every 20 ms.
+fn with_receiver(secs: f64, pilot: impl Fn(u64) -> Option<RcInput>) -> Vec<Step> {
+    let n = (secs * 400.0) as u64;
+    (0..n)
+        .map(|k| {
+            let t = k * 2_500;
+            Step::Read(
+                t,
+                Reading::Sample(Sample {
+                    time: Micros(t),
+                    sensors: at_rest(),
+                    power: None,
+                    pilot: if k.is_multiple_of(8) { pilot(k) } else { None },
+                }),
+            )
+        })
+        .collect()
+}
+
+/// Armed at 1 s in `mode` (by the GCS); returns the loop run and the board.
+fn fly_receiver(
+    mode: Mode,
+    secs: f64,
+    pilot: impl Fn(u64) -> Option<RcInput>,
+) -> (FlightLoop, Script, Gcs) {
+    let steps = with_receiver(secs, pilot);
+    let n = steps.len();
+    let (mut board, mut gcs) = (script(steps), Gcs::new(n));
+    gcs.send(
+        390,
+        &command(MavCmd::MAV_CMD_DO_SET_MODE, 1.0, mode.number() as f32),
+    );
+    gcs.send(
+        400,
+        &command(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, 1.0, 0.0),
+    );
+    let mut f = flight(Params::default());
+    f.run(&mut board, &mut gcs).unwrap();
+    (f, board, gcs)
+}
+
+#[test]
+fn the_receivers_throttle_reaches_the_motors() {
+    // Throttle down until 1.5 s, then 60 %: the motors spool up from ground idle.
+    let (f, board, gcs) = fly_receiver(Mode::Stabilize, 2.5, |k| {
+        Some(sticks(if k < 600 { 1000 } else { 1600 }))
+    });
+    let texts = gcs.texts();
+    assert!(f.services().vehicle().is_armed(), "{texts:?}");
+    let m = board.motors();
+    // Armed at ground idle with the throttle down (MOT_PWM_IDLE 1071 µs).
+    assert!(
+        m[590].iter().all(|&p| (p - 1071.0).abs() < 1.0),
+        "{:?}",
+        m[590]
+    );
+    let last = m.last().unwrap();
+    assert!(last.iter().all(|&p| p > 1300.0), "60 % throttle: {last:?}");
+    assert!(
+        !texts.iter().any(|(_, t)| t.starts_with("Radio Failsafe")),
+        "{texts:?}"
+    );
+}
+
+#[test]
+fn the_receivers_loss_is_the_radio_failsafe_in_any_mode() {
+    // ALT_HOLD, where a lapsed GCS override only holds: a receiver that says "lost" at 2 s is
+    // FS_THR's failsafe (on the ground: disarm).
+    let (f, board, gcs) = fly_receiver(Mode::AltHold, 3.0, |k| {
+        Some(if k < 800 { sticks(1000) } else { RcInput::Lost })
+    });
+    let texts = gcs.texts();
+    let fs = texts
+        .iter()
+        .find(|(_, t)| t.starts_with("Radio Failsafe"))
+        .unwrap_or_else(|| panic!("no radio failsafe: {texts:?}"));
+    assert_eq!(fs.1, "Radio Failsafe - Disarming");
+    assert!(fs.0 >= 2.0 && fs.0 < 2.01, "{fs:?}");
+    assert!(!f.services().vehicle().is_armed());
+    assert!(board.motors().last().unwrap().iter().all(|&p| p == 1000.0));
+}
+
+#[test]
+fn a_receiver_that_stops_sending_is_lost_after_rc_fs_timeout() {
+    // Frames until 1.5 s, then nothing from the receiver while the IMU goes on.
+    let (f, _, gcs) = fly_receiver(Mode::Stabilize, 3.0, |k| (k < 600).then(|| sticks(1000)));
+    let texts = gcs.texts();
+    let fs = texts
+        .iter()
+        .find(|(_, t)| t.starts_with("Radio Failsafe"))
+        .unwrap_or_else(|| panic!("no radio failsafe: {texts:?}"));
+    // The last frame came at step 592 (1.48 s): lost 1 s later.
+    assert!(fs.0 >= 2.48 && fs.0 < 2.49, "{fs:?}");
+    assert!(f.services().radio_failsafe());
+}
