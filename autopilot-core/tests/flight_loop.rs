@@ -16,6 +16,8 @@ mod common;
 use common::*;
 
 /// What the scripted board does at one read.
+// A script is a few thousand steps at most: boxing the reading would buy nothing.
+#[allow(clippy::large_enum_variant)]
 enum Step {
     /// This reading, with the board's wall clock at `mono` µs.
     Read(u64, Reading),

@@ -313,4 +313,36 @@ mod tests {
         let i = p.input(at(0.3), T, 0.5);
         assert_eq!((i.pitch, i.throttle, i.yaw_rate), (-1.0, 0.25, 0.0));
     }
+
+    #[test]
+    fn an_override_wins_on_its_channel_and_the_receiver_gives_the_rest_until_lost() {
+        let mut p = Pilot::default();
+        let mut us = [0u16; CHANNELS];
+        us[..4].copy_from_slice(&[1600, 1500, 1300, 2500]);
+        p.receiver(at(0.0), &RcInput::Channels(us));
+        assert!(p.seen());
+        // Channel 4 out of range: refused, counted, not sent.
+        assert_eq!(p.counters.out_of_range, 1);
+        assert_eq!(p.channel(3, at(0.1), T), None);
+        p.rc_override(at(0.1), &raw(1700));
+        assert_eq!(p.channel(2, at(0.2), T), Some(1700), "the override wins");
+        assert_eq!(
+            p.channel(0, at(0.2), T),
+            Some(1600),
+            "the receiver gives the rest"
+        );
+        assert!(!p.receiver_lost(at(0.99)));
+        assert!(p.receiver_lost(at(1.0)), "silent for RECEIVER_TIMEOUT_S");
+        assert_eq!(p.channel(0, at(1.0), T), None);
+        p.receiver(at(1.1), &RcInput::Channels(us));
+        assert!(!p.receiver_lost(at(1.1)));
+        p.receiver(at(1.2), &RcInput::Lost);
+        assert!(p.receiver_lost(at(1.2)));
+        assert_eq!(p.channel(0, at(1.2), T), None);
+        assert_eq!(
+            p.channel(2, at(1.2), T),
+            Some(1700),
+            "the override outlives it"
+        );
+    }
 }
