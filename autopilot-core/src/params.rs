@@ -234,7 +234,7 @@ param_table! {
     Sr5Adsb = "SR5_ADSB", Int16, 0.0, 0.0, 50.0, "Hz", "Link 5 (the 6th --link) stream rate of the ADS-B group, which holds no message (no ADS-B receiver); 0 off";
     RcOverrideTime = "RC_OVERRIDE_TIME", Real32, 3.0, -1.0, 120.0, "s", "RC override and MANUAL_CONTROL channels expire this long after their last refresh (0: overrides off, -1: never expire)";
     SysidMygcs = "SYSID_MYGCS", Int16, 255.0, 1.0, 255.0, "", "System id of the GCS whose RC_CHANNELS_OVERRIDE and MANUAL_CONTROL are taken (others are refused)";
-    FsThrEnable = "FS_THR_ENABLE", Int8, 1.0, 0.0, 7.0, "", "Radio failsafe: 0 off, otherwise LAND (disarm on the ground) when STABILIZE loses its throttle override";
+    FsThrEnable = "FS_THR_ENABLE", Int8, 1.0, 0.0, 7.0, "", "Radio failsafe: 0 off, otherwise LAND (disarm on the ground) when the board's RC receiver is lost, or STABILIZE loses its throttle override";
     BattCapacity = "BATT_CAPACITY", Int32, 3300.0, 0.0, 1_000_000.0, "mAh", "Battery capacity: remaining % is (capacity - used) / capacity (0: unknown, remaining not reported)";
     BattLowVolt = "BATT_LOW_VOLT", Real32, 10.5, 0.0, 100.0, "V", "Battery voltage below which, held BATT_LOW_TIMER, the low-battery failsafe triggers (0: off)";
     BattCrtVolt = "BATT_CRT_VOLT", Real32, 0.0, 0.0, 100.0, "V", "Battery voltage below which, held BATT_LOW_TIMER, the critical-battery failsafe triggers (0: off)";

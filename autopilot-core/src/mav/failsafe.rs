@@ -1,7 +1,8 @@
 //! Failsafes judged on vehicle time: GCS heartbeat lost (FS_GCS_ENABLE, FS_GCS_TIMEOUT), the
 //! attitude-target stream gone silent (GUID_TIMEOUT), and the plant gone silent (no sensor
 //! samples), and the EKF failsafe (FS_EKF_ACTION, FS_EKF_THRESH) with the GPS announcements
-//! that go with it, and the radio failsafe (FS_THR_ENABLE) on the GCS's pilot overrides. Pure
+//! that go with it, and the radio failsafe (FS_THR_ENABLE) on the board's RC receiver and the
+//! GCS's pilot overrides. Pure
 //! state: the services act on the changes and announce them.
 
 use crate::Micros;

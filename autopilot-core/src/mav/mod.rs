@@ -941,7 +941,8 @@ impl Services {
             .set_pilot_input(self.pilot.input(now, timeout, hold));
     }
 
-    /// The radio failsafe (FS_THR_ENABLE): STABILIZE without a live throttle override.
+    /// The radio failsafe (FS_THR_ENABLE): the board's RC receiver lost, or STABILIZE without a
+    /// live throttle.
     fn judge_radio(&mut self, now: Micros) {
         let timeout = self.override_timeout();
         let inputs = failsafe::RadioInputs {
