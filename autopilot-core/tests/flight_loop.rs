@@ -397,17 +397,6 @@ fn sticks(throttle: u16) -> RcInput {
     RcInput::Channels(us)
 }
 
-fn command(id: MavCmd, p1: f32, p2: f32) -> MavMessage {
-    MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
-        param1: p1,
-        param2: p2,
-        command: id,
-        target_system: 1,
-        target_component: 1,
-        ..Default::default()
-    })
-}
-
 /// A vehicle at rest for `secs` at 400 Hz, its receiver sending `pilot(step)` every 20 ms.
 fn with_receiver(secs: f64, pilot: impl Fn(u64) -> Option<RcInput>) -> Vec<Step> {
     let n = (secs * 400.0) as u64;
@@ -438,11 +427,17 @@ fn fly_receiver(
     let (mut board, mut gcs) = (script(steps), Gcs::new(n));
     gcs.send(
         390,
-        &command(MavCmd::MAV_CMD_DO_SET_MODE, 1.0, mode.number() as f32),
+        &command_long(
+            MavCmd::MAV_CMD_DO_SET_MODE,
+            [1.0, mode.number() as f32, 0.0, 0.0, 0.0, 0.0, 0.0],
+        ),
     );
     gcs.send(
         400,
-        &command(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, 1.0, 0.0),
+        &command_long(
+            MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
+            [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+        ),
     );
     let mut f = flight(Params::default());
     f.run(&mut board, &mut gcs).unwrap();
