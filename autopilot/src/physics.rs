@@ -361,4 +361,50 @@ mod tests {
         let (a, _) = wait(&client, &plant, &mut checker);
         assert!(matches!(a, Awaited::Sample(ref r, _) if r.timestamp == 1.0075));
     }
+
+    #[test]
+    fn the_board_resends_the_same_frame_on_silence_and_the_next_one_after_a_write() {
+        let plant = UdpSocket::bind("127.0.0.1:0").unwrap();
+        let client = UdpSocket::bind("127.0.0.1:0").unwrap();
+        client.connect(plant.local_addr().unwrap()).unwrap();
+        client
+            .set_read_timeout(Some(Duration::from_millis(30)))
+            .unwrap();
+        let mut board = PhysicsLink::new(client, plant.local_addr().unwrap(), 400).unwrap();
+        let mut frame = [0u8; PACKET_LEN_32];
+        let mut got = |plant: &UdpSocket| {
+            let (n, _) = plant.recv_from(&mut frame).unwrap();
+            let p = ServoPacket::decode(&frame[..n]).unwrap();
+            (p.frame_count, [p.pwm[0], p.pwm[1], p.pwm[2], p.pwm[3]])
+        };
+        // Nobody answers: silent, and the same frame goes again.
+        assert_eq!(board.read().unwrap(), Reading::Silent);
+        assert_eq!(got(&plant), (1, [0; 4]));
+        assert_eq!(board.read().unwrap(), Reading::Silent);
+        assert_eq!(got(&plant), (1, [0; 4]));
+        // The plant answers the resend at 1 s: a sample at the plant's time, in µs.
+        plant
+            .send_to(&reply(1.0), board.sim.local_addr().unwrap())
+            .unwrap();
+        let Reading::Sample(s) = board.read().unwrap() else {
+            panic!("a sample")
+        };
+        assert_eq!(got(&plant), (1, [0; 4]));
+        assert_eq!(s.time, Micros(1_000_000));
+        assert_eq!(s.pilot, None);
+        // A write makes the next frame, carrying the outputs, rounded.
+        board
+            .write_motors(&MotorOutputs {
+                pwm_us: [1071.4, 1071.6, 1000.0, 2000.0],
+            })
+            .unwrap();
+        assert_eq!(board.read().unwrap(), Reading::Silent);
+        assert_eq!(got(&plant), (2, [1071, 1072, 1000, 2000]));
+        assert_eq!(board.source(), plant.local_addr().unwrap().to_string());
+        assert!(
+            board.summary().contains("0 undecodable and 0 stale"),
+            "{}",
+            board.summary()
+        );
+    }
 }
