@@ -11,9 +11,9 @@ pub use crate::mav::pilot::RcInput;
 /// One sample: what arrived from the hardware for one loop period.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Sample {
-    /// The hardware's time of the sample, µs (the plant's timestamp; a board's monotonic
-    /// clock at the IMU's data-ready). The loop makes vehicle time of it: monotonic, one
-    /// period on if it does not advance (a plant restarted at 0).
+    /// The hardware's time of the sample, µs (the plant's timestamp; on a board its monotonic
+    /// clock since the process started, at the IMU's data-ready). The loop makes vehicle time
+    /// of it: monotonic, one period on if it does not advance (a plant restarted at 0).
     pub time: Micros,
     /// The IMU and whichever of barometer, magnetometer and GPS arrived (`None`: no new
     /// sample; the GPS's last epoch is held, as [`SensorInputs::gps`] says).

@@ -528,11 +528,16 @@ fn run() -> Result<()> {
         "sysid {sysid}, physics link {sim_addr}, links: {}",
         names.join(", ")
     );
+    let (ended_tx, ended) = tokio::sync::oneshot::channel();
     let control_thread = std::thread::Builder::new()
         .name("control".into())
-        .spawn(move || control(services, board, rate, links_end))?;
+        .spawn(move || {
+            let r = control(services, board, rate, links_end);
+            let _ = ended_tx.send(());
+            r
+        })?;
 
-    wait_for_stop(&runtime)?;
+    wait_for_stop(&runtime, ended)?;
     tracing::info!("stopping");
     stop.store(true, Ordering::Relaxed);
     control_thread
@@ -758,14 +763,19 @@ fn start_writer(
     (PersistTx(persist), thread)
 }
 
-/// Returns on SIGINT or SIGTERM.
-fn wait_for_stop(runtime: &tokio::runtime::Runtime) -> Result<()> {
+/// Returns on SIGINT or SIGTERM, or when the control thread ended by itself (its board
+/// failed: the motors are off and the process exits with the error).
+fn wait_for_stop(
+    runtime: &tokio::runtime::Runtime,
+    ended: tokio::sync::oneshot::Receiver<()>,
+) -> Result<()> {
     runtime.block_on(async {
         use tokio::signal::unix::{SignalKind, signal};
         let mut term = signal(SignalKind::terminate())?;
         tokio::select! {
             _ = tokio::signal::ctrl_c() => {}
             _ = term.recv() => {}
+            _ = ended => {}
         }
         Ok::<_, anyhow::Error>(())
     })
