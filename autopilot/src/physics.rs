@@ -276,14 +276,20 @@ mod tests {
         out
     }
 
-    /// (client connected to the plant as in `run`, plant, checker that took a sample at 1 s).
-    fn link() -> (UdpSocket, UdpSocket, ReplyChecker) {
+    /// (client connected to the plant as the shell connects it, with its read timeout; plant).
+    fn sockets(timeout_ms: u64) -> (UdpSocket, UdpSocket) {
         let plant = UdpSocket::bind("127.0.0.1:0").unwrap();
         let client = UdpSocket::bind("127.0.0.1:0").unwrap();
         client.connect(plant.local_addr().unwrap()).unwrap();
         client
-            .set_read_timeout(Some(Duration::from_millis(300)))
+            .set_read_timeout(Some(Duration::from_millis(timeout_ms)))
             .unwrap();
+        (client, plant)
+    }
+
+    /// (client, plant, checker that took a sample at 1 s).
+    fn link() -> (UdpSocket, UdpSocket, ReplyChecker) {
+        let (client, plant) = sockets(300);
         let mut checker = ReplyChecker::new(400);
         assert!(matches!(
             checker.check(StateReply::decode(&reply(1.0)).unwrap(), false),
@@ -364,12 +370,7 @@ mod tests {
 
     #[test]
     fn the_board_resends_the_same_frame_on_silence_and_the_next_one_after_a_write() {
-        let plant = UdpSocket::bind("127.0.0.1:0").unwrap();
-        let client = UdpSocket::bind("127.0.0.1:0").unwrap();
-        client.connect(plant.local_addr().unwrap()).unwrap();
-        client
-            .set_read_timeout(Some(Duration::from_millis(30)))
-            .unwrap();
+        let (client, plant) = sockets(30);
         let mut board = PhysicsLink::new(client, plant.local_addr().unwrap(), 400).unwrap();
         let mut frame = [0u8; PACKET_LEN_32];
         let mut got = |plant: &UdpSocket| {
