@@ -887,6 +887,15 @@ impl Services {
         }
     }
 
+    /// A frame (or the loss) from the board's RC receiver: channels as RC_CHANNELS_OVERRIDE's
+    /// would be (a live override still wins on its channel); its loss is FS_THR's radio
+    /// failsafe, judged at the next [`Services::poll`].
+    pub fn rc_input(&mut self, now: Micros, rc: &pilot::RcInput) {
+        self.advance(now);
+        self.pilot.receiver(now, rc);
+        self.apply_pilot(now);
+    }
+
     fn rc_override(&mut self, now: Micros, sysid: u8, m: &RC_CHANNELS_OVERRIDE_DATA) {
         if !self.accept_pilot_from(sysid) {
             return;
@@ -932,7 +941,8 @@ impl Services {
             .set_pilot_input(self.pilot.input(now, timeout, hold));
     }
 
-    /// The radio failsafe (FS_THR_ENABLE): STABILIZE without a live throttle override.
+    /// The radio failsafe (FS_THR_ENABLE): the board's RC receiver lost, or STABILIZE without a
+    /// live throttle.
     fn judge_radio(&mut self, now: Micros) {
         let timeout = self.override_timeout();
         let inputs = failsafe::RadioInputs {
@@ -942,6 +952,7 @@ impl Services {
             landed: self.vehicle.is_landed(),
             seen: self.pilot.seen(),
             throttle: self.pilot.has_throttle(now, timeout),
+            receiver_lost: self.pilot.receiver_lost(now),
         };
         let Some(change) = self.radio_failsafe.update(&inputs) else {
             return;
