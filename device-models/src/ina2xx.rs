@@ -199,3 +199,18 @@ impl I2c for Ina2xxModel {
         Ok(())
     }
 }
+
+/// On a [`crate::Bus`] with the other chips (a board's battery monitor shares its I2C bus);
+/// the volts and amps are set on the model, not from a [`crate::PhysicalState`].
+impl crate::BusDevice for Ina2xxModel {
+    fn address(&self) -> u8 {
+        self.address
+    }
+
+    fn transfer(&mut self, operations: &mut [Operation<'_>]) -> Result<(), ErrorKind> {
+        let address = self.address;
+        self.transaction(address, operations).map_err(|e| e.0)
+    }
+
+    fn advance(&mut self, _state: &crate::PhysicalState) {}
+}

@@ -636,12 +636,25 @@ impl BoardConfig {
                     );
                 }
             }
-            let period_us = 1e6 / pwm.frequency_hz;
+            // The PCA9685 runs at what its prescale gives (490 Hz asked is 509 Hz had).
+            let had_hz = match pwm.backend {
+                PwmBackend::Pca9685 { oscillator_hz, .. } => {
+                    use kestrel_drivers::pca9685;
+                    match pca9685::prescale(oscillator_hz, pwm.frequency_hz) {
+                        Ok(p) => pca9685::frequency_hz(oscillator_hz, p),
+                        Err(e) => {
+                            return c.err(raw.pwm.get_ref().frequency_hz.span(), e.to_string());
+                        }
+                    }
+                }
+                PwmBackend::Sysfs { .. } => pwm.frequency_hz,
+            };
+            let period_us = 1e6 / had_hz;
             if pwm_max >= period_us {
                 return c.err(
                     raw.pwm.get_ref().frequency_hz.span(),
                     format!(
-                        "pwm.frequency_hz {} has a {period_us:.0} µs period: the {pwm_max} µs pulse of motors.pwm_max does not fit",
+                        "pwm.frequency_hz {} runs at {had_hz:.1} Hz, a {period_us:.0} µs period: the {pwm_max} µs pulse of motors.pwm_max does not fit",
                         pwm.frequency_hz
                     ),
                 );
