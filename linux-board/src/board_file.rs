@@ -630,8 +630,9 @@ impl BoardConfig {
                     pwm_max = c.real(v, "motors.pwm_max", 800.0, 2200.0)?;
                 }
                 if pwm_min >= pwm_max {
+                    let at = r.pwm_max.as_ref().or(r.pwm_min.as_ref());
                     return c.err(
-                        m.span(),
+                        at.map_or(m.span(), |v| v.span()),
                         format!("motors.pwm_min {pwm_min} is not below motors.pwm_max {pwm_max}"),
                     );
                 }
