@@ -147,7 +147,9 @@ impl<I: I2c + Clone> Platform for SimPlatform<I> {
     }
 
     fn sysfs_root(&self, root: &Path) -> PathBuf {
-        self.sysfs_root.clone().unwrap_or_else(|| root.to_path_buf())
+        self.sysfs_root
+            .clone()
+            .unwrap_or_else(|| root.to_path_buf())
     }
 }
 
@@ -331,6 +333,13 @@ enum Outputs<I> {
 /// for a value that changes slowly.
 const BATTERY_PERIOD_US: u64 = 100_000;
 
+/// Bounded: a device failing every loop must not grow memory.
+fn complain(list: &mut Vec<String>, what: String) {
+    if list.len() < 16 {
+        list.push(what);
+    }
+}
+
 /// A Linux flight board's devices.
 pub struct Board<I: I2c, U: ByteSource> {
     file: PathBuf,
@@ -388,10 +397,7 @@ impl<I: I2c, U: ByteSource> Board<I, U> {
 
         // The IMU first: the HMC5883L answers only once its bypass is on.
         let imu_bus = open_bus(platform, config.i2c_line, "imu")?;
-        let bypass = matches!(
-            config.compass.map(|c| c.kind),
-            Some(CompassKind::Hmc5883l)
-        );
+        let bypass = matches!(config.compass.map(|c| c.kind), Some(CompassKind::Hmc5883l));
         let imu = Mpu6050::new(
             imu_bus,
             mpu6050::Config {
@@ -425,10 +431,12 @@ impl<I: I2c, U: ByteSource> Board<I, U> {
             Some(m) => {
                 let bus = open_bus(platform, config.i2c_line, "compass")?;
                 let dev = match m.kind {
-                    CompassKind::Hmc5883l => Hmc5883l::new(bus, hmc5883l::Config::default())
-                        .map(Compass::Hmc),
-                    CompassKind::Qmc5883l => Qmc5883l::new(bus, qmc5883l::Config::default())
-                        .map(Compass::Qmc),
+                    CompassKind::Hmc5883l => {
+                        Hmc5883l::new(bus, hmc5883l::Config::default()).map(Compass::Hmc)
+                    }
+                    CompassKind::Qmc5883l => {
+                        Qmc5883l::new(bus, qmc5883l::Config::default()).map(Compass::Qmc)
+                    }
                 }
                 .map_err(|e| fail(m.line, on_bus("compass"))(e.to_string()))?;
                 Some((dev, m.orientation.matrix()))
@@ -507,15 +515,11 @@ impl<I: I2c, U: ByteSource> Board<I, U> {
             }
             PwmBackend::Sysfs { root, chip } => {
                 let root = platform.sysfs_root(root);
-                let out = SysfsPwm::open(
-                    &root,
-                    *chip,
-                    &pwm.channels,
-                    pwm.frequency_hz.round() as u32,
-                )
-                .map_err(|e| {
-                    fail(pwm.line, format!("pwm (sysfs) pwmchip{chip}"))(e.to_string())
-                })?;
+                let out =
+                    SysfsPwm::open(&root, *chip, &pwm.channels, pwm.frequency_hz.round() as u32)
+                        .map_err(|e| {
+                            fail(pwm.line, format!("pwm (sysfs) pwmchip{chip}"))(e.to_string())
+                        })?;
                 Outputs::Sysfs(out)
             }
         };
@@ -549,7 +553,9 @@ impl<I: I2c, U: ByteSource> Board<I, U> {
     /// The GPS's answer to its configuration: `Some(true)` configured, `Some(false)` refused,
     /// `None` not (yet) answered or no GPS.
     pub fn gps_configured(&self) -> Option<bool> {
-        self.gps.as_ref().and_then(|(_, acks, _)| acks.outcome().ok())
+        self.gps
+            .as_ref()
+            .and_then(|(_, acks, _)| acks.outcome().ok())
     }
 
     /// A device that failed since the last call, on one line each, oldest first.
@@ -558,13 +564,6 @@ impl<I: I2c, U: ByteSource> Board<I, U> {
             None
         } else {
             Some(self.complaints.remove(0))
-        }
-    }
-
-    fn complain(&mut self, what: String) {
-        // Bounded: a device failing every loop must not grow memory.
-        if self.complaints.len() < 16 {
-            self.complaints.push(what);
         }
     }
 
@@ -601,7 +600,7 @@ impl<I: I2c, U: ByteSource> Board<I, U> {
                     samples: n,
                 });
             }
-            Err(e) => self.complain(format!("imu: {e}")),
+            Err(e) => complain(&mut self.complaints, format!("imu: {e}")),
         }
 
         if let Some(baro) = &mut self.baro {
@@ -613,7 +612,7 @@ impl<I: I2c, U: ByteSource> Board<I, U> {
                     })
                 }
                 Ok(None) => {}
-                Err(e) => self.complain(format!("baro: {e}")),
+                Err(e) => complain(&mut self.complaints, format!("baro: {e}")),
             }
         }
 
@@ -629,7 +628,7 @@ impl<I: I2c, U: ByteSource> Board<I, U> {
             match got {
                 Ok(Some(g)) => sample.mag_gauss = Some((*rotation * Vector3::from(g)).into()),
                 Ok(None) => {}
-                Err(e) => self.complain(format!("compass: {e}")),
+                Err(e) => complain(&mut self.complaints, format!("compass: {e}")),
             }
         }
 
@@ -641,7 +640,7 @@ impl<I: I2c, U: ByteSource> Board<I, U> {
                 Ok(b) => sample.battery = Some(b),
                 Err(e) => {
                     let e = e.to_string();
-                    self.complain(format!("battery: {e}"));
+                    complain(&mut self.complaints, format!("battery: {e}"));
                 }
             }
         }
@@ -649,9 +648,7 @@ impl<I: I2c, U: ByteSource> Board<I, U> {
         if let Some((receiver, uart)) = &mut self.rc {
             self.bytes.clear();
             if let Err(e) = uart.read_available(&mut self.bytes) {
-                if self.complaints.len() < 16 {
-                    self.complaints.push(format!("rc: {e}"));
-                }
+                complain(&mut self.complaints, format!("rc: {e}"));
             }
             sample.rc = Some(match receiver {
                 Receiver::Sbus(r) => {
@@ -668,9 +665,7 @@ impl<I: I2c, U: ByteSource> Board<I, U> {
         if let Some((parser, acks, uart)) = &mut self.gps {
             self.bytes.clear();
             if let Err(e) = uart.read_available(&mut self.bytes) {
-                if self.complaints.len() < 16 {
-                    self.complaints.push(format!("gps: {e}"));
-                }
+                complain(&mut self.complaints, format!("gps: {e}"));
             }
             parser.feed(&self.bytes, |m| match m {
                 UbxMessage::NavPvt(p) => sample.gps = Some(p),

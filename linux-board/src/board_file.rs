@@ -208,7 +208,10 @@ pub enum PwmBackend {
         oscillator_hz: f64,
     },
     /// `root/pwmchipN` (`/sys/class/pwm` on a board).
-    Sysfs { root: PathBuf, chip: u32 },
+    Sysfs {
+        root: PathBuf,
+        chip: u32,
+    },
 }
 
 #[derive(Debug, Clone, PartialEq)]
@@ -290,11 +293,7 @@ impl Checker<'_> {
         if !range.contains(&x) {
             return self.err(
                 v.span(),
-                format!(
-                    "{what} {x} is outside {}..={}",
-                    range.start(),
-                    range.end()
-                ),
+                format!("{what} {x} is outside {}..={}", range.start(), range.end()),
             );
         }
         T::try_from(x).or_else(|_| self.err(v.span(), format!("{what} {x} does not fit")))
@@ -411,7 +410,12 @@ impl BoardConfig {
         let c = Checker { file, text };
         let raw: RawFile = toml::from_str(text).or_else(|e: toml::de::Error| {
             // toml's own text spans several lines (a snippet and a caret): keep its message.
-            let message = e.message().lines().next().unwrap_or("invalid TOML").to_string();
+            let message = e
+                .message()
+                .lines()
+                .next()
+                .unwrap_or("invalid TOML")
+                .to_string();
             c.err(e.span().unwrap_or(0..0), message)
         })?;
 
@@ -457,7 +461,10 @@ impl BoardConfig {
                 i2c_bypass: false,
             };
             if let Err(e) = cfg.sample_rate_divider() {
-                let span = r.sample_rate_hz.as_ref().map_or(raw.imu.span(), |v| v.span());
+                let span = r
+                    .sample_rate_hz
+                    .as_ref()
+                    .map_or(raw.imu.span(), |v| v.span());
                 return c.err(span, format!("imu.sample_rate_hz: {e}"));
             }
             ImuConfig {
@@ -606,7 +613,11 @@ impl BoardConfig {
                         format!(
                             "pwm.channels[{i}] output {} is already motor {}",
                             channels[i],
-                            channels[..i].iter().position(|&x| x == channels[i]).unwrap_or(0) + 1
+                            channels[..i]
+                                .iter()
+                                .position(|&x| x == channels[i])
+                                .unwrap_or(0)
+                                + 1
                         ),
                     );
                 }
@@ -765,7 +776,12 @@ impl BoardConfig {
             claim(a, "compass.kind", raw_m.get_ref().kind.span())?;
         }
         if let PwmBackend::Pca9685 { address, .. } = pwm.backend {
-            let span = raw.pwm.get_ref().address.as_ref().map_or(0..0, |a| a.span());
+            let span = raw
+                .pwm
+                .get_ref()
+                .address
+                .as_ref()
+                .map_or(0..0, |a| a.span());
             claim(address, "pwm.address", span)?;
         }
         if let (Some(b), Some(raw_b)) = (&battery, &raw.battery) {

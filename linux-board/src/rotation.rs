@@ -97,7 +97,10 @@ impl Rotation {
 
     /// The rotation with ArduPilot's number (`AHRS_ORIENTATION` value).
     pub fn from_number(n: i64) -> Option<Rotation> {
-        TABLE.iter().find(|e| i64::from(e.0) == n).map(|e| Rotation(e.0))
+        TABLE
+            .iter()
+            .find(|e| i64::from(e.0) == n)
+            .map(|e| Rotation(e.0))
     }
 
     /// The rotation by name: `ROTATION_ROLL_180`, `ROLL_180` or ArduPilot's parameter-doc
@@ -132,12 +135,9 @@ impl Rotation {
             let m = ROLL_90_PITCH_68_YAW_293;
             return Matrix3::from_fn(|r, c| m[r][c]);
         }
-        let m = Rotation3::from_euler_angles(
-            roll.to_radians(),
-            pitch.to_radians(),
-            yaw.to_radians(),
-        )
-        .into_inner();
+        let m =
+            Rotation3::from_euler_angles(roll.to_radians(), pitch.to_radians(), yaw.to_radians())
+                .into_inner();
         // The right-angle entries are exactly 0 and ±1 in ArduPilot's swaps and negations:
         // round away the 1e-16 that cos(90°) leaves, so a reading maps bit for bit.
         m.map(|x| {

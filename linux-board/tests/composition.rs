@@ -23,7 +23,9 @@ const GYRO_LSB: f64 = 1.0 / 16.4 * std::f64::consts::PI / 180.0;
 const MAG_LSB: f64 = 1.0 / 1090.0;
 
 fn shipped(name: &str) -> String {
-    let p = Path::new(env!("CARGO_MANIFEST_DIR")).join("../boards").join(name);
+    let p = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../boards")
+        .join(name);
     std::fs::read_to_string(p).unwrap()
 }
 
@@ -58,7 +60,11 @@ fn edit(text: &str, from: &str, to: &str) -> String {
 /// 2, 0, 3, 1, so neither the rotations nor the channel map is the identity.
 fn test_board() -> BoardConfig {
     let text = shipped("gy86-pca9685.toml");
-    let text = edit(&text, "orientation = \"ROLL_180\"", "orientation = \"ROLL_180\"");
+    let text = edit(
+        &text,
+        "orientation = \"ROLL_180\"",
+        "orientation = \"ROLL_180\"",
+    );
     // The second orientation line is the compass's.
     let at = text.rfind("orientation = \"ROLL_180\"").unwrap();
     let text = format!(
@@ -165,7 +171,10 @@ fn a_known_state_reads_back_in_the_body_frame_through_each_sensors_rotation() {
         }
         if let Some(b) = s.battery {
             assert!((b.bus_volts - 15.2).abs() <= 1.25e-3, "{b:?}");
-            assert!((b.current_amps - 12.5).abs() <= 60.0 / 32768.0 * 1.01, "{b:?}");
+            assert!(
+                (b.current_amps - 12.5).abs() <= 60.0 / 32768.0 * 1.01,
+                "{b:?}"
+            );
             bat_n += 1;
         }
         assert!(board.take_complaint().is_none());
@@ -182,16 +191,25 @@ fn motor_outputs_read_back_from_the_pca9685_through_the_channel_map_and_clamped(
     let mut board = Board::open(&test_board(), &mut r.platform).unwrap();
     // Open leaves every output off.
     assert_eq!(r.bus.lock().device(r.pca).pulse_widths_us(), [0.0; 16]);
-    board.write_motors(&[1100.0, 1520.0, 2500.0, f64::NAN]).unwrap();
+    board
+        .write_motors(&[1100.0, 1520.0, 2500.0, f64::NAN])
+        .unwrap();
     let pca = r.bus.lock();
     let m = pca.device(r.pca);
-    assert!((m.frequency_hz() - 406.9).abs() < 0.1, "{}", m.frequency_hz());
+    assert!(
+        (m.frequency_hz() - 406.9).abs() < 0.1,
+        "{}",
+        m.frequency_hz()
+    );
     let count_us = 1e6 / m.frequency_hz() / 4096.0;
     // motor 1 → output 2, motor 2 → 0, motor 3 → 3 (2500 clamped to MOT_PWM_MAX 2000),
     // motor 4 → 1 (NaN is MOT_PWM_MIN 1000).
     for (out, want) in [(2, 1100.0), (0, 1520.0), (3, 2000.0), (1, 1000.0)] {
         let got = m.pulse_width_us(out);
-        assert!((got - want).abs() <= count_us, "output {out}: {got} µs, want {want}");
+        assert!(
+            (got - want).abs() <= count_us,
+            "output {out}: {got} µs, want {want}"
+        );
     }
     for out in 4..16 {
         assert_eq!(m.pulse_width_us(out), 0.0, "output {out} unused");
@@ -217,7 +235,10 @@ fn sbus_gives_channels_then_pilot_input_lost_on_failsafe_and_on_silence() {
     assert_eq!((ch.us[0], ch.us[2]), (1500, 1100));
     // Still good within RC_FS_TIMEOUT, lost after it.
     assert!(board.read(400_000).rc.unwrap().is_ok());
-    assert!(matches!(lost(board.read(600_000)), LostReason::Timeout { .. }));
+    assert!(matches!(
+        lost(board.read(600_000)),
+        LostReason::Timeout { .. }
+    ));
     frame.failsafe = true;
     r.rc.push(&frame.encode());
     assert_eq!(lost(board.read(610_000)), LostReason::ReceiverFailsafe);
@@ -228,10 +249,15 @@ fn the_gps_is_configured_at_open_and_nav_pvt_arrives_as_a_fix() {
     let mut r = rig();
     let mut board = Board::open(&test_board(), &mut r.platform).unwrap();
     let written = r.gps.take_written();
-    assert_eq!(&written[..2], &[0xB5, 0x62], "UBX configuration sent at open");
+    assert_eq!(
+        &written[..2],
+        &[0xB5, 0x62],
+        "UBX configuration sent at open"
+    );
     assert!(board.read(1000).gps.is_none());
     let gnss = GnssState::fixed_at(47.397742, 8.545594, 488.0);
-    r.gps.push(&UbxReceiver { tow_at_boot_ms: 0 }.nav_pvt(&gnss));
+    r.gps
+        .push(&UbxReceiver { tow_at_boot_ms: 0 }.nav_pvt(&gnss));
     let p = board.read(2000).gps.expect("a NAV-PVT");
     assert!((p.latitude_deg - 47.397742).abs() < 1e-7);
     assert!((p.longitude_deg - 8.545594).abs() < 1e-7);
@@ -309,7 +335,11 @@ fn a_missing_chip_names_it() {
 fn a_board_naming_dev_i2c_99_fails_with_one_line_naming_it_and_its_line() {
     use kestrel_linux_board::board::LinuxPlatform;
     assert!(!Path::new("/dev/i2c-99").exists());
-    let text = edit(&shipped("gy86-pca9685.toml"), "i2c = ", "i2c = \"/dev/i2c-99\"");
+    let text = edit(
+        &shipped("gy86-pca9685.toml"),
+        "i2c = ",
+        "i2c = \"/dev/i2c-99\"",
+    );
     let cfg = BoardConfig::parse(Path::new("boards/gy86-pca9685.toml"), &text).unwrap();
     let err = Board::open(&cfg, &mut LinuxPlatform).unwrap_err();
     assert_eq!(
@@ -357,7 +387,11 @@ fn the_sysfs_board_writes_pulses_in_nanoseconds_through_its_channel_map() {
             .trim()
             .to_string()
     };
-    let text = edit(&shipped("gy86-sysfs.toml"), "channels = ", "channels = [1, 0, 3, 2]");
+    let text = edit(
+        &shipped("gy86-sysfs.toml"),
+        "channels = ",
+        "channels = [1, 0, 3, 2]",
+    );
     let cfg = BoardConfig::parse(Path::new("boards/gy86-sysfs.toml"), &text).unwrap();
     let mut r = rig();
     r.platform.sysfs_root = Some(dir.path().to_path_buf());
