@@ -385,12 +385,152 @@ impl Checker<'_> {
         )
     }
 
+    /// The value named by `v` among `options` (the names, lower case).
+    fn choose<T: Copy>(
+        &self,
+        v: &Spanned<String>,
+        what: &str,
+        options: &[(&str, T)],
+    ) -> Result<T, BoardFileError> {
+        let names: Vec<&str> = options.iter().map(|o| o.0).collect();
+        let name = self.kind(v, what, &names)?;
+        Ok(options
+            .iter()
+            .find(|o| o.0 == name)
+            .map(|o| o.1)
+            .expect("kind() returned one of the names"))
+    }
+
     fn path(&self, v: &Spanned<String>, what: &str) -> Result<PathBuf, BoardFileError> {
         let s = v.get_ref();
         if s.is_empty() || s.contains('\0') || !s.starts_with('/') {
             return self.err(v.span(), format!("{what} {s:?} is not an absolute path"));
         }
         Ok(PathBuf::from(s))
+    }
+}
+
+/// The optional sections, each checked alone.
+impl Checker<'_> {
+    fn baro(&self, r: &RawBaro) -> Result<BaroConfig, BoardFileError> {
+        self.kind(&r.kind, "baro.kind", &["ms5611"])?;
+        let address = self.address(&r.address, "baro.address", "MS5611", &[0x76, 0x77])?;
+        use kestrel_drivers::ms5611::Osr;
+        let osr = match &r.osr {
+            None => Osr::Osr4096,
+            Some(v) => match *v.get_ref() {
+                256 => Osr::Osr256,
+                512 => Osr::Osr512,
+                1024 => Osr::Osr1024,
+                2048 => Osr::Osr2048,
+                4096 => Osr::Osr4096,
+                x => {
+                    return self.err(
+                                v.span(),
+                                format!(
+                                    "baro.osr {x} is not an MS5611 oversampling ratio (256, 512, 1024, 2048 or 4096)"
+                                ),
+                            );
+                }
+            },
+        };
+        Ok(BaroConfig {
+            address,
+            osr,
+            line: Line(self.line_of(r.address.span())),
+        })
+    }
+
+    fn compass(&self, r: &RawCompass) -> Result<CompassConfig, BoardFileError> {
+        let kind = self.choose(
+            &r.kind,
+            "compass.kind",
+            &[
+                ("hmc5883l", CompassKind::Hmc5883l),
+                ("qmc5883l", CompassKind::Qmc5883l),
+            ],
+        )?;
+        // Both chips have one fixed address; the key is there to be checked against it.
+        let (chip, fixed) = match kind {
+            CompassKind::Hmc5883l => ("HMC5883L", kestrel_drivers::hmc5883l::ADDRESS),
+            CompassKind::Qmc5883l => ("QMC5883L", kestrel_drivers::qmc5883l::ADDRESS),
+        };
+        if let Some(a) = &r.address {
+            self.address(a, "compass.address", chip, &[fixed])?;
+        }
+        let line = r.address.as_ref().map_or(r.kind.span(), |a| a.span());
+        Ok(CompassConfig {
+            kind,
+            orientation: self.rotation(&r.orientation, "compass.orientation")?,
+            line: Line(self.line_of(line)),
+        })
+    }
+
+    fn rc(&self, r: &RawRc) -> Result<RcConfig, BoardFileError> {
+        let protocol = self.choose(
+            &r.protocol,
+            "rc.protocol",
+            &[("sbus", RcProtocol::Sbus), ("crsf", RcProtocol::Crsf)],
+        )?;
+        let timeout_ms = match &r.timeout_ms {
+            None => 500,
+            Some(v) => self.int::<u64>(v, "rc.timeout_ms", 100..=5000)?,
+        };
+        Ok(RcConfig {
+            protocol,
+            uart: self.path(&r.uart, "rc.uart")?,
+            timeout_us: timeout_ms * 1000,
+            line: Line(self.line_of(r.uart.span())),
+        })
+    }
+
+    fn gps(&self, r: &RawGps) -> Result<GpsConfig, BoardFileError> {
+        self.kind(&r.kind, "gps.kind", &["ublox"])?;
+        let baud = *r.baud.get_ref();
+        if ![9600, 19200, 38400, 57600, 115200, 230400, 460800].contains(&baud) {
+            return self.err(
+                        r.baud.span(),
+                        format!(
+                            "gps.baud {baud} is not a u-blox port rate (9600, 19200, 38400, 57600, 115200, 230400, 460800)"
+                        ),
+                    );
+        }
+        let rate_hz = match &r.rate_hz {
+            None => 5,
+            Some(v) => self.int::<u32>(v, "gps.rate_hz", 5..=10)?,
+        };
+        Ok(GpsConfig {
+            uart: self.path(&r.uart, "gps.uart")?,
+            baud: baud as u32,
+            rate_hz,
+            line: Line(self.line_of(r.uart.span())),
+        })
+    }
+
+    fn battery(&self, r: &RawBattery) -> Result<BatteryConfig, BoardFileError> {
+        use kestrel_drivers::ina2xx::Ina2xxKind;
+        let kind = self.choose(
+            &r.kind,
+            "battery.kind",
+            &[
+                ("ina219", Ina2xxKind::Ina219),
+                ("ina226", Ina2xxKind::Ina226),
+            ],
+        )?;
+        // A0/A1 pick one of 16 addresses from 0x40 on (both chips).
+        let address = self.int::<u8>(&r.address, "battery.address", 0x40..=0x4F)?;
+        let shunt_ohms = self.real(&r.shunt_ohms, "battery.shunt_ohms", 1e-5, 10.0)?;
+        let max_amps = self.real(&r.max_amps, "battery.max_amps", 0.01, 500.0)?;
+        if let Err(why) = kind.calibration(shunt_ohms, max_amps) {
+            return self.err(r.max_amps.span(), format!("battery: {why}"));
+        }
+        Ok(BatteryConfig {
+            kind,
+            address,
+            shunt_ohms,
+            max_amps,
+            line: Line(self.line_of(r.address.span())),
+        })
     }
 }
 
@@ -476,63 +616,13 @@ impl BoardConfig {
             }
         };
 
-        let baro = match &raw.baro {
-            None => None,
-            Some(b) => {
-                let r = b.get_ref();
-                c.kind(&r.kind, "baro.kind", &["ms5611"])?;
-                let address = c.address(&r.address, "baro.address", "MS5611", &[0x76, 0x77])?;
-                use kestrel_drivers::ms5611::Osr;
-                let osr = match &r.osr {
-                    None => Osr::Osr4096,
-                    Some(v) => match *v.get_ref() {
-                        256 => Osr::Osr256,
-                        512 => Osr::Osr512,
-                        1024 => Osr::Osr1024,
-                        2048 => Osr::Osr2048,
-                        4096 => Osr::Osr4096,
-                        x => {
-                            return c.err(
-                                v.span(),
-                                format!(
-                                    "baro.osr {x} is not an MS5611 oversampling ratio (256, 512, 1024, 2048 or 4096)"
-                                ),
-                            );
-                        }
-                    },
-                };
-                Some(BaroConfig {
-                    address,
-                    osr,
-                    line: Line(c.line_of(r.address.span())),
-                })
-            }
-        };
+        let baro = raw.baro.as_ref().map(|x| c.baro(x.get_ref())).transpose()?;
 
-        let compass = match &raw.compass {
-            None => None,
-            Some(m) => {
-                let r = m.get_ref();
-                let kind = match c.kind(&r.kind, "compass.kind", &["hmc5883l", "qmc5883l"])? {
-                    "hmc5883l" => CompassKind::Hmc5883l,
-                    _ => CompassKind::Qmc5883l,
-                };
-                // Both chips have one fixed address; the key is there to be checked against it.
-                let (chip, fixed) = match kind {
-                    CompassKind::Hmc5883l => ("HMC5883L", kestrel_drivers::hmc5883l::ADDRESS),
-                    CompassKind::Qmc5883l => ("QMC5883L", kestrel_drivers::qmc5883l::ADDRESS),
-                };
-                if let Some(a) = &r.address {
-                    c.address(a, "compass.address", chip, &[fixed])?;
-                }
-                let line = r.address.as_ref().map_or(r.kind.span(), |a| a.span());
-                Some(CompassConfig {
-                    kind,
-                    orientation: c.rotation(&r.orientation, "compass.orientation")?,
-                    line: Line(c.line_of(line)),
-                })
-            }
-        };
+        let compass = raw
+            .compass
+            .as_ref()
+            .map(|x| c.compass(x.get_ref()))
+            .transpose()?;
 
         let pwm = {
             let r = raw.pwm.get_ref();
@@ -674,79 +764,15 @@ impl BoardConfig {
             MotorRange { pwm_min, pwm_max }
         };
 
-        let rc = match &raw.rc {
-            None => None,
-            Some(s) => {
-                let r = s.get_ref();
-                let protocol = match c.kind(&r.protocol, "rc.protocol", &["sbus", "crsf"])? {
-                    "sbus" => RcProtocol::Sbus,
-                    _ => RcProtocol::Crsf,
-                };
-                let timeout_ms = match &r.timeout_ms {
-                    None => 500,
-                    Some(v) => c.int::<u64>(v, "rc.timeout_ms", 100..=5000)?,
-                };
-                Some(RcConfig {
-                    protocol,
-                    uart: c.path(&r.uart, "rc.uart")?,
-                    timeout_us: timeout_ms * 1000,
-                    line: Line(c.line_of(r.uart.span())),
-                })
-            }
-        };
+        let rc = raw.rc.as_ref().map(|x| c.rc(x.get_ref())).transpose()?;
 
-        let gps = match &raw.gps {
-            None => None,
-            Some(s) => {
-                let r = s.get_ref();
-                c.kind(&r.kind, "gps.kind", &["ublox"])?;
-                let baud = *r.baud.get_ref();
-                if ![9600, 19200, 38400, 57600, 115200, 230400, 460800].contains(&baud) {
-                    return c.err(
-                        r.baud.span(),
-                        format!(
-                            "gps.baud {baud} is not a u-blox port rate (9600, 19200, 38400, 57600, 115200, 230400, 460800)"
-                        ),
-                    );
-                }
-                let rate_hz = match &r.rate_hz {
-                    None => 5,
-                    Some(v) => c.int::<u32>(v, "gps.rate_hz", 5..=10)?,
-                };
-                Some(GpsConfig {
-                    uart: c.path(&r.uart, "gps.uart")?,
-                    baud: baud as u32,
-                    rate_hz,
-                    line: Line(c.line_of(r.uart.span())),
-                })
-            }
-        };
+        let gps = raw.gps.as_ref().map(|x| c.gps(x.get_ref())).transpose()?;
 
-        let battery = match &raw.battery {
-            None => None,
-            Some(s) => {
-                let r = s.get_ref();
-                use kestrel_drivers::ina2xx::Ina2xxKind;
-                let kind = match c.kind(&r.kind, "battery.kind", &["ina219", "ina226"])? {
-                    "ina219" => Ina2xxKind::Ina219,
-                    _ => Ina2xxKind::Ina226,
-                };
-                // A0/A1 pick one of 16 addresses from 0x40 on (both chips).
-                let address = c.int::<u8>(&r.address, "battery.address", 0x40..=0x4F)?;
-                let shunt_ohms = c.real(&r.shunt_ohms, "battery.shunt_ohms", 1e-5, 10.0)?;
-                let max_amps = c.real(&r.max_amps, "battery.max_amps", 0.01, 500.0)?;
-                if let Err(why) = kind.calibration(shunt_ohms, max_amps) {
-                    return c.err(r.max_amps.span(), format!("battery: {why}"));
-                }
-                Some(BatteryConfig {
-                    kind,
-                    address,
-                    shunt_ohms,
-                    max_amps,
-                    line: Line(c.line_of(r.address.span())),
-                })
-            }
-        };
+        let battery = raw
+            .battery
+            .as_ref()
+            .map(|x| c.battery(x.get_ref()))
+            .transpose()?;
 
         // Two chips at one address on one bus would answer together.
         let mut taken: HashMap<u8, (&str, Range<usize>)> = HashMap::new();
