@@ -428,3 +428,49 @@ fn the_sysfs_board_without_its_pwm_chip_fails_naming_it_and_the_line() {
     assert!(err.contains("pwm (sysfs) pwmchip0: sysfs PWM"), "{err}");
     assert!(err.contains("no such PWM chip"), "{err}");
 }
+
+#[test]
+fn a_qmc5883l_board_with_crsf_reads_its_compass_and_channels() {
+    use kestrel_device_models::ms5611::Ms5611Model;
+    use kestrel_device_models::qmc5883l::Qmc5883lModel;
+    // The QMC5883L sits on the bus itself: no bypass.
+    let mut bus = Bus::new();
+    bus.attach(Mpu6050Model::new(0x68));
+    bus.attach(Qmc5883lModel::new());
+    bus.attach(Ms5611Model::new(0x77));
+    bus.attach(Pca9685Model::new(0x40));
+    bus.attach(Ina2xxModel::new(InaChip::Ina226, 0x41, 0.001));
+    let bus = bus.shared();
+    let rc = ByteQueue::default();
+    let mut platform = SimPlatform {
+        buses: HashMap::from([(PathBuf::from("/dev/i2c-1"), bus.clone())]),
+        uarts: HashMap::from([
+            (PathBuf::from("/dev/ttyAMA0"), rc.clone()),
+            (PathBuf::from("/dev/ttyS0"), ByteQueue::default()),
+        ]),
+        sysfs_root: None,
+    };
+    let text = edit(
+        &shipped("gy86-pca9685.toml"),
+        "kind = \"hmc5883l\"",
+        "kind = \"qmc5883l\"",
+    );
+    let text = edit(&text, "protocol = \"sbus\"", "protocol = \"crsf\"");
+    let cfg = BoardConfig::parse(Path::new("boards/q.toml"), &text).unwrap();
+    let mut board = Board::open(&cfg, &mut platform).unwrap();
+    let want = Rotation::ROLL_180.rotate(state(0).magnetic_field_gauss);
+    let mut mags = 0;
+    for k in 1..=40u64 {
+        let t = k * 2500;
+        bus.advance(&state(t));
+        if let Some(m) = board.read(t).mag_gauss {
+            // ±8 G: 3000 LSB per gauss.
+            close("mag", m, want, 1.0 / 3000.0);
+            mags += 1;
+        }
+    }
+    assert!((9..=11).contains(&mags), "100 Hz for 0.1 s: {mags}");
+    rc.push(&kestrel_device_models::crsf::rc_channels(&[992; 16]));
+    let ch = board.read(200_000).rc.unwrap().unwrap();
+    assert_eq!(ch.us[0], 1500, "CRSF 992 is 1500 µs");
+}
