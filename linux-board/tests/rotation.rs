@@ -328,3 +328,16 @@ fn names_numbers_and_ardupilots_parameter_spelling_agree() {
     );
     assert_eq!(Rotation::from_name("ROLL_181"), None);
 }
+
+#[test]
+fn the_literal_rotation_38_is_roll_90_pitch_68_8_yaw_293_3() {
+    // ArduPilot writes ROTATION_ROLL_90_PITCH_68_YAW_293 as a literal matrix; it is the
+    // Euler turn its unrounded angles give.
+    let m = Rotation::from_number(38).unwrap().matrix();
+    let e = nalgebra::Rotation3::from_euler_angles(
+        90f64.to_radians(),
+        68.8f64.to_radians(),
+        293.3f64.to_radians(),
+    );
+    assert!((m - e.into_inner()).abs().max() < 1e-4, "{m}");
+}
