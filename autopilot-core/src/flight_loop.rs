@@ -7,11 +7,17 @@
 //! clamped and written, and the frames and files due go out. A lost sample steps with no data
 //! one period on; silence only serves the links, on the board's wall clock.
 //!
+//! Each step is timed on the board's monotonic clock, from its reading coming back to its
+//! frames going out ([`LoopStats`]): the busy share is SYS_STATUS.load, and every
+//! [`loop_stats::WINDOW_US`] of vehicle time the window's figures go to the GCS and, with the
+//! next delivery, to the shell's log.
+//!
 //! Why the links are a second trait and not closures: receive, deliver and "stop?" share the
 //! shell's state (channels, counters, the writer's queue), and a scripted test ground is then
 //! one struct.
 
 use crate::board::{Board, Reading};
+use crate::loop_stats::{self, LoopStats, LoopWindow};
 use crate::mav::signing::SigningKey;
 use crate::mav::{Event, Outgoing, Services};
 use crate::params::Id;
@@ -61,6 +67,9 @@ pub struct Delivery {
     pub params: Option<String>,
     /// The signing state to store, if it changed (`Some(None)`: signing switched off).
     pub signing: Option<Option<SigningKey>>,
+    /// The loop's figures of the window that closed at the previous step, for the flight log
+    /// (ArduPilot's PM message).
+    pub loop_window: Option<LoopWindow>,
 }
 
 /// The shell's side of the loop: the MAVLink links and the files.
@@ -138,6 +147,9 @@ pub struct FlightLoop {
     clock: Clock,
     waiting_said: Option<Micros>,
     complained: Option<Micros>,
+    stats: LoopStats,
+    /// A window closed, to go out with the next delivery.
+    window: Option<LoopWindow>,
 }
 
 /// Switches the board's motors off if a panic unwinds through the loop.
@@ -156,12 +168,20 @@ impl<B: Board> Drop for OffOnPanic<'_, B> {
 impl FlightLoop {
     /// The loop around `services` at `rate_hz` (the board's sample rate).
     pub fn new(services: Services, rate_hz: u16) -> FlightLoop {
+        let period_us = 1_000_000 / u64::from(rate_hz.max(1));
         FlightLoop {
             services,
-            clock: Clock::new(1_000_000 / u64::from(rate_hz.max(1))),
+            clock: Clock::new(period_us),
             waiting_said: None,
             complained: None,
+            stats: LoopStats::new(period_us, loop_stats::WINDOW_US),
+            window: None,
         }
+    }
+
+    /// The loop's timing statistics (the last window, the running load).
+    pub fn loop_stats(&self) -> &LoopStats {
+        &self.stats
     }
 
     /// The services (the vehicle, counters).
@@ -197,6 +217,7 @@ impl FlightLoop {
         while !ground.stop_requested() {
             let reading = board.read()?;
             let mono = board.monotonic();
+            let stepped = !matches!(reading, Reading::Silent);
             let now = match reading {
                 Reading::Sample(s) => {
                     let now = self.clock.on_sample(s.time, mono);
@@ -237,6 +258,14 @@ impl FlightLoop {
                 self.services.bad_plant_data(&text);
             }
             self.flush(now, ground);
+            if stepped {
+                let end = board.monotonic();
+                if let Some(w) = self.stats.record(now, mono, end) {
+                    self.services.loop_window(&w);
+                    self.window = Some(w);
+                }
+                self.services.loop_load(self.stats.load_permille());
+            }
         }
         Ok(())
     }
@@ -289,6 +318,7 @@ impl FlightLoop {
             received,
             params,
             signing,
+            loop_window: self.window.take(),
         });
     }
 }

@@ -19,6 +19,7 @@ pub mod design;
 pub mod estimator;
 pub mod filter;
 pub mod flight_loop;
+pub mod loop_stats;
 pub mod mav;
 pub mod mixer;
 pub mod modes;

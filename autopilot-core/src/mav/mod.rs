@@ -124,6 +124,8 @@ pub struct Services {
     text_ids: text::TextIds,
     /// CURRENT_MODE's state.
     modes: standard_modes::ModeAnnouncer,
+    /// The loop's busy share, permille (SYS_STATUS.load).
+    load_permille: u16,
 }
 
 impl Services {
@@ -160,6 +162,7 @@ impl Services {
             radio_failsafe: failsafe::RadioFailsafe::default(),
             text_ids: text::TextIds::default(),
             modes: standard_modes::ModeAnnouncer::default(),
+            load_permille: 0,
         }
     }
 
@@ -428,6 +431,7 @@ impl Services {
             home: self.home,
             home_down: self.home_down(),
             link_errors: errors + s.unsigned + s.bad_signature + s.replay,
+            load_permille: self.load_permille,
         }
     }
 
@@ -966,6 +970,20 @@ impl Services {
             failsafe::RadioChange::Back => {}
         }
         self.say(MavSeverity::MAV_SEVERITY_WARNING, change.text());
+    }
+
+    /// The flight loop's busy share, permille, for SYS_STATUS.load (the loop measures it on the
+    /// board's clock; services stepped without a loop report 0).
+    pub fn loop_load(&mut self, permille: u16) {
+        self.load_permille = permille.min(1000);
+    }
+
+    /// A window of loop statistics closed: its figures to every GCS as NAMED_VALUE_FLOATs
+    /// (`telemetry::LOOP_VALUES`), since MAVLink has no message for them.
+    pub fn loop_window(&mut self, w: &crate::loop_stats::LoopWindow) {
+        for m in telemetry::loop_values(self.now, w) {
+            self.broadcast(&m);
+        }
     }
 
     /// Tells every GCS that the plant sent data that was not used (the shell rate-limits it).

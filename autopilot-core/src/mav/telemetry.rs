@@ -406,6 +406,8 @@ pub struct Snapshot<'a> {
     pub home_down: f64,
     /// Frames dropped by the links (framing, signing, queues), for SYS_STATUS.
     pub link_errors: u64,
+    /// The flight loop's busy share, permille (SYS_STATUS.load).
+    pub load_permille: u16,
 }
 
 fn ms(now: Micros) -> u32 {
@@ -421,6 +423,43 @@ fn global(nav: &NavFilter, p: &Vector3<f64>) -> (i32, i32, i32) {
 /// `v × scale` into an i16 field, saturating (NaN reads 0).
 fn i16_of(v: f64, scale: f64) -> i16 {
     (v * scale).round() as i16
+}
+
+/// The NAMED_VALUE_FLOAT names of a loop-statistics window, in the order sent, after
+/// ArduPilot's PM log fields where it has one: loops, overruns (NLon), longest and mean period
+/// (µs), jitter p50, p99 and max (|period − nominal|, µs), and the window's load (permille).
+pub const LOOP_VALUES: [&str; 8] = [
+    "PM_NLoop", "PM_NLon", "PM_MaxT", "PM_MeanT", "PM_J50", "PM_J99", "PM_JMax", "PM_Load",
+];
+
+/// A loop-statistics window as NAMED_VALUE_FLOATs (names: [`LOOP_VALUES`]). MAVLink has no
+/// message for loop timing (ArduPilot keeps it in its PM log message and says it only as a
+/// STATUSTEXT under SCHED_DEBUG); NAMED_VALUE_FLOAT carries each figure as a number a GCS
+/// graphs and a script reads without parsing text, and keeps the message list quiet.
+pub fn loop_values(now: Micros, w: &crate::loop_stats::LoopWindow) -> Vec<MavMessage> {
+    let values = [
+        f64::from(w.loops),
+        f64::from(w.overruns),
+        w.max_period_us as f64,
+        w.mean_period_us,
+        w.jitter_p50_us as f64,
+        w.jitter_p99_us as f64,
+        w.jitter_max_us as f64,
+        (w.load * 1000.0).round(),
+    ];
+    LOOP_VALUES
+        .iter()
+        .zip(values)
+        .map(|(name, value)| {
+            let mut n = [0u8; 10];
+            n[..name.len()].copy_from_slice(name.as_bytes());
+            MavMessage::NAMED_VALUE_FLOAT(NAMED_VALUE_FLOAT_DATA {
+                time_boot_ms: ms(now),
+                value: value as f32,
+                name: n.into(),
+            })
+        })
+        .collect()
 }
 
 /// The message ids [`Snapshot::build_message`] answers besides the streams (REQUEST_MESSAGE).
@@ -559,6 +598,8 @@ impl Snapshot<'_> {
             current_battery: ca,
             battery_remaining: pct,
             errors_comm: self.link_errors.min(u16::MAX as u64) as u16,
+            // ArduPilot's scheduler load_average × 1000: the loop's busy share.
+            load: self.load_permille,
             ..Default::default()
         })
     }
