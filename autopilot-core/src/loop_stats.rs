@@ -188,12 +188,13 @@ impl LoopStats {
     }
 
     /// The loop's busy share over about the last [`LOAD_TICKS`] periods, permille (0..=1000,
-    /// SYS_STATUS.load's unit).
+    /// SYS_STATUS.load's unit), rounded up: a loop that did any work does not read as the 0 of
+    /// one that is not measured (a 400 Hz step on the physics link is ~5 µs, 2 permille).
     pub fn load_permille(&self) -> u16 {
         if self.load_period == 0 {
             return 0;
         }
-        ((self.load_busy * 1000 / self.load_period).min(1000)) as u16
+        ((self.load_busy * 1000).div_ceil(self.load_period).min(1000)) as u16
     }
 
     /// The last window closed, for the flight log and the exit line (None before the first
@@ -247,6 +248,13 @@ mod tests {
             s.record(t, t, Micros(t.0 + 500));
         }
         assert_eq!(s.load_permille(), 200);
+        // 1 µs in 2.5 ms is 0.4 permille: reported as 1, not as no load.
+        let mut s = LoopStats::new(2500, WINDOW_US);
+        for k in 0..100u64 {
+            let t = Micros(k * 2500);
+            s.record(t, t, Micros(t.0 + 1));
+        }
+        assert_eq!(s.load_permille(), 1);
     }
 
     #[test]

@@ -8,7 +8,8 @@ import pytest
 
 from kestrel import SitlUp
 
-INSTANCE = 11
+# Instance 2 shares its ports with test_mavsdk.py: the same xdist group runs them in turn.
+INSTANCE = 2
 
 NAMES = ["PM_NLoop", "PM_NLon", "PM_MaxT", "PM_MeanT", "PM_J50", "PM_J99", "PM_JMax", "PM_Load"]
 
@@ -31,7 +32,7 @@ def named_values(m, timeout):
     return got
 
 
-@pytest.mark.xdist_group("up-11")
+@pytest.mark.xdist_group("up-2")
 def test_load_and_loop_figures_reach_the_gcs(bin_path):
     up = SitlUp(bin_path, "--instance", str(INSTANCE))
     try:
@@ -49,6 +50,7 @@ def test_load_and_loop_figures_reach_the_gcs(bin_path):
         assert max(loads) < 1000, loads
         # The first window closes 10 s of vehicle time after the first step.
         v = named_values(m, timeout=25.0)
+        print("SYS_STATUS.load", loads, "window", v)
         assert sorted(v) == sorted(NAMES), f"window figures incomplete: {v}"
         assert v["PM_NLoop"] >= 1000, v
         # At --speed 1 the plant paces the loop at its 400 Hz; a loaded machine may fall
