@@ -31,7 +31,10 @@ struct Cli {
 
 fn main() -> anyhow::Result<()> {
     let cli = Cli::parse();
-    anyhow::ensure!((1..=10_000).contains(&cli.rate), "--rate must be 1..=10000 Hz");
+    anyhow::ensure!(
+        (1..=10_000).contains(&cli.rate),
+        "--rate must be 1..=10000 Hz"
+    );
     anyhow::ensure!(
         cli.seconds.is_finite() && cli.seconds > 0.0 && cli.seconds <= 3600.0,
         "--seconds must be in (0, 3600]"
@@ -63,7 +66,8 @@ fn main() -> anyhow::Result<()> {
         "rate {} Hz for {:.1} s{}: {} periods, mean {:.1} µs ({:.2} Hz), min {} max {} µs",
         cli.rate,
         cli.seconds,
-        cli.rt.map_or(String::new(), |p| format!(", SCHED_FIFO {p} asked")),
+        cli.rt
+            .map_or(String::new(), |p| format!(", SCHED_FIFO {p} asked")),
         w.loops,
         w.mean_period_us,
         w.rate_hz(),
