@@ -5,7 +5,7 @@
 
 use autopilot_core::board::{Board, RcInput, Reading, Sample};
 use autopilot_core::flight_loop::{Delivery, FlightLoop, Ground, Inbound};
-use autopilot_core::mav::frame::{self, Framer};
+use autopilot_core::mav::frame;
 use autopilot_core::mav::pilot::CHANNELS;
 use autopilot_core::mav::telemetry::Power;
 use autopilot_core::{Micros, Mode, MotorOutputs, Params};
@@ -120,19 +120,14 @@ impl Gcs {
 
     /// Every message the vehicle sent, with the vehicle time of its step, s.
     fn messages(&self) -> Vec<(f64, MavMessage)> {
-        let mut framer = Framer::default();
-        let mut out = Vec::new();
-        for d in &self.deliveries {
-            for o in &d.frames {
-                framer.push_datagram(&o.bytes);
-                while let Some(f) = framer.next_frame() {
-                    if let Ok(m) = mavlink::Message::parse(f.version, f.msgid, &f.payload) {
-                        out.push((d.now.as_secs_f64(), m));
-                    }
-                }
-            }
-        }
-        out
+        self.deliveries
+            .iter()
+            .flat_map(|d| {
+                messages_in(&d.frames)
+                    .into_iter()
+                    .map(|m| (d.now.as_secs_f64(), m))
+            })
+            .collect()
     }
 
     /// The STATUSTEXTs, with the vehicle time they went out at, s.

@@ -6,7 +6,6 @@
 use autopilot_core::board::{Board, Reading, Sample};
 use autopilot_core::flight_loop::{Delivery, FlightLoop, Ground, Inbound};
 use autopilot_core::loop_stats::{LoopWindow, WINDOW_US};
-use autopilot_core::mav::frame::Framer;
 use autopilot_core::mav::telemetry::LOOP_VALUES;
 use autopilot_core::{Micros, MotorOutputs, Params};
 use mavlink::dialects::ardupilotmega::*;
@@ -146,22 +145,29 @@ fn fly(times: Vec<u64>, busy_us: u64) -> Flown {
             .collect();
         logged.last().copied()
     });
-    let mut framer = Framer::default();
-    let mut messages = Vec::new();
-    for d in &gcs.deliveries {
-        for o in &d.frames {
-            framer.push_datagram(&o.bytes);
-            while let Some(f) = framer.next_frame() {
-                if let Ok(m) = mavlink::Message::parse(f.version, f.msgid, &f.payload) {
-                    messages.push(m);
-                }
-            }
-        }
-    }
+    let messages = gcs
+        .deliveries
+        .iter()
+        .flat_map(|d| messages_in(&d.frames))
+        .collect();
     Flown {
         deliveries: gcs.deliveries,
         messages,
     }
+}
+
+/// (loops, mean, min and max period, overruns, jitter p50, p99, max) of a window.
+fn figures(w: &LoopWindow) -> (u32, f64, u64, u64, u32, u64, u64, u64) {
+    (
+        w.loops,
+        w.mean_period_us,
+        w.min_period_us,
+        w.max_period_us,
+        w.overruns,
+        w.jitter_p50_us,
+        w.jitter_p99_us,
+        w.jitter_max_us,
+    )
 }
 
 /// Sample times from a list of periods.
@@ -183,14 +189,7 @@ fn a_steady_board_reports_its_rate_no_jitter_and_its_busy_share_as_load() {
     assert_eq!(logged.len(), 1, "one 10 s window in 10.5 s");
     let w = logged[0];
     assert_eq!((w.start, w.end), (Micros(BOOT), Micros(BOOT + WINDOW_US)));
-    assert_eq!(w.loops, 4000);
-    assert_eq!(w.mean_period_us, 2500.0);
-    assert_eq!((w.min_period_us, w.max_period_us), (2500, 2500));
-    assert_eq!(w.overruns, 0);
-    assert_eq!(
-        (w.jitter_p50_us, w.jitter_p99_us, w.jitter_max_us),
-        (0, 0, 0)
-    );
+    assert_eq!(figures(&w), (4000, 2500.0, 2500, 2500, 0, 0, 0, 0));
     assert!((w.load - 0.1).abs() < 1e-12, "{}", w.load);
     assert_eq!(w.rate_hz(), 400.0);
     // The GCS: SYS_STATUS.load in permille once the loop runs, and the window's figures.
@@ -224,12 +223,8 @@ fn a_10_ms_stall_every_second_is_an_overrun_the_max_sees_and_the_p99_does_not() 
     let f = fly(clock(periods), 0);
     let w = f.logged()[0];
     assert_eq!(w.end, Micros(BOOT + WINDOW_US));
-    assert_eq!(w.loops, 3964);
-    assert_eq!(w.overruns, 9);
-    assert_eq!((w.min_period_us, w.max_period_us), (2500, 12_500));
-    assert_eq!(w.jitter_max_us, 10_000);
-    assert_eq!((w.jitter_p50_us, w.jitter_p99_us), (0, 0));
-    assert_eq!(w.mean_period_us, WINDOW_US as f64 / 3964.0);
+    let mean = WINDOW_US as f64 / 3964.0;
+    assert_eq!(figures(&w), (3964, mean, 2500, 12_500, 9, 0, 0, 10_000));
     let v = &f.values()[0];
     assert_eq!(v["PM_NLon"], 9.0);
     assert_eq!(v["PM_MaxT"], 12_500.0);
@@ -258,14 +253,7 @@ fn a_jittering_clock_gives_its_jitter_percentiles() {
         .collect();
     let f = fly(times, 0);
     let w = f.logged()[0];
-    assert_eq!(w.loops, 4000);
-    assert_eq!(w.mean_period_us, 2500.0);
-    assert_eq!((w.min_period_us, w.max_period_us), (2401, 2599));
-    assert_eq!(w.overruns, 0);
-    assert_eq!(
-        (w.jitter_p50_us, w.jitter_p99_us, w.jitter_max_us),
-        (49, 98, 99)
-    );
+    assert_eq!(figures(&w), (4000, 2500.0, 2401, 2599, 0, 49, 98, 99));
     let v = &f.values()[0];
     assert_eq!((v["PM_J50"], v["PM_J99"], v["PM_JMax"]), (49.0, 98.0, 99.0));
 }

@@ -75,3 +75,19 @@ pub fn command_long(id: MavCmd, p: [f32; 7]) -> MavMessage {
         confirmation: 0,
     })
 }
+
+/// The messages the vehicle sent in `frames` (each a datagram as the link carries it), in
+/// order; frames the dialect cannot parse are skipped.
+pub fn messages_in(frames: &[autopilot_core::mav::Outgoing]) -> Vec<MavMessage> {
+    let mut framer = autopilot_core::mav::frame::Framer::default();
+    let mut out = Vec::new();
+    for o in frames {
+        framer.push_datagram(&o.bytes);
+        while let Some(f) = framer.next_frame() {
+            if let Ok(m) = mavlink::Message::parse(f.version, f.msgid, &f.payload) {
+                out.push(m);
+            }
+        }
+    }
+    out
+}
