@@ -12,6 +12,10 @@
 
 use std::io;
 
+/// The control thread's SCHED_FIFO priority: AP_HAL_Linux's main-loop priority (its timer,
+/// UART and RC-input threads sit above it at 13-15, its I/O thread below at 10).
+pub const MAIN_PRIORITY: i32 = 12;
+
 /// The calling thread to SCHED_FIFO at `priority` (1..=99 on Linux) and all the process's
 /// memory locked, present and future. Returns a warning per refusal; empty when both took.
 pub fn enable_realtime(priority: i32) -> Vec<String> {

@@ -21,9 +21,11 @@ struct Cli {
     /// Length of the run, s.
     #[arg(long, default_value_t = 10.0)]
     seconds: f64,
-    /// SCHED_FIFO priority for the loop (and mlockall); refusals are printed, not fatal.
-    #[arg(long)]
-    rt: Option<i32>,
+    /// SCHED_FIFO for the loop at this priority (alone: the autopilot's, 12) and mlockall;
+    /// refusals are printed, not fatal.
+    #[arg(long, value_name = "PRIO")]
+    #[allow(clippy::option_option)]
+    rt: Option<Option<i32>>,
     /// Busy work per step, µs (a spin on the clock, as a control step would take).
     #[arg(long, default_value_t = 0)]
     work_us: u64,
@@ -39,7 +41,8 @@ fn main() -> anyhow::Result<()> {
         cli.seconds.is_finite() && cli.seconds > 0.0 && cli.seconds <= 3600.0,
         "--seconds must be in (0, 3600]"
     );
-    if let Some(prio) = cli.rt {
+    let rt_priority = cli.rt.map(|p| p.unwrap_or(rt::MAIN_PRIORITY));
+    if let Some(prio) = rt_priority {
         for w in rt::enable_realtime(prio) {
             eprintln!("warning: {w}");
         }
@@ -66,8 +69,7 @@ fn main() -> anyhow::Result<()> {
         "rate {} Hz for {:.1} s{}: {} periods, mean {:.1} µs ({:.2} Hz), min {} max {} µs",
         cli.rate,
         cli.seconds,
-        cli.rt
-            .map_or(String::new(), |p| format!(", SCHED_FIFO {p} asked")),
+        rt_priority.map_or(String::new(), |p| format!(", SCHED_FIFO {p} asked")),
         w.loops,
         w.mean_period_us,
         w.rate_hz(),
