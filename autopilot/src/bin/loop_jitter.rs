@@ -24,7 +24,6 @@ struct Cli {
     /// SCHED_FIFO for the loop at this priority (alone: the autopilot's, 12) and mlockall;
     /// refusals are printed, not fatal.
     #[arg(long, value_name = "PRIO")]
-    #[allow(clippy::option_option)]
     rt: Option<Option<i32>>,
     /// Busy work per step, µs (a spin on the clock, as a control step would take).
     #[arg(long, default_value_t = 0)]
