@@ -8,8 +8,10 @@
 
 pub mod board;
 pub mod board_file;
+pub mod core_board;
 pub mod rotation;
 
 pub use board::{Board, BoardError, BoardSample};
+pub use core_board::Paced;
 pub use board_file::{BoardConfig, BoardFileError};
 pub use rotation::Rotation;
