@@ -25,7 +25,11 @@ use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 use tokio::io::{AsyncReadExt, AsyncWriteExt};
 use tokio::sync::mpsc;
 
+mod hw_sim;
 mod physics;
+use autopilot_core::board::Board as CoreBoard;
+use hw_sim::HwSim;
+use kestrel_linux_board::{Board as LinuxBoard, BoardConfig, Paced};
 use physics::PhysicsLink;
 
 /// Kestrel's autopilot: flies the paper's attitude controller on a `sitl serve` plant and
@@ -65,6 +69,14 @@ struct Cli {
     /// Wait this long for a state reply before sending the same frame again, ms.
     #[arg(long, default_value_t = 50)]
     sim_timeout_ms: u64,
+    /// Fly the Linux board this board file describes (docs/boards.md) instead of the plant:
+    /// its I2C sensors, PWM outputs and UARTs, paced by its IMU.
+    #[arg(long, value_name = "BOARD.toml")]
+    board: Option<PathBuf>,
+    /// With --board: the board's drivers over register-level models of its chips, fed by
+    /// the plant on --sim (hardware-level SITL).
+    #[arg(long, requires = "board")]
+    hw_sim: bool,
 }
 
 fn carrier(ep: &Endpoint) -> Carrier {
@@ -270,16 +282,64 @@ impl Ground for Links {
     }
 }
 
-/// The control thread: the flight loop on the physics link until stopped, then the exit line.
-fn control(services: Services, mut board: PhysicsLink, rate: u16, mut links: Links) -> Result<()> {
-    let mut flight = FlightLoop::new(services, rate);
-    let ended = flight.run(&mut board, &mut links);
+/// The vehicle's hardware, as `--board` and `--hw-sim` chose it.
+enum Hardware {
+    Physics(PhysicsLink),
+    HwSim(Box<HwSim>),
+    Linux(Box<Paced<linux_embedded_hal::I2cdev, kestrel_linux_board::board::ThreadedUart>>),
+}
+
+/// The control thread: the flight loop on the board until stopped, then the exit line.
+fn control(services: Services, hardware: Hardware, rate: u16, mut links: Links) -> Result<()> {
+    // rt: rt::enable_realtime() is called here, on the control thread, before the loop.
+    fn fly<B: CoreBoard>(
+        services: Services,
+        board: &mut B,
+        rate: u16,
+        links: &mut Links,
+    ) -> Result<(), B::Error> {
+        FlightLoop::new(services, rate).run(board, links)
+    }
+    let (ended, what, summary) = match hardware {
+        Hardware::Physics(mut b) => {
+            let r = fly(services, &mut b, rate, &mut links).map_err(anyhow::Error::from);
+            (r, "physics link", b.summary())
+        }
+        Hardware::HwSim(mut b) => {
+            let r = fly(services, &mut *b, rate, &mut links).map_err(anyhow::Error::from);
+            (r, "hardware-level SITL", b.summary())
+        }
+        Hardware::Linux(mut b) => {
+            let r = fly(services, &mut *b, rate, &mut links).map_err(anyhow::Error::from);
+            let s = format!("{} loop periods overrun", b.overruns());
+            (r, "board", s)
+        }
+    };
     tracing::info!(
-        "stopped; {} outgoing frames dropped by full link queues, {}",
+        "stopped; {} outgoing frames dropped by full link queues, {summary}",
         links.dropped_out,
-        board.summary()
     );
-    ended.context("physics link")
+    ended.context(what)
+}
+
+/// Opens what the command line names: the board file's devices (a missing one ends the start
+/// here, with the board file's one-line error, before any output is written), or the plant.
+fn hardware(cli: &Cli, sim_addr: SocketAddr) -> Result<Hardware> {
+    let physics = || -> Result<PhysicsLink> {
+        let sim = physics_client(sim_addr, cli.sim_timeout_ms)?;
+        Ok(PhysicsLink::new(sim, sim_addr, cli.rate)?)
+    };
+    Ok(match (&cli.board, cli.hw_sim) {
+        (None, _) => Hardware::Physics(physics()?),
+        (Some(file), true) => {
+            let config = BoardConfig::load(file)?;
+            Hardware::HwSim(Box::new(HwSim::new(config, physics()?)?))
+        }
+        (Some(file), false) => {
+            let board = LinuxBoard::open_linux(file).map_err(|e| anyhow!("{e}"))?;
+            Hardware::Linux(Box::new(Paced::new(board, cli.rate)))
+        }
+    })
 }
 
 /// Which side of UDP a link is: a server on its address, or a client of one target.
@@ -504,7 +564,7 @@ fn run() -> Result<()> {
     let stored_key = load_signing(signing_path.as_deref())?;
     let sysid = params.get(autopilot_core::params::Id::SysidThismav) as u8;
     let services = services(params, &links, stored_key, cli.tlog.is_some());
-    let sim = physics_client(sim_addr, cli.sim_timeout_ms)?;
+    let hardware = hardware(&cli, sim_addr)?;
 
     let runtime = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(1)
@@ -513,7 +573,7 @@ fn run() -> Result<()> {
     let (inbound, outbound) = start_links(&runtime, &links)?;
     let (persist, writer_thread) = start_writer(&cli, signing_path);
     let stop = Arc::new(AtomicBool::new(false));
-    let board = PhysicsLink::new(sim, sim_addr, cli.rate)?;
+    stop_on_panic(stop.clone());
     let links_end = Links {
         inbound,
         outbound,
@@ -524,15 +584,17 @@ fn run() -> Result<()> {
     };
     let rate = cli.rate;
     let names: Vec<&str> = links.iter().map(|(url, _)| url.as_str()).collect();
-    tracing::info!(
-        "sysid {sysid}, physics link {sim_addr}, links: {}",
-        names.join(", ")
-    );
+    let on = match (&cli.board, cli.hw_sim) {
+        (None, _) => format!("physics link {sim_addr}"),
+        (Some(b), true) => format!("{} over device models, plant {sim_addr}", b.display()),
+        (Some(b), false) => format!("board {}", b.display()),
+    };
+    tracing::info!("sysid {sysid}, {on}, links: {}", names.join(", "));
     let (ended_tx, ended) = tokio::sync::oneshot::channel();
     let control_thread = std::thread::Builder::new()
         .name("control".into())
         .spawn(move || {
-            let r = control(services, board, rate, links_end);
+            let r = control(services, hardware, rate, links_end);
             let _ = ended_tx.send(());
             r
         })?;
@@ -548,6 +610,17 @@ fn run() -> Result<()> {
         .map_err(|_| anyhow!("writer thread panicked"))??;
     runtime.shutdown_timeout(Duration::from_millis(200));
     Ok(())
+}
+
+/// A panic on any thread stops the flight loop, which switches the motors off as it ends
+/// (the control thread's own panic is caught by the loop's guard as it unwinds). The default
+/// hook still prints the panic.
+fn stop_on_panic(stop: Arc<AtomicBool>) {
+    let previous = std::panic::take_hook();
+    std::panic::set_hook(Box::new(move |info| {
+        stop.store(true, Ordering::Relaxed);
+        previous(info);
+    }));
 }
 
 /// The plant's address: `--sim` (a name is resolved once) or 127.0.0.1 on the instance's

@@ -1,0 +1,355 @@
+//! Hardware-level SITL: the Linux board backend (the same drivers, scaling, orientation and
+//! channel map a flight uses) over `kestrel-device-models`' register models, the models fed
+//! each step from the plant through the physics link, in lockstep exactly as
+//! [`PhysicsLink`] runs it (this wraps it, it does not copy it).
+//!
+//! Per step: the link's sample (the plant's IMU, field, pressure, GPS and battery, FRD) is
+//! turned into each chip's axes (`Rotation::rotate_inverse` of the board file's orientation)
+//! and the bus advanced to it; the SBUS/CRSF and UBX byte streams are pushed into the board's
+//! UARTs; the board reads its drivers; the core's outputs go to the PCA9685 model, and the
+//! pulse widths read back from its registers are what the plant is sent.
+//!
+//! The UARTs are [`ByteQueue`]s, not pseudo-terminals: a pty's bytes arrive when the kernel
+//! and the scheduler deliver them, so which step sees a GPS epoch would depend on the host's
+//! load, and `--speed N` runs would stop being bit-identical. The drivers' byte parsing is the
+//! same either way; the termios side is what a pty would add (and what `kestrel-drivers`'
+//! UART tests cover).
+
+use anyhow::{Result, bail};
+use autopilot_core::board::{Board as CoreBoard, Reading, Sample};
+use autopilot_core::{GpsFixType, GpsSample, Micros, MotorOutputs};
+use kestrel_device_models::gnss::{GnssFix, GnssState};
+use kestrel_device_models::hmc5883l::Hmc5883lModel;
+use kestrel_device_models::ina2xx::{Chip, Ina2xxModel};
+use kestrel_device_models::mpu6050::Mpu6050Model;
+use kestrel_device_models::ms5611::Ms5611Model;
+use kestrel_device_models::pca9685::Pca9685Model;
+use kestrel_device_models::qmc5883l::Qmc5883lModel;
+use kestrel_device_models::sbus::SbusState;
+use kestrel_device_models::ubx::UbxReceiver;
+use kestrel_device_models::{Bus, PhysicalState, SharedBus, Slot, crsf, sbus};
+use kestrel_drivers::ina2xx::Ina2xxKind;
+use kestrel_linux_board::board::{ByteQueue, SimPlatform};
+use kestrel_linux_board::board_file::{CompassKind, PwmBackend, RcProtocol};
+use kestrel_linux_board::core_board::reading_of;
+use kestrel_linux_board::{Board, BoardConfig, BoardError, Rotation};
+use nalgebra::Vector3;
+use std::collections::HashMap;
+
+use crate::physics::PhysicsLink;
+
+/// The simulated pilot's transmitter: sticks centred, throttle low (what a pilot holds before
+/// arming), so the receiver has a link and the core no radio failsafe; MAVLink overrides win
+/// on their channels as on a real vehicle.
+const RC_US: [u16; 16] = {
+    let mut ch = [1500u16; 16];
+    ch[2] = 1000;
+    ch
+};
+
+/// SBUS sends a frame every 14 ms (its "normal" speed), CRSF every 4 ms (250 Hz).
+const SBUS_PERIOD_US: u64 = 14_000;
+const CRSF_PERIOD_US: u64 = 4_000;
+
+/// The board's temperature when the plant's reply gives none to this layer (the MS5611's
+/// compensation is exercised; its pressure does not depend on the value).
+const BOARD_TEMPERATURE_C: f64 = 25.0;
+
+/// Earth's field in NED, gauss, when the plant models no magnetometer (the models' default:
+/// 0.49 G, 66° down, north).
+const FIELD_NED_GAUSS: [f64; 3] = [0.2, 0.0, 0.45];
+
+/// What ends hardware-level SITL: the plant's link, or the board over the models (a driver
+/// refusing a model is a bug in one of them, worth stopping for).
+#[derive(Debug)]
+pub enum HwSimError {
+    Link(std::io::Error),
+    Board(BoardError),
+}
+
+impl std::fmt::Display for HwSimError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            HwSimError::Link(e) => write!(f, "physics link: {e}"),
+            HwSimError::Board(e) => write!(f, "{e}"),
+        }
+    }
+}
+
+impl std::error::Error for HwSimError {}
+
+impl From<std::io::Error> for HwSimError {
+    fn from(e: std::io::Error) -> Self {
+        HwSimError::Link(e)
+    }
+}
+
+impl From<BoardError> for HwSimError {
+    fn from(e: BoardError) -> Self {
+        HwSimError::Board(e)
+    }
+}
+
+/// The board over the device models, fed by the plant.
+pub struct HwSim {
+    link: PhysicsLink,
+    config: BoardConfig,
+    bus: SharedBus,
+    pca: Slot<Pca9685Model>,
+    ina: Option<Slot<Ina2xxModel>>,
+    platform: SimPlatform<SharedBus>,
+    rc: Option<(RcProtocol, ByteQueue)>,
+    gps: Option<ByteQueue>,
+    /// Opened at the first plant sample, once the models stand at the plant's time (a model
+    /// advanced from 0 to a plant that has run for minutes would overflow its FIFO first).
+    board: Option<Board<SharedBus, ByteQueue>>,
+    held_gps: Option<GpsSample>,
+    last_epoch: Option<u32>,
+    next_rc_us: u64,
+    ubx: UbxReceiver,
+}
+
+impl HwSim {
+    /// The board `config` describes, over models of its chips, with `link` as the plant.
+    /// Only the PCA9685 output backend can be simulated (sysfs PWM is files, not a bus).
+    pub fn new(config: BoardConfig, link: PhysicsLink) -> Result<HwSim> {
+        let mut bus = Bus::new();
+        let mpu = bus.attach(Mpu6050Model::new(config.imu.address));
+        if let Some(c) = &config.compass {
+            match c.kind {
+                CompassKind::Hmc5883l => {
+                    bus.attach_behind(Hmc5883lModel::new(), mpu);
+                }
+                CompassKind::Qmc5883l => {
+                    bus.attach(Qmc5883lModel::new());
+                }
+            }
+        }
+        if let Some(b) = &config.baro {
+            bus.attach(Ms5611Model::new(b.address));
+        }
+        let pca = match &config.pwm.backend {
+            PwmBackend::Pca9685 { address, .. } => bus.attach(Pca9685Model::new(*address)),
+            PwmBackend::Sysfs { .. } => bail!(
+                "{}:{}: --hw-sim models a PCA9685, not sysfs PWM",
+                config.file.display(),
+                config.pwm.line.0
+            ),
+        };
+        let ina = config.battery.as_ref().map(|b| {
+            let chip = match b.kind {
+                Ina2xxKind::Ina219 => Chip::Ina219,
+                Ina2xxKind::Ina226 => Chip::Ina226,
+            };
+            bus.attach(Ina2xxModel::new(chip, b.address, b.shunt_ohms))
+        });
+        let bus = bus.shared();
+        let mut uarts = HashMap::new();
+        let rc = config.rc.as_ref().map(|r| {
+            let q = ByteQueue::default();
+            uarts.insert(r.uart.clone(), q.clone());
+            (r.protocol, q)
+        });
+        let gps = config.gps.as_ref().map(|g| {
+            let q = ByteQueue::default();
+            uarts.insert(g.uart.clone(), q.clone());
+            q
+        });
+        let platform = SimPlatform {
+            buses: HashMap::from([(config.i2c.clone(), bus.clone())]),
+            uarts,
+            sysfs_root: None,
+        };
+        Ok(HwSim {
+            link,
+            config,
+            bus,
+            pca,
+            ina,
+            platform,
+            rc,
+            gps,
+            board: None,
+            held_gps: None,
+            last_epoch: None,
+            next_rc_us: 0,
+            ubx: UbxReceiver { tow_at_boot_ms: 0 },
+        })
+    }
+
+    /// For the exit line.
+    pub fn summary(&self) -> String {
+        self.link.summary()
+    }
+
+    /// What the chips sense for the plant's sample `s`, each in its own axes.
+    fn physical(&self, s: &Sample) -> PhysicalState {
+        let imu = self.config.imu.orientation;
+        let compass = self
+            .config
+            .compass
+            .map_or(Rotation::from_number(0).expect("NONE"), |c| c.orientation);
+        let d = PhysicalState::default();
+        let arr = |v: Vector3<f64>| [v.x, v.y, v.z];
+        let field = s.sensors.mag.or_else(|| {
+            s.sensors
+                .truth
+                .map(|t| t.attitude.inverse() * Vector3::from(FIELD_NED_GAUSS))
+        });
+        let pressure = s.sensors.baro_pressure_pa.or_else(|| {
+            // The plant's ISA, from the true height when it models no barometer.
+            s.sensors
+                .truth
+                .map(|t| 101_325.0 * (1.0 - 2.25577e-5 * -t.position_ned.z).powf(5.25588))
+        });
+        PhysicalState {
+            time_us: s.time.0,
+            specific_force_mps2: s
+                .sensors
+                .accel
+                .map_or(d.specific_force_mps2, |a| imu.rotate_inverse(arr(a))),
+            body_rate_rads: s
+                .sensors
+                .gyro
+                .map_or(d.body_rate_rads, |g| imu.rotate_inverse(arr(g))),
+            magnetic_field_gauss: field
+                .map_or(d.magnetic_field_gauss, |m| compass.rotate_inverse(arr(m))),
+            static_pressure_pa: pressure.unwrap_or(d.static_pressure_pa),
+            temperature_c: BOARD_TEMPERATURE_C,
+        }
+    }
+
+    /// The receiver's and the GPS's bytes due by `now_us`.
+    fn feed_uarts(&mut self, now_us: u64, s: &Sample) {
+        if let Some((protocol, q)) = &self.rc {
+            let period = match protocol {
+                RcProtocol::Sbus => SBUS_PERIOD_US,
+                RcProtocol::Crsf => CRSF_PERIOD_US,
+            };
+            if now_us >= self.next_rc_us {
+                self.next_rc_us = now_us + period;
+                match protocol {
+                    RcProtocol::Sbus => {
+                        let mut f = SbusState::all(0);
+                        f.raw = RC_US.map(sbus::us_to_raw);
+                        q.push(&f.encode());
+                    }
+                    RcProtocol::Crsf => q.push(&crsf::rc_channels(&RC_US.map(crsf::us_to_raw))),
+                }
+            }
+        }
+        if let (Some(q), Some(g)) = (&self.gps, &s.sensors.gps) {
+            // The board's configuration frames are not answered: the board only reads them
+            // back as "not configured yet", which does not stop it using NAV-PVT.
+            let _ = q.take_written();
+            if self.last_epoch != Some(g.time_of_week_ms) {
+                self.last_epoch = Some(g.time_of_week_ms);
+                q.push(&self.ubx.nav_pvt(&gnss_of(g)));
+            }
+        }
+    }
+}
+
+/// The plant's GPS solution as the receiver model's state (its time of week from the plant's).
+fn gnss_of(g: &GpsSample) -> GnssState {
+    GnssState {
+        time_us: u64::from(g.time_of_week_ms) * 1000,
+        latitude_deg: g.latitude_deg,
+        longitude_deg: g.longitude_deg,
+        altitude_msl_m: g.altitude_msl_m,
+        geoid_separation_m: 0.0,
+        velocity_ned_mps: [g.velocity_ned.x, g.velocity_ned.y, g.velocity_ned.z],
+        fix: match g.fix {
+            GpsFixType::NoFix => GnssFix::NoFix,
+            GpsFixType::Fix2d => GnssFix::Fix2D,
+            GpsFixType::Fix3d => GnssFix::Fix3D,
+        },
+        satellites: g.satellites,
+        h_acc_m: g.horizontal_accuracy_m,
+        v_acc_m: g.vertical_accuracy_m,
+        s_acc_mps: g.speed_accuracy_mps,
+        pdop: g.hdop,
+    }
+}
+
+impl CoreBoard for HwSim {
+    type Error = HwSimError;
+
+    fn monotonic(&mut self) -> Micros {
+        self.link.monotonic()
+    }
+
+    fn read(&mut self) -> Result<Reading, HwSimError> {
+        let s = match self.link.read()? {
+            Reading::Sample(s) => s,
+            other => return Ok(other),
+        };
+        let state = self.physical(&s);
+        self.bus.advance(&state);
+        if let (Some(slot), Some(p)) = (self.ina, s.power) {
+            let mut bus = self.bus.lock();
+            let ina = bus.device_mut(slot);
+            ina.volts = p.voltage;
+            ina.amps = p.current;
+        }
+        self.feed_uarts(s.time.0, &s);
+        if self.board.is_none() {
+            self.board = Some(Board::open(&self.config, &mut self.platform)?);
+        }
+        let board = self.board.as_mut().expect("opened above");
+        let b = board.read(s.time.0);
+        Ok(match reading_of(&b, &mut self.held_gps) {
+            // The plant stepped for this frame: a step with no IMU data, not a resend.
+            Reading::Silent => Reading::Lost,
+            Reading::Sample(mut got) => {
+                got.sensors.truth = s.sensors.truth;
+                if s.power.is_none() {
+                    // No battery in the plant: the INA model's 0 V is not a flat battery.
+                    got.power = None;
+                }
+                Reading::Sample(got)
+            }
+            Reading::Lost => Reading::Lost,
+        })
+    }
+
+    fn write_motors(&mut self, out: &MotorOutputs) -> Result<(), HwSimError> {
+        let Some(board) = &mut self.board else {
+            // Before the board opens the core only ever holds MOT_PWM_MIN.
+            return Ok(self.link.write_motors(out)?);
+        };
+        board.write_motors(&out.pwm_us)?;
+        let sent = self.pulses();
+        Ok(self.link.write_motors(&sent)?)
+    }
+
+    fn motors_off(&mut self) -> Result<(), HwSimError> {
+        let off = self.board.as_mut().map(Board::motors_off);
+        // The plant gets what the PCA9685 holds after ALL_LED off: nothing.
+        self.link.motors_off()?;
+        off.transpose()?;
+        Ok(())
+    }
+
+    fn source(&self) -> String {
+        self.link.source()
+    }
+
+    fn take_complaint(&mut self) -> Option<String> {
+        self.board
+            .as_mut()
+            .and_then(Board::take_complaint)
+            .or_else(|| self.link.take_complaint())
+    }
+}
+
+impl HwSim {
+    /// Motor 1..4 as the PCA9685's registers hold them (0 for an output off or asleep).
+    fn pulses(&self) -> MotorOutputs {
+        let bus = self.bus.lock();
+        let widths = bus.device(self.pca).pulse_widths_us();
+        MotorOutputs {
+            pwm_us: self.config.pwm.channels.map(|c| widths[c as usize]),
+        }
+    }
+}
