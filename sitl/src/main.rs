@@ -158,6 +158,11 @@ struct UpArgs {
     /// Autopilot parameter file (one vehicle only: each autopilot owns its file).
     #[arg(long, value_name = "FILE")]
     params: Option<PathBuf>,
+    /// Hardware-level SITL: each autopilot flies this board file's drivers over register
+    /// models of its chips, fed by the plant (`autopilot --board BOARD --hw-sim`).
+    #[arg(long, value_name = "BOARD", num_args = 0..=1,
+          default_missing_value = "boards/gy86-pca9685.toml")]
+    hw_sim: Option<PathBuf>,
 }
 
 #[derive(Args)]
@@ -306,6 +311,7 @@ fn run_up(args: UpArgs) -> Result<()> {
             links: args.links.clone(),
             default_links: !args.no_default_links,
             params: args.params.clone(),
+            hw_sim: args.hw_sim.clone(),
         });
     }
     up::run(vehicles, args.speed, stop_flag()?)?;

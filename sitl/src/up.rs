@@ -75,6 +75,8 @@ pub struct VehicleSpec {
     pub default_links: bool,
     /// Its parameter file.
     pub params: Option<PathBuf>,
+    /// The board file its autopilot flies over the device models (`--board B --hw-sim`).
+    pub hw_sim: Option<PathBuf>,
 }
 
 /// A vehicle that is up.
@@ -199,6 +201,9 @@ fn start(
     }
     if let Some(params) = &spec.params {
         cmd.arg("--params").arg(params);
+    }
+    if let Some(board) = &spec.hw_sim {
+        cmd.arg("--board").arg(board).arg("--hw-sim");
     }
     let child = cmd.spawn()?;
     Ok(Running {

@@ -1,0 +1,88 @@
+"""Hardware-level SITL (`sitl up --hw-sim`): the autopilot flies the Linux board backend (the
+MPU6050, MS5611, HMC5883L, PCA9685, INA226, SBUS and u-blox drivers, the board file's
+orientation and channel map) over register models of those chips, fed by the plant. It must
+fly the 10° roll step within the same bounds as the physics link (test_flight.py), refuse to arm
+with a wrong IMU orientation, and on a machine without the board's I2C bus, refuse to start."""
+
+import shutil
+import subprocess
+
+import pytest
+from pymavlink import mavutil
+
+from conftest import REPO
+from kestrel import SitlUp, arm_guided, command, wait_for
+from test_flight import (OVERSHOOT_MAX_PCT, RESOLUTION_S, RISE_MAX_S, SETTLE_MAX_S, STEADY_MAX_DEG,
+                         STEP_DEG, LANDED_HEIGHT_M, Pilot, stream_fast)
+
+BOARD = REPO / "boards" / "gy86-pca9685.toml"
+
+
+@pytest.mark.xdist_group("up-5")
+def test_hw_sim_arms_climbs_flies_the_roll_step_and_lands(bin_path):
+    up = SitlUp(bin_path, "--instance", "5", "--hw-sim", str(BOARD))
+    try:
+        m = up.connect(5)
+        stream_fast(m)
+        pilot = Pilot(m)
+        arm_guided(m)
+        pilot.fly(3.0, thrust=0.8)
+        climbed = pilot.height()
+        assert climbed > 1.0, f"climbed only {climbed:.2f} m in 3 s at thrust 0.8"
+        pilot.fly(2.0)
+        since = pilot.attitude[-1][0]
+        pilot.fly(1.5, roll=STEP_DEG)
+        pilot.fly(1.5)
+        rise, overshoot, settling, steady = pilot.step_metrics(1, since)
+        print(f"hw-sim roll: rise {rise:.3f} s, overshoot {overshoot:.1f} %, settling {settling:.3f} s, "
+              f"steady {steady:.3f}°")
+        assert rise <= RISE_MAX_S + RESOLUTION_S, f"roll rise {rise:.3f} s"
+        assert overshoot <= OVERSHOOT_MAX_PCT, f"roll overshoot {overshoot:.1f} %"
+        assert settling <= SETTLE_MAX_S + RESOLUTION_S, f"roll settling {settling:.3f} s"
+        assert steady <= STEADY_MAX_DEG, f"roll steady error {steady:.3f}°"
+        m.set_mode("LAND")
+        assert wait_for(m, "COMMAND_ACK", lambda a: a.command == 176).result == 0
+        pilot.fly(12.0, thrust=None)
+        assert pilot.height() < LANDED_HEIGHT_M, f"still {pilot.height():.2f} m up"
+        last = [hb for _, hb in pilot.heartbeats][-1]
+        assert not last.base_mode & mavutil.mavlink.MAV_MODE_FLAG_SAFETY_ARMED, "landed but still armed"
+    finally:
+        code, out, err = up.stop()
+    assert code == 0, err
+
+
+@pytest.mark.xdist_group("up-6")
+def test_a_board_file_with_the_imu_orientation_left_out_refuses_to_arm(bin_path, tmp_path):
+    # The GY-86 is mounted upside down relative to its chip axes (ROLL_180): without that line
+    # the accelerometer says the vehicle is on its back, and the pre-arm checks must say so.
+    text = BOARD.read_text()
+    imu = text.index("[imu]")
+    line = text.index('orientation = "ROLL_180"', imu)
+    wrong = tmp_path / "gy86-pca9685.toml"
+    wrong.write_text(text[:line] + text[text.index("\n", line) + 1:])
+    up = SitlUp(bin_path, "--instance", "6", "--hw-sim", str(wrong))
+    try:
+        m = up.connect(6)
+        wait_for(m, "ATTITUDE", timeout=5.0)
+        m.set_mode("GUIDED_NOGPS")
+        assert wait_for(m, "COMMAND_ACK", lambda a: a.command == 176).result == 0
+        ack = command(m, mavutil.mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+        assert ack.result != 0, "armed on a board file that reads gravity upside down"
+        text = wait_for(m, "STATUSTEXT", lambda t: t.text.startswith("PreArm"), timeout=3.0)
+        assert text is not None and "leaning" in text.text, text
+        hb = wait_for(m, "HEARTBEAT", timeout=3.0)
+        assert not hb.base_mode & mavutil.mavlink.MAV_MODE_FLAG_SAFETY_ARMED
+    finally:
+        code, out, err = up.stop()
+    assert code == 0, err
+
+
+def test_the_board_without_its_i2c_bus_exits_with_the_device_and_the_board_files_line(bin_path):
+    if shutil.os.path.exists("/dev/i2c-1"):
+        pytest.skip("this machine has /dev/i2c-1")
+    run = subprocess.run([str(bin_path("autopilot")), "--board", "boards/gy86-pca9685.toml"],
+                         cwd=REPO, capture_output=True, text=True, timeout=20)
+    assert run.returncode != 0
+    lines = [l for l in run.stderr.splitlines() if l.startswith("autopilot:")]
+    assert lines == ["autopilot: boards/gy86-pca9685.toml:7: I2C bus /dev/i2c-1 (imu): cannot open: "
+                     "No such file or directory (os error 2)"], run.stderr
