@@ -90,6 +90,12 @@ impl From<BoardError> for HwSimError {
     }
 }
 
+/// How the simulated breakout is mounted on the simulated frame: the GY-86 as the shipped
+/// board file describes it (components up, X forward: chip Z up, so ROLL_180 for the MPU6050
+/// and the HMC5883L drawn parallel to it). This is the hardware's fact, not the board file's
+/// claim: a board file that gets it wrong must read wrong here, as it would on the frame.
+const MOUNTING: &str = "ROLL_180";
+
 /// The board over the device models, fed by the plant.
 pub struct HwSim {
     link: PhysicsLink,
@@ -184,11 +190,8 @@ impl HwSim {
 
     /// What the chips sense for the plant's sample `s`, each in its own axes.
     fn physical(&self, s: &Sample) -> PhysicalState {
-        let imu = self.config.imu.orientation;
-        let compass = self
-            .config
-            .compass
-            .map_or(Rotation::from_number(0).expect("NONE"), |c| c.orientation);
+        let mounting = Rotation::from_name(MOUNTING).expect("a rotation ArduPilot names");
+        let (imu, compass) = (mounting, mounting);
         let d = PhysicalState::default();
         let arr = |v: Vector3<f64>| [v.x, v.y, v.z];
         let field = s.sensors.mag.or_else(|| {
