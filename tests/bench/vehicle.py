@@ -7,7 +7,9 @@ Figures, not assertions. Run from the repo after `cargo build --release`:
 
 It starts `sitl serve --speed max` and `autopilot` (default telemetry to a pymavlink listener),
 reads the autopilot's CPU time and VmHWM from /proc, and times PARAM_REQUEST_LIST until every
-index has arrived.
+index has arrived; then the same flight with `--board boards/gy86-pca9685.toml --hw-sim` (the
+board backend's drivers over the register models), whose CPU figure is printed next to the
+physics link's.
 """
 
 import argparse
@@ -58,23 +60,23 @@ def param_download(conn):
     return time.perf_counter() - t0, count
 
 
-def main():
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--seconds", type=float, default=20.0, help="wall seconds of flight at --speed max")
-    args = ap.parse_args()
+def fly(seconds, extra_args=(), downloads=0):
+    """One autopilot on a fresh `sitl serve --speed max` for `seconds` wall seconds: (CPU ms per
+    simulated second, simulated s, peak RSS KiB, parameter download times and count)."""
     physics, gcs = free_port(), free_port()
     conn = mavutil.mavlink_connection(f"udpin:127.0.0.1:{gcs}", source_system=255)
     plant = subprocess.Popen([str(BIN / "sitl"), "serve", "--port", str(physics), "--speed", "max"],
                              stderr=subprocess.DEVNULL)
     autopilot = subprocess.Popen([str(BIN / "autopilot"), "--sim", f"127.0.0.1:{physics}",
-                                  "--link", f"udpout:127.0.0.1:{gcs}"], stderr=subprocess.DEVNULL)
+                                  "--link", f"udpout:127.0.0.1:{gcs}", *extra_args],
+                                 cwd=REPO, stderr=subprocess.DEVNULL)
     try:
         conn.wait_heartbeat(timeout=10)
         t_sim0 = None
         cpu0 = cpu_seconds(autopilot.pid)
         wall0 = time.monotonic()
         last_boot_ms = None
-        while time.monotonic() - wall0 < args.seconds:
+        while time.monotonic() - wall0 < seconds:
             m = conn.recv_match(type="ATTITUDE", blocking=True, timeout=1)
             if m is not None:
                 if t_sim0 is None:
@@ -82,18 +84,29 @@ def main():
                 last_boot_ms = m.time_boot_ms
         cpu = cpu_seconds(autopilot.pid) - cpu0
         simulated = (last_boot_ms - t_sim0) / 1000.0 if last_boot_ms is not None else float("nan")
-        downloads = [param_download(conn) for _ in range(5)]
-        times = [d[0] for d in downloads]
-        print(f"autopilot CPU per simulated second: {1000 * cpu / simulated:.2f} ms "
-              f"({simulated:.0f} simulated s in {args.seconds:.0f} wall s, {simulated / args.seconds:.0f}x real time, 400 Hz, default telemetry)")
-        print(f"autopilot peak RSS (VmHWM): {peak_rss_kib(autopilot.pid) / 1024:.1f} MiB")
-        print(f"full parameter download on loopback ({downloads[0][1]} parameters): "
-              f"median {1000 * statistics.median(times):.1f} ms, max {1000 * max(times):.1f} ms over {len(times)}")
+        got = [param_download(conn) for _ in range(downloads)]
+        return 1000 * cpu / simulated, simulated, peak_rss_kib(autopilot.pid), got
     finally:
         for p in (autopilot, plant):
             p.terminate()
             p.wait(timeout=5)
         conn.close()
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seconds", type=float, default=20.0, help="wall seconds of flight at --speed max, per backend")
+    args = ap.parse_args()
+    cpu, simulated, rss, downloads = fly(args.seconds, downloads=5)
+    hw_cpu, hw_simulated, hw_rss, _ = fly(args.seconds, ["--board", "boards/gy86-pca9685.toml", "--hw-sim"])
+    times = [d[0] for d in downloads]
+    print(f"autopilot CPU per simulated second: {cpu:.2f} ms "
+          f"({simulated:.0f} simulated s in {args.seconds:.0f} wall s, {simulated / args.seconds:.0f}x real time, 400 Hz, default telemetry)")
+    print(f"autopilot CPU per simulated second, board backend over the device models (--hw-sim): {hw_cpu:.2f} ms "
+          f"({hw_simulated:.0f} simulated s in {args.seconds:.0f} wall s, {hw_simulated / args.seconds:.0f}x real time)")
+    print(f"autopilot peak RSS (VmHWM): {rss / 1024:.1f} MiB (--hw-sim {hw_rss / 1024:.1f} MiB)")
+    print(f"full parameter download on loopback ({downloads[0][1]} parameters): "
+          f"median {1000 * statistics.median(times):.1f} ms, max {1000 * max(times):.1f} ms over {len(times)}")
 
 
 if __name__ == "__main__":
