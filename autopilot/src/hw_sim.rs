@@ -356,3 +356,134 @@ impl HwSim {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use physics_link::{ServoPacket, StateReply};
+    use std::net::UdpSocket;
+    use std::time::Duration;
+
+    /// A reply of a frame lying level at `t` s, rolling at `p` rad/s.
+    fn reply(t: f64, p: f64) -> Vec<u8> {
+        let mut out = Vec::new();
+        StateReply {
+            timestamp: t,
+            imu: physics_link::Imu {
+                gyro: Some([p, 0.0, 0.0]),
+                accel_body: Some([0.0, 0.0, -9.81]),
+            },
+            position: [0.0; 3],
+            velocity: [0.0; 3],
+            quaternion: [1.0, 0.0, 0.0, 0.0],
+            velocity_wind: None,
+            airspeed: None,
+            battery: Some(physics_link::Battery {
+                voltage: 12.3,
+                current: 4.0,
+            }),
+            motor: None,
+            mag: Some([0.2, 0.0, 0.45]),
+            baro: Some(physics_link::Baro {
+                pressure: 100_000.0,
+                temperature: 20.0,
+            }),
+            gps: None,
+        }
+        .encode_into(&mut out);
+        out
+    }
+
+    fn rig() -> (HwSim, UdpSocket) {
+        let plant = UdpSocket::bind("127.0.0.1:0").unwrap();
+        let client = UdpSocket::bind("127.0.0.1:0").unwrap();
+        client.connect(plant.local_addr().unwrap()).unwrap();
+        client
+            .set_read_timeout(Some(Duration::from_millis(500)))
+            .unwrap();
+        let link = PhysicsLink::new(client, plant.local_addr().unwrap(), 400).unwrap();
+        let file = concat!(env!("CARGO_MANIFEST_DIR"), "/../boards/gy86-pca9685.toml");
+        let config = BoardConfig::load(std::path::Path::new(file)).unwrap();
+        (HwSim::new(config, link).unwrap(), plant)
+    }
+
+    /// The plant's side of one lockstep step: the frame it got, then its reply.
+    fn step(plant: &UdpSocket, sim: &mut HwSim, reply: &[u8]) -> (Reading, [u16; 4]) {
+        let plant = plant.try_clone().unwrap();
+        let reply = reply.to_vec();
+        let answer = std::thread::spawn(move || {
+            let mut buf = [0u8; 256];
+            let (n, from) = plant.recv_from(&mut buf).unwrap();
+            let p = ServoPacket::decode(&buf[..n]).unwrap();
+            plant.send_to(&reply, from).unwrap();
+            [p.pwm[0], p.pwm[1], p.pwm[2], p.pwm[3]]
+        });
+        let r = sim.read().unwrap();
+        (r, answer.join().unwrap())
+    }
+
+    #[test]
+    fn the_plant_is_sensed_through_the_drivers_and_sent_what_the_pca9685_holds() {
+        let (mut sim, plant) = rig();
+        // The board opens at the first reply: its FIFO is empty, a step without data.
+        let (r, sent) = step(&plant, &mut sim, &reply(1.0, 0.5));
+        assert_eq!(r, Reading::Lost);
+        assert_eq!(sent, [0; 4]);
+        let core = MotorOutputs {
+            pwm_us: [1234.4, 1500.0, 1777.7, 1000.0],
+        };
+        sim.write_motors(&core).unwrap();
+        let (r, sent) = step(&plant, &mut sim, &reply(1.0025, 0.5));
+        // What went to the plant is the PCA9685's registers read back (counts of 2.46 ms / 4096
+        // at 406.9 Hz), not the core's numbers rounded.
+        let held = sim.pulses().pwm_us;
+        assert_eq!(sent, [1234, 1500, 1778, 1000], "{held:?}");
+        assert!(
+            held.iter().zip(core.pwm_us).any(|(h, c)| *h != c),
+            "{held:?}"
+        );
+        let Reading::Sample(s) = r else {
+            panic!("a sample: {r:?}")
+        };
+        // Through the chips' axes (ROLL_180) and back: FRD again, within an LSB or so.
+        let a = s.sensors.accel.unwrap();
+        let g = s.sensors.gyro.unwrap();
+        assert!((a - Vector3::new(0.0, 0.0, -9.81)).norm() < 0.01, "{a:?}");
+        assert!((g - Vector3::new(0.5, 0.0, 0.0)).norm() < 0.002, "{g:?}");
+        assert_eq!(s.time, Micros(1_002_500));
+        assert!(s.sensors.truth.is_some());
+        // motors_off: ALL_LED off, and the plant is sent nothing.
+        sim.motors_off().unwrap();
+        assert_eq!(sim.pulses().pwm_us, [0.0; 4]);
+    }
+
+    #[test]
+    fn an_sbus_frame_reaches_the_core_as_channels_with_throttle_low() {
+        let (mut sim, plant) = rig();
+        step(&plant, &mut sim, &reply(1.0, 0.0));
+        sim.write_motors(&MotorOutputs {
+            pwm_us: [1000.0; 4],
+        })
+        .unwrap();
+        let mut t = 1.0025;
+        let mut pilot = None;
+        for _ in 0..8 {
+            if let (Reading::Sample(s), _) = step(&plant, &mut sim, &reply(t, 0.0)) {
+                pilot = s.pilot.or(pilot);
+            }
+            sim.write_motors(&MotorOutputs {
+                pwm_us: [1000.0; 4],
+            })
+            .unwrap();
+            t += 0.0025;
+        }
+        let Some(autopilot_core::board::RcInput::Channels(ch)) = pilot else {
+            panic!("channels: {pilot:?}")
+        };
+        // SBUS's 11-bit steps: within a microsecond of the transmitter's.
+        assert!(
+            ch[2].abs_diff(1000) <= 1 && ch[0].abs_diff(1500) <= 1,
+            "{ch:?}"
+        );
+    }
+}

@@ -284,7 +284,7 @@ impl Ground for Links {
 
 /// The vehicle's hardware, as `--board` and `--hw-sim` chose it.
 enum Hardware {
-    Physics(PhysicsLink),
+    Physics(Box<PhysicsLink>),
     HwSim(Box<HwSim>),
     Linux(Box<Paced<linux_embedded_hal::I2cdev, kestrel_linux_board::board::ThreadedUart>>),
 }
@@ -302,7 +302,7 @@ fn control(services: Services, hardware: Hardware, rate: u16, mut links: Links) 
     }
     let (ended, what, summary) = match hardware {
         Hardware::Physics(mut b) => {
-            let r = fly(services, &mut b, rate, &mut links).map_err(anyhow::Error::from);
+            let r = fly(services, &mut *b, rate, &mut links).map_err(anyhow::Error::from);
             (r, "physics link", b.summary())
         }
         Hardware::HwSim(mut b) => {
@@ -330,7 +330,7 @@ fn hardware(cli: &Cli, sim_addr: SocketAddr) -> Result<Hardware> {
         Ok(PhysicsLink::new(sim, sim_addr, cli.rate)?)
     };
     Ok(match (&cli.board, cli.hw_sim) {
-        (None, _) => Hardware::Physics(physics()?),
+        (None, _) => Hardware::Physics(Box::new(physics()?)),
         (Some(file), true) => {
             let config = BoardConfig::load(file)?;
             Hardware::HwSim(Box::new(HwSim::new(config, physics()?)?))

@@ -303,8 +303,14 @@ mod tests {
 
     #[test]
     fn a_fix_the_receiver_does_not_vouch_for_is_no_fix() {
-        assert_eq!(gps_of(&pvt(0, FixType::Fix3D, false)).fix, GpsFixType::NoFix);
-        assert_eq!(gps_of(&pvt(0, FixType::TimeOnly, true)).fix, GpsFixType::NoFix);
+        assert_eq!(
+            gps_of(&pvt(0, FixType::Fix3D, false)).fix,
+            GpsFixType::NoFix
+        );
+        assert_eq!(
+            gps_of(&pvt(0, FixType::TimeOnly, true)).fix,
+            GpsFixType::NoFix
+        );
         assert_eq!(gps_of(&pvt(0, FixType::Fix2D, true)).fix, GpsFixType::Fix2d);
     }
 }

@@ -12,6 +12,6 @@ pub mod core_board;
 pub mod rotation;
 
 pub use board::{Board, BoardError, BoardSample};
-pub use core_board::Paced;
 pub use board_file::{BoardConfig, BoardFileError};
+pub use core_board::Paced;
 pub use rotation::Rotation;
