@@ -12,6 +12,7 @@ from pymavlink import mavutil
 
 from conftest import REPO
 from kestrel import SitlUp, arm_guided, command, wait_for
+from test_lockstep_determinism import fly
 from test_flight import (OVERSHOOT_MAX_PCT, RESOLUTION_S, RISE_MAX_S, SETTLE_MAX_S, STEADY_MAX_DEG,
                          STEP_DEG, LANDED_HEIGHT_M, Pilot, stream_fast)
 
@@ -86,3 +87,13 @@ def test_the_board_without_its_i2c_bus_exits_with_the_device_and_the_board_files
     lines = [l for l in run.stderr.splitlines() if l.startswith("autopilot:")]
     assert lines == ["autopilot: boards/gy86-pca9685.toml:7: I2C bus /dev/i2c-1 (imu): cannot open: "
                      "No such file or directory (os error 2)"], run.stderr
+
+
+def test_hw_sim_flies_the_same_trajectory_at_speed_1_as_at_max(bin_path, tmp_path):
+    # The UARTs are in-process queues fed on the plant's clock, not pseudo-terminals, so which
+    # step sees each SBUS frame and GPS epoch does not depend on the host: bit-identical.
+    hw = ("--board", str(BOARD), "--hw-sim")
+    fast = fly(bin_path, tmp_path, "max", "max", 5.0, hw)
+    live = fly(bin_path, tmp_path, "live", "1", 5.0, hw)
+    assert len(fast) > 30
+    assert live == fast

@@ -29,9 +29,10 @@ def wait_bound(port, timeout=10.0):
     raise AssertionError(f"nothing bound UDP {port}")
 
 
-def fly(bin_path, tmp_path, name, speed, until_s):
+def fly(bin_path, tmp_path, name, speed, until_s, extra_args=()):
     """Runs plant + autopilot until the vehicle clock passes `until_s`; returns the ATTITUDE
-    records of the autopilot's tlog up to `until_s` of vehicle time."""
+    records of the autopilot's tlog up to `until_s` of vehicle time. `extra_args` go to the
+    autopilot (test_hw_sim.py: `--board B --hw-sim`)."""
     physics, gcs = free_udp_port(), free_udp_port()
     tlog = tmp_path / f"{name}.tlog"
     plant = subprocess.Popen([str(bin_path("sitl")), "serve", "--port", str(physics), "--speed", speed,
@@ -39,7 +40,7 @@ def fly(bin_path, tmp_path, name, speed, until_s):
     wait_bound(physics)
     listener = mavutil.mavlink_connection(f"udpin:127.0.0.1:{gcs}")
     autopilot = subprocess.Popen([str(bin_path("autopilot")), "--sim", f"127.0.0.1:{physics}",
-                                  "--link", f"udpout:127.0.0.1:{gcs}", "--tlog", str(tlog)],
+                                  "--link", f"udpout:127.0.0.1:{gcs}", "--tlog", str(tlog), *extra_args],
                                  stderr=subprocess.DEVNULL)
     try:
         deadline = time.monotonic() + 60
