@@ -110,6 +110,12 @@ pub struct HwSim {
     /// advanced from 0 to a plant that has run for minutes would overflow its FIFO first).
     board: Option<Board<SharedBus, ByteQueue>>,
     held_gps: Option<GpsSample>,
+    /// The plant's last field and pressure: it samples them at its own rates (50 Hz baro),
+    /// while a chip senses all the time, so between the plant's samples the chip senses the
+    /// last one, not a fallback.
+    held_field: Option<Vector3<f64>>,
+    /// The plant's last pressure and the true height it was sampled at, m.
+    held_pressure: Option<(f64, f64)>,
     last_epoch: Option<u32>,
     next_rc_us: u64,
     ubx: UbxReceiver,
@@ -177,6 +183,8 @@ impl HwSim {
             gps,
             board: None,
             held_gps: None,
+            held_field: None,
+            held_pressure: None,
             last_epoch: None,
             next_rc_us: 0,
             ubx: UbxReceiver { tow_at_boot_ms: 0 },
@@ -189,22 +197,34 @@ impl HwSim {
     }
 
     /// What the chips sense for the plant's sample `s`, each in its own axes.
-    fn physical(&self, s: &Sample) -> PhysicalState {
+    fn physical(&mut self, s: &Sample) -> PhysicalState {
         let mounting = Rotation::from_name(MOUNTING).expect("a rotation ArduPilot names");
         let (imu, compass) = (mounting, mounting);
         let d = PhysicalState::default();
         let arr = |v: Vector3<f64>| [v.x, v.y, v.z];
-        let field = s.sensors.mag.or_else(|| {
+        self.held_field = s.sensors.mag.or(self.held_field);
+        let height = s.sensors.truth.map_or(0.0, |t| -t.position_ned.z);
+        if let Some(p) = s.sensors.baro_pressure_pa {
+            self.held_pressure = Some((p, height));
+        }
+        let field = self.held_field.or_else(|| {
             s.sensors
                 .truth
                 .map(|t| t.attitude.inverse() * Vector3::from(FIELD_NED_GAUSS))
         });
-        let pressure = s.sensors.baro_pressure_pa.or_else(|| {
-            // The plant's ISA, from the true height when it models no barometer.
-            s.sensors
-                .truth
-                .map(|t| 101_325.0 * (1.0 - 2.25577e-5 * -t.position_ned.z).powf(5.25588))
-        });
+        // Between the plant's barometer samples (50 Hz) the chip senses the air the frame is
+        // in now: the plant's last pressure (its noise and weather kept) moved by the ISA
+        // ratio for the height flown since. Holding it instead made every MS5611 pressure
+        // up to 20 ms older than the chip's own conversion delay.
+        let pressure = self
+            .held_pressure
+            .map(|(p, h0)| p * isa_ratio(h0, height))
+            .or_else(|| {
+                // ISA from the true height above the origin when the plant models no barometer.
+                s.sensors
+                    .truth
+                    .map(|t| 101_325.0 * isa_ratio(0.0, -t.position_ned.z))
+            });
         PhysicalState {
             time_us: s.time.0,
             specific_force_mps2: s
@@ -253,6 +273,12 @@ impl HwSim {
     }
 }
 
+/// ISA pressure at `to` m over that at `from` m (the troposphere's law, as the plant's baro).
+fn isa_ratio(from: f64, to: f64) -> f64 {
+    let p = |h: f64| (1.0 - 2.25577e-5 * h).powf(5.25588);
+    p(to) / p(from)
+}
+
 /// The plant's GPS solution as the receiver model's state (its time of week from the plant's).
 fn gnss_of(g: &GpsSample) -> GnssState {
     GnssState {
@@ -297,6 +323,14 @@ impl CoreBoard for HwSim {
         }
         self.feed_uarts(s.time.0, &s);
         if self.board.is_none() {
+            // Not before the plant has given each chip something true to sense: an MS5611
+            // whose first conversions read a made-up sea-level pressure would set the core's
+            // height datum hundreds of metres off, and every later pressure would be refused.
+            let waiting = (self.config.baro.is_some() && self.held_pressure.is_none())
+                || (self.config.compass.is_some() && self.held_field.is_none());
+            if waiting {
+                return Ok(Reading::Lost);
+            }
             self.board = Some(Board::open(&self.config, &mut self.platform)?);
         }
         let board = self.board.as_mut().expect("opened above");
@@ -360,38 +394,16 @@ impl HwSim {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use physics_link::{ServoPacket, StateReply};
+    use physics_link::ServoPacket;
     use std::net::UdpSocket;
     use std::time::Duration;
 
-    /// A reply of a frame lying level at `t` s, rolling at `p` rad/s.
+    /// A reply of a frame lying level at `t` s, rolling at `p` rad/s, on a 12.3 V battery.
     fn reply(t: f64, p: f64) -> Vec<u8> {
-        let mut out = Vec::new();
-        StateReply {
-            timestamp: t,
-            imu: physics_link::Imu {
-                gyro: Some([p, 0.0, 0.0]),
-                accel_body: Some([0.0, 0.0, -9.81]),
-            },
-            position: [0.0; 3],
-            velocity: [0.0; 3],
-            quaternion: [1.0, 0.0, 0.0, 0.0],
-            velocity_wind: None,
-            airspeed: None,
-            battery: Some(physics_link::Battery {
-                voltage: 12.3,
-                current: 4.0,
-            }),
-            motor: None,
-            mag: Some([0.2, 0.0, 0.45]),
-            baro: Some(physics_link::Baro {
-                pressure: 100_000.0,
-                temperature: 20.0,
-            }),
-            gps: None,
-        }
-        .encode_into(&mut out);
-        out
+        format!(
+            r#"{{"timestamp":{t},"imu":{{"gyro":[{p},0,0],"accel_body":[0,0,-9.81]}},"position":[0,0,0],"velocity":[0,0,0],"quaternion":[1,0,0,0],"battery":{{"voltage":12.3,"current":4.0}},"mag":[0.2,0,0.45],"baro":{{"pressure":100000.0,"temperature":20.0}}}}"#
+        )
+        .into_bytes()
     }
 
     fn rig() -> (HwSim, UdpSocket) {
@@ -458,7 +470,7 @@ mod tests {
     }
 
     #[test]
-    fn an_sbus_frame_reaches_the_core_as_channels_with_throttle_low() {
+    fn sbus_baro_and_compass_reach_the_core_through_their_drivers() {
         let (mut sim, plant) = rig();
         step(&plant, &mut sim, &reply(1.0, 0.0));
         sim.write_motors(&MotorOutputs {
@@ -466,10 +478,12 @@ mod tests {
         })
         .unwrap();
         let mut t = 1.0025;
-        let mut pilot = None;
+        let (mut pilot, mut pressure, mut field) = (None, None, None);
         for _ in 0..8 {
             if let (Reading::Sample(s), _) = step(&plant, &mut sim, &reply(t, 0.0)) {
                 pilot = s.pilot.or(pilot);
+                pressure = s.sensors.baro_pressure_pa.or(pressure);
+                field = s.sensors.mag.or(field);
             }
             sim.write_motors(&MotorOutputs {
                 pwm_us: [1000.0; 4],
@@ -480,6 +494,13 @@ mod tests {
         let Some(autopilot_core::board::RcInput::Channels(ch)) = pilot else {
             panic!("channels: {pilot:?}")
         };
+        assert_eq!(pressure, Some(100_000.0));
+        // The HMC5883L's 1/1090 G steps at its default gain.
+        let field = field.expect("a compass sample");
+        assert!(
+            (field - Vector3::new(0.2, 0.0, 0.45)).norm() < 2e-3,
+            "{field:?}"
+        );
         // SBUS's 11-bit steps: within a microsecond of the transmitter's.
         assert!(
             ch[2].abs_diff(1000) <= 1 && ch[0].abs_diff(1500) <= 1,

@@ -113,11 +113,30 @@ class Pilot:
         return rise, overshoot, settling, steady
 
 
+def check_step(pilot, axis, since, label="", settle=True):
+    """The step after `since` (axis 1 roll, 2 pitch) within the controller bounds plus one
+    telemetry period (`settle` False: rise and overshoot only, not settling and steady error)."""
+    rise, overshoot, settling, steady = pilot.step_metrics(axis, since)
+    name = label + ("roll" if axis == 1 else "pitch")
+    print(f"{name}: rise {rise:.3f} s, overshoot {overshoot:.1f} %, settling {settling:.3f} s, steady {steady:.3f}°")
+    assert rise <= RISE_MAX_S + RESOLUTION_S, f"{name} rise {rise:.3f} s"
+    assert overshoot <= OVERSHOOT_MAX_PCT, f"{name} overshoot {overshoot:.1f} %"
+    assert not settle or settling <= SETTLE_MAX_S + RESOLUTION_S, f"{name} settling {settling:.3f} s"
+    assert not settle or steady <= STEADY_MAX_DEG, f"{name} steady error {steady:.3f}°"
+
+
 @pytest.mark.xdist_group("up-3-4")
 def test_arm_climb_hover_steps_and_land(bin_path):
-    up = SitlUp(bin_path, "--instance", "4")
+    arm_climb_hover_steps_and_land(bin_path, 4)
+
+
+def arm_climb_hover_steps_and_land(bin_path, instance, *up_args, label="", hover_band_m=0.3, settle=True):
+    """The flight of the test above on `sitl up --instance N [up_args]` (test_hw_sim.py flies
+    it with `--hw-sim`); `hover_band_m` None leaves the hover's height band unchecked, `settle`
+    False the steps' settling time and steady error."""
+    up = SitlUp(bin_path, "--instance", str(instance), *up_args)
     try:
-        m = up.connect(4)
+        m = up.connect(instance)
         stream_fast(m)
         pilot = Pilot(m)
         arm_guided(m)
@@ -130,19 +149,14 @@ def test_arm_climb_hover_steps_and_land(bin_path):
         pilot.fly(1.0)
         held_from = pilot.height()
         pilot.fly(2.0)
-        assert abs(pilot.height() - held_from) < 0.3, "hover drifted in height"
+        if hover_band_m is not None:
+            assert abs(pilot.height() - held_from) < hover_band_m, "hover drifted in height"
         # 10° roll step and back, then a 10° pitch step and back.
         for axis, kw in ((1, {"roll": STEP_DEG}), (2, {"pitch": STEP_DEG})):
             since = pilot.attitude[-1][0]
             pilot.fly(1.5, **kw)
             pilot.fly(1.5)
-            rise, overshoot, settling, steady = pilot.step_metrics(axis, since)
-            name = "roll" if axis == 1 else "pitch"
-            print(f"{name}: rise {rise:.3f} s, overshoot {overshoot:.1f} %, settling {settling:.3f} s, steady {steady:.3f}°")
-            assert rise <= RISE_MAX_S + RESOLUTION_S, f"{name} rise {rise:.3f} s"
-            assert overshoot <= OVERSHOOT_MAX_PCT, f"{name} overshoot {overshoot:.1f} %"
-            assert settling <= SETTLE_MAX_S + RESOLUTION_S, f"{name} settling {settling:.3f} s"
-            assert steady <= STEADY_MAX_DEG, f"{name} steady error {steady:.3f}°"
+            check_step(pilot, axis, since, label, settle)
         # LAND: down at LAND_SPEED, disarmed on touchdown.
         m.set_mode("LAND")
         assert wait_for(m, "COMMAND_ACK", lambda a: a.command == 176).result == 0
