@@ -313,4 +313,98 @@ mod tests {
         );
         assert_eq!(gps_of(&pvt(0, FixType::Fix2D, true)).fix, GpsFixType::Fix2d);
     }
+
+    /// The shipped board over the device models, the models held at `t_us`.
+    fn paced_rig(
+        rate_hz: u16,
+    ) -> (
+        Paced<kestrel_device_models::SharedBus, crate::board::ByteQueue>,
+        kestrel_device_models::SharedBus,
+        kestrel_device_models::Slot<kestrel_device_models::pca9685::Pca9685Model>,
+    ) {
+        use kestrel_device_models::ina2xx::{Chip, Ina2xxModel};
+        use kestrel_device_models::pca9685::Pca9685Model;
+        let (mut bus, _) = kestrel_device_models::Bus::gy86();
+        let pca = bus.attach(Pca9685Model::new(0x40));
+        bus.attach(Ina2xxModel::new(Chip::Ina226, 0x41, 0.001));
+        let bus = bus.shared();
+        let text = include_str!("../../boards/gy86-pca9685.toml");
+        let config =
+            crate::BoardConfig::parse(std::path::Path::new("boards/gy86-pca9685.toml"), text)
+                .unwrap();
+        let mut platform = crate::board::SimPlatform {
+            buses: std::collections::HashMap::from([(config.i2c.clone(), bus.clone())]),
+            uarts: [
+                config.rc.as_ref().unwrap().uart.clone(),
+                config.gps.as_ref().unwrap().uart.clone(),
+            ]
+            .into_iter()
+            .map(|p| (p, crate::board::ByteQueue::default()))
+            .collect(),
+            sysfs_root: None,
+        };
+        let board = Board::open(&config, &mut platform).unwrap();
+        (Paced::new(board, rate_hz), bus, pca)
+    }
+
+    #[test]
+    fn paced_reads_keep_absolute_deadlines_and_an_empty_fifo_is_silence() {
+        use autopilot_core::board::Board as _;
+        let (mut paced, _bus, _) = paced_rig(400);
+        assert_eq!(paced.period_us(), 2_500);
+        let t0 = Instant::now();
+        let mut times = Vec::new();
+        for _ in 0..40 {
+            // The models stand still: the FIFO never fills, so each read is silence.
+            assert_eq!(paced.read().unwrap(), Reading::Silent);
+            times.push(paced.monotonic().0);
+            // Work that takes most of a period must not push the later deadlines on.
+            std::thread::sleep(Duration::from_micros(1_500));
+        }
+        let took = t0.elapsed();
+        // 40 periods of 2.5 ms from the first deadline: 100 ms, not 40 × (2.5 + 1.5) ms.
+        assert!(took >= Duration::from_millis(99), "{took:?}");
+        assert!(
+            took < Duration::from_millis(140),
+            "{took:?} (drifting by the work)"
+        );
+        assert_eq!(paced.overruns(), 0);
+    }
+
+    #[test]
+    fn a_step_that_overran_skips_the_missed_periods_instead_of_a_burst() {
+        use autopilot_core::board::Board as _;
+        let (mut paced, _bus, _) = paced_rig(400);
+        paced.read().unwrap();
+        std::thread::sleep(Duration::from_millis(12));
+        // The first read after the stall runs at once (its deadline passed), on the grid
+        // moved past the missed periods; the next waits a whole period, not catching up.
+        paced.read().unwrap();
+        paced.read().unwrap();
+        let t0 = Instant::now();
+        paced.read().unwrap();
+        assert!(
+            t0.elapsed() >= Duration::from_micros(2_000),
+            "{:?}",
+            t0.elapsed()
+        );
+        assert!(paced.overruns() >= 3, "{}", paced.overruns());
+    }
+
+    #[test]
+    fn motors_go_through_the_channel_map_and_off_through_the_adapter() {
+        use autopilot_core::board::Board as _;
+        let (mut paced, bus, pca) = paced_rig(400);
+        paced
+            .write_motors(&MotorOutputs {
+                pwm_us: [1100.0, 1200.0, 1300.0, 1400.0],
+            })
+            .unwrap();
+        let w = bus.lock().device(pca).pulse_widths_us();
+        for (got, want) in w[..4].iter().zip([1100.0, 1200.0, 1300.0, 1400.0]) {
+            assert!((got - want).abs() < 0.7, "{w:?}");
+        }
+        paced.motors_off().unwrap();
+        assert_eq!(bus.lock().device(pca).pulse_widths_us()[..4], [0.0; 4]);
+    }
 }
