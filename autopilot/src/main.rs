@@ -27,6 +27,7 @@ use tokio::sync::mpsc;
 
 mod hw_sim;
 mod physics;
+mod rt;
 use autopilot_core::board::Board as CoreBoard;
 use hw_sim::HwSim;
 use kestrel_linux_board::{Board as LinuxBoard, BoardConfig, Paced};
@@ -291,7 +292,6 @@ enum Hardware {
 
 /// The control thread: the flight loop on the board until stopped, then the exit line.
 fn control(services: Services, hardware: Hardware, rate: u16, mut links: Links) -> Result<()> {
-    // rt: rt::enable_realtime() is called here, on the control thread, before the loop.
     fn fly<B: CoreBoard>(
         services: Services,
         board: &mut B,
@@ -310,6 +310,11 @@ fn control(services: Services, hardware: Hardware, rate: u16, mut links: Links) 
             (r, "hardware-level SITL", b.summary())
         }
         Hardware::Linux(mut b) => {
+            // On a board, as AP_HAL_Linux does: SCHED_FIFO and locked memory for the control
+            // thread, each refusal a warning (the loop flies on, with more jitter).
+            for w in rt::enable_realtime(rt::MAIN_PRIORITY) {
+                tracing::warn!("{w}");
+            }
             let r = fly(services, &mut *b, rate, &mut links).map_err(anyhow::Error::from);
             let s = format!("{} loop periods overrun", b.overruns());
             (r, "board", s)

@@ -3,8 +3,6 @@
 //! board's monotonic clock until the next loop period is due (absolute deadlines, so the
 //! loop does not drift by the time each step takes).
 
-use std::time::{Duration, Instant};
-
 use autopilot_core::board::{self as core_board, Reading, Sample};
 use autopilot_core::mav::pilot::{CHANNELS, RcInput};
 use autopilot_core::mav::telemetry::Power;
@@ -14,6 +12,7 @@ use kestrel_drivers::ubx::{FixType, NavPvt};
 use nalgebra::Vector3;
 
 use crate::board::{Board, BoardError, BoardSample, ByteSource};
+use crate::pacer::{Pacer, monotonic_ns};
 
 /// The core's GPS sample of a NAV-PVT. NAV-PVT carries no week number (the core only orders
 /// epochs by it: week 0 throughout a run keeps the order within the week) and one PDOP, given
@@ -75,14 +74,12 @@ pub fn sample_of(b: &BoardSample, gps: Option<GpsSample>) -> Sample {
     }
 }
 
-/// The board, read once per loop period on the monotonic clock.
+/// The board, read once per loop period on the monotonic clock ([`Pacer`]).
 pub struct Paced<I: I2c, U: ByteSource> {
     board: Board<I, U>,
-    origin: Instant,
+    pacer: Pacer,
     period_us: u64,
-    next_us: u64,
     gps: Option<GpsSample>,
-    overruns: u64,
 }
 
 impl<I: I2c, U: ByteSource> Paced<I, U> {
@@ -93,11 +90,9 @@ impl<I: I2c, U: ByteSource> Paced<I, U> {
         let period_us = loop_us.max(board.imu_period_us()).round().max(1.0) as u64;
         Paced {
             board,
-            origin: Instant::now(),
+            pacer: Pacer::new(period_us),
             period_us,
-            next_us: 0,
             gps: None,
-            overruns: 0,
         }
     }
 
@@ -106,9 +101,9 @@ impl<I: I2c, U: ByteSource> Paced<I, U> {
         self.period_us
     }
 
-    /// Periods skipped because a step ran past the next deadline.
+    /// Deadlines that had already passed when the loop came to wait for them.
     pub fn overruns(&self) -> u64 {
-        self.overruns
+        self.pacer.overruns()
     }
 
     /// The board underneath.
@@ -117,30 +112,13 @@ impl<I: I2c, U: ByteSource> Paced<I, U> {
     }
 
     fn now_us(&self) -> u64 {
-        self.origin.elapsed().as_micros() as u64
+        monotonic_ns() / 1000
     }
 
-    /// Sleeps to the next deadline; deadlines are `origin + k·period`, so a late wake-up
-    /// shortens the next wait instead of shifting every later one. A step that ran past
-    /// whole periods skips them (counted) rather than running a burst to catch up.
+    /// Sleeps to the next deadline; the sample's time is the deadline, or now if later.
     fn wait(&mut self) -> u64 {
-        let now = self.now_us();
-        if self.next_us == 0 {
-            self.next_us = now + self.period_us;
-        }
-        if now > self.next_us + self.period_us {
-            let behind = (now - self.next_us) / self.period_us;
-            self.overruns += behind;
-            self.next_us += behind * self.period_us;
-        }
-        if let Some(left) = self.next_us.checked_sub(now)
-            && left > 0
-        {
-            std::thread::sleep(Duration::from_micros(left));
-        }
-        let due = self.next_us;
-        self.next_us += self.period_us;
-        due.max(self.now_us())
+        let tick = self.pacer.wait();
+        (tick.deadline_ns / 1000).max(self.now_us())
     }
 }
 
@@ -191,6 +169,7 @@ mod tests {
     use crate::board::{BaroReading, ImuReading};
     use kestrel_drivers::ina2xx::BatteryReading;
     use kestrel_drivers::sbus::{LostReason, PilotInputLost, RcChannels};
+    use std::time::{Duration, Instant};
 
     fn pvt(itow_ms: u32, fix: FixType, fix_ok: bool) -> NavPvt {
         NavPvt {
@@ -388,7 +367,7 @@ mod tests {
             "{:?}",
             t0.elapsed()
         );
-        assert!(paced.overruns() >= 3, "{}", paced.overruns());
+        assert!(paced.overruns() >= 1, "{}", paced.overruns());
     }
 
     #[test]

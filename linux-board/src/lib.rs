@@ -9,6 +9,7 @@
 pub mod board;
 pub mod board_file;
 pub mod core_board;
+pub mod pacer;
 pub mod rotation;
 
 pub use board::{Board, BoardError, BoardSample};

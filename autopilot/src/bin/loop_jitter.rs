@@ -1,4 +1,4 @@
-//! The pacer's jitter on this machine: a loop paced by `rt::Pacer` at `--rate` for
+//! The pacer's jitter on this machine: a loop paced by `Pacer` at `--rate` for
 //! `--seconds`, optionally SCHED_FIFO (`--rt PRIO`) and with `--work-us` of busy work per
 //! step, measured by the core's own loop statistics. A benchmark, not a test: the figures
 //! depend on the machine and its load (docs/PERFORMANCE.md).
@@ -11,6 +11,7 @@ mod rt;
 use autopilot_core::Micros;
 use autopilot_core::loop_stats::LoopStats;
 use clap::Parser;
+use kestrel_linux_board::pacer::{Pacer, monotonic_ns};
 
 #[derive(Parser)]
 #[command(about = "Jitter of the absolute-deadline pacer (p50/p99/max of |period - nominal|)")]
@@ -49,18 +50,18 @@ fn main() -> anyhow::Result<()> {
     let period_us = 1_000_000 / u64::from(cli.rate);
     let window_us = (cli.seconds * 1e6) as u64;
     let mut stats = LoopStats::new(period_us, window_us);
-    let mut pacer = rt::Pacer::new(period_us);
-    let t0 = rt::monotonic_ns();
+    let mut pacer = Pacer::new(period_us);
+    let t0 = monotonic_ns();
     let us = |ns: u64| Micros(ns.saturating_sub(t0) / 1000);
     let mut worst_wake_ns = 0;
     let w = loop {
         let tick = pacer.wait();
         worst_wake_ns = worst_wake_ns.max(tick.late_ns);
-        let start = rt::monotonic_ns();
-        while rt::monotonic_ns() < start + cli.work_us * 1000 {
+        let start = monotonic_ns();
+        while monotonic_ns() < start + cli.work_us * 1000 {
             std::hint::spin_loop();
         }
-        if let Some(w) = stats.record(us(start), us(start), us(rt::monotonic_ns())) {
+        if let Some(w) = stats.record(us(start), us(start), us(monotonic_ns())) {
             break w;
         }
     };
