@@ -129,9 +129,7 @@ impl Supervisor {
 
     fn start(&mut self, ep: EndpointConfig) {
         let (policy, queue) = self.policy(&ep);
-        let id = self
-            .shared
-            .borrow_mut()
+        let id = endpoint::lock(&self.shared)
             .hub
             .add_endpoint(&ep.name, policy, queue);
         let task = endpoint::spawn(
@@ -155,7 +153,7 @@ impl Supervisor {
     fn apply(&mut self, cfg: Config) {
         let old = std::mem::replace(&mut self.cfg, cfg);
         {
-            let mut sh = self.shared.borrow_mut();
+            let mut sh = endpoint::lock(&self.shared);
             if old.dedup != self.cfg.dedup {
                 sh.hub.set_dedup(self.cfg.dedup);
             }
@@ -175,10 +173,12 @@ impl Supervisor {
                 Some(i) => {
                     let mut r = keep.swap_remove(i);
                     let (policy, queue) = self.policy(&ep);
-                    self.shared
-                        .borrow_mut()
-                        .hub
-                        .set_policy(r.id, policy, queue, Instant::now());
+                    endpoint::lock(&self.shared).hub.set_policy(
+                        r.id,
+                        policy,
+                        queue,
+                        Instant::now(),
+                    );
                     r.cfg = ep;
                     self.running.push(r);
                 }
@@ -188,7 +188,7 @@ impl Supervisor {
     }
 
     fn log_stats(&self) {
-        let report = self.shared.borrow().hub.report();
+        let report = endpoint::lock(&self.shared).hub.report();
         for e in &report.endpoints {
             tracing::info!("{}", e.stats.line(&e.name, e.links));
         }
@@ -239,7 +239,7 @@ pub async fn run(sources: Sources, cfg: Config) -> Result<(), RunError> {
     let mut sigusr1 = signal(SignalKind::user_defined1())?;
     let hub = Hub::new(cfg.dedup, cfg.tlog.clone().map(Tlog::new));
     let mut sup = Supervisor {
-        shared: Shell::new(hub),
+        shared: Shell::new(hub)?,
         cfg: Config {
             endpoints: Vec::new(),
             ..cfg.clone()
@@ -276,13 +276,13 @@ pub async fn run(sources: Sources, cfg: Config) -> Result<(), RunError> {
             _ = sigusr1.recv() => sup.log_stats(),
             _ = tick(&mut stats_tick) => sup.log_stats(),
             _ = flush_tick.tick() => {
-                let mut sh = sup.shared.borrow_mut();
+                let mut sh = endpoint::lock(&sup.shared);
                 sh.hub.flush_logs();
                 sh.hub.age_sources();
             }
             conn = async { listener.as_ref().expect("guarded").accept().await }, if listener.is_some() => {
                 if let Ok((mut stream, _)) = conn {
-                    let report = sup.shared.borrow().hub.report();
+                    let report = endpoint::lock(&sup.shared).hub.report();
                     let mut json = serde_json::to_vec(&report).unwrap_or_default();
                     json.push(b'\n');
                     tokio::task::spawn_local(async move {
@@ -297,7 +297,8 @@ pub async fn run(sources: Sources, cfg: Config) -> Result<(), RunError> {
     for r in std::mem::take(&mut sup.running) {
         r.task.abort();
     }
-    sup.shared.borrow_mut().hub.close_logs();
+    endpoint::close_udp(&sup.shared);
+    endpoint::lock(&sup.shared).hub.close_logs();
     if let Some(path) = &sup.cfg.stats_socket {
         let _ = std::fs::remove_file(path);
     }

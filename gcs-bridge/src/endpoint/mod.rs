@@ -1,15 +1,17 @@
-//! The imperative shell around the hub: one tokio task per endpoint (and per TCP client) on a
-//! single-threaded runtime, sharing the hub through `Rc<RefCell<_>>`. Reads are framed and
-//! routed at once; datagram destinations are written from the same task (no hop through a
-//! channel), stream destinations are queued and their writer task is woken.
+//! The imperative shell around the hub, on two OS threads sharing it behind one lock
+//! (`Arc<Mutex<Shell>>`): the UDP sockets of every endpoint are served by a thread of their own
+//! that blocks in `epoll_wait` and reads with `recvmmsg` (`udp`), outside tokio; stream links
+//! (serial, TCP) are tokio tasks on a single-threaded runtime. Reads are framed and routed at
+//! once by whichever thread read them; datagram destinations are written by it too (no hop
+//! through a channel), stream destinations are queued and their writer task is woken through
+//! its `Notify` (from the UDP thread, a cross-thread wake-up of the runtime).
 
 pub mod udp;
 
-use std::cell::RefCell;
 use std::collections::HashMap;
 use std::io;
 use std::net::SocketAddr;
-use std::rc::Rc;
+use std::sync::{Arc, Mutex, MutexGuard, PoisonError};
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
 use tokio::io::{AsyncRead, AsyncReadExt, AsyncWrite, AsyncWriteExt};
@@ -23,39 +25,49 @@ use crate::qos::Pop;
 use crate::routing::{LinkId, LinkMap};
 use kestrel_mavlink::endpoint::Address;
 use kestrel_mavlink::serial::Reopener;
-use udp::{Outbox, UdpDest, udp_endpoint};
+use udp::{Outbox, Sockets, UdpDest, udp_endpoint};
 
 /// How often a missing serial device is looked for again.
 const SERIAL_RETRY: Duration = Duration::from_millis(200);
 /// TCP client reconnect backoff bounds.
 const TCP_BACKOFF_MIN: Duration = Duration::from_millis(250);
 const TCP_BACKOFF_MAX: Duration = Duration::from_secs(5);
-/// Receive batches a UDP endpoint handles before letting other tasks run.
+/// Receive batches the UDP thread takes from one socket before serving the others.
 const BATCHES_PER_TURN: usize = 8;
 /// A stream writer hands the kernel up to this much per write.
 const WRITE_CHUNK: usize = 4096;
 
-/// State shared by all endpoint tasks.
+/// State shared by the UDP thread and the endpoint tasks.
 pub struct Shell {
     /// The routing core.
     pub hub: Hub,
     udp: LinkMap<UdpDest>,
-    wakers: LinkMap<Rc<Notify>>,
+    wakers: LinkMap<Arc<Notify>>,
     outbox: Outbox,
+    sockets: Sockets,
 }
 
-/// The shell as the tasks hold it.
-pub type Shared = Rc<RefCell<Shell>>;
+/// The shell as the threads and tasks hold it.
+pub type Shared = Arc<Mutex<Shell>>;
+
+/// Takes the shell's lock. A panic under it aborts the process (the UDP thread's does, see
+/// `udp::start`), so a poisoned lock only means a test's panic: the state is still usable.
+pub fn lock(shared: &Shared) -> MutexGuard<'_, Shell> {
+    shared.lock().unwrap_or_else(PoisonError::into_inner)
+}
 
 impl Shell {
-    /// A shell around a hub.
-    pub fn new(hub: Hub) -> Shared {
-        Rc::new(RefCell::new(Shell {
+    /// A shell around a hub, with its UDP thread started (serving no socket yet).
+    pub fn new(hub: Hub) -> io::Result<Shared> {
+        let shared = Arc::new(Mutex::new(Shell {
             hub,
             udp: LinkMap::default(),
             wakers: LinkMap::default(),
             outbox: Outbox::new(udp::COALESCE_MAX),
-        }))
+            sockets: Sockets::new()?,
+        }));
+        udp::start(&shared)?;
+        Ok(shared)
     }
 
     /// Frames `data` received on `link` and routes every frame in it. `datagram` data ends
@@ -349,8 +361,8 @@ async fn session<S: AsyncRead + AsyncWrite>(
     link: LinkId,
     shared: &Shared,
 ) -> io::Result<()> {
-    let notify = Rc::new(Notify::new());
-    shared.borrow_mut().wakers.insert(link, notify.clone());
+    let notify = Arc::new(Notify::new());
+    lock(shared).wakers.insert(link, notify.clone());
     let (mut rd, mut wr) = tokio::io::split(io);
     let mut framer = StreamFramer::default();
     let mut buf = vec![0u8; 4096];
@@ -362,7 +374,7 @@ async fn session<S: AsyncRead + AsyncWrite>(
             pending.clear();
             written = 0;
             let now = Instant::now();
-            let mut sh = shared.borrow_mut();
+            let mut sh = lock(shared);
             while pending.len() < WRITE_CHUNK {
                 match sh.hub.pop(link, now) {
                     Pop::Frame(f) => pending.extend_from_slice(&f),
@@ -381,7 +393,7 @@ async fn session<S: AsyncRead + AsyncWrite>(
                 if n == 0 {
                     return Err(io::ErrorKind::UnexpectedEof.into());
                 }
-                let mut sh = shared.borrow_mut();
+                let mut sh = lock(shared);
                 sh.ingest(link, &buf[..n], Some(&mut framer), Clock::read());
                 sh.flush();
             }
@@ -403,13 +415,13 @@ async fn run_link<S: AsyncRead + AsyncWrite>(
 ) -> io::Result<()> {
     let now = Instant::now();
     let link = if fixed {
-        shared.borrow_mut().hub.add_link(ep, true, now)
+        lock(shared).hub.add_link(ep, true, now)
     } else {
         // A TCP server's client is whoever connected: a learned peer.
-        shared.borrow_mut().hub.add_peer_link(ep, true, now)
+        lock(shared).hub.add_peer_link(ep, true, now)
     };
     let result = session(io, link, shared).await;
-    shared.borrow_mut().remove_link(link);
+    lock(shared).remove_link(link);
     result
 }
 
@@ -499,11 +511,18 @@ async fn tcp_client(shared: &Shared, ep: EndpointId, name: &str, to: &Address) -
 
 /// Drops every trace of an endpoint's links (its task has been aborted).
 pub fn forget_endpoint(shared: &Shared, ep: EndpointId) {
-    let mut sh = shared.borrow_mut();
+    let mut sh = lock(shared);
+    sh.remove_udp_socket(ep);
     for link in sh.hub.remove_endpoint(ep) {
         sh.udp.remove(&link);
         sh.wakers.remove(&link);
     }
+}
+
+/// Stops serving UDP (shutdown): once this returns the UDP thread reads and routes nothing
+/// more, so nothing reaches logs about to be closed; the endpoints' counters stay.
+pub fn close_udp(shared: &Shared) {
+    lock(shared).close_udp_sockets();
 }
 
 #[cfg(test)]

@@ -8,10 +8,11 @@ use std::net::{SocketAddr, SocketAddrV4, SocketAddrV6};
 use std::os::fd::{AsRawFd, RawFd};
 use std::time::{Duration, Instant};
 
-use tokio::io::Interest;
-use tokio::io::unix::AsyncFd;
+use std::os::fd::{FromRawFd, OwnedFd};
 
-use super::{Admit, BATCHES_PER_TURN, Clock, PeerTable, SPOKE_SECOND, Shared, holds_a_frame};
+use super::{
+    Admit, BATCHES_PER_TURN, Clock, PeerTable, SPOKE_SECOND, Shared, Shell, holds_a_frame,
+};
 use crate::hub::EndpointId;
 use crate::routing::{Address, LinkId, LinkMap};
 
@@ -150,17 +151,6 @@ pub fn bind_std(addr: SocketAddr) -> io::Result<std::net::UdpSocket> {
     Ok(sock)
 }
 
-/// [`bind_std`], registered with tokio for reading only. Sends never wait (a datagram the
-/// kernel refuses is counted), and a socket registered for writing too would wake the thread
-/// each time a receiver reads one of its datagrams and so frees send-buffer space: one more
-/// wake-up per frame and station.
-pub fn bind(addr: SocketAddr) -> io::Result<AsyncFd<std::net::UdpSocket>> {
-    // SAFETY: the socket owns its descriptor, which stays open and the same until the AsyncFd
-    // (which owns the socket) is dropped.
-    unsafe { AsyncFd::register_with_interest(bind_std(addr)?, Interest::READABLE) }
-        .map_err(|e| e.into_parts().1)
-}
-
 /// Receive buffers for one `recvmmsg` call, kept from call to call: a call allocates nothing,
 /// and touches only the headers the previous call filled (a lone datagram costs one header,
 /// not a rewrite of all [`BATCH`]: on a cold cache that is most of a light-load read).
@@ -267,7 +257,8 @@ struct Datagram {
 pub struct Outbox {
     max_datagram: usize,
     data: Vec<u8>,
-    last_frame: Option<(*const u8, usize, std::ops::Range<usize>)>,
+    /// The last frame copied in: its address (compared, never dereferenced), length, range.
+    last_frame: Option<(usize, usize, std::ops::Range<usize>)>,
     datagrams: Vec<Datagram>,
     used: usize,
     /// The datagram still open for more frames, per link (a link has one destination).
@@ -282,6 +273,11 @@ struct SendScratch {
     iovs: Vec<libc::iovec>,
     msgs: Vec<libc::mmsghdr>,
 }
+
+// SAFETY: the pointers in the headers are written by `send_run` just before its system call,
+// pointing into the outbox's own buffers, and not read after it: whichever thread holds the
+// outbox (under the shell's lock) rewrites them first.
+unsafe impl Send for SendScratch {}
 
 /// Largest coalesced datagram: one Ethernet MTU of UDP payload, so nothing is fragmented.
 pub const COALESCE_MAX: usize = 1472;
@@ -310,7 +306,7 @@ impl Outbox {
         // content check keeps a caller that reuses one buffer for new frames correct.)
         let range = match &self.last_frame {
             Some((ptr, len, range))
-                if *ptr == bytes.as_ptr()
+                if *ptr == bytes.as_ptr() as usize
                     && *len == bytes.len()
                     && self.data[range.clone()] == *bytes =>
             {
@@ -320,7 +316,7 @@ impl Outbox {
                 let start = self.data.len();
                 self.data.extend_from_slice(bytes);
                 let range = start..self.data.len();
-                self.last_frame = Some((bytes.as_ptr(), bytes.len(), range.clone()));
+                self.last_frame = Some((bytes.as_ptr() as usize, bytes.len(), range.clone()));
                 range
             }
         };
@@ -440,15 +436,319 @@ impl Outbox {
     }
 }
 
-/// A UDP server (`client == None`: peers learned from traffic, each its own link, expired after
-/// `peer_timeout` of silence) or a UDP client (one link to a fixed address).
+/// How many ready sockets one `epoll_wait` reports.
+const EVENTS: usize = 16;
+
+/// One UDP endpoint's socket as the UDP thread serves it: a UDP server (`fixed == None`: peers
+/// learned from traffic, each its own link, expired after `peer_timeout` of silence) or a UDP
+/// client (one link to a fixed address).
+struct Socket {
+    name: String,
+    sock: std::net::UdpSocket,
+    fixed: Option<LinkId>,
+    peers: PeerTable,
+    peer_timeout: Duration,
+    /// When the peer table must next be looked at: set while it holds peers.
+    expiry: Option<Instant>,
+}
+
+/// The UDP sockets of every endpoint, by endpoint, and the epoll set the UDP thread waits on.
+/// The thread is told of nothing: a socket is added to and removed from the epoll set by
+/// whoever holds the shell's lock (`epoll_ctl` is safe beside a thread in `epoll_wait`), and an
+/// event for an endpoint removed meanwhile finds no socket (endpoint ids are never reused).
+pub struct Sockets {
+    epoll: OwnedFd,
+    by_endpoint: Vec<Option<Box<Socket>>>,
+}
+
+impl Sockets {
+    /// An empty set.
+    pub fn new() -> io::Result<Sockets> {
+        // SAFETY: plain system call; the descriptor is owned from here on.
+        let fd = unsafe { libc::epoll_create1(libc::EPOLL_CLOEXEC) };
+        if fd < 0 {
+            return Err(io::Error::last_os_error());
+        }
+        // SAFETY: a fresh descriptor nobody else owns.
+        let epoll = unsafe { OwnedFd::from_raw_fd(fd) };
+        Ok(Sockets {
+            epoll,
+            by_endpoint: Vec::new(),
+        })
+    }
+
+    fn take(&mut self, ep: EndpointId) -> Option<Box<Socket>> {
+        self.by_endpoint.get_mut(ep.0)?.take()
+    }
+
+    fn put(&mut self, ep: EndpointId, s: Box<Socket>) {
+        if self.by_endpoint.len() <= ep.0 {
+            self.by_endpoint.resize_with(ep.0 + 1, || None);
+        }
+        self.by_endpoint[ep.0] = Some(s);
+    }
+
+    fn unwatch(&self, s: &Socket) {
+        // SAFETY: both descriptors are open; DEL ignores the event argument.
+        unsafe {
+            libc::epoll_ctl(
+                self.epoll.as_raw_fd(),
+                libc::EPOLL_CTL_DEL,
+                s.sock.as_raw_fd(),
+                std::ptr::null_mut(),
+            )
+        };
+    }
+}
+
+impl Shell {
+    /// Hands a bound socket to the UDP thread. A client's one link is opened here.
+    fn add_udp_socket(
+        &mut self,
+        ep: EndpointId,
+        name: &str,
+        sock: std::net::UdpSocket,
+        client: Option<SocketAddr>,
+        peer_timeout: Duration,
+    ) -> io::Result<()> {
+        let fd = sock.as_raw_fd();
+        // Level-triggered: a socket left readable after its turn is reported again at once, so
+        // a turn may end without the read that would say `EAGAIN`.
+        let mut ev = libc::epoll_event {
+            events: libc::EPOLLIN as u32,
+            u64: ep.0 as u64,
+        };
+        // SAFETY: both descriptors are open and the event is plain data.
+        if unsafe {
+            libc::epoll_ctl(
+                self.sockets.epoll.as_raw_fd(),
+                libc::EPOLL_CTL_ADD,
+                fd,
+                &mut ev,
+            )
+        } < 0
+        {
+            return Err(io::Error::last_os_error());
+        }
+        let fixed =
+            client.map(|addr| self.add_udp_link(ep, UdpDest { fd, addr }, true, Instant::now()));
+        self.sockets.put(
+            ep,
+            Box::new(Socket {
+                name: name.to_string(),
+                sock,
+                fixed,
+                peers: PeerTable::default(),
+                peer_timeout,
+                expiry: None,
+            }),
+        );
+        Ok(())
+    }
+
+    /// Takes an endpoint's socket back from the UDP thread and closes it (its links are the
+    /// hub's to remove).
+    pub(super) fn remove_udp_socket(&mut self, ep: EndpointId) {
+        if let Some(s) = self.sockets.take(ep) {
+            self.sockets.unwatch(&s);
+        }
+    }
+
+    /// Closes every UDP socket (shutdown); the hub keeps the endpoints and their counters.
+    pub(super) fn close_udp_sockets(&mut self) {
+        for i in 0..self.sockets.by_endpoint.len() {
+            self.remove_udp_socket(EndpointId(i));
+        }
+        self.udp.clear();
+    }
+
+    /// Reads and routes what is waiting on an endpoint's socket: up to [`BATCHES_PER_TURN`]
+    /// batches, or one if it held a lone datagram. Says whether a peer joined.
+    fn serve_socket(&mut self, ep: EndpointId, batch: &mut RecvBatch) -> bool {
+        // Out of the set while served, so its peer table and the rest of the shell are
+        // borrowed apart; nobody else can look for it meanwhile (the lock is held).
+        let Some(mut s) = self.sockets.take(ep) else {
+            return false;
+        };
+        let joined = self.read_socket(ep, &mut s, batch);
+        self.sockets.put(ep, s);
+        joined
+    }
+
+    fn read_socket(&mut self, ep: EndpointId, s: &mut Socket, batch: &mut RecvBatch) -> bool {
+        let mut joined = false;
+        let fd = s.sock.as_raw_fd();
+        let name = s.name.as_str();
+        let peers = &mut s.peers;
+        for turn in 0..BATCHES_PER_TURN {
+            // A short batch is read again rather than taken as the end: under load more
+            // datagrams have arrived while it was routed, and reading them now is cheaper than
+            // a trip through `epoll_wait` for each batch.
+            let n = match batch.recv(fd) {
+                Ok(n) => n,
+                Err(e) => {
+                    if e.kind() != io::ErrorKind::WouldBlock {
+                        // Others (ECONNREFUSED for an earlier datagram) are not fatal.
+                        tracing::debug!("udp receive: {e}");
+                    }
+                    return joined;
+                }
+            };
+            let clock = Clock::read();
+            for (data, from) in batch.datagrams() {
+                let (link, peer) = match (s.fixed, from) {
+                    (Some(link), _) => (link, None),
+                    (None, Some(addr)) => match peers.heard(&addr, clock.now) {
+                        Some((link, due)) => (link, due.then_some(addr)),
+                        // A port scan or stray packet must not become a peer that gets all
+                        // the telemetry: a peer is who sent a MAVLink frame.
+                        None if !holds_a_frame(data, self.hub.table()) => continue,
+                        None => {
+                            match peers.admit(clock.now) {
+                                Admit::Room => {}
+                                Admit::Evict(old, link) => {
+                                    tracing::info!(
+                                        "{name}: udp peer {old} evicted for {addr} (table full)"
+                                    );
+                                    peers.remove(&old);
+                                    self.remove_link(link);
+                                }
+                                Admit::Refuse => {
+                                    tracing::debug!("{name}: udp peer table full, {addr} refused");
+                                    continue;
+                                }
+                            }
+                            tracing::info!("{name}: udp peer {addr} joined");
+                            let link =
+                                self.add_udp_link(ep, UdpDest { fd, addr }, false, clock.now);
+                            peers.insert(addr, link, clock.now);
+                            s.expiry.get_or_insert(clock.now + s.peer_timeout);
+                            joined = true;
+                            (link, None)
+                        }
+                    },
+                    (None, None) => continue,
+                };
+                // Whether it spoke is asked only about learned peers whose count of seconds
+                // would move (once a second), not on every datagram.
+                let before = peer.map(|_| self.hub.link_frames(link));
+                self.ingest(link, data, None, clock);
+                if let (Some(addr), Some(before)) = (peer, before)
+                    && self.hub.link_frames(link) > before
+                {
+                    peers.spoke(&addr, clock.now);
+                }
+            }
+            self.flush();
+            if n == 1 && turn == 0 {
+                // A lone datagram: nothing else was waiting when it was read, and one that came
+                // since keeps the socket readable for the next `epoll_wait`.
+                return joined;
+            }
+        }
+        joined
+    }
+
+    /// Expires the silent peers of every UDP server whose table is due at `now`; returns when
+    /// the next one is due.
+    fn expire_peers(&mut self, now: Instant) -> Option<Instant> {
+        let mut next: Option<Instant> = None;
+        for i in 0..self.sockets.by_endpoint.len() {
+            let ep = EndpointId(i);
+            let Some(mut s) = self.sockets.take(ep) else {
+                continue;
+            };
+            if s.expiry.is_some_and(|at| at <= now) {
+                for (addr, link) in s.peers.expire(now, s.peer_timeout) {
+                    tracing::info!(
+                        "{}: udp peer {addr} expired after {:?} of silence",
+                        s.name,
+                        s.peer_timeout
+                    );
+                    self.remove_link(link);
+                }
+                // Never in the past (the wait is in milliseconds): a peer at its deadline has
+                // gone.
+                s.expiry = s
+                    .peers
+                    .next_expiry(s.peer_timeout)
+                    .map(|t| t.max(now + Duration::from_millis(1)));
+            }
+            if let Some(at) = s.expiry {
+                next = Some(next.map_or(at, |n| n.min(at)));
+            }
+            self.sockets.put(ep, s);
+        }
+        next
+    }
+}
+
+/// Starts the UDP thread: it blocks in `epoll_wait` over every UDP socket, and each wake-up is
+/// one `recvmmsg` and the sends of what it routed, under the shell's lock.
 ///
-/// Shaped by what a lone frame costs (a telemetry radio's: tens to hundreds of frames a second,
-/// each datagram alone): one reactor wake-up, one `recvmmsg`, one send per destination socket,
-/// and nothing else. A read that returns a single datagram ends the turn without the read that
-/// would only say `EAGAIN` (the readiness is cleared instead: a datagram arriving after the read
-/// is a new edge that wakes the task again), and the peer table has one timer, set for when its
-/// oldest peer could have fallen silent, not a tick every second (a client has none).
+/// Why a thread of its own, not tokio tasks: at a radio's rates every frame comes alone, 2 to 20
+/// ms after the last, onto caches the rest of the machine has emptied, and a lone frame through
+/// tokio's driver and scheduler (park, event dispatch, waker, task poll, the `select!`) cost
+/// about 2,000 instructions on top of the routing, a third of the bridge's work per frame and
+/// what kept its added latency behind mavlink-router's one epoll loop. Stream links stay on
+/// tokio; a frame for one is queued and its writer woken across threads (`Notify`), which is
+/// the rare direction at a radio's rates (one radio, several UDP stations).
+pub(super) fn start(shared: &Shared) -> io::Result<()> {
+    let epoll = super::lock(shared).sockets.epoll.as_raw_fd();
+    let shared = shared.clone();
+    std::thread::Builder::new()
+        .name("udp".into())
+        .spawn(move || {
+            let served =
+                std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| serve(&shared, epoll)));
+            if served.is_err() {
+                // A bridge that silently stopped routing UDP would look alive to a supervisor
+                // (systemd): end it instead (the panic has been printed).
+                std::process::abort();
+            }
+        })?;
+    Ok(())
+}
+
+fn serve(shared: &Shared, epoll: RawFd) {
+    let mut batch = RecvBatch::default();
+    // SAFETY: plain data, all-zero is valid.
+    let mut events: [libc::epoll_event; EVENTS] = unsafe { zeroed() };
+    let mut deadline: Option<Instant> = None;
+    loop {
+        let timeout = deadline.map_or(-1, |at| {
+            // Rounded up: waking before the deadline would find nothing due and wait again.
+            let left = at.saturating_duration_since(Instant::now()).as_micros();
+            left.div_ceil(1000).min(i32::MAX as u128) as libc::c_int
+        });
+        // SAFETY: the buffer holds EVENTS events; the epoll descriptor lives as long as the
+        // shell, which this thread holds.
+        let n =
+            unsafe { libc::epoll_wait(epoll, events.as_mut_ptr(), EVENTS as libc::c_int, timeout) };
+        if n < 0 {
+            let e = io::Error::last_os_error();
+            if e.kind() != io::ErrorKind::Interrupted {
+                tracing::error!("udp: epoll_wait: {e}");
+                std::thread::sleep(Duration::from_millis(100));
+            }
+            continue;
+        }
+        let mut sh = super::lock(shared);
+        let mut joined = false;
+        for ev in &events[..n as usize] {
+            joined |= sh.serve_socket(EndpointId(ev.u64 as usize), &mut batch);
+        }
+        // Peers join on this thread only, so every peer deadline is known here: looked at again
+        // when one joined or the earliest is due, not on every frame.
+        if joined || deadline.is_some_and(|at| at <= Instant::now()) {
+            deadline = sh.expire_peers(Instant::now());
+        }
+    }
+}
+
+/// A UDP endpoint: binds its socket (and connects a client's to its one peer) and hands it to
+/// the UDP thread, which serves it from then on; the task stays pending as the endpoint's
+/// handle (stopping it is `forget_endpoint`, which takes the socket back).
 pub(super) async fn udp_endpoint(
     shared: &Shared,
     ep: EndpointId,
@@ -457,130 +757,15 @@ pub(super) async fn udp_endpoint(
     client: Option<SocketAddr>,
     peer_timeout: Duration,
 ) -> io::Result<()> {
-    let sock = bind(local)?;
-    let fd = sock.as_raw_fd();
+    let sock = bind_std(local)?;
     if let Some(peer) = client {
         // A client talks to one peer: connected, the kernel drops everyone else's datagrams
         // (a stranger's forged frames behind the vehicle's link changed its routes).
-        sock.get_ref().connect(peer)?;
+        sock.connect(peer)?;
     }
-    tracing::info!("{name}: listening on udp {}", sock.get_ref().local_addr()?);
-    let fixed = client.map(|addr| {
-        shared
-            .borrow_mut()
-            .add_udp_link(ep, UdpDest { fd, addr }, true, Instant::now())
-    });
-    // A peer is re-learned the moment it sends from a new port: a new address is a new link.
-    let mut peers = PeerTable::default();
-    let mut batch = RecvBatch::default();
-    // Armed while the table holds peers; one registered timer, reset rather than re-created.
-    let expiry = tokio::time::sleep(Duration::ZERO);
-    tokio::pin!(expiry);
-    let mut armed = false;
-    loop {
-        tokio::select! {
-            // No random branch order per wake-up; the timer first, so a flood that keeps the
-            // socket readable cannot starve the expiry.
-            biased;
-            () = &mut expiry, if armed => {
-                let now = Instant::now();
-                let mut sh = shared.borrow_mut();
-                for (addr, link) in peers.expire(now, peer_timeout) {
-                    tracing::info!("{name}: udp peer {addr} expired after {peer_timeout:?} of silence");
-                    sh.remove_link(link);
-                }
-                match peers.next_expiry(peer_timeout) {
-                    // Never in the past (the tick is 1 ms): a peer at its deadline has gone.
-                    Some(at) => expiry.as_mut().reset(at.max(now + Duration::from_millis(1)).into()),
-                    None => armed = false,
-                }
-            }
-            // The reader's own waker slot (`poll_read_ready`), not `readable()`'s list of
-            // waiters behind a lock: one task reads this socket.
-            ready = std::future::poll_fn(|cx| sock.poll_read_ready(cx)) => {
-                let mut ready = ready?;
-                let mut drained = false;
-                for turn in 0..BATCHES_PER_TURN {
-                    // A short batch is read again rather than taken as the end: under load more
-                    // datagrams have arrived while it was routed, and reading them now is
-                    // cheaper than a trip through the reactor for each batch.
-                    let n = match batch.recv(fd) {
-                        Ok(n) => n,
-                        Err(e) => {
-                            if e.kind() == io::ErrorKind::WouldBlock {
-                                ready.clear_ready();
-                            } else {
-                                // Others (ECONNREFUSED for an earlier datagram) are not fatal.
-                                tracing::debug!("udp receive: {e}");
-                            }
-                            drained = true;
-                            break;
-                        }
-                    };
-                    let clock = Clock::read();
-                    let mut sh = shared.borrow_mut();
-                    for (data, from) in batch.datagrams() {
-                        let (link, peer) = match (fixed, from) {
-                            (Some(link), _) => (link, None),
-                            (None, Some(addr)) => match peers.heard(&addr, clock.now) {
-                                Some((link, due)) => (link, due.then_some(addr)),
-                                // A port scan or stray packet must not become a peer that
-                                // gets all the telemetry: a peer is who sent a MAVLink frame.
-                                None if !holds_a_frame(data, sh.hub.table()) => continue,
-                                None => {
-                                    match peers.admit(clock.now) {
-                                        Admit::Room => {}
-                                        Admit::Evict(old, link) => {
-                                            tracing::info!("{name}: udp peer {old} evicted for {addr} (table full)");
-                                            peers.remove(&old);
-                                            sh.remove_link(link);
-                                        }
-                                        Admit::Refuse => {
-                                            tracing::debug!("{name}: udp peer table full, {addr} refused");
-                                            continue;
-                                        }
-                                    }
-                                    tracing::info!("{name}: udp peer {addr} joined");
-                                    let link = sh.add_udp_link(ep, UdpDest { fd, addr }, false, clock.now);
-                                    peers.insert(addr, link, clock.now);
-                                    if !armed {
-                                        expiry.as_mut().reset((clock.now + peer_timeout).into());
-                                        armed = true;
-                                    }
-                                    (link, None)
-                                }
-                            },
-                            (None, None) => continue,
-                        };
-                        // Whether it spoke is asked only about learned peers whose count of
-                        // seconds would move (once a second), not on every datagram.
-                        let before = peer.map(|_| sh.hub.link_frames(link));
-                        sh.ingest(link, data, None, clock);
-                        if let (Some(addr), Some(before)) = (peer, before)
-                            && sh.hub.link_frames(link) > before
-                        {
-                            peers.spoke(&addr, clock.now);
-                        }
-                    }
-                    sh.flush();
-                    if n == 1 && turn == 0 {
-                        // A lone datagram: nothing else was waiting when it was read (see above).
-                        ready.clear_ready();
-                        drained = true;
-                        break;
-                    }
-                }
-                // The readiness was cleared above if the socket is empty; done with it.
-                drop(ready);
-                // A flood on one socket must not starve the other endpoints, the stream writers
-                // and the signal handlers: give them a turn (only when flooded: a yield costs a
-                // trip through the scheduler that light traffic should not pay).
-                if !drained {
-                    tokio::task::yield_now().await;
-                }
-            }
-        }
-    }
+    tracing::info!("{name}: listening on udp {}", sock.local_addr()?);
+    super::lock(shared).add_udp_socket(ep, name, sock, client, peer_timeout)?;
+    std::future::pending().await
 }
 
 impl PeerTable {
@@ -605,49 +790,177 @@ impl PeerTable {
 mod tests {
     use super::*;
 
-    fn runtime() -> tokio::runtime::Runtime {
-        tokio::runtime::Builder::new_current_thread()
-            .enable_all()
-            .build()
-            .unwrap()
-    }
+    use crate::config::EndpointUrl;
+    use crate::framing::tests::heartbeat;
+    use crate::hub::{Hub, Policy, QueueSettings};
+    use std::io::Read;
 
-    /// Waits for datagrams and takes a batch (possibly empty: readiness can be stale).
-    async fn recv(sock: &AsyncFd<std::net::UdpSocket>, batch: &mut RecvBatch) {
-        let mut ready = sock.readable().await.unwrap();
-        if batch.recv(sock.as_raw_fd()).is_err() {
-            ready.clear_ready();
+    const DATAGRAM: QueueSettings = QueueSettings {
+        capacity: 0,
+        rate: None,
+    };
+    const STREAM: QueueSettings = QueueSettings {
+        capacity: 1 << 16,
+        rate: None,
+    };
+
+    /// Takes a batch of datagrams, waiting up to 2 s for the first.
+    fn recv(sock: &std::net::UdpSocket, batch: &mut RecvBatch) {
+        let until = Instant::now() + Duration::from_secs(2);
+        while !matches!(batch.recv(sock.as_raw_fd()), Ok(n) if n > 0) {
+            assert!(Instant::now() < until, "nothing received");
+            std::thread::sleep(Duration::from_millis(1));
         }
     }
 
+    fn links(shared: &Shared, name: &str) -> usize {
+        let report = super::super::lock(shared).hub.report();
+        report
+            .endpoints
+            .iter()
+            .find(|e| e.name == name)
+            .unwrap()
+            .links
+    }
+
+    /// Waits up to 3 s for `ok`.
+    fn eventually(mut ok: impl FnMut() -> bool) -> bool {
+        let until = Instant::now() + Duration::from_secs(3);
+        while !ok() {
+            if Instant::now() > until {
+                return false;
+            }
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        true
+    }
+
+    /// A shell with a UDP server `in` (peers expire after `timeout`); returns it, the server's
+    /// address and the `in` endpoint.
+    fn shell_with_server(timeout: Duration) -> (Shared, SocketAddr) {
+        let shared = Shell::new(Hub::new(None, None)).unwrap();
+        let server = bind_std("127.0.0.1:0".parse().unwrap()).unwrap();
+        let at = server.local_addr().unwrap();
+        let mut sh = super::super::lock(&shared);
+        let ep = sh.hub.add_endpoint("in", Policy::default(), DATAGRAM);
+        sh.add_udp_socket(ep, "in", server, None, timeout).unwrap();
+        drop(sh);
+        (shared, at)
+    }
+
     #[test]
-    fn a_datagram_after_a_lone_read_still_wakes_the_reader() {
-        // The turn that reads one datagram clears the readiness instead of reading again until
-        // EAGAIN: the next datagram must still wake the task, or a radio's frames would stall
-        // until something else arrived.
-        runtime().block_on(async {
-            let rx = bind("127.0.0.1:0".parse().unwrap()).unwrap();
-            let tx = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
-            let to = rx.get_ref().local_addr().unwrap();
-            let mut batch = RecvBatch::default();
-            for i in 0..20u8 {
-                tx.send_to(&[i; 8], to).unwrap();
-                let wait = tokio::time::timeout(Duration::from_secs(2), rx.readable());
-                let mut ready = wait.await.expect("woken for the datagram").unwrap();
-                assert_eq!(batch.recv(rx.as_raw_fd()).unwrap(), 1);
-                assert_eq!(batch.datagrams().next().unwrap().0, &[i; 8]);
-                ready.clear_ready();
-                if i % 2 == 0 {
-                    // One that arrives between the read and the next wait.
-                    tx.send_to(&[i + 100; 8], to).unwrap();
-                    let wait = tokio::time::timeout(Duration::from_secs(2), rx.readable());
-                    let mut ready = wait.await.expect("woken for the second datagram").unwrap();
-                    assert_eq!(batch.recv(rx.as_raw_fd()).unwrap(), 1);
-                    assert_eq!(batch.datagrams().next().unwrap().0, &[i + 100; 8]);
-                    ready.clear_ready();
+    fn the_udp_thread_forwards_every_lone_frame_and_expires_silent_peers() {
+        // A radio's frames come one datagram at a time: each must go out at once, also one that
+        // arrives while the last is routed (a turn that reads one datagram ends without the
+        // read that would say EAGAIN; the level-triggered epoll set must report the next). And
+        // a silent peer is forgotten on the thread's own deadline, with no traffic to wake it.
+        let timeout = Duration::from_millis(300);
+        let (shared, server) = shell_with_server(timeout);
+        let station = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+        station
+            .set_read_timeout(Some(Duration::from_secs(2)))
+            .unwrap();
+        let client = bind_std("127.0.0.1:0".parse().unwrap()).unwrap();
+        client.connect(station.local_addr().unwrap()).unwrap();
+        {
+            let mut sh = super::super::lock(&shared);
+            let ep = sh.hub.add_endpoint("out", Policy::default(), DATAGRAM);
+            let to = station.local_addr().unwrap();
+            sh.add_udp_socket(ep, "out", client, Some(to), timeout)
+                .unwrap();
+        }
+        let radio = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+        let mut buf = [0u8; 2048];
+        for seq in 0..20u8 {
+            let mut sent = heartbeat(1, seq);
+            radio.send_to(&sent, server).unwrap();
+            if seq % 2 == 0 {
+                // One right behind it: read with it or on the next wake-up.
+                let next = heartbeat(1, seq + 100);
+                radio.send_to(&next, server).unwrap();
+                sent.extend_from_slice(&next);
+            }
+            let mut got = Vec::new();
+            while got.len() < sent.len() {
+                let n = station.recv(&mut buf).expect("frame forwarded within 2 s");
+                got.extend_from_slice(&buf[..n]);
+            }
+            assert_eq!(got, sent);
+        }
+        assert_eq!(links(&shared, "in"), 1);
+        assert!(
+            eventually(|| links(&shared, "in") == 0),
+            "the silent peer was not expired"
+        );
+        // The radio is learned again on its next frame.
+        radio.send_to(&heartbeat(1, 1), server).unwrap();
+        assert!(station.recv(&mut buf).is_ok());
+        assert_eq!(links(&shared, "in"), 1);
+    }
+
+    #[test]
+    fn a_frame_read_on_the_udp_thread_wakes_a_tcp_clients_writer() {
+        // Stream links stay on tokio: a frame routed to one by the UDP thread is queued and its
+        // writer woken across threads.
+        let (shared, server) = shell_with_server(Duration::from_secs(10));
+        let port = std::net::TcpListener::bind("127.0.0.1:0")
+            .unwrap()
+            .local_addr()
+            .unwrap()
+            .port();
+        let tcp: SocketAddr = ([127, 0, 0, 1], port).into();
+        let ep = super::super::lock(&shared)
+            .hub
+            .add_endpoint("tcp", Policy::default(), STREAM);
+        let rt = tokio::runtime::Builder::new_current_thread()
+            .enable_all()
+            .build()
+            .unwrap();
+        let local = tokio::task::LocalSet::new();
+        let _task = local.enter();
+        let _server = super::super::spawn(
+            &shared,
+            ep,
+            "tcp".into(),
+            EndpointUrl::TcpIn(tcp),
+            Duration::from_secs(10),
+        );
+        // The runtime runs on this thread while the test waits in another.
+        let (done_tx, done_rx) = std::sync::mpsc::channel::<()>();
+        let checker = {
+            let shared = shared.clone();
+            std::thread::spawn(move || {
+                let mut stream = (0..300)
+                    .find_map(|_| {
+                        std::thread::sleep(Duration::from_millis(10));
+                        std::net::TcpStream::connect(tcp).ok()
+                    })
+                    .expect("tcp server up");
+                stream
+                    .set_read_timeout(Some(Duration::from_secs(2)))
+                    .unwrap();
+                assert!(eventually(|| links(&shared, "tcp") == 1));
+                let radio = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+                for seq in 0..10u8 {
+                    let f = heartbeat(1, seq);
+                    radio.send_to(&f, server).unwrap();
+                    let mut got = vec![0u8; f.len()];
+                    stream
+                        .read_exact(&mut got)
+                        .expect("frame on tcp within 2 s");
+                    assert_eq!(got, f);
+                    // Alone, with the writer idle again.
+                    std::thread::sleep(Duration::from_millis(20));
                 }
+                done_tx.send(()).unwrap();
+            })
+        };
+        local.block_on(&rt, async {
+            while done_rx.try_recv().is_err() && !checker.is_finished() {
+                tokio::time::sleep(Duration::from_millis(5)).await;
             }
         });
+        checker.join().unwrap();
     }
 
     #[test]
@@ -671,12 +984,12 @@ mod tests {
 
     #[test]
     fn batches_go_out_and_come_back_with_their_senders() {
-        runtime().block_on(async {
-            let a = bind("127.0.0.1:0".parse().unwrap()).unwrap();
-            let b = bind("127.0.0.1:0".parse().unwrap()).unwrap();
+        {
+            let a = bind_std("127.0.0.1:0".parse().unwrap()).unwrap();
+            let b = bind_std("127.0.0.1:0".parse().unwrap()).unwrap();
             let dest = UdpDest {
                 fd: a.as_raw_fd(),
-                addr: b.get_ref().local_addr().unwrap(),
+                addr: b.local_addr().unwrap(),
             };
             // Without coalescing: a datagram per frame.
             let mut out = Outbox::new(0);
@@ -689,11 +1002,11 @@ mod tests {
             let mut batch = RecvBatch::default();
             let mut got = Vec::new();
             while got.len() < 5 {
-                recv(&b, &mut batch).await;
+                recv(&b, &mut batch);
                 got.extend(batch.datagrams().map(|(d, from)| (d.to_vec(), from)));
             }
             assert_eq!(got[4].0, vec![4; 10]);
-            assert_eq!(got[0].1, Some(a.get_ref().local_addr().unwrap()));
+            assert_eq!(got[0].1, Some(a.local_addr().unwrap()));
             // Coalesced: frames for one peer share a datagram up to the limit, in order.
             let mut out = Outbox::new(25);
             for i in 0..5u8 {
@@ -702,11 +1015,11 @@ mod tests {
             out.flush(|_, _| failed += 1);
             let mut got = Vec::new();
             while got.len() < 3 {
-                recv(&b, &mut batch).await;
+                recv(&b, &mut batch);
                 got.extend(batch.datagrams().map(|(d, _)| d.to_vec()));
             }
             assert_eq!(got[0], [[0u8; 10], [1; 10]].concat());
             assert_eq!(got[2], vec![4; 10]);
-        });
+        }
     }
 }
