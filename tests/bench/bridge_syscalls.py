@@ -53,6 +53,52 @@ def drain(stations):
     return n
 
 
+def command(label, path, src, stations):
+    """The command line of either program for one UDP source port and the stations, and the
+    temporary config file mavlink-router needs (to be removed after), or None."""
+    addrs = [f"127.0.0.1:{s.getsockname()[1]}" for s in stations]
+    if label == "gcs-bridge":
+        return [path, "-e", f"udpin:127.0.0.1:{src}"] + sum((["-e", f"udpout:{x}"] for x in addrs), []), None
+    conf = tempfile.NamedTemporaryFile("w", suffix=".conf", delete=False)
+    conf.write("[General]\nTcpServerPort=0\n")
+    conf.close()
+    cmd = [path, "-c", conf.name, "-t", "0"] + sum((["-e", x] for x in addrs), []) + [f"127.0.0.1:{src}"]
+    return cmd, conf
+
+
+def stations(n=3):
+    """N non-blocking UDP sockets on loopback, the stations behind the program."""
+    out = []
+    for _ in range(n):
+        s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        s.bind(("127.0.0.1", 0))
+        s.setblocking(False)
+        out.append(s)
+    return out
+
+
+def feed(src, sts, frames, rate):
+    """Sends FRAMES lone frames to the program at RATE, draining the stations as it goes;
+    returns how many datagrams the stations got."""
+    tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    got = 0
+    for i in range(frames):
+        tx.sendto(system_time(i), ("127.0.0.1", src))
+        time.sleep(1.0 / rate)
+        got += drain(sts)
+    time.sleep(0.3)
+    return got + drain(sts)
+
+
+def end_child(p, timeout=10):
+    """Ends the program run by the tool P (strace, valgrind), not the tool: it writes its
+    results when the program exits."""
+    with open(f"/proc/{p.pid}/task/{p.pid}/children") as f:
+        for child in f.read().split():
+            os.kill(int(child), signal.SIGTERM)
+    p.wait(timeout=timeout)
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--bridge", default=os.path.join(REPO, "target/release/gcs-bridge"))
@@ -66,40 +112,15 @@ def main():
     else:
         print(f"mavlink-router: not found at {a.router}: gcs-bridge alone")
     for label, path in targets:
-        stations = []
-        for _ in range(3):
-            s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-            s.bind(("127.0.0.1", 0))
-            s.setblocking(False)
-            stations.append(s)
+        sts = stations()
         src = free_port()
-        addrs = [f"127.0.0.1:{s.getsockname()[1]}" for s in stations]
-        conf = None
-        if label == "gcs-bridge":
-            cmd = [path, "-e", f"udpin:127.0.0.1:{src}"] + sum((["-e", f"udpout:{x}"] for x in addrs), [])
-        else:
-            conf = tempfile.NamedTemporaryFile("w", suffix=".conf", delete=False)
-            conf.write("[General]\nTcpServerPort=0\n")
-            conf.close()
-            cmd = [path, "-c", conf.name, "-t", "0"] + sum((["-e", x] for x in addrs), []) + [f"127.0.0.1:{src}"]
+        cmd, conf = command(label, path, src, sts)
         out = tempfile.NamedTemporaryFile(suffix=".strace", delete=False).name
         p = subprocess.Popen(["strace", "-f", "-c", "-o", out] + cmd,
                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         time.sleep(1.0)
-        tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        got = 0
-        for i in range(a.frames):
-            tx.sendto(system_time(i), ("127.0.0.1", src))
-            time.sleep(1.0 / a.rate)
-            got += drain(stations)
-        time.sleep(0.3)
-        got += drain(stations)
-        # End the traced program (strace's child), not strace: strace writes its table when
-        # the program exits.
-        with open(f"/proc/{p.pid}/task/{p.pid}/children") as f:
-            for child in f.read().split():
-                os.kill(int(child), signal.SIGTERM)
-        p.wait(timeout=10)
+        got = feed(src, sts, a.frames, a.rate)
+        end_child(p)
         if conf:
             os.unlink(conf.name)
         print(f"{label}: {a.frames} frames in, {got} delivered to 3 stations; calls per frame:")
