@@ -153,6 +153,7 @@ fn generate(
     let dest = UdpDest {
         fd: sock.as_raw_fd(),
         addr: dest,
+        connected: false,
     };
     // One frame per datagram, as a vehicle sends them.
     let mut out = Outbox::new(0);

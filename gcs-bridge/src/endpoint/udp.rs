@@ -50,10 +50,10 @@ fn to_sockaddr(addr: &SocketAddr) -> (libc::sockaddr_storage, libc::socklen_t) {
     (ss, len as libc::socklen_t)
 }
 
-/// One frame in one datagram from `fd` to `to` (every send at light load): `sendmsg` with the
+/// One frame in one datagram from `fd` to `dest` (every send at light load): `sendmsg` with the
 /// address and the header on the stack, without the batch call's vectors. Returns 1 if the
 /// kernel took it.
-fn send_one(fd: RawFd, bytes: &[u8], to: &SocketAddr) -> usize {
+fn send_one(fd: RawFd, bytes: &[u8], dest: &UdpDest) -> usize {
     let mut iov = libc::iovec {
         iov_base: bytes.as_ptr() as *mut libc::c_void,
         iov_len: bytes.len(),
@@ -63,7 +63,9 @@ fn send_one(fd: RawFd, bytes: &[u8], to: &SocketAddr) -> usize {
     let mut sin6: libc::sockaddr_in6 = unsafe { zeroed() };
     // SAFETY: as above.
     let mut msg: libc::msghdr = unsafe { zeroed() };
-    match to {
+    match &dest.addr {
+        // No address: see `UdpDest::connected`.
+        _ if dest.connected => {}
         SocketAddr::V4(a) => {
             sin.sin_family = libc::AF_INET as libc::sa_family_t;
             sin.sin_port = a.port().to_be();
@@ -237,6 +239,10 @@ pub struct UdpDest {
     pub fd: RawFd,
     /// The peer.
     pub addr: SocketAddr,
+    /// `fd` is connected to `addr` (a UDP client's): sends name no address, so the kernel
+    /// takes the route the socket cached at `connect`; with an address it looks the route up
+    /// again for every datagram, as for an unconnected socket.
+    pub connected: bool,
 }
 
 /// One datagram being assembled: frames (ranges of the outbox's data, with their sources) for
@@ -384,7 +390,7 @@ impl Outbox {
         if let [one] = grams
             && let [(r, _)] = one.parts.as_slice()
         {
-            return send_one(fd, &data[r.clone()], &one.dest.addr);
+            return send_one(fd, &data[r.clone()], &one.dest);
         }
         let SendScratch { addrs, iovs, msgs } = scratch;
         addrs.clear();
@@ -403,9 +409,14 @@ impl Outbox {
         msgs.resize(n, unsafe { zeroed() });
         let mut at = 0;
         for (i, m) in msgs.iter_mut().enumerate() {
-            m.msg_hdr.msg_name =
-                (&addrs[i].0 as *const libc::sockaddr_storage) as *mut libc::c_void;
-            m.msg_hdr.msg_namelen = addrs[i].1;
+            if grams[i].dest.connected {
+                m.msg_hdr.msg_name = std::ptr::null_mut();
+                m.msg_hdr.msg_namelen = 0;
+            } else {
+                m.msg_hdr.msg_name =
+                    (&addrs[i].0 as *const libc::sockaddr_storage) as *mut libc::c_void;
+                m.msg_hdr.msg_namelen = addrs[i].1;
+            }
             m.msg_hdr.msg_iov = iovs[at..].as_mut_ptr();
             m.msg_hdr.msg_iovlen = grams[i].parts.len();
             at += grams[i].parts.len();
@@ -530,8 +541,14 @@ impl Shell {
         {
             return Err(io::Error::last_os_error());
         }
-        let fixed =
-            client.map(|addr| self.add_udp_link(ep, UdpDest { fd, addr }, true, Instant::now()));
+        let fixed = client.map(|addr| {
+            let dest = UdpDest {
+                fd,
+                addr,
+                connected: true,
+            };
+            self.add_udp_link(ep, dest, true, Instant::now())
+        });
         self.sockets.put(
             ep,
             Box::new(Socket {
@@ -619,8 +636,16 @@ impl Shell {
                                 }
                             }
                             tracing::info!("{name}: udp peer {addr} joined");
-                            let link =
-                                self.add_udp_link(ep, UdpDest { fd, addr }, false, clock.now);
+                            let link = self.add_udp_link(
+                                ep,
+                                UdpDest {
+                                    fd,
+                                    addr,
+                                    connected: false,
+                                },
+                                false,
+                                clock.now,
+                            );
                             peers.insert(addr, link, clock.now);
                             s.expiry.get_or_insert(clock.now + s.peer_timeout);
                             joined = true;
@@ -990,6 +1015,7 @@ mod tests {
             let dest = UdpDest {
                 fd: a.as_raw_fd(),
                 addr: b.local_addr().unwrap(),
+                connected: false,
             };
             // Without coalescing: a datagram per frame.
             let mut out = Outbox::new(0);
