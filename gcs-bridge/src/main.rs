@@ -85,8 +85,9 @@ fn main() -> anyhow::Result<()> {
         println!("configuration ok: {} endpoints", cfg.endpoints.len());
         return Ok(());
     }
-    // One thread: the hub is shared by plain borrows, no locks, and a frame is forwarded by
-    // the task that read it. Routing is far cheaper than the system calls around it.
+    // One runtime thread for the stream links, the supervisor and the signals; UDP is served
+    // by a thread of its own outside tokio (`endpoint::udp`), the hub shared behind one lock.
+    // A frame is forwarded by the thread that read it.
     let rt = tokio::runtime::Builder::new_current_thread()
         .enable_all()
         .build()
