@@ -71,6 +71,10 @@ pub struct Rules {
 }
 
 impl Rules {
+    fn is_open(&self) -> bool {
+        *self == Rules::default()
+    }
+
     fn passes(&self, h: &Header) -> bool {
         self.msg_id.passes(h.msgid)
             && self.src_sys.passes(h.sysid)
@@ -91,6 +95,11 @@ pub struct Filter {
 }
 
 impl Filter {
+    /// Whether it passes every frame (inbound, outbound): no rule in that direction.
+    pub fn is_open(&self) -> (bool, bool) {
+        (self.inbound.is_open(), self.outbound.is_open())
+    }
+
     /// Whether a frame with this header may cross the endpoint in `dir`.
     pub fn passes(&self, dir: Direction, h: &Header) -> bool {
         match dir {

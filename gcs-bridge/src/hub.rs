@@ -48,6 +48,9 @@ pub struct Policy {
 #[derive(Debug)]
 struct Endpoint {
     name: String,
+    /// The policy's filters pass everything in / out (the usual case): the per-frame path
+    /// skips them without reading their six rule lists, each a cache miss at a radio's rates.
+    open: (bool, bool),
     policy: Policy,
     queue: QueueSettings,
     stats: EndpointStats,
@@ -124,6 +127,7 @@ impl Hub {
     pub fn add_endpoint(&mut self, name: &str, policy: Policy, queue: QueueSettings) -> EndpointId {
         self.endpoints.push(Some(Endpoint {
             name: name.to_string(),
+            open: policy.filter.is_open(),
             policy,
             queue,
             stats: EndpointStats::default(),
@@ -142,6 +146,7 @@ impl Hub {
         now: Instant,
     ) {
         if let Some(e) = self.endpoints[ep.0].as_mut() {
+            e.open = policy.filter.is_open();
             e.policy = policy;
             e.queue = queue;
         }
@@ -296,7 +301,7 @@ impl Hub {
             return;
         };
         e.stats.record_source(&h, frame.bytes.len());
-        if !e.policy.filter.passes(Direction::In, &h) {
+        if !e.open.0 && !e.policy.filter.passes(Direction::In, &h) {
             return e.stats.count_drop(source, DropReason::FilteredIn);
         }
         if let Some(v) = &mut e.policy.verifier {
@@ -343,7 +348,7 @@ impl Hub {
             };
             // SETUP_SIGNING carries the key in clear: never onto a link that needs signing.
             let leaks_key = h.msgid == SETUP_SIGNING && e.policy.verifier.is_some();
-            if leaks_key || !e.policy.filter.passes(Direction::Out, &h) {
+            if leaks_key || (!e.open.1 && !e.policy.filter.passes(Direction::Out, &h)) {
                 e.stats.count_drop(source, DropReason::FilteredOut);
                 continue;
             }

@@ -173,9 +173,14 @@ struct Peer {
 
 /// A UDP server's peer table: who sent MAVLink from which address, bounded by
 /// [`MAX_UDP_PEERS`], favouring the peers that have spoken MAVLink the longest.
+///
+/// A list searched from the front, not a hash map: it is looked up for every datagram, holds
+/// one to a few stations in use and never more than [`MAX_UDP_PEERS`], and SipHash of the
+/// address (the map's, needed for keys a stranger picks) cost more than the whole search of a
+/// few entries (about 290 instructions of a lone frame's 3,800).
 #[derive(Default)]
 pub struct PeerTable {
-    peers: HashMap<SocketAddr, Peer>,
+    peers: Vec<(SocketAddr, Peer)>,
 }
 
 /// What [`PeerTable::admit`] decided for a newcomer.
@@ -190,16 +195,23 @@ pub enum Admit {
 }
 
 impl PeerTable {
+    fn get_mut(&mut self, addr: &SocketAddr) -> Option<&mut Peer> {
+        self.peers
+            .iter_mut()
+            .find(|(a, _)| a == addr)
+            .map(|(_, p)| p)
+    }
+
     /// The peer at `addr`, marked heard at `now`.
     pub fn touch(&mut self, addr: &SocketAddr, now: Instant) -> Option<LinkId> {
-        let p = self.peers.get_mut(addr)?;
+        let p = self.get_mut(addr)?;
         p.last = now;
         Some(p.link)
     }
 
     /// Records that the peer's datagram at `now` held MAVLink that was routed.
     pub fn spoke(&mut self, addr: &SocketAddr, now: Instant) {
-        if let Some(p) = self.peers.get_mut(addr)
+        if let Some(p) = self.get_mut(addr)
             && now.saturating_duration_since(p.spoke) >= SPOKE_SECOND
         {
             p.spoke = now;
@@ -229,37 +241,47 @@ impl PeerTable {
         }
     }
 
-    /// Adds a peer.
+    /// Adds a peer (or starts an address's afresh).
     pub fn insert(&mut self, addr: SocketAddr, link: LinkId, now: Instant) {
-        self.peers.insert(
-            addr,
-            Peer {
-                link,
-                last: now,
-                spoke: now,
-                seconds: 1,
-            },
-        );
+        let peer = Peer {
+            link,
+            last: now,
+            spoke: now,
+            seconds: 1,
+        };
+        match self.get_mut(&addr) {
+            Some(p) => *p = peer,
+            None => self.peers.push((addr, peer)),
+        }
     }
 
     /// Removes a peer.
     pub fn remove(&mut self, addr: &SocketAddr) {
-        self.peers.remove(addr);
-        shrink(&mut self.peers);
+        if let Some(i) = self.peers.iter().position(|(a, _)| a == addr) {
+            self.peers.swap_remove(i);
+        }
+        self.give_back();
     }
 
     /// Removes the peers silent for `timeout`, returning their links.
     pub fn expire(&mut self, now: Instant, timeout: Duration) -> Vec<(SocketAddr, LinkId)> {
         let mut gone = Vec::new();
-        self.peers.retain(|addr, p| {
+        self.peers.retain(|(addr, p)| {
             let alive = now.saturating_duration_since(p.last) < timeout;
             if !alive {
                 gone.push((*addr, p.link));
             }
             alive
         });
-        shrink(&mut self.peers);
+        self.give_back();
         gone
+    }
+
+    /// Gives the list's memory back once most of it is unused (after a flood of peers).
+    fn give_back(&mut self) {
+        if self.peers.capacity() > 8 && self.peers.len() < self.peers.capacity() / 4 {
+            self.peers.shrink_to(self.peers.len() * 2);
+        }
     }
 
     /// Peers held.

@@ -797,7 +797,7 @@ impl PeerTable {
     /// [`PeerTable::touch`] that also says whether [`PeerTable::spoke`] would count a new second
     /// at `now`: one lookup per datagram instead of two.
     fn heard(&mut self, addr: &SocketAddr, now: Instant) -> Option<(LinkId, bool)> {
-        let p = self.peers.get_mut(addr)?;
+        let p = self.get_mut(addr)?;
         p.last = now;
         Some((
             p.link,
@@ -807,7 +807,7 @@ impl PeerTable {
 
     /// When the peer heard least recently will have been silent for `timeout`, if any.
     fn next_expiry(&self, timeout: Duration) -> Option<Instant> {
-        self.peers.values().map(|p| p.last + timeout).min()
+        self.peers.iter().map(|(_, p)| p.last + timeout).min()
     }
 }
 
