@@ -14,7 +14,7 @@ use super::{
     Admit, BATCHES_PER_TURN, Clock, PeerTable, SPOKE_SECOND, Shared, Shell, holds_a_frame,
 };
 use crate::hub::EndpointId;
-use crate::routing::{Address, LinkId, LinkMap};
+use crate::routing::{Address, LinkId};
 
 /// Datagrams taken per `recvmmsg`.
 pub const BATCH: usize = 32;
@@ -267,8 +267,6 @@ pub struct Outbox {
     last_frame: Option<(usize, usize, std::ops::Range<usize>)>,
     datagrams: Vec<Datagram>,
     used: usize,
-    /// The datagram still open for more frames, per link (a link has one destination).
-    open: LinkMap<usize>,
     scratch: SendScratch,
 }
 
@@ -301,7 +299,6 @@ impl Outbox {
             last_frame: None,
             datagrams: Vec::new(),
             used: 0,
-            open: LinkMap::default(),
             scratch: SendScratch::default(),
         }
     }
@@ -326,7 +323,17 @@ impl Outbox {
                 range
             }
         };
-        if let Some(&i) = self.open.get(&link) {
+        // The datagram still open for more frames is the link's latest (a link has one
+        // destination), among the last few: a batch routes its frames to the same links in
+        // the same order, so it is at most one datagram per destination back. Searched, not
+        // kept in a map: a lone frame's three pushes paid more for the map's inserts than
+        // the search costs; past the window a frame starts a datagram of its own.
+        let recent = self.used.saturating_sub(SEND_BATCH);
+        if let Some(i) = self.datagrams[recent..self.used]
+            .iter()
+            .rposition(|d| d.link == link)
+            .map(|i| recent + i)
+        {
             let d = &mut self.datagrams[i];
             if d.len + bytes.len() <= self.max_datagram && d.parts.len() < MAX_PARTS {
                 d.len += bytes.len();
@@ -348,7 +355,6 @@ impl Outbox {
         d.parts.clear();
         d.parts.push((range, source));
         d.len = bytes.len();
-        self.open.insert(link, self.used);
         self.used += 1;
     }
 
@@ -373,7 +379,6 @@ impl Outbox {
             i += run;
         }
         self.used = 0;
-        self.open.clear();
         self.data.clear();
         self.last_frame = None;
     }
