@@ -725,12 +725,14 @@ impl Shell {
 /// the rare direction at a radio's rates (one radio, several UDP stations).
 pub(super) fn start(shared: &Shared) -> io::Result<()> {
     let epoll = super::lock(shared).sockets.epoll.as_raw_fd();
+    let timer = Timer::new(epoll)?;
     let shared = shared.clone();
     std::thread::Builder::new()
         .name("udp".into())
         .spawn(move || {
-            let served =
-                std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| serve(&shared, epoll)));
+            let served = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+                serve(&shared, epoll, timer)
+            }));
             if served.is_err() {
                 // A bridge that silently stopped routing UDP would look alive to a supervisor
                 // (systemd): end it instead (the panic has been printed).
@@ -740,21 +742,78 @@ pub(super) fn start(shared: &Shared) -> io::Result<()> {
     Ok(())
 }
 
-fn serve(shared: &Shared, epoll: RawFd) {
+/// The epoll token of the UDP thread's timer (endpoint tokens are their ids, never this high).
+const TIMER: u64 = u64::MAX;
+
+/// The UDP thread's one timer, for the earliest peer expiry: a `timerfd` in the epoll set, set
+/// only when that deadline moves, so `epoll_wait` itself waits without a timeout, as
+/// mavlink-router's does. (A timeout there arms a kernel timer on every wait, and on a virtual
+/// machine programming the timer can mean a trip to the hypervisor, once per frame.)
+struct Timer(OwnedFd);
+
+impl Timer {
+    fn new(epoll: RawFd) -> io::Result<Timer> {
+        // SAFETY: plain system call; the descriptor is owned from here on.
+        let fd = unsafe {
+            libc::timerfd_create(
+                libc::CLOCK_MONOTONIC,
+                libc::TFD_NONBLOCK | libc::TFD_CLOEXEC,
+            )
+        };
+        if fd < 0 {
+            return Err(io::Error::last_os_error());
+        }
+        // SAFETY: a fresh descriptor nobody else owns.
+        let timer = Timer(unsafe { OwnedFd::from_raw_fd(fd) });
+        let mut ev = libc::epoll_event {
+            events: libc::EPOLLIN as u32,
+            u64: TIMER,
+        };
+        // SAFETY: both descriptors are open and the event is plain data.
+        if unsafe { libc::epoll_ctl(epoll, libc::EPOLL_CTL_ADD, fd, &mut ev) } < 0 {
+            return Err(io::Error::last_os_error());
+        }
+        Ok(timer)
+    }
+
+    /// Fires at `at` (`CLOCK_MONOTONIC`, `Instant`'s clock), or never.
+    fn set(&self, at: Option<Instant>) {
+        // A zero value disarms: a deadline reached already fires in a nanosecond.
+        let left = at.map_or(Duration::ZERO, |at| {
+            at.saturating_duration_since(Instant::now())
+                .max(Duration::from_nanos(1))
+        });
+        let spec = libc::itimerspec {
+            it_interval: libc::timespec {
+                tv_sec: 0,
+                tv_nsec: 0,
+            },
+            it_value: libc::timespec {
+                tv_sec: left.as_secs() as libc::time_t,
+                tv_nsec: left.subsec_nanos().into(),
+            },
+        };
+        // SAFETY: the descriptor is open and the value is plain data.
+        unsafe { libc::timerfd_settime(self.0.as_raw_fd(), 0, &spec, std::ptr::null_mut()) };
+    }
+
+    /// Takes the expiration count, so the level-triggered set stops reporting it.
+    fn clear(&self) {
+        let mut n = [0u8; 8];
+        // SAFETY: reads at most 8 bytes into the buffer.
+        unsafe { libc::read(self.0.as_raw_fd(), n.as_mut_ptr().cast(), n.len()) };
+    }
+}
+
+fn serve(shared: &Shared, epoll: RawFd, timer: Timer) {
     let mut batch = RecvBatch::default();
     // SAFETY: plain data, all-zero is valid.
     let mut events: [libc::epoll_event; EVENTS] = unsafe { zeroed() };
     let mut deadline: Option<Instant> = None;
     loop {
-        let timeout = deadline.map_or(-1, |at| {
-            // Rounded up: waking before the deadline would find nothing due and wait again.
-            let left = at.saturating_duration_since(Instant::now()).as_micros();
-            left.div_ceil(1000).min(i32::MAX as u128) as libc::c_int
-        });
         // SAFETY: the buffer holds EVENTS events; the epoll descriptor lives as long as the
         // shell, which this thread holds.
-        let n =
-            unsafe { libc::epoll_wait(epoll, events.as_mut_ptr(), EVENTS as libc::c_int, timeout) };
+        let n = unsafe { libc::epoll_wait(epoll, events.as_mut_ptr(), EVENTS as libc::c_int, -1) };
         if n < 0 {
             let e = io::Error::last_os_error();
             if e.kind() != io::ErrorKind::Interrupted {
@@ -765,13 +824,23 @@ fn serve(shared: &Shared, epoll: RawFd) {
         }
         let mut sh = super::lock(shared);
         let mut joined = false;
+        let mut due = false;
         for ev in &events[..n as usize] {
-            joined |= sh.serve_socket(EndpointId(ev.u64 as usize), &mut batch);
+            if ev.u64 == TIMER {
+                timer.clear();
+                due = true;
+            } else {
+                joined |= sh.serve_socket(EndpointId(ev.u64 as usize), &mut batch);
+            }
         }
         // Peers join on this thread only, so every peer deadline is known here: looked at again
         // when one joined or the earliest is due, not on every frame.
-        if joined || deadline.is_some_and(|at| at <= Instant::now()) {
-            deadline = sh.expire_peers(Instant::now());
+        if joined || due {
+            let next = sh.expire_peers(Instant::now());
+            if next != deadline {
+                timer.set(next);
+                deadline = next;
+            }
         }
     }
 }
