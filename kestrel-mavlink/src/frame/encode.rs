@@ -80,7 +80,7 @@ pub fn encode(p: &Payload, from: Sender, signer: Option<Signer>) -> Vec<u8> {
         id[2],
     ]);
     out.extend_from_slice(&p.bytes[..n]);
-    let crc = mavlink::calculate_crc(&out[1..], MavMessage::extra_crc(p.msgid));
+    let crc = super::frame_crc(&out[1..], MavMessage::extra_crc(p.msgid));
     out.extend_from_slice(&crc.to_le_bytes());
     if let Some(s) = signer {
         out.push(s.link_id);

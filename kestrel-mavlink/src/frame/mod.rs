@@ -10,9 +10,11 @@
 //!
 //! [`encode`] builds the frames a program sends (the vehicle; the bridge forwards bytes).
 
+mod crc;
 mod encode;
 mod table;
 
+pub use crc::frame_crc;
 pub use encode::{Payload, Sender, Signer, encode, framed_len};
 pub use table::MessageTable;
 
@@ -308,7 +310,7 @@ fn candidate(buf: &[u8], eof: bool, table: &MessageTable, unknown: UnknownIds) -
         known: info.known,
     };
     if info.known {
-        let crc = mavlink::calculate_crc(&buf[1..crc_at], info.crc_extra);
+        let crc = frame_crc(&buf[1..crc_at], info.crc_extra);
         if crc != u16::from_le_bytes([buf[crc_at], buf[crc_at + 1]]) {
             return Candidate::Bad(Reject::Crc(header.source(), total));
         }
