@@ -63,6 +63,11 @@ impl Link {
 #[derive(Debug, Default)]
 pub struct Router {
     links: Vec<Link>,
+    /// The last route worked out, `(origin, source, target)` and its links: a radio's frames
+    /// come one source after another to the same target, and the answer only changes when the
+    /// table does (a link added, removed or learning an address, which forget it), so the
+    /// scan of every link's addresses is done once, not per frame.
+    last: Option<((LinkId, Address, Address), Vec<LinkId>)>,
 }
 
 impl Router {
@@ -79,6 +84,7 @@ impl Router {
     }
 
     fn push(&mut self, id: LinkId, group: Option<u32>, fixed: bool) {
+        self.last = None;
         self.links.push(Link {
             id,
             group,
@@ -89,6 +95,7 @@ impl Router {
 
     /// Removes a link and everything learned behind it.
     pub fn remove_link(&mut self, id: LinkId) {
+        self.last = None;
         self.links.retain(|l| l.id != id);
         // Memory returns when peers go (a flood of peers must not leave a large table behind).
         if self.links.capacity() > 64 && self.links.len() < self.links.capacity() / 4 {
@@ -111,11 +118,19 @@ impl Router {
         out: &mut Vec<LinkId>,
     ) -> bool {
         out.clear();
+        let key = (origin, source, target);
+        if let Some((k, links)) = &self.last
+            && *k == key
+        {
+            out.extend_from_slice(links);
+            return true;
+        }
         let Some(from) = self.links.iter().position(|l| l.id == origin) else {
             return true;
         };
         let origin_group = self.links[from].group;
         if source.0 != 0 && !self.links[from].has(source) {
+            self.last = None;
             let elsewhere =
                 |l: &Link| l.id != origin && (origin_group.is_none() || l.group != origin_group);
             if self.links[from].fixed {
@@ -150,6 +165,10 @@ impl Router {
                 out.push(link.id);
             }
         }
+        // The memo's vector is kept, so remembering allocates only when the answer grows.
+        let mut links = self.last.take().map(|(_, v)| v).unwrap_or_default();
+        links.clone_from(out);
+        self.last = Some((key, links));
         true
     }
 }
@@ -241,6 +260,23 @@ mod tests {
         route(&mut r, 0, VEHICLE, (0, 0));
         // The vehicle's own frame echoed in by a misconfigured peer on link 1 stops there.
         assert!(route(&mut r, 1, VEHICLE, (0, 0)).is_empty());
+    }
+
+    #[test]
+    fn a_repeated_route_follows_the_table_as_it_changes() {
+        let mut r = router(&[(0, None), (1, None)]);
+        assert_eq!(route(&mut r, 0, VEHICLE, (255, 0)), Vec::<u32>::new());
+        // The same frame again, after a station's link came and announced system 255.
+        r.add_link(LinkId(2), None);
+        assert_eq!(route(&mut r, 0, VEHICLE, (0, 0)), vec![1, 2]);
+        route(&mut r, 2, (255, 190), (0, 0));
+        assert_eq!(route(&mut r, 0, VEHICLE, (255, 0)), vec![2]);
+        assert_eq!(route(&mut r, 0, VEHICLE, (255, 0)), vec![2]);
+        // ... and after it went.
+        r.remove_link(LinkId(2));
+        assert!(route(&mut r, 0, VEHICLE, (255, 0)).is_empty());
+        assert_eq!(route(&mut r, 0, VEHICLE, (0, 0)), vec![1]);
+        assert_eq!(route(&mut r, 0, VEHICLE, (0, 0)), vec![1]);
     }
 
     #[test]
