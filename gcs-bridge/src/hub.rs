@@ -100,6 +100,9 @@ pub struct Hub {
     next_link: u32,
     targets: Vec<LinkId>,
     woken: Vec<LinkId>,
+    /// Something reads the wall clock (a signature check, the tlog): without, the shell skips
+    /// reading it per batch.
+    wall_clock: bool,
 }
 
 impl Hub {
@@ -115,7 +118,28 @@ impl Hub {
             next_link: 0,
             targets: Vec::new(),
             woken: Vec::new(),
+            wall_clock: false,
         }
+        .with_wall_clock()
+    }
+
+    /// Whether [`Hub::take`] reads its `wall` argument (signing, tlog): if not, it may be zero.
+    pub fn reads_wall_clock(&self) -> bool {
+        self.wall_clock
+    }
+
+    fn with_wall_clock(mut self) -> Self {
+        self.note_wall_clock();
+        self
+    }
+
+    fn note_wall_clock(&mut self) {
+        self.wall_clock = self.tlog.is_some()
+            || self
+                .endpoints
+                .iter()
+                .flatten()
+                .any(|e| e.policy.verifier.is_some());
     }
 
     /// The dialect table, for framing.
@@ -133,6 +157,7 @@ impl Hub {
             stats: EndpointStats::default(),
             links: 0,
         }));
+        self.note_wall_clock();
         EndpointId(self.endpoints.len() - 1)
     }
 
@@ -150,6 +175,7 @@ impl Hub {
             e.policy = policy;
             e.queue = queue;
         }
+        self.note_wall_clock();
         for link in self.links.values_mut().filter(|l| l.endpoint == ep.0) {
             if let Some(q) = &mut link.queue {
                 q.set_rate(queue.rate, now);
@@ -169,6 +195,7 @@ impl Hub {
             self.remove_link(id);
         }
         self.endpoints[ep.0] = None;
+        self.note_wall_clock();
         links
     }
 
@@ -332,9 +359,7 @@ impl Hub {
         if let Some(t) = &mut self.tlog {
             t.record(frame, wall.as_micros() as u64, now);
         }
-        if let Some(l) = self.links.get_mut(&origin) {
-            l.frames += 1;
-        }
+        link.frames += 1;
         if targets.is_empty() && target.0 != 0 {
             // Addressed to a system no link has (yet): say so, or it looks like loss.
             e.stats.count_drop(source, DropReason::NoRoute);

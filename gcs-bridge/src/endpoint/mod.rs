@@ -44,6 +44,8 @@ pub struct Shell {
     udp: LinkMap<UdpDest>,
     wakers: LinkMap<Arc<Notify>>,
     outbox: Outbox,
+    /// Frames sent straight from [`Shell::ingest`] that the kernel refused, counted after it.
+    refused: Vec<(LinkId, kestrel_mavlink::frame::Address)>,
     sockets: Sockets,
 }
 
@@ -64,6 +66,7 @@ impl Shell {
             udp: LinkMap::default(),
             wakers: LinkMap::default(),
             outbox: Outbox::new(udp::COALESCE_MAX),
+            refused: Vec::new(),
             sockets: Sockets::new()?,
         }));
         udp::start(&shared)?;
@@ -72,21 +75,37 @@ impl Shell {
 
     /// Frames `data` received on `link` and routes every frame in it. `datagram` data ends
     /// with its last byte; stream data goes through the link's framer.
+    ///
+    /// `alone`: the datagram is the only one its read took, so a frame that is all of it has
+    /// nothing to share a datagram with: it goes to each UDP destination at once, as it came,
+    /// without the outbox's copy and bookkeeping (most of a lone frame's send cost). Anything
+    /// else waits in the outbox for [`Shell::flush`].
     fn ingest(
         &mut self,
         link: LinkId,
         data: &[u8],
         framer: Option<&mut StreamFramer>,
         clock: Clock,
+        alone: bool,
     ) {
         let Shell {
-            hub, udp, outbox, ..
+            hub,
+            udp,
+            outbox,
+            refused,
+            ..
         } = self;
         let table = hub.table();
         let mut route = |found: Scanned<'_>| {
             hub.take(link, found, clock.now, clock.wall, &mut |to, f| {
-                if let Some(&dest) = udp.get(&to) {
-                    outbox.push(to, dest, f.bytes, f.header.source());
+                if let Some(dest) = udp.get(&to) {
+                    if alone && f.bytes.len() == data.len() {
+                        if udp::send_one(dest.fd, f.bytes, dest) == 0 {
+                            refused.push((to, f.header.source()));
+                        }
+                    } else {
+                        outbox.push(to, *dest, f.bytes, f.header.source());
+                    }
                 }
             })
         };
@@ -102,6 +121,9 @@ impl Shell {
                 scan_events(data, true, table, &mut stats, &mut route);
                 hub.add_framing(link, &stats);
             }
+        }
+        for (to, source) in refused.drain(..) {
+            hub.count_send_failed(to, source);
         }
     }
 
@@ -167,6 +189,9 @@ struct Peer {
     last: Instant,
     /// Last datagram that held a routed MAVLink frame.
     spoke: Instant,
+    /// `spoke` + [`SPOKE_SECOND`]: a datagram from then on counts a new second. Kept, so the
+    /// per-datagram check is a comparison, not a subtraction of two clock readings.
+    next_second: Instant,
     /// Distinct seconds it was heard speaking MAVLink in.
     seconds: u32,
 }
@@ -212,9 +237,10 @@ impl PeerTable {
     /// Records that the peer's datagram at `now` held MAVLink that was routed.
     pub fn spoke(&mut self, addr: &SocketAddr, now: Instant) {
         if let Some(p) = self.get_mut(addr)
-            && now.saturating_duration_since(p.spoke) >= SPOKE_SECOND
+            && now >= p.next_second
         {
             p.spoke = now;
+            p.next_second = now + SPOKE_SECOND;
             p.seconds = p.seconds.saturating_add(1);
         }
     }
@@ -247,6 +273,7 @@ impl PeerTable {
             link,
             last: now,
             spoke: now,
+            next_second: now + SPOKE_SECOND,
             seconds: 1,
         };
         match self.get_mut(&addr) {
@@ -312,12 +339,20 @@ struct Clock {
 }
 
 impl Clock {
-    fn read() -> Clock {
+    /// Both clocks, or the wall clock as zero where nothing reads it ([`Hub::reads_wall_clock`]):
+    /// at a radio's rates a batch is one frame, and the second clock read and its conversion
+    /// were a few percent of it.
+    fn read(hub: &Hub) -> Clock {
+        let wall = if hub.reads_wall_clock() {
+            SystemTime::now()
+                .duration_since(UNIX_EPOCH)
+                .unwrap_or_default()
+        } else {
+            Duration::ZERO
+        };
         Clock {
             now: Instant::now(),
-            wall: SystemTime::now()
-                .duration_since(UNIX_EPOCH)
-                .unwrap_or_default(),
+            wall,
         }
     }
 }
@@ -416,7 +451,8 @@ async fn session<S: AsyncRead + AsyncWrite>(
                     return Err(io::ErrorKind::UnexpectedEof.into());
                 }
                 let mut sh = lock(shared);
-                sh.ingest(link, &buf[..n], Some(&mut framer), Clock::read());
+                let clock = Clock::read(&sh.hub);
+                sh.ingest(link, &buf[..n], Some(&mut framer), clock, false);
                 sh.flush();
             }
             // `write` (not `write_all`) is cancel-safe: what it reports written is kept track

@@ -11,7 +11,7 @@ use std::time::{Duration, Instant};
 use std::os::fd::{FromRawFd, OwnedFd};
 
 use super::{
-    Admit, BATCHES_PER_TURN, Clock, PeerTable, SPOKE_SECOND, Shared, Shell, holds_a_frame,
+    Admit, BATCHES_PER_TURN, Clock, PeerTable, Shared, Shell, holds_a_frame,
 };
 use crate::hub::EndpointId;
 use crate::routing::{Address, LinkId};
@@ -53,7 +53,7 @@ fn to_sockaddr(addr: &SocketAddr) -> (libc::sockaddr_storage, libc::socklen_t) {
 /// One frame in one datagram from `fd` to `dest` (every send at light load): `sendmsg` with the
 /// address and the header on the stack, without the batch call's vectors. Returns 1 if the
 /// kernel took it.
-fn send_one(fd: RawFd, bytes: &[u8], dest: &UdpDest) -> usize {
+pub(super) fn send_one(fd: RawFd, bytes: &[u8], dest: &UdpDest) -> usize {
     let mut iov = libc::iovec {
         iov_base: bytes.as_ptr() as *mut libc::c_void,
         iov_len: bytes.len(),
@@ -616,7 +616,7 @@ impl Shell {
                     return joined;
                 }
             };
-            let clock = Clock::read();
+            let clock = Clock::read(&self.hub);
             for (data, from) in batch.datagrams() {
                 let (link, peer) = match (s.fixed, from) {
                     (Some(link), _) => (link, None),
@@ -662,7 +662,7 @@ impl Shell {
                 // Whether it spoke is asked only about learned peers whose count of seconds
                 // would move (once a second), not on every datagram.
                 let before = peer.map(|_| self.hub.link_frames(link));
-                self.ingest(link, data, None, clock);
+                self.ingest(link, data, None, clock, n == 1);
                 if let (Some(addr), Some(before)) = (peer, before)
                     && self.hub.link_frames(link) > before
                 {
@@ -875,7 +875,7 @@ impl PeerTable {
         p.last = now;
         Some((
             p.link,
-            now.saturating_duration_since(p.spoke) >= SPOKE_SECOND,
+            now >= p.next_second,
         ))
     }
 
