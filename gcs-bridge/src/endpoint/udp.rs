@@ -24,6 +24,70 @@ const DATAGRAM_MAX: usize = 4096;
 /// the kernel rather than being dropped there: 8 MiB holds about 10,000 small datagrams.
 const SOCKET_BUFFER: libc::c_int = 8 << 20;
 
+/// The UDP thread's system calls through `syscall(2)` instead of libc's wrappers: those are
+/// pthread cancellation points, and in a process of more than one thread (this one and
+/// tokio's) every call brackets itself with an enable and a disable of asynchronous
+/// cancellation, about 30 instructions a call and five calls a lone frame (mavlink-router, one
+/// thread, skips them). Nothing here is ever cancelled. Same arguments, results and `errno`.
+mod sys {
+    use std::ptr::null;
+
+    /// `sendmsg(2)`.
+    pub unsafe fn sendmsg(fd: libc::c_int, msg: *const libc::msghdr, flags: libc::c_int) -> isize {
+        // SAFETY: the caller's, as for libc::sendmsg.
+        unsafe { libc::syscall(libc::SYS_sendmsg, fd, msg, flags) as isize }
+    }
+
+    /// `sendmmsg(2)`.
+    pub unsafe fn sendmmsg(
+        fd: libc::c_int,
+        msgs: *mut libc::mmsghdr,
+        n: libc::c_uint,
+        flags: libc::c_int,
+    ) -> libc::c_int {
+        // SAFETY: the caller's, as for libc::sendmmsg.
+        unsafe { libc::syscall(libc::SYS_sendmmsg, fd, msgs, n, flags) as libc::c_int }
+    }
+
+    /// `recvmmsg(2)` without a timeout.
+    pub unsafe fn recvmmsg(
+        fd: libc::c_int,
+        msgs: *mut libc::mmsghdr,
+        n: libc::c_uint,
+        flags: libc::c_int,
+    ) -> libc::c_int {
+        // SAFETY: the caller's, as for libc::recvmmsg; no timeout.
+        unsafe {
+            libc::syscall(libc::SYS_recvmmsg, fd, msgs, n, flags, null::<libc::timespec>())
+                as libc::c_int
+        }
+    }
+
+    /// `epoll_wait(2)`, as `epoll_pwait` with no signal mask (the only form every
+    /// architecture has).
+    pub unsafe fn epoll_wait(
+        epfd: libc::c_int,
+        events: *mut libc::epoll_event,
+        max: libc::c_int,
+        timeout: libc::c_int,
+    ) -> libc::c_int {
+        // The kernel's sigset_t, checked only when a mask is given.
+        const SIGSET_SIZE: usize = 8;
+        // SAFETY: the caller's, as for libc::epoll_wait.
+        unsafe {
+            libc::syscall(
+                libc::SYS_epoll_pwait,
+                epfd,
+                events,
+                max,
+                timeout,
+                null::<libc::sigset_t>(),
+                SIGSET_SIZE,
+            ) as libc::c_int
+        }
+    }
+}
+
 fn to_sockaddr(addr: &SocketAddr) -> (libc::sockaddr_storage, libc::socklen_t) {
     // SAFETY: sockaddr_storage is plain data; all-zero is a valid value.
     let mut ss: libc::sockaddr_storage = unsafe { zeroed() };
@@ -87,7 +151,7 @@ pub(super) fn send_one(fd: RawFd, bytes: &[u8], dest: &UdpDest) -> usize {
     msg.msg_iovlen = 1;
     loop {
         // SAFETY: the header points at the address and the frame, alive for the call.
-        let r = unsafe { libc::sendmsg(fd, &msg, libc::MSG_DONTWAIT) };
+        let r = unsafe { sys::sendmsg(fd, &msg, libc::MSG_DONTWAIT) };
         if r >= 0 {
             return 1;
         }
@@ -201,12 +265,11 @@ impl RecvBatch {
         }
         // SAFETY: every header points at live buffers of the stated sizes.
         let n = unsafe {
-            libc::recvmmsg(
+            sys::recvmmsg(
                 fd,
                 self.msgs.as_mut_ptr(),
                 BATCH as libc::c_uint,
                 libc::MSG_DONTWAIT,
-                std::ptr::null_mut(),
             )
         };
         if n < 0 {
@@ -430,7 +493,7 @@ impl Outbox {
         while done < n {
             // SAFETY: headers point at live addresses and data for the duration of the call.
             let r = unsafe {
-                libc::sendmmsg(
+                sys::sendmmsg(
                     fd,
                     msgs[done..].as_mut_ptr(),
                     (n - done) as libc::c_uint,
@@ -813,7 +876,7 @@ fn serve(shared: &Shared, epoll: RawFd, timer: Timer) {
     loop {
         // SAFETY: the buffer holds EVENTS events; the epoll descriptor lives as long as the
         // shell, which this thread holds.
-        let n = unsafe { libc::epoll_wait(epoll, events.as_mut_ptr(), EVENTS as libc::c_int, -1) };
+        let n = unsafe { sys::epoll_wait(epoll, events.as_mut_ptr(), EVENTS as libc::c_int, -1) };
         if n < 0 {
             let e = io::Error::last_os_error();
             if e.kind() != io::ErrorKind::Interrupted {
