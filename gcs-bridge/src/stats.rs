@@ -135,8 +135,11 @@ pub struct EndpointStats {
     /// Sources not in `sources`: beyond [`MAX_SOURCES`] or aged out after [`SOURCE_AGE`]
     /// seconds without a frame or a drop. With them, the sources' drops add up to `drops`.
     pub other_sources: SourceStats,
+    /// Sorted by address, with the epoch each was last active in. A sorted list, not a map:
+    /// looked up for every frame, and behind a link there are one to a few sources, where a
+    /// binary search of the list is a fraction of a B-tree's entry.
     #[serde(skip)]
-    by_source: BTreeMap<(u8, u8), (SourceStats, u32)>,
+    by_source: Vec<(Address, SourceStats, u32)>,
     #[serde(skip)]
     epoch: u32,
 }
@@ -181,12 +184,19 @@ impl EndpointStats {
     /// The counters of `source`, or the overflow when the table is full.
     fn entry(&mut self, source: Address) -> &mut SourceStats {
         let epoch = self.epoch;
-        if self.by_source.len() >= MAX_SOURCES && !self.by_source.contains_key(&source) {
-            return &mut self.other_sources;
+        match self.by_source.binary_search_by_key(&source, |e| e.0) {
+            Ok(i) => {
+                let e = &mut self.by_source[i];
+                e.2 = epoch;
+                &mut e.1
+            }
+            Err(_) if self.by_source.len() >= MAX_SOURCES => &mut self.other_sources,
+            Err(i) => {
+                self.by_source
+                    .insert(i, (source, SourceStats::default(), epoch));
+                &mut self.by_source[i].1
+            }
         }
-        let e = self.by_source.entry(source).or_default();
-        e.1 = epoch;
-        &mut e.0
     }
 
     /// One tick of age: sources without activity for [`SOURCE_AGE`] ticks go to the overflow.
@@ -194,13 +204,18 @@ impl EndpointStats {
         self.epoch = self.epoch.wrapping_add(1);
         let epoch = self.epoch;
         let other = &mut self.other_sources;
-        self.by_source.retain(|_, (s, seen)| {
+        self.by_source.retain(|(_, s, seen)| {
             let keep = epoch.wrapping_sub(*seen) < SOURCE_AGE;
             if !keep {
                 other.merge(s);
             }
             keep
         });
+        // Sources that have gone must not leave their table's memory behind.
+        if self.by_source.capacity() > 16 && self.by_source.len() < self.by_source.capacity() / 4
+        {
+            self.by_source.shrink_to(self.by_source.len() * 2);
+        }
     }
 
     /// Counts a frame from `source` dropped here, in the endpoint's totals and the source's.
@@ -226,14 +241,18 @@ impl EndpointStats {
         s.sources = self
             .by_source
             .iter()
-            .map(|(&(sys, comp), (v, _))| (format!("{sys}/{comp}"), *v))
+            .map(|&((sys, comp), v, _)| (format!("{sys}/{comp}"), v))
             .collect();
         s
     }
 
     /// The per-source counters of `(sysid, compid)`.
     pub fn source(&self, sysid: u8, compid: u8) -> Option<&SourceStats> {
-        self.by_source.get(&(sysid, compid)).map(|(s, _)| s)
+        let i = self
+            .by_source
+            .binary_search_by_key(&(sysid, compid), |e| e.0)
+            .ok()?;
+        Some(&self.by_source[i].1)
     }
 
     /// One log line.
@@ -250,8 +269,8 @@ impl EndpointStats {
             self.framing.unknown_ids,
             self.framing.garbage_bytes,
             self.by_source
-                .values()
-                .map(|(s, _)| s.seq_lost)
+                .iter()
+                .map(|(_, s, _)| s.seq_lost)
                 .sum::<u64>()
                 + self.other_sources.seq_lost,
             d.filtered_in,
@@ -318,7 +337,7 @@ mod tests {
         }
         assert_eq!(s.by_source.len(), MAX_SOURCES);
         let total = |s: &EndpointStats| {
-            s.by_source.values().map(|(v, _)| v.frames).sum::<u64>() + s.other_sources.frames
+            s.by_source.iter().map(|(_, v, _)| v.frames).sum::<u64>() + s.other_sources.frames
         };
         assert_eq!(total(&s), 65_536);
         assert_eq!(s.other_sources.drops.no_route, 65_536 - MAX_SOURCES as u64);
