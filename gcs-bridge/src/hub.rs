@@ -63,6 +63,9 @@ struct Link {
     queue: Option<QosQueue>,
     /// Frames routed from it: how much MAVLink it speaks (peer tables keep the talkers).
     frames: u64,
+    /// The shell's number for a datagram link, handed back with each frame for it (see
+    /// [`Hub::set_sink`]).
+    sink: Option<u32>,
 }
 
 /// One endpoint's counters as rendered for the stats socket.
@@ -183,15 +186,15 @@ impl Hub {
         }
     }
 
-    /// Removes an endpoint and all its links, returning the links.
-    pub fn remove_endpoint(&mut self, ep: EndpointId) -> Vec<LinkId> {
-        let links: Vec<LinkId> = self
+    /// Removes an endpoint and all its links, returning the links and their sinks.
+    pub fn remove_endpoint(&mut self, ep: EndpointId) -> Vec<(LinkId, Option<u32>)> {
+        let links: Vec<(LinkId, Option<u32>)> = self
             .links
             .iter()
             .filter(|(_, l)| l.endpoint == ep.0)
-            .map(|(&id, _)| id)
+            .map(|(&id, l)| (id, l.sink))
             .collect();
-        for &id in &links {
+        for &(id, _) in &links {
             self.remove_link(id);
         }
         self.endpoints[ep.0] = None;
@@ -230,6 +233,7 @@ impl Hub {
                 endpoint: ep.0,
                 queue,
                 frames: 0,
+                sink: None,
             },
         );
         if fixed {
@@ -238,6 +242,20 @@ impl Hub {
             self.router.add_peer_link(id, group);
         }
         id
+    }
+
+    /// Keeps `sink` with a datagram link, opaque to the hub: the shell's own index of where the
+    /// link's datagrams go, passed to `send` with every frame for it, so the shell finds the
+    /// socket and address without a map lookup per destination per frame.
+    pub fn set_sink(&mut self, id: LinkId, sink: u32) {
+        if let Some(l) = self.links.get_mut(&id) {
+            l.sink = Some(sink);
+        }
+    }
+
+    /// The sink kept with a link, if it is open and has one.
+    pub fn sink(&self, id: LinkId) -> Option<u32> {
+        self.links.get(&id)?.sink
     }
 
     /// Frames routed from a link so far (0 for a link not open).
@@ -291,7 +309,7 @@ impl Hub {
         found: Scanned<'_>,
         now: Instant,
         wall: Duration,
-        send: &mut impl FnMut(LinkId, &Frame<'_>),
+        send: &mut impl FnMut(LinkId, Option<u32>, &Frame<'_>),
     ) {
         match found {
             Scanned::Frame(f) => self.handle(origin, &f, now, wall, send),
@@ -304,7 +322,7 @@ impl Hub {
     }
 
     /// Takes one received frame through policy and routing. Datagram destinations get the frame
-    /// through `send`; stream destinations get it queued (see [`Hub::take_woken`]). Every drop is
+    /// through `send`, with their sink ([`Hub::set_sink`]); stream destinations get it queued (see [`Hub::take_woken`]). Every drop is
     /// counted at its endpoint against the frame's source.
     pub fn handle(
         &mut self,
@@ -312,7 +330,7 @@ impl Hub {
         frame: &Frame<'_>,
         now: Instant,
         wall: Duration,
-        send: &mut impl FnMut(LinkId, &Frame<'_>),
+        send: &mut impl FnMut(LinkId, Option<u32>, &Frame<'_>),
     ) {
         let Some(link) = self.links.get_mut(&origin) else {
             return;
@@ -390,7 +408,7 @@ impl Hub {
                 None => {
                     e.stats.tx_frames += 1;
                     e.stats.tx_bytes += frame.bytes.len() as u64;
-                    send(to, frame);
+                    send(to, link.sink, frame);
                 }
             }
         }
@@ -529,7 +547,7 @@ mod tests {
                 hub.table(),
                 &mut FramingStats::default(),
                 |found| {
-                    hub.take(from, found, now, wall, &mut |to, f| {
+                    hub.take(from, found, now, wall, &mut |to, _, f| {
                         sent.push((to, f.bytes.to_vec()))
                     })
                 },

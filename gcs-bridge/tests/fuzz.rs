@@ -68,7 +68,7 @@ proptest! {
                     let mut stats = FramingStats::default();
                     scan(&bytes, true, hub.table(), &mut stats, |f| {
                         injected += 1;
-                        hub.handle(origin, &f, now, Duration::from_secs(1_700_000_000), &mut |to, f| {
+                        hub.handle(origin, &f, now, Duration::from_secs(1_700_000_000), &mut |to, _, f| {
                             assert_ne!(to, origin, "frame echoed to its origin");
                             assert_eq!(f.bytes, &bytes[..]);
                             sent_to_datagrams += 1;
@@ -203,7 +203,7 @@ impl Net {
                 &f,
                 now,
                 Duration::from_secs(1_700_000_000),
-                &mut |to, f| {
+                &mut |to, _, f| {
                     assert_ne!(to, from, "echoed to its origin");
                     out.push((to, f.bytes.to_vec()));
                 },

@@ -41,7 +41,7 @@ const WRITE_CHUNK: usize = 4096;
 pub struct Shell {
     /// The routing core.
     pub hub: Hub,
-    udp: LinkMap<UdpDest>,
+    udp: Sinks,
     wakers: LinkMap<Arc<Notify>>,
     outbox: Outbox,
     /// Frames sent straight from [`Shell::ingest`] that the kernel refused, counted after it.
@@ -63,7 +63,7 @@ impl Shell {
     pub fn new(hub: Hub) -> io::Result<Shared> {
         let shared = Arc::new(Mutex::new(Shell {
             hub,
-            udp: LinkMap::default(),
+            udp: Sinks::default(),
             wakers: LinkMap::default(),
             outbox: Outbox::new(udp::COALESCE_MAX),
             refused: Vec::new(),
@@ -97,8 +97,8 @@ impl Shell {
         } = self;
         let table = hub.table();
         let mut route = |found: Scanned<'_>| {
-            hub.take(link, found, clock.now, clock.wall, &mut |to, f| {
-                if let Some(dest) = udp.get(&to) {
+            hub.take(link, found, clock.now, clock.wall, &mut |to, sink, f| {
+                if let Some(dest) = sink.and_then(|s| udp.get(s)) {
                     if alone && f.bytes.len() == data.len() {
                         if udp::send_one(dest.fd, f.bytes, dest) == 0 {
                             refused.push((to, f.header.source()));
@@ -150,16 +150,65 @@ impl Shell {
         } else {
             self.hub.add_peer_link(ep, false, now)
         };
-        self.udp.insert(link, dest);
+        let sink = self.udp.insert(dest);
+        self.hub.set_sink(link, sink);
         link
     }
 
     fn remove_link(&mut self, link: LinkId) {
+        self.forget_sink(link);
         self.hub.remove_link(link);
-        self.udp.remove(&link);
         self.wakers.remove(&link);
-        shrink(&mut self.udp);
         shrink(&mut self.wakers);
+    }
+
+    /// Frees a datagram link's sink (before the hub forgets the link).
+    fn forget_sink(&mut self, link: LinkId) {
+        if let Some(sink) = self.hub.sink(link) {
+            self.udp.remove(sink);
+        }
+    }
+}
+
+/// Where the datagram links' frames go, by the sink number the hub keeps with each link
+/// ([`Hub::set_sink`]): an index, so a frame's destinations cost no map lookups. Free slots are
+/// reused, so it holds at most as many as were ever open at once.
+#[derive(Default)]
+struct Sinks {
+    slots: Vec<Option<UdpDest>>,
+    free: Vec<u32>,
+}
+
+impl Sinks {
+    fn insert(&mut self, dest: UdpDest) -> u32 {
+        match self.free.pop() {
+            Some(i) => {
+                self.slots[i as usize] = Some(dest);
+                i
+            }
+            None => {
+                self.slots.push(Some(dest));
+                (self.slots.len() - 1) as u32
+            }
+        }
+    }
+
+    fn get(&self, sink: u32) -> Option<&UdpDest> {
+        self.slots.get(sink as usize)?.as_ref()
+    }
+
+    fn remove(&mut self, sink: u32) {
+        if let Some(slot) = self.slots.get_mut(sink as usize)
+            && slot.take().is_some()
+        {
+            self.free.push(sink);
+        }
+    }
+
+    /// Empties every slot without reusing any: a link the hub still holds finds nothing.
+    fn clear(&mut self) {
+        self.slots.iter_mut().for_each(|s| *s = None);
+        self.free.clear();
     }
 }
 
@@ -571,8 +620,10 @@ async fn tcp_client(shared: &Shared, ep: EndpointId, name: &str, to: &Address) -
 pub fn forget_endpoint(shared: &Shared, ep: EndpointId) {
     let mut sh = lock(shared);
     sh.remove_udp_socket(ep);
-    for link in sh.hub.remove_endpoint(ep) {
-        sh.udp.remove(&link);
+    for (link, sink) in sh.hub.remove_endpoint(ep) {
+        if let Some(sink) = sink {
+            sh.udp.remove(sink);
+        }
         sh.wakers.remove(&link);
     }
 }

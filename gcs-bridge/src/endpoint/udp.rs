@@ -424,6 +424,10 @@ impl Outbox {
     /// Sends everything queued; calls `failed` with the link and source of each frame in a
     /// datagram the kernel refused.
     pub fn flush(&mut self, mut failed: impl FnMut(LinkId, Address)) {
+        if self.used == 0 {
+            // Nothing queued (a lone frame went out directly): nothing to reset either.
+            return;
+        }
         // Datagrams come in routing order; send runs from the same socket together.
         let mut i = 0;
         while i < self.used {
