@@ -415,6 +415,12 @@ impl Hub {
         self.targets = targets;
     }
 
+    /// Whether [`Hub::take_woken`] has any.
+    #[inline]
+    pub fn has_woken(&self) -> bool {
+        !self.woken.is_empty()
+    }
+
     /// Stream links that got frames queued since the last call (their writers need a wake-up).
     pub fn take_woken(&mut self) -> std::vec::Drain<'_, LinkId> {
         self.woken.drain(..)

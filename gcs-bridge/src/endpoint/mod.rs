@@ -136,6 +136,9 @@ impl Shell {
             ..
         } = self;
         outbox.flush(|link, source| hub.count_send_failed(link, source));
+        if !hub.has_woken() {
+            return;
+        }
         for link in hub.take_woken() {
             if let Some(w) = wakers.get(&link) {
                 w.notify_one();

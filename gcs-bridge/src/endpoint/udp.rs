@@ -38,6 +38,22 @@ mod sys {
         unsafe { libc::syscall(libc::SYS_sendmsg, fd, msg, flags) as isize }
     }
 
+    /// `send(2)` on a connected socket (`sendto` with no address).
+    pub unsafe fn send(fd: libc::c_int, buf: &[u8], flags: libc::c_int) -> isize {
+        // SAFETY: the caller's; the buffer is alive for the call.
+        unsafe {
+            libc::syscall(
+                libc::SYS_sendto,
+                fd,
+                buf.as_ptr(),
+                buf.len(),
+                flags,
+                null::<libc::sockaddr>(),
+                0 as libc::socklen_t,
+            ) as isize
+        }
+    }
+
     /// `sendmmsg(2)`.
     pub unsafe fn sendmmsg(
         fd: libc::c_int,
@@ -114,10 +130,22 @@ fn to_sockaddr(addr: &SocketAddr) -> (libc::sockaddr_storage, libc::socklen_t) {
     (ss, len as libc::socklen_t)
 }
 
-/// One frame in one datagram from `fd` to `dest` (every send at light load): `sendmsg` with the
-/// address and the header on the stack, without the batch call's vectors. Returns 1 if the
-/// kernel took it.
+/// One frame in one datagram from `fd` to `dest` (every send at light load): `send` on a
+/// connected socket, else `sendmsg` with the address and the header on the stack, without the
+/// batch call's vectors. Returns 1 if the kernel took it.
 pub(super) fn send_one(fd: RawFd, bytes: &[u8], dest: &UdpDest) -> usize {
+    if dest.connected {
+        // No address (see `UdpDest::connected`), so no header to build either.
+        loop {
+            // SAFETY: a plain send of a live buffer.
+            if unsafe { sys::send(fd, bytes, libc::MSG_DONTWAIT) } >= 0 {
+                return 1;
+            }
+            if io::Error::last_os_error().kind() != io::ErrorKind::Interrupted {
+                return 0;
+            }
+        }
+    }
     let mut iov = libc::iovec {
         iov_base: bytes.as_ptr() as *mut libc::c_void,
         iov_len: bytes.len(),
@@ -128,8 +156,6 @@ pub(super) fn send_one(fd: RawFd, bytes: &[u8], dest: &UdpDest) -> usize {
     // SAFETY: as above.
     let mut msg: libc::msghdr = unsafe { zeroed() };
     match &dest.addr {
-        // No address: see `UdpDest::connected`.
-        _ if dest.connected => {}
         SocketAddr::V4(a) => {
             sin.sin_family = libc::AF_INET as libc::sa_family_t;
             sin.sin_port = a.port().to_be();
@@ -423,11 +449,15 @@ impl Outbox {
 
     /// Sends everything queued; calls `failed` with the link and source of each frame in a
     /// datagram the kernel refused.
-    pub fn flush(&mut self, mut failed: impl FnMut(LinkId, Address)) {
-        if self.used == 0 {
-            // Nothing queued (a lone frame went out directly): nothing to reset either.
-            return;
+    #[inline]
+    pub fn flush(&mut self, failed: impl FnMut(LinkId, Address)) {
+        // Nothing queued (a lone frame went out directly): nothing to send or reset either.
+        if self.used > 0 {
+            self.flush_queued(failed);
         }
+    }
+
+    fn flush_queued(&mut self, mut failed: impl FnMut(LinkId, Address)) {
         // Datagrams come in routing order; send runs from the same socket together.
         let mut i = 0;
         while i < self.used {
