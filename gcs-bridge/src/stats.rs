@@ -212,8 +212,7 @@ impl EndpointStats {
             keep
         });
         // Sources that have gone must not leave their table's memory behind.
-        if self.by_source.capacity() > 16 && self.by_source.len() < self.by_source.capacity() / 4
-        {
+        if self.by_source.capacity() > 16 && self.by_source.len() < self.by_source.capacity() / 4 {
             self.by_source.shrink_to(self.by_source.len() * 2);
         }
     }

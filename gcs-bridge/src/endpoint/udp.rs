@@ -10,9 +10,7 @@ use std::time::{Duration, Instant};
 
 use std::os::fd::{FromRawFd, OwnedFd};
 
-use super::{
-    Admit, BATCHES_PER_TURN, Clock, PeerTable, Shared, Shell, holds_a_frame,
-};
+use super::{Admit, BATCHES_PER_TURN, Clock, PeerTable, Shared, Shell, holds_a_frame};
 use crate::hub::EndpointId;
 use crate::routing::{Address, LinkId};
 
@@ -74,8 +72,14 @@ mod sys {
     ) -> libc::c_int {
         // SAFETY: the caller's, as for libc::recvmmsg; no timeout.
         unsafe {
-            libc::syscall(libc::SYS_recvmmsg, fd, msgs, n, flags, null::<libc::timespec>())
-                as libc::c_int
+            libc::syscall(
+                libc::SYS_recvmmsg,
+                fd,
+                msgs,
+                n,
+                flags,
+                null::<libc::timespec>(),
+            ) as libc::c_int
         }
     }
 
@@ -970,10 +974,7 @@ impl PeerTable {
     fn heard(&mut self, addr: &SocketAddr, now: Instant) -> Option<(LinkId, bool)> {
         let p = self.get_mut(addr)?;
         p.last = now;
-        Some((
-            p.link,
-            now >= p.next_second,
-        ))
+        Some((p.link, now >= p.next_second))
     }
 
     /// When the peer heard least recently will have been silent for `timeout`, if any.
