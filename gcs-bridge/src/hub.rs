@@ -48,6 +48,9 @@ pub struct Policy {
 #[derive(Debug)]
 struct Endpoint {
     name: String,
+    /// The policy's filters pass everything in / out (the usual case): the per-frame path
+    /// skips them without reading their six rule lists, each a cache miss at a radio's rates.
+    open: (bool, bool),
     policy: Policy,
     queue: QueueSettings,
     stats: EndpointStats,
@@ -60,6 +63,9 @@ struct Link {
     queue: Option<QosQueue>,
     /// Frames routed from it: how much MAVLink it speaks (peer tables keep the talkers).
     frames: u64,
+    /// The shell's number for a datagram link, handed back with each frame for it (see
+    /// [`Hub::set_sink`]).
+    sink: Option<u32>,
 }
 
 /// One endpoint's counters as rendered for the stats socket.
@@ -97,6 +103,9 @@ pub struct Hub {
     next_link: u32,
     targets: Vec<LinkId>,
     woken: Vec<LinkId>,
+    /// Something reads the wall clock (a signature check, the tlog): without, the shell skips
+    /// reading it per batch.
+    wall_clock: bool,
 }
 
 impl Hub {
@@ -112,7 +121,28 @@ impl Hub {
             next_link: 0,
             targets: Vec::new(),
             woken: Vec::new(),
+            wall_clock: false,
         }
+        .with_wall_clock()
+    }
+
+    /// Whether [`Hub::take`] reads its `wall` argument (signing, tlog): if not, it may be zero.
+    pub fn reads_wall_clock(&self) -> bool {
+        self.wall_clock
+    }
+
+    fn with_wall_clock(mut self) -> Self {
+        self.note_wall_clock();
+        self
+    }
+
+    fn note_wall_clock(&mut self) {
+        self.wall_clock = self.tlog.is_some()
+            || self
+                .endpoints
+                .iter()
+                .flatten()
+                .any(|e| e.policy.verifier.is_some());
     }
 
     /// The dialect table, for framing.
@@ -124,11 +154,13 @@ impl Hub {
     pub fn add_endpoint(&mut self, name: &str, policy: Policy, queue: QueueSettings) -> EndpointId {
         self.endpoints.push(Some(Endpoint {
             name: name.to_string(),
+            open: policy.filter.is_open(),
             policy,
             queue,
             stats: EndpointStats::default(),
             links: 0,
         }));
+        self.note_wall_clock();
         EndpointId(self.endpoints.len() - 1)
     }
 
@@ -142,9 +174,11 @@ impl Hub {
         now: Instant,
     ) {
         if let Some(e) = self.endpoints[ep.0].as_mut() {
+            e.open = policy.filter.is_open();
             e.policy = policy;
             e.queue = queue;
         }
+        self.note_wall_clock();
         for link in self.links.values_mut().filter(|l| l.endpoint == ep.0) {
             if let Some(q) = &mut link.queue {
                 q.set_rate(queue.rate, now);
@@ -152,18 +186,19 @@ impl Hub {
         }
     }
 
-    /// Removes an endpoint and all its links, returning the links.
-    pub fn remove_endpoint(&mut self, ep: EndpointId) -> Vec<LinkId> {
-        let links: Vec<LinkId> = self
+    /// Removes an endpoint and all its links, returning the links and their sinks.
+    pub fn remove_endpoint(&mut self, ep: EndpointId) -> Vec<(LinkId, Option<u32>)> {
+        let links: Vec<(LinkId, Option<u32>)> = self
             .links
             .iter()
             .filter(|(_, l)| l.endpoint == ep.0)
-            .map(|(&id, _)| id)
+            .map(|(&id, l)| (id, l.sink))
             .collect();
-        for &id in &links {
+        for &(id, _) in &links {
             self.remove_link(id);
         }
         self.endpoints[ep.0] = None;
+        self.note_wall_clock();
         links
     }
 
@@ -198,6 +233,7 @@ impl Hub {
                 endpoint: ep.0,
                 queue,
                 frames: 0,
+                sink: None,
             },
         );
         if fixed {
@@ -206,6 +242,20 @@ impl Hub {
             self.router.add_peer_link(id, group);
         }
         id
+    }
+
+    /// Keeps `sink` with a datagram link, opaque to the hub: the shell's own index of where the
+    /// link's datagrams go, passed to `send` with every frame for it, so the shell finds the
+    /// socket and address without a map lookup per destination per frame.
+    pub fn set_sink(&mut self, id: LinkId, sink: u32) {
+        if let Some(l) = self.links.get_mut(&id) {
+            l.sink = Some(sink);
+        }
+    }
+
+    /// The sink kept with a link, if it is open and has one.
+    pub fn sink(&self, id: LinkId) -> Option<u32> {
+        self.links.get(&id)?.sink
     }
 
     /// Frames routed from a link so far (0 for a link not open).
@@ -259,7 +309,7 @@ impl Hub {
         found: Scanned<'_>,
         now: Instant,
         wall: Duration,
-        send: &mut impl FnMut(LinkId, &Frame<'_>),
+        send: &mut impl FnMut(LinkId, Option<u32>, &Frame<'_>),
     ) {
         match found {
             Scanned::Frame(f) => self.handle(origin, &f, now, wall, send),
@@ -272,7 +322,7 @@ impl Hub {
     }
 
     /// Takes one received frame through policy and routing. Datagram destinations get the frame
-    /// through `send`; stream destinations get it queued (see [`Hub::take_woken`]). Every drop is
+    /// through `send`, with their sink ([`Hub::set_sink`]); stream destinations get it queued (see [`Hub::take_woken`]). Every drop is
     /// counted at its endpoint against the frame's source.
     pub fn handle(
         &mut self,
@@ -280,7 +330,7 @@ impl Hub {
         frame: &Frame<'_>,
         now: Instant,
         wall: Duration,
-        send: &mut impl FnMut(LinkId, &Frame<'_>),
+        send: &mut impl FnMut(LinkId, Option<u32>, &Frame<'_>),
     ) {
         let Some(link) = self.links.get_mut(&origin) else {
             return;
@@ -296,7 +346,7 @@ impl Hub {
             return;
         };
         e.stats.record_source(&h, frame.bytes.len());
-        if !e.policy.filter.passes(Direction::In, &h) {
+        if !e.open.0 && !e.policy.filter.passes(Direction::In, &h) {
             return e.stats.count_drop(source, DropReason::FilteredIn);
         }
         if let Some(v) = &mut e.policy.verifier {
@@ -327,9 +377,7 @@ impl Hub {
         if let Some(t) = &mut self.tlog {
             t.record(frame, wall.as_micros() as u64, now);
         }
-        if let Some(l) = self.links.get_mut(&origin) {
-            l.frames += 1;
-        }
+        link.frames += 1;
         if targets.is_empty() && target.0 != 0 {
             // Addressed to a system no link has (yet): say so, or it looks like loss.
             e.stats.count_drop(source, DropReason::NoRoute);
@@ -343,7 +391,7 @@ impl Hub {
             };
             // SETUP_SIGNING carries the key in clear: never onto a link that needs signing.
             let leaks_key = h.msgid == SETUP_SIGNING && e.policy.verifier.is_some();
-            if leaks_key || !e.policy.filter.passes(Direction::Out, &h) {
+            if leaks_key || (!e.open.1 && !e.policy.filter.passes(Direction::Out, &h)) {
                 e.stats.count_drop(source, DropReason::FilteredOut);
                 continue;
             }
@@ -360,11 +408,17 @@ impl Hub {
                 None => {
                     e.stats.tx_frames += 1;
                     e.stats.tx_bytes += frame.bytes.len() as u64;
-                    send(to, frame);
+                    send(to, link.sink, frame);
                 }
             }
         }
         self.targets = targets;
+    }
+
+    /// Whether [`Hub::take_woken`] has any.
+    #[inline]
+    pub fn has_woken(&self) -> bool {
+        !self.woken.is_empty()
     }
 
     /// Stream links that got frames queued since the last call (their writers need a wake-up).
@@ -499,7 +553,7 @@ mod tests {
                 hub.table(),
                 &mut FramingStats::default(),
                 |found| {
-                    hub.take(from, found, now, wall, &mut |to, f| {
+                    hub.take(from, found, now, wall, &mut |to, _, f| {
                         sent.push((to, f.bytes.to_vec()))
                     })
                 },

@@ -1,15 +1,17 @@
-//! The imperative shell around the hub: one tokio task per endpoint (and per TCP client) on a
-//! single-threaded runtime, sharing the hub through `Rc<RefCell<_>>`. Reads are framed and
-//! routed at once; datagram destinations are written from the same task (no hop through a
-//! channel), stream destinations are queued and their writer task is woken.
+//! The imperative shell around the hub, on two OS threads sharing it behind one lock
+//! (`Arc<Mutex<Shell>>`): the UDP sockets of every endpoint are served by a thread of their own
+//! that blocks in `epoll_wait` and reads with `recvmmsg` (`udp`), outside tokio; stream links
+//! (serial, TCP) are tokio tasks on a single-threaded runtime. Reads are framed and routed at
+//! once by whichever thread read them; datagram destinations are written by it too (no hop
+//! through a channel), stream destinations are queued and their writer task is woken through
+//! its `Notify` (from the UDP thread, a cross-thread wake-up of the runtime).
 
 pub mod udp;
 
-use std::cell::RefCell;
 use std::collections::HashMap;
 use std::io;
 use std::net::SocketAddr;
-use std::rc::Rc;
+use std::sync::{Arc, Mutex, MutexGuard, PoisonError};
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
 use tokio::io::{AsyncRead, AsyncReadExt, AsyncWrite, AsyncWriteExt};
@@ -23,58 +25,87 @@ use crate::qos::Pop;
 use crate::routing::{LinkId, LinkMap};
 use kestrel_mavlink::endpoint::Address;
 use kestrel_mavlink::serial::Reopener;
-use udp::{Outbox, UdpDest, udp_endpoint};
+use udp::{Outbox, Sockets, UdpDest, udp_endpoint};
 
 /// How often a missing serial device is looked for again.
 const SERIAL_RETRY: Duration = Duration::from_millis(200);
 /// TCP client reconnect backoff bounds.
 const TCP_BACKOFF_MIN: Duration = Duration::from_millis(250);
 const TCP_BACKOFF_MAX: Duration = Duration::from_secs(5);
-/// Receive batches a UDP endpoint handles before letting other tasks run.
+/// Receive batches the UDP thread takes from one socket before serving the others.
 const BATCHES_PER_TURN: usize = 8;
 /// A stream writer hands the kernel up to this much per write.
 const WRITE_CHUNK: usize = 4096;
 
-/// State shared by all endpoint tasks.
+/// State shared by the UDP thread and the endpoint tasks.
 pub struct Shell {
     /// The routing core.
     pub hub: Hub,
-    udp: LinkMap<UdpDest>,
-    wakers: LinkMap<Rc<Notify>>,
+    udp: Sinks,
+    wakers: LinkMap<Arc<Notify>>,
     outbox: Outbox,
+    /// Frames sent straight from [`Shell::ingest`] that the kernel refused, counted after it.
+    refused: Vec<(LinkId, kestrel_mavlink::frame::Address)>,
+    sockets: Sockets,
 }
 
-/// The shell as the tasks hold it.
-pub type Shared = Rc<RefCell<Shell>>;
+/// The shell as the threads and tasks hold it.
+pub type Shared = Arc<Mutex<Shell>>;
+
+/// Takes the shell's lock. A panic under it aborts the process (the UDP thread's does, see
+/// `udp::start`), so a poisoned lock only means a test's panic: the state is still usable.
+pub fn lock(shared: &Shared) -> MutexGuard<'_, Shell> {
+    shared.lock().unwrap_or_else(PoisonError::into_inner)
+}
 
 impl Shell {
-    /// A shell around a hub.
-    pub fn new(hub: Hub) -> Shared {
-        Rc::new(RefCell::new(Shell {
+    /// A shell around a hub, with its UDP thread started (serving no socket yet).
+    pub fn new(hub: Hub) -> io::Result<Shared> {
+        let shared = Arc::new(Mutex::new(Shell {
             hub,
-            udp: LinkMap::default(),
+            udp: Sinks::default(),
             wakers: LinkMap::default(),
             outbox: Outbox::new(udp::COALESCE_MAX),
-        }))
+            refused: Vec::new(),
+            sockets: Sockets::new()?,
+        }));
+        udp::start(&shared)?;
+        Ok(shared)
     }
 
     /// Frames `data` received on `link` and routes every frame in it. `datagram` data ends
     /// with its last byte; stream data goes through the link's framer.
+    ///
+    /// `alone`: the datagram is the only one its read took, so a frame that is all of it has
+    /// nothing to share a datagram with: it goes to each UDP destination at once, as it came,
+    /// without the outbox's copy and bookkeeping (most of a lone frame's send cost). Anything
+    /// else waits in the outbox for [`Shell::flush`].
     fn ingest(
         &mut self,
         link: LinkId,
         data: &[u8],
         framer: Option<&mut StreamFramer>,
         clock: Clock,
+        alone: bool,
     ) {
         let Shell {
-            hub, udp, outbox, ..
+            hub,
+            udp,
+            outbox,
+            refused,
+            ..
         } = self;
         let table = hub.table();
         let mut route = |found: Scanned<'_>| {
-            hub.take(link, found, clock.now, clock.wall, &mut |to, f| {
-                if let Some(&dest) = udp.get(&to) {
-                    outbox.push(to, dest, f.bytes, f.header.source());
+            hub.take(link, found, clock.now, clock.wall, &mut |to, sink, f| {
+                if let Some(dest) = sink.and_then(|s| udp.get(s)) {
+                    if alone && f.bytes.len() == data.len() {
+                        if udp::send_one(dest.fd, f.bytes, dest) == 0 {
+                            refused.push((to, f.header.source()));
+                        }
+                    } else {
+                        outbox.push(to, *dest, f.bytes, f.header.source());
+                    }
                 }
             })
         };
@@ -91,6 +122,9 @@ impl Shell {
                 hub.add_framing(link, &stats);
             }
         }
+        for (to, source) in refused.drain(..) {
+            hub.count_send_failed(to, source);
+        }
     }
 
     /// Sends what the last reads routed to datagram links and wakes stream writers.
@@ -102,6 +136,9 @@ impl Shell {
             ..
         } = self;
         outbox.flush(|link, source| hub.count_send_failed(link, source));
+        if !hub.has_woken() {
+            return;
+        }
         for link in hub.take_woken() {
             if let Some(w) = wakers.get(&link) {
                 w.notify_one();
@@ -116,16 +153,65 @@ impl Shell {
         } else {
             self.hub.add_peer_link(ep, false, now)
         };
-        self.udp.insert(link, dest);
+        let sink = self.udp.insert(dest);
+        self.hub.set_sink(link, sink);
         link
     }
 
     fn remove_link(&mut self, link: LinkId) {
+        self.forget_sink(link);
         self.hub.remove_link(link);
-        self.udp.remove(&link);
         self.wakers.remove(&link);
-        shrink(&mut self.udp);
         shrink(&mut self.wakers);
+    }
+
+    /// Frees a datagram link's sink (before the hub forgets the link).
+    fn forget_sink(&mut self, link: LinkId) {
+        if let Some(sink) = self.hub.sink(link) {
+            self.udp.remove(sink);
+        }
+    }
+}
+
+/// Where the datagram links' frames go, by the sink number the hub keeps with each link
+/// ([`Hub::set_sink`]): an index, so a frame's destinations cost no map lookups. Free slots are
+/// reused, so it holds at most as many as were ever open at once.
+#[derive(Default)]
+struct Sinks {
+    slots: Vec<Option<UdpDest>>,
+    free: Vec<u32>,
+}
+
+impl Sinks {
+    fn insert(&mut self, dest: UdpDest) -> u32 {
+        match self.free.pop() {
+            Some(i) => {
+                self.slots[i as usize] = Some(dest);
+                i
+            }
+            None => {
+                self.slots.push(Some(dest));
+                (self.slots.len() - 1) as u32
+            }
+        }
+    }
+
+    fn get(&self, sink: u32) -> Option<&UdpDest> {
+        self.slots.get(sink as usize)?.as_ref()
+    }
+
+    fn remove(&mut self, sink: u32) {
+        if let Some(slot) = self.slots.get_mut(sink as usize)
+            && slot.take().is_some()
+        {
+            self.free.push(sink);
+        }
+    }
+
+    /// Empties every slot without reusing any: a link the hub still holds finds nothing.
+    fn clear(&mut self) {
+        self.slots.iter_mut().for_each(|s| *s = None);
+        self.free.clear();
     }
 }
 
@@ -155,15 +241,23 @@ struct Peer {
     last: Instant,
     /// Last datagram that held a routed MAVLink frame.
     spoke: Instant,
+    /// `spoke` + [`SPOKE_SECOND`]: a datagram from then on counts a new second. Kept, so the
+    /// per-datagram check is a comparison, not a subtraction of two clock readings.
+    next_second: Instant,
     /// Distinct seconds it was heard speaking MAVLink in.
     seconds: u32,
 }
 
 /// A UDP server's peer table: who sent MAVLink from which address, bounded by
 /// [`MAX_UDP_PEERS`], favouring the peers that have spoken MAVLink the longest.
+///
+/// A list searched from the front, not a hash map: it is looked up for every datagram, holds
+/// one to a few stations in use and never more than [`MAX_UDP_PEERS`], and SipHash of the
+/// address (the map's, needed for keys a stranger picks) cost more than the whole search of a
+/// few entries (about 290 instructions of a lone frame's 3,800).
 #[derive(Default)]
 pub struct PeerTable {
-    peers: HashMap<SocketAddr, Peer>,
+    peers: Vec<(SocketAddr, Peer)>,
 }
 
 /// What [`PeerTable::admit`] decided for a newcomer.
@@ -178,19 +272,27 @@ pub enum Admit {
 }
 
 impl PeerTable {
+    fn get_mut(&mut self, addr: &SocketAddr) -> Option<&mut Peer> {
+        self.peers
+            .iter_mut()
+            .find(|(a, _)| a == addr)
+            .map(|(_, p)| p)
+    }
+
     /// The peer at `addr`, marked heard at `now`.
     pub fn touch(&mut self, addr: &SocketAddr, now: Instant) -> Option<LinkId> {
-        let p = self.peers.get_mut(addr)?;
+        let p = self.get_mut(addr)?;
         p.last = now;
         Some(p.link)
     }
 
     /// Records that the peer's datagram at `now` held MAVLink that was routed.
     pub fn spoke(&mut self, addr: &SocketAddr, now: Instant) {
-        if let Some(p) = self.peers.get_mut(addr)
-            && now.saturating_duration_since(p.spoke) >= SPOKE_SECOND
+        if let Some(p) = self.get_mut(addr)
+            && now >= p.next_second
         {
             p.spoke = now;
+            p.next_second = now + SPOKE_SECOND;
             p.seconds = p.seconds.saturating_add(1);
         }
     }
@@ -217,37 +319,48 @@ impl PeerTable {
         }
     }
 
-    /// Adds a peer.
+    /// Adds a peer (or starts an address's afresh).
     pub fn insert(&mut self, addr: SocketAddr, link: LinkId, now: Instant) {
-        self.peers.insert(
-            addr,
-            Peer {
-                link,
-                last: now,
-                spoke: now,
-                seconds: 1,
-            },
-        );
+        let peer = Peer {
+            link,
+            last: now,
+            spoke: now,
+            next_second: now + SPOKE_SECOND,
+            seconds: 1,
+        };
+        match self.get_mut(&addr) {
+            Some(p) => *p = peer,
+            None => self.peers.push((addr, peer)),
+        }
     }
 
     /// Removes a peer.
     pub fn remove(&mut self, addr: &SocketAddr) {
-        self.peers.remove(addr);
-        shrink(&mut self.peers);
+        if let Some(i) = self.peers.iter().position(|(a, _)| a == addr) {
+            self.peers.swap_remove(i);
+        }
+        self.give_back();
     }
 
     /// Removes the peers silent for `timeout`, returning their links.
     pub fn expire(&mut self, now: Instant, timeout: Duration) -> Vec<(SocketAddr, LinkId)> {
         let mut gone = Vec::new();
-        self.peers.retain(|addr, p| {
+        self.peers.retain(|(addr, p)| {
             let alive = now.saturating_duration_since(p.last) < timeout;
             if !alive {
                 gone.push((*addr, p.link));
             }
             alive
         });
-        shrink(&mut self.peers);
+        self.give_back();
         gone
+    }
+
+    /// Gives the list's memory back once most of it is unused (after a flood of peers).
+    fn give_back(&mut self) {
+        if self.peers.capacity() > 8 && self.peers.len() < self.peers.capacity() / 4 {
+            self.peers.shrink_to(self.peers.len() * 2);
+        }
     }
 
     /// Peers held.
@@ -278,12 +391,20 @@ struct Clock {
 }
 
 impl Clock {
-    fn read() -> Clock {
+    /// Both clocks, or the wall clock as zero where nothing reads it ([`Hub::reads_wall_clock`]):
+    /// at a radio's rates a batch is one frame, and the second clock read and its conversion
+    /// were a few percent of it.
+    fn read(hub: &Hub) -> Clock {
+        let wall = if hub.reads_wall_clock() {
+            SystemTime::now()
+                .duration_since(UNIX_EPOCH)
+                .unwrap_or_default()
+        } else {
+            Duration::ZERO
+        };
         Clock {
             now: Instant::now(),
-            wall: SystemTime::now()
-                .duration_since(UNIX_EPOCH)
-                .unwrap_or_default(),
+            wall,
         }
     }
 }
@@ -349,8 +470,8 @@ async fn session<S: AsyncRead + AsyncWrite>(
     link: LinkId,
     shared: &Shared,
 ) -> io::Result<()> {
-    let notify = Rc::new(Notify::new());
-    shared.borrow_mut().wakers.insert(link, notify.clone());
+    let notify = Arc::new(Notify::new());
+    lock(shared).wakers.insert(link, notify.clone());
     let (mut rd, mut wr) = tokio::io::split(io);
     let mut framer = StreamFramer::default();
     let mut buf = vec![0u8; 4096];
@@ -362,7 +483,7 @@ async fn session<S: AsyncRead + AsyncWrite>(
             pending.clear();
             written = 0;
             let now = Instant::now();
-            let mut sh = shared.borrow_mut();
+            let mut sh = lock(shared);
             while pending.len() < WRITE_CHUNK {
                 match sh.hub.pop(link, now) {
                     Pop::Frame(f) => pending.extend_from_slice(&f),
@@ -381,8 +502,9 @@ async fn session<S: AsyncRead + AsyncWrite>(
                 if n == 0 {
                     return Err(io::ErrorKind::UnexpectedEof.into());
                 }
-                let mut sh = shared.borrow_mut();
-                sh.ingest(link, &buf[..n], Some(&mut framer), Clock::read());
+                let mut sh = lock(shared);
+                let clock = Clock::read(&sh.hub);
+                sh.ingest(link, &buf[..n], Some(&mut framer), clock, false);
                 sh.flush();
             }
             // `write` (not `write_all`) is cancel-safe: what it reports written is kept track
@@ -403,13 +525,13 @@ async fn run_link<S: AsyncRead + AsyncWrite>(
 ) -> io::Result<()> {
     let now = Instant::now();
     let link = if fixed {
-        shared.borrow_mut().hub.add_link(ep, true, now)
+        lock(shared).hub.add_link(ep, true, now)
     } else {
         // A TCP server's client is whoever connected: a learned peer.
-        shared.borrow_mut().hub.add_peer_link(ep, true, now)
+        lock(shared).hub.add_peer_link(ep, true, now)
     };
     let result = session(io, link, shared).await;
-    shared.borrow_mut().remove_link(link);
+    lock(shared).remove_link(link);
     result
 }
 
@@ -499,11 +621,20 @@ async fn tcp_client(shared: &Shared, ep: EndpointId, name: &str, to: &Address) -
 
 /// Drops every trace of an endpoint's links (its task has been aborted).
 pub fn forget_endpoint(shared: &Shared, ep: EndpointId) {
-    let mut sh = shared.borrow_mut();
-    for link in sh.hub.remove_endpoint(ep) {
-        sh.udp.remove(&link);
+    let mut sh = lock(shared);
+    sh.remove_udp_socket(ep);
+    for (link, sink) in sh.hub.remove_endpoint(ep) {
+        if let Some(sink) = sink {
+            sh.udp.remove(sink);
+        }
         sh.wakers.remove(&link);
     }
+}
+
+/// Stops serving UDP (shutdown): once this returns the UDP thread reads and routes nothing
+/// more, so nothing reaches logs about to be closed; the endpoints' counters stay.
+pub fn close_udp(shared: &Shared) {
+    lock(shared).close_udp_sockets();
 }
 
 #[cfg(test)]
