@@ -27,7 +27,7 @@ def test_hw_sim_arms_climbs_flies_the_steps_and_lands(bin_path):
                                    hover_band_m=None, settle=False)
 
 
-@pytest.mark.xfail(strict=False, reason="the core fuses the MS5611's 10-20 ms old pressure without a delay "
+@pytest.mark.xfail(strict=True, reason="the core fuses the MS5611's 10-20 ms old pressure without a delay "
                    "model: the hover height oscillates, and with it the steps settle in 0.37-0.42 s (bound 0.31 s) "
                    "with up to 0.06° steady error (bound 0.05°) "
                    "(docs/boards.md, 'Known')")
