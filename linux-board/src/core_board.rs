@@ -327,27 +327,23 @@ mod tests {
     }
 
     #[test]
-    fn paced_reads_keep_absolute_deadlines_and_an_empty_fifo_is_silence() {
+    fn paced_reads_wait_a_period_each_and_an_empty_fifo_is_silence() {
+        // The deadline grid itself (no drift, late steps, resyncs) is `pacer::Schedule`'s,
+        // tested on handed-in times; on the real clock only what load cannot break is checked.
         use autopilot_core::board::Board as _;
         let (mut paced, _bus, _) = paced_rig(400);
         assert_eq!(paced.period_us(), 2_500);
         let t0 = Instant::now();
-        let mut times = Vec::new();
         for _ in 0..40 {
             // The models stand still: the FIFO never fills, so each read is silence.
             assert_eq!(paced.read().unwrap(), Reading::Silent);
-            times.push(paced.monotonic().0);
-            // Work that takes most of a period must not push the later deadlines on.
-            std::thread::sleep(Duration::from_micros(1_500));
         }
-        let took = t0.elapsed();
-        // 40 periods of 2.5 ms from the first deadline: 100 ms, not 40 × (2.5 + 1.5) ms.
-        assert!(took >= Duration::from_millis(99), "{took:?}");
+        // 40 deadlines one period apart from the first: never sooner than 97.5 ms.
         assert!(
-            took < Duration::from_millis(140),
-            "{took:?} (drifting by the work)"
+            t0.elapsed() >= Duration::from_micros(97_500),
+            "{:?}",
+            t0.elapsed()
         );
-        assert_eq!(paced.overruns(), 0);
     }
 
     #[test]
