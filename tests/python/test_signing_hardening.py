@@ -259,12 +259,15 @@ def test_no_unsigned_frame_changes_anything_while_hovering(bin_path, tmp_path):
         assert all_params(gcs) == params_before
         assert mission_count(gcs) == missions_before
         # Stream rates: the same messages at the same rates (within noise of a busy machine).
+        # NAMED_VALUE_FLOAT: the loop statistics, a burst of eight every 10 s of vehicle time, not
+        # a stream: a 3 s window holds one burst or none.
+        bursts = ("STATUSTEXT", "PARAM_VALUE", "MISSION_COUNT", "COMMAND_ACK", "NAMED_VALUE_FLOAT")
         for name, before in rates_before.items():
-            if name in ("STATUSTEXT", "PARAM_VALUE", "MISSION_COUNT", "COMMAND_ACK"):
+            if name in bursts:
                 continue
             hz = (before / span_before, rates_after.get(name, 0) / span_after)
             assert 0.5 * hz[0] - 1 <= hz[1] <= 1.5 * hz[0] + 1, (name, hz)
-        extra = set(rates_after) - set(rates_before) - {"STATUSTEXT"}
+        extra = set(rates_after) - set(rates_before) - set(bursts)
         assert not extra, f"new streams: {extra}"
         # The clock is the signed one (now-ish), not 2000.
         st = wait_for(gcs, "SYSTEM_TIME", lambda s: s.get_srcSystem() == SYSID)
