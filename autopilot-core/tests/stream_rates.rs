@@ -8,7 +8,6 @@ use autopilot_core::mav::frame::{self, Framer};
 use autopilot_core::mav::{Config, Event, Services};
 use autopilot_core::{Micros, Params, SensorInputs};
 use mavlink::dialects::ardupilotmega::*;
-use nalgebra::Vector3;
 
 mod common;
 use common::*;
@@ -18,14 +17,11 @@ const ATTITUDE: u32 = 30;
 /// GLOBAL_POSITION_INT, a POSITION stream.
 const GPI: u32 = 33;
 
+/// The bench's vehicle at rest, without the truth these tests never fly on.
 fn at_rest() -> SensorInputs {
     SensorInputs {
-        gyro: Some(Vector3::zeros()),
-        accel: Some(Vector3::new(0.0, 0.0, -9.81)),
-        mag: Some(Vector3::new(0.2, 0.0, 0.4)),
-        baro_pressure_pa: Some(101_325.0),
-        gps: None,
         truth: None,
+        ..common::at_rest()
     }
 }
 
