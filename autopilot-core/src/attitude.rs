@@ -33,6 +33,9 @@ pub struct AxisConfig {
     pub pid: PidConfig,
     /// Model and authority share used by the feed-forward profile (u_max 0: feedback only).
     pub model: AxisModel,
+    /// Largest command a roll or pitch plan may take to turn before it would lead past
+    /// `lean_max` (N m; see [`keep_inside`]).
+    pub brake_max: f64,
 }
 
 /// Tuning of the controller.
@@ -82,6 +85,23 @@ pub fn lean_room(other: f64, lean_max: f64) -> f64 {
         0.0
     } else {
         c.min(1.0).acos()
+    }
+}
+
+/// Re-plan a roll or pitch move with more of the authority, up to `ceiling`, while its path
+/// would lead past `bound` (rad) further than the reference already is.
+///
+/// Why: a plan made from a moving state with a small share (a new target while the axis is
+/// fast, or a share split with the other axis) brakes with that share and runs on past
+/// `ANGLE_MAX` before it turns: in the hostile-target fuzz a roll reference moving at 2 rad/s
+/// re-targeted to level ran to 34°. Braking harder for such a turn is within what the motors
+/// have; the moves that start from rest keep their share.
+fn keep_inside(profile: &mut Profile, now: f64, model: AxisModel, ceiling: f64, bound: f64) {
+    let bound = bound.max(profile.reference().abs());
+    let mut m = model;
+    while profile.excursion(now) > bound && m.u_max < ceiling {
+        m.u_max = (2.0 * m.u_max).min(ceiling);
+        profile.replan(now, &m);
     }
 }
 
@@ -208,6 +228,9 @@ impl AttitudeController {
                     _ => c.model,
                 };
                 profile.retarget(now, targets[i], delta, &model);
+                if i < 2 {
+                    keep_inside(profile, now, model, c.brake_max, cfg.lean_max + LEAN_SLACK);
+                }
             }
             let mut sp = profile.sample(now, measured[i], wrap_pi, &c.model, dt);
             if i < 2 && sp.error.abs() > REBASE_ERROR && c.model.u_max > 0.0 {
@@ -217,6 +240,7 @@ impl AttitudeController {
                 };
                 let held = self.pids[i].held();
                 profile.rebase(now, measured[i], rates[i], held, &model);
+                keep_inside(profile, now, model, c.brake_max, cfg.lean_max + LEAN_SLACK);
                 sp = profile.sample(now, measured[i], wrap_pi, &c.model, dt);
             }
             self.reference[i] = wrap_pi(measured[i] + sp.error);
@@ -239,6 +263,44 @@ mod tests {
     use crate::design;
     use crate::pid::Law;
 
+    /// A roll moving fast across, turned back to level with a small share: planned with that
+    /// share it runs on past ANGLE_MAX; `keep_inside` brakes it harder and it turns inside.
+    #[test]
+    fn a_fast_roll_turned_back_with_a_small_share_turns_inside_angle_max() {
+        let share = AxisModel {
+            inertia: 0.015,
+            tau: 0.26,
+            u_max: 0.4,
+        };
+        let lean = 30f64.to_radians();
+        let bound = lean + LEAN_SLACK;
+        let mut p = Profile::at_rest(-lean);
+        p.retarget(0.0, lean, 2.0 * lean, &share);
+        let mut now = 0.0;
+        while p.reference() < 10f64.to_radians() {
+            now += 0.0025;
+            p.sample(now, p.reference(), |x| x, &share, 0.0025);
+        }
+        let small = AxisModel {
+            u_max: share.u_max / 4.0,
+            ..share
+        };
+        let mut unguarded = p.clone();
+        unguarded.retarget(now, 0.0, -lean, &small);
+        assert!(
+            unguarded.excursion(now) > bound + 5f64.to_radians(),
+            "the case: {:.1}°",
+            unguarded.excursion(now).to_degrees()
+        );
+        p.retarget(now, 0.0, -lean, &small);
+        keep_inside(&mut p, now, small, 4.0 * share.u_max, bound);
+        assert!(
+            p.excursion(now) <= bound,
+            "{:.1}°",
+            p.excursion(now).to_degrees()
+        );
+    }
+
     fn config() -> AttitudeConfig {
         let axis = |inertia: f64| AxisConfig {
             pid: PidConfig {
@@ -255,6 +317,7 @@ mod tests {
                 tau: 0.26,
                 u_max: 1.6,
             },
+            brake_max: 1.6,
         };
         AttitudeConfig {
             axes: [axis(0.015), axis(0.015), axis(0.028)],

@@ -122,7 +122,7 @@ param_table! {
     AtcRllImax = "ATC_RLL_IMAX", Real32, 0.5, 0.0, 10.0, "N m", "Roll integrator limit";
     AtcRllTmax = "ATC_RLL_TMAX", Real32, 2.2, 0.01, 20.0, "N m", "Roll torque command limit";
     AtcRllSpw = "ATC_RLL_SPW", Real32, 1.0, 0.0, 1.0, "", "Roll set-point weight on P (1: the paper's law)";
-    AtcRllFf = "ATC_RLL_FF", Real32, 0.85, 0.0, 1.0, "", "Roll feed-forward share of the hover authority (0: off, feedback only)";
+    AtcRllFf = "ATC_RLL_FF", Real32, 0.25, 0.0, 1.0, "", "Roll feed-forward share of the hover authority (0: off, feedback only)";
     AtcPitKp = "ATC_PIT_KP", Real32, PITCH.kp, 0.0, 5000.0, "N m/rad", "Pitch proportional gain";
     AtcPitKi = "ATC_PIT_KI", Real32, PITCH.ki, 0.0, 50000.0, "N m/rad/s", "Pitch integral gain";
     AtcPitKd = "ATC_PIT_KD", Real32, PITCH.kd, 0.0, 500.0, "N m s/rad", "Pitch gain on the measured rate";
@@ -130,7 +130,7 @@ param_table! {
     AtcPitImax = "ATC_PIT_IMAX", Real32, 0.5, 0.0, 10.0, "N m", "Pitch integrator limit";
     AtcPitTmax = "ATC_PIT_TMAX", Real32, 2.2, 0.01, 20.0, "N m", "Pitch torque command limit";
     AtcPitSpw = "ATC_PIT_SPW", Real32, 1.0, 0.0, 1.0, "", "Pitch set-point weight on P (1: the paper's law)";
-    AtcPitFf = "ATC_PIT_FF", Real32, 0.85, 0.0, 1.0, "", "Pitch feed-forward share of the hover authority (0: off)";
+    AtcPitFf = "ATC_PIT_FF", Real32, 0.25, 0.0, 1.0, "", "Pitch feed-forward share of the hover authority (0: off)";
     AtcYawKp = "ATC_YAW_KP", Real32, YAW.kp, 0.0, 5000.0, "N m/rad", "Yaw proportional gain";
     AtcYawKi = "ATC_YAW_KI", Real32, YAW.ki, 0.0, 50000.0, "N m/rad/s", "Yaw integral gain";
     AtcYawKd = "ATC_YAW_KD", Real32, YAW.kd, 0.0, 500.0, "N m s/rad", "Yaw gain on the measured rate";

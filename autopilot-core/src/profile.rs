@@ -470,6 +470,16 @@ impl Profile {
         self.plan = Plan::to(now, (base, rate, torque), d, goal, m);
     }
 
+    /// Plan the move to the same goal again from the plan's own state at `now`, with `m`.
+    pub fn replan(&mut self, now: f64, m: &AxisModel) {
+        if m.u_max <= 0.0 {
+            return;
+        }
+        let ((base, rate, torque), _) = self.plan.at(now - self.plan.start, m);
+        let goal = self.plan.goal;
+        self.plan = Plan::to(now, (base, rate, torque), goal - base, goal, m);
+    }
+
     /// Start the move to the goal again from the vehicle's own state at `now`: its measured
     /// `angle` and `rate` and the `torque` its motors hold. For a reference the vehicle has
     /// fallen far behind: the plan then asks the feedback for torque the motors do not have

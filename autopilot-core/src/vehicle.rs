@@ -36,6 +36,11 @@ pub struct AttitudeTarget {
 /// Largest roll and pitch body-rate reference an attitude target may add, rad/s (yaw: PILOT_Y_RATE).
 pub const BODY_RATE_MAX: f64 = 0.5;
 
+/// Share of the hover authority a roll or pitch plan may brake with to stay inside ANGLE_MAX
+/// (`attitude::keep_inside`): what the plans were flown with before ATC_RLL_FF/ATC_PIT_FF came
+/// down to 0.25.
+const BRAKE_SHARE: f64 = 0.85;
+
 /// How far a roll or pitch rate reference may lean the vehicle past its angle target, rad (2°).
 const RATE_LEAN_MARGIN: f64 = 0.035;
 
@@ -279,6 +284,7 @@ fn attitude_config(p: &Params, mixer: &Mixer) -> AttitudeConfig {
             tau,
             u_max: g(ids.ff) * mixer.authority(k, hover),
         },
+        brake_max: BRAKE_SHARE * mixer.authority(k, hover),
     };
     AttitudeConfig {
         axes: [

@@ -27,6 +27,15 @@ const GCS: Sender = Sender {
 /// ANGLE_MAX's default, degrees.
 const ANGLE_MAX_DEG: f64 = 30.0;
 
+/// When the plant's GPS receiver first has a fix.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Fix {
+    /// After the airframe's cold start (3 s): the first seconds fly on the IMU alone.
+    ColdStart,
+    /// From the first step: a vehicle flying GUIDED has had its fix since before take-off.
+    AtStart,
+}
+
 /// The vehicle's services and the plant, stepped together.
 struct Rig {
     s: Services,
@@ -42,8 +51,13 @@ fn tilt_deg(q: &UnitQuaternion<f64>) -> f64 {
 }
 
 impl Rig {
-    /// Hovering at `height` m facing `yaw_deg`, armed, in `mode`.
+    /// Hovering at `height` m facing `yaw_deg`, armed, in `mode`, the GPS still in its cold start.
     fn hovering(height: f64, yaw_deg: f64, mode: u32, seed: u64) -> Rig {
+        Rig::hovering_on(height, yaw_deg, mode, seed, Fix::ColdStart)
+    }
+
+    /// As [`Rig::hovering`], with the GPS receiver's fix as `fix` says.
+    fn hovering_on(height: f64, yaw_deg: f64, mode: u32, seed: u64, fix: Fix) -> Rig {
         let options = PlantOptions {
             initial: InitialState {
                 position_ned: [0.0, 0.0, -height],
@@ -53,7 +67,11 @@ impl Rig {
             },
             ..Default::default()
         };
-        let plant = Plant::new(&Airframe::default_quad(), options, seed).expect("plant");
+        let mut airframe = Airframe::default_quad();
+        if fix == Fix::AtStart {
+            airframe.sensors.gps.cold_start = 0.0;
+        }
+        let plant = Plant::new(&airframe, options, seed).expect("plant");
         // An airborne start has no GPS fix for the receiver's cold start, and in GUIDED the EKF
         // failsafe would land it: these tests are about attitude targets, so it is off.
         let mut params = Params::default();
@@ -247,13 +265,13 @@ fn hostile_q(rng: &mut ChaCha8Rng) -> [f32; 4] {
 /// One seed's hostile flights: 24 runs, each hovering at 30 m facing a random way in one of the
 /// guided modes, with hostile targets at random moments between level ones; the largest tilt
 /// of each run, degrees, with its mode and heading.
-fn hostile_flights(seed: u64) -> Vec<(u64, u32, f64, f64)> {
+fn hostile_flights(seed: u64, fix: Fix) -> Vec<(u64, u32, f64, f64)> {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let mut flights = Vec::new();
     for run in 0..24 {
         let mode = if run % 2 == 0 { 4 } else { 20 };
         let yaw_deg = rng.random_range(-180.0..180.0);
-        let mut r = Rig::hovering(30.0, yaw_deg, mode, seed + run);
+        let mut r = Rig::hovering_on(30.0, yaw_deg, mode, seed + run, fix);
         let yaw = r.yaw();
         for _ in 0..100 {
             if rng.random_bool(0.3) {
@@ -284,51 +302,45 @@ fn hostile_flights(seed: u64) -> Vec<(u64, u32, f64, f64)> {
     flights
 }
 
-/// Hostile targets never tumble the vehicle: over 20 seeds × 24 runs the tilt stays far from a
-/// flip. With superposed feed-forward plans (2-3 times the authority asked, a saturated loop
-/// swinging wider each reversal) seed 11 run 0 rolled to 179°; with one plan re-planned from
-/// the moving state and roll and pitch sharing one budget, 9 of these 20 seeds still rolled a
-/// run past 120°. The lean guard (`attitude::lean_room`) and the plan re-based after a 10°
-/// tracking error (`Profile::rebase`) keep every run under 61° (worst 60.5°, seed 2 run 16;
-/// most under 36°); the bound, 75°, is "never near a flip".
-#[test]
-fn hostile_attitude_targets_never_tumble_the_vehicle() {
-    const NO_TUMBLE_DEG: f64 = 75.0;
-    let first = seed(1);
+/// The largest tilt over `seeds` × 24 hostile runs with the GPS `fix`, each run held to
+/// ANGLE_MAX + 5°.
+fn assert_hostile_runs_stay_inside_angle_max(seeds: std::ops::Range<u64>, fix: Fix) {
     let mut worst = (0.0f64, String::new());
-    for seed in first..first + 20 {
-        for (run, mode, yaw_deg, tilt) in hostile_flights(seed) {
-            let at = format!("seed {seed} run {run} (mode {mode}, facing {yaw_deg:.0}°)");
-            assert!(tilt <= NO_TUMBLE_DEG, "{at}: tilt {tilt:.1}°");
+    for seed in seeds.clone() {
+        for (run, mode, yaw_deg, tilt) in hostile_flights(seed, fix) {
+            let at = format!("seed {seed} run {run} (mode {mode}, facing {yaw_deg:.0}°, {fix:?})");
+            assert!(tilt <= ANGLE_MAX_DEG + 5.0, "{at}: tilt {tilt:.1}°");
             if tilt > worst.0 {
                 worst = (tilt, at);
             }
         }
     }
     println!(
-        "largest tilt over 20 seeds x 24 runs: {:.1}° at {}",
+        "largest tilt over seeds {seeds:?} x 24 runs: {:.1}° at {} (ANGLE_MAX {ANGLE_MAX_DEG}°)",
         worst.0, worst.1
     );
 }
 
-/// The aim README's limits name: the tilt never passes ANGLE_MAX + 5°.
-///
-/// Ignored: not met yet. Of 20 seeds × 24 runs, about 10 runs lean 35-61°: a burst builds momentum
-/// on an axis through the 0.26 s motor lag faster than its plan assumed (the feedback,
-/// saturated, adds to the feed-forward), and braking it takes 20-25° past the reference.
+/// Hostile attitude targets in GUIDED with the GPS fixed (as GUIDED flies): the tilt never
+/// passes ANGLE_MAX + 5°. Before the roll and pitch plans came down to a quarter of the hover
+/// authority (ATC_RLL_FF, ATC_PIT_FF 0.85 → 0.25) and braked harder when a turn would lead past
+/// ANGLE_MAX (`attitude::keep_inside`), 105 of 3,840 such runs leaned past 35° and the worst
+/// rolled to 138°. Measured over seeds 1-2000 (48,000 runs): worst 32.8°; shares of 0.34 and
+/// 0.5 passed 35° (37.2°, 58.5°).
 #[test]
-#[ignore = "about 10 of 480 hostile runs lean 35-61° (ANGLE_MAX 30°): momentum built through the motor lag"]
-fn hostile_attitude_targets_over_many_headings_never_tilt_past_angle_max() {
-    let seed = seed(11);
-    let flights = hostile_flights(seed);
-    let worst = flights.iter().map(|f| f.3).fold(0.0, f64::max);
-    println!("largest tilt over the runs: {worst:.1}° (ANGLE_MAX {ANGLE_MAX_DEG}°)");
-    for (run, mode, yaw_deg, tilt) in flights {
-        assert!(
-            tilt <= ANGLE_MAX_DEG + 5.0,
-            "seed {seed} run {run} (mode {mode}, facing {yaw_deg:.0}°): tilt {tilt:.1}°"
-        );
-    }
+fn hostile_attitude_targets_never_tilt_past_angle_max() {
+    let first = seed(1);
+    assert_hostile_runs_stay_inside_angle_max(first..first + 80, Fix::AtStart);
+}
+
+/// The same hostile targets flown in the GPS's cold start, on the IMU alone, where the filter's
+/// tilt drifts with the unobserved horizontal motion (the controller holds its estimate inside
+/// ANGLE_MAX; the truth leans a few degrees more): still inside ANGLE_MAX + 5°. Measured over
+/// seeds 1-1000 (24,000 runs): worst 34.7°.
+#[test]
+fn hostile_attitude_targets_without_a_gps_fix_never_tilt_past_angle_max() {
+    let first = seed(1);
+    assert_hostile_runs_stay_inside_angle_max(first..first + 40, Fix::ColdStart);
 }
 
 /// A value no field holds by chance: float fields are set to it through serde (which cannot

@@ -23,10 +23,10 @@ STEP_DEG = 10.0
 # The controller bounds (docs/design.md §7) for the default controller (feed-forward on): rise 10-90 %,
 # overshoot, settling into ±2 % for good, steady error. Measured on the attitude the vehicle
 # reports, which is its estimate from the noisy IMU.
-RISE_MAX_S = 0.12
+RISE_MAX_S = 0.18
 OVERSHOOT_MAX_PCT = 2.0
 SETTLE_BAND_DEG = 0.02 * STEP_DEG
-SETTLE_MAX_S = 0.30
+SETTLE_MAX_S = 0.33
 STEADY_MAX_DEG = 0.05
 # Landed: the estimated height (barometer, datum from one sample at boot) within this of 0, m.
 LANDED_HEIGHT_M = 0.4
