@@ -260,8 +260,10 @@ def test_no_unsigned_frame_changes_anything_while_hovering(bin_path, tmp_path):
         assert mission_count(gcs) == missions_before
         # Stream rates: the same messages at the same rates (within noise of a busy machine).
         # NAMED_VALUE_FLOAT: the loop statistics, a burst of eight every 10 s of vehicle time, not
-        # a stream: a 3 s window holds one burst or none.
-        bursts = ("STATUSTEXT", "PARAM_VALUE", "MISSION_COUNT", "COMMAND_ACK", "NAMED_VALUE_FLOAT")
+        # a stream: a 3 s window holds one burst or none. HOME_POSITION: sent once when the home
+        # is set (the first GPS fix), which a loaded machine can delay into the second window.
+        bursts = ("STATUSTEXT", "PARAM_VALUE", "MISSION_COUNT", "COMMAND_ACK", "NAMED_VALUE_FLOAT",
+                  "HOME_POSITION")
         for name, before in rates_before.items():
             if name in bursts:
                 continue
