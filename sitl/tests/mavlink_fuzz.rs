@@ -228,6 +228,53 @@ fn a_half_turn_target_between_level_targets_does_not_flip_the_vehicle() {
     }
 }
 
+/// The sweep's full-stick burst: at 2.5 m in STABILIZE and ALT_HOLD, MANUAL_CONTROL at 20 Hz
+/// with roll and pitch thrown to random corners of the sticks (±1000 or 0 each) for 5 s, the
+/// throttle at mid-stick; then the sticks centred for 3 s. The sweep saw this end on the ground
+/// rocking ±80°: the lean stays inside ANGLE_MAX + 5° and the vehicle upright after.
+#[test]
+fn a_full_stick_burst_at_two_and_a_half_metres_leans_no_more_than_angle_max() {
+    let seed = seed(7);
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    for mode in [0u32, 2] {
+        let mut r = Rig::hovering(2.5, 0.0, mode, seed);
+        let stick = |r: &mut Rig, x: i16, y: i16| {
+            r.send(&MavMessage::MANUAL_CONTROL(MANUAL_CONTROL_DATA {
+                x,
+                y,
+                z: 500,
+                r: 0,
+                target: 1,
+                ..Default::default()
+            }));
+            r.run(0.05);
+        };
+        for _ in 0..100 {
+            let x = *[-1000i16, 0, 1000].choose(&mut rng).expect("non-empty");
+            let y = *[-1000i16, 0, 1000].choose(&mut rng).expect("non-empty");
+            stick(&mut r, x, y);
+        }
+        let burst = r.max_tilt_deg;
+        r.max_tilt_deg = 0.0;
+        for _ in 0..60 {
+            stick(&mut r, 0, 0);
+        }
+        let tilt_after = tilt_deg(&r.plant.state().unit_attitude());
+        println!(
+            "mode {mode}: burst tilt {burst:.1}°, after {:.1}° (now {tilt_after:.1}°), lowest {:.2} m",
+            r.max_tilt_deg, r.lowest_m
+        );
+        assert!(
+            burst <= ANGLE_MAX_DEG + 5.0,
+            "mode {mode}: tilt {burst:.1}° in the burst"
+        );
+        assert!(
+            tilt_after < 5.0,
+            "mode {mode}: {tilt_after:.1}° after the sticks centred"
+        );
+    }
+}
+
 const EXTREME_F32: [f32; 14] = [
     0.0,
     -0.0,
