@@ -28,8 +28,8 @@ def test_hw_sim_arms_climbs_flies_the_steps_and_lands(bin_path):
 
 
 @pytest.mark.xfail(strict=True, reason="the core fuses the MS5611's 10-20 ms old pressure without a delay "
-                   "model: the hover height oscillates, and with it the steps settle in 0.37-0.42 s (bound 0.31 s) "
-                   "with up to 0.06° steady error (bound 0.05°) "
+                   "model: the hover height oscillates, and with it the steps settle in 0.43-0.78 s (bound 0.34 s) "
+                   "with up to 0.10° steady error (bound 0.05°) "
                    "(docs/boards.md, 'Known')")
 @pytest.mark.xdist_group("up-5")
 def test_hw_sim_meets_every_physics_link_bound(bin_path):
