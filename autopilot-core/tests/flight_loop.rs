@@ -481,6 +481,70 @@ fn the_receivers_loss_is_the_radio_failsafe_in_any_mode() {
 }
 
 #[test]
+fn a_receiver_that_cuts_the_throttle_below_fs_thr_value_is_lost() {
+    // STABILIZE at 1000 µs until 2 s, then the receiver's own "failsafe" output: throttle 900 µs
+    // (under FS_THR_VALUE 975) with everything else held. The third such frame (every 20 ms)
+    // is the radio failsafe; on the ground, disarm.
+    let (f, _, gcs) = fly_receiver(Mode::Stabilize, 3.0, |k| {
+        Some(sticks(if k < 800 { 1000 } else { 900 }))
+    });
+    let texts = gcs.texts();
+    let fs = texts
+        .iter()
+        .find(|(_, t)| t.starts_with("Radio Failsafe"))
+        .unwrap_or_else(|| panic!("no radio failsafe: {texts:?}"));
+    assert_eq!(fs.1, "Radio Failsafe - Disarming");
+    assert!(fs.0 >= 2.04 && fs.0 < 2.05, "{fs:?}");
+    assert!(!f.services().vehicle().is_armed());
+}
+
+#[test]
+fn a_throttle_glitch_under_fs_thr_value_or_fs_thr_enable_off_is_no_failsafe() {
+    // Two low frames in a row at 2 s, then normal: not a lost link.
+    let (f, _, gcs) = fly_receiver(Mode::Stabilize, 3.0, |k| {
+        Some(sticks(if (800..816).contains(&k) { 900 } else { 1000 }))
+    });
+    assert!(f.services().vehicle().is_armed(), "{:?}", gcs.texts());
+    // FS_THR_ENABLE 0: the low throttle is just the throttle.
+    let mut params = Params::default();
+    params.set("FS_THR_ENABLE", 0.0).unwrap();
+    let steps = with_receiver(3.0, |k| Some(sticks(if k < 800 { 1000 } else { 900 })));
+    let n = steps.len();
+    let (mut board, mut gcs) = (script(steps), Gcs::new(n));
+    gcs.send(
+        390,
+        &command_long(
+            MavCmd::MAV_CMD_DO_SET_MODE,
+            [
+                1.0,
+                Mode::Stabilize.number() as f32,
+                0.0,
+                0.0,
+                0.0,
+                0.0,
+                0.0,
+            ],
+        ),
+    );
+    gcs.send(
+        400,
+        &command_long(
+            MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
+            [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+        ),
+    );
+    let mut f = flight(params);
+    f.run(&mut board, &mut gcs).unwrap();
+    assert!(
+        !gcs.texts()
+            .iter()
+            .any(|(_, t)| t.starts_with("Radio Failsafe")),
+        "{:?}",
+        gcs.texts()
+    );
+}
+
+#[test]
 fn a_receiver_that_stops_sending_is_lost_after_rc_fs_timeout() {
     // Frames until 1.5 s, then nothing from the receiver while the IMU goes on.
     let (f, _, gcs) = fly_receiver(Mode::Stabilize, 3.0, |k| (k < 600).then(|| sticks(1000)));

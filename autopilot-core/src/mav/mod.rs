@@ -896,6 +896,10 @@ impl Services {
     /// failsafe, judged at the next [`Services::poll`].
     pub fn rc_input(&mut self, now: Micros, rc: &pilot::RcInput) {
         self.advance(now);
+        let p = self.vehicle.params();
+        let floor = (p.get(crate::params::Id::FsThrEnable) != 0.0)
+            .then(|| p.get(crate::params::Id::FsThrValue) as u16);
+        self.pilot.set_throttle_floor(floor);
         self.pilot.receiver(now, rc);
         self.apply_pilot(now);
     }

@@ -29,6 +29,10 @@ const YAW: usize = 3;
 /// driver that just stops delivering.
 pub const RECEIVER_TIMEOUT_S: f64 = 1.0;
 
+/// Receiver frames in a row with the throttle under FS_THR_VALUE that make the link lost
+/// (ArduCopter's FS_COUNTER): one glitched frame is not a lost transmitter.
+pub const LOW_THROTTLE_FRAMES: u32 = 3;
+
 /// What a board's RC receiver gave: channels 1..=[`CHANNELS`] in µs (0: the receiver does not
 /// send that channel), or "lost" (the receiver's own failsafe: no transmitter, frames lost).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -94,6 +98,10 @@ pub struct Pilot {
     channels: [Option<Override>; CHANNELS],
     receiver: Option<Receiver>,
     seen: bool,
+    /// FS_THR_VALUE while the radio failsafe is on: a receiver throttle below it is a lost link.
+    throttle_floor: Option<u16>,
+    /// Receiver frames in a row with the throttle below the floor.
+    low_throttle_frames: u32,
     /// What was refused.
     pub counters: PilotCounters,
 }
@@ -138,8 +146,16 @@ impl Pilot {
         }
     }
 
+    /// FS_THR_VALUE (µs) when the radio failsafe is enabled, else None: see [`Pilot::receiver`].
+    pub fn set_throttle_floor(&mut self, floor: Option<u16>) {
+        self.throttle_floor = floor;
+    }
+
     /// A frame (or the loss) from the board's RC receiver at `now`. Channels outside
-    /// [`PWM_MIN`]..=[`PWM_MAX`] are refused (counted) and read as not sent.
+    /// [`PWM_MIN`]..=[`PWM_MAX`] are refused (counted) and read as not sent. A throttle below
+    /// the floor ([`Pilot::set_throttle_floor`]) [`LOW_THROTTLE_FRAMES`] frames running makes
+    /// the receiver lost, as ArduCopter's FS_THR_VALUE does: the receiver that cuts the
+    /// throttle when it loses the transmitter instead of flagging it.
     pub fn receiver(&mut self, now: Micros, rc: &RcInput) {
         let mut r = Receiver {
             channels: [None; CHANNELS],
@@ -156,6 +172,16 @@ impl Pilot {
                 }
             }
             self.seen = true;
+            let low = match (self.throttle_floor, us.get(THROTTLE)) {
+                (Some(floor), Some(&t)) => t != 0 && t < floor,
+                _ => false,
+            };
+            self.low_throttle_frames = if low {
+                self.low_throttle_frames.saturating_add(1)
+            } else {
+                0
+            };
+            r.lost = self.low_throttle_frames >= LOW_THROTTLE_FRAMES;
         }
         self.receiver = Some(r);
     }
