@@ -6,6 +6,7 @@ import time
 
 import pytest
 
+from conftest import REPO
 from kestrel import SitlUp
 
 # Instance 2 shares its ports with test_mavsdk.py: the same xdist group runs them in turn.
@@ -32,9 +33,15 @@ def named_values(m, timeout):
     return got
 
 
+# The physics link, and the board backend over the device models (`--hw-sim`): the jitter of
+# both at --speed 1 is what docs/PERFORMANCE.md reports (this test prints it).
+BACKENDS = {"physics-link": (), "hw-sim": ("--hw-sim", str(REPO / "boards" / "gy86-pca9685.toml"))}
+
+
 @pytest.mark.xdist_group("up-2")
-def test_load_and_loop_figures_reach_the_gcs(bin_path):
-    up = SitlUp(bin_path, "--instance", str(INSTANCE))
+@pytest.mark.parametrize("backend", sorted(BACKENDS))
+def test_load_and_loop_figures_reach_the_gcs(bin_path, backend):
+    up = SitlUp(bin_path, "--instance", str(INSTANCE), *BACKENDS[backend])
     try:
         m = up.connect(INSTANCE, timeout=10.0)
         # The loop's busy share: a control step takes time, so the load is above 0, and a
@@ -50,7 +57,7 @@ def test_load_and_loop_figures_reach_the_gcs(bin_path):
         assert max(loads) < 1000, loads
         # The first window closes 10 s of vehicle time after the first step.
         v = named_values(m, timeout=25.0)
-        print("SYS_STATUS.load", loads, "window", v)
+        print(backend, "SYS_STATUS.load", loads, "window", v)
         assert sorted(v) == sorted(NAMES), f"window figures incomplete: {v}"
         assert v["PM_NLoop"] >= 1000, v
         # At --speed 1 the plant paces the loop at its 400 Hz; a loaded machine may fall
