@@ -417,6 +417,16 @@ fn fly_receiver(
     secs: f64,
     pilot: impl Fn(u64) -> Option<RcInput>,
 ) -> (FlightLoop, Script, Gcs) {
+    fly_receiver_with(Params::default(), mode, secs, pilot)
+}
+
+/// As [`fly_receiver`], with `params`.
+fn fly_receiver_with(
+    params: Params,
+    mode: Mode,
+    secs: f64,
+    pilot: impl Fn(u64) -> Option<RcInput>,
+) -> (FlightLoop, Script, Gcs) {
     let steps = with_receiver(secs, pilot);
     let n = steps.len();
     let (mut board, mut gcs) = (script(steps), Gcs::new(n));
@@ -434,7 +444,7 @@ fn fly_receiver(
             [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
         ),
     );
-    let mut f = flight(Params::default());
+    let mut f = flight(params);
     f.run(&mut board, &mut gcs).unwrap();
     (f, board, gcs)
 }
@@ -508,33 +518,9 @@ fn a_throttle_glitch_under_fs_thr_value_or_fs_thr_enable_off_is_no_failsafe() {
     // FS_THR_ENABLE 0: the low throttle is just the throttle.
     let mut params = Params::default();
     params.set("FS_THR_ENABLE", 0.0).unwrap();
-    let steps = with_receiver(3.0, |k| Some(sticks(if k < 800 { 1000 } else { 900 })));
-    let n = steps.len();
-    let (mut board, mut gcs) = (script(steps), Gcs::new(n));
-    gcs.send(
-        390,
-        &command_long(
-            MavCmd::MAV_CMD_DO_SET_MODE,
-            [
-                1.0,
-                Mode::Stabilize.number() as f32,
-                0.0,
-                0.0,
-                0.0,
-                0.0,
-                0.0,
-            ],
-        ),
-    );
-    gcs.send(
-        400,
-        &command_long(
-            MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
-            [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
-        ),
-    );
-    let mut f = flight(params);
-    f.run(&mut board, &mut gcs).unwrap();
+    let (_, _, gcs) = fly_receiver_with(params, Mode::Stabilize, 3.0, |k| {
+        Some(sticks(if k < 800 { 1000 } else { 900 }))
+    });
     assert!(
         !gcs.texts()
             .iter()
