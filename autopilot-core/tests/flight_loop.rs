@@ -449,6 +449,16 @@ fn fly_receiver_with(
     (f, board, gcs)
 }
 
+/// The first radio failsafe text the GCS got: (vehicle time s, text).
+fn radio_failsafe(gcs: &Gcs) -> (f64, String) {
+    let texts = gcs.texts();
+    texts
+        .iter()
+        .find(|(_, t)| t.starts_with("Radio Failsafe"))
+        .cloned()
+        .unwrap_or_else(|| panic!("no radio failsafe: {texts:?}"))
+}
+
 #[test]
 fn the_receivers_throttle_reaches_the_motors() {
     // Throttle down until 1.5 s, then 60 %: the motors spool up from ground idle.
@@ -479,11 +489,7 @@ fn the_receivers_loss_is_the_radio_failsafe_in_any_mode() {
     let (f, board, gcs) = fly_receiver(Mode::AltHold, 3.0, |k| {
         Some(if k < 800 { sticks(1000) } else { RcInput::Lost })
     });
-    let texts = gcs.texts();
-    let fs = texts
-        .iter()
-        .find(|(_, t)| t.starts_with("Radio Failsafe"))
-        .unwrap_or_else(|| panic!("no radio failsafe: {texts:?}"));
+    let fs = radio_failsafe(&gcs);
     assert_eq!(fs.1, "Radio Failsafe - Disarming");
     assert!(fs.0 >= 2.0 && fs.0 < 2.01, "{fs:?}");
     assert!(!f.services().vehicle().is_armed());
@@ -498,11 +504,7 @@ fn a_receiver_that_cuts_the_throttle_below_fs_thr_value_is_lost() {
     let (f, _, gcs) = fly_receiver(Mode::Stabilize, 3.0, |k| {
         Some(sticks(if k < 800 { 1000 } else { 900 }))
     });
-    let texts = gcs.texts();
-    let fs = texts
-        .iter()
-        .find(|(_, t)| t.starts_with("Radio Failsafe"))
-        .unwrap_or_else(|| panic!("no radio failsafe: {texts:?}"));
+    let fs = radio_failsafe(&gcs);
     assert_eq!(fs.1, "Radio Failsafe - Disarming");
     assert!(fs.0 >= 2.04 && fs.0 < 2.05, "{fs:?}");
     assert!(!f.services().vehicle().is_armed());
@@ -534,11 +536,7 @@ fn a_throttle_glitch_under_fs_thr_value_or_fs_thr_enable_off_is_no_failsafe() {
 fn a_receiver_that_stops_sending_is_lost_after_rc_fs_timeout() {
     // Frames until 1.5 s, then nothing from the receiver while the IMU goes on.
     let (f, _, gcs) = fly_receiver(Mode::Stabilize, 3.0, |k| (k < 600).then(|| sticks(1000)));
-    let texts = gcs.texts();
-    let fs = texts
-        .iter()
-        .find(|(_, t)| t.starts_with("Radio Failsafe"))
-        .unwrap_or_else(|| panic!("no radio failsafe: {texts:?}"));
+    let fs = radio_failsafe(&gcs);
     // The last frame came at step 592 (1.48 s): lost 1 s later.
     assert!(fs.0 >= 2.48 && fs.0 < 2.49, "{fs:?}");
     assert!(f.services().radio_failsafe());
