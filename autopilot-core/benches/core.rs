@@ -13,6 +13,7 @@ fn step(c: &mut Criterion) {
         accel: Some(Vector3::new(0.0, 0.0, -9.81)),
         mag: Some(Vector3::new(0.27, -0.01, 0.04)),
         baro_pressure_pa: Some(101_000.0),
+        baro_delay_s: 0.0,
         gps: None,
         truth: None,
     };

@@ -247,6 +247,7 @@ param_table! {
     DisarmDelay = "DISARM_DELAY", Int8, 10.0, 0.0, 127.0, "s", "Disarm after this long landed with the throttle at zero, in any mode (0: never)";
     TkoffSlewTime = "TKOFF_SLEW_TIME", Real32, 2.0, 0.25, 5.0, "s", "Take-off from the ground in the climb-rate modes: time the thrust takes to ramp from zero to full until lift-off";
     PilotTkoffAlt = "PILOT_TKOFF_ALT", Real32, 0.0, 0.0, 1000.0, "cm", "ALT_HOLD take-off: climb this high above the ground at PILOT_SPEED_UP once the stick is raised from the ground (0: the stick alone)";
+    Ek3HgtDelay = "EK3_HGT_DELAY", Int16, 0.0, 0.0, 250.0, "ms", "EKF: barometer delay added to the age its driver reports (ArduPilot's 60 ms covers an unreported one; Kestrel's drivers and physics link report theirs)";
 }
 
 /// The parameters of one attitude axis's loop, by role: what the vehicle reads to build that

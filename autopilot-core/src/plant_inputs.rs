@@ -49,6 +49,7 @@ pub fn from_reply(r: &StateReply) -> (SensorInputs, Option<Power>) {
         accel: r.imu.accel_body.map(v),
         mag: r.mag.map(v),
         baro_pressure_pa: r.baro.map(|b| b.pressure),
+        baro_delay_s: 0.0,
         gps: r.gps.as_ref().map(gps_sample),
         truth: Some(Truth {
             attitude,

@@ -42,6 +42,12 @@ pub struct SensorInputs {
     pub mag: Option<Vector3<f64>>,
     /// Static pressure, Pa.
     pub baro_pressure_pa: Option<f64>,
+    /// Age of `baro_pressure_pa` at this step's time (measurement to now), s, as the source
+    /// knows it (the MS5611 driver: since its pressure conversion started); 0 when the source
+    /// has no known latency (the physics link). The navigation filter fuses the pressure at
+    /// `now − age − EK3_HGT_DELAY`, and refuses (and counts) an age that is not finite or
+    /// outside 0 … its buffer.
+    pub baro_delay_s: f64,
     /// The GPS receiver's latest solution, held between its epochs (`None`: no receiver, no
     /// fix, or silent). A new epoch is told by a new [`GpsSample::time_of_week_ms`]; the
     /// navigation filter fuses each epoch once.

@@ -1140,6 +1140,7 @@ mod tests {
             accel: Some(Vector3::new(0.0, 0.0, -9.81)),
             mag: Some(Vector3::new(0.27, -0.01, 0.04)),
             baro_pressure_pa: Some(101_325.0),
+            baro_delay_s: 0.0,
             gps: None,
             truth: None,
         }

@@ -24,6 +24,7 @@ fn sensors(height: f64) -> SensorInputs {
         accel: Some(Vector3::new(0.0, 0.0, -9.81)),
         mag: Some(Vector3::new(0.2, 0.0, 0.4)),
         baro_pressure_pa: Some(101_325.0 * (1.0 - height / 44_330.77).powf(1.0 / 0.190_263)),
+        baro_delay_s: 0.0,
         gps: None,
         truth: Some(Truth {
             attitude: UnitQuaternion::identity(),

@@ -116,6 +116,7 @@ impl World {
             accel: Some(Vector3::new(0.0, 0.0, -9.81)),
             mag: Some(Vector3::new(0.2, 0.0, 0.4)),
             baro_pressure_pa: Some(101_325.0),
+            baro_delay_s: 0.0,
             gps: self.gps(t_us),
             truth,
         }

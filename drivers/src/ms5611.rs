@@ -82,6 +82,21 @@ pub struct BaroSample {
     pub temperature_c: f64,
     /// The time of the call that finished the pressure conversion, µs (the caller's clock).
     pub time_us: u64,
+    /// The time of the call that started it (the D1 command), µs: the pressure is the air's
+    /// then (see [`BaroSample::age_us`]).
+    pub conversion_start_us: u64,
+}
+
+impl BaroSample {
+    /// The pressure's age at `now_us`, µs: from the D1 command, not the conversion's middle.
+    /// The driver knows that instant exactly (it sent the command) and the device model, as
+    /// ArduPilot's SIM_MS5611, takes the pressure there; the chip's sigma-delta ADC averages
+    /// over the conversion, so on hardware the mean age is about half a conversion (4.1 ms at
+    /// OSR 4096) less, which the filter's EK3_HGT_DELAY cannot take back but which is within
+    /// a covariance step (10 ms).
+    pub fn age_us(&self, now_us: u64) -> u64 {
+        now_us.saturating_sub(self.conversion_start_us)
+    }
 }
 
 /// Compensated (TEMP in 0.01 °C, P in 0.01 mbar) from raw D1, D2: the datasheet's first-order
@@ -236,7 +251,7 @@ impl<I: I2c> Ms5611<I> {
                 } else {
                     self.start_pressure(now_us)?;
                 }
-                self.sample(d1, d2, now_us).map(Some)
+                self.sample(d1, d2, since_us, now_us).map(Some)
             }
         }
     }
@@ -268,7 +283,7 @@ impl<I: I2c> Ms5611<I> {
         Ok(raw)
     }
 
-    fn sample(&self, d1: u32, d2: u32, now_us: u64) -> Result<BaroSample, Error> {
+    fn sample(&self, d1: u32, d2: u32, start_us: u64, now_us: u64) -> Result<BaroSample, Error> {
         let (temp, p) = compensate(&self.calibration, d1, d2);
         // The datasheet's operating range: 10..1200 mbar, −40..85 °C.
         if !(1000..=120_000).contains(&p) || !(-4000..=8500).contains(&temp) {
@@ -282,6 +297,7 @@ impl<I: I2c> Ms5611<I> {
             pressure_pa: f64::from(p),
             temperature_c: f64::from(temp) / 100.0,
             time_us: now_us,
+            conversion_start_us: start_us,
         })
     }
 

@@ -294,6 +294,9 @@ pub struct ImuReading {
 pub struct BaroReading {
     pub pressure_pa: f64,
     pub temperature_c: f64,
+    /// The pressure's age at the read, s: since the driver started its conversion (the
+    /// navigation filter fuses it at its measurement time).
+    pub age_s: f64,
 }
 
 /// What one [`Board::read`] found. `None`: nothing new from that device since the last read
@@ -609,6 +612,7 @@ impl<I: I2c, U: ByteSource> Board<I, U> {
                     sample.baro = Some(BaroReading {
                         pressure_pa: b.pressure_pa,
                         temperature_c: b.temperature_c,
+                        age_s: b.age_us(now_us) as f64 * 1e-6,
                     })
                 }
                 Ok(None) => {}

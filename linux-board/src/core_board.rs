@@ -63,6 +63,7 @@ pub fn sample_of(b: &BoardSample, gps: Option<GpsSample>) -> Sample {
             accel: b.imu.map(|i| v(i.accel_mps2)),
             mag: b.mag_gauss.map(v),
             baro_pressure_pa: b.baro.map(|p| p.pressure_pa),
+            baro_delay_s: b.baro.map_or(0.0, |p| p.age_s),
             gps,
             truth: None,
         },
@@ -200,6 +201,7 @@ mod tests {
             baro: Some(BaroReading {
                 pressure_pa: 100_900.0,
                 temperature_c: 21.0,
+                age_s: 0.0125,
             }),
             mag_gauss: Some([0.2, 0.01, 0.45]),
             gps: None,
@@ -231,6 +233,7 @@ mod tests {
         assert_eq!(s.sensors.accel, Some(Vector3::new(0.0, 0.5, -9.8)));
         assert_eq!(s.sensors.mag, Some(Vector3::new(0.2, 0.01, 0.45)));
         assert_eq!(s.sensors.baro_pressure_pa, Some(100_900.0));
+        assert_eq!(s.sensors.baro_delay_s, 0.0125);
         assert_eq!(
             s.power,
             Some(Power {

@@ -12,7 +12,8 @@
 //! covariance and the fusions run every [`ekf::COV_DT`]. Fusions, as ArduPilot's EKF3 does
 //! them: barometer height, GPS velocity (3-D) and horizontal position at their measurement
 //! time (a buffer of past states: the innovation is taken against the state of
-//! `now − delay_s`, the correction applied to every state since), magnetometer heading (yaw
+//! `now − delay_s`, the barometer's `now − baro_delay_s − EK3_HGT_DELAY`, the correction
+//! applied to every state since), magnetometer heading (yaw
 //! only, with COMPASS_DEC), each behind an innovation gate (EK3_*_I_GATE). A GPS position
 //! refused for 7 s (EKF3's retry time) or a position variance grown past EK3_GLITCH_RAD resets
 //! the position and velocity to the GPS. Without GPS aiding a zero horizontal velocity is
@@ -44,6 +45,9 @@ const CONST_POS_NSE_DISARMED: f64 = 0.5;
 const GPS_MAX_SPEED: f64 = 300.0;
 /// Largest GPS latency accepted, s (the buffer holds a little more).
 const GPS_MAX_DELAY_S: f64 = 0.5;
+/// Largest barometer age accepted, s: with EK3_HGT_DELAY's 0.25 s at most the measurement
+/// time stays inside the buffer (0.64 s). An MS5611 sample is 10-20 ms old.
+pub const BARO_MAX_DELAY_S: f64 = 0.3;
 /// Tilt standard deviation under which the attitude is good, rad.
 const ATTITUDE_GOOD_RAD: f64 = 0.1;
 /// Past states kept for delayed fusion (one per covariance step: 0.64 s).
@@ -66,6 +70,8 @@ pub struct NavConfig {
     pub pos_ne_noise: f64,
     /// Barometer height noise (EK3_ALT_M_NSE), m.
     pub alt_noise: f64,
+    /// Barometer delay added to the sample's own age (EK3_HGT_DELAY), s.
+    pub hgt_delay_s: f64,
     /// Heading noise (EK3_YAW_M_NSE), rad.
     pub yaw_noise: f64,
     /// Innovation gates, standard deviations (EK3_*_I_GATE / 100).
@@ -101,6 +107,7 @@ impl NavConfig {
             vel_d_noise: p.get(Id::Ek3VeldMNse),
             pos_ne_noise: p.get(Id::Ek3PosneMNse),
             alt_noise: p.get(Id::Ek3AltMNse),
+            hgt_delay_s: p.get(Id::Ek3HgtDelay) * 1e-3,
             yaw_noise: p.get(Id::Ek3YawMNse),
             vel_gate: gate(Id::Ek3VelIGate),
             pos_gate: gate(Id::Ek3PosIGate),
@@ -183,6 +190,9 @@ pub struct NavCounts {
     pub gps_malformed: u64,
     /// GPS epochs refused by the innovation gates (glitches).
     pub gps_rejected: u64,
+    /// Barometer samples refused before fusion: a pressure not finite or outside
+    /// 1 … 1200 hPa, or an age not finite or outside 0 … [`BARO_MAX_DELAY_S`].
+    pub baro_malformed: u64,
 }
 
 /// The filter's solution after a step.
@@ -222,6 +232,14 @@ struct Past {
     v: Vector3<f64>,
 }
 
+/// A checked barometer sample waiting for the next fusion step.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct BaroMeasurement {
+    pa: f64,
+    /// Vehicle time of the measurement (the step's time − its age − EK3_HGT_DELAY), µs.
+    t_us: f64,
+}
+
 /// A checked GPS epoch waiting for the next fusion step.
 #[derive(Debug, Clone, Copy, PartialEq)]
 struct GpsMeasurement {
@@ -254,6 +272,10 @@ pub struct NavFilter {
     last_gps_fused: Option<Micros>,
     last_pos_pass: Option<Micros>,
     baro_ref_pa: Option<f64>,
+    /// The newest barometer sample since the last fusion step: a driver that gives each
+    /// sample once (the MS5611's, on the step its conversion is read) would otherwise lose
+    /// those that arrive between two fusion steps.
+    baro_pending: Option<BaroMeasurement>,
     /// Last baro sample and its height: the ISA conversion's `powf` is costly and the baro holds
     /// each sample over several steps.
     last_baro: Option<(f64, f64)>,
@@ -290,6 +312,7 @@ impl Default for NavFilter {
             last_gps_fused: None,
             last_pos_pass: None,
             baro_ref_pa: None,
+            baro_pending: None,
             last_baro: None,
             last_baro_fused: None,
             last_baro_pass: None,
@@ -409,6 +432,9 @@ impl NavFilter {
         if let Some(sample) = s.gps {
             self.take_gps(cfg, now, &sample);
         }
+        if let Some(pa) = s.baro_pressure_pa {
+            self.take_baro(cfg, now, pa, s.baro_delay_s);
+        }
         if gyro.is_some() {
             self.last_gyro = gyro;
         }
@@ -429,7 +455,9 @@ impl NavFilter {
         self.rate = rate;
         if ekf.predict_nominal(&rate, &force, g, dt) {
             ekf.predict_covariance(&cfg.process);
-            self.fuse_baro(cfg, now, s.baro_pressure_pa);
+            if let Some(b) = self.baro_pending.take() {
+                self.fuse_baro(cfg, now, &b);
+            }
             if let Some(m) = mag {
                 self.fuse_mag(cfg, now, &m);
             }
@@ -541,9 +569,19 @@ impl NavFilter {
     /// Position and velocity at `t_us`, interpolated in the stored history (the current state
     /// when `t_us` is newer than the newest, the oldest when older than the oldest).
     fn past(&self, t_us: f64) -> (Vector3<f64>, Vector3<f64>) {
+        self.past_at(t_us, f64::INFINITY)
+    }
+
+    /// As [`Self::past`], the current state taken as the state of `now_us`: a measurement
+    /// between the newest stored state and now is interpolated towards the current state, and
+    /// one of `now_us` (no delay) is compared with the current state itself.
+    fn past_at(&self, t_us: f64, now_us: f64) -> (Vector3<f64>, Vector3<f64>) {
         let x = self.state();
+        if t_us >= now_us {
+            return (x.p, x.v);
+        }
         let mut newer = Past {
-            t_us: f64::INFINITY,
+            t_us: now_us,
             p: x.p,
             v: x.v,
         };
@@ -561,10 +599,24 @@ impl NavFilter {
         (newer.p, newer.v)
     }
 
-    fn fuse_baro(&mut self, cfg: &NavConfig, now: Micros, pa: Option<f64>) {
-        let Some(pa) = pa.filter(|p| p.is_finite() && *p > 1000.0 && *p < 120_000.0) else {
+    /// Check a barometer sample and keep it, with its measurement time, for the next fusion.
+    fn take_baro(&mut self, cfg: &NavConfig, now: Micros, pa: f64, age_s: f64) {
+        let pressure_ok = pa.is_finite() && pa > 1000.0 && pa < 120_000.0;
+        // An age past the buffer cannot be fused at its time, and a source that reports one
+        // is not to be trusted with the pressure either: the sample is lost, and counted.
+        let age_ok = age_s.is_finite() && (0.0..=BARO_MAX_DELAY_S).contains(&age_s);
+        if !(pressure_ok && age_ok) {
+            self.counts.baro_malformed += 1;
             return;
-        };
+        }
+        self.baro_pending = Some(BaroMeasurement {
+            pa,
+            t_us: now.0 as f64 - (age_s + cfg.hgt_delay_s) * 1e6,
+        });
+    }
+
+    fn fuse_baro(&mut self, cfg: &NavConfig, now: Micros, m: &BaroMeasurement) {
+        let pa = m.pa;
         let reference = *self.baro_ref_pa.get_or_insert(pa);
         let (height, fresh) = match self.last_baro {
             Some((last, h)) if last == pa => (h, false),
@@ -577,7 +629,8 @@ impl NavFilter {
         self.last_baro_fused = Some(now);
         let r = cfg.alt_noise * cfg.alt_noise;
         let z = -height;
-        let innovation = z - self.state().p.z;
+        // Against the state of the measurement's time; with no age that is the current state.
+        let innovation = z - self.past_at(m.t_us, now.0 as f64).0.z;
         let s = self.variance(POS + 2) + r;
         let ratio = innovation * innovation / (cfg.hgt_gate * cfg.hgt_gate * s);
         self.ratios.pos_vert = ratio.sqrt();
@@ -586,8 +639,11 @@ impl NavFilter {
             self.fuse(POS + 2, innovation, r);
         } else if stale(self.last_baro_pass, now, BARO_RETRY_S) {
             // Refused for the retry time: the baro is the only height there is; take it.
+            // The measured height carried to now by the state's own change since it was
+            // measured (the whole history moves by the same innovation).
+            let z_now = self.state().p.z + innovation;
             if let Some(e) = self.ekf.as_mut() {
-                e.reset_block(POS + 2, 1, &[z], r);
+                e.reset_block(POS + 2, 1, &[z_now], r);
                 // EKF3's ResetHeight: the climb rate that let the height stray is as doubtful,
                 // so its variance opens up (cross terms dropped) and the baro pulls it back.
                 let vz = e.x.v.z;
@@ -831,6 +887,13 @@ mod tests {
         /// Told to the filter as the delay (the receiver's own report).
         told_delay: f64,
         gps: bool,
+        /// The barometer's true age and the age it reports, s.
+        baro_age: f64,
+        told_baro_age: f64,
+        /// The barometer gives a sample every `baro_every` steps, at step `baro_phase` of them
+        /// (1, 0: every step, as the physics link holds its sample).
+        baro_every: u64,
+        baro_phase: u64,
         k: u64,
         held: Option<GpsSample>,
     }
@@ -847,6 +910,10 @@ mod tests {
                 gps_delay: 0.2,
                 told_delay: 0.2,
                 gps: true,
+                baro_age: 0.0,
+                told_baro_age: 0.0,
+                baro_every: 1,
+                baro_phase: 0,
                 k: 0,
                 held: None,
             }
@@ -889,7 +956,8 @@ mod tests {
         /// This step's inputs; `edit` may change the GPS epoch when one is new.
         fn inputs(&mut self, edit: &mut dyn FnMut(f64, &mut GpsSample)) -> SensorInputs {
             let t = self.t();
-            let h = -self.position(t).z;
+            let h = -self.position(t - self.baro_age).z;
+            let baro_new = self.k % self.baro_every == self.baro_phase;
             if self.gps && self.k.is_multiple_of(40) {
                 let mut g = self.gps_sample(t);
                 edit(t, &mut g);
@@ -905,7 +973,9 @@ mod tests {
                         + Vector3::new(0.0, 0.0, self.accel_bias_z),
                 ),
                 mag: Some(self.q.inverse() * self.field()),
-                baro_pressure_pa: Some(P0 * (1.0 - (h - 10.0) / 44_330.77).powf(1.0 / 0.190_263)),
+                baro_pressure_pa: baro_new
+                    .then(|| P0 * (1.0 - (h - 10.0) / 44_330.77).powf(1.0 / 0.190_263)),
+                baro_delay_s: self.told_baro_age,
                 gps: self.held,
                 truth: None,
             }
@@ -1077,6 +1147,65 @@ mod tests {
         assert!(f.attitude && f.pos_vert_abs && f.velocity_vert);
         assert!(f.const_pos_mode && !f.pos_horiz_abs && !f.velocity_horiz);
         assert!(nav.origin().is_none() && nav.location().is_none());
+    }
+
+    /// Height error (estimate − truth, m) averaged over 1 s of a 2 m/s climb without GPS, the
+    /// barometer 20 ms late and reporting `told` as its age.
+    fn climb_height_error(told: f64, every: u64, phase: u64) -> (f64, NavFilter) {
+        let mut w = World::new();
+        w.gps = false;
+        w.baro_age = 0.02;
+        w.told_baro_age = told;
+        w.baro_every = every;
+        w.baro_phase = phase;
+        w.v = Vector3::new(0.0, 0.0, -2.0);
+        let mut nav = NavFilter::default();
+        w.run(&mut nav, 30.0);
+        let mut sum = 0.0;
+        for _ in 0..400 {
+            w.run(&mut nav, DT);
+            // The truth above the filter's datum, its first barometer sample.
+            let h = -w.position(w.t()).z;
+            let pa = P0 * (1.0 - (h - 10.0) / 44_330.77).powf(1.0 / 0.190_263);
+            let truth = baro_height(pa, nav.baro_ref_pa.expect("a datum"));
+            sum += nav.solution().height() - truth;
+        }
+        (sum / 400.0, nav)
+    }
+
+    #[test]
+    fn a_delayed_barometer_is_fused_at_its_measurement_time() {
+        // 2 m/s up, the pressure 20 ms old: fused at arrival the height lags by 4 cm.
+        let (aligned, nav) = climb_height_error(0.02, 1, 0);
+        let (naive, _) = climb_height_error(0.0, 1, 0);
+        eprintln!("height error with the age {aligned} m, at arrival {naive} m");
+        assert!(aligned.abs() < 0.01, "with its age: {aligned} m");
+        assert!(naive < -0.03, "fused at arrival it lags: {naive} m");
+        assert!((nav.solution().climb_rate() - 2.0).abs() < 0.05);
+        assert_eq!(nav.counts().baro_malformed, 0);
+    }
+
+    #[test]
+    fn a_barometer_sample_between_two_fusion_steps_is_fused_at_the_next() {
+        // As the MS5611 driver gives them: once, on the step its conversion is read, every 4th
+        // step at 400 Hz, two steps after the filter's fusion step.
+        let (error, nav) = climb_height_error(0.02, 4, 2);
+        assert!(error.abs() < 0.01, "{error} m");
+        let f = nav.solution().flags;
+        assert!(f.pos_vert_abs && f.velocity_vert, "{f:?}");
+    }
+
+    #[test]
+    fn a_barometer_age_outside_the_buffer_loses_the_sample_and_counts_it() {
+        for bad in [f64::NAN, -0.001, BARO_MAX_DELAY_S + 0.01, f64::INFINITY] {
+            let mut w = World::new();
+            w.gps = false;
+            w.told_baro_age = bad;
+            let mut nav = NavFilter::default();
+            w.run(&mut nav, 2.0);
+            assert_eq!(nav.counts().baro_malformed, 800, "age {bad}");
+            assert!(!nav.solution().flags.pos_vert_abs, "age {bad}: no height");
+        }
     }
 
     #[test]

@@ -26,6 +26,7 @@ pub fn at_rest() -> SensorInputs {
         accel: Some(Vector3::new(0.0, 0.0, -9.81)),
         mag: Some(Vector3::new(0.2, 0.0, 0.4)),
         baro_pressure_pa: Some(101_325.0),
+        baro_delay_s: 0.0,
         gps: None,
         truth: Some(Truth {
             attitude: UnitQuaternion::identity(),
