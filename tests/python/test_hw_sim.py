@@ -28,7 +28,7 @@ def test_hw_sim_arms_climbs_flies_the_steps_and_lands(bin_path):
 
 
 @pytest.mark.xfail(strict=True, reason="with every MS5611 pressure fused at its measurement time the steady "
-                   "error is met (0.003-0.007°), but the steps settle in 0.35-0.41 s (bound 0.34 s) and the "
+                   "error is met (0.003-0.007°), but the steps settle in 0.35-0.44 s (bound 0.34 s) and the "
                    "hover's height moves 0.40 m in 2 s (band 0.3 m); the rest of the gap is not explained yet "
                    "(docs/boards.md, 'Known')")
 @pytest.mark.xdist_group("up-5")
