@@ -166,3 +166,29 @@ fn init_sequence_is_reset_then_prom() {
     baro.release();
     mock.done();
 }
+
+#[test]
+fn the_age_of_a_sample_dates_the_air_it_measured() {
+    // The air thins by 4 Pa every 2.5 ms poll (a fast climb): the pressure a sample reports is
+    // the one of its conversion's start, which its age names (10 ms at OSR 4096 polled at
+    // 400 Hz), not the one of the poll that read it.
+    let (bus, _) = one(Ms5611Model::new(0x77));
+    let mut baro = Ms5611::new(bus.clone(), Config::default(), &mut NoDelay).unwrap();
+    let air = |t_us: u64| 101_000.0 - 4.0 * (t_us / 2500) as f64;
+    let mut t = 0;
+    let mut samples = 0;
+    while samples < 10 {
+        t += 2500;
+        bus.advance(&state(t, air(t), 20.0));
+        if let Some(s) = baro.poll(t).unwrap() {
+            let age = s.age_us(t);
+            assert_eq!(age, 10_000, "{s:?}");
+            assert!(
+                (s.pressure_pa - air(t - age)).abs() <= 1.0,
+                "{s:?} age {age}"
+            );
+            assert!((s.pressure_pa - air(t)).abs() >= 15.0, "{s:?}");
+            samples += 1;
+        }
+    }
+}
