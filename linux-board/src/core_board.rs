@@ -14,6 +14,13 @@ use nalgebra::Vector3;
 use crate::board::{Board, BoardError, BoardSample, ByteSource};
 use crate::pacer::{Pacer, monotonic_ns};
 
+/// How long a u-blox solution is old when its NAV-PVT arrives: ArduPilot's lag for an M8
+/// (`AP_GPS_UBLOX::get_lag`, 120 ms), which `GPS_DELAY_MS` 0 leaves in use. Told 0, the core
+/// fused every fix as the frame's position now, 120 ms ahead of where it was measured: over
+/// `--hw-sim` the hover's height moved 0.40 m in 2 s (0.22-0.26 m told the lag) and the steps
+/// settled 0.06 s later (docs/boards.md, "Known").
+pub const UBLOX_LAG_S: f64 = 0.12;
+
 /// The core's GPS sample of a NAV-PVT. NAV-PVT carries no week number (the core only orders
 /// epochs by it: week 0 throughout a run keeps the order within the week) and one PDOP, given
 /// as both HDOP and VDOP. Dead reckoning and time-only solutions are no fix to the core.
@@ -37,7 +44,7 @@ pub fn gps_of(p: &NavPvt) -> GpsSample {
         speed_accuracy_mps: p.s_acc_mps,
         week: 0,
         time_of_week_ms: p.itow_ms,
-        delay_s: 0.0,
+        delay_s: UBLOX_LAG_S,
     }
 }
 
@@ -277,6 +284,8 @@ mod tests {
             panic!("a sample")
         };
         let g = s.sensors.gps.expect("the held epoch");
+        // The core fuses the fix where the frame was when it was measured, not now.
+        assert_eq!(g.delay_s, UBLOX_LAG_S);
         assert_eq!(g.fix, GpsFixType::Fix3d);
         assert_eq!(g.time_of_week_ms, 86_400_000);
         assert_eq!((g.altitude_msl_m, g.satellites), (584.0, 11));

@@ -21,16 +21,12 @@ BOARD = REPO / "boards" / "gy86-pca9685.toml"
 @pytest.mark.xdist_group("up-5")
 def test_hw_sim_arms_climbs_flies_the_steps_and_lands(bin_path):
     # The physics-link flight of test_flight.py on the board backend: arming, the climb, rise
-    # and overshoot of both steps, LAND and disarm. The hover band and the settling time are the
-    # known gap below (the steady error is met but checked only with the settling time).
+    # and overshoot of both steps, LAND and disarm, with the hover band and the settling time
+    # left to the test below, so that a failure there is told apart from one in these.
     arm_climb_hover_steps_and_land(bin_path, 5, "--hw-sim", str(BOARD), label="hw-sim ",
                                    hover_band_m=None, settle=False)
 
 
-@pytest.mark.xfail(strict=True, reason="with every MS5611 pressure fused at its measurement time the steady "
-                   "error is met (0.003-0.007°), but the steps settle in 0.35-0.44 s (bound 0.34 s) and the "
-                   "hover's height moves 0.40 m in 2 s (band 0.3 m); the rest of the gap is not explained yet "
-                   "(docs/boards.md, 'Known')")
 @pytest.mark.xdist_group("up-5")
 def test_hw_sim_meets_every_physics_link_bound(bin_path):
     arm_climb_hover_steps_and_land(bin_path, 5, "--hw-sim", str(BOARD), label="hw-sim ")
