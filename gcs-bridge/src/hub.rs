@@ -106,6 +106,8 @@ pub struct Hub {
     /// Something reads the wall clock (a signature check, the tlog): without, the shell skips
     /// reading it per batch.
     wall_clock: bool,
+    /// When the per-source counters were last aged ([`Hub::age_sources`]).
+    aged_at: Option<Instant>,
 }
 
 impl Hub {
@@ -122,6 +124,7 @@ impl Hub {
             targets: Vec::new(),
             woken: Vec::new(),
             wall_clock: false,
+            aged_at: None,
         }
         .with_wall_clock()
     }
@@ -444,11 +447,25 @@ impl Hub {
         pop
     }
 
-    /// Ages the per-source counters (call once a second): sources silent for a minute are
-    /// folded into each endpoint's `other` counters, so the tables shrink when sources go.
-    pub fn age_sources(&mut self) {
+    /// Ages the per-source counters by the whole seconds since they were last aged: sources
+    /// silent for a minute are folded into each endpoint's `other` counters, so the tables
+    /// shrink when sources go. Called with the clock a frame's read already took (and before
+    /// a report), not from a timer: a timer would wake the bridge every second at a radio's
+    /// rates, when a frame comes every 20 ms anyway; while nothing arrives the tables cannot
+    /// grow.
+    pub fn age_sources(&mut self, now: Instant) {
+        let Some(since) = self.aged_at else {
+            self.aged_at = Some(now);
+            return;
+        };
+        let secs = now.saturating_duration_since(since).as_secs();
+        if secs == 0 {
+            return;
+        }
+        self.aged_at = Some(since + Duration::from_secs(secs));
+        let ticks = u32::try_from(secs).unwrap_or(u32::MAX);
         for e in self.endpoints.iter_mut().flatten() {
-            e.stats.age_sources();
+            e.stats.age_sources(ticks);
         }
     }
 
@@ -771,5 +788,24 @@ mod tests {
         assert_eq!(claimed.frames, 0);
         let json = serde_json::to_value(&stats).unwrap();
         assert_eq!(json["sources"]["7/1"]["crc_errors"], 1);
+    }
+
+    #[test]
+    fn sources_age_by_the_seconds_frames_bring_however_often_they_come() {
+        let mut fx = Fixture::new(None);
+        let vehicle = fx.link("vehicle", Policy::default());
+        fx.link("gcs", Policy::default());
+        fx.hub.age_sources(fx.now);
+        fx.inject(vehicle, &heartbeat(7, 0));
+        let at = |ms| fx.now + Duration::from_millis(ms);
+        // A radio's frames age the tables 50 times a second: that is still one second.
+        for _ in 0..100 {
+            fx.hub.age_sources(at(59_900));
+        }
+        assert!(fx.stats("vehicle").source(7, 1).is_some(), "silent 59.9 s");
+        fx.hub.age_sources(at(60_100));
+        let stats = fx.stats("vehicle");
+        assert!(stats.source(7, 1).is_none(), "silent a minute: folded");
+        assert_eq!(stats.other_sources.frames, 1);
     }
 }

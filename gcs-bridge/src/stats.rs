@@ -199,9 +199,10 @@ impl EndpointStats {
         }
     }
 
-    /// One tick of age: sources without activity for [`SOURCE_AGE`] ticks go to the overflow.
-    pub fn age_sources(&mut self) {
-        self.epoch = self.epoch.wrapping_add(1);
+    /// `ticks` ticks of age: sources without activity for [`SOURCE_AGE`] ticks go to the
+    /// overflow.
+    pub fn age_sources(&mut self, ticks: u32) {
+        self.epoch = self.epoch.wrapping_add(ticks.min(SOURCE_AGE));
         let epoch = self.epoch;
         let other = &mut self.other_sources;
         self.by_source.retain(|(_, s, seen)| {
@@ -344,7 +345,7 @@ mod tests {
         for _ in 0..SOURCE_AGE {
             (h.sysid, h.compid) = (0, 5);
             s.record_source(&h, 12);
-            s.age_sources();
+            s.age_sources(1);
         }
         assert_eq!(s.by_source.len(), 1);
         assert_eq!(total(&s), 65_536 + u64::from(SOURCE_AGE));

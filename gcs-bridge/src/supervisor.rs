@@ -188,7 +188,7 @@ impl Supervisor {
     }
 
     fn log_stats(&self) {
-        let report = endpoint::lock(&self.shared).hub.report();
+        let report = report(&self.shared);
         for e in &report.endpoints {
             tracing::info!("{}", e.stats.line(&e.name, e.links));
         }
@@ -223,6 +223,21 @@ async fn tick(interval: &mut Option<tokio::time::Interval>) {
     }
 }
 
+/// The counters, the per-source tables aged to now first (frames age them as they come; a
+/// quiet bridge is aged here).
+fn report(shared: &endpoint::Shared) -> crate::hub::Report {
+    let mut sh = endpoint::lock(shared);
+    sh.hub.age_sources(std::time::Instant::now());
+    sh.hub.report()
+}
+
+/// The tlog's flush tick, only with a tlog: without one the supervisor's thread sleeps until a
+/// signal or the stats socket wakes it (at a radio's rates, every wake-up of a second thread
+/// is a few percent of the bridge's CPU).
+fn flush_interval(cfg: &Config) -> Option<tokio::time::Interval> {
+    cfg.tlog.as_ref().map(|_| tokio::time::interval(LOG_FLUSH))
+}
+
 fn stats_interval(cfg: &Config) -> Option<tokio::time::Interval> {
     cfg.stats_interval.map(|d| {
         let mut i = tokio::time::interval_at(tokio::time::Instant::now() + d, d);
@@ -250,7 +265,7 @@ pub async fn run(sources: Sources, cfg: Config) -> Result<(), RunError> {
     sup.apply(cfg);
     let mut listener = stats_listener(&sup.cfg.stats_socket)?;
     let mut stats_tick = stats_interval(&sup.cfg);
-    let mut flush_tick = tokio::time::interval(LOG_FLUSH);
+    let mut flush_tick = flush_interval(&sup.cfg);
     loop {
         tokio::select! {
             _ = sigterm.recv() => break,
@@ -261,6 +276,7 @@ pub async fn run(sources: Sources, cfg: Config) -> Result<(), RunError> {
                     let socket_changed = cfg.stats_socket != sup.cfg.stats_socket;
                     sup.apply(cfg);
                     stats_tick = stats_interval(&sup.cfg);
+                    flush_tick = flush_interval(&sup.cfg);
                     if socket_changed {
                         // A stats socket that cannot be made is reported; routing goes on.
                         match stats_listener(&sup.cfg.stats_socket) {
@@ -275,14 +291,10 @@ pub async fn run(sources: Sources, cfg: Config) -> Result<(), RunError> {
             },
             _ = sigusr1.recv() => sup.log_stats(),
             _ = tick(&mut stats_tick) => sup.log_stats(),
-            _ = flush_tick.tick() => {
-                let mut sh = endpoint::lock(&sup.shared);
-                sh.hub.flush_logs();
-                sh.hub.age_sources();
-            }
+            _ = tick(&mut flush_tick) => endpoint::lock(&sup.shared).hub.flush_logs(),
             conn = async { listener.as_ref().expect("guarded").accept().await }, if listener.is_some() => {
                 if let Ok((mut stream, _)) = conn {
-                    let report = endpoint::lock(&sup.shared).hub.report();
+                    let report = report(&sup.shared);
                     let mut json = serde_json::to_vec(&report).unwrap_or_default();
                     json.push(b'\n');
                     tokio::task::spawn_local(async move {

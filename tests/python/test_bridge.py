@@ -778,3 +778,39 @@ def test_radio_status_from_the_radio_slows_its_link(start_bridge, tmp_path):
     assert 4500 < full < 6500, f"budget of a 57,600-baud link should be ~5,760 B/s, got {full:.0f}"
     assert slowed < full * 0.5
     assert bridge.stop() == 0
+
+
+def voluntary_switches(pid, tid):
+    for line in open(f"/proc/{pid}/task/{tid}/status"):
+        if line.startswith("voluntary_ctxt_switches:"):
+            return int(line.split()[1])
+    raise AssertionError("no voluntary_ctxt_switches")
+
+
+def test_the_supervisor_thread_sleeps_while_a_radio_feeds_udp(start_bridge):
+    """Seen: with no tlog, the supervisor's thread still woke 2-4 times a second for a 1 s tick
+    (tlog flush, per-source aging); at a radio's 50 frames/s each wake-up of a second thread
+    was a few percent of the bridge's CPU. The UDP thread ages the sources with the clock its
+    frames bring; the main thread sleeps until a signal or the stats socket."""
+    vport = free_port()
+    gcs = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    gcs.bind(("127.0.0.1", 0))
+    bridge = start_bridge("-e", f"udpin:127.0.0.1:{vport}", "-e", f"udpout:127.0.0.1:{gcs.getsockname()[1]}")
+    vehicle = UdpVehicle(vport, period=0.02)
+    vehicle.start()
+    try:
+        station = Station(0, 210, sock=gcs)
+        assert station.wait_for(from_vehicle("HEARTBEAT")), "udpout endpoint sent nothing"
+        pid = bridge.proc.pid
+        before = voluntary_switches(pid, pid)
+        station.clear()
+        time.sleep(3.0)
+        woke = voluntary_switches(pid, pid) - before
+        station.poll()
+        heard = len([m for m in station.messages if m.get_type() == "HEARTBEAT"])
+        print(f"main thread woke {woke} times in 3 s while {heard} heartbeats went through")
+        assert heard > 100, heard
+        assert woke <= 1, f"the supervisor thread woke {woke} times in 3 s of traffic"
+    finally:
+        vehicle.stopped.set()
+    assert bridge.stop() == 0

@@ -88,6 +88,7 @@ impl Shell {
         clock: Clock,
         alone: bool,
     ) {
+        self.hub.age_sources(clock.now);
         let Shell {
             hub,
             udp,
