@@ -249,6 +249,7 @@ param_table! {
     PilotTkoffAlt = "PILOT_TKOFF_ALT", Real32, 0.0, 0.0, 1000.0, "cm", "ALT_HOLD take-off: climb this high above the ground at PILOT_SPEED_UP once the stick is raised from the ground (0: the stick alone)";
     Ek3HgtDelay = "EK3_HGT_DELAY", Int16, 0.0, 0.0, 250.0, "ms", "EKF: barometer delay added to the age its driver reports (ArduPilot's 60 ms covers an unreported one; Kestrel's drivers and physics link report theirs)";
     FsThrValue = "FS_THR_VALUE", Int16, 975.0, 910.0, 1100.0, "PWM", "Radio failsafe: a receiver throttle (channel 3) below this, three frames running, is a lost transmitter (a receiver set to cut the throttle on signal loss)";
+    GpsDelayMs = "GPS_DELAY_MS", Int16, 0.0, 0.0, 250.0, "ms", "GPS lag: 0 takes the lag the receiver's driver reports (a u-blox M7/M8's 120 ms on the Linux board, the plant's on the physics link); above 0 overrides it, as ArduPilot's does for a receiver it cannot identify";
 }
 
 /// The parameters of one attitude axis's loop, by role: what the vehicle reads to build that

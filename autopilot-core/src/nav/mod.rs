@@ -72,6 +72,8 @@ pub struct NavConfig {
     pub alt_noise: f64,
     /// Barometer delay added to the sample's own age (EK3_HGT_DELAY), s.
     pub hgt_delay_s: f64,
+    /// The GPS's lag when GPS_DELAY_MS overrides the one its driver reports, s.
+    pub gps_delay_s: Option<f64>,
     /// Heading noise (EK3_YAW_M_NSE), rad.
     pub yaw_noise: f64,
     /// Innovation gates, standard deviations (EK3_*_I_GATE / 100).
@@ -108,6 +110,7 @@ impl NavConfig {
             pos_ne_noise: p.get(Id::Ek3PosneMNse),
             alt_noise: p.get(Id::Ek3AltMNse),
             hgt_delay_s: p.get(Id::Ek3HgtDelay) * 1e-3,
+            gps_delay_s: Some(p.get(Id::GpsDelayMs) * 1e-3).filter(|&d| d > 0.0),
             yaw_noise: p.get(Id::Ek3YawMNse),
             vel_gate: gate(Id::Ek3VelIGate),
             pos_gate: gate(Id::Ek3PosIGate),
@@ -699,12 +702,13 @@ impl NavFilter {
             return; // the same epoch, held by the receiver
         }
         let after = self.last_epoch_ms.is_none_or(|last| t > last);
+        let delay_s = cfg.gps_delay_s.unwrap_or(g.delay_s);
         self.last_epoch_ms = Some(self.last_epoch_ms.map_or(t, |last| last.max(t)));
         let finite = [
             g.latitude_deg,
             g.longitude_deg,
             g.altitude_msl_m,
-            g.delay_s,
+            delay_s,
             g.horizontal_accuracy_m,
             g.speed_accuracy_mps,
         ]
@@ -732,7 +736,7 @@ impl NavFilter {
             && g.longitude_deg.abs() <= 180.0
             && g.fix >= GpsFixType::Fix3d
             && g.satellites >= cfg.min_satellites
-            && (0.0..=GPS_MAX_DELAY_S).contains(&g.delay_s)
+            && (0.0..=GPS_MAX_DELAY_S).contains(&delay_s)
             && self.last_gps.as_ref().is_none_or(possible);
         if !usable {
             self.counts.gps_malformed += 1;
@@ -741,7 +745,7 @@ impl NavFilter {
         self.last_gps = Some(*g);
         let sq = |x: f64| x * x;
         self.pending = Some(GpsMeasurement {
-            t_us: now.0 as f64 - g.delay_s * 1e6,
+            t_us: now.0 as f64 - delay_s * 1e6,
             here,
             velocity: g.velocity_ned,
             pos_var: sq(cfg.pos_ne_noise.max(g.horizontal_accuracy_m)),
@@ -1122,6 +1126,35 @@ mod tests {
         assert!(nav.solution().test_ratios.pos_horiz < 0.1);
         let (naive, _) = lag(0.0);
         assert!(naive < -0.6, "fused at arrival it lags: {naive} m");
+    }
+
+    #[test]
+    fn gps_delay_ms_overrides_the_lag_the_receiver_reports() {
+        // 5 m/s north, the receiver 0.2 s late but reporting no lag (a driver that cannot
+        // tell): GPS_DELAY_MS 200 puts the fix back at its measurement time; 0 keeps the report.
+        let mean_error = |param_ms: f64| {
+            let mut w = World::new();
+            w.v = Vector3::new(5.0, 0.0, 0.0);
+            w.told_delay = 0.0;
+            let mut p = Params::default();
+            p.set("GPS_DELAY_MS", param_ms).unwrap();
+            w.cfg = NavConfig::from_params(&p);
+            let mut nav = NavFilter::default();
+            w.run(&mut nav, 30.0);
+            let mut sum = 0.0;
+            for _ in 0..400 {
+                w.run(&mut nav, DT);
+                sum += w.position_error(&nav).x;
+            }
+            sum / 400.0
+        };
+        let overridden = mean_error(200.0);
+        assert!(overridden.abs() < 0.1, "GPS_DELAY_MS 200: {overridden} m");
+        let reported = mean_error(0.0);
+        assert!(
+            reported < -0.6,
+            "GPS_DELAY_MS 0 takes the report (0 s): {reported} m"
+        );
     }
 
     #[test]
