@@ -65,6 +65,30 @@ impl LoopWindow {
     }
 }
 
+/// One line of the window's figures, the text log's counterpart of ArduPilot's PM message:
+/// `10.0 s: 4000 loops at 400.0 Hz, period mean 2500.0 min 2390 max 2620 µs, 0 overruns,
+/// jitter p50 4 p99 38 max 120 µs, load 12.5 %`.
+impl std::fmt::Display for LoopWindow {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "{:.1} s: {} loops at {:.1} Hz, period mean {:.1} min {} max {} µs, {} overruns, \
+             jitter p50 {} p99 {} max {} µs, load {:.1} %",
+            self.end.0.saturating_sub(self.start.0) as f64 * 1e-6,
+            self.loops,
+            self.rate_hz(),
+            self.mean_period_us,
+            self.min_period_us,
+            self.max_period_us,
+            self.overruns,
+            self.jitter_p50_us,
+            self.jitter_p99_us,
+            self.jitter_max_us,
+            self.load * 100.0,
+        )
+    }
+}
+
 /// The statistics of one window being gathered.
 #[derive(Debug, Clone, Default)]
 struct Gathering {
@@ -278,5 +302,28 @@ mod tests {
         assert_eq!(closed[1].loops, 400);
         assert_eq!(s.last_window(), closed.last());
         assert_eq!(s.windows(), 2);
+    }
+
+    #[test]
+    fn a_window_reads_as_one_line_of_its_figures() {
+        let w = LoopWindow {
+            start: Micros(1_000_000),
+            end: Micros(11_000_000),
+            nominal_period_us: 2500,
+            loops: 4000,
+            mean_period_us: 2500.0,
+            min_period_us: 2390,
+            max_period_us: 2620,
+            overruns: 0,
+            jitter_p50_us: 4,
+            jitter_p99_us: 38,
+            jitter_max_us: 120,
+            load: 0.125,
+        };
+        assert_eq!(
+            w.to_string(),
+            "10.0 s: 4000 loops at 400.0 Hz, period mean 2500.0 min 2390 max 2620 µs, \
+             0 overruns, jitter p50 4 p99 38 max 120 µs, load 12.5 %"
+        );
     }
 }

@@ -251,6 +251,11 @@ impl Ground for Links {
     }
 
     fn deliver(&mut self, d: Delivery) {
+        if let Some(w) = &d.loop_window {
+            // The text log's PM (ArduPilot logs one every 10 s); the GCS has them as
+            // NAMED_VALUE_FLOATs, the tlog with the other frames.
+            tracing::info!("loop: {w}");
+        }
         let t = unix_us();
         let mut log = if self.logging { d.received } else { Vec::new() };
         for o in d.frames {

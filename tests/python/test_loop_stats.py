@@ -70,3 +70,7 @@ def test_load_and_loop_figures_reach_the_gcs(bin_path, backend):
     finally:
         rc, out, err = up.stop()
     assert rc == 0, err
+    # The same window in the autopilot's log, as ArduPilot writes its PM every 10 s.
+    logged = [line for line in err.splitlines() if "loop: " in line and " loops at " in line]
+    assert logged, f"no loop statistics in the log: {err[-2000:]}"
+    assert f"{int(v['PM_NLoop'])} loops at" in "\n".join(logged), (logged, v)
