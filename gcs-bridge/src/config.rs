@@ -6,6 +6,9 @@
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
+use mavlink::MessageData;
+#[allow(deprecated)] // RADIO (166): superseded, still sent by older SiK firmware.
+use mavlink::dialects::ardupilotmega::{RADIO_DATA, RADIO_STATUS_DATA};
 use serde::Deserialize;
 use toml::Spanned;
 
@@ -14,7 +17,8 @@ use crate::signing::Key;
 use crate::tlog::TlogConfig;
 
 /// RADIO_STATUS and RADIO: what a SiK radio injects unsigned into the stream.
-const RADIO_IDS: [u32; 2] = [109, 166];
+#[allow(deprecated)]
+const RADIO_IDS: [u32; 2] = [RADIO_STATUS_DATA::ID, RADIO_DATA::ID];
 const MIB: u64 = 1 << 20;
 
 /// Where an endpoint's traffic goes: the link grammar's endpoint (its URL parses with

@@ -9,15 +9,18 @@ use serde::Serialize;
 use crate::filter::{Direction, Filter};
 use crate::framing::{Frame, FramingStats, MessageTable, Scanned};
 use crate::qos::{Class, Pop, QosQueue};
+use mavlink::MessageData;
+use mavlink::dialects::ardupilotmega::{RADIO_STATUS_DATA, SETUP_SIGNING_DATA};
+
 use crate::routing::{Address, Dedup, LinkId, LinkMap, Router};
 use crate::signing::{Verdict, Verifier, signing_time};
 use crate::stats::{DropReason, EndpointStats};
 use crate::tlog::{Tlog, TlogStats};
 
 /// RADIO_STATUS, sent by SiK-style radios about their own buffer.
-const RADIO_STATUS: u32 = 109;
+const RADIO_STATUS: u32 = RADIO_STATUS_DATA::ID;
 /// SETUP_SIGNING: a secret key in clear text.
-const SETUP_SIGNING: u32 = 256;
+const SETUP_SIGNING: u32 = SETUP_SIGNING_DATA::ID;
 /// RADIO_STATUS.txbuf: uint16 rxerrors, uint16 fixed, then rssi, remrssi, txbuf.
 const TXBUF_OFFSET: usize = 6;
 
