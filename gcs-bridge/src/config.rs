@@ -226,6 +226,125 @@ fn line_of(text: &str, offset: usize) -> usize {
     text[..offset.min(text.len())].matches('\n').count() + 1
 }
 
+/// The file being parsed: names it and its line in errors, anchors its relative paths.
+struct Source<'a> {
+    text: &'a str,
+    name: String,
+    base: &'a Path,
+}
+
+impl Source<'_> {
+    fn at(&self, offset: usize, reason: String) -> ConfigError {
+        ConfigError::At {
+            path: self.name.clone(),
+            line: line_of(self.text, offset),
+            reason,
+        }
+    }
+
+    fn seconds(
+        &self,
+        v: &Spanned<f64>,
+        range: &std::ops::RangeInclusive<f64>,
+        zero_is_off: bool,
+    ) -> Result<Option<Duration>, ConfigError> {
+        seconds(*v.get_ref(), range, zero_is_off).map_err(|e| self.at(v.span().start, e))
+    }
+
+    fn int<T: PartialOrd + std::fmt::Display + Copy>(
+        &self,
+        what: &str,
+        v: &Spanned<T>,
+        range: &std::ops::RangeInclusive<T>,
+    ) -> Result<T, ConfigError> {
+        in_range(what, *v.get_ref(), range).map_err(|e| self.at(v.span().start, e))
+    }
+
+    fn tlog(&self, t: RawTlog) -> Result<TlogConfig, ConfigError> {
+        let dir = self.base.join(t.dir.get_ref());
+        if dir.exists() && !dir.is_dir() {
+            return Err(self.at(
+                t.dir.span().start,
+                format!("tlog dir {} is not a directory", dir.display()),
+            ));
+        }
+        let rotate = match &t.rotate_mib {
+            Some(v) => self.int("rotate_mib", v, &limits::ROTATE_MIB)?,
+            None => 64,
+        };
+        let min_free = match &t.min_free_mib {
+            Some(v) => self.int("min_free_mib", v, &limits::MIN_FREE_MIB)?,
+            None => 100,
+        };
+        Ok(TlogConfig {
+            dir,
+            rotate_bytes: rotate * MIB,
+            while_armed: t.while_armed,
+            min_free_bytes: min_free * MIB,
+        })
+    }
+
+    /// The `i`th `[[endpoint]]`.
+    fn endpoint(&self, i: usize, ep: RawEndpoint) -> Result<EndpointConfig, ConfigError> {
+        let url: EndpointUrl = ep
+            .url
+            .get_ref()
+            .parse()
+            .map_err(|e: UrlError| self.at(ep.url.span().start, e.to_string()))?;
+        let signing = ep.signing.map(|s| self.signing(s)).transpose()?;
+        let rate = ep.rate.as_ref().map(|r| self.rate(r)).transpose()?;
+        let endpoint =
+            EndpointConfig::new(ep.name.unwrap_or_else(|| format!("endpoint{i}")), url, rate);
+        let queue_bytes = match &ep.queue_bytes {
+            Some(q) => self.int("queue_bytes", q, &limits::QUEUE_BYTES)?,
+            None => endpoint.queue_bytes,
+        };
+        Ok(EndpointConfig {
+            group: ep.group,
+            queue_bytes,
+            signing,
+            filter: ep.filter,
+            ..endpoint
+        })
+    }
+
+    fn signing(&self, s: Spanned<RawSigning>) -> Result<SigningPolicy, ConfigError> {
+        let offset = s.span().start;
+        let s = s.into_inner();
+        let key = Key::from_file(&self.base.join(&s.key_file))
+            .map_err(|e| self.at(offset, e.to_string()))?;
+        let accept_unsigned = match s.accept_unsigned {
+            Some(ids) => {
+                for &id in ids.get_ref() {
+                    in_range("message id", id, &limits::MSG_ID)
+                        .map_err(|e| self.at(ids.span().start, e))?;
+                }
+                ids.into_inner()
+            }
+            None => RADIO_IDS.to_vec(),
+        };
+        Ok(SigningPolicy {
+            key,
+            accept_unsigned,
+        })
+    }
+
+    /// An endpoint's `rate`, bytes per second (0 unlimited).
+    fn rate(&self, r: &Spanned<f64>) -> Result<f64, ConfigError> {
+        let v = *r.get_ref();
+        if !v.is_finite() || !limits::RATE.contains(&v) {
+            return Err(self.at(
+                r.span().start,
+                format!(
+                    "rate = {v}: give bytes per second, 0 (unlimited) to {}",
+                    limits::RATE.end()
+                ),
+            ));
+        }
+        Ok(v)
+    }
+}
+
 impl Config {
     /// Reads and checks a config file; relative paths in it are taken from its directory.
     pub fn load(path: &Path) -> Result<Config, ConfigError> {
@@ -238,135 +357,43 @@ impl Config {
 
     /// Parses config text; `path` names it in errors and anchors relative paths.
     pub fn parse(text: &str, path: &Path) -> Result<Config, ConfigError> {
-        let name = path.display().to_string();
-        let at = |offset: usize, reason: String| ConfigError::At {
-            path: name.clone(),
-            line: line_of(text, offset),
-            reason,
+        let src = Source {
+            text,
+            name: path.display().to_string(),
+            base: path.parent().unwrap_or(Path::new(".")),
         };
-        let raw: RawConfig = toml::from_str(text).map_err(|e| {
-            let offset = e.span().map_or(0, |s| s.start);
-            at(offset, e.message().to_string())
-        })?;
-        let base = path.parent().unwrap_or(Path::new("."));
+        let raw: RawConfig = toml::from_str(text)
+            .map_err(|e| src.at(e.span().map_or(0, |s| s.start), e.message().to_string()))?;
         // Every number is checked where it is read: a value out of range names its line.
-        let check = |v: &Spanned<f64>, range, off| {
-            seconds(*v.get_ref(), range, off).map_err(|e| at(v.span().start, e))
-        };
-        let int = |what: &str, v: &Spanned<u64>, range| {
-            in_range(what, *v.get_ref(), range).map_err(|e| at(v.span().start, e))
-        };
         let dedup = match &raw.dedup_ms {
-            Some(ms) => Some(int("dedup_ms", ms, &limits::DEDUP_MS)?)
+            Some(ms) => Some(src.int("dedup_ms", ms, &limits::DEDUP_MS)?)
                 .filter(|&ms| ms > 0)
                 .map(Duration::from_millis),
             None => None,
         };
         let peer_timeout = match &raw.peer_timeout_s {
-            Some(v) => check(v, &limits::PEER_TIMEOUT_S, false)?.expect("not off"),
+            Some(v) => src
+                .seconds(v, &limits::PEER_TIMEOUT_S, false)?
+                .expect("not off"),
             None => Duration::from_secs(10),
         };
         let stats_interval = match &raw.stats_interval_s {
-            Some(v) => check(v, &limits::STATS_INTERVAL_S, true)?,
+            Some(v) => src.seconds(v, &limits::STATS_INTERVAL_S, true)?,
             None => None,
         };
-        let tlog = match raw.tlog {
-            None => None,
-            Some(t) => {
-                let dir = base.join(t.dir.get_ref());
-                if dir.exists() && !dir.is_dir() {
-                    return Err(at(
-                        t.dir.span().start,
-                        format!("tlog dir {} is not a directory", dir.display()),
-                    ));
-                }
-                let rotate = match &t.rotate_mib {
-                    Some(v) => int("rotate_mib", v, &limits::ROTATE_MIB)?,
-                    None => 64,
-                };
-                let min_free = match &t.min_free_mib {
-                    Some(v) => int("min_free_mib", v, &limits::MIN_FREE_MIB)?,
-                    None => 100,
-                };
-                Some(TlogConfig {
-                    dir,
-                    rotate_bytes: rotate * MIB,
-                    while_armed: t.while_armed,
-                    min_free_bytes: min_free * MIB,
-                })
-            }
-        };
+        let tlog = raw.tlog.map(|t| src.tlog(t)).transpose()?;
         let mut cfg = Config {
             dedup,
             peer_timeout,
             stats_interval,
-            stats_socket: raw.stats_socket.map(|p| base.join(p)),
+            stats_socket: raw.stats_socket.map(|p| src.base.join(p)),
             tlog,
             endpoints: Vec::new(),
         };
         for (i, ep) in raw.endpoint.into_iter().enumerate() {
             let url_at = ep.url.span().start;
-            let url: EndpointUrl = ep
-                .url
-                .get_ref()
-                .parse()
-                .map_err(|e: UrlError| at(url_at, e.to_string()))?;
-            let signing = match ep.signing {
-                None => None,
-                Some(s) => {
-                    let offset = s.span().start;
-                    let s = s.into_inner();
-                    let key = Key::from_file(&base.join(&s.key_file))
-                        .map_err(|e| at(offset, e.to_string()))?;
-                    let accept_unsigned = match s.accept_unsigned {
-                        Some(ids) => {
-                            let ids_at = ids.span().start;
-                            let ids = ids.into_inner();
-                            for &id in &ids {
-                                in_range("message id", id, &limits::MSG_ID)
-                                    .map_err(|e| at(ids_at, e))?;
-                            }
-                            ids
-                        }
-                        None => RADIO_IDS.to_vec(),
-                    };
-                    Some(SigningPolicy {
-                        key,
-                        accept_unsigned,
-                    })
-                }
-            };
-            let rate = match &ep.rate {
-                Some(r) => {
-                    let v = *r.get_ref();
-                    if !v.is_finite() || !limits::RATE.contains(&v) {
-                        return Err(at(
-                            r.span().start,
-                            format!(
-                                "rate = {v}: give bytes per second, 0 (unlimited) to {}",
-                                limits::RATE.end()
-                            ),
-                        ));
-                    }
-                    Some(v)
-                }
-                None => None,
-            };
-            let endpoint =
-                EndpointConfig::new(ep.name.unwrap_or_else(|| format!("endpoint{i}")), url, rate);
-            let queue_bytes = match &ep.queue_bytes {
-                Some(q) => in_range("queue_bytes", *q.get_ref(), &limits::QUEUE_BYTES)
-                    .map_err(|e| at(q.span().start, e))?,
-                None => endpoint.queue_bytes,
-            };
-            cfg.push(EndpointConfig {
-                group: ep.group,
-                queue_bytes,
-                signing,
-                filter: ep.filter,
-                ..endpoint
-            })
-            .map_err(|e| at(url_at, e.to_string()))?;
+            cfg.push(src.endpoint(i, ep)?)
+                .map_err(|e| src.at(url_at, e.to_string()))?;
         }
         Ok(cfg)
     }
