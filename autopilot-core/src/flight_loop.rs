@@ -67,6 +67,8 @@ pub struct Delivery {
     pub params: Option<String>,
     /// The signing state to store, if it changed (`Some(None)`: signing switched off).
     pub signing: Option<Option<SigningKey>>,
+    /// The mission store file's new text, if a list changed.
+    pub mission: Option<String>,
     /// The loop's figures of the window that closed at the previous step, for the flight log
     /// (ArduPilot's PM message).
     pub loop_window: Option<LoopWindow>,
@@ -303,11 +305,12 @@ impl FlightLoop {
     fn flush<G: Ground>(&mut self, now: Micros, ground: &mut G) {
         let received = self.services.take_received();
         let frames = self.services.poll(now);
-        let (mut params_changed, mut signing) = (false, None);
+        let (mut params_changed, mut signing, mut mission) = (false, None, false);
         for e in self.services.take_events() {
             match e {
                 Event::ParamsChanged => params_changed = true,
                 Event::SigningChanged(s) => signing = Some(s),
+                Event::MissionChanged => mission = true,
             }
         }
         // One file text per step however many PARAM_SETs it took.
@@ -318,6 +321,7 @@ impl FlightLoop {
             received,
             params,
             signing,
+            mission: mission.then(|| self.services.mission_file()),
             loop_window: self.window.take(),
         });
     }

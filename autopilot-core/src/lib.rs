@@ -21,6 +21,7 @@ pub mod filter;
 pub mod flight_loop;
 pub mod loop_stats;
 pub mod mav;
+pub mod mission;
 pub mod mixer;
 pub mod modes;
 pub mod motor;

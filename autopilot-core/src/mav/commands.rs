@@ -28,6 +28,7 @@ const REQUEST_MESSAGE: u16 = MavCmd::MAV_CMD_REQUEST_MESSAGE as u16;
 const NAV_TAKEOFF: u16 = MavCmd::MAV_CMD_NAV_TAKEOFF as u16;
 const NAV_LAND: u16 = MavCmd::MAV_CMD_NAV_LAND as u16;
 const DO_SET_HOME: u16 = MavCmd::MAV_CMD_DO_SET_HOME as u16;
+const DO_SET_MISSION_CURRENT: u16 = MavCmd::MAV_CMD_DO_SET_MISSION_CURRENT as u16;
 // Superseded by REQUEST_MESSAGE 242; MAVProxy and QGC still send it.
 #[allow(deprecated)]
 const GET_HOME_POSITION: u16 = MavCmd::MAV_CMD_GET_HOME_POSITION as u16;
@@ -163,6 +164,7 @@ impl Services {
             GET_HOME_POSITION if self.home.is_none() => MAV_RESULT_FAILED,
             GET_HOME_POSITION => MAV_RESULT_ACCEPTED,
             DO_SET_HOME => self.do_set_home(c),
+            DO_SET_MISSION_CURRENT => self.do_set_mission_current(p[0], p[1]),
             NAV_TAKEOFF => self.takeoff(p[6]),
             NAV_LAND => {
                 self.set_mode(Mode::Land);

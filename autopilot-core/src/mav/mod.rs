@@ -66,6 +66,8 @@ pub enum Event {
     ParamsChanged,
     /// The signing key or timestamp changed (None: signing switched off).
     SigningChanged(Option<SigningKey>),
+    /// A mission list was replaced or cleared: write the mission file.
+    MissionChanged,
 }
 
 /// One frame to send on one link.
@@ -126,6 +128,10 @@ pub struct Services {
     modes: standard_modes::ModeAnnouncer,
     /// The loop's busy share, permille (SYS_STATUS.load).
     load_permille: u16,
+    /// The mission, fence and rally lists.
+    mission: crate::mission::Store,
+    /// A mission upload in progress.
+    upload: Option<mission::Upload>,
 }
 
 impl Services {
@@ -163,6 +169,8 @@ impl Services {
             text_ids: text::TextIds::default(),
             modes: standard_modes::ModeAnnouncer::default(),
             load_permille: 0,
+            mission: crate::mission::Store::default(),
+            upload: None,
         }
     }
 
@@ -277,6 +285,7 @@ impl Services {
         self.apply_stream_rates(now);
         self.judge_failsafes(now);
         self.announce_mode(now);
+        self.mission_poll(now);
         if now.0 >= self.next_heartbeat {
             self.next_heartbeat = (self.next_heartbeat + HEARTBEAT_US).max(now.0);
             let hb = self.heartbeat();
@@ -432,6 +441,10 @@ impl Services {
             home_down: self.home_down(),
             link_errors: errors + s.unsigned + s.bad_signature + s.replay,
             load_permille: self.load_permille,
+            mission_current: {
+                let m = self.mission_current();
+                (m.seq, m.total, m.mission_state, m.mission_mode)
+            },
         }
     }
 
@@ -646,6 +659,7 @@ impl Services {
 
     /// The frames read raw, before rust-mavlink parses them, and the unauthenticated ones
     /// that may not act; true when the frame was dealt with here.
+    #[allow(deprecated)] // MISSION_ITEM: MAVProxy and older tools still send it.
     fn on_raw_frame(&mut self, now: Micros, link: usize, authentic: bool, f: &Frame) -> bool {
         match f.msgid {
             // HEARTBEAT read raw: its enums are strict in rust-mavlink and a GCS may send
@@ -667,6 +681,11 @@ impl Services {
             // PARAM_SET read raw: a param_type the dialect lacks (255) still gets its answer.
             PARAM_SET_DATA::ID => {
                 self.param_set_frame(link, f);
+                true
+            }
+            // Mission items read raw: a command or frame the dialect lacks gets its refusal.
+            MISSION_ITEM_INT_DATA::ID | MISSION_ITEM_DATA::ID => {
+                self.mission_item_frame(now, link, f, f.msgid == MISSION_ITEM_INT_DATA::ID);
                 true
             }
             _ => false,
@@ -693,9 +712,15 @@ impl Services {
             MavMessage::PARAM_SET(m) => self.param_set(&m),
             MavMessage::MISSION_REQUEST_LIST(m) => self.mission_request_list(link, from, &m),
             MavMessage::MISSION_CLEAR_ALL(m) => self.mission_clear_all(link, from, &m),
-            MavMessage::MISSION_COUNT(m) => self.mission_upload(link, from, &m),
-            MavMessage::MISSION_REQUEST_INT(m) => self.mission_no_item(link, from, m.mission_type),
-            MavMessage::MISSION_REQUEST(m) => self.mission_no_item(link, from, m.mission_type),
+            MavMessage::MISSION_COUNT(m) => self.mission_upload(now, link, from, &m),
+            MavMessage::MISSION_REQUEST_INT(m) => {
+                self.mission_request(link, from, m.seq, m.mission_type, true)
+            }
+            MavMessage::MISSION_REQUEST(m) => {
+                self.mission_request(link, from, m.seq, m.mission_type, false)
+            }
+            MavMessage::MISSION_SET_CURRENT(m) => self.mission_set_current(link, m.seq),
+            MavMessage::MISSION_ACK(m) => self.mission_gcs_ack(link, from, &m),
             MavMessage::FILE_TRANSFER_PROTOCOL(m) => self.ftp(link, from, &m),
             MavMessage::TIMESYNC(m) if m.tc1 == 0 => {
                 self.reply(

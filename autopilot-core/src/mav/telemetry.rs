@@ -149,6 +149,8 @@ pub const STREAMS: &[StreamDef] = &[
     grouped(SYS_STATUS_DATA::ID, StreamGroup::ExtStat),
     grouped(EXTENDED_SYS_STATE_DATA::ID, StreamGroup::ExtStat),
     grouped(GPS_RAW_INT_DATA::ID, StreamGroup::ExtStat),
+    // ArduPilot's EXTENDED_STATUS group carries MISSION_CURRENT (MSG_CURRENT_WAYPOINT).
+    grouped(MISSION_CURRENT_DATA::ID, StreamGroup::ExtStat),
     grouped(ATTITUDE_DATA::ID, StreamGroup::Extra1),
     own(ATTITUDE_QUATERNION_DATA::ID, 0.0),
     own(ATTITUDE_TARGET_DATA::ID, 0.0),
@@ -408,6 +410,8 @@ pub struct Snapshot<'a> {
     pub link_errors: u64,
     /// The flight loop's busy share, permille (SYS_STATUS.load).
     pub load_permille: u16,
+    /// MISSION_CURRENT as the mission store has it: seq, total, mission_state, mission_mode.
+    pub mission_current: (u16, u16, MissionState, u8),
 }
 
 fn ms(now: Micros) -> u32 {
@@ -555,6 +559,16 @@ impl Snapshot<'_> {
         let now = self.now;
         match msgid {
             SYS_STATUS_DATA::ID => out.push(self.sys_status()),
+            MISSION_CURRENT_DATA::ID => {
+                let (seq, total, mission_state, mission_mode) = self.mission_current;
+                out.push(MavMessage::MISSION_CURRENT(MISSION_CURRENT_DATA {
+                    seq,
+                    total,
+                    mission_state,
+                    mission_mode,
+                    ..Default::default()
+                }))
+            }
             EXTENDED_SYS_STATE_DATA::ID => out.push(self.extended_sys_state()),
             ATTITUDE_DATA::ID => out.push(self.attitude()),
             ATTITUDE_QUATERNION_DATA::ID => out.push(self.attitude_quaternion()),
