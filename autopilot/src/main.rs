@@ -170,6 +170,7 @@ fn writer(
     signing: Option<PathBuf>,
     tlog: Option<PathBuf>,
 ) -> Result<()> {
+    let mission = mission_path(params.as_deref());
     let mut log = match &tlog {
         Some(p) => Some(std::io::BufWriter::new(
             std::fs::File::create(p).with_context(|| format!("creating {}", p.display()))?,
@@ -186,6 +187,11 @@ fn writer(
             (g.0.take(), g.1)
         };
         if let (Some(p), Some(text)) = (&params, batch.params)
+            && let Err(e) = write_atomic(p, text.as_bytes(), None)
+        {
+            tracing::error!("writing {}: {e}", p.display());
+        }
+        if let (Some(p), Some(text)) = (&mission, batch.mission)
             && let Err(e) = write_atomic(p, text.as_bytes(), None)
         {
             tracing::error!("writing {}: {e}", p.display());
@@ -262,7 +268,7 @@ impl Ground for Links {
                 self.dropped_out += 1;
             }
         }
-        if log.is_empty() && d.params.is_none() && d.signing.is_none() {
+        if log.is_empty() && d.params.is_none() && d.signing.is_none() && d.mission.is_none() {
             return;
         }
         self.persist.put(|q| {
@@ -274,6 +280,9 @@ impl Ground for Links {
             }
             if let Some(s) = d.signing {
                 q.put_signing(s);
+            }
+            if let Some(text) = d.mission {
+                q.put_mission(text);
             }
         });
     }
@@ -568,7 +577,8 @@ fn run() -> Result<()> {
     let signing_path = signing_path(&cli);
     let stored_key = load_signing(signing_path.as_deref())?;
     let sysid = params.get(autopilot_core::params::Id::SysidThismav) as u8;
-    let services = services(params, &links, stored_key, cli.tlog.is_some());
+    let mut services = services(params, &links, stored_key, cli.tlog.is_some());
+    load_mission(&mut services, mission_path(cli.params.as_deref()).as_deref())?;
     let hardware = hardware(&cli, sim_addr)?;
 
     let runtime = tokio::runtime::Builder::new_multi_thread()
@@ -705,6 +715,32 @@ fn signing_path(cli: &Cli) -> Option<PathBuf> {
             PathBuf::from(s)
         })
     })
+}
+
+/// The mission store file: the parameter file + `.mission`.
+fn mission_path(params: Option<&Path>) -> Option<PathBuf> {
+    params.map(|p| {
+        let mut s = p.as_os_str().to_owned();
+        s.push(".mission");
+        PathBuf::from(s)
+    })
+}
+
+/// The stored mission, fence and rally lists; a corrupt file is reported (file and line)
+/// and the vehicle starts with none, as a missing one.
+fn load_mission(services: &mut Services, path: Option<&Path>) -> Result<()> {
+    let Some(p) = path else { return Ok(()) };
+    remove_stale_temps(p);
+    match std::fs::read(p) {
+        Ok(bytes) => {
+            if let Err(e) = services.load_mission(&bytes) {
+                tracing::warn!("{}:{}: {}; starting with no mission", p.display(), e.line, e.reason);
+            }
+            Ok(())
+        }
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(()),
+        Err(e) => Err(e).with_context(|| format!("reading {}", p.display())),
+    }
 }
 
 /// The stored signing key, if there is a signing file and it holds one.

@@ -226,6 +226,8 @@ pub struct PersistBatch {
     pub signing: Option<Option<SigningKey>>,
     /// Flight-log frames with their Unix time in µs, oldest first.
     pub log: Vec<(u64, Vec<u8>)>,
+    /// The newest mission store file text.
+    pub mission: Option<String>,
 }
 
 /// What waits between the control loop and the writer thread, bounded whatever the rate of
@@ -251,6 +253,11 @@ impl PersistQueue {
         }
     }
 
+    /// A new mission store file text; replaces one not written yet.
+    pub fn put_mission(&mut self, text: String) {
+        self.batch.mission = Some(text);
+    }
+
     /// A new signing state; replaces one not written yet.
     pub fn put_signing(&mut self, state: Option<SigningKey>) {
         self.batch.signing = Some(state);
@@ -269,7 +276,10 @@ impl PersistQueue {
 
     /// Nothing waits.
     pub fn is_empty(&self) -> bool {
-        self.batch.params.is_none() && self.batch.signing.is_none() && self.batch.log.is_empty()
+        self.batch.params.is_none()
+            && self.batch.signing.is_none()
+            && self.batch.mission.is_none()
+            && self.batch.log.is_empty()
     }
 
     /// Everything waiting, for one pass of the writer.
@@ -280,7 +290,9 @@ impl PersistQueue {
 
     /// Bytes held now (parameter text and log frames).
     pub fn held_bytes(&self) -> usize {
-        self.batch.params.as_ref().map_or(0, String::len) + self.log_bytes
+        self.batch.params.as_ref().map_or(0, String::len)
+            + self.batch.mission.as_ref().map_or(0, String::len)
+            + self.log_bytes
     }
 }
 
