@@ -7,9 +7,8 @@ import math
 import pathlib
 import time
 
-from pymavlink import mavwp
-
 from kestrel import SitlUp, Vehicle, mavutil, takeoff, wait_for, wait_position_ok
+from pymavlink import mavwp  # noqa: E402  (after kestrel: MAVLINK20 first)
 from test_parity_texts import run_mavproxy
 
 mav = mavutil.mavlink
@@ -162,7 +161,7 @@ def test_the_mission_survives_an_autopilot_restart(bin_path, tmp_path):
 def test_mavproxy_wp_load_and_wp_list(bin_path, tmp_path):
     v = Vehicle(bin_path, tmp_path)
     try:
-        text, after = run_mavproxy(v, tmp_path, "wp", [f"wp load {SQUARE}", "wp list"], settle=4.0)
+        text, after = run_mavproxy(v, tmp_path, "param,wp", [f"wp load {SQUARE}", "wp list"], settle=4.0)
         assert "Sent all 8 waypoints" in after or "Loaded 8 waypoints" in after, after
         assert "Requesting 8 waypoints" in after, after
         m = v.gcs()
