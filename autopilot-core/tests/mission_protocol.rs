@@ -41,11 +41,32 @@ fn waypoint(north_e7: i32, alt: f32) -> Wire {
 /// A five-item mission: home slot, take-off, two waypoints, RTL.
 fn square() -> Vec<Wire> {
     vec![
-        Wire { command: 16, frame: 0, p: [0.0; 4], x: -353_632_610, y: 1_491_652_300, z: 584.0 },
-        Wire { command: 22, frame: 3, p: [0.0, 0.0, 0.0, f32::NAN], x: 0, y: 0, z: 10.0 },
+        Wire {
+            command: 16,
+            frame: 0,
+            p: [0.0; 4],
+            x: -353_632_610,
+            y: 1_491_652_300,
+            z: 584.0,
+        },
+        Wire {
+            command: 22,
+            frame: 3,
+            p: [0.0, 0.0, 0.0, f32::NAN],
+            x: 0,
+            y: 0,
+            z: 10.0,
+        },
         waypoint(4_500, 10.0),
         waypoint(9_000, 12.0),
-        Wire { command: 20, frame: 2, p: [0.0; 4], x: 0, y: 0, z: 0.0 },
+        Wire {
+            command: 20,
+            frame: 2,
+            p: [0.0; 4],
+            x: 0,
+            y: 0,
+            z: 0.0,
+        },
     ]
 }
 
@@ -61,7 +82,10 @@ fn item_payload(seq: u16, w: &Wire, t: MavMissionType) -> Payload {
     b.extend_from_slice(&seq.to_le_bytes());
     b.extend_from_slice(&w.command.to_le_bytes());
     b.extend_from_slice(&[1, 1, w.frame, 0, 1, t as u8]);
-    Payload { msgid: MISSION_ITEM_INT_DATA::ID, bytes: b }
+    Payload {
+        msgid: MISSION_ITEM_INT_DATA::ID,
+        bytes: b,
+    }
 }
 
 /// A GCS on link 0 of a vehicle stepped at 400 Hz.
@@ -77,7 +101,11 @@ impl Gcs {
     }
 
     fn with(s: Services) -> Gcs {
-        let mut g = Gcs { s, t: 0, inbox: Vec::new() };
+        let mut g = Gcs {
+            s,
+            t: 0,
+            inbox: Vec::new(),
+        };
         g.wait(0.05);
         g.inbox.clear();
         g
@@ -99,7 +127,8 @@ impl Gcs {
             self.s.step(Micros(self.t), &at_rest(), None);
             let out = self.s.poll(Micros(self.t));
             let t = self.t;
-            self.inbox.extend(messages_in(&out).into_iter().map(|m| (t, m)));
+            self.inbox
+                .extend(messages_in(&out).into_iter().map(|m| (t, m)));
         }
     }
 
@@ -131,7 +160,9 @@ impl Gcs {
                         let w = items[usize::from(r.seq)];
                         self.raw(&item_payload(r.seq, &w, t));
                     }
-                    MavMessage::STATUSTEXT(s) => texts.push(s.text.to_str().unwrap_or("").to_owned()),
+                    MavMessage::STATUSTEXT(s) => {
+                        texts.push(s.text.to_str().unwrap_or("").to_owned())
+                    }
                     MavMessage::MISSION_ACK(a) => ack = Some(a.mavtype),
                     _ => {}
                 }
@@ -157,11 +188,13 @@ impl Gcs {
 
     /// MISSION_REQUEST_LIST then every item by MISSION_REQUEST_INT.
     fn download(&mut self, t: MavMissionType) -> Vec<MISSION_ITEM_INT_DATA> {
-        self.send(&MavMessage::MISSION_REQUEST_LIST(MISSION_REQUEST_LIST_DATA {
-            target_system: 1,
-            target_component: 1,
-            mission_type: t,
-        }));
+        self.send(&MavMessage::MISSION_REQUEST_LIST(
+            MISSION_REQUEST_LIST_DATA {
+                target_system: 1,
+                target_component: 1,
+                mission_type: t,
+            },
+        ));
         self.wait(0.01);
         let n = self
             .drain()
@@ -204,7 +237,16 @@ fn as_wire(i: &MISSION_ITEM_INT_DATA) -> Wire {
 }
 
 fn same(a: &[Wire], b: &[Wire]) -> bool {
-    let bits = |w: &Wire| (w.command, w.frame, w.p.map(f32::to_bits), w.x, w.y, w.z.to_bits());
+    let bits = |w: &Wire| {
+        (
+            w.command,
+            w.frame,
+            w.p.map(f32::to_bits),
+            w.x,
+            w.y,
+            w.z.to_bits(),
+        )
+    };
     a.len() == b.len() && a.iter().zip(b).all(|(x, y)| bits(x) == bits(y))
 }
 
@@ -249,13 +291,89 @@ fn every_bad_item_is_refused_with_its_result_and_a_text_and_the_old_mission_stay
         m
     };
     let cases: Vec<(&str, Vec<Wire>, MavMissionResult, &str)> = vec![
-        ("DO_SET_SERVO", with(2, Wire { command: 183, frame: 2, ..waypoint(0, 0.0) }), MAV_MISSION_UNSUPPORTED, "item 2"),
-        ("unknown command", with(3, Wire { command: 60_000, ..waypoint(0, 10.0) }), MAV_MISSION_UNSUPPORTED, "item 3"),
-        ("NaN altitude", with(2, waypoint(4_500, f32::NAN)), MAV_MISSION_INVALID_PARAM7, "item 2"),
-        ("inf param1", with(2, Wire { p: [f32::INFINITY, 0.0, 0.0, 0.0], ..waypoint(0, 10.0) }), MAV_MISSION_INVALID_PARAM1, "item 2"),
-        ("latitude 95", with(3, Wire { x: 950_000_000, ..waypoint(0, 10.0) }), MAV_MISSION_INVALID_PARAM5_X, "item 3"),
-        ("terrain frame", with(2, Wire { frame: 10, ..waypoint(0, 10.0) }), MAV_MISSION_UNSUPPORTED_FRAME, "item 2"),
-        ("jump to nowhere", with(4, Wire { command: 177, frame: 2, p: [9.0, 1.0, 0.0, 0.0], x: 0, y: 0, z: 0.0 }), MAV_MISSION_INVALID_PARAM1, "item 4"),
+        (
+            "DO_SET_SERVO",
+            with(
+                2,
+                Wire {
+                    command: 183,
+                    frame: 2,
+                    ..waypoint(0, 0.0)
+                },
+            ),
+            MAV_MISSION_UNSUPPORTED,
+            "item 2",
+        ),
+        (
+            "unknown command",
+            with(
+                3,
+                Wire {
+                    command: 60_000,
+                    ..waypoint(0, 10.0)
+                },
+            ),
+            MAV_MISSION_UNSUPPORTED,
+            "item 3",
+        ),
+        (
+            "NaN altitude",
+            with(2, waypoint(4_500, f32::NAN)),
+            MAV_MISSION_INVALID_PARAM7,
+            "item 2",
+        ),
+        (
+            "inf param1",
+            with(
+                2,
+                Wire {
+                    p: [f32::INFINITY, 0.0, 0.0, 0.0],
+                    ..waypoint(0, 10.0)
+                },
+            ),
+            MAV_MISSION_INVALID_PARAM1,
+            "item 2",
+        ),
+        (
+            "latitude 95",
+            with(
+                3,
+                Wire {
+                    x: 950_000_000,
+                    ..waypoint(0, 10.0)
+                },
+            ),
+            MAV_MISSION_INVALID_PARAM5_X,
+            "item 3",
+        ),
+        (
+            "terrain frame",
+            with(
+                2,
+                Wire {
+                    frame: 10,
+                    ..waypoint(0, 10.0)
+                },
+            ),
+            MAV_MISSION_UNSUPPORTED_FRAME,
+            "item 2",
+        ),
+        (
+            "jump to nowhere",
+            with(
+                4,
+                Wire {
+                    command: 177,
+                    frame: 2,
+                    p: [9.0, 1.0, 0.0, 0.0],
+                    x: 0,
+                    y: 0,
+                    z: 0.0,
+                },
+            ),
+            MAV_MISSION_INVALID_PARAM1,
+            "item 4",
+        ),
     ];
     for (what, items, result, names) in cases {
         let (r, texts) = g.upload(&items, MISSION);
@@ -267,35 +385,75 @@ fn every_bad_item_is_refused_with_its_result_and_a_text_and_the_old_mission_stay
     // Too many: refused at MISSION_COUNT.
     g.count(701, MISSION);
     g.wait(0.01);
-    let acks: Vec<_> = g.drain().into_iter().filter_map(|(_, m)| match m {
-        MavMessage::MISSION_ACK(a) => Some(a.mavtype),
-        _ => None,
-    }).collect();
+    let acks: Vec<_> = g
+        .drain()
+        .into_iter()
+        .filter_map(|(_, m)| match m {
+            MavMessage::MISSION_ACK(a) => Some(a.mavtype),
+            _ => None,
+        })
+        .collect();
     assert_eq!(acks, vec![MAV_MISSION_NO_SPACE]);
 }
 
 #[test]
 fn fence_polygons_need_three_consecutive_vertices() {
-    let v = |n: f32, k: i32, command: u16| Wire { command, frame: 0, p: [n, 0.0, 0.0, 0.0], x: -353_630_000 + k * 1000, y: 1_491_650_000 + k * 700, z: 0.0 };
+    let v = |n: f32, k: i32, command: u16| Wire {
+        command,
+        frame: 0,
+        p: [n, 0.0, 0.0, 0.0],
+        x: -353_630_000 + k * 1000,
+        y: 1_491_650_000 + k * 700,
+        z: 0.0,
+    };
     let mut g = Gcs::new();
     let two = [v(2.0, 0, 5001), v(2.0, 1, 5001)];
     let (r, texts) = g.upload(&two, FENCE);
     assert_eq!(r, MavMissionResult::MAV_MISSION_INVALID);
-    assert!(texts.iter().any(|t| t.contains("fence item 0")), "{texts:?}");
-    let split = [v(3.0, 0, 5001), v(3.0, 1, 5001), v(3.0, 2, 5002), v(3.0, 3, 5001)];
-    assert_eq!(g.upload(&split, FENCE).0, MavMissionResult::MAV_MISSION_INVALID);
+    assert!(
+        texts.iter().any(|t| t.contains("fence item 0")),
+        "{texts:?}"
+    );
+    let split = [
+        v(3.0, 0, 5001),
+        v(3.0, 1, 5001),
+        v(3.0, 2, 5002),
+        v(3.0, 3, 5001),
+    ];
+    assert_eq!(
+        g.upload(&split, FENCE).0,
+        MavMissionResult::MAV_MISSION_INVALID
+    );
     assert_eq!(g.download(FENCE).len(), 0);
-    let ok = [v(3.0, 0, 5001), v(3.0, 1, 5001), v(3.0, 2, 5001), Wire { command: 5003, p: [50.0, 0.0, 0.0, 0.0], ..v(0.0, 0, 0) }];
-    assert_eq!(g.upload(&ok, FENCE).0, MavMissionResult::MAV_MISSION_ACCEPTED);
+    let ok = [
+        v(3.0, 0, 5001),
+        v(3.0, 1, 5001),
+        v(3.0, 2, 5001),
+        Wire {
+            command: 5003,
+            p: [50.0, 0.0, 0.0, 0.0],
+            ..v(0.0, 0, 0)
+        },
+    ];
+    assert_eq!(
+        g.upload(&ok, FENCE).0,
+        MavMissionResult::MAV_MISSION_ACCEPTED
+    );
     assert_eq!(g.download(FENCE).len(), 4);
     // A waypoint is not a fence item.
-    assert_eq!(g.upload(&[waypoint(0, 10.0)], FENCE).0, MavMissionResult::MAV_MISSION_UNSUPPORTED);
+    assert_eq!(
+        g.upload(&[waypoint(0, 10.0)], FENCE).0,
+        MavMissionResult::MAV_MISSION_UNSUPPORTED
+    );
 }
 
 #[test]
 fn a_silent_gcs_is_asked_again_every_1_5_s_then_the_upload_is_cancelled() {
     let mut g = Gcs::new();
-    assert_eq!(g.upload(&square(), MISSION).0, MavMissionResult::MAV_MISSION_ACCEPTED);
+    assert_eq!(
+        g.upload(&square(), MISSION).0,
+        MavMissionResult::MAV_MISSION_ACCEPTED
+    );
     g.count(3, MISSION);
     let t0 = g.t;
     g.wait(0.01);
@@ -304,10 +462,13 @@ fn a_silent_gcs_is_asked_again_every_1_5_s_then_the_upload_is_cancelled() {
     g.drain();
     g.wait(12.0);
     let seen = g.drain();
-    let requests: Vec<u64> = seen.iter().filter_map(|(t, m)| match m {
-        MavMessage::MISSION_REQUEST_INT(r) if r.seq == 1 => Some(*t - t0),
-        _ => None,
-    }).collect();
+    let requests: Vec<u64> = seen
+        .iter()
+        .filter_map(|(t, m)| match m {
+            MavMessage::MISSION_REQUEST_INT(r) if r.seq == 1 => Some(*t - t0),
+            _ => None,
+        })
+        .collect();
     // The request for item 1, then 5 retries 1.5 s apart.
     assert_eq!(requests.len(), 6, "{requests:?}");
     for w in requests.windows(2) {
@@ -334,19 +495,30 @@ fn a_gap_or_duplicate_is_invalid_sequence_and_the_upload_goes_on() {
     g.raw(&item_payload(2, &items[2], MISSION)); // a gap
     g.raw(&item_payload(0, &items[0], MISSION)); // a duplicate
     g.wait(0.01);
-    let acks: Vec<_> = g.drain().into_iter().filter_map(|(_, m)| match m {
-        MavMessage::MISSION_ACK(a) => Some(a.mavtype),
-        _ => None,
-    }).collect();
-    assert_eq!(acks, vec![MavMissionResult::MAV_MISSION_INVALID_SEQUENCE; 2]);
+    let acks: Vec<_> = g
+        .drain()
+        .into_iter()
+        .filter_map(|(_, m)| match m {
+            MavMessage::MISSION_ACK(a) => Some(a.mavtype),
+            _ => None,
+        })
+        .collect();
+    assert_eq!(
+        acks,
+        vec![MavMissionResult::MAV_MISSION_INVALID_SEQUENCE; 2]
+    );
     for seq in 1..5 {
         g.raw(&item_payload(seq, &items[usize::from(seq)], MISSION));
     }
     g.wait(0.01);
-    let last = g.drain().into_iter().filter_map(|(_, m)| match m {
-        MavMessage::MISSION_ACK(a) => Some(a.mavtype),
-        _ => None,
-    }).last();
+    let last = g
+        .drain()
+        .into_iter()
+        .filter_map(|(_, m)| match m {
+            MavMessage::MISSION_ACK(a) => Some(a.mavtype),
+            _ => None,
+        })
+        .next_back();
     assert_eq!(last, Some(MavMissionResult::MAV_MISSION_ACCEPTED));
     assert_eq!(g.download(MISSION).len(), 5);
 }
@@ -354,7 +526,10 @@ fn a_gap_or_duplicate_is_invalid_sequence_and_the_upload_goes_on() {
 #[test]
 fn an_upload_cut_off_midway_leaves_the_old_mission_whole() {
     let mut g = Gcs::new();
-    assert_eq!(g.upload(&square(), MISSION).0, MavMissionResult::MAV_MISSION_ACCEPTED);
+    assert_eq!(
+        g.upload(&square(), MISSION).0,
+        MavMissionResult::MAV_MISSION_ACCEPTED
+    );
     g.s.take_events();
     let longer: Vec<Wire> = (0..8).map(|k| waypoint(k * 1000, 30.0)).collect();
     g.count(8, MISSION);
@@ -373,7 +548,10 @@ fn an_upload_cut_off_midway_leaves_the_old_mission_whole() {
     g.wait(2.0);
     let back: Vec<Wire> = g.download(MISSION).iter().map(as_wire).collect();
     assert!(same(&back[1..], &square()[1..]));
-    assert!(!g.s.take_events().contains(&Event::MissionChanged), "nothing to write");
+    assert!(
+        !g.s.take_events().contains(&Event::MissionChanged),
+        "nothing to write"
+    );
 }
 
 #[test]
@@ -389,9 +567,18 @@ fn the_store_file_round_trips_through_a_restart_and_clear_keeps_home() {
     assert!(same(&a, &b));
     // A corrupt file: the error names the line, the store stays empty.
     let mut bad = services(Params::default(), vec![datagram("gcs")]);
-    let e = bad.load_mission(file.replacen("mission 2 3 16", "mission 2 3 sixteen", 1).as_bytes()).unwrap_err();
+    let e = bad
+        .load_mission(
+            file.replacen("mission 2 3 16", "mission 2 3 sixteen", 1)
+                .as_bytes(),
+        )
+        .unwrap_err();
     assert_eq!(e.line, 4);
-    assert_eq!(bad.mission().count(autopilot_core::mission::MissionType::Mission), 1);
+    assert_eq!(
+        bad.mission()
+            .count(autopilot_core::mission::MissionType::Mission),
+        1
+    );
     h.send(&MavMessage::MISSION_CLEAR_ALL(MISSION_CLEAR_ALL_DATA {
         target_system: 1,
         target_component: 1,
@@ -406,26 +593,43 @@ fn the_store_file_round_trips_through_a_restart_and_clear_keeps_home() {
 fn current_item_is_set_streamed_and_reached_items_are_announced() {
     let mut g = Gcs::new();
     g.upload(&square(), MISSION);
-    g.send(&MavMessage::MISSION_SET_CURRENT(MISSION_SET_CURRENT_DATA { seq: 3, target_system: 1, target_component: 1 }));
+    g.send(&MavMessage::MISSION_SET_CURRENT(MISSION_SET_CURRENT_DATA {
+        seq: 3,
+        target_system: 1,
+        target_component: 1,
+    }));
     g.wait(0.01);
     let now = g.drain().into_iter().find_map(|(_, m)| match m {
         MavMessage::MISSION_CURRENT(c) => Some(c),
         _ => None,
     });
     let c = now.expect("MISSION_CURRENT on change");
-    assert_eq!((c.seq, c.total, c.mission_state), (3, 4, MissionState::MISSION_STATE_NOT_STARTED));
-    g.send(&command_long(MavCmd::MAV_CMD_DO_SET_MISSION_CURRENT, [9.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]));
+    assert_eq!(
+        (c.seq, c.total, c.mission_state),
+        (3, 4, MissionState::MISSION_STATE_NOT_STARTED)
+    );
+    g.send(&command_long(
+        MavCmd::MAV_CMD_DO_SET_MISSION_CURRENT,
+        [9.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+    ));
     g.wait(0.01);
     let denied = g.drain().into_iter().any(|(_, m)| matches!(m, MavMessage::COMMAND_ACK(a) if a.result == MavResult::MAV_RESULT_DENIED));
     assert!(denied, "no item 9");
     // Streamed with EXT_STAT (2 Hz by default).
     g.wait(2.0);
-    let streamed = g.drain().into_iter().filter(|(_, m)| matches!(m, MavMessage::MISSION_CURRENT(c) if c.seq == 3)).count();
+    let streamed = g
+        .drain()
+        .into_iter()
+        .filter(|(_, m)| matches!(m, MavMessage::MISSION_CURRENT(c) if c.seq == 3))
+        .count();
     assert!((3..=5).contains(&streamed), "{streamed} in 2 s");
     // AUTO's hook: the last item completes the mission.
     assert!(g.s.mission_reached(4));
     g.wait(0.01);
     let seen = g.drain();
-    assert!(seen.iter().any(|(_, m)| matches!(m, MavMessage::MISSION_ITEM_REACHED(r) if r.seq == 4)));
+    assert!(
+        seen.iter()
+            .any(|(_, m)| matches!(m, MavMessage::MISSION_ITEM_REACHED(r) if r.seq == 4))
+    );
     assert!(seen.iter().any(|(_, m)| matches!(m, MavMessage::MISSION_CURRENT(c) if c.mission_state == MissionState::MISSION_STATE_COMPLETE)));
 }

@@ -578,7 +578,10 @@ fn run() -> Result<()> {
     let stored_key = load_signing(signing_path.as_deref())?;
     let sysid = params.get(autopilot_core::params::Id::SysidThismav) as u8;
     let mut services = services(params, &links, stored_key, cli.tlog.is_some());
-    load_mission(&mut services, mission_path(cli.params.as_deref()).as_deref())?;
+    load_mission(
+        &mut services,
+        mission_path(cli.params.as_deref()).as_deref(),
+    )?;
     let hardware = hardware(&cli, sim_addr)?;
 
     let runtime = tokio::runtime::Builder::new_multi_thread()
@@ -734,7 +737,12 @@ fn load_mission(services: &mut Services, path: Option<&Path>) -> Result<()> {
     match std::fs::read(p) {
         Ok(bytes) => {
             if let Err(e) = services.load_mission(&bytes) {
-                tracing::warn!("{}:{}: {}; starting with no mission", p.display(), e.line, e.reason);
+                tracing::warn!(
+                    "{}:{}: {}; starting with no mission",
+                    p.display(),
+                    e.line,
+                    e.reason
+                );
             }
             Ok(())
         }

@@ -189,13 +189,15 @@ def test_empty_mission_protocol(vehicle):
     for mission_type in (0, 1, 2):
         m.mav.mission_request_list_send(1, 1, mission_type)
         c = wait_for(m, "MISSION_COUNT")
-        assert c.count == 0 and c.mission_type == mission_type
+        # MISSION always holds home as item 0 (ArduPilot's count 1); FENCE and RALLY are empty.
+        assert c.count == (1 if mission_type == 0 else 0) and c.mission_type == mission_type
     m.mav.mission_clear_all_send(1, 1, 0)
     a = wait_for(m, "MISSION_ACK")
     assert a.type == mavutil.mavlink.MAV_MISSION_ACCEPTED
+    # An upload starts: the vehicle asks for item 0 (test_mission.py goes on from here).
     m.mav.mission_count_send(1, 1, 3, 0)
-    a = wait_for(m, "MISSION_ACK")
-    assert a.type == mavutil.mavlink.MAV_MISSION_UNSUPPORTED
+    r = wait_for(m, "MISSION_REQUEST_INT")
+    assert r is not None and r.seq == 0
 
 
 def test_mavftp_open_gets_file_not_found(vehicle):

@@ -54,7 +54,9 @@ fn mission_type_enum(kind: MissionType) -> MavMissionType {
 fn wire_type(v: u8) -> MavMissionType {
     match MissionType::of_wire(v) {
         Some(k) => mission_type_enum(k),
-        None if v == MavMissionType::MAV_MISSION_TYPE_ALL as u8 => MavMissionType::MAV_MISSION_TYPE_ALL,
+        None if v == MavMissionType::MAV_MISSION_TYPE_ALL as u8 => {
+            MavMissionType::MAV_MISSION_TYPE_ALL
+        }
         None => MavMissionType::MAV_MISSION_TYPE_MISSION,
     }
 }
@@ -88,8 +90,14 @@ fn raw_item(f: &Frame, int: bool) -> (RawItem, Option<Refusal>) {
                 })
             }
         };
-        let x = fixed(f32_at(&p, 16), MavMissionResult::MAV_MISSION_INVALID_PARAM5_X);
-        let y = fixed(f32_at(&p, 20), MavMissionResult::MAV_MISSION_INVALID_PARAM6_Y);
+        let x = fixed(
+            f32_at(&p, 16),
+            MavMissionResult::MAV_MISSION_INVALID_PARAM5_X,
+        );
+        let y = fixed(
+            f32_at(&p, 20),
+            MavMissionResult::MAV_MISSION_INVALID_PARAM6_Y,
+        );
         match (x, y) {
             (Ok(x), Ok(y)) => (x, y),
             (Err(e), _) | (_, Err(e)) => {
@@ -195,10 +203,19 @@ impl Services {
         match due {
             Some((retries, link, from, kind, seq)) if retries >= ITEM_RETRIES => {
                 self.upload = None;
-                self.mission_ack(link, from, mission_type_enum(kind), MavMissionResult::MAV_MISSION_OPERATION_CANCELLED);
+                self.mission_ack(
+                    link,
+                    from,
+                    mission_type_enum(kind),
+                    MavMissionResult::MAV_MISSION_OPERATION_CANCELLED,
+                );
                 self.say(
                     MavSeverity::MAV_SEVERITY_WARNING,
-                    &format!("Mission upload timed out at {} item {seq}; old {} kept", kind.name(), kind.name()),
+                    &format!(
+                        "Mission upload timed out at {} item {seq}; old {} kept",
+                        kind.name(),
+                        kind.name()
+                    ),
                 );
             }
             Some(_) => {
@@ -212,9 +229,9 @@ impl Services {
         }
         for n in self.mission.take_notices() {
             match n {
-                Notice::Reached(seq) => {
-                    self.broadcast(&MavMessage::MISSION_ITEM_REACHED(MISSION_ITEM_REACHED_DATA { seq }))
-                }
+                Notice::Reached(seq) => self.broadcast(&MavMessage::MISSION_ITEM_REACHED(
+                    MISSION_ITEM_REACHED_DATA { seq },
+                )),
                 Notice::Current => {
                     let m = MavMessage::MISSION_CURRENT(self.mission_current());
                     self.broadcast(&m);
@@ -238,7 +255,10 @@ impl Services {
     /// A refusal: MISSION_ACK with its result to the sender, the reason to every GCS.
     fn mission_refused(&mut self, link: usize, to: (u8, u8), t: MavMissionType, r: &Refusal) {
         self.mission_ack(link, to, t, r.result);
-        self.say(MavSeverity::MAV_SEVERITY_WARNING, &format!("Mission refused: {}", r.why));
+        self.say(
+            MavSeverity::MAV_SEVERITY_WARNING,
+            &format!("Mission refused: {}", r.why),
+        );
     }
 
     pub(super) fn mission_request_list(
@@ -248,7 +268,12 @@ impl Services {
         m: &MISSION_REQUEST_LIST_DATA,
     ) {
         let Some(kind) = MissionType::of_wire(m.mission_type as u8) else {
-            self.mission_ack(link, to, m.mission_type, MavMissionResult::MAV_MISSION_UNSUPPORTED);
+            self.mission_ack(
+                link,
+                to,
+                m.mission_type,
+                MavMissionResult::MAV_MISSION_UNSUPPORTED,
+            );
             return;
         };
         // The same mission_type as asked: QGC drops a MISSION_COUNT of another type.
@@ -278,8 +303,16 @@ impl Services {
     }
 
     /// MISSION_REQUEST_INT (`int`) or the legacy MISSION_REQUEST of a download.
-    pub(super) fn mission_request(&mut self, link: usize, to: (u8, u8), seq: u16, t: MavMissionType, int: bool) {
-        let item = MissionType::of_wire(t as u8).and_then(|k| Some((k, self.item_to_send(k, seq)?)));
+    pub(super) fn mission_request(
+        &mut self,
+        link: usize,
+        to: (u8, u8),
+        seq: u16,
+        t: MavMissionType,
+        int: bool,
+    ) {
+        let item =
+            MissionType::of_wire(t as u8).and_then(|k| Some((k, self.item_to_send(k, seq)?)));
         let Some((kind, it)) = item else {
             self.mission_ack(link, to, t, MavMissionResult::MAV_MISSION_INVALID_SEQUENCE);
             return;
@@ -306,7 +339,11 @@ impl Services {
                 mission_type: t,
             })
         } else {
-            let scale = if mission::is_global(it.frame) { 1e-7 } else { 1.0 };
+            let scale = if mission::is_global(it.frame) {
+                1e-7
+            } else {
+                1.0
+            };
             MavMessage::MISSION_ITEM(MISSION_ITEM_DATA {
                 param1: it.params[0],
                 param2: it.params[1],
@@ -336,9 +373,16 @@ impl Services {
     ) {
         let kinds: Vec<MissionType> = match MissionType::of_wire(m.mission_type as u8) {
             Some(k) => vec![k],
-            None if m.mission_type == MavMissionType::MAV_MISSION_TYPE_ALL => MissionType::ALL.to_vec(),
+            None if m.mission_type == MavMissionType::MAV_MISSION_TYPE_ALL => {
+                MissionType::ALL.to_vec()
+            }
             None => {
-                self.mission_ack(link, to, m.mission_type, MavMissionResult::MAV_MISSION_UNSUPPORTED);
+                self.mission_ack(
+                    link,
+                    to,
+                    m.mission_type,
+                    MavMissionResult::MAV_MISSION_UNSUPPORTED,
+                );
                 return;
             }
         };
@@ -346,12 +390,23 @@ impl Services {
             self.mission.clear(k);
         }
         self.events.push(Event::MissionChanged);
-        self.mission_ack(link, to, m.mission_type, MavMissionResult::MAV_MISSION_ACCEPTED);
+        self.mission_ack(
+            link,
+            to,
+            m.mission_type,
+            MavMissionResult::MAV_MISSION_ACCEPTED,
+        );
     }
 
     /// MISSION_COUNT: an upload starts (a new one from the same sender restarts it; another
     /// sender's while one runs is DENIED, as ArduPilot's "upload already in progress").
-    pub(super) fn mission_upload(&mut self, now: Micros, link: usize, to: (u8, u8), m: &MISSION_COUNT_DATA) {
+    pub(super) fn mission_upload(
+        &mut self,
+        now: Micros,
+        link: usize,
+        to: (u8, u8),
+        m: &MISSION_COUNT_DATA,
+    ) {
         let t = m.mission_type;
         let Some(kind) = MissionType::of_wire(t as u8) else {
             self.mission_ack(link, to, t, MavMissionResult::MAV_MISSION_UNSUPPORTED);
@@ -361,14 +416,23 @@ impl Services {
             && (u.link, u.from) != (link, to)
         {
             self.mission_ack(link, to, t, MavMissionResult::MAV_MISSION_DENIED);
-            self.tell(link, MavSeverity::MAV_SEVERITY_WARNING, "Mission upload already in progress");
+            self.tell(
+                link,
+                MavSeverity::MAV_SEVERITY_WARNING,
+                "Mission upload already in progress",
+            );
             return;
         }
         if usize::from(m.count) > kind.cap() {
             self.upload = None;
             let r = Refusal {
                 result: MavMissionResult::MAV_MISSION_NO_SPACE,
-                why: format!("{} of {} items, at most {} fit", kind.name(), m.count, kind.cap()),
+                why: format!(
+                    "{} of {} items, at most {} fit",
+                    kind.name(),
+                    m.count,
+                    kind.cap()
+                ),
             };
             self.mission_refused(link, to, t, &r);
             return;
@@ -409,17 +473,31 @@ impl Services {
             return;
         };
         if MissionType::of_wire(raw.mission_type) != Some(kind) {
-            self.mission_ack(link, from, t, MavMissionResult::MAV_MISSION_INVALID_SEQUENCE);
+            self.mission_ack(
+                link,
+                from,
+                t,
+                MavMissionResult::MAV_MISSION_INVALID_SEQUENCE,
+            );
             return;
         }
         if raw.seq != expected {
             // A duplicate or a gap: ArduPilot says so and keeps waiting for the item it asked
             // for (the retry timer asks again); nothing is stored out of order.
-            self.mission_ack(link, from, t, MavMissionResult::MAV_MISSION_INVALID_SEQUENCE);
+            self.mission_ack(
+                link,
+                from,
+                t,
+                MavMissionResult::MAV_MISSION_INVALID_SEQUENCE,
+            );
             self.tell(
                 link,
                 MavSeverity::MAV_SEVERITY_WARNING,
-                &format!("Mission upload: got {} item {} while expecting {expected}", kind.name(), raw.seq),
+                &format!(
+                    "Mission upload: got {} item {} while expecting {expected}",
+                    kind.name(),
+                    raw.seq
+                ),
             );
             return;
         }
@@ -427,7 +505,13 @@ impl Services {
         let home_slot = kind == MissionType::Mission && raw.seq == 0;
         let verdict = match refusal {
             Some(r) if !home_slot => Err(Refusal {
-                why: format!("{} item {} ({}): {}", kind.name(), raw.seq, mission::command_name(raw.item.command), r.why),
+                why: format!(
+                    "{} item {} ({}): {}",
+                    kind.name(),
+                    raw.seq,
+                    mission::command_name(raw.item.command),
+                    r.why
+                ),
                 ..r
             }),
             _ if home_slot => Ok(()),
@@ -438,7 +522,9 @@ impl Services {
             self.mission_refused(link, from, t, &r);
             return;
         }
-        let Some(u) = self.upload.as_mut() else { return };
+        let Some(u) = self.upload.as_mut() else {
+            return;
+        };
         u.items.push(raw.item);
         u.retries = 0;
         u.requested_at = now;
@@ -458,7 +544,10 @@ impl Services {
                 self.events.push(Event::MissionChanged);
                 self.mission_ack(u.link, u.from, t, MavMissionResult::MAV_MISSION_ACCEPTED);
                 let n = self.mission.count(u.kind);
-                self.say(MavSeverity::MAV_SEVERITY_INFO, &format!("Mission: {} of {n} items stored", u.kind.name()));
+                self.say(
+                    MavSeverity::MAV_SEVERITY_INFO,
+                    &format!("Mission: {} of {n} items stored", u.kind.name()),
+                );
             }
             Err(r) => self.mission_refused(u.link, u.from, t, &r),
         }
@@ -467,7 +556,10 @@ impl Services {
     /// A GCS's MISSION_ACK: one that is not ACCEPTED during its own upload cancels it.
     pub(super) fn mission_gcs_ack(&mut self, link: usize, from: (u8, u8), m: &MISSION_ACK_DATA) {
         if m.mavtype != MavMissionResult::MAV_MISSION_ACCEPTED
-            && self.upload.as_ref().is_some_and(|u| (u.link, u.from) == (link, from))
+            && self
+                .upload
+                .as_ref()
+                .is_some_and(|u| (u.link, u.from) == (link, from))
         {
             self.upload = None;
         }
@@ -477,7 +569,11 @@ impl Services {
     /// item that does not exist gets the unchanged one and a STATUSTEXT).
     pub(super) fn mission_set_current(&mut self, link: usize, seq: u16) {
         if !self.mission.set_current(seq) {
-            self.tell(link, MavSeverity::MAV_SEVERITY_WARNING, &format!("Mission: no item {seq} to make current"));
+            self.tell(
+                link,
+                MavSeverity::MAV_SEVERITY_WARNING,
+                &format!("Mission: no item {seq} to make current"),
+            );
             let m = MavMessage::MISSION_CURRENT(self.mission_current());
             self.reply(link, &m);
         }

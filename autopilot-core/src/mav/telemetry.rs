@@ -16,7 +16,7 @@ use nalgebra::Vector3;
 pub enum StreamGroup {
     /// RAW_SENS: HIGHRES_IMU.
     RawSens,
-    /// EXT_STAT: SYS_STATUS, EXTENDED_SYS_STATE, GPS_RAW_INT.
+    /// EXT_STAT: SYS_STATUS, EXTENDED_SYS_STATE, GPS_RAW_INT, MISSION_CURRENT.
     ExtStat,
     /// RC_CHAN: SERVO_OUTPUT_RAW.
     RcChan,

@@ -39,7 +39,8 @@ pub enum MissionType {
 
 impl MissionType {
     /// The three, in wire order.
-    pub const ALL: [MissionType; 3] = [MissionType::Mission, MissionType::Fence, MissionType::Rally];
+    pub const ALL: [MissionType; 3] =
+        [MissionType::Mission, MissionType::Fence, MissionType::Rally];
 
     /// The MAV_MISSION_TYPE value.
     pub fn wire(self) -> u8 {
@@ -291,13 +292,21 @@ pub fn check_item(kind: MissionType, seq: usize, it: &Item) -> Result<(), Refusa
         if it.x.unsigned_abs() > 900_000_000 {
             return Err(refuse(
                 MAV_MISSION_INVALID_PARAM5_X,
-                format!("{} item {seq} ({name}): latitude {} out of range", kind.name(), f64::from(it.x) * 1e-7),
+                format!(
+                    "{} item {seq} ({name}): latitude {} out of range",
+                    kind.name(),
+                    f64::from(it.x) * 1e-7
+                ),
             ));
         }
         if it.y.unsigned_abs() > 1_800_000_000 {
             return Err(refuse(
                 MAV_MISSION_INVALID_PARAM6_Y,
-                format!("{} item {seq} ({name}): longitude {} out of range", kind.name(), f64::from(it.y) * 1e-7),
+                format!(
+                    "{} item {seq} ({name}): longitude {} out of range",
+                    kind.name(),
+                    f64::from(it.y) * 1e-7
+                ),
             ));
         }
     }
@@ -312,7 +321,12 @@ pub fn check_list(kind: MissionType, items: &[Item]) -> Result<(), Refusal> {
     if items.len() > kind.cap() {
         return Err(refuse(
             MAV_MISSION_NO_SPACE,
-            format!("{}: {} items, at most {} fit", kind.name(), items.len(), kind.cap()),
+            format!(
+                "{}: {} items, at most {} fit",
+                kind.name(),
+                items.len(),
+                kind.cap()
+            ),
         ));
     }
     let first = usize::from(kind == MissionType::Mission);
@@ -362,7 +376,8 @@ fn check_polygons(items: &[Item]) -> Result<(), Refusal> {
     while seq < items.len() {
         let it = &items[seq];
         if !is_vertex(it.command) {
-            if (it.command == cmd::FENCE_CIRCLE_INCLUSION || it.command == cmd::FENCE_CIRCLE_EXCLUSION)
+            if (it.command == cmd::FENCE_CIRCLE_INCLUSION
+                || it.command == cmd::FENCE_CIRCLE_EXCLUSION)
                 && it.params[0] <= 0.0
             {
                 return Err(invalid(format!(
@@ -565,7 +580,10 @@ impl Store {
     /// order, a list [`check_list`] refuses) is the error, with its line.
     pub fn from_file(bytes: &[u8]) -> Result<Store, FileError> {
         let text = std::str::from_utf8(bytes).map_err(|e| FileError {
-            line: 1 + bytes[..e.valid_up_to()].iter().filter(|&&b| b == b'\n').count(),
+            line: 1 + bytes[..e.valid_up_to()]
+                .iter()
+                .filter(|&&b| b == b'\n')
+                .count(),
             reason: format!("byte {} is not UTF-8", e.valid_up_to()),
         })?;
         let mut lines = text.lines().enumerate();
@@ -731,11 +749,18 @@ mod tests {
         let mut s = Store::default();
         s.replace(
             MissionType::Mission,
-            vec![wp(0.0, 0.0, 0.0), wp(-35.36, 149.16, 10.0), wp(-35.37, 149.17, 20.0)],
+            vec![
+                wp(0.0, 0.0, 0.0),
+                wp(-35.36, 149.16, 10.0),
+                wp(-35.37, 149.17, 20.0),
+            ],
         )
         .unwrap();
-        s.replace(MissionType::Fence, vec![vertex(3.0, -35.0), vertex(3.0, -35.1), vertex(3.0, -35.2)])
-            .unwrap();
+        s.replace(
+            MissionType::Fence,
+            vec![vertex(3.0, -35.0), vertex(3.0, -35.1), vertex(3.0, -35.2)],
+        )
+        .unwrap();
         let back = Store::from_file(s.file_text().as_bytes()).unwrap();
         for k in MissionType::ALL {
             assert_eq!(back.items(k), s.items(k), "{k:?}");
@@ -745,23 +770,48 @@ mod tests {
     #[test]
     fn a_corrupt_file_names_its_line() {
         let mut s = Store::default();
-        s.replace(MissionType::Mission, vec![wp(0.0, 0.0, 0.0), wp(-35.36, 149.16, 10.0)])
-            .unwrap();
+        s.replace(
+            MissionType::Mission,
+            vec![wp(0.0, 0.0, 0.0), wp(-35.36, 149.16, 10.0)],
+        )
+        .unwrap();
         let good = s.file_text();
-        let bad = good.lines().map(|l| if l.starts_with("mission 1") { "mission 1 3 16 0 0 zz" } else { l }).collect::<Vec<_>>().join("\n");
+        let bad = good
+            .lines()
+            .map(|l| {
+                if l.starts_with("mission 1") {
+                    "mission 1 3 16 0 0 zz"
+                } else {
+                    l
+                }
+            })
+            .collect::<Vec<_>>()
+            .join("\n");
         assert_eq!(Store::from_file(bad.as_bytes()).unwrap_err().line, 3);
         assert_eq!(Store::from_file(b"garbage").unwrap_err().line, 1);
         // A list the checks refuse is refused from the file too (hostile input).
         let nan = good.replace(" 10.0 1", " NaN 1");
-        assert!(Store::from_file(nan.as_bytes()).unwrap_err().reason.contains("altitude"));
+        assert!(
+            Store::from_file(nan.as_bytes())
+                .unwrap_err()
+                .reason
+                .contains("altitude")
+        );
     }
 
     #[test]
     fn polygons_need_three_consecutive_vertices() {
         let two = vec![vertex(2.0, -35.0), vertex(2.0, -35.1)];
-        assert_eq!(check_list(MissionType::Fence, &two).unwrap_err().result, MavMissionResult::MAV_MISSION_INVALID);
+        assert_eq!(
+            check_list(MissionType::Fence, &two).unwrap_err().result,
+            MavMissionResult::MAV_MISSION_INVALID
+        );
         let mut split = vec![vertex(3.0, -35.0), vertex(3.0, -35.1)];
-        split.push(Item { command: cmd::FENCE_CIRCLE_INCLUSION, params: [50.0, 0.0, 0.0, 0.0], ..vertex(0.0, -35.0) });
+        split.push(Item {
+            command: cmd::FENCE_CIRCLE_INCLUSION,
+            params: [50.0, 0.0, 0.0, 0.0],
+            ..vertex(0.0, -35.0)
+        });
         split.push(vertex(3.0, -35.2));
         let e = check_list(MissionType::Fence, &split).unwrap_err();
         assert!(e.why.contains("consecutive"), "{}", e.why);
@@ -769,23 +819,45 @@ mod tests {
 
     #[test]
     fn jumps_go_to_items_that_exist() {
-        let jump = |to: f32| Item { command: cmd::DO_JUMP, frame: 2, params: [to, 1.0, 0.0, 0.0], x: 0, y: 0, z: 0.0, autocontinue: true };
+        let jump = |to: f32| Item {
+            command: cmd::DO_JUMP,
+            frame: 2,
+            params: [to, 1.0, 0.0, 0.0],
+            x: 0,
+            y: 0,
+            z: 0.0,
+            autocontinue: true,
+        };
         let ok = vec![wp(0.0, 0.0, 0.0), wp(-35.0, 149.0, 10.0), jump(1.0)];
         assert!(check_list(MissionType::Mission, &ok).is_ok());
         let bad = vec![wp(0.0, 0.0, 0.0), wp(-35.0, 149.0, 10.0), jump(7.0)];
-        assert_eq!(check_list(MissionType::Mission, &bad).unwrap_err().result, MavMissionResult::MAV_MISSION_INVALID_PARAM1);
+        assert_eq!(
+            check_list(MissionType::Mission, &bad).unwrap_err().result,
+            MavMissionResult::MAV_MISSION_INVALID_PARAM1
+        );
     }
 
     #[test]
     fn reached_the_last_item_completes_the_mission() {
         let mut s = Store::default();
-        s.replace(MissionType::Mission, vec![wp(0.0, 0.0, 0.0), wp(-35.0, 149.0, 10.0), wp(-35.1, 149.0, 10.0)]).unwrap();
+        s.replace(
+            MissionType::Mission,
+            vec![
+                wp(0.0, 0.0, 0.0),
+                wp(-35.0, 149.0, 10.0),
+                wp(-35.1, 149.0, 10.0),
+            ],
+        )
+        .unwrap();
         s.take_notices();
         assert!(s.reached(1));
         assert_eq!(s.progress(), Progress::NotStarted);
         assert!(s.reached(2));
         assert_eq!(s.progress(), Progress::Complete);
         assert!(!s.reached(3));
-        assert_eq!(s.take_notices(), vec![Notice::Reached(1), Notice::Reached(2), Notice::Current]);
+        assert_eq!(
+            s.take_notices(),
+            vec![Notice::Reached(1), Notice::Reached(2), Notice::Current]
+        );
     }
 }

@@ -80,12 +80,22 @@ impl Reader<'_> {
             None => 0.0,
         };
         if lat.abs() > 90.0 {
-            return Err(self.err(&format!("{path}[0]"), format!("latitude {lat} out of range")));
+            return Err(self.err(
+                &format!("{path}[0]"),
+                format!("latitude {lat} out of range"),
+            ));
         }
         if lon.abs() > 180.0 {
-            return Err(self.err(&format!("{path}[1]"), format!("longitude {lon} out of range")));
+            return Err(self.err(
+                &format!("{path}[1]"),
+                format!("longitude {lon} out of range"),
+            ));
         }
-        Ok(((lat * 1e7).round() as i32, (lon * 1e7).round() as i32, alt as f32))
+        Ok((
+            (lat * 1e7).round() as i32,
+            (lon * 1e7).round() as i32,
+            alt as f32,
+        ))
     }
 }
 
@@ -121,7 +131,10 @@ pub fn read(file: &str, text: &str) -> Result<MissionSet, FormatError> {
         _ => return Err(r.err("fileType", "expected \"Plan\"")),
     }
     let mission = r.get(&root, "", "mission")?;
-    let (hx, hy, hz) = r.point(r.get(mission, "mission", "plannedHomePosition")?, "mission.plannedHomePosition")?;
+    let (hx, hy, hz) = r.point(
+        r.get(mission, "mission", "plannedHomePosition")?,
+        "mission.plannedHomePosition",
+    )?;
     let mut set = MissionSet {
         mission: vec![Item::home(hx, hy, hz)],
         ..MissionSet::default()
@@ -137,7 +150,11 @@ pub fn read(file: &str, text: &str) -> Result<MissionSet, FormatError> {
             }
             _ => return Err(r.err(&join(&path, "type"), "expected \"SimpleItem\"")),
         }
-        let command = r.int(r.get(v, &path, "command")?, &join(&path, "command"), u64::from(u16::MAX))? as u16;
+        let command = r.int(
+            r.get(v, &path, "command")?,
+            &join(&path, "command"),
+            u64::from(u16::MAX),
+        )? as u16;
         let frame = r.int(r.get(v, &path, "frame")?, &join(&path, "frame"), 255)? as u8;
         let ppath = join(&path, "params");
         let params = r.array(r.get(v, &path, "params")?, &ppath)?;
@@ -146,7 +163,11 @@ pub fn read(file: &str, text: &str) -> Result<MissionSet, FormatError> {
         }
         let mut p = [0f64; 7];
         for (k, pv) in params.iter().enumerate() {
-            p[k] = if pv.is_null() { f64::NAN } else { r.number(pv, &format!("{ppath}[{k}]"))? };
+            p[k] = if pv.is_null() {
+                f64::NAN
+            } else {
+                r.number(pv, &format!("{ppath}[{k}]"))?
+            };
         }
         let global = super::is_global(frame);
         let scale = if global { 1e7 } else { 1.0 };
@@ -160,7 +181,9 @@ pub fn read(file: &str, text: &str) -> Result<MissionSet, FormatError> {
         };
         let auto = match v.get("autoContinue") {
             None => true,
-            Some(b) => b.as_bool().ok_or_else(|| r.err(&join(&path, "autoContinue"), "expected a boolean"))?,
+            Some(b) => b
+                .as_bool()
+                .ok_or_else(|| r.err(&join(&path, "autoContinue"), "expected a boolean"))?,
         };
         jump_ids.push(v.get("doJumpId").and_then(Value::as_u64));
         set.mission.push(Item {
@@ -179,7 +202,9 @@ pub fn read(file: &str, text: &str) -> Result<MissionSet, FormatError> {
             continue;
         }
         let id = set.mission[i].params[0];
-        let target = jump_ids.iter().position(|j| j.is_some_and(|j| j as f32 == id));
+        let target = jump_ids
+            .iter()
+            .position(|j| j.is_some_and(|j| j as f32 == id));
         set.mission[i].params[0] = target.map_or(-1.0, |t| (t + 1) as f32);
     }
     check_list(MissionType::Mission, &set.mission).map_err(|e| {
@@ -203,7 +228,8 @@ pub fn read(file: &str, text: &str) -> Result<MissionSet, FormatError> {
                 autocontinue: true,
             });
         }
-        check_list(MissionType::Rally, &set.rally).map_err(|e| r.err("rallyPoints.points", e.why))?;
+        check_list(MissionType::Rally, &set.rally)
+            .map_err(|e| r.err("rallyPoints.points", e.why))?;
     }
     Ok(set)
 }
@@ -221,7 +247,9 @@ fn read_fence(r: &Reader, fence: &Value, out: &mut Vec<Item>) -> Result<(), Form
     let inclusion = |v: &Value, path: &str| -> Result<bool, FormatError> {
         match v.get("inclusion") {
             None => Ok(true),
-            Some(b) => b.as_bool().ok_or_else(|| r.err(&join(path, "inclusion"), "expected a boolean")),
+            Some(b) => b
+                .as_bool()
+                .ok_or_else(|| r.err(&join(path, "inclusion"), "expected a boolean")),
         }
     };
     if let Some(polys) = fence.get("polygons") {
@@ -233,9 +261,17 @@ fn read_fence(r: &Reader, fence: &Value, out: &mut Vec<Item>) -> Result<(), Form
             if verts.len() < 3 {
                 return Err(r.err(&vpath, format!("{} vertices, at least 3", verts.len())));
             }
-            let command = if incl { cmd::FENCE_POLYGON_INCLUSION } else { cmd::FENCE_POLYGON_EXCLUSION };
+            let command = if incl {
+                cmd::FENCE_POLYGON_INCLUSION
+            } else {
+                cmd::FENCE_POLYGON_EXCLUSION
+            };
             for (k, v) in verts.iter().enumerate() {
-                out.push(item(command, verts.len() as f32, r.point(v, &format!("{vpath}[{k}]"))?));
+                out.push(item(
+                    command,
+                    verts.len() as f32,
+                    r.point(v, &format!("{vpath}[{k}]"))?,
+                ));
             }
         }
     }
@@ -250,12 +286,20 @@ fn read_fence(r: &Reader, fence: &Value, out: &mut Vec<Item>) -> Result<(), Form
             if !(radius > 0.0 && radius.is_finite()) {
                 return Err(r.err(&join(&cpath, "radius"), format!("radius {radius} m")));
             }
-            let command = if incl { cmd::FENCE_CIRCLE_INCLUSION } else { cmd::FENCE_CIRCLE_EXCLUSION };
+            let command = if incl {
+                cmd::FENCE_CIRCLE_INCLUSION
+            } else {
+                cmd::FENCE_CIRCLE_EXCLUSION
+            };
             out.push(item(command, radius as f32, center));
         }
     }
     if let Some(ret) = fence.get("breachReturn") {
-        out.push(item(cmd::FENCE_RETURN_POINT, 0.0, r.point(ret, "geoFence.breachReturn")?));
+        out.push(item(
+            cmd::FENCE_RETURN_POINT,
+            0.0,
+            r.point(ret, "geoFence.breachReturn")?,
+        ));
     }
     check_list(MissionType::Fence, out).map_err(|e| r.err("geoFence", e.why))
 }
@@ -265,12 +309,20 @@ fn deg(v: i32) -> f64 {
 }
 
 fn param(v: f32) -> Value {
-    if v.is_finite() { json!(f64::from(v)) } else { Value::Null }
+    if v.is_finite() {
+        json!(f64::from(v))
+    } else {
+        Value::Null
+    }
 }
 
 /// The `.plan` text of a set (QGC's layout, version 1 / mission 2 / geoFence 2 / rally 2).
 pub fn write(set: &MissionSet) -> String {
-    let home = set.mission.first().copied().unwrap_or(Item::home(0, 0, 0.0));
+    let home = set
+        .mission
+        .first()
+        .copied()
+        .unwrap_or(Item::home(0, 0, 0.0));
     let items: Vec<Value> = set
         .mission
         .iter()
@@ -327,7 +379,11 @@ pub fn write(set: &MissionSet) -> String {
     if let Some(b) = breach {
         fence["breachReturn"] = b;
     }
-    let rally: Vec<Value> = set.rally.iter().map(|r| json!([deg(r.x), deg(r.y), f64::from(r.z)])).collect();
+    let rally: Vec<Value> = set
+        .rally
+        .iter()
+        .map(|r| json!([deg(r.x), deg(r.y), f64::from(r.z)]))
+        .collect();
     let root = json!({
         "fileType": "Plan",
         "groundStation": "Kestrel",
@@ -366,7 +422,11 @@ mod tests {
         let again = read("again.plan", &write(&set)).unwrap();
         assert_eq!(again, set);
         // The same mission as the WPL example.
-        let wpl = wpl::read("w", include_str!("../../../examples/missions/square.waypoints")).unwrap();
+        let wpl = wpl::read(
+            "w",
+            include_str!("../../../examples/missions/square.waypoints"),
+        )
+        .unwrap();
         assert_eq!(wpl.len(), set.mission.len());
         for (a, b) in wpl.iter().zip(&set.mission).skip(1) {
             assert_eq!((a.command, a.x, a.y, a.z), (b.command, b.x, b.y, b.z));
@@ -377,13 +437,26 @@ mod tests {
     fn errors_give_the_json_path() {
         let bad = EXAMPLE.replacen("\"command\": 16", "\"command\": \"16\"", 1);
         let e = read("p.plan", &bad).unwrap_err();
-        assert_eq!(e.at, Location::Path("mission.items[1].command".into()), "{e}");
+        assert_eq!(
+            e.at,
+            Location::Path("mission.items[1].command".into()),
+            "{e}"
+        );
         let servo = EXAMPLE.replacen("\"command\": 178", "\"command\": 183", 1);
         let e = read("p.plan", &servo).unwrap_err();
         assert_eq!(e.at, Location::Path("mission.items[2]".into()), "{e}");
-        assert!(read("p.plan", "{").unwrap_err().to_string().starts_with("p.plan: line 1"));
+        assert!(
+            read("p.plan", "{")
+                .unwrap_err()
+                .to_string()
+                .starts_with("p.plan: line 1")
+        );
         let two = EXAMPLE.replacen("[-35.3628, 149.1652],", "", 1);
         let e = read("p.plan", &two).unwrap_err();
-        assert_eq!(e.at, Location::Path("geoFence.polygons[0].polygon".into()), "{e}");
+        assert_eq!(
+            e.at,
+            Location::Path("geoFence.polygons[0].polygon".into()),
+            "{e}"
+        );
     }
 }

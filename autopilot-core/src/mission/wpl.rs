@@ -36,7 +36,12 @@ pub fn read(file: &str, text: &str) -> Result<Vec<Item>, FormatError> {
             f[i].parse::<u64>()
                 .ok()
                 .filter(|v| *v <= max)
-                .ok_or_else(|| err(line, format!("field {} {:?}: expected an integer 0..={max}", i + 1, f[i])))
+                .ok_or_else(|| {
+                    err(
+                        line,
+                        format!("field {} {:?}: expected an integer 0..={max}", i + 1, f[i]),
+                    )
+                })
         };
         let num = |i: usize| -> Result<f64, FormatError> {
             f[i].parse::<f64>()
@@ -44,7 +49,10 @@ pub fn read(file: &str, text: &str) -> Result<Vec<Item>, FormatError> {
         };
         let seq = int(0, u64::from(u16::MAX))?;
         if seq != items.len() as u64 {
-            return Err(err(line, format!("item {seq} where item {} was expected", items.len())));
+            return Err(err(
+                line,
+                format!("item {seq} where item {} was expected", items.len()),
+            ));
         }
         let frame = int(2, 255)? as u8;
         let command = int(3, u64::from(u16::MAX))? as u16;
@@ -55,13 +63,21 @@ pub fn read(file: &str, text: &str) -> Result<Vec<Item>, FormatError> {
             if s.is_finite() && s.abs() <= f64::from(i32::MAX) {
                 Ok(s as i32)
             } else {
-                Err(err(line, format!("field {} {:?} out of range", i + 1, f[i])))
+                Err(err(
+                    line,
+                    format!("field {} {:?} out of range", i + 1, f[i]),
+                ))
             }
         };
         items.push(Item {
             command,
             frame,
-            params: [num(4)? as f32, num(5)? as f32, num(6)? as f32, num(7)? as f32],
+            params: [
+                num(4)? as f32,
+                num(5)? as f32,
+                num(6)? as f32,
+                num(7)? as f32,
+            ],
             x: fixed(x, 8)?,
             y: fixed(y, 9)?,
             z: num(10)? as f32,
@@ -70,7 +86,10 @@ pub fn read(file: &str, text: &str) -> Result<Vec<Item>, FormatError> {
         line_of.push(line);
     }
     if items.is_empty() {
-        return Err(err(1, "no items: item 0 (home) is expected on line 2".into()));
+        return Err(err(
+            1,
+            "no items: item 0 (home) is expected on line 2".into(),
+        ));
     }
     check_list(MissionType::Mission, &items).map_err(|r| {
         let seq = first_number_after_item(&r.why).unwrap_or(0);
@@ -82,7 +101,10 @@ pub fn read(file: &str, text: &str) -> Result<Vec<Item>, FormatError> {
 /// The item index a refusal text names ("mission item 3 …").
 pub(super) fn first_number_after_item(why: &str) -> Option<usize> {
     let rest = &why[why.find("item ")? + 5..];
-    rest.split(|c: char| !c.is_ascii_digit()).next()?.parse().ok()
+    rest.split(|c: char| !c.is_ascii_digit())
+        .next()?
+        .parse()
+        .ok()
 }
 
 fn num(v: f64) -> String {
@@ -137,14 +159,25 @@ mod tests {
         let bad = EXAMPLE.replacen("\t22\t", "\t22\tx\t", 1);
         let e = read("m.waypoints", &bad).unwrap_err();
         assert_eq!(e.at, Location::Line(3));
-        assert!(e.to_string().starts_with("m.waypoints: line 3: 13 fields"), "{e}");
-        let gap: String = EXAMPLE.lines().enumerate().filter(|(i, _)| *i != 3).map(|(_, l)| format!("{l}\n")).collect();
+        assert!(
+            e.to_string().starts_with("m.waypoints: line 3: 13 fields"),
+            "{e}"
+        );
+        let gap: String = EXAMPLE
+            .lines()
+            .enumerate()
+            .filter(|(i, _)| *i != 3)
+            .map(|(_, l)| format!("{l}\n"))
+            .collect();
         assert_eq!(read("m", &gap).unwrap_err().at, Location::Line(4));
         // An item the vehicle refuses at upload is refused in the file, on its line.
         let servo = EXAMPLE.replacen("\t178\t", "\t183\t", 1);
         let e = read("m", &servo).unwrap_err();
         assert!(e.reason.contains("DO_SET_SERVO"), "{e}");
         assert_eq!(e.at, Location::Line(5));
-        assert_eq!(read("m", "QGC WPL 100\n").unwrap_err().at, Location::Line(1));
+        assert_eq!(
+            read("m", "QGC WPL 100\n").unwrap_err().at,
+            Location::Line(1)
+        );
     }
 }
