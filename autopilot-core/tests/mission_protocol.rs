@@ -176,6 +176,17 @@ impl Gcs {
         panic!("no MISSION_ACK");
     }
 
+    /// The MISSION_ACK results waiting.
+    fn acks(&mut self) -> Vec<MavMissionResult> {
+        self.drain()
+            .into_iter()
+            .filter_map(|(_, m)| match m {
+                MavMessage::MISSION_ACK(a) => Some(a.mavtype),
+                _ => None,
+            })
+            .collect()
+    }
+
     fn texts(&mut self) -> Vec<String> {
         self.drain()
             .into_iter()
@@ -385,14 +396,7 @@ fn every_bad_item_is_refused_with_its_result_and_a_text_and_the_old_mission_stay
     // Too many: refused at MISSION_COUNT.
     g.count(701, MISSION);
     g.wait(0.01);
-    let acks: Vec<_> = g
-        .drain()
-        .into_iter()
-        .filter_map(|(_, m)| match m {
-            MavMessage::MISSION_ACK(a) => Some(a.mavtype),
-            _ => None,
-        })
-        .collect();
+    let acks = g.acks();
     assert_eq!(acks, vec![MAV_MISSION_NO_SPACE]);
 }
 
@@ -495,14 +499,7 @@ fn a_gap_or_duplicate_is_invalid_sequence_and_the_upload_goes_on() {
     g.raw(&item_payload(2, &items[2], MISSION)); // a gap
     g.raw(&item_payload(0, &items[0], MISSION)); // a duplicate
     g.wait(0.01);
-    let acks: Vec<_> = g
-        .drain()
-        .into_iter()
-        .filter_map(|(_, m)| match m {
-            MavMessage::MISSION_ACK(a) => Some(a.mavtype),
-            _ => None,
-        })
-        .collect();
+    let acks = g.acks();
     assert_eq!(
         acks,
         vec![MavMissionResult::MAV_MISSION_INVALID_SEQUENCE; 2]
@@ -511,15 +508,10 @@ fn a_gap_or_duplicate_is_invalid_sequence_and_the_upload_goes_on() {
         g.raw(&item_payload(seq, &items[usize::from(seq)], MISSION));
     }
     g.wait(0.01);
-    let last = g
-        .drain()
-        .into_iter()
-        .filter_map(|(_, m)| match m {
-            MavMessage::MISSION_ACK(a) => Some(a.mavtype),
-            _ => None,
-        })
-        .next_back();
-    assert_eq!(last, Some(MavMissionResult::MAV_MISSION_ACCEPTED));
+    assert_eq!(
+        g.acks().last(),
+        Some(&MavMissionResult::MAV_MISSION_ACCEPTED)
+    );
     assert_eq!(g.download(MISSION).len(), 5);
 }
 

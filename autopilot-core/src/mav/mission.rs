@@ -11,10 +11,11 @@
 // MISSION_ITEM and the *_INT frames are deprecated in the XML; ArduPilot, QGC and MAVProxy use them.
 #![allow(deprecated)]
 
-use super::frame::Frame;
+use super::frame::{Frame, Payload};
 use super::{Event, Services};
 use crate::Micros;
 use crate::mission::{self, Item, MissionType, Notice, Progress, Refusal};
+use mavlink::MessageData;
 use mavlink::dialects::ardupilotmega::*;
 
 /// Time without the requested item before it is asked for again (the protocol's default).
@@ -320,49 +321,37 @@ impl Services {
         let command = mission::command_enum(kind, it.command).unwrap_or_default();
         let frame = mission::frame_enum(it.frame).unwrap_or_default();
         let current = u8::from(kind == MissionType::Mission && seq == self.mission.current());
-        let msg = if int {
-            MavMessage::MISSION_ITEM_INT(MISSION_ITEM_INT_DATA {
-                param1: it.params[0],
-                param2: it.params[1],
-                param3: it.params[2],
-                param4: it.params[3],
-                x: it.x,
-                y: it.y,
-                z: it.z,
-                seq,
-                command,
-                target_system: to.0,
-                target_component: to.1,
-                frame,
-                current,
-                autocontinue: u8::from(it.autocontinue),
-                mission_type: t,
-            })
-        } else {
+        let msg = MavMessage::MISSION_ITEM_INT(MISSION_ITEM_INT_DATA {
+            param1: it.params[0],
+            param2: it.params[1],
+            param3: it.params[2],
+            param4: it.params[3],
+            x: it.x,
+            y: it.y,
+            z: it.z,
+            seq,
+            command,
+            target_system: to.0,
+            target_component: to.1,
+            frame,
+            current,
+            autocontinue: u8::from(it.autocontinue),
+            mission_type: t,
+        });
+        let mut p: Payload = (&msg).into();
+        if !int {
+            // MISSION_ITEM has MISSION_ITEM_INT's layout but x and y as f32 degrees.
             let scale = if mission::is_global(it.frame) {
                 1e-7
             } else {
                 1.0
             };
-            MavMessage::MISSION_ITEM(MISSION_ITEM_DATA {
-                param1: it.params[0],
-                param2: it.params[1],
-                param3: it.params[2],
-                param4: it.params[3],
-                x: (f64::from(it.x) * scale) as f32,
-                y: (f64::from(it.y) * scale) as f32,
-                z: it.z,
-                seq,
-                command,
-                target_system: to.0,
-                target_component: to.1,
-                frame,
-                current,
-                autocontinue: u8::from(it.autocontinue),
-                mission_type: t,
-            })
-        };
-        self.reply(link, &msg);
+            p.bytes.resize(MISSION_ITEM_INT_DATA::ENCODED_LEN, 0);
+            p.bytes[16..20].copy_from_slice(&((f64::from(it.x) * scale) as f32).to_le_bytes());
+            p.bytes[20..24].copy_from_slice(&((f64::from(it.y) * scale) as f32).to_le_bytes());
+            p.msgid = MISSION_ITEM_DATA::ID;
+        }
+        self.links[link].queue(p);
     }
 
     pub(super) fn mission_clear_all(

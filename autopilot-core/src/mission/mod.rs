@@ -744,18 +744,21 @@ mod tests {
         }
     }
 
+    /// Home's slot and two waypoints.
+    fn two_waypoints() -> Store {
+        let mut s = Store::default();
+        let items = vec![
+            wp(0.0, 0.0, 0.0),
+            wp(-35.0, 149.0, 10.0),
+            wp(-35.1, 149.0, 10.0),
+        ];
+        s.replace(MissionType::Mission, items).unwrap();
+        s
+    }
+
     #[test]
     fn the_file_round_trips_every_list() {
-        let mut s = Store::default();
-        s.replace(
-            MissionType::Mission,
-            vec![
-                wp(0.0, 0.0, 0.0),
-                wp(-35.36, 149.16, 10.0),
-                wp(-35.37, 149.17, 20.0),
-            ],
-        )
-        .unwrap();
+        let mut s = two_waypoints();
         s.replace(
             MissionType::Fence,
             vec![vertex(3.0, -35.0), vertex(3.0, -35.1), vertex(3.0, -35.2)],
@@ -839,16 +842,7 @@ mod tests {
 
     #[test]
     fn reached_the_last_item_completes_the_mission() {
-        let mut s = Store::default();
-        s.replace(
-            MissionType::Mission,
-            vec![
-                wp(0.0, 0.0, 0.0),
-                wp(-35.0, 149.0, 10.0),
-                wp(-35.1, 149.0, 10.0),
-            ],
-        )
-        .unwrap();
+        let mut s = two_waypoints();
         s.take_notices();
         assert!(s.reached(1));
         assert_eq!(s.progress(), Progress::NotStarted);
