@@ -170,6 +170,11 @@ impl Services {
         );
     }
 
+    /// A mission_type we do not keep (ALL where one list is meant, or unknown).
+    fn mission_unsupported(&mut self, link: usize, to: (u8, u8), t: MavMissionType) {
+        self.mission_ack(link, to, t, MavMissionResult::MAV_MISSION_UNSUPPORTED);
+    }
+
     /// MISSION_CURRENT now: seq, total (items after home; UINT16_MAX with none, as MAVLink
     /// asks) and mission_state.
     pub(super) fn mission_current(&self) -> MISSION_CURRENT_DATA {
@@ -269,12 +274,7 @@ impl Services {
         m: &MISSION_REQUEST_LIST_DATA,
     ) {
         let Some(kind) = MissionType::of_wire(m.mission_type as u8) else {
-            self.mission_ack(
-                link,
-                to,
-                m.mission_type,
-                MavMissionResult::MAV_MISSION_UNSUPPORTED,
-            );
+            self.mission_unsupported(link, to, m.mission_type);
             return;
         };
         // The same mission_type as asked: QGC drops a MISSION_COUNT of another type.
@@ -366,12 +366,7 @@ impl Services {
                 MissionType::ALL.to_vec()
             }
             None => {
-                self.mission_ack(
-                    link,
-                    to,
-                    m.mission_type,
-                    MavMissionResult::MAV_MISSION_UNSUPPORTED,
-                );
+                self.mission_unsupported(link, to, m.mission_type);
                 return;
             }
         };
@@ -398,7 +393,7 @@ impl Services {
     ) {
         let t = m.mission_type;
         let Some(kind) = MissionType::of_wire(t as u8) else {
-            self.mission_ack(link, to, t, MavMissionResult::MAV_MISSION_UNSUPPORTED);
+            self.mission_unsupported(link, to, t);
             return;
         };
         if let Some(u) = &self.upload
