@@ -55,6 +55,7 @@ struct Cli {
     #[arg(long, default_value_t = 0)]
     instance: u8,
     /// Parameter file (`NAME value` lines): read at start, rewritten atomically on every change.
+    /// The mission, fence and rally lists are kept beside it in FILE.mission.
     #[arg(long, value_name = "FILE")]
     params: Option<PathBuf>,
     /// Signing key file (hex key and timestamp) [default: the parameter file + `.signing`].

@@ -757,6 +757,20 @@ mod tests {
     }
 
     #[test]
+    fn read_file_tells_the_two_formats_apart() {
+        let wpl = read_file(
+            "a",
+            include_str!("../../../examples/missions/square.waypoints"),
+        )
+        .unwrap();
+        let plan = read_file("b", include_str!("../../../examples/missions/square.plan")).unwrap();
+        assert_eq!(wpl.mission.len(), plan.mission.len());
+        assert!(wpl.fence.is_empty() && !plan.fence.is_empty());
+        let e = read_file("c.plan", "{\"fileType\": \"Plan\"}").unwrap_err();
+        assert_eq!(e.to_string(), "c.plan: mission: missing");
+    }
+
+    #[test]
     fn the_file_round_trips_every_list() {
         let mut s = two_waypoints();
         s.replace(
