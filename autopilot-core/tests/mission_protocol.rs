@@ -1,5 +1,5 @@
 //! The mission protocol on simulated time: a scripted GCS uploads and downloads through
-//! `Services::handle` / `poll`, as QGC and MAVProxy do, and the bad inputs of issue 16.
+//! `Services::handle` / `poll`, as QGC and MAVProxy do, and every bad input docs/design.md §11 lists.
 // MISSION_REQUEST, MISSION_ITEM and MISSION_SET_CURRENT are deprecated but MAVProxy sends them.
 #![allow(deprecated)]
 

@@ -1,4 +1,4 @@
-"""The mission protocol end to end (issue 16, item 3): a mission read from a `QGC WPL 110`
+"""The mission protocol end to end (docs/design.md §11): a mission read from a `QGC WPL 110`
 file uploaded with pymavlink and downloaded back identical (home as item 0), MAVProxy's
 `wp load` / `wp list`, the mission kept over an autopilot restart, and bad uploads refused
 with the protocol's result and a STATUSTEXT while the vehicle flies on."""
