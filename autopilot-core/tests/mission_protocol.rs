@@ -625,3 +625,49 @@ fn current_item_is_set_streamed_and_reached_items_are_announced() {
     );
     assert!(seen.iter().any(|(_, m)| matches!(m, MavMessage::MISSION_CURRENT(c) if c.mission_state == MissionState::MISSION_STATE_COMPLETE)));
 }
+
+#[test]
+fn legacy_mission_items_in_degrees_are_taken_and_a_nan_latitude_refused() {
+    // MISSION_ITEM: MISSION_ITEM_INT's layout with x, y as f32 degrees (MAVProxy sends it
+    // when asked with MISSION_REQUEST; older tools always).
+    let legacy = |seq: u16, w: &Wire, lat: f32, lon: f32| {
+        let mut p = item_payload(seq, w, MISSION);
+        p.bytes[16..20].copy_from_slice(&lat.to_le_bytes());
+        p.bytes[20..24].copy_from_slice(&lon.to_le_bytes());
+        p.msgid = MISSION_ITEM_DATA::ID;
+        p
+    };
+    let mut g = Gcs::new();
+    let items = square();
+    let upload = |g: &mut Gcs, nan_at: Option<u16>| {
+        g.count(3, MISSION);
+        for seq in 0..3u16 {
+            g.wait(0.01);
+            let w = items[usize::from(seq)];
+            let lat = if nan_at == Some(seq) {
+                f32::NAN
+            } else {
+                (f64::from(w.x) * 1e-7) as f32
+            };
+            g.raw(&legacy(seq, &w, lat, (f64::from(w.y) * 1e-7) as f32));
+        }
+        g.wait(0.01);
+        g.acks()
+    };
+    assert_eq!(
+        upload(&mut g, Some(2)),
+        vec![MavMissionResult::MAV_MISSION_INVALID_PARAM5_X]
+    );
+    assert_eq!(g.download(MISSION).len(), 1, "nothing stored");
+    assert_eq!(
+        upload(&mut g, None),
+        vec![MavMissionResult::MAV_MISSION_ACCEPTED]
+    );
+    let back = g.download(MISSION);
+    // f32 degrees round to half an ulp: 1.9e-6° at 35° (≈ 0.2 m), 7.6e-6° at 149° (≈ 0.7 m).
+    let (dx, dy) = (
+        (back[2].x - items[2].x).abs(),
+        (back[2].y - items[2].y).abs(),
+    );
+    assert!(dx <= 20 && dy <= 77, "{dx} {dy}");
+}
