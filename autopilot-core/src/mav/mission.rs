@@ -527,11 +527,6 @@ impl Services {
             Ok(()) => {
                 self.events.push(Event::MissionChanged);
                 self.mission_ack(u.link, u.from, t, MavMissionResult::MAV_MISSION_ACCEPTED);
-                let n = self.mission.count(u.kind);
-                self.say(
-                    MavSeverity::MAV_SEVERITY_INFO,
-                    &format!("Mission: {} of {n} items stored", u.kind.name()),
-                );
             }
             Err(r) => self.mission_refused(u.link, u.from, t, &r),
         }
