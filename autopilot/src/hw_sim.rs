@@ -9,11 +9,16 @@
 //! UARTs; the board reads its drivers; the core's outputs go to the PCA9685 model, and the
 //! pulse widths read back from its registers are what the plant is sent.
 //!
-//! The UARTs are [`ByteQueue`]s, not pseudo-terminals: a pty's bytes arrive when the kernel
-//! and the scheduler deliver them, so which step sees a GPS epoch would depend on the host's
-//! load, and `--speed N` runs would stop being bit-identical. The drivers' byte parsing is the
-//! same either way; the termios side is what a pty would add (and what `kestrel-drivers`'
-//! UART tests cover).
+//! The UARTs are pseudo-terminals, one per UART the board file names: the models write their
+//! bytes (SBUS/CRSF frames, UBX NAV-PVT) to the master, and the board opens the slave's path
+//! with the drivers' termios2 UART, polled, exactly as it opens `/dev/ttyAMA0` on a flight
+//! board. A pty's bytes reach the slave when the kernel's work queue moves them, not at the
+//! write, so left alone which step sees a GPS epoch would depend on the host's load and
+//! `--speed N` runs would stop being bit-identical. So after writing a step's bytes hw-sim
+//! waits (bounded: [`DELIVERY_TIMEOUT`], then an error naming the pty) until the slave's
+//! input queue (`FIONREAD` on hw-sim's own descriptor of the slave: the queue is the tty's)
+//! holds them, and only then does the board read: every step reads exactly its bytes.
+//! What a pty cannot show: baud, parity and stop bits are stored, never applied (no line).
 
 use anyhow::{Result, bail};
 use autopilot_core::board::{Board as CoreBoard, Reading, Sample};
@@ -29,12 +34,17 @@ use kestrel_device_models::sbus::SbusState;
 use kestrel_device_models::ubx::UbxReceiver;
 use kestrel_device_models::{Bus, PhysicalState, SharedBus, Slot, crsf, sbus};
 use kestrel_drivers::ina2xx::Ina2xxKind;
-use kestrel_linux_board::board::{ByteQueue, SimPlatform};
+use kestrel_linux_board::board::{PtySlave, SimPlatform, TtyUart};
 use kestrel_linux_board::board_file::{CompassKind, PwmBackend, RcProtocol};
 use kestrel_linux_board::core_board::reading_of;
 use kestrel_linux_board::{Board, BoardConfig, BoardError, Rotation};
 use nalgebra::Vector3;
 use std::collections::HashMap;
+use std::fs::File;
+use std::io::{ErrorKind, Read, Write};
+use std::os::fd::{AsRawFd, FromRawFd, OwnedFd};
+use std::path::PathBuf;
+use std::time::{Duration, Instant};
 
 use crate::physics::PhysicsLink;
 
@@ -59,12 +69,18 @@ const BOARD_TEMPERATURE_C: f64 = 25.0;
 /// 0.49 G, 66° down, north).
 const FIELD_NED_GAUSS: [f64; 3] = [0.2, 0.0, 0.45];
 
-/// What ends hardware-level SITL: the plant's link, or the board over the models (a driver
-/// refusing a model is a bug in one of them, worth stopping for).
+/// How long a step's bytes may take to reach the slave's input queue: the kernel moves them
+/// in microseconds; a second means the pty is stuck (its reader gone, its queue full).
+const DELIVERY_TIMEOUT: Duration = Duration::from_secs(1);
+
+/// What ends hardware-level SITL: the plant's link, the board over the models (a driver
+/// refusing a model is a bug in one of them, worth stopping for), or a pty that did not
+/// deliver (which would make the run depend on the host).
 #[derive(Debug)]
 pub enum HwSimError {
     Link(std::io::Error),
     Board(BoardError),
+    Pty(String),
 }
 
 impl std::fmt::Display for HwSimError {
@@ -72,6 +88,7 @@ impl std::fmt::Display for HwSimError {
         match self {
             HwSimError::Link(e) => write!(f, "physics link: {e}"),
             HwSimError::Board(e) => write!(f, "{e}"),
+            HwSimError::Pty(e) => write!(f, "{e}"),
         }
     }
 }
@@ -96,6 +113,144 @@ impl From<BoardError> for HwSimError {
 /// claim: a board file that gets it wrong must read wrong here, as it would on the frame.
 const MOUNTING: &str = "ROLL_180";
 
+/// One UART's pseudo-terminal: the device model's end (the master, non-blocking) and
+/// hw-sim's own descriptor of the slave, whose `FIONREAD` is what the board's read will get.
+struct Pty {
+    /// What the board file's UART carries, for errors (`rc (SBUS)`).
+    what: String,
+    master: File,
+    slave: OwnedFd,
+    path: PathBuf,
+    scratch: Vec<u8>,
+}
+
+fn os_check(r: libc::c_int) -> std::io::Result<libc::c_int> {
+    if r < 0 {
+        Err(std::io::Error::last_os_error())
+    } else {
+        Ok(r)
+    }
+}
+
+impl Pty {
+    fn open(what: String) -> Result<Pty> {
+        let (mut master, mut slave) = (-1, -1);
+        // SAFETY: openpty writes two fds; the name, termios and winsize pointers may be null.
+        os_check(unsafe {
+            libc::openpty(
+                &mut master,
+                &mut slave,
+                std::ptr::null_mut(),
+                std::ptr::null(),
+                std::ptr::null(),
+            )
+        })
+        .map_err(|e| anyhow::anyhow!("{what}: openpty: {e}"))?;
+        // SAFETY: both fds were just returned open and are owned here from now on.
+        let (master, slave) = unsafe { (OwnedFd::from_raw_fd(master), OwnedFd::from_raw_fd(slave)) };
+        let (m, sl) = (master.as_raw_fd(), slave.as_raw_fd());
+        // SAFETY: plain fcntl/termios calls on fds open for the whole block; termios is
+        // plain data the kernel fills.
+        unsafe {
+            // Raw from the start (the board's UART sets it again): no echo or line editing
+            // whatever order the two sides start in.
+            let mut t: libc::termios = std::mem::zeroed();
+            os_check(libc::tcgetattr(sl, &mut t))?;
+            libc::cfmakeraw(&mut t);
+            os_check(libc::tcsetattr(sl, libc::TCSANOW, &t))?;
+            for fd in [m, sl] {
+                os_check(libc::fcntl(fd, libc::F_SETFD, libc::FD_CLOEXEC))?;
+            }
+            let flags = os_check(libc::fcntl(m, libc::F_GETFL))?;
+            os_check(libc::fcntl(m, libc::F_SETFL, flags | libc::O_NONBLOCK))?;
+        }
+        let path = std::fs::read_link(format!("/proc/self/fd/{sl}"))?;
+        Ok(Pty {
+            what,
+            master: File::from(master),
+            slave,
+            path,
+            scratch: vec![0; 4096],
+        })
+    }
+
+    fn error(&self, detail: impl std::fmt::Display) -> HwSimError {
+        HwSimError::Pty(format!("{} pty {}: {detail}", self.what, self.path.display()))
+    }
+
+    /// Bytes in the slave's input queue: written to the master, moved by the kernel, not yet
+    /// read by the board.
+    fn queued(&self) -> Result<usize, HwSimError> {
+        let mut n: libc::c_int = 0;
+        // SAFETY: FIONREAD writes one c_int; the fd is open.
+        os_check(unsafe { libc::ioctl(self.slave.as_raw_fd(), libc::FIONREAD, &mut n) })
+            .map_err(|e| self.error(format_args!("FIONREAD: {e}")))?;
+        Ok(n as usize)
+    }
+
+    /// Writes `bytes` to the master and returns once the slave's input queue holds them, so
+    /// the board's next read gets them all, whatever the host's load.
+    fn send(&mut self, bytes: &[u8]) -> Result<(), HwSimError> {
+        let want = self.queued()? + bytes.len();
+        let deadline = Instant::now() + DELIVERY_TIMEOUT;
+        let (mut sent, mut polls) = (0, 0u32);
+        loop {
+            while sent < bytes.len() {
+                match self.master.write(&bytes[sent..]) {
+                    Ok(n) => sent += n,
+                    Err(e) if matches!(e.kind(), ErrorKind::WouldBlock | ErrorKind::Interrupted) => {
+                        break;
+                    }
+                    Err(e) => return Err(self.error(format_args!("write: {e}"))),
+                }
+            }
+            let queued = self.queued()?;
+            if sent == bytes.len() && queued >= want {
+                return Ok(());
+            }
+            if Instant::now() > deadline {
+                return Err(self.error(format_args!(
+                    "{sent} of {} bytes written, {queued} of {want} in the slave's input queue \
+                     after {DELIVERY_TIMEOUT:?} (is the board reading it?)",
+                    bytes.len()
+                )));
+            }
+            // The kernel's worker usually has them within a few yields; past that, sleep.
+            polls += 1;
+            if polls < 64 {
+                std::thread::yield_now();
+            } else {
+                std::thread::sleep(Duration::from_micros(50));
+            }
+        }
+    }
+
+    /// Drops what the board wrote (the GPS's configuration, which the model does not answer:
+    /// the board only reads it as "not configured yet"), so its writes never fill the pty.
+    fn discard_written(&mut self) -> Result<(), HwSimError> {
+        loop {
+            match self.master.read(&mut self.scratch) {
+                Ok(0) => return Ok(()),
+                Ok(_) => {}
+                Err(e) if e.kind() == ErrorKind::WouldBlock => return Ok(()),
+                Err(e) if e.kind() == ErrorKind::Interrupted => {}
+                Err(e) => return Err(self.error(format_args!("read: {e}"))),
+            }
+        }
+    }
+}
+
+/// What the simulated transmitter and receiver send: frames with the link up (always, in a
+/// flight), the receiver's failsafe flag (SBUS; CRSF has none and goes silent), or nothing.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum RcLink {
+    Up,
+    #[cfg_attr(not(test), allow(dead_code))]
+    Failsafe,
+    #[cfg_attr(not(test), allow(dead_code))]
+    Silent,
+}
+
 /// The board over the device models, fed by the plant.
 pub struct HwSim {
     link: PhysicsLink,
@@ -103,12 +258,13 @@ pub struct HwSim {
     bus: SharedBus,
     pca: Slot<Pca9685Model>,
     ina: Option<Slot<Ina2xxModel>>,
-    platform: SimPlatform<SharedBus>,
-    rc: Option<(RcProtocol, ByteQueue)>,
-    gps: Option<ByteQueue>,
+    platform: SimPlatform<SharedBus, PtySlave>,
+    rc: Option<(RcProtocol, Pty)>,
+    rc_link: RcLink,
+    gps: Option<Pty>,
     /// Opened at the first plant sample, once the models stand at the plant's time (a model
     /// advanced from 0 to a plant that has run for minutes would overflow its FIFO first).
-    board: Option<Board<SharedBus, ByteQueue>>,
+    board: Option<Board<SharedBus, TtyUart>>,
     held_gps: Option<GpsSample>,
     /// The plant's last field and pressure: it samples them at its own rates (50 Hz baro),
     /// while a chip senses all the time, so between the plant's samples the chip senses the
@@ -156,17 +312,29 @@ impl HwSim {
             bus.attach(Ina2xxModel::new(chip, b.address, b.shunt_ohms))
         });
         let bus = bus.shared();
+        // The board file's UART path stands for the pty's slave, as a missing `/dev/ttyS0`
+        // would on a board if the file named another.
         let mut uarts = HashMap::new();
-        let rc = config.rc.as_ref().map(|r| {
-            let q = ByteQueue::default();
-            uarts.insert(r.uart.clone(), q.clone());
-            (r.protocol, q)
-        });
-        let gps = config.gps.as_ref().map(|g| {
-            let q = ByteQueue::default();
-            uarts.insert(g.uart.clone(), q.clone());
-            q
-        });
+        let rc = match &config.rc {
+            None => None,
+            Some(r) => {
+                let name = match r.protocol {
+                    RcProtocol::Sbus => "SBUS",
+                    RcProtocol::Crsf => "CRSF",
+                };
+                let pty = Pty::open(format!("rc ({name}) {}", r.uart.display()))?;
+                uarts.insert(r.uart.clone(), PtySlave(pty.path.clone()));
+                Some((r.protocol, pty))
+            }
+        };
+        let gps = match &config.gps {
+            None => None,
+            Some(g) => {
+                let pty = Pty::open(format!("gps (u-blox) {}", g.uart.display()))?;
+                uarts.insert(g.uart.clone(), PtySlave(pty.path.clone()));
+                Some(pty)
+            }
+        };
         let platform = SimPlatform {
             buses: HashMap::from([(config.i2c.clone(), bus.clone())]),
             uarts,
@@ -180,6 +348,7 @@ impl HwSim {
             ina,
             platform,
             rc,
+            rc_link: RcLink::Up,
             gps,
             board: None,
             held_gps: None,
@@ -242,34 +411,41 @@ impl HwSim {
         }
     }
 
-    /// The receiver's and the GPS's bytes due by `now_us`.
-    fn feed_uarts(&mut self, now_us: u64, s: &Sample) {
-        if let Some((protocol, q)) = &self.rc {
+    /// The receiver's and the GPS's bytes due by `now_us`, in the board's UARTs when this
+    /// returns.
+    fn feed_uarts(&mut self, now_us: u64, s: &Sample) -> Result<(), HwSimError> {
+        if let Some((protocol, pty)) = &mut self.rc {
             let period = match protocol {
                 RcProtocol::Sbus => SBUS_PERIOD_US,
                 RcProtocol::Crsf => CRSF_PERIOD_US,
             };
             if now_us >= self.next_rc_us {
                 self.next_rc_us = now_us + period;
-                match protocol {
-                    RcProtocol::Sbus => {
+                let frame = match (protocol, self.rc_link) {
+                    (_, RcLink::Silent) | (RcProtocol::Crsf, RcLink::Failsafe) => None,
+                    (RcProtocol::Sbus, link) => {
                         let mut f = SbusState::all(0);
                         f.raw = RC_US.map(sbus::us_to_raw);
-                        q.push(&f.encode());
+                        f.failsafe = link == RcLink::Failsafe;
+                        Some(f.encode().to_vec())
                     }
-                    RcProtocol::Crsf => q.push(&crsf::rc_channels(&RC_US.map(crsf::us_to_raw))),
+                    (RcProtocol::Crsf, _) => Some(crsf::rc_channels(&RC_US.map(crsf::us_to_raw))),
+                };
+                if let Some(frame) = frame {
+                    pty.send(&frame)?;
                 }
             }
         }
-        if let (Some(q), Some(g)) = (&self.gps, &s.sensors.gps) {
-            // The board's configuration frames are not answered: the board only reads them
-            // back as "not configured yet", which does not stop it using NAV-PVT.
-            let _ = q.take_written();
-            if self.last_epoch != Some(g.time_of_week_ms) {
+        if let Some(pty) = &mut self.gps {
+            pty.discard_written()?;
+            if let Some(g) = &s.sensors.gps
+                && self.last_epoch != Some(g.time_of_week_ms)
+            {
                 self.last_epoch = Some(g.time_of_week_ms);
-                q.push(&self.ubx.nav_pvt(&gnss_of(g)));
+                pty.send(&self.ubx.nav_pvt(&gnss_of(g)))?;
             }
         }
+        Ok(())
     }
 }
 
@@ -321,7 +497,6 @@ impl CoreBoard for HwSim {
             ina.volts = p.voltage;
             ina.amps = p.current;
         }
-        self.feed_uarts(s.time.0, &s);
         if self.board.is_none() {
             // Not before the plant has given each chip something true to sense: an MS5611
             // whose first conversions read a made-up sea-level pressure would set the core's
@@ -333,6 +508,8 @@ impl CoreBoard for HwSim {
             }
             self.board = Some(Board::open(&self.config, &mut self.platform)?);
         }
+        // After the open: the UART flushes its input when it opens, as a real one does.
+        self.feed_uarts(s.time.0, &s)?;
         let board = self.board.as_mut().expect("opened above");
         let b = board.read(s.time.0);
         Ok(match reading_of(&b, &mut self.held_gps) {

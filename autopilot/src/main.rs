@@ -287,7 +287,7 @@ impl Ground for Links {
 enum Hardware {
     Physics(Box<PhysicsLink>),
     HwSim(Box<HwSim>),
-    Linux(Box<Paced<linux_embedded_hal::I2cdev, kestrel_linux_board::board::ThreadedUart>>),
+    Linux(Box<Paced<linux_embedded_hal::I2cdev, kestrel_linux_board::board::TtyUart>>),
 }
 
 /// The control thread: the flight loop on the board until stopped, then the exit line.

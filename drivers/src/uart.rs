@@ -7,8 +7,9 @@
 //! that starts no frame, a window that is no frame, dropped one byte at a time so a frame
 //! starting inside it is still found, or a whole frame). Memory is bounded whatever comes in.
 //!
-//! [`Uart`] is a blocking `std::io::Read` / `Write` over the tty with a short read timeout, so
-//! the reader thread wakes up to notice a silent device. `kestrel_mavlink::serial` is not
+//! [`Uart`] is a `std::io::Read` / `Write` over the tty whose reads wait at most `VTIME`: a
+//! short timeout for a reader thread, or none (`read_timeout_ds: 0`, what the board polls
+//! each loop, on hardware and over hw-sim's pseudo-terminals). `kestrel_mavlink::serial` is not
 //! reused: it is built on tokio's `AsyncFd` and knows only the standard bauds, while SBUS
 //! (100 000) and CRSF (420 000) need arbitrary rates, set here with `termios2` / `BOTHER`, and
 //! SBUS needs even parity and two stop bits. Inversion is not a termios setting: SBUS needs a
@@ -152,7 +153,9 @@ mod tty {
         pub parity: Parity,
         /// Stop bits, 1 or 2.
         pub stop_bits: u8,
-        /// How long a read waits for the first byte, tenths of a second (termios `VTIME`, 1..=255).
+        /// How long a read waits for the first byte, tenths of a second (termios `VTIME`,
+        /// 0..=255). 0 is a polled read: it returns at once with what the tty holds (0 bytes if
+        /// none), so the flight loop reads its UARTs in line without a thread.
         pub read_timeout_ds: u8,
     }
 
@@ -171,6 +174,14 @@ mod tty {
             stop_bits: 1,
             read_timeout_ds: 1,
         };
+
+        /// The same line with polled reads (`read_timeout_ds` 0): a read never waits.
+        pub fn polled(self) -> UartConfig {
+            UartConfig {
+                read_timeout_ds: 0,
+                ..self
+            }
+        }
 
         /// A u-blox GPS at `baud` 8N1.
         pub fn gps(baud: u32) -> UartConfig {
@@ -221,10 +232,7 @@ mod tty {
                     source,
                 }
             };
-            if config.baud == 0
-                || !(1..=2).contains(&config.stop_bits)
-                || config.read_timeout_ds == 0
-            {
+            if config.baud == 0 || !(1..=2).contains(&config.stop_bits) {
                 return Err(fail("configuration")(io::Error::new(
                     io::ErrorKind::InvalidInput,
                     format!("{config:?}"),
@@ -300,7 +308,7 @@ mod tty {
                 check(libc::tcflush(fd, libc::TCIFLUSH)).map_err(fail("flush"))?;
                 // Exclusive: a second opener (a login getty left on the port) would take bytes.
                 check(libc::ioctl(fd, libc::TIOCEXCL)).map_err(fail("TIOCEXCL"))?;
-                // Blocking reads from here on, bounded by VTIME.
+                // Blocking reads from here on, bounded by VTIME (none at all with VTIME 0).
                 let flags = libc::fcntl(fd, libc::F_GETFL);
                 check(flags).map_err(fail("F_GETFL"))?;
                 check(libc::fcntl(fd, libc::F_SETFL, flags & !libc::O_NONBLOCK))

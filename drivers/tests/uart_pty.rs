@@ -143,6 +143,29 @@ fn a_read_with_nothing_sent_returns_after_the_timeout_with_no_bytes() {
 }
 
 #[test]
+fn a_polled_read_returns_at_once_with_what_the_tty_holds() {
+    let (mut master, _slave, slave) = pty();
+    let mut uart = Uart::open(&slave, UartConfig::SBUS.polled()).unwrap();
+    let mut buf = [0u8; 64];
+    // Nothing sent: 0 bytes, without the 0.1 s VTIME wait (ten reads well inside one).
+    let started = Instant::now();
+    for _ in 0..10 {
+        assert_eq!(uart.read(&mut buf).unwrap(), 0);
+    }
+    assert!(started.elapsed() < Duration::from_millis(100));
+    // Sent: the bytes, once the kernel has them.
+    let frame = SbusState::all(1000).encode();
+    master.write_all(&frame).unwrap();
+    let deadline = Instant::now() + Duration::from_secs(5);
+    let mut got = Vec::new();
+    while got.len() < frame.len() && Instant::now() < deadline {
+        let n = uart.read(&mut buf).unwrap();
+        got.extend_from_slice(&buf[..n]);
+    }
+    assert_eq!(got, frame);
+}
+
+#[test]
 fn a_device_that_is_not_there_is_an_error_naming_it() {
     let err = Uart::open(
         std::path::Path::new("/dev/ttyKESTREL-absent"),

@@ -3,9 +3,10 @@
 //!
 //! Generic over the I2C bus and the UART byte source, and opened through a [`Platform`] that
 //! says how a path becomes a bus or a UART: [`LinuxPlatform`] (feature `linux`) opens
-//! `/dev/i2c-N` with `linux-embedded-hal` and the tty with the drivers' termios2 UART;
+//! `/dev/i2c-N` with `linux-embedded-hal` and the tty with the drivers' termios2 UART, polled;
 //! [`SimPlatform`] hands out clones of a simulated bus (`kestrel_device_models::SharedBus`) and
-//! [`ByteQueue`]s, so hardware-level SITL runs this same code over the register models.
+//! either [`ByteQueue`]s or pseudo-terminal slaves opened with that same UART, so
+//! hardware-level SITL runs this same code over the register models.
 
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
@@ -13,16 +14,16 @@ use std::sync::{Arc, Mutex};
 
 use embedded_hal::delay::DelayNs;
 use embedded_hal::i2c::I2c;
-use kestrel_drivers::crsf::CrsfReceiver;
+use kestrel_drivers::crsf::{CrsfCounters, CrsfReceiver};
 use kestrel_drivers::hmc5883l::{self, Hmc5883l};
 use kestrel_drivers::ina2xx::{BatteryReading, Ina2xx};
 use kestrel_drivers::mpu6050::{self, ImuSample, Mpu6050};
 use kestrel_drivers::ms5611::{self, Ms5611};
 use kestrel_drivers::pca9685::{self, Pca9685};
 use kestrel_drivers::qmc5883l::{self, Qmc5883l};
-use kestrel_drivers::sbus::{PilotInputLost, RcChannels, SbusReceiver};
+use kestrel_drivers::sbus::{PilotInputLost, RcChannels, SbusCounters, SbusReceiver};
 use kestrel_drivers::sysfs_pwm::SysfsPwm;
-use kestrel_drivers::ubx::{self, ConfigAcks, NavPvt, UbxMessage, UbxParser};
+use kestrel_drivers::ubx::{self, ConfigAcks, NavPvt, UbxCounters, UbxMessage, UbxParser};
 use nalgebra::{Matrix3, Vector3};
 
 use crate::board_file::{BoardConfig, CompassKind, Line, PwmBackend, RcProtocol};
@@ -107,12 +108,29 @@ impl ByteSource for ByteQueue {
     }
 }
 
+/// What stands behind a board file's UART path in [`SimPlatform`]: how the board opens it.
+pub trait SimPort {
+    type Uart: ByteSource;
+    fn open(&self, line: UartLine) -> Result<Self::Uart, String>;
+}
+
+/// In-process: the board gets a clone of the queue (the board's unit tests).
+impl SimPort for ByteQueue {
+    type Uart = ByteQueue;
+
+    fn open(&self, _line: UartLine) -> Result<ByteQueue, String> {
+        Ok(self.clone())
+    }
+}
+
 /// The board over simulated buses and UARTs: each path the board file names must have been
-/// attached, else it is as absent as a missing `/dev/i2c-N`.
+/// attached, else it is as absent as a missing `/dev/i2c-N`. The UARTs are [`ByteQueue`]s
+/// (in-process) or, feature `linux`, [`PtySlave`]s (pseudo-terminals, opened with the
+/// flight's termios2 UART: what hw-sim uses).
 #[derive(Debug, Clone, Default)]
-pub struct SimPlatform<I> {
+pub struct SimPlatform<I, U = ByteQueue> {
     pub buses: HashMap<PathBuf, I>,
-    pub uarts: HashMap<PathBuf, ByteQueue>,
+    pub uarts: HashMap<PathBuf, U>,
     pub sysfs_root: Option<PathBuf>,
 }
 
@@ -124,9 +142,9 @@ impl DelayNs for NoDelay {
     fn delay_ns(&mut self, _ns: u32) {}
 }
 
-impl<I: I2c + Clone> Platform for SimPlatform<I> {
+impl<I: I2c + Clone, U: SimPort> Platform for SimPlatform<I, U> {
     type I2c = I;
-    type Uart = ByteQueue;
+    type Uart = U::Uart;
 
     fn open_i2c(&mut self, path: &Path) -> Result<I, String> {
         self.buses
@@ -135,11 +153,11 @@ impl<I: I2c + Clone> Platform for SimPlatform<I> {
             .ok_or_else(|| "no such bus (No such file or directory)".to_string())
     }
 
-    fn open_uart(&mut self, path: &Path, _line: UartLine) -> Result<ByteQueue, String> {
+    fn open_uart(&mut self, path: &Path, line: UartLine) -> Result<U::Uart, String> {
         self.uarts
             .get(path)
-            .cloned()
-            .ok_or_else(|| "no such UART (No such file or directory)".to_string())
+            .ok_or_else(|| "no such UART (No such file or directory)".to_string())?
+            .open(line)
     }
 
     fn delay(&mut self) -> impl DelayNs {
@@ -154,18 +172,17 @@ impl<I: I2c + Clone> Platform for SimPlatform<I> {
 }
 
 #[cfg(feature = "linux")]
-pub use linux::{LinuxPlatform, ThreadedUart};
+pub use linux::{LinuxPlatform, PtySlave, TtyUart};
 
 #[cfg(feature = "linux")]
 mod linux {
-    use std::io::{Read, Write};
-    use std::path::Path;
-    use std::sync::mpsc::{self, Receiver, Sender, TryRecvError};
+    use std::io::{ErrorKind, Read, Write};
+    use std::path::{Path, PathBuf};
 
     use embedded_hal::delay::DelayNs;
     use kestrel_drivers::uart::{Uart, UartConfig};
 
-    use super::{ByteSource, Platform, UartLine};
+    use super::{ByteSource, Platform, SimPort, UartLine};
 
     /// The real board: `/dev/i2c-N` through `linux-embedded-hal`, the termios2 UART.
     #[derive(Debug, Default)]
@@ -173,20 +190,14 @@ mod linux {
 
     impl Platform for LinuxPlatform {
         type I2c = linux_embedded_hal::I2cdev;
-        type Uart = ThreadedUart;
+        type Uart = TtyUart;
 
         fn open_i2c(&mut self, path: &Path) -> Result<Self::I2c, String> {
             linux_embedded_hal::I2cdev::new(path).map_err(|e| format!("cannot open: {e}"))
         }
 
-        fn open_uart(&mut self, path: &Path, line: UartLine) -> Result<ThreadedUart, String> {
-            let config = match line {
-                UartLine::Sbus => UartConfig::SBUS,
-                UartLine::Crsf => UartConfig::CRSF,
-                UartLine::Gps { baud } => UartConfig::gps(baud),
-            };
-            let uart = Uart::open(path, config).map_err(|e| e.to_string())?;
-            Ok(ThreadedUart::spawn(uart))
+        fn open_uart(&mut self, path: &Path, line: UartLine) -> Result<TtyUart, String> {
+            TtyUart::open(path, line)
         }
 
         fn delay(&mut self) -> impl DelayNs {
@@ -194,86 +205,71 @@ mod linux {
         }
     }
 
-    /// A UART read on its own thread (its reads block up to the 0.1 s VTIME), so the loop
-    /// only drains what arrived; writes go through the same thread.
+    /// The tty's input queue is 4 KiB (N_TTY_BUF_SIZE): one read of this size drains it.
+    const READ_CHUNK: usize = 4096;
+
+    /// A UART read in the loop, polled: the drivers' [`Uart`] with no read timeout, so a read
+    /// takes what the kernel holds and never waits (one system call per UART per loop; 2.5 ms
+    /// of SBUS or 115 200 baud is ~30 bytes, far inside the kernel's buffer). No reader
+    /// thread: what a read returns depends only on what reached the tty before it, which is
+    /// what lets hw-sim make it deterministic over a pseudo-terminal.
     #[derive(Debug)]
-    pub struct ThreadedUart {
-        bytes: Receiver<Result<Vec<u8>, String>>,
-        outgoing: Sender<Vec<u8>>,
-        failed: Option<String>,
+    pub struct TtyUart {
+        uart: Uart,
+        buf: Vec<u8>,
     }
 
-    impl ThreadedUart {
-        fn spawn(mut uart: Uart) -> ThreadedUart {
-            let (tx, bytes) = mpsc::channel();
-            let (outgoing, out_rx) = mpsc::channel::<Vec<u8>>();
-            let name = format!("uart {}", uart.path().display());
-            let spawned = std::thread::Builder::new().name(name).spawn(move || {
-                let mut buf = [0u8; 256];
-                loop {
-                    loop {
-                        match out_rx.try_recv() {
-                            Ok(b) => {
-                                if let Err(e) = uart.write_all(&b) {
-                                    let _ = tx.send(Err(format!("write: {e}")));
-                                    return;
-                                }
-                            }
-                            Err(TryRecvError::Empty) => break,
-                            // The board is gone.
-                            Err(TryRecvError::Disconnected) => return,
-                        }
-                    }
-                    match uart.read(&mut buf) {
-                        Ok(0) => {}
-                        Ok(n) => {
-                            if tx.send(Ok(buf[..n].to_vec())).is_err() {
-                                return;
-                            }
-                        }
-                        Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
-                        Err(e) => {
-                            let _ = tx.send(Err(format!("read: {e}")));
-                            return;
-                        }
-                    }
-                }
-            });
-            let failed = spawned.err().map(|e| format!("reader thread: {e}"));
-            ThreadedUart {
-                bytes,
-                outgoing,
-                failed,
-            }
+    impl TtyUart {
+        /// Opens `path` with the drivers' termios2 UART, framed for `line`, polled.
+        pub fn open(path: &Path, line: UartLine) -> Result<TtyUart, String> {
+            let config = match line {
+                UartLine::Sbus => UartConfig::SBUS,
+                UartLine::Crsf => UartConfig::CRSF,
+                UartLine::Gps { baud } => UartConfig::gps(baud),
+            };
+            let uart = Uart::open(path, config.polled()).map_err(|e| e.to_string())?;
+            Ok(TtyUart {
+                uart,
+                buf: vec![0; READ_CHUNK],
+            })
         }
     }
 
-    impl ByteSource for ThreadedUart {
+    impl ByteSource for TtyUart {
         fn read_available(&mut self, out: &mut Vec<u8>) -> Result<(), String> {
-            if let Some(e) = &self.failed {
-                return Err(e.clone());
-            }
-            loop {
-                match self.bytes.try_recv() {
-                    Ok(Ok(b)) => out.extend_from_slice(&b),
-                    Ok(Err(e)) => {
-                        self.failed = Some(e.clone());
-                        return Err(e);
+            // Bounded: a device faster than the loop cannot keep it here.
+            for _ in 0..4 {
+                match self.uart.read(&mut self.buf) {
+                    Ok(n) => {
+                        out.extend_from_slice(&self.buf[..n]);
+                        if n < self.buf.len() {
+                            return Ok(());
+                        }
                     }
-                    Err(TryRecvError::Empty) => return Ok(()),
-                    Err(TryRecvError::Disconnected) => {
-                        let e = "reader thread ended".to_string();
-                        self.failed = Some(e.clone());
-                        return Err(e);
+                    Err(e) if matches!(e.kind(), ErrorKind::Interrupted | ErrorKind::WouldBlock) => {
+                        return Ok(());
                     }
+                    Err(e) => return Err(format!("read: {e}")),
                 }
             }
+            Ok(())
         }
 
         fn write_all(&mut self, bytes: &[u8]) -> Result<(), String> {
-            self.outgoing
-                .send(bytes.to_vec())
-                .map_err(|_| "reader thread ended".to_string())
+            self.uart.write_all(bytes).map_err(|e| format!("write: {e}"))
+        }
+    }
+
+    /// A pseudo-terminal's slave for [`super::SimPlatform`]: the board opens it by its path
+    /// with the flight's [`TtyUart`], as it opens `/dev/ttyAMA0` on a board.
+    #[derive(Debug, Clone)]
+    pub struct PtySlave(pub PathBuf);
+
+    impl SimPort for PtySlave {
+        type Uart = TtyUart;
+
+        fn open(&self, line: UartLine) -> Result<TtyUart, String> {
+            TtyUart::open(&self.0, line)
         }
     }
 }
@@ -320,6 +316,13 @@ pub struct BoardSample {
 enum Compass<I> {
     Hmc(Hmc5883l<I>),
     Qmc(Qmc5883l<I>),
+}
+
+/// A receiver parser's counts, by protocol.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum RcCounters {
+    Sbus(SbusCounters),
+    Crsf(CrsfCounters),
 }
 
 enum Receiver {
@@ -561,6 +564,20 @@ impl<I: I2c, U: ByteSource> Board<I, U> {
             .and_then(|(_, acks, _)| acks.outcome().ok())
     }
 
+    /// What the receiver's parser has counted (`None` without a receiver): frames taken,
+    /// refused, and bytes skipped looking for one, so a noisy or hostile line shows.
+    pub fn rc_counters(&self) -> Option<RcCounters> {
+        self.rc.as_ref().map(|(r, _)| match r {
+            Receiver::Sbus(r) => RcCounters::Sbus(r.counters()),
+            Receiver::Crsf(r) => RcCounters::Crsf(r.counters()),
+        })
+    }
+
+    /// What the GPS's UBX parser has counted (`None` without a GPS).
+    pub fn gps_counters(&self) -> Option<UbxCounters> {
+        self.gps.as_ref().map(|(p, _, _)| p.counters())
+    }
+
     /// A device that failed since the last call, on one line each, oldest first.
     pub fn take_complaint(&mut self) -> Option<String> {
         if self.complaints.is_empty() {
@@ -728,7 +745,7 @@ impl<I: I2c, U: ByteSource> Board<I, U> {
 }
 
 #[cfg(feature = "linux")]
-impl Board<linux_embedded_hal::I2cdev, ThreadedUart> {
+impl Board<linux_embedded_hal::I2cdev, TtyUart> {
     /// Load `path` and open the real devices it names.
     pub fn open_linux(path: &Path) -> Result<Self, Box<dyn std::error::Error + Send + Sync>> {
         let config = BoardConfig::load(path)?;
