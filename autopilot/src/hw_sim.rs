@@ -684,4 +684,170 @@ mod tests {
             "{ch:?}"
         );
     }
+
+    /// `n` lockstep steps of 2.5 ms from `*t`, the core holding MOT_PWM_MIN; every reading.
+    fn fly(plant: &UdpSocket, sim: &mut HwSim, t: &mut f64, n: usize) -> Vec<Reading> {
+        (0..n)
+            .map(|_| {
+                let (r, _) = step(plant, sim, &reply(*t, 0.0));
+                sim.write_motors(&MotorOutputs {
+                    pwm_us: [1000.0; 4],
+                })
+                .unwrap();
+                *t += 0.0025;
+                r
+            })
+            .collect()
+    }
+
+    /// The core's pilot input in each sample that has one.
+    fn pilots(readings: &[Reading]) -> Vec<RcInput> {
+        readings
+            .iter()
+            .filter_map(|r| match r {
+                Reading::Sample(s) => s.pilot,
+                _ => None,
+            })
+            .collect()
+    }
+
+    use autopilot_core::board::RcInput;
+
+    #[test]
+    fn an_sbus_failsafe_flag_and_a_silent_receiver_over_the_pty_are_the_cores_pilot_input_lost() {
+        let (mut sim, plant) = rig();
+        let mut t = 1.0;
+        // 50 ms: channels, never lost.
+        let up = pilots(&fly(&plant, &mut sim, &mut t, 20));
+        assert!(up.len() >= 19, "{up:?}");
+        assert!(up.iter().all(|p| matches!(p, RcInput::Channels(_))), "{up:?}");
+        // The receiver's failsafe flag: lost at its first frame (within one 14 ms period).
+        sim.rc_link = RcLink::Failsafe;
+        let fs = pilots(&fly(&plant, &mut sim, &mut t, 8));
+        assert_eq!(fs.last(), Some(&RcInput::Lost), "{fs:?}");
+        assert!(fs.iter().take(6).any(|p| *p == RcInput::Lost), "{fs:?}");
+        // Link back: channels again.
+        sim.rc_link = RcLink::Up;
+        let back = pilots(&fly(&plant, &mut sim, &mut t, 8));
+        assert!(matches!(back.last(), Some(RcInput::Channels(_))), "{back:?}");
+        // The stream stops: channels until RC_FS_TIMEOUT (500 ms, the board file), then lost.
+        sim.rc_link = RcLink::Silent;
+        let silent = pilots(&fly(&plant, &mut sim, &mut t, 240));
+        let first_lost = silent.iter().position(|p| *p == RcInput::Lost).expect("lost");
+        assert!((190..=206).contains(&first_lost), "lost after {first_lost} steps");
+        assert!(silent[first_lost..].iter().all(|p| *p == RcInput::Lost));
+        let Some(kestrel_linux_board::board::RcCounters::Sbus(c)) =
+            sim.board.as_ref().unwrap().rc_counters()
+        else {
+            panic!("an SBUS receiver")
+        };
+        assert_eq!((c.bad_frames, c.skipped_bytes), (0, 0), "{c:?}");
+    }
+
+    /// xorshift64: the same hostile bytes every run.
+    fn noise(state: &mut u64, n: usize) -> Vec<u8> {
+        (0..n)
+            .map(|_| {
+                *state ^= *state << 13;
+                *state ^= *state >> 7;
+                *state ^= *state << 17;
+                (*state >> 24) as u8
+            })
+            .collect()
+    }
+
+    #[test]
+    fn hostile_bytes_and_truncated_frames_on_the_ptys_are_counted_and_skipped_and_the_board_flies_on()
+    {
+        let (mut sim, plant) = rig();
+        let mut t = 1.0;
+        fly(&plant, &mut sim, &mut t, 4);
+        let counters = |sim: &HwSim| {
+            let board = sim.board.as_ref().unwrap();
+            let Some(kestrel_linux_board::board::RcCounters::Sbus(c)) = board.rc_counters() else {
+                panic!("an SBUS receiver")
+            };
+            (c, board.gps_counters().unwrap())
+        };
+        let (rc0, gps0) = counters(&sim);
+        let mut seed = 0x9E37_79B9_7F4A_7C15;
+        let (mut junk, mut frames_sent, mut fixes_sent) = (0u64, 0u64, 0u64);
+        let mut readings = Vec::new();
+        for i in 0..120u32 {
+            // Between the receiver's frames: random bytes (no 0x0F: SBUS has no checksum, so a
+            // random header and footer 24 bytes apart are a frame to any receiver, ArduPilot's
+            // too), or the first 11 bytes of a frame cut off.
+            let (_, pty) = sim.rc.as_mut().unwrap();
+            let bytes: Vec<u8> = if i % 3 == 0 {
+                let mut f = SbusState::all(1700).encode().to_vec();
+                f.truncate(11);
+                f
+            } else {
+                noise(&mut seed, 17).into_iter().filter(|b| *b != 0x0F).collect()
+            };
+            junk += bytes.len() as u64;
+            pty.send(&bytes).unwrap();
+            // On the GPS (this plant has none): noise every step, a NAV-PVT cut off after 40
+            // bytes, and five steps later a whole one.
+            let mut state = GnssState::fixed_at(-35.36, 149.16, 584.0);
+            state.time_us = u64::from(i) * 1000;
+            let pvt = sim.ubx.nav_pvt(&state);
+            let gps = sim.gps.as_mut().unwrap();
+            gps.send(&noise(&mut seed, 29)).unwrap();
+            match i % 10 {
+                0 => gps.send(&pvt[..40]).unwrap(),
+                5 => {
+                    gps.send(&pvt).unwrap();
+                    fixes_sent += 1;
+                }
+                _ => {}
+            }
+            let before = sim.next_rc_us;
+            readings.extend(fly(&plant, &mut sim, &mut t, 1));
+            frames_sent += u64::from(sim.next_rc_us != before);
+        }
+        // Flying on: an IMU sample every step, the pilot never lost, the channels the
+        // transmitter's (not the cut frame's 1700).
+        assert!(readings.iter().all(|r| matches!(r, Reading::Sample(_))));
+        let p = pilots(&readings);
+        assert_eq!(p.len(), readings.len());
+        for pilot in &p {
+            let RcInput::Channels(ch) = pilot else {
+                panic!("lost under noise: {p:?}")
+            };
+            assert!(ch[0].abs_diff(1500) <= 1 && ch[2].abs_diff(1000) <= 1, "{ch:?}");
+        }
+        let (rc, gps) = counters(&sim);
+        // Every real frame taken, every cut one refused, every other byte skipped.
+        assert_eq!(rc.frames - rc0.frames, frames_sent, "{rc:?}");
+        assert_eq!(rc.bad_frames - rc0.bad_frames, 40, "{rc:?}");
+        assert_eq!(
+            rc.skipped_bytes - rc0.skipped_bytes + rc.bad_frames - rc0.bad_frames,
+            junk,
+            "{rc:?}"
+        );
+        // The GPS: every cut frame a checksum error, and the fixes after it still arrive.
+        assert_eq!(gps.checksum_errors - gps0.checksum_errors, 12, "{gps:?}");
+        assert_eq!(gps.frames - gps0.frames, fixes_sent, "{gps:?}");
+        let last = readings.iter().rev().find_map(|r| match r {
+            Reading::Sample(s) => s.sensors.gps,
+            _ => None,
+        });
+        assert_eq!(last.map(|g| g.time_of_week_ms), Some(115), "{last:?}");
+    }
+
+    #[test]
+    fn a_pty_nobody_reads_is_an_error_naming_it_not_a_hang() {
+        let mut pty = Pty::open("rc (SBUS) /dev/ttyAMA0".into()).unwrap();
+        let started = Instant::now();
+        // More than the slave's 4 KiB input queue can hold.
+        let err = pty.send(&[0x55; 8192]).unwrap_err().to_string();
+        assert!(started.elapsed() < Duration::from_secs(3));
+        let path = pty.path.display().to_string();
+        assert!(
+            err.starts_with(&format!("rc (SBUS) /dev/ttyAMA0 pty {path}: ")),
+            "{err}"
+        );
+        assert!(err.contains("is the board reading it?"), "{err}");
+    }
 }
