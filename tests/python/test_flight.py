@@ -149,6 +149,7 @@ def arm_climb_hover_steps_and_land(bin_path, instance, *up_args, label="", hover
         pilot.fly(1.0)
         held_from = pilot.height()
         pilot.fly(2.0)
+        print(f"{label}hover: {abs(pilot.height() - held_from):.3f} m in 2 s")
         if hover_band_m is not None:
             assert abs(pilot.height() - held_from) < hover_band_m, "hover drifted in height"
         # 10° roll step and back, then a 10° pitch step and back.

@@ -1,6 +1,7 @@
 """Hardware-level SITL (`sitl up --hw-sim`): the autopilot flies the Linux board backend (the
 MPU6050, MS5611, HMC5883L, PCA9685, INA226, SBUS and u-blox drivers, the board file's
-orientation and channel map) over register models of those chips, fed by the plant. It must
+orientation and channel map) over register models of those chips, fed by the plant, the
+receiver's and the GPS's bytes through pseudo-terminals opened with the flight's UART. It must
 fly the 10° roll step within the same bounds as the physics link (test_flight.py), refuse to arm
 with a wrong IMU orientation, and on a machine without the board's I2C bus, refuse to start."""
 
@@ -69,11 +70,16 @@ def test_the_board_without_its_i2c_bus_exits_with_the_device_and_the_board_files
                      "No such file or directory (os error 2)"], run.stderr
 
 
-def test_hw_sim_flies_the_same_trajectory_at_speed_1_as_at_max(bin_path, tmp_path):
-    # The UARTs are in-process queues fed on the plant's clock, not pseudo-terminals, so which
-    # step sees each SBUS frame and GPS epoch does not depend on the host: bit-identical.
+def test_hw_sim_flies_the_same_trajectory_twice_and_at_speed_1_as_at_max(bin_path, tmp_path):
+    # The SBUS and UBX bytes go through pseudo-terminals, and hw-sim steps the board only once
+    # the slave's input queue holds each step's bytes, so which step sees each SBUS frame and
+    # GPS epoch does not depend on the host's load: bit-identical, twice at max speed and
+    # against real time.
     hw = ("--board", str(BOARD), "--hw-sim")
     fast = fly(bin_path, tmp_path, "max", "max", 5.0, hw)
+    again = fly(bin_path, tmp_path, "again", "max", 5.0, hw)
     live = fly(bin_path, tmp_path, "live", "1", 5.0, hw)
     assert len(fast) > 30
+    assert again == fast
     assert live == fast
+    assert len({r[1:] for r in fast}) > 10, "noise makes the records differ from each other"
