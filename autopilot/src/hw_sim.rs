@@ -147,7 +147,8 @@ impl Pty {
         })
         .map_err(|e| anyhow::anyhow!("{what}: openpty: {e}"))?;
         // SAFETY: both fds were just returned open and are owned here from now on.
-        let (master, slave) = unsafe { (OwnedFd::from_raw_fd(master), OwnedFd::from_raw_fd(slave)) };
+        let (master, slave) =
+            unsafe { (OwnedFd::from_raw_fd(master), OwnedFd::from_raw_fd(slave)) };
         let (m, sl) = (master.as_raw_fd(), slave.as_raw_fd());
         // SAFETY: plain fcntl/termios calls on fds open for the whole block; termios is
         // plain data the kernel fills.
@@ -175,7 +176,11 @@ impl Pty {
     }
 
     fn error(&self, detail: impl std::fmt::Display) -> HwSimError {
-        HwSimError::Pty(format!("{} pty {}: {detail}", self.what, self.path.display()))
+        HwSimError::Pty(format!(
+            "{} pty {}: {detail}",
+            self.what,
+            self.path.display()
+        ))
     }
 
     /// Bytes in the slave's input queue: written to the master, moved by the kernel, not yet
@@ -198,7 +203,9 @@ impl Pty {
             while sent < bytes.len() {
                 match self.master.write(&bytes[sent..]) {
                     Ok(n) => sent += n,
-                    Err(e) if matches!(e.kind(), ErrorKind::WouldBlock | ErrorKind::Interrupted) => {
+                    Err(e)
+                        if matches!(e.kind(), ErrorKind::WouldBlock | ErrorKind::Interrupted) =>
+                    {
                         break;
                     }
                     Err(e) => return Err(self.error(format_args!("write: {e}"))),
@@ -215,12 +222,29 @@ impl Pty {
                     bytes.len()
                 )));
             }
-            // The kernel's worker usually has them within a few yields; past that, sleep.
-            polls += 1;
-            if polls < 64 {
-                std::thread::yield_now();
+            if sent == bytes.len() && queued == 0 {
+                // Sleep in the kernel until the worker has moved them (the slave turns
+                // readable): spinning on FIONREAD cost ~20 yields a frame on a loaded host.
+                let mut fd = libc::pollfd {
+                    fd: self.slave.as_raw_fd(),
+                    events: libc::POLLIN,
+                    revents: 0,
+                };
+                // SAFETY: one pollfd, valid for the call.
+                os_check(unsafe { libc::poll(&mut fd, 1, 10) })
+                    .or_else(|e| match e.kind() {
+                        ErrorKind::Interrupted => Ok(0),
+                        _ => Err(e),
+                    })
+                    .map_err(|e| self.error(format_args!("poll: {e}")))?;
             } else {
-                std::thread::sleep(Duration::from_micros(50));
+                // Part there (or the master full): the rest follows within a few yields.
+                polls += 1;
+                if polls < 64 {
+                    std::thread::yield_now();
+                } else {
+                    std::thread::sleep(Duration::from_micros(50));
+                }
             }
         }
     }
@@ -436,14 +460,16 @@ impl HwSim {
                 }
             }
         }
-        if let Some(pty) = &mut self.gps {
+        if let Some(pty) = &mut self.gps
+            && let Some(g) = &s.sensors.gps
+            && self.last_epoch != Some(g.time_of_week_ms)
+        {
+            self.last_epoch = Some(g.time_of_week_ms);
+            // At the GPS's rate, not every step: the board writes only its configuration (at
+            // the open), far less than the pty holds, and a read per step would cost a
+            // system call 400 times a second for nothing.
             pty.discard_written()?;
-            if let Some(g) = &s.sensors.gps
-                && self.last_epoch != Some(g.time_of_week_ms)
-            {
-                self.last_epoch = Some(g.time_of_week_ms);
-                pty.send(&self.ubx.nav_pvt(&gnss_of(g)))?;
-            }
+            pty.send(&self.ubx.nav_pvt(&gnss_of(g)))?;
         }
         Ok(())
     }
@@ -720,7 +746,10 @@ mod tests {
         // 50 ms: channels, never lost.
         let up = pilots(&fly(&plant, &mut sim, &mut t, 20));
         assert!(up.len() >= 19, "{up:?}");
-        assert!(up.iter().all(|p| matches!(p, RcInput::Channels(_))), "{up:?}");
+        assert!(
+            up.iter().all(|p| matches!(p, RcInput::Channels(_))),
+            "{up:?}"
+        );
         // The receiver's failsafe flag: lost at its first frame (within one 14 ms period).
         sim.rc_link = RcLink::Failsafe;
         let fs = pilots(&fly(&plant, &mut sim, &mut t, 8));
@@ -729,12 +758,21 @@ mod tests {
         // Link back: channels again.
         sim.rc_link = RcLink::Up;
         let back = pilots(&fly(&plant, &mut sim, &mut t, 8));
-        assert!(matches!(back.last(), Some(RcInput::Channels(_))), "{back:?}");
+        assert!(
+            matches!(back.last(), Some(RcInput::Channels(_))),
+            "{back:?}"
+        );
         // The stream stops: channels until RC_FS_TIMEOUT (500 ms, the board file), then lost.
         sim.rc_link = RcLink::Silent;
         let silent = pilots(&fly(&plant, &mut sim, &mut t, 240));
-        let first_lost = silent.iter().position(|p| *p == RcInput::Lost).expect("lost");
-        assert!((190..=206).contains(&first_lost), "lost after {first_lost} steps");
+        let first_lost = silent
+            .iter()
+            .position(|p| *p == RcInput::Lost)
+            .expect("lost");
+        assert!(
+            (190..=206).contains(&first_lost),
+            "lost after {first_lost} steps"
+        );
         assert!(silent[first_lost..].iter().all(|p| *p == RcInput::Lost));
         let Some(kestrel_linux_board::board::RcCounters::Sbus(c)) =
             sim.board.as_ref().unwrap().rc_counters()
@@ -758,7 +796,7 @@ mod tests {
 
     #[test]
     fn hostile_bytes_and_truncated_frames_on_the_ptys_are_counted_and_skipped_and_the_board_flies_on()
-    {
+     {
         let (mut sim, plant) = rig();
         let mut t = 1.0;
         fly(&plant, &mut sim, &mut t, 4);
@@ -783,7 +821,10 @@ mod tests {
                 f.truncate(11);
                 f
             } else {
-                noise(&mut seed, 17).into_iter().filter(|b| *b != 0x0F).collect()
+                noise(&mut seed, 17)
+                    .into_iter()
+                    .filter(|b| *b != 0x0F)
+                    .collect()
             };
             junk += bytes.len() as u64;
             pty.send(&bytes).unwrap();
@@ -815,7 +856,10 @@ mod tests {
             let RcInput::Channels(ch) = pilot else {
                 panic!("lost under noise: {p:?}")
             };
-            assert!(ch[0].abs_diff(1500) <= 1 && ch[2].abs_diff(1000) <= 1, "{ch:?}");
+            assert!(
+                ch[0].abs_diff(1500) <= 1 && ch[2].abs_diff(1000) <= 1,
+                "{ch:?}"
+            );
         }
         let (rc, gps) = counters(&sim);
         // Every real frame taken, every cut one refused, every other byte skipped.

@@ -246,7 +246,9 @@ mod linux {
                             return Ok(());
                         }
                     }
-                    Err(e) if matches!(e.kind(), ErrorKind::Interrupted | ErrorKind::WouldBlock) => {
+                    Err(e)
+                        if matches!(e.kind(), ErrorKind::Interrupted | ErrorKind::WouldBlock) =>
+                    {
                         return Ok(());
                     }
                     Err(e) => return Err(format!("read: {e}")),
@@ -256,7 +258,9 @@ mod linux {
         }
 
         fn write_all(&mut self, bytes: &[u8]) -> Result<(), String> {
-            self.uart.write_all(bytes).map_err(|e| format!("write: {e}"))
+            self.uart
+                .write_all(bytes)
+                .map_err(|e| format!("write: {e}"))
         }
     }
 
