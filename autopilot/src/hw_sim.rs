@@ -881,6 +881,28 @@ mod tests {
     }
 
     #[test]
+    fn every_byte_sent_is_in_the_slaves_queue_when_send_returns_so_each_read_gets_its_steps_bytes()
+    {
+        use kestrel_linux_board::board::{ByteSource, UartLine};
+        let mut pty = Pty::open("rc (SBUS) /dev/ttyAMA0".into()).unwrap();
+        let mut uart = TtyUart::open(&pty.path, UartLine::Sbus).unwrap();
+        let mut got = Vec::new();
+        for i in 0..500u16 {
+            // Two writes in one step (as noise then a frame): the kernel moves each on its
+            // own, and a read between the two moves would see only the first.
+            let mut f = SbusState::all(i);
+            f.failsafe = i % 2 == 0;
+            let frame = f.encode();
+            pty.send(&frame[..7]).unwrap();
+            pty.send(&frame[7..]).unwrap();
+            assert_eq!(pty.queued().unwrap(), 25, "step {i}");
+            got.clear();
+            uart.read_available(&mut got).unwrap();
+            assert_eq!(got, frame, "step {i}");
+        }
+    }
+
+    #[test]
     fn a_pty_nobody_reads_is_an_error_naming_it_not_a_hang() {
         let mut pty = Pty::open("rc (SBUS) /dev/ttyAMA0".into()).unwrap();
         let started = Instant::now();
