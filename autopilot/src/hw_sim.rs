@@ -34,6 +34,7 @@ use kestrel_device_models::sbus::SbusState;
 use kestrel_device_models::ubx::UbxReceiver;
 use kestrel_device_models::{Bus, PhysicalState, SharedBus, Slot, crsf, sbus};
 use kestrel_drivers::ina2xx::Ina2xxKind;
+use kestrel_drivers::uart;
 use kestrel_linux_board::board::{PtySlave, SimPlatform, TtyUart};
 use kestrel_linux_board::board_file::{CompassKind, PwmBackend, RcProtocol};
 use kestrel_linux_board::core_board::reading_of;
@@ -42,7 +43,7 @@ use nalgebra::Vector3;
 use std::collections::HashMap;
 use std::fs::File;
 use std::io::{ErrorKind, Read, Write};
-use std::os::fd::{AsRawFd, FromRawFd, OwnedFd};
+use std::os::fd::{AsRawFd, OwnedFd};
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
@@ -134,41 +135,21 @@ fn os_check(r: libc::c_int) -> std::io::Result<libc::c_int> {
 
 impl Pty {
     fn open(what: String) -> Result<Pty> {
-        let (mut master, mut slave) = (-1, -1);
-        // SAFETY: openpty writes two fds; the name, termios and winsize pointers may be null.
-        os_check(unsafe {
-            libc::openpty(
-                &mut master,
-                &mut slave,
-                std::ptr::null_mut(),
-                std::ptr::null(),
-                std::ptr::null(),
-            )
-        })
-        .map_err(|e| anyhow::anyhow!("{what}: openpty: {e}"))?;
-        // SAFETY: both fds were just returned open and are owned here from now on.
-        let (master, slave) =
-            unsafe { (OwnedFd::from_raw_fd(master), OwnedFd::from_raw_fd(slave)) };
-        let (m, sl) = (master.as_raw_fd(), slave.as_raw_fd());
-        // SAFETY: plain fcntl/termios calls on fds open for the whole block; termios is
-        // plain data the kernel fills.
+        let uart::Pty {
+            master,
+            slave,
+            path,
+        } = uart::Pty::open().map_err(|e| anyhow::anyhow!("{what}: openpty: {e}"))?;
+        // Non-blocking: a full pty must not hang the step (`send` bounds the wait instead).
+        let m = master.as_raw_fd();
+        // SAFETY: plain fcntl calls on an fd open for the whole block.
         unsafe {
-            // Raw from the start (the board's UART sets it again): no echo or line editing
-            // whatever order the two sides start in.
-            let mut t: libc::termios = std::mem::zeroed();
-            os_check(libc::tcgetattr(sl, &mut t))?;
-            libc::cfmakeraw(&mut t);
-            os_check(libc::tcsetattr(sl, libc::TCSANOW, &t))?;
-            for fd in [m, sl] {
-                os_check(libc::fcntl(fd, libc::F_SETFD, libc::FD_CLOEXEC))?;
-            }
             let flags = os_check(libc::fcntl(m, libc::F_GETFL))?;
             os_check(libc::fcntl(m, libc::F_SETFL, flags | libc::O_NONBLOCK))?;
         }
-        let path = std::fs::read_link(format!("/proc/self/fd/{sl}"))?;
         Ok(Pty {
             what,
-            master: File::from(master),
+            master,
             slave,
             path,
             scratch: vec![0; 4096],

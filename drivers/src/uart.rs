@@ -16,7 +16,7 @@
 //! hardware inverter on the RX line (or a UART whose device tree enables RX inversion).
 
 #[cfg(feature = "linux")]
-pub use tty::{Parity, Uart, UartConfig, UartError};
+pub use tty::{Parity, Pty, Uart, UartConfig, UartError};
 
 /// The bytes a streaming parser holds, never more than its protocol's largest frame.
 #[derive(Clone, Debug)]
@@ -204,6 +204,61 @@ mod tty {
         pub what: &'static str,
         /// Why.
         pub source: io::Error,
+    }
+
+    /// A pseudo-terminal: what a UART is tested on (`tests/uart_pty.rs`) and what hw-sim's
+    /// device models write to (`autopilot/src/hw_sim.rs`), the slave opened as a [`Uart`] by
+    /// its path.
+    #[derive(Debug)]
+    pub struct Pty {
+        /// The device's end.
+        pub master: File,
+        /// A descriptor of the slave held by the opener: it keeps the pty up until a [`Uart`]
+        /// has its own, and its `FIONREAD` is the slave's input queue (the tty's, shared).
+        pub slave: std::os::fd::OwnedFd,
+        /// The slave's path (`/dev/pts/N`).
+        pub path: PathBuf,
+    }
+
+    impl Pty {
+        /// A new pseudo-terminal (`openpty`), both descriptors close-on-exec, the slave raw so
+        /// that nothing is echoed or edited before a [`Uart`] configures it.
+        pub fn open() -> io::Result<Pty> {
+            use std::os::fd::{FromRawFd, OwnedFd};
+            let (mut master, mut slave) = (-1, -1);
+            // SAFETY: openpty writes two fds; the name, termios and winsize pointers may be
+            // null.
+            check(unsafe {
+                libc::openpty(
+                    &mut master,
+                    &mut slave,
+                    std::ptr::null_mut(),
+                    std::ptr::null(),
+                    std::ptr::null(),
+                )
+            })?;
+            // SAFETY: both fds were just returned open and are owned here from now on.
+            let (master, slave) =
+                unsafe { (OwnedFd::from_raw_fd(master), OwnedFd::from_raw_fd(slave)) };
+            let (m, s) = (master.as_raw_fd(), slave.as_raw_fd());
+            // SAFETY: fcntl and termios calls on fds open for the whole block; termios is
+            // plain data the kernel fills.
+            unsafe {
+                let mut t: libc::termios = std::mem::zeroed();
+                check(libc::tcgetattr(s, &mut t))?;
+                libc::cfmakeraw(&mut t);
+                check(libc::tcsetattr(s, libc::TCSANOW, &t))?;
+                for fd in [m, s] {
+                    check(libc::fcntl(fd, libc::F_SETFD, libc::FD_CLOEXEC))?;
+                }
+            }
+            let path = std::fs::read_link(format!("/proc/self/fd/{s}"))?;
+            Ok(Pty {
+                master: File::from(master),
+                slave,
+                path,
+            })
+        }
     }
 
     /// An open, configured UART.

@@ -11,7 +11,7 @@
 
 use std::fs::File;
 use std::io::{Read, Write};
-use std::os::fd::{AsRawFd, FromRawFd, OwnedFd};
+use std::os::fd::OwnedFd;
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
@@ -21,28 +21,14 @@ use kestrel_device_models::sbus::SbusState;
 use kestrel_device_models::ubx::UbxReceiver;
 use kestrel_drivers::crsf::{CrsfFrame, CrsfParser};
 use kestrel_drivers::sbus::{SbusFrame, SbusParser};
-use kestrel_drivers::uart::{Uart, UartConfig};
+use kestrel_drivers::uart::{Pty, Uart, UartConfig};
 use kestrel_drivers::ubx::{UbxMessage, UbxParser};
 
 /// A pseudo-terminal: the master end as a file, the slave's fd (held so the pty stays up until
 /// the driver has its own) and the slave's path.
 fn pty() -> (File, OwnedFd, PathBuf) {
-    let (mut master, mut slave) = (-1, -1);
-    // SAFETY: openpty writes two fds; the name, termios and winsize pointers may be null.
-    let r = unsafe {
-        libc::openpty(
-            &mut master,
-            &mut slave,
-            std::ptr::null_mut(),
-            std::ptr::null(),
-            std::ptr::null(),
-        )
-    };
-    assert_eq!(r, 0, "openpty: {}", std::io::Error::last_os_error());
-    // SAFETY: both fds were just returned open and are owned here.
-    let (master, slave) = unsafe { (OwnedFd::from_raw_fd(master), OwnedFd::from_raw_fd(slave)) };
-    let path = std::fs::read_link(format!("/proc/self/fd/{}", slave.as_raw_fd())).unwrap();
-    (File::from(master), slave, path)
+    let p = Pty::open().expect("openpty");
+    (p.master, p.slave, p.path)
 }
 
 /// Reads from `uart` until `want` bytes arrived or 5 s passed.
