@@ -117,7 +117,7 @@ const MOUNTING: &str = "ROLL_180";
 /// One UART's pseudo-terminal: the device model's end (the master, non-blocking) and
 /// hw-sim's own descriptor of the slave, whose `FIONREAD` is what the board's read will get.
 struct Pty {
-    /// What the board file's UART carries, for errors (`rc (SBUS)`).
+    /// The board file's UART and what it carries, for errors (`rc (SBUS) /dev/ttyAMA0`).
     what: String,
     master: File,
     slave: OwnedFd,
