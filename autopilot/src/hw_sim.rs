@@ -9,11 +9,16 @@
 //! UARTs; the board reads its drivers; the core's outputs go to the PCA9685 model, and the
 //! pulse widths read back from its registers are what the plant is sent.
 //!
-//! The UARTs are [`ByteQueue`]s, not pseudo-terminals: a pty's bytes arrive when the kernel
-//! and the scheduler deliver them, so which step sees a GPS epoch would depend on the host's
-//! load, and `--speed N` runs would stop being bit-identical. The drivers' byte parsing is the
-//! same either way; the termios side is what a pty would add (and what `kestrel-drivers`'
-//! UART tests cover).
+//! The UARTs are pseudo-terminals, one per UART the board file names: the models write their
+//! bytes (SBUS/CRSF frames, UBX NAV-PVT) to the master, and the board opens the slave's path
+//! with the drivers' termios2 UART, polled, exactly as it opens `/dev/ttyAMA0` on a flight
+//! board. A pty's bytes reach the slave when the kernel's work queue moves them, not at the
+//! write, so left alone which step sees a GPS epoch would depend on the host's load and
+//! `--speed N` runs would stop being bit-identical. So after writing a step's bytes hw-sim
+//! waits (bounded: [`DELIVERY_TIMEOUT`], then an error naming the pty) until the slave's
+//! input queue (`FIONREAD` on hw-sim's own descriptor of the slave: the queue is the tty's)
+//! holds them, and only then does the board read: every step reads exactly its bytes.
+//! What a pty cannot show: baud, parity and stop bits are stored, never applied (no line).
 
 use anyhow::{Result, bail};
 use autopilot_core::board::{Board as CoreBoard, Reading, Sample};
@@ -29,12 +34,18 @@ use kestrel_device_models::sbus::SbusState;
 use kestrel_device_models::ubx::UbxReceiver;
 use kestrel_device_models::{Bus, PhysicalState, SharedBus, Slot, crsf, sbus};
 use kestrel_drivers::ina2xx::Ina2xxKind;
-use kestrel_linux_board::board::{ByteQueue, SimPlatform};
+use kestrel_drivers::uart;
+use kestrel_linux_board::board::{PtySlave, SimPlatform, TtyUart};
 use kestrel_linux_board::board_file::{CompassKind, PwmBackend, RcProtocol};
 use kestrel_linux_board::core_board::reading_of;
 use kestrel_linux_board::{Board, BoardConfig, BoardError, Rotation};
 use nalgebra::Vector3;
 use std::collections::HashMap;
+use std::fs::File;
+use std::io::{ErrorKind, Read, Write};
+use std::os::fd::{AsRawFd, OwnedFd};
+use std::path::PathBuf;
+use std::time::{Duration, Instant};
 
 use crate::physics::PhysicsLink;
 
@@ -59,12 +70,18 @@ const BOARD_TEMPERATURE_C: f64 = 25.0;
 /// 0.49 G, 66° down, north).
 const FIELD_NED_GAUSS: [f64; 3] = [0.2, 0.0, 0.45];
 
-/// What ends hardware-level SITL: the plant's link, or the board over the models (a driver
-/// refusing a model is a bug in one of them, worth stopping for).
+/// How long a step's bytes may take to reach the slave's input queue: the kernel moves them
+/// in microseconds; a second means the pty is stuck (its reader gone, its queue full).
+const DELIVERY_TIMEOUT: Duration = Duration::from_secs(1);
+
+/// What ends hardware-level SITL: the plant's link, the board over the models (a driver
+/// refusing a model is a bug in one of them, worth stopping for), or a pty that did not
+/// deliver (which would make the run depend on the host).
 #[derive(Debug)]
 pub enum HwSimError {
     Link(std::io::Error),
     Board(BoardError),
+    Pty(String),
 }
 
 impl std::fmt::Display for HwSimError {
@@ -72,6 +89,7 @@ impl std::fmt::Display for HwSimError {
         match self {
             HwSimError::Link(e) => write!(f, "physics link: {e}"),
             HwSimError::Board(e) => write!(f, "{e}"),
+            HwSimError::Pty(e) => write!(f, "{e}"),
         }
     }
 }
@@ -96,6 +114,148 @@ impl From<BoardError> for HwSimError {
 /// claim: a board file that gets it wrong must read wrong here, as it would on the frame.
 const MOUNTING: &str = "ROLL_180";
 
+/// One UART's pseudo-terminal: the device model's end (the master, non-blocking) and
+/// hw-sim's own descriptor of the slave, whose `FIONREAD` is what the board's read will get.
+struct Pty {
+    /// The board file's UART and what it carries, for errors (`rc (SBUS) /dev/ttyAMA0`).
+    what: String,
+    master: File,
+    slave: OwnedFd,
+    path: PathBuf,
+    scratch: Vec<u8>,
+}
+
+fn os_check(r: libc::c_int) -> std::io::Result<libc::c_int> {
+    if r < 0 {
+        Err(std::io::Error::last_os_error())
+    } else {
+        Ok(r)
+    }
+}
+
+impl Pty {
+    fn open(what: String) -> Result<Pty> {
+        let uart::Pty {
+            master,
+            slave,
+            path,
+        } = uart::Pty::open().map_err(|e| anyhow::anyhow!("{what}: openpty: {e}"))?;
+        // Non-blocking: a full pty must not hang the step (`send` bounds the wait instead).
+        let m = master.as_raw_fd();
+        // SAFETY: plain fcntl calls on an fd open for the whole block.
+        unsafe {
+            let flags = os_check(libc::fcntl(m, libc::F_GETFL))?;
+            os_check(libc::fcntl(m, libc::F_SETFL, flags | libc::O_NONBLOCK))?;
+        }
+        Ok(Pty {
+            what,
+            master,
+            slave,
+            path,
+            scratch: vec![0; 4096],
+        })
+    }
+
+    fn error(&self, detail: impl std::fmt::Display) -> HwSimError {
+        HwSimError::Pty(format!(
+            "{} pty {}: {detail}",
+            self.what,
+            self.path.display()
+        ))
+    }
+
+    /// Bytes in the slave's input queue: written to the master, moved by the kernel, not yet
+    /// read by the board.
+    fn queued(&self) -> Result<usize, HwSimError> {
+        let mut n: libc::c_int = 0;
+        // SAFETY: FIONREAD writes one c_int; the fd is open.
+        os_check(unsafe { libc::ioctl(self.slave.as_raw_fd(), libc::FIONREAD, &mut n) })
+            .map_err(|e| self.error(format_args!("FIONREAD: {e}")))?;
+        Ok(n as usize)
+    }
+
+    /// Writes `bytes` to the master and returns once the slave's input queue holds them, so
+    /// the board's next read gets them all, whatever the host's load.
+    fn send(&mut self, bytes: &[u8]) -> Result<(), HwSimError> {
+        let want = self.queued()? + bytes.len();
+        let deadline = Instant::now() + DELIVERY_TIMEOUT;
+        let (mut sent, mut polls) = (0, 0u32);
+        loop {
+            while sent < bytes.len() {
+                match self.master.write(&bytes[sent..]) {
+                    Ok(n) => sent += n,
+                    Err(e)
+                        if matches!(e.kind(), ErrorKind::WouldBlock | ErrorKind::Interrupted) =>
+                    {
+                        break;
+                    }
+                    Err(e) => return Err(self.error(format_args!("write: {e}"))),
+                }
+            }
+            let queued = self.queued()?;
+            if sent == bytes.len() && queued >= want {
+                return Ok(());
+            }
+            if Instant::now() > deadline {
+                return Err(self.error(format_args!(
+                    "{sent} of {} bytes written, {queued} of {want} in the slave's input queue \
+                     after {DELIVERY_TIMEOUT:?} (is the board reading it?)",
+                    bytes.len()
+                )));
+            }
+            if sent == bytes.len() && queued == 0 {
+                // Sleep in the kernel until the worker has moved them (the slave turns
+                // readable): spinning on FIONREAD cost ~20 yields a frame on a loaded host.
+                let mut fd = libc::pollfd {
+                    fd: self.slave.as_raw_fd(),
+                    events: libc::POLLIN,
+                    revents: 0,
+                };
+                // SAFETY: one pollfd, valid for the call.
+                os_check(unsafe { libc::poll(&mut fd, 1, 10) })
+                    .or_else(|e| match e.kind() {
+                        ErrorKind::Interrupted => Ok(0),
+                        _ => Err(e),
+                    })
+                    .map_err(|e| self.error(format_args!("poll: {e}")))?;
+            } else {
+                // Part there (or the master full): the rest follows within a few yields.
+                polls += 1;
+                if polls < 64 {
+                    std::thread::yield_now();
+                } else {
+                    std::thread::sleep(Duration::from_micros(50));
+                }
+            }
+        }
+    }
+
+    /// Drops what the board wrote (the GPS's configuration, which the model does not answer:
+    /// the board only reads it as "not configured yet"), so its writes never fill the pty.
+    fn discard_written(&mut self) -> Result<(), HwSimError> {
+        loop {
+            match self.master.read(&mut self.scratch) {
+                Ok(0) => return Ok(()),
+                Ok(_) => {}
+                Err(e) if e.kind() == ErrorKind::WouldBlock => return Ok(()),
+                Err(e) if e.kind() == ErrorKind::Interrupted => {}
+                Err(e) => return Err(self.error(format_args!("read: {e}"))),
+            }
+        }
+    }
+}
+
+/// What the simulated transmitter and receiver send: frames with the link up (always, in a
+/// flight), the receiver's failsafe flag (SBUS; CRSF has none and goes silent), or nothing.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum RcLink {
+    Up,
+    #[cfg_attr(not(test), allow(dead_code))]
+    Failsafe,
+    #[cfg_attr(not(test), allow(dead_code))]
+    Silent,
+}
+
 /// The board over the device models, fed by the plant.
 pub struct HwSim {
     link: PhysicsLink,
@@ -103,12 +263,13 @@ pub struct HwSim {
     bus: SharedBus,
     pca: Slot<Pca9685Model>,
     ina: Option<Slot<Ina2xxModel>>,
-    platform: SimPlatform<SharedBus>,
-    rc: Option<(RcProtocol, ByteQueue)>,
-    gps: Option<ByteQueue>,
+    platform: SimPlatform<SharedBus, PtySlave>,
+    rc: Option<(RcProtocol, Pty)>,
+    rc_link: RcLink,
+    gps: Option<Pty>,
     /// Opened at the first plant sample, once the models stand at the plant's time (a model
     /// advanced from 0 to a plant that has run for minutes would overflow its FIFO first).
-    board: Option<Board<SharedBus, ByteQueue>>,
+    board: Option<Board<SharedBus, TtyUart>>,
     held_gps: Option<GpsSample>,
     /// The plant's last field and pressure: it samples them at its own rates (50 Hz baro),
     /// while a chip senses all the time, so between the plant's samples the chip senses the
@@ -156,17 +317,29 @@ impl HwSim {
             bus.attach(Ina2xxModel::new(chip, b.address, b.shunt_ohms))
         });
         let bus = bus.shared();
+        // The board file's UART path stands for the pty's slave, as a missing `/dev/ttyS0`
+        // would on a board if the file named another.
         let mut uarts = HashMap::new();
-        let rc = config.rc.as_ref().map(|r| {
-            let q = ByteQueue::default();
-            uarts.insert(r.uart.clone(), q.clone());
-            (r.protocol, q)
-        });
-        let gps = config.gps.as_ref().map(|g| {
-            let q = ByteQueue::default();
-            uarts.insert(g.uart.clone(), q.clone());
-            q
-        });
+        let rc = match &config.rc {
+            None => None,
+            Some(r) => {
+                let name = match r.protocol {
+                    RcProtocol::Sbus => "SBUS",
+                    RcProtocol::Crsf => "CRSF",
+                };
+                let pty = Pty::open(format!("rc ({name}) {}", r.uart.display()))?;
+                uarts.insert(r.uart.clone(), PtySlave(pty.path.clone()));
+                Some((r.protocol, pty))
+            }
+        };
+        let gps = match &config.gps {
+            None => None,
+            Some(g) => {
+                let pty = Pty::open(format!("gps (u-blox) {}", g.uart.display()))?;
+                uarts.insert(g.uart.clone(), PtySlave(pty.path.clone()));
+                Some(pty)
+            }
+        };
         let platform = SimPlatform {
             buses: HashMap::from([(config.i2c.clone(), bus.clone())]),
             uarts,
@@ -180,6 +353,7 @@ impl HwSim {
             ina,
             platform,
             rc,
+            rc_link: RcLink::Up,
             gps,
             board: None,
             held_gps: None,
@@ -242,34 +416,43 @@ impl HwSim {
         }
     }
 
-    /// The receiver's and the GPS's bytes due by `now_us`.
-    fn feed_uarts(&mut self, now_us: u64, s: &Sample) {
-        if let Some((protocol, q)) = &self.rc {
+    /// The receiver's and the GPS's bytes due by `now_us`, in the board's UARTs when this
+    /// returns.
+    fn feed_uarts(&mut self, now_us: u64, s: &Sample) -> Result<(), HwSimError> {
+        if let Some((protocol, pty)) = &mut self.rc {
             let period = match protocol {
                 RcProtocol::Sbus => SBUS_PERIOD_US,
                 RcProtocol::Crsf => CRSF_PERIOD_US,
             };
             if now_us >= self.next_rc_us {
                 self.next_rc_us = now_us + period;
-                match protocol {
-                    RcProtocol::Sbus => {
+                let frame = match (protocol, self.rc_link) {
+                    (_, RcLink::Silent) | (RcProtocol::Crsf, RcLink::Failsafe) => None,
+                    (RcProtocol::Sbus, link) => {
                         let mut f = SbusState::all(0);
                         f.raw = RC_US.map(sbus::us_to_raw);
-                        q.push(&f.encode());
+                        f.failsafe = link == RcLink::Failsafe;
+                        Some(f.encode().to_vec())
                     }
-                    RcProtocol::Crsf => q.push(&crsf::rc_channels(&RC_US.map(crsf::us_to_raw))),
+                    (RcProtocol::Crsf, _) => Some(crsf::rc_channels(&RC_US.map(crsf::us_to_raw))),
+                };
+                if let Some(frame) = frame {
+                    pty.send(&frame)?;
                 }
             }
         }
-        if let (Some(q), Some(g)) = (&self.gps, &s.sensors.gps) {
-            // The board's configuration frames are not answered: the board only reads them
-            // back as "not configured yet", which does not stop it using NAV-PVT.
-            let _ = q.take_written();
-            if self.last_epoch != Some(g.time_of_week_ms) {
-                self.last_epoch = Some(g.time_of_week_ms);
-                q.push(&self.ubx.nav_pvt(&gnss_of(g)));
-            }
+        if let Some(pty) = &mut self.gps
+            && let Some(g) = &s.sensors.gps
+            && self.last_epoch != Some(g.time_of_week_ms)
+        {
+            self.last_epoch = Some(g.time_of_week_ms);
+            // At the GPS's rate, not every step: the board writes only its configuration (at
+            // the open), far less than the pty holds, and a read per step would cost a
+            // system call 400 times a second for nothing.
+            pty.discard_written()?;
+            pty.send(&self.ubx.nav_pvt(&gnss_of(g)))?;
         }
+        Ok(())
     }
 }
 
@@ -321,7 +504,6 @@ impl CoreBoard for HwSim {
             ina.volts = p.voltage;
             ina.amps = p.current;
         }
-        self.feed_uarts(s.time.0, &s);
         if self.board.is_none() {
             // Not before the plant has given each chip something true to sense: an MS5611
             // whose first conversions read a made-up sea-level pressure would set the core's
@@ -333,6 +515,8 @@ impl CoreBoard for HwSim {
             }
             self.board = Some(Board::open(&self.config, &mut self.platform)?);
         }
+        // After the open: the UART flushes its input when it opens, as a real one does.
+        self.feed_uarts(s.time.0, &s)?;
         let board = self.board.as_mut().expect("opened above");
         let b = board.read(s.time.0);
         Ok(match reading_of(&b, &mut self.held_gps) {
@@ -506,5 +690,211 @@ mod tests {
             ch[2].abs_diff(1000) <= 1 && ch[0].abs_diff(1500) <= 1,
             "{ch:?}"
         );
+    }
+
+    /// `n` lockstep steps of 2.5 ms from `*t`, the core holding MOT_PWM_MIN; every reading.
+    fn fly(plant: &UdpSocket, sim: &mut HwSim, t: &mut f64, n: usize) -> Vec<Reading> {
+        (0..n)
+            .map(|_| {
+                let (r, _) = step(plant, sim, &reply(*t, 0.0));
+                sim.write_motors(&MotorOutputs {
+                    pwm_us: [1000.0; 4],
+                })
+                .unwrap();
+                *t += 0.0025;
+                r
+            })
+            .collect()
+    }
+
+    /// The core's pilot input in each sample that has one.
+    fn pilots(readings: &[Reading]) -> Vec<RcInput> {
+        readings
+            .iter()
+            .filter_map(|r| match r {
+                Reading::Sample(s) => s.pilot,
+                _ => None,
+            })
+            .collect()
+    }
+
+    use autopilot_core::board::RcInput;
+
+    #[test]
+    fn an_sbus_failsafe_flag_and_a_silent_receiver_over_the_pty_are_the_cores_pilot_input_lost() {
+        let (mut sim, plant) = rig();
+        let mut t = 1.0;
+        // 50 ms: channels, never lost.
+        let up = pilots(&fly(&plant, &mut sim, &mut t, 20));
+        assert!(up.len() >= 19, "{up:?}");
+        assert!(
+            up.iter().all(|p| matches!(p, RcInput::Channels(_))),
+            "{up:?}"
+        );
+        // The receiver's failsafe flag: lost at its first frame (within one 14 ms period).
+        sim.rc_link = RcLink::Failsafe;
+        let fs = pilots(&fly(&plant, &mut sim, &mut t, 8));
+        assert_eq!(fs.last(), Some(&RcInput::Lost), "{fs:?}");
+        assert!(fs.iter().take(6).any(|p| *p == RcInput::Lost), "{fs:?}");
+        // Link back: channels again.
+        sim.rc_link = RcLink::Up;
+        let back = pilots(&fly(&plant, &mut sim, &mut t, 8));
+        assert!(
+            matches!(back.last(), Some(RcInput::Channels(_))),
+            "{back:?}"
+        );
+        // The stream stops: channels until RC_FS_TIMEOUT (500 ms, the board file), then lost.
+        sim.rc_link = RcLink::Silent;
+        let silent = pilots(&fly(&plant, &mut sim, &mut t, 240));
+        let first_lost = silent
+            .iter()
+            .position(|p| *p == RcInput::Lost)
+            .expect("lost");
+        assert!(
+            (190..=206).contains(&first_lost),
+            "lost after {first_lost} steps"
+        );
+        assert!(silent[first_lost..].iter().all(|p| *p == RcInput::Lost));
+        let Some(kestrel_linux_board::board::RcCounters::Sbus(c)) =
+            sim.board.as_ref().unwrap().rc_counters()
+        else {
+            panic!("an SBUS receiver")
+        };
+        assert_eq!((c.bad_frames, c.skipped_bytes), (0, 0), "{c:?}");
+    }
+
+    /// xorshift64: the same hostile bytes every run.
+    fn noise(state: &mut u64, n: usize) -> Vec<u8> {
+        (0..n)
+            .map(|_| {
+                *state ^= *state << 13;
+                *state ^= *state >> 7;
+                *state ^= *state << 17;
+                (*state >> 24) as u8
+            })
+            .collect()
+    }
+
+    #[test]
+    fn hostile_bytes_and_truncated_frames_on_the_ptys_are_counted_and_skipped_and_the_board_flies_on()
+     {
+        let (mut sim, plant) = rig();
+        let mut t = 1.0;
+        fly(&plant, &mut sim, &mut t, 4);
+        let counters = |sim: &HwSim| {
+            let board = sim.board.as_ref().unwrap();
+            let Some(kestrel_linux_board::board::RcCounters::Sbus(c)) = board.rc_counters() else {
+                panic!("an SBUS receiver")
+            };
+            (c, board.gps_counters().unwrap())
+        };
+        let (rc0, gps0) = counters(&sim);
+        let mut seed = 0x9E37_79B9_7F4A_7C15;
+        let (mut junk, mut frames_sent, mut fixes_sent) = (0u64, 0u64, 0u64);
+        let mut readings = Vec::new();
+        for i in 0..120u32 {
+            // Between the receiver's frames: random bytes (no 0x0F: SBUS has no checksum, so a
+            // random header and footer 24 bytes apart are a frame to any receiver, ArduPilot's
+            // too), or the first 11 bytes of a frame cut off.
+            let (_, pty) = sim.rc.as_mut().unwrap();
+            let bytes: Vec<u8> = if i % 3 == 0 {
+                let mut f = SbusState::all(1700).encode().to_vec();
+                f.truncate(11);
+                f
+            } else {
+                noise(&mut seed, 17)
+                    .into_iter()
+                    .filter(|b| *b != 0x0F)
+                    .collect()
+            };
+            junk += bytes.len() as u64;
+            pty.send(&bytes).unwrap();
+            // On the GPS (this plant has none): noise every step, a NAV-PVT cut off after 40
+            // bytes, and five steps later a whole one.
+            let mut state = GnssState::fixed_at(-35.36, 149.16, 584.0);
+            state.time_us = u64::from(i) * 1000;
+            let pvt = sim.ubx.nav_pvt(&state);
+            let gps = sim.gps.as_mut().unwrap();
+            gps.send(&noise(&mut seed, 29)).unwrap();
+            match i % 10 {
+                0 => gps.send(&pvt[..40]).unwrap(),
+                5 => {
+                    gps.send(&pvt).unwrap();
+                    fixes_sent += 1;
+                }
+                _ => {}
+            }
+            let before = sim.next_rc_us;
+            readings.extend(fly(&plant, &mut sim, &mut t, 1));
+            frames_sent += u64::from(sim.next_rc_us != before);
+        }
+        // Flying on: an IMU sample every step, the pilot never lost, the channels the
+        // transmitter's (not the cut frame's 1700).
+        assert!(readings.iter().all(|r| matches!(r, Reading::Sample(_))));
+        let p = pilots(&readings);
+        assert_eq!(p.len(), readings.len());
+        for pilot in &p {
+            let RcInput::Channels(ch) = pilot else {
+                panic!("lost under noise: {p:?}")
+            };
+            assert!(
+                ch[0].abs_diff(1500) <= 1 && ch[2].abs_diff(1000) <= 1,
+                "{ch:?}"
+            );
+        }
+        let (rc, gps) = counters(&sim);
+        // Every real frame taken, every cut one refused, every other byte skipped.
+        assert_eq!(rc.frames - rc0.frames, frames_sent, "{rc:?}");
+        assert_eq!(rc.bad_frames - rc0.bad_frames, 40, "{rc:?}");
+        assert_eq!(
+            rc.skipped_bytes - rc0.skipped_bytes + rc.bad_frames - rc0.bad_frames,
+            junk,
+            "{rc:?}"
+        );
+        // The GPS: every cut frame a checksum error, and the fixes after it still arrive.
+        assert_eq!(gps.checksum_errors - gps0.checksum_errors, 12, "{gps:?}");
+        assert_eq!(gps.frames - gps0.frames, fixes_sent, "{gps:?}");
+        let last = readings.iter().rev().find_map(|r| match r {
+            Reading::Sample(s) => s.sensors.gps,
+            _ => None,
+        });
+        assert_eq!(last.map(|g| g.time_of_week_ms), Some(115), "{last:?}");
+    }
+
+    #[test]
+    fn every_byte_sent_is_in_the_slaves_queue_when_send_returns_so_each_read_gets_its_steps_bytes()
+    {
+        use kestrel_linux_board::board::{ByteSource, UartLine};
+        let mut pty = Pty::open("rc (SBUS) /dev/ttyAMA0".into()).unwrap();
+        let mut uart = TtyUart::open(&pty.path, UartLine::Sbus).unwrap();
+        let mut got = Vec::new();
+        for i in 0..500u16 {
+            // Two writes in one step (as noise then a frame): the kernel moves each on its
+            // own, and a read between the two moves would see only the first.
+            let mut f = SbusState::all(i);
+            f.failsafe = i % 2 == 0;
+            let frame = f.encode();
+            pty.send(&frame[..7]).unwrap();
+            pty.send(&frame[7..]).unwrap();
+            assert_eq!(pty.queued().unwrap(), 25, "step {i}");
+            got.clear();
+            uart.read_available(&mut got).unwrap();
+            assert_eq!(got, frame, "step {i}");
+        }
+    }
+
+    #[test]
+    fn a_pty_nobody_reads_is_an_error_naming_it_not_a_hang() {
+        let mut pty = Pty::open("rc (SBUS) /dev/ttyAMA0".into()).unwrap();
+        let started = Instant::now();
+        // More than the slave's 4 KiB input queue can hold.
+        let err = pty.send(&[0x55; 8192]).unwrap_err().to_string();
+        assert!(started.elapsed() < Duration::from_secs(3));
+        let path = pty.path.display().to_string();
+        assert!(
+            err.starts_with(&format!("rc (SBUS) /dev/ttyAMA0 pty {path}: ")),
+            "{err}"
+        );
+        assert!(err.contains("is the board reading it?"), "{err}");
     }
 }

@@ -7,15 +7,16 @@
 //! that starts no frame, a window that is no frame, dropped one byte at a time so a frame
 //! starting inside it is still found, or a whole frame). Memory is bounded whatever comes in.
 //!
-//! [`Uart`] is a blocking `std::io::Read` / `Write` over the tty with a short read timeout, so
-//! the reader thread wakes up to notice a silent device. `kestrel_mavlink::serial` is not
+//! [`Uart`] is a `std::io::Read` / `Write` over the tty whose reads wait at most `VTIME`: a
+//! short timeout for a reader thread, or none (`read_timeout_ds: 0`, what the board polls
+//! each loop, on hardware and over hw-sim's pseudo-terminals). `kestrel_mavlink::serial` is not
 //! reused: it is built on tokio's `AsyncFd` and knows only the standard bauds, while SBUS
 //! (100 000) and CRSF (420 000) need arbitrary rates, set here with `termios2` / `BOTHER`, and
 //! SBUS needs even parity and two stop bits. Inversion is not a termios setting: SBUS needs a
 //! hardware inverter on the RX line (or a UART whose device tree enables RX inversion).
 
 #[cfg(feature = "linux")]
-pub use tty::{Parity, Uart, UartConfig, UartError};
+pub use tty::{Parity, Pty, Uart, UartConfig, UartError};
 
 /// The bytes a streaming parser holds, never more than its protocol's largest frame.
 #[derive(Clone, Debug)]
@@ -152,7 +153,9 @@ mod tty {
         pub parity: Parity,
         /// Stop bits, 1 or 2.
         pub stop_bits: u8,
-        /// How long a read waits for the first byte, tenths of a second (termios `VTIME`, 1..=255).
+        /// How long a read waits for the first byte, tenths of a second (termios `VTIME`,
+        /// 0..=255). 0 is a polled read: it returns at once with what the tty holds (0 bytes if
+        /// none), so the flight loop reads its UARTs in line without a thread.
         pub read_timeout_ds: u8,
     }
 
@@ -171,6 +174,14 @@ mod tty {
             stop_bits: 1,
             read_timeout_ds: 1,
         };
+
+        /// The same line with polled reads (`read_timeout_ds` 0): a read never waits.
+        pub fn polled(self) -> UartConfig {
+            UartConfig {
+                read_timeout_ds: 0,
+                ..self
+            }
+        }
 
         /// A u-blox GPS at `baud` 8N1.
         pub fn gps(baud: u32) -> UartConfig {
@@ -193,6 +204,61 @@ mod tty {
         pub what: &'static str,
         /// Why.
         pub source: io::Error,
+    }
+
+    /// A pseudo-terminal: what a UART is tested on (`tests/uart_pty.rs`) and what hw-sim's
+    /// device models write to (`autopilot/src/hw_sim.rs`), the slave opened as a [`Uart`] by
+    /// its path.
+    #[derive(Debug)]
+    pub struct Pty {
+        /// The device's end.
+        pub master: File,
+        /// A descriptor of the slave held by the opener: it keeps the pty up until a [`Uart`]
+        /// has its own, and its `FIONREAD` is the slave's input queue (the tty's, shared).
+        pub slave: std::os::fd::OwnedFd,
+        /// The slave's path (`/dev/pts/N`).
+        pub path: PathBuf,
+    }
+
+    impl Pty {
+        /// A new pseudo-terminal (`openpty`), both descriptors close-on-exec, the slave raw so
+        /// that nothing is echoed or edited before a [`Uart`] configures it.
+        pub fn open() -> io::Result<Pty> {
+            use std::os::fd::{FromRawFd, OwnedFd};
+            let (mut master, mut slave) = (-1, -1);
+            // SAFETY: openpty writes two fds; the name, termios and winsize pointers may be
+            // null.
+            check(unsafe {
+                libc::openpty(
+                    &mut master,
+                    &mut slave,
+                    std::ptr::null_mut(),
+                    std::ptr::null(),
+                    std::ptr::null(),
+                )
+            })?;
+            // SAFETY: both fds were just returned open and are owned here from now on.
+            let (master, slave) =
+                unsafe { (OwnedFd::from_raw_fd(master), OwnedFd::from_raw_fd(slave)) };
+            let (m, s) = (master.as_raw_fd(), slave.as_raw_fd());
+            // SAFETY: fcntl and termios calls on fds open for the whole block; termios is
+            // plain data the kernel fills.
+            unsafe {
+                let mut t: libc::termios = std::mem::zeroed();
+                check(libc::tcgetattr(s, &mut t))?;
+                libc::cfmakeraw(&mut t);
+                check(libc::tcsetattr(s, libc::TCSANOW, &t))?;
+                for fd in [m, s] {
+                    check(libc::fcntl(fd, libc::F_SETFD, libc::FD_CLOEXEC))?;
+                }
+            }
+            let path = std::fs::read_link(format!("/proc/self/fd/{s}"))?;
+            Ok(Pty {
+                master: File::from(master),
+                slave,
+                path,
+            })
+        }
     }
 
     /// An open, configured UART.
@@ -221,10 +287,7 @@ mod tty {
                     source,
                 }
             };
-            if config.baud == 0
-                || !(1..=2).contains(&config.stop_bits)
-                || config.read_timeout_ds == 0
-            {
+            if config.baud == 0 || !(1..=2).contains(&config.stop_bits) {
                 return Err(fail("configuration")(io::Error::new(
                     io::ErrorKind::InvalidInput,
                     format!("{config:?}"),
@@ -300,7 +363,7 @@ mod tty {
                 check(libc::tcflush(fd, libc::TCIFLUSH)).map_err(fail("flush"))?;
                 // Exclusive: a second opener (a login getty left on the port) would take bytes.
                 check(libc::ioctl(fd, libc::TIOCEXCL)).map_err(fail("TIOCEXCL"))?;
-                // Blocking reads from here on, bounded by VTIME.
+                // Blocking reads from here on, bounded by VTIME (none at all with VTIME 0).
                 let flags = libc::fcntl(fd, libc::F_GETFL);
                 check(flags).map_err(fail("F_GETFL"))?;
                 check(libc::fcntl(fd, libc::F_SETFL, flags & !libc::O_NONBLOCK))
