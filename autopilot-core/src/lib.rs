@@ -28,6 +28,7 @@ pub mod nav;
 pub mod params;
 pub mod pid;
 pub mod plant_inputs;
+pub mod position;
 pub mod profile;
 pub mod sensors;
 pub mod spool;
