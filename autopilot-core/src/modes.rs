@@ -9,17 +9,29 @@ pub enum Mode {
     Stabilize = 0,
     /// Attitude from the sticks, throttle commands climb rate around a held altitude.
     AltHold = 2,
-    /// Follows attitude targets (SET_ATTITUDE_TARGET).
+    /// Follows attitude targets (SET_ATTITUDE_TARGET) or position / velocity targets
+    /// (SET_POSITION_TARGET_*, DO_REPOSITION); with none, holds its position.
     Guided = 4,
+    /// Holds position; the sticks ask for velocity (up to LOIT_SPEED), throttle for climb rate.
+    Loiter = 5,
+    /// Climbs to RTL_ALT, flies home at WPNAV_SPEED, lands there and disarms.
+    Rtl = 6,
     /// Level, descend at LAND_SPEED, disarm on touchdown.
     Land = 9,
+    /// Holds position; the sticks lean the vehicle directly (as STABILIZE), released it brakes
+    /// and holds where it stopped.
+    PosHold = 16,
+    /// Stops as fast as it can and holds position, ignoring the sticks.
+    Brake = 17,
     /// Follows attitude targets without a position estimate.
     GuidedNoGps = 20,
 }
 
 /// A mode number the core does not implement.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Error)]
-#[error("mode {0} is not supported (STABILIZE 0, ALT_HOLD 2, GUIDED 4, LAND 9, GUIDED_NOGPS 20)")]
+#[error(
+    "mode {0} is not supported (STABILIZE 0, ALT_HOLD 2, GUIDED 4, LOITER 5, RTL 6, LAND 9, POSHOLD 16, BRAKE 17, GUIDED_NOGPS 20)"
+)]
 pub struct UnknownMode(pub u32);
 
 impl TryFrom<u32> for Mode {
@@ -29,7 +41,11 @@ impl TryFrom<u32> for Mode {
             0 => Mode::Stabilize,
             2 => Mode::AltHold,
             4 => Mode::Guided,
+            5 => Mode::Loiter,
+            6 => Mode::Rtl,
             9 => Mode::Land,
+            16 => Mode::PosHold,
+            17 => Mode::Brake,
             20 => Mode::GuidedNoGps,
             _ => return Err(UnknownMode(n)),
         })
@@ -48,7 +64,11 @@ impl Mode {
             Mode::Stabilize => "STABILIZE",
             Mode::AltHold => "ALT_HOLD",
             Mode::Guided => "GUIDED",
+            Mode::Loiter => "LOITER",
+            Mode::Rtl => "RTL",
             Mode::Land => "LAND",
+            Mode::PosHold => "POSHOLD",
+            Mode::Brake => "BRAKE",
             Mode::GuidedNoGps => "GUIDED_NOGPS",
         }
     }
@@ -56,6 +76,20 @@ impl Mode {
     /// Modes that follow attitude targets.
     pub fn is_guided(self) -> bool {
         matches!(self, Mode::Guided | Mode::GuidedNoGps)
+    }
+
+    /// Modes that fly on a horizontal position (ArduCopter's `requires_GPS`): entering and
+    /// arming in them need a healthy position estimate, and the EKF failsafe acts in them.
+    pub fn needs_position(self) -> bool {
+        matches!(
+            self,
+            Mode::Guided | Mode::Loiter | Mode::Rtl | Mode::PosHold | Mode::Brake
+        )
+    }
+
+    /// Modes whose throttle stick is a climb rate (mid stick holds the height).
+    pub fn throttle_is_climb_rate(self) -> bool {
+        matches!(self, Mode::AltHold | Mode::Loiter | Mode::PosHold)
     }
 }
 
@@ -93,12 +127,19 @@ mod tests {
             Mode::Stabilize,
             Mode::AltHold,
             Mode::Guided,
+            Mode::Loiter,
+            Mode::Rtl,
             Mode::Land,
+            Mode::PosHold,
+            Mode::Brake,
             Mode::GuidedNoGps,
         ] {
             assert_eq!(Mode::try_from(m.number()), Ok(m));
         }
         assert_eq!(Mode::try_from(1), Err(UnknownMode(1)));
         assert_eq!(Mode::GuidedNoGps.number(), 20);
+        assert_eq!(Mode::Loiter.number(), 5);
+        assert_eq!(Mode::Brake.number(), 17);
+        assert_eq!(Mode::try_from(3), Err(UnknownMode(3)), "AUTO is not built yet");
     }
 }

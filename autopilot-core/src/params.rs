@@ -249,6 +249,19 @@ param_table! {
     PilotTkoffAlt = "PILOT_TKOFF_ALT", Real32, 0.0, 0.0, 1000.0, "cm", "ALT_HOLD take-off: climb this high above the ground at PILOT_SPEED_UP once the stick is raised from the ground (0: the stick alone)";
     Ek3HgtDelay = "EK3_HGT_DELAY", Int16, 0.0, 0.0, 250.0, "ms", "EKF: barometer delay added to the age its driver reports (ArduPilot's 60 ms covers an unreported one; Kestrel's drivers and physics link report theirs)";
     FsThrValue = "FS_THR_VALUE", Int16, 975.0, 910.0, 1100.0, "PWM", "Radio failsafe: a receiver throttle (channel 3) below this, three frames running, is a lost transmitter (a receiver set to cut the throttle on signal loss)";
+    WpnavSpeed = "WPNAV_SPEED", Real32, 1000.0, 20.0, 2000.0, "cm/s", "Horizontal speed the waypoint navigator flies a leg at (RTL, AUTO, GUIDED position targets)";
+    WpnavAccel = "WPNAV_ACCEL", Real32, 250.0, 50.0, 500.0, "cm/s/s", "Horizontal acceleration of the waypoint navigator's target";
+    WpnavRadius = "WPNAV_RADIUS", Real32, 200.0, 5.0, 1000.0, "cm", "A waypoint counts as reached within this distance";
+    LoitSpeed = "LOIT_SPEED", Real32, 1250.0, 20.0, 3500.0, "cm/s", "LOITER: horizontal speed at full stick";
+    LoitAccMax = "LOIT_ACC_MAX", Real32, 500.0, 100.0, 981.0, "cm/s/s", "LOITER: largest horizontal acceleration of the target with the sticks moved";
+    LoitBrkAccel = "LOIT_BRK_ACCEL", Real32, 250.0, 25.0, 250.0, "cm/s/s", "LOITER and POSHOLD: horizontal deceleration once the sticks are released";
+    PscPosxyP = "PSC_POSXY_P", Real32, 1.0, 0.5, 2.0, "1/s", "Position controller: horizontal position error to velocity gain";
+    PscVelxyP = "PSC_VELXY_P", Real32, 2.0, 0.1, 6.0, "1/s", "Position controller: horizontal velocity error to acceleration gain";
+    PscVelxyI = "PSC_VELXY_I", Real32, 1.0, 0.02, 1.0, "1/s/s", "Position controller: horizontal velocity error integral gain";
+    PscVelxyD = "PSC_VELXY_D", Real32, 0.5, 0.0, 1.0, "", "Position controller: horizontal velocity error derivative gain";
+    PscVelxyImax = "PSC_VELXY_IMAX", Real32, 1000.0, 0.0, 4500.0, "cm/s/s", "Position controller: largest acceleration the velocity integrator holds";
+    PscJerkXy = "PSC_JERK_XY", Real32, 5.0, 1.0, 20.0, "m/s/s/s", "Position controller: jerk limit of the horizontal target";
+    RtlAlt = "RTL_ALT", Int32, 1500.0, 200.0, 300_000.0, "cm", "RTL: climb to this height above home (if lower) before flying home";
 }
 
 /// The parameters of one attitude axis's loop, by role: what the vehicle reads to build that

@@ -12,10 +12,13 @@ use crate::motor::MotorLine;
 use crate::nav::{NavConfig, NavFilter};
 use crate::params::{AxisIds, Id, ParamError, Params};
 use crate::pid::{Law, PidConfig, PidTerms};
+use crate::position::{
+    self, Limits, PositionConfig, PositionController, Shaper, TargetError, WaypointNav,
+};
 use crate::profile::AxisModel;
 use crate::sensors::{Micros, MotorOutputs, SensorInputs};
 use crate::spool::{Desired, Spool, SpoolState};
-use nalgebra::{UnitQuaternion, Vector3};
+use nalgebra::{UnitQuaternion, Vector2, Vector3};
 use thiserror::Error;
 
 /// GUID_OPTIONS bit 3: the attitude target's thrust is collective thrust, not climb rate.
@@ -31,6 +34,61 @@ pub struct AttitudeTarget {
     /// 0…1: climb rate by default (0.5 holds, 0 descends at WPNAV_SPEED_DN, 1 climbs at
     /// WPNAV_SPEED_UP); with GUID_OPTIONS bit 3 the share of full collective thrust.
     pub thrust: f64,
+}
+
+/// A GUIDED position / velocity / acceleration target (SET_POSITION_TARGET_LOCAL_NED and
+/// _GLOBAL_INT, DO_REPOSITION): NED about the navigation filter's origin, m, m/s, m/s²; what is
+/// None was ignored by the sender's type_mask.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct PositionTarget {
+    /// Where to go and hold, m NED.
+    pub position: Option<Vector3<f64>>,
+    /// Velocity to fly (fed forward on a position; alone, flown until GUID_TIMEOUT), m/s NED.
+    pub velocity: Option<Vector3<f64>>,
+    /// Acceleration fed forward, m/s² NED (horizontal only).
+    pub accel: Option<Vector3<f64>>,
+    /// Heading to turn to, rad from north.
+    pub yaw: Option<f64>,
+    /// Yaw rate, rad/s.
+    pub yaw_rate: Option<f64>,
+}
+
+/// Why a position target or a mode change was refused.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Error)]
+pub enum PositionError {
+    /// A coordinate, rate or heading is not finite, or the target has nothing in it.
+    #[error("target is not finite")]
+    NotFinite,
+    /// Position targets are flown in GUIDED only.
+    #[error("not in GUIDED")]
+    NotGuided,
+    /// The mode needs a position estimate and there is none (ArduCopter: "requires position").
+    #[error("requires position")]
+    NoPosition,
+    /// RTL needs home (set at arming with a position, or by DO_SET_HOME).
+    #[error("requires home")]
+    NoHome,
+}
+
+impl From<TargetError> for PositionError {
+    fn from(_: TargetError) -> Self {
+        PositionError::NotFinite
+    }
+}
+
+/// BRAKE's deceleration, m/s² (ArduCopter's BRAKE_MODE_DECEL_RATE 750 cm/s²), cut to what the
+/// lean can give.
+const BRAKE_DECEL: f64 = 7.5;
+
+/// Where RTL is.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum RtlStage {
+    /// Climbing (holding position) to this height, m up.
+    Climb(f64),
+    /// Flying the leg home at this height.
+    Return(WaypointNav, f64),
+    /// Descending over home at LAND_SPEED; disarms on the ground.
+    Land,
 }
 
 /// Largest roll and pitch body-rate reference an attitude target may add, rad/s (yaw: PILOT_Y_RATE).
@@ -130,7 +188,7 @@ const ARMING_CHECK_INS: u32 = 1 << 4;
 /// Modes that fly on a horizontal position (ArduCopter's `requires_GPS`): their pre-arm checks
 /// ask for a fix and the EKF failsafe acts in them.
 pub fn needs_position(mode: Mode) -> bool {
-    mode == Mode::Guided
+    mode.needs_position()
 }
 
 /// Everything the inspection API shows about the last step.
@@ -168,6 +226,13 @@ pub struct Status {
     pub pwm_us: [f64; 4],
     /// The motors' spool state (ArduCopter's AP_Motors).
     pub spool: SpoolState,
+    /// The position controller's target this step, m NED (horizontal from the shaped
+    /// target, down from the height target), in a mode flying one.
+    pub position_target: Option<Vector3<f64>>,
+    /// Horizontal distance to where the mode is going, m (NAV_CONTROLLER_OUTPUT.wp_dist).
+    pub wp_distance: Option<f64>,
+    /// Distance right of the leg being flown, m (NAV_CONTROLLER_OUTPUT.xtrack_error).
+    pub xtrack_error: f64,
 }
 
 /// Everything derived from the parameters.
@@ -198,6 +263,12 @@ struct Config {
     guided_up: f64,
     guided_down: f64,
     throttle_dead_zone: f64,
+    position: PositionConfig,
+    wp_limits: Limits,
+    wp_radius: f64,
+    loiter: Limits,
+    loiter_brake: f64,
+    rtl_alt: f64,
 }
 
 impl Config {
@@ -245,6 +316,32 @@ impl Config {
             guided_up: g(WpnavSpeedUp) * 0.01,
             guided_down: g(WpnavSpeedDn) * 0.01,
             throttle_dead_zone: g(ThrDz) * 1e-3,
+            position: PositionConfig {
+                pos_p: g(PscPosxyP),
+                vel_p: g(PscVelxyP),
+                vel_i: g(PscVelxyI),
+                vel_d: g(PscVelxyD),
+                vel_imax: g(PscVelxyImax) * 0.01,
+                lean_max: position::lean_limit(
+                    (g(AngleMax) * 0.01).to_radians(),
+                    g(VehMass) * g(VehGravity),
+                    4.0 * g(MotKt) * omega_sq_max,
+                ),
+                gravity: g(VehGravity),
+            },
+            wp_limits: Limits {
+                speed: g(WpnavSpeed) * 0.01,
+                accel: g(WpnavAccel) * 0.01,
+                jerk: g(PscJerkXy),
+            },
+            wp_radius: g(WpnavRadius) * 0.01,
+            loiter: Limits {
+                speed: g(LoitSpeed) * 0.01,
+                accel: g(LoitAccMax) * 0.01,
+                jerk: g(PscJerkXy),
+            },
+            loiter_brake: g(LoitBrkAccel) * 0.01,
+            rtl_alt: g(RtlAlt) * 0.01,
         }
     }
 }
@@ -371,6 +468,20 @@ pub struct Vehicle {
     /// Euler angles `status.attitude_target` was built from: the quaternion costs three sine
     /// and cosine pairs a step, and targets rarely change.
     target_euler: Option<[f64; 3]>,
+    /// The horizontal loop and its shaped target (None: re-anchored at the vehicle next time).
+    pos_ctl: PositionController,
+    shaper: Option<Shaper>,
+    /// GUIDED's position / velocity target and when it came.
+    guided_pos: Option<(Micros, PositionTarget)>,
+    /// DO_CHANGE_SPEED's horizontal speed, m/s (replaces WPNAV_SPEED until the mode changes).
+    speed_override: Option<f64>,
+    /// CONDITION_YAW: heading to turn to (rad) at this rate (rad/s).
+    yaw_goal: Option<(f64, f64)>,
+    /// Home, m NED about the filter's origin (set at arming with a position, or by the GCS).
+    home: Option<Vector3<f64>>,
+    rtl: Option<RtlStage>,
+    /// Horizontal distance to the goal and cross-track error of the last step.
+    nav_report: (Option<f64>, f64),
     status: Status,
 }
 
@@ -408,6 +519,14 @@ impl Vehicle {
             saturated: false,
             truth_seen: false,
             target_euler: None,
+            pos_ctl: PositionController::default(),
+            shaper: None,
+            guided_pos: None,
+            speed_override: None,
+            yaw_goal: None,
+            home: None,
+            rtl: None,
+            nav_report: (None, 0.0),
             status: Status {
                 mode: Mode::Stabilize,
                 armed: false,
@@ -425,6 +544,9 @@ impl Vehicle {
                 saturated: false,
                 pwm_us: [pwm_min; 4],
                 spool: SpoolState::ShutDown,
+                position_target: None,
+                wp_distance: None,
+                xtrack_error: 0.0,
             },
         }
     }
@@ -485,7 +607,115 @@ impl Vehicle {
             self.takeoff = None;
             self.pilot_takeoff = None;
             self.land_rate = 0.0;
+            self.guided_pos = None;
+            self.speed_override = None;
+            self.yaw_goal = None;
+            self.rtl = None;
+            self.shaper = None;
+            self.pos_ctl.reset();
         }
+    }
+
+    /// Change mode as a pilot or GCS asks (ArduCopter's `set_mode`): armed, a mode that flies
+    /// on a position needs a healthy position estimate (RTL also home); disarmed any mode may be
+    /// chosen (arming checks it). Refused: the mode stays.
+    pub fn try_set_mode(&mut self, mode: Mode) -> Result<(), PositionError> {
+        if self.armed && mode != self.mode {
+            if mode.needs_position() && !self.position_ok() {
+                return Err(PositionError::NoPosition);
+            }
+            if mode == Mode::Rtl && self.home.is_none() {
+                return Err(PositionError::NoHome);
+            }
+        }
+        self.set_mode(mode);
+        Ok(())
+    }
+
+    /// The navigation filter (or the truth with EST_TRUTH) has a horizontal position and
+    /// velocity to fly on.
+    pub fn position_ok(&self) -> bool {
+        let f = self.nav.solution().flags;
+        self.cfg.use_truth && self.truth_seen || f.pos_horiz_abs && f.velocity_horiz
+    }
+
+    /// Home for RTL, m NED about the filter's origin (the shell's DO_SET_HOME).
+    pub fn set_home_ned(&mut self, home: Vector3<f64>) -> bool {
+        if !home.iter().all(|v| v.is_finite()) {
+            return false;
+        }
+        self.home = Some(home);
+        true
+    }
+
+    /// Home for RTL, m NED, if known.
+    pub fn home_ned(&self) -> Option<Vector3<f64>> {
+        self.home
+    }
+
+    /// GUIDED position / velocity / acceleration target received at `now` (NED about the
+    /// filter's origin). Refused (the last target kept) outside GUIDED, without a position, or
+    /// when anything given is not finite; an empty target (all ignored) is refused too.
+    pub fn set_position_target(
+        &mut self,
+        now: Micros,
+        target: PositionTarget,
+    ) -> Result<(), PositionError> {
+        let finite3 = |v: Option<Vector3<f64>>| v.is_none_or(|v| v.iter().all(|x| x.is_finite()));
+        let finite = |v: Option<f64>| v.is_none_or(f64::is_finite);
+        if !(finite3(target.position)
+            && finite3(target.velocity)
+            && finite3(target.accel)
+            && finite(target.yaw)
+            && finite(target.yaw_rate))
+        {
+            return Err(PositionError::NotFinite);
+        }
+        if target == PositionTarget::default() {
+            return Err(PositionError::NotFinite);
+        }
+        if self.mode != Mode::Guided {
+            return Err(PositionError::NotGuided);
+        }
+        if !self.position_ok() {
+            return Err(PositionError::NoPosition);
+        }
+        self.guided = None;
+        self.takeoff = None;
+        if target.yaw.is_some() || target.yaw_rate.is_some() {
+            self.yaw_goal = None;
+        }
+        self.guided_pos = Some((now, target));
+        Ok(())
+    }
+
+    /// The GUIDED position target being flown, if any.
+    pub fn position_target(&self) -> Option<PositionTarget> {
+        self.guided_pos.map(|(_, t)| t)
+    }
+
+    /// DO_CHANGE_SPEED: horizontal speed for GUIDED's targets and RTL until the mode changes,
+    /// m/s; refused (false) unless finite and within WPNAV_SPEED's range.
+    pub fn set_speed(&mut self, speed: f64) -> bool {
+        if !(speed.is_finite() && (0.2..=20.0).contains(&speed)) {
+            return false;
+        }
+        self.speed_override = Some(speed);
+        true
+    }
+
+    /// CONDITION_YAW: turn to `heading` (rad from north) at `rate` (rad/s, 0: PILOT_Y_RATE).
+    pub fn set_yaw_goal(&mut self, heading: f64, rate: f64) -> bool {
+        if !heading.is_finite() || !rate.is_finite() || rate < 0.0 {
+            return false;
+        }
+        let rate = if rate == 0.0 {
+            self.cfg.yaw_rate_max
+        } else {
+            rate.min(self.cfg.yaw_rate_max)
+        };
+        self.yaw_goal = Some((wrap_pi(heading), rate));
+        true
     }
 
     /// GUIDED take-off (NAV_TAKEOFF) to `height` (m, up, the estimate's datum): level, climbing
@@ -570,6 +800,9 @@ impl Vehicle {
         self.takeoff_thrust = 0.0;
         self.idle_since = None;
         self.reset_loops();
+        if self.position_ok() {
+            self.home = Some(self.nav.solution().position_ned);
+        }
         Ok(())
     }
 
@@ -597,10 +830,13 @@ impl Vehicle {
         self.saturated = false;
         self.takeoff = None;
         self.pilot_takeoff = None;
+        self.shaper = None;
+        self.pos_ctl.reset();
+        self.rtl = None;
     }
 
     fn pre_arm_checks(&self) -> Result<(), ArmError> {
-        if self.mode == Mode::Land {
+        if matches!(self.mode, Mode::Land | Mode::Rtl | Mode::Brake) {
             return Err(ArmError::Mode(self.mode));
         }
         let h = self.nav.health();
@@ -610,7 +846,9 @@ impl Vehicle {
                 initialised: h.initialised,
             });
         }
-        if matches!(self.mode, Mode::Stabilize | Mode::AltHold) && self.pilot.throttle > 0.05 {
+        if (self.mode == Mode::Stabilize || self.mode.throttle_is_climb_rate())
+            && self.pilot.throttle > 0.05
+        {
             return Err(ArmError::Throttle(self.pilot.throttle));
         }
         let up = self.status.attitude * Vector3::z();
@@ -686,7 +924,22 @@ impl Vehicle {
             return self.idle_output(attitude);
         }
         let measured = euler(&attitude);
-        let (demand, thrust_demand) = self.targets(now, measured[2], (height, climb), dt);
+        // The horizontal state the position controller flies on, when there is one.
+        let horizontal = match truth {
+            Some(t) => Some((t.position_ned.xy(), t.velocity_ned.xy())),
+            None => self
+                .position_ok()
+                .then(|| (nav.position_ned.xy(), nav.velocity_ned.xy())),
+        };
+        if self.landed {
+            // On the ground the target stays where the vehicle is (ArduCopter's soft reset of
+            // the xy controller before take-off): no integrator wound up against the ground.
+            self.shaper = None;
+            self.pos_ctl.reset();
+        }
+        self.nav_report = (None, 0.0);
+        let (demand, thrust_demand) =
+            self.targets(now, measured[2], (height, climb), horizontal, dt);
         if self.target_euler != Some(demand.euler) {
             let [r, p, y] = demand.euler;
             self.status.attitude_target = UnitQuaternion::from_euler_angles(r, p, y);
@@ -698,7 +951,7 @@ impl Vehicle {
         // that starts airborne) the loops keep flying until the ground shows.
         // A touchdown judged by thrust and climb alone counts only in LAND, which expects one;
         // elsewhere (a push, a gust cutting the collective) the ground must be seen.
-        let in_land = self.mode == Mode::Land;
+        let in_land = self.landing();
         let grounded = self.landed && (self.on_ground || self.touched_down && in_land);
         let desired = if grounded && !asks {
             Desired::GroundIdle
@@ -824,7 +1077,7 @@ impl Vehicle {
                 self.altitude.reset();
             }
         }
-        if self.mode == Mode::Land && self.landed && self.spool.state() == SpoolState::GroundIdle {
+        if self.landing() && self.landed && self.spool.state() == SpoolState::GroundIdle {
             // ArduCopter's LAND: disarm once landed with the motors at ground idle.
             self.armed = false;
         }
@@ -841,6 +1094,11 @@ impl Vehicle {
         s.mode = self.mode;
         s.armed = self.armed;
         s.spool = self.spool.state();
+        s.position_target = self
+            .shaper
+            .filter(|_| horizontal.is_some())
+            .map(|t| Vector3::new(t.pos.x, t.pos.y, -s.height_target.unwrap_or(height)));
+        (s.wp_distance, s.xtrack_error) = self.nav_report;
         if !self.armed {
             // Touchdown this step: the motors stop from here.
             return self.idle_output(attitude);
@@ -871,7 +1129,66 @@ impl Vehicle {
         s.saturated = false;
         s.pwm_us = pwm_us;
         s.spool = self.spool.state();
+        s.position_target = None;
+        s.wp_distance = None;
+        s.xtrack_error = 0.0;
         MotorOutputs { pwm_us }
+    }
+
+    /// LAND, or RTL's final descent: a touchdown is expected and ends in a disarm.
+    fn landing(&self) -> bool {
+        self.mode == Mode::Land || self.mode == Mode::Rtl && self.rtl == Some(RtlStage::Land)
+    }
+
+    /// The horizontal speed limits of GUIDED's targets and RTL: WPNAV_*, DO_CHANGE_SPEED's
+    /// speed in place of WPNAV_SPEED.
+    fn wp_limits(&self) -> Limits {
+        Limits {
+            speed: self.speed_override.unwrap_or(self.cfg.wp_limits.speed),
+            ..self.cfg.wp_limits
+        }
+    }
+
+    /// Step the shaped target toward `goal` / `goal_vel` within `lim` (anchored at the vehicle
+    /// when there is none yet) and the position loop after it: roll and pitch, rad.
+    fn fly_to(
+        &mut self,
+        goal: Option<Vector2<f64>>,
+        goal_vel: Vector2<f64>,
+        lim: &Limits,
+        (pos, vel): (Vector2<f64>, Vector2<f64>),
+        yaw: f64,
+        dt: f64,
+    ) -> (f64, f64) {
+        let shaper = self.shaper.get_or_insert(Shaper::at(pos, vel));
+        shaper.step(goal, goal_vel, lim, dt);
+        self.track((pos, vel), yaw, dt)
+    }
+
+    /// The position loop on the current target: roll and pitch, rad.
+    fn track(&mut self, (pos, vel): (Vector2<f64>, Vector2<f64>), yaw: f64, dt: f64) -> (f64, f64) {
+        let target = *self.shaper.get_or_insert(Shaper::at(pos, vel));
+        let d = self
+            .pos_ctl
+            .update(&self.cfg.position, &target, (pos, vel), yaw, dt);
+        (d.roll, d.pitch)
+    }
+
+    /// The heading to hold this step: CONDITION_YAW's goal approached at its rate, else the
+    /// held heading moved by `rate` (rad/s).
+    fn heading(&mut self, yaw_hold: f64, rate: f64, dt: f64) -> f64 {
+        let yaw = match self.yaw_goal {
+            Some((goal, max)) => {
+                let step = wrap_pi(goal - yaw_hold).clamp(-max * dt, max * dt);
+                if wrap_pi(goal - yaw_hold).abs() <= max * dt {
+                    self.yaw_goal = None;
+                }
+                wrap_pi(yaw_hold + step)
+            }
+            None => wrap_pi(yaw_hold + rate.clamp(-self.cfg.yaw_rate_max, self.cfg.yaw_rate_max) * dt),
+        };
+        self.yaw_hold = Some(yaw);
+        yaw
     }
 
     /// Attitude and thrust demands of the current mode.
@@ -880,70 +1197,124 @@ impl Vehicle {
         now: Micros,
         yaw_now: f64,
         (height, _climb): (f64, f64),
+        horizontal: Option<(Vector2<f64>, Vector2<f64>)>,
         dt: f64,
     ) -> (AttitudeDemand, ThrustDemand) {
-        let c = &self.cfg;
         let yaw_hold = *self.yaw_hold.get_or_insert(yaw_now);
         let level = |yaw| AttitudeDemand {
             euler: [0.0, 0.0, yaw],
             body_rates: None,
         };
+        let lean = |(roll, pitch): (f64, f64), yaw| AttitudeDemand {
+            euler: [roll, pitch, yaw],
+            body_rates: None,
+        };
+        let (guided_up, guided_down) = (self.cfg.guided_up, self.cfg.guided_down);
         match self.mode {
             Mode::Stabilize | Mode::AltHold => {
                 let p = self.pilot;
-                let yaw = wrap_pi(yaw_hold + p.yaw_rate.clamp(-1.0, 1.0) * c.yaw_rate_max * dt);
-                self.yaw_hold = Some(yaw);
-                let (roll, pitch) = stick_lean(p.roll, p.pitch, c.angle_max);
-                let demand = AttitudeDemand {
-                    euler: [roll, pitch, yaw],
-                    body_rates: None,
-                };
+                let yaw = self.heading(yaw_hold, p.yaw_rate.clamp(-1.0, 1.0) * self.cfg.yaw_rate_max, dt);
+                let (roll, pitch) = stick_lean(p.roll, p.pitch, self.cfg.angle_max);
                 let thrust = if self.mode == Mode::Stabilize {
-                    ThrustDemand::Collective(p.throttle.clamp(0.0, 1.0) * c.max_thrust)
+                    ThrustDemand::Collective(p.throttle.clamp(0.0, 1.0) * self.cfg.max_thrust)
                 } else {
-                    let rate = stick_climb_rate(
-                        p.throttle,
-                        c.throttle_dead_zone,
-                        c.pilot_up,
-                        c.pilot_down,
-                    );
-                    // PILOT_TKOFF_ALT (ArduCopter's pilot take-off): the stick raised from the
-                    // ground climbs that high at PILOT_SPEED_UP; lowering it ends the climb.
-                    if self.landed && rate > 0.0 && c.pilot_takeoff_alt > 0.0 {
-                        self.pilot_takeoff
-                            .get_or_insert(height + c.pilot_takeoff_alt);
-                    }
-                    if rate < 0.0 {
-                        self.pilot_takeoff = None;
-                    }
-                    match self.pilot_takeoff {
-                        Some(goal) if self.altitude.target() != Some(goal) => {
-                            ThrustDemand::Height {
-                                height: goal,
-                                up: c.pilot_up,
-                                down: c.pilot_down,
-                            }
-                        }
-                        Some(_) => {
-                            self.pilot_takeoff = None;
-                            ThrustDemand::ClimbRate(rate)
-                        }
-                        None => ThrustDemand::ClimbRate(rate),
-                    }
+                    self.pilot_climb(height)
                 };
-                (demand, thrust)
+                (lean((roll, pitch), yaw), thrust)
             }
-            Mode::Guided | Mode::GuidedNoGps if self.takeoff.is_some() => (
-                level(yaw_hold),
-                ThrustDemand::Height {
+            Mode::Loiter | Mode::PosHold => {
+                let p = self.pilot;
+                let yaw = self.heading(yaw_hold, p.yaw_rate.clamp(-1.0, 1.0) * self.cfg.yaw_rate_max, dt);
+                let thrust = self.pilot_climb(height);
+                let Some(state) = horizontal else {
+                    // No position (the EKF failsafe takes over within a second): level.
+                    return (level(yaw), thrust);
+                };
+                let (sr, sp) = stick_lean(p.roll, p.pitch, 1.0);
+                let sticks = sr != 0.0 || sp != 0.0;
+                let angles = if self.mode == Mode::Loiter {
+                    // The sticks ask for a velocity in the heading's frame (pitch forward is
+                    // nose down: stick −1), up to LOIT_SPEED; released, the target brakes at
+                    // LOIT_BRK_ACCEL and holds where it stopped.
+                    let (s, c) = yaw.sin_cos();
+                    let (fwd, right) = (-sp * self.cfg.loiter.speed, sr * self.cfg.loiter.speed);
+                    let want = Vector2::new(fwd * c - right * s, fwd * s + right * c);
+                    let lim = Limits {
+                        accel: if sticks {
+                            self.cfg.loiter.accel
+                        } else {
+                            self.cfg.loiter_brake
+                        },
+                        ..self.cfg.loiter
+                    };
+                    self.fly_to(None, want, &lim, state, yaw, dt)
+                } else if sticks {
+                    // POSHOLD: the sticks lean the vehicle as STABILIZE's; the target follows
+                    // the vehicle so that on release it brakes from the speed flown.
+                    self.shaper = Some(Shaper::at(state.0, state.1));
+                    self.pos_ctl.reset();
+                    stick_lean(p.roll, p.pitch, self.cfg.angle_max)
+                } else {
+                    let lim = Limits {
+                        accel: self.cfg.loiter_brake,
+                        ..self.cfg.loiter
+                    };
+                    self.fly_to(None, Vector2::zeros(), &lim, state, yaw, dt)
+                };
+                (lean(angles, yaw), thrust)
+            }
+            Mode::Brake => {
+                let yaw = self.heading(yaw_hold, 0.0, dt);
+                let Some(state) = horizontal else {
+                    return (level(yaw), ThrustDemand::ClimbRate(0.0));
+                };
+                let a = self.cfg.position.gravity * self.cfg.position.lean_max.tan();
+                let decel = BRAKE_DECEL.min(0.8 * a);
+                let lim = Limits {
+                    speed: f64::INFINITY,
+                    accel: decel,
+                    jerk: 2.0 * decel,
+                };
+                let angles = self.fly_to(None, Vector2::zeros(), &lim, state, yaw, dt);
+                (lean(angles, yaw), ThrustDemand::ClimbRate(0.0))
+            }
+            Mode::Rtl => self.rtl_targets(yaw_hold, height, horizontal, dt),
+            Mode::Guided | Mode::GuidedNoGps if self.takeoff.is_some() => {
+                let yaw = self.heading(yaw_hold, 0.0, dt);
+                let thrust = ThrustDemand::Height {
                     height: self.takeoff.unwrap_or(height),
-                    up: c.guided_up,
-                    down: c.guided_down,
-                },
-            ),
+                    up: guided_up,
+                    down: guided_down,
+                };
+                match horizontal.filter(|_| self.mode == Mode::Guided) {
+                    // Straight up: the position held while climbing.
+                    Some(state) => {
+                        let lim = self.wp_limits();
+                        let angles = self.fly_to(None, Vector2::zeros(), &lim, state, yaw, dt);
+                        (lean(angles, yaw), thrust)
+                    }
+                    None => (level(yaw), thrust),
+                }
+            }
+            Mode::Guided if self.guided_pos.is_some() && horizontal.is_some() => {
+                self.guided_position(now, yaw_hold, horizontal, dt)
+            }
             Mode::Guided | Mode::GuidedNoGps => match self.guided {
-                None => (level(yaw_hold), ThrustDemand::ClimbRate(0.0)),
+                None => {
+                    let yaw = self.heading(yaw_hold, 0.0, dt);
+                    match horizontal.filter(|_| self.mode == Mode::Guided) {
+                        // GUIDED with no target holds its position (it drifted before).
+                        Some(state) => {
+                            let lim = self.wp_limits();
+                            let angles =
+                                self.fly_to(None, Vector2::zeros(), &lim, state, yaw, dt);
+                            (lean(angles, yaw), ThrustDemand::ClimbRate(0.0))
+                        }
+                        None => (level(yaw), ThrustDemand::ClimbRate(0.0)),
+                    }
+                }
                 Some((at, t)) => {
+                    let c = &self.cfg;
                     let thrust = if c.thrust_is_collective {
                         ThrustDemand::Collective(t.thrust.clamp(0.0, 1.0) * c.max_thrust)
                     } else {
@@ -971,22 +1342,200 @@ impl Vehicle {
                 }
             },
             Mode::Land => {
-                // Level: ArduCopter's LAND holds its position where it has one; Kestrel has no
-                // position controller yet, so it drifts with the wind as ArduCopter's does
-                // without a GPS.
-                let (roll, pitch) = (0.0, 0.0);
-                // The descent starts at PILOT_ACCEL_Z, not as a step: the height loop's rate
-                // term would otherwise cut the collective to its floor, where the mixer's
-                // torque priority lifts the vehicle and the attitude loop runs out of authority.
-                let a = c.altitude.accel_max.max(0.1) * dt;
-                self.land_rate += (-c.land_speed - self.land_rate).clamp(-a, a);
-                (
-                    AttitudeDemand {
-                        euler: [roll, pitch, yaw_hold],
-                        body_rates: None,
-                    },
-                    ThrustDemand::ClimbRate(self.land_rate),
-                )
+                let yaw = self.heading(yaw_hold, 0.0, dt);
+                let thrust = self.land_descent(dt);
+                // ArduCopter's LAND holds its position where it has one; without, it drifts
+                // with the wind, level.
+                match horizontal {
+                    Some(state) => {
+                        let lim = Limits {
+                            accel: self.cfg.loiter_brake,
+                            ..self.cfg.loiter
+                        };
+                        let angles = self.fly_to(None, Vector2::zeros(), &lim, state, yaw, dt);
+                        (lean(angles, yaw), thrust)
+                    }
+                    None => (level(yaw), thrust),
+                }
+            }
+        }
+    }
+
+    /// LAND's climb rate: −LAND_SPEED, reached at PILOT_ACCEL_Z, not as a step (the height
+    /// loop's rate term would otherwise cut the collective to its floor, where the mixer's
+    /// torque priority lifts the vehicle and the attitude loop runs out of authority).
+    fn land_descent(&mut self, dt: f64) -> ThrustDemand {
+        let a = self.cfg.altitude.accel_max.max(0.1) * dt;
+        self.land_rate += (-self.cfg.land_speed - self.land_rate).clamp(-a, a);
+        ThrustDemand::ClimbRate(self.land_rate)
+    }
+
+    /// ALT_HOLD's, LOITER's and POSHOLD's throttle: a climb rate around mid stick, and
+    /// PILOT_TKOFF_ALT's take-off from the ground.
+    fn pilot_climb(&mut self, height: f64) -> ThrustDemand {
+        let c = &self.cfg;
+        let rate = stick_climb_rate(
+            self.pilot.throttle,
+            c.throttle_dead_zone,
+            c.pilot_up,
+            c.pilot_down,
+        );
+        // PILOT_TKOFF_ALT (ArduCopter's pilot take-off): the stick raised from the ground
+        // climbs that high at PILOT_SPEED_UP; lowering it ends the climb.
+        if self.landed && rate > 0.0 && c.pilot_takeoff_alt > 0.0 {
+            self.pilot_takeoff
+                .get_or_insert(height + c.pilot_takeoff_alt);
+        }
+        if rate < 0.0 {
+            self.pilot_takeoff = None;
+        }
+        match self.pilot_takeoff {
+            Some(goal) if self.altitude.target() != Some(goal) => ThrustDemand::Height {
+                height: goal,
+                up: c.pilot_up,
+                down: c.pilot_down,
+            },
+            Some(_) => {
+                self.pilot_takeoff = None;
+                ThrustDemand::ClimbRate(rate)
+            }
+            None => ThrustDemand::ClimbRate(rate),
+        }
+    }
+
+    /// GUIDED flying a position / velocity target (ArduCopter's guided pos_vel_accel): the
+    /// shaped target runs to the position at WPNAV_SPEED (or DO_CHANGE_SPEED's), the velocity
+    /// and acceleration fed forward; a velocity-only target older than GUID_TIMEOUT stops.
+    fn guided_position(
+        &mut self,
+        now: Micros,
+        yaw_hold: f64,
+        horizontal: Option<(Vector2<f64>, Vector2<f64>)>,
+        dt: f64,
+    ) -> (AttitudeDemand, ThrustDemand) {
+        let Some(((at, t), state)) = self.guided_pos.zip(horizontal) else {
+            return (
+                AttitudeDemand {
+                    euler: [0.0, 0.0, yaw_hold],
+                    body_rates: None,
+                },
+                ThrustDemand::ClimbRate(0.0),
+            );
+        };
+        let stale = t.position.is_none() && now.secs_since(at) > self.cfg.guid_timeout;
+        let vel = t
+            .velocity
+            .filter(|_| !stale)
+            .unwrap_or_else(Vector3::zeros);
+        let yaw = match (t.yaw, t.yaw_rate) {
+            (Some(y), _) if self.yaw_goal.is_none() => {
+                self.yaw_goal = Some((wrap_pi(y), self.cfg.yaw_rate_max));
+                self.heading(yaw_hold, 0.0, dt)
+            }
+            (None, Some(r)) if !stale => self.heading(yaw_hold, r, dt),
+            _ => self.heading(yaw_hold, 0.0, dt),
+        };
+        let lim = self.wp_limits();
+        let goal = t.position.map(|p| p.xy());
+        let shaper = self.shaper.get_or_insert(Shaper::at(state.0, state.1));
+        shaper.step(goal, vel.xy(), &lim, dt);
+        let mut target = *shaper;
+        if let Some(a) = t.accel.filter(|_| !stale) {
+            // The sender's acceleration fed forward on top of the shaped target's, within
+            // WPNAV_ACCEL (the controller's lean limit still caps the sum).
+            let a = a.xy();
+            let n = a.norm();
+            target.accel += if n > lim.accel { a * (lim.accel / n) } else { a };
+        }
+        let d = self
+            .pos_ctl
+            .update(&self.cfg.position, &target, state, yaw, dt);
+        let angles = (d.roll, d.pitch);
+        if let Some(g) = goal {
+            self.nav_report = (Some((g - state.0).norm()), 0.0);
+        }
+        let thrust = match (t.position, t.velocity.filter(|_| !stale)) {
+            (Some(p), _) => ThrustDemand::Height {
+                height: -p.z,
+                up: self.cfg.guided_up,
+                down: self.cfg.guided_down,
+            },
+            (None, Some(v)) => {
+                ThrustDemand::ClimbRate((-v.z).clamp(-self.cfg.guided_down, self.cfg.guided_up))
+            }
+            (None, None) => ThrustDemand::ClimbRate(0.0),
+        };
+        (
+            AttitudeDemand {
+                euler: [angles.0, angles.1, yaw],
+                body_rates: None,
+            },
+            thrust,
+        )
+    }
+
+    /// RTL (ArduCopter's mode_rtl): climb to RTL_ALT above home if lower, holding position;
+    /// fly the leg home at WPNAV_SPEED at that height; descend at LAND_SPEED over home, land and
+    /// disarm. Without a position it descends level (the EKF failsafe lands it anyway).
+    fn rtl_targets(
+        &mut self,
+        yaw_hold: f64,
+        height: f64,
+        horizontal: Option<(Vector2<f64>, Vector2<f64>)>,
+        dt: f64,
+    ) -> (AttitudeDemand, ThrustDemand) {
+        let yaw = self.heading(yaw_hold, 0.0, dt);
+        let (Some(state), Some(home)) = (horizontal, self.home) else {
+            let thrust = self.land_descent(dt);
+            return (
+                AttitudeDemand {
+                    euler: [0.0, 0.0, yaw],
+                    body_rates: None,
+                },
+                thrust,
+            );
+        };
+        let home_height = -home.z;
+        let stage = *self
+            .rtl
+            .get_or_insert(RtlStage::Climb(height.max(home_height + self.cfg.rtl_alt)));
+        let lim = self.wp_limits();
+        let (up, down) = (self.cfg.guided_up, self.cfg.guided_down);
+        let lean = |angles: (f64, f64)| AttitudeDemand {
+            euler: [angles.0, angles.1, yaw],
+            body_rates: None,
+        };
+        match stage {
+            RtlStage::Climb(goal) => {
+                let angles = self.fly_to(None, Vector2::zeros(), &lim, state, yaw, dt);
+                if self.altitude.target() == Some(goal) || height >= goal - 0.1 {
+                    let from = self.shaper.map_or(state.0, |s| s.pos);
+                    if let Some(wp) = WaypointNav::new(from, home.xy()) {
+                        self.rtl = Some(RtlStage::Return(wp, goal));
+                    }
+                }
+                self.nav_report = (Some((home.xy() - state.0).norm()), 0.0);
+                (lean(angles), ThrustDemand::Height { height: goal, up, down })
+            }
+            RtlStage::Return(mut wp, goal) => {
+                self.shaper = Some(wp.step(&lim, dt));
+                let angles = self.track(state, yaw, dt);
+                if wp.reached(state.0, self.cfg.wp_radius) {
+                    self.rtl = Some(RtlStage::Land);
+                } else {
+                    self.rtl = Some(RtlStage::Return(wp, goal));
+                }
+                self.nav_report = (
+                    Some(wp.distance_to_destination(state.0)),
+                    wp.cross_track_error(state.0),
+                );
+                (lean(angles), ThrustDemand::Height { height: goal, up, down })
+            }
+            RtlStage::Land => {
+                let thrust = self.land_descent(dt);
+                let angles = self.fly_to(Some(home.xy()), Vector2::zeros(), &lim, state, yaw, dt);
+                self.nav_report = (Some((home.xy() - state.0).norm()), 0.0);
+                (lean(angles), thrust)
             }
         }
     }
