@@ -620,6 +620,13 @@ impl Vehicle {
     /// on a position needs a healthy position estimate (RTL also home); disarmed any mode may be
     /// chosen (arming checks it). Refused: the mode stays.
     pub fn try_set_mode(&mut self, mode: Mode) -> Result<(), PositionError> {
+        self.mode_allowed(mode)?;
+        self.set_mode(mode);
+        Ok(())
+    }
+
+    /// Whether [`Vehicle::try_set_mode`] would take `mode` now, and why not.
+    pub fn mode_allowed(&self, mode: Mode) -> Result<(), PositionError> {
         if self.armed && mode != self.mode {
             if mode.needs_position() && !self.position_ok() {
                 return Err(PositionError::NoPosition);
@@ -628,7 +635,6 @@ impl Vehicle {
                 return Err(PositionError::NoHome);
             }
         }
-        self.set_mode(mode);
         Ok(())
     }
 

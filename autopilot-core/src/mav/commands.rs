@@ -28,6 +28,10 @@ const REQUEST_MESSAGE: u16 = MavCmd::MAV_CMD_REQUEST_MESSAGE as u16;
 const NAV_TAKEOFF: u16 = MavCmd::MAV_CMD_NAV_TAKEOFF as u16;
 const NAV_LAND: u16 = MavCmd::MAV_CMD_NAV_LAND as u16;
 const DO_SET_HOME: u16 = MavCmd::MAV_CMD_DO_SET_HOME as u16;
+const DO_REPOSITION: u16 = MavCmd::MAV_CMD_DO_REPOSITION as u16;
+const CONDITION_YAW: u16 = MavCmd::MAV_CMD_CONDITION_YAW as u16;
+const DO_CHANGE_SPEED: u16 = MavCmd::MAV_CMD_DO_CHANGE_SPEED as u16;
+const NAV_RETURN_TO_LAUNCH: u16 = MavCmd::MAV_CMD_NAV_RETURN_TO_LAUNCH as u16;
 // Superseded by REQUEST_MESSAGE 242; MAVProxy and QGC still send it.
 #[allow(deprecated)]
 const GET_HOME_POSITION: u16 = MavCmd::MAV_CMD_GET_HOME_POSITION as u16;
@@ -168,6 +172,10 @@ impl Services {
                 self.set_mode(Mode::Land);
                 MAV_RESULT_ACCEPTED
             }
+            NAV_RETURN_TO_LAUNCH => self.return_to_launch(),
+            DO_REPOSITION => self.do_reposition(now, c),
+            CONDITION_YAW => self.condition_yaw(c),
+            DO_CHANGE_SPEED => self.change_speed(c),
             _ => MAV_RESULT_UNSUPPORTED,
         }
     }
@@ -181,10 +189,9 @@ impl Services {
         }
         let number = whole(mode, 0.0, f64::from(u32::MAX)).map(|n| n as u32);
         match number.map(Mode::try_from) {
-            Some(Ok(m)) => {
-                self.set_mode(m);
-                MavResult::MAV_RESULT_ACCEPTED
-            }
+            // ArduCopter's refusal of a mode it has but cannot fly now ("requires position").
+            Some(Ok(m)) if !self.change_mode(m) => MavResult::MAV_RESULT_FAILED,
+            Some(Ok(_)) => MavResult::MAV_RESULT_ACCEPTED,
             // ArduCopter's words ("Mode change to RTL failed: …", "No such mode 99"), whole
             // however long: the text goes out in chunks.
             _ => {
@@ -352,6 +359,8 @@ impl Services {
         match self.vehicle.arm(force) {
             Ok(()) => {
                 self.home_at_arming();
+                // A home the GCS locked is RTL's too, not the arming point.
+                self.home_to_vehicle();
                 MavResult::MAV_RESULT_ACCEPTED
             }
             // ArduCopter's wording ("PreArm: Need 3D Fix"), CRITICAL so every GCS shows it,

@@ -11,6 +11,7 @@ mod commands;
 pub mod failsafe;
 pub mod frame;
 mod ftp;
+mod guided;
 pub mod link;
 mod mission;
 mod navstate;
@@ -126,6 +127,8 @@ pub struct Services {
     modes: standard_modes::ModeAnnouncer,
     /// The loop's busy share, permille (SYS_STATUS.load).
     load_permille: u16,
+    /// When a refused position target was last announced.
+    target_refused_at: Option<Micros>,
 }
 
 impl Services {
@@ -163,6 +166,7 @@ impl Services {
             text_ids: text::TextIds::default(),
             modes: standard_modes::ModeAnnouncer::default(),
             load_permille: 0,
+            target_refused_at: None,
         }
     }
 
@@ -712,6 +716,8 @@ impl Services {
                 self.unix_at_boot_us = m.time_unix_usec.checked_sub(now.0);
             }
             MavMessage::SET_ATTITUDE_TARGET(m) => self.attitude_target(now, &m),
+            MavMessage::SET_POSITION_TARGET_LOCAL_NED(m) => self.position_target_local(now, &m),
+            MavMessage::SET_POSITION_TARGET_GLOBAL_INT(m) => self.position_target_global(now, &m),
             MavMessage::MANUAL_CONTROL(m) if m.target == 0 || m.target == self.sysid => {
                 self.manual_control(now, from.0, &m)
             }
@@ -723,7 +729,9 @@ impl Services {
                 m.req_message_rate,
             ),
             MavMessage::SET_MODE(m) => match crate::Mode::try_from(m.custom_mode) {
-                Ok(mode) => self.set_mode(mode),
+                Ok(mode) => {
+                    self.change_mode(mode);
+                }
                 Err(_) => self.say(
                     MavSeverity::MAV_SEVERITY_WARNING,
                     &text::mode_refused(Some(m.custom_mode), &m.custom_mode.to_string()),
@@ -940,7 +948,7 @@ impl Services {
         let timeout = self.override_timeout();
         self.pilot.expire(now, timeout);
         let flying = self.vehicle.is_armed() && !self.vehicle.is_landed();
-        let hold = if self.vehicle.mode() == crate::Mode::AltHold && flying {
+        let hold = if self.vehicle.mode().throttle_is_climb_rate() && flying {
             0.5
         } else {
             0.0

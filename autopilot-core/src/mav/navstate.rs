@@ -99,6 +99,7 @@ impl Services {
     pub(super) fn set_home(&mut self, home: GeoPoint, lock: bool) {
         self.home = Some(home);
         self.home_locked |= lock;
+        self.home_to_vehicle();
         self.broadcast_message(HOME_POSITION_DATA::ID);
         self.broadcast_message(GPS_GLOBAL_ORIGIN_DATA::ID);
     }

@@ -29,6 +29,10 @@ fn standard(mode: Mode) -> MavStandardMode {
     match mode {
         Mode::AltHold => MavStandardMode::MAV_STANDARD_MODE_ALTITUDE_HOLD,
         Mode::Land => MavStandardMode::MAV_STANDARD_MODE_LAND,
+        // As ArduCopter's: POSHOLD is the position hold, RTL the safe recovery (LOITER and
+        // BRAKE have no standard mode).
+        Mode::PosHold => MavStandardMode::MAV_STANDARD_MODE_POSITION_HOLD,
+        Mode::Rtl => MavStandardMode::MAV_STANDARD_MODE_SAFE_RECOVERY,
         _ => MavStandardMode::MAV_STANDARD_MODE_NON_STANDARD,
     }
 }
