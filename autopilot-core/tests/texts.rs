@@ -134,7 +134,8 @@ fn a_refused_mode_arrives_whole_in_arducopters_words_on_every_link() {
     let mut b = Bench::new(2);
     b.run(0.1);
     b.take();
-    b.command(MavCmd::MAV_CMD_DO_SET_MODE, 1.0, 6.0);
+    // CIRCLE (7): ArduCopter has it, Kestrel does not (RTL 6 is built now).
+    b.command(MavCmd::MAV_CMD_DO_SET_MODE, 1.0, 7.0);
     b.run(0.05);
     let seen = b.take();
     assert_eq!(
@@ -148,12 +149,16 @@ fn a_refused_mode_arrives_whole_in_arducopters_words_on_every_link() {
         let texts = reassembled(&chunks);
         assert_eq!(texts.len(), 1, "{texts:?}");
         let t = &texts[0];
-        assert!(t.starts_with("Mode change to RTL failed: "), "{t}");
+        assert!(t.starts_with("Mode change to CIRCLE failed: "), "{t}");
         for m in [
             "STABILIZE 0",
             "ALT_HOLD 2",
             "GUIDED 4",
+            "LOITER 5",
+            "RTL 6",
             "LAND 9",
+            "POSHOLD 16",
+            "BRAKE 17",
             "GUIDED_NOGPS 20",
         ] {
             assert!(t.contains(m), "{m} missing: {t}");
@@ -166,14 +171,14 @@ fn a_refused_mode_arrives_whole_in_arducopters_words_on_every_link() {
     let texts = reassembled(&statustexts(&b.take(), 0));
     assert!(texts[0].starts_with("No such mode 99"), "{texts:?}");
     // Two long texts in a row get two ids.
-    b.command(MavCmd::MAV_CMD_DO_SET_MODE, 1.0, 6.0);
-    b.command(MavCmd::MAV_CMD_DO_SET_MODE, 1.0, 5.0);
+    b.command(MavCmd::MAV_CMD_DO_SET_MODE, 1.0, 7.0);
+    b.command(MavCmd::MAV_CMD_DO_SET_MODE, 1.0, 15.0);
     b.run(0.05);
     let chunks = statustexts(&b.take(), 0);
     let texts = reassembled(&chunks);
     assert_eq!(texts.len(), 2);
     assert!(
-        texts[1].starts_with("Mode change to LOITER failed: "),
+        texts[1].starts_with("Mode change to AUTOTUNE failed: "),
         "{texts:?}"
     );
     assert_ne!(chunks[0].id, chunks.last().unwrap().id);
@@ -349,12 +354,16 @@ fn available_modes_lists_every_mode_and_current_mode_follows_changes() {
         (0, "STABILIZE"),
         (2, "ALT_HOLD"),
         (4, "GUIDED"),
+        (5, "LOITER"),
+        (6, "RTL"),
         (9, "LAND"),
+        (16, "POSHOLD"),
+        (17, "BRAKE"),
         (20, "GUIDED_NOGPS"),
     ];
     assert_eq!(modes.len(), want.len(), "{modes:?}");
     for (i, (n, name)) in want.iter().enumerate() {
-        assert_eq!(modes[i], (5, i as u8 + 1, *n, name.to_string()));
+        assert_eq!(modes[i], (9, i as u8 + 1, *n, name.to_string()));
     }
     let alt = available(&seen)[1].clone();
     assert_eq!(
@@ -362,13 +371,13 @@ fn available_modes_lists_every_mode_and_current_mode_follows_changes() {
         MavStandardMode::MAV_STANDARD_MODE_ALTITUDE_HOLD
     );
     // One mode by its index; an index past the last is refused.
-    b.command(MavCmd::MAV_CMD_REQUEST_MESSAGE, 435.0, 4.0);
     b.command(MavCmd::MAV_CMD_REQUEST_MESSAGE, 435.0, 6.0);
+    b.command(MavCmd::MAV_CMD_REQUEST_MESSAGE, 435.0, 10.0);
     b.run(0.05);
     let seen = b.take();
     let one = available(&seen);
     assert_eq!(one.len(), 1);
-    assert_eq!((one[0].mode_index, one[0].custom_mode), (4, 9));
+    assert_eq!((one[0].mode_index, one[0].custom_mode), (6, 9));
     assert_eq!(
         acks(&seen)[1],
         (
