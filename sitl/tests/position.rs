@@ -1,0 +1,263 @@
+//! The position controller flown closed-loop (issue 16): the sitl `Plant` and the autopilot
+//! stepped together at 400 Hz in process, on the vehicle's own sensors (IMU, baro, compass and
+//! GPS noise on; EST_TRUTH 0), judged against the plant's truth.
+//!
+//! The scenario format has no position modes or horizontal-deviation bounds yet, so the bounds
+//! of the issue are asserted here.
+
+use autopilot_core::mav::frame::{self, Sender};
+use autopilot_core::mav::link::{Carrier, LinkConfig};
+use autopilot_core::mav::{Config, Services};
+use autopilot_core::nav::GeoPoint;
+use autopilot_core::{Micros, Mode, Params, PilotInput, Vehicle};
+use mavlink::dialects::ardupilotmega::*;
+use nalgebra::Vector3;
+use sitl::environment::{Turbulence, WindConfig};
+use sitl::{Airframe, InitialState, Plant, PlantOptions};
+
+const RATE_HZ: f64 = 400.0;
+
+fn now(p: &Plant) -> Micros {
+    Micros((p.time() * 1e6).round() as u64)
+}
+
+/// Where the plant's truth is on Earth (its NED frame is anchored at CMAC).
+fn truth_point(p: &Plant) -> GeoPoint {
+    GeoPoint::CMAC.offset(&p.state().position)
+}
+
+fn airborne(wind: WindConfig, seed: u64) -> Plant {
+    let options = PlantOptions {
+        initial: InitialState {
+            position_ned: [0.0, 0.0, -10.0],
+            motors_at_hover: true,
+            ..InitialState::default()
+        },
+        wind,
+        ..PlantOptions::default()
+    };
+    Plant::new(&Airframe::default_quad(), options, seed).expect("valid options")
+}
+
+fn step_vehicle(v: &mut Vehicle, p: &mut Plant) {
+    let out = v.step(now(p), &sitl::scenario::runner::sensor_inputs(p));
+    p.step(&out.pwm_us, 1.0 / RATE_HZ);
+}
+
+/// LOITER 60 s in an 8 m/s wind with moderate turbulence: (RMS, max) horizontal deviation of
+/// the truth from the loiter point, m.
+fn loiter_in_wind(seed: u64) -> (f64, f64) {
+    let wind = WindConfig {
+        speed: 8.0,
+        from_deg: 270.0,
+        gusts: vec![],
+        turbulence: Turbulence::Moderate,
+    };
+    let mut plant = airborne(wind, seed);
+    let mut v = Vehicle::new(Params::default());
+    v.set_mode(Mode::AltHold);
+    step_vehicle(&mut v, &mut plant);
+    v.arm_airborne();
+    v.set_pilot_input(PilotInput {
+        throttle: 0.5,
+        ..PilotInput::default()
+    });
+    // Disarmed-only modes aside, LOITER is refused until the filter has a position.
+    assert!(v.try_set_mode(Mode::Loiter).is_err(), "LOITER without a position");
+    // The GPS's cold start and the filter's convergence (as the estimator bounds' test).
+    while plant.time() < 20.0 {
+        step_vehicle(&mut v, &mut plant);
+        if v.mode() != Mode::Loiter && v.position_ok() && plant.time() > 12.0 {
+            v.try_set_mode(Mode::Loiter).expect("LOITER with a position");
+        }
+    }
+    assert_eq!(v.mode(), Mode::Loiter);
+    // Entered drifting with the wind: braked, then settled on the integrator.
+    for _ in 0..(15.0 * RATE_HZ) as usize {
+        step_vehicle(&mut v, &mut plant);
+    }
+    let origin = v.nav().origin().expect("an origin");
+    let target = v.status().position_target.expect("a loiter point");
+    let point = origin.offset(&target);
+    let mut dev = Vec::new();
+    for _ in 0..(60.0 * RATE_HZ) as usize {
+        step_vehicle(&mut v, &mut plant);
+        assert_eq!(v.status().position_target, Some(target), "the loiter point held still");
+        dev.push(truth_point(&plant).ned_from(&point).xy().norm());
+    }
+    let rms = (dev.iter().map(|e| e * e).sum::<f64>() / dev.len() as f64).sqrt();
+    let max = dev.iter().copied().fold(0.0, f64::max);
+    (rms, max)
+}
+
+#[test]
+fn loiter_holds_its_point_in_an_8_m_s_wind_with_moderate_turbulence() {
+    let (rms, max) = loiter_in_wind(5);
+    eprintln!("LOITER in 8 m/s wind, moderate turbulence: deviation RMS {rms:.3} m, max {max:.3} m");
+    assert!(rms <= 1.0, "RMS {rms} m");
+    assert!(max <= 2.5, "max {max} m");
+}
+
+const GCS: Sender = Sender {
+    sysid: 255,
+    compid: 190,
+    seq: 0,
+};
+
+fn services() -> Services {
+    Services::new(
+        Params::default(),
+        Config {
+            sysid: 1,
+            links: vec![LinkConfig {
+                name: "gcs".into(),
+                carrier: Carrier::Datagram,
+                trusted: false,
+            }],
+            signing: None,
+            signing_epoch_base: 0,
+            log_received: false,
+        },
+    )
+}
+
+fn send(s: &mut Services, t: Micros, msg: MavMessage) {
+    s.handle(t, 0, &frame::encode(&(&msg).into(), GCS, None));
+}
+
+fn command(s: &mut Services, t: Micros, command: MavCmd, p1: f32, p2: f32) {
+    let msg = MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
+        param1: p1,
+        param2: p2,
+        command,
+        target_system: 1,
+        target_component: 1,
+        ..Default::default()
+    });
+    send(s, t, msg);
+}
+
+/// Steps services and plant once; returns the STATUSTEXTs and COMMAND_ACKs sent.
+fn step_services(s: &mut Services, plant: &mut Plant) -> Vec<MavMessage> {
+    let t = now(plant);
+    let out = s.step(t, &sitl::scenario::runner::sensor_inputs(plant), None);
+    let mut seen = Vec::new();
+    for o in s.poll(t) {
+        let mut f = frame::Framer::default();
+        f.push(&o.bytes);
+        while let Some(fr) = f.next_frame() {
+            if let Ok(m @ (MavMessage::STATUSTEXT(_) | MavMessage::COMMAND_ACK(_))) =
+                mavlink::Message::parse(fr.version, fr.msgid, &fr.payload)
+            {
+                seen.push(m);
+            }
+        }
+    }
+    plant.step(&out.pwm_us, 1.0 / RATE_HZ);
+    seen
+}
+
+fn texts(seen: &[MavMessage]) -> Vec<String> {
+    seen.iter()
+        .filter_map(|m| match m {
+            MavMessage::STATUSTEXT(t) => Some(t.text.to_str().unwrap_or("").to_owned()),
+            _ => None,
+        })
+        .collect()
+}
+
+/// Flown over MAVLink as `simple_goto` does: GUIDED, then SET_POSITION_TARGET_GLOBAL_INT 20 m
+/// away (relative altitude, position only). The vehicle gets within 1.5 m of it and stays.
+#[test]
+fn guided_flies_to_a_global_position_target_20_m_away_and_holds_it() {
+    let mut plant = airborne(WindConfig::default(), 3);
+    let mut s = services();
+    command(&mut s, now(&plant), MavCmd::MAV_CMD_DO_SET_MODE, 1.0, 20.0);
+    command(&mut s, now(&plant), MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, 1.0, 21196.0);
+    assert!(s.vehicle().is_armed());
+    // Armed without a position: GUIDED is refused, and says why.
+    let t = now(&plant);
+    command(&mut s, t, MavCmd::MAV_CMD_DO_SET_MODE, 1.0, 4.0);
+    let seen = step_services(&mut s, &mut plant);
+    assert_eq!(s.vehicle().mode(), Mode::GuidedNoGps);
+    assert!(
+        texts(&seen).iter().any(|t| t == "Mode change to GUIDED failed: requires position"),
+        "{:?}",
+        texts(&seen)
+    );
+    while plant.time() < 20.0 {
+        step_services(&mut s, &mut plant);
+    }
+    assert!(s.vehicle().position_ok());
+    command(&mut s, now(&plant), MavCmd::MAV_CMD_DO_SET_MODE, 1.0, 4.0);
+    assert_eq!(s.vehicle().mode(), Mode::Guided);
+    // GUIDED with no target holds where it is (it drifted before).
+    let held = truth_point(&plant);
+    for _ in 0..(5.0 * RATE_HZ) as usize {
+        step_services(&mut s, &mut plant);
+    }
+    let drift = truth_point(&plant).ned_from(&held).xy().norm();
+    assert!(drift < 1.0, "GUIDED without a target drifted {drift} m");
+    // 12 m north, 16 m east of where the filter says it is, at its altitude (AMSL: this
+    // airborne start has no home).
+    let here = s.vehicle().nav().location().expect("a location");
+    let goal = here.offset(&Vector3::new(12.0, 16.0, 0.0));
+    let (lat, lon, _) = goal.to_mavlink();
+    let h0 = -plant.state().position[2];
+    let mask = PositionTargetTypemask::from_bits_truncate(0b0000_1111_1111_1000);
+    let target = MavMessage::SET_POSITION_TARGET_GLOBAL_INT(SET_POSITION_TARGET_GLOBAL_INT_DATA {
+        lat_int: lat,
+        lon_int: lon,
+        alt: goal.altitude_m as f32,
+        type_mask: mask,
+        target_system: 1,
+        target_component: 1,
+        coordinate_frame: MavFrame::MAV_FRAME_GLOBAL_INT,
+        ..Default::default()
+    });
+    let sent_at = plant.time();
+    send(&mut s, now(&plant), target);
+    let mut arrived = None;
+    let mut worst_after = 0.0f64;
+    while plant.time() < sent_at + 25.0 {
+        step_services(&mut s, &mut plant);
+        let off = truth_point(&plant).ned_from(&goal).xy().norm();
+        if arrived.is_none() && off <= 1.5 {
+            arrived = Some(plant.time() - sent_at);
+        }
+        if arrived.is_some() {
+            worst_after = worst_after.max(off);
+        }
+    }
+    let arrived = arrived.expect("reached within 1.5 m");
+    let height = -plant.state().position[2];
+    eprintln!(
+        "GUIDED 20 m: within 1.5 m after {arrived:.2} s, worst after {worst_after:.3} m, height {height:.2} m"
+    );
+    assert!(arrived < 15.0, "took {arrived} s");
+    assert!(worst_after <= 1.5, "strayed {worst_after} m after arriving");
+    assert!((height - h0).abs() < 1.0, "height {height}, was {h0}");
+    // A NaN target is refused aloud, the last one kept.
+    let nan = MavMessage::SET_POSITION_TARGET_GLOBAL_INT(SET_POSITION_TARGET_GLOBAL_INT_DATA {
+        lat_int: lat,
+        lon_int: lon,
+        alt: f32::NAN,
+        type_mask: mask,
+        target_system: 1,
+        target_component: 1,
+        coordinate_frame: MavFrame::MAV_FRAME_GLOBAL_INT,
+        ..Default::default()
+    });
+    send(&mut s, now(&plant), nan);
+    let seen = step_services(&mut s, &mut plant);
+    assert!(
+        texts(&seen).iter().any(|t| t.starts_with("Position target refused")),
+        "{:?}",
+        texts(&seen)
+    );
+    for _ in 0..(3.0 * RATE_HZ) as usize {
+        step_services(&mut s, &mut plant);
+    }
+    let off = truth_point(&plant).ned_from(&goal).xy().norm();
+    assert!(off <= 1.5, "moved {off} m after a refused target");
+}
