@@ -937,9 +937,11 @@ impl Vehicle {
                 .position_ok()
                 .then(|| (nav.position_ned.xy(), nav.velocity_ned.xy())),
         };
-        if self.landed {
+        if self.landed && (self.on_ground || self.touched_down) {
             // On the ground the target stays where the vehicle is (ArduCopter's soft reset of
             // the xy controller before take-off): no integrator wound up against the ground.
+            // (Landed alone is not the ground: an airborne arming counts as landed until the
+            // land detector sees a climb.)
             self.shaper = None;
             self.pos_ctl.reset();
         }

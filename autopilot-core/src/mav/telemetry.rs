@@ -149,6 +149,9 @@ pub const STREAMS: &[StreamDef] = &[
     grouped(SYS_STATUS_DATA::ID, StreamGroup::ExtStat),
     grouped(EXTENDED_SYS_STATE_DATA::ID, StreamGroup::ExtStat),
     grouped(GPS_RAW_INT_DATA::ID, StreamGroup::ExtStat),
+    // As ArduCopter's EXTENDED_STATUS, sent only while a position mode flies a target.
+    grouped(NAV_CONTROLLER_OUTPUT_DATA::ID, StreamGroup::ExtStat),
+    grouped(POSITION_TARGET_GLOBAL_INT_DATA::ID, StreamGroup::ExtStat),
     grouped(ATTITUDE_DATA::ID, StreamGroup::Extra1),
     own(ATTITUDE_QUATERNION_DATA::ID, 0.0),
     own(ATTITUDE_TARGET_DATA::ID, 0.0),
@@ -577,6 +580,8 @@ impl Snapshot<'_> {
             HOME_POSITION_DATA::ID => out.extend(self.home_position()),
             HIGHRES_IMU_DATA::ID => out.push(self.highres_imu()),
             PID_TUNING_DATA::ID => out.extend(self.pid_tuning()),
+            NAV_CONTROLLER_OUTPUT_DATA::ID => out.extend(self.nav_controller_output()),
+            POSITION_TARGET_GLOBAL_INT_DATA::ID => out.extend(self.position_target_global_int()),
             other => unreachable!("stream table has no builder for message {other}"),
         }
     }
@@ -673,6 +678,58 @@ impl Snapshot<'_> {
             vz: i16_of(vel.z, 100.0),
             hdg: ((hdg * 100.0).round() as u16).min(35_999),
         })
+    }
+
+    /// NAV_CONTROLLER_OUTPUT while a position mode flies toward a goal (GUIDED target, RTL):
+    /// the lean asked, the bearing and distance to the goal, the height and cross-track error.
+    fn nav_controller_output(&self) -> Option<MavMessage> {
+        let s = self.status;
+        let dist = s.wp_distance?;
+        let (roll, pitch, yaw) = s.attitude_target.euler_angles();
+        let (pos, _) = self.position();
+        let bearing = s.position_target.map_or(yaw, |t| {
+            let d = t.xy() - pos.xy();
+            d.y.atan2(d.x)
+        });
+        let deg = |r: f64| (r.to_degrees().rem_euclid(360.0)).round() as i16;
+        Some(MavMessage::NAV_CONTROLLER_OUTPUT(NAV_CONTROLLER_OUTPUT_DATA {
+            nav_roll: roll.to_degrees() as f32,
+            nav_pitch: pitch.to_degrees() as f32,
+            nav_bearing: deg(yaw),
+            target_bearing: deg(bearing),
+            wp_dist: dist.round().clamp(0.0, f64::from(u16::MAX)) as u16,
+            alt_error: s.height_target.map_or(0.0, |h| h - s.height) as f32,
+            aspd_error: 0.0,
+            xtrack_error: s.xtrack_error as f32,
+        }))
+    }
+
+    /// POSITION_TARGET_GLOBAL_INT while the position controller flies a target (ArduCopter
+    /// sends the point it is flying to; here the shaped target, AMSL, position only).
+    fn position_target_global_int(&self) -> Option<MavMessage> {
+        let t = self.status.position_target?;
+        let origin = self.nav.origin()?;
+        let (lat_int, lon_int, _) = origin.offset(&t).to_mavlink();
+        use PositionTargetTypemask as M;
+        let ignore = M::POSITION_TARGET_TYPEMASK_VX_IGNORE
+            | M::POSITION_TARGET_TYPEMASK_VY_IGNORE
+            | M::POSITION_TARGET_TYPEMASK_VZ_IGNORE
+            | M::POSITION_TARGET_TYPEMASK_AX_IGNORE
+            | M::POSITION_TARGET_TYPEMASK_AY_IGNORE
+            | M::POSITION_TARGET_TYPEMASK_AZ_IGNORE
+            | M::POSITION_TARGET_TYPEMASK_YAW_IGNORE
+            | M::POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE;
+        Some(MavMessage::POSITION_TARGET_GLOBAL_INT(
+            POSITION_TARGET_GLOBAL_INT_DATA {
+                time_boot_ms: ms(self.now),
+                lat_int,
+                lon_int,
+                alt: (origin.altitude_m - t.z) as f32,
+                type_mask: ignore,
+                coordinate_frame: MavFrame::MAV_FRAME_GLOBAL_INT,
+                ..Default::default()
+            },
+        ))
     }
 
     fn local_position_ned(&self) -> MavMessage {
