@@ -44,6 +44,17 @@ pub struct PositionConfig {
 /// Cut-off of the velocity error's derivative, Hz (ArduCopter's PSC_VELXY_FLTD 5 Hz).
 const VEL_D_HZ: f64 = 5.0;
 
+/// The loop's period, s (25 Hz; the lean is held between updates). Every new lean target makes
+/// the attitude loop re-plan its feed-forward profile: updated at 400 Hz the closed loop ran at
+/// 184× real time per CPU second against ALT_HOLD's 1,084×; at 25 Hz with [`LEAN_DEAD_BAND`]
+/// about two thirds of ALT_HOLD's, and the position loop's crossover (about 1 rad/s) does not
+/// notice a 40 ms hold (10 Hz was faster still but overshot GUIDED targets by 0.5 m).
+pub const UPDATE_PERIOD: f64 = 0.04;
+
+/// A lean change smaller than this (rad, 0.3°: 0.05 m/s² of acceleration) keeps the held lean,
+/// so a steady hover does not re-plan the attitude profile at every update.
+pub const LEAN_DEAD_BAND: f64 = 0.005;
+
 /// Why a target was refused.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
 pub enum TargetError {
@@ -174,6 +185,9 @@ pub struct PositionController {
     d_east: Derivative,
     /// The last step's acceleration reached the lean limit (the integrator then holds).
     limited: bool,
+    /// Time since the last update, s, and what it gave (held until the next).
+    pending: f64,
+    last: Option<LeanDemand>,
 }
 
 impl PositionController {
@@ -188,7 +202,7 @@ impl PositionController {
     }
 
     /// One step: track `target` from the estimate `(pos, vel)` (NE, m and m/s) at heading
-    /// `yaw` (rad).
+    /// `yaw` (rad). Updated every [`UPDATE_PERIOD`] (and on the first step); held between.
     pub fn update(
         &mut self,
         cfg: &PositionConfig,
@@ -197,6 +211,13 @@ impl PositionController {
         yaw: f64,
         dt: f64,
     ) -> LeanDemand {
+        self.pending += dt;
+        if let Some(last) = self.last
+            && self.pending < UPDATE_PERIOD - 1e-9
+        {
+            return last;
+        }
+        let dt = std::mem::take(&mut self.pending);
         let accel_max = cfg.gravity * cfg.lean_max.tan();
         // Position error to a velocity correction: braking at half the lean's acceleration
         // at most, so the loop never asks for a stop it cannot make.
@@ -216,13 +237,22 @@ impl PositionController {
         let want = target.accel + err * cfg.vel_p + self.integrator + d * cfg.vel_d;
         let accel = limit_length(want, accel_max);
         self.limited = want.norm() > accel_max;
-        let (roll, pitch) = lean_for(accel, yaw, cfg.gravity);
-        LeanDemand {
+        let (mut roll, mut pitch) = lean_for(accel, yaw, cfg.gravity);
+        if let Some(last) = self.last
+            && (roll - last.roll).abs() < LEAN_DEAD_BAND
+            && (pitch - last.pitch).abs() < LEAN_DEAD_BAND
+        {
+            // Too small a change to re-plan the attitude profile for.
+            (roll, pitch) = (last.roll, last.pitch);
+        }
+        let demand = LeanDemand {
             roll,
             pitch,
             accel,
             vel_target,
-        }
+        };
+        self.last = Some(demand);
+        demand
     }
 }
 

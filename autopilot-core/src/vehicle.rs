@@ -1350,21 +1350,12 @@ impl Vehicle {
                 }
             },
             Mode::Land => {
+                // Level: ArduCopter's LAND holds its position where it has one; here holding it
+                // tipped landings in a 4 m/s wind over (sitl/tests/landing.rs: leaning into
+                // the wind at touchdown, the attitude loop saturated on the legs), so LAND
+                // still drifts with the wind as ArduCopter's does without a GPS.
                 let yaw = self.heading(yaw_hold, 0.0, dt);
-                let thrust = self.land_descent(dt);
-                // ArduCopter's LAND holds its position where it has one; without, it drifts
-                // with the wind, level.
-                match horizontal {
-                    Some(state) => {
-                        let lim = Limits {
-                            accel: self.cfg.loiter_brake,
-                            ..self.cfg.loiter
-                        };
-                        let angles = self.fly_to(None, Vector2::zeros(), &lim, state, yaw, dt);
-                        (lean(angles, yaw), thrust)
-                    }
-                    None => (level(yaw), thrust),
-                }
+                (level(yaw), self.land_descent(dt))
             }
         }
     }
@@ -1792,6 +1783,77 @@ mod tests {
         }
         assert!(v.nav().solution().flags.pos_horiz_abs);
         assert_eq!(v.arm(false), Ok(()));
+    }
+
+    #[test]
+    fn position_modes_need_a_position_when_armed_and_say_so() {
+        let mut v = ready(Mode::AltHold);
+        // Disarmed any mode may be chosen (arming checks it), as ArduCopter.
+        assert_eq!(v.try_set_mode(Mode::Loiter), Ok(()));
+        assert_eq!(v.arm(false), Err(ArmError::NeedGpsFix));
+        v.set_mode(Mode::AltHold);
+        v.arm(false).unwrap();
+        for mode in [Mode::Loiter, Mode::PosHold, Mode::Brake, Mode::Guided, Mode::Rtl] {
+            assert_eq!(v.try_set_mode(mode), Err(PositionError::NoPosition), "{mode:?}");
+            assert_eq!(v.mode(), Mode::AltHold);
+        }
+        assert_eq!(PositionError::NoPosition.to_string(), "requires position");
+        assert_eq!(v.try_set_mode(Mode::GuidedNoGps), Ok(()));
+        // With a position (a GPS at rest), LOITER is taken; RTL needs home too.
+        let mut s = at_rest();
+        for k in 1..=800u64 {
+            s.gps = Some(gps_at(k * 2500));
+            v.step(Micros(k * 2500), &s);
+        }
+        assert!(v.position_ok());
+        assert_eq!(v.try_set_mode(Mode::Rtl), Err(PositionError::NoHome));
+        assert_eq!(v.try_set_mode(Mode::Loiter), Ok(()));
+        assert!(v.set_home_ned(Vector3::zeros()));
+        assert_eq!(v.try_set_mode(Mode::Rtl), Ok(()));
+    }
+
+    #[test]
+    fn position_targets_are_refused_when_not_finite_or_not_in_guided() {
+        let mut v = ready(Mode::Guided);
+        v.set_param("ARMING_CHECK", 0.0).unwrap();
+        v.arm(false).unwrap();
+        let mut s = at_rest();
+        for k in 1..=800u64 {
+            s.gps = Some(gps_at(k * 2500));
+            v.step(Micros(k * 2500), &s);
+        }
+        let good = PositionTarget {
+            position: Some(Vector3::new(5.0, 0.0, -3.0)),
+            ..PositionTarget::default()
+        };
+        assert_eq!(v.set_position_target(Micros(2_000_000), good), Ok(()));
+        for bad in [
+            PositionTarget {
+                position: Some(Vector3::new(f64::NAN, 0.0, -3.0)),
+                ..PositionTarget::default()
+            },
+            PositionTarget {
+                velocity: Some(Vector3::new(0.0, f64::INFINITY, 0.0)),
+                ..PositionTarget::default()
+            },
+            PositionTarget {
+                yaw: Some(f64::NAN),
+                ..good
+            },
+            PositionTarget::default(),
+        ] {
+            assert_eq!(
+                v.set_position_target(Micros(2_000_000), bad),
+                Err(PositionError::NotFinite)
+            );
+        }
+        assert_eq!(v.position_target(), Some(good), "the last good target kept");
+        v.set_mode(Mode::AltHold);
+        assert_eq!(
+            v.set_position_target(Micros(2_000_000), good),
+            Err(PositionError::NotGuided)
+        );
+        assert!(!v.set_speed(f64::NAN) && !v.set_speed(-1.0) && v.set_speed(5.0));
     }
 
     #[test]

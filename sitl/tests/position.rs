@@ -47,9 +47,24 @@ fn step_vehicle(v: &mut Vehicle, p: &mut Plant) {
     p.step(&out.pwm_us, 1.0 / RATE_HZ);
 }
 
+/// CPU time used by the calling thread, s (as `sitl bench` measures its real-time factor).
+fn thread_cpu_seconds() -> f64 {
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: clock_gettime writes one timespec through a valid pointer.
+    let rc = unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut ts) };
+    assert_eq!(rc, 0, "clock_gettime");
+    ts.tv_sec as f64 + ts.tv_nsec as f64 * 1e-9
+}
+
 /// LOITER 60 s in an 8 m/s wind with moderate turbulence: (RMS, max) horizontal deviation of
-/// the truth from the loiter point, m.
-fn loiter_in_wind(seed: u64) -> (f64, f64) {
+/// the truth from the loiter point, m, and the simulated seconds per CPU second of the 60 s
+/// (plant, sensors, navigation filter and position controller in process).
+/// With `loiter` false the same flight stays in ALT_HOLD (no position controller): the cost
+/// baseline.
+fn loiter_in_wind(seed: u64, loiter: bool) -> (f64, f64, f64) {
     let wind = WindConfig {
         speed: 8.0,
         from_deg: 270.0,
@@ -70,9 +85,16 @@ fn loiter_in_wind(seed: u64) -> (f64, f64) {
     // The GPS's cold start and the filter's convergence (as the estimator bounds' test).
     while plant.time() < 20.0 {
         step_vehicle(&mut v, &mut plant);
-        if v.mode() != Mode::Loiter && v.position_ok() && plant.time() > 12.0 {
+        if loiter && v.mode() != Mode::Loiter && v.position_ok() && plant.time() > 12.0 {
             v.try_set_mode(Mode::Loiter).expect("LOITER with a position");
         }
+    }
+    if !loiter {
+        let cpu = thread_cpu_seconds();
+        for _ in 0..(75.0 * RATE_HZ) as usize {
+            step_vehicle(&mut v, &mut plant);
+        }
+        return (f64::NAN, f64::NAN, 75.0 / (thread_cpu_seconds() - cpu));
     }
     assert_eq!(v.mode(), Mode::Loiter);
     // Entered drifting with the wind: braked, then settled on the integrator.
@@ -83,6 +105,7 @@ fn loiter_in_wind(seed: u64) -> (f64, f64) {
     let target = v.status().position_target.expect("a loiter point");
     let point = origin.offset(&target);
     let mut dev = Vec::new();
+    let cpu = thread_cpu_seconds();
     for _ in 0..(60.0 * RATE_HZ) as usize {
         step_vehicle(&mut v, &mut plant);
         assert_eq!(v.status().position_target, Some(target), "the loiter point held still");
@@ -90,15 +113,24 @@ fn loiter_in_wind(seed: u64) -> (f64, f64) {
     }
     let rms = (dev.iter().map(|e| e * e).sum::<f64>() / dev.len() as f64).sqrt();
     let max = dev.iter().copied().fold(0.0, f64::max);
-    (rms, max)
+    (rms, max, 60.0 / (thread_cpu_seconds() - cpu))
 }
 
 #[test]
 fn loiter_holds_its_point_in_an_8_m_s_wind_with_moderate_turbulence() {
-    let (rms, max) = loiter_in_wind(5);
-    eprintln!("LOITER in 8 m/s wind, moderate turbulence: deviation RMS {rms:.3} m, max {max:.3} m");
+    let (rms, max, speed) = loiter_in_wind(5, true);
+    let (_, _, alt_hold) = loiter_in_wind(5, false);
+    eprintln!(
+        "LOITER in 8 m/s wind, moderate turbulence: deviation RMS {rms:.3} m, max {max:.3} m; \
+         {speed:.0}x real time per CPU second (ALT_HOLD, same flight: {alt_hold:.0}x)"
+    );
     assert!(rms <= 1.0, "RMS {rms} m");
     assert!(max <= 2.5, "max {max} m");
+    // The position controller's cost, against ALT_HOLD's in the same process and moment (an
+    // absolute figure moves with the machine's load; docs/PERFORMANCE.md has them quiet).
+    if !cfg!(debug_assertions) {
+        assert!(speed >= 0.6 * alt_hold, "{speed:.0}x against ALT_HOLD's {alt_hold:.0}x");
+    }
 }
 
 const GCS: Sender = Sender {
@@ -277,4 +309,58 @@ fn guided_flies_to_a_global_position_target_20_m_away_and_holds_it() {
     }
     let off = truth_point(&plant).ned_from(&goal).xy().norm();
     assert!(off <= 1.5, "moved {off} m after a refused target");
+}
+
+/// RTL from 30 m away in calm air: climbs to RTL_ALT (15 m), flies home at WPNAV_SPEED,
+/// descends, lands within 2.5 m of home and disarms.
+#[test]
+fn rtl_from_30_m_away_lands_near_home_and_disarms() {
+    let mut plant = airborne(WindConfig::default(), 7);
+    let mut v = Vehicle::new(Params::default());
+    v.set_mode(Mode::AltHold);
+    step_vehicle(&mut v, &mut plant);
+    v.arm_airborne();
+    v.set_pilot_input(PilotInput {
+        throttle: 0.5,
+        ..PilotInput::default()
+    });
+    assert!(v.try_set_mode(Mode::Rtl).is_err(), "RTL needs a position and home");
+    while plant.time() < 15.0 {
+        step_vehicle(&mut v, &mut plant);
+    }
+    v.try_set_mode(Mode::Loiter).expect("LOITER with a position");
+    // Home: the ground under the plant's start (CMAC), in the filter's frame.
+    let origin = v.nav().origin().expect("an origin");
+    assert!(v.set_home_ned(GeoPoint::CMAC.ned_from(&origin)));
+    // Full forward stick for 4 s at heading ~0: some 30-40 m north.
+    v.set_pilot_input(PilotInput {
+        pitch: -1.0,
+        throttle: 0.5,
+        ..PilotInput::default()
+    });
+    for _ in 0..(4.0 * RATE_HZ) as usize {
+        step_vehicle(&mut v, &mut plant);
+    }
+    v.set_pilot_input(PilotInput {
+        throttle: 0.5,
+        ..PilotInput::default()
+    });
+    for _ in 0..(5.0 * RATE_HZ) as usize {
+        step_vehicle(&mut v, &mut plant);
+    }
+    let away = truth_point(&plant).ned_from(&GeoPoint::CMAC).xy().norm();
+    assert!(away > 20.0, "only {away} m away");
+    v.try_set_mode(Mode::Rtl).expect("RTL with a position and home");
+    let start = plant.time();
+    let mut peak: f64 = 0.0;
+    while v.is_armed() && plant.time() < start + 90.0 {
+        step_vehicle(&mut v, &mut plant);
+        peak = peak.max(-plant.state().position[2]);
+    }
+    let landed = truth_point(&plant).ned_from(&GeoPoint::CMAC).xy().norm();
+    let took = plant.time() - start;
+    eprintln!("RTL from {away:.1} m: peak {peak:.2} m, landed {landed:.2} m from home after {took:.1} s");
+    assert!(!v.is_armed(), "still armed after {took} s");
+    assert!(landed <= 2.5, "landed {landed} m from home");
+    assert!((peak - 15.0).abs() < 1.0, "climbed to {peak} m (RTL_ALT 15 m)");
 }

@@ -54,8 +54,9 @@ def test_guided_set_position_target_global_int_arrives_within_1_5_m(bin_path):
         assert arrived is not None, "never got within 1.5 m of the target"
         # The controller's report agrees (ArduPilot's NAV_CONTROLLER_OUTPUT.wp_dist, m).
         nav = wait_for(m, "NAV_CONTROLLER_OUTPUT", timeout=3)
-        if nav is not None:
-            assert nav.wp_dist <= 3, nav
+        assert nav is not None and nav.wp_dist <= 3, nav
+        target = wait_for(m, "POSITION_TARGET_GLOBAL_INT", timeout=3)
+        assert target is not None and metres(target.lat_int, target.lon_int, lat, lon) < 0.5, target
         # And it stays: 5 s of positions, every one within 1.5 m, at the height asked.
         end = time.time() + 5.0
         while time.time() < end:
