@@ -140,6 +140,10 @@ mod tests {
         assert_eq!(Mode::GuidedNoGps.number(), 20);
         assert_eq!(Mode::Loiter.number(), 5);
         assert_eq!(Mode::Brake.number(), 17);
-        assert_eq!(Mode::try_from(3), Err(UnknownMode(3)), "AUTO is not built yet");
+        assert_eq!(
+            Mode::try_from(3),
+            Err(UnknownMode(3)),
+            "AUTO is not built yet"
+        );
     }
 }

@@ -99,11 +99,7 @@ fn sqrt_controller_2d(error: Vector2<f64>, p: f64, lim: f64, dt: f64) -> Vector2
 /// `v` cut to length `max`.
 fn limit_length(v: Vector2<f64>, max: f64) -> Vector2<f64> {
     let n = v.norm();
-    if n > max && n > 0.0 {
-        v * (max / n)
-    } else {
-        v
-    }
+    if n > max && n > 0.0 { v * (max / n) } else { v }
 }
 
 /// A kinematic target (ArduCopter's `shape_pos_vel_accel_xy` and `update_pos_vel_accel_xy`):
@@ -151,7 +147,10 @@ impl Shaper {
             vel_want += sqrt_controller_2d(g - self.pos, kpv, 0.5 * accel, dt);
         }
         let vel_want = limit_length(vel_want, lim.speed.max(0.0));
-        let accel_want = limit_length(sqrt_controller_2d(vel_want - self.vel, kpa, jerk, dt), accel);
+        let accel_want = limit_length(
+            sqrt_controller_2d(vel_want - self.vel, kpa, jerk, dt),
+            accel,
+        );
         self.accel += limit_length(accel_want - self.accel, jerk * dt);
         self.pos += self.vel * dt + self.accel * (0.5 * dt * dt);
         self.vel += self.accel * dt;
@@ -293,7 +292,10 @@ pub struct WaypointNav {
 impl WaypointNav {
     /// A leg from `origin` to `destination`; None if either is not finite.
     pub fn new(origin: Vector2<f64>, destination: Vector2<f64>) -> Option<WaypointNav> {
-        let finite = origin.iter().chain(destination.iter()).all(|v| v.is_finite());
+        let finite = origin
+            .iter()
+            .chain(destination.iter())
+            .all(|v| v.is_finite());
         finite.then_some(WaypointNav {
             origin,
             destination,
@@ -320,7 +322,8 @@ impl WaypointNav {
     /// to track, as a [`Shaper`] (position, velocity and acceleration in NE).
     pub fn step(&mut self, lim: &Limits, dt: f64) -> Shaper {
         let (_, len) = self.direction();
-        self.along.step(Some(Vector2::new(len, 0.0)), Vector2::zeros(), lim, dt);
+        self.along
+            .step(Some(Vector2::new(len, 0.0)), Vector2::zeros(), lim, dt);
         self.target()
     }
 
@@ -398,7 +401,11 @@ mod tests {
 
     /// A point mass whose lean follows the demand with a 0.15 s lag (the attitude loop),
     /// pushed by `wind_accel`; returns (positions over time, largest lean, largest speed).
-    fn fly(goal: Vector2<f64>, wind_accel: Vector2<f64>, seconds: f64) -> (Vec<Vector2<f64>>, f64, f64) {
+    fn fly(
+        goal: Vector2<f64>,
+        wind_accel: Vector2<f64>,
+        seconds: f64,
+    ) -> (Vec<Vector2<f64>>, f64, f64) {
         let c = cfg();
         let mut shaper = Shaper::default();
         let mut pc = PositionController::default();
@@ -442,7 +449,8 @@ mod tests {
             jerk: 4.0,
         };
         let mut s = Shaper::default();
-        let (mut last_a, mut worst_jerk, mut worst_a, mut worst_v) = (Vector2::zeros(), 0.0f64, 0.0f64, 0.0f64);
+        let (mut last_a, mut worst_jerk, mut worst_a, mut worst_v) =
+            (Vector2::zeros(), 0.0f64, 0.0f64, 0.0f64);
         for _ in 0..(40.0 / DT) as usize {
             s.step(Some(Vector2::new(60.0, -30.0)), Vector2::zeros(), &lim, DT);
             worst_jerk = worst_jerk.max((s.accel - last_a).norm() / DT);
@@ -453,7 +461,11 @@ mod tests {
         assert!(worst_v <= 5.0 + 1e-9, "{worst_v}");
         assert!(worst_a <= 2.0 + 1e-9, "{worst_a}");
         assert!(worst_jerk <= 4.0 + 1e-6, "{worst_jerk}");
-        assert!((s.pos - Vector2::new(60.0, -30.0)).norm() < 0.01, "{:?}", s.pos);
+        assert!(
+            (s.pos - Vector2::new(60.0, -30.0)).norm() < 0.01,
+            "{:?}",
+            s.pos
+        );
     }
 
     #[test]
@@ -491,14 +503,23 @@ mod tests {
         // 1 m east of a north-east leg's line: right of track.
         let wp = WaypointNav::new(Vector2::zeros(), Vector2::new(10.0, 0.0)).unwrap();
         assert!((wp.cross_track_error(Vector2::new(5.0, 1.0)) - 1.0).abs() < 1e-12);
-        assert!(wp.reached(Vector2::new(9.0, 0.0), 2.0) == false, "target not there yet");
+        assert!(
+            wp.reached(Vector2::new(9.0, 0.0), 2.0) == false,
+            "target not there yet"
+        );
         assert!(WaypointNav::new(Vector2::new(f64::NAN, 0.0), Vector2::zeros()).is_none());
     }
 
     #[test]
     fn non_finite_targets_are_refused() {
-        assert_eq!(finite2(Vector2::new(f64::NAN, 1.0)), Err(TargetError::NotFinite));
-        assert_eq!(finite2(Vector2::new(1.0, f64::INFINITY)), Err(TargetError::NotFinite));
+        assert_eq!(
+            finite2(Vector2::new(f64::NAN, 1.0)),
+            Err(TargetError::NotFinite)
+        );
+        assert_eq!(
+            finite2(Vector2::new(1.0, f64::INFINITY)),
+            Err(TargetError::NotFinite)
+        );
         assert!(finite2(Vector2::new(1.0, 2.0)).is_ok());
     }
 }

@@ -1193,7 +1193,9 @@ impl Vehicle {
                 }
                 wrap_pi(yaw_hold + step)
             }
-            None => wrap_pi(yaw_hold + rate.clamp(-self.cfg.yaw_rate_max, self.cfg.yaw_rate_max) * dt),
+            None => {
+                wrap_pi(yaw_hold + rate.clamp(-self.cfg.yaw_rate_max, self.cfg.yaw_rate_max) * dt)
+            }
         };
         self.yaw_hold = Some(yaw);
         yaw
@@ -1221,7 +1223,11 @@ impl Vehicle {
         match self.mode {
             Mode::Stabilize | Mode::AltHold => {
                 let p = self.pilot;
-                let yaw = self.heading(yaw_hold, p.yaw_rate.clamp(-1.0, 1.0) * self.cfg.yaw_rate_max, dt);
+                let yaw = self.heading(
+                    yaw_hold,
+                    p.yaw_rate.clamp(-1.0, 1.0) * self.cfg.yaw_rate_max,
+                    dt,
+                );
                 let (roll, pitch) = stick_lean(p.roll, p.pitch, self.cfg.angle_max);
                 let thrust = if self.mode == Mode::Stabilize {
                     ThrustDemand::Collective(p.throttle.clamp(0.0, 1.0) * self.cfg.max_thrust)
@@ -1232,7 +1238,11 @@ impl Vehicle {
             }
             Mode::Loiter | Mode::PosHold => {
                 let p = self.pilot;
-                let yaw = self.heading(yaw_hold, p.yaw_rate.clamp(-1.0, 1.0) * self.cfg.yaw_rate_max, dt);
+                let yaw = self.heading(
+                    yaw_hold,
+                    p.yaw_rate.clamp(-1.0, 1.0) * self.cfg.yaw_rate_max,
+                    dt,
+                );
                 let thrust = self.pilot_climb(height);
                 let Some(state) = horizontal else {
                     // No position (the EKF failsafe takes over within a second): level.
@@ -1314,8 +1324,7 @@ impl Vehicle {
                         // GUIDED with no target holds its position (it drifted before).
                         Some(state) => {
                             let lim = self.wp_limits();
-                            let angles =
-                                self.fly_to(None, Vector2::zeros(), &lim, state, yaw, dt);
+                            let angles = self.fly_to(None, Vector2::zeros(), &lim, state, yaw, dt);
                             (lean(angles, yaw), ThrustDemand::ClimbRate(0.0))
                         }
                         None => (level(yaw), ThrustDemand::ClimbRate(0.0)),
@@ -1422,10 +1431,7 @@ impl Vehicle {
             );
         };
         let stale = t.position.is_none() && now.secs_since(at) > self.cfg.guid_timeout;
-        let vel = t
-            .velocity
-            .filter(|_| !stale)
-            .unwrap_or_else(Vector3::zeros);
+        let vel = t.velocity.filter(|_| !stale).unwrap_or_else(Vector3::zeros);
         let yaw = match (t.yaw, t.yaw_rate) {
             (Some(y), _) if self.yaw_goal.is_none() => {
                 self.yaw_goal = Some((wrap_pi(y), self.cfg.yaw_rate_max));
@@ -1444,7 +1450,11 @@ impl Vehicle {
             // WPNAV_ACCEL (the controller's lean limit still caps the sum).
             let a = a.xy();
             let n = a.norm();
-            target.accel += if n > lim.accel { a * (lim.accel / n) } else { a };
+            target.accel += if n > lim.accel {
+                a * (lim.accel / n)
+            } else {
+                a
+            };
         }
         let d = self
             .pos_ctl
@@ -1514,7 +1524,14 @@ impl Vehicle {
                     }
                 }
                 self.nav_report = (Some((home.xy() - state.0).norm()), 0.0);
-                (lean(angles), ThrustDemand::Height { height: goal, up, down })
+                (
+                    lean(angles),
+                    ThrustDemand::Height {
+                        height: goal,
+                        up,
+                        down,
+                    },
+                )
             }
             RtlStage::Return(mut wp, goal) => {
                 self.shaper = Some(wp.step(&lim, dt));
@@ -1528,7 +1545,14 @@ impl Vehicle {
                     Some(wp.distance_to_destination(state.0)),
                     wp.cross_track_error(state.0),
                 );
-                (lean(angles), ThrustDemand::Height { height: goal, up, down })
+                (
+                    lean(angles),
+                    ThrustDemand::Height {
+                        height: goal,
+                        up,
+                        down,
+                    },
+                )
             }
             RtlStage::Land => {
                 let thrust = self.land_descent(dt);
@@ -1793,8 +1817,18 @@ mod tests {
         assert_eq!(v.arm(false), Err(ArmError::NeedGpsFix));
         v.set_mode(Mode::AltHold);
         v.arm(false).unwrap();
-        for mode in [Mode::Loiter, Mode::PosHold, Mode::Brake, Mode::Guided, Mode::Rtl] {
-            assert_eq!(v.try_set_mode(mode), Err(PositionError::NoPosition), "{mode:?}");
+        for mode in [
+            Mode::Loiter,
+            Mode::PosHold,
+            Mode::Brake,
+            Mode::Guided,
+            Mode::Rtl,
+        ] {
+            assert_eq!(
+                v.try_set_mode(mode),
+                Err(PositionError::NoPosition),
+                "{mode:?}"
+            );
             assert_eq!(v.mode(), Mode::AltHold);
         }
         assert_eq!(PositionError::NoPosition.to_string(), "requires position");

@@ -42,6 +42,20 @@ fn airborne(wind: WindConfig, seed: u64) -> Plant {
     Plant::new(&Airframe::default_quad(), options, seed).expect("valid options")
 }
 
+/// A vehicle armed in the air over `plant` in ALT_HOLD at mid stick (no position yet: the
+/// GPS is in its cold start).
+fn hovering(plant: &mut Plant) -> Vehicle {
+    let mut v = Vehicle::new(Params::default());
+    v.set_mode(Mode::AltHold);
+    step_vehicle(&mut v, plant);
+    v.arm_airborne();
+    v.set_pilot_input(PilotInput {
+        throttle: 0.5,
+        ..PilotInput::default()
+    });
+    v
+}
+
 fn step_vehicle(v: &mut Vehicle, p: &mut Plant) {
     let out = v.step(now(p), &sitl::scenario::runner::sensor_inputs(p));
     p.step(&out.pwm_us, 1.0 / RATE_HZ);
@@ -72,21 +86,18 @@ fn loiter_in_wind(seed: u64, loiter: bool) -> (f64, f64, f64) {
         turbulence: Turbulence::Moderate,
     };
     let mut plant = airborne(wind, seed);
-    let mut v = Vehicle::new(Params::default());
-    v.set_mode(Mode::AltHold);
-    step_vehicle(&mut v, &mut plant);
-    v.arm_airborne();
-    v.set_pilot_input(PilotInput {
-        throttle: 0.5,
-        ..PilotInput::default()
-    });
+    let mut v = hovering(&mut plant);
     // Disarmed-only modes aside, LOITER is refused until the filter has a position.
-    assert!(v.try_set_mode(Mode::Loiter).is_err(), "LOITER without a position");
+    assert!(
+        v.try_set_mode(Mode::Loiter).is_err(),
+        "LOITER without a position"
+    );
     // The GPS's cold start and the filter's convergence (as the estimator bounds' test).
     while plant.time() < 20.0 {
         step_vehicle(&mut v, &mut plant);
         if loiter && v.mode() != Mode::Loiter && v.position_ok() && plant.time() > 12.0 {
-            v.try_set_mode(Mode::Loiter).expect("LOITER with a position");
+            v.try_set_mode(Mode::Loiter)
+                .expect("LOITER with a position");
         }
     }
     if !loiter {
@@ -108,7 +119,11 @@ fn loiter_in_wind(seed: u64, loiter: bool) -> (f64, f64, f64) {
     let cpu = thread_cpu_seconds();
     for _ in 0..(60.0 * RATE_HZ) as usize {
         step_vehicle(&mut v, &mut plant);
-        assert_eq!(v.status().position_target, Some(target), "the loiter point held still");
+        assert_eq!(
+            v.status().position_target,
+            Some(target),
+            "the loiter point held still"
+        );
         dev.push(truth_point(&plant).ned_from(&point).xy().norm());
     }
     let rms = (dev.iter().map(|e| e * e).sum::<f64>() / dev.len() as f64).sqrt();
@@ -129,7 +144,10 @@ fn loiter_holds_its_point_in_an_8_m_s_wind_with_moderate_turbulence() {
     // The position controller's cost, against ALT_HOLD's in the same process and moment (an
     // absolute figure moves with the machine's load; docs/PERFORMANCE.md has them quiet).
     if !cfg!(debug_assertions) {
-        assert!(speed >= 0.6 * alt_hold, "{speed:.0}x against ALT_HOLD's {alt_hold:.0}x");
+        assert!(
+            speed >= 0.6 * alt_hold,
+            "{speed:.0}x against ALT_HOLD's {alt_hold:.0}x"
+        );
     }
 }
 
@@ -208,7 +226,13 @@ fn guided_flies_to_a_global_position_target_20_m_away_and_holds_it() {
     let mut plant = airborne(WindConfig::default(), 3);
     let mut s = services();
     command(&mut s, now(&plant), MavCmd::MAV_CMD_DO_SET_MODE, 1.0, 20.0);
-    command(&mut s, now(&plant), MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, 1.0, 21196.0);
+    command(
+        &mut s,
+        now(&plant),
+        MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
+        1.0,
+        21196.0,
+    );
     assert!(s.vehicle().is_armed());
     // Armed without a position: GUIDED is refused, and says why.
     let t = now(&plant);
@@ -216,7 +240,9 @@ fn guided_flies_to_a_global_position_target_20_m_away_and_holds_it() {
     let seen = step_services(&mut s, &mut plant);
     assert_eq!(s.vehicle().mode(), Mode::GuidedNoGps);
     assert!(
-        texts(&seen).iter().any(|t| t == "Mode change to GUIDED failed: requires position"),
+        texts(&seen)
+            .iter()
+            .any(|t| t == "Mode change to GUIDED failed: requires position"),
         "{:?}",
         texts(&seen)
     );
@@ -237,7 +263,9 @@ fn guided_flies_to_a_global_position_target_20_m_away_and_holds_it() {
         step_services(&mut s, &mut plant);
     }
     let drift = truth_point(&plant).ned_from(&held).xy().norm();
-    eprintln!("GUIDED without a target: entered at {entry_speed:.2} m/s, then moved {drift:.3} m in 5 s");
+    eprintln!(
+        "GUIDED without a target: entered at {entry_speed:.2} m/s, then moved {drift:.3} m in 5 s"
+    );
     assert!(drift < 1.0, "GUIDED without a target drifted {drift} m");
     // 12 m north, 16 m east of where the filter says it is, at its altitude (AMSL: this
     // airborne start has no home).
@@ -268,7 +296,14 @@ fn guided_flies_to_a_global_position_target_20_m_away_and_holds_it() {
         }
         if arrived.is_some() {
             truth_after.push(off);
-            let est = s.vehicle().nav().location().unwrap().ned_from(&goal).xy().norm();
+            let est = s
+                .vehicle()
+                .nav()
+                .location()
+                .unwrap()
+                .ned_from(&goal)
+                .xy()
+                .norm();
             worst_est = worst_est.max(est);
         }
     }
@@ -283,7 +318,10 @@ fn guided_flies_to_a_global_position_target_20_m_away_and_holds_it() {
     assert!(arrived < 15.0, "took {arrived} s");
     // Held: the controller keeps the estimate on the target; the truth is that plus the
     // filter's own horizontal error (GPS walk, ≤ 1.5 m p95 by the estimator bounds).
-    assert!(worst_est <= 0.5, "the estimate strayed {worst_est} m from the target");
+    assert!(
+        worst_est <= 0.5,
+        "the estimate strayed {worst_est} m from the target"
+    );
     assert!(rms <= 1.5, "truth RMS {rms} m after arriving");
     assert!((height - h0).abs() < 1.0, "height {height}, was {h0}");
     // A NaN target is refused aloud, the last one kept.
@@ -300,7 +338,9 @@ fn guided_flies_to_a_global_position_target_20_m_away_and_holds_it() {
     send(&mut s, now(&plant), nan);
     let seen = step_services(&mut s, &mut plant);
     assert!(
-        texts(&seen).iter().any(|t| t.starts_with("Position target refused")),
+        texts(&seen)
+            .iter()
+            .any(|t| t.starts_with("Position target refused")),
         "{:?}",
         texts(&seen)
     );
@@ -316,19 +356,16 @@ fn guided_flies_to_a_global_position_target_20_m_away_and_holds_it() {
 #[test]
 fn rtl_from_30_m_away_lands_near_home_and_disarms() {
     let mut plant = airborne(WindConfig::default(), 7);
-    let mut v = Vehicle::new(Params::default());
-    v.set_mode(Mode::AltHold);
-    step_vehicle(&mut v, &mut plant);
-    v.arm_airborne();
-    v.set_pilot_input(PilotInput {
-        throttle: 0.5,
-        ..PilotInput::default()
-    });
-    assert!(v.try_set_mode(Mode::Rtl).is_err(), "RTL needs a position and home");
+    let mut v = hovering(&mut plant);
+    assert!(
+        v.try_set_mode(Mode::Rtl).is_err(),
+        "RTL needs a position and home"
+    );
     while plant.time() < 15.0 {
         step_vehicle(&mut v, &mut plant);
     }
-    v.try_set_mode(Mode::Loiter).expect("LOITER with a position");
+    v.try_set_mode(Mode::Loiter)
+        .expect("LOITER with a position");
     // Home: the ground under the plant's start (CMAC), in the filter's frame.
     let origin = v.nav().origin().expect("an origin");
     assert!(v.set_home_ned(GeoPoint::CMAC.ned_from(&origin)));
@@ -350,7 +387,8 @@ fn rtl_from_30_m_away_lands_near_home_and_disarms() {
     }
     let away = truth_point(&plant).ned_from(&GeoPoint::CMAC).xy().norm();
     assert!(away > 20.0, "only {away} m away");
-    v.try_set_mode(Mode::Rtl).expect("RTL with a position and home");
+    v.try_set_mode(Mode::Rtl)
+        .expect("RTL with a position and home");
     let start = plant.time();
     let mut peak: f64 = 0.0;
     while v.is_armed() && plant.time() < start + 90.0 {
@@ -359,8 +397,13 @@ fn rtl_from_30_m_away_lands_near_home_and_disarms() {
     }
     let landed = truth_point(&plant).ned_from(&GeoPoint::CMAC).xy().norm();
     let took = plant.time() - start;
-    eprintln!("RTL from {away:.1} m: peak {peak:.2} m, landed {landed:.2} m from home after {took:.1} s");
+    eprintln!(
+        "RTL from {away:.1} m: peak {peak:.2} m, landed {landed:.2} m from home after {took:.1} s"
+    );
     assert!(!v.is_armed(), "still armed after {took} s");
     assert!(landed <= 2.5, "landed {landed} m from home");
-    assert!((peak - 15.0).abs() < 1.0, "climbed to {peak} m (RTL_ALT 15 m)");
+    assert!(
+        (peak - 15.0).abs() < 1.0,
+        "climbed to {peak} m (RTL_ALT 15 m)"
+    );
 }

@@ -57,8 +57,7 @@ fn parts(
         velocity: used(vel_bits).then(|| v3(vel)),
         accel: used(acc_bits).then(|| v3(acc)),
         yaw: used(M::POSITION_TARGET_TYPEMASK_YAW_IGNORE).then_some(f64::from(yaw)),
-        yaw_rate: used(M::POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE)
-            .then_some(f64::from(yaw_rate)),
+        yaw_rate: used(M::POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE).then_some(f64::from(yaw_rate)),
     }
 }
 
@@ -84,7 +83,11 @@ impl Services {
     // BODY_NED and BODY_OFFSET_NED are deprecated for BODY_FRD, but ArduCopter reads them and
     // MAVProxy, DroneKit and QGC still send them.
     #[allow(deprecated)]
-    pub(super) fn position_target_local(&mut self, now: Micros, m: &SET_POSITION_TARGET_LOCAL_NED_DATA) {
+    pub(super) fn position_target_local(
+        &mut self,
+        now: Micros,
+        m: &SET_POSITION_TARGET_LOCAL_NED_DATA,
+    ) {
         let mut p = parts(
             m.type_mask,
             [m.x, m.y, m.z],
@@ -119,7 +122,11 @@ impl Services {
     /// (MAV_FRAME_GLOBAL[_INT]) or above home (GLOBAL_RELATIVE_ALT[_INT]); velocity and
     /// acceleration NED. Terrain frames are refused (no terrain data).
     #[allow(deprecated)]
-    pub(super) fn position_target_global(&mut self, now: Micros, m: &SET_POSITION_TARGET_GLOBAL_INT_DATA) {
+    pub(super) fn position_target_global(
+        &mut self,
+        now: Micros,
+        m: &SET_POSITION_TARGET_GLOBAL_INT_DATA,
+    ) {
         let mut p = parts(
             m.type_mask,
             [0.0, 0.0, m.alt],
@@ -143,12 +150,21 @@ impl Services {
 
     /// A global point (degE7, altitude in `frame`) as m NED about the filter's origin.
     #[allow(deprecated)]
-    fn global_to_ned(&self, lat: i32, lon: i32, alt: f64, frame: u8) -> Result<Vector3<f64>, &'static str> {
+    fn global_to_ned(
+        &self,
+        lat: i32,
+        lon: i32,
+        alt: f64,
+        frame: u8,
+    ) -> Result<Vector3<f64>, &'static str> {
         let Some(origin) = self.vehicle.nav().origin() else {
             return Err("no position estimate yet");
         };
-        let amsl = if [MavFrame::MAV_FRAME_GLOBAL as u8, MavFrame::MAV_FRAME_GLOBAL_INT as u8]
-            .contains(&frame)
+        let amsl = if [
+            MavFrame::MAV_FRAME_GLOBAL as u8,
+            MavFrame::MAV_FRAME_GLOBAL_INT as u8,
+        ]
+        .contains(&frame)
         {
             alt
         } else if [
@@ -241,7 +257,11 @@ impl Services {
             return MavResult::MAV_RESULT_UNSUPPORTED;
         };
         let p = c.params;
-        let flags = if p[1].is_finite() && p[1] >= 0.0 { p[1] as u32 } else { 0 };
+        let flags = if p[1].is_finite() && p[1] >= 0.0 {
+            p[1] as u32
+        } else {
+            0
+        };
         if self.vehicle.mode() != Mode::Guided {
             if flags & REPOSITION_CHANGE_MODE == 0 {
                 self.say(MavSeverity::MAV_SEVERITY_WARNING, "Reposition needs GUIDED");

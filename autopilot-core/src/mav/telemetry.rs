@@ -692,16 +692,18 @@ impl Snapshot<'_> {
             d.y.atan2(d.x)
         });
         let deg = |r: f64| (r.to_degrees().rem_euclid(360.0)).round() as i16;
-        Some(MavMessage::NAV_CONTROLLER_OUTPUT(NAV_CONTROLLER_OUTPUT_DATA {
-            nav_roll: roll.to_degrees() as f32,
-            nav_pitch: pitch.to_degrees() as f32,
-            nav_bearing: deg(yaw),
-            target_bearing: deg(bearing),
-            wp_dist: dist.round().clamp(0.0, f64::from(u16::MAX)) as u16,
-            alt_error: s.height_target.map_or(0.0, |h| h - s.height) as f32,
-            aspd_error: 0.0,
-            xtrack_error: s.xtrack_error as f32,
-        }))
+        Some(MavMessage::NAV_CONTROLLER_OUTPUT(
+            NAV_CONTROLLER_OUTPUT_DATA {
+                nav_roll: roll.to_degrees() as f32,
+                nav_pitch: pitch.to_degrees() as f32,
+                nav_bearing: deg(yaw),
+                target_bearing: deg(bearing),
+                wp_dist: dist.round().clamp(0.0, f64::from(u16::MAX)) as u16,
+                alt_error: s.height_target.map_or(0.0, |h| h - s.height) as f32,
+                aspd_error: 0.0,
+                xtrack_error: s.xtrack_error as f32,
+            },
+        ))
     }
 
     /// POSITION_TARGET_GLOBAL_INT while the position controller flies a target (ArduCopter
