@@ -52,17 +52,19 @@ def test_guided_set_position_target_global_int_arrives_within_1_5_m(bin_path):
         arrived = wait_for(m, "GLOBAL_POSITION_INT",
                            lambda p: metres(p.lat, p.lon, lat, lon) <= ARRIVED_M, timeout=20)
         assert arrived is not None, "never got within 1.5 m of the target"
-        # The controller's report agrees (ArduPilot's NAV_CONTROLLER_OUTPUT.wp_dist, m).
-        nav = wait_for(m, "NAV_CONTROLLER_OUTPUT", timeout=3)
-        assert nav is not None and nav.wp_dist <= 3, nav
-        target = wait_for(m, "POSITION_TARGET_GLOBAL_INT", timeout=3)
-        assert target is not None and metres(target.lat_int, target.lon_int, lat, lon) < 0.5, target
         # And it stays: 5 s of positions, every one within 1.5 m, at the height asked.
         end = time.time() + 5.0
         while time.time() < end:
             p = wait_for(m, "GLOBAL_POSITION_INT", timeout=2)
             assert metres(p.lat, p.lon, lat, lon) <= ARRIVED_M, metres(p.lat, p.lon, lat, lon)
             assert abs(p.relative_alt / 1e3 - ALTITUDE_M) < 1.0, p.relative_alt
+        # The controller's reports agree, as ArduPilot's: NAV_CONTROLLER_OUTPUT.wp_dist (m) and
+        # the point flown to (POSITION_TARGET_GLOBAL_INT, the shaped target: at the goal by now).
+        nav = wait_for(m, "NAV_CONTROLLER_OUTPUT", timeout=3)
+        assert nav is not None and nav.wp_dist <= 2, nav
+        target = wait_for(m, "POSITION_TARGET_GLOBAL_INT", timeout=3)
+        assert target is not None, "no POSITION_TARGET_GLOBAL_INT"
+        assert metres(target.lat_int, target.lon_int, lat, lon) < 0.5, (target.lat_int, target.lon_int)
     finally:
         code, _, err = up.stop()
     assert code == 0, err
