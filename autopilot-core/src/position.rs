@@ -504,7 +504,7 @@ mod tests {
         let wp = WaypointNav::new(Vector2::zeros(), Vector2::new(10.0, 0.0)).unwrap();
         assert!((wp.cross_track_error(Vector2::new(5.0, 1.0)) - 1.0).abs() < 1e-12);
         assert!(
-            wp.reached(Vector2::new(9.0, 0.0), 2.0) == false,
+            !wp.reached(Vector2::new(9.0, 0.0), 2.0),
             "target not there yet"
         );
         assert!(WaypointNav::new(Vector2::new(f64::NAN, 0.0), Vector2::zeros()).is_none());

@@ -235,14 +235,14 @@ impl Services {
     /// A mode change a GCS asked for, with ArduCopter's refusal ("Mode change to LOITER
     /// failed: requires position"); true when the vehicle is in `mode` after it.
     pub(super) fn change_mode(&mut self, mode: Mode) -> bool {
-        if mode != self.vehicle.mode() {
-            if let Err(e) = self.vehicle.mode_allowed(mode) {
-                self.say(
-                    MavSeverity::MAV_SEVERITY_WARNING,
-                    &format!("Mode change to {} failed: {e}", mode.name()),
-                );
-                return false;
-            }
+        if mode != self.vehicle.mode()
+            && let Err(e) = self.vehicle.mode_allowed(mode)
+        {
+            self.say(
+                MavSeverity::MAV_SEVERITY_WARNING,
+                &format!("Mode change to {} failed: {e}", mode.name()),
+            );
+            return false;
         }
         self.set_mode(mode);
         true

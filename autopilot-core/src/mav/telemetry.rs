@@ -708,6 +708,8 @@ impl Snapshot<'_> {
 
     /// POSITION_TARGET_GLOBAL_INT while the position controller flies a target (ArduCopter
     /// sends the point it is flying to; here the shaped target, AMSL, position only).
+    // MAV_FRAME_GLOBAL_INT is deprecated for its synonym GLOBAL, but it is what ArduPilot sends.
+    #[allow(deprecated)]
     fn position_target_global_int(&self) -> Option<MavMessage> {
         let t = self.status.position_target?;
         let origin = self.nav.origin()?;
