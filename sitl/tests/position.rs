@@ -1,9 +1,9 @@
-//! The position controller flown closed-loop (issue 16): the sitl `Plant` and the autopilot
+//! The position controller flown closed-loop: the sitl `Plant` and the autopilot
 //! stepped together at 400 Hz in process, on the vehicle's own sensors (IMU, baro, compass and
 //! GPS noise on; EST_TRUTH 0), judged against the plant's truth.
 //!
 //! The scenario format has no position modes or horizontal-deviation bounds yet, so the bounds
-//! of the issue are asserted here.
+//! of LOITER, GUIDED and RTL are asserted here.
 // MAV_FRAME_GLOBAL_INT is deprecated for MAV_FRAME_GLOBAL, but DroneKit's simple_goto and
 // MAVProxy still send it.
 #![allow(deprecated)]

@@ -1,4 +1,4 @@
-"""GUIDED position targets as a DroneKit / pymavlink script flies them on `sitl up` (issue 16):
+"""GUIDED position targets as a DroneKit / pymavlink script flies them on `sitl up`:
 take off in GUIDED, send SET_POSITION_TARGET_GLOBAL_INT 20 m away (`simple_goto`'s message:
 position only, relative altitude) and the vehicle arrives within 1.5 m and holds there. Before,
 the target was silently ignored and GUIDED drifted sideways."""
