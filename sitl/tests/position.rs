@@ -407,3 +407,66 @@ fn rtl_from_30_m_away_lands_near_home_and_disarms() {
         "climbed to {peak} m (RTL_ALT 15 m)"
     );
 }
+
+/// LOITER at full forward stick (12 m/s), then BRAKE: stopped within 5 s (4.5 m/s² takes 2.7 s)
+/// and held there; then POSHOLD
+/// with the stick forward leans and flies, and on release brakes and holds.
+#[test]
+fn brake_stops_a_vehicle_flying_at_speed_and_poshold_holds_on_release() {
+    let mut plant = airborne(WindConfig::default(), 9);
+    let mut v = hovering(&mut plant);
+    while plant.time() < 15.0 {
+        step_vehicle(&mut v, &mut plant);
+    }
+    v.try_set_mode(Mode::Loiter)
+        .expect("LOITER with a position");
+    let forward = PilotInput {
+        pitch: -1.0,
+        throttle: 0.5,
+        ..PilotInput::default()
+    };
+    v.set_pilot_input(forward);
+    for _ in 0..(5.0 * RATE_HZ) as usize {
+        step_vehicle(&mut v, &mut plant);
+    }
+    let speed = plant.state().velocity.xy().norm();
+    assert!(speed > 8.0, "only {speed} m/s at full stick");
+    v.try_set_mode(Mode::Brake).expect("BRAKE with a position");
+    for _ in 0..(5.0 * RATE_HZ) as usize {
+        step_vehicle(&mut v, &mut plant);
+    }
+    let stopped = plant.state().velocity.xy().norm();
+    let at = truth_point(&plant);
+    for _ in 0..(5.0 * RATE_HZ) as usize {
+        step_vehicle(&mut v, &mut plant);
+    }
+    let moved = truth_point(&plant).ned_from(&at).xy().norm();
+    eprintln!(
+        "BRAKE from {speed:.1} m/s: {stopped:.2} m/s after 5 s, then moved {moved:.2} m in 5 s"
+    );
+    assert!(stopped < 0.5, "{stopped} m/s 5 s into BRAKE");
+    assert!(moved < 1.0, "moved {moved} m while braked");
+    // POSHOLD: the stick leans the vehicle (it flies off), released it brakes and holds.
+    v.try_set_mode(Mode::PosHold)
+        .expect("POSHOLD with a position");
+    v.set_pilot_input(forward);
+    for _ in 0..(2.0 * RATE_HZ) as usize {
+        step_vehicle(&mut v, &mut plant);
+    }
+    let flying = plant.state().velocity.xy().norm();
+    v.set_pilot_input(PilotInput {
+        throttle: 0.5,
+        ..PilotInput::default()
+    });
+    for _ in 0..(8.0 * RATE_HZ) as usize {
+        step_vehicle(&mut v, &mut plant);
+    }
+    let at = truth_point(&plant);
+    for _ in 0..(5.0 * RATE_HZ) as usize {
+        step_vehicle(&mut v, &mut plant);
+    }
+    let moved = truth_point(&plant).ned_from(&at).xy().norm();
+    eprintln!("POSHOLD: {flying:.1} m/s on the stick; released, then moved {moved:.2} m in 5 s");
+    assert!(flying > 3.0, "POSHOLD's stick flew only {flying} m/s");
+    assert!(moved < 1.0, "POSHOLD moved {moved} m after the release");
+}
