@@ -1182,6 +1182,12 @@ impl Vehicle {
         (d.roll, d.pitch)
     }
 
+    /// The heading under the pilot's yaw stick (±PILOT_Y_RATE).
+    fn pilot_heading(&mut self, yaw_hold: f64, dt: f64) -> f64 {
+        let rate = self.pilot.yaw_rate.clamp(-1.0, 1.0) * self.cfg.yaw_rate_max;
+        self.heading(yaw_hold, rate, dt)
+    }
+
     /// The heading to hold this step: CONDITION_YAW's goal approached at its rate, else the
     /// held heading moved by `rate` (rad/s).
     fn heading(&mut self, yaw_hold: f64, rate: f64, dt: f64) -> f64 {
@@ -1223,11 +1229,7 @@ impl Vehicle {
         match self.mode {
             Mode::Stabilize | Mode::AltHold => {
                 let p = self.pilot;
-                let yaw = self.heading(
-                    yaw_hold,
-                    p.yaw_rate.clamp(-1.0, 1.0) * self.cfg.yaw_rate_max,
-                    dt,
-                );
+                let yaw = self.pilot_heading(yaw_hold, dt);
                 let (roll, pitch) = stick_lean(p.roll, p.pitch, self.cfg.angle_max);
                 let thrust = if self.mode == Mode::Stabilize {
                     ThrustDemand::Collective(p.throttle.clamp(0.0, 1.0) * self.cfg.max_thrust)
@@ -1238,11 +1240,7 @@ impl Vehicle {
             }
             Mode::Loiter | Mode::PosHold => {
                 let p = self.pilot;
-                let yaw = self.heading(
-                    yaw_hold,
-                    p.yaw_rate.clamp(-1.0, 1.0) * self.cfg.yaw_rate_max,
-                    dt,
-                );
+                let yaw = self.pilot_heading(yaw_hold, dt);
                 let thrust = self.pilot_climb(height);
                 let Some(state) = horizontal else {
                     // No position (the EKF failsafe takes over within a second): level.

@@ -303,11 +303,13 @@ impl Services {
         }
     }
 
-    /// MAV_CMD_CONDITION_YAW: param1 angle (deg), param2 rate (deg/s, 0 PILOT_Y_RATE), param3
+    /// MAV_CMD_CONDITION_YAW (armed, GUIDED): param1 angle (deg), param2 rate (deg/s, 0 PILOT_Y_RATE), param3
     /// direction (−1 counter-clockwise, 1 clockwise; for a relative turn), param4 1 relative.
     pub(super) fn condition_yaw(&mut self, c: &Command) -> MavResult {
         let p = c.params;
-        if !self.vehicle.is_armed() {
+        // As ArduCopter: the heading of the modes that fly themselves (GUIDED here; AUTO's
+        // mission items later), not the pilot's.
+        if !self.vehicle.is_armed() || self.vehicle.mode() != Mode::Guided {
             return MavResult::MAV_RESULT_DENIED;
         }
         let (angle, rate) = (f64::from(p[0]), f64::from(p[1]));
