@@ -349,6 +349,51 @@ fn guided_flies_to_a_global_position_target_20_m_away_and_holds_it() {
     }
     let off = truth_point(&plant).ned_from(&goal).xy().norm();
     assert!(off <= 1.5, "moved {off} m after a refused target");
+    // CONDITION_YAW to 90° at 30°/s turns it there in place; DO_CHANGE_SPEED with NaN is DENIED.
+    let acks = |seen: &[MavMessage]| -> Vec<(MavCmd, MavResult)> {
+        seen.iter()
+            .filter_map(|m| match m {
+                MavMessage::COMMAND_ACK(a) => Some((a.command, a.result)),
+                _ => None,
+            })
+            .collect()
+    };
+    command(
+        &mut s,
+        now(&plant),
+        MavCmd::MAV_CMD_CONDITION_YAW,
+        90.0,
+        30.0,
+    );
+    command(
+        &mut s,
+        now(&plant),
+        MavCmd::MAV_CMD_DO_CHANGE_SPEED,
+        1.0,
+        f32::NAN,
+    );
+    let seen = step_services(&mut s, &mut plant);
+    assert_eq!(
+        acks(&seen),
+        [
+            (
+                MavCmd::MAV_CMD_CONDITION_YAW,
+                MavResult::MAV_RESULT_ACCEPTED
+            ),
+            (
+                MavCmd::MAV_CMD_DO_CHANGE_SPEED,
+                MavResult::MAV_RESULT_DENIED
+            )
+        ]
+    );
+    for _ in 0..(6.0 * RATE_HZ) as usize {
+        step_services(&mut s, &mut plant);
+    }
+    let yaw = plant.state().unit_attitude().euler_angles().2.to_degrees();
+    let off = truth_point(&plant).ned_from(&goal).xy().norm();
+    eprintln!("CONDITION_YAW 90: heading {yaw:.1}°, {off:.2} m from the target");
+    assert!((yaw - 90.0).abs() < 5.0, "heading {yaw}°");
+    assert!(off <= 1.5, "moved {off} m while turning");
 }
 
 /// RTL from 30 m away in calm air: climbs to RTL_ALT (15 m), flies home at WPNAV_SPEED,
