@@ -388,6 +388,18 @@ fn run_bench(args: BenchArgs) -> Result<()> {
         "closed  {:>7.0}x real time (wall)   {:>7.0}x per CPU second   (plant + autopilot core + metrics, in process)",
         closed.real_time_factor, closed.real_time_factor_cpu
     );
+    eprintln!(
+        "position: {} s of LOITER on sensors (GPS noise on), 8 m/s wind, moderate turbulence, against the same flight in ALT_HOLD",
+        args.seconds
+    );
+    let loiter =
+        throughput::measure_position_hold(args.seconds, true).map_err(anyhow::Error::msg)?;
+    let alt_hold =
+        throughput::measure_position_hold(args.seconds, false).map_err(anyhow::Error::msg)?;
+    println!(
+        "loiter  {:>7.0}x real time (wall)   {:>7.0}x per CPU second   (ALT_HOLD, same flight: {:.0}x per CPU second)",
+        loiter.real_time_factor, loiter.real_time_factor_cpu, alt_hold.real_time_factor_cpu
+    );
     eprintln!("tune: sitl tune --scale 0.3, roll, pitch, yaw, default options");
     let tune = throughput::measure_tune().map_err(anyhow::Error::msg)?;
     println!(
@@ -435,7 +447,7 @@ fn run_bench(args: BenchArgs) -> Result<()> {
     }
     if let Some(path) = args.json {
         let json = serde_json::json!({
-            "plant": plant, "closed_loop": closed, "tune": tune, "link": link, "lockstep": lockstep,
+            "plant": plant, "closed_loop": closed, "loiter": loiter, "loiter_alt_hold": alt_hold, "tune": tune, "link": link, "lockstep": lockstep,
         });
         std::fs::write(&path, serde_json::to_string_pretty(&json)?)
             .with_context(|| format!("writing {}", path.display()))?;

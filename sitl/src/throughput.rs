@@ -147,6 +147,62 @@ pub fn measure_closed_loop(seconds: f64) -> Result<ClosedLoopFigures, String> {
     })
 }
 
+/// The position controller's cost: the closed loop on the vehicle's own sensors (GPS noise on)
+/// in 8 m/s wind with moderate turbulence, 20 s in ALT_HOLD for the GPS's cold start, then
+/// `seconds` in LOITER (`loiter`) or still in ALT_HOLD (the same flight without the position
+/// controller, the baseline); the figures are of those `seconds` alone.
+pub fn measure_position_hold(seconds: f64, loiter: bool) -> Result<ClosedLoopFigures, String> {
+    use autopilot_core::{Micros, Mode, Params, PilotInput, Vehicle};
+    const RATE_HZ: f64 = 400.0;
+    let options = PlantOptions {
+        initial: InitialState {
+            position_ned: [0.0, 0.0, -10.0],
+            motors_at_hover: true,
+            ..InitialState::default()
+        },
+        wind: WindConfig {
+            speed: 8.0,
+            from_deg: 270.0,
+            gusts: vec![],
+            turbulence: Turbulence::Moderate,
+        },
+        ..PlantOptions::default()
+    };
+    let mut plant = Plant::new(&Airframe::default_quad(), options, 5).map_err(|e| e.to_string())?;
+    let mut v = Vehicle::new(Params::default());
+    v.set_mode(Mode::AltHold);
+    let step = |v: &mut Vehicle, p: &mut Plant| {
+        let now = Micros((p.time() * 1e6).round() as u64);
+        let out = v.step(now, &crate::scenario::runner::sensor_inputs(p));
+        p.step(&out.pwm_us, 1.0 / RATE_HZ);
+    };
+    step(&mut v, &mut plant);
+    v.arm_airborne();
+    v.set_pilot_input(PilotInput {
+        throttle: 0.5,
+        ..PilotInput::default()
+    });
+    while plant.time() < 20.0 {
+        step(&mut v, &mut plant);
+    }
+    if loiter {
+        v.try_set_mode(Mode::Loiter)
+            .map_err(|e| format!("LOITER refused after 20 s: {e:?}"))?;
+    }
+    let start = Instant::now();
+    let cpu_start = thread_cpu_seconds();
+    for _ in 0..(seconds * RATE_HZ) as usize {
+        step(&mut v, &mut plant);
+    }
+    let cpu = thread_cpu_seconds() - cpu_start;
+    let wall = start.elapsed().as_secs_f64();
+    Ok(ClosedLoopFigures {
+        simulated_s: seconds,
+        real_time_factor: seconds / wall,
+        real_time_factor_cpu: seconds / cpu,
+    })
+}
+
 /// Tuning figures: `sitl tune` from the poor start, every axis, default options.
 #[derive(Debug, Clone, Serialize)]
 pub struct TuneFigures {

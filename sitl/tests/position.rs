@@ -141,14 +141,7 @@ fn loiter_holds_its_point_in_an_8_m_s_wind_with_moderate_turbulence() {
     );
     assert!(rms <= 1.0, "RMS {rms} m");
     assert!(max <= 2.5, "max {max} m");
-    // The position controller's cost, against ALT_HOLD's in the same process and moment (an
-    // absolute figure moves with the machine's load; docs/PERFORMANCE.md has them quiet).
-    if !cfg!(debug_assertions) {
-        assert!(
-            speed >= 0.6 * alt_hold,
-            "{speed:.0}x against ALT_HOLD's {alt_hold:.0}x"
-        );
-    }
+    // The cost is a benchmark's figure (`sitl bench`, its `loiter` row), not asserted here.
 }
 
 const GCS: Sender = Sender {
