@@ -1105,52 +1105,42 @@ mod tests {
         assert!(nav.solution().flags.pos_horiz_abs);
     }
 
+    /// 5 m/s north, the receiver 0.2 s late and reporting `told` s of lag, `GPS_DELAY_MS`
+    /// `param_ms`: the mean north error of the estimate over 1 s after 30 s, m, and the filter.
+    fn north_error_at_5_m_s(told: f64, param_ms: f64) -> (f64, NavFilter) {
+        let mut w = World::new();
+        w.v = Vector3::new(5.0, 0.0, 0.0);
+        w.told_delay = told;
+        let mut p = Params::default();
+        p.set("GPS_DELAY_MS", param_ms).unwrap();
+        w.cfg = NavConfig::from_params(&p);
+        let mut nav = NavFilter::default();
+        w.run(&mut nav, 30.0);
+        let mut sum = 0.0;
+        for _ in 0..400 {
+            w.run(&mut nav, DT);
+            sum += w.position_error(&nav).x;
+        }
+        (sum / 400.0, nav)
+    }
+
     #[test]
     fn a_delayed_gps_is_fused_at_its_measurement_time() {
-        // 5 m/s north, the receiver 0.2 s late: taken at arrival the estimate would lag by a metre.
-        let lag = |told: f64| {
-            let mut w = World::new();
-            w.v = Vector3::new(5.0, 0.0, 0.0);
-            w.told_delay = told;
-            let mut nav = NavFilter::default();
-            w.run(&mut nav, 30.0);
-            let mut sum = 0.0;
-            for _ in 0..400 {
-                w.run(&mut nav, DT);
-                sum += w.position_error(&nav).x;
-            }
-            (sum / 400.0, nav)
-        };
-        let (aligned, nav) = lag(0.2);
+        // Taken at arrival, the estimate would lag by a metre.
+        let (aligned, nav) = north_error_at_5_m_s(0.2, 0.0);
         assert!(aligned.abs() < 0.1, "with the delay: {aligned} m");
         assert!(nav.solution().test_ratios.pos_horiz < 0.1);
-        let (naive, _) = lag(0.0);
+        let (naive, _) = north_error_at_5_m_s(0.0, 0.0);
         assert!(naive < -0.6, "fused at arrival it lags: {naive} m");
     }
 
     #[test]
     fn gps_delay_ms_overrides_the_lag_the_receiver_reports() {
-        // 5 m/s north, the receiver 0.2 s late but reporting no lag (a driver that cannot
-        // tell): GPS_DELAY_MS 200 puts the fix back at its measurement time; 0 keeps the report.
-        let mean_error = |param_ms: f64| {
-            let mut w = World::new();
-            w.v = Vector3::new(5.0, 0.0, 0.0);
-            w.told_delay = 0.0;
-            let mut p = Params::default();
-            p.set("GPS_DELAY_MS", param_ms).unwrap();
-            w.cfg = NavConfig::from_params(&p);
-            let mut nav = NavFilter::default();
-            w.run(&mut nav, 30.0);
-            let mut sum = 0.0;
-            for _ in 0..400 {
-                w.run(&mut nav, DT);
-                sum += w.position_error(&nav).x;
-            }
-            sum / 400.0
-        };
-        let overridden = mean_error(200.0);
+        // A driver that cannot tell its receiver's lag reports none: GPS_DELAY_MS 200 puts the
+        // fix back at its measurement time; 0 keeps the report.
+        let (overridden, _) = north_error_at_5_m_s(0.0, 200.0);
         assert!(overridden.abs() < 0.1, "GPS_DELAY_MS 200: {overridden} m");
-        let reported = mean_error(0.0);
+        let (reported, _) = north_error_at_5_m_s(0.0, 0.0);
         assert!(
             reported < -0.6,
             "GPS_DELAY_MS 0 takes the report (0 s): {reported} m"
