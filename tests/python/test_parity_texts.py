@@ -17,7 +17,8 @@ from pymavlink import mavutil  # noqa: E402  (MAVLINK20 must be set first)
 from conftest import REPO  # noqa: E402
 from kestrel import Vehicle, command, set_param, wait_for  # noqa: E402
 
-MODES = {"STABILIZE": 0, "ALT_HOLD": 2, "GUIDED": 4, "LAND": 9, "GUIDED_NOGPS": 20}
+MODES = {"STABILIZE": 0, "ALT_HOLD": 2, "GUIDED": 4, "LOITER": 5, "RTL": 6, "LAND": 9,
+         "POSHOLD": 16, "BRAKE": 17, "GUIDED_NOGPS": 20}
 
 
 class Reassembly:
@@ -61,16 +62,17 @@ def git_hash():
 
 def test_refused_mode_arrives_whole_worded_as_arducopter(bin_path, tmp_path):
     # Seen: "mode 6 is not supported (STABILIZE 0, ALT_HOLD 2, " -- cut at 50 characters.
+    # CIRCLE (7): an ArduCopter mode Kestrel does not fly.
     v = Vehicle(bin_path, tmp_path)
     try:
         m = v.gcs()
-        ack = command(m, mavutil.mavlink.MAV_CMD_DO_SET_MODE, 1, 6)
+        ack = command(m, mavutil.mavlink.MAV_CMD_DO_SET_MODE, 1, 7)
         assert ack is not None and ack.result == mavutil.mavlink.MAV_RESULT_DENIED
         texts = Reassembly().read(m, 1.5)
-        refusal = [t for t in texts if "RTL" in t]
+        refusal = [t for t in texts if "CIRCLE" in t]
         assert refusal, texts
         t = refusal[0]
-        assert t.startswith("Mode change to RTL failed: "), t
+        assert t.startswith("Mode change to CIRCLE failed: "), t
         for name, number in MODES.items():
             assert f"{name} {number}" in t, t
         assert ".." not in t
@@ -129,7 +131,7 @@ def test_mavproxy_version_fence_and_a_long_refusal(bin_path, tmp_path):
     v = Vehicle(bin_path, tmp_path)
     try:
         text, after = run_mavproxy(v, tmp_path, "param,mode,misc,fence",
-                                   ["version", "mode RTL"], settle=2.0)
+                                   ["version", "mode CIRCLE"], settle=2.0)
     finally:
         v.close()
     # No fence (seen: "fence breach" with no fence at all): MAVProxy's fence module reports
@@ -150,7 +152,7 @@ def test_mavproxy_version_fence_and_a_long_refusal(bin_path, tmp_path):
                               cwd=REPO).returncode == 0, firmware
     assert "AP: Frame: QUAD/X" in after, after
     # The refusal, put back together by MAVProxy's chunk logic.
-    refusal = [line for line in after.splitlines() if "Mode change to RTL failed" in line]
+    refusal = [line for line in after.splitlines() if "Mode change to CIRCLE failed" in line]
     assert refusal, after
     assert "GUIDED_NOGPS 20" in refusal[0], refusal
 
