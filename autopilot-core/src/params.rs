@@ -84,7 +84,7 @@ param_table! {
     FrameClass = "FRAME_CLASS", Int8, 1.0, 1.0, 1.0, "", "Frame class: 1 quad (the only one built)";
     FrameType = "FRAME_TYPE", Int8, 1.0, 1.0, 1.0, "", "Frame type: 1 X (ArduPilot Quad-X motor order)";
     SchedLoopRate = "SCHED_LOOP_RATE", Int16, 400.0, 50.0, 2000.0, "Hz", "Control loop rate the core is stepped at";
-    FsGcsEnable = "FS_GCS_ENABLE", Int8, 0.0, 0.0, 7.0, "", "GCS failsafe: 0 off, otherwise LAND on loss of the GCS";
+    FsGcsEnable = "FS_GCS_ENABLE", Int8, 0.0, 0.0, 7.0, "", "GCS failsafe: 0 off, 5 LAND, otherwise RTL on loss of the GCS (LAND without a position or home; SmartRTL is not built)";
     FsGcsTimeout = "FS_GCS_TIMEOUT", Real32, 5.0, 2.0, 120.0, "s", "Silence from the GCS before its failsafe triggers";
     GuidOptions = "GUID_OPTIONS", Int32, 0.0, 0.0, 65535.0, "", "GUIDED options bitmask; bit 3 (8): attitude-target thrust is collective thrust, not climb rate";
     GuidTimeout = "GUID_TIMEOUT", Real32, 3.0, 0.1, 5.0, "s", "Attitude target age after which GUIDED holds level at the current thrust";
@@ -241,8 +241,8 @@ param_table! {
     BattLowMah = "BATT_LOW_MAH", Real32, 0.0, 0.0, 1_000_000.0, "mAh", "Remaining capacity below which the low-battery failsafe triggers (0: off)";
     BattCrtMah = "BATT_CRT_MAH", Real32, 0.0, 0.0, 1_000_000.0, "mAh", "Remaining capacity below which the critical-battery failsafe triggers (0: off)";
     BattLowTimer = "BATT_LOW_TIMER", Int32, 10.0, 0.0, 120.0, "s", "How long the voltage must stay below BATT_LOW_VOLT or BATT_CRT_VOLT before its failsafe (0: voltage failsafes off)";
-    BattFsLowAct = "BATT_FS_LOW_ACT", Int8, 0.0, 0.0, 4.0, "", "Low-battery failsafe action: 0 announce only, 1 LAND; 2 RTL, 3 SmartRTL or RTL, 4 SmartRTL or LAND: LAND while no RTL is built";
-    BattFsCrtAct = "BATT_FS_CRT_ACT", Int8, 0.0, 0.0, 4.0, "", "Critical-battery failsafe action: 0 announce only, 1 LAND; 2 RTL, 3 SmartRTL or RTL, 4 SmartRTL or LAND: LAND while no RTL is built";
+    BattFsLowAct = "BATT_FS_LOW_ACT", Int8, 0.0, 0.0, 4.0, "", "Low-battery failsafe action: 0 announce only, 1 LAND, 2 RTL, 3 SmartRTL or RTL (RTL), 4 SmartRTL or LAND (LAND); RTL lands where it cannot be entered";
+    BattFsCrtAct = "BATT_FS_CRT_ACT", Int8, 0.0, 0.0, 4.0, "", "Critical-battery failsafe action: 0 announce only, 1 LAND, 2 RTL, 3 SmartRTL or RTL (RTL), 4 SmartRTL or LAND (LAND); RTL lands where it cannot be entered";
     MotSpoolTime = "MOT_SPOOL_TIME", Real32, 0.5, 0.05, 2.0, "s", "Time the motors take to spool up from ground idle (MOT_PWM_IDLE) to full throttle, and back down";
     DisarmDelay = "DISARM_DELAY", Int8, 10.0, 0.0, 127.0, "s", "Disarm after this long landed with the throttle at zero, in any mode (0: never)";
     TkoffSlewTime = "TKOFF_SLEW_TIME", Real32, 2.0, 0.25, 5.0, "s", "Take-off from the ground in the climb-rate modes: time the thrust takes to ramp from zero to full until lift-off";

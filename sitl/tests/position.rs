@@ -151,8 +151,12 @@ const GCS: Sender = Sender {
 };
 
 fn services() -> Services {
+    services_with(Params::default())
+}
+
+fn services_with(params: Params) -> Services {
     Services::new(
-        Params::default(),
+        params,
         Config {
             sysid: 1,
             links: vec![LinkConfig {
@@ -507,4 +511,53 @@ fn brake_stops_a_vehicle_flying_at_speed_and_poshold_holds_on_release() {
     eprintln!("POSHOLD: {flying:.1} m/s on the stick; released, then moved {moved:.2} m in 5 s");
     assert!(flying > 3.0, "POSHOLD's stick flew only {flying} m/s");
     assert!(moved < 1.0, "POSHOLD moved {moved} m after the release");
+}
+
+/// The GCS failsafe comes home, as ArduCopter's with FS_GCS_ENABLE 1: the GCS's heartbeats
+/// stop while the vehicle holds in GUIDED with a position and a home, and FS_GCS_TIMEOUT later
+/// it is in RTL, announced (without a position it lands: `autopilot-core/tests/mav_services.rs`).
+#[test]
+fn a_lost_gcs_brings_a_vehicle_with_a_position_home() {
+    let mut plant = airborne(WindConfig::default(), 11);
+    let mut params = Params::default();
+    params.set("FS_GCS_ENABLE", 1.0).unwrap();
+    let mut s = services_with(params);
+    let heartbeat = MavMessage::HEARTBEAT(HEARTBEAT_DATA {
+        mavtype: MavType::MAV_TYPE_GCS,
+        autopilot: MavAutopilot::MAV_AUTOPILOT_INVALID,
+        ..Default::default()
+    });
+    command(&mut s, now(&plant), MavCmd::MAV_CMD_DO_SET_MODE, 1.0, 20.0);
+    command(
+        &mut s,
+        now(&plant),
+        MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
+        1.0,
+        21196.0,
+    );
+    assert!(s.vehicle().is_armed());
+    let mut k = 0usize;
+    let mut fly = |s: &mut Services, plant: &mut Plant, seconds: f64, beat: bool| {
+        let mut seen = Vec::new();
+        for _ in 0..(seconds * RATE_HZ) as usize {
+            if beat && k.is_multiple_of(RATE_HZ as usize) {
+                send(s, now(plant), heartbeat.clone());
+            }
+            k += 1;
+            seen.extend(step_services(s, plant));
+        }
+        seen
+    };
+    fly(&mut s, &mut plant, 20.0, true);
+    assert!(s.vehicle().position_ok());
+    command(&mut s, now(&plant), MavCmd::MAV_CMD_DO_SET_MODE, 1.0, 4.0);
+    assert_eq!(s.vehicle().mode(), Mode::Guided);
+    fly(&mut s, &mut plant, 2.0, true);
+    let seen = fly(&mut s, &mut plant, 6.0, false);
+    let texts = texts(&seen);
+    assert!(
+        texts.iter().any(|t| t == "Failsafe: GCS lost, RTL"),
+        "{texts:?}"
+    );
+    assert_eq!(s.vehicle().mode(), Mode::Rtl);
 }

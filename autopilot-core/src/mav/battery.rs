@@ -44,18 +44,29 @@ impl Level {
 pub enum Action {
     /// 0: announce only.
     None,
-    /// 1 LAND; 2 RTL, 3 SmartRTL or RTL, 4 SmartRTL or LAND: neither RTL is built yet, so LAND,
-    /// as ArduCopter does when it cannot enter RTL.
+    /// 1 LAND, and 4 SmartRTL or LAND (SmartRTL is not built: LAND, as ArduCopter when it
+    /// cannot enter SmartRTL).
     Land,
+    /// 2 RTL, 3 SmartRTL or RTL: RTL, or LAND where RTL cannot be entered (no position or home).
+    Rtl,
 }
 
 impl Action {
     /// From the parameter's value.
     pub fn of(value: f64) -> Action {
-        if value >= 1.0 {
-            Action::Land
-        } else {
-            Action::None
+        match value as u8 {
+            0 => Action::None,
+            2 | 3 => Action::Rtl,
+            _ => Action::Land,
+        }
+    }
+
+    /// ArduCopter's failsafe priorities, most urgent first: LAND, RTL, none.
+    fn urgency(self) -> u8 {
+        match self {
+            Action::Land => 2,
+            Action::Rtl => 1,
+            Action::None => 0,
         }
     }
 }
@@ -233,11 +244,11 @@ impl Monitor {
     }
 
     /// Whether a level's action is handled: the first one always, a later one only when at
-    /// least as urgent (ArduCopter's priority list puts LAND before "none").
+    /// least as urgent (ArduCopter's priority list: LAND, then RTL, then "none").
     pub fn handle(&mut self, a: Action) -> bool {
         let take = match self.handled {
             None => true,
-            Some(_) => a == Action::Land,
+            Some(h) => a != Action::None && a.urgency() >= h.urgency(),
         };
         if take {
             self.handled = Some(a);
@@ -262,6 +273,31 @@ mod tests {
 
     fn settings() -> Settings {
         Settings::of(&Params::default())
+    }
+
+    #[test]
+    fn rtl_actions_come_home_and_a_later_land_still_overrides_them() {
+        // BATT_FS_*_ACT as ArduCopter: 2 and 3 RTL, 1 and 4 LAND (no SmartRTL).
+        let of = |v| Action::of(v);
+        assert_eq!(
+            [of(0.0), of(1.0), of(2.0), of(3.0), of(4.0)],
+            [
+                Action::None,
+                Action::Land,
+                Action::Rtl,
+                Action::Rtl,
+                Action::Land
+            ]
+        );
+        // Low → RTL, then critical → LAND: taken, it is more urgent.
+        let mut m = Monitor::default();
+        assert!(m.handle(Action::Rtl));
+        assert!(m.handle(Action::Land));
+        // LAND first: a later RTL is not taken (it would lift a landing vehicle).
+        let mut m = Monitor::default();
+        assert!(m.handle(Action::Land));
+        assert!(!m.handle(Action::Rtl));
+        assert!(!m.handle(Action::None));
     }
 
     #[test]

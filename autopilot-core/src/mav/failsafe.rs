@@ -10,22 +10,22 @@ use crate::nav::{NavFlags, TestRatios};
 
 /// The battery failsafe as ArduCopter announces and acts on it (AP_BattMonitor's
 /// check_failsafes, then Copter::handle_battery_failsafe when the action is handled): the
-/// monitor's "Battery 1 is low …" line, "Battery Failsafe", and the mode to switch to. The
+/// monitor's "Battery 1 is low …" line, "Battery Failsafe", and the action to take. The
 /// levels and thresholds are judged in [`super::battery`].
 pub fn battery_event(
     monitor_text: String,
     handled: Option<super::battery::Action>,
-) -> (Vec<String>, Option<crate::Mode>) {
+) -> (Vec<String>, Option<super::battery::Action>) {
     use super::battery::Action;
     let mut texts = vec![monitor_text];
-    let mode = match handled {
+    let act = match handled {
         None => None,
         Some(a) => {
             texts.push("Battery Failsafe".to_string());
-            (a == Action::Land).then_some(crate::Mode::Land)
+            Some(a).filter(|&a| a != Action::None)
         }
     };
-    (texts, mode)
+    (texts, act)
 }
 
 /// How long the EKF must be bad before its failsafe, and good before it clears, s (ArduCopter's

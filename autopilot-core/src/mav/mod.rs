@@ -518,25 +518,29 @@ impl Services {
     fn judge_failsafes(&mut self, now: Micros) {
         let p = self.vehicle.params();
         use crate::params::Id;
+        let gcs_action = p.get(Id::FsGcsEnable);
         let inputs = failsafe::Inputs {
             now,
             armed: self.vehicle.is_armed(),
             guided: self.vehicle.mode().is_guided() && self.takeoff.is_none(),
-            gcs_enabled: p.get(Id::FsGcsEnable) != 0.0,
+            gcs_enabled: gcs_action != 0.0,
             gcs_timeout: p.get(Id::FsGcsTimeout),
             guid_timeout: p.get(Id::GuidTimeout),
             last_target: self.last_target,
             last_step: self.last_step,
         };
+        let mut gcs_text;
         for change in self.failsafe.update(&inputs) {
             let (severity, text) = match change {
                 Change::GcsLost => {
-                    self.takeoff = None;
-                    self.vehicle.set_mode(crate::Mode::Land);
-                    (
-                        MavSeverity::MAV_SEVERITY_CRITICAL,
-                        "Failsafe: GCS lost, LAND",
-                    )
+                    // FS_GCS_ENABLE 5 is LAND; the others come home (SmartRTL is not built).
+                    let mode = if gcs_action == 5.0 {
+                        self.land_now()
+                    } else {
+                        self.rtl_or_land()
+                    };
+                    gcs_text = format!("Failsafe: GCS lost, {}", mode.name());
+                    (MavSeverity::MAV_SEVERITY_CRITICAL, gcs_text.as_str())
                 }
                 Change::GcsBack => (MavSeverity::MAV_SEVERITY_INFO, "Failsafe cleared: GCS back"),
                 Change::TargetLost => (
@@ -560,6 +564,23 @@ impl Services {
         self.judge_battery(now);
     }
 
+    /// A failsafe's return home: RTL where it can be entered (a position and a home), else
+    /// LAND, as ArduCopter's `set_mode_RTL_or_land_with_pause`. The mode flown.
+    fn rtl_or_land(&mut self) -> crate::Mode {
+        self.takeoff = None;
+        match self.vehicle.try_set_mode(crate::Mode::Rtl) {
+            Ok(()) => crate::Mode::Rtl,
+            Err(_) => self.land_now(),
+        }
+    }
+
+    /// A failsafe's LAND where it is.
+    fn land_now(&mut self) -> crate::Mode {
+        self.takeoff = None;
+        self.vehicle.set_mode(crate::Mode::Land);
+        crate::Mode::Land
+    }
+
     /// The battery failsafe (BATT_* parameters), announced once per level.
     fn judge_battery(&mut self, now: Micros) {
         let s = battery::Settings::of(self.vehicle.params());
@@ -568,10 +589,15 @@ impl Services {
         };
         let action = s.action(level);
         let handled = self.battery.handle(action).then_some(action);
-        let (texts, mode) = failsafe::battery_event(self.battery.text(level), handled);
-        if let Some(m) = mode {
-            self.takeoff = None;
-            self.vehicle.set_mode(m);
+        let (texts, act) = failsafe::battery_event(self.battery.text(level), handled);
+        match act {
+            Some(battery::Action::Rtl) => {
+                self.rtl_or_land();
+            }
+            Some(battery::Action::Land) => {
+                self.land_now();
+            }
+            Some(battery::Action::None) | None => {}
         }
         for t in texts {
             self.say(MavSeverity::MAV_SEVERITY_WARNING, &t);
