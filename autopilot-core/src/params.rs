@@ -84,7 +84,7 @@ param_table! {
     FrameClass = "FRAME_CLASS", Int8, 1.0, 1.0, 1.0, "", "Frame class: 1 quad (the only one built)";
     FrameType = "FRAME_TYPE", Int8, 1.0, 1.0, 1.0, "", "Frame type: 1 X (ArduPilot Quad-X motor order)";
     SchedLoopRate = "SCHED_LOOP_RATE", Int16, 400.0, 50.0, 2000.0, "Hz", "Control loop rate the core is stepped at";
-    FsGcsEnable = "FS_GCS_ENABLE", Int8, 0.0, 0.0, 7.0, "", "GCS failsafe: 0 off, 5 LAND, otherwise RTL on loss of the GCS (LAND without a position or home; SmartRTL is not built)";
+    FsGcsEnable = "FS_GCS_ENABLE", Int8, 0.0, 0.0, 7.0, "", "GCS failsafe: 0 off; 1, 2, 3, 6 RTL on loss of the GCS (LAND without a position or home; SmartRTL is not built); 4, 5, 7 LAND";
     FsGcsTimeout = "FS_GCS_TIMEOUT", Real32, 5.0, 2.0, 120.0, "s", "Silence from the GCS before its failsafe triggers";
     GuidOptions = "GUID_OPTIONS", Int32, 0.0, 0.0, 65535.0, "", "GUIDED options bitmask; bit 3 (8): attitude-target thrust is collective thrust, not climb rate";
     GuidTimeout = "GUID_TIMEOUT", Real32, 3.0, 0.1, 5.0, "s", "Attitude target age after which GUIDED holds level at the current thrust";

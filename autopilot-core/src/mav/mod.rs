@@ -533,8 +533,9 @@ impl Services {
         for change in self.failsafe.update(&inputs) {
             let (severity, text) = match change {
                 Change::GcsLost => {
-                    // FS_GCS_ENABLE 5 is LAND; the others come home (SmartRTL is not built).
-                    let mode = if gcs_action == 5.0 {
+                    // FS_GCS_ENABLE 1, 2, 3 and 6 come home (RTL: SmartRTL and DO_LAND_START
+                    // are not built); 4 (SmartRTL or LAND), 5 and 7 (brake or LAND) land.
+                    let mode = if [4.0, 5.0, 7.0].contains(&gcs_action) {
                         self.land_now()
                     } else {
                         self.rtl_or_land()
