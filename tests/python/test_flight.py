@@ -179,7 +179,8 @@ def test_gcs_failsafe_lands_and_disarms_when_the_script_stops_its_heartbeat(bin_
     try:
         m = up.connect(4)
         pilot = Pilot(m)
-        assert set_param(m, "FS_GCS_ENABLE", 1).param_value == 1
+        # 5: LAND where it is (1 comes home, RTL: sitl/tests/position.rs flies that).
+        assert set_param(m, "FS_GCS_ENABLE", 5).param_value == 5
         assert set_param(m, "FS_GCS_TIMEOUT", 2).param_value == 2
         arm_guided(m)
         pilot.fly(2.5, thrust=0.8)

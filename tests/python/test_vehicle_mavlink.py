@@ -240,7 +240,8 @@ def test_attitude_targets_are_followed_and_their_loss_is_a_failsafe(vehicle):
 
 def test_gcs_loss_lands(vehicle):
     m = vehicle.gcs()
-    set_param(m, "FS_GCS_ENABLE", 1)
+    # 5: LAND where it is (1 comes home with a position: sitl/tests/position.rs).
+    set_param(m, "FS_GCS_ENABLE", 5)
     set_param(m, "FS_GCS_TIMEOUT", 2)
     arm_guided(m)
     # While the GCS beats, nothing happens.
