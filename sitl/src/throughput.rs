@@ -147,13 +147,9 @@ pub fn measure_closed_loop(seconds: f64) -> Result<ClosedLoopFigures, String> {
     })
 }
 
-/// The position controller's cost: the closed loop on the vehicle's own sensors (GPS noise on)
-/// in 8 m/s wind with moderate turbulence, 20 s in ALT_HOLD for the GPS's cold start, then
-/// `seconds` in LOITER (`loiter`) or still in ALT_HOLD (the same flight without the position
-/// controller, the baseline); the figures are of those `seconds` alone.
-pub fn measure_position_hold(seconds: f64, loiter: bool) -> Result<ClosedLoopFigures, String> {
-    use autopilot_core::{Micros, Mode, Params, PilotInput, Vehicle};
-    const RATE_HZ: f64 = 400.0;
+/// The plant hovering at 10 m in 8 m/s wind with moderate turbulence (noisy sensors, GPS on):
+/// the flight of the estimator bounds and of the position controller's cost.
+pub fn hover_in_wind(seed: u64) -> Result<Plant, String> {
     let options = PlantOptions {
         initial: InitialState {
             position_ned: [0.0, 0.0, -10.0],
@@ -168,7 +164,17 @@ pub fn measure_position_hold(seconds: f64, loiter: bool) -> Result<ClosedLoopFig
         },
         ..PlantOptions::default()
     };
-    let mut plant = Plant::new(&Airframe::default_quad(), options, 5).map_err(|e| e.to_string())?;
+    Plant::new(&Airframe::default_quad(), options, seed).map_err(|e| e.to_string())
+}
+
+/// The position controller's cost: the closed loop on the vehicle's own sensors (GPS noise on)
+/// in 8 m/s wind with moderate turbulence, 20 s in ALT_HOLD for the GPS's cold start, then
+/// `seconds` in LOITER (`loiter`) or still in ALT_HOLD (the same flight without the position
+/// controller, the baseline); the figures are of those `seconds` alone.
+pub fn measure_position_hold(seconds: f64, loiter: bool) -> Result<ClosedLoopFigures, String> {
+    use autopilot_core::{Micros, Mode, Params, PilotInput, Vehicle};
+    const RATE_HZ: f64 = 400.0;
+    let mut plant = hover_in_wind(5)?;
     let mut v = Vehicle::new(Params::default());
     v.set_mode(Mode::AltHold);
     let step = |v: &mut Vehicle, p: &mut Plant| {

@@ -172,22 +172,7 @@ fn guided_takeoff_reaches_its_target_on_sensors_whatever_the_truth_keys_say() {
 /// then 60 s measured against the plant's truth.
 #[test]
 fn in_wind_and_turbulence_the_estimate_stays_within_the_issue_bounds() {
-    use sitl::environment::{Turbulence, WindConfig};
-    let options = PlantOptions {
-        initial: InitialState {
-            position_ned: [0.0, 0.0, -10.0],
-            motors_at_hover: true,
-            ..InitialState::default()
-        },
-        wind: WindConfig {
-            speed: 8.0,
-            from_deg: 270.0,
-            gusts: vec![],
-            turbulence: Turbulence::Moderate,
-        },
-        ..PlantOptions::default()
-    };
-    let plant = Plant::new(&Airframe::default_quad(), options, 5).expect("valid options");
+    let plant = sitl::throughput::hover_in_wind(5).expect("valid options");
     let mut vehicle = Vehicle::new(Params::default());
     vehicle.set_mode(Mode::AltHold);
     let mut rig = Rig {
