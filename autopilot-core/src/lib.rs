@@ -17,6 +17,7 @@ pub mod attitude;
 pub mod board;
 pub mod design;
 pub mod estimator;
+pub mod fence;
 pub mod filter;
 pub mod flight_loop;
 pub mod loop_stats;

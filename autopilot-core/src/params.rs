@@ -234,7 +234,7 @@ param_table! {
     Sr5Adsb = "SR5_ADSB", Int16, 0.0, 0.0, 50.0, "Hz", "Link 5 (the 6th --link) stream rate of the ADS-B group, which holds no message (no ADS-B receiver); 0 off";
     RcOverrideTime = "RC_OVERRIDE_TIME", Real32, 3.0, -1.0, 120.0, "s", "RC override and MANUAL_CONTROL channels expire this long after their last refresh (0: overrides off, -1: never expire)";
     SysidMygcs = "SYSID_MYGCS", Int16, 255.0, 1.0, 255.0, "", "System id of the GCS whose RC_CHANNELS_OVERRIDE and MANUAL_CONTROL are taken (others are refused)";
-    FsThrEnable = "FS_THR_ENABLE", Int8, 1.0, 0.0, 7.0, "", "Radio failsafe: 0 off, otherwise LAND (disarm on the ground) when the board's RC receiver is lost, or STABILIZE loses its throttle override";
+    FsThrEnable = "FS_THR_ENABLE", Int8, 1.0, 0.0, 7.0, "", "Radio failsafe when the board's RC receiver is lost or STABILIZE loses its throttle override: 0 off; 1, 2, 4, 6 RTL (LAND without a position or home); 3, 5, 7 LAND; disarms on the ground";
     BattCapacity = "BATT_CAPACITY", Int32, 3300.0, 0.0, 1_000_000.0, "mAh", "Battery capacity: remaining % is (capacity - used) / capacity (0: unknown, remaining not reported)";
     BattLowVolt = "BATT_LOW_VOLT", Real32, 10.5, 0.0, 100.0, "V", "Battery voltage below which, held BATT_LOW_TIMER, the low-battery failsafe triggers (0: off)";
     BattCrtVolt = "BATT_CRT_VOLT", Real32, 0.0, 0.0, 100.0, "V", "Battery voltage below which, held BATT_LOW_TIMER, the critical-battery failsafe triggers (0: off)";
@@ -263,6 +263,14 @@ param_table! {
     PscVelxyImax = "PSC_VELXY_IMAX", Real32, 1000.0, 0.0, 4500.0, "cm/s/s", "Position controller: largest acceleration the velocity integrator holds";
     PscJerkXy = "PSC_JERK_XY", Real32, 5.0, 1.0, 20.0, "m/s/s/s", "Position controller: jerk limit of the horizontal target";
     RtlAlt = "RTL_ALT", Int32, 1500.0, 200.0, 300_000.0, "cm", "RTL: climb to this height above home (if lower) before flying home";
+    FenceEnable = "FENCE_ENABLE", Int8, 0.0, 0.0, 1.0, "", "Geofence: 1 enforces the fences of FENCE_TYPE (MAV_CMD_DO_FENCE_ENABLE switches it until this changes)";
+    FenceType = "FENCE_TYPE", Int8, 7.0, 0.0, 7.0, "", "Geofence types bitmask: 1 max altitude, 2 circle about home, 4 the uploaded inclusion/exclusion polygons and circles";
+    FenceAction = "FENCE_ACTION", Int8, 1.0, 0.0, 5.0, "", "Geofence breach action: 0 report only, 1 RTL or LAND, 2 LAND, 3 SmartRTL or RTL or LAND (RTL), 4 BRAKE or LAND, 5 SmartRTL or LAND (LAND)";
+    FenceAltMax = "FENCE_ALT_MAX", Real32, 100.0, 10.0, 1000.0, "m", "Geofence: highest altitude above home";
+    FenceRadius = "FENCE_RADIUS", Real32, 300.0, 30.0, 10_000.0, "m", "Geofence: radius of the circle about home";
+    FenceMargin = "FENCE_MARGIN", Real32, 2.0, 1.0, 10.0, "m", "Geofence: distance inside a fence that counts as close to it; inclusion circles must be larger to arm";
+    RallyInclHome = "RALLY_INCL_HOME", Int8, 1.0, 0.0, 1.0, "", "RTL: 1 goes to the nearest of home and the rally points, 0 to the nearest rally point (home without one)";
+    RallyLimitKm = "RALLY_LIMIT_KM", Real32, 0.3, 0.0, 100.0, "km", "RTL: when every rally point is farther than this, RTL goes home (0: no limit)";
 }
 
 /// The parameters of one attitude axis's loop, by role: what the vehicle reads to build that

@@ -480,6 +480,10 @@ pub struct Vehicle {
     /// Home, m NED about the filter's origin (set at arming with a position, or by the GCS).
     home: Option<Vector3<f64>>,
     rtl: Option<RtlStage>,
+    /// Rally points, m NED about the filter's origin ([`Vehicle::set_rally_points`]), and
+    /// where the RTL in progress goes: home or one of them, chosen as RTL starts.
+    rally: Vec<Vector3<f64>>,
+    rtl_dest: Option<Vector3<f64>>,
     /// Horizontal distance to the goal and cross-track error of the last step.
     nav_report: (Option<f64>, f64),
     status: Status,
@@ -526,6 +530,8 @@ impl Vehicle {
             yaw_goal: None,
             home: None,
             rtl: None,
+            rally: Vec::new(),
+            rtl_dest: None,
             nav_report: (None, 0.0),
             status: Status {
                 mode: Mode::Stabilize,
@@ -657,6 +663,21 @@ impl Vehicle {
     /// Home for RTL, m NED, if known.
     pub fn home_ned(&self) -> Option<Vector3<f64>> {
         self.home
+    }
+
+    /// The rally points (m NED about the filter's origin; not finite ones dropped): an RTL
+    /// started after this goes to the nearest when it is nearer than home (RALLY_INCL_HOME,
+    /// RALLY_LIMIT_KM; `fence::rtl_destination`) and lands there.
+    pub fn set_rally_points(&mut self, points: Vec<Vector3<f64>>) {
+        self.rally = points
+            .into_iter()
+            .filter(|p| p.iter().all(|v| v.is_finite()))
+            .collect();
+    }
+
+    /// Where the RTL in progress returns to (home or a rally point), m NED.
+    pub fn rtl_destination(&self) -> Option<Vector3<f64>> {
+        self.rtl_dest.filter(|_| self.mode == Mode::Rtl && self.rtl.is_some())
     }
 
     /// GUIDED position / velocity / acceleration target received at `now` (NED about the
@@ -1482,8 +1503,8 @@ impl Vehicle {
     }
 
     /// RTL (ArduCopter's mode_rtl): climb to RTL_ALT above home if lower, holding position;
-    /// fly the leg home at WPNAV_SPEED at that height; descend at LAND_SPEED over home, land and
-    /// disarm. Without a position it descends level (the EKF failsafe lands it anyway).
+    /// fly the leg home (or to a nearer rally point) at WPNAV_SPEED at that height; descend at
+    /// LAND_SPEED over it, land and disarm. Without a position it descends level (the EKF failsafe lands it anyway).
     fn rtl_targets(
         &mut self,
         yaw_hold: f64,
@@ -1502,10 +1523,20 @@ impl Vehicle {
                 thrust,
             );
         };
+        if self.rtl.is_none() {
+            use crate::params::Id;
+            let incl_home = self.params.get(Id::RallyInclHome) != 0.0;
+            let limit_m = self.params.get(Id::RallyLimitKm) * 1000.0;
+            self.rtl_dest = Some(crate::fence::rtl_destination(
+                state.0, home, &self.rally, incl_home, limit_m,
+            ));
+        }
+        let dest = self.rtl_dest.unwrap_or(home);
+        // ArduCopter's return height: RTL_ALT above home, the height flown, a rally point's.
         let home_height = -home.z;
-        let stage = *self
-            .rtl
-            .get_or_insert(RtlStage::Climb(height.max(home_height + self.cfg.rtl_alt)));
+        let stage = *self.rtl.get_or_insert(RtlStage::Climb(
+            height.max(home_height + self.cfg.rtl_alt).max(-dest.z),
+        ));
         let lim = self.wp_limits();
         let (up, down) = (self.cfg.guided_up, self.cfg.guided_down);
         let lean = |angles: (f64, f64)| AttitudeDemand {
@@ -1517,11 +1548,11 @@ impl Vehicle {
                 let angles = self.fly_to(None, Vector2::zeros(), &lim, state, yaw, dt);
                 if self.altitude.target() == Some(goal) || height >= goal - 0.1 {
                     let from = self.shaper.map_or(state.0, |s| s.pos);
-                    if let Some(wp) = WaypointNav::new(from, home.xy()) {
+                    if let Some(wp) = WaypointNav::new(from, dest.xy()) {
                         self.rtl = Some(RtlStage::Return(wp, goal));
                     }
                 }
-                self.nav_report = (Some((home.xy() - state.0).norm()), 0.0);
+                self.nav_report = (Some((dest.xy() - state.0).norm()), 0.0);
                 (
                     lean(angles),
                     ThrustDemand::Height {
@@ -1554,8 +1585,8 @@ impl Vehicle {
             }
             RtlStage::Land => {
                 let thrust = self.land_descent(dt);
-                let angles = self.fly_to(Some(home.xy()), Vector2::zeros(), &lim, state, yaw, dt);
-                self.nav_report = (Some((home.xy() - state.0).norm()), 0.0);
+                let angles = self.fly_to(Some(dest.xy()), Vector2::zeros(), &lim, state, yaw, dt);
+                self.nav_report = (Some((dest.xy() - state.0).norm()), 0.0);
                 (lean(angles), thrust)
             }
         }

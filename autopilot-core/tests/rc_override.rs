@@ -316,7 +316,10 @@ fn stabilize_flying(params: Params) -> Bench {
 
 #[test]
 fn stabilize_without_throttle_input_lands_by_the_radio_failsafe_until_input_returns() {
-    let mut b = stabilize_flying(Params::default());
+    // FS_THR_ENABLE 3: always LAND (1, the default, comes home: below).
+    let mut p = Params::default();
+    p.set("FS_THR_ENABLE", 3.0).unwrap();
+    let mut b = stabilize_flying(p);
     b.run(2.8);
     assert_eq!(b.s.vehicle().mode(), Mode::Stabilize, "{:?}", b.texts);
     b.run(1.0);
@@ -337,6 +340,16 @@ fn stabilize_without_throttle_input_lands_by_the_radio_failsafe_until_input_retu
     );
     assert!(!b.s.radio_failsafe());
     assert_eq!(b.s.vehicle().mode(), Mode::Land, "the mode stays LAND");
+}
+
+/// FS_THR_ENABLE 1 (the default) is ArduCopter's RTL: this vehicle has a position (the truth,
+/// EST_TRUTH 1) and a home (where it armed), so it comes home instead of landing.
+#[test]
+fn the_default_radio_failsafe_comes_home_with_a_position() {
+    let mut b = stabilize_flying(Params::default());
+    b.run(3.8);
+    assert_eq!(b.s.vehicle().mode(), Mode::Rtl, "{:?}", b.texts);
+    assert!(b.texts.iter().any(|t| t == "Radio Failsafe"), "{:?}", b.texts);
 }
 
 #[test]

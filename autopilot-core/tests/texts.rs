@@ -1,6 +1,6 @@
 //! What a GCS reads from the vehicle, on simulated time without sockets
 //! (docs/autopilot-mavlink.md): long texts whole (MAVLink 2 STATUSTEXT chunks), ArduCopter's
-//! wording, the version MAVProxy's `version` shows, no fence in SYS_STATUS, and the
+//! wording, the version MAVProxy's `version` shows, a disabled fence in SYS_STATUS, and the
 //! standard-modes messages.
 
 use autopilot_core::mav::frame::{self, Framer};
@@ -291,7 +291,7 @@ fn the_version_carries_name_version_and_git_hash_with_the_banner() {
 }
 
 #[test]
-fn sys_status_says_no_fence_rather_than_a_breach() {
+fn sys_status_says_a_disabled_fence_rather_than_a_breach() {
     let mut b = Bench::new(1);
     b.run(1.5);
     let s = b
@@ -302,9 +302,10 @@ fn sys_status_says_no_fence_rather_than_a_breach() {
             _ => None,
         })
         .expect("SYS_STATUS");
-    // MAVProxy's fence module: not present, not enabled, and healthy (a clear health bit is
-    // a "fence breach").
-    assert_eq!(s.onboard_control_sensors_present.bits() & GEOFENCE, 0);
+    // MAVProxy's fence module: as ArduCopter's defaults, FENCE_TYPE 7's circle and altitude
+    // fences are present but not enabled (FENCE_ENABLE 0), and healthy (a clear health bit
+    // is a "fence breach").
+    assert_eq!(s.onboard_control_sensors_present.bits() & GEOFENCE, GEOFENCE);
     assert_eq!(s.onboard_control_sensors_enabled.bits() & GEOFENCE, 0);
     assert_eq!(s.onboard_control_sensors_health.bits() & GEOFENCE, GEOFENCE);
 }

@@ -134,10 +134,11 @@ def test_mavproxy_version_fence_and_a_long_refusal(bin_path, tmp_path):
                                    ["version", "mode CIRCLE"], settle=2.0)
     finally:
         v.close()
-    # No fence (seen: "fence breach" with no fence at all): MAVProxy's fence module reports
-    # neither a fence nor a breach.
+    # No fence enabled (seen: "fence breach" with no fence at all): MAVProxy's fence module
+    # reports neither an enabled fence nor a breach (ArduCopter's default FENCE_TYPE makes a
+    # disabled circle fence present).
     assert "fence breach" not in text, text
-    assert "fence present" not in text, text
+    assert "fence enabled" not in text, text
     # `version`: the firmware name, version and git hash, and the frame, as ArduCopter's.
     with open(REPO / "Cargo.toml", "rb") as f:
         version = tomllib.load(f)["workspace"]["package"]["version"]

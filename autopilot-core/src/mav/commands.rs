@@ -33,6 +33,7 @@ const DO_REPOSITION: u16 = MavCmd::MAV_CMD_DO_REPOSITION as u16;
 const CONDITION_YAW: u16 = MavCmd::MAV_CMD_CONDITION_YAW as u16;
 const DO_CHANGE_SPEED: u16 = MavCmd::MAV_CMD_DO_CHANGE_SPEED as u16;
 const NAV_RETURN_TO_LAUNCH: u16 = MavCmd::MAV_CMD_NAV_RETURN_TO_LAUNCH as u16;
+const DO_FENCE_ENABLE: u16 = MavCmd::MAV_CMD_DO_FENCE_ENABLE as u16;
 // Superseded by REQUEST_MESSAGE 242; MAVProxy and QGC still send it.
 #[allow(deprecated)]
 const GET_HOME_POSITION: u16 = MavCmd::MAV_CMD_GET_HOME_POSITION as u16;
@@ -178,6 +179,7 @@ impl Services {
             DO_REPOSITION => self.do_reposition(now, c),
             CONDITION_YAW => self.condition_yaw(c),
             DO_CHANGE_SPEED => self.change_speed(c),
+            DO_FENCE_ENABLE => self.do_fence_enable(p[0]),
             _ => MAV_RESULT_UNSUPPORTED,
         }
     }
@@ -356,6 +358,10 @@ impl Services {
         }
         if self.failsafe.sensors_lost && !force {
             self.say(MavSeverity::MAV_SEVERITY_CRITICAL, "PreArm: no sensor data");
+            return MavResult::MAV_RESULT_FAILED;
+        }
+        if let Some(why) = self.fence_prearm().filter(|_| !force) {
+            self.say(MavSeverity::MAV_SEVERITY_CRITICAL, &format!("PreArm: {why}"));
             return MavResult::MAV_RESULT_FAILED;
         }
         match self.vehicle.arm(force) {

@@ -321,8 +321,8 @@ pub struct RadioInputs {
 /// What the radio failsafe asks of the vehicle.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum RadioAction {
-    /// Flying: LAND (ArduCopter's FS_THR_ENABLE 1 is RTL, not built here, so LAND).
-    Land,
+    /// Flying: FS_THR_ENABLE's action ([`radio_comes_home`]: RTL or LAND).
+    Act,
     /// On the ground: disarm (ArduCopter's should_disarm_on_failsafe).
     Disarm,
 }
@@ -340,11 +340,21 @@ impl RadioChange {
     /// ArduCopter's words (announce_failsafe, failsafe_radio_off_event).
     pub fn text(self) -> &'static str {
         match self {
-            RadioChange::Lost(RadioAction::Land) => "Radio Failsafe",
+            RadioChange::Lost(RadioAction::Act) => "Radio Failsafe",
             RadioChange::Lost(RadioAction::Disarm) => "Radio Failsafe - Disarming",
             RadioChange::Back => "Radio Failsafe Cleared",
         }
     }
+}
+
+/// Whether FS_THR_ENABLE's action in flight comes home (RTL where it can be entered, else
+/// LAND, as ArduCopter's FailsafeAction::RTL) rather than landing where it is. ArduCopter's
+/// failsafe_radio_on_event: 1 RTL; 2 (continue the mission in AUTO, retired: ArduCopter maps it
+/// to RTL, and AUTO's continue option is FS_OPTIONS, not read here) RTL; 4 SmartRTL or RTL and
+/// 6 DO_LAND_START or RTL: RTL (neither SmartRTL nor a landing sequence is built); 3 LAND;
+/// 5 SmartRTL or LAND and 7 BRAKE or LAND: LAND, as the GCS failsafe reads its 4 and 7.
+pub fn radio_comes_home(fs_thr_enable: f64) -> bool {
+    [1.0, 2.0, 4.0, 6.0].contains(&fs_thr_enable)
 }
 
 /// ArduCopter's radio failsafe: a board's RC receiver lost (in any mode, unless a GCS throttle
@@ -370,7 +380,7 @@ impl RadioFailsafe {
             return Some(RadioChange::Lost(if i.landed {
                 RadioAction::Disarm
             } else {
-                RadioAction::Land
+                RadioAction::Act
             }));
         }
         None
@@ -596,6 +606,13 @@ mod tests {
     }
 
     #[test]
+    fn fs_thr_enable_comes_home_for_1_2_4_6_and_lands_for_3_5_7() {
+        let home: Vec<bool> = (1..=7).map(|v| radio_comes_home(f64::from(v))).collect();
+        assert_eq!(home, [true, true, false, true, false, true, false]);
+        assert!(!radio_comes_home(0.0));
+    }
+
+    #[test]
     fn radio_failsafe_lands_a_flying_stabilize_once_and_clears_when_the_throttle_returns() {
         let mut f = RadioFailsafe::default();
         let i = RadioInputs {
@@ -612,7 +629,7 @@ mod tests {
             throttle: false,
             ..i
         };
-        assert_eq!(f.update(&gone), Some(RadioChange::Lost(RadioAction::Land)));
+        assert_eq!(f.update(&gone), Some(RadioChange::Lost(RadioAction::Act)));
         assert_eq!(f.update(&gone), None);
         assert_eq!(f.update(&i), Some(RadioChange::Back));
         // Never any pilot input, FS_THR_ENABLE 0, or not STABILIZE: nothing.

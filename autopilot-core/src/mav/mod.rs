@@ -11,6 +11,7 @@ mod commands;
 pub mod failsafe;
 pub mod frame;
 mod ftp;
+pub mod geofence;
 mod guided;
 pub mod link;
 mod mission;
@@ -135,6 +136,8 @@ pub struct Services {
     upload: Option<mission::Upload>,
     /// When a refused position target was last announced.
     target_refused_at: Option<Micros>,
+    /// The geofence's state and the rally points handed to the vehicle.
+    geofence: geofence::State,
 }
 
 impl Services {
@@ -175,6 +178,7 @@ impl Services {
             mission: crate::mission::Store::default(),
             upload: None,
             target_refused_at: None,
+            geofence: geofence::State::default(),
         }
     }
 
@@ -250,6 +254,7 @@ impl Services {
         }
         self.last_step = Some(now);
         self.track_navigation(now);
+        self.geofence_step(now);
         out
     }
 
@@ -449,6 +454,7 @@ impl Services {
                 let m = self.mission_current();
                 (m.seq, m.total, m.mission_state, m.mission_mode)
             },
+            fence: self.fence_report(),
         }
     }
 
@@ -1026,9 +1032,13 @@ impl Services {
             return;
         };
         match change {
-            failsafe::RadioChange::Lost(failsafe::RadioAction::Land) => {
-                self.takeoff = None;
-                self.vehicle.set_mode(crate::Mode::Land);
+            failsafe::RadioChange::Lost(failsafe::RadioAction::Act) => {
+                let action = self.vehicle.params().get(crate::params::Id::FsThrEnable);
+                if failsafe::radio_comes_home(action) {
+                    self.rtl_or_land();
+                } else {
+                    self.land_now();
+                }
             }
             failsafe::RadioChange::Lost(failsafe::RadioAction::Disarm) => self.vehicle.disarm(),
             failsafe::RadioChange::Back => {}

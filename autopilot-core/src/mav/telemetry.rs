@@ -16,7 +16,7 @@ use nalgebra::Vector3;
 pub enum StreamGroup {
     /// RAW_SENS: HIGHRES_IMU.
     RawSens,
-    /// EXT_STAT: SYS_STATUS, EXTENDED_SYS_STATE, GPS_RAW_INT, MISSION_CURRENT.
+    /// EXT_STAT: SYS_STATUS, EXTENDED_SYS_STATE, GPS_RAW_INT, MISSION_CURRENT, FENCE_STATUS.
     ExtStat,
     /// RC_CHAN: SERVO_OUTPUT_RAW.
     RcChan,
@@ -154,6 +154,8 @@ pub const STREAMS: &[StreamDef] = &[
     // As ArduCopter's EXTENDED_STATUS, sent only while a position mode flies a target.
     grouped(NAV_CONTROLLER_OUTPUT_DATA::ID, StreamGroup::ExtStat),
     grouped(POSITION_TARGET_GLOBAL_INT_DATA::ID, StreamGroup::ExtStat),
+    // ArduPilot's EXTENDED_STATUS carries FENCE_STATUS, sent only while a fence is enabled.
+    grouped(FENCE_STATUS_DATA::ID, StreamGroup::ExtStat),
     grouped(ATTITUDE_DATA::ID, StreamGroup::Extra1),
     own(ATTITUDE_QUATERNION_DATA::ID, 0.0),
     own(ATTITUDE_TARGET_DATA::ID, 0.0),
@@ -415,6 +417,8 @@ pub struct Snapshot<'a> {
     pub load_permille: u16,
     /// MISSION_CURRENT as the mission store has it: seq, total, mission_state, mission_mode.
     pub mission_current: (u16, u16, MissionState, u8),
+    /// The geofence: SYS_STATUS's geofence bits and FENCE_STATUS.
+    pub fence: super::geofence::Report,
 }
 
 fn ms(now: Micros) -> u32 {
@@ -521,9 +525,17 @@ impl Snapshot<'_> {
         let h: Health = self.status.health;
         let attitude_ok = h.ok() && self.nav.solution().flags.attitude;
         let s = self.sensors;
-        // No fence: not present, not enabled, and "healthy" (not breached), as ArduPilot
-        // reports it, so MAVProxy's fence view says no fence rather than a breach.
-        let mut healthy = loops | S::MAV_SYS_STATUS_GEOFENCE;
+        // The geofence as ArduPilot reports it: present when a fence exists, healthy unless
+        // breached (no fence is "healthy", so MAVProxy's fence view says no fence rather than a
+        // breach); enabled is [`Snapshot::sys_status`]'s.
+        let fence = S::MAV_SYS_STATUS_GEOFENCE;
+        if self.fence.present {
+            present |= fence;
+        }
+        let mut healthy = loops;
+        if !self.fence.breached {
+            healthy |= fence;
+        }
         if !self.sensors_lost {
             for (ok, bit) in [
                 (h.gyro, gyro),
@@ -596,6 +608,9 @@ impl Snapshot<'_> {
             PID_TUNING_DATA::ID => out.extend(self.pid_tuning()),
             NAV_CONTROLLER_OUTPUT_DATA::ID => out.extend(self.nav_controller_output()),
             POSITION_TARGET_GLOBAL_INT_DATA::ID => out.extend(self.position_target_global_int()),
+            FENCE_STATUS_DATA::ID => {
+                out.extend(self.fence.status.map(|s| s.message()));
+            }
             other => unreachable!("stream table has no builder for message {other}"),
         }
     }
@@ -611,7 +626,12 @@ impl Snapshot<'_> {
         });
         MavMessage::SYS_STATUS(SYS_STATUS_DATA {
             onboard_control_sensors_present: present,
-            onboard_control_sensors_enabled: present,
+            // Everything present is enabled but a fence that is off or only reports.
+            onboard_control_sensors_enabled: if self.fence.enabled {
+                present
+            } else {
+                present - MavSysStatusSensor::MAV_SYS_STATUS_GEOFENCE
+            },
             onboard_control_sensors_health: healthy,
             voltage_battery: mv,
             current_battery: ca,
