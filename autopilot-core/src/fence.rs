@@ -206,9 +206,9 @@ impl Zones {
     /// An inclusion circle no larger than `margin` (ArduPilot's pre-arm "Polygon fence margin
     /// is greater than inclusion circle radius").
     pub fn inclusion_circle_within(&self, margin: f64) -> bool {
-        self.zones.iter().any(|z| {
-            matches!(z, Zone::Circle { inclusion: true, radius, .. } if *radius < margin)
-        })
+        self.zones
+            .iter()
+            .any(|z| matches!(z, Zone::Circle { inclusion: true, radius, .. } if *radius < margin))
     }
 }
 
@@ -260,20 +260,28 @@ pub struct Judgement {
 impl Judgement {
     /// The fences breached now.
     pub fn breached(&self) -> u8 {
-        [(self.alt, ALT_MAX), (self.circle, CIRCLE), (self.polygon, POLYGON)]
-            .iter()
-            .filter(|(d, _)| d.is_some_and(|d| d >= 0.0))
-            .fold(0, |m, (_, bit)| m | bit)
+        [
+            (self.alt, ALT_MAX),
+            (self.circle, CIRCLE),
+            (self.polygon, POLYGON),
+        ]
+        .iter()
+        .filter(|(d, _)| d.is_some_and(|d| d >= 0.0))
+        .fold(0, |m, (_, bit)| m | bit)
     }
 
     /// The largest breach distance of the fences in `mask`, m (ArduPilot's
     /// get_breach_distance); −∞ if none of them is judged.
     pub fn distance(&self, mask: u8) -> f64 {
-        [(self.alt, ALT_MAX), (self.circle, CIRCLE), (self.polygon, POLYGON)]
-            .iter()
-            .filter(|(_, bit)| mask & bit != 0)
-            .filter_map(|(d, _)| *d)
-            .fold(f64::NEG_INFINITY, f64::max)
+        [
+            (self.alt, ALT_MAX),
+            (self.circle, CIRCLE),
+            (self.polygon, POLYGON),
+        ]
+        .iter()
+        .filter(|(_, bit)| mask & bit != 0)
+        .filter_map(|(d, _)| *d)
+        .fold(f64::NEG_INFINITY, f64::max)
     }
 }
 
@@ -309,11 +317,15 @@ pub fn judge(
 
 /// ArduPilot's names of the fences in `mask`: "Circle fence", "Max Alt and Circle fences".
 pub fn names(mask: u8) -> String {
-    let names: Vec<&str> = [(ALT_MAX, "Max Alt"), (CIRCLE, "Circle"), (POLYGON, "Polygon")]
-        .iter()
-        .filter(|(bit, _)| mask & bit != 0)
-        .map(|(_, n)| *n)
-        .collect();
+    let names: Vec<&str> = [
+        (ALT_MAX, "Max Alt"),
+        (CIRCLE, "Circle"),
+        (POLYGON, "Polygon"),
+    ]
+    .iter()
+    .filter(|(bit, _)| mask & bit != 0)
+    .map(|(_, n)| *n)
+    .collect();
     let list = match names.as_slice() {
         [] => return String::new(),
         [one] => one.to_string(),
@@ -537,11 +549,23 @@ mod tests {
         let c = cfg(POLYGON);
         let j = |n, e| judge(&c, &zones, POLYGON, at(n, e), None);
         assert_eq!(j(0.0, 0.0).breached(), 0);
-        assert_eq!(j(20.0, 20.0).breached(), POLYGON, "inside the exclusion square");
+        assert_eq!(
+            j(20.0, 20.0).breached(),
+            POLYGON,
+            "inside the exclusion square"
+        );
         assert!((j(20.0, 20.0).polygon.unwrap() - 10.0).abs() < 0.05);
-        assert_eq!(j(-52.0, 0.0).breached(), POLYGON, "inside the exclusion circle");
+        assert_eq!(
+            j(-52.0, 0.0).breached(),
+            POLYGON,
+            "inside the exclusion circle"
+        );
         assert_eq!(j(-57.0, 0.0).breached(), 0);
-        assert_eq!(j(0.0, 210.0).breached(), POLYGON, "outside the inclusion circle");
+        assert_eq!(
+            j(0.0, 210.0).breached(),
+            POLYGON,
+            "outside the inclusion circle"
+        );
         assert!((j(0.0, 210.0).polygon.unwrap() - 10.0).abs() < 0.05);
     }
 
@@ -567,7 +591,10 @@ mod tests {
         assert_eq!(both.breached(), ALT_MAX | CIRCLE);
         assert!((both.distance(CIRCLE | ALT_MAX) - 10.0).abs() < 1e-9);
         // Not enabled, or no position: not judged.
-        assert_eq!(judge(&c, &zones, 0, at(60.0, 0.0), Some(200.0)).breached(), 0);
+        assert_eq!(
+            judge(&c, &zones, 0, at(60.0, 0.0), Some(200.0)).breached(),
+            0
+        );
         assert_eq!(judge(&c, &zones, CIRCLE, None, None).circle, None);
     }
 
@@ -582,8 +609,16 @@ mod tests {
         assert_eq!(f.update(t(0.0), CIRCLE, &circle(-5.0)), 0);
         assert_eq!(f.update(t(1.0), CIRCLE, &circle(0.5)), CIRCLE);
         assert_eq!(f.breach_time(), Some(t(1.0)));
-        assert_eq!(f.update(t(2.0), CIRCLE, &circle(15.0)), 0, "still the same breach");
-        assert_eq!(f.update(t(3.0), CIRCLE, &circle(20.5)), CIRCLE, "the backup fence");
+        assert_eq!(
+            f.update(t(2.0), CIRCLE, &circle(15.0)),
+            0,
+            "still the same breach"
+        );
+        assert_eq!(
+            f.update(t(3.0), CIRCLE, &circle(20.5)),
+            CIRCLE,
+            "the backup fence"
+        );
         assert_eq!(f.count(), 2);
         assert_eq!(f.update(t(4.0), CIRCLE, &circle(-1.0)), 0);
         assert_eq!(f.breaches(), 0);
@@ -598,7 +633,10 @@ mod tests {
         assert_eq!(f.breaches(), CIRCLE);
         assert_eq!(f.update(t(17.0), 0, &Judgement::default()), 0);
         assert_eq!(f.breaches(), 0);
-        assert!(!f.manual_recovery(t(18.0)), "nothing breached: nothing to recover");
+        assert!(
+            !f.manual_recovery(t(18.0)),
+            "nothing breached: nothing to recover"
+        );
         // A zone breach is new only after the vehicle was back inside.
         let zone = |d: f64| Judgement {
             polygon: Some(d),
@@ -624,13 +662,19 @@ mod tests {
     #[test]
     fn rtl_goes_to_the_nearest_rally_point_when_it_is_nearer_than_home() {
         let home = Vector3::new(0.0, 0.0, 0.0);
-        let rally = [Vector3::new(100.0, 0.0, -5.0), Vector3::new(0.0, 300.0, 0.0)];
+        let rally = [
+            Vector3::new(100.0, 0.0, -5.0),
+            Vector3::new(0.0, 300.0, 0.0),
+        ];
         let here = Vector2::new(90.0, 10.0);
         assert_eq!(rtl_destination(here, home, &rally, true, 0.0), rally[0]);
         // Nearer home: home (RALLY_INCL_HOME 1); without home in the choice, the nearest point.
         let near_home = Vector2::new(20.0, 0.0);
         assert_eq!(rtl_destination(near_home, home, &rally, true, 0.0), home);
-        assert_eq!(rtl_destination(near_home, home, &rally, false, 0.0), rally[0]);
+        assert_eq!(
+            rtl_destination(near_home, home, &rally, false, 0.0),
+            rally[0]
+        );
         // Every point past RALLY_LIMIT_KM: home.
         let far = Vector2::new(0.0, 1000.0);
         assert_eq!(rtl_destination(far, home, &rally, false, 300.0), home);

@@ -677,7 +677,8 @@ impl Vehicle {
 
     /// Where the RTL in progress returns to (home or a rally point), m NED.
     pub fn rtl_destination(&self) -> Option<Vector3<f64>> {
-        self.rtl_dest.filter(|_| self.mode == Mode::Rtl && self.rtl.is_some())
+        self.rtl_dest
+            .filter(|_| self.mode == Mode::Rtl && self.rtl.is_some())
     }
 
     /// GUIDED position / velocity / acceleration target received at `now` (NED about the
@@ -1528,7 +1529,11 @@ impl Vehicle {
             let incl_home = self.params.get(Id::RallyInclHome) != 0.0;
             let limit_m = self.params.get(Id::RallyLimitKm) * 1000.0;
             self.rtl_dest = Some(crate::fence::rtl_destination(
-                state.0, home, &self.rally, incl_home, limit_m,
+                state.0,
+                home,
+                &self.rally,
+                incl_home,
+                limit_m,
             ));
         }
         let dest = self.rtl_dest.unwrap_or(home);

@@ -349,7 +349,11 @@ fn the_default_radio_failsafe_comes_home_with_a_position() {
     let mut b = stabilize_flying(Params::default());
     b.run(3.8);
     assert_eq!(b.s.vehicle().mode(), Mode::Rtl, "{:?}", b.texts);
-    assert!(b.texts.iter().any(|t| t == "Radio Failsafe"), "{:?}", b.texts);
+    assert!(
+        b.texts.iter().any(|t| t == "Radio Failsafe"),
+        "{:?}",
+        b.texts
+    );
 }
 
 #[test]

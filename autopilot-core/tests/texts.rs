@@ -305,7 +305,10 @@ fn sys_status_says_a_disabled_fence_rather_than_a_breach() {
     // MAVProxy's fence module: as ArduCopter's defaults, FENCE_TYPE 7's circle and altitude
     // fences are present but not enabled (FENCE_ENABLE 0), and healthy (a clear health bit
     // is a "fence breach").
-    assert_eq!(s.onboard_control_sensors_present.bits() & GEOFENCE, GEOFENCE);
+    assert_eq!(
+        s.onboard_control_sensors_present.bits() & GEOFENCE,
+        GEOFENCE
+    );
     assert_eq!(s.onboard_control_sensors_enabled.bits() & GEOFENCE, 0);
     assert_eq!(s.onboard_control_sensors_health.bits() & GEOFENCE, GEOFENCE);
 }

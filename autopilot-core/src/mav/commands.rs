@@ -361,7 +361,10 @@ impl Services {
             return MavResult::MAV_RESULT_FAILED;
         }
         if let Some(why) = self.fence_prearm().filter(|_| !force) {
-            self.say(MavSeverity::MAV_SEVERITY_CRITICAL, &format!("PreArm: {why}"));
+            self.say(
+                MavSeverity::MAV_SEVERITY_CRITICAL,
+                &format!("PreArm: {why}"),
+            );
             return MavResult::MAV_RESULT_FAILED;
         }
         match self.vehicle.arm(force) {

@@ -103,8 +103,7 @@ impl Services {
         }
         if new != 0 {
             self.fence_breached(&cfg, new, &j);
-        } else if before != 0 && self.geofence.fence.breaches() == 0 && !self.vehicle.is_landed()
-        {
+        } else if before != 0 && self.geofence.fence.breaches() == 0 && !self.vehicle.is_landed() {
             self.say(MavSeverity::MAV_SEVERITY_NOTICE, "Fence breach cleared");
         }
     }
@@ -115,7 +114,9 @@ impl Services {
         let Some(home) = self.home.filter(|_| enabled != 0) else {
             return Judgement::default();
         };
-        let horizontal = self.current_location().map(|here| here.ned_from(&home).xy());
+        let horizontal = self
+            .current_location()
+            .map(|here| here.ned_from(&home).xy());
         let height = Some(self.home_down() - self.vehicle.nav().solution().position_ned.z);
         fence::judge(cfg, &self.geofence.zones, enabled, horizontal, height)
     }
