@@ -159,6 +159,26 @@ impl Flight {
             .collect()
     }
 
+    /// The newest SYS_STATUS sent.
+    fn last_sys_status(&self) -> SYS_STATUS_DATA {
+        self.seen
+            .iter()
+            .rev()
+            .find_map(|m| match m {
+                MavMessage::SYS_STATUS(s) => Some(s.clone()),
+                _ => None,
+            })
+            .expect("SYS_STATUS")
+    }
+
+    /// The newest FENCE_STATUS sent, if any.
+    fn last_fence_status(&self) -> Option<FENCE_STATUS_DATA> {
+        self.seen.iter().rev().find_map(|m| match m {
+            MavMessage::FENCE_STATUS(s) => Some(s.clone()),
+            _ => None,
+        })
+    }
+
     /// Where the plant's truth is on Earth (its NED frame is anchored at CMAC).
     fn truth(&self) -> GeoPoint {
         GeoPoint::CMAC.offset(&self.plant.state().position)
@@ -322,27 +342,13 @@ fn a_circle_fence_breach_turns_guided_into_rtl_within_one_step_and_it_lands_home
     // FENCE_STATUS says breached (a boundary), and SYS_STATUS's geofence health is clear.
     f.fly(1.0);
     let status = f
-        .seen
-        .iter()
-        .rev()
-        .find_map(|m| match m {
-            MavMessage::FENCE_STATUS(s) => Some(s.clone()),
-            _ => None,
-        })
+        .last_fence_status()
         .expect("FENCE_STATUS while the fence is enabled");
     assert_eq!(status.breach_status, 1);
     assert_eq!(status.breach_count, 1);
     assert_eq!(status.breach_type, FenceBreach::FENCE_BREACH_BOUNDARY);
     let geofence = MavSysStatusSensor::MAV_SYS_STATUS_GEOFENCE;
-    let sys = f
-        .seen
-        .iter()
-        .rev()
-        .find_map(|m| match m {
-            MavMessage::SYS_STATUS(s) => Some(s.clone()),
-            _ => None,
-        })
-        .expect("SYS_STATUS");
+    let sys = f.last_sys_status();
     assert!(sys.onboard_control_sensors_present.contains(geofence));
     assert!(sys.onboard_control_sensors_enabled.contains(geofence));
     assert!(!sys.onboard_control_sensors_health.contains(geofence));
@@ -357,15 +363,7 @@ fn a_circle_fence_breach_turns_guided_into_rtl_within_one_step_and_it_lands_home
     );
     // Back inside on the ground: healthy again.
     f.fly(1.0);
-    let sys = f
-        .seen
-        .iter()
-        .rev()
-        .find_map(|m| match m {
-            MavMessage::SYS_STATUS(s) => Some(s.clone()),
-            _ => None,
-        })
-        .unwrap();
+    let sys = f.last_sys_status();
     assert!(sys.onboard_control_sensors_health.contains(geofence));
 }
 

@@ -13,7 +13,7 @@ from kestrel import Vehicle, attitude_target, command, wait_position_ok
 
 SPEED = 5
 RC_OVERRIDE_TIME_S = 3.0
-LAND = 9
+RTL = 6
 ALT_HOLD = 2
 UNTOUCHED = 65535
 
@@ -156,7 +156,9 @@ def test_a_later_client_alt_hold_does_not_climb_on_a_leftover(vehicle):
         f"the later client's ALT_HOLD moved {change:+.2f} m (up to {climb:.2f} m/s)")
 
 
-def test_stabilize_with_expired_input_lands_by_the_radio_failsafe(vehicle):
+def test_stabilize_with_expired_input_comes_home_by_the_radio_failsafe(vehicle):
+    # FS_THR_ENABLE 1 (the default) is ArduCopter's RTL: this vehicle armed with a GPS position,
+    # so it has a home and comes back to it (without one it would LAND).
     g = Gcs(vehicle)
     g.mode(0)  # STABILIZE
     g.arm()
@@ -165,14 +167,14 @@ def test_stabilize_with_expired_input_lands_by_the_radio_failsafe(vehicle):
     assert g.height() > 1.5, "STABILIZE at z = 700 never lifted off"
     g.manual(700)
     last = g.t
-    g.watch(RC_OVERRIDE_TIME_S + 2.0, until=lambda g: g.modes and g.modes[-1][1] == LAND)
+    g.watch(RC_OVERRIDE_TIME_S + 2.0, until=lambda g: g.modes and g.modes[-1][1] == RTL)
     fs = [t for t, text in g.texts if text == "Radio Failsafe"]
     assert fs, f"no radio failsafe: {g.texts}"
     assert fs[0] <= last + RC_OVERRIDE_TIME_S + 1.0
-    assert g.modes[-1][1:] == (LAND, True), g.modes[-3:]
-    # Input back: the failsafe clears, the mode stays LAND.
+    assert g.modes[-1][1:] == (RTL, True), g.modes[-3:]
+    # Input back: the failsafe clears, the mode stays RTL.
     g.manual(500)
     g.watch(2.0, until=lambda g: any(t == "Radio Failsafe Cleared" for _, t in g.texts))
     assert any(t == "Radio Failsafe Cleared" for _, t in g.texts), g.texts
     g.watch(1.5)
-    assert g.modes[-1][1] == LAND
+    assert g.modes[-1][1] == RTL

@@ -413,6 +413,9 @@ impl Services {
         let caps = C::MAV_PROTOCOL_CAPABILITY_MAVLINK2
             | C::MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
             | C::MAV_PROTOCOL_CAPABILITY_MISSION_INT
+            // Fence and rally lists over the mission protocol (QGC's Plan view asks for these).
+            | C::MAV_PROTOCOL_CAPABILITY_MISSION_FENCE
+            | C::MAV_PROTOCOL_CAPABILITY_MISSION_RALLY
             | C::MAV_PROTOCOL_CAPABILITY_COMMAND_INT
             | C::MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET
             | C::MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST;
