@@ -486,7 +486,7 @@ mod tests {
         let (x, y, _) = HOME.offset(&Vector3::new(north, east, 0.0)).to_mavlink();
         Item {
             command,
-            frame: MavFrame::MAV_FRAME_GLOBAL_INT as u8,
+            frame: MavFrame::MAV_FRAME_GLOBAL as u8,
             params: [p1, 0.0, 0.0, 0.0],
             x,
             y,

@@ -442,6 +442,34 @@ fn arming_outside_the_fence_or_without_a_position_is_refused() {
         f.command(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, [1.0, 21196.0]),
         MavResult::MAV_RESULT_ACCEPTED
     );
+    f.command(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, [0.0, 0.0]);
+    // MAV_CMD_DO_FENCE_ENABLE 0 switches the fence off (FENCE_ENABLE stays 1): it arms; 1 back
+    // on: refused again.
+    assert_eq!(
+        f.command(MavCmd::MAV_CMD_DO_FENCE_ENABLE, [0.0, 0.0]),
+        MavResult::MAV_RESULT_ACCEPTED
+    );
+    f.fly(0.5);
+    assert_eq!(
+        f.command(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, [1.0, 0.0]),
+        MavResult::MAV_RESULT_ACCEPTED,
+        "{:?}",
+        f.texts()
+    );
+    f.command(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, [0.0, 0.0]);
+    assert_eq!(
+        f.command(MavCmd::MAV_CMD_DO_FENCE_ENABLE, [1.0, 0.0]),
+        MavResult::MAV_RESULT_ACCEPTED
+    );
+    f.fly(0.5);
+    assert_eq!(
+        f.command(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, [1.0, 0.0]),
+        MavResult::MAV_RESULT_FAILED
+    );
+    assert_eq!(
+        f.command(MavCmd::MAV_CMD_DO_FENCE_ENABLE, [2.0, 0.0]),
+        MavResult::MAV_RESULT_DENIED
+    );
     // The circle about home without a position: ArduCopter's "Fence requires position".
     let mut f = Flight::new(fence_params(100.0), 6);
     f.fly(1.0);

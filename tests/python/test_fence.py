@@ -3,7 +3,8 @@ uploaded as mission type FENCE, FENCE_ENABLE 1, a GUIDED flight out past it. The
 announced (STATUSTEXT), FENCE_STATUS says breached, the vehicle switches to RTL, and
 SYS_STATUS's geofence bits go from present / enabled / healthy to breached. Before, fences were
 stored but nothing enforced them and SYS_STATUS called the geofence healthy with none. A
-polygon of two vertices is refused with the protocol's result and a STATUSTEXT."""
+polygon of two vertices is refused with the protocol's result and a STATUSTEXT. A GPS outage
+(`--fault gps=silent@40`) in GUIDED lands by the EKF failsafe."""
 
 import math
 import time
@@ -19,6 +20,7 @@ mav = mavutil.mavlink
 INSTANCE = 0
 RADIUS_M = 25.0
 RTL = 6
+LAND = 9
 GEOFENCE = mav.MAV_SYS_STATUS_GEOFENCE
 POSITION_ONLY = 0b0000_1111_1111_1000
 
@@ -98,5 +100,27 @@ def test_a_fence_polygon_of_two_vertices_is_refused_with_a_result_and_a_text(bin
         # One text, in 50-byte STATUSTEXT chunks.
         said = "".join(texts)
         assert "fence item 0" in said and "at least 3" in said, texts
+    finally:
+        up.stop()
+
+
+@pytest.mark.xdist_group("up-0")
+def test_a_gps_outage_in_guided_lands_by_the_ekf_failsafe(bin_path):
+    # The GPS goes silent at 40 s of vehicle time, after the take-off: the filter loses its
+    # absolute position in a mode that flies on one, and 1 s later (ArduCopter's ekf_check) the
+    # EKF failsafe lands (FS_EKF_ACTION 1), announced.
+    up = SitlUp(bin_path, "--instance", str(INSTANCE), "--speed", "2", "--fault", "gps=silent@40")
+    try:
+        m = up.connect(INSTANCE)
+        takeoff(m, 5)
+        up_there = wait_for(m, "GLOBAL_POSITION_INT", lambda p: p.relative_alt > 4000, timeout=20)
+        assert up_there is not None, "never reached 5 m"
+        assert up_there.time_boot_ms < 38_000, "took off too late for the outage at 40 s"
+        said = wait_for(m, "STATUSTEXT", lambda t: t.text == "EKF Failsafe: changed to LAND mode",
+                        timeout=30)
+        assert said is not None, "no EKF failsafe after the GPS outage"
+        hb = wait_for(m, "HEARTBEAT", lambda h: h.get_srcSystem() == m.target_system
+                      and h.custom_mode == LAND, timeout=3)
+        assert hb is not None, "not in LAND after the EKF failsafe"
     finally:
         up.stop()
