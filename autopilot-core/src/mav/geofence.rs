@@ -124,7 +124,10 @@ impl Services {
     /// ArduCopter's response to a new breach: announced; on the ground, disarm; more than
     /// [`fence::GIVE_UP_DISTANCE_M`] out, LAND; else FENCE_ACTION.
     fn fence_breached(&mut self, cfg: &fence::Config, new: u8, j: &Judgement) {
-        let landed = self.vehicle.is_landed();
+        // ArduCopter's land_complete, and the motors at ground idle too: a land detector that
+        // never saw a take-off (a vehicle armed in the air) must not stop spinning rotors.
+        let landed = self.vehicle.is_landed()
+            && self.vehicle.status().spool == crate::spool::SpoolState::GroundIdle;
         if !landed {
             self.say(
                 MavSeverity::MAV_SEVERITY_NOTICE,
