@@ -159,6 +159,26 @@ impl Flight {
             .collect()
     }
 
+    /// Arming is accepted (`force`: with the force code); then disarmed on the ground.
+    fn arms(&mut self, force: bool) {
+        let magic = if force { 21196.0 } else { 0.0 };
+        let r = self.command(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, [1.0, magic]);
+        assert_eq!(r, MavResult::MAV_RESULT_ACCEPTED, "{:?}", self.texts());
+        self.command(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, [0.0, 0.0]);
+        assert!(!self.s.vehicle().is_armed());
+    }
+
+    /// Arming (not forced) is refused with `PreArm: {why}`.
+    fn arm_refused(&mut self, why: &str) {
+        assert_eq!(
+            self.command(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, [1.0, 0.0]),
+            MavResult::MAV_RESULT_FAILED
+        );
+        assert!(!self.s.vehicle().is_armed());
+        let want = format!("PreArm: {why}");
+        assert!(self.texts().contains(&want), "{want}: {:?}", self.texts());
+    }
+
     /// The newest SYS_STATUS sent.
     fn last_sys_status(&self) -> SYS_STATUS_DATA {
         self.seen
@@ -377,18 +397,8 @@ fn arming_outside_the_fence_or_without_a_position_is_refused() {
     p.set("FENCE_TYPE", 4.0).unwrap();
     let mut f = Flight::new(p, 5);
     f.fly(1.0);
-    // No position yet, and a fence that needs one: refused (no polygon uploaded either).
-    assert_eq!(
-        f.command(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, [1.0, 0.0]),
-        MavResult::MAV_RESULT_FAILED
-    );
-    assert!(
-        f.texts()
-            .iter()
-            .any(|t| t == "PreArm: Fences enabled, but none selected"),
-        "{:?}",
-        f.texts()
-    );
+    // Enabled, but FENCE_TYPE 4 with no zone uploaded: no fence at all.
+    f.arm_refused("Fences enabled, but none selected");
     f.fly(20.0);
     assert!(f.s.vehicle().position_ok());
     let square = |centre: GeoPoint, half: f64| -> Vec<(MavCmd, f32, GeoPoint)> {
@@ -410,39 +420,18 @@ fn arming_outside_the_fence_or_without_a_position_is_refused() {
         MavMissionResult::MAV_MISSION_ACCEPTED
     );
     f.fly(0.5);
-    assert_eq!(
-        f.command(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, [1.0, 0.0]),
-        MavResult::MAV_RESULT_FAILED
-    );
-    assert!(!f.s.vehicle().is_armed());
-    assert!(
-        f.texts()
-            .iter()
-            .any(|t| t == "PreArm: Vehicle breaching Polygon fence"),
-        "{:?}",
-        f.texts()
-    );
+    f.arm_refused("Vehicle breaching Polygon fence");
     // A polygon around the vehicle: it arms.
     assert_eq!(
         f.upload(MavMissionType::MAV_MISSION_TYPE_FENCE, &square(here, 50.0)),
         MavMissionResult::MAV_MISSION_ACCEPTED
     );
     f.fly(0.5);
-    assert_eq!(
-        f.command(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, [1.0, 0.0]),
-        MavResult::MAV_RESULT_ACCEPTED,
-        "{:?}",
-        f.texts()
-    );
-    f.command(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, [0.0, 0.0]);
+    f.arms(false);
     // Outside again, the force code arms anyway (as ArduCopter's).
     f.upload(MavMissionType::MAV_MISSION_TYPE_FENCE, &square(away, 50.0));
     f.fly(0.5);
-    assert_eq!(
-        f.command(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, [1.0, 21196.0]),
-        MavResult::MAV_RESULT_ACCEPTED
-    );
-    f.command(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, [0.0, 0.0]);
+    f.arms(true);
     // MAV_CMD_DO_FENCE_ENABLE 0 switches the fence off (FENCE_ENABLE stays 1): it arms; 1 back
     // on: refused again.
     assert_eq!(
@@ -450,22 +439,13 @@ fn arming_outside_the_fence_or_without_a_position_is_refused() {
         MavResult::MAV_RESULT_ACCEPTED
     );
     f.fly(0.5);
-    assert_eq!(
-        f.command(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, [1.0, 0.0]),
-        MavResult::MAV_RESULT_ACCEPTED,
-        "{:?}",
-        f.texts()
-    );
-    f.command(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, [0.0, 0.0]);
+    f.arms(false);
     assert_eq!(
         f.command(MavCmd::MAV_CMD_DO_FENCE_ENABLE, [1.0, 0.0]),
         MavResult::MAV_RESULT_ACCEPTED
     );
     f.fly(0.5);
-    assert_eq!(
-        f.command(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, [1.0, 0.0]),
-        MavResult::MAV_RESULT_FAILED
-    );
+    f.arm_refused("Vehicle breaching Polygon fence");
     assert_eq!(
         f.command(MavCmd::MAV_CMD_DO_FENCE_ENABLE, [2.0, 0.0]),
         MavResult::MAV_RESULT_DENIED
@@ -473,17 +453,7 @@ fn arming_outside_the_fence_or_without_a_position_is_refused() {
     // The circle about home without a position: ArduCopter's "Fence requires position".
     let mut f = Flight::new(fence_params(100.0), 6);
     f.fly(1.0);
-    assert_eq!(
-        f.command(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, [1.0, 0.0]),
-        MavResult::MAV_RESULT_FAILED
-    );
-    assert!(
-        f.texts()
-            .iter()
-            .any(|t| t == "PreArm: Fence requires position"),
-        "{:?}",
-        f.texts()
-    );
+    f.arm_refused("Fence requires position");
 }
 
 /// A rally point 10 m from where the vehicle is and 60 m from home: RTL goes there, not home,
