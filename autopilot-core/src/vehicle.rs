@@ -1505,7 +1505,8 @@ impl Vehicle {
 
     /// RTL (ArduCopter's mode_rtl): climb to RTL_ALT above home if lower, holding position;
     /// fly the leg home (or to a nearer rally point) at WPNAV_SPEED at that height; descend at
-    /// LAND_SPEED over it, land and disarm. Without a position it descends level (the EKF failsafe lands it anyway).
+    /// LAND_SPEED over it, land and disarm. Without a position it descends level (the EKF
+    /// failsafe lands it anyway).
     fn rtl_targets(
         &mut self,
         yaw_hold: f64,
