@@ -9,6 +9,9 @@ pub enum Mode {
     Stabilize = 0,
     /// Attitude from the sticks, throttle commands climb rate around a held altitude.
     AltHold = 2,
+    /// Flies the uploaded mission (`mission::auto::Auto` sets its targets); landed and armed it
+    /// waits for MAV_CMD_MISSION_START or a raised throttle.
+    Auto = 3,
     /// Follows attitude targets (SET_ATTITUDE_TARGET) or position / velocity targets
     /// (SET_POSITION_TARGET_*, DO_REPOSITION); with none, holds its position.
     Guided = 4,
@@ -30,7 +33,7 @@ pub enum Mode {
 /// A mode number the core does not implement.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Error)]
 #[error(
-    "mode {0} is not supported (STABILIZE 0, ALT_HOLD 2, GUIDED 4, LOITER 5, RTL 6, LAND 9, POSHOLD 16, BRAKE 17, GUIDED_NOGPS 20)"
+    "mode {0} is not supported (STABILIZE 0, ALT_HOLD 2, AUTO 3, GUIDED 4, LOITER 5, RTL 6, LAND 9, POSHOLD 16, BRAKE 17, GUIDED_NOGPS 20)"
 )]
 pub struct UnknownMode(pub u32);
 
@@ -40,6 +43,7 @@ impl TryFrom<u32> for Mode {
         Ok(match n {
             0 => Mode::Stabilize,
             2 => Mode::AltHold,
+            3 => Mode::Auto,
             4 => Mode::Guided,
             5 => Mode::Loiter,
             6 => Mode::Rtl,
@@ -63,6 +67,7 @@ impl Mode {
         match self {
             Mode::Stabilize => "STABILIZE",
             Mode::AltHold => "ALT_HOLD",
+            Mode::Auto => "AUTO",
             Mode::Guided => "GUIDED",
             Mode::Loiter => "LOITER",
             Mode::Rtl => "RTL",
@@ -83,7 +88,7 @@ impl Mode {
     pub fn needs_position(self) -> bool {
         matches!(
             self,
-            Mode::Guided | Mode::Loiter | Mode::Rtl | Mode::PosHold | Mode::Brake
+            Mode::Auto | Mode::Guided | Mode::Loiter | Mode::Rtl | Mode::PosHold | Mode::Brake
         )
     }
 
@@ -126,6 +131,7 @@ mod tests {
         for m in [
             Mode::Stabilize,
             Mode::AltHold,
+            Mode::Auto,
             Mode::Guided,
             Mode::Loiter,
             Mode::Rtl,
@@ -140,10 +146,8 @@ mod tests {
         assert_eq!(Mode::GuidedNoGps.number(), 20);
         assert_eq!(Mode::Loiter.number(), 5);
         assert_eq!(Mode::Brake.number(), 17);
-        assert_eq!(
-            Mode::try_from(3),
-            Err(UnknownMode(3)),
-            "AUTO is not built yet"
-        );
+        assert_eq!(Mode::try_from(3), Ok(Mode::Auto));
+        assert!(Mode::Auto.needs_position());
+        assert_eq!(Mode::try_from(7), Err(UnknownMode(7)));
     }
 }

@@ -263,6 +263,7 @@ param_table! {
     PscVelxyImax = "PSC_VELXY_IMAX", Real32, 1000.0, 0.0, 4500.0, "cm/s/s", "Position controller: largest acceleration the velocity integrator holds";
     PscJerkXy = "PSC_JERK_XY", Real32, 5.0, 1.0, 20.0, "m/s/s/s", "Position controller: jerk limit of the horizontal target";
     RtlAlt = "RTL_ALT", Int32, 1500.0, 200.0, 300_000.0, "cm", "RTL: climb to this height above home (if lower) before flying home";
+    WpYawBehavior = "WP_YAW_BEHAVIOR", Int8, 2.0, 0.0, 3.0, "", "AUTO's heading: 0 never changed, 1 faces the next waypoint, 2 as 1 but not on RTL, 3 along the ground course";
 }
 
 /// The parameters of one attitude axis's loop, by role: what the vehicle reads to build that

@@ -68,6 +68,77 @@ pub enum PositionError {
     /// RTL needs home (set at arming with a position, or by DO_SET_HOME).
     #[error("requires home")]
     NoHome,
+    /// AUTO's targets are flown in AUTO only.
+    #[error("not in AUTO")]
+    NotAuto,
+}
+
+/// What AUTO flies, set by the mission executor (`mission::auto::Auto`) item by item:
+/// ArduCopter's mode_auto sub-modes, flown with the pieces GUIDED and RTL fly (the shaped
+/// target, `WaypointNav`, the take-off climb, RTL's stages, LAND's descent). Points are m NED
+/// about the navigation filter's origin; heights m up in its datum.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum AutoTarget {
+    /// Hold where the target is at a steady height; landed, stay on the ground at idle
+    /// (waiting for MISSION_START).
+    Hold,
+    /// Climb straight up to this height, holding position (NAV_TAKEOFF).
+    Takeoff(f64),
+    /// Fly the straight leg from where the target is to `to` at WPNAV_SPEED (DO_CHANGE_SPEED's),
+    /// at `to`'s height; arrived within `radius` m of it, the leg's target there.
+    Waypoint {
+        /// Destination, m NED.
+        to: Vector3<f64>,
+        /// Acceptance radius, m.
+        radius: f64,
+    },
+    /// Hold at this point (arrived within WPNAV_RADIUS).
+    Loiter(Vector3<f64>),
+    /// Circle `center` at its height, `radius` m, `rate` rad/s (positive clockwise seen from
+    /// above), speeding up within WPNAV_ACCEL; [`AutoProgress::circled`] counts the angle.
+    Circle {
+        /// Centre, m NED.
+        center: Vector3<f64>,
+        /// Radius, m (> 0).
+        radius: f64,
+        /// Angular rate, rad/s.
+        rate: f64,
+    },
+    /// Descend at LAND_SPEED over this point (None: where the target is), land and disarm.
+    Land(Option<Vector2<f64>>),
+    /// RTL's stages (climb to RTL_ALT, fly home, land, disarm).
+    Rtl,
+}
+
+/// How the AUTO target is going, from the last step.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct AutoProgress {
+    /// Take-off height reached; waypoint reached (within its radius and height, the leg's
+    /// target there); loiter point within WPNAV_RADIUS.
+    pub arrived: bool,
+    /// Angle flown around a circle, rad.
+    pub circled: f64,
+}
+
+/// AUTO's state in the vehicle: the target, its leg or circle, its progress.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct AutoState {
+    target: AutoTarget,
+    leg: Option<WaypointNav>,
+    /// Circle: the angle (rad from north, clockwise) and rate (rad/s) now.
+    circle: Option<(f64, f64)>,
+    progress: AutoProgress,
+}
+
+impl Default for AutoState {
+    fn default() -> Self {
+        AutoState {
+            target: AutoTarget::Hold,
+            leg: None,
+            circle: None,
+            progress: AutoProgress::default(),
+        }
+    }
 }
 
 impl From<TargetError> for PositionError {
@@ -480,6 +551,7 @@ pub struct Vehicle {
     /// Home, m NED about the filter's origin (set at arming with a position, or by the GCS).
     home: Option<Vector3<f64>>,
     rtl: Option<RtlStage>,
+    auto: AutoState,
     /// Horizontal distance to the goal and cross-track error of the last step.
     nav_report: (Option<f64>, f64),
     status: Status,
@@ -526,6 +598,7 @@ impl Vehicle {
             yaw_goal: None,
             home: None,
             rtl: None,
+            auto: AutoState::default(),
             nav_report: (None, 0.0),
             status: Status {
                 mode: Mode::Stabilize,
@@ -611,6 +684,7 @@ impl Vehicle {
             self.speed_override = None;
             self.yaw_goal = None;
             self.rtl = None;
+            self.auto = AutoState::default();
             self.shaper = None;
             self.pos_ctl.reset();
         }
@@ -693,6 +767,56 @@ impl Vehicle {
         }
         self.guided_pos = Some((now, target));
         Ok(())
+    }
+
+    /// AUTO's target (from the mission executor); refused outside AUTO, without a position, or
+    /// when not finite. A new target starts from where the last one's target is.
+    pub fn set_auto_target(&mut self, target: AutoTarget) -> Result<(), PositionError> {
+        let finite = match target {
+            AutoTarget::Hold | AutoTarget::Rtl | AutoTarget::Land(None) => true,
+            AutoTarget::Takeoff(h) => h.is_finite(),
+            AutoTarget::Waypoint { to, radius } => {
+                to.iter().all(|v| v.is_finite()) && radius.is_finite() && radius > 0.0
+            }
+            AutoTarget::Loiter(p) => p.iter().all(|v| v.is_finite()),
+            AutoTarget::Circle {
+                center,
+                radius,
+                rate,
+            } => center.iter().all(|v| v.is_finite()) && radius > 0.0 && rate.is_finite(),
+            AutoTarget::Land(Some(p)) => p.iter().all(|v| v.is_finite()),
+        };
+        if !finite {
+            return Err(PositionError::NotFinite);
+        }
+        if self.mode != Mode::Auto {
+            return Err(PositionError::NotAuto);
+        }
+        if !self.position_ok() {
+            return Err(PositionError::NoPosition);
+        }
+        if target == AutoTarget::Rtl && self.home.is_none() {
+            return Err(PositionError::NoHome);
+        }
+        if target != self.auto.target {
+            self.auto = AutoState {
+                target,
+                ..AutoState::default()
+            };
+            self.rtl = None;
+            self.land_rate = 0.0;
+        }
+        Ok(())
+    }
+
+    /// AUTO's target and how it is going (arrived, angle circled).
+    pub fn auto_target(&self) -> (AutoTarget, AutoProgress) {
+        (self.auto.target, self.auto.progress)
+    }
+
+    /// The pilot's sticks as last set.
+    pub fn pilot_input(&self) -> PilotInput {
+        self.pilot
     }
 
     /// The GUIDED position target being flown, if any.
@@ -839,6 +963,8 @@ impl Vehicle {
         self.shaper = None;
         self.pos_ctl.reset();
         self.rtl = None;
+        self.auto.leg = None;
+        self.auto.circle = None;
     }
 
     fn pre_arm_checks(&self) -> Result<(), ArmError> {
@@ -1145,7 +1271,17 @@ impl Vehicle {
 
     /// LAND, or RTL's final descent: a touchdown is expected and ends in a disarm.
     fn landing(&self) -> bool {
-        self.mode == Mode::Land || self.mode == Mode::Rtl && self.rtl == Some(RtlStage::Land)
+        let rtl_landing = self.rtl == Some(RtlStage::Land);
+        match self.mode {
+            Mode::Land => true,
+            Mode::Rtl => rtl_landing,
+            Mode::Auto => match self.auto.target {
+                AutoTarget::Land(_) => true,
+                AutoTarget::Rtl => rtl_landing,
+                _ => false,
+            },
+            _ => false,
+        }
     }
 
     /// The horizontal speed limits of GUIDED's targets and RTL: WPNAV_*, DO_CHANGE_SPEED's
@@ -1295,6 +1431,10 @@ impl Vehicle {
                 (lean(angles, yaw), ThrustDemand::ClimbRate(0.0))
             }
             Mode::Rtl => self.rtl_targets(yaw_hold, height, horizontal, dt),
+            Mode::Auto if self.auto.target == AutoTarget::Rtl => {
+                self.rtl_targets(yaw_hold, height, horizontal, dt)
+            }
+            Mode::Auto => self.auto_targets(yaw_hold, height, horizontal, dt),
             Mode::Guided | Mode::GuidedNoGps if self.takeoff.is_some() => {
                 let yaw = self.heading(yaw_hold, 0.0, dt);
                 let thrust = ThrustDemand::Height {
@@ -1561,6 +1701,102 @@ impl Vehicle {
         }
     }
 
+    /// AUTO (ArduCopter's mode_auto sub-modes) on the executor's target: GUIDED's hold and
+    /// take-off, RTL's `WaypointNav` leg, a circle on the shaped target, LAND's descent holding
+    /// position as RTL's does. Without a position it descends level (the EKF failsafe lands it).
+    fn auto_targets(
+        &mut self,
+        yaw_hold: f64,
+        height: f64,
+        horizontal: Option<(Vector2<f64>, Vector2<f64>)>,
+        dt: f64,
+    ) -> (AttitudeDemand, ThrustDemand) {
+        let yaw = self.heading(yaw_hold, 0.0, dt);
+        let lean = |(roll, pitch): (f64, f64)| AttitudeDemand {
+            euler: [roll, pitch, yaw],
+            body_rates: None,
+        };
+        let Some(state) = horizontal else {
+            return (lean((0.0, 0.0)), self.land_descent(dt));
+        };
+        let lim = self.wp_limits();
+        let (up, down) = (self.cfg.guided_up, self.cfg.guided_down);
+        let at = |height| ThrustDemand::Height { height, up, down };
+        let mut progress = AutoProgress {
+            circled: self.auto.progress.circled,
+            ..AutoProgress::default()
+        };
+        let out = match self.auto.target {
+            AutoTarget::Hold | AutoTarget::Rtl => {
+                let angles = self.fly_to(None, Vector2::zeros(), &lim, state, yaw, dt);
+                (lean(angles), ThrustDemand::ClimbRate(0.0))
+            }
+            AutoTarget::Takeoff(goal) => {
+                let angles = self.fly_to(None, Vector2::zeros(), &lim, state, yaw, dt);
+                progress.arrived = height >= goal - TAKEOFF_REACHED_M;
+                (lean(angles), at(goal))
+            }
+            AutoTarget::Waypoint { to, radius } => {
+                let from = self.shaper.map_or(state.0, |s| s.pos);
+                let mut wp = match self.auto.leg {
+                    Some(wp) => wp,
+                    None => WaypointNav::new(from, to.xy()).unwrap_or_else(|| {
+                        WaypointNav::new(state.0, state.0).expect("the position is finite")
+                    }),
+                };
+                self.shaper = Some(wp.step(&lim, dt));
+                self.auto.leg = Some(wp);
+                let angles = self.track(state, yaw, dt);
+                progress.arrived = wp.reached(state.0, radius) && (height + to.z).abs() <= radius;
+                self.nav_report = (
+                    Some(wp.distance_to_destination(state.0)),
+                    wp.cross_track_error(state.0),
+                );
+                (lean(angles), at(-to.z))
+            }
+            AutoTarget::Loiter(p) => {
+                let angles = self.fly_to(Some(p.xy()), Vector2::zeros(), &lim, state, yaw, dt);
+                let dist = (p.xy() - state.0).norm();
+                progress.arrived = dist <= self.cfg.wp_radius;
+                self.nav_report = (Some(dist), 0.0);
+                (lean(angles), at(-p.z))
+            }
+            AutoTarget::Circle {
+                center,
+                radius,
+                rate,
+            } => {
+                // ArduCopter's AC_Circle: the rate is held to what WPNAV_SPEED and WPNAV_ACCEL
+                // allow on this radius, and ramped up to at WPNAV_ACCEL.
+                let max = (lim.speed / radius).min((lim.accel / radius).sqrt());
+                let rate_goal = rate.clamp(-max, max);
+                let rel = state.0 - center.xy();
+                let (angle, w) = *self.auto.circle.get_or_insert((rel.y.atan2(rel.x), 0.0));
+                let step = lim.accel / radius * dt;
+                let w = w + (rate_goal - w).clamp(-step, step);
+                let angle = wrap_pi(angle + w * dt);
+                self.auto.circle = Some((angle, w));
+                progress.circled += (w * dt).abs();
+                let (s, c) = angle.sin_cos();
+                let goal = center.xy() + Vector2::new(c, s) * radius;
+                let vel = Vector2::new(-s, c) * (radius * w);
+                let angles = self.fly_to(Some(goal), vel, &lim, state, yaw, dt);
+                self.nav_report = (Some((goal - state.0).norm()), 0.0);
+                (lean(angles), at(-center.z))
+            }
+            AutoTarget::Land(point) => {
+                let thrust = self.land_descent(dt);
+                let angles = self.fly_to(point, Vector2::zeros(), &lim, state, yaw, dt);
+                if let Some(p) = point {
+                    self.nav_report = (Some((p - state.0).norm()), 0.0);
+                }
+                (lean(angles), thrust)
+            }
+        };
+        self.auto.progress = progress;
+        out
+    }
+
     /// ArduCopter's land detector (land_detector.cpp). Armed on the ground counts as landed
     /// until the vehicle lifts off (thrust at least half of hover and climbing, or a metre
     /// up); in flight, thrust below half of hover with no climb or descent beyond
@@ -1647,6 +1883,9 @@ impl Vehicle {
         }
     }
 }
+
+/// A take-off counts as done this close below its height, m.
+const TAKEOFF_REACHED_M: f64 = 0.3;
 
 /// How long the ground must be seen holding the vehicle up before the attitude loop idles, s.
 const GROUND_SUPPORT_S: f64 = 0.5;

@@ -29,6 +29,7 @@ fn standard(mode: Mode) -> MavStandardMode {
     match mode {
         Mode::AltHold => MavStandardMode::MAV_STANDARD_MODE_ALTITUDE_HOLD,
         Mode::Land => MavStandardMode::MAV_STANDARD_MODE_LAND,
+        Mode::Auto => MavStandardMode::MAV_STANDARD_MODE_MISSION,
         // As ArduCopter's: POSHOLD is the position hold, RTL the safe recovery (LOITER and
         // BRAKE have no standard mode).
         Mode::PosHold => MavStandardMode::MAV_STANDARD_MODE_POSITION_HOLD,

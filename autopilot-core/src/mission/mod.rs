@@ -11,6 +11,7 @@
 // The *_INT frames are deprecated in the XML; QGC and MAVProxy still send them.
 #![allow(deprecated)]
 
+pub mod auto;
 pub mod plan;
 pub mod wpl;
 
