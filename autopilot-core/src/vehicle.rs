@@ -118,6 +118,8 @@ pub struct AutoProgress {
     pub arrived: bool,
     /// Angle flown around a circle, rad.
     pub circled: f64,
+    /// Where the vehicle is, m north and east, by the position its loops fly on.
+    pub position: Option<Vector2<f64>>,
 }
 
 /// AUTO's state in the vehicle: the target, its leg or circle, its progress.
@@ -799,8 +801,13 @@ impl Vehicle {
             return Err(PositionError::NoHome);
         }
         if target != self.auto.target {
+            let position = self.auto.progress.position;
             self.auto = AutoState {
                 target,
+                progress: AutoProgress {
+                    position,
+                    ..AutoProgress::default()
+                },
                 ..AutoState::default()
             };
             self.rtl = None;
@@ -1724,6 +1731,7 @@ impl Vehicle {
         let at = |height| ThrustDemand::Height { height, up, down };
         let mut progress = AutoProgress {
             circled: self.auto.progress.circled,
+            position: Some(state.0),
             ..AutoProgress::default()
         };
         let out = match self.auto.target {

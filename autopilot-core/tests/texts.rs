@@ -353,6 +353,7 @@ fn available_modes_lists_every_mode_and_current_mode_follows_changes() {
     let want = [
         (0, "STABILIZE"),
         (2, "ALT_HOLD"),
+        (3, "AUTO"),
         (4, "GUIDED"),
         (5, "LOITER"),
         (6, "RTL"),
@@ -363,7 +364,7 @@ fn available_modes_lists_every_mode_and_current_mode_follows_changes() {
     ];
     assert_eq!(modes.len(), want.len(), "{modes:?}");
     for (i, (n, name)) in want.iter().enumerate() {
-        assert_eq!(modes[i], (9, i as u8 + 1, *n, name.to_string()));
+        assert_eq!(modes[i], (10, i as u8 + 1, *n, name.to_string()));
     }
     let alt = available(&seen)[1].clone();
     assert_eq!(
@@ -371,13 +372,13 @@ fn available_modes_lists_every_mode_and_current_mode_follows_changes() {
         MavStandardMode::MAV_STANDARD_MODE_ALTITUDE_HOLD
     );
     // One mode by its index; an index past the last is refused.
-    b.command(MavCmd::MAV_CMD_REQUEST_MESSAGE, 435.0, 6.0);
-    b.command(MavCmd::MAV_CMD_REQUEST_MESSAGE, 435.0, 10.0);
+    b.command(MavCmd::MAV_CMD_REQUEST_MESSAGE, 435.0, 7.0);
+    b.command(MavCmd::MAV_CMD_REQUEST_MESSAGE, 435.0, 11.0);
     b.run(0.05);
     let seen = b.take();
     let one = available(&seen);
     assert_eq!(one.len(), 1);
-    assert_eq!((one[0].mode_index, one[0].custom_mode), (6, 9));
+    assert_eq!((one[0].mode_index, one[0].custom_mode), (7, 9));
     assert_eq!(
         acks(&seen)[1],
         (

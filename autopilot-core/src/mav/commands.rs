@@ -33,6 +33,7 @@ const DO_REPOSITION: u16 = MavCmd::MAV_CMD_DO_REPOSITION as u16;
 const CONDITION_YAW: u16 = MavCmd::MAV_CMD_CONDITION_YAW as u16;
 const DO_CHANGE_SPEED: u16 = MavCmd::MAV_CMD_DO_CHANGE_SPEED as u16;
 const NAV_RETURN_TO_LAUNCH: u16 = MavCmd::MAV_CMD_NAV_RETURN_TO_LAUNCH as u16;
+const MISSION_START: u16 = MavCmd::MAV_CMD_MISSION_START as u16;
 // Superseded by REQUEST_MESSAGE 242; MAVProxy and QGC still send it.
 #[allow(deprecated)]
 const GET_HOME_POSITION: u16 = MavCmd::MAV_CMD_GET_HOME_POSITION as u16;
@@ -178,6 +179,7 @@ impl Services {
             DO_REPOSITION => self.do_reposition(now, c),
             CONDITION_YAW => self.condition_yaw(c),
             DO_CHANGE_SPEED => self.change_speed(c),
+            MISSION_START => self.mission_start(p[0], p[1]),
             _ => MAV_RESULT_UNSUPPORTED,
         }
     }

@@ -235,9 +235,16 @@ impl Services {
     /// A mode change a GCS asked for, with ArduCopter's refusal ("Mode change to LOITER
     /// failed: requires position"); true when the vehicle is in `mode` after it.
     pub(super) fn change_mode(&mut self, mode: Mode) -> bool {
-        if mode != self.vehicle.mode()
-            && let Err(e) = self.vehicle.mode_allowed(mode)
-        {
+        let refusal = if mode == self.vehicle.mode() {
+            None
+        } else if let Err(e) = self.vehicle.mode_allowed(mode) {
+            Some(e.to_string())
+        } else if mode == Mode::Auto {
+            self.auto_refusal()
+        } else {
+            None
+        };
+        if let Some(e) = refusal {
             self.say(
                 MavSeverity::MAV_SEVERITY_WARNING,
                 &format!("Mode change to {} failed: {e}", mode.name()),
@@ -307,9 +314,9 @@ impl Services {
     /// direction (−1 counter-clockwise, 1 clockwise; for a relative turn), param4 1 relative.
     pub(super) fn condition_yaw(&mut self, c: &Command) -> MavResult {
         let p = c.params;
-        // As ArduCopter: the heading of the modes that fly themselves (GUIDED here; AUTO's
-        // mission items later), not the pilot's.
-        if !self.vehicle.is_armed() || self.vehicle.mode() != Mode::Guided {
+        // As ArduCopter: the heading of the modes that fly themselves (GUIDED, AUTO), not the
+        // pilot's.
+        if !self.vehicle.is_armed() || !matches!(self.vehicle.mode(), Mode::Guided | Mode::Auto) {
             return MavResult::MAV_RESULT_DENIED;
         }
         let (angle, rate) = (f64::from(p[0]), f64::from(p[1]));

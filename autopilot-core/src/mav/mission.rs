@@ -14,7 +14,9 @@
 use super::frame::{Frame, Payload};
 use super::{Event, Services};
 use crate::Micros;
+use crate::mission::auto::{Auto, AutoEvent};
 use crate::mission::{self, Item, MissionType, Notice, Progress, Refusal};
+use crate::nav::GeoPoint;
 use mavlink::MessageData;
 use mavlink::dialects::ardupilotmega::*;
 
@@ -525,6 +527,10 @@ impl Services {
         let t = mission_type_enum(u.kind);
         match self.mission.replace(u.kind, u.items) {
             Ok(()) => {
+                if u.kind == MissionType::Mission {
+                    // A new mission is flown from its start (in the air: at once).
+                    self.auto = Auto::default();
+                }
                 self.events.push(Event::MissionChanged);
                 self.mission_ack(u.link, u.from, t, MavMissionResult::MAV_MISSION_ACCEPTED);
             }
@@ -547,7 +553,10 @@ impl Services {
     /// MISSION_SET_CURRENT: ArduPilot answers with MISSION_CURRENT (sent on change; an
     /// item that does not exist gets the unchanged one and a STATUSTEXT).
     pub(super) fn mission_set_current(&mut self, link: usize, seq: u16) {
-        if !self.mission.set_current(seq) {
+        if self.mission.set_current(seq) {
+            let items = self.mission.items(MissionType::Mission);
+            self.auto.set_current(items, seq);
+        } else {
             self.tell(
                 link,
                 MavSeverity::MAV_SEVERITY_WARNING,
@@ -565,9 +574,74 @@ impl Services {
         if !valid || !self.mission.set_current(seq as u16) {
             return MavResult::MAV_RESULT_DENIED;
         }
+        let items = self.mission.items(MissionType::Mission);
+        self.auto.set_current(items, seq as u16);
         if reset == 1.0 {
             self.mission.set_progress(Progress::NotStarted);
         }
         MavResult::MAV_RESULT_ACCEPTED
+    }
+
+    /// Before each vehicle step: AUTO's executor on the store's mission, its events
+    /// published (MISSION_CURRENT, MISSION_ITEM_REACHED, STATUSTEXT, HOME_POSITION).
+    pub(super) fn fly_mission(&mut self, now: Micros) {
+        let items = self.mission.items(MissionType::Mission);
+        let events = self.auto.step(now, &mut self.vehicle, items);
+        for e in events {
+            match e {
+                AutoEvent::Started => self.mission.set_progress(Progress::Active),
+                AutoEvent::Current(seq) => {
+                    if seq != self.mission.current() {
+                        self.mission.set_current(seq);
+                    }
+                }
+                AutoEvent::Reached(seq) => {
+                    self.mission.reached(seq);
+                }
+                AutoEvent::HomeSet(ned) => {
+                    if let Some(o) = self.vehicle.nav().origin() {
+                        let home: GeoPoint = o.offset(&ned);
+                        self.set_home(home, true);
+                    }
+                }
+                AutoEvent::Text(severity, text) => self.say(severity, &text),
+                AutoEvent::Finished => self.mission.set_progress(Progress::Complete),
+                AutoEvent::Stopped => self.mission.set_progress(Progress::Paused),
+            }
+        }
+    }
+
+    /// Why AUTO may not be entered now (no mission; armed on the ground without a take-off
+    /// first), for the mode change's refusal.
+    pub(super) fn auto_refusal(&self) -> Option<String> {
+        Auto::check_entry(&self.vehicle, self.mission.items(MissionType::Mission)).err()
+    }
+
+    /// MAV_CMD_MISSION_START: param1 the first item, param2 the last (0: from the current
+    /// item / to the end); switches to AUTO (refused as a mode change is) and starts the
+    /// mission, from the ground too (ArduCopter's auto_armed). DENIED: no such items, or AUTO
+    /// refused.
+    pub(super) fn mission_start(&mut self, first: f32, last: f32) -> MavResult {
+        let item = |v: f32| {
+            (v.is_finite() && v.fract() == 0.0 && (0.0..=f32::from(u16::MAX)).contains(&v))
+                .then_some(v as u16)
+        };
+        let (Some(first), Some(last)) = (item(first), item(last)) else {
+            return MavResult::MAV_RESULT_DENIED;
+        };
+        if !self.change_mode(crate::Mode::Auto) {
+            return MavResult::MAV_RESULT_DENIED;
+        }
+        let items = self.mission.items(MissionType::Mission);
+        match self.auto.start(items, first, last) {
+            Ok(()) => MavResult::MAV_RESULT_ACCEPTED,
+            Err(why) => {
+                self.say(
+                    MavSeverity::MAV_SEVERITY_WARNING,
+                    &format!("Mission start refused: {why}"),
+                );
+                MavResult::MAV_RESULT_DENIED
+            }
+        }
     }
 }

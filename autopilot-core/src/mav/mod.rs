@@ -133,6 +133,8 @@ pub struct Services {
     mission: crate::mission::Store,
     /// A mission upload in progress.
     upload: Option<mission::Upload>,
+    /// AUTO's mission executor.
+    auto: crate::mission::auto::Auto,
     /// When a refused position target was last announced.
     target_refused_at: Option<Micros>,
 }
@@ -174,6 +176,7 @@ impl Services {
             load_permille: 0,
             mission: crate::mission::Store::default(),
             upload: None,
+            auto: crate::mission::auto::Auto::default(),
             target_refused_at: None,
         }
     }
@@ -243,6 +246,7 @@ impl Services {
         }
         self.fly_takeoff(now);
         self.apply_pilot(now);
+        self.fly_mission(now);
         let out = self.vehicle.step(now, sensors);
         self.sensors = *sensors;
         if let Some(p) = power {

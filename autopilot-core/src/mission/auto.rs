@@ -175,9 +175,14 @@ fn home_height(v: &Vehicle) -> f64 {
     v.home_ned().map_or(0.0, |h| -h.z)
 }
 
-/// Where the vehicle is, m NED (the estimate), with the height its loops fly on.
+/// Where the vehicle is, m NED, by what its loops fly on (the estimate, or the truth with
+/// EST_TRUTH).
 fn here(v: &Vehicle) -> Vector3<f64> {
-    let p = v.nav().solution().position_ned;
+    let p = v
+        .auto_target()
+        .1
+        .position
+        .unwrap_or_else(|| v.nav().solution().position_ned.xy());
     Vector3::new(p.x, p.y, -v.status().height)
 }
 
@@ -317,6 +322,11 @@ impl Auto {
             return ev;
         }
         if items.len() <= 1 {
+            // The mission was cleared: hold there.
+            if self.is_running() {
+                let _ = v.set_auto_target(AutoTarget::Hold);
+                ev.push(AutoEvent::Stopped);
+            }
             self.state = State::Done;
             return ev;
         }
@@ -710,5 +720,272 @@ impl Auto {
             // The next item's DO_ items may start in this step too.
             self.run_queue(now, v, items, ev);
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::params::Params;
+    use crate::sensors::{GpsFixType, GpsSample, SensorInputs, Truth};
+    use nalgebra::UnitQuaternion;
+
+    const DT_US: u64 = 2500;
+    const REL: u8 = MavFrame::MAV_FRAME_GLOBAL_RELATIVE_ALT as u8;
+
+    fn item(command: u16, params: [f32; 4], ned: (f64, f64), alt: f32) -> Item {
+        let p = GeoPoint::CMAC.offset(&Vector3::new(ned.0, ned.1, 0.0));
+        let (lat, lon, _) = p.to_mavlink();
+        Item {
+            command,
+            frame: REL,
+            params,
+            x: lat,
+            y: lon,
+            z: alt,
+            autocontinue: true,
+        }
+    }
+
+    fn wp(n: f64, e: f64) -> Item {
+        item(cmd::NAV_WAYPOINT, [0.0; 4], (n, e), 10.0)
+    }
+
+    fn with_home(rest: &[Item]) -> Vec<Item> {
+        let mut v = vec![Item::home(0, 0, 0.0)];
+        v.extend_from_slice(rest);
+        v
+    }
+
+    fn gps(t_us: u64) -> GpsSample {
+        let o = GeoPoint::CMAC;
+        GpsSample {
+            fix: GpsFixType::Fix3d,
+            latitude_deg: o.latitude_deg,
+            longitude_deg: o.longitude_deg,
+            altitude_msl_m: o.altitude_m,
+            velocity_ned: Vector3::zeros(),
+            satellites: 10,
+            hdop: 0.9,
+            vdop: 1.3,
+            horizontal_accuracy_m: 0.6,
+            vertical_accuracy_m: 1.0,
+            speed_accuracy_mps: 0.1,
+            week: 2300,
+            time_of_week_ms: (t_us / 100_000 * 100) as u32,
+            delay_s: 0.1,
+        }
+    }
+
+    /// A vehicle that flies on the truth (EST_TRUTH) over a "perfect plant": each step the
+    /// truth is put where the position controller's target is, so the executor's logic is
+    /// judged on its own. Armed in the air at 10 m in GUIDED, home at the origin.
+    struct Rig {
+        v: Vehicle,
+        t: u64,
+        truth: Truth,
+        events: Vec<(f64, AutoEvent)>,
+    }
+
+    impl Rig {
+        fn new() -> Rig {
+            let mut v = Vehicle::new(Params::default());
+            v.set_param("EST_TRUTH", 1.0).unwrap();
+            v.set_mode(Mode::Guided);
+            let truth = Truth {
+                attitude: UnitQuaternion::identity(),
+                rates: Vector3::zeros(),
+                position_ned: Vector3::new(0.0, 0.0, -10.0),
+                velocity_ned: Vector3::zeros(),
+            };
+            let mut rig = Rig {
+                v,
+                t: 0,
+                truth,
+                events: Vec::new(),
+            };
+            // The EKF's origin from a GPS at rest (the items are latitudes and longitudes).
+            for _ in 0..800 {
+                rig.plant_step();
+            }
+            assert!(rig.v.nav().origin().is_some());
+            rig.v.arm_airborne();
+            assert!(rig.v.set_home_ned(Vector3::zeros()));
+            rig
+        }
+
+        fn plant_step(&mut self) {
+            self.t += DT_US;
+            let s = SensorInputs {
+                gyro: Some(Vector3::zeros()),
+                accel: Some(Vector3::new(0.0, 0.0, -9.81)),
+                mag: Some(Vector3::new(0.27, -0.01, 0.04)),
+                baro_pressure_pa: Some(101_325.0),
+                baro_delay_s: 0.0,
+                gps: Some(gps(self.t)),
+                truth: Some(self.truth),
+            };
+            self.v.step(Micros(self.t), &s);
+            if let Some(p) = self.v.status().position_target {
+                let dt = DT_US as f64 * 1e-6;
+                self.truth.velocity_ned = (p - self.truth.position_ned) / dt;
+                self.truth.position_ned = p;
+            }
+        }
+
+        fn run(&mut self, auto: &mut Auto, items: &[Item], seconds: f64) {
+            for _ in 0..(seconds * 1e6 / DT_US as f64) as u64 {
+                let now = Micros(self.t + DT_US);
+                for e in auto.step(now, &mut self.v, items) {
+                    self.events.push((now.as_secs_f64(), e));
+                }
+                self.plant_step();
+            }
+        }
+
+        fn reached(&self) -> Vec<u16> {
+            self.events
+                .iter()
+                .filter_map(|(_, e)| match e {
+                    AutoEvent::Reached(s) => Some(*s),
+                    _ => None,
+                })
+                .collect()
+        }
+
+        fn time_of(&self, want: &AutoEvent) -> Option<f64> {
+            self.events.iter().find(|(_, e)| e == want).map(|(t, _)| *t)
+        }
+    }
+
+    fn fly(items: &[Item], seconds: f64) -> Rig {
+        let mut rig = Rig::new();
+        let mut auto = Auto::default();
+        rig.v.try_set_mode(Mode::Auto).unwrap();
+        rig.run(&mut auto, items, seconds);
+        rig
+    }
+
+    #[test]
+    fn waypoints_are_reached_in_order_and_the_mission_ends_holding_at_the_last() {
+        let items = with_home(&[wp(20.0, 0.0), wp(20.0, 20.0)]);
+        let rig = fly(&items, 30.0);
+        assert_eq!(rig.reached(), vec![1, 2]);
+        assert!(rig.time_of(&AutoEvent::Finished).is_some());
+        assert!(rig.events.iter().any(
+            |(_, e)| matches!(e, AutoEvent::Text(_, t) if t == "Mission: 2 WP")
+        ));
+        // MIS_DONE_BEHAVE 0: still in AUTO, holding at the last waypoint, still armed.
+        assert_eq!(rig.v.mode(), Mode::Auto);
+        assert!(rig.v.is_armed());
+        assert_eq!(rig.v.auto_target().0, AutoTarget::Hold);
+        let p = rig.truth.position_ned;
+        assert!((p.xy() - Vector2::new(20.0, 20.0)).norm() < 2.0, "{p}");
+        assert!((p.z + 10.0).abs() < 0.5, "{p}");
+    }
+
+    #[test]
+    fn do_jump_repeats_as_many_times_as_it_says() {
+        // 1 → 2, jump to 1 twice more: 1 2 1 2 1 2, then 4.
+        let jump = item(cmd::DO_JUMP, [1.0, 2.0, 0.0, 0.0], (0.0, 0.0), 0.0);
+        let items = with_home(&[wp(10.0, 0.0), wp(10.0, 10.0), jump, wp(0.0, 10.0)]);
+        let rig = fly(&items, 80.0);
+        assert_eq!(rig.reached(), vec![1, 2, 1, 2, 1, 2, 4]);
+        // Repeat 0 never jumps; the counts start over when the mission does.
+        let mut auto = Auto::default();
+        let none = item(cmd::DO_JUMP, [1.0, 0.0, 0.0, 0.0], (0.0, 0.0), 0.0);
+        let items = with_home(&[wp(10.0, 0.0), none, wp(0.0, 10.0)]);
+        assert_eq!(auto.next_nav(&items, 2).unwrap().map(|n| n.0), Some(3));
+        // −1 jumps forever.
+        let forever = item(cmd::DO_JUMP, [1.0, -1.0, 0.0, 0.0], (0.0, 0.0), 0.0);
+        let items = with_home(&[wp(10.0, 0.0), forever, wp(0.0, 10.0)]);
+        for _ in 0..1000 {
+            assert_eq!(auto.next_nav(&items, 2).unwrap().map(|n| n.0), Some(1));
+        }
+        // Jumps with no nav item between them are an error, not a hang.
+        let a = item(cmd::DO_JUMP, [2.0, -1.0, 0.0, 0.0], (0.0, 0.0), 0.0);
+        let b = item(cmd::DO_JUMP, [1.0, -1.0, 0.0, 0.0], (0.0, 0.0), 0.0);
+        assert!(auto.next_nav(&with_home(&[a, b]), 1).is_err());
+    }
+
+    #[test]
+    fn a_waypoint_holds_for_its_time_and_condition_delay_holds_back_the_do_items() {
+        // Waypoint 1 with a 5 s hold; after it, a 3 s CONDITION_DELAY gates DO_CHANGE_SPEED.
+        let mut first = wp(30.0, 0.0);
+        first.params[0] = 5.0;
+        let delay = item(cmd::CONDITION_DELAY, [3.0, 0.0, 0.0, 0.0], (0.0, 0.0), 0.0);
+        let speed = item(cmd::DO_CHANGE_SPEED, [1.0, 2.0, -1.0, 0.0], (0.0, 0.0), 0.0);
+        let items = with_home(&[wp(0.0, 0.0), first, delay, speed, wp(30.0, 30.0)]);
+        let rig = fly(&items, 60.0);
+        assert_eq!(rig.reached(), vec![1, 2, 5]);
+        let text = |t: &str| {
+            let want = AutoEvent::Text(MavSeverity::MAV_SEVERITY_INFO, t.into());
+            rig.time_of(&want).unwrap_or_else(|| panic!("no {t:?}"))
+        };
+        // Arrival at 2 is when its hold starts: "Reached" (and MISSION_ITEM_REACHED) come
+        // 5 s later, as ArduCopter's verify_nav_wp.
+        let started_2 = text("Mission: 2 WP");
+        let delay_at = text("Mission: 3 CondDelay");
+        let speed_at = text("Mission: 4 ChangeSpeed");
+        assert!((speed_at - delay_at - 3.0).abs() < 0.01, "{delay_at} {speed_at}");
+        assert!(delay_at - started_2 < 0.01);
+        let reached_2 = rig.time_of(&AutoEvent::Reached(2)).unwrap();
+        // The leg of 30 m takes ≥ 30/WPNAV_SPEED; reached after the hold.
+        assert!(reached_2 - started_2 >= 5.0 + 3.0, "{started_2} {reached_2}");
+        // The last leg flown at DO_CHANGE_SPEED's 2 m/s: ≥ 15 s for 30 m.
+        let leg = rig.time_of(&AutoEvent::Reached(5)).unwrap() - reached_2;
+        assert!(leg > 15.0, "{leg}");
+    }
+
+    #[test]
+    fn loiter_time_holds_and_loiter_turns_circles_its_turns() {
+        let lt = item(cmd::NAV_LOITER_TIME, [4.0, 0.0, 0.0, 0.0], (10.0, 0.0), 10.0);
+        let turns = item(cmd::NAV_LOITER_TURNS, [1.0, 0.0, 8.0, 0.0], (10.0, 0.0), 10.0);
+        let items = with_home(&[lt, turns]);
+        let rig = fly(&items, 80.0);
+        assert_eq!(rig.reached(), vec![1, 2]);
+        let loiter = rig.time_of(&AutoEvent::Reached(1)).unwrap();
+        let circle = rig.time_of(&AutoEvent::Reached(2)).unwrap() - loiter;
+        // One turn of 8 m at ≤ 20°/s: at least 18 s, plus the move to the edge.
+        assert!(circle >= 18.0 && circle < 40.0, "{circle}");
+        // The hold at the end is at the circle's end, on its 8 m edge.
+        let d = (rig.truth.position_ned.xy() - Vector2::new(10.0, 0.0)).norm();
+        assert!((d - 8.0).abs() < 1.0, "{d}");
+    }
+
+    #[test]
+    fn entry_needs_a_mission_and_from_the_ground_a_take_off_first() {
+        let mut v = Vehicle::new(Params::default());
+        assert_eq!(
+            Auto::check_entry(&v, &with_home(&[])),
+            Err("no mission".into())
+        );
+        v.arm(true).unwrap();
+        assert!(v.is_landed());
+        assert_eq!(
+            Auto::check_entry(&v, &with_home(&[wp(1.0, 1.0)])),
+            Err("Missing Takeoff Cmd".into())
+        );
+        let takeoff = item(cmd::NAV_TAKEOFF, [0.0; 4], (0.0, 0.0), 10.0);
+        assert_eq!(
+            Auto::check_entry(&v, &with_home(&[takeoff, wp(1.0, 1.0)])),
+            Ok(())
+        );
+        let mut auto = Auto::default();
+        assert!(auto.start(&with_home(&[takeoff]), 5, 0).is_err());
+    }
+
+    #[test]
+    fn set_current_jumps_to_the_item() {
+        let items = with_home(&[wp(10.0, 0.0), wp(10.0, 10.0), wp(0.0, 10.0)]);
+        let mut rig = Rig::new();
+        let mut auto = Auto::default();
+        rig.v.try_set_mode(Mode::Auto).unwrap();
+        rig.run(&mut auto, &items, 0.5);
+        assert_eq!(auto.current(), Some(1));
+        assert!(auto.set_current(&items, 3));
+        assert!(!auto.set_current(&items, 4));
+        rig.run(&mut auto, &items, 20.0);
+        assert_eq!(rig.reached(), vec![3]);
     }
 }

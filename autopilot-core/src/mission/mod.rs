@@ -161,13 +161,13 @@ const fn shape(command: MavCmd, positional: bool, nan_yaw: bool) -> Shape {
     }
 }
 
-/// What each list takes: the commands the vehicle flies (ArduCopter's subset the issue names).
+/// What each list takes: the commands the vehicle flies (ArduCopter's subset the issue names;
+/// NAV_SPLINE_WAYPOINT is not flown, so it is refused).
 fn shapes(kind: MissionType) -> &'static [Shape] {
     use MavCmd::*;
     const MISSION: &[Shape] = &[
         shape(MAV_CMD_NAV_TAKEOFF, false, true),
         shape(MAV_CMD_NAV_WAYPOINT, true, true),
-        shape(MAV_CMD_NAV_SPLINE_WAYPOINT, true, false),
         shape(MAV_CMD_NAV_LOITER_TIME, true, false),
         shape(MAV_CMD_NAV_LOITER_TURNS, true, false),
         shape(MAV_CMD_NAV_LOITER_UNLIM, true, true),
@@ -283,6 +283,9 @@ pub fn check_item(kind: MissionType, seq: usize, it: &Item) -> Result<(), Refusa
             ));
         }
     }
+    if kind == MissionType::Mission {
+        check_flyable(seq, it)?;
+    }
     if !it.z.is_finite() || it.z.abs() > 100_000.0 {
         return Err(refuse(
             MAV_MISSION_INVALID_PARAM7,
@@ -312,6 +315,55 @@ pub fn check_item(kind: MissionType, seq: usize, it: &Item) -> Result<(), Refusa
         }
     }
     Ok(())
+}
+
+/// What AUTO (`auto.rs`) cannot fly, refused at upload so nothing accepted is skipped: the
+/// parameters of each command as ArduCopter reads them.
+fn check_flyable(seq: usize, it: &Item) -> Result<(), Refusal> {
+    use MavMissionResult::*;
+    let p = it.params;
+    let name = command_name(it.command);
+    let bad = |i: usize, what: &str| {
+        let result = [
+            MAV_MISSION_INVALID_PARAM1,
+            MAV_MISSION_INVALID_PARAM2,
+            MAV_MISSION_INVALID_PARAM3,
+            MAV_MISSION_INVALID_PARAM4,
+        ][i];
+        Err(refuse(
+            result,
+            format!("mission item {seq} ({name}): param{} {} {what}", i + 1, p[i]),
+        ))
+    };
+    let unsupported = |why: String| {
+        Err(refuse(
+            MAV_MISSION_UNSUPPORTED,
+            format!("mission item {seq} ({name}): {why}"),
+        ))
+    };
+    match it.command {
+        cmd::NAV_WAYPOINT if p[0] < 0.0 => bad(0, "s: a hold time is not negative"),
+        cmd::NAV_WAYPOINT if p[1] < 0.0 => bad(1, "m: an acceptance radius is not negative"),
+        cmd::NAV_LOITER_TIME if p[0] < 0.0 => bad(0, "s: a loiter time is not negative"),
+        cmd::NAV_LOITER_TURNS if p[0] < 0.0 => bad(0, "turns: not negative"),
+        cmd::NAV_LOITER_TURNS if p[2].abs() > 1000.0 => bad(2, "m: radius above 1000 m"),
+        cmd::CONDITION_DELAY if p[0] < 0.0 => bad(0, "s: a delay is not negative"),
+        cmd::CONDITION_YAW if !(0.0..=360.0).contains(&p[0]) => bad(0, "deg: 0 to 360"),
+        cmd::CONDITION_YAW if p[1] < 0.0 => bad(1, "deg/s: not negative"),
+        cmd::CONDITION_YAW if p[3] != 0.0 && p[3] != 1.0 => bad(3, "(0 absolute, 1 relative)"),
+        // Climb and descent speeds (speed types 2 and 3) are not built.
+        cmd::DO_CHANGE_SPEED if p[0] != 0.0 && p[0] != 1.0 => {
+            unsupported(format!("speed type {} (0 or 1 only)", p[0]))
+        }
+        cmd::DO_CHANGE_SPEED if p[1] > 0.0 && !(0.2..=20.0).contains(&p[1]) => {
+            bad(1, "m/s: 0.2 to 20 (or -1: unchanged)")
+        }
+        cmd::DO_SET_HOME if p[0] != 0.0 && p[0] != 1.0 => bad(0, "(1 here, 0 the item's point)"),
+        cmd::DO_SET_HOME if p[0] == 0.0 && (!is_global(it.frame) || it.x == 0 && it.y == 0) => {
+            unsupported("a home at no point (param1 0 needs a latitude and longitude)".into())
+        }
+        _ => Ok(()),
+    }
 }
 
 /// A whole list (items as stored, MISSION's item 0 home's slot, not checked): every item,
@@ -853,6 +905,42 @@ mod tests {
             check_list(MissionType::Mission, &bad).unwrap_err().result,
             MavMissionResult::MAV_MISSION_INVALID_PARAM1
         );
+    }
+
+    #[test]
+    fn what_auto_cannot_fly_is_refused_at_upload() {
+        let with = |command: u16, params: [f32; 4]| Item {
+            command,
+            params,
+            ..wp(-35.0, 149.0, 10.0)
+        };
+        let result = |it: Item| check_item(MissionType::Mission, 1, &it).map_err(|r| r.result);
+        use MavMissionResult::*;
+        assert_eq!(
+            result(with(cmd::NAV_SPLINE_WAYPOINT, [0.0; 4])),
+            Err(MAV_MISSION_UNSUPPORTED)
+        );
+        // Climb speed (type 2) is not built; ground speed is.
+        assert_eq!(
+            result(with(cmd::DO_CHANGE_SPEED, [2.0, 3.0, -1.0, 0.0])),
+            Err(MAV_MISSION_UNSUPPORTED)
+        );
+        assert_eq!(result(with(cmd::DO_CHANGE_SPEED, [1.0, 3.0, -1.0, 0.0])), Ok(()));
+        assert_eq!(
+            result(with(cmd::NAV_WAYPOINT, [-1.0, 0.0, 0.0, 0.0])),
+            Err(MAV_MISSION_INVALID_PARAM1)
+        );
+        assert_eq!(
+            result(with(cmd::CONDITION_YAW, [90.0, 10.0, 1.0, 2.0])),
+            Err(MAV_MISSION_INVALID_PARAM4)
+        );
+        let home_nowhere = Item {
+            x: 0,
+            y: 0,
+            ..with(cmd::DO_SET_HOME, [0.0; 4])
+        };
+        assert_eq!(result(home_nowhere), Err(MAV_MISSION_UNSUPPORTED));
+        assert_eq!(result(with(cmd::DO_SET_HOME, [1.0, 0.0, 0.0, 0.0])), Ok(()));
     }
 
     #[test]
