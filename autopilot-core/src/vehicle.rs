@@ -1755,7 +1755,14 @@ impl Vehicle {
                 self.shaper = Some(wp.step(&lim, dt));
                 self.auto.leg = Some(wp);
                 let angles = self.track(state, yaw, dt);
-                progress.arrived = wp.reached(state.0, radius) && (height + to.z).abs() <= radius;
+                // ArduCopter's reached_wp_destination: the leg's target at the end and the
+                // vehicle within the radius. The target's last centimetres are an exponential
+                // tail (the shaper's linear region), seconds long; within a quarter of the
+                // radius (at most LEG_END_M) it counts as there, moving at a walk.
+                let target_left = wp.distance_to_destination(wp.target().pos);
+                progress.arrived = target_left <= (0.25 * radius).min(LEG_END_M)
+                    && wp.distance_to_destination(state.0) <= radius
+                    && (height + to.z).abs() <= radius;
                 self.nav_report = (
                     Some(wp.distance_to_destination(state.0)),
                     wp.cross_track_error(state.0),
@@ -1891,6 +1898,9 @@ impl Vehicle {
         }
     }
 }
+
+/// An AUTO leg's target this close to its end counts as there, m (see `auto_targets`).
+const LEG_END_M: f64 = 0.5;
 
 /// A take-off counts as done this close below its height, m.
 const TAKEOFF_REACHED_M: f64 = 0.3;
