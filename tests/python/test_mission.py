@@ -7,7 +7,7 @@ import math
 import pathlib
 import time
 
-from kestrel import SitlUp, Vehicle, mavutil, takeoff, wait_for, wait_position_ok
+from kestrel import SitlUp, Vehicle, arm_guided, command, mavutil, takeoff, wait_for, wait_position_ok
 from pymavlink import mavwp  # noqa: E402  (after kestrel: MAVLINK20 first)
 from test_parity_texts import run_mavproxy
 
@@ -168,3 +168,82 @@ def test_mavproxy_wp_load_and_wp_list(bin_path, tmp_path):
         assert download(m)[1:] == wpl_items(SQUARE)[1:]
     finally:
         v.close()
+
+
+def offset(lat, lon, north, east):
+    """(lat, lon) degE7 `north`, `east` m from a point (flat Earth: a few tens of metres)."""
+    dlat = north / 111_319.5
+    dlon = east / (111_319.5 * math.cos(math.radians(lat * 1e-7)))
+    return int(round(lat + dlat * 1e7)), int(round(lon + dlon * 1e7))
+
+
+def test_auto_flies_the_mission_from_the_ground_and_lands(bin_path, tmp_path):
+    """As ArduCopter for a GCS without sticks: armed in GUIDED on the ground, AUTO, then
+    MAV_CMD_MISSION_START; every nav item reached in order (MISSION_ITEM_REACHED), MISSION_CURRENT
+    advancing, NAV_CONTROLLER_OUTPUT with the distance to the waypoint, and at the end the vehicle
+    lands and disarms. The mission goes up as `QGC WPL 110` text, read by pymavlink's loader."""
+    up = SitlUp(bin_path, "--instance", str(INSTANCE), "--speed", "5")
+    try:
+        m = up.connect(INSTANCE)
+        wait_position_ok(m)
+        home = wait_for(m, "HOME_POSITION", timeout=8.0)
+        assert home is not None
+        lat, lon = home.latitude, home.longitude
+        legs = [(20, 0), (20, 20), (0, 20), (0, 0)]
+        lines = ["QGC WPL 110",
+                 f"0\t1\t0\t16\t0\t0\t0\t0\t{lat * 1e-7:.8f}\t{lon * 1e-7:.8f}\t{home.altitude * 1e-3:.2f}\t1",
+                 "1\t0\t3\t22\t0\t0\t0\t0\t0\t0\t8\t1"]
+        for k, (n, e) in enumerate(legs):
+            la, lo = offset(lat, lon, n, e)
+            lines.append(f"{k + 2}\t0\t3\t16\t0\t0\t0\t0\t{la * 1e-7:.8f}\t{lo * 1e-7:.8f}\t8\t1")
+        lines.append("6\t0\t3\t21\t0\t0\t0\t0\t0\t0\t0\t1")
+        path = tmp_path / "box.waypoints"
+        path.write_text("\n".join(lines) + "\n")
+        items = wpl_items(path)
+        result, texts = upload(m, items)
+        assert result == mav.MAV_MISSION_ACCEPTED, texts
+        # LAND at 1 m/s: the test's wall time (ArduCopter lands at LAND_SPEED too).
+        m.mav.param_set_send(m.target_system, 1, b"LAND_SPEED", 100, mav.MAV_PARAM_TYPE_INT16)
+        assert wait_for(m, "PARAM_VALUE", lambda p: p.param_id == "LAND_SPEED") is not None
+        arm_guided(m, "GUIDED")
+        m.set_mode("AUTO")
+        ack = wait_for(m, "COMMAND_ACK", lambda a: a.command == 176)
+        assert ack is not None and ack.result == 0, ack
+        # Landed in AUTO it waits for MISSION_START.
+        time.sleep(1.0)
+        pos = wait_for(m, "GLOBAL_POSITION_INT")
+        assert pos.relative_alt < 1000, pos
+        ack = command(m, mav.MAV_CMD_MISSION_START, 0, 0)
+        assert ack is not None and ack.result == 0, ack
+        reached, current, dists, texts = [], [], [], []
+        armed, alt_max = True, 0
+        deadline = time.time() + 50.0
+        while time.time() < deadline:
+            msg = m.recv_match(type=["MISSION_ITEM_REACHED", "MISSION_CURRENT", "NAV_CONTROLLER_OUTPUT",
+                                     "HEARTBEAT", "STATUSTEXT", "GLOBAL_POSITION_INT"],
+                               blocking=True, timeout=0.5)
+            if msg is None or msg.get_srcSystem() != m.target_system:
+                continue
+            t = msg.get_type()
+            if t == "MISSION_ITEM_REACHED":
+                reached.append(msg.seq)
+            elif t == "MISSION_CURRENT" and (not current or current[-1] != msg.seq):
+                current.append(msg.seq)
+            elif t == "NAV_CONTROLLER_OUTPUT":
+                dists.append(msg.wp_dist)
+            elif t == "STATUSTEXT":
+                texts.append(msg.text)
+            elif t == "GLOBAL_POSITION_INT":
+                alt_max = max(alt_max, msg.relative_alt)
+            elif t == "HEARTBEAT" and msg.type != mav.MAV_TYPE_GCS:
+                armed = bool(msg.base_mode & mav.MAV_MODE_FLAG_SAFETY_ARMED)
+                if not armed and 6 in reached:
+                    break
+        assert reached == [1, 2, 3, 4, 5, 6], (reached, texts)
+        assert [s for s in current if s >= 1] == [1, 2, 3, 4, 5, 6], current
+        assert "Mission: 2 WP" in texts and "Reached command #5" in texts, texts
+        assert max(dists) >= 15, f"NAV_CONTROLLER_OUTPUT.wp_dist never showed a leg: {dists}"
+        assert 6_500 < alt_max < 10_000, f"climbed to {alt_max} mm (take-off to 8 m)"
+        assert not armed, "landed but still armed"
+    finally:
+        up.stop()
