@@ -209,8 +209,8 @@ def test_auto_flies_the_mission_from_the_ground_and_lands(bin_path, tmp_path):
         m.set_mode("AUTO")
         ack = wait_for(m, "COMMAND_ACK", lambda a: a.command == 176)
         assert ack is not None and ack.result == 0, ack
-        # Landed in AUTO it waits for MISSION_START.
-        time.sleep(1.0)
+        # Landed in AUTO it waits for MISSION_START (well inside DISARM_DELAY's 10 s).
+        time.sleep(0.4)
         pos = wait_for(m, "GLOBAL_POSITION_INT")
         assert pos.relative_alt < 1000, pos
         ack = command(m, mav.MAV_CMD_MISSION_START, 0, 0)
