@@ -116,3 +116,27 @@ pub struct MotorOutputs {
     /// Pulse width per channel, µs.
     pub pwm_us: [f64; 4],
 }
+
+#[cfg(test)]
+impl GpsSample {
+    /// A good 3-D fix at rest at CMAC (ArduPilot's SITL home), its epoch at `t_us` (tests).
+    pub(crate) fn at_rest(t_us: u64) -> GpsSample {
+        let o = crate::nav::GeoPoint::CMAC;
+        GpsSample {
+            fix: GpsFixType::Fix3d,
+            latitude_deg: o.latitude_deg,
+            longitude_deg: o.longitude_deg,
+            altitude_msl_m: o.altitude_m,
+            velocity_ned: Vector3::zeros(),
+            satellites: 10,
+            hdop: 0.9,
+            vdop: 1.3,
+            horizontal_accuracy_m: 0.6,
+            vertical_accuracy_m: 1.0,
+            speed_accuracy_mps: 0.1,
+            week: 2300,
+            time_of_week_ms: (t_us / 100_000 * 100) as u32,
+            delay_s: 0.1,
+        }
+    }
+}

@@ -2014,23 +2014,7 @@ mod tests {
 
     /// A 10 Hz GPS epoch at rest over CMAC for vehicle time `t_us`.
     fn gps_at(t_us: u64) -> crate::sensors::GpsSample {
-        let o = crate::nav::GeoPoint::CMAC;
-        crate::sensors::GpsSample {
-            fix: crate::sensors::GpsFixType::Fix3d,
-            latitude_deg: o.latitude_deg,
-            longitude_deg: o.longitude_deg,
-            altitude_msl_m: o.altitude_m,
-            velocity_ned: Vector3::zeros(),
-            satellites: 10,
-            hdop: 0.9,
-            vdop: 1.3,
-            horizontal_accuracy_m: 0.6,
-            vertical_accuracy_m: 1.0,
-            speed_accuracy_mps: 0.1,
-            week: 2300,
-            time_of_week_ms: (t_us / 100_000 * 100) as u32,
-            delay_s: 0.1,
-        }
+        crate::sensors::GpsSample::at_rest(t_us)
     }
 
     #[test]

@@ -32,7 +32,13 @@ fn step_vehicle(v: &mut Vehicle, p: &mut Plant) {
 /// home), RTL; as `QGC WPL 110` text, read as a scenario reads a mission file.
 /// The corners come back m NED about CMAC (the truth's frame).
 fn square(o: GeoPoint) -> (Vec<Item>, Vec<Vector2<f64>>) {
-    let corners = [(0.0, 0.0), (50.0, 0.0), (50.0, 50.0), (0.0, 50.0), (0.0, 0.0)];
+    let corners = [
+        (0.0, 0.0),
+        (50.0, 0.0),
+        (50.0, 50.0),
+        (0.0, 50.0),
+        (0.0, 0.0),
+    ];
     let mut text = String::from("QGC WPL 110\n");
     text += &format!(
         "0\t1\t0\t16\t0\t0\t0\t0\t{}\t{}\t{}\t1\n",
@@ -182,7 +188,12 @@ fn square_mission(speed_cms: f64, verbose: bool) -> (f64, f64) {
             .iter()
             .find(|(_, _, e)| e == want)
             .map(|(t, p, _)| (*t, *p))
-            .unwrap_or_else(|| panic!("no {want:?} in {:?}", events.iter().map(|e| &e.2).collect::<Vec<_>>()))
+            .unwrap_or_else(|| {
+                panic!(
+                    "no {want:?} in {:?}",
+                    events.iter().map(|e| &e.2).collect::<Vec<_>>()
+                )
+            })
     };
     let reached: Vec<u16> = events
         .iter()
@@ -201,7 +212,10 @@ fn square_mission(speed_cms: f64, verbose: bool) -> (f64, f64) {
     }
     let rms = (xt_sq / xt_n as f64).sqrt();
     for (k, (sq, n, max)) in per_leg.iter().enumerate().skip(1) {
-        eprintln!("leg {k}: cross-track {:.2} m RMS, {max:.2} max", (sq / *n as f64).sqrt());
+        eprintln!(
+            "leg {k}: cross-track {:.2} m RMS, {max:.2} max",
+            (sq / *n as f64).sqrt()
+        );
     }
     if verbose {
         for (t, p, e) in &events {

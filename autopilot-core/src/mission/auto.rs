@@ -190,9 +190,7 @@ fn here(v: &Vehicle) -> Vector3<f64> {
 /// others above home; None for an AMSL height with no origin.
 fn item_height(v: &Vehicle, it: &Item) -> Option<f64> {
     if is_amsl(it.frame) {
-        v.nav()
-            .origin()
-            .map(|o| f64::from(it.z) - o.altitude_m)
+        v.nav().origin().map(|o| f64::from(it.z) - o.altitude_m)
     } else {
         Some(home_height(v) + f64::from(it.z))
     }
@@ -338,15 +336,13 @@ impl Auto {
                     self.start_requested = true;
                 }
             }
-            State::Running(_) if !v.is_armed() => {
-                if !self.landing() {
-                    // Disarmed mid-mission: it resumes here.
-                    self.resume = self.current().unwrap_or(0);
-                    self.state = State::Waiting;
-                    self.start_requested = false;
-                    ev.push(AutoEvent::Stopped);
-                    return ev;
-                }
+            // Disarmed mid-mission (not by a landing it flew): it resumes here.
+            State::Running(_) if !v.is_armed() && !self.landing() => {
+                self.resume = self.current().unwrap_or(0);
+                self.state = State::Waiting;
+                self.start_requested = false;
+                ev.push(AutoEvent::Stopped);
+                return ev;
             }
             _ => {}
         }
@@ -426,13 +422,7 @@ impl Auto {
     }
 
     /// Start the next nav item from `from` on, or finish.
-    fn advance(
-        &mut self,
-        v: &mut Vehicle,
-        items: &[Item],
-        from: usize,
-        ev: &mut Vec<AutoEvent>,
-    ) {
+    fn advance(&mut self, v: &mut Vehicle, items: &[Item], from: usize, ev: &mut Vec<AutoEvent>) {
         match self.next_nav(items, from) {
             Ok(Some((nav, mut queue))) => {
                 // The DO_ items after the nav item run while it flies.
@@ -609,11 +599,9 @@ impl Auto {
                 cmd::CONDITION_DELAY => {
                     r.delay_until = Some(Micros(now.0 + (p[0].max(0.0) * 1e6) as u64));
                 }
-                cmd::DO_CHANGE_SPEED => {
-                    // param2 > 0 is a speed; −1 and 0 leave it (ArduCopter).
-                    if p[1] > 0.0 {
-                        v.set_speed(p[1]);
-                    }
+                // param2 > 0 is a speed; −1 and 0 leave it (ArduCopter).
+                cmd::DO_CHANGE_SPEED if p[1] > 0.0 => {
+                    v.set_speed(p[1]);
                 }
                 cmd::DO_SET_HOME => {
                     let home = if p[0] == 1.0 {
@@ -727,7 +715,7 @@ impl Auto {
 mod tests {
     use super::*;
     use crate::params::Params;
-    use crate::sensors::{GpsFixType, GpsSample, SensorInputs, Truth};
+    use crate::sensors::{GpsSample, SensorInputs, Truth};
     use nalgebra::UnitQuaternion;
 
     const DT_US: u64 = 2500;
@@ -755,26 +743,6 @@ mod tests {
         let mut v = vec![Item::home(0, 0, 0.0)];
         v.extend_from_slice(rest);
         v
-    }
-
-    fn gps(t_us: u64) -> GpsSample {
-        let o = GeoPoint::CMAC;
-        GpsSample {
-            fix: GpsFixType::Fix3d,
-            latitude_deg: o.latitude_deg,
-            longitude_deg: o.longitude_deg,
-            altitude_msl_m: o.altitude_m,
-            velocity_ned: Vector3::zeros(),
-            satellites: 10,
-            hdop: 0.9,
-            vdop: 1.3,
-            horizontal_accuracy_m: 0.6,
-            vertical_accuracy_m: 1.0,
-            speed_accuracy_mps: 0.1,
-            week: 2300,
-            time_of_week_ms: (t_us / 100_000 * 100) as u32,
-            delay_s: 0.1,
-        }
     }
 
     /// A vehicle that flies on the truth (EST_TRUTH) over a "perfect plant": each step the
@@ -822,7 +790,7 @@ mod tests {
                 mag: Some(Vector3::new(0.27, -0.01, 0.04)),
                 baro_pressure_pa: Some(101_325.0),
                 baro_delay_s: 0.0,
-                gps: Some(gps(self.t)),
+                gps: Some(GpsSample::at_rest(self.t)),
                 truth: Some(self.truth),
             };
             self.v.step(Micros(self.t), &s);
@@ -872,9 +840,11 @@ mod tests {
         let rig = fly(&items, 30.0);
         assert_eq!(rig.reached(), vec![1, 2]);
         assert!(rig.time_of(&AutoEvent::Finished).is_some());
-        assert!(rig.events.iter().any(
-            |(_, e)| matches!(e, AutoEvent::Text(_, t) if t == "Mission: 2 WP")
-        ));
+        assert!(
+            rig.events
+                .iter()
+                .any(|(_, e)| matches!(e, AutoEvent::Text(_, t) if t == "Mission: 2 WP"))
+        );
         // MIS_DONE_BEHAVE 0: still in AUTO, holding at the last waypoint, still armed.
         assert_eq!(rig.v.mode(), Mode::Auto);
         assert!(rig.v.is_armed());
@@ -927,11 +897,17 @@ mod tests {
         let started_2 = text("Mission: 2 WP");
         let delay_at = text("Mission: 3 CondDelay");
         let speed_at = text("Mission: 4 ChangeSpeed");
-        assert!((speed_at - delay_at - 3.0).abs() < 0.01, "{delay_at} {speed_at}");
+        assert!(
+            (speed_at - delay_at - 3.0).abs() < 0.01,
+            "{delay_at} {speed_at}"
+        );
         assert!(delay_at - started_2 < 0.01);
         let reached_2 = rig.time_of(&AutoEvent::Reached(2)).unwrap();
         // The leg of 30 m takes ≥ 30/WPNAV_SPEED; reached after the hold.
-        assert!(reached_2 - started_2 >= 5.0 + 3.0, "{started_2} {reached_2}");
+        assert!(
+            reached_2 - started_2 >= 5.0 + 3.0,
+            "{started_2} {reached_2}"
+        );
         // The last leg flown at DO_CHANGE_SPEED's 2 m/s: ≥ 15 s for 30 m.
         let leg = rig.time_of(&AutoEvent::Reached(5)).unwrap() - reached_2;
         assert!(leg > 15.0, "{leg}");
@@ -939,15 +915,25 @@ mod tests {
 
     #[test]
     fn loiter_time_holds_and_loiter_turns_circles_its_turns() {
-        let lt = item(cmd::NAV_LOITER_TIME, [4.0, 0.0, 0.0, 0.0], (10.0, 0.0), 10.0);
-        let turns = item(cmd::NAV_LOITER_TURNS, [1.0, 0.0, 8.0, 0.0], (10.0, 0.0), 10.0);
+        let lt = item(
+            cmd::NAV_LOITER_TIME,
+            [4.0, 0.0, 0.0, 0.0],
+            (10.0, 0.0),
+            10.0,
+        );
+        let turns = item(
+            cmd::NAV_LOITER_TURNS,
+            [1.0, 0.0, 8.0, 0.0],
+            (10.0, 0.0),
+            10.0,
+        );
         let items = with_home(&[lt, turns]);
         let rig = fly(&items, 80.0);
         assert_eq!(rig.reached(), vec![1, 2]);
         let loiter = rig.time_of(&AutoEvent::Reached(1)).unwrap();
         let circle = rig.time_of(&AutoEvent::Reached(2)).unwrap() - loiter;
         // One turn of 8 m at ≤ 20°/s: at least 18 s, plus the move to the edge.
-        assert!(circle >= 18.0 && circle < 40.0, "{circle}");
+        assert!((18.0..40.0).contains(&circle), "{circle}");
         // The hold at the end is at the circle's end, on its 8 m edge.
         let d = (rig.truth.position_ned.xy() - Vector2::new(10.0, 0.0)).norm();
         assert!((d - 8.0).abs() < 1.0, "{d}");

@@ -332,7 +332,11 @@ fn check_flyable(seq: usize, it: &Item) -> Result<(), Refusal> {
         ][i];
         Err(refuse(
             result,
-            format!("mission item {seq} ({name}): param{} {} {what}", i + 1, p[i]),
+            format!(
+                "mission item {seq} ({name}): param{} {} {what}",
+                i + 1,
+                p[i]
+            ),
         ))
     };
     let unsupported = |why: String| {
@@ -925,7 +929,10 @@ mod tests {
             result(with(cmd::DO_CHANGE_SPEED, [2.0, 3.0, -1.0, 0.0])),
             Err(MAV_MISSION_UNSUPPORTED)
         );
-        assert_eq!(result(with(cmd::DO_CHANGE_SPEED, [1.0, 3.0, -1.0, 0.0])), Ok(()));
+        assert_eq!(
+            result(with(cmd::DO_CHANGE_SPEED, [1.0, 3.0, -1.0, 0.0])),
+            Ok(())
+        );
         assert_eq!(
             result(with(cmd::NAV_WAYPOINT, [-1.0, 0.0, 0.0, 0.0])),
             Err(MAV_MISSION_INVALID_PARAM1)
