@@ -671,3 +671,89 @@ fn legacy_mission_items_in_degrees_are_taken_and_a_nan_latitude_refused() {
     );
     assert!(dx <= 20 && dy <= 77, "{dx} {dy}");
 }
+
+#[test]
+fn auto_and_mission_start_are_refused_without_a_mission_and_start_takes_only_its_items() {
+    let mut g = Gcs::new();
+    let ack_of = |seen: &[(u64, MavMessage)], cmd: MavCmd| {
+        seen.iter().find_map(|(_, m)| match m {
+            MavMessage::COMMAND_ACK(a) if a.command == cmd => Some(a.result),
+            _ => None,
+        })
+    };
+    let texts = |seen: &[(u64, MavMessage)]| -> Vec<String> {
+        seen.iter()
+            .filter_map(|(_, m)| match m {
+                MavMessage::STATUSTEXT(s) => Some(s.text.to_str().unwrap_or("").to_owned()),
+                _ => None,
+            })
+            .collect()
+    };
+    // No mission: AUTO refused in ArduCopter's words, MISSION_START DENIED.
+    g.send(&command_long(
+        MavCmd::MAV_CMD_DO_SET_MODE,
+        [1.0, 3.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+    ));
+    g.send(&command_long(MavCmd::MAV_CMD_MISSION_START, [0.0; 7]));
+    g.wait(0.05);
+    let seen = g.drain();
+    assert_eq!(
+        ack_of(&seen, MavCmd::MAV_CMD_DO_SET_MODE),
+        Some(MavResult::MAV_RESULT_FAILED)
+    );
+    assert_eq!(
+        ack_of(&seen, MavCmd::MAV_CMD_MISSION_START),
+        Some(MavResult::MAV_RESULT_DENIED)
+    );
+    assert!(
+        texts(&seen)
+            .iter()
+            .any(|t| t == "Mode change to AUTO failed: no mission"),
+        "{:?}",
+        texts(&seen)
+    );
+    assert_ne!(g.s.vehicle().mode(), autopilot_core::Mode::Auto);
+    // With one (disarmed: arming checks the position): items it lacks are DENIED and said so;
+    // a whole range is ACCEPTED and AUTO entered.
+    assert_eq!(
+        g.upload(&square(), MISSION).0,
+        MavMissionResult::MAV_MISSION_ACCEPTED
+    );
+    for bad in [[9.0, 0.0], [1.5, 0.0], [3.0, 2.0], [f32::NAN, 0.0]] {
+        g.send(&command_long(
+            MavCmd::MAV_CMD_MISSION_START,
+            [bad[0], bad[1], 0.0, 0.0, 0.0, 0.0, 0.0],
+        ));
+        g.wait(0.02);
+        let seen = g.drain();
+        assert_eq!(
+            ack_of(&seen, MavCmd::MAV_CMD_MISSION_START),
+            Some(MavResult::MAV_RESULT_DENIED),
+            "{bad:?}"
+        );
+    }
+    g.send(&command_long(
+        MavCmd::MAV_CMD_MISSION_START,
+        [1.0, 4.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+    ));
+    g.wait(0.05);
+    let seen = g.drain();
+    assert_eq!(
+        ack_of(&seen, MavCmd::MAV_CMD_MISSION_START),
+        Some(MavResult::MAV_RESULT_ACCEPTED)
+    );
+    assert_eq!(g.s.vehicle().mode(), autopilot_core::Mode::Auto);
+    // Disarmed it waits: nothing started, MISSION_CURRENT in AUTO's mission mode.
+    g.wait(2.0);
+    let seen = g.drain();
+    let cur = seen
+        .iter()
+        .rev()
+        .find_map(|(_, m)| match m {
+            MavMessage::MISSION_CURRENT(c) => Some(c.clone()),
+            _ => None,
+        })
+        .expect("MISSION_CURRENT");
+    assert_eq!(cur.mission_mode, 1);
+    assert_eq!(cur.mission_state, MissionState::MISSION_STATE_NOT_STARTED);
+}

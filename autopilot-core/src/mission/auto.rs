@@ -757,13 +757,18 @@ mod tests {
 
     impl Rig {
         fn new() -> Rig {
+            Rig::armed(true)
+        }
+
+        /// Armed in the air at 10 m, or on the ground (landed).
+        fn armed(airborne: bool) -> Rig {
             let mut v = Vehicle::new(Params::default());
             v.set_param("EST_TRUTH", 1.0).unwrap();
             v.set_mode(Mode::Guided);
             let truth = Truth {
                 attitude: UnitQuaternion::identity(),
                 rates: Vector3::zeros(),
-                position_ned: Vector3::new(0.0, 0.0, -10.0),
+                position_ned: Vector3::new(0.0, 0.0, if airborne { -10.0 } else { 0.0 }),
                 velocity_ned: Vector3::zeros(),
             };
             let mut rig = Rig {
@@ -777,7 +782,11 @@ mod tests {
                 rig.plant_step();
             }
             assert!(rig.v.nav().origin().is_some());
-            rig.v.arm_airborne();
+            if airborne {
+                rig.v.arm_airborne();
+            } else {
+                rig.v.arm(true).unwrap();
+            }
             assert!(rig.v.set_home_ned(Vector3::zeros()));
             rig
         }
@@ -959,6 +968,51 @@ mod tests {
         );
         let mut auto = Auto::default();
         assert!(auto.start(&with_home(&[takeoff]), 5, 0).is_err());
+    }
+
+    #[test]
+    fn landed_it_waits_for_mission_start_or_a_raised_throttle() {
+        let takeoff = item(cmd::NAV_TAKEOFF, [0.0; 4], (0.0, 0.0), 10.0);
+        let items = with_home(&[takeoff, wp(10.0, 0.0)]);
+        for by_command in [true, false] {
+            let mut rig = Rig::armed(false);
+            assert!(rig.v.is_landed());
+            Auto::check_entry(&rig.v, &items).unwrap();
+            rig.v.try_set_mode(Mode::Auto).unwrap();
+            let mut auto = Auto::default();
+            rig.run(&mut auto, &items, 2.0);
+            assert!(rig.events.is_empty(), "{:?}", rig.events);
+            assert_eq!(rig.v.auto_target().0, AutoTarget::Hold);
+            if by_command {
+                auto.start(&items, 0, 0).unwrap();
+            } else {
+                rig.v.set_pilot_input(crate::modes::PilotInput {
+                    throttle: 0.6,
+                    ..Default::default()
+                });
+            }
+            rig.run(&mut auto, &items, 0.01);
+            assert_eq!(rig.events[0].1, AutoEvent::Started);
+            assert_eq!(rig.events[1].1, AutoEvent::Current(1));
+            assert_eq!(rig.v.auto_target().0, AutoTarget::Takeoff(10.0));
+        }
+    }
+
+    #[test]
+    fn wp_yaw_behavior_faces_the_waypoint_or_keeps_the_heading() {
+        let items = with_home(&[wp(0.0, 30.0)]);
+        for (behavior, want) in [(2.0, std::f64::consts::FRAC_PI_2), (0.0, 0.0)] {
+            let mut rig = Rig::new();
+            rig.v.set_param("WP_YAW_BEHAVIOR", behavior).unwrap();
+            rig.v.try_set_mode(Mode::Auto).unwrap();
+            let mut auto = Auto::default();
+            rig.run(&mut auto, &items, 3.0);
+            let yaw = rig.v.status().attitude_target.euler_angles().2;
+            assert!(
+                (yaw - want).abs() < 0.05,
+                "WP_YAW_BEHAVIOR {behavior}: yaw {yaw}"
+            );
+        }
     }
 
     #[test]
