@@ -17,7 +17,7 @@ from pymavlink import mavutil  # noqa: E402  (MAVLINK20 must be set first)
 from conftest import REPO  # noqa: E402
 from kestrel import Vehicle, command, set_param, wait_for  # noqa: E402
 
-MODES = {"STABILIZE": 0, "ALT_HOLD": 2, "GUIDED": 4, "LOITER": 5, "RTL": 6, "LAND": 9,
+MODES = {"STABILIZE": 0, "ALT_HOLD": 2, "AUTO": 3, "GUIDED": 4, "LOITER": 5, "RTL": 6, "LAND": 9,
          "POSHOLD": 16, "BRAKE": 17, "GUIDED_NOGPS": 20}
 
 
