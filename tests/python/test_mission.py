@@ -7,6 +7,8 @@ import math
 import pathlib
 import time
 
+import pytest
+
 from kestrel import SitlUp, Vehicle, arm_guided, command, mavutil, takeoff, wait_for, wait_position_ok
 from pymavlink import mavwp  # noqa: E402  (after kestrel: MAVLINK20 first)
 from test_parity_texts import run_mavproxy
@@ -80,6 +82,7 @@ def download(m, mission_type=mav.MAV_MISSION_TYPE_MISSION):
     return items
 
 
+@pytest.mark.xdist_group("up-8")
 def test_a_wpl_mission_uploads_and_downloads_back_identical_with_home_first(bin_path):
     items = wpl_items(SQUARE)
     assert len(items) == 8
@@ -103,6 +106,7 @@ def test_a_wpl_mission_uploads_and_downloads_back_identical_with_home_first(bin_
         up.stop()
 
 
+@pytest.mark.xdist_group("up-8")
 def test_bad_uploads_are_refused_with_the_result_and_a_text_while_the_vehicle_flies(bin_path):
     good = wpl_items(SQUARE)
     servo = [dict(i) for i in good]
@@ -177,6 +181,7 @@ def offset(lat, lon, north, east):
     return int(round(lat + dlat * 1e7)), int(round(lon + dlon * 1e7))
 
 
+@pytest.mark.xdist_group("up-8")
 def test_auto_flies_the_mission_from_the_ground_and_lands(bin_path, tmp_path):
     """As ArduCopter for a GCS without sticks: armed in GUIDED on the ground, AUTO, then
     MAV_CMD_MISSION_START; every nav item reached in order (MISSION_ITEM_REACHED), MISSION_CURRENT
