@@ -376,7 +376,10 @@ fn replay_targets(
         seed: 0,
         duration_s: (last - t0).max(0.0) + 0.01,
         estimator_from_s: 0.0,
+        position_from_s: 0.0,
         mode: FlightMode::GuidedNogps,
+        mission: None,
+        commands: Vec::new(),
         plant: replay_options(bench, start, true),
         controller: Controller {
             attitude: AttitudeSource::Truth,

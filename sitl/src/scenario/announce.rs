@@ -87,7 +87,9 @@ impl EkfWatch {
         }
     }
 
-    fn say(&mut self, t: f64, kind: Kind, text: String) {
+    /// Records `text` as said at `t` (the runner's refusals of commands, in the services'
+    /// words, too).
+    pub fn say(&mut self, t: f64, kind: Kind, text: String) {
         tracing::debug!(t, %text, "announced");
         self.announcements.push(Announcement { t_s: t, text, kind });
     }

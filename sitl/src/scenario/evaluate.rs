@@ -10,8 +10,8 @@
 
 use super::announce::{Announcement, Kind};
 use super::figures::{
-    AltitudeMetric, Axis, AxisMetric, EstimatorMetric, Figures, Group, MixerMetric, TiltMetric,
-    VehicleMetric,
+    AltitudeMetric, Axis, AxisMetric, EstimatorMetric, Figures, Group, Leg, MixerMetric,
+    PositionMetric, TiltMetric, VehicleMetric,
 };
 use super::metrics::{Step, Trace, enters_for_good, error_stats};
 use super::schedule::{Channel, Schedule};
@@ -39,7 +39,31 @@ pub struct RunInfo<'a> {
     pub duration_s: f64,
     /// Run time from which the estimator's errors are measured, s.
     pub estimator_from_s: f64,
+    /// Run time from which the position figures are measured, s.
+    pub position_from_s: f64,
+    /// Times at which a `[[command]]` changed the mode (not the vehicle's own change), s.
+    pub mode_commands_s: Vec<f64>,
+    /// `[[command]]`s the vehicle refused.
+    pub commands_refused: usize,
+    /// The mission's waypoints, in order.
+    pub waypoints: Vec<Waypoint>,
+    /// WPNAV_SPEED, m/s: what a leg's time is predicted with.
+    pub wp_speed_m_s: f64,
 }
+
+/// A mission waypoint in the plant's frame.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Waypoint {
+    /// Its mission item (sequence number, home 0).
+    pub item: u16,
+    /// North and east of the plant's home, m.
+    pub ne_m: [f64; 2],
+    /// Acceptance radius, m.
+    pub radius_m: f64,
+}
+
+/// Speed of the position target below which it counts as held still, m/s.
+pub const HOLD_STILL_M_S: f64 = 0.05;
 
 impl Axis {
     /// Every axis, in order.
@@ -105,7 +129,8 @@ pub fn figures(run: &Trajectory, info: &RunInfo) -> Figures {
         (AltitudeMetric::RmsDeviationM, Some(trace.rms_error())),
     ]);
     figures.estimator = estimator_figures(run, info);
-    figures.vehicle = vehicle_figures(run, info.announcements);
+    figures.vehicle = vehicle_figures(run, info);
+    (figures.position, figures.legs) = position_figures(run, info);
     let saturated_frames = run.samples.iter().filter(|s| s.saturated).count();
     figures.mixer = Group::from([(
         MixerMetric::SaturationS,
@@ -190,8 +215,9 @@ fn estimator_figures(run: &Trajectory, info: &RunInfo) -> Group<EstimatorMetric>
 
 /// The vehicle's mode and arming at the end, when it first changed mode on its own, when its
 /// EKF failsafe triggered and how often it announced a GPS glitch.
-fn vehicle_figures(run: &Trajectory, said: &[Announcement]) -> Group<VehicleMetric> {
-    let (Some(first), Some(last)) = (run.samples.first(), run.samples.last()) else {
+fn vehicle_figures(run: &Trajectory, info: &RunInfo) -> Group<VehicleMetric> {
+    let said = info.announcements;
+    let (Some(_), Some(last)) = (run.samples.first(), run.samples.last()) else {
         return Group::new();
     };
     let mut group = Group::from([
@@ -201,8 +227,18 @@ fn vehicle_figures(run: &Trajectory, said: &[Announcement]) -> Group<VehicleMetr
             Some(f64::from(u8::from(last.armed))),
         ),
     ]);
-    if let Some(change) = run.samples.iter().find(|s| s.mode != first.mode) {
-        group.insert(VehicleMetric::ModeChangeS, Some(change.t));
+    let own_change = run.samples.windows(2).find(|w| {
+        w[1].mode != w[0].mode && !info.mode_commands_s.contains(&w[1].t)
+    });
+    if let Some(change) = own_change {
+        group.insert(VehicleMetric::ModeChangeS, Some(change[1].t));
+    }
+    // Only a scenario with commands has any to refuse.
+    if !info.mode_commands_s.is_empty() || info.commands_refused > 0 {
+        group.insert(
+            VehicleMetric::CommandsRefused,
+            Some(info.commands_refused as f64),
+        );
     }
     if let Some(a) = said.iter().find(|a| a.kind == Kind::EkfFailsafe) {
         group.insert(VehicleMetric::EkfFailsafeS, Some(a.t_s));
@@ -210,6 +246,166 @@ fn vehicle_figures(run: &Trajectory, said: &[Announcement]) -> Group<VehicleMetr
     let glitches = said.iter().filter(|a| a.kind == Kind::GpsGlitch).count();
     group.insert(VehicleMetric::GpsGlitchAnnouncements, Some(glitches as f64));
     group
+}
+
+/// Horizontal distance between two north/east points, m.
+fn distance(a: [f64; 2], b: [f64; 2]) -> f64 {
+    (a[0] - b[0]).hypot(a[1] - b[1])
+}
+
+/// The truth against the held point, the landing point against home and its target, and the
+/// mission's legs (see `docs/scenarios.md`, Position).
+fn position_figures(run: &Trajectory, info: &RunInfo) -> (Group<PositionMetric>, Vec<Leg>) {
+    use PositionMetric as M;
+    let mut group = Group::from([(M::FromS, Some(info.position_from_s))]);
+    let ne = |s: &Sample| [s.position_ned_m[0], s.position_ned_m[1]];
+    let target = |s: &Sample| [s.position_target_m[0], s.position_target_m[1]];
+    let finite = |p: [f64; 2]| p.iter().all(|v| v.is_finite());
+    // Held: a target that stands still (moved under HOLD_STILL_M_S since the last frame).
+    let held: Vec<f64> = run
+        .samples
+        .windows(2)
+        .filter(|w| w[1].t >= info.position_from_s)
+        .filter(|w| {
+            let (a, b) = (target(&w[0]), target(&w[1]));
+            finite(a) && finite(b) && distance(a, b) <= HOLD_STILL_M_S * info.frame_s
+        })
+        .map(|w| distance(ne(&w[1]), target(&w[1])))
+        .collect();
+    if let Some(e) = error_stats(held.iter().copied()) {
+        group.extend([
+            (M::HoldErrorRmsM, Some(e.rms)),
+            (M::HoldErrorMaxM, Some(e.max)),
+        ]);
+    }
+    group.insert(M::HoldS, Some(held.len() as f64 * info.frame_s));
+    // The landing: the first disarm after being armed.
+    let landed = run
+        .samples
+        .windows(2)
+        .position(|w| w[0].armed && !w[1].armed && w[1].t >= info.position_from_s);
+    if let Some(i) = landed {
+        let at = &run.samples[i + 1];
+        group.insert(M::LandedS, Some(at.t));
+        group.insert(M::LandingFromHomeM, Some(distance(ne(at), [0.0, 0.0])));
+        let aim = run.samples[..=i]
+            .iter()
+            .rev()
+            .map(target)
+            .find(|p| finite(*p));
+        if let Some(aim) = aim {
+            group.insert(M::LandingFromTargetM, Some(distance(ne(at), aim)));
+        }
+    }
+    let legs = legs(run, info);
+    if !info.waypoints.is_empty() {
+        let n = info.waypoints.len();
+        let reached = legs.iter().filter(|l| l.reached).count();
+        group.extend([
+            (M::Waypoints, Some(n as f64)),
+            (M::WaypointsReached, Some(reached as f64)),
+            (M::WaypointsMissed, Some((n - reached) as f64)),
+        ]);
+        // Every waypoint flown to; the cross-track error over all of their frames.
+        if legs.len() == n {
+            let worst = legs.iter().map(|l| l.closest_m).fold(0.0, f64::max);
+            group.insert(M::ReachDistanceMaxM, Some(worst));
+        } else {
+            group.insert(M::ReachDistanceMaxM, None);
+        }
+        let xtrack: Vec<f64> = legs_xtrack(run, info, &legs);
+        if let Some(e) = error_stats(xtrack) {
+            group.extend([(M::XtrackRmsM, Some(e.rms)), (M::XtrackMaxM, Some(e.max))]);
+        }
+        let predicted: f64 = legs.iter().map(|l| l.length_m).sum::<f64>() / info.wp_speed_m_s;
+        let flown = (legs.len() == n && legs.iter().all(|l| l.time_s.is_some()))
+            .then(|| legs.iter().filter_map(|l| l.time_s).sum::<f64>());
+        group.insert(M::MissionS, flown);
+        if legs.len() == n {
+            group.insert(M::MissionPredictedS, Some(predicted));
+            group.insert(M::MissionTimeRatio, flown.map(|f| f / predicted));
+        }
+    }
+    (group, legs)
+}
+
+/// The frames AUTO flew toward each waypoint: its first and one-past-last sample index.
+fn leg_windows(run: &Trajectory, info: &RunInfo) -> Vec<(Waypoint, usize, usize)> {
+    let mut out = Vec::new();
+    for wp in &info.waypoints {
+        let Some(start) = run
+            .samples
+            .iter()
+            .position(|s| s.mission_item == Some(wp.item))
+        else {
+            break;
+        };
+        let end = run.samples[start..]
+            .iter()
+            .position(|s| s.mission_item != Some(wp.item))
+            .map_or(run.samples.len(), |n| start + n);
+        out.push((*wp, start, end));
+    }
+    out
+}
+
+/// Distance of `p` from the line through `a` and `b` (from `a` if they coincide), m.
+fn line_distance(p: [f64; 2], a: [f64; 2], b: [f64; 2]) -> f64 {
+    let (dx, dy) = (b[0] - a[0], b[1] - a[1]);
+    let len = dx.hypot(dy);
+    if len < 1e-9 {
+        return distance(p, a);
+    }
+    ((p[1] - a[1]) * dx - (p[0] - a[0]) * dy).abs() / len
+}
+
+fn legs(run: &Trajectory, info: &RunInfo) -> Vec<Leg> {
+    let ne = |s: &Sample| [s.position_ned_m[0], s.position_ned_m[1]];
+    let mut previous: Option<[f64; 2]> = None;
+    let mut out = Vec::new();
+    for (wp, start, end) in leg_windows(run, info) {
+        let frames = &run.samples[start..end];
+        let from = previous.unwrap_or_else(|| ne(&frames[0]));
+        let off: Vec<f64> = frames
+            .iter()
+            .map(|s| line_distance(ne(s), from, wp.ne_m))
+            .collect();
+        let e = error_stats(off.iter().copied());
+        let closest = frames
+            .iter()
+            .map(|s| distance(ne(s), wp.ne_m))
+            .fold(f64::INFINITY, f64::min);
+        // Passed: AUTO went on to another item before the end of the run.
+        let time_s = (end < run.samples.len()).then(|| run.samples[end].t - frames[0].t);
+        out.push(Leg {
+            item: wp.item,
+            from_ne_m: from,
+            to_ne_m: wp.ne_m,
+            length_m: distance(from, wp.ne_m),
+            time_s,
+            xtrack_rms_m: e.map_or(0.0, |e| e.rms),
+            xtrack_max_m: e.map_or(0.0, |e| e.max),
+            closest_m: closest,
+            radius_m: wp.radius_m,
+            reached: closest <= wp.radius_m,
+        });
+        previous = Some(wp.ne_m);
+    }
+    out
+}
+
+/// The cross-track errors of every leg's frames, together.
+fn legs_xtrack(run: &Trajectory, info: &RunInfo, legs: &[Leg]) -> Vec<f64> {
+    let ne = |s: &Sample| [s.position_ned_m[0], s.position_ned_m[1]];
+    leg_windows(run, info)
+        .iter()
+        .zip(legs)
+        .flat_map(|((_, start, end), leg)| {
+            run.samples[*start..*end]
+                .iter()
+                .map(move |s| line_distance(ne(s), leg.from_ne_m, leg.to_ne_m))
+        })
+        .collect()
 }
 
 fn axis_figures(trace: &Trace, axis: Axis, index: usize, info: &RunInfo) -> Group<AxisMetric> {
@@ -312,6 +508,11 @@ mod tests {
             frame_s: FRAME,
             duration_s: 2.0,
             estimator_from_s: 0.0,
+            position_from_s: 0.0,
+            mode_commands_s: vec![],
+            commands_refused: 0,
+            waypoints: vec![],
+            wp_speed_m_s: 10.0,
         };
         let f = figures(&synthetic(), &info);
         let value = |key| match f.get(key) {
@@ -391,6 +592,11 @@ mod tests {
             frame_s: FRAME,
             duration_s: 1000.0 * FRAME,
             estimator_from_s: 0.0,
+            position_from_s: 0.0,
+            mode_commands_s: vec![],
+            commands_refused: 0,
+            waypoints: vec![],
+            wp_speed_m_s: 10.0,
         };
         let run = Trajectory { samples };
         let f = figures(&run, &info);

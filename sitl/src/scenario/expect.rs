@@ -17,7 +17,7 @@ use serde::{Deserialize, Serialize};
 
 use super::figures::{
     AltitudeMetric, Axis, AxisMetric, EstimatorMetric, Figures, Key, Lookup, MixerMetric,
-    TiltMetric, VehicleMetric,
+    PositionMetric, TiltMetric, VehicleMetric,
 };
 
 /// Limits on one figure; at least one of `min` and `max`.
@@ -87,6 +87,9 @@ pub struct Expect {
     /// Bounds on the vehicle as a whole (its mode at the end: a failsafe).
     #[serde(default)]
     pub vehicle: BTreeMap<VehicleMetric, Bound>,
+    /// Bounds on horizontal position: the held point, the landing point, the mission.
+    #[serde(default)]
+    pub position: BTreeMap<PositionMetric, Bound>,
 }
 
 /// One bound held against the figure it names.
@@ -177,6 +180,7 @@ impl Expect {
         out.extend(self.estimator.iter().map(|(m, b)| (Key::Estimator(*m), *b)));
         out.extend(self.mixer.iter().map(|(m, b)| (Key::Mixer(*m), *b)));
         out.extend(self.vehicle.iter().map(|(m, b)| (Key::Vehicle(*m), *b)));
+        out.extend(self.position.iter().map(|(m, b)| (Key::Position(*m), *b)));
         out
     }
 

@@ -3,7 +3,7 @@
 //! Every figure has one path, the same in the JSON and in a scenario's `[expect]` table:
 //! `axes.roll.rise_s`, `tilt.level_s`, `altitude.max_deviation_m`,
 //! `estimator.attitude_error_rms_deg`, `estimator.horizontal_error_p95_m`, `mixer.saturation_s`,
-//! `vehicle.mode_at_end`. A figure that does not apply to
+//! `vehicle.mode_at_end`, `position.hold_error_rms_m`. A figure that does not apply to
 //! the run (no step on that axis, no estimator in the loop) is absent; one that applies but was
 //! never reached (a response that never settled) is `null`.
 
@@ -141,13 +141,60 @@ metric_names! {
         ModeAtEnd = "mode_at_end",
         /// 1 if the vehicle was still armed at the end, 0 if it had disarmed (landed).
         ArmedAtEnd = "armed_at_end",
-        /// Time of the first mode change the vehicle made on its own (a failsafe), s; absent
-        /// when it never changed mode.
+        /// Time of the first mode change the vehicle made on its own (a failsafe; not one a
+        /// `[[command]]` asked for), s; absent when it never changed mode.
         ModeChangeS = "mode_change_s",
         /// Time the EKF failsafe (FS_EKF_ACTION) triggered, s; absent when it never did.
         EkfFailsafeS = "ekf_failsafe_s",
         /// How many times the vehicle announced "GPS Glitch".
         GpsGlitchAnnouncements = "gps_glitch_announcements",
+        /// Commands (`[[command]]`: mode changes, position targets) the vehicle refused.
+        CommandsRefused = "commands_refused",
+    }
+}
+
+metric_names! {
+    /// A position figure: the plant's true horizontal position against what the vehicle was
+    /// flying to (`docs/scenarios.md`, Position). Measured from `position_from_s`; absent when
+    /// the run gives nothing to measure (no held point, no landing, no mission).
+    PositionMetric {
+        /// Run time from which the figures below are measured (the scenario's
+        /// `position_from_s`, 0 for the whole run), s.
+        FromS = "from_s",
+        /// RMS horizontal distance from the truth to the held point (the position
+        /// controller's target while it stands still), m.
+        HoldErrorRmsM = "hold_error_rms_m",
+        /// Largest horizontal distance from the truth to the held point, m.
+        HoldErrorMaxM = "hold_error_max_m",
+        /// Time the vehicle held a still point (the frames the two above cover), s.
+        HoldS = "hold_s",
+        /// Time the vehicle disarmed after landing, s.
+        LandedS = "landed_s",
+        /// Horizontal distance of the landing point (the truth when it disarmed) from the
+        /// plant's home, m.
+        LandingFromHomeM = "landing_from_home_m",
+        /// Horizontal distance of the landing point from the point the vehicle was landing on
+        /// (its last position target), m.
+        LandingFromTargetM = "landing_from_target_m",
+        /// RMS cross-track error of the truth over every mission leg, m.
+        XtrackRmsM = "xtrack_rms_m",
+        /// Largest cross-track error of the truth over the mission legs, m.
+        XtrackMaxM = "xtrack_max_m",
+        /// Waypoints in the mission.
+        Waypoints = "waypoints",
+        /// Waypoints the truth came within the acceptance radius of while flying to them.
+        WaypointsReached = "waypoints_reached",
+        /// Waypoints not reached within their acceptance radius (`waypoints` − reached).
+        WaypointsMissed = "waypoints_missed",
+        /// The worst closest approach to a waypoint while flying to it, m.
+        ReachDistanceMaxM = "reach_distance_max_m",
+        /// Time from the start of the first leg to the end of the last, s; null if the last
+        /// waypoint was not passed.
+        MissionS = "mission_s",
+        /// The legs' length over WPNAV_SPEED, s.
+        MissionPredictedS = "mission_predicted_s",
+        /// `mission_s / mission_predicted_s`.
+        MissionTimeRatio = "mission_time_ratio",
     }
 }
 
@@ -180,6 +227,38 @@ pub struct Figures {
     /// The vehicle as a whole (mode, arming).
     #[serde(skip_serializing_if = "BTreeMap::is_empty")]
     pub vehicle: Group<VehicleMetric>,
+    /// Horizontal position: the held point, the landing point, the mission.
+    #[serde(skip_serializing_if = "BTreeMap::is_empty")]
+    pub position: Group<PositionMetric>,
+    /// The mission's legs, one per waypoint, in order.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub legs: Vec<Leg>,
+}
+
+/// One leg of a mission: from the previous waypoint (or where the vehicle was when it set off
+/// for the first) to a waypoint, measured on the truth while AUTO flew to it.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Leg {
+    /// The waypoint's mission item.
+    pub item: u16,
+    /// Where the leg starts, north and east of the plant's home, m.
+    pub from_ne_m: [f64; 2],
+    /// The waypoint, north and east of the plant's home, m.
+    pub to_ne_m: [f64; 2],
+    /// Length, m.
+    pub length_m: f64,
+    /// How long AUTO flew it, s; null when it was still flying it at the end.
+    pub time_s: Option<f64>,
+    /// RMS distance of the truth from the leg's line, m.
+    pub xtrack_rms_m: f64,
+    /// Largest distance from the line, m.
+    pub xtrack_max_m: f64,
+    /// The truth's closest approach to the waypoint while flying to it, m.
+    pub closest_m: f64,
+    /// The waypoint's acceptance radius (its param2, else WPNAV_RADIUS), m.
+    pub radius_m: f64,
+    /// Whether the closest approach was within the radius.
+    pub reached: bool,
 }
 
 /// The path of one figure.
@@ -197,6 +276,8 @@ pub enum Key {
     Mixer(MixerMetric),
     /// `vehicle.<metric>`.
     Vehicle(VehicleMetric),
+    /// `position.<metric>`.
+    Position(PositionMetric),
 }
 
 impl fmt::Display for Key {
@@ -208,6 +289,7 @@ impl fmt::Display for Key {
             Key::Estimator(m) => write!(f, "estimator.{}", m.name()),
             Key::Mixer(m) => write!(f, "mixer.{}", m.name()),
             Key::Vehicle(m) => write!(f, "vehicle.{}", m.name()),
+            Key::Position(m) => write!(f, "position.{}", m.name()),
         }
     }
 }
@@ -233,6 +315,7 @@ impl Figures {
             Key::Estimator(m) => self.estimator.get(&m),
             Key::Mixer(m) => self.mixer.get(&m),
             Key::Vehicle(m) => self.vehicle.get(&m),
+            Key::Position(m) => self.position.get(&m),
         };
         match found {
             None => Lookup::Absent,

@@ -9,6 +9,8 @@
 use std::path::PathBuf;
 
 use autopilot_core::nav::{GeoPoint, NavFilter};
+use autopilot_core::mission::{self, Item};
+use autopilot_core::vehicle::PositionTarget;
 use autopilot_core::{
     AttitudeTarget, Micros, Mode, ParamError, Params, PilotInput, SensorInputs, Vehicle,
 };
@@ -19,7 +21,8 @@ use super::evaluate::{self, RunInfo};
 use super::figures::Axis;
 use super::report::Outcome;
 use super::schedule::Channel;
-use super::schema::{AttitudeSource, FlightMode, Law, Scenario};
+use super::evaluate::Waypoint;
+use super::schema::{Action, AttitudeSource, FlightMode, Goal, Law, Scenario};
 use super::trajectory::{Sample, Trajectory, unwrap_deg};
 use crate::airframe::{Airframe, AirframeError};
 use crate::faults::Fault;
@@ -60,15 +63,21 @@ pub enum RunError {
 }
 
 impl FlightMode {
-    /// The autopilot's mode.
-    fn mode(self) -> Mode {
-        match self {
+    /// The autopilot's mode; None for AUTO, which the core does not fly yet (the mission
+    /// executor is not built).
+    fn mode(self) -> Option<Mode> {
+        Some(match self {
             FlightMode::Stabilize => Mode::Stabilize,
             FlightMode::AltHold => Mode::AltHold,
             FlightMode::Guided => Mode::Guided,
             FlightMode::GuidedNogps => Mode::GuidedNoGps,
             FlightMode::Land => Mode::Land,
-        }
+            FlightMode::Loiter => Mode::Loiter,
+            FlightMode::Rtl => Mode::Rtl,
+            FlightMode::PosHold => Mode::PosHold,
+            FlightMode::Brake => Mode::Brake,
+            FlightMode::Auto => return None,
+        })
     }
 }
 
@@ -139,7 +148,8 @@ fn climb_stick(climb: f64, dead_zone: f64, up: f64, down: f64) -> f64 {
     }
 }
 
-/// How the vehicle is told the targets in the scenario's mode.
+/// How the vehicle is told the targets in one mode.
+#[derive(Debug, Clone, Copy)]
 enum Command {
     /// GUIDED modes: an attitude target, thrust as climb rate.
     Guided {
@@ -147,71 +157,104 @@ enum Command {
         up: f64,
         down: f64,
     },
-    /// STABILIZE and ALT_HOLD: pilot sticks.
+    /// STABILIZE, ALT_HOLD, LOITER and POSHOLD: pilot sticks.
     Sticks {
         /// Lean angle at full stick, degrees.
         angle_max_deg: f64,
-        /// ALT_HOLD's climb mapping (dead zone, up, down), or STABILIZE's hover throttle.
+        /// The climb mapping (dead zone, up, down), or STABILIZE's hover throttle.
         throttle: Throttle,
     },
-    /// LAND: the core flies itself; targets are refused.
+    /// LAND, RTL, BRAKE, AUTO: the core flies itself; targets are refused.
     None,
 }
 
-/// The throttle stick in STABILIZE and ALT_HOLD.
+/// The throttle stick in STABILIZE and the climb-rate modes.
+#[derive(Debug, Clone, Copy)]
 enum Throttle {
-    /// ALT_HOLD: climb rate from the stick.
+    /// ALT_HOLD, LOITER, POSHOLD: climb rate from the stick.
     Climb { dead_zone: f64, up: f64, down: f64 },
     /// STABILIZE: the share of full thrust that holds the vehicle's weight.
     Hover(f64),
 }
 
-impl Command {
-    fn new(scenario: &Scenario, params: &Params) -> Result<Command, RunError> {
+/// The commands of every kind of mode, chosen each frame by the mode the vehicle is in (a
+/// `[[command]]` or a failsafe may change it).
+struct Commands {
+    guided: Command,
+    climb_sticks: Command,
+    stabilize: Command,
+}
+
+impl Commands {
+    fn new(scenario: &Scenario, params: &Params) -> Result<Commands, RunError> {
         let refuse = |what: &str| RunError::Setup {
             file: scenario.file.clone(),
-            reason: format!("{what} targets cannot be flown in mode {:?}", scenario.mode),
+            reason: format!(
+                "{what} targets cannot be flown in mode {}",
+                scenario.mode.name()
+            ),
         };
         let has = |c: Channel| scenario.schedule.events().iter().any(|e| e.channel == c);
         let cm = |name| get(params, name) / 100.0;
-        let command = match scenario.mode {
-            FlightMode::Guided | FlightMode::GuidedNogps => Command::Guided {
+        let angle_max_deg = get(params, "ANGLE_MAX") / 100.0;
+        let weight = get(params, "VEH_MASS") * get(params, "VEH_GRAVITY");
+        let max = 4.0 * get(params, "MOT_KT") * get(params, "MOT_OMEGA_MAX").powi(2);
+        let commands = Commands {
+            guided: Command::Guided {
                 up: cm("WPNAV_SPEED_UP"),
                 down: cm("WPNAV_SPEED_DN"),
             },
-            FlightMode::Stabilize | FlightMode::AltHold => {
+            climb_sticks: Command::Sticks {
+                angle_max_deg,
+                throttle: Throttle::Climb {
+                    dead_zone: get(params, "THR_DZ") / 1000.0,
+                    up: cm("PILOT_SPEED_UP"),
+                    down: cm("PILOT_SPEED_DN"),
+                },
+            },
+            stabilize: Command::Sticks {
+                angle_max_deg,
+                throttle: Throttle::Hover(weight / max),
+            },
+        };
+        // The targets are checked against the mode the run starts in.
+        match scenario.mode {
+            FlightMode::Guided | FlightMode::GuidedNogps => {}
+            FlightMode::Stabilize
+            | FlightMode::AltHold
+            | FlightMode::Loiter
+            | FlightMode::PosHold => {
                 // The sticks command yaw rate, not heading: a yaw target cannot be flown.
                 if has(Channel::Yaw) {
                     return Err(refuse("yaw"));
                 }
-                let throttle = if scenario.mode == FlightMode::AltHold {
-                    Throttle::Climb {
-                        dead_zone: get(params, "THR_DZ") / 1000.0,
-                        up: cm("PILOT_SPEED_UP"),
-                        down: cm("PILOT_SPEED_DN"),
-                    }
-                } else if has(Channel::Climb) {
+                if scenario.mode == FlightMode::Stabilize && has(Channel::Climb) {
                     return Err(refuse("climb"));
-                } else {
-                    let weight = get(params, "VEH_MASS") * get(params, "VEH_GRAVITY");
-                    let max = 4.0 * get(params, "MOT_KT") * get(params, "MOT_OMEGA_MAX").powi(2);
-                    Throttle::Hover(weight / max)
-                };
-                Command::Sticks {
-                    angle_max_deg: get(params, "ANGLE_MAX") / 100.0,
-                    throttle,
                 }
             }
-            FlightMode::Land => {
+            FlightMode::Land | FlightMode::Rtl | FlightMode::Brake | FlightMode::Auto => {
                 if let Some(e) = scenario.schedule.events().first() {
                     return Err(refuse(&format!("{:?}", e.channel).to_lowercase()));
                 }
-                Command::None
             }
-        };
-        Ok(command)
+        }
+        Ok(commands)
     }
 
+    /// What the vehicle in `mode` is sent; GUIDED with a position target takes no attitude
+    /// targets (they would take over from it).
+    fn for_mode(&self, mode: Mode, position_target: bool) -> Command {
+        match mode {
+            Mode::Guided if position_target => Command::None,
+            Mode::Guided | Mode::GuidedNoGps => self.guided,
+            Mode::AltHold | Mode::Loiter | Mode::PosHold => self.climb_sticks,
+            Mode::Stabilize => self.stabilize,
+            _ => Command::None,
+        }
+    }
+}
+
+impl Command {
     /// Hands this frame's targets (degrees; climb m/s) to the vehicle.
     fn send(&self, vehicle: &mut Vehicle, now: Micros, target_deg: [f64; 3], climb: f64) {
         match *self {
@@ -228,9 +271,9 @@ impl Command {
             }
             Command::Sticks {
                 angle_max_deg,
-                ref throttle,
+                throttle,
             } => {
-                let throttle = match *throttle {
+                let throttle = match throttle {
                     Throttle::Climb {
                         dead_zone,
                         up,
@@ -340,6 +383,20 @@ impl TruthFrame {
         (horizontal, vertical)
     }
 
+    /// A point NED from the plant's home (m) in the filter's frame about `origin`.
+    fn to_filter(&self, origin: &GeoPoint, ned: &Vector3<f64>) -> Vector3<f64> {
+        let h = self.home.offset(&Vector3::new(ned.x, ned.y, 0.0)).ned_from(origin);
+        Vector3::new(h.x, h.y, ned.z + self.boot_height_m)
+    }
+
+    /// A point of the filter's frame about `origin` NED from the plant's home, m.
+    fn from_filter(&self, origin: &GeoPoint, v: &Vector3<f64>) -> Vector3<f64> {
+        let h = origin
+            .offset(&Vector3::new(v.x, v.y, 0.0))
+            .ned_from(&self.home);
+        Vector3::new(h.x, h.y, v.z - self.boot_height_m)
+    }
+
     /// The filter's solution against the true position and velocity (NED from home).
     fn compare(
         &self,
@@ -384,6 +441,47 @@ pub fn vehicle_inputs(plant: &Plant, use_truth: bool) -> SensorInputs {
     inputs
 }
 
+/// The mission's NAV_WAYPOINTs in the plant's frame (north, east of `home`), each with its
+/// acceptance radius (param2, else WPNAV_RADIUS `default_radius_m`).
+pub fn waypoints(items: &[Item], home: &GeoPoint, default_radius_m: f64) -> Vec<Waypoint> {
+    items
+        .iter()
+        .enumerate()
+        .skip(1)
+        .filter(|(_, it)| it.command == mission::cmd::NAV_WAYPOINT && mission::is_global(it.frame))
+        .map(|(seq, it)| {
+            let point = GeoPoint {
+                latitude_deg: f64::from(it.x) * 1e-7,
+                longitude_deg: f64::from(it.y) * 1e-7,
+                altitude_m: home.altitude_m,
+            };
+            let ne = point.ned_from(home);
+            let radius = f64::from(it.params[1]);
+            Waypoint {
+                item: seq as u16,
+                ne_m: [ne.x, ne.y],
+                radius_m: if radius > 0.0 { radius } else { default_radius_m },
+            }
+        })
+        .collect()
+}
+
+/// A `[[command]]`'s goal as NED from the plant's home, m.
+fn goal_ned(goal: &Goal, home: &GeoPoint) -> Vector3<f64> {
+    match *goal {
+        Goal::Ned(p) => Vector3::from(p),
+        Goal::Global(g) => {
+            let point = GeoPoint {
+                latitude_deg: g.latitude_deg,
+                longitude_deg: g.longitude_deg,
+                altitude_m: home.altitude_m,
+            };
+            let ne = point.ned_from(home);
+            Vector3::new(ne.x, ne.y, -g.altitude_m)
+        }
+    }
+}
+
 fn euler_deg(q: &UnitQuaternion<f64>) -> [f64; 3] {
     let (r, p, y) = q.euler_angles();
     [r, p, y].map(f64::to_degrees)
@@ -406,10 +504,26 @@ pub fn run_on(scenario: &Scenario, airframe: &Airframe, seed: u64) -> Result<Out
             error,
         })?;
     let params = parameters(scenario)?;
-    let command = Command::new(scenario, &params)?;
+    let commands = Commands::new(scenario, &params)?;
+    let wp_speed_m_s = get(&params, "WPNAV_SPEED") / 100.0;
+    let wp_radius_m = get(&params, "WPNAV_RADIUS") / 100.0;
     let use_truth = scenario.controller.attitude == AttitudeSource::Truth;
+    let auto = std::iter::once(scenario.mode)
+        .chain(scenario.commands.iter().filter_map(|c| match c.action {
+            Action::Mode(m) => Some(m),
+            Action::Goto(_) => None,
+        }))
+        .any(|m| m.mode().is_none());
+    if auto {
+        return Err(RunError::Setup {
+            file: scenario.file.clone(),
+            reason: "mode auto needs the mission executor (autopilot_core::mission::auto), \
+                     which this build lacks"
+                .into(),
+        });
+    }
     let mut vehicle = Vehicle::new(params);
-    vehicle.set_mode(scenario.mode.mode());
+    vehicle.set_mode(scenario.mode.mode().unwrap_or(Mode::Stabilize));
 
     let now = |plant: &Plant| Micros((plant.time() * 1e6).round() as u64);
     let inputs = |plant: &Plant| vehicle_inputs(plant, use_truth);
@@ -438,16 +552,69 @@ pub fn run_on(scenario: &Scenario, airframe: &Airframe, seed: u64) -> Result<Out
     let mut altitude_target = 0.0 - plant.state().position.z;
     let mut yaw_prev = initial_target_deg[2];
     let mut estimate_yaw_prev = yaw_prev;
+    let home = plant_home(&plant);
     let mut samples = Vec::with_capacity(frames);
+    let mut pending = scenario.commands.iter().peekable();
+    let mut position_target = false;
+    let mut mode_commands_s = Vec::new();
+    let mut commands_refused = 0;
     for _ in 0..frames {
         let t = plant.time();
+        let at = now(&plant);
+        // Home is the plant's (the ground under its NED origin), in the filter's frame once it
+        // has an origin: an airborne start was never armed where a vehicle sets its home.
+        if vehicle.home_ned().is_none()
+            && let Some(origin) = vehicle.nav().origin()
+        {
+            vehicle.set_home_ned(truth_frame.to_filter(&origin, &Vector3::zeros()));
+        }
+        while let Some(c) = pending.next_if(|c| c.at_s <= t) {
+            let refusal = match c.action {
+                Action::Mode(m) => {
+                    let mode = m.mode().unwrap_or(Mode::Stabilize);
+                    let before = vehicle.mode();
+                    match vehicle.try_set_mode(mode) {
+                        Ok(()) => {
+                            if vehicle.mode() != before {
+                                mode_commands_s.push(t);
+                                position_target = false;
+                            }
+                            None
+                        }
+                        Err(e) => Some(format!("Mode change to {} failed: {e}", mode.name())),
+                    }
+                }
+                Action::Goto(goal) => match vehicle.nav().origin() {
+                    None => Some("Position target refused: requires position".to_string()),
+                    Some(origin) => {
+                        let target = PositionTarget {
+                            position: Some(truth_frame.to_filter(&origin, &goal_ned(&goal, &home))),
+                            yaw: c.yaw_deg.map(f64::to_radians),
+                            ..PositionTarget::default()
+                        };
+                        match vehicle.set_position_target(at, target) {
+                            Ok(()) => {
+                                position_target = true;
+                                None
+                            }
+                            Err(e) => Some(format!("Position target refused: {e}")),
+                        }
+                    }
+                },
+            };
+            if let Some(text) = refusal {
+                commands_refused += 1;
+                watch.say(t, super::announce::Kind::Other, text);
+            }
+        }
         let target_deg: [f64; 3] = std::array::from_fn(|i| {
             let channel = Axis::ALL[i].channel();
             scenario.schedule.value(channel, initial_target_deg[i], t)
         });
         let climb = scenario.schedule.value(Channel::Climb, 0.0, t);
-        let at = now(&plant);
-        command.send(&mut vehicle, at, target_deg, climb);
+        commands
+            .for_mode(vehicle.mode(), position_target)
+            .send(&mut vehicle, at, target_deg, climb);
         let out = vehicle.step(at, &inputs(&plant));
         watch.update(&mut vehicle, at, t);
         let state = plant.state();
@@ -462,6 +629,12 @@ pub fn run_on(scenario: &Scenario, airframe: &Airframe, seed: u64) -> Result<Out
         estimate_deg[2] = unwrap_deg(estimate_deg[2], estimate_yaw_prev);
         estimate_yaw_prev = estimate_deg[2];
         let compared = truth_frame.compare(nav, &state.position, &state.velocity);
+        let position_target_m = nav
+            .origin()
+            .zip(status.position_target)
+            .map_or([f64::NAN; 3], |(origin, p)| {
+                truth_frame.from_filter(&origin, &p).into()
+            });
         samples.push(Sample {
             t,
             target_deg,
@@ -487,6 +660,10 @@ pub fn run_on(scenario: &Scenario, airframe: &Airframe, seed: u64) -> Result<Out
             gps_rejected: nav.counts().gps_rejected - rejected_at_start,
             mode: status.mode.number(),
             armed: status.armed,
+            position_target_m,
+            wp_distance_m: status.wp_distance.unwrap_or(f64::NAN),
+            xtrack_error_m: status.xtrack_error,
+            mission_item: None,
         });
         plant.step(&out.pwm_us, frame_s);
         altitude_target += climb * frame_s;
@@ -502,6 +679,15 @@ pub fn run_on(scenario: &Scenario, airframe: &Airframe, seed: u64) -> Result<Out
         frame_s,
         duration_s: scenario.duration_s,
         estimator_from_s: scenario.estimator_from_s,
+        position_from_s: scenario.position_from_s,
+        mode_commands_s,
+        commands_refused,
+        waypoints: scenario
+            .mission
+            .as_ref()
+            .map(|m| waypoints(&m.set.mission, &home, wp_radius_m))
+            .unwrap_or_default(),
+        wp_speed_m_s,
     };
     let figures = evaluate::figures(&trajectory, &info);
     let verdict = scenario.expect.judge(&figures);
@@ -528,7 +714,7 @@ mod tests {
         let text = "duration_s = 1\nmode = \"alt_hold\"\n[[target]]\nkind = \"step\"\naxis = \"yaw\"\nat_s = 0.1\nvalue = 10\n";
         let scenario = Scenario::parse(Path::new("yaw.toml"), text).unwrap();
         let err = run(&scenario, 0).unwrap_err().to_string();
-        assert_eq!(err, "yaw.toml: yaw targets cannot be flown in mode AltHold");
+        assert_eq!(err, "yaw.toml: yaw targets cannot be flown in mode alt_hold");
     }
 
     #[test]

@@ -24,6 +24,29 @@ pub enum ScenarioError {
         /// The I/O error.
         error: std::io::Error,
     },
+    /// The mission file the scenario names (its `mission` key, at `line`) cannot be read or
+    /// is refused: the mission's own error names its file and line or JSON path.
+    #[error("{file}:{line}: mission: {error}")]
+    Mission {
+        /// The scenario file.
+        file: PathBuf,
+        /// 1-based line of the `mission` key.
+        line: usize,
+        /// The mission file's error (its file, line or JSON path, and reason).
+        error: autopilot_core::mission::FormatError,
+    },
+    /// The mission file the scenario names cannot be read.
+    #[error("{file}:{line}: mission: {}: cannot read: {error}", mission.display())]
+    MissionIo {
+        /// The scenario file.
+        file: PathBuf,
+        /// 1-based line of the `mission` key.
+        line: usize,
+        /// The mission file.
+        mission: PathBuf,
+        /// The I/O error.
+        error: std::io::Error,
+    },
     /// The file is not a valid scenario: bad TOML, an unknown key, a wrong value.
     #[error("{file}:{line}:{column}: {reason}")]
     Invalid {
@@ -53,6 +76,131 @@ pub enum FlightMode {
     GuidedNogps,
     /// ArduCopter 9: level, descend, disarm on touchdown.
     Land,
+    /// ArduCopter 5: holds its position; roll and pitch targets are stick velocity requests.
+    Loiter,
+    /// ArduCopter 6: climbs to RTL_ALT, flies home, lands and disarms.
+    Rtl,
+    /// ArduCopter 16: holds its position; roll and pitch targets lean it as STABILIZE's sticks.
+    #[serde(rename = "poshold")]
+    PosHold,
+    /// ArduCopter 17: stops and holds its position.
+    Brake,
+    /// ArduCopter 3: flies the scenario's `mission`.
+    Auto,
+}
+
+impl FlightMode {
+    /// The mode's name in a scenario file.
+    pub fn name(self) -> &'static str {
+        match self {
+            FlightMode::Stabilize => "stabilize",
+            FlightMode::AltHold => "alt_hold",
+            FlightMode::Guided => "guided",
+            FlightMode::GuidedNogps => "guided_nogps",
+            FlightMode::Land => "land",
+            FlightMode::Loiter => "loiter",
+            FlightMode::Rtl => "rtl",
+            FlightMode::PosHold => "poshold",
+            FlightMode::Brake => "brake",
+            FlightMode::Auto => "auto",
+        }
+    }
+}
+
+/// A point given by latitude, longitude and altitude above the plant's home (as
+/// MAV_FRAME_GLOBAL_RELATIVE_ALT).
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct GlobalPoint {
+    /// Degrees north.
+    pub latitude_deg: f64,
+    /// Degrees east.
+    pub longitude_deg: f64,
+    /// Metres above the plant's home.
+    pub altitude_m: f64,
+}
+
+/// A `[[command]]` table as written: one thing sent to the vehicle at `at_s`, as a GCS would.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawCommand {
+    at_s: f64,
+    mode: Option<FlightMode>,
+    position_ned: Option<[f64; 3]>,
+    position_global: Option<GlobalPoint>,
+    yaw_deg: Option<f64>,
+}
+
+/// What a command does.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Action {
+    /// Change mode as a pilot or GCS asks (refused, and announced, as the vehicle refuses it).
+    Mode(FlightMode),
+    /// A GUIDED position target: NED from the plant's home, m (`position_global` is turned
+    /// into this when the run starts), and an optional heading, degrees.
+    Goto(Goal),
+}
+
+/// Where a position target goes.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Goal {
+    /// NED from the plant's home, m.
+    Ned([f64; 3]),
+    /// Latitude, longitude, altitude above home.
+    Global(GlobalPoint),
+}
+
+/// One command of the run.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Command {
+    /// When it is sent, s.
+    pub at_s: f64,
+    /// What it does.
+    pub action: Action,
+    /// GUIDED targets: the heading to turn to, degrees.
+    pub yaw_deg: Option<f64>,
+}
+
+impl TryFrom<RawCommand> for Command {
+    type Error = String;
+
+    fn try_from(raw: RawCommand) -> Result<Self, String> {
+        if !(raw.at_s.is_finite() && raw.at_s >= 0.0) {
+            return Err(format!("at_s must be a time ≥ 0, got {}", raw.at_s));
+        }
+        let finite = |v: &[f64]| v.iter().all(|x| x.is_finite());
+        let action = match (raw.mode, raw.position_ned, raw.position_global) {
+            (Some(m), None, None) => Action::Mode(m),
+            (None, Some(p), None) if finite(&p) => Action::Goto(Goal::Ned(p)),
+            (None, None, Some(g))
+                if finite(&[g.latitude_deg, g.longitude_deg, g.altitude_m])
+                    && g.latitude_deg.abs() <= 89.0
+                    && g.longitude_deg.abs() <= 180.0 =>
+            {
+                Action::Goto(Goal::Global(g))
+            }
+            (None, Some(_), None) => return Err("position_ned must be finite".into()),
+            (None, None, Some(_)) => {
+                return Err("position_global is not a place on Earth".into());
+            }
+            _ => {
+                return Err(
+                    "a command needs exactly one of mode, position_ned, position_global".into(),
+                );
+            }
+        };
+        if matches!(action, Action::Mode(_)) && raw.yaw_deg.is_some() {
+            return Err("yaw_deg goes with a position target, not a mode change".into());
+        }
+        if raw.yaw_deg.is_some_and(|y| !y.is_finite()) {
+            return Err("yaw_deg must be finite".into());
+        }
+        Ok(Command {
+            at_s: raw.at_s,
+            action,
+            yaw_deg: raw.yaw_deg,
+        })
+    }
 }
 
 /// Which control law runs the attitude loop.
@@ -117,8 +265,10 @@ struct File {
     seed: u64,
     duration_s: Positive,
     estimator_from_s: Option<Spanned<f64>>,
+    position_from_s: Option<Spanned<f64>>,
     #[serde(default)]
     mode: FlightMode,
+    mission: Option<Spanned<PathBuf>>,
     #[serde(default)]
     plant: PlantOptions,
     #[serde(default)]
@@ -127,6 +277,8 @@ struct File {
     params: BTreeMap<Spanned<String>, f64>,
     #[serde(default)]
     target: Vec<Spanned<RawTarget>>,
+    #[serde(default)]
+    command: Vec<Spanned<RawCommand>>,
     #[serde(default)]
     expect: Expect,
 }
@@ -150,8 +302,15 @@ pub struct Scenario {
     /// a vehicle that starts airborne aligns its filter in flight, which a real one does on
     /// the ground before it takes off.
     pub estimator_from_s: f64,
-    /// The flight mode.
+    /// Run time from which the position figures are measured, s (0: the whole run): a
+    /// position mode entered while drifting first brakes.
+    pub position_from_s: f64,
+    /// The flight mode at the start.
     pub mode: FlightMode,
+    /// The mission file (resolved against the scenario's folder) and what it holds.
+    pub mission: Option<Mission>,
+    /// Mode changes and position targets, in time order.
+    pub commands: Vec<Command>,
     /// The plant's set-up (`[plant]`: the plant's own options, with the initial state, wind,
     /// disturbances and faults).
     pub plant: PlantOptions,
@@ -163,6 +322,15 @@ pub struct Scenario {
     pub schedule: Schedule,
     /// The bounds the run is judged by.
     pub expect: Expect,
+}
+
+/// The scenario's mission file, read.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Mission {
+    /// The file (resolved against the scenario's folder).
+    pub file: PathBuf,
+    /// Its lists (MISSION's item 0 is home).
+    pub set: autopilot_core::mission::MissionSet,
 }
 
 /// One parameter override.
@@ -292,6 +460,15 @@ impl Scenario {
                 Target::try_from(t.into_inner()).map_err(|reason| invalid(start, reason))
             })
             .collect::<Result<Vec<_>, _>>()?;
+        let mut commands = raw
+            .command
+            .into_iter()
+            .map(|c| {
+                let start = c.span().start;
+                Command::try_from(c.into_inner()).map_err(|reason| invalid(start, reason))
+            })
+            .collect::<Result<Vec<_>, _>>()?;
+        commands.sort_by(|a, b| a.at_s.total_cmp(&b.at_s));
         let params = raw
             .params
             .iter()
@@ -333,7 +510,56 @@ impl Scenario {
                 v
             }
         };
+        let position_from_s = match &raw.position_from_s {
+            None => 0.0,
+            Some(from) => {
+                let v = *from.get_ref();
+                if !(v.is_finite() && (0.0..duration_s).contains(&v)) {
+                    return Err(invalid(
+                        from.span().start,
+                        format!(
+                            "position_from_s must be at least 0 and before the end of the run \
+                             ({duration_s} s), got {v}"
+                        ),
+                    ));
+                }
+                v
+            }
+        };
         let folder = file.parent().unwrap_or(Path::new(""));
+        let mission = match &raw.mission {
+            None => None,
+            Some(m) => {
+                let line = line_column(text, m.span().start).0;
+                let path = folder.join(m.get_ref());
+                let name = path.display().to_string();
+                let text =
+                    std::fs::read_to_string(&path).map_err(|error| ScenarioError::MissionIo {
+                        file: file.to_path_buf(),
+                        line,
+                        mission: path.clone(),
+                        error,
+                    })?;
+                let set = autopilot_core::mission::read_file(&name, &text).map_err(|error| {
+                    ScenarioError::Mission {
+                        file: file.to_path_buf(),
+                        line,
+                        error,
+                    }
+                })?;
+                Some(Mission { file: path, set })
+            }
+        };
+        let uses_auto = raw.mode == FlightMode::Auto
+            || commands
+                .iter()
+                .any(|c| c.action == Action::Mode(FlightMode::Auto));
+        if uses_auto && mission.is_none() {
+            return Err(invalid(
+                0,
+                "mode auto flies the scenario's mission: name one with mission = \"FILE\"".into(),
+            ));
+        }
         Ok(Scenario {
             name: file
                 .file_stem()
@@ -344,7 +570,10 @@ impl Scenario {
             seed: raw.seed,
             duration_s,
             estimator_from_s,
+            position_from_s,
             mode: raw.mode,
+            mission,
+            commands,
             plant: raw.plant,
             controller: raw.controller,
             params,

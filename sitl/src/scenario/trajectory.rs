@@ -52,6 +52,17 @@ pub struct Sample {
     pub mode: u32,
     /// The vehicle is armed.
     pub armed: bool,
+    /// The position controller's target, NED from the plant's home (mapped from the filter's
+    /// frame as the estimate is), m; NaN when the mode flies none.
+    pub position_target_m: [f64; 3],
+    /// The vehicle's horizontal distance to where its mode is going (NAV_CONTROLLER_OUTPUT's
+    /// wp_dist, on its own estimate), m; NaN when none.
+    pub wp_distance_m: f64,
+    /// The vehicle's cross-track error on the leg it flies (xtrack_error, on its estimate,
+    /// right of the track), m.
+    pub xtrack_error_m: f64,
+    /// AUTO's current mission item (its sequence number, home 0), if AUTO is flying one.
+    pub mission_item: Option<u16>,
 }
 
 impl Default for Sample {
@@ -82,6 +93,10 @@ impl Default for Sample {
             gps_rejected: 0,
             mode: 0,
             armed: false,
+            position_target_m: [f64::NAN; 3],
+            wp_distance_m: f64::NAN,
+            xtrack_error_m: 0.0,
+            mission_item: None,
         }
     }
 }
@@ -133,6 +148,12 @@ const COLUMNS: &[Column] = &[
     ("gps_rejected", |s| s.gps_rejected as f64),
     ("mode", |s| f64::from(s.mode)),
     ("armed", |s| f64::from(u8::from(s.armed))),
+    ("target_north_m", |s| s.position_target_m[0]),
+    ("target_east_m", |s| s.position_target_m[1]),
+    ("target_down_m", |s| s.position_target_m[2]),
+    ("wp_distance_m", |s| s.wp_distance_m),
+    ("xtrack_error_m", |s| s.xtrack_error_m),
+    ("mission_item", |s| s.mission_item.map_or(f64::NAN, f64::from)),
 ];
 
 /// The samples of a run, one per control frame, in time order.
