@@ -9,6 +9,7 @@
 use std::path::PathBuf;
 
 use autopilot_core::nav::{GeoPoint, NavFilter};
+use autopilot_core::mission::auto::{Auto, AutoEvent};
 use autopilot_core::mission::{self, Item};
 use autopilot_core::vehicle::PositionTarget;
 use autopilot_core::{
@@ -63,10 +64,9 @@ pub enum RunError {
 }
 
 impl FlightMode {
-    /// The autopilot's mode; None for AUTO, which the core does not fly yet (the mission
-    /// executor is not built).
-    fn mode(self) -> Option<Mode> {
-        Some(match self {
+    /// The autopilot's mode.
+    fn mode(self) -> Mode {
+        match self {
             FlightMode::Stabilize => Mode::Stabilize,
             FlightMode::AltHold => Mode::AltHold,
             FlightMode::Guided => Mode::Guided,
@@ -76,8 +76,8 @@ impl FlightMode {
             FlightMode::Rtl => Mode::Rtl,
             FlightMode::PosHold => Mode::PosHold,
             FlightMode::Brake => Mode::Brake,
-            FlightMode::Auto => return None,
-        })
+            FlightMode::Auto => Mode::Auto,
+        }
     }
 }
 
@@ -508,22 +508,11 @@ pub fn run_on(scenario: &Scenario, airframe: &Airframe, seed: u64) -> Result<Out
     let wp_speed_m_s = get(&params, "WPNAV_SPEED") / 100.0;
     let wp_radius_m = get(&params, "WPNAV_RADIUS") / 100.0;
     let use_truth = scenario.controller.attitude == AttitudeSource::Truth;
-    let auto = std::iter::once(scenario.mode)
-        .chain(scenario.commands.iter().filter_map(|c| match c.action {
-            Action::Mode(m) => Some(m),
-            Action::Goto(_) => None,
-        }))
-        .any(|m| m.mode().is_none());
-    if auto {
-        return Err(RunError::Setup {
-            file: scenario.file.clone(),
-            reason: "mode auto needs the mission executor (autopilot_core::mission::auto), \
-                     which this build lacks"
-                .into(),
-        });
-    }
     let mut vehicle = Vehicle::new(params);
-    vehicle.set_mode(scenario.mode.mode().unwrap_or(Mode::Stabilize));
+    vehicle.set_mode(scenario.mode.mode());
+    // AUTO's mission executor, over the mission file's items (home's slot first).
+    let items: &[Item] = scenario.mission.as_ref().map_or(&[], |m| &m.set.mission);
+    let mut auto = Auto::default();
 
     let now = |plant: &Plant| Micros((plant.time() * 1e6).round() as u64);
     let inputs = |plant: &Plant| vehicle_inputs(plant, use_truth);
@@ -571,9 +560,16 @@ pub fn run_on(scenario: &Scenario, airframe: &Airframe, seed: u64) -> Result<Out
         while let Some(c) = pending.next_if(|c| c.at_s <= t) {
             let refusal = match c.action {
                 Action::Mode(m) => {
-                    let mode = m.mode().unwrap_or(Mode::Stabilize);
+                    let mode = m.mode();
                     let before = vehicle.mode();
-                    match vehicle.try_set_mode(mode) {
+                    let entry = if mode == Mode::Auto && before != Mode::Auto {
+                        Auto::check_entry(&vehicle, items)
+                    } else {
+                        Ok(())
+                    };
+                    match entry.and_then(|()| {
+                        vehicle.try_set_mode(mode).map_err(|e| e.to_string())
+                    }) {
                         Ok(()) => {
                             if vehicle.mode() != before {
                                 mode_commands_s.push(t);
@@ -615,6 +611,12 @@ pub fn run_on(scenario: &Scenario, airframe: &Airframe, seed: u64) -> Result<Out
         commands
             .for_mode(vehicle.mode(), position_target)
             .send(&mut vehicle, at, target_deg, climb);
+        // The executor steps before the vehicle, as the services run it.
+        for event in auto.step(at, &mut vehicle, items) {
+            if let AutoEvent::Text(_, text) = event {
+                watch.say(t, super::announce::Kind::Other, text);
+            }
+        }
         let out = vehicle.step(at, &inputs(&plant));
         watch.update(&mut vehicle, at, t);
         let state = plant.state();
@@ -663,7 +665,7 @@ pub fn run_on(scenario: &Scenario, airframe: &Airframe, seed: u64) -> Result<Out
             position_target_m,
             wp_distance_m: status.wp_distance.unwrap_or(f64::NAN),
             xtrack_error_m: status.xtrack_error,
-            mission_item: None,
+            mission_item: auto.current(),
         });
         plant.step(&out.pwm_us, frame_s);
         altitude_target += climb * frame_s;
