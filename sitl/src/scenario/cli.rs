@@ -6,6 +6,7 @@ use std::time::Instant;
 
 use super::junit::junit;
 use super::plot::svg;
+use super::track::track_svg;
 use super::runner::{RunError, run};
 use super::schema::{Param, Scenario, ScenarioError};
 use super::suite::{Case, parallel_map, scenario_files, summary};
@@ -29,6 +30,10 @@ pub struct ScenarioArgs {
     /// Write an SVG plot of target against response per axis here (one file only).
     #[arg(long, value_name = "OUT.svg")]
     pub plot: Option<PathBuf>,
+    /// Write an SVG of the north/east track here: truth, estimate, the position target and
+    /// the mission's waypoints (one file only).
+    #[arg(long, value_name = "OUT.svg")]
+    pub track: Option<PathBuf>,
     /// Seed for every random draw, instead of the scenario's own `seed`.
     #[arg(long, value_name = "S")]
     pub seed: Option<u64>,
@@ -137,6 +142,12 @@ fn file(args: &ScenarioArgs) -> Result<(), CliError> {
     if let Some(path) = &args.plot {
         write(path, &svg(&outcome.title(), &outcome.trajectory))?;
     }
+    if let Some(path) = &args.track {
+        write(
+            path,
+            &track_svg(&outcome.title(), &outcome.trajectory, &outcome.figures.legs),
+        )?;
+    }
     print!("{}", outcome.summary());
     match outcome.verdict.failure_reason() {
         None => Ok(()),
@@ -171,9 +182,9 @@ fn case(path: &Path, seed: Option<u64>, overrides: &Overrides) -> Case {
 }
 
 fn folder(args: &ScenarioArgs) -> Result<(), CliError> {
-    if args.json.is_some() || args.csv.is_some() || args.plot.is_some() {
+    if args.json.is_some() || args.csv.is_some() || args.plot.is_some() || args.track.is_some() {
         return Err(CliError::Usage(
-            "--json, --csv and --plot are for one scenario file".into(),
+            "--json, --csv, --plot and --track are for one scenario file".into(),
         ));
     }
     let files = scenario_files(&args.path).map_err(|error| CliError::Io {

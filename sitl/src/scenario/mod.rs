@@ -11,6 +11,7 @@
 //! - [`expect`]: the `[expect]` bounds and the verdict;
 //! - [`report`]: one run's outcome, its metrics JSON and summary;
 //! - [`plot`]: the SVG plot of target against response;
+//! - [`track`]: the SVG of the north/east track, with the mission's waypoints;
 //! - [`announce`]: the EKF failsafe and the GPS announcements, as the vehicle's services
 //!   judge them;
 //! - [`runner`]: the closed loop of the plant and the autopilot core, from a scenario to an
@@ -32,4 +33,5 @@ pub mod runner;
 pub mod schedule;
 pub mod schema;
 pub mod suite;
+pub mod track;
 pub mod trajectory;
