@@ -2,8 +2,9 @@
 //! stepped together at 400 Hz in process, on the vehicle's own sensors (IMU, baro, compass and
 //! GPS noise on; EST_TRUTH 0), judged against the plant's truth.
 //!
-//! The scenario format has no position modes or horizontal-deviation bounds yet, so the bounds
-//! of LOITER, GUIDED and RTL are asserted here.
+//! The bounds of LOITER, GUIDED and RTL through the MAVLink services and at the core's API are
+//! asserted here; the shipped scenarios `loiter-wind`, `rtl-100m` and `square-mission` hold
+//! the position bounds through `[expect.position]`.
 // MAV_FRAME_GLOBAL_INT is deprecated for MAV_FRAME_GLOBAL, but DroneKit's simple_goto and
 // MAVProxy still send it.
 #![allow(deprecated)]

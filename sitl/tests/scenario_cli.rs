@@ -380,3 +380,105 @@ fn the_estimators_errors_are_reported_and_bounded_by_expect() {
         "{said}"
     );
 }
+
+#[test]
+fn a_mission_file_that_cannot_be_read_is_refused_naming_the_scenario_and_the_missions_line() {
+    let dir = Scratch::new("bad-mission");
+    dir.file(
+        "m.waypoints",
+        "QGC WPL 110\n0\t1\t0\t16\t0\t0\t0\t0\t-35.363261\t149.165230\t584\t1\n\
+         1\t0\t3\t16\t0\t0\t0\t0\tnorth\t149.165230\t10\t1\n",
+    );
+    let scenario = dir.file(
+        "s.toml",
+        "duration_s = 20\nmode = \"alt_hold\"\n# the square\nmission = \"m.waypoints\"\n\
+         [[command]]\nat_s = 12\nmode = \"auto\"\n",
+    );
+    let out = sitl(&[scenario.as_os_str()]);
+    assert!(!out.status.success());
+    let err = text(&out.stderr);
+    let want = format!(
+        "{}:4: mission: {}: line 3: field 9 \"north\" is not a number",
+        scenario.display(),
+        dir.path("m.waypoints").display()
+    );
+    assert!(err.contains(&want), "{err}");
+}
+
+#[test]
+fn the_square_mission_flies_every_leg_and_draws_its_track() {
+    let dir = Scratch::new("square");
+    let (json, track) = (dir.path("m.json"), dir.path("track.svg"));
+    let out = sitl(&[
+        shipped("square-mission.toml").as_os_str(),
+        "--json".as_ref(),
+        json.as_os_str(),
+        "--track".as_ref(),
+        track.as_os_str(),
+    ]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let summary = text(&out.stdout);
+    assert!(summary.contains("Reached command #5"), "{summary}");
+    let m: serde_json::Value = serde_json::from_slice(&std::fs::read(&json).unwrap()).unwrap();
+    let legs = m["legs"].as_array().expect("legs");
+    assert_eq!(legs.len(), 4, "{legs:?}");
+    for leg in legs {
+        assert_eq!(leg["reached"], true, "{leg}");
+        let length = leg["length_m"].as_f64().unwrap();
+        assert!(length > 45.0, "{leg}");
+        assert!(leg["xtrack_max_m"].as_f64().unwrap() < 2.0, "{leg}");
+    }
+    assert!(m["position"]["xtrack_rms_m"].as_f64().unwrap() <= 1.0);
+    assert_eq!(m["vehicle"]["armed_at_end"], 0.0);
+    let svg = std::fs::read_to_string(&track).unwrap();
+    // The four waypoints with their radii, and the legend's sample circle.
+    assert_eq!(svg.matches("<circle").count(), 5, "{svg}");
+}
+
+#[test]
+fn commands_change_mode_and_send_position_targets_and_a_refusal_is_announced() {
+    let dir = Scratch::new("commands");
+    let scenario = dir.file(
+        "goto.toml",
+        "duration_s = 40\nmode = \"guided\"\nposition_from_s = 30\n\
+         [plant.initial]\nposition_ned = [0.0, 0.0, -10.0]\nmotors_at_hover = true\n\
+         # Before the GPS has a fix: refused.\n\
+         [[command]]\nat_s = 0.5\nmode = \"loiter\"\n\
+         [[command]]\nat_s = 12\nposition_ned = [20.0, 10.0, -12.0]\n\
+         [expect.position]\nhold_error_rms_m = { max = 1.5 }\n",
+    );
+    let json = dir.path("m.json");
+    let csv = dir.path("run.csv");
+    let out = sitl(&[
+        scenario.as_os_str(),
+        "--json".as_ref(),
+        json.as_os_str(),
+        "--csv".as_ref(),
+        csv.as_os_str(),
+    ]);
+    assert!(out.status.success(), "{}", text(&out.stdout));
+    let summary = text(&out.stdout);
+    assert!(
+        summary.contains("said at 0.50 s: Mode change to LOITER failed: requires position"),
+        "{summary}"
+    );
+    let m: serde_json::Value = serde_json::from_slice(&std::fs::read(&json).unwrap()).unwrap();
+    assert_eq!(m["vehicle"]["commands_refused"], 1.0);
+    assert_eq!(m["vehicle"]["mode_at_end"], 4.0, "still GUIDED");
+    // The last frame: the truth near the target, which the CSV carries in the plant's frame.
+    let csv = std::fs::read_to_string(&csv).unwrap();
+    let header: Vec<&str> = csv.lines().next().unwrap().split(',').collect();
+    let last: Vec<f64> = csv
+        .lines()
+        .last()
+        .unwrap()
+        .split(',')
+        .map(|v| v.parse().unwrap())
+        .collect();
+    let col = |name: &str| last[header.iter().position(|h| *h == name).unwrap()];
+    assert!((col("target_north_m") - 20.0).abs() < 0.01, "target {}", col("target_north_m"));
+    assert!((col("target_east_m") - 10.0).abs() < 0.01);
+    let off = (col("north_m") - 20.0).hypot(col("east_m") - 10.0);
+    assert!(off < 1.5, "{off} m from the target");
+    assert!((col("altitude_m") - 12.0).abs() < 0.5, "altitude {}", col("altitude_m"));
+}

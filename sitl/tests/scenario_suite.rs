@@ -72,6 +72,9 @@ fn flight_mode_scenarios_fly_on_sensors_and_their_truth_twins_say_why() {
         "roll-step-noisy",
         "gps-glitch",
         "gps-loss",
+        "loiter-wind",
+        "rtl-100m",
+        "square-mission",
     ] {
         let s = Scenario::load(&folder().join(format!("{name}.toml"))).unwrap();
         assert!(!s.flies_on_truth(), "{name} flies on truth");

@@ -375,7 +375,7 @@ fn legs(run: &Trajectory, info: &RunInfo) -> Vec<Leg> {
             .iter()
             .map(|s| distance(ne(s), wp.ne_m))
             .fold(f64::INFINITY, f64::min);
-        // Passed: AUTO went on to another item before the end of the run.
+        // Ended: AUTO went on to another item (or stopped flying) before the end of the run.
         let time_s = (end < run.samples.len()).then(|| run.samples[end].t - frames[0].t);
         out.push(Leg {
             item: wp.item,
@@ -658,5 +658,99 @@ mod tests {
         assert!(close(value(M::HorizontalErrorMaxM), 20.0));
         assert!(close(value(M::HorizontalValidS), 800.0 * FRAME));
         assert!(close(value(M::GpsRejected), 3.0));
+    }
+
+    #[test]
+    fn position_figures_of_a_synthetic_mission() {
+        // Frame 0.1 s. Leg to item 2 (10 m north): frames 0-99, the truth 0.5 m east of the
+        // line from 0 to 9.9 m north (on it at frame 0). Leg to item 3 (10 m north, 10 m
+        // east): frames 100-149, 0.3 m north of the line, to 5 m east only (never reached).
+        // Disarmed from frame 150 (at 10.3, 5, 0.3 m from the last target at 10, 5); the
+        // target is NaN once disarmed, so the held point is frames 121-149 (the target parked
+        // at (10, 5)).
+        let sample = |i: usize| {
+            let t = i as f64 * 0.1;
+            let (item, ne, target) = match i {
+                0..100 => {
+                    let east = if i == 0 { 0.0 } else { 0.5 };
+                    (Some(2), [i as f64 * 0.1, east], [i as f64 * 0.1, 0.0])
+                }
+                100..120 => {
+                    let east = (i - 100) as f64 * 0.25;
+                    (Some(3), [10.3, east], [10.0, east])
+                }
+                120..150 => (Some(3), [10.3, 5.0], [10.0, 5.0]),
+                _ => (None, [10.3, 5.0], [f64::NAN, f64::NAN]),
+            };
+            Sample {
+                t,
+                position_ned_m: [ne[0], ne[1], -10.0],
+                position_target_m: [target[0], target[1], -10.0],
+                mission_item: item,
+                armed: i < 150,
+                ..Sample::default()
+            }
+        };
+        let run = Trajectory {
+            samples: (0..160).map(sample).collect(),
+        };
+        let schedule = Schedule::new(vec![]);
+        let info = RunInfo {
+            schedule: &schedule,
+            initial_target_deg: [0.0; 3],
+            upsets_s: vec![],
+            estimator_in_loop: true,
+            announcements: &[],
+            frame_s: 0.1,
+            duration_s: 16.0,
+            estimator_from_s: 0.0,
+            position_from_s: 0.0,
+            mode_commands_s: vec![],
+            commands_refused: 0,
+            waypoints: vec![
+                Waypoint {
+                    item: 2,
+                    ne_m: [10.0, 0.0],
+                    radius_m: 2.0,
+                },
+                Waypoint {
+                    item: 3,
+                    ne_m: [10.0, 10.0],
+                    radius_m: 2.0,
+                },
+            ],
+            wp_speed_m_s: 5.0,
+        };
+        let f = figures(&run, &info);
+        let value = |m| match f.get(Key::Position(m)) {
+            Lookup::Value(v) => v,
+            other => panic!("{m:?}: {other:?}"),
+        };
+        use PositionMetric as M;
+        let close = |a: f64, b: f64| (a - b).abs() < 1e-9;
+        // Held: frames 121-149 (the target still since the frame before), 0.3 m off.
+        assert!(close(value(M::HoldErrorRmsM), 0.3));
+        assert!(close(value(M::HoldErrorMaxM), 0.3));
+        assert!(close(value(M::HoldS), 2.9));
+        assert!(close(value(M::LandedS), 15.0));
+        assert!(close(value(M::LandingFromHomeM), 10.3f64.hypot(5.0)));
+        assert!(close(value(M::LandingFromTargetM), 0.3));
+        assert!(close(value(M::Waypoints), 2.0));
+        assert!(close(value(M::WaypointsReached), 1.0));
+        assert!(close(value(M::WaypointsMissed), 1.0));
+        // The second waypoint's closest approach: 5 m short, 0.3 m north of it.
+        assert!(close(value(M::ReachDistanceMaxM), 0.3f64.hypot(5.0)));
+        // Cross-track: 99 frames at 0.5 m, one on the line, 50 at 0.3 m.
+        let rms = ((99.0 * 0.25 + 50.0 * 0.09) / 150.0_f64).sqrt();
+        assert!(close(value(M::XtrackRmsM), rms), "{}", value(M::XtrackRmsM));
+        assert!(close(value(M::XtrackMaxM), 0.5));
+        // AUTO flew the second leg until the disarm; the prediction is the legs over 5 m/s.
+        assert!(close(value(M::MissionS), 15.0));
+        assert!(close(value(M::MissionPredictedS), 20.0 / 5.0));
+        assert!(close(value(M::MissionTimeRatio), 15.0 / 4.0));
+        assert_eq!(f.legs.len(), 2);
+        assert_eq!(f.legs[0].time_s, Some(10.0));
+        assert!(f.legs[0].reached && !f.legs[1].reached);
+        assert_eq!(f.legs[1].from_ne_m, [10.0, 0.0]);
     }
 }

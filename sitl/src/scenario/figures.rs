@@ -188,8 +188,8 @@ metric_names! {
         WaypointsMissed = "waypoints_missed",
         /// The worst closest approach to a waypoint while flying to it, m.
         ReachDistanceMaxM = "reach_distance_max_m",
-        /// Time from the start of the first leg to the end of the last, s; null if the last
-        /// waypoint was not passed.
+        /// Time AUTO flew the legs (each from when its waypoint became the current item until
+        /// another did), s; null while a leg was still being flown at the end of the run.
         MissionS = "mission_s",
         /// The legs' length over WPNAV_SPEED, s.
         MissionPredictedS = "mission_predicted_s",
