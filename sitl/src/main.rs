@@ -67,6 +67,10 @@ enum Command {
     /// Validate the model against a log (paper §VI, Table II): replay its motor PWM through the
     /// plant and report R² and RMSE per axis, with overlay plots (Fig. 6-8).
     Validate(cmd::validate::ValidateArgs),
+    /// Mission files (`QGC WPL 110`, QGroundControl `.plan`): `check FILE` validates one as an
+    /// upload would and prints its items (errors name the line or JSON path); `convert IN OUT`
+    /// writes it in the other format.
+    Mission(cmd::mission::MissionArgs),
 }
 
 /// What vehicle to simulate and in what conditions.
@@ -276,6 +280,7 @@ fn run(cli: Cli) -> Result<()> {
         Command::Calibrate(args) => run_calibrate(args),
         Command::Tune(args) => cmd::tune::run(args),
         Command::Validate(args) => cmd::validate::run(args),
+        Command::Mission(args) => cmd::mission::run(args),
     }
 }
 

@@ -1,5 +1,7 @@
-//! The shells of the paper's tuning and validation commands (binary only): read the inputs,
-//! show progress, print, write the outputs around the library's functional cores.
+//! The shells of the paper's tuning and validation commands and of `sitl mission` (binary
+//! only): read the inputs, show progress, print, write the outputs around the library's
+//! functional cores.
 
+pub mod mission;
 pub mod tune;
 pub mod validate;
