@@ -4,7 +4,7 @@
 //!
 //! The bounds of LOITER, GUIDED and RTL through the MAVLink services and at the core's API are
 //! asserted here; the shipped scenarios `loiter-wind`, `rtl-100m` and `square-mission` hold
-//! the position bounds through `[expect.position]`.
+//! the position bounds through `[expect.position]`.
 // MAV_FRAME_GLOBAL_INT is deprecated for MAV_FRAME_GLOBAL, but DroneKit's simple_goto and
 // MAVProxy still send it.
 #![allow(deprecated)]
