@@ -118,6 +118,8 @@ pub struct AutoProgress {
     pub arrived: bool,
     /// Angle flown around a circle, rad.
     pub circled: f64,
+    /// Where the vehicle is, m north and east, by the position its loops fly on.
+    pub position: Option<Vector2<f64>>,
 }
 
 /// AUTO's state in the vehicle: the target, its leg or circle, its progress.
@@ -799,8 +801,13 @@ impl Vehicle {
             return Err(PositionError::NoHome);
         }
         if target != self.auto.target {
+            let position = self.auto.progress.position;
             self.auto = AutoState {
                 target,
+                progress: AutoProgress {
+                    position,
+                    ..AutoProgress::default()
+                },
                 ..AutoState::default()
             };
             self.rtl = None;
@@ -1724,6 +1731,7 @@ impl Vehicle {
         let at = |height| ThrustDemand::Height { height, up, down };
         let mut progress = AutoProgress {
             circled: self.auto.progress.circled,
+            position: Some(state.0),
             ..AutoProgress::default()
         };
         let out = match self.auto.target {
@@ -1747,7 +1755,14 @@ impl Vehicle {
                 self.shaper = Some(wp.step(&lim, dt));
                 self.auto.leg = Some(wp);
                 let angles = self.track(state, yaw, dt);
-                progress.arrived = wp.reached(state.0, radius) && (height + to.z).abs() <= radius;
+                // ArduCopter's reached_wp_destination: the leg's target at the end and the
+                // vehicle within the radius. The target's last centimetres are an exponential
+                // tail (the shaper's linear region), seconds long; within a quarter of the
+                // radius (at most LEG_END_M) it counts as there, moving at a walk.
+                let target_left = wp.distance_to_destination(wp.target().pos);
+                progress.arrived = target_left <= (0.25 * radius).min(LEG_END_M)
+                    && wp.distance_to_destination(state.0) <= radius
+                    && (height + to.z).abs() <= radius;
                 self.nav_report = (
                     Some(wp.distance_to_destination(state.0)),
                     wp.cross_track_error(state.0),
@@ -1884,6 +1899,9 @@ impl Vehicle {
     }
 }
 
+/// An AUTO leg's target this close to its end counts as there, m (see `auto_targets`).
+const LEG_END_M: f64 = 0.5;
+
 /// A take-off counts as done this close below its height, m.
 const TAKEOFF_REACHED_M: f64 = 0.3;
 
@@ -1996,23 +2014,7 @@ mod tests {
 
     /// A 10 Hz GPS epoch at rest over CMAC for vehicle time `t_us`.
     fn gps_at(t_us: u64) -> crate::sensors::GpsSample {
-        let o = crate::nav::GeoPoint::CMAC;
-        crate::sensors::GpsSample {
-            fix: crate::sensors::GpsFixType::Fix3d,
-            latitude_deg: o.latitude_deg,
-            longitude_deg: o.longitude_deg,
-            altitude_msl_m: o.altitude_m,
-            velocity_ned: Vector3::zeros(),
-            satellites: 10,
-            hdop: 0.9,
-            vdop: 1.3,
-            horizontal_accuracy_m: 0.6,
-            vertical_accuracy_m: 1.0,
-            speed_accuracy_mps: 0.1,
-            week: 2300,
-            time_of_week_ms: (t_us / 100_000 * 100) as u32,
-            delay_s: 0.1,
-        }
+        crate::sensors::GpsSample::at_rest(t_us)
     }
 
     #[test]
