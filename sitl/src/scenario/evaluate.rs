@@ -47,8 +47,22 @@ pub struct RunInfo<'a> {
     pub commands_refused: usize,
     /// The mission's waypoints, in order.
     pub waypoints: Vec<Waypoint>,
-    /// WPNAV_SPEED, m/s: what a leg's time is predicted with.
-    pub wp_speed_m_s: f64,
+    /// WPNAV_SPEED (m/s), WPNAV_ACCEL (m/s²) and PSC_JERK_XY (m/s³): what a leg's time is
+    /// predicted with.
+    pub wp_limits: [f64; 3],
+}
+
+/// The time of a straight leg of `d` m flown from rest to rest at speed `v`, acceleration `a`
+/// and jerk `j` (the jerk-limited trapezoid ArduCopter's S-curve flies when it stops at a
+/// waypoint, as Kestrel's navigator does at every one): `d/v + v/a + a/j` when the cruise speed
+/// is reached, else the accelerate-and-brake time `2·sqrt(d/a)`.
+pub fn leg_time(d: f64, [v, a, j]: [f64; 3]) -> f64 {
+    let ramp = v / a + a / j;
+    if d >= v * ramp {
+        d / v + ramp
+    } else {
+        2.0 * (d / a).sqrt()
+    }
 }
 
 /// A mission waypoint in the plant's frame.
@@ -317,7 +331,10 @@ fn position_figures(run: &Trajectory, info: &RunInfo) -> (Group<PositionMetric>,
         if let Some(e) = error_stats(xtrack) {
             group.extend([(M::XtrackRmsM, Some(e.rms)), (M::XtrackMaxM, Some(e.max))]);
         }
-        let predicted: f64 = legs.iter().map(|l| l.length_m).sum::<f64>() / info.wp_speed_m_s;
+        let predicted: f64 = legs
+            .iter()
+            .map(|l| leg_time(l.length_m, info.wp_limits))
+            .sum();
         let flown = (legs.len() == n && legs.iter().all(|l| l.time_s.is_some()))
             .then(|| legs.iter().filter_map(|l| l.time_s).sum::<f64>());
         group.insert(M::MissionS, flown);
@@ -512,7 +529,7 @@ mod tests {
             mode_commands_s: vec![],
             commands_refused: 0,
             waypoints: vec![],
-            wp_speed_m_s: 10.0,
+            wp_limits: [10.0, 2.5, 5.0],
         };
         let f = figures(&synthetic(), &info);
         let value = |key| match f.get(key) {
@@ -596,7 +613,7 @@ mod tests {
             mode_commands_s: vec![],
             commands_refused: 0,
             waypoints: vec![],
-            wp_speed_m_s: 10.0,
+            wp_limits: [10.0, 2.5, 5.0],
         };
         let run = Trajectory { samples };
         let f = figures(&run, &info);
@@ -661,6 +678,14 @@ mod tests {
     }
 
     #[test]
+    fn a_leg_from_rest_to_rest_takes_its_cruise_and_its_ramps() {
+        // 50 m at 5 m/s, 2.5 m/s², 5 m/s³: 10 s of distance, 2 s to reach speed, 0.5 s of jerk.
+        assert!((leg_time(50.0, [5.0, 2.5, 5.0]) - 12.5).abs() < 1e-12);
+        // 4 m: never at 5 m/s; accelerate 2 m and brake 2 m at 2.5 m/s².
+        assert!((leg_time(4.0, [5.0, 2.5, 5.0]) - 2.0 * 1.6f64.sqrt()).abs() < 1e-12);
+    }
+
+    #[test]
     fn position_figures_of_a_synthetic_mission() {
         // Frame 0.1 s. Leg to item 2 (10 m north): frames 0-99, the truth 0.5 m east of the
         // line from 0 to 9.9 m north (on it at frame 0). Leg to item 3 (10 m north, 10 m
@@ -719,7 +744,7 @@ mod tests {
                     radius_m: 2.0,
                 },
             ],
-            wp_speed_m_s: 5.0,
+            wp_limits: [5.0, 2.5, 5.0],
         };
         let f = figures(&run, &info);
         let value = |m| match f.get(Key::Position(m)) {
@@ -744,10 +769,13 @@ mod tests {
         let rms = ((99.0 * 0.25 + 50.0 * 0.09) / 150.0_f64).sqrt();
         assert!(close(value(M::XtrackRmsM), rms), "{}", value(M::XtrackRmsM));
         assert!(close(value(M::XtrackMaxM), 0.5));
-        // AUTO flew the second leg until the disarm; the prediction is the legs over 5 m/s.
+        // AUTO flew the second leg until the disarm. The prediction: two 10 m legs, too short
+        // to reach 5 m/s at 2.5 m/s² and 5 m/s³ (that takes 5·(2 + 0.5) = 12.5 m), so each is
+        // 2·sqrt(10/2.5) = 4 s.
+        let predicted = 8.0;
         assert!(close(value(M::MissionS), 15.0));
-        assert!(close(value(M::MissionPredictedS), 20.0 / 5.0));
-        assert!(close(value(M::MissionTimeRatio), 15.0 / 4.0));
+        assert!(close(value(M::MissionPredictedS), predicted));
+        assert!(close(value(M::MissionTimeRatio), 15.0 / predicted));
         assert_eq!(f.legs.len(), 2);
         assert_eq!(f.legs[0].time_s, Some(10.0));
         assert!(f.legs[0].reached && !f.legs[1].reached);

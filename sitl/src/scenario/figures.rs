@@ -191,7 +191,8 @@ metric_names! {
         /// Time AUTO flew the legs (each from when its waypoint became the current item until
         /// another did), s; null while a leg was still being flown at the end of the run.
         MissionS = "mission_s",
-        /// The legs' length over WPNAV_SPEED, s.
+        /// The legs flown from rest to rest at WPNAV_SPEED, WPNAV_ACCEL and PSC_JERK_XY
+        /// (`evaluate::leg_time`), s.
         MissionPredictedS = "mission_predicted_s",
         /// `mission_s / mission_predicted_s`.
         MissionTimeRatio = "mission_time_ratio",

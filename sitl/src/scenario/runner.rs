@@ -505,7 +505,11 @@ pub fn run_on(scenario: &Scenario, airframe: &Airframe, seed: u64) -> Result<Out
         })?;
     let params = parameters(scenario)?;
     let commands = Commands::new(scenario, &params)?;
-    let wp_speed_m_s = get(&params, "WPNAV_SPEED") / 100.0;
+    let wp_limits = [
+        get(&params, "WPNAV_SPEED") / 100.0,
+        get(&params, "WPNAV_ACCEL") / 100.0,
+        get(&params, "PSC_JERK_XY"),
+    ];
     let wp_radius_m = get(&params, "WPNAV_RADIUS") / 100.0;
     let use_truth = scenario.controller.attitude == AttitudeSource::Truth;
     let mut vehicle = Vehicle::new(params);
@@ -689,7 +693,7 @@ pub fn run_on(scenario: &Scenario, airframe: &Airframe, seed: u64) -> Result<Out
             .as_ref()
             .map(|m| waypoints(&m.set.mission, &home, wp_radius_m))
             .unwrap_or_default(),
-        wp_speed_m_s,
+        wp_limits,
     };
     let figures = evaluate::figures(&trajectory, &info);
     let verdict = scenario.expect.judge(&figures);
