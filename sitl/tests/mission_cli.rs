@@ -35,7 +35,10 @@ fn check_prints_the_items_and_a_bad_file_is_refused_with_its_line_or_json_path()
     let printed = text(&out.stdout);
     assert!(printed.contains("mission: 8 items"), "{printed}");
     assert!(printed.contains("NAV_TAKEOFF"), "{printed}");
-    assert!(printed.contains("ok: every list would be accepted"), "{printed}");
+    assert!(
+        printed.contains("ok: every list would be accepted"),
+        "{printed}"
+    );
 
     let dir = scratch("check");
     let bad = dir.join("bad.waypoints");
@@ -57,7 +60,11 @@ fn check_prints_the_items_and_a_bad_file_is_refused_with_its_line_or_json_path()
         "{err}"
     );
     let plan = dir.join("bad.plan");
-    std::fs::write(&plan, r#"{"fileType": "Plan", "mission": {"items": "none"}}"#).unwrap();
+    std::fs::write(
+        &plan,
+        r#"{"fileType": "Plan", "mission": {"items": "none"}}"#,
+    )
+    .unwrap();
     let out = sitl(&["check".as_ref(), plan.as_os_str()]);
     assert!(!out.status.success());
     assert!(
@@ -85,7 +92,14 @@ fn convert_writes_the_other_format_and_it_reads_back_the_same() {
         let text = std::fs::read_to_string(p).unwrap();
         autopilot_core::mission::read_file("x", &text).unwrap()
     };
-    assert!(std::fs::read_to_string(&plan).unwrap().contains("\"fileType\""));
-    assert_eq!(read(&back).mission, read(&example("square.waypoints")).mission);
+    assert!(
+        std::fs::read_to_string(&plan)
+            .unwrap()
+            .contains("\"fileType\"")
+    );
+    assert_eq!(
+        read(&back).mission,
+        read(&example("square.waypoints")).mission
+    );
     std::fs::remove_dir_all(&dir).unwrap();
 }

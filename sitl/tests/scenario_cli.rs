@@ -476,9 +476,17 @@ fn commands_change_mode_and_send_position_targets_and_a_refusal_is_announced() {
         .map(|v| v.parse().unwrap())
         .collect();
     let col = |name: &str| last[header.iter().position(|h| *h == name).unwrap()];
-    assert!((col("target_north_m") - 20.0).abs() < 0.01, "target {}", col("target_north_m"));
+    assert!(
+        (col("target_north_m") - 20.0).abs() < 0.01,
+        "target {}",
+        col("target_north_m")
+    );
     assert!((col("target_east_m") - 10.0).abs() < 0.01);
     let off = (col("north_m") - 20.0).hypot(col("east_m") - 10.0);
     assert!(off < 1.5, "{off} m from the target");
-    assert!((col("altitude_m") - 12.0).abs() < 0.5, "altitude {}", col("altitude_m"));
+    assert!(
+        (col("altitude_m") - 12.0).abs() < 0.5,
+        "altitude {}",
+        col("altitude_m")
+    );
 }

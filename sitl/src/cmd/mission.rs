@@ -46,8 +46,8 @@ enum Action {
 
 /// Reads and checks `path`.
 fn read(path: &Path) -> Result<MissionSet> {
-    let text =
-        std::fs::read_to_string(path).with_context(|| format!("{}: cannot read", path.display()))?;
+    let text = std::fs::read_to_string(path)
+        .with_context(|| format!("{}: cannot read", path.display()))?;
     Ok(mission::read_file(&path.display().to_string(), &text)?)
 }
 
@@ -177,9 +177,18 @@ mod tests {
         let set = mission::read_file("square.waypoints", text).unwrap();
         let d = describe(&set);
         assert!(d.contains("mission: 8 items"), "{d}");
-        assert!(d.contains("NAV_TAKEOFF") && d.contains("NAV_RETURN_TO_LAUNCH"), "{d}");
+        assert!(
+            d.contains("NAV_TAKEOFF") && d.contains("NAV_RETURN_TO_LAUNCH"),
+            "{d}"
+        );
         // Four 50 m sides.
-        assert!(d.contains("path from home through every point: 200.2 m"), "{d}");
-        assert!(d.trim_end().ends_with("ok: every list would be accepted at upload"));
+        assert!(
+            d.contains("path from home through every point: 200.2 m"),
+            "{d}"
+        );
+        assert!(
+            d.trim_end()
+                .ends_with("ok: every list would be accepted at upload")
+        );
     }
 }

@@ -6,10 +6,10 @@ use std::time::Instant;
 
 use super::junit::junit;
 use super::plot::svg;
-use super::track::track_svg;
 use super::runner::{RunError, run};
 use super::schema::{Param, Scenario, ScenarioError};
 use super::suite::{Case, parallel_map, scenario_files, summary};
+use super::track::track_svg;
 
 /// `sitl scenario`: run a scenario file, or every `*.toml` in a folder, and judge it.
 #[derive(Debug, Clone, clap::Args)]

@@ -241,9 +241,10 @@ fn vehicle_figures(run: &Trajectory, info: &RunInfo) -> Group<VehicleMetric> {
             Some(f64::from(u8::from(last.armed))),
         ),
     ]);
-    let own_change = run.samples.windows(2).find(|w| {
-        w[1].mode != w[0].mode && !info.mode_commands_s.contains(&w[1].t)
-    });
+    let own_change = run
+        .samples
+        .windows(2)
+        .find(|w| w[1].mode != w[0].mode && !info.mode_commands_s.contains(&w[1].t));
     if let Some(change) = own_change {
         group.insert(VehicleMetric::ModeChangeS, Some(change[1].t));
     }
@@ -481,6 +482,26 @@ mod tests {
 
     const FRAME: f64 = 0.0025;
 
+    /// A run's facts with nothing scheduled, no upsets and no mission, the estimator in the
+    /// loop: each test changes what it needs.
+    fn info<'a>(schedule: &'a Schedule, frame_s: f64, duration_s: f64) -> RunInfo<'a> {
+        RunInfo {
+            schedule,
+            initial_target_deg: [0.0; 3],
+            upsets_s: vec![],
+            estimator_in_loop: true,
+            announcements: &[],
+            frame_s,
+            duration_s,
+            estimator_from_s: 0.0,
+            position_from_s: 0.0,
+            mode_commands_s: vec![],
+            commands_refused: 0,
+            waypoints: vec![],
+            wp_limits: [10.0, 2.5, 5.0],
+        }
+    }
+
     /// A run whose roll follows a first-order lag (τ = 40 ms) to a 10° step at 0.5 s, with an
     /// adverse 20° start on pitch that decays with the same lag, and a saturated mixer for the
     /// first 40 frames.
@@ -517,19 +538,8 @@ mod tests {
             shape: Shape::Step { value: 10.0 },
         }]);
         let info = RunInfo {
-            schedule: &schedule,
-            initial_target_deg: [0.0; 3],
-            upsets_s: vec![],
             estimator_in_loop: false,
-            announcements: &[],
-            frame_s: FRAME,
-            duration_s: 2.0,
-            estimator_from_s: 0.0,
-            position_from_s: 0.0,
-            mode_commands_s: vec![],
-            commands_refused: 0,
-            waypoints: vec![],
-            wp_limits: [10.0, 2.5, 5.0],
+            ..info(&schedule, FRAME, 2.0)
         };
         let f = figures(&synthetic(), &info);
         let value = |key| match f.get(key) {
@@ -601,19 +611,8 @@ mod tests {
         ];
         let schedule = Schedule::new(vec![]);
         let info = RunInfo {
-            schedule: &schedule,
-            initial_target_deg: [0.0; 3],
-            upsets_s: vec![],
-            estimator_in_loop: true,
             announcements: &said,
-            frame_s: FRAME,
-            duration_s: 1000.0 * FRAME,
-            estimator_from_s: 0.0,
-            position_from_s: 0.0,
-            mode_commands_s: vec![],
-            commands_refused: 0,
-            waypoints: vec![],
-            wp_limits: [10.0, 2.5, 5.0],
+            ..info(&schedule, FRAME, 1000.0 * FRAME)
         };
         let run = Trajectory { samples };
         let f = figures(&run, &info);
@@ -721,17 +720,6 @@ mod tests {
         };
         let schedule = Schedule::new(vec![]);
         let info = RunInfo {
-            schedule: &schedule,
-            initial_target_deg: [0.0; 3],
-            upsets_s: vec![],
-            estimator_in_loop: true,
-            announcements: &[],
-            frame_s: 0.1,
-            duration_s: 16.0,
-            estimator_from_s: 0.0,
-            position_from_s: 0.0,
-            mode_commands_s: vec![],
-            commands_refused: 0,
             waypoints: vec![
                 Waypoint {
                     item: 2,
@@ -745,6 +733,7 @@ mod tests {
                 },
             ],
             wp_limits: [5.0, 2.5, 5.0],
+            ..info(&schedule, 0.1, 16.0)
         };
         let f = figures(&run, &info);
         let value = |m| match f.get(Key::Position(m)) {

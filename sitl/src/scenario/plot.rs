@@ -32,9 +32,12 @@ struct Panel {
     series: Vec<Series>,
 }
 
-const TARGET: (&str, &str, &str) = ("target", "#222222", "6 4");
-const TRUE: (&str, &str, &str) = ("true (plant)", "#1f5fbf", "");
-const ESTIMATE: (&str, &str, &str) = ("estimate", "#e07b00", "2 3");
+/// A line's look: label, colour, dash pattern.
+pub(super) type Style = (&'static str, &'static str, &'static str);
+
+pub(super) const TARGET: Style = ("target", "#222222", "6 4");
+pub(super) const TRUE: Style = ("true (plant)", "#1f5fbf", "");
+pub(super) const ESTIMATE: Style = ("estimate", "#e07b00", "2 3");
 
 fn series(style: (&'static str, &'static str, &'static str), read: fn(&Sample) -> f64) -> Series {
     let (label, colour, dash) = style;
@@ -130,20 +133,8 @@ pub fn svg(title: &str, run: &Trajectory) -> String {
     let last = run.samples.last().map_or(1.0, |s| s.t).max(1e-3);
     let step = tick_step(last, 10.0);
     let t_end = (last / step).ceil() * step;
-    let mut out = String::new();
+    let mut out = begin(WIDTH, height, title);
     let w = &mut out;
-    // Writing to a String cannot fail: the results are discarded on purpose.
-    let _ = writeln!(
-        w,
-        r#"<svg xmlns="http://www.w3.org/2000/svg" width="{WIDTH}" height="{height}" viewBox="0 0 {WIDTH} {height}" font-family="sans-serif" font-size="12">"#
-    );
-    let _ = writeln!(w, r#"<rect width="100%" height="100%" fill="white"/>"#);
-    let _ = writeln!(
-        w,
-        r#"<text x="{}" y="24" text-anchor="middle" font-size="16" font-weight="bold">{}</text>"#,
-        WIDTH / 2.0,
-        escape(title)
-    );
     legend(w, &panels[0], 46.0);
     legend(w, &panels[panels.len() - 1], 66.0);
     for (i, panel) in panels.iter().enumerate() {
@@ -158,6 +149,52 @@ pub fn svg(title: &str, run: &Trajectory) -> String {
     );
     out.push_str("</svg>\n");
     out
+}
+
+/// An SVG document's start: its size, a white page and `title` centred at the top.
+pub(super) fn begin(width: f64, height: f64, title: &str) -> String {
+    let mut w = String::new();
+    // Writing to a String cannot fail: the results are discarded on purpose.
+    let _ = writeln!(
+        w,
+        r#"<svg xmlns="http://www.w3.org/2000/svg" width="{width}" height="{height}" viewBox="0 0 {width} {height}" font-family="sans-serif" font-size="12">"#
+    );
+    let _ = writeln!(w, r#"<rect width="100%" height="100%" fill="white"/>"#);
+    let _ = writeln!(
+        w,
+        r#"<text x="{}" y="24" text-anchor="middle" font-size="16" font-weight="bold">{}</text>"#,
+        width / 2.0,
+        escape(title)
+    );
+    w
+}
+
+/// One line through `points` (pixels), as one polyline per stretch of points that are there:
+/// `None` (NaN in the data: nothing to plot in that frame) breaks the line.
+pub(super) fn polylines(
+    w: &mut String,
+    points: impl Iterator<Item = Option<(f64, f64)>>,
+    colour: &str,
+    dash: &str,
+) {
+    let mut stretches: Vec<Vec<String>> = vec![Vec::new()];
+    for p in points {
+        match p {
+            Some((x, y)) => stretches
+                .last_mut()
+                .expect("never empty")
+                .push(format!("{x:.2},{y:.2}")),
+            None if stretches.last().is_some_and(|p| !p.is_empty()) => stretches.push(Vec::new()),
+            None => {}
+        }
+    }
+    for points in stretches.iter().filter(|p| !p.is_empty()) {
+        let _ = writeln!(
+            w,
+            r#"<polyline fill="none" stroke="{colour}" stroke-width="1.5" stroke-dasharray="{dash}" points="{}"/>"#,
+            points.join(" ")
+        );
+    }
 }
 
 fn legend(w: &mut String, panel: &Panel, y: f64) {
@@ -218,25 +255,10 @@ fn draw_panel(w: &mut String, run: &Trajectory, panel: &Panel, top: f64, t_end: 
         r##"<rect x="{LEFT}" y="{top:.2}" width="{plot_w}" height="{PANEL_HEIGHT}" fill="none" stroke="#444"/>"##
     );
     for s in &panel.series {
-        // One polyline per stretch of finite values: NaN marks a frame with nothing to plot.
-        let mut stretches: Vec<Vec<String>> = vec![Vec::new()];
-        for sample in &run.samples {
+        let points = run.samples.iter().map(|sample| {
             let v = (s.read)(sample);
-            if v.is_finite() {
-                let point = format!("{:.2},{:.2}", x_of(sample.t), y_of(v));
-                stretches.last_mut().expect("never empty").push(point);
-            } else if stretches.last().is_some_and(|p| !p.is_empty()) {
-                stretches.push(Vec::new());
-            }
-        }
-        for points in stretches.iter().filter(|p| !p.is_empty()) {
-            let _ = writeln!(
-                w,
-                r#"<polyline fill="none" stroke="{}" stroke-width="1.5" stroke-dasharray="{}" points="{}"/>"#,
-                s.colour,
-                s.dash,
-                points.join(" ")
-            );
-        }
+            v.is_finite().then(|| (x_of(sample.t), y_of(v)))
+        });
+        polylines(w, points, s.colour, s.dash);
     }
 }

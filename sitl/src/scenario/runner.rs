@@ -8,9 +8,9 @@
 
 use std::path::PathBuf;
 
-use autopilot_core::nav::{GeoPoint, NavFilter};
 use autopilot_core::mission::auto::{Auto, AutoEvent};
 use autopilot_core::mission::{self, Item};
+use autopilot_core::nav::{GeoPoint, NavFilter};
 use autopilot_core::vehicle::PositionTarget;
 use autopilot_core::{
     AttitudeTarget, Micros, Mode, ParamError, Params, PilotInput, SensorInputs, Vehicle,
@@ -18,11 +18,11 @@ use autopilot_core::{
 use nalgebra::{UnitQuaternion, Vector3};
 
 use super::announce::EkfWatch;
+use super::evaluate::Waypoint;
 use super::evaluate::{self, RunInfo};
 use super::figures::Axis;
 use super::report::Outcome;
 use super::schedule::Channel;
-use super::evaluate::Waypoint;
 use super::schema::{Action, AttitudeSource, FlightMode, Goal, Law, Scenario};
 use super::trajectory::{Sample, Trajectory, unwrap_deg};
 use crate::airframe::{Airframe, AirframeError};
@@ -384,13 +384,16 @@ impl TruthFrame {
     }
 
     /// A point NED from the plant's home (m) in the filter's frame about `origin`.
-    fn to_filter(&self, origin: &GeoPoint, ned: &Vector3<f64>) -> Vector3<f64> {
-        let h = self.home.offset(&Vector3::new(ned.x, ned.y, 0.0)).ned_from(origin);
+    fn in_filter_frame(&self, origin: &GeoPoint, ned: &Vector3<f64>) -> Vector3<f64> {
+        let h = self
+            .home
+            .offset(&Vector3::new(ned.x, ned.y, 0.0))
+            .ned_from(origin);
         Vector3::new(h.x, h.y, ned.z + self.boot_height_m)
     }
 
     /// A point of the filter's frame about `origin` NED from the plant's home, m.
-    fn from_filter(&self, origin: &GeoPoint, v: &Vector3<f64>) -> Vector3<f64> {
+    fn in_plant_frame(&self, origin: &GeoPoint, v: &Vector3<f64>) -> Vector3<f64> {
         let h = origin
             .offset(&Vector3::new(v.x, v.y, 0.0))
             .ned_from(&self.home);
@@ -460,7 +463,11 @@ pub fn waypoints(items: &[Item], home: &GeoPoint, default_radius_m: f64) -> Vec<
             Waypoint {
                 item: seq as u16,
                 ne_m: [ne.x, ne.y],
-                radius_m: if radius > 0.0 { radius } else { default_radius_m },
+                radius_m: if radius > 0.0 {
+                    radius
+                } else {
+                    default_radius_m
+                },
             }
         })
         .collect()
@@ -559,7 +566,7 @@ pub fn run_on(scenario: &Scenario, airframe: &Airframe, seed: u64) -> Result<Out
         if vehicle.home_ned().is_none()
             && let Some(origin) = vehicle.nav().origin()
         {
-            vehicle.set_home_ned(truth_frame.to_filter(&origin, &Vector3::zeros()));
+            vehicle.set_home_ned(truth_frame.in_filter_frame(&origin, &Vector3::zeros()));
         }
         while let Some(c) = pending.next_if(|c| c.at_s <= t) {
             let refusal = match c.action {
@@ -571,9 +578,8 @@ pub fn run_on(scenario: &Scenario, airframe: &Airframe, seed: u64) -> Result<Out
                     } else {
                         Ok(())
                     };
-                    match entry.and_then(|()| {
-                        vehicle.try_set_mode(mode).map_err(|e| e.to_string())
-                    }) {
+                    match entry.and_then(|()| vehicle.try_set_mode(mode).map_err(|e| e.to_string()))
+                    {
                         Ok(()) => {
                             if vehicle.mode() != before {
                                 mode_commands_s.push(t);
@@ -588,7 +594,9 @@ pub fn run_on(scenario: &Scenario, airframe: &Airframe, seed: u64) -> Result<Out
                     None => Some("Position target refused: requires position".to_string()),
                     Some(origin) => {
                         let target = PositionTarget {
-                            position: Some(truth_frame.to_filter(&origin, &goal_ned(&goal, &home))),
+                            position: Some(
+                                truth_frame.in_filter_frame(&origin, &goal_ned(&goal, &home)),
+                            ),
                             yaw: c.yaw_deg.map(f64::to_radians),
                             ..PositionTarget::default()
                         };
@@ -612,9 +620,12 @@ pub fn run_on(scenario: &Scenario, airframe: &Airframe, seed: u64) -> Result<Out
             scenario.schedule.value(channel, initial_target_deg[i], t)
         });
         let climb = scenario.schedule.value(Channel::Climb, 0.0, t);
-        commands
-            .for_mode(vehicle.mode(), position_target)
-            .send(&mut vehicle, at, target_deg, climb);
+        commands.for_mode(vehicle.mode(), position_target).send(
+            &mut vehicle,
+            at,
+            target_deg,
+            climb,
+        );
         // The executor steps before the vehicle, as the services run it.
         for event in auto.step(at, &mut vehicle, items) {
             if let AutoEvent::Text(_, text) = event {
@@ -639,7 +650,7 @@ pub fn run_on(scenario: &Scenario, airframe: &Airframe, seed: u64) -> Result<Out
             .origin()
             .zip(status.position_target)
             .map_or([f64::NAN; 3], |(origin, p)| {
-                truth_frame.from_filter(&origin, &p).into()
+                truth_frame.in_plant_frame(&origin, &p).into()
             });
         samples.push(Sample {
             t,
@@ -720,7 +731,10 @@ mod tests {
         let text = "duration_s = 1\nmode = \"alt_hold\"\n[[target]]\nkind = \"step\"\naxis = \"yaw\"\nat_s = 0.1\nvalue = 10\n";
         let scenario = Scenario::parse(Path::new("yaw.toml"), text).unwrap();
         let err = run(&scenario, 0).unwrap_err().to_string();
-        assert_eq!(err, "yaw.toml: yaw targets cannot be flown in mode alt_hold");
+        assert_eq!(
+            err,
+            "yaw.toml: yaw targets cannot be flown in mode alt_hold"
+        );
     }
 
     #[test]

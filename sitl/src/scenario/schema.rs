@@ -494,38 +494,26 @@ impl Scenario {
             ));
         }
         let duration_s = raw.duration_s.get();
-        let estimator_from_s = match &raw.estimator_from_s {
-            None => 0.0,
+        // A measurement window's start: at least 0 and before the end of the run.
+        let window_start = |from: &Option<Spanned<f64>>, key: &str| match from {
+            None => Ok(0.0),
             Some(from) => {
                 let v = *from.get_ref();
-                if !(v.is_finite() && (0.0..duration_s).contains(&v)) {
-                    return Err(invalid(
+                if v.is_finite() && (0.0..duration_s).contains(&v) {
+                    Ok(v)
+                } else {
+                    Err(invalid(
                         from.span().start,
                         format!(
-                            "estimator_from_s must be at least 0 and before the end of the run \
+                            "{key} must be at least 0 and before the end of the run \
                              ({duration_s} s), got {v}"
                         ),
-                    ));
+                    ))
                 }
-                v
             }
         };
-        let position_from_s = match &raw.position_from_s {
-            None => 0.0,
-            Some(from) => {
-                let v = *from.get_ref();
-                if !(v.is_finite() && (0.0..duration_s).contains(&v)) {
-                    return Err(invalid(
-                        from.span().start,
-                        format!(
-                            "position_from_s must be at least 0 and before the end of the run \
-                             ({duration_s} s), got {v}"
-                        ),
-                    ));
-                }
-                v
-            }
-        };
+        let estimator_from_s = window_start(&raw.estimator_from_s, "estimator_from_s")?;
+        let position_from_s = window_start(&raw.position_from_s, "position_from_s")?;
         let folder = file.parent().unwrap_or(Path::new(""));
         let mission = match &raw.mission {
             None => None,
@@ -707,26 +695,38 @@ mod tests {
         .unwrap();
         let at: Vec<f64> = s.commands.iter().map(|c| c.at_s).collect();
         assert_eq!(at, [12.0, 15.0, 20.0]);
-        assert_eq!(s.commands[0].action, Action::Goto(Goal::Ned([10.0, 20.0, -10.0])));
+        assert_eq!(
+            s.commands[0].action,
+            Action::Goto(Goal::Ned([10.0, 20.0, -10.0]))
+        );
         assert_eq!(s.commands[0].yaw_deg, Some(90.0));
         assert_eq!(s.commands[2].action, Action::Mode(FlightMode::Rtl));
         // Two actions in one command, none, a heading on a mode change, an unknown mode: refused
         // at the command's line.
         for (bad, why) in [
-            ("mode = \"loiter\"\nposition_ned = [0, 0, -5]", "exactly one"),
+            (
+                "mode = \"loiter\"\nposition_ned = [0, 0, -5]",
+                "exactly one",
+            ),
             ("yaw_deg = 10", "exactly one"),
-            ("mode = \"loiter\"\nyaw_deg = 10", "goes with a position target"),
+            (
+                "mode = \"loiter\"\nyaw_deg = 10",
+                "goes with a position target",
+            ),
             ("mode = \"circle\"", "circle"),
             ("position_ned = [0, nan, -5]", "finite"),
         ] {
-            let (line, reason) = line_of(&format!("duration_s = 30\n\n[[command]]\nat_s = 1\n{bad}\n"));
+            let (line, reason) = line_of(&format!(
+                "duration_s = 30\n\n[[command]]\nat_s = 1\n{bad}\n"
+            ));
             assert!((3..=5).contains(&line), "{bad}: line {line}");
             assert!(reason.contains(why), "{bad}: {reason}");
         }
     }
 
     fn scratch(name: &str) -> PathBuf {
-        let dir = std::env::temp_dir().join(format!("kestrel-schema-{name}-{}", std::process::id()));
+        let dir =
+            std::env::temp_dir().join(format!("kestrel-schema-{name}-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
         dir
     }
@@ -738,7 +738,11 @@ mod tests {
                    0\t1\t0\t16\t0\t0\t0\t0\t-35.363261\t149.165230\t584\t1\n\
                    1\t0\t3\t16\t0\t0\t0\t0\t-35.362811\t149.165230\t10\t1\n";
         std::fs::write(dir.join("ok.waypoints"), wpl).unwrap();
-        std::fs::write(dir.join("bad.waypoints"), format!("{wpl}2\t0\t3\t16\t0\t0\t0\n")).unwrap();
+        std::fs::write(
+            dir.join("bad.waypoints"),
+            format!("{wpl}2\t0\t3\t16\t0\t0\t0\n"),
+        )
+        .unwrap();
         std::fs::write(dir.join("bad.plan"), r#"{"fileType": "Plan", "mission": {"plannedHomePosition": [-35.363261, 149.16523, 584], "items": [{"type": "SimpleItem", "command": 16, "frame": 3, "params": [0, 0, 0, 0, "x", 149.1, 10], "autoContinue": true}]}}"#).unwrap();
         let at = |mission: &str| {
             Scenario::parse(
@@ -752,14 +756,25 @@ mod tests {
         assert_eq!(m.file, dir.join("ok.waypoints"));
         // The WPL's line and the .plan's JSON path come through, after the scenario's line.
         let e = at("bad.waypoints").unwrap_err().to_string();
-        assert!(e.starts_with(&format!("{}:4: mission: ", dir.join("s.toml").display())), "{e}");
-        assert!(e.contains("bad.waypoints: line 4: 7 fields, expected 12"), "{e}");
+        assert!(
+            e.starts_with(&format!("{}:4: mission: ", dir.join("s.toml").display())),
+            "{e}"
+        );
+        assert!(
+            e.contains("bad.waypoints: line 4: 7 fields, expected 12"),
+            "{e}"
+        );
         let e = at("bad.plan").unwrap_err().to_string();
         assert!(e.contains("bad.plan: mission.items[0].params[4]"), "{e}");
         let e = at("missing.plan").unwrap_err().to_string();
-        assert!(e.contains(":4: mission: ") && e.contains("missing.plan: cannot read"), "{e}");
+        assert!(
+            e.contains(":4: mission: ") && e.contains("missing.plan: cannot read"),
+            "{e}"
+        );
         // AUTO without a mission is refused.
-        let e = parse("duration_s = 10\nmode = \"auto\"\n").unwrap_err().to_string();
+        let e = parse("duration_s = 10\nmode = \"auto\"\n")
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("mode auto flies the scenario's mission"), "{e}");
         std::fs::remove_dir_all(&dir).unwrap();
     }

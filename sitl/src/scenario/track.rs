@@ -5,40 +5,21 @@
 use std::fmt::Write as _;
 
 use super::figures::Leg;
+use super::plot::{ESTIMATE, Style, TARGET, TRUE, begin, polylines};
 use super::trajectory::{Sample, Trajectory};
-use crate::chart::{escape, tick_label, ticks};
+use crate::chart::{tick_label, ticks};
 
 const SIZE: f64 = 640.0;
 const MARGIN: f64 = 60.0;
 const TITLE: f64 = 70.0;
 
-/// One drawn line of the track.
-struct Line {
-    label: &'static str,
-    colour: &'static str,
-    dash: &'static str,
-    north_east: fn(&Sample) -> [f64; 2],
-}
+/// The track's lines: how each looks and its north and east, m.
+type Line = (Style, fn(&Sample) -> [f64; 2]);
 
 const LINES: [Line; 3] = [
-    Line {
-        label: "target",
-        colour: "#222222",
-        dash: "6 4",
-        north_east: |s| [s.position_target_m[0], s.position_target_m[1]],
-    },
-    Line {
-        label: "true (plant)",
-        colour: "#1f5fbf",
-        dash: "",
-        north_east: |s| [s.position_ned_m[0], s.position_ned_m[1]],
-    },
-    Line {
-        label: "estimate",
-        colour: "#e07b00",
-        dash: "2 3",
-        north_east: |s| [s.position_est_m[0], s.position_est_m[1]],
-    },
+    (TARGET, |s| [s.position_target_m[0], s.position_target_m[1]]),
+    (TRUE, |s| [s.position_ned_m[0], s.position_ned_m[1]]),
+    (ESTIMATE, |s| [s.position_est_m[0], s.position_est_m[1]]),
 ];
 
 /// The square (north, east) span every line, the home and the waypoints fit in, padded:
@@ -46,7 +27,7 @@ const LINES: [Line; 3] = [
 fn extent(run: &Trajectory, legs: &[Leg]) -> (f64, f64, f64) {
     let points = LINES
         .iter()
-        .flat_map(|l| run.samples.iter().map(l.north_east))
+        .flat_map(|(_, read)| run.samples.iter().map(read))
         .chain(legs.iter().map(|l| l.to_ne_m))
         .chain(std::iter::once([0.0, 0.0]))
         .filter(|p| p.iter().all(|v| v.is_finite()));
@@ -71,30 +52,19 @@ pub fn track_svg(title: &str, run: &Trajectory, legs: &[Leg]) -> String {
     let y_of = |north: f64| TITLE + SIZE - (north - north0) * scale;
     let width = SIZE + 2.0 * MARGIN;
     let height = SIZE + TITLE + MARGIN;
-    let mut out = String::new();
+    let mut out = begin(width, height, &format!("{title} — track"));
     let w = &mut out;
     // Writing to a String cannot fail: the results are discarded on purpose.
-    let _ = writeln!(
-        w,
-        r#"<svg xmlns="http://www.w3.org/2000/svg" width="{width}" height="{height}" viewBox="0 0 {width} {height}" font-family="sans-serif" font-size="12">"#
-    );
-    let _ = writeln!(w, r#"<rect width="100%" height="100%" fill="white"/>"#);
-    let _ = writeln!(
-        w,
-        r#"<text x="{}" y="24" text-anchor="middle" font-size="16" font-weight="bold">{} — track</text>"#,
-        width / 2.0,
-        escape(title)
-    );
     let mut x = MARGIN;
-    for l in &LINES {
+    for ((label, colour, dash), _) in &LINES {
         let _ = writeln!(
             w,
             r#"<line x1="{x}" y1="48" x2="{}" y2="48" stroke="{}" stroke-width="2" stroke-dasharray="{}"/><text x="{}" y="52">{}</text>"#,
             x + 30.0,
-            l.colour,
-            l.dash,
+            colour,
+            dash,
             x + 36.0,
-            l.label
+            label
         );
         x += 140.0;
     }
@@ -157,28 +127,13 @@ pub fn track_svg(title: &str, run: &Trajectory, legs: &[Leg]) -> String {
         x_of(0.0) + 8.0,
         y_of(0.0) + 14.0
     );
-    for l in &LINES {
-        // One polyline per stretch of finite points (no target, no estimate: a gap). Every
-        // tenth frame is plenty at 400 Hz.
-        let mut stretches: Vec<Vec<String>> = vec![Vec::new()];
-        for sample in run.samples.iter().step_by(10) {
-            let [n, e] = (l.north_east)(sample);
-            if n.is_finite() && e.is_finite() {
-                let point = format!("{:.2},{:.2}", x_of(e), y_of(n));
-                stretches.last_mut().expect("never empty").push(point);
-            } else if stretches.last().is_some_and(|p| !p.is_empty()) {
-                stretches.push(Vec::new());
-            }
-        }
-        for points in stretches.iter().filter(|p| !p.is_empty()) {
-            let _ = writeln!(
-                w,
-                r#"<polyline fill="none" stroke="{}" stroke-width="1.5" stroke-dasharray="{}" points="{}"/>"#,
-                l.colour,
-                l.dash,
-                points.join(" ")
-            );
-        }
+    for ((_, colour, dash), read) in &LINES {
+        // No target, no estimate: a gap. Every tenth frame is plenty at 400 Hz.
+        let points = run.samples.iter().step_by(10).map(|sample| {
+            let [n, e] = read(sample);
+            (n.is_finite() && e.is_finite()).then(|| (x_of(e), y_of(n)))
+        });
+        polylines(w, points, colour, dash);
     }
     out.push_str("</svg>\n");
     out

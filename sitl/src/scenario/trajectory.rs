@@ -153,7 +153,9 @@ const COLUMNS: &[Column] = &[
     ("target_down_m", |s| s.position_target_m[2]),
     ("wp_distance_m", |s| s.wp_distance_m),
     ("xtrack_error_m", |s| s.xtrack_error_m),
-    ("mission_item", |s| s.mission_item.map_or(f64::NAN, f64::from)),
+    ("mission_item", |s| {
+        s.mission_item.map_or(f64::NAN, f64::from)
+    }),
 ];
 
 /// The samples of a run, one per control frame, in time order.
