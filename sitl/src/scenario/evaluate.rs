@@ -10,8 +10,8 @@
 
 use super::announce::{Announcement, Kind};
 use super::figures::{
-    AltitudeMetric, Axis, AxisMetric, EstimatorMetric, Figures, Group, MixerMetric, TiltMetric,
-    VehicleMetric,
+    AltitudeMetric, Axis, AxisMetric, EstimatorMetric, Figures, Group, Leg, MixerMetric,
+    PositionMetric, TiltMetric, VehicleMetric,
 };
 use super::metrics::{Step, Trace, enters_for_good, error_stats};
 use super::schedule::{Channel, Schedule};
@@ -39,7 +39,45 @@ pub struct RunInfo<'a> {
     pub duration_s: f64,
     /// Run time from which the estimator's errors are measured, s.
     pub estimator_from_s: f64,
+    /// Run time from which the position figures are measured, s.
+    pub position_from_s: f64,
+    /// Times at which a `[[command]]` changed the mode (not the vehicle's own change), s.
+    pub mode_commands_s: Vec<f64>,
+    /// `[[command]]`s the vehicle refused.
+    pub commands_refused: usize,
+    /// The mission's waypoints, in order.
+    pub waypoints: Vec<Waypoint>,
+    /// WPNAV_SPEED (m/s), WPNAV_ACCEL (m/s²) and PSC_JERK_XY (m/s³): what a leg's time is
+    /// predicted with.
+    pub wp_limits: [f64; 3],
 }
+
+/// The time of a straight leg of `d` m flown from rest to rest at speed `v`, acceleration `a`
+/// and jerk `j` (the jerk-limited trapezoid ArduCopter's S-curve flies when it stops at a
+/// waypoint, as Kestrel's navigator does at every one): `d/v + v/a + a/j` when the cruise speed
+/// is reached, else the accelerate-and-brake time `2·sqrt(d/a)`.
+pub fn leg_time(d: f64, [v, a, j]: [f64; 3]) -> f64 {
+    let ramp = v / a + a / j;
+    if d >= v * ramp {
+        d / v + ramp
+    } else {
+        2.0 * (d / a).sqrt()
+    }
+}
+
+/// A mission waypoint in the plant's frame.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Waypoint {
+    /// Its mission item (sequence number, home 0).
+    pub item: u16,
+    /// North and east of the plant's home, m.
+    pub ne_m: [f64; 2],
+    /// Acceptance radius, m.
+    pub radius_m: f64,
+}
+
+/// Speed of the position target below which it counts as held still, m/s.
+pub const HOLD_STILL_M_S: f64 = 0.05;
 
 impl Axis {
     /// Every axis, in order.
@@ -105,7 +143,8 @@ pub fn figures(run: &Trajectory, info: &RunInfo) -> Figures {
         (AltitudeMetric::RmsDeviationM, Some(trace.rms_error())),
     ]);
     figures.estimator = estimator_figures(run, info);
-    figures.vehicle = vehicle_figures(run, info.announcements);
+    figures.vehicle = vehicle_figures(run, info);
+    (figures.position, figures.legs) = position_figures(run, info);
     let saturated_frames = run.samples.iter().filter(|s| s.saturated).count();
     figures.mixer = Group::from([(
         MixerMetric::SaturationS,
@@ -190,8 +229,9 @@ fn estimator_figures(run: &Trajectory, info: &RunInfo) -> Group<EstimatorMetric>
 
 /// The vehicle's mode and arming at the end, when it first changed mode on its own, when its
 /// EKF failsafe triggered and how often it announced a GPS glitch.
-fn vehicle_figures(run: &Trajectory, said: &[Announcement]) -> Group<VehicleMetric> {
-    let (Some(first), Some(last)) = (run.samples.first(), run.samples.last()) else {
+fn vehicle_figures(run: &Trajectory, info: &RunInfo) -> Group<VehicleMetric> {
+    let said = info.announcements;
+    let (Some(_), Some(last)) = (run.samples.first(), run.samples.last()) else {
         return Group::new();
     };
     let mut group = Group::from([
@@ -201,8 +241,19 @@ fn vehicle_figures(run: &Trajectory, said: &[Announcement]) -> Group<VehicleMetr
             Some(f64::from(u8::from(last.armed))),
         ),
     ]);
-    if let Some(change) = run.samples.iter().find(|s| s.mode != first.mode) {
-        group.insert(VehicleMetric::ModeChangeS, Some(change.t));
+    let own_change = run
+        .samples
+        .windows(2)
+        .find(|w| w[1].mode != w[0].mode && !info.mode_commands_s.contains(&w[1].t));
+    if let Some(change) = own_change {
+        group.insert(VehicleMetric::ModeChangeS, Some(change[1].t));
+    }
+    // Only a scenario with commands has any to refuse.
+    if !info.mode_commands_s.is_empty() || info.commands_refused > 0 {
+        group.insert(
+            VehicleMetric::CommandsRefused,
+            Some(info.commands_refused as f64),
+        );
     }
     if let Some(a) = said.iter().find(|a| a.kind == Kind::EkfFailsafe) {
         group.insert(VehicleMetric::EkfFailsafeS, Some(a.t_s));
@@ -210,6 +261,169 @@ fn vehicle_figures(run: &Trajectory, said: &[Announcement]) -> Group<VehicleMetr
     let glitches = said.iter().filter(|a| a.kind == Kind::GpsGlitch).count();
     group.insert(VehicleMetric::GpsGlitchAnnouncements, Some(glitches as f64));
     group
+}
+
+/// Horizontal distance between two north/east points, m.
+fn distance(a: [f64; 2], b: [f64; 2]) -> f64 {
+    (a[0] - b[0]).hypot(a[1] - b[1])
+}
+
+/// The truth against the held point, the landing point against home and its target, and the
+/// mission's legs (see `docs/scenarios.md`, Position).
+fn position_figures(run: &Trajectory, info: &RunInfo) -> (Group<PositionMetric>, Vec<Leg>) {
+    use PositionMetric as M;
+    let mut group = Group::from([(M::FromS, Some(info.position_from_s))]);
+    let ne = |s: &Sample| [s.position_ned_m[0], s.position_ned_m[1]];
+    let target = |s: &Sample| [s.position_target_m[0], s.position_target_m[1]];
+    let finite = |p: [f64; 2]| p.iter().all(|v| v.is_finite());
+    // Held: a target that stands still (moved under HOLD_STILL_M_S since the last frame).
+    let held: Vec<f64> = run
+        .samples
+        .windows(2)
+        .filter(|w| w[1].t >= info.position_from_s)
+        .filter(|w| {
+            let (a, b) = (target(&w[0]), target(&w[1]));
+            finite(a) && finite(b) && distance(a, b) <= HOLD_STILL_M_S * info.frame_s
+        })
+        .map(|w| distance(ne(&w[1]), target(&w[1])))
+        .collect();
+    if let Some(e) = error_stats(held.iter().copied()) {
+        group.extend([
+            (M::HoldErrorRmsM, Some(e.rms)),
+            (M::HoldErrorMaxM, Some(e.max)),
+        ]);
+    }
+    group.insert(M::HoldS, Some(held.len() as f64 * info.frame_s));
+    // The landing: the first disarm after being armed.
+    let landed = run
+        .samples
+        .windows(2)
+        .position(|w| w[0].armed && !w[1].armed && w[1].t >= info.position_from_s);
+    if let Some(i) = landed {
+        let at = &run.samples[i + 1];
+        group.insert(M::LandedS, Some(at.t));
+        group.insert(M::LandingFromHomeM, Some(distance(ne(at), [0.0, 0.0])));
+        let aim = run.samples[..=i]
+            .iter()
+            .rev()
+            .map(target)
+            .find(|p| finite(*p));
+        if let Some(aim) = aim {
+            group.insert(M::LandingFromTargetM, Some(distance(ne(at), aim)));
+        }
+    }
+    let legs = legs(run, info);
+    if !info.waypoints.is_empty() {
+        let n = info.waypoints.len();
+        let reached = legs.iter().filter(|l| l.reached).count();
+        group.extend([
+            (M::Waypoints, Some(n as f64)),
+            (M::WaypointsReached, Some(reached as f64)),
+            (M::WaypointsMissed, Some((n - reached) as f64)),
+        ]);
+        // Every waypoint flown to; the cross-track error over all of their frames.
+        if legs.len() == n {
+            let worst = legs.iter().map(|l| l.closest_m).fold(0.0, f64::max);
+            group.insert(M::ReachDistanceMaxM, Some(worst));
+        } else {
+            group.insert(M::ReachDistanceMaxM, None);
+        }
+        let xtrack: Vec<f64> = legs_xtrack(run, info, &legs);
+        if let Some(e) = error_stats(xtrack) {
+            group.extend([(M::XtrackRmsM, Some(e.rms)), (M::XtrackMaxM, Some(e.max))]);
+        }
+        let predicted: f64 = legs
+            .iter()
+            .map(|l| leg_time(l.length_m, info.wp_limits))
+            .sum();
+        let flown = (legs.len() == n && legs.iter().all(|l| l.time_s.is_some()))
+            .then(|| legs.iter().filter_map(|l| l.time_s).sum::<f64>());
+        group.insert(M::MissionS, flown);
+        if legs.len() == n {
+            group.insert(M::MissionPredictedS, Some(predicted));
+            group.insert(M::MissionTimeRatio, flown.map(|f| f / predicted));
+        }
+    }
+    (group, legs)
+}
+
+/// The frames AUTO flew toward each waypoint: its first and one-past-last sample index.
+fn leg_windows(run: &Trajectory, info: &RunInfo) -> Vec<(Waypoint, usize, usize)> {
+    let mut out = Vec::new();
+    for wp in &info.waypoints {
+        let Some(start) = run
+            .samples
+            .iter()
+            .position(|s| s.mission_item == Some(wp.item))
+        else {
+            break;
+        };
+        let end = run.samples[start..]
+            .iter()
+            .position(|s| s.mission_item != Some(wp.item))
+            .map_or(run.samples.len(), |n| start + n);
+        out.push((*wp, start, end));
+    }
+    out
+}
+
+/// Distance of `p` from the line through `a` and `b` (from `a` if they coincide), m.
+fn line_distance(p: [f64; 2], a: [f64; 2], b: [f64; 2]) -> f64 {
+    let (dx, dy) = (b[0] - a[0], b[1] - a[1]);
+    let len = dx.hypot(dy);
+    if len < 1e-9 {
+        return distance(p, a);
+    }
+    ((p[1] - a[1]) * dx - (p[0] - a[0]) * dy).abs() / len
+}
+
+fn legs(run: &Trajectory, info: &RunInfo) -> Vec<Leg> {
+    let ne = |s: &Sample| [s.position_ned_m[0], s.position_ned_m[1]];
+    let mut previous: Option<[f64; 2]> = None;
+    let mut out = Vec::new();
+    for (wp, start, end) in leg_windows(run, info) {
+        let frames = &run.samples[start..end];
+        let from = previous.unwrap_or_else(|| ne(&frames[0]));
+        let off: Vec<f64> = frames
+            .iter()
+            .map(|s| line_distance(ne(s), from, wp.ne_m))
+            .collect();
+        let e = error_stats(off.iter().copied());
+        let closest = frames
+            .iter()
+            .map(|s| distance(ne(s), wp.ne_m))
+            .fold(f64::INFINITY, f64::min);
+        // Ended: AUTO went on to another item (or stopped flying) before the end of the run.
+        let time_s = (end < run.samples.len()).then(|| run.samples[end].t - frames[0].t);
+        out.push(Leg {
+            item: wp.item,
+            from_ne_m: from,
+            to_ne_m: wp.ne_m,
+            length_m: distance(from, wp.ne_m),
+            time_s,
+            xtrack_rms_m: e.map_or(0.0, |e| e.rms),
+            xtrack_max_m: e.map_or(0.0, |e| e.max),
+            closest_m: closest,
+            radius_m: wp.radius_m,
+            reached: closest <= wp.radius_m,
+        });
+        previous = Some(wp.ne_m);
+    }
+    out
+}
+
+/// The cross-track errors of every leg's frames, together.
+fn legs_xtrack(run: &Trajectory, info: &RunInfo, legs: &[Leg]) -> Vec<f64> {
+    let ne = |s: &Sample| [s.position_ned_m[0], s.position_ned_m[1]];
+    leg_windows(run, info)
+        .iter()
+        .zip(legs)
+        .flat_map(|((_, start, end), leg)| {
+            run.samples[*start..*end]
+                .iter()
+                .map(move |s| line_distance(ne(s), leg.from_ne_m, leg.to_ne_m))
+        })
+        .collect()
 }
 
 fn axis_figures(trace: &Trace, axis: Axis, index: usize, info: &RunInfo) -> Group<AxisMetric> {
@@ -268,6 +482,26 @@ mod tests {
 
     const FRAME: f64 = 0.0025;
 
+    /// A run's facts with nothing scheduled, no upsets and no mission, the estimator in the
+    /// loop: each test changes what it needs.
+    fn info<'a>(schedule: &'a Schedule, frame_s: f64, duration_s: f64) -> RunInfo<'a> {
+        RunInfo {
+            schedule,
+            initial_target_deg: [0.0; 3],
+            upsets_s: vec![],
+            estimator_in_loop: true,
+            announcements: &[],
+            frame_s,
+            duration_s,
+            estimator_from_s: 0.0,
+            position_from_s: 0.0,
+            mode_commands_s: vec![],
+            commands_refused: 0,
+            waypoints: vec![],
+            wp_limits: [10.0, 2.5, 5.0],
+        }
+    }
+
     /// A run whose roll follows a first-order lag (τ = 40 ms) to a 10° step at 0.5 s, with an
     /// adverse 20° start on pitch that decays with the same lag, and a saturated mixer for the
     /// first 40 frames.
@@ -304,14 +538,8 @@ mod tests {
             shape: Shape::Step { value: 10.0 },
         }]);
         let info = RunInfo {
-            schedule: &schedule,
-            initial_target_deg: [0.0; 3],
-            upsets_s: vec![],
             estimator_in_loop: false,
-            announcements: &[],
-            frame_s: FRAME,
-            duration_s: 2.0,
-            estimator_from_s: 0.0,
+            ..info(&schedule, FRAME, 2.0)
         };
         let f = figures(&synthetic(), &info);
         let value = |key| match f.get(key) {
@@ -383,14 +611,8 @@ mod tests {
         ];
         let schedule = Schedule::new(vec![]);
         let info = RunInfo {
-            schedule: &schedule,
-            initial_target_deg: [0.0; 3],
-            upsets_s: vec![],
-            estimator_in_loop: true,
             announcements: &said,
-            frame_s: FRAME,
-            duration_s: 1000.0 * FRAME,
-            estimator_from_s: 0.0,
+            ..info(&schedule, FRAME, 1000.0 * FRAME)
         };
         let run = Trajectory { samples };
         let f = figures(&run, &info);
@@ -452,5 +674,100 @@ mod tests {
         assert!(close(value(M::HorizontalErrorMaxM), 20.0));
         assert!(close(value(M::HorizontalValidS), 800.0 * FRAME));
         assert!(close(value(M::GpsRejected), 3.0));
+    }
+
+    #[test]
+    fn a_leg_from_rest_to_rest_takes_its_cruise_and_its_ramps() {
+        // 50 m at 5 m/s, 2.5 m/s², 5 m/s³: 10 s of distance, 2 s to reach speed, 0.5 s of jerk.
+        assert!((leg_time(50.0, [5.0, 2.5, 5.0]) - 12.5).abs() < 1e-12);
+        // 4 m: never at 5 m/s; accelerate 2 m and brake 2 m at 2.5 m/s².
+        assert!((leg_time(4.0, [5.0, 2.5, 5.0]) - 2.0 * 1.6f64.sqrt()).abs() < 1e-12);
+    }
+
+    #[test]
+    fn position_figures_of_a_synthetic_mission() {
+        // Frame 0.1 s. Leg to item 2 (10 m north): frames 0-99, the truth 0.5 m east of the
+        // line from 0 to 9.9 m north (on it at frame 0). Leg to item 3 (10 m north, 10 m
+        // east): frames 100-149, 0.3 m north of the line, to 5 m east only (never reached).
+        // Disarmed from frame 150 (at 10.3, 5, 0.3 m from the last target at 10, 5); the
+        // target is NaN once disarmed, so the held point is frames 121-149 (the target parked
+        // at (10, 5)).
+        let sample = |i: usize| {
+            let t = i as f64 * 0.1;
+            let (item, ne, target) = match i {
+                0..100 => {
+                    let east = if i == 0 { 0.0 } else { 0.5 };
+                    (Some(2), [i as f64 * 0.1, east], [i as f64 * 0.1, 0.0])
+                }
+                100..120 => {
+                    let east = (i - 100) as f64 * 0.25;
+                    (Some(3), [10.3, east], [10.0, east])
+                }
+                120..150 => (Some(3), [10.3, 5.0], [10.0, 5.0]),
+                _ => (None, [10.3, 5.0], [f64::NAN, f64::NAN]),
+            };
+            Sample {
+                t,
+                position_ned_m: [ne[0], ne[1], -10.0],
+                position_target_m: [target[0], target[1], -10.0],
+                mission_item: item,
+                armed: i < 150,
+                ..Sample::default()
+            }
+        };
+        let run = Trajectory {
+            samples: (0..160).map(sample).collect(),
+        };
+        let schedule = Schedule::new(vec![]);
+        let info = RunInfo {
+            waypoints: vec![
+                Waypoint {
+                    item: 2,
+                    ne_m: [10.0, 0.0],
+                    radius_m: 2.0,
+                },
+                Waypoint {
+                    item: 3,
+                    ne_m: [10.0, 10.0],
+                    radius_m: 2.0,
+                },
+            ],
+            wp_limits: [5.0, 2.5, 5.0],
+            ..info(&schedule, 0.1, 16.0)
+        };
+        let f = figures(&run, &info);
+        let value = |m| match f.get(Key::Position(m)) {
+            Lookup::Value(v) => v,
+            other => panic!("{m:?}: {other:?}"),
+        };
+        use PositionMetric as M;
+        let close = |a: f64, b: f64| (a - b).abs() < 1e-9;
+        // Held: frames 121-149 (the target still since the frame before), 0.3 m off.
+        assert!(close(value(M::HoldErrorRmsM), 0.3));
+        assert!(close(value(M::HoldErrorMaxM), 0.3));
+        assert!(close(value(M::HoldS), 2.9));
+        assert!(close(value(M::LandedS), 15.0));
+        assert!(close(value(M::LandingFromHomeM), 10.3f64.hypot(5.0)));
+        assert!(close(value(M::LandingFromTargetM), 0.3));
+        assert!(close(value(M::Waypoints), 2.0));
+        assert!(close(value(M::WaypointsReached), 1.0));
+        assert!(close(value(M::WaypointsMissed), 1.0));
+        // The second waypoint's closest approach: 5 m short, 0.3 m north of it.
+        assert!(close(value(M::ReachDistanceMaxM), 0.3f64.hypot(5.0)));
+        // Cross-track: 99 frames at 0.5 m, one on the line, 50 at 0.3 m.
+        let rms = ((99.0 * 0.25 + 50.0 * 0.09) / 150.0_f64).sqrt();
+        assert!(close(value(M::XtrackRmsM), rms), "{}", value(M::XtrackRmsM));
+        assert!(close(value(M::XtrackMaxM), 0.5));
+        // AUTO flew the second leg until the disarm. The prediction: two 10 m legs, too short
+        // to reach 5 m/s at 2.5 m/s² and 5 m/s³ (that takes 5·(2 + 0.5) = 12.5 m), so each is
+        // 2·sqrt(10/2.5) = 4 s.
+        let predicted = 8.0;
+        assert!(close(value(M::MissionS), 15.0));
+        assert!(close(value(M::MissionPredictedS), predicted));
+        assert!(close(value(M::MissionTimeRatio), 15.0 / predicted));
+        assert_eq!(f.legs.len(), 2);
+        assert_eq!(f.legs[0].time_s, Some(10.0));
+        assert!(f.legs[0].reached && !f.legs[1].reached);
+        assert_eq!(f.legs[1].from_ne_m, [10.0, 0.0]);
     }
 }
