@@ -98,6 +98,9 @@ pub fn lean_room(other: f64, lean_max: f64) -> f64 {
 /// have; the moves that start from rest keep their share.
 fn keep_inside(profile: &mut Profile, now: f64, model: AxisModel, ceiling: f64, bound: f64) {
     let bound = bound.max(profile.reference().abs());
+    if profile.excursion_bound(now) <= bound {
+        return;
+    }
     let mut m = model;
     while profile.excursion(now) > bound && m.u_max < ceiling {
         m.u_max = (2.0 * m.u_max).min(ceiling);
@@ -160,12 +163,20 @@ impl AttitudeController {
         // together); one moved while the other runs gets what that one leaves, at least
         // `MIN_SHARE` so no move is planned to take forever.
         // Roll and pitch aim no further than the other axis's committed path leaves room for.
+        // The room from the excursion's cheap bound is less than or equal to the room from
+        // the excursion itself, so a target within it needs no more (the bound's room is then
+        // not the room, but clamping to either leaves the target as it is).
         let room = if cfg.lean_max < std::f64::consts::PI {
             let lean = cfg.lean_max + LEAN_SLACK;
-            [
-                lean_room(profiles[1].excursion(now), lean),
-                lean_room(profiles[0].excursion(now), lean),
-            ]
+            std::array::from_fn::<f64, 2, _>(|i| {
+                let other = &profiles[1 - i];
+                let quick = lean_room(other.excursion_bound(now), lean);
+                if demand.euler[i].abs() <= quick {
+                    quick
+                } else {
+                    lean_room(other.excursion(now), lean)
+                }
+            })
         } else {
             [f64::INFINITY; 2]
         };

@@ -44,16 +44,13 @@ pub struct PositionConfig {
 /// Cut-off of the velocity error's derivative, Hz (ArduCopter's PSC_VELXY_FLTD 5 Hz).
 const VEL_D_HZ: f64 = 5.0;
 
-/// The loop's period, s (25 Hz; the lean is held between updates). Every new lean target makes
-/// the attitude loop re-plan its feed-forward profile: updated at 400 Hz the closed loop ran at
-/// 184× real time per CPU second against ALT_HOLD's 1,084×; at 25 Hz with [`LEAN_DEAD_BAND`]
-/// about two thirds of ALT_HOLD's, and the position loop's crossover (about 1 rad/s) does not
-/// notice a 40 ms hold (10 Hz was faster still but overshot GUIDED targets by 0.5 m).
-pub const UPDATE_PERIOD: f64 = 0.04;
-
-/// A lean change smaller than this (rad, 0.3°: 0.05 m/s² of acceleration) keeps the held lean,
-/// so a steady hover does not re-plan the attitude profile at every update.
-pub const LEAN_DEAD_BAND: f64 = 0.005;
+/// The loop's period, s (100 Hz; the lean is held between updates). Every new lean target makes
+/// the attitude loop re-plan its feed-forward profile. A re-plan is refined from the plan it
+/// replaces (`profile.rs`), a few exponentials; at 100 Hz LOITER's closed loop costs about a
+/// sixth more than ALT_HOLD's, at 400 Hz about half more (`sitl bench`, docs/PERFORMANCE.md).
+/// The position loop's crossover (about 1 rad/s) does not notice a 10 ms hold, and no lean
+/// change is held back (the 25 Hz of before needed a 0.3° dead band to bound the re-plans).
+pub const UPDATE_PERIOD: f64 = 0.01;
 
 /// Why a target was refused.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
@@ -236,14 +233,7 @@ impl PositionController {
         let want = target.accel + err * cfg.vel_p + self.integrator + d * cfg.vel_d;
         let accel = limit_length(want, accel_max);
         self.limited = want.norm() > accel_max;
-        let (mut roll, mut pitch) = lean_for(accel, yaw, cfg.gravity);
-        if let Some(last) = self.last
-            && (roll - last.roll).abs() < LEAN_DEAD_BAND
-            && (pitch - last.pitch).abs() < LEAN_DEAD_BAND
-        {
-            // Too small a change to re-plan the attitude profile for.
-            (roll, pitch) = (last.roll, last.pitch);
-        }
+        let (roll, pitch) = lean_for(accel, yaw, cfg.gravity);
         let demand = LeanDemand {
             roll,
             pitch,

@@ -28,8 +28,13 @@ type ModelState = (f64, f64, f64);
 
 /// Propagate the model for `h` seconds under a constant command `u` (closed form).
 fn propagate(s: ModelState, u: f64, h: f64, m: &AxisModel) -> ModelState {
+    propagate_decayed(s, u, h, (-h / m.tau).exp(), m)
+}
+
+/// [`propagate`] with the lag's decay over `h`, `exp(−h/τ_m)`, given: a plan's samples along
+/// an arc are powers of one decay, and the exponential is most of a plan's cost.
+fn propagate_decayed(s: ModelState, u: f64, h: f64, decay: f64, m: &AxisModel) -> ModelState {
     let (theta, rate, torque) = s;
-    let decay = (-h / m.tau).exp();
     let c = torque - u;
     let t = m.tau;
     (
@@ -54,9 +59,15 @@ struct Plan {
     duration: f64,
     u: f64,
     goal: f64,
-    /// `(t, |angle|)` along the path, the end of each of `EXCURSION_POINTS` pieces per arc:
-    /// how far from zero the plan still goes (see [`Profile::excursion`]).
-    path: [(f64, f64); 3 * EXCURSION_POINTS],
+    /// The model's inertia and lag the plan was made on (its path is sampled on them when
+    /// [`Profile::excursion`] asks).
+    inertia: f64,
+    tau: f64,
+    /// Model state (angle from `base`) at the end of the first and second arcs: sampling
+    /// the plan then propagates one arc, not up to three.
+    knots: [ModelState; 2],
+    /// Model state (angle from `base`) at the end of the third arc: where the plan ends.
+    end: ModelState,
 }
 
 impl Plan {
@@ -70,11 +81,14 @@ impl Plan {
             duration: 0.0,
             u: 0.0,
             goal: angle,
-            path: [(0.0, angle.abs()); 3 * EXCURSION_POINTS],
+            inertia: 1.0,
+            tau: 1.0,
+            knots: [(0.0, 0.0, 0.0); 2],
+            end: (0.0, 0.0, 0.0),
         }
     }
 
-    /// A plan of `arcs` from `base` moving at `rate` with `torque`, its path sampled.
+    /// A plan of `arcs` from `base` moving at `rate` with `torque`.
     #[allow(clippy::too_many_arguments)]
     fn new(
         start: f64,
@@ -95,29 +109,139 @@ impl Plan {
             duration: arcs.iter().sum(),
             u,
             goal,
-            path: [(0.0, goal.abs()); 3 * EXCURSION_POINTS],
+            inertia: m.inertia,
+            tau: m.tau,
+            knots: [(0.0, 0.0, 0.0); 2],
+            end: (0.0, 0.0, 0.0),
         };
-        // Within an arc the torque is monotone, so the rate has at most one extremum and the
-        // angle at most two: eight pieces an arc put a sample within a few per cent of a peak.
-        let (mut s, mut t0) = ((0.0, rate, torque), 0.0);
+        let mut s = (0.0, rate, torque);
         for (k, arc) in arcs.iter().enumerate() {
-            let cmd = if k == 1 { -u } else { u };
-            for j in 0..EXCURSION_POINTS {
-                let h = arc * (j + 1) as f64 / EXCURSION_POINTS as f64;
-                let (a, _, _) = propagate(s, cmd, h, m);
-                plan.path[k * EXCURSION_POINTS + j] = (t0 + h, (base + a).abs());
+            s = propagate(s, if k == 1 { -u } else { u }, *arc, m);
+            if k < 2 {
+                plan.knots[k] = s;
             }
-            s = propagate(s, cmd, *arc, m);
+        }
+        plan.end = s;
+        plan
+    }
+
+    /// Model state (angle from `base`) at the start of each arc.
+    fn arc_starts(&self) -> [ModelState; 3] {
+        [(0.0, self.rate, self.torque), self.knots[0], self.knots[1]]
+    }
+
+    /// The largest `|angle|` of the path sampled at the end of each of `EXCURSION_POINTS`
+    /// pieces per arc, from `t` seconds after the start on (0 if none is left).
+    ///
+    /// Within an arc the torque is monotone, so the rate has at most one extremum and the
+    /// angle at most two: eight pieces an arc put a sample within a few per cent of a peak.
+    /// The pieces are equal, so their decays are powers of one: one exponential an arc.
+    fn sampled_excursion(&self, t: f64) -> f64 {
+        let m = AxisModel {
+            inertia: self.inertia,
+            tau: self.tau,
+            u_max: 0.0,
+        };
+        let (mut e, mut t0) = (0.0f64, 0.0);
+        for (k, (arc, s)) in self.arcs.iter().zip(self.arc_starts()).enumerate() {
+            if t0 + arc >= t {
+                let cmd = if k == 1 { -self.u } else { self.u };
+                let piece = (-arc / (EXCURSION_POINTS as f64 * m.tau)).exp();
+                let mut decay = 1.0;
+                for j in 0..EXCURSION_POINTS {
+                    let h = arc * (j + 1) as f64 / EXCURSION_POINTS as f64;
+                    decay *= piece;
+                    if t0 + h >= t {
+                        let (a, _, _) = propagate_decayed(s, cmd, h, decay, &m);
+                        e = e.max((self.base + a).abs());
+                    }
+                }
+            }
             t0 += arc;
         }
-        plan
+        e
+    }
+
+    /// An upper bound on [`Plan::sampled_excursion`] without an exponential: over an arc of
+    /// length `h` from angle θ at rate ω, with a torque between the arc's start and its command
+    /// (it is monotone), the angle stays within `|θ| + |ω| h + max|τ| h²/(2I)`.
+    fn excursion_bound(&self, t: f64) -> f64 {
+        let (mut e, mut t0) = (0.0f64, 0.0);
+        for (arc, (a, r, tq)) in self.arcs.iter().zip(self.arc_starts()) {
+            if t0 + arc >= t {
+                let torque = tq.abs().max(self.u.abs());
+                let reach = r.abs() * arc + torque * arc * arc / (2.0 * self.inertia);
+                e = e.max((self.base + a).abs() + reach);
+            }
+            t0 += arc;
+        }
+        // Rounding in the samples must not pass the bound.
+        e * (1.0 + 1e-9) + 1e-12
+    }
+
+    /// Whether the plan ends at rest `d` from its start (the tolerances of [`solve_from`]'s
+    /// check).
+    fn lands(&self, d: f64, m: &AxisModel) -> bool {
+        let scale = d.abs().max(1e-6);
+        let (a, r, tq) = self.end;
+        let t_scale = m.tau.max(self.duration);
+        (a - d).abs() <= 1e-7 * scale
+            && r.abs() * t_scale <= 1e-7 * scale
+            && tq.abs() <= 1e-7 * self.u.abs()
+    }
+
+    /// Where a move made `t` seconds after this plan's start is looked for first: the sign of
+    /// its first command and the arcs it has left then (see [`refine_from`]). None once
+    /// finished.
+    fn hint(&self, t: f64) -> Option<Hint> {
+        if t >= self.duration || self.u == 0.0 {
+            return None;
+        }
+        let t = t.max(0.0);
+        let [a1, a2, a3] = self.arcs;
+        let left = [
+            (a1 - t).max(0.0),
+            (a1 + a2 - t).max(0.0).min(a2),
+            (self.duration - t).min(a3),
+        ];
+        Some(Hint {
+            sign: self.u.signum(),
+            left,
+        })
     }
 
     /// The time-optimal move from `state` (angle, rate, torque) to rest on `goal`, `d` from the
     /// angle: from a moving state by [`solve_from`]; from rest (or, never seen, a state the
     /// solve found no root from) the rest-to-rest move from the angle.
-    fn to(now: f64, state: ModelState, d: f64, goal: f64, m: &AxisModel) -> Plan {
+    ///
+    /// With a `hint` (the plan being replaced) the arcs are first refined from the old plan's
+    /// by Newton's method ([`refine_from`]): a target moved a little, which the position loop
+    /// does every step, is then a few exponentials, not the bracketing solve's hundreds. The
+    /// answer is the same (the time-optimal move is unique; a refined plan that does not land
+    /// is dropped for the full solve).
+    fn to(
+        now: f64,
+        state: ModelState,
+        d: f64,
+        goal: f64,
+        m: &AxisModel,
+        hint: Option<Hint>,
+    ) -> Plan {
         let (base, rate, torque) = state;
+        if rate != 0.0 || torque != 0.0 {
+            // A step of 1e-3 τ_m leaves about 1e-9 τ_m after Halley's; where that is not yet
+            // enough to land, iterate on to rounding.
+            for tol in [1e-3, 1e-9] {
+                let Some((arcs, u)) = hint.and_then(|h| refine_from(rate, torque, d, m, h, tol))
+                else {
+                    break;
+                };
+                let plan = Plan::new(now, base, rate, torque, arcs, u, goal, m);
+                if plan.lands(d, m) {
+                    return plan;
+                }
+            }
+        }
         let solved = if rate != 0.0 || torque != 0.0 {
             solve_from(rate, torque, d, m)
         } else {
@@ -143,15 +267,14 @@ impl Plan {
             // Finished: exactly at rest on the goal (the solve's residual is below 1e-9).
             return ((self.goal, 0.0, 0.0), 0.0);
         }
-        let mut s = (0.0, self.rate, self.torque);
+        let starts = self.arc_starts();
         let mut left = t.max(0.0);
         for (k, arc) in self.arcs.iter().enumerate() {
             let u = if k == 1 { -self.u } else { self.u };
             if left < *arc {
-                let (a, r, tq) = propagate(s, u, left, m);
+                let (a, r, tq) = propagate(starts[k], u, left, m);
                 return ((self.base + a, r, tq), u);
             }
-            s = propagate(s, u, *arc, m);
             left -= arc;
         }
         ((self.goal, 0.0, 0.0), 0.0)
@@ -177,6 +300,114 @@ impl Plan {
         }
         sum / period
     }
+}
+
+/// Where a re-plan's root is looked for first: the plan being replaced, its first command's
+/// sign and the arcs it has left.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Hint {
+    sign: f64,
+    left: [f64; 3],
+}
+
+/// [`solve_from`]'s root found by Halley's method on its one unknown, the last arc, from the
+/// arcs the `hint`'s plan has left: the arcs and the signed first command, or None if no start
+/// converges to non-negative arcs (the caller then solves in full). The iteration stops at a
+/// step under `tol` of τ_m; the caller checks the plan lands, and asks again with a smaller
+/// `tol` if not.
+///
+/// A target moved a little moves the root a little, so the old plan's own branch and last arc
+/// are tried first. Near where the first or the last arc runs out the sign flips instead (`[0,
+/// t2, t3]` of `s` is `[t2, t3, 0]` of `−s`, `[t1, t2, 0]` of `s` is `[0, t1, t2]` of `−s`),
+/// and near `t2 = t3` the branch: those starts follow. Any root found is the one `solve_from`
+/// would find, the time-optimal move being unique.
+fn refine_from(
+    rate: f64,
+    torque: f64,
+    delta: f64,
+    m: &AxisModel,
+    hint: Hint,
+    tol: f64,
+) -> Option<([f64; 3], f64)> {
+    let [l1, l2, l3] = hint.left;
+    let side = |x: f64| if x >= 0.0 { 1.0 } else { -1.0 };
+    let s = hint.sign;
+    let starts = [
+        (s, side(l2 - l3), l3),
+        (-s, 1.0, 0.0),
+        (-s, side(l1 - l2), l2),
+        (s, -side(l2 - l3), l3),
+    ];
+    starts.into_iter().find_map(|(sign, branch, last)| {
+        halley_from(rate, torque, delta, m, (sign, branch, last), tol)
+    })
+}
+
+/// Halley's method on [`solve_from`]'s end torque in the last arc `t3`, on one sign and
+/// branch, from `t3 = last`: cubic convergence, so a target moved by a position-loop step
+/// (the root moves by under a per cent of τ_m) takes one step and the check.
+fn halley_from(
+    rate: f64,
+    torque: f64,
+    delta: f64,
+    m: &AxisModel,
+    (sign, beta, last): (f64, f64, f64),
+    tol: f64,
+) -> Option<([f64; 3], f64)> {
+    let (tm, inertia) = (m.tau, m.inertia);
+    let su = sign * m.u_max;
+    let k = -(inertia * rate + tm * torque) / su;
+    let rho = torque / su;
+    let e = inertia * delta / su + tm * k + tm * tm * rho + 0.5 * k * k;
+    let negative = |x: [f64; 3]| x.iter().any(|a| a.is_nan() || *a < -1e-12 * tm);
+    let mut b = last;
+    for _ in 0..12 {
+        let root = (b * b + e).sqrt();
+        if root.is_nan() || root <= 0.0 {
+            return None;
+        }
+        let (t1, t2, t3) = (k + beta * root, b + beta * root, b);
+        // The end torque over s·U (as in `solve_from`), h = 1 − 2 e3 + 2 e23 − (1 − ρ) e123
+        // with e_x = exp(−g_x/τ_m) of the arc sums g3 = t3, g23 = t2 + t3, g123 = t1 + t2 + t3,
+        // and its first two derivatives in t3.
+        let e3 = (-t3 / tm).exp();
+        let e23 = (-(t2 + t3) / tm).exp();
+        let e123 = (-(t1 + t2 + t3) / tm).exp();
+        let h = 1.0 - 2.0 * e3 + 2.0 * e23 - (1.0 - rho) * e123;
+        let slope = beta * b / root;
+        let curve = beta * e / (root * root * root);
+        let (g23, g123) = (2.0 + slope, 2.0 + 2.0 * slope);
+        let (c23, c123) = (curve, 2.0 * curve);
+        let dh = (2.0 * e3 - 2.0 * e23 * g23 + (1.0 - rho) * e123 * g123) / tm;
+        let d2h = -2.0 * e3 / (tm * tm) + 2.0 * e23 * (g23 * g23 / (tm * tm) - c23 / tm)
+            - (1.0 - rho) * e123 * (g123 * g123 / (tm * tm) - c123 / tm);
+        let mut step = 2.0 * h * dh / (2.0 * dh * dh - h * d2h);
+        if !step.is_finite() {
+            // Where Halley's denominator vanishes, Newton's step.
+            step = h / dh;
+            if !step.is_finite() {
+                return None;
+            }
+        }
+        // Damped to stay where the arcs are real and the last one positive: a start near the
+        // branch's end or a sign's edge overshoots there.
+        let mut halvings = 0;
+        while b - step < 0.0 || (b - step) * (b - step) + e < 0.0 {
+            step *= 0.5;
+            halvings += 1;
+            if halvings > 8 {
+                return None;
+            }
+        }
+        b -= step;
+        if step.abs() <= tol * tm && halvings == 0 {
+            let root = (b * b + e).sqrt();
+            let x = [k + beta * root, b + beta * root, b];
+            // Rounding may leave an arc that should be 0 a hair below it.
+            return (!negative(x)).then(|| (x.map(|a| a.max(0.0)), su));
+        }
+    }
+    None
 }
 
 /// The time-optimal move from a moving state (`rate`, `torque`) to rest `delta` away, with
@@ -418,20 +649,30 @@ impl Profile {
     }
 
     /// How far from zero the reference still goes (rad or m, ≥ 0): the largest magnitude on the
-    /// rest of the plan from `now` (its path sampled at planning, so a peak may read a few per
-    /// cent low), the last reference and the goal. A plan made from a fast moving state can run
+    /// rest of the plan from `now` (its path sampled at the ends of eight equal pieces an arc,
+    /// so a peak may read a few per cent low), the last reference and the goal. A plan made from a fast moving state can run
     /// well past its goal before it turns back (the motor lag holds the torque on for a while).
     pub fn excursion(&self, now: f64) -> f64 {
         let t = now - self.plan.start;
-        let mut e = self.last_angle.abs().max(self.plan.goal.abs());
+        let e = self.last_angle.abs().max(self.plan.goal.abs());
         if t < self.plan.duration {
-            for &(at, a) in &self.plan.path {
-                if at >= t {
-                    e = e.max(a);
-                }
-            }
+            e.max(self.plan.sampled_excursion(t))
+        } else {
+            e
         }
-        e
+    }
+
+    /// An upper bound on [`Profile::excursion`] that costs a few multiplications (sampling the
+    /// path costs 24 model steps): where the bound already says enough, the path need not be
+    /// sampled, and a plan is made at every step while the position loop flies.
+    pub fn excursion_bound(&self, now: f64) -> f64 {
+        let t = now - self.plan.start;
+        let e = self.last_angle.abs().max(self.plan.goal.abs());
+        if t < self.plan.duration {
+            e.max(self.plan.excursion_bound(t))
+        } else {
+            e
+        }
     }
 
     /// The reference of the last [`Profile::sample`], unwrapped: where the vehicle is being
@@ -467,7 +708,8 @@ impl Profile {
             self.plan.goal + delta
         };
         let d = if resting { delta } else { goal - base };
-        self.plan = Plan::to(now, (base, rate, torque), d, goal, m);
+        let hint = self.plan.hint(t);
+        self.plan = Plan::to(now, (base, rate, torque), d, goal, m, hint);
     }
 
     /// Plan the move to the same goal again from the plan's own state at `now`, with `m`.
@@ -475,9 +717,11 @@ impl Profile {
         if m.u_max <= 0.0 {
             return;
         }
-        let ((base, rate, torque), _) = self.plan.at(now - self.plan.start, m);
+        let t = now - self.plan.start;
+        let ((base, rate, torque), _) = self.plan.at(t, m);
         let goal = self.plan.goal;
-        self.plan = Plan::to(now, (base, rate, torque), goal - base, goal, m);
+        let hint = self.plan.hint(t);
+        self.plan = Plan::to(now, (base, rate, torque), goal - base, goal, m, hint);
     }
 
     /// Start the move to the goal again from the vehicle's own state at `now`: its measured
@@ -489,7 +733,7 @@ impl Profile {
     pub fn rebase(&mut self, now: f64, angle: f64, rate: f64, torque: f64, m: &AxisModel) {
         let goal = self.plan.goal;
         self.plan = if m.u_max > 0.0 {
-            Plan::to(now, (angle, rate, torque), goal - angle, goal, m)
+            Plan::to(now, (angle, rate, torque), goal - angle, goal, m, None)
         } else {
             Plan::rest(now, goal)
         };
