@@ -921,6 +921,70 @@ mod tests {
     }
 
     #[test]
+    fn a_target_nudged_every_step_is_replanned_by_refinement_to_the_full_solve() {
+        // The position loop moves the lean target a little at every update: each re-plan is
+        // refined from the plan it replaces, and must be the plan the full solve makes (the
+        // time-optimal move is unique), found without it most of the time (here 91 %, the
+        // noise being large for 10 ms; in LOITER's flight 99.7 %).
+        let mut seed = 3;
+        let mut p = Profile::at_rest(0.0);
+        let mut goal = 0.0;
+        let (mut refined, mut moving) = (0, 0);
+        for k in 0..4000 {
+            let now = k as f64 * 0.01;
+            // A slow wander with noise on it, as a lean in gusty wind.
+            let target = 0.1 * (0.3 * now).sin() + 0.004 * (lcg(&mut seed) - 0.5);
+            let t = now - p.plan.start;
+            let ((_, rate, torque), _) = p.plan.at(t, &ROLL);
+            let hint = p.plan.hint(t);
+            p.retarget(now, target, target - goal, &ROLL);
+            goal = target;
+            if rate == 0.0 && torque == 0.0 {
+                continue;
+            }
+            moving += 1;
+            let d = p.plan.goal - p.plan.base;
+            let (full, u) = solve_from(rate, torque, d, &ROLL).expect("a full solve");
+            assert_eq!(p.plan.u, u, "step {k}: the command's sign");
+            for (a, b) in p.plan.arcs.iter().zip(full) {
+                assert!(
+                    (a - b).abs() < 1e-6 * ROLL.tau,
+                    "step {k}: {:?} vs {full:?}",
+                    p.plan.arcs
+                );
+            }
+            if hint
+                .and_then(|h| refine_from(rate, torque, d, &ROLL, h, 1e-9))
+                .is_some()
+            {
+                refined += 1;
+            }
+            p.sample(now, 0.0, plain, &ROLL, 0.0025);
+        }
+        assert!(moving > 3000, "{moving} re-plans from a moving state");
+        assert!(
+            refined as f64 > 0.85 * moving as f64,
+            "{refined} of {moving} refined"
+        );
+    }
+
+    #[test]
+    fn the_excursion_bound_is_never_below_the_excursion() {
+        let mut seed = 5;
+        for _ in 0..2000 {
+            let mut p = Profile::at_rest((lcg(&mut seed) - 0.5) * 0.5);
+            let mut now = 0.0;
+            for _ in 0..5 {
+                let target = (lcg(&mut seed) - 0.5) * 1.0;
+                p.retarget(now, target, target - p.goal(), &ROLL);
+                now += lcg(&mut seed) * 0.2;
+                p.sample(now, 0.0, plain, &ROLL, 0.0025);
+                assert!(p.excursion_bound(now) >= p.excursion(now));
+            }
+        }
+    }
+
+    #[test]
     fn a_burst_of_targets_never_asks_for_more_than_the_authority() {
         // The hostile-target tumble: targets a few steps apart, each a new plan. Superposed,
         // their ±U summed to several times the authority. Whatever the burst, the
