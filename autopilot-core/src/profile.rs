@@ -650,26 +650,26 @@ impl Profile {
 
     /// How far from zero the reference still goes (rad or m, ≥ 0): the largest magnitude on the
     /// rest of the plan from `now` (its path sampled at the ends of eight equal pieces an arc,
-    /// so a peak may read a few per cent low), the last reference and the goal. A plan made from a fast moving state can run
-    /// well past its goal before it turns back (the motor lag holds the torque on for a while).
+    /// so a peak may read a few per cent low), the last reference and the goal. A plan made
+    /// from a fast moving state can run well past its goal before it turns back (the motor lag
+    /// holds the torque on for a while).
     pub fn excursion(&self, now: f64) -> f64 {
-        let t = now - self.plan.start;
-        let e = self.last_angle.abs().max(self.plan.goal.abs());
-        if t < self.plan.duration {
-            e.max(self.plan.sampled_excursion(t))
-        } else {
-            e
-        }
+        self.beyond(now, Plan::sampled_excursion)
     }
 
     /// An upper bound on [`Profile::excursion`] that costs a few multiplications (sampling the
     /// path costs 24 model steps): where the bound already says enough, the path need not be
-    /// sampled, and a plan is made at every step while the position loop flies.
+    /// sampled, and the position loop makes a plan at every update.
     pub fn excursion_bound(&self, now: f64) -> f64 {
+        self.beyond(now, Plan::excursion_bound)
+    }
+
+    /// The last reference's and the goal's magnitude, and `rest`'s of the plan while it runs.
+    fn beyond(&self, now: f64, rest: fn(&Plan, f64) -> f64) -> f64 {
         let t = now - self.plan.start;
         let e = self.last_angle.abs().max(self.plan.goal.abs());
         if t < self.plan.duration {
-            e.max(self.plan.excursion_bound(t))
+            e.max(rest(&self.plan, t))
         } else {
             e
         }
