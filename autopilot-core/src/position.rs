@@ -47,7 +47,7 @@ const VEL_D_HZ: f64 = 5.0;
 /// The loop's period, s (100 Hz; the lean is held between updates). Every new lean target makes
 /// the attitude loop re-plan its feed-forward profile. A re-plan is refined from the plan it
 /// replaces (`profile.rs`), a few exponentials; at 100 Hz LOITER's closed loop costs about a
-/// sixth more than ALT_HOLD's, at 400 Hz about half more (`sitl bench`, docs/PERFORMANCE.md).
+/// quarter more than ALT_HOLD's, at 400 Hz about half more (`sitl bench`, docs/PERFORMANCE.md).
 /// The position loop's crossover (about 1 rad/s) does not notice a 10 ms hold, and no lean
 /// change is held back (the 25 Hz of before needed a 0.3° dead band to bound the re-plans).
 pub const UPDATE_PERIOD: f64 = 0.01;
