@@ -216,7 +216,7 @@ impl Plan {
     ///
     /// With a `hint` (the plan being replaced) the arcs are first refined from the old plan's
     /// by Halley's method ([`refine_from`]): a target moved a little, which the position loop
-    /// does every step, is then a few exponentials, not the bracketing solve's hundreds. The
+    /// does at every update, is then a few exponentials, not the bracketing solve's hundreds. The
     /// answer is the same (the time-optimal move is unique; a refined plan that does not land
     /// is dropped for the full solve).
     fn to(
