@@ -131,17 +131,29 @@ impl Shaper {
         lim: &Limits,
         dt: f64,
     ) {
+        self.shape(goal, goal_vel, lim, 0.5, dt);
+    }
+
+    /// [`Shaper::step`] braking toward `goal` at `brake` × the acceleration limit.
+    fn shape(
+        &mut self,
+        goal: Option<Vector2<f64>>,
+        goal_vel: Vector2<f64>,
+        lim: &Limits,
+        brake: f64,
+        dt: f64,
+    ) {
         let accel = lim.accel.max(0.01);
         let jerk = lim.jerk.max(0.01);
         // The acceleration follows its target with time constant accel/jerk; the velocity
-        // loop is kept four times slower than that and brakes at half of `accel`, so the
-        // lag of the inner loop does not make the target overshoot its goal (ArduCopter's
-        // CONTROL_TIME_CONSTANT_RATIO).
+        // loop is kept four times slower than that and, in the plane, brakes at half of
+        // `accel`, so the lag of the inner loop does not make the target overshoot a goal
+        // approached at an angle (ArduCopter's CONTROL_TIME_CONSTANT_RATIO).
         let kpa = jerk / accel;
         let kpv = kpa / 4.0;
         let mut vel_want = goal_vel;
         if let Some(g) = goal {
-            vel_want += sqrt_controller_2d(g - self.pos, kpv, 0.5 * accel, dt);
+            vel_want += sqrt_controller_2d(g - self.pos, kpv, brake * accel, dt);
         }
         let vel_want = limit_length(vel_want, lim.speed.max(0.0));
         let accel_want = limit_length(
@@ -312,8 +324,11 @@ impl WaypointNav {
     /// to track, as a [`Shaper`] (position, velocity and acceleration in NE).
     pub fn step(&mut self, lim: &Limits, dt: f64) -> Shaper {
         let (_, len) = self.direction();
+        // Along a straight leg the target brakes at the whole of WPNAV_ACCEL, as AC_WPNav's
+        // S-curve does: in one dimension it cannot overshoot (tested), and braking at half
+        // made a 50 m leg at 10 m/s take 20 % longer than the jerk-limited trapezoid.
         self.along
-            .step(Some(Vector2::new(len, 0.0)), Vector2::zeros(), lim, dt);
+            .shape(Some(Vector2::new(len, 0.0)), Vector2::zeros(), lim, 1.0, dt);
         self.target()
     }
 
@@ -498,6 +513,31 @@ mod tests {
             "target not there yet"
         );
         assert!(WaypointNav::new(Vector2::new(f64::NAN, 0.0), Vector2::zeros()).is_none());
+    }
+
+    #[test]
+    fn a_50_m_leg_brakes_at_wpnav_accel_without_passing_its_end() {
+        // A square mission's leg: it takes what a jerk-limited trapezoid from rest to rest at
+        // 10 m/s, 2.5 m/s² and 5 m/s³ takes (d/v + v/a + a/j = 9.5 s) to within 0.5 m of its end
+        // (AUTO's reached: a quarter of WPNAV_RADIUS) within 10 %, and the
+        // target never passes the waypoint (a target that braked later than it can would).
+        let mut wp = WaypointNav::new(Vector2::zeros(), Vector2::new(50.0, 0.0)).unwrap();
+        let mut beyond: f64 = 0.0;
+        let mut t = 0.0;
+        let mut near = None;
+        while t < 30.0 {
+            let x = wp.step(&LIM, DT).pos.x;
+            beyond = beyond.max(x - 50.0);
+            t += DT;
+            if near.is_none() && x > 49.5 {
+                near = Some(t);
+            }
+        }
+        let t = near.unwrap_or(t);
+        let ideal = 50.0 / 10.0 + 10.0 / 2.5 + 2.5 / 5.0;
+        eprintln!("50 m leg: {t:.2} s (ideal {ideal:.2} s), {beyond:.3} m past the end");
+        assert!(t < ideal * 1.1, "{t} s");
+        assert!(beyond < 0.05, "{beyond} m past the end");
     }
 
     #[test]

@@ -94,14 +94,15 @@ fn the_square_mission_flies_its_legs_on_track_and_on_time() {
     );
 }
 
-/// The same at the default 10 m/s: reported, not asserted (`--ignored`): the navigator brakes
-/// at half of WPNAV_ACCEL (`position::Shaper`), so 50 m legs take about 20 % longer than the
-/// S-curve's prediction.
+/// The same at the default 10 m/s (WPNAV_SPEED 1000): the legs brake at the whole of
+/// WPNAV_ACCEL, so they take what the S-curve's trapezoid predicts.
 #[test]
-#[ignore]
-fn the_square_mission_at_10_m_s() {
-    let (flown, predicted) = square_mission(1000.0, false);
-    eprintln!("10 m/s: {flown:.1} s vs {predicted:.1} s");
+fn the_square_mission_at_the_default_10_m_s_is_on_time_too() {
+    let (flown, predicted) = square_mission(1000.0, true);
+    assert!(
+        (flown / predicted - 1.0).abs() <= 0.15,
+        "mission time {flown} s, predicted {predicted} s"
+    );
 }
 
 /// Fly the square at WPNAV_SPEED `speed_cms`; (mission time, predicted), s. The bounds other
