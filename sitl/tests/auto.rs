@@ -1,7 +1,7 @@
 //! AUTO flown closed-loop: the sitl `Plant` and a bare `Vehicle` with the mission executor
 //! (`mission::auto::Auto`) stepped together at 400 Hz in process, on the vehicle's own sensors
 //! (IMU, baro, compass and GPS noise on; EST_TRUTH 0), judged against the plant's truth: the
-//! square mission of issue 16 (four 50 m legs at 10 m).
+//! square mission (four 50 m legs at 10 m).
 
 use autopilot_core::mission::auto::{Auto, AutoEvent};
 use autopilot_core::mission::{self, Item};

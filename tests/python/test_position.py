@@ -19,7 +19,7 @@ from kestrel import SitlUp, Vehicle, command, latest, set_param, takeoff, wait_f
 INSTANCE = 5
 ALTITUDE_M = 5.0
 ARRIVED_M = 1.5
-# Where a vehicle sent home must land: issue 16's bound for RTL.
+# Where a vehicle sent home must land (the position-flight requirement for RTL).
 HOME_M = 2.5
 # The flights home run at this speed (their checks are in vehicle time: positions and modes).
 SPEED = 4
