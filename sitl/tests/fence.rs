@@ -5,13 +5,14 @@
 //!
 //! "One control period" is one step of the core (1/SCHED_LOOP_RATE, 2.5 ms): the fence is
 //! judged after every step's navigation update, and the step after a breach already flies the
-//! breach action (the position loop itself runs at 25 Hz inside it).
+//! breach action (the position loop itself runs at 100 Hz inside it).
 // The *_INT frames are deprecated in the XML; QGC and MAVProxy still send them.
 #![allow(deprecated)]
 
+mod common;
+
+use autopilot_core::mav::Services;
 use autopilot_core::mav::frame::{self, Sender};
-use autopilot_core::mav::link::{Carrier, LinkConfig};
-use autopilot_core::mav::{Config, Services};
 use autopilot_core::nav::GeoPoint;
 use autopilot_core::{Micros, Mode, Params};
 use mavlink::dialects::ardupilotmega::*;
@@ -42,20 +43,7 @@ impl Flight {
             ..PlantOptions::default()
         };
         let plant = Plant::new(&Airframe::default_quad(), options, seed).expect("valid options");
-        let s = Services::new(
-            params,
-            Config {
-                sysid: 1,
-                links: vec![LinkConfig {
-                    name: "gcs".into(),
-                    carrier: Carrier::Datagram,
-                    trusted: false,
-                }],
-                signing: None,
-                signing_epoch_base: 0,
-                log_received: false,
-            },
-        );
+        let s = common::services_one_gcs(params);
         Flight {
             s,
             plant,

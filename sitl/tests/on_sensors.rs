@@ -5,6 +5,8 @@
 //! In process: the sitl `Plant` and the autopilot `Vehicle` stepped together at 400 Hz, with
 //! the scenario runner's `sensor_inputs` (every sensor the plant has, GPS included).
 
+mod common;
+
 use autopilot_core::nav::GeoPoint;
 use autopilot_core::{
     AttitudeTarget, Micros, Mode, Params, PilotInput, SensorInputs, Truth, Vehicle,
@@ -232,9 +234,8 @@ fn in_wind_and_turbulence_the_estimate_stays_within_the_issue_bounds() {
 /// fix and the filter's convergence, then switches to GUIDED.
 #[test]
 fn a_10_s_gps_loss_in_guided_hover_lands_level() {
+    use autopilot_core::mav::Services;
     use autopilot_core::mav::frame::{self, Sender};
-    use autopilot_core::mav::link::{Carrier, LinkConfig};
-    use autopilot_core::mav::{Config, Services};
     use mavlink::dialects::ardupilotmega::*;
     use sitl::faults::Fault;
     use sitl::sensors::{SensorFailure, SensorId};
@@ -260,20 +261,7 @@ fn a_10_s_gps_loss_in_guided_hover_lands_level() {
         ..PlantOptions::default()
     };
     let mut plant = Plant::new(&Airframe::default_quad(), options, 3).expect("valid options");
-    let mut s = Services::new(
-        Params::default(),
-        Config {
-            sysid: 1,
-            links: vec![LinkConfig {
-                name: "gcs".into(),
-                carrier: Carrier::Datagram,
-                trusted: false,
-            }],
-            signing: None,
-            signing_epoch_base: 0,
-            log_received: false,
-        },
-    );
+    let mut s = common::services_one_gcs(Params::default());
     let now = |p: &Plant| Micros((p.time() * 1e6).round() as u64);
     let send = |s: &mut Services, t: Micros, msg: MavMessage| {
         s.handle(t, 0, &frame::encode(&(&msg).into(), GCS, None));

@@ -9,9 +9,10 @@
 // MAVProxy still send it.
 #![allow(deprecated)]
 
+mod common;
+
+use autopilot_core::mav::Services;
 use autopilot_core::mav::frame::{self, Sender};
-use autopilot_core::mav::link::{Carrier, LinkConfig};
-use autopilot_core::mav::{Config, Services};
 use autopilot_core::nav::GeoPoint;
 use autopilot_core::{Micros, Mode, Params, PilotInput, Vehicle};
 use mavlink::dialects::ardupilotmega::*;
@@ -156,20 +157,7 @@ fn services() -> Services {
 }
 
 fn services_with(params: Params) -> Services {
-    Services::new(
-        params,
-        Config {
-            sysid: 1,
-            links: vec![LinkConfig {
-                name: "gcs".into(),
-                carrier: Carrier::Datagram,
-                trusted: false,
-            }],
-            signing: None,
-            signing_epoch_base: 0,
-            log_received: false,
-        },
-    )
+    common::services_one_gcs(params)
 }
 
 fn send(s: &mut Services, t: Micros, msg: MavMessage) {

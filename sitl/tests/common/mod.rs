@@ -1,4 +1,4 @@
-//! What the command-line tests share: running the real `sitl` binary in a scratch folder.
+//! What the sitl tests share: running the real `sitl` binary in a scratch folder, the services a GCS meets.
 // Each test file uses its own share of these helpers.
 #![allow(dead_code)]
 
@@ -71,4 +71,24 @@ pub fn airframe_with_tau(dir: &Path, factor: f64) -> PathBuf {
     let path = dir.join(format!("tau-x{factor}.toml"));
     std::fs::write(&path, text.replace(line, &changed)).unwrap();
     path
+}
+
+/// The vehicle's MAVLink services over `params` with one link, 0 ("gcs": datagrams, not
+/// trusted) and no signing: what a ground station on UDP meets.
+pub fn services_one_gcs(params: autopilot_core::Params) -> autopilot_core::mav::Services {
+    use autopilot_core::mav::link::{Carrier, LinkConfig};
+    autopilot_core::mav::Services::new(
+        params,
+        autopilot_core::mav::Config {
+            sysid: 1,
+            links: vec![LinkConfig {
+                name: "gcs".into(),
+                carrier: Carrier::Datagram,
+                trusted: false,
+            }],
+            signing: None,
+            signing_epoch_base: 0,
+            log_received: false,
+        },
+    )
 }
