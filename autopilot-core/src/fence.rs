@@ -1,7 +1,8 @@
 //! The geofence and the choice of RTL's destination among home and the rally points, as
 //! ArduCopter's AC_Fence, AC_PolyFence_loader and AP_Rally (docs/autopilot-core.md, Geofence
 //! and rally). Plain data and pure functions: positions come in as NED metres relative to home,
-//! time as an argument; the MAVLink services hold the state and act on it.
+//! time as an argument; the MAVLink services (and the scenario runner) hold the state and act
+//! on it ([`response`]).
 //!
 //! Three fences, by FENCE_TYPE bit: the maximum altitude above home (1, FENCE_ALT_MAX), the
 //! circle about home (2, FENCE_RADIUS) and the uploaded zones (4: the FENCE list's inclusion and
@@ -442,6 +443,35 @@ impl Fence {
     }
 }
 
+/// What a new breach makes the vehicle do (ArduCopter's Copter::fence_check).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Response {
+    /// FENCE_ACTION 0: announced only.
+    Nothing,
+    /// Landed with the motors at ground idle: disarm.
+    Disarm,
+    /// LAND where it is.
+    Land,
+    /// RTL where it can be entered (a position and home), else LAND.
+    RtlOrLand,
+    /// BRAKE, else LAND.
+    Brake,
+}
+
+/// The response to the `new` breaches of judgement `j` under `cfg`: on the ground (`landed`:
+/// landed and at ground idle), disarm; more than [`GIVE_UP_DISTANCE_M`] out, LAND; else
+/// FENCE_ACTION. The one rule both the MAVLink services and the scenario runner act on.
+pub fn response(cfg: &Config, new: u8, j: &Judgement, landed: bool) -> Response {
+    match cfg.action {
+        Action::ReportOnly => Response::Nothing,
+        _ if landed => Response::Disarm,
+        _ if j.distance(new) > GIVE_UP_DISTANCE_M => Response::Land,
+        Action::RtlOrLand => Response::RtlOrLand,
+        Action::Brake => Response::Brake,
+        Action::Land => Response::Land,
+    }
+}
+
 /// RTL's destination (AP_Rally's calc_best_rally_or_home_location): the nearest rally point
 /// to `here` (NE, the frame of the points) unless every one is farther than `limit_m`
 /// (RALLY_LIMIT_KM; 0 no limit); with `include_home` (RALLY_INCL_HOME) only if it is nearer
@@ -657,6 +687,39 @@ mod tests {
         assert_eq!(Action::of_param(3.0), Action::RtlOrLand);
         assert_eq!(Action::of_param(5.0), Action::Land);
         assert_eq!(Action::of_param(4.0), Action::Brake);
+    }
+
+    #[test]
+    fn a_breach_is_answered_by_fence_action_on_the_ground_by_disarming_and_far_out_by_landing() {
+        let j = |circle: f64| Judgement {
+            circle: Some(circle),
+            ..Judgement::default()
+        };
+        let with = |action: f64| Config {
+            action: Action::of_param(action),
+            ..cfg(CIRCLE)
+        };
+        assert_eq!(
+            response(&with(1.0), CIRCLE, &j(0.1), false),
+            Response::RtlOrLand
+        );
+        assert_eq!(response(&with(2.0), CIRCLE, &j(0.1), false), Response::Land);
+        assert_eq!(
+            response(&with(4.0), CIRCLE, &j(0.1), false),
+            Response::Brake
+        );
+        assert_eq!(
+            response(&with(0.0), CIRCLE, &j(0.1), true),
+            Response::Nothing
+        );
+        assert_eq!(
+            response(&with(1.0), CIRCLE, &j(0.1), true),
+            Response::Disarm
+        );
+        assert_eq!(
+            response(&with(1.0), CIRCLE, &j(100.5), false),
+            Response::Land
+        );
     }
 
     #[test]

@@ -75,6 +75,7 @@ fn flight_mode_scenarios_fly_on_sensors_and_their_truth_twins_say_why() {
         "loiter-wind",
         "rtl-100m",
         "square-mission",
+        "fence-circle",
     ] {
         let s = Scenario::load(&folder().join(format!("{name}.toml"))).unwrap();
         assert!(!s.flies_on_truth(), "{name} flies on truth");

@@ -4,7 +4,7 @@
 //! [`crate::fence`]'s; this holds them against the position relative to home.
 
 use super::Services;
-use crate::fence::{self, Action, Fence, Judgement, Zones};
+use crate::fence::{self, Action, Fence, Judgement, Response, Zones};
 use crate::mission::{Item, MissionType};
 use crate::nav::GeoPoint;
 use crate::params::Id;
@@ -134,26 +134,20 @@ impl Services {
                 &format!("{} breached", fence::names(new)),
             );
         }
-        if cfg.action == Action::ReportOnly {
-            return;
-        }
-        if landed {
-            self.vehicle.disarm();
-            return;
-        }
-        let mode = if j.distance(new) > fence::GIVE_UP_DISTANCE_M {
-            self.land_now()
-        } else {
-            match cfg.action {
-                Action::RtlOrLand => self.rtl_or_land(),
-                Action::Brake => {
-                    self.takeoff = None;
-                    match self.vehicle.try_set_mode(Mode::Brake) {
-                        Ok(()) => Mode::Brake,
-                        Err(_) => self.land_now(),
-                    }
+        let mode = match fence::response(cfg, new, j, landed) {
+            Response::Nothing => return,
+            Response::Disarm => {
+                self.vehicle.disarm();
+                return;
+            }
+            Response::Land => self.land_now(),
+            Response::RtlOrLand => self.rtl_or_land(),
+            Response::Brake => {
+                self.takeoff = None;
+                match self.vehicle.try_set_mode(Mode::Brake) {
+                    Ok(()) => Mode::Brake,
+                    Err(_) => self.land_now(),
                 }
-                Action::Land | Action::ReportOnly => self.land_now(),
             }
         };
         self.geofence.action_mode = Some(mode);

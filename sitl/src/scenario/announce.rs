@@ -4,10 +4,14 @@
 //! failsafe (FS_EKF_ACTION, FS_EKF_THRESH) and the GPS announcements are judged there, by the
 //! pure [`EkfFailsafe`]. The runner drives that same state machine on the same inputs once per
 //! control frame and acts on it as the services do (the mode change), so a scenario flies the
-//! failsafe the vehicle would fly and records what it would have said.
+//! failsafe the vehicle would fly and records what it would have said. The geofence likewise:
+//! [`FenceWatch`] judges the estimate against the fences with `autopilot_core::fence` after each
+//! step and acts by its `response`, as the services' fence check does.
 
+use autopilot_core::fence::{self, Fence, Response, Zones};
 use autopilot_core::mav::failsafe::{EkfChange, EkfFailsafe, EkfInputs};
-use autopilot_core::{Micros, Vehicle};
+use autopilot_core::spool::SpoolState;
+use autopilot_core::{Micros, Mode, Vehicle};
 use serde::Serialize;
 
 /// One thing the vehicle said, at a time of the run.
@@ -29,6 +33,8 @@ pub enum Kind {
     GpsGlitch,
     /// The EKF failsafe triggered.
     EkfFailsafe,
+    /// A geofence breach was seen (and acted on per FENCE_ACTION).
+    FenceBreach,
     /// Anything else (cleared, bad data).
     Other,
 }
@@ -92,5 +98,85 @@ impl EkfWatch {
     pub fn say(&mut self, t: f64, kind: Kind, text: String) {
         tracing::debug!(t, %text, "announced");
         self.announcements.push(Announcement { t_s: t, text, kind });
+    }
+}
+
+/// The geofence as the services fly it (`mav::geofence`), for the bare core: FENCE_ENABLE,
+/// FENCE_TYPE's maximum altitude and circle about home, and the zones of the scenario's
+/// mission file (a `.plan`'s geoFence), judged on the estimate after each step; a new breach
+/// is announced and acted on by `fence::response` at once, so the next step flies the action.
+#[derive(Debug, Default)]
+pub struct FenceWatch {
+    fence: Fence,
+    zones: Zones,
+    /// The mode at the last frame (a change during a breach starts the manual recovery).
+    mode: Option<Mode>,
+    /// The mode the fence's own action chose.
+    own: Option<Mode>,
+}
+
+impl FenceWatch {
+    /// A watch over `zones` (uploaded fences about home; none for the circle alone).
+    pub fn new(zones: Zones) -> FenceWatch {
+        FenceWatch {
+            zones,
+            ..FenceWatch::default()
+        }
+    }
+
+    /// Judges the vehicle after its step at `now`; what it said, with its kind.
+    pub fn update(&mut self, vehicle: &mut Vehicle, now: Micros) -> Vec<(Kind, String)> {
+        let mut said = Vec::new();
+        let cfg = fence::Config::of(vehicle.params());
+        let enabled = if param(vehicle, "FENCE_ENABLE") == 1.0 {
+            cfg.present(&self.zones)
+        } else {
+            0
+        };
+        let mode = vehicle.mode();
+        if self.mode.is_some_and(|m| m != mode) {
+            let own = self.own.take() == Some(mode);
+            if self.fence.manual_recovery(now) && !own {
+                said.push((Kind::Other, "Manual recovery started".to_string()));
+            }
+        }
+        self.mode = Some(mode);
+        let j = match (vehicle.home_ned(), enabled != 0) {
+            (Some(home), true) => {
+                let here = vehicle.nav().solution().position_ned;
+                let horizontal = vehicle.position_ok().then(|| (here - home).xy());
+                fence::judge(
+                    &cfg,
+                    &self.zones,
+                    enabled,
+                    horizontal,
+                    Some(home.z - here.z),
+                )
+            }
+            _ => fence::Judgement::default(),
+        };
+        let new = self.fence.update(now, enabled, &j);
+        if !vehicle.is_armed() || new == 0 {
+            return said;
+        }
+        let landed = vehicle.is_landed() && vehicle.status().spool == SpoolState::GroundIdle;
+        if !landed {
+            said.push((Kind::FenceBreach, format!("{} breached", fence::names(new))));
+        }
+        let next = match fence::response(&cfg, new, &j, landed) {
+            Response::Nothing => return said,
+            Response::Disarm => {
+                vehicle.disarm();
+                return said;
+            }
+            Response::Land => Mode::Land,
+            Response::RtlOrLand => Mode::Rtl,
+            Response::Brake => Mode::Brake,
+        };
+        if vehicle.try_set_mode(next).is_err() {
+            vehicle.set_mode(Mode::Land);
+        }
+        self.own = Some(vehicle.mode());
+        said
     }
 }

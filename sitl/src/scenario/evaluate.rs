@@ -258,6 +258,15 @@ fn vehicle_figures(run: &Trajectory, info: &RunInfo) -> Group<VehicleMetric> {
     if let Some(a) = said.iter().find(|a| a.kind == Kind::EkfFailsafe) {
         group.insert(VehicleMetric::EkfFailsafeS, Some(a.t_s));
     }
+    if let Some(a) = said.iter().find(|a| a.kind == Kind::FenceBreach) {
+        group.insert(VehicleMetric::FenceBreachS, Some(a.t_s));
+        let mut after = run.samples.iter().skip_while(|s| s.t < a.t_s);
+        if let Some(first) = after.next()
+            && let Some(acted) = after.find(|s| s.mode != first.mode)
+        {
+            group.insert(VehicleMetric::FenceActionDelayS, Some(acted.t - a.t_s));
+        }
+    }
     let glitches = said.iter().filter(|a| a.kind == Kind::GpsGlitch).count();
     group.insert(VehicleMetric::GpsGlitchAnnouncements, Some(glitches as f64));
     group

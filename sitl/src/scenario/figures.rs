@@ -146,6 +146,12 @@ metric_names! {
         ModeChangeS = "mode_change_s",
         /// Time the EKF failsafe (FS_EKF_ACTION) triggered, s; absent when it never did.
         EkfFailsafeS = "ekf_failsafe_s",
+        /// Time of the first geofence breach the vehicle saw (its estimate past a fence,
+        /// FENCE_ENABLE 1), s; absent when there was none.
+        FenceBreachS = "fence_breach_s",
+        /// From that breach to the first frame flown in another mode (FENCE_ACTION's), s: one
+        /// control frame when the action is taken in the step that saw the breach.
+        FenceActionDelayS = "fence_action_delay_s",
         /// How many times the vehicle announced "GPS Glitch".
         GpsGlitchAnnouncements = "gps_glitch_announcements",
         /// Commands (`[[command]]`: mode changes, position targets) the vehicle refused.

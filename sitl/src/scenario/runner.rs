@@ -17,7 +17,7 @@ use autopilot_core::{
 };
 use nalgebra::{UnitQuaternion, Vector3};
 
-use super::announce::EkfWatch;
+use super::announce::{EkfWatch, FenceWatch};
 use super::evaluate::Waypoint;
 use super::evaluate::{self, RunInfo};
 use super::figures::Axis;
@@ -28,6 +28,7 @@ use super::trajectory::{Sample, Trajectory, unwrap_deg};
 use crate::airframe::{Airframe, AirframeError};
 use crate::faults::Fault;
 use crate::plant::{OptionsError, Plant};
+use autopilot_core::fence::Zones;
 
 /// Why a scenario could not be run.
 #[derive(Debug, thiserror::Error)]
@@ -543,6 +544,13 @@ pub fn run_on(scenario: &Scenario, airframe: &Airframe, seed: u64) -> Result<Out
     }
     let truth_frame = TruthFrame::new(&plant);
     let mut watch = EkfWatch::default();
+    let mut fence_watch = FenceWatch::new(
+        scenario
+            .mission
+            .as_ref()
+            .map(|m| Zones::from_items(&m.set.fence, &plant_home(&plant)))
+            .unwrap_or_default(),
+    );
     let rejected_at_start = vehicle.nav().counts().gps_rejected;
 
     let rate_hz = scenario.controller.rate_hz.get();
@@ -634,6 +642,9 @@ pub fn run_on(scenario: &Scenario, airframe: &Airframe, seed: u64) -> Result<Out
         }
         let out = vehicle.step(at, &inputs(&plant));
         watch.update(&mut vehicle, at, t);
+        for (kind, text) in fence_watch.update(&mut vehicle, at) {
+            watch.say(t, kind, text);
+        }
         let state = plant.state();
         let truth = state.unit_attitude();
         let status = vehicle.status();
