@@ -4,7 +4,8 @@ announced (STATUSTEXT), FENCE_STATUS says breached, the vehicle switches to RTL,
 SYS_STATUS's geofence bits go from present / enabled / healthy to breached. Before, fences were
 stored but nothing enforced them and SYS_STATUS called the geofence healthy with none. A
 polygon of two vertices is refused with the protocol's result and a STATUSTEXT. A GPS outage
-(`--fault gps=silent@40`) in GUIDED lands by the EKF failsafe."""
+(`--fault gps=silent@40`) in GUIDED lands by the EKF failsafe. MAVProxy's `fence load` sends a
+fence file (an inclusion circle and an exclusion polygon) and `fence list` reads it back."""
 
 import math
 import time
@@ -12,8 +13,9 @@ import time
 import pytest
 from pymavlink import mavutil
 
-from kestrel import SitlUp, latest, set_param, takeoff, wait_for, wait_position_ok
-from test_mission import upload
+from kestrel import SitlUp, Vehicle, latest, set_param, takeoff, wait_for, wait_position_ok
+from test_mission import download, upload, wpl_items
+from test_parity_texts import run_mavproxy
 
 mav = mavutil.mavlink
 # `sitl up` accepts instances 0-9; 0 is used by no other test.
@@ -124,3 +126,31 @@ def test_a_gps_outage_in_guided_lands_by_the_ekf_failsafe(bin_path):
         assert hb is not None, "not in LAND after the EKF failsafe"
     finally:
         up.stop()
+
+
+def test_mavproxy_fence_load_and_fence_list(bin_path, tmp_path):
+    # A fence file as MAVProxy's `fence save` writes it (QGC WPL 110, fence commands): an
+    # inclusion circle of 80 m about CMAC and a triangle excluded inside it.
+    c_lat, c_lon = -35.363261, 149.165230
+    lines = ["QGC WPL 110",
+             f"0\t0\t0\t{mav.MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION}\t80\t0\t0\t0\t{c_lat}\t{c_lon}\t0\t1"]
+    for i, (dn, de) in enumerate([(20, 20), (40, 20), (30, 40)]):
+        lat = c_lat + math.degrees(dn / 6_378_137.0)
+        lon = c_lon + math.degrees(de / (6_378_137.0 * math.cos(math.radians(c_lat))))
+        lines.append(f"{i + 1}\t0\t0\t{mav.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_EXCLUSION}\t3\t0\t0\t0"
+                     f"\t{lat:.7f}\t{lon:.7f}\t0\t1")
+    path = tmp_path / "fence.txt"
+    path.write_text("\n".join(lines) + "\n")
+    v = Vehicle(bin_path, tmp_path)
+    try:
+        text, after = run_mavproxy(v, tmp_path, "param,fence", [f"fence load {path}", "fence list"],
+                                   settle=4.0)
+        assert "Loaded 4 fence items" in after or "Sent all 4" in after, after
+        assert "Requesting 4" in after, after
+        m = v.gcs()
+        got = download(m, mav.MAV_MISSION_TYPE_FENCE)
+        want = wpl_items(path)
+        assert [i["command"] for i in got] == [i["command"] for i in want], got
+        assert [(i["x"], i["y"], i["p"][0]) for i in got] == [(i["x"], i["y"], i["p"][0]) for i in want]
+    finally:
+        v.close()
