@@ -12,7 +12,7 @@
 mod common;
 
 use autopilot_core::mav::Services;
-use autopilot_core::mav::frame::{self, Sender};
+use autopilot_core::mav::frame;
 use autopilot_core::nav::GeoPoint;
 use autopilot_core::{Micros, Mode, Params};
 use mavlink::dialects::ardupilotmega::*;
@@ -22,11 +22,6 @@ use sitl::{Airframe, Plant, PlantOptions};
 
 const RATE_HZ: f64 = 400.0;
 const STEP_S: f64 = 1.0 / RATE_HZ;
-const GCS: Sender = Sender {
-    sysid: 255,
-    compid: 190,
-    seq: 0,
-};
 
 /// The services over a plant, and everything they said.
 struct Flight {
@@ -79,8 +74,7 @@ impl Flight {
 
     fn send(&mut self, msg: MavMessage) {
         let t = self.now();
-        self.s
-            .handle(t, 0, &frame::encode(&(&msg).into(), GCS, None));
+        common::send_gcs(&mut self.s, t, msg);
     }
 
     /// A COMMAND_LONG with param1 and param2; its result.

@@ -235,16 +235,11 @@ fn in_wind_and_turbulence_the_estimate_stays_within_the_issue_bounds() {
 #[test]
 fn a_10_s_gps_loss_in_guided_hover_lands_level() {
     use autopilot_core::mav::Services;
-    use autopilot_core::mav::frame::{self, Sender};
+    use autopilot_core::mav::frame;
     use mavlink::dialects::ardupilotmega::*;
     use sitl::faults::Fault;
     use sitl::sensors::{SensorFailure, SensorId};
 
-    const GCS: Sender = Sender {
-        sysid: 255,
-        compid: 190,
-        seq: 0,
-    };
     let loss_at = 25.0;
     let options = PlantOptions {
         initial: InitialState {
@@ -263,20 +258,7 @@ fn a_10_s_gps_loss_in_guided_hover_lands_level() {
     let mut plant = Plant::new(&Airframe::default_quad(), options, 3).expect("valid options");
     let mut s = common::services_one_gcs(Params::default());
     let now = |p: &Plant| Micros((p.time() * 1e6).round() as u64);
-    let send = |s: &mut Services, t: Micros, msg: MavMessage| {
-        s.handle(t, 0, &frame::encode(&(&msg).into(), GCS, None));
-    };
-    let command = |s: &mut Services, t: Micros, command: MavCmd, p1: f32, p2: f32| {
-        let msg = MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
-            param1: p1,
-            param2: p2,
-            command,
-            target_system: 1,
-            target_component: 1,
-            ..Default::default()
-        });
-        send(s, t, msg);
-    };
+    let (send, command) = (common::send_gcs, common::command_long);
     let mut texts = Vec::new();
     let step = |s: &mut Services, plant: &mut Plant, texts: &mut Vec<String>| {
         let t = now(plant);

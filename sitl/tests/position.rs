@@ -12,7 +12,7 @@
 mod common;
 
 use autopilot_core::mav::Services;
-use autopilot_core::mav::frame::{self, Sender};
+use autopilot_core::mav::frame;
 use autopilot_core::nav::GeoPoint;
 use autopilot_core::{Micros, Mode, Params, PilotInput, Vehicle};
 use mavlink::dialects::ardupilotmega::*;
@@ -146,12 +146,6 @@ fn loiter_holds_its_point_in_an_8_m_s_wind_with_moderate_turbulence() {
     // The cost is a benchmark's figure (`sitl bench`, its `loiter` row), not asserted here.
 }
 
-const GCS: Sender = Sender {
-    sysid: 255,
-    compid: 190,
-    seq: 0,
-};
-
 fn services() -> Services {
     services_with(Params::default())
 }
@@ -160,21 +154,7 @@ fn services_with(params: Params) -> Services {
     common::services_one_gcs(params)
 }
 
-fn send(s: &mut Services, t: Micros, msg: MavMessage) {
-    s.handle(t, 0, &frame::encode(&(&msg).into(), GCS, None));
-}
-
-fn command(s: &mut Services, t: Micros, command: MavCmd, p1: f32, p2: f32) {
-    let msg = MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
-        param1: p1,
-        param2: p2,
-        command,
-        target_system: 1,
-        target_component: 1,
-        ..Default::default()
-    });
-    send(s, t, msg);
-}
+use common::{command_long as command, send_gcs as send};
 
 /// Steps services and plant once; returns the STATUSTEXTs and COMMAND_ACKs sent.
 fn step_services(s: &mut Services, plant: &mut Plant) -> Vec<MavMessage> {

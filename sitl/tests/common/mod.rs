@@ -92,3 +92,38 @@ pub fn services_one_gcs(params: autopilot_core::Params) -> autopilot_core::mav::
         },
     )
 }
+
+/// `msg` from a ground station (sysid 255, compid 190) on link 0 at vehicle time `t`.
+pub fn send_gcs(
+    s: &mut autopilot_core::mav::Services,
+    t: autopilot_core::Micros,
+    msg: mavlink::dialects::ardupilotmega::MavMessage,
+) {
+    use autopilot_core::mav::frame::{self, Sender};
+    const GCS: Sender = Sender {
+        sysid: 255,
+        compid: 190,
+        seq: 0,
+    };
+    s.handle(t, 0, &frame::encode(&(&msg).into(), GCS, None));
+}
+
+/// A COMMAND_LONG `command` to the vehicle with param1 and param2, from a ground station.
+pub fn command_long(
+    s: &mut autopilot_core::mav::Services,
+    t: autopilot_core::Micros,
+    command: mavlink::dialects::ardupilotmega::MavCmd,
+    p1: f32,
+    p2: f32,
+) {
+    use mavlink::dialects::ardupilotmega::{COMMAND_LONG_DATA, MavMessage};
+    let msg = MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
+        param1: p1,
+        param2: p2,
+        command,
+        target_system: 1,
+        target_component: 1,
+        ..Default::default()
+    });
+    send_gcs(s, t, msg);
+}
