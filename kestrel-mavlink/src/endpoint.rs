@@ -261,7 +261,8 @@ impl FromStr for Endpoint {
 
 /// The ports a vehicle of instance N uses by default, as `sitl up`, `sitl serve` and the
 /// autopilot's defaults compute them: physics 9002 + 10·N, GCS 14550 + 10·N, API 14540 + N
-/// (as PX4: adding 10·N would land on instance N−1's GCS port).
+/// (as PX4: adding 10·N would land on instance N−1's GCS port), the plant's control port
+/// 9003 + 10·N.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct InstancePorts {
     /// The plant's physics link (ArduPilot JSON SITL), UDP.
@@ -270,6 +271,9 @@ pub struct InstancePorts {
     pub gcs: u16,
     /// Scripts (pymavlink, MAVSDK), UDP.
     pub api: u16,
+    /// The plant's control port (`sitl ctl`: a hand on the frame, the transmitter), UDP on
+    /// loopback.
+    pub plant_control: u16,
 }
 
 impl InstancePorts {
@@ -278,6 +282,7 @@ impl InstancePorts {
         physics: 9002,
         gcs: 14550,
         api: 14540,
+        plant_control: 9003,
     };
 
     /// Instances below this keep their API ports clear of every GCS port.
@@ -291,6 +296,7 @@ impl InstancePorts {
             physics: b.physics.checked_add(ten)?,
             gcs: b.gcs.checked_add(ten)?,
             api: b.api.checked_add(instance)?,
+            plant_control: b.plant_control.checked_add(ten)?,
         })
     }
 }
@@ -409,7 +415,8 @@ mod tests {
             InstancePorts {
                 physics: 9022,
                 gcs: 14570,
-                api: 14542
+                api: 14542,
+                plant_control: 9023,
             }
         );
         assert_eq!(p(1).api, 14541, "not 14550, instance 0's GCS port");

@@ -10,6 +10,7 @@ pub mod battery;
 pub mod bench_data;
 pub mod calibrate;
 pub mod chart;
+pub mod control;
 pub mod dynamics;
 pub mod environment;
 pub mod faults;

@@ -71,6 +71,28 @@ enum Command {
     /// upload would and prints its items (errors name the line or JSON path); `convert IN OUT`
     /// writes it in the other format.
     Mission(cmd::mission::MissionArgs),
+    /// Act on a running plant through its control port (UDP 127.0.0.1:9003 + 10·N): hold the
+    /// frame in an accelerometer-calibration position or turn it for the compass, work the
+    /// transmitter, read the state.
+    ///
+    /// `hand level|left|right|nose-down|nose-up|back`, `hand attitude ROLL PITCH YAW` (deg),
+    /// `hand spin P Q R` (deg/s, body), `hand off`; `rc US [US ...]` (channels 1-16, µs, 0 not
+    /// sent), `rc failsafe`, `rc silent`, `rc default`; `state` (JSON). Prints the plant's
+    /// answer; fails on `error: …`.
+    Ctl(CtlArgs),
+}
+
+#[derive(Args)]
+struct CtlArgs {
+    /// Instance N of `sitl up` / `sitl serve`: port 9003 + 10·N.
+    #[arg(long, default_value_t = 0)]
+    instance: u16,
+    /// The control port (default 9003 + 10·instance; `sitl serve --port P` listens on P + 1).
+    #[arg(long)]
+    port: Option<u16>,
+    /// The command's words.
+    #[arg(required = true, trailing_var_arg = true, allow_hyphen_values = true)]
+    words: Vec<String>,
 }
 
 /// What vehicle to simulate and in what conditions.
@@ -281,6 +303,7 @@ fn run(cli: Cli) -> Result<()> {
         Command::Tune(args) => cmd::tune::run(args),
         Command::Validate(args) => cmd::validate::run(args),
         Command::Mission(args) => cmd::mission::run(args),
+        Command::Ctl(args) => run_ctl(args),
     }
 }
 
@@ -342,6 +365,26 @@ fn run_serve(args: ServeArgs) -> Result<()> {
         Err(e) => return Err(e).with_context(|| format!("binding UDP {addr}")),
     };
     let stop = stop_flag()?;
+    let control_port = match args.port {
+        Some(p) => p
+            .checked_add(1)
+            .context("--port 65535 leaves no control port")?,
+        None => {
+            kestrel_mavlink::endpoint::InstancePorts::of(args.instance)
+                .context("instance too large for a UDP port")?
+                .plant_control
+        }
+    };
+    // The control port is for this machine's users only; a plant without one still flies.
+    let control = match UdpSocket::bind(SocketAddr::from(([127, 0, 0, 1], control_port))) {
+        Ok(s) => Some(sitl::control::ControlPort::spawn(s, stop.clone())?),
+        Err(e) => {
+            tracing::warn!(
+                "no control port (udp 127.0.0.1:{control_port}: {e}): `sitl ctl` will not reach this plant"
+            );
+            None
+        }
+    };
     tracing::info!(
         "serving `{}` on udp {addr} (JSON SITL physics link), speed {}, seed {}, home {},{},{}{}",
         plant.airframe().name,
@@ -356,8 +399,44 @@ fn run_serve(args: ServeArgs) -> Result<()> {
             ""
         }
     );
-    let stats = serve(&mut plant, &socket, args.speed, &stop)?;
+    let stats = serve(
+        &mut plant,
+        &socket,
+        args.speed,
+        &stop,
+        control.as_ref().map(|c| &c.requests),
+    )?;
+    if let Some(c) = control {
+        c.join();
+    }
     tracing::info!("stopped at t = {:.3} s simulated: {stats}", plant.time());
+    Ok(())
+}
+
+fn run_ctl(args: CtlArgs) -> Result<()> {
+    let port = match args.port {
+        Some(p) => p,
+        None => {
+            kestrel_mavlink::endpoint::InstancePorts::of(args.instance)
+                .context("instance too large for a UDP port")?
+                .plant_control
+        }
+    };
+    let line = args.words.join(" ");
+    sitl::control::parse(&line).map_err(|e| anyhow::anyhow!("{e}"))?;
+    let socket = UdpSocket::bind(SocketAddr::from(([127, 0, 0, 1], 0)))?;
+    socket.set_read_timeout(Some(std::time::Duration::from_secs(3)))?;
+    socket.connect(SocketAddr::from(([127, 0, 0, 1], port)))?;
+    socket.send(line.as_bytes())?;
+    let mut buf = [0u8; 4096];
+    let n = socket
+        .recv(&mut buf)
+        .with_context(|| format!("no answer from the plant's control port udp 127.0.0.1:{port} (is `sitl up` / `sitl serve` running?)"))?;
+    let answer = String::from_utf8_lossy(&buf[..n]);
+    println!("{answer}");
+    if answer.starts_with("error") {
+        std::process::exit(1);
+    }
     Ok(())
 }
 

@@ -6,6 +6,7 @@ use serde::Deserialize;
 
 use crate::airframe::Airframe;
 pub use crate::battery::BatteryState;
+use crate::control::{Control, Hand, RcTx};
 use crate::dynamics::{Inputs, Model, State, Step};
 use crate::environment::{Disturbance, Wind, WindConfig, disturbance_at};
 use crate::faults::{self, Fault, FaultError};
@@ -112,6 +113,19 @@ pub struct Plant {
     /// stopping and levelling the vehicle at touchdown, for the IMU to see.
     contact_dv: Vector3<f64>,
     contact_dtheta: Vector3<f64>,
+    /// A hand holding the frame (the control port's `hand`), if one does.
+    held: Option<Held>,
+    /// What the simulated transmitter sends (the control port's `rc`).
+    rc: RcTx,
+}
+
+/// The frame in a hand: where it is held and how it turns.
+#[derive(Debug, Clone, Copy)]
+struct Held {
+    position: Vector3<f64>,
+    attitude: UnitQuaternion<f64>,
+    /// Body rates, rad/s.
+    spin: Vector3<f64>,
 }
 
 impl Plant {
@@ -164,6 +178,8 @@ impl Plant {
             battery: BatteryState::full(&airframe.battery),
             contact_dv: Vector3::zeros(),
             contact_dtheta: Vector3::zeros(),
+            held: None,
+            rc: RcTx::default(),
             airframe: airframe.clone(),
             options,
             seed,
@@ -174,10 +190,97 @@ impl Plant {
         Ok(plant)
     }
 
-    /// Back to the initial condition with the same seed: the same run again.
+    /// Back to the initial condition with the same seed: the same run again. What the person
+    /// at the vehicle does (the transmitter's sticks) carries over; a hand lets go.
     pub fn reset(&mut self) {
+        let rc = self.rc;
         *self = Plant::new(&self.airframe, self.options.clone(), self.seed)
             .expect("options were valid when the plant was built");
+        self.rc = rc;
+    }
+
+    /// Applies one command of the control port (`crate::control`) and gives its answer: `ok`,
+    /// or for [`Control::State`] the state as one JSON line. A hand takes the frame where it is
+    /// (heading kept for a pose); released, the frame drops on its legs.
+    pub fn control(&mut self, c: Control) -> String {
+        match c {
+            Control::Hold(hand) => {
+                let now = self.state.unit_attitude();
+                let (_, _, yaw) = now.euler_angles();
+                let euler = |[r, p, y]: [f64; 3]| {
+                    UnitQuaternion::from_euler_angles(
+                        r.to_radians(),
+                        p.to_radians(),
+                        y.to_radians(),
+                    )
+                };
+                let (attitude, spin) = match hand {
+                    Hand::Pose(pose) => {
+                        let (r, p) = pose.roll_pitch_deg();
+                        (euler([r, p, yaw.to_degrees()]), Vector3::zeros())
+                    }
+                    Hand::Attitude(a) => (euler(a), Vector3::zeros()),
+                    Hand::Spin(rates) => (now, Vector3::from(rates.map(f64::to_radians))),
+                };
+                let position = self.held.map_or(self.state.position, |h| h.position);
+                self.held = Some(Held {
+                    position,
+                    attitude,
+                    spin,
+                });
+                self.apply_hold(0.0);
+                "ok".into()
+            }
+            Control::Release => {
+                self.held = None;
+                "ok".into()
+            }
+            Control::Rc(tx) => {
+                self.rc = tx;
+                "ok".into()
+            }
+            Control::State => self.state_json(),
+        }
+    }
+
+    /// What the simulated transmitter sends now.
+    pub fn rc(&self) -> RcTx {
+        self.rc
+    }
+
+    /// Whether a hand holds the frame.
+    pub fn held(&self) -> bool {
+        self.held.is_some()
+    }
+
+    /// The state as the control port's `state` reports it: one JSON object.
+    pub fn state_json(&self) -> String {
+        let s = &self.state;
+        let (roll, pitch, yaw) = s.unit_attitude().euler_angles();
+        let rpm = 60.0 / (2.0 * std::f64::consts::PI);
+        serde_json::json!({
+            "time_s": self.time(),
+            "position_ned_m": [s.position.x, s.position.y, s.position.z],
+            "velocity_ned_mps": [s.velocity.x, s.velocity.y, s.velocity.z],
+            "attitude_deg": [roll.to_degrees(), pitch.to_degrees(), yaw.to_degrees()],
+            "rates_dps": s.rates.iter().map(|r| r.to_degrees()).collect::<Vec<_>>(),
+            "motor_rpm": s.omega.iter().map(|w| w * rpm).collect::<Vec<_>>(),
+            "on_ground": self.on_ground,
+            "held": self.held.is_some(),
+        })
+        .to_string()
+    }
+
+    /// The hand's hold after `h` seconds of its spin: the body where the hand has it, still or
+    /// turning, whatever the rotors do.
+    fn apply_hold(&mut self, h: f64) {
+        let Some(held) = &mut self.held else { return };
+        held.attitude *= UnitQuaternion::from_scaled_axis(held.spin * h);
+        self.state.position = held.position;
+        self.state.velocity = Vector3::zeros();
+        self.state.attitude = *held.attitude.quaternion();
+        self.state.rates = held.spin;
+        self.on_ground = false;
     }
 
     /// Advances one control frame of `dt` seconds with the given PWM per servo channel (µs;
@@ -208,6 +311,10 @@ impl Plant {
             self.inputs.wind = self.wind.at(t);
             let before = self.state.position;
             self.model.rk4(&mut self.state, &self.inputs, &step);
+            if self.held.is_some() {
+                self.apply_hold(h);
+                continue;
+            }
             self.resolve_ground();
             if self.on_ground {
                 // Resting on the ground: static friction holds it where it stands.
@@ -301,8 +408,11 @@ impl Plant {
 
     /// True specific force at the IMU, body FRD, m/s².
     pub fn specific_force(&self) -> Vector3<f64> {
+        // Held by a hand, the body feels what resting does: the support against gravity (a
+        // hand's slow turn adds no more than a few mm/s²).
+        let supported = self.on_ground || self.held.is_some();
         self.model
-            .specific_force(&self.state, &self.inputs, self.on_ground)
+            .specific_force(&self.state, &self.inputs, supported)
     }
 
     /// Simulation time since start, s.

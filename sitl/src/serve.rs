@@ -9,10 +9,12 @@ use std::fmt;
 use std::net::{SocketAddr, UdpSocket};
 use std::str::FromStr;
 use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::mpsc;
 use std::time::{Duration, Instant};
 
 use physics_link::ServoPacket;
 
+use crate::control::Request;
 use crate::plant::Plant;
 
 /// How fast simulated time may run against the wall clock.
@@ -271,12 +273,14 @@ impl Pacer {
     }
 }
 
-/// Serves `plant` on `socket` until `stop` is set; returns the link counters.
+/// Serves `plant` on `socket` until `stop` is set; returns the link counters. Commands of the
+/// control port (`control`, when there is one) apply between frames.
 pub fn serve(
     plant: &mut Plant,
     socket: &UdpSocket,
     speed: Speed,
     stop: &AtomicBool,
+    control: Option<&mpsc::Receiver<Request>>,
 ) -> std::io::Result<LinkStats> {
     // Wake up regularly to notice `stop`.
     socket.set_read_timeout(Some(Duration::from_millis(100)))?;
@@ -291,6 +295,11 @@ pub fn serve(
     let mut have_reply = false;
     let epoch = Instant::now();
     while !stop.load(Ordering::Relaxed) {
+        if let Some(requests) = control {
+            for r in requests.try_iter() {
+                let _ = r.reply.try_send(plant.control(r.control));
+            }
+        }
         let (n, from) = match physics_link::socket::recv_from(
             socket,
             &mut buf,

@@ -276,7 +276,7 @@ pub fn measure_link(frames: u64, in_process_us_per_frame: f64) -> std::io::Resul
     let stop_server = stop.clone();
     let handle = std::thread::spawn(move || {
         let mut plant = full_plant();
-        serve(&mut plant, &server, Speed::Max, &stop_server)
+        serve(&mut plant, &server, Speed::Max, &stop_server, None)
     });
     let client = UdpSocket::bind("127.0.0.1:0")?;
     client.connect(addr)?;
@@ -343,7 +343,7 @@ pub fn measure_lockstep(
     let t0 = Instant::now();
     let handle = std::thread::spawn(move || {
         let mut plant = full_plant();
-        serve(&mut plant, &server, speed, &stop_server).map(|_| plant)
+        serve(&mut plant, &server, speed, &stop_server, None).map(|_| plant)
     });
     let mut child = std::process::Command::new(autopilot)
         .args(["--sim", &addr.to_string()])

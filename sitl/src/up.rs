@@ -14,6 +14,7 @@ use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
 use crate::Plant;
+use crate::control::ControlPort;
 use crate::serve::{LinkStats, Speed, serve};
 
 /// The ports of instance N (physics 9002 + 10·N, GCS 14550 + 10·N, API 14540 + N): the one
@@ -161,6 +162,10 @@ pub fn banner(vehicles: &[Shown], speed: Speed) -> String {
             };
             out.push_str(&format!("    {line}\n"));
         }
+        out.push_str(&format!(
+            "    plant control               udp {}   (sitl ctl --instance {n} hand level|rc ...|state)\n",
+            p.plant_control
+        ));
     }
     out.push_str("\n  On the ground, disarmed, ready to arm. Ctrl-C stops.\n");
     out
@@ -187,11 +192,23 @@ fn start(
         },
         _ => UpError::Io(e),
     })?;
+    let control = bind_control(n)?;
+    let control = ControlPort::spawn(control, stop.clone())?;
     let stop_server = stop.clone();
     let mut plant = spec.plant;
     let server = std::thread::Builder::new()
         .name(format!("plant-{n}"))
-        .spawn(move || serve(&mut plant, &socket, speed, &stop_server))?;
+        .spawn(move || {
+            let served = serve(
+                &mut plant,
+                &socket,
+                speed,
+                &stop_server,
+                Some(&control.requests),
+            );
+            control.join();
+            served
+        })?;
     let mut cmd = Command::new(autopilot);
     cmd.args(["--sim", &addr.to_string(), "--instance", &n.to_string()]);
     // The autopilot's own --link replaces its defaults (as ArduPilot SITL's --serialN replaces
@@ -210,6 +227,16 @@ fn start(
         instance: n,
         child,
         server,
+    })
+}
+
+/// The plant control port of instance `n` on loopback (only this machine's users hold the
+/// frame).
+pub fn bind_control(n: u16) -> Result<UdpSocket, UpError> {
+    let port = ports(n).plant_control;
+    UdpSocket::bind(SocketAddr::from(([127, 0, 0, 1], port))).map_err(|e| match e.kind() {
+        std::io::ErrorKind::AddrInUse => UpError::PortInUse { port, instance: n },
+        _ => UpError::Io(e),
     })
 }
 
