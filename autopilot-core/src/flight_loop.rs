@@ -72,6 +72,9 @@ pub struct Delivery {
     /// The loop's figures of the window that closed at the previous step, for the flight log
     /// (ArduPilot's PM message).
     pub loop_window: Option<LoopWindow>,
+    /// A reboot was accepted (its ACK is in `frames`): the loop ends after this delivery, with
+    /// the motors off, and the shell starts the autopilot again.
+    pub reboot: bool,
 }
 
 /// The shell's side of the loop: the MAVLink links and the files.
@@ -216,7 +219,8 @@ impl FlightLoop {
     }
 
     fn fly<B: Board, G: Ground>(&mut self, board: &mut B, ground: &mut G) -> Result<(), B::Error> {
-        while !ground.stop_requested() {
+        // A reboot ends the loop like a stop: the motors off, the last frames and files out.
+        while !ground.stop_requested() && !self.services.rebooting() {
             let reading = board.read()?;
             let mono = board.monotonic();
             let stepped = !matches!(reading, Reading::Silent);
@@ -274,14 +278,21 @@ impl FlightLoop {
 
     /// The outputs within MOT_PWM_MIN..=MOT_PWM_MAX, and MOT_PWM_MIN on every motor while
     /// disarmed (or for a value that is not a number): the core keeps them so already, and
-    /// the edge holds it whatever a future change to the core does.
+    /// the edge holds it whatever a future change to the core does. The one exception, named
+    /// here: a setup procedure's outputs while disarmed (the motor test, ESC calibration:
+    /// `Vehicle::test_outputs`), within the same range.
     fn safe(&self, out: MotorOutputs) -> MotorOutputs {
-        let p = self.services.vehicle().params();
+        let vehicle = self.services.vehicle();
+        let p = vehicle.params();
         let (min, max) = (p.get(Id::MotPwmMin), p.get(Id::MotPwmMax));
-        let armed = self.services.vehicle().is_armed();
+        let armed = vehicle.is_armed();
+        let (out, live) = match vehicle.test_outputs() {
+            Some(t) if !armed => (MotorOutputs { pwm_us: t.pwm_us }, true),
+            _ => (out, armed),
+        };
         MotorOutputs {
             pwm_us: out.pwm_us.map(|v| {
-                if armed && !v.is_nan() {
+                if live && !v.is_nan() {
                     v.clamp(min, max)
                 } else {
                     min
@@ -306,11 +317,13 @@ impl FlightLoop {
         let received = self.services.take_received();
         let frames = self.services.poll(now);
         let (mut params_changed, mut signing, mut mission) = (false, None, false);
+        let mut reboot = false;
         for e in self.services.take_events() {
             match e {
                 Event::ParamsChanged => params_changed = true,
                 Event::SigningChanged(s) => signing = Some(s),
                 Event::MissionChanged => mission = true,
+                Event::Reboot => reboot = true,
             }
         }
         // One file text per step however many PARAM_SETs it took.
@@ -323,6 +336,7 @@ impl FlightLoop {
             signing,
             mission: mission.then(|| self.services.mission_file()),
             loop_window: self.window.take(),
+            reboot,
         });
     }
 }

@@ -272,6 +272,7 @@ param_table! {
     RallyInclHome = "RALLY_INCL_HOME", Int8, 1.0, 0.0, 1.0, "", "RTL: 1 goes to the nearest of home and the rally points, 0 to the nearest rally point (home without one)";
     RallyLimitKm = "RALLY_LIMIT_KM", Real32, 0.3, 0.0, 100.0, "km", "RTL: when every rally point is farther than this, RTL goes home (0: no limit)";
     WpYawBehavior = "WP_YAW_BEHAVIOR", Int8, 2.0, 0.0, 3.0, "", "AUTO's heading: 0 never changed, 1 faces the next waypoint, 2 as 1 but not on RTL, 3 along the ground course";
+    EscCalibration = "ESC_CALIBRATION", Int8, 0.0, 0.0, 9.0, "", "ESC calibration at the next boot (ArduCopter's): 0 none, 1 pilot throttle passed through if high at boot, 2 pilot throttle passed through, 3 auto (every output MOT_PWM_MAX 5 s, then MOT_PWM_MIN until restarted), 9 disabled; back to 0 once it starts";
 }
 
 /// The parameters of one attitude axis's loop, by role: what the vehicle reads to build that

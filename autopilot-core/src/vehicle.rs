@@ -251,6 +251,21 @@ pub enum ArmError {
     /// A fix, but the filter has no horizontal position yet (ARMING_CHECK GPS bit).
     #[error("Need Position Estimate")]
     NeedPosition,
+    /// A setup procedure drives the outputs (the motor test, ESC calibration): never armed
+    /// through, forced or not.
+    #[error("{0} running")]
+    OutputsBusy(&'static str),
+}
+
+/// Outputs a setup procedure drives while the vehicle is disarmed (the motor test, ESC
+/// calibration; `mav::setup`): servo order, µs. The flight loop's disarmed guard lets only these
+/// through, within MOT_PWM_MIN..=MOT_PWM_MAX.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TestOutputs {
+    /// Pulse width per servo channel, µs.
+    pub pwm_us: [f64; 4],
+    /// What drives them, for the arming refusal ("Motor Test").
+    pub what: &'static str,
 }
 
 /// ARMING_CHECK bits (ArduCopter's): all, GPS, INS.
@@ -561,6 +576,8 @@ pub struct Vehicle {
     /// Horizontal distance to the goal and cross-track error of the last step.
     nav_report: (Option<f64>, f64),
     status: Status,
+    /// The outputs a setup procedure drives while disarmed.
+    test_outputs: Option<TestOutputs>,
 }
 
 impl Vehicle {
@@ -629,7 +646,19 @@ impl Vehicle {
                 wp_distance: None,
                 xtrack_error: 0.0,
             },
+            test_outputs: None,
         }
+    }
+
+    /// A setup procedure's outputs while disarmed (None: it ended); arming is refused while
+    /// they are set.
+    pub fn set_test_outputs(&mut self, outputs: Option<TestOutputs>) {
+        self.test_outputs = outputs;
+    }
+
+    /// The setup procedure's outputs in force (never while armed).
+    pub fn test_outputs(&self) -> Option<TestOutputs> {
+        self.test_outputs.filter(|_| !self.armed)
     }
 
     /// The parameter table's current values.
@@ -945,6 +974,9 @@ impl Vehicle {
 
     /// Arm, after the pre-arm checks unless `force`.
     pub fn arm(&mut self, force: bool) -> Result<(), ArmError> {
+        if let Some(t) = self.test_outputs {
+            return Err(ArmError::OutputsBusy(t.what));
+        }
         if !force {
             self.pre_arm_checks()?;
         }
@@ -997,12 +1029,25 @@ impl Vehicle {
     }
 
     fn pre_arm_checks(&self) -> Result<(), ArmError> {
+        match self.pre_arm_failures().first() {
+            Some(&e) => Err(e),
+            None => Ok(()),
+        }
+    }
+
+    /// Every pre-arm check that fails now, in the order arming meets them (ArduPilot's
+    /// `pre_arm_checks(true)` runs them all and reports each: MAV_CMD_RUN_PREARM_CHECKS).
+    pub fn pre_arm_failures(&self) -> Vec<ArmError> {
+        let mut failed = Vec::new();
+        if let Some(t) = self.test_outputs {
+            failed.push(ArmError::OutputsBusy(t.what));
+        }
         if matches!(self.mode, Mode::Land | Mode::Rtl | Mode::Brake) {
-            return Err(ArmError::Mode(self.mode));
+            failed.push(ArmError::Mode(self.mode));
         }
         let h = self.nav.health();
         if !(h.ok() || self.cfg.use_truth && self.truth_seen) {
-            return Err(ArmError::Estimator {
+            failed.push(ArmError::Estimator {
                 gyro: h.gyro,
                 initialised: h.initialised,
             });
@@ -1010,17 +1055,19 @@ impl Vehicle {
         if (self.mode == Mode::Stabilize || self.mode.throttle_is_climb_rate())
             && self.pilot.throttle > 0.05
         {
-            return Err(ArmError::Throttle(self.pilot.throttle));
+            failed.push(ArmError::Throttle(self.pilot.throttle));
         }
         let up = self.status.attitude * Vector3::z();
         let tilt = up.z.clamp(-1.0, 1.0).acos();
         if tilt > self.cfg.angle_max {
-            return Err(ArmError::Tilt(tilt.to_degrees()));
+            failed.push(ArmError::Tilt(tilt.to_degrees()));
         }
-        if needs_position(self.mode) {
-            self.position_checks()?;
+        if needs_position(self.mode)
+            && let Err(e) = self.position_checks()
+        {
+            failed.push(e);
         }
-        Ok(())
+        failed
     }
 
     /// ArduCopter's GPS and EKF pre-arm checks, for modes that fly on a position.
@@ -1082,7 +1129,14 @@ impl Vehicle {
             self.judge_ground(0.0, sensors.accel, still, dt);
             self.spool
                 .update(Desired::ShutDown, dt, self.cfg.spool_time);
-            return self.idle_output(attitude);
+            let idle = self.idle_output(attitude);
+            return match self.test_outputs {
+                Some(t) => {
+                    self.status.pwm_us = t.pwm_us;
+                    MotorOutputs { pwm_us: t.pwm_us }
+                }
+                None => idle,
+            };
         }
         let measured = euler(&attitude);
         // The horizontal state the position controller flies on, when there is one.

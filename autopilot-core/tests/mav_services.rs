@@ -177,7 +177,7 @@ fn every_command_is_acked_unknown_ids_unsupported() {
     );
     b.command(
         0,
-        MavCmd::MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN,
+        MavCmd::MAV_CMD_DO_PARACHUTE,
         [1.0, 0., 0., 0., 0., 0., 0.],
     );
     // A COMMAND_LONG whose command id is in no dialect: rust-mavlink cannot even build it,
@@ -200,7 +200,7 @@ fn every_command_is_acked_unknown_ids_unsupported() {
         acks(&seen),
         vec![
             (512, MavResult::MAV_RESULT_ACCEPTED),
-            (246, MavResult::MAV_RESULT_UNSUPPORTED),
+            (208, MavResult::MAV_RESULT_UNSUPPORTED),
             (42424, MavResult::MAV_RESULT_UNSUPPORTED),
         ]
     );

@@ -172,9 +172,18 @@ fn writer(
     tlog: Option<PathBuf>,
 ) -> Result<()> {
     let mission = mission_path(params.as_deref());
+    // After a reboot the flight log goes on in the same file (the restarted process must not
+    // truncate what the first one logged).
+    let rebooted = std::env::var_os(REBOOTED_ENV).is_some();
     let mut log = match &tlog {
         Some(p) => Some(std::io::BufWriter::new(
-            std::fs::File::create(p).with_context(|| format!("creating {}", p.display()))?,
+            std::fs::OpenOptions::new()
+                .write(true)
+                .create(true)
+                .append(rebooted)
+                .truncate(!rebooted)
+                .open(p)
+                .with_context(|| format!("creating {}", p.display()))?,
         )),
         None => None,
     };
@@ -244,6 +253,8 @@ struct Links {
     persist: PersistTx,
     logging: bool,
     stop: Arc<AtomicBool>,
+    /// A reboot was accepted: the process starts again once everything is stopped.
+    reboot: Arc<AtomicBool>,
     dropped_out: u64,
 }
 
@@ -273,6 +284,9 @@ impl Ground for Links {
                 // A slow or absent link must not stall the loop: count and drop.
                 self.dropped_out += 1;
             }
+        }
+        if d.reboot {
+            self.reboot.store(true, Ordering::Relaxed);
         }
         if log.is_empty() && d.params.is_none() && d.signing.is_none() && d.mission.is_none() {
             return;
@@ -561,13 +575,55 @@ async fn tcp_in_link(
 
 /// One clear line and exit status 1 for bad input or a failure, whatever RUST_BACKTRACE says.
 fn main() {
-    if let Err(e) = run() {
-        eprintln!("autopilot: {e:#}");
-        std::process::exit(1);
+    match run() {
+        Ok(Ended::Stopped) => {}
+        Ok(Ended::Reboot) => {
+            let e = restart();
+            eprintln!("autopilot: {e:#}");
+            std::process::exit(1);
+        }
+        Err(e) => {
+            eprintln!("autopilot: {e:#}");
+            std::process::exit(1);
+        }
     }
 }
 
-fn run() -> Result<()> {
+/// Set in the environment of an autopilot that restarted itself (MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN).
+const REBOOTED_ENV: &str = "KESTREL_REBOOTED";
+
+/// How long a reboot waits for the link tasks to send what is queued (the ACK) before the
+/// runtime stops, as ArduPilot's 200 ms before its reboot.
+const REBOOT_DRAIN: Duration = Duration::from_millis(200);
+
+/// How the process ended.
+enum Ended {
+    /// SIGINT, SIGTERM, or the board's end: exit.
+    Stopped,
+    /// A reboot was accepted: start again.
+    Reboot,
+}
+
+/// The reboot: the same program with the same arguments in this process (execv keeps the PID,
+/// so a supervisor's child handle, `sitl up`'s, stays valid). Everything was stopped first: the
+/// control thread (motors off), the writer (files written), the links' runtime; std and tokio
+/// open every descriptor close-on-exec, so no socket survives into the new image. Returns only
+/// if the exec failed.
+fn restart() -> anyhow::Error {
+    use std::os::unix::process::CommandExt;
+    let mut args = std::env::args_os();
+    let arg0 = args.next().unwrap_or_else(|| "autopilot".into());
+    tracing::info!("rebooting: starting again with the same arguments");
+    // /proc/self/exe is this very binary even if the file was replaced or removed since.
+    let err = std::process::Command::new("/proc/self/exe")
+        .arg0(arg0)
+        .args(args)
+        .env(REBOOTED_ENV, "1")
+        .exec();
+    anyhow!(err).context("restarting the autopilot (exec of /proc/self/exe)")
+}
+
+fn run() -> Result<Ended> {
     tracing_subscriber::fmt()
         .with_env_filter(
             tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info".into()),
@@ -597,6 +653,7 @@ fn run() -> Result<()> {
     let (inbound, outbound) = start_links(&runtime, &links)?;
     let (persist, writer_thread) = start_writer(&cli, signing_path);
     let stop = Arc::new(AtomicBool::new(false));
+    let reboot = Arc::new(AtomicBool::new(false));
     stop_on_panic(stop.clone());
     let links_end = Links {
         inbound,
@@ -604,6 +661,7 @@ fn run() -> Result<()> {
         persist,
         logging: cli.tlog.is_some(),
         stop: stop.clone(),
+        reboot: reboot.clone(),
         dropped_out: 0,
     };
     let rate = cli.rate;
@@ -632,8 +690,17 @@ fn run() -> Result<()> {
     writer_thread
         .join()
         .map_err(|_| anyhow!("writer thread panicked"))??;
+    let rebooting = reboot.load(Ordering::Relaxed);
+    if rebooting {
+        // The links still run: the reboot's ACK and last texts go out.
+        std::thread::sleep(REBOOT_DRAIN);
+    }
     runtime.shutdown_timeout(Duration::from_millis(200));
-    Ok(())
+    Ok(if rebooting {
+        Ended::Reboot
+    } else {
+        Ended::Stopped
+    })
 }
 
 /// A panic on any thread stops the flight loop, which switches the motors off as it ends

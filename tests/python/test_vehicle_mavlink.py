@@ -145,7 +145,7 @@ def test_unknown_commands_are_unsupported(vehicle):
     ack = wait_for(m, "COMMAND_ACK", lambda a: a.command == 42425)
     assert ack is not None and ack.result == mavutil.mavlink.MAV_RESULT_UNSUPPORTED
     # A known command we do not implement, and one for another system (no answer).
-    ack = command(m, mavutil.mavlink.MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN, 1)
+    ack = command(m, mavutil.mavlink.MAV_CMD_DO_PARACHUTE, 1)
     assert ack.result == mavutil.mavlink.MAV_RESULT_UNSUPPORTED
     m.mav.command_long_send(7, 1, 42426, 0, 0, 0, 0, 0, 0, 0, 0)
     assert wait_for(m, "COMMAND_ACK", lambda a: a.command == 42426, timeout=1) is None

@@ -35,6 +35,9 @@ const DO_CHANGE_SPEED: u16 = MavCmd::MAV_CMD_DO_CHANGE_SPEED as u16;
 const NAV_RETURN_TO_LAUNCH: u16 = MavCmd::MAV_CMD_NAV_RETURN_TO_LAUNCH as u16;
 const DO_FENCE_ENABLE: u16 = MavCmd::MAV_CMD_DO_FENCE_ENABLE as u16;
 const MISSION_START: u16 = MavCmd::MAV_CMD_MISSION_START as u16;
+const DO_MOTOR_TEST: u16 = MavCmd::MAV_CMD_DO_MOTOR_TEST as u16;
+const PREFLIGHT_REBOOT_SHUTDOWN: u16 = MavCmd::MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN as u16;
+const RUN_PREARM_CHECKS: u16 = MavCmd::MAV_CMD_RUN_PREARM_CHECKS as u16;
 // Superseded by REQUEST_MESSAGE 242; MAVProxy and QGC still send it.
 #[allow(deprecated)]
 const GET_HOME_POSITION: u16 = MavCmd::MAV_CMD_GET_HOME_POSITION as u16;
@@ -182,6 +185,9 @@ impl Services {
             DO_CHANGE_SPEED => self.change_speed(c),
             DO_FENCE_ENABLE => self.do_fence_enable(p[0]),
             MISSION_START => self.mission_start(p[0], p[1]),
+            DO_MOTOR_TEST => self.do_motor_test(now, &p),
+            PREFLIGHT_REBOOT_SHUTDOWN => self.preflight_reboot(&p),
+            RUN_PREARM_CHECKS => self.run_prearm_checks(),
             _ => MAV_RESULT_UNSUPPORTED,
         }
     }
@@ -266,6 +272,8 @@ impl Services {
             }
             (REQUEST_MESSAGE, id) => self.reply_message(now, link, id),
             (GET_HOME_POSITION, _) => self.reply_message(now, link, HOME_POSITION_DATA::ID),
+            // The ACK is queued first: the shell sends it before it restarts.
+            (PREFLIGHT_REBOOT_SHUTDOWN, _) => self.reboot_now(),
             _ => {}
         }
     }

@@ -19,6 +19,7 @@ mod navstate;
 pub mod navtelem;
 pub mod params;
 pub mod pilot;
+pub mod setup;
 pub mod signing;
 pub mod standard_modes;
 pub mod streamrates;
@@ -70,6 +71,9 @@ pub enum Event {
     SigningChanged(Option<SigningKey>),
     /// A mission list was replaced or cleared: write the mission file.
     MissionChanged,
+    /// MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN was accepted (its ACK is queued): motors off, files
+    /// written, links closed, then the autopilot starts again (`mav::setup`).
+    Reboot,
 }
 
 /// One frame to send on one link.
@@ -140,6 +144,8 @@ pub struct Services {
     target_refused_at: Option<Micros>,
     /// The geofence's state and the rally points handed to the vehicle.
     geofence: geofence::State,
+    /// The motor test, the ESC calibration, a reboot (`setup.rs`).
+    setup: setup::State,
 }
 
 impl Services {
@@ -182,6 +188,7 @@ impl Services {
             auto: crate::mission::auto::Auto::default(),
             target_refused_at: None,
             geofence: geofence::State::default(),
+            setup: setup::State::default(),
         }
     }
 
@@ -251,6 +258,7 @@ impl Services {
         self.fly_takeoff(now);
         self.apply_pilot(now);
         self.fly_mission(now);
+        self.setup_outputs(now);
         let out = self.vehicle.step(now, sensors);
         self.sensors = *sensors;
         if let Some(p) = power {
@@ -459,6 +467,7 @@ impl Services {
                 (m.seq, m.total, m.mission_state, m.mission_mode)
             },
             fence: self.fence_report(),
+            prearm: self.prearm_bits(),
         }
     }
 

@@ -199,6 +199,11 @@ impl Services {
         match self.vehicle.params().by_index(index).map(|(_, v)| v) {
             // The same value again (a GCS retrying, or a flood): answered, nothing to rewrite.
             Some(v) if v == new => {}
+            // Setup parameters the state of the vehicle refuses (`mav::setup`).
+            _ if self.setup_param_refusal(&name, new).is_some() => {
+                let why = self.setup_param_refusal(&name, new).unwrap_or_default();
+                self.say(MavSeverity::MAV_SEVERITY_WARNING, &why)
+            }
             _ => match self.vehicle.set_param(&name, new) {
                 Ok(()) => self.events.push(Event::ParamsChanged),
                 Err(e) => self.say(MavSeverity::MAV_SEVERITY_WARNING, &format!("Param {e}")),

@@ -419,6 +419,8 @@ pub struct Snapshot<'a> {
     pub mission_current: (u16, u16, MissionState, u8),
     /// The geofence: SYS_STATUS's geofence bits and FENCE_STATUS.
     pub fence: super::geofence::Report,
+    /// SYS_STATUS's pre-arm bit: (enabled, healthy); present always (`mav::setup`).
+    pub prearm: (bool, bool),
 }
 
 fn ms(now: Micros) -> u32 {
@@ -536,6 +538,12 @@ impl Snapshot<'_> {
         if !self.fence.breached {
             healthy |= fence;
         }
+        // ArduPilot's pre-arm bit: always present, healthy when armed or the checks pass.
+        let prearm = S::MAV_SYS_STATUS_PREARM_CHECK;
+        present |= prearm;
+        if self.prearm.1 {
+            healthy |= prearm;
+        }
         if !self.sensors_lost {
             for (ok, bit) in [
                 (h.gyro, gyro),
@@ -624,14 +632,20 @@ impl Snapshot<'_> {
                 b.remaining_pct.map_or(-1, |p| p as i8),
             )
         });
+        let mut enabled = if self.fence.enabled {
+            present
+        } else {
+            present - MavSysStatusSensor::MAV_SYS_STATUS_GEOFENCE
+        };
+        // The pre-arm bit is enabled when any check is (ARMING_CHECK not 0).
+        if !self.prearm.0 {
+            enabled -= MavSysStatusSensor::MAV_SYS_STATUS_PREARM_CHECK;
+        }
         MavMessage::SYS_STATUS(SYS_STATUS_DATA {
             onboard_control_sensors_present: present,
-            // Everything present is enabled but a fence that is off or only reports.
-            onboard_control_sensors_enabled: if self.fence.enabled {
-                present
-            } else {
-                present - MavSysStatusSensor::MAV_SYS_STATUS_GEOFENCE
-            },
+            // Everything present is enabled but a fence that is off or only reports, and the
+            // pre-arm bit with ARMING_CHECK 0.
+            onboard_control_sensors_enabled: enabled,
             onboard_control_sensors_health: healthy,
             voltage_battery: mv,
             current_battery: ca,
