@@ -541,3 +541,282 @@ fn a_receiver_that_stops_sending_is_lost_after_rc_fs_timeout() {
     assert!(fs.0 >= 2.48 && fs.0 < 2.49, "{fs:?}");
     assert!(f.services().radio_failsafe());
 }
+
+// The setup commands (`mav::setup`): what reaches the board's motors while disarmed.
+
+/// `secs` of samples at 400 Hz from board time 0.
+fn samples(secs: f64) -> Vec<Step> {
+    let n = (secs * 400.0) as u64;
+    (0..n)
+        .map(|k| Step::Read(k * 2_500, sample(1_000_000 + k * 2_500)))
+        .collect()
+}
+
+/// COMMAND_ACK results of `id` the vehicle sent, in order.
+fn acks_of(gcs: &Gcs, id: MavCmd) -> Vec<MavResult> {
+    gcs.messages()
+        .into_iter()
+        .filter_map(|(_, m)| match m {
+            MavMessage::COMMAND_ACK(a) if a.command == id => Some(a.result),
+            _ => None,
+        })
+        .collect()
+}
+
+fn said(gcs: &Gcs, text: &str) -> bool {
+    gcs.texts().iter().any(|(_, t)| t == text)
+}
+
+/// Runs the loop for `secs` with these commands at their steps; (board, ground).
+fn fly_commands(params: Params, secs: f64, at: &[(usize, MavMessage)]) -> (Script, Gcs) {
+    let steps = samples(secs);
+    let (mut board, mut gcs) = (script(steps), Gcs::new((secs * 400.0) as usize));
+    for (step, m) in at {
+        gcs.send(*step, m);
+    }
+    flight(params).run(&mut board, &mut gcs).expect("stopped");
+    (board, gcs)
+}
+
+fn motor_test(p: [f32; 7]) -> MavMessage {
+    command_long(MavCmd::MAV_CMD_DO_MOTOR_TEST, p)
+}
+
+fn arm() -> MavMessage {
+    command_long(
+        MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
+        [1.0, 0., 0., 0., 0., 0., 0.],
+    )
+}
+
+#[test]
+fn a_motor_test_spins_only_the_named_motor_through_the_disarmed_guard_until_its_timeout() {
+    // Test motor 2 (rear right, servo channel 4) at 50 % for 0.5 s, from step 40 (0.1 s).
+    let (board, gcs) = fly_commands(
+        Params::default(),
+        1.0,
+        &[(40, motor_test([2.0, 0.0, 50.0, 0.5, 1.0, 0.0, 0.0]))],
+    );
+    assert_eq!(
+        acks_of(&gcs, MavCmd::MAV_CMD_DO_MOTOR_TEST),
+        [MavResult::MAV_RESULT_ACCEPTED]
+    );
+    let m = board.motors();
+    assert!(m[..40].iter().all(|o| *o == [1000.0; 4]), "nothing before");
+    // 50 % of MOT_PWM_MIN..MAX on channel 4 only, for 0.5 s (200 steps), then all at MIN.
+    assert!(
+        m[40..239]
+            .iter()
+            .all(|o| *o == [1000.0, 1000.0, 1000.0, 1500.0])
+    );
+    assert!(
+        m[241..].iter().all(|o| *o == [1000.0; 4]),
+        "stopped at the timeout"
+    );
+    assert!(said(&gcs, "starting motor test") && said(&gcs, "finished motor test"));
+}
+
+#[test]
+fn a_motor_test_is_refused_armed_and_blocks_arming_while_it_runs_until_cancelled() {
+    let (board, gcs) = fly_commands(
+        Params::default(),
+        1.0,
+        &[
+            (40, motor_test([1.0, 1.0, 1300.0, 10.0, 1.0, 0.0, 0.0])),
+            // Arming while it runs: refused, forced or not.
+            (80, arm()),
+            (
+                100,
+                command_long(
+                    MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
+                    [1.0, 21196.0, 0., 0., 0., 0., 0.],
+                ),
+            ),
+            // QGroundControl's stop: the same motor at 0 % ends the test at once.
+            (120, motor_test([1.0, 0.0, 0.0, 10.0, 1.0, 0.0, 0.0])),
+            (160, arm()),
+            // Armed: a new test is refused in ArduCopter's pattern.
+            (200, motor_test([1.0, 0.0, 20.0, 1.0, 1.0, 0.0, 0.0])),
+            // Compass-calibration throttle (3) is not built; pass-through (2) needs a throttle.
+            (210, motor_test([1.0, 3.0, 20.0, 1.0, 1.0, 0.0, 0.0])),
+            (220, motor_test([5.0, 0.0, 20.0, 1.0, 1.0, 0.0, 0.0])),
+        ],
+    );
+    use MavResult::*;
+    assert_eq!(
+        acks_of(&gcs, MavCmd::MAV_CMD_DO_MOTOR_TEST),
+        [
+            MAV_RESULT_ACCEPTED,
+            MAV_RESULT_ACCEPTED,
+            MAV_RESULT_FAILED,
+            MAV_RESULT_UNSUPPORTED,
+            MAV_RESULT_DENIED
+        ]
+    );
+    assert_eq!(
+        acks_of(&gcs, MavCmd::MAV_CMD_COMPONENT_ARM_DISARM),
+        [MAV_RESULT_FAILED, MAV_RESULT_FAILED, MAV_RESULT_ACCEPTED]
+    );
+    assert!(
+        said(&gcs, "PreArm: Motor Test running"),
+        "{:?}",
+        gcs.texts()
+    );
+    assert!(said(&gcs, "Motor Test: vehicle armed"), "{:?}", gcs.texts());
+    let m = board.motors();
+    assert!(
+        m[41..119]
+            .iter()
+            .all(|o| *o == [1300.0, 1000.0, 1000.0, 1000.0])
+    );
+    assert_eq!(
+        m[121..160],
+        vec![[1000.0; 4]; 39],
+        "cancelled: all at MOT_PWM_MIN"
+    );
+}
+
+#[test]
+fn a_pass_through_motor_test_needs_the_pilots_throttle() {
+    let (_, gcs) = fly_commands(
+        Params::default(),
+        0.3,
+        &[(40, motor_test([1.0, 2.0, 0.0, 1.0, 1.0, 0.0, 0.0]))],
+    );
+    assert_eq!(
+        acks_of(&gcs, MavCmd::MAV_CMD_DO_MOTOR_TEST),
+        [MavResult::MAV_RESULT_FAILED]
+    );
+    assert!(
+        said(&gcs, "Motor Test: RC not calibrated"),
+        "{:?}",
+        gcs.texts()
+    );
+}
+
+#[test]
+fn esc_calibration_3_at_boot_drives_max_then_min_clears_itself_and_blocks_arming() {
+    let mut p = Params::default();
+    p.set("ESC_CALIBRATION", 3.0).unwrap();
+    let (board, gcs) = fly_commands(p, 6.0, &[(400, arm())]);
+    let m = board.motors();
+    // 5 s at MOT_PWM_MAX from the first step, then MOT_PWM_MIN.
+    assert!(m[..1999].iter().all(|o| *o == [2000.0; 4]));
+    assert!(m[2001..].iter().all(|o| *o == [1000.0; 4]));
+    assert_eq!(
+        acks_of(&gcs, MavCmd::MAV_CMD_COMPONENT_ARM_DISARM),
+        [MavResult::MAV_RESULT_FAILED]
+    );
+    assert!(said(&gcs, "ESC calibration: Auto calibration"));
+    assert!(said(&gcs, "ESC calibration: Restart board"));
+    assert!(said(&gcs, "PreArm: ESC calibration running"));
+    // Cleared and saved before the outputs moved.
+    let file = gcs
+        .deliveries
+        .iter()
+        .find_map(|d| d.params.clone())
+        .expect("saved");
+    assert!(file.contains("ESC_CALIBRATION 0"), "{file}");
+}
+
+#[test]
+fn a_reboot_is_acked_then_ends_the_loop_with_the_motors_off_and_is_refused_armed() {
+    let reboot = |p6: f32| {
+        command_long(
+            MavCmd::MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN,
+            [1.0, 0., 0., 0., 0., p6, 0.],
+        )
+    };
+    // Armed: FAILED; shutdown (2) UNSUPPORTED... after disarming; then a reboot.
+    let disarm = command_long(
+        MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
+        [0.0, 0., 0., 0., 0., 0., 0.],
+    );
+    let shutdown = command_long(
+        MavCmd::MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN,
+        [2.0, 0., 0., 0., 0., 0., 0.],
+    );
+    let (board, gcs) = fly_commands(
+        Params::default(),
+        2.0,
+        &[
+            (40, arm()),
+            (60, reboot(0.0)),
+            (80, disarm),
+            (100, shutdown),
+            (120, reboot(0.0)),
+        ],
+    );
+    use MavResult::*;
+    assert_eq!(
+        acks_of(&gcs, MavCmd::MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN),
+        [
+            MAV_RESULT_FAILED,
+            MAV_RESULT_UNSUPPORTED,
+            MAV_RESULT_ACCEPTED
+        ]
+    );
+    // The loop ended at the reboot's step (not after 2 s), the ACK in that delivery, the
+    // motors off last.
+    let last = gcs
+        .deliveries
+        .iter()
+        .position(|d| d.reboot)
+        .expect("reboot");
+    assert!(last <= 122, "{last}");
+    assert!(gcs.deliveries.len() <= last + 2);
+    assert_eq!(board.outs.last(), Some(&Out::Off));
+}
+
+#[test]
+fn run_prearm_checks_reports_every_failure_and_is_rejected_armed() {
+    let prearms = command_long(MavCmd::MAV_CMD_RUN_PREARM_CHECKS, [0.0; 7]);
+    let guided = command_long(MavCmd::MAV_CMD_DO_SET_MODE, [1.0, 4.0, 0., 0., 0., 0., 0.]);
+    let (_, gcs) = fly_commands(
+        Params::default(),
+        1.6,
+        &[
+            (40, guided),
+            (60, prearms.clone()),
+            (
+                250,
+                command_long(MavCmd::MAV_CMD_DO_SET_MODE, [1.0, 0.0, 0., 0., 0., 0., 0.]),
+            ),
+            (300, arm()),
+            (320, prearms),
+        ],
+    );
+    use MavResult::*;
+    assert_eq!(
+        acks_of(&gcs, MavCmd::MAV_CMD_RUN_PREARM_CHECKS),
+        [MAV_RESULT_ACCEPTED, MAV_RESULT_TEMPORARILY_REJECTED],
+        "{:?}",
+        gcs.texts()
+    );
+    let texts: Vec<String> = gcs.texts().into_iter().map(|(_, t)| t).collect();
+    assert!(
+        texts.iter().any(|t| t == "PreArm: Need 3D Fix"),
+        "{texts:?}"
+    );
+    // SYS_STATUS's pre-arm bit: present and enabled always, healthy only once armed here.
+    let prearm = MavSysStatusSensor::MAV_SYS_STATUS_PREARM_CHECK;
+    let bits: Vec<(f64, bool, bool, bool)> = gcs
+        .messages()
+        .into_iter()
+        .filter_map(|(t, m)| match m {
+            MavMessage::SYS_STATUS(s) => Some((
+                t,
+                s.onboard_control_sensors_present.contains(prearm),
+                s.onboard_control_sensors_enabled.contains(prearm),
+                s.onboard_control_sensors_health.contains(prearm),
+            )),
+            _ => None,
+        })
+        .collect();
+    assert!(bits.iter().all(|b| b.1 && b.2), "{bits:?}");
+    assert!(
+        bits.iter().any(|b| b.0 == 1.5 && !b.3),
+        "GUIDED without a fix: {bits:?}"
+    );
+    assert!(bits.last().unwrap().3, "{bits:?}");
+}

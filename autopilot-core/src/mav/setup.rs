@@ -107,7 +107,11 @@ impl MotorTestRequest {
             Some(2.0) => false,
             _ => return Err(BadRequest::Value),
         };
-        let channel = if test_order { TEST_ORDER[seq - 1] } else { seq - 1 };
+        let channel = if test_order {
+            TEST_ORDER[seq - 1]
+        } else {
+            seq - 1
+        };
         Ok(MotorTestRequest {
             channel,
             test_order,
@@ -161,10 +165,7 @@ impl MotorTest {
     pub fn channel(&self) -> usize {
         let r = &self.request;
         if r.test_order {
-            let first = TEST_ORDER
-                .iter()
-                .position(|&c| c == r.channel)
-                .unwrap_or(0);
+            let first = TEST_ORDER.iter().position(|&c| c == r.channel).unwrap_or(0);
             TEST_ORDER[(first + self.index) % TEST_ORDER.len()]
         } else {
             (r.channel + self.index) % TEST_ORDER.len()
@@ -174,7 +175,13 @@ impl MotorTest {
     /// The outputs at `now` within `min..=max` (MOT_PWM_MIN/MAX), given the pilot's throttle
     /// channel (µs) for a pass-through test. A sequence rests every motor at `min` for half a
     /// timeout between two motors, as ArduCopter does.
-    pub fn step(&mut self, now: Micros, pilot_us: Option<f64>, min: f64, max: f64) -> MotorTestStep {
+    pub fn step(
+        &mut self,
+        now: Micros,
+        pilot_us: Option<f64>,
+        min: f64,
+        max: f64,
+    ) -> MotorTestStep {
         let r = self.request;
         let elapsed = now.0.saturating_sub(self.started.0);
         let mut out = [min; 4];
@@ -396,7 +403,11 @@ impl Services {
 
     /// ESC_CALIBRATION back to 0, saved (ArduCopter's `set_and_save(ESCCAL_NONE)`).
     fn clear_esc_calibration(&mut self) {
-        if self.vehicle.set_param("ESC_CALIBRATION", esc_mode::NONE).is_ok() {
+        if self
+            .vehicle
+            .set_param("ESC_CALIBRATION", esc_mode::NONE)
+            .is_ok()
+        {
             self.events.push(super::Event::ParamsChanged);
             if let Some((index, _)) = crate::Params::lookup("ESC_CALIBRATION")
                 && let Some(msg) = super::params::value(self.vehicle.params(), index)
@@ -407,7 +418,9 @@ impl Services {
     }
 
     fn esc_outputs(&mut self, now: Micros, esc: EscCalibration, min: f64, max: f64) {
-        let throttle = self.pilot_throttle_us().map(|us| ((us - 1000.0) / 1000.0).clamp(0.0, 1.0));
+        let throttle = self
+            .pilot_throttle_us()
+            .map(|us| ((us - 1000.0) / 1000.0).clamp(0.0, 1.0));
         let pwm = match esc {
             EscCalibration::WaitingForThrottle { since } => match throttle {
                 Some(t) if t >= ESC_CAL_HIGH_THROTTLE => {
@@ -516,7 +529,10 @@ impl Services {
             return MavResult::MAV_RESULT_TEMPORARILY_REJECTED;
         }
         for why in self.prearm_failures() {
-            self.say(MavSeverity::MAV_SEVERITY_CRITICAL, &format!("PreArm: {why}"));
+            self.say(
+                MavSeverity::MAV_SEVERITY_CRITICAL,
+                &format!("PreArm: {why}"),
+            );
         }
         MavResult::MAV_RESULT_ACCEPTED
     }
@@ -601,18 +617,30 @@ mod tests {
     fn a_sequence_rests_half_a_timeout_between_motors() {
         let mut t = MotorTest::start(req([1., 1., 1300., 2., 2., 0., 0.]), Micros(0));
         let at = |t: &mut MotorTest, s: f64| t.step(Micros((s * 1e6) as u64), None, 1000.0, 2000.0);
-        assert_eq!(at(&mut t, 1.0), MotorTestStep::Drive([1300.0, 1000.0, 1000.0, 1000.0]));
+        assert_eq!(
+            at(&mut t, 1.0),
+            MotorTestStep::Drive([1300.0, 1000.0, 1000.0, 1000.0])
+        );
         assert_eq!(at(&mut t, 2.5), MotorTestStep::Drive([1000.0; 4]));
-        assert_eq!(at(&mut t, 3.1), MotorTestStep::Drive([1000.0, 1000.0, 1000.0, 1300.0]));
+        assert_eq!(
+            at(&mut t, 3.1),
+            MotorTestStep::Drive([1000.0, 1000.0, 1000.0, 1300.0])
+        );
         assert_eq!(at(&mut t, 5.2), MotorTestStep::Finished);
     }
 
     #[test]
     fn pwm_outside_the_test_range_or_past_100_percent_stops_and_max_bounds_it() {
         let mut t = MotorTest::start(req([1., 1., 2500., 1., 1., 0., 0.]), Micros(0));
-        assert_eq!(t.step(Micros(1), None, 1000.0, 2000.0), MotorTestStep::Finished);
+        assert_eq!(
+            t.step(Micros(1), None, 1000.0, 2000.0),
+            MotorTestStep::Finished
+        );
         let mut t = MotorTest::start(req([1., 0., 150., 1., 1., 0., 0.]), Micros(0));
-        assert_eq!(t.step(Micros(1), None, 1000.0, 2000.0), MotorTestStep::Finished);
+        assert_eq!(
+            t.step(Micros(1), None, 1000.0, 2000.0),
+            MotorTestStep::Finished
+        );
         // 2100 µs is a valid test pulse but above MOT_PWM_MAX: held to it.
         let mut t = MotorTest::start(req([1., 1., 2100., 1., 1., 0., 0.]), Micros(0));
         assert_eq!(
@@ -621,7 +649,10 @@ mod tests {
         );
         // Pass-through without a pilot throttle ends.
         let mut t = MotorTest::start(req([1., 2., 0., 1., 1., 0., 0.]), Micros(0));
-        assert_eq!(t.step(Micros(1), None, 1000.0, 2000.0), MotorTestStep::Finished);
+        assert_eq!(
+            t.step(Micros(1), None, 1000.0, 2000.0),
+            MotorTestStep::Finished
+        );
         assert_eq!(
             t.step(Micros(1), Some(1200.0), 1000.0, 2000.0),
             MotorTestStep::Drive([1200.0, 1000.0, 1000.0, 1000.0])
