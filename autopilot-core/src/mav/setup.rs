@@ -52,10 +52,8 @@ pub enum Throttle {
 /// One motor test as the GCS asked for it.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct MotorTestRequest {
-    /// Servo channel index (0-based) of the first motor.
-    pub channel: usize,
-    /// Whether the following motors go in ArduCopter's test order (else in channel order).
-    pub test_order: bool,
+    /// Position in ArduCopter's test order (0-based) of the first motor.
+    pub seq: usize,
     /// The throttle.
     pub throttle: Throttle,
     /// How long each motor spins, µs.
@@ -76,8 +74,10 @@ pub enum BadRequest {
 }
 
 impl MotorTestRequest {
-    /// The command's params 1-6 checked (ArduCopter casts them; NaN and absurd values are
-    /// refused here instead of read as 0).
+    /// The command's params 1-5 checked (ArduCopter casts them; NaN and absurd values are
+    /// refused here instead of read as 0). Param6, the test order, is not read, as
+    /// ArduCopter's handler does not read it: QGroundControl sends 2 (MOTOR_TEST_ORDER_BOARD)
+    /// and means ArduCopter's test order.
     pub fn parse(p: &[f32; 7]) -> Result<MotorTestRequest, BadRequest> {
         let whole = |v: f32| (v.is_finite() && v.fract() == 0.0).then_some(v);
         let seq = whole(p[0])
@@ -101,20 +101,8 @@ impl MotorTestRequest {
             Some(2.0) => Throttle::Pilot,
             _ => return Err(BadRequest::ThrottleType),
         };
-        // MOTOR_TEST_ORDER: 0 default and 1 sequence are the test order, 2 the board's.
-        let test_order = match whole(p[5]) {
-            Some(0.0 | 1.0) => true,
-            Some(2.0) => false,
-            _ => return Err(BadRequest::Value),
-        };
-        let channel = if test_order {
-            TEST_ORDER[seq - 1]
-        } else {
-            seq - 1
-        };
         Ok(MotorTestRequest {
-            channel,
-            test_order,
+            seq: seq - 1,
             throttle,
             timeout_us: (timeout.min(MOTOR_TEST_TIMEOUT_S) * 1e6) as u64,
             count,
@@ -163,13 +151,7 @@ impl MotorTest {
 
     /// The servo channel spinning now.
     pub fn channel(&self) -> usize {
-        let r = &self.request;
-        if r.test_order {
-            let first = TEST_ORDER.iter().position(|&c| c == r.channel).unwrap_or(0);
-            TEST_ORDER[(first + self.index) % TEST_ORDER.len()]
-        } else {
-            (r.channel + self.index) % TEST_ORDER.len()
-        }
+        TEST_ORDER[(self.request.seq + self.index) % TEST_ORDER.len()]
     }
 
     /// The outputs at `now` within `min..=max` (MOT_PWM_MIN/MAX), given the pilot's throttle
@@ -575,13 +557,15 @@ mod tests {
 
     #[test]
     fn test_order_is_clockwise_from_the_front_right() {
-        // Test 1 front right (ch1), 2 rear right (ch4), 3 rear left (ch2), 4 front left (ch3).
+        // Test 1 front right (ch1), 2 rear right (ch4), 3 rear left (ch2), 4 front left (ch3),
+        // whatever param6 says (QGroundControl's 2 included).
         let ch: Vec<usize> = (1..=4)
-            .map(|s| req([s as f32, 0., 50., 1., 1., 0., 0.]).channel)
+            .flat_map(|s| [0.0, 2.0].map(|order| (s, order)))
+            .map(|(s, order)| {
+                MotorTest::start(req([s as f32, 0., 50., 1., 1., order, 0.]), Micros(0)).channel()
+            })
             .collect();
-        assert_eq!(ch, [0, 3, 1, 2]);
-        // Board order: motor n is servo channel n.
-        assert_eq!(req([2., 0., 50., 1., 1., 2., 0.]).channel, 1);
+        assert_eq!(ch, [0, 0, 3, 3, 1, 1, 2, 2]);
     }
 
     #[test]
