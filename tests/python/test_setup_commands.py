@@ -1,5 +1,5 @@
-"""Vehicle setup commands on `sitl up` as QGroundControl's Setup pages and MAVProxy send them
-(issue 17): the motor test spins exactly the named motor in the plant and stops at its
+"""Vehicle setup commands on `sitl up` as QGroundControl's Setup pages and MAVProxy send them:
+the motor test spins exactly the named motor in the plant and stops at its
 timeout, and is refused armed; the reboot restarts the autopilot (the heartbeat comes back
 with a fresh boot time, parameters kept, on the ground, disarmed) and is refused armed; ESC
 calibration set disarmed runs at the next boot (every output MOT_PWM_MAX, then MOT_PWM_MIN,
