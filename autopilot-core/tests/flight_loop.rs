@@ -820,3 +820,45 @@ fn run_prearm_checks_reports_every_failure_and_is_rejected_armed() {
     );
     assert!(bits.last().unwrap().3, "{bits:?}");
 }
+
+#[test]
+fn esc_calibration_2_passes_the_pilots_throttle_and_1_without_a_high_throttle_starts_normally() {
+    let throttle = |pwm: u16| {
+        MavMessage::RC_CHANNELS_OVERRIDE(RC_CHANNELS_OVERRIDE_DATA {
+            chan3_raw: pwm,
+            target_system: 1,
+            target_component: 1,
+            ..Default::default()
+        })
+    };
+    let mut p = Params::default();
+    p.set("ESC_CALIBRATION", 2.0).unwrap();
+    let (board, gcs) = fly_commands(p, 0.5, &[(40, throttle(1700)), (100, arm())]);
+    let m = board.motors();
+    assert!(
+        m[..40].iter().all(|o| *o == [1000.0; 4]),
+        "no throttle yet: MOT_PWM_MIN"
+    );
+    assert!(m[41..].iter().all(|o| *o == [1700.0; 4]));
+    assert!(said(
+        &gcs,
+        "ESC calibration: Passing pilot throttle to ESCs"
+    ));
+    assert_eq!(
+        acks_of(&gcs, MavCmd::MAV_CMD_COMPONENT_ARM_DISARM),
+        [MavResult::MAV_RESULT_FAILED]
+    );
+    // 1: no pilot throttle within 2 s, a normal start (cleared, armable).
+    let mut p = Params::default();
+    p.set("ESC_CALIBRATION", 1.0).unwrap();
+    let (board, gcs) = fly_commands(p, 2.5, &[(900, arm())]);
+    assert!(board.motors()[..800].iter().all(|o| *o == [1000.0; 4]));
+    assert_eq!(
+        acks_of(&gcs, MavCmd::MAV_CMD_COMPONENT_ARM_DISARM),
+        [MavResult::MAV_RESULT_ACCEPTED]
+    );
+    assert!(!said(
+        &gcs,
+        "ESC calibration: Passing pilot throttle to ESCs"
+    ));
+}
