@@ -690,10 +690,20 @@ fn run() -> Result<Ended> {
     writer_thread
         .join()
         .map_err(|_| anyhow!("writer thread panicked"))??;
-    let rebooting = reboot.load(Ordering::Relaxed);
+    let mut rebooting = reboot.load(Ordering::Relaxed);
     if rebooting {
-        // The links still run: the reboot's ACK and last texts go out.
-        std::thread::sleep(REBOOT_DRAIN);
+        // The links still run: the reboot's ACK and last texts go out. A SIGINT or SIGTERM
+        // meanwhile (a supervisor stopping us) is an exit, not a restart.
+        let signalled = runtime.block_on(async {
+            use tokio::signal::unix::{SignalKind, signal};
+            let mut term = signal(SignalKind::terminate())?;
+            Ok::<_, anyhow::Error>(tokio::select! {
+                _ = tokio::signal::ctrl_c() => true,
+                _ = term.recv() => true,
+                _ = tokio::time::sleep(REBOOT_DRAIN) => false,
+            })
+        })?;
+        rebooting = !signalled;
     }
     runtime.shutdown_timeout(Duration::from_millis(200));
     Ok(if rebooting {
