@@ -272,6 +272,17 @@ param_table! {
     RallyInclHome = "RALLY_INCL_HOME", Int8, 1.0, 0.0, 1.0, "", "RTL: 1 goes to the nearest of home and the rally points, 0 to the nearest rally point (home without one)";
     RallyLimitKm = "RALLY_LIMIT_KM", Real32, 0.3, 0.0, 100.0, "km", "RTL: when every rally point is farther than this, RTL goes home (0: no limit)";
     WpYawBehavior = "WP_YAW_BEHAVIOR", Int8, 2.0, 0.0, 3.0, "", "AUTO's heading: 0 never changed, 1 faces the next waypoint, 2 as 1 but not on RTL, 3 along the ground course";
+    CompassOfsX = "COMPASS_OFS_X", Real32, 0.0, -3000.0, 3000.0, "mGauss", "Compass hard-iron offset, body x, added to the raw field (the compass calibration's result)";
+    CompassOfsY = "COMPASS_OFS_Y", Real32, 0.0, -3000.0, 3000.0, "mGauss", "Compass hard-iron offset, body y, added to the raw field (the compass calibration's result)";
+    CompassOfsZ = "COMPASS_OFS_Z", Real32, 0.0, -3000.0, 3000.0, "mGauss", "Compass hard-iron offset, body z, added to the raw field (the compass calibration's result)";
+    CompassDiaX = "COMPASS_DIA_X", Real32, 1.0, 0.0, 5.0, "", "Compass soft-iron matrix, diagonal xx (all three 0: identity, as ArduPilot)";
+    CompassDiaY = "COMPASS_DIA_Y", Real32, 1.0, 0.0, 5.0, "", "Compass soft-iron matrix, diagonal yy (all three 0: identity, as ArduPilot)";
+    CompassDiaZ = "COMPASS_DIA_Z", Real32, 1.0, 0.0, 5.0, "", "Compass soft-iron matrix, diagonal zz (all three 0: identity, as ArduPilot)";
+    CompassOdiX = "COMPASS_ODI_X", Real32, 0.0, -1.0, 1.0, "", "Compass soft-iron matrix, off-diagonal xy = yx";
+    CompassOdiY = "COMPASS_ODI_Y", Real32, 0.0, -1.0, 1.0, "", "Compass soft-iron matrix, off-diagonal xz = zx";
+    CompassOdiZ = "COMPASS_ODI_Z", Real32, 0.0, -1.0, 1.0, "", "Compass soft-iron matrix, off-diagonal yz = zy";
+    CompassCalFit = "COMPASS_CAL_FIT", Real32, 16.0, 4.0, 32.0, "mGauss", "Compass calibration: largest RMS residual of the fit that is accepted (4 very strict, 8 strict, 16 default, 32 relaxed)";
+    CompassOffsMax = "COMPASS_OFFS_MAX", Int16, 1800.0, 500.0, 3000.0, "mGauss", "Compass calibration: largest offset on any axis a fit may find";
 }
 
 /// The parameters of one attitude axis's loop, by role: what the vehicle reads to build that
