@@ -342,6 +342,8 @@ struct Config {
     loiter: Limits,
     loiter_brake: f64,
     rtl_alt: f64,
+    /// COMPASS_OFS/DIA/ODI: the compass calibration's correction of the raw field.
+    compass: crate::calibration::compass::Correction,
 }
 
 impl Config {
@@ -373,6 +375,7 @@ impl Config {
             mixer,
             line,
             use_truth: g(EstTruth) != 0.0,
+            compass: crate::calibration::compass::Correction::from_params(p),
             arming_check: g(ArmingCheck) as u32,
             thrust_is_collective: (g(GuidOptions) as u32) & GUID_OPTION_THRUST != 0,
             guid_timeout: g(GuidTimeout),
@@ -1049,8 +1052,17 @@ impl Vehicle {
         Ok(())
     }
 
+    /// This step's samples as the vehicle uses them: the raw magnetometer field corrected by
+    /// the compass calibration (COMPASS_OFS/DIA/ODI); what the filter and telemetry get.
+    pub fn corrected(&self, sensors: &SensorInputs) -> SensorInputs {
+        let mut s = *sensors;
+        s.mag = sensors.mag.map(|m| self.cfg.compass.apply(m));
+        s
+    }
+
     /// One control step at `now` with this step's samples.
     pub fn step(&mut self, now: Micros, sensors: &SensorInputs) -> MotorOutputs {
+        let sensors = &self.corrected(sensors);
         let dt = match self.last_step {
             Some(last) if now > last => now.secs_since(last).min(0.1),
             _ => self.cfg.period,

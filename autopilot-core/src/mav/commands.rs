@@ -182,6 +182,9 @@ impl Services {
             DO_CHANGE_SPEED => self.change_speed(c),
             DO_FENCE_ENABLE => self.do_fence_enable(p[0]),
             MISSION_START => self.mission_start(p[0], p[1]),
+            super::magcal::START => self.start_mag_cal(now, p),
+            super::magcal::ACCEPT => self.accept_mag_cal(p),
+            super::magcal::CANCEL => self.cancel_mag_cal(p),
             _ => MAV_RESULT_UNSUPPORTED,
         }
     }
@@ -363,6 +366,13 @@ impl Services {
             return MavResult::MAV_RESULT_FAILED;
         }
         if let Some(why) = self.fence_prearm().filter(|_| !force) {
+            self.say(
+                MavSeverity::MAV_SEVERITY_CRITICAL,
+                &format!("PreArm: {why}"),
+            );
+            return MavResult::MAV_RESULT_FAILED;
+        }
+        if let Some(why) = self.magcal_prearm().filter(|_| !force) {
             self.say(
                 MavSeverity::MAV_SEVERITY_CRITICAL,
                 &format!("PreArm: {why}"),

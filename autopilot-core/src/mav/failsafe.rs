@@ -92,6 +92,11 @@ impl Failsafe {
         self.gcs_last = Some(now);
     }
 
+    /// When an authenticated GCS heartbeat last arrived (None: never).
+    pub fn gcs_last_heard(&self) -> Option<Micros> {
+        self.gcs_last
+    }
+
     /// Any failsafe active.
     pub fn any(&self) -> bool {
         self.gcs_lost || self.target_lost || self.sensors_lost

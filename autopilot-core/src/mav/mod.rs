@@ -14,6 +14,7 @@ mod ftp;
 pub mod geofence;
 mod guided;
 pub mod link;
+pub mod magcal;
 mod mission;
 mod navstate;
 pub mod navtelem;
@@ -140,6 +141,8 @@ pub struct Services {
     target_refused_at: Option<Micros>,
     /// The geofence's state and the rally points handed to the vehicle.
     geofence: geofence::State,
+    /// The compass calibration.
+    magcal: magcal::MagCal,
 }
 
 impl Services {
@@ -182,6 +185,7 @@ impl Services {
             auto: crate::mission::auto::Auto::default(),
             target_refused_at: None,
             geofence: geofence::State::default(),
+            magcal: magcal::MagCal::default(),
         }
     }
 
@@ -251,8 +255,10 @@ impl Services {
         self.fly_takeoff(now);
         self.apply_pilot(now);
         self.fly_mission(now);
+        self.magcal_step(now, sensors);
         let out = self.vehicle.step(now, sensors);
-        self.sensors = *sensors;
+        // Telemetry reports the field as the vehicle uses it (ArduPilot's get_field).
+        self.sensors = self.vehicle.corrected(sensors);
         if let Some(p) = power {
             self.battery.sample(now, p);
         }
@@ -459,6 +465,7 @@ impl Services {
                 (m.seq, m.total, m.mission_state, m.mission_mode)
             },
             fence: self.fence_report(),
+            magcal: &self.magcal,
         }
     }
 

@@ -170,6 +170,10 @@ pub const STREAMS: &[StreamDef] = &[
     grouped(HIGHRES_IMU_DATA::ID, StreamGroup::RawSens),
     // Three messages, one per axis.
     own(PID_TUNING_DATA::ID, 0.0),
+    // ArduCopter's EXTRA3 carries the compass calibration's, sent only while one runs or has
+    // a result (`mav/magcal.rs`).
+    grouped(MAG_CAL_PROGRESS_DATA::ID, StreamGroup::Extra3),
+    grouped(MAG_CAL_REPORT_DATA::ID, StreamGroup::Extra3),
 ];
 
 /// The stream of a message id.
@@ -419,6 +423,8 @@ pub struct Snapshot<'a> {
     pub mission_current: (u16, u16, MissionState, u8),
     /// The geofence: SYS_STATUS's geofence bits and FENCE_STATUS.
     pub fence: super::geofence::Report,
+    /// The compass calibration: MAG_CAL_PROGRESS and MAG_CAL_REPORT.
+    pub magcal: &'a super::magcal::MagCal,
 }
 
 fn ms(now: Micros) -> u32 {
@@ -611,6 +617,8 @@ impl Snapshot<'_> {
             FENCE_STATUS_DATA::ID => {
                 out.extend(self.fence.status.map(|s| s.message()));
             }
+            MAG_CAL_PROGRESS_DATA::ID => out.extend(self.magcal.progress()),
+            MAG_CAL_REPORT_DATA::ID => out.extend(self.magcal.report()),
             other => unreachable!("stream table has no builder for message {other}"),
         }
     }
