@@ -155,6 +155,8 @@ pub struct SensorSuite {
     pub mag_noise: f64,
     /// Magnetometer rate, Hz.
     pub mag_rate: f64,
+    /// Magnetometer errors (hard and soft iron), as ArduPilot SITL's SIM_MAG1_OFS/DIA/ODI.
+    pub mag_errors: MagErrors,
     /// Barometer white noise, Pa.
     pub baro_noise: f64,
     /// Barometer rate, Hz.
@@ -163,6 +165,43 @@ pub struct SensorSuite {
     pub home_altitude: f64,
     /// GPS receiver.
     pub gps: GpsModel,
+}
+
+/// A magnetometer's hard- and soft-iron errors, ArduPilot SITL's model (AP_Compass_SITL): the
+/// sensor reads M⁻¹ · field − offsets, M the symmetric matrix of `diagonals` and
+/// `offdiagonals` (xy, xz, yz), so COMPASS_OFS = offsets and COMPASS_DIA/ODI ∝ M correct it.
+/// The default (no errors) reads the field as it is.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct MagErrors {
+    /// Hard-iron offsets subtracted from the field, mGauss (SIM_MAG1_OFS).
+    pub offsets: Vector3<f64>,
+    /// Soft-iron matrix diagonal (SIM_MAG1_DIA; all zero: 1).
+    pub diagonals: Vector3<f64>,
+    /// Soft-iron matrix off-diagonal xy, xz, yz (SIM_MAG1_ODI).
+    pub offdiagonals: Vector3<f64>,
+}
+
+impl Default for MagErrors {
+    fn default() -> Self {
+        MagErrors {
+            offsets: Vector3::zeros(),
+            diagonals: Vector3::repeat(1.0),
+            offdiagonals: Vector3::zeros(),
+        }
+    }
+}
+
+impl MagErrors {
+    /// The soft-iron matrix M.
+    pub fn matrix(&self) -> nalgebra::Matrix3<f64> {
+        let d = if self.diagonals == Vector3::zeros() {
+            Vector3::repeat(1.0)
+        } else {
+            self.diagonals
+        };
+        let o = self.offdiagonals;
+        nalgebra::Matrix3::new(d.x, o.x, o.y, o.x, d.y, o.z, o.y, o.z, d.z)
+    }
 }
 
 /// A GPS receiver (u-blox M8/M9-like): rate, latency, cold start, error model, constellation.
@@ -396,6 +435,10 @@ struct RawSensors {
     mag_field: Q,
     mag_noise: Q,
     mag_rate: Q,
+    /// Optional: no errors when left out.
+    mag_offsets: Option<Q>,
+    mag_diagonals: Option<Q>,
+    mag_offdiagonals: Option<Q>,
     baro_noise: Q,
     baro_rate: Q,
     home_altitude: Q,
@@ -761,6 +804,7 @@ impl Validator<'_> {
             mag_field: self.vector(&s.mag_field, "sensors.mag_field", "gauss", -2.0..=2.0)?,
             mag_noise: self.scalar(&s.mag_noise, "sensors.mag_noise", "gauss", 0.0..=1.0)?,
             mag_rate: self.scalar(&s.mag_rate, "sensors.mag_rate", "Hz", 0.1..=10_000.0)?,
+            mag_errors: self.mag_errors(s)?,
             baro_noise: self.scalar(&s.baro_noise, "sensors.baro_noise", "Pa", 0.0..=1000.0)?,
             baro_rate: self.scalar(&s.baro_rate, "sensors.baro_rate", "Hz", 0.1..=10_000.0)?,
             home_altitude: self.scalar(
@@ -771,6 +815,29 @@ impl Validator<'_> {
             )?,
             gps: self.gps(&s.gps)?,
         })
+    }
+
+    /// The magnetometer's errors; each part optional, the matrix must be invertible.
+    fn mag_errors(&self, s: &RawSensors) -> Result<MagErrors, AirframeError> {
+        let mut e = MagErrors::default();
+        if let Some(q) = &s.mag_offsets {
+            e.offsets = self.vector(q, "sensors.mag_offsets", "mGauss", -3000.0..=3000.0)?;
+        }
+        if let Some(q) = &s.mag_diagonals {
+            e.diagonals = self.vector(q, "sensors.mag_diagonals", "1", 0.0..=5.0)?;
+        }
+        if let Some(q) = &s.mag_offdiagonals {
+            e.offdiagonals = self.vector(q, "sensors.mag_offdiagonals", "1", -1.0..=1.0)?;
+        }
+        if e.matrix().determinant().abs() < 1e-6 {
+            let q = s.mag_offdiagonals.as_ref().or(s.mag_diagonals.as_ref());
+            return Err(self.error(
+                q.map_or(0, |q| q.span().start),
+                "sensors.mag_diagonals",
+                "the soft-iron matrix of mag_diagonals and mag_offdiagonals is singular".into(),
+            ));
+        }
+        Ok(e)
     }
 
     fn bench(&self, bench: &RawBench) -> Result<Bench, AirframeError> {
@@ -807,6 +874,43 @@ mod tests {
         assert_eq!(a.omega_for_pwm(1049.0), 0.0);
         assert!((a.omega_for_pwm(2000.0) - 750.0).abs() < 1e-9);
         assert!((a.omega_for_pwm(a.hover_pwm()) - a.hover_omega()).abs() < 1e-9);
+    }
+
+    #[test]
+    fn magnetometer_errors_are_optional_and_checked_with_file_and_line() {
+        assert_eq!(Airframe::default_quad().sensors.mag_errors, MagErrors::default());
+        let rate = "mag_rate = { value = 100.0, unit = \"Hz\", source = \"assumed\" }";
+        let a = with(
+            rate,
+            &format!(
+                "{rate}\nmag_offsets = {{ value = [150, -220, 120], unit = \"mGauss\", source = \"test\" }}\n\
+                 mag_diagonals = {{ value = [1.05, 0.95, 1.0], unit = \"1\", source = \"test\" }}\n\
+                 mag_offdiagonals = {{ value = [0.03, 0.0, -0.02], unit = \"1\", source = \"test\" }}"
+            ),
+        )
+        .unwrap();
+        let e = a.sensors.mag_errors;
+        assert_eq!(e.offsets, Vector3::new(150.0, -220.0, 120.0));
+        assert_eq!(e.matrix()[(0, 1)], 0.03);
+        let bad = with(
+            rate,
+            &format!("{rate}\nmag_offsets = {{ value = [150, -220, 5000], unit = \"mGauss\", source = \"test\" }}"),
+        )
+        .unwrap_err()
+        .to_string();
+        let line = line_of("mag_rate =") + 1;
+        assert!(
+            bad.starts_with(&format!("bad.toml:{line}: key `sensors.mag_offsets`: 5000 is outside")),
+            "{bad}"
+        );
+        let singular = with(
+            rate,
+            &format!("{rate}\nmag_offdiagonals = {{ value = [1, 0, 0], unit = \"1\", source = \"test\" }}\n\
+                      mag_diagonals = {{ value = [1, 1, 1], unit = \"1\", source = \"test\" }}"),
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(singular.contains("singular"), "{singular}");
     }
 
     #[test]

@@ -6,7 +6,7 @@
 //! sensor draws from its own stream of the seed (`noise`), so switching one sensor's noise off does not change
 //! another's sequence.
 
-use nalgebra::{UnitQuaternion, Vector3};
+use nalgebra::{Matrix3, UnitQuaternion, Vector3};
 use serde::Deserialize;
 
 use crate::airframe::{NoiseModel, SensorSuite};
@@ -187,6 +187,8 @@ pub struct Sensors {
     gyro: Channel,
     accel: Channel,
     mag_rng: Noise,
+    /// The magnetometer's soft-iron inverse and hard-iron offsets (gauss), when it has errors.
+    mag_distortion: Option<(Matrix3<f64>, Vector3<f64>)>,
     baro_rng: Noise,
     imu_schedule: Schedule,
     mag_schedule: Schedule,
@@ -262,6 +264,7 @@ impl Sensors {
             gyro: Channel::new(suite.gyro, seed, 1),
             accel: Channel::new(suite.accel, seed, 2),
             mag_rng: Noise::stream(seed, 3),
+            mag_distortion: distortion(&suite.mag_errors),
             baro_rng: Noise::stream(seed, 4),
             imu_schedule: Schedule::new(suite.imu_rate),
             mag_schedule: Schedule::new(suite.mag_rate),
@@ -297,8 +300,11 @@ impl Sensors {
             self.sample.accel = apply(accel, faults.accel, &mut self.held.accel);
         }
         if self.mag_schedule.due(t).is_some() {
-            let field = truth.attitude.inverse() * self.suite.mag_field
+            let mut field = truth.attitude.inverse() * self.suite.mag_field
                 + self.mag_rng.gaussian3() * self.suite.mag_noise;
+            if let Some((m_inv, offsets)) = &self.mag_distortion {
+                field = m_inv * field - offsets;
+            }
             self.sample.mag = apply(field, faults.mag, &mut self.held.mag);
         }
         if self.baro_schedule.due(t).is_some() {
@@ -314,6 +320,17 @@ impl Sensors {
     pub fn sample(&self) -> &SensorSample {
         &self.sample
     }
+}
+
+/// ArduPilot SITL's magnetometer errors as applied to a field in gauss: M⁻¹ and the offsets
+/// (None without errors, so an airframe without them reads the field bit for bit).
+fn distortion(e: &crate::airframe::MagErrors) -> Option<(Matrix3<f64>, Vector3<f64>)> {
+    if *e == crate::airframe::MagErrors::default() {
+        return None;
+    }
+    // The airframe check refuses a singular matrix.
+    let m_inv = e.matrix().try_inverse().unwrap_or_else(Matrix3::identity);
+    Some((m_inv, e.offsets / 1000.0))
 }
 
 /// A fresh reading as the (possibly failed) sensor reports it.
@@ -394,6 +411,31 @@ mod tests {
         assert_eq!(s.sample().baro, None);
         s.update(0.03, &at_rest(), &SensorFaults::default());
         assert_ne!(s.sample().gyro, before, "recovers with fresh noise");
+    }
+
+    #[test]
+    fn hard_and_soft_iron_distort_the_field_as_ardupilot_sitl_does() {
+        let mut suite = Airframe::default_quad().sensors;
+        suite.mag_noise = 0.0;
+        let clean = {
+            let mut s = Sensors::new(&suite, false, 5);
+            s.update(0.0, &at_rest(), &SensorFaults::default());
+            s.sample().mag.unwrap()
+        };
+        suite.mag_errors = crate::airframe::MagErrors {
+            offsets: Vector3::new(150.0, -220.0, 120.0),
+            diagonals: Vector3::new(1.05, 0.95, 1.0),
+            offdiagonals: Vector3::new(0.03, 0.0, -0.02),
+        };
+        let mut s = Sensors::new(&suite, false, 5);
+        s.update(0.0, &at_rest(), &SensorFaults::default());
+        let raw = s.sample().mag.unwrap();
+        // ArduPilot's correction with COMPASS_OFS = offsets and COMPASS_DIA/ODI = the matrix
+        // gives the clean field back.
+        let e = suite.mag_errors;
+        let back = e.matrix() * (raw + e.offsets / 1000.0);
+        assert!((back - clean).norm() < 1e-12, "{back} vs {clean}");
+        assert!((raw - clean).norm() > 0.2, "the errors change the reading");
     }
 
     #[test]
