@@ -508,8 +508,11 @@ impl Calibrator {
         match self.status {
             Status::RunningStepOne => 33.3 * n / NUM_SAMPLES as f64,
             Status::RunningStepTwo => {
-                let t = self.thinned as f64;
-                33.3 + 65.7 * (n - t) / (NUM_SAMPLES as f64 - t)
+                // The refill of what thinning dropped is the other two thirds (ArduPilot's
+                // formula goes negative when thinning drops more than half).
+                let t = self.thinned.max(1) as f64;
+                let refilled = n - (NUM_SAMPLES - self.thinned) as f64;
+                33.3 + 65.7 * (refilled / t).clamp(0.0, 1.0)
             }
             Status::Success => 100.0,
             _ => 0.0,
