@@ -1052,6 +1052,12 @@ impl Vehicle {
         Ok(())
     }
 
+    /// The compass correction changed: the navigation filter aligns its heading to the next
+    /// corrected field at once.
+    pub fn realign_heading(&mut self) {
+        self.nav.realign_yaw();
+    }
+
     /// This step's samples as the vehicle uses them: the raw magnetometer field corrected by
     /// the compass calibration (COMPASS_OFS/DIA/ODI); what the filter and telemetry get.
     pub fn corrected(&self, sensors: &SensorInputs) -> SensorInputs {

@@ -138,8 +138,12 @@ fn a_calibration_is_saved_only_on_accept_and_corrects_the_field_at_once() {
     for (got, want) in [report.ofs_x, report.ofs_y, report.ofs_z].iter().zip(OFFSETS) {
         assert!((f64::from(*got) - want).abs() < 1.0, "{report:?}");
     }
-    // Not saved before the accept.
+    // Not saved before the accept; the heading is the distorted field's.
     assert_eq!((b.param("COMPASS_OFS_X"), b.changed), (0.0, 0));
+    b.q = UnitQuaternion::identity();
+    b.run(0.5, Vector3::zeros());
+    let yaw = |b: &Bench| b.s.vehicle().status().attitude.euler_angles().2.to_degrees();
+    assert!(yaw(&b).abs() > 20.0, "uncalibrated heading {}", yaw(&b));
     assert_eq!(
         b.command(MavCmd::MAV_CMD_DO_ACCEPT_MAG_CAL, [0.0; 4]),
         MavResult::MAV_RESULT_ACCEPTED
@@ -155,6 +159,9 @@ fn a_calibration_is_saved_only_on_accept_and_corrects_the_field_at_once() {
         })
         .collect();
     assert_eq!(saved.len(), 9, "{saved:?}");
+    // The filter's heading is aligned to the corrected field at once (facing north).
+    b.run(0.1, Vector3::zeros());
+    assert!(yaw(&b).abs() < 1.0, "calibrated heading {}", yaw(&b));
     // Applied at once: the corrected field has the plant's strength in every orientation
     // (the matrix up to the radius's scale).
     let strength = Vector3::from(FIELD).norm();

@@ -180,8 +180,8 @@ fn every_command_is_acked_unknown_ids_unsupported() {
         MavCmd::MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN,
         [1.0, 0., 0., 0., 0., 0., 0.],
     );
-    // A COMMAND_LONG whose command id is in no dialect: rust-mavlink cannot even build it,
-    // so patch the id into the payload.
+    // A command id the vehicle does not act on (DO_DIGICAM_CONTROL, 203; 42424 was used
+    // until DO_START_MAG_CAL was built), patched into the payload as raw bytes carry it.
     let mut p: Payload = (&MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
         command: MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
         target_system: 1,
@@ -189,7 +189,7 @@ fn every_command_is_acked_unknown_ids_unsupported() {
         ..Default::default()
     }))
         .into();
-    p.bytes[28..30].copy_from_slice(&42424u16.to_le_bytes());
+    p.bytes[28..30].copy_from_slice(&203u16.to_le_bytes());
     b.s.handle(Micros(b.now), 0, &frame::encode(&p, GCS, None));
     // Addressed to system 7: not ours, no ACK.
     p.bytes[30] = 7;
@@ -201,7 +201,7 @@ fn every_command_is_acked_unknown_ids_unsupported() {
         vec![
             (512, MavResult::MAV_RESULT_ACCEPTED),
             (246, MavResult::MAV_RESULT_UNSUPPORTED),
-            (42424, MavResult::MAV_RESULT_UNSUPPORTED),
+            (203, MavResult::MAV_RESULT_UNSUPPORTED),
         ]
     );
     assert!(

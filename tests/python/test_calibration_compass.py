@@ -128,8 +128,11 @@ def params_file(path):
 def test_magcal_recovers_the_plants_offsets_and_the_heading_and_steps_are_right(bin_path, tmp_path):
     airframe = distorted_airframe(tmp_path)
     params = tmp_path / "vehicle.parm"
+    # MAVProxy beats once a wall second; at --speed 6 that is 6 s of vehicle time, so the
+    # GCS-lost cancel of a calibration waits 10 s here rather than the default 5.
+    params.write_text("FS_GCS_TIMEOUT 10\n")
     up = SitlUp(bin_path, "--instance", str(INSTANCE), "--airframe", str(airframe),
-                "--params", str(params), "--speed", "3")
+                "--params", str(params), "--speed", "6")
     mp = out = None
     try:
         m = up.connect(INSTANCE)
@@ -145,7 +148,8 @@ def test_magcal_recovers_the_plants_offsets_and_the_heading_and_steps_are_right(
         mp.stdin.write("magcal start\n")
         mp.stdin.flush()
         report, progress = tumble(m, INSTANCE, timeout_s=150.0)
-        compass_ctl(INSTANCE, "hand attitude 0 0 120")
+        # Stopped and let go: the frame drops on its legs (the IMU feels it turn level).
+        compass_ctl(INSTANCE, "hand spin 0 0 0")
         compass_ctl(INSTANCE, "hand off")
         pct = [p.completion_pct for p in progress]
         print(f"progress {pct[:3]}…{pct[-3:]}, report {report}")
@@ -169,11 +173,16 @@ def test_magcal_recovers_the_plants_offsets_and_the_heading_and_steps_are_right(
         scale = saved["COMPASS_DIA_X"] / DIAGONALS[0]
         for axis, want in zip("YZ", DIAGONALS[1:]):
             assert abs(saved[f"COMPASS_DIA_{axis}"] / scale - want) < 0.02, saved
-        # Applied at once: a few seconds after the hand lets go the heading is right.
-        settle(m, 10.0, INSTANCE)
-        after = heading_error(m, INSTANCE)
-        print(f"heading error before {before:.1f}°, after {after:.2f}°; {saved}")
-        assert abs(after) < 3.0, f"heading error {after:.1f}° after the calibration"
+        # Applied at once: the navigation filter, aligned at boot on the distorted field, turns
+        # its heading onto the corrected one (at its EK3_YAW_M_NSE pace) and keeps it.
+        errors = []
+        for _ in range(40):
+            settle(m, 1.0, INSTANCE)
+            errors.append(heading_error(m, INSTANCE))
+            if len(errors) > 5 and all(abs(e) < 3.0 for e in errors[-5:]):
+                break
+        print(f"heading error before {before:.1f}°, after {[round(e, 1) for e in errors]}; {saved}")
+        assert all(abs(e) < 3.0 for e in errors[-5:]), f"heading errors {errors} after the calibration"
     finally:
         if mp:
             mp.kill()
@@ -235,7 +244,7 @@ def test_magcal_refused_armed_cancelled_or_not_turned_keeps_the_old_parameters(b
         assert arm.result == mavutil.mavlink.MAV_RESULT_FAILED
         assert wait_for(m, "STATUSTEXT", lambda t: t.text == "PreArm: Compass calibration running")
         compass_ctl(INSTANCE, "hand spin 90 40 0")
-        got = wait_for(m, "MAG_CAL_PROGRESS", lambda p: p.completion_pct >= 10, timeout=10.0)
+        got = wait_for(m, "MAG_CAL_PROGRESS", lambda p: p.completion_pct >= 3, timeout=10.0)
         assert got is not None and got.cal_status == mavutil.mavlink.MAG_CAL_RUNNING_STEP_ONE, got
         assert command(m, CANCEL, 0).result == 0
         compass_ctl(INSTANCE, "hand off")

@@ -138,11 +138,11 @@ def test_arm_disarm_and_guided_nogps(vehicle):
 
 def test_unknown_commands_are_unsupported(vehicle):
     m = vehicle.gcs()
-    # 42424 is in no dialect: rust-mavlink cannot parse it, the vehicle still ACKs it.
-    ack = command(m, 42424, 1)
+    # 60123 is in no dialect: rust-mavlink cannot parse it, the vehicle still ACKs it.
+    ack = command(m, 60123, 1)
     assert ack is not None and ack.result == mavutil.mavlink.MAV_RESULT_UNSUPPORTED
-    m.mav.command_int_send(1, 1, 0, 42425, 0, 0, 0, 0, 0, 0, 0, 0, 0)
-    ack = wait_for(m, "COMMAND_ACK", lambda a: a.command == 42425)
+    m.mav.command_int_send(1, 1, 0, 60124, 0, 0, 0, 0, 0, 0, 0, 0, 0)
+    ack = wait_for(m, "COMMAND_ACK", lambda a: a.command == 60124)
     assert ack is not None and ack.result == mavutil.mavlink.MAV_RESULT_UNSUPPORTED
     # A known command we do not implement, and one for another system (no answer).
     ack = command(m, mavutil.mavlink.MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN, 1)
@@ -458,8 +458,8 @@ def test_serial_link_over_a_pty_survives_the_device_coming_back(bin_path, tmp_pa
         peer.send(peer.mav.param_request_read_encode(1, 1, b"SCHED_LOOP_RATE", -1))
         p = peer.recv("PARAM_VALUE", lambda p: p.param_id == "SCHED_LOOP_RATE")
         assert p is not None and p.param_value == 400
-        peer.send(peer.mav.command_long_encode(1, 1, 42424, 0, 0, 0, 0, 0, 0, 0, 0))
-        ack = peer.recv("COMMAND_ACK", lambda a: a.command == 42424)
+        peer.send(peer.mav.command_long_encode(1, 1, 60123, 0, 0, 0, 0, 0, 0, 0, 0))
+        ack = peer.recv("COMMAND_ACK", lambda a: a.command == 60123)
         assert ack is not None and ack.result == mavutil.mavlink.MAV_RESULT_UNSUPPORTED
         # The device disappears and comes back under the same name.
         peer.close()

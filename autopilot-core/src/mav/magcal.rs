@@ -254,6 +254,7 @@ impl Services {
             // Checked on the copy above: it cannot be refused now.
             let _ = self.vehicle.set_param(n, *v);
         }
+        self.vehicle.realign_heading();
         self.events.push(Event::ParamsChanged);
         for (n, _) in &values {
             if let Some(msg) =

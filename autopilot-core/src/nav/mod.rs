@@ -287,6 +287,8 @@ pub struct NavFilter {
     last_mag: Option<Vector3<f64>>,
     last_mag_fused: Option<Micros>,
     last_mag_pass: Option<Micros>,
+    /// The compass correction changed: align the heading to the next usable field.
+    realign_yaw: bool,
     last_gyro: Option<Vector3<f64>>,
     rate: Vector3<f64>,
     armed: bool,
@@ -322,6 +324,7 @@ impl Default for NavFilter {
             last_mag: None,
             last_mag_fused: None,
             last_mag_pass: None,
+            realign_yaw: false,
             last_gyro: None,
             rate: Vector3::zeros(),
             armed: false,
@@ -360,6 +363,13 @@ fn stale(since: Option<Micros>, now: Micros, limit: f64) -> bool {
 }
 
 impl NavFilter {
+    /// The compass's correction changed (a calibration was saved): the heading is aligned to
+    /// the next usable magnetometer sample at once, as at boot, instead of at the pace of
+    /// EK3_YAW_M_NSE from a heading aligned on the old correction.
+    pub fn realign_yaw(&mut self) {
+        self.realign_yaw = true;
+    }
+
     /// The solution of the last step.
     pub fn solution(&self) -> &NavSolution {
         &self.solution
@@ -683,7 +693,14 @@ impl NavFilter {
         let s = self.variance(THETA + 2) + r;
         let ratio = innovation * innovation / (cfg.mag_gate * cfg.mag_gate * s);
         self.ratios.compass = ratio.sqrt();
-        if ratio < 1.0 {
+        if self.realign_yaw {
+            self.realign_yaw = false;
+            if let Some(e) = self.ekf.as_mut() {
+                e.x.q = UnitQuaternion::from_scaled_axis(Vector3::z() * innovation) * e.x.q;
+                e.reset_block(THETA + 2, 1, &[0.0], r);
+            }
+            self.last_mag_pass = Some(now);
+        } else if ratio < 1.0 {
             self.last_mag_pass = Some(now);
             self.fuse(THETA + 2, innovation, r);
         } else if stale(self.last_mag_pass, now, BARO_RETRY_S) {
