@@ -54,8 +54,11 @@ impl Bench {
             compid: 190,
             seq: 0,
         };
-        self.s
-            .handle(Micros(self.now), 0, &frame::encode(&(&msg).into(), gcs, None));
+        self.s.handle(
+            Micros(self.now),
+            0,
+            &frame::encode(&(&msg).into(), gcs, None),
+        );
         self.run(0.01, Vector3::zeros());
         self.msgs
             .iter()
@@ -131,18 +134,31 @@ fn a_calibration_is_saved_only_on_accept_and_corrects_the_field_at_once() {
             _ => None,
         })
         .collect();
-    assert!(progress.len() > 10 && progress.windows(2).all(|w| w[0] <= w[1]), "{progress:?}");
+    assert!(
+        progress.len() > 10 && progress.windows(2).all(|w| w[0] <= w[1]),
+        "{progress:?}"
+    );
     assert_eq!(report.cal_status, MagCalStatus::MAG_CAL_SUCCESS);
     assert_eq!(report.autosaved, 0);
     assert!(report.fitness < 1.0, "{report:?}");
-    for (got, want) in [report.ofs_x, report.ofs_y, report.ofs_z].iter().zip(OFFSETS) {
+    for (got, want) in [report.ofs_x, report.ofs_y, report.ofs_z]
+        .iter()
+        .zip(OFFSETS)
+    {
         assert!((f64::from(*got) - want).abs() < 1.0, "{report:?}");
     }
     // Not saved before the accept; the heading is the distorted field's.
     assert_eq!((b.param("COMPASS_OFS_X"), b.changed), (0.0, 0));
     b.q = UnitQuaternion::identity();
     b.run(0.5, Vector3::zeros());
-    let yaw = |b: &Bench| b.s.vehicle().status().attitude.euler_angles().2.to_degrees();
+    let yaw = |b: &Bench| {
+        b.s.vehicle()
+            .status()
+            .attitude
+            .euler_angles()
+            .2
+            .to_degrees()
+    };
     assert!(yaw(&b).abs() > 20.0, "uncalibrated heading {}", yaw(&b));
     assert_eq!(
         b.command(MavCmd::MAV_CMD_DO_ACCEPT_MAG_CAL, [0.0; 4]),
@@ -166,18 +182,25 @@ fn a_calibration_is_saved_only_on_accept_and_corrects_the_field_at_once() {
     // (the matrix up to the radius's scale).
     let strength = Vector3::from(FIELD).norm();
     for k in 0..20 {
-        b.q = UnitQuaternion::from_euler_angles(f64::from(k) * 0.7, f64::from(k) * 0.3, f64::from(k));
+        b.q =
+            UnitQuaternion::from_euler_angles(f64::from(k) * 0.7, f64::from(k) * 0.3, f64::from(k));
         let raw = SensorInputs {
             mag: Some(b.raw()),
             ..at_rest()
         };
         let corrected = b.s.vehicle().corrected(&raw).mag.unwrap().norm();
-        assert!((corrected / strength - 1.0).abs() < 0.02, "{corrected} vs {strength}");
+        assert!(
+            (corrected / strength - 1.0).abs() < 0.02,
+            "{corrected} vs {strength}"
+        );
     }
     // Stopped: no more progress or reports.
     b.msgs.clear();
     b.run(3.0, Vector3::zeros());
-    assert!(!b.msgs.iter().any(|m| matches!(m, MavMessage::MAG_CAL_REPORT(_) | MavMessage::MAG_CAL_PROGRESS(_))));
+    assert!(!b.msgs.iter().any(|m| matches!(
+        m,
+        MavMessage::MAG_CAL_REPORT(_) | MavMessage::MAG_CAL_PROGRESS(_)
+    )));
 }
 
 #[test]

@@ -878,7 +878,10 @@ mod tests {
 
     #[test]
     fn magnetometer_errors_are_optional_and_checked_with_file_and_line() {
-        assert_eq!(Airframe::default_quad().sensors.mag_errors, MagErrors::default());
+        assert_eq!(
+            Airframe::default_quad().sensors.mag_errors,
+            MagErrors::default()
+        );
         let rate = "mag_rate = { value = 100.0, unit = \"Hz\", source = \"assumed\" }";
         let a = with(
             rate,
@@ -900,7 +903,9 @@ mod tests {
         .to_string();
         let line = line_of("mag_rate =") + 1;
         assert!(
-            bad.starts_with(&format!("bad.toml:{line}: key `sensors.mag_offsets`: 5000 is outside")),
+            bad.starts_with(&format!(
+                "bad.toml:{line}: key `sensors.mag_offsets`: 5000 is outside"
+            )),
             "{bad}"
         );
         let singular = with(

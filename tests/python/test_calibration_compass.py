@@ -173,16 +173,15 @@ def test_magcal_recovers_the_plants_offsets_and_the_heading_and_steps_are_right(
         scale = saved["COMPASS_DIA_X"] / DIAGONALS[0]
         for axis, want in zip("YZ", DIAGONALS[1:]):
             assert abs(saved[f"COMPASS_DIA_{axis}"] / scale - want) < 0.02, saved
-        # Applied at once: the navigation filter, aligned at boot on the distorted field, turns
-        # its heading onto the corrected one (at its EK3_YAW_M_NSE pace) and keeps it.
+        # Applied at once: the saved calibration realigned the navigation filter's heading on
+        # the corrected field; once the frame rests, the heading is right and stays so.
+        settle(m, 2.0, INSTANCE)
         errors = []
-        for _ in range(40):
+        for _ in range(5):
             settle(m, 1.0, INSTANCE)
             errors.append(heading_error(m, INSTANCE))
-            if len(errors) > 5 and all(abs(e) < 3.0 for e in errors[-5:]):
-                break
         print(f"heading error before {before:.1f}°, after {[round(e, 1) for e in errors]}; {saved}")
-        assert all(abs(e) < 3.0 for e in errors[-5:]), f"heading errors {errors} after the calibration"
+        assert all(abs(e) < 3.0 for e in errors), f"heading errors {errors} after the calibration"
     finally:
         if mp:
             mp.kill()
@@ -203,6 +202,7 @@ def test_magcal_recovers_the_plants_offsets_and_the_heading_and_steps_are_right(
         m = up.connect(INSTANCE)
         time.sleep(3.0)
         err_deg = heading_error(m, INSTANCE)
+        print(f"heading error at boot facing 120°: {err_deg:.2f}°")
         assert abs(err_deg) < 3.0, f"heading error {err_deg:.1f}° at boot facing 120°"
         stream_fast(m)
         pilot = Pilot(m)

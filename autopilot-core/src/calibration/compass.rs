@@ -148,7 +148,11 @@ impl Fit {
         if samples.is_empty() {
             return 1e30;
         }
-        samples.iter().map(|s| self.residual(s).powi(2)).sum::<f64>() / samples.len() as f64
+        samples
+            .iter()
+            .map(|s| self.residual(s).powi(2))
+            .sum::<f64>()
+            / samples.len() as f64
     }
 
     fn sphere_params(&self) -> SVector<f64, 4> {
@@ -799,7 +803,7 @@ mod tests {
         let mut t = 0u64;
         let mut rate = Vector3::new(1.0, 0.3, 0.0);
         while (t as f64) * 1e-6 < seconds {
-            if t % 2_000_000 == 0 {
+            if t.is_multiple_of(2_000_000) {
                 let k = (t / 2_000_000) as f64;
                 rate = Vector3::new((k * 1.7).sin(), (k * 2.3).cos(), (k * 0.9).sin()) * 1.5;
             }
@@ -831,7 +835,11 @@ mod tests {
         let end = tumble(&mut cal, &mut sensor, 600.0);
         assert_eq!(cal.status(), Status::Success, "after {end:?}");
         let fit = cal.fit();
-        println!("fit after {:.1} s: {fit:?}, fitness {:.2}", end.as_secs_f64(), cal.fitness());
+        println!(
+            "fit after {:.1} s: {fit:?}, fitness {:.2}",
+            end.as_secs_f64(),
+            cal.fitness()
+        );
         for k in 0..3 {
             assert!(
                 (fit.offsets[k] - ofs[k]).abs() < 0.02 * ofs[k].abs(),
@@ -843,12 +851,24 @@ mod tests {
         // The matrix is found up to the scale of the radius: M_fit ∝ M.
         let scale = fit.diagonals.x / diag.x;
         for k in 0..3 {
-            assert!((fit.diagonals[k] / diag[k] / scale - 1.0).abs() < 0.02, "{fit:?}");
-            assert!((fit.offdiagonals[k] / scale - offdiag[k]).abs() < 0.01, "{fit:?}");
+            assert!(
+                (fit.diagonals[k] / diag[k] / scale - 1.0).abs() < 0.02,
+                "{fit:?}"
+            );
+            assert!(
+                (fit.offdiagonals[k] / scale - offdiag[k]).abs() < 0.01,
+                "{fit:?}"
+            );
         }
         assert!(cal.fitness() < 4.0, "fitness {}", cal.fitness());
         assert!((cal.completion_pct() - 100.0).abs() < 1e-9);
-        assert!(cal.completion_mask().iter().map(|b| b.count_ones()).sum::<u32>() > 60);
+        assert!(
+            cal.completion_mask()
+                .iter()
+                .map(|b| b.count_ones())
+                .sum::<u32>()
+                > 60
+        );
         // The correction brings every orientation's field back onto one sphere.
         let c = fit.correction();
         let mut lengths = Vec::new();
@@ -857,12 +877,20 @@ mod tests {
             lengths.push((c.apply(sensor.read(&q) / MGAUSS_PER_GAUSS) * 1000.0).norm());
         }
         let mean = lengths.iter().sum::<f64>() / 50.0;
-        assert!(lengths.iter().all(|l| (l - mean).abs() < 10.0), "{lengths:?}");
+        assert!(
+            lengths.iter().all(|l| (l - mean).abs() < 10.0),
+            "{lengths:?}"
+        );
     }
 
     #[test]
     fn a_vehicle_not_turned_never_fits_and_fails_after_the_stall_time() {
-        let mut sensor = Sensor::new(Vector3::new(100.0, 0.0, 0.0), Vector3::repeat(1.0), Vector3::zeros(), 2.0);
+        let mut sensor = Sensor::new(
+            Vector3::new(100.0, 0.0, 0.0),
+            Vector3::repeat(1.0),
+            Vector3::zeros(),
+            2.0,
+        );
         let mut cal = started();
         let q = UnitQuaternion::identity();
         let mut t = 0;
@@ -882,7 +910,12 @@ mod tests {
     #[test]
     fn turning_about_one_axis_only_is_too_few_orientations() {
         // A circle of directions holds about 2π/θ ≈ 57 samples: never the 300 a fit needs.
-        let mut sensor = Sensor::new(Vector3::new(100.0, 50.0, 0.0), Vector3::repeat(1.0), Vector3::zeros(), 2.0);
+        let mut sensor = Sensor::new(
+            Vector3::new(100.0, 50.0, 0.0),
+            Vector3::repeat(1.0),
+            Vector3::zeros(),
+            2.0,
+        );
         let mut cal = started();
         let mut t = 0u64;
         let mut q = UnitQuaternion::identity();
@@ -894,7 +927,11 @@ mod tests {
             t += 10_000;
         }
         assert_eq!(cal.status(), Status::Failed, "{text:?}");
-        assert!(cal.samples() == 0 && (40..100).any(|n| text.as_deref().unwrap().contains(&format!(" {n}/300"))), "{text:?}");
+        assert!(
+            cal.samples() == 0
+                && (40..100).any(|n| text.as_deref().unwrap().contains(&format!(" {n}/300"))),
+            "{text:?}"
+        );
     }
 
     #[test]
@@ -910,9 +947,15 @@ mod tests {
             ..good
         };
         assert_eq!(judge(&far, 4.0, &s).unwrap_err().0, Status::FailedOffsets);
-        let weak = Fit { radius: 100.0, ..good };
+        let weak = Fit {
+            radius: 100.0,
+            ..good
+        };
         let (status, text) = judge(&weak, 4.0, &s).unwrap_err();
-        assert_eq!((status, text.as_str()), (Status::BadRadius, "Mag(0) bad fit: radius 100 [150,950]"));
+        assert_eq!(
+            (status, text.as_str()),
+            (Status::BadRadius, "Mag(0) bad fit: radius 100 [150,950]")
+        );
         let (status, text) = judge(&good, 20.0f64.powi(2), &s).unwrap_err();
         assert_eq!(status, Status::ResidualsHigh);
         assert_eq!(text, "Mag(0) bad fit: fitness 20.0 tolerance 16");
@@ -920,7 +963,10 @@ mod tests {
             diagonals: Vector3::new(0.1, 1.0, 1.0),
             ..good
         };
-        assert_eq!(judge(&squashed, 4.0, &s).unwrap_err().0, Status::FailedDiagScaling);
+        assert_eq!(
+            judge(&squashed, 4.0, &s).unwrap_err().0,
+            Status::FailedDiagScaling
+        );
     }
 
     #[test]
