@@ -168,41 +168,11 @@ pub struct SensorSuite {
 }
 
 /// A magnetometer's hard- and soft-iron errors, ArduPilot SITL's model (AP_Compass_SITL): the
-/// sensor reads M⁻¹ · field − offsets, M the symmetric matrix of `diagonals` and
-/// `offdiagonals` (xy, xz, yz), so COMPASS_OFS = offsets and COMPASS_DIA/ODI ∝ M correct it.
-/// The default (no errors) reads the field as it is.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct MagErrors {
-    /// Hard-iron offsets subtracted from the field, mGauss (SIM_MAG1_OFS).
-    pub offsets: Vector3<f64>,
-    /// Soft-iron matrix diagonal (SIM_MAG1_DIA; all zero: 1).
-    pub diagonals: Vector3<f64>,
-    /// Soft-iron matrix off-diagonal xy, xz, yz (SIM_MAG1_ODI).
-    pub offdiagonals: Vector3<f64>,
-}
-
-impl Default for MagErrors {
-    fn default() -> Self {
-        MagErrors {
-            offsets: Vector3::zeros(),
-            diagonals: Vector3::repeat(1.0),
-            offdiagonals: Vector3::zeros(),
-        }
-    }
-}
-
-impl MagErrors {
-    /// The soft-iron matrix M.
-    pub fn matrix(&self) -> nalgebra::Matrix3<f64> {
-        let d = if self.diagonals == Vector3::zeros() {
-            Vector3::repeat(1.0)
-        } else {
-            self.diagonals
-        };
-        let o = self.offdiagonals;
-        nalgebra::Matrix3::new(d.x, o.x, o.y, o.x, d.y, o.z, o.y, o.z, d.z)
-    }
-}
+/// sensor reads M⁻¹ · field − offsets (mGauss), M the symmetric matrix of the diagonals and
+/// off-diagonals (xy, xz, yz), so the autopilot's correction with the same values
+/// (COMPASS_OFS/DIA/ODI, ArduPilot SITL's SIM_MAG1_OFS/DIA/ODI) undoes them: one type for
+/// both. The default (no errors) reads the field as it is.
+pub use autopilot_core::calibration::compass::Correction as MagErrors;
 
 /// A GPS receiver (u-blox M8/M9-like): rate, latency, cold start, error model, constellation.
 #[derive(Debug, Clone, Copy, PartialEq)]

@@ -330,7 +330,10 @@ fn distortion(e: &crate::airframe::MagErrors) -> Option<(Matrix3<f64>, Vector3<f
     }
     // The airframe check refuses a singular matrix.
     let m_inv = e.matrix().try_inverse().unwrap_or_else(Matrix3::identity);
-    Some((m_inv, e.offsets / 1000.0))
+    Some((
+        m_inv,
+        e.offsets / autopilot_core::calibration::compass::MGAUSS_PER_GAUSS,
+    ))
 }
 
 /// A fresh reading as the (possibly failed) sensor reports it.
