@@ -106,6 +106,17 @@ impl Bench {
         panic!("no MAG_CAL_REPORT in 120 s");
     }
 
+    /// Tumble for `secs` whatever happens.
+    fn tumble_for(&mut self, secs: f64) {
+        for k in 0..(secs / 2.0) as u32 {
+            let k = f64::from(k);
+            self.run(
+                2.0,
+                Vector3::new((k * 1.7).sin(), (k * 2.3).cos(), (k * 0.9).sin()) * 1.5,
+            );
+        }
+    }
+
     fn report(&self) -> Option<MAG_CAL_REPORT_DATA> {
         self.msgs.iter().rev().find_map(|m| match m {
             MavMessage::MAG_CAL_REPORT(r) => Some(r.clone()),
@@ -225,4 +236,50 @@ fn a_cancelled_calibration_changes_nothing() {
         b.command(MavCmd::MAV_CMD_DO_START_MAG_CAL, [2.0, 0.0, 0.0, 0.0]),
         MavResult::MAV_RESULT_FAILED
     );
+}
+
+#[test]
+fn the_gcs_lost_while_it_runs_cancels_it_and_saves_nothing() {
+    let mut b = Bench::new();
+    let heartbeat = MavMessage::HEARTBEAT(HEARTBEAT_DATA {
+        mavtype: MavType::MAV_TYPE_GCS,
+        autopilot: MavAutopilot::MAV_AUTOPILOT_INVALID,
+        ..Default::default()
+    });
+    let gcs = Sender {
+        sysid: 255,
+        compid: 190,
+        seq: 0,
+    };
+    b.s.handle(
+        Micros(b.now),
+        0,
+        &frame::encode(&(&heartbeat).into(), gcs, None),
+    );
+    // Autosave on: a GCS that went away must not have a result written behind its back.
+    assert_eq!(
+        b.command(MavCmd::MAV_CMD_DO_START_MAG_CAL, [0.0, 0.0, 1.0, 0.0]),
+        MavResult::MAV_RESULT_ACCEPTED
+    );
+    b.run(6.0, Vector3::new(1.0, 0.5, 0.2));
+    let texts: Vec<String> = b
+        .msgs
+        .iter()
+        .filter_map(|m| match m {
+            MavMessage::STATUSTEXT(t) => {
+                Some(t.text.to_str().unwrap().trim_end_matches('\0').to_string())
+            }
+            _ => None,
+        })
+        .collect();
+    assert!(
+        texts
+            .iter()
+            .any(|t| t == "Compass calibration cancelled: GCS lost"),
+        "{texts:?}"
+    );
+    b.msgs.clear();
+    b.tumble_for(60.0);
+    assert!(b.report().is_none(), "no calibration runs after the cancel");
+    assert_eq!((b.changed, b.param("COMPASS_OFS_X")), (0, 0.0));
 }
