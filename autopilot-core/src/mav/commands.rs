@@ -188,6 +188,9 @@ impl Services {
             DO_MOTOR_TEST => self.do_motor_test(now, &p),
             PREFLIGHT_REBOOT_SHUTDOWN => self.preflight_reboot(&p),
             RUN_PREARM_CHECKS => self.run_prearm_checks(),
+            super::magcal::START => self.start_mag_cal(now, p),
+            super::magcal::ACCEPT => self.accept_mag_cal(p),
+            super::magcal::CANCEL => self.cancel_mag_cal(p),
             _ => MAV_RESULT_UNSUPPORTED,
         }
     }
@@ -371,6 +374,13 @@ impl Services {
             return MavResult::MAV_RESULT_FAILED;
         }
         if let Some(why) = self.fence_prearm().filter(|_| !force) {
+            self.say(
+                MavSeverity::MAV_SEVERITY_CRITICAL,
+                &format!("PreArm: {why}"),
+            );
+            return MavResult::MAV_RESULT_FAILED;
+        }
+        if let Some(why) = self.magcal_prearm().filter(|_| !force) {
             self.say(
                 MavSeverity::MAV_SEVERITY_CRITICAL,
                 &format!("PreArm: {why}"),

@@ -14,6 +14,7 @@ mod ftp;
 pub mod geofence;
 mod guided;
 pub mod link;
+pub mod magcal;
 mod mission;
 mod navstate;
 pub mod navtelem;
@@ -146,6 +147,8 @@ pub struct Services {
     geofence: geofence::State,
     /// The motor test, the ESC calibration, a reboot (`setup.rs`).
     setup: setup::State,
+    /// The compass calibration.
+    magcal: magcal::MagCal,
 }
 
 impl Services {
@@ -189,6 +192,7 @@ impl Services {
             target_refused_at: None,
             geofence: geofence::State::default(),
             setup: setup::State::default(),
+            magcal: magcal::MagCal::default(),
         }
     }
 
@@ -259,8 +263,10 @@ impl Services {
         self.apply_pilot(now);
         self.fly_mission(now);
         self.setup_outputs(now);
+        self.magcal_step(now, sensors);
         let out = self.vehicle.step(now, sensors);
-        self.sensors = *sensors;
+        // Telemetry reports the field as the vehicle uses it (ArduPilot's get_field).
+        self.sensors = self.vehicle.corrected(sensors);
         if let Some(p) = power {
             self.battery.sample(now, p);
         }
@@ -468,6 +474,7 @@ impl Services {
             },
             fence: self.fence_report(),
             prearm: self.prearm_bits(),
+            magcal: &self.magcal,
         }
     }
 
