@@ -9,6 +9,7 @@
 use nalgebra::{Quaternion, UnitQuaternion, Vector3};
 use physics_link::StateReply;
 
+use crate::mav::pilot::{CHANNELS, RcInput};
 use crate::mav::telemetry::Power;
 use crate::sensors::{GpsFixType, GpsSample, SensorInputs, Truth};
 
@@ -65,6 +66,25 @@ pub fn from_reply(r: &StateReply) -> (SensorInputs, Option<Power>) {
     (sensors, power)
 }
 
+/// The reply's RC receiver as a board's receiver hands it on: a frame of channels (µs, 0 not
+/// sent; past [`CHANNELS`] dropped), the receiver's own failsafe as the pilot lost, or nothing
+/// this step (no `rc` key: no transmitter switched on; or a silent receiver, which the core
+/// times out as a lost one).
+pub fn rc_input(r: &StateReply) -> Option<RcInput> {
+    let rc = r.rc.as_ref()?;
+    match rc.link {
+        physics_link::RcLink::Up => {
+            let mut us = [0u16; CHANNELS];
+            for (slot, &v) in us.iter_mut().zip(&rc.channels) {
+                *slot = v;
+            }
+            Some(RcInput::Channels(us))
+        }
+        physics_link::RcLink::Failsafe => Some(RcInput::Lost),
+        physics_link::RcLink::Silent => None,
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -99,6 +119,20 @@ mod tests {
         assert_eq!(gps_sample(&two_d).fix, GpsFixType::Fix2d);
         let none = StateReply { gps: None, ..r };
         assert_eq!(from_reply(&none).0.gps, None);
+    }
+
+    #[test]
+    fn the_replys_receiver_is_a_frame_the_pilot_lost_or_nothing() {
+        let base = r#"{"timestamp":1,"imu":{},"position":[0,0,0],"velocity":[0,0,0],"quaternion":[1,0,0,0]"#;
+        let rc = |key: &str| rc_input(&StateReply::decode(format!("{base}{key}}}").as_bytes()).unwrap());
+        assert_eq!(rc(""), None, "no transmitter");
+        let Some(RcInput::Channels(us)) = rc(r#","rc":{"link":"up","channels":[1100,1200,1300]}"#)
+        else {
+            panic!("a frame")
+        };
+        assert_eq!(&us[..4], &[1100, 1200, 1300, 0]);
+        assert_eq!(rc(r#","rc":{"link":"failsafe"}"#), Some(RcInput::Lost));
+        assert_eq!(rc(r#","rc":{"link":"silent"}"#), None);
     }
 
     #[test]

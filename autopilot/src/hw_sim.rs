@@ -49,9 +49,10 @@ use std::time::{Duration, Instant};
 
 use crate::physics::PhysicsLink;
 
-/// The simulated pilot's transmitter: sticks centred, throttle low (what a pilot holds before
-/// arming), so the receiver has a link and the core no radio failsafe; MAVLink overrides win
-/// on their channels as on a real vehicle.
+/// The simulated pilot's transmitter until the plant has one switched on (`sitl ctl rc`):
+/// sticks centred, throttle low (what a pilot holds before arming), so the board's receiver
+/// has a link and the core no radio failsafe; MAVLink overrides win on their channels as on a
+/// real vehicle. Once the plant's reply carries its `rc` key, that is what goes on the wire.
 const RC_US: [u16; 16] = {
     let mut ch = [1500u16; 16];
     ch[2] = 1000;
@@ -426,15 +427,27 @@ impl HwSim {
             };
             if now_us >= self.next_rc_us {
                 self.next_rc_us = now_us + period;
-                let frame = match (protocol, self.rc_link) {
+                // The plant's transmitter once it has one on, else the constant one.
+                let (link, us) = match self.link.rc() {
+                    None => (self.rc_link, RC_US),
+                    Some(rc) => (
+                        match rc.link {
+                            physics_link::RcLink::Up => RcLink::Up,
+                            physics_link::RcLink::Failsafe => RcLink::Failsafe,
+                            physics_link::RcLink::Silent => RcLink::Silent,
+                        },
+                        std::array::from_fn(|i| rc.channels.get(i).copied().unwrap_or(0)),
+                    ),
+                };
+                let frame = match (protocol, link) {
                     (_, RcLink::Silent) | (RcProtocol::Crsf, RcLink::Failsafe) => None,
                     (RcProtocol::Sbus, link) => {
                         let mut f = SbusState::all(0);
-                        f.raw = RC_US.map(sbus::us_to_raw);
+                        f.raw = us.map(sbus::us_to_raw);
                         f.failsafe = link == RcLink::Failsafe;
                         Some(f.encode().to_vec())
                     }
-                    (RcProtocol::Crsf, _) => Some(crsf::rc_channels(&RC_US.map(crsf::us_to_raw))),
+                    (RcProtocol::Crsf, _) => Some(crsf::rc_channels(&us.map(crsf::us_to_raw))),
                 };
                 if let Some(frame) = frame {
                     pty.send(&frame)?;

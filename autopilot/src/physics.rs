@@ -28,6 +28,9 @@ pub struct PhysicsLink {
     warned: BTreeSet<Fault>,
     complaint: Option<String>,
     origin: Instant,
+    /// The last sample's `rc` key (None: the plant has no transmitter on), for a board that
+    /// puts the transmitter on its own receiver's wire (hardware-level SITL).
+    rc: Option<physics_link::Rc>,
 }
 
 impl PhysicsLink {
@@ -50,7 +53,13 @@ impl PhysicsLink {
             warned: BTreeSet::new(),
             complaint: None,
             origin: Instant::now(),
+            rc: None,
         })
+    }
+
+    /// The plant's transmitter as of the last sample (None: none switched on).
+    pub fn rc(&self) -> Option<&physics_link::Rc> {
+        self.rc.as_ref()
     }
 
     /// For the exit line: "N undecodable and M stale state replies, bad plant data: ...".
@@ -124,11 +133,13 @@ impl Board for PhysicsLink {
                 }
                 self.note(&faults);
                 let (sensors, power) = plant_inputs::from_reply(&r);
+                let pilot = plant_inputs::rc_input(&r);
+                self.rc = r.rc;
                 Reading::Sample(Sample {
                     time: Micros((r.timestamp * 1e6).round().max(0.0) as u64),
                     sensors,
                     power,
-                    pilot: None,
+                    pilot,
                 })
             }
             Awaited::Lost(faults) => {
@@ -271,6 +282,7 @@ mod tests {
             mag: None,
             baro: None,
             gps: None,
+            rc: None,
         }
         .encode_into(&mut out);
         out
@@ -393,6 +405,7 @@ mod tests {
         assert_eq!(got(&plant), (1, [0; 4]));
         assert_eq!(s.time, Micros(1_000_000));
         assert_eq!(s.pilot, None);
+        assert_eq!(board.rc(), None);
         // A write makes the next frame, carrying the outputs, rounded.
         board
             .write_motors(&MotorOutputs {

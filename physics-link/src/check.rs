@@ -47,6 +47,12 @@ pub const GPS_ACCURACY_MAX_M: f64 = 10_000.0;
 pub const GPS_SPEED_ACCURACY_MAX_M_S: f64 = 100.0;
 /// Largest solution age, s (older is not a navigation solution).
 pub const GPS_DELAY_MAX_S: f64 = 2.0;
+/// Most RC channels a reply may carry (MAVLink's RC_CHANNELS has 18).
+pub const RC_CHANNELS_MAX: usize = 18;
+/// Longest pulse a reply may carry, µs (the plant's transmitter sends up to 3000 so the
+/// autopilot's own range check is tried; past that it is not a pulse but a broken plant).
+pub const RC_US_MAX: u16 = 3000;
+
 /// Milliseconds in a GPS week: a time of week is below it.
 pub const GPS_WEEK_MS: u32 = 604_800_000;
 /// Highest MAVLink GPS_FIX_TYPE a reply may give (6 = RTK fixed).
@@ -87,11 +93,14 @@ pub enum Fault {
     Gps,
     /// GPS time of week behind the last accepted one (same week), or the week behind.
     GpsTime,
+    /// RC receiver block malformed, more than [`RC_CHANNELS_MAX`] channels or a pulse past
+    /// [`RC_US_MAX`].
+    Rc,
 }
 
 impl Fault {
     /// Every kind, for counters.
-    pub const ALL: [Fault; 16] = [
+    pub const ALL: [Fault; 17] = [
         Fault::Timestamp,
         Fault::TimeBack,
         Fault::TimeJump,
@@ -108,6 +117,7 @@ impl Fault {
         Fault::Airspeed,
         Fault::Gps,
         Fault::GpsTime,
+        Fault::Rc,
     ];
 
     /// A short stable name for counters, logs and STATUSTEXT.
@@ -129,6 +139,7 @@ impl Fault {
             Fault::Airspeed => "airspeed",
             Fault::Gps => "gps",
             Fault::GpsTime => "gps_time",
+            Fault::Rc => "rc",
         }
     }
 
@@ -330,6 +341,14 @@ impl ReplyChecker {
         {
             r.airspeed = None;
         }
+        if r.rc.as_ref().is_some_and(|rc| {
+            drop_if(
+                rc.channels.len() > RC_CHANNELS_MAX || rc.channels.iter().any(|&us| us > RC_US_MAX),
+                Fault::Rc,
+            )
+        }) {
+            r.rc = None;
+        }
         let gps_time = match r.gps {
             Some(g) if drop_if(!gps_valid(&g), Fault::Gps) => {
                 r.gps = None;
@@ -420,6 +439,7 @@ mod tests {
                 temperature: 15.0,
             }),
             gps: None,
+            rc: None,
         }
     }
 
@@ -571,6 +591,47 @@ mod tests {
         assert!(f.is_empty());
         let n: f64 = s.quaternion.iter().map(|x| x * x).sum();
         assert!((n - 1.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn an_rc_block_past_the_pulse_range_or_malformed_is_dropped_alone() {
+        let mut c = ReplyChecker::new(RATE);
+        let mut t = 0.5;
+        for (rc, kept) in [
+            (
+                crate::Rc {
+                    link: crate::RcLink::Up,
+                    channels: vec![800, 2200, 3000, 0],
+                },
+                true,
+            ),
+            (
+                crate::Rc {
+                    link: crate::RcLink::Up,
+                    channels: vec![1500, 3001],
+                },
+                false,
+            ),
+            (
+                crate::Rc {
+                    link: crate::RcLink::Up,
+                    channels: vec![1500; RC_CHANNELS_MAX + 1],
+                },
+                false,
+            ),
+            (crate::Rc::malformed(), false),
+        ] {
+            let mut r = reply(t);
+            t += DT;
+            r.rc = Some(rc.clone());
+            let Verdict::Sample(s, f) = c.check(r, false) else {
+                panic!("kept")
+            };
+            assert_eq!(s.rc.is_some(), kept, "{rc:?}");
+            assert_eq!(f.is_empty(), kept, "{rc:?}");
+            assert!(kept || f == vec![Fault::Rc]);
+        }
+        assert_eq!(c.count(Fault::Rc), 3);
     }
 
     #[test]

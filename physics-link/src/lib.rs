@@ -243,6 +243,48 @@ pub struct Motors {
     pub rpm: Vec<f64>,
 }
 
+/// What the pilot's receiver does (the `rc` key's `link`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum RcLink {
+    /// Frames with `channels`.
+    Up,
+    /// The receiver's own failsafe: it lost the transmitter (SBUS's flag).
+    Failsafe,
+    /// No frames at all (a receiver unplugged).
+    Silent,
+}
+
+/// The pilot's transmitter as the plant's receiver hands it on (a Kestrel extra key), at the
+/// reply rate: frames with channels, its failsafe, or nothing. Left out while the plant has
+/// no transmitter switched on.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Rc {
+    /// The receiver's state.
+    pub link: RcLink,
+    /// Channel 1.. pulses, µs (0: not sent); empty unless the link is up.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub channels: Vec<u16>,
+}
+
+impl Rc {
+    /// What an `rc` object of the wrong shape decodes to: refused by the checker as a bad
+    /// `rc` field instead of costing the whole reply.
+    pub fn malformed() -> Rc {
+        Rc {
+            link: RcLink::Up,
+            channels: vec![u16::MAX],
+        }
+    }
+}
+
+/// An `rc` object that does not decode is [`Rc::malformed`], not an undecodable reply.
+fn lenient_rc<'de, D: Deserializer<'de>>(d: D) -> Result<Option<Rc>, D::Error> {
+    let v = Option::<serde_json::Value>::deserialize(d)?;
+    Ok(v.map(|v| Rc::deserialize(v).unwrap_or_else(|_| Rc::malformed())))
+}
+
 /// One state reply from the plant. Required keys first; the rest are optional extras that
 /// readers may ignore (ArduPilot ignores keys it does not know).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -282,6 +324,13 @@ pub struct StateReply {
         deserialize_with = "lenient_gps"
     )]
     pub gps: Option<Gps>,
+    /// The pilot's receiver, while the plant has a transmitter on (Kestrel extra).
+    #[serde(
+        default,
+        skip_serializing_if = "Option::is_none",
+        deserialize_with = "lenient_rc"
+    )]
+    pub rc: Option<Rc>,
 }
 
 /// Why a datagram is not a state reply.
@@ -366,6 +415,10 @@ mod tests {
             mag: None,
             baro: None,
             gps: None,
+            rc: Some(Rc {
+                link: RcLink::Up,
+                channels: vec![1500, 1500, 1000, 1500],
+            }),
         };
         let mut out = Vec::new();
         r.encode_into(&mut out);
@@ -374,6 +427,25 @@ mod tests {
         assert_eq!(StateReply::decode(&out).unwrap(), r);
         let extra = br#"{"timestamp":1,"imu":{"gyro":[0,0,0],"accel_body":[0,0,-9.81]},"position":[0,0,0],"velocity":[0,0,0],"quaternion":[1,0,0,0],"rng_1":3.0}"#;
         assert_eq!(StateReply::decode(extra).unwrap().timestamp, 1.0);
+        assert_eq!(StateReply::decode(extra).unwrap().rc, None);
+    }
+
+    #[test]
+    fn the_rc_key_carries_frames_failsafe_and_silence_and_a_bad_one_is_malformed() {
+        let base = r#"{"timestamp":1,"imu":{},"position":[0,0,0],"velocity":[0,0,0],"quaternion":[1,0,0,0],"rc":"#;
+        let rc = |json: &str| StateReply::decode(format!("{base}{json}}}").as_bytes()).unwrap().rc;
+        assert_eq!(
+            rc(r#"{"link":"up","channels":[1100,1900]}"#),
+            Some(Rc {
+                link: RcLink::Up,
+                channels: vec![1100, 1900]
+            })
+        );
+        assert_eq!(rc(r#"{"link":"failsafe"}"#).unwrap().link, RcLink::Failsafe);
+        assert_eq!(rc(r#"{"link":"silent"}"#).unwrap().link, RcLink::Silent);
+        for bad in [r#"{"link":"up","channels":[70000]}"#, r#"{"link":"x"}"#, "3", r#"{"link":"up","more":1}"#] {
+            assert_eq!(rc(bad), Some(Rc::malformed()), "{bad}");
+        }
     }
 
     proptest! {

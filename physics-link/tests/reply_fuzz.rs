@@ -95,6 +95,7 @@ fn reply_json(rng: &mut ChaCha8Rng, t: f64) -> String {
             num(rng, 15.0)
         ),
         gps_json(rng, t),
+        rc_json(rng),
     ];
     keys.retain(|_| !rng.random_bool(0.03));
     if rng.random_bool(0.05) {
@@ -124,6 +125,24 @@ fn gps_json(rng: &mut ChaCha8Rng, t: f64) -> String {
         num(rng, 2295.0).split('.').next().unwrap_or("2295"),
         num(rng, tow).split('.').next().unwrap_or("0"),
         num(rng, 0.12),
+    )
+}
+
+/// An `rc` object: a receiver's link and up to 20 pulses, some past any receiver's range or
+/// not numbers at all.
+fn rc_json(rng: &mut ChaCha8Rng) -> String {
+    let link = ["up", "failsafe", "silent", "lost", "7"][rng.random_range(0..5)];
+    let n = rng.random_range(0..21);
+    let channels: Vec<String> = (0..n)
+        .map(|_| match rng.random_range(0..10) {
+            0 => num(rng, 1500.0),
+            1 => rng.random_range(3001..70_000).to_string(),
+            _ => rng.random_range(0..3001).to_string(),
+        })
+        .collect();
+    format!(
+        "\"rc\":{{\"link\":\"{link}\",\"channels\":[{}]}}",
+        channels.join(",")
     )
 }
 
@@ -170,6 +189,10 @@ fn assert_sane(r: &StateReply, seed: u64) {
     }
     if let Some(a) = r.airspeed {
         assert!((0.0..=VELOCITY_MAX_M_S).contains(&a), "{ctx}");
+    }
+    if let Some(rc) = &r.rc {
+        assert!(rc.channels.len() <= RC_CHANNELS_MAX, "{ctx}");
+        assert!(rc.channels.iter().all(|&us| us <= RC_US_MAX), "{ctx}");
     }
     if let Some(g) = r.gps {
         assert!(gps_valid(&g), "{ctx}");

@@ -117,6 +117,9 @@ pub struct Plant {
     held: Option<Held>,
     /// What the simulated transmitter sends (the control port's `rc`).
     rc: RcTx,
+    /// The transmitter was switched on (any `rc` command): until then the reply carries no
+    /// `rc` key and the autopilot has no receiver, as a vehicle flown from a GCS alone.
+    rc_on: bool,
 }
 
 /// The frame in a hand: where it is held and how it turns.
@@ -180,6 +183,7 @@ impl Plant {
             contact_dtheta: Vector3::zeros(),
             held: None,
             rc: RcTx::default(),
+            rc_on: false,
             airframe: airframe.clone(),
             options,
             seed,
@@ -193,10 +197,11 @@ impl Plant {
     /// Back to the initial condition with the same seed: the same run again. What the person
     /// at the vehicle does (the transmitter's sticks) carries over; a hand lets go.
     pub fn reset(&mut self) {
-        let rc = self.rc;
+        let (rc, rc_on) = (self.rc, self.rc_on);
         *self = Plant::new(&self.airframe, self.options.clone(), self.seed)
             .expect("options were valid when the plant was built");
         self.rc = rc;
+        self.rc_on = rc_on;
     }
 
     /// Applies one command of the control port (`crate::control`) and gives its answer: `ok`,
@@ -237,6 +242,7 @@ impl Plant {
             }
             Control::Rc(tx) => {
                 self.rc = tx;
+                self.rc_on = true;
                 "ok".into()
             }
             Control::State => self.state_json(),
@@ -523,6 +529,20 @@ impl Plant {
                 week: g.week,
                 tow_ms: g.time_of_week_ms,
                 delay: g.delay_s,
+            }),
+            rc: self.rc_on.then(|| match self.rc {
+                RcTx::Channels(ch) => physics_link::Rc {
+                    link: physics_link::RcLink::Up,
+                    channels: ch.to_vec(),
+                },
+                RcTx::Failsafe => physics_link::Rc {
+                    link: physics_link::RcLink::Failsafe,
+                    channels: Vec::new(),
+                },
+                RcTx::Silent => physics_link::Rc {
+                    link: physics_link::RcLink::Silent,
+                    channels: Vec::new(),
+                },
             }),
         }
     }

@@ -339,7 +339,7 @@ impl Services {
         }
     }
 
-    fn arm_disarm(&mut self, arm: f32, magic: f32) -> MavResult {
+    pub(super) fn arm_disarm(&mut self, arm: f32, magic: f32) -> MavResult {
         let force = magic == FORCE_MAGIC;
         if arm == 0.0 {
             // As ArduCopter: a GCS may not stop the motors of a vehicle in the air unless it
@@ -360,6 +360,13 @@ impl Services {
         }
         if self.failsafe.sensors_lost && !force {
             self.say(MavSeverity::MAV_SEVERITY_CRITICAL, "PreArm: no sensor data");
+            return MavResult::MAV_RESULT_FAILED;
+        }
+        if let Some(why) = self.rc_prearm(self.now).filter(|_| !force) {
+            self.say(
+                MavSeverity::MAV_SEVERITY_CRITICAL,
+                &format!("PreArm: {why}"),
+            );
             return MavResult::MAV_RESULT_FAILED;
         }
         if let Some(why) = self.fence_prearm().filter(|_| !force) {

@@ -19,6 +19,7 @@ mod navstate;
 pub mod navtelem;
 pub mod params;
 pub mod pilot;
+pub mod radio;
 pub mod signing;
 pub mod standard_modes;
 pub mod streamrates;
@@ -124,6 +125,7 @@ pub struct Services {
     received: Vec<Vec<u8>>,
     pilot: pilot::Pilot,
     radio_failsafe: failsafe::RadioFailsafe,
+    radio: radio::Radio,
     /// Ids of chunked STATUSTEXTs.
     text_ids: text::TextIds,
     /// CURRENT_MODE's state.
@@ -174,6 +176,7 @@ impl Services {
             received: Vec::new(),
             pilot: pilot::Pilot::default(),
             radio_failsafe: failsafe::RadioFailsafe::default(),
+            radio: radio::Radio::default(),
             text_ids: text::TextIds::default(),
             modes: standard_modes::ModeAnnouncer::default(),
             load_permille: 0,
@@ -296,6 +299,7 @@ impl Services {
     pub fn poll(&mut self, now: Micros) -> Vec<Outgoing> {
         self.advance(now);
         self.apply_stream_rates(now);
+        self.radio_poll(now);
         self.judge_failsafes(now);
         self.announce_mode(now);
         self.mission_poll(now);
@@ -459,6 +463,7 @@ impl Services {
                 (m.seq, m.total, m.mission_state, m.mission_mode)
             },
             fence: self.fence_report(),
+            rc: self.rc_view(now),
         }
     }
 
@@ -966,6 +971,7 @@ impl Services {
     /// failsafe, judged at the next [`Services::poll`].
     pub fn rc_input(&mut self, now: Micros, rc: &pilot::RcInput) {
         self.advance(now);
+        self.apply_radio_calibration();
         let p = self.vehicle.params();
         let floor = (p.get(crate::params::Id::FsThrEnable) != 0.0)
             .then(|| p.get(crate::params::Id::FsThrValue) as u16);
@@ -1007,6 +1013,7 @@ impl Services {
     /// not refused for it, a landed vehicle stays down (ArduCopter's ALT_HOLD takes off only
     /// above mid stick) and STABILIZE's radio failsafe takes over in flight.
     fn apply_pilot(&mut self, now: Micros) {
+        self.apply_radio_calibration();
         let timeout = self.override_timeout();
         self.pilot.expire(now, timeout);
         let flying = self.vehicle.is_armed() && !self.vehicle.is_landed();

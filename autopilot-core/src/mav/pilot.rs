@@ -9,6 +9,7 @@
 //! [`RECEIVER_TIMEOUT_S`]. A channel with neither behind it centres and the throttle "holds"
 //! (see [`Pilot::input`]); the radio failsafe (`failsafe::RadioFailsafe`) judges the rest.
 
+use super::radio::RadioCal;
 use crate::{Micros, PilotInput};
 
 /// RC_CHANNELS_OVERRIDE carries 18 channels.
@@ -18,11 +19,6 @@ pub const PWM_MIN: u16 = 800;
 /// See [`PWM_MIN`].
 pub const PWM_MAX: u16 = 2200;
 
-// RCMAP defaults: roll, pitch, throttle, yaw on channels 1-4 (0-based here).
-const ROLL: usize = 0;
-const PITCH: usize = 1;
-const THROTTLE: usize = 2;
-const YAW: usize = 3;
 
 /// A receiver silent this long is lost, s (ArduPilot's RC_FS_TIMEOUT default): the board's
 /// driver normally says so first (an SBUS failsafe flag, a CRSF link down), this catches a
@@ -50,6 +46,8 @@ struct Receiver {
     /// When the last frame (or loss) arrived.
     at: Micros,
     lost: bool,
+    /// Channels the last frame sent (the highest one not 0), RC_CHANNELS's chancount.
+    sent: u8,
 }
 
 /// What was refused, since boot.
@@ -60,6 +58,11 @@ pub struct PilotCounters {
     pub out_of_range: u64,
     /// Frames from a system other than SYSID_MYGCS.
     pub not_my_gcs: u64,
+    /// Of `out_of_range`, the board receiver's pulses (announced by the services).
+    pub receiver_out_of_range: u64,
+    /// Receiver pulses inside [`PWM_MIN`]..=[`PWM_MAX`] but outside their channel's
+    /// RCn_MIN..=RCn_MAX: read as the end of the stick's travel (ArduPilot's constrain).
+    pub clamped: u64,
 }
 
 /// How `RC_OVERRIDE_TIME` reads (ArduPilot's RC_Channel::has_override).
@@ -102,6 +105,10 @@ pub struct Pilot {
     throttle_floor: Option<u16>,
     /// Receiver frames in a row with the throttle below the floor.
     low_throttle_frames: u32,
+    /// The radio calibration and channel map (RCn_*, RCMAP_*) the sticks are read with.
+    cal: RadioCal,
+    /// The last receiver pulse refused: channel (0-based) and µs.
+    pub last_refused: Option<(usize, u16)>,
     /// What was refused.
     pub counters: PilotCounters,
 }
@@ -122,28 +129,46 @@ impl Pilot {
         }
     }
 
-    /// MANUAL_CONTROL's axes at `now` onto channels 1-4 as ArduCopter maps them (x, y, r
-    /// −1000..1000 and z 0..1000 onto 1000..2000 µs; x reversed: forward is nose down).
-    /// INT16_MAX leaves an axis's channel as it is.
+    /// MANUAL_CONTROL's axes at `now` onto the RCMAP channels as ArduCopter maps them
+    /// (GCS_MAVLINK::manual_override: x, y, r −1000..1000 and z 0..1000 onto the channel's
+    /// RCn_MIN..RCn_MAX; x reversed: forward is nose down). INT16_MAX leaves an axis's channel
+    /// as it is.
     pub fn manual_control(&mut self, now: Micros, x: i16, y: i16, z: i16, r: i16) {
         if z < 0 {
             // ArduCopter's handle_manual_control_axes: no negative thrust, the frame dropped.
             self.counters.out_of_range += 1;
             return;
         }
+        let m = self.cal.map;
         for (ch, v, centred, reversed) in [
-            (ROLL, y, true, false),
-            (PITCH, x, true, true),
-            (THROTTLE, z, false, false),
-            (YAW, r, true, false),
+            (m.roll, y, true, false),
+            (m.pitch, x, true, true),
+            (m.throttle, z, false, false),
+            (m.yaw, r, true, false),
         ] {
             if v == i16::MAX {
                 continue;
             }
             let v = i32::from(v) * if reversed { -1 } else { 1 };
-            let pwm = if centred { 1500 + v / 2 } else { 1000 + v };
+            let c = self.cal.channel(ch);
+            let (min, max) = (i32::from(c.min), i32::from(c.max));
+            let pwm = if centred {
+                min + (max - min) * (v + 1000) / 2000
+            } else {
+                min + (max - min) * v / 1000
+            };
             self.set(ch, pwm, now);
         }
+    }
+
+    /// The radio calibration and channel map the sticks are read with from now on.
+    pub fn set_calibration(&mut self, cal: RadioCal) {
+        self.cal = cal;
+    }
+
+    /// The calibration in use.
+    pub fn calibration(&self) -> &RadioCal {
+        &self.cal
     }
 
     /// FS_THR_VALUE (µs) when the radio failsafe is enabled, else None: see [`Pilot::receiver`].
@@ -161,18 +186,27 @@ impl Pilot {
             channels: [None; CHANNELS],
             at: now,
             lost: true,
+            sent: 0,
         };
         if let RcInput::Channels(us) = rc {
             r.lost = false;
-            for (c, &v) in r.channels.iter_mut().zip(us) {
+            for (i, (c, &v)) in r.channels.iter_mut().zip(us).enumerate() {
+                if v != 0 {
+                    r.sent = i as u8 + 1;
+                }
                 if (PWM_MIN..=PWM_MAX).contains(&v) {
                     *c = Some(v);
+                    if self.cal.channel(i).clamps(v) {
+                        self.counters.clamped += 1;
+                    }
                 } else if v != 0 {
                     self.counters.out_of_range += 1;
+                    self.counters.receiver_out_of_range += 1;
+                    self.last_refused = Some((i, v));
                 }
             }
             self.seen = true;
-            let low = match (self.throttle_floor, us.get(THROTTLE)) {
+            let low = match (self.throttle_floor, us.get(self.cal.map.throttle)) {
                 (Some(floor), Some(&t)) => t != 0 && t < floor,
                 _ => false,
             };
@@ -184,6 +218,18 @@ impl Pilot {
             r.lost = self.low_throttle_frames >= LOW_THROTTLE_FRAMES;
         }
         self.receiver = Some(r);
+    }
+
+    /// A board's receiver was heard since boot (its frames or its failsafe).
+    pub fn receiver_seen(&self) -> bool {
+        self.receiver.is_some()
+    }
+
+    /// Channels the receiver's last frame sent (0 while none, or lost).
+    pub fn receiver_channels(&self, now: Micros) -> u8 {
+        self.receiver
+            .filter(|_| !self.receiver_lost(now))
+            .map_or(0, |r| r.sent)
     }
 
     /// A receiver was heard since boot and is lost at `now` (its failsafe, or silent for
@@ -230,7 +276,7 @@ impl Pilot {
 
     /// A throttle is live (an override, or the receiver's).
     pub fn has_throttle(&self, now: Micros, timeout: Timeout) -> bool {
-        self.channel(THROTTLE, now, timeout).is_some()
+        self.channel(self.cal.map.throttle, now, timeout).is_some()
     }
 
     /// Some pilot input was taken since boot (ArduPilot's has_ever_seen_rc_input).
@@ -238,20 +284,24 @@ impl Pilot {
         self.seen
     }
 
-    /// The sticks at `now`: a channel without a live override centres, and the throttle goes
-    /// to `hold` (the caller's "no change": mid stick where that holds the height).
+    /// The sticks at `now`, scaled by the calibration as ArduPilot's RC_Channel does
+    /// (roll, pitch, yaw about RCn_TRIM with its dead zone; the throttle from RCn_MIN (+ its
+    /// dead zone) to RCn_MAX; pulses past MIN or MAX read as the end): a channel without a
+    /// live pulse centres, and the throttle goes to `hold` (the caller's "no change": mid
+    /// stick where that holds the height).
     pub fn input(&self, now: Micros, timeout: Timeout, hold: f64) -> PilotInput {
+        let m = self.cal.map;
         let centred = |ch| {
             self.channel(ch, now, timeout)
-                .map_or(0.0, |v| ((f64::from(v) - 1500.0) / 500.0).clamp(-1.0, 1.0))
+                .map_or(0.0, |v| self.cal.channel(ch).centred(v))
         };
         PilotInput {
-            roll: centred(ROLL),
-            pitch: centred(PITCH),
-            yaw_rate: centred(YAW),
+            roll: centred(m.roll),
+            pitch: centred(m.pitch),
+            yaw_rate: centred(m.yaw),
             throttle: self
-                .channel(THROTTLE, now, timeout)
-                .map_or(hold, |v| ((f64::from(v) - 1000.0) / 1000.0).clamp(0.0, 1.0)),
+                .channel(m.throttle, now, timeout)
+                .map_or(hold, |v| self.cal.channel(m.throttle).range(v)),
         }
     }
 }
@@ -329,6 +379,17 @@ mod tests {
     #[test]
     fn manual_control_maps_onto_channels_and_int16_max_leaves_an_axis() {
         let mut p = Pilot::default();
+        // 1000..2000 µs without dead zones, so the axes come back exactly.
+        let mut cal = RadioCal::default();
+        for ch in 0..4 {
+            cal.ch[ch] = super::super::radio::ChannelCal {
+                min: 1000,
+                max: 2000,
+                dz: 0,
+                ..cal.ch[ch]
+            };
+        }
+        p.set_calibration(cal);
         p.manual_control(at(0.0), 1000, -1000, 250, 500);
         let i = p.input(at(0.1), T, 0.5);
         assert_eq!(

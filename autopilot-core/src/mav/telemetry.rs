@@ -18,7 +18,7 @@ pub enum StreamGroup {
     RawSens,
     /// EXT_STAT: SYS_STATUS, EXTENDED_SYS_STATE, GPS_RAW_INT, MISSION_CURRENT, FENCE_STATUS.
     ExtStat,
-    /// RC_CHAN: SERVO_OUTPUT_RAW.
+    /// RC_CHAN: SERVO_OUTPUT_RAW, RC_CHANNELS.
     RcChan,
     /// RAW_CTRL: no messages (none in ArduCopter either).
     RawCtrl,
@@ -163,6 +163,10 @@ pub const STREAMS: &[StreamDef] = &[
     grouped(LOCAL_POSITION_NED_DATA::ID, StreamGroup::Position),
     grouped(VFR_HUD_DATA::ID, StreamGroup::Extra2),
     grouped(SERVO_OUTPUT_RAW_DATA::ID, StreamGroup::RcChan),
+    // ArduCopter's RC_CHANNELS group (its RC_CHANNELS_RAW goes to MAVLink 1 links only).
+    grouped(RC_CHANNELS_DATA::ID, StreamGroup::RcChan),
+    // Not in an ArduCopter group: by SET_MESSAGE_INTERVAL or REQUEST_MESSAGE.
+    own(RC_CHANNELS_SCALED_DATA::ID, 0.0),
     grouped(BATTERY_STATUS_DATA::ID, StreamGroup::Extra3),
     grouped(SYSTEM_TIME_DATA::ID, StreamGroup::Extra3),
     grouped(EKF_STATUS_REPORT_DATA::ID, StreamGroup::Extra3),
@@ -419,6 +423,8 @@ pub struct Snapshot<'a> {
     pub mission_current: (u16, u16, MissionState, u8),
     /// The geofence: SYS_STATUS's geofence bits and FENCE_STATUS.
     pub fence: super::geofence::Report,
+    /// The pilot's channels for RC_CHANNELS and RC_CHANNELS_SCALED.
+    pub rc: super::radio::RcView,
 }
 
 fn ms(now: Micros) -> u32 {
@@ -610,6 +616,10 @@ impl Snapshot<'_> {
             POSITION_TARGET_GLOBAL_INT_DATA::ID => out.extend(self.position_target_global_int()),
             FENCE_STATUS_DATA::ID => {
                 out.extend(self.fence.status.map(|s| s.message()));
+            }
+            RC_CHANNELS_DATA::ID => out.push(super::radio::rc_channels(ms(now), &self.rc)),
+            RC_CHANNELS_SCALED_DATA::ID => {
+                out.push(super::radio::rc_channels_scaled(ms(now), &self.rc))
             }
             other => unreachable!("stream table has no builder for message {other}"),
         }
