@@ -28,10 +28,10 @@ pub const CALIB_MIN_LIMIT: u16 = 1300;
 /// See [`CALIB_MIN_LIMIT`].
 pub const CALIB_MAX_LIMIT: u16 = 1700;
 
-/// ArduPilot's SWITCH_DEBOUNCE_TIME_MS: a switch position must hold this long, s.
-pub const SWITCH_DEBOUNCE_S: f64 = 0.2;
-/// Copter's ARM_DELAY / DISARM_DELAY (20 ticks at 10 Hz): how long the sticks are held, s.
-pub const STICK_HOLD_S: f64 = 2.0;
+/// ArduPilot's SWITCH_DEBOUNCE_TIME_MS: a switch position must hold this long, µs.
+pub const SWITCH_DEBOUNCE_US: u64 = 200_000;
+/// Copter's ARM_DELAY / DISARM_DELAY (20 ticks at 10 Hz): how long the sticks are held, µs.
+pub const STICK_HOLD_US: u64 = 2_000_000;
 /// Yaw beyond this share of full stick arms or disarms (ArduCopter's 4000 of 4500 cd).
 pub const STICK_YAW_FULL: f64 = 4000.0 / 4500.0;
 
@@ -214,7 +214,7 @@ pub fn switch_position(pwm: u16) -> Option<u8> {
 }
 
 /// The mode switch with ArduPilot's debounce: a new position counts once held
-/// [`SWITCH_DEBOUNCE_S`]; only a change of position acts, so a switch that stays where it is
+/// [`SWITCH_DEBOUNCE_US`]; only a change of position acts, so a switch that stays where it is
 /// never fights a mode the GCS chose.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct ModeSwitch {
@@ -236,7 +236,7 @@ impl ModeSwitch {
             self.edge = now;
             return None;
         }
-        if now.secs_since(self.edge) >= SWITCH_DEBOUNCE_S {
+        if now.0.saturating_sub(self.edge.0) >= SWITCH_DEBOUNCE_US {
             self.current = Some(position);
             return Some(position);
         }
@@ -253,7 +253,7 @@ pub enum Gesture {
     Disarm,
 }
 
-/// The sticks held in a gesture: it fires once, [`STICK_HOLD_S`] after it began.
+/// The sticks held in a gesture: it fires once, [`STICK_HOLD_US`] after it began.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct StickArming {
     held: Option<(Gesture, Micros, bool)>,
@@ -270,13 +270,13 @@ impl StickArming {
             Some((h, since, fired)) if h == g => (since, fired),
             _ => (now, false),
         };
-        let fire = !fired && now.secs_since(since) >= STICK_HOLD_S;
+        let fire = !fired && now.0.saturating_sub(since.0) >= STICK_HOLD_US;
         self.held = Some((g, since, fired || fire));
         fire.then_some(g)
     }
 
     /// The action failed (arming refused): as ArduCopter's counter reset, the sticks must be
-    /// held another [`STICK_HOLD_S`] to try again.
+    /// held another [`STICK_HOLD_US`] to try again.
     pub fn restart(&mut self, now: Micros) {
         if let Some((g, _, _)) = self.held {
             self.held = Some((g, now, false));
