@@ -776,6 +776,47 @@ mod tests {
         assert_eq!((c.bad_frames, c.skipped_bytes), (0, 0), "{c:?}");
     }
 
+    /// `n` steps whose replies carry the plant's transmitter `rc` (a JSON object).
+    fn fly_rc(plant: &UdpSocket, sim: &mut HwSim, t: &mut f64, n: usize, rc: &str) -> Vec<RcInput> {
+        let readings: Vec<Reading> = (0..n)
+            .map(|_| {
+                let mut r = String::from_utf8(reply(*t, 0.0)).unwrap();
+                r.truncate(r.len() - 1);
+                r.push_str(&format!(r#","rc":{rc}}}"#));
+                let (got, _) = step(plant, sim, r.as_bytes());
+                sim.write_motors(&MotorOutputs {
+                    pwm_us: [1000.0; 4],
+                })
+                .unwrap();
+                *t += 0.0025;
+                got
+            })
+            .collect();
+        pilots(&readings)
+    }
+
+    #[test]
+    fn the_plants_transmitter_goes_through_the_sbus_bytes_its_failsafe_and_silence_too() {
+        let (mut sim, plant) = rig();
+        let mut t = 1.0;
+        let sticks = r#"{"link":"up","channels":[1100,1900,1250,1500,1800]}"#;
+        let up = fly_rc(&plant, &mut sim, &mut t, 20, sticks);
+        let Some(RcInput::Channels(ch)) = up.last() else {
+            panic!("{up:?}")
+        };
+        // SBUS's 11-bit steps: within a microsecond of the plant's sticks; the channels the
+        // transmitter does not send go out at SBUS's lowest pulse.
+        for (got, want) in ch.iter().zip([1100u16, 1900, 1250, 1500, 1800]) {
+            assert!(got.abs_diff(want) <= 1, "{ch:?}");
+        }
+        assert!(ch[5] < 900, "{ch:?}");
+        let fs = fly_rc(&plant, &mut sim, &mut t, 8, r#"{"link":"failsafe"}"#);
+        assert_eq!(fs.last(), Some(&RcInput::Lost), "{fs:?}");
+        fly_rc(&plant, &mut sim, &mut t, 8, sticks);
+        let silent = fly_rc(&plant, &mut sim, &mut t, 240, r#"{"link":"silent"}"#);
+        assert_eq!(silent.last(), Some(&RcInput::Lost), "RC_FS_TIMEOUT after silence");
+    }
+
     /// xorshift64: the same hostile bytes every run.
     fn noise(state: &mut u64, n: usize) -> Vec<u8> {
         (0..n)
