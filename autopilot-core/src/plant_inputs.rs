@@ -124,7 +124,8 @@ mod tests {
     #[test]
     fn the_replys_receiver_is_a_frame_the_pilot_lost_or_nothing() {
         let base = r#"{"timestamp":1,"imu":{},"position":[0,0,0],"velocity":[0,0,0],"quaternion":[1,0,0,0]"#;
-        let rc = |key: &str| rc_input(&StateReply::decode(format!("{base}{key}}}").as_bytes()).unwrap());
+        let rc =
+            |key: &str| rc_input(&StateReply::decode(format!("{base}{key}}}").as_bytes()).unwrap());
         assert_eq!(rc(""), None, "no transmitter");
         let Some(RcInput::Channels(us)) = rc(r#","rc":{"link":"up","channels":[1100,1200,1300]}"#)
         else {

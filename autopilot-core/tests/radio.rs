@@ -192,7 +192,11 @@ fn the_mode_switch_bands_are_arducopters_and_a_position_holds_200_ms_before_it_c
     assert_eq!(s.update(ms(0), Some(1100)), None);
     assert_eq!(s.update(ms(199), Some(1100)), None);
     assert_eq!(s.update(ms(200), Some(1100)), Some(0), "held 200 ms");
-    assert_eq!(s.update(ms(5000), Some(1100)), None, "a still switch acts once");
+    assert_eq!(
+        s.update(ms(5000), Some(1100)),
+        None,
+        "a still switch acts once"
+    );
     // A bounce through another band shorter than the debounce is no change.
     assert_eq!(s.update(ms(5001), Some(1800)), None);
     assert_eq!(s.update(ms(5150), Some(1800)), None);
@@ -212,7 +216,11 @@ fn a_gesture_fires_once_two_seconds_after_it_began_and_again_after_a_restart() {
     assert_eq!(a.update(ms(0), Some(Gesture::Arm)), None);
     assert_eq!(a.update(ms(1999), Some(Gesture::Arm)), None);
     assert_eq!(a.update(ms(2000), Some(Gesture::Arm)), Some(Gesture::Arm));
-    assert_eq!(a.update(ms(9000), Some(Gesture::Arm)), None, "once per hold");
+    assert_eq!(
+        a.update(ms(9000), Some(Gesture::Arm)),
+        None,
+        "once per hold"
+    );
     a.restart(ms(9000));
     assert_eq!(a.update(ms(11_000), Some(Gesture::Arm)), Some(Gesture::Arm));
     // Letting go (or changing gesture) starts the count again.
@@ -250,7 +258,11 @@ fn the_sticks_arm_after_two_seconds_and_disarm_on_the_ground() {
     b.rx = Some(RcInput::Channels(sticks(1000, 2000, 1500)));
     assert!(b.time_until(3.0, true).is_some());
     b.rx = Some(RcInput::Channels(sticks(1000, 1000, 1500)));
-    assert_eq!(b.time_until(4.0, false), None, "ARMING_RUDDER 1 does not disarm");
+    assert_eq!(
+        b.time_until(4.0, false),
+        None,
+        "ARMING_RUDDER 1 does not disarm"
+    );
     b.command(
         MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
         [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
@@ -306,8 +318,9 @@ fn a_refused_stick_arming_says_why_and_the_throttle_up_never_arms() {
     );
     assert!(!b.s.vehicle().is_armed());
     assert!(
-        b.texts.iter().any(|t| t == "PreArm: Radio failsafe on"
-            || t == "PreArm: Throttle below failsafe"),
+        b.texts
+            .iter()
+            .any(|t| t == "PreArm: Radio failsafe on" || t == "PreArm: Throttle below failsafe"),
         "{:?}",
         b.texts
     );
@@ -337,7 +350,11 @@ fn the_switch_changes_modes_on_a_move_only_and_says_why_it_cannot() {
     b.run(0.19);
     assert_eq!(b.s.vehicle().mode(), Mode::Stabilize);
     b.run(0.1);
-    assert_eq!(b.s.vehicle().mode(), Mode::AltHold, "position 2 after 200 ms");
+    assert_eq!(
+        b.s.vehicle().mode(),
+        Mode::AltHold,
+        "position 2 after 200 ms"
+    );
     // The GCS changes the mode: the switch that stays where it is does not fight it.
     b.set_mode(Mode::Stabilize);
     b.run(2.0);
@@ -392,14 +409,30 @@ fn rc_channels_carries_the_receiver_and_a_param_set_recalibrates_at_once() {
     b.rx = Some(RcInput::Channels(us));
     b.command(
         MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL,
-        [RC_CHANNELS_SCALED_DATA::ID as f32, 100_000.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+        [
+            RC_CHANNELS_SCALED_DATA::ID as f32,
+            100_000.0,
+            0.0,
+            0.0,
+            0.0,
+            0.0,
+            0.0,
+        ],
     );
     b.run(1.0);
     let c = b.rc_channels.last().cloned().unwrap();
     assert_eq!((c.chan1_raw, c.chan3_raw, c.chan5_raw), (1800, 1000, 1500));
-    assert_eq!(c.chan7_raw, u16::MAX, "the refused pulse is not a stick position");
+    assert_eq!(
+        c.chan7_raw,
+        u16::MAX,
+        "the refused pulse is not a stick position"
+    );
     assert_eq!((c.chancount, c.rssi), (8, 254));
-    let s = b.scaled.last().cloned().expect("RC_CHANNELS_SCALED on request");
+    let s = b
+        .scaled
+        .last()
+        .cloned()
+        .expect("RC_CHANNELS_SCALED on request");
     assert_eq!(s.chan1_scaled, 7368, "(1800 - 1520) / (1900 - 1520)");
     assert!(b.s.pilot_counters().receiver_out_of_range > 0);
     assert!(

@@ -814,7 +814,11 @@ mod tests {
         assert_eq!(fs.last(), Some(&RcInput::Lost), "{fs:?}");
         fly_rc(&plant, &mut sim, &mut t, 8, sticks);
         let silent = fly_rc(&plant, &mut sim, &mut t, 240, r#"{"link":"silent"}"#);
-        assert_eq!(silent.last(), Some(&RcInput::Lost), "RC_FS_TIMEOUT after silence");
+        assert_eq!(
+            silent.last(),
+            Some(&RcInput::Lost),
+            "RC_FS_TIMEOUT after silence"
+        );
     }
 
     /// xorshift64: the same hostile bytes every run.

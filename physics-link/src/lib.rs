@@ -433,7 +433,11 @@ mod tests {
     #[test]
     fn the_rc_key_carries_frames_failsafe_and_silence_and_a_bad_one_is_malformed() {
         let base = r#"{"timestamp":1,"imu":{},"position":[0,0,0],"velocity":[0,0,0],"quaternion":[1,0,0,0],"rc":"#;
-        let rc = |json: &str| StateReply::decode(format!("{base}{json}}}").as_bytes()).unwrap().rc;
+        let rc = |json: &str| {
+            StateReply::decode(format!("{base}{json}}}").as_bytes())
+                .unwrap()
+                .rc
+        };
         assert_eq!(
             rc(r#"{"link":"up","channels":[1100,1900]}"#),
             Some(Rc {
@@ -443,7 +447,12 @@ mod tests {
         );
         assert_eq!(rc(r#"{"link":"failsafe"}"#).unwrap().link, RcLink::Failsafe);
         assert_eq!(rc(r#"{"link":"silent"}"#).unwrap().link, RcLink::Silent);
-        for bad in [r#"{"link":"up","channels":[70000]}"#, r#"{"link":"x"}"#, "3", r#"{"link":"up","more":1}"#] {
+        for bad in [
+            r#"{"link":"up","channels":[70000]}"#,
+            r#"{"link":"x"}"#,
+            "3",
+            r#"{"link":"up","more":1}"#,
+        ] {
             assert_eq!(rc(bad), Some(Rc::malformed()), "{bad}");
         }
     }

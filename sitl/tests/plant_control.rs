@@ -90,13 +90,20 @@ fn the_transmitter_setting_outlives_an_autopilot_restart() {
 fn the_reply_carries_the_transmitter_only_once_it_is_switched_on() {
     use physics_link::{Rc, RcLink};
     let mut p = plant();
-    assert_eq!(p.reply().rc, None, "no transmitter: a vehicle flown from a GCS alone");
+    assert_eq!(
+        p.reply().rc,
+        None,
+        "no transmitter: a vehicle flown from a GCS alone"
+    );
     p.control(Control::Rc(RcTx::default()));
     let rc = p.reply().rc.expect("switched on");
     assert_eq!(rc.link, RcLink::Up);
     assert_eq!(&rc.channels[..5], &[1500, 1500, 1000, 1500, 1500]);
     assert_eq!(rc.channels.len(), 16);
-    for (tx, link) in [(RcTx::Failsafe, RcLink::Failsafe), (RcTx::Silent, RcLink::Silent)] {
+    for (tx, link) in [
+        (RcTx::Failsafe, RcLink::Failsafe),
+        (RcTx::Silent, RcLink::Silent),
+    ] {
         p.control(Control::Rc(tx));
         assert_eq!(
             p.reply().rc,
@@ -107,7 +114,11 @@ fn the_reply_carries_the_transmitter_only_once_it_is_switched_on() {
         );
     }
     p.reset();
-    assert_eq!(p.reply().rc.map(|r| r.link), Some(RcLink::Silent), "kept over a restart");
+    assert_eq!(
+        p.reply().rc.map(|r| r.link),
+        Some(RcLink::Silent),
+        "kept over a restart"
+    );
 }
 
 fn free_port() -> u16 {

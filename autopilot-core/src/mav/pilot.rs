@@ -19,7 +19,6 @@ pub const PWM_MIN: u16 = 800;
 /// See [`PWM_MIN`].
 pub const PWM_MAX: u16 = 2200;
 
-
 /// A receiver silent this long is lost, s (ArduPilot's RC_FS_TIMEOUT default): the board's
 /// driver normally says so first (an SBUS failsafe flag, a CRSF link down), this catches a
 /// driver that just stops delivering.

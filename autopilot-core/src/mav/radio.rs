@@ -69,7 +69,9 @@ impl ChannelCal {
 
     /// The pulse held within RCn_MIN..=RCn_MAX (ArduPilot's "don't allow out of range values").
     fn constrained(&self, pwm: u16) -> i32 {
-        i32::from(pwm).max(i32::from(self.min)).min(i32::from(self.max))
+        i32::from(pwm)
+            .max(i32::from(self.min))
+            .min(i32::from(self.max))
     }
 
     /// Whether `pwm` lies outside RCn_MIN..=RCn_MAX (it is read as the end of the travel).
@@ -451,11 +453,7 @@ impl Services {
             .rposition(|p| p.is_some())
             .map_or(0, |i| i as u8 + 1);
         let receiver = self.pilot.receiver_channels(now);
-        let chancount = if receiver > 0 {
-            receiver
-        } else {
-            overridden
-        };
+        let chancount = if receiver > 0 { receiver } else { overridden };
         let rssi = if !self.pilot.receiver_seen() {
             u8::MAX
         } else if self.pilot.receiver_lost(now) {
@@ -560,9 +558,7 @@ impl Services {
                     // ArduCopter's GUIDED and AUTO arm from a GCS only (allows_arming).
                     self.say(MavSeverity::MAV_SEVERITY_CRITICAL, "Arm: Mode not armable");
                     self.radio.sticks.restart(now);
-                } else if self.arm_disarm(1.0, 0.0)
-                    != MavResult::MAV_RESULT_ACCEPTED
-                {
+                } else if self.arm_disarm(1.0, 0.0) != MavResult::MAV_RESULT_ACCEPTED {
                     self.radio.sticks.restart(now);
                 }
             }
