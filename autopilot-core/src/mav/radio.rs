@@ -205,14 +205,9 @@ pub fn switch_position(pwm: u16) -> Option<u8> {
     if pwm <= 900 || pwm >= 2200 {
         return None;
     }
-    Some(match pwm {
-        ..=1230 => 0,
-        ..=1360 => 1,
-        ..=1490 => 2,
-        ..=1620 => 3,
-        ..=1749 => 4,
-        _ => 5,
-    })
+    // The upper edge of each of the first five bands.
+    const EDGES: [u16; 5] = [1230, 1360, 1490, 1620, 1749];
+    Some(EDGES.iter().take_while(|&&edge| pwm > edge).count() as u8)
 }
 
 /// The mode switch with ArduPilot's debounce: a new position counts once held
