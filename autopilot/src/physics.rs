@@ -381,6 +381,63 @@ mod tests {
     }
 
     #[test]
+    fn the_plants_transmitter_is_the_samples_receiver_frame_or_its_loss() {
+        let (client, plant) = sockets(300);
+        let mut board = PhysicsLink::new(client, plant.local_addr().unwrap(), 400).unwrap();
+        let mut frame = [0u8; PACKET_LEN_32];
+        let mut t = 1.0;
+        let mut read = |rc: Option<physics_link::Rc>| {
+            let mut r = StateReply::decode(&reply(t)).unwrap();
+            r.rc = rc;
+            let mut out = Vec::new();
+            r.encode_into(&mut out);
+            t += 0.0025;
+            let to = board.sim.local_addr().unwrap();
+            let plant = plant.try_clone().unwrap();
+            let answer = std::thread::spawn(move || {
+                let (_, from) = plant.recv_from(&mut frame).unwrap();
+                assert_eq!(from, to);
+                plant.send_to(&out, to).unwrap();
+            });
+            let got = board.read().unwrap();
+            answer.join().unwrap();
+            board
+                .write_motors(&MotorOutputs {
+                    pwm_us: [1000.0; 4],
+                })
+                .unwrap();
+            let Reading::Sample(s) = got else {
+                panic!("a sample: {got:?}")
+            };
+            (s.pilot, board.rc().cloned())
+        };
+        let up = physics_link::Rc {
+            link: physics_link::RcLink::Up,
+            channels: vec![1100, 1900, 1000, 1500],
+        };
+        let (pilot, rc) = read(Some(up.clone()));
+        let Some(autopilot_core::board::RcInput::Channels(us)) = pilot else {
+            panic!("{pilot:?}")
+        };
+        assert_eq!(&us[..5], &[1100, 1900, 1000, 1500, 0]);
+        assert_eq!(rc, Some(up));
+        let failsafe = physics_link::Rc {
+            link: physics_link::RcLink::Failsafe,
+            channels: vec![],
+        };
+        assert_eq!(
+            read(Some(failsafe)).0,
+            Some(autopilot_core::board::RcInput::Lost)
+        );
+        let silent = physics_link::Rc {
+            link: physics_link::RcLink::Silent,
+            channels: vec![],
+        };
+        assert_eq!(read(Some(silent)).0, None);
+        assert_eq!(read(None), (None, None), "no transmitter switched on");
+    }
+
+    #[test]
     fn the_board_resends_the_same_frame_on_silence_and_the_next_one_after_a_write() {
         let (client, plant) = sockets(30);
         let mut board = PhysicsLink::new(client, plant.local_addr().unwrap(), 400).unwrap();
