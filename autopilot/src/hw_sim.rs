@@ -49,9 +49,10 @@ use std::time::{Duration, Instant};
 
 use crate::physics::PhysicsLink;
 
-/// The simulated pilot's transmitter: sticks centred, throttle low (what a pilot holds before
-/// arming), so the receiver has a link and the core no radio failsafe; MAVLink overrides win
-/// on their channels as on a real vehicle.
+/// The simulated pilot's transmitter until the plant has one switched on (`sitl ctl rc`):
+/// sticks centred, throttle low (what a pilot holds before arming), so the board's receiver
+/// has a link and the core no radio failsafe; MAVLink overrides win on their channels as on a
+/// real vehicle. Once the plant's reply carries its `rc` key, that is what goes on the wire.
 const RC_US: [u16; 16] = {
     let mut ch = [1500u16; 16];
     ch[2] = 1000;
@@ -426,15 +427,27 @@ impl HwSim {
             };
             if now_us >= self.next_rc_us {
                 self.next_rc_us = now_us + period;
-                let frame = match (protocol, self.rc_link) {
+                // The plant's transmitter once it has one on, else the constant one.
+                let (link, us) = match self.link.rc() {
+                    None => (self.rc_link, RC_US),
+                    Some(rc) => (
+                        match rc.link {
+                            physics_link::RcLink::Up => RcLink::Up,
+                            physics_link::RcLink::Failsafe => RcLink::Failsafe,
+                            physics_link::RcLink::Silent => RcLink::Silent,
+                        },
+                        std::array::from_fn(|i| rc.channels.get(i).copied().unwrap_or(0)),
+                    ),
+                };
+                let frame = match (protocol, link) {
                     (_, RcLink::Silent) | (RcProtocol::Crsf, RcLink::Failsafe) => None,
                     (RcProtocol::Sbus, link) => {
                         let mut f = SbusState::all(0);
-                        f.raw = RC_US.map(sbus::us_to_raw);
+                        f.raw = us.map(sbus::us_to_raw);
                         f.failsafe = link == RcLink::Failsafe;
                         Some(f.encode().to_vec())
                     }
-                    (RcProtocol::Crsf, _) => Some(crsf::rc_channels(&RC_US.map(crsf::us_to_raw))),
+                    (RcProtocol::Crsf, _) => Some(crsf::rc_channels(&us.map(crsf::us_to_raw))),
                 };
                 if let Some(frame) = frame {
                     pty.send(&frame)?;
@@ -761,6 +774,51 @@ mod tests {
             panic!("an SBUS receiver")
         };
         assert_eq!((c.bad_frames, c.skipped_bytes), (0, 0), "{c:?}");
+    }
+
+    /// `n` steps whose replies carry the plant's transmitter `rc` (a JSON object).
+    fn fly_rc(plant: &UdpSocket, sim: &mut HwSim, t: &mut f64, n: usize, rc: &str) -> Vec<RcInput> {
+        let readings: Vec<Reading> = (0..n)
+            .map(|_| {
+                let mut r = String::from_utf8(reply(*t, 0.0)).unwrap();
+                r.truncate(r.len() - 1);
+                r.push_str(&format!(r#","rc":{rc}}}"#));
+                let (got, _) = step(plant, sim, r.as_bytes());
+                sim.write_motors(&MotorOutputs {
+                    pwm_us: [1000.0; 4],
+                })
+                .unwrap();
+                *t += 0.0025;
+                got
+            })
+            .collect();
+        pilots(&readings)
+    }
+
+    #[test]
+    fn the_plants_transmitter_goes_through_the_sbus_bytes_its_failsafe_and_silence_too() {
+        let (mut sim, plant) = rig();
+        let mut t = 1.0;
+        let sticks = r#"{"link":"up","channels":[1100,1900,1250,1500,1800]}"#;
+        let up = fly_rc(&plant, &mut sim, &mut t, 20, sticks);
+        let Some(RcInput::Channels(ch)) = up.last() else {
+            panic!("{up:?}")
+        };
+        // SBUS's 11-bit steps: within a microsecond of the plant's sticks; the channels the
+        // transmitter does not send go out at SBUS's lowest pulse.
+        for (got, want) in ch.iter().zip([1100u16, 1900, 1250, 1500, 1800]) {
+            assert!(got.abs_diff(want) <= 1, "{ch:?}");
+        }
+        assert!(ch[5] < 900, "{ch:?}");
+        let fs = fly_rc(&plant, &mut sim, &mut t, 8, r#"{"link":"failsafe"}"#);
+        assert_eq!(fs.last(), Some(&RcInput::Lost), "{fs:?}");
+        fly_rc(&plant, &mut sim, &mut t, 8, sticks);
+        let silent = fly_rc(&plant, &mut sim, &mut t, 240, r#"{"link":"silent"}"#);
+        assert_eq!(
+            silent.last(),
+            Some(&RcInput::Lost),
+            "RC_FS_TIMEOUT after silence"
+        );
     }
 
     /// xorshift64: the same hostile bytes every run.

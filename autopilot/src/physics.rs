@@ -28,6 +28,9 @@ pub struct PhysicsLink {
     warned: BTreeSet<Fault>,
     complaint: Option<String>,
     origin: Instant,
+    /// The last sample's `rc` key (None: the plant has no transmitter on), for a board that
+    /// puts the transmitter on its own receiver's wire (hardware-level SITL).
+    rc: Option<physics_link::Rc>,
 }
 
 impl PhysicsLink {
@@ -50,7 +53,13 @@ impl PhysicsLink {
             warned: BTreeSet::new(),
             complaint: None,
             origin: Instant::now(),
+            rc: None,
         })
+    }
+
+    /// The plant's transmitter as of the last sample (None: none switched on).
+    pub fn rc(&self) -> Option<&physics_link::Rc> {
+        self.rc.as_ref()
     }
 
     /// For the exit line: "N undecodable and M stale state replies, bad plant data: ...".
@@ -124,11 +133,13 @@ impl Board for PhysicsLink {
                 }
                 self.note(&faults);
                 let (sensors, power) = plant_inputs::from_reply(&r);
+                let pilot = plant_inputs::rc_input(&r);
+                self.rc = r.rc;
                 Reading::Sample(Sample {
                     time: Micros((r.timestamp * 1e6).round().max(0.0) as u64),
                     sensors,
                     power,
-                    pilot: None,
+                    pilot,
                 })
             }
             Awaited::Lost(faults) => {
@@ -271,6 +282,7 @@ mod tests {
             mag: None,
             baro: None,
             gps: None,
+            rc: None,
         }
         .encode_into(&mut out);
         out
@@ -369,6 +381,63 @@ mod tests {
     }
 
     #[test]
+    fn the_plants_transmitter_is_the_samples_receiver_frame_or_its_loss() {
+        let (client, plant) = sockets(300);
+        let mut board = PhysicsLink::new(client, plant.local_addr().unwrap(), 400).unwrap();
+        let mut frame = [0u8; PACKET_LEN_32];
+        let mut t = 1.0;
+        let mut read = |rc: Option<physics_link::Rc>| {
+            let mut r = StateReply::decode(&reply(t)).unwrap();
+            r.rc = rc;
+            let mut out = Vec::new();
+            r.encode_into(&mut out);
+            t += 0.0025;
+            let to = board.sim.local_addr().unwrap();
+            let plant = plant.try_clone().unwrap();
+            let answer = std::thread::spawn(move || {
+                let (_, from) = plant.recv_from(&mut frame).unwrap();
+                assert_eq!(from, to);
+                plant.send_to(&out, to).unwrap();
+            });
+            let got = board.read().unwrap();
+            answer.join().unwrap();
+            board
+                .write_motors(&MotorOutputs {
+                    pwm_us: [1000.0; 4],
+                })
+                .unwrap();
+            let Reading::Sample(s) = got else {
+                panic!("a sample: {got:?}")
+            };
+            (s.pilot, board.rc().cloned())
+        };
+        let up = physics_link::Rc {
+            link: physics_link::RcLink::Up,
+            channels: vec![1100, 1900, 1000, 1500],
+        };
+        let (pilot, rc) = read(Some(up.clone()));
+        let Some(autopilot_core::board::RcInput::Channels(us)) = pilot else {
+            panic!("{pilot:?}")
+        };
+        assert_eq!(&us[..5], &[1100, 1900, 1000, 1500, 0]);
+        assert_eq!(rc, Some(up));
+        let failsafe = physics_link::Rc {
+            link: physics_link::RcLink::Failsafe,
+            channels: vec![],
+        };
+        assert_eq!(
+            read(Some(failsafe)).0,
+            Some(autopilot_core::board::RcInput::Lost)
+        );
+        let silent = physics_link::Rc {
+            link: physics_link::RcLink::Silent,
+            channels: vec![],
+        };
+        assert_eq!(read(Some(silent)).0, None);
+        assert_eq!(read(None), (None, None), "no transmitter switched on");
+    }
+
+    #[test]
     fn the_board_resends_the_same_frame_on_silence_and_the_next_one_after_a_write() {
         let (client, plant) = sockets(30);
         let mut board = PhysicsLink::new(client, plant.local_addr().unwrap(), 400).unwrap();
@@ -393,6 +462,7 @@ mod tests {
         assert_eq!(got(&plant), (1, [0; 4]));
         assert_eq!(s.time, Micros(1_000_000));
         assert_eq!(s.pilot, None);
+        assert_eq!(board.rc(), None);
         // A write makes the next frame, carrying the outputs, rounded.
         board
             .write_motors(&MotorOutputs {

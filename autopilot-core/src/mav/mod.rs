@@ -21,6 +21,7 @@ pub mod navtelem;
 pub mod params;
 pub mod pilot;
 pub mod setup;
+pub mod radio;
 pub mod signing;
 pub mod standard_modes;
 pub mod streamrates;
@@ -129,6 +130,7 @@ pub struct Services {
     received: Vec<Vec<u8>>,
     pilot: pilot::Pilot,
     radio_failsafe: failsafe::RadioFailsafe,
+    radio: radio::Radio,
     /// Ids of chunked STATUSTEXTs.
     text_ids: text::TextIds,
     /// CURRENT_MODE's state.
@@ -183,6 +185,7 @@ impl Services {
             received: Vec::new(),
             pilot: pilot::Pilot::default(),
             radio_failsafe: failsafe::RadioFailsafe::default(),
+            radio: radio::Radio::default(),
             text_ids: text::TextIds::default(),
             modes: standard_modes::ModeAnnouncer::default(),
             load_permille: 0,
@@ -310,6 +313,7 @@ impl Services {
     pub fn poll(&mut self, now: Micros) -> Vec<Outgoing> {
         self.advance(now);
         self.apply_stream_rates(now);
+        self.radio_poll(now);
         self.judge_failsafes(now);
         self.announce_mode(now);
         self.mission_poll(now);
@@ -475,6 +479,7 @@ impl Services {
             fence: self.fence_report(),
             prearm: self.prearm_bits(),
             magcal: &self.magcal,
+            rc: self.rc_view(now),
         }
     }
 
@@ -982,6 +987,7 @@ impl Services {
     /// failsafe, judged at the next [`Services::poll`].
     pub fn rc_input(&mut self, now: Micros, rc: &pilot::RcInput) {
         self.advance(now);
+        self.apply_radio_calibration();
         let p = self.vehicle.params();
         let floor = (p.get(crate::params::Id::FsThrEnable) != 0.0)
             .then(|| p.get(crate::params::Id::FsThrValue) as u16);
@@ -1023,6 +1029,7 @@ impl Services {
     /// not refused for it, a landed vehicle stays down (ArduCopter's ALT_HOLD takes off only
     /// above mid stick) and STABILIZE's radio failsafe takes over in flight.
     fn apply_pilot(&mut self, now: Micros) {
+        self.apply_radio_calibration();
         let timeout = self.override_timeout();
         self.pilot.expire(now, timeout);
         let flying = self.vehicle.is_armed() && !self.vehicle.is_landed();
