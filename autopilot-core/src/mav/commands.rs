@@ -373,21 +373,7 @@ impl Services {
             self.say(MavSeverity::MAV_SEVERITY_CRITICAL, "PreArm: no sensor data");
             return MavResult::MAV_RESULT_FAILED;
         }
-        if let Some(why) = self.rc_prearm(self.now).filter(|_| !force) {
-            self.say(
-                MavSeverity::MAV_SEVERITY_CRITICAL,
-                &format!("PreArm: {why}"),
-            );
-            return MavResult::MAV_RESULT_FAILED;
-        }
-        if let Some(why) = self.fence_prearm().filter(|_| !force) {
-            self.say(
-                MavSeverity::MAV_SEVERITY_CRITICAL,
-                &format!("PreArm: {why}"),
-            );
-            return MavResult::MAV_RESULT_FAILED;
-        }
-        if let Some(why) = self.magcal_prearm().filter(|_| !force) {
+        if let Some(why) = self.services_prearm().into_iter().next().filter(|_| !force) {
             self.say(
                 MavSeverity::MAV_SEVERITY_CRITICAL,
                 &format!("PreArm: {why}"),

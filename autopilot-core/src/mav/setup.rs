@@ -526,9 +526,7 @@ impl Services {
         if self.failsafe.sensors_lost || self.last_step.is_none() {
             out.push("no sensor data".to_owned());
         }
-        if let Some(why) = self.fence_prearm() {
-            out.push(why);
-        }
+        out.extend(self.services_prearm());
         out.extend(
             self.vehicle
                 .pre_arm_failures()
@@ -536,6 +534,19 @@ impl Services {
                 .map(|e| e.to_string()),
         );
         out
+    }
+
+    /// The services' own pre-arm checks (the radio's, the fence's, a compass calibration
+    /// running), in the order arming meets them; the core's are `Vehicle::arm`'s.
+    pub(super) fn services_prearm(&self) -> Vec<String> {
+        [
+            self.rc_prearm(self.now),
+            self.fence_prearm(),
+            self.magcal_prearm().map(str::to_owned),
+        ]
+        .into_iter()
+        .flatten()
+        .collect()
     }
 
     /// SYS_STATUS's MAV_SYS_STATUS_PREARM_CHECK as ArduPilot sets it: (enabled: ARMING_CHECK
