@@ -839,7 +839,16 @@ fn esc_calibration_2_passes_the_pilots_throttle_and_1_without_a_high_throttle_st
         m[..40].iter().all(|o| *o == [1000.0; 4]),
         "no throttle yet: MOT_PWM_MIN"
     );
-    assert!(m[41..].iter().all(|o| *o == [1700.0; 4]));
+    // The pilot's throttle as ArduPilot reads it (RC3_MIN 1100, RC3_MAX 1900, RC3_DZ 30: from
+    // 1130 up), onto MOT_PWM_MIN..MAX.
+    let passed = 1000.0 + (1700.0 - 1130.0) / (1900.0 - 1130.0) * 1000.0;
+    assert!(
+        m[41..]
+            .iter()
+            .all(|o| o.iter().all(|v| (v - passed).abs() < 1e-9)),
+        "{:?}",
+        &m[41..43]
+    );
     assert!(said(
         &gcs,
         "ESC calibration: Passing pilot throttle to ESCs"
