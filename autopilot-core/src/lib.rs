@@ -15,6 +15,7 @@
 pub mod altitude;
 pub mod attitude;
 pub mod board;
+pub mod calibration;
 pub mod design;
 pub mod estimator;
 pub mod fence;

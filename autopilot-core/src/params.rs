@@ -272,6 +272,19 @@ param_table! {
     RallyInclHome = "RALLY_INCL_HOME", Int8, 1.0, 0.0, 1.0, "", "RTL: 1 goes to the nearest of home and the rally points, 0 to the nearest rally point (home without one)";
     RallyLimitKm = "RALLY_LIMIT_KM", Real32, 0.3, 0.0, 100.0, "km", "RTL: when every rally point is farther than this, RTL goes home (0: no limit)";
     WpYawBehavior = "WP_YAW_BEHAVIOR", Int8, 2.0, 0.0, 3.0, "", "AUTO's heading: 0 never changed, 1 faces the next waypoint, 2 as 1 but not on RTL, 3 along the ground course";
+    InsGyroffsX = "INS_GYROFFS_X", Real32, 0.0, -1.0, 1.0, "rad/s", "Gyro offset, X (forward) axis: subtracted from every gyro sample (gyro calibration, MAV_CMD_PREFLIGHT_CALIBRATION param1, and at boot with INS_GYR_CAL 1)";
+    InsGyroffsY = "INS_GYROFFS_Y", Real32, 0.0, -1.0, 1.0, "rad/s", "Gyro offset, Y (right) axis";
+    InsGyroffsZ = "INS_GYROFFS_Z", Real32, 0.0, -1.0, 1.0, "rad/s", "Gyro offset, Z (down) axis";
+    InsGyrCal = "INS_GYR_CAL", Int8, 1.0, 0.0, 1.0, "", "Gyro calibration at boot: 0 never (the stored INS_GYROFFS_* are used), 1 at start-up while the vehicle is still";
+    InsAccoffsX = "INS_ACCOFFS_X", Real32, 0.0, -3.5, 3.5, "m/s/s", "Accelerometer offset, X axis: a sample is corrected as (raw - offset) * scale (accelerometer calibration)";
+    InsAccoffsY = "INS_ACCOFFS_Y", Real32, 0.0, -3.5, 3.5, "m/s/s", "Accelerometer offset, Y axis";
+    InsAccoffsZ = "INS_ACCOFFS_Z", Real32, 0.0, -3.5, 3.5, "m/s/s", "Accelerometer offset, Z axis";
+    InsAccscalX = "INS_ACCSCAL_X", Real32, 1.0, 0.8, 1.2, "", "Accelerometer scale, X axis (6-position calibration; 1 after the simple one)";
+    InsAccscalY = "INS_ACCSCAL_Y", Real32, 1.0, 0.8, 1.2, "", "Accelerometer scale, Y axis";
+    InsAccscalZ = "INS_ACCSCAL_Z", Real32, 1.0, 0.8, 1.2, "", "Accelerometer scale, Z axis";
+    AhrsTrimX = "AHRS_TRIM_X", Real32, 0.0, -0.1745, 0.1745, "rad", "Board level, roll: the board's roll on a level vehicle, taken out of every IMU sample (level calibration, MAV_CMD_PREFLIGHT_CALIBRATION param5 2)";
+    AhrsTrimY = "AHRS_TRIM_Y", Real32, 0.0, -0.1745, 0.1745, "rad", "Board level, pitch";
+    Baro1GndPress = "BARO1_GND_PRESS", Real32, 0.0, 0.0, 120_000.0, "Pa", "Barometer ground pressure, the height datum: set from the first sample at boot and by the barometer calibration (MAV_CMD_PREFLIGHT_CALIBRATION param3); volatile, as ArduPilot's";
 }
 
 /// The parameters of one attitude axis's loop, by role: what the vehicle reads to build that

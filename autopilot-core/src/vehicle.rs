@@ -342,6 +342,8 @@ struct Config {
     loiter: Limits,
     loiter_brake: f64,
     rtl_alt: f64,
+    /// The IMU calibration (INS_*, AHRS_TRIM_*), applied to every sample before the filter.
+    imu_cal: crate::calibration::ImuCorrection,
 }
 
 impl Config {
@@ -415,6 +417,7 @@ impl Config {
             },
             loiter_brake: g(LoitBrkAccel) * 0.01,
             rtl_alt: g(RtlAlt) * 0.01,
+            imu_cal: crate::calibration::ImuCorrection::from_params(p),
         }
     }
 }
@@ -664,6 +667,17 @@ impl Vehicle {
     /// The navigation filter: its solution, origin, last GPS epoch and counts.
     pub fn nav(&self) -> &NavFilter {
         &self.nav
+    }
+
+    /// The barometer calibration: `pressure_pa` is the height datum from now on (height 0 here).
+    pub fn reset_height_datum(&mut self, pressure_pa: f64) {
+        self.nav.reset_height_datum(pressure_pa);
+    }
+
+    /// The IMU's corrections changed under a calibration: the filter's learned gyro and
+    /// accelerometer biases are of the old ones (ArduPilot resets the AHRS' gyro drift).
+    pub fn imu_recalibrated(&mut self) {
+        self.nav.reset_imu_biases();
     }
 
     /// Inspection: the last step's estimate, targets, PID terms, saturation, outputs.
@@ -1051,6 +1065,9 @@ impl Vehicle {
 
     /// One control step at `now` with this step's samples.
     pub fn step(&mut self, now: Micros, sensors: &SensorInputs) -> MotorOutputs {
+        // The calibrations' corrections, before anything reads a sample (docs/autopilot-core.md).
+        let imu_corrected = self.cfg.imu_cal.apply(sensors);
+        let sensors = &imu_corrected;
         let dt = match self.last_step {
             Some(last) if now > last => now.secs_since(last).min(0.1),
             _ => self.cfg.period,

@@ -35,6 +35,8 @@ const DO_CHANGE_SPEED: u16 = MavCmd::MAV_CMD_DO_CHANGE_SPEED as u16;
 const NAV_RETURN_TO_LAUNCH: u16 = MavCmd::MAV_CMD_NAV_RETURN_TO_LAUNCH as u16;
 const DO_FENCE_ENABLE: u16 = MavCmd::MAV_CMD_DO_FENCE_ENABLE as u16;
 const MISSION_START: u16 = MavCmd::MAV_CMD_MISSION_START as u16;
+const PREFLIGHT_CALIBRATION: u16 = MavCmd::MAV_CMD_PREFLIGHT_CALIBRATION as u16;
+const ACCELCAL_VEHICLE_POS: u16 = MavCmd::MAV_CMD_ACCELCAL_VEHICLE_POS as u16;
 // Superseded by REQUEST_MESSAGE 242; MAVProxy and QGC still send it.
 #[allow(deprecated)]
 const GET_HOME_POSITION: u16 = MavCmd::MAV_CMD_GET_HOME_POSITION as u16;
@@ -182,6 +184,8 @@ impl Services {
             DO_CHANGE_SPEED => self.change_speed(c),
             DO_FENCE_ENABLE => self.do_fence_enable(p[0]),
             MISSION_START => self.mission_start(p[0], p[1]),
+            PREFLIGHT_CALIBRATION => self.preflight_calibration(now, link, p),
+            ACCELCAL_VEHICLE_POS => self.accelcal_vehicle_pos(now, p[0]),
             _ => MAV_RESULT_UNSUPPORTED,
         }
     }

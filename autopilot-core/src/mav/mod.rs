@@ -7,6 +7,7 @@
 //! Every frame goes out as MAVLink 2; v1 frames are accepted. See `docs/autopilot-mavlink.md`.
 
 pub mod battery;
+mod calibration;
 mod commands;
 pub mod failsafe;
 pub mod frame;
@@ -140,6 +141,8 @@ pub struct Services {
     target_refused_at: Option<Micros>,
     /// The geofence's state and the rally points handed to the vehicle.
     geofence: geofence::State,
+    /// The IMU and barometer calibrations (`calibration.rs`).
+    calibration: calibration::State,
 }
 
 impl Services {
@@ -182,6 +185,7 @@ impl Services {
             auto: crate::mission::auto::Auto::default(),
             target_refused_at: None,
             geofence: geofence::State::default(),
+            calibration: calibration::State::default(),
         }
     }
 
@@ -251,6 +255,7 @@ impl Services {
         self.fly_takeoff(now);
         self.apply_pilot(now);
         self.fly_mission(now);
+        self.calibration_step(now, sensors);
         let out = self.vehicle.step(now, sensors);
         self.sensors = *sensors;
         if let Some(p) = power {
@@ -722,6 +727,12 @@ impl Services {
             // PARAM_SET read raw: a param_type the dialect lacks (255) still gets its answer.
             PARAM_SET_DATA::ID => {
                 self.param_set_frame(link, f);
+                true
+            }
+            // COMMAND_ACK read raw: MAVProxy's accelcal confirmation carries a position as the
+            // command, which the dialect's MavCmd lacks.
+            COMMAND_ACK_DATA::ID => {
+                self.calibration_command_ack(now, f);
                 true
             }
             // Mission items read raw: a command or frame the dialect lacks gets its refusal.

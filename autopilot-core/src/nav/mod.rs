@@ -414,6 +414,38 @@ impl NavFilter {
         })
     }
 
+    /// The barometer calibration (ArduPilot's `resetHeightDatum`): `pressure_pa` is the height
+    /// datum from now on, the height here 0; the origin's altitude rises by the height given up,
+    /// so the vehicle's altitude above sea level stays where it was.
+    pub fn reset_height_datum(&mut self, pressure_pa: f64) {
+        if !(pressure_pa.is_finite() && pressure_pa > 1000.0 && pressure_pa < 120_000.0) {
+            return;
+        }
+        self.baro_ref_pa = Some(pressure_pa);
+        self.last_baro = None;
+        let Some(e) = self.ekf.as_mut() else {
+            return;
+        };
+        let dz = -e.x.p.z;
+        e.x.p.z = 0.0;
+        self.shift_history_z(dz);
+        if let Some(h) = self.held_position.as_mut() {
+            h.z += dz;
+        }
+        if let Some(o) = self.origin.as_mut() {
+            o.altitude_m += dz;
+        }
+    }
+
+    /// The IMU corrections changed: the learned gyro and accelerometer biases start again from
+    /// zero (their variances kept: the new corrections leave about as much to learn).
+    pub fn reset_imu_biases(&mut self) {
+        if let Some(e) = self.ekf.as_mut() {
+            e.x.bg = Vector3::zeros();
+            e.x.ba_z = 0.0;
+        }
+    }
+
     /// Tell the filter whether the vehicle is armed: without GPS it then expects motion and
     /// holds its constant position loosely (EK3_NOAID_M_NSE) instead of at 0.5 m.
     pub fn set_armed(&mut self, armed: bool) {
