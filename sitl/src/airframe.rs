@@ -149,6 +149,8 @@ pub struct SensorSuite {
     pub accel: NoiseModel,
     /// IMU sample rate, Hz.
     pub imu_rate: f64,
+    /// Gyro, accelerometer errors and mounting a calibration finds (all zero / one by default).
+    pub imu_errors: ImuErrors,
     /// Earth field at the flying site, NED, gauss.
     pub mag_field: Vector3<f64>,
     /// Magnetometer white noise, gauss.
@@ -163,6 +165,40 @@ pub struct SensorSuite {
     pub home_altitude: f64,
     /// GPS receiver.
     pub gps: GpsModel,
+}
+
+/// The IMU's fixed errors (the calibrations' work): a gyro offset, an accelerometer offset and
+/// scale per axis, and a mounting misalignment. The sensor reads, in its own axes,
+/// `gyro = Rᵀ·ω + gyro_offset` and `accel = accel_scale ⊙ (Rᵀ·f) + accel_offset`, R the
+/// sensor→body rotation of `misalignment` (roll, pitch, yaw).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ImuErrors {
+    /// Gyro offset, rad/s.
+    pub gyro_offset: Vector3<f64>,
+    /// Accelerometer offset, m/s².
+    pub accel_offset: Vector3<f64>,
+    /// Accelerometer scale error per axis (1: none).
+    pub accel_scale: Vector3<f64>,
+    /// Mounting misalignment of the IMU, roll, pitch, yaw, rad.
+    pub misalignment: Vector3<f64>,
+}
+
+impl Default for ImuErrors {
+    fn default() -> Self {
+        ImuErrors {
+            gyro_offset: Vector3::zeros(),
+            accel_offset: Vector3::zeros(),
+            accel_scale: Vector3::repeat(1.0),
+            misalignment: Vector3::zeros(),
+        }
+    }
+}
+
+impl ImuErrors {
+    /// No error at all: samples pass untouched.
+    pub fn is_none(&self) -> bool {
+        *self == ImuErrors::default()
+    }
 }
 
 /// A GPS receiver (u-blox M8/M9-like): rate, latency, cold start, error model, constellation.
@@ -393,6 +429,15 @@ struct RawSensors {
     gyro: RawNoise,
     accel: RawNoise,
     imu_rate: Q,
+    /// Optional IMU errors (ImuErrors); absent: none.
+    #[serde(default)]
+    gyro_offset: Option<Q>,
+    #[serde(default)]
+    accel_offset: Option<Q>,
+    #[serde(default)]
+    accel_scale: Option<Q>,
+    #[serde(default)]
+    imu_misalignment: Option<Q>,
     mag_field: Q,
     mag_noise: Q,
     mag_rate: Q,
@@ -758,6 +803,7 @@ impl Validator<'_> {
             gyro: self.noise(&s.gyro, "sensors.gyro", "rad/s")?,
             accel: self.noise(&s.accel, "sensors.accel", "m/s^2")?,
             imu_rate: self.scalar(&s.imu_rate, "sensors.imu_rate", "Hz", 1.0..=100_000.0)?,
+            imu_errors: self.imu_errors(s)?,
             mag_field: self.vector(&s.mag_field, "sensors.mag_field", "gauss", -2.0..=2.0)?,
             mag_noise: self.scalar(&s.mag_noise, "sensors.mag_noise", "gauss", 0.0..=1.0)?,
             mag_rate: self.scalar(&s.mag_rate, "sensors.mag_rate", "Hz", 0.1..=10_000.0)?,
@@ -771,6 +817,24 @@ impl Validator<'_> {
             )?,
             gps: self.gps(&s.gps)?,
         })
+    }
+
+    fn imu_errors(&self, s: &RawSensors) -> Result<ImuErrors, AirframeError> {
+        let mut e = ImuErrors::default();
+        if let Some(q) = &s.gyro_offset {
+            e.gyro_offset = self.vector(q, "sensors.gyro_offset", "rad/s", -0.5..=0.5)?;
+        }
+        if let Some(q) = &s.accel_offset {
+            e.accel_offset = self.vector(q, "sensors.accel_offset", "m/s^2", -3.0..=3.0)?;
+        }
+        if let Some(q) = &s.accel_scale {
+            e.accel_scale = self.vector(q, "sensors.accel_scale", "1", 0.85..=1.15)?;
+        }
+        if let Some(q) = &s.imu_misalignment {
+            let deg = self.vector(q, "sensors.imu_misalignment", "deg", -10.0..=10.0)?;
+            e.misalignment = deg.map(f64::to_radians);
+        }
+        Ok(e)
     }
 
     fn bench(&self, bench: &RawBench) -> Result<Bench, AirframeError> {
@@ -797,6 +861,28 @@ impl Validator<'_> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn imu_errors_are_read_and_checked_with_their_line() {
+        let text = DEFAULT_AIRFRAME_TOML.replace(
+            "imu_rate = {",
+            "accel_offset = { value = [0.5, -0.4, 0.3], unit = \"m/s^2\", source = \"test\" }\n\
+             imu_misalignment = { value = [2.0, -1.0, 0.0], unit = \"deg\", source = \"test\" }\n\
+             imu_rate = {",
+        );
+        let a = Airframe::parse(&text, Path::new("t.toml")).unwrap();
+        let e = a.sensors.imu_errors;
+        assert_eq!(e.accel_offset, Vector3::new(0.5, -0.4, 0.3));
+        assert!((e.misalignment.x - 2.0f64.to_radians()).abs() < 1e-12);
+        assert_eq!(e.accel_scale, Vector3::repeat(1.0));
+        assert!(Airframe::default_quad().sensors.imu_errors.is_none());
+        let bad = DEFAULT_AIRFRAME_TOML.replace(
+            "imu_rate = {",
+            "accel_scale = { value = [1.0, 2.0, 1.0], unit = \"1\", source = \"test\" }\nimu_rate = {",
+        );
+        let err = Airframe::parse(&bad, Path::new("t.toml")).unwrap_err().to_string();
+        assert!(err.contains("t.toml") && err.contains("sensors.accel_scale"), "{err}");
+    }
 
     #[test]
     fn default_airframe_hovers_where_the_notes_say() {

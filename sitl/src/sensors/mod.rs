@@ -9,7 +9,7 @@
 use nalgebra::{UnitQuaternion, Vector3};
 use serde::Deserialize;
 
-use crate::airframe::{NoiseModel, SensorSuite};
+use crate::airframe::{ImuErrors, NoiseModel, SensorSuite};
 use crate::noise::Noise;
 
 pub mod gps;
@@ -195,6 +195,8 @@ pub struct Sensors {
     sample: SensorSample,
     /// Value each sensor had when it last reported (what a stuck sensor repeats).
     held: SensorSample,
+    /// The airframe's IMU errors and the body → sensor rotation, if it has any.
+    imu_errors: Option<(ImuErrors, UnitQuaternion<f64>)>,
     /// Ground-contact impulse not yet sensed: velocity change (body, m/s), rotation (body,
     /// rad) and the time left to spread them over, s.
     contact: Contact,
@@ -271,6 +273,13 @@ impl Sensors {
             sample: SensorSample::default(),
             held: SensorSample::default(),
             contact: Contact::default(),
+            imu_errors: (!suite.imu_errors.is_none()).then(|| {
+                let m = suite.imu_errors.misalignment;
+                (
+                    suite.imu_errors,
+                    UnitQuaternion::from_euler_angles(m.x, m.y, m.z).inverse(),
+                )
+            }),
         }
     }
 
@@ -291,8 +300,13 @@ impl Sensors {
     pub fn update(&mut self, t: f64, truth: &Truth, faults: &SensorFaults) {
         if let Some(dt) = self.imu_schedule.due(t) {
             let (shock, turn) = self.contact.release(dt);
-            let gyro = self.gyro.measure(truth.rates + turn, dt);
-            let accel = self.accel.measure(truth.specific_force + shock, dt);
+            let mut gyro = self.gyro.measure(truth.rates + turn, dt);
+            let mut accel = self.accel.measure(truth.specific_force + shock, dt);
+            if let Some((e, mount)) = &self.imu_errors {
+                // The sensor's axes are the body's turned by the misalignment (body → sensor).
+                gyro = mount * gyro + e.gyro_offset;
+                accel = (mount * accel).component_mul(&e.accel_scale) + e.accel_offset;
+            }
             self.sample.gyro = apply(gyro, faults.gyro, &mut self.held.gyro);
             self.sample.accel = apply(accel, faults.accel, &mut self.held.accel);
         }
@@ -394,6 +408,29 @@ mod tests {
         assert_eq!(s.sample().baro, None);
         s.update(0.03, &at_rest(), &SensorFaults::default());
         assert_ne!(s.sample().gyro, before, "recovers with fresh noise");
+    }
+
+    #[test]
+    fn imu_errors_read_as_the_airframe_says() {
+        let mut suite = Airframe::default_quad().sensors;
+        suite.imu_errors = crate::airframe::ImuErrors {
+            gyro_offset: Vector3::new(0.02, -0.01, 0.005),
+            accel_offset: Vector3::new(0.5, -0.4, 0.3),
+            accel_scale: Vector3::new(1.02, 0.98, 1.03),
+            misalignment: Vector3::new(2.0f64.to_radians(), 0.0, 0.0),
+        };
+        let mut s = Sensors::new(&suite, false, 1);
+        s.update(0.0, &at_rest(), &SensorFaults::default());
+        let a = s.sample().accel.unwrap();
+        // Rolled 2° on the frame, the sensor sees gravity partly on its y axis.
+        let (sin, cos) = 2.0f64.to_radians().sin_cos();
+        let want = Vector3::new(0.5, -9.81 * sin * 0.98 - 0.4, -9.81 * cos * 1.03 + 0.3);
+        assert!((a - want).norm() < 1e-9, "{a} vs {want}");
+        assert!((s.sample().gyro.unwrap() - Vector3::new(0.02, -0.01, 0.005)).norm() < 1e-12);
+        // Without errors (the default airframe) the samples are the truth.
+        let mut plain = Sensors::new(&Airframe::default_quad().sensors, false, 1);
+        plain.update(0.0, &at_rest(), &SensorFaults::default());
+        assert_eq!(plain.sample().accel, Some(Vector3::new(0.0, 0.0, -9.81)));
     }
 
     #[test]
