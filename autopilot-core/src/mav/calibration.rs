@@ -28,7 +28,7 @@ pub const POS_FAILED: u32 = AccelcalVehiclePos::ACCELCAL_VEHICLE_POS_FAILED as u
 const REQUEST_EVERY_S: f64 = 1.0;
 /// How long a position waits for the GCS's confirmation before the calibration fails, s (the
 /// GCS gone or the user away).
-pub const POSITION_TIMEOUT_S: f64 = 60.0;
+pub const POSITION_TIMEOUT_S: f64 = 30.0;
 /// How long a confirmed position may take to be still for a second, s.
 pub const SAMPLE_TIMEOUT_S: f64 = 10.0;
 /// How many times the result is sent after the end (AP_AccelCal sends it on every second; a
