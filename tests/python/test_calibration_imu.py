@@ -69,7 +69,14 @@ def hand(port, *words):
 def params(m, *names):
     out = []
     for n in names:
-        p = read_param(m, n)
+        p = None
+        for _ in range(3):
+            # What queued up while another client talked is dropped first.
+            while m.recv_match(blocking=False) is not None:
+                pass
+            p = read_param(m, n)
+            if p is not None:
+                break
         assert p is not None, n
         out.append(p.param_value)
     return out
@@ -243,7 +250,7 @@ def test_six_position_and_level_calibrations_cancel_offsets_scales_and_tilt_and_
         mp.type("param set AHRS_TRIM_Y 0")
         time.sleep(1.5)
         mp.type("ahrstrim")
-        mp.wait("Trim OK")
+        mp.wait("Trim OK", count=2)  # the first came with accelcal's result
         trim = params(m, "AHRS_TRIM_X", "AHRS_TRIM_Y")
         for k in range(2):
             assert abs(math.degrees(trim[k]) - TILT_DEG[k]) < 0.2, trim
