@@ -86,6 +86,11 @@ def wait_text(m, needle, timeout=5.0):
     return wait_for(m, "STATUSTEXT", lambda t: needle in t.text, timeout)
 
 
+def file_bytes(path):
+    """The parameter file's bytes (None before its first write)."""
+    return path.read_bytes() if path.exists() else None
+
+
 def wait_booted(m):
     """The boot gyro calibration (INS_GYR_CAL 1) has run: the offsets are the plant's."""
     deadline = time.time() + 15
@@ -207,7 +212,7 @@ def test_six_position_and_level_calibrations_cancel_offsets_scales_and_tilt_and_
         m = up.connect(INSTANCE)
         wait_booted(m)
         time.sleep(1.0)
-        before_file = parm.read_bytes()
+        before_file = file_bytes(parm)
         names = ["INS_ACCOFFS_X", "INS_ACCOFFS_Y", "INS_ACCOFFS_Z", "INS_ACCSCAL_X", "INS_ACCSCAL_Y",
                  "INS_ACCSCAL_Z", "AHRS_TRIM_X", "AHRS_TRIM_Y"]
         before = params(m, *names)
@@ -219,7 +224,7 @@ def test_six_position_and_level_calibrations_cancel_offsets_scales_and_tilt_and_
         assert command(m, POS, 5).result == mav.MAV_RESULT_FAILED, "only the position asked for"
         assert command(m, CAL).result == mav.MAV_RESULT_ACCEPTED
         assert wait_text(m, "Calibration cancelled") is not None
-        assert params(m, *names) == before and parm.read_bytes() == before_file
+        assert params(m, *names) == before and file_bytes(parm) == before_file
         # The whole calibration.
         assert command(m, CAL, 0, 0, 0, 0, 1).result == mav.MAV_RESULT_ACCEPTED
         six_positions(m, ctl)
@@ -230,7 +235,7 @@ def test_six_position_and_level_calibrations_cancel_offsets_scales_and_tilt_and_
             assert abs(got[3 + k] - 1 / ACCEL_SCALE[k]) < 0.005, got
         for k in range(2):
             assert abs(math.degrees(got[6 + k]) - TILT_DEG[k]) < 0.2, got
-        assert parm.read_bytes() != before_file, "the result is in the parameter file"
+        assert file_bytes(parm) != before_file, "the result is in the parameter file"
         # MAVProxy: `accelcal` (answered by COMMAND_ACK on each Enter), then `ahrstrim` on a
         # trim set back to 0.
         hand(ctl, "hand", "level")
@@ -284,7 +289,7 @@ def test_a_six_position_calibration_the_gcs_walks_away_from_times_out_and_change
         m = v.gcs()
         wait_booted(m)
         time.sleep(0.5)
-        before_file = v.params.read_bytes()
+        before_file = file_bytes(v.params)
         before = params(m, "INS_ACCOFFS_X", "INS_ACCSCAL_X", "AHRS_TRIM_X")
         assert command(m, CAL, 0, 0, 0, 0, 1).result == mav.MAV_RESULT_ACCEPTED
         # Keep the GCS failsafe quiet while not answering the calibration.
@@ -296,6 +301,6 @@ def test_a_six_position_calibration_the_gcs_walks_away_from_times_out_and_change
         assert failed is not None, "no FAILED result"
         assert wait_text(m, "Calibration FAILED") is not None
         assert params(m, "INS_ACCOFFS_X", "INS_ACCSCAL_X", "AHRS_TRIM_X") == before
-        assert v.params.read_bytes() == before_file
+        assert file_bytes(v.params) == before_file
     finally:
         v.close()

@@ -140,11 +140,16 @@ impl Services {
             Ok(w) => {
                 self.calibration.boot_gyro_done = true;
                 let g = imu::gyro_offsets(&w);
-                self.store_calibration(&[
-                    ("INS_GYROFFS_X", g.x),
-                    ("INS_GYROFFS_Y", g.y),
-                    ("INS_GYROFFS_Z", g.z),
-                ]);
+                // Measured again at every boot: held, not written (a file write per boot would
+                // be noise); the next write of the file, or a `gyrocal`, keeps them.
+                self.store_calibration(
+                    &[
+                        ("INS_GYROFFS_X", g.x),
+                        ("INS_GYROFFS_Y", g.y),
+                        ("INS_GYROFFS_Z", g.z),
+                    ],
+                    false,
+                );
             }
             Err(m) if now.as_secs_f64() > BOOT_GYRO_GIVE_UP_S && m != Motion::Settling => {
                 self.calibration.boot_gyro_done = true;
@@ -155,8 +160,8 @@ impl Services {
     }
 
     /// Set calibration results together: each checked by the table first (none set if one is
-    /// refused), then one write of the file. False if refused.
-    fn store_calibration(&mut self, values: &[(&str, f64)]) -> bool {
+    /// refused), then (`persist`) one write of the file. False if refused.
+    fn store_calibration(&mut self, values: &[(&str, f64)], persist: bool) -> bool {
         let mut trial = self.vehicle.params().clone();
         for (name, v) in values {
             if let Err(e) = trial.set(name, *v) {
@@ -174,7 +179,9 @@ impl Services {
             }
         }
         self.vehicle.imu_recalibrated();
-        self.events.push(Event::ParamsChanged);
+        if persist {
+            self.events.push(Event::ParamsChanged);
+        }
         true
     }
 
@@ -217,16 +224,19 @@ impl Services {
         };
         let done = if gyro {
             let g = imu::gyro_offsets(&w);
-            self.store_calibration(&[
-                ("INS_GYROFFS_X", g.x),
-                ("INS_GYROFFS_Y", g.y),
-                ("INS_GYROFFS_Z", g.z),
-            ])
+            self.store_calibration(
+                &[
+                    ("INS_GYROFFS_X", g.x),
+                    ("INS_GYROFFS_Y", g.y),
+                    ("INS_GYROFFS_Z", g.z),
+                ],
+                true,
+            )
         } else if accel == 2.0 {
             let cal = calibration::ImuCorrection::from_params(self.vehicle.params());
             match imu::level_trim(&w, &cal) {
                 Ok((roll, pitch)) => {
-                    let ok = self.store_calibration(&[("AHRS_TRIM_X", roll), ("AHRS_TRIM_Y", pitch)]);
+                    let ok = self.store_calibration(&[("AHRS_TRIM_X", roll), ("AHRS_TRIM_Y", pitch)], true);
                     if ok {
                         self.say_trim(roll, pitch);
                     }
@@ -282,7 +292,7 @@ impl Services {
             ("INS_ACCSCAL_Z", f.scale.z),
             ("AHRS_TRIM_X", trim.0),
             ("AHRS_TRIM_Y", trim.1),
-        ])
+        ], true)
     }
 
     /// The barometer calibration (ArduCopter's `init_barometer`): the pressure here is the
