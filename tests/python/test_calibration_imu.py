@@ -1,4 +1,4 @@
-"""Sensor calibration of the IMU and barometer as a new user does it (issue 17): `sitl up` on an
+"""Sensor calibration of the IMU and barometer as a new user does it: `sitl up` on an
 airframe whose IMU has the errors a real one has (gyro and accelerometer offsets, accelerometer
 scale, a mounting tilt), calibrated with pymavlink and with MAVProxy's `gyrocal`, `calpress`,
 `ahrstrim`, `accelcalsimple` and `accelcal`, the plant held in each position through its control
