@@ -880,8 +880,13 @@ mod tests {
             "imu_rate = {",
             "accel_scale = { value = [1.0, 2.0, 1.0], unit = \"1\", source = \"test\" }\nimu_rate = {",
         );
-        let err = Airframe::parse(&bad, Path::new("t.toml")).unwrap_err().to_string();
-        assert!(err.contains("t.toml") && err.contains("sensors.accel_scale"), "{err}");
+        let err = Airframe::parse(&bad, Path::new("t.toml"))
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.contains("t.toml") && err.contains("sensors.accel_scale"),
+            "{err}"
+        );
     }
 
     #[test]

@@ -158,7 +158,11 @@ mod tests {
 
     /// What an accelerometer with these errors reads in the six positions, its board tilted by
     /// `tilt` (the fit is blind to a rotation).
-    fn six(offset: Vector3<f64>, err_scale: Vector3<f64>, tilt: UnitQuaternion<f64>) -> Vec<Vector3<f64>> {
+    fn six(
+        offset: Vector3<f64>,
+        err_scale: Vector3<f64>,
+        tilt: UnitQuaternion<f64>,
+    ) -> Vec<Vector3<f64>> {
         let g = GRAVITY;
         [
             Vector3::new(0.0, 0.0, -g),

@@ -66,7 +66,10 @@ mod tests {
         let board = UnitQuaternion::from_euler_angles(0.035, -0.02, 0.0);
         let f = board.inverse() * Vector3::new(0.0, 0.0, -GRAVITY);
         let (r, p) = level_trim(&window(f), &ImuCorrection::default()).unwrap();
-        assert!((r - 0.035).abs() < 1e-12 && (p + 0.02).abs() < 1e-12, "{r} {p}");
+        assert!(
+            (r - 0.035).abs() < 1e-12 && (p + 0.02).abs() < 1e-12,
+            "{r} {p}"
+        );
         assert_eq!(gyro_offsets(&window(f)), Vector3::new(0.01, -0.02, 0.003));
     }
 
@@ -74,6 +77,9 @@ mod tests {
     fn trim_refuses_a_board_on_its_side_or_no_gravity() {
         let side = Vector3::new(0.0, -GRAVITY, 0.0);
         assert_eq!(trim_of(side), Err(TrimError::OverLimit));
-        assert!(matches!(trim_of(Vector3::zeros()), Err(TrimError::NotGravity(_))));
+        assert!(matches!(
+            trim_of(Vector3::zeros()),
+            Err(TrimError::NotGravity(_))
+        ));
     }
 }

@@ -283,7 +283,10 @@ mod tests {
         let f = board.inverse() * Vector3::new(0.0, 0.0, -GRAVITY);
         let raw = Vector3::new(f.x + 0.4, f.y, f.z / 1.02 - 0.3);
         let out = c.accel(raw);
-        assert!((out - Vector3::new(0.0, 0.0, -GRAVITY)).norm() < 1e-9, "{out}");
+        assert!(
+            (out - Vector3::new(0.0, 0.0, -GRAVITY)).norm() < 1e-9,
+            "{out}"
+        );
         assert!((c.gyro(Vector3::new(0.02, 0.0, 0.0))).norm() < 1e-12);
     }
 

@@ -41,7 +41,10 @@ const BOOT_GYRO_GIVE_UP_S: f64 = 10.0;
 #[derive(Debug, Clone, Copy, PartialEq)]
 enum Phase {
     /// Asking for `step`, since then; the last request at.
-    Waiting { since: Micros, asked: Option<Micros> },
+    Waiting {
+        since: Micros,
+        asked: Option<Micros>,
+    },
     /// Confirmed at: sampling once still.
     Sampling { since: Micros },
 }
@@ -84,7 +87,9 @@ fn motion_text(m: Motion) -> String {
             diff.to_degrees(),
             calibration::GYRO_CONVERGE.to_degrees()
         ),
-        Motion::Accel(d) => format!("Calibration: vehicle moving (accel {d:.2} m/s/s), hold it still"),
+        Motion::Accel(d) => {
+            format!("Calibration: vehicle moving (accel {d:.2} m/s/s), hold it still")
+        }
     }
 }
 
@@ -121,7 +126,12 @@ impl Services {
         {
             self.links[link].queue(position_request(code));
             self.calibration.result = (left > 1).then(|| {
-                (link, code, left - 1, Micros(now.0 + (REQUEST_EVERY_S * 1e6) as u64))
+                (
+                    link,
+                    code,
+                    left - 1,
+                    Micros(now.0 + (REQUEST_EVERY_S * 1e6) as u64),
+                )
             });
         }
     }
@@ -165,7 +175,10 @@ impl Services {
         let mut trial = self.vehicle.params().clone();
         for (name, v) in values {
             if let Err(e) = trial.set(name, *v) {
-                self.say(MavSeverity::MAV_SEVERITY_WARNING, &format!("Calibration refused: {e}"));
+                self.say(
+                    MavSeverity::MAV_SEVERITY_WARNING,
+                    &format!("Calibration refused: {e}"),
+                );
                 return false;
             }
         }
@@ -189,7 +202,12 @@ impl Services {
     /// 6-position accelerometer, 2 level (AHRS trim), 4 simple accelerometer; all zero cancels
     /// a 6-position calibration. Refused armed (TEMPORARILY_REJECTED, as ArduPilot) and while one
     /// runs; a quick one needs a still second.
-    pub(super) fn preflight_calibration(&mut self, now: Micros, link: usize, p: [f32; 7]) -> MavResult {
+    pub(super) fn preflight_calibration(
+        &mut self,
+        now: Micros,
+        link: usize,
+        p: [f32; 7],
+    ) -> MavResult {
         use MavResult::*;
         if p.iter().all(|v| *v == 0.0) {
             return if self.calibration.six.is_some() {
@@ -205,7 +223,10 @@ impl Services {
             return MAV_RESULT_UNSUPPORTED;
         }
         if self.vehicle.is_armed() {
-            self.say(MavSeverity::MAV_SEVERITY_INFO, "Disarm to allow calibration");
+            self.say(
+                MavSeverity::MAV_SEVERITY_INFO,
+                "Disarm to allow calibration",
+            );
             return MAV_RESULT_TEMPORARILY_REJECTED;
         }
         if self.calibration.six.is_some() {
@@ -236,7 +257,8 @@ impl Services {
             let cal = calibration::ImuCorrection::from_params(self.vehicle.params());
             match imu::level_trim(&w, &cal) {
                 Ok((roll, pitch)) => {
-                    let ok = self.store_calibration(&[("AHRS_TRIM_X", roll), ("AHRS_TRIM_Y", pitch)], true);
+                    let ok = self
+                        .store_calibration(&[("AHRS_TRIM_X", roll), ("AHRS_TRIM_Y", pitch)], true);
                     if ok {
                         self.say_trim(roll, pitch);
                     }
@@ -251,7 +273,10 @@ impl Services {
             match accel::simple(w.accel) {
                 Ok(f) => self.store_accel(&f, (0.0, 0.0)),
                 Err(e) => {
-                    self.say(MavSeverity::MAV_SEVERITY_WARNING, &format!("Calibration FAILED: {e}"));
+                    self.say(
+                        MavSeverity::MAV_SEVERITY_WARNING,
+                        &format!("Calibration FAILED: {e}"),
+                    );
                     false
                 }
             }
@@ -259,7 +284,10 @@ impl Services {
             self.calibration.six = Some(SixPosition {
                 link,
                 step: 1,
-                phase: Phase::Waiting { since: now, asked: None },
+                phase: Phase::Waiting {
+                    since: now,
+                    asked: None,
+                },
                 samples: Vec::new(),
                 snoop: true,
                 waiting_ack: false,
@@ -268,7 +296,11 @@ impl Services {
             self.six_position_step(now);
             true
         };
-        if done { MAV_RESULT_ACCEPTED } else { MAV_RESULT_FAILED }
+        if done {
+            MAV_RESULT_ACCEPTED
+        } else {
+            MAV_RESULT_FAILED
+        }
     }
 
     fn say_trim(&mut self, roll: f64, pitch: f64) {
@@ -283,26 +315,35 @@ impl Services {
     }
 
     fn store_accel(&mut self, f: &accel::AccelFit, trim: (f64, f64)) -> bool {
-        self.store_calibration(&[
-            ("INS_ACCOFFS_X", f.offset.x),
-            ("INS_ACCOFFS_Y", f.offset.y),
-            ("INS_ACCOFFS_Z", f.offset.z),
-            ("INS_ACCSCAL_X", f.scale.x),
-            ("INS_ACCSCAL_Y", f.scale.y),
-            ("INS_ACCSCAL_Z", f.scale.z),
-            ("AHRS_TRIM_X", trim.0),
-            ("AHRS_TRIM_Y", trim.1),
-        ], true)
+        self.store_calibration(
+            &[
+                ("INS_ACCOFFS_X", f.offset.x),
+                ("INS_ACCOFFS_Y", f.offset.y),
+                ("INS_ACCOFFS_Z", f.offset.z),
+                ("INS_ACCSCAL_X", f.scale.x),
+                ("INS_ACCSCAL_Y", f.scale.y),
+                ("INS_ACCSCAL_Z", f.scale.z),
+                ("AHRS_TRIM_X", trim.0),
+                ("AHRS_TRIM_Y", trim.1),
+            ],
+            true,
+        )
     }
 
     /// The barometer calibration (ArduCopter's `init_barometer`): the pressure here is the
     /// height datum, BARO1_GND_PRESS (volatile, as ArduPilot's: not written to the file).
     fn baro_calibration(&mut self) -> MavResult {
         let Some(pa) = self.calibration.baro_pa else {
-            self.say(MavSeverity::MAV_SEVERITY_WARNING, "Barometer calibration failed: no pressure");
+            self.say(
+                MavSeverity::MAV_SEVERITY_WARNING,
+                "Barometer calibration failed: no pressure",
+            );
             return MavResult::MAV_RESULT_FAILED;
         };
-        self.say(MavSeverity::MAV_SEVERITY_INFO, "Updating barometer calibration");
+        self.say(
+            MavSeverity::MAV_SEVERITY_INFO,
+            "Updating barometer calibration",
+        );
         let _ = self.vehicle.set_param("BARO1_GND_PRESS", pa);
         self.vehicle.reset_height_datum(pa);
         if let Some((i, _)) = crate::Params::lookup("BARO1_GND_PRESS")
@@ -310,7 +351,10 @@ impl Services {
         {
             self.broadcast(&msg);
         }
-        self.say(MavSeverity::MAV_SEVERITY_INFO, "Barometer calibration complete");
+        self.say(
+            MavSeverity::MAV_SEVERITY_INFO,
+            "Barometer calibration complete",
+        );
         MavResult::MAV_RESULT_ACCEPTED
     }
 
@@ -345,7 +389,10 @@ impl Services {
         let Some(six) = self.calibration.six.as_mut() else {
             return;
         };
-        if !six.waiting_ack || command > 6 || result != MavResult::MAV_RESULT_TEMPORARILY_REJECTED as u8 {
+        if !six.waiting_ack
+            || command > 6
+            || result != MavResult::MAV_RESULT_TEMPORARILY_REJECTED as u8
+        {
             return;
         }
         if matches!(six.phase, Phase::Waiting { .. }) {
@@ -372,7 +419,10 @@ impl Services {
                 if asked.is_none_or(|a| now.secs_since(a) >= REQUEST_EVERY_S) {
                     let (link, step) = (six.link, six.step);
                     let first = asked.is_none();
-                    six.phase = Phase::Waiting { since, asked: Some(now) };
+                    six.phase = Phase::Waiting {
+                        since,
+                        asked: Some(now),
+                    };
                     if first && six.snoop {
                         six.waiting_ack = true;
                         let place = accel::POSITIONS[usize::from(step - 1)];
@@ -384,35 +434,44 @@ impl Services {
                     self.links[link].queue(position_request(u32::from(step)));
                 }
             }
-            Phase::Sampling { since } => {
-                match self.calibration.still.still() {
-                    Ok(w) if w.since >= since => {
-                        let six = self.calibration.six.as_mut().expect("running");
-                        six.samples.push(w.accel);
-                        if six.samples.len() == accel::POSITIONS.len() {
-                            self.six_position_fit(now);
-                        } else {
-                            six.step += 1;
-                            six.phase = Phase::Waiting { since: now, asked: None };
-                            self.six_position_step(now);
-                        }
+            Phase::Sampling { since } => match self.calibration.still.still() {
+                Ok(w) if w.since >= since => {
+                    let six = self.calibration.six.as_mut().expect("running");
+                    six.samples.push(w.accel);
+                    if six.samples.len() == accel::POSITIONS.len() {
+                        self.six_position_fit(now);
+                    } else {
+                        six.step += 1;
+                        six.phase = Phase::Waiting {
+                            since: now,
+                            asked: None,
+                        };
+                        self.six_position_step(now);
                     }
-                    _ if now.secs_since(since) > SAMPLE_TIMEOUT_S => {
-                        self.six_position_end(now, Err("Calibration FAILED"));
-                    }
-                    _ => {}
                 }
-            }
+                _ if now.secs_since(since) > SAMPLE_TIMEOUT_S => {
+                    self.six_position_end(now, Err("Calibration FAILED"));
+                }
+                _ => {}
+            },
         }
     }
 
     fn six_position_fit(&mut self, now: Micros) {
-        let samples = self.calibration.six.as_ref().map(|s| s.samples.clone()).unwrap_or_default();
+        let samples = self
+            .calibration
+            .six
+            .as_ref()
+            .map(|s| s.samples.clone())
+            .unwrap_or_default();
         let fitted = accel::fit(&samples);
         let f = match fitted {
             Ok(f) => f,
             Err(e) => {
-                self.say(MavSeverity::MAV_SEVERITY_WARNING, &format!("Accel fit: {e}"));
+                self.say(
+                    MavSeverity::MAV_SEVERITY_WARNING,
+                    &format!("Accel fit: {e}"),
+                );
                 self.six_position_end(now, Err("Calibration FAILED"));
                 return;
             }
