@@ -112,8 +112,14 @@ fn p1(v: f32) -> [f32; 7] {
 fn the_six_positions_through_accelcal_vehicle_pos_find_offsets_and_scales() {
     let mut b = Bench::new();
     b.run(2.0);
-    assert!(b.s.take_events().is_empty(), "the boot gyro calibration is not written");
-    assert!((b.param("INS_GYROFFS_Y") + 0.02).abs() < 1e-6, "set at boot");
+    assert!(
+        b.s.take_events().is_empty(),
+        "the boot gyro calibration is not written"
+    );
+    assert!(
+        (b.param("INS_GYROFFS_Y") + 0.02).abs() < 1e-6,
+        "set at boot"
+    );
     assert_eq!(b.command(CAL, p5(1.0)), MAV_RESULT_ACCEPTED);
     assert!(b.said("Place vehicle level and press any key."));
     for (n, (roll, pitch)) in POSES.iter().enumerate() {
@@ -122,7 +128,11 @@ fn the_six_positions_through_accelcal_vehicle_pos_find_offsets_and_scales() {
         assert!(n == 0 || b.asked(pos as u32), "position {pos} asked for");
         b.pose = UnitQuaternion::from_euler_angles(roll.to_radians(), pitch.to_radians(), 0.0);
         assert_eq!(b.command(POS, p1(pos)), MAV_RESULT_ACCEPTED);
-        assert_eq!(b.command(POS, p1(pos + 2.0)), MAV_RESULT_FAILED, "only the one asked for");
+        assert_eq!(
+            b.command(POS, p1(pos + 2.0)),
+            MAV_RESULT_FAILED,
+            "only the one asked for"
+        );
         b.run(1.5);
     }
     assert!(b.said("Calibration successful"), "no success");
@@ -159,7 +169,10 @@ fn mavproxys_command_ack_confirms_a_position_after_the_prompt() {
     b.s.handle(Micros(b.now), 0, &bytes);
     b.seen.clear();
     b.run(1.5);
-    assert!(b.said("Place vehicle on its LEFT side"), "the next position after the ACK");
+    assert!(
+        b.said("Place vehicle on its LEFT side"),
+        "the next position after the ACK"
+    );
 }
 
 #[test]
@@ -173,7 +186,11 @@ fn a_cancel_or_a_silent_gcs_leaves_the_parameters_and_writes_nothing() {
     b.run(1.5);
     assert_eq!(b.command(CAL, [0.0; 7]), MAV_RESULT_ACCEPTED);
     assert!(b.said("Calibration cancelled"));
-    assert_eq!(b.command(CAL, [0.0; 7]), MAV_RESULT_DENIED, "nothing left to cancel");
+    assert_eq!(
+        b.command(CAL, [0.0; 7]),
+        MAV_RESULT_DENIED,
+        "nothing left to cancel"
+    );
     // Started again and left unanswered: the timeout fails it.
     assert_eq!(b.command(CAL, p5(1.0)), MAV_RESULT_ACCEPTED);
     b.run(31.0);
@@ -190,7 +207,10 @@ fn level_simple_and_baro_answer_at_once_and_armed_is_refused() {
     // Level and scale 1 assumed: z's scale error lands in its offset.
     assert!((b.param("INS_ACCOFFS_X") - OFFSET[0]).abs() < 1e-6);
     assert!((b.param("INS_ACCOFFS_Z") - (OFFSET[2] - 0.04 * GRAVITY)).abs() < 1e-6);
-    assert_eq!(b.command(CAL, [0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0]), MAV_RESULT_ACCEPTED);
+    assert_eq!(
+        b.command(CAL, [0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0]),
+        MAV_RESULT_ACCEPTED
+    );
     assert_eq!(b.param("BARO1_GND_PRESS"), 101_000.0);
     assert!(b.said("Barometer calibration complete"));
     b.pose = UnitQuaternion::from_euler_angles(0.03, -0.02, 0.0);
@@ -199,7 +219,10 @@ fn level_simple_and_baro_answer_at_once_and_armed_is_refused() {
     assert!(b.said("Trim OK: roll=1."), "{:?}", b.seen);
     assert!(b.param("AHRS_TRIM_X") > 0.025);
     let force = [1.0, 21196.0, 0.0, 0.0, 0.0, 0.0, 0.0];
-    assert_eq!(b.command(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, force), MAV_RESULT_ACCEPTED);
+    assert_eq!(
+        b.command(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, force),
+        MAV_RESULT_ACCEPTED
+    );
     assert_eq!(b.command(CAL, p1(1.0)), MAV_RESULT_TEMPORARILY_REJECTED);
     assert!(b.said("Disarm to allow calibration"));
 }

@@ -108,7 +108,9 @@ pub fn fit(samples: &[Vector3<f64>]) -> Result<AccelFit, FitError> {
         // The smallest singular value against the largest: a near-singular system is a set of
         // samples that leaves some offset or scale free.
         let sv = jtj.singular_values();
-        if !(sv.min() > 1e-9 * sv.max()) {
+        // (NaN compares false: refused too.)
+        let conditioned = sv.min() > 1e-9 * sv.max();
+        if !conditioned {
             return Err(FitError::Degenerate);
         }
         let Some(delta) = jtj.lu().solve(&jtr) else {
