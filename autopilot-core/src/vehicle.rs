@@ -359,6 +359,8 @@ struct Config {
     rtl_alt: f64,
     /// COMPASS_OFS/DIA/ODI: the compass calibration's correction of the raw field.
     compass: crate::calibration::compass::Correction,
+    /// The IMU calibration (INS_*, AHRS_TRIM_*), applied to every sample before the filter.
+    imu_cal: crate::calibration::ImuCorrection,
 }
 
 impl Config {
@@ -433,6 +435,7 @@ impl Config {
             },
             loiter_brake: g(LoitBrkAccel) * 0.01,
             rtl_alt: g(RtlAlt) * 0.01,
+            imu_cal: crate::calibration::ImuCorrection::from_params(p),
         }
     }
 }
@@ -696,6 +699,17 @@ impl Vehicle {
     /// The navigation filter: its solution, origin, last GPS epoch and counts.
     pub fn nav(&self) -> &NavFilter {
         &self.nav
+    }
+
+    /// The barometer calibration: `pressure_pa` is the height datum from now on (height 0 here).
+    pub fn reset_height_datum(&mut self, pressure_pa: f64) {
+        self.nav.reset_height_datum(pressure_pa);
+    }
+
+    /// The IMU's corrections changed under a calibration: the filter's learned gyro and
+    /// accelerometer biases are of the old ones (ArduPilot resets the AHRS' gyro drift).
+    pub fn imu_recalibrated(&mut self) {
+        self.nav.reset_imu_biases();
     }
 
     /// Inspection: the last step's estimate, targets, PID terms, saturation, outputs.
@@ -1105,16 +1119,18 @@ impl Vehicle {
         self.nav.realign_yaw();
     }
 
-    /// This step's samples as the vehicle uses them: the raw magnetometer field corrected by
-    /// the compass calibration (COMPASS_OFS/DIA/ODI); what the filter and telemetry get.
+    /// This step's samples as the vehicle uses them: the IMU corrected by its calibration
+    /// (INS_GYROFFS, INS_ACCOFFS/ACCSCAL, AHRS_TRIM), the raw magnetometer field by the compass
+    /// calibration (COMPASS_OFS/DIA/ODI); what the filter and telemetry get.
     pub fn corrected(&self, sensors: &SensorInputs) -> SensorInputs {
-        let mut s = *sensors;
+        let mut s = self.cfg.imu_cal.apply(sensors);
         s.mag = sensors.mag.map(|m| self.cfg.compass.apply(m));
         s
     }
 
     /// One control step at `now` with this step's samples.
     pub fn step(&mut self, now: Micros, sensors: &SensorInputs) -> MotorOutputs {
+        // The calibrations' corrections, before anything reads a sample (docs/autopilot-core.md).
         let sensors = &self.corrected(sensors);
         let dt = match self.last_step {
             Some(last) if now > last => now.secs_since(last).min(0.1),

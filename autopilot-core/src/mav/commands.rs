@@ -38,6 +38,8 @@ const MISSION_START: u16 = MavCmd::MAV_CMD_MISSION_START as u16;
 const DO_MOTOR_TEST: u16 = MavCmd::MAV_CMD_DO_MOTOR_TEST as u16;
 const PREFLIGHT_REBOOT_SHUTDOWN: u16 = MavCmd::MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN as u16;
 const RUN_PREARM_CHECKS: u16 = MavCmd::MAV_CMD_RUN_PREARM_CHECKS as u16;
+const PREFLIGHT_CALIBRATION: u16 = MavCmd::MAV_CMD_PREFLIGHT_CALIBRATION as u16;
+const ACCELCAL_VEHICLE_POS: u16 = MavCmd::MAV_CMD_ACCELCAL_VEHICLE_POS as u16;
 // Superseded by REQUEST_MESSAGE 242; MAVProxy and QGC still send it.
 #[allow(deprecated)]
 const GET_HOME_POSITION: u16 = MavCmd::MAV_CMD_GET_HOME_POSITION as u16;
@@ -191,6 +193,8 @@ impl Services {
             super::magcal::START => self.start_mag_cal(now, p),
             super::magcal::ACCEPT => self.accept_mag_cal(p),
             super::magcal::CANCEL => self.cancel_mag_cal(p),
+            PREFLIGHT_CALIBRATION => self.preflight_calibration(now, link, p),
+            ACCELCAL_VEHICLE_POS => self.accelcal_vehicle_pos(now, p[0]),
             _ => MAV_RESULT_UNSUPPORTED,
         }
     }

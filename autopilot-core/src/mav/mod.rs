@@ -7,6 +7,7 @@
 //! Every frame goes out as MAVLink 2; v1 frames are accepted. See `docs/autopilot-mavlink.md`.
 
 pub mod battery;
+mod calibration;
 mod commands;
 pub mod failsafe;
 pub mod frame;
@@ -151,6 +152,8 @@ pub struct Services {
     setup: setup::State,
     /// The compass calibration.
     magcal: magcal::MagCal,
+    /// The IMU and barometer calibrations (`calibration.rs`).
+    calibration: calibration::State,
 }
 
 impl Services {
@@ -196,6 +199,7 @@ impl Services {
             geofence: geofence::State::default(),
             setup: setup::State::default(),
             magcal: magcal::MagCal::default(),
+            calibration: calibration::State::default(),
         }
     }
 
@@ -267,6 +271,7 @@ impl Services {
         self.fly_mission(now);
         self.setup_outputs(now);
         self.magcal_step(now, sensors);
+        self.calibration_step(now, sensors);
         let out = self.vehicle.step(now, sensors);
         // Telemetry reports the field as the vehicle uses it (ArduPilot's get_field).
         self.sensors = self.vehicle.corrected(sensors);
@@ -743,6 +748,12 @@ impl Services {
             // PARAM_SET read raw: a param_type the dialect lacks (255) still gets its answer.
             PARAM_SET_DATA::ID => {
                 self.param_set_frame(link, f);
+                true
+            }
+            // COMMAND_ACK read raw: MAVProxy's accelcal confirmation carries a position as the
+            // command, which the dialect's MavCmd lacks.
+            COMMAND_ACK_DATA::ID => {
+                self.calibration_command_ack(now, f);
                 true
             }
             // Mission items read raw: a command or frame the dialect lacks gets its refusal.
