@@ -184,6 +184,8 @@ fn a_calibration_is_saved_only_on_accept_and_corrects_the_field_at_once() {
             MavMessage::PARAM_VALUE(p) => Some(p.param_id.to_str().unwrap().to_string()),
             _ => None,
         })
+        // The boot's gyro offsets (INS_GYR_CAL) are announced too; the compass's are these.
+        .filter(|name| name.starts_with("COMPASS_"))
         .collect();
     assert_eq!(saved.len(), 9, "{saved:?}");
     // The filter's heading is aligned to the corrected field at once (facing north).
