@@ -1,9 +1,11 @@
 """Helpers the end-to-end tests share: Kestrel's processes on this machine (`sitl up`, or
 `sitl serve` + `autopilot`), and pymavlink conversations with the vehicle."""
 
+import json
 import math
 import os
 import signal
+import socket
 import subprocess
 import time
 
@@ -187,6 +189,27 @@ def climb(m, seconds, thrust=0.8):
 def up_ports(instance):
     """(physics, GCS, API) ports of `sitl up --instance N`."""
     return 9002 + 10 * instance, 14550 + 10 * instance, 14540 + instance
+
+
+def plant_control_port(instance):
+    """The plant's control port of `sitl up --instance N` (`sitl serve --port P`: P + 1)."""
+    return up_ports(instance)[0] + 1
+
+
+def plant_ctl(port, line, timeout=2.0):
+    """One line to the plant's control port (what `sitl ctl` sends): its answer; an
+    `error: ...` answer fails the test."""
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.settimeout(timeout)
+        s.sendto(line.encode(), ("127.0.0.1", port))
+        answer = s.recv(65536).decode().strip()
+    assert not answer.startswith("error"), (line, answer)
+    return answer
+
+
+def plant_state(port):
+    """The plant's state (`sitl ctl state`): time_s, attitude_deg, motor_rpm, held, ..."""
+    return json.loads(plant_ctl(port, "state"))
 
 
 class SitlUp:

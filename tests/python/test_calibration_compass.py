@@ -5,10 +5,8 @@ spin`), MAG_CAL_PROGRESS and MAG_CAL_REPORT on the vehicle's streams, the result
 COMPASS_OFS/DIA/ODI. Then the heading is right and a 10° step still meets the controller bounds.
 Bad input: started while armed, cancelled, the vehicle not turned."""
 
-import json
 import math
 import pathlib
-import socket
 import subprocess
 import sys
 import time
@@ -17,7 +15,9 @@ import pytest
 from pymavlink import mavutil
 
 from conftest import REPO
-from kestrel import SitlUp, arm_guided, command, read_param, up_ports, wait_for
+import kestrel
+from kestrel import (SitlUp, arm_guided, command, plant_control_port, plant_ctl, read_param,
+                     up_ports, wait_for)
 from test_flight import STEP_DEG, Pilot, check_step, stream_fast
 
 # Instance 2 shares its ports with test_loop_stats.py and test_mavsdk.py: one xdist group.
@@ -34,19 +34,12 @@ CANCEL = mavutil.mavlink.MAV_CMD_DO_CANCEL_MAG_CAL
 COMPASS_PARAMS = [f"COMPASS_{k}_{a}" for k in ("OFS", "DIA", "ODI") for a in "XYZ"]
 
 
-def compass_ctl(instance, line, timeout=2.0):
-    """One line to the plant's control port (`sitl ctl`) of `sitl up --instance N`: its answer."""
-    port = up_ports(instance)[0] + 1
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.settimeout(timeout)
-        s.sendto(line.encode(), ("127.0.0.1", port))
-        answer = s.recv(65536).decode().strip()
-    assert not answer.startswith("error"), (line, answer)
-    return answer
+def compass_ctl(instance, line):
+    return plant_ctl(plant_control_port(instance), line)
 
 
 def plant_state(instance):
-    return json.loads(compass_ctl(instance, "state"))
+    return kestrel.plant_state(plant_control_port(instance))
 
 
 def distorted_airframe(tmp_path):
@@ -260,6 +253,20 @@ def test_magcal_refused_armed_cancelled_or_not_turned_keeps_the_old_parameters(b
         assert text is not None and "vehicle not turned" in text.text, text
         # An accept of a failed calibration is FAILED and stops it; nothing was written.
         assert command(m, ACCEPT, 0).result == mavutil.mavlink.MAV_RESULT_FAILED
+        # Started, turned, and the autopilot rebooted midway: it comes back with no calibration
+        # running and the old parameters; the file untouched.
+        assert command(m, START, 0, 0, 1).result == 0
+        compass_ctl(INSTANCE, "hand spin 90 40 0")
+        assert wait_for(m, "MAG_CAL_PROGRESS", lambda p: p.completion_pct >= 3, timeout=10.0)
+        m.reboot_autopilot()
+        reboot = mavutil.mavlink.MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN
+        ack = wait_for(m, "COMMAND_ACK", lambda a: a.command == reboot)
+        assert ack is not None and ack.result == mavutil.mavlink.MAV_RESULT_ACCEPTED, ack
+        booting = mavutil.mavlink.MAV_STATE_BOOT
+        assert wait_for(m, "HEARTBEAT", lambda h: h.system_status == booting, 10)
+        assert wait_for(m, "HEARTBEAT", lambda h: h.system_status != booting, 10)
+        settle(m, 2.0, INSTANCE)
+        assert wait_for(m, "MAG_CAL_PROGRESS", timeout=1.0) is None, "a calibration after reboot"
         for n, v in old.items():
             assert read_param(m, n).param_value == pytest.approx(v), n
         assert params.read_text() == file_before

@@ -8,7 +8,6 @@ calibrations must leave the parameters and their file as they were."""
 
 import math
 import pathlib
-import socket
 import subprocess
 import sys
 import time
@@ -17,7 +16,8 @@ import pytest
 from pymavlink import mavutil
 
 from conftest import REPO
-from kestrel import SitlUp, Vehicle, arm_guided, command, read_param, up_ports, wait_for
+from kestrel import (SitlUp, Vehicle, arm_guided, command, plant_control_port, plant_ctl,
+                     read_param, up_ports, wait_for)
 from test_flight import STEP_DEG, Pilot, check_step, stream_fast
 
 mav = mavutil.mavlink
@@ -57,13 +57,8 @@ def airframe(tmp_path, scale=(1.0, 1.0, 1.0), tilt=(0.0, 0.0, 0.0)):
 
 
 def hand(port, *words):
-    """One line to the plant's control port (what `sitl ctl` sends); its answer."""
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.settimeout(2.0)
-        s.sendto(" ".join(words).encode(), ("127.0.0.1", port))
-        answer = s.recv(4096).decode().strip()
-    assert answer == "ok", answer
-    return answer
+    """One line to the plant's control port (what `sitl ctl` sends); it must say ok."""
+    assert plant_ctl(port, " ".join(words)) == "ok"
 
 
 def params(m, *names):
@@ -139,7 +134,7 @@ def test_gyro_baro_and_simple_accel_calibrations_cancel_the_plants_offsets(bin_p
     """pymavlink and MAVProxy: the gyro offsets at boot and by `gyrocal`, the barometer by
     `calpress`, the accelerometer offsets by `accelcalsimple` (an IMU with offsets only: the
     simple calibration assumes level and scale 1); moving or armed, refused with the reason."""
-    ctl = up_ports(INSTANCE)[0] + 1
+    ctl = plant_control_port(INSTANCE)
     up = SitlUp(bin_path, "--instance", str(INSTANCE), "--airframe", str(airframe(tmp_path)),
                 "--params", str(tmp_path / "v.parm"))
     mp = None
@@ -203,7 +198,7 @@ def test_six_position_and_level_calibrations_cancel_offsets_scales_and_tilt_and_
     """The 6-position calibration through the ACCELCAL_VEHICLE_POS exchange (pymavlink, then
     MAVProxy's `accelcal` with its COMMAND_ACK answers), after a cancelled one that changed
     nothing; `ahrstrim` finds the mounting tilt; then a 10° step meets the controller bounds."""
-    ctl = up_ports(INSTANCE)[0] + 1
+    ctl = plant_control_port(INSTANCE)
     parm = tmp_path / "v.parm"
     up = SitlUp(bin_path, "--instance", str(INSTANCE), "--airframe",
                 str(airframe(tmp_path, ACCEL_SCALE, TILT_DEG)), "--params", str(parm))

@@ -8,39 +8,26 @@ MAVProxy's `arm prearms`.
 
 One `sitl up --instance 9` for the module, in order: the reboot tests change its state."""
 
-import json
-import socket
 import time
 import types
 
 import pytest
 
 from conftest import _bin_path, free_udp_port
-from kestrel import SitlUp, command, mavutil, read_param, set_param, wait_for
+from kestrel import (SitlUp, command, mavutil, plant_control_port, plant_state, read_param,
+                     set_param, wait_for)
 from test_parity_texts import run_mavproxy
 
 INSTANCE = 9
-CONTROL_PORT = 9003 + 10 * INSTANCE
+CONTROL_PORT = plant_control_port(INSTANCE)
 FORCE_ARM = 21196
 MAV = mavutil.mavlink
 
 pytestmark = pytest.mark.xdist_group("up-9")
 
 
-def plant_state():
-    """The plant's state from its control port (`sitl ctl --instance 9 state`)."""
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.settimeout(2.0)
-    try:
-        s.sendto(b"state", ("127.0.0.1", CONTROL_PORT))
-        data, _ = s.recvfrom(65536)
-    finally:
-        s.close()
-    return json.loads(data)
-
-
 def rpm():
-    return plant_state()["motor_rpm"]
+    return plant_state(CONTROL_PORT)["motor_rpm"]
 
 
 @pytest.fixture(scope="module")
@@ -142,7 +129,7 @@ def test_reboot_restarts_the_autopilot_on_the_ground_disarmed_with_its_parameter
     assert read_param(m, "LAND_SPEED").param_value == 70
     hb = wait_for(m, "HEARTBEAT")
     assert not hb.base_mode & MAV.MAV_MODE_FLAG_SAFETY_ARMED
-    state = plant_state()
+    state = plant_state(CONTROL_PORT)
     assert state["on_ground"] and max(state["motor_rpm"]) == 0.0, state
     # The same `sitl up`, still running: the autopilot restarted in place (execv, same PID).
     assert up.sitl.proc.poll() is None and up.sitl.proc.pid == pid
