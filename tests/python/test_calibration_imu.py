@@ -278,7 +278,8 @@ def test_six_position_and_level_calibrations_cancel_offsets_scales_and_tilt_and_
 
 def test_a_six_position_calibration_the_gcs_walks_away_from_times_out_and_changes_nothing(bin_path, tmp_path):
     """No answer to a position for the timeout (the GCS gone): "Calibration FAILED", the
-    ACCELCAL_VEHICLE_POS FAILED result, the old parameters and file (vehicle time at --speed 20)."""
+    ACCELCAL_VEHICLE_POS FAILED result, the old parameters and file (vehicle time at --speed 20);
+    a reboot midway leaves them too."""
     v = Vehicle(bin_path, tmp_path, speed="20")
     try:
         m = v.gcs()
@@ -295,6 +296,29 @@ def test_a_six_position_calibration_the_gcs_walks_away_from_times_out_and_change
             failed = wait_for(m, "COMMAND_LONG", lambda c: c.command == POS and int(c.param1) == POS_FAILED, 0.2)
         assert failed is not None, "no FAILED result"
         assert wait_text(m, "Calibration FAILED") is not None
+        assert params(m, "INS_ACCOFFS_X", "INS_ACCSCAL_X", "AHRS_TRIM_X") == before
+        assert file_bytes(v.params) == before_file
+        # Started again, the level position answered, then the autopilot rebooted: it comes
+        # back asking for no position, with the old parameters and file.
+        assert command(m, CAL, 0, 0, 0, 0, 1).result == mav.MAV_RESULT_ACCEPTED
+        assert wait_for(m, "COMMAND_LONG", lambda c: c.command == POS and int(c.param1) == 1, 3)
+        assert command(m, POS, 1).result == mav.MAV_RESULT_ACCEPTED
+        boot_ms_before = wait_for(m, "SYSTEM_TIME", lambda t: True, 3).time_boot_ms
+        m.reboot_autopilot()
+        reboot = mav.MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN
+        ack = wait_for(m, "COMMAND_ACK", lambda a: a.command == reboot)
+        assert ack is not None and ack.result == mav.MAV_RESULT_ACCEPTED, ack
+        # A udpin link: the new process learns this GCS again from its heartbeats; it is the
+        # new one when its boot time goes back (MAV_STATE_BOOT is too brief to rely on here).
+        rebooted = False
+        deadline = time.time() + 15
+        while not rebooted and time.time() < deadline:
+            m.mav.heartbeat_send(mav.MAV_TYPE_GCS, mav.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+            t = wait_for(m, "SYSTEM_TIME", lambda t: True, 0.3)
+            rebooted = t is not None and t.time_boot_ms < boot_ms_before
+        assert rebooted, "the autopilot did not come back"
+        wait_booted(m)
+        assert wait_for(m, "COMMAND_LONG", lambda c: c.command == POS, 3) is None, "still calibrating"
         assert params(m, "INS_ACCOFFS_X", "INS_ACCSCAL_X", "AHRS_TRIM_X") == before
         assert file_bytes(v.params) == before_file
     finally:
