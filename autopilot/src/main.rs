@@ -26,6 +26,7 @@ use tokio::io::{AsyncReadExt, AsyncWriteExt};
 use tokio::sync::mpsc;
 
 mod hw_sim;
+mod log_dir;
 mod physics;
 mod rt;
 use autopilot_core::board::Board as CoreBoard;
@@ -64,6 +65,9 @@ struct Cli {
     /// Flight log of every MAVLink frame in and out (.tlog: 8-byte big-endian µs + frame).
     #[arg(long, value_name = "FILE")]
     tlog: Option<PathBuf>,
+    /// The on-board log directory (DataFlash `.bin` files, `LASTLOG.TXT`), created if absent.
+    #[arg(long, value_name = "DIR", default_value = "logs")]
+    log_dir: PathBuf,
     /// Control loop rate, Hz (the servo packet's frame_rate; the plant steps 1/rate). The plant
     /// refuses rates outside 50-10000 Hz, so they are refused here too.
     #[arg(long, default_value_t = 400, value_parser = clap::value_parser!(u16).range(50..=10000))]

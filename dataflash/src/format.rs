@@ -155,11 +155,19 @@ impl Format {
         }
         if let Some(ch) = self.units.chars().find(|c| !crate::units::is_unit(*c)) {
             let what = "unit";
-            return Err(FormatError::UnknownUnit { name: name(), what, ch });
+            return Err(FormatError::UnknownUnit {
+                name: name(),
+                what,
+                ch,
+            });
         }
         if let Some(ch) = self.mults.chars().find(|c| !crate::units::is_mult(*c)) {
             let what = "multiplier";
-            return Err(FormatError::UnknownUnit { name: name(), what, ch });
+            return Err(FormatError::UnknownUnit {
+                name: name(),
+                what,
+                ch,
+            });
         }
         Ok(())
     }
@@ -242,6 +250,9 @@ mod tests {
             types: "Qf",
             ..bad
         };
-        assert!(matches!(short.check(), Err(FormatError::Count { labels: 1, .. })));
+        assert!(matches!(
+            short.check(),
+            Err(FormatError::Count { labels: 1, .. })
+        ));
     }
 }

@@ -141,7 +141,13 @@ impl<'a> Reader<'a> {
     }
 
     fn learn(&mut self, r: &Record) {
-        let text = |i: usize| r.values.get(i).and_then(Value::as_str).unwrap_or("").to_string();
+        let text = |i: usize| {
+            r.values
+                .get(i)
+                .and_then(Value::as_str)
+                .unwrap_or("")
+                .to_string()
+        };
         let (Some(id), Some(len)) = (
             r.values.first().and_then(Value::as_f64),
             r.values.get(1).and_then(Value::as_f64),
@@ -251,7 +257,11 @@ fn value(ch: char, b: &[u8]) -> Value {
         'L' => Value::Float(le!(i32) as f64 * 1e-7),
         'f' => Value::Float(le!(f32) as f64),
         'd' => Value::Float(le!(f64)),
-        'a' => Value::Array(b.chunks_exact(2).map(|c| i16::from_le_bytes([c[0], c[1]])).collect()),
+        'a' => Value::Array(
+            b.chunks_exact(2)
+                .map(|c| i16::from_le_bytes([c[0], c[1]]))
+                .collect(),
+        ),
         _ => {
             let end = b.iter().position(|&c| c == 0).unwrap_or(b.len());
             Value::Str(String::from_utf8_lossy(&b[..end]).into_owned())

@@ -85,13 +85,17 @@ impl Writer {
     pub fn header(&self, time_us: u64, out: &mut Vec<u8>) {
         for f in &self.formats {
             let len = f.record_len() as u64;
-            self.put(out, &FMT, &[
-                Field::U(f.id as u64),
-                Field::U(len),
-                Field::S(f.name),
-                Field::S(f.types),
-                Field::S(f.labels),
-            ]);
+            self.put(
+                out,
+                &FMT,
+                &[
+                    Field::U(f.id as u64),
+                    Field::U(len),
+                    Field::S(f.name),
+                    Field::S(f.types),
+                    Field::S(f.labels),
+                ],
+            );
         }
         for (ch, label) in UNITS {
             let id = Field::I(*ch as u8 as i8 as i64);
@@ -102,12 +106,16 @@ impl Writer {
             self.put(out, &MULT, &[Field::U(time_us), id, Field::F(*mult)]);
         }
         for f in &self.formats {
-            self.put(out, &FMTU, &[
-                Field::U(time_us),
-                Field::U(f.id as u64),
-                Field::S(f.units),
-                Field::S(f.mults),
-            ]);
+            self.put(
+                out,
+                &FMTU,
+                &[
+                    Field::U(time_us),
+                    Field::U(f.id as u64),
+                    Field::S(f.units),
+                    Field::S(f.mults),
+                ],
+            );
         }
     }
 
@@ -169,7 +177,11 @@ fn as_real(field: Field) -> Option<f64> {
 fn put_field(out: &mut Vec<u8>, ch: char, field: Field) -> bool {
     macro_rules! int {
         ($t:ty, $scale:expr) => {{
-            let scale = if matches!(field, Field::F(_)) { $scale } else { 1.0 };
+            let scale = if matches!(field, Field::F(_)) {
+                $scale
+            } else {
+                1.0
+            };
             match as_int(field, scale) {
                 Some(v) => {
                     let v = v.clamp(<$t>::MIN as i128, <$t>::MAX as i128) as $t;

@@ -38,14 +38,18 @@ fn log(n: usize) -> Vec<u8> {
     w.header(0, &mut out);
     for i in 0..n {
         let t = 1000 * i as u64;
-        record(&mut out, &ATT, &[
-            Field::U(t),
-            Field::F(1.5),
-            Field::F(-12.34),
-            Field::F(359.99),
-            Field::F(i as f64),
-            Field::F(0.25),
-        ])
+        record(
+            &mut out,
+            &ATT,
+            &[
+                Field::U(t),
+                Field::F(1.5),
+                Field::F(-12.34),
+                Field::F(359.99),
+                Field::F(i as f64),
+                Field::F(0.25),
+            ],
+        )
         .unwrap();
         record(&mut out, &MSG, &[Field::U(t), Field::S("Kestrel")]).unwrap();
     }
@@ -64,21 +68,25 @@ fn fields_read_back_as_written_and_scaled_as_pymavlink_gives_them() {
     assert_eq!(msg.get("Message"), Some(&Value::Str("Kestrel".into())));
 
     let mut out = bytes.clone();
-    record(&mut out, &POS, &[
-        Field::U(7),
-        Field::F(-35.3632621),
-        Field::F(149.1652374),
-        Field::F(584.25),
-        Field::I(-300),
-        Field::I(-1),
-        Field::I(-2),
-        Field::U(65535),
-        Field::I(i32::MIN as i64),
-        Field::U(u64::MAX),
-        Field::I(-5),
-        Field::F(0.1),
-        Field::S("toolongname"),
-    ])
+    record(
+        &mut out,
+        &POS,
+        &[
+            Field::U(7),
+            Field::F(-35.3632621),
+            Field::F(149.1652374),
+            Field::F(584.25),
+            Field::I(-300),
+            Field::I(-1),
+            Field::I(-2),
+            Field::U(65535),
+            Field::I(i32::MIN as i64),
+            Field::U(u64::MAX),
+            Field::I(-5),
+            Field::F(0.1),
+            Field::S("toolongname"),
+        ],
+    )
     .unwrap();
     let pos = Reader::new(&out).find(|r| r.name() == "POS").unwrap();
     assert!((pos.f64("Lat").unwrap() + 35.3632621).abs() < 1e-7);
@@ -102,7 +110,10 @@ fn the_header_declares_every_type_with_its_units() {
     assert_eq!(names, ["FMT", "UNIT", "MULT", "FMTU", "ATT", "MSG", "POS"]);
     let fmtu: Vec<_> = Reader::new(&bytes).filter(|r| r.name() == "FMTU").collect();
     assert_eq!(fmtu.len(), 7);
-    let att = fmtu.iter().find(|r| r.f64("FmtType") == Some(10.0)).unwrap();
+    let att = fmtu
+        .iter()
+        .find(|r| r.f64("FmtType") == Some(10.0))
+        .unwrap();
     assert_eq!(att.get("UnitIds"), Some(&Value::Str("sddhdd".into())));
     assert!(Reader::new(&bytes).filter(|r| r.name() == "UNIT").count() > 30);
 }
@@ -129,7 +140,10 @@ fn a_log_cut_at_every_byte_reads_up_to_its_last_whole_record() {
         assert_eq!(got.len(), expect, "cut at {cut}");
         assert_eq!(got[..], whole[..expect], "cut at {cut}");
         assert_eq!(r.skipped(), 0);
-        assert_eq!(r.cut_off(), cut != ends.get(expect.wrapping_sub(1)).copied().unwrap_or(0));
+        assert_eq!(
+            r.cut_off(),
+            cut != ends.get(expect.wrapping_sub(1)).copied().unwrap_or(0)
+        );
     }
 }
 
