@@ -17,6 +17,7 @@
 //! one struct.
 
 use crate::board::{Board, Reading};
+use crate::flight_log::LogOutput;
 use crate::loop_stats::{self, LoopStats, LoopWindow};
 use crate::mav::signing::SigningKey;
 use crate::mav::{Event, Outgoing, Services};
@@ -72,6 +73,8 @@ pub struct Delivery {
     /// The loop's figures of the window that closed at the previous step, for the flight log
     /// (ArduPilot's PM message).
     pub loop_window: Option<LoopWindow>,
+    /// The on-board flight log's records of this step, and whether a file starts or stops.
+    pub log: LogOutput,
     /// A reboot was accepted (its ACK is in `frames`): the loop ends after this delivery, with
     /// the motors off, and the shell starts the autopilot again.
     pub reboot: bool,
@@ -336,6 +339,7 @@ impl FlightLoop {
             signing,
             mission: mission.then(|| self.services.mission_file()),
             loop_window: self.window.take(),
+            log: LogOutput::default(),
             reboot,
         });
     }

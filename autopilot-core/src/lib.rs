@@ -20,6 +20,7 @@ pub mod design;
 pub mod estimator;
 pub mod fence;
 pub mod filter;
+pub mod flight_log;
 pub mod flight_loop;
 pub mod loop_stats;
 pub mod mav;
