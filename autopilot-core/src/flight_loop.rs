@@ -52,6 +52,28 @@ pub enum Inbound {
         /// The peer.
         peer: u64,
     },
+    /// The shell stopped writing the on-board log: the vehicle says so and flies on.
+    LogStopped(LogStopped),
+}
+
+/// Why the shell stopped the on-board log (until the next file starts).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum LogStopped {
+    /// The free-space floor (LOG_FILE_MB_FREE) could not be kept, or the disk filled.
+    OutOfSpace,
+    /// Another error opening or writing the file.
+    Failed,
+}
+
+impl LogStopped {
+    /// What the GCS is told: ArduPilot's AP_Logger_File wording for the first, its pre-arm
+    /// check's for the second.
+    pub fn text(self) -> &'static str {
+        match self {
+            LogStopped::OutOfSpace => "Out of space for logging",
+            LogStopped::Failed => "Logging failed",
+        }
+    }
 }
 
 /// What a step gave the shell to carry out.
@@ -311,6 +333,7 @@ impl FlightLoop {
                     self.services.handle_peer(now, link, peer, &bytes)
                 }
                 Some(Inbound::Closed { link, peer }) => self.services.close_peer(link, peer),
+                Some(Inbound::LogStopped(why)) => self.services.log_stopped(why.text()),
                 None => break,
             }
         }

@@ -96,9 +96,10 @@ impl Board for Script {
     }
 }
 
-/// The ground: frames to hand in at a given step, every delivery kept, a stop after `steps`.
+/// The ground: frames (and the shell's notices) to hand in at a given step, every delivery
+/// kept, a stop after `steps`.
 struct Gcs {
-    send_at: BTreeMap<usize, Vec<Vec<u8>>>,
+    send_at: BTreeMap<usize, Vec<Inbound>>,
     deliveries: Vec<Delivery>,
     steps: usize,
 }
@@ -115,7 +116,19 @@ impl Gcs {
     /// `msg` from the GCS, handed in at step `step`.
     fn send(&mut self, step: usize, msg: &MavMessage) {
         let bytes = frame::encode(&msg.into(), GCS, None);
-        self.send_at.entry(step).or_default().push(bytes);
+        self.hand_in(
+            step,
+            Inbound::Bytes {
+                link: 0,
+                peer: 0,
+                bytes,
+            },
+        );
+    }
+
+    /// `item` handed in at step `step`.
+    fn hand_in(&mut self, step: usize, item: Inbound) {
+        self.send_at.entry(step).or_default().push(item);
     }
 
     /// Every message the vehicle sent, with the vehicle time of its step, s.
@@ -160,11 +173,7 @@ impl Ground for Gcs {
         if list.is_empty() {
             return None;
         }
-        Some(Inbound::Bytes {
-            link: 0,
-            peer: 0,
-            bytes: list.remove(0),
-        })
+        Some(list.remove(0))
     }
 
     fn deliver(&mut self, d: Delivery) {
@@ -870,4 +879,30 @@ fn esc_calibration_2_passes_the_pilots_throttle_and_1_without_a_high_throttle_st
         &gcs,
         "ESC calibration: Passing pilot throttle to ESCs"
     ));
+}
+
+#[test]
+fn the_shell_stopping_the_on_board_log_is_said_and_the_vehicle_flies_on() {
+    use autopilot_core::flight_loop::LogStopped;
+    let steps = 400;
+    let (mut board, mut gcs) = (script(samples(1.0)), Gcs::new(steps));
+    gcs.send(10, &arm());
+    gcs.hand_in(100, Inbound::LogStopped(LogStopped::OutOfSpace));
+    gcs.hand_in(200, Inbound::LogStopped(LogStopped::Failed));
+    flight(Params::default())
+        .run(&mut board, &mut gcs)
+        .expect("stopped");
+    let texts = gcs.texts();
+    let at = |text: &str| texts.iter().find(|(_, t)| t == text).map(|(t, _)| *t);
+    // ArduPilot's words, at the step the shell said it.
+    assert_eq!(at("Out of space for logging"), Some(1.0 + 100.0 / 400.0));
+    assert_eq!(at("Logging failed"), Some(1.0 + 200.0 / 400.0));
+    // Every step still drove the motors, armed to the end.
+    let m = board.motors();
+    assert_eq!(m.len(), steps);
+    assert!(
+        m[300..].iter().all(|o| o.iter().all(|v| *v > 1000.0)),
+        "{:?}",
+        m[399]
+    );
 }

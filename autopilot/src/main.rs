@@ -27,6 +27,7 @@ use tokio::sync::mpsc;
 
 mod hw_sim;
 mod log_dir;
+mod log_writer;
 mod physics;
 mod rt;
 use autopilot_core::board::Board as CoreBoard;
@@ -255,6 +256,8 @@ struct Links {
     inbound: mpsc::Receiver<Inbound>,
     outbound: Vec<mpsc::Sender<Vec<u8>>>,
     persist: PersistTx,
+    /// The on-board log's queue (`log_writer`).
+    log: log_writer::LogTx,
     logging: bool,
     stop: Arc<AtomicBool>,
     /// A reboot was accepted: the process starts again once everything is stopped.
@@ -264,6 +267,9 @@ struct Links {
 
 impl Ground for Links {
     fn receive(&mut self) -> Option<flight_loop::Inbound> {
+        if let Some(why) = self.log.take_notice() {
+            return Some(flight_loop::Inbound::LogStopped(why));
+        }
         let (link, peer, bytes) = self.inbound.try_recv().ok()?;
         Some(if bytes.is_empty() {
             flight_loop::Inbound::Closed { link, peer }
@@ -292,6 +298,7 @@ impl Ground for Links {
         if d.reboot {
             self.reboot.store(true, Ordering::Relaxed);
         }
+        self.log.put(d.now.0, d.log);
         if log.is_empty() && d.params.is_none() && d.signing.is_none() && d.mission.is_none() {
             return;
         }
@@ -649,6 +656,11 @@ fn run() -> Result<Ended> {
         mission_path(cli.params.as_deref()).as_deref(),
     )?;
     let hardware = hardware(&cli, sim_addr)?;
+    let log_dir = Arc::new(
+        log_dir::LogDir::open(&cli.log_dir)
+            .with_context(|| format!("--log-dir {}", cli.log_dir.display()))?,
+    );
+    let (log, log_thread) = log_writer::start(log_dir.clone())?;
 
     let runtime = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(1)
@@ -663,6 +675,7 @@ fn run() -> Result<Ended> {
         inbound,
         outbound,
         persist,
+        log,
         logging: cli.tlog.is_some(),
         stop: stop.clone(),
         reboot: reboot.clone(),
@@ -694,6 +707,11 @@ fn run() -> Result<Ended> {
     writer_thread
         .join()
         .map_err(|_| anyhow!("writer thread panicked"))??;
+    // The control thread's end of the log queue is gone with it: what was queued is written
+    // and the file closed before the process ends or starts again.
+    log_thread
+        .join()
+        .map_err(|_| anyhow!("log writer thread panicked"))?;
     let mut rebooting = reboot.load(Ordering::Relaxed);
     if rebooting {
         // The links still run: the reboot's ACK and last texts go out. A SIGINT or SIGTERM

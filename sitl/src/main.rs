@@ -189,6 +189,10 @@ struct UpArgs {
     #[arg(long, value_name = "BOARD", num_args = 0..=1,
           default_missing_value = "boards/gy86-pca9685.toml")]
     hw_sim: Option<PathBuf>,
+    /// On-board log directory (DataFlash .bin files, docs/logs.md): instance 0 logs in DIR,
+    /// instance N in DIR/N.
+    #[arg(long, value_name = "DIR", default_value = "logs")]
+    log_dir: PathBuf,
 }
 
 #[derive(Args)]
@@ -340,6 +344,7 @@ fn run_up(args: UpArgs) -> Result<()> {
             default_links: !args.no_default_links,
             params: args.params.clone(),
             hw_sim: args.hw_sim.clone(),
+            log_dir: up::log_dir_of(&args.log_dir, instance),
         });
     }
     up::run(vehicles, args.speed, stop_flag()?)?;

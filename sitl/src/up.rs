@@ -78,6 +78,17 @@ pub struct VehicleSpec {
     pub params: Option<PathBuf>,
     /// The board file its autopilot flies over the device models (`--board B --hw-sim`).
     pub hw_sim: Option<PathBuf>,
+    /// Its on-board log directory ([`log_dir_of`]).
+    pub log_dir: PathBuf,
+}
+
+/// The on-board log directory of `instance` under `--log-dir DIR`: DIR itself for instance 0
+/// (ArduPilot SITL's `logs/`), DIR/N for instance N, so two vehicles never share a file.
+pub fn log_dir_of(dir: &Path, instance: u16) -> PathBuf {
+    match instance {
+        0 => dir.to_path_buf(),
+        n => dir.join(n.to_string()),
+    }
 }
 
 /// A vehicle that is up.
@@ -222,6 +233,7 @@ fn start(
     if let Some(board) = &spec.hw_sim {
         cmd.arg("--board").arg(board).arg("--hw-sim");
     }
+    cmd.arg("--log-dir").arg(&spec.log_dir);
     let child = cmd.spawn()?;
     Ok(Running {
         instance: n,
@@ -322,6 +334,14 @@ fn shut_down(running: &mut Vec<Running>, stop: &AtomicBool) {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn each_instance_logs_in_its_own_directory() {
+        let dir = Path::new("logs");
+        assert_eq!(log_dir_of(dir, 0), Path::new("logs"));
+        assert_eq!(log_dir_of(dir, 3), Path::new("logs/3"));
+        assert_ne!(log_dir_of(dir, 1), log_dir_of(dir, 2));
+    }
 
     #[test]
     fn the_banner_and_the_links_use_the_instances_ports() {

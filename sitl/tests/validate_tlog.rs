@@ -125,6 +125,7 @@ fn record(dir: &Path) -> std::path::PathBuf {
         .args(["--sim", &format!("127.0.0.1:{physics}")])
         .args(["--link", &format!("udpin:127.0.0.1:{link}")])
         .args(["--tlog", s(&tlog), "--params", s(&params)])
+        .args(["--log-dir", s(&dir.join("logs"))])
         .stderr(Stdio::null())
         .spawn()
         .unwrap();

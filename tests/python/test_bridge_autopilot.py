@@ -12,7 +12,7 @@ from conftest import free_udp_port
 
 
 @pytest.fixture
-def vehicle_behind_bridge(bin_path):
+def vehicle_behind_bridge(bin_path, tmp_path):
     physics, vehicle_side, gcs_side = free_udp_port(), free_udp_port(), free_udp_port()
     procs = [
         subprocess.Popen([str(bin_path("sitl")), "serve", "--port", str(physics), "--speed", "1"],
@@ -20,7 +20,8 @@ def vehicle_behind_bridge(bin_path):
         subprocess.Popen([str(bin_path("gcs-bridge")), "--endpoint", f"udpin:127.0.0.1:{vehicle_side}",
                           "--endpoint", f"udpin:127.0.0.1:{gcs_side}"], stderr=subprocess.DEVNULL),
         subprocess.Popen([str(bin_path("autopilot")), "--sim", f"127.0.0.1:{physics}",
-                          "--link", f"udpout:127.0.0.1:{vehicle_side}"], stderr=subprocess.DEVNULL),
+                          "--link", f"udpout:127.0.0.1:{vehicle_side}", "--log-dir", str(tmp_path / "logs")],
+                         stderr=subprocess.DEVNULL),
     ]
     yield gcs_side
     for p in reversed(procs):

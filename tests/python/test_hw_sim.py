@@ -59,10 +59,11 @@ def test_a_board_file_with_the_imu_orientation_left_out_refuses_to_arm(bin_path,
     assert code == 0, err
 
 
-def test_the_board_without_its_i2c_bus_exits_with_the_device_and_the_board_files_line(bin_path):
+def test_the_board_without_its_i2c_bus_exits_with_the_device_and_the_board_files_line(bin_path, tmp_path):
     if shutil.os.path.exists("/dev/i2c-1"):
         pytest.skip("this machine has /dev/i2c-1")
-    run = subprocess.run([str(bin_path("autopilot")), "--board", "boards/gy86-pca9685.toml"],
+    run = subprocess.run([str(bin_path("autopilot")), "--board", "boards/gy86-pca9685.toml",
+                          "--log-dir", str(tmp_path / "logs")],
                          cwd=REPO, capture_output=True, text=True, timeout=20)
     assert run.returncode != 0
     lines = [l for l in run.stderr.splitlines() if l.startswith("autopilot:")]

@@ -40,7 +40,8 @@ def fly(bin_path, tmp_path, name, speed, until_s, extra_args=()):
     wait_bound(physics)
     listener = mavutil.mavlink_connection(f"udpin:127.0.0.1:{gcs}")
     autopilot = subprocess.Popen([str(bin_path("autopilot")), "--sim", f"127.0.0.1:{physics}",
-                                  "--link", f"udpout:127.0.0.1:{gcs}", "--tlog", str(tlog), *extra_args],
+                                  "--link", f"udpout:127.0.0.1:{gcs}", "--tlog", str(tlog),
+                                  "--log-dir", str(tmp_path / f"{name}-logs"), *extra_args],
                                  stderr=subprocess.DEVNULL)
     try:
         deadline = time.monotonic() + 60

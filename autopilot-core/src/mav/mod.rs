@@ -1098,6 +1098,11 @@ impl Services {
         }
     }
 
+    /// Tells every GCS that the on-board log stopped (the shell's writer could not go on).
+    pub fn log_stopped(&mut self, text: &str) {
+        self.say(MavSeverity::MAV_SEVERITY_WARNING, text);
+    }
+
     /// Tells every GCS that the plant sent data that was not used (the shell rate-limits it).
     pub fn bad_plant_data(&mut self, text: &str) {
         self.say(MavSeverity::MAV_SEVERITY_WARNING, text);
