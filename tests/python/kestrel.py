@@ -23,12 +23,14 @@ GCS_SYSID = 255
 class Vehicle:
     """A plant and an autopilot process with a udpin link; `gcs()` connects pymavlink to it."""
 
-    def __init__(self, bin_path, tmp_path, speed="1", extra_args=(), params=None, log_dir=None):
+    def __init__(self, bin_path, tmp_path, speed="1", extra_args=(), params=None, log_dir=None,
+                 preexec_fn=None):
         self.bin_path = bin_path
         self.tmp_path = tmp_path
         self.params = params or tmp_path / "vehicle.parm"
         # The on-board logs go under the test's tmp path, never the working directory.
         self.log_dir = log_dir or tmp_path / "logs"
+        self.preexec_fn = preexec_fn
         self.speed = speed
         self.extra_args = list(extra_args)
         self.sim_port = free_udp_port()
@@ -50,7 +52,8 @@ class Vehicle:
             "--log-dir", str(self.log_dir),
         ] + self.extra_args
         self.autopilot = subprocess.Popen(
-            args, stdout=subprocess.DEVNULL, stderr=open(self.tmp_path / "autopilot.log", "ab")
+            args, stdout=subprocess.DEVNULL, stderr=open(self.tmp_path / "autopilot.log", "ab"),
+            preexec_fn=self.preexec_fn,
         )
 
     def stop_autopilot(self, sig_kill=False):
@@ -221,14 +224,14 @@ def plant_state(port):
 class SitlUp:
     """`sitl up` as a user starts it; `connect(n)` listens on vehicle n's API port like a script."""
 
-    def __init__(self, bin_path, *args, log_dir=None, preexec_fn=None):
+    def __init__(self, bin_path, *args, log_dir=None):
         # The on-board logs (instance 0 in log_dir, N in log_dir/N) go to a directory of the
         # test's, or a temporary one removed at stop: never the working directory.
         self._own_log_dir = log_dir is None
         self.log_dir = pathlib.Path(log_dir or tempfile.mkdtemp(prefix="kestrel-logs-"))
         self.proc = subprocess.Popen([str(bin_path("sitl")), "up", "--log-dir", str(self.log_dir),
                                       *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                                     text=True, preexec_fn=preexec_fn)
+                                     text=True)
         self.conns = []
 
     def connect(self, instance, timeout=10.0):
