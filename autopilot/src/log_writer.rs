@@ -234,7 +234,10 @@ impl LogTx {
 
     /// What the writer has to tell the vehicle (logging stopped), once.
     pub fn take_notice(&self) -> Option<LogStopped> {
-        if !self.shared.noticed.swap(false, Ordering::Acquire) {
+        // A load first: the loop asks many times a step, the writer rarely has anything.
+        if !self.shared.noticed.load(Ordering::Relaxed)
+            || !self.shared.noticed.swap(false, Ordering::Acquire)
+        {
             return None;
         }
         self.shared.lock().notice.take()

@@ -234,32 +234,36 @@ def test_a_sigkill_mid_flight_leaves_a_log_dfreader_reads_to_its_end(bin_path, t
     print(f"killed: {path.name} {len(data)} bytes, {len(records)} records, {tail} bytes cut off")
 
 
-def small_disk(log_dir, size_bytes):
-    """A file system of `size_bytes` for the log directory: a tmpfs where we may mount one
-    (root); else a file-size limit on the autopilot (RLIMIT_FSIZE, SIGXFSZ ignored so the
-    write fails with EFBIG as a full disk's with ENOSPC). Returns (preexec_fn, unmount)."""
+def small_disk(log_dir, floor_bytes, room_bytes):
+    """A log directory with `room_bytes` to fill above the free-space floor: a tmpfs of floor +
+    room where we may mount one (root); else a file-size limit of `room_bytes` on the
+    autopilot (RLIMIT_FSIZE, SIGXFSZ ignored, so the write fails with EFBIG as a full disk's
+    with ENOSPC). Returns (preexec_fn, unmount, size)."""
     log_dir.mkdir(parents=True, exist_ok=True)
     if os.geteuid() == 0:
-        r = subprocess.run(["mount", "-t", "tmpfs", "-o", f"size={size_bytes}", "tmpfs", str(log_dir)],
+        size = floor_bytes + room_bytes
+        r = subprocess.run(["mount", "-t", "tmpfs", "-o", f"size={size}", "tmpfs", str(log_dir)],
                            capture_output=True)
         if r.returncode == 0:
-            return None, lambda: subprocess.run(["umount", str(log_dir)], check=False)
+            return None, lambda: subprocess.run(["umount", str(log_dir)], check=False), size
 
     def limit():
         signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
-        resource.setrlimit(resource.RLIMIT_FSIZE, (size_bytes, size_bytes))
+        resource.setrlimit(resource.RLIMIT_FSIZE, (room_bytes, room_bytes))
 
-    return limit, lambda: None
+    return limit, lambda: None, room_bytes
 
 
 @pytest.mark.xdist_group("up-10")
 def test_a_disk_that_fills_mid_flight_stops_logging_and_the_vehicle_lands(bin_path, tmp_path):
     log_dir = tmp_path / "logs"
-    size = 1 << 20
-    preexec, unmount = small_disk(log_dir, size)
-    # The attitude and the IMU at the loop rate fill a megabyte in seconds; no floor to keep.
+    # LOG_FILE_MB_FREE's least, 10 MB, is kept free; then 2 MiB fill (a tmpfs), or a file-size
+    # limit of 2 MiB where no tmpfs can be mounted.
+    floor_mb = 10
+    preexec, unmount, size = small_disk(log_dir, floor_mb * (1 << 20), 2 << 20)
+    # The attitude and the IMU at the loop rate fill 2 MiB in seconds.
     params = tmp_path / "vehicle.parm"
-    params.write_text(f"LOG_BITMASK {176126 | 1 | (1 << 18)}\nLOG_FILE_MB_FREE 0\n")
+    params.write_text(f"LOG_BITMASK {176126 | 1 | (1 << 18)}\nLOG_FILE_MB_FREE {floor_mb}\n")
     try:
         v = Vehicle(bin_path, tmp_path, speed=SPEED, params=params, log_dir=log_dir,
                     preexec_fn=preexec)
