@@ -17,7 +17,7 @@
 //! one struct.
 
 use crate::board::{Board, Reading};
-use crate::flight_log::LogOutput;
+use crate::flight_log::{FlightLog, LogOutput};
 use crate::loop_stats::{self, LoopStats, LoopWindow};
 use crate::mav::signing::SigningKey;
 use crate::mav::{Event, Outgoing, Services};
@@ -158,6 +158,10 @@ pub struct FlightLoop {
     stats: LoopStats,
     /// A window closed, to go out with the next delivery.
     window: Option<LoopWindow>,
+    /// The on-board log's recorder, stepped after every control step.
+    log: FlightLog,
+    /// What the last step wrote to the motors (RCOU).
+    written: MotorOutputs,
 }
 
 /// Switches the board's motors off if a panic unwinds through the loop.
@@ -177,7 +181,10 @@ impl FlightLoop {
     /// The loop around `services` at `rate_hz` (the board's sample rate).
     pub fn new(services: Services, rate_hz: u16) -> FlightLoop {
         let period_us = 1_000_000 / u64::from(rate_hz.max(1));
+        let log = FlightLog::new(services.vehicle().params());
         FlightLoop {
+            log,
+            written: MotorOutputs { pwm_us: [0.0; 4] },
             services,
             clock: Clock::new(period_us),
             waiting_said: None,
@@ -208,7 +215,7 @@ impl FlightLoop {
         let board = &mut *guard.0;
         let ended = self.fly(board, ground);
         let now = self.clock.extrapolated(board.monotonic());
-        self.flush(now, ground);
+        self.flush(now, ground, false);
         let off = board.motors_off();
         match ended {
             Err(e) => {
@@ -235,14 +242,16 @@ impl FlightLoop {
                         self.services.rc_input(now, rc);
                     }
                     let out = self.services.step(now, &s.sensors, s.power);
-                    board.write_motors(&self.safe(out))?;
+                    self.written = self.safe(out);
+                    board.write_motors(&self.written)?;
                     now
                 }
                 Reading::Lost => {
                     let now = self.clock.lost(mono);
                     self.drain(now, ground);
                     let out = self.services.step(now, &SensorInputs::default(), None);
-                    board.write_motors(&self.safe(out))?;
+                    self.written = self.safe(out);
+                    board.write_motors(&self.written)?;
                     now
                 }
                 Reading::Silent => {
@@ -266,7 +275,7 @@ impl FlightLoop {
                 self.complained = Some(now);
                 self.services.bad_plant_data(&text);
             }
-            self.flush(now, ground);
+            self.flush(now, ground, stepped);
             if stepped {
                 let end = board.monotonic();
                 if let Some(w) = self.stats.record(now, mono, end) {
@@ -316,9 +325,17 @@ impl FlightLoop {
         }
     }
 
-    fn flush<G: Ground>(&mut self, now: Micros, ground: &mut G) {
+    fn flush<G: Ground>(&mut self, now: Micros, ground: &mut G, stepped: bool) {
         let received = self.services.take_received();
         let frames = self.services.poll(now);
+        let window = self.window.take();
+        // Records only of control steps: vehicle time of a silence is the board's guess.
+        let log = if stepped {
+            self.log
+                .step(now, &mut self.services, &self.written, window.as_ref())
+        } else {
+            LogOutput::default()
+        };
         let (mut params_changed, mut signing, mut mission) = (false, None, false);
         let mut reboot = false;
         for e in self.services.take_events() {
@@ -338,8 +355,8 @@ impl FlightLoop {
             params,
             signing,
             mission: mission.then(|| self.services.mission_file()),
-            loop_window: self.window.take(),
-            log: LogOutput::default(),
+            loop_window: window,
+            log,
             reboot,
         });
     }

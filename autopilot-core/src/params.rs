@@ -389,6 +389,12 @@ param_table! {
     AhrsTrimX = "AHRS_TRIM_X", Real32, 0.0, -0.1745, 0.1745, "rad", "Board level, roll: the board's roll on a level vehicle, taken out of every IMU sample (level calibration, MAV_CMD_PREFLIGHT_CALIBRATION param5 2)";
     AhrsTrimY = "AHRS_TRIM_Y", Real32, 0.0, -0.1745, 0.1745, "rad", "Board level, pitch";
     Baro1GndPress = "BARO1_GND_PRESS", Real32, 0.0, 0.0, 120_000.0, "Pa", "Barometer ground pressure, the height datum: set from the first sample at boot and by the barometer calibration (MAV_CMD_PREFLIGHT_CALIBRATION param3); volatile, as ArduPilot's";
+    LogBitmask = "LOG_BITMASK", Int32, 176_126.0, 0.0, 2_147_483_647.0, "", "On-board log messages, ArduCopter's bits: 0 ATTITUDE_FAST (ATT, RATE at the loop rate), 1 ATTITUDE_MED (at 10 Hz), 2 GPS, 3 PM, 4 CTUN, 6 RCIN, 7 IMU (25 Hz, and BARO), 8 CMD, 9 CURRENT (BAT), 10 RCOUT, 12 PID, 13 COMPASS, 18 IMU_FAST (IMU at the loop rate)";
+    LogDisarmed = "LOG_DISARMED", Int8, 0.0, 0.0, 1.0, "", "On-board log while disarmed: 0 only while armed (and 15 s after disarming), the file opened at arming; 1 from boot";
+    LogFileDsrmrot = "LOG_FILE_DSRMROT", Int8, 0.0, 0.0, 1.0, "", "1: close the log file 15 s after disarming, so the next arming starts a new one";
+    LogMaxFiles = "LOG_MAX_FILES", Int16, 500.0, 2.0, 1024.0, "", "Log file numbers run 1..LOG_MAX_FILES, then from 1 again (the oldest replaced)";
+    LogFileMbFree = "LOG_FILE_MB_FREE", Int16, 500.0, 10.0, 1000.0, "MB", "Free space kept on the log disk: old logs are removed to keep it, and logging stops if even then it is not free";
+    LogBackendType = "LOG_BACKEND_TYPE", Int8, 1.0, 0.0, 1.0, "", "On-board log backend: 0 none (no logging), 1 file";
 }
 
 /// The parameters of one attitude axis's loop, by role: what the vehicle reads to build that

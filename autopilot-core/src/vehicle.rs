@@ -667,6 +667,11 @@ impl Vehicle {
         self.test_outputs.filter(|_| !self.armed)
     }
 
+    /// Collective thrust at full motor speed, N (what CTUN's throttle figures are shares of).
+    pub fn max_thrust(&self) -> f64 {
+        self.cfg.max_thrust
+    }
+
     /// The parameter table's current values.
     pub fn params(&self) -> &Params {
         &self.params

@@ -250,8 +250,8 @@ pub const FFK: Format = Format {
 };
 
 const ALL: &[Format] = &[
-    PARM, MODE, EV, ERR, MSG, IMU, ATT, RATE, PIDR, PIDP, PIDY, PIDA, CTUN, BARO, MAG, GPS,
-    XKFK, POS, RCIN, RCOU, BAT, PM, CMD, DSF, FFK,
+    PARM, MODE, EV, ERR, MSG, IMU, ATT, RATE, PIDR, PIDP, PIDY, PIDA, CTUN, BARO, MAG, GPS, XKFK,
+    POS, RCIN, RCOU, BAT, PM, CMD, DSF, FFK,
 ];
 
 /// Every format of the log, so the header declares them all.

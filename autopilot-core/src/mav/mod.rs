@@ -154,6 +154,24 @@ pub struct Services {
     magcal: magcal::MagCal,
     /// The IMU and barometer calibrations (`calibration.rs`).
     calibration: calibration::State,
+    /// Every STATUSTEXT said since the flight log last took them (at most
+    /// [`LOG_TEXTS_MAX`]: a loop that never takes them keeps only the first).
+    log_texts: Vec<String>,
+    /// Why the mode last changed (ArduPilot's ModeReason number), for the flight log.
+    mode_reason: u8,
+}
+
+/// STATUSTEXTs kept for the flight log between two steps at most.
+pub const LOG_TEXTS_MAX: usize = 64;
+
+/// ArduPilot's ModeReason numbers the services give.
+pub mod mode_reason {
+    /// ModeReason::UNKNOWN.
+    pub const UNKNOWN: u8 = 0;
+    /// ModeReason::RC_COMMAND: the mode switch.
+    pub const RC_COMMAND: u8 = 1;
+    /// ModeReason::GCS_COMMAND.
+    pub const GCS_COMMAND: u8 = 2;
 }
 
 impl Services {
@@ -200,7 +218,45 @@ impl Services {
             setup: setup::State::default(),
             magcal: magcal::MagCal::default(),
             calibration: calibration::State::default(),
+            log_texts: Vec::new(),
+            mode_reason: mode_reason::UNKNOWN,
         }
+    }
+
+    /// The samples of the last step as the vehicle used them (calibrations applied).
+    pub fn sensors(&self) -> &SensorInputs {
+        &self.sensors
+    }
+
+    /// The battery monitor's reading (None before the plant reported a battery).
+    pub fn battery_reading(&self) -> Option<battery::Reading> {
+        self.battery
+            .reading(&battery::Settings::of(self.vehicle.params()))
+    }
+
+    /// The pilot's channels now (a live override, else the receiver's), µs.
+    pub fn rc_pulses(&self) -> [Option<u16>; pilot::CHANNELS] {
+        self.rc_view(self.now).pulses
+    }
+
+    /// The mission list (item 0 home).
+    pub fn mission_items(&self) -> &[crate::mission::Item] {
+        self.mission.items(crate::mission::MissionType::Mission)
+    }
+
+    /// Home, once set.
+    pub fn home(&self) -> Option<crate::nav::GeoPoint> {
+        self.home
+    }
+
+    /// Why the mode last changed (ArduPilot's ModeReason number; [`mode_reason`]).
+    pub fn mode_reason(&self) -> u8 {
+        self.mode_reason
+    }
+
+    /// The STATUSTEXTs said since the last call, for the flight log.
+    pub fn take_log_texts(&mut self) -> Vec<String> {
+        std::mem::take(&mut self.log_texts)
     }
 
     /// The vehicle core.
@@ -531,13 +587,21 @@ impl Services {
 
     /// A text to every link: one STATUSTEXT, or MAVLink 2 chunks when longer than 50 bytes.
     fn say(&mut self, severity: MavSeverity, text: &str) {
+        self.keep_for_log(text);
         for t in text::statustexts(severity, text, &mut self.text_ids) {
             self.broadcast(&MavMessage::STATUSTEXT(t));
         }
     }
 
+    fn keep_for_log(&mut self, text: &str) {
+        if self.log_texts.len() < LOG_TEXTS_MAX {
+            self.log_texts.push(text.to_string());
+        }
+    }
+
     /// A text to one link only (answers to that link's requests), chunked as [`Self::say`].
     fn tell(&mut self, link: usize, severity: MavSeverity, text: &str) {
+        self.keep_for_log(text);
         for t in text::statustexts(severity, text, &mut self.text_ids) {
             self.reply(link, &MavMessage::STATUSTEXT(t));
         }
@@ -605,6 +669,7 @@ impl Services {
     /// LAND, as ArduCopter's `set_mode_RTL_or_land_with_pause`. The mode flown.
     fn rtl_or_land(&mut self) -> crate::Mode {
         self.takeoff = None;
+        self.mode_reason = mode_reason::UNKNOWN;
         match self.vehicle.try_set_mode(crate::Mode::Rtl) {
             Ok(()) => crate::Mode::Rtl,
             Err(_) => self.land_now(),
@@ -614,6 +679,7 @@ impl Services {
     /// A failsafe's LAND where it is.
     fn land_now(&mut self) -> crate::Mode {
         self.takeoff = None;
+        self.mode_reason = mode_reason::UNKNOWN;
         self.vehicle.set_mode(crate::Mode::Land);
         crate::Mode::Land
     }
@@ -842,6 +908,7 @@ impl Services {
     }
 
     fn set_mode(&mut self, mode: crate::Mode) {
+        self.mode_reason = mode_reason::GCS_COMMAND;
         self.modes.intended = Some(mode);
         if mode != self.vehicle.mode() {
             self.takeoff = None;

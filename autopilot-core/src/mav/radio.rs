@@ -518,7 +518,9 @@ impl Services {
         match crate::Mode::try_from(number) {
             Ok(mode) if mode != self.vehicle.mode() => {
                 // The GCS's path: ArduCopter's refusal, or the change announced.
-                self.change_mode(mode);
+                if self.change_mode(mode) {
+                    self.mode_reason = super::mode_reason::RC_COMMAND;
+                }
             }
             Ok(_) => {}
             Err(_) => self.say(

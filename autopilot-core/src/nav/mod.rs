@@ -344,7 +344,7 @@ impl Default for NavFilter {
 }
 
 /// Barometric height of `pa` above `reference_pa` (ISA troposphere), m.
-fn baro_height(pa: f64, reference_pa: f64) -> f64 {
+pub fn baro_height(pa: f64, reference_pa: f64) -> f64 {
     44_330.77 * (1.0 - (pa / reference_pa).powf(0.190_263))
 }
 
