@@ -28,11 +28,12 @@ from kestrel import Vehicle, attitude_target, command, wait_for
 # The vehicle's clock runs at twice the wall's: every check is on the log's TimeUS.
 SPEED = "2"
 GUIDED_NOGPS, LAND = 20, 9
-# With the default LOG_BITMASK (ATTITUDE_MED, IMU): ATT at 10 Hz, IMU at 25 Hz (the
-# recorder's documented rates, docs/logs.md).
-ATT_HZ, IMU_HZ = 10.0, 25.0
-# ATT's Roll and Pitch are centidegrees: the log's resolution.
-ATT_RESOLUTION_DEG = 0.01
+# The default LOG_BITMASK and ATTITUDE_FAST: ATT at the loop rate (400 Hz), IMU at 25 Hz (the
+# recorder's documented rates, docs/flight-log.md).
+LOG_BITMASK = 176126 | 1
+ATT_HZ, IMU_HZ = 400.0, 25.0
+# ATT's Roll and Pitch are float32 degrees, ATTITUDE's float32 radians: the log's resolution.
+ATT_RESOLUTION_DEG = 1e-3
 HEAD = b"\xa3\x95"
 FMT_ID, FMT_LEN = 128, 89
 
@@ -80,6 +81,7 @@ log = DFReader.DFReader_binary(sys.argv[1], zero_time_base=True)
 n = 0
 while log.recv_msg() is not None:
     n += 1
+log.close()
 print("records", n)
 """
 
@@ -106,6 +108,7 @@ def read_dfreader(path):
             if m is None:
                 break
             msgs.append(m)
+        log.close()
     return msgs
 
 
@@ -159,7 +162,9 @@ def texts(m):
 
 @pytest.mark.xdist_group("up-10")
 def test_a_flight_leaves_a_log_pymavlink_reads_clean_at_the_documented_rates(bin_path, tmp_path):
-    v = Vehicle(bin_path, tmp_path, speed=SPEED)
+    params = tmp_path / "vehicle.parm"
+    params.write_text(f"LOG_BITMASK {LOG_BITMASK}\n")
+    v = Vehicle(bin_path, tmp_path, speed=SPEED, params=params)
     attitudes = []
     try:
         m = v.gcs()
@@ -196,13 +201,14 @@ def test_a_flight_leaves_a_log_pymavlink_reads_clean_at_the_documented_rates(bin
     assert abs(att_hz - ATT_HZ) < 0.02 * ATT_HZ, att_hz
     assert abs(imu_hz - IMU_HZ) < 0.02 * IMU_HZ, imu_hz
 
-    # ATT and ATTITUDE at the same vehicle instants: the same estimate, to the log's resolution.
-    att = {x.TimeUS // 1000: x for x in msgs if x.get_type() == "ATT" and x.TimeUS % 1000 == 0}
+    # ATT and ATTITUDE of the same steps (2.5 ms apart, so one ATT per millisecond of
+    # ATTITUDE's time_boot_ms): the same estimate, to the log's resolution.
+    att = {x.TimeUS // 1000: x for x in msgs if x.get_type() == "ATT"}
     common = [(a, att[a[0]]) for a in attitudes if a[0] in att]
     assert len(common) >= 10, f"{len(common)} common instants of {len(attitudes)} ATTITUDEs"
     worst = max(max(abs(r.Roll - roll), abs(r.Pitch - pitch)) for (_, roll, pitch), r in common)
     print(f"ATT vs ATTITUDE at {len(common)} instants: worst {worst:.4f}°")
-    assert worst <= ATT_RESOLUTION_DEG / 2 + 1e-4, worst
+    assert worst <= ATT_RESOLUTION_DEG, worst
 
 
 @pytest.mark.xdist_group("up-10")
@@ -234,52 +240,64 @@ def test_a_sigkill_mid_flight_leaves_a_log_dfreader_reads_to_its_end(bin_path, t
     print(f"killed: {path.name} {len(data)} bytes, {len(records)} records, {tail} bytes cut off")
 
 
-def small_disk(log_dir, floor_bytes, room_bytes):
-    """A log directory with `room_bytes` to fill above the free-space floor: a tmpfs of floor +
-    room where we may mount one (root); else a file-size limit of `room_bytes` on the
-    autopilot (RLIMIT_FSIZE, SIGXFSZ ignored, so the write fails with EFBIG as a full disk's
-    with ENOSPC). Returns (preexec_fn, unmount, size)."""
-    log_dir.mkdir(parents=True, exist_ok=True)
-    if os.geteuid() == 0:
-        size = floor_bytes + room_bytes
-        r = subprocess.run(["mount", "-t", "tmpfs", "-o", f"size={size}", "tmpfs", str(log_dir)],
-                           capture_output=True)
-        if r.returncode == 0:
-            return None, lambda: subprocess.run(["umount", str(log_dir)], check=False), size
+def file_size_limit(size_bytes):
+    """A preexec_fn that limits the files the autopilot writes to `size_bytes` (RLIMIT_FSIZE;
+    SIGXFSZ ignored, so the write that passes it fails with EFBIG, as one on a full disk fails
+    with ENOSPC): a disk that fills mid-flight, for any user."""
 
     def limit():
         signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
-        resource.setrlimit(resource.RLIMIT_FSIZE, (room_bytes, room_bytes))
+        resource.setrlimit(resource.RLIMIT_FSIZE, (size_bytes, size_bytes))
 
-    return limit, lambda: None, room_bytes
+    return limit
 
 
 @pytest.mark.xdist_group("up-10")
 def test_a_disk_that_fills_mid_flight_stops_logging_and_the_vehicle_lands(bin_path, tmp_path):
-    log_dir = tmp_path / "logs"
-    # LOG_FILE_MB_FREE's least, 10 MB, is kept free; then 2 MiB fill (a tmpfs), or a file-size
-    # limit of 2 MiB where no tmpfs can be mounted.
-    floor_mb = 10
-    preexec, unmount, size = small_disk(log_dir, floor_mb * (1 << 20), 2 << 20)
+    size = 2 << 20
     # The attitude and the IMU at the loop rate fill 2 MiB in seconds.
     params = tmp_path / "vehicle.parm"
-    params.write_text(f"LOG_BITMASK {176126 | 1 | (1 << 18)}\nLOG_FILE_MB_FREE {floor_mb}\n")
+    params.write_text(f"LOG_BITMASK {176126 | 1 | (1 << 18)}\nLOG_FILE_MB_FREE 10\n")
+    v = Vehicle(bin_path, tmp_path, speed=SPEED, params=params, preexec_fn=file_size_limit(size))
     try:
-        v = Vehicle(bin_path, tmp_path, speed=SPEED, params=params, log_dir=log_dir,
-                    preexec_fn=preexec)
+        m = v.gcs()
+        fly(m, climb_s=4.0)
+        said = texts(m)
+        assert v.autopilot.poll() is None, "the autopilot died"
+    finally:
+        v.close()
+    assert "Out of space for logging" in said, said
+    path = newest_log(v.log_dir)
+    data = path.read_bytes()
+    records, tail = walk(data)
+    # What got in is whole records only, and DFReader reads it all.
+    assert tail == 0 and dfreader_count(path) == len(records)
+    assert size - 64 * 1024 < len(data) <= size, len(data)
+    print(f"full at {len(data)} bytes of {size}: {len(records)} records")
+
+
+@pytest.mark.xdist_group("up-10")
+def test_a_disk_below_the_free_space_floor_refuses_the_log_at_arming(bin_path, tmp_path):
+    """A real small file system (a tmpfs: needs root) with less free than LOG_FILE_MB_FREE."""
+    log_dir = tmp_path / "logs"
+    log_dir.mkdir()
+    if os.geteuid() != 0 or subprocess.run(["mount", "-t", "tmpfs", "-o", "size=4m", "tmpfs",
+                                            str(log_dir)], capture_output=True).returncode != 0:
+        pytest.skip("no tmpfs to mount (not root); the floor is tested in log_writer.rs")
+    try:
+        # An old log the floor removes first, then there is still too little.
+        (log_dir / "00000001.BIN").write_bytes(b"\0" * 100_000)
+        (log_dir / "LASTLOG.TXT").write_text("1\r\n")
+        params = tmp_path / "vehicle.parm"
+        params.write_text("LOG_FILE_MB_FREE 10\n")
+        v = Vehicle(bin_path, tmp_path, speed=SPEED, params=params, log_dir=log_dir)
         try:
             m = v.gcs()
-            fly(m, climb_s=4.0)
+            fly(m, climb_s=1.5)
             said = texts(m)
-            assert v.autopilot.poll() is None, "the autopilot died"
         finally:
             v.close()
         assert "Out of space for logging" in said, said
-        path = newest_log(log_dir)
-        data = path.read_bytes()
-        records, tail = walk(data)
-        # What got in is whole records only, and DFReader reads it all.
-        assert tail == 0 and dfreader_count(path) == len(records)
-        print(f"full at {len(data)} bytes of {size}: {len(records)} records")
+        assert log_files(log_dir) == [], "the old log removed, no new one"
     finally:
-        unmount()
+        subprocess.run(["umount", str(log_dir)], check=False)
