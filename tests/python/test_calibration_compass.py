@@ -74,20 +74,30 @@ def settle(m, seconds, instance):
 def tumble(m, instance, timeout_s):
     """Turn the frame in the hand through changing axes (2 s of vehicle time each, about
     90 °/s) until MAG_CAL_REPORT arrives; returns it and the MAG_CAL_PROGRESS seen."""
-    progress = []
+    progress, texts = [], []
     k = 0
     start = plant_state(instance)["time_s"]
     next_change = start
+    beat = 0.0
     while True:
         now = plant_state(instance)["time_s"]
-        assert now - start < timeout_s, f"no MAG_CAL_REPORT in {timeout_s} s: {progress[-3:]}"
+        last = [(p.completion_pct, p.cal_status) for p in progress[-3:]]
+        assert now - start < timeout_s, f"no MAG_CAL_REPORT in {timeout_s} s: {last} {texts[-3:]}"
+        if time.time() - beat > 0.5:
+            # MAVProxy beats once a wall second, which a loaded machine can stretch past the
+            # GCS-lost timeout in vehicle time: this GCS beats too.
+            m.mav.heartbeat_send(mavutil.mavlink.MAV_TYPE_GCS, mavutil.mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+            beat = time.time()
         if now >= next_change:
             p, q, r = (90 * math.sin(1.7 * k), 90 * math.cos(2.3 * k), 90 * math.sin(0.9 * k))
             compass_ctl(instance, f"hand spin {p:.1f} {q:.1f} {r:.1f}")
             k += 1
             next_change = now + 2.0
-        msg = m.recv_match(type=["MAG_CAL_PROGRESS", "MAG_CAL_REPORT"], blocking=True, timeout=0.1)
+        msg = m.recv_match(type=["MAG_CAL_PROGRESS", "MAG_CAL_REPORT", "STATUSTEXT"], blocking=True, timeout=0.1)
         if msg is None:
+            continue
+        if msg.get_type() == "STATUSTEXT":
+            texts.append(msg.text)
             continue
         if msg.get_type() == "MAG_CAL_REPORT":
             return msg, progress

@@ -78,7 +78,10 @@ def test_motor_test_spins_exactly_the_named_motor_and_stops_after_its_timeout(up
     assert (servo.servo1_raw, servo.servo2_raw, servo.servo3_raw, servo.servo4_raw) == (
         1000, 1300, 1000, 1000)
     assert text(m, "finished motor test", timeout=5.0)
-    time.sleep(1.0)
+    # Spinning down with the motor lag: the plant's time, not the wall's, says when.
+    deadline = time.time() + 10
+    while max(rpm()) >= 50 and time.time() < deadline:
+        time.sleep(0.2)
     assert max(rpm()) < 50, rpm()
 
 
