@@ -27,6 +27,7 @@ use tokio::sync::mpsc;
 
 mod hw_sim;
 mod log_dir;
+mod log_store;
 mod physics;
 mod rt;
 use autopilot_core::board::Board as CoreBoard;
@@ -644,6 +645,11 @@ fn run() -> Result<Ended> {
     let stored_key = load_signing(signing_path.as_deref())?;
     let sysid = params.get(autopilot_core::params::Id::SysidThismav) as u8;
     let mut services = services(params, &links, stored_key, cli.tlog.is_some());
+    let log_dir = Arc::new(
+        log_dir::LogDir::open(&cli.log_dir)
+            .with_context(|| format!("--log-dir {}", cli.log_dir.display()))?,
+    );
+    services.set_log_store(Arc::new(log_store::DirStore(log_dir.clone())));
     load_mission(
         &mut services,
         mission_path(cli.params.as_deref()).as_deref(),

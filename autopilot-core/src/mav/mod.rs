@@ -15,6 +15,7 @@ mod ftp;
 pub mod geofence;
 mod guided;
 pub mod link;
+pub mod logs;
 pub mod magcal;
 mod mission;
 mod navstate;
@@ -154,6 +155,8 @@ pub struct Services {
     magcal: magcal::MagCal,
     /// The IMU and barometer calibrations (`calibration.rs`).
     calibration: calibration::State,
+    /// The on-board log download (`logs.rs`).
+    logs: logs::State,
 }
 
 impl Services {
@@ -200,6 +203,7 @@ impl Services {
             setup: setup::State::default(),
             magcal: magcal::MagCal::default(),
             calibration: calibration::State::default(),
+            logs: logs::State::default(),
         }
     }
 
@@ -336,8 +340,12 @@ impl Services {
         let mut out = Vec::new();
         for i in 0..self.links.len() {
             self.links[i].refill(now);
-            if self.send_replies(i, &mut out) && self.send_params(i, &mut out) {
-                self.send_streams(now, i, &mut out);
+            // A log download takes only what the streams leave.
+            if self.send_replies(i, &mut out)
+                && self.send_params(i, &mut out)
+                && self.send_streams(now, i, &mut out)
+            {
+                self.send_logs(i, &mut out);
             }
         }
         out
@@ -427,8 +435,8 @@ impl Services {
     }
 
     /// Due streams in table order. One that does not fit the budget is not queued: it is
-    /// built afresh and tried again next poll.
-    fn send_streams(&mut self, now: Micros, i: usize, out: &mut Vec<Outgoing>) {
+    /// built afresh and tried again next poll; false then (the budget is kept for it).
+    fn send_streams(&mut self, now: Micros, i: usize, out: &mut Vec<Outgoing>) -> bool {
         let mut msgs = Vec::new();
         for s in 0..telemetry::STREAMS.len() {
             if !self.links[i].schedule.is_due(now, s) {
@@ -440,13 +448,14 @@ impl Services {
             let signed = self.signing.enabled();
             let len = payloads.iter().map(|p| frame::framed_len(p, signed)).sum();
             if !self.links[i].fits(len) {
-                return;
+                return false;
             }
             self.links[i].schedule.sent(now, s);
             for p in &payloads {
                 self.send(i, p, out);
             }
         }
+        true
     }
 
     fn snapshot(&self, now: Micros) -> Snapshot<'_> {
@@ -795,6 +804,10 @@ impl Services {
             MavMessage::MISSION_SET_CURRENT(m) => self.mission_set_current(link, m.seq),
             MavMessage::MISSION_ACK(m) => self.mission_gcs_ack(link, from, &m),
             MavMessage::FILE_TRANSFER_PROTOCOL(m) => self.ftp(link, from, &m),
+            MavMessage::LOG_REQUEST_LIST(_)
+            | MavMessage::LOG_REQUEST_DATA(_)
+            | MavMessage::LOG_REQUEST_END(_)
+            | MavMessage::LOG_ERASE(_) => self.log_message(link, &msg),
             MavMessage::TIMESYNC(m) if m.tc1 == 0 => {
                 self.reply(
                     link,
