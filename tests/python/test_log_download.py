@@ -175,7 +175,16 @@ def test_download_through_the_bridge_on_a_57600_baud_pty_while_telemetry_keeps_i
                            (mavutil.mavlink.MAV_DATA_STREAM_EXTRA2, 4),
                            (mavutil.mavlink.MAV_DATA_STREAM_EXTENDED_STATUS, 2)]:
             gcs.mav.request_data_stream_send(1, 1, stream, hz, 1)
-        time.sleep(2)
+        time.sleep(1)
+        # The rates without a download, measured the same way.
+        while gcs.recv_match(blocking=False) is not None:
+            pass
+        before, q0 = {}, time.time()
+        while time.time() - q0 < 3:
+            m = gcs.recv_match(blocking=True, timeout=0.1)
+            if m is not None:
+                before.setdefault(m.get_type(), []).append(time.time())
+        att_before = rate(before.get("ATTITUDE", []), q0, time.time())
         t0 = time.time()
         data, seen = download(gcs, 1, len(logs[1]), timeout=30)
         t1 = time.time()
@@ -184,10 +193,11 @@ def test_download_through_the_bridge_on_a_57600_baud_pty_while_telemetry_keeps_i
         log_rate = len(data) / elapsed
         att = rate(seen.get("ATTITUDE", []), t0, t1)
         hbs = rate(seen.get("HEARTBEAT", []), t0, t1)
-        print(f"log {len(data)} B in {elapsed:.1f} s ({log_rate:.0f} B/s); "
-              f"ATTITUDE {att:.1f} Hz, HEARTBEAT {hbs:.2f} Hz during it")
+        print(f"log {len(data)} B in {elapsed:.1f} s ({log_rate:.0f} B/s); ATTITUDE "
+              f"{att_before:.1f} Hz before, {att:.1f} Hz during it; HEARTBEAT {hbs:.2f} Hz")
         assert elapsed > 1.5, "a 57,600-baud line cannot carry it faster (the budget holds)"
-        assert att >= 8.0, f"ATTITUDE at {att:.1f} Hz while downloading (10 Hz asked)"
+        assert att_before >= 8.0, f"ATTITUDE at {att_before:.1f} Hz before (10 Hz asked)"
+        assert att >= 0.9 * att_before, f"ATTITUDE at {att:.1f} Hz while downloading"
         assert hbs >= 0.7, f"HEARTBEAT at {hbs:.2f} Hz while downloading"
     finally:
         gcs.close()
