@@ -6,7 +6,9 @@ import math
 import os
 import signal
 import socket
+import pathlib
 import subprocess
+import sys
 import time
 
 os.environ.setdefault("MAVLINK20", "1")
@@ -238,3 +240,36 @@ class SitlUp:
         self.proc.send_signal(sig)
         out, err = self.proc.communicate(timeout=15)
         return self.proc.returncode, out, err
+
+
+class MavProxy:
+    """MAVProxy on `master` with `modules`, typed at over stdin as a user would; started when
+    its output shows `ready`."""
+
+    def __init__(self, tmp_path, master, modules, ready, timeout=20.0):
+        self.out_path = tmp_path / "mavproxy.out"
+        self.out = open(self.out_path, "w")
+        self.proc = subprocess.Popen(
+            [sys.executable, str(pathlib.Path(sys.executable).parent / "mavproxy.py"),
+             "--master", master, "--state-basedir", str(tmp_path / "mavproxy"),
+             "--default-modules", modules],
+            stdin=subprocess.PIPE, stdout=self.out, stderr=subprocess.STDOUT, text=True)
+        self.wait(ready, timeout)
+
+    def text(self):
+        return self.out_path.read_text()
+
+    def wait(self, needle, timeout=10.0, count=1):
+        deadline = time.time() + timeout
+        while self.text().count(needle) < count and time.time() < deadline:
+            time.sleep(0.1)
+        assert self.text().count(needle) >= count, f"{needle!r} not seen:\n{self.text()[-3000:]}"
+
+    def type(self, line):
+        self.proc.stdin.write(line + "\n")
+        self.proc.stdin.flush()
+
+    def close(self):
+        self.proc.kill()
+        self.proc.wait(timeout=10)
+        self.out.close()

@@ -7,14 +7,12 @@ errors, a 10° step must still meet the controller bounds after it, and refused 
 calibrations must leave the parameters and their file as they were."""
 
 import math
-import pathlib
-import subprocess
-import sys
 import time
 
 import pytest
 from pymavlink import mavutil
 
+import kestrel
 from conftest import REPO
 from kestrel import (SitlUp, Vehicle, arm_guided, command, plant_control_port, plant_ctl,
                      read_param, up_ports, wait_for)
@@ -97,36 +95,10 @@ def wait_booted(m):
     raise AssertionError("no gyro calibration at boot")
 
 
-class MavProxy:
-    """MAVProxy on `sitl up`'s GCS port, typed at over stdin as a user would."""
-
-    def __init__(self, tmp_path):
-        self.out_path = tmp_path / "mavproxy.out"
-        self.out = open(self.out_path, "w")
-        self.proc = subprocess.Popen(
-            [sys.executable, str(pathlib.Path(sys.executable).parent / "mavproxy.py"),
-             "--master", f"udpin:127.0.0.1:{GCS_PORT}", "--state-basedir", str(tmp_path / "mavproxy"),
-             "--default-modules", "calibration,param,misc"],
-            stdin=subprocess.PIPE, stdout=self.out, stderr=subprocess.STDOUT, text=True)
-        self.wait("Received ", 20)
-
-    def text(self):
-        return self.out_path.read_text()
-
-    def wait(self, needle, timeout=10.0, count=1):
-        deadline = time.time() + timeout
-        while self.text().count(needle) < count and time.time() < deadline:
-            time.sleep(0.1)
-        assert self.text().count(needle) >= count, f"{needle!r} not seen:\n{self.text()[-3000:]}"
-
-    def type(self, line):
-        self.proc.stdin.write(line + "\n")
-        self.proc.stdin.flush()
-
-    def close(self):
-        self.proc.kill()
-        self.proc.wait(timeout=10)
-        self.out.close()
+def MavProxy(tmp_path):  # noqa: N802  (it stands for the class it builds)
+    """MAVProxy on `sitl up`'s GCS port, once it has the parameters."""
+    return kestrel.MavProxy(tmp_path, f"udpin:127.0.0.1:{GCS_PORT}", "calibration,param,misc",
+                            "Received ")
 
 
 @pytest.mark.xdist_group("up-6")

@@ -9,7 +9,6 @@ import pathlib
 import random
 import select
 import subprocess
-import sys
 import threading
 import time
 import tty
@@ -18,7 +17,7 @@ import pytest
 from pymavlink import mavutil
 
 from conftest import free_udp_port
-from kestrel import Vehicle
+from kestrel import MavProxy, Vehicle
 
 ALL = 0xFFFFFFFF
 
@@ -35,43 +34,11 @@ def place_logs(log_dir: pathlib.Path, sizes, seed=7):
     return logs
 
 
-class MavProxy:
-    """MAVProxy with its log module on `master`, typed at over stdin as a user would."""
-
-    def __init__(self, tmp_path, master):
-        self.out_path = tmp_path / "mavproxy.out"
-        self.out = open(self.out_path, "w")
-        self.proc = subprocess.Popen(
-            [sys.executable, str(pathlib.Path(sys.executable).parent / "mavproxy.py"),
-             "--master", master, "--state-basedir", str(tmp_path / "mavproxy"),
-             "--default-modules", "log"],
-            stdin=subprocess.PIPE, stdout=self.out, stderr=subprocess.STDOUT, text=True)
-        self.wait("online system 1", 20)
-
-    def text(self):
-        return self.out_path.read_text()
-
-    def wait(self, needle, timeout=10.0):
-        deadline = time.time() + timeout
-        while needle not in self.text() and time.time() < deadline:
-            time.sleep(0.1)
-        assert needle in self.text(), f"{needle!r} not seen:\n{self.text()[-3000:]}"
-
-    def type(self, line):
-        self.proc.stdin.write(line + "\n")
-        self.proc.stdin.flush()
-
-    def close(self):
-        self.proc.kill()
-        self.proc.wait(timeout=10)
-        self.out.close()
-
-
 @pytest.mark.xdist_group("up-11")
 def test_mavproxy_lists_downloads_byte_identical_logs_and_erases_them(bin_path, tmp_path):
     logs = place_logs(tmp_path / "logs", [3_000, 61_001, 7_777])
     v = Vehicle(bin_path, tmp_path, extra_args=["--log-dir", str(tmp_path / "logs")])
-    mp = MavProxy(tmp_path, f"udpout:127.0.0.1:{v.link_port}")
+    mp = MavProxy(tmp_path, f"udpout:127.0.0.1:{v.link_port}", "log", "online system 1")
     try:
         mp.type("log list")
         for n, data in logs.items():
@@ -111,8 +78,9 @@ def pty_pair(tmp_path):
             r, _, _ = select.select([a, b], [], [], 0.1)
             for fd in r:
                 try:
-                    data = os.read(fd, 4096)
-                    os.write(b if fd == a else a, data)
+                    data = memoryview(os.read(fd, 4096))
+                    while data:  # a tty takes part of a write when its buffer is full
+                        data = data[os.write(b if fd == a else a, data):]
                 except OSError:
                     pass  # EIO while no one has the other end open yet
 
@@ -123,15 +91,15 @@ def pty_pair(tmp_path):
 
 def download(gcs, log_id, size, timeout):
     """A download as MAVProxy does it: all from 0, then the gaps re-requested after 0.7 s of
-    silence. The bytes, and the messages seen meanwhile by type with their arrival times."""
-    got, seen = {}, {}
+    silence. The bytes, and the messages seen meanwhile (`Seen`)."""
+    got, seen = {}, Seen()
     gcs.mav.log_request_data_send(1, 1, log_id, 0, ALL)
     last = time.time()
     deadline = time.time() + timeout
     while sum(len(c) for c in got.values()) < size and time.time() < deadline:
         m = gcs.recv_match(blocking=True, timeout=0.1)
         if m is not None:
-            seen.setdefault(m.get_type(), []).append(time.time())
+            seen.add(m)
             if m.get_type() == "LOG_DATA" and m.id == log_id and m.count:
                 got[m.ofs] = bytes(m.data[:m.count])
                 last = time.time()
@@ -146,9 +114,25 @@ def download(gcs, log_id, size, timeout):
     return data, seen
 
 
-def rate(times, t0, t1):
-    inside = [t for t in times if t0 <= t <= t1]
-    return len(inside) / (t1 - t0)
+class Seen:
+    """Messages counted by type on the vehicle's clock (ATTITUDE's time_boot_ms): in lockstep
+    with the plant that clock runs slower than the wall on a loaded machine, and the rates are
+    the vehicle's."""
+
+    def __init__(self):
+        self.counts, self.boot_ms = {}, []
+
+    def add(self, m):
+        self.counts[m.get_type()] = self.counts.get(m.get_type(), 0) + 1
+        if m.get_type() == "ATTITUDE":
+            self.boot_ms.append(m.time_boot_ms)
+
+    def rate(self, type_):
+        """Per second of vehicle time."""
+        return self.counts.get(type_, 0) / self.vehicle_seconds()
+
+    def vehicle_seconds(self):
+        return (max(self.boot_ms) - min(self.boot_ms)) / 1000.0
 
 
 @pytest.mark.xdist_group("up-12")
@@ -179,23 +163,23 @@ def test_download_through_the_bridge_on_a_57600_baud_pty_while_telemetry_keeps_i
         # The rates without a download, measured the same way.
         while gcs.recv_match(blocking=False) is not None:
             pass
-        before, q0 = {}, time.time()
+        before, q0 = Seen(), time.time()
         while time.time() - q0 < 3:
             m = gcs.recv_match(blocking=True, timeout=0.1)
             if m is not None:
-                before.setdefault(m.get_type(), []).append(time.time())
-        att_before = rate(before.get("ATTITUDE", []), q0, time.time())
+                before.add(m)
+        att_before = before.rate("ATTITUDE")
         t0 = time.time()
         data, seen = download(gcs, 1, len(logs[1]), timeout=30)
         t1 = time.time()
         assert data == logs[1], f"{len(data)} of {len(logs[1])} bytes, or they differ"
-        elapsed = t1 - t0
+        elapsed = seen.vehicle_seconds()
         log_rate = len(data) / elapsed
-        att = rate(seen.get("ATTITUDE", []), t0, t1)
-        hbs = rate(seen.get("HEARTBEAT", []), t0, t1)
-        print(f"log {len(data)} B in {elapsed:.1f} s ({log_rate:.0f} B/s); ATTITUDE "
+        att, hbs = seen.rate("ATTITUDE"), seen.rate("HEARTBEAT")
+        print(f"log {len(data)} B in {elapsed:.1f} s of vehicle time ({t1 - t0:.1f} s wall, "
+              f"{log_rate:.0f} B/s); ATTITUDE "
               f"{att_before:.1f} Hz before, {att:.1f} Hz during it; HEARTBEAT {hbs:.2f} Hz")
-        assert elapsed > 1.5, "a 57,600-baud line cannot carry it faster (the budget holds)"
+        assert log_rate <= 0.8 * 5760, "the vehicle keeps to 80 % of the line (its serial budget)"
         assert att_before >= 8.0, f"ATTITUDE at {att_before:.1f} Hz before (10 Hz asked)"
         assert att >= 0.9 * att_before, f"ATTITUDE at {att:.1f} Hz while downloading"
         assert hbs >= 0.7, f"HEARTBEAT at {hbs:.2f} Hz while downloading"
