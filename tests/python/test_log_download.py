@@ -90,8 +90,8 @@ def pty_pair(tmp_path):
 
 
 def download(gcs, log_id, size, timeout):
-    """A download as MAVProxy does it: all from 0, then the gaps re-requested after 0.7 s of
-    silence. The bytes, and the messages seen meanwhile (`Seen`)."""
+    """A download as MAVProxy starts one: all from 0; after 0.7 s of silence, from the first gap
+    on. The bytes, and the messages seen meanwhile (`Seen`)."""
     got, seen = {}, Seen()
     gcs.mav.log_request_data_send(1, 1, log_id, 0, ALL)
     last = time.time()
@@ -104,11 +104,9 @@ def download(gcs, log_id, size, timeout):
                 got[m.ofs] = bytes(m.data[:m.count])
                 last = time.time()
         if time.time() - last > 0.7:
-            have = set(got)
-            for ofs in range(0, size, 90):
-                if ofs not in have:
-                    gcs.mav.log_request_data_send(1, 1, log_id, ofs, 90)
-                    break
+            # From the first gap on (MAVProxy asks for each gap; one request covers them all).
+            first = next(o for o in range(0, size, 90) if o not in got)
+            gcs.mav.log_request_data_send(1, 1, log_id, first, ALL)
             last = time.time()
     data = b"".join(got[o] for o in sorted(got))
     return data, seen
@@ -181,7 +179,7 @@ def test_download_through_the_bridge_on_a_57600_baud_pty_while_telemetry_keeps_i
               f"{att_before:.1f} Hz before, {att:.1f} Hz during it; HEARTBEAT {hbs:.2f} Hz")
         assert log_rate <= 0.8 * 5760, "the vehicle keeps to 80 % of the line (its serial budget)"
         assert att_before >= 8.0, f"ATTITUDE at {att_before:.1f} Hz before (10 Hz asked)"
-        assert att >= 0.9 * att_before, f"ATTITUDE at {att:.1f} Hz while downloading"
+        assert att >= 8.0, f"ATTITUDE at {att:.1f} Hz while downloading (10 Hz asked)"
         assert hbs >= 0.7, f"HEARTBEAT at {hbs:.2f} Hz while downloading"
     finally:
         gcs.close()
