@@ -6,6 +6,7 @@
 //! seed give bit-identical runs.
 
 pub mod airframe;
+pub mod binlog;
 pub mod battery;
 pub mod bench_data;
 pub mod calibrate;

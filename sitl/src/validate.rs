@@ -7,7 +7,9 @@
 //!   Kestrel `.tlog`
 //!   (8-byte big-endian µs stamp + one MAVLink frame per record) whose SERVO_OUTPUT_RAW gives
 //!   the PWM and ATTITUDE the angles, each on the message's own clock (`time_usec`,
-//!   `time_boot_ms`), not the stamps.
+//!   `time_boot_ms`), not the stamps; or an ArduPilot DataFlash `.bin` (recognised by its
+//!   first bytes, an FMT record) whose RCOU `C1..C4` give the PWM and ATT `Roll,Pitch,Yaw`
+//!   the angles, each on its `TimeUS`. All three become one [`Log`]: one replay after reading.
 //! - Replay of PWM: the plant starts at the log's first attitude, at rest, with the rotors at
 //!   hover speed when the first PWM runs the motors (stopped otherwise), on the bench or
 //!   airborne; the recorded PWM is held from each sample to the next (zero-order hold) and the
@@ -28,6 +30,7 @@ use mavlink::dialects::ardupilotmega::MavMessage;
 use serde::Serialize;
 
 use crate::airframe::Airframe;
+use crate::binlog::{self, BinError};
 use crate::calibrate::table::{Table, TableError};
 use crate::chart::{Panel, Series, Style};
 use crate::plant::{InitialState, OptionsError, Plant, PlantOptions};
@@ -52,6 +55,9 @@ pub enum ValidateError {
         /// The I/O error.
         source: std::io::Error,
     },
+    /// A `.bin` is not a DataFlash log, or a record lacks a field (names file and offset).
+    #[error(transparent)]
+    Bin(#[from] BinError),
     /// A tlog record is not what the format says.
     #[error("{file}: record at byte {offset}: {reason}")]
     Tlog {
@@ -87,6 +93,8 @@ pub struct Log {
     pub targets: Vec<(f64, [f64; 3])>,
     /// Measured roll, pitch, yaw (degrees, yaw unwrapped), by time (s), increasing.
     pub attitude: Vec<(f64, [f64; 3])>,
+    /// What the reading lost without refusing the file (a `.bin` cut off mid-record).
+    pub warnings: Vec<String>,
 }
 
 /// The columns of the PWM, either naming.
@@ -97,21 +105,72 @@ const PWM_NAMES: [[&str; 4]; 2] = [
 const ANGLES: [&str; 3] = ["roll_deg", "pitch_deg", "yaw_deg"];
 const TARGETS: [&str; 3] = ["roll_target_deg", "pitch_target_deg", "yaw_target_deg"];
 
-/// Reads a log: a `.tlog` by its extension, a CSV otherwise.
+/// Reads a log: a DataFlash log by its content (whatever its name; a `.bin` that is not one
+/// is refused), a `.tlog` by its extension, a CSV otherwise.
 pub fn read(path: &Path) -> Result<Log, ValidateError> {
-    if path.extension().is_some_and(|e| e == "tlog") {
-        let bytes = std::fs::read(path).map_err(|source| ValidateError::Io {
-            file: path.to_owned(),
-            source,
-        })?;
+    let io = |source| ValidateError::Io {
+        file: path.to_owned(),
+        source,
+    };
+    let bytes = std::fs::read(path).map_err(io)?;
+    let ext = |e: &str| path.extension().is_some_and(|x| x.eq_ignore_ascii_case(e));
+    if binlog::is_dataflash(&bytes) || ext("bin") {
+        parse_bin(&bytes, path)
+    } else if ext("tlog") {
         parse_tlog(&bytes, path)
     } else {
-        let text = std::fs::read_to_string(path).map_err(|source| ValidateError::Io {
-            file: path.to_owned(),
-            source,
-        })?;
+        let text = String::from_utf8(bytes)
+            .map_err(|e| io(std::io::Error::new(std::io::ErrorKind::InvalidData, e)))?;
         parse_csv(&text, path)
     }
+}
+
+/// The motors' PWM in RCOU: channels 1-4 are motors 1-4, as SERVO_OUTPUT_RAW's servo1..4
+/// (the vehicle's telemetry sends `pwm_us[0..4]` there; ArduCopter's default
+/// `SERVOn_FUNCTION` puts Motor1..4 on outputs 1-4). Channels beyond 4 are not motors here.
+const RCOU_MOTORS: [&str; 4] = ["C1", "C2", "C3", "C4"];
+/// The attitude in ATT, degrees (centidegrees in the file: its resolution).
+const ATT_ANGLES: [&str; 3] = ["Roll", "Pitch", "Yaw"];
+
+/// Parses an ArduPilot DataFlash log: RCOU `C1..C4` (µs) and ATT `Roll,Pitch,Yaw` (degrees),
+/// each on its `TimeUS`; other records are skipped. `file` names it in errors; a file cut off
+/// mid-record reads up to the cut and says so in [`Log::warnings`].
+pub fn parse_bin(bytes: &[u8], file: &Path) -> Result<Log, ValidateError> {
+    let mut log = Log::default();
+    let mut yaw_prev = None;
+    let fields = |r: &kestrel_dataflash::Record, labels: &[&str]| -> Result<Vec<f64>, String> {
+        labels.iter().map(|l| binlog::field(r, l)).collect()
+    };
+    log.warnings = binlog::for_each(bytes, file, |r| {
+        match r.name() {
+            "ATT" => {
+                let (t, a) = (binlog::time_s(r)?, fields(r, &ATT_ANGLES)?);
+                let yaw = yaw_prev.map_or(a[2], |p| unwrap_deg(a[2], p));
+                yaw_prev = Some(yaw);
+                push_increasing(&mut log.attitude, t, [a[0], a[1], yaw]);
+            }
+            "RCOU" => {
+                let (t, p) = (binlog::time_s(r)?, fields(r, &RCOU_MOTORS)?);
+                push_increasing(&mut log.pwm, t, [p[0], p[1], p[2], p[3]]);
+            }
+            _ => {}
+        }
+        Ok(())
+    })?;
+    let missing = if log.pwm.is_empty() {
+        Some("no RCOU records (the motors' PWM, C1..C4)")
+    } else if log.attitude.is_empty() {
+        Some("no ATT records (the attitude, Roll, Pitch, Yaw)")
+    } else {
+        None
+    };
+    if let Some(reason) = missing {
+        return Err(ValidateError::Content {
+            file: file.to_owned(),
+            reason: reason.into(),
+        });
+    }
+    check(log, file)
 }
 
 /// Parses a CSV log; `file` names it in errors.
@@ -153,9 +212,9 @@ pub fn parse_csv(text: &str, file: &Path) -> Result<Log, ValidateError> {
 
 fn check(log: Log, file: &Path) -> Result<Log, ValidateError> {
     let missing = if log.pwm.len() < 2 && log.targets.len() < 2 {
-        Some("fewer than two input samples (SERVO_OUTPUT_RAW, pwm or target columns)")
+        Some("fewer than two input samples (RCOU, SERVO_OUTPUT_RAW, pwm or target columns)")
     } else if log.attitude.len() < 2 {
-        Some("fewer than two attitude samples (ATTITUDE or roll_deg, pitch_deg, yaw_deg)")
+        Some("fewer than two attitude samples (ATT, ATTITUDE or roll_deg, pitch_deg, yaw_deg)")
     } else {
         None
     };

@@ -16,7 +16,8 @@ use crate::{load_airframe, write};
 pub struct ValidateArgs {
     /// The log: a CSV (`t_s`; `pwm1..pwm4`, `pwm1_us..pwm4_us` or
     /// `roll_target_deg,pitch_target_deg,yaw_target_deg`; `roll_deg,pitch_deg,yaw_deg`) or a
-    /// Kestrel `.tlog` (SERVO_OUTPUT_RAW and ATTITUDE).
+    /// Kestrel `.tlog` (SERVO_OUTPUT_RAW and ATTITUDE) or an ArduPilot DataFlash `.bin` (RCOU
+    /// C1..C4 and ATT Roll, Pitch, Yaw; recognised by its content).
     #[arg(value_name = "LOG")]
     log: PathBuf,
     /// Airframe of the model (default: the paper's quad).
@@ -41,6 +42,9 @@ pub struct ValidateArgs {
 pub fn run(args: ValidateArgs) -> Result<()> {
     let (airframe, _) = load_airframe(args.airframe.as_ref())?;
     let log = validate::read(&args.log)?;
+    for w in &log.warnings {
+        tracing::warn!("{w}");
+    }
     let params = match &args.params {
         Some(path) => sitl::files::read_params(path)?,
         None => Vec::new(),
