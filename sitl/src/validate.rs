@@ -528,6 +528,39 @@ mod tests {
     }
 
     #[test]
+    fn a_bin_is_read_by_label_whatever_the_fields_order() {
+        use kestrel_dataflash::{Field, Format, Writer, write};
+        let att = Format {
+            id: 1,
+            name: "ATT",
+            types: "CccQ",
+            labels: "Yaw,Pitch,Roll,TimeUS",
+            units: "hdds",
+            mults: "BBBF",
+        };
+        let rcou = Format {
+            id: 2,
+            name: "RCOU",
+            types: "HQHHHH",
+            labels: "C5,TimeUS,C4,C3,C2,C1",
+            units: "YsYYYY",
+            mults: "-F----",
+        };
+        let mut b = Vec::new();
+        Writer::new(&[att, rcou]).unwrap().header(0, &mut b);
+        for k in 0..2u64 {
+            let (t, f) = (Field::U(k * 2500), Field::F);
+            write::record(&mut b, &att, &[f(359.0), f(-2.5), f(1.25), t]).unwrap();
+            let pwm = [f(900.0), t, f(1400.0), f(1300.0), f(1200.0), f(1100.0)];
+            write::record(&mut b, &rcou, &pwm).unwrap();
+        }
+        let log = parse_bin(&b, Path::new("f.bin")).unwrap();
+        assert_eq!(log.attitude[1], (0.0025, [1.25, -2.5, 359.0]));
+        assert_eq!(log.pwm[1], (0.0025, [1100.0, 1200.0, 1300.0, 1400.0]));
+        assert!(log.warnings.is_empty());
+    }
+
+    #[test]
     fn a_truncated_tlog_names_the_record() {
         let e = parse_tlog(&[0, 0, 0, 0, 0, 0, 0, 1, 0xFD, 9], Path::new("f.tlog"))
             .unwrap_err()
