@@ -64,6 +64,10 @@ pub fn for_each(
             reason,
         })?;
     }
+    // Skipped bytes after the last whole record, before the cut, have no record to show them.
+    if reader.skipped() > 0 && first_skip.is_none() {
+        first_skip = Some(expected_at);
+    }
     let mut warnings = Vec::new();
     if reader.cut_off() {
         warnings.push(format!(

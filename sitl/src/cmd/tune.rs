@@ -26,7 +26,8 @@ pub struct TuneArgs {
     /// Axes to tune, in order: any of roll, pitch, yaw, comma-separated.
     #[arg(long, value_delimiter = ',', default_value = "roll,pitch,yaw", value_parser = parse_axis)]
     axes: Vec<Axis>,
-    /// Parameter file to start from (`NAME value` lines, as `autopilot --params` reads).
+    /// Parameter file to start from (`NAME value` lines, as `autopilot --params` reads), or a
+    /// flight's DataFlash `.bin` (its PARM records: the gains it flew with).
     #[arg(long, value_name = "FILE")]
     start: Option<PathBuf>,
     /// Start from every gain of the tuned axes times this factor (after --start).

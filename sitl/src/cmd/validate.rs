@@ -26,8 +26,8 @@ pub struct ValidateArgs {
     /// The log was flown on the 3-DOF test bench (Fig. 5): replay the model on it too.
     #[arg(long)]
     bench: bool,
-    /// Autopilot parameter file the flight was flown with (a log of targets is replayed
-    /// through the autopilot core).
+    /// Autopilot parameter file the flight was flown with, or its DataFlash `.bin` (PARM
+    /// records); a log of targets is replayed through the autopilot core with them.
     #[arg(long, value_name = "FILE")]
     params: Option<PathBuf>,
     /// Output: R² and RMSE per axis as JSON.
