@@ -157,6 +157,9 @@ mod tests {
         assert!(e.starts_with("f.bin: ATT record at byte "), "{e}");
         assert!(e.ends_with("no numeric field `Yaw`"), "{e}");
         let e = for_each(b"t_s,pwm1\n", Path::new("g.bin"), |_| Ok(())).unwrap_err();
-        assert!(e.to_string().starts_with("g.bin: not a DataFlash log"), "{e}");
+        assert!(
+            e.to_string().starts_with("g.bin: not a DataFlash log"),
+            "{e}"
+        );
     }
 }

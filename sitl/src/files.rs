@@ -4,8 +4,8 @@
 
 use std::path::{Path, PathBuf};
 
-use autopilot_core::Params;
 use autopilot_core::ParamError;
+use autopilot_core::Params;
 
 use crate::binlog::{self, BinError};
 
@@ -73,7 +73,10 @@ fn apply_bin(params: &mut Params, bytes: &[u8], file: &Path) -> Result<(), BinEr
         if r.name() != "PARM" {
             return Ok(());
         }
-        let name = r.get("Name").and_then(|v| v.as_str()).ok_or("no text field `Name`")?;
+        let name = r
+            .get("Name")
+            .and_then(|v| v.as_str())
+            .ok_or("no text field `Name`")?;
         match params.set(name, binlog::field(r, "Value")?) {
             Err(ParamError::Unknown(_)) => unknown += 1,
             other => other.map_err(|e| e.to_string())?,
@@ -119,19 +122,28 @@ mod tests {
     #[test]
     fn a_bin_gives_its_last_parm_values_and_skips_names_kestrel_lacks() {
         let path = std::env::temp_dir().join(format!("kestrel-parm-{}.bin", std::process::id()));
-        let b = log(&[("ATC_RLL_KP", 0.1), ("Q_NOT_OURS", 1.0), ("ATC_RLL_KP", 0.2)]);
+        let b = log(&[
+            ("ATC_RLL_KP", 0.1),
+            ("Q_NOT_OURS", 1.0),
+            ("ATC_RLL_KP", 0.2),
+        ]);
         std::fs::write(&path, b).unwrap();
         let read = read_params(&path);
         std::fs::remove_file(&path).unwrap();
         // PARM's Value is a float, as ArduPilot logs it.
-        assert_eq!(read.unwrap(), [("ATC_RLL_KP".to_owned(), f64::from(0.2f32))]);
+        assert_eq!(
+            read.unwrap(),
+            [("ATC_RLL_KP".to_owned(), f64::from(0.2f32))]
+        );
     }
 
     #[test]
     fn a_bin_value_kestrel_refuses_names_the_file_and_record() {
         let mut params = Params::default();
         let b = log(&[("ATC_RLL_KP", -5.0)]);
-        let e = apply_bin(&mut params, &b, Path::new("f.bin")).unwrap_err().to_string();
+        let e = apply_bin(&mut params, &b, Path::new("f.bin"))
+            .unwrap_err()
+            .to_string();
         assert!(e.starts_with("f.bin: PARM record at byte "), "{e}");
     }
 }

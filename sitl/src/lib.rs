@@ -6,9 +6,9 @@
 //! seed give bit-identical runs.
 
 pub mod airframe;
-pub mod binlog;
 pub mod battery;
 pub mod bench_data;
+pub mod binlog;
 pub mod calibrate;
 pub mod chart;
 pub mod control;

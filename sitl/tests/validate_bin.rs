@@ -135,8 +135,11 @@ fn bin(frames: &[Frame], with_rcou: bool) -> Vec<u8> {
     out
 }
 
-/// R² and RMSE (degrees) of roll and pitch from `sitl validate LOG --bench [--airframe]`.
-fn figures(log: &Path, airframe: Option<&Path>) -> [(f64, f64); 2] {
+/// R² and RMSE (degrees) of roll and pitch.
+type Figures = [(f64, f64); 2];
+
+/// The figures of `sitl validate LOG --bench [--airframe]`.
+fn figures(log: &Path, airframe: Option<&Path>) -> Figures {
     let out = log.with_extension("json");
     let mut args = vec!["validate", s(log), "--bench", "--json", s(&out)];
     if let Some(a) = airframe {
@@ -180,14 +183,23 @@ fn a_bin_gives_the_tlogs_figures_and_tells_a_slow_motor_at_least_as_clearly() {
         // against RMSEs of 0.2-1°: 0.01° on RMSE and 1e-3 on R² hold it with room.
         for (b, t) in [(bin.0[axis], fast.0[axis]), (bin.1[axis], fast.1[axis])] {
             assert!((b.0 - t.0).abs() <= 1e-3, "R² {axis}: bin {b:?} tlog {t:?}");
-            assert!((b.1 - t.1).abs() <= 0.01, "RMSE {axis}: bin {b:?} tlog {t:?}");
+            assert!(
+                (b.1 - t.1).abs() <= 0.01,
+                "RMSE {axis}: bin {b:?} tlog {t:?}"
+            );
         }
         // The R² the wrong motor loses: as large from the .bin as from either tlog (to the
         // same 1e-3), and large enough to tell (validate.rs's 0.02).
-        let gap = |l: ([(f64, f64); 2], [(f64, f64); 2])| l.0[axis].0 - l.1[axis].0;
+        let gap = |l: (Figures, Figures)| l.0[axis].0 - l.1[axis].0;
         assert!(gap(bin) >= 0.02, "axis {axis}: {bin:?}");
-        assert!(gap(bin) >= gap(fast) - 1e-3, "axis {axis}: {bin:?} {fast:?}");
-        assert!(gap(bin) >= gap(stream) - 1e-3, "axis {axis}: {bin:?} {stream:?}");
+        assert!(
+            gap(bin) >= gap(fast) - 1e-3,
+            "axis {axis}: {bin:?} {fast:?}"
+        );
+        assert!(
+            gap(bin) >= gap(stream) - 1e-3,
+            "axis {axis}: {bin:?} {stream:?}"
+        );
     }
     std::fs::remove_dir_all(&dir).unwrap();
 }
