@@ -109,7 +109,8 @@ fn tlog(frames: &[Frame], attitude_every: usize) -> Vec<u8> {
 fn bin(frames: &[Frame], with_rcou: bool) -> Vec<u8> {
     let mut out = Vec::new();
     Writer::new(&[ATT, RCOU]).unwrap().header(0, &mut out);
-    let heading = |deg: f64| Field::F(deg.rem_euclid(360.0));
+    // 0-359.99 as ArduPilot logs a heading (a rounded 360.00 is 0).
+    let heading = |deg: f64| Field::F((deg * 100.0).round().rem_euclid(36000.0) / 100.0);
     for f in frames {
         let us = Field::U((f.t * 1e6).round() as u64);
         let att = [
