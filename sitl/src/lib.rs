@@ -8,6 +8,7 @@
 pub mod airframe;
 pub mod battery;
 pub mod bench_data;
+pub mod binlog;
 pub mod calibrate;
 pub mod chart;
 pub mod control;
