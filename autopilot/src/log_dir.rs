@@ -4,9 +4,6 @@
 //! and fills the files; the MAVLink log download lists, reads and erases them. Both hold one
 //! `LogDir` (shared): it knows which file is being written, so an erase keeps that one.
 
-// Used by the logger and the log download, which land next in this series.
-#![allow(dead_code)]
-
 use std::fs::{self, File, OpenOptions};
 use std::io;
 use std::os::unix::fs::FileExt;

@@ -27,6 +27,7 @@ use tokio::sync::mpsc;
 
 mod hw_sim;
 mod log_dir;
+mod log_store;
 mod log_writer;
 mod physics;
 mod rt;
@@ -651,15 +652,16 @@ fn run() -> Result<Ended> {
     let stored_key = load_signing(signing_path.as_deref())?;
     let sysid = params.get(autopilot_core::params::Id::SysidThismav) as u8;
     let mut services = services(params, &links, stored_key, cli.tlog.is_some());
+    let log_dir = Arc::new(
+        log_dir::LogDir::open(&cli.log_dir)
+            .with_context(|| format!("--log-dir {}", cli.log_dir.display()))?,
+    );
+    services.set_log_store(Arc::new(log_store::DirStore(log_dir.clone())));
     load_mission(
         &mut services,
         mission_path(cli.params.as_deref()).as_deref(),
     )?;
     let hardware = hardware(&cli, sim_addr)?;
-    let log_dir = Arc::new(
-        log_dir::LogDir::open(&cli.log_dir)
-            .with_context(|| format!("--log-dir {}", cli.log_dir.display()))?,
-    );
     let (log, log_thread) = log_writer::start(log_dir.clone())?;
 
     let runtime = tokio::runtime::Builder::new_multi_thread()

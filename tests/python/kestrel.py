@@ -9,6 +9,7 @@ import shutil
 import signal
 import socket
 import subprocess
+import sys
 import tempfile
 import time
 
@@ -28,11 +29,14 @@ class Vehicle:
         self.bin_path = bin_path
         self.tmp_path = tmp_path
         self.params = params or tmp_path / "vehicle.parm"
-        # The on-board logs go under the test's tmp path, never the working directory.
-        self.log_dir = log_dir or tmp_path / "logs"
-        self.preexec_fn = preexec_fn
         self.speed = speed
         self.extra_args = list(extra_args)
+        # The on-board logs go under the test's tmp path, never the working directory (a test's
+        # own --log-dir in extra_args is the one).
+        if "--log-dir" in self.extra_args:
+            log_dir = pathlib.Path(self.extra_args[self.extra_args.index("--log-dir") + 1])
+        self.log_dir = log_dir or tmp_path / "logs"
+        self.preexec_fn = preexec_fn
         self.sim_port = free_udp_port()
         self.link_port = free_udp_port()
         self.sitl = subprocess.Popen(
@@ -49,8 +53,9 @@ class Vehicle:
             "--sim", f"127.0.0.1:{self.sim_port}",
             "--link", f"udpin:127.0.0.1:{self.link_port}?trusted",
             "--params", str(self.params),
-            "--log-dir", str(self.log_dir),
         ] + self.extra_args
+        if "--log-dir" not in self.extra_args:
+            args += ["--log-dir", str(self.log_dir)]
         self.autopilot = subprocess.Popen(
             args, stdout=subprocess.DEVNULL, stderr=open(self.tmp_path / "autopilot.log", "ab"),
             preexec_fn=self.preexec_fn,
@@ -254,3 +259,36 @@ class SitlUp:
         if self._own_log_dir:
             shutil.rmtree(self.log_dir, ignore_errors=True)
         return self.proc.returncode, out, err
+
+
+class MavProxy:
+    """MAVProxy on `master` with `modules`, typed at over stdin as a user would; started when
+    its output shows `ready`."""
+
+    def __init__(self, tmp_path, master, modules, ready, timeout=20.0):
+        self.out_path = tmp_path / "mavproxy.out"
+        self.out = open(self.out_path, "w")
+        self.proc = subprocess.Popen(
+            [sys.executable, str(pathlib.Path(sys.executable).parent / "mavproxy.py"),
+             "--master", master, "--state-basedir", str(tmp_path / "mavproxy"),
+             "--default-modules", modules],
+            stdin=subprocess.PIPE, stdout=self.out, stderr=subprocess.STDOUT, text=True)
+        self.wait(ready, timeout)
+
+    def text(self):
+        return self.out_path.read_text()
+
+    def wait(self, needle, timeout=10.0, count=1):
+        deadline = time.time() + timeout
+        while self.text().count(needle) < count and time.time() < deadline:
+            time.sleep(0.1)
+        assert self.text().count(needle) >= count, f"{needle!r} not seen:\n{self.text()[-3000:]}"
+
+    def type(self, line):
+        self.proc.stdin.write(line + "\n")
+        self.proc.stdin.flush()
+
+    def close(self):
+        self.proc.kill()
+        self.proc.wait(timeout=10)
+        self.out.close()

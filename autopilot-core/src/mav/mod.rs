@@ -15,6 +15,7 @@ mod ftp;
 pub mod geofence;
 mod guided;
 pub mod link;
+pub mod logs;
 pub mod magcal;
 mod mission;
 mod navstate;
@@ -159,6 +160,8 @@ pub struct Services {
     log_texts: Vec<String>,
     /// Why the mode last changed (ArduPilot's ModeReason number), for the flight log.
     mode_reason: u8,
+    /// The on-board log download (`logs.rs`).
+    logs: logs::State,
 }
 
 /// STATUSTEXTs kept for the flight log between two steps at most.
@@ -220,6 +223,7 @@ impl Services {
             calibration: calibration::State::default(),
             log_texts: Vec::new(),
             mode_reason: mode_reason::UNKNOWN,
+            logs: logs::State::default(),
         }
     }
 
@@ -392,8 +396,12 @@ impl Services {
         let mut out = Vec::new();
         for i in 0..self.links.len() {
             self.links[i].refill(now);
-            if self.send_replies(i, &mut out) && self.send_params(i, &mut out) {
-                self.send_streams(now, i, &mut out);
+            // A log download takes only what the streams leave.
+            if self.send_replies(i, &mut out)
+                && self.send_params(i, &mut out)
+                && self.send_streams(now, i, &mut out)
+            {
+                self.send_logs(i, &mut out);
             }
         }
         out
@@ -483,8 +491,8 @@ impl Services {
     }
 
     /// Due streams in table order. One that does not fit the budget is not queued: it is
-    /// built afresh and tried again next poll.
-    fn send_streams(&mut self, now: Micros, i: usize, out: &mut Vec<Outgoing>) {
+    /// built afresh and tried again next poll; false then (the budget is kept for it).
+    fn send_streams(&mut self, now: Micros, i: usize, out: &mut Vec<Outgoing>) -> bool {
         let mut msgs = Vec::new();
         for s in 0..telemetry::STREAMS.len() {
             if !self.links[i].schedule.is_due(now, s) {
@@ -496,13 +504,14 @@ impl Services {
             let signed = self.signing.enabled();
             let len = payloads.iter().map(|p| frame::framed_len(p, signed)).sum();
             if !self.links[i].fits(len) {
-                return;
+                return false;
             }
             self.links[i].schedule.sent(now, s);
             for p in &payloads {
                 self.send(i, p, out);
             }
         }
+        true
     }
 
     fn snapshot(&self, now: Micros) -> Snapshot<'_> {
@@ -861,6 +870,10 @@ impl Services {
             MavMessage::MISSION_SET_CURRENT(m) => self.mission_set_current(link, m.seq),
             MavMessage::MISSION_ACK(m) => self.mission_gcs_ack(link, from, &m),
             MavMessage::FILE_TRANSFER_PROTOCOL(m) => self.ftp(link, from, &m),
+            MavMessage::LOG_REQUEST_LIST(_)
+            | MavMessage::LOG_REQUEST_DATA(_)
+            | MavMessage::LOG_REQUEST_END(_)
+            | MavMessage::LOG_ERASE(_) => self.log_message(link, &msg),
             MavMessage::TIMESYNC(m) if m.tc1 == 0 => {
                 self.reply(
                     link,
