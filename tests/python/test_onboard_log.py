@@ -29,7 +29,7 @@ from kestrel import Vehicle, attitude_target, command, wait_for
 SPEED = "2"
 GUIDED_NOGPS, LAND = 20, 9
 # The default LOG_BITMASK and ATTITUDE_FAST: ATT at the loop rate (400 Hz), IMU at 25 Hz (the
-# recorder's documented rates, docs/flight-log.md).
+# recorder's documented rates, docs/logs.md).
 LOG_BITMASK = 176126 | 1
 ATT_HZ, IMU_HZ = 400.0, 25.0
 # ATT's Roll and Pitch are float32 degrees, ATTITUDE's float32 radians: the log's resolution.

@@ -2,7 +2,7 @@
 //! units, multipliers) where ArduCopter has the message, so its tools (pymavlink's DFReader,
 //! MAVExplorer, UAV Log Viewer) read them by label. Where Kestrel has no value for one of
 //! ArduPilot's fields the recorder writes NaN (float fields) or 0 (integers), as
-//! `docs/flight-log.md` lists; Kestrel's own fields go after ArduPilot's.
+//! `docs/logs.md` lists; Kestrel's own fields go after ArduPilot's.
 //!
 //! Type ids are this log's own (every reader takes them from the FMT records); they keep
 //! clear of FMT (128), UNIT (177), MULT (178) and FMTU (180).
