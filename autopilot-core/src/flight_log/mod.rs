@@ -55,7 +55,7 @@ pub mod bits {
     pub const CMD: u32 = 1 << 8;
     /// BAT at 10 Hz.
     pub const CURRENT: u32 = 1 << 9;
-    /// RCOU at 10 Hz.
+    /// RCOU at 10 Hz, at the loop rate with ATTITUDE_FAST.
     pub const RCOUT: u32 = 1 << 10;
     /// PIDR, PIDP, PIDY with the attitude records.
     pub const PID: u32 = 1 << 12;
@@ -343,6 +343,11 @@ impl FlightLog {
             if s.on(bits::PID) {
                 rec.pids();
             }
+        }
+        // RCOU goes with the attitude at the loop rate (ArduCopter logs it at 10 Hz): the
+        // paper's validation replays the loop's own PWM against the logged attitude.
+        if s.on(bits::RCOUT) && (med || s.on(bits::ATTITUDE_FAST)) {
+            rec.rcou(outputs);
         }
         if s.on(bits::IMU_FAST) || (imu25 && s.on(bits::IMU)) {
             rec.imu();

@@ -266,7 +266,7 @@ impl Recorder<'_> {
         put(self.buf, &fm::POS, &pos);
     }
 
-    /// The 10 Hz records: CTUN and PIDA, RCIN, RCOU, BARO, MAG, BAT, as the bitmask says.
+    /// The 10 Hz records: CTUN and PIDA, RCIN, BARO, MAG, BAT, as the bitmask says.
     pub fn medium(&mut self, outputs: &MotorOutputs, s: &Settings) {
         if s.on(bits::CTUN) {
             self.ctun();
@@ -275,11 +275,6 @@ impl Recorder<'_> {
             let pulses = self.services.rc_pulses();
             self.channels(&fm::RCIN, |ch| {
                 pulses.get(ch).copied().flatten().unwrap_or(0)
-            });
-        }
-        if s.on(bits::RCOUT) {
-            self.channels(&fm::RCOU, |ch| {
-                outputs.pwm_us.get(ch).map_or(0, |v| v.round() as u16)
             });
         }
         if s.on(bits::IMU) {
@@ -291,6 +286,13 @@ impl Recorder<'_> {
         if s.on(bits::CURRENT) {
             self.bat();
         }
+    }
+
+    /// RCOU: the outputs written to the motors.
+    pub fn rcou(&mut self, outputs: &MotorOutputs) {
+        self.channels(&fm::RCOU, |ch| {
+            outputs.pwm_us.get(ch).map_or(0, |v| v.round() as u16)
+        });
     }
 
     fn channels(&mut self, f: &kestrel_dataflash::Format, pulse: impl Fn(usize) -> u16) {
