@@ -167,7 +167,10 @@ fn log_bitmask_bits_switch_messages_on_and_off() {
     assert_eq!(per_second(&all, "CTUN", 1), 0);
     assert_eq!(per_second(&all, "RCOU", 1), 0, "RCOUT off");
     // RCOUT with ATTITUDE_FAST: the loop's PWM beside the attitude, for `sitl validate`.
-    let mut out = Rig::new(&[("LOG_DISARMED", 1.0), ("LOG_BITMASK", (fast | 1 << 10) as f64)]);
+    let mut out = Rig::new(&[
+        ("LOG_DISARMED", 1.0),
+        ("LOG_BITMASK", (fast | 1 << 10) as f64),
+    ]);
     out.run(2.5);
     assert_eq!(per_second(&records(&out.files()[0]), "RCOU", 1), 400);
     let mut none = Rig::new(&[("LOG_DISARMED", 1.0), ("LOG_BITMASK", 0.0)]);

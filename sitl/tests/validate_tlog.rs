@@ -7,7 +7,7 @@
 mod common;
 
 use std::net::UdpSocket;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
@@ -98,8 +98,8 @@ impl Gcs {
     }
 }
 
-/// Flies the bench flight and returns the tlog's path.
-fn record(dir: &Path) -> std::path::PathBuf {
+/// Flies the bench flight and returns the tlog's path and the on-board log's.
+fn record(dir: &Path) -> (PathBuf, PathBuf) {
     let (physics, link) = (free_udp_port(), free_udp_port());
     let tlog = dir.join("bench.tlog");
     // The bench as scenarios/bench.toml sets it up: indoors, no GPS fix (a receiver's own
@@ -108,7 +108,14 @@ fn record(dir: &Path) -> std::path::PathBuf {
     // thrust as collective (GUID_OPTIONS 8, a little over hover): a rig cannot climb, and a
     // climb-rate hold on the ground is ArduCopter's ground idle.
     let params = dir.join("bench.parm");
-    std::fs::write(&params, "EK3_NOAID_M_NSE 0.5\nGUID_OPTIONS 8\n").unwrap();
+    // The on-board log at the loop rate too: the default LOG_BITMASK plus ATTITUDE_FAST (ATT
+    // and RCOU every control step), from boot (LOG_DISARMED 1) as a bench run is logged: a log
+    // begun at arming would start the replay with the rotors at hover, not stopped.
+    std::fs::write(
+        &params,
+        "EK3_NOAID_M_NSE 0.5\nGUID_OPTIONS 8\nLOG_BITMASK 176127\nLOG_DISARMED 1\n",
+    )
+    .unwrap();
     let plant = Command::new(env!("CARGO_BIN_EXE_sitl"))
         .args(["serve", "--bench", "--port", &physics.to_string()])
         .args(["--speed", "1", "--seed", "3", "--fault", "gps=silent@0"])
@@ -161,25 +168,53 @@ fn record(dir: &Path) -> std::path::PathBuf {
     }
     stop(autopilot);
     stop(plant);
-    tlog
+    // One file, from boot to the end.
+    let bin = dir.join("logs").join("00000001.BIN");
+    assert!(bin.exists(), "no on-board log in {}", dir.display());
+    (tlog, bin)
+}
+
+/// `sitl validate` of `log` against the airframe (or another), per axis.
+fn fit(dir: &Path, log: &Path, airframe: Option<&Path>, name: &str) -> serde_json::Value {
+    let out = dir.join(name);
+    let mut args = vec!["validate", s(log), "--bench", "--json", s(&out)];
+    if let Some(a) = airframe {
+        args.extend(["--airframe", s(a)]);
+    }
+    println!("{}", sitl_ok(&args));
+    json(&out)["validation"]["axes"].clone()
 }
 
 #[test]
 fn a_tlog_recorded_by_the_autopilot_on_the_bench_validates_its_airframe() {
     let dir = scratch("validate-real-tlog");
-    let tlog = record(&dir);
-    let fit = |airframe: Option<&Path>, name: &str| {
-        let out = dir.join(name);
-        let mut args = vec!["validate", s(&tlog), "--bench", "--json", s(&out)];
-        if let Some(a) = airframe {
-            args.extend(["--airframe", s(a)]);
-        }
-        println!("{}", sitl_ok(&args));
-        json(&out)["validation"]["axes"].clone()
-    };
-    let good = fit(None, "good.json");
+    let (tlog, bin) = record(&dir);
+    let good = fit(&dir, &tlog, None, "good.json");
     let slow = airframe_with_tau(&dir, 1.5);
-    let wrong = fit(Some(&slow), "wrong.json");
+    let wrong = fit(&dir, &tlog, Some(&slow), "wrong.json");
+    // The same flight's on-board log (ATT and RCOU at the loop rate).
+    let bin_good = fit(&dir, &bin, None, "bin-good.json");
+    let bin_wrong = fit(&dir, &bin, Some(&slow), "bin-wrong.json");
+    for axis in ["roll", "pitch"] {
+        let r2 = |v: &serde_json::Value| v[axis]["r2"].as_f64().unwrap();
+        let rmse = |v: &serde_json::Value| v[axis]["rmse_deg"].as_f64().unwrap();
+        // The tlog's ATTITUDE is f32 radians on a whole-millisecond clock, ATT hundredths of
+        // a degree on microseconds.
+        assert!(
+            (r2(&bin_good) - r2(&good)).abs() < 0.005,
+            "{axis}: bin {bin_good} tlog {good}"
+        );
+        assert!(
+            (rmse(&bin_good) - rmse(&good)).abs() < 0.05,
+            "{axis}: bin {bin_good} tlog {good}"
+        );
+        // Both logs are at the loop rate here (the tlog asks ATTITUDE every frame), so the
+        // .bin is held to the tlog's own bound: the slower motor at least 0.02 lower.
+        assert!(
+            r2(&bin_wrong) < r2(&bin_good) - 0.02,
+            "{axis}: bin {bin_good} / {bin_wrong}"
+        );
+    }
     for axis in ["roll", "pitch"] {
         let (g, w) = (
             good[axis]["r2"].as_f64().unwrap(),

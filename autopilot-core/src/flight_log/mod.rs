@@ -354,7 +354,7 @@ impl FlightLog {
         }
         if med {
             rec.position();
-            rec.medium(outputs, &s);
+            rec.medium(&s);
         }
         if s.on(bits::GPS)
             && let Some(g) = rec.services.sensors().gps

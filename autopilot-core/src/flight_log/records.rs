@@ -267,7 +267,7 @@ impl Recorder<'_> {
     }
 
     /// The 10 Hz records: CTUN and PIDA, RCIN, BARO, MAG, BAT, as the bitmask says.
-    pub fn medium(&mut self, outputs: &MotorOutputs, s: &Settings) {
+    pub fn medium(&mut self, s: &Settings) {
         if s.on(bits::CTUN) {
             self.ctun();
         }
