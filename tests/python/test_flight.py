@@ -199,11 +199,11 @@ def test_gcs_failsafe_lands_and_disarms_when_the_script_stops_its_heartbeat(bin_
     assert code == 0, err
 
 
-@pytest.mark.xdist_group("up-5-8")
+@pytest.mark.xdist_group("up-3-4")
 def test_two_vehicles_fly_at_once_without_crosstalk(bin_path):
-    up = SitlUp(bin_path, "--instance", "6", "--count", "2")
+    up = SitlUp(bin_path, "--instance", "3", "--count", "2")
     try:
-        pilots = [Pilot(up.connect(n)) for n in (6, 7)]
+        pilots = [Pilot(up.connect(n)) for n in (3, 4)]
         for p in pilots:
             arm_guided(p.m)
 

@@ -122,7 +122,7 @@ def tilt_deg(a):
     return math.degrees(math.acos(max(-1.0, min(1.0, math.cos(a.roll) * math.cos(a.pitch)))))
 
 
-@pytest.mark.xdist_group("up-5-8")
+@pytest.mark.xdist_group("up-6")
 def test_structured_fuzz_at_800_frames_per_s_while_hovering_keeps_the_tilt_within_angle_max(bin_path):
     seed = int(os.environ.get("KESTREL_FUZZ_SEED", "1111"))
     print(f"seed {seed} (KESTREL_FUZZ_SEED={seed} to reproduce)")

@@ -82,14 +82,21 @@ def test_param_request_list_lists_every_links_sr_parameters(bin_path, tmp_path):
     try:
         m = v.gcs()
         m.mav.param_request_list_send(1, 1)
-        values, count = {}, None
+        values, indices, count = {}, set(), None
         deadline = time.time() + 20
         while time.time() < deadline and (count is None or len(values) < count):
             p = wait_for(m, "PARAM_VALUE", timeout=2.0)
             if p is None:
-                break
+                if count is None:
+                    break
+                # What a starved client's socket dropped is asked for by index, as MAVProxy
+                # and QGroundControl do after a list.
+                for i in sorted(set(range(count)) - indices)[:50]:
+                    m.mav.param_request_read_send(1, 1, b"", i)
+                continue
             count = p.param_count
             values[p.param_id] = p.param_value
+            indices.add(p.param_index)
         assert count is not None and len(values) == count, (count, len(values))
         for n in range(6):
             for g in GROUPS:

@@ -10,8 +10,9 @@ from pymavlink import mavutil
 
 from kestrel import SitlUp, up_ports as ports
 
-# Instances far from the defaults so a developer's own `sitl up` does not collide.
-BASE = 5
+# Instances far from the defaults so a developer's own `sitl up` does not collide; each test's
+# xdist group names the instances it holds (other files hold the rest).
+BASE = 7
 
 
 def start(bin_path, *args):
@@ -33,7 +34,7 @@ def heartbeat_on(port, timeout):
         raise
 
 
-@pytest.mark.xdist_group("up-5-8")
+@pytest.mark.xdist_group("up-7")
 def test_vehicle_is_seen_within_two_seconds_and_stops_cleanly(bin_path):
     physics, gcs, api = ports(BASE)
     # Listen first, then start: the clock runs from the binaries' start.
@@ -67,9 +68,9 @@ def test_vehicle_is_seen_within_two_seconds_and_stops_cleanly(bin_path):
     assert children_alive(proc.pid) == [], "autopilot child left behind"
 
 
-@pytest.mark.xdist_group("up-5-8")
+@pytest.mark.xdist_group("up-3-4")
 def test_two_vehicles_in_one_command_without_crosstalk(bin_path):
-    first = BASE + 1
+    first = 3
     instances = [first, first + 1]
     # Every MAVLink port of both vehicles: each must carry its own vehicle only.
     conns = [
@@ -93,13 +94,13 @@ def test_two_vehicles_in_one_command_without_crosstalk(bin_path):
     assert children_alive(proc.pid) == []
 
 
-@pytest.mark.xdist_group("up-5-8")
+@pytest.mark.xdist_group("up-7")
 def test_port_in_use_names_the_port_and_suggests_instance(bin_path):
-    physics, _, _ = ports(BASE + 3)
+    physics, _, _ = ports(BASE)
     taken = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     taken.bind(("127.0.0.1", physics))
     try:
-        proc = start(bin_path, "--instance", str(BASE + 3))
+        proc = start(bin_path, "--instance", str(BASE))
         out, err = proc.communicate(timeout=10)
     finally:
         taken.close()
