@@ -39,6 +39,12 @@ const BARO_RETRY_S: f64 = 5.0;
 /// A held sample (the sensors sample-and-hold between their epochs) is fused again after this
 /// long, so a steady reading still counts, s.
 const REFUSE_HELD_S: f64 = 0.1;
+/// A heading realigned on a new compass correction waits for the vehicle to turn slower than
+/// this (rad/s, about 6 °/s) for [`REALIGN_STILL_S`]: the field is read through the estimated
+/// tilt, which a hand's spin leaves degrees off, and the realigned yaw is trusted at once.
+const REALIGN_MAX_RATE: f64 = 0.1;
+/// How long the vehicle must be that still, s.
+const REALIGN_STILL_S: f64 = 0.5;
 /// Constant-position pseudo-measurement noise on the ground (disarmed), m (EKF3's 0.5 m).
 const CONST_POS_NSE_DISARMED: f64 = 0.5;
 /// Largest implied speed between two GPS epochs before the second is refused as impossible, m/s.
@@ -287,9 +293,12 @@ pub struct NavFilter {
     last_mag: Option<Vector3<f64>>,
     last_mag_fused: Option<Micros>,
     last_mag_pass: Option<Micros>,
-    /// The compass correction changed: align the heading to the next usable field.
+    /// The compass correction changed: align the heading to the next usable field taken
+    /// still.
     realign_yaw: bool,
     last_gyro: Option<Vector3<f64>>,
+    /// Since when the gyro has read under [`REALIGN_MAX_RATE`].
+    still_since: Option<Micros>,
     rate: Vector3<f64>,
     armed: bool,
     /// Where constant-position mode holds the vehicle (the position when aiding stopped).
@@ -325,6 +334,7 @@ impl Default for NavFilter {
             last_mag_fused: None,
             last_mag_pass: None,
             realign_yaw: false,
+            still_since: None,
             last_gyro: None,
             rate: Vector3::zeros(),
             armed: false,
@@ -480,8 +490,10 @@ impl NavFilter {
         if let Some(pa) = s.baro_pressure_pa {
             self.take_baro(cfg, now, pa, s.baro_delay_s);
         }
-        if gyro.is_some() {
-            self.last_gyro = gyro;
+        if let Some(g) = gyro {
+            self.last_gyro = Some(g);
+            self.still_since =
+                (g.norm() < REALIGN_MAX_RATE).then(|| self.still_since.unwrap_or(now));
         }
         if self.ekf.is_none() {
             if let Some(a) = level_accel {
@@ -725,7 +737,10 @@ impl NavFilter {
         let s = self.variance(THETA + 2) + r;
         let ratio = innovation * innovation / (cfg.mag_gate * cfg.mag_gate * s);
         self.ratios.compass = ratio.sqrt();
-        if self.realign_yaw {
+        let still = self
+            .still_since
+            .is_some_and(|t| now.secs_since(t) >= REALIGN_STILL_S);
+        if self.realign_yaw && still {
             self.realign_yaw = false;
             if let Some(e) = self.ekf.as_mut() {
                 e.x.q = UnitQuaternion::from_scaled_axis(Vector3::z() * innovation) * e.x.q;
