@@ -256,7 +256,12 @@ def test_magcal_refused_armed_cancelled_or_not_turned_keeps_the_old_parameters(b
         assert wait_for(m, "MAG_CAL_REPORT", timeout=1.0) is None
         # Started and not turned: after the stall time it fails, nothing saved.
         assert command(m, START, 0, 0, 1).result == 0
-        report = wait_for(m, "MAG_CAL_REPORT", timeout=10.0)
+        # The stall is 30 s of vehicle time: waited for on the plant's clock, which a loaded
+        # machine runs slower than --speed says.
+        end = plant_state(INSTANCE)["time_s"] + 40.0
+        report = None
+        while report is None and plant_state(INSTANCE)["time_s"] < end:
+            report = wait_for(m, "MAG_CAL_REPORT", timeout=0.5)
         assert report is not None and report.cal_status == mavutil.mavlink.MAG_CAL_FAILED, report
         assert report.autosaved == 0
         text = wait_for(m, "STATUSTEXT", lambda t: t.text.startswith("Mag(0) bad fit:"))
