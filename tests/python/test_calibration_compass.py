@@ -7,6 +7,7 @@ Bad input: started while armed, cancelled, the vehicle not turned."""
 
 import math
 import pathlib
+import random
 import subprocess
 import sys
 import time
@@ -72,9 +73,10 @@ def settle(m, seconds, instance):
 
 
 def tumble(m, instance, timeout_s):
-    """Turn the frame in the hand through changing axes (2 s of vehicle time each, about
-    90 °/s) until MAG_CAL_REPORT arrives; returns it and the MAG_CAL_PROGRESS seen."""
+    """Turn the frame in the hand through changing axes (1.5 s of vehicle time each, 90 °/s)
+    until MAG_CAL_REPORT arrives; returns it and the MAG_CAL_PROGRESS seen."""
     progress, texts = [], []
+    rng = random.Random(17)
     k = 0
     start = plant_state(instance)["time_s"]
     next_change = start
@@ -89,10 +91,15 @@ def tumble(m, instance, timeout_s):
             m.mav.heartbeat_send(mavutil.mavlink.MAV_TYPE_GCS, mavutil.mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0)
             beat = time.time()
         if now >= next_change:
-            p, q, r = (90 * math.sin(1.7 * k), 90 * math.cos(2.3 * k), 90 * math.sin(0.9 * k))
+            # A new axis, uniform on the sphere (seeded), at 90 °/s for 1.5 s: the last few of
+            # the 300 samples need orientations a quasi-periodic schedule can take minutes to
+            # reach, as a person tumbling a frame turns it every way.
+            axis = [rng.gauss(0.0, 1.0) for _ in range(3)]
+            norm = math.sqrt(sum(a * a for a in axis)) or 1.0
+            p, q, r = (90.0 * a / norm for a in axis)
             compass_ctl(instance, f"hand spin {p:.1f} {q:.1f} {r:.1f}")
             k += 1
-            next_change = now + 2.0
+            next_change = now + 1.5
         msg = m.recv_match(type=["MAG_CAL_PROGRESS", "MAG_CAL_REPORT", "STATUSTEXT"], blocking=True, timeout=0.1)
         if msg is None:
             continue
