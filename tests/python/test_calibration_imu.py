@@ -136,6 +136,11 @@ def test_gyro_baro_and_simple_accel_calibrations_cancel_the_plants_offsets(bin_p
         ack = command(m, CAL, 1)
         assert ack.result == mav.MAV_RESULT_FAILED, ack
         assert wait_text(m, "did not converge") is not None
+        # The 6-position one is taken while the hand still moves (it waits in each
+        # position, as AP_AccelCal); cancelled here.
+        assert command(m, CAL, 0, 0, 0, 0, 1).result == mav.MAV_RESULT_ACCEPTED
+        assert command(m, CAL, 0, 0, 0, 0, 0).result == mav.MAV_RESULT_ACCEPTED
+        assert wait_text(m, "Calibration cancelled") is not None
         hand(ctl, "hand", "off")
         # Armed: refused, the vehicle told to disarm first.
         time.sleep(2.0)

@@ -198,10 +198,27 @@ impl Services {
         true
     }
 
+    /// The 6-position exchange begins: position 1 asked of `link`.
+    fn six_position_start(&mut self, now: Micros, link: usize) {
+        self.calibration.six = Some(SixPosition {
+            link,
+            step: 1,
+            phase: Phase::Waiting {
+                since: now,
+                asked: None,
+            },
+            samples: Vec::new(),
+            snoop: true,
+            waiting_ack: false,
+        });
+        self.calibration.result = None;
+        self.six_position_step(now);
+    }
+
     /// MAV_CMD_PREFLIGHT_CALIBRATION: param1 1 gyro, param3 1 barometer, param5 1 the
     /// 6-position accelerometer, 2 level (AHRS trim), 4 simple accelerometer; all zero cancels
     /// a 6-position calibration. Refused armed (TEMPORARILY_REJECTED, as ArduPilot) and while one
-    /// runs; a quick one needs a still second.
+    /// runs; a quick one needs a still second (the 6-position one waits in each position).
     pub(super) fn preflight_calibration(
         &mut self,
         now: Micros,
@@ -235,6 +252,12 @@ impl Services {
         }
         if baro {
             return self.baro_calibration();
+        }
+        if accel == 1.0 && !gyro {
+            // AP_AccelCal asks for each position and waits there for the vehicle to be still:
+            // a hand that moves at the start is no reason to refuse.
+            self.six_position_start(now, link);
+            return MAV_RESULT_ACCEPTED;
         }
         let w = match self.calibration.still.still() {
             Ok(w) => w,
@@ -281,19 +304,7 @@ impl Services {
                 }
             }
         } else {
-            self.calibration.six = Some(SixPosition {
-                link,
-                step: 1,
-                phase: Phase::Waiting {
-                    since: now,
-                    asked: None,
-                },
-                samples: Vec::new(),
-                snoop: true,
-                waiting_ack: false,
-            });
-            self.calibration.result = None;
-            self.six_position_step(now);
+            self.six_position_start(now, link);
             true
         };
         if done {
