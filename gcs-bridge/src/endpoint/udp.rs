@@ -63,6 +63,12 @@ mod sys {
         unsafe { libc::syscall(libc::SYS_sendmmsg, fd, msgs, n, flags) as libc::c_int }
     }
 
+    /// `recvmsg(2)`.
+    pub unsafe fn recvmsg(fd: libc::c_int, msg: *mut libc::msghdr, flags: libc::c_int) -> isize {
+        // SAFETY: the caller's, as for libc::recvmsg.
+        unsafe { libc::syscall(libc::SYS_recvmsg, fd, msg, flags) as isize }
+    }
+
     /// `recvmmsg(2)` without a timeout.
     pub unsafe fn recvmmsg(
         fd: libc::c_int,
@@ -308,6 +314,25 @@ impl RecvBatch {
         }
         self.filled = n as usize;
         Ok(self.filled)
+    }
+
+    /// Takes one waiting datagram, without blocking, into the first slot: the read of a light
+    /// load. `recvmmsg` after the datagram it took tries for the next (`EAGAIN`) and offers the
+    /// CPU between the two (the kernel's `cond_resched` in its loop), so a lone datagram's read
+    /// could wait behind whatever its arrival woke; one `recvmsg` is one receive, as
+    /// mavlink-router's `recvfrom`.
+    pub fn recv_one(&mut self, fd: RawFd) -> io::Result<usize> {
+        let m = &mut self.msgs[0];
+        m.msg_hdr.msg_namelen = size_of::<libc::sockaddr_storage>() as libc::socklen_t;
+        // SAFETY: the first header points at live buffers of the stated sizes.
+        let r = unsafe { sys::recvmsg(fd, &mut m.msg_hdr, libc::MSG_DONTWAIT) };
+        if r < 0 {
+            self.filled = 0;
+            return Err(io::Error::last_os_error());
+        }
+        m.msg_len = r as libc::c_uint;
+        self.filled = 1;
+        Ok(1)
     }
 
     /// The datagrams of the last call, with their senders.
@@ -567,6 +592,21 @@ struct Socket {
     peer_timeout: Duration,
     /// When the peer table must next be looked at: set while it holds peers.
     expiry: Option<Instant>,
+    /// When the last read took its datagrams.
+    last_read: Option<Instant>,
+    /// The load is light (the last read took one datagram, [`LIGHT_GAP`] or more after the
+    /// one before): the next read is [`RecvBatch::recv_one`], not a batch.
+    light: bool,
+}
+
+/// Reads further apart than this are a light load (a radio's 50 to 1,000 frames/s), read one
+/// datagram a call; closer ones are read in batches. A burst after a quiet spell costs one
+/// lone read before the batches start.
+const LIGHT_GAP: Duration = Duration::from_micros(500);
+
+/// Whether a read of `n` datagrams at `now`, the one before it at `last`, leaves the load light.
+fn is_light(n: usize, last: Option<Instant>, now: Instant) -> bool {
+    n == 1 && last.is_some_and(|at| now.saturating_duration_since(at) >= LIGHT_GAP)
 }
 
 /// The UDP sockets of every endpoint, by endpoint, and the epoll set the UDP thread waits on.
@@ -664,6 +704,8 @@ impl Shell {
                 peers: PeerTable::default(),
                 peer_timeout,
                 expiry: None,
+                last_read: None,
+                light: false,
             }),
         );
         Ok(())
@@ -707,7 +749,12 @@ impl Shell {
             // A short batch is read again rather than taken as the end: under load more
             // datagrams have arrived while it was routed, and reading them now is cheaper than
             // a trip through `epoll_wait` for each batch.
-            let n = match batch.recv(fd) {
+            let read = if s.light {
+                batch.recv_one(fd)
+            } else {
+                batch.recv(fd)
+            };
+            let n = match read {
                 Ok(n) => n,
                 Err(e) => {
                     if e.kind() != io::ErrorKind::WouldBlock {
@@ -718,6 +765,8 @@ impl Shell {
                 }
             };
             let clock = Clock::read(&self.hub);
+            s.light = is_light(n, s.last_read, clock.now);
+            s.last_read = Some(clock.now);
             for (data, from) in batch.datagrams() {
                 let (link, peer) = match (s.fixed, from) {
                     (Some(link), _) => (link, None),
@@ -1219,5 +1268,96 @@ mod tests {
             assert_eq!(got[0], [[0u8; 10], [1; 10]].concat());
             assert_eq!(got[2], vec![4; 10]);
         }
+    }
+
+    #[test]
+    fn a_lone_read_takes_one_datagram_with_its_sender_and_leaves_the_rest() {
+        let a = bind_std("127.0.0.1:0".parse().unwrap()).unwrap();
+        let b = bind_std("127.0.0.1:0".parse().unwrap()).unwrap();
+        let mut batch = RecvBatch::default();
+        for i in 0..3u8 {
+            a.send_to(&[i; 7], b.local_addr().unwrap()).unwrap();
+        }
+        recv(&b, &mut batch);
+        let first = batch.datagrams().count();
+        for i in 10..12u8 {
+            a.send_to(&[i; 9], b.local_addr().unwrap()).unwrap();
+        }
+        std::thread::sleep(Duration::from_millis(20));
+        // The batch filled before is not reported again: one datagram, the first waiting.
+        assert_eq!(batch.recv_one(b.as_raw_fd()).unwrap(), 1);
+        let got: Vec<_> = batch.datagrams().map(|(d, f)| (d.to_vec(), f)).collect();
+        if first == 3 {
+            assert_eq!(got, vec![(vec![10; 9], Some(a.local_addr().unwrap()))]);
+        }
+        assert_eq!(batch.recv_one(b.as_raw_fd()).unwrap(), 1);
+        assert_eq!(batch.datagrams().next().unwrap().0.len(), 9);
+        assert!(
+            batch
+                .recv_one(b.as_raw_fd())
+                .is_err_and(|e| e.kind() == io::ErrorKind::WouldBlock)
+        );
+        assert_eq!(batch.datagrams().count(), 0);
+    }
+
+    #[test]
+    fn reads_are_lone_only_for_lone_datagrams_far_apart() {
+        let t0 = Instant::now();
+        assert!(
+            !is_light(1, None, t0),
+            "the first read says nothing of the load"
+        );
+        assert!(is_light(1, Some(t0), t0 + LIGHT_GAP));
+        assert!(
+            !is_light(1, Some(t0), t0 + LIGHT_GAP / 2),
+            "close behind the last"
+        );
+        assert!(
+            !is_light(2, Some(t0), t0 + LIGHT_GAP * 4),
+            "two were waiting"
+        );
+    }
+
+    #[test]
+    fn a_burst_after_a_light_load_is_forwarded_whole_and_in_order() {
+        // Lone frames far apart switch the server to one-datagram reads; a burst behind them
+        // must still all go through, in order, as the reads go back to batches.
+        let (shared, server) = shell_with_server(Duration::from_secs(5));
+        let station = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+        station
+            .set_read_timeout(Some(Duration::from_secs(2)))
+            .unwrap();
+        let client = bind_std("127.0.0.1:0".parse().unwrap()).unwrap();
+        client.connect(station.local_addr().unwrap()).unwrap();
+        {
+            let mut sh = super::super::lock(&shared);
+            let ep = sh.hub.add_endpoint("out", Policy::default(), DATAGRAM);
+            let to = station.local_addr().unwrap();
+            sh.add_udp_socket(ep, "out", client, Some(to), Duration::from_secs(5))
+                .unwrap();
+        }
+        let radio = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+        let mut sent = Vec::new();
+        for seq in 0..8u8 {
+            let f = heartbeat(1, seq);
+            radio.send_to(&f, server).unwrap();
+            sent.extend_from_slice(&f);
+            std::thread::sleep(Duration::from_millis(3));
+        }
+        for seq in 8..208u8 {
+            let f = heartbeat(1, seq);
+            radio.send_to(&f, server).unwrap();
+            sent.extend_from_slice(&f);
+        }
+        // Frames of a batch for one station may share a datagram: compared as bytes.
+        let mut buf = [0u8; 4096];
+        let mut got = Vec::new();
+        while got.len() < sent.len() {
+            let n = station
+                .recv(&mut buf)
+                .expect("every frame forwarded within 2 s");
+            got.extend_from_slice(&buf[..n]);
+        }
+        assert_eq!(got, sent);
     }
 }
