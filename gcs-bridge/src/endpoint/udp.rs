@@ -1094,6 +1094,22 @@ mod tests {
         (shared, at)
     }
 
+    /// A station behind a `udpout` endpoint "out" of the shell, reading with a 2 s timeout.
+    fn station_behind(shared: &Shared) -> std::net::UdpSocket {
+        let station = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+        station
+            .set_read_timeout(Some(Duration::from_secs(2)))
+            .unwrap();
+        let client = bind_std("127.0.0.1:0".parse().unwrap()).unwrap();
+        let to = station.local_addr().unwrap();
+        client.connect(to).unwrap();
+        let mut sh = super::super::lock(shared);
+        let ep = sh.hub.add_endpoint("out", Policy::default(), DATAGRAM);
+        sh.add_udp_socket(ep, "out", client, Some(to), Duration::from_secs(5))
+            .unwrap();
+        station
+    }
+
     #[test]
     fn the_udp_thread_forwards_every_lone_frame_and_expires_silent_peers() {
         // A radio's frames come one datagram at a time: each must go out at once, also one that
@@ -1102,19 +1118,7 @@ mod tests {
         // a silent peer is forgotten on the thread's own deadline, with no traffic to wake it.
         let timeout = Duration::from_millis(300);
         let (shared, server) = shell_with_server(timeout);
-        let station = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
-        station
-            .set_read_timeout(Some(Duration::from_secs(2)))
-            .unwrap();
-        let client = bind_std("127.0.0.1:0".parse().unwrap()).unwrap();
-        client.connect(station.local_addr().unwrap()).unwrap();
-        {
-            let mut sh = super::super::lock(&shared);
-            let ep = sh.hub.add_endpoint("out", Policy::default(), DATAGRAM);
-            let to = station.local_addr().unwrap();
-            sh.add_udp_socket(ep, "out", client, Some(to), timeout)
-                .unwrap();
-        }
+        let station = station_behind(&shared);
         let radio = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
         let mut buf = [0u8; 2048];
         for seq in 0..20u8 {
@@ -1323,19 +1327,7 @@ mod tests {
         // Lone frames far apart switch the server to one-datagram reads; a burst behind them
         // must still all go through, in order, as the reads go back to batches.
         let (shared, server) = shell_with_server(Duration::from_secs(5));
-        let station = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
-        station
-            .set_read_timeout(Some(Duration::from_secs(2)))
-            .unwrap();
-        let client = bind_std("127.0.0.1:0".parse().unwrap()).unwrap();
-        client.connect(station.local_addr().unwrap()).unwrap();
-        {
-            let mut sh = super::super::lock(&shared);
-            let ep = sh.hub.add_endpoint("out", Policy::default(), DATAGRAM);
-            let to = station.local_addr().unwrap();
-            sh.add_udp_socket(ep, "out", client, Some(to), Duration::from_secs(5))
-                .unwrap();
-        }
+        let station = station_behind(&shared);
         let radio = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
         let mut sent = Vec::new();
         for seq in 0..8u8 {
