@@ -23,6 +23,7 @@ pub mod scenario;
 pub mod sensors;
 pub mod serve;
 pub mod spec;
+pub mod sweep;
 pub mod throughput;
 pub mod tune;
 pub mod up;

@@ -64,6 +64,11 @@ enum Command {
     /// feed-forward off), under a peak-sensitivity limit of the linearised loop. Prints step
     /// metrics and margins before and after; writes a parameter file, JSON and an SVG.
     Tune(cmd::tune::TuneArgs),
+    /// Fly a scenario over a population of airframes, gains, winds, faults and seeds (grid or
+    /// Monte-Carlo), on every core, sharded across machines (`--shard K/N`), merged bit for bit
+    /// (`sitl sweep merge`): pass rates, percentiles, worst cases, JUnit and plots
+    /// (docs/sweeps.md).
+    Sweep(cmd::sweep::SweepArgs),
     /// Validate the model against a log (paper §VI, Table II): replay its motor PWM through the
     /// plant and report R² and RMSE per axis, with overlay plots (Fig. 6-8).
     Validate(cmd::validate::ValidateArgs),
@@ -305,6 +310,7 @@ fn run(cli: Cli) -> Result<()> {
         Command::BenchData(args) => run_bench_data(args),
         Command::Calibrate(args) => run_calibrate(args),
         Command::Tune(args) => cmd::tune::run(args),
+        Command::Sweep(args) => cmd::sweep::run(args),
         Command::Validate(args) => cmd::validate::run(args),
         Command::Mission(args) => cmd::mission::run(args),
         Command::Ctl(args) => run_ctl(args),

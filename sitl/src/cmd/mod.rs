@@ -3,5 +3,6 @@
 //! functional cores.
 
 pub mod mission;
+pub mod sweep;
 pub mod tune;
 pub mod validate;
