@@ -42,12 +42,10 @@ pub fn run(
     let sampler = Sampler::new(spec);
     let indices: Vec<u64> = cases.collect();
     parallel_map(&indices, jobs, |&case| {
-        let line = run_case(spec, spec_arg, &inputs(spec, &sampler, case));
+        let text = run_case(spec, spec_arg, &inputs(spec, &sampler, case)).to_text();
         done();
-        Parsed {
-            text: line.to_text(),
-            line,
-        }
+        // The summary reads what the line says, as a merge of shards does.
+        summary::parse_line(text).expect("a case line reads back")
     })
 }
 

@@ -50,18 +50,18 @@ pub struct Parsed {
     pub text: String,
 }
 
+/// Parses one case line.
+pub fn parse_line(text: String) -> Result<Parsed, serde_json::Error> {
+    serde_json::from_str::<Line>(&text).map(|line| Parsed { line, text })
+}
+
 /// Parses every line of `text` (from `file`, for errors).
 pub fn parse_lines(file: &Path, text: &str) -> Result<Vec<Parsed>, MergeError> {
     text.lines()
         .enumerate()
         .filter(|(_, l)| !l.trim().is_empty())
         .map(|(i, l)| {
-            serde_json::from_str::<Line>(l)
-                .map(|line| Parsed {
-                    line,
-                    text: l.to_owned(),
-                })
-                .map_err(|e| MergeError::Line {
+            parse_line(l.to_owned()).map_err(|e| MergeError::Line {
                     file: file.to_path_buf(),
                     line: i + 1,
                     reason: e.to_string(),
