@@ -237,6 +237,8 @@ pub fn measure_tune() -> Result<TuneFigures, String> {
         max_evals: 300,
         max_ms: 2.0,
         seed: 0,
+        population: Vec::new(),
+        statistic: crate::tune::Statistic::Mean,
     };
     let start = Instant::now();
     let cpu_start = thread_cpu_seconds();

@@ -246,3 +246,53 @@ fn the_shipped_ci_sweep_runs_and_meets_its_pass_rate() {
     assert_eq!(junit.matches("<testcase ").count() as u64, cases);
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+#[test]
+fn tuning_over_a_population_is_no_worse_over_it_than_the_nominal_gains() {
+    let dir = scratch("sweep-tune");
+    let spec = spec(
+        &dir,
+        "population.toml",
+        "sampling = \"latin_hypercube\"\npoints = 6\nseed = 2\n\
+         [[axis]]\nname = \"airframe.tau_m\"\nrange = [0.15, 0.40]\n\
+         [[axis]]\nname = \"airframe.inertia_scale\"\nrange = [0.7, 1.3]\n\
+         [[axis]]\nname = \"wind.speed_m_s\"\nrange = [0.0, 8.0]\n",
+    );
+    let report = dir.join("tune.json");
+    let stdout = sitl_ok(&[
+        "tune",
+        "--sweep",
+        s(&spec),
+        "--axes",
+        "roll",
+        "--max-evals",
+        "30",
+        "--json",
+        s(&report),
+    ]);
+    let json = json(&report);
+    let mean = |set: &str| json[set]["judged"][0]["population_mean"].as_f64().unwrap();
+    let nominal_cost = |set: &str| json[set]["judged"][0]["nominal_cost"].as_f64().unwrap();
+    assert_eq!(json["cases"], 6);
+    assert!(
+        mean("robust") <= mean("nominal"),
+        "robust {} vs nominal {}",
+        mean("robust"),
+        mean("nominal")
+    );
+    // The trade-off: the nominal tuning is the best on its one airframe.
+    assert!(nominal_cost("nominal") <= nominal_cost("robust") * 1.001);
+    for label in ["roll   nominal", "roll   robust", "population mean"] {
+        assert!(stdout.contains(label), "{label}: {stdout}");
+    }
+    // An axis the evaluation run does not have is refused, naming it.
+    let start = spec_with_start(&dir);
+    let out = sitl(&["tune", "--sweep", s(&start), "--axes", "roll", "--max-evals", "5"]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success() && err.contains("axis `initial.roll_deg` does not apply"), "{err}");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+fn spec_with_start(dir: &Path) -> PathBuf {
+    spec(dir, "start.toml", "[[axis]]\nname = \"initial.roll_deg\"\nvalues = [0, 10]\n")
+}

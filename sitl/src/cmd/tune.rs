@@ -46,6 +46,14 @@ pub struct TuneArgs {
     /// Seed of the search (same seed, same gains).
     #[arg(long, default_value_t = 0)]
     seed: u64,
+    /// Tune over this sweep's cases (airframes, winds, parameters, seeds) instead of the one
+    /// nominal airframe: the search minimises the mean of eq. (24) over them (or --percentile),
+    /// starting from the nominal tuning, and the report shows both gain sets on both.
+    #[arg(long, value_name = "SPEC.toml")]
+    sweep: Option<PathBuf>,
+    /// With --sweep: minimise this percentile (0-100] of the cases' costs instead of the mean.
+    #[arg(long, value_name = "P", requires = "sweep")]
+    percentile: Option<f64>,
     /// Output: the parameter file (the start's parameters with the tuned gains).
     #[arg(long, value_name = "PARAMS")]
     out: Option<PathBuf>,
@@ -142,6 +150,128 @@ fn panels(tuning: &Tuning) -> Vec<Panel> {
         .collect()
 }
 
+/// A progress bar over `total` evaluations, and the callback `tune` tells.
+fn progress(total: u64) -> (ProgressBar, impl Fn(Axis, u64, f64)) {
+    let bar = ProgressBar::new(total);
+    bar.set_style(
+        ProgressStyle::with_template("{bar:40} {pos}/{len} evaluations {msg} [{elapsed}]")
+            .expect("a valid progress template"),
+    );
+    let done = std::cell::Cell::new(0u64);
+    let current = std::cell::Cell::new(None);
+    let last = std::cell::Cell::new(0u64);
+    let b = bar.clone();
+    let tell = move |axis: Axis, n: u64, best: f64| {
+        if current.get() != Some(axis) || n < last.get() {
+            current.set(Some(axis));
+            done.set(b.position());
+        }
+        last.set(n);
+        b.set_position(done.get() + n);
+        b.set_message(format!("{}: best {best:.5}", axis.name()));
+    };
+    (bar, tell)
+}
+
+/// One gain set judged on the nominal airframe and over the population, per axis.
+#[derive(serde::Serialize)]
+struct Judged {
+    axis: Axis,
+    nominal_cost: f64,
+    population_mean: f64,
+    population_p95: f64,
+    objective: f64,
+}
+
+fn judge(opts: &TuneOptions, population: &[tune::Member], t: &Tuning, stat: tune::Statistic) -> Result<Vec<Judged>> {
+    let jobs = std::thread::available_parallelism().map_or(1, usize::from);
+    t.axes
+        .iter()
+        .map(|a| {
+            let r = opts.r_weight[sitl::tune::cost::index(a.axis)];
+            let costs = tune::population_costs(population, a.axis, r, &t.params, jobs)?;
+            Ok(Judged {
+                axis: a.axis,
+                nominal_cost: a.after.cost,
+                population_mean: tune::Statistic::Mean.of(&costs),
+                population_p95: tune::Statistic::Percentile(0.95).of(&costs),
+                objective: stat.of(&costs),
+            })
+        })
+        .collect()
+}
+
+/// `sitl tune --sweep`: the nominal tuning, then the population's from it; both judged on both.
+fn robust(args: &TuneArgs, mut opts: TuneOptions, spec_path: &PathBuf) -> Result<()> {
+    let spec = sitl::sweep::spec::Spec::load(spec_path)?;
+    let population = sitl::sweep::population(&spec).map_err(anyhow::Error::msg)?;
+    let statistic = match args.percentile {
+        None => tune::Statistic::Mean,
+        Some(p) if p > 0.0 && p <= 100.0 => tune::Statistic::Percentile(p / 100.0),
+        Some(p) => bail!("--percentile must be in (0, 100], got {p}"),
+    };
+    let objective = match args.percentile {
+        None => "mean".to_owned(),
+        Some(p) => format!("{p}th percentile"),
+    };
+    opts.airframe = spec.airframe.clone();
+    let (bar, tell) = progress(2 * args.max_evals * args.axes.len() as u64);
+    let started = Instant::now();
+    let nominal = tune::tune(&opts, &tell)?;
+    let mut robust_opts = opts.clone();
+    robust_opts.start = nominal.params.clone();
+    robust_opts.population = population.clone();
+    robust_opts.statistic = statistic;
+    let robust = tune::tune(&robust_opts, &tell)?;
+    bar.finish_and_clear();
+    let before = judge(&opts, &population, &nominal, statistic)?;
+    let after = judge(&opts, &population, &robust, statistic)?;
+    println!(
+        "population: {} cases of {}; objective: the {objective} of eq. (24) over them ({:.1} s)",
+        population.len(),
+        spec_path.display(),
+        started.elapsed().as_secs_f64()
+    );
+    println!("axis   gains     nominal cost  population mean  population p95  objective");
+    for (n, r) in before.iter().zip(&after) {
+        for (label, j) in [("nominal", n), ("robust", r)] {
+            println!(
+                "{:<6} {label:<8}  {:>12.5}  {:>15.5}  {:>14.5}  {:>9.5}",
+                j.axis.name(),
+                j.nominal_cost,
+                j.population_mean,
+                j.population_p95,
+                j.objective
+            );
+        }
+    }
+    for a in &robust.axes {
+        println!("{} robust gains  {}", a.axis.name(), gains(&a.after));
+    }
+    if let Some(path) = &args.out {
+        let header = format!(
+            "Gains tuned by `sitl tune --sweep {}` (the {objective} of eq. 24 over {} cases, Ms <= {}, seed {})",
+            spec_path.display(),
+            population.len(),
+            args.max_ms,
+            args.seed
+        );
+        write(path, &tune::params_text(&robust, &header))?;
+    }
+    if let Some(path) = &args.json {
+        let json = serde_json::json!({
+            "sweep": spec_path.display().to_string(),
+            "cases": population.len(),
+            "objective": objective,
+            "seed": args.seed,
+            "nominal": { "axes": nominal.axes, "judged": before },
+            "robust": { "axes": robust.axes, "judged": after },
+        });
+        write(path, &serde_json::to_string_pretty(&json)?)?;
+    }
+    Ok(())
+}
+
 /// Runs `sitl tune`.
 pub fn run(args: TuneArgs) -> Result<()> {
     let r = match args.r_weight.as_slice() {
@@ -178,7 +308,12 @@ pub fn run(args: TuneArgs) -> Result<()> {
         max_evals: args.max_evals,
         max_ms: args.max_ms,
         seed: args.seed,
+        population: Vec::new(),
+        statistic: tune::Statistic::Mean,
     };
+    if let Some(spec) = &args.sweep {
+        return robust(&args, opts, spec);
+    }
     let bar = ProgressBar::new(args.max_evals * args.axes.len() as u64);
     bar.set_style(
         ProgressStyle::with_template("{bar:40} {pos}/{len} evaluations {msg} [{elapsed}]")

@@ -127,3 +127,36 @@ pub fn plots(lines: &[Parsed]) -> Vec<(String, String)> {
     }
     out
 }
+
+/// The sweep's cases as a tuning population (`sitl tune --sweep`): each case's airframe, wind,
+/// parameters and seed. Refused naming the axis when an axis varies what the tuning's
+/// evaluation run does not have (it starts level, with no faults).
+pub fn population(spec: &Spec) -> Result<Vec<crate::tune::Member>, String> {
+    use spec::Knob;
+    if let Some(a) = spec.axes.iter().find(|a| {
+        matches!(
+            a.knob,
+            Knob::Initial(_) | Knob::FaultScale(_) | Knob::FaultAt(_)
+        )
+    }) {
+        return Err(format!(
+            "{}: axis `{}` does not apply to tuning: eq. (24)'s evaluation run starts level, \
+             with no faults (the airframe, wind, params and seed axes do)",
+            spec.file.display(),
+            a.name
+        ));
+    }
+    let sampler = Sampler::new(spec);
+    Ok((0..spec.cases())
+        .map(|case| {
+            let inputs = inputs(spec, &sampler, case);
+            let (scenario, airframe) = case::apply(spec, &inputs);
+            crate::tune::Member {
+                airframe,
+                wind: scenario.plant.wind,
+                params: scenario.params.iter().map(|p| (p.name.clone(), p.value)).collect(),
+                seed: inputs.seed,
+            }
+        })
+        .collect())
+}

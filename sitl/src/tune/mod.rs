@@ -29,6 +29,8 @@ use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 
 use crate::airframe::Airframe;
+use crate::environment::WindConfig;
+use crate::scenario::suite::parallel_map;
 use crate::scenario::figures::{Axis, AxisMetric};
 use crate::scenario::runner::{RunError, run_on};
 use crate::scenario::schema::{Param, Scenario};
@@ -73,6 +75,75 @@ pub struct TuneOptions {
     pub max_ms: f64,
     /// Seed of the initial simplex (and of the plant, though its sensors are ideal).
     pub seed: u64,
+    /// The airframes and conditions the cost is taken over (empty: `airframe` alone, the
+    /// nominal tuning); the objective is `statistic` of their costs.
+    pub population: Vec<Member>,
+    /// How the population's costs make one objective.
+    pub statistic: Statistic,
+}
+
+/// One member of a tuning population: an airframe, a wind, parameter overrides (not gains:
+/// the tuned gains are set after them) and the seed its evaluation runs fly with.
+#[derive(Debug, Clone)]
+pub struct Member {
+    /// The plant's airframe.
+    pub airframe: Airframe,
+    /// The wind over the evaluation run.
+    pub wind: WindConfig,
+    /// Parameter overrides before the gains.
+    pub params: Vec<(String, f64)>,
+    /// The plant's seed (turbulence).
+    pub seed: u64,
+}
+
+/// How the population's costs are made one number.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Statistic {
+    /// Their mean: the expectation of eq. (24) over the population.
+    Mean,
+    /// Their `q`-quantile (nearest rank), `q` in (0, 1]: the cost the worst `1 − q` exceed.
+    Percentile(f64),
+}
+
+impl Statistic {
+    /// The statistic of `costs` (non-empty).
+    pub fn of(self, costs: &[f64]) -> f64 {
+        match self {
+            Statistic::Mean => costs.iter().sum::<f64>() / costs.len() as f64,
+            Statistic::Percentile(q) => {
+                let mut v = costs.to_vec();
+                v.sort_by(f64::total_cmp);
+                v[((q * v.len() as f64).ceil() as usize).clamp(1, v.len()) - 1]
+            }
+        }
+    }
+}
+
+/// Eq. (24) of `axis` with parameters `overrides` on every member of `population`, in
+/// member order (run on up to `jobs` threads).
+pub fn population_costs(
+    population: &[Member],
+    axis: Axis,
+    r: f64,
+    overrides: &[(String, f64)],
+    jobs: usize,
+) -> Result<Vec<f64>, RunError> {
+    let base = cost::evaluation(axis);
+    parallel_map(population, jobs, |m| {
+        let mut scenario = base.clone();
+        scenario.plant.wind = m.wind.clone();
+        let params = m.params.iter().chain(overrides);
+        scenario.params = Param::list(params.map(|(n, v)| (n.as_str(), *v)));
+        let out = run_on(&scenario, &m.airframe, m.seed)?;
+        Ok(cost::cost(&out.trajectory, axis, r))
+    })
+    .into_iter()
+    .collect()
+}
+
+/// Threads for a population's runs: one per core.
+fn jobs() -> usize {
+    std::thread::available_parallelism().map_or(1, usize::from)
 }
 
 /// Step-response figures of the feedback-only 10° step (see `docs/scenarios.md`).
@@ -219,8 +290,21 @@ impl AxisProblem<'_> {
         })
     }
 
-    /// Eq. (24) of the evaluation run with gains `g`.
+    /// Eq. (24) of the evaluation run with gains `g` (over the population, when there is one).
     fn run_cost(&self, g: &[f64; 4]) -> Result<f64, RunError> {
+        let r = self.opts.r_weight[cost::index(self.axis)];
+        if !self.opts.population.is_empty() {
+            let mut overrides: Vec<(String, f64)> = self
+                .base
+                .params
+                .iter()
+                .map(|p| (p.name.clone(), p.value))
+                .collect();
+            overrides.extend(self.names.iter().cloned().zip(g.iter().copied()));
+            let costs =
+                population_costs(&self.opts.population, self.axis, r, &overrides, jobs())?;
+            return Ok(self.opts.statistic.of(&costs));
+        }
         let mut scenario = self.base.clone();
         scenario.params.extend(Param::list(
             self.names.iter().zip(g).map(|(n, &v)| (n.as_str(), v)),
