@@ -163,10 +163,23 @@ fn colour(rate: f64) -> String {
     format!("#{r:02x}{g:02x}50")
 }
 
-/// The pass-rate map over the first two numeric axes (each cell: the cases in it and the share
-/// that passed); `None` with fewer than two numeric axes.
+/// How much the pass rate changes from bin to bin of an axis (largest minus smallest).
+fn pass_spread(lines: &[&Line], name: &str, b: &Binning) -> f64 {
+    let bins = per_bin(lines, name, b, |l| Some(f64::from(u8::from(l.passed))));
+    let rates = bins
+        .iter()
+        .filter(|v| !v.is_empty())
+        .map(|v| v.iter().sum::<f64>() / v.len() as f64);
+    let (lo, hi) = rates.fold((1.0f64, 0.0f64), |(lo, hi), r| (lo.min(r), hi.max(r)));
+    (hi - lo).max(0.0)
+}
+
+/// The pass-rate map over the two numeric axes along which the pass rate changes most (each
+/// cell: the share of its cases that passed); `None` with fewer than two numeric axes.
 pub fn pass_map_svg(title: &str, lines: &[&Line]) -> Option<String> {
-    let axes = numeric_axes(lines);
+    let mut axes = numeric_axes(lines);
+    // Stable: among equal spreads the axis order decides.
+    axes.sort_by(|a, b| pass_spread(lines, &b.0, &b.1).total_cmp(&pass_spread(lines, &a.0, &a.1)));
     let [(xn, xb), (yn, yb), ..] = axes.as_slice() else {
         return None;
     };
