@@ -78,7 +78,10 @@ fn merged_shards_are_the_unsharded_run_byte_for_byte() {
         s(&dir.join("partial")),
     ]);
     let err = String::from_utf8_lossy(&out.stderr);
-    assert!(!out.status.success() && err.contains("first: case 12"), "{err}");
+    assert!(
+        !out.status.success() && err.contains("first: case 12"),
+        "{err}"
+    );
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
@@ -91,13 +94,20 @@ fn a_case_rerun_alone_reproduces_its_line_bit_for_bit() {
     let cases = read(&out.join("cases.jsonl"));
     for case in [0usize, 7, 23] {
         let alone = sitl_ok(&["sweep", s(&spec), "--case", &case.to_string()]);
-        assert_eq!(alone.trim_end(), cases.lines().nth(case).unwrap(), "case {case}");
+        assert_eq!(
+            alone.trim_end(),
+            cases.lines().nth(case).unwrap(),
+            "case {case}"
+        );
     }
     // The summary's worst cases carry the command that reruns each.
     let summary = json(&out.join("summary.json"));
     let worst = &summary["worst"][0];
     let rerun = worst["rerun"].as_str().unwrap();
-    assert_eq!(rerun, format!("sitl sweep {} --case {}", s(&spec), worst["case"]));
+    assert_eq!(
+        rerun,
+        format!("sitl sweep {} --case {}", s(&spec), worst["case"])
+    );
     let e = sitl(&["sweep", s(&spec), "--case", "24"]);
     assert!(String::from_utf8_lossy(&e.stderr).contains("--case 24 is out of range"));
     std::fs::remove_dir_all(&dir).unwrap();
@@ -158,7 +168,11 @@ fn bad_input_is_refused_naming_the_key_or_value() {
     let e = refused(&unknown, &[]);
     assert!(e.contains("unknown.toml:2:") && e.contains("pointz"), "{e}");
     let e = refused(
-        &spec(&dir, "axis-key.toml", "[[axis]]\nname = \"airframe.tau_m\"\nrnage = [1, 2]\n"),
+        &spec(
+            &dir,
+            "axis-key.toml",
+            "[[axis]]\nname = \"airframe.tau_m\"\nrnage = [1, 2]\n",
+        ),
         &[],
     );
     assert!(e.contains("rnage"), "{e}");
@@ -172,22 +186,69 @@ fn bad_input_is_refused_naming_the_key_or_value() {
         e.contains("axis `airframe.tau_m`") && e.contains("range [0.4, 0.15] is empty"),
         "{e}"
     );
-    let e = refused(&spec(&dir, "no-values.toml", "[[axis]]\nname = \"wind.speed_m_s\"\nvalues = []\n"), &[]);
-    assert!(e.contains("axis `wind.speed_m_s`: values = [] is empty"), "{e}");
+    let e = refused(
+        &spec(
+            &dir,
+            "no-values.toml",
+            "[[axis]]\nname = \"wind.speed_m_s\"\nvalues = []\n",
+        ),
+        &[],
+    );
+    assert!(
+        e.contains("axis `wind.speed_m_s`: values = [] is empty"),
+        "{e}"
+    );
     // roll-step.toml schedules no fault: its fault 0 cannot be varied.
-    let fault = spec(&dir, "fault.toml", "[[axis]]\nname = \"faults.0.scale\"\nvalues = [0.5]\n");
+    let fault = spec(
+        &dir,
+        "fault.toml",
+        "[[axis]]\nname = \"faults.0.scale\"\nvalues = [0.5]\n",
+    );
     let e = refused(&fault, &[]);
-    assert!(e.contains("axis `faults.0.scale` cannot be varied") && e.contains("no fault 0"), "{e}");
-    let e = refused(&spec(&dir, "param.toml", "[[axis]]\nname = \"params.ATC_RLL_KQ\"\nvalues = [1]\n"), &[]);
+    assert!(
+        e.contains("axis `faults.0.scale` cannot be varied") && e.contains("no fault 0"),
+        "{e}"
+    );
+    let e = refused(
+        &spec(
+            &dir,
+            "param.toml",
+            "[[axis]]\nname = \"params.ATC_RLL_KQ\"\nvalues = [1]\n",
+        ),
+        &[],
+    );
     assert!(e.contains("no parameter ATC_RLL_KQ"), "{e}");
-    let e = refused(&spec(&dir, "name.toml", "[[axis]]\nname = \"airframe.colour\"\nvalues = [1]\n"), &[]);
+    let e = refused(
+        &spec(
+            &dir,
+            "name.toml",
+            "[[axis]]\nname = \"airframe.colour\"\nvalues = [1]\n",
+        ),
+        &[],
+    );
     assert!(e.contains("unknown axis `airframe.colour`"), "{e}");
-    let e = refused(&spec(&dir, "value.toml", "[[axis]]\nname = \"airframe.tau_m\"\nvalues = [0.2, -1]\n"), &[]);
-    assert!(e.contains("axis `airframe.tau_m`: value -1 is outside"), "{e}");
+    let e = refused(
+        &spec(
+            &dir,
+            "value.toml",
+            "[[axis]]\nname = \"airframe.tau_m\"\nvalues = [0.2, -1]\n",
+        ),
+        &[],
+    );
+    assert!(
+        e.contains("axis `airframe.tau_m`: value -1 is outside"),
+        "{e}"
+    );
     let ok = spec(&dir, "ok.toml", axis);
     for shard in ["7/7", "0/0"] {
         let e = refused(&ok, &["--shard", shard]);
-        assert!(e.contains(&format!("--shard: {}", if shard == "7/7" { "shard 7/7" } else { "0/0" })), "{e}");
+        assert!(
+            e.contains(&format!(
+                "--shard: {}",
+                if shard == "7/7" { "shard 7/7" } else { "0/0" }
+            )),
+            "{e}"
+        );
     }
     std::fs::remove_dir_all(&dir).unwrap();
 }
@@ -213,11 +274,20 @@ fn a_diverging_case_is_a_failed_line_with_its_inputs_and_the_sweep_goes_on() {
     assert_eq!(lines[0]["passed"], true, "the nominal case flies");
     let diverged = &lines[3];
     assert_eq!(diverged["passed"], false);
-    assert!(diverged["error"].as_str().unwrap().starts_with("diverged: non-finite state"), "{diverged}");
+    assert!(
+        diverged["error"]
+            .as_str()
+            .unwrap()
+            .starts_with("diverged: non-finite state"),
+        "{diverged}"
+    );
     assert_eq!(diverged["inputs"]["airframe.mass_scale"], 0.001);
     let summary = json(&out.join("summary.json"));
     assert_eq!(summary["errors"], 1);
-    assert_eq!(summary["worst"][0]["case"], 3, "the diverged case is the worst");
+    assert_eq!(
+        summary["worst"][0]["case"], 3,
+        "the diverged case is the worst"
+    );
     let junit = read(&out.join("junit.xml"));
     assert!(junit.contains("errors=\"1\"") && junit.contains("diverged: non-finite state"));
     std::fs::remove_dir_all(&dir).unwrap();
@@ -232,7 +302,11 @@ fn the_shipped_ci_sweep_runs_and_meets_its_pass_rate() {
         .args(["sweep", "sweeps/quick.toml", "--out", s(&out)])
         .output()
         .unwrap();
-    assert!(stdout.status.success(), "{}", String::from_utf8_lossy(&stdout.stderr));
+    assert!(
+        stdout.status.success(),
+        "{}",
+        String::from_utf8_lossy(&stdout.stderr)
+    );
     let summary = json(&out.join("summary.json"));
     let cases = summary["cases"].as_u64().unwrap();
     assert!((100..=300).contains(&cases), "{cases} cases");
@@ -240,7 +314,10 @@ fn the_shipped_ci_sweep_runs_and_meets_its_pass_rate() {
     assert!(summary["bounds"].as_array().unwrap().len() >= 3);
     for plot in ["pass-rate.svg", "pass-map.svg", "axes-roll-rise_s.svg"] {
         let svg = read(&out.join("plots").join(plot));
-        assert!(svg.starts_with("<svg") && svg.contains("airframe.tau_m"), "{plot}");
+        assert!(
+            svg.starts_with("<svg") && svg.contains("airframe.tau_m"),
+            "{plot}"
+        );
     }
     let junit = read(&out.join("junit.xml"));
     assert_eq!(junit.matches("<testcase ").count() as u64, cases);
@@ -287,12 +364,27 @@ fn tuning_over_a_population_is_no_worse_over_it_than_the_nominal_gains() {
     }
     // An axis the evaluation run does not have is refused, naming it.
     let start = spec_with_start(&dir);
-    let out = sitl(&["tune", "--sweep", s(&start), "--axes", "roll", "--max-evals", "5"]);
+    let out = sitl(&[
+        "tune",
+        "--sweep",
+        s(&start),
+        "--axes",
+        "roll",
+        "--max-evals",
+        "5",
+    ]);
     let err = String::from_utf8_lossy(&out.stderr);
-    assert!(!out.status.success() && err.contains("axis `initial.roll_deg` does not apply"), "{err}");
+    assert!(
+        !out.status.success() && err.contains("axis `initial.roll_deg` does not apply"),
+        "{err}"
+    );
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
 fn spec_with_start(dir: &Path) -> PathBuf {
-    spec(dir, "start.toml", "[[axis]]\nname = \"initial.roll_deg\"\nvalues = [0, 10]\n")
+    spec(
+        dir,
+        "start.toml",
+        "[[axis]]\nname = \"initial.roll_deg\"\nvalues = [0, 10]\n",
+    )
 }

@@ -76,7 +76,8 @@ pub fn run(args: SweepArgs) -> Result<()> {
     let spec = Spec::load(path)?;
     let spec_arg = path.display().to_string();
     if let Some(case) = args.case {
-        let line = quietly(|| sitl::sweep::run_one(&spec, &spec_arg, case)).map_err(anyhow::Error::msg)?;
+        let line =
+            quietly(|| sitl::sweep::run_one(&spec, &spec_arg, case)).map_err(anyhow::Error::msg)?;
         println!("{}", line.to_text());
         return Ok(());
     }
@@ -152,9 +153,16 @@ fn quietly<T>(f: impl FnOnce() -> T) -> T {
 fn print_worst(lines: &[Parsed]) {
     let mut failed: Vec<&Parsed> = lines.iter().filter(|p| !p.line.passed).collect();
     failed.sort_by(|a, b| {
-        let key = |p: &Parsed| (p.line.error.is_some(), p.line.excess.unwrap_or(f64::INFINITY));
+        let key = |p: &Parsed| {
+            (
+                p.line.error.is_some(),
+                p.line.excess.unwrap_or(f64::INFINITY),
+            )
+        };
         let (ka, kb) = (key(a), key(b));
-        kb.0.cmp(&ka.0).then(kb.1.total_cmp(&ka.1)).then(a.line.case.cmp(&b.line.case))
+        kb.0.cmp(&ka.0)
+            .then(kb.1.total_cmp(&ka.1))
+            .then(a.line.case.cmp(&b.line.case))
     });
     for p in failed.iter().take(5) {
         println!("  FAILED {}: {}", p.line.rerun(), summary::reason(&p.line));
@@ -181,7 +189,12 @@ fn merge(args: MergeArgs) -> Result<()> {
     let total = first.line.of;
     if lines.len() as u64 != total && !args.partial {
         let missing = (0..total)
-            .zip(lines.iter().map(|p| p.line.case).chain(std::iter::repeat(u64::MAX)))
+            .zip(
+                lines
+                    .iter()
+                    .map(|p| p.line.case)
+                    .chain(std::iter::repeat(u64::MAX)),
+            )
             .find(|(want, got)| want != got)
             .map_or(0, |(want, _)| want);
         bail!(

@@ -183,7 +183,12 @@ struct Judged {
     objective: f64,
 }
 
-fn judge(opts: &TuneOptions, population: &[tune::Member], t: &Tuning, stat: tune::Statistic) -> Result<Vec<Judged>> {
+fn judge(
+    opts: &TuneOptions,
+    population: &[tune::Member],
+    t: &Tuning,
+    stat: tune::Statistic,
+) -> Result<Vec<Judged>> {
     let jobs = std::thread::available_parallelism().map_or(1, usize::from);
     t.axes
         .iter()
@@ -202,7 +207,7 @@ fn judge(opts: &TuneOptions, population: &[tune::Member], t: &Tuning, stat: tune
 }
 
 /// `sitl tune --sweep`: the nominal tuning, then the population's from it; both judged on both.
-fn robust(args: &TuneArgs, mut opts: TuneOptions, spec_path: &PathBuf) -> Result<()> {
+fn robust(args: &TuneArgs, mut opts: TuneOptions, spec_path: &std::path::Path) -> Result<()> {
     let spec = sitl::sweep::spec::Spec::load(spec_path)?;
     let population = sitl::sweep::population(&spec).map_err(anyhow::Error::msg)?;
     let statistic = match args.percentile {

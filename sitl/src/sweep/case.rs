@@ -203,7 +203,11 @@ fn metrics(outcome: &Outcome) -> Vec<(String, Option<f64>)> {
         match v {
             serde_json::Value::Object(map) => {
                 for (k, v) in map {
-                    let path = if prefix.is_empty() { k.clone() } else { format!("{prefix}.{k}") };
+                    let path = if prefix.is_empty() {
+                        k.clone()
+                    } else {
+                        format!("{prefix}.{k}")
+                    };
                     walk(&path, v, out);
                 }
             }

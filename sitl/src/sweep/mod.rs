@@ -57,7 +57,11 @@ pub fn run_one(spec: &Spec, spec_arg: &str, case: u64) -> Result<Line, String> {
             spec.cases().saturating_sub(1)
         ));
     }
-    Ok(run_case(spec, spec_arg, &inputs(spec, &Sampler::new(spec), case)))
+    Ok(run_case(
+        spec,
+        spec_arg,
+        &inputs(spec, &Sampler::new(spec), case),
+    ))
 }
 
 /// The JUnit XML of the lines: one test case per case, its inputs as properties.
@@ -107,7 +111,10 @@ pub fn plots(lines: &[Parsed]) -> Vec<(String, String)> {
     let name = &first.spec;
     let passed = lines.iter().filter(|l| l.passed).count();
     let title = format!("{name}: {passed} of {} cases passed", lines.len());
-    let mut out = vec![("pass-rate.svg".to_owned(), plots::pass_rate_svg(&title, &lines))];
+    let mut out = vec![(
+        "pass-rate.svg".to_owned(),
+        plots::pass_rate_svg(&title, &lines),
+    )];
     if let Some(map) = plots::pass_map_svg(&title, &lines) {
         out.push(("pass-map.svg".to_owned(), map));
     }
@@ -154,7 +161,11 @@ pub fn population(spec: &Spec) -> Result<Vec<crate::tune::Member>, String> {
             crate::tune::Member {
                 airframe,
                 wind: scenario.plant.wind,
-                params: scenario.params.iter().map(|p| (p.name.clone(), p.value)).collect(),
+                params: scenario
+                    .params
+                    .iter()
+                    .map(|p| (p.name.clone(), p.value))
+                    .collect(),
                 seed: inputs.seed,
             }
         })

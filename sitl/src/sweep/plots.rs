@@ -55,10 +55,13 @@ impl Binning {
 }
 
 fn number(l: &Line, axis: &str) -> Option<f64> {
-    l.inputs.iter().find(|i| i.0 == axis).and_then(|i| match i.1 {
-        Value::Number(x) => Some(x),
-        Value::Text(_) => None,
-    })
+    l.inputs
+        .iter()
+        .find(|i| i.0 == axis)
+        .and_then(|i| match i.1 {
+            Value::Number(x) => Some(x),
+            Value::Text(_) => None,
+        })
 }
 
 fn metric(l: &Line, key: &str) -> Option<f64> {
@@ -81,7 +84,12 @@ fn numeric_axes(lines: &[&Line]) -> Vec<(String, Binning)> {
 }
 
 /// Per bin of `axis`, the values `value` gives the cases in it.
-fn per_bin(lines: &[&Line], name: &str, b: &Binning, value: impl Fn(&Line) -> Option<f64>) -> Vec<Vec<f64>> {
+fn per_bin(
+    lines: &[&Line],
+    name: &str,
+    b: &Binning,
+    value: impl Fn(&Line) -> Option<f64>,
+) -> Vec<Vec<f64>> {
     let mut bins = vec![Vec::new(); b.centres.len()];
     for l in lines {
         if let (Some(x), Some(v)) = (number(l, name), value(l)) {
@@ -211,7 +219,10 @@ pub fn pass_map_svg(title: &str, lines: &[&Line]) -> Option<String> {
             let x = left + i as f64 * cw;
             let y = top + h - (j + 1) as f64 * ch;
             if n == 0 {
-                let _ = writeln!(out, r##"<rect x="{x:.1}" y="{y:.1}" width="{cw:.1}" height="{ch:.1}" fill="#eee" stroke="white"/>"##);
+                let _ = writeln!(
+                    out,
+                    r##"<rect x="{x:.1}" y="{y:.1}" width="{cw:.1}" height="{ch:.1}" fill="#eee" stroke="white"/>"##
+                );
                 continue;
             }
             let rate = passed as f64 / n as f64;
@@ -272,6 +283,12 @@ pub fn pass_map_svg(title: &str, lines: &[&Line]) -> Option<String> {
 /// A figure's path as a file name.
 pub fn file_name(key: &str) -> String {
     key.chars()
-        .map(|c| if c.is_ascii_alphanumeric() || c == '_' { c } else { '-' })
+        .map(|c| {
+            if c.is_ascii_alphanumeric() || c == '_' {
+                c
+            } else {
+                '-'
+            }
+        })
         .collect()
 }

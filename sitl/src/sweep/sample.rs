@@ -80,7 +80,11 @@ fn grid_value(axis: &Axis, i: usize) -> Value {
     match &axis.domain {
         Domain::Range { lo, hi, steps } => {
             let share = i as f64 / (*steps - 1) as f64;
-            Value::Number(if i + 1 == *steps { *hi } else { lo + share * (hi - lo) })
+            Value::Number(if i + 1 == *steps {
+                *hi
+            } else {
+                lo + share * (hi - lo)
+            })
         }
         Domain::List(values) => values[i].clone(),
     }
@@ -100,13 +104,21 @@ fn at(axis: &Axis, u: f64) -> Value {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use std::path::Path;
 
     fn spec(text: &str) -> Spec {
-        let dir = std::env::temp_dir().join(format!("kestrel-sample-{}", std::process::id()));
+        // A folder per call: the tests run in parallel.
+        static CALLS: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
+        let n = CALLS.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        let dir = std::env::temp_dir().join(format!("kestrel-sample-{}-{n}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
         std::fs::write(dir.join("s.toml"), "duration_s = 1\n").unwrap();
-        Spec::parse(&dir.join("sweep.toml"), &format!("scenario = \"s.toml\"\n{text}")).unwrap()
+        let spec = Spec::parse(
+            &dir.join("sweep.toml"),
+            &format!("scenario = \"s.toml\"\n{text}"),
+        )
+        .unwrap();
+        std::fs::remove_dir_all(&dir).unwrap();
+        spec
     }
 
     fn numbers(v: &[Value]) -> Vec<f64> {
@@ -136,14 +148,16 @@ mod tests {
     fn a_latin_hypercube_hits_every_stratum_of_every_axis_once() {
         let s = spec(
             "sampling = \"latin_hypercube\"\npoints = 20\nseed = 4\n\
-             [[axis]]\nname = \"airframe.tau_m\"\nrange = [0.0, 1.0]\n\
+             [[axis]]\nname = \"wind.from_deg\"\nrange = [0.0, 1.0]\n\
              [[axis]]\nname = \"airframe.inertia_scale\"\nrange = [1.0, 2.0]\n",
         );
         let sampler = Sampler::new(&s);
         let points: Vec<Vec<f64>> = (0..20).map(|p| numbers(&sampler.point(p))).collect();
         for (k, lo) in [(0, 0.0), (1, 1.0)] {
-            let mut strata: Vec<usize> =
-                points.iter().map(|p| ((p[k] - lo) * 20.0) as usize).collect();
+            let mut strata: Vec<usize> = points
+                .iter()
+                .map(|p| ((p[k] - lo) * 20.0) as usize)
+                .collect();
             strata.sort_unstable();
             assert_eq!(strata, (0..20).collect::<Vec<_>>(), "axis {k}");
         }
@@ -151,10 +165,14 @@ mod tests {
         assert_eq!(numbers(&Sampler::new(&s).point(13)), points[13]);
         let other = spec(
             "sampling = \"latin_hypercube\"\npoints = 20\nseed = 5\n\
-             [[axis]]\nname = \"airframe.tau_m\"\nrange = [0.0, 1.0]\n\
+             [[axis]]\nname = \"wind.from_deg\"\nrange = [0.0, 1.0]\n\
              [[axis]]\nname = \"airframe.inertia_scale\"\nrange = [1.0, 2.0]\n",
         );
-        assert_ne!(numbers(&Sampler::new(&other).point(13)), points[13], "the seed matters");
+        assert_ne!(
+            numbers(&Sampler::new(&other).point(13)),
+            points[13],
+            "the seed matters"
+        );
     }
 
     #[test]
@@ -174,6 +192,5 @@ mod tests {
             seen.insert(t.clone());
         }
         assert_eq!(seen.len(), 2, "both names drawn");
-        let _ = Path::new("");
     }
 }

@@ -29,7 +29,9 @@ impl Shard {
     /// Checks `index` of `count`; `what` names where they came from.
     pub fn new(index: u64, count: u64, what: &str) -> Result<Shard, String> {
         if count == 0 {
-            return Err(format!("{what}: {index}/{count}: the shard count must be at least 1"));
+            return Err(format!(
+                "{what}: {index}/{count}: the shard count must be at least 1"
+            ));
         }
         if index >= count {
             return Err(format!(
@@ -107,7 +109,11 @@ mod tests {
     use super::*;
 
     fn env<'a>(vars: &'a [(&'a str, &'a str)]) -> impl Fn(&str) -> Option<String> + 'a {
-        move |name| vars.iter().find(|(n, _)| *n == name).map(|(_, v)| v.to_string())
+        move |name| {
+            vars.iter()
+                .find(|(n, _)| *n == name)
+                .map(|(_, v)| v.to_string())
+        }
     }
 
     #[test]
@@ -126,16 +132,28 @@ mod tests {
     #[test]
     fn the_flag_beats_the_environment_and_each_engine_is_read() {
         let all = env(&[("SWEEP_SHARD", "1/4"), ("JOB_COMPLETION_INDEX", "2")]);
-        assert_eq!(Shard::select(Some("3/5"), &all).unwrap(), Shard { index: 3, count: 5 });
-        assert_eq!(Shard::select(None, &all).unwrap(), Shard { index: 1, count: 4 });
+        assert_eq!(
+            Shard::select(Some("3/5"), &all).unwrap(),
+            Shard { index: 3, count: 5 }
+        );
+        assert_eq!(
+            Shard::select(None, &all).unwrap(),
+            Shard { index: 1, count: 4 }
+        );
         let k8s = env(&[("JOB_COMPLETION_INDEX", "2"), ("SWEEP_SHARDS", "3")]);
-        assert_eq!(Shard::select(None, &k8s).unwrap(), Shard { index: 2, count: 3 });
+        assert_eq!(
+            Shard::select(None, &k8s).unwrap(),
+            Shard { index: 2, count: 3 }
+        );
         let slurm = env(&[
             ("SLURM_ARRAY_TASK_ID", "5"),
             ("SLURM_ARRAY_TASK_MIN", "1"),
             ("SLURM_ARRAY_TASK_COUNT", "6"),
         ]);
-        assert_eq!(Shard::select(None, &slurm).unwrap(), Shard { index: 4, count: 6 });
+        assert_eq!(
+            Shard::select(None, &slurm).unwrap(),
+            Shard { index: 4, count: 6 }
+        );
         assert_eq!(Shard::select(None, env(&[])).unwrap(), Shard::ALL);
         let e = Shard::select(None, env(&[("JOB_COMPLETION_INDEX", "2")])).unwrap_err();
         assert!(e.contains("SWEEP_SHARDS"), "{e}");

@@ -34,7 +34,7 @@ pub enum SpecError {
         /// The sweep file.
         file: PathBuf,
         /// The scenario's own error (its file and line).
-        error: ScenarioError,
+        error: Box<ScenarioError>,
     },
     /// The base scenario's airframe was refused.
     #[error("{file}: scenario airframe: {error}")]
@@ -155,7 +155,9 @@ impl Knob {
             _ => None,
         };
         if let Some(k) = fixed {
-            if scenario.plant.bench && matches!(k, Knob::WindSpeed | Knob::WindFrom | Knob::Turbulence) {
+            if scenario.plant.bench
+                && matches!(k, Knob::WindSpeed | Knob::WindFrom | Knob::Turbulence)
+            {
                 return Err(format!(
                     "axis `{name}` cannot be varied: scenario {} is on the test bench, where \
                      the frame feels no wind",
@@ -167,13 +169,17 @@ impl Knob {
         if let Some(param) = name.strip_prefix("params.") {
             return match Params::lookup(param) {
                 Some(_) => Ok(Knob::Param(param.to_owned())),
-                None => Err(format!("axis `{name}`: the autopilot has no parameter {param}")),
+                None => Err(format!(
+                    "axis `{name}`: the autopilot has no parameter {param}"
+                )),
             };
         }
         if let Some(rest) = name.strip_prefix("faults.") {
             let (index, field) = rest.split_once('.').unwrap_or((rest, ""));
             let Ok(i) = index.parse::<usize>() else {
-                return Err(format!("axis `{name}`: faults.N needs a fault index N (0-based)"));
+                return Err(format!(
+                    "axis `{name}`: faults.N needs a fault index N (0-based)"
+                ));
             };
             let Some(fault) = scenario.plant.faults.get(i) else {
                 return Err(format!(
@@ -208,7 +214,9 @@ impl Knob {
         };
         match self {
             Knob::TauM => range(0.001, 5.0, "s"),
-            Knob::InertiaScale | Knob::MassScale | Knob::KThrustScale => range(1e-3, 100.0, "(a factor)"),
+            Knob::InertiaScale | Knob::MassScale | Knob::KThrustScale => {
+                range(1e-3, 100.0, "(a factor)")
+            }
             Knob::WindSpeed => range(0.0, 60.0, "m/s"),
             Knob::WindFrom => range(-360.0, 360.0, "degrees"),
             Knob::Initial(_) => range(-180.0, 180.0, "degrees"),
@@ -354,14 +362,18 @@ impl Spec {
             }
         };
         let raw: RawSpec = toml::from_str(text).map_err(|e| {
-            invalid(e.span().map_or(0, |s| s.start), e.message().trim().to_string())
+            invalid(
+                e.span().map_or(0, |s| s.start),
+                e.message().trim().to_string(),
+            )
         })?;
         let folder = file.parent().unwrap_or(Path::new(""));
-        let scenario = Scenario::load(&folder.join(raw.scenario.get_ref()))
-            .map_err(|error| SpecError::Scenario {
+        let scenario = Scenario::load(&folder.join(raw.scenario.get_ref())).map_err(|error| {
+            SpecError::Scenario {
                 file: file.to_path_buf(),
-                error,
-            })?;
+                error: Box::new(error),
+            }
+        })?;
         let airframe = match &scenario.airframe {
             None => Airframe::default_quad(),
             Some(path) => Airframe::load(path).map_err(|error| SpecError::Airframe {
@@ -389,19 +401,31 @@ impl Spec {
                 ));
             }
             (s, None) => {
-                return Err(invalid(0, format!("{} sampling needs points = N", s.name())));
+                return Err(invalid(
+                    0,
+                    format!("{} sampling needs points = N", s.name()),
+                ));
             }
             (_, Some(p)) if *p.get_ref() == 0 => {
-                return Err(invalid(p.span().start, "points must be at least 1, got 0".into()));
+                return Err(invalid(
+                    p.span().start,
+                    "points must be at least 1, got 0".into(),
+                ));
             }
             (_, Some(p)) => *p.get_ref(),
         };
         let (first_seed, seeds) = match &raw.seeds {
             None => (scenario.seed, 1),
             Some(s) if s.get_ref().count == 0 => {
-                return Err(invalid(s.span().start, "[seeds] count must be at least 1, got 0".into()));
+                return Err(invalid(
+                    s.span().start,
+                    "[seeds] count must be at least 1, got 0".into(),
+                ));
             }
-            Some(s) => (s.get_ref().first.unwrap_or(scenario.seed), s.get_ref().count),
+            Some(s) => (
+                s.get_ref().first.unwrap_or(scenario.seed),
+                s.get_ref().count,
+            ),
         };
         let total = points.checked_mul(seeds).filter(|&n| n <= MAX_CASES);
         if total.is_none() {
@@ -443,7 +467,9 @@ fn axis(raw: &RawAxis, sampling: Sampling, scenario: &Scenario) -> Result<Axis, 
     let bad = |what: String| format!("axis `{name}`: {what}");
     let domain = match (&raw.range, &raw.values) {
         (Some(_), Some(_)) | (None, None) => {
-            return Err(bad("give exactly one of range = [MIN, MAX] and values = [...]".into()));
+            return Err(bad(
+                "give exactly one of range = [MIN, MAX] and values = [...]".into(),
+            ));
         }
         (None, Some(values)) => {
             if values.is_empty() {
@@ -459,22 +485,30 @@ fn axis(raw: &RawAxis, sampling: Sampling, scenario: &Scenario) -> Result<Axis, 
         }
         (Some(range), None) => {
             let &[lo, hi] = range.as_slice() else {
-                return Err(bad(format!("range needs two numbers [MIN, MAX], got {}", range.len())));
+                return Err(bad(format!(
+                    "range needs two numbers [MIN, MAX], got {}",
+                    range.len()
+                )));
             };
-            if !(lo < hi) {
+            if lo.partial_cmp(&hi) != Some(std::cmp::Ordering::Less) {
                 return Err(bad(format!(
                     "range [{lo}, {hi}] is empty: MIN must be below MAX (one value: values = [{lo}])"
                 )));
             }
             for v in [lo, hi] {
-                knob.check(&Value::Number(v)).map_err(|e| bad(format!("range end {e}")))?;
+                knob.check(&Value::Number(v))
+                    .map_err(|e| bad(format!("range end {e}")))?;
             }
             let steps = match (sampling, raw.steps) {
                 (Sampling::Grid, None) => {
-                    return Err(bad("a range on a grid needs steps = N (values, ends included)".into()));
+                    return Err(bad(
+                        "a range on a grid needs steps = N (values, ends included)".into(),
+                    ));
                 }
                 (Sampling::Grid, Some(n)) if n < 2 => {
-                    return Err(bad(format!("steps = {n}: a range on a grid needs at least 2")));
+                    return Err(bad(format!(
+                        "steps = {n}: a range on a grid needs at least 2"
+                    )));
                 }
                 (Sampling::Grid, Some(n)) => n,
                 (_, Some(_)) => {

@@ -62,10 +62,10 @@ pub fn parse_lines(file: &Path, text: &str) -> Result<Vec<Parsed>, MergeError> {
         .filter(|(_, l)| !l.trim().is_empty())
         .map(|(i, l)| {
             parse_line(l.to_owned()).map_err(|e| MergeError::Line {
-                    file: file.to_path_buf(),
-                    line: i + 1,
-                    reason: e.to_string(),
-                })
+                file: file.to_path_buf(),
+                line: i + 1,
+                reason: e.to_string(),
+            })
         })
         .collect()
 }
@@ -108,7 +108,12 @@ pub fn merge(mut lines: Vec<Parsed>) -> Result<Vec<Parsed>, MergeError> {
     ) {
         return Err(MergeError::Mismatch(format!(
             "case {} is of sweep {} ({} cases), case {} of sweep {} ({} cases)",
-            first.line.case, first.line.spec, first.line.of, odd.line.case, odd.line.spec, odd.line.of
+            first.line.case,
+            first.line.spec,
+            first.line.of,
+            odd.line.case,
+            odd.line.spec,
+            odd.line.of
         )));
     }
     Ok(lines)
@@ -213,17 +218,27 @@ fn percentile(v: &[f64], q: f64) -> Option<f64> {
 }
 
 fn share(part: u64, whole: u64) -> f64 {
-    if whole == 0 { 0.0 } else { part as f64 / whole as f64 }
+    if whole == 0 {
+        0.0
+    } else {
+        part as f64 / whole as f64
+    }
 }
 
 /// Names in order of first appearance over the lines.
 fn names<'a>(keys: impl Iterator<Item = &'a str>) -> Vec<String> {
     let mut seen = std::collections::HashSet::new();
-    keys.filter(|k| seen.insert(*k)).map(str::to_owned).collect()
+    keys.filter(|k| seen.insert(*k))
+        .map(str::to_owned)
+        .collect()
 }
 
 fn bounds(lines: &[&Line]) -> Vec<BoundTally> {
-    let keys = names(lines.iter().flat_map(|l| l.checks.iter().map(|c| c.0.as_str())));
+    let keys = names(
+        lines
+            .iter()
+            .flat_map(|l| l.checks.iter().map(|c| c.0.as_str())),
+    );
     keys.into_iter()
         .map(|metric| {
             let mut t = BoundTally {
@@ -231,7 +246,12 @@ fn bounds(lines: &[&Line]) -> Vec<BoundTally> {
                 ..BoundTally::default()
             };
             for l in lines {
-                match l.checks.iter().find(|c| c.0 == t.metric).map(|c| c.1.as_str()) {
+                match l
+                    .checks
+                    .iter()
+                    .find(|c| c.0 == t.metric)
+                    .map(|c| c.1.as_str())
+                {
                     Some("ok") => t.ok += 1,
                     Some("violated") => t.violated += 1,
                     Some("unreached") => t.unreached += 1,
@@ -257,7 +277,11 @@ fn metrics(lines: &[&Line]) -> Vec<MetricStats> {
             }
         }
     }
-    let keys = names(lines.iter().flat_map(|l| l.metrics.iter().map(|m| m.0.as_str())));
+    let keys = names(
+        lines
+            .iter()
+            .flat_map(|l| l.metrics.iter().map(|m| m.0.as_str())),
+    );
     keys.into_iter()
         .map(|metric| {
             let (mut v, unreached) = values.remove(metric.as_str()).unwrap_or_default();
@@ -280,12 +304,19 @@ fn metrics(lines: &[&Line]) -> Vec<MetricStats> {
 }
 
 fn axes(lines: &[&Line]) -> Vec<AxisRange> {
-    let keys = names(lines.iter().flat_map(|l| l.inputs.iter().map(|i| i.0.as_str())));
+    let keys = names(
+        lines
+            .iter()
+            .flat_map(|l| l.inputs.iter().map(|i| i.0.as_str())),
+    );
     keys.into_iter()
         .map(|name| {
             let mut numbers = Vec::new();
             let mut distinct = std::collections::BTreeSet::new();
-            for (_, v) in lines.iter().flat_map(|l| l.inputs.iter().filter(|i| i.0 == name)) {
+            for (_, v) in lines
+                .iter()
+                .flat_map(|l| l.inputs.iter().filter(|i| i.0 == name))
+            {
                 distinct.insert(serde_json::to_string(v).expect("a value serialises"));
                 if let Value::Number(x) = v {
                     numbers.push(*x);
@@ -310,10 +341,12 @@ pub fn reason(l: &Line) -> String {
         .checks
         .iter()
         .filter(|c| c.1 != "ok")
-        .map(|(k, status)| match l.metrics.iter().find(|m| &m.0 == k).and_then(|m| m.1) {
-            Some(v) => format!("{k} = {v} ({status})"),
-            None => format!("{k} ({status})"),
-        })
+        .map(
+            |(k, status)| match l.metrics.iter().find(|m| &m.0 == k).and_then(|m| m.1) {
+                Some(v) => format!("{k} = {v} ({status})"),
+                None => format!("{k} ({status})"),
+            },
+        )
         .collect();
     parts.join("; ")
 }
@@ -321,9 +354,11 @@ pub fn reason(l: &Line) -> String {
 /// Worst first: cases that could not be flown, then failed cases (a bound unreached before
 /// one exceeded by more), then passed ones by their closest margin; ties by case index.
 fn severity(l: &Line) -> (bool, bool, f64) {
-    let excess = l
-        .excess
-        .unwrap_or(if l.passed { f64::NEG_INFINITY } else { f64::INFINITY });
+    let excess = l.excess.unwrap_or(if l.passed {
+        f64::NEG_INFINITY
+    } else {
+        f64::INFINITY
+    });
     (l.error.is_some(), !l.passed, excess)
 }
 

@@ -30,10 +30,10 @@ use serde::Serialize;
 
 use crate::airframe::Airframe;
 use crate::environment::WindConfig;
-use crate::scenario::suite::parallel_map;
 use crate::scenario::figures::{Axis, AxisMetric};
 use crate::scenario::runner::{RunError, run_on};
 use crate::scenario::schema::{Param, Scenario};
+use crate::scenario::suite::parallel_map;
 use crate::scenario::trajectory::Trajectory;
 use margins::{LoopModel, Margins};
 
@@ -301,8 +301,7 @@ impl AxisProblem<'_> {
                 .map(|p| (p.name.clone(), p.value))
                 .collect();
             overrides.extend(self.names.iter().cloned().zip(g.iter().copied()));
-            let costs =
-                population_costs(&self.opts.population, self.axis, r, &overrides, jobs())?;
+            let costs = population_costs(&self.opts.population, self.axis, r, &overrides, jobs())?;
             return Ok(self.opts.statistic.of(&costs));
         }
         let mut scenario = self.base.clone();
