@@ -84,7 +84,7 @@ impl Line {
 }
 
 /// A map written as a JSON object in the order of its entries (serde_json's own map sorts).
-mod ordered {
+pub(crate) mod ordered {
     use serde::de::{Deserialize, Deserializer, MapAccess, Visitor};
     use serde::ser::{Serialize, SerializeMap, Serializer};
     use std::marker::PhantomData;

@@ -113,15 +113,11 @@ fn series(label: &str, b: &Binning, bins: &[Vec<f64>], pick: impl Fn(&[f64]) -> 
     }
 }
 
-fn sorted(v: &[f64]) -> Vec<f64> {
-    let mut v = v.to_vec();
-    v.sort_by(f64::total_cmp);
-    v
-}
-
+/// The `q` nearest-rank percentile of a bin (non-empty).
 fn rank(v: &[f64], q: f64) -> f64 {
-    let s = sorted(v);
-    s[((q * s.len() as f64).ceil() as usize).clamp(1, s.len()) - 1]
+    let mut s = v.to_vec();
+    s.sort_by(f64::total_cmp);
+    super::summary::percentile(&s, q).unwrap_or(f64::NAN)
 }
 
 /// The plot of figure `key` against every numeric axis.

@@ -175,21 +175,12 @@ struct AxisRange {
 struct Worst {
     case: u64,
     seed: u64,
-    #[serde(serialize_with = "ordered_inputs")]
+    #[serde(serialize_with = "super::case::ordered::serialize")]
     inputs: Vec<(String, Value)>,
     passed: bool,
     excess: Option<f64>,
     reason: String,
     rerun: String,
-}
-
-fn ordered_inputs<S: serde::Serializer>(v: &[(String, Value)], s: S) -> Result<S::Ok, S::Error> {
-    use serde::ser::SerializeMap;
-    let mut map = s.serialize_map(Some(v.len()))?;
-    for (k, x) in v {
-        map.serialize_entry(k, x)?;
-    }
-    map.end()
 }
 
 #[derive(Debug, Clone, Serialize)]
@@ -211,8 +202,8 @@ struct Summary {
     worst: Vec<Worst>,
 }
 
-/// The value at share `q` of sorted `v` (nearest rank).
-fn percentile(v: &[f64], q: f64) -> Option<f64> {
+/// The value at share `q` in (0, 1] of sorted `v` (nearest rank); `None` when `v` is empty.
+pub fn percentile(v: &[f64], q: f64) -> Option<f64> {
     let n = v.len();
     (n > 0).then(|| v[((q * n as f64).ceil() as usize).clamp(1, n) - 1])
 }
@@ -362,7 +353,8 @@ fn severity(l: &Line) -> (bool, bool, f64) {
     (l.error.is_some(), !l.passed, excess)
 }
 
-fn worst(lines: &[&Line]) -> Vec<Worst> {
+/// The lines worst first (see [`severity`]).
+pub fn worst_first<'a>(lines: &[&'a Line]) -> Vec<&'a Line> {
     let mut order: Vec<&Line> = lines.to_vec();
     order.sort_by(|a, b| {
         let (sa, sb) = (severity(a), severity(b));
@@ -372,6 +364,10 @@ fn worst(lines: &[&Line]) -> Vec<Worst> {
             .then(a.case.cmp(&b.case))
     });
     order
+}
+
+fn worst(lines: &[&Line]) -> Vec<Worst> {
+    worst_first(lines)
         .into_iter()
         .take(WORST)
         .map(|l| Worst {

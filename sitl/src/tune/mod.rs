@@ -113,7 +113,7 @@ impl Statistic {
             Statistic::Percentile(q) => {
                 let mut v = costs.to_vec();
                 v.sort_by(f64::total_cmp);
-                v[((q * v.len() as f64).ceil() as usize).clamp(1, v.len()) - 1]
+                crate::sweep::summary::percentile(&v, q).unwrap_or(f64::NAN)
             }
         }
     }
