@@ -243,21 +243,25 @@ fn panic_text(payload: &(dyn std::any::Any + Send)) -> String {
         .unwrap_or_else(|| "a panic without a message".into())
 }
 
-/// Flies case `inputs` of `spec` and gives its line; `spec_arg` is the sweep file as the
-/// command line gave it.
-pub fn run_case(spec: &Spec, spec_arg: &str, inputs: &Inputs) -> Line {
-    let flown = catch_unwind(AssertUnwindSafe(|| {
-        let (scenario, airframe) = apply(spec, inputs);
-        run_on(&scenario, &airframe, inputs.seed).map_err(|e| e.to_string())
-    }));
-    let outcome = match flown {
+/// `fly`'s outcome, or why it cannot be trusted: its error, a panic, a diverged state.
+fn guarded(fly: impl FnOnce() -> Result<Outcome, String>) -> Result<Outcome, String> {
+    match catch_unwind(AssertUnwindSafe(fly)) {
         Ok(Ok(outcome)) => match diverged(&outcome) {
             None => Ok(outcome),
             Some(reason) => Err(reason),
         },
         Ok(Err(reason)) => Err(reason),
         Err(payload) => Err(format!("panicked: {}", panic_text(payload.as_ref()))),
-    };
+    }
+}
+
+/// Flies case `inputs` of `spec` and gives its line; `spec_arg` is the sweep file as the
+/// command line gave it.
+pub fn run_case(spec: &Spec, spec_arg: &str, inputs: &Inputs) -> Line {
+    let outcome = guarded(|| {
+        let (scenario, airframe) = apply(spec, inputs);
+        run_on(&scenario, &airframe, inputs.seed).map_err(|e| e.to_string())
+    });
     let mut line = Line {
         case: inputs.case,
         of: spec.cases(),
@@ -292,4 +296,21 @@ fn judge(line: &mut Line, verdict: &Verdict, metrics: Vec<(String, Option<f64>)>
     let excesses: Option<Vec<f64>> = verdict.checks.iter().map(excess).collect();
     line.excess = excesses.and_then(|e| e.into_iter().reduce(f64::max));
     line.metrics = metrics;
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_panicking_run_is_an_error_with_the_panics_message() {
+        let quiet = std::panic::take_hook();
+        std::panic::set_hook(Box::new(|_| {}));
+        let text = guarded(|| panic!("the plant fell over at {} s", 1.5));
+        let str_payload = guarded(|| std::panic::panic_any("a bare message"));
+        std::panic::set_hook(quiet);
+        assert_eq!(text.unwrap_err(), "panicked: the plant fell over at 1.5 s");
+        assert_eq!(str_payload.unwrap_err(), "panicked: a bare message");
+        assert_eq!(guarded(|| Err("refused".into())).unwrap_err(), "refused");
+    }
 }
