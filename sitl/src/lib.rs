@@ -27,6 +27,7 @@ pub mod throughput;
 pub mod tune;
 pub mod up;
 pub mod validate;
+pub mod view;
 
 pub use airframe::Airframe;
 pub use plant::{InitialState, Plant, PlantOptions};

@@ -80,6 +80,9 @@ enum Command {
     /// sent), `rc failsafe`, `rc silent`, `rc default`; `state` (JSON). Prints the plant's
     /// answer; fails on `error: …`.
     Ctl(CtlArgs),
+    /// The 3-D view over a recorded run: a scenario CSV (`sitl scenario --csv`), served as a
+    /// page with play/pause, speed and a time slider (docs/view.md).
+    View(cmd::view::ViewArgs),
 }
 
 #[derive(Args)]
@@ -193,6 +196,15 @@ struct UpArgs {
     /// instance N in DIR/N.
     #[arg(long, value_name = "DIR", default_value = "logs")]
     log_dir: PathBuf,
+    /// The 3-D view's page, every vehicle in one scene: ADDR:PORT, or `off` (default
+    /// 127.0.0.1:8080 + N of the first instance; a taken default port only warns).
+    #[arg(
+        long,
+        value_name = "ADDR:PORT|off",
+        default_value = "default",
+        hide_default_value = true
+    )]
+    web: sitl::view::Web,
 }
 
 #[derive(Args)]
@@ -308,6 +320,7 @@ fn run(cli: Cli) -> Result<()> {
         Command::Validate(args) => cmd::validate::run(args),
         Command::Mission(args) => cmd::mission::run(args),
         Command::Ctl(args) => run_ctl(args),
+        Command::View(args) => cmd::view::run(args),
     }
 }
 
@@ -347,7 +360,7 @@ fn run_up(args: UpArgs) -> Result<()> {
             log_dir: up::log_dir_of(&args.log_dir, instance),
         });
     }
-    up::run(vehicles, args.speed, stop_flag()?)?;
+    up::run(vehicles, args.speed, args.web, stop_flag()?)?;
     Ok(())
 }
 

@@ -282,6 +282,19 @@ pub fn serve(
     stop: &AtomicBool,
     control: Option<&mpsc::Receiver<Request>>,
 ) -> std::io::Result<LinkStats> {
+    serve_observed(plant, socket, speed, stop, control, |_, _| {})
+}
+
+/// [`serve`], calling `after_step` with the plant and the frame's PWM (µs) after each step:
+/// the 3-D view's feed. It runs on the plant's thread, so it must not wait.
+pub fn serve_observed(
+    plant: &mut Plant,
+    socket: &UdpSocket,
+    speed: Speed,
+    stop: &AtomicBool,
+    control: Option<&mpsc::Receiver<Request>>,
+    mut after_step: impl FnMut(&Plant, &[f64]),
+) -> std::io::Result<LinkStats> {
     // Wake up regularly to notice `stop`.
     socket.set_read_timeout(Some(Duration::from_millis(100)))?;
     let mut link = Lockstep::new(plant.airframe().motors.len());
@@ -326,6 +339,7 @@ pub fn serve(
         if let Some(p) = packet {
             let pwm: [f64; 16] = std::array::from_fn(|i| f64::from(p.pwm[i]));
             plant.step(&pwm, 1.0 / f64::from(p.frame_rate));
+            after_step(plant, &pwm);
             reply.clear();
             plant.reply().encode_into(&mut reply);
             have_reply = true;

@@ -15,7 +15,12 @@ use std::time::{Duration, Instant};
 
 use crate::Plant;
 use crate::control::ControlPort;
-use crate::serve::{LinkStats, Speed, serve};
+use crate::serve::{LinkStats, Speed, serve_observed};
+use crate::view::mavlink::TelemetryLink;
+use crate::view::schema::{Session, Source};
+use crate::view::server::{Content, ViewServer};
+use crate::view::state::{PlantPublisher, VehicleFeed, vehicle_info};
+use crate::view::{self, Web};
 
 /// The ports of instance N (physics 9002 + 10·N, GCS 14550 + 10·N, API 14540 + N): the one
 /// formula the autopilot's defaults use too.
@@ -57,6 +62,16 @@ pub enum UpError {
         instance: u16,
         /// How it ended.
         status: std::process::ExitStatus,
+    },
+    /// The page's address (`--web ADDR:PORT`) cannot be served.
+    #[error(
+        "cannot serve the 3-D view on {addr} (--web): {source}; pick another ADDR:PORT or `--web off`"
+    )]
+    Web {
+        /// The address asked for.
+        addr: SocketAddr,
+        /// Why.
+        source: std::io::Error,
     },
     /// Sockets, threads, processes.
     #[error(transparent)]
@@ -137,15 +152,24 @@ pub struct Shown {
     pub airframe: String,
     /// Its links, as passed to its autopilot ([`links_of`]).
     pub links: Vec<String>,
+    /// The one of them that feeds the 3-D view, if any.
+    pub view_link: Option<String>,
 }
 
-/// The block a user reads to connect: exactly the links each autopilot was given.
-pub fn banner(vehicles: &[Shown], speed: Speed) -> String {
+/// The block a user reads to connect: exactly the links each autopilot was given, and the
+/// 3-D view's page when there is one.
+pub fn banner(vehicles: &[Shown], speed: Speed, web: Option<SocketAddr>) -> String {
     let mut out = format!(
         "Kestrel SITL is up: {} vehicle{}, simulation speed {speed}\n",
         vehicles.len(),
         if vehicles.len() == 1 { "" } else { "s" }
     );
+    if let Some(addr) = web {
+        out.push_str(&format!(
+            "\n  3-D view (every vehicle)    {}   (any browser; `--web off` to leave out)\n",
+            view::url(addr)
+        ));
+    }
     for v in vehicles {
         let n = v.instance;
         let p = ports(n);
@@ -161,6 +185,8 @@ pub fn banner(vehicles: &[Shown], speed: Speed) -> String {
                     "QGroundControl / MAVProxy   udp {}   (mavproxy.py --master udp:127.0.0.1:{})",
                     p.gcs, p.gcs
                 )
+            } else if v.view_link.as_ref() == Some(link) {
+                format!("3-D view's telemetry        {link}   [SR{k}_*]")
             } else if *link == api_link(n) {
                 format!(
                     "pymavlink / MAVSDK scripts  udp {}   (mavutil.mavlink_connection('udpin:0.0.0.0:{}'))",
@@ -187,6 +213,7 @@ fn start(
     autopilot: &Path,
     speed: Speed,
     stop: &Arc<AtomicBool>,
+    feed: Option<Arc<VehicleFeed>>,
 ) -> Result<Running, UpError> {
     let n = spec.instance;
     let physics = InstancePorts::of(n)
@@ -207,15 +234,21 @@ fn start(
     let control = ControlPort::spawn(control, stop.clone())?;
     let stop_server = stop.clone();
     let mut plant = spec.plant;
+    let mut publisher = feed.map(PlantPublisher::new);
     let server = std::thread::Builder::new()
         .name(format!("plant-{n}"))
         .spawn(move || {
-            let served = serve(
+            let served = serve_observed(
                 &mut plant,
                 &socket,
                 speed,
                 &stop_server,
                 Some(&control.requests),
+                |plant, pwm| {
+                    if let Some(p) = &mut publisher {
+                        p.offer(plant, pwm);
+                    }
+                },
             );
             control.join();
             served
@@ -252,8 +285,78 @@ pub fn bind_control(n: u16) -> Result<UdpSocket, UpError> {
     })
 }
 
-/// Brings every vehicle up and keeps them up until `stop` is set (or a child dies).
-pub fn run(vehicles: Vec<VehicleSpec>, speed: Speed, stop: Arc<AtomicBool>) -> Result<(), UpError> {
+/// The 3-D view of a `sitl up`: its server and one telemetry reader per vehicle.
+struct View {
+    server: ViewServer,
+    feeds: Vec<Arc<VehicleFeed>>,
+    telemetry: Vec<TelemetryLink>,
+}
+
+impl View {
+    /// Serves every vehicle's feed at `web`'s address; `None` when off, or when the default
+    /// port is taken (a warning: the vehicles fly without a page).
+    fn start(
+        web: Web,
+        vehicles: &[VehicleSpec],
+        stop: &Arc<AtomicBool>,
+    ) -> Result<Option<View>, UpError> {
+        let first = vehicles.iter().map(|v| v.instance).min().unwrap_or(0);
+        let Some(addr) = web.addr(first) else {
+            return Ok(None);
+        };
+        let feeds: Vec<_> = vehicles
+            .iter()
+            .enumerate()
+            .map(|(k, v)| VehicleFeed::new(vehicle_info(v.instance, k, v.plant.airframe())))
+            .collect();
+        let session = Session {
+            schema: view::schema::SCHEMA_VERSION,
+            source: Source::Live,
+            title: format!("sitl up: {} vehicle(s)", vehicles.len()),
+            vehicles: feeds.iter().map(|f| f.info.clone()).collect(),
+        };
+        let server = match view::server::spawn(
+            addr,
+            &session,
+            Content::Live(feeds.clone()),
+            stop.clone(),
+        ) {
+            Ok(s) => s,
+            Err(source) if web == Web::Default => {
+                tracing::warn!(
+                    "no 3-D view: cannot serve {addr} ({source}); `--web ADDR:PORT` picks another"
+                );
+                return Ok(None);
+            }
+            Err(source) => return Err(UpError::Web { addr, source }),
+        };
+        let telemetry = feeds
+            .iter()
+            .map(|f| TelemetryLink::spawn(f.clone(), stop.clone()))
+            .collect::<Result<_, _>>()?;
+        Ok(Some(View {
+            server,
+            feeds,
+            telemetry,
+        }))
+    }
+
+    fn join(self) {
+        self.server.join();
+        for t in self.telemetry {
+            t.join();
+        }
+    }
+}
+
+/// Brings every vehicle up and keeps them up until `stop` is set (or a child dies); the 3-D
+/// view is served as `web` says.
+pub fn run(
+    mut vehicles: Vec<VehicleSpec>,
+    speed: Speed,
+    web: Web,
+    stop: Arc<AtomicBool>,
+) -> Result<(), UpError> {
     if let Some(v) = vehicles.iter().find(|v| v.instance >= MAX_INSTANCES) {
         return Err(UpError::InstanceRange(v.instance));
     }
@@ -267,25 +370,63 @@ pub fn run(vehicles: Vec<VehicleSpec>, speed: Speed, stop: Arc<AtomicBool>) -> R
     {
         return Err(UpError::NoLinks(v.instance));
     }
+    let view = View::start(web, &vehicles, &stop)?;
+    let view_links: Vec<Option<String>> = (0..vehicles.len())
+        .map(|k| view.as_ref().map(|v| v.telemetry[k].link.clone()))
+        .collect();
+    for (spec, link) in vehicles.iter_mut().zip(&view_links) {
+        // Last, so the user's links keep their SRn_* numbers.
+        spec.links.extend(link.clone());
+    }
     let names: Vec<Shown> = vehicles
         .iter()
-        .map(|v| Shown {
+        .zip(view_links)
+        .map(|(v, view_link)| Shown {
             instance: v.instance,
             airframe: v.plant.airframe().name.clone(),
             links: links_of(v.instance, &v.links, v.default_links),
+            view_link,
         })
         .collect();
+    let feeds: Vec<Option<Arc<VehicleFeed>>> = match &view {
+        Some(v) => v.feeds.iter().cloned().map(Some).collect(),
+        None => vec![None; vehicles.len()],
+    };
+    let web_addr = view.as_ref().map(|v| v.server.addr);
+    let result = fly(
+        vehicles,
+        feeds,
+        &autopilot,
+        speed,
+        &banner(&names, speed, web_addr),
+        &stop,
+    );
+    stop.store(true, Ordering::Relaxed);
+    if let Some(v) = view {
+        v.join();
+    }
+    result
+}
+
+fn fly(
+    vehicles: Vec<VehicleSpec>,
+    feeds: Vec<Option<Arc<VehicleFeed>>>,
+    autopilot: &Path,
+    speed: Speed,
+    banner: &str,
+    stop: &Arc<AtomicBool>,
+) -> Result<(), UpError> {
     let mut running = Vec::new();
-    for spec in vehicles {
-        match start(spec, &autopilot, speed, &stop) {
+    for (spec, feed) in vehicles.into_iter().zip(feeds) {
+        match start(spec, autopilot, speed, stop, feed) {
             Ok(r) => running.push(r),
             Err(e) => {
-                shut_down(&mut running, &stop);
+                shut_down(&mut running, stop);
                 return Err(e);
             }
         }
     }
-    println!("{}", banner(&names, speed));
+    println!("{banner}");
     let mut result = Ok(());
     'watch: while !stop.load(Ordering::Relaxed) {
         for r in &mut running {
@@ -299,7 +440,7 @@ pub fn run(vehicles: Vec<VehicleSpec>, speed: Speed, stop: Arc<AtomicBool>) -> R
         }
         std::thread::sleep(Duration::from_millis(100));
     }
-    shut_down(&mut running, &stop);
+    shut_down(&mut running, stop);
     result
 }
 
@@ -345,7 +486,7 @@ mod tests {
 
     #[test]
     fn the_banner_and_the_links_use_the_instances_ports() {
-        let b = banner(&[shown(2, &[], true)], Speed::Factor(1.0));
+        let b = banner(&[shown(2, &[], true)], Speed::Factor(1.0), None);
         assert!(b.contains("plant on udp 127.0.0.1:9022"), "{b}");
         assert!(b.contains("udp 14570 "), "{b}");
         assert!(b.contains("udpin:0.0.0.0:14542"), "{b}");
@@ -359,6 +500,7 @@ mod tests {
             instance,
             airframe: "paper-quad".into(),
             links: links_of(instance, &extra, defaults),
+            view_link: None,
         }
     }
 
@@ -367,6 +509,7 @@ mod tests {
         let b = banner(
             &[shown(0, &[], true), shown(1, &[], true)],
             Speed::Factor(1.0),
+            None,
         );
         assert!(b.contains("2 vehicles"));
         assert!(b.contains("sysid 2") && b.contains("udp 14560") && b.contains("udp 14541"));
@@ -387,10 +530,10 @@ mod tests {
                 "udpout:127.0.0.1:15000"
             ]
         );
-        let b = banner(&[shown(9, &extra, true)], Speed::Factor(1.0));
+        let b = banner(&[shown(9, &extra, true)], Speed::Factor(1.0), None);
         assert!(b.contains("udp 14640") && b.contains("udp 14549"), "{b}");
         assert!(b.contains("extra link                  udpout:127.0.0.1:15000   [SR2_*]"));
-        let only = banner(&[shown(9, &extra, false)], Speed::Factor(1.0));
+        let only = banner(&[shown(9, &extra, false)], Speed::Factor(1.0), None);
         assert!(!only.contains("14640") && !only.contains("14549"), "{only}");
         assert!(
             only.contains("extra link                  udpout:127.0.0.1:15000   [SR0_*]"),

@@ -5,3 +5,4 @@
 pub mod mission;
 pub mod tune;
 pub mod validate;
+pub mod view;

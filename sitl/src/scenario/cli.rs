@@ -49,6 +49,17 @@ pub struct ScenarioArgs {
     /// Autopilot parameter file (`NAME value`) applied after each scenario's `[params]`.
     #[arg(long, value_name = "FILE")]
     pub params: Option<PathBuf>,
+    /// Then serve the run in the 3-D view (`sitl view`'s page) until Ctrl-C (one file only).
+    #[arg(long)]
+    pub view: bool,
+    /// Where --view serves the page.
+    #[arg(
+        long,
+        value_name = "ADDR:PORT",
+        default_value = "127.0.0.1:8080",
+        requires = "view"
+    )]
+    pub web: std::net::SocketAddr,
 }
 
 /// Why the command did not succeed.
@@ -149,6 +160,9 @@ fn file(args: &ScenarioArgs) -> Result<(), CliError> {
         )?;
     }
     print!("{}", outcome.summary());
+    if args.view {
+        view(args, &scenario, &outcome)?;
+    }
     match outcome.verdict.failure_reason() {
         None => Ok(()),
         Some(reason) => Err(CliError::Failed(format!(
@@ -156,6 +170,40 @@ fn file(args: &ScenarioArgs) -> Result<(), CliError> {
             scenario.file.display()
         ))),
     }
+}
+
+/// Serves the run just flown in the 3-D view, its mission's waypoints marked.
+fn view(
+    args: &ScenarioArgs,
+    scenario: &Scenario,
+    outcome: &super::report::Outcome,
+) -> Result<(), CliError> {
+    let airframe = match &scenario.airframe {
+        Some(path) => crate::Airframe::load(path).map_err(super::runner::RunError::from)?,
+        None => crate::Airframe::default_quad(),
+    };
+    let samples = &outcome.trajectory.samples;
+    let mut vehicle = crate::view::state::vehicle_info(0, 0, &airframe);
+    vehicle.waypoints_ned_m = outcome
+        .figures
+        .legs
+        .iter()
+        .map(|leg| {
+            // At the height the vehicle flew the leg at: the mission holds it, not the figures.
+            let down = samples
+                .iter()
+                .rfind(|s| s.mission_item == Some(leg.item))
+                .map_or(0.0, |s| -s.altitude_m);
+            [leg.to_ne_m[0], leg.to_ne_m[1], down]
+        })
+        .collect();
+    let frames = crate::view::replay::from_samples(samples);
+    crate::view::serve_replay(args.web, &outcome.title(), vehicle, &frames, false).map_err(
+        |error| CliError::Io {
+            path: PathBuf::from(format!("3-D view on {}", args.web)),
+            error,
+        },
+    )
 }
 
 /// Loads and runs one scenario of a folder; never fails: a bad file is a case in error.
@@ -182,9 +230,14 @@ fn case(path: &Path, seed: Option<u64>, overrides: &Overrides) -> Case {
 }
 
 fn folder(args: &ScenarioArgs) -> Result<(), CliError> {
-    if args.json.is_some() || args.csv.is_some() || args.plot.is_some() || args.track.is_some() {
+    if args.json.is_some()
+        || args.csv.is_some()
+        || args.plot.is_some()
+        || args.track.is_some()
+        || args.view
+    {
         return Err(CliError::Usage(
-            "--json, --csv, --plot and --track are for one scenario file".into(),
+            "--json, --csv, --plot, --track and --view are for one scenario file".into(),
         ));
     }
     let files = scenario_files(&args.path).map_err(|error| CliError::Io {

@@ -1,0 +1,139 @@
+//! The vehicle's own telemetry for the view: a MAVLink link that `sitl up` gives each
+//! autopilot (`--link udpout:127.0.0.1:PORT`, PORT bound here), read on a thread of its own.
+//! HEARTBEAT gives the mode and armed state, ATTITUDE and LOCAL_POSITION_NED the estimate,
+//! ATTITUDE_TARGET the target (asked for with SET_MESSAGE_INTERVAL, which it is not sent
+//! without).
+
+use std::net::{SocketAddr, UdpSocket};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
+
+use autopilot_core::Mode;
+use autopilot_core::mav::frame::{Framer, Payload, Sender, encode};
+use mavlink::dialects::ardupilotmega::{
+    ATTITUDE_DATA, ATTITUDE_TARGET_DATA, AttitudeTargetTypemask, COMMAND_LONG_DATA,
+    LOCAL_POSITION_NED_DATA, MavCmd, MavMessage, MavModeFlag,
+};
+use mavlink::{Message, MessageData};
+use nalgebra::{Quaternion, UnitQuaternion};
+
+use super::state::{Telemetry, VehicleFeed};
+
+/// The view's MAVLink identity: a ground-station system id, the onboard-computer-free
+/// component id of a mission planner.
+const SENDER: (u8, u8) = (255, 190);
+/// The rates asked for, Hz of vehicle time.
+const STREAMS: [(u32, f32); 3] = [
+    (ATTITUDE_DATA::ID, 50.0),
+    (ATTITUDE_TARGET_DATA::ID, 50.0),
+    (LOCAL_POSITION_NED_DATA::ID, 10.0),
+];
+/// How often the rates are asked for again (an autopilot that restarted forgot them).
+const REQUEST_EVERY: Duration = Duration::from_secs(5);
+
+/// A telemetry reader for one vehicle.
+pub struct TelemetryLink {
+    /// The URL to give the autopilot (`--link`).
+    pub link: String,
+    thread: JoinHandle<()>,
+}
+
+impl TelemetryLink {
+    /// Binds a loopback port and reads it into `feed` until `stop`.
+    pub fn spawn(feed: Arc<VehicleFeed>, stop: Arc<AtomicBool>) -> std::io::Result<Self> {
+        let socket = UdpSocket::bind(SocketAddr::from(([127, 0, 0, 1], 0)))?;
+        socket.set_read_timeout(Some(Duration::from_millis(100)))?;
+        let link = format!("udpout:{}", socket.local_addr()?);
+        let name = format!("view-mav-{}", feed.info.vehicle);
+        let thread = std::thread::Builder::new()
+            .name(name)
+            .spawn(move || read(&socket, &feed, &stop))?;
+        Ok(TelemetryLink { link, thread })
+    }
+
+    /// Waits for the reader to end (after `stop`).
+    pub fn join(self) {
+        let _ = self.thread.join();
+    }
+}
+
+fn read(socket: &UdpSocket, feed: &VehicleFeed, stop: &AtomicBool) {
+    let mut buf = [0u8; 2048];
+    let mut framer = Framer::default();
+    let mut asked: Option<(SocketAddr, Instant)> = None;
+    let mut seq = 0u8;
+    while !stop.load(Ordering::Relaxed) {
+        let Ok((n, from)) = socket.recv_from(&mut buf) else {
+            continue;
+        };
+        framer.push_datagram(&buf[..n]);
+        while let Some(frame) = framer.next_frame() {
+            let Ok(msg) = MavMessage::parse(frame.version, frame.msgid, &frame.payload) else {
+                continue;
+            };
+            if let MavMessage::HEARTBEAT(_) = msg {
+                let due =
+                    asked.is_none_or(|(peer, at)| peer != from || at.elapsed() > REQUEST_EVERY);
+                if due {
+                    request_streams(socket, from, frame.sysid, &mut seq);
+                    asked = Some((from, Instant::now()));
+                }
+            }
+            feed.update_telemetry(|t| apply(t, &msg));
+        }
+    }
+}
+
+/// What one message changes in the telemetry.
+pub fn apply(t: &mut Telemetry, msg: &MavMessage) {
+    match msg {
+        MavMessage::HEARTBEAT(h) => {
+            t.mode = Some(Mode::try_from(h.custom_mode).map_or_else(
+                |_| format!("mode {}", h.custom_mode),
+                |m| m.name().to_owned(),
+            ));
+            t.armed = h
+                .base_mode
+                .contains(MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED);
+        }
+        MavMessage::ATTITUDE(a) => {
+            t.attitude_deg = Some([a.roll, a.pitch, a.yaw].map(|r| f64::from(r).to_degrees()));
+        }
+        MavMessage::LOCAL_POSITION_NED(p) => {
+            t.position_ned_m = Some([p.x, p.y, p.z].map(f64::from));
+        }
+        MavMessage::ATTITUDE_TARGET(a)
+            if !a
+                .type_mask
+                .contains(AttitudeTargetTypemask::ATTITUDE_TARGET_TYPEMASK_ATTITUDE_IGNORE) =>
+        {
+            let [w, x, y, z] = a.q.map(f64::from);
+            let (roll, pitch, yaw) =
+                UnitQuaternion::from_quaternion(Quaternion::new(w, x, y, z)).euler_angles();
+            t.target_attitude_deg = Some([roll, pitch, yaw].map(f64::to_degrees));
+        }
+        _ => {}
+    }
+}
+
+fn request_streams(socket: &UdpSocket, to: SocketAddr, sysid: u8, seq: &mut u8) {
+    for (id, hz) in STREAMS {
+        let msg = MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
+            target_system: sysid,
+            target_component: 1,
+            command: MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL,
+            param1: id as f32,
+            param2: 1e6 / hz,
+            ..Default::default()
+        });
+        let from = Sender {
+            sysid: SENDER.0,
+            compid: SENDER.1,
+            seq: *seq,
+        };
+        *seq = seq.wrapping_add(1);
+        let _ = socket.send_to(&encode(&Payload::from(&msg), from, None), to);
+    }
+}

@@ -1,0 +1,244 @@
+//! The page's HTTP server and its WebSocket, on a thread of its own with a single-threaded
+//! tokio runtime: whatever the viewers do, the plant threads never wait for it.
+//!
+//! Routes: `/` (the page), `/app.js`, `/style.css`, `/vendor/*` (three.js, uPlot),
+//! `/session.json` ([`Session`]), `/replay.json` (a replay's frames) and `/ws` (live frames,
+//! [`SEND_HZ`] per vehicle). At most [`MAX_VIEWERS`] WebSockets at once; more are answered
+//! 503. A viewer that sends anything but [`Inbound`] is closed; one that stops reading is
+//! sent nothing more (each tick sends the latest state) and dropped after [`SEND_TIMEOUT`].
+
+use std::net::{SocketAddr, TcpListener};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::thread::JoinHandle;
+use std::time::Duration;
+
+use axum::Router;
+use axum::extract::State;
+use axum::extract::ws::{CloseFrame, Message, WebSocket, WebSocketUpgrade, close_code};
+use axum::http::{StatusCode, header};
+use axum::response::{IntoResponse, Response};
+use axum::routing::get;
+use tokio::sync::Semaphore;
+
+use super::assets::ASSETS;
+use super::schema::{Inbound, MAX_INBOUND_BYTES, Session};
+use super::state::VehicleFeed;
+
+/// Frames per second per vehicle on the WebSocket.
+pub const SEND_HZ: f64 = 50.0;
+/// WebSockets served at once.
+pub const MAX_VIEWERS: usize = 32;
+/// How long one message may take to leave before the viewer is dropped.
+pub const SEND_TIMEOUT: Duration = Duration::from_secs(5);
+
+/// What a server shows.
+pub enum Content {
+    /// Running vehicles' slots.
+    Live(Vec<Arc<VehicleFeed>>),
+    /// A recorded run: its frames as JSON (an array of frames).
+    Replay(String),
+}
+
+/// Counters, for the tests and the benchmark.
+#[derive(Debug, Default)]
+pub struct ServerStats {
+    /// WebSocket frames sent.
+    pub frames_sent: AtomicU64,
+    /// Viewers refused for [`MAX_VIEWERS`].
+    pub refused: AtomicU64,
+    /// Viewers closed for what they sent.
+    pub closed_bad_input: AtomicU64,
+    /// Viewers dropped for not reading.
+    pub dropped_stalled: AtomicU64,
+}
+
+struct App {
+    session: String,
+    content: Content,
+    viewers: Arc<Semaphore>,
+    stats: Arc<ServerStats>,
+    stop: Arc<AtomicBool>,
+}
+
+/// A running server.
+pub struct ViewServer {
+    /// Where it listens.
+    pub addr: SocketAddr,
+    /// Its counters.
+    pub stats: Arc<ServerStats>,
+    thread: JoinHandle<()>,
+}
+
+impl ViewServer {
+    /// Waits for the thread to end (after `stop` is set).
+    pub fn join(self) {
+        let _ = self.thread.join();
+    }
+}
+
+/// Binds `addr` now (so a taken port is an error here) and serves on a thread until `stop`.
+pub fn spawn(
+    addr: SocketAddr,
+    session: &Session,
+    content: Content,
+    stop: Arc<AtomicBool>,
+) -> std::io::Result<ViewServer> {
+    let listener = TcpListener::bind(addr)?;
+    listener.set_nonblocking(true)?;
+    let addr = listener.local_addr()?;
+    let stats = Arc::new(ServerStats::default());
+    let app = Arc::new(App {
+        session: serde_json::to_string(session).map_err(std::io::Error::other)?,
+        content,
+        viewers: Arc::new(Semaphore::new(MAX_VIEWERS)),
+        stats: stats.clone(),
+        stop,
+    });
+    let thread = std::thread::Builder::new()
+        .name("view".into())
+        .spawn(move || run(listener, app))?;
+    Ok(ViewServer {
+        addr,
+        stats,
+        thread,
+    })
+}
+
+fn run(listener: TcpListener, app: Arc<App>) {
+    let runtime = match tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+    {
+        Ok(r) => r,
+        Err(e) => return tracing::error!("view server: no runtime: {e}"),
+    };
+    let stop = app.stop.clone();
+    runtime.block_on(async move {
+        let listener = match tokio::net::TcpListener::from_std(listener) {
+            Ok(l) => l,
+            Err(e) => return tracing::error!("view server: {e}"),
+        };
+        let serve = axum::serve(listener, router(app));
+        tokio::select! {
+            r = serve => if let Err(e) = r { tracing::error!("view server: {e}") },
+            _ = stopped(&stop) => {}
+        }
+    });
+    // Dropping the runtime ends every viewer's task.
+}
+
+async fn stopped(stop: &AtomicBool) {
+    while !stop.load(Ordering::Relaxed) {
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+}
+
+fn router(app: Arc<App>) -> Router {
+    let mut router = Router::new();
+    for asset in ASSETS {
+        router = router.route(
+            asset.path,
+            get(move || async move {
+                (
+                    [
+                        (header::CONTENT_TYPE, asset.content_type),
+                        (header::CACHE_CONTROL, "no-cache"),
+                    ],
+                    asset.body,
+                )
+            }),
+        );
+    }
+    router
+        .route("/session.json", get(session))
+        .route("/replay.json", get(replay))
+        .route("/ws", get(websocket))
+        .with_state(app)
+}
+
+fn json(body: String) -> Response {
+    ([(header::CONTENT_TYPE, "application/json")], body).into_response()
+}
+
+async fn session(State(app): State<Arc<App>>) -> Response {
+    json(app.session.clone())
+}
+
+async fn replay(State(app): State<Arc<App>>) -> Response {
+    match &app.content {
+        Content::Replay(frames) => json(frames.clone()),
+        Content::Live(_) => {
+            (StatusCode::NOT_FOUND, "live: the frames come on /ws\n").into_response()
+        }
+    }
+}
+
+async fn websocket(State(app): State<Arc<App>>, ws: WebSocketUpgrade) -> Response {
+    let Ok(permit) = app.viewers.clone().try_acquire_owned() else {
+        app.stats.refused.fetch_add(1, Ordering::Relaxed);
+        return (
+            StatusCode::SERVICE_UNAVAILABLE,
+            format!("{MAX_VIEWERS} viewers already: close one\n"),
+        )
+            .into_response();
+    };
+    ws.max_message_size(MAX_INBOUND_BYTES)
+        .max_frame_size(MAX_INBOUND_BYTES)
+        .on_upgrade(move |socket| async move {
+            viewer(socket, &app).await;
+            drop(permit);
+        })
+}
+
+/// One viewer: the latest frame of every vehicle each tick; what it sends is checked.
+async fn viewer(mut socket: WebSocket, app: &App) {
+    let Content::Live(feeds) = &app.content else {
+        return close(socket, close_code::POLICY, "a replay: fetch /replay.json").await;
+    };
+    let mut tick = tokio::time::interval(Duration::from_secs_f64(1.0 / SEND_HZ));
+    // A late tick is skipped, not caught up: the viewer gets the latest, never a backlog.
+    tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
+    loop {
+        tokio::select! {
+            _ = tick.tick() => {
+                if app.stop.load(Ordering::Relaxed) {
+                    return close(socket, close_code::AWAY, "the simulator stops").await;
+                }
+                for frame in feeds.iter().filter_map(|f| f.frame()) {
+                    let Ok(text) = serde_json::to_string(&frame) else { continue };
+                    match tokio::time::timeout(SEND_TIMEOUT, socket.send(Message::Text(text.into()))).await {
+                        Ok(Ok(())) => app.stats.frames_sent.fetch_add(1, Ordering::Relaxed),
+                        Ok(Err(_)) => return,
+                        Err(_) => {
+                            app.stats.dropped_stalled.fetch_add(1, Ordering::Relaxed);
+                            tracing::info!("view: a viewer stopped reading; dropped");
+                            return;
+                        }
+                    };
+                }
+            }
+            message = socket.recv() => match message {
+                None | Some(Err(_)) | Some(Ok(Message::Close(_))) => return,
+                Some(Ok(Message::Ping(_) | Message::Pong(_))) => {}
+                Some(Ok(Message::Text(text))) if serde_json::from_str::<Inbound>(&text).is_ok() => {}
+                Some(Ok(_)) => {
+                    app.stats.closed_bad_input.fetch_add(1, Ordering::Relaxed);
+                    return close(socket, close_code::POLICY, "expected {\"type\":\"ping\"}").await;
+                }
+            },
+        }
+    }
+}
+
+async fn close(mut socket: WebSocket, code: u16, reason: &'static str) {
+    let frame = CloseFrame {
+        code,
+        reason: reason.into(),
+    };
+    let _ = tokio::time::timeout(
+        Duration::from_secs(1),
+        socket.send(Message::Close(Some(frame))),
+    )
+    .await;
+}
