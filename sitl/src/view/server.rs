@@ -19,6 +19,7 @@ use axum::extract::ws::{CloseFrame, Message, WebSocket, WebSocketUpgrade, close_
 use axum::http::{StatusCode, header};
 use axum::response::{IntoResponse, Response};
 use axum::routing::get;
+use axum::serve::ListenerExt;
 use tokio::sync::Semaphore;
 
 use super::assets::ASSETS;
@@ -119,6 +120,9 @@ fn run(listener: TcpListener, app: Arc<App>) {
             Ok(l) => l,
             Err(e) => return tracing::error!("view server: {e}"),
         };
+        // A small send buffer per connection: what a stalled viewer holds in the kernel is
+        // bounded, and its sends block (and time out) soon.
+        let listener = listener.tap_io(|tcp| set_send_buffer(tcp, SEND_BUFFER_BYTES));
         let serve = axum::serve(listener, router(app));
         tokio::select! {
             r = serve => if let Err(e) = r { tracing::error!("view server: {e}") },
@@ -126,6 +130,26 @@ fn run(listener: TcpListener, app: Arc<App>) {
         }
     });
     // Dropping the runtime ends every viewer's task.
+}
+
+/// Kernel send buffer of each connection, bytes.
+const SEND_BUFFER_BYTES: libc::c_int = 256 * 1024;
+
+fn set_send_buffer(tcp: &tokio::net::TcpStream, bytes: libc::c_int) {
+    use std::os::fd::AsRawFd;
+    // SAFETY: setsockopt on a socket we own, with a c_int option value of its size.
+    let r = unsafe {
+        libc::setsockopt(
+            tcp.as_raw_fd(),
+            libc::SOL_SOCKET,
+            libc::SO_SNDBUF,
+            (&bytes as *const libc::c_int).cast(),
+            std::mem::size_of::<libc::c_int>() as libc::socklen_t,
+        )
+    };
+    if r != 0 {
+        tracing::debug!("view: SO_SNDBUF: {}", std::io::Error::last_os_error());
+    }
 }
 
 async fn stopped(stop: &AtomicBool) {
