@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # Kestrel's whole test suite, from a fresh clone: builds the workspace, installs the Python
-# MAVLink peers (pymavlink, MAVProxy, MAVSDK, pytest, pytest-xdist) into ./.venv, then runs the
+# MAVLink peers (pymavlink, MAVProxy, MAVSDK, pytest, pytest-xdist) and Selenium into ./.venv and
+# Debian's chromium for the 3-D view's browser tests, then runs the
 # Rust tests and the Python end-to-end tests. Usage: bash tests/run.sh
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -14,8 +15,13 @@ echo "== Python peers in .venv (pymavlink, MAVProxy, MAVSDK, pytest, pytest-xdis
 if [ ! -x .venv/bin/python ]; then
   python3 -m venv .venv
 fi
-if ! .venv/bin/python -c 'import pymavlink, MAVProxy, pytest, xdist, mavsdk_grpc' 2>/dev/null; then
+if ! .venv/bin/python -c 'import pymavlink, MAVProxy, pytest, xdist, mavsdk_grpc, selenium' 2>/dev/null; then
   .venv/bin/pip install --quiet --disable-pip-version-check -r tests/python/requirements.txt
+fi
+# The 3-D view's browser tests: Debian's headless Chromium and its driver (tests/python/browser.py).
+if ! command -v chromium >/dev/null || ! command -v chromedriver >/dev/null; then
+  echo "== Chromium for the 3-D view's browser tests"
+  apt-get update -qq && apt-get install -y -qq chromium chromium-driver >/dev/null
 fi
 
 echo "== Rust tests"

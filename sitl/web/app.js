@@ -38,7 +38,7 @@ renderer.setPixelRatio(Math.min(window.devicePixelRatio, 2));
 const scene = new THREE.Scene();
 scene.background = new THREE.Color(0x26303f);
 scene.fog = new THREE.Fog(0x26303f, 60, 160);
-const camera = new THREE.PerspectiveCamera(60, 1, 0.05, 500);
+const camera = (view.camera = new THREE.PerspectiveCamera(60, 1, 0.05, 500));
 scene.add(new THREE.HemisphereLight(0xdde8ff, 0x2a3340, 2.2));
 const sun = new THREE.DirectionalLight(0xffffff, 1.6);
 sun.position.set(20, 40, 10);
@@ -284,7 +284,7 @@ function hud(v) {
   const [r, p, y] = f.truth.attitude_deg;
   $('hud-roll').textContent = fmt(r, 1, '°');
   $('hud-pitch').textContent = fmt(p, 1, '°');
-  $('hud-yaw').textContent = fmt(((y % 360) + 360) % 360, 0, '°');
+  $('hud-yaw').textContent = fmt(((Math.round(y) % 360) + 360) % 360, 0, '°');
   $('hud-alt').textContent = fmt(-f.truth.position_ned_m[2], 1, ' m');
   $('hud-speed').textContent = fmt(Math.hypot(f.truth.velocity_ned_m_s[0], f.truth.velocity_ned_m_s[1]), 1, ' m/s');
   $('hud-battery').textContent = f.battery_v == null ? '—' : `${f.battery_v.toFixed(1)} V ${fmt(f.battery_pct, 0, ' %')}`;
