@@ -8,14 +8,14 @@
 //! sent nothing more (each tick sends the latest state) and dropped after [`SEND_TIMEOUT`].
 
 use std::net::{SocketAddr, TcpListener};
-use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
 use std::time::Duration;
 
 use axum::Router;
 use axum::extract::State;
-use axum::extract::ws::{CloseFrame, Message, WebSocket, WebSocketUpgrade, close_code};
+use axum::extract::ws::{CloseFrame, Message, Utf8Bytes, WebSocket, WebSocketUpgrade, close_code};
 use axum::http::{StatusCode, header};
 use axum::response::{IntoResponse, Response};
 use axum::routing::get;
@@ -23,7 +23,7 @@ use axum::serve::ListenerExt;
 use tokio::sync::Semaphore;
 
 use super::assets::ASSETS;
-use super::schema::{Inbound, MAX_INBOUND_BYTES, Session};
+use super::schema::{Frame, Inbound, MAX_INBOUND_BYTES, Session};
 use super::state::VehicleFeed;
 
 /// Frames per second per vehicle on the WebSocket.
@@ -57,6 +57,8 @@ pub struct ServerStats {
 struct App {
     session: String,
     content: Content,
+    /// Each live vehicle's last frame and its JSON: serialised once for every viewer.
+    encoded: Vec<Mutex<Option<(Frame, Utf8Bytes)>>>,
     viewers: Arc<Semaphore>,
     stats: Arc<ServerStats>,
     stop: Arc<AtomicBool>,
@@ -89,8 +91,13 @@ pub fn spawn(
     listener.set_nonblocking(true)?;
     let addr = listener.local_addr()?;
     let stats = Arc::new(ServerStats::default());
+    let vehicles = match &content {
+        Content::Live(feeds) => feeds.len(),
+        Content::Replay(_) => 0,
+    };
     let app = Arc::new(App {
         session: serde_json::to_string(session).map_err(std::io::Error::other)?,
+        encoded: (0..vehicles).map(|_| Mutex::new(None)).collect(),
         content,
         viewers: Arc::new(Semaphore::new(MAX_VIEWERS)),
         stats: stats.clone(),
@@ -229,9 +236,9 @@ async fn viewer(mut socket: WebSocket, app: &App) {
                 if app.stop.load(Ordering::Relaxed) {
                     return close(socket, close_code::AWAY, "the simulator stops").await;
                 }
-                for frame in feeds.iter().filter_map(|f| f.frame()) {
-                    let Ok(text) = serde_json::to_string(&frame) else { continue };
-                    match tokio::time::timeout(SEND_TIMEOUT, socket.send(Message::Text(text.into()))).await {
+                for (feed, encoded) in feeds.iter().zip(&app.encoded) {
+                    let Some(text) = encode(feed, encoded) else { continue };
+                    match tokio::time::timeout(SEND_TIMEOUT, socket.send(Message::Text(text))).await {
                         Ok(Ok(())) => app.stats.frames_sent.fetch_add(1, Ordering::Relaxed),
                         Ok(Err(_)) => return,
                         Err(_) => {
@@ -253,6 +260,20 @@ async fn viewer(mut socket: WebSocket, app: &App) {
             },
         }
     }
+}
+
+/// The JSON of `feed`'s latest frame, from `encoded` when no other viewer has changed it.
+fn encode(feed: &VehicleFeed, encoded: &Mutex<Option<(Frame, Utf8Bytes)>>) -> Option<Utf8Bytes> {
+    let frame = feed.frame()?;
+    let mut cached = encoded.lock().unwrap_or_else(|e| e.into_inner());
+    if let Some((f, text)) = cached.as_ref()
+        && *f == frame
+    {
+        return Some(text.clone());
+    }
+    let text = Utf8Bytes::from(serde_json::to_string(&frame).ok()?);
+    *cached = Some((frame, text.clone()));
+    Some(text)
 }
 
 async fn close(mut socket: WebSocket, code: u16, reason: &'static str) {
