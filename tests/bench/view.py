@@ -70,8 +70,9 @@ class Viewer(threading.Thread):
 
 
 def up(speed, instance, port, log_dir):
+    web = f"127.0.0.1:{port}" if port else "off"
     proc = subprocess.Popen([str(SITL), "up", "--instance", str(instance), "--speed", speed,
-                             "--web", f"127.0.0.1:{port}", "--log-dir", log_dir],
+                             "--web", web, "--log-dir", log_dir],
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     time.sleep(3)
     return proc
@@ -96,6 +97,27 @@ def measure(proc, port, viewers, seconds):
     # "view" also matches "view-mav": the server is the difference.
     mav = mav1 - mav0
     return (cpu1 - cpu0 - mav) / sim, mav / sim, sim / (w1 - w0), (f1 - f0) / (w1 - w0)
+
+
+def plant_time(instance):
+    """The plant's simulated time, from its control port (`sitl ctl state`)."""
+    import json
+    import socket
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.settimeout(2)
+        s.sendto(b"state", ("127.0.0.1", 9003 + 10 * instance))
+        return json.loads(s.recv(65536))["time_s"]
+
+
+def lockstep(instance, port, viewers, seconds):
+    """Simulated seconds per wall second of `sitl up --speed max` with `viewers` reading."""
+    clients = [Viewer(f"ws://127.0.0.1:{port}/ws") for _ in range(viewers)]
+    t0, w0 = plant_time(instance), time.time()
+    time.sleep(seconds)
+    t1, w1 = plant_time(instance), time.time()
+    for c in clients:
+        c.close()
+    return (t1 - t0) / (w1 - w0)
 
 
 def render(port, seconds):
@@ -134,15 +156,16 @@ def main():
         finally:
             proc.terminate()
             proc.wait(timeout=15)
-        proc = up("max", a.instance, port, logs)
-        try:
-            print("lockstep at --speed max (simulated seconds per wall second):")
-            for n in (0, 10):
-                _, _, rate, _ = measure(proc, port, n, a.seconds)
-                print(f"  {n:>2} viewers (+1 probe): {rate:6.1f}x real time")
-        finally:
-            proc.terminate()
-            proc.wait(timeout=15)
+        print("lockstep at --speed max (simulated seconds per wall second):")
+        for web, n in ((None, 0), (port, 0), (port, 1), (port, 10)):
+            proc = up("max", a.instance, web, logs)
+            try:
+                rate = lockstep(a.instance, web, n, a.seconds)
+                what = "--web off" if web is None else f"{n:>2} viewers"
+                print(f"  {what:<10} {rate:6.1f}x real time")
+            finally:
+                proc.terminate()
+                proc.wait(timeout=15)
 
 
 if __name__ == "__main__":

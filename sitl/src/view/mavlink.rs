@@ -12,9 +12,11 @@ use std::time::{Duration, Instant};
 
 use autopilot_core::Mode;
 use autopilot_core::mav::frame::{Framer, Payload, Sender, encode};
+#[allow(deprecated)] // REQUEST_DATA_STREAM: deprecated in the XML, ArduPilot's group switch.
 use mavlink::dialects::ardupilotmega::{
     ATTITUDE_DATA, ATTITUDE_TARGET_DATA, AttitudeTargetTypemask, COMMAND_LONG_DATA,
-    LOCAL_POSITION_NED_DATA, MavCmd, MavMessage, MavModeFlag,
+    LOCAL_POSITION_NED_DATA, MavCmd, MavDataStream, MavMessage, MavModeFlag,
+    REQUEST_DATA_STREAM_DATA,
 };
 use mavlink::{Message, MessageData};
 use nalgebra::{Quaternion, UnitQuaternion};
@@ -24,14 +26,24 @@ use super::state::{Telemetry, VehicleFeed};
 /// The view's MAVLink identity: a ground-station system id, the onboard-computer-free
 /// component id of a mission planner.
 const SENDER: (u8, u8) = (255, 190);
-/// The rates asked for, Hz of vehicle time.
-const STREAMS: [(u32, f32); 3] = [
-    (ATTITUDE_DATA::ID, 50.0),
-    (ATTITUDE_TARGET_DATA::ID, 50.0),
+/// The rates wanted, Hz of wall time: the autopilot's intervals are in vehicle time, so they
+/// are asked for divided by the simulation's speed (at `--speed max` 50 Hz of vehicle time
+/// would be thousands a second, the autopilot's CPU taken from the lockstep).
+const STREAMS: [(u32, f64); 3] = [
+    (ATTITUDE_DATA::ID, 30.0),
+    (ATTITUDE_TARGET_DATA::ID, 30.0),
     (LOCAL_POSITION_NED_DATA::ID, 10.0),
 ];
-/// How often the rates are asked for again (an autopilot that restarted forgot them).
-const REQUEST_EVERY: Duration = Duration::from_secs(5);
+/// How often the rates are asked for again: for the speed seen since, and because an
+/// autopilot that restarted forgot them.
+const REQUEST_EVERY: Duration = Duration::from_secs(2);
+
+/// When the rates were last asked for, of whom, and the vehicle's clock then.
+struct Asked {
+    peer: SocketAddr,
+    at: Instant,
+    boot_ms: u32,
+}
 
 /// A telemetry reader for one vehicle.
 pub struct TelemetryLink {
@@ -62,7 +74,8 @@ impl TelemetryLink {
 fn read(socket: &UdpSocket, feed: &VehicleFeed, stop: &AtomicBool) {
     let mut buf = [0u8; 2048];
     let mut framer = Framer::default();
-    let mut asked: Option<(SocketAddr, Instant)> = None;
+    let mut asked: Option<Asked> = None;
+    let mut boot_ms = 0u32;
     let mut seq = 0u8;
     while !stop.load(Ordering::Relaxed) {
         let Ok((n, from)) = socket.recv_from(&mut buf) else {
@@ -73,12 +86,24 @@ fn read(socket: &UdpSocket, feed: &VehicleFeed, stop: &AtomicBool) {
             let Ok(msg) = MavMessage::parse(frame.version, frame.msgid, &frame.payload) else {
                 continue;
             };
+            if let MavMessage::ATTITUDE(a) = &msg {
+                boot_ms = a.time_boot_ms;
+            }
             if let MavMessage::HEARTBEAT(_) = msg {
-                let due =
-                    asked.is_none_or(|(peer, at)| peer != from || at.elapsed() > REQUEST_EVERY);
+                let due = asked
+                    .as_ref()
+                    .is_none_or(|a| a.peer != from || a.at.elapsed() > REQUEST_EVERY);
                 if due {
-                    request_streams(socket, from, frame.sysid, &mut seq);
-                    asked = Some((from, Instant::now()));
+                    let speed = asked
+                        .as_ref()
+                        .filter(|a| a.peer == from)
+                        .map_or(1.0, |a| speed_since(a, boot_ms));
+                    request_streams(socket, from, frame.sysid, speed, &mut seq);
+                    asked = Some(Asked {
+                        peer: from,
+                        at: Instant::now(),
+                        boot_ms,
+                    });
                 }
             }
             feed.update_telemetry(|t| apply(t, &msg));
@@ -118,22 +143,44 @@ pub fn apply(t: &mut Telemetry, msg: &MavMessage) {
     }
 }
 
-fn request_streams(socket: &UdpSocket, to: SocketAddr, sysid: u8, seq: &mut u8) {
+/// Vehicle seconds per wall second since `asked` (at least 1: never faster than wanted).
+fn speed_since(asked: &Asked, boot_ms: u32) -> f64 {
+    let vehicle_s = f64::from(boot_ms.saturating_sub(asked.boot_ms)) / 1e3;
+    (vehicle_s / asked.at.elapsed().as_secs_f64()).max(1.0)
+}
+
+/// Asks for [`STREAMS`] at their wall rates when the vehicle runs `speed` times real time,
+/// and for nothing else: this link's stream groups are stopped (REQUEST_DATA_STREAM applies
+/// to the link it arrives on), as what they carry would cost the autopilot for nothing.
+fn request_streams(socket: &UdpSocket, to: SocketAddr, sysid: u8, speed: f64, seq: &mut u8) {
+    #[allow(deprecated)]
+    let stop_groups = MavMessage::REQUEST_DATA_STREAM(REQUEST_DATA_STREAM_DATA {
+        target_system: sysid,
+        target_component: 1,
+        req_stream_id: MavDataStream::MAV_DATA_STREAM_ALL,
+        req_message_rate: 0,
+        start_stop: 0,
+    });
+    send(socket, to, &stop_groups, seq);
     for (id, hz) in STREAMS {
         let msg = MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
             target_system: sysid,
             target_component: 1,
             command: MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL,
             param1: id as f32,
-            param2: 1e6 / hz,
+            param2: (1e6 * speed / hz) as f32,
             ..Default::default()
         });
-        let from = Sender {
-            sysid: SENDER.0,
-            compid: SENDER.1,
-            seq: *seq,
-        };
-        *seq = seq.wrapping_add(1);
-        let _ = socket.send_to(&encode(&Payload::from(&msg), from, None), to);
+        send(socket, to, &msg, seq);
     }
+}
+
+fn send(socket: &UdpSocket, to: SocketAddr, msg: &MavMessage, seq: &mut u8) {
+    let from = Sender {
+        sysid: SENDER.0,
+        compid: SENDER.1,
+        seq: *seq,
+    };
+    *seq = seq.wrapping_add(1);
+    let _ = socket.send_to(&encode(&Payload::from(msg), from, None), to);
 }
