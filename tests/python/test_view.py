@@ -61,6 +61,11 @@ def test_the_page_shows_a_roll_step_flown_by_pymavlink(bin_path, tmp_path, chrom
                 break
             time.sleep(0.05)
         assert abs(rolls[-1] - 10) <= 1, f"the HUD's roll: {rolls[-10:]}"
+        # The vehicle's own telemetry: its estimate (the ghost) and its target (the outline).
+        estimate, target = chromium.execute_script(
+            "const f = kestrelView.vehicles.get(0).frame;"
+            " return [f.estimate && f.estimate.attitude_deg[0], f.target_attitude_deg && f.target_attitude_deg[0]]")
+        assert abs(estimate - 10) <= 2 and abs(target - 10) <= 0.5, (estimate, target)
         assert chromium.find_element("id", "hud-armed").text == "ARMED"
         assert chromium.find_element("id", "hud-mode").text == "GUIDED_NOGPS"
         rolled = browser.pixels(chromium)
