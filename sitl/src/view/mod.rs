@@ -109,10 +109,8 @@ pub fn serve_replay(
         "3-D view of {title} ({duration:.1} s, {} frames): {url}   Ctrl-C stops.",
         frames.len()
     );
-    if open {
-        if let Err(e) = std::process::Command::new("xdg-open").arg(&url).spawn() {
-            tracing::warn!("could not open a browser (xdg-open: {e}): open {url} yourself");
-        }
+    if open && let Err(e) = std::process::Command::new("xdg-open").arg(&url).spawn() {
+        tracing::warn!("could not open a browser (xdg-open: {e}): open {url} yourself");
     }
     server.join();
     Ok(())
