@@ -24,6 +24,7 @@ pub mod sensors;
 pub mod serve;
 pub mod spec;
 pub mod throughput;
+pub mod tlog;
 pub mod tune;
 pub mod up;
 pub mod validate;

@@ -80,8 +80,9 @@ enum Command {
     /// sent), `rc failsafe`, `rc silent`, `rc default`; `state` (JSON). Prints the plant's
     /// answer; fails on `error: …`.
     Ctl(CtlArgs),
-    /// The 3-D view over a recorded run: a scenario CSV (`sitl scenario --csv`), served as a
-    /// page with play/pause, speed and a time slider (docs/view.md).
+    /// The 3-D view over a recorded run: a scenario CSV (`sitl scenario --csv`), a `.tlog` or
+    /// an on-board `.bin` log, served as a page with play/pause, speed and a time slider
+    /// (docs/view.md).
     View(cmd::view::ViewArgs),
 }
 

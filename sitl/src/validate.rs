@@ -24,8 +24,6 @@
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
-use autopilot_core::mav::frame::Framer;
-use mavlink::Message;
 use mavlink::dialects::ardupilotmega::MavMessage;
 use serde::Serialize;
 
@@ -230,56 +228,28 @@ fn check(log: Log, file: &Path) -> Result<Log, ValidateError> {
 /// Parses a Kestrel `.tlog`; `file` names it in errors. Frames other than ATTITUDE and
 /// SERVO_OUTPUT_RAW are skipped; a record that is not a good frame is refused.
 pub fn parse_tlog(bytes: &[u8], file: &Path) -> Result<Log, ValidateError> {
-    let err = |offset: usize, reason: String| ValidateError::Tlog {
-        file: file.to_owned(),
-        offset,
-        reason,
-    };
     let mut log = Log::default();
-    let mut framer = Framer::default();
     let mut yaw_prev = None;
-    let mut offset = 0;
-    while offset < bytes.len() {
-        let frame_at = offset + 8;
-        // MAVLink 2: 10-byte header, payload, CRC, 13-byte signature when flagged; v1: 6 + 2.
-        let len = match bytes.get(frame_at..frame_at + 3) {
-            Some(&[0xFD, n, flags, ..]) => 12 + n as usize + if flags & 1 == 1 { 13 } else { 0 },
-            Some(&[0xFE, n, ..]) => 8 + n as usize,
-            Some(_) => {
-                return Err(err(
-                    offset,
-                    "no MAVLink start marker after the stamp".into(),
-                ));
-            }
-            None => return Err(err(offset, "truncated record".into())),
-        };
-        let record = bytes
-            .get(frame_at..frame_at + len)
-            .ok_or_else(|| err(offset, "truncated frame".into()))?;
-        framer.push(record);
-        let frame = framer
-            .next_frame()
-            .ok_or_else(|| err(offset, "not a valid MAVLink frame (bad CRC?)".into()))?;
-        framer.end_datagram();
-        if let Ok(msg) = MavMessage::parse(frame.version, frame.msgid, &frame.payload) {
-            match msg {
-                MavMessage::ATTITUDE(a) => {
-                    let deg = [a.roll, a.pitch, a.yaw].map(|v| f64::from(v).to_degrees());
-                    let yaw = yaw_prev.map_or(deg[2], |p| unwrap_deg(deg[2], p));
-                    yaw_prev = Some(yaw);
-                    let t = f64::from(a.time_boot_ms) / 1e3;
-                    push_increasing(&mut log.attitude, t, [deg[0], deg[1], yaw]);
-                }
-                MavMessage::SERVO_OUTPUT_RAW(s) => {
-                    let pwm = [s.servo1_raw, s.servo2_raw, s.servo3_raw, s.servo4_raw];
-                    let t = f64::from(s.time_usec) / 1e6;
-                    push_increasing(&mut log.pwm, t, pwm.map(f64::from));
-                }
-                _ => {}
-            }
+    crate::tlog::for_each(bytes, |msg| match msg {
+        MavMessage::ATTITUDE(a) => {
+            let deg = [a.roll, a.pitch, a.yaw].map(|v| f64::from(v).to_degrees());
+            let yaw = yaw_prev.map_or(deg[2], |p| unwrap_deg(deg[2], p));
+            yaw_prev = Some(yaw);
+            let t = f64::from(a.time_boot_ms) / 1e3;
+            push_increasing(&mut log.attitude, t, [deg[0], deg[1], yaw]);
         }
-        offset = frame_at + len;
-    }
+        MavMessage::SERVO_OUTPUT_RAW(s) => {
+            let pwm = [s.servo1_raw, s.servo2_raw, s.servo3_raw, s.servo4_raw];
+            let t = f64::from(s.time_usec) / 1e6;
+            push_increasing(&mut log.pwm, t, pwm.map(f64::from));
+        }
+        _ => {}
+    })
+    .map_err(|e| ValidateError::Tlog {
+        file: file.to_owned(),
+        offset: e.offset,
+        reason: e.reason,
+    })?;
     check(log, file)
 }
 

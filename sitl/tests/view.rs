@@ -407,7 +407,7 @@ fn a_replay_of_a_file_that_is_not_a_run_is_refused_with_its_name_and_line() {
     let out = common::sitl(&["view", common::s(&junk), "--web", "127.0.0.1:0"]);
     assert!(!out.status.success());
     let err = String::from_utf8_lossy(&out.stderr);
-    assert!(err.contains("notes.txt: not a scenario CSV"), "{err}");
+    assert!(err.contains("notes.txt: not a run the view reads"), "{err}");
     let csv = dir.join("run.csv");
     common::sitl_ok(&[
         "scenario",

@@ -4,9 +4,11 @@ pixels; a scenario's replay seeks with its slider; two vehicles share one scene;
 reconnects when the simulator restarts. Screenshots go to target/test-artefacts/view/."""
 
 import csv
+import json
 import pathlib
 import subprocess
 import time
+import urllib.request
 
 import pytest
 
@@ -75,6 +77,26 @@ def test_the_page_shows_a_roll_step_flown_by_pymavlink(bin_path, tmp_path, chrom
         assert browser.console_errors(chromium) == []
     finally:
         up.stop()
+    # The vehicle's own on-board log of the flight replays in the view: the same roll step.
+    logs = sorted((tmp_path / "logs").glob("*.BIN"))
+    assert logs, list((tmp_path / "logs").iterdir())
+    frames = replay_frames(bin_path, logs[-1])
+    assert any(f["armed"] and f["mode"] == "GUIDED_NOGPS" and abs(f["truth"]["attitude_deg"][0] - 10) < 1
+               for f in frames), f"{len(frames)} frames, none rolled 10°"
+
+
+def replay_frames(bin_path, log):
+    """The frames `sitl view LOG` serves."""
+    port = browser.free_tcp_port()
+    view = subprocess.Popen([str(bin_path("sitl")), "view", str(log), "--web", f"127.0.0.1:{port}"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        assert f"http://127.0.0.1:{port}/" in view.stdout.readline(), view.stderr.read()
+        with urllib.request.urlopen(f"http://127.0.0.1:{port}/replay.json", timeout=10) as r:
+            return json.load(r)
+    finally:
+        view.terminate()
+        view.wait(timeout=10)
 
 
 @pytest.mark.xdist_group("up-0")

@@ -9,7 +9,7 @@ use sitl::view::{self, Web};
 /// `sitl view` arguments.
 #[derive(clap::Args)]
 pub struct ViewArgs {
-    /// The run: a scenario CSV (`sitl scenario --csv`).
+    /// The run: a scenario CSV (`sitl scenario --csv`), a `.tlog` or an on-board `.bin` log.
     pub file: PathBuf,
     /// Where to serve the page: ADDR:PORT.
     #[arg(long, value_name = "ADDR:PORT", default_value = "127.0.0.1:8080")]

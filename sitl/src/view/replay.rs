@@ -1,12 +1,15 @@
-//! Recorded runs as frames for the page: a scenario CSV (`sitl scenario --csv`) or the
-//! trajectory a scenario just flew. Frames are thinned to one per [`REPLAY_PERIOD_S`]; the
+//! Recorded runs as frames for the page: a scenario CSV (`sitl scenario --csv`), the
+//! trajectory a scenario just flew, a `.tlog` or an on-board DataFlash `.bin`. Frames are thinned to one per [`REPLAY_PERIOD_S`]; the
 //! page plays them itself (play, pause, speed, seek).
 
 use std::path::{Path, PathBuf};
 
 use autopilot_core::Mode;
+use mavlink::dialects::ardupilotmega::{MavMessage, MavType};
 
 use super::schema::{Estimate, Frame, Truth};
+use super::state::Telemetry;
+use crate::binlog;
 use crate::calibrate::table::{Table, TableError};
 use crate::scenario::trajectory::Sample;
 
@@ -26,7 +29,8 @@ pub enum ReplayError {
     },
     /// Not a format the view reads.
     #[error(
-        "{file}: not a scenario CSV (a header starting `t_s,roll_target_deg,`, from `sitl scenario --csv`){}",
+        "{file}: not a run the view reads: a scenario CSV (a header starting `t_s,`, from `sitl \
+         scenario --csv`), a telemetry log (`.tlog`) or an on-board DataFlash log{}",
         .hint
     )]
     UnknownFormat {
@@ -38,6 +42,19 @@ pub enum ReplayError {
     /// A CSV line that is not what the header says (cut short, not numbers).
     #[error(transparent)]
     Csv(#[from] TableError),
+    /// A `.tlog` record that is not a frame (names its byte offset).
+    #[error("{file}: record at byte {offset}: {reason}")]
+    Record {
+        /// The file.
+        file: PathBuf,
+        /// Byte offset of the record.
+        offset: usize,
+        /// What is wrong.
+        reason: String,
+    },
+    /// A `.bin` that is not a DataFlash log, or a record without a field it needs.
+    #[error(transparent)]
+    Bin(#[from] crate::binlog::BinError),
     /// Nothing to show.
     #[error("{file}: no samples to replay")]
     Empty {
@@ -74,7 +91,8 @@ const CSV_COLUMNS: [&str; 24] = [
     "altitude_target_m",
 ];
 
-/// Reads a replay file by its content.
+/// Reads a replay file: a DataFlash log by its content, a `.tlog` by its name, a scenario CSV
+/// by its header.
 pub fn read(path: &Path) -> Result<Vec<Frame>, ReplayError> {
     let bytes = std::fs::read(path).map_err(|source| ReplayError::Io {
         file: path.to_owned(),
@@ -84,11 +102,18 @@ pub fn read(path: &Path) -> Result<Vec<Frame>, ReplayError> {
         file: path.to_owned(),
         hint: hint.to_owned(),
     };
-    let text = std::str::from_utf8(&bytes).map_err(|_| unknown(" (it is not text)"))?;
-    if !text.trim_start().starts_with("t_s,") {
-        return Err(unknown(""));
-    }
-    let frames = parse_csv(text, path)?;
+    let ext = |e: &str| path.extension().is_some_and(|x| x.eq_ignore_ascii_case(e));
+    let frames = if binlog::is_dataflash(&bytes) || ext("bin") {
+        parse_bin(&bytes, path)?
+    } else if ext("tlog") {
+        parse_tlog(&bytes, path)?
+    } else {
+        let text = std::str::from_utf8(&bytes).map_err(|_| unknown(" (it is not text)"))?;
+        if !text.trim_start().starts_with("t_s,") {
+            return Err(unknown(""));
+        }
+        parse_csv(text, path)?
+    };
     if frames.is_empty() {
         return Err(ReplayError::Empty {
             file: path.to_owned(),
@@ -174,6 +199,120 @@ fn frame_of(s: &Sample) -> Frame {
     }
 }
 
+/// Frames from a vehicle's own log (`.tlog`, `.bin`): what the vehicle believed, drawn as the
+/// vehicle (`truth` holds its estimate; `estimate` is null), one frame per
+/// [`REPLAY_PERIOD_S`] of its attitude records; the other records set what follows them.
+#[derive(Default)]
+struct LogFrames {
+    frames: Vec<Frame>,
+    now: Frame,
+}
+
+impl LogFrames {
+    fn attitude(&mut self, t_s: f64, attitude_deg: [f64; 3]) {
+        self.now.t_s = t_s;
+        self.now.truth.attitude_deg = attitude_deg;
+        if self
+            .frames
+            .last()
+            .is_none_or(|f| t_s >= f.t_s + REPLAY_PERIOD_S - 1e-9)
+        {
+            self.frames.push(self.now.clone());
+        }
+    }
+}
+
+/// Parses a telemetry log: ATTITUDE (on its `time_boot_ms`), ATTITUDE_TARGET,
+/// LOCAL_POSITION_NED, SERVO_OUTPUT_RAW, the vehicle's HEARTBEAT and SYS_STATUS.
+pub fn parse_tlog(bytes: &[u8], file: &Path) -> Result<Vec<Frame>, ReplayError> {
+    let mut log = LogFrames::default();
+    let mut telemetry = Telemetry::default();
+    crate::tlog::for_each(bytes, |msg| {
+        match &msg {
+            MavMessage::ATTITUDE(a) => {
+                let deg = [a.roll, a.pitch, a.yaw].map(|r| f64::from(r).to_degrees());
+                log.attitude(f64::from(a.time_boot_ms) / 1e3, deg);
+            }
+            MavMessage::SERVO_OUTPUT_RAW(s) => {
+                log.now.pwm_us =
+                    [s.servo1_raw, s.servo2_raw, s.servo3_raw, s.servo4_raw].map(f64::from);
+            }
+            MavMessage::SYS_STATUS(s) => {
+                log.now.battery_v =
+                    (s.voltage_battery != u16::MAX).then(|| f64::from(s.voltage_battery) / 1e3);
+                log.now.battery_pct =
+                    (s.battery_remaining >= 0).then(|| f64::from(s.battery_remaining));
+            }
+            // A ground station's heartbeat in the log says nothing of the vehicle.
+            MavMessage::HEARTBEAT(h) if h.mavtype == MavType::MAV_TYPE_GCS => return,
+            _ => {}
+        }
+        super::mavlink::apply(&mut telemetry, &msg);
+        log.now.mode.clone_from(&telemetry.mode);
+        log.now.armed = telemetry.armed;
+        log.now.target_attitude_deg = telemetry.target_attitude_deg;
+        if let MavMessage::LOCAL_POSITION_NED(p) = &msg {
+            log.now.truth.position_ned_m = [p.x, p.y, p.z].map(f64::from);
+            log.now.truth.velocity_ned_m_s = [p.vx, p.vy, p.vz].map(f64::from);
+        }
+    })
+    .map_err(|e| ReplayError::Record {
+        file: file.to_owned(),
+        offset: e.offset,
+        reason: e.reason,
+    })?;
+    Ok(log.frames)
+}
+
+/// Parses an on-board DataFlash log: ATT (attitude and its targets, on `TimeUS`), RCOU, the
+/// filter's XKFK or XKF1 (position, velocity), MODE, BAT and the arming events (EV 10, 11).
+pub fn parse_bin(bytes: &[u8], file: &Path) -> Result<Vec<Frame>, ReplayError> {
+    let mut log = LogFrames::default();
+    let get = |r: &kestrel_dataflash::Record, labels: &[&str]| -> Result<Vec<f64>, String> {
+        labels.iter().map(|l| binlog::field(r, l)).collect()
+    };
+    let warnings = binlog::for_each(bytes, file, |r| {
+        match r.name() {
+            "ATT" => {
+                let v = get(
+                    r,
+                    &["DesRoll", "Roll", "DesPitch", "Pitch", "DesYaw", "Yaw"],
+                )?;
+                log.now.target_attitude_deg = Some([v[0], v[2], v[4]]);
+                log.attitude(binlog::time_s(r)?, [v[1], v[3], v[5]]);
+            }
+            "RCOU" => {
+                let v = get(r, &["C1", "C2", "C3", "C4"])?;
+                log.now.pwm_us = [v[0], v[1], v[2], v[3]];
+            }
+            "XKFK" | "XKF1" => {
+                let v = get(r, &["PN", "PE", "PD", "VN", "VE", "VD"])?;
+                log.now.truth.position_ned_m = [v[0], v[1], v[2]];
+                log.now.truth.velocity_ned_m_s = [v[3], v[4], v[5]];
+            }
+            "MODE" => {
+                let n = binlog::field(r, "ModeNum")?;
+                log.now.mode = Some(
+                    Mode::try_from(n as u32)
+                        .map_or_else(|_| format!("mode {n}"), |m| m.name().into()),
+                );
+            }
+            "BAT" => log.now.battery_v = Some(binlog::field(r, "Volt")?),
+            "EV" => match binlog::field(r, "Id")? as u32 {
+                10 => log.now.armed = true,
+                11 => log.now.armed = false,
+                _ => {}
+            },
+            _ => {}
+        }
+        Ok(())
+    })?;
+    for w in warnings {
+        tracing::warn!("{w}");
+    }
+    Ok(log.frames)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -200,6 +339,63 @@ mod tests {
         assert!((frames[1].truth.attitude_deg[0] - 0.08).abs() < 1e-12);
         assert_eq!(frames[0].mode.as_deref(), Some("STABILIZE"));
         assert!(frames[0].armed);
+    }
+
+    fn tlog() -> Vec<u8> {
+        use autopilot_core::mav::frame::{Payload, Sender, encode};
+        use mavlink::dialects::ardupilotmega::{
+            ATTITUDE_DATA, HEARTBEAT_DATA, MavAutopilot, MavModeFlag, SERVO_OUTPUT_RAW_DATA,
+        };
+        let mut out = Vec::new();
+        let mut record = |k: u32, msg: MavMessage| {
+            out.extend_from_slice(&u64::from(k).to_be_bytes());
+            let from = Sender {
+                sysid: 1,
+                compid: 1,
+                seq: k as u8,
+            };
+            out.extend(encode(&Payload::from(&msg), from, None));
+        };
+        record(
+            0,
+            MavMessage::HEARTBEAT(HEARTBEAT_DATA {
+                custom_mode: 20,
+                mavtype: MavType::MAV_TYPE_QUADROTOR,
+                autopilot: MavAutopilot::MAV_AUTOPILOT_ARDUPILOTMEGA,
+                base_mode: MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED,
+                ..Default::default()
+            }),
+        );
+        for k in 0..100 {
+            let servo = MavMessage::SERVO_OUTPUT_RAW(SERVO_OUTPUT_RAW_DATA {
+                servo1_raw: 1500,
+                ..Default::default()
+            });
+            record(2 * k + 1, servo);
+            let attitude = MavMessage::ATTITUDE(ATTITUDE_DATA {
+                time_boot_ms: 10 * k,
+                roll: 10f32.to_radians(),
+                ..Default::default()
+            });
+            record(2 * k + 2, attitude);
+        }
+        out
+    }
+
+    #[test]
+    fn a_tlog_replays_the_vehicles_attitude_mode_and_motors() {
+        let frames = parse_tlog(&tlog(), Path::new("f.tlog")).unwrap();
+        assert_eq!(frames.len(), 50, "1 s of ATTITUDE at 100 Hz, 50 frames");
+        let f = &frames[10];
+        assert!((f.truth.attitude_deg[0] - 10.0).abs() < 1e-4);
+        assert_eq!((f.mode.as_deref(), f.armed), (Some("GUIDED_NOGPS"), true));
+        assert_eq!(f.pwm_us[0], 1500.0);
+        let cut = tlog();
+        let e = parse_tlog(&cut[..cut.len() - 5], Path::new("f.tlog"))
+            .unwrap_err()
+            .to_string();
+        assert!(e.starts_with("f.tlog: record at byte "), "{e}");
+        assert!(e.ends_with("truncated frame"), "{e}");
     }
 
     #[test]
