@@ -519,6 +519,25 @@ mod tests {
     }
 
     #[test]
+    fn the_banner_gives_the_views_page_and_names_its_telemetry_link() {
+        let view = "udpout:127.0.0.1:40000".to_string();
+        let mut v = shown(0, &["udpout:127.0.0.1:40000"], true);
+        v.view_link = Some(view);
+        let page = "127.0.0.1:8080".parse().ok();
+        let b = banner(&[v], Speed::Factor(1.0), page);
+        assert!(
+            b.contains("3-D view (every vehicle)    http://127.0.0.1:8080/"),
+            "{b}"
+        );
+        assert!(
+            b.contains("3-D view's telemetry        udpout:127.0.0.1:40000   [SR2_*]"),
+            "{b}"
+        );
+        assert!(!b.contains("extra link"), "{b}");
+        assert!(!banner(&[shown(0, &[], true)], Speed::Factor(1.0), None).contains("3-D view"));
+    }
+
+    #[test]
     fn extra_links_come_after_the_defaults_and_the_banner_lists_what_is_used() {
         // Seen: with --link the defaults were dropped but the banner still listed them.
         let extra = ["udpout:127.0.0.1:15000"];
