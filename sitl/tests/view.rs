@@ -169,6 +169,18 @@ fn small_receive_buffer(s: &TcpStream) {
     assert_eq!(r, 0);
 }
 
+/// The address in the line a replay prints (`… http://ADDR/ …`).
+fn served_at(line: &str) -> SocketAddr {
+    let url = line
+        .split_whitespace()
+        .find(|w| w.starts_with("http://"))
+        .unwrap_or_else(|| panic!("no URL in {line:?}"));
+    url.trim_start_matches("http://")
+        .trim_end_matches('/')
+        .parse()
+        .unwrap()
+}
+
 fn rss_kib() -> u64 {
     let status = std::fs::read_to_string("/proc/self/status").unwrap();
     let line = status.lines().find(|l| l.starts_with("VmRSS:")).unwrap();
@@ -438,15 +450,7 @@ fn a_replay_of_a_file_that_is_not_a_run_is_refused_with_its_name_and_line() {
         &mut line,
     )
     .unwrap();
-    let url = line
-        .split_whitespace()
-        .find(|w| w.starts_with("http://"))
-        .unwrap();
-    let addr: SocketAddr = url
-        .trim_start_matches("http://")
-        .trim_end_matches('/')
-        .parse()
-        .unwrap();
+    let addr = served_at(&line);
     let (head, body) = get(addr, "/replay.json");
     assert!(head.contains("application/json"), "{head}");
     let frames: Vec<sitl::view::schema::Frame> = serde_json::from_str(&body).unwrap();
@@ -472,4 +476,46 @@ fn a_web_address_that_is_not_one_is_refused() {
     assert!(!out.status.success());
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("--web takes ADDR:PORT"), "{err}");
+}
+
+#[test]
+fn scenario_view_serves_the_run_it_just_flew() {
+    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_sitl"))
+        .args([
+            "scenario",
+            concat!(env!("CARGO_MANIFEST_DIR"), "/../scenarios/bench.toml"),
+            "--view",
+            "--web",
+            "127.0.0.1:0",
+        ])
+        .stdout(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut out = std::io::BufReader::new(child.stdout.take().unwrap());
+    let mut line = String::new();
+    // The summary first, then the page.
+    while !line.starts_with("3-D view of ") {
+        line.clear();
+        assert!(
+            std::io::BufRead::read_line(&mut out, &mut line).unwrap() > 0,
+            "no URL"
+        );
+    }
+    let addr = served_at(&line);
+    let (_, session) = get(addr, "/session.json");
+    let session: Session = serde_json::from_str(&session).unwrap();
+    assert_eq!(session.source, Source::Replay);
+    let (_, body) = get(addr, "/replay.json");
+    let frames: Vec<sitl::view::schema::Frame> = serde_json::from_str(&body).unwrap();
+    assert!(
+        frames.iter().any(|f| f.truth.attitude_deg[0] > 9.0),
+        "the 10° roll step"
+    );
+    assert!(
+        frames
+            .iter()
+            .all(|f| f.estimate.is_some() && f.target_attitude_deg.is_some())
+    );
+    child.kill().unwrap();
+    child.wait().unwrap();
 }
