@@ -298,7 +298,7 @@ function hud(v) {
 function chart(id, title, series) {
   const el = $(id);
   const opts = {
-    width: 404, height: 74, title,
+    width: 404, height: 58, title,
     scales: { x: { time: false } },
     legend: { show: true, live: false },
     cursor: { show: false },
@@ -433,10 +433,14 @@ function advanceReplay(dt) {
 }
 
 // ---------------------------------------------------------------------------------------- loop
+// Frames drawn per second at most (`?fps=N`): 30 is smooth, and leaves the CPU of a machine
+// that runs the simulator too (without a GPU, WebGL is drawn on it).
+const MAX_FPS = Number(new URLSearchParams(location.search).get('fps')) || 30;
 let last = performance.now();
 let lastChart = 0;
 function animate(now) {
   requestAnimationFrame(animate);
+  if (now - last < 1000 / MAX_FPS - 2) return;
   const t0 = performance.now();
   const dt = Math.min(0.1, (now - last) / 1000);
   last = now;

@@ -123,7 +123,7 @@ def lockstep(instance, port, viewers, seconds):
 def render(port, seconds):
     driver = browser.chromium()
     try:
-        driver.get(f"http://127.0.0.1:{port}/")
+        driver.get(f"http://127.0.0.1:{port}/?fps=60")
         browser.wait_until(driver, "return window.kestrelView && kestrelView.messages > 20")
         driver.execute_script("kestrelView.renderMs.length = 0; kestrelView.renders0 = kestrelView.renders;"
                               " kestrelView.t0 = performance.now();")
@@ -151,7 +151,7 @@ def main():
                 print(f"  {n:>2} viewers (+1 probe): server {1e3 * view:6.1f} ms   telemetry reader "
                       f"{1e3 * mav:5.1f} ms   {frames / max(n, 1):5.1f} frames/s per viewer")
             mean, p95, fps = render(port, a.seconds)
-            print(f"page in headless Chromium (SwiftShader WebGL, 1280x800): {mean:.1f} ms per frame "
+            print(f"page in headless Chromium (SwiftShader WebGL, 1024x640, ?fps=60): {mean:.1f} ms per frame "
                   f"(p95 {p95:.1f} ms), {fps:.0f} frames/s")
         finally:
             proc.terminate()

@@ -1,6 +1,7 @@
 """Headless Chromium for the 3-D view's tests and benchmark: Debian's `chromium` and
 `chromedriver`, driven by Selenium; WebGL through SwiftShader (there is no GPU)."""
 
+import os
 import pathlib
 import socket
 import tempfile
@@ -16,7 +17,7 @@ CHROMEDRIVER = "/usr/bin/chromedriver"
 FLAGS = [
     "--headless=new", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
     "--disable-background-networking", "--disable-component-update", "--disable-sync",
-    "--enable-unsafe-swiftshader", "--window-size=1280,800",
+    "--enable-unsafe-swiftshader", "--window-size=1024,640",
 ]
 
 ARTEFACTS = pathlib.Path(__file__).resolve().parents[2] / "target" / "test-artefacts" / "view"
@@ -37,7 +38,12 @@ def chromium():
         options.add_argument(flag)
     options.add_argument(f"--user-data-dir={tempfile.mkdtemp(prefix='kestrel-chromium-')}")
     options.set_capability("goog:loggingPrefs", {"browser": "ALL"})
-    return webdriver.Chrome(service=Service(CHROMEDRIVER), options=options)
+    # Scheduled only when nothing else wants the CPU (SCHED_IDLE, which Chromium's own
+    # priority changes keep): software WebGL takes whole cores, and the flight tests that run
+    # beside these (at --speed 1, on the wall clock) must not wait for it.
+    idle = lambda: os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0))  # noqa: E731
+    service = Service(CHROMEDRIVER, popen_kw={"preexec_fn": idle})
+    return webdriver.Chrome(service=service, options=options)
 
 
 def console_errors(driver):

@@ -20,7 +20,8 @@ ROLL = "return parseFloat(document.getElementById('hud-roll').textContent)"
 
 
 def open_view(driver, port):
-    driver.get(f"http://127.0.0.1:{port}/")
+    # 15 frames a second: the flight tests beside these need the CPU more.
+    driver.get(f"http://127.0.0.1:{port}/?fps=15")
     browser.wait_until(driver, "return window.kestrelView && kestrelView.renders > 10",
                        what="the page renders")
 

@@ -17,46 +17,25 @@ const JS: &str = "text/javascript; charset=utf-8";
 const CSS: &str = "text/css; charset=utf-8";
 const TEXT: &str = "text/plain; charset=utf-8";
 
+/// An [`Asset`]: the file `$file` of the page's folder (sitl/web), served at `$path`.
+macro_rules! asset {
+    ($path:literal, $type:expr, $file:literal) => {
+        Asset {
+            path: $path,
+            content_type: $type,
+            body: include_bytes!(concat!("../../web/", $file)),
+        }
+    };
+}
+
 /// Everything the page loads.
 pub const ASSETS: &[Asset] = &[
-    Asset {
-        path: "/",
-        content_type: HTML,
-        body: include_bytes!("../../web/index.html"),
-    },
-    Asset {
-        path: "/app.js",
-        content_type: JS,
-        body: include_bytes!("../../web/app.js"),
-    },
-    Asset {
-        path: "/style.css",
-        content_type: CSS,
-        body: include_bytes!("../../web/style.css"),
-    },
-    Asset {
-        path: "/vendor/three.module.js",
-        content_type: JS,
-        body: include_bytes!("../../web/vendor/three.module.js"),
-    },
-    Asset {
-        path: "/vendor/three.core.js",
-        content_type: JS,
-        body: include_bytes!("../../web/vendor/three.core.js"),
-    },
-    Asset {
-        path: "/vendor/uPlot.iife.min.js",
-        content_type: JS,
-        body: include_bytes!("../../web/vendor/uPlot.iife.min.js"),
-    },
-    Asset {
-        path: "/vendor/uPlot.min.css",
-        content_type: CSS,
-        body: include_bytes!("../../web/vendor/uPlot.min.css"),
-    },
-    Asset {
-        path: "/vendor/LICENSES.txt",
-        content_type: TEXT,
-        body: include_bytes!("../../web/vendor/LICENSES.txt"),
-    },
+    asset!("/", HTML, "index.html"),
+    asset!("/app.js", JS, "app.js"),
+    asset!("/style.css", CSS, "style.css"),
+    asset!("/vendor/three.module.js", JS, "vendor/three.module.js"),
+    asset!("/vendor/three.core.js", JS, "vendor/three.core.js"),
+    asset!("/vendor/uPlot.iife.min.js", JS, "vendor/uPlot.iife.min.js"),
+    asset!("/vendor/uPlot.min.css", CSS, "vendor/uPlot.min.css"),
+    asset!("/vendor/LICENSES.txt", TEXT, "vendor/LICENSES.txt"),
 ];
