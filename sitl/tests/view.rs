@@ -144,7 +144,7 @@ fn get(addr: SocketAddr, path: &str) -> (String, String) {
     (head.to_lowercase(), body.to_owned())
 }
 
-/// The tests whose figures are compared run one at a time.
+/// The tests run one at a time: one of them compares the lockstep's speed.
 static ALONE: std::sync::Mutex<()> = std::sync::Mutex::new(());
 
 fn median(mut v: Vec<f64>) -> f64 {
@@ -189,6 +189,7 @@ fn rss_kib() -> u64 {
 
 #[test]
 fn the_page_and_its_libraries_are_served_with_their_content_types() {
+    let _alone = ALONE.lock();
     let rig = Rig::new(1);
     for (path, kind) in [
         ("/", "text/html"),
@@ -349,6 +350,7 @@ fn a_viewer_that_stops_reading_neither_grows_memory_nor_slows_the_lockstep() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn bad_messages_and_a_hundred_viewers_are_refused_while_the_plant_flies() {
+    let _alone = ALONE.lock();
     let rig = Rig::new(1);
     let addr = rig.plant_addr;
     let flying = std::thread::spawn(move || fly(addr, 20_000));
@@ -413,6 +415,7 @@ async fn bad_messages_and_a_hundred_viewers_are_refused_while_the_plant_flies() 
 
 #[test]
 fn a_replay_of_a_file_that_is_not_a_run_is_refused_with_its_name_and_line() {
+    let _alone = ALONE.lock();
     let dir = common::scratch("view-replay");
     let junk = dir.join("notes.txt");
     std::fs::write(&junk, "hello\n").unwrap();
@@ -480,6 +483,7 @@ fn a_web_address_that_is_not_one_is_refused() {
 
 #[test]
 fn scenario_view_serves_the_run_it_just_flew() {
+    let _alone = ALONE.lock();
     let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_sitl"))
         .args([
             "scenario",
