@@ -25,9 +25,11 @@ pub mod serve;
 pub mod spec;
 pub mod sweep;
 pub mod throughput;
+pub mod tlog;
 pub mod tune;
 pub mod up;
 pub mod validate;
+pub mod view;
 
 pub use airframe::Airframe;
 pub use plant::{InitialState, Plant, PlantOptions};

@@ -6,3 +6,4 @@ pub mod mission;
 pub mod sweep;
 pub mod tune;
 pub mod validate;
+pub mod view;
