@@ -38,6 +38,43 @@ const STREAMS: [(u32, f64); 3] = [
 /// autopilot that restarted forgot them.
 const REQUEST_EVERY: Duration = Duration::from_secs(2);
 
+/// How long the vehicle's link may be silent before another sender is taken for it (an
+/// autopilot restarted by `PREFLIGHT_REBOOT_SHUTDOWN` comes back from a new port).
+const PEER_SILENCE: Duration = Duration::from_secs(3);
+
+/// The one sender the reader listens to: the first heard, until it has been silent for
+/// [`PEER_SILENCE`]. Anyone on the machine can send to the loopback port; a stranger's
+/// HEARTBEAT must not change the mode or attitude the page shows.
+#[derive(Default)]
+struct PeerLock {
+    peer: Option<(SocketAddr, Instant)>,
+    refused: u64,
+}
+
+impl PeerLock {
+    /// Whether a datagram from `from` at `now` is the vehicle's (and so read).
+    fn admit(&mut self, from: SocketAddr, now: Instant) -> bool {
+        match self.peer {
+            Some((p, heard))
+                if p != from && now.saturating_duration_since(heard) < PEER_SILENCE =>
+            {
+                self.refused += 1;
+                if self.refused.is_power_of_two() {
+                    tracing::warn!(
+                        "3-D view: {} datagram(s) from {from} ignored (not the vehicle)",
+                        self.refused
+                    );
+                }
+                false
+            }
+            _ => {
+                self.peer = Some((from, now));
+                true
+            }
+        }
+    }
+}
+
 /// When the rates were last asked for, of whom, and the vehicle's clock then.
 struct Asked {
     peer: SocketAddr,
@@ -77,10 +114,14 @@ fn read(socket: &UdpSocket, feed: &VehicleFeed, stop: &AtomicBool) {
     let mut asked: Option<Asked> = None;
     let mut boot_ms = 0u32;
     let mut seq = 0u8;
+    let mut lock = PeerLock::default();
     while !stop.load(Ordering::Relaxed) {
         let Ok((n, from)) = socket.recv_from(&mut buf) else {
             continue;
         };
+        if !lock.admit(from, Instant::now()) {
+            continue;
+        }
         framer.push_datagram(&buf[..n]);
         while let Some(frame) = framer.next_frame() {
             let Ok(msg) = MavMessage::parse(frame.version, frame.msgid, &frame.payload) else {
@@ -183,4 +224,28 @@ fn send(socket: &UdpSocket, to: SocketAddr, msg: &MavMessage, seq: &mut u8) {
     };
     *seq = seq.wrapping_add(1);
     let _ = socket.send_to(&encode(&Payload::from(msg), from, None), to);
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn only_the_first_sender_is_read_until_it_falls_silent() {
+        let vehicle: SocketAddr = "127.0.0.1:40000".parse().unwrap();
+        let stranger: SocketAddr = "127.0.0.1:40001".parse().unwrap();
+        let t0 = Instant::now();
+        let mut lock = PeerLock::default();
+        assert!(lock.admit(vehicle, t0));
+        assert!(!lock.admit(stranger, t0 + Duration::from_millis(10)));
+        assert!(lock.admit(vehicle, t0 + Duration::from_secs(2)));
+        assert!(
+            !lock.admit(stranger, t0 + Duration::from_secs(4)),
+            "heard 2 s before"
+        );
+        // A restarted autopilot on a new port is taken once the old one is silent.
+        assert!(lock.admit(stranger, t0 + Duration::from_secs(6)));
+        assert!(!lock.admit(vehicle, t0 + Duration::from_secs(7)));
+        assert_eq!(lock.refused, 3);
+    }
 }
