@@ -3,7 +3,6 @@
 
 import os
 import pathlib
-import socket
 import tempfile
 import time
 
@@ -21,13 +20,6 @@ FLAGS = [
 ]
 
 ARTEFACTS = pathlib.Path(__file__).resolve().parents[2] / "target" / "test-artefacts" / "view"
-
-
-def free_tcp_port():
-    """A TCP port on 127.0.0.1 that nothing holds right now."""
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def chromium():

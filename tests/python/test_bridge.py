@@ -19,15 +19,10 @@ import pytest
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil  # noqa: E402
 from pymavlink.dialects.v20 import ardupilotmega as mav2  # noqa: E402
+from conftest import free_port  # noqa: E402
 
 VEHICLE = (1, 1)
 UNKNOWN_MSGID = 0x0F1234  # in no dialect: the bridge cannot check its CRC, only pass it on
-
-
-def free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def wait_until(pred, timeout, step=0.01):

@@ -18,7 +18,7 @@ import pytest
 
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil  # noqa: E402  (MAVLINK20 must be set first)
-from conftest import free_udp_port  # noqa: E402
+from conftest import free_tcp_port, free_udp_port  # noqa: E402
 from kestrel import GCS_SYSID, Vehicle, arm_guided, attitude_target, climb, command, read_param, set_param, wait_for  # noqa: E402,F401
 
 @pytest.fixture
@@ -472,12 +472,6 @@ def test_serial_link_over_a_pty_survives_the_device_coming_back(bin_path, tmp_pa
     finally:
         v.close()
         peer.close()
-
-
-def free_tcp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def test_tcp_server_with_two_clients_and_a_reconnecting_tcp_client(bin_path, tmp_path):

@@ -14,6 +14,7 @@ import pytest
 
 import browser
 from kestrel import SitlUp, arm_guided, attitude_target
+from conftest import free_port
 
 REPO = pathlib.Path(__file__).resolve().parents[2]
 ROLL = "return parseFloat(document.getElementById('hud-roll').textContent)"
@@ -35,7 +36,7 @@ def chromium():
 
 @pytest.mark.xdist_group("up-0")
 def test_the_page_shows_a_roll_step_flown_by_pymavlink(bin_path, tmp_path, chromium):
-    port = browser.free_tcp_port()
+    port = free_port()
     up = SitlUp(bin_path, "--instance", "0", "--web", f"127.0.0.1:{port}",
                 log_dir=tmp_path / "logs")
     try:
@@ -88,7 +89,7 @@ def test_the_page_shows_a_roll_step_flown_by_pymavlink(bin_path, tmp_path, chrom
 
 def replay_frames(bin_path, log):
     """The frames `sitl view LOG` serves."""
-    port = browser.free_tcp_port()
+    port = free_port()
     view = subprocess.Popen([str(bin_path("sitl")), "view", str(log), "--web", f"127.0.0.1:{port}"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
@@ -102,7 +103,7 @@ def replay_frames(bin_path, log):
 
 @pytest.mark.xdist_group("up-0")
 def test_the_page_reconnects_when_the_simulator_restarts(bin_path, tmp_path, chromium):
-    port = browser.free_tcp_port()
+    port = free_port()
     args = ("--instance", "0", "--web", f"127.0.0.1:{port}", "--speed", "2")
     up = SitlUp(bin_path, *args, log_dir=tmp_path / "logs1")
     try:
@@ -126,7 +127,7 @@ def test_the_page_reconnects_when_the_simulator_restarts(bin_path, tmp_path, chr
 
 @pytest.mark.xdist_group("up-3-4")
 def test_two_vehicles_appear_in_one_scene(bin_path, tmp_path, chromium):
-    port = browser.free_tcp_port()
+    port = free_port()
     up = SitlUp(bin_path, "--instance", "3", "--count", "2", "--web", f"127.0.0.1:{port}",
                 log_dir=tmp_path / "logs")
     try:
@@ -157,7 +158,7 @@ def test_a_scenario_replay_seeks_with_the_slider(bin_path, tmp_path, chromium):
                     "--csv", str(run)], check=True, capture_output=True)
     rows = list(csv.DictReader(run.open()))
     stepped = next(float(r["t_s"]) for r in rows if float(r["roll_deg"]) > 9.5)
-    port = browser.free_tcp_port()
+    port = free_port()
     view = subprocess.Popen([str(bin_path("sitl")), "view", str(run), "--web", f"127.0.0.1:{port}"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
