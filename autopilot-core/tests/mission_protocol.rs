@@ -93,6 +93,8 @@ struct Gcs {
     s: Services,
     t: u64,
     inbox: Vec<(u64, MavMessage)>,
+    /// The opaque_id of the last upload's MISSION_ACK.
+    ack_id: u32,
 }
 
 impl Gcs {
@@ -105,6 +107,7 @@ impl Gcs {
             s,
             t: 0,
             inbox: Vec::new(),
+            ack_id: 0,
         };
         g.wait(0.05);
         g.inbox.clear();
@@ -163,7 +166,10 @@ impl Gcs {
                     MavMessage::STATUSTEXT(s) => {
                         texts.push(s.text.to_str().unwrap_or("").to_owned())
                     }
-                    MavMessage::MISSION_ACK(a) => ack = Some(a.mavtype),
+                    MavMessage::MISSION_ACK(a) => {
+                        ack = Some(a.mavtype);
+                        self.ack_id = a.opaque_id;
+                    }
                     _ => {}
                 }
             }
@@ -756,4 +762,76 @@ fn auto_and_mission_start_are_refused_without_a_mission_and_start_takes_only_its
         .expect("MISSION_CURRENT");
     assert_eq!(cur.mission_mode, 1);
     assert_eq!(cur.mission_state, MissionState::MISSION_STATE_NOT_STARTED);
+}
+
+/// The plan ids of the last MISSION_CURRENT within 0.6 s (streamed at 2 Hz, and sent on change).
+fn announced_ids(g: &mut Gcs) -> (u32, u32, u32) {
+    g.wait(0.6);
+    g.drain()
+        .into_iter()
+        .rev()
+        .find_map(|(_, m)| match m {
+            MavMessage::MISSION_CURRENT(c) => Some((c.mission_id, c.fence_id, c.rally_points_id)),
+            _ => None,
+        })
+        .expect("MISSION_CURRENT")
+}
+
+/// The opaque_id of a download's MISSION_COUNT.
+fn count_id(g: &mut Gcs, t: MavMissionType) -> u32 {
+    g.send(&MavMessage::MISSION_REQUEST_LIST(
+        MISSION_REQUEST_LIST_DATA {
+            target_system: 1,
+            target_component: 1,
+            mission_type: t,
+        },
+    ));
+    g.wait(0.01);
+    g.drain()
+        .into_iter()
+        .find_map(|(_, m)| match m {
+            MavMessage::MISSION_COUNT(c) if c.mission_type == t => Some(c.opaque_id),
+            _ => None,
+        })
+        .expect("MISSION_COUNT")
+}
+
+#[test]
+fn each_plan_has_an_id_that_changes_with_it_and_is_0_when_empty() {
+    let mut g = Gcs::new();
+    assert_eq!(count_id(&mut g, MISSION), 0, "no mission: id 0");
+    assert_eq!(g.upload(&square(), MISSION).0, MavMissionResult::MAV_MISSION_ACCEPTED);
+    let mission_id = g.ack_id;
+    assert_ne!(mission_id, 0);
+    assert_eq!(announced_ids(&mut g), (mission_id, 0, 0));
+    assert_eq!(count_id(&mut g, MISSION), mission_id);
+    // The same plan again: the same id; one altitude changed: another.
+    g.upload(&square(), MISSION);
+    assert_eq!(g.ack_id, mission_id);
+    let mut higher = square();
+    higher[3].z += 1.0;
+    g.upload(&higher, MISSION);
+    let changed = g.ack_id;
+    assert!(changed != mission_id && changed != 0);
+    // A fence: its own id, the mission's kept.
+    let vertex = |k: i32| Wire {
+        command: 5001,
+        frame: 0,
+        p: [3.0, 0.0, 0.0, 0.0],
+        x: -353_630_000 + k * 1000,
+        y: 1_491_650_000 + k * 700 * (k % 2),
+        z: 0.0,
+    };
+    g.upload(&[vertex(0), vertex(1), vertex(2)], FENCE);
+    let fence_id = g.ack_id;
+    assert!(fence_id != 0 && fence_id != changed);
+    assert_eq!(announced_ids(&mut g), (changed, fence_id, 0));
+    assert_eq!(count_id(&mut g, FENCE), fence_id);
+    // Cleared: 0 again.
+    g.send(&MavMessage::MISSION_CLEAR_ALL(MISSION_CLEAR_ALL_DATA {
+        target_system: 1,
+        target_component: 1,
+        mission_type: FENCE,
+    }));
+    assert_eq!(announced_ids(&mut g), (changed, 0, 0));
 }

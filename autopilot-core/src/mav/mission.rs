@@ -159,7 +159,14 @@ impl Services {
         Ok(())
     }
 
+    /// MISSION_ACK; an accepted upload or clear carries the list's new plan id.
     fn mission_ack(&mut self, link: usize, to: (u8, u8), t: MavMissionType, r: MavMissionResult) {
+        let opaque_id = match MissionType::of_wire(t as u8) {
+            Some(kind) if r == MavMissionResult::MAV_MISSION_ACCEPTED => {
+                self.mission.plan_id(kind)
+            }
+            _ => 0,
+        };
         self.reply(
             link,
             &MavMessage::MISSION_ACK(MISSION_ACK_DATA {
@@ -167,7 +174,7 @@ impl Services {
                 target_component: to.1,
                 mavtype: r,
                 mission_type: t,
-                opaque_id: 0,
+                opaque_id,
             }),
         );
     }
@@ -194,9 +201,9 @@ impl Services {
             mission_state: state,
             // 1 in AUTO (ArduCopter's mode 3), whose mission this is.
             mission_mode: u8::from(self.vehicle.mode().number() == 3),
-            mission_id: 0,
-            fence_id: 0,
-            rally_points_id: 0,
+            mission_id: self.mission.plan_id(MissionType::Mission),
+            fence_id: self.mission.plan_id(MissionType::Fence),
+            rally_points_id: self.mission.plan_id(MissionType::Rally),
         }
     }
 
@@ -287,7 +294,7 @@ impl Services {
                 target_system: to.0,
                 target_component: to.1,
                 mission_type: m.mission_type,
-                opaque_id: 0,
+                opaque_id: self.mission.plan_id(kind),
             }),
         );
     }

@@ -546,6 +546,7 @@ impl Services {
                 let m = self.mission_current();
                 (m.seq, m.total, m.mission_state, m.mission_mode)
             },
+            plan_ids: crate::mission::MissionType::ALL.map(|k| self.mission.plan_id(k)),
             fence: self.fence_report(),
             prearm: self.prearm_bits(),
             magcal: &self.magcal,

@@ -425,6 +425,9 @@ pub struct Snapshot<'a> {
     pub load_permille: u16,
     /// MISSION_CURRENT as the mission store has it: seq, total, mission_state, mission_mode.
     pub mission_current: (u16, u16, MissionState, u8),
+    /// The plan ids of MISSION, FENCE and RALLY (MISSION_CURRENT's mission_id, fence_id,
+    /// rally_points_id).
+    pub plan_ids: [u32; 3],
     /// The geofence: SYS_STATUS's geofence bits and FENCE_STATUS.
     pub fence: super::geofence::Report,
     /// SYS_STATUS's pre-arm bit: (enabled, healthy); present always (`mav::setup`).
@@ -596,12 +599,15 @@ impl Snapshot<'_> {
             SYS_STATUS_DATA::ID => out.push(self.sys_status()),
             MISSION_CURRENT_DATA::ID => {
                 let (seq, total, mission_state, mission_mode) = self.mission_current;
+                let [mission_id, fence_id, rally_points_id] = self.plan_ids;
                 out.push(MavMessage::MISSION_CURRENT(MISSION_CURRENT_DATA {
                     seq,
                     total,
                     mission_state,
                     mission_mode,
-                    ..Default::default()
+                    mission_id,
+                    fence_id,
+                    rally_points_id,
                 }))
             }
             EXTENDED_SYS_STATE_DATA::ID => out.push(self.extended_sys_state()),

@@ -522,6 +522,30 @@ impl Store {
         self.items(kind).len() as u16
     }
 
+    /// The list's plan id: MISSION_CURRENT's mission_id / fence_id / rally_points_id and the
+    /// opaque_id of MISSION_COUNT (a download) and of an upload's MISSION_ACK, by which a
+    /// ground station tells that the plan changed without downloading it. A CRC-32 of the
+    /// items (MISSION's after home's slot, which moves with home), never 0; 0 for an empty
+    /// list, as MAVLink asks.
+    pub fn plan_id(&self, kind: MissionType) -> u32 {
+        let skip = usize::from(kind == MissionType::Mission);
+        let items = self.items(kind).get(skip..).unwrap_or_default();
+        if items.is_empty() {
+            return 0;
+        }
+        let mut crc = crc_any::CRCu32::crc32();
+        for it in items {
+            crc.digest(&it.command.to_le_bytes());
+            crc.digest(&[it.frame, u8::from(it.autocontinue)]);
+            for v in it.params.iter().chain([&it.z]) {
+                crc.digest(&v.to_bits().to_le_bytes());
+            }
+            crc.digest(&it.x.to_le_bytes());
+            crc.digest(&it.y.to_le_bytes());
+        }
+        crc.get_crc().max(1)
+    }
+
     /// Replace a list whole, if it passes [`check_list`]; MISSION keeps its home slot (an
     /// upload's item 0 is home's, as ArduPilot's). The current item goes back to the start.
     pub fn replace(&mut self, kind: MissionType, mut items: Vec<Item>) -> Result<(), Refusal> {
@@ -534,9 +558,7 @@ impl Store {
         }
         check_list(kind, &items)?;
         self.lists[kind as usize] = items;
-        if kind == MissionType::Mission {
-            self.restart();
-        }
+        self.changed(kind);
         Ok(())
     }
 
@@ -546,7 +568,17 @@ impl Store {
         self.lists[kind as usize].clear();
         if kind == MissionType::Mission {
             self.lists[0].push(home);
+        }
+        self.changed(kind);
+    }
+
+    /// A list was replaced or cleared: MISSION starts over; MISSION_CURRENT (which carries
+    /// every list's plan id) is announced either way.
+    fn changed(&mut self, kind: MissionType) {
+        if kind == MissionType::Mission {
             self.restart();
+        } else {
+            self.notices.push(Notice::Current);
         }
     }
 
