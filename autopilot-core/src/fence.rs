@@ -104,14 +104,21 @@ impl Config {
 
 /// One uploaded zone, NE metres about home.
 #[derive(Debug, Clone, PartialEq)]
-enum Zone {
+pub enum Zone {
+    /// A polygon the vehicle must stay inside (inclusion) or out of.
     Polygon {
+        /// Inclusion (true) or exclusion.
         inclusion: bool,
+        /// Its vertices in order, NE about home, m; it closes by itself.
         vertices: Vec<Vector2<f64>>,
     },
+    /// A circle the vehicle must stay inside (inclusion) or out of.
     Circle {
+        /// Inclusion (true) or exclusion.
         inclusion: bool,
+        /// Its centre, NE about home, m.
         centre: Vector2<f64>,
+        /// Its radius, m.
         radius: f64,
     },
 }
@@ -187,6 +194,11 @@ impl Zones {
             seq += 1;
         }
         Zones { zones }
+    }
+
+    /// The zones in list order.
+    pub fn zones(&self) -> &[Zone] {
+        &self.zones
     }
 
     /// No zone uploaded.

@@ -800,7 +800,10 @@ fn count_id(g: &mut Gcs, t: MavMissionType) -> u32 {
 fn each_plan_has_an_id_that_changes_with_it_and_is_0_when_empty() {
     let mut g = Gcs::new();
     assert_eq!(count_id(&mut g, MISSION), 0, "no mission: id 0");
-    assert_eq!(g.upload(&square(), MISSION).0, MavMissionResult::MAV_MISSION_ACCEPTED);
+    assert_eq!(
+        g.upload(&square(), MISSION).0,
+        MavMissionResult::MAV_MISSION_ACCEPTED
+    );
     let mission_id = g.ack_id;
     assert_ne!(mission_id, 0);
     assert_eq!(announced_ids(&mut g), (mission_id, 0, 0));

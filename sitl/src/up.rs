@@ -332,7 +332,10 @@ impl View {
         };
         let telemetry = feeds
             .iter()
-            .map(|f| TelemetryLink::spawn(f.clone(), stop.clone()))
+            .zip(vehicles)
+            .map(|(f, v)| {
+                TelemetryLink::spawn(f.clone(), v.plant.options().home.point(), stop.clone())
+            })
             .collect::<Result<_, _>>()?;
         Ok(Some(View {
             server,

@@ -226,7 +226,7 @@ fn the_page_and_its_libraries_are_served_with_their_content_types() {
 }
 
 /// The frame fields docs/view.md documents, each of which every live frame carries.
-const FRAME_KEYS: [&str; 12] = [
+const FRAME_KEYS: [&str; 13] = [
     "vehicle",
     "t_s",
     "truth",
@@ -239,6 +239,7 @@ const FRAME_KEYS: [&str; 12] = [
     "wind_ned_m_s",
     "battery_v",
     "battery_pct",
+    "plan_revision",
 ];
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]

@@ -142,23 +142,93 @@ function clearTrail(trail) {
   trail.line.geometry.setDrawRange(0, 0);
 }
 
-function missionMarks(info, offset) {
+// The mission (places joined in flying order) and the fence: uploaded polygons and circles
+// (inclusion red, exclusion orange) as posts joined at the ground and at the ceiling, the
+// circle about home (FENCE_RADIUS), the ceiling at FENCE_ALT_MAX. A fence that is not enabled
+// is drawn faint.
+const FENCE_WALL_M = 5;
+function circlePoints([n, e], r, down) {
+  return Array.from({ length: 64 }, (_, k) => {
+    const a = (k / 64) * 2 * Math.PI;
+    return ned(n + r * Math.cos(a), e + r * Math.sin(a), down);
+  });
+}
+
+function planMarks(plan, offset) {
   const group = new THREE.Group();
-  if (info.waypoints_ned_m.length) {
-    const pts = info.waypoints_ned_m.map(([n, e, d]) => ned(n, e, d).add(offset));
+  const summary = { waypoints: 0, polygons: 0, circles: 0, home_radius_m: null, alt_max_m: null };
+  const wps = plan.waypoints_ned_m;
+  if (wps.length) {
+    const pts = wps.map(([n, e, d]) => ned(n, e, d).add(offset));
     for (const p of pts) {
-      const m = new THREE.Mesh(new THREE.SphereGeometry(0.3, 12, 8), new THREE.MeshBasicMaterial({ color: 0x6ee7a8 }));
+      // See-through, so a waypoint the camera looks past (top-down over a take-off) hides nothing.
+      const m = new THREE.Mesh(new THREE.SphereGeometry(0.3, 12, 8), new THREE.MeshBasicMaterial({ color: 0x6ee7a8, transparent: true, opacity: 0.45, depthWrite: false }));
       m.position.copy(p);
       group.add(m);
     }
-    group.add(new THREE.Line(new THREE.BufferGeometry().setFromPoints(pts), new THREE.LineDashedMaterial({ color: 0x6ee7a8 })));
+    const path = new THREE.Line(new THREE.BufferGeometry().setFromPoints([ned(0, 0, 0).add(offset), ...pts]), new THREE.LineDashedMaterial({ color: 0x6ee7a8, dashSize: 0.6, gapSize: 0.4 }));
+    path.computeLineDistances();
+    group.add(path);
+    summary.waypoints = wps.length;
   }
-  if (info.fence_ne_m.length > 2) {
-    const pts = info.fence_ne_m.map(([n, e]) => ned(n, e, -0.05).add(offset));
-    group.add(new THREE.LineLoop(new THREE.BufferGeometry().setFromPoints(pts), new THREE.LineBasicMaterial({ color: 0xff6b5a })));
+  const f = plan.fence;
+  const top = -(f.alt_max_m || FENCE_WALL_M);
+  const material = (inclusion) => new THREE.LineBasicMaterial({ color: inclusion ? 0xff6b5a : 0xffa94d, transparent: true, opacity: f.enabled ? 0.95 : 0.35 });
+  const loop = (pts, inclusion) => group.add(new THREE.LineLoop(new THREE.BufferGeometry().setFromPoints(pts.map((p) => p.add(offset))), material(inclusion)));
+  const wall = (ne, inclusion) => {
+    loop(ne.map(([n, e]) => ned(n, e, -0.05)), inclusion);
+    loop(ne.map(([n, e]) => ned(n, e, top)), inclusion);
+    const posts = ne.flatMap(([n, e]) => [ned(n, e, 0).add(offset), ned(n, e, top).add(offset)]);
+    group.add(new THREE.LineSegments(new THREE.BufferGeometry().setFromPoints(posts), material(inclusion)));
+  };
+  for (const p of f.polygons) {
+    if (p.vertices_ne_m.length < 3) continue;
+    wall(p.vertices_ne_m, p.inclusion);
+    summary.polygons++;
   }
+  for (const c of f.circles) {
+    loop(circlePoints(c.centre_ne_m, c.radius_m, -0.05), c.inclusion);
+    loop(circlePoints(c.centre_ne_m, c.radius_m, top), c.inclusion);
+    summary.circles++;
+  }
+  if (f.home_radius_m) {
+    loop(circlePoints([0, 0], f.home_radius_m, -0.05), true);
+    summary.home_radius_m = f.home_radius_m;
+  }
+  if (f.alt_max_m) {
+    loop(circlePoints([0, 0], f.home_radius_m || 30, -f.alt_max_m), true);
+    summary.alt_max_m = f.alt_max_m;
+  }
+  group.userData.summary = summary;
   scene.add(group);
   return group;
+}
+
+function planText(s) {
+  const parts = [s.waypoints ? `mission ${s.waypoints} wp` : 'no mission'];
+  const fence = [];
+  if (s.polygons) fence.push(`${s.polygons} polygon${s.polygons > 1 ? 's' : ''}`);
+  if (s.circles) fence.push(`${s.circles} circle${s.circles > 1 ? 's' : ''}`);
+  if (s.home_radius_m) fence.push(`r ${s.home_radius_m.toFixed(0)} m`);
+  if (s.alt_max_m) fence.push(`ceiling ${s.alt_max_m.toFixed(0)} m`);
+  parts.push(fence.length ? `fence ${fence.join(', ')}` : 'no fence');
+  return parts.join(' · ');
+}
+
+// A vehicle's plan changed (a frame's plan_revision is not the one drawn): the session again,
+// one fetch at a time, and the marks of each vehicle whose plan moved redrawn.
+let planFetch = null;
+function refreshPlans() {
+  if (planFetch) return;
+  planFetch = fetch('/session.json', { cache: 'no-store' }).then((r) => r.json()).then((session) => {
+    for (const info of session.vehicles) {
+      const v = view.vehicles.get(info.vehicle);
+      if (!v || info.plan.revision === v.info.plan.revision) continue;
+      scene.remove(v.marks);
+      v.info.plan = info.plan;
+      v.marks = planMarks(info.plan, v.offset);
+    }
+  }).catch(() => { view.errors++; }).finally(() => { setTimeout(() => { planFetch = null; }, 250); });
 }
 
 // One vehicle in the scene and its recent history.
@@ -175,7 +245,7 @@ function addVehicle(info, index) {
   scene.add(truth.group, ghost.group, target.group, wind);
   const v = {
     info, index, offset, truth, ghost, target, wind,
-    trail: trailLine(colour), marks: missionMarks(info, offset),
+    trail: trailLine(colour), marks: planMarks(info.plan, offset),
     frame: null, history: [],
   };
   view.vehicles.set(info.vehicle, v);
@@ -293,6 +363,7 @@ function hud(v) {
   armed.textContent = f.armed ? 'ARMED' : 'disarmed';
   armed.classList.toggle('armed', f.armed);
   $('hud-time').textContent = `t ${f.t_s.toFixed(2)} s`;
+  $('hud-plan').textContent = planText(v.marks.userData.summary);
 }
 
 function chart(id, title, series) {
@@ -339,6 +410,7 @@ function onFrame(f) {
     clearTrail(v.trail);
   }
   v.frame = f;
+  if (f.plan_revision && f.plan_revision !== v.info.plan.revision) refreshPlans();
   v.history.push(f);
   while (v.history.length && v.history[0].t_s < f.t_s - CHART_WINDOW_S) v.history.shift();
   const [n, e, d] = f.truth.position_ned_m;

@@ -1,10 +1,12 @@
 """The 3-D view in headless Chromium (docs/view.md): the page of `sitl up` loads with no
 console error and renders; a 10° roll step flown by pymavlink shows on its HUD and in its
 pixels; a scenario's replay seeks with its slider; two vehicles share one scene; the page
-reconnects when the simulator restarts. Screenshots go to target/test-artefacts/view/."""
+reconnects when the simulator restarts; a mission and fence uploaded by pymavlink are drawn and
+follow the next upload. Screenshots go to target/test-artefacts/view/."""
 
 import csv
 import json
+import math
 import pathlib
 import subprocess
 import time
@@ -13,10 +15,12 @@ import urllib.request
 import pytest
 
 import browser
-from kestrel import SitlUp, arm_guided, attitude_target
+from kestrel import SitlUp, arm_guided, attitude_target, mavutil, set_param
+from test_mission import upload
 from conftest import free_port
 
 REPO = pathlib.Path(__file__).resolve().parents[2]
+mav = mavutil.mavlink
 ROLL = "return parseFloat(document.getElementById('hud-roll').textContent)"
 
 
@@ -186,3 +190,97 @@ def test_a_scenario_replay_seeks_with_the_slider(bin_path, tmp_path, chromium):
     finally:
         view.terminate()
         view.wait(timeout=10)
+
+
+def offset_e7(north_m, east_m, home=(-35.363261, 149.165230)):
+    """Latitude and longitude ×10⁷ of a point north_m, east_m of `home` (sitl up's, CMAC)."""
+    lat = home[0] + north_m / 111_319.5
+    lon = home[1] + east_m / (111_319.5 * math.cos(math.radians(home[0])))
+    return int(round(lat * 1e7)), int(round(lon * 1e7))
+
+
+def item(command, frame, north_m, east_m, z, p1=0.0):
+    x, y = offset_e7(north_m, east_m) if (north_m or east_m) else (0, 0)
+    return dict(command=command, frame=frame, p=(p1, 0.0, 0.0, 0.0), x=x, y=y, z=z)
+
+
+def session_plan(port, vehicle, ready, timeout=8.0):
+    """The vehicle's plan in /session.json once `ready(plan)` holds."""
+    deadline = time.time() + timeout
+    while True:
+        with urllib.request.urlopen(f"http://127.0.0.1:{port}/session.json", timeout=5) as r:
+            plan = next(v["plan"] for v in json.load(r)["vehicles"] if v["vehicle"] == vehicle)
+        if ready(plan) or time.time() > deadline:
+            return plan
+        time.sleep(0.2)
+
+
+def near(a, b, tol=0.5):
+    return len(a) == len(b) and all(abs(x - y) <= tol for x, y in zip(a, b))
+
+
+@pytest.mark.xdist_group("up-0")
+def test_a_mission_and_fence_uploaded_by_pymavlink_are_drawn_and_follow_the_next_upload(
+        bin_path, tmp_path, chromium):
+    port = free_port()
+    up = SitlUp(bin_path, "--instance", "0", "--web", f"127.0.0.1:{port}",
+                log_dir=tmp_path / "logs")
+    try:
+        m = up.connect(0)
+        open_view(chromium, port)
+        browser.wait_until(chromium, "return kestrelView.connected && kestrelView.messages > 20",
+                           what="live frames")
+        hud = lambda: chromium.find_element("id", "hud-plan").text  # noqa: E731
+        browser.wait_until(chromium, "return document.getElementById('hud-plan').textContent"
+                           " == 'no mission · no fence'", what="an empty plan on the HUD")
+        chromium.find_element("css selector", "[data-camera=top]").click()
+        time.sleep(0.5)
+        before = browser.pixels(chromium)
+
+        rel, glob = mav.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, mav.MAV_FRAME_GLOBAL_INT
+        mission = [
+            item(mav.MAV_CMD_NAV_WAYPOINT, glob, 0.001, 0, 584.0),
+            item(mav.MAV_CMD_NAV_TAKEOFF, rel, 0, 0, 10.0),
+            item(mav.MAV_CMD_NAV_WAYPOINT, rel, 40, 0, 10.0),
+            item(mav.MAV_CMD_NAV_WAYPOINT, rel, 40, 30, 15.0),
+            item(mav.MAV_CMD_NAV_RETURN_TO_LAUNCH, rel, 0, 0, 0.0),
+        ]
+        assert upload(m, mission)[0] == mav.MAV_MISSION_ACCEPTED
+        vertex = mav.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION
+        square = [(60, -60), (60, 60), (-60, 60), (-60, -60)]
+        fence = [item(vertex, mav.MAV_FRAME_GLOBAL, n, e, 0.0, p1=4) for n, e in square]
+        fence.append(item(mav.MAV_CMD_NAV_FENCE_CIRCLE_EXCLUSION, mav.MAV_FRAME_GLOBAL, 20, 20, 0.0, p1=10))
+        assert upload(m, fence, mav.MAV_MISSION_TYPE_FENCE)[0] == mav.MAV_MISSION_ACCEPTED
+        for name, value in [("FENCE_TYPE", 7), ("FENCE_RADIUS", 80), ("FENCE_ALT_MAX", 40),
+                            ("FENCE_ENABLE", 1)]:
+            assert set_param(m, name, value) is not None, name
+
+        plan = session_plan(port, 0, lambda p: p["fence"]["alt_max_m"] and len(p["waypoints_ned_m"]) == 4
+                            and p["fence"]["polygons"])
+        expected = [[0, 0, -10], [40, 0, -10], [40, 30, -15], [0, 0, -15]]
+        assert all(near(a, b) for a, b in zip(plan["waypoints_ned_m"], expected)) and \
+            len(plan["waypoints_ned_m"]) == 4, plan["waypoints_ned_m"]
+        f = plan["fence"]
+        assert f["enabled"] and f["home_radius_m"] == 80 and f["alt_max_m"] == 40, f
+        assert [p["inclusion"] for p in f["polygons"]] == [True]
+        assert all(near(v, s) for v, s in zip(f["polygons"][0]["vertices_ne_m"], square)), f
+        assert [(c["inclusion"], c["radius_m"]) for c in f["circles"]] == [(False, 10)]
+        assert near(f["circles"][0]["centre_ne_m"], [20, 20])
+
+        browser.wait_until(chromium, "return document.getElementById('hud-plan').textContent =="
+                           " 'mission 4 wp · fence 1 polygon, 1 circle, r 80 m, ceiling 40 m'",
+                           what="the plan on the HUD")
+        time.sleep(0.5)
+        browser.screenshot(chromium, "plan-top-down.png")
+        # Top-down from 14 m, the take-off point 10 m above home and the path from it show.
+        assert browser.changed_fraction(before, browser.pixels(chromium)) > 0.002
+
+        # Another ground station's upload: the page follows within seconds, no reload.
+        assert upload(m, mission[:3])[0] == mav.MAV_MISSION_ACCEPTED
+        browser.wait_until(chromium, "return document.getElementById('hud-plan').textContent"
+                           ".startsWith('mission 2 wp')", timeout=8, what="the new mission")
+        assert len(session_plan(port, 0, lambda p: True)["waypoints_ned_m"]) == 2
+        assert browser.console_errors(chromium) == []
+        assert "mission 2 wp" in hud()
+    finally:
+        up.stop()

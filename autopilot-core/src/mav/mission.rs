@@ -162,9 +162,7 @@ impl Services {
     /// MISSION_ACK; an accepted upload or clear carries the list's new plan id.
     fn mission_ack(&mut self, link: usize, to: (u8, u8), t: MavMissionType, r: MavMissionResult) {
         let opaque_id = match MissionType::of_wire(t as u8) {
-            Some(kind) if r == MavMissionResult::MAV_MISSION_ACCEPTED => {
-                self.mission.plan_id(kind)
-            }
+            Some(kind) if r == MavMissionResult::MAV_MISSION_ACCEPTED => self.mission.plan_id(kind),
             _ => 0,
         };
         self.reply(

@@ -18,6 +18,7 @@ pub mod link;
 pub mod logs;
 pub mod magcal;
 mod mission;
+pub use mission::{ITEM_RETRIES, ITEM_TIMEOUT_US};
 mod navstate;
 pub mod navtelem;
 pub mod params;

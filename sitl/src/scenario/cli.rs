@@ -184,7 +184,7 @@ fn view(
     };
     let samples = &outcome.trajectory.samples;
     let mut vehicle = crate::view::state::vehicle_info(0, 0, &airframe);
-    vehicle.waypoints_ned_m = outcome
+    vehicle.plan.waypoints_ned_m = outcome
         .figures
         .legs
         .iter()

@@ -2,7 +2,7 @@
 //! autopilot (`--link udpout:127.0.0.1:PORT`, PORT bound here), read on a thread of its own.
 //! HEARTBEAT gives the mode and armed state, ATTITUDE and LOCAL_POSITION_NED the estimate,
 //! ATTITUDE_TARGET the target (asked for with SET_MESSAGE_INTERVAL, which it is not sent
-//! without).
+//! without); the mission and fence are downloaded as a ground station does ([`super::plan`]).
 
 use std::net::{SocketAddr, UdpSocket};
 use std::sync::Arc;
@@ -15,12 +15,15 @@ use autopilot_core::mav::frame::{Framer, Payload, Sender, encode};
 #[allow(deprecated)] // REQUEST_DATA_STREAM: deprecated in the XML, ArduPilot's group switch.
 use mavlink::dialects::ardupilotmega::{
     ATTITUDE_DATA, ATTITUDE_TARGET_DATA, AttitudeTargetTypemask, COMMAND_LONG_DATA,
-    LOCAL_POSITION_NED_DATA, MavCmd, MavDataStream, MavMessage, MavModeFlag,
+    LOCAL_POSITION_NED_DATA, MISSION_CURRENT_DATA, MavCmd, MavDataStream, MavMessage, MavModeFlag,
     REQUEST_DATA_STREAM_DATA,
 };
 use mavlink::{Message, MessageData};
 use nalgebra::{Quaternion, UnitQuaternion};
 
+use autopilot_core::nav::GeoPoint;
+
+use super::plan::PlanReader;
 use super::state::{Telemetry, VehicleFeed};
 
 /// The view's MAVLink identity: a ground-station system id, the onboard-computer-free
@@ -29,10 +32,12 @@ const SENDER: (u8, u8) = (255, 190);
 /// The rates wanted, Hz of wall time: the autopilot's intervals are in vehicle time, so they
 /// are asked for divided by the simulation's speed (at `--speed max` 50 Hz of vehicle time
 /// would be thousands a second, the autopilot's CPU taken from the lockstep).
-const STREAMS: [(u32, f64); 3] = [
+const STREAMS: [(u32, f64); 4] = [
     (ATTITUDE_DATA::ID, 30.0),
     (ATTITUDE_TARGET_DATA::ID, 30.0),
     (LOCAL_POSITION_NED_DATA::ID, 10.0),
+    // Its plan ids tell when to download the mission or the fence again.
+    (MISSION_CURRENT_DATA::ID, 1.0),
 ];
 /// How often the rates are asked for again: for the speed seen since, and because an
 /// autopilot that restarted forgot them.
@@ -90,15 +95,20 @@ pub struct TelemetryLink {
 }
 
 impl TelemetryLink {
-    /// Binds a loopback port and reads it into `feed` until `stop`.
-    pub fn spawn(feed: Arc<VehicleFeed>, stop: Arc<AtomicBool>) -> std::io::Result<Self> {
+    /// Binds a loopback port and reads it into `feed` until `stop`; the plan's places are
+    /// made NED about `home` (the plant's).
+    pub fn spawn(
+        feed: Arc<VehicleFeed>,
+        home: GeoPoint,
+        stop: Arc<AtomicBool>,
+    ) -> std::io::Result<Self> {
         let socket = UdpSocket::bind(SocketAddr::from(([127, 0, 0, 1], 0)))?;
         socket.set_read_timeout(Some(Duration::from_millis(100)))?;
         let link = format!("udpout:{}", socket.local_addr()?);
         let name = format!("view-mav-{}", feed.info.vehicle);
         let thread = std::thread::Builder::new()
             .name(name)
-            .spawn(move || read(&socket, &feed, &stop))?;
+            .spawn(move || read(&socket, &feed, &home, &stop))?;
         Ok(TelemetryLink { link, thread })
     }
 
@@ -108,19 +118,32 @@ impl TelemetryLink {
     }
 }
 
-fn read(socket: &UdpSocket, feed: &VehicleFeed, stop: &AtomicBool) {
+fn read(socket: &UdpSocket, feed: &VehicleFeed, home: &GeoPoint, stop: &AtomicBool) {
     let mut buf = [0u8; 2048];
     let mut framer = Framer::default();
     let mut asked: Option<Asked> = None;
     let mut boot_ms = 0u32;
     let mut seq = 0u8;
     let mut lock = PeerLock::default();
+    let mut plan = PlanReader::new(SENDER);
+    let mut plan_shown = plan.revision();
     while !stop.load(Ordering::Relaxed) {
         let Ok((n, from)) = socket.recv_from(&mut buf) else {
+            // Quiet: a download's request may be due again.
+            if let Some((peer, _)) = lock.peer {
+                for m in plan.poll(Instant::now()) {
+                    send(socket, peer, &m, &mut seq);
+                }
+            }
             continue;
         };
+        let previous = lock.peer.map(|(p, _)| p);
         if !lock.admit(from, Instant::now()) {
             continue;
+        }
+        if previous != Some(from) {
+            // Another autopilot (or the same one restarted on a new port): its plan anew.
+            plan.reset();
         }
         framer.push_datagram(&buf[..n]);
         while let Some(frame) = framer.next_frame() {
@@ -148,6 +171,13 @@ fn read(socket: &UdpSocket, feed: &VehicleFeed, stop: &AtomicBool) {
                 }
             }
             feed.update_telemetry(|t| apply(t, &msg));
+            for m in plan.handle((frame.sysid, frame.compid), &msg, Instant::now()) {
+                send(socket, from, &m, &mut seq);
+            }
+        }
+        if plan.revision() != plan_shown {
+            plan_shown = plan.revision();
+            feed.publish_plan(plan.plan(home));
         }
     }
 }

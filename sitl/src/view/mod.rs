@@ -4,10 +4,12 @@
 //! - [`state`]: the latest state of each vehicle, written by the plant thread and by the
 //!   vehicle's telemetry ([`mavlink`]), read by the viewers; never a queue.
 //! - [`server`]: HTTP and the WebSocket (axum), on its own thread.
+//! - [`plan`]: the vehicle's mission and fence, downloaded over its link.
 //! - [`schema`]: the messages; [`replay`]: recorded runs as frames; [`assets`]: the page.
 
 pub mod assets;
 pub mod mavlink;
+pub mod plan;
 pub mod replay;
 pub mod schema;
 pub mod server;

@@ -196,6 +196,7 @@ fn frame_of(s: &Sample) -> Frame {
         wind_ned_m_s: None,
         battery_v: None,
         battery_pct: None,
+        plan_revision: 0,
     }
 }
 

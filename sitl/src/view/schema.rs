@@ -8,7 +8,7 @@
 use serde::{Deserialize, Serialize};
 
 /// The schema version, bumped when a field changes meaning.
-pub const SCHEMA_VERSION: u32 = 1;
+pub const SCHEMA_VERSION: u32 = 2;
 
 /// What the page shows.
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
@@ -42,14 +42,59 @@ pub struct VehicleInfo {
     pub airframe: String,
     /// Rotors in servo-channel order.
     pub rotors: Vec<RotorInfo>,
-    /// Mission waypoints, NED from home, m (empty: none known).
-    pub waypoints_ned_m: Vec<[f64; 3]>,
-    /// Fence polygon vertices, north and east from home, m (empty: none known).
-    pub fence_ne_m: Vec<[f64; 2]>,
+    /// Its mission and fence (live: as last downloaded from the vehicle; a frame's
+    /// `plan_revision` says when to fetch the session again).
+    pub plan: Plan,
     /// Where the page draws this vehicle's home, NED from the scene's origin, m: the vehicles
     /// of one `sitl up` share a home, so the k-th is drawn [`SCENE_SPACING_M`]·k east of it
     /// rather than inside the first.
     pub scene_offset_ned_m: [f64; 3],
+}
+
+/// A vehicle's mission and fence.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq, Default)]
+pub struct Plan {
+    /// Bumped on every change of what follows (0: none known yet).
+    pub revision: u32,
+    /// The mission's places in flying order, NED from home, m (empty: no mission).
+    pub waypoints_ned_m: Vec<[f64; 3]>,
+    /// The geofence.
+    pub fence: FenceShape,
+}
+
+/// The geofence as the vehicle has it: its uploaded zones and its parameters' fences.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq, Default)]
+pub struct FenceShape {
+    /// FENCE_ENABLE: the fences are enforced (the zones are drawn either way).
+    pub enabled: bool,
+    /// Uploaded polygons.
+    pub polygons: Vec<FencePolygon>,
+    /// Uploaded circles.
+    pub circles: Vec<FenceCircle>,
+    /// FENCE_RADIUS, m, when enabled with FENCE_TYPE's circle bit: a circle about home.
+    pub home_radius_m: Option<f64>,
+    /// FENCE_ALT_MAX, m above home, when enabled with FENCE_TYPE's altitude bit.
+    pub alt_max_m: Option<f64>,
+}
+
+/// An uploaded fence polygon.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+pub struct FencePolygon {
+    /// Inclusion (stay inside) or exclusion (stay out).
+    pub inclusion: bool,
+    /// Vertices in order, north and east from home, m.
+    pub vertices_ne_m: Vec<[f64; 2]>,
+}
+
+/// An uploaded fence circle.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+pub struct FenceCircle {
+    /// Inclusion (stay inside) or exclusion (stay out).
+    pub inclusion: bool,
+    /// Centre, north and east from home, m.
+    pub centre_ne_m: [f64; 2],
+    /// Radius, m.
+    pub radius_m: f64,
 }
 
 /// East spacing of vehicles that share a home in the scene, m.
@@ -91,6 +136,9 @@ pub struct Frame {
     pub battery_v: Option<f64>,
     /// Battery remaining, % (null when unknown).
     pub battery_pct: Option<f64>,
+    /// The vehicle's [`Plan::revision`] now: when it differs from the session's, the page
+    /// fetches `/session.json` again.
+    pub plan_revision: u32,
 }
 
 /// The true state.

@@ -55,7 +55,8 @@ pub struct ServerStats {
 }
 
 struct App {
-    session: String,
+    /// What `/session.json` says (live: each vehicle's plan as it is at the request).
+    session: Session,
     content: Content,
     /// Each live vehicle's last frame and its JSON: serialised once for every viewer.
     encoded: Vec<Mutex<Option<(Frame, Utf8Bytes)>>>,
@@ -96,7 +97,7 @@ pub fn spawn(
         Content::Replay(_) => 0,
     };
     let app = Arc::new(App {
-        session: serde_json::to_string(session).map_err(std::io::Error::other)?,
+        session: session.clone(),
         encoded: (0..vehicles).map(|_| Mutex::new(None)).collect(),
         content,
         viewers: Arc::new(Semaphore::new(MAX_VIEWERS)),
@@ -193,7 +194,17 @@ fn json(body: String) -> Response {
 }
 
 async fn session(State(app): State<Arc<App>>) -> Response {
-    json(app.session.clone())
+    let session = match &app.content {
+        Content::Live(feeds) => Session {
+            vehicles: feeds.iter().map(|f| f.info_now()).collect(),
+            ..app.session.clone()
+        },
+        Content::Replay(_) => app.session.clone(),
+    };
+    match serde_json::to_string(&session) {
+        Ok(body) => json(body),
+        Err(e) => (StatusCode::INTERNAL_SERVER_ERROR, format!("{e}\n")).into_response(),
+    }
 }
 
 async fn replay(State(app): State<Arc<App>>) -> Response {

@@ -6,7 +6,7 @@ use std::sync::Arc;
 
 use tokio::sync::watch;
 
-use super::schema::{Estimate, Frame, RotorInfo, SCENE_SPACING_M, Truth, VehicleInfo};
+use super::schema::{Estimate, Frame, Plan, RotorInfo, SCENE_SPACING_M, Truth, VehicleInfo};
 use crate::airframe::Spin;
 use crate::{Airframe, Plant};
 
@@ -79,16 +79,35 @@ pub struct VehicleFeed {
     pub info: VehicleInfo,
     plant: watch::Sender<Option<PlantSnapshot>>,
     telemetry: watch::Sender<Telemetry>,
+    plan: watch::Sender<Plan>,
 }
 
 impl VehicleFeed {
     /// Empty slots for the vehicle `info` describes.
     pub fn new(info: VehicleInfo) -> Arc<Self> {
         Arc::new(VehicleFeed {
+            plan: watch::Sender::new(info.plan.clone()),
             info,
             plant: watch::Sender::new(None),
             telemetry: watch::Sender::new(Telemetry::default()),
         })
+    }
+
+    /// Overwrites the plan (the telemetry reader, after a download or a parameter changed).
+    pub fn publish_plan(&self, plan: Plan) {
+        self.plan.send_if_modified(|p| {
+            let changed = *p != plan;
+            *p = plan;
+            changed
+        });
+    }
+
+    /// The description with the plan as it is now.
+    pub fn info_now(&self) -> VehicleInfo {
+        VehicleInfo {
+            plan: self.plan.borrow().clone(),
+            ..self.info.clone()
+        }
     }
 
     /// Overwrites the plant slot (never waits for a reader).
@@ -105,11 +124,13 @@ impl VehicleFeed {
     pub fn frame(&self) -> Option<Frame> {
         let plant = (*self.plant.borrow())?;
         let telemetry = self.telemetry.borrow().clone();
-        Some(compose(self.info.vehicle, &plant, &telemetry))
+        let mut frame = compose(self.info.vehicle, &plant, &telemetry);
+        frame.plan_revision = self.plan.borrow().revision;
+        Some(frame)
     }
 }
 
-/// The frame a viewer sees from both sources.
+/// The frame a viewer sees from both sources (its `plan_revision` 0).
 pub fn compose(vehicle: u16, p: &PlantSnapshot, t: &Telemetry) -> Frame {
     Frame {
         vehicle,
@@ -131,6 +152,7 @@ pub fn compose(vehicle: u16, p: &PlantSnapshot, t: &Telemetry) -> Frame {
         wind_ned_m_s: Some(p.wind_ned_m_s),
         battery_v: Some(p.battery_v),
         battery_pct: Some(p.battery_pct),
+        plan_revision: 0,
     }
 }
 
@@ -178,8 +200,7 @@ pub fn vehicle_info(vehicle: u16, slot: usize, airframe: &Airframe) -> VehicleIn
                 .into(),
             })
             .collect(),
-        waypoints_ned_m: Vec::new(),
-        fence_ne_m: Vec::new(),
+        plan: Plan::default(),
         scene_offset_ned_m: [0.0, SCENE_SPACING_M * slot as f64, 0.0],
     }
 }
