@@ -117,7 +117,9 @@ def test_the_page_reconnects_when_the_simulator_restarts(bin_path, tmp_path, chr
     finally:
         up.stop()
     browser.wait_until(chromium, "return !kestrelView.connected", what="the page sees it go")
-    assert "reconnecting" in chromium.find_element("id", "hud-status").text
+    # "simulator gone; reconnecting", then each failed try "simulator not reachable; retrying".
+    status = chromium.find_element("id", "hud-status").text
+    assert "reconnecting" in status or "retrying" in status, status
     before = chromium.execute_script("return kestrelView.messages")
     up = SitlUp(bin_path, *args, log_dir=tmp_path / "logs2")
     try:
