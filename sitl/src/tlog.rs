@@ -17,6 +17,15 @@ pub struct BadRecord {
 /// Calls `each` with every message of the dialect in `bytes`, in order (frames of ids the
 /// dialect lacks are skipped); the first record that is not a good frame refuses the log.
 pub fn for_each(bytes: &[u8], mut each: impl FnMut(MavMessage)) -> Result<(), BadRecord> {
+    for_each_from(bytes, |_, msg| each(msg))
+}
+
+/// [`for_each`] with each message's sender, (system id, component id): a log holds what every
+/// peer of the link sent (MAVProxy also records what its own clients send the vehicle).
+pub fn for_each_from(
+    bytes: &[u8],
+    mut each: impl FnMut((u8, u8), MavMessage),
+) -> Result<(), BadRecord> {
     let err = |offset: usize, reason: &str| BadRecord {
         offset,
         reason: reason.to_owned(),
@@ -41,7 +50,7 @@ pub fn for_each(bytes: &[u8], mut each: impl FnMut(MavMessage)) -> Result<(), Ba
             .ok_or_else(|| err(offset, "not a valid MAVLink frame (bad CRC?)"))?;
         framer.end_datagram();
         if let Ok(msg) = MavMessage::parse(frame.version, frame.msgid, &frame.payload) {
-            each(msg);
+            each((frame.sysid, frame.compid), msg);
         }
         offset = frame_at + len;
     }

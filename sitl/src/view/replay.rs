@@ -5,7 +5,9 @@
 use std::path::{Path, PathBuf};
 
 use autopilot_core::Mode;
-use mavlink::dialects::ardupilotmega::{MavMessage, MavType};
+use mavlink::dialects::ardupilotmega::{
+    HEARTBEAT_DATA, MavAutopilot, MavComponent, MavMessage, MavType,
+};
 
 use super::schema::{Estimate, Frame, Truth};
 use super::state::Telemetry;
@@ -222,12 +224,38 @@ impl LogFrames {
     }
 }
 
+/// Whether a HEARTBEAT is a vehicle's (pymavlink's rule): not a ground station's, a gimbal's,
+/// an ADS-B receiver's or a companion computer's, nor one that names no autopilot.
+fn is_vehicle(h: &HEARTBEAT_DATA, compid: u8) -> bool {
+    let other = [
+        MavType::MAV_TYPE_GCS,
+        MavType::MAV_TYPE_GIMBAL,
+        MavType::MAV_TYPE_ADSB,
+        MavType::MAV_TYPE_ONBOARD_CONTROLLER,
+    ];
+    compid != MavComponent::MAV_COMP_ID_GIMBAL as u8
+        && !other.contains(&h.mavtype)
+        && h.autopilot != MavAutopilot::MAV_AUTOPILOT_INVALID
+}
+
 /// Parses a telemetry log: ATTITUDE (on its `time_boot_ms`), ATTITUDE_TARGET,
-/// LOCAL_POSITION_NED, SERVO_OUTPUT_RAW, the vehicle's HEARTBEAT and SYS_STATUS.
+/// LOCAL_POSITION_NED, SERVO_OUTPUT_RAW, HEARTBEAT and SYS_STATUS of the vehicle, the sender
+/// of the log's first vehicle HEARTBEAT; what others sent (a ground station's or companion's
+/// HEARTBEAT would show their mode 0, STABILIZE, disarmed) and what came before it are skipped.
 pub fn parse_tlog(bytes: &[u8], file: &Path) -> Result<Vec<Frame>, ReplayError> {
     let mut log = LogFrames::default();
     let mut telemetry = Telemetry::default();
-    crate::tlog::for_each(bytes, |msg| {
+    let mut vehicle = None;
+    crate::tlog::for_each_from(bytes, |from, msg| {
+        if let MavMessage::HEARTBEAT(h) = &msg
+            && vehicle.is_none()
+            && is_vehicle(h, from.1)
+        {
+            vehicle = Some(from);
+        }
+        if vehicle != Some(from) {
+            return;
+        }
         match &msg {
             MavMessage::ATTITUDE(a) => {
                 let deg = [a.roll, a.pitch, a.yaw].map(|r| f64::from(r).to_degrees());
@@ -243,8 +271,6 @@ pub fn parse_tlog(bytes: &[u8], file: &Path) -> Result<Vec<Frame>, ReplayError> 
                 log.now.battery_pct =
                     (s.battery_remaining >= 0).then(|| f64::from(s.battery_remaining));
             }
-            // A ground station's heartbeat in the log says nothing of the vehicle.
-            MavMessage::HEARTBEAT(h) if h.mavtype == MavType::MAV_TYPE_GCS => return,
             _ => {}
         }
         super::mavlink::apply(&mut telemetry, &msg);
@@ -341,45 +367,75 @@ mod tests {
         assert!(frames[0].armed);
     }
 
-    fn tlog() -> Vec<u8> {
+    /// One `.tlog` record of `msg` from `(sysid, compid)`, stamped `k` µs.
+    fn record(out: &mut Vec<u8>, k: u32, (sysid, compid): (u8, u8), msg: &MavMessage) {
         use autopilot_core::mav::frame::{Payload, Sender, encode};
-        use mavlink::dialects::ardupilotmega::{
-            ATTITUDE_DATA, HEARTBEAT_DATA, MavAutopilot, MavModeFlag, SERVO_OUTPUT_RAW_DATA,
+        out.extend_from_slice(&u64::from(k).to_be_bytes());
+        let from = Sender {
+            sysid,
+            compid,
+            seq: k as u8,
         };
+        out.extend(encode(&Payload::from(msg), from, None));
+    }
+
+    fn attitude(time_boot_ms: u32, roll_deg: f32) -> MavMessage {
+        MavMessage::ATTITUDE(mavlink::dialects::ardupilotmega::ATTITUDE_DATA {
+            time_boot_ms,
+            roll: roll_deg.to_radians(),
+            ..Default::default()
+        })
+    }
+
+    fn tlog() -> Vec<u8> {
+        use mavlink::dialects::ardupilotmega::{MavModeFlag, SERVO_OUTPUT_RAW_DATA};
         let mut out = Vec::new();
-        let mut record = |k: u32, msg: MavMessage| {
-            out.extend_from_slice(&u64::from(k).to_be_bytes());
-            let from = Sender {
-                sysid: 1,
-                compid: 1,
-                seq: k as u8,
-            };
-            out.extend(encode(&Payload::from(&msg), from, None));
-        };
-        record(
-            0,
-            MavMessage::HEARTBEAT(HEARTBEAT_DATA {
-                custom_mode: 20,
-                mavtype: MavType::MAV_TYPE_QUADROTOR,
-                autopilot: MavAutopilot::MAV_AUTOPILOT_ARDUPILOTMEGA,
-                base_mode: MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED,
-                ..Default::default()
-            }),
-        );
+        let heartbeat = MavMessage::HEARTBEAT(HEARTBEAT_DATA {
+            custom_mode: 20,
+            mavtype: MavType::MAV_TYPE_QUADROTOR,
+            autopilot: MavAutopilot::MAV_AUTOPILOT_ARDUPILOTMEGA,
+            base_mode: MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED,
+            ..Default::default()
+        });
+        record(&mut out, 0, (1, 1), &heartbeat);
         for k in 0..100 {
             let servo = MavMessage::SERVO_OUTPUT_RAW(SERVO_OUTPUT_RAW_DATA {
                 servo1_raw: 1500,
                 ..Default::default()
             });
-            record(2 * k + 1, servo);
-            let attitude = MavMessage::ATTITUDE(ATTITUDE_DATA {
-                time_boot_ms: 10 * k,
-                roll: 10f32.to_radians(),
-                ..Default::default()
-            });
-            record(2 * k + 2, attitude);
+            record(&mut out, 2 * k + 1, (1, 1), &servo);
+            record(&mut out, 2 * k + 2, (1, 1), &attitude(10 * k, 10.0));
         }
         out
+    }
+
+    #[test]
+    fn a_tlog_replays_only_the_vehicle_not_the_other_peers_of_its_link() {
+        // A companion's and a ground station's HEARTBEAT (MAVProxy logs what its clients send),
+        // then another vehicle's ATTITUDE, then the vehicle's.
+        let mut log = tlog();
+        for (from, mavtype) in [
+            ((255, 191), MavType::MAV_TYPE_ONBOARD_CONTROLLER),
+            ((255, 190), MavType::MAV_TYPE_GCS),
+        ] {
+            let h = MavMessage::HEARTBEAT(HEARTBEAT_DATA {
+                mavtype,
+                autopilot: MavAutopilot::MAV_AUTOPILOT_INVALID,
+                ..Default::default()
+            });
+            record(&mut log, 300, from, &h);
+        }
+        record(&mut log, 301, (2, 1), &attitude(2_000, -30.0));
+        record(&mut log, 302, (1, 1), &attitude(1_000, 10.0));
+        let frames = parse_tlog(&log, Path::new("f.tlog")).unwrap();
+        let f = frames.last().unwrap();
+        assert_eq!(
+            (frames.len(), f.t_s),
+            (51, 1.0),
+            "vehicle 2's ATTITUDE skipped"
+        );
+        assert_eq!((f.mode.as_deref(), f.armed), (Some("GUIDED_NOGPS"), true));
+        assert!((f.truth.attitude_deg[0] - 10.0).abs() < 1e-4);
     }
 
     #[test]
