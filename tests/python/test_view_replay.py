@@ -251,3 +251,20 @@ def test_open_without_xdg_open_serves_and_names_the_url(bin_path, tmp_path):
     finally:
         view.close()
     assert view.proc.returncode is not None
+
+
+def test_a_failing_xdg_open_is_a_warning_naming_the_url(bin_path, tmp_path):
+    # A machine with xdg-utils but no desktop: xdg-open exits 3, as it does finding no browser.
+    run = scenario_csv(bin_path, tmp_path)
+    bin_dir = tmp_path / "bin"
+    bin_dir.mkdir()
+    (bin_dir / "xdg-open").write_text("#!/bin/sh\nexit 3\n")
+    (bin_dir / "xdg-open").chmod(0o755)
+    env = dict(os.environ, PATH=f"{bin_dir}{os.pathsep}{os.environ['PATH']}")
+    view = View(bin_path, run, "--open", env=env)
+    try:
+        warning = view.proc.stderr.readline()
+        assert "could not open a browser" in warning and f"open {view.url} yourself" in warning, warning
+        assert view.get()[:2] == (200, "text/html")
+    finally:
+        view.close()

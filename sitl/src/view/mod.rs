@@ -111,9 +111,26 @@ pub fn serve_replay(
         "3-D view of {title} ({duration:.1} s, {} frames): {url}   Ctrl-C stops.",
         frames.len()
     );
-    if open && let Err(e) = std::process::Command::new("xdg-open").arg(&url).spawn() {
-        tracing::warn!("could not open a browser (xdg-open: {e}): open {url} yourself");
+    if open {
+        open_browser(&url);
     }
     server.join();
     Ok(())
+}
+
+/// Hands `url` to the desktop's browser (`xdg-open`) on a thread of its own; a missing or
+/// failing `xdg-open` (a machine with no desktop) is a warning naming the URL.
+fn open_browser(url: &str) {
+    let url = url.to_owned();
+    let opener = move || match std::process::Command::new("xdg-open").arg(&url).status() {
+        Ok(s) if s.success() => {}
+        Ok(s) => tracing::warn!("could not open a browser (xdg-open: {s}): open {url} yourself"),
+        Err(e) => tracing::warn!("could not open a browser (xdg-open: {e}): open {url} yourself"),
+    };
+    if let Err(e) = std::thread::Builder::new()
+        .name("xdg-open".into())
+        .spawn(opener)
+    {
+        tracing::warn!("could not open a browser ({e})");
+    }
 }
