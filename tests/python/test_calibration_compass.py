@@ -157,7 +157,9 @@ def test_magcal_recovers_the_plants_offsets_and_the_heading_and_steps_are_right(
         mp, out = mavproxy(tmp_path, INSTANCE)
         mp.stdin.write("magcal start\n")
         mp.stdin.flush()
-        report, progress = tumble(m, INSTANCE, timeout_s=150.0)
+        # The last samples need orientations far from all others: how soon the tumble finds them
+        # depends on when a loaded machine lets it change axis, so give it room.
+        report, progress = tumble(m, INSTANCE, timeout_s=300.0)
         # Stopped and let go: the frame drops on its legs (the IMU feels it turn level).
         compass_ctl(INSTANCE, "hand spin 0 0 0")
         compass_ctl(INSTANCE, "hand off")

@@ -4,6 +4,7 @@ pixels; a scenario's replay seeks with its slider; two vehicles share one scene;
 reconnects when the simulator restarts; a mission and fence uploaded by pymavlink are drawn and
 follow the next upload. Screenshots go to target/test-artefacts/view/."""
 
+import contextlib
 import csv
 import json
 import math
@@ -31,6 +32,22 @@ def open_view(driver, port):
                        what="the page renders")
 
 
+@contextlib.contextmanager
+def live_view(bin_path, tmp_path, chromium):
+    """`sitl up --instance 0` with its page open and live: (pymavlink connection, web port)."""
+    port = free_port()
+    up = SitlUp(bin_path, "--instance", "0", "--web", f"127.0.0.1:{port}",
+                log_dir=tmp_path / "logs")
+    try:
+        m = up.connect(0)
+        open_view(chromium, port)
+        browser.wait_until(chromium, "return kestrelView.connected && kestrelView.messages > 20",
+                           what="live frames")
+        yield m, port
+    finally:
+        up.stop()
+
+
 @pytest.fixture
 def chromium():
     driver = browser.chromium()
@@ -40,14 +57,7 @@ def chromium():
 
 @pytest.mark.xdist_group("up-0")
 def test_the_page_shows_a_roll_step_flown_by_pymavlink(bin_path, tmp_path, chromium):
-    port = free_port()
-    up = SitlUp(bin_path, "--instance", "0", "--web", f"127.0.0.1:{port}",
-                log_dir=tmp_path / "logs")
-    try:
-        m = up.connect(0)
-        open_view(chromium, port)
-        browser.wait_until(chromium, "return kestrelView.connected && kestrelView.messages > 20",
-                           what="live frames")
+    with live_view(bin_path, tmp_path, chromium) as (m, port):
         assert browser.console_errors(chromium) == []
         still = browser.pixels(chromium)
         assert browser.distinct_colours(still) > 100, "a blank canvas"
@@ -81,8 +91,6 @@ def test_the_page_shows_a_roll_step_flown_by_pymavlink(bin_path, tmp_path, chrom
         assert moved > 0.01, f"only {moved:.3%} of the pixels changed"
         browser.screenshot(chromium, "live-roll-step.png")
         assert browser.console_errors(chromium) == []
-    finally:
-        up.stop()
     # The vehicle's own on-board log of the flight replays in the view: the same roll step.
     logs = sorted((tmp_path / "logs").glob("*.BIN"))
     assert logs, list((tmp_path / "logs").iterdir())
@@ -224,14 +232,7 @@ def near(a, b, tol=0.5):
 @pytest.mark.xdist_group("up-0")
 def test_a_mission_and_fence_uploaded_by_pymavlink_are_drawn_and_follow_the_next_upload(
         bin_path, tmp_path, chromium):
-    port = free_port()
-    up = SitlUp(bin_path, "--instance", "0", "--web", f"127.0.0.1:{port}",
-                log_dir=tmp_path / "logs")
-    try:
-        m = up.connect(0)
-        open_view(chromium, port)
-        browser.wait_until(chromium, "return kestrelView.connected && kestrelView.messages > 20",
-                           what="live frames")
+    with live_view(bin_path, tmp_path, chromium) as (m, port):
         hud = lambda: chromium.find_element("id", "hud-plan").text  # noqa: E731
         browser.wait_until(chromium, "return document.getElementById('hud-plan').textContent"
                            " == 'no mission · no fence'", what="an empty plan on the HUD")
@@ -284,5 +285,3 @@ def test_a_mission_and_fence_uploaded_by_pymavlink_are_drawn_and_follow_the_next
         assert len(session_plan(port, 0, lambda p: True)["waypoints_ned_m"]) == 2
         assert browser.console_errors(chromium) == []
         assert "mission 2 wp" in hud()
-    finally:
-        up.stop()
