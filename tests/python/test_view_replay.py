@@ -1,6 +1,7 @@
 """`sitl view` on runs recorded by other tools (docs/view.md): a `.tlog` MAVProxy wrote while a
 companion-computer script flew the vehicle through it replays the flight as flown (its span,
-the climb, the 10° roll, mode and armed, the targets it was asked for); `--open` hands the URL
+the climb, the 10° roll, mode and armed, the targets it was asked for, the mission read back);
+`--open` hands the URL
 to `xdg-open` once the page is served, and without an `xdg-open` the page is still served with
 a warning that names the URL."""
 
@@ -17,10 +18,22 @@ from pymavlink import mavutil
 
 from conftest import free_port
 from kestrel import GCS_SYSID, Vehicle, arm_guided, attitude_target, command, latest
+from test_mission import download, upload
 
 REPO = pathlib.Path(__file__).resolve().parents[2]
 MAVPROXY = pathlib.Path(sys.executable).parent / "mavproxy.py"
 ROLL_DEG = 10.0
+REL = mavutil.mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT
+# Home's slot, a take-off to 10 m, a waypoint 40 m north of home at 12 m, RTL.
+MISSION = [
+    dict(command=mavutil.mavlink.MAV_CMD_NAV_WAYPOINT, frame=0, p=(0, 0, 0, 0), x=-353632610,
+         y=1491652300, z=584.0),
+    dict(command=mavutil.mavlink.MAV_CMD_NAV_TAKEOFF, frame=REL, p=(0, 0, 0, 0), x=0, y=0, z=10.0),
+    dict(command=mavutil.mavlink.MAV_CMD_NAV_WAYPOINT, frame=REL, p=(0, 0, 0, 0),
+         x=-353632610 + 3593, y=1491652300, z=12.0),
+    dict(command=mavutil.mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH, frame=REL, p=(0, 0, 0, 0), x=0, y=0,
+         z=0.0),
+]
 
 
 def companion_heartbeat(m):
@@ -86,6 +99,9 @@ def fly_with_mavproxy_logging(bin_path, tmp_path):
         seen["roll_s"] = hold(m, 0, 0.8, 3.0)
         seen["climbed_m"] = -latest(m, "LOCAL_POSITION_NED").z
         seen["end_s"] = hold(m, ROLL_DEG, 0.5, 4.0)
+        # A mission uploaded and read back through MAVProxy: the log holds the vehicle's items.
+        assert upload(m, MISSION)[0] == mavutil.mavlink.MAV_MISSION_ACCEPTED
+        assert len(download(m)) == len(MISSION)
     finally:
         mavproxy.terminate()
         mavproxy.wait(timeout=10)
@@ -102,6 +118,15 @@ def attitude_span_s(tlog):
         if msg.get_srcSystem() == 1:
             stamps.append(msg.time_boot_ms / 1e3)
     return stamps[0], stamps[-1]
+
+
+def vehicle_origin_lat(tlog):
+    """The latitude of the vehicle's GPS_GLOBAL_ORIGIN in `tlog`, degrees, read by pymavlink."""
+    log = mavutil.mavlink_connection(str(tlog))
+    while (msg := log.recv_match(type="GPS_GLOBAL_ORIGIN")) is not None:
+        if msg.get_srcSystem() == 1:
+            return msg.latitude * 1e-7
+    raise AssertionError("no GPS_GLOBAL_ORIGIN of the vehicle in the log")
 
 
 class View:
@@ -181,6 +206,15 @@ def test_a_flight_logged_by_mavproxy_replays_as_flown(bin_path, tmp_path):
     assert all(1000 < p < 2000 for f in rolled for p in f["pwm_us"]), rolled[0]["pwm_us"]
     assert all(f["battery_v"] is not None and 9 < f["battery_v"] < 13 for f in rolled)
     assert math.isfinite(rolled[0]["battery_pct"])
+    # The mission the vehicle sent when it was read back, about the origin its positions are
+    # about (GPS_GLOBAL_ORIGIN, where its GPS put it): take-off over home, the waypoint
+    # 40 m north of CMAC, RTL back over home.
+    origin_lat = vehicle_origin_lat(tlog)
+    north = (MISSION[2]["x"] * 1e-7 - origin_lat) * math.radians(1) * 6_378_100
+    places = session["vehicles"][0]["plan"]["waypoints_ned_m"]
+    expected = [[0, 0, -10], [north, 0, -12], [0, 0, -12]]
+    assert len(places) == 3 and all(abs(a - b) <= 0.5 for p, q in zip(places, expected)
+                                    for a, b in zip(p, q)), (places, expected)
 
 
 def fake_xdg_open(bin_dir, record):

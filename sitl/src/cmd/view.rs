@@ -27,13 +27,14 @@ pub fn run(args: ViewArgs) -> Result<()> {
     let Some(addr) = args.web.addr(0) else {
         anyhow::bail!("`sitl view` serves a page: --web takes ADDR:PORT");
     };
-    let frames = view::replay::read(&args.file)?;
+    let replay = view::replay::read(&args.file)?;
     let airframe = match &args.airframe {
         Some(p) => Airframe::load(p)?,
         None => Airframe::default_quad(),
     };
     let title = args.file.display().to_string();
-    let vehicle = view::state::vehicle_info(0, 0, &airframe);
-    view::serve_replay(addr, &title, vehicle, &frames, args.open)
+    let mut vehicle = view::state::vehicle_info(0, 0, &airframe);
+    vehicle.plan = replay.plan;
+    view::serve_replay(addr, &title, vehicle, &replay.frames, args.open)
         .with_context(|| format!("serving the 3-D view on {addr}"))
 }

@@ -15,12 +15,12 @@ use std::time::{Duration, Instant};
 
 use autopilot_core::fence::{Zone, Zones};
 use autopilot_core::mav::{ITEM_RETRIES, ITEM_TIMEOUT_US};
-use autopilot_core::mission::{Item, cmd, is_global};
+use autopilot_core::mission::{Item, MissionType, cmd, is_global};
 use autopilot_core::nav::GeoPoint;
 use mavlink::dialects::ardupilotmega::{
     MISSION_ACK_DATA, MISSION_COUNT_DATA, MISSION_ITEM_INT_DATA, MISSION_REQUEST_INT_DATA,
     MISSION_REQUEST_LIST_DATA, MavFrame, MavMessage, MavMissionResult, MavMissionType,
-    PARAM_REQUEST_READ_DATA,
+    PARAM_REQUEST_READ_DATA, PARAM_VALUE_DATA,
 };
 
 use super::schema::{FenceCircle, FencePolygon, FenceShape, Plan};
@@ -90,6 +90,33 @@ impl List {
 #[derive(Debug, Default, Clone, Copy, PartialEq)]
 struct FenceParams([Option<f32>; 4]);
 
+impl FenceParams {
+    /// Takes a PARAM_VALUE that names one of them (a finite value); whether it changed one.
+    fn take(&mut self, p: &PARAM_VALUE_DATA) -> bool {
+        let name = p.param_id.to_str().unwrap_or("");
+        match FENCE_PARAMS.iter().position(|n| *n == name) {
+            Some(k) if p.param_value.is_finite() && self.0[k] != Some(p.param_value) => {
+                self.0[k] = Some(p.param_value);
+                true
+            }
+            _ => false,
+        }
+    }
+}
+
+/// MISSION_ITEM_INT as the mission store holds an item.
+fn item_of(i: &MISSION_ITEM_INT_DATA) -> Item {
+    Item {
+        command: i.command as u16,
+        frame: i.frame as u8,
+        params: [i.param1, i.param2, i.param3, i.param4],
+        x: i.x,
+        y: i.y,
+        z: i.z,
+        autocontinue: i.autocontinue != 0,
+    }
+}
+
 /// The mission and fence of one vehicle, as its own link says.
 #[derive(Debug)]
 pub struct PlanReader {
@@ -151,12 +178,7 @@ impl PlanReader {
                 self.on_item(i, now, &mut out)
             }
             MavMessage::PARAM_VALUE(p) => {
-                let name = p.param_id.to_str().unwrap_or("");
-                if let Some(k) = FENCE_PARAMS.iter().position(|n| *n == name)
-                    && p.param_value.is_finite()
-                    && self.params.0[k] != Some(p.param_value)
-                {
-                    self.params.0[k] = Some(p.param_value);
+                if self.params.take(p) {
                     self.revision += 1;
                 }
             }
@@ -281,15 +303,7 @@ impl PlanReader {
         if d.count.is_none() || usize::from(i.seq) != d.items.len() {
             return;
         }
-        d.items.push(Item {
-            command: i.command as u16,
-            frame: i.frame as u8,
-            params: [i.param1, i.param2, i.param3, i.param4],
-            x: i.x,
-            y: i.y,
-            z: i.z,
-            autocontinue: i.autocontinue != 0,
-        });
+        d.items.push(item_of(i));
         d.asked_at = now;
         d.retries = 0;
         self.next(k, out);
@@ -336,49 +350,142 @@ impl PlanReader {
     /// The plan as the page draws it, NED about `home` (the plant's home, which the view's
     /// positions are relative to).
     pub fn plan(&self, home: &GeoPoint) -> Plan {
-        Plan {
-            revision: self.revision,
-            waypoints_ned_m: waypoints(&self.lists[0].items, home),
-            fence: self.fence(home),
+        let [mission, fence] = [&self.lists[0].items, &self.lists[1].items];
+        shape(self.revision, mission, fence, &self.params, home)
+    }
+}
+
+/// A plan read off a recorded link (a `.tlog`): the lists the vehicle sent whoever downloaded
+/// them (the last complete one of each), the fence parameters it reported, and the place its
+/// positions are about (GPS_GLOBAL_ORIGIN, else HOME_POSITION, else the mission's home slot).
+#[derive(Debug, Default)]
+pub struct PlanLog {
+    /// Per list: the items of the download under way, by seq.
+    partial: [Vec<Option<Item>>; 2],
+    lists: [Vec<Item>; 2],
+    params: FenceParams,
+    origin: Option<GeoPoint>,
+    home: Option<GeoPoint>,
+}
+
+impl PlanLog {
+    /// One message of the vehicle's.
+    pub fn observe(&mut self, msg: &MavMessage) {
+        let list = |t: MavMissionType| match t {
+            MavMissionType::MAV_MISSION_TYPE_MISSION => Some(0),
+            MavMissionType::MAV_MISSION_TYPE_FENCE => Some(1),
+            _ => None,
+        };
+        match msg {
+            MavMessage::MISSION_COUNT(c) => {
+                if let Some(k) = list(c.mission_type) {
+                    // A hostile count is held to what the store keeps.
+                    let cap = [MissionType::Mission, MissionType::Fence][k].cap();
+                    self.partial[k] = vec![None; usize::from(c.count).min(cap)];
+                    if c.count == 0 {
+                        self.lists[k].clear();
+                    }
+                }
+            }
+            MavMessage::MISSION_ITEM_INT(i) => {
+                let Some(k) = list(i.mission_type) else {
+                    return;
+                };
+                let Some(slot) = self.partial[k].get_mut(usize::from(i.seq)) else {
+                    return;
+                };
+                *slot = Some(item_of(i));
+                if self.partial[k].iter().all(Option::is_some) {
+                    self.lists[k] = self.partial[k].iter().flatten().copied().collect();
+                }
+            }
+            MavMessage::PARAM_VALUE(p) => {
+                self.params.take(p);
+            }
+            MavMessage::GPS_GLOBAL_ORIGIN(o) => {
+                self.origin = Some(geo(o.latitude, o.longitude, o.altitude));
+            }
+            MavMessage::HOME_POSITION(h) => {
+                self.home = Some(geo(h.latitude, h.longitude, h.altitude));
+            }
+            _ => {}
         }
     }
 
-    fn fence(&self, home: &GeoPoint) -> FenceShape {
-        let [enable, kind, radius, alt_max] = self.params.0;
-        let enabled = enable.is_some_and(|v| v >= 0.5);
-        let kind = kind.map_or(0, |v| v as u8);
-        let mut shape = FenceShape {
-            enabled,
-            home_radius_m: radius
-                .filter(|r| enabled && kind & FENCE_TYPE_CIRCLE != 0 && *r > 0.0)
-                .map(f64::from),
-            alt_max_m: alt_max
-                .filter(|a| enabled && kind & FENCE_TYPE_ALT_MAX != 0 && *a > 0.0)
-                .map(f64::from),
-            ..FenceShape::default()
-        };
-        for zone in Zones::from_items(&self.lists[1].items, home).zones() {
-            match zone {
-                Zone::Polygon {
-                    inclusion,
-                    vertices,
-                } => shape.polygons.push(FencePolygon {
-                    inclusion: *inclusion,
-                    vertices_ne_m: vertices.iter().map(|v| [v.x, v.y]).collect(),
-                }),
-                Zone::Circle {
-                    inclusion,
-                    centre,
-                    radius,
-                } => shape.circles.push(FenceCircle {
-                    inclusion: *inclusion,
-                    centre_ne_m: [centre.x, centre.y],
-                    radius_m: *radius,
-                }),
-            }
+    /// The plan (revision 1), or none when nothing places it.
+    pub fn plan(&self) -> Plan {
+        let [mission, fence] = [&self.lists[0], &self.lists[1]];
+        let slot = mission
+            .first()
+            .filter(|h| is_global(h.frame) && !(h.x == 0 && h.y == 0))
+            .map(|h| geo(h.x, h.y, (f64::from(h.z) * 1e3) as i32));
+        match self.origin.or(self.home).or(slot) {
+            Some(about) => shape(1, mission, fence, &self.params, &about),
+            None => Plan::default(),
         }
-        shape
     }
+}
+
+/// A point from MAVLink's degrees × 10⁷ and millimetres.
+fn geo(lat_e7: i32, lon_e7: i32, alt_mm: i32) -> GeoPoint {
+    GeoPoint {
+        latitude_deg: f64::from(lat_e7) * 1e-7,
+        longitude_deg: f64::from(lon_e7) * 1e-7,
+        altitude_m: f64::from(alt_mm) * 1e-3,
+    }
+}
+
+/// The plan the page draws from a mission and a fence list and the fence parameters, NED about
+/// `home`.
+fn shape(
+    revision: u32,
+    mission: &[Item],
+    fence: &[Item],
+    params: &FenceParams,
+    home: &GeoPoint,
+) -> Plan {
+    Plan {
+        revision,
+        waypoints_ned_m: waypoints(mission, home),
+        fence: fence_shape(fence, params, home),
+    }
+}
+
+fn fence_shape(items: &[Item], params: &FenceParams, home: &GeoPoint) -> FenceShape {
+    let [enable, kind, radius, alt_max] = params.0;
+    let enabled = enable.is_some_and(|v| v >= 0.5);
+    let kind = kind.map_or(0, |v| v as u8);
+    let mut shape = FenceShape {
+        enabled,
+        home_radius_m: radius
+            .filter(|r| enabled && kind & FENCE_TYPE_CIRCLE != 0 && *r > 0.0)
+            .map(f64::from),
+        alt_max_m: alt_max
+            .filter(|a| enabled && kind & FENCE_TYPE_ALT_MAX != 0 && *a > 0.0)
+            .map(f64::from),
+        ..FenceShape::default()
+    };
+    for zone in Zones::from_items(items, home).zones() {
+        match zone {
+            Zone::Polygon {
+                inclusion,
+                vertices,
+            } => shape.polygons.push(FencePolygon {
+                inclusion: *inclusion,
+                vertices_ne_m: vertices.iter().map(|v| [v.x, v.y]).collect(),
+            }),
+            Zone::Circle {
+                inclusion,
+                centre,
+                radius,
+            } => shape.circles.push(FenceCircle {
+                inclusion: *inclusion,
+                centre_ne_m: [centre.x, centre.y],
+                radius_m: *radius,
+            }),
+        }
+    }
+    shape
 }
 
 /// The mission's places, NED about `home`, m, in flying order: its navigation items after

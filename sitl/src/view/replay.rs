@@ -9,7 +9,8 @@ use mavlink::dialects::ardupilotmega::{
     HEARTBEAT_DATA, MavAutopilot, MavComponent, MavMessage, MavType,
 };
 
-use super::schema::{Estimate, Frame, Truth};
+use super::plan::PlanLog;
+use super::schema::{Estimate, Frame, Plan, Truth};
 use super::state::Telemetry;
 use crate::binlog;
 use crate::calibrate::table::{Table, TableError};
@@ -93,9 +94,18 @@ const CSV_COLUMNS: [&str; 24] = [
     "altitude_target_m",
 ];
 
+/// A recorded run: its frames and the vehicle's plan when the file holds one.
+#[derive(Debug, Clone, Default)]
+pub struct Replay {
+    /// One per [`REPLAY_PERIOD_S`] (a log's: at its attitude records' rate).
+    pub frames: Vec<Frame>,
+    /// The mission and fence (a `.tlog` in which they were downloaded; empty otherwise).
+    pub plan: Plan,
+}
+
 /// Reads a replay file: a DataFlash log by its content, a `.tlog` by its name, a scenario CSV
 /// by its header.
-pub fn read(path: &Path) -> Result<Vec<Frame>, ReplayError> {
+pub fn read(path: &Path) -> Result<Replay, ReplayError> {
     let bytes = std::fs::read(path).map_err(|source| ReplayError::Io {
         file: path.to_owned(),
         source,
@@ -105,8 +115,11 @@ pub fn read(path: &Path) -> Result<Vec<Frame>, ReplayError> {
         hint: hint.to_owned(),
     };
     let ext = |e: &str| path.extension().is_some_and(|x| x.eq_ignore_ascii_case(e));
-    let frames = if binlog::is_dataflash(&bytes) || ext("bin") {
-        parse_bin(&bytes, path)?
+    let replay = if binlog::is_dataflash(&bytes) || ext("bin") {
+        Replay {
+            frames: parse_bin(&bytes, path)?,
+            plan: Plan::default(),
+        }
     } else if ext("tlog") {
         parse_tlog(&bytes, path)?
     } else {
@@ -114,14 +127,17 @@ pub fn read(path: &Path) -> Result<Vec<Frame>, ReplayError> {
         if !text.trim_start().starts_with("t_s,") {
             return Err(unknown(""));
         }
-        parse_csv(text, path)?
+        Replay {
+            frames: parse_csv(text, path)?,
+            plan: Plan::default(),
+        }
     };
-    if frames.is_empty() {
+    if replay.frames.is_empty() {
         return Err(ReplayError::Empty {
             file: path.to_owned(),
         });
     }
-    Ok(frames)
+    Ok(replay)
 }
 
 /// Parses a scenario CSV; `file` names it in errors (a cut-off line names its line).
@@ -243,8 +259,10 @@ fn is_vehicle(h: &HEARTBEAT_DATA, compid: u8) -> bool {
 /// LOCAL_POSITION_NED, SERVO_OUTPUT_RAW, HEARTBEAT and SYS_STATUS of the vehicle, the sender
 /// of the log's first vehicle HEARTBEAT; what others sent (a ground station's or companion's
 /// HEARTBEAT would show their mode 0, STABILIZE, disarmed) and what came before it are skipped.
-pub fn parse_tlog(bytes: &[u8], file: &Path) -> Result<Vec<Frame>, ReplayError> {
+/// The mission and fence are those the vehicle sent in a download ([`PlanLog`]).
+pub fn parse_tlog(bytes: &[u8], file: &Path) -> Result<Replay, ReplayError> {
     let mut log = LogFrames::default();
+    let mut plan = PlanLog::default();
     let mut telemetry = Telemetry::default();
     let mut vehicle = None;
     crate::tlog::for_each_from(bytes, |from, msg| {
@@ -257,6 +275,7 @@ pub fn parse_tlog(bytes: &[u8], file: &Path) -> Result<Vec<Frame>, ReplayError> 
         if vehicle != Some(from) {
             return;
         }
+        plan.observe(&msg);
         match &msg {
             MavMessage::ATTITUDE(a) => {
                 let deg = [a.roll, a.pitch, a.yaw].map(|r| f64::from(r).to_degrees());
@@ -288,7 +307,10 @@ pub fn parse_tlog(bytes: &[u8], file: &Path) -> Result<Vec<Frame>, ReplayError> 
         offset: e.offset,
         reason: e.reason,
     })?;
-    Ok(log.frames)
+    Ok(Replay {
+        frames: log.frames,
+        plan: plan.plan(),
+    })
 }
 
 /// Parses an on-board DataFlash log: ATT (attitude and its targets, on `TimeUS`), RCOU, the
@@ -428,7 +450,7 @@ mod tests {
         }
         record(&mut log, 301, (2, 1), &attitude(2_000, -30.0));
         record(&mut log, 302, (1, 1), &attitude(1_000, 10.0));
-        let frames = parse_tlog(&log, Path::new("f.tlog")).unwrap();
+        let frames = parse_tlog(&log, Path::new("f.tlog")).unwrap().frames;
         let f = frames.last().unwrap();
         assert_eq!(
             (frames.len(), f.t_s),
@@ -440,8 +462,82 @@ mod tests {
     }
 
     #[test]
+    fn a_tlog_replays_the_mission_the_vehicle_sent_about_its_origin() {
+        use mavlink::dialects::ardupilotmega::{
+            GPS_GLOBAL_ORIGIN_DATA, MISSION_COUNT_DATA, MISSION_ITEM_INT_DATA, MavCmd, MavFrame,
+            MavMissionType,
+        };
+        let (lat, lon) = (-353_632_610, 1_491_652_300);
+        let wp = |seq: u16, command, frame, north_e7: i32, z: f32| {
+            MavMessage::MISSION_ITEM_INT(MISSION_ITEM_INT_DATA {
+                seq,
+                command,
+                frame,
+                x: lat + north_e7,
+                y: lon,
+                z,
+                mission_type: MavMissionType::MAV_MISSION_TYPE_MISSION,
+                ..Default::default()
+            })
+        };
+        let rel = MavFrame::MAV_FRAME_GLOBAL_RELATIVE_ALT;
+        let mut log = tlog();
+        let origin = MavMessage::GPS_GLOBAL_ORIGIN(GPS_GLOBAL_ORIGIN_DATA {
+            latitude: lat,
+            longitude: lon,
+            altitude: 584_000,
+            ..Default::default()
+        });
+        record(&mut log, 400, (1, 1), &origin);
+        // A ground station's upload (its items are not the vehicle's), then the download.
+        record(
+            &mut log,
+            401,
+            (255, 190),
+            &wp(1, MavCmd::MAV_CMD_NAV_WAYPOINT, rel, 9_000, 50.0),
+        );
+        let count = MavMessage::MISSION_COUNT(MISSION_COUNT_DATA {
+            count: 3,
+            mission_type: MavMissionType::MAV_MISSION_TYPE_MISSION,
+            ..Default::default()
+        });
+        record(&mut log, 402, (1, 1), &count);
+        let items = [
+            wp(
+                0,
+                MavCmd::MAV_CMD_NAV_WAYPOINT,
+                MavFrame::MAV_FRAME_GLOBAL,
+                0,
+                584.0,
+            ),
+            wp(1, MavCmd::MAV_CMD_NAV_WAYPOINT, rel, 3_593, 10.0), // 40 m north
+            wp(2, MavCmd::MAV_CMD_NAV_RETURN_TO_LAUNCH, rel, 0, 0.0),
+        ];
+        for (k, it) in items.iter().enumerate() {
+            record(&mut log, 403 + k as u32, (1, 1), it);
+        }
+        let plan = parse_tlog(&log, Path::new("f.tlog")).unwrap().plan;
+        let w = &plan.waypoints_ned_m;
+        assert_eq!(w.len(), 2, "{w:?}");
+        assert!(
+            (w[0][0] - 40.0).abs() < 0.1 && w[0][1].abs() < 0.1 && w[0][2] == -10.0,
+            "{w:?}"
+        );
+        assert_eq!(w[1], [0.0, 0.0, -10.0], "RTL over home");
+        // A download cut off before its last item: no mission.
+        let partial = {
+            let mut l = tlog();
+            record(&mut l, 400, (1, 1), &origin);
+            record(&mut l, 402, (1, 1), &count);
+            record(&mut l, 403, (1, 1), &items[0]);
+            parse_tlog(&l, Path::new("f.tlog")).unwrap().plan
+        };
+        assert!(partial.waypoints_ned_m.is_empty());
+    }
+
+    #[test]
     fn a_tlog_replays_the_vehicles_attitude_mode_and_motors() {
-        let frames = parse_tlog(&tlog(), Path::new("f.tlog")).unwrap();
+        let frames = parse_tlog(&tlog(), Path::new("f.tlog")).unwrap().frames;
         assert_eq!(frames.len(), 50, "1 s of ATTITUDE at 100 Hz, 50 frames");
         let f = &frames[10];
         assert!((f.truth.attitude_deg[0] - 10.0).abs() < 1e-4);
