@@ -177,11 +177,7 @@ impl PlanReader {
             MavMessage::MISSION_ITEM_INT(i) if self.for_me(i.target_system, i.target_component) => {
                 self.on_item(i, now, &mut out)
             }
-            MavMessage::PARAM_VALUE(p) => {
-                if self.params.take(p) {
-                    self.revision += 1;
-                }
-            }
+            MavMessage::PARAM_VALUE(p) if self.params.take(p) => self.revision += 1,
             _ => {}
         }
         out.extend(self.poll(now));
