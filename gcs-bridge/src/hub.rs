@@ -7,12 +7,12 @@ use std::time::{Duration, Instant};
 use serde::Serialize;
 
 use crate::filter::{Direction, Filter};
-use crate::framing::{Frame, FramingStats, MessageTable, Scanned};
+use crate::framing::{Frame, FramingStats, Header, MessageTable, Scanned};
 use crate::qos::{Class, Pop, QosQueue};
 use mavlink::MessageData;
 use mavlink::dialects::ardupilotmega::{RADIO_STATUS_DATA, SETUP_SIGNING_DATA};
 
-use crate::routing::{Address, Dedup, LinkId, LinkMap, Router};
+use crate::routing::{Address, Dedup, LinkId, Router};
 use crate::signing::{Verdict, Verifier, signing_time};
 use crate::stats::{DropReason, EndpointStats};
 use crate::tlog::{Tlog, TlogStats};
@@ -54,21 +54,113 @@ struct Endpoint {
     /// The policy's filters pass everything in / out (the usual case): the per-frame path
     /// skips them without reading their six rule lists, each a cache miss at a radio's rates.
     open: (bool, bool),
+    /// Frames in need no check at all: `open.0` and no signatures required.
+    plain_in: bool,
     policy: Policy,
     queue: QueueSettings,
     stats: EndpointStats,
     links: usize,
 }
 
+impl Endpoint {
+    /// Notes what the per-frame path may skip for the endpoint's policy.
+    fn note_policy(&mut self) {
+        self.open = self.policy.filter.is_open();
+        self.plain_in = self.open.0 && self.policy.verifier.is_none();
+    }
+
+    /// Whether a frame out to it passes without a look at its policy: no outbound filter and no
+    /// signing (whose key SETUP_SIGNING would carry in clear).
+    fn plain_out(&self) -> bool {
+        self.open.1 && self.policy.verifier.is_none()
+    }
+
+    /// The inbound policy's verdict on a frame (filter, then signature): why it is dropped, if
+    /// it is. Only for endpoints that are not `plain_in`.
+    #[cold]
+    #[inline(never)]
+    fn refuses(&mut self, frame: &Frame<'_>, wall: Duration) -> Option<DropReason> {
+        if !self.open.0 && !self.policy.filter.passes(Direction::In, &frame.header) {
+            return Some(DropReason::FilteredIn);
+        }
+        let v = self.policy.verifier.as_mut()?;
+        match v.check(frame, signing_time(wall)) {
+            Verdict::Signed | Verdict::Unauthenticated => None,
+            Verdict::Unsigned => Some(DropReason::Unsigned),
+            Verdict::BadSignature => Some(DropReason::BadSignature),
+            Verdict::Replay => Some(DropReason::Replay),
+        }
+    }
+
+    /// Whether the outbound policy passes a frame. Only for links that are not `plain_out`.
+    #[cold]
+    #[inline(never)]
+    fn sends(&self, h: &Header) -> bool {
+        // SETUP_SIGNING carries the key in clear: never onto a link that needs signing.
+        let leaks_key = h.msgid == SETUP_SIGNING && self.policy.verifier.is_some();
+        !leaks_key && (self.open.1 || self.policy.filter.passes(Direction::Out, h))
+    }
+}
+
+/// One link as the per-frame path reads it: small and in one dense list ([`Links`]), so a
+/// frame to three stations reads a few cache lines of it, not a hash map's control bytes and
+/// buckets per lookup, nor each destination's endpoint.
 #[derive(Debug)]
 struct Link {
-    endpoint: usize,
-    queue: Option<QosQueue>,
-    /// Frames routed from it: how much MAVLink it speaks (peer tables keep the talkers).
-    frames: u64,
+    id: LinkId,
+    endpoint: u32,
     /// The shell's number for a datagram link, handed back with each frame for it (see
     /// [`Hub::set_sink`]).
     sink: Option<u32>,
+    /// Its endpoint's [`Endpoint::plain_out`], kept here (and renewed with the policy).
+    plain_out: bool,
+    /// Frames routed from it: how much MAVLink it speaks (peer tables keep the talkers).
+    frames: u64,
+    /// Frames and bytes sent on it as a datagram link, not yet in its endpoint's `tx_*`
+    /// counters: added there when it closes and in every [`Hub::report`].
+    tx: (u64, u64),
+    /// A stream link's outgoing queue (boxed: large, and never read for a datagram link).
+    queue: Option<Box<QosQueue>>,
+}
+
+/// The links, sorted by id: ids only grow, so a new link goes at the end, and a lookup is a
+/// binary search of a few entries.
+#[derive(Debug, Default)]
+struct Links(Vec<Link>);
+
+impl Links {
+    #[inline]
+    fn position(&self, id: LinkId) -> Option<usize> {
+        self.0.binary_search_by_key(&id, |l| l.id).ok()
+    }
+
+    #[inline]
+    fn get(&self, id: LinkId) -> Option<&Link> {
+        self.position(id).map(|i| &self.0[i])
+    }
+
+    #[inline]
+    fn get_mut(&mut self, id: LinkId) -> Option<&mut Link> {
+        self.position(id).map(|i| &mut self.0[i])
+    }
+
+    fn push(&mut self, link: Link) {
+        debug_assert!(self.0.last().is_none_or(|l| l.id < link.id));
+        self.0.push(link);
+    }
+
+    fn remove(&mut self, id: LinkId) -> Option<Link> {
+        let link = self.0.remove(self.position(id)?);
+        // A flood of peers that has gone must not leave its table's memory behind.
+        if self.0.capacity() > 64 && self.0.len() < self.0.capacity() / 4 {
+            self.0.shrink_to(self.0.len() * 2);
+        }
+        Some(link)
+    }
+
+    fn of(&self, ep: usize) -> impl Iterator<Item = &Link> {
+        self.0.iter().filter(move |l| l.endpoint as usize == ep)
+    }
 }
 
 /// One endpoint's counters as rendered for the stats socket.
@@ -102,9 +194,8 @@ pub struct Hub {
     dedup: Option<Dedup>,
     tlog: Option<Tlog>,
     endpoints: Vec<Option<Endpoint>>,
-    links: LinkMap<Link>,
+    links: Links,
     next_link: u32,
-    targets: Vec<LinkId>,
     woken: Vec<LinkId>,
     /// Something reads the wall clock (a signature check, the tlog): without, the shell skips
     /// reading it per batch.
@@ -122,9 +213,8 @@ impl Hub {
             dedup: dedup.map(Dedup::new),
             tlog,
             endpoints: Vec::new(),
-            links: LinkMap::default(),
+            links: Links::default(),
             next_link: 0,
-            targets: Vec::new(),
             woken: Vec::new(),
             wall_clock: false,
             aged_at: None,
@@ -158,14 +248,17 @@ impl Hub {
 
     /// Registers an endpoint.
     pub fn add_endpoint(&mut self, name: &str, policy: Policy, queue: QueueSettings) -> EndpointId {
-        self.endpoints.push(Some(Endpoint {
+        let mut e = Endpoint {
             name: name.to_string(),
-            open: policy.filter.is_open(),
+            open: (true, true),
+            plain_in: true,
             policy,
             queue,
             stats: EndpointStats::default(),
             links: 0,
-        }));
+        };
+        e.note_policy();
+        self.endpoints.push(Some(e));
         self.note_wall_clock();
         EndpointId(self.endpoints.len() - 1)
     }
@@ -179,13 +272,21 @@ impl Hub {
         queue: QueueSettings,
         now: Instant,
     ) {
-        if let Some(e) = self.endpoints[ep.0].as_mut() {
-            e.open = policy.filter.is_open();
-            e.policy = policy;
-            e.queue = queue;
-        }
+        let Some(e) = self.endpoints[ep.0].as_mut() else {
+            return;
+        };
+        e.policy = policy;
+        e.queue = queue;
+        e.note_policy();
+        let plain_out = e.plain_out();
         self.note_wall_clock();
-        for link in self.links.values_mut().filter(|l| l.endpoint == ep.0) {
+        for link in self
+            .links
+            .0
+            .iter_mut()
+            .filter(|l| l.endpoint as usize == ep.0)
+        {
+            link.plain_out = plain_out;
             if let Some(q) = &mut link.queue {
                 q.set_rate(queue.rate, now);
             }
@@ -194,12 +295,8 @@ impl Hub {
 
     /// Removes an endpoint and all its links, returning the links and their sinks.
     pub fn remove_endpoint(&mut self, ep: EndpointId) -> Vec<(LinkId, Option<u32>)> {
-        let links: Vec<(LinkId, Option<u32>)> = self
-            .links
-            .iter()
-            .filter(|(_, l)| l.endpoint == ep.0)
-            .map(|(&id, l)| (id, l.sink))
-            .collect();
+        let links: Vec<(LinkId, Option<u32>)> =
+            self.links.of(ep.0).map(|l| (l.id, l.sink)).collect();
         for &(id, _) in &links {
             self.remove_link(id);
         }
@@ -231,17 +328,18 @@ impl Hub {
         self.next_link += 1;
         let e = self.endpoint(ep.0);
         e.links += 1;
-        let queue = queued.then(|| QosQueue::new(e.queue.capacity, e.queue.rate, now));
+        let queue = queued.then(|| Box::new(QosQueue::new(e.queue.capacity, e.queue.rate, now)));
         let group = e.policy.group;
-        self.links.insert(
+        let plain_out = e.plain_out();
+        self.links.push(Link {
             id,
-            Link {
-                endpoint: ep.0,
-                queue,
-                frames: 0,
-                sink: None,
-            },
-        );
+            endpoint: ep.0 as u32,
+            sink: None,
+            plain_out,
+            frames: 0,
+            tx: (0, 0),
+            queue,
+        });
         if fixed {
             self.router.add_link(id, group);
         } else {
@@ -254,33 +352,31 @@ impl Hub {
     /// link's datagrams go, passed to `send` with every frame for it, so the shell finds the
     /// socket and address without a map lookup per destination per frame.
     pub fn set_sink(&mut self, id: LinkId, sink: u32) {
-        if let Some(l) = self.links.get_mut(&id) {
+        if let Some(l) = self.links.get_mut(id) {
             l.sink = Some(sink);
         }
     }
 
     /// The sink kept with a link, if it is open and has one.
     pub fn sink(&self, id: LinkId) -> Option<u32> {
-        self.links.get(&id)?.sink
+        self.links.get(id)?.sink
     }
 
     /// Frames routed from a link so far (0 for a link not open).
     pub fn link_frames(&self, id: LinkId) -> u64 {
-        self.links.get(&id).map_or(0, |l| l.frames)
+        self.links.get(id).map_or(0, |l| l.frames)
     }
 
     /// Closes a link; frames still queued for it are counted as dropped.
     pub fn remove_link(&mut self, id: LinkId) {
-        let Some(mut link) = self.links.remove(&id) else {
+        let Some(mut link) = self.links.remove(id) else {
             return;
         };
         self.router.remove_link(id);
-        // A flood of peers that has gone must not leave its table's memory behind.
-        if self.links.capacity() > 64 && self.links.len() < self.links.capacity() / 4 {
-            self.links.shrink_to(self.links.len() * 2);
-        }
-        let e = self.endpoint(link.endpoint);
+        let e = self.endpoint(link.endpoint as usize);
         e.links -= 1;
+        e.stats.tx_frames += link.tx.0;
+        e.stats.tx_bytes += link.tx.1;
         if let Some(q) = &mut link.queue {
             for source in q.clear() {
                 e.stats.count_drop(source, DropReason::LinkDown);
@@ -289,8 +385,8 @@ impl Hub {
     }
 
     fn link_stats(&mut self, id: LinkId) -> Option<&mut EndpointStats> {
-        let ep = self.links.get(&id)?.endpoint;
-        Some(&mut self.endpoint(ep).stats)
+        let ep = self.links.get(id)?.endpoint;
+        Some(&mut self.endpoint(ep as usize).stats)
     }
 
     /// Adds the counters a link's framer gathered since the last call.
@@ -338,7 +434,7 @@ impl Hub {
         wall: Duration,
         send: &mut impl FnMut(LinkId, Option<u32>, &Frame<'_>),
     ) {
-        let Some(link) = self.links.get_mut(&origin) else {
+        let Some(link) = self.links.get_mut(origin) else {
             return;
         };
         let h = frame.header;
@@ -348,23 +444,14 @@ impl Hub {
         {
             q.on_radio_status(frame.payload_byte(TXBUF_OFFSET));
         }
-        let Some(e) = self.endpoints[link.endpoint].as_mut() else {
+        let Some(e) = self.endpoints[link.endpoint as usize].as_mut() else {
             return;
         };
         e.stats.record_source(&h, frame.bytes.len());
-        if !e.open.0 && !e.policy.filter.passes(Direction::In, &h) {
-            return e.stats.count_drop(source, DropReason::FilteredIn);
-        }
-        if let Some(v) = &mut e.policy.verifier {
-            let reason = match v.check(frame, signing_time(wall)) {
-                Verdict::Signed | Verdict::Unauthenticated => None,
-                Verdict::Unsigned => Some(DropReason::Unsigned),
-                Verdict::BadSignature => Some(DropReason::BadSignature),
-                Verdict::Replay => Some(DropReason::Replay),
-            };
-            if let Some(reason) = reason {
-                return e.stats.count_drop(source, reason);
-            }
+        if !e.plain_in
+            && let Some(reason) = e.refuses(frame, wall)
+        {
+            return e.stats.count_drop(source, reason);
         }
         if let Some(d) = &mut self.dedup
             && d.is_duplicate(frame.bytes, now)
@@ -372,12 +459,10 @@ impl Hub {
             return e.stats.count_drop(source, DropReason::Duplicate);
         }
         let target = frame.target(self.table);
-        let mut targets = std::mem::take(&mut self.targets);
-        if !self.router.route(origin, source, target, &mut targets) {
+        let Some(targets) = self.router.route(origin, source, target) else {
             // A stranger's frame claiming a source of a configured link (a forged vehicle).
-            self.targets = targets;
             return e.stats.count_drop(source, DropReason::Spoofed);
-        }
+        };
         e.stats.rx_frames += 1;
         e.stats.rx_bytes += frame.bytes.len() as u64;
         if let Some(t) = &mut self.tlog {
@@ -388,21 +473,24 @@ impl Hub {
             // Addressed to a system no link has (yet): say so, or it looks like loss.
             e.stats.count_drop(source, DropReason::NoRoute);
         }
-        for &to in &targets {
-            let Some(link) = self.links.get_mut(&to) else {
+        for &to in targets {
+            let Some(link) = self.links.get_mut(to) else {
                 continue;
             };
-            let Some(e) = self.endpoints[link.endpoint].as_mut() else {
-                continue;
-            };
-            // SETUP_SIGNING carries the key in clear: never onto a link that needs signing.
-            let leaks_key = h.msgid == SETUP_SIGNING && e.policy.verifier.is_some();
-            if leaks_key || (!e.open.1 && !e.policy.filter.passes(Direction::Out, &h)) {
-                e.stats.count_drop(source, DropReason::FilteredOut);
-                continue;
+            if !link.plain_out {
+                let Some(e) = self.endpoints[link.endpoint as usize].as_mut() else {
+                    continue;
+                };
+                if !e.sends(&h) {
+                    e.stats.count_drop(source, DropReason::FilteredOut);
+                    continue;
+                }
             }
             match &mut link.queue {
                 Some(q) => {
+                    let Some(e) = self.endpoints[link.endpoint as usize].as_mut() else {
+                        continue;
+                    };
                     let stats = &mut e.stats;
                     let queued = q.push(frame.bytes, Class::of(h.msgid), source, |from, class| {
                         stats.count_drop(from, DropReason::QueueFull(class))
@@ -412,13 +500,12 @@ impl Hub {
                     }
                 }
                 None => {
-                    e.stats.tx_frames += 1;
-                    e.stats.tx_bytes += frame.bytes.len() as u64;
+                    link.tx.0 += 1;
+                    link.tx.1 += frame.bytes.len() as u64;
                     send(to, link.sink, frame);
                 }
             }
         }
-        self.targets = targets;
     }
 
     /// Whether [`Hub::take_woken`] has any.
@@ -434,7 +521,7 @@ impl Hub {
 
     /// The next frame a stream link's writer may send at `now`.
     pub fn pop(&mut self, id: LinkId, now: Instant) -> Pop {
-        let Some(link) = self.links.get_mut(&id) else {
+        let Some(link) = self.links.get_mut(id) else {
             return Pop::Empty;
         };
         let Some(q) = &mut link.queue else {
@@ -442,7 +529,7 @@ impl Hub {
         };
         let pop = q.pop(now);
         if let Pop::Frame(f) = &pop {
-            let ep = link.endpoint;
+            let ep = link.endpoint as usize;
             let stats = &mut self.endpoint(ep).stats;
             stats.tx_frames += 1;
             stats.tx_bytes += f.len() as u64;
@@ -507,16 +594,20 @@ impl Hub {
             .map(|(i, e)| {
                 let queued_bytes = self
                     .links
-                    .values()
-                    .filter(|l| l.endpoint == i)
-                    .filter_map(|l| l.queue.as_ref())
+                    .of(i)
+                    .filter_map(|l| l.queue.as_deref())
                     .map(QosQueue::queued_bytes)
                     .sum();
+                let mut stats = e.stats.snapshot();
+                for l in self.links.of(i) {
+                    stats.tx_frames += l.tx.0;
+                    stats.tx_bytes += l.tx.1;
+                }
                 EndpointReport {
                     name: e.name.clone(),
                     links: e.links,
                     queued_bytes,
-                    stats: e.stats.snapshot(),
+                    stats,
                 }
             })
             .collect();
@@ -742,6 +833,31 @@ mod tests {
         fx.hub.remove_link(radio);
         assert_eq!(fx.stats("radio").drops.link_down, 1);
         assert_eq!(fx.stats("radio").source(1, 1).unwrap().drops.link_down, 1);
+    }
+
+    #[test]
+    fn datagram_sends_count_at_their_endpoint_while_open_and_after_closing() {
+        let mut fx = Fixture::new(None);
+        let vehicle = fx.link("vehicle", Policy::default());
+        let ep = fx.hub.add_endpoint("gcs", Policy::default(), DATAGRAM);
+        let peers = [
+            fx.hub.add_peer_link(ep, false, fx.now),
+            fx.hub.add_peer_link(ep, false, fx.now),
+        ];
+        let hb = heartbeat(1, 0);
+        assert_eq!(fx.inject(vehicle, &hb), peers);
+        fx.inject(vehicle, &heartbeat(1, 1));
+        let sent = |fx: &Fixture| {
+            let s = fx.stats("gcs");
+            (s.tx_frames, s.tx_bytes)
+        };
+        let bytes = 2 * 2 * hb.len() as u64;
+        assert_eq!(sent(&fx), (4, bytes));
+        // A peer that goes keeps what it sent in its endpoint's counters.
+        fx.hub.remove_link(peers[0]);
+        assert_eq!(sent(&fx), (4, bytes));
+        assert_eq!(fx.inject(vehicle, &heartbeat(1, 2)), vec![peers[1]]);
+        assert_eq!(sent(&fx), (5, bytes + hb.len() as u64));
     }
 
     #[test]

@@ -103,34 +103,37 @@ impl Router {
         }
     }
 
-    /// Learns `source` behind `origin` and fills `out` with the links the frame goes to.
+    /// Learns `source` behind `origin` and says which links the frame goes to.
     ///
     /// Routes are only ever added: a frame never takes a route away from another link (a
     /// system seen behind two links gets its frames on both). The one exception protects
     /// configured links from spoofing: a frame from a learned peer whose source lives behind a
-    /// configured link (outside the origin's group) is refused (`false`, nothing learned,
-    /// `out` empty), and a configured link that learns a source takes it from learned peers.
-    pub fn route(
-        &mut self,
-        origin: LinkId,
-        source: Address,
-        target: Address,
-        out: &mut Vec<LinkId>,
-    ) -> bool {
-        out.clear();
+    /// configured link (outside the origin's group) is refused (`None`, nothing learned), and
+    /// a configured link that learns a source takes it from learned peers.
+    ///
+    /// The answer is the memo's own list, lent, not copied out: a radio's frames repeat the
+    /// last route, and the copy was two more cache lines and a `memcpy` per frame.
+    #[inline]
+    pub fn route(&mut self, origin: LinkId, source: Address, target: Address) -> Option<&[LinkId]> {
         let key = (origin, source, target);
-        if let Some((k, links)) = &self.last
-            && *k == key
-        {
-            out.extend_from_slice(links);
-            return true;
+        if matches!(&self.last, Some((k, _)) if *k == key) {
+            return self.last.as_ref().map(|(_, links)| links.as_slice());
         }
+        self.route_afresh(key)
+    }
+
+    /// [`Router::route`] worked out from the table, remembered for the next frame.
+    #[inline(never)]
+    fn route_afresh(&mut self, key: (LinkId, Address, Address)) -> Option<&[LinkId]> {
+        let (origin, source, target) = key;
+        // The memo's vector is kept, so remembering allocates only when the answer grows.
+        let mut out = self.last.take().map(|(_, v)| v).unwrap_or_default();
+        out.clear();
         let Some(from) = self.links.iter().position(|l| l.id == origin) else {
-            return true;
+            return Some(&[]);
         };
         let origin_group = self.links[from].group;
         if source.0 != 0 && !self.links[from].has(source) {
-            self.last = None;
             let elsewhere =
                 |l: &Link| l.id != origin && (origin_group.is_none() || l.group != origin_group);
             if self.links[from].fixed {
@@ -142,7 +145,7 @@ impl Router {
                 .iter()
                 .any(|l| l.fixed && elsewhere(l) && l.has(source))
             {
-                return false;
+                return None;
             }
             self.links[from].systems.push(source);
         }
@@ -165,11 +168,8 @@ impl Router {
                 out.push(link.id);
             }
         }
-        // The memo's vector is kept, so remembering allocates only when the answer grows.
-        let mut links = self.last.take().map(|(_, v)| v).unwrap_or_default();
-        links.clone_from(out);
-        self.last = Some((key, links));
-        true
+        let (_, links) = self.last.insert((key, out));
+        Some(links)
     }
 }
 
@@ -228,9 +228,8 @@ mod tests {
     }
 
     fn route(r: &mut Router, origin: u32, src: Address, target: Address) -> Vec<u32> {
-        let mut out = Vec::new();
-        let _ = r.route(LinkId(origin), src, target, &mut out);
-        out.into_iter().map(|l| l.0).collect()
+        let out = r.route(LinkId(origin), src, target).unwrap_or_default();
+        out.iter().map(|l| l.0).collect()
     }
 
     #[test]
@@ -305,9 +304,7 @@ mod tests {
         route(&mut r, 0, VEHICLE, (0, 0));
         route(&mut r, 1, GCS, (0, 0));
         // The stranger claims to be the vehicle: refused, nothing learned.
-        let mut out = Vec::new();
-        assert!(!r.route(LinkId(2), VEHICLE, (0, 0), &mut out));
-        assert!(out.is_empty());
+        assert!(r.route(LinkId(2), VEHICLE, (0, 0)).is_none());
         // It claims to be the GCS: learned behind it too, but the GCS keeps its routes.
         assert_eq!(route(&mut r, 2, GCS, (0, 0)), vec![0]);
         assert_eq!(route(&mut r, 1, GCS, (1, 1)), vec![0]);
@@ -329,8 +326,7 @@ mod tests {
         // The GCS's commands now go to the vehicle only, and the stranger gets its telemetry
         // no longer claimed.
         assert_eq!(route(&mut r, 1, GCS, (1, 1)), vec![0]);
-        let mut out = Vec::new();
-        assert!(!r.route(LinkId(2), VEHICLE, (0, 0), &mut out));
+        assert!(r.route(LinkId(2), VEHICLE, (0, 0)).is_none());
     }
 
     #[test]

@@ -12,7 +12,10 @@ machine whose other work has emptied the caches meanwhile. Its last-level misses
 (instruction, data read, data write) are the lines fetched from memory for each frame.
 
     tests/bench/bridge_callgrind.py [--bridge PATH] [--baseline PATH] [--router PATH]
-                                    [--frames 2000] [--rate 50] [--footprint]
+                                    [--frames 2000] [--rate 50] [--footprint] [--keep DIR]
+
+--keep DIR leaves each run's callgrind output in DIR (LABEL-N-busy.callgrind, -idle), for
+`callgrind_annotate --auto=no FILE` to say which functions the instructions and lines are in.
 """
 import argparse
 import os
@@ -31,9 +34,10 @@ from bridge_syscalls import REPO, command, drain, feed, free_port, stations  # n
 COLD_CACHES = ["--cache-sim=yes", "--I1=2048,2,64", "--D1=2048,2,64", "--LL=4096,2,64"]
 
 
-def instructions(label, path, frames, rate, idle=False, footprint=False):
+def instructions(label, path, frames, rate, idle=False, footprint=False, keep=None):
     """The event totals of one run under callgrind (all threads), by event name (Ir, and with
-    FOOTPRINT the cache events): FRAMES sent at RATE, or (IDLE) as long a run with none."""
+    FOOTPRINT the cache events): FRAMES sent at RATE, or (IDLE) as long a run with none. KEEP:
+    where to leave the callgrind output, else it is deleted."""
     sts = stations()
     src = free_port()
     cmd, conf = command(label, path, src, sts)
@@ -61,7 +65,10 @@ def instructions(label, path, frames, rate, idle=False, footprint=False):
         if m:
             totals = [int(x) for x in m.group(2).split()]
             break
-    os.unlink(out)
+    if keep:
+        os.replace(out, keep)
+    else:
+        os.unlink(out)
     return dict(zip(events, totals)), got
 
 
@@ -74,6 +81,7 @@ def main():
     ap.add_argument("--rate", type=float, default=50.0)
     ap.add_argument("--footprint", action="store_true",
                     help="also count the cache lines a frame touches, with caches kept cold")
+    ap.add_argument("--keep", metavar="DIR", help="leave the callgrind outputs in DIR")
     a = ap.parse_args()
     targets = [("gcs-bridge", a.bridge)]
     if a.baseline:
@@ -82,9 +90,15 @@ def main():
         targets.append(("mavlink-router", os.path.realpath(a.router)))
     else:
         print(f"mavlink-router: not found at {a.router}: gcs-bridge alone")
-    for label, path in targets:
-        busy, got = instructions(label, path, a.frames, a.rate, footprint=a.footprint)
-        idle, _ = instructions(label, path, a.frames, a.rate, idle=True, footprint=a.footprint)
+    if a.keep:
+        os.makedirs(a.keep, exist_ok=True)
+    for n, (label, path) in enumerate(targets):
+        kept = [os.path.join(a.keep, f"{label}-{n}-{run}.callgrind") if a.keep else None
+                for run in ("busy", "idle")]
+        busy, got = instructions(label, path, a.frames, a.rate, footprint=a.footprint,
+                                 keep=kept[0])
+        idle, _ = instructions(label, path, a.frames, a.rate, idle=True, footprint=a.footprint,
+                               keep=kept[1])
         per = {k: (busy[k] - idle.get(k, 0)) / a.frames for k in busy}
         print(f"{path}: {a.frames} frames at {a.rate:g}/s, {got} delivered to 3 stations; "
               f"instructions {busy['Ir']:,} - idle {idle['Ir']:,} = {per['Ir']:,.0f} per frame")
