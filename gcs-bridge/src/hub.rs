@@ -200,8 +200,9 @@ pub struct Hub {
     /// Something reads the wall clock (a signature check, the tlog): without, the shell skips
     /// reading it per batch.
     wall_clock: bool,
-    /// When the per-source counters were last aged ([`Hub::age_sources`]).
-    aged_at: Option<Instant>,
+    /// When the per-source counters were last aged ([`Hub::age_sources`]), and a second
+    /// after: until then a frame's clock is only compared with it.
+    aged_at: Option<(Instant, Instant)>,
 }
 
 impl Hub {
@@ -543,16 +544,30 @@ impl Hub {
     /// a report), not from a timer: a timer would wake the bridge every second at a radio's
     /// rates, when a frame comes every 20 ms anyway; while nothing arrives the tables cannot
     /// grow.
+    #[inline]
     pub fn age_sources(&mut self, now: Instant) {
-        let Some(since) = self.aged_at else {
-            self.aged_at = Some(now);
+        if let Some((_, due)) = self.aged_at
+            && now < due
+        {
+            return;
+        }
+        self.age_sources_due(now);
+    }
+
+    #[cold]
+    #[inline(never)]
+    fn age_sources_due(&mut self, now: Instant) {
+        let second = Duration::from_secs(1);
+        let Some((since, _)) = self.aged_at else {
+            self.aged_at = Some((now, now + second));
             return;
         };
         let secs = now.saturating_duration_since(since).as_secs();
+        let at = since + Duration::from_secs(secs);
+        self.aged_at = Some((at, at + second));
         if secs == 0 {
             return;
         }
-        self.aged_at = Some(since + Duration::from_secs(secs));
         let ticks = u32::try_from(secs).unwrap_or(u32::MAX);
         for e in self.endpoints.iter_mut().flatten() {
             e.stats.age_sources(ticks);

@@ -192,6 +192,7 @@ impl Dedup {
     }
 
     /// Whether `frame` was already seen within the window; records it if not.
+    #[inline(never)]
     pub fn is_duplicate(&mut self, frame: &[u8], now: Instant) -> bool {
         let mut h = DefaultHasher::new();
         frame.hash(&mut h);

@@ -219,6 +219,10 @@ impl EndpointStats {
     }
 
     /// Counts a frame from `source` dropped here, in the endpoint's totals and the source's.
+    /// (Cold: a frame that is forwarded never comes here, and the code of the branches that
+    /// drop stays out of the forwarding path's cache lines.)
+    #[cold]
+    #[inline(never)]
     pub fn count_drop(&mut self, source: Address, reason: DropReason) {
         self.drops.count(reason);
         self.entry(source).drops.count(reason);
@@ -226,6 +230,8 @@ impl EndpointStats {
 
     /// Counts a CRC error against the source the bad frame's header claims (the endpoint's
     /// total comes with the framing counters, [`EndpointStats::add_framing`]).
+    #[cold]
+    #[inline(never)]
     pub fn count_crc_error(&mut self, claimed: Address) {
         self.entry(claimed).crc_errors += 1;
     }

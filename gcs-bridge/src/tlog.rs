@@ -88,6 +88,7 @@ impl Tlog {
     }
 
     /// Records one frame received at `unix_us`.
+    #[inline(never)]
     pub fn record(&mut self, frame: &Frame<'_>, unix_us: u64, now: Instant) {
         if self.cfg.while_armed {
             self.track_armed(frame);

@@ -123,25 +123,25 @@ impl Shell {
                 hub.add_framing(link, &stats);
             }
         }
-        for (to, source) in refused.drain(..) {
-            hub.count_send_failed(to, source);
+        if !refused.is_empty() {
+            count_refused(hub, refused);
         }
     }
 
     /// Sends what the last reads routed to datagram links and wakes stream writers.
+    #[inline]
     fn flush(&mut self) {
-        let Shell {
-            hub,
-            wakers,
-            outbox,
-            ..
-        } = self;
+        let Shell { hub, outbox, .. } = self;
         outbox.flush(|link, source| hub.count_send_failed(link, source));
-        if !hub.has_woken() {
-            return;
+        if hub.has_woken() {
+            self.wake_writers();
         }
-        for link in hub.take_woken() {
-            if let Some(w) = wakers.get(&link) {
+    }
+
+    #[inline(never)]
+    fn wake_writers(&mut self) {
+        for link in self.hub.take_woken() {
+            if let Some(w) = self.wakers.get(&link) {
                 w.notify_one();
             }
         }
@@ -171,6 +171,15 @@ impl Shell {
         if let Some(sink) = self.hub.sink(link) {
             self.udp.remove(sink);
         }
+    }
+}
+
+/// Counts the frames [`Shell::ingest`] sent directly that the kernel refused.
+#[cold]
+#[inline(never)]
+fn count_refused(hub: &mut Hub, refused: &mut Vec<(LinkId, kestrel_mavlink::frame::Address)>) {
+    for (to, source) in refused.drain(..) {
+        hub.count_send_failed(to, source);
     }
 }
 

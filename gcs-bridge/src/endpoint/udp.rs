@@ -421,7 +421,9 @@ impl Outbox {
         }
     }
 
-    /// Queues one frame from `source` for one peer.
+    /// Queues one frame from `source` for one peer. (Out of line: a lone frame never comes
+    /// here, and its code would spread the direct path's over more cache lines.)
+    #[inline(never)]
     pub fn push(&mut self, link: LinkId, dest: UdpDest, bytes: &[u8], source: Address) {
         // The hub hands the same frame to every destination in turn: copy it once. (The
         // content check keeps a caller that reuses one buffer for new frames correct.)
@@ -486,6 +488,7 @@ impl Outbox {
         }
     }
 
+    #[inline(never)]
     fn flush_queued(&mut self, mut failed: impl FnMut(LinkId, Address)) {
         // Datagrams come in routing order; send runs from the same socket together.
         let mut i = 0;
@@ -592,8 +595,9 @@ struct Socket {
     peer_timeout: Duration,
     /// When the peer table must next be looked at: set while it holds peers.
     expiry: Option<Instant>,
-    /// When the last read took its datagrams.
-    last_read: Option<Instant>,
+    /// From when a read counts as far from the last ([`LIGHT_GAP`] after it): kept as a
+    /// deadline, so a read compares two instants instead of subtracting them.
+    light_from: Option<Instant>,
     /// The load is light (the last read took one datagram, [`LIGHT_GAP`] or more after the
     /// one before): the next read is [`RecvBatch::recv_one`], not a batch.
     light: bool,
@@ -604,9 +608,10 @@ struct Socket {
 /// lone read before the batches start.
 const LIGHT_GAP: Duration = Duration::from_micros(500);
 
-/// Whether a read of `n` datagrams at `now`, the one before it at `last`, leaves the load light.
-fn is_light(n: usize, last: Option<Instant>, now: Instant) -> bool {
-    n == 1 && last.is_some_and(|at| now.saturating_duration_since(at) >= LIGHT_GAP)
+/// Whether a read of `n` datagrams at `now` leaves the load light, `light_from` being
+/// [`LIGHT_GAP`] after the read before it.
+fn is_light(n: usize, light_from: Option<Instant>, now: Instant) -> bool {
+    n == 1 && light_from.is_some_and(|at| now >= at)
 }
 
 /// The UDP sockets of every endpoint, by endpoint, and the epoll set the UDP thread waits on.
@@ -704,7 +709,7 @@ impl Shell {
                 peers: PeerTable::default(),
                 peer_timeout,
                 expiry: None,
-                last_read: None,
+                light_from: None,
                 light: false,
             }),
         );
@@ -743,8 +748,6 @@ impl Shell {
     fn read_socket(&mut self, ep: EndpointId, s: &mut Socket, batch: &mut RecvBatch) -> bool {
         let mut joined = false;
         let fd = s.sock.as_raw_fd();
-        let name = s.name.as_str();
-        let peers = &mut s.peers;
         for turn in 0..BATCHES_PER_TURN {
             // A short batch is read again rather than taken as the end: under load more
             // datagrams have arrived while it was routed, and reading them now is cheaper than
@@ -757,55 +760,25 @@ impl Shell {
             let n = match read {
                 Ok(n) => n,
                 Err(e) => {
-                    if e.kind() != io::ErrorKind::WouldBlock {
-                        // Others (ECONNREFUSED for an earlier datagram) are not fatal.
-                        tracing::debug!("udp receive: {e}");
-                    }
+                    read_failed(e);
                     return joined;
                 }
             };
             let clock = Clock::read(&self.hub);
-            s.light = is_light(n, s.last_read, clock.now);
-            s.last_read = Some(clock.now);
+            s.light = is_light(n, s.light_from, clock.now);
+            s.light_from = Some(clock.now + LIGHT_GAP);
             for (data, from) in batch.datagrams() {
                 let (link, peer) = match (s.fixed, from) {
                     (Some(link), _) => (link, None),
-                    (None, Some(addr)) => match peers.heard(&addr, clock.now) {
+                    (None, Some(addr)) => match s.peers.heard(&addr, clock.now) {
                         Some((link, due)) => (link, due.then_some(addr)),
-                        // A port scan or stray packet must not become a peer that gets all
-                        // the telemetry: a peer is who sent a MAVLink frame.
-                        None if !holds_a_frame(data, self.hub.table()) => continue,
-                        None => {
-                            match peers.admit(clock.now) {
-                                Admit::Room => {}
-                                Admit::Evict(old, link) => {
-                                    tracing::info!(
-                                        "{name}: udp peer {old} evicted for {addr} (table full)"
-                                    );
-                                    peers.remove(&old);
-                                    self.remove_link(link);
-                                }
-                                Admit::Refuse => {
-                                    tracing::debug!("{name}: udp peer table full, {addr} refused");
-                                    continue;
-                                }
+                        None => match self.join_peer(ep, s, addr, data, clock.now) {
+                            Some(link) => {
+                                joined = true;
+                                (link, None)
                             }
-                            tracing::info!("{name}: udp peer {addr} joined");
-                            let link = self.add_udp_link(
-                                ep,
-                                UdpDest {
-                                    fd,
-                                    addr,
-                                    connected: false,
-                                },
-                                false,
-                                clock.now,
-                            );
-                            peers.insert(addr, link, clock.now);
-                            s.expiry.get_or_insert(clock.now + s.peer_timeout);
-                            joined = true;
-                            (link, None)
-                        }
+                            None => continue,
+                        },
                     },
                     (None, None) => continue,
                 };
@@ -816,7 +789,7 @@ impl Shell {
                 if let (Some(addr), Some(before)) = (peer, before)
                     && self.hub.link_frames(link) > before
                 {
-                    peers.spoke(&addr, clock.now);
+                    s.peers.spoke(&addr, clock.now);
                 }
             }
             self.flush();
@@ -827,6 +800,49 @@ impl Shell {
             }
         }
         joined
+    }
+
+    /// A datagram from an address the server has no peer for: the sender becomes one if it
+    /// sent MAVLink and the table has room (or a place to free). Out of line, as every rare
+    /// branch of the read, so the lone frame's code stays on few cache lines.
+    #[cold]
+    #[inline(never)]
+    fn join_peer(
+        &mut self,
+        ep: EndpointId,
+        s: &mut Socket,
+        addr: SocketAddr,
+        data: &[u8],
+        now: Instant,
+    ) -> Option<LinkId> {
+        // A port scan or stray packet must not become a peer that gets all the telemetry: a
+        // peer is who sent a MAVLink frame.
+        if !holds_a_frame(data, self.hub.table()) {
+            return None;
+        }
+        let name = s.name.as_str();
+        match s.peers.admit(now) {
+            Admit::Room => {}
+            Admit::Evict(old, link) => {
+                tracing::info!("{name}: udp peer {old} evicted for {addr} (table full)");
+                s.peers.remove(&old);
+                self.remove_link(link);
+            }
+            Admit::Refuse => {
+                tracing::debug!("{name}: udp peer table full, {addr} refused");
+                return None;
+            }
+        }
+        tracing::info!("{name}: udp peer {addr} joined");
+        let dest = UdpDest {
+            fd: s.sock.as_raw_fd(),
+            addr,
+            connected: false,
+        };
+        let link = self.add_udp_link(ep, dest, false, now);
+        s.peers.insert(addr, link, now);
+        s.expiry.get_or_insert(now + s.peer_timeout);
+        Some(link)
     }
 
     /// Expires the silent peers of every UDP server whose table is due at `now`; returns when
@@ -890,6 +906,16 @@ pub(super) fn start(shared: &Shared) -> io::Result<()> {
             }
         })?;
     Ok(())
+}
+
+/// A read that took nothing: `EAGAIN` ends the turn quietly; others (ECONNREFUSED for an
+/// earlier datagram) are not fatal either, only logged.
+#[cold]
+#[inline(never)]
+fn read_failed(e: io::Error) {
+    if e.kind() != io::ErrorKind::WouldBlock {
+        tracing::debug!("udp receive: {e}");
+    }
 }
 
 /// The epoll token of the UDP thread's timer (endpoint tokens are their ids, never this high).
@@ -1311,15 +1337,13 @@ mod tests {
             !is_light(1, None, t0),
             "the first read says nothing of the load"
         );
-        assert!(is_light(1, Some(t0), t0 + LIGHT_GAP));
+        let after = Some(t0 + LIGHT_GAP);
+        assert!(is_light(1, after, t0 + LIGHT_GAP));
         assert!(
-            !is_light(1, Some(t0), t0 + LIGHT_GAP / 2),
+            !is_light(1, after, t0 + LIGHT_GAP / 2),
             "close behind the last"
         );
-        assert!(
-            !is_light(2, Some(t0), t0 + LIGHT_GAP * 4),
-            "two were waiting"
-        );
+        assert!(!is_light(2, after, t0 + LIGHT_GAP * 4), "two were waiting");
     }
 
     #[test]
