@@ -48,17 +48,20 @@ pub struct Policy {
     pub verifier: Option<Verifier>,
 }
 
+/// In C order, what a frame from it reads first (its flags, then its counters), so that is in
+/// the first cache lines and the policy's rule lists after it.
 #[derive(Debug)]
+#[repr(C, align(64))]
 struct Endpoint {
-    name: String,
+    /// Frames in need no check at all: `open.0` and no signatures required.
+    plain_in: bool,
     /// The policy's filters pass everything in / out (the usual case): the per-frame path
     /// skips them without reading their six rule lists, each a cache miss at a radio's rates.
     open: (bool, bool),
-    /// Frames in need no check at all: `open.0` and no signatures required.
-    plain_in: bool,
+    stats: EndpointStats,
+    name: String,
     policy: Policy,
     queue: QueueSettings,
-    stats: EndpointStats,
     links: usize,
 }
 

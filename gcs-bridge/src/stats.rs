@@ -86,7 +86,11 @@ impl Drops {
 
 /// Counters of one source at one endpoint: what came in from it there, and which of its
 /// frames were dropped there, coming in or going out.
+///
+/// In C order, what every frame from it updates first (the counters, the last sequence
+/// number), so that is one cache line; the drops below it are read only when one happens.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize)]
+#[repr(C)]
 pub struct SourceStats {
     /// Frames received from it.
     pub frames: u64,
@@ -94,14 +98,14 @@ pub struct SourceStats {
     pub bytes: u64,
     /// Frames missing according to its sequence numbers.
     pub seq_lost: u64,
+    #[serde(skip)]
+    last_seq: Option<u8>,
     /// Frames that failed their CRC check and whose header named this source (a corrupt
     /// frame's header may be corrupt too, so this may name a source that does not exist).
     pub crc_errors: u64,
     /// Its frames dropped at this endpoint, by reason: inbound reasons for frames it sent in
     /// here, outbound ones for frames of it that were going out here.
     pub drops: Drops,
-    #[serde(skip)]
-    last_seq: Option<u8>,
 }
 
 impl SourceStats {
@@ -116,7 +120,11 @@ impl SourceStats {
 }
 
 /// Everything counted at one endpoint, all its links together.
+///
+/// In C order, what a forwarded frame updates first (its counters, the source table), so a
+/// frame reads one or two cache lines of it, not five.
 #[derive(Clone, Debug, Default, Serialize)]
+#[repr(C)]
 pub struct EndpointStats {
     /// Frames received and accepted for routing.
     pub rx_frames: u64,
@@ -128,6 +136,13 @@ pub struct EndpointStats {
     pub tx_bytes: u64,
     /// What framing found in the bytes received.
     pub framing: FramingStats,
+    /// Sorted by address, with the epoch each was last active in. A sorted list, not a map:
+    /// looked up for every frame, and behind a link there are one to a few sources, where a
+    /// binary search of the list is a fraction of a B-tree's entry.
+    #[serde(skip)]
+    by_source: Vec<SourceEntry>,
+    #[serde(skip)]
+    epoch: u32,
     /// Drops by reason.
     pub drops: Drops,
     /// Per source, keyed "sysid/compid".
@@ -135,13 +150,16 @@ pub struct EndpointStats {
     /// Sources not in `sources`: beyond [`MAX_SOURCES`] or aged out after [`SOURCE_AGE`]
     /// seconds without a frame or a drop. With them, the sources' drops add up to `drops`.
     pub other_sources: SourceStats,
-    /// Sorted by address, with the epoch each was last active in. A sorted list, not a map:
-    /// looked up for every frame, and behind a link there are one to a few sources, where a
-    /// binary search of the list is a fraction of a B-tree's entry.
-    #[serde(skip)]
-    by_source: Vec<(Address, SourceStats, u32)>,
-    #[serde(skip)]
-    epoch: u32,
+}
+
+/// One source's counters in [`EndpointStats`]' table: its address and the epoch it was last
+/// active in beside the counters a frame updates.
+#[derive(Clone, Copy, Debug)]
+#[repr(C)]
+struct SourceEntry {
+    addr: Address,
+    seen: u32,
+    stats: SourceStats,
 }
 
 /// Sources an endpoint keeps counters for one by one; more go into `other_sources`. Any
@@ -176,26 +194,46 @@ impl SourceStats {
 impl EndpointStats {
     /// Counts a frame received from a source behind this endpoint (before any policy).
     pub fn record_source(&mut self, h: &Header, len: usize) {
-        self.entry(h.source()).record(h.seq, len);
+        match self.index(h.source()) {
+            Some(i) => self.by_source[i].stats.record(h.seq, len),
+            None => self.record_other(h.seq, len),
+        }
+    }
+
+    #[cold]
+    #[inline(never)]
+    fn record_other(&mut self, seq: u8, len: usize) {
+        self.other_sources.record(seq, len);
         // The overflow mixes sources: their sequence numbers say nothing about loss.
         self.other_sources.last_seq = None;
     }
 
+    /// Where `source` is in the table, marked active; added if new and there is room.
+    fn index(&mut self, source: Address) -> Option<usize> {
+        let epoch = self.epoch;
+        let i = match self.by_source.binary_search_by_key(&source, |e| e.addr) {
+            Ok(i) => i,
+            Err(_) if self.by_source.len() >= MAX_SOURCES => return None,
+            Err(i) => {
+                let stats = SourceStats::default();
+                let e = SourceEntry {
+                    addr: source,
+                    seen: epoch,
+                    stats,
+                };
+                self.by_source.insert(i, e);
+                i
+            }
+        };
+        self.by_source[i].seen = epoch;
+        Some(i)
+    }
+
     /// The counters of `source`, or the overflow when the table is full.
     fn entry(&mut self, source: Address) -> &mut SourceStats {
-        let epoch = self.epoch;
-        match self.by_source.binary_search_by_key(&source, |e| e.0) {
-            Ok(i) => {
-                let e = &mut self.by_source[i];
-                e.2 = epoch;
-                &mut e.1
-            }
-            Err(_) if self.by_source.len() >= MAX_SOURCES => &mut self.other_sources,
-            Err(i) => {
-                self.by_source
-                    .insert(i, (source, SourceStats::default(), epoch));
-                &mut self.by_source[i].1
-            }
+        match self.index(source) {
+            Some(i) => &mut self.by_source[i].stats,
+            None => &mut self.other_sources,
         }
     }
 
@@ -205,10 +243,10 @@ impl EndpointStats {
         self.epoch = self.epoch.wrapping_add(ticks.min(SOURCE_AGE));
         let epoch = self.epoch;
         let other = &mut self.other_sources;
-        self.by_source.retain(|(_, s, seen)| {
-            let keep = epoch.wrapping_sub(*seen) < SOURCE_AGE;
+        self.by_source.retain(|e| {
+            let keep = epoch.wrapping_sub(e.seen) < SOURCE_AGE;
             if !keep {
-                other.merge(s);
+                other.merge(&e.stats);
             }
             keep
         });
@@ -247,7 +285,7 @@ impl EndpointStats {
         s.sources = self
             .by_source
             .iter()
-            .map(|&((sys, comp), v, _)| (format!("{sys}/{comp}"), v))
+            .map(|e| (format!("{}/{}", e.addr.0, e.addr.1), e.stats))
             .collect();
         s
     }
@@ -256,9 +294,9 @@ impl EndpointStats {
     pub fn source(&self, sysid: u8, compid: u8) -> Option<&SourceStats> {
         let i = self
             .by_source
-            .binary_search_by_key(&(sysid, compid), |e| e.0)
+            .binary_search_by_key(&(sysid, compid), |e| e.addr)
             .ok()?;
-        Some(&self.by_source[i].1)
+        Some(&self.by_source[i].stats)
     }
 
     /// One log line.
@@ -274,10 +312,7 @@ impl EndpointStats {
             self.framing.crc_errors,
             self.framing.unknown_ids,
             self.framing.garbage_bytes,
-            self.by_source
-                .iter()
-                .map(|(_, s, _)| s.seq_lost)
-                .sum::<u64>()
+            self.by_source.iter().map(|e| e.stats.seq_lost).sum::<u64>()
                 + self.other_sources.seq_lost,
             d.filtered_in,
             d.filtered_out,
@@ -343,7 +378,7 @@ mod tests {
         }
         assert_eq!(s.by_source.len(), MAX_SOURCES);
         let total = |s: &EndpointStats| {
-            s.by_source.iter().map(|(_, v, _)| v.frames).sum::<u64>() + s.other_sources.frames
+            s.by_source.iter().map(|e| e.stats.frames).sum::<u64>() + s.other_sources.frames
         };
         assert_eq!(total(&s), 65_536);
         assert_eq!(s.other_sources.drops.no_route, 65_536 - MAX_SOURCES as u64);
