@@ -22,34 +22,111 @@ const DATAGRAM_MAX: usize = 4096;
 /// the kernel rather than being dropped there: 8 MiB holds about 10,000 small datagrams.
 const SOCKET_BUFFER: libc::c_int = 8 << 20;
 
-/// The UDP thread's system calls through `syscall(2)` instead of libc's wrappers: those are
-/// pthread cancellation points, and in a process of more than one thread (this one and
-/// tokio's) every call brackets itself with an enable and a disable of asynchronous
-/// cancellation, about 30 instructions a call and five calls a lone frame (mavlink-router, one
-/// thread, skips them). Nothing here is ever cancelled. Same arguments, results and `errno`.
+/// The UDP thread's system calls made directly (the `syscall` instruction, or `syscall(2)` on
+/// other architectures) instead of through libc's wrappers: those are pthread cancellation
+/// points, and in a process of more than one thread (this one and tokio's) every call brackets
+/// itself with an enable and a disable of asynchronous cancellation, about 30 instructions a
+/// call and five calls a lone frame (mavlink-router, one thread, skips them); `syscall(2)`
+/// itself is another call through the GOT into libc, a cache line or two of a lone frame.
+/// Nothing here is ever cancelled. Same arguments, results and `errno`.
 mod sys {
     use std::ptr::null;
+
+    /// System call `n` with up to six arguments; -1 with `errno` set on failure, as libc's.
+    #[cfg(all(target_os = "linux", target_arch = "x86_64"))]
+    #[inline(always)]
+    unsafe fn call(n: libc::c_long, a: [usize; 6]) -> isize {
+        let r: isize;
+        // SAFETY: the caller's, as for the system call; the kernel clobbers rcx and r11 only
+        // and uses no user stack.
+        unsafe {
+            std::arch::asm!(
+                "syscall",
+                inlateout("rax") n as isize => r,
+                in("rdi") a[0], in("rsi") a[1], in("rdx") a[2],
+                in("r10") a[3], in("r8") a[4], in("r9") a[5],
+                lateout("rcx") _, lateout("r11") _,
+                options(nostack),
+            );
+        }
+        failed(r)
+    }
+
+    /// [`call`] on aarch64 (`svc 0`, the number in x8).
+    #[cfg(all(target_os = "linux", target_arch = "aarch64"))]
+    #[inline(always)]
+    unsafe fn call(n: libc::c_long, a: [usize; 6]) -> isize {
+        let r: isize;
+        // SAFETY: the caller's, as for the system call; the kernel preserves every register but
+        // x0 and uses no user stack.
+        unsafe {
+            std::arch::asm!(
+                "svc 0",
+                in("x8") n,
+                inlateout("x0") a[0] => r,
+                in("x1") a[1], in("x2") a[2], in("x3") a[3], in("x4") a[4], in("x5") a[5],
+                options(nostack),
+            );
+        }
+        failed(r)
+    }
+
+    /// [`call`] elsewhere, through libc's `syscall(2)`.
+    #[cfg(not(all(
+        target_os = "linux",
+        any(target_arch = "x86_64", target_arch = "aarch64")
+    )))]
+    #[inline(always)]
+    unsafe fn call(n: libc::c_long, a: [usize; 6]) -> isize {
+        // SAFETY: the caller's, as for the system call.
+        unsafe { libc::syscall(n, a[0], a[1], a[2], a[3], a[4], a[5]) as isize }
+    }
+
+    /// The kernel's result as libc gives it: -4095..-1 is `-errno`, set in `errno`, and -1.
+    #[cfg(all(
+        target_os = "linux",
+        any(target_arch = "x86_64", target_arch = "aarch64")
+    ))]
+    #[inline(always)]
+    fn failed(r: isize) -> isize {
+        if (-4095..0).contains(&r) {
+            set_errno(-r as libc::c_int);
+            return -1;
+        }
+        r
+    }
+
+    #[cold]
+    #[inline(never)]
+    fn set_errno(e: libc::c_int) {
+        // SAFETY: the calling thread's own errno.
+        unsafe { *libc::__errno_location() = e };
+    }
 
     /// `sendmsg(2)`.
     pub unsafe fn sendmsg(fd: libc::c_int, msg: *const libc::msghdr, flags: libc::c_int) -> isize {
         // SAFETY: the caller's, as for libc::sendmsg.
-        unsafe { libc::syscall(libc::SYS_sendmsg, fd, msg, flags) as isize }
+        unsafe {
+            call(
+                libc::SYS_sendmsg,
+                [fd as usize, msg as usize, flags as usize, 0, 0, 0],
+            )
+        }
     }
 
     /// `send(2)` on a connected socket (`sendto` with no address).
     pub unsafe fn send(fd: libc::c_int, buf: &[u8], flags: libc::c_int) -> isize {
+        let to = null::<libc::sockaddr>() as usize;
+        let a = [
+            fd as usize,
+            buf.as_ptr() as usize,
+            buf.len(),
+            flags as usize,
+            to,
+            0,
+        ];
         // SAFETY: the caller's; the buffer is alive for the call.
-        unsafe {
-            libc::syscall(
-                libc::SYS_sendto,
-                fd,
-                buf.as_ptr(),
-                buf.len(),
-                flags,
-                null::<libc::sockaddr>(),
-                0 as libc::socklen_t,
-            ) as isize
-        }
+        unsafe { call(libc::SYS_sendto, a) }
     }
 
     /// `sendmmsg(2)`.
@@ -59,14 +136,20 @@ mod sys {
         n: libc::c_uint,
         flags: libc::c_int,
     ) -> libc::c_int {
+        let a = [fd as usize, msgs as usize, n as usize, flags as usize, 0, 0];
         // SAFETY: the caller's, as for libc::sendmmsg.
-        unsafe { libc::syscall(libc::SYS_sendmmsg, fd, msgs, n, flags) as libc::c_int }
+        unsafe { call(libc::SYS_sendmmsg, a) as libc::c_int }
     }
 
     /// `recvmsg(2)`.
     pub unsafe fn recvmsg(fd: libc::c_int, msg: *mut libc::msghdr, flags: libc::c_int) -> isize {
         // SAFETY: the caller's, as for libc::recvmsg.
-        unsafe { libc::syscall(libc::SYS_recvmsg, fd, msg, flags) as isize }
+        unsafe {
+            call(
+                libc::SYS_recvmsg,
+                [fd as usize, msg as usize, flags as usize, 0, 0, 0],
+            )
+        }
     }
 
     /// `recvmmsg(2)` without a timeout.
@@ -76,17 +159,17 @@ mod sys {
         n: libc::c_uint,
         flags: libc::c_int,
     ) -> libc::c_int {
+        let timeout = null::<libc::timespec>() as usize;
+        let a = [
+            fd as usize,
+            msgs as usize,
+            n as usize,
+            flags as usize,
+            timeout,
+            0,
+        ];
         // SAFETY: the caller's, as for libc::recvmmsg; no timeout.
-        unsafe {
-            libc::syscall(
-                libc::SYS_recvmmsg,
-                fd,
-                msgs,
-                n,
-                flags,
-                null::<libc::timespec>(),
-            ) as libc::c_int
-        }
+        unsafe { call(libc::SYS_recvmmsg, a) as libc::c_int }
     }
 
     /// `epoll_wait(2)`, as `epoll_pwait` with no signal mask (the only form every
@@ -99,18 +182,17 @@ mod sys {
     ) -> libc::c_int {
         // The kernel's sigset_t, checked only when a mask is given.
         const SIGSET_SIZE: usize = 8;
+        let mask = null::<libc::sigset_t>() as usize;
+        let a = [
+            epfd as usize,
+            events as usize,
+            max as usize,
+            timeout as usize,
+            mask,
+            SIGSET_SIZE,
+        ];
         // SAFETY: the caller's, as for libc::epoll_wait.
-        unsafe {
-            libc::syscall(
-                libc::SYS_epoll_pwait,
-                epfd,
-                events,
-                max,
-                timeout,
-                null::<libc::sigset_t>(),
-                SIGSET_SIZE,
-            ) as libc::c_int
-        }
+        unsafe { call(libc::SYS_epoll_pwait, a) as libc::c_int }
     }
 }
 

@@ -1,61 +1,27 @@
 //! MAVLink's checksum: CRC-16/MCRF4XX (X.25's polynomial 0x1021, reflected, initial 0xFFFF, no
 //! final xor) over the frame after its start byte, then the message's CRC_EXTRA byte.
 //!
-//! Two tables of 256 entries built at compile time (1 KiB), two bytes per step: rust-mavlink's
-//! `calculate_crc` goes through crc-any bit by bit, about 300 instructions for a 24-byte frame,
-//! a tenth of what the bridge spent on a lone frame; a byte a lookup took 170, two bytes a
-//! step about 100. (Wider slicing needs more tables, cache misses at a radio's rates.)
+//! Byte by byte, without a table (MAVLink's own `crc_accumulate`): about 11 instructions a
+//! byte, 250 for a 24-byte frame. rust-mavlink's `calculate_crc` goes through crc-any bit by
+//! bit (about 300); two 256-entry tables, two bytes a step, took about 100, but at a radio's
+//! rates the tables are not in the cache when a frame comes, and a 24-byte frame's lookups read
+//! 12 of their 16 lines one miss after the other (each index depends on the last): the bridge's
+//! lone frame touched 24 cache lines fewer without them (a 16-entry table of nibbles, one line,
+//! took more instructions than the shifts).
 
-/// The reflected polynomial.
-const POLY: u16 = 0x8408;
-
-/// One byte's step: `TABLE[i]` is the CRC register after shifting the byte `i` out of it.
-const TABLE: [u16; 256] = {
-    let mut t = [0u16; 256];
-    let mut i = 0;
-    while i < 256 {
-        let mut c = i as u16;
-        let mut bit = 0;
-        while bit < 8 {
-            c = if c & 1 != 0 { (c >> 1) ^ POLY } else { c >> 1 };
-            bit += 1;
-        }
-        t[i] = c;
-        i += 1;
-    }
-    t
-};
-
-/// Two bytes' step: `TABLE2[i]` is `i` shifted out through two bytes of zeros. The CRC is
-/// linear over xor, so two steps of `crc ^ word` split into a lookup per byte of it.
-const TABLE2: [u16; 256] = {
-    let mut t = [0u16; 256];
-    let mut i = 0;
-    while i < 256 {
-        t[i] = (TABLE[i] >> 8) ^ TABLE[(TABLE[i] & 0xFF) as usize];
-        i += 1;
-    }
-    t
-};
-
+/// One byte's step, without a table: MAVLink's `crc_accumulate`, the register's low byte
+/// xored with the byte, spread by shifts.
 #[inline]
 fn step(crc: u16, b: u8) -> u16 {
-    (crc >> 8) ^ TABLE[usize::from((crc as u8) ^ b)]
+    let t = b ^ (crc as u8);
+    let t = u16::from(t ^ (t << 4));
+    (crc >> 8) ^ (t << 8) ^ (t << 3) ^ (t >> 4)
 }
 
 /// The CRC a frame carries: over `data` (length byte to the payload's end), then `extra`.
 #[inline]
 pub fn frame_crc(data: &[u8], extra: u8) -> u16 {
-    let mut pairs = data.chunks_exact(2);
-    let mut crc: u16 = 0xFFFF;
-    for p in &mut pairs {
-        let x = crc ^ u16::from_le_bytes([p[0], p[1]]);
-        crc = TABLE2[usize::from(x as u8)] ^ TABLE[usize::from(x >> 8)];
-    }
-    if let [b] = pairs.remainder() {
-        crc = step(crc, *b);
-    }
-    step(crc, extra)
+    step(data.iter().fold(0xFFFF, |crc, &b| step(crc, b)), extra)
 }
 
 #[cfg(test)]
