@@ -233,7 +233,7 @@ pub(super) fn send_one(fd: RawFd, bytes: &[u8], dest: &UdpDest) -> usize {
             if unsafe { sys::send(fd, bytes, libc::MSG_DONTWAIT) } >= 0 {
                 return 1;
             }
-            if io::Error::last_os_error().kind() != io::ErrorKind::Interrupted {
+            if !interrupted() {
                 return 0;
             }
         }
@@ -274,10 +274,19 @@ pub(super) fn send_one(fd: RawFd, bytes: &[u8], dest: &UdpDest) -> usize {
             return 1;
         }
         // A full send buffer (or an unreachable peer) refuses it: counted, never retried.
-        if io::Error::last_os_error().kind() != io::ErrorKind::Interrupted {
+        if !interrupted() {
             return 0;
         }
     }
+}
+
+/// Whether the system call that just failed was interrupted by a signal (and is retried).
+/// Out of line: a send that fails is rare, and inlined the compiler reads `errno`'s address
+/// ahead of every send, one more cache line of a lone frame.
+#[cold]
+#[inline(never)]
+fn interrupted() -> bool {
+    io::Error::last_os_error().kind() == io::ErrorKind::Interrupted
 }
 
 fn from_sockaddr(ss: &libc::sockaddr_storage) -> Option<SocketAddr> {
@@ -652,7 +661,7 @@ impl Outbox {
                 done += r as usize;
                 continue;
             }
-            if io::Error::last_os_error().kind() == io::ErrorKind::Interrupted {
+            if interrupted() {
                 continue;
             }
             // A full send buffer (or an unreachable peer) refuses the rest of this run; a
@@ -823,7 +832,8 @@ impl Shell {
             return false;
         };
         let joined = self.read_socket(ep, &mut s, batch);
-        self.sockets.put(ep, s);
+        // Back into the slot it left, which nothing removes meanwhile: no resize to check.
+        self.sockets.by_endpoint[ep.0] = Some(s);
         joined
     }
 

@@ -114,17 +114,20 @@ pub struct Frame<'a> {
 
 impl<'a> Frame<'a> {
     /// The payload as sent.
+    #[inline]
     pub fn payload(&self) -> &'a [u8] {
         let start = self.header.len();
         &self.bytes[start..start + self.header.payload_len as usize]
     }
 
     /// A payload byte; bytes past the sent length are zero (MAVLink 2 trims trailing zeros).
+    #[inline]
     pub fn payload_byte(&self, offset: usize) -> u8 {
         self.payload().get(offset).copied().unwrap_or(0)
     }
 
     /// `(target_system, target_component)`; 0 means broadcast or that the message has no target.
+    #[inline]
     pub fn target(&self, table: &MessageTable) -> Address {
         let (sys, comp) = table.target_offsets(self.header.msgid);
         let field = |ofs: Option<usize>| ofs.map_or(0, |o| self.payload_byte(o));

@@ -82,6 +82,7 @@ impl MessageTable {
 
     /// Payload offsets of `(target_system, target_component)`; `None` where the message has
     /// no such field.
+    #[inline]
     pub fn target_offsets(&self, msgid: u32) -> (Option<usize>, Option<usize>) {
         let info = self.lookup(msgid);
         let at = |ofs: u8| (ofs != NO_FIELD).then_some(ofs as usize);
