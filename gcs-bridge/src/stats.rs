@@ -209,23 +209,30 @@ impl EndpointStats {
     }
 
     /// Where `source` is in the table, marked active; added if new and there is room.
+    #[inline]
     fn index(&mut self, source: Address) -> Option<usize> {
-        let epoch = self.epoch;
-        let i = match self.by_source.binary_search_by_key(&source, |e| e.addr) {
-            Ok(i) => i,
-            Err(_) if self.by_source.len() >= MAX_SOURCES => return None,
-            Err(i) => {
-                let stats = SourceStats::default();
-                let e = SourceEntry {
-                    addr: source,
-                    seen: epoch,
-                    stats,
-                };
-                self.by_source.insert(i, e);
-                i
+        match self.by_source.binary_search_by_key(&source, |e| e.addr) {
+            Ok(i) => {
+                self.by_source[i].seen = self.epoch;
+                Some(i)
             }
+            Err(i) => self.add_source(source, i),
+        }
+    }
+
+    /// A new source at `i` in the table, if there is room (once per source: out of line).
+    #[cold]
+    #[inline(never)]
+    fn add_source(&mut self, source: Address, i: usize) -> Option<usize> {
+        if self.by_source.len() >= MAX_SOURCES {
+            return None;
+        }
+        let e = SourceEntry {
+            addr: source,
+            seen: self.epoch,
+            stats: SourceStats::default(),
         };
-        self.by_source[i].seen = epoch;
+        self.by_source.insert(i, e);
         Some(i)
     }
 
