@@ -193,6 +193,7 @@ impl SourceStats {
 
 impl EndpointStats {
     /// Counts a frame received from a source behind this endpoint (before any policy).
+    #[inline]
     pub fn record_source(&mut self, h: &Header, len: usize) {
         match self.index(h.source()) {
             Some(i) => self.by_source[i].stats.record(h.seq, len),

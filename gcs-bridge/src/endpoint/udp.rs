@@ -224,20 +224,28 @@ fn to_sockaddr(addr: &SocketAddr) -> (libc::sockaddr_storage, libc::socklen_t) {
 
 /// One frame in one datagram from `fd` to `dest` (every send at light load): `send` on a
 /// connected socket, else `sendmsg` with the address and the header on the stack, without the
-/// batch call's vectors. Returns 1 if the kernel took it.
+/// batch call's vectors. Returns 1 if the kernel took it. (Inlined: a call, its prologue and
+/// stack frame three times a lone frame were more cache lines than the send itself.)
+#[inline]
 pub(super) fn send_one(fd: RawFd, bytes: &[u8], dest: &UdpDest) -> usize {
-    if dest.connected {
-        // No address (see `UdpDest::connected`), so no header to build either.
-        loop {
-            // SAFETY: a plain send of a live buffer.
-            if unsafe { sys::send(fd, bytes, libc::MSG_DONTWAIT) } >= 0 {
-                return 1;
-            }
-            if !interrupted() {
-                return 0;
-            }
+    if !dest.connected {
+        return send_to(fd, bytes, dest);
+    }
+    // No address (see `UdpDest::connected`), so no header to build either.
+    loop {
+        // SAFETY: a plain send of a live buffer.
+        if unsafe { sys::send(fd, bytes, libc::MSG_DONTWAIT) } >= 0 {
+            return 1;
+        }
+        if !interrupted() {
+            return 0;
         }
     }
+}
+
+/// [`send_one`] to an address.
+#[inline(never)]
+fn send_to(fd: RawFd, bytes: &[u8], dest: &UdpDest) -> usize {
     let mut iov = libc::iovec {
         iov_base: bytes.as_ptr() as *mut libc::c_void,
         iov_len: bytes.len(),
