@@ -308,18 +308,22 @@ fn from_sockaddr(ss: &libc::sockaddr_storage) -> Option<SocketAddr> {
                 u16::from_be(sin.sin_port),
             )))
         }
-        libc::AF_INET6 => {
-            // SAFETY: the family says the storage holds a sockaddr_in6.
-            let sin6 = unsafe { &*(ss as *const _ as *const libc::sockaddr_in6) };
-            Some(SocketAddr::V6(SocketAddrV6::new(
-                sin6.sin6_addr.s6_addr.into(),
-                u16::from_be(sin6.sin6_port),
-                sin6.sin6_flowinfo,
-                sin6.sin6_scope_id,
-            )))
-        }
+        libc::AF_INET6 => Some(from_sockaddr_v6(ss)),
         _ => None,
     }
+}
+
+/// [`from_sockaddr`] of an IPv6 sender, out of line: the IPv4 read's code stays compact.
+#[inline(never)]
+fn from_sockaddr_v6(ss: &libc::sockaddr_storage) -> SocketAddr {
+    // SAFETY: the caller saw the family say the storage holds a sockaddr_in6.
+    let sin6 = unsafe { &*(ss as *const _ as *const libc::sockaddr_in6) };
+    SocketAddr::V6(SocketAddrV6::new(
+        sin6.sin6_addr.s6_addr.into(),
+        u16::from_be(sin6.sin6_port),
+        sin6.sin6_flowinfo,
+        sin6.sin6_scope_id,
+    ))
 }
 
 fn set_buffer(fd: RawFd, force: libc::c_int, plain: libc::c_int) {
@@ -391,7 +395,9 @@ impl Default for RecvBatch {
 }
 
 impl RecvBatch {
-    /// Takes whatever datagrams are waiting (up to [`BATCH`]) without blocking.
+    /// Takes whatever datagrams are waiting (up to [`BATCH`]) without blocking. (Out of line:
+    /// a light load never reads this way.)
+    #[inline(never)]
     pub fn recv(&mut self, fd: RawFd) -> io::Result<usize> {
         // The kernel overwrote the name length of each header it filled with the sender's;
         // the others are as set up.
@@ -947,6 +953,7 @@ impl Shell {
 
     /// Expires the silent peers of every UDP server whose table is due at `now`; returns when
     /// the next one is due.
+    #[inline(never)]
     fn expire_peers(&mut self, now: Instant) -> Option<Instant> {
         let mut next: Option<Instant> = None;
         for i in 0..self.sockets.by_endpoint.len() {
@@ -1053,6 +1060,7 @@ impl Timer {
     }
 
     /// Fires at `at` (`CLOCK_MONOTONIC`, `Instant`'s clock), or never.
+    #[inline(never)]
     fn set(&self, at: Option<Instant>) {
         // A zero value disarms: a deadline reached already fires in a nanosecond.
         let left = at.map_or(Duration::ZERO, |at| {
@@ -1074,10 +1082,22 @@ impl Timer {
     }
 
     /// Takes the expiration count, so the level-triggered set stops reporting it.
+    #[inline(never)]
     fn clear(&self) {
         let mut n = [0u8; 8];
         // SAFETY: reads at most 8 bytes into the buffer.
         unsafe { libc::read(self.0.as_raw_fd(), n.as_mut_ptr().cast(), n.len()) };
+    }
+}
+
+/// `epoll_wait` failed: a signal is no error; anything else is logged, and the thread backs off.
+#[cold]
+#[inline(never)]
+fn wait_failed() {
+    let e = io::Error::last_os_error();
+    if e.kind() != io::ErrorKind::Interrupted {
+        tracing::error!("udp: epoll_wait: {e}");
+        std::thread::sleep(Duration::from_millis(100));
     }
 }
 
@@ -1091,11 +1111,7 @@ fn serve(shared: &Shared, epoll: RawFd, timer: Timer) {
         // shell, which this thread holds.
         let n = unsafe { sys::epoll_wait(epoll, events.as_mut_ptr(), EVENTS as libc::c_int, -1) };
         if n < 0 {
-            let e = io::Error::last_os_error();
-            if e.kind() != io::ErrorKind::Interrupted {
-                tracing::error!("udp: epoll_wait: {e}");
-                std::thread::sleep(Duration::from_millis(100));
-            }
+            wait_failed();
             continue;
         }
         let mut sh = super::lock(shared);
