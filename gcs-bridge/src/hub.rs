@@ -190,22 +190,27 @@ pub struct Report {
 }
 
 /// The routing core.
+///
+/// In C order, the fields a forwarded frame reads first: in the compiler's order they sat
+/// beside the large, rarely read ones (the de-dup map and the tlog writer inline, now boxed)
+/// and a lone frame read them from more cache lines.
 #[derive(Debug)]
+#[repr(C)]
 pub struct Hub {
-    table: &'static MessageTable,
-    router: Router,
-    dedup: Option<Dedup>,
-    tlog: Option<Tlog>,
-    endpoints: Vec<Option<Endpoint>>,
     links: Links,
-    next_link: u32,
+    endpoints: Vec<Option<Endpoint>>,
+    table: &'static MessageTable,
+    dedup: Option<Box<Dedup>>,
+    tlog: Option<Box<Tlog>>,
+    /// When the per-source counters were last aged ([`Hub::age_sources`]), and a second
+    /// after: until then a frame's clock is only compared with it.
+    aged_at: Option<(Instant, Instant)>,
+    router: Router,
     woken: Vec<LinkId>,
     /// Something reads the wall clock (a signature check, the tlog): without, the shell skips
     /// reading it per batch.
     wall_clock: bool,
-    /// When the per-source counters were last aged ([`Hub::age_sources`]), and a second
-    /// after: until then a frame's clock is only compared with it.
-    aged_at: Option<(Instant, Instant)>,
+    next_link: u32,
 }
 
 impl Hub {
@@ -214,8 +219,8 @@ impl Hub {
         Hub {
             table: MessageTable::get(),
             router: Router::default(),
-            dedup: dedup.map(Dedup::new),
-            tlog,
+            dedup: dedup.map(|w| Box::new(Dedup::new(w))),
+            tlog: tlog.map(Box::new),
             endpoints: Vec::new(),
             links: Links::default(),
             next_link: 0,
@@ -594,12 +599,12 @@ impl Hub {
     /// Replaces the tlog writer (config reload).
     pub fn set_tlog(&mut self, tlog: Option<Tlog>) {
         self.close_logs();
-        self.tlog = tlog;
+        self.tlog = tlog.map(Box::new);
     }
 
     /// Replaces the de-dup window (config reload).
     pub fn set_dedup(&mut self, window: Option<Duration>) {
-        self.dedup = window.map(Dedup::new);
+        self.dedup = window.map(|w| Box::new(Dedup::new(w)));
     }
 
     /// All counters.

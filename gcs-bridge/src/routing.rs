@@ -61,13 +61,15 @@ impl Link {
 
 /// The routing table: links and the addresses learned behind each.
 #[derive(Debug, Default)]
+#[repr(C)]
 pub struct Router {
-    links: Vec<Link>,
     /// The last route worked out, `(origin, source, target)` and its links: a radio's frames
     /// come one source after another to the same target, and the answer only changes when the
     /// table does (a link added, removed or learning an address, which forget it), so the
-    /// scan of every link's addresses is done once, not per frame.
+    /// scan of every link's addresses is done once, not per frame. (First: the one field a
+    /// repeated route reads.)
     last: Option<((LinkId, Address, Address), Vec<LinkId>)>,
+    links: Vec<Link>,
 }
 
 impl Router {
