@@ -859,6 +859,30 @@ mod tests {
     }
 
     #[test]
+    fn a_reloaded_policy_applies_to_the_links_already_open() {
+        let mut fx = Fixture::new(None);
+        let vehicle = fx.link("vehicle", Policy::default());
+        let ep = fx.hub.add_endpoint("gcs", Policy::default(), DATAGRAM);
+        let gcs = fx.hub.add_link(ep, false, fx.now);
+        assert_eq!(fx.inject(vehicle, &heartbeat(1, 0)), vec![gcs]);
+        let mut out = Filter::default();
+        out.outbound.msg_id = Rule {
+            allow: vec![],
+            block: vec![0],
+        };
+        let quiet = Policy {
+            filter: out,
+            ..Default::default()
+        };
+        fx.hub.set_policy(ep, quiet, DATAGRAM, fx.now);
+        assert!(fx.inject(vehicle, &heartbeat(1, 1)).is_empty());
+        assert_eq!(fx.stats("gcs").drops.filtered_out, 1);
+        // And open again.
+        fx.hub.set_policy(ep, Policy::default(), DATAGRAM, fx.now);
+        assert_eq!(fx.inject(vehicle, &heartbeat(1, 2)), vec![gcs]);
+    }
+
+    #[test]
     fn datagram_sends_count_at_their_endpoint_while_open_and_after_closing() {
         let mut fx = Fixture::new(None);
         let vehicle = fx.link("vehicle", Policy::default());
