@@ -18,6 +18,7 @@ pub mod link;
 pub mod logs;
 pub mod magcal;
 mod mission;
+pub use mission::{ITEM_RETRIES, ITEM_TIMEOUT_US};
 mod navstate;
 pub mod navtelem;
 pub mod params;
@@ -546,6 +547,7 @@ impl Services {
                 let m = self.mission_current();
                 (m.seq, m.total, m.mission_state, m.mission_mode)
             },
+            plan_ids: crate::mission::MissionType::ALL.map(|k| self.mission.plan_id(k)),
             fence: self.fence_report(),
             prearm: self.prearm_bits(),
             magcal: &self.magcal,
