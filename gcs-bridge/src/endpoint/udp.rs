@@ -22,34 +22,111 @@ const DATAGRAM_MAX: usize = 4096;
 /// the kernel rather than being dropped there: 8 MiB holds about 10,000 small datagrams.
 const SOCKET_BUFFER: libc::c_int = 8 << 20;
 
-/// The UDP thread's system calls through `syscall(2)` instead of libc's wrappers: those are
-/// pthread cancellation points, and in a process of more than one thread (this one and
-/// tokio's) every call brackets itself with an enable and a disable of asynchronous
-/// cancellation, about 30 instructions a call and five calls a lone frame (mavlink-router, one
-/// thread, skips them). Nothing here is ever cancelled. Same arguments, results and `errno`.
+/// The UDP thread's system calls made directly (the `syscall` instruction, or `syscall(2)` on
+/// other architectures) instead of through libc's wrappers: those are pthread cancellation
+/// points, and in a process of more than one thread (this one and tokio's) every call brackets
+/// itself with an enable and a disable of asynchronous cancellation, about 30 instructions a
+/// call and five calls a lone frame (mavlink-router, one thread, skips them); `syscall(2)`
+/// itself is another call through the GOT into libc, a cache line or two of a lone frame.
+/// Nothing here is ever cancelled. Same arguments, results and `errno`.
 mod sys {
     use std::ptr::null;
+
+    /// System call `n` with up to six arguments; -1 with `errno` set on failure, as libc's.
+    #[cfg(all(target_os = "linux", target_arch = "x86_64"))]
+    #[inline(always)]
+    unsafe fn call(n: libc::c_long, a: [usize; 6]) -> isize {
+        let r: isize;
+        // SAFETY: the caller's, as for the system call; the kernel clobbers rcx and r11 only
+        // and uses no user stack.
+        unsafe {
+            std::arch::asm!(
+                "syscall",
+                inlateout("rax") n as isize => r,
+                in("rdi") a[0], in("rsi") a[1], in("rdx") a[2],
+                in("r10") a[3], in("r8") a[4], in("r9") a[5],
+                lateout("rcx") _, lateout("r11") _,
+                options(nostack),
+            );
+        }
+        failed(r)
+    }
+
+    /// [`call`] on aarch64 (`svc 0`, the number in x8).
+    #[cfg(all(target_os = "linux", target_arch = "aarch64"))]
+    #[inline(always)]
+    unsafe fn call(n: libc::c_long, a: [usize; 6]) -> isize {
+        let r: isize;
+        // SAFETY: the caller's, as for the system call; the kernel preserves every register but
+        // x0 and uses no user stack.
+        unsafe {
+            std::arch::asm!(
+                "svc 0",
+                in("x8") n,
+                inlateout("x0") a[0] => r,
+                in("x1") a[1], in("x2") a[2], in("x3") a[3], in("x4") a[4], in("x5") a[5],
+                options(nostack),
+            );
+        }
+        failed(r)
+    }
+
+    /// [`call`] elsewhere, through libc's `syscall(2)`.
+    #[cfg(not(all(
+        target_os = "linux",
+        any(target_arch = "x86_64", target_arch = "aarch64")
+    )))]
+    #[inline(always)]
+    unsafe fn call(n: libc::c_long, a: [usize; 6]) -> isize {
+        // SAFETY: the caller's, as for the system call.
+        unsafe { libc::syscall(n, a[0], a[1], a[2], a[3], a[4], a[5]) as isize }
+    }
+
+    /// The kernel's result as libc gives it: -4095..-1 is `-errno`, set in `errno`, and -1.
+    #[cfg(all(
+        target_os = "linux",
+        any(target_arch = "x86_64", target_arch = "aarch64")
+    ))]
+    #[inline(always)]
+    fn failed(r: isize) -> isize {
+        if (-4095..0).contains(&r) {
+            set_errno(-r as libc::c_int);
+            return -1;
+        }
+        r
+    }
+
+    #[cold]
+    #[inline(never)]
+    fn set_errno(e: libc::c_int) {
+        // SAFETY: the calling thread's own errno.
+        unsafe { *libc::__errno_location() = e };
+    }
 
     /// `sendmsg(2)`.
     pub unsafe fn sendmsg(fd: libc::c_int, msg: *const libc::msghdr, flags: libc::c_int) -> isize {
         // SAFETY: the caller's, as for libc::sendmsg.
-        unsafe { libc::syscall(libc::SYS_sendmsg, fd, msg, flags) as isize }
+        unsafe {
+            call(
+                libc::SYS_sendmsg,
+                [fd as usize, msg as usize, flags as usize, 0, 0, 0],
+            )
+        }
     }
 
     /// `send(2)` on a connected socket (`sendto` with no address).
     pub unsafe fn send(fd: libc::c_int, buf: &[u8], flags: libc::c_int) -> isize {
+        let to = null::<libc::sockaddr>() as usize;
+        let a = [
+            fd as usize,
+            buf.as_ptr() as usize,
+            buf.len(),
+            flags as usize,
+            to,
+            0,
+        ];
         // SAFETY: the caller's; the buffer is alive for the call.
-        unsafe {
-            libc::syscall(
-                libc::SYS_sendto,
-                fd,
-                buf.as_ptr(),
-                buf.len(),
-                flags,
-                null::<libc::sockaddr>(),
-                0 as libc::socklen_t,
-            ) as isize
-        }
+        unsafe { call(libc::SYS_sendto, a) }
     }
 
     /// `sendmmsg(2)`.
@@ -59,14 +136,20 @@ mod sys {
         n: libc::c_uint,
         flags: libc::c_int,
     ) -> libc::c_int {
+        let a = [fd as usize, msgs as usize, n as usize, flags as usize, 0, 0];
         // SAFETY: the caller's, as for libc::sendmmsg.
-        unsafe { libc::syscall(libc::SYS_sendmmsg, fd, msgs, n, flags) as libc::c_int }
+        unsafe { call(libc::SYS_sendmmsg, a) as libc::c_int }
     }
 
     /// `recvmsg(2)`.
     pub unsafe fn recvmsg(fd: libc::c_int, msg: *mut libc::msghdr, flags: libc::c_int) -> isize {
         // SAFETY: the caller's, as for libc::recvmsg.
-        unsafe { libc::syscall(libc::SYS_recvmsg, fd, msg, flags) as isize }
+        unsafe {
+            call(
+                libc::SYS_recvmsg,
+                [fd as usize, msg as usize, flags as usize, 0, 0, 0],
+            )
+        }
     }
 
     /// `recvmmsg(2)` without a timeout.
@@ -76,17 +159,17 @@ mod sys {
         n: libc::c_uint,
         flags: libc::c_int,
     ) -> libc::c_int {
+        let timeout = null::<libc::timespec>() as usize;
+        let a = [
+            fd as usize,
+            msgs as usize,
+            n as usize,
+            flags as usize,
+            timeout,
+            0,
+        ];
         // SAFETY: the caller's, as for libc::recvmmsg; no timeout.
-        unsafe {
-            libc::syscall(
-                libc::SYS_recvmmsg,
-                fd,
-                msgs,
-                n,
-                flags,
-                null::<libc::timespec>(),
-            ) as libc::c_int
-        }
+        unsafe { call(libc::SYS_recvmmsg, a) as libc::c_int }
     }
 
     /// `epoll_wait(2)`, as `epoll_pwait` with no signal mask (the only form every
@@ -99,18 +182,17 @@ mod sys {
     ) -> libc::c_int {
         // The kernel's sigset_t, checked only when a mask is given.
         const SIGSET_SIZE: usize = 8;
+        let mask = null::<libc::sigset_t>() as usize;
+        let a = [
+            epfd as usize,
+            events as usize,
+            max as usize,
+            timeout as usize,
+            mask,
+            SIGSET_SIZE,
+        ];
         // SAFETY: the caller's, as for libc::epoll_wait.
-        unsafe {
-            libc::syscall(
-                libc::SYS_epoll_pwait,
-                epfd,
-                events,
-                max,
-                timeout,
-                null::<libc::sigset_t>(),
-                SIGSET_SIZE,
-            ) as libc::c_int
-        }
+        unsafe { call(libc::SYS_epoll_pwait, a) as libc::c_int }
     }
 }
 
@@ -142,20 +224,28 @@ fn to_sockaddr(addr: &SocketAddr) -> (libc::sockaddr_storage, libc::socklen_t) {
 
 /// One frame in one datagram from `fd` to `dest` (every send at light load): `send` on a
 /// connected socket, else `sendmsg` with the address and the header on the stack, without the
-/// batch call's vectors. Returns 1 if the kernel took it.
+/// batch call's vectors. Returns 1 if the kernel took it. (Inlined: a call, its prologue and
+/// stack frame three times a lone frame were more cache lines than the send itself.)
+#[inline]
 pub(super) fn send_one(fd: RawFd, bytes: &[u8], dest: &UdpDest) -> usize {
-    if dest.connected {
-        // No address (see `UdpDest::connected`), so no header to build either.
-        loop {
-            // SAFETY: a plain send of a live buffer.
-            if unsafe { sys::send(fd, bytes, libc::MSG_DONTWAIT) } >= 0 {
-                return 1;
-            }
-            if io::Error::last_os_error().kind() != io::ErrorKind::Interrupted {
-                return 0;
-            }
+    if !dest.connected {
+        return send_to(fd, bytes, dest);
+    }
+    // No address (see `UdpDest::connected`), so no header to build either.
+    loop {
+        // SAFETY: a plain send of a live buffer.
+        if unsafe { sys::send(fd, bytes, libc::MSG_DONTWAIT) } >= 0 {
+            return 1;
+        }
+        if !interrupted() {
+            return 0;
         }
     }
+}
+
+/// [`send_one`] to an address.
+#[inline(never)]
+fn send_to(fd: RawFd, bytes: &[u8], dest: &UdpDest) -> usize {
     let mut iov = libc::iovec {
         iov_base: bytes.as_ptr() as *mut libc::c_void,
         iov_len: bytes.len(),
@@ -192,10 +282,19 @@ pub(super) fn send_one(fd: RawFd, bytes: &[u8], dest: &UdpDest) -> usize {
             return 1;
         }
         // A full send buffer (or an unreachable peer) refuses it: counted, never retried.
-        if io::Error::last_os_error().kind() != io::ErrorKind::Interrupted {
+        if !interrupted() {
             return 0;
         }
     }
+}
+
+/// Whether the system call that just failed was interrupted by a signal (and is retried).
+/// Out of line: a send that fails is rare, and inlined the compiler reads `errno`'s address
+/// ahead of every send, one more cache line of a lone frame.
+#[cold]
+#[inline(never)]
+fn interrupted() -> bool {
+    io::Error::last_os_error().kind() == io::ErrorKind::Interrupted
 }
 
 fn from_sockaddr(ss: &libc::sockaddr_storage) -> Option<SocketAddr> {
@@ -209,18 +308,22 @@ fn from_sockaddr(ss: &libc::sockaddr_storage) -> Option<SocketAddr> {
                 u16::from_be(sin.sin_port),
             )))
         }
-        libc::AF_INET6 => {
-            // SAFETY: the family says the storage holds a sockaddr_in6.
-            let sin6 = unsafe { &*(ss as *const _ as *const libc::sockaddr_in6) };
-            Some(SocketAddr::V6(SocketAddrV6::new(
-                sin6.sin6_addr.s6_addr.into(),
-                u16::from_be(sin6.sin6_port),
-                sin6.sin6_flowinfo,
-                sin6.sin6_scope_id,
-            )))
-        }
+        libc::AF_INET6 => Some(from_sockaddr_v6(ss)),
         _ => None,
     }
+}
+
+/// [`from_sockaddr`] of an IPv6 sender, out of line: the IPv4 read's code stays compact.
+#[inline(never)]
+fn from_sockaddr_v6(ss: &libc::sockaddr_storage) -> SocketAddr {
+    // SAFETY: the caller saw the family say the storage holds a sockaddr_in6.
+    let sin6 = unsafe { &*(ss as *const _ as *const libc::sockaddr_in6) };
+    SocketAddr::V6(SocketAddrV6::new(
+        sin6.sin6_addr.s6_addr.into(),
+        u16::from_be(sin6.sin6_port),
+        sin6.sin6_flowinfo,
+        sin6.sin6_scope_id,
+    ))
 }
 
 fn set_buffer(fd: RawFd, force: libc::c_int, plain: libc::c_int) {
@@ -292,7 +395,9 @@ impl Default for RecvBatch {
 }
 
 impl RecvBatch {
-    /// Takes whatever datagrams are waiting (up to [`BATCH`]) without blocking.
+    /// Takes whatever datagrams are waiting (up to [`BATCH`]) without blocking. (Out of line:
+    /// a light load never reads this way.)
+    #[inline(never)]
     pub fn recv(&mut self, fd: RawFd) -> io::Result<usize> {
         // The kernel overwrote the name length of each header it filled with the sender's;
         // the others are as set up.
@@ -421,7 +526,9 @@ impl Outbox {
         }
     }
 
-    /// Queues one frame from `source` for one peer.
+    /// Queues one frame from `source` for one peer. (Out of line: a lone frame never comes
+    /// here, and its code would spread the direct path's over more cache lines.)
+    #[inline(never)]
     pub fn push(&mut self, link: LinkId, dest: UdpDest, bytes: &[u8], source: Address) {
         // The hub hands the same frame to every destination in turn: copy it once. (The
         // content check keeps a caller that reuses one buffer for new frames correct.)
@@ -486,6 +593,7 @@ impl Outbox {
         }
     }
 
+    #[inline(never)]
     fn flush_queued(&mut self, mut failed: impl FnMut(LinkId, Address)) {
         // Datagrams come in routing order; send runs from the same socket together.
         let mut i = 0;
@@ -567,7 +675,7 @@ impl Outbox {
                 done += r as usize;
                 continue;
             }
-            if io::Error::last_os_error().kind() == io::ErrorKind::Interrupted {
+            if interrupted() {
                 continue;
             }
             // A full send buffer (or an unreachable peer) refuses the rest of this run; a
@@ -592,8 +700,9 @@ struct Socket {
     peer_timeout: Duration,
     /// When the peer table must next be looked at: set while it holds peers.
     expiry: Option<Instant>,
-    /// When the last read took its datagrams.
-    last_read: Option<Instant>,
+    /// From when a read counts as far from the last ([`LIGHT_GAP`] after it): kept as a
+    /// deadline, so a read compares two instants instead of subtracting them.
+    light_from: Option<Instant>,
     /// The load is light (the last read took one datagram, [`LIGHT_GAP`] or more after the
     /// one before): the next read is [`RecvBatch::recv_one`], not a batch.
     light: bool,
@@ -604,9 +713,10 @@ struct Socket {
 /// lone read before the batches start.
 const LIGHT_GAP: Duration = Duration::from_micros(500);
 
-/// Whether a read of `n` datagrams at `now`, the one before it at `last`, leaves the load light.
-fn is_light(n: usize, last: Option<Instant>, now: Instant) -> bool {
-    n == 1 && last.is_some_and(|at| now.saturating_duration_since(at) >= LIGHT_GAP)
+/// Whether a read of `n` datagrams at `now` leaves the load light, `light_from` being
+/// [`LIGHT_GAP`] after the read before it.
+fn is_light(n: usize, light_from: Option<Instant>, now: Instant) -> bool {
+    n == 1 && light_from.is_some_and(|at| now >= at)
 }
 
 /// The UDP sockets of every endpoint, by endpoint, and the epoll set the UDP thread waits on.
@@ -704,7 +814,7 @@ impl Shell {
                 peers: PeerTable::default(),
                 peer_timeout,
                 expiry: None,
-                last_read: None,
+                light_from: None,
                 light: false,
             }),
         );
@@ -736,15 +846,14 @@ impl Shell {
             return false;
         };
         let joined = self.read_socket(ep, &mut s, batch);
-        self.sockets.put(ep, s);
+        // Back into the slot it left, which nothing removes meanwhile: no resize to check.
+        self.sockets.by_endpoint[ep.0] = Some(s);
         joined
     }
 
     fn read_socket(&mut self, ep: EndpointId, s: &mut Socket, batch: &mut RecvBatch) -> bool {
         let mut joined = false;
         let fd = s.sock.as_raw_fd();
-        let name = s.name.as_str();
-        let peers = &mut s.peers;
         for turn in 0..BATCHES_PER_TURN {
             // A short batch is read again rather than taken as the end: under load more
             // datagrams have arrived while it was routed, and reading them now is cheaper than
@@ -757,55 +866,25 @@ impl Shell {
             let n = match read {
                 Ok(n) => n,
                 Err(e) => {
-                    if e.kind() != io::ErrorKind::WouldBlock {
-                        // Others (ECONNREFUSED for an earlier datagram) are not fatal.
-                        tracing::debug!("udp receive: {e}");
-                    }
+                    read_failed(e);
                     return joined;
                 }
             };
             let clock = Clock::read(&self.hub);
-            s.light = is_light(n, s.last_read, clock.now);
-            s.last_read = Some(clock.now);
+            s.light = is_light(n, s.light_from, clock.now);
+            s.light_from = Some(clock.now + LIGHT_GAP);
             for (data, from) in batch.datagrams() {
                 let (link, peer) = match (s.fixed, from) {
                     (Some(link), _) => (link, None),
-                    (None, Some(addr)) => match peers.heard(&addr, clock.now) {
+                    (None, Some(addr)) => match s.peers.heard(&addr, clock.now) {
                         Some((link, due)) => (link, due.then_some(addr)),
-                        // A port scan or stray packet must not become a peer that gets all
-                        // the telemetry: a peer is who sent a MAVLink frame.
-                        None if !holds_a_frame(data, self.hub.table()) => continue,
-                        None => {
-                            match peers.admit(clock.now) {
-                                Admit::Room => {}
-                                Admit::Evict(old, link) => {
-                                    tracing::info!(
-                                        "{name}: udp peer {old} evicted for {addr} (table full)"
-                                    );
-                                    peers.remove(&old);
-                                    self.remove_link(link);
-                                }
-                                Admit::Refuse => {
-                                    tracing::debug!("{name}: udp peer table full, {addr} refused");
-                                    continue;
-                                }
+                        None => match self.join_peer(ep, s, addr, data, clock.now) {
+                            Some(link) => {
+                                joined = true;
+                                (link, None)
                             }
-                            tracing::info!("{name}: udp peer {addr} joined");
-                            let link = self.add_udp_link(
-                                ep,
-                                UdpDest {
-                                    fd,
-                                    addr,
-                                    connected: false,
-                                },
-                                false,
-                                clock.now,
-                            );
-                            peers.insert(addr, link, clock.now);
-                            s.expiry.get_or_insert(clock.now + s.peer_timeout);
-                            joined = true;
-                            (link, None)
-                        }
+                            None => continue,
+                        },
                     },
                     (None, None) => continue,
                 };
@@ -816,7 +895,7 @@ impl Shell {
                 if let (Some(addr), Some(before)) = (peer, before)
                     && self.hub.link_frames(link) > before
                 {
-                    peers.spoke(&addr, clock.now);
+                    s.peers.spoke(&addr, clock.now);
                 }
             }
             self.flush();
@@ -829,8 +908,52 @@ impl Shell {
         joined
     }
 
+    /// A datagram from an address the server has no peer for: the sender becomes one if it
+    /// sent MAVLink and the table has room (or a place to free). Out of line, as every rare
+    /// branch of the read, so the lone frame's code stays on few cache lines.
+    #[cold]
+    #[inline(never)]
+    fn join_peer(
+        &mut self,
+        ep: EndpointId,
+        s: &mut Socket,
+        addr: SocketAddr,
+        data: &[u8],
+        now: Instant,
+    ) -> Option<LinkId> {
+        // A port scan or stray packet must not become a peer that gets all the telemetry: a
+        // peer is who sent a MAVLink frame.
+        if !holds_a_frame(data, self.hub.table()) {
+            return None;
+        }
+        let name = s.name.as_str();
+        match s.peers.admit(now) {
+            Admit::Room => {}
+            Admit::Evict(old, link) => {
+                tracing::info!("{name}: udp peer {old} evicted for {addr} (table full)");
+                s.peers.remove(&old);
+                self.remove_link(link);
+            }
+            Admit::Refuse => {
+                tracing::debug!("{name}: udp peer table full, {addr} refused");
+                return None;
+            }
+        }
+        tracing::info!("{name}: udp peer {addr} joined");
+        let dest = UdpDest {
+            fd: s.sock.as_raw_fd(),
+            addr,
+            connected: false,
+        };
+        let link = self.add_udp_link(ep, dest, false, now);
+        s.peers.insert(addr, link, now);
+        s.expiry.get_or_insert(now + s.peer_timeout);
+        Some(link)
+    }
+
     /// Expires the silent peers of every UDP server whose table is due at `now`; returns when
     /// the next one is due.
+    #[inline(never)]
     fn expire_peers(&mut self, now: Instant) -> Option<Instant> {
         let mut next: Option<Instant> = None;
         for i in 0..self.sockets.by_endpoint.len() {
@@ -892,6 +1015,16 @@ pub(super) fn start(shared: &Shared) -> io::Result<()> {
     Ok(())
 }
 
+/// A read that took nothing: `EAGAIN` ends the turn quietly; others (ECONNREFUSED for an
+/// earlier datagram) are not fatal either, only logged.
+#[cold]
+#[inline(never)]
+fn read_failed(e: io::Error) {
+    if e.kind() != io::ErrorKind::WouldBlock {
+        tracing::debug!("udp receive: {e}");
+    }
+}
+
 /// The epoll token of the UDP thread's timer (endpoint tokens are their ids, never this high).
 const TIMER: u64 = u64::MAX;
 
@@ -927,6 +1060,7 @@ impl Timer {
     }
 
     /// Fires at `at` (`CLOCK_MONOTONIC`, `Instant`'s clock), or never.
+    #[inline(never)]
     fn set(&self, at: Option<Instant>) {
         // A zero value disarms: a deadline reached already fires in a nanosecond.
         let left = at.map_or(Duration::ZERO, |at| {
@@ -948,10 +1082,22 @@ impl Timer {
     }
 
     /// Takes the expiration count, so the level-triggered set stops reporting it.
+    #[inline(never)]
     fn clear(&self) {
         let mut n = [0u8; 8];
         // SAFETY: reads at most 8 bytes into the buffer.
         unsafe { libc::read(self.0.as_raw_fd(), n.as_mut_ptr().cast(), n.len()) };
+    }
+}
+
+/// `epoll_wait` failed: a signal is no error; anything else is logged, and the thread backs off.
+#[cold]
+#[inline(never)]
+fn wait_failed() {
+    let e = io::Error::last_os_error();
+    if e.kind() != io::ErrorKind::Interrupted {
+        tracing::error!("udp: epoll_wait: {e}");
+        std::thread::sleep(Duration::from_millis(100));
     }
 }
 
@@ -965,11 +1111,7 @@ fn serve(shared: &Shared, epoll: RawFd, timer: Timer) {
         // shell, which this thread holds.
         let n = unsafe { sys::epoll_wait(epoll, events.as_mut_ptr(), EVENTS as libc::c_int, -1) };
         if n < 0 {
-            let e = io::Error::last_os_error();
-            if e.kind() != io::ErrorKind::Interrupted {
-                tracing::error!("udp: epoll_wait: {e}");
-                std::thread::sleep(Duration::from_millis(100));
-            }
+            wait_failed();
             continue;
         }
         let mut sh = super::lock(shared);
@@ -1311,15 +1453,13 @@ mod tests {
             !is_light(1, None, t0),
             "the first read says nothing of the load"
         );
-        assert!(is_light(1, Some(t0), t0 + LIGHT_GAP));
+        let after = Some(t0 + LIGHT_GAP);
+        assert!(is_light(1, after, t0 + LIGHT_GAP));
         assert!(
-            !is_light(1, Some(t0), t0 + LIGHT_GAP / 2),
+            !is_light(1, after, t0 + LIGHT_GAP / 2),
             "close behind the last"
         );
-        assert!(
-            !is_light(2, Some(t0), t0 + LIGHT_GAP * 4),
-            "two were waiting"
-        );
+        assert!(!is_light(2, after, t0 + LIGHT_GAP * 4), "two were waiting");
     }
 
     #[test]
