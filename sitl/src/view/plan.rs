@@ -41,6 +41,9 @@ const BACKOFF: Duration = Duration::from_secs(5);
 const FENCE_TYPE_ALT_MAX: u8 = 1;
 const FENCE_TYPE_CIRCLE: u8 = 2;
 
+/// The store's kind of each list read, in the readers' order (MISSION, FENCE).
+const STORE_KINDS: [MissionType; 2] = [MissionType::Mission, MissionType::Fence];
+
 /// One list being downloaded.
 #[derive(Debug)]
 struct Download {
@@ -283,6 +286,17 @@ impl PlanReader {
         if d.count.is_some() {
             return;
         }
+        if usize::from(c.count) > STORE_KINDS[k].cap() {
+            // More items than an autopilot keeps: not asked for one by one.
+            tracing::debug!(
+                "3-D view: a {:?} of {} items refused",
+                c.mission_type,
+                c.count
+            );
+            self.lists[k].download = None;
+            self.lists[k].not_before = Some(now + BACKOFF);
+            return;
+        }
         d.count = Some((c.count, c.opaque_id));
         d.asked_at = now;
         d.retries = 0;
@@ -376,7 +390,7 @@ impl PlanLog {
             MavMessage::MISSION_COUNT(c) => {
                 if let Some(k) = list(c.mission_type) {
                     // A hostile count is held to what the store keeps.
-                    let cap = [MissionType::Mission, MissionType::Fence][k].cap();
+                    let cap = STORE_KINDS[k].cap();
                     self.partial[k] = vec![None; usize::from(c.count).min(cap)];
                     if c.count == 0 {
                         self.lists[k].clear();
@@ -461,8 +475,13 @@ fn fence_shape(items: &[Item], params: &FenceParams, home: &GeoPoint) -> FenceSh
             .map(f64::from),
         ..FenceShape::default()
     };
+    // The vehicle checked its zones on upload; a log or a link may still carry what no
+    // drawing can place.
+    let finite = |v: &nalgebra::Vector2<f64>| v.x.is_finite() && v.y.is_finite();
     for zone in Zones::from_items(items, home).zones() {
         match zone {
+            Zone::Polygon { vertices, .. } if !vertices.iter().all(finite) => {}
+            Zone::Circle { centre, radius, .. } if !(finite(centre) && *radius > 0.0) => {}
             Zone::Polygon {
                 inclusion,
                 vertices,
@@ -799,6 +818,25 @@ mod tests {
             r.plan(&HOME).waypoints_ned_m.len(),
             4,
             "asked again after the rest"
+        );
+    }
+
+    #[test]
+    fn a_count_beyond_the_stores_and_a_zone_no_drawing_can_place_are_left_out() {
+        let (mut r, mut v, mut t) = (PlanReader::new(ME), Vehicle::new(), Instant::now());
+        v.lists[0] = vec![v.lists[0][0].clone(); 60_000];
+        v.lists[1][3].param1 = f32::NAN;
+        run(&mut r, &mut v, &mut t, 3.0);
+        let items = v.requests_of(|m| {
+            matches!(m, MavMessage::MISSION_REQUEST_INT(i)
+            if i.mission_type == MavMissionType::MAV_MISSION_TYPE_MISSION)
+        });
+        assert_eq!(items, 0, "no item of the 60,000 asked for");
+        let plan = r.plan(&HOME);
+        assert!(plan.waypoints_ned_m.is_empty());
+        assert_eq!(
+            (plan.fence.polygons.len(), plan.fence.circles.len()),
+            (1, 0)
         );
     }
 
