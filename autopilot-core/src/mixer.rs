@@ -109,6 +109,13 @@ impl Mixer {
     /// down) as far as needed to keep every motor inside the range. So attitude authority is
     /// kept before thrust, and no motor goes below idle while armed.
     pub fn mix(&self, thrust: f64, torque: &Vector3<f64>) -> Mix {
+        self.mix_within(thrust, torque, f64::INFINITY)
+    }
+
+    /// As [`Mixer::mix`], but the collective is raised for attitude authority to `ceiling` (N)
+    /// at most (ArduCopter's throttle_avg_max): past it the low motors sit at idle and the
+    /// torque is what is left, so a collective asked low stays low.
+    pub fn mix_within(&self, thrust: f64, torque: &Vector3<f64>, ceiling: f64) -> Mix {
         let range = self.omega_sq_max - self.omega_sq_idle;
         let col = |k: usize| -> [f64; 4] {
             let c = self.inverse.column(k);
@@ -150,13 +157,22 @@ impl Mixer {
         } else {
             1.0
         };
-        let diff = with_yaw(yaw_scale);
-        let (lo, hi) = diff
+        let mut diff = with_yaw(yaw_scale);
+        let (mut lo, mut hi) = diff
             .iter()
             .fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), x| {
                 (l.min(*x), h.max(*x))
             });
         let wanted = thrust / (4.0 * self.effectiveness[(0, 0)]);
+        let cap = (ceiling / (4.0 * self.effectiveness[(0, 0)])).max(wanted);
+        if self.omega_sq_idle - lo > cap {
+            // Keeping the lowest motor at idle would lift the collective past the ceiling:
+            // the torque is cut to what fits above idle under it instead.
+            let k = ((cap - self.omega_sq_idle) / -lo).clamp(0.0, 1.0);
+            saturated = true;
+            diff = diff.map(|d| d * k);
+            (lo, hi) = (lo * k, hi * k);
+        }
         // max-then-min: the bounds may cross by an ulp when the spread uses the whole range.
         let collective = wanted
             .max(self.omega_sq_idle - lo)
@@ -195,6 +211,26 @@ mod tests {
         assert!(!mix.saturated);
         assert!((mix.thrust - HOVER).abs() < 1e-9);
         assert!((mix.torque - tau).norm() < 1e-12);
+    }
+
+    #[test]
+    fn a_ceiling_keeps_a_low_collective_low_and_cuts_the_torque_instead() {
+        let m = default_mixer();
+        // A collective at the floor with a yaw demand the motors cannot give about it: unbound,
+        // the mixer lifts the collective toward hover to keep the torque.
+        let tau = Vector3::new(0.0, 0.0, 0.3);
+        let free = m.mix(0.7, &tau);
+        assert!(free.thrust > 0.5 * HOVER, "{}", free.thrust);
+        // A ceiling between the idle floor (2.4 N) and hover holds it there.
+        let ceiling = 4.0;
+        assert!(m.mix(0.0, &Vector3::zeros()).thrust < ceiling);
+        let capped = m.mix_within(0.7, &tau, ceiling);
+        assert!(capped.saturated);
+        assert!((capped.thrust - ceiling).abs() < 1e-6, "{}", capped.thrust);
+        assert!(capped.torque.z > 0.0 && capped.torque.z < tau.z);
+        // A ceiling below the ask never lowers it.
+        let hover = m.mix_within(HOVER, &Vector3::zeros(), 0.0);
+        assert!((hover.thrust - HOVER).abs() < 1e-9);
     }
 
     #[test]

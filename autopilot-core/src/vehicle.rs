@@ -302,6 +302,8 @@ pub struct Status {
     pub altitude_pid: PidTerms,
     /// Height used by the altitude loop (m, up) and its target.
     pub height: f64,
+    /// Climb rate used by the altitude loop, m/s (up).
+    pub climb: f64,
     /// Height target, when the loop holds one.
     pub height_target: Option<f64>,
     /// Collective thrust demanded (N).
@@ -536,6 +538,9 @@ pub struct Vehicle {
     ground_height: Option<f64>,
     /// How long the thrust has been low and the height steady, s (the land detector).
     low_for: f64,
+    /// How long of `low_for` the vehicle has not been accelerating either, s (landed after
+    /// LAND_DET_TIME of it).
+    still_for: f64,
     /// How long the accelerometer has shown the ground holding the vehicle up while landed, s.
     supported_for: f64,
     /// Sitting on the ground since arming or landing (the ground seen holding it, not yet flown):
@@ -555,8 +560,12 @@ pub struct Vehicle {
     takeoff_thrust: f64,
     /// When the vehicle last started sitting landed at zero throttle (DISARM_DELAY).
     idle_since: Option<Micros>,
-    /// LAND's climb rate, ramping to −LAND_SPEED, m/s.
-    land_rate: f64,
+    /// LAND's climb rate, ramping to −LAND_SPEED, m/s; None until the descent starts (from the
+    /// climb rate the vehicle has then).
+    land_rate: Option<f64>,
+    /// The earth-frame acceleration without gravity, low-passed at LAND_ACCEL_CUTOFF_HZ, m/s²
+    /// (ArduCopter's land_accel_ef_filter).
+    land_accel: Vector3<f64>,
     saturated: bool,
     truth_seen: bool,
     /// Euler angles `status.attitude_target` was built from: the quaternion costs three sine
@@ -606,7 +615,9 @@ impl Vehicle {
             on_ground_for: 0.0,
             landed: true,
             ground_height: None,
+            land_accel: Vector3::zeros(),
             low_for: 0.0,
+            still_for: 0.0,
             supported_for: 0.0,
             on_ground: false,
             touched_down: false,
@@ -616,7 +627,7 @@ impl Vehicle {
             pilot_takeoff: None,
             takeoff_thrust: 0.0,
             idle_since: None,
-            land_rate: 0.0,
+            land_rate: None,
             saturated: false,
             truth_seen: false,
             target_euler: None,
@@ -642,6 +653,7 @@ impl Vehicle {
                 pid: [PidTerms::default(); 3],
                 altitude_pid: PidTerms::default(),
                 height: 0.0,
+                climb: 0.0,
                 height_target: None,
                 thrust: 0.0,
                 torque: Vector3::zeros(),
@@ -738,7 +750,7 @@ impl Vehicle {
             self.on_ground_for = 0.0;
             self.takeoff = None;
             self.pilot_takeoff = None;
-            self.land_rate = 0.0;
+            self.land_rate = None;
             self.guided_pos = None;
             self.speed_override = None;
             self.yaw_goal = None;
@@ -884,7 +896,7 @@ impl Vehicle {
                 ..AutoState::default()
             };
             self.rtl = None;
-            self.land_rate = 0.0;
+            self.land_rate = None;
         }
         Ok(())
     }
@@ -1006,6 +1018,7 @@ impl Vehicle {
         self.landed = true;
         self.ground_height = None;
         self.low_for = 0.0;
+        self.still_for = 0.0;
         // `on_ground` and `supported_for` are kept: judged while disarmed too, they say
         // whether the ground (not rotors still spinning in the air) holds the vehicle.
         self.touched_down = false;
@@ -1160,6 +1173,8 @@ impl Vehicle {
         self.status.estimate = nav.attitude;
         self.status.health = self.nav.health();
         self.status.height = height;
+        self.status.climb = climb;
+        self.land_accel = land_accel(self.land_accel, &attitude, sensors.accel, &self.cfg, dt);
         if !self.armed {
             // Judged disarmed too (no thrust): a vehicle armed on the ground it has sat on
             // idles from the first step.
@@ -1299,7 +1314,10 @@ impl Vehicle {
             self.saturated = false;
             self.idle_pwm()
         } else {
-            let mix = self.cfg.mixer.mix(thrust, &torque);
+            let mix =
+                self.cfg
+                    .mixer
+                    .mix_within(thrust, &torque, self.thrust_ceiling(thrust, in_land));
             self.saturated = mix.saturated;
             mix.omega_sq.map(|w| self.cfg.line.pwm(w))
         };
@@ -1315,7 +1333,8 @@ impl Vehicle {
         // Only a held collective (STABILIZE, GUID_OPTIONS 8) counts as pushing to lift off: the
         // climb-rate modes ramp their own take-off thrust.
         let collective = matches!(thrust_demand, ThrustDemand::Collective(_));
-        self.detect_landed(judged, collective, (height, climb), dt);
+        let stationary = self.land_accel.norm() <= LAND_ACCEL_MAX;
+        self.detect_landed(judged, collective, (height, climb), stationary, dt);
 
         if was_landed && !self.landed {
             // Lift-off: the height loop takes the climb from here.
@@ -1360,6 +1379,25 @@ impl Vehicle {
             return self.idle_output(attitude);
         }
         MotorOutputs { pwm_us }
+    }
+
+    /// The most collective the mixer may give to keep attitude authority, N (ArduCopter's
+    /// throttle_avg_max: the ask mixed toward hover by the throttle-RPY mix). Landing, the
+    /// mix is ATC_THR_MIX_MAX's, once maybe landed ATC_THR_MIX_MIN's: a collective the height
+    /// loop cut to its floor must not be lifted back past hover by torque (it held a vehicle up
+    /// in the air at the floor, and the land detector took that for the ground). Elsewhere the
+    /// mixer raises it as far as the torque needs.
+    fn thrust_ceiling(&self, ask: f64, landing: bool) -> f64 {
+        if !landing {
+            return f64::INFINITY;
+        }
+        let hover = self.cfg.altitude.mass * self.cfg.altitude.gravity;
+        let mix = if self.maybe_landed || self.landed {
+            THR_MIX_MIN
+        } else {
+            THR_MIX_MAX
+        };
+        ask.max(ask * (1.0 - mix) + hover * mix)
     }
 
     /// Every motor at ground idle (MOT_PWM_IDLE through the motor line).
@@ -1629,13 +1667,17 @@ impl Vehicle {
         }
     }
 
-    /// LAND's climb rate: −LAND_SPEED, reached at PILOT_ACCEL_Z, not as a step (the height
-    /// loop's rate term would otherwise cut the collective to its floor, where the mixer's
-    /// torque priority lifts the vehicle and the attitude loop runs out of authority).
+    /// LAND's climb rate: −LAND_SPEED, reached at PILOT_ACCEL_Z from the climb rate the
+    /// vehicle has when the descent starts (ArduCopter's init_z_controller), not as a step (the
+    /// height loop's rate term would otherwise cut the collective to its floor, where the
+    /// mixer's torque priority lifts the vehicle and the attitude loop runs out of authority;
+    /// from a climb, the land detector took the floor for a touchdown and LAND disarmed in the
+    /// air).
     fn land_descent(&mut self, dt: f64) -> ThrustDemand {
         let a = self.cfg.altitude.accel_max.max(0.1) * dt;
-        self.land_rate += (-self.cfg.land_speed - self.land_rate).clamp(-a, a);
-        ThrustDemand::ClimbRate(self.land_rate)
+        let rate = self.land_rate.get_or_insert(self.status.climb);
+        *rate += (-self.cfg.land_speed - *rate).clamp(-a, a);
+        ThrustDemand::ClimbRate(*rate)
     }
 
     /// ALT_HOLD's, LOITER's and POSHOLD's throttle: a climb rate around mid stick, and
@@ -1946,12 +1988,16 @@ impl Vehicle {
     /// until the vehicle lifts off (thrust at least half of hover and climbing, or a metre
     /// up); in flight, thrust below half of hover with no climb or descent beyond
     /// LAND_CLIMB_MAX is "maybe landed" after MAYBE_LANDED_S (the attitude loop relaxes: a
-    /// touchdown in wind must not rock the frame on its legs) and landed after LAND_DET_TIME.
+    /// touchdown in wind must not rock the frame on its legs), and landed after LAND_DET_TIME
+    /// of that with the vehicle not accelerating either (`stationary`, LAND_ACCEL_MAX): the thrust
+    /// asked sits at its floor in the air too while the vehicle turns from a climb to LAND's
+    /// descent, and the mixer, keeping attitude authority first, still gives near-hover thrust.
     fn detect_landed(
         &mut self,
         thrust: f64,
         collective: bool,
         (height, climb): (f64, f64),
+        stationary: bool,
         dt: f64,
     ) {
         let hover = self.cfg.altitude.mass * self.cfg.altitude.gravity;
@@ -1978,12 +2024,14 @@ impl Vehicle {
         } else if thrust < 0.5 * hover && climb.abs() < LAND_CLIMB_MAX {
             self.low_for += dt;
             self.maybe_landed = self.low_for >= MAYBE_LANDED_S;
-            if self.low_for >= self.cfg.land_det_time {
+            self.still_for = if stationary { self.still_for + dt } else { 0.0 };
+            if self.still_for >= self.cfg.land_det_time {
                 self.landed = true;
                 self.ground_height = Some(height);
             }
         } else {
             self.low_for = 0.0;
+            self.still_for = 0.0;
             self.maybe_landed = false;
         }
     }
@@ -2055,6 +2103,36 @@ const TAKEOFF_THRUST_MAX: f64 = 1.2;
 /// Cosine of the tilt (the vertical share of the collective), at least 0.5.
 fn tilt_of(attitude: &UnitQuaternion<f64>) -> f64 {
     (attitude * Vector3::z()).z.max(0.5)
+}
+
+/// ArduCopter's ATC_THR_MIX_MIN and ATC_THR_MIX_MAX defaults: how far toward hover the
+/// mixer may raise a low collective for attitude authority, landing and in flight.
+const THR_MIX_MIN: f64 = 0.1;
+const THR_MIX_MAX: f64 = 0.5;
+
+/// The land detector's "not accelerating", m/s² (ArduCopter's LAND_DETECTOR_ACCEL_MAX): a
+/// vehicle whose thrust is below its weight in the air falls faster and faster; on its legs
+/// it does not.
+const LAND_ACCEL_MAX: f64 = 1.0;
+/// The land detector's acceleration filter, Hz (ArduCopter's LAND_DETECTOR_ACCEL_LPF_CUTOFF).
+const LAND_ACCEL_CUTOFF_HZ: f64 = 1.0;
+
+/// The land detector's acceleration after one step: the accelerometer's specific force turned
+/// to the earth frame, gravity taken out, low-passed from `last` (a sample that is not finite
+/// is skipped).
+fn land_accel(
+    last: Vector3<f64>,
+    attitude: &UnitQuaternion<f64>,
+    accel: Option<Vector3<f64>>,
+    cfg: &Config,
+    dt: f64,
+) -> Vector3<f64> {
+    let Some(f) = accel.filter(|a| a.iter().all(|x| x.is_finite())) else {
+        return last;
+    };
+    let a = attitude * f + Vector3::new(0.0, 0.0, cfg.altitude.gravity);
+    let alpha = dt / (dt + 1.0 / (std::f64::consts::TAU * LAND_ACCEL_CUTOFF_HZ));
+    last + (a - last) * alpha
 }
 
 /// The land detector's "maybe landed" time, s (ArduCopter's LAND_DETECTOR_MAYBE_TRIGGER_SEC).

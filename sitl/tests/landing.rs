@@ -310,3 +310,58 @@ fn a_climb_rate_take_off_from_the_ground_climbs_at_once() {
     }
     assert!(rig.height() > 2.0, "climbed only {} m in 3 s", rig.height());
 }
+
+/// What a LAND asked for during a GUIDED take-off showed: (the highest true height at which
+/// the land detector said landed, m; the true descent rate when the legs touched, m/s).
+fn land_during_take_off(switch_at: f64, seed: u64) -> (f64, f64) {
+    let mut rig = Rig::new(PlantOptions::default(), seed, Params::default());
+    rig.vehicle.set_mode(Mode::Guided);
+    rig.vehicle.set_param("ARMING_CHECK", 0.0).unwrap();
+    for _ in 0..(1.0 * RATE_HZ) as usize {
+        rig.step();
+    }
+    rig.vehicle.arm(false).expect("GUIDED arms (no GPS checks)");
+    let ground = rig.vehicle.nav().solution().height();
+    assert!(rig.vehicle.takeoff(ground + 2.0));
+    let (mut landed_at, mut touchdown_rate) = (f64::MIN, None);
+    let mut switched = false;
+    for _ in 0..(20.0 * RATE_HZ) as usize {
+        let descent = rig.plant.state().velocity[2];
+        rig.step();
+        if !switched && rig.vehicle.nav().solution().height() - ground >= switch_at {
+            rig.vehicle.set_mode(Mode::Land);
+            switched = true;
+        }
+        if switched && rig.vehicle.is_landed() {
+            landed_at = landed_at.max(rig.height());
+        }
+        if switched && touchdown_rate.is_none() && rig.plant.on_ground() {
+            touchdown_rate = Some(descent);
+        }
+    }
+    (landed_at, touchdown_rate.unwrap_or(f64::NAN))
+}
+
+/// MAVSDK's take-off-and-land (NAV_TAKEOFF 2 m, NAV_LAND once past 1.8 m): LAND from a climb
+/// turns it round and lands it; the land detector waits for the ground. (It said landed at
+/// 1.9 m once the height loop's ask sat at its floor for LAND_DET_TIME while the mixer still
+/// gave near-hover thrust: LAND disarmed and the vehicle fell.)
+#[test]
+fn land_from_a_climbing_take_off_is_detected_on_the_ground_only() {
+    let mut bad = Vec::new();
+    for seed in 1..=3 {
+        for switch_at in [0.8, 1.5, 1.8, 1.95] {
+            let (landed_at, rate) = land_during_take_off(switch_at, seed);
+            eprintln!(
+                "seed {seed}, LAND at {switch_at} m: landed seen at up to {landed_at:.2} m, touched at {rate:.2} m/s"
+            );
+            if landed_at > 0.2 || rate.is_nan() || rate > 1.0 {
+                bad.push((seed, switch_at, landed_at, rate));
+            }
+        }
+    }
+    assert!(
+        bad.is_empty(),
+        "(seed, LAND at, landed at, touchdown m/s): {bad:?}"
+    );
+}
