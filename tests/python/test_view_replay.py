@@ -58,17 +58,23 @@ def companion(port, timeout=20.0):
 
 
 def hold(m, roll_deg, thrust, seconds):
-    """Attitude targets at 20 Hz for `seconds`, and the companion's HEARTBEAT each second as a
-    companion sends it; returns the vehicle's boot time (s) at the end."""
-    end = time.time() + seconds
+    """Attitude targets at 20 Hz for `seconds` of the vehicle's time (its ATTITUDE's boot clock:
+    in lockstep it runs slower than the wall on a loaded machine, and a 3 s climb by the wall
+    climbed 1.2 m instead of 2), and the companion's HEARTBEAT each second as a companion sends
+    it; returns the vehicle's boot time (s) at the end."""
+    start = now = latest(m, "ATTITUDE").time_boot_ms / 1e3
     beat = 0.0
-    while time.time() < end:
+    deadline = time.time() + 10 * seconds + 10
+    while now < start + seconds:
+        assert time.time() < deadline, f"the vehicle's clock stood at {now} s"
         if time.time() - beat >= 1.0:
             companion_heartbeat(m)
             beat = time.time()
         attitude_target(m, roll_deg, thrust)
         time.sleep(0.05)
-    return latest(m, "ATTITUDE").time_boot_ms / 1e3
+        while (a := m.recv_match(type="ATTITUDE", blocking=False)) is not None:
+            now = a.time_boot_ms / 1e3
+    return now
 
 
 def fly_with_mavproxy_logging(bin_path, tmp_path):
@@ -84,7 +90,9 @@ def fly_with_mavproxy_logging(bin_path, tmp_path):
     mavproxy = subprocess.Popen(
         [sys.executable, str(MAVPROXY), "--master", f"udpout:127.0.0.1:{v.link_port}",
          "--out", f"udpin:127.0.0.1:{out_port}", "--logfile", str(tlog),
-         "--state-basedir", str(tmp_path / "mavproxy"), "--non-interactive"],
+         "--state-basedir", str(tmp_path / "mavproxy"), "--non-interactive",
+         # MAVProxy drops what it has not written when it is stopped: written as it comes.
+         "--cmd", "set flushlogs True"],
         stdin=subprocess.DEVNULL, stdout=open(tmp_path / "mavproxy.out", "w"),
         stderr=subprocess.STDOUT)
     seen = {}
@@ -102,12 +110,31 @@ def fly_with_mavproxy_logging(bin_path, tmp_path):
         # A mission uploaded and read back through MAVProxy: the log holds the vehicle's items.
         assert upload(m, MISSION)[0] == mavutil.mavlink.MAV_MISSION_ACCEPTED
         assert len(download(m)) == len(MISSION)
+        # Stopped before its log holds the read-back, MAVProxy loses it (seen on a loaded
+        # machine): wait for the vehicle's last item in the file.
+        wait_logged(tlog, lambda msg: msg.get_type() == "MISSION_ITEM_INT"
+                    and msg.seq == len(MISSION) - 1 and msg.get_srcSystem() == 1)
     finally:
         mavproxy.terminate()
         mavproxy.wait(timeout=10)
         v.close()
     assert tlog.stat().st_size > 0, (tmp_path / "mavproxy.out").read_text()
     return tlog, seen
+
+
+def wait_logged(tlog, cond, timeout=10.0):
+    """Until a message the log holds meets `cond`."""
+    deadline = time.time() + timeout
+    while time.time() < deadline:
+        log = mavutil.mavlink_connection(str(tlog))
+        try:
+            while (msg := log.recv_match()) is not None:
+                if cond(msg):
+                    return
+        finally:
+            log.close()
+        time.sleep(0.2)
+    raise AssertionError(f"not in {tlog} within {timeout} s")
 
 
 def attitude_span_s(tlog):
