@@ -2118,8 +2118,9 @@ const LAND_ACCEL_MAX: f64 = 1.0;
 const LAND_ACCEL_CUTOFF_HZ: f64 = 1.0;
 
 /// The land detector's acceleration after one step: the accelerometer's specific force turned
-/// to the earth frame, gravity taken out, low-passed from `last` (a sample that is not finite
-/// is skipped).
+/// to the earth frame, gravity taken out, low-passed from `last`. A step with no usable sample
+/// (none, or not finite) reads as no acceleration: a failed accelerometer must not keep LAND
+/// from ever seeing the ground (the detector is then as it was without this check).
 fn land_accel(
     last: Vector3<f64>,
     attitude: &UnitQuaternion<f64>,
@@ -2127,10 +2128,11 @@ fn land_accel(
     cfg: &Config,
     dt: f64,
 ) -> Vector3<f64> {
-    let Some(f) = accel.filter(|a| a.iter().all(|x| x.is_finite())) else {
-        return last;
-    };
-    let a = attitude * f + Vector3::new(0.0, 0.0, cfg.altitude.gravity);
+    let a = accel
+        .filter(|a| a.iter().all(|x| x.is_finite()))
+        .map_or(Vector3::zeros(), |f| {
+            attitude * f + Vector3::new(0.0, 0.0, cfg.altitude.gravity)
+        });
     let alpha = dt / (dt + 1.0 / (std::f64::consts::TAU * LAND_ACCEL_CUTOFF_HZ));
     last + (a - last) * alpha
 }
