@@ -413,10 +413,9 @@ struct Low {
     added: Vec<[f64; 3]>,
 }
 
-/// One target in one run: its process, its stations and what was measured.
+/// One target in one run: its process, its source address and what was measured.
 struct Live {
     proc: Proc,
-    rig: Rig,
     src: SocketAddr,
     idle_rss: u64,
     /// Per low rate.
@@ -518,15 +517,17 @@ fn main() -> anyhow::Result<()> {
     let t0 = Instant::now();
     let mut runs_json = Vec::new();
     for run in 0..args.runs {
-        let direct = Rig::new(1, t0)?;
+        // One set of stations for every target and the direct path: which CPU a station's
+        // thread wakes on sticks from wake to wake (an idle previous CPU is preferred), and a
+        // station woken on another CPU costs its sender an IPI and waits for that CPU to wake
+        // up, tens of µs on this VM. Stations of their own gave each target its own luck.
+        let rig = Rig::new(args.stations, t0)?;
         let mut live = Vec::new();
         for t in &targets {
             let src: SocketAddr = format!("127.0.0.1:{}", free_port()?).parse()?;
-            let rig = Rig::new(args.stations, t0)?;
             let proc = start(t, src, &rig.addrs, &conf)?;
             live.push(Live {
                 proc,
-                rig,
                 src,
                 idle_rss: 0,
                 low: Vec::new(),
@@ -535,7 +536,7 @@ fn main() -> anyhow::Result<()> {
         thread::sleep(Duration::from_millis(400));
         // Every target forwards before anything is timed.
         for (t, l) in targets.iter().zip(&mut live) {
-            let (_, got, _) = l.rig.step(l.src, 200, 0.2, false);
+            let (_, got, _) = rig.step(l.src, 200, 0.2, false);
             if got.contains(&0) {
                 bail!("{}: no frames reached its stations ({got:?})", t.label);
             }
@@ -555,13 +556,13 @@ fn main() -> anyhow::Result<()> {
                 for k in 0..n {
                     let i = (k + w + run) % n;
                     if i == live.len() {
-                        let (_, _, lat) = direct.step(direct.addrs[0], rate, secs, true);
+                        let (_, _, lat) = rig.step(rig.addrs[0], rate, secs, true);
                         direct_w = percentiles(lat.clone());
                         d.extend(lat);
                     } else {
                         let l = &live[i];
                         let cpu0 = cpu_seconds(l.pid());
-                        let (sent, _, lat) = l.rig.step(l.src, rate, secs, true);
+                        let (sent, _, lat) = rig.step(l.src, rate, secs, true);
                         acc[i].cpu += cpu_seconds(l.pid()) - cpu0;
                         acc[i].sent += sent;
                         through_w[i] = percentiles(lat.clone());
@@ -583,7 +584,7 @@ fn main() -> anyhow::Result<()> {
         let mut results = Vec::new();
         for (t, l) in targets.iter().zip(&live) {
             let cpu0 = cpu_seconds(l.pid());
-            let (sent, got, _) = l.rig.step(l.src, u64::MAX / 4, args.max_seconds, false);
+            let (sent, got, _) = rig.step(l.src, u64::MAX / 4, args.max_seconds, false);
             let cpu = cpu_seconds(l.pid()) - cpu0;
             let min = *got.iter().min().unwrap_or(&0);
             let mean = got.iter().sum::<u64>() as f64 / got.len() as f64;
@@ -628,7 +629,7 @@ fn main() -> anyhow::Result<()> {
         println!("run {}: done", run + 1);
         runs_json.push(json!({"run": run + 1, "targets": results}));
         drop(live);
-        drop(direct);
+        drop(rig);
     }
     let _ = std::fs::remove_file(&conf);
 
