@@ -141,15 +141,24 @@ mod sys {
         unsafe { call(libc::SYS_sendmmsg, a) as libc::c_int }
     }
 
-    /// `recvmsg(2)`.
-    pub unsafe fn recvmsg(fd: libc::c_int, msg: *mut libc::msghdr, flags: libc::c_int) -> isize {
-        // SAFETY: the caller's, as for libc::recvmsg.
-        unsafe {
-            call(
-                libc::SYS_recvmsg,
-                [fd as usize, msg as usize, flags as usize, 0, 0, 0],
-            )
-        }
+    /// `recvfrom(2)` into `buf`, the sender's address into `addr`.
+    pub unsafe fn recvfrom(
+        fd: libc::c_int,
+        buf: &mut [u8],
+        flags: libc::c_int,
+        addr: *mut libc::sockaddr_storage,
+        addrlen: *mut libc::socklen_t,
+    ) -> isize {
+        let a = [
+            fd as usize,
+            buf.as_mut_ptr() as usize,
+            buf.len(),
+            flags as usize,
+            addr as usize,
+            addrlen as usize,
+        ];
+        // SAFETY: the caller's, as for libc::recvfrom.
+        unsafe { call(libc::SYS_recvfrom, a) }
     }
 
     /// `recvmmsg(2)` without a timeout.
@@ -365,6 +374,15 @@ pub struct RecvBatch {
     iovs: Vec<libc::iovec>,
     msgs: Vec<libc::mmsghdr>,
     filled: usize,
+    /// The length of the datagram a lone read took, which is in `lone_data` (not the
+    /// headers' buffers) with its sender in `lone_addr`.
+    lone: Option<usize>,
+    /// A lone read's sender and datagram, kept in the batch itself, on the stack of the thread
+    /// that reads: a light load's read touches the pages its thread touches anyway, where the
+    /// batch's header, vector and name buffers are three more cold pages for the kernel to
+    /// walk to (after milliseconds asleep, a TLB miss each).
+    lone_addr: libc::sockaddr_storage,
+    lone_data: [u8; DATAGRAM_MAX],
 }
 
 impl Default for RecvBatch {
@@ -376,6 +394,10 @@ impl Default for RecvBatch {
             iovs: vec![unsafe { zeroed() }; BATCH],
             msgs: vec![unsafe { zeroed() }; BATCH],
             filled: 0,
+            lone: None,
+            // SAFETY: as above.
+            lone_addr: unsafe { zeroed() },
+            lone_data: [0; DATAGRAM_MAX],
         };
         // The headers point into the vectors' heap buffers, which stay where they are when the
         // batch is moved and are never resized: set once.
@@ -413,6 +435,7 @@ impl RecvBatch {
                 libc::MSG_DONTWAIT,
             )
         };
+        self.lone = None;
         if n < 0 {
             self.filled = 0;
             return Err(io::Error::last_os_error());
@@ -421,21 +444,30 @@ impl RecvBatch {
         Ok(self.filled)
     }
 
-    /// Takes one waiting datagram, without blocking, into the first slot: the read of a light
-    /// load. `recvmmsg` after the datagram it took tries for the next (`EAGAIN`) and offers the
+    /// Takes one waiting datagram, without blocking, into the batch's own lone buffer: the read
+    /// of a light load. `recvmmsg` after the datagram it took tries for the next (`EAGAIN`) and offers the
     /// CPU between the two (the kernel's `cond_resched` in its loop), so a lone datagram's read
-    /// could wait behind whatever its arrival woke; one `recvmsg` is one receive, as
-    /// mavlink-router's `recvfrom`.
+    /// could wait behind whatever its arrival woke; one `recvfrom` is one receive, as
+    /// mavlink-router's, and it names only a buffer and an address (in [`RecvBatch`] itself),
+    /// not a header with its vector for the kernel to read first.
     pub fn recv_one(&mut self, fd: RawFd) -> io::Result<usize> {
-        let m = &mut self.msgs[0];
-        m.msg_hdr.msg_namelen = size_of::<libc::sockaddr_storage>() as libc::socklen_t;
-        // SAFETY: the first header points at live buffers of the stated sizes.
-        let r = unsafe { sys::recvmsg(fd, &mut m.msg_hdr, libc::MSG_DONTWAIT) };
+        let mut namelen = size_of::<libc::sockaddr_storage>() as libc::socklen_t;
+        // SAFETY: a buffer and a name of the stated sizes, both in `self`.
+        let r = unsafe {
+            sys::recvfrom(
+                fd,
+                &mut self.lone_data,
+                libc::MSG_DONTWAIT,
+                &mut self.lone_addr,
+                &mut namelen,
+            )
+        };
         if r < 0 {
             self.filled = 0;
+            self.lone = None;
             return Err(io::Error::last_os_error());
         }
-        m.msg_len = r as libc::c_uint;
+        self.lone = Some(r as usize);
         self.filled = 1;
         Ok(1)
     }
@@ -443,6 +475,9 @@ impl RecvBatch {
     /// The datagrams of the last call, with their senders.
     pub fn datagrams(&self) -> impl Iterator<Item = (&[u8], Option<SocketAddr>)> {
         (0..self.filled).map(|i| {
+            if let Some(len) = self.lone {
+                return (&self.lone_data[..len], from_sockaddr(&self.lone_addr));
+            }
             let start = i * DATAGRAM_MAX;
             // A datagram longer than the buffer is cut by the kernel (MSG_TRUNC): framing will
             // find its tail incomplete and count it as garbage.
@@ -1444,6 +1479,28 @@ mod tests {
                 .is_err_and(|e| e.kind() == io::ErrorKind::WouldBlock)
         );
         assert_eq!(batch.datagrams().count(), 0);
+        // A batch read after lone ones reports the batch, not the last lone datagram.
+        recv_one_ok(&mut batch, &a, &b, 5);
+        for i in 20..22u8 {
+            a.send_to(&[i; 3], b.local_addr().unwrap()).unwrap();
+        }
+        std::thread::sleep(Duration::from_millis(20));
+        recv(&b, &mut batch);
+        let got: Vec<_> = batch.datagrams().map(|(d, _)| d.to_vec()).collect();
+        assert_eq!(got, vec![vec![20; 3], vec![21; 3]]);
+    }
+
+    /// Sends one datagram of `len` bytes from `a` to `b` and takes it with a lone read.
+    fn recv_one_ok(
+        batch: &mut RecvBatch,
+        a: &std::net::UdpSocket,
+        b: &std::net::UdpSocket,
+        len: usize,
+    ) {
+        a.send_to(&vec![1; len], b.local_addr().unwrap()).unwrap();
+        std::thread::sleep(Duration::from_millis(20));
+        assert_eq!(batch.recv_one(b.as_raw_fd()).unwrap(), 1);
+        assert_eq!(batch.datagrams().next().unwrap().0, vec![1; len]);
     }
 
     #[test]
