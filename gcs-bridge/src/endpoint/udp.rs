@@ -1479,8 +1479,11 @@ mod tests {
                 .is_err_and(|e| e.kind() == io::ErrorKind::WouldBlock)
         );
         assert_eq!(batch.datagrams().count(), 0);
-        // A batch read after lone ones reports the batch, not the last lone datagram.
-        recv_one_ok(&mut batch, &a, &b, 5);
+        // A batch read after a lone one reports the batch, not the last lone datagram.
+        a.send_to(&[1; 5], b.local_addr().unwrap()).unwrap();
+        std::thread::sleep(Duration::from_millis(20));
+        assert_eq!(batch.recv_one(b.as_raw_fd()).unwrap(), 1);
+        assert_eq!(batch.datagrams().next().unwrap().0, [1; 5]);
         for i in 20..22u8 {
             a.send_to(&[i; 3], b.local_addr().unwrap()).unwrap();
         }
@@ -1488,19 +1491,6 @@ mod tests {
         recv(&b, &mut batch);
         let got: Vec<_> = batch.datagrams().map(|(d, _)| d.to_vec()).collect();
         assert_eq!(got, vec![vec![20; 3], vec![21; 3]]);
-    }
-
-    /// Sends one datagram of `len` bytes from `a` to `b` and takes it with a lone read.
-    fn recv_one_ok(
-        batch: &mut RecvBatch,
-        a: &std::net::UdpSocket,
-        b: &std::net::UdpSocket,
-        len: usize,
-    ) {
-        a.send_to(&vec![1; len], b.local_addr().unwrap()).unwrap();
-        std::thread::sleep(Duration::from_millis(20));
-        assert_eq!(batch.recv_one(b.as_raw_fd()).unwrap(), 1);
-        assert_eq!(batch.datagrams().next().unwrap().0, vec![1; len]);
     }
 
     #[test]
